@@ -1,0 +1,314 @@
+"""Controller design: PI by pole placement (eqs. 5-6) and sliding-mode control (eqs. 7-8).
+
+Both designs are vectorised over a batch of candidates: a sweep designs tens of
+thousands of controllers in a handful of NumPy operations, never a Python loop
+over candidates. A failed sliding-mode design is a *status* with a reason in
+batch mode (:func:`design_smc`) and a :class:`~auvtune.errors.DesignError`
+for a single design (:func:`design_smc_one`).
+
+The sliding-mode design is the single-input design of Healey and Lienard
+(1993) as given by Fossen: the design parameters are the desired closed-loop
+eigenvalues of ``A_c = A - b k^T``; exactly one of them must be 0, and ``h``
+is the unit left eigenvector of ``A_c`` for it, so that ``h^T A_c = 0`` and
+on the linear model ``s_dot = -eta tanh(s / phi)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .dynamics import TRACKED, check_subsystem, controllability_matrix, linear_model
+from .errors import DesignError, ValidationError
+from .vehicle import Vehicle
+
+#: Default switching gain eta of eqs. (7)-(8). The paper never gives it. On the
+#: ideal model any eta > 0 satisfies Fossen's reaching condition
+#: eta > |h^T Delta f| (Delta f = 0); eta / phi then sets how fast s returns to
+#: 0 inside the boundary layer. See docs/model.md for the choice.
+DEFAULT_ETA = 1.0
+#: Default boundary layer phi: the paper writes tanh(s), i.e. phi = 1.
+DEFAULT_PHI = 1.0
+
+# Status codes shared by the engine and the results store.
+OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
+STATUS_NAMES = {OK: "ok", DESIGN_FAILED: "design-failed", DIVERGED: "diverged"}
+
+# Degeneracy thresholds (model-conventions.md): recorded with every study.
+ZERO_TOL = 1e-12  # |lambda| below this counts as the required zero eigenvalue
+TRACK_TOL = 1e-6  # reject when |h^T e_tracked| < TRACK_TOL (h is unit norm)
+INPUT_TOL = 1e-9  # reject when |h^T b| < INPUT_TOL * |b|
+POLY_TOL = 1e-6  # reject when the achieved characteristic polynomial is off by more
+
+# Reason codes for failed designs (batch mode keeps codes; strings on demand).
+R_OK, R_NO_ZERO, R_MANY_ZERO, R_TRACK, R_INPUT, R_NONFINITE, R_POLY, R_UNCONTROLLABLE = range(8)
+_REASONS = {
+    R_OK: "",
+    R_NO_ZERO: "no zero eigenvalue (the design needs exactly one)",
+    R_MANY_ZERO: "more than one zero eigenvalue (the design needs exactly one)",
+    R_TRACK: "degenerate h: |h^T e_tracked| = {d:.3g} < " + f"{TRACK_TOL:g}" + " (h does not see the tracked state)",
+    R_INPUT: "degenerate h: |h^T b| / |b| = {d:.3g} < " + f"{INPUT_TOL:g}",
+    R_NONFINITE: "non-finite gains or eigenvector",
+    R_POLY: "ill-conditioned: achieved characteristic polynomial off by {d:.3g} (relative)",
+    R_UNCONTROLLABLE: "the pair (A, b) is not controllable",
+}
+
+
+# --------------------------------------------------------------------------- PI
+@dataclasses.dataclass(frozen=True)
+class PIDesign:
+    """PI surge controller, eqs. (5)-(6), for a batch of (zeta_s, omega_ns).
+
+    ``proportional_gain`` is the paper's K_p = 2 zeta_s omega_ns (m - X_udot) + X_u
+    and ``integral_gain`` its K_i = omega_ns^2 (m - X_udot).
+    """
+
+    zeta: np.ndarray
+    omega: np.ndarray
+    proportional_gain: np.ndarray
+    integral_gain: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.zeta)
+
+
+def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
+    """Pole placement for the PI surge controller, eq. (6).
+
+    The closed loop of eq. (2) (linear part) with eq. (5) has the characteristic
+    polynomial ``s^2 + 2 zeta_s omega_ns s + omega_ns^2``.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    zeta, omega : float or array_like
+        Damping ratio zeta_s and natural frequency omega_ns (rad/s), broadcast
+        against each other.
+    """
+    z, w = np.broadcast_arrays(np.atleast_1d(np.asarray(zeta, float)), np.atleast_1d(np.asarray(omega, float)))
+    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(w))):
+        raise ValidationError(f"zeta_s, omega_ns = {z.tolist()}, {w.tolist()}: expected finite numbers")
+    m_u = vehicle.m - vehicle.X_udot
+    return PIDesign(
+        zeta=z.copy(),
+        omega=w.copy(),
+        proportional_gain=2.0 * z * w * m_u + vehicle.X_u,
+        integral_gain=w**2 * m_u,
+    )
+
+
+# -------------------------------------------------------------------------- SMC
+@dataclasses.dataclass(frozen=True)
+class SMCDesign:
+    """Sliding-mode designs for a batch of eigenvalue sets (eqs. 7-8).
+
+    Attributes
+    ----------
+    subsystem : str
+        ``"heading"`` (x = v, r, psi) or ``"diving"`` (x = w, q, theta, z_n).
+    eigenvalues : ndarray (N, n)
+        The requested closed-loop eigenvalues (the paper's h_h* / h_d*).
+    k : ndarray (N, n)
+        State-feedback gains, ``A_c = A - b k^T``.
+    h : ndarray (N, n)
+        Unit left eigenvector of A_c for the zero eigenvalue (sliding surface).
+    hb : ndarray (N,)
+        ``h^T b``.
+    status : ndarray (N,) of int8
+        :data:`OK` or :data:`DESIGN_FAILED`.
+    reason_code, reason_value : ndarray (N,)
+        Why a design failed (see :meth:`reason`).
+    """
+
+    subsystem: str
+    eigenvalues: np.ndarray
+    k: np.ndarray
+    h: np.ndarray
+    hb: np.ndarray
+    status: np.ndarray
+    reason_code: np.ndarray
+    reason_value: np.ndarray
+    A: np.ndarray
+    b: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.status)
+
+    @property
+    def ok(self) -> np.ndarray:
+        return self.status == OK
+
+    def reason(self, i: int) -> str:
+        """Human-readable reason of candidate ``i``'s failure ('' when ok)."""
+        return _REASONS[int(self.reason_code[i])].format(d=float(self.reason_value[i]))
+
+    def reasons(self) -> list[str]:
+        return [self.reason(i) for i in range(len(self))]
+
+
+def poly_from_roots(roots: np.ndarray) -> np.ndarray:
+    """Monic polynomial coefficients (highest power first) for each row of roots.
+
+    Exact for repeated roots (coefficients are built by multiplication, not
+    from a numerical eigen-solver).
+    """
+    roots = np.atleast_2d(np.asarray(roots, float))
+    N, n = roots.shape
+    c = np.zeros((N, n + 1))
+    c[:, 0] = 1.0
+    for j in range(n):
+        # multiply by (s - lambda_j): shift minus lambda_j times the current
+        c[:, 1 : j + 2] = c[:, 1 : j + 2] - roots[:, j : j + 1] * c[:, 0 : j + 1]
+    return c
+
+
+def char_poly(M: np.ndarray) -> np.ndarray:
+    """Characteristic polynomial coefficients of a batch of matrices (N, n, n).
+
+    Faddeev-LeVerrier, vectorised; highest power first, monic.
+    """
+    M = np.asarray(M, float)
+    N, n, _ = M.shape
+    c = np.zeros((N, n + 1))
+    c[:, 0] = 1.0
+    I = np.eye(n)
+    Mk = np.zeros_like(M)
+    for k in range(1, n + 1):
+        Mk = M @ Mk + c[:, k - 1, None, None] * I
+        c[:, k] = -np.trace(M @ Mk, axis1=1, axis2=2) / k
+    return c
+
+
+def acker_batch(A: np.ndarray, b: np.ndarray, eigenvalues: np.ndarray) -> np.ndarray:
+    """Ackermann's formula for a batch of eigenvalue sets.
+
+    ``k^T = e_n^T C^-1 p(A)`` with ``C = [b, A b, ...]`` and p the desired
+    characteristic polynomial. ``e_n^T C^-1`` and the powers of A are
+    computed once; each candidate then costs one (n+1) x n product.
+    Allows repeated eigenvalues (unlike ``scipy.signal.place_poles``).
+    """
+    n = A.shape[0]
+    C = controllability_matrix(A, b)
+    wT = np.linalg.solve(C.T, np.eye(n)[-1])
+    powers = [np.eye(n)]
+    for _ in range(n):
+        powers.append(powers[-1] @ A)
+    # rows: w^T A^n, w^T A^(n-1), ..., w^T I  (match poly coefficients order)
+    Mrows = np.stack([wT @ powers[n - i] for i in range(n + 1)])
+    return poly_from_roots(eigenvalues) @ Mrows
+
+
+def design_smc(
+    vehicle: Vehicle,
+    subsystem: str,
+    eigenvalues,
+) -> SMCDesign:
+    """Design sliding-mode controllers for a batch of desired eigenvalue sets.
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    subsystem : {"heading", "diving"}
+    eigenvalues : array_like, shape (N, n) or (n,)
+        Desired closed-loop eigenvalues, n = 3 (heading) or 4 (diving).
+        Exactly one must be 0.
+
+    Returns
+    -------
+    SMCDesign
+        Failed candidates have ``status == DESIGN_FAILED`` and a reason; they
+        are never an exception here.
+    """
+    check_subsystem(subsystem)
+    if subsystem == "surge":
+        raise ValidationError("subsystem = 'surge': expected heading or diving (surge uses design_pi)")
+    A, b = linear_model(vehicle, subsystem)
+    n = A.shape[0]
+    lam = np.atleast_2d(np.asarray(eigenvalues, float))
+    if lam.shape[1] != n:
+        raise ValidationError(
+            f"eigenvalues of {subsystem} = {lam.shape[1]} values: expected {n}"
+        )
+    N = lam.shape[0]
+    lam = lam + 0.0  # turn -0.0 into 0.0
+    code = np.zeros(N, np.int8)
+    value = np.zeros(N)
+
+    iszero = np.abs(lam) <= ZERO_TOL
+    nzero = iszero.sum(axis=1)
+    code[nzero == 0] = R_NO_ZERO
+    code[nzero > 1] = R_MANY_ZERO
+    finite_in = np.all(np.isfinite(lam), axis=1)
+    code[~finite_in] = R_NONFINITE
+
+    C = controllability_matrix(A, b)
+    if np.linalg.matrix_rank(C) < n:
+        code[:] = R_UNCONTROLLABLE
+        z = np.zeros((N, n))
+        return SMCDesign(subsystem, lam, z, z.copy(), np.zeros(N), np.full(N, DESIGN_FAILED, np.int8), code, value, A, b)
+
+    safe = np.where(np.isfinite(lam), lam, 0.0)
+    k = acker_batch(A, b, safe)
+    Ac = A[None] - b[None, :, None] * k[:, None, :]
+
+    # h from a row of prod_{j != zero} (A_c - lambda_j I): by Cayley-Hamilton its
+    # rows are left null vectors of A_c, robust for repeated eigenvalues.
+    order = np.argsort(~iszero, axis=1, kind="stable")  # zero first
+    others = np.take_along_axis(safe, order, axis=1)[:, 1:]
+    I = np.eye(n)
+    P = np.broadcast_to(I, (N, n, n)).copy()
+    for j in range(n - 1):
+        P = P @ (Ac - others[:, j, None, None] * I)
+    rownorm = np.linalg.norm(P, axis=2)
+    best = np.argmax(rownorm, axis=1)
+    h = P[np.arange(N), best]
+    hn = np.linalg.norm(h, axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        h = h / hn[:, None]
+    t = TRACKED[subsystem]
+    sign = np.where(h[:, t] < 0, -1.0, 1.0)
+    h = h * sign[:, None]
+    hb = h @ b
+
+    good = code == R_OK
+    finite = np.all(np.isfinite(k), axis=1) & np.all(np.isfinite(h), axis=1) & (hn > 0)
+    sel = good & ~finite
+    code[sel] = R_NONFINITE
+    good &= finite
+
+    track = np.abs(h[:, t])
+    sel = good & (track < TRACK_TOL)
+    code[sel], value[sel] = R_TRACK, track[sel]
+    good &= ~sel
+
+    rel = np.abs(hb) / np.linalg.norm(b)
+    sel = good & (rel < INPUT_TOL)
+    code[sel], value[sel] = R_INPUT, rel[sel]
+    good &= ~sel
+
+    # The achieved polynomial must be the requested one (catches ill-conditioning).
+    want = poly_from_roots(safe)
+    got = char_poly(Ac)
+    scale = np.maximum(1.0, np.abs(want)).max(axis=1)
+    err = np.abs(got - want).max(axis=1) / scale
+    sel = good & ~(err <= POLY_TOL)
+    code[sel], value[sel] = R_POLY, err[sel]
+    good &= ~sel
+
+    status = np.where(good, OK, DESIGN_FAILED).astype(np.int8)
+    k = np.where(good[:, None], k, 0.0)
+    h = np.where(good[:, None], h, 0.0)
+    hb = np.where(good, hb, 0.0)
+    return SMCDesign(subsystem, lam, k, h, hb, status, code, value, A, b)
+
+
+def design_smc_one(vehicle: Vehicle, subsystem: str, eigenvalues) -> SMCDesign:
+    """Design one sliding-mode controller; raise :class:`DesignError` if it fails."""
+    lam = np.asarray(eigenvalues, float).reshape(1, -1)
+    d = design_smc(vehicle, subsystem, lam)
+    if d.status[0] != OK:
+        raise DesignError(
+            f"{subsystem} eigenvalues = {[float(x) for x in lam[0]]}: design failed: {d.reason(0)}"
+        )
+    return d

@@ -1,0 +1,77 @@
+"""Performance figures: the paper's error, responsiveness (eq. 10) and thrust figures.
+
+The engine accumulates these inside its kernels; the functions here are the
+plain NumPy definitions, used on recorded trajectories and by the tests as the
+reference the kernels must agree with.
+
+Error (Table 2, step 4 "sum of absolute error"): the paper does not say
+whether it is the bare sum over the samples ``t_0 = 0 .. t_K`` (``sae``) or
+that sum times dt (``iae``, the rectangle-rule integral). Both are given.
+
+Responsiveness, eq. (10): ``R_t = 100 (1 - mean |(d - a) / d|)``. Samples where
+``|d| < epsilon max|d|`` are left out (their ratio is undefined or dominated
+by a single sample); their number is reported. The normalised form
+``100 (1 - sum|d - a| / sum|d|)`` needs no exclusion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Default exclusion threshold of eq. (10), as a fraction of max |d|.
+DEFAULT_EPSILON = 0.01
+
+
+def sae(desired, actual) -> float:
+    """Bare sum of absolute error over the samples."""
+    return float(np.sum(np.abs(np.asarray(desired) - np.asarray(actual))))
+
+
+def iae(desired, actual, dt: float) -> float:
+    """Integral of absolute error, ``dt * sum |d - a|`` (rectangle rule on the samples)."""
+    return dt * sae(desired, actual)
+
+
+def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[float, int]:
+    """Eq. (10) with near-zero samples left out.
+
+    Returns
+    -------
+    R : float
+        Responsiveness in percent (NaN when every sample is excluded).
+    excluded : int
+        Number of samples with ``|d| < epsilon max|d|`` (or ``d == 0``).
+    """
+    d = np.asarray(desired, float)
+    a = np.asarray(actual, float)
+    thr = epsilon * np.max(np.abs(d)) if d.size else 0.0
+    keep = (np.abs(d) >= thr) & (d != 0)
+    excluded = int(d.size - keep.sum())
+    if not keep.any():
+        return float("nan"), excluded
+    return float(100.0 * (1.0 - np.mean(np.abs((d[keep] - a[keep]) / d[keep])))), excluded
+
+
+def normalised_responsiveness(desired, actual) -> float:
+    """``100 (1 - sum|d - a| / sum|d|)``: eq. (10) weighted by |d|, no exclusions."""
+    d = np.asarray(desired, float)
+    a = np.asarray(actual, float)
+    den = np.sum(np.abs(d))
+    if den == 0:
+        return float("nan")
+    return float(100.0 * (1.0 - np.sum(np.abs(d - a)) / den))
+
+
+def thrust_figures(f, dt: float) -> dict[str, np.ndarray]:
+    """Figures of a thrust history ``f`` of shape (K + 1, n_thrusters), held per sample.
+
+    * ``peak``: max |f_i|;
+    * ``total_variation``: sum |f_i[k] - f_i[k-1]|, the paper's "thruster strain";
+    * ``integral_sq``: dt * sum f_i^2, the integral of f^2 under zero-order hold.
+    """
+    f = np.asarray(f, float)
+    return {
+        "peak": np.max(np.abs(f), axis=0),
+        "total_variation": np.sum(np.abs(np.diff(f, axis=0)), axis=0),
+        "integral_sq": dt * np.sum(f**2, axis=0),
+    }

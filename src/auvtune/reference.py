@@ -1,0 +1,289 @@
+"""Reference signals, the smoothing filter and the desired states of the controllers.
+
+A :class:`Reference` is a signal sampled on the controller's time grid
+``t_k = k dt, k = 0..K`` with its first and second derivatives. It is either
+*raw* (analytic derivatives between discontinuities, zero for steps: no
+impulses) or *smoothed* by the paper's second-order filter
+
+    x_ddot = omega_o^2 (r - x) - 2 zeta omega_o x_dot,   zeta = 1, omega_o = 2,
+
+discretised exactly (zero-order hold on r, matrix exponential), zero initial
+state; its second derivative at t_k comes from the filter equation.
+
+Signals:
+
+* ``schedule``: Table 2's piecewise-constant schedule of the subsystem;
+* ``step``, ``ramp``, ``parabolic``, ``sinusoid``: Table 3's test signals,
+  ``A``, ``A t``, ``A t^2 / 2``, ``A sin(omega t)``;
+* :func:`waypoints` (the paper's step 3) and :func:`from_csv` for user signals.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import expm
+
+from .errors import ValidationError
+from .vehicle import Vehicle
+
+SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
+TEST_SIGNALS = ("step", "ramp", "parabolic", "sinusoid")
+DEFAULT_DT = 0.01
+SCHEDULE_DURATION = 30.0
+#: Duration of Table 3's test signals. The paper gives none; see docs/model.md.
+TEST_DURATION = 10.0
+
+# Table 2: values on (0, 6], (6, 12], ..., (24, 30]; 0 at t = 0.
+TABLE2_SCHEDULES = {
+    "surge": (1.5, 1.0, 0.5, 1.8, 0.0),
+    "heading": (math.pi / 4, math.pi / 9, -math.pi / 18, -math.pi / 4, 0.0),
+    "diving": (1.3, 0.3, 1.7, 0.2, 2.0),
+}
+DESIRED_MODES = ("paper", "feasible")
+
+
+@dataclasses.dataclass(frozen=True)
+class Reference:
+    """A reference sampled at ``t_k = k dt``: value and first two derivatives."""
+
+    name: str
+    dt: float
+    value: np.ndarray
+    d1: np.ndarray
+    d2: np.ndarray
+    smoothed: bool = False
+    omega_o: float | None = None
+    zeta_o: float | None = None
+
+    @property
+    def t(self) -> np.ndarray:
+        return np.arange(len(self.value)) * self.dt
+
+    @property
+    def steps(self) -> int:
+        """Number of samples K + 1."""
+        return len(self.value)
+
+
+def _grid(duration: float, dt: float) -> np.ndarray:
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
+        raise ValidationError(f"dt = {dt!r}: expected a positive number of seconds")
+    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
+        raise ValidationError(f"duration = {duration!r}: expected a positive number of seconds")
+    K = int(round(duration / dt))
+    if K < 1:
+        raise ValidationError(f"duration = {duration!r}: expected at least one sample interval dt = {dt}")
+    return np.arange(K + 1) * dt
+
+
+def piecewise(times, values, duration: float, dt: float = DEFAULT_DT, name: str = "waypoints",
+              initial: float = 0.0) -> Reference:
+    """Piecewise-constant reference: ``values[i]`` on ``(times[i-1], times[i]]``.
+
+    ``initial`` is the value at t = 0 (Table 2's schedules start at 0). Held
+    after the last time. Derivatives are zero (no impulses at the jumps).
+    """
+    t = _grid(duration, dt)
+    times = np.asarray(times, float)
+    values = np.asarray(values, float)
+    if times.shape != values.shape or times.ndim != 1 or len(times) == 0:
+        raise ValidationError(f"{name}: times and values = {times.shape}, {values.shape}: expected equal-length lists")
+    if np.any(np.diff(times) <= 0) or times[0] <= 0:
+        raise ValidationError(f"{name}: times = {times.tolist()}: expected positive, strictly increasing times")
+    if not np.all(np.isfinite(values)):
+        raise ValidationError(f"{name}: values = {values.tolist()}: expected finite numbers")
+    # Compare on the sample index so that t = 6.00 belongs to (0, 6] exactly.
+    k = np.arange(len(t))
+    edges = times / dt
+    idx = np.searchsorted(edges + 1e-6, k, side="left")
+    y = values[np.minimum(idx, len(values) - 1)]
+    y[0] = initial
+    z = np.zeros_like(y)
+    return Reference(name, dt, y, z, z.copy())
+
+
+def schedule(subsystem: str, dt: float = DEFAULT_DT) -> Reference:
+    """Table 2's reference schedule of ``subsystem`` on 0..30 s."""
+    if subsystem not in TABLE2_SCHEDULES:
+        raise ValidationError(f"subsystem = {subsystem!r}: expected one of {', '.join(TABLE2_SCHEDULES)}")
+    return piecewise([6, 12, 18, 24, 30], TABLE2_SCHEDULES[subsystem], SCHEDULE_DURATION, dt,
+                     name=f"schedule-{subsystem}")
+
+
+def test_signal(kind: str, duration: float = TEST_DURATION, dt: float = DEFAULT_DT,
+                amplitude: float = 1.0, omega: float = 1.0) -> Reference:
+    """Table 3's test signals in their textbook unit forms (scaled by ``amplitude``)."""
+    t = _grid(duration, dt)
+    a = float(amplitude)
+    if kind == "step":
+        y = np.full_like(t, a)
+        y[0] = 0.0  # 0 at t = 0 like Table 2's schedules: the step happens at 0+
+        d1 = np.zeros_like(t)
+        d2 = np.zeros_like(t)
+    elif kind == "ramp":
+        y, d1, d2 = a * t, np.full_like(t, a), np.zeros_like(t)
+    elif kind == "parabolic":
+        y, d1, d2 = a * t**2 / 2, a * t, np.full_like(t, a)
+    elif kind == "sinusoid":
+        y, d1, d2 = a * np.sin(omega * t), a * omega * np.cos(omega * t), -a * omega**2 * np.sin(omega * t)
+    else:
+        raise ValidationError(f"signal = {kind!r}: expected one of {', '.join(SIGNALS)}")
+    return Reference(kind, dt, y, d1, d2)
+
+
+def make(signal: str, subsystem: str, dt: float = DEFAULT_DT, duration: float | None = None,
+         smooth: bool = False, omega_o: float = 2.0, zeta_o: float = 1.0) -> Reference:
+    """Build a named reference for a subsystem (``schedule`` or a test signal)."""
+    if signal == "schedule":
+        ref = schedule(subsystem, dt)
+        if duration is not None and abs(duration - SCHEDULE_DURATION) > 1e-12:
+            ref = piecewise([6, 12, 18, 24, 30], TABLE2_SCHEDULES[subsystem], duration, dt,
+                            name=f"schedule-{subsystem}")
+    elif signal in TEST_SIGNALS:
+        ref = test_signal(signal, TEST_DURATION if duration is None else duration, dt)
+    else:
+        raise ValidationError(f"signal = {signal!r}: expected one of {', '.join(SIGNALS)}")
+    return smoothed(ref, omega_o, zeta_o) if smooth else ref
+
+
+def smoothed(ref: Reference, omega_o: float = 2.0, zeta_o: float = 1.0) -> Reference:
+    """Pass a reference through the paper's second-order smoothing filter.
+
+    Exact zero-order-hold discretisation of
+    ``x_ddot = omega_o^2 (r - x) - 2 zeta_o omega_o x_dot`` from rest.
+    """
+    for nm, val in (("omega_o", omega_o), ("zeta_o", zeta_o)):
+        if not (math.isfinite(val) and val > 0):
+            raise ValidationError(f"{nm} = {val!r}: expected a positive number")
+    w, z, dt = float(omega_o), float(zeta_o), ref.dt
+    Ac = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
+    Bc = np.array([0.0, w * w])
+    # Van Loan: expm of the augmented matrix gives Ad and Bd in one go.
+    M = np.zeros((3, 3))
+    M[:2, :2], M[:2, 2] = Ac * dt, Bc * dt
+    E = expm(M)
+    Ad, Bd = E[:2, :2], E[:2, 2]
+    r = ref.value
+    n = len(r)
+    x = np.zeros((n, 2))
+    for k in range(n - 1):  # 3e3 scalar steps, done once per reference
+        x[k + 1] = Ad @ x[k] + Bd * r[k]
+    x2 = w * w * (r - x[:, 0]) - 2 * z * w * x[:, 1]
+    return Reference(ref.name, dt, x[:, 0].copy(), x[:, 1].copy(), x2, True, w, z)
+
+
+def waypoints(path: str | Path, dt: float = DEFAULT_DT) -> Reference:
+    """Load a piecewise schedule of waypoints from TOML.
+
+    Format::
+
+        times = [6, 12, 18]     # end of each segment, s
+        values = [1.5, 1.0, 0]  # value on (t_{i-1}, t_i]
+        duration = 30           # optional, default the last time
+        initial = 0             # optional, value at t = 0
+    """
+    p = Path(path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValidationError(f"waypoint file '{p}': not found: expected an existing TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    for key in data:
+        if key not in ("times", "values", "duration", "initial", "name"):
+            raise ValidationError(f"{p}: unknown key '{key}': expected times, values, duration, initial, name")
+    for key in ("times", "values"):
+        if key not in data or not isinstance(data[key], list):
+            raise ValidationError(f"{p}: {key} = {data.get(key)!r}: expected a list of numbers")
+    duration = float(data.get("duration", data["times"][-1] if data["times"] else 0))
+    return piecewise(data["times"], data["values"], duration, dt, name=data.get("name", p.stem),
+                     initial=float(data.get("initial", 0.0)))
+
+
+def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") -> Reference:
+    """Sampled reference from CSV columns ``t`` and ``value``, linearly interpolated onto the grid.
+
+    Derivatives are taken by finite differences of the interpolated signal.
+    """
+    p = Path(path)
+    try:
+        with p.open(newline="") as fh:
+            rows = list(csv.DictReader(fh))
+    except FileNotFoundError:
+        raise ValidationError(f"reference file '{p}': not found: expected an existing CSV file") from None
+    if not rows or "t" not in rows[0] or column not in rows[0]:
+        raise ValidationError(f"{p}: columns = {list(rows[0]) if rows else []}: expected 't' and '{column}'")
+    try:
+        t = np.array([float(r["t"]) for r in rows])
+        y = np.array([float(r[column]) for r in rows])
+    except ValueError as exc:
+        raise ValidationError(f"{p}: {exc}: expected numbers") from None
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
+        bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(y)))[0])
+        raise ValidationError(f"{p}: row {bad + 2} = {rows[bad]!r}: expected finite numbers")
+    if np.any(np.diff(t) <= 0):
+        bad = int(np.flatnonzero(np.diff(t) <= 0)[0])
+        raise ValidationError(f"{p}: column 't' row {bad + 3} = {t[bad + 1]}: expected strictly increasing times")
+    grid = _grid(t[-1] - t[0], dt) + t[0]
+    v = np.interp(grid, t, y)
+    d1 = np.gradient(v, dt)
+    d2 = np.gradient(d1, dt)
+    return Reference(p.stem, dt, v, d1, d2)
+
+
+def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None,
+                  mode: str = "paper") -> tuple[np.ndarray, np.ndarray]:
+    """Desired state ``x_d`` and its derivative ``xdot_d`` for a subsystem.
+
+    As eqs. (7)-(8) imply ("paper"):
+
+    * surge: ``x_d = (u_d,)``;
+    * heading: ``x_d = (0, psi_dot_d, psi_d)``, ``xdot_d = (0, psi_ddot_d, psi_dot_d)``;
+    * diving: ``x_d = (z_dot_d, 0, 0, z_d)``, ``xdot_d = (z_ddot_d, 0, 0, z_dot_d)``.
+
+    ``mode="feasible"`` (heading only) replaces v_d = 0 by the sway the model
+    produces under the yaw-rate reference, ``v_d_dot = ((Y_v + Y_vv|v_d|) v_d + Y_r r_d) / (m - Y_vdot)``,
+    integrated with the reference (RK4, r_d held per interval).
+
+    Returns
+    -------
+    x_d, xdot_d : ndarray, shape (K + 1, n)
+    """
+    if mode not in DESIRED_MODES:
+        raise ValidationError(f"desired = {mode!r}: expected one of {', '.join(DESIRED_MODES)}")
+    n = len(ref.value)
+    z = np.zeros(n)
+    if subsystem == "surge":
+        return ref.value[:, None].copy(), ref.d1[:, None].copy()
+    if subsystem == "heading":
+        vd, vd_dot = z.copy(), z.copy()
+        if mode == "feasible":
+            if vehicle is None:
+                raise ValidationError("desired = 'feasible': expected a vehicle to integrate the sway model")
+            m_v = vehicle.m - vehicle.Y_vdot
+
+            def f(v, r):
+                return ((vehicle.Y_v + vehicle.Y_vv * abs(v)) * v + vehicle.Y_r * r) / m_v
+
+            h = ref.dt
+            for k in range(n):
+                rd = ref.d1[k]
+                vd_dot[k] = f(vd[k], rd)
+                if k + 1 < n:
+                    a1 = vd_dot[k]
+                    a2 = f(vd[k] + h / 2 * a1, rd)
+                    a3 = f(vd[k] + h / 2 * a2, rd)
+                    a4 = f(vd[k] + h * a3, rd)
+                    vd[k + 1] = vd[k] + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+        return (np.column_stack([vd, ref.d1, ref.value]),
+                np.column_stack([vd_dot, ref.d2, ref.d1]))
+    if subsystem == "diving":
+        return (np.column_stack([ref.d1, z, z, ref.value]),
+                np.column_stack([ref.d2, z, z, ref.d1]))
+    raise ValidationError(f"subsystem = {subsystem!r}: expected surge, heading or diving")

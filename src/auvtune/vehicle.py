@@ -1,0 +1,293 @@
+"""Vehicle description: hydrodynamic parameters and thruster geometry.
+
+A vehicle is data: one TOML file per vehicle, validated on load. The paper's
+BlueROV prototype (Table 1 final estimates, eq. 9 geometry, mass assumption of
+model-conventions.md) ships as :func:`default_vehicle`.
+
+Symbols follow Fossen (2021) and the paper. The roll damping derivative is
+``roll.K_p``; the PI controller's proportional gain is called
+``proportional_gain`` everywhere, so the two never share a name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ValidationError
+
+# Section -> ordered field names. The schema is the single source of truth for
+# loading, validation, printing and writing.
+SCHEMA: dict[str, tuple[str, ...]] = {
+    "rigid_body": ("m", "g", "I_x", "I_y", "I_z", "z_b"),
+    "surge": ("X_u", "X_udot", "X_uu"),
+    "sway": ("Y_v", "Y_vdot", "Y_r", "Y_vv"),
+    "heave": ("Z_w", "Z_wdot", "Z_q", "Z_ww"),
+    "roll": ("K_p", "K_pdot", "K_pp"),
+    "pitch": ("M_q", "M_qdot", "M_w", "M_qq"),
+    "yaw": ("N_r", "N_rdot", "N_v", "N_rr"),
+    "thrusters": ("l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"),
+}
+# Fields that default to 0 when absent (quadratic damping is not in Table 1).
+OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"}
+TOP_LEVEL = {"name", "description", "assumptions", "provenance"}
+# Below this an effective mass/inertia is treated as zero (division by it).
+_EFFECTIVE_MIN = 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class Vehicle:
+    """Parameters of a small AUV in the form of the paper's eqs. (1)-(4), (9).
+
+    Attributes are the TOML fields (flattened, e.g. ``X_udot``); ``name``,
+    ``description``, ``assumptions`` and ``provenance`` carry documentation.
+    """
+
+    m: float
+    g: float
+    I_x: float
+    I_y: float
+    I_z: float
+    z_b: float
+    X_u: float
+    X_udot: float
+    X_uu: float
+    Y_v: float
+    Y_vdot: float
+    Y_r: float
+    Y_vv: float
+    Z_w: float
+    Z_wdot: float
+    Z_q: float
+    Z_ww: float
+    K_p: float
+    K_pdot: float
+    K_pp: float
+    M_q: float
+    M_qdot: float
+    M_w: float
+    M_qq: float
+    N_r: float
+    N_rdot: float
+    N_v: float
+    N_rr: float
+    l_y1: float
+    l_y2: float
+    l_y3: float
+    l_y4: float
+    l_x1: float
+    l_x2: float
+    l_x5: float
+    name: str = "vehicle"
+    description: str = ""
+    assumptions: dict = dataclasses.field(default_factory=dict)
+    provenance: dict = dataclasses.field(default_factory=dict)
+    source: str = "<memory>"
+
+    # -- derived quantities (eqs. 2-4 denominators) -------------------------
+    @property
+    def W(self) -> float:
+        """Weight W = m g (N)."""
+        return self.m * self.g
+
+    @property
+    def effective(self) -> dict[str, float]:
+        """Effective masses and inertias, the denominators of eqs. (2)-(4)."""
+        return {
+            "m - X_udot": self.m - self.X_udot,
+            "m - Y_vdot": self.m - self.Y_vdot,
+            "m - Z_wdot": self.m - self.Z_wdot,
+            "I_x - K_pdot": self.I_x - self.K_pdot,
+            "I_y - M_qdot": self.I_y - self.M_qdot,
+            "I_z - N_rdot": self.I_z - self.N_rdot,
+        }
+
+    def replace(self, **changes) -> "Vehicle":
+        """Return a validated copy with some parameters changed."""
+        new = dataclasses.replace(self, **changes)
+        new.validate()
+        return new
+
+    def parameters(self) -> dict[str, float]:
+        """All numeric parameters as a flat dict, in schema order."""
+        return {f: getattr(self, f) for sec in SCHEMA.values() for f in sec}
+
+    # -- validation -----------------------------------------------------------
+    def validate(self) -> None:
+        """Check every field; raise :class:`ValidationError` naming the first bad one."""
+        where = self.source
+        for section, fields in SCHEMA.items():
+            for f in fields:
+                v = getattr(self, f)
+                _check_number(f"{where}: {section}.{f}", v)
+        for f in ("m", "g"):
+            if getattr(self, f) <= 0:
+                raise ValidationError(
+                    f"{where}: rigid_body.{f} = {getattr(self, f)!r}: expected a positive number"
+                )
+        for f in ("I_x", "I_y", "I_z"):
+            if getattr(self, f) < 0:
+                raise ValidationError(
+                    f"{where}: rigid_body.{f} = {getattr(self, f)!r}: expected a non-negative inertia"
+                )
+        for f in SCHEMA["thrusters"]:
+            if getattr(self, f) <= 0:
+                raise ValidationError(
+                    f"{where}: thrusters.{f} = {getattr(self, f)!r}: expected a positive lever arm (m)"
+                )
+        for label, value in self.effective.items():
+            if abs(value) < _EFFECTIVE_MIN:
+                raise ValidationError(
+                    f"{where}: effective {label} = {value!r}: expected a non-zero effective "
+                    "mass/inertia (it divides eqs. 2-4)"
+                )
+
+    # -- I/O ------------------------------------------------------------------
+    def to_toml(self) -> str:
+        """Serialise to the vehicle TOML format (round-trips through :func:`load_vehicle`)."""
+        lines = [f"name = {_toml_str(self.name)}"]
+        if self.description:
+            lines.append(f"description = {_toml_str(self.description)}")
+        for section, fields in SCHEMA.items():
+            lines.append(f"\n[{section}]")
+            for f in fields:
+                lines.append(f"{f} = {float(getattr(self, f))!r}")
+        for table in ("assumptions", "provenance"):
+            data = getattr(self, table)
+            if data:
+                lines.append(f"\n[{table}]")
+                for k, v in data.items():
+                    lines.append(f"{k} = {_toml_value(v)}")
+        return "\n".join(lines) + "\n"
+
+    def save(self, path: str | Path) -> None:
+        Path(path).write_text(self.to_toml())
+
+
+def _toml_str(s: str) -> str:
+    return '"' + str(s).replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    return _toml_str(str(v))
+
+
+def _check_number(where: str, v: Any) -> None:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise ValidationError(f"{where} = {v!r}: expected a number")
+    if not math.isfinite(v):
+        raise ValidationError(f"{where} = {v!r}: expected a finite number")
+
+
+def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
+    """Build and validate a :class:`Vehicle` from the nested TOML structure."""
+    if not isinstance(data, dict):
+        raise ValidationError(f"{source}: top level = {type(data).__name__}: expected a table")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in TOP_LEVEL:
+            continue
+        if key not in SCHEMA:
+            raise ValidationError(
+                f"{source}: unknown key '{key}' = {value!r}: expected one of "
+                + ", ".join(sorted(set(SCHEMA) | TOP_LEVEL))
+            )
+        if not isinstance(value, dict):
+            raise ValidationError(f"{source}: {key} = {value!r}: expected a table [{key}]")
+        for f, v in value.items():
+            if f not in SCHEMA[key]:
+                raise ValidationError(
+                    f"{source}: unknown key '{key}.{f}' = {v!r}: expected one of "
+                    + ", ".join(SCHEMA[key])
+                )
+            _check_number(f"{source}: {key}.{f}", v)
+            kwargs[f] = float(v)
+    for section, fields in SCHEMA.items():
+        for f in fields:
+            if f not in kwargs:
+                if f in OPTIONAL_ZERO:
+                    kwargs[f] = 0.0
+                else:
+                    raise ValidationError(
+                        f"{source}: missing key '{section}.{f}': expected a number"
+                    )
+    for key in ("assumptions", "provenance"):
+        if key in data and not isinstance(data[key], dict):
+            raise ValidationError(f"{source}: {key} = {data[key]!r}: expected a table")
+    for key in ("name", "description"):
+        if key in data and not isinstance(data[key], str):
+            raise ValidationError(f"{source}: {key} = {data[key]!r}: expected a string")
+    veh = Vehicle(
+        **kwargs,
+        name=data.get("name", Path(source).stem),
+        description=data.get("description", ""),
+        assumptions=dict(data.get("assumptions", {})),
+        provenance=dict(data.get("provenance", {})),
+        source=source,
+    )
+    veh.validate()
+    return veh
+
+
+def load_vehicle(path: str | Path | None = None) -> Vehicle:
+    """Load and validate a vehicle TOML file; ``None`` gives the default vehicle.
+
+    Raises
+    ------
+    ValidationError
+        One line naming the file, the field, the value and what was expected.
+    """
+    if path is None:
+        return default_vehicle()
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ValidationError(f"vehicle file '{p}': not found: expected an existing TOML file") from None
+    except OSError as exc:
+        raise ValidationError(f"vehicle file '{p}': cannot be read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    return vehicle_from_dict(data, source=str(p))
+
+
+def default_vehicle() -> Vehicle:
+    """The paper's BlueROV prototype (Table 1 final estimates, m = 10 kg assumed)."""
+    text = resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
+    return vehicle_from_dict(tomllib.loads(text), source="bluerov_paper.toml")
+
+
+def vehicle_to_array(v: Vehicle) -> np.ndarray:
+    """Pack the parameters into the flat vector the simulation kernels read.
+
+    The layout is :data:`auvtune.kernels.P_NAMES`.
+    """
+    from .kernels import P_NAMES  # local import: keep vehicle importable without numba compile
+
+    eff = v.effective
+    values = {
+        "m_u": eff["m - X_udot"], "X_u": v.X_u, "X_uu": v.X_uu,
+        "m_v": eff["m - Y_vdot"], "Y_v": v.Y_v, "Y_vv": v.Y_vv, "Y_r": v.Y_r,
+        "m_w": eff["m - Z_wdot"], "Z_w": v.Z_w, "Z_ww": v.Z_ww, "Z_q": v.Z_q,
+        "I_xe": eff["I_x - K_pdot"], "K_p": v.K_p, "K_pp": v.K_pp,
+        "I_ye": eff["I_y - M_qdot"], "M_q": v.M_q, "M_qq": v.M_qq, "M_w": v.M_w,
+        "I_ze": eff["I_z - N_rdot"], "N_r": v.N_r, "N_rr": v.N_rr, "N_v": v.N_v,
+        "Wzb": v.W * v.z_b,
+    }
+    return np.array([values[n] for n in P_NAMES], dtype=np.float64)
