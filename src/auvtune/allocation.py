@@ -16,7 +16,11 @@ from .vehicle import Vehicle
 
 def allocation_matrix(v: Vehicle) -> np.ndarray:
     """``pinv(T)`` (5 x 6): thrusts per unit generalised force."""
-    return np.linalg.pinv(thruster_matrix(v))
+    P = np.linalg.pinv(thruster_matrix(v))
+    # pinv leaves ~1e-17 round-off where eq. (9) has structural zeros; those
+    # would show up as phantom thrust on thrusters that a force does not use.
+    P[np.abs(P) < 1e-12 * np.abs(P).max()] = 0.0
+    return P
 
 
 def allocate(v: Vehicle, tau: np.ndarray) -> np.ndarray:

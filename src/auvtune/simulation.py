@@ -1,0 +1,61 @@
+"""One-call simulation of a subsystem from its design parameters.
+
+This is the library counterpart of ``auvtune simulate``: it designs the
+controller from the paper's design parameters, builds the reference and runs
+the batched engine with a batch of one.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import reference as refmod
+from .control import DEFAULT_ETA, DEFAULT_PHI, design_pi, design_smc
+from .dynamics import STATE_NAMES, check_subsystem
+from .engine import BatchResult, Settings, simulate_smc, simulate_surge
+from .errors import ValidationError
+from .vehicle import Vehicle
+
+PARAM_NAMES = {
+    "surge": ("zeta_s", "omega_ns"),
+    "heading": ("h_h1", "h_h2", "h_h3"),
+    "diving": ("h_d1", "h_d2", "h_d3", "h_d4"),
+}
+
+
+def check_params(subsystem: str, params) -> np.ndarray:
+    """Validate a design-parameter vector (or rows of them) for a subsystem."""
+    check_subsystem(subsystem)
+    p = np.atleast_2d(np.asarray(params, float))
+    names = PARAM_NAMES[subsystem]
+    if p.shape[1] != len(names):
+        raise ValidationError(
+            f"params = {p.shape[1]} values: expected {len(names)} ({', '.join(names)}) for {subsystem}"
+        )
+    if not np.all(np.isfinite(p)):
+        raise ValidationError(f"params = {p.tolist()}: expected finite numbers")
+    return p
+
+
+def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
+             eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI,
+             settings: Settings = Settings(), record: int = 0, disturbance=None) -> BatchResult:
+    """Design and simulate a batch of candidates of one subsystem.
+
+    Parameters
+    ----------
+    params : array_like (N, n_params) or (n_params,)
+        (zeta_s, omega_ns) for surge, (h_h1, h_h2, h_h3) for heading,
+        (h_d1, h_d2, h_d3, h_d4) for diving.
+    """
+    p = check_params(subsystem, params)
+    if subsystem == "surge":
+        return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref,
+                              settings=settings, record=record, disturbance=disturbance)
+    return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi,
+                        settings=settings, record=record, disturbance=disturbance)
+
+
+def trajectory_columns(subsystem: str) -> tuple[str, ...]:
+    force = {"surge": "X", "heading": "N", "diving": "Z"}[subsystem]
+    return ("t", "desired", "actual") + STATE_NAMES[subsystem] + (force, "f1", "f2", "f3", "f4", "f5")
