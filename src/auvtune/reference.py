@@ -247,9 +247,14 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
     * heading: ``x_d = (0, psi_dot_d, psi_d)``, ``xdot_d = (0, psi_ddot_d, psi_dot_d)``;
     * diving: ``x_d = (z_dot_d, 0, 0, z_d)``, ``xdot_d = (z_ddot_d, 0, 0, z_dot_d)``.
 
-    ``mode="feasible"`` (heading only) replaces v_d = 0 by the sway the model
-    produces under the yaw-rate reference, ``v_d_dot = ((Y_v + Y_vv|v_d|) v_d + Y_r r_d) / (m - Y_vdot)``,
-    integrated with the reference (RK4, r_d held per interval).
+    ``mode="feasible"`` replaces the parts of x_d that the model cannot follow by
+    what the model does under the reference (RK4, inputs held per interval):
+
+    * heading (model-conventions): v_d from
+      ``v_d_dot = ((Y_v + Y_vv|v_d|) v_d + Y_r r_d) / (m - Y_vdot)``;
+    * diving (auvtune's extension, docs/model.md): q_d, theta_d from the pitch
+      model driven by ``w_d = z_dot_d``,
+      ``q_d_dot = ((M_q + M_qq|q_d|) q_d + M_w w_d + W z_b sin(theta_d)) / (I_y - M_qdot)``.
 
     Returns
     -------
@@ -284,6 +289,32 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
         return (np.column_stack([vd, ref.d1, ref.value]),
                 np.column_stack([vd_dot, ref.d2, ref.d1]))
     if subsystem == "diving":
-        return (np.column_stack([ref.d1, z, z, ref.value]),
-                np.column_stack([ref.d2, z, z, ref.d1]))
+        qd, thd, qd_dot = z.copy(), z.copy(), z.copy()
+        if mode == "feasible":
+            # auvtune's extension of the conventions' "feasible" option to diving: with
+            # w_d = z_dot_d the pitch model is driven through M_w w, so q_d = theta_d = 0 is
+            # not a trajectory of the model; the tiny residual, seen through |h_z| ~ 1e-4,
+            # becomes a large depth error. Integrate (q_d, theta_d) from the pitch model.
+            if vehicle is None:
+                raise ValidationError("desired = 'feasible': expected a vehicle to integrate the pitch model")
+            I_ye = vehicle.I_y - vehicle.M_qdot
+            Wzb = vehicle.W * vehicle.z_b
+
+            def g(q, th, w):
+                return ((vehicle.M_q + vehicle.M_qq * abs(q)) * q + vehicle.M_w * w + Wzb * math.sin(th)) / I_ye
+
+            h = ref.dt
+            for k in range(n):
+                wd = ref.d1[k]
+                qd_dot[k] = g(qd[k], thd[k], wd)
+                if k + 1 < n:
+                    q0, t0 = qd[k], thd[k]
+                    a1, b1 = qd_dot[k], q0
+                    a2, b2 = g(q0 + h / 2 * a1, t0 + h / 2 * b1, wd), q0 + h / 2 * a1
+                    a3, b3 = g(q0 + h / 2 * a2, t0 + h / 2 * b2, wd), q0 + h / 2 * a2
+                    a4, b4 = g(q0 + h * a3, t0 + h * b3, wd), q0 + h * a3
+                    qd[k + 1] = q0 + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
+                    thd[k + 1] = t0 + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
+        return (np.column_stack([ref.d1, qd, thd, ref.value]),
+                np.column_stack([ref.d2, qd_dot, qd, ref.d1]))
     raise ValidationError(f"subsystem = {subsystem!r}: expected surge, heading or diving")
