@@ -1,0 +1,51 @@
+"""Shared fixtures of the test suite.
+
+``accuracy`` records the error a numerical check reached against its independent
+reference together with the tolerance it was held to; the figures are printed in
+pytest's terminal summary ("accuracy reached"), so a run shows how much margin
+each check has, not only that it passed.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+if str(TESTS) not in sys.path:  # reference_model.py lives next to the tests
+    sys.path.insert(0, str(TESTS))
+
+_ACCURACY: list[tuple[str, float, float]] = []
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    """The paper's BlueROV prototype (the default vehicle)."""
+    from auvtune.vehicle import default_vehicle
+
+    return default_vehicle()
+
+
+@pytest.fixture
+def accuracy():
+    """``accuracy(name, error, tol)``: assert ``error <= tol`` and record both for the summary."""
+
+    def check(name: str, error: float, tol: float) -> float:
+        error = float(error)
+        _ACCURACY.append((name, error, tol))
+        assert np.isfinite(error) and error <= tol, f"{name}: error {error:.3e} > tolerance {tol:.1e}"
+        return error
+
+    return check
+
+
+def pytest_terminal_summary(terminalreporter):
+    if not _ACCURACY:
+        return
+    tr = terminalreporter
+    tr.section("accuracy reached (error vs independent reference, tolerance)")
+    for name, err, tol in _ACCURACY:
+        tr.write_line(f"{name:<68} {err:10.3e}  (tol {tol:.0e})")

@@ -1,0 +1,430 @@
+"""The batched engine against the independent solve_ivp reference (tests/reference_model.py).
+
+What is compared: the state at every sample, the held controller output, the five
+thrusts and the metrics (sum of |e|, eq. 10 responsiveness with its excluded
+samples, thrust figures). Errors are relative to the largest magnitude of the
+quantity over the run; every figure reached is printed in the "accuracy reached"
+summary of the pytest run.
+
+Tolerances: RK4 with one step per dt = 0.01 s against solve_ivp (DOP853,
+rtol 1e-10, atol 1e-12). The engine's plant integration error is what is left;
+the convergence tests show it is RK4's (order 4) and vanishes with substeps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import auvtune as at
+import reference_model as rm
+from auvtune.control import DESIGN_FAILED, DIVERGED, OK
+from auvtune.dynamics import STATE_NAMES
+from auvtune.engine import CombinedDesign, Settings
+from auvtune.simulation import simulate
+
+STATE_TOL = 2e-6  # relative, RK4 at dt = 0.01, one substep
+FORCE_TOL = 2e-6
+SAE_TOL = 1e-6  # relative
+R_TOL = 1e-4  # percentage points
+
+NONLINEAR = dict(X_uu=-3.0, Y_vv=-5.0, Z_ww=-4.0, K_pp=0.1, M_qq=0.1, N_rr=0.5)
+
+
+def rel(a, b):
+    """Worst column of max |a - b| / max |b|; a column that is (structurally) zero in b is
+    measured against 1e-6 of the largest column, so round-off there does not count as 100 %."""
+    a = np.asarray(a, float).reshape(len(a), -1)
+    b = np.asarray(b, float).reshape(len(b), -1)
+    col = np.abs(b).max(axis=0)
+    scale = np.maximum(col, 1e-6 * col.max())
+    if scale.max() == 0:
+        return float(np.abs(a - b).max())
+    return float((np.abs(a - b).max(axis=0) / scale).max())
+
+
+def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=Settings(), tloss=None):
+    dist = None if tloss is None else np.asarray(tloss, float)
+    res = simulate(veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1,
+                   disturbance=dist)
+    assert res.status_names == ["ok"], res.status_names
+    tr = res.trajectory(0)
+    x = np.column_stack([tr[n] for n in STATE_NAMES[sub]])
+    force = tr[{"surge": "X", "heading": "N", "diving": "Z"}[sub]]
+    f = np.column_stack([tr[f"f{j}"] for j in range(1, 6)])
+    return res, tr, x, force, f
+
+
+def run_reference(veh, sub, params, raw, *, eta=1.0, phi=1.0, smooth=False, tloss=None, dt=0.01,
+                  rtol=rm.RTOL, atol=rm.ATOL):
+    if sub == "surge":
+        d = at.design_pi(veh, params[0], params[1])
+        return rm.simulate(veh, sub, raw, dt, kp=d.proportional_gain[0], ki=d.integral_gain[0],
+                           smooth=smooth, tloss=tloss, rtol=rtol, atol=atol)
+    d = at.design_smc_one(veh, sub, params)
+    return rm.simulate(veh, sub, raw, dt, k=d.k[0], h=d.h[0], eta=eta, phi=phi, smooth=smooth,
+                       tloss=tloss, rtol=rtol, atol=atol)
+
+
+def check_against_reference(accuracy, label, res, tr, x, force, f, out, eps=0.01, state_tol=STATE_TOL):
+    accuracy(f"{label}: states", rel(x, out["x"]), state_tol)
+    accuracy(f"{label}: controller output", rel(force, out["force"]), FORCE_TOL)
+    accuracy(f"{label}: thrusts f1..f5", rel(f, out["f"]), FORCE_TOL)
+    accuracy(f"{label}: desired", rel(tr["desired"], out["desired"]), 1e-9)
+    sae = rm.sum_abs_error(out["desired"], out["actual"])
+    # relative to the error itself, or to 1e-3 of sum |d| when tracking is near perfect
+    floor = 1e-3 * float(np.abs(out["desired"]).sum())
+    accuracy(f"{label}: sum |e| (relative)", abs(res.sae[0] - sae) / max(sae, floor), SAE_TOL)
+    assert res.iae[0] == pytest.approx(0.01 * res.sae[0], rel=1e-14)
+    R, excl = rm.responsiveness(out["desired"], out["actual"], eps)
+    assert int(res.excluded_samples[0]) == excl
+    accuracy(f"{label}: responsiveness (points)", abs(res.responsiveness[0] - R), R_TOL)
+    Rn = rm.normalised_responsiveness(out["desired"], out["actual"])
+    assert abs(res.normalised_responsiveness[0] - Rn) <= R_TOL
+    ts = rm.thrust_stats(out["f"])
+    accuracy(f"{label}: peak thrust", rel(res.thrust_peak[0], ts["peak"]), FORCE_TOL)
+    accuracy(f"{label}: thrust total variation", rel(res.thrust_tv[0], ts["tv"]), 1e-5)
+    assert rel(res.thrust_sq[0], ts["sq"]) <= 1e-5
+
+
+# ------------------------------------------------------------ subsystems, Table 2
+CASES_30S = [
+    ("surge", (2, 40), False),  # Table 2's surge optimum
+    ("surge", (2, 40), True),
+    ("heading", (0, -39, -40), False),  # Table 2's heading optimum
+    ("heading", (0, -39, -40), True),
+    ("diving", (0, -1, -2, -3), False),
+    ("diving", (-10, 0, -1, -2), True),
+]
+
+
+@pytest.mark.parametrize("sub,params,smooth", CASES_30S)
+def test_subsystem_table2_schedule_vs_reference(vehicle, accuracy, sub, params, smooth):
+    """A full 30 s Table 2 schedule, raw and smoothed, per subsystem."""
+    raw = rm.table2_schedule(sub)
+    ref = at.reference.schedule(sub)
+    if smooth:
+        ref = at.reference.smoothed(ref)  # the reference model integrates the filter itself
+    res, tr, x, force, f = run_engine(vehicle, sub, params, ref)
+    out = run_reference(vehicle, sub, params, raw, smooth=smooth)
+    label = f"{sub} {params} {'smoothed' if smooth else 'raw'} 30 s"
+    check_against_reference(accuracy, label, res, tr, x, force, f, out)
+
+
+@pytest.mark.parametrize(
+    "sub,params,eta,phi",
+    [("heading", (0, -4, -6), 3.0, 0.2), ("diving", (0, -1, -2, -3), 0.5, 2.0),
+     ("heading", (-5, 0, -5), 0.2, 0.05)],
+)
+def test_smc_eta_phi_vs_reference(vehicle, accuracy, sub, params, eta, phi):
+    raw = rm.table2_schedule(sub, duration=12.0)
+    ref = at.reference.piecewise([6, 12], rm.TABLE2[sub][:2], 12.0, 0.01)
+    res, tr, x, force, f = run_engine(vehicle, sub, params, ref, eta=eta, phi=phi)
+    out = run_reference(vehicle, sub, params, raw, eta=eta, phi=phi)
+    check_against_reference(accuracy, f"{sub} {params} eta={eta} phi={phi} 12 s", res, tr, x, force, f, out)
+
+
+@pytest.mark.parametrize("sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))])
+def test_nonlinear_vehicle_with_disturbance_vs_reference(vehicle, accuracy, sub, params):
+    """Quadratic damping on, constant T_loss on every axis, smoothed 12 s schedule."""
+    veh = vehicle.replace(**NONLINEAR)
+    tl = np.array([0.05, 0.02, -0.01, 0.03, 0.01, -0.02])
+    raw = rm.table2_schedule(sub, duration=12.0)
+    ref = at.reference.smoothed(at.reference.piecewise([6, 12], rm.TABLE2[sub][:2], 12.0, 0.01))
+    res, tr, x, force, f = run_engine(veh, sub, params, ref, tloss=tl)
+    out = run_reference(veh, sub, params, raw, smooth=True, tloss=tl)
+    check_against_reference(accuracy, f"{sub} {params} quadratic damping + T_loss 12 s", res, tr, x, force, f, out)
+
+
+@pytest.mark.parametrize("mode", ["paper", "feasible"])
+@pytest.mark.parametrize("smooth", [False, True])
+def test_heading_ramp_desired_modes_vs_reference(vehicle, accuracy, mode, smooth):
+    """Table 3's ramp (raw: analytic derivatives 1, 0) with the "paper" desired state
+    (v_d = 0, infeasible with Y_r in sway: a steady error) and the "feasible" one (v_d from
+    the sway model, integrated by the reference model as an extra state)."""
+    params = (0, -39, -40)
+    ref = at.reference.make("ramp", "heading", smooth=smooth)
+    t = np.arange(ref.steps) * 0.01
+    res, tr, x, force, f = run_engine(vehicle, "heading", params, ref, settings=Settings(desired=mode))
+    d = at.design_smc_one(vehicle, "heading", params)
+    out = rm.simulate(vehicle, "heading", t, 0.01, k=d.k[0], h=d.h[0], smooth=smooth, desired=mode,
+                      r_d1=np.ones_like(t), r_d2=np.zeros_like(t))
+    check_against_reference(accuracy, f"heading ramp {'smoothed' if smooth else 'raw'} desired={mode} 10 s",
+                            res, tr, x, force, f, out)
+    # the conventions page's point: the paper's target leaves a steady error on a ramp
+    if mode == "paper":
+        assert res.iae[0] > 1.0
+    else:
+        assert res.iae[0] < 0.01
+
+
+def test_diving_is_nonlinear_in_pitch(vehicle, accuracy):
+    """A large-pitch case where sin(theta) != theta and z_n_dot = w cos(theta) matter:
+    the engine follows the nonlinear reference, and a linearised plant would not."""
+    veh = vehicle.replace(M_w=0.3)  # couple heave into pitch strongly
+    params = (0, -1, -2, -3)
+    ref = at.reference.piecewise([6], [3.0], 6.0, 0.01)
+    raw = ref.value
+    res, tr, x, force, f = run_engine(veh, "diving", params, ref)
+    out = run_reference(veh, "diving", params, raw)
+    theta_max = np.abs(out["x"][:, 2]).max()
+    assert theta_max > 0.3, theta_max  # far from the small-angle regime
+    check_against_reference(accuracy, "diving large pitch (M_w = 0.3) 6 s", res, tr, x, force, f, out)
+
+
+# ------------------------------------------------------------ combined vehicle
+def _combined(veh, ph=(0, -39, -40), pd=(0, -1, -2, -3), pi=(2, 40)):
+    return CombinedDesign(at.design_pi(veh, *pi), at.design_smc_one(veh, "heading", ph),
+                          at.design_smc_one(veh, "diving", pd))
+
+
+def _combined_reference(veh, d, raws, tloss=None, dt=0.01, rtol=rm.RTOL, atol=rm.ATOL):
+    return rm.simulate_vehicle(
+        veh, raws["surge"], raws["heading"], raws["diving"], dt,
+        kp=d.surge.proportional_gain[0], ki=d.surge.integral_gain[0],
+        kh=d.heading.k[0], hh=d.heading.h[0], kd=d.diving.k[0], hd=d.diving.h[0],
+        tloss=tloss, rtol=rtol, atol=atol)
+
+
+@pytest.mark.parametrize("nonlinear,duration", [(False, 30.0), (True, 12.0)])
+def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
+    """Fig. 1: PI + two SMCs, allocation pinv(T), tau = T f, eq. (1) kinematics in full.
+    The nonlinear case adds quadratic damping and a T_loss on every axis (roll moves). There
+    |r| r and the larger excursions make RK4's error with one substep 2.2e-5 (relative, in r;
+    it falls at order 4: 1.5e-6 with 2, 9e-8 with 4), so that case runs 4 substeps."""
+    veh = vehicle.replace(**NONLINEAR) if nonlinear else vehicle
+    settings = Settings(substeps=4 if nonlinear else 1)
+    tl = np.array([0.05, 0.02, -0.005, 0.03, 0.01, -0.02]) if nonlinear else None
+    subs = ("surge", "heading", "diving")
+    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
+    refs = {s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs}
+    d = _combined(veh)
+    res = at.simulate_vehicle(veh, d, refs["surge"], refs["heading"], refs["diving"], record=1,
+                              disturbance=tl, settings=settings)
+    assert res.status_names == ["ok"]
+    rec = res.records[0]
+    out = _combined_reference(veh, d, raws, tloss=tl)
+    label = (f"combined {'nonlinear + T_loss, 4 substeps' if nonlinear else 'Table 2'} "
+             f"{duration:g} s")
+    x, xr = rec[:, :12], out["x"]
+    accuracy(f"{label}: 12 states", rel(x, xr), STATE_TOL)
+    accuracy(f"{label}: thrusts f1..f5", rel(rec[:, 12:17], out["f"]), FORCE_TOL)
+    accuracy(f"{label}: demanded X, Z, N", rel(rec[:, [17, 18, 19]], out["tau_c"]), FORCE_TOL)
+    for c, (s, j) in enumerate((("surge", 6), ("heading", 5), ("diving", 2))):
+        sae = rm.sum_abs_error(raws[s], xr[:, j])
+        accuracy(f"{label}: sum |e| {s} (relative)", abs(res.sae[0, c] - sae) / sae, SAE_TOL)
+        R, excl = rm.responsiveness(raws[s], xr[:, j], 0.01)
+        assert int(res.excluded_samples[0, c]) == excl
+        assert abs(res.responsiveness[0, c] - R) <= R_TOL
+    if nonlinear:
+        assert np.abs(xr[:, 3]).max() > 1e-3  # roll is excited by its T_loss
+    ts = rm.thrust_stats(out["f"])
+    assert rel(res.thrust_peak[0], ts["peak"]) <= 5 * FORCE_TOL
+    assert rel(res.thrust_tv[0], ts["tv"]) <= 1e-5
+
+
+def test_combined_thrusts_reproduce_demanded_forces(vehicle):
+    refs = {s: at.reference.smoothed(at.reference.schedule(s)) for s in ("surge", "heading", "diving")}
+    res = at.simulate_vehicle(vehicle, _combined(vehicle), refs["surge"], refs["heading"], refs["diving"],
+                              record=1)
+    rec = res.records[0]
+    f = rec[:, 12:17]
+    T = rm.Plant(vehicle).T
+    tau = f @ T.T
+    demanded = np.zeros_like(tau)
+    demanded[:, 0], demanded[:, 2], demanded[:, 5] = rec[:, 17], rec[:, 18], rec[:, 19]
+    scale = np.abs(demanded).max()
+    assert np.abs(tau - demanded).max() <= 1e-12 * scale
+    assert np.abs(demanded).max(axis=0)[[0, 2, 5]].min() > 0  # all three channels active
+    # roll is never commanded (K = 0 above); it moves only through eq. (1)'s
+    # phi_dot = p + (q sin phi + r cos phi) tan theta, and stays small
+    assert np.abs(rec[:, 3]).max() < 1e-3
+
+
+def test_combined_single_channel_equals_subsystem(vehicle, accuracy):
+    """With only a heading reference (u_d = z_d = 0) the 6-DOF vehicle reduces to the heading
+    subsystem: same psi trajectory, to integration accuracy."""
+    ref = at.reference.schedule("heading")
+    d = _combined(vehicle)
+    res = at.simulate_vehicle(vehicle, d, heading=ref, record=1)
+    sub = simulate(vehicle, "heading", [(0, -39, -40)], ref, record=1)
+    tr = sub.trajectory(0)
+    rec = res.records[0]
+    accuracy("combined heading-only vs heading subsystem: v, r, psi",
+             rel(rec[:, [7, 11, 5]], np.column_stack([tr["v"], tr["r"], tr["psi"]])), 1e-12)
+    assert res.sae[0, 1] == pytest.approx(sub.sae[0], rel=1e-12)
+
+
+# ------------------------------------------------------------ convergence
+def _orders(errs):
+    errs = np.asarray(errs)
+    return np.log2(errs[:-1] / errs[1:])
+
+
+CONV = [
+    # (subsystem, params, dt, duration): dt chosen so RK4's error stays above the reference's
+    ("heading", (0, -39, -40), 0.01, 3.0),
+    ("surge", (1, 5), 0.1, 3.0),
+    ("diving", (0, -1, -2, -3), 0.1, 3.0),
+]
+
+
+@pytest.mark.parametrize("sub,params,dt,duration", CONV)
+def test_plant_integration_converges_rk4_order4_euler_order1(vehicle, accuracy, sub, params, dt, duration):
+    """Controller dt fixed; substeps 1, 2, 4, 8. Error against a very tight solve_ivp
+    (rtol 1e-13) falls by 2^4 per halving for RK4 and 2^1 for Euler."""
+    raw = rm.table2_schedule(sub, dt=dt, duration=6.0)[: int(round(duration / dt)) + 1]
+    ref = at.reference.piecewise([6], [rm.TABLE2[sub][0]], duration, dt)
+    np.testing.assert_array_equal(raw, ref.value)
+    out = run_reference(vehicle, sub, params, raw, dt=dt, rtol=1e-13, atol=1e-15)
+    for method, order, lo, hi in (("rk4", 4, 3.7, 4.3), ("euler", 1, 0.9, 1.15)):
+        errs = []
+        for ns in (1, 2, 4, 8):
+            _, _, x, _, _ = run_engine(vehicle, sub, params, ref,
+                                       settings=Settings(dt=dt, substeps=ns, method=method))
+            errs.append(np.abs(x - out["x"]).max())
+        p = _orders(errs)
+        accuracy(f"convergence {sub} dt={dt} {method}: error at 8 substeps", errs[-1],
+                 1e-9 if method == "rk4" else 1e-1)
+        assert np.all((p > lo) & (p < hi)), (method, errs, p)
+        print(f"{sub} {method} errors {np.array(errs)} observed orders {p}")
+
+
+def test_combined_vehicle_converges_rk4(vehicle):
+    dt, duration = 0.05, 3.0
+    veh = vehicle.replace(**NONLINEAR)
+    subs = ("surge", "heading", "diving")
+    d = _combined(veh, ph=(0, -4, -6), pi=(1, 5))
+    refs = {s: at.reference.piecewise([6], [rm.TABLE2[s][0]], duration, dt) for s in subs}
+    raws = {s: refs[s].value for s in subs}
+    tl = np.array([0.05, 0.02, -0.005, 0.03, 0.01, -0.02])
+    out = _combined_reference(veh, d, raws, tloss=tl, dt=dt, rtol=1e-13, atol=1e-15)
+    errs = []
+    for ns in (1, 2, 4, 8):
+        res = at.simulate_vehicle(veh, d, refs["surge"], refs["heading"], refs["diving"], record=1,
+                                  disturbance=tl, settings=Settings(dt=dt, substeps=ns))
+        errs.append(np.abs(res.records[0, :, :12] - out["x"]).max())
+    p = _orders(errs)
+    assert np.all((p > 3.7) & (p < 4.3)), (errs, p)
+
+
+# ------------------------------------------------------------ batches
+def test_diverged_candidate_does_not_poison_the_batch(vehicle):
+    ref = at.reference.schedule("heading")
+    good = [(0, -39, -40), (0, -2, -3), (-5, 0, -5)]
+    bad = (0, -400, -500)  # far beyond what the 0.01 s sampled loop can hold: diverges
+    mixed = [good[0], bad, good[1], bad, good[2]]
+    rm_ = simulate(vehicle, "heading", mixed, ref, record=5)
+    rg = simulate(vehicle, "heading", good, ref, record=3)
+    assert rm_.status.tolist() == [OK, DIVERGED, OK, DIVERGED, OK]
+    assert rm_.status_names[1] == "diverged"
+    assert np.isinf(rm_.sae[1]) and np.isnan(rm_.responsiveness[1])
+    assert rm_.steps_run[1] < ref.steps  # it stopped early
+    keep = [0, 2, 4]
+    for a in ("sae", "responsiveness", "normalised_responsiveness", "excluded_samples"):
+        np.testing.assert_array_equal(getattr(rm_, a)[keep], getattr(rg, a))
+    for a in ("thrust_peak", "thrust_tv", "thrust_sq", "steps_run"):
+        np.testing.assert_array_equal(getattr(rm_, a)[keep], getattr(rg, a))
+    np.testing.assert_array_equal(rm_.records[keep], rg.records)
+
+
+def test_design_failed_candidate_costs_nothing(vehicle):
+    ref = at.reference.schedule("diving")
+    res = simulate(vehicle, "diving", [(-10, -0.0, -0.00001, -1), (0, -1, -2, -3), (-1, -2, -3, -4)], ref)
+    assert res.status.tolist() == [DESIGN_FAILED, OK, DESIGN_FAILED]
+    assert res.steps_run.tolist() == [0, ref.steps, 0]
+    assert np.isinf(res.sae[0]) and np.isfinite(res.sae[1])
+    assert res.status_names == ["design-failed", "ok", "design-failed"]
+
+
+def _take(design, idx):
+    """Rows idx of a batch design (the same numbers, so the kernel sees identical inputs)."""
+    import dataclasses
+
+    idx = np.atleast_1d(idx)
+    if isinstance(design, at.PIDesign):
+        return at.PIDesign(*(getattr(design, f.name)[idx] for f in dataclasses.fields(design)))
+    kw = {f.name: getattr(design, f.name) for f in dataclasses.fields(design)}
+    for name in ("eigenvalues", "k", "h", "hb", "status", "reason_code", "reason_value"):
+        kw[name] = kw[name][idx]
+    return at.SMCDesign(**kw)
+
+
+def _same(a, b, what):
+    """Bitwise equal (NaN/inf in the same places)."""
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=what)
+
+
+def test_batch_of_one_equals_member_of_large_batch(vehicle):
+    """The kernels treat candidates independently: a candidate's figures do not depend on
+    the batch around it, bit for bit (with the identical design row)."""
+    rng = np.random.default_rng(11)
+    N = 3000
+    lam = np.zeros((N, 3))
+    lam[:, 1:] = -rng.integers(1, 41, size=(N, 2))
+    pick = 1234
+    lam[pick] = (0, -39, -40)
+    ref = at.reference.smoothed(at.reference.schedule("heading"))
+    d = at.design_smc(vehicle, "heading", lam)
+    big = at.simulate_smc(vehicle, d, ref, record=pick + 1)
+    one = at.simulate_smc(vehicle, _take(d, pick), ref, record=1)
+    assert big.status[pick] == OK == one.status[0]
+    for a in ("sae", "responsiveness", "normalised_responsiveness", "excluded_samples",
+              "thrust_peak", "thrust_tv", "thrust_sq", "steps_run"):
+        _same(getattr(big, a)[pick], getattr(one, a)[0], a)
+    _same(big.records[pick], one.records[0], "records")
+    # an independent single design of the same set agrees to round-off
+    alone = simulate(vehicle, "heading", lam[pick], ref)
+    assert abs(alone.sae[0] - one.sae[0]) <= 1e-12 * one.sae[0]
+    # the surge kernel likewise
+    zs, ws = rng.uniform(0.3, 3, N), rng.uniform(0.5, 40, N)
+    zs[pick], ws[pick] = 2.0, 40.0
+    dp = at.design_pi(vehicle, zs, ws)
+    refu = at.reference.schedule("surge")
+    bigs = at.simulate_surge(vehicle, dp, refu)
+    ones = at.simulate_surge(vehicle, _take(dp, pick), refu)
+    assert ones.status[0] == OK
+    for a in ("sae", "responsiveness", "thrust_tv", "steps_run"):
+        _same(getattr(bigs, a)[pick], getattr(ones, a)[0], a)
+
+
+def test_combined_batch_member_equals_single(vehicle):
+    refs = {s: at.reference.schedule(s) for s in ("surge", "heading", "diving")}
+    hd = at.design_smc(vehicle, "heading", [(0, -39, -40), (0, -2, -3), (0, -400, -500), (0, -9, -9)])
+    N = len(hd)
+    d = CombinedDesign(at.design_pi(vehicle, 2, 40), hd, at.design_smc(vehicle, "diving", [(0, -1, -2, -3)]))
+    res = at.simulate_vehicle(vehicle, d, refs["surge"], refs["heading"], refs["diving"], record=N)
+    assert res.status[2] == DIVERGED and np.all(res.status[[0, 1, 3]] == OK)
+    for i in (0, 3):
+        di = CombinedDesign(d.surge, _take(hd, i), d.diving)
+        one = at.simulate_vehicle(vehicle, di, refs["surge"], refs["heading"], refs["diving"], record=1)
+        _same(res.sae[i], one.sae[0], "sae")
+        _same(res.records[i], one.records[0], "records")
+    # and without the diverging neighbour, the others are unchanged
+    keep = [0, 1, 3]
+    d3 = CombinedDesign(d.surge, _take(hd, keep), d.diving)
+    r3 = at.simulate_vehicle(vehicle, d3, refs["surge"], refs["heading"], refs["diving"], record=3)
+    _same(res.sae[keep], r3.sae, "sae")
+    _same(res.records[keep], r3.records, "records")
+
+
+def test_per_candidate_vehicles(vehicle):
+    """Candidates can fly different vehicles (uncertainty studies): each equals its own run."""
+    v2 = vehicle.replace(m=12.0, N_rdot=0.6)
+    ref = at.reference.schedule("surge")
+    d = at.design_pi(vehicle, [2, 2], [40, 40])
+    both = at.simulate_surge(vehicle, d, ref, vehicles=[vehicle, v2], veh_idx=[0, 1])
+    a = at.simulate_surge(vehicle, at.design_pi(vehicle, 2, 40), ref)
+    b = at.simulate_surge(v2, at.design_pi(vehicle, 2, 40), ref)
+    assert both.sae[0] == pytest.approx(a.sae[0], rel=1e-12)
+    assert both.sae[1] == pytest.approx(b.sae[0], rel=1e-12)
+    assert abs(both.sae[0] - both.sae[1]) > 1e-6  # the vehicles do differ
+
+
+def test_settings_validation():
+    from auvtune.errors import ValidationError
+
+    for kw, word in ((dict(dt=0), "dt"), (dict(substeps=0), "substeps"), (dict(method="rk45"), "method"),
+                     (dict(desired="best"), "desired"), (dict(epsilon=1.5), "epsilon")):
+        with pytest.raises(ValidationError, match=word):
+            Settings(**kw)
