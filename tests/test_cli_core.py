@@ -184,6 +184,7 @@ def test_simulate_json_other_subsystems(capsys, sub, params, signal):
 def test_simulate_design_failure_is_reported(capsys):
     code, out, err = run(["simulate", "heading", "--params=-1,-2,-3", "--json"], capsys)
     assert "Traceback" not in err
+    assert code == 2 and "no zero eigenvalue" in err and len(err.strip().splitlines()) == 1
     data = json.loads(out)
     assert data["status"] == "design-failed"
     assert "no zero eigenvalue" in data["design_reason"]

@@ -246,7 +246,7 @@ def _bcast(x, N, name):
     if a.shape != (N,):
         raise ValidationError(f"{name}: {a.shape[0]} values for {N} candidates: expected 1 or {N}")
     if not np.all(np.isfinite(a)):
-        raise ValidationError(f"{name} = {a[~np.isfinite(a)][0]!r}: expected finite numbers")
+        raise ValidationError(f"{name} = {float(a[~np.isfinite(a)][0])!r}: expected finite numbers")
     return np.ascontiguousarray(a)
 
 
@@ -314,7 +314,7 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")
     if np.any(phi_a <= 0):
-        raise ValidationError(f"phi = {phi_a[phi_a <= 0][0]!r}: expected a positive boundary layer")
+        raise ValidationError(f"phi = {float(phi_a[phi_a <= 0][0])!r}: expected a positive boundary layer")
     acc, ust, status, nrun = _new_outputs(N, 1, 1)
     status[:] = design.status
     with np.errstate(divide="ignore"):

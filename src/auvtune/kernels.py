@@ -1,9 +1,8 @@
 """Numba kernels of the simulation engine: the only place that integrates the model.
 
 Everything here is a batch: candidate ``i`` has its own controller parameters
-and indexes its vehicle parameter row, reference and disturbance series. The
-loops run in parallel over candidates (``prange``); each candidate runs its
-samples ``k = 0..K`` in order:
+and indexes its vehicle parameter row, reference and disturbance series. Each
+candidate runs its samples ``k = 0..K`` in order:
 
 1. the controller reads the state at ``t_k`` and its output is held until
    ``t_{k+1}`` (zero-order hold);
@@ -14,6 +13,26 @@ samples ``k = 0..K`` in order:
 A candidate whose state becomes non-finite or exceeds ``bound`` is marked
 diverged and stops. ``fastmath`` omits the no-NaN/no-Inf flags on purpose: the
 divergence test must see NaN.
+
+How the work is laid out (this is what makes the kernels fast; the arithmetic
+of a candidate is the same whatever the layout):
+
+* Only candidates with ``status == OK`` are run (:func:`_deal`). They are dealt
+  into chunks, candidate ``todo[c], todo[c + nch], ...`` to chunk ``c``, so every
+  chunk samples the whole batch evenly (sweeps are ordered by their grid and
+  diverging candidates cluster); the chunks are run in parallel (``prange``).
+* Within a chunk, :data:`LANES` candidates are in flight at once, one per
+  lane; the sample loop goes round the lanes, and a lane whose candidate has
+  finished (or diverged) takes the next one of the chunk. One candidate's
+  samples are a chain of dependent floating-point operations, so a single
+  candidate leaves the core waiting on latencies; the independent chains of
+  the other lanes fill those gaps. This works the same for the nonlinear
+  models as for the linear one.
+* The state and the running sums of a lane live in small per-chunk arrays
+  (one row per lane); outputs are written once per candidate when it finishes,
+  so the threads never write to the same cache line in the sample loop.
+* ``1 / (m - X_udot)`` and the other effective masses are inverted once per
+  vehicle row (:func:`_inverses`).
 
 The plain reference that the tests check these against is written
 independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
@@ -49,38 +68,61 @@ N_ACC = 4
 # Columns of the per-actuator statistics.
 ST_PEAK, ST_TV, ST_SQ = 0, 1, 2
 
+#: Candidates in flight per chunk (see the module docstring).
+LANES = 4
+#: Most candidates per chunk.
+CHUNK = 64
+
 _FM = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan'/'ninf'
 _OPTS = dict(cache=True, fastmath=_FM, error_model="numpy")
 
 
+# ------------------------------------------------------------------ scheduling
 @njit(inline="always", **_OPTS)
-def _track(acc, d, a, thr):
+def _deal(status):
+    """Candidates to run (status OK) and the number of chunks they are dealt into."""
+    todo = np.nonzero(status == OK)[0]
+    n = todo.shape[0]
+    per = min(CHUNK, max(LANES, n // 32))  # >= 32 chunks once there are enough candidates
+    return todo, (n + per - 1) // per
+
+
+@njit(inline="always", **_OPTS)
+def _inverses(veh):
+    """1 / effective mass or inertia of each vehicle row, axes (u, v, w, p, q, r)."""
+    iv = np.empty((veh.shape[0], 6))
+    for r in range(veh.shape[0]):
+        iv[r, 0] = 1.0 / veh[r, M_U]
+        iv[r, 1] = 1.0 / veh[r, M_V]
+        iv[r, 2] = 1.0 / veh[r, M_W]
+        iv[r, 3] = 1.0 / veh[r, I_XE]
+        iv[r, 4] = 1.0 / veh[r, I_YE]
+        iv[r, 5] = 1.0 / veh[r, I_ZE]
+    return iv
+
+
+# --------------------------------------------------------------------- metrics
+@njit(inline="always", **_OPTS)
+def _track(acc, l, c, d, a, thr):
     """Accumulate sample metrics: sum |e|, eq. (10)'s ratio (|d| >= thr only), sum |d|."""
     e = abs(d - a)
-    acc[ACC_SAE] += e
+    acc[l, c, ACC_SAE] += e
     ad = abs(d)
-    acc[ACC_DSUM] += ad
+    acc[l, c, ACC_DSUM] += ad
     if ad >= thr and ad > 0.0:
-        acc[ACC_RSUM] += e / ad
-        acc[ACC_RCNT] += 1.0
+        acc[l, c, ACC_RSUM] += e / ad
+        acc[l, c, ACC_RCNT] += 1.0
 
 
 @njit(inline="always", **_OPTS)
-def _stat(st, u, u_prev, k):
+def _stat(st, l, j, u, u_prev, k):
+    """Peak |u|, total variation and sum of u^2 of actuator j."""
     au = abs(u)
-    if au > st[ST_PEAK]:
-        st[ST_PEAK] = au
+    if au > st[l, j, ST_PEAK]:
+        st[l, j, ST_PEAK] = au
     if k > 0:
-        st[ST_TV] += abs(u - u_prev)
-    st[ST_SQ] += u * u
-
-
-@njit(inline="always", **_OPTS)
-def _bad(x, bound):
-    for j in range(x.shape[0]):
-        if not (abs(x[j]) <= bound):  # also true for NaN
-            return True
-    return False
+        st[l, j, ST_TV] += abs(u - u_prev)
+    st[l, j, ST_SQ] += u * u
 
 
 # ----------------------------------------------------------------- right-hand sides
@@ -91,49 +133,126 @@ def rhs_surge(u, X, p, tl):
 
 
 @njit(inline="always", **_OPTS)
-def rhs_sub(model, x, f, p, tl, dx):
-    """Heading (v, r, psi) with input N, eq. (3); diving (w, q, theta, z_n) with input Z, eq. (4)."""
-    if model == HEADING:
-        v = x[0]
-        r = x[1]
-        dx[0] = ((p[Y_V] + p[Y_VV] * abs(v)) * v + p[Y_R] * r) / p[M_V] + tl[1]
-        dx[1] = ((p[N_R] + p[N_RR] * abs(r)) * r + p[N_V] * v + f) / p[I_ZE] + tl[5]
-        dx[2] = r
-    else:
-        w = x[0]
-        q = x[1]
-        th = x[2]
-        dx[0] = ((p[Z_W] + p[Z_WW] * abs(w)) * w + p[Z_Q] * q + f) / p[M_W] + tl[2]
-        dx[1] = ((p[M_Q] + p[M_QQ] * abs(q)) * q + p[M_WW] * w + p[WZB] * math.sin(th)) / p[I_YE] + tl[4]
-        dx[2] = q
-        dx[3] = w * math.cos(th)  # eq. (1) at u = v = phi = 0
+def _f_heading(v, r, N, veh, vi, iv, tlv, tlr):
+    """Eq. (3) with Y_r r in sway: (v_dot, r_dot, psi_dot) under yaw moment N."""
+    return (((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r) * iv[vi, 1] + tlv,
+            ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + N) * iv[vi, 5] + tlr,
+            r)
 
 
 @njit(inline="always", **_OPTS)
-def rhs_full(x, tau, p, tl, dx):
-    """6-DOF model: eq. (1) kinematics in full and eqs. (2)-(4) plus roll.
+def _f_diving(w, q, th, Z, veh, vi, iv, tlw, tlq):
+    """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. (1) at u = v = phi = 0)."""
+    return (((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + Z) * iv[vi, 2] + tlw,
+            ((veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q + veh[vi, M_WW] * w
+             + veh[vi, WZB] * math.sin(th)) * iv[vi, 4] + tlq,
+            q,
+            w * math.cos(th))
 
-    ``x = (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r)``,
-    ``tau = (X, Y, Z, K, M, N)``.
+
+@njit(inline="always", **_OPTS)
+def _interval_heading(v, r, ps, N, veh, vi, iv, tlv, tlr, h, nsub, method):
+    """Integrate the heading model over one sample interval (N held)."""
+    for _ in range(nsub):
+        a0, a1, a2 = _f_heading(v, r, N, veh, vi, iv, tlv, tlr)
+        if method == EULER:
+            v, r, ps = v + h * a0, r + h * a1, ps + h * a2
+            continue
+        b0, b1, b2 = _f_heading(v + 0.5 * h * a0, r + 0.5 * h * a1, N, veh, vi, iv, tlv, tlr)
+        c0, c1, c2 = _f_heading(v + 0.5 * h * b0, r + 0.5 * h * b1, N, veh, vi, iv, tlv, tlr)
+        d0, d1, d2 = _f_heading(v + h * c0, r + h * c1, N, veh, vi, iv, tlv, tlr)
+        v += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        r += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        ps += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+    return v, r, ps
+
+
+@njit(inline="always", **_OPTS)
+def _interval_diving(w, q, th, z, Z, veh, vi, iv, tlw, tlq, h, nsub, method):
+    """Integrate the diving model over one sample interval (Z held)."""
+    for _ in range(nsub):
+        a0, a1, a2, a3 = _f_diving(w, q, th, Z, veh, vi, iv, tlw, tlq)
+        if method == EULER:
+            w, q, th, z = w + h * a0, q + h * a1, th + h * a2, z + h * a3
+            continue
+        b0, b1, b2, b3 = _f_diving(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2, Z, veh, vi, iv, tlw, tlq)
+        c0, c1, c2, c3 = _f_diving(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2, Z, veh, vi, iv, tlw, tlq)
+        d0, d1, d2, d3 = _f_diving(w + h * c0, q + h * c1, th + h * c2, Z, veh, vi, iv, tlw, tlq)
+        w += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        q += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        th += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        z += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+    return w, q, th, z
+
+
+@njit(inline="always", **_OPTS)
+def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
+    """6-DOF model of lane ``l``: eq. (1) kinematics in full and eqs. (2)-(4) plus roll.
+
+    ``x[l] = (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r)``,
+    ``tau[l] = (X, Y, Z, K, M, N)``, ``dist[di, k]`` the T_loss accelerations;
+    the rates go to ``dx[l]``.
     """
-    ph, th, ps = x[3], x[4], x[5]
-    u, v, w, pr, q, r = x[6], x[7], x[8], x[9], x[10], x[11]
+    ph, th, ps = x[l, 3], x[l, 4], x[l, 5]
+    u, v, w, pr, q, r = x[l, 6], x[l, 7], x[l, 8], x[l, 9], x[l, 10], x[l, 11]
     cph, sph = math.cos(ph), math.sin(ph)
     cth, sth = math.cos(th), math.sin(th)
     cps, sps = math.cos(ps), math.sin(ps)
-    tth = sth / cth
-    dx[0] = u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
-    dx[1] = u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
-    dx[2] = -u * sth + v * cth * sph + w * cth * cph
-    dx[3] = pr + q * sph * tth + r * cph * tth
-    dx[4] = q * cph - r * sph
-    dx[5] = q * sph / cth + r * cph / cth
-    dx[6] = ((p[X_U] + p[X_UU] * abs(u)) * u + tau[0]) / p[M_U] + tl[0]
-    dx[7] = ((p[Y_V] + p[Y_VV] * abs(v)) * v + p[Y_R] * r + tau[1]) / p[M_V] + tl[1]
-    dx[8] = ((p[Z_W] + p[Z_WW] * abs(w)) * w + p[Z_Q] * q + tau[2]) / p[M_W] + tl[2]
-    dx[9] = ((p[K_P] + p[K_PP] * abs(pr)) * pr + p[WZB] * sph + tau[3]) / p[I_XE] + tl[3]
-    dx[10] = ((p[M_Q] + p[M_QQ] * abs(q)) * q + p[M_WW] * w + p[WZB] * sth + tau[4]) / p[I_YE] + tl[4]
-    dx[11] = ((p[N_R] + p[N_RR] * abs(r)) * r + p[N_V] * v + tau[5]) / p[I_ZE] + tl[5]
+    icth = 1.0 / cth
+    tth = sth * icth
+    dx[l, 0] = u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
+    dx[l, 1] = u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+    dx[l, 2] = -u * sth + v * cth * sph + w * cth * cph
+    dx[l, 3] = pr + q * sph * tth + r * cph * tth
+    dx[l, 4] = q * cph - r * sph
+    dx[l, 5] = (q * sph + r * cph) * icth
+    dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[di, k, 0]
+    dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[vi, 1] + dist[di, k, 1]
+    dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[vi, 2] + dist[di, k, 2]
+    dx[l, 9] = ((veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph + tau[l, 3]) * iv[vi, 3] + dist[di, k, 3]
+    dx[l, 10] = ((veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q + veh[vi, M_WW] * w + veh[vi, WZB] * sth
+                 + tau[l, 4]) * iv[vi, 4] + dist[di, k, 4]
+    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + tau[l, 5]) * iv[vi, 5] + dist[di, k, 5]
+
+
+@njit(inline="always", **_OPTS)
+def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method):
+    """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held)."""
+    for _ in range(nsub):
+        rhs_full(x, l, tau, veh, vi, iv, dist, di, k, a1)
+        if method == EULER:
+            for j in range(12):
+                x[l, j] += h * a1[l, j]
+            continue
+        for j in range(12):
+            xt[l, j] = x[l, j] + 0.5 * h * a1[l, j]
+        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a2)
+        for j in range(12):
+            xt[l, j] = x[l, j] + 0.5 * h * a2[l, j]
+        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a3)
+        for j in range(12):
+            xt[l, j] = x[l, j] + h * a3[l, j]
+        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a4)
+        for j in range(12):
+            x[l, j] += h / 6.0 * (a1[l, j] + 2.0 * a2[l, j] + 2.0 * a3[l, j] + a4[l, j])
+
+
+@njit(inline="always", **_OPTS)
+def _smc(x, l, off, ref, ri, k, rx, rxd, kk, hh, i, hbinv, eta, phi, n):
+    """Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d).
+
+    The controller's state is ``x[l, off[j]]``, its desired state
+    ``ref[ri, k, rx + j]`` and desired derivative ``ref[ri, k, rxd + j]``, j < n.
+    """
+    s = 0.0
+    ueq = 0.0
+    hxd = 0.0
+    for j in range(n):
+        xj = x[l, off[j]]
+        s += hh[i, j] * (xj - ref[ri, k, rx + j])
+        ueq += kk[i, j] * xj
+        hxd += hh[i, j] * ref[ri, k, rxd + j]
+    return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
 
 
 # --------------------------------------------------------------------------- kernels
@@ -151,6 +270,8 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
         p = veh[veh_idx[i]]
         ri = ref_idx[i]
         di = dist_idx[i]
+        a = acc[i:i + 1]
+        st = ust[i:i + 1]
         u = 0.0
         integ = 0.0
         X_prev = 0.0
@@ -159,8 +280,8 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
             e = ud - u
             X = kp[i] * e + ki[i] * integ
             integ += e * dt
-            _track(acc[i, 0], ud, u, thr[ri, 0])
-            _stat(ust[i, 0], X, X_prev, k)
+            _track(a, 0, 0, ud, u, thr[ri, 0])
+            _stat(st, 0, 0, X, X_prev, k)
             X_prev = X
             if i < nrec:
                 rec[i, k, 0] = u
@@ -183,19 +304,6 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
                 break
 
 
-@njit(inline="always", **_OPTS)
-def _smc(x, xd, xdd, kk, hh, hbinv, eta, phi, n):
-    """Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d)."""
-    s = 0.0
-    ueq = 0.0
-    hxd = 0.0
-    for j in range(n):
-        s += hh[j] * (x[j] - xd[j])
-        ueq += kk[j] * x[j]
-        hxd += hh[j] * xdd[j]
-    return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
-
-
 @njit(parallel=True, **_OPTS)
 def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, thr,
                dist, dist_idx, dt, nsub, method, bound, rec, acc, ust, status, nrun):
@@ -203,81 +311,87 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
 
     ``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d`` (n values).
     """
-    N = kgain.shape[0]
     n = kgain.shape[1]
     K1 = ref.shape[1]
     nrec = rec.shape[0]
     tr = n - 1 if model == DIVING else 2  # tracked state: z_n or psi
     h = dt / nsub
-    for i in prange(N):
-        if status[i] != OK:
-            continue
-        p = veh[veh_idx[i]]
-        ri = ref_idx[i]
-        di = dist_idx[i]
-        kk = kgain[i]
-        hh = hvec[i]
-        x = np.zeros(n)
-        xt = np.empty(n)
-        k1 = np.empty(n)
-        k2 = np.empty(n)
-        k3 = np.empty(n)
-        k4 = np.empty(n)
-        f_prev = 0.0
-        for k in range(K1):
-            rk = ref[ri, k]
-            f = _smc(x, rk[:n], rk[n:], kk, hh, hbinv[i], eta[i], phi[i], n)
-            _track(acc[i, 0], rk[tr], x[tr], thr[ri, 0])
-            _stat(ust[i, 0], f, f_prev, k)
-            f_prev = f
-            if i < nrec:
-                for j in range(n):
-                    rec[i, k, j] = x[j]
-                rec[i, k, n] = f
-            nrun[i] = k + 1
-            if k == K1 - 1:
-                break
-            tl = dist[di, k]
-            for _ in range(nsub):
-                rhs_sub(model, x, f, p, tl, k1)
-                if method == EULER:
+    iv = _inverses(veh)
+    todo, nch = _deal(status)
+    nt = todo.shape[0]
+    off = np.arange(n)
+    for c in prange(nch):
+        slot = np.full(LANES, -1, np.int64)  # candidate of each lane, -1 when idle
+        ks = np.zeros(LANES, np.int64)  # its next sample
+        x = np.zeros((LANES, n))
+        a = np.zeros((LANES, 1, N_ACC))
+        st = np.zeros((LANES, 1, 3))
+        fp = np.zeros(LANES)
+        taken = 0  # candidates of this chunk started so far
+        while True:
+            live = 0
+            for l in range(LANES):
+                if slot[l] < 0 and c + taken * nch < nt:
+                    i = todo[c + taken * nch]
+                    taken += 1
+                    slot[l] = i
+                    ks[l] = 0
+                    fp[l] = 0.0
                     for j in range(n):
-                        x[j] += h * k1[j]
-                    continue
-                for j in range(n):
-                    xt[j] = x[j] + 0.5 * h * k1[j]
-                rhs_sub(model, xt, f, p, tl, k2)
-                for j in range(n):
-                    xt[j] = x[j] + 0.5 * h * k2[j]
-                rhs_sub(model, xt, f, p, tl, k3)
-                for j in range(n):
-                    xt[j] = x[j] + h * k3[j]
-                rhs_sub(model, xt, f, p, tl, k4)
-                for j in range(n):
-                    x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-            if _bad(x, bound):
-                status[i] = DIVERGED
+                        x[l, j] = 0.0
+                    for j in range(N_ACC):
+                        a[l, 0, j] = acc[i, 0, j]
+                    for j in range(3):
+                        st[l, 0, j] = ust[i, 0, j]
+                if slot[l] >= 0:
+                    live += 1
+            if live == 0:
                 break
-
-
-@njit(inline="always", **_OPTS)
-def _rk4_full(x, tau, p, tl, h, method, xt, k1, k2, k3, k4):
-    rhs_full(x, tau, p, tl, k1)
-    if method == EULER:
-        for j in range(12):
-            x[j] += h * k1[j]
-        return
-    for j in range(12):
-        xt[j] = x[j] + 0.5 * h * k1[j]
-    rhs_full(xt, tau, p, tl, k2)
-    for j in range(12):
-        xt[j] = x[j] + 0.5 * h * k2[j]
-    rhs_full(xt, tau, p, tl, k3)
-    for j in range(12):
-        xt[j] = x[j] + h * k3[j]
-    rhs_full(xt, tau, p, tl, k4)
-    for j in range(12):
-        x[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+            busy = True
+            while busy:
+                for l in range(LANES):
+                    i = slot[l]
+                    if i < 0:
+                        continue
+                    k = ks[l]
+                    ri = ref_idx[i]
+                    f = _smc(x, l, off, ref, ri, k, 0, n, kgain, hvec, i, hbinv[i], eta[i], phi[i], n)
+                    _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
+                    _stat(st, l, 0, f, fp[l], k)
+                    fp[l] = f
+                    if i < nrec:
+                        for j in range(n):
+                            rec[i, k, j] = x[l, j]
+                        rec[i, k, n] = f
+                    done = k == K1 - 1
+                    if not done:
+                        vi = veh_idx[i]
+                        di = dist_idx[i]
+                        if model == HEADING:
+                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], f, veh, vi, iv,
+                                                           dist[di, k, 1], dist[di, k, 5], h, nsub, method)
+                            x3 = 0.0
+                        else:
+                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], f, veh, vi, iv,
+                                                              dist[di, k, 2], dist[di, k, 4], h, nsub, method)
+                            x[l, 3] = x3
+                        x[l, 0] = x0
+                        x[l, 1] = x1
+                        x[l, 2] = x2
+                        # not (|x| <= bound) is also true for NaN
+                        if not (abs(x0) <= bound and abs(x1) <= bound and abs(x2) <= bound and abs(x3) <= bound):
+                            status[i] = DIVERGED
+                            done = True
+                    if done:
+                        for j in range(N_ACC):
+                            acc[i, 0, j] = a[l, 0, j]
+                        for j in range(3):
+                            ust[i, 0, j] = st[l, 0, j]
+                        nrun[i] = k + 1
+                        slot[l] = -1
+                        busy = False
+                    else:
+                        ks[l] = k + 1
 
 
 # Combined-vehicle reference layout: u_d | x_d heading (3) | xdot_d heading (3) |
@@ -302,84 +416,117 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
     Candidate ``i`` starts from ``x0[i]`` (if ``x0`` has rows) at sample ``k0[i]``
     and runs ``nk[i]`` intervals; ``xend`` receives its final state.
     """
-    N = kp.shape[0]
     nrec = rec.shape[0]
     h = dt / nsub
-    for i in prange(N):
-        if status[i] != OK:
-            continue
-        p = veh[veh_idx[i]]
-        ri = ref_idx[i]
-        di = dist_idx[i]
-        x = np.zeros(12)
-        if x0.shape[0] > 0:
-            for j in range(12):
-                x[j] = x0[i, j]
-        xt = np.empty(12)
-        a1 = np.empty(12)
-        a2 = np.empty(12)
-        a3 = np.empty(12)
-        a4 = np.empty(12)
-        tau_c = np.zeros(6)
-        tau = np.zeros(6)
-        f = np.zeros(5)
-        f_prev = np.zeros(5)
-        xh = np.empty(3)
-        xdv = np.empty(4)
-        integ = 0.0
-        kstart = k0[i]
-        for kk in range(nk[i] + 1):
-            k = kstart + kk
-            rk = ref[ri, k]
-            if open_loop == 1:
-                for j in range(6):
-                    tau[j] = rk[j]
-            else:
-                e = rk[CR_U] - x[6]
-                tau_c[0] = kp[i] * e + ki[i] * integ
-                integ += e * dt
-                xh[0] = x[7]
-                xh[1] = x[11]
-                xh[2] = x[5]
-                tau_c[5] = _smc(xh, rk[CR_H:CR_HD], rk[CR_HD:CR_D], kh[i], hh[i], hbh[i], etah[i], phih[i], 3)
-                xdv[0] = x[8]
-                xdv[1] = x[10]
-                xdv[2] = x[4]
-                xdv[3] = x[2]
-                tau_c[2] = _smc(xdv, rk[CR_D:CR_DD], rk[CR_DD:N_CREF], kd[i], hd[i], hbd[i], etad[i], phid[i], 4)
-                _track(acc[i, 0], rk[CR_U], x[6], thr[ri, 0])
-                _track(acc[i, 1], rk[CR_H + 2], x[5], thr[ri, 1])
-                _track(acc[i, 2], rk[CR_D + 3], x[2], thr[ri, 2])
-                for j in range(5):
-                    s = 0.0
-                    for m in range(6):
-                        s += Ta[j, m] * tau_c[m]
-                    f[j] = s
-                for m in range(6):
-                    s = 0.0
+    iv = _inverses(veh)
+    todo, nch = _deal(status)
+    nt = todo.shape[0]
+    oh = np.array([7, 11, 5])  # heading controller state (v, r, psi)
+    od = np.array([8, 10, 4, 2])  # diving controller state (w, q, theta, z_n)
+    for c in prange(nch):
+        slot = np.full(LANES, -1, np.int64)
+        ks = np.zeros(LANES, np.int64)
+        x = np.zeros((LANES, 12))
+        xt = np.empty((LANES, 12))
+        a1 = np.empty((LANES, 12))
+        a2 = np.empty((LANES, 12))
+        a3 = np.empty((LANES, 12))
+        a4 = np.empty((LANES, 12))
+        tau = np.zeros((LANES, 6))
+        f = np.zeros((LANES, 5))
+        fp = np.zeros((LANES, 5))
+        integ = np.zeros(LANES)
+        a = np.zeros((LANES, 3, N_ACC))
+        st = np.zeros((LANES, 5, 3))
+        taken = 0  # candidates of this chunk started so far
+        while True:
+            live = 0
+            for l in range(LANES):
+                if slot[l] < 0 and c + taken * nch < nt:
+                    i = todo[c + taken * nch]
+                    taken += 1
+                    slot[l] = i
+                    ks[l] = 0
+                    integ[l] = 0.0
+                    for j in range(12):
+                        x[l, j] = x0[i, j] if x0.shape[0] > 0 else 0.0
+                    for j in range(6):
+                        tau[l, j] = 0.0
                     for j in range(5):
-                        s += Tm[m, j] * f[j]
-                    tau[m] = s
-            for j in range(5):
-                _stat(fst[i, j], f[j], f_prev[j], kk)
-                f_prev[j] = f[j]
-            if i < nrec:
-                for j in range(12):
-                    rec[i, kk, j] = x[j]
-                for j in range(5):
-                    rec[i, kk, 12 + j] = f[j]
-                rec[i, kk, 17] = tau_c[0]
-                rec[i, kk, 18] = tau_c[2]
-                rec[i, kk, 19] = tau_c[5]
-            nrun[i] = kk + 1
-            if kk == nk[i]:
+                        f[l, j] = 0.0
+                        fp[l, j] = 0.0
+                        for m in range(3):
+                            st[l, j, m] = fst[i, j, m]
+                    for ch in range(3):
+                        for m in range(N_ACC):
+                            a[l, ch, m] = acc[i, ch, m]
+                if slot[l] >= 0:
+                    live += 1
+            if live == 0:
                 break
-            tl = dist[di, k]
-            for _ in range(nsub):
-                _rk4_full(x, tau, p, tl, h, method, xt, a1, a2, a3, a4)
-            if _bad(x, bound) or abs(math.cos(x[4])) < 1e-9:
-                # also stops at theta = +-pi/2, where eq. (1) is singular
-                status[i] = DIVERGED
-                break
-        for j in range(12):
-            xend[i, j] = x[j]
+            busy = True
+            while busy:
+                for l in range(LANES):
+                    i = slot[l]
+                    if i < 0:
+                        continue
+                    kk = ks[l]
+                    k = k0[i] + kk
+                    ri = ref_idx[i]
+                    if open_loop == 1:
+                        for j in range(6):
+                            tau[l, j] = ref[ri, k, j]
+                    else:
+                        e = ref[ri, k, CR_U] - x[l, 6]
+                        X = kp[i] * e + ki[i] * integ[l]
+                        integ[l] += e * dt
+                        Nf = _smc(x, l, oh, ref, ri, k, CR_H, CR_HD, kh, hh, i, hbh[i], etah[i], phih[i], 3)
+                        Zf = _smc(x, l, od, ref, ri, k, CR_D, CR_DD, kd, hd, i, hbd[i], etad[i], phid[i], 4)
+                        _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
+                        _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
+                        _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])
+                        # tau_c = (X, 0, Z, 0, 0, N): f = Ta tau_c, tau = T f
+                        for j in range(5):
+                            f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
+                        for m in range(6):
+                            s = 0.0
+                            for j in range(5):
+                                s += Tm[m, j] * f[l, j]
+                            tau[l, m] = s
+                        if i < nrec:
+                            rec[i, kk, 17] = X
+                            rec[i, kk, 18] = Zf
+                            rec[i, kk, 19] = Nf
+                    for j in range(5):
+                        _stat(st, l, j, f[l, j], fp[l, j], kk)
+                        fp[l, j] = f[l, j]
+                    if i < nrec:
+                        for j in range(12):
+                            rec[i, kk, j] = x[l, j]
+                        for j in range(5):
+                            rec[i, kk, 12 + j] = f[l, j]
+                    done = kk == nk[i]
+                    if not done:
+                        _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, veh_idx[i], iv, dist, dist_idx[i],
+                                       k, h, nsub, method)
+                        bad = not (abs(math.cos(x[l, 4])) >= 1e-9)  # theta = +-pi/2: eq. (1) is singular
+                        for j in range(12):
+                            if not (abs(x[l, j]) <= bound):  # also true for NaN
+                                bad = True
+                        if bad:
+                            status[i] = DIVERGED
+                            done = True
+                    if done:
+                        for ch in range(3):
+                            for m in range(N_ACC):
+                                acc[i, ch, m] = a[l, ch, m]
+                        for j in range(5):
+                            for m in range(3):
+                                fst[i, j, m] = st[l, j, m]
+                        for j in range(12):
+                            xend[i, j] = x[l, j]
+                        nrun[i] = kk + 1
+                        slot[l] = -1
+                        busy = False
+                    else:
+                        ks[l] = kk + 1

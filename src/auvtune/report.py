@@ -364,6 +364,82 @@ def reading_name(error: str, smooth: bool) -> str:
     return f"{'bare sum' if error == 'sum' else 'integral'}, {'smoothed' if smooth else 'raw'}"
 
 
+#: --quick: coarser grids (a fast look; the figures are indicative only)
+QUICK_OVERRIDES = {
+    "surge": {"accuracy": 2.0},
+    "heading": {"accuracy": 2.0},
+    "diving": {"refine_to": 0.01},
+}
+
+
+def _same_params(a, b) -> bool:
+    return a is not None and len(a) == len(b) and bool(np.allclose(np.abs(a), np.abs(b), atol=1e-9))
+
+
+def table2(v: Vehicle, db: str | Path, *, quick: bool = False, eta: float = DEFAULT_ETA,
+           phi: float = DEFAULT_PHI, dt: float = 0.01, progress: ProgressFn | None = None) -> dict:
+    """Table 2's three brute-force tunings under the four readings of the error.
+
+    Each (row, reading) is one study in ``db`` (every candidate stored). The
+    diving row reaches Table 2's accuracy (0.00001) by refinement from the
+    complete accuracy-1 grid; its levels are returned.
+
+    Returns
+    -------
+    dict
+        ``[subsystem]`` with ``readings`` (one entry per reading), and the
+        reading that reproduces the paper's row (same optimum first, then the
+        closest minimum) as ``reading``, ``params``, ``error``.
+    """
+    from .search import default_config, run_study
+
+    paper = paper_values()["table2"]
+    out: dict = {}
+    for sub in ("surge", "heading", "diving"):
+        readings = {}
+        for err, smooth in READINGS:
+            over = dict(error=err, smooth=smooth, vehicle=v, dt=dt)
+            if sub != "surge":
+                over.update(eta=eta, phi=phi)
+            q = QUICK_OVERRIDES[sub] if quick else {}
+            if "accuracy" in q:
+                over["accuracy"] = q["accuracy"]
+            cfg = default_config(sub, **over)
+            if "refine_to" in q:
+                cfg = cfg.replace(grid=dataclasses.replace(cfg.grid, accuracy=q["refine_to"]))
+            name = f"table2-{sub}-{err}-{'smoothed' if smooth else 'raw'}{'-quick' if quick else ''}"
+            label = reading_name(err, smooth)
+            if progress:
+                progress(f"Table 2 {sub}: {label}", 0.0)
+            study = run_study(cfg, db, name, calibrate=False)
+            b = study.best()
+            c = study.counts()
+            summ = study.summary()
+            readings[label] = {
+                "study": name,
+                "params": None if b is None else [float(x) for x in b.params],
+                "error": None if b is None else float(b.error),
+                "sae": None if b is None else b.sae, "iae": None if b is None else b.iae,
+                "candidates": c["candidates"], "excluded": c["excluded"], "failed": c["failed"],
+                "diverged": c["diverged"], "edge": [] if b is None else study.edges(b),
+                "levels": summ["levels"], "refinement": summ.get("refinement"),
+                "accuracy": cfg.grid.accuracy,
+            }
+        pv = paper[sub]
+        key = min(readings, key=lambda k: (0 if _same_params(readings[k]["params"], pv["params"]) else 1,
+                                           abs((readings[k]["error"] if readings[k]["error"] is not None else 1e300)
+                                               - pv["error"])))
+        row = {"readings": readings, "reading": key, "params": readings[key]["params"],
+               "error": readings[key]["error"]}
+        lv = readings[key]["levels"]
+        if len(lv) > 1:
+            row["note"] = ("reached by refinement, levels: " + ", ".join(
+                f"{x['kind']} at accuracy {x['accuracy']:g} ({x['count']} candidates)" for x in lv)
+                + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets and is refused by the pre-flight check.")
+        out[sub] = row
+    return out
+
+
 def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> dict:
     """The paper's Table 2 optima simulated under our model, all four readings."""
     from .control import design_smc

@@ -1,0 +1,116 @@
+"""Where the chunks of a search run: in this process, or on a dask.distributed cluster.
+
+An executor has ``slots`` (how many chunks to keep in flight), ``submit(fn,
+*args)`` returning a handle, ``next_done(pending)`` returning the next finished
+``(handle, result)``, and ``close()``. The driver (:func:`auvtune.search.run_study`)
+claims chunks, submits them, and writes each result to the store itself as it
+arrives, so only the driver ever touches the database: workers need neither the
+file nor a lock.
+
+* :class:`LocalExecutor` evaluates a chunk when it is submitted. The numba
+  kernels already run the candidates of a chunk in parallel over all cores,
+  so one chunk in flight keeps the machine busy.
+* :class:`DaskExecutor` sends chunks to a cluster (``--executor dask
+  --scheduler ADDRESS``) and streams results back with ``as_completed``.
+  Each candidate is simulated independently, so results do not depend on
+  how the grid was cut or where a chunk ran.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+from .errors import ValidationError
+
+
+class LocalExecutor:
+    """Evaluate chunks in this process, one at a time."""
+
+    name = "local"
+    slots = 1
+
+    def __init__(self):
+        self._ids = itertools.count()
+        self._done: dict[int, object] = {}
+
+    def submit(self, fn, *args):
+        h = next(self._ids)
+        self._done[h] = fn(*args)
+        return h
+
+    def next_done(self, pending):
+        h = next(iter(pending))
+        return h, self._done.pop(h)
+
+    def close(self) -> None:
+        self._done.clear()
+
+
+class DaskExecutor:
+    """Evaluate chunks on a dask.distributed cluster.
+
+    Parameters
+    ----------
+    address : str, optional
+        Scheduler address (``tcp://host:8786``); ignored when ``client`` is given.
+    client : distributed.Client, optional
+        An existing client (e.g. on a ``LocalCluster``); it is not closed.
+    inflight : int, optional
+        Chunks kept in flight (default: two per worker thread, so a worker
+        never waits for the driver to write).
+    """
+
+    name = "dask"
+
+    def __init__(self, address: str | None = None, client=None, inflight: int | None = None,
+                 timeout: float = 10.0):
+        from distributed import Client, as_completed
+
+        self._own = client is None
+        if client is None:
+            if not address:
+                raise ValidationError("--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with --executor dask")
+            try:
+                client = Client(address, timeout=timeout)
+            except (OSError, TimeoutError) as exc:
+                raise ValidationError(f"--scheduler = {address!r}: cannot connect ({exc}): "
+                                      "expected the address of a running dask scheduler") from None
+        self.client = client
+        threads = sum(client.nthreads().values()) or 1
+        self.slots = inflight or 2 * threads
+        self._ac = as_completed()
+
+    def submit(self, fn, *args):
+        fut = self.client.submit(fn, *args, pure=False)
+        self._ac.add(fut)
+        return fut
+
+    def next_done(self, pending):
+        fut = next(self._ac)
+        return fut, fut.result()
+
+    def close(self) -> None:
+        if self._own:
+            self.client.close()
+
+
+def make_executor(executor=None, scheduler: str | None = None):
+    """An executor from a name (``local``/``dask``) or an object; returns ``(executor, owned)``."""
+    if executor is None or executor == "local":
+        if scheduler:
+            raise ValidationError(f"--scheduler = {scheduler!r}: expected --executor dask with a scheduler")
+        return LocalExecutor(), True
+    if executor == "dask":
+        return DaskExecutor(scheduler), True
+    if isinstance(executor, str):
+        raise ValidationError(f"--executor = {executor!r}: expected local or dask")
+    if hasattr(executor, "submit") and hasattr(executor, "next_done"):
+        return executor, False
+    try:  # a distributed.Client
+        from distributed import Client
+
+        if isinstance(executor, Client):
+            return DaskExecutor(client=executor), True
+    except ImportError:  # pragma: no cover
+        pass
+    raise ValidationError(f"executor = {executor!r}: expected local, dask, a Client or an executor object")

@@ -1,0 +1,768 @@
+"""Results database of the brute-force search (the paper's step 9, sorted as in step 11).
+
+A *store* holds studies. A study is one search: its full configuration (vehicle,
+grid, enumeration, constraints, reference, smoothing, error measure, controller
+and engine settings, auvtune version) and one row per evaluated candidate
+(*trial*). Trials are grouped in *levels* (level 0 is the grid; refinement adds
+levels 1, 2, ...) and, within a level, in *chunks* of consecutive candidate
+indices: the unit of work, of claiming and of commit.
+
+The interface is :class:`Store`; :class:`SQLiteStore` (one file, stdlib
+``sqlite3``) is the default and :class:`MemoryStore` a second, in-process
+backend. Both pass the same contract test suite (``tests/test_store_contract.py``).
+
+Safety rules every backend keeps:
+
+* a chunk's trials and its ``done`` mark are committed together (one
+  transaction per chunk, rows inserted in bulk), so an interruption at any
+  moment loses at most the chunks in flight and never leaves half a chunk;
+* ``(study, level, index)`` is unique: a candidate is never recorded twice;
+* a process writes a chunk only while it holds that chunk's claim. Claims of a
+  process that is gone (same host, pid no longer alive) or whose lease expired
+  are taken over, which is how a run resumes after ``kill -9`` and how several
+  processes cooperate on one study.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import json
+import math
+import os
+import socket
+import sqlite3
+import threading
+import time
+import uuid
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .errors import AuvtuneError, StudyMismatchError, ValidationError
+
+#: Columns of a trial row besides (study, level, index), in storage order.
+#: p1..p4 are the design parameters in the order of
+#: :data:`auvtune.simulation.PARAM_NAMES` (unused ones are NULL). The thrust
+#: figures are over the five thrusters: the largest peak |f_i|, the summed total
+#: variation and the summed integral of f_i^2. A subsystem drives the thrusters
+#: through one force F with f_i = a_i F (the allocation column recorded in the
+#: study's configuration), so each thruster's figure follows from these.
+TRIAL_COLUMNS = (
+    "p1", "p2", "p3", "p4", "eta", "phi", "omega_o",
+    "sae", "iae", "responsiveness", "normalised_responsiveness", "excluded_samples",
+    "status", "reason", "thrust_peak", "thrust_tv", "thrust_int_sq",
+)
+STATUS_TEXT = {0: "ok", 1: "design-failed", 2: "diverged"}
+ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
+#: Seconds a claim stays valid without a write from its owner (other hosts,
+#: or a pid reused on this host). Claims of dead local processes go at once.
+DEFAULT_LEASE = 600.0
+
+
+class StoreError(AuvtuneError):
+    """The database cannot be used (unreadable, locked for too long, inconsistent)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyInfo:
+    """A study's record: id, name, configuration (as a dict) and its identity hash."""
+
+    id: int
+    name: str
+    identity: str
+    config: dict
+    version: str
+    created: float
+
+
+@dataclasses.dataclass(frozen=True)
+class LevelInfo:
+    """One level of a study: the grid (0) or a refinement level."""
+
+    level: int
+    kind: str  # "grid", "refine" or "exhaustive"
+    accuracy: float
+    count: int
+    excluded: int
+    chunk_size: int
+    info: dict
+
+    @property
+    def n_chunks(self) -> int:
+        return -(-self.count // self.chunk_size) if self.count else 0
+
+
+@dataclasses.dataclass(frozen=True)
+class Chunk:
+    level: int
+    chunk: int
+    lo: int
+    hi: int
+
+
+def new_owner() -> str:
+    """A claim owner token: ``host:pid:random``."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+def owner_alive(owner: str) -> bool:
+    """Whether the process behind ``owner`` may still be running.
+
+    Only a process on this host can be checked; one on another host counts as
+    alive until its lease expires.
+    """
+    try:
+        host, pid, _ = owner.rsplit(":", 2)
+        pid = int(pid)
+    except ValueError:
+        return False
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _canonical(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"))
+
+
+def config_diff(old: dict, new: dict, prefix: str = "") -> list[str]:
+    """Dotted paths where two configurations differ (for the mismatch message)."""
+    out = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key, "<absent>"), new.get(key, "<absent>")
+        path = f"{prefix}{key}"
+        if isinstance(a, dict) and isinstance(b, dict):
+            out += config_diff(a, b, path + ".")
+        elif _canonical(a) != _canonical(b):
+            out.append(path)
+    return out
+
+
+#: Order in which differences are reported (the most telling first).
+_DIFF_ORDER = ("subsystem", "grid", "refine", "reference", "objective", "controller", "engine", "vehicle",
+               "auvtune_version", "allocation")
+#: Notes that do not change the trials and so never make two studies differ.
+_NOT_IDENTITY = ("description", "table2")
+
+
+def _mismatch(name: str, where: str, old: dict, new: dict) -> StudyMismatchError:
+    def rank(path):
+        top = path.split(".")[0]
+        return (_DIFF_ORDER.index(top) if top in _DIFF_ORDER else len(_DIFF_ORDER), path)
+
+    diff = sorted((p for p in config_diff(old, new) if p.split(".")[0] not in _NOT_IDENTITY), key=rank)
+    diff = diff or ["identity"]
+    first = diff[0]
+
+    def get(d):
+        for part in first.split("."):
+            d = d.get(part, "<absent>") if isinstance(d, dict) else "<absent>"
+        s = repr(d)
+        return s if len(s) <= 60 else s[:57] + "..."
+
+    more = f" (and {len(diff) - 1} more: {', '.join(diff[1:4])}{', ...' if len(diff) > 4 else ''})" if len(diff) > 1 else ""
+    return StudyMismatchError(
+        f"study {name!r} in {where}: {first} = {get(new)} requested but {get(old)} stored{more}: "
+        "expected the configuration the study was created with (use another --study name or --db)"
+    )
+
+
+class Store(abc.ABC):
+    """Interface of a results store. See the module docstring for the rules."""
+
+    where: str = "<store>"
+
+    # -- studies -------------------------------------------------------------
+    @abc.abstractmethod
+    def open_study(self, name: str, config: dict, identity: str, version: str) -> StudyInfo:
+        """Create the study, or return it if it exists with the same identity.
+
+        Raises
+        ------
+        StudyMismatchError
+            The name is taken by a study with another configuration.
+        """
+
+    @abc.abstractmethod
+    def get_study(self, name: str) -> StudyInfo | None:
+        """The study called ``name`` or ``None``."""
+
+    @abc.abstractmethod
+    def studies(self) -> list[StudyInfo]:
+        """Every study, oldest first."""
+
+    # -- levels and chunks -----------------------------------------------------
+    @abc.abstractmethod
+    def ensure_level(self, study: int, level: LevelInfo) -> LevelInfo:
+        """Create a level with all its chunks 'todo', or return the stored one.
+
+        A stored level wins (its chunk size is kept on resume); a stored level
+        with another kind, accuracy or count raises :class:`StoreError`.
+        """
+
+    @abc.abstractmethod
+    def levels(self, study: int) -> list[LevelInfo]:
+        """Levels of a study in order."""
+
+    @abc.abstractmethod
+    def claim(self, study: int, level: int, owner: str, n: int = 1,
+              lease: float = DEFAULT_LEASE) -> list[Chunk]:
+        """Claim up to ``n`` chunks: 'todo' ones first, then stale claims of others."""
+
+    @abc.abstractmethod
+    def release(self, study: int, owner: str) -> int:
+        """Give back every chunk ``owner`` claimed but did not write; returns how many."""
+
+    @abc.abstractmethod
+    def write_chunk(self, study: int, chunk: Chunk, owner: str, idx: np.ndarray,
+                    cols: dict, lease: float = DEFAULT_LEASE) -> bool:
+        """Record a chunk's trials and mark it done, atomically.
+
+        Returns ``False`` (and writes nothing) when ``owner`` no longer holds
+        the claim (it went stale and another process took it over).
+        """
+
+    @abc.abstractmethod
+    def chunk_counts(self, study: int, level: int) -> dict[str, int]:
+        """``{"todo": .., "claimed": .., "done": ..}`` for a level."""
+
+    # -- runs --------------------------------------------------------------------
+    @abc.abstractmethod
+    def begin_run(self, study: int, owner: str, executor: str) -> int:
+        """Record the start of a run (one process working on a study)."""
+
+    @abc.abstractmethod
+    def end_run(self, run: int, evaluated: int, seconds: float, state: str) -> None:
+        """Record the end of a run."""
+
+    @abc.abstractmethod
+    def runs(self, study: int) -> list[dict]:
+        """The runs of a study (owner, executor, evaluated, seconds, state)."""
+
+    # -- queries -----------------------------------------------------------------
+    @abc.abstractmethod
+    def top(self, study: int, k: int, by: str = "sae", level: int | None = None) -> list[dict]:
+        """The ``k`` best ok trials sorted ascending by ``by`` (step 11); ties by level, index."""
+
+    @abc.abstractmethod
+    def counts(self, study: int, level: int | None = None) -> dict[str, int]:
+        """Number of trials per status (``ok``, ``design-failed``, ``diverged``) and ``total``."""
+
+    @abc.abstractmethod
+    def trials(self, study: int, level: int | None = None) -> Iterator[dict]:
+        """Every trial, by level then index (streamed, bounded memory)."""
+
+    def close(self) -> None:  # pragma: no cover - trivial
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _check_by(by: str) -> str:
+    if by not in ("sae", "iae"):
+        raise ValidationError(f"by = {by!r}: expected sae or iae")
+    return by
+
+
+def _row_lists(idx: np.ndarray, cols: dict) -> list[list]:
+    """Column lists ready for binding: NaN/inf become NULL, status becomes text."""
+    out = [np.asarray(idx, np.int64).tolist()]
+    for c in TRIAL_COLUMNS:
+        a = cols[c]
+        if c == "status":
+            out.append([STATUS_TEXT[int(s)] for s in np.asarray(a)])
+        elif c == "reason":
+            out.append(list(a))
+        else:
+            a = np.asarray(a, np.float64)
+            # SQLite stores NaN as NULL; infinities (failed candidates) must go too
+            out.append(np.where(np.isfinite(a), a, np.nan).tolist())
+    return out
+
+
+def _none_nan(v):
+    return None if isinstance(v, float) and math.isnan(v) else v
+
+
+# ============================================================================ SQLite
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS studies (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    identity TEXT NOT NULL,
+    config TEXT NOT NULL,
+    version TEXT NOT NULL,
+    created REAL NOT NULL
+);
+CREATE TABLE IF NOT EXISTS levels (
+    study_id INTEGER NOT NULL REFERENCES studies(id),
+    level INTEGER NOT NULL,
+    kind TEXT NOT NULL,
+    accuracy REAL NOT NULL,
+    count INTEGER NOT NULL,
+    excluded INTEGER NOT NULL,
+    chunk_size INTEGER NOT NULL,
+    info TEXT NOT NULL,
+    PRIMARY KEY (study_id, level)
+);
+CREATE TABLE IF NOT EXISTS chunks (
+    study_id INTEGER NOT NULL,
+    level INTEGER NOT NULL,
+    chunk INTEGER NOT NULL,
+    lo INTEGER NOT NULL,
+    hi INTEGER NOT NULL,
+    state TEXT NOT NULL,
+    owner TEXT,
+    lease REAL,
+    PRIMARY KEY (study_id, level, chunk)
+);
+CREATE INDEX IF NOT EXISTS chunks_state ON chunks (study_id, level, state);
+CREATE TABLE IF NOT EXISTS runs (
+    id INTEGER PRIMARY KEY,
+    study_id INTEGER NOT NULL,
+    owner TEXT NOT NULL,
+    executor TEXT NOT NULL,
+    started REAL NOT NULL,
+    finished REAL,
+    evaluated INTEGER,
+    seconds REAL,
+    state TEXT NOT NULL
+);
+CREATE TABLE IF NOT EXISTS trials (
+    study_id INTEGER NOT NULL,
+    level INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    p1 REAL, p2 REAL, p3 REAL, p4 REAL,
+    eta REAL, phi REAL, omega_o REAL,
+    sae REAL, iae REAL,
+    responsiveness REAL, normalised_responsiveness REAL, excluded_samples INTEGER,
+    status TEXT NOT NULL, reason TEXT,
+    thrust_peak REAL, thrust_tv REAL, thrust_int_sq REAL,
+    UNIQUE (study_id, level, idx)
+);
+"""
+_INSERT = (f"INSERT INTO trials (study_id, level, idx, {', '.join(TRIAL_COLUMNS)}) VALUES "
+           f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})")
+
+
+class SQLiteStore(Store):
+    """One SQLite file (stdlib ``sqlite3``), WAL mode.
+
+    WAL lets readers (``auvtune results``) run while a sweep writes, and
+    ``synchronous=NORMAL`` keeps every committed chunk through a process crash
+    (kill -9); only a power cut can lose the last commits. Writers serialise
+    on ``BEGIN IMMEDIATE`` with a busy timeout, so several processes can work
+    on one file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The database file (created if missing) or ``":memory:"``.
+    timeout : float
+        Seconds to wait for another writer's lock before giving up.
+    """
+
+    def __init__(self, path: str | Path, timeout: float = 60.0, create: bool = True):
+        self.path = str(path)
+        self.where = self.path
+        if self.path != ":memory:":
+            p = Path(self.path)
+            if not create and not p.exists():
+                raise ValidationError(f"--db = '{p}': not found: expected an existing results database")
+            if p.exists() and p.is_dir():
+                raise ValidationError(f"--db = '{p}': is a directory: expected a database file")
+            if not p.parent.exists():
+                raise ValidationError(f"--db = '{p}': directory '{p.parent}' does not exist")
+        try:
+            self.con = sqlite3.connect(self.path, timeout=timeout, isolation_level=None,
+                                       check_same_thread=False)
+            self.con.execute("PRAGMA journal_mode=WAL")
+            self.con.execute("PRAGMA synchronous=NORMAL")
+            self._lock = threading.RLock()
+            # CREATE ... IF NOT EXISTS is idempotent, so racing creators are harmless
+            self.con.executescript(_SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"--db = '{self.path}': {exc}: expected an auvtune results database (SQLite)") from None
+
+    # a transaction that takes the write lock at once (no upgrade deadlocks)
+    class _Tx:
+        def __init__(self, store, immediate=True):
+            self.s, self.immediate = store, immediate
+
+        def __enter__(self):
+            self.s._lock.acquire()
+            try:
+                self.s.con.execute("BEGIN IMMEDIATE" if self.immediate else "BEGIN")
+            except BaseException:
+                self.s._lock.release()
+                raise
+            return self.s.con
+
+        def __exit__(self, et, ev, tb):
+            try:
+                if et is None:
+                    self.s.con.execute("COMMIT")
+                else:
+                    self.s.con.execute("ROLLBACK")
+            finally:
+                self.s._lock.release()
+            return False
+
+    def _tx(self, immediate=True):
+        return SQLiteStore._Tx(self, immediate)
+
+    def close(self) -> None:
+        try:
+            self.con.close()
+        except sqlite3.Error:  # pragma: no cover
+            pass
+
+    # -- studies -------------------------------------------------------------
+    def _info(self, row) -> StudyInfo:
+        return StudyInfo(row[0], row[1], row[2], json.loads(row[3]), row[4], row[5])
+
+    def open_study(self, name, config, identity, version):
+        with self._tx() as c:
+            row = c.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                            (name,)).fetchone()
+            if row is None:
+                c.execute("INSERT INTO studies (name, identity, config, version, created) VALUES (?, ?, ?, ?, ?)",
+                          (name, identity, _canonical(config), version, time.time()))
+                row = c.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                                (name,)).fetchone()
+        info = self._info(row)
+        if info.identity != identity:
+            raise _mismatch(name, self.where, info.config, config)
+        return info
+
+    def get_study(self, name):
+        row = self.con.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                               (name,)).fetchone()
+        return None if row is None else self._info(row)
+
+    def studies(self):
+        rows = self.con.execute("SELECT id, name, identity, config, version, created FROM studies ORDER BY id").fetchall()
+        return [self._info(r) for r in rows]
+
+    # -- levels ----------------------------------------------------------------
+    @staticmethod
+    def _level(row) -> LevelInfo:
+        return LevelInfo(row[0], row[1], row[2], row[3], row[4], row[5], json.loads(row[6]))
+
+    def ensure_level(self, study, level):
+        with self._tx() as c:
+            row = c.execute("SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
+                            "WHERE study_id = ? AND level = ?", (study, level.level)).fetchone()
+            if row is None:
+                c.execute("INSERT INTO levels VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                          (study, level.level, level.kind, level.accuracy, level.count, level.excluded,
+                           level.chunk_size, _canonical(level.info)))
+                cs = level.chunk_size
+                c.executemany("INSERT INTO chunks VALUES (?, ?, ?, ?, ?, 'todo', NULL, NULL)",
+                              ((study, level.level, j, j * cs, min((j + 1) * cs, level.count))
+                               for j in range(level.n_chunks)))
+                return level
+        stored = self._level(row)
+        _check_level(self.where, stored, level)
+        return stored
+
+    def levels(self, study):
+        rows = self.con.execute("SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
+                                "WHERE study_id = ? ORDER BY level", (study,)).fetchall()
+        return [self._level(r) for r in rows]
+
+    # -- chunks ------------------------------------------------------------------
+    def claim(self, study, level, owner, n=1, lease=DEFAULT_LEASE):
+        now = time.time()
+        with self._tx() as c:
+            rows = c.execute("SELECT chunk, lo, hi FROM chunks WHERE study_id = ? AND level = ? AND state = 'todo' "
+                             "ORDER BY chunk LIMIT ?", (study, level, n)).fetchall()
+            if len(rows) < n:
+                for chunk, lo, hi, other, until in c.execute(
+                        "SELECT chunk, lo, hi, owner, lease FROM chunks WHERE study_id = ? AND level = ? "
+                        "AND state = 'claimed' AND owner != ? ORDER BY chunk", (study, level, owner)).fetchall():
+                    if len(rows) >= n:
+                        break
+                    if until < now or not owner_alive(other):
+                        rows.append((chunk, lo, hi))
+            c.executemany("UPDATE chunks SET state = 'claimed', owner = ?, lease = ? "
+                          "WHERE study_id = ? AND level = ? AND chunk = ?",
+                          [(owner, now + lease, study, level, r[0]) for r in rows])
+        return [Chunk(level, r[0], r[1], r[2]) for r in rows]
+
+    def release(self, study, owner):
+        with self._tx() as c:
+            cur = c.execute("UPDATE chunks SET state = 'todo', owner = NULL, lease = NULL "
+                            "WHERE study_id = ? AND owner = ? AND state = 'claimed'", (study, owner))
+            return cur.rowcount
+
+    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
+        idx = np.asarray(idx, np.int64)
+        if len(idx) != chunk.hi - chunk.lo or (len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)):
+            raise StoreError(f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})")
+        lists = _row_lists(idx, cols)
+        n = len(idx)
+        head = [study] * n, [chunk.level] * n
+        rows = zip(*head, *lists)
+        try:
+            with self._tx() as c:
+                cur = c.execute("UPDATE chunks SET state = 'done', lease = NULL WHERE study_id = ? AND level = ? "
+                                "AND chunk = ? AND state = 'claimed' AND owner = ?",
+                                (study, chunk.level, chunk.chunk, owner))
+                if cur.rowcount != 1:
+                    raise _LostClaim
+                c.executemany(_INSERT, rows)
+                c.execute("UPDATE chunks SET lease = ? WHERE study_id = ? AND owner = ? AND state = 'claimed'",
+                          (time.time() + lease, study, owner))
+        except _LostClaim:
+            return False
+        except sqlite3.IntegrityError as exc:
+            raise StoreError(f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: {exc}: "
+                             "expected every candidate to be recorded once") from None
+        return True
+
+    def chunk_counts(self, study, level):
+        out = {"todo": 0, "claimed": 0, "done": 0}
+        for state, n in self.con.execute("SELECT state, COUNT(*) FROM chunks WHERE study_id = ? AND level = ? "
+                                         "GROUP BY state", (study, level)):
+            out[state] = n
+        return out
+
+    # -- runs --------------------------------------------------------------------
+    def begin_run(self, study, owner, executor):
+        with self._tx() as c:
+            cur = c.execute("INSERT INTO runs (study_id, owner, executor, started, state) VALUES (?, ?, ?, ?, 'running')",
+                            (study, owner, executor, time.time()))
+            return cur.lastrowid
+
+    def end_run(self, run, evaluated, seconds, state):
+        with self._tx() as c:
+            c.execute("UPDATE runs SET finished = ?, evaluated = ?, seconds = ?, state = ? WHERE id = ?",
+                      (time.time(), evaluated, seconds, state, run))
+
+    def runs(self, study):
+        cols = ("owner", "executor", "started", "finished", "evaluated", "seconds", "state")
+        rows = self.con.execute(f"SELECT {', '.join(cols)} FROM runs WHERE study_id = ? ORDER BY id", (study,))
+        return [dict(zip(cols, r)) for r in rows]
+
+    # -- queries -----------------------------------------------------------------
+    _COLS = ("level", "idx") + TRIAL_COLUMNS
+
+    def _dicts(self, cur):
+        for r in cur:
+            yield {k: v for k, v in zip(self._COLS, r)}
+
+    def top(self, study, k, by="sae", level=None):
+        by = _check_by(by)
+        where, args = "study_id = ? AND status = 'ok'", [study]
+        if level is not None:
+            where += " AND level = ?"
+            args.append(level)
+        cur = self.con.execute(f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} "
+                               f"ORDER BY {by} ASC, level ASC, idx ASC LIMIT ?", (*args, int(k)))
+        return list(self._dicts(cur))
+
+    def counts(self, study, level=None):
+        where, args = "study_id = ?", [study]
+        if level is not None:
+            where += " AND level = ?"
+            args.append(level)
+        out = {"ok": 0, "design-failed": 0, "diverged": 0}
+        for s, n in self.con.execute(f"SELECT status, COUNT(*) FROM trials WHERE {where} GROUP BY status", args):
+            out[s] = n
+        out["total"] = sum(out.values())
+        return out
+
+    def trials(self, study, level=None):
+        where, args = "study_id = ?", [study]
+        if level is not None:
+            where += " AND level = ?"
+            args.append(level)
+        # a separate cursor, fetched in pages, so an export never holds the table
+        cur = self.con.cursor()
+        cur.execute(f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} ORDER BY level, idx", args)
+        while True:
+            page = cur.fetchmany(5000)
+            if not page:
+                break
+            yield from self._dicts(page)
+
+
+class _LostClaim(Exception):
+    pass
+
+
+def _check_level(where: str, stored: LevelInfo, new: LevelInfo) -> None:
+    same = (stored.kind == new.kind and stored.count == new.count
+            and math.isclose(stored.accuracy, new.accuracy, rel_tol=1e-12, abs_tol=0.0)
+            and _canonical(stored.info.get("centers")) == _canonical(new.info.get("centers")))
+    if not same:
+        raise StoreError(
+            f"{where}: level {new.level} stored as {stored.kind} with {stored.count} candidates at accuracy "
+            f"{stored.accuracy:g}, now {new.kind} with {new.count} at {new.accuracy:g}: expected the same level "
+            "(the database was changed outside auvtune?)"
+        )
+
+
+# ============================================================================ memory
+class MemoryStore(Store):
+    """In-process store (dicts behind a lock): for tests, notebooks and throw-away sweeps.
+
+    Same contract as :class:`SQLiteStore`; nothing survives the process.
+    """
+
+    where = "<memory>"
+
+    def __init__(self):
+        self._lock = threading.RLock()
+        self._studies: dict[str, StudyInfo] = {}
+        self._levels: dict[tuple[int, int], LevelInfo] = {}
+        self._chunks: dict[tuple[int, int, int], dict] = {}
+        self._trials: dict[tuple[int, int, int], dict] = {}
+        self._runs: list[dict] = []
+
+    def open_study(self, name, config, identity, version):
+        with self._lock:
+            info = self._studies.get(name)
+            if info is None:
+                info = StudyInfo(len(self._studies) + 1, name, identity, json.loads(_canonical(config)),
+                                 version, time.time())
+                self._studies[name] = info
+        if info.identity != identity:
+            raise _mismatch(name, self.where, info.config, config)
+        return info
+
+    def get_study(self, name):
+        return self._studies.get(name)
+
+    def studies(self):
+        return sorted(self._studies.values(), key=lambda s: s.id)
+
+    def ensure_level(self, study, level):
+        with self._lock:
+            stored = self._levels.get((study, level.level))
+            if stored is None:
+                level = dataclasses.replace(level, info=json.loads(_canonical(level.info)))
+                self._levels[(study, level.level)] = level
+                cs = level.chunk_size
+                for j in range(level.n_chunks):
+                    self._chunks[(study, level.level, j)] = {
+                        "lo": j * cs, "hi": min((j + 1) * cs, level.count), "state": "todo",
+                        "owner": None, "lease": None}
+                return level
+        _check_level(self.where, stored, level)
+        return stored
+
+    def levels(self, study):
+        return [v for (s, _), v in sorted(self._levels.items()) if s == study]
+
+    def _level_chunks(self, study, level):
+        return sorted((k[2], v) for k, v in self._chunks.items() if k[0] == study and k[1] == level)
+
+    def claim(self, study, level, owner, n=1, lease=DEFAULT_LEASE):
+        now = time.time()
+        with self._lock:
+            chunks = self._level_chunks(study, level)
+            picked = [(j, c) for j, c in chunks if c["state"] == "todo"][:n]
+            if len(picked) < n:
+                for j, c in chunks:
+                    if len(picked) >= n:
+                        break
+                    if c["state"] == "claimed" and c["owner"] != owner and (c["lease"] < now or not owner_alive(c["owner"])):
+                        picked.append((j, c))
+            for _, c in picked:
+                c.update(state="claimed", owner=owner, lease=now + lease)
+            return [Chunk(level, j, c["lo"], c["hi"]) for j, c in picked]
+
+    def release(self, study, owner):
+        with self._lock:
+            n = 0
+            for (s, _, _), c in self._chunks.items():
+                if s == study and c["owner"] == owner and c["state"] == "claimed":
+                    c.update(state="todo", owner=None, lease=None)
+                    n += 1
+            return n
+
+    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
+        idx = np.asarray(idx, np.int64)
+        if len(idx) != chunk.hi - chunk.lo or (len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)):
+            raise StoreError(f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})")
+        lists = _row_lists(idx, cols)
+        with self._lock:
+            c = self._chunks.get((study, chunk.level, chunk.chunk))
+            if c is None or c["state"] != "claimed" or c["owner"] != owner:
+                return False
+            keys = [(study, chunk.level, i) for i in lists[0]]
+            if any(k in self._trials for k in keys) or len(set(keys)) != len(keys):
+                raise StoreError(f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: duplicate index: "
+                                 "expected every candidate to be recorded once")
+            for j, key in enumerate(keys):
+                row = {"level": chunk.level, "idx": key[2]}
+                for ci, name in enumerate(TRIAL_COLUMNS):
+                    row[name] = _none_nan(lists[ci + 1][j])
+                self._trials[key] = row
+            c.update(state="done", lease=None)
+            for (s, _, _), other in self._chunks.items():
+                if s == study and other["owner"] == owner and other["state"] == "claimed":
+                    other["lease"] = time.time() + lease
+            return True
+
+    def chunk_counts(self, study, level):
+        out = {"todo": 0, "claimed": 0, "done": 0}
+        for _, c in self._level_chunks(study, level):
+            out[c["state"]] += 1
+        return out
+
+    def begin_run(self, study, owner, executor):
+        with self._lock:
+            self._runs.append({"study": study, "owner": owner, "executor": executor, "started": time.time(),
+                               "finished": None, "evaluated": None, "seconds": None, "state": "running"})
+            return len(self._runs) - 1
+
+    def end_run(self, run, evaluated, seconds, state):
+        self._runs[run].update(finished=time.time(), evaluated=evaluated, seconds=seconds, state=state)
+
+    def runs(self, study):
+        return [{k: v for k, v in r.items() if k != "study"} for r in self._runs if r["study"] == study]
+
+    def _select(self, study, level):
+        return [r for (s, lv, _), r in sorted(self._trials.items())
+                if s == study and (level is None or lv == level)]
+
+    def top(self, study, k, by="sae", level=None):
+        by = _check_by(by)
+        rows = [r for r in self._select(study, level) if r["status"] == "ok"]
+        rows.sort(key=lambda r: (r[by], r["level"], r["idx"]))
+        return [dict(r) for r in rows[: int(k)]]
+
+    def counts(self, study, level=None):
+        out = {"ok": 0, "design-failed": 0, "diverged": 0}
+        for r in self._select(study, level):
+            out[r["status"]] += 1
+        out["total"] = sum(out.values())
+        return out
+
+    def trials(self, study, level=None):
+        for r in self._select(study, level):
+            yield dict(r)
+
+
+def open_store(store: "Store | str | Path", create: bool = True) -> Store:
+    """A :class:`Store` from a store or a path (SQLite file)."""
+    if isinstance(store, Store):
+        return store
+    if isinstance(store, (str, Path)):
+        return SQLiteStore(store, create=create)
+    raise ValidationError(f"store = {store!r}: expected a Store or a database path")

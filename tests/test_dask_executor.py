@@ -1,0 +1,64 @@
+"""The dask.distributed executor gives the local executor's results (issue 3, point 8)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from auvtune import search
+from auvtune.errors import ValidationError
+from auvtune.executors import DaskExecutor, make_executor
+
+distributed = pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    # real worker processes: chunks and results cross process boundaries (pickling)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=40) as cluster, Client(cluster) as c:
+        yield c
+
+
+def assert_same_trials(a, b):
+    """Same candidates and statuses; figures equal to rounding (a candidate's last bit
+    can depend on its place in a vectorised batch, and the chunks differ here)."""
+    ra, rb = list(a.trials()), list(b.trials())
+    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == \
+        [(t.level, t.index, t.params, t.extras, t.status) for t in rb]
+    for f in ("sae", "iae", "responsiveness", "normalised_responsiveness", "thrust_peak", "thrust_tv",
+              "thrust_int_sq", "excluded_samples"):
+        x = np.array([getattr(t, f) for t in ra], dtype=float)
+        y = np.array([getattr(t, f) for t in rb], dtype=float)
+        np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
+
+
+def test_local_cluster_gives_the_local_results(client, tmp_path):
+    cfg = search.default_config("heading", accuracy=2, search={"eta": (0.5, 1.5, 1.0)})
+    local = search.run_study(cfg, search.MemoryStore(), chunk_size=64)
+    exe = DaskExecutor(client=client)
+    remote = search.run_study(cfg, tmp_path / "dask.db", executor=exe, chunk_size=37)
+    assert remote.stats["executor"] == "dask"
+    assert remote.counts()["candidates"] == 190 * 2
+    workers = {w for w in client.run(lambda: 1)}
+    assert len(workers) == 2
+    assert_same_trials(remote, local)
+    assert remote.best().params == local.best().params
+
+
+def test_dask_scheduler_address_via_the_cli_path(client, tmp_path):
+    cfg = search.default_config("surge", accuracy=10)
+    by_address = search.run_study(cfg, tmp_path / "a.db", executor="dask", scheduler=client.scheduler.address)
+    local = search.run_study(cfg, search.MemoryStore())
+    assert_same_trials(by_address, local)
+
+
+def test_bad_scheduler_is_a_clear_error():
+    with pytest.raises(ValidationError, match="expected ADDRESS"):
+        make_executor("dask", None)
+    with pytest.raises(ValidationError, match="cannot connect"):
+        DaskExecutor("tcp://127.0.0.1:9", timeout=1)
+    with pytest.raises(ValidationError, match="expected local or dask"):
+        make_executor("spark")

@@ -1,0 +1,166 @@
+"""One contract test suite, run against every store backend (issue 3, point 6).
+
+A new backend joins by adding itself to the ``store`` fixture's params.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from auvtune.errors import StudyMismatchError
+from auvtune.store import (TRIAL_COLUMNS, Chunk, LevelInfo, MemoryStore, SQLiteStore, StoreError, new_owner,
+                           owner_alive)
+
+
+@pytest.fixture(params=["sqlite", "memory"])
+def store(request, tmp_path):
+    s = SQLiteStore(tmp_path / "contract.db") if request.param == "sqlite" else MemoryStore()
+    yield s
+    s.close()
+
+
+def _cols(idx, sae=None, status=None):
+    n = len(idx)
+    sae = np.asarray(sae if sae is not None else np.arange(n, 0, -1), float)
+    status = np.zeros(n, np.int8) if status is None else np.asarray(status, np.int8)
+    cols = {c: np.full(n, 0.5) for c in TRIAL_COLUMNS}
+    cols.update(p1=np.asarray(idx, float), p2=-np.asarray(idx, float), p3=np.full(n, np.nan), p4=np.full(n, np.nan),
+                sae=np.where(status == 0, sae, np.inf), iae=np.where(status == 0, sae * 0.01, np.inf),
+                status=status, reason=[None if s == 0 else f"reason {i}" for i, s in enumerate(status)],
+                excluded_samples=np.full(n, 3.0))
+    return cols
+
+
+def _dead_owner():
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    import socket
+
+    return f"{socket.gethostname()}:{p.pid}:dead"
+
+
+def test_study_is_created_once_and_another_config_under_its_name_is_refused(store):
+    a = store.open_study("s", {"grid": {"accuracy": 1}}, "id-a", "0.1.0")
+    again = store.open_study("s", {"grid": {"accuracy": 1}}, "id-a", "0.1.0")
+    assert again.id == a.id and again.config == {"grid": {"accuracy": 1}}
+    with pytest.raises(StudyMismatchError, match=r"grid.accuracy = 2 requested but 1 stored") as exc:
+        store.open_study("s", {"grid": {"accuracy": 2}}, "id-b", "0.1.0")
+    assert "\n" not in str(exc.value)
+    other = store.open_study("t", {"x": 1}, "id-b", "0.1.0")
+    assert other.id != a.id
+    assert [s.name for s in store.studies()] == ["s", "t"]
+    assert store.get_study("missing") is None
+
+
+def test_levels_are_idempotent_and_keep_their_chunk_size(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    lv = store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 3, 4, {}))
+    assert lv.n_chunks == 3
+    again = store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 3, 7, {}))  # resume with another chunk size
+    assert again.chunk_size == 4
+    with pytest.raises(StoreError, match="level 0"):
+        store.ensure_level(sid, LevelInfo(0, "grid", 0.5, 12, 3, 4, {}))
+    assert store.chunk_counts(sid, 0) == {"todo": 3, "claimed": 0, "done": 0}
+
+
+def test_claims_partition_the_level_and_writes_need_the_claim(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 0, 4, {}))
+    a, b = new_owner(), new_owner()
+    ca = store.claim(sid, 0, a, 2)
+    cb = store.claim(sid, 0, b, 2)
+    assert [(c.lo, c.hi) for c in ca] == [(0, 4), (4, 8)]
+    assert [(c.lo, c.hi) for c in cb] == [(8, 10)]  # live owners' claims are not taken
+    assert store.claim(sid, 0, b, 1) == []
+    # b cannot write a's chunk
+    assert store.write_chunk(sid, ca[0], b, np.arange(0, 4), _cols(range(0, 4))) is False
+    assert store.write_chunk(sid, ca[0], a, np.arange(0, 4), _cols(range(0, 4))) is True
+    # a written chunk cannot be written again (never recorded twice)
+    assert store.write_chunk(sid, ca[0], a, np.arange(0, 4), _cols(range(0, 4))) is False
+    with pytest.raises(StoreError):
+        store.write_chunk(sid, ca[1], a, np.arange(0, 3), _cols(range(0, 3)))  # wrong indices
+    assert store.chunk_counts(sid, 0) == {"todo": 0, "claimed": 2, "done": 1}
+    assert store.release(sid, a) == 1
+    assert store.chunk_counts(sid, 0) == {"todo": 1, "claimed": 1, "done": 1}
+    assert store.counts(sid)["total"] == 4
+
+
+def test_claims_of_a_dead_process_or_an_expired_lease_are_taken_over(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 6, 0, 2, {}))
+    dead = _dead_owner()
+    assert not owner_alive(dead) and owner_alive(new_owner())
+    store.claim(sid, 0, dead, 1)
+    me = new_owner()
+    other = "some-other-host:1:x"  # cannot be checked: alive until its lease expires
+    store.claim(sid, 0, other, 1, lease=-1.0)
+    store.claim(sid, 0, "some-other-host:2:y", 1, lease=3600.0)
+    got = store.claim(sid, 0, me, 5)
+    assert sorted(c.chunk for c in got) == [0, 1]  # the dead one's and the expired one, not the live lease
+    # the previous holder lost the claim: its late write is refused
+    assert store.write_chunk(sid, Chunk(0, 0, 0, 2), dead, np.arange(2), _cols(range(2))) is False
+    assert store.write_chunk(sid, Chunk(0, 0, 0, 2), me, np.arange(2), _cols(range(2))) is True
+
+
+def test_top_is_sorted_ascending_over_ok_trials_only(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 6, 0, 6, {}))
+    me = new_owner()
+    (ch,) = store.claim(sid, 0, me, 1)
+    sae = np.array([5.0, 1.0, 3.0, 0.5, 2.0, 1.0])
+    status = np.array([0, 0, 0, 1, 0, 2])
+    store.write_chunk(sid, ch, me, np.arange(6), _cols(range(6), sae, status))
+    top = store.top(sid, 10, by="sae")
+    assert [r["idx"] for r in top] == [1, 4, 2, 0]  # failed (0.5) and diverged (1.0) never rank
+    assert [r["sae"] for r in top] == sorted(r["sae"] for r in top)
+    assert [r["idx"] for r in store.top(sid, 2, by="iae")] == [1, 4]
+    assert store.counts(sid) == {"ok": 4, "design-failed": 1, "diverged": 1, "total": 6}
+    rows = list(store.trials(sid))
+    assert [r["idx"] for r in rows] == list(range(6))
+    failed = rows[3]
+    assert failed["status"] == "design-failed" and failed["reason"] == "reason 3"
+    assert failed["sae"] is None and rows[0]["reason"] is None  # not a number, not an error of 0
+    assert rows[0]["p3"] is None and math.isclose(rows[2]["p2"], -2.0)
+    assert rows[0]["excluded_samples"] == 3
+
+
+def test_levels_are_separate_index_spaces(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    me = new_owner()
+    for level in (0, 1):
+        store.ensure_level(sid, LevelInfo(level, "grid" if level == 0 else "refine", 1.0 / (level + 1), 3, 0, 3,
+                                          {"centers": [[level]]}))
+        (ch,) = store.claim(sid, level, me, 1)
+        assert store.write_chunk(sid, ch, me, np.arange(3), _cols(range(3), [3.0 - level, 2, 1]))
+    assert [lv.kind for lv in store.levels(sid)] == ["grid", "refine"]
+    assert store.levels(sid)[1].info == {"centers": [[1]]}
+    assert store.counts(sid, level=1)["total"] == 3 and store.counts(sid)["total"] == 6
+    assert [r["level"] for r in store.top(sid, 6)] == [0, 1, 0, 1, 1, 0]
+
+
+def test_runs_are_recorded(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    r = store.begin_run(sid, "o", "local")
+    store.end_run(r, 10, 1.5, "complete")
+    (run,) = store.runs(sid)
+    assert run["evaluated"] == 10 and run["seconds"] == 1.5 and run["state"] == "complete"
+
+
+def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):
+    p = tmp_path / "w.db"
+    s = SQLiteStore(p)
+    assert s.con.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    sid = s.open_study("s", {"a": 1}, "i", "v").id
+    s.ensure_level(sid, LevelInfo(0, "grid", 1.0, 2, 0, 2, {}))
+    me = new_owner()
+    (ch,) = s.claim(sid, 0, me, 1)
+    s.write_chunk(sid, ch, me, np.arange(2), _cols(range(2)))
+    s.close()
+    s2 = SQLiteStore(p, create=False)
+    assert s2.counts(sid)["total"] == 2 and s2.get_study("s").config == {"a": 1}
+    s2.close()

@@ -1,0 +1,124 @@
+"""`auvtune tune` and `auvtune results` (issue 3, point 9 and the bad-input list)."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+
+import pytest
+
+from auvtune.cli import main
+
+
+def run(argv, capsys):
+    code = 0
+    try:
+        main([str(a) for a in argv])
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def one_line_error(code, err, *words):
+    assert code == 2, (code, err)
+    assert "Traceback" not in err
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("pre-flight")]
+    assert len(lines) == 1 and lines[0].startswith("error: "), err
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    return lines[0]
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--range", "5:5"], ["--range", "5:5", "empty range"]),
+    (["--range", "0:-40:2"], ["--range", "expected LO:HI"]),
+    (["--accuracy", "0"], ["--accuracy", "0", "positive"]),
+    (["--accuracy", "-1"], ["--accuracy", "-1", "positive"]),
+    (["--accuracy", "0.3"], ["accuracy = 0.3", "does not divide", "0..-40", "nothing was run", "0.25 or 0.4"]),
+    (["--grid", "h_h9=0:-1:1"], ["--grid h_h9", "unknown parameter", "h_h1, h_h2, h_h3"]),
+    (["--grid", "eta=1:2"], ["--grid eta", "START:STOP:STEP"]),
+    (["--executor", "dask"], ["--scheduler", "ADDRESS"]),
+    (["--range", "-1:-40"], ["does not contain 0"]),
+])
+def test_bad_input_is_one_line_and_exit_code_2(args, words, capsys, tmp_path):
+    code, _, err = run(["tune", "heading", *args, "--db", tmp_path / "x.db"], capsys)
+    one_line_error(code, err, *words)
+
+
+def test_unknown_parameter_for_surge(capsys, tmp_path):
+    code, _, err = run(["tune", "surge", "--grid", "h_h1=0:1:1", "--db", tmp_path / "x.db"], capsys)
+    one_line_error(code, err, "unknown parameter of surge", "zeta_s, omega_ns")
+
+
+def test_literal_diving_grid_is_refused_with_its_figures(capsys, tmp_path):
+    db = tmp_path / "d.db"
+    code, _, err = run(["tune", "diving", "--no-refine", "--db", db], capsys)
+    line = one_line_error(code, err, "1.67e+17", "years", "database", "nothing was run", "--refine 1")
+    assert "max-candidates" in line
+    assert not db.exists()  # refused before anything was created
+
+
+def test_database_holding_another_configuration_under_the_name(capsys, tmp_path):
+    db = tmp_path / "m.db"
+    code, out, _ = run(["tune", "heading", "--accuracy", "10", "--study", "s", "--db", db, "--json"], capsys)
+    assert code == 0
+    code, _, err = run(["tune", "heading", "--accuracy", "5", "--study", "s", "--db", db], capsys)
+    one_line_error(code, err, "study 's'", "grid.accuracy = 5.0 requested but 10.0 stored")
+
+
+def test_tune_json_and_results_ranking_in_table2_form(capsys, tmp_path):
+    db = tmp_path / "s.db"
+    code, out, err = run(["tune", "surge", "--accuracy", "10", "--db", db, "--json"], capsys)
+    assert code == 0, err
+    s = json.loads(out)
+    for key in ("best", "candidates", "excluded", "failed", "seconds"):
+        assert key in s
+    assert set(s["best"]) >= {"params", "error"}
+    assert s["candidates"] == 25 and s["excluded"] == 0
+    assert set(s["best"]["params"]) == {"zeta_s", "omega_ns"}
+    assert s["best"]["error"] == s["best"]["sae"]  # surge's default error is the bare sum
+    csv_path = tmp_path / "all.csv"
+    code, out, err = run(["results", "--db", db, "--top", "3", "--csv", csv_path], capsys)
+    assert code == 0, err
+    p = s["best"]["params"]
+    assert f"[zeta_s, omega_ns] = [{p['zeta_s']:g}, {p['omega_ns']:g}]" in out
+    with open(csv_path) as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 25  # every row exported
+    assert {r["status"] for r in rows} <= {"ok", "design-failed", "diverged"}
+    assert rows[0]["zeta_s"] == "0.0" and rows[0]["omega_ns"] == "0.0"
+
+
+def test_table2_heading_row_end_to_end_with_the_paper_beside_it(capsys, tmp_path):
+    db = tmp_path / "h.db"
+    code, out, err = run(["tune", "heading", "--db", db], capsys)
+    assert code == 0, err
+    assert "pre-flight" in err and "780 of 10,660" in err and "9,880 left out" in err
+    assert "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out
+    assert "paper (Table 2): 2.98 at [h_h1, h_h2, h_h3] = [-0, -39, -40]" in out
+    assert "optimum on the edge of its range" in out and "h_h3 = -40" in out
+    # results shows the same, and a second tune resumes instead of recomputing
+    code, out2, _ = run(["results", "--db", db, "--top", "1"], capsys)
+    assert code == 0 and "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out2 and "paper (Table 2)" in out2
+    code, out3, _ = run(["tune", "heading", "--db", db, "--json"], capsys)
+    j = json.loads(out3)
+    assert j["run"]["evaluated"] == 0 and j["candidates"] == 780
+
+
+def test_results_errors(capsys, tmp_path):
+    code, _, err = run(["results", "--db", tmp_path / "none.db"], capsys)
+    one_line_error(code, err, "not found")
+    db = tmp_path / "x.db"
+    run(["tune", "surge", "--accuracy", "20", "--db", db, "--json"], capsys)
+    code, _, err = run(["results", "--db", db, "--study", "nope"], capsys)
+    one_line_error(code, err, "--study = 'nope'", "expected one of surge-")
+
+
+def test_installed_command_exit_code_and_no_traceback(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "auvtune.cli", "tune", "heading", "--accuracy", "0.3",
+                        "--db", str(tmp_path / "x.db")], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("error: ") and "does not divide" in r.stderr
