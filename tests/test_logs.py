@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import re
 
 import numpy as np
@@ -251,4 +250,3 @@ def test_files_that_do_not_overlap(tmp_path):
     (d / "b.csv").write_text("time,u\n" + "".join(f"{100 + 0.1 * k},1\n" for k in range(30)))
     with pytest.raises(LogError, match="do not overlap"):
         load_experiment(d)
-    assert math.isfinite(0.1)

@@ -630,8 +630,8 @@ def experiment_cmd(model, vehicle_file, excitation, duration, rate, noise, seed,
     if as_json:
         emit_json(info)
         return
-    console.print(f"wrote {out_file}: {m.title}, {excitation}, {exp.samples} samples at {rate:g} Hz, "
-                  f"noise " + ", ".join(f"{k} {s:g}" for k, s in tr["noise_std"].items()))
+    click.echo(f"wrote {out_file}: {m.title}, {excitation}, {exp.samples} samples at {rate:g} Hz, "
+               f"noise " + ", ".join(f"{k} {s:g}" for k, s in tr["noise_std"].items()))
 
 
 @cli.command("identify")

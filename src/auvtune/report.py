@@ -18,6 +18,7 @@ import dataclasses
 import html
 import json
 import math
+import re
 import time
 import tomllib
 from importlib import resources
@@ -277,7 +278,7 @@ def render_markdown(title: str, sections: list[Section]) -> str:
 _CSS = """
 body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}
 h1{font-size:1.7em;border-bottom:2px solid #345;padding-bottom:.2em}h2{font-size:1.3em;margin-top:1.8em;color:#234}
-table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.92em}th,td{border:1px solid #bbb;padding:.3em .6em;text-align:right}
+table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.92em}th,td{border:1px solid #bbb;padding:.3em .6em;text-align:left}td.num{text-align:right}
 th{background:#e8eef4}td:first-child,th:first-child{text-align:left}caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}
 tr:nth-child(even) td{background:#f7f9fb}img{max-width:100%;border:1px solid #ccc}figure{margin:1em 0}figcaption{font-style:italic;color:#555}
 .ok{color:#176c2a;font-weight:600}.no{color:#a31b1b;font-weight:600}code{background:#f2f2f2;padding:0 .2em}
@@ -294,6 +295,9 @@ def _inline(text: str) -> str:
     return t.replace("HOLDS", '<span class="ok">holds</span>').replace("FAILS", '<span class="no">does not hold</span>')
 
 
+_NUMERIC = re.compile(r"^\s*[-+]?(\d|\[|inf|n/a)")
+
+
 def render_html(title: str, sections: list[Section]) -> str:
     out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
            f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
@@ -308,7 +312,8 @@ def render_html(title: str, sections: list[Section]) -> str:
                 out.append(f"<caption>{_inline(caption)}</caption>")
             out.append("<tr>" + "".join(f"<th>{_inline(h)}</th>" for h in header) + "</tr>")
             for r in rows:
-                out.append("<tr>" + "".join(f"<td>{_inline(c)}</td>" for c in r) + "</tr>")
+                out.append("<tr>" + "".join(
+                    f'<td class="{"num" if _NUMERIC.match(c) else "txt"}">{_inline(c)}</td>' for c in r) + "</tr>")
             out.append("</table>")
         for caption, path in s.images:
             data = base64.b64encode(Path(path).read_bytes()).decode()
@@ -368,7 +373,7 @@ def reading_name(error: str, smooth: bool) -> str:
 QUICK_OVERRIDES = {
     "surge": {"accuracy": 2.0},
     "heading": {"accuracy": 2.0},
-    "diving": {"refine_to": 0.01},
+    "diving": {"refine_to": 0.1},
 }
 
 
@@ -637,19 +642,32 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
 def table1_section(t1: dict) -> Section:
     """Table 1 (system identification) section, from :func:`auvtune.sysid.reproduce_table1` output."""
     s = Section("Table 1: system identification on synthetic experiments")
-    if t1.get("description"):
-        s.paragraphs.append(t1["description"])
+    noise = t1["rows"][0].get("noise_std") if t1.get("rows") else None
+    s.paragraphs.append(
+        t1.get("description", "") + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
+        + (f", sensor noise (std) {', '.join(f'{k} {v:g}' for k, v in noise.items())}" if isinstance(noise, dict) else "")
+        + ". The fit is MATLAB compare's NRMSE, 100 (1 - ||y - y_hat|| / ||y - mean(y)||), averaged over the outputs. "
+        "Parameters the data cannot separate from a partner are held (see docs/sysid.md).")
     rows = []
     for r in t1.get("rows", []):
-        rows.append([r["motion"], r.get("initial", ""), fmt(r.get("fit_sim")), fmt(r.get("fit_nlgreyest")),
-                     fmt(r.get("fit_pem")), r.get("estimates", ""), r.get("truth", ""),
-                     f"{fmt(r.get('paper_sim'), 1)} / {fmt(r.get('paper_nlgreyest'), 1)} / {fmt(r.get('paper_pem'), 1)}"])
-    s.tables.append(("Fit (NRMSE %, MATLAB compare) of the initial guess (sim), the simulation-error and the "
-                     "prediction-error estimators; ours, then the paper's",
-                     ["motion", "initial guess", "sim", "sim-error (nlgreyest)", "pred-error (pem)",
-                      "estimates", "truth (Table 1 final)", "paper sim / nlgreyest / pem"], rows))
+        est = r["estimates"]["sim"]
+        se = r["std_errors"]["sim"]
+        rows.append([
+            r["motion"],
+            ", ".join(f"{k} = {v:g}" for k, v in r["initial"].items()),
+            f"{fmt(r['fit_mean']['sim'], 1)} ({fmt(r['paper_fit'].get('sim'), 1)})",
+            f"{fmt(r['fit_mean']['nlgreyest'], 1)} ({fmt(r['paper_fit'].get('nlgreyest'), 1)})",
+            f"{fmt(r['fit_mean']['pem'], 1)} ({fmt(r['paper_fit'].get('pem'), 1)})",
+            ", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est),
+            ", ".join(f"{k} = {v:g}" for k, v in r["true"].items()),
+            ", ".join(f"{k}" for k in r["held"]) or "-",
+        ])
+    s.tables.append(("Ours (paper's in brackets): fit % of the initial guess (sim), the simulation-error "
+                     "estimator (nlgreyest) and the prediction-error estimator (pem); simulation-error "
+                     "estimates +- standard error",
+                     ["motion", "initial guess", "sim", "nlgreyest", "pem", "estimates", "truth (Table 1 final)", "held"],
+                     rows))
     return s
-
 
 def _r_only(tab: dict, key: str = "R") -> dict:
     return {sub: {k: {sig: d[key] for sig, d in row.items()} for k, row in t.items()} for sub, t in tab.items()}
@@ -713,7 +731,8 @@ def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = 
         sysid = None
     if sysid is not None and hasattr(sysid, "reproduce_table1"):
         say("Table 1: identification", 0.0)
-        t1 = sysid.reproduce_table1(quick=quick)
+        # --quick: shorter experiments (30 s instead of each model's default)
+        t1 = sysid.reproduce_table1(seed=0, duration=30.0 if quick else None)
         watch.lap("table 1 (identification)")
 
     av = averages(t3["combined"])

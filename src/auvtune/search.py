@@ -1140,8 +1140,9 @@ class Plan:
             else:
                 out.append(f"refinement step to accuracy {lv.accuracy:g}: at most {lv.count:,} candidates "
                            f"({lv.window:,} per level, with re-centring)")
-        out.append(f"estimated {human_seconds(self.seconds)} at {self.rate:,.0f} candidates/s (calibrated), "
-                   f"database ~{human_bytes(self.db_bytes)}")
+        bound = "" if all(lv.exact for lv in self.levels) else "at most "
+        out.append(f"estimated {bound}{human_seconds(self.seconds)} at {self.rate:,.0f} candidates/s (calibrated), "
+                   f"database {bound or '~'}{human_bytes(self.db_bytes)}")
         out += self.notes
         return out
 
@@ -1259,7 +1260,8 @@ def make_plan(config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES,
     levels, space0, notes = _plan_levels(config, max_candidates)
     total = sum(lv.count for lv in levels)
     if calibrate and space0.count > 0:
-        rates = _calibrate(config, space0)
+        # refinement spends its time at the fine accuracy: calibrate on a sample of that grid
+        rates = _calibrate(config, config.space() if config.refining else space0)
     else:
         rates = {"design": 5e5, "simulate": 8e3, "storage": 2e5, "bytes_per_row": 150.0}
     rate = 1.0 / (1 / rates["design"] + 1 / rates["simulate"] + 1 / rates["storage"])
@@ -1437,9 +1439,10 @@ class Study:
         c = self.store.counts(self.info.id)
         levels = self.levels
         expected = sum(lv.count for lv in levels)
-        done = all(self.store.chunk_counts(self.info.id, lv.level)["todo"] == 0 and
-                   self.store.chunk_counts(self.info.id, lv.level)["claimed"] == 0 for lv in levels)
-        complete = bool(levels) and done and self.stats.get("complete", True) and c["total"] == expected
+        done = all(self.store.chunk_counts(self.info.id, lv.level)["done"] == lv.n_chunks for lv in levels)
+        # a run that ended normally walked the whole schedule (refinement levels are made as it goes)
+        finished = any(r["state"] == "complete" for r in self.store.runs(self.info.id))
+        complete = bool(levels) and done and finished and c["total"] == expected
         return {"candidates": c["total"], "ok": c["ok"], "failed": c["design-failed"], "diverged": c["diverged"],
                 "excluded": levels[0].excluded if levels else 0, "expected": expected, "complete": complete}
 
@@ -1707,7 +1710,6 @@ def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", nam
     stats = {"evaluated": 0, "design_s": 0.0, "simulate_s": 0.0, "storage_s": 0.0, "decode_s": 0.0,
              "lost_chunks": 0, "executor": exe.name}
     t_start = time.perf_counter()
-    total = plan.candidates
     done_before = st.counts(info.id)["total"]
     done = done_before
     state = "failed"

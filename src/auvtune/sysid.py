@@ -592,9 +592,6 @@ class _Problem:
             ok[a:b] = status == 0
         return out, lat, ok
 
-    def total_samples(self) -> int:
-        return int(np.sum(self.K + 1))
-
     def n_simulations(self) -> float:
         """Simulated sample intervals expressed as full-length simulations of all experiments."""
         return self.n_steps / max(1, int(np.sum(self.K)))

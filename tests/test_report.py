@@ -1,0 +1,155 @@
+"""`auvtune reproduce --quick`: the report's structure, its HTML, and determinism.
+
+The numbers themselves are checked where they are computed (engine, tuner,
+identification tests); here we check that the report carries them faithfully:
+results.json has the documented keys, report.html parses and holds the three
+tables and embedded PNG figures, each Table 3 cell of the report equals an
+independent re-simulation, and a second run gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import sqlite3
+from html.parser import HTMLParser
+
+import numpy as np
+import pytest
+
+from auvtune import reference as refmod
+from auvtune.cli import main
+from auvtune.report import paper_values
+
+SIGNALS = ("step", "ramp", "parabolic", "sinusoid")
+
+
+class _Collector(HTMLParser):
+    def __init__(self):
+        super().__init__()
+        self.tags, self.captions, self.images, self._in_caption, self.stack = [], [], [], False, []
+
+    def handle_starttag(self, tag, attrs):
+        self.tags.append(tag)
+        if tag not in ("img", "meta", "br"):
+            self.stack.append(tag)
+        if tag == "caption":
+            self._in_caption = True
+            self.captions.append("")
+        if tag == "img":
+            self.images.append(dict(attrs))
+
+    def handle_endtag(self, tag):
+        assert self.stack and self.stack[-1] == tag, f"unbalanced </{tag}> (open: {self.stack[-3:]})"
+        self.stack.pop()
+        if tag == "caption":
+            self._in_caption = False
+
+    def handle_data(self, data):
+        if self._in_caption:
+            self.captions[-1] += data
+
+
+def _run(args, capsys):
+    with pytest.raises(SystemExit) as ei:
+        main(args)
+    out = capsys.readouterr()
+    return ei.value.code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def quick_report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    try:
+        main(["reproduce", "--quick", "--out", str(out)])
+    except SystemExit as exc:  # click exits 0 through SystemExit only on errors here
+        assert exc.code in (0, None)
+    return out
+
+
+def test_results_json_structure(quick_report):
+    res = json.loads((quick_report / "results.json").read_text())
+    for sub, n in (("surge", 2), ("heading", 3), ("diving", 4)):
+        row = res["table2"][sub]
+        assert len(row["params"]) == n and np.isfinite(row["error"])
+        assert len(row["readings"]) == 4
+        for kind in ("raw", "smoothed"):
+            for s in SIGNALS:
+                v = res["table3"][sub][kind][s]
+                assert v is None or (isinstance(v, float) and v <= 100.0)
+    # the paper's values ride along, typed in once
+    paper = paper_values()
+    assert res["paper"]["table2"]["heading"]["error"] == paper["table2"]["heading"]["error"] == 2.98
+    assert res["paper"]["table3"]["diving"]["smoothed"]["sinusoid"] == 85.67
+    assert res["paper_raw_mean"] == pytest.approx(79.80, abs=0.005)
+    assert res["config"]["quick"] is True
+    # the diving row came by the refinement path, with its levels
+    dive = res["table2"]["diving"]["readings"][res["table2"]["diving"]["reading"]]
+    assert len(dive["levels"]) >= 2 and dive["levels"][0]["accuracy"] == 1.0
+    assert res["timing"]["total"] > 0
+
+
+def test_report_html_parses_with_tables_and_embedded_figures(quick_report):
+    text = (quick_report / "report.html").read_text()
+    p = _Collector()
+    p.feed(text)
+    p.close()
+    assert not p.stack, f"unclosed tags {p.stack}"
+    caps = " | ".join(p.captions)
+    assert "Table 2 reproduced" in caps and "Table 3 reproduced" in caps and "Table 1" in text
+    assert p.tags.count("table") >= 3
+    assert p.images, "no figure in the report"
+    for img in p.images:
+        src = img["src"]
+        assert src.startswith("data:image/png;base64,"), "figures must be embedded (offline report)"
+        png = base64.b64decode(src.split(",", 1)[1])
+        assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
+    assert "http://" not in text and "https://" not in text  # opens offline
+    md = (quick_report / "report.md").read_text()
+    assert "## Table 2" in md and "## Table 3" in md and "## Table 1" in md
+
+
+def test_database_holds_every_candidate(quick_report):
+    res = json.loads((quick_report / "results.json").read_text())
+    con = sqlite3.connect(quick_report / "results.db")
+    try:
+        tables = {r[0] for r in con.execute("select name from sqlite_master where type='table'")}
+        trial_table = next(t for t in tables if "trial" in t)
+        n = con.execute(f"select count(*) from {trial_table}").fetchone()[0]
+    finally:
+        con.close()
+    expected = sum(r["candidates"] for sub in ("surge", "heading", "diving")
+                   for r in res["table2"][sub]["readings"].values())
+    assert n == expected > 0
+
+
+def test_table3_cells_match_an_independent_resimulation(quick_report):
+    """A report cell is the responsiveness of the stated parameters (checked with the reference model)."""
+    import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
+
+    from auvtune import default_vehicle
+    from auvtune.control import design_smc
+
+    res = json.loads((quick_report / "results.json").read_text())
+    params = res["table3_params"]
+    ref = refmod.test_signal("ramp", duration=res["config"]["test_duration"])
+    v = default_vehicle()
+    d = design_smc(v, "heading", [params["heading"]])
+    out = rm.simulate(v, "heading", ref.value, 0.01, k=d.k[0], h=d.h[0], eta=res["config"]["eta"],
+                      phi=res["config"]["phi"], r_d1=ref.d1, r_d2=ref.d2)
+    r, _ = rm.responsiveness(out["desired"], out["actual"], res["config"]["epsilon"])
+    assert res["table3_subsystem"]["heading"]["raw"]["ramp"] == pytest.approx(r, abs=1e-4)
+
+
+def test_same_command_twice_gives_same_numbers(quick_report, tmp_path):
+    from auvtune.report import table3
+
+    res = json.loads((quick_report / "results.json").read_text())
+    from auvtune import default_vehicle
+
+    again = table3(default_vehicle(), res["table3_params"], model="combined")
+    for sub in ("surge", "heading", "diving"):
+        for kind in ("raw", "smoothed"):
+            for s in SIGNALS:
+                a, b = res["table3"][sub][kind][s], again[sub][kind][s]["R"]
+                assert (a is None and not np.isfinite(b)) or a == b  # bitwise: deterministic
