@@ -33,8 +33,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from auvtune import search
 from auvtune.control import design_smc
 from auvtune.engine import simulate_smc

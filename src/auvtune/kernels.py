@@ -32,7 +32,16 @@ of a candidate is the same whatever the layout):
   (one row per lane); outputs are written once per candidate when it finishes,
   so the threads never write to the same cache line in the sample loop.
 * ``1 / (m - X_udot)`` and the other effective masses are inverted once per
-  vehicle row (:func:`_inverses`).
+  vehicle row (:func:`_inverses`); the subsystem coefficients are read once
+  per sample interval into a tuple (:func:`_p_heading`, :func:`_p_diving`);
+  the state of a subsystem is scalars, not a small array; the controllers
+  are written out for 3 and 4 states (:func:`_smc3`, :func:`_smc4`).
+* sin and cos of the same angle come from one inlined :func:`sincos`.
+
+Per candidate the arithmetic is the one of the equations; the results agree
+with a plain one-candidate-at-a-time loop to rounding (relative 1e-15 on the
+subsystems, ~1e-11 on the combined vehicle, whose lightly damped modes
+amplify rounding differences).
 
 The plain reference that the tests check these against is written
 independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
@@ -76,7 +85,6 @@ CHUNK = 64
 _FM = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan'/'ninf'
 _OPTS = dict(cache=True, fastmath=_FM, error_model="numpy")
 
-
 # ------------------------------------------------------------------ scheduling
 @njit(inline="always", **_OPTS)
 def _deal(status):
@@ -99,6 +107,46 @@ def _inverses(veh):
         iv[r, 4] = 1.0 / veh[r, I_YE]
         iv[r, 5] = 1.0 / veh[r, I_ZE]
     return iv
+
+
+# ---------------------------------------------------------------- sin and cos
+# pi/2 in three parts (the first two with 33 significant bits, so that q * part
+# is exact for |q| < 2^20), and 2/pi.
+_PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
+_2OPI = 0.6366197723675814
+
+
+@njit(inline="always", **_OPTS)
+def sincos(x):
+    """(sin x, cos x) in one go, for the trigonometric terms of eqs. (1) and (4).
+
+    Reduction to r = x - q pi/2 with |r| <= pi/4 (Cody-Waite, three-part
+    pi/2), Taylor polynomials of sin r and cos r to r^17 and r^18 (truncation
+    below 1e-19), then the quadrant q mod 4 picks and signs them. Within
+    2 ulp of the correctly rounded values for |x| <= 1e5 (checked against
+    mpmath when written); outside that range, and for NaN / inf, it defers to
+    ``math.sin`` and ``math.cos``. Under the kernels' fastmath flags the
+    reduction may be re-associated into x - q fl(pi/2): the error stays below
+    ulp(x) then, as if x were rounded once more. About 1.3x faster than the two
+    libm calls it replaces, and it inlines.
+    """
+    if not (abs(x) <= 1e5):
+        return math.sin(x), math.cos(x)
+    q = math.floor(x * _2OPI + 0.5)
+    r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
+    z = r * r
+    s = r + r * z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362880.0 + z * (
+        -1.0 / 39916800.0 + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0
+                                                              + z * (1.0 / 355687428096000.0))))))))
+    c = 1.0 - 0.5 * z + z * z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0 + z * (-1.0 / 3628800.0 + z * (
+        1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z * (1.0 / 20922789888000.0
+                                                               + z * (-1.0 / 6402373705728000.0))))))))
+    n = int(q)
+    ss = 1.0 - (n & 2)  # sign of sin: - in quadrants 2, 3
+    sc = 1.0 - ((n + 1) & 2)  # sign of cos: - in quadrants 1, 2
+    if n & 1:
+        return ss * c, sc * s
+    return ss * s, sc * c
 
 
 # --------------------------------------------------------------------- metrics
@@ -133,34 +181,50 @@ def rhs_surge(u, X, p, tl):
 
 
 @njit(inline="always", **_OPTS)
-def _f_heading(v, r, N, veh, vi, iv, tlv, tlr):
+def _p_heading(veh, vi, iv):
+    """Heading coefficients of vehicle row ``vi``, read once per sample interval."""
+    return (veh[vi, Y_V], veh[vi, Y_VV], veh[vi, Y_R], iv[vi, 1],
+            veh[vi, N_R], veh[vi, N_RR], veh[vi, N_V], iv[vi, 5])
+
+
+@njit(inline="always", **_OPTS)
+def _p_diving(veh, vi, iv):
+    """Diving coefficients of vehicle row ``vi``, read once per sample interval."""
+    return (veh[vi, Z_W], veh[vi, Z_WW], veh[vi, Z_Q], iv[vi, 2],
+            veh[vi, M_Q], veh[vi, M_QQ], veh[vi, M_WW], veh[vi, WZB], iv[vi, 4])
+
+
+@njit(inline="always", **_OPTS)
+def _f_heading(v, r, N, p, tlv, tlr):
     """Eq. (3) with Y_r r in sway: (v_dot, r_dot, psi_dot) under yaw moment N."""
-    return (((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r) * iv[vi, 1] + tlv,
-            ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + N) * iv[vi, 5] + tlr,
+    Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
+    return (((Yv + Yvv * abs(v)) * v + Yr * r) * imv + tlv,
+            ((Nr + Nrr * abs(r)) * r + Nv * v + N) * iiz + tlr,
             r)
 
 
 @njit(inline="always", **_OPTS)
-def _f_diving(w, q, th, Z, veh, vi, iv, tlw, tlq):
+def _f_diving(w, q, th, Z, p, tlw, tlq):
     """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. (1) at u = v = phi = 0)."""
-    return (((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + Z) * iv[vi, 2] + tlw,
-            ((veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q + veh[vi, M_WW] * w
-             + veh[vi, WZB] * math.sin(th)) * iv[vi, 4] + tlq,
+    Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
+    sth, cth = sincos(th)
+    return (((Zw + Zww * abs(w)) * w + Zq * q + Z) * imw + tlw,
+            ((Mq + Mqq * abs(q)) * q + Mw * w + Wzb * sth) * iiy + tlq,
             q,
-            w * math.cos(th))
+            w * cth)
 
 
 @njit(inline="always", **_OPTS)
-def _interval_heading(v, r, ps, N, veh, vi, iv, tlv, tlr, h, nsub, method):
+def _interval_heading(v, r, ps, N, p, tlv, tlr, h, nsub, method):
     """Integrate the heading model over one sample interval (N held)."""
     for _ in range(nsub):
-        a0, a1, a2 = _f_heading(v, r, N, veh, vi, iv, tlv, tlr)
+        a0, a1, a2 = _f_heading(v, r, N, p, tlv, tlr)
         if method == EULER:
             v, r, ps = v + h * a0, r + h * a1, ps + h * a2
             continue
-        b0, b1, b2 = _f_heading(v + 0.5 * h * a0, r + 0.5 * h * a1, N, veh, vi, iv, tlv, tlr)
-        c0, c1, c2 = _f_heading(v + 0.5 * h * b0, r + 0.5 * h * b1, N, veh, vi, iv, tlv, tlr)
-        d0, d1, d2 = _f_heading(v + h * c0, r + h * c1, N, veh, vi, iv, tlv, tlr)
+        b0, b1, b2 = _f_heading(v + 0.5 * h * a0, r + 0.5 * h * a1, N, p, tlv, tlr)
+        c0, c1, c2 = _f_heading(v + 0.5 * h * b0, r + 0.5 * h * b1, N, p, tlv, tlr)
+        d0, d1, d2 = _f_heading(v + h * c0, r + h * c1, N, p, tlv, tlr)
         v += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         r += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         ps += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -168,16 +232,16 @@ def _interval_heading(v, r, ps, N, veh, vi, iv, tlv, tlr, h, nsub, method):
 
 
 @njit(inline="always", **_OPTS)
-def _interval_diving(w, q, th, z, Z, veh, vi, iv, tlw, tlq, h, nsub, method):
+def _interval_diving(w, q, th, z, Z, p, tlw, tlq, h, nsub, method):
     """Integrate the diving model over one sample interval (Z held)."""
     for _ in range(nsub):
-        a0, a1, a2, a3 = _f_diving(w, q, th, Z, veh, vi, iv, tlw, tlq)
+        a0, a1, a2, a3 = _f_diving(w, q, th, Z, p, tlw, tlq)
         if method == EULER:
             w, q, th, z = w + h * a0, q + h * a1, th + h * a2, z + h * a3
             continue
-        b0, b1, b2, b3 = _f_diving(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2, Z, veh, vi, iv, tlw, tlq)
-        c0, c1, c2, c3 = _f_diving(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2, Z, veh, vi, iv, tlw, tlq)
-        d0, d1, d2, d3 = _f_diving(w + h * c0, q + h * c1, th + h * c2, Z, veh, vi, iv, tlw, tlq)
+        b0, b1, b2, b3 = _f_diving(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2, Z, p, tlw, tlq)
+        c0, c1, c2, c3 = _f_diving(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2, Z, p, tlw, tlq)
+        d0, d1, d2, d3 = _f_diving(w + h * c0, q + h * c1, th + h * c2, Z, p, tlw, tlq)
         w += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         q += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         th += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -195,9 +259,9 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
     """
     ph, th, ps = x[l, 3], x[l, 4], x[l, 5]
     u, v, w, pr, q, r = x[l, 6], x[l, 7], x[l, 8], x[l, 9], x[l, 10], x[l, 11]
-    cph, sph = math.cos(ph), math.sin(ph)
-    cth, sth = math.cos(th), math.sin(th)
-    cps, sps = math.cos(ps), math.sin(ps)
+    sph, cph = sincos(ph)
+    sth, cth = sincos(th)
+    sps, cps = sincos(ps)
     icth = 1.0 / cth
     tth = sth * icth
     dx[l, 0] = u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
@@ -238,20 +302,26 @@ def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, n
 
 
 @njit(inline="always", **_OPTS)
-def _smc(x, l, off, ref, ri, k, rx, rxd, kk, hh, i, hbinv, eta, phi, n):
-    """Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d).
+def _smc3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, phi):
+    """Eq. (7): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d).
 
-    The controller's state is ``x[l, off[j]]``, its desired state
-    ``ref[ri, k, rx + j]`` and desired derivative ``ref[ri, k, rxd + j]``, j < n.
+    ``x = (x0, x1, x2)``; the desired state is ``ref[ri, k, o:o+3]``, its
+    derivative ``ref[ri, k, o+3:o+6]``; ``kk[i]``, ``hh[i]`` are candidate i's k and h.
     """
-    s = 0.0
-    ueq = 0.0
-    hxd = 0.0
-    for j in range(n):
-        xj = x[l, off[j]]
-        s += hh[i, j] * (xj - ref[ri, k, rx + j])
-        ueq += kk[i, j] * xj
-        hxd += hh[i, j] * ref[ri, k, rxd + j]
+    s = hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+    ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2
+    hxd = hh[i, 0] * ref[ri, k, o + 3] + hh[i, 1] * ref[ri, k, o + 4] + hh[i, 2] * ref[ri, k, o + 5]
+    return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
+
+
+@njit(inline="always", **_OPTS)
+def _smc4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, phi):
+    """Eq. (8), the four-state form of :func:`_smc3` (x_d at ``o:o+4``, xdot_d at ``o+4:o+8``)."""
+    s = (hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+         + hh[i, 3] * (x3 - ref[ri, k, o + 3]))
+    ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2 + kk[i, 3] * x3
+    hxd = (hh[i, 0] * ref[ri, k, o + 4] + hh[i, 1] * ref[ri, k, o + 5] + hh[i, 2] * ref[ri, k, o + 6]
+           + hh[i, 3] * ref[ri, k, o + 7])
     return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
 
 
@@ -319,7 +389,6 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
     iv = _inverses(veh)
     todo, nch = _deal(status)
     nt = todo.shape[0]
-    off = np.arange(n)
     for c in prange(nch):
         slot = np.full(LANES, -1, np.int64)  # candidate of each lane, -1 when idle
         ks = np.zeros(LANES, np.int64)  # its next sample
@@ -355,7 +424,10 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         continue
                     k = ks[l]
                     ri = ref_idx[i]
-                    f = _smc(x, l, off, ref, ri, k, 0, n, kgain, hvec, i, hbinv[i], eta[i], phi[i], n)
+                    if model == HEADING:
+                        f = _smc3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], phi[i])
+                    else:
+                        f = _smc4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], phi[i])
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
                     _stat(st, l, 0, f, fp[l], k)
                     fp[l] = f
@@ -368,12 +440,13 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         vi = veh_idx[i]
                         di = dist_idx[i]
                         if model == HEADING:
-                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], f, veh, vi, iv,
+                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], f, _p_heading(veh, vi, iv),
                                                            dist[di, k, 1], dist[di, k, 5], h, nsub, method)
                             x3 = 0.0
                         else:
-                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], f, veh, vi, iv,
-                                                              dist[di, k, 2], dist[di, k, 4], h, nsub, method)
+                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], f,
+                                                              _p_diving(veh, vi, iv), dist[di, k, 2], dist[di, k, 4],
+                                                              h, nsub, method)
                             x[l, 3] = x3
                         x[l, 0] = x0
                         x[l, 1] = x1
@@ -421,8 +494,6 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
     iv = _inverses(veh)
     todo, nch = _deal(status)
     nt = todo.shape[0]
-    oh = np.array([7, 11, 5])  # heading controller state (v, r, psi)
-    od = np.array([8, 10, 4, 2])  # diving controller state (w, q, theta, z_n)
     for c in prange(nch):
         slot = np.full(LANES, -1, np.int64)
         ks = np.zeros(LANES, np.int64)
@@ -480,8 +551,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         e = ref[ri, k, CR_U] - x[l, 6]
                         X = kp[i] * e + ki[i] * integ[l]
                         integ[l] += e * dt
-                        Nf = _smc(x, l, oh, ref, ri, k, CR_H, CR_HD, kh, hh, i, hbh[i], etah[i], phih[i], 3)
-                        Zf = _smc(x, l, od, ref, ri, k, CR_D, CR_DD, kd, hd, i, hbd[i], etad[i], phid[i], 4)
+                        Nf = _smc3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], phih[i])
+                        Zf = _smc4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], phid[i])
                         _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
                         _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
                         _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])

@@ -61,7 +61,7 @@ from .dynamics import FORCE_AXIS
 from .engine import Settings, simulate_smc, simulate_surge
 from .errors import GridTooLargeError, ValidationError
 from .simulation import PARAM_NAMES
-from .store import (ERROR_COLUMN, TRIAL_COLUMNS, LevelInfo, MemoryStore, SQLiteStore, Store, StudyInfo,
+from .store import (ERROR_COLUMN, LevelInfo, MemoryStore, SQLiteStore, Store, StudyInfo,
                     new_owner, open_store)
 from .vehicle import Vehicle, default_vehicle, load_vehicle, vehicle_from_dict
 
@@ -374,7 +374,6 @@ class ProductSpace:
                 A = z * c_nz
                 before = r < A
                 at = ~before & (r < A + c_z)
-                after = ~before & ~at
                 r2 = r - A - c_z
                 t = np.where(before, r // safe, np.where(at, z, z + 1 + r2 // safe))
                 r = np.where(before, r - (r // safe) * c_nz, np.where(at, r - A, r2 - (r2 // safe) * c_nz))
