@@ -36,32 +36,11 @@ def parse_floats(text: str, option: str) -> list[float]:
     return vals
 
 
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
-
-
-def _finite(o):
-    """Strict JSON: NaN and infinities become null."""
-    if isinstance(o, float):
-        return o if np.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_finite(v) for v in o]
-    if isinstance(o, np.ndarray):
-        return _finite(o.tolist())
-    if isinstance(o, np.generic):
-        return _finite(o.item())
-    return o
-
-
 def emit_json(obj) -> None:
     """Print one strict JSON object (non-finite numbers as null)."""
-    click.echo(json.dumps(_finite(obj), default=_json_default, allow_nan=False))
+    from .report import jsonable
+
+    click.echo(json.dumps(jsonable(obj), allow_nan=False))
 
 
 @click.group()

@@ -48,3 +48,28 @@ def fail(where: str, value, expected: str) -> ValidationError:
         What would have been accepted.
     """
     return ValidationError(f"{where} = {value!r}: expected {expected}")
+
+
+def read_toml(path, what: str) -> dict:
+    """Read a TOML input file, turning I/O and syntax problems into one-line errors.
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file is, for the message (``"vehicle file"``, ``"study file"``...).
+    """
+    import tomllib
+    from pathlib import Path
+
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ValidationError(f"{what} '{p}': not found: expected an existing TOML file") from None
+    except OSError as exc:
+        raise ValidationError(f"{what} '{p}': cannot be read ({exc.strerror}): expected a readable TOML file") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None

@@ -35,8 +35,11 @@ of a candidate is the same whatever the layout):
   vehicle row (:func:`_inverses`); the subsystem coefficients are read once
   per sample interval into a tuple (:func:`_p_heading`, :func:`_p_diving`);
   the state of a subsystem is scalars, not a small array; the controllers
-  are written out for 3 and 4 states (:func:`_smc3`, :func:`_smc4`).
-* sin and cos of the same angle come from one inlined :func:`sincos`.
+  are written out for 3 and 4 states (:func:`_control3`, :func:`_control4`).
+* sin and cos of the same angle come from one inlined :func:`sincos`; the
+  controllers' tanh (a libm call) is taken for all lanes before the rest of
+  their step, so that the call does not force the whole step's live values
+  out of the registers.
 
 Per candidate the arithmetic is the one of the equations; the results agree
 with a plain one-candidate-at-a-time loop to rounding (relative 1e-15 on the
@@ -301,28 +304,40 @@ def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, n
             x[l, j] += h / 6.0 * (a1[l, j] + 2.0 * a2[l, j] + 2.0 * a3[l, j] + a4[l, j])
 
 
+# Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d),
+# written out for the 3 heading states and the 4 diving states. The state is
+# (x0, x1, ...); the desired state is ref[ri, k, o:o+n] and its derivative
+# ref[ri, k, o+n:o+2n]; kk[i], hh[i] are candidate i's k and h. The kernels
+# take tanh(s / phi) for all lanes first and then the rest: a libm call in
+# the middle of a lane's step makes the compiler spill every live register.
 @njit(inline="always", **_OPTS)
-def _smc3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, phi):
-    """Eq. (7): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d).
+def _surface3(x0, x1, x2, ref, ri, k, o, hh, i):
+    """s = h^T (x - x_d), 3 states."""
+    return hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
 
-    ``x = (x0, x1, x2)``; the desired state is ``ref[ri, k, o:o+3]``, its
-    derivative ``ref[ri, k, o+3:o+6]``; ``kk[i]``, ``hh[i]`` are candidate i's k and h.
-    """
-    s = hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+
+@njit(inline="always", **_OPTS)
+def _control3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
+    """u from the switching term sw = tanh(s / phi), 3 states."""
     ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2
     hxd = hh[i, 0] * ref[ri, k, o + 3] + hh[i, 1] * ref[ri, k, o + 4] + hh[i, 2] * ref[ri, k, o + 5]
-    return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
+    return -ueq + hbinv * (hxd - eta * sw)
 
 
 @njit(inline="always", **_OPTS)
-def _smc4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, phi):
-    """Eq. (8), the four-state form of :func:`_smc3` (x_d at ``o:o+4``, xdot_d at ``o+4:o+8``)."""
-    s = (hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
-         + hh[i, 3] * (x3 - ref[ri, k, o + 3]))
+def _surface4(x0, x1, x2, x3, ref, ri, k, o, hh, i):
+    """s = h^T (x - x_d), 4 states."""
+    return (hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+            + hh[i, 3] * (x3 - ref[ri, k, o + 3]))
+
+
+@njit(inline="always", **_OPTS)
+def _control4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
+    """u from the switching term sw = tanh(s / phi), 4 states."""
     ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2 + kk[i, 3] * x3
     hxd = (hh[i, 0] * ref[ri, k, o + 4] + hh[i, 1] * ref[ri, k, o + 5] + hh[i, 2] * ref[ri, k, o + 6]
            + hh[i, 3] * ref[ri, k, o + 7])
-    return -ueq + hbinv * (hxd - eta * math.tanh(s / phi))
+    return -ueq + hbinv * (hxd - eta * sw)
 
 
 # --------------------------------------------------------------------------- kernels
@@ -396,6 +411,7 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
         a = np.zeros((LANES, 1, N_ACC))
         st = np.zeros((LANES, 1, 3))
         fp = np.zeros(LANES)
+        sw = np.zeros(LANES)
         taken = 0  # candidates of this chunk started so far
         while True:
             live = 0
@@ -418,6 +434,15 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                 break
             busy = True
             while busy:
+                for l in range(LANES):  # the switching terms first: libm calls with little else live
+                    i = slot[l]
+                    if i >= 0:
+                        k = ks[l]
+                        ri = ref_idx[i]
+                        if model == HEADING:
+                            sw[l] = math.tanh(_surface3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, hvec, i) / phi[i])
+                        else:
+                            sw[l] = math.tanh(_surface4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, hvec, i) / phi[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
@@ -425,9 +450,9 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     k = ks[l]
                     ri = ref_idx[i]
                     if model == HEADING:
-                        f = _smc3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], phi[i])
+                        f = _control3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     else:
-                        f = _smc4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], phi[i])
+                        f = _control4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
                     _stat(st, l, 0, f, fp[l], k)
                     fp[l] = f
@@ -507,6 +532,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
         f = np.zeros((LANES, 5))
         fp = np.zeros((LANES, 5))
         integ = np.zeros(LANES)
+        swh = np.zeros(LANES)
+        swd = np.zeros(LANES)
         a = np.zeros((LANES, 3, N_ACC))
         st = np.zeros((LANES, 5, 3))
         taken = 0  # candidates of this chunk started so far
@@ -537,6 +564,14 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                 break
             busy = True
             while busy:
+                if open_loop == 0:  # switching terms first (libm calls, little else live)
+                    for l in range(LANES):
+                        i = slot[l]
+                        if i >= 0:
+                            k = k0[i] + ks[l]
+                            ri = ref_idx[i]
+                            swh[l] = math.tanh(_surface3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, hh, i) / phih[i])
+                            swd[l] = math.tanh(_surface4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, hd, i) / phid[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
@@ -551,8 +586,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         e = ref[ri, k, CR_U] - x[l, 6]
                         X = kp[i] * e + ki[i] * integ[l]
                         integ[l] += e * dt
-                        Nf = _smc3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], phih[i])
-                        Zf = _smc4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], phid[i])
+                        Nf = _control3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l])
+                        Zf = _control4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l])
                         _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
                         _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
                         _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])

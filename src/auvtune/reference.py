@@ -23,13 +23,12 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
-import tomllib
 from pathlib import Path
 
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import ValidationError
+from .errors import ValidationError, read_toml
 from .vehicle import Vehicle
 
 SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
@@ -189,12 +188,7 @@ def waypoints(path: str | Path, dt: float = DEFAULT_DT) -> Reference:
         initial = 0             # optional, value at t = 0
     """
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValidationError(f"waypoint file '{p}': not found: expected an existing TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    data = read_toml(p, "waypoint file")
     for key in data:
         if key not in ("times", "values", "duration", "initial", "name"):
             raise ValidationError(f"{p}: unknown key '{key}': expected times, values, duration, initial, name")

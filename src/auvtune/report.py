@@ -323,21 +323,23 @@ def render_html(title: str, sections: list[Section]) -> str:
     return "\n".join(out)
 
 
-def write_json(path: Path, obj) -> None:
-    def clean(o):
-        if isinstance(o, float):
-            return o if math.isfinite(o) else None
-        if isinstance(o, dict):
-            return {str(k): clean(v) for k, v in o.items()}
-        if isinstance(o, (list, tuple)):
-            return [clean(v) for v in o]
-        if isinstance(o, np.generic):
-            return clean(o.item())
-        if isinstance(o, np.ndarray):
-            return clean(o.tolist())
-        return o
+def jsonable(o):
+    """Plain, strict-JSON data: numpy values to Python, NaN and infinities to null, keys to str."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, np.generic):
+        return jsonable(o.item())
+    if isinstance(o, np.ndarray):
+        return jsonable(o.tolist())
+    return o
 
-    Path(path).write_text(json.dumps(clean(obj), indent=2, allow_nan=False))
+
+def write_json(path: Path, obj) -> None:
+    Path(path).write_text(json.dumps(jsonable(obj), indent=2, allow_nan=False))
 
 
 class Stopwatch:

@@ -59,7 +59,7 @@ from .allocation import allocation_matrix
 from .control import DEFAULT_ETA, DEFAULT_PHI, DESIGN_FAILED, DIVERGED, OK, design_pi, design_smc
 from .dynamics import FORCE_AXIS
 from .engine import Settings, simulate_smc, simulate_surge
-from .errors import GridTooLargeError, ValidationError
+from .errors import GridTooLargeError, ValidationError, read_toml
 from .simulation import PARAM_NAMES
 from .store import (ERROR_COLUMN, LevelInfo, MemoryStore, SQLiteStore, Store, StudyInfo,
                     new_owner, open_store)
@@ -794,12 +794,7 @@ class StudyConfig:
 def load_config(path: str | Path) -> StudyConfig:
     """Load and validate a TOML study file (format: ``src/auvtune/data/studies/*.toml``)."""
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValidationError(f"study file '{p}': not found: expected an existing TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    data = read_toml(p, "study file")
     return StudyConfig.from_dict(data, source=str(p), base=p.parent)
 
 

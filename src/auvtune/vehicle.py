@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ValidationError
+from .errors import ValidationError, read_toml
 
 # Section -> ordered field names. The schema is the single source of truth for
 # loading, validation, printing and writing.
@@ -254,16 +254,7 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     if path is None:
         return default_vehicle()
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ValidationError(f"vehicle file '{p}': not found: expected an existing TOML file") from None
-    except OSError as exc:
-        raise ValidationError(f"vehicle file '{p}': cannot be read ({exc.strerror})") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    data = read_toml(p, "vehicle file")
     return vehicle_from_dict(data, source=str(p))
 
 
