@@ -440,8 +440,13 @@ def table2(v: Vehicle, db: str | Path, *, quick: bool = False, eta: float = DEFA
                "error": readings[key]["error"]}
         lv = readings[key]["levels"]
         if len(lv) > 1:
-            row["note"] = ("reached by refinement, levels: " + ", ".join(
-                f"{x['kind']} at accuracy {x['accuracy']:g} ({x['count']} candidates)" for x in lv)
+            by_acc: dict = {}
+            for x in lv:
+                by_acc.setdefault(x["accuracy"], []).append(x["count"])
+            row["note"] = (f"reached by refinement in {len(lv)} levels (complete grid at accuracy "
+                           f"{lv[0]['accuracy']:g}, then around the best cells; candidates per accuracy, "
+                           "re-centred searches counted in): " + ", ".join(
+                               f"{a:g}: {sum(c)}" for a, c in by_acc.items())
                 + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets and is refused by the pre-flight check.")
         out[sub] = row
     return out
