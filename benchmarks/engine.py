@@ -27,7 +27,8 @@ Candidates (realistic sweep members, seeded):
 
 A candidate-step is one sample of one candidate (controller + metrics + one RK4
 interval). Engine figures are the best of ``--repeat`` calls after a warm-up
-call; NumPy figures are the best of ``--numpy-repeat``.
+call; NumPy figures are the best of ``--numpy-repeat``. The ``cores`` column
+(CPU time / wall time) shows whether other processes shared the machine.
 
 Usage::
 
@@ -110,12 +111,15 @@ def stable_pi(v, N, rng):
 
 # --------------------------------------------------------------------------- timing
 def best_of(fn, repeat):
-    best, out = np.inf, None
+    """Best wall time of ``repeat`` calls, the CPU time of that call (all threads) and the output."""
+    best, cpu, out = np.inf, np.nan, None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = time.process_time(), time.perf_counter()
         out = fn()
-        best = min(best, time.perf_counter() - t0)
-    return best, out
+        t, c = time.perf_counter() - t0, time.process_time() - c0
+        if t < best:
+            best, cpu = t, c
+    return best, cpu, out
 
 
 def fmt(x):
@@ -167,7 +171,7 @@ def main(argv=None):
     ap.add_argument("--n", type=int, default=20000, help="candidates per batch (default 20000)")
     ap.add_argument("--numpy-n", type=int, default=None,
                     help="time the NumPy baseline on the first NUMPY_N candidates only (default: all)")
-    ap.add_argument("--repeat", type=int, default=3, help="engine calls timed (best is kept)")
+    ap.add_argument("--repeat", type=int, default=5, help="engine calls timed (best is kept)")
     ap.add_argument("--numpy-repeat", type=int, default=1, help="NumPy calls timed (best is kept)")
     ap.add_argument("--seed", type=int, default=2)
     ap.add_argument("--skip-numpy", action="store_true")
@@ -182,8 +186,9 @@ def main(argv=None):
     Nn = min(N, a.numpy_n or N)
     st = Settings()
     dt, eps = st.dt, st.epsilon
-    print(f"auvtune {at.__version__}, numba {numba.__version__}, numpy {np.__version__}, "
-          f"{numba.get_num_threads()} threads, {os.cpu_count()} cpus")
+    print(f"auvtune {at.__version__}, numba {numba.__version__}, "
+          f"numpy {np.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} cpus, "
+          f"load average {os.getloadavg()[0]:.2f} (other processes slow the 2-thread engine more than NumPy)")
 
     dh, acc_h = designs(v, "heading", 40, 3, N, rng)
     dd, acc_d = designs(v, "diving", 10, 4, N, rng)
@@ -195,20 +200,20 @@ def main(argv=None):
     rows = []
     wanted = a.only or ["heading", "diving", "combined"]
 
-    def run_case(name, engine_call, numpy_call, iae_of_numpy, channel=None):
+    def run_case(name, engine_call, numpy_call, iae_of_numpy):
         warm = engine_call()  # compiles or loads the cache
         bad = int(np.count_nonzero(warm.status != 0))
-        t_eng, r = best_of(engine_call, a.repeat)
+        t_eng, c_eng, r = best_of(engine_call, a.repeat)
         steps = int(r.steps_run.sum())
         rate = steps / t_eng
-        row = {"name": name, "engine_s": t_eng, "engine_rate": rate, "not_ok": bad}
+        row = {"name": name, "engine_s": t_eng, "engine_rate": rate, "engine_cores": c_eng / t_eng, "not_ok": bad}
         if not a.skip_numpy:
-            t_np, out = best_of(numpy_call, a.numpy_repeat)
+            t_np, c_np, out = best_of(numpy_call, a.numpy_repeat)
             rate_np = Nn * K1 / t_np
             iae_np = iae_of_numpy(out)
-            iae_e = r.iae[:Nn] if channel is None else r.iae[:Nn]
+            iae_e = r.iae[:Nn]  # (Nn,) for a subsystem, (Nn, 3) for the combined vehicle
             diff = np.abs(iae_np - iae_e)
-            row.update(numpy_s=t_np, numpy_rate=rate_np, ratio=rate / rate_np,
+            row.update(numpy_s=t_np, numpy_rate=rate_np, numpy_cores=c_np / t_np, ratio=rate / rate_np,
                        iae_maxdiff=float(np.max(diff)),
                        iae_maxrel=float(np.max(diff / np.maximum(np.abs(iae_e), 1e-300))))
         rows.append(row)
@@ -246,30 +251,31 @@ def main(argv=None):
                                          (sh.k, sh.h, sh.hb, 1.0, 1.0), (sd.k, sd.h, sd.hb, 1.0, 1.0),
                                          refs["surge"].value, hx, dx_, dt, eps),
             lambda out: out[0].sae * dt,
-            channel="all",
         )
 
     print()
-    hdr = f"{'case':<9} {'engine s':>9} {'engine cand-steps/s':>20} {'numpy s':>9} {'numpy cand-steps/s':>19} " \
-          f"{'ratio':>6} {'max|dIAE|':>10} {'max rel':>9}  bar"
+    hdr = (f"{'case':<9} {'engine s':>9} {'cand-steps/s':>12} {'cores':>5} {'numpy s':>8} {'cand-steps/s':>12} "
+           f"{'cores':>5} {'ratio':>6} {'max|dIAE|':>10} {'max rel':>8} {'bar':>6}")
     print(hdr)
     print("-" * len(hdr))
     verdicts = []
     for r in rows:
         ok_rate = r["engine_rate"] >= BARS[r["name"]]
-        line = f"{r['name']:<9} {r['engine_s']:>9.3f} {r['engine_rate']:>20.3e} "
+        line = f"{r['name']:<9} {r['engine_s']:>9.3f} {r['engine_rate']:>12.3e} {r['engine_cores']:>5.2f} "
         if "numpy_s" in r:
-            line += (f"{r['numpy_s']:>9.3f} {r['numpy_rate']:>19.3e} {r['ratio']:>6.1f} "
-                     f"{r['iae_maxdiff']:>10.2e} {fmt(r['iae_maxrel']):>9}")
+            line += (f"{r['numpy_s']:>8.3f} {r['numpy_rate']:>12.3e} {r['numpy_cores']:>5.2f} {r['ratio']:>6.1f} "
+                     f"{r['iae_maxdiff']:>10.2e} {fmt(r['iae_maxrel']):>8}")
         else:
-            line += f"{'-':>9} {'-':>19} {'-':>6} {'-':>10} {'-':>9}"
-        print(line + f"  {BARS[r['name']]:.0e}")
+            line += f"{'-':>8} {'-':>12} {'-':>5} {'-':>6} {'-':>10} {'-':>8}"
+        print(line + f" {BARS[r['name']]:>6.0e}")
         if r["not_ok"]:
             print(f"          ({r['not_ok']} candidates not ok: counted by the steps they ran)")
         verdicts.append((f"{r['name']} >= {BARS[r['name']]:.0e} candidate-steps/s", ok_rate,
                          f"{r['engine_rate']:.3e}"))
         if "ratio" in r:
             verdicts.append((f"{r['name']} >= {RATIO_BAR:g}x NumPy", r["ratio"] >= RATIO_BAR, f"{r['ratio']:.1f}x"))
+    print("(cores = CPU time / wall time of the timed call: below 2 for the engine means other processes"
+          " took part of the machine)")
 
     if not a.skip_compile:
         c = first_call_times()
@@ -282,7 +288,7 @@ def main(argv=None):
         print(f"({c['cache_files']} cache files written; heading and diving share one kernel, "
               "so its compile time is charged to heading)")
 
-    print()
+    print(f"\nnumba threading layer {numba.threading_layer()}; load average at the end {os.getloadavg()[0]:.2f}")
     for text, ok, val in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}  ({val})")
     return 0 if all(ok for _, ok, _ in verdicts) else 1

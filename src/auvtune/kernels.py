@@ -41,10 +41,16 @@ of a candidate is the same whatever the layout):
   their step, so that the call does not force the whole step's live values
   out of the registers.
 
+* The 6-DOF RK4 is a loop over its four stages, so the compiled code holds
+  one copy of the model, not four: that halves the kernel's compile time
+  for a few per cent of speed. All kernels are cached on disk
+  (``cache=True``): the first process compiles them (about 16 s), later ones
+  load them (well under a second).
+
 Per candidate the arithmetic is the one of the equations; the results agree
-with a plain one-candidate-at-a-time loop to rounding (relative 1e-15 on the
+with a plain one-candidate-at-a-time loop to rounding (relative 2e-14 on the
 subsystems, ~1e-11 on the combined vehicle, whose lightly damped modes
-amplify rounding differences).
+amplify rounding differences). ``benchmarks/engine.py`` times the kernels.
 
 The plain reference that the tests check these against is written
 independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
@@ -117,33 +123,45 @@ def _inverses(veh):
 # is exact for |q| < 2^20), and 2/pi.
 _PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
 _2OPI = 0.6366197723675814
+# sin r = r + r z S(z), cos r = 1 - z / 2 + z^2 C(z), z = r^2, |r| <= pi/4: S and C
+# of degree 5 fitted (mpmath.chebyfit, 40 digits) to (sin r - r) / r^3 and
+# (cos r - 1 + r^2 / 2) / r^4 on [0, (pi/4)^2]; fit error below 1.5e-17 relative.
+_S = (-0.16666666666666666, 0.008333333333330948, -0.00019841269836758574, 2.755731610255244e-06,
+      -2.5051131845003624e-08, 1.5918129294866608e-10)
+_C = (0.041666666666666664, -0.0013888888888887398, 2.480158729876569e-05, -2.7557317271729793e-07,
+      2.08761462684032e-09, -1.1382632425521717e-11)
+
+
+@njit(cache=True, fastmath={"nsz", "contract"}, error_model="numpy")
+def _reduce(x):
+    """x = q pi/2 + r, |r| <= pi/4 (Cody-Waite). Own strict flags: re-associating
+    the three subtractions would lose the low parts of pi/2. Small enough for
+    LLVM to inline it with its flags."""
+    q = math.floor(x * _2OPI + 0.5)
+    return ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3, q
 
 
 @njit(inline="always", **_OPTS)
 def sincos(x):
     """(sin x, cos x) in one go, for the trigonometric terms of eqs. (1) and (4).
 
-    Reduction to r = x - q pi/2 with |r| <= pi/4 (Cody-Waite, three-part
-    pi/2), Taylor polynomials of sin r and cos r to r^17 and r^18 (truncation
-    below 1e-19), then the quadrant q mod 4 picks and signs them. Within
-    2 ulp of the correctly rounded values for |x| <= 1e5 (checked against
-    mpmath when written); outside that range, and for NaN / inf, it defers to
-    ``math.sin`` and ``math.cos``. Under the kernels' fastmath flags the
-    reduction may be re-associated into x - q fl(pi/2): the error stays below
-    ulp(x) then, as if x were rounded once more. About 1.3x faster than the two
-    libm calls it replaces, and it inlines.
+    Reduction to |r| <= pi/4 (:func:`_reduce`), the polynomials above in
+    Estrin's form (short dependency chains), then the quadrant q mod 4 picks
+    and signs them. Within 2 ulp of the correctly rounded values for
+    |x| <= 1e5 (checked against mpmath when written); outside that range, and
+    for NaN / inf, it defers to ``math.sin`` and ``math.cos``. Cheaper than the
+    two libm calls it replaces, and it inlines (no call in the step).
     """
     if not (abs(x) <= 1e5):
         return math.sin(x), math.cos(x)
-    q = math.floor(x * _2OPI + 0.5)
-    r = ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3
+    r, q = _reduce(x)
     z = r * r
-    s = r + r * z * (-1.0 / 6.0 + z * (1.0 / 120.0 + z * (-1.0 / 5040.0 + z * (1.0 / 362880.0 + z * (
-        -1.0 / 39916800.0 + z * (1.0 / 6227020800.0 + z * (-1.0 / 1307674368000.0
-                                                              + z * (1.0 / 355687428096000.0))))))))
-    c = 1.0 - 0.5 * z + z * z * (1.0 / 24.0 + z * (-1.0 / 720.0 + z * (1.0 / 40320.0 + z * (-1.0 / 3628800.0 + z * (
-        1.0 / 479001600.0 + z * (-1.0 / 87178291200.0 + z * (1.0 / 20922789888000.0
-                                                               + z * (-1.0 / 6402373705728000.0))))))))
+    z2 = z * z
+    z4 = z2 * z2
+    ps = (_S[0] + z * _S[1]) + z2 * (_S[2] + z * _S[3]) + z4 * (_S[4] + z * _S[5])
+    pc = (_C[0] + z * _C[1]) + z2 * (_C[2] + z * _C[3]) + z4 * (_C[4] + z * _C[5])
+    s = r + r * z * ps
+    c = 1.0 - 0.5 * z + z2 * pc
     n = int(q)
     ss = 1.0 - (n & 2)  # sign of sin: - in quadrants 2, 3
     sc = 1.0 - ((n + 1) & 2)  # sign of cos: - in quadrants 1, 2
@@ -276,32 +294,38 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
     dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[di, k, 0]
     dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[vi, 1] + dist[di, k, 1]
     dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[vi, 2] + dist[di, k, 2]
-    dx[l, 9] = ((veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph + tau[l, 3]) * iv[vi, 3] + dist[di, k, 3]
+    dx[l, 9] = ((veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph
+                + tau[l, 3]) * iv[vi, 3] + dist[di, k, 3]
     dx[l, 10] = ((veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q + veh[vi, M_WW] * w + veh[vi, WZB] * sth
                  + tau[l, 4]) * iv[vi, 4] + dist[di, k, 4]
-    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + tau[l, 5]) * iv[vi, 5] + dist[di, k, 5]
+    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v
+                 + tau[l, 5]) * iv[vi, 5] + dist[di, k, 5]
 
 
 @njit(inline="always", **_OPTS)
 def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method):
-    """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held)."""
+    """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held).
+
+    RK4 as a loop over its four stages (one copy of the model in the compiled
+    code): stage rates ``a1[l]``, the weighted sum in ``a2[l]``.
+    """
     for _ in range(nsub):
-        rhs_full(x, l, tau, veh, vi, iv, dist, di, k, a1)
-        if method == EULER:
+        for j in range(12):
+            xt[l, j] = x[l, j]
+        for s in range(4):
+            rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a1)
+            if method == EULER:
+                for j in range(12):
+                    x[l, j] += h * a1[l, j]
+                break
+            w = 2.0 if s == 1 or s == 2 else 1.0
+            c = h if s == 2 else 0.5 * h
             for j in range(12):
-                x[l, j] += h * a1[l, j]
-            continue
-        for j in range(12):
-            xt[l, j] = x[l, j] + 0.5 * h * a1[l, j]
-        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a2)
-        for j in range(12):
-            xt[l, j] = x[l, j] + 0.5 * h * a2[l, j]
-        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a3)
-        for j in range(12):
-            xt[l, j] = x[l, j] + h * a3[l, j]
-        rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a4)
-        for j in range(12):
-            x[l, j] += h / 6.0 * (a1[l, j] + 2.0 * a2[l, j] + 2.0 * a3[l, j] + a4[l, j])
+                a2[l, j] = a1[l, j] if s == 0 else a2[l, j] + w * a1[l, j]
+                xt[l, j] = x[l, j] + c * a1[l, j]
+            if s == 3:
+                for j in range(12):
+                    x[l, j] += h / 6.0 * a2[l, j]
 
 
 # Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d),
@@ -442,7 +466,8 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         if model == HEADING:
                             sw[l] = math.tanh(_surface3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, hvec, i) / phi[i])
                         else:
-                            sw[l] = math.tanh(_surface4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, hvec, i) / phi[i])
+                            s = _surface4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, hvec, i)
+                            sw[l] = math.tanh(s / phi[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
@@ -452,7 +477,8 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     if model == HEADING:
                         f = _control3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     else:
-                        f = _control4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
+                        f = _control4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i],
+                                      eta[i], sw[l])
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
                     _stat(st, l, 0, f, fp[l], k)
                     fp[l] = f
@@ -571,7 +597,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                             k = k0[i] + ks[l]
                             ri = ref_idx[i]
                             swh[l] = math.tanh(_surface3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, hh, i) / phih[i])
-                            swd[l] = math.tanh(_surface4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, hd, i) / phid[i])
+                            s = _surface4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, hd, i)
+                            swd[l] = math.tanh(s / phid[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
@@ -587,7 +614,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         X = kp[i] * e + ki[i] * integ[l]
                         integ[l] += e * dt
                         Nf = _control3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l])
-                        Zf = _control4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l])
+                        Zf = _control4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i],
+                                       etad[i], swd[l])
                         _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
                         _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
                         _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])
