@@ -428,3 +428,26 @@ def test_settings_validation():
                      (dict(desired="best"), "desired"), (dict(epsilon=1.5), "epsilon")):
         with pytest.raises(ValidationError, match=word):
             Settings(**kw)
+
+
+def test_pitch_through_ninety_degrees_stops_the_candidate():
+    """Eq. (1) is singular at theta = +-pi/2: a run that reaches it is marked diverged, not 'ok'.
+
+    A constant pitch moment drives theta past pi/2 within a sample interval of
+    the singularity; the check must not depend on landing near it at a sample.
+    """
+    import auvtune as at
+
+    v = at.default_vehicle()
+    K1 = 2001
+    tau = np.zeros((1, K1, 6))
+    tau[0, :, 4] = -2.0  # M: with I_y - M_qdot < 0 this pitches the nose up
+    tau[0, :, 5] = -0.05
+    xend, rec, status = at.simulate_open_loop(v, tau, 0.01, record=1)
+    theta = rec[0, :, 4]
+    assert status[0] == at.control.DIVERGED
+    reached = np.flatnonzero(np.abs(theta) >= np.pi / 2 - 1e-9)
+    assert reached.size == 0 or np.all(theta[reached] == 0)  # nothing recorded beyond the singularity
+    # the same push for a short time stays below 90 degrees and is ok
+    xend, rec, status = at.simulate_open_loop(v, tau[:, :50], 0.01, record=1)
+    assert status[0] == at.control.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2

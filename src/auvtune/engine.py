@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import numba
 import numpy as np
 
 from . import kernels as kn
@@ -185,6 +186,25 @@ class BatchResult:
         return out
 
 
+#: Below this many candidate-steps a kernel runs on one thread: waking the
+#: thread pool costs 10-30 ms per call on this kind of machine, more than the
+#: whole simulation of a few candidates (a batch of one, a report cell).
+SERIAL_BELOW = 400_000
+
+
+def _launch(kernel, work: int, *args) -> None:
+    """Call a kernel, on one thread when the batch is small (same code, same numbers)."""
+    n = numba.get_num_threads()
+    if work >= SERIAL_BELOW or n == 1:
+        kernel(*args)
+        return
+    numba.set_num_threads(1)
+    try:
+        kernel(*args)
+    finally:
+        numba.set_num_threads(n)
+
+
 def _as_refs(references) -> list[Reference]:
     refs = [references] if isinstance(references, Reference) else list(references)
     if not refs:
@@ -284,9 +304,10 @@ def simulate_surge(vehicle: Vehicle, design: PIDesign, references, ref_idx=None,
     acc, ust, status, nrun = _new_outputs(N, 1, 1)
     status[~(np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain))] = DIVERGED
     rec = np.zeros((min(record, N), K1, 2))
-    kn.surge_kernel(_bcast(design.proportional_gain, N, "K_p"), _bcast(design.integral_gain, N, "K_i"),
-                    veh, vidx, ref, ridx, thr, dist, didx, settings.dt, settings.substeps,
-                    METHODS[settings.method], settings.bound, rec, acc, ust, status, nrun)
+    _launch(kn.surge_kernel, N * K1,
+            _bcast(design.proportional_gain, N, "K_p"), _bcast(design.integral_gain, N, "K_i"),
+            veh, vidx, ref, ridx, thr, dist, didx, settings.dt, settings.substeps,
+            METHODS[settings.method], settings.bound, rec, acc, ust, status, nrun)
     (pk, tv, sq), a = _expand_forces(vehicle, "surge", ust)
     meta = {"columns": ("u", "X"), "tracked": "u", "force": "X", "alloc": a,
             "desired": [refs[ridx[i]].value for i in range(rec.shape[0])]}
@@ -321,10 +342,11 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
         hbinv = np.where(design.status == OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0)
     rec = np.zeros((min(record, N), K1, n + 1))
     model = kn.HEADING if sub == "heading" else kn.DIVING
-    kn.smc_kernel(model, np.ascontiguousarray(design.k), np.ascontiguousarray(design.h), hbinv,
-                  eta_a, phi_a, veh, vidx, ref, ridx, thr, dist, didx, settings.dt,
-                  settings.substeps, METHODS[settings.method], settings.bound, rec, acc, ust,
-                  status, nrun)
+    _launch(kn.smc_kernel, int(np.sum(status == OK)) * K1,
+            model, np.ascontiguousarray(design.k), np.ascontiguousarray(design.h), hbinv,
+            eta_a, phi_a, veh, vidx, ref, ridx, thr, dist, didx, settings.dt,
+            settings.substeps, METHODS[settings.method], settings.bound, rec, acc, ust,
+            status, nrun)
     (pk, tv, sq), a = _expand_forces(vehicle, sub, ust)
     force = "N" if sub == "heading" else "Z"
     meta = {"columns": STATE_NAMES[sub] + (force,), "tracked": STATE_NAMES[sub][tracked],
@@ -391,7 +413,8 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
         hbd = np.where(_rows(dd.hb, N, "diving") != 0, 1.0 / _rows(np.where(dd.hb == 0, 1, dd.hb), N, "diving"), 0.0)
     rec = np.zeros((min(record, N), K1, kn.N_CREC))
     xend = np.zeros((N, 12))
-    kn.vehicle_kernel(
+    _launch(
+        kn.vehicle_kernel, N * K1,
         0,
         _rows(design.surge.proportional_gain, N, "surge"), _rows(design.surge.integral_gain, N, "surge"),
         _rows(hd.k, N, "heading"), _rows(hd.h, N, "heading"), hbh,
@@ -453,8 +476,9 @@ def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, st
     xend = np.zeros((N, 12))
     z1, z3, z4 = np.zeros(N), np.zeros((N, 3)), np.zeros((N, 4))
     eye = np.zeros((5, 6))
-    kn.vehicle_kernel(1, z1, z1, z3, z3, z1, z1, np.ones(N), z4, z4, z1, z1, np.ones(N),
-                      np.zeros((6, 5)), eye, veh, vidx, ref, ridx, np.zeros((E, 3)), dist, didx,
-                      x0a, k0a, nk, dt, settings.substeps, METHODS[settings.method],
-                      settings.bound, rec, acc, fst, xend, status, nrun)
+    _launch(kn.vehicle_kernel, int(np.sum(nk)) + N,
+            1, z1, z1, z3, z3, z1, z1, np.ones(N), z4, z4, z1, z1, np.ones(N),
+            np.zeros((6, 5)), eye, veh, vidx, ref, ridx, np.zeros((E, 3)), dist, didx,
+            x0a, k0a, nk, dt, settings.substeps, METHODS[settings.method],
+            settings.bound, rec, acc, fst, xend, status, nrun)
     return xend, rec, status

@@ -123,6 +123,7 @@ def _inverses(veh):
 # is exact for |q| < 2^20), and 2/pi.
 _PIO2_1, _PIO2_2, _PIO2_3 = 1.5707963267341256, 6.077100506303966e-11, 2.0222662487959506e-21
 _2OPI = 0.6366197723675814
+_THETA_MAX = 0.5 * math.pi - 1e-9
 # sin r = r + r z S(z), cos r = 1 - z / 2 + z^2 C(z), z = r^2, |r| <= pi/4: S and C
 # of degree 5 fitted (mpmath.chebyfit, 40 digits) to (sin r - r) / r^3 and
 # (cos r - 1 + r^2 / 2) / r^4 on [0, (pi/4)^2]; fit error below 1.5e-17 relative.
@@ -643,7 +644,9 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                     if not done:
                         _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, veh_idx[i], iv, dist, dist_idx[i],
                                        k, h, nsub, method)
-                        bad = not (abs(math.cos(x[l, 4])) >= 1e-9)  # theta = +-pi/2: eq. (1) is singular
+                        # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2, and a
+                        # sample-time test of cos(theta) alone misses a crossing between samples
+                        bad = not (abs(x[l, 4]) < _THETA_MAX)
                         for j in range(12):
                             if not (abs(x[l, j]) <= bound):  # also true for NaN
                                 bad = True
