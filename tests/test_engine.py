@@ -451,3 +451,20 @@ def test_pitch_through_ninety_degrees_stops_the_candidate():
     # the same push for a short time stays below 90 degrees and is ok
     xend, rec, status = at.simulate_open_loop(v, tau[:, :50], 0.01, record=1)
     assert status[0] == at.control.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2
+
+
+def test_kernel_sincos_matches_libm():
+    """The kernels' own sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp, and defer outside |x| <= 1e5."""
+    import math
+
+    from auvtune.kernels import sincos
+
+    rng = np.random.default_rng(7)
+    xs = np.concatenate([rng.uniform(-4, 4, 2000), rng.uniform(-1e5, 1e5, 2000),
+                         [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 2e5, -3e7]])
+    for x in xs:
+        s, c = sincos(float(x))
+        assert abs(s - math.sin(x)) <= 4 * np.spacing(max(abs(math.sin(x)), 1e-300)) + 1e-16 * (abs(x) > 1)
+        assert abs(c - math.cos(x)) <= 4 * np.spacing(max(abs(math.cos(x)), 1e-300)) + 1e-16 * (abs(x) > 1)
+    s, c = sincos(float("nan"))
+    assert math.isnan(s) and math.isnan(c)
