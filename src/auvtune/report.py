@@ -649,10 +649,13 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
 def table1_section(t1: dict) -> Section:
     """Table 1 (system identification) section, from :func:`auvtune.sysid.reproduce_table1` output."""
     s = Section("Table 1: system identification on synthetic experiments")
-    noise = t1["rows"][0].get("noise_std") if t1.get("rows") else None
+    noise: dict = {}
+    for r in t1.get("rows", []):  # each row's experiment measures its own outputs
+        if isinstance(r.get("noise_std"), dict):
+            noise.update(r["noise_std"])
     s.paragraphs.append(
         t1.get("description", "") + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
-        + (f", sensor noise (std) {', '.join(f'{k} {v:g}' for k, v in noise.items())}" if isinstance(noise, dict) else "")
+        + (f", sensor noise (std, SI units) {', '.join(f'{k} {v:g}' for k, v in noise.items())}" if noise else "")
         + ". The fit is MATLAB compare's NRMSE, 100 (1 - ||y - y_hat|| / ||y - mean(y)||), averaged over the outputs. "
         "Parameters the data cannot separate from a partner are held (see docs/sysid.md).")
     rows = []
