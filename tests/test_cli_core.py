@@ -278,3 +278,8 @@ def test_entry_point_subprocess_errors_and_success(tmp_path):
     p = _auvtune("simulate", "surge", "--params=2,40", "--json", tmp_path=tmp_path)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["status"] == "ok"
+
+
+def test_negative_eta_is_refused(capsys):
+    code, out, err = run(["simulate", "heading", "--params=0,-1,-2", "--eta", "-1"], capsys)
+    assert code == 2 and "eta = -1.0" in err and "Traceback" not in err

@@ -336,6 +336,9 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")
     if np.any(phi_a <= 0):
         raise ValidationError(f"phi = {float(phi_a[phi_a <= 0][0])!r}: expected a positive boundary layer")
+    if np.any(eta_a < 0):
+        # a negative switching gain pushes s away from the surface: not a sliding-mode controller
+        raise ValidationError(f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0")
     acc, ust, status, nrun = _new_outputs(N, 1, 1)
     status[:] = design.status
     with np.errstate(divide="ignore"):
