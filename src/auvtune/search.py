@@ -546,7 +546,8 @@ class ReferenceSpec:
 
 
 _TOP_KEYS = {"subsystem", "description", "vehicle", "grid", "refine", "reference", "objective",
-             "controller", "engine", "table2", "auvtune_version"}
+             "controller", "engine", "table2", "auvtune_version",
+             "robust"}  # issue 6: scenarios and the robust statistic (auvtune.scenarios.RobustSpec)
 _SECTION_KEYS = {
     "grid": {"accuracy", "range", "enumerate", "constraint", "params", "search"},
     "refine": {"coarse", "factor", "keep", "halfwidth", "moves", "verify"},
@@ -594,6 +595,8 @@ class StudyConfig:
     refine: RefineSpec | None = None
     table2: dict | None = None
     description: str = ""
+    # issue 6: evaluate every candidate over a scenario set (auvtune.scenarios.RobustSpec); None: nominal only
+    robust: object | None = None
 
     def __post_init__(self):
         self.validate()
@@ -643,6 +646,11 @@ class StudyConfig:
         if r.duration is not None:
             _num("reference.duration", r.duration, positive=True)
         self.space()  # validates every range and the constraint (nothing is enumerated)
+        if self.robust is not None:  # issue 6
+            from .scenarios import RobustSpec
+
+            if not isinstance(self.robust, RobustSpec):
+                raise ValidationError(f"robust = {self.robust!r}: expected an auvtune.scenarios.RobustSpec")
         if self.refine is not None:
             rf = self.refine
             if g.params:
@@ -710,7 +718,14 @@ class StudyConfig:
             "allocation": allocation_matrix(self.vehicle)[:, FORCE_AXIS[self.subsystem]].tolist(),
             "table2": self.table2,
             "auvtune_version": __version__,
-        }
+        } | self._robust_dict()
+
+    def _robust_dict(self) -> dict:
+        """issue 6: the scenario set (definition and what it drew), only for robust studies (identities
+        of nominal studies are unchanged)."""
+        if self.robust is None:
+            return {}
+        return {"robust": {**self.robust.to_dict(), "scenario_table": self.robust.scenarios.table(self.vehicle)}}
 
     def identity(self) -> str:
         """Hash of everything that changes the trials (not the description or Table 2 notes)."""
@@ -782,7 +797,14 @@ class StudyConfig:
             vehicle = vehicle_from_dict(tomllib.loads(veh["toml"]), source=f"{source}: vehicle")
         else:
             raise ValidationError(f"{source}: vehicle = {veh!r}: expected a vehicle file path")
-        return cls(subsystem=sub, grid=grid, reference=reference, error=obj.get("error", "sum"),
+        robust = None
+        if d.get("robust") is not None:  # issue 6
+            from .scenarios import RobustSpec
+
+            rb = {k: v for k, v in d["robust"].items() if k != "scenario_table"} if isinstance(d["robust"], dict) \
+                else d["robust"]
+            robust = RobustSpec.from_dict(rb, source=f"{source}: robust", base=base)
+        return cls(robust=robust, subsystem=sub, grid=grid, reference=reference, error=obj.get("error", "sum"),
                    eta=ctl.get("eta", DEFAULT_ETA), phi=ctl.get("phi", DEFAULT_PHI), settings=settings,
                    vehicle=vehicle, refine=refine, table2=d.get("table2"), description=d.get("description", ""))
 
@@ -919,6 +941,10 @@ class Evaluator:
 
     def __call__(self, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
         cfg = self.config
+        if cfg.robust is not None:  # issue 6: every candidate over the scenario set
+            from .scenarios import evaluate_robust
+
+            return evaluate_robust(self, params, extras)
         params = np.asarray(params, np.float64)
         N = params.shape[0]
         t0 = time.perf_counter()
@@ -1494,6 +1520,47 @@ class Study:
             out["gap"] = 0.0 if same else out["refined_best_error"] - ex[0]["best_error"]
             out["found_exhaustive_optimum"] = same
         return out
+
+    # ---- issue 6: error against thrust effort ----
+    def pareto(self, effort: str | None = None, level: int | None = None) -> list[Trial]:
+        """The Pareto front of error against thrust effort: the ok trials no other beats on both.
+
+        ``effort``: ``"int_sq"`` (integral of f^2 summed over the thrusters,
+        ``thrust_int_sq``) or ``"tv"`` (total variation, ``thrust_tv``);
+        default the robust study's choice, else ``int_sq``. Streamed page by
+        page (only the front so far is kept), ascending error; a parameter
+        set repeated at a finer refinement level counts once.
+        """
+        from .scenarios import EFFORTS, pareto_front
+
+        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
+        if eff not in EFFORTS:
+            raise ValidationError(f"--effort = {eff!r}: expected int_sq or tv")
+        col = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}[eff]
+        ecol = ERROR_COLUMN[self.config.error]
+        front: list[dict] = []
+        page: list[dict] = []
+        seen = set()
+
+        def merge(rows):
+            if not rows:
+                return rows
+            e = np.array([r[ecol] for r in rows], np.float64)
+            f = np.array([r[col] for r in rows], np.float64)
+            return [rows[i] for i in pareto_front(e, f)]
+
+        for r in self.store.trials(self.info.id, level):
+            if r["status"] != "ok" or r[ecol] is None or r[col] is None:
+                continue
+            key = tuple(r[f"p{j + 1}"] for j in range(4)) + tuple(r[k] for k in EXTRA_PARAMS)
+            if key in seen:
+                continue
+            seen.add(key)
+            page.append(r)
+            if len(page) >= 5000:
+                front, page = merge(front + page), []
+        front = merge(front + page)
+        return [self._trial(r) for r in front]
 
     def summary(self) -> dict:
         """JSON-ready summary: ``best`` (params, error), counts, seconds, levels, Table 2."""

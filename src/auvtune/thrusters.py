@@ -7,14 +7,20 @@ the Blue Robotics T200 at 16 V (``data/t200_16v.csv``); read that file's header
 for where its numbers come from (a table constructed from the published
 headline figures, not the measured sheet).
 
-Thrust limits and thruster lag (issue 6) belong in this module too; so far it
-only converts.
+The second half of the module is the thruster *model* of the simulation
+(issue 6): per-thruster thrust limits read from such a curve, a first-order
+lag, and the strategy that decides what gives when a demanded generalised
+force is beyond the limits (:class:`ThrusterModel`). It is data: the optional
+``[thruster_model]`` table of a vehicle file (see ``docs/realistic.md``), off
+unless a vehicle file or ``--thrusters`` asks for it, so the paper's ideal
+thrusters stay the default.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from importlib import resources
 from pathlib import Path
 
@@ -166,3 +172,334 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
 def t200_16v() -> ThrustCurve:
     """The packaged Blue Robotics T200 curve at 16 V (see the CSV header for its provenance)."""
     return load_curve(None)
+
+
+# ============================================================ thruster model (issue 6)
+#: Names of the generalised forces of eq. (9), in the order of ``tau``.
+AXES = ("X", "Y", "Z", "K", "M", "N")
+#: The forces the controllers demand (tau_c = (X, 0, Z, 0, 0, N)), by index in ``tau``.
+DEMANDED = {"X": 0, "Z": 2, "N": 5}
+ALLOCATIONS = ("priority", "scale")
+#: Keys of the ``[thruster_model]`` table.
+MODEL_KEYS = ("curve", "lag", "allocation", "priority", "dead_band", "max_forward", "max_reverse", "limits")
+N_THRUSTERS = 5
+
+
+@dataclasses.dataclass(frozen=True)
+class ThrusterModel:
+    """Real thrusters: limits, first-order lag and a saturating allocation.
+
+    Attributes
+    ----------
+    f_min, f_max : tuple of 5 floats
+        Thrust limits of f1..f5 (N), ``f_min <= 0 <= f_max``. The limit is on
+        the thrust ``f_i`` itself, whatever sign the generalised force it
+        serves has in the dynamics: with Table 1's literal signs the yaw and
+        pitch input gains are negative (b_yaw = 1 / (I_z - N_rdot) = -2.06),
+        but the allocation ``f = pinv(T) tau`` of eq. (9) does not involve
+        them, so the limits are mapped through ``pinv(T)`` only.
+    lag : float
+        Time constant T (s) of the thrust response ``T f_dot = f_cmd - f``
+        (0: instant). Discretised exactly under the zero-order hold of the
+        command (see :meth:`lag_coefficients`).
+    allocation : {"priority", "scale"}
+        What gives when the demand is beyond the limits (:func:`allocate`).
+    priority : tuple of "X", "Z", "N"
+        Highest priority first (``priority`` strategy).
+    dead_band : float
+        Thrust magnitude (N) below which a thruster produces nothing (0: none).
+    limits : bool
+        ``False`` leaves the thrust unlimited (lag only).
+    curve : str
+        Where the limits came from (a packaged table's name or a CSV path).
+    """
+
+    f_min: tuple = (-math.inf,) * N_THRUSTERS
+    f_max: tuple = (math.inf,) * N_THRUSTERS
+    lag: float = 0.0
+    allocation: str = "priority"
+    priority: tuple = ("N", "Z", "X")
+    dead_band: float = 0.0
+    limits: bool = True
+    curve: str = ""
+
+    def __post_init__(self):
+        for name in ("f_min", "f_max"):
+            v = getattr(self, name)
+            if len(v) != N_THRUSTERS:
+                raise ValidationError(f"thruster_model.{name} = {list(v)!r}: expected {N_THRUSTERS} values")
+        for j, (lo, hi) in enumerate(zip(self.f_min, self.f_max)):
+            if not (lo <= 0.0 <= hi) or math.isnan(lo) or math.isnan(hi):
+                raise ValidationError(f"thruster_model: f{j + 1} limits = [{lo!r}, {hi!r}]: expected "
+                                      "max_reverse <= 0 <= max_forward (N)")
+        if not (math.isfinite(self.lag) and self.lag >= 0):
+            raise ValidationError(f"thruster_model.lag = {self.lag!r}: expected a time constant >= 0 s")
+        if self.allocation not in ALLOCATIONS:
+            raise ValidationError(f"thruster_model.allocation = {self.allocation!r}: expected priority or scale")
+        if sorted(self.priority) != ["N", "X", "Z"]:
+            raise ValidationError(f"thruster_model.priority = {list(self.priority)!r}: expected X, Z and N "
+                                  "once each, highest priority first (e.g. [\"N\", \"Z\", \"X\"])")
+        if not (math.isfinite(self.dead_band) and self.dead_band >= 0):
+            raise ValidationError(f"thruster_model.dead_band = {self.dead_band!r}: expected a thrust >= 0 N")
+
+    # -- derived ------------------------------------------------------------------
+    @property
+    def lo(self) -> np.ndarray:
+        """Lower thrust limits (N), ``-inf`` when limits are off."""
+        return np.array(self.f_min if self.limits else (-math.inf,) * N_THRUSTERS, np.float64)
+
+    @property
+    def hi(self) -> np.ndarray:
+        """Upper thrust limits (N), ``inf`` when limits are off."""
+        return np.array(self.f_max if self.limits else (math.inf,) * N_THRUSTERS, np.float64)
+
+    def lag_coefficients(self, dt: float) -> tuple[float, float]:
+        """``(e, g)`` of the exact discretisation of ``T f_dot = c - f`` over one interval.
+
+        With the command ``c`` held over ``[t_k, t_k + dt]`` and ``f_k`` the
+        thrust at ``t_k``: ``f(t_k + dt) = c + (f_k - c) e`` with
+        ``e = exp(-dt / T)``, and the mean thrust over the interval (the one
+        the plant receives, held: it delivers the exact impulse) is
+        ``c + (f_k - c) g`` with ``g = (T / dt) (1 - e)``. Both are convex
+        combinations of ``f_k`` and ``c``, so a thrust inside its limits stays
+        inside. ``T = 0`` gives ``e = g = 0``: no lag.
+        """
+        if self.lag <= 0.0:
+            return 0.0, 0.0
+        e = math.exp(-dt / self.lag)
+        return e, -(self.lag / dt) * math.expm1(-dt / self.lag)
+
+    def force_interval(self, column) -> tuple[float, float]:
+        """Feasible interval ``[F_lo, F_hi]`` of a single force whose thrusts are ``f = a F``.
+
+        ``column`` is the allocation column ``a = pinv(T)[:, axis]``. For
+        ``a_i > 0`` the limits give ``f_min_i / a_i <= F <= f_max_i / a_i``;
+        for ``a_i < 0`` the inequalities turn over. Signs of the input gains
+        of the dynamics play no part (see the class docstring).
+        """
+        a = np.asarray(column, np.float64)
+        lo, hi = self.lo, self.hi
+        F_lo, F_hi = -math.inf, math.inf
+        for j in range(N_THRUSTERS):
+            if a[j] > 0:
+                F_lo, F_hi = max(F_lo, lo[j] / a[j]), min(F_hi, hi[j] / a[j])
+            elif a[j] < 0:
+                F_lo, F_hi = max(F_lo, hi[j] / a[j]), min(F_hi, lo[j] / a[j])
+
+        def inside(F):
+            with np.errstate(invalid="ignore"):  # 0 * inf where a thruster does not serve the force
+                f = a * F
+            return bool(np.all((a == 0) | ((f >= lo) & (f <= hi))))
+
+        # the quotients are rounded: step inwards until every a_i F is within its limit to the last bit
+        while not inside(F_hi):
+            F_hi = float(np.nextafter(F_hi, -np.inf))
+        while not inside(F_lo):
+            F_lo = float(np.nextafter(F_lo, np.inf))
+        return float(F_lo), float(F_hi)
+
+    def groups(self, Ta) -> np.ndarray:
+        """Groups of the ``priority`` strategy: demanded axes that share thrusters.
+
+        Returns an int array (G, 2) of indices into ``tau`` (X = 0, Z = 2,
+        N = 5), highest priority first, -1 for an empty slot. With eq. (9)'s
+        geometry X and N share f3, f4 and Z alone drives f1, f2, f5, so the
+        priority decides between surge and heading only, and heave is scaled
+        on its own thrusters.
+
+        Raises
+        ------
+        ValidationError
+            Three demanded axes share thrusters (a geometry eq. (9) cannot
+            produce); the ``scale`` strategy handles any geometry.
+        """
+        Ta = np.asarray(Ta)
+        axes = [DEMANDED[a] for a in self.priority]
+        used = {m: set(np.flatnonzero(Ta[:, m] != 0).tolist()) for m in axes}
+        groups: list[list[int]] = []
+        for m in axes:  # in priority order, so each group lists its axes highest first
+            hit = [g for g in groups if any(used[m] & used[o] for o in g)]
+            if not hit:
+                groups.append([m])
+                continue
+            merged = [x for g in hit for x in g] + [m]
+            groups = [g for g in groups if g not in hit] + [sorted(merged, key=axes.index)]
+        if any(len(g) > 2 for g in groups):
+            raise ValidationError(
+                "thruster_model.allocation = 'priority': X, Z and N all share thrusters in this geometry: "
+                "expected at most two demanded forces per group of thrusters (use allocation = \"scale\")")
+        out = np.full((len(groups), 2), -1, np.int64)
+        for i, g in enumerate(groups):
+            out[i, :len(g)] = g
+        return out
+
+    def to_dict(self) -> dict:
+        """The ``[thruster_model]`` table (explicit limits; round-trips through :func:`model_from_dict`)."""
+        d = {"lag": float(self.lag), "allocation": self.allocation, "priority": list(self.priority),
+             "dead_band": float(self.dead_band), "limits": bool(self.limits),
+             "max_forward": [float(x) for x in self.f_max], "max_reverse": [float(x) for x in self.f_min]}
+        if self.curve:
+            d["curve"] = self.curve
+        return d
+
+
+def _five(where: str, v, sign: float) -> tuple:
+    vals = v if isinstance(v, (list, tuple)) else [v] * N_THRUSTERS
+    if len(vals) != N_THRUSTERS:
+        raise ValidationError(f"{where} = {v!r}: expected one number or {N_THRUSTERS} (f1..f5)")
+    out = []
+    for x in vals:
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x * sign < 0:
+            raise ValidationError(f"{where} = {v!r}: expected {'positive' if sign > 0 else 'negative'} "
+                                  "thrust(s) in N")
+        out.append(float(x))
+    return tuple(out)
+
+
+def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -> ThrusterModel:
+    """Validate a ``[thruster_model]`` table and build the :class:`ThrusterModel`.
+
+    Keys: ``curve`` (``"t200_16v"``, the packaged table, or a CSV path,
+    relative to the vehicle file), ``max_forward`` / ``max_reverse``
+    (override the curve: one number or five), ``lag`` (s), ``allocation``
+    (``priority`` or ``scale``), ``priority`` (e.g. ``["N", "Z", "X"]``),
+    ``dead_band`` (N), ``limits`` (bool).
+    """
+    where = f"{source}: thruster_model"
+    if not isinstance(d, dict):
+        raise ValidationError(f"{where} = {d!r}: expected a table [thruster_model]")
+    for k in d:
+        if k not in MODEL_KEYS:
+            raise ValidationError(f"{where}.{k}: unknown key: expected one of {', '.join(MODEL_KEYS)}")
+    curve_name = d.get("curve", "t200_16v")
+    if not isinstance(curve_name, str):
+        raise ValidationError(f"{where}.curve = {curve_name!r}: expected 't200_16v' or a CSV path")
+    f_max = f_min = None
+    if "max_forward" in d:
+        f_max = _five(f"{where}.max_forward", d["max_forward"], 1.0)
+    if "max_reverse" in d:
+        f_min = _five(f"{where}.max_reverse", d["max_reverse"], -1.0)
+    if f_max is None or f_min is None:
+        if curve_name == "t200_16v":
+            curve = t200_16v()
+        else:
+            p = Path(curve_name)
+            if base is not None and not p.is_absolute():
+                p = base / p
+            curve = load_curve(p)
+        f_max = f_max or (curve.max_forward,) * N_THRUSTERS
+        f_min = f_min or (curve.max_reverse,) * N_THRUSTERS
+    kw = {}
+    for k in ("lag", "dead_band"):
+        if k in d:
+            v = d[k]
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ValidationError(f"{where}.{k} = {v!r}: expected a number")
+            kw[k] = float(v)
+    if "allocation" in d:
+        kw["allocation"] = d["allocation"]
+    if "priority" in d:
+        pr = d["priority"]
+        if not isinstance(pr, (list, tuple)):
+            raise ValidationError(f"{where}.priority = {pr!r}: expected a list such as [\"N\", \"Z\", \"X\"]")
+        kw["priority"] = tuple(pr)
+    if "limits" in d:
+        if not isinstance(d["limits"], bool):
+            raise ValidationError(f"{where}.limits = {d['limits']!r}: expected true or false")
+        kw["limits"] = d["limits"]
+    try:
+        return ThrusterModel(f_min=f_min, f_max=f_max, curve=curve_name, **kw)
+    except ValidationError as exc:
+        raise ValidationError(f"{source}: {exc}") from None
+
+
+def default_model() -> ThrusterModel:
+    """The packaged realistic thrusters: five T200 at 16 V (``data/scenarios/t200.toml``)."""
+    import tomllib
+
+    text = resources.files("auvtune.data").joinpath("scenarios").joinpath("t200.toml").read_text()
+    return model_from_dict(tomllib.loads(text)["thruster_model"], source="scenarios/t200.toml")
+
+
+def load_model(name_or_path: str | Path) -> ThrusterModel:
+    """``"t200"`` (the packaged model) or a TOML file with a ``[thruster_model]`` table."""
+    import tomllib
+
+    if str(name_or_path) == "t200":
+        return default_model()
+    p = Path(name_or_path)
+    try:
+        data = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ValidationError(f"--thrusters = '{p}': not found: expected 't200' or a TOML file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    if "thruster_model" not in data:
+        raise ValidationError(f"{p}: no [thruster_model] table: expected one")
+    return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)
+
+
+def kernel_arrays(model: ThrusterModel | None, vehicle, axis: int | None, dt: float):
+    """The kernels' view of a thruster model: the vector ``rt``, the feature bits, the priority groups.
+
+    ``axis`` is a subsystem's single force (0 X, 2 Z, 5 N) or ``None`` for the
+    combined vehicle. ``None`` as model: ideal thrusters (no bit set).
+    Layout: :data:`auvtune.kernels.N_RT` and the ``RT_*`` constants.
+    """
+    from . import kernels as kn
+    from .allocation import allocation_matrix
+    from .dynamics import thruster_matrix
+
+    rt = np.zeros(kn.N_RT)
+    groups = np.full((1, 2), -1, np.int64)
+    if model is None:
+        return rt, 0, groups
+    Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)
+    rt[kn.RT_LO:kn.RT_LO + N_THRUSTERS] = model.lo
+    rt[kn.RT_HI:kn.RT_HI + N_THRUSTERS] = model.hi
+    rt[kn.RT_E], rt[kn.RT_G] = model.lag_coefficients(dt)
+    rt[kn.RT_DB] = model.dead_band
+    rf = ((kn.RT_LIMITS if model.limits else 0) | (kn.RT_LAG if model.lag > 0 else 0)
+          | (kn.RT_DEADBAND if model.dead_band > 0 else 0) | (kn.RT_SCALE if model.allocation == "scale" else 0))
+    if axis is not None:
+        rt[kn.RT_FLO], rt[kn.RT_FHI] = model.force_interval(Ta[:, axis])
+        rt[kn.RT_A:kn.RT_A + N_THRUSTERS] = Ta[:, axis]
+        rt[kn.RT_T:kn.RT_T + N_THRUSTERS] = T[axis]
+    elif model.allocation == "priority":
+        groups = model.groups(Ta)
+    return rt, rf, groups
+
+
+def allocate_limited(vehicle, tau_c, model: ThrusterModel | None = None):
+    """Thrusts f1..f5 for demands within the thrust limits (the simulation's own allocation).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    tau_c : array_like (M, 3)
+        Demanded (X, Z, N): the generalised forces the controllers ask for
+        (tau_c = (X, 0, Z, 0, 0, N), eq. 9).
+    model : ThrusterModel, optional
+        Default: the vehicle file's, else the packaged T200 model.
+
+    Returns
+    -------
+    f : ndarray (M, 5)
+        ``pinv(T) tau_c`` whenever that is within the limits (the demand is met
+        exactly); otherwise what the model's strategy decides
+        (``kernels.allocate_rt``). Always within the limits.
+    saturated : ndarray (M,) of int
+        Bits of the channels whose demand was cut: 1 surge, 2 heading, 4 diving.
+    """
+    from . import kernels as kn
+    from .allocation import allocation_matrix
+
+    model = model or vehicle.thrusters or default_model()
+    tau = np.ascontiguousarray(np.atleast_2d(np.asarray(tau_c, np.float64)))
+    if tau.ndim != 2 or tau.shape[1] != 3 or not np.all(np.isfinite(tau)):
+        raise ValidationError(f"tau_c shape {tau.shape}: expected finite rows of (X, Z, N)")
+    rt, rf, groups = kernel_arrays(model, vehicle, None, 0.01)
+    f = np.zeros((tau.shape[0], N_THRUSTERS))
+    sat = np.zeros(tau.shape[0], np.int64)
+    kn.allocate_batch(tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat)
+    return f, sat

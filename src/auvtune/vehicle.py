@@ -37,6 +37,9 @@ SCHEMA: dict[str, tuple[str, ...]] = {
 # Fields that default to 0 when absent (quadratic damping is not in Table 1).
 OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"}
 TOP_LEVEL = {"name", "description", "assumptions", "provenance"}
+# Optional table of real thrusters (issue 6): limits, lag, saturating allocation.
+# Absent: the paper's ideal thrusters. Validated by auvtune.thrusters.model_from_dict.
+THRUSTER_MODEL = "thruster_model"
 # Below this an effective mass/inertia is treated as zero (division by it).
 _EFFECTIVE_MIN = 1e-9
 
@@ -89,6 +92,8 @@ class Vehicle:
     assumptions: dict = dataclasses.field(default_factory=dict)
     provenance: dict = dataclasses.field(default_factory=dict)
     source: str = "<memory>"
+    #: The ``[thruster_model]`` table (issue 6) as validated; empty: ideal thrusters.
+    thruster_model: dict = dataclasses.field(default_factory=dict)
 
     # -- derived quantities (eqs. 2-4 denominators) -------------------------
     @property
@@ -113,6 +118,19 @@ class Vehicle:
         new = dataclasses.replace(self, **changes)
         new.validate()
         return new
+
+    @property
+    def thrusters(self):
+        """The :class:`~auvtune.thrusters.ThrusterModel` of the vehicle file, or ``None`` (ideal)."""
+        if not self.thruster_model:
+            return None
+        from .thrusters import model_from_dict
+
+        return model_from_dict(self.thruster_model, source=self.source)
+
+    def with_thrusters(self, model) -> "Vehicle":
+        """A copy with real thrusters (a :class:`~auvtune.thrusters.ThrusterModel`; ``None``: ideal)."""
+        return dataclasses.replace(self, thruster_model={} if model is None else model.to_dict())
 
     def parameters(self) -> dict[str, float]:
         """All numeric parameters as a flat dict, in schema order."""
@@ -158,7 +176,7 @@ class Vehicle:
             lines.append(f"\n[{section}]")
             for f in fields:
                 lines.append(f"{f} = {float(getattr(self, f))!r}")
-        for table in ("assumptions", "provenance"):
+        for table in ("assumptions", "provenance", THRUSTER_MODEL):
             data = getattr(self, table)
             if data:
                 lines.append(f"\n[{table}]")
@@ -199,12 +217,12 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
         raise ValidationError(f"{source}: top level = {type(data).__name__}: expected a table")
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
-        if key in TOP_LEVEL:
+        if key in TOP_LEVEL or key == THRUSTER_MODEL:
             continue
         if key not in SCHEMA:
             raise ValidationError(
                 f"{source}: unknown key '{key}' = {value!r}: expected one of "
-                + ", ".join(sorted(set(SCHEMA) | TOP_LEVEL))
+                + ", ".join(sorted(set(SCHEMA) | TOP_LEVEL | {THRUSTER_MODEL}))
             )
         if not isinstance(value, dict):
             raise ValidationError(f"{source}: {key} = {value!r}: expected a table [{key}]")
@@ -231,8 +249,16 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
     for key in ("name", "description"):
         if key in data and not isinstance(data[key], str):
             raise ValidationError(f"{source}: {key} = {data[key]!r}: expected a string")
+    tm = {}
+    if THRUSTER_MODEL in data:
+        from .thrusters import model_from_dict
+
+        base = Path(source).parent if source and not source.startswith("<") else None
+        # validate now (the error names the file and the key); keep the explicit table
+        tm = model_from_dict(data[THRUSTER_MODEL], source=source, base=base).to_dict()
     veh = Vehicle(
         **kwargs,
+        thruster_model=tm,
         name=data.get("name", Path(source).stem),
         description=data.get("description", ""),
         assumptions=dict(data.get("assumptions", {})),
