@@ -695,11 +695,17 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
     of the ``N x S`` runs (run ``c S + s`` is candidate ``c`` in scenario ``s``), which candidates'
     designs failed, the searched extras per candidate and ``(design, simulate)`` seconds.
     """
+    import inspect
     import time
 
     from .control import DESIGN_FAILED, design_pi, design_smc
     from .engine import simulate_smc, simulate_surge
 
+    # The engine's scenario inputs (current, thruster limits and lag, sensor noise) are
+    # issue 6's unfinished part: refuse clearly instead of failing inside the engine.
+    if "current" not in inspect.signature(simulate_smc).parameters:
+        raise ValidationError("robust evaluation: the engine does not simulate currents, thruster limits "
+                              "and sensor noise yet: expected issue 6's engine support (not built)")
     extras = extras or {}
     cfg = evaluator.config
     arr = study_arrays(evaluator)
