@@ -12,7 +12,11 @@ NumPy implementation of ``benchmarks/_numpy_engine.py`` (state arrays (N, n),
 a Python loop over time steps, RK4, the same zero-order-hold controllers). It
 checks that both give the same IAE, prints candidate-steps per second, the
 ratios and PASS/FAIL against the bars of issue 2, and measures the first call
-in a fresh process with an empty and with a populated numba cache.
+in a fresh process with an empty and with a populated numba cache. Issue 6: the
+same subsystems with 32 scenarios (T200 limits and lag, saturating allocation,
+currents, T_loss series, sensor noise shared by all candidates), as
+candidate-scenario-steps/s against the nominal engine's candidate-steps/s
+(``--skip-scenarios`` leaves it out; :func:`scenario_cases`).
 
 Candidates (realistic sweep members, seeded):
 
@@ -177,6 +181,7 @@ def main(argv=None):
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-compile", action="store_true")
     ap.add_argument("--only", choices=("heading", "diving", "combined"), action="append")
+    ap.add_argument("--skip-scenarios", action="store_true", help="leave out the 32-scenario figures (issue 6)")
     a = ap.parse_args(argv)
     import numba
 
@@ -277,6 +282,9 @@ def main(argv=None):
     print("(cores = CPU time / wall time of the timed call: below 2 for the engine means other processes"
           " took part of the machine)")
 
+    if not a.skip_scenarios:  # issue 6: with realistic thrusters and 32 scenarios
+        print_scenario_cases(scenario_cases(v, N, rng, a.repeat), verdicts)
+
     if not a.skip_compile:
         c = first_call_times()
         print("\nfirst call in a fresh process (import, then one call of each kernel on a batch of one), s:")
@@ -292,6 +300,76 @@ def main(argv=None):
     for text, ok, val in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}  ({val})")
     return 0 if all(ok for _, ok, _ in verdicts) else 1
+
+
+# ------------------------------------------------------- scenario throughput (issue 6)
+SCENARIO_BAR = 0.70
+
+
+def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving")):
+    """Candidate-scenario-steps/s with the packaged 32 scenarios against nominal candidate-steps/s.
+
+    Realistic: ``N // 32`` candidates x the 32 scenarios of
+    ``data/scenarios/realistic.toml`` (vehicle samples, currents, T_loss series,
+    sensor noise shared by all candidates) on T200 thrusters (limits, 0.1 s
+    lag, saturating allocation) through the engine's index arrays. Nominal:
+    the same N runs (each candidate repeated 32 times) on the ideal vehicle.
+    The two calls alternate ``repeat`` times and the best of each is kept, so
+    a load change on the machine affects both alike.
+    """
+    from auvtune.scenarios import load_scenarios, scenario_kwargs
+    from auvtune.thrusters import default_model
+
+    th = default_model()
+    sc = load_scenarios()
+    rows = []
+    for sub in subsystems:
+        ref = R.smoothed(R.schedule(sub)) if sub == "surge" else R.schedule(sub)
+        arr = sc.build(v, ref.steps, ref.dt)
+        S = arr.S
+        n = max(1, N // S)
+        rep = np.tile(np.arange(n), S)  # run s n + c: candidate c in scenario s (scenarios.scenario_kwargs)
+        kw = scenario_kwargs(arr, n)
+        if sub == "surge":
+            dp, _ = stable_pi(v, n, rng)
+            d = at.design_pi(v, dp.zeta[rep], dp.omega[rep])
+            nominal = lambda: at.simulate_surge(v, d, ref)  # noqa: E731
+            real = lambda: at.simulate_surge(v, d, ref, thrusters=th, **kw)  # noqa: E731
+        else:
+            dd, _ = designs(v, sub, 40 if sub == "heading" else 10, 3 if sub == "heading" else 4, n, rng)
+            d = _take(dd, rep)
+            nominal = lambda: at.simulate_smc(v, d, ref)  # noqa: E731
+            real = lambda: at.simulate_smc(v, d, ref, thrusters=th, **kw)  # noqa: E731
+        nominal(), real()  # compile or load the cache
+        tn = tr = np.inf
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            rn = nominal()
+            tn = min(tn, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            rr = real()
+            tr = min(tr, time.perf_counter() - t0)
+        rate_n, rate_r = rn.steps_run.sum() / tn, rr.steps_run.sum() / tr
+        rows.append({"name": sub, "runs": len(d), "candidates": n, "nominal_rate": rate_n, "scenario_rate": rate_r,
+                     "ratio": rate_r / rate_n, "saturated": float(np.mean(rr.time_in_saturation > 0)),
+                     "not_ok": int(np.count_nonzero(rr.status != 0))})
+    return rows
+
+
+def print_scenario_cases(rows, verdicts):
+    print(f"\nscenarios (issue 6): 32 scenarios (8 vehicle samples x 4 disturbance cases, sensor noise), "
+          f"T200 limits + 0.1 s lag + saturating allocation")
+    hdr = (f"{'case':<9} {'candidates':>10} {'runs':>7} {'nominal cand-steps/s':>21} "
+           f"{'scenario cand-scen-steps/s':>27} {'ratio':>6} {'saturating':>10}")
+    print(hdr)
+    print("-" * len(hdr))
+    for r in rows:
+        print(f"{r['name']:<9} {r['candidates']:>10} {r['runs']:>7} {r['nominal_rate']:>21.3e} "
+              f"{r['scenario_rate']:>27.3e} {r['ratio']:>6.2f} {100 * r['saturated']:>9.0f}%")
+        if r["not_ok"]:
+            print(f"          ({r['not_ok']} runs not ok: counted by the steps they ran)")
+        verdicts.append((f"{r['name']} with 32 scenarios >= {SCENARIO_BAR:.0%} of nominal", r["ratio"] >= SCENARIO_BAR,
+                         f"{r['ratio']:.2f}"))
 
 
 if __name__ == "__main__":

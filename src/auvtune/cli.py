@@ -744,8 +744,94 @@ def _print_pareto(study, effort=None, level=None) -> None:
     console.print(t)
 
 
-# `auvtune robust` (robust brute force over scenarios) lands with the engine's scenario
-# support; see issue 6. scenarios.run_scenarios refuses until then.
+@cli.command("robust")
+@click.argument("subsystem", type=click.Choice(["surge", "heading", "diving"]))
+@click.option("--scenarios", default="realistic", show_default=True,
+              help="Scenario set: 'realistic' (the packaged 32) or a TOML file (docs/realistic.md).")
+@click.option("--statistic", default="mean", show_default=True, type=click.Choice(["mean", "worst", "percentile"]),
+              help="Rank by the mean, the worst case or a percentile of the error over the scenarios.")
+@click.option("--percentile", default=90.0, show_default=True, type=float, help="With --statistic percentile.")
+@click.option("--effort", default="int_sq", show_default=True, type=click.Choice(["int_sq", "tv"]),
+              help="Second objective of the Pareto front: integral of f^2 or total variation.")
+@click.option("--thrusters", default=None,
+              help="'t200', 'ideal' or a TOML file with [thruster_model] (default: the vehicle file's, else t200).")
+@click.option("--vehicle", "vehicle_file", default=None, type=click.Path(dir_okay=False),
+              help="Vehicle TOML file (default: the paper's BlueROV).")
+@click.option("--accuracy", type=float, default=None, help="Grid step (Table 2's accuracy).")
+@click.option("--range", "range_text", default=None, help="LO:HI of the design parameters, e.g. 0:-40.")
+@click.option("--grid", "grids", multiple=True, metavar="NAME=START:STOP:STEP",
+              help="Per-parameter grid or an extra searched parameter (eta, phi, omega_o). Repeatable.")
+@click.option("--error", default=None, type=click.Choice(["sum", "integral"]), help="Error measure.")
+@click.option("--smooth/--raw", default=None, help="Track the smoothed or the raw reference.")
+@click.option("--eta", default=None, type=float, help="SMC switching gain eta.")
+@click.option("--study-file", default=None, type=click.Path(dir_okay=False),
+              help="TOML study file (its [robust] table, if any, wins over --scenarios/--statistic/--effort).")
+@click.option("--db", default="auvtune.db", show_default=True, help="Results database (SQLite file).")
+@click.option("--study", "study_name", default=None, help="Study name (default: subsystem and config hash).")
+@click.option("--max-candidates", default=None, type=int, help="Refuse grids larger than this.")
+@click.option("--chunk-size", default=None, type=int, help="Candidates per chunk (each runs every scenario).")
+@click.option("--top", "k", default=10, show_default=True, type=int, help="How many to rank.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+def robust_cmd(subsystem, scenarios, statistic, percentile, effort, thrusters, vehicle_file, accuracy, range_text,
+               grids, error, smooth, eta, study_file, db, study_name, max_candidates, chunk_size, k, as_json):
+    """Robust brute-force search: SUBSYSTEM's grid, every candidate over a scenario set (issue 6).
+
+    Each candidate runs in every scenario (vehicle samples x currents and thrust
+    loss, with sensor noise) on real thrusters, and is ranked by --statistic of
+    its error; the ranking and the Pareto front of error against thrust effort
+    are printed. Defaults: Table 2's grid, the packaged 32 scenarios, T200 thrusters.
+    """
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    import dataclasses
+
+    from . import search
+    from .scenarios import RobustSpec, load_scenarios
+    from .vehicle import load_vehicle
+
+    if k < 1:
+        raise ValidationError(f"--top = {k}: expected a positive integer")
+    if study_file:
+        cfg = search.load_config(study_file)
+        if cfg.subsystem != subsystem:
+            raise ValidationError(f"--study-file {study_file}: subsystem = {cfg.subsystem!r}: expected {subsystem!r}")
+    else:
+        cfg = search.default_config(subsystem)
+    if subsystem == "surge" and eta is not None:
+        raise ValidationError("--eta for surge: expected heading or diving (the PI has no eta)")
+    params, extra = _parse_grids(grids, subsystem)
+    veh = load_vehicle(vehicle_file) if vehicle_file else cfg.vehicle
+    rs = cfg.robust or RobustSpec(load_scenarios(scenarios), statistic=statistic, percentile=percentile, effort=effort)
+    cfg = cfg.replace(accuracy=accuracy, range=_parse_range(range_text, "--range") if range_text else None,
+                      params=params or None, search=extra or None, error=error, smooth=smooth, eta=eta,
+                      vehicle=_thrusters_option(thrusters, veh), robust=rs)
+    cfg = dataclasses.replace(cfg, table2=None)  # Table 2's figures are the ideal vehicle's, not this study's
+    search.check_study_name(cfg, db, study_name)
+    plan = search.make_plan(cfg, max_candidates or search.DEFAULT_MAX_CANDIDATES)
+    if not as_json:
+        _say_err(_esc(f"pre-flight: {rs.scenarios.size} scenarios per candidate ({rs.scenarios.name}), ranked by "
+                      f"the {rs.label} of the error; thrusters: "
+                      + ("ideal" if cfg.vehicle.thrusters is None else
+                         f"{cfg.vehicle.thrusters.curve or 'custom'}, lag {cfg.vehicle.thrusters.lag:g} s, "
+                         f"{cfg.vehicle.thrusters.allocation} allocation")))
+        for line in plan.lines():
+            _say_err(_esc(f"pre-flight: {line}"))
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[rate]:>8,.0f} candidates/s"), TimeRemainingColumn(),
+                  console=err_console, transient=True, disable=as_json) as bar:
+        task = bar.add_task(f"{subsystem} robust", total=plan.candidates, rate=0.0)
+
+        def progress(p):
+            bar.update(task, completed=p.done, total=p.total, rate=p.rate)
+
+        study = search.run_study(cfg, db, study_name, progress=progress, chunk_size=chunk_size, plan=plan)
+    if as_json:
+        emit_json({**study.summary(), "db": str(db), "statistic": rs.statistic, "scenarios": rs.scenarios.size,
+                   "pareto": [t.as_dict() for t in study.pareto()]})
+        return
+    _print_study(study, k)
+    _print_pareto(study)
+    _say(f"study {study.name!r} in {db}: `auvtune results --db {db} --study {study.name} --pareto` shows it again")
 
 
 @cli.group("scenarios")

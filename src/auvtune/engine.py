@@ -92,6 +92,7 @@ class BatchResult:
     steps_run: np.ndarray
     records: np.ndarray | None = None
     record_meta: dict | None = None
+    thrusters: object | None = None  # the ThrusterModel simulated (issue 6); None: ideal thrusters
 
     def __len__(self) -> int:
         return len(self.status)
@@ -139,6 +140,18 @@ class BatchResult:
         return self.thrust_sq * self.dt
 
     @property
+    def saturated_samples(self) -> np.ndarray:
+        """Samples whose demanded force the thrust limits cut, per channel (0 with ideal thrusters)."""
+        a = self.acc[:, :, kn.ACC_SAT].copy()
+        a[self.status != OK] = np.nan
+        return self._squeeze(a)
+
+    @property
+    def time_in_saturation(self) -> np.ndarray:
+        """Seconds in saturation per channel: ``saturated_samples * dt``."""
+        return self.saturated_samples * self.dt
+
+    @property
     def status_names(self) -> list[str]:
         return [STATUS_NAMES[int(s)] for s in self.status]
 
@@ -161,6 +174,7 @@ class BatchResult:
             "thrust_total_variation": [float(x) for x in self.thrust_tv[i]],
             "thrust_integral_sq": [float(x) for x in self.thrust_integral_sq[i]],
             "steps_run": int(self.steps_run[i]),
+            "time_in_saturation": pick(self.time_in_saturation),
         }
 
     def trajectory(self, i: int = 0) -> dict[str, np.ndarray]:
@@ -192,8 +206,19 @@ class BatchResult:
 SERIAL_BELOW = 400_000
 
 
+def _real(rf: int):
+    """The kernels' ``real`` argument: ``None`` (ideal version) or ``True`` (kernels.RT_LIMITS)."""
+    return True if rf else None
+
+
 def _launch(kernel, work: int, *args) -> None:
-    """Call a kernel, on one thread when the batch is small (same code, same numbers)."""
+    """Call a kernel, on one thread when the batch is small (same code, same numbers).
+
+    Every array goes in writeable and C-contiguous: numba compiles one version
+    per argument type, and a read-only view (``np.broadcast_to``, a frozen
+    scenario array) is another type, i.e. another full compile of the kernel.
+    """
+    args = tuple(np.require(a, requirements=("C", "W")) if isinstance(a, np.ndarray) else a for a in args)
     n = numba.get_num_threads()
     if work >= SERIAL_BELOW or n == 1:
         kernel(*args)
@@ -259,6 +284,84 @@ def _disturbance(disturbance, K1, N, dist_idx):
     return np.ascontiguousarray(d), _index(dist_idx, N, d.shape[0], "disturbance")
 
 
+# ---- realistic thrusters and environment (issue 6) ----
+def _thruster_model(vehicle, thrusters):
+    """The thrusters simulated: ``thrusters`` (a ThrusterModel; ``False``: ideal) or the vehicle file's."""
+    from .thrusters import ThrusterModel
+
+    if thrusters is False:
+        return None
+    if thrusters is None:
+        return vehicle.thrusters
+    if isinstance(thrusters, ThrusterModel):
+        return thrusters
+    raise ValidationError(f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False")
+
+
+def _thruster_arrays(model, vehicle, axis, dt):
+    """Kernel inputs of a thruster model (``rt``, feature bits, priority groups): thrusters.kernel_arrays."""
+    from .thrusters import kernel_arrays
+
+    return kernel_arrays(model, vehicle, axis, dt)
+
+
+def _series(a, K1, width, name):
+    a = np.asarray(a, np.float64)
+    if a.ndim == 1 and a.shape == (width,):
+        a = np.broadcast_to(a, (1, K1, width))
+    elif a.ndim == 2 and a.shape == (K1, width):
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (K1, width):
+        raise ValidationError(f"{name} shape {a.shape}: expected ({width},), ({K1}, {width}) or (E, {K1}, {width})")
+    if not np.all(np.isfinite(a)):
+        raise ValidationError(f"{name}: expected finite values")
+    return a
+
+
+def _environment(disturbance, current, noise, K1, N, dist_idx):
+    """T_loss, current (NED, m/s) and sensor noise (6-DOF state order) on a common row count.
+
+    Every array has 1 row or E rows; run ``i`` reads row ``dist_idx[i]`` of all
+    three. Returns the arrays, the index and the feature bits.
+    """
+    parts = [_series(disturbance, K1, 6, "disturbance") if disturbance is not None else None,
+             _series(current, K1, 3, "current") if current is not None else None,
+             _series(noise, K1, 12, "noise") if noise is not None else None]
+    rows = {p.shape[0] for p in parts if p is not None} - {1}
+    if len(rows) > 1:
+        raise ValidationError(f"disturbance, current, noise: {sorted(rows)} rows: expected 1 or one common count")
+    E = rows.pop() if rows else 1
+    rf = 0
+    if parts[1] is not None and np.any(parts[1] != 0):
+        rf |= kn.RT_CURRENT
+    if parts[2] is not None and np.any(parts[2] != 0):
+        rf |= kn.RT_NOISE
+    if parts[0] is None:
+        dist = np.zeros((E, K1, 6)) if E > 1 else np.zeros((1, K1, 6))
+    else:
+        dist = np.ascontiguousarray(np.broadcast_to(parts[0], (E, K1, 6)))
+    cur = np.ascontiguousarray(np.broadcast_to(parts[1], (E, K1, 3))) if rf & kn.RT_CURRENT else np.zeros((1, 1, 3))
+    nz = np.ascontiguousarray(np.broadcast_to(parts[2], (E, K1, 12))) if rf & kn.RT_NOISE else np.zeros((1, 1, 12))
+    if dist_idx is None and E == 1:
+        return dist, cur, nz, np.zeros(N, np.int64), rf
+    return dist, cur, nz, _index(dist_idx, N, E, "disturbance"), rf
+
+
+def _noise_columns(nz, subsystem, rf):
+    """A subsystem's columns of the 6-DOF sensor noise, in its state order (the kernel reads them
+    contiguously: a quarter of the memory traffic of the full rows)."""
+    if not rf & kn.RT_NOISE:
+        return nz[:, :, :len(STATE_NAMES[subsystem])].copy()
+    return np.ascontiguousarray(nz[:, :, [FULL_STATE.index(n) for n in STATE_NAMES[subsystem]]])
+
+
+def _subsystem_thrusts(vehicle, subsystem, ust, J):
+    """Thrust figures (N, 5) of a subsystem: per thruster from the kernel (real thrusters) or expanded."""
+    if J == 5:
+        return (ust[:, :, kn.ST_PEAK].copy(), ust[:, :, kn.ST_TV].copy(), ust[:, :, kn.ST_SQ].copy()), None
+    return _expand_forces(vehicle, subsystem, ust)
+
+
 def _bcast(x, N, name):
     a = np.asarray(x, np.float64)
     if a.ndim == 0:
@@ -292,33 +395,50 @@ def _expand_forces(vehicle, subsystem, ust):
 
 def simulate_surge(vehicle: Vehicle, design: PIDesign, references, ref_idx=None, *,
                    settings: Settings = Settings(), record: int = 0, disturbance=None,
-                   dist_idx=None, vehicles=None, veh_idx=None) -> BatchResult:
-    """Simulate the PI surge loop (eqs. 2, 5, 6) for every candidate of ``design``."""
+                   dist_idx=None, vehicles=None, veh_idx=None, thrusters=None, current=None,
+                   noise=None) -> BatchResult:
+    """Simulate the PI surge loop (eqs. 2, 5, 6) for every candidate of ``design``.
+
+    Issue 6 (all off by default): ``thrusters`` (a ThrusterModel, ``False``
+    for ideal, default the vehicle file's), ``current`` (NED m/s: (3,),
+    (K+1, 3) or (E, K+1, 3)) and ``noise`` (sensor noise in the 6-DOF state
+    order, (K+1, 12) or (E, K+1, 12)); row ``dist_idx[i]`` of the T_loss,
+    current and noise arrays goes to run ``i`` (docs/realistic.md).
+    """
     refs = _as_refs(references)
     N, K1 = len(design), refs[0].steps
     ref = np.ascontiguousarray(np.stack([r.value for r in refs])[:, :, None])
     ridx = _index(ref_idx, N, len(refs), "references")
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
-    dist, didx = _disturbance(disturbance, K1, N, dist_idx)
+    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
+    model = _thruster_model(vehicle, thrusters)
+    rt, rf, _ = _thruster_arrays(model, vehicle, FORCE_AXIS["surge"], settings.dt)
+    rf |= rf_env
+    nz = _noise_columns(nz, "surge", rf)
+    J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
     thr = _thresholds([r.value for r in refs], settings.epsilon)
-    acc, ust, status, nrun = _new_outputs(N, 1, 1)
+    acc, ust, status, nrun = _new_outputs(N, 1, J)
     status[~(np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain))] = DIVERGED
-    rec = np.zeros((min(record, N), K1, 2))
+    rec = np.zeros((min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)))
     _launch(kn.surge_kernel, N * K1,
             _bcast(design.proportional_gain, N, "K_p"), _bcast(design.integral_gain, N, "K_i"),
-            veh, vidx, ref, ridx, thr, dist, didx, settings.dt, settings.substeps,
+            veh, vidx, ref, ridx, thr, dist, didx, cur, nz, rt, rf, _real(rf), settings.dt, settings.substeps,
             METHODS[settings.method], settings.bound, rec, acc, ust, status, nrun)
-    (pk, tv, sq), a = _expand_forces(vehicle, "surge", ust)
-    meta = {"columns": ("u", "X"), "tracked": "u", "force": "X", "alloc": a,
-            "desired": [refs[ridx[i]].value for i in range(rec.shape[0])]}
-    return BatchResult("surge", settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta)
+    (pk, tv, sq), a = _subsystem_thrusts(vehicle, "surge", ust, J)
+    meta = {"columns": ("u", "X") + (("X_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()),
+            "tracked": "u", "force": "X", "desired": [refs[ridx[i]].value for i in range(rec.shape[0])]}
+    if a is not None and not rf & kn.RT_THRUST:
+        meta["alloc"] = a
+    return BatchResult("surge", settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta, model)
 
 
 def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, *,
                  eta=DEFAULT_ETA, phi=DEFAULT_PHI, settings: Settings = Settings(),
                  record: int = 0, disturbance=None, dist_idx=None, vehicles=None,
-                 veh_idx=None) -> BatchResult:
+                 veh_idx=None, thrusters=None, current=None, noise=None) -> BatchResult:
     """Simulate the heading (eq. 7) or diving (eq. 8) sliding-mode loop.
+
+    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge` (issue 6).
 
     Candidates whose design failed keep ``status == DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
@@ -330,7 +450,12 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     ref = np.ascontiguousarray(np.stack([np.concatenate([xd, xdd], axis=1) for xd, xdd in des]))
     ridx = _index(ref_idx, N, len(refs), "references")
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
-    dist, didx = _disturbance(disturbance, K1, N, dist_idx)
+    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
+    model = _thruster_model(vehicle, thrusters)
+    rt, rf, _ = _thruster_arrays(model, vehicle, FORCE_AXIS[sub], settings.dt)
+    rf |= rf_env
+    nz = _noise_columns(nz, sub, rf)
+    J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
     tracked = TRACKED[sub]
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")
@@ -339,23 +464,26 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     if np.any(eta_a < 0):
         # a negative switching gain pushes s away from the surface: not a sliding-mode controller
         raise ValidationError(f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0")
-    acc, ust, status, nrun = _new_outputs(N, 1, 1)
+    acc, ust, status, nrun = _new_outputs(N, 1, J)
     status[:] = design.status
     with np.errstate(divide="ignore"):
         hbinv = np.where(design.status == OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0)
-    rec = np.zeros((min(record, N), K1, n + 1))
-    model = kn.HEADING if sub == "heading" else kn.DIVING
+    rec = np.zeros((min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)))
+    kmodel = kn.HEADING if sub == "heading" else kn.DIVING
     _launch(kn.smc_kernel, int(np.sum(status == OK)) * K1,
-            model, np.ascontiguousarray(design.k), np.ascontiguousarray(design.h), hbinv,
-            eta_a, phi_a, veh, vidx, ref, ridx, thr, dist, didx, settings.dt,
+            kmodel, np.ascontiguousarray(design.k), np.ascontiguousarray(design.h), hbinv,
+            eta_a, phi_a, veh, vidx, ref, ridx, thr, dist, didx, cur,
+            np.any(cur != 0, axis=(1, 2)).astype(np.int8), nz, rt, rf, _real(rf), settings.dt,
             settings.substeps, METHODS[settings.method], settings.bound, rec, acc, ust,
             status, nrun)
-    (pk, tv, sq), a = _expand_forces(vehicle, sub, ust)
+    (pk, tv, sq), a = _subsystem_thrusts(vehicle, sub, ust, J)
     force = "N" if sub == "heading" else "Z"
-    meta = {"columns": STATE_NAMES[sub] + (force,), "tracked": STATE_NAMES[sub][tracked],
-            "force": force, "alloc": a,
-            "desired": [des[ridx[i]][0][:, tracked] for i in range(rec.shape[0])]}
-    return BatchResult(sub, settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta)
+    extra = ((f"{force}_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ())
+    meta = {"columns": STATE_NAMES[sub] + (force,) + extra, "tracked": STATE_NAMES[sub][tracked],
+            "force": force, "desired": [des[ridx[i]][0][:, tracked] for i in range(rec.shape[0])]}
+    if a is not None and not rf & kn.RT_THRUST:
+        meta["alloc"] = a
+    return BatchResult(sub, settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta, model)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -385,12 +513,15 @@ def _rows(a, N, name):
 
 def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, heading=None,
                      diving=None, *, settings: Settings = Settings(), record: int = 0,
-                     disturbance=None, dist_idx=None, vehicles=None, veh_idx=None) -> BatchResult:
+                     disturbance=None, dist_idx=None, vehicles=None, veh_idx=None, thrusters=None,
+                     current=None, noise=None) -> BatchResult:
     """Simulate the combined vehicle of Fig. 1 (6-DOF, allocation, three controllers).
 
     ``surge``, ``heading``, ``diving`` are the references of each channel (a
     channel without one is commanded to zero). Tracking metrics are returned
     per channel: column 0 surge (u), 1 heading (psi), 2 diving (z_n).
+    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge` (issue 6);
+    with real thrusters the recorded f1..f5 are the thrusts applied.
     """
     given = [r for r in (surge, heading, diving) if r is not None]
     if not given:
@@ -406,7 +537,10 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
     thr = np.array([[eps * np.max(np.abs(su.value)), eps * np.max(np.abs(he.value)), eps * np.max(np.abs(di.value))]])
     N = len(design)
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
-    dist, didx = _disturbance(disturbance, K1, N, dist_idx)
+    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
+    model = _thruster_model(vehicle, thrusters)
+    rt, rf, groups = _thruster_arrays(model, vehicle, None, settings.dt)
+    rf |= rf_env
     acc, fst, status, nrun = _new_outputs(N, 3, 5)
     hd, dd = design.heading, design.diving
     st = np.maximum(_rows(hd.status, N, "heading").astype(np.int8), _rows(dd.status, N, "diving").astype(np.int8))
@@ -425,24 +559,26 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
         _rows(dd.k, N, "diving"), _rows(dd.h, N, "diving"), hbd,
         _bcast(design.eta_diving, N, "eta_diving"), _bcast(design.phi_diving, N, "phi_diving"),
         thruster_matrix(vehicle), allocation_matrix(vehicle), veh, vidx, ref,
-        np.zeros(N, np.int64), thr, dist, didx, np.zeros((0, 12)), np.zeros(N, np.int64),
+        np.zeros(N, np.int64), thr, dist, didx, cur, nz, rt, rf, _real(rf), groups, np.zeros((0, 12)),
+        np.zeros(N, np.int64),
         np.full(N, K1 - 1, np.int64), settings.dt, settings.substeps, METHODS[settings.method],
         settings.bound, rec, acc, fst, xend, status, nrun)
     meta = {"columns": FULL_STATE + ("f1", "f2", "f3", "f4", "f5", "X", "Z", "N"),
             "tracked": "psi" if heading is not None else ("z_n" if diving is not None else "u"),
             "desired": [(he.value if heading is not None else di.value if diving is not None else su.value)] * rec.shape[0]}
     return BatchResult("combined", dt, K1, status, acc, fst[:, :, kn.ST_PEAK].copy(),
-                       fst[:, :, kn.ST_TV].copy(), fst[:, :, kn.ST_SQ].copy(), nrun, rec, meta)
+                       fst[:, :, kn.ST_TV].copy(), fst[:, :, kn.ST_SQ].copy(), nrun, rec, meta, model)
 
 
 def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, steps=None,
                        ref_idx=None, settings: Settings | None = None, vehicles=None,
-                       veh_idx=None, record: int = 0, disturbance=None, dist_idx=None):
+                       veh_idx=None, record: int = 0, disturbance=None, dist_idx=None, current=None):
     """Drive the 6-DOF model with given generalised forces (no controller).
 
     Used by identification: ``tau`` has shape (E, K+1, 6) (E experiments) and
     candidate i runs experiment ``ref_idx[i]`` from sample ``k0[i]`` for
-    ``steps[i]`` intervals, starting at ``x0[i]``.
+    ``steps[i]`` intervals, starting at ``x0[i]``. ``current`` (issue 6): an
+    ocean current as in :func:`simulate_surge`, indexed like ``disturbance``.
 
     Returns
     -------
@@ -473,7 +609,7 @@ def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, st
     if np.any(k0a + nk > K1 - 1) or np.any(nk < 0) or np.any(k0a < 0):
         raise ValidationError(f"k0 + steps: expected within the {K1} samples of the experiment")
     x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0, np.float64)
-    dist, didx = _disturbance(disturbance, K1, N, dist_idx)
+    dist, cur, nz, didx, rf = _environment(disturbance, current, None, K1, N, dist_idx)
     acc, fst, status, nrun = _new_outputs(N, 3, 5)
     rec = np.zeros((min(record, N), K1, kn.N_CREC))
     xend = np.zeros((N, 12))
@@ -482,6 +618,6 @@ def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, st
     _launch(kn.vehicle_kernel, int(np.sum(nk)) + N,
             1, z1, z1, z3, z3, z1, z1, np.ones(N), z4, z4, z1, z1, np.ones(N),
             np.zeros((6, 5)), eye, veh, vidx, ref, ridx, np.zeros((E, 3)), dist, didx,
-            x0a, k0a, nk, dt, settings.substeps, METHODS[settings.method],
+            cur, nz, np.zeros(kn.N_RT), rf, _real(rf), np.full((1, 2), -1, np.int64), x0a, k0a, nk, dt, settings.substeps, METHODS[settings.method],
             settings.bound, rec, acc, fst, xend, status, nrun)
     return xend, rec, status

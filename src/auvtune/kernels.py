@@ -82,7 +82,8 @@ RK4, EULER = 0, 1
 OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
 # Columns of the per-channel tracking accumulators.
 ACC_SAE, ACC_RSUM, ACC_RCNT, ACC_DSUM = 0, 1, 2, 3
-N_ACC = 4
+ACC_SAT = 4  # samples whose demand the thrust limits cut (issue 6; 0 with ideal thrusters)
+N_ACC = 5
 # Columns of the per-actuator statistics.
 ST_PEAK, ST_TV, ST_SQ = 0, 1, 2
 
@@ -271,13 +272,289 @@ def _interval_diving(w, q, th, z, Z, p, tlw, tlq, h, nsub, method):
     return w, q, th, z
 
 
+# ------------------------------------------- realistic thrusters and environment (issue 6)
+# Bits of the realistic-feature mask ``rf`` of the kernels; each feature is a branch on
+# its bit. The kernels also take ``real``: ``None`` when ``rf`` is 0, else ``True``. Its
+# *type* picks one of two compiled versions: with ``None`` the kernel sets ``rf = 0``
+# and the compiler drops this section's code (the paper's reproduction runs exactly the
+# arithmetic, and at the speed, it had before issue 6). A type, not a value: numba's
+# ``literally`` would do the same but re-enters the compiler on every call (about 1 s).
+RT_LIMITS, RT_LAG, RT_DEADBAND, RT_CURRENT, RT_NOISE, RT_SCALE = 1, 2, 4, 8, 16, 32
+RT_THRUST = RT_LIMITS | RT_LAG | RT_DEADBAND
+# Layout of the thruster vector ``rt`` (auvtune.engine builds it from a ThrusterModel):
+# f_min (5), f_max (5), lag coefficients e and g, dead band, the single force's
+# feasible interval (subsystems), its allocation column a = pinv(T)[:, axis] and
+# its row T[axis, :].
+RT_LO, RT_HI, RT_E, RT_G, RT_DB, RT_FLO, RT_FHI, RT_A, RT_T = 0, 5, 10, 11, 12, 13, 14, 15, 20
+N_RT = 25
+# Columns of tau_c = (X, 0, Z, 0, 0, N) and the tracking channel each one serves.
+_CH_OF_AXIS = (0, -1, 2, -1, -1, 1)
+
+
 @njit(inline="always", **_OPTS)
-def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
+def _thrust(fc, fa, lo, hi, rt, rf):
+    """One thruster: dead band, then the first-order lag of the thrust.
+
+    Returns (thrust applied over the interval, lag state at its end):
+    ``c + (f_k - c) g`` and ``c + (f_k - c) e`` (ThrusterModel.lag_coefficients),
+    convex combinations of the command and the state, hence within the limits
+    ``[lo, hi]`` (the clamp only guards the last bit).
+    """
+    if rf & RT_DEADBAND and abs(fc) < rt[RT_DB]:
+        fc = 0.0
+    if rf & RT_LAG:
+        return min(max(fc + (fa - fc) * rt[RT_G], lo), hi), fc + (fa - fc) * rt[RT_E]
+    return fc, fc
+
+
+@njit(inline="always", **_OPTS)
+def _sub_force(F, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k):
+    """A subsystem's single force F through real thrusters (thrusts f_j = a_j F).
+
+    ``flo, fhi``: the force's feasible interval (the engine narrows it so that
+    every a_j F is within its limits to the last bit); ``le, lg``: the lag
+    coefficients (see :func:`_thrust`). For one force every strategy keeps
+    its direction: F is clipped. Without a dead band the thrusts stay
+    proportional to F and one lag state on F is the lag of every thruster
+    (they share the time constant), so the statistics are kept for the
+    applied force and scaled by |a_j| afterwards; with a dead band each
+    thruster has its own state and statistics. Returns (the force applied on
+    the subsystem's axis, whether F was clipped).
+    """
+    sat = False
+    if rf & RT_LIMITS:
+        if F > fhi:
+            F, sat = fhi, True
+        elif F < flo:
+            F, sat = flo, True
+    if not (rf & RT_DEADBAND):
+        Fap = F
+        if rf & RT_LAG:
+            Fap = min(max(F + (fa[l, 0] - F) * lg, flo), fhi)
+            fa[l, 0] = F + (fa[l, 0] - F) * le
+        _stat(st, l, 0, Fap, fq[l, 0], k)
+        fq[l, 0] = Fap
+        return Fap, sat
+    Fa = 0.0
+    for j in range(5):
+        a = rt[RT_A + j]
+        if a == 0.0:
+            continue
+        lo, hi = rt[RT_LO + j], rt[RT_HI + j]
+        fap, fa[l, j] = _thrust(min(max(a * F, lo), hi), fa[l, j], lo, hi, rt, rf)
+        _stat(st, l, j, fap, fq[l, j], k)
+        fq[l, j] = fap
+        Fa += rt[RT_T + j] * fap
+    return Fa, sat
+
+
+@njit(**_OPTS)
+def _lex2(p, q, lo, hi):
+    """Lexicographic maximum of (b1, b2) in [0, 1]^2 with lo <= b1 p + b2 q <= hi.
+
+    For a fixed b1 every thruster j with q_j != 0 bounds b2 from above by
+    U_j = (u_j - b1 p_j) / q_j and from below by L_j = (l_j - b1 p_j) / q_j
+    (u_j, l_j: the limits in the order the sign of q_j gives). A b2 exists iff
+    every upper bound (and 1) is at least every lower bound (and 0); each such
+    pair is one linear inequality A b1 >= B, written multiplied out by
+    |q_a| |q_c| so that no slope -p/q is formed (it overflows when q is
+    tiny). The feasible b1 form an interval containing 0; b1* is its upper
+    end and b2* the least upper bound at b1*. Exact: no search.
+    """
+    # a second-force thrust below 1e-12 of the thruster's range counts as none (subnormal demands
+    # would otherwise make the products below meaningless); the final clamp absorbs it
+    qz = np.empty(5, np.bool_)
+    for j in range(5):
+        w = hi[j] - lo[j]
+        qz[j] = q[j] == 0.0 or (abs(q[j]) <= 1e-12 * w and w < 1e300)
+    b1 = 1.0
+    for j in range(5):  # thrusters the second force does not use bound b1 directly
+        if qz[j] and p[j] != 0.0:
+            b1 = min(b1, (hi[j] if p[j] > 0 else lo[j]) / p[j])
+    for a in range(5):
+        if qz[a]:
+            continue
+        sa, qa = (1.0, q[a]) if q[a] > 0 else (-1.0, -q[a])
+        ua = hi[a] if q[a] > 0 else lo[a]
+        la = lo[a] if q[a] > 0 else hi[a]
+        # U_a >= 0:  -sa p_a b1 >= -sa u_a
+        A, B = -sa * p[a], -sa * ua
+        if A < 0.0:
+            b1 = min(b1, B / A)
+        # 1 >= L_a:  sa p_a b1 >= sa l_a - |q_a|
+        A, B = sa * p[a], sa * la - qa
+        if A < 0.0:
+            b1 = min(b1, B / A)
+        for c in range(5):  # U_a >= L_c
+            if c == a or qz[c]:
+                continue
+            sc, qc = (1.0, q[c]) if q[c] > 0 else (-1.0, -q[c])
+            lc = lo[c] if q[c] > 0 else hi[c]
+            A = sc * qa * p[c] - sa * qc * p[a]
+            B = sc * qa * lc - sa * qc * ua
+            if A < 0.0:
+                b1 = min(b1, B / A)
+    b1 = max(b1, 0.0)
+    up, low = 1.0, 0.0
+    for j in range(5):
+        if not qz[j]:
+            r = (hi[j] - b1 * p[j]) / q[j]
+            s = (lo[j] - b1 * p[j]) / q[j]
+            up = min(up, max(r, s))
+            low = max(low, min(r, s))
+    return b1, max(low, min(up, 1.0))
+
+
+@njit(**_OPTS)
+def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
+    """Thrusts ``f[l]`` for the demand tau_c = (X, 0, Z, 0, 0, N) within the thrust limits.
+
+    ``f = pinv(T) tau_c`` whenever that is within the limits (the demand is
+    met exactly). Otherwise, with ``RT_SCALE`` the whole demand is scaled by
+    the largest factor in [0, 1] that fits (its direction is kept); else each
+    group of forces sharing thrusters (``groups``, highest priority first)
+    gets the lexicographic maximum of the fractions of its forces met
+    (:func:`_lex2`): the first force as much as possible, then the second.
+    Returns a bit per tracking channel whose demand was not met (1 surge,
+    2 heading, 4 diving).
+    """
+    out = True
+    for j in range(5):
+        fj = Ta[j, 0] * X + Ta[j, 2] * Z + Ta[j, 5] * N
+        f[l, j] = fj
+        if not (rt[RT_LO + j] <= fj <= rt[RT_HI + j]):
+            out = False
+    if out or not (rf & RT_LIMITS):
+        return 0
+    if rf & RT_SCALE:
+        b = 1.0
+        for j in range(5):
+            if f[l, j] > rt[RT_HI + j]:
+                b = min(b, rt[RT_HI + j] / f[l, j])
+            elif f[l, j] < rt[RT_LO + j]:
+                b = min(b, rt[RT_LO + j] / f[l, j])
+        for j in range(5):
+            f[l, j] = min(max(b * f[l, j], rt[RT_LO + j]), rt[RT_HI + j])
+        return (1 if X != 0.0 else 0) | (4 if Z != 0.0 else 0) | (2 if N != 0.0 else 0)
+    for j in range(5):
+        dd[l, 0, j] = Ta[j, 0] * X
+        dd[l, 2, j] = Ta[j, 2] * Z
+        dd[l, 5, j] = Ta[j, 5] * N
+    sat = 0
+    lo = rt[RT_LO:RT_LO + 5]
+    hi = rt[RT_HI:RT_HI + 5]
+    for g in range(groups.shape[0]):
+        m1, m2 = groups[g, 0], groups[g, 1]
+        fits = True
+        for j in range(5):
+            if (dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)) and not (lo[j] <= f[l, j] <= hi[j]):
+                fits = False
+        if fits:
+            continue
+        for j in range(5):
+            pq[l, 0, j] = dd[l, m1, j]
+            pq[l, 1, j] = dd[l, m2, j] if m2 >= 0 else 0.0
+        b1, b2 = _lex2(pq[l, 0], pq[l, 1], lo, hi)
+        if b1 < 1.0:
+            sat |= 1 << _CH_OF_AXIS[m1]
+        if m2 >= 0 and b2 < 1.0:
+            sat |= 1 << _CH_OF_AXIS[m2]
+        for j in range(5):
+            if pq[l, 0, j] != 0.0 or pq[l, 1, j] != 0.0:
+                f[l, j] = min(max(b1 * pq[l, 0, j] + b2 * pq[l, 1, j], lo[j]), hi[j])
+    return sat
+
+
+@njit(parallel=True, **_OPTS)
+def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
+    """:func:`allocate_rt` for a batch of demands (rows of (X, Z, N)); for the library and the tests."""
+    n = tau_c.shape[0]
+    for c in prange((n + 63) // 64):
+        fl = np.zeros((1, 5))
+        dd = np.zeros((1, 6, 5))
+        pq = np.zeros((1, 2, 5))
+        for i in range(c * 64, min(n, c * 64 + 64)):
+            sat[i] = allocate_rt(tau_c[i, 0], tau_c[i, 1], tau_c[i, 2], Ta, rt, rf, groups, fl, dd, pq, 0)
+            for j in range(5):
+                f[i, j] = fl[0, j]
+
+
+@njit(inline="always", **_OPTS)
+def _f_heading_rel(v, r, c, s, VN, VE, N, p, tlv, tlr):
+    """Eq. (3) with the damping on the relative sway v_r = v - v_c, v_c = -sin(psi) V_N + cos(psi) V_E
+    the current's body y component (theta = phi = 0); (c, s) = (cos psi, sin psi) ride along as states
+    (c' = -r s, s' = r c), so no trigonometric call is needed."""
+    Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
+    vr = v - (-s * VN + c * VE)
+    return (((Yv + Yvv * abs(vr)) * vr + Yr * r) * imv + tlv,
+            ((Nr + Nrr * abs(r)) * r + Nv * vr + N) * iiz + tlr,
+            r, -r * s, r * c)
+
+
+@njit(inline="always", **_OPTS)
+def _interval_heading_rel(v, r, ps, c, s, VN, VE, N, p, tlv, tlr, h, nsub, method):
+    """:func:`_interval_heading` in a current (held in the world frame over the interval)."""
+    for _ in range(nsub):
+        a0, a1, a2, a3, a4 = _f_heading_rel(v, r, c, s, VN, VE, N, p, tlv, tlr)
+        if method == EULER:
+            v, r, ps, c, s = v + h * a0, r + h * a1, ps + h * a2, c + h * a3, s + h * a4
+            continue
+        b0, b1, b2, b3, b4 = _f_heading_rel(v + 0.5 * h * a0, r + 0.5 * h * a1, c + 0.5 * h * a3, s + 0.5 * h * a4,
+                                            VN, VE, N, p, tlv, tlr)
+        c0, c1, c2, c3, c4 = _f_heading_rel(v + 0.5 * h * b0, r + 0.5 * h * b1, c + 0.5 * h * b3, s + 0.5 * h * b4,
+                                            VN, VE, N, p, tlv, tlr)
+        d0, d1, d2, d3, d4 = _f_heading_rel(v + h * c0, r + h * c1, c + h * c3, s + h * c4, VN, VE, N, p, tlv, tlr)
+        v += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        r += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        ps += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        c += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        s += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+    return v, r, ps, c, s
+
+
+@njit(inline="always", **_OPTS)
+def _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq):
+    """Eq. (4) with the damping on the relative heave w_r = w - w_c, w_c = sin(theta) V_N + cos(theta) V_D
+    (psi = phi = 0); kinematics on w; (c, s) = (cos theta, sin theta) ride along (c' = -q s, s' = q c)."""
+    Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
+    wr = w - (s * VN + c * VD)
+    return (((Zw + Zww * abs(wr)) * wr + Zq * q + Z) * imw + tlw,
+            ((Mq + Mqq * abs(q)) * q + Mw * wr + Wzb * s) * iiy + tlq,
+            q, w * c, -q * s, q * c)
+
+
+@njit(inline="always", **_OPTS)
+def _interval_diving_rel(w, q, th, z, c, s, VN, VD, Z, p, tlw, tlq, h, nsub, method):
+    """:func:`_interval_diving` in a current (held in the world frame over the interval)."""
+    for _ in range(nsub):
+        a0, a1, a2, a3, a4, a5 = _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq)
+        if method == EULER:
+            w, q, th, z, c, s = w + h * a0, q + h * a1, th + h * a2, z + h * a3, c + h * a4, s + h * a5
+            continue
+        b0, b1, b2, b3, b4, b5 = _f_diving_rel(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2,
+                                               c + 0.5 * h * a4, s + 0.5 * h * a5, VN, VD, Z, p, tlw, tlq)
+        c0, c1, c2, c3, c4, c5 = _f_diving_rel(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2,
+                                               c + 0.5 * h * b4, s + 0.5 * h * b5, VN, VD, Z, p, tlw, tlq)
+        d0, d1, d2, d3, d4, d5 = _f_diving_rel(w + h * c0, q + h * c1, th + h * c2, c + h * c4, s + h * c5,
+                                               VN, VD, Z, p, tlw, tlq)
+        w += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        q += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        th += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        z += h / 6.0 * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        c += h / 6.0 * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        s += h / 6.0 * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+    return w, q, th, z, c, s
+
+
+@njit(inline="always", **_OPTS)
+def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx, cur, rf):
     """6-DOF model of lane ``l``: eq. (1) kinematics in full and eqs. (2)-(4) plus roll.
 
     ``x[l] = (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r)``,
     ``tau[l] = (X, Y, Z, K, M, N)``, ``dist[di, k]`` the T_loss accelerations;
-    the rates go to ``dx[l]``.
+    the rates go to ``dx[l]``. With ``RT_CURRENT`` the damping and coupling
+    terms act on ``nu_r = nu - R^T v_c`` (``cur[di, k]`` = v_c in NED); the
+    kinematics keep ``nu``.
     """
     ph, th, ps = x[l, 3], x[l, 4], x[l, 5]
     u, v, w, pr, q, r = x[l, 6], x[l, 7], x[l, 8], x[l, 9], x[l, 10], x[l, 11]
@@ -292,6 +569,11 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
     dx[l, 3] = pr + q * sph * tth + r * cph * tth
     dx[l, 4] = q * cph - r * sph
     dx[l, 5] = (q * sph + r * cph) * icth
+    if rf & RT_CURRENT:  # nu_r = nu - R^T v_c (R^T's rows are the columns of the rotation above)
+        VN, VE, VD = cur[di, k, 0], cur[di, k, 1], cur[di, k, 2]
+        u = u - (cps * cth * VN + sps * cth * VE - sth * VD)
+        v = v - ((cps * sth * sph - sps * cph) * VN + (cps * cph + sph * sth * sps) * VE + cth * sph * VD)
+        w = w - ((sps * sph + cps * cph * sth) * VN + (sth * sps * cph - cps * sph) * VE + cth * cph * VD)
     dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[di, k, 0]
     dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[vi, 1] + dist[di, k, 1]
     dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[vi, 2] + dist[di, k, 2]
@@ -304,7 +586,7 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx):
 
 
 @njit(inline="always", **_OPTS)
-def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method):
+def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method, cur, rf):
     """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held).
 
     RK4 as a loop over its four stages (one copy of the model in the compiled
@@ -314,7 +596,7 @@ def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, n
         for j in range(12):
             xt[l, j] = x[l, j]
         for s in range(4):
-            rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a1)
+            rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a1, cur, rf)
             if method == EULER:
                 for j in range(12):
                     x[l, j] += h * a1[l, j]
@@ -367,9 +649,16 @@ def _control4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
 
 # --------------------------------------------------------------------------- kernels
 @njit(parallel=True, **_OPTS)
-def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
+def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, noise, rt, rf, real,
                  dt, nsub, method, bound, rec, acc, ust, status, nrun):
-    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt."""
+    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
+
+    Realistic features (``rf``, issue 6): the PI reads ``u + noise[di, k, 0]``;
+    X goes through the thrusters (:func:`_sub_force`); damping acts on
+    ``u - V_N`` (the subsystem keeps psi = theta = 0).
+    """
+    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+        rf = 0
     N = kp.shape[0]
     K1 = ref.shape[1]
     nrec = rec.shape[0]
@@ -385,29 +674,45 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
         u = 0.0
         integ = 0.0
         X_prev = 0.0
+        fa = np.zeros((1, 5))  # thruster lag states (issue 6)
+        fq = np.zeros((1, 5))  # previous applied thrusts
         for k in range(K1):
             ud = ref[ri, k, 0]
-            e = ud - u
+            um = u
+            if rf & RT_NOISE:
+                um = u + noise[di, k, 0]
+            e = ud - um
             X = kp[i] * e + ki[i] * integ
             integ += e * dt
             _track(a, 0, 0, ud, u, thr[ri, 0])
-            _stat(st, 0, 0, X, X_prev, k)
+            Xa = X
+            if rf & RT_THRUST:
+                Xa, sat = _sub_force(X, rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G], rt, rf, fa, fq, st, 0, k)
+                if sat:
+                    a[0, 0, ACC_SAT] += 1.0
+            else:
+                _stat(st, 0, 0, X, X_prev, k)
             X_prev = X
             if i < nrec:
                 rec[i, k, 0] = u
                 rec[i, k, 1] = X
+                if rec.shape[2] > 2:
+                    rec[i, k, 2] = Xa
+                    for j in range(5):
+                        rec[i, k, 3 + j] = fq[0, j] if rf & RT_DEADBAND else rt[RT_A + j] * Xa
             nrun[i] = k + 1
             if k == K1 - 1:
                 break
             tl = dist[di, k, 0]
+            uc = cur[di, k, 0] if rf & RT_CURRENT else 0.0  # u - 0.0 is u: exact when off
             for _ in range(nsub):
                 if method == EULER:
-                    u = u + h * rhs_surge(u, X, p, tl)
+                    u = u + h * rhs_surge(u - uc, Xa, p, tl)
                 else:
-                    a1 = rhs_surge(u, X, p, tl)
-                    a2 = rhs_surge(u + 0.5 * h * a1, X, p, tl)
-                    a3 = rhs_surge(u + 0.5 * h * a2, X, p, tl)
-                    a4 = rhs_surge(u + h * a3, X, p, tl)
+                    a1 = rhs_surge(u - uc, Xa, p, tl)
+                    a2 = rhs_surge(u + 0.5 * h * a1 - uc, Xa, p, tl)
+                    a3 = rhs_surge(u + 0.5 * h * a2 - uc, Xa, p, tl)
+                    a4 = rhs_surge(u + h * a3 - uc, Xa, p, tl)
                     u = u + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
             if not (abs(u) <= bound):
                 status[i] = DIVERGED
@@ -416,11 +721,19 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx,
 
 @njit(parallel=True, **_OPTS)
 def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, thr,
-               dist, dist_idx, dt, nsub, method, bound, rec, acc, ust, status, nrun):
+               dist, dist_idx, cur, cur_on, noise, rt, rf, real, dt, nsub, method, bound, rec, acc, ust, status,
+               nrun):
     """Sliding-mode loop of the heading (model 0) or diving (model 1) subsystem.
 
     ``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d`` (n values).
+    Realistic features (``rf``, issue 6): the controller reads the states plus
+    ``noise[di, k]`` (one column per subsystem state), its force goes through the
+    thrusters (:func:`_sub_force`, per-thruster statistics in ``ust[:, j]``),
+    and the damping acts on the velocity relative to the current (runs whose
+    current row ``cur_on[di]`` is all zero skip it).
     """
+    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+        rf = 0
     n = kgain.shape[1]
     K1 = ref.shape[1]
     nrec = rec.shape[0]
@@ -434,9 +747,15 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
         ks = np.zeros(LANES, np.int64)  # its next sample
         x = np.zeros((LANES, n))
         a = np.zeros((LANES, 1, N_ACC))
-        st = np.zeros((LANES, 1, 3))
+        J = 1 if real is None else ust.shape[1]  # 1: statistics of the force; 5: of each thruster (dead band)
+        st = np.zeros((LANES, J, 3))
         fp = np.zeros(LANES)
         sw = np.zeros(LANES)
+        fa = np.zeros((LANES, 5))  # thruster lag states
+        fq = np.zeros((LANES, 5))  # previous applied thrusts
+        cs = np.zeros((LANES, 2))  # cos and sin of psi (heading) or theta (diving), in a current
+        xm = np.zeros((LANES, 4))  # the states as measured (sensor noise)
+        flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]  # scalars: not reloaded after each store
         taken = 0  # candidates of this chunk started so far
         while True:
             live = 0
@@ -451,8 +770,13 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         x[l, j] = 0.0
                     for j in range(N_ACC):
                         a[l, 0, j] = acc[i, 0, j]
-                    for j in range(3):
-                        st[l, 0, j] = ust[i, 0, j]
+                    for jj in range(J):
+                        for j in range(3):
+                            st[l, jj, j] = ust[i, jj, j]
+                    for j in range(5):
+                        fa[l, j] = 0.0
+                        fq[l, j] = 0.0
+                    cs[l, 0], cs[l, 1] = 1.0, 0.0  # the angle starts at 0
                 if slot[l] >= 0:
                     live += 1
             if live == 0:
@@ -464,10 +788,20 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     if i >= 0:
                         k = ks[l]
                         ri = ref_idx[i]
+                        # the controller sees the measured states (values: with the noise off the
+                        # arithmetic is the ideal model's)
+                        m0, m1, m2 = x[l, 0], x[l, 1], x[l, 2]
+                        m3 = x[l, 3] if model == DIVING else 0.0
+                        if rf & RT_NOISE:
+                            di = dist_idx[i]
+                            m0, m1, m2 = m0 + noise[di, k, 0], m1 + noise[di, k, 1], m2 + noise[di, k, 2]
+                            if model == DIVING:
+                                m3 = m3 + noise[di, k, 3]
+                            xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
                         if model == HEADING:
-                            sw[l] = math.tanh(_surface3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, hvec, i) / phi[i])
+                            sw[l] = math.tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
                         else:
-                            s = _surface4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, hvec, i)
+                            s = _surface4(m0, m1, m2, m3, ref, ri, k, 0, hvec, i)
                             sw[l] = math.tanh(s / phi[i])
                 for l in range(LANES):
                     i = slot[l]
@@ -475,28 +809,53 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         continue
                     k = ks[l]
                     ri = ref_idx[i]
+                    m0, m1, m2 = x[l, 0], x[l, 1], x[l, 2]
+                    m3 = x[l, 3] if model == DIVING else 0.0
+                    if rf & RT_NOISE:
+                        m0, m1, m2, m3 = xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3]
                     if model == HEADING:
-                        f = _control3(x[l, 0], x[l, 1], x[l, 2], ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
+                        f = _control3(m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     else:
-                        f = _control4(x[l, 0], x[l, 1], x[l, 2], x[l, 3], ref, ri, k, 0, kgain, hvec, i, hbinv[i],
-                                      eta[i], sw[l])
+                        f = _control4(m0, m1, m2, m3, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
-                    _stat(st, l, 0, f, fp[l], k)
+                    fap = f  # the force the thrusters apply
+                    if rf & RT_THRUST:
+                        fap, sat = _sub_force(f, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k)
+                        if sat:
+                            a[l, 0, ACC_SAT] += 1.0
+                    else:
+                        _stat(st, l, 0, f, fp[l], k)
                     fp[l] = f
                     if i < nrec:
                         for j in range(n):
                             rec[i, k, j] = x[l, j]
                         rec[i, k, n] = f
+                        if rec.shape[2] > n + 1:
+                            rec[i, k, n + 1] = fap
+                            for j in range(5):
+                                rec[i, k, n + 2 + j] = fq[l, j] if rf & RT_DEADBAND else rt[RT_A + j] * fap
                     done = k == K1 - 1
                     if not done:
                         vi = veh_idx[i]
                         di = dist_idx[i]
-                        if model == HEADING:
-                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], f, _p_heading(veh, vi, iv),
+                        if rf & RT_CURRENT and cur_on[di]:  # held in the world frame; cos, sin of the angle ride along
+                            x3 = 0.0
+                            if model == HEADING:
+                                x0, x1, x2, cs[l, 0], cs[l, 1] = _interval_heading_rel(
+                                    x[l, 0], x[l, 1], x[l, 2], cs[l, 0], cs[l, 1], cur[di, k, 0], cur[di, k, 1], fap,
+                                    _p_heading(veh, vi, iv), dist[di, k, 1], dist[di, k, 5], h, nsub, method)
+                            else:
+                                x0, x1, x2, x3, cs[l, 0], cs[l, 1] = _interval_diving_rel(
+                                    x[l, 0], x[l, 1], x[l, 2], x[l, 3], cs[l, 0], cs[l, 1], cur[di, k, 0],
+                                    cur[di, k, 2], fap, _p_diving(veh, vi, iv), dist[di, k, 2], dist[di, k, 4], h,
+                                    nsub, method)
+                                x[l, 3] = x3
+                        elif model == HEADING:
+                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], fap, _p_heading(veh, vi, iv),
                                                            dist[di, k, 1], dist[di, k, 5], h, nsub, method)
                             x3 = 0.0
                         else:
-                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], f,
+                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], fap,
                                                               _p_diving(veh, vi, iv), dist[di, k, 2], dist[di, k, 4],
                                                               h, nsub, method)
                             x[l, 3] = x3
@@ -510,8 +869,9 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     if done:
                         for j in range(N_ACC):
                             acc[i, 0, j] = a[l, 0, j]
-                        for j in range(3):
-                            ust[i, 0, j] = st[l, 0, j]
+                        for jj in range(J):
+                            for j in range(3):
+                                ust[i, jj, j] = st[l, jj, j]
                         nrun[i] = k + 1
                         slot[l] = -1
                         busy = False
@@ -529,8 +889,8 @@ N_CREC = 20
 
 @njit(parallel=True, **_OPTS)
 def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad, phid,
-                   Tm, Ta, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, x0, k0, nk,
-                   dt, nsub, method, bound, rec, acc, fst, xend, status, nrun):
+                   Tm, Ta, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, noise, rt, rf, real, groups,
+                   x0, k0, nk, dt, nsub, method, bound, rec, acc, fst, xend, status, nrun):
     """The combined vehicle of Fig. 1: PI surge, SMC heading, SMC diving, allocation, 6-DOF plant.
 
     Closed loop (``open_loop == 0``): the controllers demand tau_c = (X, 0, Z, 0, 0, N);
@@ -540,7 +900,15 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
 
     Candidate ``i`` starts from ``x0[i]`` (if ``x0`` has rows) at sample ``k0[i]``
     and runs ``nk[i]`` intervals; ``xend`` receives its final state.
+
+    Realistic features (``rf``, issue 6): the controllers read the states plus
+    ``noise[di, k]``; the demand goes through :func:`allocate_rt` (limits,
+    strategy, ``groups``), then each thruster's dead band and lag
+    (:func:`_thrust`); the damping acts on the velocity relative to the
+    current ``cur[di, k]``. Open loop applies ``tau`` directly (no thrusters).
     """
+    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+        rf = 0
     nrec = rec.shape[0]
     h = dt / nsub
     iv = _inverses(veh)
@@ -558,6 +926,10 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
         tau = np.zeros((LANES, 6))
         f = np.zeros((LANES, 5))
         fp = np.zeros((LANES, 5))
+        fa = np.zeros((LANES, 5))  # thruster lag states (issue 6)
+        dd = np.zeros((LANES, 6, 5))  # allocation work arrays
+        pq = np.zeros((LANES, 2, 5))
+        xm = np.zeros((LANES, 12))  # the states as measured
         integ = np.zeros(LANES)
         swh = np.zeros(LANES)
         swd = np.zeros(LANES)
@@ -580,6 +952,7 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                     for j in range(5):
                         f[l, j] = 0.0
                         fp[l, j] = 0.0
+                        fa[l, j] = 0.0
                         for m in range(3):
                             st[l, j, m] = fst[i, j, m]
                     for ch in range(3):
@@ -597,8 +970,17 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         if i >= 0:
                             k = k0[i] + ks[l]
                             ri = ref_idx[i]
-                            swh[l] = math.tanh(_surface3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, hh, i) / phih[i])
-                            s = _surface4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, hd, i)
+                            # the controllers see the measured states (values, not a second copy of the
+                            # control law: with every feature off the arithmetic is the ideal model's)
+                            m2, m4, m5, m7, m8, m10, m11 = x[l, 2], x[l, 4], x[l, 5], x[l, 7], x[l, 8], x[l, 10], x[l, 11]
+                            if rf & RT_NOISE:
+                                di = dist_idx[i]
+                                for j in range(12):
+                                    xm[l, j] = x[l, j] + noise[di, k, j]
+                                m2, m4, m5, m7, m8, m10, m11 = (xm[l, 2], xm[l, 4], xm[l, 5], xm[l, 7], xm[l, 8],
+                                                                xm[l, 10], xm[l, 11])
+                            swh[l] = math.tanh(_surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i])
+                            s = _surface4(m8, m10, m4, m2, ref, ri, k, CR_D, hd, i)
                             swd[l] = math.tanh(s / phid[i])
                 for l in range(LANES):
                     i = slot[l]
@@ -611,18 +993,30 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         for j in range(6):
                             tau[l, j] = ref[ri, k, j]
                     else:
-                        e = ref[ri, k, CR_U] - x[l, 6]
+                        m2, m4, m5, m6, m7, m8, m10, m11 = (x[l, 2], x[l, 4], x[l, 5], x[l, 6], x[l, 7], x[l, 8],
+                                                            x[l, 10], x[l, 11])
+                        if rf & RT_NOISE:
+                            m2, m4, m5, m6, m7, m8, m10, m11 = (xm[l, 2], xm[l, 4], xm[l, 5], xm[l, 6], xm[l, 7],
+                                                                xm[l, 8], xm[l, 10], xm[l, 11])
+                        e = ref[ri, k, CR_U] - m6
                         X = kp[i] * e + ki[i] * integ[l]
                         integ[l] += e * dt
-                        Nf = _control3(x[l, 7], x[l, 11], x[l, 5], ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l])
-                        Zf = _control4(x[l, 8], x[l, 10], x[l, 4], x[l, 2], ref, ri, k, CR_D, kd, hd, i, hbd[i],
-                                       etad[i], swd[l])
+                        Nf = _control3(m7, m11, m5, ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l])
+                        Zf = _control4(m8, m10, m4, m2, ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l])
                         _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
                         _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
                         _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])
                         # tau_c = (X, 0, Z, 0, 0, N): f = Ta tau_c, tau = T f
-                        for j in range(5):
-                            f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
+                        if rf & RT_THRUST:  # within the limits (exactly Ta tau_c when that fits), dead band, lag
+                            sat = allocate_rt(X, Zf, Nf, Ta, rt, rf, groups, f, dd, pq, l)
+                            for ch in range(3):
+                                if sat & (1 << ch):
+                                    a[l, ch, ACC_SAT] += 1.0
+                            for j in range(5):
+                                f[l, j], fa[l, j] = _thrust(f[l, j], fa[l, j], rt[RT_LO + j], rt[RT_HI + j], rt, rf)
+                        else:
+                            for j in range(5):
+                                f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
                         for m in range(6):
                             s = 0.0
                             for j in range(5):
@@ -643,7 +1037,7 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                     done = kk == nk[i]
                     if not done:
                         _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, veh_idx[i], iv, dist, dist_idx[i],
-                                       k, h, nsub, method)
+                                       k, h, nsub, method, cur, rf)
                         # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2, and a
                         # sample-time test of cos(theta) alone misses a crossing between samples
                         bad = not (abs(x[l, 4]) < _THETA_MAX)

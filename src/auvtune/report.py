@@ -639,6 +639,8 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
 
     if res.get("table1"):
         secs.append(table1_section(res["table1"]))
+    if res.get("robust"):  # issue 6
+        secs.append(robust_section(res["robust"], figs["fig2"].parent))
 
     s = Section("Run time per stage")
     s.tables.append(("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()]))
@@ -685,9 +687,12 @@ def _r_only(tab: dict, key: str = "R") -> dict:
 
 def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = None, *,
               quick: bool = False, progress: ProgressFn | None = None,
-              eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI, dt: float = 0.01) -> dict:
+              eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI, dt: float = 0.01,
+              robust: bool = True) -> dict:
     """Reproduce the paper's experiments and write the report into ``out_dir``.
 
+    ``robust`` adds the section beyond the paper (issue 6: :func:`robust_study`),
+    run after, and independent of, everything the paper's part computes.
     Returns the results dictionary written to ``results.json``.
     """
     v = vehicle or default_vehicle()
@@ -745,6 +750,13 @@ def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = 
         t1 = sysid.reproduce_table1(seed=0, duration=30.0 if quick else None)
         watch.lap("table 1 (identification)")
 
+    rob = None
+    if robust:  # issue 6, beyond the paper: reads the paper's part, changes nothing in it
+        say("beyond the paper: robust tuning on T200 thrusters", 0.0)
+        # its own database: results.db holds Table 2's trials only
+        rob = robust_study(v, out / "robust.db", figdir, t2=t2, paper=paper, quick=quick, progress=say, dt=dt)
+        watch.lap("robust tuning (issue 6)")
+
     av = averages(t3["combined"])
     res = {
         "config": {
@@ -774,6 +786,7 @@ def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = 
         "explanations": explanations(t3, t2, po, sen, paper),
         "sensitivity": sen,
         "table1": t1,
+        "robust": rob,
     }
     watch.lap("findings")
     res["timing"] = dict(watch.stages)
@@ -854,3 +867,307 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
         f"(spread of mean smoothed R_t over these masses: "
         f"{fmt(max(m[k]['averages']['smoothed_overall'] for k in mk) - min(m[k]['averages']['smoothed_overall'] for k in mk))} points).")
     return out
+
+
+# ---- beyond the paper: robust tuning on a realistic vehicle (issue 6) ----
+#: Scenario whose time response the report plots (vehicle 0 = nominal, in the head current).
+ROBUST_SHOWN_SCENARIO = 1
+
+
+def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = None, paper: dict | None = None,
+                 quick: bool = False, progress: ProgressFn | None = None, dt: float = 0.01) -> dict:
+    """The robust sweeps of issue 6: the PI and heading grids over the packaged 32 scenarios on T200 thrusters.
+
+    For surge and heading: Table 2's grid (``quick``: accuracy 2) evaluated in
+    every scenario of ``data/scenarios/realistic.toml`` (uncertainty x
+    currents and thrust loss, sensor noise) on the vehicle with the packaged
+    thruster model, ranked by the mean error (the study's reading of Table 2)
+    and by the worst case; then the paper's optimum, this run's nominal
+    optimum (ideal vehicle, ``t2``) and the robust optima side by side,
+    scenario by scenario. Writes three figures per subsystem into ``figdir``.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from . import search
+    from .plots import plot_response
+    from .scenarios import RobustSpec, load_scenarios, per_candidate, run_scenarios
+    from .thrusters import default_model
+
+    say = progress or (lambda stage, frac: None)
+    vt = v.with_thrusters(v.thrusters or default_model())
+    scen = load_scenarios()
+    out = {"db": Path(db).name, "scenarios": scen.to_dict(), "scenario_names": scen.scenario_names(),
+           "scenario_table": scen.table(v), "thrusters": vt.thrusters.to_dict(), "subsystems": {}}
+    for sub in ("surge", "heading"):
+        say(f"robust {sub}: {scen.size} scenarios per candidate", 0.0)
+        base = search.default_config(sub, dt=dt, vehicle=vt, **({"accuracy": 2.0} if quick else {}))
+        studies = {}
+        for stat in ("mean", "worst"):
+            cfg = dataclasses.replace(base, robust=RobustSpec(scen, statistic=stat), table2=None)
+            studies[stat] = search.run_study(cfg, db, f"robust-{sub}-{stat}{'-quick' if quick else ''}",
+                                             progress=None, calibrate=False)
+        st = studies["mean"]
+        reading = reading_name(base.error, base.reference.smooth)
+        cands = {"paper": [float(x) for x in (paper or paper_values())["table2"][sub]["params"]]}
+        nominal = ((t2 or {}).get(sub, {}).get("readings", {}).get(reading) or {}).get("params")
+        if nominal is not None:
+            cands["nominal"] = [float(x) for x in nominal]
+        for stat, s_ in studies.items():
+            b = s_.best()
+            if b is not None:
+                cands[f"robust_{stat}"] = [float(x) for x in b.params]
+        names = list(cands)
+        P = np.array([cands[n] for n in names])
+        ev = search.Evaluator(st.config)
+        res, _, _, _, _, _ = run_scenarios(ev, P)
+        S, nP = scen.size, len(P)
+        err = per_candidate(res.sae if base.error == "sum" else res.iae, nP)
+        sat = per_candidate(res.time_in_saturation, nP)
+        peak = per_candidate(res.thrust_peak.max(axis=1), nP)
+        effort = per_candidate(res.thrust_integral_sq.sum(axis=1), nP)
+        resp = per_candidate(res.responsiveness, nP)
+        # the same candidates on the ideal vehicle in still water (what the paper's search saw)
+        ideal = search.Evaluator(dataclasses.replace(base, vehicle=v, robust=None))(P, {})[0]
+        rows = {}
+        for i, n in enumerate(names):
+            ok = np.isfinite(err[i])
+            rows[n] = {
+                "params": cands[n], "ideal_error": float(ideal["sae" if base.error == "sum" else "iae"][i]),
+                "ideal_peak_thrust": float(ideal["thrust_peak"][i]),
+                "error_mean": float(err[i].mean()) if ok.all() else math.inf,
+                "error_worst": float(err[i].max()) if ok.all() else math.inf,
+                "error_nominal_scenario": float(err[i, 0]),
+                "worst_scenario": scen.scenario_names()[int(np.nanargmax(np.where(ok, err[i], np.inf)))],
+                "responsiveness_mean": float(np.nanmean(resp[i])), "responsiveness_worst": float(np.nanmin(resp[i])),
+                "peak_thrust": float(np.nanmax(peak[i])), "saturation_mean_s": float(np.nanmean(sat[i])),
+                "saturation_worst_s": float(np.nanmax(sat[i])), "effort_mean": float(np.nanmean(effort[i])),
+                "diverged_scenarios": int(np.sum(per_candidate(res.status, nP)[i] != OK)),
+                "per_scenario": {"error": err[i].tolist(), "saturation_s": sat[i].tolist(),
+                                 "peak_thrust": peak[i].tolist()},
+            }
+        front = st.pareto()
+        c = st.counts()
+        info = {"study": st.name, "grid": search.describe_grid(st.config), "candidates": c["candidates"],
+                "ok": c["ok"], "diverged": c["diverged"], "error_reading": reading, "seconds": st.seconds,
+                "candidate_scenario_runs": c["candidates"] * S, "rows": rows,
+                "edges": st.edges(st.best()) if st.best() else [],
+                "pareto": [{"params": list(t.params), "error": t.error, "effort": t.thrust_int_sq} for t in front],
+                "worst_case_study": studies["worst"].name}
+        # -- figures
+        col = {"paper": "k", "nominal": "0.5", "robust_mean": "C0", "robust_worst": "C2"}
+        lab = {"paper": "paper's optimum", "nominal": "nominal optimum (ideal vehicle)",
+               "robust_mean": "robust optimum (mean)", "robust_worst": "robust optimum (worst case)"}
+        # one marker per distinct parameter set, labelled with every role it has
+        first: dict = {}
+        for n in names:
+            first.setdefault(tuple(cands[n]), []).append(n)
+        plotted = [(ns[0], " = ".join(lab[m] for m in ns)) for ns in first.values()]
+        fig, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+        x = np.arange(S)
+        for j, (n, text) in enumerate(plotted):
+            i = names.index(n)
+            off = (j - len(plotted) / 2) * 0.12
+            ax[0].semilogy(x + off, err[i], "o", color=col[n], ms=4, label=f"{text} {fmt_params(cands[n])}")
+            ax[1].plot(x + off, sat[i], "o", color=col[n], ms=4)
+        for d in range(1, S // len(scen.disturbances)):
+            for a in ax:
+                a.axvline(d * len(scen.disturbances) - 0.5, color="0.85", lw=0.8)
+        ax[0].set_ylabel(f"error ({reading})")
+        ax[0].legend(fontsize=8, loc="best")
+        ax[0].grid(alpha=0.3, which="both")
+        ax[1].set_ylabel("time in saturation (s)")
+        ax[1].set_xlabel("scenario (vehicle sample x disturbance: still, head current, cross current, thrust loss)")
+        ax[1].grid(alpha=0.3)
+        fig.suptitle(f"{sub}: the optima across the {S} scenarios (T200 thrusters)")
+        fig.tight_layout()
+        p_dist = figdir / f"robust_{sub}_scenarios.png"
+        fig.savefig(p_dist, dpi=110)
+        plt.close(fig)
+        allt = [t for t in st.trials() if t.status == "ok"]
+        fig, ax = plt.subplots(figsize=(7.5, 5.5))
+        ax.loglog([t.thrust_int_sq for t in allt], [t.error for t in allt], ".", color="0.75", ms=3,
+                  label=f"every candidate ({len(allt)})")
+        ax.loglog([t["effort"] for t in info["pareto"]], [t["error"] for t in info["pareto"]], "-o", color="C3",
+                  ms=4, lw=1.2, label=f"Pareto front ({len(front)})")
+        for n, text in plotted:
+            r = rows[n]
+            if math.isfinite(r["error_mean"]):
+                ax.loglog([r["effort_mean"]], [r["error_mean"]], "*", color=col[n], ms=13,
+                          label=f"{text} {fmt_params(cands[n])}")
+        ax.set_xlabel("thrust effort: integral of f^2 over the 5 thrusters, mean over scenarios (N^2 s)")
+        ax.set_ylabel(f"error ({reading}), mean over scenarios")
+        ax.grid(alpha=0.3, which="both")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{sub}: error against thrust effort, {S} scenarios, T200 thrusters")
+        fig.tight_layout()
+        p_par = figdir / f"robust_{sub}_pareto.png"
+        fig.savefig(p_par, dpi=110)
+        plt.close(fig)
+        shown = [n for n in ("paper", "robust_mean") if n in cands]
+        arr = ev._scenario_arrays
+        s0 = ROBUST_SHOWN_SCENARIO
+        kw = dict(vehicles=arr.vehicles[arr.veh_idx[s0]][None], disturbance=arr.tloss[s0], current=arr.current[s0],
+                  noise=arr.noise[s0], settings=st.config.settings, record=len(shown))
+        Pp = np.array([cands[n] for n in shown])
+        from .control import design_pi as _dpi, design_smc as _dsmc
+        from .engine import simulate_smc as _ssmc, simulate_surge as _ssur
+
+        if sub == "surge":
+            rr = _ssur(vt, _dpi(vt, Pp[:, 0], Pp[:, 1]), ev.refs[0], **kw)
+        else:
+            rr = _ssmc(vt, _dsmc(vt, sub, Pp), ev.refs[0], eta=st.config.eta, phi=st.config.phi, **kw)
+        p_resp = figdir / f"robust_{sub}_response.png"
+        plot_response([(f"{lab[n]} {fmt_params(cands[n])}", rr.trajectory(i)) for i, n in enumerate(shown)], p_resp,
+                      title=f"{sub} in scenario '{scen.scenario_names()[s0]}' on T200 thrusters",
+                      tracked="u" if sub == "surge" else "psi")
+        info["figures"] = {"scenarios": p_dist.name, "pareto": p_par.name, "response": p_resp.name}
+        # what does it: each feature alone, on the nominal vehicle in still water
+        th = vt.thrusters
+        variants = {"ideal": (False, None), "limits only": (dataclasses.replace(th, lag=0.0), None),
+                    "lag only": (dataclasses.replace(th, limits=False), None), "limits and lag": (th, None),
+                    "sensor noise only": (False, arr.noise[0]), "limits, lag and noise": (th, arr.noise[0])}
+        info["ablation"] = {}
+        for n in shown:
+            row = {}
+            for label, (thr, nz) in variants.items():
+                one = np.array([cands[n]])
+                if sub == "surge":
+                    r1 = _ssur(vt, _dpi(vt, one[:, 0], one[:, 1]), ev.refs[0], thrusters=thr, noise=nz,
+                               settings=st.config.settings)
+                else:
+                    r1 = _ssmc(vt, _dsmc(vt, sub, one), ev.refs[0], eta=st.config.eta, phi=st.config.phi,
+                               thrusters=thr, noise=nz, settings=st.config.settings)
+                e1 = float((r1.sae if base.error == "sum" else r1.iae)[0])
+                row[label] = {"error": e1, "status": r1.status_names[0],
+                              "saturation_s": float(r1.time_in_saturation[0]) if r1.status[0] == OK else None,
+                              "effort": float(r1.thrust_integral_sq[0].sum()) if r1.status[0] == OK else None}
+            info["ablation"][n] = row
+        out["subsystems"][sub] = info
+        say(f"robust {sub}", 1.0)
+    out["explanations"] = robust_explanations(out)
+    return out
+
+
+def robust_explanations(rob: dict) -> list[str]:
+    """Why the robust optimum differs from the paper's (or does not), from this run's numbers."""
+    lag = rob["thrusters"]["lag"]
+    fmax = max(rob["thrusters"]["max_forward"])
+    fmin = min(rob["thrusters"]["max_reverse"])
+    out = []
+    for sub, info in rob["subsystems"].items():
+        rows = info["rows"]
+        pa, ro = rows.get("paper"), rows.get("robust_mean")
+        if pa is None or ro is None:
+            continue
+        same = pa["params"] == ro["params"]
+        head = f"**{sub.capitalize()}.** "
+        if same:
+            out.append(head + f"The robust optimum is the paper's {fmt_params(pa['params'])}: on this grid the "
+                       "fastest design also copes best with the scenarios, so real thrusters and disturbances do not "
+                       "change the choice here.")
+            continue
+        ratio = pa["error_mean"] / ro["error_mean"] if math.isfinite(pa["error_mean"]) and ro["error_mean"] > 0 else math.inf
+        within = pa["ideal_peak_thrust"] <= min(fmax, -fmin)
+        txt = (head + f"The paper's optimum {fmt_params(pa['params'])} peaks at {fmt(pa['ideal_peak_thrust'], 1)} N per "
+               f"thruster on ideal thrusters ({'within' if within else 'beyond'} what a T200 gives: {fmax:.1f} N "
+               f"forward, {-fmin:.1f} N reverse); the T200 also answers with a {lag:g} s lag. On real thrusters it spends {fmt(pa['saturation_mean_s'], 1)} s of the run in saturation on average "
+               f"(worst {fmt(pa['saturation_worst_s'], 1)} s) and its mean error over the 32 scenarios is "
+               f"{fmt(pa['error_mean'], 3)}, {ratio:.3g} times the robust optimum's {fmt(ro['error_mean'], 3)} "
+               f"({fmt_params(ro['params'])}; worst case {fmt(pa['error_worst'], 3)} against {fmt(ro['error_worst'], 3)}).")
+        ab = info.get("ablation", {}).get("paper")
+        if ab:
+            def one(label):
+                x = ab[label]
+                return "diverges" if x["status"] != "ok" else fmt(x["error"], 3)
+            txt += (f" What does it, on the nominal vehicle in still water: error {one('ideal')} with ideal "
+                    f"thrusters, {one('limits only')} with the thrust limits alone, {one('lag only')} with the lag "
+                    f"alone, {one('limits and lag')} with both, {one('sensor noise only')} with sensor noise alone.")
+            bad = {k: (math.inf if v["status"] != "ok" else v["error"]) for k, v in ab.items() if k != "ideal"}
+            worst_single = max(("limits only", "lag only", "sensor noise only"), key=lambda k: bad[k])
+            txt += f" The single feature that hurts it most is the {worst_single.replace(' only', '')}."
+        if sub == "surge":
+            w_p, w_r = pa["params"][1], ro["params"][1]
+            txt += (f" The PI places its closed-loop poles at omega_ns = {w_p:g} rad/s, {w_p * lag:.3g} times the "
+                    f"thrusters' corner frequency 1/T = {1 / lag:g} rad/s; eq. (6) does not know the lag, and with it "
+                    f"in the loop those poles move. The robust optimum keeps omega_ns = {w_r:g} rad/s"
+                    f"{', below' if w_r < 1 / lag else ', near'} the thrusters' bandwidth. Where the demand meets the "
+                    "limits, the integral of eq. (5) winds up (the paper's PI has no anti-windup).")
+        else:
+            txt += (f" The heading design with eigenvalues {fmt_params(pa['params'])} has large gains: the moment it "
+                    f"asks for ({fmt(pa['ideal_peak_thrust'], 0)} N per thruster at its peak on ideal thrusters) is far "
+                    f"beyond the {0.22 * -fmin:.2f} N m two T200s can make, and with lag and noise in the loop it "
+                    f"rings at the limits. The robust optimum {fmt_params(ro['params'])} keeps one slow eigenvalue "
+                    f"(peak {fmt(ro['peak_thrust'], 1)} N per thruster, in saturation "
+                    f"{fmt(ro['saturation_mean_s'], 2)} s on average).")
+        rw = rows.get("robust_worst")
+        if rw is not None:
+            txt += (" Ranked by the worst case instead of the mean the optimum is "
+                    + ("the same." if rw["params"] == ro["params"] else
+                       f"{fmt_params(rw['params'])} (worst case {fmt(rw['error_worst'], 3)} against "
+                       f"{fmt(ro['error_worst'], 3)} for the mean's optimum)."))
+        if info["edges"]:
+            txt += f" The robust optimum sits on the edge of its range ({'; '.join(info['edges'])})."
+        out.append(txt)
+    return out
+
+
+def robust_section(rob: dict, figdir: Path) -> Section:
+    """Report section: the paper's optimum and the robust optimum on the realistic vehicle."""
+    s = Section("Beyond the paper: real thrusters, disturbances and robust tuning")
+    th = rob["thrusters"]
+    s.paragraphs.append(
+        f"The paper tunes an ideal vehicle. Here the same grids (PI and heading, Table 2's ranges) are searched on "
+        f"the same vehicle with five T200 thrusters ({max(th['max_forward']):.1f} N forward, "
+        f"{min(th['max_reverse']):.1f} N reverse, first-order lag {th['lag']:g} s, {th['allocation']} allocation "
+        f"{' > '.join(th['priority'])}), every candidate in each of {len(rob['scenario_names'])} scenarios: "
+        f"{rob['scenarios']['uncertainty']['samples']} vehicle samples (sample 0 the nominal vehicle, the others every "
+        f"coefficient within +-{rob['scenarios']['uncertainty']['percent']:g} %) times "
+        f"{len(rob['scenarios']['disturbances'])} disturbance cases ("
+        + "; ".join(f"{d['disturbance']}: {d['disturbance_detail']}" for d in rob["scenario_table"][:len(rob['scenarios']['disturbances'])])
+        + "), with sensor noise on every state the controllers read (the same noise for every candidate). "
+        "Candidates are ranked by the mean of the error over the scenarios (also by the worst case). "
+        "See docs/realistic.md for the model.")
+    for sub, info in rob["subsystems"].items():
+        rows = []
+        lab = {"paper": "paper's optimum (Table 2)", "nominal": "nominal optimum (ideal vehicle, this run)",
+               "robust_mean": "robust optimum (mean)", "robust_worst": "robust optimum (worst case)"}
+        for n, r in info["rows"].items():
+            rows.append([lab[n], fmt_params(r["params"]), fmt(r["ideal_error"], 3), fmt(r["error_mean"], 3),
+                         fmt(r["error_worst"], 3), r["worst_scenario"], fmt(r["responsiveness_mean"]),
+                         fmt(r["responsiveness_worst"]), fmt(r["peak_thrust"], 1),
+                         f"{fmt(r['saturation_mean_s'], 2)} / {fmt(r['saturation_worst_s'], 2)}",
+                         str(r["diverged_scenarios"])])
+        s.tables.append((
+            f"{sub}: {info['grid']}; {info['candidates']:,} candidates x 32 scenarios = "
+            f"{info['candidate_scenario_runs']:,} runs in {info['seconds']:.1f} s; error = {info['error_reading']}",
+            ["candidate", "parameters", "error, ideal vehicle", "error, mean of 32", "error, worst", "worst scenario",
+             "R_t % mean", "R_t % worst", "peak |f| N", "saturation s mean / worst", "diverged"], rows))
+        ab = info.get("ablation", {})
+        if ab:
+            labels = list(next(iter(ab.values())))
+            s.tables.append((f"{sub}: one feature at a time, nominal vehicle in still water (error; time in saturation)",
+                             ["candidate"] + labels,
+                             [[lab[n]] + [("diverged" if x["status"] != "ok" else
+                                           f"{fmt(x['error'], 3)}; {fmt(x['saturation_s'], 1)} s") for x in row.values()]
+                              for n, row in ab.items()]))
+        front = info["pareto"]
+        s.paragraphs.append(
+            f"{sub}: the Pareto front of error against thrust effort (integral of f^2) has {len(front)} of "
+            f"{info['ok']:,} candidates, from {fmt_params(front[0]['params'])} (least error, "
+            f"{fmt(front[0]['error'], 3)} at {front[0]['effort']:.4g} N^2 s) to {fmt_params(front[-1]['params'])} "
+            f"(least effort, {fmt(front[-1]['error'], 3)} at {front[-1]['effort']:.4g} N^2 s); "
+            f"`auvtune results --db {rob.get('db', 'robust.db')} --study {info['study']} --pareto` prints it."
+            if front else
+            f"{sub}: no candidate succeeded in every scenario.")
+        f = info["figures"]
+        s.images.append((f"{sub}: error (top, log scale) and time in saturation (bottom) of each optimum in each "
+                         "scenario", figdir / f["scenarios"]))
+        s.images.append((f"{sub}: every candidate's mean error against its mean thrust effort, the Pareto front and "
+                         "the optima", figdir / f["pareto"]))
+        s.images.append((f"{sub}: the paper's and the robust optimum in scenario '{rob['scenario_names'][ROBUST_SHOWN_SCENARIO]}'"
+                         " (response on top, applied thrusts below)", figdir / f["response"]))
+    s.paragraphs += rob.get("explanations", [])
+    return s

@@ -680,9 +680,10 @@ def study_arrays(evaluator) -> ScenarioArrays:
 
 
 def scenario_kwargs(arr: ScenarioArrays, N: int) -> dict:
-    """Engine keywords running ``N`` candidates x every scenario (run ``c S + s``)."""
+    """Engine keywords running ``N`` candidates x every scenario: run ``s N + c`` is candidate ``c`` in
+    scenario ``s`` (scenario-major: runs in flight together mostly share a scenario's arrays in cache)."""
     S = arr.S
-    s = np.tile(np.arange(S, dtype=np.int64), N)
+    s = np.repeat(np.arange(S, dtype=np.int64), N)
     return {"vehicles": arr.vehicles, "veh_idx": arr.veh_idx[s], "disturbance": arr.tloss,
             "current": arr.current if arr.has_current else None,
             "noise": arr.noise if arr.has_noise else None, "dist_idx": s}
@@ -692,20 +693,15 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
     """Every candidate of ``params`` over every scenario of the evaluator's study, one engine call.
 
     Returns ``(result, failed, omega, eta, phi, seconds)``: the :class:`~auvtune.engine.BatchResult`
-    of the ``N x S`` runs (run ``c S + s`` is candidate ``c`` in scenario ``s``), which candidates'
-    designs failed, the searched extras per candidate and ``(design, simulate)`` seconds.
+    of the ``N x S`` runs (run ``s N + c`` is candidate ``c`` in scenario ``s``; :func:`per_candidate`
+    turns a per-run array into (N, S)), which candidates' designs failed, the searched extras per
+    candidate and ``(design, simulate)`` seconds.
     """
-    import inspect
     import time
 
     from .control import DESIGN_FAILED, design_pi, design_smc
     from .engine import simulate_smc, simulate_surge
 
-    # The engine's scenario inputs (current, thruster limits and lag, sensor noise) are
-    # issue 6's unfinished part: refuse clearly instead of failing inside the engine.
-    if "current" not in inspect.signature(simulate_smc).parameters:
-        raise ValidationError("robust evaluation: the engine does not simulate currents, thruster limits "
-                              "and sensor noise yet: expected issue 6's engine support (not built)")
     extras = extras or {}
     cfg = evaluator.config
     arr = study_arrays(evaluator)
@@ -719,7 +715,7 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
         omega = np.full(N, cfg.reference.omega_o if cfg.reference.smooth else np.nan)
     else:
         ref_idx = np.array([evaluator._ref(float(w)) for w in omega], np.int64)
-    rep = np.repeat(np.arange(N), S)
+    rep = np.tile(np.arange(N), S)  # the candidate of each run
     kw = scenario_kwargs(arr, N)
     if evaluator.sub == "surge":
         design = design_pi(evaluator.vehicle, params[rep, 0], params[rep, 1])
@@ -738,6 +734,12 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
         res = simulate_smc(evaluator.vehicle, design, evaluator.refs, ref_idx[rep], eta=eta[rep], phi=phi[rep],
                            settings=evaluator.settings, **kw)
     return res, failed, omega, eta, phi, (t1 - t0, time.perf_counter() - t1)
+
+
+def per_candidate(a, N: int) -> np.ndarray:
+    """A per-run array of :func:`run_scenarios` (length ``N S`` or ``N S`` rows) as (N, S[, ...])."""
+    a = np.asarray(a)
+    return np.swapaxes(a.reshape((-1, N) + a.shape[1:]), 0, 1)
 
 
 def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
@@ -763,21 +765,21 @@ def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, 
     reason = [None] * N
     for i in np.flatnonzero(failed):
         reason[i] = "design failed: " + d1.reason(int(i))
-    st = np.asarray(res.status).reshape(N, S)
+    st = per_candidate(res.status, N)
     div = np.any(st == DIVERGED, axis=1) & ~failed
     status = np.where(failed, DESIGN_FAILED, np.where(div, DIVERGED, OK)).astype(np.int8)
     for i in np.flatnonzero(div):
         bad = np.flatnonzero(st[i] == DIVERGED)
         reason[i] = (f"diverged in {len(bad)} of {S} scenarios (first: {arr.names[bad[0]]}, at t = "
-                     f"{(int(res.steps_run[i * S + bad[0]]) - 1) * evaluator.settings.dt:.2f} s)")
+                     f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)")
     ok = status == OK
     stat, q = rs.statistic, rs.percentile
 
     def agg(a):
-        return np.where(ok, aggregate(np.asarray(a, np.float64).reshape(N, S), stat, q), np.nan)
+        return np.where(ok, aggregate(per_candidate(np.asarray(a, np.float64), N), stat, q), np.nan)
 
     def mean(a):
-        return np.where(ok, np.asarray(a, np.float64).reshape(N, S).mean(axis=1), np.nan)
+        return np.where(ok, per_candidate(np.asarray(a, np.float64), N).mean(axis=1), np.nan)
 
     nan = np.full(N, np.nan)
     cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
@@ -787,7 +789,7 @@ def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, 
         normalised_responsiveness=mean(res.normalised_responsiveness),
         excluded_samples=mean(np.asarray(res.excluded_samples, np.float64)),
         status=status, reason=reason,
-        thrust_peak=np.where(ok, res.thrust_peak.max(axis=1).reshape(N, S).max(axis=1), np.nan),
+        thrust_peak=np.where(ok, per_candidate(res.thrust_peak.max(axis=1), N).max(axis=1), np.nan),
         thrust_tv=agg(res.thrust_tv.sum(axis=1)), thrust_int_sq=agg(res.thrust_integral_sq.sum(axis=1)),
     )
     return cols, {"design": t_design, "simulate": t_sim}

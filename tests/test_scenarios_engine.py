@@ -1,0 +1,308 @@
+"""Disturbances and real thrusters in the engine (issue 6, points 1-2), against independent references.
+
+* The drift test: controller off, current on; the vehicle's velocity relaxes
+  to the current's, u(t) = u_c (1 - exp(X_u t / (m - X_udot))), and it drifts
+  at the current's speed (closed form).
+* A plain reference written here from the equations (it imports nothing of
+  auvtune's model code): the subsystems and the combined vehicle with
+  current (damping on nu_r = nu - R^T v_c, the rotation built as Rz Ry Rx),
+  T_loss series, sensor noise on the controllers' inputs, and thrusters with
+  limits and a first-order lag (the applied thrust is the interval mean of
+  the lag's exact response, written out here; integrated by solve_ivp at
+  tight tolerances over each zero-order-hold interval).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import linprog
+
+import auvtune as at
+from auvtune import reference as R
+from auvtune.engine import CombinedDesign
+from auvtune.thrusters import ThrusterModel, default_model
+
+V = at.default_vehicle()
+TOL = 2e-6  # relative: the engine's RK4 at dt = 0.01 against solve_ivp (as tests/test_engine.py)
+
+
+def rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-12))
+
+
+def Rot(ph, th, ps):
+    """NED rotation body -> world, Rz(psi) Ry(theta) Rx(phi)."""
+    c, s = math.cos, math.sin
+    Rz = np.array([[c(ps), -s(ps), 0], [s(ps), c(ps), 0], [0, 0, 1]])
+    Ry = np.array([[c(th), 0, s(th)], [0, 1, 0], [-s(th), 0, c(th)]])
+    Rx = np.array([[1, 0, 0], [0, c(ph), -s(ph)], [0, s(ph), c(ph)]])
+    return Rz @ Ry @ Rx
+
+
+def Tmat(v):
+    return np.array([[0, 0, 1, 1, 0], [0, 0, 0, 0, 0], [-1, -1, 0, 0, -1], [v.l_y1, -v.l_y2, 0, 0, 0],
+                     [-v.l_x1, -v.l_x2, 0, 0, v.l_x5], [0, 0, -v.l_y3, v.l_y4, 0]], float)
+
+
+def nu_dot(v, nu, nu_r, eta_ang, tau, tl):
+    """Eqs. (2)-(4) and roll with every damping/coupling term on the relative velocity."""
+    u, vv, w, p, q, r = nu_r
+    ph, th = eta_ang[0], eta_ang[1]
+    W = v.m * v.g
+    return np.array([
+        ((v.X_u + v.X_uu * abs(u)) * u + tau[0]) / (v.m - v.X_udot) + tl[0],
+        ((v.Y_v + v.Y_vv * abs(vv)) * vv + v.Y_r * r + tau[1]) / (v.m - v.Y_vdot) + tl[1],
+        ((v.Z_w + v.Z_ww * abs(w)) * w + v.Z_q * q + tau[2]) / (v.m - v.Z_wdot) + tl[2],
+        ((v.K_p + v.K_pp * abs(p)) * p + W * v.z_b * math.sin(ph) + tau[3]) / (v.I_x - v.K_pdot) + tl[3],
+        ((v.M_q + v.M_qq * abs(q)) * q + v.M_w * w + W * v.z_b * math.sin(th) + tau[4]) / (v.I_y - v.M_qdot) + tl[4],
+        ((v.N_r + v.N_rr * abs(r)) * r + v.N_v * vv + tau[5]) / (v.I_z - v.N_rdot) + tl[5],
+    ])
+
+
+def lag_step(c, f, T, dt):
+    """Held command c from thrust f: (the interval's mean thrust, the thrust at its end)."""
+    if T == 0:
+        return c, c
+    a = math.exp(-dt / T)
+    return c + (f - c) * T / dt * (1 - a), c + (f - c) * a
+
+
+def ode(fun, y, t0, t1):
+    return solve_ivp(fun, (t0, t1), y, method="DOP853", rtol=1e-11, atol=1e-13).y[:, -1]
+
+
+# ------------------------------------------------------------------- the drift
+@pytest.mark.parametrize("speed, direction", [(0.3, 0.0), (0.25, 90.0)])
+def test_vehicle_drifts_at_the_current_speed_with_the_controller_off(speed, direction):
+    dt, K = 0.01, 3000
+    cur = np.array([speed * math.cos(math.radians(direction)), speed * math.sin(math.radians(direction)), 0.0])
+    xend, rec, st = at.simulate_open_loop(V, np.zeros((K + 1, 6)), dt, record=1, current=cur)
+    assert st[0] == 0
+    x = rec[0, :, :12]
+    t = np.arange(K + 1) * dt
+    if direction == 0.0:  # along the body x axis: surge only, closed form
+        tau_u = (V.m - V.X_udot) / -V.X_u
+        u = speed * (1 - np.exp(-t / tau_u))
+        xn = speed * (t - tau_u * (1 - np.exp(-t / tau_u)))
+        assert rel(x[:, 6], u) < 1e-9 and rel(x[:, 0], xn) < 1e-9
+        assert np.abs(x[:, [1, 2, 3, 4, 5, 7, 8, 9, 10, 11]]).max() < 1e-15  # nothing else moves
+    # any direction: the velocity over ground tends to the current (the vehicle turns under the
+    # sway-yaw coupling, but nu_r -> 0); after 30 s the drift equals the current to 1e-4
+    vel = np.gradient(x[:, :3], dt, axis=0)
+    np.testing.assert_allclose(vel[-50:].mean(axis=0), cur, atol=1e-4)
+    assert np.linalg.norm(vel[-1]) == pytest.approx(speed, rel=1e-3)
+
+
+def test_current_off_by_default_and_zero_current_changes_nothing():
+    d = at.design_smc(V, "heading", [[0, -3, -4]])
+    a = at.simulate_smc(V, d, R.schedule("heading"))
+    b = at.simulate_smc(V, d, R.schedule("heading"), current=np.zeros(3), noise=np.zeros((3001, 12)))
+    assert np.array_equal(a.acc, b.acc) and np.array_equal(a.thrust_tv, b.thrust_tv)
+
+
+# --------------------------------------------------- the subsystems, reference
+def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None, eta=1.0, phi=1.0):
+    """One candidate, one subsystem, from the equations. The subsystem keeps the other DOFs at 0:
+    surge at psi = theta = 0, heading at theta = phi = 0, diving at psi = phi = 0 (and u = v = 0)."""
+    K1 = len(r)
+    tl = np.zeros((K1, 6)) if tl is None else tl
+    cur = np.zeros((K1, 3)) if cur is None else cur
+    noise = np.zeros((K1, 12)) if noise is None else noise
+    T = Tmat(V)
+    P = np.linalg.pinv(T)
+    axis = {"surge": 0, "heading": 5, "diving": 2}[sub]
+    a = P[:, axis]
+    if thr is not None:  # the feasible interval of the single force, by LP
+        A = np.concatenate([a[:, None], -a[:, None]])
+        b = np.concatenate([np.array(thr.f_max), -np.array(thr.f_min)])
+        F_hi = linprog([-1.0], A_ub=A, b_ub=b, bounds=[(None, None)]).x[0]
+        F_lo = linprog([1.0], A_ub=A, b_ub=b, bounds=[(None, None)]).x[0]
+    idx = {"surge": [6], "heading": [7, 11, 5], "diving": [8, 10, 4, 2]}[sub]
+    n = len(idx)
+    y = np.zeros(12)
+    fl = np.zeros(5)
+    integ = 0.0
+    out = {"x": np.zeros((K1, n)), "F": np.zeros(K1), "f": np.zeros((K1, 5))}
+    for k in range(K1):
+        meas = y + noise[k]
+        if sub == "surge":
+            e = r[k] - meas[6]
+            F = gains[0] * e + gains[1] * integ
+            integ += e * dt
+        else:
+            kk, hh, hb, xd = gains
+            xm = meas[idx]
+            s = hh @ (xm - xd[k, :n])
+            F = -kk @ xm + (hh @ xd[k, n:] - eta * math.tanh(s / phi)) / hb
+        out["x"][k] = y[idx]
+        out["F"][k] = F
+        Fc = F if thr is None else min(max(F, F_lo), F_hi)
+        fc = a * Fc
+        fapp = np.zeros(5)
+        for j in range(5):
+            fapp[j], fl[j] = lag_step(fc[j], fl[j], 0.0 if thr is None else thr.lag, dt)
+        out["f"][k] = fapp
+        if k == K1 - 1:
+            break
+        tau = np.zeros(6)
+        tau[axis] = (T @ fapp)[axis]
+        free = {"surge": [6], "heading": [7, 11, 5], "diving": [8, 10, 4, 2]}[sub]
+
+        def rhs(t, z, tau=tau, k=k):
+            full = np.zeros(12)
+            full[free] = z
+            ph, th, ps = full[3], full[4], full[5]
+            nu = full[6:]
+            nu_r = nu.copy()
+            nu_r[:3] = nu[:3] - Rot(ph, th, ps).T @ cur[k]
+            acc = nu_dot(V, nu, nu_r, full[3:6], tau, tl[k])
+            d = np.zeros(12)
+            d[6:] = acc
+            d[5] = nu[5]  # heading: psi_dot = r
+            d[4] = nu[4]  # diving: theta_dot = q
+            d[2] = nu[2] * math.cos(th)  # diving: z_n_dot = w cos theta (u = v = phi = 0)
+            return d[free]
+
+        y[free] = ode(rhs, y[free], k * dt, (k + 1) * dt)
+    return out
+
+
+def _case(sub, dur):
+    ref = R.schedule(sub)
+    K1 = int(round(dur / 0.01)) + 1
+    r = ref.value[:K1]
+    rng = np.random.default_rng(5)
+    cur = np.column_stack([0.2 + 0.05 * np.sin(np.arange(K1) * 0.01), np.full(K1, -0.1), np.full(K1, 0.03)])
+    noise = rng.normal(size=(K1, 12)) * 0.004
+    tl = np.zeros((K1, 6))
+    tl[:, {"surge": 0, "heading": 5, "diving": 2}[sub]] = 0.05 * np.sin(np.arange(K1) * 0.02)
+    return R.Reference("case", 0.01, r, np.zeros(K1), np.zeros(K1)), cur, noise, tl
+
+
+@pytest.mark.parametrize("sub, params", [("surge", (1.0, 3.0)), ("heading", (0, -5, -8)), ("diving", (0, -1, -2, -3))])
+def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, params, accuracy):
+    ref, cur, noise, tl = _case(sub, 8.0)
+    thr = ThrusterModel(f_min=(-6.0,) * 5, f_max=(8.0,) * 5, lag=0.08)  # small limits: saturation happens
+    if sub == "surge":
+        d = at.design_pi(V, params[0], params[1])
+        res = at.simulate_surge(V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1)
+        gains = (d.proportional_gain[0], d.integral_gain[0])
+    else:
+        d = at.design_smc(V, sub, [params])
+        res = at.simulate_smc(V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1)
+        n = len(params)
+        xd = np.zeros((ref.steps, 2 * n))
+        xd[:, {"heading": 2, "diving": 3}[sub]] = ref.value  # raw steps: x_d = (0.., r), xdot_d = 0
+        gains = (d.k[0], d.h[0], d.hb[0], xd)
+    out = ref_subsystem(sub, gains, ref.value, 0.01, thr=thr, cur=cur, noise=noise, tl=tl)
+    tr = res.trajectory(0)
+    names = {"surge": ["u"], "heading": ["v", "r", "psi"], "diving": ["w", "q", "theta", "z_n"]}[sub]
+    x = np.column_stack([tr[c] for c in names])
+    accuracy(f"realistic {sub}: states", rel(x, out["x"]), TOL)
+    f = np.column_stack([tr[f"f{j}"] for j in range(1, 6)])
+    accuracy(f"realistic {sub}: applied thrusts f1..f5", rel(f, out["f"]), TOL)
+    assert np.all(f <= 8.0) and np.all(f >= -6.0)
+    assert res.time_in_saturation[0] > 0  # the case does saturate
+    peak = np.abs(out["f"]).max(axis=0)
+    accuracy(f"realistic {sub}: peak thrust", rel(res.thrust_peak[0], peak), TOL)
+
+
+# --------------------------------------------------- the combined vehicle, reference
+def lex_alloc(tau_c, thr):
+    """Allocation under limits: exact pinv when it fits, else lexicographic LPs in priority order."""
+    T = Tmat(V)
+    P = np.linalg.pinv(T)
+    X, Z, N = tau_c
+    f0 = P @ np.array([X, 0, Z, 0, 0, N])
+    lo, hi = np.array(thr.f_min), np.array(thr.f_max)
+    if np.all(f0 >= lo) and np.all(f0 <= hi):
+        return f0
+    D = np.column_stack([P[:, 0] * X, P[:, 2] * Z, P[:, 5] * N])
+    A, b = np.concatenate([D, -D]), np.concatenate([hi, -lo])
+    bounds = [(0.0, 1.0)] * 3
+    for k in [{"X": 0, "Z": 1, "N": 2}[a] for a in thr.priority]:
+        c = np.zeros(3)
+        c[k] = -1
+        x = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs").x
+        bounds[k] = (max(x[k] - 1e-11, 0.0), x[k])
+    x = linprog(np.zeros(3), A_ub=A, b_ub=b, bounds=bounds, method="highs").x
+    return np.clip(D @ x, lo, hi)
+
+
+def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
+    dur, dt = 6.0, 0.01
+    K1 = int(round(dur / dt)) + 1
+    ru = np.where(np.arange(K1) > 0, 1.2, 0.0)
+    rpsi = np.where(np.arange(K1) > 0, 0.6, 0.0)
+    rz = np.where(np.arange(K1) > 0, 0.8, 0.0)
+    rng = np.random.default_rng(9)
+    cur = np.column_stack([np.full(K1, 0.15), np.full(K1, 0.1), np.full(K1, 0.02)])
+    noise = rng.normal(size=(K1, 12)) * 0.003
+    thr = ThrusterModel(f_min=(-12.0,) * 5, f_max=(15.0,) * 5, lag=0.05, priority=("N", "Z", "X"))
+    dp = at.design_pi(V, 1.0, 2.0)
+    dh = at.design_smc(V, "heading", [[0, -3, -4]])
+    dd = at.design_smc(V, "diving", [[0, -1, -2, -3]])
+    mk = lambda a: R.Reference("r", dt, a, np.zeros(K1), np.zeros(K1))  # noqa: E731
+    res = at.simulate_vehicle(V, CombinedDesign(dp, dh, dd), mk(ru), mk(rpsi), mk(rz), thrusters=thr,
+                              current=cur, noise=noise, record=1)
+    T = Tmat(V)
+    y, fl, integ = np.zeros(12), np.zeros(5), 0.0
+    X_hist, f_hist = np.zeros((K1, 12)), np.zeros((K1, 5))
+    kh, hh, hbh = dh.k[0], dh.h[0], dh.hb[0]
+    kd, hd, hbd = dd.k[0], dd.h[0], dd.hb[0]
+    for k in range(K1):
+        m = y + noise[k]
+        e = ru[k] - m[6]
+        X = dp.proportional_gain[0] * e + dp.integral_gain[0] * integ
+        integ += e * dt
+        xh = m[[7, 11, 5]]
+        N = -kh @ xh + (0 - math.tanh(hh @ (xh - [0, 0, rpsi[k]]))) / hbh
+        xdv = m[[8, 10, 4, 2]]
+        Z = -kd @ xdv + (0 - math.tanh(hd @ (xdv - [0, 0, 0, rz[k]]))) / hbd
+        fc = lex_alloc((X, Z, N), thr)
+        fa = np.zeros(5)
+        for j in range(5):
+            fa[j], fl[j] = lag_step(fc[j], fl[j], thr.lag, dt)
+        X_hist[k], f_hist[k] = y, fa
+        if k == K1 - 1:
+            break
+        tau = T @ fa
+
+        def rhs(t, s, tau=tau, k=k):
+            ph, th, ps = s[3:6]
+            Rm = Rot(ph, th, ps)
+            nu = s[6:]
+            nu_r = nu.copy()
+            nu_r[:3] = nu[:3] - Rm.T @ cur[k]
+            E = np.array([[1, math.sin(ph) * math.tan(th), math.cos(ph) * math.tan(th)],
+                          [0, math.cos(ph), -math.sin(ph)],
+                          [0, math.sin(ph) / math.cos(th), math.cos(ph) / math.cos(th)]])
+            return np.concatenate([Rm @ nu[:3], E @ nu[3:], nu_dot(V, nu, nu_r, s[3:6], tau, np.zeros(6))])
+
+        y = ode(rhs, y, k * dt, (k + 1) * dt)
+    rec = res.records[0]
+    accuracy("realistic combined: 12 states", rel(rec[:, :12], X_hist), 5e-6)
+    accuracy("realistic combined: applied thrusts", rel(rec[:, 12:17], f_hist), 5e-6)
+    assert np.all(rec[:, 12:17] <= 15.0) and np.all(rec[:, 12:17] >= -12.0)
+    assert res.time_in_saturation[0].max() > 0
+
+
+def test_thrusters_off_by_default_even_with_a_realistic_model_available():
+    d = at.design_smc(V, "heading", [[0, -39, -40]])
+    ideal = at.simulate_smc(V, d, R.schedule("heading"))
+    real = at.simulate_smc(V, d, R.schedule("heading"), thrusters=default_model())
+    assert ideal.thrusters is None and real.thrusters == default_model()
+    assert np.all(ideal.time_in_saturation == 0)
+    # the paper's heading optimum asks for more than two T200s give; on real thrusters it saturates
+    assert ideal.thrust_peak.max() > 51.5 and real.thrust_peak.max() <= 51.5
+    assert real.time_in_saturation[0] > 1.0
+    # the vehicle file can switch them on too
+    vt = V.with_thrusters(default_model())
+    again = at.simulate_smc(vt, d, R.schedule("heading"))
+    assert np.array_equal(again.acc, real.acc)
+    assert np.array_equal(at.simulate_smc(vt, d, R.schedule("heading"), thrusters=False).acc, ideal.acc)
