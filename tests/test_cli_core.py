@@ -19,29 +19,8 @@ import numpy as np
 import pytest
 
 import reference_model as rm
-from auvtune.cli import main
+from cli_helpers import run, one_line_error as assert_one_line_error
 from auvtune.vehicle import default_vehicle
-
-
-def run(argv, capsys):
-    """Run the CLI entry point; return (exit code, stdout, stderr)."""
-    code = 0
-    try:
-        main(list(argv))
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def assert_one_line_error(code, err, *words):
-    assert code == 2, (code, err)
-    assert "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1, err
-    assert lines[0].startswith("error: "), err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
 
 
 def vehicle_file(tmp_path, name="v.toml", **changes):

@@ -62,3 +62,21 @@ def test_bad_scheduler_is_a_clear_error():
         DaskExecutor("tcp://127.0.0.1:9", timeout=1)
     with pytest.raises(ValidationError, match="expected local or dask"):
         make_executor("spark")
+
+
+def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
+    """A robust study (issue 6) ships its scenario set and thruster model to the workers: the
+    cluster's trials equal the local ones, candidate by candidate."""
+    from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
+    from auvtune.thrusters import default_model
+    from auvtune.vehicle import default_vehicle
+
+    s = load_scenarios()
+    small = ScenarioSet("small", "", Uncertainty(samples=2, percent=20.0, seed=3), s.disturbances, s.noise)
+    cfg = search.default_config("heading", accuracy=8, vehicle=default_vehicle().with_thrusters(default_model()),
+                                robust=RobustSpec(small, statistic="worst"))
+    local = search.run_study(cfg, search.MemoryStore(), chunk_size=16)
+    remote = search.run_study(cfg, tmp_path / "robust.db", executor=DaskExecutor(client=client), chunk_size=7)
+    assert remote.stats["executor"] == "dask" and remote.counts()["candidates"] == local.counts()["candidates"]
+    assert_same_trials(remote, local)
+    assert remote.best().params == local.best().params

@@ -11,25 +11,7 @@ import pytest
 
 import auvtune as at
 from auvtune import report, search
-from auvtune.cli import main
-
-
-def run(argv, capsys):
-    code = 0
-    try:
-        main([str(a) for a in argv])
-    except SystemExit as exc:
-        code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
-    cap = capsys.readouterr()
-    return code, cap.out, cap.err
-
-
-def one_line_error(code, err, *words):
-    assert code == 2 and "Traceback" not in err, (code, err)
-    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("pre-flight")]
-    assert len(lines) == 1 and lines[0].startswith("error: "), err
-    for w in words:
-        assert w in lines[0], (w, lines[0])
+from cli_helpers import run, one_line_error
 
 
 @pytest.mark.parametrize("args, words", [
@@ -102,3 +84,50 @@ def test_report_robust_section_quick(tmp_path):
     assert "Beyond the paper" in md and "Pareto front" in md and len(sec.images) == 6
     assert any(p.startswith("**Surge.**") for p in rob["explanations"])
     Path(tmp_path / "x.html").write_text(report.render_html("t", [sec]))
+
+
+def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
+    """`auvtune simulate --thrusters t200 --current ...`: the figures are the engine's with that model and
+    current, the applied thrusts in the CSV stay within the T200 limits, and bad values are one line."""
+    from auvtune.thrusters import default_model
+
+    code, out, err = run(["simulate", "heading", "--params=-0,-39,-40", "--thrusters", "t200",
+                          "--current=-0.2,0.1,0", "--out", tmp_path, "--json"], capsys)
+    assert code == 0, err
+    got = json.loads(out)
+    m = default_model()
+    v = at.default_vehicle().with_thrusters(m)
+    res = at.simulate_smc(v, at.design_smc(v, "heading", [[0, -39, -40]]), at.reference.schedule("heading"),
+                          current=[-0.2, 0.1, 0.0])
+    assert got["iae"] == pytest.approx(float(res.iae[0]), rel=1e-12)
+    assert got["time_in_saturation"] == pytest.approx(float(res.time_in_saturation[0]), rel=1e-12) and \
+        got["time_in_saturation"] > 1.0  # the paper's heading gains saturate a T200
+    ideal = at.simulate_smc(at.default_vehicle(), at.design_smc(v, "heading", [[0, -39, -40]]),
+                            at.reference.schedule("heading"))
+    assert abs(got["iae"] - float(ideal.iae[0])) > 0.1  # the options did change the simulation
+    rows = np.genfromtxt(tmp_path / "trajectory.csv", delimiter=",", names=True)
+    f = np.column_stack([rows[f"f{j}"] for j in range(1, 6)])
+    assert np.all(f <= np.array(m.f_max)) and np.all(f >= np.array(m.f_min))
+    assert "N_applied" in rows.dtype.names
+    code, _, err = run(["simulate", "heading", "--params=-0,-39,-40", "--current=0.1,0"], capsys)
+    one_line_error(code, err, "--current = '0.1,0'", "expected three numbers")
+
+
+def test_vehicle_show_prints_the_thruster_model_and_what_each_axis_can_get(capsys, tmp_path):
+    from importlib import resources
+
+    from auvtune.allocation import allocation_matrix
+    from auvtune.thrusters import default_model
+
+    f = tmp_path / "v.toml"
+    f.write_text(resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
+                 + '\n[thruster_model]\ncurve = "t200_16v"\nlag = 0.1\n')
+    code, out, err = run(["vehicle", "show", f, "--json"], capsys)
+    assert code == 0, err
+    tm = json.loads(out)["thruster_model"]
+    v = at.default_vehicle()
+    want = default_model().force_interval(allocation_matrix(v)[:, 5])
+    assert tm["lag"] == 0.1 and tm["force_limits"]["N"] == pytest.approx(list(want), rel=1e-15)
+    assert -9 < want[0] < -8.8 and 8.8 < want[1] < 9  # two T200 at 0.11 m: 2 x 40.2 N x 0.11 m
+    code, out, _ = run(["vehicle", "show", "--json"], capsys)
+    assert code == 0 and json.loads(out)["thruster_model"] is None

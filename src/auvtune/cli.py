@@ -78,6 +78,7 @@ def vehicle_show(file, as_json):
                               for s, d in lin.items()},
             "velocity_eigenvalues": [[float(e.real), float(e.imag)] for e in vel_eig],
             "thruster_matrix": thruster_matrix(v),
+            "thruster_model": None if v.thrusters is None else {**v.thrusters.to_dict(), "force_limits": _force_limits(v)},
         })
         return
     console.print(f"[bold]{v.name}[/bold]  ({v.source})")
@@ -107,6 +108,29 @@ def vehicle_show(file, as_json):
                   f"{np.round(vel_eig.real, 4)} -> {'stable' if stable else 'NOT stable'}")
     with np.printoptions(precision=3, suppress=True):
         console.print(f"thruster matrix T (eq. 9), tau = T f:\n{thruster_matrix(v)}")
+    if v.thrusters is None:
+        console.print(_esc("thrusters: ideal (unlimited, instant; add a [thruster_model] table for real ones)"))
+        return
+    m = v.thrusters
+    same = len(set(m.f_min)) == 1 and len(set(m.f_max)) == 1
+
+    def limits(x):
+        return f"{x[0]:.4g}" if same else "[" + ", ".join(f"{y:.4g}" for y in x) + "]"
+
+    console.print(_esc(f"thrusters: {m.curve or 'custom'}, f_i from {limits(m.f_min)} to {limits(m.f_max)} N"
+                       f"{'' if m.limits else ' (limits off)'}, lag {m.lag:g} s, dead band {m.dead_band:g} N, "
+                       f"{m.allocation} allocation"
+                       + (f" {' > '.join(m.priority)}" if m.allocation == "priority" else "")))
+    for ax, (lo, hi) in _force_limits(v).items():
+        console.print(f"  {ax} alone: {lo:.4g} .. {hi:.4g} {'N m' if ax == 'N' else 'N'}")
+
+
+def _force_limits(v) -> dict:
+    """What the thrusters can give on each demanded axis alone (ThrusterModel.force_interval)."""
+    from .allocation import allocation_matrix
+
+    Ta = allocation_matrix(v)
+    return {ax: list(v.thrusters.force_interval(Ta[:, j])) for ax, j in (("X", 0), ("Z", 2), ("N", 5))}
 
 
 # -------------------------------------------------------------------- simulate
@@ -130,11 +154,15 @@ def vehicle_show(file, as_json):
               help="Heading desired state: as eq. (7) implies, or with the feasible sway v_d.")
 @click.option("--vehicle", "vehicle_file", default=None, type=click.Path(dir_okay=False),
               help="Vehicle TOML file (default: the paper's BlueROV).")
+@click.option("--thrusters", default=None,
+              help="'t200', 'ideal' or a TOML file with [thruster_model] (default: the vehicle file's, else ideal).")
+@click.option("--current", "current_text", default=None, metavar="V_N,V_E,V_D",
+              help="Constant ocean current in the NED frame (m/s), e.g. --current=-0.2,0,0.")
 @click.option("--out", "out_dir", default=None, type=click.Path(file_okay=False),
               help="Write trajectory.csv and response.png here.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, substeps, method,
-             duration, desired, vehicle_file, out_dir, as_json):
+             duration, desired, vehicle_file, thrusters, current_text, out_dir, as_json):
     """Simulate one controller of SUBSYSTEM (surge, heading, diving) and print its figures."""
     from .control import DEFAULT_ETA, DEFAULT_PHI
     from .engine import Settings
@@ -149,7 +177,16 @@ def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, subs
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
     eta = DEFAULT_ETA if eta is None else eta
     phi = DEFAULT_PHI if phi is None else phi
-    res = run(v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1)
+    if thrusters is not None:
+        from .thrusters import load_model
+
+        v = v.with_thrusters(None if thrusters == "ideal" else load_model(thrusters))
+    current = None
+    if current_text is not None:
+        current = parse_floats(current_text, "--current")
+        if len(current) != 3:
+            raise ValidationError(f"--current = {current_text!r}: expected three numbers V_N,V_E,V_D (m/s)")
+    res = run(v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, current=current)
     summary = res.summary(0)
     if subsystem != "surge":
         from .control import design_smc
@@ -161,7 +198,8 @@ def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, subs
     out = {
         "subsystem": subsystem, "params": params[0].tolist(), "signal": signal, "smoothed": smooth,
         "eta": eta if subsystem != "surge" else None, "phi": phi if subsystem != "surge" else None,
-        "dt": dt, "duration": float((ref.steps - 1) * dt), "vehicle": v.name, **summary,
+        "dt": dt, "duration": float((ref.steps - 1) * dt), "vehicle": v.name,
+        "thrusters": "ideal" if v.thrusters is None else v.thrusters.to_dict(), "current": current, **summary,
     }
     if out_dir and res.status[0] != 1:
         from .plots import plot_response
@@ -169,7 +207,7 @@ def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, subs
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         tr = res.trajectory(0)
-        cols = trajectory_columns(subsystem)
+        cols = trajectory_columns(subsystem) + tuple(c for c in tr if c.endswith("_applied"))
         with (d / "trajectory.csv").open("w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(cols)
@@ -199,6 +237,8 @@ def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, subs
     t.add_row("normalised responsiveness %", f"{summary['normalised_responsiveness']:.4g}")
     t.add_row("peak |f_i| (N)", ", ".join(f"{x:.4g}" for x in summary["peak_thrust"]))
     t.add_row("total variation of f_i (N)", ", ".join(f"{x:.4g}" for x in summary["thrust_total_variation"]))
+    if v.thrusters is not None:
+        t.add_row("time in saturation (s)", f"{summary['time_in_saturation']:.4g}")
     console.print(t)
     for f in out.get("files", []):
         console.print(f"wrote {f}")
@@ -378,6 +418,40 @@ def _print_study(study, k: int, level: int | None = None) -> None:
         _say(_esc(f"ours: {b.error:.4g} at {b.label(study.negative)}   {line}"))
 
 
+def _study_config(study_file, subsystem: str):
+    """The study file's configuration (its subsystem must be SUBSYSTEM) or Table 2's row."""
+    from . import search
+
+    if not study_file:
+        return search.default_config(subsystem)
+    cfg = search.load_config(study_file)
+    if cfg.subsystem != subsystem:
+        raise ValidationError(f"--study-file {study_file}: subsystem = {cfg.subsystem!r}: expected {subsystem!r}")
+    return cfg
+
+
+def _run_with_bar(cfg, db, study_name, plan, label: str, quiet: bool, levels: bool = False, **kw):
+    """``search.run_study`` behind a progress bar (candidates/s, ETA) on stderr; Ctrl-C says how to resume."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from . import search
+
+    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("{task.fields[rate]:>8,.0f} candidates/s"), TimeRemainingColumn(),
+                  console=err_console, transient=True, disable=quiet) as bar:
+        task = bar.add_task(label, total=plan.candidates, rate=0.0)
+
+        def progress(p):
+            desc = f"{label} level {p.level + 1}/{p.levels}" if levels else label
+            bar.update(task, completed=p.done, total=p.total, rate=p.rate, description=desc)
+
+        try:
+            return search.run_study(cfg, db, study_name, progress=progress, plan=plan, **kw)
+        except KeyboardInterrupt:
+            _say_err(f"interrupted: every finished chunk is in {db}; run the same command to resume")
+            raise
+
+
 @cli.command()
 @click.argument("subsystem", type=click.Choice(["surge", "heading", "diving"]))
 @click.option("--accuracy", type=float, default=None, help="Grid step (Table 2's accuracy).")
@@ -421,16 +495,9 @@ def tune(subsystem, accuracy, range_text, mode, constraint, grids, error, smooth
 
     Defaults are Table 2's rows. Running the same command again resumes the study.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     from . import search
 
-    if study_file:
-        cfg = search.load_config(study_file)
-        if cfg.subsystem != subsystem:
-            raise ValidationError(f"--study-file {study_file}: subsystem = {cfg.subsystem!r}: expected {subsystem!r}")
-    else:
-        cfg = search.default_config(subsystem)
+    cfg = _study_config(study_file, subsystem)
     params, extra = _parse_grids(grids, subsystem)
     if refine is not None and no_refine:
         raise ValidationError(f"--refine = {refine:g} with --no-refine: expected one of them")
@@ -454,21 +521,8 @@ def tune(subsystem, accuracy, range_text, mode, constraint, grids, error, smooth
     if not as_json:
         for line in plan.lines():
             _say_err(_esc(f"pre-flight: {line}"))
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[rate]:>8,.0f} candidates/s"), TimeRemainingColumn(),
-                  console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task(f"{subsystem}", total=plan.candidates, rate=0.0)
-
-        def progress(p):
-            bar.update(task, completed=p.done, total=p.total, rate=p.rate,
-                       description=f"{subsystem} level {p.level + 1}/{p.levels}")
-
-        try:
-            study = search.run_study(cfg, db, study_name, executor=executor, scheduler=scheduler,
-                                     progress=progress, chunk_size=chunk_size, plan=plan)
-        except KeyboardInterrupt:
-            _say_err(f"interrupted: every finished chunk is in {db}; run the same command to resume")
-            raise
+    study = _run_with_bar(cfg, db, study_name, plan, subsystem, as_json, levels=True, executor=executor,
+                          scheduler=scheduler, chunk_size=chunk_size)
     summary = study.summary()
     if as_json:
         emit_json({**summary, "db": str(db), "preflight": plan.as_dict()})
@@ -770,10 +824,13 @@ def _print_pareto(study, effort=None, level=None) -> None:
 @click.option("--study", "study_name", default=None, help="Study name (default: subsystem and config hash).")
 @click.option("--max-candidates", default=None, type=int, help="Refuse grids larger than this.")
 @click.option("--chunk-size", default=None, type=int, help="Candidates per chunk (each runs every scenario).")
+@click.option("--executor", default="local", show_default=True, type=click.Choice(["local", "dask"]))
+@click.option("--scheduler", default=None, help="dask scheduler address (with --executor dask).")
 @click.option("--top", "k", default=10, show_default=True, type=int, help="How many to rank.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
 def robust_cmd(subsystem, scenarios, statistic, percentile, effort, thrusters, vehicle_file, accuracy, range_text,
-               grids, error, smooth, eta, study_file, db, study_name, max_candidates, chunk_size, k, as_json):
+               grids, error, smooth, eta, study_file, db, study_name, max_candidates, chunk_size, executor, scheduler,
+               k, as_json):
     """Robust brute-force search: SUBSYSTEM's grid, every candidate over a scenario set (issue 6).
 
     Each candidate runs in every scenario (vehicle samples x currents and thrust
@@ -781,8 +838,6 @@ def robust_cmd(subsystem, scenarios, statistic, percentile, effort, thrusters, v
     its error; the ranking and the Pareto front of error against thrust effort
     are printed. Defaults: Table 2's grid, the packaged 32 scenarios, T200 thrusters.
     """
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
-
     import dataclasses
 
     from . import search
@@ -791,12 +846,7 @@ def robust_cmd(subsystem, scenarios, statistic, percentile, effort, thrusters, v
 
     if k < 1:
         raise ValidationError(f"--top = {k}: expected a positive integer")
-    if study_file:
-        cfg = search.load_config(study_file)
-        if cfg.subsystem != subsystem:
-            raise ValidationError(f"--study-file {study_file}: subsystem = {cfg.subsystem!r}: expected {subsystem!r}")
-    else:
-        cfg = search.default_config(subsystem)
+    cfg = _study_config(study_file, subsystem)
     if subsystem == "surge" and eta is not None:
         raise ValidationError("--eta for surge: expected heading or diving (the PI has no eta)")
     params, extra = _parse_grids(grids, subsystem)
@@ -816,15 +866,8 @@ def robust_cmd(subsystem, scenarios, statistic, percentile, effort, thrusters, v
                          f"{cfg.vehicle.thrusters.allocation} allocation")))
         for line in plan.lines():
             _say_err(_esc(f"pre-flight: {line}"))
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[rate]:>8,.0f} candidates/s"), TimeRemainingColumn(),
-                  console=err_console, transient=True, disable=as_json) as bar:
-        task = bar.add_task(f"{subsystem} robust", total=plan.candidates, rate=0.0)
-
-        def progress(p):
-            bar.update(task, completed=p.done, total=p.total, rate=p.rate)
-
-        study = search.run_study(cfg, db, study_name, progress=progress, chunk_size=chunk_size, plan=plan)
+    study = _run_with_bar(cfg, db, study_name, plan, f"{subsystem} robust", as_json, chunk_size=chunk_size,
+                          executor=executor, scheduler=scheduler)
     if as_json:
         emit_json({**study.summary(), "db": str(db), "statistic": rs.statistic, "scenarios": rs.scenarios.size,
                    "pareto": [t.as_dict() for t in study.pareto()]})

@@ -624,11 +624,22 @@ def _surface3(x0, x1, x2, ref, ri, k, o, hh, i):
 
 
 @njit(inline="always", **_OPTS)
-def _control3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
-    """u from the switching term sw = tanh(s / phi), 3 states."""
-    ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2
+def _ueq3(x0, x1, x2, kk, i):
+    """k^T x, 3 states."""
+    return kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2
+
+
+@njit(inline="always", **_OPTS)
+def _control3u(ueq, ref, ri, k, o, hh, i, hbinv, eta, sw):
+    """u from k^T x and the switching term sw = tanh(s / phi), 3 states."""
     hxd = hh[i, 0] * ref[ri, k, o + 3] + hh[i, 1] * ref[ri, k, o + 4] + hh[i, 2] * ref[ri, k, o + 5]
     return -ueq + hbinv * (hxd - eta * sw)
+
+
+@njit(inline="always", **_OPTS)
+def _control3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
+    """u from the switching term sw = tanh(s / phi), 3 states."""
+    return _control3u(_ueq3(x0, x1, x2, kk, i), ref, ri, k, o, hh, i, hbinv, eta, sw)
 
 
 @njit(inline="always", **_OPTS)
@@ -754,7 +765,7 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
         fa = np.zeros((LANES, 5))  # thruster lag states
         fq = np.zeros((LANES, 5))  # previous applied thrusts
         cs = np.zeros((LANES, 2))  # cos and sin of psi (heading) or theta (diving), in a current
-        xm = np.zeros((LANES, 4))  # the states as measured (sensor noise)
+        xm = np.zeros((LANES, 4))  # sensor noise: the measured states (diving), or k^T of them (heading)
         flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]  # scalars: not reloaded after each store
         taken = 0  # candidates of this chunk started so far
         while True:
@@ -797,7 +808,9 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                             m0, m1, m2 = m0 + noise[di, k, 0], m1 + noise[di, k, 1], m2 + noise[di, k, 2]
                             if model == DIVING:
                                 m3 = m3 + noise[di, k, 3]
-                            xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
+                                xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
+                            else:  # one value for the second loop instead of the three measured states
+                                xm[l, 0] = _ueq3(m0, m1, m2, kgain, i)
                         if model == HEADING:
                             sw[l] = math.tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
                         else:
@@ -811,21 +824,24 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     ri = ref_idx[i]
                     m0, m1, m2 = x[l, 0], x[l, 1], x[l, 2]
                     m3 = x[l, 3] if model == DIVING else 0.0
-                    if rf & RT_NOISE:
+                    if rf & RT_NOISE and model == DIVING:
                         m0, m1, m2, m3 = xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3]
                     if model == HEADING:
-                        f = _control3(m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
+                        if rf & RT_NOISE:  # k^T x of the measured states, from the first loop
+                            f = _control3u(xm[l, 0], ref, ri, k, 0, hvec, i, hbinv[i], eta[i], sw[l])
+                        else:
+                            f = _control3(m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     else:
                         f = _control4(m0, m1, m2, m3, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
                     fap = f  # the force the thrusters apply
-                    if rf & RT_THRUST:
+                    if rf & RT_THRUST:  # statistics of the applied force: fq, not fp
                         fap, sat = _sub_force(f, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k)
                         if sat:
                             a[l, 0, ACC_SAT] += 1.0
                     else:
                         _stat(st, l, 0, f, fp[l], k)
-                    fp[l] = f
+                        fp[l] = f
                     if i < nrec:
                         for j in range(n):
                             rec[i, k, j] = x[l, j]

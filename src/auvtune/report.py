@@ -894,13 +894,17 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
     from . import search
     from .plots import plot_response
     from .scenarios import RobustSpec, load_scenarios, per_candidate, run_scenarios
+    from .allocation import allocation_matrix
     from .thrusters import default_model
 
     say = progress or (lambda stage, frac: None)
     vt = v.with_thrusters(v.thrusters or default_model())
     scen = load_scenarios()
     out = {"db": Path(db).name, "scenarios": scen.to_dict(), "scenario_names": scen.scenario_names(),
-           "scenario_table": scen.table(v), "thrusters": vt.thrusters.to_dict(), "subsystems": {}}
+           "scenario_table": scen.table(v), "thrusters": vt.thrusters.to_dict(), "subsystems": {},
+           # what the five thrusters can give on each demanded axis alone (N, N m): ThrusterModel.force_interval
+           "force_limits": {ax: list(vt.thrusters.force_interval(allocation_matrix(vt)[:, j]))
+                            for ax, j in (("X", 0), ("Z", 2), ("N", 5))}}
     for sub in ("surge", "heading"):
         say(f"robust {sub}: {scen.size} scenarios per candidate", 0.0)
         base = search.default_config(sub, dt=dt, vehicle=vt, **({"accuracy": 2.0} if quick else {}))
@@ -1096,9 +1100,11 @@ def robust_explanations(rob: dict) -> list[str]:
                     f"{', below' if w_r < 1 / lag else ', near'} the thrusters' bandwidth. Where the demand meets the "
                     "limits, the integral of eq. (5) winds up (the paper's PI has no anti-windup).")
         else:
-            txt += (f" The heading design with eigenvalues {fmt_params(pa['params'])} has large gains: the moment it "
+            nlo, nhi = rob["force_limits"]["N"]
+            txt += (f" The heading design with eigenvalues {fmt_params(pa['params'])} has large gains: the thrust it "
                     f"asks for ({fmt(pa['ideal_peak_thrust'], 0)} N per thruster at its peak on ideal thrusters) is far "
-                    f"beyond the {0.22 * -fmin:.2f} N m two T200s can make, and with lag and noise in the loop it "
+                    f"beyond a T200's {-fmin:.1f} N in reverse (the yaw thrusters f3, f4 together make "
+                    f"{nlo:.2f} to {nhi:.2f} N m), and with the lag and noise in the loop it "
                     f"rings at the limits. The robust optimum {fmt_params(ro['params'])} keeps one slow eigenvalue "
                     f"(peak {fmt(ro['peak_thrust'], 1)} N per thruster, in saturation "
                     f"{fmt(ro['saturation_mean_s'], 2)} s on average).")

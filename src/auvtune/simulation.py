@@ -39,7 +39,8 @@ def check_params(subsystem: str, params) -> np.ndarray:
 
 def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
              eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI,
-             settings: Settings = Settings(), record: int = 0, disturbance=None) -> BatchResult:
+             settings: Settings = Settings(), record: int = 0, disturbance=None,
+             thrusters=None, current=None, noise=None) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
     Parameters
@@ -47,13 +48,17 @@ def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
     params : array_like (N, n_params) or (n_params,)
         (zeta_s, omega_ns) for surge, (h_h1, h_h2, h_h3) for heading,
         (h_d1, h_d2, h_d3, h_d4) for diving.
+    thrusters, current, noise
+        Real thrusters, ocean current and sensor noise, as in
+        :func:`auvtune.engine.simulate_surge` (docs/realistic.md). Default: the
+        vehicle file's thrusters, still water, perfect sensors.
     """
     p = check_params(subsystem, params)
+    kw = dict(settings=settings, record=record, disturbance=disturbance, thrusters=thrusters, current=current,
+              noise=noise)
     if subsystem == "surge":
-        return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref,
-                              settings=settings, record=record, disturbance=disturbance)
-    return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi,
-                        settings=settings, record=record, disturbance=disturbance)
+        return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref, **kw)
+    return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi, **kw)
 
 
 def trajectory_columns(subsystem: str) -> tuple[str, ...]:
