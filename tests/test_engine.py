@@ -453,6 +453,26 @@ def test_pitch_through_ninety_degrees_stops_the_candidate():
     assert status[0] == at.control.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2
 
 
+def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
+    """The kernels' branch-free tanh (the switching term of eqs. 7, 8) against tanh in extended precision
+    (x87 long double, rounded to double): absolute error at most 1.2e-16 (an ulp of values near 1) from
+    1e-300 to overflow, odd, +-1 at +-inf, NaN at NaN."""
+    import math
+
+    from auvtune.kernels import tanh
+
+    if np.finfo(np.longdouble).eps > 1e-18:
+        pytest.fail("this platform's long double is not extended precision: use another reference here")
+    rng = np.random.default_rng(11)
+    xs = np.concatenate([np.logspace(-300, 3, 1500), rng.uniform(0, 25, 1500), [0.0, 5e-324, 19.06, 22.0, 800.0]])
+    xs = np.concatenate([xs, -xs])
+    got = np.array([tanh(float(x)) for x in xs])
+    want = np.tanh(xs.astype(np.longdouble)).astype(np.float64)
+    accuracy("kernel tanh, max |error| vs long-double tanh", np.abs(got - want).max(), 1.2e-16)
+    assert np.array_equal(np.signbit(got), np.signbit(xs)) and np.all(np.abs(got) <= 1.0)  # odd, bounded
+    assert tanh(math.inf) == 1.0 and tanh(-math.inf) == -1.0 and math.isnan(tanh(math.nan))
+
+
 def test_kernel_sincos_matches_libm():
     """The kernels' own sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp, and defer outside |x| <= 1e5."""
     import math

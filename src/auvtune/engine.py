@@ -455,6 +455,8 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     rt, rf, _ = _thruster_arrays(model, vehicle, FORCE_AXIS[sub], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, sub, rf)
+    # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory traffic
+    dist = np.ascontiguousarray(dist[:, :, [1, 5] if sub == "heading" else [2, 4]])
     J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
     tracked = TRACKED[sub]
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)

@@ -37,7 +37,7 @@ of a candidate is the same whatever the layout):
   the state of a subsystem is scalars, not a small array; the controllers
   are written out for 3 and 4 states (:func:`_control3`, :func:`_control4`).
 * sin and cos of the same angle come from one inlined :func:`sincos`; the
-  controllers' tanh (a libm call) is taken for all lanes before the rest of
+  controllers' tanh (:func:`tanh`: a libm exp call) is taken for all lanes before the rest of
   their step, so that the call does not force the whole step's live values
   out of the registers.
 
@@ -103,6 +103,19 @@ def _deal(status):
     n = todo.shape[0]
     per = min(CHUNK, max(LANES, n // 32))  # >= 32 chunks once there are enough candidates
     return todo, (n + per - 1) // per
+
+
+@njit(inline="always", **_OPTS)
+def _dealt(c, taken, nch):
+    """Position in ``todo`` of the ``taken``-th candidate of chunk ``c`` (of ``nch``).
+
+    Blocks of LANES consecutive candidates are dealt round-robin: the lanes in
+    flight together are neighbours (in a scenario sweep, runs of one scenario
+    sharing its arrays in cache and its branches), while every chunk still
+    samples the whole batch (threads get equal shares of the cheap and the
+    expensive candidates).
+    """
+    return (c + (taken // LANES) * nch) * LANES + taken % LANES
 
 
 @njit(inline="always", **_OPTS)
@@ -319,14 +332,13 @@ def _sub_force(F, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k):
     (they share the time constant), so the statistics are kept for the
     applied force and scaled by |a_j| afterwards; with a dead band each
     thruster has its own state and statistics. Returns (the force applied on
-    the subsystem's axis, whether F was clipped).
+    the subsystem's axis, 1.0 if F was clipped else 0.0).
     """
-    sat = False
-    if rf & RT_LIMITS:
-        if F > fhi:
-            F, sat = fhi, True
-        elif F < flo:
-            F, sat = flo, True
+    sat = 0.0
+    if rf & RT_LIMITS:  # branch-free: a controller chattering at its limit defeats branch prediction
+        Fc = min(max(F, flo), fhi)
+        sat = 1.0 if Fc != F else 0.0
+        F = Fc
     if not (rf & RT_DEADBAND):
         Fap = F
         if rf & RT_LAG:
@@ -658,6 +670,22 @@ def _control4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
     return -ueq + hbinv * (hxd - eta * sw)
 
 
+@njit(inline="always", **_OPTS)
+def tanh(x):
+    """tanh x = sign(x) (1 - e) / (1 + e), e = exp(-2 |x|): the switching term of eqs. (7), (8).
+
+    libm's tanh picks one of several formulas by the size of |x|; a noisy or
+    chattering sliding surface crosses those ranges at random, and each
+    crossing is a mispredicted branch (measured: 8 % of a noisy realistic
+    sweep). This form has no branch on x. Its absolute error is at most
+    1.2e-16 everywhere (tests/test_engine.py, against extended precision);
+    below |x| ~ 1e-16 that is more than an ulp of x (it returns +-0), which
+    no controller output can tell apart. Large |x|: e underflows to 0, +-1.
+    """
+    e = math.exp(-2.0 * abs(x))
+    return math.copysign((1.0 - e) / (1.0 + e), x)
+
+
 # --------------------------------------------------------------------------- kernels
 @njit(parallel=True, **_OPTS)
 def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, noise, rt, rf, real,
@@ -699,8 +727,7 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, n
             Xa = X
             if rf & RT_THRUST:
                 Xa, sat = _sub_force(X, rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G], rt, rf, fa, fq, st, 0, k)
-                if sat:
-                    a[0, 0, ACC_SAT] += 1.0
+                a[0, 0, ACC_SAT] += sat
             else:
                 _stat(st, 0, 0, X, X_prev, k)
             X_prev = X
@@ -771,8 +798,8 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
         while True:
             live = 0
             for l in range(LANES):
-                if slot[l] < 0 and c + taken * nch < nt:
-                    i = todo[c + taken * nch]
+                if slot[l] < 0 and _dealt(c, taken, nch) < nt:
+                    i = todo[_dealt(c, taken, nch)]
                     taken += 1
                     slot[l] = i
                     ks[l] = 0
@@ -812,10 +839,10 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                             else:  # one value for the second loop instead of the three measured states
                                 xm[l, 0] = _ueq3(m0, m1, m2, kgain, i)
                         if model == HEADING:
-                            sw[l] = math.tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
+                            sw[l] = tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
                         else:
                             s = _surface4(m0, m1, m2, m3, ref, ri, k, 0, hvec, i)
-                            sw[l] = math.tanh(s / phi[i])
+                            sw[l] = tanh(s / phi[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
@@ -837,8 +864,7 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                     fap = f  # the force the thrusters apply
                     if rf & RT_THRUST:  # statistics of the applied force: fq, not fp
                         fap, sat = _sub_force(f, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k)
-                        if sat:
-                            a[l, 0, ACC_SAT] += 1.0
+                        a[l, 0, ACC_SAT] += sat
                     else:
                         _stat(st, l, 0, f, fp[l], k)
                         fp[l] = f
@@ -859,20 +885,20 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                             if model == HEADING:
                                 x0, x1, x2, cs[l, 0], cs[l, 1] = _interval_heading_rel(
                                     x[l, 0], x[l, 1], x[l, 2], cs[l, 0], cs[l, 1], cur[di, k, 0], cur[di, k, 1], fap,
-                                    _p_heading(veh, vi, iv), dist[di, k, 1], dist[di, k, 5], h, nsub, method)
+                                    _p_heading(veh, vi, iv), dist[di, k, 0], dist[di, k, 1], h, nsub, method)
                             else:
                                 x0, x1, x2, x3, cs[l, 0], cs[l, 1] = _interval_diving_rel(
                                     x[l, 0], x[l, 1], x[l, 2], x[l, 3], cs[l, 0], cs[l, 1], cur[di, k, 0],
-                                    cur[di, k, 2], fap, _p_diving(veh, vi, iv), dist[di, k, 2], dist[di, k, 4], h,
+                                    cur[di, k, 2], fap, _p_diving(veh, vi, iv), dist[di, k, 0], dist[di, k, 1], h,
                                     nsub, method)
                                 x[l, 3] = x3
                         elif model == HEADING:
                             x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], fap, _p_heading(veh, vi, iv),
-                                                           dist[di, k, 1], dist[di, k, 5], h, nsub, method)
+                                                           dist[di, k, 0], dist[di, k, 1], h, nsub, method)
                             x3 = 0.0
                         else:
                             x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], fap,
-                                                              _p_diving(veh, vi, iv), dist[di, k, 2], dist[di, k, 4],
+                                                              _p_diving(veh, vi, iv), dist[di, k, 0], dist[di, k, 1],
                                                               h, nsub, method)
                             x[l, 3] = x3
                         x[l, 0] = x0
@@ -955,8 +981,8 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
         while True:
             live = 0
             for l in range(LANES):
-                if slot[l] < 0 and c + taken * nch < nt:
-                    i = todo[c + taken * nch]
+                if slot[l] < 0 and _dealt(c, taken, nch) < nt:
+                    i = todo[_dealt(c, taken, nch)]
                     taken += 1
                     slot[l] = i
                     ks[l] = 0
@@ -995,9 +1021,9 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                                     xm[l, j] = x[l, j] + noise[di, k, j]
                                 m2, m4, m5, m7, m8, m10, m11 = (xm[l, 2], xm[l, 4], xm[l, 5], xm[l, 7], xm[l, 8],
                                                                 xm[l, 10], xm[l, 11])
-                            swh[l] = math.tanh(_surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i])
+                            swh[l] = tanh(_surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i])
                             s = _surface4(m8, m10, m4, m2, ref, ri, k, CR_D, hd, i)
-                            swd[l] = math.tanh(s / phid[i])
+                            swd[l] = tanh(s / phid[i])
                 for l in range(LANES):
                     i = slot[l]
                     if i < 0:
