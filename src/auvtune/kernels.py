@@ -680,9 +680,11 @@ def tanh(x):
     sweep). This form has no branch on x. Its absolute error is at most
     1.2e-16 everywhere (tests/test_engine.py, against extended precision);
     below |x| ~ 1e-16 that is more than an ulp of x (it returns +-0), which
-    no controller output can tell apart. Large |x|: e underflows to 0, +-1.
+    no controller output can tell apart.
     """
-    e = math.exp(-2.0 * abs(x))
+    ax = abs(x)
+    # beyond 20 the result rounds to 1 anyway; capping keeps exp off its slow underflow path
+    e = math.exp(-2.0 * (20.0 if ax > 20.0 else ax))
     return math.copysign((1.0 - e) / (1.0 + e), x)
 
 
