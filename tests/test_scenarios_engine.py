@@ -306,3 +306,29 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
     again = at.simulate_smc(vt, d, R.schedule("heading"))
     assert np.array_equal(again.acc, real.acc)
     assert np.array_equal(at.simulate_smc(vt, d, R.schedule("heading"), thrusters=False).acc, ideal.acc)
+
+
+def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
+    """numba's first process compiles the kernels, later ones load them from its cache: both must give
+    the same figures to the last bit, even for a candidate chattering at its thrust limits (the paper's
+    PI on T200 thrusters), which turns any rounding difference into per-cent differences. Fast-math
+    're-association' broke this once (kernels._FM)."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    code = ("import json, auvtune as at\n"
+            "from auvtune.thrusters import default_model\n"
+            "v = at.default_vehicle()\n"
+            "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
+            "                      at.reference.smoothed(at.reference.schedule('surge')), thrusters=default_model())\n"
+            "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+            for _ in range(2)]
+    for r in runs:
+        assert r.returncode == 0, r.stderr
+    cold, warm = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
+    assert any((tmp_path / "cache").rglob("*.nbi"))  # the second run did load a cache
+    assert cold == warm

@@ -92,7 +92,11 @@ LANES = 4
 #: Most candidates per chunk.
 CHUNK = 64
 
-_FM = {"nsz", "arcp", "contract", "afn", "reassoc"}  # no 'nnan'/'ninf'
+# No 'nnan'/'ninf': the divergence test must see NaN. No 'reassoc': with it, the code
+# numba runs right after compiling and the code it loads from its cache round
+# differently (1e-16), so a first run's figures differed from every later run's, by
+# 0.1 % on candidates that chatter at their thrust limits. Without it both are the same.
+_FM = {"nsz", "arcp", "contract", "afn"}
 _OPTS = dict(cache=True, fastmath=_FM, error_model="numpy")
 
 # ------------------------------------------------------------------ scheduling
