@@ -48,7 +48,11 @@ def test_robust_run_then_results_pareto_prints_the_front(capsys, tmp_path):
     assert sorted(tuple(t["params"]) for t in front) == want
     code, out, err = run(["results", "--db", db, "--pareto"], capsys)
     assert code == 0, err
-    assert "Pareto front" in out and "[h_h1, h_h2, h_h3] = [-0, -10, -20]" in out.replace("\n", " ")
+    pareto = out[out.index("Pareto front"):]
+    assert "[h_h1, h_h2, h_h3] =" in pareto  # Table 2's names head the column, one row per member
+    rows = [ln.split("│")[1].strip() for ln in pareto.splitlines() if ln.startswith("│ [")]
+    assert sorted(rows) == sorted(st.pareto()[i].label(st.negative).partition(" = ")[2] for i in range(len(want)))
+    assert len(rows) == len(want) and "[-0, -10, -20]" in rows
     code, out, _ = run(["results", "--db", db, "--pareto", "--effort", "tv", "--json"], capsys)
     assert code == 0 and "pareto" in json.loads(out)["studies"][0]
 

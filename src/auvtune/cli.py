@@ -367,21 +367,40 @@ def _paper_line(cfg, negative: bool) -> str | None:
     return f"paper (Table 2): {t2['error']:g} at {format_params(cfg.names, t2['params'], negative)}"
 
 
+def _param_cells(study, tr) -> tuple[str, str]:
+    """Column header (the parameter names, Table 2's form) and a trial's values (and searched extras)."""
+    names, _, values = tr.label(study.negative).partition(" = ")
+    if tr.extras and study.config.grid.search:
+        values += "  " + ", ".join(f"{n}={v:g}" for n, v in tr.extras.items() if n in study.config.grid.search)
+    return f"{names} =", values
+
+
 def _ranking_table(study, k: int, level: int | None = None) -> Table:
     cfg = study.config
     title = (f"{study.name}: {cfg.subsystem}, error = {'sum of |e| over samples' if cfg.error == 'sum' else 'integral of |e| (sum x dt)'}"
              f", {'smoothed' if cfg.reference.smooth else 'raw'} {cfg.reference.signal}")
+    if cfg.robust is not None:
+        title += f"; {cfg.robust.label} over {cfg.robust.scenarios.size} scenarios"
+    trials = list(study.top(k, level=level))
+    head = _param_cells(study, trials[0])[0] if trials else "parameters"
+    levels = len(study.levels) > 1 if hasattr(study, "levels") else True
+    cols = ["rank", head, "error", "sae", "iae", "R_t %", "peak |f| N"] + (["level"] if levels else [])
+    rows = [[str(i), _esc(_param_cells(study, tr)[1]), f"{tr.error:.6g}", f"{tr.sae:.6g}", f"{tr.iae:.6g}",
+             "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}",
+             "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}", str(tr.level)][:len(cols)]
+            for i, tr in enumerate(trials, 1)]
+    return _table(title, cols, rows, left=head)
+
+
+def _table(title: str, cols, rows, left: str) -> Table:
+    """A rich table whose values never get cut: each column at least as wide as its longest value (headers
+    may wrap on a narrow terminal)."""
     t = Table(title=title)
-    for c in ("rank", "optimised parameters", "error", "sae", "iae", "R_t %", "peak |f| N", "level"):
-        t.add_column(c, justify="left" if c == "optimised parameters" else "right",
-                     no_wrap=c == "optimised parameters")
-    for i, tr in enumerate(study.top(k, level=level), 1):
-        label = tr.label(study.negative)
-        if tr.extras and cfg.grid.search:
-            label += "  " + ", ".join(f"{n}={v:g}" for n, v in tr.extras.items() if n in cfg.grid.search)
-        t.add_row(str(i), _esc(label), f"{tr.error:.6g}", f"{tr.sae:.6g}", f"{tr.iae:.6g}",
-                  "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}",
-                  "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}", str(tr.level))
+    for j, c in enumerate(cols):
+        t.add_column(_esc(c), justify="left" if c == left else "right",
+                     min_width=max([len(r[j]) for r in rows] + [1]))
+    for r in rows:
+        t.add_row(*r)
     return t
 
 
@@ -783,18 +802,13 @@ def _print_pareto(study, effort=None, level=None) -> None:
     front = study.pareto(effort, level)
     eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
     label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
-    t = Table(title=f"{study.name}: Pareto front, error against thrust effort ({len(front)} candidates)")
-    for c in ("optimised parameters", "error", f"effort: {label}", "peak |f| N", "R_t %"):
-        t.add_column(c, justify="left" if c == "optimised parameters" else "right",
-                     no_wrap=c == "optimised parameters")
-    for tr in front:
-        label_p = tr.label(study.negative)
-        if tr.extras and study.config.grid.search:
-            label_p += "  " + ", ".join(f"{n}={v:g}" for n, v in tr.extras.items() if n in study.config.grid.search)
-        val = tr.thrust_int_sq if eff == "int_sq" else tr.thrust_tv
-        t.add_row(_esc(label_p), f"{tr.error:.6g}", f"{val:.6g}",
-                  "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}",
-                  "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}")
+    head = _param_cells(study, front[0])[0] if front else "parameters"
+    rows = [[_esc(_param_cells(study, tr)[1]), f"{tr.error:.6g}",
+             f"{tr.thrust_int_sq if eff == 'int_sq' else tr.thrust_tv:.6g}",
+             "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}",
+             "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}"] for tr in front]
+    t = _table(f"{study.name}: Pareto front, error against thrust effort ({len(front)} candidates)",
+               [head, "error", f"effort: {label}", "peak |f| N", "R_t %"], rows, left=head)
     console.print(t)
 
 
