@@ -11,16 +11,23 @@ candidate runs its samples ``k = 0..K`` in order:
    sub-steps.
 
 A candidate whose state becomes non-finite or exceeds ``bound`` is marked
-diverged and stops. ``fastmath`` omits the no-NaN/no-Inf flags on purpose: the
-divergence test must see NaN.
+diverged and stops. ``fastmath`` omits the no-NaN/no-Inf flags on purpose (the
+divergence test must see NaN) and re-association (see :data:`_FM`).
+
+Real thrusters, an ocean current and sensor noise (issue 6) are branches of the
+same kernels on the bits of ``rf``; each kernel is compiled in an ideal version
+without them and a realistic one (the section *realistic thrusters and
+environment* below).
 
 How the work is laid out (this is what makes the kernels fast; the arithmetic
 of a candidate is the same whatever the layout):
 
 * Only candidates with ``status == OK`` are run (:func:`_deal`). They are dealt
-  into chunks, candidate ``todo[c], todo[c + nch], ...`` to chunk ``c``, so every
-  chunk samples the whole batch evenly (sweeps are ordered by their grid and
-  diverging candidates cluster); the chunks are run in parallel (``prange``).
+  into chunks in blocks of :data:`LANES` neighbours, block ``c``, ``c + nch``, ...
+  to chunk ``c`` (:func:`_dealt`), so every chunk samples the whole batch evenly
+  (sweeps are ordered by their grid and diverging candidates cluster) while the
+  candidates in flight together are neighbours; the chunks run in parallel
+  (``prange``).
 * Within a chunk, :data:`LANES` candidates are in flight at once, one per
   lane; the sample loop goes round the lanes, and a lane whose candidate has
   finished (or diverged) takes the next one of the chunk. One candidate's
@@ -44,8 +51,9 @@ of a candidate is the same whatever the layout):
 * The 6-DOF RK4 is a loop over its four stages, so the compiled code holds
   one copy of the model, not four: that halves the kernel's compile time
   for a few per cent of speed. All kernels are cached on disk
-  (``cache=True``): the first process compiles them (about 16 s), later ones
-  load them (well under a second).
+  (``cache=True``): the first process compiles them (about 20 s for the ideal
+  versions, 30 s more for the realistic ones when first used), later ones load
+  them (well under a second) and compute the same bits.
 
 Per candidate the arithmetic is the one of the equations; the results agree
 with a plain one-candidate-at-a-time loop to rounding (relative 2e-14 on the
