@@ -135,3 +135,9 @@ def test_vehicle_show_prints_the_thruster_model_and_what_each_axis_can_get(capsy
     assert -9 < want[0] < -8.8 and 8.8 < want[1] < 9  # two T200 at 0.11 m: 2 x 40.2 N x 0.11 m
     code, out, _ = run(["vehicle", "show", "--json"], capsys)
     assert code == 0 and json.loads(out)["thruster_model"] is None
+
+
+def test_a_directory_for_a_file_is_one_line_too(capsys, tmp_path):
+    for opt, words in (("--thrusters", "--thrusters = '"), ("--scenarios", "scenario file '")):
+        code, _, err = run(["robust", "heading", opt, tmp_path, "--db", tmp_path / "r.db"], capsys)
+        one_line_error(code, err, words, "cannot be read")

@@ -50,7 +50,7 @@ def fail(where: str, value, expected: str) -> ValidationError:
     return ValidationError(f"{where} = {value!r}: expected {expected}")
 
 
-def read_toml(path, what: str) -> dict:
+def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
     """Read a TOML input file, turning I/O and syntax problems into one-line errors.
 
     Parameters
@@ -58,6 +58,8 @@ def read_toml(path, what: str) -> dict:
     path : str or Path
     what : str
         What the file is, for the message (``"vehicle file"``, ``"study file"``...).
+    expected : str
+        What a missing file's message asks for instead.
     """
     import tomllib
     from pathlib import Path
@@ -66,7 +68,7 @@ def read_toml(path, what: str) -> dict:
     try:
         text = p.read_text()
     except FileNotFoundError:
-        raise ValidationError(f"{what} '{p}': not found: expected an existing TOML file") from None
+        raise ValidationError(f"{what} '{p}': not found: expected {expected}") from None
     except OSError as exc:
         raise ValidationError(f"{what} '{p}': cannot be read ({exc.strerror}): expected a readable TOML file") from None
     try:

@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import FULL_STATE
-from .errors import ValidationError
+from .errors import ValidationError, read_toml
 from .vehicle import SCHEMA, Vehicle, vehicle_to_array
 
 #: Axes of the T_loss series (eqs. 2-4 and roll), the columns of a disturbance array.
@@ -565,12 +565,7 @@ def load_scenarios(path: str | Path | None = None) -> ScenarioSet:
         text = resources.files("auvtune.data").joinpath("scenarios").joinpath("realistic.toml").read_text()
         return ScenarioSet.from_dict(tomllib.loads(text), source="scenarios/realistic.toml")
     p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValidationError(f"scenario file '{p}': not found: expected 'realistic' or an existing TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    data = read_toml(p, "scenario file", expected="'realistic' or an existing TOML file")
     return ScenarioSet.from_dict(data, source=str(p), base=p.parent)
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ValidationError
+from .errors import ValidationError, read_toml
 
 #: Standard gravity: kilogram-force to newton.
 G0 = 9.80665
@@ -423,17 +423,10 @@ def default_model() -> ThrusterModel:
 
 def load_model(name_or_path: str | Path) -> ThrusterModel:
     """``"t200"`` (the packaged model) or a TOML file with a ``[thruster_model]`` table."""
-    import tomllib
-
     if str(name_or_path) == "t200":
         return default_model()
     p = Path(name_or_path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ValidationError(f"--thrusters = '{p}': not found: expected 't200' or a TOML file") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ValidationError(f"{p}: malformed TOML ({exc}): expected a valid TOML file") from None
+    data = read_toml(p, "--thrusters =", expected="'t200' or a TOML file")
     if "thruster_model" not in data:
         raise ValidationError(f"{p}: no [thruster_model] table: expected one")
     return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)
