@@ -28,6 +28,7 @@ from .dynamics import FORCE_AXIS, FULL_STATE, STATE_NAMES, TRACKED, thruster_mat
 from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
+from .thrusters import ThrusterModel, kernel_arrays
 from .vehicle import Vehicle, vehicle_to_array
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
@@ -268,41 +269,23 @@ def _vehicles(vehicle, vehicles, veh_idx, N):
     return rows, _index(veh_idx, N, rows.shape[0], "vehicles")
 
 
-def _disturbance(disturbance, K1, N, dist_idx):
-    """T_loss accelerations per axis (u, v, w, p, q, r), held per sample: shape (D, K+1, 6)."""
-    if disturbance is None:
-        return np.zeros((1, K1, 6)), np.zeros(N, np.int64)
-    d = np.asarray(disturbance, np.float64)
-    if d.ndim == 1 and d.shape == (6,):
-        d = np.broadcast_to(d, (1, K1, 6))
-    elif d.ndim == 2 and d.shape == (K1, 6):
-        d = d[None]
-    if d.ndim != 3 or d.shape[1:] != (K1, 6):
-        raise ValidationError(f"disturbance shape {d.shape}: expected (6,), ({K1}, 6) or (D, {K1}, 6)")
-    if not np.all(np.isfinite(d)):
-        raise ValidationError("disturbance: expected finite T_loss values")
-    return np.ascontiguousarray(d), _index(dist_idx, N, d.shape[0], "disturbance")
-
-
 # ---- realistic thrusters and environment (issue 6) ----
-def _thruster_model(vehicle, thrusters):
-    """The thrusters simulated: ``thrusters`` (a ThrusterModel; ``False``: ideal) or the vehicle file's."""
-    from .thrusters import ThrusterModel
+def _thrusters(vehicle, thrusters, axis, dt):
+    """The thrusters simulated and the kernels' view of them (``rt``, feature bits, priority groups).
 
+    ``thrusters``: a ThrusterModel, ``False`` (ideal) or ``None`` (the vehicle
+    file's); ``axis``: a subsystem's force (0 X, 2 Z, 5 N) or ``None`` for the
+    combined vehicle (:func:`auvtune.thrusters.kernel_arrays`).
+    """
     if thrusters is False:
-        return None
-    if thrusters is None:
-        return vehicle.thrusters
-    if isinstance(thrusters, ThrusterModel):
-        return thrusters
-    raise ValidationError(f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False")
-
-
-def _thruster_arrays(model, vehicle, axis, dt):
-    """Kernel inputs of a thruster model (``rt``, feature bits, priority groups): thrusters.kernel_arrays."""
-    from .thrusters import kernel_arrays
-
-    return kernel_arrays(model, vehicle, axis, dt)
+        model = None
+    elif thrusters is None:
+        model = vehicle.thrusters
+    elif isinstance(thrusters, ThrusterModel):
+        model = thrusters
+    else:
+        raise ValidationError(f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False")
+    return (model,) + kernel_arrays(model, vehicle, axis, dt)
 
 
 def _series(a, K1, width, name):
@@ -411,8 +394,7 @@ def simulate_surge(vehicle: Vehicle, design: PIDesign, references, ref_idx=None,
     ridx = _index(ref_idx, N, len(refs), "references")
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model = _thruster_model(vehicle, thrusters)
-    rt, rf, _ = _thruster_arrays(model, vehicle, FORCE_AXIS["surge"], settings.dt)
+    model, rt, rf, _ = _thrusters(vehicle, thrusters, FORCE_AXIS["surge"], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, "surge", rf)
     J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
@@ -451,8 +433,7 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     ridx = _index(ref_idx, N, len(refs), "references")
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model = _thruster_model(vehicle, thrusters)
-    rt, rf, _ = _thruster_arrays(model, vehicle, FORCE_AXIS[sub], settings.dt)
+    model, rt, rf, _ = _thrusters(vehicle, thrusters, FORCE_AXIS[sub], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, sub, rf)
     # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory traffic
@@ -540,8 +521,7 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
     N = len(design)
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model = _thruster_model(vehicle, thrusters)
-    rt, rf, groups = _thruster_arrays(model, vehicle, None, settings.dt)
+    model, rt, rf, groups = _thrusters(vehicle, thrusters, None, settings.dt)
     rf |= rf_env
     acc, fst, status, nrun = _new_outputs(N, 3, 5)
     hd, dd = design.heading, design.diving
