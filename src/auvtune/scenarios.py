@@ -689,8 +689,9 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
 
     Returns ``(result, failed, omega, eta, phi, seconds)``: the :class:`~auvtune.engine.BatchResult`
     of the ``N x S`` runs (run ``s N + c`` is candidate ``c`` in scenario ``s``; :func:`per_candidate`
-    turns a per-run array into (N, S)), which candidates' designs failed, the searched extras per
-    candidate and ``(design, simulate)`` seconds.
+    turns a per-run array into (N, S)), ``(failed, design)`` (which candidates' designs failed and the
+    design of the runs, whose first N rows are the candidates'), the searched extras per candidate and
+    ``(design, simulate)`` seconds.
     """
     import time
 
@@ -698,18 +699,12 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
     from .engine import simulate_smc, simulate_surge
 
     extras = extras or {}
-    cfg = evaluator.config
     arr = study_arrays(evaluator)
     S = arr.S
     params = np.asarray(params, np.float64)
     N = params.shape[0]
     t0 = time.perf_counter()
-    omega = extras.get("omega_o")
-    if omega is None:
-        ref_idx = np.full(N, evaluator._ref(cfg.reference.omega_o), np.int64)
-        omega = np.full(N, cfg.reference.omega_o if cfg.reference.smooth else np.nan)
-    else:
-        ref_idx = np.array([evaluator._ref(float(w)) for w in omega], np.int64)
+    ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
     rep = np.tile(np.arange(N), S)  # the candidate of each run
     kw = scenario_kwargs(arr, N)
     if evaluator.sub == "surge":
@@ -717,15 +712,12 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
         t1 = time.perf_counter()
         res = simulate_surge(evaluator.vehicle, design, evaluator.refs, ref_idx[rep], settings=evaluator.settings,
                              **kw)
-        eta = phi = np.full(N, np.nan)
         failed = np.zeros(N, bool), None
     else:
-        d1 = design_smc(evaluator.vehicle, evaluator.sub, params)
-        failed = d1.status == DESIGN_FAILED, d1
+        # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
         design = design_smc(evaluator.vehicle, evaluator.sub, params[rep])
+        failed = design.status[:N] == DESIGN_FAILED, design
         t1 = time.perf_counter()
-        eta = np.asarray(extras.get("eta", np.full(N, cfg.eta)), np.float64)
-        phi = np.asarray(extras.get("phi", np.full(N, cfg.phi)), np.float64)
         res = simulate_smc(evaluator.vehicle, design, evaluator.refs, ref_idx[rep], eta=eta[rep], phi=phi[rep],
                            settings=evaluator.settings, **kw)
     return res, failed, omega, eta, phi, (t1 - t0, time.perf_counter() - t1)

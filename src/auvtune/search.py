@@ -939,6 +939,25 @@ class Evaluator:
             self._refs[key] = len(self.refs) - 1
         return self._refs[key]
 
+    def candidate_inputs(self, extras: dict, N: int):
+        """Per candidate: reference index, omega_o (NaN when raw), eta and phi (NaN for surge).
+
+        From the searched extras where the grid has them, else the study's values.
+        """
+        cfg = self.config
+        omega = extras.get("omega_o")
+        if omega is None:
+            ref_idx = np.full(N, self._ref(cfg.reference.omega_o), np.int64)
+            omega = np.full(N, cfg.reference.omega_o if cfg.reference.smooth else np.nan)
+        else:
+            ref_idx = np.array([self._ref(float(w)) for w in omega], np.int64)
+        if self.sub == "surge":
+            eta = phi = np.full(N, np.nan)
+        else:
+            eta = np.asarray(extras.get("eta", np.full(N, cfg.eta)), np.float64)
+            phi = np.asarray(extras.get("phi", np.full(N, cfg.phi)), np.float64)
+        return ref_idx, omega, eta, phi
+
     def __call__(self, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
         cfg = self.config
         if cfg.robust is not None:  # issue 6: every candidate over the scenario set
@@ -948,23 +967,15 @@ class Evaluator:
         params = np.asarray(params, np.float64)
         N = params.shape[0]
         t0 = time.perf_counter()
-        omega = extras.get("omega_o")
-        if omega is None:
-            ref_idx = np.full(N, self._ref(cfg.reference.omega_o), np.int64)
-            omega = np.full(N, cfg.reference.omega_o if cfg.reference.smooth else np.nan)
-        else:
-            ref_idx = np.array([self._ref(float(w)) for w in omega], np.int64)
+        ref_idx, omega, eta, phi = self.candidate_inputs(extras, N)
         reason = [None] * N
         if self.sub == "surge":
             design = design_pi(self.vehicle, params[:, 0], params[:, 1])
             t1 = time.perf_counter()
             res = simulate_surge(self.vehicle, design, self.refs, ref_idx, settings=self.settings)
-            eta = phi = np.full(N, np.nan)
         else:
             design = design_smc(self.vehicle, self.sub, params)
             t1 = time.perf_counter()
-            eta = np.asarray(extras.get("eta", np.full(N, cfg.eta)), np.float64)
-            phi = np.asarray(extras.get("phi", np.full(N, cfg.phi)), np.float64)
             res = simulate_smc(self.vehicle, design, self.refs, ref_idx, eta=eta, phi=phi, settings=self.settings)
             for i in np.flatnonzero(design.status == DESIGN_FAILED):
                 reason[i] = "design failed: " + design.reason(int(i))
