@@ -1013,16 +1013,10 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         shown = [n for n in ("paper", "robust_mean") if n in cands]
         arr = ev._scenario_arrays
         s0 = ROBUST_SHOWN_SCENARIO
-        kw = dict(vehicles=arr.vehicles[arr.veh_idx[s0]][None], disturbance=arr.tloss[s0], current=arr.current[s0],
-                  noise=arr.noise[s0], settings=st.config.settings, record=len(shown))
-        Pp = np.array([cands[n] for n in shown])
-        from .control import design_pi as _dpi, design_smc as _dsmc
-        from .engine import simulate_smc as _ssmc, simulate_surge as _ssur
-
-        if sub == "surge":
-            rr = _ssur(vt, _dpi(vt, Pp[:, 0], Pp[:, 1]), ev.refs[0], **kw)
-        else:
-            rr = _ssmc(vt, _dsmc(vt, sub, Pp), ev.refs[0], eta=st.config.eta, phi=st.config.phi, **kw)
+        cfg = st.config
+        rr = simulate(vt, sub, np.array([cands[n] for n in shown]), ev.refs[0], eta=cfg.eta, phi=cfg.phi,
+                      settings=cfg.settings, record=len(shown), vehicles=arr.vehicles[arr.veh_idx[s0]][None],
+                      disturbance=arr.tloss[s0], current=arr.current[s0], noise=arr.noise[s0])
         p_resp = figdir / f"robust_{sub}_response.png"
         plot_response([(f"{lab[n]} {fmt_params(cands[n])}", rr.trajectory(i)) for i, n in enumerate(shown)], p_resp,
                       title=f"{sub} in scenario '{scen.scenario_names()[s0]}' on T200 thrusters",
@@ -1037,13 +1031,8 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         for n in shown:
             row = {}
             for label, (thr, nz) in variants.items():
-                one = np.array([cands[n]])
-                if sub == "surge":
-                    r1 = _ssur(vt, _dpi(vt, one[:, 0], one[:, 1]), ev.refs[0], thrusters=thr, noise=nz,
-                               settings=st.config.settings)
-                else:
-                    r1 = _ssmc(vt, _dsmc(vt, sub, one), ev.refs[0], eta=st.config.eta, phi=st.config.phi,
-                               thrusters=thr, noise=nz, settings=st.config.settings)
+                r1 = simulate(vt, sub, [cands[n]], ev.refs[0], eta=cfg.eta, phi=cfg.phi, settings=cfg.settings,
+                              thrusters=thr, noise=nz)
                 e1 = float((r1.sae if base.error == "sum" else r1.iae)[0])
                 row[label] = {"error": e1, "status": r1.status_names[0],
                               "saturation_s": float(r1.time_in_saturation[0]) if r1.status[0] == OK else None,

@@ -40,7 +40,7 @@ def check_params(subsystem: str, params) -> np.ndarray:
 def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
              eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI,
              settings: Settings = Settings(), record: int = 0, disturbance=None,
-             thrusters=None, current=None, noise=None) -> BatchResult:
+             thrusters=None, current=None, noise=None, vehicles=None) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
     Parameters
@@ -52,10 +52,13 @@ def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
         Real thrusters, ocean current and sensor noise, as in
         :func:`auvtune.engine.simulate_surge` (docs/realistic.md). Default: the
         vehicle file's thrusters, still water, perfect sensors.
+    vehicles
+        The plant's parameter row(s) when it is not ``vehicle`` (a scenario's
+        sample); the controllers are designed on ``vehicle``.
     """
     p = check_params(subsystem, params)
     kw = dict(settings=settings, record=record, disturbance=disturbance, thrusters=thrusters, current=current,
-              noise=noise)
+              noise=noise, vehicles=vehicles)
     if subsystem == "surge":
         return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref, **kw)
     return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi, **kw)
