@@ -177,10 +177,8 @@ def simulate(subsystem, params_text, signal, smooth, omega_o, eta, phi, dt, subs
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
     eta = DEFAULT_ETA if eta is None else eta
     phi = DEFAULT_PHI if phi is None else phi
-    if thrusters is not None:
-        from .thrusters import load_model
-
-        v = v.with_thrusters(None if thrusters == "ideal" else load_model(thrusters))
+    if thrusters is not None:  # without the option: the vehicle file's thrusters, else ideal
+        v = _thrusters_option(thrusters, v)
     current = None
     if current_text is not None:
         current = parse_floats(current_text, "--current")
