@@ -81,6 +81,7 @@ def heading_rhs(P):
         dx[:, 1] = ((P["N_r"] + P["N_rr"] * np.abs(r)) * r + P["N_v"] * v + N) / P["I_ze"]
         dx[:, 2] = r
         return dx
+
     return f
 
 
@@ -89,10 +90,13 @@ def diving_rhs(P):
         w, q, th = x[:, 0], x[:, 1], x[:, 2]
         dx = np.empty_like(x)
         dx[:, 0] = ((P["Z_w"] + P["Z_ww"] * np.abs(w)) * w + P["Z_q"] * q + Z) / P["m_w"]
-        dx[:, 1] = ((P["M_q"] + P["M_qq"] * np.abs(q)) * q + P["M_w"] * w + P["Wzb"] * np.sin(th)) / P["I_ye"]
+        dx[:, 1] = (
+            (P["M_q"] + P["M_qq"] * np.abs(q)) * q + P["M_w"] * w + P["Wzb"] * np.sin(th)
+        ) / P["I_ye"]
         dx[:, 2] = q
         dx[:, 3] = w * np.cos(th)
         return dx
+
     return f
 
 
@@ -124,14 +128,26 @@ def simulate_smc(vehicle, subsystem, k, h, hb, eta, phi, xd, xdd, dt, eps, bound
 
 def full_rhs(P, T):
     """6-DOF model: eq. (1) kinematics and eqs. (2)-(4) plus roll; thrusts f -> tau = T f."""
+
     def f(x, thrusts):
         tau = thrusts @ T.T
         ph, th, ps = x[:, 3], x[:, 4], x[:, 5]
         u, v, w, p, q, r = (x[:, j] for j in range(6, 12))
-        cph, sph, cth, sth, cps, sps = np.cos(ph), np.sin(ph), np.cos(th), np.sin(th), np.cos(ps), np.sin(ps)
+        cph, sph, cth, sth, cps, sps = (
+            np.cos(ph),
+            np.sin(ph),
+            np.cos(th),
+            np.sin(th),
+            np.cos(ps),
+            np.sin(ps),
+        )
         dx = np.empty_like(x)
-        dx[:, 0] = u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
-        dx[:, 1] = u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+        dx[:, 0] = (
+            u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
+        )
+        dx[:, 1] = (
+            u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+        )
         dx[:, 2] = -u * sth + v * cth * sph + w * cth * cph
         dx[:, 3] = p + (q * sph + r * cph) * sth / cth
         dx[:, 4] = q * cph - r * sph
@@ -139,10 +155,15 @@ def full_rhs(P, T):
         dx[:, 6] = ((P["X_u"] + P["X_uu"] * np.abs(u)) * u + tau[:, 0]) / P["m_u"]
         dx[:, 7] = ((P["Y_v"] + P["Y_vv"] * np.abs(v)) * v + P["Y_r"] * r + tau[:, 1]) / P["m_v"]
         dx[:, 8] = ((P["Z_w"] + P["Z_ww"] * np.abs(w)) * w + P["Z_q"] * q + tau[:, 2]) / P["m_w"]
-        dx[:, 9] = ((P["K_p"] + P["K_pp"] * np.abs(p)) * p + P["Wzb"] * sph + tau[:, 3]) / P["I_xe"]
-        dx[:, 10] = ((P["M_q"] + P["M_qq"] * np.abs(q)) * q + P["M_w"] * w + P["Wzb"] * sth + tau[:, 4]) / P["I_ye"]
+        dx[:, 9] = ((P["K_p"] + P["K_pp"] * np.abs(p)) * p + P["Wzb"] * sph + tau[:, 3]) / P[
+            "I_xe"
+        ]
+        dx[:, 10] = (
+            (P["M_q"] + P["M_qq"] * np.abs(q)) * q + P["M_w"] * w + P["Wzb"] * sth + tau[:, 4]
+        ) / P["I_ye"]
         dx[:, 11] = ((P["N_r"] + P["N_rr"] * np.abs(r)) * r + P["N_v"] * v + tau[:, 5]) / P["I_ze"]
         return dx
+
     return f
 
 

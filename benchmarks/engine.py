@@ -1,4 +1,4 @@
-"""Benchmark of the simulation engine against a vectorised NumPy baseline (issue 2).
+"""Benchmark of the simulation engine against a vectorised NumPy baseline.
 
 For a batch of candidate designs (``--n``, default 20000) over Table 2's 30 s
 schedules at dt = 0.01 s (3001 samples), times
@@ -11,8 +11,8 @@ with auvtune's engine and, in the same run and on the same candidates, with the
 NumPy implementation of ``benchmarks/_numpy_engine.py`` (state arrays (N, n),
 a Python loop over time steps, RK4, the same zero-order-hold controllers). It
 checks that both give the same IAE, prints candidate-steps per second, the
-ratios and PASS/FAIL against the bars of issue 2, and measures the first call
-in a fresh process with an empty and with a populated numba cache. Issue 6: the
+ratios and PASS/FAIL against the engine's bars, and measures the first call
+in a fresh process with an empty and with a populated numba cache. The
 same subsystems with 32 scenarios (T200 limits and lag, saturating allocation,
 currents, T_loss series, sensor noise shared by all candidates), as
 candidate-scenario-steps/s against the nominal engine's candidate-steps/s
@@ -82,7 +82,9 @@ def eigen_sets(lo: float, n: int, N: int, rng) -> np.ndarray:
         i, j = np.triu_indices(m, 1)
         combos = np.column_stack([grid[i], grid[j]])
     else:
-        i, j, k = np.array([(a, b, c) for a in range(m) for b in range(a + 1, m) for c in range(b + 1, m)]).T
+        i, j, k = np.array(
+            [(a, b, c) for a in range(m) for b in range(a + 1, m) for c in range(b + 1, m)]
+        ).T
         combos = np.column_stack([grid[i], grid[j], grid[k]])
     pick = rng.choice(len(combos), N, replace=len(combos) < N)
     return np.column_stack([np.zeros(N), combos[pick]]), acc
@@ -99,8 +101,16 @@ def designs(v, sub, lo, n, N, rng):
 
 def _take(d, idx):
     """Sub-batch of an SMCDesign (same candidates, same order)."""
-    f = {k: (getattr(d, k)[idx] if isinstance(getattr(d, k), np.ndarray) and getattr(d, k).shape[:1] == d.status.shape
-             and k not in ("A", "b") else getattr(d, k)) for k in d.__dataclass_fields__}
+    f = {
+        k: (
+            getattr(d, k)[idx]
+            if isinstance(getattr(d, k), np.ndarray)
+            and getattr(d, k).shape[:1] == d.status.shape
+            and k not in ("A", "b")
+            else getattr(d, k)
+        )
+        for k in d.__dataclass_fields__
+    }
     return type(d)(**f)
 
 
@@ -161,7 +171,9 @@ def first_call_times():
     with tempfile.TemporaryDirectory(prefix="auvtune-numba-cache-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold", "warm"):
-            p = subprocess.run([sys.executable, "-c", COMPILE_SNIPPET], env=env, capture_output=True, text=True)
+            p = subprocess.run(
+                [sys.executable, "-c", COMPILE_SNIPPET], env=env, capture_output=True, text=True
+            )
             if p.returncode != 0:
                 raise SystemExit(f"compile-time subprocess failed:\n{p.stderr}")
             res[label] = json.loads(p.stdout.strip().splitlines()[-1])
@@ -173,15 +185,21 @@ def first_call_times():
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=20000, help="candidates per batch (default 20000)")
-    ap.add_argument("--numpy-n", type=int, default=None,
-                    help="time the NumPy baseline on the first NUMPY_N candidates only (default: all)")
+    ap.add_argument(
+        "--numpy-n",
+        type=int,
+        default=None,
+        help="time the NumPy baseline on the first NUMPY_N candidates only (default: all)",
+    )
     ap.add_argument("--repeat", type=int, default=5, help="engine calls timed (best is kept)")
     ap.add_argument("--numpy-repeat", type=int, default=1, help="NumPy calls timed (best is kept)")
     ap.add_argument("--seed", type=int, default=2)
     ap.add_argument("--skip-numpy", action="store_true")
     ap.add_argument("--skip-compile", action="store_true")
     ap.add_argument("--only", choices=("heading", "diving", "combined"), action="append")
-    ap.add_argument("--skip-scenarios", action="store_true", help="leave out the 32-scenario figures (issue 6)")
+    ap.add_argument(
+        "--skip-scenarios", action="store_true", help="leave out the 32-scenario figures"
+    )
     a = ap.parse_args(argv)
     import numba
 
@@ -191,16 +209,20 @@ def main(argv=None):
     Nn = min(N, a.numpy_n or N)
     st = Settings()
     dt, eps = st.dt, st.epsilon
-    print(f"auvtune {at.__version__}, numba {numba.__version__}, "
-          f"numpy {np.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} cpus, "
-          f"load average {os.getloadavg()[0]:.2f} (other processes slow the 2-thread engine more than NumPy)")
+    print(
+        f"auvtune {at.__version__}, numba {numba.__version__}, "
+        f"numpy {np.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} cpus, "
+        f"load average {os.getloadavg()[0]:.2f} (other processes slow the 2-thread engine more than NumPy)"
+    )
 
     dh, acc_h = designs(v, "heading", 40, 3, N, rng)
     dd, acc_d = designs(v, "diving", 10, 4, N, rng)
     refs = {s: R.schedule(s) for s in ("surge", "heading", "diving")}
     K1 = refs["heading"].steps
-    print(f"{N} candidates x {K1} samples (dt = {dt} s, 30 s, Table 2 schedules, RK4, 1 step per sample); "
-          f"heading grid accuracy {acc_h:g}, diving {acc_d:g}; NumPy on {Nn}")
+    print(
+        f"{N} candidates x {K1} samples (dt = {dt} s, 30 s, Table 2 schedules, RK4, 1 step per sample); "
+        f"heading grid accuracy {acc_h:g}, diving {acc_d:g}; NumPy on {Nn}"
+    )
 
     rows = []
     wanted = a.only or ["heading", "diving", "combined"]
@@ -211,16 +233,27 @@ def main(argv=None):
         t_eng, c_eng, r = best_of(engine_call, a.repeat)
         steps = int(r.steps_run.sum())
         rate = steps / t_eng
-        row = {"name": name, "engine_s": t_eng, "engine_rate": rate, "engine_cores": c_eng / t_eng, "not_ok": bad}
+        row = {
+            "name": name,
+            "engine_s": t_eng,
+            "engine_rate": rate,
+            "engine_cores": c_eng / t_eng,
+            "not_ok": bad,
+        }
         if not a.skip_numpy:
             t_np, c_np, out = best_of(numpy_call, a.numpy_repeat)
             rate_np = Nn * K1 / t_np
             iae_np = iae_of_numpy(out)
             iae_e = r.iae[:Nn]  # (Nn,) for a subsystem, (Nn, 3) for the combined vehicle
             diff = np.abs(iae_np - iae_e)
-            row.update(numpy_s=t_np, numpy_rate=rate_np, numpy_cores=c_np / t_np, ratio=rate / rate_np,
-                       iae_maxdiff=float(np.max(diff)),
-                       iae_maxrel=float(np.max(diff / np.maximum(np.abs(iae_e), 1e-300))))
+            row.update(
+                numpy_s=t_np,
+                numpy_rate=rate_np,
+                numpy_cores=c_np / t_np,
+                ratio=rate / rate_np,
+                iae_maxdiff=float(np.max(diff)),
+                iae_maxrel=float(np.max(diff / np.maximum(np.abs(iae_e), 1e-300))),
+            )
         rows.append(row)
 
     if "heading" in wanted:
@@ -229,7 +262,9 @@ def main(argv=None):
         run_case(
             "heading",
             lambda: at.simulate_smc(v, dh, refs["heading"]),
-            lambda: npe.simulate_smc(v, "heading", sub.k, sub.h, sub.hb, 1.0, 1.0, xd, xdd, dt, eps),
+            lambda: npe.simulate_smc(
+                v, "heading", sub.k, sub.h, sub.hb, 1.0, 1.0, xd, xdd, dt, eps
+            ),
             lambda out: out[0].sae[:, 0] * dt,
         )
     if "diving" in wanted:
@@ -238,12 +273,16 @@ def main(argv=None):
         run_case(
             "diving",
             lambda: at.simulate_smc(v, dd, refs["diving"]),
-            lambda: npe.simulate_smc(v, "diving", sub.k, sub.h, sub.hb, 1.0, 1.0, xd, xdd, dt, eps),
+            lambda: npe.simulate_smc(
+                v, "diving", sub.k, sub.h, sub.hb, 1.0, 1.0, xd, xdd, dt, eps
+            ),
             lambda out: out[0].sae[:, 0] * dt,
         )
     if "combined" in wanted:
         dp, n_stable = stable_pi(v, N, rng)
-        print(f"combined: PI pairs drawn from the {n_stable} of 1681 grid pairs whose surge loop is stable")
+        print(
+            f"combined: PI pairs drawn from the {n_stable} of 1681 grid pairs whose surge loop is stable"
+        )
         cd = CombinedDesign(dp, dh, dd)
         sh, sd = _take(dh, np.arange(Nn)), _take(dd, np.arange(Nn))
         hx = R.desired_state("heading", refs["heading"], v)
@@ -252,15 +291,28 @@ def main(argv=None):
         run_case(
             "combined",
             lambda: at.simulate_vehicle(v, cd, refs["surge"], refs["heading"], refs["diving"]),
-            lambda: npe.simulate_vehicle(v, T, Ta, dp.proportional_gain[:Nn], dp.integral_gain[:Nn],
-                                         (sh.k, sh.h, sh.hb, 1.0, 1.0), (sd.k, sd.h, sd.hb, 1.0, 1.0),
-                                         refs["surge"].value, hx, dx_, dt, eps),
+            lambda: npe.simulate_vehicle(
+                v,
+                T,
+                Ta,
+                dp.proportional_gain[:Nn],
+                dp.integral_gain[:Nn],
+                (sh.k, sh.h, sh.hb, 1.0, 1.0),
+                (sd.k, sd.h, sd.hb, 1.0, 1.0),
+                refs["surge"].value,
+                hx,
+                dx_,
+                dt,
+                eps,
+            ),
             lambda out: out[0].sae * dt,
         )
 
     print()
-    hdr = (f"{'case':<9} {'engine s':>9} {'cand-steps/s':>12} {'cores':>5} {'numpy s':>8} {'cand-steps/s':>12} "
-           f"{'cores':>5} {'ratio':>6} {'max|dIAE|':>10} {'max rel':>8} {'bar':>6}")
+    hdr = (
+        f"{'case':<9} {'engine s':>9} {'cand-steps/s':>12} {'cores':>5} {'numpy s':>8} {'cand-steps/s':>12} "
+        f"{'cores':>5} {'ratio':>6} {'max|dIAE|':>10} {'max rel':>8} {'bar':>6}"
+    )
     print(hdr)
     print("-" * len(hdr))
     verdicts = []
@@ -268,41 +320,66 @@ def main(argv=None):
         ok_rate = r["engine_rate"] >= BARS[r["name"]]
         line = f"{r['name']:<9} {r['engine_s']:>9.3f} {r['engine_rate']:>12.3e} {r['engine_cores']:>5.2f} "
         if "numpy_s" in r:
-            line += (f"{r['numpy_s']:>8.3f} {r['numpy_rate']:>12.3e} {r['numpy_cores']:>5.2f} {r['ratio']:>6.1f} "
-                     f"{r['iae_maxdiff']:>10.2e} {fmt(r['iae_maxrel']):>8}")
+            line += (
+                f"{r['numpy_s']:>8.3f} {r['numpy_rate']:>12.3e} {r['numpy_cores']:>5.2f} {r['ratio']:>6.1f} "
+                f"{r['iae_maxdiff']:>10.2e} {fmt(r['iae_maxrel']):>8}"
+            )
         else:
             line += f"{'-':>8} {'-':>12} {'-':>5} {'-':>6} {'-':>10} {'-':>8}"
         print(line + f" {BARS[r['name']]:>6.0e}")
         if r["not_ok"]:
             print(f"          ({r['not_ok']} candidates not ok: counted by the steps they ran)")
-        verdicts.append((f"{r['name']} >= {BARS[r['name']]:.0e} candidate-steps/s", ok_rate,
-                         f"{r['engine_rate']:.3e}"))
+        verdicts.append(
+            (
+                f"{r['name']} >= {BARS[r['name']]:.0e} candidate-steps/s",
+                ok_rate,
+                f"{r['engine_rate']:.3e}",
+            )
+        )
         if "ratio" in r:
-            verdicts.append((f"{r['name']} >= {RATIO_BAR:g}x NumPy", r["ratio"] >= RATIO_BAR, f"{r['ratio']:.1f}x"))
-    print("(cores = CPU time / wall time of the timed call: below 2 for the engine means other processes"
-          " took part of the machine)")
+            verdicts.append(
+                (
+                    f"{r['name']} >= {RATIO_BAR:g}x NumPy",
+                    r["ratio"] >= RATIO_BAR,
+                    f"{r['ratio']:.1f}x",
+                )
+            )
+    print(
+        "(cores = CPU time / wall time of the timed call: below 2 for the engine means other processes"
+        " took part of the machine)"
+    )
 
-    if not a.skip_scenarios:  # issue 6: with realistic thrusters and 32 scenarios
+    if not a.skip_scenarios:  # with realistic thrusters and 32 scenarios
         print_scenario_cases(scenario_cases(v, N, rng, a.repeat), verdicts)
 
     if not a.skip_compile:
         c = first_call_times()
-        print("\nfirst call in a fresh process (import, then one call of each kernel on a batch of one), s:")
-        print(f"{'':<13}{'import':>8}{'heading':>9}{'diving':>8}{'surge':>8}{'combined':>10}{'total':>8}")
+        print(
+            "\nfirst call in a fresh process (import, then one call of each kernel on a batch of one), s:"
+        )
+        print(
+            f"{'':<13}{'import':>8}{'heading':>9}{'diving':>8}{'surge':>8}{'combined':>10}{'total':>8}"
+        )
         for label, text in (("cold", "empty cache"), ("warm", "populated")):
             t = c[label]
-            print(f"{text:<13}{t['import']:>8.2f}{t['heading']:>9.2f}{t['diving']:>8.2f}{t['surge']:>8.2f}"
-                  f"{t['combined']:>10.2f}{t['total']:>8.2f}")
-        print(f"({c['cache_files']} cache files written; heading and diving share one kernel, "
-              "so its compile time is charged to heading)")
+            print(
+                f"{text:<13}{t['import']:>8.2f}{t['heading']:>9.2f}{t['diving']:>8.2f}{t['surge']:>8.2f}"
+                f"{t['combined']:>10.2f}{t['total']:>8.2f}"
+            )
+        print(
+            f"({c['cache_files']} cache files written; heading and diving share one kernel, "
+            "so its compile time is charged to heading)"
+        )
 
-    print(f"\nnumba threading layer {numba.threading_layer()}; load average at the end {os.getloadavg()[0]:.2f}")
+    print(
+        f"\nnumba threading layer {numba.threading_layer()}; load average at the end {os.getloadavg()[0]:.2f}"
+    )
     for text, ok, val in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}  ({val})")
     return 0 if all(ok for _, ok, _ in verdicts) else 1
 
 
-# ------------------------------------------------------- scenario throughput (issue 6)
+# ------------------------------------------------------- scenario throughput
 SCENARIO_BAR = 0.70
 
 
@@ -328,7 +405,9 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
         arr = sc.build(v, ref.steps, ref.dt)
         S = arr.S
         n = max(1, N // S)
-        rep = np.tile(np.arange(n), S)  # run s n + c: candidate c in scenario s (scenarios.scenario_kwargs)
+        rep = np.tile(
+            np.arange(n), S
+        )  # run s n + c: candidate c in scenario s (scenarios.scenario_kwargs)
         kw = scenario_kwargs(arr, n)
         if sub == "surge":
             dp, _ = stable_pi(v, n, rng)
@@ -336,7 +415,9 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
             nominal = lambda: at.simulate_surge(v, d, ref)  # noqa: E731
             real = lambda: at.simulate_surge(v, d, ref, thrusters=th, **kw)  # noqa: E731
         else:
-            dd, _ = designs(v, sub, 40 if sub == "heading" else 10, 3 if sub == "heading" else 4, n, rng)
+            dd, _ = designs(
+                v, sub, 40 if sub == "heading" else 10, 3 if sub == "heading" else 4, n, rng
+            )
             d = _take(dd, rep)
             nominal = lambda: at.simulate_smc(v, d, ref)  # noqa: E731
             real = lambda: at.simulate_smc(v, d, ref, thrusters=th, **kw)  # noqa: E731
@@ -350,26 +431,46 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
             rr = real()
             tr = min(tr, time.perf_counter() - t0)
         rate_n, rate_r = rn.steps_run.sum() / tn, rr.steps_run.sum() / tr
-        rows.append({"name": sub, "runs": len(d), "candidates": n, "nominal_rate": rate_n, "scenario_rate": rate_r,
-                     "ratio": rate_r / rate_n, "saturated": float(np.mean(rr.time_in_saturation > 0)),
-                     "not_ok": int(np.count_nonzero(rr.status != 0))})
+        rows.append(
+            {
+                "name": sub,
+                "runs": len(d),
+                "candidates": n,
+                "nominal_rate": rate_n,
+                "scenario_rate": rate_r,
+                "ratio": rate_r / rate_n,
+                "saturated": float(np.mean(rr.time_in_saturation > 0)),
+                "not_ok": int(np.count_nonzero(rr.status != 0)),
+            }
+        )
     return rows
 
 
 def print_scenario_cases(rows, verdicts):
-    print(f"\nscenarios (issue 6): 32 scenarios (8 vehicle samples x 4 disturbance cases, sensor noise), "
-          f"T200 limits + 0.1 s lag + saturating allocation")
-    hdr = (f"{'case':<9} {'candidates':>10} {'runs':>7} {'nominal cand-steps/s':>21} "
-           f"{'scenario cand-scen-steps/s':>27} {'ratio':>6} {'saturating':>10}")
+    print(
+        "\nscenarios: 32 scenarios (8 vehicle samples x 4 disturbance cases, sensor noise), "
+        "T200 limits + 0.1 s lag + saturating allocation"
+    )
+    hdr = (
+        f"{'case':<9} {'candidates':>10} {'runs':>7} {'nominal cand-steps/s':>21} "
+        f"{'scenario cand-scen-steps/s':>27} {'ratio':>6} {'saturating':>10}"
+    )
     print(hdr)
     print("-" * len(hdr))
     for r in rows:
-        print(f"{r['name']:<9} {r['candidates']:>10} {r['runs']:>7} {r['nominal_rate']:>21.3e} "
-              f"{r['scenario_rate']:>27.3e} {r['ratio']:>6.2f} {100 * r['saturated']:>9.0f}%")
+        print(
+            f"{r['name']:<9} {r['candidates']:>10} {r['runs']:>7} {r['nominal_rate']:>21.3e} "
+            f"{r['scenario_rate']:>27.3e} {r['ratio']:>6.2f} {100 * r['saturated']:>9.0f}%"
+        )
         if r["not_ok"]:
             print(f"          ({r['not_ok']} runs not ok: counted by the steps they ran)")
-        verdicts.append((f"{r['name']} with 32 scenarios >= {SCENARIO_BAR:.0%} of nominal", r["ratio"] >= SCENARIO_BAR,
-                         f"{r['ratio']:.2f}"))
+        verdicts.append(
+            (
+                f"{r['name']} with 32 scenarios >= {SCENARIO_BAR:.0%} of nominal",
+                r["ratio"] >= SCENARIO_BAR,
+                f"{r['ratio']:.2f}",
+            )
+        )
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Benchmark of grey-box identification (issue 5, "Performance").
+"""Benchmark of grey-box identification.
 
 Identifies the diving model (heave + pitch, nonlinear: sin(theta) restoring
 moment, z_n_dot = w cos(theta)) from 5 minutes of 50 Hz data (15,001 samples of
@@ -40,27 +40,37 @@ def main() -> None:
         cls(m, initial=initial).fit([warm])
     print(f"warm-up (numba compile or cache load, tiny fits): {time.perf_counter() - t:.2f} s")
 
-    exp = sysid.experiment(m, duration=args.duration, rate=args.rate, noise="realistic", seed=args.seed)
+    exp = sysid.experiment(
+        m, duration=args.duration, rate=args.rate, noise="realistic", seed=args.seed
+    )
     truth = exp.truth["parameters"]
-    print(f"data: diving, {exp.samples} samples ({args.duration:g} s at {args.rate:g} Hz), noise "
-          + ", ".join(f"{k} {v:.3g}" for k, v in exp.truth["noise_std"].items()))
+    print(
+        f"data: diving, {exp.samples} samples ({args.duration:g} s at {args.rate:g} Hz), noise "
+        + ", ".join(f"{k} {v:.3g}" for k, v in exp.truth["noise_std"].items())
+    )
     total = 0.0
     for name, cls in sysid.ESTIMATORS.items():
         t = time.perf_counter()
         est = cls(m, initial=initial).fit([exp])
         dt = time.perf_counter() - t
         total += dt
-        print(f"\n{name}: {dt:.2f} s, {est.n_simulations_:.0f} model simulations "
-              f"({est.n_engine_calls_} engine calls, {est.n_candidates_:,} candidates, "
-              f"{est.n_steps_:,} simulated steps), {est.result_.nfev} residual evaluations")
+        print(
+            f"\n{name}: {dt:.2f} s, {est.n_simulations_:.0f} model simulations "
+            f"({est.n_engine_calls_} engine calls, {est.n_candidates_:,} candidates, "
+            f"{est.n_steps_:,} simulated steps), {est.result_.nfev} residual evaluations"
+        )
         for p, v in est.estimates_.items():
             se = est.std_errors_[p]
-            print(f"  {p:8s} {v:12.6g} +- {se:9.2g}   true {truth[p]:<8g} ({(v - truth[p]) / se:+.1f} se)")
+            print(
+                f"  {p:8s} {v:12.6g} +- {se:9.2g}   true {truth[p]:<8g} ({(v - truth[p]) / se:+.1f} se)"
+            )
         print("  fit %: " + ", ".join(f"{k} {v:.1f}" for k, v in est.fit_.items()))
         for w in est.warnings_:
             print(f"  warning: {w}")
     verdict = "PASS" if total <= BUDGET_S else "FAIL"
-    print(f"\nboth estimators: {total:.2f} s (budget {BUDGET_S:g} s, {total / BUDGET_S:.2f} of it): {verdict}")
+    print(
+        f"\nboth estimators: {total:.2f} s (budget {BUDGET_S:g} s, {total / BUDGET_S:.2f} of it): {verdict}"
+    )
 
 
 if __name__ == "__main__":

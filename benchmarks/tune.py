@@ -1,4 +1,4 @@
-"""Benchmark of the brute-force tuner (issue 3, "Performance"): not a test.
+"""Benchmark of the brute-force tuner: not a test.
 
 Two sweeps end to end, database writes included (SQLite file, the default):
 
@@ -58,7 +58,9 @@ def sweep(sub: str, accuracy: float, rng: tuple[float, float], workdir: Path, qu
     t1 = time.perf_counter()
     if quick:  # a tenth of the sets: the same code path on a narrower range
         hi = round(rng[1] / math.sqrt(10) / accuracy) * accuracy
-        cfg = search.default_config(sub, accuracy=accuracy, range=(rng[0], round(hi, 10)), refine=None)
+        cfg = search.default_config(
+            sub, accuracy=accuracy, range=(rng[0], round(hi, 10)), refine=None
+        )
         plan = search.make_plan(cfg, calibrate=False)
     study = search.run_study(cfg, db, plan=plan)
     t2 = time.perf_counter()
@@ -66,13 +68,28 @@ def sweep(sub: str, accuracy: float, rng: tuple[float, float], workdir: Path, qu
     n = s["evaluated"]
     best = study.best()
     return {
-        "sub": sub, "candidates": n, "preflight_s": t1 - t0, "run_s": t2 - t1, "total_s": t2 - t0,
-        "stages": {"enumeration": n / max(s["decode_s"], 1e-9), "design": n / max(s["design_s"], 1e-9),
-                   "simulation": n / max(s["simulate_s"], 1e-9), "storage": n / max(s["storage_s"], 1e-9)},
-        "stage_s": {"enumeration": s["decode_s"], "design": s["design_s"], "simulation": s["simulate_s"],
-                    "storage": s["storage_s"]},
-        "db_mb": db.stat().st_size / 1e6 + sum(p.stat().st_size for p in workdir.glob(f"{sub}.db-*")) / 1e6,
-        "best": best.label(study.negative), "best_error": best.error, "cfg": cfg,
+        "sub": sub,
+        "candidates": n,
+        "preflight_s": t1 - t0,
+        "run_s": t2 - t1,
+        "total_s": t2 - t0,
+        "stages": {
+            "enumeration": n / max(s["decode_s"], 1e-9),
+            "design": n / max(s["design_s"], 1e-9),
+            "simulation": n / max(s["simulate_s"], 1e-9),
+            "storage": n / max(s["storage_s"], 1e-9),
+        },
+        "stage_s": {
+            "enumeration": s["decode_s"],
+            "design": s["design_s"],
+            "simulation": s["simulate_s"],
+            "storage": s["storage_s"],
+        },
+        "db_mb": db.stat().st_size / 1e6
+        + sum(p.stat().st_size for p in workdir.glob(f"{sub}.db-*")) / 1e6,
+        "best": best.label(study.negative),
+        "best_error": best.error,
+        "cfg": cfg,
     }
 
 
@@ -98,8 +115,12 @@ def optuna_route(cfg: search.StudyConfig, n_trials: int, workdir: Path) -> dict:
 
     storage = f"sqlite:///{workdir / f'optuna-{sub}.db'}"
     t0 = time.perf_counter()
-    study = optuna.create_study(storage=storage, sampler=optuna.samplers.GridSampler(space, seed=0),
-                                direction="minimize", study_name=sub)
+    study = optuna.create_study(
+        storage=storage,
+        sampler=optuna.samplers.GridSampler(space, seed=0),
+        direction="minimize",
+        study_name=sub,
+    )
     t1 = time.perf_counter()
     study.optimize(objective, n_trials=n_trials)
     t2 = time.perf_counter()
@@ -109,23 +130,34 @@ def optuna_route(cfg: search.StudyConfig, n_trials: int, workdir: Path) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="a tenth of each sweep (smoke test)")
-    ap.add_argument("--optuna-sample", type=int, default=500, help="Optuna trials timed (default 500)")
+    ap.add_argument(
+        "--optuna-sample", type=int, default=500, help="Optuna trials timed (default 500)"
+    )
     a = ap.parse_args(argv)
     warm()
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        runs = [sweep("heading", 0.1, (0.0, -40.0), work, a.quick), sweep("diving", 0.1, (0.0, -10.0), work, a.quick)]
-        print(f"{'sweep':<8} {'candidates':>10} {'pre-flight s':>12} {'sweep s':>8} {'total s':>8}  "
-              f"{'enumeration/s':>13} {'design/s':>10} {'simulation/s':>12} {'storage/s':>10}  db MB")
+        runs = [
+            sweep("heading", 0.1, (0.0, -40.0), work, a.quick),
+            sweep("diving", 0.1, (0.0, -10.0), work, a.quick),
+        ]
+        print(
+            f"{'sweep':<8} {'candidates':>10} {'pre-flight s':>12} {'sweep s':>8} {'total s':>8}  "
+            f"{'enumeration/s':>13} {'design/s':>10} {'simulation/s':>12} {'storage/s':>10}  db MB"
+        )
         for r in runs:
             st = r["stages"]
-            print(f"{r['sub']:<8} {r['candidates']:>10,} {r['preflight_s']:>12.2f} {r['run_s']:>8.2f} {r['total_s']:>8.2f}  "
-                  f"{st['enumeration']:>13,.0f} {st['design']:>10,.0f} {st['simulation']:>12,.0f} {st['storage']:>10,.0f}"
-                  f"  {r['db_mb']:.1f}")
+            print(
+                f"{r['sub']:<8} {r['candidates']:>10,} {r['preflight_s']:>12.2f} {r['run_s']:>8.2f} {r['total_s']:>8.2f}  "
+                f"{st['enumeration']:>13,.0f} {st['design']:>10,.0f} {st['simulation']:>12,.0f} {st['storage']:>10,.0f}"
+                f"  {r['db_mb']:.1f}"
+            )
             slowest = min(st, key=st.get)
-            print(f"         slowest stage: {slowest} ({r['stage_s'][slowest]:.2f} s); best {r['best']} "
-                  f"(integral error {r['best_error']:.6g})")
+            print(
+                f"         slowest stage: {slowest} ({r['stage_s'][slowest]:.2f} s); best {r['best']} "
+                f"(integral error {r['best_error']:.6g})"
+            )
         print()
         for r in runs:
             o = optuna_route(r["cfg"], a.optuna_sample, work)
@@ -136,14 +168,22 @@ def main(argv=None) -> int:
             r_ok = ratio >= SPEEDUP
             if not a.quick:
                 ok &= t_ok and r_ok
-            print(f"{r['sub']}: Optuna GridSampler + SQLite, {o['trials']} trials at {o['per_trial_s'] * 1e3:.1f} ms "
-                  f"({1 / o['per_trial_s']:,.0f} candidates/s), setup {o['setup_s']:.2f} s -> "
-                  f"{extrapolated:,.0f} s for {r['candidates']:,}; auvtune {r['total_s']:.2f} s: ratio {ratio:,.0f}x")
+            print(
+                f"{r['sub']}: Optuna GridSampler + SQLite, {o['trials']} trials at {o['per_trial_s'] * 1e3:.1f} ms "
+                f"({1 / o['per_trial_s']:,.0f} candidates/s), setup {o['setup_s']:.2f} s -> "
+                f"{extrapolated:,.0f} s for {r['candidates']:,}; auvtune {r['total_s']:.2f} s: ratio {ratio:,.0f}x"
+            )
             if a.quick:
-                print(f"  (--quick: bars not applied) time {r['total_s']:.2f} s, speed-up {ratio:,.0f}x")
+                print(
+                    f"  (--quick: bars not applied) time {r['total_s']:.2f} s, speed-up {ratio:,.0f}x"
+                )
             else:
-                print(f"  {'PASS' if t_ok else 'FAIL'} {r['sub']} sweep {r['total_s']:.2f} s <= {bar_t:g} s")
-                print(f"  {'PASS' if r_ok else 'FAIL'} {r['sub']} {ratio:,.0f}x >= {SPEEDUP:g}x faster than Optuna")
+                print(
+                    f"  {'PASS' if t_ok else 'FAIL'} {r['sub']} sweep {r['total_s']:.2f} s <= {bar_t:g} s"
+                )
+                print(
+                    f"  {'PASS' if r_ok else 'FAIL'} {r['sub']} {ratio:,.0f}x >= {SPEEDUP:g}x faster than Optuna"
+                )
     print("overall:", "PASS" if ok else "FAIL")
     return 0 if ok else 1
 

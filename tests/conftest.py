@@ -36,7 +36,9 @@ def accuracy():
     def check(name: str, error: float, tol: float) -> float:
         error = float(error)
         _ACCURACY.append((name, error, tol))
-        assert np.isfinite(error) and error <= tol, f"{name}: error {error:.3e} > tolerance {tol:.1e}"
+        assert np.isfinite(error) and error <= tol, (
+            f"{name}: error {error:.3e} > tolerance {tol:.1e}"
+        )
         return error
 
     return check

@@ -9,7 +9,7 @@ or ``auvtune.reference``. It reads only
 * the controller gains (PI: K_p, K_i; SMC: k, h) computed by ``auvtune.control``,
   which the tests check separately against python-control and hand algebra.
 
-Everything else is written here from the paper and model-conventions.md:
+Everything else is written here from the paper and docs/model.md:
 
 * eq. (1) kinematics in full, written as the rotation matrix ``Rz(psi) Ry(theta) Rx(phi)``
   and the Euler-angle rate matrix (not as the expanded sums of the paper), with a guard at
@@ -76,19 +76,44 @@ class Plant:
         self.Ix = g("I_x") - g("K_pdot")
         self.Iy = g("I_y") - g("M_qdot")
         self.Iz = g("I_z") - g("N_rdot")
-        for name in ("X_u", "X_uu", "Y_v", "Y_vv", "Y_r", "Z_w", "Z_ww", "Z_q",
-                     "K_p", "K_pp", "M_q", "M_qq", "M_w", "N_r", "N_rr", "N_v",
-                     "l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"):
+        for name in (
+            "X_u",
+            "X_uu",
+            "Y_v",
+            "Y_vv",
+            "Y_r",
+            "Z_w",
+            "Z_ww",
+            "Z_q",
+            "K_p",
+            "K_pp",
+            "M_q",
+            "M_qq",
+            "M_w",
+            "N_r",
+            "N_rr",
+            "N_v",
+            "l_y1",
+            "l_y2",
+            "l_y3",
+            "l_y4",
+            "l_x1",
+            "l_x2",
+            "l_x5",
+        ):
             setattr(self, name, g(name))
         # eq. (9): rows X, Y, Z, K, M, N; columns f1..f5
-        self.T = np.array([
-            [0, 0, 1, 1, 0],
-            [0, 0, 0, 0, 0],
-            [-1, -1, 0, 0, -1],
-            [self.l_y1, -self.l_y2, 0, 0, 0],
-            [-self.l_x1, -self.l_x2, 0, 0, self.l_x5],
-            [0, 0, -self.l_y3, self.l_y4, 0],
-        ], dtype=float)
+        self.T = np.array(
+            [
+                [0, 0, 1, 1, 0],
+                [0, 0, 0, 0, 0],
+                [-1, -1, 0, 0, -1],
+                [self.l_y1, -self.l_y2, 0, 0, 0],
+                [-self.l_x1, -self.l_x2, 0, 0, self.l_x5],
+                [0, 0, -self.l_y3, self.l_y4, 0],
+            ],
+            dtype=float,
+        )
         self.Tpinv = np.linalg.pinv(self.T)
         # input vectors b of the linear subsystem models (the SMC needs h^T b)
         self.b_heading = np.array([0.0, 1.0 / self.Iz, 0.0])
@@ -102,14 +127,16 @@ class Plant:
     def forces(self, f) -> np.ndarray:
         """Generalised forces (X, Y, Z, K, M, N) produced by thrusts f1..f5 (eq. 9 rows)."""
         f1, f2, f3, f4, f5 = f
-        return np.array([
-            f3 + f4,
-            0.0,
-            -(f1 + f2 + f5),
-            self.l_y1 * f1 - self.l_y2 * f2,
-            -self.l_x1 * f1 - self.l_x2 * f2 + self.l_x5 * f5,
-            -self.l_y3 * f3 + self.l_y4 * f4,
-        ])
+        return np.array(
+            [
+                f3 + f4,
+                0.0,
+                -(f1 + f2 + f5),
+                self.l_y1 * f1 - self.l_y2 * f2,
+                -self.l_x1 * f1 - self.l_x2 * f2 + self.l_x5 * f5,
+                -self.l_y3 * f3 + self.l_y4 * f4,
+            ]
+        )
 
     # -- eqs. (2)-(4) and roll ---------------------------------------------
     def u_dot(self, u, X, tl=0.0):
@@ -122,11 +149,17 @@ class Plant:
         return ((self.Z_w + self.Z_ww * abs(w)) * w + self.Z_q * q + Z) / self.mw + tl
 
     def p_dot(self, p, phi, K, tl=0.0):
-        return ((self.K_p + self.K_pp * abs(p)) * p + self.W * self.zb * math.sin(phi) + K) / self.Ix + tl
+        return (
+            (self.K_p + self.K_pp * abs(p)) * p + self.W * self.zb * math.sin(phi) + K
+        ) / self.Ix + tl
 
     def q_dot(self, q, w, theta, M, tl=0.0):
-        return ((self.M_q + self.M_qq * abs(q)) * q + self.M_w * w
-                + self.W * self.zb * math.sin(theta) + M) / self.Iy + tl
+        return (
+            (self.M_q + self.M_qq * abs(q)) * q
+            + self.M_w * w
+            + self.W * self.zb * math.sin(theta)
+            + M
+        ) / self.Iy + tl
 
     def r_dot(self, r, v, N, tl=0.0):
         return ((self.N_r + self.N_rr * abs(r)) * r + self.N_v * v + N) / self.Iz + tl
@@ -163,9 +196,28 @@ def _filter_desired(r, xf, w, z):
     return xf[0], xf[1], w * w * (r - xf[0]) - 2 * z * w * xf[1]
 
 
-def simulate(veh, subsystem: str, r, dt: float, *, kp=None, ki=None, k=None, h=None,
-             eta=1.0, phi=1.0, smooth=False, omega_o=2.0, zeta_o=1.0, tloss=None,
-             desired="paper", r_d1=None, r_d2=None, rtol=RTOL, atol=ATOL):
+def simulate(
+    veh,
+    subsystem: str,
+    r,
+    dt: float,
+    *,
+    kp=None,
+    ki=None,
+    k=None,
+    h=None,
+    eta=1.0,
+    phi=1.0,
+    smooth=False,
+    omega_o=2.0,
+    zeta_o=1.0,
+    tloss=None,
+    desired="paper",
+    r_d1=None,
+    r_d2=None,
+    rtol=RTOL,
+    atol=ATOL,
+):
     """Closed loop of one subsystem: 'surge' (PI), 'heading' or 'diving' (SMC).
 
     Parameters
@@ -269,13 +321,37 @@ def simulate(veh, subsystem: str, r, dt: float, *, kp=None, ki=None, k=None, h=N
 
         y = _integrate(rhs, y, kk * dt, (kk + 1) * dt, rtol, atol)
     tracked = {"surge": 0, "heading": 2, "diving": 3}[subsystem]
-    return {"t": np.arange(K1) * dt, "x": X_hist, "force": F_hist, "f": f_hist,
-            "desired": d_hist, "actual": X_hist[:, tracked].copy()}
+    return {
+        "t": np.arange(K1) * dt,
+        "x": X_hist,
+        "force": F_hist,
+        "f": f_hist,
+        "desired": d_hist,
+        "actual": X_hist[:, tracked].copy(),
+    }
 
 
-def simulate_vehicle(veh, r_u, r_psi, r_z, dt: float, *, kp, ki, kh, hh, kd, hd,
-                     eta_h=1.0, phi_h=1.0, eta_d=1.0, phi_d=1.0, tloss=None,
-                     rtol=RTOL, atol=ATOL):
+def simulate_vehicle(
+    veh,
+    r_u,
+    r_psi,
+    r_z,
+    dt: float,
+    *,
+    kp,
+    ki,
+    kh,
+    hh,
+    kd,
+    hd,
+    eta_h=1.0,
+    phi_h=1.0,
+    eta_d=1.0,
+    phi_d=1.0,
+    tloss=None,
+    rtol=RTOL,
+    atol=ATOL,
+):
     """The combined vehicle of Fig. 1: 6-DOF plant (eq. 1 in full), three controllers.
 
     State (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r). Raw references (zero

@@ -17,9 +17,10 @@ import sys
 
 import numpy as np
 import pytest
-
 import reference_model as rm
-from cli_helpers import run, one_line_error as assert_one_line_error
+from cli_helpers import one_line_error as assert_one_line_error
+from cli_helpers import run
+
 from auvtune.vehicle import default_vehicle
 
 
@@ -77,7 +78,11 @@ def test_zero_effective_inertia(tmp_path, capsys):
 
 @pytest.mark.parametrize(
     "sub,params,n",
-    [("heading", "0,-1", "expected 3"), ("diving", "0,-1,-2", "expected 4"), ("surge", "1,2,3", "expected 2")],
+    [
+        ("heading", "0,-1", "expected 3"),
+        ("diving", "0,-1,-2", "expected 4"),
+        ("surge", "1,2,3", "expected 2"),
+    ],
 )
 def test_wrong_number_of_params(capsys, sub, params, n):
     code, _, err = run(["simulate", sub, f"--params={params}"], capsys)
@@ -116,8 +121,15 @@ def test_usage_errors_exit_2(capsys):
 
 
 # ------------------------------------------------------------------ simulate
-JSON_KEYS = ("iae", "sae", "responsiveness", "excluded_samples", "peak_thrust",
-             "thrust_total_variation", "status")
+JSON_KEYS = (
+    "iae",
+    "sae",
+    "responsiveness",
+    "excluded_samples",
+    "peak_thrust",
+    "thrust_total_variation",
+    "status",
+)
 
 
 def test_simulate_json_heading_matches_reference(capsys, accuracy):
@@ -138,7 +150,11 @@ def test_simulate_json_heading_matches_reference(capsys, accuracy):
     d = design_smc_one(v, "heading", (0, -39, -40))
     ref = rm.simulate(v, "heading", rm.table2_schedule("heading"), 0.01, k=d.k[0], h=d.h[0])
     sae = rm.sum_abs_error(ref["desired"], ref["actual"])
-    accuracy("CLI heading (0,-39,-40) iae vs reference (relative)", abs(data["iae"] - 0.01 * sae) / (0.01 * sae), 1e-6)
+    accuracy(
+        "CLI heading (0,-39,-40) iae vs reference (relative)",
+        abs(data["iae"] - 0.01 * sae) / (0.01 * sae),
+        1e-6,
+    )
     R, excl = rm.responsiveness(ref["desired"], ref["actual"], 0.01)
     assert data["excluded_samples"] == excl
     assert data["responsiveness"] == pytest.approx(R, abs=1e-4)
@@ -148,10 +164,16 @@ def test_simulate_json_heading_matches_reference(capsys, accuracy):
 
 @pytest.mark.parametrize(
     "sub,params,signal",
-    [("surge", "2,40", "step"), ("diving", "0,-1,-2,-3", "sinusoid"), ("heading", "-0,-4,-6", "ramp")],
+    [
+        ("surge", "2,40", "step"),
+        ("diving", "0,-1,-2,-3", "sinusoid"),
+        ("heading", "-0,-4,-6", "ramp"),
+    ],
 )
 def test_simulate_json_other_subsystems(capsys, sub, params, signal):
-    code, out, err = run(["simulate", sub, f"--params={params}", "--signal", signal, "--smooth", "--json"], capsys)
+    code, out, err = run(
+        ["simulate", sub, f"--params={params}", "--signal", signal, "--smooth", "--json"], capsys
+    )
     assert code == 0, err
     data = json.loads(out)
     assert data["status"] == "ok" and data["smoothed"] is True
@@ -212,8 +234,17 @@ def test_simulate_table_output(capsys):
 def test_vehicle_show_prints_effective_masses_and_eigenvalues(capsys):
     code, out, err = run(["vehicle", "show"], capsys)
     assert code == 0, err
-    for w in ("m - X_udot", "m - Y_vdot", "m - Z_wdot", "I_y - M_qdot", "I_z - N_rdot", "-0.485", "-0.349",
-              "eigenvalues", "stable"):
+    for w in (
+        "m - X_udot",
+        "m - Y_vdot",
+        "m - Z_wdot",
+        "I_y - M_qdot",
+        "I_z - N_rdot",
+        "-0.485",
+        "-0.349",
+        "eigenvalues",
+        "stable",
+    ):
         assert w in out, w
     assert "NOT stable" not in out
     # surge eigenvalue X_u / (m - X_udot) = -0.625
@@ -235,7 +266,9 @@ def test_vehicle_show_json(capsys):
     # by hand: A2 = [[-2.5, -0.25], [-20.62, -2.68]] -> s^2 + 5.18 s + (6.7 - 5.155)
     tr, det = -2.5 + 1.3 / -0.485, -2.5 * 1.3 / -0.485 - (-0.25 * 10 / -0.485)
     disc = math.sqrt(tr * tr - 4 * det)
-    np.testing.assert_allclose(heading_eig, sorted([(tr - disc) / 2, (tr + disc) / 2, 0.0]), atol=1e-9)
+    np.testing.assert_allclose(
+        heading_eig, sorted([(tr - disc) / 2, (tr + disc) / 2, 0.0]), atol=1e-9
+    )
 
 
 # ------------------------------------------------------------------ real entry point
@@ -243,15 +276,25 @@ def _auvtune(*args, tmp_path):
     """The installed console script (falls back to its entry point under this interpreter)."""
     exe = shutil.which("auvtune")
     cmd = [exe] if exe else [sys.executable, "-c", "from auvtune.cli import main; main()"]
-    return subprocess.run(cmd + list(args), capture_output=True, text=True, env=dict(os.environ),
-                          cwd=tmp_path, timeout=300)
+    return subprocess.run(
+        cmd + list(args),
+        capture_output=True,
+        text=True,
+        env=dict(os.environ),
+        cwd=tmp_path,
+        timeout=300,
+    )
 
 
 def test_entry_point_subprocess_errors_and_success(tmp_path):
     bad = vehicle_file(tmp_path, m="-1.0")
     p = _auvtune("simulate", "diving", "--params=0,-1,-2,-3", "--vehicle", bad, tmp_path=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr
-    assert p.stderr.strip().count("\n") == 0 and p.stderr.startswith("error: ") and "rigid_body.m" in p.stderr
+    assert (
+        p.stderr.strip().count("\n") == 0
+        and p.stderr.startswith("error: ")
+        and "rigid_body.m" in p.stderr
+    )
     p = _auvtune("simulate", "surge", "--params=2", tmp_path=tmp_path)
     assert p.returncode == 2 and "Traceback" not in p.stderr and p.stderr.startswith("error: ")
     p = _auvtune("simulate", "surge", "--params=2,40", "--json", tmp_path=tmp_path)

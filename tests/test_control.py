@@ -20,8 +20,17 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from auvtune.control import (
-    DESIGN_FAILED, OK, R_INPUT, R_MANY_ZERO, R_NO_ZERO, R_NONFINITE, R_TRACK, TRACK_TOL,
-    design_pi, design_smc, design_smc_one,
+    DESIGN_FAILED,
+    OK,
+    R_INPUT,
+    R_MANY_ZERO,
+    R_NO_ZERO,
+    R_NONFINITE,
+    R_TRACK,
+    TRACK_TOL,
+    design_pi,
+    design_smc,
+    design_smc_one,
 )
 from auvtune.dynamics import linear_model
 from auvtune.errors import DesignError, ValidationError
@@ -33,12 +42,22 @@ def _hand_model(subsystem):
     """Linear models of the default vehicle, by hand from Table 1 (see test_vehicle)."""
     if subsystem == "heading":
         I_ze = 0.015 - 0.5
-        return (np.array([[-2.5, -0.25, 0], [10 / I_ze, 1.3 / I_ze, 0], [0, 1, 0]]),
-                np.array([0, 1 / I_ze, 0]))
+        return (
+            np.array([[-2.5, -0.25, 0], [10 / I_ze, 1.3 / I_ze, 0], [0, 1, 0]]),
+            np.array([0, 1 / I_ze, 0]),
+        )
     m_w, I_ye, Wzb = 6.5, 0.001 - 0.35, 10 * 9.81 * 0.002
-    return (np.array([[-3 / m_w, 1 / m_w, 0, 0], [0.0001 / I_ye, 0.35 / I_ye, Wzb / I_ye, 0],
-                      [0, 1, 0, 0], [1, 0, 0, 0]]),
-            np.array([1 / m_w, 0, 0, 0]))
+    return (
+        np.array(
+            [
+                [-3 / m_w, 1 / m_w, 0, 0],
+                [0.0001 / I_ye, 0.35 / I_ye, Wzb / I_ye, 0],
+                [0, 1, 0, 0],
+                [1, 0, 0, 0],
+            ]
+        ),
+        np.array([1 / m_w, 0, 0, 0]),
+    )
 
 
 def _acker(A, b, lam):
@@ -131,7 +150,10 @@ def test_triple_root_eigenvalues_are_unreliable_but_coefficients_exact(vehicle):
     eig = np.linalg.eigvals(Ac)
     np.testing.assert_allclose(np.poly(Ac), np.poly([0, -3, -3, -3]), rtol=1e-9, atol=1e-9)
     # the eigenvalue solver alone would not pass a 1e-9 test here
-    assert np.abs(np.sort_complex(eig) - np.sort_complex(np.array([-3, -3, -3, 0], complex))).max() > 1e-7
+    assert (
+        np.abs(np.sort_complex(eig) - np.sort_complex(np.array([-3, -3, -3, 0], complex))).max()
+        > 1e-7
+    )
 
 
 def test_h_is_left_null_vector_independent(vehicle):
@@ -315,8 +337,14 @@ def test_batch_design_20k_vectorised(vehicle):
     tr2 = np.trace(Ac @ Ac, axis1=1, axis2=2)
     c = np.column_stack([np.ones(ok.sum()), -tr, (tr**2 - tr2) / 2, -np.linalg.det(Ac)])
     L = lam[ok]
-    want = np.column_stack([np.ones(len(L)), -L.sum(1),
-                            L[:, 0] * L[:, 1] + L[:, 0] * L[:, 2] + L[:, 1] * L[:, 2], -L.prod(1)])
+    want = np.column_stack(
+        [
+            np.ones(len(L)),
+            -L.sum(1),
+            L[:, 0] * L[:, 1] + L[:, 0] * L[:, 2] + L[:, 1] * L[:, 2],
+            -L.prod(1),
+        ]
+    )
     assert np.abs(c - want).max() <= 1e-9 * np.abs(want).max()
     # gains vs python-control on a sample
     for i in rng.choice(np.flatnonzero(ok), 25, replace=False):

@@ -1,4 +1,4 @@
-"""The dask.distributed executor gives the local executor's results (issue 3, point 8)."""
+"""The dask.distributed executor gives the local executor's results."""
 
 from __future__ import annotations
 
@@ -17,8 +17,16 @@ def client():
     from distributed import Client, LocalCluster
 
     # real worker processes: chunks and results cross process boundaries (pickling)
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
-                      silence_logs=40) as cluster, Client(cluster) as c:
+    with (
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            dashboard_address=None,
+            silence_logs=40,
+        ) as cluster,
+        Client(cluster) as c,
+    ):
         yield c
 
 
@@ -26,10 +34,19 @@ def assert_same_trials(a, b):
     """Same candidates and statuses; figures equal to rounding (a candidate's last bit
     can depend on its place in a vectorised batch, and the chunks differ here)."""
     ra, rb = list(a.trials()), list(b.trials())
-    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == \
-        [(t.level, t.index, t.params, t.extras, t.status) for t in rb]
-    for f in ("sae", "iae", "responsiveness", "normalised_responsiveness", "thrust_peak", "thrust_tv",
-              "thrust_int_sq", "excluded_samples"):
+    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == [
+        (t.level, t.index, t.params, t.extras, t.status) for t in rb
+    ]
+    for f in (
+        "sae",
+        "iae",
+        "responsiveness",
+        "normalised_responsiveness",
+        "thrust_peak",
+        "thrust_tv",
+        "thrust_int_sq",
+        "excluded_samples",
+    ):
         x = np.array([getattr(t, f) for t in ra], dtype=float)
         y = np.array([getattr(t, f) for t in rb], dtype=float)
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
@@ -50,7 +67,9 @@ def test_local_cluster_gives_the_local_results(client, tmp_path):
 
 def test_dask_scheduler_address_via_the_cli_path(client, tmp_path):
     cfg = search.default_config("surge", accuracy=10)
-    by_address = search.run_study(cfg, tmp_path / "a.db", executor="dask", scheduler=client.scheduler.address)
+    by_address = search.run_study(
+        cfg, tmp_path / "a.db", executor="dask", scheduler=client.scheduler.address
+    )
     local = search.run_study(cfg, search.MemoryStore())
     assert_same_trials(by_address, local)
 
@@ -65,18 +84,29 @@ def test_bad_scheduler_is_a_clear_error():
 
 
 def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
-    """A robust study (issue 6) ships its scenario set and thruster model to the workers: the
+    """A robust study ships its scenario set and thruster model to the workers: the
     cluster's trials equal the local ones, candidate by candidate."""
     from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
     from auvtune.thrusters import default_model
     from auvtune.vehicle import default_vehicle
 
     s = load_scenarios()
-    small = ScenarioSet("small", "", Uncertainty(samples=2, percent=20.0, seed=3), s.disturbances, s.noise)
-    cfg = search.default_config("heading", accuracy=8, vehicle=default_vehicle().with_thrusters(default_model()),
-                                robust=RobustSpec(small, statistic="worst"))
+    small = ScenarioSet(
+        "small", "", Uncertainty(samples=2, percent=20.0, seed=3), s.disturbances, s.noise
+    )
+    cfg = search.default_config(
+        "heading",
+        accuracy=8,
+        vehicle=default_vehicle().with_thrusters(default_model()),
+        robust=RobustSpec(small, statistic="worst"),
+    )
     local = search.run_study(cfg, search.MemoryStore(), chunk_size=16)
-    remote = search.run_study(cfg, tmp_path / "robust.db", executor=DaskExecutor(client=client), chunk_size=7)
-    assert remote.stats["executor"] == "dask" and remote.counts()["candidates"] == local.counts()["candidates"]
+    remote = search.run_study(
+        cfg, tmp_path / "robust.db", executor=DaskExecutor(client=client), chunk_size=7
+    )
+    assert (
+        remote.stats["executor"] == "dask"
+        and remote.counts()["candidates"] == local.counts()["candidates"]
+    )
     assert_same_trials(remote, local)
     assert remote.best().params == local.best().params

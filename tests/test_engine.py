@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference_model as rm
 
 import auvtune as at
-import reference_model as rm
 from auvtune.control import DESIGN_FAILED, DIVERGED, OK
 from auvtune.dynamics import STATE_NAMES
 from auvtune.engine import CombinedDesign, Settings
@@ -45,8 +45,9 @@ def rel(a, b):
 
 def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=Settings(), tloss=None):
     dist = None if tloss is None else np.asarray(tloss, float)
-    res = simulate(veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1,
-                   disturbance=dist)
+    res = simulate(
+        veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1, disturbance=dist
+    )
     assert res.status_names == ["ok"], res.status_names
     tr = res.trajectory(0)
     x = np.column_stack([tr[n] for n in STATE_NAMES[sub]])
@@ -55,18 +56,54 @@ def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=Settings(), 
     return res, tr, x, force, f
 
 
-def run_reference(veh, sub, params, raw, *, eta=1.0, phi=1.0, smooth=False, tloss=None, dt=0.01,
-                  rtol=rm.RTOL, atol=rm.ATOL):
+def run_reference(
+    veh,
+    sub,
+    params,
+    raw,
+    *,
+    eta=1.0,
+    phi=1.0,
+    smooth=False,
+    tloss=None,
+    dt=0.01,
+    rtol=rm.RTOL,
+    atol=rm.ATOL,
+):
     if sub == "surge":
         d = at.design_pi(veh, params[0], params[1])
-        return rm.simulate(veh, sub, raw, dt, kp=d.proportional_gain[0], ki=d.integral_gain[0],
-                           smooth=smooth, tloss=tloss, rtol=rtol, atol=atol)
+        return rm.simulate(
+            veh,
+            sub,
+            raw,
+            dt,
+            kp=d.proportional_gain[0],
+            ki=d.integral_gain[0],
+            smooth=smooth,
+            tloss=tloss,
+            rtol=rtol,
+            atol=atol,
+        )
     d = at.design_smc_one(veh, sub, params)
-    return rm.simulate(veh, sub, raw, dt, k=d.k[0], h=d.h[0], eta=eta, phi=phi, smooth=smooth,
-                       tloss=tloss, rtol=rtol, atol=atol)
+    return rm.simulate(
+        veh,
+        sub,
+        raw,
+        dt,
+        k=d.k[0],
+        h=d.h[0],
+        eta=eta,
+        phi=phi,
+        smooth=smooth,
+        tloss=tloss,
+        rtol=rtol,
+        atol=atol,
+    )
 
 
-def check_against_reference(accuracy, label, res, tr, x, force, f, out, eps=0.01, state_tol=STATE_TOL):
+def check_against_reference(
+    accuracy, label, res, tr, x, force, f, out, eps=0.01, state_tol=STATE_TOL
+):
     accuracy(f"{label}: states", rel(x, out["x"]), state_tol)
     accuracy(f"{label}: controller output", rel(force, out["force"]), FORCE_TOL)
     accuracy(f"{label}: thrusts f1..f5", rel(f, out["f"]), FORCE_TOL)
@@ -113,18 +150,25 @@ def test_subsystem_table2_schedule_vs_reference(vehicle, accuracy, sub, params, 
 
 @pytest.mark.parametrize(
     "sub,params,eta,phi",
-    [("heading", (0, -4, -6), 3.0, 0.2), ("diving", (0, -1, -2, -3), 0.5, 2.0),
-     ("heading", (-5, 0, -5), 0.2, 0.05)],
+    [
+        ("heading", (0, -4, -6), 3.0, 0.2),
+        ("diving", (0, -1, -2, -3), 0.5, 2.0),
+        ("heading", (-5, 0, -5), 0.2, 0.05),
+    ],
 )
 def test_smc_eta_phi_vs_reference(vehicle, accuracy, sub, params, eta, phi):
     raw = rm.table2_schedule(sub, duration=12.0)
     ref = at.reference.piecewise([6, 12], rm.TABLE2[sub][:2], 12.0, 0.01)
     res, tr, x, force, f = run_engine(vehicle, sub, params, ref, eta=eta, phi=phi)
     out = run_reference(vehicle, sub, params, raw, eta=eta, phi=phi)
-    check_against_reference(accuracy, f"{sub} {params} eta={eta} phi={phi} 12 s", res, tr, x, force, f, out)
+    check_against_reference(
+        accuracy, f"{sub} {params} eta={eta} phi={phi} 12 s", res, tr, x, force, f, out
+    )
 
 
-@pytest.mark.parametrize("sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))])
+@pytest.mark.parametrize(
+    "sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))]
+)
 def test_nonlinear_vehicle_with_disturbance_vs_reference(vehicle, accuracy, sub, params):
     """Quadratic damping on, constant T_loss on every axis, smoothed 12 s schedule."""
     veh = vehicle.replace(**NONLINEAR)
@@ -133,7 +177,9 @@ def test_nonlinear_vehicle_with_disturbance_vs_reference(vehicle, accuracy, sub,
     ref = at.reference.smoothed(at.reference.piecewise([6, 12], rm.TABLE2[sub][:2], 12.0, 0.01))
     res, tr, x, force, f = run_engine(veh, sub, params, ref, tloss=tl)
     out = run_reference(veh, sub, params, raw, smooth=True, tloss=tl)
-    check_against_reference(accuracy, f"{sub} {params} quadratic damping + T_loss 12 s", res, tr, x, force, f, out)
+    check_against_reference(
+        accuracy, f"{sub} {params} quadratic damping + T_loss 12 s", res, tr, x, force, f, out
+    )
 
 
 @pytest.mark.parametrize("mode", ["paper", "feasible"])
@@ -145,12 +191,32 @@ def test_heading_ramp_desired_modes_vs_reference(vehicle, accuracy, mode, smooth
     params = (0, -39, -40)
     ref = at.reference.make("ramp", "heading", smooth=smooth)
     t = np.arange(ref.steps) * 0.01
-    res, tr, x, force, f = run_engine(vehicle, "heading", params, ref, settings=Settings(desired=mode))
+    res, tr, x, force, f = run_engine(
+        vehicle, "heading", params, ref, settings=Settings(desired=mode)
+    )
     d = at.design_smc_one(vehicle, "heading", params)
-    out = rm.simulate(vehicle, "heading", t, 0.01, k=d.k[0], h=d.h[0], smooth=smooth, desired=mode,
-                      r_d1=np.ones_like(t), r_d2=np.zeros_like(t))
-    check_against_reference(accuracy, f"heading ramp {'smoothed' if smooth else 'raw'} desired={mode} 10 s",
-                            res, tr, x, force, f, out)
+    out = rm.simulate(
+        vehicle,
+        "heading",
+        t,
+        0.01,
+        k=d.k[0],
+        h=d.h[0],
+        smooth=smooth,
+        desired=mode,
+        r_d1=np.ones_like(t),
+        r_d2=np.zeros_like(t),
+    )
+    check_against_reference(
+        accuracy,
+        f"heading ramp {'smoothed' if smooth else 'raw'} desired={mode} 10 s",
+        res,
+        tr,
+        x,
+        force,
+        f,
+        out,
+    )
     # the conventions page's point: the paper's target leaves a steady error on a ramp
     if mode == "paper":
         assert res.iae[0] > 1.0
@@ -169,21 +235,37 @@ def test_diving_is_nonlinear_in_pitch(vehicle, accuracy):
     out = run_reference(veh, "diving", params, raw)
     theta_max = np.abs(out["x"][:, 2]).max()
     assert theta_max > 0.3, theta_max  # far from the small-angle regime
-    check_against_reference(accuracy, "diving large pitch (M_w = 0.3) 6 s", res, tr, x, force, f, out)
+    check_against_reference(
+        accuracy, "diving large pitch (M_w = 0.3) 6 s", res, tr, x, force, f, out
+    )
 
 
 # ------------------------------------------------------------ combined vehicle
 def _combined(veh, ph=(0, -39, -40), pd=(0, -1, -2, -3), pi=(2, 40)):
-    return CombinedDesign(at.design_pi(veh, *pi), at.design_smc_one(veh, "heading", ph),
-                          at.design_smc_one(veh, "diving", pd))
+    return CombinedDesign(
+        at.design_pi(veh, *pi),
+        at.design_smc_one(veh, "heading", ph),
+        at.design_smc_one(veh, "diving", pd),
+    )
 
 
 def _combined_reference(veh, d, raws, tloss=None, dt=0.01, rtol=rm.RTOL, atol=rm.ATOL):
     return rm.simulate_vehicle(
-        veh, raws["surge"], raws["heading"], raws["diving"], dt,
-        kp=d.surge.proportional_gain[0], ki=d.surge.integral_gain[0],
-        kh=d.heading.k[0], hh=d.heading.h[0], kd=d.diving.k[0], hd=d.diving.h[0],
-        tloss=tloss, rtol=rtol, atol=atol)
+        veh,
+        raws["surge"],
+        raws["heading"],
+        raws["diving"],
+        dt,
+        kp=d.surge.proportional_gain[0],
+        ki=d.surge.integral_gain[0],
+        kh=d.heading.k[0],
+        hh=d.heading.h[0],
+        kd=d.diving.k[0],
+        hd=d.diving.h[0],
+        tloss=tloss,
+        rtol=rtol,
+        atol=atol,
+    )
 
 
 @pytest.mark.parametrize("nonlinear,duration", [(False, 30.0), (True, 12.0)])
@@ -197,15 +279,26 @@ def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
     tl = np.array([0.05, 0.02, -0.005, 0.03, 0.01, -0.02]) if nonlinear else None
     subs = ("surge", "heading", "diving")
     raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
-    refs = {s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs}
+    refs = {
+        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
+    }
     d = _combined(veh)
-    res = at.simulate_vehicle(veh, d, refs["surge"], refs["heading"], refs["diving"], record=1,
-                              disturbance=tl, settings=settings)
+    res = at.simulate_vehicle(
+        veh,
+        d,
+        refs["surge"],
+        refs["heading"],
+        refs["diving"],
+        record=1,
+        disturbance=tl,
+        settings=settings,
+    )
     assert res.status_names == ["ok"]
     rec = res.records[0]
     out = _combined_reference(veh, d, raws, tloss=tl)
-    label = (f"combined {'nonlinear + T_loss, 4 substeps' if nonlinear else 'Table 2'} "
-             f"{duration:g} s")
+    label = (
+        f"combined {'nonlinear + T_loss, 4 substeps' if nonlinear else 'Table 2'} {duration:g} s"
+    )
     x, xr = rec[:, :12], out["x"]
     accuracy(f"{label}: 12 states", rel(x, xr), STATE_TOL)
     accuracy(f"{label}: thrusts f1..f5", rel(rec[:, 12:17], out["f"]), FORCE_TOL)
@@ -224,9 +317,12 @@ def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
 
 
 def test_combined_thrusts_reproduce_demanded_forces(vehicle):
-    refs = {s: at.reference.smoothed(at.reference.schedule(s)) for s in ("surge", "heading", "diving")}
-    res = at.simulate_vehicle(vehicle, _combined(vehicle), refs["surge"], refs["heading"], refs["diving"],
-                              record=1)
+    refs = {
+        s: at.reference.smoothed(at.reference.schedule(s)) for s in ("surge", "heading", "diving")
+    }
+    res = at.simulate_vehicle(
+        vehicle, _combined(vehicle), refs["surge"], refs["heading"], refs["diving"], record=1
+    )
     rec = res.records[0]
     f = rec[:, 12:17]
     T = rm.Plant(vehicle).T
@@ -250,8 +346,11 @@ def test_combined_single_channel_equals_subsystem(vehicle, accuracy):
     sub = simulate(vehicle, "heading", [(0, -39, -40)], ref, record=1)
     tr = sub.trajectory(0)
     rec = res.records[0]
-    accuracy("combined heading-only vs heading subsystem: v, r, psi",
-             rel(rec[:, [7, 11, 5]], np.column_stack([tr["v"], tr["r"], tr["psi"]])), 1e-12)
+    accuracy(
+        "combined heading-only vs heading subsystem: v, r, psi",
+        rel(rec[:, [7, 11, 5]], np.column_stack([tr["v"], tr["r"], tr["psi"]])),
+        1e-12,
+    )
     assert res.sae[0, 1] == pytest.approx(sub.sae[0], rel=1e-12)
 
 
@@ -270,7 +369,9 @@ CONV = [
 
 
 @pytest.mark.parametrize("sub,params,dt,duration", CONV)
-def test_plant_integration_converges_rk4_order4_euler_order1(vehicle, accuracy, sub, params, dt, duration):
+def test_plant_integration_converges_rk4_order4_euler_order1(
+    vehicle, accuracy, sub, params, dt, duration
+):
     """Controller dt fixed; substeps 1, 2, 4, 8. Error against a very tight solve_ivp
     (rtol 1e-13) falls by 2^4 per halving for RK4 and 2^1 for Euler."""
     raw = rm.table2_schedule(sub, dt=dt, duration=6.0)[: int(round(duration / dt)) + 1]
@@ -280,12 +381,16 @@ def test_plant_integration_converges_rk4_order4_euler_order1(vehicle, accuracy, 
     for method, order, lo, hi in (("rk4", 4, 3.7, 4.3), ("euler", 1, 0.9, 1.15)):
         errs = []
         for ns in (1, 2, 4, 8):
-            _, _, x, _, _ = run_engine(vehicle, sub, params, ref,
-                                       settings=Settings(dt=dt, substeps=ns, method=method))
+            _, _, x, _, _ = run_engine(
+                vehicle, sub, params, ref, settings=Settings(dt=dt, substeps=ns, method=method)
+            )
             errs.append(np.abs(x - out["x"]).max())
         p = _orders(errs)
-        accuracy(f"convergence {sub} dt={dt} {method}: error at 8 substeps", errs[-1],
-                 1e-9 if method == "rk4" else 1e-1)
+        accuracy(
+            f"convergence {sub} dt={dt} {method}: error at 8 substeps",
+            errs[-1],
+            1e-9 if method == "rk4" else 1e-1,
+        )
         assert np.all((p > lo) & (p < hi)), (method, errs, p)
         print(f"{sub} {method} errors {np.array(errs)} observed orders {p}")
 
@@ -301,8 +406,16 @@ def test_combined_vehicle_converges_rk4(vehicle):
     out = _combined_reference(veh, d, raws, tloss=tl, dt=dt, rtol=1e-13, atol=1e-15)
     errs = []
     for ns in (1, 2, 4, 8):
-        res = at.simulate_vehicle(veh, d, refs["surge"], refs["heading"], refs["diving"], record=1,
-                                  disturbance=tl, settings=Settings(dt=dt, substeps=ns))
+        res = at.simulate_vehicle(
+            veh,
+            d,
+            refs["surge"],
+            refs["heading"],
+            refs["diving"],
+            record=1,
+            disturbance=tl,
+            settings=Settings(dt=dt, substeps=ns),
+        )
         errs.append(np.abs(res.records[0, :, :12] - out["x"]).max())
     p = _orders(errs)
     assert np.all((p > 3.7) & (p < 4.3)), (errs, p)
@@ -330,7 +443,9 @@ def test_diverged_candidate_does_not_poison_the_batch(vehicle):
 
 def test_design_failed_candidate_costs_nothing(vehicle):
     ref = at.reference.schedule("diving")
-    res = simulate(vehicle, "diving", [(-10, -0.0, -0.00001, -1), (0, -1, -2, -3), (-1, -2, -3, -4)], ref)
+    res = simulate(
+        vehicle, "diving", [(-10, -0.0, -0.00001, -1), (0, -1, -2, -3), (-1, -2, -3, -4)], ref
+    )
     assert res.status.tolist() == [DESIGN_FAILED, OK, DESIGN_FAILED]
     assert res.steps_run.tolist() == [0, ref.steps, 0]
     assert np.isinf(res.sae[0]) and np.isfinite(res.sae[1])
@@ -369,8 +484,16 @@ def test_batch_of_one_equals_member_of_large_batch(vehicle):
     big = at.simulate_smc(vehicle, d, ref, record=pick + 1)
     one = at.simulate_smc(vehicle, _take(d, pick), ref, record=1)
     assert big.status[pick] == OK == one.status[0]
-    for a in ("sae", "responsiveness", "normalised_responsiveness", "excluded_samples",
-              "thrust_peak", "thrust_tv", "thrust_sq", "steps_run"):
+    for a in (
+        "sae",
+        "responsiveness",
+        "normalised_responsiveness",
+        "excluded_samples",
+        "thrust_peak",
+        "thrust_tv",
+        "thrust_sq",
+        "steps_run",
+    ):
         _same(getattr(big, a)[pick], getattr(one, a)[0], a)
     _same(big.records[pick], one.records[0], "records")
     # an independent single design of the same set agrees to round-off
@@ -390,14 +513,20 @@ def test_batch_of_one_equals_member_of_large_batch(vehicle):
 
 def test_combined_batch_member_equals_single(vehicle):
     refs = {s: at.reference.schedule(s) for s in ("surge", "heading", "diving")}
-    hd = at.design_smc(vehicle, "heading", [(0, -39, -40), (0, -2, -3), (0, -400, -500), (0, -9, -9)])
+    hd = at.design_smc(
+        vehicle, "heading", [(0, -39, -40), (0, -2, -3), (0, -400, -500), (0, -9, -9)]
+    )
     N = len(hd)
-    d = CombinedDesign(at.design_pi(vehicle, 2, 40), hd, at.design_smc(vehicle, "diving", [(0, -1, -2, -3)]))
+    d = CombinedDesign(
+        at.design_pi(vehicle, 2, 40), hd, at.design_smc(vehicle, "diving", [(0, -1, -2, -3)])
+    )
     res = at.simulate_vehicle(vehicle, d, refs["surge"], refs["heading"], refs["diving"], record=N)
     assert res.status[2] == DIVERGED and np.all(res.status[[0, 1, 3]] == OK)
     for i in (0, 3):
         di = CombinedDesign(d.surge, _take(hd, i), d.diving)
-        one = at.simulate_vehicle(vehicle, di, refs["surge"], refs["heading"], refs["diving"], record=1)
+        one = at.simulate_vehicle(
+            vehicle, di, refs["surge"], refs["heading"], refs["diving"], record=1
+        )
         _same(res.sae[i], one.sae[0], "sae")
         _same(res.records[i], one.records[0], "records")
     # and without the diverging neighbour, the others are unchanged
@@ -424,8 +553,13 @@ def test_per_candidate_vehicles(vehicle):
 def test_settings_validation():
     from auvtune.errors import ValidationError
 
-    for kw, word in ((dict(dt=0), "dt"), (dict(substeps=0), "substeps"), (dict(method="rk45"), "method"),
-                     (dict(desired="best"), "desired"), (dict(epsilon=1.5), "epsilon")):
+    for kw, word in (
+        (dict(dt=0), "dt"),
+        (dict(substeps=0), "substeps"),
+        (dict(method="rk45"), "method"),
+        (dict(desired="best"), "desired"),
+        (dict(epsilon=1.5), "epsilon"),
+    ):
         with pytest.raises(ValidationError, match=word):
             Settings(**kw)
 
@@ -447,7 +581,9 @@ def test_pitch_through_ninety_degrees_stops_the_candidate():
     theta = rec[0, :, 4]
     assert status[0] == at.control.DIVERGED
     reached = np.flatnonzero(np.abs(theta) >= np.pi / 2 - 1e-9)
-    assert reached.size == 0 or np.all(theta[reached] == 0)  # nothing recorded beyond the singularity
+    assert reached.size == 0 or np.all(
+        theta[reached] == 0
+    )  # nothing recorded beyond the singularity
     # the same push for a short time stays below 90 degrees and is ok
     xend, rec, status = at.simulate_open_loop(v, tau[:, :50], 0.01, record=1)
     assert status[0] == at.control.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2
@@ -462,14 +598,20 @@ def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
     from auvtune.kernels import tanh
 
     if np.finfo(np.longdouble).eps > 1e-18:
-        pytest.fail("this platform's long double is not extended precision: use another reference here")
+        pytest.fail(
+            "this platform's long double is not extended precision: use another reference here"
+        )
     rng = np.random.default_rng(11)
-    xs = np.concatenate([np.logspace(-300, 3, 1500), rng.uniform(0, 25, 1500), [0.0, 5e-324, 19.06, 22.0, 800.0]])
+    xs = np.concatenate(
+        [np.logspace(-300, 3, 1500), rng.uniform(0, 25, 1500), [0.0, 5e-324, 19.06, 22.0, 800.0]]
+    )
     xs = np.concatenate([xs, -xs])
     got = np.array([tanh(float(x)) for x in xs])
     want = np.tanh(xs.astype(np.longdouble)).astype(np.float64)
     accuracy("kernel tanh, max |error| vs long-double tanh", np.abs(got - want).max(), 1.2e-16)
-    assert np.array_equal(np.signbit(got), np.signbit(xs)) and np.all(np.abs(got) <= 1.0)  # odd, bounded
+    assert np.array_equal(np.signbit(got), np.signbit(xs)) and np.all(
+        np.abs(got) <= 1.0
+    )  # odd, bounded
     assert tanh(math.inf) == 1.0 and tanh(-math.inf) == -1.0 and math.isnan(tanh(math.nan))
 
 
@@ -480,11 +622,20 @@ def test_kernel_sincos_matches_libm():
     from auvtune.kernels import sincos
 
     rng = np.random.default_rng(7)
-    xs = np.concatenate([rng.uniform(-4, 4, 2000), rng.uniform(-1e5, 1e5, 2000),
-                         [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 2e5, -3e7]])
+    xs = np.concatenate(
+        [
+            rng.uniform(-4, 4, 2000),
+            rng.uniform(-1e5, 1e5, 2000),
+            [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 2e5, -3e7],
+        ]
+    )
     for x in xs:
         s, c = sincos(float(x))
-        assert abs(s - math.sin(x)) <= 4 * np.spacing(max(abs(math.sin(x)), 1e-300)) + 1e-16 * (abs(x) > 1)
-        assert abs(c - math.cos(x)) <= 4 * np.spacing(max(abs(math.cos(x)), 1e-300)) + 1e-16 * (abs(x) > 1)
+        assert abs(s - math.sin(x)) <= 4 * np.spacing(max(abs(math.sin(x)), 1e-300)) + 1e-16 * (
+            abs(x) > 1
+        )
+        assert abs(c - math.cos(x)) <= 4 * np.spacing(max(abs(math.cos(x)), 1e-300)) + 1e-16 * (
+            abs(x) > 1
+        )
     s, c = sincos(float("nan"))
     assert math.isnan(s) and math.isnan(c)

@@ -17,11 +17,15 @@ EPOCH_NS = 1_700_000_000_123_456_789  # ns since 1970: more digits than a double
 
 def _ros_dump(path, times_ns, columns: dict):
     """A file as `rostopic echo -p` writes it: %time in ns, header fields, field.* data."""
-    names = ["%time", "field.header.seq", "field.header.stamp", "field.header.frame_id"] + list(columns)
+    names = ["%time", "field.header.seq", "field.header.stamp", "field.header.frame_id"] + list(
+        columns
+    )
     with open(path, "w") as fh:
         fh.write(",".join(names) + "\n")
         for i, t in enumerate(times_ns):
-            vals = [str(t), str(i), str(t), "base_link"] + [repr(float(columns[c][i])) for c in columns]
+            vals = [str(t), str(i), str(t), "base_link"] + [
+                repr(float(columns[c][i])) for c in columns
+            ]
             fh.write(",".join(vals) + "\n")
 
 
@@ -53,22 +57,37 @@ def _topics(tmp_path, rng, gap=None):
     d = tmp_path / "run1"
     d.mkdir()
     ti = _irregular(100, 30, 0.001, rng, start=0.013)
-    _ros_dump(d / "imu.csv", (EPOCH_NS + np.round(ti * 1e9)).astype(np.int64).tolist(),
-              {"field.angular_velocity.z": _r(ti), "field.yaw_deg": np.degrees(_psi(ti))})
+    _ros_dump(
+        d / "imu.csv",
+        (EPOCH_NS + np.round(ti * 1e9)).astype(np.int64).tolist(),
+        {"field.angular_velocity.z": _r(ti), "field.yaw_deg": np.degrees(_psi(ti))},
+    )
     tt = _irregular(50, 30, 0.002, rng, start=0.004)
     p3, p4 = _pwm_at(tt)
-    _ros_dump(d / "thrusters.csv", (EPOCH_NS + np.round(tt * 1e9)).astype(np.int64).tolist(),
-              {"field.channels2": p3, "field.channels3": p4})
+    _ros_dump(
+        d / "thrusters.csv",
+        (EPOCH_NS + np.round(tt * 1e9)).astype(np.int64).tolist(),
+        {"field.channels2": p3, "field.channels3": p4},
+    )
     td = _irregular(20, 30, 0.003, rng, start=0.031)
     if gap is not None:
         td = td[(td < gap[0]) | (td > gap[1])]
-    _ros_dump(d / "depth.csv", (EPOCH_NS + np.round(td * 1e9)).astype(np.int64).tolist(), {"field.data": _zn(td)})
+    _ros_dump(
+        d / "depth.csv",
+        (EPOCH_NS + np.round(td * 1e9)).astype(np.int64).tolist(),
+        {"field.data": _zn(td)},
+    )
     starts = [ti[0], tt[0], td[0]]
     return d, max(starts), (ti, tt, td)
 
 
-MAPS = ["imu:field.angular_velocity.z=r", "imu:field.yaw_deg=psi*0.017453292519943295",
-        "thrusters:field.channels2=pwm3", "thrusters:field.channels3=pwm4", "depth:field.data=z_n"]
+MAPS = [
+    "imu:field.angular_velocity.z=r",
+    "imu:field.yaw_deg=psi*0.017453292519943295",
+    "thrusters:field.channels2=pwm3",
+    "thrusters:field.channels3=pwm4",
+    "depth:field.data=z_n",
+]
 
 
 def test_ros_topics_join_on_a_common_grid(tmp_path, vehicle):
@@ -131,7 +150,9 @@ def test_wrapped_heading_is_unwrapped(tmp_path):
     psi = 3.0 + 0.01 * np.arange(60)  # crosses pi
     wrapped = np.angle(np.exp(1j * psi))
     f = tmp_path / "a.csv"
-    f.write_text("time,N,psi\n" + "".join(f"{float(a)!r},0.1,{float(b)!r}\n" for a, b in zip(t, wrapped)))
+    f.write_text(
+        "time,N,psi\n" + "".join(f"{float(a)!r},0.1,{float(b)!r}\n" for a, b in zip(t, wrapped))
+    )
     e = load_experiment(f)[0]
     np.testing.assert_allclose(e.outputs["psi"], psi, atol=1e-12)
 
@@ -148,8 +169,15 @@ def test_write_and_read_back(tmp_path, kind, vehicle):
         from auvtune.dynamics import thruster_matrix
 
         c = t200_16v()
-        tau = c.thrust(np.rint(c.pwm(tau @ allocation_matrix(vehicle).T))) @ thruster_matrix(vehicle).T
-    e = Experiment(t=np.arange(n) * 0.02, tau=tau, outputs={"w": rng.normal(size=n), "theta": rng.normal(size=n)})
+        tau = (
+            c.thrust(np.rint(c.pwm(tau @ allocation_matrix(vehicle).T)))
+            @ thruster_matrix(vehicle).T
+        )
+    e = Experiment(
+        t=np.arange(n) * 0.02,
+        tau=tau,
+        outputs={"w": rng.normal(size=n), "theta": rng.normal(size=n)},
+    )
     write_log(tmp_path / "x.csv", e, inputs=kind, forces=("Z", "M"), comments=["made by a test"])
     back = load_experiment(tmp_path / "x.csv")[0]
     np.testing.assert_allclose(back.t, e.t, atol=1e-12)
@@ -160,12 +188,21 @@ def test_write_and_read_back(tmp_path, kind, vehicle):
 
 def test_several_logs_and_map_syntax(tmp_path):
     for name in ("a.csv", "b.csv"):
-        (tmp_path / name).write_text("t_s,thrust,speed\n" + "".join(f"{0.1 * k},{1.0},{0.01 * k}\n" for k in range(30)))
-    exps = load_experiments([tmp_path / "a.csv", tmp_path / "b.csv"], ["t_s=time", "thrust=X", "speed=u*2"])
+        (tmp_path / name).write_text(
+            "t_s,thrust,speed\n" + "".join(f"{0.1 * k},{1.0},{0.01 * k}\n" for k in range(30))
+        )
+    exps = load_experiments(
+        [tmp_path / "a.csv", tmp_path / "b.csv"], ["t_s=time", "thrust=X", "speed=u*2"]
+    )
     assert len(exps) == 2
     np.testing.assert_allclose(exps[1].outputs["u"], 0.02 * np.arange(30), atol=1e-12)
     rules = parse_map(["imu:field.z=r*-1"])
-    assert (rules[0].file, rules[0].column, rules[0].field, rules[0].scale) == ("imu", "field.z", "r", -1.0)
+    assert (rules[0].file, rules[0].column, rules[0].field, rules[0].scale) == (
+        "imu",
+        "field.z",
+        "r",
+        -1.0,
+    )
     with pytest.raises(Exception, match="field 'speed'"):
         parse_map(["u=speed"])
 
@@ -185,10 +222,17 @@ def _bad(kind, tmp_path):
     rows = _good_rows()
     maps = []
     if kind == "missing":
-        return _csv(tmp_path, [r.rsplit(",", 1)[0] for r in rows], header="time,X"), maps, r"no column gives output 'u'"
+        return (
+            _csv(tmp_path, [r.rsplit(",", 1)[0] for r in rows], header="time,X"),
+            maps,
+            r"no column gives output 'u'",
+        )
     if kind == "misnamed":
-        return _csv(tmp_path, rows, header="time,X,speed"), ["velocity=u"], \
-            r"column 'velocity' .*not found in the header \(row 1\)"
+        return (
+            _csv(tmp_path, rows, header="time,X,speed"),
+            ["velocity=u"],
+            r"column 'velocity' .*not found in the header \(row 1\)",
+        )
     if kind == "nan":
         rows[4] = "0.08,1.0,nan"
         return _csv(tmp_path, rows), maps, r"column 'u', row 5 \(line 6\): 'nan'"
@@ -197,28 +241,63 @@ def _bad(kind, tmp_path):
         return _csv(tmp_path, rows), maps, r"column 'X', row 7 \(line 8\): empty"
     if kind == "non-monotonic":
         rows[9] = "0.10,1.0,0.09"
-        return _csv(tmp_path, rows), maps, r"column 'time', row 10 \(line 11\): timestamp 0.10 is earlier"
+        return (
+            _csv(tmp_path, rows),
+            maps,
+            r"column 'time', row 10 \(line 11\): timestamp 0.10 is earlier",
+        )
     if kind == "duplicate":
         rows[3] = "0.04,1.0,0.03"
-        return _csv(tmp_path, rows), maps, r"column 'time', row 4 \(line 5\): duplicate timestamp 0.04"
+        return (
+            _csv(tmp_path, rows),
+            maps,
+            r"column 'time', row 4 \(line 5\): duplicate timestamp 0.04",
+        )
     if kind == "too-few":
-        return _csv(tmp_path, rows[:5]), maps, r"column 'time', row 5 \(line 6\): the last of only 5 samples"
+        return (
+            _csv(tmp_path, rows[:5]),
+            maps,
+            r"column 'time', row 5 \(line 6\): the last of only 5 samples",
+        )
     if kind == "ns-as-s":
         rows = [f"{EPOCH_NS + k * 20_000_000},1.0,{0.01 * k}" for k in range(30)]
-        return _csv(tmp_path, rows), maps, r"column 'time', row 1 \(line 2\).*nanoseconds read as seconds"
+        return (
+            _csv(tmp_path, rows),
+            maps,
+            r"column 'time', row 1 \(line 2\).*nanoseconds read as seconds",
+        )
     if kind == "s-as-ns":
-        return _csv(tmp_path, rows, header="%time,X,u"), maps, r"column '%time', row 1 \(line 2\).*not an integer"
+        return (
+            _csv(tmp_path, rows, header="%time,X,u"),
+            maps,
+            r"column '%time', row 1 \(line 2\).*not an integer",
+        )
     if kind == "fields":
         rows[2] = "0.04,1.0"
         return _csv(tmp_path, rows), maps, r"row 3 \(line 4\): 2 fields: expected 3"
     if kind == "pwm-range":
         rows = [f"{0.02 * k:.2f},{1500 if k != 11 else 2100},{0.01 * k}" for k in range(30)]
-        return _csv(tmp_path, rows, header="time,pwm3,u"), maps, r"column 'pwm3', row 12 \(line 13\): 2100 us"
+        return (
+            _csv(tmp_path, rows, header="time,pwm3,u"),
+            maps,
+            r"column 'pwm3', row 12 \(line 13\): 2100 us",
+        )
     raise AssertionError(kind)
 
 
-BAD = ["missing", "misnamed", "nan", "empty", "non-monotonic", "duplicate", "too-few", "ns-as-s", "s-as-ns",
-       "fields", "pwm-range"]
+BAD = [
+    "missing",
+    "misnamed",
+    "nan",
+    "empty",
+    "non-monotonic",
+    "duplicate",
+    "too-few",
+    "ns-as-s",
+    "s-as-ns",
+    "fields",
+    "pwm-range",
+]
 
 
 @pytest.mark.parametrize("kind", BAD)

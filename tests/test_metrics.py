@@ -83,6 +83,7 @@ def test_sine_excluded_samples_count():
 # --------------------------------------------------- kernel accumulation vs metrics.py
 def _compare(res, i, channel, desired, actual, forces, eps):
     """Engine's in-kernel metrics of candidate i (channel) vs metrics.py on its record."""
+
     def pick(a):
         return a[i] if a.ndim == 1 else a[i, channel]
 
@@ -92,12 +93,15 @@ def _compare(res, i, channel, desired, actual, forces, eps):
     assert pick(res.excluded_samples) == excl
     assert pick(res.responsiveness) == pytest.approx(R, rel=1e-12, abs=1e-10)
     assert pick(res.normalised_responsiveness) == pytest.approx(
-        M.normalised_responsiveness(desired, actual), rel=1e-12, abs=1e-10)
+        M.normalised_responsiveness(desired, actual), rel=1e-12, abs=1e-10
+    )
     if forces is not None:
         tf = M.thrust_figures(forces, res.dt)
         np.testing.assert_allclose(res.thrust_peak[i], tf["peak"], rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(res.thrust_tv[i], tf["total_variation"], rtol=1e-10, atol=1e-9)
-        np.testing.assert_allclose(res.thrust_integral_sq[i], tf["integral_sq"], rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(
+            res.thrust_integral_sq[i], tf["integral_sq"], rtol=1e-10, atol=1e-12
+        )
 
 
 @pytest.mark.parametrize(
@@ -129,8 +133,11 @@ def test_kernel_metrics_equal_metrics_of_recorded_trajectory(vehicle, sub, param
 
 def test_kernel_metrics_combined_per_channel(vehicle):
     refs = {s: at.reference.schedule(s) for s in ("surge", "heading", "diving")}
-    d = CombinedDesign(at.design_pi(vehicle, 2, 40), at.design_smc(vehicle, "heading", [(0, -39, -40)]),
-                       at.design_smc(vehicle, "diving", [(0, -1, -2, -3)]))
+    d = CombinedDesign(
+        at.design_pi(vehicle, 2, 40),
+        at.design_smc(vehicle, "heading", [(0, -39, -40)]),
+        at.design_smc(vehicle, "diving", [(0, -1, -2, -3)]),
+    )
     res = at.simulate_vehicle(vehicle, d, refs["surge"], refs["heading"], refs["diving"], record=1)
     assert res.status_names == ["ok"]
     tr = res.trajectory(0)

@@ -1,4 +1,4 @@
-"""Pareto front of error against thrust effort (issue 6, point 5), checked by brute enumeration."""
+"""Pareto front of error against thrust effort, checked by brute enumeration."""
 
 from __future__ import annotations
 
@@ -20,8 +20,13 @@ def brute_front(e, f):
         if not (np.isfinite(e[i]) and np.isfinite(f[i])):
             continue
         dominated = any(
-            np.isfinite(e[j]) and np.isfinite(f[j]) and e[j] <= e[i] and f[j] <= f[i] and (e[j] < e[i] or f[j] < f[i])
-            for j in range(len(e)))
+            np.isfinite(e[j])
+            and np.isfinite(f[j])
+            and e[j] <= e[i]
+            and f[j] <= f[i]
+            and (e[j] < e[i] or f[j] < f[i])
+            for j in range(len(e))
+        )
         if not dominated:
             out.append(i)
     return sorted(out)
@@ -88,8 +93,14 @@ def test_study_front_streams_pages():
         sl = slice(ch[0].lo, ch[0].hi)
         m = ch[0].hi - ch[0].lo
         cols = {c: np.full(m, np.nan) for c in TRIAL_COLUMNS}
-        cols.update(p1=np.arange(ch[0].lo, ch[0].hi, dtype=float), p2=np.zeros(m), sae=e[sl], thrust_int_sq=f[sl],
-                    status=np.zeros(m, np.int8), reason=[None] * m)
+        cols.update(
+            p1=np.arange(ch[0].lo, ch[0].hi, dtype=float),
+            p2=np.zeros(m),
+            sae=e[sl],
+            thrust_int_sq=f[sl],
+            status=np.zeros(m, np.int8),
+            reason=[None] * m,
+        )
         assert store.write_chunk(info.id, ch[0], owner, np.arange(ch[0].lo, ch[0].hi), cols)
     study = search.Study(store, info)
     got = sorted(int(t.params[0]) for t in study.pareto("int_sq"))

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 import pytest
-
 import reference_model as rm
+
 from auvtune import reference as R
 from auvtune.errors import ValidationError
 
@@ -115,7 +115,7 @@ def test_table2_schedules(sub):
     for j, val in enumerate(printed):
         assert ref.value[600 * j + 1] == pytest.approx(val)
         assert ref.value[600 * (j + 1)] == pytest.approx(val)
-        assert np.allclose(ref.value[600 * j + 1: 600 * (j + 1) + 1], val)
+        assert np.allclose(ref.value[600 * j + 1 : 600 * (j + 1) + 1], val)
     # raw steps: analytic derivatives are 0 (no impulses)
     assert np.all(ref.d1 == 0) and np.all(ref.d2 == 0) and not ref.smoothed
     np.testing.assert_array_equal(ref.value, rm.table2_schedule(sub))
@@ -181,7 +181,9 @@ def test_csv_reference(tmp_path):
     p.write_text("t,value\n" + "".join(f"{a},{math.sin(a)}\n" for a in tt))
     ref = R.from_csv(p, dt=0.01)
     assert ref.steps == 601
-    np.testing.assert_allclose(ref.value, np.sin(ref.t), atol=2e-3)  # linear interpolation of a 0.1 s grid
+    np.testing.assert_allclose(
+        ref.value, np.sin(ref.t), atol=2e-3
+    )  # linear interpolation of a 0.1 s grid
     np.testing.assert_allclose(ref.d1[5:-5], np.cos(ref.t[5:-5]), atol=5e-2)
     p.write_text("t,value\n0,1\n1,nan\n")
     with pytest.raises(ValidationError, match="row 3 .*expected finite numbers"):

@@ -40,7 +40,9 @@ class _Collector(HTMLParser):
             self.images.append(dict(attrs))
 
     def handle_endtag(self, tag):
-        assert self.stack and self.stack[-1] == tag, f"unbalanced </{tag}> (open: {self.stack[-3:]})"
+        assert self.stack and self.stack[-1] == tag, (
+            f"unbalanced </{tag}> (open: {self.stack[-3:]})"
+        )
         self.stack.pop()
         if tag == "caption":
             self._in_caption = False
@@ -79,7 +81,9 @@ def test_results_json_structure(quick_report):
                 assert v is None or (isinstance(v, float) and v <= 100.0)
     # the paper's values ride along, typed in once
     paper = paper_values()
-    assert res["paper"]["table2"]["heading"]["error"] == paper["table2"]["heading"]["error"] == 2.98
+    assert (
+        res["paper"]["table2"]["heading"]["error"] == paper["table2"]["heading"]["error"] == 2.98
+    )
     assert res["paper"]["table3"]["diving"]["smoothed"]["sinusoid"] == 85.67
     assert res["paper_raw_mean"] == pytest.approx(79.80, abs=0.005)
     assert res["config"]["quick"] is True
@@ -101,7 +105,9 @@ def test_report_html_parses_with_tables_and_embedded_figures(quick_report):
     assert p.images, "no figure in the report"
     for img in p.images:
         src = img["src"]
-        assert src.startswith("data:image/png;base64,"), "figures must be embedded (offline report)"
+        assert src.startswith("data:image/png;base64,"), (
+            "figures must be embedded (offline report)"
+        )
         png = base64.b64decode(src.split(",", 1)[1])
         assert png[:8] == b"\x89PNG\r\n\x1a\n" and len(png) > 10_000
     assert "http://" not in text and "https://" not in text  # opens offline
@@ -118,8 +124,11 @@ def test_database_holds_every_candidate(quick_report):
         n = con.execute(f"select count(*) from {trial_table}").fetchone()[0]
     finally:
         con.close()
-    expected = sum(r["candidates"] for sub in ("surge", "heading", "diving")
-                   for r in res["table2"][sub]["readings"].values())
+    expected = sum(
+        r["candidates"]
+        for sub in ("surge", "heading", "diving")
+        for r in res["table2"][sub]["readings"].values()
+    )
     assert n == expected > 0
 
 
@@ -135,8 +144,18 @@ def test_table3_cells_match_an_independent_resimulation(quick_report):
     ref = refmod.test_signal("ramp", duration=res["config"]["test_duration"])
     v = default_vehicle()
     d = design_smc(v, "heading", [params["heading"]])
-    out = rm.simulate(v, "heading", ref.value, 0.01, k=d.k[0], h=d.h[0], eta=res["config"]["eta"],
-                      phi=res["config"]["phi"], r_d1=ref.d1, r_d2=ref.d2)
+    out = rm.simulate(
+        v,
+        "heading",
+        ref.value,
+        0.01,
+        k=d.k[0],
+        h=d.h[0],
+        eta=res["config"]["eta"],
+        phi=res["config"]["phi"],
+        r_d1=ref.d1,
+        r_d2=ref.d2,
+    )
     r, _ = rm.responsiveness(out["desired"], out["actual"], res["config"]["epsilon"])
     assert res["table3_subsystem"]["heading"]["raw"]["ramp"] == pytest.approx(r, abs=1e-4)
 

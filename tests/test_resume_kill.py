@@ -1,4 +1,4 @@
-"""kill -9 in the middle of a sweep, and two processes on one database (issue 3, point 7)."""
+"""kill -9 in the middle of a sweep, and two processes on one database."""
 
 from __future__ import annotations
 
@@ -17,8 +17,10 @@ from auvtune import search
 # of seconds of work: long enough to be killed in the middle.
 ARGS = ["tune", "heading", "--accuracy", "0.25", "--chunk-size", "636", "--study", "h", "--json"]
 N, CHUNK, CHUNKS = 12_720, 636, 20
-COLUMNS = "level, idx, p1, p2, p3, p4, eta, phi, omega_o, sae, iae, responsiveness, " \
-          "normalised_responsiveness, excluded_samples, status, reason, thrust_peak, thrust_tv, thrust_int_sq"
+COLUMNS = (
+    "level, idx, p1, p2, p3, p4, eta, phi, omega_o, sae, iae, responsiveness, "
+    "normalised_responsiveness, excluded_samples, status, reason, thrust_peak, thrust_tv, thrust_int_sq"
+)
 
 
 def _cmd(db):
@@ -88,8 +90,10 @@ def test_sigkill_mid_sweep_then_resume_equals_an_uninterrupted_run(tmp_path, ref
 
 def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):
     db = tmp_path / "shared.db"
-    procs = [subprocess.Popen(_cmd(db), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen(_cmd(db), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     for p, (_, err) in zip(procs, outs):
         assert p.returncode == 0, err

@@ -1,4 +1,4 @@
-"""Robust tuning (issue 6, point 4): every candidate over a scenario set, ranked by a statistic.
+"""Robust tuning: every candidate over a scenario set, ranked by a statistic.
 
 The study's stored figures are checked against simulations run here one
 scenario at a time (a batch per scenario, through the public engine calls with
@@ -25,7 +25,9 @@ V = at.default_vehicle()
 
 def small_set():
     s = load_scenarios()
-    return ScenarioSet("small", "", Uncertainty(samples=2, percent=20.0, seed=6), s.disturbances, s.noise)
+    return ScenarioSet(
+        "small", "", Uncertainty(samples=2, percent=20.0, seed=6), s.disturbances, s.noise
+    )
 
 
 def per_scenario(cfg, params):
@@ -34,13 +36,26 @@ def per_scenario(cfg, params):
     arr = cfg.robust.scenarios.build(cfg.vehicle, ev.refs[0].steps, ev.refs[0].dt)
     out = np.zeros((len(params), arr.S))
     for s in range(arr.S):
-        kw = dict(vehicles=arr.vehicles[arr.veh_idx[s]][None], disturbance=arr.tloss[s], current=arr.current[s],
-                  noise=arr.noise[s], settings=cfg.settings)
+        kw = dict(
+            vehicles=arr.vehicles[arr.veh_idx[s]][None],
+            disturbance=arr.tloss[s],
+            current=arr.current[s],
+            noise=arr.noise[s],
+            settings=cfg.settings,
+        )
         if cfg.subsystem == "surge":
-            r = at.simulate_surge(cfg.vehicle, at.design_pi(cfg.vehicle, params[:, 0], params[:, 1]), ev.refs, **kw)
+            r = at.simulate_surge(
+                cfg.vehicle, at.design_pi(cfg.vehicle, params[:, 0], params[:, 1]), ev.refs, **kw
+            )
         else:
-            r = at.simulate_smc(cfg.vehicle, at.design_smc(cfg.vehicle, cfg.subsystem, params), ev.refs,
-                                eta=cfg.eta, phi=cfg.phi, **kw)
+            r = at.simulate_smc(
+                cfg.vehicle,
+                at.design_smc(cfg.vehicle, cfg.subsystem, params),
+                ev.refs,
+                eta=cfg.eta,
+                phi=cfg.phi,
+                **kw,
+            )
         out[:, s] = r.sae
     return out
 
@@ -48,14 +63,22 @@ def per_scenario(cfg, params):
 @pytest.mark.parametrize("statistic", ["mean", "worst", "percentile"])
 def test_robust_heading_study_matches_scenario_by_scenario_runs(statistic):
     vt = V.with_thrusters(default_model())
-    cfg = search.default_config("heading", accuracy=10, range=(0, -40), vehicle=vt,
-                                robust=RobustSpec(small_set(), statistic=statistic, percentile=75.0))
+    cfg = search.default_config(
+        "heading",
+        accuracy=10,
+        range=(0, -40),
+        vehicle=vt,
+        robust=RobustSpec(small_set(), statistic=statistic, percentile=75.0),
+    )
     st = search.run_study(cfg, search.MemoryStore(), progress=None, calibrate=False)
     trials = sorted(st.trials(), key=lambda t: t.index)
     params = np.array([t.params for t in trials])
     sae = per_scenario(cfg, params)
-    want = {"mean": sae.mean(axis=1), "worst": sae.max(axis=1),
-            "percentile": np.percentile(sae, 75.0, axis=1)}[statistic]
+    want = {
+        "mean": sae.mean(axis=1),
+        "worst": sae.max(axis=1),
+        "percentile": np.percentile(sae, 75.0, axis=1),
+    }[statistic]
     got = np.array([t.sae for t in trials])
     np.testing.assert_allclose(got, want, rtol=1e-12)
     assert st.best().sae == pytest.approx(want.min(), rel=1e-12)
@@ -73,7 +96,9 @@ def test_robust_surge_study_and_the_nominal_identity_is_unchanged():
     st = search.run_study(robust, search.MemoryStore(), progress=None, calibrate=False)
     trials = [t for t in sorted(st.trials(), key=lambda t: t.index) if t.status == "ok"]
     params = np.array([t.params for t in trials])
-    np.testing.assert_allclose([t.sae for t in trials], per_scenario(robust, params).mean(axis=1), rtol=1e-12)
+    np.testing.assert_allclose(
+        [t.sae for t in trials], per_scenario(robust, params).mean(axis=1), rtol=1e-12
+    )
     # a study reloaded from its record evaluates the same (scenarios rebuilt from the stored definition)
     again = search.StudyConfig.from_dict(st.info.config, source="record")
     assert again.identity() == robust.identity()
@@ -83,31 +108,53 @@ def test_a_candidate_diverging_in_some_scenarios_is_not_robust():
     """K_p = 2 zeta omega (m - X_udot) + X_u is designed on the nominal m - X_udot = 8 kg; the
     sampled-data loop goes unstable near K_p dt / (m - X_udot) = 2. zeta = 90, omega = 1 is stable
     on the nominal vehicle (1435 N s/m) but not on vehicle sample 1 (m - X_udot = 6.66 kg)."""
-    robust = search.default_config("surge", grid=search.GridSpec(1.0, (0.0, 1.0), "product", "none",
-                                   params={"zeta_s": (80.0, 90.0, 10.0), "omega_ns": (1.0, 1.0, 1.0)}),
-                                   robust=RobustSpec(small_set()))
+    robust = search.default_config(
+        "surge",
+        grid=search.GridSpec(
+            1.0,
+            (0.0, 1.0),
+            "product",
+            "none",
+            params={"zeta_s": (80.0, 90.0, 10.0), "omega_ns": (1.0, 1.0, 1.0)},
+        ),
+        robust=RobustSpec(small_set()),
+    )
     st = search.run_study(robust, search.MemoryStore(), progress=None, calibrate=False)
     by = {t.params: t for t in st.trials()}
     assert by[(80.0, 1.0)].status == "ok"
     t = by[(90.0, 1.0)]
     assert t.status == "diverged" and t.sae is None
     assert t.reason.startswith("diverged in 4 of 8 scenarios (first: vehicle 1 / still water")
-    nominal = search.run_study(dataclasses.replace(robust, robust=None), search.MemoryStore(), progress=None, calibrate=False)
+    nominal = search.run_study(
+        dataclasses.replace(robust, robust=None),
+        search.MemoryStore(),
+        progress=None,
+        calibrate=False,
+    )
     assert {x.params: x.status for x in nominal.trials()}[(90.0, 1.0)] == "ok"
 
 
 def test_robust_study_files_are_validated(tmp_path):
     f = tmp_path / "study.toml"
-    f.write_text('subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
-                 '[robust]\nscenarios = "realistic"\nstatistic = "median"\n')
-    with pytest.raises(ValidationError, match=r"robust.statistic = 'median': expected one of mean, worst, percentile"):
+    f.write_text(
+        'subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
+        '[robust]\nscenarios = "realistic"\nstatistic = "median"\n'
+    )
+    with pytest.raises(
+        ValidationError,
+        match=r"robust.statistic = 'median': expected one of mean, worst, percentile",
+    ):
         search.load_config(f)
-    f.write_text('subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
-                 '[robust]\nscenarios = "missing.toml"\n')
+    f.write_text(
+        'subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
+        '[robust]\nscenarios = "missing.toml"\n'
+    )
     with pytest.raises(ValidationError, match="scenario file .*missing.toml.*: not found"):
         search.load_config(f)
-    (tmp_path / "set.toml").write_text('[uncertainty]\nsamples = 2\npercent = 10.0\n')
-    f.write_text('subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
-                 '[robust]\nscenarios = "set.toml"\nstatistic = "worst"\n')
+    (tmp_path / "set.toml").write_text("[uncertainty]\nsamples = 2\npercent = 10.0\n")
+    f.write_text(
+        'subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
+        '[robust]\nscenarios = "set.toml"\nstatistic = "worst"\n'
+    )
     cfg = search.load_config(f)
     assert cfg.robust.scenarios.size == 2 and cfg.robust.statistic == "worst"

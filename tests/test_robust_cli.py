@@ -1,5 +1,4 @@
-"""`auvtune robust`, `auvtune results --pareto`, `auvtune scenarios show` and the report's robust section
-(issue 6, points 4-6)."""
+"""`auvtune robust`, `auvtune results --pareto`, `auvtune scenarios show` and the report's robust section."""
 
 from __future__ import annotations
 
@@ -8,20 +7,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import one_line_error, run
 
 import auvtune as at
 from auvtune import report, search
-from cli_helpers import run, one_line_error
 
 
-@pytest.mark.parametrize("args, words", [
-    (["--scenarios", "nowhere.toml"], ["scenario file 'nowhere.toml': not found"]),
-    (["--thrusters", "nowhere.toml"], ["--thrusters = 'nowhere.toml': not found"]),
-    (["--percentile", "120", "--statistic", "percentile"], ["robust.percentile = 120.0: expected 0..100"]),
-    (["--top", "0"], ["--top = 0"]),
-])
+@pytest.mark.parametrize(
+    "args, words",
+    [
+        (["--scenarios", "nowhere.toml"], ["scenario file 'nowhere.toml': not found"]),
+        (["--thrusters", "nowhere.toml"], ["--thrusters = 'nowhere.toml': not found"]),
+        (
+            ["--percentile", "120", "--statistic", "percentile"],
+            ["robust.percentile = 120.0: expected 0..100"],
+        ),
+        (["--top", "0"], ["--top = 0"]),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_code_2(args, words, capsys, tmp_path):
-    code, _, err = run(["robust", "heading", "--accuracy", "10", *args, "--db", tmp_path / "r.db"], capsys)
+    code, _, err = run(
+        ["robust", "heading", "--accuracy", "10", *args, "--db", tmp_path / "r.db"], capsys
+    )
     one_line_error(code, err, *words)
 
 
@@ -43,15 +50,20 @@ def test_robust_run_then_results_pareto_prints_the_front(capsys, tmp_path):
     trials = [t for t in st.trials() if t.status == "ok"]
     e = np.array([t.error for t in trials])
     f = np.array([t.thrust_int_sq for t in trials])
-    dominated = [(e <= t.error) & (f <= t.thrust_int_sq) & ((e < t.error) | (f < t.thrust_int_sq)) for t in trials]
+    dominated = [
+        (e <= t.error) & (f <= t.thrust_int_sq) & ((e < t.error) | (f < t.thrust_int_sq))
+        for t in trials
+    ]
     want = sorted(t.params for t, d in zip(trials, dominated) if not d.any())
     assert sorted(tuple(t["params"]) for t in front) == want
     code, out, err = run(["results", "--db", db, "--pareto"], capsys)
     assert code == 0, err
-    pareto = out[out.index("Pareto front"):]
+    pareto = out[out.index("Pareto front") :]
     assert "[h_h1, h_h2, h_h3] =" in pareto  # Table 2's names head the column, one row per member
     rows = [ln.split("│")[1].strip() for ln in pareto.splitlines() if ln.startswith("│ [")]
-    assert sorted(rows) == sorted(st.pareto()[i].label(st.negative).partition(" = ")[2] for i in range(len(want)))
+    assert sorted(rows) == sorted(
+        st.pareto()[i].label(st.negative).partition(" = ")[2] for i in range(len(want))
+    )
     assert len(rows) == len(want) and "[-0, -10, -20]" in rows
     code, out, _ = run(["results", "--db", db, "--pareto", "--effort", "tv", "--json"], capsys)
     assert code == 0 and "pareto" in json.loads(out)["studies"][0]
@@ -95,19 +107,40 @@ def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
     current, the applied thrusts in the CSV stay within the T200 limits, and bad values are one line."""
     from auvtune.thrusters import default_model
 
-    code, out, err = run(["simulate", "heading", "--params=-0,-39,-40", "--thrusters", "t200",
-                          "--current=-0.2,0.1,0", "--out", tmp_path, "--json"], capsys)
+    code, out, err = run(
+        [
+            "simulate",
+            "heading",
+            "--params=-0,-39,-40",
+            "--thrusters",
+            "t200",
+            "--current=-0.2,0.1,0",
+            "--out",
+            tmp_path,
+            "--json",
+        ],
+        capsys,
+    )
     assert code == 0, err
     got = json.loads(out)
     m = default_model()
     v = at.default_vehicle().with_thrusters(m)
-    res = at.simulate_smc(v, at.design_smc(v, "heading", [[0, -39, -40]]), at.reference.schedule("heading"),
-                          current=[-0.2, 0.1, 0.0])
+    res = at.simulate_smc(
+        v,
+        at.design_smc(v, "heading", [[0, -39, -40]]),
+        at.reference.schedule("heading"),
+        current=[-0.2, 0.1, 0.0],
+    )
     assert got["iae"] == pytest.approx(float(res.iae[0]), rel=1e-12)
-    assert got["time_in_saturation"] == pytest.approx(float(res.time_in_saturation[0]), rel=1e-12) and \
-        got["time_in_saturation"] > 1.0  # the paper's heading gains saturate a T200
-    ideal = at.simulate_smc(at.default_vehicle(), at.design_smc(v, "heading", [[0, -39, -40]]),
-                            at.reference.schedule("heading"))
+    assert (
+        got["time_in_saturation"] == pytest.approx(float(res.time_in_saturation[0]), rel=1e-12)
+        and got["time_in_saturation"] > 1.0
+    )  # the paper's heading gains saturate a T200
+    ideal = at.simulate_smc(
+        at.default_vehicle(),
+        at.design_smc(v, "heading", [[0, -39, -40]]),
+        at.reference.schedule("heading"),
+    )
     assert abs(got["iae"] - float(ideal.iae[0])) > 0.1  # the options did change the simulation
     rows = np.genfromtxt(tmp_path / "trajectory.csv", delimiter=",", names=True)
     f = np.column_stack([rows[f"f{j}"] for j in range(1, 6)])
@@ -124,8 +157,10 @@ def test_vehicle_show_prints_the_thruster_model_and_what_each_axis_can_get(capsy
     from auvtune.thrusters import default_model
 
     f = tmp_path / "v.toml"
-    f.write_text(resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
-                 + '\n[thruster_model]\ncurve = "t200_16v"\nlag = 0.1\n')
+    f.write_text(
+        resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
+        + '\n[thruster_model]\ncurve = "t200_16v"\nlag = 0.1\n'
+    )
     code, out, err = run(["vehicle", "show", f, "--json"], capsys)
     assert code == 0, err
     tm = json.loads(out)["thruster_model"]

@@ -1,4 +1,4 @@
-"""Scenario sets (issue 6, points 2-3): currents, T_loss series, sensor noise, Monte Carlo uncertainty.
+"""Scenario sets: currents, T_loss series, sensor noise, Monte Carlo uncertainty.
 
 Checked against their definitions: closed forms for the series, sample
 statistics for the random parts (with tolerances from their sampling
@@ -15,8 +15,15 @@ import pytest
 
 import auvtune as at
 from auvtune.errors import ValidationError
-from auvtune.scenarios import (HYDRODYNAMIC, Current, Noise, ScenarioSet, TLoss, Uncertainty, aggregate,
-                               load_scenarios)
+from auvtune.scenarios import (
+    HYDRODYNAMIC,
+    Current,
+    ScenarioSet,
+    TLoss,
+    Uncertainty,
+    aggregate,
+    load_scenarios,
+)
 
 V = at.default_vehicle()
 K1, DT = 3001, 0.01
@@ -29,9 +36,13 @@ def test_packaged_set_is_32_scenarios_uncertainty_times_disturbances():
     assert arr.vehicles.shape == (8, 23) and arr.tloss.shape == (32, K1, 6)
     assert arr.current.shape == (32, K1, 3) and arr.noise.shape == (32, K1, 12)
     assert arr.veh_idx.tolist() == [s_ // 4 for s_ in range(32)]
-    assert np.array_equal(arr.vehicles[0], at.vehicle.vehicle_to_array(V))  # sample 0 is the nominal vehicle
+    assert np.array_equal(
+        arr.vehicles[0], at.vehicle.vehicle_to_array(V)
+    )  # sample 0 is the nominal vehicle
     # scenario s = u * 4 + d: same disturbance for equal d, same vehicle for equal u
-    assert np.array_equal(arr.current[1], arr.current[5]) and not np.array_equal(arr.current[1], arr.current[2])
+    assert np.array_equal(arr.current[1], arr.current[5]) and not np.array_equal(
+        arr.current[1], arr.current[2]
+    )
     assert s.scenario_names()[5] == "vehicle 1 / head current"
 
 
@@ -41,7 +52,13 @@ def test_build_is_reproducible_and_noise_is_common_to_candidates():
     for f in ("vehicles", "tloss", "current", "noise"):
         assert np.array_equal(getattr(a, f), getattr(b, f))
     # scenario s's noise does not depend on how many scenarios there are
-    small = ScenarioSet(s.name, s.description, Uncertainty(samples=2, percent=20.0, seed=6), s.disturbances, s.noise)
+    small = ScenarioSet(
+        s.name,
+        s.description,
+        Uncertainty(samples=2, percent=20.0, seed=6),
+        s.disturbances,
+        s.noise,
+    )
     assert np.array_equal(small.build(V, K1, DT).noise, a.noise[:8])
     # the noise has the specified standard deviation in every column (chi-square tolerance, 12 sigma)
     sd = np.array([s.noise.std.get(n, 0.0) for n in at.dynamics.FULL_STATE])
@@ -63,7 +80,9 @@ def test_uniform_uncertainty_within_percent_zero_stays_zero_and_seeded():
         assert np.all(np.abs(d) <= 0.15 + 1e-12)
         # uniform on [-0.15, 0.15]: mean 0 (std 0.087 / sqrt(300) = 0.005), range close to the ends
         assert abs(d.mean()) < 0.03 and d.max() > 0.14 and d.min() < -0.14
-    assert all(v.g == V.g and v.l_x5 == V.l_x5 for v in vs)  # g and the lever arms are not perturbed
+    assert all(
+        v.g == V.g and v.l_x5 == V.l_x5 for v in vs
+    )  # g and the lever arms are not perturbed
     again = Uncertainty(samples=300, percent=15.0, seed=3, include_nominal=False).sample(V)
     assert [v.X_u for v in again] == [v.X_u for v in vs]
     other = Uncertainty(samples=300, percent=15.0, seed=4, include_nominal=False).sample(V)
@@ -73,8 +92,12 @@ def test_uniform_uncertainty_within_percent_zero_stays_zero_and_seeded():
 def test_covariance_uncertainty_has_the_given_mean_and_covariance():
     names = ["X_u", "X_udot"]
     C = np.array([[0.04, 0.01], [0.01, 0.09]])
-    u = Uncertainty(samples=4001, parameters=tuple(names), covariance={"names": names, "mean": [-5.0, 2.0],
-                    "matrix": C.tolist()}, seed=1)
+    u = Uncertainty(
+        samples=4001,
+        parameters=tuple(names),
+        covariance={"names": names, "mean": [-5.0, 2.0], "matrix": C.tolist()},
+        seed=1,
+    )
     x = np.array([[v.X_u, v.X_udot] for v in u.sample(V)[1:]])
     assert np.abs(x.mean(axis=0) - [-5.0, 2.0]).max() < 6 * math.sqrt(0.09 / 4000)
     assert np.abs(np.cov(x.T) - C).max() < 0.012  # ~6 standard errors of the sample covariance
@@ -106,14 +129,22 @@ def test_current_series_convention_and_variation():
     assert np.abs(s[:, 0]).max() < 1e-15 * 10 and np.all(s[:, 2] == 0.05)
     north = Current(speed=0.3, direction=0.0, turn_rate=2.0).series(K1, DT)
     np.testing.assert_allclose(np.hypot(north[:, 0], north[:, 1]), 0.3, rtol=1e-14)
-    np.testing.assert_allclose(np.arctan2(north[:, 1], north[:, 0])[:1000], np.deg2rad(2.0 * t[:1000]), atol=1e-12)
+    np.testing.assert_allclose(
+        np.arctan2(north[:, 1], north[:, 0])[:1000], np.deg2rad(2.0 * t[:1000]), atol=1e-12
+    )
 
 
 def test_tloss_series(tmp_path):
     t = np.arange(K1) * DT
-    assert np.array_equal(TLoss("u", "step", value=-0.1, at=10.0).series(K1, DT), np.where(t >= 10.0 - 1e-11, -0.1, 0.0))
-    np.testing.assert_allclose(TLoss("r", "sine", value=0.1, amplitude=0.3, period=12.0).series(K1, DT),
-                               0.1 + 0.3 * np.sin(2 * np.pi * t / 12.0), rtol=1e-13)
+    assert np.array_equal(
+        TLoss("u", "step", value=-0.1, at=10.0).series(K1, DT),
+        np.where(t >= 10.0 - 1e-11, -0.1, 0.0),
+    )
+    np.testing.assert_allclose(
+        TLoss("r", "sine", value=0.1, amplitude=0.3, period=12.0).series(K1, DT),
+        0.1 + 0.3 * np.sin(2 * np.pi * t / 12.0),
+        rtol=1e-13,
+    )
     ou = TLoss("w", "ou", std=0.05, tau=0.5, seed=1).series(200_001, DT)
     assert abs(ou.std() / 0.05 - 1) < 0.05  # correlation time 50 samples: ~4000 independent ones
     lag1 = np.corrcoef(ou[:-1], ou[1:])[0, 1]
@@ -125,26 +156,47 @@ def test_tloss_series(tmp_path):
 
 
 def test_disturbance_case_sums_t_loss_per_axis():
-    s = ScenarioSet.from_dict({"disturbances": [{"name": "two", "t_loss": [
-        {"axis": "u", "value": 0.1}, {"axis": "u", "kind": "step", "value": 0.2, "at": 1.0}, {"axis": "r", "value": -1}]}]})
+    s = ScenarioSet.from_dict(
+        {
+            "disturbances": [
+                {
+                    "name": "two",
+                    "t_loss": [
+                        {"axis": "u", "value": 0.1},
+                        {"axis": "u", "kind": "step", "value": 0.2, "at": 1.0},
+                        {"axis": "r", "value": -1},
+                    ],
+                }
+            ]
+        }
+    )
     tl = s.disturbances[0].tloss_series(301, DT)
     t = np.arange(301) * DT
     np.testing.assert_allclose(tl[:, 0], 0.1 + np.where(t >= 1.0 - 1e-11, 0.2, 0.0))
     assert np.all(tl[:, 5] == -1) and np.all(tl[:, 1:5] == 0)
 
 
-@pytest.mark.parametrize("table, message", [
-    ({"uncertainty": {"samples": 0}}, "uncertainty.samples = 0: expected an integer >= 1"),
-    ({"uncertainty": {"percent": 120}}, "expected less than 100"),
-    ({"uncertainty": {"parameters": ["g"]}}, "uncertainty.parameters: 'g'"),
-    ({"noise": {"std": {"psi": -1}}}, "noise.std.psi = -1: expected a number >= 0"),
-    ({"noise": {"std": {"yaw": 1}}}, "noise.std.yaw: unknown key"),
-    ({"disturbances": [{"current": {"speed": -1}}]}, "disturbances[0].current.speed = -1.0: expected a speed >= 0"),
-    ({"disturbances": [{"t_loss": [{"axis": "x"}]}]}, "disturbances[0].t_loss[0].axis = 'x'"),
-    ({"disturbances": [{"t_loss": [{"axis": "u", "kind": "ou", "tau": 0}]}]}, "t_loss[0].tau = 0: expected a positive"),
-    ({"disturbances": []}, "expected a non-empty array of tables"),
-    ({"colour": 1}, "set.toml.colour: unknown key"),
-])
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"uncertainty": {"samples": 0}}, "uncertainty.samples = 0: expected an integer >= 1"),
+        ({"uncertainty": {"percent": 120}}, "expected less than 100"),
+        ({"uncertainty": {"parameters": ["g"]}}, "uncertainty.parameters: 'g'"),
+        ({"noise": {"std": {"psi": -1}}}, "noise.std.psi = -1: expected a number >= 0"),
+        ({"noise": {"std": {"yaw": 1}}}, "noise.std.yaw: unknown key"),
+        (
+            {"disturbances": [{"current": {"speed": -1}}]},
+            "disturbances[0].current.speed = -1.0: expected a speed >= 0",
+        ),
+        ({"disturbances": [{"t_loss": [{"axis": "x"}]}]}, "disturbances[0].t_loss[0].axis = 'x'"),
+        (
+            {"disturbances": [{"t_loss": [{"axis": "u", "kind": "ou", "tau": 0}]}]},
+            "t_loss[0].tau = 0: expected a positive",
+        ),
+        ({"disturbances": []}, "expected a non-empty array of tables"),
+        ({"colour": 1}, "set.toml.colour: unknown key"),
+    ],
+)
 def test_bad_scenario_files_name_the_field(table, message):
     with pytest.raises(ValidationError) as ei:
         ScenarioSet.from_dict(table, source="set.toml")
@@ -169,8 +221,11 @@ def test_aggregate_statistics_against_sorting():
     srt = np.sort(v, axis=1)
     q = 0.9 * 31  # linear interpolation between order statistics
     lo = int(math.floor(q))
-    np.testing.assert_allclose(aggregate(v, "percentile", 90), srt[:, lo] + (q - lo) * (srt[:, lo + 1] - srt[:, lo]),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        aggregate(v, "percentile", 90),
+        srt[:, lo] + (q - lo) * (srt[:, lo + 1] - srt[:, lo]),
+        rtol=1e-12,
+    )
     v[3, 7] = np.inf
     v[4, 0] = np.nan
     out = aggregate(v, "mean")

@@ -1,4 +1,4 @@
-"""Disturbances and real thrusters in the engine (issue 6, points 1-2), against independent references.
+"""Disturbances and real thrusters in the engine, against independent references.
 
 * The drift test: controller off, current on; the vehicle's velocity relaxes
   to the current's, u(t) = u_c (1 - exp(X_u t / (m - X_udot))), and it drifts
@@ -45,8 +45,17 @@ def Rot(ph, th, ps):
 
 
 def Tmat(v):
-    return np.array([[0, 0, 1, 1, 0], [0, 0, 0, 0, 0], [-1, -1, 0, 0, -1], [v.l_y1, -v.l_y2, 0, 0, 0],
-                     [-v.l_x1, -v.l_x2, 0, 0, v.l_x5], [0, 0, -v.l_y3, v.l_y4, 0]], float)
+    return np.array(
+        [
+            [0, 0, 1, 1, 0],
+            [0, 0, 0, 0, 0],
+            [-1, -1, 0, 0, -1],
+            [v.l_y1, -v.l_y2, 0, 0, 0],
+            [-v.l_x1, -v.l_x2, 0, 0, v.l_x5],
+            [0, 0, -v.l_y3, v.l_y4, 0],
+        ],
+        float,
+    )
 
 
 def nu_dot(v, nu, nu_r, eta_ang, tau, tl):
@@ -54,14 +63,20 @@ def nu_dot(v, nu, nu_r, eta_ang, tau, tl):
     u, vv, w, p, q, r = nu_r
     ph, th = eta_ang[0], eta_ang[1]
     W = v.m * v.g
-    return np.array([
-        ((v.X_u + v.X_uu * abs(u)) * u + tau[0]) / (v.m - v.X_udot) + tl[0],
-        ((v.Y_v + v.Y_vv * abs(vv)) * vv + v.Y_r * r + tau[1]) / (v.m - v.Y_vdot) + tl[1],
-        ((v.Z_w + v.Z_ww * abs(w)) * w + v.Z_q * q + tau[2]) / (v.m - v.Z_wdot) + tl[2],
-        ((v.K_p + v.K_pp * abs(p)) * p + W * v.z_b * math.sin(ph) + tau[3]) / (v.I_x - v.K_pdot) + tl[3],
-        ((v.M_q + v.M_qq * abs(q)) * q + v.M_w * w + W * v.z_b * math.sin(th) + tau[4]) / (v.I_y - v.M_qdot) + tl[4],
-        ((v.N_r + v.N_rr * abs(r)) * r + v.N_v * vv + tau[5]) / (v.I_z - v.N_rdot) + tl[5],
-    ])
+    return np.array(
+        [
+            ((v.X_u + v.X_uu * abs(u)) * u + tau[0]) / (v.m - v.X_udot) + tl[0],
+            ((v.Y_v + v.Y_vv * abs(vv)) * vv + v.Y_r * r + tau[1]) / (v.m - v.Y_vdot) + tl[1],
+            ((v.Z_w + v.Z_ww * abs(w)) * w + v.Z_q * q + tau[2]) / (v.m - v.Z_wdot) + tl[2],
+            ((v.K_p + v.K_pp * abs(p)) * p + W * v.z_b * math.sin(ph) + tau[3])
+            / (v.I_x - v.K_pdot)
+            + tl[3],
+            ((v.M_q + v.M_qq * abs(q)) * q + v.M_w * w + W * v.z_b * math.sin(th) + tau[4])
+            / (v.I_y - v.M_qdot)
+            + tl[4],
+            ((v.N_r + v.N_rr * abs(r)) * r + v.N_v * vv + tau[5]) / (v.I_z - v.N_rdot) + tl[5],
+        ]
+    )
 
 
 def lag_step(c, f, T, dt):
@@ -80,7 +95,9 @@ def ode(fun, y, t0, t1):
 @pytest.mark.parametrize("speed, direction", [(0.3, 0.0), (0.25, 90.0)])
 def test_vehicle_drifts_at_the_current_speed_with_the_controller_off(speed, direction):
     dt, K = 0.01, 3000
-    cur = np.array([speed * math.cos(math.radians(direction)), speed * math.sin(math.radians(direction)), 0.0])
+    cur = np.array(
+        [speed * math.cos(math.radians(direction)), speed * math.sin(math.radians(direction)), 0.0]
+    )
     xend, rec, st = at.simulate_open_loop(V, np.zeros((K + 1, 6)), dt, record=1, current=cur)
     assert st[0] == 0
     x = rec[0, :, :12]
@@ -101,7 +118,9 @@ def test_vehicle_drifts_at_the_current_speed_with_the_controller_off(speed, dire
 def test_current_off_by_default_and_zero_current_changes_nothing():
     d = at.design_smc(V, "heading", [[0, -3, -4]])
     a = at.simulate_smc(V, d, R.schedule("heading"))
-    b = at.simulate_smc(V, d, R.schedule("heading"), current=np.zeros(3), noise=np.zeros((3001, 12)))
+    b = at.simulate_smc(
+        V, d, R.schedule("heading"), current=np.zeros(3), noise=np.zeros((3001, 12))
+    )
     assert np.array_equal(a.acc, b.acc) and np.array_equal(a.thrust_tv, b.thrust_tv)
 
 
@@ -177,31 +196,45 @@ def _case(sub, dur):
     K1 = int(round(dur / 0.01)) + 1
     r = ref.value[:K1]
     rng = np.random.default_rng(5)
-    cur = np.column_stack([0.2 + 0.05 * np.sin(np.arange(K1) * 0.01), np.full(K1, -0.1), np.full(K1, 0.03)])
+    cur = np.column_stack(
+        [0.2 + 0.05 * np.sin(np.arange(K1) * 0.01), np.full(K1, -0.1), np.full(K1, 0.03)]
+    )
     noise = rng.normal(size=(K1, 12)) * 0.004
     tl = np.zeros((K1, 6))
     tl[:, {"surge": 0, "heading": 5, "diving": 2}[sub]] = 0.05 * np.sin(np.arange(K1) * 0.02)
     return R.Reference("case", 0.01, r, np.zeros(K1), np.zeros(K1)), cur, noise, tl
 
 
-@pytest.mark.parametrize("sub, params", [("surge", (1.0, 3.0)), ("heading", (0, -5, -8)), ("diving", (0, -1, -2, -3))])
+@pytest.mark.parametrize(
+    "sub, params", [("surge", (1.0, 3.0)), ("heading", (0, -5, -8)), ("diving", (0, -1, -2, -3))]
+)
 def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, params, accuracy):
     ref, cur, noise, tl = _case(sub, 8.0)
-    thr = ThrusterModel(f_min=(-6.0,) * 5, f_max=(8.0,) * 5, lag=0.08)  # small limits: saturation happens
+    thr = ThrusterModel(
+        f_min=(-6.0,) * 5, f_max=(8.0,) * 5, lag=0.08
+    )  # small limits: saturation happens
     if sub == "surge":
         d = at.design_pi(V, params[0], params[1])
-        res = at.simulate_surge(V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1)
+        res = at.simulate_surge(
+            V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1
+        )
         gains = (d.proportional_gain[0], d.integral_gain[0])
     else:
         d = at.design_smc(V, sub, [params])
-        res = at.simulate_smc(V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1)
+        res = at.simulate_smc(
+            V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1
+        )
         n = len(params)
         xd = np.zeros((ref.steps, 2 * n))
-        xd[:, {"heading": 2, "diving": 3}[sub]] = ref.value  # raw steps: x_d = (0.., r), xdot_d = 0
+        xd[:, {"heading": 2, "diving": 3}[sub]] = (
+            ref.value
+        )  # raw steps: x_d = (0.., r), xdot_d = 0
         gains = (d.k[0], d.h[0], d.hb[0], xd)
     out = ref_subsystem(sub, gains, ref.value, 0.01, thr=thr, cur=cur, noise=noise, tl=tl)
     tr = res.trajectory(0)
-    names = {"surge": ["u"], "heading": ["v", "r", "psi"], "diving": ["w", "q", "theta", "z_n"]}[sub]
+    names = {"surge": ["u"], "heading": ["v", "r", "psi"], "diving": ["w", "q", "theta", "z_n"]}[
+        sub
+    ]
     x = np.column_stack([tr[c] for c in names])
     accuracy(f"realistic {sub}: states", rel(x, out["x"]), TOL)
     f = np.column_stack([tr[f"f{j}"] for j in range(1, 6)])
@@ -248,8 +281,17 @@ def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
     dh = at.design_smc(V, "heading", [[0, -3, -4]])
     dd = at.design_smc(V, "diving", [[0, -1, -2, -3]])
     mk = lambda a: R.Reference("r", dt, a, np.zeros(K1), np.zeros(K1))  # noqa: E731
-    res = at.simulate_vehicle(V, CombinedDesign(dp, dh, dd), mk(ru), mk(rpsi), mk(rz), thrusters=thr,
-                              current=cur, noise=noise, record=1)
+    res = at.simulate_vehicle(
+        V,
+        CombinedDesign(dp, dh, dd),
+        mk(ru),
+        mk(rpsi),
+        mk(rz),
+        thrusters=thr,
+        current=cur,
+        noise=noise,
+        record=1,
+    )
     T = Tmat(V)
     y, fl, integ = np.zeros(12), np.zeros(5), 0.0
     X_hist, f_hist = np.zeros((K1, 12)), np.zeros((K1, 5))
@@ -279,10 +321,16 @@ def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
             nu = s[6:]
             nu_r = nu.copy()
             nu_r[:3] = nu[:3] - Rm.T @ cur[k]
-            E = np.array([[1, math.sin(ph) * math.tan(th), math.cos(ph) * math.tan(th)],
-                          [0, math.cos(ph), -math.sin(ph)],
-                          [0, math.sin(ph) / math.cos(th), math.cos(ph) / math.cos(th)]])
-            return np.concatenate([Rm @ nu[:3], E @ nu[3:], nu_dot(V, nu, nu_r, s[3:6], tau, np.zeros(6))])
+            E = np.array(
+                [
+                    [1, math.sin(ph) * math.tan(th), math.cos(ph) * math.tan(th)],
+                    [0, math.cos(ph), -math.sin(ph)],
+                    [0, math.sin(ph) / math.cos(th), math.cos(ph) / math.cos(th)],
+                ]
+            )
+            return np.concatenate(
+                [Rm @ nu[:3], E @ nu[3:], nu_dot(V, nu, nu_r, s[3:6], tau, np.zeros(6))]
+            )
 
         y = ode(rhs, y, k * dt, (k + 1) * dt)
     rec = res.records[0]
@@ -305,7 +353,9 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
     vt = V.with_thrusters(default_model())
     again = at.simulate_smc(vt, d, R.schedule("heading"))
     assert np.array_equal(again.acc, real.acc)
-    assert np.array_equal(at.simulate_smc(vt, d, R.schedule("heading"), thrusters=False).acc, ideal.acc)
+    assert np.array_equal(
+        at.simulate_smc(vt, d, R.schedule("heading"), thrusters=False).acc, ideal.acc
+    )
 
 
 def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
@@ -318,15 +368,21 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     import subprocess
     import sys
 
-    code = ("import json, auvtune as at\n"
-            "from auvtune.thrusters import default_model\n"
-            "v = at.default_vehicle()\n"
-            "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
-            "                      at.reference.smoothed(at.reference.schedule('surge')), thrusters=default_model())\n"
-            "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n")
+    code = (
+        "import json, auvtune as at\n"
+        "from auvtune.thrusters import default_model\n"
+        "v = at.default_vehicle()\n"
+        "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
+        "                      at.reference.smoothed(at.reference.schedule('surge')), thrusters=default_model())\n"
+        "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n"
+    )
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
-            for _ in range(2)]
+    runs = [
+        subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+        )
+        for _ in range(2)
+    ]
     for r in runs:
         assert r.returncode == 0, r.stderr
     cold, warm = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)

@@ -1,4 +1,4 @@
-"""Grids and enumeration by index (issue 3, points 1-4), checked against itertools.
+"""Grids and enumeration by index, checked against itertools.
 
 itertools enumerates the candidates by materialising them; the search never
 does. Every unranking here is compared with the itertools sequence (filtered
@@ -35,13 +35,16 @@ def test_axis_values_follow_table2_direction_and_have_no_float_noise():
     assert Axis(-1, -40, 1).zero is None
 
 
-@pytest.mark.parametrize("lo,hi,step,match", [
-    (0, 0, 1, "empty range"),
-    (0, -40, 0, "positive step"),
-    (0, -40, -1, "positive step"),
-    (0, -40, 0.3, r"does not divide the range 0..-40 .*0\.25 or 0\.4.*0..-39.9"),
-    (0, float("nan"), 1, "finite"),
-])
+@pytest.mark.parametrize(
+    "lo,hi,step,match",
+    [
+        (0, 0, 1, "empty range"),
+        (0, -40, 0, "positive step"),
+        (0, -40, -1, "positive step"),
+        (0, -40, 0.3, r"does not divide the range 0..-40 .*0\.25 or 0\.4.*0..-39.9"),
+        (0, float("nan"), 1, "finite"),
+    ],
+)
 def test_axis_rejects_bad_input_with_one_line(lo, hi, step, match):
     with pytest.raises(ValidationError, match=match) as exc:
         Axis(lo, hi, step, "--range")
@@ -85,8 +88,10 @@ def test_multiset_unrank_equals_itertools_order(V, k):
     np.testing.assert_array_equal(sp.rank(want), np.arange(len(want)))
 
 
-@pytest.mark.parametrize("lo,hi,k,repeats", [(0, -8, 3, False), (0, -6, 4, False), (-4, 4, 3, False),
-                                             (4, -4, 3, True), (0, -5, 3, True)])
+@pytest.mark.parametrize(
+    "lo,hi,k,repeats",
+    [(0, -8, 3, False), (0, -6, 4, False), (-4, 4, 3, False), (4, -4, 3, True), (0, -5, 3, True)],
+)
 def test_zero_constrained_sets_equal_filtered_itertools(lo, hi, k, repeats):
     ax = Axis(lo, hi, 1)
     sp = SetSpace(ax, k, repeats=repeats, zero=True)
@@ -101,8 +106,11 @@ def test_zero_constrained_sets_equal_filtered_itertools(lo, hi, k, repeats):
 def test_product_unrank_equals_filtered_itertools_product(zero):
     axes = [Axis(0, -3, 1), Axis(2, -2, 1), Axis(-1, -3, 1), Axis(0, 2, 1)]
     sp = ProductSpace(axes, zero=zero)
-    want = [t for t in itertools.product(*[range(a.n) for a in axes])
-            if not zero or sum(a.zero is not None and i == a.zero for i, a in zip(t, axes)) == 1]
+    want = [
+        t
+        for t in itertools.product(*[range(a.n) for a in axes])
+        if not zero or sum(a.zero is not None and i == a.zero for i, a in zip(t, axes)) == 1
+    ]
     want = np.array(want)
     assert sp.count == len(want)
     np.testing.assert_array_equal(sp.unrank(np.arange(sp.count)), want)
@@ -115,7 +123,9 @@ def test_rank_inverts_unrank_on_random_indices(V, k, data):
     sp = SetSpace(Axis(0, -(V - 1), 1), k, zero=True)
     if sp.count == 0:
         return
-    idx = np.array(data.draw(st.lists(st.integers(0, sp.count - 1), min_size=1, max_size=20)), np.int64)
+    idx = np.array(
+        data.draw(st.lists(st.integers(0, sp.count - 1), min_size=1, max_size=20)), np.int64
+    )
     rows = sp.unrank(idx)
     assert np.all(np.diff(rows, axis=1) > 0)  # distinct values in grid order
     assert np.all((rows == 0).sum(axis=1) == 1)  # exactly one zero
@@ -144,25 +154,35 @@ def test_far_indices_of_a_huge_grid_unrank_without_materialising():
 
 
 def test_extras_multiply_the_space_and_decode_in_mixed_radix():
-    cfg = search.default_config("heading", accuracy=10, search={"eta": (1, 3, 1), "phi": (0.5, 1, 0.5)})
+    cfg = search.default_config(
+        "heading", accuracy=10, search={"eta": (1, 3, 1), "phi": (0.5, 1, 0.5)}
+    )
     sp = cfg.space()
     assert sp.count == 6 * 3 * 2  # C(4, 2) sets x 3 eta x 2 phi
     params, ex = sp.decode(np.arange(sp.count))
-    want = [(d, e, f) for d in itertools.combinations([-10, -20, -30, -40], 2)
-            for e in (1, 2, 3) for f in (0.5, 1.0)]
-    assert [(tuple(p[1:]), e, f) for p, e, f in zip(params.tolist(), ex["eta"], ex["phi"])] == \
-        [((float(a), float(b)), float(e), f) for (a, b), e, f in want]
+    want = [
+        (d, e, f)
+        for d in itertools.combinations([-10, -20, -30, -40], 2)
+        for e in (1, 2, 3)
+        for f in (0.5, 1.0)
+    ]
+    assert [(tuple(p[1:]), e, f) for p, e, f in zip(params.tolist(), ex["eta"], ex["phi"])] == [
+        ((float(a), float(b)), float(e), f) for (a, b), e, f in want
+    ]
 
 
 # ----------------------------------------------------------------- config errors
-@pytest.mark.parametrize("kw,match", [
-    (dict(params={"h_h9": (0, -1, 1)}), "unknown parameter"),
-    (dict(search={"zeta_s": (0, 1, 1)}), "unknown searched parameter"),
-    (dict(enumerate="combinations", params={"h_h1": (0, -4, 1)}), "expected product"),
-    (dict(range=(-1, -40)), "does not contain 0"),
-    (dict(error="mean"), "expected sum or integral"),
-    (dict(phi=0.0), "positive"),
-])
+@pytest.mark.parametrize(
+    "kw,match",
+    [
+        (dict(params={"h_h9": (0, -1, 1)}), "unknown parameter"),
+        (dict(search={"zeta_s": (0, 1, 1)}), "unknown searched parameter"),
+        (dict(enumerate="combinations", params={"h_h1": (0, -4, 1)}), "expected product"),
+        (dict(range=(-1, -40)), "does not contain 0"),
+        (dict(error="mean"), "expected sum or integral"),
+        (dict(phi=0.0), "positive"),
+    ],
+)
 def test_config_errors_name_the_field(kw, match):
     with pytest.raises(ValidationError, match=match):
         search.default_config("heading", **kw)

@@ -1,4 +1,4 @@
-"""Running studies end to end (issue 3, "What it must show")."""
+"""Running studies end to end."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import math
 
 import numpy as np
 import pytest
-
 import reference_model as rm
+
 from auvtune import search
 from auvtune.control import design_pi, design_smc
 from auvtune.errors import StudyMismatchError
@@ -23,10 +23,18 @@ def assert_same_trials(a, b):
     """Same candidates, statuses and figures. A candidate's figures can differ in the
     last bit when it sits elsewhere in a batch (vectorised kernels), hence rtol."""
     ra, rb = list(a.trials()), list(b.trials())
-    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == \
-        [(t.level, t.index, t.params, t.extras, t.status) for t in rb]
-    for f in ("sae", "iae", "responsiveness", "normalised_responsiveness", "thrust_peak", "thrust_tv",
-              "thrust_int_sq"):
+    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == [
+        (t.level, t.index, t.params, t.extras, t.status) for t in rb
+    ]
+    for f in (
+        "sae",
+        "iae",
+        "responsiveness",
+        "normalised_responsiveness",
+        "thrust_peak",
+        "thrust_tv",
+        "thrust_int_sq",
+    ):
         x = np.array([getattr(t, f) for t in ra], dtype=float)
         y = np.array([getattr(t, f) for t in rb], dtype=float)
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
@@ -38,15 +46,20 @@ def test_combinations_ranking_equals_the_same_sets_pulled_out_of_a_product_run()
     (tuples in grid order), rank identically with the same errors."""
     kw = dict(accuracy=2, range=(0, -20))
     comb = search.run_study(search.default_config("heading", **kw), MemoryStore())
-    prod = search.run_study(search.default_config("heading", enumerate="product", **kw), MemoryStore())
+    prod = search.run_study(
+        search.default_config("heading", enumerate="product", **kw), MemoryStore()
+    )
     assert comb.counts()["candidates"] == math.comb(10, 2) == 45
     assert prod.counts()["candidates"] == 3 * 10 * 10  # the zero in any of three places
     ranked_c = [(t.params, t.error) for t in comb.top(1000)]
-    pulled = [(t.params, t.error) for t in prod.top(1000)
-              if t.params[0] > t.params[1] > t.params[2]]  # grid order 0, -2, ..., -20
+    pulled = [
+        (t.params, t.error) for t in prod.top(1000) if t.params[0] > t.params[1] > t.params[2]
+    ]  # grid order 0, -2, ..., -20
     assert len(ranked_c) == len(pulled) == 45
     assert [p for p, _ in ranked_c] == [p for p, _ in pulled]
-    np.testing.assert_allclose([e for _, e in ranked_c], [e for _, e in pulled], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(
+        [e for _, e in ranked_c], [e for _, e in pulled], rtol=1e-12, atol=0
+    )
 
 
 # -------------------------------------------------------------------- refinement (point 5)
@@ -55,7 +68,9 @@ def _complete_best(sub, **kw):
     return search.run_study(search.default_config(sub, **kw), MemoryStore()).best()
 
 
-@pytest.mark.parametrize("sub,rng,fine,coarse", [("heading", (0, -10), 0.25, 1.0), ("diving", (0, -10), 0.5, 2.0)])
+@pytest.mark.parametrize(
+    "sub,rng,fine,coarse", [("heading", (0, -10), 0.25, 1.0), ("diving", (0, -10), 0.5, 2.0)]
+)
 def test_refinement_meets_point_5_on_a_case_small_enough_to_enumerate(sub, rng, fine, coarse):
     """Default refinement settings: at least as good as the complete coarse grid, and
     the complete fine grid's optimum found (checked by the tool's own verification
@@ -64,7 +79,11 @@ def test_refinement_meets_point_5_on_a_case_small_enough_to_enumerate(sub, rng, 
     study = search.run_study(cfg, MemoryStore())
     ref = study.refinement()
     kinds = [lv.kind for lv in study.levels]
-    assert kinds[0] == "grid" and kinds[-1] == "exhaustive" and set(kinds[1:-1]) <= {"refine", "recentre"}
+    assert (
+        kinds[0] == "grid"
+        and kinds[-1] == "exhaustive"
+        and set(kinds[1:-1]) <= {"refine", "recentre"}
+    )
     coarse_best = _complete_best(sub, accuracy=coarse, range=rng, refine=None)
     assert ref["coarse_best_error"] == pytest.approx(coarse_best.error, rel=1e-12)
     assert ref["refined_best_error"] <= coarse_best.error
@@ -83,11 +102,15 @@ def test_refinement_that_misses_says_how_far_and_recentring_recovers():
     kw = dict(accuracy=0.5, range=(0, -40))
     full = _complete_best("heading", **kw)
     narrow = search.RefineSpec(coarse=2.0, keep=1, halfwidth=0.25, moves=0, verify=True)
-    miss = search.run_study(search.default_config("heading", refine=narrow, **kw), MemoryStore()).refinement()
+    miss = search.run_study(
+        search.default_config("heading", refine=narrow, **kw), MemoryStore()
+    ).refinement()
     assert not miss["found_exhaustive_optimum"]
     assert miss["gap"] > 0
     assert miss["gap"] == pytest.approx(miss["refined_best_error"] - full.error, rel=1e-9)
-    assert miss["refined_best_error"] <= miss["coarse_best_error"]  # still no worse than the coarse grid
+    assert (
+        miss["refined_best_error"] <= miss["coarse_best_error"]
+    )  # still no worse than the coarse grid
     moving = dataclasses.replace(narrow, moves=3)
     study = search.run_study(search.default_config("heading", refine=moving, **kw), MemoryStore())
     hit = study.refinement()
@@ -122,26 +145,48 @@ def test_diving_default_refinement_path_completes_down_to_table2_accuracy():
 
 
 # ------------------------------------------------------------- independent re-simulation
-@pytest.mark.parametrize("sub,kw", [
-    ("heading", dict(accuracy=5, duration=10.0)),                 # raw schedule, integral
-    ("surge", dict(accuracy=5, range=(0, 40), duration=10.0)),   # smoothed schedule, bare sum
-])
-def test_best_candidate_resimulated_by_the_solve_ivp_reference_gives_the_stored_error(sub, kw, vehicle, accuracy):
+@pytest.mark.parametrize(
+    "sub,kw",
+    [
+        ("heading", dict(accuracy=5, duration=10.0)),  # raw schedule, integral
+        ("surge", dict(accuracy=5, range=(0, 40), duration=10.0)),  # smoothed schedule, bare sum
+    ],
+)
+def test_best_candidate_resimulated_by_the_solve_ivp_reference_gives_the_stored_error(
+    sub, kw, vehicle, accuracy
+):
     study = search.run_study(search.default_config(sub, **kw), MemoryStore())
     best = study.best()
     cfg = study.config
     r = rm.table2_schedule(sub, dt=cfg.settings.dt, duration=10.0)
     if sub == "surge":
         d = design_pi(vehicle, best.params[0], best.params[1])
-        out = rm.simulate(vehicle, sub, r, cfg.settings.dt, kp=float(d.proportional_gain[0]),
-                          ki=float(d.integral_gain[0]), smooth=True, omega_o=cfg.reference.omega_o)
+        out = rm.simulate(
+            vehicle,
+            sub,
+            r,
+            cfg.settings.dt,
+            kp=float(d.proportional_gain[0]),
+            ki=float(d.integral_gain[0]),
+            smooth=True,
+            omega_o=cfg.reference.omega_o,
+        )
     else:
         d = design_smc(vehicle, sub, [best.params])
-        out = rm.simulate(vehicle, sub, r, cfg.settings.dt, k=d.k[0], h=d.h[0], eta=cfg.eta, phi=cfg.phi)
+        out = rm.simulate(
+            vehicle, sub, r, cfg.settings.dt, k=d.k[0], h=d.h[0], eta=cfg.eta, phi=cfg.phi
+        )
     sae = rm.sum_abs_error(out["desired"], out["actual"])
-    accuracy(f"search {sub}: best candidate's stored sae vs solve_ivp reference", abs(best.sae - sae) / sae, 2e-4)
-    accuracy(f"search {sub}: stored iae = sae dt", abs(best.iae - sae * cfg.settings.dt) / (sae * cfg.settings.dt),
-             2e-4)
+    accuracy(
+        f"search {sub}: best candidate's stored sae vs solve_ivp reference",
+        abs(best.sae - sae) / sae,
+        2e-4,
+    )
+    accuracy(
+        f"search {sub}: stored iae = sae dt",
+        abs(best.iae - sae * cfg.settings.dt) / (sae * cfg.settings.dt),
+        2e-4,
+    )
 
 
 # ---------------------------------------------------------------- store / resume behaviour

@@ -1,4 +1,4 @@
-"""One contract test suite, run against every store backend (issue 3, point 6).
+"""One contract test suite, run against every store backend.
 
 A new backend joins by adding itself to the ``store`` fixture's params.
 """
@@ -13,8 +13,16 @@ import numpy as np
 import pytest
 
 from auvtune.errors import StudyMismatchError
-from auvtune.store import (TRIAL_COLUMNS, Chunk, LevelInfo, MemoryStore, SQLiteStore, StoreError, new_owner,
-                           owner_alive)
+from auvtune.store import (
+    TRIAL_COLUMNS,
+    Chunk,
+    LevelInfo,
+    MemoryStore,
+    SQLiteStore,
+    StoreError,
+    new_owner,
+    owner_alive,
+)
 
 
 @pytest.fixture(params=["sqlite", "memory"])
@@ -29,10 +37,17 @@ def _cols(idx, sae=None, status=None):
     sae = np.asarray(sae if sae is not None else np.arange(n, 0, -1), float)
     status = np.zeros(n, np.int8) if status is None else np.asarray(status, np.int8)
     cols = {c: np.full(n, 0.5) for c in TRIAL_COLUMNS}
-    cols.update(p1=np.asarray(idx, float), p2=-np.asarray(idx, float), p3=np.full(n, np.nan), p4=np.full(n, np.nan),
-                sae=np.where(status == 0, sae, np.inf), iae=np.where(status == 0, sae * 0.01, np.inf),
-                status=status, reason=[None if s == 0 else f"reason {i}" for i, s in enumerate(status)],
-                excluded_samples=np.full(n, 3.0))
+    cols.update(
+        p1=np.asarray(idx, float),
+        p2=-np.asarray(idx, float),
+        p3=np.full(n, np.nan),
+        p4=np.full(n, np.nan),
+        sae=np.where(status == 0, sae, np.inf),
+        iae=np.where(status == 0, sae * 0.01, np.inf),
+        status=status,
+        reason=[None if s == 0 else f"reason {i}" for i, s in enumerate(status)],
+        excluded_samples=np.full(n, 3.0),
+    )
     return cols
 
 
@@ -48,7 +63,9 @@ def test_study_is_created_once_and_another_config_under_its_name_is_refused(stor
     a = store.open_study("s", {"grid": {"accuracy": 1}}, "id-a", "0.1.0")
     again = store.open_study("s", {"grid": {"accuracy": 1}}, "id-a", "0.1.0")
     assert again.id == a.id and again.config == {"grid": {"accuracy": 1}}
-    with pytest.raises(StudyMismatchError, match=r"grid.accuracy = 2 requested but 1 stored") as exc:
+    with pytest.raises(
+        StudyMismatchError, match=r"grid.accuracy = 2 requested but 1 stored"
+    ) as exc:
         store.open_study("s", {"grid": {"accuracy": 2}}, "id-b", "0.1.0")
     assert "\n" not in str(exc.value)
     other = store.open_study("t", {"x": 1}, "id-b", "0.1.0")
@@ -61,7 +78,9 @@ def test_levels_are_idempotent_and_keep_their_chunk_size(store):
     sid = store.open_study("s", {}, "i", "v").id
     lv = store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 3, 4, {}))
     assert lv.n_chunks == 3
-    again = store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 3, 7, {}))  # resume with another chunk size
+    again = store.ensure_level(
+        sid, LevelInfo(0, "grid", 1.0, 10, 3, 7, {})
+    )  # resume with another chunk size
     assert again.chunk_size == 4
     with pytest.raises(StoreError, match="level 0"):
         store.ensure_level(sid, LevelInfo(0, "grid", 0.5, 12, 3, 4, {}))
@@ -101,7 +120,10 @@ def test_claims_of_a_dead_process_or_an_expired_lease_are_taken_over(store):
     store.claim(sid, 0, other, 1, lease=-1.0)
     store.claim(sid, 0, "some-other-host:2:y", 1, lease=3600.0)
     got = store.claim(sid, 0, me, 5)
-    assert sorted(c.chunk for c in got) == [0, 1]  # the dead one's and the expired one, not the live lease
+    assert sorted(c.chunk for c in got) == [
+        0,
+        1,
+    ]  # the dead one's and the expired one, not the live lease
     # the previous holder lost the claim: its late write is refused
     assert store.write_chunk(sid, Chunk(0, 0, 0, 2), dead, np.arange(2), _cols(range(2))) is False
     assert store.write_chunk(sid, Chunk(0, 0, 0, 2), me, np.arange(2), _cols(range(2))) is True
@@ -133,8 +155,18 @@ def test_levels_are_separate_index_spaces(store):
     sid = store.open_study("s", {}, "i", "v").id
     me = new_owner()
     for level in (0, 1):
-        store.ensure_level(sid, LevelInfo(level, "grid" if level == 0 else "refine", 1.0 / (level + 1), 3, 0, 3,
-                                          {"centers": [[level]]}))
+        store.ensure_level(
+            sid,
+            LevelInfo(
+                level,
+                "grid" if level == 0 else "refine",
+                1.0 / (level + 1),
+                3,
+                0,
+                3,
+                {"centers": [[level]]},
+            ),
+        )
         (ch,) = store.claim(sid, level, me, 1)
         assert store.write_chunk(sid, ch, me, np.arange(3), _cols(range(3), [3.0 - level, 2, 1]))
     assert [lv.kind for lv in store.levels(sid)] == ["grid", "refine"]

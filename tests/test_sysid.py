@@ -1,4 +1,4 @@
-"""Grey-box identification (issue 5): models, estimators, intervals, identifiability, Table 1.
+"""Grey-box identification: models, estimators, intervals, identifiability, Table 1.
 
 Truths are independent of the code under test: the parameters that generated a
 synthetic experiment, exact discretisations of the linear rows, an ordinary
@@ -21,11 +21,15 @@ from auvtune.logs import Experiment
 def test_fit_percent_is_matlab_compare_on_hand_computed_cases():
     y = np.array([1.0, 2.0, 3.0, 4.0])
     # ||y - yhat|| = 1, ||y - mean|| = sqrt(2.25 + 0.25 + 0.25 + 2.25) = sqrt(5)
-    assert sysid.fit_percent(y, [1, 2, 3, 5]) == pytest.approx(100 * (1 - 1 / math.sqrt(5)), abs=1e-12)
+    assert sysid.fit_percent(y, [1, 2, 3, 5]) == pytest.approx(
+        100 * (1 - 1 / math.sqrt(5)), abs=1e-12
+    )
     assert sysid.fit_percent(y, y) == 100.0
     assert sysid.fit_percent(y, np.full(4, 2.5)) == pytest.approx(0.0, abs=1e-12)
     # worse than the mean is negative, as Table 1's initial models (-16.8 %)
-    assert sysid.fit_percent(y, -y) == pytest.approx(100 * (1 - math.sqrt(120) / math.sqrt(5)), abs=1e-12)
+    assert sysid.fit_percent(y, -y) == pytest.approx(
+        100 * (1 - math.sqrt(120) / math.sqrt(5)), abs=1e-12
+    )
     two = sysid.fit_percent(np.column_stack([y, 2 * y]), np.column_stack([[1, 2, 3, 5], 2 * y]))
     np.testing.assert_allclose(two, [100 * (1 - 1 / math.sqrt(5)), 100.0], atol=1e-12)
     assert math.isnan(sysid.fit_percent(np.ones(3), np.ones(3)))
@@ -68,16 +72,25 @@ def test_experiment_noise_has_the_stated_level():
 
 
 # ------------------------------------------------------------------ noise-free recovery
-CASES = [(m, meth) for m in ("surge", "heave", "roll", "pitch", "yaw", "heading", "diving") for meth in ("sim", "pem")]
+CASES = [
+    (m, meth)
+    for m in ("surge", "heave", "roll", "pitch", "yaw", "heading", "diving")
+    for meth in ("sim", "pem")
+]
 
 
 @pytest.fixture(scope="module")
 def clean_experiments():
-    return {m: sysid.experiment(m, duration=60, rate=50, noise=0.0, seed=11) for m in sysid.model_names()}
+    return {
+        m: sysid.experiment(m, duration=60, rate=50, noise=0.0, seed=11)
+        for m in sysid.model_names()
+    }
 
 
 @pytest.mark.parametrize("model,method", CASES)
-def test_noise_free_recovery_from_table1_initial_guesses(model, method, clean_experiments, accuracy):
+def test_noise_free_recovery_from_table1_initial_guesses(
+    model, method, clean_experiments, accuracy
+):
     m = sysid.get_model(model)
     exp = clean_experiments[model]
     initial = {p: m.table1["initial"][p] for p in m.free if p in m.table1["initial"]}
@@ -91,9 +104,13 @@ def test_noise_free_recovery_from_table1_initial_guesses(model, method, clean_ex
 
 
 def test_pem_with_a_longer_horizon_and_several_experiments(accuracy):
-    exps = [sysid.experiment("pitch", duration=30, noise=0.0, seed=s, excitation=x)
-            for s, x in ((1, "prbs"), (2, "multisine"))]
-    est = sysid.PredictionErrorEstimator("pitch", horizon=5, initial={"M_q": 0.13, "M_qdot": 0.13}).fit(exps)
+    exps = [
+        sysid.experiment("pitch", duration=30, noise=0.0, seed=s, excitation=x)
+        for s, x in ((1, "prbs"), (2, "multisine"))
+    ]
+    est = sysid.PredictionErrorEstimator(
+        "pitch", horizon=5, initial={"M_q": 0.13, "M_qdot": 0.13}
+    ).fit(exps)
     truth = exps[0].truth["parameters"]
     worst = max(abs(v - truth[k]) / abs(truth[k]) for k, v in est.estimates_.items())
     accuracy("sysid noise-free pitch pem k=5, two experiments", worst, 1e-4)
@@ -109,7 +126,9 @@ def _coverage(model, n, duration):
         truth = exp.truth["parameters"]
         for meth in ("sim", "pem"):
             est = sysid.ESTIMATORS[meth](model).fit([exp])
-            hits[meth].append([est.conf_int_[p][0] <= truth[p] <= est.conf_int_[p][1] for p in est.free_])
+            hits[meth].append(
+                [est.conf_int_[p][0] <= truth[p] <= est.conf_int_[p][1] for p in est.free_]
+            )
     return {k: np.mean(v, axis=0) for k, v in hits.items()}, sysid.get_model(model).free
 
 
@@ -118,8 +137,12 @@ def test_simulation_error_intervals_cover_the_truth(model, capsys):
     """100 seeded trials with the stated realistic noise (0.01 m/s, 0.01 rad/s, 0.5 deg)."""
     rates, free = _coverage(model, 100, 30.0)
     with capsys.disabled():
-        print(f"\n95 % interval coverage, {model}, 100 trials: "
-              + "; ".join(f"{m}: " + ", ".join(f"{p} {r:.2f}" for p, r in zip(free, rates[m])) for m in rates))
+        print(
+            f"\n95 % interval coverage, {model}, 100 trials: "
+            + "; ".join(
+                f"{m}: " + ", ".join(f"{p} {r:.2f}" for p, r in zip(free, rates[m])) for m in rates
+            )
+        )
     for p, r in zip(free, rates["sim"]):
         assert 0.90 <= r <= 0.99, (p, r)
     # the pem-like intervals are not calibrated (errors-in-variables, correlated residuals)
@@ -148,8 +171,12 @@ def test_pem_bias_is_the_errors_in_variables_attenuation():
     for seed in range(8):
         e = sysid.experiment("surge", duration=30, noise=sigma, seed=seed)
         u, X = e.truth["outputs"]["u"], e.tau[:, 0]
-        G = np.array([[u[:-1] @ u[:-1] + sigma**2 * (len(u) - 1), u[:-1] @ X[:-1]],
-                      [u[:-1] @ X[:-1], X[:-1] @ X[:-1]]])
+        G = np.array(
+            [
+                [u[:-1] @ u[:-1] + sigma**2 * (len(u) - 1), u[:-1] @ X[:-1]],
+                [u[:-1] @ X[:-1], X[:-1] @ X[:-1]],
+            ]
+        )
         a_pred, _ = np.linalg.solve(G, [u[:-1] @ u[1:], X[:-1] @ u[1:]])
         pred.append(math.log(a_pred) / e.dt)
         p = sysid.PredictionErrorEstimator("surge").fit([e]).estimates_
@@ -165,11 +192,14 @@ def test_pem_bias_is_the_errors_in_variables_attenuation():
 # ------------------------------------------------------------------ identifiability
 def test_freeing_both_members_of_a_pair_gives_the_combination():
     exp = sysid.experiment("yaw", duration=60, noise="realistic", seed=2)
-    est = sysid.SimulationErrorEstimator("yaw", free=["I_z", "N_r", "N_rdot"],
-                                         initial={"I_z": 0.5, "N_r": 1.0, "N_rdot": 1.0}).fit([exp])
+    est = sysid.SimulationErrorEstimator(
+        "yaw", free=["I_z", "N_r", "N_rdot"], initial={"I_z": 0.5, "N_r": 1.0, "N_rdot": 1.0}
+    ).fit([exp])
     assert est.identifiable_ == {"I_z": False, "N_r": True, "N_rdot": False}
     assert math.isinf(est.std_errors_["I_z"]) and math.isinf(est.std_errors_["N_rdot"])
-    assert est.estimates_["I_z"] == pytest.approx(0.5, abs=0.05)  # kept near its start, not drifting
+    assert est.estimates_["I_z"] == pytest.approx(
+        0.5, abs=0.05
+    )  # kept near its start, not drifting
     text = " ".join(est.warnings_)
     assert "I_z, N_rdot cannot be told apart" in text and "only I_z - N_rdot" in text
     c = est.combinations_["I_z - N_rdot"]
@@ -213,7 +243,9 @@ def test_heading_as_printed_determines_two_combinations(accuracy):
 
 def test_bounds_are_respected_and_a_bound_estimate_is_flagged():
     exp = sysid.experiment("yaw", duration=30, noise="realistic", seed=7)
-    est = sysid.SimulationErrorEstimator("yaw", bounds={"N_r": (0.5, 1.2)}, initial={"N_r": 1.0}).fit([exp])
+    est = sysid.SimulationErrorEstimator(
+        "yaw", bounds={"N_r": (0.5, 1.2)}, initial={"N_r": 1.0}
+    ).fit([exp])
     assert est.estimates_["N_r"] == pytest.approx(1.2)
     assert any("at its bound" in w for w in est.warnings_)
     # the literal reading: I_z - N_rdot < 0 must not be excluded by default bounds
@@ -232,8 +264,20 @@ def test_estimator_interface():
     with pytest.raises(ValidationError, match="not fitted"):
         est.score([exp])
     assert est.fit([exp]) is est
-    for name in ("estimates_", "std_errors_", "conf_int_", "cov_", "fit_", "initial_fit_", "noise_std_",
-                 "identifiability_", "combinations_", "vehicle_", "n_simulations_", "n_engine_calls_"):
+    for name in (
+        "estimates_",
+        "std_errors_",
+        "conf_int_",
+        "cov_",
+        "fit_",
+        "initial_fit_",
+        "noise_std_",
+        "identifiability_",
+        "combinations_",
+        "vehicle_",
+        "n_simulations_",
+        "n_engine_calls_",
+    ):
         assert hasattr(est, name), name
     assert est.cov_.shape == (2, 2)
     np.testing.assert_allclose(np.sqrt(np.diag(est.cov_)), list(est.std_errors_.values()))
@@ -267,7 +311,10 @@ def test_reproduce_table1_returns_the_rows_as_data():
     assert surge["initial"] == {"X_u": -3.0, "X_udot": 3.0}
     for p, v in surge["estimates"]["sim"].items():
         assert abs(v - surge["true"][p]) < 4 * surge["std_errors"]["sim"][p]
-    assert surge["fit_mean"]["nlgreyest"] > 95 and surge["fit_mean"]["sim"] < surge["fit_mean"]["nlgreyest"]
+    assert (
+        surge["fit_mean"]["nlgreyest"] > 95
+        and surge["fit_mean"]["sim"] < surge["fit_mean"]["nlgreyest"]
+    )
     assert roll["free"] == ["K_p", "K_pdot", "z_b"] and roll["held"] == {"I_x": 0.001}
     assert roll["combinations"]["I_x - K_pdot"]["true"] == pytest.approx(0.001 - 0.4)
     assert abs(roll["combinations"]["I_x - K_pdot"]["sim"] - (0.001 - 0.4)) < 0.01

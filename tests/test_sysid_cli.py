@@ -24,14 +24,39 @@ def _run(args, capsys):
 
 def test_experiment_then_identify_json_and_vehicle_file(tmp_path, capsys):
     log = tmp_path / "heave.csv"
-    out = _run(["experiment", "--model", "heave", "--duration", "60", "--seed", "3", "--out", str(log), "--json"],
-               capsys)
+    out = _run(
+        [
+            "experiment",
+            "--model",
+            "heave",
+            "--duration",
+            "60",
+            "--seed",
+            "3",
+            "--out",
+            str(log),
+            "--json",
+        ],
+        capsys,
+    )
     info = json.loads(out.out)
     assert info["samples"] == 3001 and info["noise_std"] == {"w": 0.01, "z_n": 0.01}
     assert log.read_text().startswith("# auvtune experiment: model heave")
     veh = tmp_path / "heave_vehicle.toml"
-    out = _run(["identify", str(log), "--model", "heave", "--initial", "Z_w=-1,Z_wdot=1", "--out", str(veh),
-                "--json"], capsys)
+    out = _run(
+        [
+            "identify",
+            str(log),
+            "--model",
+            "heave",
+            "--initial",
+            "Z_w=-1,Z_wdot=1",
+            "--out",
+            str(veh),
+            "--json",
+        ],
+        capsys,
+    )
     res = json.loads(out.out)
     for key in ("estimates", "std_errors", "fit"):
         assert set(res[key]) >= {"sim", "pem"}
@@ -43,14 +68,34 @@ def test_experiment_then_identify_json_and_vehicle_file(tmp_path, capsys):
     assert v.Z_w == pytest.approx(res["estimates"]["sim"]["Z_w"])
     assert v.provenance["method"] == "sim" and v.provenance["logs"] == [str(log)]
     assert v.provenance["model"] == "heave" and "w" in v.provenance["fit_percent"]
-    assert v.M_w == pytest.approx(0.0001)  # the heave row's M_w = 0 is a model assumption, not an estimate
+    assert v.M_w == pytest.approx(
+        0.0001
+    )  # the heave row's M_w = 0 is a model assumption, not an estimate
 
 
 def test_identify_table_output(tmp_path, capsys):
     log = tmp_path / "surge.csv"
-    _run(["experiment", "--model", "surge", "--duration", "30", "--excitation", "steps", "--out", str(log)], capsys)
+    _run(
+        [
+            "experiment",
+            "--model",
+            "surge",
+            "--duration",
+            "30",
+            "--excitation",
+            "steps",
+            "--out",
+            str(log),
+        ],
+        capsys,
+    )
     out = _run(["identify", str(log), "--model", "surge", "--method", "sim"], capsys).out
-    assert "Table 1 row: Surge" in out and "nlgreyest" in out and "X_udot" in out and "m - X_udot" in out
+    assert (
+        "Table 1 row: Surge" in out
+        and "nlgreyest" in out
+        and "X_udot" in out
+        and "m - X_udot" in out
+    )
 
 
 def test_identify_ros_topic_dumps_with_pwm(tmp_path, capsys, vehicle):
@@ -64,14 +109,19 @@ def test_identify_ros_topic_dumps_with_pwm(tmp_path, capsys, vehicle):
     with open(d / "imu.csv", "w") as fh:
         fh.write("%time,field.header.frame_id,field.angular_velocity.z,field.yaw\n")
         for s, r, p in zip(stamps, exp.outputs["r"], exp.outputs["psi"]):
-            fh.write(f"{s},imu_link,{float(r)!r},{float(np.angle(np.exp(1j * p)))!r}\n")  # heading wrapped as an AHRS gives it
+            fh.write(
+                f"{s},imu_link,{float(r)!r},{float(np.angle(np.exp(1j * p)))!r}\n"
+            )  # heading wrapped as an AHRS gives it
     with open(d / "rc_out.csv", "w") as fh:
         fh.write("%time," + ",".join(f"field.channels{i}" for i in range(5)) + "\n")
         for s, row in zip(stamps, pwm):
             fh.write(f"{s}," + ",".join(str(x) for x in row) + "\n")
     maps = ["imu:field.angular_velocity.z=r", "imu:field.yaw=psi"] + [
-        f"rc_out:field.channels{i}=pwm{i + 1}" for i in range(5)]
-    args = ["identify", str(d), "--model", "yaw", "--json"] + [a for m in maps for a in ("--map", m)]
+        f"rc_out:field.channels{i}=pwm{i + 1}" for i in range(5)
+    ]
+    args = ["identify", str(d), "--model", "yaw", "--json"] + [
+        a for m in maps for a in ("--map", m)
+    ]
     res = json.loads(_run(args, capsys).out)
     for p, true in (("N_r", 1.3), ("N_rdot", 0.5)):
         assert abs(res["estimates"]["sim"][p] - true) < 4 * res["std_errors"]["sim"][p]

@@ -17,7 +17,12 @@ from auvtune.thrusters import G0, load_curve, t200_16v
 def _raw_table():
     """The CSV read with the csv module, independently of load_curve."""
     text = resources.files("auvtune.data").joinpath("t200_16v.csv").read_text()
-    rows = [r for r in csv.reader(line for line in text.splitlines() if line and not line.startswith("#"))]
+    rows = [
+        r
+        for r in csv.reader(
+            line for line in text.splitlines() if line and not line.startswith("#")
+        )
+    ]
     assert rows[0] == ["pwm_us", "thrust_kgf"]
     return np.array([[float(a), float(b)] for a, b in rows[1:]])
 

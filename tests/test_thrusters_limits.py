@@ -1,4 +1,4 @@
-"""Real thrusters (issue 6, point 1): limits from the T200 curve, lag, saturating allocation.
+"""Real thrusters: limits from the T200 curve, lag, saturating allocation.
 
 References, all independent of the kernels: the thrust table read with the csv
 module; the lag's interval mean by numerical quadrature; the feasible force
@@ -21,11 +21,16 @@ from scipy.integrate import quad
 from scipy.optimize import linprog
 
 import auvtune as at
-from auvtune import kernels as kn
 from auvtune import reference as R
 from auvtune.engine import CombinedDesign
 from auvtune.errors import ValidationError
-from auvtune.thrusters import ThrusterModel, allocate_limited, default_model, load_model, model_from_dict
+from auvtune.thrusters import (
+    ThrusterModel,
+    allocate_limited,
+    default_model,
+    load_model,
+    model_from_dict,
+)
 from auvtune.vehicle import vehicle_from_dict
 
 V = at.default_vehicle()
@@ -36,7 +41,9 @@ AX = {"X": 0, "Z": 2, "N": 5}
 
 def _table_extremes():
     text = resources.files("auvtune.data").joinpath("t200_16v.csv").read_text()
-    rows = list(csv.reader(line for line in text.splitlines() if line and not line.startswith("#")))
+    rows = list(
+        csv.reader(line for line in text.splitlines() if line and not line.startswith("#"))
+    )
     kgf = np.array([float(r[1]) for r in rows[1:]])
     return kgf.max() * 9.80665, kgf.min() * 9.80665
 
@@ -45,7 +52,9 @@ def _table_extremes():
 def test_packaged_model_takes_its_limits_from_the_t200_table():
     fmax, fmin = _table_extremes()
     m = default_model()
-    assert m.f_max == pytest.approx((fmax,) * 5, rel=1e-12) and m.f_min == pytest.approx((fmin,) * 5, rel=1e-12)
+    assert m.f_max == pytest.approx((fmax,) * 5, rel=1e-12) and m.f_min == pytest.approx(
+        (fmin,) * 5, rel=1e-12
+    )
     assert 51 < fmax < 52 and -41 < fmin < -40  # Blue Robotics' +51 N / -40 N at 16 V
     assert m.lag > 0 and m.allocation == "priority" and m.priority == ("N", "Z", "X")
     assert load_model("t200") == m
@@ -70,7 +79,9 @@ def test_force_intervals_map_thrust_limits_through_pinv_not_through_the_input_ga
     m = default_model()
     fmax, fmin = -min(m.f_min), max(m.f_max)  # 40.2, 51.5
     N_lo, N_hi = m.force_interval(TA[:, 5])
-    assert (N_lo, N_hi) == pytest.approx((-0.22 * fmax, 0.22 * fmax), rel=1e-12)  # the reverse limit binds
+    assert (N_lo, N_hi) == pytest.approx(
+        (-0.22 * fmax, 0.22 * fmax), rel=1e-12
+    )  # the reverse limit binds
     Z_lo, Z_hi = m.force_interval(TA[:, 2])
     assert (Z_lo, Z_hi) == pytest.approx((-2 * fmin, 2 * fmax), rel=1e-12)  # f5 binds both ways
     X_lo, X_hi = m.force_interval(TA[:, 0])
@@ -92,18 +103,32 @@ def test_force_interval_against_linprog_and_to_the_last_bit(a, up, down):
     top = linprog([-1.0], A_ub=A, b_ub=b, bounds=[(None, None)])
     bot = linprog([1.0], A_ub=A, b_ub=b, bounds=[(None, None)])
     assert hi == pytest.approx(top.x[0], rel=1e-9) and lo == pytest.approx(bot.x[0], rel=1e-9)
-    assert np.all(a * hi <= up) and np.all(a * hi >= -down) and np.all(a * lo >= -down) and np.all(a * lo <= up)
+    assert (
+        np.all(a * hi <= up)
+        and np.all(a * hi >= -down)
+        and np.all(a * lo >= -down)
+        and np.all(a * lo <= up)
+    )
 
 
-@pytest.mark.parametrize("table, message", [
-    ({"lag": -0.1}, "thruster_model.lag = -0.1: expected a time constant >= 0 s"),
-    ({"allocation": "greedy"}, "thruster_model.allocation = 'greedy': expected priority or scale"),
-    ({"priority": ["N", "X"]}, "thruster_model.priority"),
-    ({"max_forward": -3.0}, "thruster_model.max_forward = -3.0: expected positive thrust(s) in N"),
-    ({"max_reverse": [-1.0, -2.0]}, "expected one number or 5"),
-    ({"speed": 3}, "thruster_model.speed: unknown key"),
-    ({"curve": "nowhere.csv"}, "thrust curve file"),
-])
+@pytest.mark.parametrize(
+    "table, message",
+    [
+        ({"lag": -0.1}, "thruster_model.lag = -0.1: expected a time constant >= 0 s"),
+        (
+            {"allocation": "greedy"},
+            "thruster_model.allocation = 'greedy': expected priority or scale",
+        ),
+        ({"priority": ["N", "X"]}, "thruster_model.priority"),
+        (
+            {"max_forward": -3.0},
+            "thruster_model.max_forward = -3.0: expected positive thrust(s) in N",
+        ),
+        ({"max_reverse": [-1.0, -2.0]}, "expected one number or 5"),
+        ({"speed": 3}, "thruster_model.speed: unknown key"),
+        ({"curve": "nowhere.csv"}, "thrust curve file"),
+    ],
+)
 def test_bad_thruster_tables_name_the_field(table, message):
     with pytest.raises(ValidationError) as ei:
         model_from_dict(table, source="v.toml")
@@ -116,10 +141,14 @@ def test_vehicle_file_thruster_table_round_trips_and_is_validated():
     v = V.with_thrusters(default_model())
     back = vehicle_from_dict(tomllib.loads(v.to_toml()), "v.toml")
     assert back.thrusters == default_model()
-    assert V.thrusters is None and "thruster_model" not in V.to_toml()  # the paper's vehicle stays ideal
+    assert (
+        V.thrusters is None and "thruster_model" not in V.to_toml()
+    )  # the paper's vehicle stays ideal
     bad = tomllib.loads(v.to_toml())
     bad["thruster_model"]["lag"] = "fast"
-    with pytest.raises(ValidationError, match=r"v\.toml: thruster_model\.lag = 'fast': expected a number"):
+    with pytest.raises(
+        ValidationError, match=r"v\.toml: thruster_model\.lag = 'fast': expected a number"
+    ):
         vehicle_from_dict(bad, "v.toml")
 
 
@@ -136,8 +165,13 @@ def lp_reference(tau_c, m):
     A = np.concatenate([D, -D])
     b = np.concatenate([hi, -lo])
     if m.allocation == "scale":  # one factor for the whole demand
-        r = linprog([-1.0], A_ub=np.concatenate([D.sum(1, keepdims=True), -D.sum(1, keepdims=True)]), b_ub=b,
-                    bounds=[(0, 1)], method="highs")
+        r = linprog(
+            [-1.0],
+            A_ub=np.concatenate([D.sum(1, keepdims=True), -D.sum(1, keepdims=True)]),
+            b_ub=b,
+            bounds=[(0, 1)],
+            method="highs",
+        )
         return D.sum(1) * r.x[0], np.full(3, r.x[0])
     fixed = [(0.0, 1.0)] * 3
     order = [{"X": 0, "Z": 1, "N": 2}[a] for a in m.priority]
@@ -153,10 +187,14 @@ def lp_reference(tau_c, m):
 
 demands = st.tuples(st.floats(-300, 300), st.floats(-300, 300), st.floats(-30, 30))
 models = st.builds(
-    lambda up, down, alloc, pr: ThrusterModel(f_min=tuple(-d for d in down), f_max=tuple(up), allocation=alloc,
-                                              priority=pr),
-    st.lists(st.floats(5, 60), min_size=5, max_size=5), st.lists(st.floats(5, 60), min_size=5, max_size=5),
-    st.sampled_from(["priority", "scale"]), st.permutations(["N", "Z", "X"]).map(tuple))
+    lambda up, down, alloc, pr: ThrusterModel(
+        f_min=tuple(-d for d in down), f_max=tuple(up), allocation=alloc, priority=pr
+    ),
+    st.lists(st.floats(5, 60), min_size=5, max_size=5),
+    st.lists(st.floats(5, 60), min_size=5, max_size=5),
+    st.sampled_from(["priority", "scale"]),
+    st.permutations(["N", "Z", "X"]).map(tuple),
+)
 
 
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -182,7 +220,9 @@ def test_allocation_within_limits_and_exact_whenever_feasible(taus, m):
                 flagged = bool(sat[i] & (1 << ch))
                 if m.allocation == "scale":
                     assert flagged == ((X, Z, N)[k] != 0)
-                elif not (1e-12 < 1 - frac[k] < 1e-6):  # away from the boundary, where the LP is exact
+                elif not (
+                    1e-12 < 1 - frac[k] < 1e-6
+                ):  # away from the boundary, where the LP is exact
                     assert flagged == (frac[k] < 1 - 1e-9)
 
 
@@ -193,9 +233,13 @@ def test_priority_gives_heading_before_surge_and_scale_keeps_the_direction():
     tau = T @ f[0]
     assert tau[5] == pytest.approx(N, rel=1e-12)  # the heading moment is met in full
     assert 0 < tau[0] < X and sat[0] == 1  # surge gives, and only surge is flagged
-    fs, sats = allocate_limited(V, [[X, 0.0, N]], ThrusterModel(f_min=m.f_min, f_max=m.f_max, allocation="scale"))
+    fs, sats = allocate_limited(
+        V, [[X, 0.0, N]], ThrusterModel(f_min=m.f_min, f_max=m.f_max, allocation="scale")
+    )
     ts = T @ fs[0]
-    assert ts[5] / N == pytest.approx(ts[0] / X, rel=1e-12) and ts[0] < X  # one factor: direction kept
+    assert (
+        ts[5] / N == pytest.approx(ts[0] / X, rel=1e-12) and ts[0] < X
+    )  # one factor: direction kept
     assert sats[0] == 3
 
 
@@ -218,17 +262,31 @@ def _piecewise(amp, dur=8.0):
 
 
 @settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.lists(st.tuples(st.floats(0.5, 3), st.floats(0.5, 8)), min_size=2, max_size=2),
-       st.lists(st.tuples(st.floats(-20, -1), st.floats(-20, -1)), min_size=2, max_size=2),
-       refs, st.booleans(), st.sampled_from(["priority", "scale"]))
-def test_combined_vehicle_never_exceeds_a_limit_and_meets_feasible_demands(pi, hs, ref, lag, alloc):
-    m = ThrusterModel(f_min=default_model().f_min, f_max=default_model().f_max, lag=0.1 if lag else 0.0,
-                      allocation=alloc)
+@given(
+    st.lists(st.tuples(st.floats(0.5, 3), st.floats(0.5, 8)), min_size=2, max_size=2),
+    st.lists(st.tuples(st.floats(-20, -1), st.floats(-20, -1)), min_size=2, max_size=2),
+    refs,
+    st.booleans(),
+    st.sampled_from(["priority", "scale"]),
+)
+def test_combined_vehicle_never_exceeds_a_limit_and_meets_feasible_demands(
+    pi, hs, ref, lag, alloc
+):
+    m = ThrusterModel(
+        f_min=default_model().f_min,
+        f_max=default_model().f_max,
+        lag=0.1 if lag else 0.0,
+        allocation=alloc,
+    )
     hl = [[0.0, a, b if abs(a - b) > 0.5 else b - 1] for a, b in hs]
-    d = CombinedDesign(at.design_pi(V, [p[0] for p in pi], [p[1] for p in pi]), at.design_smc(V, "heading", hl),
-                       at.design_smc(V, "diving", [[0, -1, -2, -3], [0, -2, -3, -4]]))
-    res = at.simulate_vehicle(V, d, _piecewise(ref[0]), _piecewise(ref[1]), _piecewise(ref[2]), thrusters=m,
-                              record=2)
+    d = CombinedDesign(
+        at.design_pi(V, [p[0] for p in pi], [p[1] for p in pi]),
+        at.design_smc(V, "heading", hl),
+        at.design_smc(V, "diving", [[0, -1, -2, -3], [0, -2, -3, -4]]),
+    )
+    res = at.simulate_vehicle(
+        V, d, _piecewise(ref[0]), _piecewise(ref[1]), _piecewise(ref[2]), thrusters=m, record=2
+    )
     lo, hi = _box(m)
     for i in range(2):
         n = int(res.steps_run[i])
@@ -251,18 +309,32 @@ def test_combined_vehicle_never_exceeds_a_limit_and_meets_feasible_demands(pi, h
 
 
 @settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.sampled_from(["surge", "heading", "diving"]), st.floats(-3, 3), st.booleans(), st.integers(0, 2**31))
+@given(
+    st.sampled_from(["surge", "heading", "diving"]),
+    st.floats(-3, 3),
+    st.booleans(),
+    st.integers(0, 2**31),
+)
 def test_subsystems_never_exceed_a_limit_and_meet_feasible_demands(sub, amp, lag, seed):
     rng = np.random.default_rng(seed)
-    m = ThrusterModel(f_min=default_model().f_min, f_max=default_model().f_max, lag=0.1 if lag else 0.0)
+    m = ThrusterModel(
+        f_min=default_model().f_min, f_max=default_model().f_max, lag=0.1 if lag else 0.0
+    )
     ref = _piecewise(amp if amp != 0 else 1.0)
     if sub == "surge":
-        res = at.simulate_surge(V, at.design_pi(V, rng.uniform(0.5, 3, 3), rng.uniform(0.5, 10, 3)), ref,
-                                thrusters=m, record=3)
+        res = at.simulate_surge(
+            V,
+            at.design_pi(V, rng.uniform(0.5, 3, 3), rng.uniform(0.5, 10, 3)),
+            ref,
+            thrusters=m,
+            record=3,
+        )
         n_state = 1
     else:
         n = 3 if sub == "heading" else 4
-        lam = np.column_stack([np.zeros(3), -np.sort(rng.choice(np.arange(1, 25), (3, n - 1)), axis=1)])
+        lam = np.column_stack(
+            [np.zeros(3), -np.sort(rng.choice(np.arange(1, 25), (3, n - 1)), axis=1)]
+        )
         lam[:, 1:] -= np.arange(n - 1) * 0.5  # distinct values
         res = at.simulate_smc(V, at.design_smc(V, sub, lam), ref, thrusters=m, record=3)
         n_state = n
@@ -272,7 +344,7 @@ def test_subsystems_never_exceed_a_limit_and_meet_feasible_demands(sub, amp, lag
     for i in np.flatnonzero(res.status == 0):
         k = int(res.steps_run[i])
         rec = res.records[i, :k]
-        F, Fa, f = rec[:, n_state], rec[:, n_state + 1], rec[:, n_state + 2:n_state + 7]
+        F, Fa, f = rec[:, n_state], rec[:, n_state + 1], rec[:, n_state + 2 : n_state + 7]
         assert np.all(f >= lo) and np.all(f <= hi)
         assert np.all(Fa >= F_lo) and np.all(Fa <= F_hi)
         np.testing.assert_allclose(f, Fa[:, None] * TA[:, axis][None], rtol=1e-15, atol=0)

@@ -1,4 +1,4 @@
-"""`auvtune tune` and `auvtune results` (issue 3, point 9 and the bad-input list)."""
+"""`auvtune tune` and `auvtune results` (and their bad-input list)."""
 
 from __future__ import annotations
 
@@ -8,42 +8,53 @@ import subprocess
 import sys
 
 import pytest
+from cli_helpers import one_line_error, run
 
-from cli_helpers import run, one_line_error
 
-
-@pytest.mark.parametrize("args,words", [
-    (["--range", "5:5"], ["--range", "5:5", "empty range"]),
-    (["--range", "0:-40:2"], ["--range", "expected LO:HI"]),
-    (["--accuracy", "0"], ["--accuracy", "0", "positive"]),
-    (["--accuracy", "-1"], ["--accuracy", "-1", "positive"]),
-    (["--accuracy", "0.3"], ["accuracy = 0.3", "does not divide", "0..-40", "nothing was run", "0.25 or 0.4"]),
-    (["--grid", "h_h9=0:-1:1"], ["--grid h_h9", "unknown parameter", "h_h1, h_h2, h_h3"]),
-    (["--grid", "eta=1:2"], ["--grid eta", "START:STOP:STEP"]),
-    (["--executor", "dask"], ["--scheduler", "ADDRESS"]),
-    (["--range", "-1:-40"], ["does not contain 0"]),
-])
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--range", "5:5"], ["--range", "5:5", "empty range"]),
+        (["--range", "0:-40:2"], ["--range", "expected LO:HI"]),
+        (["--accuracy", "0"], ["--accuracy", "0", "positive"]),
+        (["--accuracy", "-1"], ["--accuracy", "-1", "positive"]),
+        (
+            ["--accuracy", "0.3"],
+            ["accuracy = 0.3", "does not divide", "0..-40", "nothing was run", "0.25 or 0.4"],
+        ),
+        (["--grid", "h_h9=0:-1:1"], ["--grid h_h9", "unknown parameter", "h_h1, h_h2, h_h3"]),
+        (["--grid", "eta=1:2"], ["--grid eta", "START:STOP:STEP"]),
+        (["--executor", "dask"], ["--scheduler", "ADDRESS"]),
+        (["--range", "-1:-40"], ["does not contain 0"]),
+    ],
+)
 def test_bad_input_is_one_line_and_exit_code_2(args, words, capsys, tmp_path):
     code, _, err = run(["tune", "heading", *args, "--db", tmp_path / "x.db"], capsys)
     one_line_error(code, err, *words)
 
 
 def test_unknown_parameter_for_surge(capsys, tmp_path):
-    code, _, err = run(["tune", "surge", "--grid", "h_h1=0:1:1", "--db", tmp_path / "x.db"], capsys)
+    code, _, err = run(
+        ["tune", "surge", "--grid", "h_h1=0:1:1", "--db", tmp_path / "x.db"], capsys
+    )
     one_line_error(code, err, "unknown parameter of surge", "zeta_s, omega_ns")
 
 
 def test_literal_diving_grid_is_refused_with_its_figures(capsys, tmp_path):
     db = tmp_path / "d.db"
     code, _, err = run(["tune", "diving", "--no-refine", "--db", db], capsys)
-    line = one_line_error(code, err, "1.67e+17", "years", "database", "nothing was run", "--refine 1")
+    line = one_line_error(
+        code, err, "1.67e+17", "years", "database", "nothing was run", "--refine 1"
+    )
     assert "max-candidates" in line
     assert not db.exists()  # refused before anything was created
 
 
 def test_database_holding_another_configuration_under_the_name(capsys, tmp_path):
     db = tmp_path / "m.db"
-    code, out, _ = run(["tune", "heading", "--accuracy", "10", "--study", "s", "--db", db, "--json"], capsys)
+    code, out, _ = run(
+        ["tune", "heading", "--accuracy", "10", "--study", "s", "--db", db, "--json"], capsys
+    )
     assert code == 0
     code, _, err = run(["tune", "heading", "--accuracy", "5", "--study", "s", "--db", db], capsys)
     one_line_error(code, err, "study 's'", "grid.accuracy = 5.0 requested but 10.0 stored")
@@ -82,7 +93,9 @@ def test_table2_heading_row_end_to_end_with_the_paper_beside_it(capsys, tmp_path
     assert "optimum on the edge of its range" in out and "h_h3 = -40" in out
     # results shows the same, and a second tune resumes instead of recomputing
     code, out2, _ = run(["results", "--db", db, "--top", "1"], capsys)
-    assert code == 0 and "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out2 and "paper (Table 2)" in out2
+    assert (
+        code == 0 and "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out2 and "paper (Table 2)" in out2
+    )
     code, out3, _ = run(["tune", "heading", "--db", db, "--json"], capsys)
     j = json.loads(out3)
     assert j["run"]["evaluated"] == 0 and j["candidates"] == 780
@@ -98,7 +111,21 @@ def test_results_errors(capsys, tmp_path):
 
 
 def test_installed_command_exit_code_and_no_traceback(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "auvtune.cli", "tune", "heading", "--accuracy", "0.3",
-                        "--db", str(tmp_path / "x.db")], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "auvtune.cli",
+            "tune",
+            "heading",
+            "--accuracy",
+            "0.3",
+            "--db",
+            str(tmp_path / "x.db"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.startswith("error: ") and "does not divide" in r.stderr

@@ -10,8 +10,8 @@ import math
 
 import numpy as np
 import pytest
-
 import reference_model as rm
+
 from auvtune.allocation import achieved, allocate, allocation_matrix
 from auvtune.dynamics import linear_model, thruster_matrix, velocity_model
 from auvtune.errors import ValidationError
@@ -19,12 +19,35 @@ from auvtune.vehicle import default_vehicle, load_vehicle, vehicle_from_dict
 
 # Table 1 final estimates (and the conventions page's m = 10 kg, g = 9.81 and lever arms)
 TABLE1 = dict(
-    X_u=-5, X_udot=2,
-    Y_r=-1, Y_v=-10, Y_vdot=6, I_z=0.015, N_v=10, N_r=1.3, N_rdot=0.5,
-    z_b=0.002, Z_q=1, Z_w=-3, Z_wdot=3.5, I_y=0.001, M_w=0.0001, M_q=0.35, M_qdot=0.35,
-    I_x=0.001, K_p=0.3, K_pdot=0.4,
-    l_y1=0.11, l_y2=0.11, l_y3=0.11, l_y4=0.11, l_x1=0.17, l_x2=0.17, l_x5=0.17,
-    m=10.0, g=9.81,
+    X_u=-5,
+    X_udot=2,
+    Y_r=-1,
+    Y_v=-10,
+    Y_vdot=6,
+    I_z=0.015,
+    N_v=10,
+    N_r=1.3,
+    N_rdot=0.5,
+    z_b=0.002,
+    Z_q=1,
+    Z_w=-3,
+    Z_wdot=3.5,
+    I_y=0.001,
+    M_w=0.0001,
+    M_q=0.35,
+    M_qdot=0.35,
+    I_x=0.001,
+    K_p=0.3,
+    K_pdot=0.4,
+    l_y1=0.11,
+    l_y2=0.11,
+    l_y3=0.11,
+    l_y4=0.11,
+    l_x1=0.17,
+    l_x2=0.17,
+    l_x5=0.17,
+    m=10.0,
+    g=9.81,
 )
 
 
@@ -66,16 +89,25 @@ def test_diving_and_surge_linear_models_by_hand(vehicle):
     m_w = 10 - 3.5  # m - Z_wdot
     I_ye = 0.001 - 0.35  # I_y - M_qdot
     Wzb = 10 * 9.81 * 0.002
-    hand = np.array([
-        [-3 / m_w, 1 / m_w, 0, 0],  # w_dot = (Z_w w + Z_q q + Z) / (m - Z_wdot)
-        [0.0001 / I_ye, 0.35 / I_ye, Wzb / I_ye, 0],  # q_dot = (M_q q + M_w w + W z_b theta) / (I_y - M_qdot)
-        [0, 1, 0, 0],  # theta_dot = q
-        [1, 0, 0, 0],  # z_n_dot = w (theta = 0)
-    ])
+    hand = np.array(
+        [
+            [-3 / m_w, 1 / m_w, 0, 0],  # w_dot = (Z_w w + Z_q q + Z) / (m - Z_wdot)
+            [
+                0.0001 / I_ye,
+                0.35 / I_ye,
+                Wzb / I_ye,
+                0,
+            ],  # q_dot = (M_q q + M_w w + W z_b theta) / (I_y - M_qdot)
+            [0, 1, 0, 0],  # theta_dot = q
+            [1, 0, 0, 0],  # z_n_dot = w (theta = 0)
+        ]
+    )
     np.testing.assert_allclose(A, hand, rtol=1e-14, atol=0)
     np.testing.assert_allclose(b, [1 / m_w, 0, 0, 0], rtol=1e-14)
     # printed to 4 decimals: -0.4615, 0.1538, -0.0003, -1.0029, -0.5622
-    np.testing.assert_allclose(A[:2, :3], [[-0.4615, 0.1538, 0], [-0.0003, -1.0029, -0.5622]], atol=5e-5)
+    np.testing.assert_allclose(
+        A[:2, :3], [[-0.4615, 0.1538, 0], [-0.0003, -1.0029, -0.5622]], atol=5e-5
+    )
     A, b = linear_model(vehicle, "surge")
     np.testing.assert_allclose(A, [[-5 / 8]], rtol=1e-15)
     np.testing.assert_allclose(b, [1 / 8], rtol=1e-15)
@@ -95,13 +127,21 @@ def test_linear_model_is_jacobian_of_independent_nonlinear_model(vehicle, subsys
             tau = P.forces(P.thrusts(N=F))
             return np.array([P.v_dot(x[0], x[1], tau[1]), P.r_dot(x[1], x[0], tau[5]), x[1]])
         tau = P.forces(P.thrusts(Z=F))
-        return np.array([P.w_dot(x[0], x[1], tau[2]), P.q_dot(x[1], x[0], x[2], tau[4]),
-                         x[1], x[0] * math.cos(x[2])])
+        return np.array(
+            [
+                P.w_dot(x[0], x[1], tau[2]),
+                P.q_dot(x[1], x[0], x[2], tau[4]),
+                x[1],
+                x[0] * math.cos(x[2]),
+            ]
+        )
 
     A, b = linear_model(veh, subsystem)
     n = A.shape[0]
     eps = 1e-8  # the |x| x terms leave c * eps in a central difference
-    J = np.column_stack([(f(eps * np.eye(n)[j], 0.0) - f(-eps * np.eye(n)[j], 0.0)) / (2 * eps) for j in range(n)])
+    J = np.column_stack(
+        [(f(eps * np.eye(n)[j], 0.0) - f(-eps * np.eye(n)[j], 0.0)) / (2 * eps) for j in range(n)]
+    )
     Jb = (f(np.zeros(n), eps) - f(np.zeros(n), -eps)) / (2 * eps)
     np.testing.assert_allclose(A, J, rtol=1e-6, atol=1e-7)
     np.testing.assert_allclose(b, Jb, rtol=1e-6, atol=1e-7)
@@ -142,8 +182,19 @@ def test_psi_and_depth_are_integrators(vehicle, subsystem, tracked):
 def test_fossen_signs_give_usual_behaviour(vehicle):
     """A vehicle in Fossen's usual signs (negative added mass and damping derivatives)
     gets positive input gains and stable velocity states from the same equations."""
-    v = vehicle.replace(X_udot=-2, Y_vdot=-6, Z_wdot=-3.5, K_pdot=-0.04, M_qdot=-0.035, N_rdot=-0.05,
-                        K_p=-0.3, M_q=-0.35, N_r=-1.3, N_v=-1.0, M_w=-0.0001)
+    v = vehicle.replace(
+        X_udot=-2,
+        Y_vdot=-6,
+        Z_wdot=-3.5,
+        K_pdot=-0.04,
+        M_qdot=-0.035,
+        N_rdot=-0.05,
+        K_p=-0.3,
+        M_q=-0.35,
+        N_r=-1.3,
+        N_v=-1.0,
+        M_w=-0.0001,
+    )
     assert linear_model(v, "heading")[1][1] > 0
     assert np.all(np.linalg.eigvals(velocity_model(v)).real < 0)
 
@@ -151,14 +202,16 @@ def test_fossen_signs_give_usual_behaviour(vehicle):
 # ------------------------------------------------------------------ thrusters
 def test_thruster_matrix_is_eq9(vehicle):
     ly, lx = 0.11, 0.17
-    hand = np.array([
-        [0, 0, 1, 1, 0],
-        [0, 0, 0, 0, 0],
-        [-1, -1, 0, 0, -1],
-        [ly, -ly, 0, 0, 0],
-        [-lx, -lx, 0, 0, lx],
-        [0, 0, -ly, ly, 0],
-    ])
+    hand = np.array(
+        [
+            [0, 0, 1, 1, 0],
+            [0, 0, 0, 0, 0],
+            [-1, -1, 0, 0, -1],
+            [ly, -ly, 0, 0, 0],
+            [-lx, -lx, 0, 0, lx],
+            [0, 0, -ly, ly, 0],
+        ]
+    )
     np.testing.assert_array_equal(thruster_matrix(vehicle), hand)
     assert np.linalg.matrix_rank(hand) == 5
 
@@ -243,7 +296,9 @@ def test_bad_values_name_the_field(tmp_path, vehicle, text_change, words):
 def test_unknown_keys_and_malformed_toml(tmp_path, vehicle):
     p = tmp_path / "bad.toml"
     p.write_text(vehicle.to_toml().replace("[surge]", "[surge]\nX_uuu = 1.0"))
-    with pytest.raises(ValidationError, match=r"unknown key 'surge\.X_uuu' = 1\.0: expected one of X_u"):
+    with pytest.raises(
+        ValidationError, match=r"unknown key 'surge\.X_uuu' = 1\.0: expected one of X_u"
+    ):
         load_vehicle(p)
     p.write_text(vehicle.to_toml() + "\n[hull]\nlength = 0.4\n")
     with pytest.raises(ValidationError, match=r"unknown key 'hull'"):

@@ -35,7 +35,7 @@ DEFAULT_PHI = 1.0
 OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
 STATUS_NAMES = {OK: "ok", DESIGN_FAILED: "design-failed", DIVERGED: "diverged"}
 
-# Degeneracy thresholds (model-conventions.md): recorded with every study.
+# Degeneracy thresholds (docs/model.md): recorded with every study.
 ZERO_TOL = 1e-12  # |lambda| below this counts as the required zero eigenvalue
 TRACK_TOL = 1e-6  # reject when |h^T e_tracked| < TRACK_TOL (h is unit norm)
 INPUT_TOL = 1e-9  # reject when |h^T b| < INPUT_TOL * |b|
@@ -47,7 +47,9 @@ _REASONS = {
     R_OK: "",
     R_NO_ZERO: "no zero eigenvalue (the design needs exactly one)",
     R_MANY_ZERO: "more than one zero eigenvalue (the design needs exactly one)",
-    R_TRACK: "degenerate h: |h^T e_tracked| = {d:.3g} < " + f"{TRACK_TOL:g}" + " (h does not see the tracked state)",
+    R_TRACK: "degenerate h: |h^T e_tracked| = {d:.3g} < "
+    + f"{TRACK_TOL:g}"
+    + " (h does not see the tracked state)",
     R_INPUT: "degenerate h: |h^T b| / |b| = {d:.3g} < " + f"{INPUT_TOL:g}",
     R_NONFINITE: "non-finite gains or eigenvector",
     R_POLY: "ill-conditioned: achieved characteristic polynomial off by {d:.3g} (relative)",
@@ -86,9 +88,13 @@ def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
         Damping ratio zeta_s and natural frequency omega_ns (rad/s), broadcast
         against each other.
     """
-    z, w = np.broadcast_arrays(np.atleast_1d(np.asarray(zeta, float)), np.atleast_1d(np.asarray(omega, float)))
+    z, w = np.broadcast_arrays(
+        np.atleast_1d(np.asarray(zeta, float)), np.atleast_1d(np.asarray(omega, float))
+    )
     if not (np.all(np.isfinite(z)) and np.all(np.isfinite(w))):
-        raise ValidationError(f"zeta_s, omega_ns = {z.tolist()}, {w.tolist()}: expected finite numbers")
+        raise ValidationError(
+            f"zeta_s, omega_ns = {z.tolist()}, {w.tolist()}: expected finite numbers"
+        )
     m_u = vehicle.m - vehicle.X_udot
     return PIDesign(
         zeta=z.copy(),
@@ -222,14 +228,14 @@ def design_smc(
     """
     check_subsystem(subsystem)
     if subsystem == "surge":
-        raise ValidationError("subsystem = 'surge': expected heading or diving (surge uses design_pi)")
+        raise ValidationError(
+            "subsystem = 'surge': expected heading or diving (surge uses design_pi)"
+        )
     A, b = linear_model(vehicle, subsystem)
     n = A.shape[0]
     lam = np.atleast_2d(np.asarray(eigenvalues, float))
     if lam.shape[1] != n:
-        raise ValidationError(
-            f"eigenvalues of {subsystem} = {lam.shape[1]} values: expected {n}"
-        )
+        raise ValidationError(f"eigenvalues of {subsystem} = {lam.shape[1]} values: expected {n}")
     N = lam.shape[0]
     lam = lam + 0.0  # turn -0.0 into 0.0
     code = np.zeros(N, np.int8)
@@ -246,7 +252,18 @@ def design_smc(
     if np.linalg.matrix_rank(C) < n:
         code[:] = R_UNCONTROLLABLE
         z = np.zeros((N, n))
-        return SMCDesign(subsystem, lam, z, z.copy(), np.zeros(N), np.full(N, DESIGN_FAILED, np.int8), code, value, A, b)
+        return SMCDesign(
+            subsystem,
+            lam,
+            z,
+            z.copy(),
+            np.zeros(N),
+            np.full(N, DESIGN_FAILED, np.int8),
+            code,
+            value,
+            A,
+            b,
+        )
 
     safe = np.where(np.isfinite(lam), lam, 0.0)
     k = acker_batch(A, b, safe)

@@ -5,7 +5,7 @@ The nonlinear equations (eqs. 1-4) are integrated by the kernels in
 designs with: the thruster configuration matrix of eq. (9) and the linear
 models ``x_dot = A x + b u`` about zero used by the controllers (eqs. 5-8).
 
-State orders (model-conventions.md):
+State orders (docs/model.md):
 
 * surge: ``x = (u,)``, input X;
 * heading: ``x = (v, r, psi)``, input N;
@@ -35,9 +35,7 @@ FULL_STATE = ("x_n", "y_n", "z_n", "phi", "theta", "psi", "u", "v", "w", "p", "q
 
 def check_subsystem(name: str) -> str:
     if name not in SUBSYSTEMS:
-        raise ValidationError(
-            f"subsystem = {name!r}: expected one of {', '.join(SUBSYSTEMS)}"
-        )
+        raise ValidationError(f"subsystem = {name!r}: expected one of {', '.join(SUBSYSTEMS)}")
     return name
 
 
@@ -46,7 +44,7 @@ def thruster_matrix(v: Vehicle) -> np.ndarray:
 
     Columns are thrusters f1..f5 (f1, f2, f5 vertical; f3, f4 horizontal).
     Used in both directions: the dynamics apply ``tau = T f`` and the
-    allocation solves ``f = pinv(T) tau`` (model-conventions, resolution 2).
+    allocation solves ``f = pinv(T) tau`` (docs/model.md, resolution 2).
     """
     return np.array(
         [
@@ -105,7 +103,7 @@ def velocity_model(v: Vehicle) -> np.ndarray:
 
     The restoring terms are left out (they act on angles, not velocities), so
     the eigenvalues say whether the velocity states are open-loop stable, as
-    model-conventions.md asks to check for the literal reading of Table 1.
+    docs/model.md asks to check for the literal reading of Table 1.
     """
     e = v.effective
     A = np.zeros((6, 6))

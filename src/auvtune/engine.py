@@ -51,7 +51,7 @@ class Settings:
     epsilon : float
         Eq. (10) exclusion threshold as a fraction of max |d|.
     desired : {"paper", "feasible"}
-        Desired state of the heading SMC (model-conventions.md).
+        Desired state of the heading SMC (docs/model.md).
     """
 
     dt: float = 0.01
@@ -67,7 +67,9 @@ class Settings:
         if not (isinstance(self.substeps, (int, np.integer)) and self.substeps >= 1):
             raise ValidationError(f"substeps = {self.substeps!r}: expected an integer >= 1")
         if self.method not in METHODS:
-            raise ValidationError(f"method = {self.method!r}: expected one of {', '.join(METHODS)}")
+            raise ValidationError(
+                f"method = {self.method!r}: expected one of {', '.join(METHODS)}"
+            )
         if self.desired not in ("paper", "feasible"):
             raise ValidationError(f"desired = {self.desired!r}: expected paper or feasible")
         if not (0 <= self.epsilon < 1):
@@ -93,7 +95,7 @@ class BatchResult:
     steps_run: np.ndarray
     records: np.ndarray | None = None
     record_meta: dict | None = None
-    thrusters: object | None = None  # the ThrusterModel simulated (issue 6); None: ideal thrusters
+    thrusters: object | None = None  # the ThrusterModel simulated; None: ideal thrusters
 
     def __len__(self) -> int:
         return len(self.status)
@@ -169,7 +171,11 @@ class BatchResult:
             "iae": pick(self.iae),
             "responsiveness": pick(self.responsiveness),
             "normalised_responsiveness": pick(self.normalised_responsiveness),
-            "excluded_samples": int(self.excluded_samples[i] if self.excluded_samples.ndim == 1 else self.excluded_samples[i, c]),
+            "excluded_samples": int(
+                self.excluded_samples[i]
+                if self.excluded_samples.ndim == 1
+                else self.excluded_samples[i, c]
+            ),
             "samples": int(self.samples),
             "peak_thrust": [float(x) for x in self.thrust_peak[i]],
             "thrust_total_variation": [float(x) for x in self.thrust_tv[i]],
@@ -185,7 +191,9 @@ class BatchResult:
         ``f1``..``f5`` and the demanded force(s).
         """
         if self.records is None or i >= self.records.shape[0]:
-            raise ValidationError(f"trajectory {i}: expected a candidate recorded with record > {i}")
+            raise ValidationError(
+                f"trajectory {i}: expected a candidate recorded with record > {i}"
+            )
         meta = self.record_meta
         n = int(self.steps_run[i])
         rec = self.records[i, :n]
@@ -219,7 +227,9 @@ def _launch(kernel, work: int, *args) -> None:
     per argument type, and a read-only view (``np.broadcast_to``, a frozen
     scenario array) is another type, i.e. another full compile of the kernel.
     """
-    args = tuple(np.require(a, requirements=("C", "W")) if isinstance(a, np.ndarray) else a for a in args)
+    args = tuple(
+        np.require(a, requirements=("C", "W")) if isinstance(a, np.ndarray) else a for a in args
+    )
     n = numba.get_num_threads()
     if work >= SERIAL_BELOW or n == 1:
         kernel(*args)
@@ -248,7 +258,9 @@ def _as_refs(references) -> list[Reference]:
 def _index(idx, N, R, what):
     if idx is None:
         if R != 1 and R != N:
-            raise ValidationError(f"{what}: {R} given for {N} candidates: expected 1, {N} or an index array")
+            raise ValidationError(
+                f"{what}: {R} given for {N} candidates: expected 1, {N} or an index array"
+            )
         return np.zeros(N, np.int64) if R == 1 else np.arange(N, dtype=np.int64)
     idx = np.asarray(idx, np.int64)
     if idx.shape != (N,) or (N and (idx.min() < 0 or idx.max() >= R)):
@@ -263,13 +275,15 @@ def _vehicles(vehicle, vehicles, veh_idx, N):
     elif isinstance(vehicles, np.ndarray):
         rows = np.ascontiguousarray(vehicles, dtype=np.float64)
         if rows.ndim != 2 or rows.shape[1] != len(kn.P_NAMES):
-            raise ValidationError(f"vehicles array shape {rows.shape}: expected (V, {len(kn.P_NAMES)})")
+            raise ValidationError(
+                f"vehicles array shape {rows.shape}: expected (V, {len(kn.P_NAMES)})"
+            )
     else:
         rows = np.stack([vehicle_to_array(v) for v in vehicles])
     return rows, _index(veh_idx, N, rows.shape[0], "vehicles")
 
 
-# ---- realistic thrusters and environment (issue 6) ----
+# ---- realistic thrusters and environment ----
 def _thrusters(vehicle, thrusters, axis, dt):
     """The thrusters simulated and the kernels' view of them (``rt``, feature bits, priority groups).
 
@@ -284,7 +298,9 @@ def _thrusters(vehicle, thrusters, axis, dt):
     elif isinstance(thrusters, ThrusterModel):
         model = thrusters
     else:
-        raise ValidationError(f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False")
+        raise ValidationError(
+            f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False"
+        )
     return (model,) + kernel_arrays(model, vehicle, axis, dt)
 
 
@@ -295,7 +311,9 @@ def _series(a, K1, width, name):
     elif a.ndim == 2 and a.shape == (K1, width):
         a = a[None]
     if a.ndim != 3 or a.shape[1:] != (K1, width):
-        raise ValidationError(f"{name} shape {a.shape}: expected ({width},), ({K1}, {width}) or (E, {K1}, {width})")
+        raise ValidationError(
+            f"{name} shape {a.shape}: expected ({width},), ({K1}, {width}) or (E, {K1}, {width})"
+        )
     if not np.all(np.isfinite(a)):
         raise ValidationError(f"{name}: expected finite values")
     return a
@@ -307,12 +325,16 @@ def _environment(disturbance, current, noise, K1, N, dist_idx):
     Every array has 1 row or E rows; run ``i`` reads row ``dist_idx[i]`` of all
     three. Returns the arrays, the index and the feature bits.
     """
-    parts = [_series(disturbance, K1, 6, "disturbance") if disturbance is not None else None,
-             _series(current, K1, 3, "current") if current is not None else None,
-             _series(noise, K1, 12, "noise") if noise is not None else None]
+    parts = [
+        _series(disturbance, K1, 6, "disturbance") if disturbance is not None else None,
+        _series(current, K1, 3, "current") if current is not None else None,
+        _series(noise, K1, 12, "noise") if noise is not None else None,
+    ]
     rows = {p.shape[0] for p in parts if p is not None} - {1}
     if len(rows) > 1:
-        raise ValidationError(f"disturbance, current, noise: {sorted(rows)} rows: expected 1 or one common count")
+        raise ValidationError(
+            f"disturbance, current, noise: {sorted(rows)} rows: expected 1 or one common count"
+        )
     E = rows.pop() if rows else 1
     rf = 0
     if parts[1] is not None and np.any(parts[1] != 0):
@@ -323,8 +345,16 @@ def _environment(disturbance, current, noise, K1, N, dist_idx):
         dist = np.zeros((E, K1, 6)) if E > 1 else np.zeros((1, K1, 6))
     else:
         dist = np.ascontiguousarray(np.broadcast_to(parts[0], (E, K1, 6)))
-    cur = np.ascontiguousarray(np.broadcast_to(parts[1], (E, K1, 3))) if rf & kn.RT_CURRENT else np.zeros((1, 1, 3))
-    nz = np.ascontiguousarray(np.broadcast_to(parts[2], (E, K1, 12))) if rf & kn.RT_NOISE else np.zeros((1, 1, 12))
+    cur = (
+        np.ascontiguousarray(np.broadcast_to(parts[1], (E, K1, 3)))
+        if rf & kn.RT_CURRENT
+        else np.zeros((1, 1, 3))
+    )
+    nz = (
+        np.ascontiguousarray(np.broadcast_to(parts[2], (E, K1, 12)))
+        if rf & kn.RT_NOISE
+        else np.zeros((1, 1, 12))
+    )
     if dist_idx is None and E == 1:
         return dist, cur, nz, np.zeros(N, np.int64), rf
     return dist, cur, nz, _index(dist_idx, N, E, "disturbance"), rf
@@ -334,14 +364,18 @@ def _noise_columns(nz, subsystem, rf):
     """A subsystem's columns of the 6-DOF sensor noise, in its state order (the kernel reads them
     contiguously: a quarter of the memory traffic of the full rows)."""
     if not rf & kn.RT_NOISE:
-        return nz[:, :, :len(STATE_NAMES[subsystem])].copy()
+        return nz[:, :, : len(STATE_NAMES[subsystem])].copy()
     return np.ascontiguousarray(nz[:, :, [FULL_STATE.index(n) for n in STATE_NAMES[subsystem]]])
 
 
 def _subsystem_thrusts(vehicle, subsystem, ust, J):
     """Thrust figures (N, 5) of a subsystem: per thruster from the kernel (real thrusters) or expanded."""
     if J == 5:
-        return (ust[:, :, kn.ST_PEAK].copy(), ust[:, :, kn.ST_TV].copy(), ust[:, :, kn.ST_SQ].copy()), None
+        return (
+            ust[:, :, kn.ST_PEAK].copy(),
+            ust[:, :, kn.ST_TV].copy(),
+            ust[:, :, kn.ST_SQ].copy(),
+        ), None
     return _expand_forces(vehicle, subsystem, ust)
 
 
@@ -352,7 +386,9 @@ def _bcast(x, N, name):
     if a.shape != (N,):
         raise ValidationError(f"{name}: {a.shape[0]} values for {N} candidates: expected 1 or {N}")
     if not np.all(np.isfinite(a)):
-        raise ValidationError(f"{name} = {float(a[~np.isfinite(a)][0])!r}: expected finite numbers")
+        raise ValidationError(
+            f"{name} = {float(a[~np.isfinite(a)][0])!r}: expected finite numbers"
+        )
     return np.ascontiguousarray(a)
 
 
@@ -361,7 +397,12 @@ def _thresholds(desired_tracked: list[np.ndarray], eps: float) -> np.ndarray:
 
 
 def _new_outputs(N, C, J):
-    return (np.zeros((N, C, kn.N_ACC)), np.zeros((N, J, 3)), np.zeros(N, np.int8), np.zeros(N, np.int64))
+    return (
+        np.zeros((N, C, kn.N_ACC)),
+        np.zeros((N, J, 3)),
+        np.zeros(N, np.int8),
+        np.zeros(N, np.int64),
+    )
 
 
 def _expand_forces(vehicle, subsystem, ust):
@@ -372,17 +413,32 @@ def _expand_forces(vehicle, subsystem, ust):
     """
     a = allocation_matrix(vehicle)[:, FORCE_AXIS[subsystem]]
     s = ust[:, 0, :]
-    return (np.abs(a) * s[:, None, kn.ST_PEAK], np.abs(a) * s[:, None, kn.ST_TV],
-            a**2 * s[:, None, kn.ST_SQ]), a
+    return (
+        np.abs(a) * s[:, None, kn.ST_PEAK],
+        np.abs(a) * s[:, None, kn.ST_TV],
+        a**2 * s[:, None, kn.ST_SQ],
+    ), a
 
 
-def simulate_surge(vehicle: Vehicle, design: PIDesign, references, ref_idx=None, *,
-                   settings: Settings = Settings(), record: int = 0, disturbance=None,
-                   dist_idx=None, vehicles=None, veh_idx=None, thrusters=None, current=None,
-                   noise=None) -> BatchResult:
+def simulate_surge(
+    vehicle: Vehicle,
+    design: PIDesign,
+    references,
+    ref_idx=None,
+    *,
+    settings: Settings = Settings(),
+    record: int = 0,
+    disturbance=None,
+    dist_idx=None,
+    vehicles=None,
+    veh_idx=None,
+    thrusters=None,
+    current=None,
+    noise=None,
+) -> BatchResult:
     """Simulate the PI surge loop (eqs. 2, 5, 6) for every candidate of ``design``.
 
-    Issue 6 (all off by default): ``thrusters`` (a ThrusterModel, ``False``
+    Realistic features (all off by default): ``thrusters`` (a ThrusterModel, ``False``
     for ideal, default the vehicle file's), ``current`` (NED m/s: (3,),
     (K+1, 3) or (E, K+1, 3)) and ``noise`` (sensor noise in the 6-DOF state
     order, (K+1, 12) or (E, K+1, 12)); row ``dist_idx[i]`` of the T_loss,
@@ -397,30 +453,74 @@ def simulate_surge(vehicle: Vehicle, design: PIDesign, references, ref_idx=None,
     model, rt, rf, _ = _thrusters(vehicle, thrusters, FORCE_AXIS["surge"], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, "surge", rf)
-    J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
+    J = (
+        5 if rf & kn.RT_DEADBAND else 1
+    )  # per-thruster statistics only with a dead band (kernels._sub_force)
     thr = _thresholds([r.value for r in refs], settings.epsilon)
     acc, ust, status, nrun = _new_outputs(N, 1, J)
     status[~(np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain))] = DIVERGED
     rec = np.zeros((min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)))
-    _launch(kn.surge_kernel, N * K1,
-            _bcast(design.proportional_gain, N, "K_p"), _bcast(design.integral_gain, N, "K_i"),
-            veh, vidx, ref, ridx, thr, dist, didx, cur, nz, rt, rf, _real(rf), settings.dt, settings.substeps,
-            METHODS[settings.method], settings.bound, rec, acc, ust, status, nrun)
+    _launch(
+        kn.surge_kernel,
+        N * K1,
+        _bcast(design.proportional_gain, N, "K_p"),
+        _bcast(design.integral_gain, N, "K_i"),
+        veh,
+        vidx,
+        ref,
+        ridx,
+        thr,
+        dist,
+        didx,
+        cur,
+        nz,
+        rt,
+        rf,
+        _real(rf),
+        settings.dt,
+        settings.substeps,
+        METHODS[settings.method],
+        settings.bound,
+        rec,
+        acc,
+        ust,
+        status,
+        nrun,
+    )
     (pk, tv, sq), a = _subsystem_thrusts(vehicle, "surge", ust, J)
-    meta = {"columns": ("u", "X") + (("X_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()),
-            "tracked": "u", "force": "X", "desired": [refs[ridx[i]].value for i in range(rec.shape[0])]}
+    meta = {
+        "columns": ("u", "X")
+        + (("X_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()),
+        "tracked": "u",
+        "force": "X",
+        "desired": [refs[ridx[i]].value for i in range(rec.shape[0])],
+    }
     if a is not None and not rf & kn.RT_THRUST:
         meta["alloc"] = a
     return BatchResult("surge", settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta, model)
 
 
-def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, *,
-                 eta=DEFAULT_ETA, phi=DEFAULT_PHI, settings: Settings = Settings(),
-                 record: int = 0, disturbance=None, dist_idx=None, vehicles=None,
-                 veh_idx=None, thrusters=None, current=None, noise=None) -> BatchResult:
+def simulate_smc(
+    vehicle: Vehicle,
+    design: SMCDesign,
+    references,
+    ref_idx=None,
+    *,
+    eta=DEFAULT_ETA,
+    phi=DEFAULT_PHI,
+    settings: Settings = Settings(),
+    record: int = 0,
+    disturbance=None,
+    dist_idx=None,
+    vehicles=None,
+    veh_idx=None,
+    thrusters=None,
+    current=None,
+    noise=None,
+) -> BatchResult:
     """Simulate the heading (eq. 7) or diving (eq. 8) sliding-mode loop.
 
-    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge` (issue 6).
+    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge`.
 
     Candidates whose design failed keep ``status == DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
@@ -438,32 +538,68 @@ def simulate_smc(vehicle: Vehicle, design: SMCDesign, references, ref_idx=None, 
     nz = _noise_columns(nz, sub, rf)
     # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory traffic
     dist = np.ascontiguousarray(dist[:, :, [1, 5] if sub == "heading" else [2, 4]])
-    J = 5 if rf & kn.RT_DEADBAND else 1  # per-thruster statistics only with a dead band (kernels._sub_force)
+    J = (
+        5 if rf & kn.RT_DEADBAND else 1
+    )  # per-thruster statistics only with a dead band (kernels._sub_force)
     tracked = TRACKED[sub]
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")
     if np.any(phi_a <= 0):
-        raise ValidationError(f"phi = {float(phi_a[phi_a <= 0][0])!r}: expected a positive boundary layer")
+        raise ValidationError(
+            f"phi = {float(phi_a[phi_a <= 0][0])!r}: expected a positive boundary layer"
+        )
     if np.any(eta_a < 0):
         # a negative switching gain pushes s away from the surface: not a sliding-mode controller
-        raise ValidationError(f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0")
+        raise ValidationError(
+            f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0"
+        )
     acc, ust, status, nrun = _new_outputs(N, 1, J)
     status[:] = design.status
     with np.errstate(divide="ignore"):
         hbinv = np.where(design.status == OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0)
     rec = np.zeros((min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)))
     kmodel = kn.HEADING if sub == "heading" else kn.DIVING
-    _launch(kn.smc_kernel, int(np.sum(status == OK)) * K1,
-            kmodel, np.ascontiguousarray(design.k), np.ascontiguousarray(design.h), hbinv,
-            eta_a, phi_a, veh, vidx, ref, ridx, thr, dist, didx, cur,
-            np.any(cur != 0, axis=(1, 2)).astype(np.int8), nz, rt, rf, _real(rf), settings.dt,
-            settings.substeps, METHODS[settings.method], settings.bound, rec, acc, ust,
-            status, nrun)
+    _launch(
+        kn.smc_kernel,
+        int(np.sum(status == OK)) * K1,
+        kmodel,
+        np.ascontiguousarray(design.k),
+        np.ascontiguousarray(design.h),
+        hbinv,
+        eta_a,
+        phi_a,
+        veh,
+        vidx,
+        ref,
+        ridx,
+        thr,
+        dist,
+        didx,
+        cur,
+        np.any(cur != 0, axis=(1, 2)).astype(np.int8),
+        nz,
+        rt,
+        rf,
+        _real(rf),
+        settings.dt,
+        settings.substeps,
+        METHODS[settings.method],
+        settings.bound,
+        rec,
+        acc,
+        ust,
+        status,
+        nrun,
+    )
     (pk, tv, sq), a = _subsystem_thrusts(vehicle, sub, ust, J)
     force = "N" if sub == "heading" else "Z"
-    extra = ((f"{force}_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ())
-    meta = {"columns": STATE_NAMES[sub] + (force,) + extra, "tracked": STATE_NAMES[sub][tracked],
-            "force": force, "desired": [des[ridx[i]][0][:, tracked] for i in range(rec.shape[0])]}
+    extra = (f"{force}_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()
+    meta = {
+        "columns": STATE_NAMES[sub] + (force,) + extra,
+        "tracked": STATE_NAMES[sub][tracked],
+        "force": force,
+        "desired": [des[ridx[i]][0][:, tracked] for i in range(rec.shape[0])],
+    }
     if a is not None and not rf & kn.RT_THRUST:
         meta["alloc"] = a
     return BatchResult(sub, settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta, model)
@@ -490,20 +626,35 @@ def _rows(a, N, name):
     if a.shape[0] == 1 and N != 1:
         a = np.repeat(a, N, axis=0)
     if a.shape[0] != N:
-        raise ValidationError(f"{name}: {a.shape[0]} designs for {N} candidates: expected 1 or {N}")
+        raise ValidationError(
+            f"{name}: {a.shape[0]} designs for {N} candidates: expected 1 or {N}"
+        )
     return np.ascontiguousarray(a)
 
 
-def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, heading=None,
-                     diving=None, *, settings: Settings = Settings(), record: int = 0,
-                     disturbance=None, dist_idx=None, vehicles=None, veh_idx=None, thrusters=None,
-                     current=None, noise=None) -> BatchResult:
+def simulate_vehicle(
+    vehicle: Vehicle,
+    design: CombinedDesign,
+    surge=None,
+    heading=None,
+    diving=None,
+    *,
+    settings: Settings = Settings(),
+    record: int = 0,
+    disturbance=None,
+    dist_idx=None,
+    vehicles=None,
+    veh_idx=None,
+    thrusters=None,
+    current=None,
+    noise=None,
+) -> BatchResult:
     """Simulate the combined vehicle of Fig. 1 (6-DOF, allocation, three controllers).
 
     ``surge``, ``heading``, ``diving`` are the references of each channel (a
     channel without one is commanded to zero). Tracking metrics are returned
     per channel: column 0 surge (u), 1 heading (psi), 2 diving (z_n).
-    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge` (issue 6);
+    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge`;
     with real thrusters the recorded f1..f5 are the thrusts applied.
     """
     given = [r for r in (surge, heading, diving) if r is not None]
@@ -517,7 +668,15 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
     xd, xdd = desired_state("diving", di, vehicle, settings.desired)
     ref = np.ascontiguousarray(np.concatenate([su.value[:, None], xh, xhd, xd, xdd], axis=1)[None])
     eps = settings.epsilon
-    thr = np.array([[eps * np.max(np.abs(su.value)), eps * np.max(np.abs(he.value)), eps * np.max(np.abs(di.value))]])
+    thr = np.array(
+        [
+            [
+                eps * np.max(np.abs(su.value)),
+                eps * np.max(np.abs(he.value)),
+                eps * np.max(np.abs(di.value)),
+            ]
+        ]
+    )
     N = len(design)
     veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
@@ -525,41 +684,115 @@ def simulate_vehicle(vehicle: Vehicle, design: CombinedDesign, surge=None, headi
     rf |= rf_env
     acc, fst, status, nrun = _new_outputs(N, 3, 5)
     hd, dd = design.heading, design.diving
-    st = np.maximum(_rows(hd.status, N, "heading").astype(np.int8), _rows(dd.status, N, "diving").astype(np.int8))
+    st = np.maximum(
+        _rows(hd.status, N, "heading").astype(np.int8),
+        _rows(dd.status, N, "diving").astype(np.int8),
+    )
     status[:] = st
     with np.errstate(divide="ignore"):
-        hbh = np.where(_rows(hd.hb, N, "heading") != 0, 1.0 / _rows(np.where(hd.hb == 0, 1, hd.hb), N, "heading"), 0.0)
-        hbd = np.where(_rows(dd.hb, N, "diving") != 0, 1.0 / _rows(np.where(dd.hb == 0, 1, dd.hb), N, "diving"), 0.0)
+        hbh = np.where(
+            _rows(hd.hb, N, "heading") != 0,
+            1.0 / _rows(np.where(hd.hb == 0, 1, hd.hb), N, "heading"),
+            0.0,
+        )
+        hbd = np.where(
+            _rows(dd.hb, N, "diving") != 0,
+            1.0 / _rows(np.where(dd.hb == 0, 1, dd.hb), N, "diving"),
+            0.0,
+        )
     rec = np.zeros((min(record, N), K1, kn.N_CREC))
     xend = np.zeros((N, 12))
     _launch(
-        kn.vehicle_kernel, N * K1,
+        kn.vehicle_kernel,
+        N * K1,
         0,
-        _rows(design.surge.proportional_gain, N, "surge"), _rows(design.surge.integral_gain, N, "surge"),
-        _rows(hd.k, N, "heading"), _rows(hd.h, N, "heading"), hbh,
-        _bcast(design.eta_heading, N, "eta_heading"), _bcast(design.phi_heading, N, "phi_heading"),
-        _rows(dd.k, N, "diving"), _rows(dd.h, N, "diving"), hbd,
-        _bcast(design.eta_diving, N, "eta_diving"), _bcast(design.phi_diving, N, "phi_diving"),
-        thruster_matrix(vehicle), allocation_matrix(vehicle), veh, vidx, ref,
-        np.zeros(N, np.int64), thr, dist, didx, cur, nz, rt, rf, _real(rf), groups, np.zeros((0, 12)),
+        _rows(design.surge.proportional_gain, N, "surge"),
+        _rows(design.surge.integral_gain, N, "surge"),
+        _rows(hd.k, N, "heading"),
+        _rows(hd.h, N, "heading"),
+        hbh,
+        _bcast(design.eta_heading, N, "eta_heading"),
+        _bcast(design.phi_heading, N, "phi_heading"),
+        _rows(dd.k, N, "diving"),
+        _rows(dd.h, N, "diving"),
+        hbd,
+        _bcast(design.eta_diving, N, "eta_diving"),
+        _bcast(design.phi_diving, N, "phi_diving"),
+        thruster_matrix(vehicle),
+        allocation_matrix(vehicle),
+        veh,
+        vidx,
+        ref,
         np.zeros(N, np.int64),
-        np.full(N, K1 - 1, np.int64), settings.dt, settings.substeps, METHODS[settings.method],
-        settings.bound, rec, acc, fst, xend, status, nrun)
-    meta = {"columns": FULL_STATE + ("f1", "f2", "f3", "f4", "f5", "X", "Z", "N"),
-            "tracked": "psi" if heading is not None else ("z_n" if diving is not None else "u"),
-            "desired": [(he.value if heading is not None else di.value if diving is not None else su.value)] * rec.shape[0]}
-    return BatchResult("combined", dt, K1, status, acc, fst[:, :, kn.ST_PEAK].copy(),
-                       fst[:, :, kn.ST_TV].copy(), fst[:, :, kn.ST_SQ].copy(), nrun, rec, meta, model)
+        thr,
+        dist,
+        didx,
+        cur,
+        nz,
+        rt,
+        rf,
+        _real(rf),
+        groups,
+        np.zeros((0, 12)),
+        np.zeros(N, np.int64),
+        np.full(N, K1 - 1, np.int64),
+        settings.dt,
+        settings.substeps,
+        METHODS[settings.method],
+        settings.bound,
+        rec,
+        acc,
+        fst,
+        xend,
+        status,
+        nrun,
+    )
+    meta = {
+        "columns": FULL_STATE + ("f1", "f2", "f3", "f4", "f5", "X", "Z", "N"),
+        "tracked": "psi" if heading is not None else ("z_n" if diving is not None else "u"),
+        "desired": [
+            (he.value if heading is not None else di.value if diving is not None else su.value)
+        ]
+        * rec.shape[0],
+    }
+    return BatchResult(
+        "combined",
+        dt,
+        K1,
+        status,
+        acc,
+        fst[:, :, kn.ST_PEAK].copy(),
+        fst[:, :, kn.ST_TV].copy(),
+        fst[:, :, kn.ST_SQ].copy(),
+        nrun,
+        rec,
+        meta,
+        model,
+    )
 
 
-def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, steps=None,
-                       ref_idx=None, settings: Settings | None = None, vehicles=None,
-                       veh_idx=None, record: int = 0, disturbance=None, dist_idx=None, current=None):
+def simulate_open_loop(
+    vehicle: Vehicle,
+    tau,
+    dt: float,
+    *,
+    x0=None,
+    k0=None,
+    steps=None,
+    ref_idx=None,
+    settings: Settings | None = None,
+    vehicles=None,
+    veh_idx=None,
+    record: int = 0,
+    disturbance=None,
+    dist_idx=None,
+    current=None,
+):
     """Drive the 6-DOF model with given generalised forces (no controller).
 
     Used by identification: ``tau`` has shape (E, K+1, 6) (E experiments) and
     candidate i runs experiment ``ref_idx[i]`` from sample ``k0[i]`` for
-    ``steps[i]`` intervals, starting at ``x0[i]``. ``current`` (issue 6): an
+    ``steps[i]`` intervals, starting at ``x0[i]``. ``current``: an
     ocean current as in :func:`simulate_surge`, indexed like ``disturbance``.
 
     Returns
@@ -597,9 +830,49 @@ def simulate_open_loop(vehicle: Vehicle, tau, dt: float, *, x0=None, k0=None, st
     xend = np.zeros((N, 12))
     z1, z3, z4 = np.zeros(N), np.zeros((N, 3)), np.zeros((N, 4))
     eye = np.zeros((5, 6))
-    _launch(kn.vehicle_kernel, int(np.sum(nk)) + N,
-            1, z1, z1, z3, z3, z1, z1, np.ones(N), z4, z4, z1, z1, np.ones(N),
-            np.zeros((6, 5)), eye, veh, vidx, ref, ridx, np.zeros((E, 3)), dist, didx,
-            cur, nz, np.zeros(kn.N_RT), rf, _real(rf), np.full((1, 2), -1, np.int64), x0a, k0a, nk, dt, settings.substeps, METHODS[settings.method],
-            settings.bound, rec, acc, fst, xend, status, nrun)
+    _launch(
+        kn.vehicle_kernel,
+        int(np.sum(nk)) + N,
+        1,
+        z1,
+        z1,
+        z3,
+        z3,
+        z1,
+        z1,
+        np.ones(N),
+        z4,
+        z4,
+        z1,
+        z1,
+        np.ones(N),
+        np.zeros((6, 5)),
+        eye,
+        veh,
+        vidx,
+        ref,
+        ridx,
+        np.zeros((E, 3)),
+        dist,
+        didx,
+        cur,
+        nz,
+        np.zeros(kn.N_RT),
+        rf,
+        _real(rf),
+        np.full((1, 2), -1, np.int64),
+        x0a,
+        k0a,
+        nk,
+        dt,
+        settings.substeps,
+        METHODS[settings.method],
+        settings.bound,
+        rec,
+        acc,
+        fst,
+        xend,
+        status,
+        nrun,
+    )
     return xend, rec, status

@@ -70,7 +70,9 @@ def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
     except FileNotFoundError:
         raise ValidationError(f"{what} '{p}': not found: expected {expected}") from None
     except OSError as exc:
-        raise ValidationError(f"{what} '{p}': cannot be read ({exc.strerror}): expected a readable TOML file") from None
+        raise ValidationError(
+            f"{what} '{p}': cannot be read ({exc.strerror}): expected a readable TOML file"
+        ) from None
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

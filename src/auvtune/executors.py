@@ -62,19 +62,28 @@ class DaskExecutor:
 
     name = "dask"
 
-    def __init__(self, address: str | None = None, client=None, inflight: int | None = None,
-                 timeout: float = 10.0):
+    def __init__(
+        self,
+        address: str | None = None,
+        client=None,
+        inflight: int | None = None,
+        timeout: float = 10.0,
+    ):
         from distributed import Client, as_completed
 
         self._own = client is None
         if client is None:
             if not address:
-                raise ValidationError("--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with --executor dask")
+                raise ValidationError(
+                    "--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with --executor dask"
+                )
             try:
                 client = Client(address, timeout=timeout)
             except (OSError, TimeoutError) as exc:
-                raise ValidationError(f"--scheduler = {address!r}: cannot connect ({exc}): "
-                                      "expected the address of a running dask scheduler") from None
+                raise ValidationError(
+                    f"--scheduler = {address!r}: cannot connect ({exc}): "
+                    "expected the address of a running dask scheduler"
+                ) from None
         self.client = client
         threads = sum(client.nthreads().values()) or 1
         self.slots = inflight or 2 * threads
@@ -98,7 +107,9 @@ def make_executor(executor=None, scheduler: str | None = None):
     """An executor from a name (``local``/``dask``) or an object; returns ``(executor, owned)``."""
     if executor is None or executor == "local":
         if scheduler:
-            raise ValidationError(f"--scheduler = {scheduler!r}: expected --executor dask with a scheduler")
+            raise ValidationError(
+                f"--scheduler = {scheduler!r}: expected --executor dask with a scheduler"
+            )
         return LocalExecutor(), True
     if executor == "dask":
         return DaskExecutor(scheduler), True
@@ -113,4 +124,6 @@ def make_executor(executor=None, scheduler: str | None = None):
             return DaskExecutor(client=executor), True
     except ImportError:  # pragma: no cover
         pass
-    raise ValidationError(f"executor = {executor!r}: expected local, dask, a Client or an executor object")
+    raise ValidationError(
+        f"executor = {executor!r}: expected local, dask, a Client or an executor object"
+    )

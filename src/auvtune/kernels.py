@@ -14,7 +14,7 @@ A candidate whose state becomes non-finite or exceeds ``bound`` is marked
 diverged and stops. ``fastmath`` omits the no-NaN/no-Inf flags on purpose (the
 divergence test must see NaN) and re-association (see :data:`_FM`).
 
-Real thrusters, an ocean current and sensor noise (issue 6) are branches of the
+Real thrusters, an ocean current and sensor noise are branches of the
 same kernels on the bits of ``rf``; each kernel is compiled in an ideal version
 without them and a realistic one (the section *realistic thrusters and
 environment* below).
@@ -73,16 +73,55 @@ from numba import njit, prange
 
 # Layout of a vehicle parameter row (see vehicle.vehicle_to_array).
 P_NAMES = (
-    "m_u", "X_u", "X_uu",
-    "m_v", "Y_v", "Y_vv", "Y_r",
-    "m_w", "Z_w", "Z_ww", "Z_q",
-    "I_xe", "K_p", "K_pp",
-    "I_ye", "M_q", "M_qq", "M_w",
-    "I_ze", "N_r", "N_rr", "N_v",
+    "m_u",
+    "X_u",
+    "X_uu",
+    "m_v",
+    "Y_v",
+    "Y_vv",
+    "Y_r",
+    "m_w",
+    "Z_w",
+    "Z_ww",
+    "Z_q",
+    "I_xe",
+    "K_p",
+    "K_pp",
+    "I_ye",
+    "M_q",
+    "M_qq",
+    "M_w",
+    "I_ze",
+    "N_r",
+    "N_rr",
+    "N_v",
     "Wzb",
 )
-(M_U, X_U, X_UU, M_V, Y_V, Y_VV, Y_R, M_W, Z_W, Z_WW, Z_Q, I_XE, K_P, K_PP,
- I_YE, M_Q, M_QQ, M_WW, I_ZE, N_R, N_RR, N_V, WZB) = range(len(P_NAMES))
+(
+    M_U,
+    X_U,
+    X_UU,
+    M_V,
+    Y_V,
+    Y_VV,
+    Y_R,
+    M_W,
+    Z_W,
+    Z_WW,
+    Z_Q,
+    I_XE,
+    K_P,
+    K_PP,
+    I_YE,
+    M_Q,
+    M_QQ,
+    M_WW,
+    I_ZE,
+    N_R,
+    N_RR,
+    N_V,
+    WZB,
+) = range(len(P_NAMES))
 
 # Subsystem models of the SMC kernel.
 HEADING, DIVING = 0, 1
@@ -90,7 +129,7 @@ RK4, EULER = 0, 1
 OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
 # Columns of the per-channel tracking accumulators.
 ACC_SAE, ACC_RSUM, ACC_RCNT, ACC_DSUM = 0, 1, 2, 3
-ACC_SAT = 4  # samples whose demand the thrust limits cut (issue 6; 0 with ideal thrusters)
+ACC_SAT = 4  # samples whose demand the thrust limits cut (0 with ideal thrusters)
 N_ACC = 5
 # Columns of the per-actuator statistics.
 ST_PEAK, ST_TV, ST_SQ = 0, 1, 2
@@ -106,6 +145,7 @@ CHUNK = 64
 # 0.1 % on candidates that chatter at their thrust limits. Without it both are the same.
 _FM = {"nsz", "arcp", "contract", "afn"}
 _OPTS = dict(cache=True, fastmath=_FM, error_model="numpy")
+
 
 # ------------------------------------------------------------------ scheduling
 @njit(inline="always", **_OPTS)
@@ -153,10 +193,22 @@ _THETA_MAX = 0.5 * math.pi - 1e-9
 # sin r = r + r z S(z), cos r = 1 - z / 2 + z^2 C(z), z = r^2, |r| <= pi/4: S and C
 # of degree 5 fitted (mpmath.chebyfit, 40 digits) to (sin r - r) / r^3 and
 # (cos r - 1 + r^2 / 2) / r^4 on [0, (pi/4)^2]; fit error below 1.5e-17 relative.
-_S = (-0.16666666666666666, 0.008333333333330948, -0.00019841269836758574, 2.755731610255244e-06,
-      -2.5051131845003624e-08, 1.5918129294866608e-10)
-_C = (0.041666666666666664, -0.0013888888888887398, 2.480158729876569e-05, -2.7557317271729793e-07,
-      2.08761462684032e-09, -1.1382632425521717e-11)
+_S = (
+    -0.16666666666666666,
+    0.008333333333330948,
+    -0.00019841269836758574,
+    2.755731610255244e-06,
+    -2.5051131845003624e-08,
+    1.5918129294866608e-10,
+)
+_C = (
+    0.041666666666666664,
+    -0.0013888888888887398,
+    2.480158729876569e-05,
+    -2.7557317271729793e-07,
+    2.08761462684032e-09,
+    -1.1382632425521717e-11,
+)
 
 
 @njit(cache=True, fastmath={"nsz", "contract"}, error_model="numpy")
@@ -231,24 +283,43 @@ def rhs_surge(u, X, p, tl):
 @njit(inline="always", **_OPTS)
 def _p_heading(veh, vi, iv):
     """Heading coefficients of vehicle row ``vi``, read once per sample interval."""
-    return (veh[vi, Y_V], veh[vi, Y_VV], veh[vi, Y_R], iv[vi, 1],
-            veh[vi, N_R], veh[vi, N_RR], veh[vi, N_V], iv[vi, 5])
+    return (
+        veh[vi, Y_V],
+        veh[vi, Y_VV],
+        veh[vi, Y_R],
+        iv[vi, 1],
+        veh[vi, N_R],
+        veh[vi, N_RR],
+        veh[vi, N_V],
+        iv[vi, 5],
+    )
 
 
 @njit(inline="always", **_OPTS)
 def _p_diving(veh, vi, iv):
     """Diving coefficients of vehicle row ``vi``, read once per sample interval."""
-    return (veh[vi, Z_W], veh[vi, Z_WW], veh[vi, Z_Q], iv[vi, 2],
-            veh[vi, M_Q], veh[vi, M_QQ], veh[vi, M_WW], veh[vi, WZB], iv[vi, 4])
+    return (
+        veh[vi, Z_W],
+        veh[vi, Z_WW],
+        veh[vi, Z_Q],
+        iv[vi, 2],
+        veh[vi, M_Q],
+        veh[vi, M_QQ],
+        veh[vi, M_WW],
+        veh[vi, WZB],
+        iv[vi, 4],
+    )
 
 
 @njit(inline="always", **_OPTS)
 def _f_heading(v, r, N, p, tlv, tlr):
     """Eq. (3) with Y_r r in sway: (v_dot, r_dot, psi_dot) under yaw moment N."""
     Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
-    return (((Yv + Yvv * abs(v)) * v + Yr * r) * imv + tlv,
-            ((Nr + Nrr * abs(r)) * r + Nv * v + N) * iiz + tlr,
-            r)
+    return (
+        ((Yv + Yvv * abs(v)) * v + Yr * r) * imv + tlv,
+        ((Nr + Nrr * abs(r)) * r + Nv * v + N) * iiz + tlr,
+        r,
+    )
 
 
 @njit(inline="always", **_OPTS)
@@ -256,10 +327,12 @@ def _f_diving(w, q, th, Z, p, tlw, tlq):
     """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. (1) at u = v = phi = 0)."""
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
     sth, cth = sincos(th)
-    return (((Zw + Zww * abs(w)) * w + Zq * q + Z) * imw + tlw,
-            ((Mq + Mqq * abs(q)) * q + Mw * w + Wzb * sth) * iiy + tlq,
-            q,
-            w * cth)
+    return (
+        ((Zw + Zww * abs(w)) * w + Zq * q + Z) * imw + tlw,
+        ((Mq + Mqq * abs(q)) * q + Mw * w + Wzb * sth) * iiy + tlq,
+        q,
+        w * cth,
+    )
 
 
 @njit(inline="always", **_OPTS)
@@ -287,8 +360,12 @@ def _interval_diving(w, q, th, z, Z, p, tlw, tlq, h, nsub, method):
         if method == EULER:
             w, q, th, z = w + h * a0, q + h * a1, th + h * a2, z + h * a3
             continue
-        b0, b1, b2, b3 = _f_diving(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2, Z, p, tlw, tlq)
-        c0, c1, c2, c3 = _f_diving(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2, Z, p, tlw, tlq)
+        b0, b1, b2, b3 = _f_diving(
+            w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2, Z, p, tlw, tlq
+        )
+        c0, c1, c2, c3 = _f_diving(
+            w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2, Z, p, tlw, tlq
+        )
         d0, d1, d2, d3 = _f_diving(w + h * c0, q + h * c1, th + h * c2, Z, p, tlw, tlq)
         w += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         q += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
@@ -297,12 +374,12 @@ def _interval_diving(w, q, th, z, Z, p, tlw, tlq, h, nsub, method):
     return w, q, th, z
 
 
-# ------------------------------------------- realistic thrusters and environment (issue 6)
+# ------------------------------------------- realistic thrusters and environment
 # Bits of the realistic-feature mask ``rf`` of the kernels; each feature is a branch on
 # its bit. The kernels also take ``real``: ``None`` when ``rf`` is 0, else ``True``. Its
 # *type* picks one of two compiled versions: with ``None`` the kernel sets ``rf = 0``
 # and the compiler drops this section's code (the paper's reproduction runs exactly the
-# arithmetic, and at the speed, it had before issue 6). A type, not a value: numba's
+# arithmetic, and at the speed, it had before the realistic features). A type, not a value: numba's
 # ``literally`` would do the same but re-enters the compiler on every call (about 1 s).
 RT_LIMITS, RT_LAG, RT_DEADBAND, RT_CURRENT, RT_NOISE, RT_SCALE = 1, 2, 4, 8, 16, 32
 RT_THRUST = RT_LIMITS | RT_LAG | RT_DEADBAND
@@ -347,7 +424,9 @@ def _sub_force(F, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k):
     the subsystem's axis, 1.0 if F was clipped else 0.0).
     """
     sat = 0.0
-    if rf & RT_LIMITS:  # branch-free: a controller chattering at its limit defeats branch prediction
+    if (
+        rf & RT_LIMITS
+    ):  # branch-free: a controller chattering at its limit defeats branch prediction
         Fc = min(max(F, flo), fhi)
         sat = 1.0 if Fc != F else 0.0
         F = Fc
@@ -465,13 +544,15 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
         dd[l, 2, j] = Ta[j, 2] * Z
         dd[l, 5, j] = Ta[j, 5] * N
     sat = 0
-    lo = rt[RT_LO:RT_LO + 5]
-    hi = rt[RT_HI:RT_HI + 5]
+    lo = rt[RT_LO : RT_LO + 5]
+    hi = rt[RT_HI : RT_HI + 5]
     for g in range(groups.shape[0]):
         m1, m2 = groups[g, 0], groups[g, 1]
         fits = True
         for j in range(5):
-            if (dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)) and not (lo[j] <= f[l, j] <= hi[j]):
+            if (dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)) and not (
+                lo[j] <= f[l, j] <= hi[j]
+            ):
                 fits = False
         if fits:
             continue
@@ -498,7 +579,9 @@ def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
         dd = np.zeros((1, 6, 5))
         pq = np.zeros((1, 2, 5))
         for i in range(c * 64, min(n, c * 64 + 64)):
-            sat[i] = allocate_rt(tau_c[i, 0], tau_c[i, 1], tau_c[i, 2], Ta, rt, rf, groups, fl, dd, pq, 0)
+            sat[i] = allocate_rt(
+                tau_c[i, 0], tau_c[i, 1], tau_c[i, 2], Ta, rt, rf, groups, fl, dd, pq, 0
+            )
             for j in range(5):
                 f[i, j] = fl[0, j]
 
@@ -510,9 +593,13 @@ def _f_heading_rel(v, r, c, s, VN, VE, N, p, tlv, tlr):
     (c' = -r s, s' = r c), so no trigonometric call is needed."""
     Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
     vr = v - (-s * VN + c * VE)
-    return (((Yv + Yvv * abs(vr)) * vr + Yr * r) * imv + tlv,
-            ((Nr + Nrr * abs(r)) * r + Nv * vr + N) * iiz + tlr,
-            r, -r * s, r * c)
+    return (
+        ((Yv + Yvv * abs(vr)) * vr + Yr * r) * imv + tlv,
+        ((Nr + Nrr * abs(r)) * r + Nv * vr + N) * iiz + tlr,
+        r,
+        -r * s,
+        r * c,
+    )
 
 
 @njit(inline="always", **_OPTS)
@@ -523,11 +610,33 @@ def _interval_heading_rel(v, r, ps, c, s, VN, VE, N, p, tlv, tlr, h, nsub, metho
         if method == EULER:
             v, r, ps, c, s = v + h * a0, r + h * a1, ps + h * a2, c + h * a3, s + h * a4
             continue
-        b0, b1, b2, b3, b4 = _f_heading_rel(v + 0.5 * h * a0, r + 0.5 * h * a1, c + 0.5 * h * a3, s + 0.5 * h * a4,
-                                            VN, VE, N, p, tlv, tlr)
-        c0, c1, c2, c3, c4 = _f_heading_rel(v + 0.5 * h * b0, r + 0.5 * h * b1, c + 0.5 * h * b3, s + 0.5 * h * b4,
-                                            VN, VE, N, p, tlv, tlr)
-        d0, d1, d2, d3, d4 = _f_heading_rel(v + h * c0, r + h * c1, c + h * c3, s + h * c4, VN, VE, N, p, tlv, tlr)
+        b0, b1, b2, b3, b4 = _f_heading_rel(
+            v + 0.5 * h * a0,
+            r + 0.5 * h * a1,
+            c + 0.5 * h * a3,
+            s + 0.5 * h * a4,
+            VN,
+            VE,
+            N,
+            p,
+            tlv,
+            tlr,
+        )
+        c0, c1, c2, c3, c4 = _f_heading_rel(
+            v + 0.5 * h * b0,
+            r + 0.5 * h * b1,
+            c + 0.5 * h * b3,
+            s + 0.5 * h * b4,
+            VN,
+            VE,
+            N,
+            p,
+            tlv,
+            tlr,
+        )
+        d0, d1, d2, d3, d4 = _f_heading_rel(
+            v + h * c0, r + h * c1, c + h * c3, s + h * c4, VN, VE, N, p, tlv, tlr
+        )
         v += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         r += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         ps += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -542,9 +651,14 @@ def _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq):
     (psi = phi = 0); kinematics on w; (c, s) = (cos theta, sin theta) ride along (c' = -q s, s' = q c)."""
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
     wr = w - (s * VN + c * VD)
-    return (((Zw + Zww * abs(wr)) * wr + Zq * q + Z) * imw + tlw,
-            ((Mq + Mqq * abs(q)) * q + Mw * wr + Wzb * s) * iiy + tlq,
-            q, w * c, -q * s, q * c)
+    return (
+        ((Zw + Zww * abs(wr)) * wr + Zq * q + Z) * imw + tlw,
+        ((Mq + Mqq * abs(q)) * q + Mw * wr + Wzb * s) * iiy + tlq,
+        q,
+        w * c,
+        -q * s,
+        q * c,
+    )
 
 
 @njit(inline="always", **_OPTS)
@@ -553,14 +667,44 @@ def _interval_diving_rel(w, q, th, z, c, s, VN, VD, Z, p, tlw, tlq, h, nsub, met
     for _ in range(nsub):
         a0, a1, a2, a3, a4, a5 = _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq)
         if method == EULER:
-            w, q, th, z, c, s = w + h * a0, q + h * a1, th + h * a2, z + h * a3, c + h * a4, s + h * a5
+            w, q, th, z, c, s = (
+                w + h * a0,
+                q + h * a1,
+                th + h * a2,
+                z + h * a3,
+                c + h * a4,
+                s + h * a5,
+            )
             continue
-        b0, b1, b2, b3, b4, b5 = _f_diving_rel(w + 0.5 * h * a0, q + 0.5 * h * a1, th + 0.5 * h * a2,
-                                               c + 0.5 * h * a4, s + 0.5 * h * a5, VN, VD, Z, p, tlw, tlq)
-        c0, c1, c2, c3, c4, c5 = _f_diving_rel(w + 0.5 * h * b0, q + 0.5 * h * b1, th + 0.5 * h * b2,
-                                               c + 0.5 * h * b4, s + 0.5 * h * b5, VN, VD, Z, p, tlw, tlq)
-        d0, d1, d2, d3, d4, d5 = _f_diving_rel(w + h * c0, q + h * c1, th + h * c2, c + h * c4, s + h * c5,
-                                               VN, VD, Z, p, tlw, tlq)
+        b0, b1, b2, b3, b4, b5 = _f_diving_rel(
+            w + 0.5 * h * a0,
+            q + 0.5 * h * a1,
+            th + 0.5 * h * a2,
+            c + 0.5 * h * a4,
+            s + 0.5 * h * a5,
+            VN,
+            VD,
+            Z,
+            p,
+            tlw,
+            tlq,
+        )
+        c0, c1, c2, c3, c4, c5 = _f_diving_rel(
+            w + 0.5 * h * b0,
+            q + 0.5 * h * b1,
+            th + 0.5 * h * b2,
+            c + 0.5 * h * b4,
+            s + 0.5 * h * b5,
+            VN,
+            VD,
+            Z,
+            p,
+            tlw,
+            tlq,
+        )
+        d0, d1, d2, d3, d4, d5 = _f_diving_rel(
+            w + h * c0, q + h * c1, th + h * c2, c + h * c4, s + h * c5, VN, VD, Z, p, tlw, tlq
+        )
         w += h / 6.0 * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
         q += h / 6.0 * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
         th += h / 6.0 * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
@@ -587,8 +731,12 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx, cur, rf):
     sps, cps = sincos(ps)
     icth = 1.0 / cth
     tth = sth * icth
-    dx[l, 0] = u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
-    dx[l, 1] = u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+    dx[l, 0] = (
+        u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
+    )
+    dx[l, 1] = (
+        u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+    )
     dx[l, 2] = -u * sth + v * cth * sph + w * cth * cph
     dx[l, 3] = pr + q * sph * tth + r * cph * tth
     dx[l, 4] = q * cph - r * sph
@@ -596,21 +744,43 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx, cur, rf):
     if rf & RT_CURRENT:  # nu_r = nu - R^T v_c (R^T's rows are the columns of the rotation above)
         VN, VE, VD = cur[di, k, 0], cur[di, k, 1], cur[di, k, 2]
         u = u - (cps * cth * VN + sps * cth * VE - sth * VD)
-        v = v - ((cps * sth * sph - sps * cph) * VN + (cps * cph + sph * sth * sps) * VE + cth * sph * VD)
-        w = w - ((sps * sph + cps * cph * sth) * VN + (sth * sps * cph - cps * sph) * VE + cth * cph * VD)
-    dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[di, k, 0]
-    dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[vi, 1] + dist[di, k, 1]
-    dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[vi, 2] + dist[di, k, 2]
-    dx[l, 9] = ((veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph
-                + tau[l, 3]) * iv[vi, 3] + dist[di, k, 3]
-    dx[l, 10] = ((veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q + veh[vi, M_WW] * w + veh[vi, WZB] * sth
-                 + tau[l, 4]) * iv[vi, 4] + dist[di, k, 4]
-    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v
-                 + tau[l, 5]) * iv[vi, 5] + dist[di, k, 5]
+        v = v - (
+            (cps * sth * sph - sps * cph) * VN
+            + (cps * cph + sph * sth * sps) * VE
+            + cth * sph * VD
+        )
+        w = w - (
+            (sps * sph + cps * cph * sth) * VN
+            + (sth * sps * cph - cps * sph) * VE
+            + cth * cph * VD
+        )
+    dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[
+        di, k, 0
+    ]
+    dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[
+        vi, 1
+    ] + dist[di, k, 1]
+    dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[
+        vi, 2
+    ] + dist[di, k, 2]
+    dx[l, 9] = (
+        (veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph + tau[l, 3]
+    ) * iv[vi, 3] + dist[di, k, 3]
+    dx[l, 10] = (
+        (veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q
+        + veh[vi, M_WW] * w
+        + veh[vi, WZB] * sth
+        + tau[l, 4]
+    ) * iv[vi, 4] + dist[di, k, 4]
+    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + tau[l, 5]) * iv[
+        vi, 5
+    ] + dist[di, k, 5]
 
 
 @njit(inline="always", **_OPTS)
-def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method, cur, rf):
+def _interval_full(
+    x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method, cur, rf
+):
     """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held).
 
     RK4 as a loop over its four stages (one copy of the model in the compiled
@@ -644,7 +814,11 @@ def _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, n
 @njit(inline="always", **_OPTS)
 def _surface3(x0, x1, x2, ref, ri, k, o, hh, i):
     """s = h^T (x - x_d), 3 states."""
-    return hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+    return (
+        hh[i, 0] * (x0 - ref[ri, k, o])
+        + hh[i, 1] * (x1 - ref[ri, k, o + 1])
+        + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+    )
 
 
 @njit(inline="always", **_OPTS)
@@ -656,7 +830,9 @@ def _ueq3(x0, x1, x2, kk, i):
 @njit(inline="always", **_OPTS)
 def _control3u(ueq, ref, ri, k, o, hh, i, hbinv, eta, sw):
     """u from k^T x and the switching term sw = tanh(s / phi), 3 states."""
-    hxd = hh[i, 0] * ref[ri, k, o + 3] + hh[i, 1] * ref[ri, k, o + 4] + hh[i, 2] * ref[ri, k, o + 5]
+    hxd = (
+        hh[i, 0] * ref[ri, k, o + 3] + hh[i, 1] * ref[ri, k, o + 4] + hh[i, 2] * ref[ri, k, o + 5]
+    )
     return -ueq + hbinv * (hxd - eta * sw)
 
 
@@ -669,16 +845,24 @@ def _control3(x0, x1, x2, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
 @njit(inline="always", **_OPTS)
 def _surface4(x0, x1, x2, x3, ref, ri, k, o, hh, i):
     """s = h^T (x - x_d), 4 states."""
-    return (hh[i, 0] * (x0 - ref[ri, k, o]) + hh[i, 1] * (x1 - ref[ri, k, o + 1]) + hh[i, 2] * (x2 - ref[ri, k, o + 2])
-            + hh[i, 3] * (x3 - ref[ri, k, o + 3]))
+    return (
+        hh[i, 0] * (x0 - ref[ri, k, o])
+        + hh[i, 1] * (x1 - ref[ri, k, o + 1])
+        + hh[i, 2] * (x2 - ref[ri, k, o + 2])
+        + hh[i, 3] * (x3 - ref[ri, k, o + 3])
+    )
 
 
 @njit(inline="always", **_OPTS)
 def _control4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
     """u from the switching term sw = tanh(s / phi), 4 states."""
     ueq = kk[i, 0] * x0 + kk[i, 1] * x1 + kk[i, 2] * x2 + kk[i, 3] * x3
-    hxd = (hh[i, 0] * ref[ri, k, o + 4] + hh[i, 1] * ref[ri, k, o + 5] + hh[i, 2] * ref[ri, k, o + 6]
-           + hh[i, 3] * ref[ri, k, o + 7])
+    hxd = (
+        hh[i, 0] * ref[ri, k, o + 4]
+        + hh[i, 1] * ref[ri, k, o + 5]
+        + hh[i, 2] * ref[ri, k, o + 6]
+        + hh[i, 3] * ref[ri, k, o + 7]
+    )
     return -ueq + hbinv * (hxd - eta * sw)
 
 
@@ -702,15 +886,38 @@ def tanh(x):
 
 # --------------------------------------------------------------------------- kernels
 @njit(parallel=True, **_OPTS)
-def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, noise, rt, rf, real,
-                 dt, nsub, method, bound, rec, acc, ust, status, nrun):
+def surge_kernel(
+    kp,
+    ki,
+    veh,
+    veh_idx,
+    ref,
+    ref_idx,
+    thr,
+    dist,
+    dist_idx,
+    cur,
+    noise,
+    rt,
+    rf,
+    real,
+    dt,
+    nsub,
+    method,
+    bound,
+    rec,
+    acc,
+    ust,
+    status,
+    nrun,
+):
     """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
 
-    Realistic features (``rf``, issue 6): the PI reads ``u + noise[di, k, 0]``;
+    Realistic features (``rf``): the PI reads ``u + noise[di, k, 0]``;
     X goes through the thrusters (:func:`_sub_force`); damping acts on
     ``u - V_N`` (the subsystem keeps psi = theta = 0).
     """
-    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+    if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
     N = kp.shape[0]
     K1 = ref.shape[1]
@@ -722,12 +929,12 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, n
         p = veh[veh_idx[i]]
         ri = ref_idx[i]
         di = dist_idx[i]
-        a = acc[i:i + 1]
-        st = ust[i:i + 1]
+        a = acc[i : i + 1]
+        st = ust[i : i + 1]
         u = 0.0
         integ = 0.0
         X_prev = 0.0
-        fa = np.zeros((1, 5))  # thruster lag states (issue 6)
+        fa = np.zeros((1, 5))  # thruster lag states
         fq = np.zeros((1, 5))  # previous applied thrusts
         for k in range(K1):
             ud = ref[ri, k, 0]
@@ -740,7 +947,9 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, n
             _track(a, 0, 0, ud, u, thr[ri, 0])
             Xa = X
             if rf & RT_THRUST:
-                Xa, sat = _sub_force(X, rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G], rt, rf, fa, fq, st, 0, k)
+                Xa, sat = _sub_force(
+                    X, rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G], rt, rf, fa, fq, st, 0, k
+                )
                 a[0, 0, ACC_SAT] += sat
             else:
                 _stat(st, 0, 0, X, X_prev, k)
@@ -772,19 +981,46 @@ def surge_kernel(kp, ki, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, n
 
 
 @njit(parallel=True, **_OPTS)
-def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, thr,
-               dist, dist_idx, cur, cur_on, noise, rt, rf, real, dt, nsub, method, bound, rec, acc, ust, status,
-               nrun):
+def smc_kernel(
+    model,
+    kgain,
+    hvec,
+    hbinv,
+    eta,
+    phi,
+    veh,
+    veh_idx,
+    ref,
+    ref_idx,
+    thr,
+    dist,
+    dist_idx,
+    cur,
+    cur_on,
+    noise,
+    rt,
+    rf,
+    real,
+    dt,
+    nsub,
+    method,
+    bound,
+    rec,
+    acc,
+    ust,
+    status,
+    nrun,
+):
     """Sliding-mode loop of the heading (model 0) or diving (model 1) subsystem.
 
     ``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d`` (n values).
-    Realistic features (``rf``, issue 6): the controller reads the states plus
+    Realistic features (``rf``): the controller reads the states plus
     ``noise[di, k]`` (one column per subsystem state), its force goes through the
     thrusters (:func:`_sub_force`, per-thruster statistics in ``ust[:, j]``),
     and the damping acts on the velocity relative to the current (runs whose
     current row ``cur_on[di]`` is all zero skip it).
     """
-    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+    if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
     n = kgain.shape[1]
     K1 = ref.shape[1]
@@ -799,15 +1035,24 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
         ks = np.zeros(LANES, np.int64)  # its next sample
         x = np.zeros((LANES, n))
         a = np.zeros((LANES, 1, N_ACC))
-        J = 1 if real is None else ust.shape[1]  # 1: statistics of the force; 5: of each thruster (dead band)
+        J = (
+            1 if real is None else ust.shape[1]
+        )  # 1: statistics of the force; 5: of each thruster (dead band)
         st = np.zeros((LANES, J, 3))
         fp = np.zeros(LANES)
         sw = np.zeros(LANES)
         fa = np.zeros((LANES, 5))  # thruster lag states
         fq = np.zeros((LANES, 5))  # previous applied thrusts
         cs = np.zeros((LANES, 2))  # cos and sin of psi (heading) or theta (diving), in a current
-        xm = np.zeros((LANES, 4))  # sensor noise: the measured states (diving), or k^T of them (heading)
-        flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]  # scalars: not reloaded after each store
+        xm = np.zeros(
+            (LANES, 4)
+        )  # sensor noise: the measured states (diving), or k^T of them (heading)
+        flo, fhi, le, lg = (
+            rt[RT_FLO],
+            rt[RT_FHI],
+            rt[RT_E],
+            rt[RT_G],
+        )  # scalars: not reloaded after each store
         taken = 0  # candidates of this chunk started so far
         while True:
             live = 0
@@ -835,7 +1080,9 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                 break
             busy = True
             while busy:
-                for l in range(LANES):  # the switching terms first: libm calls with little else live
+                for l in range(
+                    LANES
+                ):  # the switching terms first: libm calls with little else live
                     i = slot[l]
                     if i >= 0:
                         k = ks[l]
@@ -846,7 +1093,11 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         m3 = x[l, 3] if model == DIVING else 0.0
                         if rf & RT_NOISE:
                             di = dist_idx[i]
-                            m0, m1, m2 = m0 + noise[di, k, 0], m1 + noise[di, k, 1], m2 + noise[di, k, 2]
+                            m0, m1, m2 = (
+                                m0 + noise[di, k, 0],
+                                m1 + noise[di, k, 1],
+                                m2 + noise[di, k, 2],
+                            )
                             if model == DIVING:
                                 m3 = m3 + noise[di, k, 3]
                                 xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
@@ -869,11 +1120,17 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         m0, m1, m2, m3 = xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3]
                     if model == HEADING:
                         if rf & RT_NOISE:  # k^T x of the measured states, from the first loop
-                            f = _control3u(xm[l, 0], ref, ri, k, 0, hvec, i, hbinv[i], eta[i], sw[l])
+                            f = _control3u(
+                                xm[l, 0], ref, ri, k, 0, hvec, i, hbinv[i], eta[i], sw[l]
+                            )
                         else:
-                            f = _control3(m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
+                            f = _control3(
+                                m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l]
+                            )
                     else:
-                        f = _control4(m0, m1, m2, m3, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l])
+                        f = _control4(
+                            m0, m1, m2, m3, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l]
+                        )
                     _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
                     fap = f  # the force the thrusters apply
                     if rf & RT_THRUST:  # statistics of the applied force: fq, not fp
@@ -889,37 +1146,92 @@ def smc_kernel(model, kgain, hvec, hbinv, eta, phi, veh, veh_idx, ref, ref_idx, 
                         if rec.shape[2] > n + 1:
                             rec[i, k, n + 1] = fap
                             for j in range(5):
-                                rec[i, k, n + 2 + j] = fq[l, j] if rf & RT_DEADBAND else rt[RT_A + j] * fap
+                                rec[i, k, n + 2 + j] = (
+                                    fq[l, j] if rf & RT_DEADBAND else rt[RT_A + j] * fap
+                                )
                     done = k == K1 - 1
                     if not done:
                         vi = veh_idx[i]
                         di = dist_idx[i]
-                        if rf & RT_CURRENT and cur_on[di]:  # held in the world frame; cos, sin of the angle ride along
+                        if (
+                            rf & RT_CURRENT and cur_on[di]
+                        ):  # held in the world frame; cos, sin of the angle ride along
                             x3 = 0.0
                             if model == HEADING:
                                 x0, x1, x2, cs[l, 0], cs[l, 1] = _interval_heading_rel(
-                                    x[l, 0], x[l, 1], x[l, 2], cs[l, 0], cs[l, 1], cur[di, k, 0], cur[di, k, 1], fap,
-                                    _p_heading(veh, vi, iv), dist[di, k, 0], dist[di, k, 1], h, nsub, method)
+                                    x[l, 0],
+                                    x[l, 1],
+                                    x[l, 2],
+                                    cs[l, 0],
+                                    cs[l, 1],
+                                    cur[di, k, 0],
+                                    cur[di, k, 1],
+                                    fap,
+                                    _p_heading(veh, vi, iv),
+                                    dist[di, k, 0],
+                                    dist[di, k, 1],
+                                    h,
+                                    nsub,
+                                    method,
+                                )
                             else:
                                 x0, x1, x2, x3, cs[l, 0], cs[l, 1] = _interval_diving_rel(
-                                    x[l, 0], x[l, 1], x[l, 2], x[l, 3], cs[l, 0], cs[l, 1], cur[di, k, 0],
-                                    cur[di, k, 2], fap, _p_diving(veh, vi, iv), dist[di, k, 0], dist[di, k, 1], h,
-                                    nsub, method)
+                                    x[l, 0],
+                                    x[l, 1],
+                                    x[l, 2],
+                                    x[l, 3],
+                                    cs[l, 0],
+                                    cs[l, 1],
+                                    cur[di, k, 0],
+                                    cur[di, k, 2],
+                                    fap,
+                                    _p_diving(veh, vi, iv),
+                                    dist[di, k, 0],
+                                    dist[di, k, 1],
+                                    h,
+                                    nsub,
+                                    method,
+                                )
                                 x[l, 3] = x3
                         elif model == HEADING:
-                            x0, x1, x2 = _interval_heading(x[l, 0], x[l, 1], x[l, 2], fap, _p_heading(veh, vi, iv),
-                                                           dist[di, k, 0], dist[di, k, 1], h, nsub, method)
+                            x0, x1, x2 = _interval_heading(
+                                x[l, 0],
+                                x[l, 1],
+                                x[l, 2],
+                                fap,
+                                _p_heading(veh, vi, iv),
+                                dist[di, k, 0],
+                                dist[di, k, 1],
+                                h,
+                                nsub,
+                                method,
+                            )
                             x3 = 0.0
                         else:
-                            x0, x1, x2, x3 = _interval_diving(x[l, 0], x[l, 1], x[l, 2], x[l, 3], fap,
-                                                              _p_diving(veh, vi, iv), dist[di, k, 0], dist[di, k, 1],
-                                                              h, nsub, method)
+                            x0, x1, x2, x3 = _interval_diving(
+                                x[l, 0],
+                                x[l, 1],
+                                x[l, 2],
+                                x[l, 3],
+                                fap,
+                                _p_diving(veh, vi, iv),
+                                dist[di, k, 0],
+                                dist[di, k, 1],
+                                h,
+                                nsub,
+                                method,
+                            )
                             x[l, 3] = x3
                         x[l, 0] = x0
                         x[l, 1] = x1
                         x[l, 2] = x2
                         # not (|x| <= bound) is also true for NaN
-                        if not (abs(x0) <= bound and abs(x1) <= bound and abs(x2) <= bound and abs(x3) <= bound):
+                        if not (
+                            abs(x0) <= bound
+                            and abs(x1) <= bound
+                            and abs(x2) <= bound
+                            and abs(x3) <= bound
+                        ):
                             status[i] = DIVERGED
                             done = True
                     if done:
@@ -944,9 +1256,49 @@ N_CREC = 20
 
 
 @njit(parallel=True, **_OPTS)
-def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad, phid,
-                   Tm, Ta, veh, veh_idx, ref, ref_idx, thr, dist, dist_idx, cur, noise, rt, rf, real, groups,
-                   x0, k0, nk, dt, nsub, method, bound, rec, acc, fst, xend, status, nrun):
+def vehicle_kernel(
+    open_loop,
+    kp,
+    ki,
+    kh,
+    hh,
+    hbh,
+    etah,
+    phih,
+    kd,
+    hd,
+    hbd,
+    etad,
+    phid,
+    Tm,
+    Ta,
+    veh,
+    veh_idx,
+    ref,
+    ref_idx,
+    thr,
+    dist,
+    dist_idx,
+    cur,
+    noise,
+    rt,
+    rf,
+    real,
+    groups,
+    x0,
+    k0,
+    nk,
+    dt,
+    nsub,
+    method,
+    bound,
+    rec,
+    acc,
+    fst,
+    xend,
+    status,
+    nrun,
+):
     """The combined vehicle of Fig. 1: PI surge, SMC heading, SMC diving, allocation, 6-DOF plant.
 
     Closed loop (``open_loop == 0``): the controllers demand tau_c = (X, 0, Z, 0, 0, N);
@@ -957,13 +1309,13 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
     Candidate ``i`` starts from ``x0[i]`` (if ``x0`` has rows) at sample ``k0[i]``
     and runs ``nk[i]`` intervals; ``xend`` receives its final state.
 
-    Realistic features (``rf``, issue 6): the controllers read the states plus
+    Realistic features (``rf``): the controllers read the states plus
     ``noise[di, k]``; the demand goes through :func:`allocate_rt` (limits,
     strategy, ``groups``), then each thruster's dead band and lag
     (:func:`_thrust`); the damping acts on the velocity relative to the
     current ``cur[di, k]``. Open loop applies ``tau`` directly (no thrusters).
     """
-    if real is None:  # the ideal version: issue 6's code is compiled out (see RT_LIMITS)
+    if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
     nrec = rec.shape[0]
     h = dt / nsub
@@ -982,7 +1334,7 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
         tau = np.zeros((LANES, 6))
         f = np.zeros((LANES, 5))
         fp = np.zeros((LANES, 5))
-        fa = np.zeros((LANES, 5))  # thruster lag states (issue 6)
+        fa = np.zeros((LANES, 5))  # thruster lag states
         dd = np.zeros((LANES, 6, 5))  # allocation work arrays
         pq = np.zeros((LANES, 2, 5))
         xm = np.zeros((LANES, 12))  # the states as measured
@@ -1028,14 +1380,31 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                             ri = ref_idx[i]
                             # the controllers see the measured states (values, not a second copy of the
                             # control law: with every feature off the arithmetic is the ideal model's)
-                            m2, m4, m5, m7, m8, m10, m11 = x[l, 2], x[l, 4], x[l, 5], x[l, 7], x[l, 8], x[l, 10], x[l, 11]
+                            m2, m4, m5, m7, m8, m10, m11 = (
+                                x[l, 2],
+                                x[l, 4],
+                                x[l, 5],
+                                x[l, 7],
+                                x[l, 8],
+                                x[l, 10],
+                                x[l, 11],
+                            )
                             if rf & RT_NOISE:
                                 di = dist_idx[i]
                                 for j in range(12):
                                     xm[l, j] = x[l, j] + noise[di, k, j]
-                                m2, m4, m5, m7, m8, m10, m11 = (xm[l, 2], xm[l, 4], xm[l, 5], xm[l, 7], xm[l, 8],
-                                                                xm[l, 10], xm[l, 11])
-                            swh[l] = tanh(_surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i])
+                                m2, m4, m5, m7, m8, m10, m11 = (
+                                    xm[l, 2],
+                                    xm[l, 4],
+                                    xm[l, 5],
+                                    xm[l, 7],
+                                    xm[l, 8],
+                                    xm[l, 10],
+                                    xm[l, 11],
+                                )
+                            swh[l] = tanh(
+                                _surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i]
+                            )
                             s = _surface4(m8, m10, m4, m2, ref, ri, k, CR_D, hd, i)
                             swd[l] = tanh(s / phid[i])
                 for l in range(LANES):
@@ -1049,27 +1418,51 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                         for j in range(6):
                             tau[l, j] = ref[ri, k, j]
                     else:
-                        m2, m4, m5, m6, m7, m8, m10, m11 = (x[l, 2], x[l, 4], x[l, 5], x[l, 6], x[l, 7], x[l, 8],
-                                                            x[l, 10], x[l, 11])
+                        m2, m4, m5, m6, m7, m8, m10, m11 = (
+                            x[l, 2],
+                            x[l, 4],
+                            x[l, 5],
+                            x[l, 6],
+                            x[l, 7],
+                            x[l, 8],
+                            x[l, 10],
+                            x[l, 11],
+                        )
                         if rf & RT_NOISE:
-                            m2, m4, m5, m6, m7, m8, m10, m11 = (xm[l, 2], xm[l, 4], xm[l, 5], xm[l, 6], xm[l, 7],
-                                                                xm[l, 8], xm[l, 10], xm[l, 11])
+                            m2, m4, m5, m6, m7, m8, m10, m11 = (
+                                xm[l, 2],
+                                xm[l, 4],
+                                xm[l, 5],
+                                xm[l, 6],
+                                xm[l, 7],
+                                xm[l, 8],
+                                xm[l, 10],
+                                xm[l, 11],
+                            )
                         e = ref[ri, k, CR_U] - m6
                         X = kp[i] * e + ki[i] * integ[l]
                         integ[l] += e * dt
-                        Nf = _control3(m7, m11, m5, ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l])
-                        Zf = _control4(m8, m10, m4, m2, ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l])
+                        Nf = _control3(
+                            m7, m11, m5, ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l]
+                        )
+                        Zf = _control4(
+                            m8, m10, m4, m2, ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l]
+                        )
                         _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
                         _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
                         _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])
                         # tau_c = (X, 0, Z, 0, 0, N): f = Ta tau_c, tau = T f
-                        if rf & RT_THRUST:  # within the limits (exactly Ta tau_c when that fits), dead band, lag
+                        if (
+                            rf & RT_THRUST
+                        ):  # within the limits (exactly Ta tau_c when that fits), dead band, lag
                             sat = allocate_rt(X, Zf, Nf, Ta, rt, rf, groups, f, dd, pq, l)
                             for ch in range(3):
                                 if sat & (1 << ch):
                                     a[l, ch, ACC_SAT] += 1.0
                             for j in range(5):
-                                f[l, j], fa[l, j] = _thrust(f[l, j], fa[l, j], rt[RT_LO + j], rt[RT_HI + j], rt, rf)
+                                f[l, j], fa[l, j] = _thrust(
+                                    f[l, j], fa[l, j], rt[RT_LO + j], rt[RT_HI + j], rt, rf
+                                )
                         else:
                             for j in range(5):
                                 f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
@@ -1092,8 +1485,27 @@ def vehicle_kernel(open_loop, kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad
                             rec[i, kk, 12 + j] = f[l, j]
                     done = kk == nk[i]
                     if not done:
-                        _interval_full(x, xt, a1, a2, a3, a4, l, tau, veh, veh_idx[i], iv, dist, dist_idx[i],
-                                       k, h, nsub, method, cur, rf)
+                        _interval_full(
+                            x,
+                            xt,
+                            a1,
+                            a2,
+                            a3,
+                            a4,
+                            l,
+                            tau,
+                            veh,
+                            veh_idx[i],
+                            iv,
+                            dist,
+                            dist_idx[i],
+                            k,
+                            h,
+                            nsub,
+                            method,
+                            cur,
+                            rf,
+                        )
                         # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2, and a
                         # sample-time test of cos(theta) alone misses a crossing between samples
                         bad = not (abs(x[l, 4]) < _THETA_MAX)

@@ -109,10 +109,14 @@ class Experiment:
         if not (np.all(d > 0) and np.ptp(d) <= 1e-6 * d[0]):
             raise LogError(f"{self.source}: time: expected a uniform, increasing grid")
         if self.tau.shape != (n, 6) or not np.all(np.isfinite(self.tau)):
-            raise LogError(f"{self.source}: inputs: expected {n} finite rows of 6 generalised forces")
+            raise LogError(
+                f"{self.source}: inputs: expected {n} finite rows of 6 generalised forces"
+            )
         for k, y in self.outputs.items():
             if k not in OUTPUTS:
-                raise LogError(f"{self.source}: output {k!r}: expected one of {', '.join(OUTPUTS)}")
+                raise LogError(
+                    f"{self.source}: output {k!r}: expected one of {', '.join(OUTPUTS)}"
+                )
             if np.shape(y) != (n,) or not np.all(np.isfinite(y)):
                 raise LogError(f"{self.source}: output {k}: expected {n} finite samples")
 
@@ -143,17 +147,25 @@ def parse_map(specs) -> list[MapRule]:
         field, star, factor = right.partition("*")
         field = field.strip()
         if field not in FIELDS:
-            raise ValidationError(f"--map {spec!r}: field {field!r}: expected one of {', '.join(FIELDS)}")
+            raise ValidationError(
+                f"--map {spec!r}: field {field!r}: expected one of {', '.join(FIELDS)}"
+            )
         scale = 1.0
         if star:
             try:
                 scale = float(factor)
             except ValueError:
-                raise ValidationError(f"--map {spec!r}: factor {factor!r}: expected a number") from None
+                raise ValidationError(
+                    f"--map {spec!r}: factor {factor!r}: expected a number"
+                ) from None
             if not math.isfinite(scale) or scale == 0:
-                raise ValidationError(f"--map {spec!r}: factor {factor!r}: expected a finite non-zero number")
+                raise ValidationError(
+                    f"--map {spec!r}: factor {factor!r}: expected a finite non-zero number"
+                )
             if field in TIME_FIELDS:
-                raise ValidationError(f"--map {spec!r}: a time column takes no factor: expected time, time_s or time_ns")
+                raise ValidationError(
+                    f"--map {spec!r}: a time column takes no factor: expected time, time_s or time_ns"
+                )
         file = None
         if ":" in left:
             f, _, c = left.partition(":")
@@ -198,9 +210,13 @@ def read_table(path) -> _Table:
     seen = set()
     for h in header:
         if not h:
-            raise LogError(f"{p}: header (line {skip + 1}): an empty column name: expected every column named")
+            raise LogError(
+                f"{p}: header (line {skip + 1}): an empty column name: expected every column named"
+            )
         if h in seen:
-            raise LogError(f"{p}: header (line {skip + 1}): column '{h}' appears twice: expected unique names")
+            raise LogError(
+                f"{p}: header (line {skip + 1}): column '{h}' appears twice: expected unique names"
+            )
         seen.add(h)
     rows, nums = [], []
     for row in reader:
@@ -208,8 +224,10 @@ def read_table(path) -> _Table:
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(header):
-            raise LogError(f"{p}: row {len(rows) + 1} (line {line}): {len(row)} fields: expected "
-                           f"{len(header)}, one per header column")
+            raise LogError(
+                f"{p}: row {len(rows) + 1} (line {line}): {len(row)} fields: expected "
+                f"{len(header)}, one per header column"
+            )
         rows.append(row)
         nums.append(line)
     return _Table(str(p), header, rows, nums)
@@ -226,7 +244,9 @@ def _floats(tab: _Table, column: str) -> np.ndarray:
             what = "empty" if not s else f"{s!r} is not a number"
             raise LogError(f"{tab.where(column, i)}: {what}: expected a finite number") from None
         if not math.isfinite(x):
-            raise LogError(f"{tab.where(column, i)}: {s!r}: expected a finite number (NaN or inf found)")
+            raise LogError(
+                f"{tab.where(column, i)}: {s!r}: expected a finite number (NaN or inf found)"
+            )
         out[i] = x
     return out
 
@@ -236,11 +256,15 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
     j = tab.header.index(column)
     n = len(tab.rows)
     if n == 0:
-        raise LogError(f"{tab.path}: column '{column}': no data rows after the header: expected at least "
-                       f"{min_samples} samples")
+        raise LogError(
+            f"{tab.path}: column '{column}': no data rows after the header: expected at least "
+            f"{min_samples} samples"
+        )
     if n < min_samples:
-        raise LogError(f"{tab.where(column, n - 1)}: the last of only {n} samples: expected at least "
-                       f"{min_samples} samples")
+        raise LogError(
+            f"{tab.where(column, n - 1)}: the last of only {n} samples: expected at least "
+            f"{min_samples} samples"
+        )
     if unit == "ns":
         raw = []
         for i, row in enumerate(tab.rows):
@@ -249,8 +273,10 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
                 raw.append(int(s))
             except ValueError:
                 what = "empty" if not s else f"{s!r} is not an integer"
-                raise LogError(f"{tab.where(column, i)}: {what}: expected integer nanoseconds (a column in "
-                               f"seconds is mapped with --map {column}=time_s)") from None
+                raise LogError(
+                    f"{tab.where(column, i)}: {what}: expected integer nanoseconds (a column in "
+                    f"seconds is mapped with --map {column}=time_s)"
+                ) from None
         first = raw[0]
         # integer arithmetic first: epoch nanoseconds do not fit a double exactly
         rel = np.array([r - first for r in raw], dtype=np.float64) * 1e-9
@@ -265,19 +291,27 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
     if bad.size:
         i = int(bad[0]) + 1
         if d[i - 1] == 0:
-            raise LogError(f"{tab.where(column, i)}: duplicate timestamp {shown[i]} (same as row {i}): "
-                           "expected strictly increasing time")
-        raise LogError(f"{tab.where(column, i)}: timestamp {shown[i]} is earlier than row {i} "
-                       f"({shown[i - 1]}): expected increasing time")
+            raise LogError(
+                f"{tab.where(column, i)}: duplicate timestamp {shown[i]} (same as row {i}): "
+                "expected strictly increasing time"
+            )
+        raise LogError(
+            f"{tab.where(column, i)}: timestamp {shown[i]} is earlier than row {i} "
+            f"({shown[i - 1]}): expected increasing time"
+        )
     step = float(np.median(d))
     if unit == "s" and (abs(absolute) > _MAX_SECONDS or step > _MAX_STEP_S):
-        raise LogError(f"{tab.where(column, 0)}: {shown[0]} s with median step {step:g} s: these look like "
-                       f"nanoseconds read as seconds: expected seconds (map the column as time_ns: "
-                       f"--map {column}=time_ns)")
+        raise LogError(
+            f"{tab.where(column, 0)}: {shown[0]} s with median step {step:g} s: these look like "
+            f"nanoseconds read as seconds: expected seconds (map the column as time_ns: "
+            f"--map {column}=time_ns)"
+        )
     if unit == "ns" and step < _MIN_STEP_NS * 1e-9:
-        raise LogError(f"{tab.where(column, 0)}: median step {step * 1e9:g} ns: these look like seconds read "
-                       f"as nanoseconds: expected integer nanoseconds (map the column as time_s: "
-                       f"--map {column}=time_s)")
+        raise LogError(
+            f"{tab.where(column, 0)}: median step {step * 1e9:g} ns: these look like seconds read "
+            f"as nanoseconds: expected integer nanoseconds (map the column as time_s: "
+            f"--map {column}=time_s)"
+        )
     return absolute, rel
 
 
@@ -311,20 +345,30 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
         if r.file is not None and not any(r.file in n for n in names):
             # no such file: "a:b" is then a column name that contains ':'
             r = dataclasses.replace(r, column=f"{r.file}:{r.column}", file=None)
-        targets = [i for i, t in enumerate(tables)
-                   if (r.file is None or r.file in names[i]) and r.column in t.header]
+        targets = [
+            i
+            for i, t in enumerate(tables)
+            if (r.file is None or r.file in names[i]) and r.column in t.header
+        ]
         if not targets:
             where = ", ".join(t.path for t in tables)
             cols = "; ".join(f"{Path(t.path).name}: {', '.join(t.header)}" for t in tables)
-            raise LogError(f"{where}: column '{r.column}' (from --map {r.text}) not found in the header "
-                           f"(row 1): expected one of the columns ({cols})")
+            raise LogError(
+                f"{where}: column '{r.column}' (from --map {r.text}) not found in the header "
+                f"(row 1): expected one of the columns ({cols})"
+            )
         if len(targets) > 1 and r.field not in TIME_FIELDS:
             which = " and ".join(tables[i].path for i in targets)
-            raise LogError(f"{which}: column '{r.column}' (from --map {r.text}) is in several files: expected "
-                           f"FILE:COLUMN=FIELD to say which")
+            raise LogError(
+                f"{which}: column '{r.column}' (from --map {r.text}) is in several files: expected "
+                f"FILE:COLUMN=FIELD to say which"
+            )
         for i in targets:
             assign[i][r.field if r.field not in ("time_s", "time_ns", "time") else "time"] = (
-                r.column, r.scale, r.field)
+                r.column,
+                r.scale,
+                r.field,
+            )
             explicit_cols[i].add(r.column)
     for i, t in enumerate(tables):
         for col in t.header:
@@ -342,16 +386,26 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
                 continue
             if f in seen:
                 j, cj = seen[f]
-                raise LogError(f"{tables[j].path}: column '{cj}' and {t.path}: column '{col}' both give "
-                               f"'{f}' (header, row 1): expected one column per field (use --map)")
+                raise LogError(
+                    f"{tables[j].path}: column '{cj}' and {t.path}: column '{col}' both give "
+                    f"'{f}' (header, row 1): expected one column per field (use --map)"
+                )
             seen[f] = (i, col)
     return assign
 
 
-def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None,
-                    gap_factor: float = GAP_FACTOR, max_gap: float | None = None,
-                    min_samples: int = MIN_SAMPLES, vehicle: Vehicle | None = None,
-                    curve: ThrustCurve | None = None) -> list[Experiment]:
+def load_experiment(
+    source,
+    mapping=(),
+    *,
+    outputs=None,
+    dt: float | None = None,
+    gap_factor: float = GAP_FACTOR,
+    max_gap: float | None = None,
+    min_samples: int = MIN_SAMPLES,
+    vehicle: Vehicle | None = None,
+    curve: ThrustCurve | None = None,
+) -> list[Experiment]:
     """Read one log (a CSV, a directory of CSVs, or a list of CSVs) into experiment segments.
 
     Parameters
@@ -387,24 +441,35 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
     """
     mapping = list(mapping or ())
     rules = [m for m in mapping if isinstance(m, MapRule)] + parse_map(
-        [m for m in mapping if not isinstance(m, MapRule)])
+        [m for m in mapping if not isinstance(m, MapRule)]
+    )
     files = _files(source)
     tables = [read_table(f) for f in files]
     assign = _resolve(tables, rules)
-    label = files[0].name if len(files) == 1 else f"{files[0].parent}/{{{','.join(f.name for f in files)}}}"
+    label = (
+        files[0].name
+        if len(files) == 1
+        else f"{files[0].parent}/{{{','.join(f.name for f in files)}}}"
+    )
     every = ", ".join(str(f) for f in files)
     provided = {f for a in assign for f in a if f != "time"}
     for o in outputs or ():
         if o not in provided:
-            raise LogError(f"{every}: no column gives output '{o}' (header, row 1): expected a column "
-                           f"named {o} or --map COLUMN={o}")
+            raise LogError(
+                f"{every}: no column gives output '{o}' (header, row 1): expected a column "
+                f"named {o} or --map COLUMN={o}"
+            )
     if not provided & set(INPUT_FIELDS):
-        raise LogError(f"{every}: no input column (header, row 1): expected thrusts f1..f5, PWM "
-                       f"pwm1..pwm5 or generalised forces X, Y, Z, K, M, N (or --map COLUMN=FIELD)")
+        raise LogError(
+            f"{every}: no input column (header, row 1): expected thrusts f1..f5, PWM "
+            f"pwm1..pwm5 or generalised forces X, Y, Z, K, M, N (or --map COLUMN=FIELD)"
+        )
     kinds = {"thrust" if f in THRUSTS + PWMS else "force" for f in provided & set(INPUT_FIELDS)}
     if len(kinds) > 1:
-        raise LogError(f"{every}: both thrusts/PWM and generalised forces are mapped (header, row 1): "
-                       "expected one kind of input")
+        raise LogError(
+            f"{every}: both thrusts/PWM and generalised forces are mapped (header, row 1): "
+            "expected one kind of input"
+        )
     curve = curve or t200_16v()
     streams = []  # (table, t_rel, {field: values}, first_abs)
     for tab, a in zip(tables, assign):
@@ -412,8 +477,10 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
         if not fields:
             continue
         if "time" not in a:
-            raise LogError(f"{tab.path}: no time column (header, row 1): expected a column named time or "
-                           "%time, or --map COLUMN=time")
+            raise LogError(
+                f"{tab.path}: no time column (header, row 1): expected a column named time or "
+                "%time, or --map COLUMN=time"
+            )
         tcol, _, tfield = a["time"]
         unit = "ns" if tfield == "time_ns" else "s"
         first, trel = _times(tab, tcol, unit, min_samples)
@@ -424,8 +491,10 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
                 bad = np.flatnonzero(curve.out_of_range(vals))
                 if bad.size:
                     lo, hi = curve.pwm_range
-                    raise LogError(f"{tab.where(col, int(bad[0]))}: {float(vals[bad[0]]):g} us: expected a PWM "
-                                   f"command within {lo:g}..{hi:g} us ({curve.name.split(':')[0]})")
+                    raise LogError(
+                        f"{tab.where(col, int(bad[0]))}: {float(vals[bad[0]]):g} us: expected a PWM "
+                        f"command within {lo:g}..{hi:g} us ({curve.name.split(':')[0]})"
+                    )
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
             elif f in ANGLES:
@@ -433,23 +502,31 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
             data[f] = vals
         streams.append((tab, trel, data, first, tcol))
     origin = min(s[3] for s in streams)
-    rel_streams = [(tab, trel + (first - origin), data, tcol) for tab, trel, data, first, tcol in streams]
+    rel_streams = [
+        (tab, trel + (first - origin), data, tcol) for tab, trel, data, first, tcol in streams
+    ]
     out_streams = [s for s in rel_streams if set(s[2]) & set(OUTPUTS)] or rel_streams
     step = {id(s[0]): float(np.median(np.diff(s[1]))) for s in rel_streams}
     if dt is None:
         slowest = max(out_streams, key=lambda s: step[id(s[0])])
         d = np.diff(slowest[1])
         if np.ptp(d) <= 1e-6 * step[id(slowest[0])]:
-            dt = float((slowest[1][-1] - slowest[1][0]) / (len(slowest[1]) - 1))  # a uniform clock: keep it
+            dt = float(
+                (slowest[1][-1] - slowest[1][0]) / (len(slowest[1]) - 1)
+            )  # a uniform clock: keep it
         else:
-            dt = float(f"{step[id(slowest[0])]:.3g}")  # jittered stamps: the nominal 0.05 s, not 0.0499597 s
+            dt = float(
+                f"{step[id(slowest[0])]:.3g}"
+            )  # jittered stamps: the nominal 0.05 s, not 0.0499597 s
     if not (dt > 0 and math.isfinite(dt)):
         raise ValidationError(f"dt = {dt!r}: expected a positive grid interval (s)")
     start = max(s[1][0] for s in rel_streams)
     end = min(s[1][-1] for s in rel_streams)
     if end <= start:
-        raise LogError(f"{every}: the files do not overlap in time (header, row 1): expected files "
-                       "recorded over the same period")
+        raise LogError(
+            f"{every}: the files do not overlap in time (header, row 1): expected files "
+            "recorded over the same period"
+        )
     n = int(math.floor((end - start) / dt + 1e-9)) + 1
     grid = start + dt * np.arange(n)
     tol = 1e-6 * dt
@@ -479,8 +556,10 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
     keep = [(a, b) for a, b in segments if b - a >= min_samples]
     for a, b in segments:
         if b - a < min_samples:
-            notes.append(f"dropped {b - a} samples at t = {grid[a]:.3f} s between gaps "
-                         f"(fewer than {min_samples})")
+            notes.append(
+                f"dropped {b - a} samples at t = {grid[a]:.3f} s between gaps "
+                f"(fewer than {min_samples})"
+            )
     if not keep:
         # name the widest gap: the row where it ends
         worst = None
@@ -491,8 +570,10 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
             if worst is None or ratio > worst[0]:
                 worst = (ratio, tab, tcol, i + 1, d[i])
         _, tab, tcol, i, gap = worst
-        raise LogError(f"{tab.where(tcol, i)}: {gap:g} s gap; with the other files, no stretch of at least "
-                       f"{min_samples} samples at dt = {dt:g} s remains: expected a longer log without gaps")
+        raise LogError(
+            f"{tab.where(tcol, i)}: {gap:g} s gap; with the other files, no stretch of at least "
+            f"{min_samples} samples at dt = {dt:g} s remains: expected a longer log without gaps"
+        )
     T = thruster_matrix(vehicle or default_vehicle())
     exps = []
     for si, (a, b) in enumerate(keep):
@@ -513,7 +594,11 @@ def load_experiment(source, mapping=(), *, outputs=None, dt: float | None = None
                     outs[name] = np.interp(g, trel, vals)
         if kinds == {"thrust"}:
             tau = f @ T.T
-        src = label if len(keep) == 1 else f"{label} [segment {si + 1} of {len(keep)}, t = {g[0]:.3f}..{g[-1]:.3f} s]"
+        src = (
+            label
+            if len(keep) == 1
+            else f"{label} [segment {si + 1} of {len(keep)}, t = {g[0]:.3f}..{g[-1]:.3f} s]"
+        )
         seg_notes = list(notes)
         if kinds == {"thrust"}:
             missing = [x for x in THRUSTS if x not in given]
@@ -534,14 +619,24 @@ def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
         out.extend(load_experiment(s, mapping, **kw))
     dts = {round(e.dt, 9) for e in out}
     if len(dts) > 1:
-        raise LogError(f"{', '.join(str(s) for s in sources)}: grid intervals {sorted(dts)} s differ: expected "
-                       "one sampling interval for all logs (pass dt)")
+        raise LogError(
+            f"{', '.join(str(s) for s in sources)}: grid intervals {sorted(dts)} s differ: expected "
+            "one sampling interval for all logs (pass dt)"
+        )
     return out
 
 
 # ---------------------------------------------------------------- writing
-def write_log(path, exp: Experiment, *, inputs: str = "forces", forces=FORCES, comments=(),
-              vehicle: Vehicle | None = None, curve: ThrustCurve | None = None) -> Path:
+def write_log(
+    path,
+    exp: Experiment,
+    *,
+    inputs: str = "forces",
+    forces=FORCES,
+    comments=(),
+    vehicle: Vehicle | None = None,
+    curve: ThrustCurve | None = None,
+) -> Path:
     """Write an experiment as one CSV (``time`` in s, inputs, outputs) that :func:`load_experiment` reads.
 
     ``inputs`` is ``forces`` (the generalised forces named in ``forces``),

@@ -12,8 +12,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 UNITS = {"u": "surge speed u (m/s)", "psi": "heading psi (rad)", "z_n": "depth z_n (m, down)"}
 
 
-def plot_response(trajectories: list[tuple[str, dict]], path: str | Path, title: str = "",
-                  tracked: str = "psi") -> Path:
+def plot_response(
+    trajectories: list[tuple[str, dict]], path: str | Path, title: str = "", tracked: str = "psi"
+) -> Path:
     """Desired vs actual on top, the five thrusts below, for one or more runs.
 
     Parameters

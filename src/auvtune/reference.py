@@ -77,12 +77,20 @@ def _grid(duration: float, dt: float) -> np.ndarray:
         raise ValidationError(f"duration = {duration!r}: expected a positive number of seconds")
     K = int(round(duration / dt))
     if K < 1:
-        raise ValidationError(f"duration = {duration!r}: expected at least one sample interval dt = {dt}")
+        raise ValidationError(
+            f"duration = {duration!r}: expected at least one sample interval dt = {dt}"
+        )
     return np.arange(K + 1) * dt
 
 
-def piecewise(times, values, duration: float, dt: float = DEFAULT_DT, name: str = "waypoints",
-              initial: float = 0.0) -> Reference:
+def piecewise(
+    times,
+    values,
+    duration: float,
+    dt: float = DEFAULT_DT,
+    name: str = "waypoints",
+    initial: float = 0.0,
+) -> Reference:
     """Piecewise-constant reference: ``values[i]`` on ``(times[i-1], times[i]]``.
 
     ``initial`` is the value at t = 0 (Table 2's schedules start at 0). Held
@@ -92,9 +100,13 @@ def piecewise(times, values, duration: float, dt: float = DEFAULT_DT, name: str 
     times = np.asarray(times, float)
     values = np.asarray(values, float)
     if times.shape != values.shape or times.ndim != 1 or len(times) == 0:
-        raise ValidationError(f"{name}: times and values = {times.shape}, {values.shape}: expected equal-length lists")
+        raise ValidationError(
+            f"{name}: times and values = {times.shape}, {values.shape}: expected equal-length lists"
+        )
     if np.any(np.diff(times) <= 0) or times[0] <= 0:
-        raise ValidationError(f"{name}: times = {times.tolist()}: expected positive, strictly increasing times")
+        raise ValidationError(
+            f"{name}: times = {times.tolist()}: expected positive, strictly increasing times"
+        )
     if not np.all(np.isfinite(values)):
         raise ValidationError(f"{name}: values = {values.tolist()}: expected finite numbers")
     # Compare on the sample index so that t = 6.00 belongs to (0, 6] exactly.
@@ -110,13 +122,25 @@ def piecewise(times, values, duration: float, dt: float = DEFAULT_DT, name: str 
 def schedule(subsystem: str, dt: float = DEFAULT_DT) -> Reference:
     """Table 2's reference schedule of ``subsystem`` on 0..30 s."""
     if subsystem not in TABLE2_SCHEDULES:
-        raise ValidationError(f"subsystem = {subsystem!r}: expected one of {', '.join(TABLE2_SCHEDULES)}")
-    return piecewise([6, 12, 18, 24, 30], TABLE2_SCHEDULES[subsystem], SCHEDULE_DURATION, dt,
-                     name=f"schedule-{subsystem}")
+        raise ValidationError(
+            f"subsystem = {subsystem!r}: expected one of {', '.join(TABLE2_SCHEDULES)}"
+        )
+    return piecewise(
+        [6, 12, 18, 24, 30],
+        TABLE2_SCHEDULES[subsystem],
+        SCHEDULE_DURATION,
+        dt,
+        name=f"schedule-{subsystem}",
+    )
 
 
-def test_signal(kind: str, duration: float = TEST_DURATION, dt: float = DEFAULT_DT,
-                amplitude: float = 1.0, omega: float = 1.0) -> Reference:
+def test_signal(
+    kind: str,
+    duration: float = TEST_DURATION,
+    dt: float = DEFAULT_DT,
+    amplitude: float = 1.0,
+    omega: float = 1.0,
+) -> Reference:
     """Table 3's test signals in their textbook unit forms (scaled by ``amplitude``)."""
     t = _grid(duration, dt)
     a = float(amplitude)
@@ -130,20 +154,36 @@ def test_signal(kind: str, duration: float = TEST_DURATION, dt: float = DEFAULT_
     elif kind == "parabolic":
         y, d1, d2 = a * t**2 / 2, a * t, np.full_like(t, a)
     elif kind == "sinusoid":
-        y, d1, d2 = a * np.sin(omega * t), a * omega * np.cos(omega * t), -a * omega**2 * np.sin(omega * t)
+        y, d1, d2 = (
+            a * np.sin(omega * t),
+            a * omega * np.cos(omega * t),
+            -a * omega**2 * np.sin(omega * t),
+        )
     else:
         raise ValidationError(f"signal = {kind!r}: expected one of {', '.join(SIGNALS)}")
     return Reference(kind, dt, y, d1, d2)
 
 
-def make(signal: str, subsystem: str, dt: float = DEFAULT_DT, duration: float | None = None,
-         smooth: bool = False, omega_o: float = 2.0, zeta_o: float = 1.0) -> Reference:
+def make(
+    signal: str,
+    subsystem: str,
+    dt: float = DEFAULT_DT,
+    duration: float | None = None,
+    smooth: bool = False,
+    omega_o: float = 2.0,
+    zeta_o: float = 1.0,
+) -> Reference:
     """Build a named reference for a subsystem (``schedule`` or a test signal)."""
     if signal == "schedule":
         ref = schedule(subsystem, dt)
         if duration is not None and abs(duration - SCHEDULE_DURATION) > 1e-12:
-            ref = piecewise([6, 12, 18, 24, 30], TABLE2_SCHEDULES[subsystem], duration, dt,
-                            name=f"schedule-{subsystem}")
+            ref = piecewise(
+                [6, 12, 18, 24, 30],
+                TABLE2_SCHEDULES[subsystem],
+                duration,
+                dt,
+                name=f"schedule-{subsystem}",
+            )
     elif signal in TEST_SIGNALS:
         ref = test_signal(signal, TEST_DURATION if duration is None else duration, dt)
     else:
@@ -191,13 +231,21 @@ def waypoints(path: str | Path, dt: float = DEFAULT_DT) -> Reference:
     data = read_toml(p, "waypoint file")
     for key in data:
         if key not in ("times", "values", "duration", "initial", "name"):
-            raise ValidationError(f"{p}: unknown key '{key}': expected times, values, duration, initial, name")
+            raise ValidationError(
+                f"{p}: unknown key '{key}': expected times, values, duration, initial, name"
+            )
     for key in ("times", "values"):
         if key not in data or not isinstance(data[key], list):
             raise ValidationError(f"{p}: {key} = {data.get(key)!r}: expected a list of numbers")
     duration = float(data.get("duration", data["times"][-1] if data["times"] else 0))
-    return piecewise(data["times"], data["values"], duration, dt, name=data.get("name", p.stem),
-                     initial=float(data.get("initial", 0.0)))
+    return piecewise(
+        data["times"],
+        data["values"],
+        duration,
+        dt,
+        name=data.get("name", p.stem),
+        initial=float(data.get("initial", 0.0)),
+    )
 
 
 def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") -> Reference:
@@ -210,9 +258,13 @@ def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") ->
         with p.open(newline="") as fh:
             rows = list(csv.DictReader(fh))
     except FileNotFoundError:
-        raise ValidationError(f"reference file '{p}': not found: expected an existing CSV file") from None
+        raise ValidationError(
+            f"reference file '{p}': not found: expected an existing CSV file"
+        ) from None
     if not rows or "t" not in rows[0] or column not in rows[0]:
-        raise ValidationError(f"{p}: columns = {list(rows[0]) if rows else []}: expected 't' and '{column}'")
+        raise ValidationError(
+            f"{p}: columns = {list(rows[0]) if rows else []}: expected 't' and '{column}'"
+        )
     try:
         t = np.array([float(r["t"]) for r in rows])
         y = np.array([float(r[column]) for r in rows])
@@ -223,7 +275,9 @@ def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") ->
         raise ValidationError(f"{p}: row {bad + 2} = {rows[bad]!r}: expected finite numbers")
     if np.any(np.diff(t) <= 0):
         bad = int(np.flatnonzero(np.diff(t) <= 0)[0])
-        raise ValidationError(f"{p}: column 't' row {bad + 3} = {t[bad + 1]}: expected strictly increasing times")
+        raise ValidationError(
+            f"{p}: column 't' row {bad + 3} = {t[bad + 1]}: expected strictly increasing times"
+        )
     grid = _grid(t[-1] - t[0], dt) + t[0]
     v = np.interp(grid, t, y)
     d1 = np.gradient(v, dt)
@@ -231,8 +285,9 @@ def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") ->
     return Reference(p.stem, dt, v, d1, d2)
 
 
-def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None,
-                  mode: str = "paper") -> tuple[np.ndarray, np.ndarray]:
+def desired_state(
+    subsystem: str, ref: Reference, vehicle: Vehicle | None = None, mode: str = "paper"
+) -> tuple[np.ndarray, np.ndarray]:
     """Desired state ``x_d`` and its derivative ``xdot_d`` for a subsystem.
 
     As eqs. (7)-(8) imply ("paper"):
@@ -244,7 +299,7 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
     ``mode="feasible"`` replaces the parts of x_d that the model cannot follow by
     what the model does under the reference (RK4, inputs held per interval):
 
-    * heading (model-conventions): v_d from
+    * heading (docs/model.md): v_d from
       ``v_d_dot = ((Y_v + Y_vv|v_d|) v_d + Y_r r_d) / (m - Y_vdot)``;
     * diving (auvtune's extension, docs/model.md): q_d, theta_d from the pitch
       model driven by ``w_d = z_dot_d``,
@@ -264,7 +319,9 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
         vd, vd_dot = z.copy(), z.copy()
         if mode == "feasible":
             if vehicle is None:
-                raise ValidationError("desired = 'feasible': expected a vehicle to integrate the sway model")
+                raise ValidationError(
+                    "desired = 'feasible': expected a vehicle to integrate the sway model"
+                )
             m_v = vehicle.m - vehicle.Y_vdot
 
             def f(v, r):
@@ -280,8 +337,10 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
                     a3 = f(vd[k] + h / 2 * a2, rd)
                     a4 = f(vd[k] + h * a3, rd)
                     vd[k + 1] = vd[k] + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
-        return (np.column_stack([vd, ref.d1, ref.value]),
-                np.column_stack([vd_dot, ref.d2, ref.d1]))
+        return (
+            np.column_stack([vd, ref.d1, ref.value]),
+            np.column_stack([vd_dot, ref.d2, ref.d1]),
+        )
     if subsystem == "diving":
         qd, thd, qd_dot = z.copy(), z.copy(), z.copy()
         if mode == "feasible":
@@ -290,12 +349,18 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
             # not a trajectory of the model; the tiny residual, seen through |h_z| ~ 1e-4,
             # becomes a large depth error. Integrate (q_d, theta_d) from the pitch model.
             if vehicle is None:
-                raise ValidationError("desired = 'feasible': expected a vehicle to integrate the pitch model")
+                raise ValidationError(
+                    "desired = 'feasible': expected a vehicle to integrate the pitch model"
+                )
             I_ye = vehicle.I_y - vehicle.M_qdot
             Wzb = vehicle.W * vehicle.z_b
 
             def g(q, th, w):
-                return ((vehicle.M_q + vehicle.M_qq * abs(q)) * q + vehicle.M_w * w + Wzb * math.sin(th)) / I_ye
+                return (
+                    (vehicle.M_q + vehicle.M_qq * abs(q)) * q
+                    + vehicle.M_w * w
+                    + Wzb * math.sin(th)
+                ) / I_ye
 
             h = ref.dt
             for k in range(n):
@@ -309,6 +374,8 @@ def desired_state(subsystem: str, ref: Reference, vehicle: Vehicle | None = None
                     a4, b4 = g(q0 + h * a3, t0 + h * b3, wd), q0 + h * a3
                     qd[k + 1] = q0 + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
                     thd[k + 1] = t0 + h / 6 * (b1 + 2 * b2 + 2 * b3 + b4)
-        return (np.column_stack([ref.d1, qd, thd, ref.value]),
-                np.column_stack([ref.d2, qd_dot, qd, ref.d1]))
+        return (
+            np.column_stack([ref.d1, qd, thd, ref.value]),
+            np.column_stack([ref.d2, qd_dot, qd, ref.d1]),
+        )
     raise ValidationError(f"subsystem = {subsystem!r}: expected surge, heading or diving")

@@ -21,9 +21,9 @@ import math
 import re
 import time
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -49,12 +49,16 @@ def _combined_design(v: Vehicle, params: dict, eta: float, phi: float) -> Combin
         design_pi(v, params["surge"][0], params["surge"][1]),
         design_smc(v, "heading", [params["heading"]]),
         design_smc(v, "diving", [params["diving"]]),
-        eta, phi, eta, phi,
+        eta,
+        phi,
+        eta,
+        phi,
     )
 
 
 def _figures(res, ch: int | None) -> dict:
     """Responsiveness, error and thrust figures of a one-candidate result."""
+
     def pick(a):
         a = np.asarray(a)
         return float(a[0] if a.ndim == 1 else a[0, ch])
@@ -72,9 +76,18 @@ def _figures(res, ch: int | None) -> dict:
     }
 
 
-def table3(v: Vehicle, params: dict, *, model: str = "combined", desired: str = "paper",
-           eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI, dt: float = 0.01,
-           duration: float = refmod.TEST_DURATION, omega_o: float = 2.0) -> dict:
+def table3(
+    v: Vehicle,
+    params: dict,
+    *,
+    model: str = "combined",
+    desired: str = "paper",
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    duration: float = refmod.TEST_DURATION,
+    omega_o: float = 2.0,
+) -> dict:
     """Responsiveness of the three controllers on Table 3's signals, raw and smoothed.
 
     Parameters
@@ -98,7 +111,9 @@ def table3(v: Vehicle, params: dict, *, model: str = "combined", desired: str = 
         for smooth in (False, True):
             row = {}
             for sig in SIGNALS:
-                ref = refmod.make(sig, sub, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
+                ref = refmod.make(
+                    sig, sub, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o
+                )
                 if model == "combined":
                     res = simulate_vehicle(v, cd, **{sub: ref}, settings=settings)
                     row[sig] = _figures(res, CHANNEL[sub])
@@ -111,6 +126,7 @@ def table3(v: Vehicle, params: dict, *, model: str = "combined", desired: str = 
 
 def averages(t3: dict, key: str = "R") -> dict:
     """The averages the paper quotes, computed from a Table 3."""
+
     def mean(vals):
         vals = [x for x in vals if x is not None and math.isfinite(x)]
         return float(np.mean(vals)) if vals else float("nan")
@@ -130,8 +146,9 @@ def paper_table3_mean(paper: dict, kind: str) -> float:
 
 
 # ------------------------------------------------------------------ Fig. 2
-def figure2(v: Vehicle, params: dict, path: Path, *, eta=DEFAULT_ETA, phi=DEFAULT_PHI,
-            dt: float = 0.01) -> dict:
+def figure2(
+    v: Vehicle, params: dict, path: Path, *, eta=DEFAULT_ETA, phi=DEFAULT_PHI, dt: float = 0.01
+) -> dict:
     """Heading response and thrusts for the raw and the smoothed schedule (Fig. 2)."""
     from .plots import plot_response
 
@@ -143,8 +160,12 @@ def figure2(v: Vehicle, params: dict, path: Path, *, eta=DEFAULT_ETA, phi=DEFAUL
         label = f"heading, {'smoothed' if smooth else 'raw'} schedule, combined vehicle"
         runs.append((label, res.trajectory(0)))
         figs["smoothed" if smooth else "raw"] = _figures(res, CHANNEL["heading"])
-    plot_response(runs, path, title=f"Fig. 2 reproduced: heading SMC {list(params['heading'])}",
-                  tracked="psi")
+    plot_response(
+        runs,
+        path,
+        title=f"Fig. 2 reproduced: heading SMC {list(params['heading'])}",
+        tracked="psi",
+    )
     return figs
 
 
@@ -155,27 +176,35 @@ def findings(t3: dict, paper: dict) -> list[dict]:
     cells = [(sub, s) for sub in t3 for s in SIGNALS]
     raised = [(sub, s) for sub, s in cells if t3[sub]["smoothed"][s]["R"] > t3[sub]["raw"][s]["R"]]
     lower = [f"{sub}/{s}" for sub, s in cells if (sub, s) not in raised]
-    out.append({
-        "claim": "Smoothing raises responsiveness in every cell",
-        "holds": len(raised) == len(cells),
-        "evidence": f"{len(raised)} of {len(cells)} cells raised"
-                    + (f"; not raised: {', '.join(lower)}" if lower else ""),
-    })
+    out.append(
+        {
+            "claim": "Smoothing raises responsiveness in every cell",
+            "holds": len(raised) == len(cells),
+            "evidence": f"{len(raised)} of {len(cells)} cells raised"
+            + (f"; not raised: {', '.join(lower)}" if lower else ""),
+        }
+    )
     sm = [(f"{sub}/{s}", t3[sub]["smoothed"][s]["R"]) for sub, s in cells]
     below = [f"{c} ({r:.1f} %)" for c, r in sm if not r > 85.0]
-    out.append({
-        "claim": "Every smoothed value is above 85 %",
-        "holds": not below,
-        "evidence": "all above 85 %" if not below else "below 85 %: " + ", ".join(below),
-    })
+    out.append(
+        {
+            "claim": "Every smoothed value is above 85 %",
+            "holds": not below,
+            "evidence": "all above 85 %" if not below else "below 85 %: " + ", ".join(below),
+        }
+    )
     av = averages(t3)
     best = {kind: max(t3, key=lambda sub: av[f"{kind}_{sub}"]) for kind in ("raw", "smoothed")}
-    out.append({
-        "claim": "The PI (surge) is the most responsive controller",
-        "holds": best["raw"] == "surge" and best["smoothed"] == "surge",
-        "evidence": "; ".join(f"{kind}: mean R " + ", ".join(f"{sub} {av[f'{kind}_{sub}']:.2f} %" for sub in t3)
-                              for kind in ("raw", "smoothed")),
-    })
+    out.append(
+        {
+            "claim": "The PI (surge) is the most responsive controller",
+            "holds": best["raw"] == "surge" and best["smoothed"] == "surge",
+            "evidence": "; ".join(
+                f"{kind}: mean R " + ", ".join(f"{sub} {av[f'{kind}_{sub}']:.2f} %" for sub in t3)
+                for kind in ("raw", "smoothed")
+            ),
+        }
+    )
     ratios_tv, ratios_pk = [], []
     for sub, s in cells:
         r, m = t3[sub]["raw"][s], t3[sub]["smoothed"][s]
@@ -183,13 +212,19 @@ def findings(t3: dict, paper: dict) -> list[dict]:
             ratios_tv.append(m["thrust_tv"] / r["thrust_tv"])
         if r["peak_thrust"] > 0:
             ratios_pk.append(m["peak_thrust"] / r["peak_thrust"])
-    out.append({
-        "claim": "Under smoothed references the thrust changes more gradually",
-        "holds": bool(ratios_tv) and max(ratios_tv) < 1.0,
-        "evidence": (f"total variation smoothed/raw: median {np.median(ratios_tv):.3f}, max {max(ratios_tv):.3f}; "
-                     f"peak |f| smoothed/raw: median {np.median(ratios_pk):.3f}, max {max(ratios_pk):.3f} "
-                     f"over {len(ratios_tv)} cells") if ratios_tv else "no thrust recorded",
-    })
+    out.append(
+        {
+            "claim": "Under smoothed references the thrust changes more gradually",
+            "holds": bool(ratios_tv) and max(ratios_tv) < 1.0,
+            "evidence": (
+                f"total variation smoothed/raw: median {np.median(ratios_tv):.3f}, max {max(ratios_tv):.3f}; "
+                f"peak |f| smoothed/raw: median {np.median(ratios_pk):.3f}, max {max(ratios_pk):.3f} "
+                f"over {len(ratios_tv)} cells"
+            )
+            if ratios_tv
+            else "no thrust recorded",
+        }
+    )
     return out
 
 
@@ -292,16 +327,21 @@ def _inline(text: str) -> str:
     t = "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
     parts = t.split("**")
     t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
-    return t.replace("HOLDS", '<span class="ok">holds</span>').replace("FAILS", '<span class="no">does not hold</span>')
+    return t.replace("HOLDS", '<span class="ok">holds</span>').replace(
+        "FAILS", '<span class="no">does not hold</span>'
+    )
 
 
 _NUMERIC = re.compile(r"^\s*[-+]?(\d|\[|inf|n/a)")
 
 
 def render_html(title: str, sections: list[Section]) -> str:
-    out = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-           f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
-           f"<h1>{html.escape(title)}</h1>"]
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+    ]
     for s in sections:
         out.append(f"<h2>{html.escape(s.title)}</h2>")
         for p in s.paragraphs:
@@ -312,13 +352,21 @@ def render_html(title: str, sections: list[Section]) -> str:
                 out.append(f"<caption>{_inline(caption)}</caption>")
             out.append("<tr>" + "".join(f"<th>{_inline(h)}</th>" for h in header) + "</tr>")
             for r in rows:
-                out.append("<tr>" + "".join(
-                    f'<td class="{"num" if _NUMERIC.match(c) else "txt"}">{_inline(c)}</td>' for c in r) + "</tr>")
+                out.append(
+                    "<tr>"
+                    + "".join(
+                        f'<td class="{"num" if _NUMERIC.match(c) else "txt"}">{_inline(c)}</td>'
+                        for c in r
+                    )
+                    + "</tr>"
+                )
             out.append("</table>")
         for caption, path in s.images:
             data = base64.b64encode(Path(path).read_bytes()).decode()
-            out.append(f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
-                       f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+            out.append(
+                f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+                f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            )
     out.append("</body></html>")
     return "\n".join(out)
 
@@ -380,11 +428,21 @@ QUICK_OVERRIDES = {
 
 
 def _same_params(a, b) -> bool:
-    return a is not None and len(a) == len(b) and bool(np.allclose(np.abs(a), np.abs(b), atol=1e-9))
+    return (
+        a is not None and len(a) == len(b) and bool(np.allclose(np.abs(a), np.abs(b), atol=1e-9))
+    )
 
 
-def table2(v: Vehicle, db: str | Path, *, quick: bool = False, eta: float = DEFAULT_ETA,
-           phi: float = DEFAULT_PHI, dt: float = 0.01, progress: ProgressFn | None = None) -> dict:
+def table2(
+    v: Vehicle,
+    db: str | Path,
+    *,
+    quick: bool = False,
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    progress: ProgressFn | None = None,
+) -> dict:
     """Table 2's three brute-force tunings under the four readings of the error.
 
     Each (row, reading) is one study in ``db`` (every candidate stored). The
@@ -414,7 +472,9 @@ def table2(v: Vehicle, db: str | Path, *, quick: bool = False, eta: float = DEFA
             cfg = default_config(sub, **over)
             if "refine_to" in q:
                 cfg = cfg.replace(grid=dataclasses.replace(cfg.grid, accuracy=q["refine_to"]))
-            name = f"table2-{sub}-{err}-{'smoothed' if smooth else 'raw'}{'-quick' if quick else ''}"
+            name = (
+                f"table2-{sub}-{err}-{'smoothed' if smooth else 'raw'}{'-quick' if quick else ''}"
+            )
             label = reading_name(err, smooth)
             if progress:
                 progress(f"Table 2 {sub}: {label}", 0.0)
@@ -426,28 +486,46 @@ def table2(v: Vehicle, db: str | Path, *, quick: bool = False, eta: float = DEFA
                 "study": name,
                 "params": None if b is None else [float(x) for x in b.params],
                 "error": None if b is None else float(b.error),
-                "sae": None if b is None else b.sae, "iae": None if b is None else b.iae,
-                "candidates": c["candidates"], "excluded": c["excluded"], "failed": c["failed"],
-                "diverged": c["diverged"], "edge": [] if b is None else study.edges(b),
-                "levels": summ["levels"], "refinement": summ.get("refinement"),
+                "sae": None if b is None else b.sae,
+                "iae": None if b is None else b.iae,
+                "candidates": c["candidates"],
+                "excluded": c["excluded"],
+                "failed": c["failed"],
+                "diverged": c["diverged"],
+                "edge": [] if b is None else study.edges(b),
+                "levels": summ["levels"],
+                "refinement": summ.get("refinement"),
                 "accuracy": cfg.grid.accuracy,
             }
         pv = paper[sub]
-        key = min(readings, key=lambda k: (0 if _same_params(readings[k]["params"], pv["params"]) else 1,
-                                           abs((readings[k]["error"] if readings[k]["error"] is not None else 1e300)
-                                               - pv["error"])))
-        row = {"readings": readings, "reading": key, "params": readings[key]["params"],
-               "error": readings[key]["error"]}
+        key = min(
+            readings,
+            key=lambda k: (
+                0 if _same_params(readings[k]["params"], pv["params"]) else 1,
+                abs(
+                    (readings[k]["error"] if readings[k]["error"] is not None else 1e300)
+                    - pv["error"]
+                ),
+            ),
+        )
+        row = {
+            "readings": readings,
+            "reading": key,
+            "params": readings[key]["params"],
+            "error": readings[key]["error"],
+        }
         lv = readings[key]["levels"]
         if len(lv) > 1:
             by_acc: dict = {}
             for x in lv:
                 by_acc.setdefault(x["accuracy"], []).append(x["count"])
-            row["note"] = (f"reached by refinement in {len(lv)} levels (complete grid at accuracy "
-                           f"{lv[0]['accuracy']:g}, then around the best cells; candidates per accuracy, "
-                           "re-centred searches counted in): " + ", ".join(
-                               f"{a:g}: {sum(c)}" for a, c in by_acc.items())
-                + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets and is refused by the pre-flight check.")
+            row["note"] = (
+                f"reached by refinement in {len(lv)} levels (complete grid at accuracy "
+                f"{lv[0]['accuracy']:g}, then around the best cells; candidates per accuracy, "
+                "re-centred searches counted in): "
+                + ", ".join(f"{a:g}: {sum(c)}" for a, c in by_acc.items())
+                + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets and is refused by the pre-flight check."
+            )
         out[sub] = row
     return out
 
@@ -504,7 +582,8 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
         f"|d| < {cfg['epsilon']} max|d| (the number left out is given); the normalised form "
         "100 (1 - sum|d - a| / sum|d|) is given beside it in parentheses.",
         f"Test signals (Table 3): unit step, ramp t, parabola t^2/2 and sin t over {cfg['test_duration']} s; "
-        "smoothing filter zeta = 1, omega_o = 2. auvtune " + cfg["version"]
+        "smoothing filter zeta = 1, omega_o = 2. auvtune "
+        + cfg["version"]
         + (" -- QUICK run: coarser grids, figures are indicative only." if cfg["quick"] else "."),
     ]
     secs.append(s)
@@ -516,29 +595,69 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
         "The paper minimises a 'sum of absolute error' without saying whether it is the bare sum over the "
         "samples (sae) or the integral (iae = sae dt), nor whether it tuned on the raw or the smoothed schedule. "
         "Each row was tuned under all four readings; every candidate is in `results.db`. A candidate on the edge "
-        "of its range is flagged (edge): the range was too small.")
-    header = ["controller", "reading", "candidates (excluded / failed)", "our optimum", "our min error",
-              "paper optimum", "paper error", "difference", "same optimum?"]
+        "of its range is flagged (edge): the range was too small."
+    )
+    header = [
+        "controller",
+        "reading",
+        "candidates (excluded / failed)",
+        "our optimum",
+        "our min error",
+        "paper optimum",
+        "paper error",
+        "difference",
+        "same optimum?",
+    ]
     rows = []
     for sub in ("surge", "heading", "diving"):
         pv = paper["table2"][sub]
         for name, r in t2[sub]["readings"].items():
-            same = r["params"] is not None and np.allclose(np.abs(r["params"]), np.abs(pv["params"]), atol=1e-9)
-            rows.append([sub, name, f"{r['candidates']} ({r['excluded']} / {r['failed']})",
-                         fmt_params(r["params"]) + (" (edge)" if r.get("edge") else ""), fmt(r["error"], 4),
-                         fmt_params(pv["params"]), fmt(pv["error"], 2),
-                         fmt(r["error"] - pv["error"], 3) if r["error"] is not None else "-",
-                         "yes" if same else "no"])
+            same = r["params"] is not None and np.allclose(
+                np.abs(r["params"]), np.abs(pv["params"]), atol=1e-9
+            )
+            rows.append(
+                [
+                    sub,
+                    name,
+                    f"{r['candidates']} ({r['excluded']} / {r['failed']})",
+                    fmt_params(r["params"]) + (" (edge)" if r.get("edge") else ""),
+                    fmt(r["error"], 4),
+                    fmt_params(pv["params"]),
+                    fmt(pv["error"], 2),
+                    fmt(r["error"] - pv["error"], 3) if r["error"] is not None else "-",
+                    "yes" if same else "no",
+                ]
+            )
     s.tables.append(("Table 2 reproduced: ours / paper's / difference", header, rows))
     match_rows = []
     for sub in ("surge", "heading", "diving"):
         pv = paper["table2"][sub]
-        best = min(t2[sub]["readings"].items(), key=lambda kv: (
-            0 if kv[1]["params"] is not None and np.allclose(np.abs(kv[1]["params"]), np.abs(pv["params"]), atol=1e-9) else 1,
-            abs((kv[1]["error"] if kv[1]["error"] is not None else 1e300) - pv["error"])))
-        match_rows.append([sub, best[0], fmt_params(best[1]["params"]), fmt(best[1]["error"], 4), fmt(pv["error"], 2)])
-    s.tables.append(("Reading that best reproduces each row (same optimum first, then closest minimum)",
-                     ["controller", "reading", "optimum", "min error", "paper error"], match_rows))
+        best = min(
+            t2[sub]["readings"].items(),
+            key=lambda kv: (
+                0
+                if kv[1]["params"] is not None
+                and np.allclose(np.abs(kv[1]["params"]), np.abs(pv["params"]), atol=1e-9)
+                else 1,
+                abs((kv[1]["error"] if kv[1]["error"] is not None else 1e300) - pv["error"]),
+            ),
+        )
+        match_rows.append(
+            [
+                sub,
+                best[0],
+                fmt_params(best[1]["params"]),
+                fmt(best[1]["error"], 4),
+                fmt(pv["error"], 2),
+            ]
+        )
+    s.tables.append(
+        (
+            "Reading that best reproduces each row (same optimum first, then closest minimum)",
+            ["controller", "reading", "optimum", "min error", "paper error"],
+            match_rows,
+        )
+    )
     for sub in ("surge", "heading", "diving"):
         if t2[sub].get("note"):
             s.paragraphs.append(f"**{sub}**: {t2[sub]['note']}")
@@ -546,10 +665,18 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     rows = []
     for sub in ("surge", "heading", "diving"):
         r = po[sub]
-        rows.append([sub, fmt_params(r["params"]), r.get("design", "ok")] +
-                    [fmt(r[reading_name(e, sm)], 4) for e, sm in READINGS])
-    s.tables.append(("The paper's optima evaluated under our model",
-                     ["controller", "paper optimum", "design"] + [reading_name(e, sm) for e, sm in READINGS], rows))
+        rows.append(
+            [sub, fmt_params(r["params"]), r.get("design", "ok")]
+            + [fmt(r[reading_name(e, sm)], 4) for e, sm in READINGS]
+        )
+    s.tables.append(
+        (
+            "The paper's optima evaluated under our model",
+            ["controller", "paper optimum", "design"]
+            + [reading_name(e, sm) for e, sm in READINGS],
+            rows,
+        )
+    )
     secs.append(s)
 
     # Table 3
@@ -559,27 +686,54 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
         "Evaluated on the **combined vehicle of Fig. 1**: thrust allocation pinv(T) and all three controllers "
         "active, the channels not under test commanded to zero. Parameters: surge "
         f"{fmt_params(p3['surge'])}, heading {fmt_params(p3['heading'])}, diving {fmt_params(p3['diving'])} "
-        f"({res['table3_params_note']}). Each cell: ours R_t % (normalised %) / paper / difference.")
+        f"({res['table3_params_note']}). Each cell: ours R_t % (normalised %) / paper / difference."
+    )
     hdr = ["controller"] + list(SIGNALS)
-    s.tables.append(("Table 3 reproduced (combined vehicle)", hdr, _t3_rows(res["table3"]["combined"], paper)))
-    s.tables.append(("Same parameters on the subsystem models (each loop alone): R_t % (normalised %)", hdr,
-                     _t3_rows(res["table3"]["subsystem"], None)))
+    s.tables.append(
+        ("Table 3 reproduced (combined vehicle)", hdr, _t3_rows(res["table3"]["combined"], paper))
+    )
+    s.tables.append(
+        (
+            "Same parameters on the subsystem models (each loop alone): R_t % (normalised %)",
+            hdr,
+            _t3_rows(res["table3"]["subsystem"], None),
+        )
+    )
     rows = []
     for sub in ("heading", "diving"):
         hf = res["table3"]["combined_feasible"][sub]
         hp = res["table3"]["combined"][sub]
         for kind in ("raw", "smoothed"):
-            rows.append([f"{sub}, paper x_d ({kind})"] + [f"{fmt(hp[kind][x]['R'])} ({fmt(hp[kind][x]['normalised'])})" for x in SIGNALS])
-            rows.append([f"{sub}, feasible x_d ({kind})"] + [f"{fmt(hf[kind][x]['R'])} ({fmt(hf[kind][x]['normalised'])})" for x in SIGNALS])
-    s.tables.append(("SMC loops: the 'paper' desired state of eqs. (7)-(8) against the 'feasible' one "
-                     "(heading: v_d from the sway model; diving: q_d, theta_d from the pitch model), combined vehicle",
-                     hdr, rows))
+            rows.append(
+                [f"{sub}, paper x_d ({kind})"]
+                + [f"{fmt(hp[kind][x]['R'])} ({fmt(hp[kind][x]['normalised'])})" for x in SIGNALS]
+            )
+            rows.append(
+                [f"{sub}, feasible x_d ({kind})"]
+                + [f"{fmt(hf[kind][x]['R'])} ({fmt(hf[kind][x]['normalised'])})" for x in SIGNALS]
+            )
+    s.tables.append(
+        (
+            "SMC loops: the 'paper' desired state of eqs. (7)-(8) against the 'feasible' one "
+            "(heading: v_d from the sway model; diving: q_d, theta_d from the pitch model), combined vehicle",
+            hdr,
+            rows,
+        )
+    )
     ex_rows = []
     for sub in ("surge", "heading", "diving"):
         for kind in ("raw", "smoothed"):
-            ex_rows.append([f"{sub} ({kind})"] + [str(res["table3"]["combined"][sub][kind][x]["excluded"]) for x in SIGNALS])
-    s.tables.append((f"Samples left out of eq. (10) (|d| < epsilon max|d|), of {res['config']['test_samples']}",
-                     hdr, ex_rows))
+            ex_rows.append(
+                [f"{sub} ({kind})"]
+                + [str(res["table3"]["combined"][sub][kind][x]["excluded"]) for x in SIGNALS]
+            )
+    s.tables.append(
+        (
+            f"Samples left out of eq. (10) (|d| < epsilon max|d|), of {res['config']['test_samples']}",
+            hdr,
+            ex_rows,
+        )
+    )
     secs.append(s)
 
     # averages
@@ -589,18 +743,32 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     avf = averages(res["table3"]["combined_feasible"])
     pa = paper["averages"]
     rows = []
-    for key, label, pv in (("smoothed_surge", "surge, smoothed", pa["smoothed_surge"]),
-                           ("smoothed_heading", "heading, smoothed", pa["smoothed_heading"]),
-                           ("smoothed_diving", "diving, smoothed", pa["smoothed_diving"]),
-                           ("smoothed_overall", "overall, smoothed", pa["smoothed_overall"]),
-                           ("raw_overall", "overall, raw (abstract)", pa["raw_overall_abstract"]),
-                           ("raw_overall", "overall, raw (mean of paper's Table 3)", res["paper_raw_mean"])):
+    for key, label, pv in (
+        ("smoothed_surge", "surge, smoothed", pa["smoothed_surge"]),
+        ("smoothed_heading", "heading, smoothed", pa["smoothed_heading"]),
+        ("smoothed_diving", "diving, smoothed", pa["smoothed_diving"]),
+        ("smoothed_overall", "overall, smoothed", pa["smoothed_overall"]),
+        ("raw_overall", "overall, raw (abstract)", pa["raw_overall_abstract"]),
+        ("raw_overall", "overall, raw (mean of paper's Table 3)", res["paper_raw_mean"]),
+    ):
         rows.append([label, fmt(av[key]), fmt(avn[key]), fmt(avf[key]), f"{pv:.2f}"])
-    s.tables.append(("Mean responsiveness (%), combined vehicle",
-                     ["average", "ours, R_t eq. (10)", "ours, normalised", "ours, R_t with feasible x_d", "paper"], rows))
+    s.tables.append(
+        (
+            "Mean responsiveness (%), combined vehicle",
+            [
+                "average",
+                "ours, R_t eq. (10)",
+                "ours, normalised",
+                "ours, R_t with feasible x_d",
+                "paper",
+            ],
+            rows,
+        )
+    )
     s.paragraphs.append(
         f"The abstract's {paper['averages']['raw_overall_abstract']:.2f} % for non-smooth signals is not the mean of "
-        f"the paper's own Table 3 non-smooth cells, which is {res['paper_raw_mean']:.2f} %.")
+        f"the paper's own Table 3 non-smooth cells, which is {res['paper_raw_mean']:.2f} %."
+    )
     secs.append(s)
 
     # Fig. 2
@@ -609,13 +777,21 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     s.paragraphs.append(
         f"Table 2's heading schedule on the combined vehicle. Raw: peak |f| {fmt(f2['raw']['peak_thrust'], 1)} N, "
         f"total variation {fmt(f2['raw']['thrust_tv'], 1)} N; smoothed: peak |f| {fmt(f2['smoothed']['peak_thrust'], 1)} N, "
-        f"total variation {fmt(f2['smoothed']['thrust_tv'], 1)} N.")
-    s.images.append(("Heading response (top) and thrusts f1..f5 (bottom) for the raw and the smoothed schedule", figs["fig2"]))
+        f"total variation {fmt(f2['smoothed']['thrust_tv'], 1)} N."
+    )
+    s.images.append(
+        (
+            "Heading response (top) and thrusts f1..f5 (bottom) for the raw and the smoothed schedule",
+            figs["fig2"],
+        )
+    )
     secs.append(s)
 
     # findings
     s = Section("Findings: which of the paper's claims hold here")
-    rows = [[f["claim"], "HOLDS" if f["holds"] else "FAILS", f["evidence"]] for f in res["findings"]]
+    rows = [
+        [f["claim"], "HOLDS" if f["holds"] else "FAILS", f["evidence"]] for f in res["findings"]
+    ]
     s.tables.append(("", ["claim", "here", "evidence (from this run)"], rows))
     s.paragraphs += res.get("explanations", [])
     secs.append(s)
@@ -628,22 +804,45 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
         for val, d in sen[group].items():
             a = d["averages"]
             e = d.get("table2_errors", {})
-            rows.append([f"{label} = {val}", fmt(a["raw_overall"]), fmt(a["smoothed_overall"]),
-                         fmt(a["smoothed_surge"]), fmt(a["smoothed_heading"]), fmt(a["smoothed_diving"]),
-                         fmt(e.get("surge_smoothed", {}).get("sae"), 3) if e else "-",
-                         fmt(e.get("heading_raw", {}).get("iae"), 3) if e else "-"])
-    s.tables.append(("One assumption varied at a time (combined vehicle, Table 3 parameters)",
-                     ["assumption", "mean R raw", "mean R smoothed", "surge sm.", "heading sm.", "diving sm.",
-                      "surge [2,40] sae (smoothed sched.)", "heading [-0,-39,-40] iae (raw sched.)"], rows))
+            rows.append(
+                [
+                    f"{label} = {val}",
+                    fmt(a["raw_overall"]),
+                    fmt(a["smoothed_overall"]),
+                    fmt(a["smoothed_surge"]),
+                    fmt(a["smoothed_heading"]),
+                    fmt(a["smoothed_diving"]),
+                    fmt(e.get("surge_smoothed", {}).get("sae"), 3) if e else "-",
+                    fmt(e.get("heading_raw", {}).get("iae"), 3) if e else "-",
+                ]
+            )
+    s.tables.append(
+        (
+            "One assumption varied at a time (combined vehicle, Table 3 parameters)",
+            [
+                "assumption",
+                "mean R raw",
+                "mean R smoothed",
+                "surge sm.",
+                "heading sm.",
+                "diving sm.",
+                "surge [2,40] sae (smoothed sched.)",
+                "heading [-0,-39,-40] iae (raw sched.)",
+            ],
+            rows,
+        )
+    )
     secs.append(s)
 
     if res.get("table1"):
         secs.append(table1_section(res["table1"]))
-    if res.get("robust"):  # issue 6
+    if res.get("robust"):  # beyond the paper
         secs.append(robust_section(res["robust"], figs["fig2"].parent))
 
     s = Section("Run time per stage")
-    s.tables.append(("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()]))
+    s.tables.append(
+        ("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()])
+    )
     secs.append(s)
     return secs
 
@@ -656,42 +855,74 @@ def table1_section(t1: dict) -> Section:
         if isinstance(r.get("noise_std"), dict):
             noise.update(r["noise_std"])
     s.paragraphs.append(
-        t1.get("description", "") + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
-        + (f", sensor noise (std, SI units) {', '.join(f'{k} {v:g}' for k, v in noise.items())}" if noise else "")
+        t1.get("description", "")
+        + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
+        + (
+            f", sensor noise (std, SI units) {', '.join(f'{k} {v:g}' for k, v in noise.items())}"
+            if noise
+            else ""
+        )
         + ". The fit is MATLAB compare's NRMSE, 100 (1 - ||y - y_hat|| / ||y - mean(y)||), averaged over the outputs. "
-        "Parameters the data cannot separate from a partner are held (see docs/sysid.md).")
+        "Parameters the data cannot separate from a partner are held (see docs/sysid.md)."
+    )
     rows = []
     for r in t1.get("rows", []):
         est = r["estimates"]["sim"]
         se = r["std_errors"]["sim"]
-        rows.append([
-            r["motion"],
-            ", ".join(f"{k} = {v:g}" for k, v in r["initial"].items()),
-            f"{fmt(r['fit_mean']['sim'], 1)} ({fmt(r['paper_fit'].get('sim'), 1)})",
-            f"{fmt(r['fit_mean']['nlgreyest'], 1)} ({fmt(r['paper_fit'].get('nlgreyest'), 1)})",
-            f"{fmt(r['fit_mean']['pem'], 1)} ({fmt(r['paper_fit'].get('pem'), 1)})",
-            ", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est),
-            ", ".join(f"{k} = {v:g}" for k, v in r["true"].items()),
-            ", ".join(f"{k}" for k in r["held"]) or "-",
-        ])
-    s.tables.append(("Ours (paper's in brackets): fit % of the initial guess (sim), the simulation-error "
-                     "estimator (nlgreyest) and the prediction-error estimator (pem); simulation-error "
-                     "estimates +- standard error",
-                     ["motion", "initial guess", "sim", "nlgreyest", "pem", "estimates", "truth (Table 1 final)", "held"],
-                     rows))
+        rows.append(
+            [
+                r["motion"],
+                ", ".join(f"{k} = {v:g}" for k, v in r["initial"].items()),
+                f"{fmt(r['fit_mean']['sim'], 1)} ({fmt(r['paper_fit'].get('sim'), 1)})",
+                f"{fmt(r['fit_mean']['nlgreyest'], 1)} ({fmt(r['paper_fit'].get('nlgreyest'), 1)})",
+                f"{fmt(r['fit_mean']['pem'], 1)} ({fmt(r['paper_fit'].get('pem'), 1)})",
+                ", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est),
+                ", ".join(f"{k} = {v:g}" for k, v in r["true"].items()),
+                ", ".join(f"{k}" for k in r["held"]) or "-",
+            ]
+        )
+    s.tables.append(
+        (
+            "Ours (paper's in brackets): fit % of the initial guess (sim), the simulation-error "
+            "estimator (nlgreyest) and the prediction-error estimator (pem); simulation-error "
+            "estimates +- standard error",
+            [
+                "motion",
+                "initial guess",
+                "sim",
+                "nlgreyest",
+                "pem",
+                "estimates",
+                "truth (Table 1 final)",
+                "held",
+            ],
+            rows,
+        )
+    )
     return s
 
+
 def _r_only(tab: dict, key: str = "R") -> dict:
-    return {sub: {k: {sig: d[key] for sig, d in row.items()} for k, row in t.items()} for sub, t in tab.items()}
+    return {
+        sub: {k: {sig: d[key] for sig, d in row.items()} for k, row in t.items()}
+        for sub, t in tab.items()
+    }
 
 
-def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = None, *,
-              quick: bool = False, progress: ProgressFn | None = None,
-              eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI, dt: float = 0.01,
-              robust: bool = True) -> dict:
+def reproduce(
+    out_dir: str | Path = "auvtune-report",
+    vehicle: Vehicle | None = None,
+    *,
+    quick: bool = False,
+    progress: ProgressFn | None = None,
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    robust: bool = True,
+) -> dict:
     """Reproduce the paper's experiments and write the report into ``out_dir``.
 
-    ``robust`` adds the section beyond the paper (issue 6: :func:`robust_study`),
+    ``robust`` adds the section beyond the paper (:func:`robust_study`),
     run after, and independent of, everything the paper's part computes.
     Returns the results dictionary written to ``results.json``.
     """
@@ -714,20 +945,26 @@ def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = 
     # Table 3 uses Table 2's optimised parameters. Surge and heading: the paper's optima
     # (valid designs here). Diving: the paper's optimum is degenerate under the design
     # checks, so our own optimum (integral reading, raw schedule) stands in.
-    p3 = {"surge": list(paper["table2"]["surge"]["params"]),
-          "heading": list(paper["table2"]["heading"]["params"])}
+    p3 = {
+        "surge": list(paper["table2"]["surge"]["params"]),
+        "heading": list(paper["table2"]["heading"]["params"]),
+    }
     dive_key = reading_name("integral", False)
     p3["diving"] = list(t2["diving"]["readings"][dive_key]["params"])
-    note = ("surge and heading: the paper's Table 2 optima; diving: the paper's optimum "
-            f"{fmt_params(paper['table2']['diving']['params'])} is refused by the design checks "
-            f"({po['diving'].get('design')}), so our diving optimum ({dive_key}) is used")
+    note = (
+        "surge and heading: the paper's Table 2 optima; diving: the paper's optimum "
+        f"{fmt_params(paper['table2']['diving']['params'])} is refused by the design checks "
+        f"({po['diving'].get('design')}), so our diving optimum ({dive_key}) is used"
+    )
     watch.lap("paper optima")
 
     say("Table 3", 0.0)
     t3 = {
         "combined": table3(v, p3, model="combined", eta=eta, phi=phi, dt=dt),
         "subsystem": table3(v, p3, model="subsystem", eta=eta, phi=phi, dt=dt),
-        "combined_feasible": table3(v, p3, model="combined", desired="feasible", eta=eta, phi=phi, dt=dt),
+        "combined_feasible": table3(
+            v, p3, model="combined", desired="feasible", eta=eta, phi=phi, dt=dt
+        ),
     }
     watch.lap("table 3")
 
@@ -751,21 +988,29 @@ def reproduce(out_dir: str | Path = "auvtune-report", vehicle: Vehicle | None = 
         watch.lap("table 1 (identification)")
 
     rob = None
-    if robust:  # issue 6, beyond the paper: reads the paper's part, changes nothing in it
+    if robust:  # beyond the paper: reads the paper's part, changes nothing in it
         say("beyond the paper: robust tuning on T200 thrusters", 0.0)
         # its own database: results.db holds Table 2's trials only
-        rob = robust_study(v, out / "robust.db", figdir, t2=t2, paper=paper, quick=quick, progress=say, dt=dt)
-        watch.lap("robust tuning (issue 6)")
+        rob = robust_study(
+            v, out / "robust.db", figdir, t2=t2, paper=paper, quick=quick, progress=say, dt=dt
+        )
+        watch.lap("robust tuning")
 
     av = averages(t3["combined"])
     res = {
         "config": {
-            "vehicle": v.name, "vehicle_description": v.description, "m": v.m,
+            "vehicle": v.name,
+            "vehicle_description": v.description,
+            "m": v.m,
             "mass_assumption": v.assumptions.get("m", "given in the vehicle file"),
-            "dt": dt, "eta": eta, "phi": phi, "epsilon": Settings().epsilon,
+            "dt": dt,
+            "eta": eta,
+            "phi": phi,
+            "epsilon": Settings().epsilon,
             "test_duration": refmod.TEST_DURATION,
             "test_samples": int(round(refmod.TEST_DURATION / dt)) + 1,
-            "quick": quick, "version": __version__,
+            "quick": quick,
+            "version": __version__,
         },
         "paper": paper,
         "paper_raw_mean": paper_table3_mean(paper, "raw"),
@@ -814,22 +1059,37 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
         "orthogonal to the depth, so the controller would hardly see z_n. The literal Table 1 diving pair is nearly "
         "uncontrollable from Z alone (M_w = 0.0001), which also keeps our diving responsiveness "
         f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) away from the paper's "
-        f"({np.mean([paper['table3']['diving']['raw'][s] for s in SIGNALS]):.2f} / {paper['averages']['smoothed_diving']:.2f} %).")
+        f"({np.mean([paper['table3']['diving']['raw'][s] for s in SIGNALS]):.2f} / {paper['averages']['smoothed_diving']:.2f} %)."
+    )
     # 2. Smoothing and eq. (10) near zero.
-    sm_lower = [(sub, s) for sub in comb for s in SIGNALS if comb[sub]["smoothed"][s]["R"] <= comb[sub]["raw"][s]["R"]]
+    sm_lower = [
+        (sub, s)
+        for sub in comb
+        for s in SIGNALS
+        if comb[sub]["smoothed"][s]["R"] <= comb[sub]["raw"][s]["R"]
+    ]
     if sm_lower:
-        norm_up = [c for c in sm_lower if comb[c[0]]["smoothed"][c[1]]["normalised"] > comb[c[0]]["raw"][c[1]]["normalised"]]
+        norm_up = [
+            c
+            for c in sm_lower
+            if comb[c[0]]["smoothed"][c[1]]["normalised"] > comb[c[0]]["raw"][c[1]]["normalised"]
+        ]
         out.append(
             "**Smoothing and eq. (10).** Where smoothing does not raise R_t "
             f"({', '.join(f'{a}/{b}' for a, b in sm_lower)}), the cause is the metric as much as the loop: the "
             "smoothed desired signal starts at 0 and grows slowly, so eq. (10) divides by small |d| on many early "
             "samples (see the table of left-out samples: the threshold only removes the smallest). "
             f"The normalised form, which weights samples by |d|, is higher with smoothing in {len(norm_up)} of these "
-            f"{len(sm_lower)} cells.")
+            f"{len(sm_lower)} cells."
+        )
     # 3. Desired states.
     fav = averages(t3["combined_feasible"])
     feas = t3["combined_feasible"]["heading"]
-    gains = [feas[k][s]["R"] - comb["heading"][k][s]["R"] for k in ("raw", "smoothed") for s in ("ramp", "parabolic", "sinusoid")]
+    gains = [
+        feas[k][s]["R"] - comb["heading"][k][s]["R"]
+        for k in ("raw", "smoothed")
+        for s in ("ramp", "parabolic", "sinusoid")
+    ]
     out.append(
         "**Desired states (the largest single cause).** Eq. (7) implies v_d = 0, which the sway model cannot follow "
         "while r_d is not 0 (Y_r r couples yaw rate into sway), so ramps, parabolas and sinusoids keep a steady "
@@ -839,21 +1099,29 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
         "violation becomes a large depth error. With feasible desired states the smoothed means become "
         f"surge {fmt(fav['smoothed_surge'])} %, heading {fmt(fav['smoothed_heading'])} %, diving "
         f"{fmt(fav['smoothed_diving'])} % (paper: {paper['averages']['smoothed_surge']:.2f}, "
-        f"{paper['averages']['smoothed_heading']:.2f}, {paper['averages']['smoothed_diving']:.2f} %).")
+        f"{paper['averages']['smoothed_heading']:.2f}, {paper['averages']['smoothed_diving']:.2f} %)."
+    )
     # 4. eta and the mass.
     e = sen["eta"]
     ek = sorted(e)
-    spread = {kind: max(e[k]["averages"][f"{kind}_overall"] for k in ek) - min(e[k]["averages"][f"{kind}_overall"] for k in ek)
-              for kind in ("raw", "smoothed")}
+    spread = {
+        kind: max(e[k]["averages"][f"{kind}_overall"] for k in ek)
+        - min(e[k]["averages"][f"{kind}_overall"] for k in ek)
+        for kind in ("raw", "smoothed")
+    }
     out.append(
         "**Switching gain eta (not in the paper).** Mean R_t over all controllers, raw / smoothed: "
-        + ", ".join(f"{fmt(e[k]['averages']['raw_overall'])} / {fmt(e[k]['averages']['smoothed_overall'])} % (eta = {k:g})" for k in ek)
+        + ", ".join(
+            f"{fmt(e[k]['averages']['raw_overall'])} / {fmt(e[k]['averages']['smoothed_overall'])} % (eta = {k:g})"
+            for k in ek
+        )
         + f" (spread {fmt(spread['raw'])} / {fmt(spread['smoothed'])} points); the heading row's Table 2 error at "
         "[-0, -39, -40] (integral, raw schedule): "
         + ", ".join(f"{fmt(e[k]['table2_errors']['heading_raw']['iae'], 3)}" for k in ek)
         + ". eta / phi is the rate at which s returns to 0 after a jump of the reference, a pole the eigenvalue "
         "search does not move, so eta weighs on raw steps and on Table 2's raw-schedule errors. A smoothed "
-        "reference starts at rest and the feed-forward h^T xdot_d keeps s at 0, so there eta hardly matters.")
+        "reference starts at rest and the feed-forward h^T xdot_d keeps s at 0, so there eta hardly matters."
+    )
     m = sen["mass"]
     mk = sorted(m)
     out.append(
@@ -865,18 +1133,28 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
         "keeps its poles); the SMC loops with the 'paper' desired states are not, because m enters the sway and "
         "heave models whose infeasible targets set the steady errors "
         f"(spread of mean smoothed R_t over these masses: "
-        f"{fmt(max(m[k]['averages']['smoothed_overall'] for k in mk) - min(m[k]['averages']['smoothed_overall'] for k in mk))} points).")
+        f"{fmt(max(m[k]['averages']['smoothed_overall'] for k in mk) - min(m[k]['averages']['smoothed_overall'] for k in mk))} points)."
+    )
     return out
 
 
-# ---- beyond the paper: robust tuning on a realistic vehicle (issue 6) ----
+# ---- beyond the paper: robust tuning on a realistic vehicle ----
 #: Scenario whose time response the report plots (vehicle 0 = nominal, in the head current).
 ROBUST_SHOWN_SCENARIO = 1
 
 
-def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = None, paper: dict | None = None,
-                 quick: bool = False, progress: ProgressFn | None = None, dt: float = 0.01) -> dict:
-    """The robust sweeps of issue 6: the PI and heading grids over the packaged 32 scenarios on T200 thrusters.
+def robust_study(
+    v: Vehicle,
+    db: str | Path,
+    figdir: Path,
+    *,
+    t2: dict | None = None,
+    paper: dict | None = None,
+    quick: bool = False,
+    progress: ProgressFn | None = None,
+    dt: float = 0.01,
+) -> dict:
+    """The robust sweeps: the PI and heading grids over the packaged 32 scenarios on T200 thrusters.
 
     For surge and heading: Table 2's grid (``quick``: accuracy 2) evaluated in
     every scenario of ``data/scenarios/realistic.toml`` (uncertainty x
@@ -892,27 +1170,42 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
     import matplotlib.pyplot as plt
 
     from . import search
+    from .allocation import allocation_matrix
     from .plots import plot_response
     from .scenarios import RobustSpec, load_scenarios, per_candidate, run_scenarios
-    from .allocation import allocation_matrix
     from .thrusters import default_model
 
     say = progress or (lambda stage, frac: None)
     vt = v.with_thrusters(v.thrusters or default_model())
     scen = load_scenarios()
-    out = {"db": Path(db).name, "scenarios": scen.to_dict(), "scenario_names": scen.scenario_names(),
-           "scenario_table": scen.table(v), "thrusters": vt.thrusters.to_dict(), "subsystems": {},
-           # what the five thrusters can give on each demanded axis alone (N, N m): ThrusterModel.force_interval
-           "force_limits": {ax: list(vt.thrusters.force_interval(allocation_matrix(vt)[:, j]))
-                            for ax, j in (("X", 0), ("Z", 2), ("N", 5))}}
+    out = {
+        "db": Path(db).name,
+        "scenarios": scen.to_dict(),
+        "scenario_names": scen.scenario_names(),
+        "scenario_table": scen.table(v),
+        "thrusters": vt.thrusters.to_dict(),
+        "subsystems": {},
+        # what the five thrusters can give on each demanded axis alone (N, N m): ThrusterModel.force_interval
+        "force_limits": {
+            ax: list(vt.thrusters.force_interval(allocation_matrix(vt)[:, j]))
+            for ax, j in (("X", 0), ("Z", 2), ("N", 5))
+        },
+    }
     for sub in ("surge", "heading"):
         say(f"robust {sub}: {scen.size} scenarios per candidate", 0.0)
-        base = search.default_config(sub, dt=dt, vehicle=vt, **({"accuracy": 2.0} if quick else {}))
+        base = search.default_config(
+            sub, dt=dt, vehicle=vt, **({"accuracy": 2.0} if quick else {})
+        )
         studies = {}
         for stat in ("mean", "worst"):
             cfg = dataclasses.replace(base, robust=RobustSpec(scen, statistic=stat), table2=None)
-            studies[stat] = search.run_study(cfg, db, f"robust-{sub}-{stat}{'-quick' if quick else ''}",
-                                             progress=None, calibrate=False)
+            studies[stat] = search.run_study(
+                cfg,
+                db,
+                f"robust-{sub}-{stat}{'-quick' if quick else ''}",
+                progress=None,
+                calibrate=False,
+            )
         st = studies["mean"]
         reading = reading_name(base.error, base.reference.smooth)
         cands = {"paper": [float(x) for x in (paper or paper_values())["table2"][sub]["params"]]}
@@ -939,31 +1232,55 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         for i, n in enumerate(names):
             ok = np.isfinite(err[i])
             rows[n] = {
-                "params": cands[n], "ideal_error": float(ideal["sae" if base.error == "sum" else "iae"][i]),
+                "params": cands[n],
+                "ideal_error": float(ideal["sae" if base.error == "sum" else "iae"][i]),
                 "ideal_peak_thrust": float(ideal["thrust_peak"][i]),
                 "error_mean": float(err[i].mean()) if ok.all() else math.inf,
                 "error_worst": float(err[i].max()) if ok.all() else math.inf,
                 "error_nominal_scenario": float(err[i, 0]),
-                "worst_scenario": scen.scenario_names()[int(np.nanargmax(np.where(ok, err[i], np.inf)))],
-                "responsiveness_mean": float(np.nanmean(resp[i])), "responsiveness_worst": float(np.nanmin(resp[i])),
-                "peak_thrust": float(np.nanmax(peak[i])), "saturation_mean_s": float(np.nanmean(sat[i])),
-                "saturation_worst_s": float(np.nanmax(sat[i])), "effort_mean": float(np.nanmean(effort[i])),
+                "worst_scenario": scen.scenario_names()[
+                    int(np.nanargmax(np.where(ok, err[i], np.inf)))
+                ],
+                "responsiveness_mean": float(np.nanmean(resp[i])),
+                "responsiveness_worst": float(np.nanmin(resp[i])),
+                "peak_thrust": float(np.nanmax(peak[i])),
+                "saturation_mean_s": float(np.nanmean(sat[i])),
+                "saturation_worst_s": float(np.nanmax(sat[i])),
+                "effort_mean": float(np.nanmean(effort[i])),
                 "diverged_scenarios": int(np.sum(per_candidate(res.status, nP)[i] != OK)),
-                "per_scenario": {"error": err[i].tolist(), "saturation_s": sat[i].tolist(),
-                                 "peak_thrust": peak[i].tolist()},
+                "per_scenario": {
+                    "error": err[i].tolist(),
+                    "saturation_s": sat[i].tolist(),
+                    "peak_thrust": peak[i].tolist(),
+                },
             }
         front = st.pareto()
         c = st.counts()
-        info = {"study": st.name, "grid": search.describe_grid(st.config), "candidates": c["candidates"],
-                "ok": c["ok"], "diverged": c["diverged"], "error_reading": reading, "seconds": st.seconds,
-                "candidate_scenario_runs": c["candidates"] * S, "rows": rows,
-                "edges": st.edges(st.best()) if st.best() else [],
-                "pareto": [{"params": list(t.params), "error": t.error, "effort": t.thrust_int_sq} for t in front],
-                "worst_case_study": studies["worst"].name}
+        info = {
+            "study": st.name,
+            "grid": search.describe_grid(st.config),
+            "candidates": c["candidates"],
+            "ok": c["ok"],
+            "diverged": c["diverged"],
+            "error_reading": reading,
+            "seconds": st.seconds,
+            "candidate_scenario_runs": c["candidates"] * S,
+            "rows": rows,
+            "edges": st.edges(st.best()) if st.best() else [],
+            "pareto": [
+                {"params": list(t.params), "error": t.error, "effort": t.thrust_int_sq}
+                for t in front
+            ],
+            "worst_case_study": studies["worst"].name,
+        }
         # -- figures
         col = {"paper": "k", "nominal": "0.5", "robust_mean": "C0", "robust_worst": "C2"}
-        lab = {"paper": "paper's optimum", "nominal": "nominal optimum (ideal vehicle)",
-               "robust_mean": "robust optimum (mean)", "robust_worst": "robust optimum (worst case)"}
+        lab = {
+            "paper": "paper's optimum",
+            "nominal": "nominal optimum (ideal vehicle)",
+            "robust_mean": "robust optimum (mean)",
+            "robust_worst": "robust optimum (worst case)",
+        }
         # one marker per distinct parameter set, labelled with every role it has
         first: dict = {}
         for n in names:
@@ -974,7 +1291,9 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         for j, (n, text) in enumerate(plotted):
             i = names.index(n)
             off = (j - len(plotted) / 2) * 0.12
-            ax[0].semilogy(x + off, err[i], "o", color=col[n], ms=4, label=f"{text} {fmt_params(cands[n])}")
+            ax[0].semilogy(
+                x + off, err[i], "o", color=col[n], ms=4, label=f"{text} {fmt_params(cands[n])}"
+            )
             ax[1].plot(x + off, sat[i], "o", color=col[n], ms=4)
         for d in range(1, S // len(scen.disturbances)):
             for a in ax:
@@ -983,7 +1302,9 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         ax[0].legend(fontsize=8, loc="best")
         ax[0].grid(alpha=0.3, which="both")
         ax[1].set_ylabel("time in saturation (s)")
-        ax[1].set_xlabel("scenario (vehicle sample x disturbance: still, head current, cross current, thrust loss)")
+        ax[1].set_xlabel(
+            "scenario (vehicle sample x disturbance: still, head current, cross current, thrust loss)"
+        )
         ax[1].grid(alpha=0.3)
         fig.suptitle(f"{sub}: the optima across the {S} scenarios (T200 thrusters)")
         fig.tight_layout()
@@ -992,16 +1313,37 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         plt.close(fig)
         allt = [t for t in st.trials() if t.status == "ok"]
         fig, ax = plt.subplots(figsize=(7.5, 5.5))
-        ax.loglog([t.thrust_int_sq for t in allt], [t.error for t in allt], ".", color="0.75", ms=3,
-                  label=f"every candidate ({len(allt)})")
-        ax.loglog([t["effort"] for t in info["pareto"]], [t["error"] for t in info["pareto"]], "-o", color="C3",
-                  ms=4, lw=1.2, label=f"Pareto front ({len(front)})")
+        ax.loglog(
+            [t.thrust_int_sq for t in allt],
+            [t.error for t in allt],
+            ".",
+            color="0.75",
+            ms=3,
+            label=f"every candidate ({len(allt)})",
+        )
+        ax.loglog(
+            [t["effort"] for t in info["pareto"]],
+            [t["error"] for t in info["pareto"]],
+            "-o",
+            color="C3",
+            ms=4,
+            lw=1.2,
+            label=f"Pareto front ({len(front)})",
+        )
         for n, text in plotted:
             r = rows[n]
             if math.isfinite(r["error_mean"]):
-                ax.loglog([r["effort_mean"]], [r["error_mean"]], "*", color=col[n], ms=13,
-                          label=f"{text} {fmt_params(cands[n])}")
-        ax.set_xlabel("thrust effort: integral of f^2 over the 5 thrusters, mean over scenarios (N^2 s)")
+                ax.loglog(
+                    [r["effort_mean"]],
+                    [r["error_mean"]],
+                    "*",
+                    color=col[n],
+                    ms=13,
+                    label=f"{text} {fmt_params(cands[n])}",
+                )
+        ax.set_xlabel(
+            "thrust effort: integral of f^2 over the 5 thrusters, mean over scenarios (N^2 s)"
+        )
         ax.set_ylabel(f"error ({reading}), mean over scenarios")
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
@@ -1014,29 +1356,64 @@ def robust_study(v: Vehicle, db: str | Path, figdir: Path, *, t2: dict | None = 
         arr = ev._scenario_arrays
         s0 = ROBUST_SHOWN_SCENARIO
         cfg = st.config
-        rr = simulate(vt, sub, np.array([cands[n] for n in shown]), ev.refs[0], eta=cfg.eta, phi=cfg.phi,
-                      settings=cfg.settings, record=len(shown), vehicles=arr.vehicles[arr.veh_idx[s0]][None],
-                      disturbance=arr.tloss[s0], current=arr.current[s0], noise=arr.noise[s0])
+        rr = simulate(
+            vt,
+            sub,
+            np.array([cands[n] for n in shown]),
+            ev.refs[0],
+            eta=cfg.eta,
+            phi=cfg.phi,
+            settings=cfg.settings,
+            record=len(shown),
+            vehicles=arr.vehicles[arr.veh_idx[s0]][None],
+            disturbance=arr.tloss[s0],
+            current=arr.current[s0],
+            noise=arr.noise[s0],
+        )
         p_resp = figdir / f"robust_{sub}_response.png"
-        plot_response([(f"{lab[n]} {fmt_params(cands[n])}", rr.trajectory(i)) for i, n in enumerate(shown)], p_resp,
-                      title=f"{sub} in scenario '{scen.scenario_names()[s0]}' on T200 thrusters",
-                      tracked="u" if sub == "surge" else "psi")
+        plot_response(
+            [(f"{lab[n]} {fmt_params(cands[n])}", rr.trajectory(i)) for i, n in enumerate(shown)],
+            p_resp,
+            title=f"{sub} in scenario '{scen.scenario_names()[s0]}' on T200 thrusters",
+            tracked="u" if sub == "surge" else "psi",
+        )
         info["figures"] = {"scenarios": p_dist.name, "pareto": p_par.name, "response": p_resp.name}
         # what does it: each feature alone, on the nominal vehicle in still water
         th = vt.thrusters
-        variants = {"ideal": (False, None), "limits only": (dataclasses.replace(th, lag=0.0), None),
-                    "lag only": (dataclasses.replace(th, limits=False), None), "limits and lag": (th, None),
-                    "sensor noise only": (False, arr.noise[0]), "limits, lag and noise": (th, arr.noise[0])}
+        variants = {
+            "ideal": (False, None),
+            "limits only": (dataclasses.replace(th, lag=0.0), None),
+            "lag only": (dataclasses.replace(th, limits=False), None),
+            "limits and lag": (th, None),
+            "sensor noise only": (False, arr.noise[0]),
+            "limits, lag and noise": (th, arr.noise[0]),
+        }
         info["ablation"] = {}
         for n in shown:
             row = {}
             for label, (thr, nz) in variants.items():
-                r1 = simulate(vt, sub, [cands[n]], ev.refs[0], eta=cfg.eta, phi=cfg.phi, settings=cfg.settings,
-                              thrusters=thr, noise=nz)
+                r1 = simulate(
+                    vt,
+                    sub,
+                    [cands[n]],
+                    ev.refs[0],
+                    eta=cfg.eta,
+                    phi=cfg.phi,
+                    settings=cfg.settings,
+                    thrusters=thr,
+                    noise=nz,
+                )
                 e1 = float((r1.sae if base.error == "sum" else r1.iae)[0])
-                row[label] = {"error": e1, "status": r1.status_names[0],
-                              "saturation_s": float(r1.time_in_saturation[0]) if r1.status[0] == OK else None,
-                              "effort": float(r1.thrust_integral_sq[0].sum()) if r1.status[0] == OK else None}
+                row[label] = {
+                    "error": e1,
+                    "status": r1.status_names[0],
+                    "saturation_s": float(r1.time_in_saturation[0])
+                    if r1.status[0] == OK
+                    else None,
+                    "effort": float(r1.thrust_integral_sq[0].sum())
+                    if r1.status[0] == OK
+                    else None,
+                }
             info["ablation"][n] = row
         out["subsystems"][sub] = info
         say(f"robust {sub}", 1.0)
@@ -1058,53 +1435,81 @@ def robust_explanations(rob: dict) -> list[str]:
         same = pa["params"] == ro["params"]
         head = f"**{sub.capitalize()}.** "
         if same:
-            out.append(head + f"The robust optimum is the paper's {fmt_params(pa['params'])}: on this grid the "
-                       "fastest design also copes best with the scenarios, so real thrusters and disturbances do not "
-                       "change the choice here.")
+            out.append(
+                head
+                + f"The robust optimum is the paper's {fmt_params(pa['params'])}: on this grid the "
+                "fastest design also copes best with the scenarios, so real thrusters and disturbances do not "
+                "change the choice here."
+            )
             continue
-        ratio = pa["error_mean"] / ro["error_mean"] if math.isfinite(pa["error_mean"]) and ro["error_mean"] > 0 else math.inf
+        ratio = (
+            pa["error_mean"] / ro["error_mean"]
+            if math.isfinite(pa["error_mean"]) and ro["error_mean"] > 0
+            else math.inf
+        )
         within = pa["ideal_peak_thrust"] <= min(fmax, -fmin)
-        txt = (head + f"The paper's optimum {fmt_params(pa['params'])} peaks at {fmt(pa['ideal_peak_thrust'], 1)} N per "
-               f"thruster on ideal thrusters ({'within' if within else 'beyond'} what a T200 gives: {fmax:.1f} N "
-               f"forward, {-fmin:.1f} N reverse); the T200 also answers with a {lag:g} s lag. On real thrusters it spends {fmt(pa['saturation_mean_s'], 1)} s of the run in saturation on average "
-               f"(worst {fmt(pa['saturation_worst_s'], 1)} s) and its mean error over the 32 scenarios is "
-               f"{fmt(pa['error_mean'], 3)}, {ratio:.3g} times the robust optimum's {fmt(ro['error_mean'], 3)} "
-               f"({fmt_params(ro['params'])}; worst case {fmt(pa['error_worst'], 3)} against {fmt(ro['error_worst'], 3)}).")
+        txt = (
+            head
+            + f"The paper's optimum {fmt_params(pa['params'])} peaks at {fmt(pa['ideal_peak_thrust'], 1)} N per "
+            f"thruster on ideal thrusters ({'within' if within else 'beyond'} what a T200 gives: {fmax:.1f} N "
+            f"forward, {-fmin:.1f} N reverse); the T200 also answers with a {lag:g} s lag. On real thrusters it spends {fmt(pa['saturation_mean_s'], 1)} s of the run in saturation on average "
+            f"(worst {fmt(pa['saturation_worst_s'], 1)} s) and its mean error over the 32 scenarios is "
+            f"{fmt(pa['error_mean'], 3)}, {ratio:.3g} times the robust optimum's {fmt(ro['error_mean'], 3)} "
+            f"({fmt_params(ro['params'])}; worst case {fmt(pa['error_worst'], 3)} against {fmt(ro['error_worst'], 3)})."
+        )
         ab = info.get("ablation", {}).get("paper")
         if ab:
+
             def one(label):
                 x = ab[label]
                 return "diverges" if x["status"] != "ok" else fmt(x["error"], 3)
-            txt += (f" What does it, on the nominal vehicle in still water: error {one('ideal')} with ideal "
-                    f"thrusters, {one('limits only')} with the thrust limits alone, {one('lag only')} with the lag "
-                    f"alone, {one('limits and lag')} with both, {one('sensor noise only')} with sensor noise alone.")
-            bad = {k: (math.inf if v["status"] != "ok" else v["error"]) for k, v in ab.items() if k != "ideal"}
-            worst_single = max(("limits only", "lag only", "sensor noise only"), key=lambda k: bad[k])
+
+            txt += (
+                f" What does it, on the nominal vehicle in still water: error {one('ideal')} with ideal "
+                f"thrusters, {one('limits only')} with the thrust limits alone, {one('lag only')} with the lag "
+                f"alone, {one('limits and lag')} with both, {one('sensor noise only')} with sensor noise alone."
+            )
+            bad = {
+                k: (math.inf if v["status"] != "ok" else v["error"])
+                for k, v in ab.items()
+                if k != "ideal"
+            }
+            worst_single = max(
+                ("limits only", "lag only", "sensor noise only"), key=lambda k: bad[k]
+            )
             txt += f" The single feature that hurts it most is the {worst_single.replace(' only', '')}."
         if sub == "surge":
             w_p, w_r = pa["params"][1], ro["params"][1]
-            txt += (f" The PI places its closed-loop poles at omega_ns = {w_p:g} rad/s, {w_p * lag:.3g} times the "
-                    f"thrusters' corner frequency 1/T = {1 / lag:g} rad/s; eq. (6) does not know the lag, and with it "
-                    f"in the loop those poles move. The robust optimum keeps omega_ns = {w_r:g} rad/s"
-                    f"{', below' if w_r < 1 / lag else ', near'} the thrusters' bandwidth. Where the demand meets the "
-                    "limits, the integral of eq. (5) winds up (the paper's PI has no anti-windup).")
+            txt += (
+                f" The PI places its closed-loop poles at omega_ns = {w_p:g} rad/s, {w_p * lag:.3g} times the "
+                f"thrusters' corner frequency 1/T = {1 / lag:g} rad/s; eq. (6) does not know the lag, and with it "
+                f"in the loop those poles move. The robust optimum keeps omega_ns = {w_r:g} rad/s"
+                f"{', below' if w_r < 1 / lag else ', near'} the thrusters' bandwidth. Where the demand meets the "
+                "limits, the integral of eq. (5) winds up (the paper's PI has no anti-windup)."
+            )
         else:
             nlo, nhi = rob["force_limits"]["N"]
-            txt += (f" The heading design with eigenvalues {fmt_params(pa['params'])} has large gains: the thrust it "
-                    f"asks for ({fmt(pa['ideal_peak_thrust'], 0)} N per thruster at its peak on ideal thrusters) is far "
-                    f"beyond a T200's {-fmin:.1f} N in reverse (the yaw thrusters f3, f4 together make "
-                    f"{nlo:.2f} to {nhi:.2f} N m), and with the lag and noise in the loop it "
-                    f"rings at the limits. The robust optimum {fmt_params(ro['params'])} keeps one slow eigenvalue "
-                    f"(peak {fmt(ro['peak_thrust'], 1)} N per thruster, in saturation "
-                    f"{fmt(ro['saturation_mean_s'], 2)} s on average).")
+            txt += (
+                f" The heading design with eigenvalues {fmt_params(pa['params'])} has large gains: the thrust it "
+                f"asks for ({fmt(pa['ideal_peak_thrust'], 0)} N per thruster at its peak on ideal thrusters) is far "
+                f"beyond a T200's {-fmin:.1f} N in reverse (the yaw thrusters f3, f4 together make "
+                f"{nlo:.2f} to {nhi:.2f} N m), and with the lag and noise in the loop it "
+                f"rings at the limits. The robust optimum {fmt_params(ro['params'])} keeps one slow eigenvalue "
+                f"(peak {fmt(ro['peak_thrust'], 1)} N per thruster, in saturation "
+                f"{fmt(ro['saturation_mean_s'], 2)} s on average)."
+            )
         rw = rows.get("robust_worst")
         if rw is not None:
-            txt += (" Ranked by the worst case instead of the mean the optimum is "
-                    + ("the same." if rw["params"] == ro["params"] else
-                       f"{fmt_params(rw['params'])} (worst case {fmt(rw['error_worst'], 3)} against "
-                       f"{fmt(ro['error_worst'], 3)} for the mean's optimum)."))
+            txt += " Ranked by the worst case instead of the mean the optimum is " + (
+                "the same."
+                if rw["params"] == ro["params"]
+                else f"{fmt_params(rw['params'])} (worst case {fmt(rw['error_worst'], 3)} against "
+                f"{fmt(ro['error_worst'], 3)} for the mean's optimum)."
+            )
         if info["edges"]:
-            txt += f" The robust optimum sits on the edge of its range ({'; '.join(info['edges'])})."
+            txt += (
+                f" The robust optimum sits on the edge of its range ({'; '.join(info['edges'])})."
+            )
         out.append(txt)
     return out
 
@@ -1121,33 +1526,79 @@ def robust_section(rob: dict, figdir: Path) -> Section:
         f"{rob['scenarios']['uncertainty']['samples']} vehicle samples (sample 0 the nominal vehicle, the others every "
         f"coefficient within +-{rob['scenarios']['uncertainty']['percent']:g} %) times "
         f"{len(rob['scenarios']['disturbances'])} disturbance cases ("
-        + "; ".join(f"{d['disturbance']}: {d['disturbance_detail']}" for d in rob["scenario_table"][:len(rob['scenarios']['disturbances'])])
+        + "; ".join(
+            f"{d['disturbance']}: {d['disturbance_detail']}"
+            for d in rob["scenario_table"][: len(rob["scenarios"]["disturbances"])]
+        )
         + "), with sensor noise on every state the controllers read (the same noise for every candidate). "
         "Candidates are ranked by the mean of the error over the scenarios (also by the worst case). "
-        "See docs/realistic.md for the model.")
+        "See docs/realistic.md for the model."
+    )
     for sub, info in rob["subsystems"].items():
         rows = []
-        lab = {"paper": "paper's optimum (Table 2)", "nominal": "nominal optimum (ideal vehicle, this run)",
-               "robust_mean": "robust optimum (mean)", "robust_worst": "robust optimum (worst case)"}
+        lab = {
+            "paper": "paper's optimum (Table 2)",
+            "nominal": "nominal optimum (ideal vehicle, this run)",
+            "robust_mean": "robust optimum (mean)",
+            "robust_worst": "robust optimum (worst case)",
+        }
         for n, r in info["rows"].items():
-            rows.append([lab[n], fmt_params(r["params"]), fmt(r["ideal_error"], 3), fmt(r["error_mean"], 3),
-                         fmt(r["error_worst"], 3), r["worst_scenario"], fmt(r["responsiveness_mean"]),
-                         fmt(r["responsiveness_worst"]), fmt(r["peak_thrust"], 1),
-                         f"{fmt(r['saturation_mean_s'], 2)} / {fmt(r['saturation_worst_s'], 2)}",
-                         str(r["diverged_scenarios"])])
-        s.tables.append((
-            f"{sub}: {info['grid']}; {info['candidates']:,} candidates x 32 scenarios = "
-            f"{info['candidate_scenario_runs']:,} runs in {info['seconds']:.1f} s; error = {info['error_reading']}",
-            ["candidate", "parameters", "error, ideal vehicle", "error, mean of 32", "error, worst", "worst scenario",
-             "R_t % mean", "R_t % worst", "peak |f| N", "saturation s mean / worst", "diverged"], rows))
+            rows.append(
+                [
+                    lab[n],
+                    fmt_params(r["params"]),
+                    fmt(r["ideal_error"], 3),
+                    fmt(r["error_mean"], 3),
+                    fmt(r["error_worst"], 3),
+                    r["worst_scenario"],
+                    fmt(r["responsiveness_mean"]),
+                    fmt(r["responsiveness_worst"]),
+                    fmt(r["peak_thrust"], 1),
+                    f"{fmt(r['saturation_mean_s'], 2)} / {fmt(r['saturation_worst_s'], 2)}",
+                    str(r["diverged_scenarios"]),
+                ]
+            )
+        s.tables.append(
+            (
+                f"{sub}: {info['grid']}; {info['candidates']:,} candidates x 32 scenarios = "
+                f"{info['candidate_scenario_runs']:,} runs in {info['seconds']:.1f} s; error = {info['error_reading']}",
+                [
+                    "candidate",
+                    "parameters",
+                    "error, ideal vehicle",
+                    "error, mean of 32",
+                    "error, worst",
+                    "worst scenario",
+                    "R_t % mean",
+                    "R_t % worst",
+                    "peak |f| N",
+                    "saturation s mean / worst",
+                    "diverged",
+                ],
+                rows,
+            )
+        )
         ab = info.get("ablation", {})
         if ab:
             labels = list(next(iter(ab.values())))
-            s.tables.append((f"{sub}: one feature at a time, nominal vehicle in still water (error; time in saturation)",
-                             ["candidate"] + labels,
-                             [[lab[n]] + [("diverged" if x["status"] != "ok" else
-                                           f"{fmt(x['error'], 3)}; {fmt(x['saturation_s'], 1)} s") for x in row.values()]
-                              for n, row in ab.items()]))
+            s.tables.append(
+                (
+                    f"{sub}: one feature at a time, nominal vehicle in still water (error; time in saturation)",
+                    ["candidate"] + labels,
+                    [
+                        [lab[n]]
+                        + [
+                            (
+                                "diverged"
+                                if x["status"] != "ok"
+                                else f"{fmt(x['error'], 3)}; {fmt(x['saturation_s'], 1)} s"
+                            )
+                            for x in row.values()
+                        ]
+                        for n, row in ab.items()
+                    ],
+                )
+            )
         front = info["pareto"]
         s.paragraphs.append(
             f"{sub}: the Pareto front of error against thrust effort (integral of f^2) has {len(front)} of "
@@ -1155,14 +1606,30 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             f"{fmt(front[0]['error'], 3)} at {front[0]['effort']:.4g} N^2 s) to {fmt_params(front[-1]['params'])} "
             f"(least effort, {fmt(front[-1]['error'], 3)} at {front[-1]['effort']:.4g} N^2 s); "
             f"`auvtune results --db {rob.get('db', 'robust.db')} --study {info['study']} --pareto` prints it."
-            if front else
-            f"{sub}: no candidate succeeded in every scenario.")
+            if front
+            else f"{sub}: no candidate succeeded in every scenario."
+        )
         f = info["figures"]
-        s.images.append((f"{sub}: error (top, log scale) and time in saturation (bottom) of each optimum in each "
-                         "scenario", figdir / f["scenarios"]))
-        s.images.append((f"{sub}: every candidate's mean error against its mean thrust effort, the Pareto front and "
-                         "the optima", figdir / f["pareto"]))
-        s.images.append((f"{sub}: the paper's and the robust optimum in scenario '{rob['scenario_names'][ROBUST_SHOWN_SCENARIO]}'"
-                         " (response on top, applied thrusts below)", figdir / f["response"]))
+        s.images.append(
+            (
+                f"{sub}: error (top, log scale) and time in saturation (bottom) of each optimum in each "
+                "scenario",
+                figdir / f["scenarios"],
+            )
+        )
+        s.images.append(
+            (
+                f"{sub}: every candidate's mean error against its mean thrust effort, the Pareto front and "
+                "the optima",
+                figdir / f["pareto"],
+            )
+        )
+        s.images.append(
+            (
+                f"{sub}: the paper's and the robust optimum in scenario '{rob['scenario_names'][ROBUST_SHOWN_SCENARIO]}'"
+                " (response on top, applied thrusts below)",
+                figdir / f["response"],
+            )
+        )
     s.paragraphs += rob.get("explanations", [])
     return s

@@ -57,8 +57,29 @@ STATISTICS = ("mean", "worst", "percentile")
 EFFORTS = ("int_sq", "tv")
 #: Coefficients perturbed by default: every hydrodynamic derivative, mass and
 #: inertia of Table 1 (not g and not the lever arms, which are measured).
-HYDRODYNAMIC = ("m", "I_x", "I_y", "I_z", "z_b", "X_u", "X_udot", "Y_v", "Y_vdot", "Y_r", "Z_w", "Z_wdot",
-                "Z_q", "K_p", "K_pdot", "M_q", "M_qdot", "M_w", "N_r", "N_rdot", "N_v")
+HYDRODYNAMIC = (
+    "m",
+    "I_x",
+    "I_y",
+    "I_z",
+    "z_b",
+    "X_u",
+    "X_udot",
+    "Y_v",
+    "Y_vdot",
+    "Y_r",
+    "Z_w",
+    "Z_wdot",
+    "Z_q",
+    "K_p",
+    "K_pdot",
+    "M_q",
+    "M_qdot",
+    "M_w",
+    "N_r",
+    "N_rdot",
+    "N_v",
+)
 _NUMERIC = tuple(f for sec in SCHEMA.values() for f in sec)
 
 
@@ -84,7 +105,9 @@ def _keys(where: str, d, allowed) -> dict:
         raise ValidationError(f"{where} = {d!r}: expected a table")
     for k in d:
         if k not in allowed:
-            raise ValidationError(f"{where}.{k}: unknown key: expected one of {', '.join(allowed)}")
+            raise ValidationError(
+                f"{where}.{k}: unknown key: expected one of {', '.join(allowed)}"
+            )
     return d
 
 
@@ -128,32 +151,62 @@ class Uncertainty:
         _int("uncertainty.seed", self.seed, 0)
         for p in self.parameters:
             if p not in _NUMERIC or p == "g":
-                raise ValidationError(f"uncertainty.parameters: {p!r}: expected vehicle coefficients "
-                                      f"({', '.join(HYDRODYNAMIC)}, ...)")
-        pct = self.percent if isinstance(self.percent, dict) else {p: self.percent for p in self.parameters}
+                raise ValidationError(
+                    f"uncertainty.parameters: {p!r}: expected vehicle coefficients "
+                    f"({', '.join(HYDRODYNAMIC)}, ...)"
+                )
+        pct = (
+            self.percent
+            if isinstance(self.percent, dict)
+            else {p: self.percent for p in self.parameters}
+        )
         for p, v in pct.items():
             if p not in self.parameters:
-                raise ValidationError(f"uncertainty.percent.{p}: expected one of uncertainty.parameters")
-            v = _num(f"uncertainty.percent.{p}" if isinstance(self.percent, dict) else "uncertainty.percent",
-                     v, nonneg=True)
+                raise ValidationError(
+                    f"uncertainty.percent.{p}: expected one of uncertainty.parameters"
+                )
+            v = _num(
+                f"uncertainty.percent.{p}"
+                if isinstance(self.percent, dict)
+                else "uncertainty.percent",
+                v,
+                nonneg=True,
+            )
             if v >= 100:
-                raise ValidationError(f"uncertainty.percent = {v!r}: expected less than 100 (a coefficient "
-                                      "must keep its sign)")
+                raise ValidationError(
+                    f"uncertainty.percent = {v!r}: expected less than 100 (a coefficient "
+                    "must keep its sign)"
+                )
         if self.covariance is not None:
             c = _keys("uncertainty.covariance", self.covariance, ("names", "mean", "matrix"))
             names = c.get("names")
-            if not (isinstance(names, (list, tuple)) and names and all(n in _NUMERIC for n in names)):
-                raise ValidationError(f"uncertainty.covariance.names = {names!r}: expected vehicle field names")
+            if not (
+                isinstance(names, (list, tuple)) and names and all(n in _NUMERIC for n in names)
+            ):
+                raise ValidationError(
+                    f"uncertainty.covariance.names = {names!r}: expected vehicle field names"
+                )
             n = len(names)
             M = np.asarray(c.get("matrix"), dtype=float) if c.get("matrix") is not None else None
-            if M is None or M.shape != (n, n) or not np.all(np.isfinite(M)) or not np.allclose(M, M.T):
-                raise ValidationError(f"uncertainty.covariance.matrix: expected a symmetric {n} x {n} matrix of "
-                                      "finite numbers")
+            if (
+                M is None
+                or M.shape != (n, n)
+                or not np.all(np.isfinite(M))
+                or not np.allclose(M, M.T)
+            ):
+                raise ValidationError(
+                    f"uncertainty.covariance.matrix: expected a symmetric {n} x {n} matrix of "
+                    "finite numbers"
+                )
             if np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(1.0, np.abs(M).max()):
-                raise ValidationError("uncertainty.covariance.matrix: not positive semi-definite: expected a "
-                                      "covariance matrix")
+                raise ValidationError(
+                    "uncertainty.covariance.matrix: not positive semi-definite: expected a "
+                    "covariance matrix"
+                )
             if c.get("mean") is not None and len(c["mean"]) != n:
-                raise ValidationError(f"uncertainty.covariance.mean: {len(c['mean'])} values: expected {n}")
+                raise ValidationError(
+                    f"uncertainty.covariance.mean: {len(c['mean'])} values: expected {n}"
+                )
 
     def _percent(self, p: str) -> float:
         return float(self.percent.get(p, 0.0) if isinstance(self.percent, dict) else self.percent)
@@ -163,11 +216,21 @@ class Uncertainty:
         """Sample from an identification result: ``estimates_`` as the mean, ``cov_`` as the covariance."""
         names = list(estimator.free_)
         if not np.all(np.isfinite(estimator.cov_)):
-            raise ValidationError("estimator.cov_: not finite (a parameter is not identifiable): expected an "
-                                  "identifiable set of free parameters")
-        return cls(samples=samples, parameters=tuple(names), include_nominal=include_nominal, seed=seed,
-                   covariance={"names": names, "mean": [estimator.estimates_[n] for n in names],
-                               "matrix": np.asarray(estimator.cov_).tolist()})
+            raise ValidationError(
+                "estimator.cov_: not finite (a parameter is not identifiable): expected an "
+                "identifiable set of free parameters"
+            )
+        return cls(
+            samples=samples,
+            parameters=tuple(names),
+            include_nominal=include_nominal,
+            seed=seed,
+            covariance={
+                "names": names,
+                "mean": [estimator.estimates_[n] for n in names],
+                "matrix": np.asarray(estimator.cov_).tolist(),
+            },
+        )
 
     def sample(self, vehicle: Vehicle) -> list[Vehicle]:
         """The U vehicles (validated), reproducible from ``seed``.
@@ -202,16 +265,26 @@ class Uncertainty:
         return out
 
     def to_dict(self) -> dict:
-        d = {"samples": self.samples, "percent": self.percent, "parameters": list(self.parameters),
-             "include_nominal": self.include_nominal, "seed": self.seed}
+        d = {
+            "samples": self.samples,
+            "percent": self.percent,
+            "parameters": list(self.parameters),
+            "include_nominal": self.include_nominal,
+            "seed": self.seed,
+        }
         if self.covariance is not None:
-            d["covariance"] = {k: (np.asarray(v).tolist() if k == "matrix" else list(v))
-                               for k, v in self.covariance.items() if v is not None}
+            d["covariance"] = {
+                k: (np.asarray(v).tolist() if k == "matrix" else list(v))
+                for k, v in self.covariance.items()
+                if v is not None
+            }
         return d
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "uncertainty") -> "Uncertainty":
-        d = _keys(where, d, ("samples", "percent", "parameters", "include_nominal", "covariance", "seed"))
+    def from_dict(cls, d: dict, where: str = "uncertainty") -> Uncertainty:
+        d = _keys(
+            where, d, ("samples", "percent", "parameters", "include_nominal", "covariance", "seed")
+        )
         kw = dict(d)
         if "parameters" in kw:
             ps = kw["parameters"]
@@ -220,11 +293,15 @@ class Uncertainty:
             elif isinstance(ps, (list, tuple)):
                 kw["parameters"] = tuple(ps)
             else:
-                raise ValidationError(f"{where}.parameters = {ps!r}: expected \"hydrodynamic\" or a list of names")
+                raise ValidationError(
+                    f'{where}.parameters = {ps!r}: expected "hydrodynamic" or a list of names'
+                )
         if "covariance" in kw and "parameters" not in d:
             kw["parameters"] = tuple(kw["covariance"].get("names") or ())
         if "include_nominal" in kw and not isinstance(kw["include_nominal"], bool):
-            raise ValidationError(f"{where}.include_nominal = {kw['include_nominal']!r}: expected true or false")
+            raise ValidationError(
+                f"{where}.include_nominal = {kw['include_nominal']!r}: expected true or false"
+            )
         if "percent" in kw and not isinstance(kw["percent"], dict):
             kw["percent"] = _num(f"{where}.percent", kw["percent"], nonneg=True)
         try:
@@ -269,14 +346,22 @@ class Current:
         return np.column_stack([sp * np.cos(ang), sp * np.sin(ang), np.full(K1, self.vertical)])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str) -> "Current":
-        d = _keys(where, d, ("speed", "direction", "vertical", "amplitude", "period", "phase", "turn_rate"))
+    def from_dict(cls, d: dict, where: str) -> Current:
+        d = _keys(
+            where,
+            d,
+            ("speed", "direction", "vertical", "amplitude", "period", "phase", "turn_rate"),
+        )
         kw = {k: _num(f"{where}.{k}", v) for k, v in d.items()}
         if "period" in kw and kw["period"] <= 0:
-            raise ValidationError(f"{where}.period = {kw['period']!r}: expected a positive number of seconds")
+            raise ValidationError(
+                f"{where}.period = {kw['period']!r}: expected a positive number of seconds"
+            )
         if kw.get("speed", 0.0) < 0:
-            raise ValidationError(f"{where}.speed = {kw['speed']!r}: expected a speed >= 0 m/s (direction "
-                                  "gives the sense)")
+            raise ValidationError(
+                f"{where}.speed = {kw['speed']!r}: expected a speed >= 0 m/s (direction "
+                "gives the sense)"
+            )
         return cls(**kw)
 
     def describe(self) -> str:
@@ -338,14 +423,18 @@ class TLoss:
         return np.interp(t, data["t"], data[self.axis])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str, base: Path | None = None) -> "TLoss":
+    def from_dict(cls, d: dict, where: str, base: Path | None = None) -> TLoss:
         d = _keys(where, d, tuple(f.name for f in dataclasses.fields(cls)))
         axis = d.get("axis")
         if axis not in TLOSS_AXES:
-            raise ValidationError(f"{where}.axis = {axis!r}: expected one of {', '.join(TLOSS_AXES)}")
+            raise ValidationError(
+                f"{where}.axis = {axis!r}: expected one of {', '.join(TLOSS_AXES)}"
+            )
         kind = d.get("kind", "constant")
         if kind not in TLOSS_KINDS:
-            raise ValidationError(f"{where}.kind = {kind!r}: expected one of {', '.join(TLOSS_KINDS)}")
+            raise ValidationError(
+                f"{where}.kind = {kind!r}: expected one of {', '.join(TLOSS_KINDS)}"
+            )
         kw = {"axis": axis, "kind": kind}
         for k in ("value", "at", "amplitude", "phase"):
             if k in d:
@@ -360,29 +449,46 @@ class TLoss:
         if kind == "file":
             f = d.get("file")
             if not isinstance(f, str):
-                raise ValidationError(f"{where}.file = {f!r}: expected a CSV path (columns t, {axis})")
+                raise ValidationError(
+                    f"{where}.file = {f!r}: expected a CSV path (columns t, {axis})"
+                )
             p = Path(f)
             if base is not None and not p.is_absolute():
                 p = base / p
             try:
                 data = np.genfromtxt(p, delimiter=",", names=True)
             except OSError:
-                raise ValidationError(f"{where}.file = '{p}': cannot be read: expected a CSV file") from None
-            if data.dtype.names is None or "t" not in data.dtype.names or axis not in data.dtype.names:
-                raise ValidationError(f"{where}.file = '{p}': columns {data.dtype.names}: expected t and {axis}")
-            if not (np.all(np.isfinite(data["t"])) and np.all(np.isfinite(data[axis]))
-                    and np.all(np.diff(data["t"]) > 0)):
-                raise ValidationError(f"{where}.file = '{p}': expected finite values and increasing t")
+                raise ValidationError(
+                    f"{where}.file = '{p}': cannot be read: expected a CSV file"
+                ) from None
+            if (
+                data.dtype.names is None
+                or "t" not in data.dtype.names
+                or axis not in data.dtype.names
+            ):
+                raise ValidationError(
+                    f"{where}.file = '{p}': columns {data.dtype.names}: expected t and {axis}"
+                )
+            if not (
+                np.all(np.isfinite(data["t"]))
+                and np.all(np.isfinite(data[axis]))
+                and np.all(np.diff(data["t"]) > 0)
+            ):
+                raise ValidationError(
+                    f"{where}.file = '{p}': expected finite values and increasing t"
+                )
             kw["file"] = str(p)
         return cls(**kw)
 
     def describe(self) -> str:
         unit = "m/s^2" if self.axis in ("u", "v", "w") else "rad/s^2"
-        return {"constant": f"{self.axis} {self.value:g} {unit}",
-                "step": f"{self.axis} step {self.value:g} {unit} at {self.at:g} s",
-                "sine": f"{self.axis} {self.value:g} + {self.amplitude:g} sin(2 pi t / {self.period:g}) {unit}",
-                "ou": f"{self.axis} random (std {self.std:g} {unit}, tau {self.tau:g} s)",
-                "file": f"{self.axis} from {Path(self.file).name}"}[self.kind]
+        return {
+            "constant": f"{self.axis} {self.value:g} {unit}",
+            "step": f"{self.axis} step {self.value:g} {unit} at {self.at:g} s",
+            "sine": f"{self.axis} {self.value:g} + {self.amplitude:g} sin(2 pi t / {self.period:g}) {unit}",
+            "ou": f"{self.axis} random (std {self.std:g} {unit}, tau {self.tau:g} s)",
+            "file": f"{self.axis} from {Path(self.file).name}",
+        }[self.kind]
 
 
 # ======================================================================= disturbances
@@ -425,11 +531,13 @@ class Noise:
         return np.array([float(self.std.get(n, 0.0)) for n in FULL_STATE])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "noise") -> "Noise":
+    def from_dict(cls, d: dict, where: str = "noise") -> Noise:
         d = _keys(where, d, ("std", "seed"))
         std = _keys(f"{where}.std", d.get("std", {}), FULL_STATE)
-        return cls({k: _num(f"{where}.std.{k}", v, nonneg=True) for k, v in std.items()},
-                   _int(f"{where}.seed", d.get("seed", 0)))
+        return cls(
+            {k: _num(f"{where}.std.{k}", v, nonneg=True) for k, v in std.items()},
+            _int(f"{where}.seed", d.get("seed", 0)),
+        )
 
 
 # ======================================================================== scenario set
@@ -477,7 +585,11 @@ class ScenarioSet:
         return self.uncertainty.samples * len(self.disturbances)
 
     def scenario_names(self) -> list[str]:
-        return [f"vehicle {u} / {d.name}" for u in range(self.uncertainty.samples) for d in self.disturbances]
+        return [
+            f"vehicle {u} / {d.name}"
+            for u in range(self.uncertainty.samples)
+            for d in self.disturbances
+        ]
 
     def build(self, vehicle: Vehicle, K1: int, dt: float) -> ScenarioArrays:
         """Arrays of every scenario on a grid of ``K1`` samples at ``dt`` (deterministic)."""
@@ -495,8 +607,15 @@ class ScenarioSet:
                 rng = np.random.default_rng([self.noise.seed, 7, s])
                 noise[s] = rng.standard_normal((K1, len(FULL_STATE))) * sd
         d_of = np.arange(S) % D
-        return ScenarioArrays(self.scenario_names(), rows, np.arange(S, dtype=np.int64) // D,
-                              np.ascontiguousarray(tl[d_of]), np.ascontiguousarray(cu[d_of]), noise, samples)
+        return ScenarioArrays(
+            self.scenario_names(),
+            rows,
+            np.arange(S, dtype=np.int64) // D,
+            np.ascontiguousarray(tl[d_of]),
+            np.ascontiguousarray(cu[d_of]),
+            noise,
+            samples,
+        )
 
     def table(self, vehicle: Vehicle | None = None) -> list[dict]:
         """One row per scenario: what it contains (for the report and the study record)."""
@@ -504,38 +623,58 @@ class ScenarioSet:
         samples = self.uncertainty.sample(vehicle) if vehicle is not None else None
         for u in range(self.uncertainty.samples):
             for d in self.disturbances:
-                row = {"scenario": len(out), "vehicle_sample": u, "disturbance": d.name,
-                       "disturbance_detail": d.describe(), "noise": self.noise.on}
+                row = {
+                    "scenario": len(out),
+                    "vehicle_sample": u,
+                    "disturbance": d.name,
+                    "disturbance_detail": d.describe(),
+                    "noise": self.noise.on,
+                }
                 if samples is not None:
                     base = samples[0] if self.uncertainty.include_nominal else vehicle
-                    row["parameters"] = {p: getattr(samples[u], p) for p in self.uncertainty.parameters
-                                         if getattr(base, p) != getattr(samples[u], p) or u == 0}
+                    row["parameters"] = {
+                        p: getattr(samples[u], p)
+                        for p in self.uncertainty.parameters
+                        if getattr(base, p) != getattr(samples[u], p) or u == 0
+                    }
                 out.append(row)
         return out
 
     def to_dict(self) -> dict:
         """The scenario file's content (recorded in a study's configuration)."""
+
         def cur(c: Current):
             return {k: v for k, v in dataclasses.asdict(c).items() if v != getattr(Current(), k)}
 
         def tls(t: TLoss):
-            return {k: v for k, v in dataclasses.asdict(t).items() if k in ("axis", "kind") or v != getattr(TLoss(t.axis), k)}
+            return {
+                k: v
+                for k, v in dataclasses.asdict(t).items()
+                if k in ("axis", "kind") or v != getattr(TLoss(t.axis), k)
+            }
 
-        return {"name": self.name, "description": self.description, "uncertainty": self.uncertainty.to_dict(),
-                "noise": {"std": dict(self.noise.std), "seed": self.noise.seed},
-                "disturbances": [{"name": d.name, "current": cur(d.current), "t_loss": [tls(t) for t in d.t_loss]}
-                                 for d in self.disturbances]}
+        return {
+            "name": self.name,
+            "description": self.description,
+            "uncertainty": self.uncertainty.to_dict(),
+            "noise": {"std": dict(self.noise.std), "seed": self.noise.seed},
+            "disturbances": [
+                {"name": d.name, "current": cur(d.current), "t_loss": [tls(t) for t in d.t_loss]}
+                for d in self.disturbances
+            ],
+        }
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> "ScenarioSet":
+    def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> ScenarioSet:
         """Validate a scenario set (the TOML structure); errors name the file and the key."""
         try:
             d = _keys(source, d, ("name", "description", "uncertainty", "disturbances", "noise"))
             unc = Uncertainty.from_dict(d.get("uncertainty", {}))
             dl = d.get("disturbances", [{}])
             if not isinstance(dl, list) or not dl:
-                raise ValidationError(f"disturbances = {dl!r}: expected a non-empty array of tables "
-                                      "[[disturbances]]")
+                raise ValidationError(
+                    f"disturbances = {dl!r}: expected a non-empty array of tables [[disturbances]]"
+                )
             dists = []
             for i, x in enumerate(dl):
                 w = f"disturbances[{i}]"
@@ -546,9 +685,15 @@ class ScenarioSet:
                 name = x.get("name", f"case {i}")
                 if not isinstance(name, str):
                     raise ValidationError(f"{w}.name = {name!r}: expected a string")
-                dists.append(Disturbance(name, Current.from_dict(x.get("current", {}), f"{w}.current"),
-                                         tuple(TLoss.from_dict(t, f"{w}.t_loss[{j}]", base)
-                                               for j, t in enumerate(tl))))
+                dists.append(
+                    Disturbance(
+                        name,
+                        Current.from_dict(x.get("current", {}), f"{w}.current"),
+                        tuple(
+                            TLoss.from_dict(t, f"{w}.t_loss[{j}]", base) for j, t in enumerate(tl)
+                        ),
+                    )
+                )
             noise = Noise.from_dict(d.get("noise", {}))
             for k in ("name", "description"):
                 if k in d and not isinstance(d[k], str):
@@ -556,13 +701,20 @@ class ScenarioSet:
         except ValidationError as exc:
             msg = str(exc)
             raise ValidationError(msg if msg.startswith(source) else f"{source}: {msg}") from None
-        return cls(d.get("name", Path(source).stem), d.get("description", ""), unc, tuple(dists), noise)
+        return cls(
+            d.get("name", Path(source).stem), d.get("description", ""), unc, tuple(dists), noise
+        )
 
 
 def load_scenarios(path: str | Path | None = None) -> ScenarioSet:
     """A scenario-set TOML file; ``None`` or ``"realistic"`` gives the packaged 32 scenarios."""
     if path is None or str(path) == "realistic":
-        text = resources.files("auvtune.data").joinpath("scenarios").joinpath("realistic.toml").read_text()
+        text = (
+            resources.files("auvtune.data")
+            .joinpath("scenarios")
+            .joinpath("realistic.toml")
+            .read_text()
+        )
         return ScenarioSet.from_dict(tomllib.loads(text), source="scenarios/realistic.toml")
     p = Path(path)
     data = read_toml(p, "scenario file", expected="'realistic' or an existing TOML file")
@@ -588,7 +740,9 @@ def aggregate(values, statistic: str = "mean", percentile: float = 90.0) -> np.n
     elif statistic == "percentile":
         out = np.percentile(w, percentile, axis=1)
     else:
-        raise ValidationError(f"statistic = {statistic!r}: expected one of {', '.join(STATISTICS)}")
+        raise ValidationError(
+            f"statistic = {statistic!r}: expected one of {', '.join(STATISTICS)}"
+        )
     return np.where(bad, np.inf, out)
 
 
@@ -603,7 +757,9 @@ def pareto_front(error, effort) -> np.ndarray:
     e = np.asarray(error, np.float64)
     f = np.asarray(effort, np.float64)
     if e.shape != f.shape or e.ndim != 1:
-        raise ValidationError(f"pareto_front: shapes {e.shape} and {f.shape}: expected two equal 1-D arrays")
+        raise ValidationError(
+            f"pareto_front: shapes {e.shape} and {f.shape}: expected two equal 1-D arrays"
+        )
     ok = np.flatnonzero(np.isfinite(e) & np.isfinite(f))
     order = ok[np.lexsort((ok, f[ok], e[ok]))]
     keep = []
@@ -633,32 +789,48 @@ class RobustSpec:
 
     def __post_init__(self):
         if self.statistic not in STATISTICS:
-            raise ValidationError(f"robust.statistic = {self.statistic!r}: expected one of {', '.join(STATISTICS)}")
+            raise ValidationError(
+                f"robust.statistic = {self.statistic!r}: expected one of {', '.join(STATISTICS)}"
+            )
         if not (0 <= _num("robust.percentile", self.percentile) <= 100):
             raise ValidationError(f"robust.percentile = {self.percentile!r}: expected 0..100")
         if self.effort not in EFFORTS:
-            raise ValidationError(f"robust.effort = {self.effort!r}: expected int_sq (integral of f^2) or tv "
-                                  "(total variation)")
+            raise ValidationError(
+                f"robust.effort = {self.effort!r}: expected int_sq (integral of f^2) or tv "
+                "(total variation)"
+            )
 
     @property
     def label(self) -> str:
-        return {"mean": "mean", "worst": "worst case"}.get(self.statistic, f"{self.percentile:g}th percentile")
+        return {"mean": "mean", "worst": "worst case"}.get(
+            self.statistic, f"{self.percentile:g}th percentile"
+        )
 
     def to_dict(self) -> dict:
-        return {"scenarios": self.scenarios.to_dict(), "statistic": self.statistic,
-                "percentile": self.percentile, "effort": self.effort}
+        return {
+            "scenarios": self.scenarios.to_dict(),
+            "statistic": self.statistic,
+            "percentile": self.percentile,
+            "effort": self.effort,
+        }
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "robust", base: Path | None = None) -> "RobustSpec":
+    def from_dict(cls, d: dict, source: str = "robust", base: Path | None = None) -> RobustSpec:
         d = _keys(source, d, ("scenarios", "statistic", "percentile", "effort"))
         sc = d.get("scenarios", "realistic")
         if isinstance(sc, str):
-            p = sc if sc == "realistic" or base is None or Path(sc).is_absolute() else str(base / sc)
+            p = (
+                sc
+                if sc == "realistic" or base is None or Path(sc).is_absolute()
+                else str(base / sc)
+            )
             scen = load_scenarios(p)
         elif isinstance(sc, dict):
             scen = ScenarioSet.from_dict(sc, source=f"{source}.scenarios", base=base)
         else:
-            raise ValidationError(f"{source}.scenarios = {sc!r}: expected 'realistic', a file or a table")
+            raise ValidationError(
+                f"{source}.scenarios = {sc!r}: expected 'realistic', a file or a table"
+            )
         kw = {k: d[k] for k in ("statistic", "percentile", "effort") if k in d}
         return cls(scen, **kw)
 
@@ -679,9 +851,14 @@ def scenario_kwargs(arr: ScenarioArrays, N: int) -> dict:
     scenario ``s`` (scenario-major: runs in flight together mostly share a scenario's arrays in cache)."""
     S = arr.S
     s = np.repeat(np.arange(S, dtype=np.int64), N)
-    return {"vehicles": arr.vehicles, "veh_idx": arr.veh_idx[s], "disturbance": arr.tloss,
-            "current": arr.current if arr.has_current else None,
-            "noise": arr.noise if arr.has_noise else None, "dist_idx": s}
+    return {
+        "vehicles": arr.vehicles,
+        "veh_idx": arr.veh_idx[s],
+        "disturbance": arr.tloss,
+        "current": arr.current if arr.has_current else None,
+        "noise": arr.noise if arr.has_noise else None,
+        "dist_idx": s,
+    }
 
 
 def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
@@ -710,16 +887,30 @@ def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
     if evaluator.sub == "surge":
         design = design_pi(evaluator.vehicle, params[rep, 0], params[rep, 1])
         t1 = time.perf_counter()
-        res = simulate_surge(evaluator.vehicle, design, evaluator.refs, ref_idx[rep], settings=evaluator.settings,
-                             **kw)
+        res = simulate_surge(
+            evaluator.vehicle,
+            design,
+            evaluator.refs,
+            ref_idx[rep],
+            settings=evaluator.settings,
+            **kw,
+        )
         failed = np.zeros(N, bool), None
     else:
         # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
         design = design_smc(evaluator.vehicle, evaluator.sub, params[rep])
         failed = design.status[:N] == DESIGN_FAILED, design
         t1 = time.perf_counter()
-        res = simulate_smc(evaluator.vehicle, design, evaluator.refs, ref_idx[rep], eta=eta[rep], phi=phi[rep],
-                           settings=evaluator.settings, **kw)
+        res = simulate_smc(
+            evaluator.vehicle,
+            design,
+            evaluator.refs,
+            ref_idx[rep],
+            eta=eta[rep],
+            phi=phi[rep],
+            settings=evaluator.settings,
+            **kw,
+        )
     return res, failed, omega, eta, phi, (t1 - t0, time.perf_counter() - t1)
 
 
@@ -748,7 +939,9 @@ def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, 
     S = arr.S
     params = np.asarray(params, np.float64)
     N = params.shape[0]
-    res, (failed, d1), omega, eta, phi, (t_design, t_sim) = run_scenarios(evaluator, params, extras)
+    res, (failed, d1), omega, eta, phi, (t_design, t_sim) = run_scenarios(
+        evaluator, params, extras
+    )
     reason = [None] * N
     for i in np.flatnonzero(failed):
         reason[i] = "design failed: " + d1.reason(int(i))
@@ -757,13 +950,17 @@ def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, 
     status = np.where(failed, DESIGN_FAILED, np.where(div, DIVERGED, OK)).astype(np.int8)
     for i in np.flatnonzero(div):
         bad = np.flatnonzero(st[i] == DIVERGED)
-        reason[i] = (f"diverged in {len(bad)} of {S} scenarios (first: {arr.names[bad[0]]}, at t = "
-                     f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)")
+        reason[i] = (
+            f"diverged in {len(bad)} of {S} scenarios (first: {arr.names[bad[0]]}, at t = "
+            f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)"
+        )
     ok = status == OK
     stat, q = rs.statistic, rs.percentile
 
     def agg(a):
-        return np.where(ok, aggregate(per_candidate(np.asarray(a, np.float64), N), stat, q), np.nan)
+        return np.where(
+            ok, aggregate(per_candidate(np.asarray(a, np.float64), N), stat, q), np.nan
+        )
 
     def mean(a):
         return np.where(ok, per_candidate(np.asarray(a, np.float64), N).mean(axis=1), np.nan)
@@ -771,12 +968,20 @@ def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, 
     nan = np.full(N, np.nan)
     cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
     cols.update(
-        eta=eta, phi=phi, omega_o=np.asarray(omega, np.float64),
-        sae=agg(res.sae), iae=agg(res.iae), responsiveness=mean(res.responsiveness),
+        eta=eta,
+        phi=phi,
+        omega_o=np.asarray(omega, np.float64),
+        sae=agg(res.sae),
+        iae=agg(res.iae),
+        responsiveness=mean(res.responsiveness),
         normalised_responsiveness=mean(res.normalised_responsiveness),
         excluded_samples=mean(np.asarray(res.excluded_samples, np.float64)),
-        status=status, reason=reason,
-        thrust_peak=np.where(ok, per_candidate(res.thrust_peak.max(axis=1), N).max(axis=1), np.nan),
-        thrust_tv=agg(res.thrust_tv.sum(axis=1)), thrust_int_sq=agg(res.thrust_integral_sq.sum(axis=1)),
+        status=status,
+        reason=reason,
+        thrust_peak=np.where(
+            ok, per_candidate(res.thrust_peak.max(axis=1), N).max(axis=1), np.nan
+        ),
+        thrust_tv=agg(res.thrust_tv.sum(axis=1)),
+        thrust_int_sq=agg(res.thrust_integral_sq.sum(axis=1)),
     )
     return cols, {"design": t_design, "simulate": t_sim}

@@ -11,7 +11,7 @@ errors ascending (step 11). This module does the same for grids of any size:
   (unordered, repeats allowed); or one grid per parameter (product); plus
   extra searched parameters (eta, phi, the smoothing filter's omega_o).
 * **Constraint**: the sliding-mode design needs exactly one zero eigenvalue
-  (model-conventions.md). By default only the sets that have it are
+  (docs/model.md). By default only the sets that have it are
   enumerated, directly (the zero plus a combination of the others), and the
   number left out is reported; ``constraint = "none"`` enumerates everything
   and records the refusals with their reason.
@@ -47,9 +47,9 @@ import json
 import math
 import time
 import tomllib
+from collections.abc import Callable, Iterator
 from importlib import resources
 from pathlib import Path
-from typing import Callable, Iterator
 
 import numpy as np
 
@@ -61,15 +61,44 @@ from .dynamics import FORCE_AXIS
 from .engine import Settings, simulate_smc, simulate_surge
 from .errors import GridTooLargeError, ValidationError, read_toml
 from .simulation import PARAM_NAMES
-from .store import (ERROR_COLUMN, LevelInfo, MemoryStore, SQLiteStore, Store, StudyInfo,
-                    new_owner, open_store)
+from .store import (
+    ERROR_COLUMN,
+    LevelInfo,
+    MemoryStore,
+    SQLiteStore,
+    Store,
+    StudyInfo,
+    new_owner,
+    open_store,
+)
 from .vehicle import Vehicle, default_vehicle, load_vehicle, vehicle_from_dict
 
 __all__ = [
-    "Axis", "SetSpace", "ProductSpace", "CandidateSpace", "GridSpec", "RefineSpec", "ReferenceSpec",
-    "StudyConfig", "default_config", "load_config", "make_plan", "Plan", "run_study", "load_study",
-    "list_studies", "check_study_name", "Study", "Trial", "Evaluator", "evaluate_task", "MemoryStore", "SQLiteStore",
-    "format_params", "DEFAULT_MAX_CANDIDATES", "DEFAULT_CHUNK",
+    "Axis",
+    "SetSpace",
+    "ProductSpace",
+    "CandidateSpace",
+    "GridSpec",
+    "RefineSpec",
+    "ReferenceSpec",
+    "StudyConfig",
+    "default_config",
+    "load_config",
+    "make_plan",
+    "Plan",
+    "run_study",
+    "load_study",
+    "list_studies",
+    "check_study_name",
+    "Study",
+    "Trial",
+    "Evaluator",
+    "evaluate_task",
+    "MemoryStore",
+    "SQLiteStore",
+    "format_params",
+    "DEFAULT_MAX_CANDIDATES",
+    "DEFAULT_CHUNK",
 ]
 
 MODES = ("combinations", "product", "multiset")
@@ -93,7 +122,9 @@ _I64_SAFE = 2**62
 def _nice_divisors(span: float, step: float) -> list[float]:
     """The round accuracies (1, 2, 2.5, 4, 5 x 10^e) nearest to ``step`` that divide ``span``."""
     e0 = math.floor(math.log10(step))
-    cands = sorted({round(m * 10.0**e, _DIGITS) for e in range(e0 - 2, e0 + 3) for m in (1, 2, 2.5, 4, 5)})
+    cands = sorted(
+        {round(m * 10.0**e, _DIGITS) for e in range(e0 - 2, e0 + 3) for m in (1, 2, 2.5, 4, 5)}
+    )
     ok = [c for c in cands if abs(span / c - round(span / c)) < 1e-9 * max(1.0, span / c)]
     below = [c for c in ok if c < step]
     above = [c for c in ok if c > step and c <= span]
@@ -120,9 +151,15 @@ class Axis:
         Allow ``lo == hi`` (a parameter held at one value).
     """
 
-    def __init__(self, lo: float, hi: float, step: float, where: str = "range", single: bool = False):
+    def __init__(
+        self, lo: float, hi: float, step: float, where: str = "range", single: bool = False
+    ):
         for nm, v in (("start", lo), ("stop", hi), ("accuracy", step)):
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating, np.integer)) or not math.isfinite(v):
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, (int, float, np.floating, np.integer))
+                or not math.isfinite(v)
+            ):
                 raise ValidationError(f"{where}: {nm} = {v!r}: expected a finite number")
         lo, hi, step = float(lo), float(hi), float(step)
         if step <= 0:
@@ -140,13 +177,19 @@ class Axis:
                 f"{where}: accuracy = {step:g} does not divide the range {lo:g}..{hi:g} ({steps:.6g} steps): "
                 f"nothing was run; expected an accuracy that divides {span:g}"
                 + (f" (e.g. {' or '.join(f'{a:.6g}' for a in alt)})" if alt else "")
-                + (f" or the range {lo:g}..{round(lo + sign * lower * step, _DIGITS) + 0.0:g}" if lower > 0 else "")
+                + (
+                    f" or the range {lo:g}..{round(lo + sign * lower * step, _DIGITS) + 0.0:g}"
+                    if lower > 0
+                    else ""
+                )
             )
         self.lo, self.hi, self.step, self.where = lo, hi, step, where
         self.sign = 1.0 if hi >= lo else -1.0
         self.n = int(k) + 1
         z = -lo / (self.sign * step) if span else (0.0 if lo == 0 else -1.0)
-        self.zero = int(round(z)) if (0 <= round(z) < self.n and abs(z - round(z)) < 1e-9) else None
+        self.zero = (
+            int(round(z)) if (0 <= round(z) < self.n and abs(z - round(z)) < 1e-9) else None
+        )
 
     @property
     def bounds(self) -> tuple[float, float]:
@@ -159,7 +202,9 @@ class Axis:
 
     def values(self) -> np.ndarray:
         if self.n > 50_000_000:
-            raise GridTooLargeError(f"{self.where}: {self.n:,} values: expected at most 50,000,000 on one axis")
+            raise GridTooLargeError(
+                f"{self.where}: {self.n:,} values: expected at most 50,000,000 on one axis"
+            )
         return self.value(np.arange(self.n))
 
     def as_list(self) -> list[float]:
@@ -177,7 +222,9 @@ def _comb_table(M: int, k: int) -> np.ndarray:
     cumulative sums, exact in integers.
     """
     if M * (k + 1) > _MAX_TABLE:
-        raise GridTooLargeError(f"unranking over {M:,} values: expected at most {_MAX_TABLE // (k + 1):,}")
+        raise GridTooLargeError(
+            f"unranking over {M:,} values: expected at most {_MAX_TABLE // (k + 1):,}"
+        )
     T = np.zeros((k + 1, max(M, 1)), np.int64)
     T[0] = 1
     for j in range(1, k + 1):
@@ -200,7 +247,9 @@ def unrank_combinations(idx, M: int, k: int, table: np.ndarray | None = None) ->
     idx = np.asarray(idx, np.int64)
     total = math.comb(M, k)
     if total > _I64_SAFE:
-        raise GridTooLargeError(f"{total:.3g} combinations: expected at most 2^62 to address by index")
+        raise GridTooLargeError(
+            f"{total:.3g} combinations: expected at most 2^62 to address by index"
+        )
     if idx.size and (idx.min() < 0 or idx.max() >= total):
         raise ValidationError(f"index: expected integers in [0, {total})")
     T = _comb_table(M, k) if table is None else table
@@ -238,7 +287,8 @@ class SetSpace:
         if zero and axis.zero is None:
             raise ValidationError(
                 f"{axis.where} = {axis.lo:g}:{axis.hi:g} does not contain 0: the sliding-mode design needs "
-                "exactly one zero eigenvalue; expected a range that includes 0 (or constraint none)")
+                "exactly one zero eigenvalue; expected a range that includes 0 (or constraint none)"
+            )
         self.M = V - 1 if zero else V
         self.kk = k - 1 if zero else k
         self.count = self._count(self.M, self.kk)
@@ -273,7 +323,9 @@ class SetSpace:
             return inner
         z = self.axis.zero
         inner = inner + (inner >= z)  # skip the zero's slot among the other values
-        return np.sort(np.concatenate([np.full((idx.size, 1), z, np.int64), inner], axis=1), axis=1)
+        return np.sort(
+            np.concatenate([np.full((idx.size, 1), z, np.int64), inner], axis=1), axis=1
+        )
 
     def rank(self, ix) -> np.ndarray:
         """Inverse of :meth:`unrank` (rows sorted ascending)."""
@@ -328,7 +380,8 @@ class ProductSpace:
         if all(a.zero is None for a in self.axes):
             raise ValidationError(
                 f"{self.axes[0].where}: no parameter's range contains 0: the sliding-mode design needs exactly "
-                "one zero eigenvalue; expected a range that includes 0 (or constraint none)")
+                "one zero eigenvalue; expected a range that includes 0 (or constraint none)"
+            )
         n = len(self.axes)
         self.hz = [a.zero is not None for a in self.axes]
         self.nz = [a.n - (1 if h else 0) for a, h in zip(self.axes, self.hz)]
@@ -346,7 +399,9 @@ class ProductSpace:
 
     def _check(self, idx):
         if self.count > _I64_SAFE:
-            raise GridTooLargeError(f"{self.count:.3g} tuples: expected at most 2^62 to address by index")
+            raise GridTooLargeError(
+                f"{self.count:.3g} tuples: expected at most 2^62 to address by index"
+            )
         if idx.size and (idx.min() < 0 or idx.max() >= self.count):
             raise ValidationError(f"index: expected integers in [0, {self.count})")
 
@@ -376,7 +431,9 @@ class ProductSpace:
                 at = ~before & (r < A + c_z)
                 r2 = r - A - c_z
                 t = np.where(before, r // safe, np.where(at, z, z + 1 + r2 // safe))
-                r = np.where(before, r - (r // safe) * c_nz, np.where(at, r - A, r2 - (r2 // safe) * c_nz))
+                r = np.where(
+                    before, r - (r // safe) * c_nz, np.where(at, r - A, r2 - (r2 // safe) * c_nz)
+                )
                 used = used | at
             out[:, j] = t
         return out
@@ -441,8 +498,11 @@ class CandidateSpace:
         idx = np.asarray(idx, np.int64)
         d, e = np.divmod(idx, self.E)
         ix = self.design.unrank(d)
-        params = np.column_stack([self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)]) \
-            if self.design.n else np.zeros((idx.size, 0))
+        params = (
+            np.column_stack([self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)])
+            if self.design.n
+            else np.zeros((idx.size, 0))
+        )
         extras = {}
         for name, axis in reversed(self.extras):
             e, digit = np.divmod(e, axis.n)
@@ -451,7 +511,9 @@ class CandidateSpace:
 
     def sample(self, m: int, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         ix = self.design.sample(m, rng)
-        params = np.column_stack([self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)])
+        params = np.column_stack(
+            [self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)]
+        )
         extras = {name: axis.value(rng.integers(0, axis.n, m)) for name, axis in self.extras}
         return params, extras
 
@@ -498,9 +560,14 @@ class GridSpec:
     search: dict = dataclasses.field(default_factory=dict)
 
     def to_dict(self) -> dict:
-        return {"accuracy": self.accuracy, "range": list(self.range), "enumerate": self.enumerate,
-                "constraint": self.constraint, "params": {k: list(v) for k, v in self.params.items()},
-                "search": {k: list(v) for k, v in self.search.items()}}
+        return {
+            "accuracy": self.accuracy,
+            "range": list(self.range),
+            "enumerate": self.enumerate,
+            "constraint": self.constraint,
+            "params": {k: list(v) for k, v in self.params.items()},
+            "search": {k: list(v) for k, v in self.search.items()},
+        }
 
 
 @dataclasses.dataclass(frozen=True)
@@ -545,9 +612,20 @@ class ReferenceSpec:
         return dataclasses.asdict(self)
 
 
-_TOP_KEYS = {"subsystem", "description", "vehicle", "grid", "refine", "reference", "objective",
-             "controller", "engine", "table2", "auvtune_version",
-             "robust"}  # issue 6: scenarios and the robust statistic (auvtune.scenarios.RobustSpec)
+_TOP_KEYS = {
+    "subsystem",
+    "description",
+    "vehicle",
+    "grid",
+    "refine",
+    "reference",
+    "objective",
+    "controller",
+    "engine",
+    "table2",
+    "auvtune_version",
+    "robust",
+}  # scenarios and the robust statistic (auvtune.scenarios.RobustSpec)
 _SECTION_KEYS = {
     "grid": {"accuracy", "range", "enumerate", "constraint", "params", "search"},
     "refine": {"coarse", "factor", "keep", "halfwidth", "moves", "verify"},
@@ -595,7 +673,7 @@ class StudyConfig:
     refine: RefineSpec | None = None
     table2: dict | None = None
     description: str = ""
-    # issue 6: evaluate every candidate over a scenario set (auvtune.scenarios.RobustSpec); None: nominal only
+    # evaluate every candidate over a scenario set (auvtune.scenarios.RobustSpec); None: nominal only
     robust: object | None = None
 
     def __post_init__(self):
@@ -613,56 +691,78 @@ class StudyConfig:
             raise ValidationError(f"subsystem = {sub!r}: expected surge, heading or diving")
         g = self.grid
         if g.enumerate not in MODES:
-            raise ValidationError(f"grid.enumerate = {g.enumerate!r}: expected one of {', '.join(MODES)}")
+            raise ValidationError(
+                f"grid.enumerate = {g.enumerate!r}: expected one of {', '.join(MODES)}"
+            )
         if g.constraint not in CONSTRAINTS:
             raise ValidationError(f"grid.constraint = {g.constraint!r}: expected zero or none")
         if sub == "surge" and g.constraint == "zero":
-            raise ValidationError("grid.constraint = 'zero' for surge: expected none (the PI design has no "
-                                  "eigenvalue constraint)")
+            raise ValidationError(
+                "grid.constraint = 'zero' for surge: expected none (the PI design has no "
+                "eigenvalue constraint)"
+            )
         for name in g.params:
             if name not in self.names:
-                raise ValidationError(f"grid.params.{name}: unknown parameter of {sub}: expected one of "
-                                      f"{', '.join(self.names)} (extra searched parameters go in grid.search)")
+                raise ValidationError(
+                    f"grid.params.{name}: unknown parameter of {sub}: expected one of "
+                    f"{', '.join(self.names)} (extra searched parameters go in grid.search)"
+                )
         allowed = EXTRA_PARAMS if sub != "surge" else ("omega_o",)
         for name in g.search:
             if name not in allowed:
-                raise ValidationError(f"grid.search.{name}: unknown searched parameter of {sub}: expected one of "
-                                      f"{', '.join(allowed)} (design parameters: {', '.join(self.names)})")
+                raise ValidationError(
+                    f"grid.search.{name}: unknown searched parameter of {sub}: expected one of "
+                    f"{', '.join(allowed)} (design parameters: {', '.join(self.names)})"
+                )
         if "omega_o" in g.search and not self.reference.smooth:
-            raise ValidationError("grid.search.omega_o: the smoothing filter is off: expected --smooth "
-                                  "(reference.smooth = true) to search omega_o")
+            raise ValidationError(
+                "grid.search.omega_o: the smoothing filter is off: expected --smooth "
+                "(reference.smooth = true) to search omega_o"
+            )
         if g.params and g.enumerate != "product":
-            raise ValidationError(f"grid.enumerate = {g.enumerate!r} with per-parameter grids "
-                                  f"({', '.join(g.params)}): expected product")
+            raise ValidationError(
+                f"grid.enumerate = {g.enumerate!r} with per-parameter grids "
+                f"({', '.join(g.params)}): expected product"
+            )
         if self.error not in ERRORS:
             raise ValidationError(f"error = {self.error!r}: expected sum or integral")
         _num("eta", self.eta, nonneg=True)
         _num("phi", self.phi, positive=True)
         r = self.reference
         if r.signal not in refmod.SIGNALS:
-            raise ValidationError(f"reference.signal = {r.signal!r}: expected one of {', '.join(refmod.SIGNALS)}")
+            raise ValidationError(
+                f"reference.signal = {r.signal!r}: expected one of {', '.join(refmod.SIGNALS)}"
+            )
         _num("reference.omega_o", r.omega_o, positive=True)
         _num("reference.zeta_o", r.zeta_o, positive=True)
         if r.duration is not None:
             _num("reference.duration", r.duration, positive=True)
         self.space()  # validates every range and the constraint (nothing is enumerated)
-        if self.robust is not None:  # issue 6
+        if self.robust is not None:
             from .scenarios import RobustSpec
 
             if not isinstance(self.robust, RobustSpec):
-                raise ValidationError(f"robust = {self.robust!r}: expected an auvtune.scenarios.RobustSpec")
+                raise ValidationError(
+                    f"robust = {self.robust!r}: expected an auvtune.scenarios.RobustSpec"
+                )
         if self.refine is not None:
             rf = self.refine
             if g.params:
-                raise ValidationError("refine with per-parameter grids: expected one shared range "
-                                      "(refinement works on --accuracy and --range)")
+                raise ValidationError(
+                    "refine with per-parameter grids: expected one shared range "
+                    "(refinement works on --accuracy and --range)"
+                )
             _num("refine.coarse", rf.coarse, positive=True)
-            if not (isinstance(rf.factor, int) and not isinstance(rf.factor, bool) and rf.factor >= 2):
+            if not (
+                isinstance(rf.factor, int) and not isinstance(rf.factor, bool) and rf.factor >= 2
+            ):
                 raise ValidationError(f"refine.factor = {rf.factor!r}: expected an integer >= 2")
             if not (isinstance(rf.keep, int) and not isinstance(rf.keep, bool) and rf.keep >= 1):
                 raise ValidationError(f"refine.keep = {rf.keep!r}: expected an integer >= 1")
             _num("refine.halfwidth", rf.halfwidth, positive=True)
-            if not (isinstance(rf.moves, int) and not isinstance(rf.moves, bool) and rf.moves >= 0):
+            if not (
+                isinstance(rf.moves, int) and not isinstance(rf.moves, bool) and rf.moves >= 0
+            ):
                 raise ValidationError(f"refine.moves = {rf.moves!r}: expected an integer >= 0")
             if rf.coarse > g.accuracy:
                 Axis(g.range[0], g.range[1], rf.coarse, "refine.coarse")
@@ -683,8 +783,11 @@ class StudyConfig:
         return out
 
     def extra_axes(self) -> list[tuple[str, Axis]]:
-        return [(name, Axis(*self.grid.search[name], f"--grid {name}", single=True))
-                for name in EXTRA_PARAMS if name in self.grid.search]
+        return [
+            (name, Axis(*self.grid.search[name], f"--grid {name}", single=True))
+            for name in EXTRA_PARAMS
+            if name in self.grid.search
+        ]
 
     def space(self, accuracy: float | None = None) -> CandidateSpace:
         """The complete candidate space at ``accuracy`` (default: the grid's)."""
@@ -721,31 +824,40 @@ class StudyConfig:
         } | self._robust_dict()
 
     def _robust_dict(self) -> dict:
-        """issue 6: the scenario set (definition and what it drew), only for robust studies (identities
+        """The scenario set (definition and what it drew), only for robust studies (identities
         of nominal studies are unchanged)."""
         if self.robust is None:
             return {}
-        return {"robust": {**self.robust.to_dict(), "scenario_table": self.robust.scenarios.table(self.vehicle)}}
+        return {
+            "robust": {
+                **self.robust.to_dict(),
+                "scenario_table": self.robust.scenarios.table(self.vehicle),
+            }
+        }
 
     def identity(self) -> str:
         """Hash of everything that changes the trials (not the description or Table 2 notes)."""
         d = self.to_dict()
         for k in ("description", "table2"):
             d.pop(k)
-        return hashlib.sha256(json.dumps(d, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+        return hashlib.sha256(
+            json.dumps(d, sort_keys=True, separators=(",", ":")).encode()
+        ).hexdigest()
 
     def default_name(self) -> str:
         """Study name used when none is given: subsystem and a short identity."""
         return f"{self.subsystem}-{self.identity()[:8]}"
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> "StudyConfig":
+    def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> StudyConfig:
         """Build from the TOML/JSON structure (a study file or a database record)."""
         if not isinstance(d, dict):
             raise ValidationError(f"{source}: top level = {type(d).__name__}: expected a table")
         for k in d:
             if k not in _TOP_KEYS and k != "allocation":
-                raise ValidationError(f"{source}: unknown key '{k}': expected one of {', '.join(sorted(_TOP_KEYS))}")
+                raise ValidationError(
+                    f"{source}: unknown key '{k}': expected one of {', '.join(sorted(_TOP_KEYS))}"
+                )
         for sec, keys in _SECTION_KEYS.items():
             val = d.get(sec)
             if val is None:
@@ -754,13 +866,19 @@ class StudyConfig:
                 raise ValidationError(f"{source}: {sec} = {val!r}: expected a table [{sec}]")
             for k in val:
                 if k not in keys:
-                    raise ValidationError(f"{source}: unknown key '{sec}.{k}': expected one of {', '.join(sorted(keys))}")
+                    raise ValidationError(
+                        f"{source}: unknown key '{sec}.{k}': expected one of {', '.join(sorted(keys))}"
+                    )
         sub = d.get("subsystem")
         if sub not in PARAM_NAMES:
-            raise ValidationError(f"{source}: subsystem = {sub!r}: expected surge, heading or diving")
+            raise ValidationError(
+                f"{source}: subsystem = {sub!r}: expected surge, heading or diving"
+            )
         gd = d.get("grid") or {}
         if "accuracy" not in gd or "range" not in gd:
-            raise ValidationError(f"{source}: grid = {gd!r}: expected grid.accuracy and grid.range")
+            raise ValidationError(
+                f"{source}: grid = {gd!r}: expected grid.accuracy and grid.range"
+            )
         rng = gd["range"]
         if not (isinstance(rng, (list, tuple)) and len(rng) == 2):
             raise ValidationError(f"{source}: grid.range = {rng!r}: expected [LO, HI]")
@@ -769,11 +887,20 @@ class StudyConfig:
                 raise ValidationError(f"{source}: grid.{key} = {gd.get(key)!r}: expected a table")
         grid = GridSpec(
             accuracy=_num(f"{source}: grid.accuracy", gd["accuracy"]),
-            range=(_num(f"{source}: grid.range[0]", rng[0]), _num(f"{source}: grid.range[1]", rng[1])),
+            range=(
+                _num(f"{source}: grid.range[0]", rng[0]),
+                _num(f"{source}: grid.range[1]", rng[1]),
+            ),
             enumerate=gd.get("enumerate", "product" if sub == "surge" else "combinations"),
             constraint=gd.get("constraint", "none" if sub == "surge" else "zero"),
-            params={k: _triple(f"{source}: grid.params.{k}", v) for k, v in gd.get("params", {}).items()},
-            search={k: _triple(f"{source}: grid.search.{k}", v) for k, v in gd.get("search", {}).items()},
+            params={
+                k: _triple(f"{source}: grid.params.{k}", v)
+                for k, v in gd.get("params", {}).items()
+            },
+            search={
+                k: _triple(f"{source}: grid.search.{k}", v)
+                for k, v in gd.get("search", {}).items()
+            },
         )
         rf = d.get("refine")
         refine = None if not rf else RefineSpec(**rf)
@@ -798,17 +925,31 @@ class StudyConfig:
         else:
             raise ValidationError(f"{source}: vehicle = {veh!r}: expected a vehicle file path")
         robust = None
-        if d.get("robust") is not None:  # issue 6
+        if d.get("robust") is not None:
             from .scenarios import RobustSpec
 
-            rb = {k: v for k, v in d["robust"].items() if k != "scenario_table"} if isinstance(d["robust"], dict) \
+            rb = (
+                {k: v for k, v in d["robust"].items() if k != "scenario_table"}
+                if isinstance(d["robust"], dict)
                 else d["robust"]
+            )
             robust = RobustSpec.from_dict(rb, source=f"{source}: robust", base=base)
-        return cls(robust=robust, subsystem=sub, grid=grid, reference=reference, error=obj.get("error", "sum"),
-                   eta=ctl.get("eta", DEFAULT_ETA), phi=ctl.get("phi", DEFAULT_PHI), settings=settings,
-                   vehicle=vehicle, refine=refine, table2=d.get("table2"), description=d.get("description", ""))
+        return cls(
+            robust=robust,
+            subsystem=sub,
+            grid=grid,
+            reference=reference,
+            error=obj.get("error", "sum"),
+            eta=ctl.get("eta", DEFAULT_ETA),
+            phi=ctl.get("phi", DEFAULT_PHI),
+            settings=settings,
+            vehicle=vehicle,
+            refine=refine,
+            table2=d.get("table2"),
+            description=d.get("description", ""),
+        )
 
-    def replace(self, **kw) -> "StudyConfig":
+    def replace(self, **kw) -> StudyConfig:
         """A validated copy with some fields changed (dataclass fields, or the shortcuts of :func:`default_config`)."""
         return _override(self, **kw)
 
@@ -837,7 +978,12 @@ def default_config(subsystem: str, **overrides) -> StudyConfig:
     """
     if subsystem not in PARAM_NAMES:
         raise ValidationError(f"subsystem = {subsystem!r}: expected surge, heading or diving")
-    text = resources.files("auvtune.data").joinpath("studies").joinpath(f"{subsystem}.toml").read_text()
+    text = (
+        resources.files("auvtune.data")
+        .joinpath("studies")
+        .joinpath(f"{subsystem}.toml")
+        .read_text()
+    )
     cfg = StudyConfig.from_dict(tomllib.loads(text), source=f"studies/{subsystem}.toml")
     return _override(cfg, **overrides) if overrides else cfg
 
@@ -856,7 +1002,9 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
     if "accuracy" in grid_kw:
         grid_kw["accuracy"] = _num("--accuracy", grid_kw["accuracy"])
         if grid_kw["accuracy"] <= 0:
-            raise ValidationError(f"--accuracy = {grid_kw['accuracy']:g}: expected a positive step")
+            raise ValidationError(
+                f"--accuracy = {grid_kw['accuracy']:g}: expected a positive step"
+            )
     if "params" in grid_kw and grid_kw["params"] and "enumerate" not in grid_kw:
         grid_kw["enumerate"] = "product"
     if "params" in grid_kw:
@@ -866,11 +1014,17 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
     new = {}
     if grid_kw:
         new["grid"] = dataclasses.replace(g, **grid_kw)
-    ref_kw = {k: kw.pop(k) for k in ("signal", "smooth", "omega_o", "zeta_o", "duration") if k in kw}
+    ref_kw = {
+        k: kw.pop(k) for k in ("signal", "smooth", "omega_o", "zeta_o", "duration") if k in kw
+    }
     ref_kw = {k: v for k, v in ref_kw.items() if v is not None}
     if ref_kw:
         new["reference"] = dataclasses.replace(cfg.reference, **ref_kw)
-    set_kw = {k: kw.pop(k) for k in ("dt", "substeps", "method", "bound", "epsilon", "desired") if k in kw}
+    set_kw = {
+        k: kw.pop(k)
+        for k in ("dt", "substeps", "method", "bound", "epsilon", "desired")
+        if k in kw
+    }
     set_kw = {k: v for k, v in set_kw.items() if v is not None}
     if set_kw:
         new["settings"] = dataclasses.replace(cfg.settings, **set_kw)
@@ -882,11 +1036,17 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
         elif isinstance(r, RefineSpec):
             refine = r
         else:
-            refine = dataclasses.replace(refine, coarse=_num("--refine", r)) if refine else RefineSpec(coarse=_num("--refine", r))
+            refine = (
+                dataclasses.replace(refine, coarse=_num("--refine", r))
+                if refine
+                else RefineSpec(coarse=_num("--refine", r))
+            )
     for k in ("keep", "verify", "factor", "halfwidth", "moves"):
         if kw.get(k) is not None:
             if refine is None:
-                raise ValidationError(f"--{k} = {kw[k]!r}: only with refinement: expected --refine COARSE")
+                raise ValidationError(
+                    f"--{k} = {kw[k]!r}: only with refinement: expected --refine COARSE"
+                )
             refine = dataclasses.replace(refine, **{k: kw.pop(k)})
         kw.pop(k, None)
     new["refine"] = refine
@@ -896,13 +1056,18 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
         if v is None:
             continue
         if k not in {f.name for f in dataclasses.fields(StudyConfig)}:
-            raise ValidationError(f"{k} = {v!r}: unknown study setting: expected one of "
-                                  + ", ".join(f.name for f in dataclasses.fields(StudyConfig)))
+            raise ValidationError(
+                f"{k} = {v!r}: unknown study setting: expected one of "
+                + ", ".join(f.name for f in dataclasses.fields(StudyConfig))
+            )
         new[k] = v
     out = dataclasses.replace(cfg, **new)
     # Table 2's figures belong only to Table 2's reference and range
-    if out.table2 and (out.reference.signal != "schedule" or out.reference.duration not in (None, 30.0)
-                       or tuple(out.grid.range) != tuple(out.table2.get("range", out.grid.range))):
+    if out.table2 and (
+        out.reference.signal != "schedule"
+        or out.reference.duration not in (None, 30.0)
+        or tuple(out.grid.range) != tuple(out.table2.get("range", out.grid.range))
+    ):
         out = dataclasses.replace(out, table2=None)
     return out
 
@@ -934,8 +1099,17 @@ class Evaluator:
         key = round(omega_o, _DIGITS)
         if key not in self._refs:
             r = self.config.reference
-            self.refs.append(refmod.make(r.signal, self.sub, dt=self.settings.dt, duration=r.duration,
-                                         smooth=r.smooth, omega_o=omega_o, zeta_o=r.zeta_o))
+            self.refs.append(
+                refmod.make(
+                    r.signal,
+                    self.sub,
+                    dt=self.settings.dt,
+                    duration=r.duration,
+                    smooth=r.smooth,
+                    omega_o=omega_o,
+                    zeta_o=r.zeta_o,
+                )
+            )
             self._refs[key] = len(self.refs) - 1
         return self._refs[key]
 
@@ -960,7 +1134,7 @@ class Evaluator:
 
     def __call__(self, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
         cfg = self.config
-        if cfg.robust is not None:  # issue 6: every candidate over the scenario set
+        if cfg.robust is not None:  # every candidate over the scenario set
             from .scenarios import evaluate_robust
 
             return evaluate_robust(self, params, extras)
@@ -976,14 +1150,18 @@ class Evaluator:
         else:
             design = design_smc(self.vehicle, self.sub, params)
             t1 = time.perf_counter()
-            res = simulate_smc(self.vehicle, design, self.refs, ref_idx, eta=eta, phi=phi, settings=self.settings)
+            res = simulate_smc(
+                self.vehicle, design, self.refs, ref_idx, eta=eta, phi=phi, settings=self.settings
+            )
             for i in np.flatnonzero(design.status == DESIGN_FAILED):
                 reason[i] = "design failed: " + design.reason(int(i))
         t2 = time.perf_counter()
         st = np.asarray(res.status)
         for i in np.flatnonzero(st == DIVERGED):
-            reason[i] = (f"diverged at t = {(int(res.steps_run[i]) - 1) * self.settings.dt:.2f} s "
-                         f"(a state left |x| <= {self.settings.bound:g} or became non-finite)")
+            reason[i] = (
+                f"diverged at t = {(int(res.steps_run[i]) - 1) * self.settings.dt:.2f} s "
+                f"(a state left |x| <= {self.settings.bound:g} or became non-finite)"
+            )
         ok = st == OK
         nan = np.full(N, np.nan)
 
@@ -992,12 +1170,18 @@ class Evaluator:
 
         cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
         cols.update(
-            eta=eta, phi=phi, omega_o=np.asarray(omega, np.float64),
-            sae=okonly(res.sae), iae=okonly(res.iae), responsiveness=okonly(res.responsiveness),
+            eta=eta,
+            phi=phi,
+            omega_o=np.asarray(omega, np.float64),
+            sae=okonly(res.sae),
+            iae=okonly(res.iae),
+            responsiveness=okonly(res.responsiveness),
             normalised_responsiveness=okonly(res.normalised_responsiveness),
             excluded_samples=okonly(np.asarray(res.excluded_samples, np.float64)),
-            status=st.astype(np.int8), reason=reason,
-            thrust_peak=okonly(res.thrust_peak.max(axis=1)), thrust_tv=okonly(res.thrust_tv.sum(axis=1)),
+            status=st.astype(np.int8),
+            reason=reason,
+            thrust_peak=okonly(res.thrust_peak.max(axis=1)),
+            thrust_tv=okonly(res.thrust_tv.sum(axis=1)),
             thrust_int_sq=okonly(res.thrust_integral_sq.sum(axis=1)),
         )
         return cols, {"design": t1 - t0, "simulate": t2 - t1}
@@ -1006,7 +1190,9 @@ class Evaluator:
 _EVALUATORS: dict[str, Evaluator] = {}
 
 
-def evaluate_task(config: dict, identity: str, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
+def evaluate_task(
+    config: dict, identity: str, params: np.ndarray, extras: dict
+) -> tuple[dict, dict]:
     """Evaluate one chunk from a configuration dict: the function executors (dask) run remotely.
 
     The :class:`Evaluator` is cached per study identity, so a worker builds the
@@ -1032,8 +1218,10 @@ def refine_steps(coarse: float, accuracy: float, factor: int) -> list[float]:
     R = coarse / accuracy
     Ri = round(R)
     if Ri < 1 or abs(R - Ri) > 1e-9 * max(1.0, R):
-        raise ValidationError(f"refine.coarse = {coarse:g}: expected a multiple of the accuracy {accuracy:g} "
-                              f"(ratio {R:.6g})")
+        raise ValidationError(
+            f"refine.coarse = {coarse:g}: expected a multiple of the accuracy {accuracy:g} "
+            f"(ratio {R:.6g})"
+        )
     ratios, rem = [], Ri
     while rem > 1:
         d = next((d for d in range(min(factor, rem), 1, -1) if rem % d == 0), None)
@@ -1049,8 +1237,12 @@ def refine_steps(coarse: float, accuracy: float, factor: int) -> list[float]:
     return steps
 
 
-def refine_candidates(config: StudyConfig, centers: list[tuple[tuple, dict]], step: float, prev: float,
-                      ) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
+def refine_candidates(
+    config: StudyConfig,
+    centers: list[tuple[tuple, dict]],
+    step: float,
+    prev: float,
+) -> tuple[np.ndarray, dict[str, np.ndarray], int]:
     """The candidates of a refinement level around ``centers`` (params, extras), deduplicated.
 
     Returns the parameter rows, the extras columns and how many window points
@@ -1082,8 +1274,11 @@ def refine_candidates(config: StudyConfig, centers: list[tuple[tuple, dict]], st
             if g.enumerate == "combinations":
                 grid = grid[np.all(np.diff(grid, axis=1) != 0, axis=1)]
         rows.append(grid)
-        extra_rows.append(np.tile([extras[n] for n in ex_names], (len(grid), 1)) if ex_names
-                          else np.zeros((len(grid), 0)))
+        extra_rows.append(
+            np.tile([extras[n] for n in ex_names], (len(grid), 1))
+            if ex_names
+            else np.zeros((len(grid), 0))
+        )
     P = np.concatenate(rows) if rows else np.zeros((0, len(config.names)))
     X = np.concatenate(extra_rows) if extra_rows else np.zeros((0, len(ex_names)))
     both = np.concatenate([P, X], axis=1)
@@ -1118,7 +1313,7 @@ class LevelPlan:
 
 @dataclasses.dataclass
 class Plan:
-    """Pre-flight figures of a study (issue 3, point 3).
+    """Pre-flight figures of a study.
 
     Attributes
     ----------
@@ -1150,10 +1345,17 @@ class Plan:
     stage_rates: dict
 
     def as_dict(self) -> dict:
-        return {"candidates": self.candidates, "excluded": self.excluded, "unconstrained": self.unconstrained,
-                "rate": self.rate, "seconds": self.seconds, "db_bytes": self.db_bytes,
-                "max_candidates": self.max_candidates, "notes": self.notes,
-                "levels": [dataclasses.asdict(lv) for lv in self.levels]}
+        return {
+            "candidates": self.candidates,
+            "excluded": self.excluded,
+            "unconstrained": self.unconstrained,
+            "rate": self.rate,
+            "seconds": self.seconds,
+            "db_bytes": self.db_bytes,
+            "max_candidates": self.max_candidates,
+            "notes": self.notes,
+            "levels": [dataclasses.asdict(lv) for lv in self.levels],
+        }
 
     def lines(self) -> list[str]:
         """The pre-flight report, one line each."""
@@ -1162,18 +1364,26 @@ class Plan:
         out = [f"{c.subsystem}: {describe_grid(c)}"]
         lv0 = self.levels[0]
         if g.constraint == "zero":
-            out.append(f"constraint exactly one zero eigenvalue: {lv0.count:,} of {lv0.unconstrained:,} sets "
-                       f"meet it ({lv0.excluded:,} left out)")
+            out.append(
+                f"constraint exactly one zero eigenvalue: {lv0.count:,} of {lv0.unconstrained:,} sets "
+                f"meet it ({lv0.excluded:,} left out)"
+            )
         for lv in self.levels:
             if lv.exact:
-                out.append(f"{'grid' if lv.kind == 'grid' else lv.kind} at accuracy {lv.accuracy:g}: "
-                           f"{lv.count:,} candidates")
+                out.append(
+                    f"{'grid' if lv.kind == 'grid' else lv.kind} at accuracy {lv.accuracy:g}: "
+                    f"{lv.count:,} candidates"
+                )
             else:
-                out.append(f"refinement step to accuracy {lv.accuracy:g}: at most {lv.count:,} candidates "
-                           f"({lv.window:,} per level, with re-centring)")
+                out.append(
+                    f"refinement step to accuracy {lv.accuracy:g}: at most {lv.count:,} candidates "
+                    f"({lv.window:,} per level, with re-centring)"
+                )
         bound = "" if all(lv.exact for lv in self.levels) else "at most "
-        out.append(f"estimated {bound}{human_seconds(self.seconds)} at {self.rate:,.0f} candidates/s (calibrated), "
-                   f"database {bound or '~'}{human_bytes(self.db_bytes)}")
+        out.append(
+            f"estimated {bound}{human_seconds(self.seconds)} at {self.rate:,.0f} candidates/s (calibrated), "
+            f"database {bound or '~'}{human_bytes(self.db_bytes)}"
+        )
         out += self.notes
         return out
 
@@ -1186,10 +1396,15 @@ def describe_grid(c: StudyConfig) -> str:
             parts.append(f"{name} {ax.lo:g}..{ax.hi:g} step {ax.step:g}")
         text = "product of " + ", ".join(parts)
     else:
-        what = {"combinations": "distinct values", "multiset": "values, repeats allowed",
-                "product": "values, ordered"}[g.enumerate]
-        text = (f"{g.enumerate}: {len(c.names)} {what} from accuracy {g.accuracy:g} over "
-                f"{g.range[0]:g}..{g.range[1]:g}")
+        what = {
+            "combinations": "distinct values",
+            "multiset": "values, repeats allowed",
+            "product": "values, ordered",
+        }[g.enumerate]
+        text = (
+            f"{g.enumerate}: {len(c.names)} {what} from accuracy {g.accuracy:g} over "
+            f"{g.range[0]:g}..{g.range[1]:g}"
+        )
     for name, ax in c.extra_axes():
         text += f"; {name} {ax.lo:g}..{ax.hi:g} step {ax.step:g}"
     return text
@@ -1233,11 +1448,18 @@ def _calibrate(config: StudyConfig, space: CandidateSpace, m: int = 512) -> dict
         ch = st.claim(info.id, 0, "calibration:0:x")[0]
         st.write_chunk(info.id, ch, "calibration:0:x", np.arange(ch.lo, ch.hi), cols)
     ts = time.perf_counter() - t0
-    pages = st.con.execute("PRAGMA page_count").fetchone()[0] * st.con.execute("PRAGMA page_size").fetchone()[0]
+    pages = (
+        st.con.execute("PRAGMA page_count").fetchone()[0]
+        * st.con.execute("PRAGMA page_size").fetchone()[0]
+    )
     st.close()
     eps = 1e-9
-    return {"design": m / max(t["design"], eps), "simulate": m / max(t["simulate"], eps),
-            "storage": m * reps / max(ts, eps), "bytes_per_row": pages / (m * reps)}
+    return {
+        "design": m / max(t["design"], eps),
+        "simulate": m / max(t["simulate"], eps),
+        "storage": m * reps / max(ts, eps),
+        "bytes_per_row": pages / (m * reps),
+    }
 
 
 def _plan_levels(config: StudyConfig, max_candidates: int):
@@ -1249,34 +1471,75 @@ def _plan_levels(config: StudyConfig, max_candidates: int):
         rf = config.refine
         steps = refine_steps(rf.coarse, g.accuracy, rf.factor)
         sp = config.space(rf.coarse)
-        levels.append(LevelPlan(0, "grid", rf.coarse, sp.count, True, sp.unconstrained - sp.count, sp.unconstrained))
+        levels.append(
+            LevelPlan(
+                0, "grid", rf.coarse, sp.count, True, sp.unconstrained - sp.count, sp.unconstrained
+            )
+        )
         for l in range(1, len(steps)):
             one = _window_bound(config, steps[l], steps[l - 1])
-            levels.append(LevelPlan(l, "refine", steps[l], one * (1 + rf.moves), False, prev=steps[l - 1],
-                                    window=one, step=l))
+            levels.append(
+                LevelPlan(
+                    l,
+                    "refine",
+                    steps[l],
+                    one * (1 + rf.moves),
+                    False,
+                    prev=steps[l - 1],
+                    window=one,
+                    step=l,
+                )
+            )
         full = config.space()
-        notes.append(f"refinement: the complete grid at accuracy {g.accuracy:g} would be {full.count:.4g} candidates;"
-                     f" reaching it from accuracy {rf.coarse:g} in {len(steps) - 1} step(s) "
-                     f"({' -> '.join(f'{s:g}' for s in steps)}) around the best {rf.keep} cell(s), "
-                     f"re-centred up to {rf.moves} time(s) per step while the best moves")
+        notes.append(
+            f"refinement: the complete grid at accuracy {g.accuracy:g} would be {full.count:.4g} candidates;"
+            f" reaching it from accuracy {rf.coarse:g} in {len(steps) - 1} step(s) "
+            f"({' -> '.join(f'{s:g}' for s in steps)}) around the best {rf.keep} cell(s), "
+            f"re-centred up to {rf.moves} time(s) per step while the best moves"
+        )
         if rf.verify:
             if full.count <= max_candidates:
-                levels.append(LevelPlan(len(steps), "exhaustive", g.accuracy, full.count, True,
-                                        full.unconstrained - full.count, full.unconstrained, step=len(steps)))
-                notes.append(f"verification: the complete grid at accuracy {g.accuracy:g} ({full.count:,} "
-                             "candidates) runs too, to measure the refinement's gap")
+                levels.append(
+                    LevelPlan(
+                        len(steps),
+                        "exhaustive",
+                        g.accuracy,
+                        full.count,
+                        True,
+                        full.unconstrained - full.count,
+                        full.unconstrained,
+                        step=len(steps),
+                    )
+                )
+                notes.append(
+                    f"verification: the complete grid at accuracy {g.accuracy:g} ({full.count:,} "
+                    "candidates) runs too, to measure the refinement's gap"
+                )
             else:
-                notes.append(f"verification skipped: the complete grid has {full.count:.4g} candidates "
-                             f"(> --max-candidates {max_candidates:,})")
+                notes.append(
+                    f"verification skipped: the complete grid has {full.count:.4g} candidates "
+                    f"(> --max-candidates {max_candidates:,})"
+                )
         space0 = sp
     else:
         space0 = config.space()
-        levels.append(LevelPlan(0, "grid", g.accuracy, space0.count, True,
-                                space0.unconstrained - space0.count, space0.unconstrained))
+        levels.append(
+            LevelPlan(
+                0,
+                "grid",
+                g.accuracy,
+                space0.count,
+                True,
+                space0.unconstrained - space0.count,
+                space0.unconstrained,
+            )
+        )
     return levels, space0, notes
 
 
-def make_plan(config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES, calibrate: bool = True) -> Plan:
+def make_plan(
+    config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES, calibrate: bool = True
+) -> Plan:
     """Pre-flight: count the candidates, estimate time and database size, refuse an oversized grid.
 
     Raises
@@ -1287,7 +1550,9 @@ def make_plan(config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES,
         reaches the same accuracy.
     """
     if not (isinstance(max_candidates, int) and max_candidates >= 1):
-        raise ValidationError(f"--max-candidates = {max_candidates!r}: expected a positive integer")
+        raise ValidationError(
+            f"--max-candidates = {max_candidates!r}: expected a positive integer"
+        )
     levels, space0, notes = _plan_levels(config, max_candidates)
     total = sum(lv.count for lv in levels)
     if calibrate and space0.count > 0:
@@ -1296,10 +1561,23 @@ def make_plan(config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES,
     else:
         rates = {"design": 5e5, "simulate": 8e3, "storage": 2e5, "bytes_per_row": 150.0}
     rate = 1.0 / (1 / rates["design"] + 1 / rates["simulate"] + 1 / rates["storage"])
-    plan = Plan(config, levels, total, levels[0].excluded, levels[0].unconstrained, rate, total / rate,
-                total * rates["bytes_per_row"], max_candidates, notes, rates)
+    plan = Plan(
+        config,
+        levels,
+        total,
+        levels[0].excluded,
+        levels[0].unconstrained,
+        rate,
+        total / rate,
+        total * rates["bytes_per_row"],
+        max_candidates,
+        notes,
+        rates,
+    )
     if space0.count == 0:
-        raise ValidationError(f"{describe_grid(config)}: no candidate: expected a grid with at least one")
+        raise ValidationError(
+            f"{describe_grid(config)}: no candidate: expected a grid with at least one"
+        )
     if total > max_candidates:
         raise GridTooLargeError(_too_large(config, plan))
     return plan
@@ -1308,17 +1586,21 @@ def make_plan(config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES,
 def _too_large(config: StudyConfig, plan: Plan) -> str:
     g = config.grid
     what = "sets with exactly one zero" if g.constraint == "zero" else "candidates"
-    extra = (f" ({plan.unconstrained:.3g} without the constraint)" if g.constraint == "zero" else "")
-    msg = (f"{config.subsystem} grid: {plan.candidates:.3g} {what}{extra} ({describe_grid(config)}) exceed "
-           f"--max-candidates = {plan.max_candidates:,}: estimated {human_seconds(plan.seconds)} at "
-           f"{plan.rate:,.0f} candidates/s and a {human_bytes(plan.db_bytes)} database; nothing was run")
+    extra = f" ({plan.unconstrained:.3g} without the constraint)" if g.constraint == "zero" else ""
+    msg = (
+        f"{config.subsystem} grid: {plan.candidates:.3g} {what}{extra} ({describe_grid(config)}) exceed "
+        f"--max-candidates = {plan.max_candidates:,}: estimated {human_seconds(plan.seconds)} at "
+        f"{plan.rate:,.0f} candidates/s and a {human_bytes(plan.db_bytes)} database; nothing was run"
+    )
     alt = suggest_refinement(config, plan.max_candidates)
     if alt is not None:
         coarse, cfg, levels, total = alt
-        msg += (f". Feasible: refinement, --refine {coarse:g} (complete grid at accuracy {coarse:g}, "
-                f"{levels[0].count:,} candidates, then {len(levels) - 1} step(s) down to "
-                f"{g.accuracy:g} around the best {cfg.refine.keep} cells: at most "
-                f"{total:,} candidates, about {human_seconds(total / plan.rate)})")
+        msg += (
+            f". Feasible: refinement, --refine {coarse:g} (complete grid at accuracy {coarse:g}, "
+            f"{levels[0].count:,} candidates, then {len(levels) - 1} step(s) down to "
+            f"{g.accuracy:g} around the best {cfg.refine.keep} cells: at most "
+            f"{total:,} candidates, about {human_seconds(total / plan.rate)})"
+        )
     elif config.refining:
         msg += ". Expected a coarser --refine, a smaller --keep or a larger --max-candidates"
     return msg
@@ -1336,7 +1618,9 @@ def suggest_refinement(config: StudyConfig, max_candidates: int):
         if coarse > abs(g.range[1] - g.range[0]):
             return None
         try:
-            cfg = dataclasses.replace(config, refine=dataclasses.replace(base, coarse=coarse, verify=False))
+            cfg = dataclasses.replace(
+                config, refine=dataclasses.replace(base, coarse=coarse, verify=False)
+            )
             if cfg.space(coarse).count > 10_000:
                 continue
             levels, _, _ = _plan_levels(cfg, max_candidates)
@@ -1402,7 +1686,9 @@ class Study:
     Obtain one from :func:`run_study` or :func:`load_study`.
     """
 
-    def __init__(self, store: Store, info: StudyInfo, stats: dict | None = None, plan: Plan | None = None):
+    def __init__(
+        self, store: Store, info: StudyInfo, stats: dict | None = None, plan: Plan | None = None
+    ):
         self.store, self.info = store, info
         self.config = StudyConfig.from_dict(info.config, source=f"study {info.name!r}")
         self.stats = stats or {}
@@ -1432,11 +1718,24 @@ class Study:
             if row.get(k) is not None:
                 extras[k] = row[k]
         ecol = ERROR_COLUMN[self.config.error]
-        return Trial(row["level"], row["idx"], names, tuple(row[f"p{j + 1}"] for j in range(len(names))),
-                     extras, row[ecol], row["sae"], row["iae"], row["responsiveness"],
-                     row["normalised_responsiveness"],
-                     None if row["excluded_samples"] is None else int(row["excluded_samples"]),
-                     row["status"], row["reason"], row["thrust_peak"], row["thrust_tv"], row["thrust_int_sq"])
+        return Trial(
+            row["level"],
+            row["idx"],
+            names,
+            tuple(row[f"p{j + 1}"] for j in range(len(names))),
+            extras,
+            row[ecol],
+            row["sae"],
+            row["iae"],
+            row["responsiveness"],
+            row["normalised_responsiveness"],
+            None if row["excluded_samples"] is None else int(row["excluded_samples"]),
+            row["status"],
+            row["reason"],
+            row["thrust_peak"],
+            row["thrust_tv"],
+            row["thrust_int_sq"],
+        )
 
     def top(self, k: int = 10, level: int | None = None, distinct: bool = True) -> list[Trial]:
         """The ``k`` best ok candidates, ascending error (step 11).
@@ -1470,12 +1769,21 @@ class Study:
         c = self.store.counts(self.info.id)
         levels = self.levels
         expected = sum(lv.count for lv in levels)
-        done = all(self.store.chunk_counts(self.info.id, lv.level)["done"] == lv.n_chunks for lv in levels)
+        done = all(
+            self.store.chunk_counts(self.info.id, lv.level)["done"] == lv.n_chunks for lv in levels
+        )
         # a run that ended normally walked the whole schedule (refinement levels are made as it goes)
         finished = any(r["state"] == "complete" for r in self.store.runs(self.info.id))
         complete = bool(levels) and done and finished and c["total"] == expected
-        return {"candidates": c["total"], "ok": c["ok"], "failed": c["design-failed"], "diverged": c["diverged"],
-                "excluded": levels[0].excluded if levels else 0, "expected": expected, "complete": complete}
+        return {
+            "candidates": c["total"],
+            "ok": c["ok"],
+            "failed": c["design-failed"],
+            "diverged": c["diverged"],
+            "excluded": levels[0].excluded if levels else 0,
+            "expected": expected,
+            "complete": complete,
+        }
 
     @property
     def seconds(self) -> float:
@@ -1498,8 +1806,12 @@ class Study:
         for name, v, ax in zip(cfg.names, trial.params, cfg.axes(cfg.grid.accuracy)):
             if v is None or (zero and v == 0) or ax.n == 1:
                 continue
-            if abs(v - ax.lo) <= 1e-9 * max(1, abs(ax.lo)) or abs(v - ax.hi) <= 1e-9 * max(1, abs(ax.hi)):
-                out.append(f"{name} = {format_value(v, self.negative)} (range {ax.lo:g}..{ax.hi:g})")
+            if abs(v - ax.lo) <= 1e-9 * max(1, abs(ax.lo)) or abs(v - ax.hi) <= 1e-9 * max(
+                1, abs(ax.hi)
+            ):
+                out.append(
+                    f"{name} = {format_value(v, self.negative)} (range {ax.lo:g}..{ax.hi:g})"
+                )
         for name, ax in cfg.extra_axes():
             v = trial.extras.get(name)
             if v is not None and ax.n > 1 and (abs(v - ax.lo) < 1e-12 or abs(v - ax.hi) < 1e-12):
@@ -1514,14 +1826,28 @@ class Study:
         out = {"levels": []}
         for lv in levels:
             b = self.best(lv.level)
-            out["levels"].append({"level": lv.level, "kind": lv.kind, "accuracy": lv.accuracy, "count": lv.count,
-                                  "best_error": None if b is None else b.error,
-                                  "best_params": None if b is None else list(b.params)})
-        search = [x for x in out["levels"] if x["kind"] != "exhaustive" and x["best_error"] is not None]
-        ex = [x for x in out["levels"] if x["kind"] == "exhaustive" and x["best_error"] is not None]
+            out["levels"].append(
+                {
+                    "level": lv.level,
+                    "kind": lv.kind,
+                    "accuracy": lv.accuracy,
+                    "count": lv.count,
+                    "best_error": None if b is None else b.error,
+                    "best_params": None if b is None else list(b.params),
+                }
+            )
+        search = [
+            x for x in out["levels"] if x["kind"] != "exhaustive" and x["best_error"] is not None
+        ]
+        ex = [
+            x for x in out["levels"] if x["kind"] == "exhaustive" and x["best_error"] is not None
+        ]
         if search:
             best = min(search, key=lambda x: x["best_error"])
-            out["refined_best_error"], out["refined_best_params"] = best["best_error"], best["best_params"]
+            out["refined_best_error"], out["refined_best_params"] = (
+                best["best_error"],
+                best["best_params"],
+            )
             out["coarse_best_error"] = search[0]["best_error"]
         if search and ex:
             out["exhaustive_best_error"] = ex[0]["best_error"]
@@ -1532,7 +1858,7 @@ class Study:
             out["found_exhaustive_optimum"] = same
         return out
 
-    # ---- issue 6: error against thrust effort ----
+    # ---- error against thrust effort ----
     def pareto(self, effort: str | None = None, level: int | None = None) -> list[Trial]:
         """The Pareto front of error against thrust effort: the ok trials no other beats on both.
 
@@ -1578,16 +1904,35 @@ class Study:
         b = self.best()
         c = self.counts()
         out = {
-            "study": self.name, "subsystem": self.config.subsystem, "error_measure": self.config.error,
-            "best": None if b is None else {
-                "params": dict(zip(b.names, b.params)), "extras": b.extras, "error": b.error, "sae": b.sae,
-                "iae": b.iae, "level": b.level, "index": b.index, "label": b.label(self.negative),
-                "responsiveness": b.responsiveness, "edge": self.edges(b)},
-            "candidates": c["candidates"], "excluded": c["excluded"], "failed": c["failed"],
-            "diverged": c["diverged"], "ok": c["ok"], "expected": c["expected"], "complete": c["complete"],
+            "study": self.name,
+            "subsystem": self.config.subsystem,
+            "error_measure": self.config.error,
+            "best": None
+            if b is None
+            else {
+                "params": dict(zip(b.names, b.params)),
+                "extras": b.extras,
+                "error": b.error,
+                "sae": b.sae,
+                "iae": b.iae,
+                "level": b.level,
+                "index": b.index,
+                "label": b.label(self.negative),
+                "responsiveness": b.responsiveness,
+                "edge": self.edges(b),
+            },
+            "candidates": c["candidates"],
+            "excluded": c["excluded"],
+            "failed": c["failed"],
+            "diverged": c["diverged"],
+            "ok": c["ok"],
+            "expected": c["expected"],
+            "complete": c["complete"],
             "seconds": self.stats.get("seconds", self.seconds),
-            "levels": [{"level": lv.level, "kind": lv.kind, "accuracy": lv.accuracy, "count": lv.count}
-                       for lv in self.levels],
+            "levels": [
+                {"level": lv.level, "kind": lv.kind, "accuracy": lv.accuracy, "count": lv.count}
+                for lv in self.levels
+            ],
         }
         if self.stats:
             out["run"] = {k: v for k, v in self.stats.items() if k != "seconds"}
@@ -1605,8 +1950,10 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
     if name is None:
         all_ = st.studies()
         if len(all_) != 1:
-            raise ValidationError(f"--study: {len(all_)} studies in {st.where} "
-                                  f"({', '.join(s.name for s in all_) or 'none'}): expected a study name")
+            raise ValidationError(
+                f"--study: {len(all_)} studies in {st.where} "
+                f"({', '.join(s.name for s in all_) or 'none'}): expected a study name"
+            )
         return Study(st, all_[0])
     info = st.get_study(name)
     if info is None:
@@ -1615,7 +1962,9 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
     return Study(st, info)
 
 
-def check_study_name(config: StudyConfig, store: Store | str | Path, name: str | None = None) -> None:
+def check_study_name(
+    config: StudyConfig, store: Store | str | Path, name: str | None = None
+) -> None:
     """Raise :class:`~auvtune.errors.StudyMismatchError` now if ``name`` holds another configuration.
 
     The CLI calls it before the pre-flight calibration so that a wrong
@@ -1668,18 +2017,34 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
     P, X, dropped = refine_candidates(config, centers, lp.accuracy, prev)
     if lp.exclude_from:
         names = [n for n, _ in config.extra_axes()]
-        seen = {(t.params, tuple(t.extras.get(n) for n in names)) for lv in lp.exclude_from for t in study.trials(lv)}
-        keep = np.array([(tuple(p), tuple(X[n][i] for n in names)) not in seen for i, p in enumerate(P.tolist())],
-                        bool)
+        seen = {
+            (t.params, tuple(t.extras.get(n) for n in names))
+            for lv in lp.exclude_from
+            for t in study.trials(lv)
+        }
+        keep = np.array(
+            [
+                (tuple(p), tuple(X[n][i] for n in names)) not in seen
+                for i, p in enumerate(P.tolist())
+            ],
+            bool,
+        )
         P, X = P[keep], {n: v[keep] for n, v in X.items()}
-    info = {"centers": [list(c[0]) + [c[1].get(n) for n, _ in config.extra_axes()] for c in centers],
-            "step": lp.accuracy, "previous_step": prev, "dropped_by_constraint": dropped}
+    info = {
+        "centers": [list(c[0]) + [c[1].get(n) for n, _ in config.extra_axes()] for c in centers],
+        "step": lp.accuracy,
+        "previous_step": prev,
+        "dropped_by_constraint": dropped,
+    }
     return ExplicitSpace(P, X), info, len(P)
 
 
 def _group_best(study: Study, levels, k: int) -> list[Trial]:
     """The ``k`` best distinct candidates over several levels."""
-    rows = sorted((t for lv in levels for t in study.top(k, level=lv)), key=lambda t: (t.error, t.level, t.index))
+    rows = sorted(
+        (t for lv in levels for t in study.top(k, level=lv)),
+        key=lambda t: (t.error, t.level, t.index),
+    )
     out, seen = [], set()
     for t in rows:
         key = (t.params, tuple(sorted(t.extras.items())))
@@ -1712,10 +2077,18 @@ def _schedule(config: StudyConfig, plan: Plan, study: Study):
         group: list[int] = []
         for move in range(config.refine.moves + 1):
             if move == 0:
-                lv = dataclasses.replace(lp, level=L, kind="refine", count=lp.window, centres_from=tuple(prev_group))
+                lv = dataclasses.replace(
+                    lp, level=L, kind="refine", count=lp.window, centres_from=tuple(prev_group)
+                )
             else:
-                lv = dataclasses.replace(lp, level=L, kind="recentre", count=lp.window,
-                                         centres_from=tuple(group), exclude_from=tuple(group))
+                lv = dataclasses.replace(
+                    lp,
+                    level=L,
+                    kind="recentre",
+                    count=lp.window,
+                    centres_from=tuple(group),
+                    exclude_from=tuple(group),
+                )
             space, info, count = _level_space(config, study, plan, lv)
             if space is None or (move > 0 and count == 0):
                 break
@@ -1731,10 +2104,19 @@ def _schedule(config: StudyConfig, plan: Plan, study: Study):
         prev_group = group
 
 
-def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", name: str | None = None, *,
-              executor=None, scheduler: str | None = None, progress: Callable[[Progress], None] | None = None,
-              max_candidates: int = DEFAULT_MAX_CANDIDATES, chunk_size: int | None = None,
-              plan: Plan | None = None, calibrate: bool = True) -> Study:
+def run_study(
+    config: StudyConfig,
+    store: Store | str | Path = "auvtune.db",
+    name: str | None = None,
+    *,
+    executor=None,
+    scheduler: str | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    max_candidates: int = DEFAULT_MAX_CANDIDATES,
+    chunk_size: int | None = None,
+    plan: Plan | None = None,
+    calibrate: bool = True,
+) -> Study:
     """Run (or resume) a study: every candidate designed, simulated and stored (steps 5-11).
 
     Parameters
@@ -1779,8 +2161,15 @@ def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", nam
     owner = new_owner()
     run_id = st.begin_run(info.id, owner, exe.name)
     cfg_dict, ident = config.to_dict(), config.identity()
-    stats = {"evaluated": 0, "design_s": 0.0, "simulate_s": 0.0, "storage_s": 0.0, "decode_s": 0.0,
-             "lost_chunks": 0, "executor": exe.name}
+    stats = {
+        "evaluated": 0,
+        "design_s": 0.0,
+        "simulate_s": 0.0,
+        "storage_s": 0.0,
+        "decode_s": 0.0,
+        "lost_chunks": 0,
+        "executor": exe.name,
+    }
     t_start = time.perf_counter()
     done_before = st.counts(info.id)["total"]
     done = done_before
@@ -1794,8 +2183,18 @@ def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", nam
             stored_here = st.counts(info.id, lp.level)["total"]
             total = st.counts(info.id)["total"] - stored_here + count + sum(remaining.values())
             linfo["kind"] = lp.kind
-            lv = st.ensure_level(info.id, LevelInfo(lp.level, lp.kind, lp.accuracy, count, lp.excluded,
-                                                    min(cs, max(count, 1)), linfo))
+            lv = st.ensure_level(
+                info.id,
+                LevelInfo(
+                    lp.level,
+                    lp.kind,
+                    lp.accuracy,
+                    count,
+                    lp.excluded,
+                    min(cs, max(count, 1)),
+                    linfo,
+                ),
+            )
             pending: dict = {}
             while True:
                 while len(pending) < exe.slots:
@@ -1811,7 +2210,9 @@ def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", nam
                     cc = st.chunk_counts(info.id, lv.level)
                     if cc["todo"] == 0 and cc["claimed"] == 0:
                         break
-                    time.sleep(0.2)  # another process holds the last chunks: wait or take them over
+                    time.sleep(
+                        0.2
+                    )  # another process holds the last chunks: wait or take them over
                     continue
                 handle, (cols, times) = exe.next_done(pending)
                 ch = pending.pop(handle)
@@ -1828,8 +2229,16 @@ def run_study(config: StudyConfig, store: Store | str | Path = "auvtune.db", nam
                     stats["lost_chunks"] += 1
                 if progress is not None:
                     el = time.perf_counter() - t_start
-                    progress(Progress(done, max(total, done), lv.level, len(plan.levels),
-                                      stats["evaluated"] / el if el > 0 else 0.0, el))
+                    progress(
+                        Progress(
+                            done,
+                            max(total, done),
+                            lv.level,
+                            len(plan.levels),
+                            stats["evaluated"] / el if el > 0 else 0.0,
+                            el,
+                        )
+                    )
         state = "complete"
     except BaseException:
         state = "interrupted"

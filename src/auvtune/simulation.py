@@ -37,10 +37,22 @@ def check_params(subsystem: str, params) -> np.ndarray:
     return p
 
 
-def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
-             eta: float = DEFAULT_ETA, phi: float = DEFAULT_PHI,
-             settings: Settings = Settings(), record: int = 0, disturbance=None,
-             thrusters=None, current=None, noise=None, vehicles=None) -> BatchResult:
+def simulate(
+    vehicle: Vehicle,
+    subsystem: str,
+    params,
+    ref: refmod.Reference,
+    *,
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    settings: Settings = Settings(),
+    record: int = 0,
+    disturbance=None,
+    thrusters=None,
+    current=None,
+    noise=None,
+    vehicles=None,
+) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
     Parameters
@@ -57,8 +69,15 @@ def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
         sample); the controllers are designed on ``vehicle``.
     """
     p = check_params(subsystem, params)
-    kw = dict(settings=settings, record=record, disturbance=disturbance, thrusters=thrusters, current=current,
-              noise=noise, vehicles=vehicles)
+    kw = dict(
+        settings=settings,
+        record=record,
+        disturbance=disturbance,
+        thrusters=thrusters,
+        current=current,
+        noise=noise,
+        vehicles=vehicles,
+    )
     if subsystem == "surge":
         return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref, **kw)
     return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi, **kw)
@@ -66,4 +85,6 @@ def simulate(vehicle: Vehicle, subsystem: str, params, ref: refmod.Reference, *,
 
 def trajectory_columns(subsystem: str) -> tuple[str, ...]:
     force = {"surge": "X", "heading": "N", "diving": "Z"}[subsystem]
-    return ("t", "desired", "actual") + STATE_NAMES[subsystem] + (force, "f1", "f2", "f3", "f4", "f5")
+    return (
+        ("t", "desired", "actual") + STATE_NAMES[subsystem] + (force, "f1", "f2", "f3", "f4", "f5")
+    )

@@ -35,8 +35,8 @@ import sqlite3
 import threading
 import time
 import uuid
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -50,9 +50,23 @@ from .errors import AuvtuneError, StudyMismatchError, ValidationError
 #: through one force F with f_i = a_i F (the allocation column recorded in the
 #: study's configuration), so each thruster's figure follows from these.
 TRIAL_COLUMNS = (
-    "p1", "p2", "p3", "p4", "eta", "phi", "omega_o",
-    "sae", "iae", "responsiveness", "normalised_responsiveness", "excluded_samples",
-    "status", "reason", "thrust_peak", "thrust_tv", "thrust_int_sq",
+    "p1",
+    "p2",
+    "p3",
+    "p4",
+    "eta",
+    "phi",
+    "omega_o",
+    "sae",
+    "iae",
+    "responsiveness",
+    "normalised_responsiveness",
+    "excluded_samples",
+    "status",
+    "reason",
+    "thrust_peak",
+    "thrust_tv",
+    "thrust_int_sq",
 )
 STATUS_TEXT = {0: "ok", 1: "design-failed", 2: "diverged"}
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
@@ -147,8 +161,18 @@ def config_diff(old: dict, new: dict, prefix: str = "") -> list[str]:
 
 
 #: Order in which differences are reported (the most telling first).
-_DIFF_ORDER = ("subsystem", "grid", "refine", "reference", "objective", "controller", "engine", "vehicle",
-               "auvtune_version", "allocation")
+_DIFF_ORDER = (
+    "subsystem",
+    "grid",
+    "refine",
+    "reference",
+    "objective",
+    "controller",
+    "engine",
+    "vehicle",
+    "auvtune_version",
+    "allocation",
+)
 #: Notes that do not change the trials and so never make two studies differ.
 _NOT_IDENTITY = ("description", "table2")
 
@@ -158,7 +182,9 @@ def _mismatch(name: str, where: str, old: dict, new: dict) -> StudyMismatchError
         top = path.split(".")[0]
         return (_DIFF_ORDER.index(top) if top in _DIFF_ORDER else len(_DIFF_ORDER), path)
 
-    diff = sorted((p for p in config_diff(old, new) if p.split(".")[0] not in _NOT_IDENTITY), key=rank)
+    diff = sorted(
+        (p for p in config_diff(old, new) if p.split(".")[0] not in _NOT_IDENTITY), key=rank
+    )
     diff = diff or ["identity"]
     first = diff[0]
 
@@ -168,7 +194,11 @@ def _mismatch(name: str, where: str, old: dict, new: dict) -> StudyMismatchError
         s = repr(d)
         return s if len(s) <= 60 else s[:57] + "..."
 
-    more = f" (and {len(diff) - 1} more: {', '.join(diff[1:4])}{', ...' if len(diff) > 4 else ''})" if len(diff) > 1 else ""
+    more = (
+        f" (and {len(diff) - 1} more: {', '.join(diff[1:4])}{', ...' if len(diff) > 4 else ''})"
+        if len(diff) > 1
+        else ""
+    )
     return StudyMismatchError(
         f"study {name!r} in {where}: {first} = {get(new)} requested but {get(old)} stored{more}: "
         "expected the configuration the study was created with (use another --study name or --db)"
@@ -213,8 +243,9 @@ class Store(abc.ABC):
         """Levels of a study in order."""
 
     @abc.abstractmethod
-    def claim(self, study: int, level: int, owner: str, n: int = 1,
-              lease: float = DEFAULT_LEASE) -> list[Chunk]:
+    def claim(
+        self, study: int, level: int, owner: str, n: int = 1, lease: float = DEFAULT_LEASE
+    ) -> list[Chunk]:
         """Claim up to ``n`` chunks: 'todo' ones first, then stale claims of others."""
 
     @abc.abstractmethod
@@ -222,8 +253,15 @@ class Store(abc.ABC):
         """Give back every chunk ``owner`` claimed but did not write; returns how many."""
 
     @abc.abstractmethod
-    def write_chunk(self, study: int, chunk: Chunk, owner: str, idx: np.ndarray,
-                    cols: dict, lease: float = DEFAULT_LEASE) -> bool:
+    def write_chunk(
+        self,
+        study: int,
+        chunk: Chunk,
+        owner: str,
+        idx: np.ndarray,
+        cols: dict,
+        lease: float = DEFAULT_LEASE,
+    ) -> bool:
         """Record a chunk's trials and mark it done, atomically.
 
         Returns ``False`` (and writes nothing) when ``owner`` no longer holds
@@ -353,8 +391,10 @@ CREATE TABLE IF NOT EXISTS trials (
     UNIQUE (study_id, level, idx)
 );
 """
-_INSERT = (f"INSERT INTO trials (study_id, level, idx, {', '.join(TRIAL_COLUMNS)}) VALUES "
-           f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})")
+_INSERT = (
+    f"INSERT INTO trials (study_id, level, idx, {', '.join(TRIAL_COLUMNS)}) VALUES "
+    f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})"
+)
 
 
 class SQLiteStore(Store):
@@ -380,21 +420,26 @@ class SQLiteStore(Store):
         if self.path != ":memory:":
             p = Path(self.path)
             if not create and not p.exists():
-                raise ValidationError(f"--db = '{p}': not found: expected an existing results database")
+                raise ValidationError(
+                    f"--db = '{p}': not found: expected an existing results database"
+                )
             if p.exists() and p.is_dir():
                 raise ValidationError(f"--db = '{p}': is a directory: expected a database file")
             if not p.parent.exists():
                 raise ValidationError(f"--db = '{p}': directory '{p.parent}' does not exist")
         try:
-            self.con = sqlite3.connect(self.path, timeout=timeout, isolation_level=None,
-                                       check_same_thread=False)
+            self.con = sqlite3.connect(
+                self.path, timeout=timeout, isolation_level=None, check_same_thread=False
+            )
             self.con.execute("PRAGMA journal_mode=WAL")
             self.con.execute("PRAGMA synchronous=NORMAL")
             self._lock = threading.RLock()
             # CREATE ... IF NOT EXISTS is idempotent, so racing creators are harmless
             self.con.executescript(_SCHEMA)
         except sqlite3.DatabaseError as exc:
-            raise StoreError(f"--db = '{self.path}': {exc}: expected an auvtune results database (SQLite)") from None
+            raise StoreError(
+                f"--db = '{self.path}': {exc}: expected an auvtune results database (SQLite)"
+            ) from None
 
     # a transaction that takes the write lock at once (no upgrade deadlocks)
     class _Tx:
@@ -435,25 +480,35 @@ class SQLiteStore(Store):
 
     def open_study(self, name, config, identity, version):
         with self._tx() as c:
-            row = c.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
-                            (name,)).fetchone()
+            row = c.execute(
+                "SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                (name,),
+            ).fetchone()
             if row is None:
-                c.execute("INSERT INTO studies (name, identity, config, version, created) VALUES (?, ?, ?, ?, ?)",
-                          (name, identity, _canonical(config), version, time.time()))
-                row = c.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
-                                (name,)).fetchone()
+                c.execute(
+                    "INSERT INTO studies (name, identity, config, version, created) VALUES (?, ?, ?, ?, ?)",
+                    (name, identity, _canonical(config), version, time.time()),
+                )
+                row = c.execute(
+                    "SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                    (name,),
+                ).fetchone()
         info = self._info(row)
         if info.identity != identity:
             raise _mismatch(name, self.where, info.config, config)
         return info
 
     def get_study(self, name):
-        row = self.con.execute("SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
-                               (name,)).fetchone()
+        row = self.con.execute(
+            "SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+            (name,),
+        ).fetchone()
         return None if row is None else self._info(row)
 
     def studies(self):
-        rows = self.con.execute("SELECT id, name, identity, config, version, created FROM studies ORDER BY id").fetchall()
+        rows = self.con.execute(
+            "SELECT id, name, identity, config, version, created FROM studies ORDER BY id"
+        ).fetchall()
         return [self._info(r) for r in rows]
 
     # -- levels ----------------------------------------------------------------
@@ -463,98 +518,146 @@ class SQLiteStore(Store):
 
     def ensure_level(self, study, level):
         with self._tx() as c:
-            row = c.execute("SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
-                            "WHERE study_id = ? AND level = ?", (study, level.level)).fetchone()
+            row = c.execute(
+                "SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
+                "WHERE study_id = ? AND level = ?",
+                (study, level.level),
+            ).fetchone()
             if row is None:
-                c.execute("INSERT INTO levels VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
-                          (study, level.level, level.kind, level.accuracy, level.count, level.excluded,
-                           level.chunk_size, _canonical(level.info)))
+                c.execute(
+                    "INSERT INTO levels VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        study,
+                        level.level,
+                        level.kind,
+                        level.accuracy,
+                        level.count,
+                        level.excluded,
+                        level.chunk_size,
+                        _canonical(level.info),
+                    ),
+                )
                 cs = level.chunk_size
-                c.executemany("INSERT INTO chunks VALUES (?, ?, ?, ?, ?, 'todo', NULL, NULL)",
-                              ((study, level.level, j, j * cs, min((j + 1) * cs, level.count))
-                               for j in range(level.n_chunks)))
+                c.executemany(
+                    "INSERT INTO chunks VALUES (?, ?, ?, ?, ?, 'todo', NULL, NULL)",
+                    (
+                        (study, level.level, j, j * cs, min((j + 1) * cs, level.count))
+                        for j in range(level.n_chunks)
+                    ),
+                )
                 return level
         stored = self._level(row)
         _check_level(self.where, stored, level)
         return stored
 
     def levels(self, study):
-        rows = self.con.execute("SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
-                                "WHERE study_id = ? ORDER BY level", (study,)).fetchall()
+        rows = self.con.execute(
+            "SELECT level, kind, accuracy, count, excluded, chunk_size, info FROM levels "
+            "WHERE study_id = ? ORDER BY level",
+            (study,),
+        ).fetchall()
         return [self._level(r) for r in rows]
 
     # -- chunks ------------------------------------------------------------------
     def claim(self, study, level, owner, n=1, lease=DEFAULT_LEASE):
         now = time.time()
         with self._tx() as c:
-            rows = c.execute("SELECT chunk, lo, hi FROM chunks WHERE study_id = ? AND level = ? AND state = 'todo' "
-                             "ORDER BY chunk LIMIT ?", (study, level, n)).fetchall()
+            rows = c.execute(
+                "SELECT chunk, lo, hi FROM chunks WHERE study_id = ? AND level = ? AND state = 'todo' "
+                "ORDER BY chunk LIMIT ?",
+                (study, level, n),
+            ).fetchall()
             if len(rows) < n:
                 for chunk, lo, hi, other, until in c.execute(
-                        "SELECT chunk, lo, hi, owner, lease FROM chunks WHERE study_id = ? AND level = ? "
-                        "AND state = 'claimed' AND owner != ? ORDER BY chunk", (study, level, owner)).fetchall():
+                    "SELECT chunk, lo, hi, owner, lease FROM chunks WHERE study_id = ? AND level = ? "
+                    "AND state = 'claimed' AND owner != ? ORDER BY chunk",
+                    (study, level, owner),
+                ).fetchall():
                     if len(rows) >= n:
                         break
                     if until < now or not owner_alive(other):
                         rows.append((chunk, lo, hi))
-            c.executemany("UPDATE chunks SET state = 'claimed', owner = ?, lease = ? "
-                          "WHERE study_id = ? AND level = ? AND chunk = ?",
-                          [(owner, now + lease, study, level, r[0]) for r in rows])
+            c.executemany(
+                "UPDATE chunks SET state = 'claimed', owner = ?, lease = ? "
+                "WHERE study_id = ? AND level = ? AND chunk = ?",
+                [(owner, now + lease, study, level, r[0]) for r in rows],
+            )
         return [Chunk(level, r[0], r[1], r[2]) for r in rows]
 
     def release(self, study, owner):
         with self._tx() as c:
-            cur = c.execute("UPDATE chunks SET state = 'todo', owner = NULL, lease = NULL "
-                            "WHERE study_id = ? AND owner = ? AND state = 'claimed'", (study, owner))
+            cur = c.execute(
+                "UPDATE chunks SET state = 'todo', owner = NULL, lease = NULL "
+                "WHERE study_id = ? AND owner = ? AND state = 'claimed'",
+                (study, owner),
+            )
             return cur.rowcount
 
     def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
         idx = np.asarray(idx, np.int64)
-        if len(idx) != chunk.hi - chunk.lo or (len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)):
-            raise StoreError(f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})")
+        if len(idx) != chunk.hi - chunk.lo or (
+            len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)
+        ):
+            raise StoreError(
+                f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})"
+            )
         lists = _row_lists(idx, cols)
         n = len(idx)
         head = [study] * n, [chunk.level] * n
         rows = zip(*head, *lists)
         try:
             with self._tx() as c:
-                cur = c.execute("UPDATE chunks SET state = 'done', lease = NULL WHERE study_id = ? AND level = ? "
-                                "AND chunk = ? AND state = 'claimed' AND owner = ?",
-                                (study, chunk.level, chunk.chunk, owner))
+                cur = c.execute(
+                    "UPDATE chunks SET state = 'done', lease = NULL WHERE study_id = ? AND level = ? "
+                    "AND chunk = ? AND state = 'claimed' AND owner = ?",
+                    (study, chunk.level, chunk.chunk, owner),
+                )
                 if cur.rowcount != 1:
                     raise _LostClaim
                 c.executemany(_INSERT, rows)
-                c.execute("UPDATE chunks SET lease = ? WHERE study_id = ? AND owner = ? AND state = 'claimed'",
-                          (time.time() + lease, study, owner))
+                c.execute(
+                    "UPDATE chunks SET lease = ? WHERE study_id = ? AND owner = ? AND state = 'claimed'",
+                    (time.time() + lease, study, owner),
+                )
         except _LostClaim:
             return False
         except sqlite3.IntegrityError as exc:
-            raise StoreError(f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: {exc}: "
-                             "expected every candidate to be recorded once") from None
+            raise StoreError(
+                f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: {exc}: "
+                "expected every candidate to be recorded once"
+            ) from None
         return True
 
     def chunk_counts(self, study, level):
         out = {"todo": 0, "claimed": 0, "done": 0}
-        for state, n in self.con.execute("SELECT state, COUNT(*) FROM chunks WHERE study_id = ? AND level = ? "
-                                         "GROUP BY state", (study, level)):
+        for state, n in self.con.execute(
+            "SELECT state, COUNT(*) FROM chunks WHERE study_id = ? AND level = ? GROUP BY state",
+            (study, level),
+        ):
             out[state] = n
         return out
 
     # -- runs --------------------------------------------------------------------
     def begin_run(self, study, owner, executor):
         with self._tx() as c:
-            cur = c.execute("INSERT INTO runs (study_id, owner, executor, started, state) VALUES (?, ?, ?, ?, 'running')",
-                            (study, owner, executor, time.time()))
+            cur = c.execute(
+                "INSERT INTO runs (study_id, owner, executor, started, state) VALUES (?, ?, ?, ?, 'running')",
+                (study, owner, executor, time.time()),
+            )
             return cur.lastrowid
 
     def end_run(self, run, evaluated, seconds, state):
         with self._tx() as c:
-            c.execute("UPDATE runs SET finished = ?, evaluated = ?, seconds = ?, state = ? WHERE id = ?",
-                      (time.time(), evaluated, seconds, state, run))
+            c.execute(
+                "UPDATE runs SET finished = ?, evaluated = ?, seconds = ?, state = ? WHERE id = ?",
+                (time.time(), evaluated, seconds, state, run),
+            )
 
     def runs(self, study):
         cols = ("owner", "executor", "started", "finished", "evaluated", "seconds", "state")
-        rows = self.con.execute(f"SELECT {', '.join(cols)} FROM runs WHERE study_id = ? ORDER BY id", (study,))
+        rows = self.con.execute(
+            f"SELECT {', '.join(cols)} FROM runs WHERE study_id = ? ORDER BY id", (study,)
+        )
         return [dict(zip(cols, r)) for r in rows]
 
     # -- queries -----------------------------------------------------------------
@@ -570,8 +673,11 @@ class SQLiteStore(Store):
         if level is not None:
             where += " AND level = ?"
             args.append(level)
-        cur = self.con.execute(f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} "
-                               f"ORDER BY {by} ASC, level ASC, idx ASC LIMIT ?", (*args, int(k)))
+        cur = self.con.execute(
+            f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} "
+            f"ORDER BY {by} ASC, level ASC, idx ASC LIMIT ?",
+            (*args, int(k)),
+        )
         return list(self._dicts(cur))
 
     def counts(self, study, level=None):
@@ -580,7 +686,9 @@ class SQLiteStore(Store):
             where += " AND level = ?"
             args.append(level)
         out = {"ok": 0, "design-failed": 0, "diverged": 0}
-        for s, n in self.con.execute(f"SELECT status, COUNT(*) FROM trials WHERE {where} GROUP BY status", args):
+        for s, n in self.con.execute(
+            f"SELECT status, COUNT(*) FROM trials WHERE {where} GROUP BY status", args
+        ):
             out[s] = n
         out["total"] = sum(out.values())
         return out
@@ -592,7 +700,9 @@ class SQLiteStore(Store):
             args.append(level)
         # a separate cursor, fetched in pages, so an export never holds the table
         cur = self.con.cursor()
-        cur.execute(f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} ORDER BY level, idx", args)
+        cur.execute(
+            f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} ORDER BY level, idx", args
+        )
         while True:
             page = cur.fetchmany(5000)
             if not page:
@@ -605,9 +715,12 @@ class _LostClaim(Exception):
 
 
 def _check_level(where: str, stored: LevelInfo, new: LevelInfo) -> None:
-    same = (stored.kind == new.kind and stored.count == new.count
-            and math.isclose(stored.accuracy, new.accuracy, rel_tol=1e-12, abs_tol=0.0)
-            and _canonical(stored.info.get("centers")) == _canonical(new.info.get("centers")))
+    same = (
+        stored.kind == new.kind
+        and stored.count == new.count
+        and math.isclose(stored.accuracy, new.accuracy, rel_tol=1e-12, abs_tol=0.0)
+        and _canonical(stored.info.get("centers")) == _canonical(new.info.get("centers"))
+    )
     if not same:
         raise StoreError(
             f"{where}: level {new.level} stored as {stored.kind} with {stored.count} candidates at accuracy "
@@ -637,8 +750,14 @@ class MemoryStore(Store):
         with self._lock:
             info = self._studies.get(name)
             if info is None:
-                info = StudyInfo(len(self._studies) + 1, name, identity, json.loads(_canonical(config)),
-                                 version, time.time())
+                info = StudyInfo(
+                    len(self._studies) + 1,
+                    name,
+                    identity,
+                    json.loads(_canonical(config)),
+                    version,
+                    time.time(),
+                )
                 self._studies[name] = info
         if info.identity != identity:
             raise _mismatch(name, self.where, info.config, config)
@@ -659,8 +778,12 @@ class MemoryStore(Store):
                 cs = level.chunk_size
                 for j in range(level.n_chunks):
                     self._chunks[(study, level.level, j)] = {
-                        "lo": j * cs, "hi": min((j + 1) * cs, level.count), "state": "todo",
-                        "owner": None, "lease": None}
+                        "lo": j * cs,
+                        "hi": min((j + 1) * cs, level.count),
+                        "state": "todo",
+                        "owner": None,
+                        "lease": None,
+                    }
                 return level
         _check_level(self.where, stored, level)
         return stored
@@ -669,7 +792,9 @@ class MemoryStore(Store):
         return [v for (s, _), v in sorted(self._levels.items()) if s == study]
 
     def _level_chunks(self, study, level):
-        return sorted((k[2], v) for k, v in self._chunks.items() if k[0] == study and k[1] == level)
+        return sorted(
+            (k[2], v) for k, v in self._chunks.items() if k[0] == study and k[1] == level
+        )
 
     def claim(self, study, level, owner, n=1, lease=DEFAULT_LEASE):
         now = time.time()
@@ -680,7 +805,11 @@ class MemoryStore(Store):
                 for j, c in chunks:
                     if len(picked) >= n:
                         break
-                    if c["state"] == "claimed" and c["owner"] != owner and (c["lease"] < now or not owner_alive(c["owner"])):
+                    if (
+                        c["state"] == "claimed"
+                        and c["owner"] != owner
+                        and (c["lease"] < now or not owner_alive(c["owner"]))
+                    ):
                         picked.append((j, c))
             for _, c in picked:
                 c.update(state="claimed", owner=owner, lease=now + lease)
@@ -697,8 +826,12 @@ class MemoryStore(Store):
 
     def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
         idx = np.asarray(idx, np.int64)
-        if len(idx) != chunk.hi - chunk.lo or (len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)):
-            raise StoreError(f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})")
+        if len(idx) != chunk.hi - chunk.lo or (
+            len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)
+        ):
+            raise StoreError(
+                f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})"
+            )
         lists = _row_lists(idx, cols)
         with self._lock:
             c = self._chunks.get((study, chunk.level, chunk.chunk))
@@ -706,8 +839,10 @@ class MemoryStore(Store):
                 return False
             keys = [(study, chunk.level, i) for i in lists[0]]
             if any(k in self._trials for k in keys) or len(set(keys)) != len(keys):
-                raise StoreError(f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: duplicate index: "
-                                 "expected every candidate to be recorded once")
+                raise StoreError(
+                    f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: duplicate index: "
+                    "expected every candidate to be recorded once"
+                )
             for j, key in enumerate(keys):
                 row = {"level": chunk.level, "idx": key[2]}
                 for ci, name in enumerate(TRIAL_COLUMNS):
@@ -727,19 +862,36 @@ class MemoryStore(Store):
 
     def begin_run(self, study, owner, executor):
         with self._lock:
-            self._runs.append({"study": study, "owner": owner, "executor": executor, "started": time.time(),
-                               "finished": None, "evaluated": None, "seconds": None, "state": "running"})
+            self._runs.append(
+                {
+                    "study": study,
+                    "owner": owner,
+                    "executor": executor,
+                    "started": time.time(),
+                    "finished": None,
+                    "evaluated": None,
+                    "seconds": None,
+                    "state": "running",
+                }
+            )
             return len(self._runs) - 1
 
     def end_run(self, run, evaluated, seconds, state):
-        self._runs[run].update(finished=time.time(), evaluated=evaluated, seconds=seconds, state=state)
+        self._runs[run].update(
+            finished=time.time(), evaluated=evaluated, seconds=seconds, state=state
+        )
 
     def runs(self, study):
-        return [{k: v for k, v in r.items() if k != "study"} for r in self._runs if r["study"] == study]
+        return [
+            {k: v for k, v in r.items() if k != "study"} for r in self._runs if r["study"] == study
+        ]
 
     def _select(self, study, level):
-        return [r for (s, lv, _), r in sorted(self._trials.items())
-                if s == study and (level is None or lv == level)]
+        return [
+            r
+            for (s, lv, _), r in sorted(self._trials.items())
+            if s == study and (level is None or lv == level)
+        ]
 
     def top(self, study, k, by="sae", level=None):
         by = _check_by(by)
@@ -759,7 +911,7 @@ class MemoryStore(Store):
             yield dict(r)
 
 
-def open_store(store: "Store | str | Path", create: bool = True) -> Store:
+def open_store(store: Store | str | Path, create: bool = True) -> Store:
     """A :class:`Store` from a store or a path (SQLite file)."""
     if isinstance(store, Store):
         return store

@@ -21,7 +21,7 @@ noise variance estimated from the residuals, and check the Jacobian's rank
 Finite-difference Jacobian columns and k-step predictions are candidates of a
 batched engine call, not separate simulations.
 
-What the data can determine (issue 5; docs/sysid.md): only the effective
+What the data can determine (docs/sysid.md): only the effective
 masses and inertias ``m - X_udot``, ``I_z - N_rdot``... (m is fixed) and
 ``W z_b``; sway is never driven directly (eq. 9's Y row is zero), so its
 derivatives appear only as ratios to ``m - Y_vdot``; from r and psi alone
@@ -66,10 +66,18 @@ from .vehicle import SCHEMA, Vehicle, default_vehicle, vehicle_to_array
 #: pressure depth sensor 1 cm. Used by :func:`experiment` and the Table 1
 #: reproduction; the estimators never assume it (they estimate the noise).
 REALISTIC_NOISE = {
-    "x_n": 0.1, "y_n": 0.1, "z_n": 0.01,
-    "phi": math.radians(0.5), "theta": math.radians(0.5), "psi": math.radians(0.5),
-    "u": 0.01, "v": 0.01, "w": 0.01,
-    "p": 0.01, "q": 0.01, "r": 0.01,
+    "x_n": 0.1,
+    "y_n": 0.1,
+    "z_n": 0.01,
+    "phi": math.radians(0.5),
+    "theta": math.radians(0.5),
+    "psi": math.radians(0.5),
+    "u": 0.01,
+    "v": 0.01,
+    "w": 0.01,
+    "p": 0.01,
+    "q": 0.01,
+    "r": 0.01,
 }
 EXCITATIONS = ("steps", "prbs", "multisine")
 METHODS = ("sim", "pem")
@@ -87,10 +95,18 @@ _FIXED_ALWAYS = ("m", "g")
 
 
 # ================================================================ BLAS threads
-_BLAS_SET = ("scipy_openblas_set_num_threads64_", "scipy_openblas_set_num_threads",
-             "openblas_set_num_threads64_", "openblas_set_num_threads")
-_BLAS_GET = ("scipy_openblas_get_num_threads64_", "scipy_openblas_get_num_threads",
-             "openblas_get_num_threads64_", "openblas_get_num_threads")
+_BLAS_SET = (
+    "scipy_openblas_set_num_threads64_",
+    "scipy_openblas_set_num_threads",
+    "openblas_set_num_threads64_",
+    "openblas_set_num_threads",
+)
+_BLAS_GET = (
+    "scipy_openblas_get_num_threads64_",
+    "scipy_openblas_get_num_threads",
+    "openblas_get_num_threads64_",
+    "openblas_get_num_threads",
+)
 
 
 @functools.lru_cache(maxsize=1)
@@ -152,18 +168,34 @@ class _one_blas_thread:
 class _Expr:
     """A parameter expression such as ``Y_r * N_v / (m - Y_vdot)`` (+ - * / only)."""
 
-    _NODES = (ast.Expression, ast.BinOp, ast.UnaryOp, ast.Name, ast.Constant, ast.Load,
-              ast.Add, ast.Sub, ast.Mult, ast.Div, ast.USub, ast.UAdd)
+    _NODES = (
+        ast.Expression,
+        ast.BinOp,
+        ast.UnaryOp,
+        ast.Name,
+        ast.Constant,
+        ast.Load,
+        ast.Add,
+        ast.Sub,
+        ast.Mult,
+        ast.Div,
+        ast.USub,
+        ast.UAdd,
+    )
 
     def __init__(self, text: str):
         try:
             tree = ast.parse(text, mode="eval")
         except SyntaxError:
-            raise ValidationError(f"expression {text!r}: expected arithmetic of parameter names") from None
+            raise ValidationError(
+                f"expression {text!r}: expected arithmetic of parameter names"
+            ) from None
         for node in ast.walk(tree):
             if not isinstance(node, self._NODES):
-                raise ValidationError(f"expression {text!r}: {type(node).__name__} not allowed: "
-                                      "expected + - * / of parameter names and numbers")
+                raise ValidationError(
+                    f"expression {text!r}: {type(node).__name__} not allowed: "
+                    "expected + - * / of parameter names and numbers"
+                )
         self.text = text
         self.names = frozenset(n.id for n in ast.walk(tree) if isinstance(n, ast.Name))
         self._code = compile(tree, "<combination>", "eval")
@@ -234,7 +266,16 @@ class GreyBoxModel:
 
 def _check_model(name: str, d: dict) -> GreyBoxModel:
     where = f"sysid_models.toml: {name}"
-    for key in ("title", "inputs", "states", "outputs", "parameters", "free", "excitation", "table1"):
+    for key in (
+        "title",
+        "inputs",
+        "states",
+        "outputs",
+        "parameters",
+        "free",
+        "excitation",
+        "table1",
+    ):
         if key not in d:
             raise ValidationError(f"{where}: missing key '{key}'")
     for i in d["inputs"]:
@@ -245,7 +286,9 @@ def _check_model(name: str, d: dict) -> GreyBoxModel:
             raise ValidationError(f"{where}: state {s!r}: expected one of {', '.join(FULL_STATE)}")
     for p in list(d["parameters"]) + list(d.get("overrides", {})):
         if p not in _VEHICLE_FIELDS or p in _FIXED_ALWAYS:
-            raise ValidationError(f"{where}: parameter {p!r}: expected a vehicle field other than m, g")
+            raise ValidationError(
+                f"{where}: parameter {p!r}: expected a vehicle field other than m, g"
+            )
     for p in d["free"]:
         if p not in d["parameters"]:
             raise ValidationError(f"{where}.free: {p!r}: expected one of its parameters")
@@ -253,12 +296,23 @@ def _check_model(name: str, d: dict) -> GreyBoxModel:
     for c in combos:
         unknown = c.variables - set(_VEHICLE_FIELDS) - {"W"}
         if unknown:
-            raise ValidationError(f"{where}: combination {c.name!r}: unknown names {sorted(unknown)}")
+            raise ValidationError(
+                f"{where}: combination {c.name!r}: unknown names {sorted(unknown)}"
+            )
     return GreyBoxModel(
-        name=name, title=d["title"], equations=d.get("equations", ""), inputs=tuple(d["inputs"]),
-        states=tuple(d["states"]), outputs=tuple(d["outputs"]), parameters=tuple(d["parameters"]),
-        free=tuple(d["free"]), overrides=dict(d.get("overrides", {})), combinations=combos,
-        excitation=dict(d["excitation"]), table1=dict(d["table1"]))
+        name=name,
+        title=d["title"],
+        equations=d.get("equations", ""),
+        inputs=tuple(d["inputs"]),
+        states=tuple(d["states"]),
+        outputs=tuple(d["outputs"]),
+        parameters=tuple(d["parameters"]),
+        free=tuple(d["free"]),
+        overrides=dict(d.get("overrides", {})),
+        combinations=combos,
+        excitation=dict(d["excitation"]),
+        table1=dict(d["table1"]),
+    )
 
 
 @functools.lru_cache(maxsize=1)
@@ -300,7 +354,9 @@ def fit_percent(y, yhat) -> np.ndarray | float:
     y = np.asarray(y, float)
     yh = np.asarray(yhat, float)
     if y.shape != yh.shape:
-        raise ValidationError(f"fit_percent: shapes {y.shape} and {yh.shape}: expected equal shapes")
+        raise ValidationError(
+            f"fit_percent: shapes {y.shape} and {yh.shape}: expected equal shapes"
+        )
     num = np.linalg.norm(y - yh, axis=0)
     den = np.linalg.norm(y - y.mean(axis=0), axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -320,7 +376,9 @@ def _lfsr_prbs(n_bits: int, rng) -> np.ndarray:
     return out
 
 
-def excitation_signal(kind: str, t: np.ndarray, amplitude: float, hold: float, band, rng) -> np.ndarray:
+def excitation_signal(
+    kind: str, t: np.ndarray, amplitude: float, hold: float, band, rng
+) -> np.ndarray:
     """An input signal sampled at ``t``.
 
     * ``steps``: piecewise constant, levels from {-1, -1/2, 0, 1/2, 1} x amplitude,
@@ -344,7 +402,7 @@ def excitation_signal(kind: str, t: np.ndarray, amplitude: float, hold: float, b
                 lv = rng.choice(levels)
             last = lv
             j = int(np.searchsorted(t, t[0] + t0 + d - 1e-12))
-            out[k:max(j, k + 1)] = lv * amplitude
+            out[k : max(j, k + 1)] = lv * amplitude
             k = max(j, k + 1)
             t0 += d
         return out
@@ -375,7 +433,9 @@ def noise_levels(noise, outputs) -> dict:
                 k, _, v = part.partition("=")
                 k = k.strip()
                 if k not in outputs:
-                    raise ValidationError(f"noise {part!r}: output {k!r}: expected one of {', '.join(outputs)}")
+                    raise ValidationError(
+                        f"noise {part!r}: output {k!r}: expected one of {', '.join(outputs)}"
+                    )
                 try:
                     out[k] = float(v)
                 except ValueError:
@@ -385,7 +445,9 @@ def noise_levels(noise, outputs) -> dict:
             try:
                 noise = float(s)
             except ValueError:
-                raise ValidationError(f"noise = {noise!r}: expected a number, 'realistic' or OUTPUT=STD,...") from None
+                raise ValidationError(
+                    f"noise = {noise!r}: expected a number, 'realistic' or OUTPUT=STD,..."
+                ) from None
     if isinstance(noise, dict):
         out = {o: float(noise.get(o, 0.0)) for o in outputs}
     else:
@@ -402,10 +464,20 @@ def _model_vehicle(vehicle: Vehicle, model: GreyBoxModel, values: dict | None = 
     return dataclasses.replace(vehicle, **{**(values or {}), **model.overrides})
 
 
-def experiment(model, vehicle: Vehicle | None = None, *, excitation: str = "prbs",
-               duration: float | None = None, rate: float = 50.0, noise="realistic",
-               seed: int = 0, amplitude: dict | None = None, pwm: bool = False,
-               curve: ThrustCurve | None = None, substeps: int = 4) -> Experiment:
+def experiment(
+    model,
+    vehicle: Vehicle | None = None,
+    *,
+    excitation: str = "prbs",
+    duration: float | None = None,
+    rate: float = 50.0,
+    noise="realistic",
+    seed: int = 0,
+    amplitude: dict | None = None,
+    pwm: bool = False,
+    curve: ThrustCurve | None = None,
+    substeps: int = 4,
+) -> Experiment:
     """A synthetic experiment: excite a model, simulate it, add sensor noise.
 
     Parameters
@@ -452,14 +524,17 @@ def experiment(model, vehicle: Vehicle | None = None, *, excitation: str = "prbs
     amps = dict(m.excitation["amplitude"])
     for k, a in (amplitude or {}).items():
         if k not in m.inputs:
-            raise ValidationError(f"amplitude {k!r}: expected one of the model's inputs {', '.join(m.inputs)}")
+            raise ValidationError(
+                f"amplitude {k!r}: expected one of the model's inputs {', '.join(m.inputs)}"
+            )
         amps[k] = float(a)
     ss = np.random.SeedSequence(int(seed))
     streams = [np.random.default_rng(s) for s in ss.spawn(len(m.inputs) + 1)]
     tau = np.zeros((K + 1, 6))
     for i, name in enumerate(m.inputs):
-        tau[:, FORCES.index(name)] = excitation_signal(excitation, t, amps[name], m.excitation["hold"],
-                                                       m.excitation["band"], streams[i])
+        tau[:, FORCES.index(name)] = excitation_signal(
+            excitation, t, amps[name], m.excitation["hold"], m.excitation["band"], streams[i]
+        )
     if pwm:
         from .allocation import allocation_matrix
 
@@ -471,10 +546,13 @@ def experiment(model, vehicle: Vehicle | None = None, *, excitation: str = "prbs
     idx = [FORCES.index(i) for i in m.inputs]
     applied[:, idx] = tau[:, idx]  # the model is the subsystem driven by its own inputs
     truev = _model_vehicle(v, m)
-    _, rec, status = simulate_open_loop(truev, applied[None], dt, record=1,
-                                        settings=Settings(dt=dt, substeps=substeps, bound=1e8))
+    _, rec, status = simulate_open_loop(
+        truev, applied[None], dt, record=1, settings=Settings(dt=dt, substeps=substeps, bound=1e8)
+    )
     if status[0] != 0:
-        raise ValidationError(f"experiment {m.name}: the simulation diverged: expected smaller input amplitudes")
+        raise ValidationError(
+            f"experiment {m.name}: the simulation diverged: expected smaller input amplitudes"
+        )
     states = rec[0, :, :12]
     sig = noise_levels(noise, m.outputs)
     rng = streams[-1]
@@ -483,11 +561,23 @@ def experiment(model, vehicle: Vehicle | None = None, *, excitation: str = "prbs
         y = states[:, FULL_STATE.index(o)].copy()
         clean[o] = y
         outs[o] = y + sig[o] * rng.standard_normal(K + 1)
-    truth = {"parameters": {p: getattr(v, p) for p in m.parameters}, "overrides": dict(m.overrides),
-             "outputs": clean, "noise_std": sig, "excitation": excitation, "seed": int(seed),
-             "amplitude": amps, "vehicle": v.name}
-    return Experiment(t=t, tau=tau, outputs=outs, truth=truth,
-                      source=f"synthetic {m.name} ({excitation}, {duration:g} s at {rate:g} Hz, seed {seed})")
+    truth = {
+        "parameters": {p: getattr(v, p) for p in m.parameters},
+        "overrides": dict(m.overrides),
+        "outputs": clean,
+        "noise_std": sig,
+        "excitation": excitation,
+        "seed": int(seed),
+        "amplitude": amps,
+        "vehicle": v.name,
+    }
+    return Experiment(
+        t=t,
+        tau=tau,
+        outputs=outs,
+        truth=truth,
+        source=f"synthetic {m.name} ({excitation}, {duration:g} s at {rate:g} Hz, seed {seed})",
+    )
 
 
 # ================================================================ the problem (engine interface)
@@ -502,12 +592,16 @@ class _Problem:
         for e in exps:
             e.check()
             if abs(e.dt - dt) > 1e-9 * dt:
-                raise ValidationError(f"{e.source}: sample interval {e.dt:g} s: expected the same as "
-                                      f"{exps[0].source} ({dt:g} s)")
+                raise ValidationError(
+                    f"{e.source}: sample interval {e.dt:g} s: expected the same as "
+                    f"{exps[0].source} ({dt:g} s)"
+                )
             for o in model.outputs:
                 if o not in e.outputs:
-                    raise LogError(f"{e.source}: no output '{o}': expected the outputs of model "
-                                   f"{model.name} ({', '.join(model.outputs)})")
+                    raise LogError(
+                        f"{e.source}: no output '{o}': expected the outputs of model "
+                        f"{model.name} ({', '.join(model.outputs)})"
+                    )
         self.dt = dt
         self.E = len(exps)
         self.K = np.array([e.samples - 1 for e in exps], np.int64)
@@ -515,7 +609,7 @@ class _Problem:
         self.tau = np.zeros((self.E, self.K1, 6))
         idx = [FORCES.index(i) for i in model.inputs]
         for e, ex in enumerate(exps):
-            self.tau[e, :ex.samples, idx] = ex.tau[:, idx].T
+            self.tau[e, : ex.samples, idx] = ex.tau[:, idx].T
         self.outputs = model.outputs
         self.ny = len(self.outputs)
         self.out_idx = np.array([FULL_STATE.index(o) for o in self.outputs])
@@ -524,8 +618,9 @@ class _Problem:
         self.meas_names = meas
         self.meas_idx = np.array([FULL_STATE.index(s) for s in meas], np.int64)
         self.meas_cols = np.array([self.outputs.index(s) for s in meas], np.int64)
-        self.latent_idx = np.array([FULL_STATE.index(s) for s in model.states if s not in self.outputs],
-                                   np.int64)
+        self.latent_idx = np.array(
+            [FULL_STATE.index(s) for s in model.states if s not in self.outputs], np.int64
+        )
         self.Xmeas = []
         for y in self.y:
             X = np.zeros((y.shape[0], 12))
@@ -546,7 +641,9 @@ class _Problem:
         thetas = np.atleast_2d(thetas)
         out = np.empty((thetas.shape[0], 23))
         for s, th in enumerate(thetas):
-            out[s] = vehicle_to_array(dataclasses.replace(self.base, **dict(zip(self.free, map(float, th)))))
+            out[s] = vehicle_to_array(
+                dataclasses.replace(self.base, **dict(zip(self.free, map(float, th))))
+            )
         return out
 
     def _run(self, rows, veh_idx, ref_idx, x0, k0, steps, record):
@@ -563,9 +660,19 @@ class _Problem:
             numba.set_num_threads(1)
         try:
             with np.errstate(all="ignore"):
-                return simulate_open_loop(self.base, self.tau, self.dt, x0=x0, k0=k0, steps=steps,
-                                          ref_idx=ref_idx, settings=self.settings, vehicles=rows,
-                                          veh_idx=veh_idx, record=record)
+                return simulate_open_loop(
+                    self.base,
+                    self.tau,
+                    self.dt,
+                    x0=x0,
+                    k0=k0,
+                    steps=steps,
+                    ref_idx=ref_idx,
+                    settings=self.settings,
+                    vehicles=rows,
+                    veh_idx=veh_idx,
+                    record=record,
+                )
         finally:
             numba.set_num_threads(threads)
 
@@ -583,9 +690,15 @@ class _Problem:
         per = max(1, int(4e7 // (self.K1 * 20)))  # keep the engine's record under ~320 MB
         for a in range(0, C, per):
             b = min(C, a + per)
-            _, rec, status = self._run(rows, np.asarray(cand_set[a:b], np.int64),
-                                       np.asarray(cand_exp[a:b], np.int64), np.asarray(cand_x0[a:b]),
-                                       np.zeros(b - a, np.int64), self.K[np.asarray(cand_exp[a:b])], b - a)
+            _, rec, status = self._run(
+                rows,
+                np.asarray(cand_set[a:b], np.int64),
+                np.asarray(cand_exp[a:b], np.int64),
+                np.asarray(cand_x0[a:b]),
+                np.zeros(b - a, np.int64),
+                self.K[np.asarray(cand_exp[a:b])],
+                b - a,
+            )
             out[a:b] = rec[:, :, self.out_idx]
             if len(self.latent_idx):
                 lat[a:b] = rec[:, :, self.latent_idx]
@@ -601,7 +714,9 @@ class _Problem:
 class _SimResidual:
     """r(z) = w (y - y_sim), z = (theta, x0 of the measured states per experiment)."""
 
-    def __init__(self, prob: _Problem, weights, theta_fixed=None, x0_mode="estimate", x0_fixed=None):
+    def __init__(
+        self, prob: _Problem, weights, theta_fixed=None, x0_mode="estimate", x0_fixed=None
+    ):
         self.p = prob
         self.w = np.asarray(weights, float)
         self.P = len(prob.free)
@@ -619,9 +734,11 @@ class _SimResidual:
         if self.theta_fixed is not None:
             theta, x0 = self.theta_fixed, z
         else:
-            theta, x0 = z[:self.P], z[self.P:]
+            theta, x0 = z[: self.P], z[self.P :]
         if self.x0_mode == "estimate":
-            x0s = [self.p.x0_vector(e, x0[e * self.nm:(e + 1) * self.nm]) for e in range(self.p.E)]
+            x0s = [
+                self.p.x0_vector(e, x0[e * self.nm : (e + 1) * self.nm]) for e in range(self.p.E)
+            ]
         elif self.x0_mode == "given":
             x0s = [self.p.x0_vector(e, self.x0_fixed[e]) for e in range(self.p.E)]
         elif self.x0_mode == "measured":
@@ -653,7 +770,7 @@ class _SimResidual:
         out, _, ok = self._assemble(rows, [(0, e, x0s[e]) for e in range(self.p.E)])
         r = np.empty(self.m)
         for e in range(self.p.E):
-            r[self.off[e]:self.off[e + 1]] = self._resid(out[e], e) if ok[e] else _PENALTY
+            r[self.off[e] : self.off[e + 1]] = self._resid(out[e], e) if ok[e] else _PENALTY
         self._cache = (key, r, out)
         return r
 
@@ -704,7 +821,7 @@ class _SimResidual:
                 if not ok[c]:
                     good = False
                     break
-                block[self.off[e]:self.off[e + 1]] = self._resid(out[c], e)
+                block[self.off[e] : self.off[e + 1]] = self._resid(out[c], e)
             if not good:
                 continue
             if central:
@@ -737,7 +854,9 @@ class _PemResidual:
         self.w = np.asarray(weights, float)
         self.k = int(horizon)
         if np.any(prob.K < self.k):
-            raise ValidationError(f"horizon = {horizon}: expected fewer steps than an experiment has samples")
+            raise ValidationError(
+                f"horizon = {horizon}: expected fewer steps than an experiment has samples"
+            )
         self.P = len(prob.free)
         self.n0 = [int(K - self.k + 1) for K in prob.K]  # predictions per experiment
         sizes = [n * prob.ny for n in self.n0]
@@ -786,9 +905,11 @@ class _PemResidual:
                 bad = np.any(status[sl] != 0) or not okl[s * p.E + e]
                 if bad:
                     ok[s] = False
-                    R[s, self.off[e]:self.off[e + 1]] = _PENALTY
+                    R[s, self.off[e] : self.off[e + 1]] = _PENALTY
                     continue
-                R[s, self.off[e]:self.off[e + 1]] = ((p.y[e][self.k:] - pred[sl]) * self.w).ravel()
+                R[s, self.off[e] : self.off[e + 1]] = (
+                    (p.y[e][self.k :] - pred[sl]) * self.w
+                ).ravel()
         return R, ok
 
     def __call__(self, z):
@@ -807,7 +928,7 @@ class _PemResidual:
         h = rel * np.maximum(np.abs(z), sc)
         sets = []
         for j in range(P):
-            for sg in ((1.0, -1.0) if central else (1.0,)):
+            for sg in (1.0, -1.0) if central else (1.0,):
                 th = z.copy()
                 th[j] += sg * h[j]
                 sets.append(th)
@@ -874,11 +995,19 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
     messages, directions = [], []
     zero_effect = [j for j in range(nz) if colnorm[j] <= RANK_RTOL * smax]
     for j in zero_effect:
-        messages.append(f"{names[j]} is not identifiable: it has no effect on the outputs at the estimate "
-                        "(the inputs never excite it, or the fit ended where it drops out, such as a coupling "
-                        "pair at zero: check that the experiment drives this axis, try other initial values)")
-        directions.append({"parameters": [names[j]], "direction": {names[j]: 1.0},
-                           "kind": "no effect", "text": messages[-1]})
+        messages.append(
+            f"{names[j]} is not identifiable: it has no effect on the outputs at the estimate "
+            "(the inputs never excite it, or the fit ended where it drops out, such as a coupling "
+            "pair at zero: check that the experiment drives this axis, try other initial values)"
+        )
+        directions.append(
+            {
+                "parameters": [names[j]],
+                "direction": {names[j]: 1.0},
+                "kind": "no effect",
+                "text": messages[-1],
+            }
+        )
     # identifiable quantities of the model and their uncertainty (delta method)
     combos = {}
     for c in model.combinations:
@@ -899,50 +1028,95 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
         ident = leak < 1e-4
         var = float(g @ C @ g) if ident else np.inf
         sd = math.sqrt(max(var, 0.0)) if ident else math.inf
-        combos[c.name] = {"estimate": val, "std_error": sd, "conf_int": (val - tq * sd, val + tq * sd),
-                          "identifiable": bool(ident), "variables": sorted(c.variables), "why": c.why}
+        combos[c.name] = {
+            "estimate": val,
+            "std_error": sd,
+            "conf_int": (val - tq * sd, val + tq * sd),
+            "identifiable": bool(ident),
+            "variables": sorted(c.variables),
+            "why": c.why,
+        }
     cand = [j for j in np.flatnonzero(involved) if j not in zero_effect]
     for grp in _components(cand, Pnull):
         gnames = [names[j] for j in grp]
         sub = null[grp]
         dim = int(np.linalg.matrix_rank(sub, tol=1e-6)) if sub.size else 0
         if len(grp) == 1:
-            messages.append(f"{gnames[0]} is not identifiable: the outputs do not depend on it "
-                            "independently of the other parameters")
-            directions.append({"parameters": gnames, "direction": {gnames[0]: 1.0}, "kind": "null",
-                               "text": messages[-1]})
+            messages.append(
+                f"{gnames[0]} is not identifiable: the outputs do not depend on it "
+                "independently of the other parameters"
+            )
+            directions.append(
+                {
+                    "parameters": gnames,
+                    "direction": {gnames[0]: 1.0},
+                    "kind": "null",
+                    "text": messages[-1],
+                }
+            )
             continue
         # the dominant null direction restricted to the group, in parameter units
         u, sv, vt = np.linalg.svd(sub, full_matrices=False)
         d = u[:, 0] * scale[grp]
         d = d / d[np.argmax(np.abs(d))]
         dirtext = ", ".join(f"{n} {x:+.3g}" for n, x in zip(gnames, d))
-        related = [k for k, v in combos.items() if v["identifiable"] and set(v["variables"]) & set(gnames)]
+        related = [
+            k for k, v in combos.items() if v["identifiable"] and set(v["variables"]) & set(gnames)
+        ]
         why = "; ".join(combos[k]["why"] for k in related)
-        text = (f"not identifiable: {', '.join(gnames)} cannot be told apart"
-                + (f" ({dim} directions)" if dim > 1 else "")
-                + f": moving them together ({dirtext}, any multiple) leaves every output unchanged; "
-                + (f"the data determine only {', '.join(related)} ({why})" if related
-                   else "the data determine only a combination of them"))
+        text = (
+            f"not identifiable: {', '.join(gnames)} cannot be told apart"
+            + (f" ({dim} directions)" if dim > 1 else "")
+            + f": moving them together ({dirtext}, any multiple) leaves every output unchanged; "
+            + (
+                f"the data determine only {', '.join(related)} ({why})"
+                if related
+                else "the data determine only a combination of them"
+            )
+        )
         messages.append(text)
-        directions.append({"parameters": gnames, "direction": dict(zip(gnames, map(float, d))),
-                           "kind": "null", "dimension": dim, "text": text})
+        directions.append(
+            {
+                "parameters": gnames,
+                "direction": dict(zip(gnames, map(float, d))),
+                "kind": "null",
+                "dimension": dim,
+                "text": text,
+            }
+        )
     for j in range(min(n_theta, nz)):
         if involved[j] or j in zero_effect:
             continue
         lo, hi = z[j] - tq * se[j], z[j] + tq * se[j]
         if abs(se[j]) > abs(z[j]) and se[j] > 0:
-            messages.append(f"{names[j]} is poorly determined: {z[j]:.4g} +- {se[j]:.2g} (95 % interval "
-                            f"{lo:.3g} .. {hi:.3g}); the data barely excite it")
+            messages.append(
+                f"{names[j]} is poorly determined: {z[j]:.4g} +- {se[j]:.2g} (95 % interval "
+                f"{lo:.3g} .. {hi:.3g}); the data barely excite it"
+            )
         if (np.isfinite(lb[j]) and z[j] - lb[j] <= 1e-9 * max(abs(z[j]), scale[j])) or (
-                np.isfinite(ub[j]) and ub[j] - z[j] <= 1e-9 * max(abs(z[j]), scale[j])):
-            messages.append(f"{names[j]} = {z[j]:.4g} is at its bound: its interval is not meaningful")
+            np.isfinite(ub[j]) and ub[j] - z[j] <= 1e-9 * max(abs(z[j]), scale[j])
+        ):
+            messages.append(
+                f"{names[j]} = {z[j]:.4g} is at its bound: its interval is not meaningful"
+            )
     ident = {names[j]: bool(not involved[j] and j not in zero_effect) for j in range(nz)}
-    return {
-        "rank": rank, "n_parameters": nz, "singular_values": (s / smax).tolist(),
-        "condition_number": float(smax / s[rank - 1]) if rank else math.inf,
-        "identifiable": ident, "directions": directions, "messages": messages,
-    }, C, se, tq, s2, combos, null
+    return (
+        {
+            "rank": rank,
+            "n_parameters": nz,
+            "singular_values": (s / smax).tolist(),
+            "condition_number": float(smax / s[rank - 1]) if rank else math.inf,
+            "identifiable": ident,
+            "directions": directions,
+            "messages": messages,
+        },
+        C,
+        se,
+        tq,
+        s2,
+        combos,
+        null,
+    )
 
 
 # ================================================================ estimators
@@ -952,9 +1126,19 @@ class _GreyBoxEstimator:
 
     method = ""
 
-    def __init__(self, model="surge", *, vehicle: Vehicle | None = None, free=None, bounds=None,
-                 initial=None, noise_std=None, substeps: int = 1, max_nfev: int = 200,
-                 reweight: bool = True):
+    def __init__(
+        self,
+        model="surge",
+        *,
+        vehicle: Vehicle | None = None,
+        free=None,
+        bounds=None,
+        initial=None,
+        noise_std=None,
+        substeps: int = 1,
+        max_nfev: int = 200,
+        reweight: bool = True,
+    ):
         self.model = model
         self.vehicle = vehicle
         self.free = free
@@ -966,8 +1150,20 @@ class _GreyBoxEstimator:
         self.reweight = reweight
 
     def get_params(self) -> dict:
-        return {k: getattr(self, k) for k in ("model", "vehicle", "free", "bounds", "initial", "noise_std",
-                                              "substeps", "max_nfev", "reweight")}
+        return {
+            k: getattr(self, k)
+            for k in (
+                "model",
+                "vehicle",
+                "free",
+                "bounds",
+                "initial",
+                "noise_std",
+                "substeps",
+                "max_nfev",
+                "reweight",
+            )
+        }
 
     # -- set-up ----------------------------------------------------------------
     def _setup(self, experiments):
@@ -979,15 +1175,19 @@ class _GreyBoxEstimator:
             raise ValidationError("free = []: expected at least one free parameter")
         for p in free:
             if p not in model.parameters:
-                raise ValidationError(f"free parameter {p!r}: expected one of model {model.name}'s "
-                                      f"parameters ({', '.join(model.parameters)})")
+                raise ValidationError(
+                    f"free parameter {p!r}: expected one of model {model.name}'s "
+                    f"parameters ({', '.join(model.parameters)})"
+                )
         if len(set(free)) != len(free):
             raise ValidationError(f"free = {free}: expected each parameter once")
         init = {p: getattr(vehicle, p) for p in model.parameters}
         for k, v in (self.initial or {}).items():
             if k not in model.parameters:
-                raise ValidationError(f"initial {k!r}: expected one of model {model.name}'s parameters "
-                                      f"({', '.join(model.parameters)})")
+                raise ValidationError(
+                    f"initial {k!r}: expected one of model {model.name}'s parameters "
+                    f"({', '.join(model.parameters)})"
+                )
             if not (isinstance(v, (int, float)) and math.isfinite(v)):
                 raise ValidationError(f"initial {k} = {v!r}: expected a finite number")
             init[k] = float(v)
@@ -995,21 +1195,27 @@ class _GreyBoxEstimator:
         ub = np.full(len(free), np.inf)
         for k, b in (self.bounds or {}).items():
             if k not in free:
-                raise ValidationError(f"bound on {k!r}: expected a free parameter ({', '.join(free)})")
+                raise ValidationError(
+                    f"bound on {k!r}: expected a free parameter ({', '.join(free)})"
+                )
             lo, hi = float(b[0]), float(b[1])
             if not lo < hi:
                 raise ValidationError(f"bound on {k} = ({lo}, {hi}): expected lower < upper")
             j = free.index(k)
             lb[j], ub[j] = lo, hi
             if not lo <= init[k] <= hi:
-                raise ValidationError(f"initial {k} = {init[k]!r}: expected within its bounds ({lo}, {hi})")
+                raise ValidationError(
+                    f"initial {k} = {init[k]!r}: expected within its bounds ({lo}, {hi})"
+                )
         base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
         prob = _Problem(model, base, free, exps, self.substeps)
         theta0 = np.array([init[p] for p in free])
         if self.noise_std is not None:
             sig = noise_levels(self.noise_std, model.outputs)
             if any(v <= 0 for v in sig.values()):
-                raise ValidationError(f"noise_std = {self.noise_std!r}: expected a positive std for every output")
+                raise ValidationError(
+                    f"noise_std = {self.noise_std!r}: expected a positive std for every output"
+                )
             self._fixed_w = 1.0 / np.array([sig[o] for o in model.outputs])
         else:
             self._fixed_w = None
@@ -1026,15 +1232,24 @@ class _GreyBoxEstimator:
         sq = np.zeros(prob.ny)
         n = 0
         for e in range(prob.E):
-            blk = r[offsets[e]:offsets[e + 1]].reshape(-1, prob.ny) / w
-            sq += np.sum(blk ** 2, axis=0)
+            blk = r[offsets[e] : offsets[e + 1]].reshape(-1, prob.ny) / w
+            sq += np.sum(blk**2, axis=0)
             n += blk.shape[0]
         return np.sqrt(sq / max(n, 1))
 
     def _solve(self, fun, z0, scale, lb, ub):
-        res = least_squares(fun, z0, jac=lambda z: fun.jacobian(z, scale=scale), bounds=(lb, ub),
-                            x_scale=scale, method="trf", ftol=1e-12, xtol=1e-12, gtol=1e-12,
-                            max_nfev=self.max_nfev)
+        res = least_squares(
+            fun,
+            z0,
+            jac=lambda z: fun.jacobian(z, scale=scale),
+            bounds=(lb, ub),
+            x_scale=scale,
+            method="trf",
+            ftol=1e-12,
+            xtol=1e-12,
+            gtol=1e-12,
+            max_nfev=self.max_nfev,
+        )
         return res
 
     # -- the fit measure of a parameter set -------------------------------------
@@ -1046,25 +1261,45 @@ class _GreyBoxEstimator:
             z0 = np.concatenate([prob.Xmeas[e][0, prob.meas_idx] for e in range(prob.E)])
             if z0.size:
                 sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
-                res = least_squares(fx, z0, jac=lambda z: fx.jacobian(z, scale=sc), x_scale=sc,
-                                    method="trf", ftol=1e-10, xtol=1e-10, gtol=1e-10, max_nfev=30)
+                res = least_squares(
+                    fx,
+                    z0,
+                    jac=lambda z: fx.jacobian(z, scale=sc),
+                    x_scale=sc,
+                    method="trf",
+                    ftol=1e-10,
+                    xtol=1e-10,
+                    gtol=1e-10,
+                    max_nfev=30,
+                )
                 z = res.x
             else:
                 z = z0
             out = fx.outputs(z)
-            x0 = [z[e * len(prob.meas_idx):(e + 1) * len(prob.meas_idx)] for e in range(prob.E)]
+            x0 = [z[e * len(prob.meas_idx) : (e + 1) * len(prob.meas_idx)] for e in range(prob.E)]
         else:
-            fx = _SimResidual(prob, w, theta_fixed=np.asarray(theta, float), x0_mode="given", x0_fixed=x0)
+            fx = _SimResidual(
+                prob, w, theta_fixed=np.asarray(theta, float), x0_mode="given", x0_fixed=x0
+            )
             out = fx.outputs(np.zeros(0))
         per = []
         ys, yh = [], []
         for e in range(prob.E):
             k1 = prob.K[e] + 1
-            per.append(dict(zip(prob.outputs, map(float, np.atleast_1d(fit_percent(prob.y[e], out[e, :k1]))))))
+            per.append(
+                dict(
+                    zip(
+                        prob.outputs,
+                        map(float, np.atleast_1d(fit_percent(prob.y[e], out[e, :k1]))),
+                    )
+                )
+            )
             ys.append(prob.y[e])
             yh.append(out[e, :k1])
-        pooled = dict(zip(prob.outputs, map(float, np.atleast_1d(fit_percent(np.vstack(ys), np.vstack(yh))))))
-        return pooled, per, x0, [out[e, :prob.K[e] + 1] for e in range(prob.E)]
+        pooled = dict(
+            zip(prob.outputs, map(float, np.atleast_1d(fit_percent(np.vstack(ys), np.vstack(yh)))))
+        )
+        return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
 
     def _finish(self, prob, fun, res, w, z_names, z0):
         """Covariance and identifiability at the optimum; returns the final z.
@@ -1087,8 +1322,9 @@ class _GreyBoxEstimator:
             params.update({k: v for k, v in self._init.items()})
             params.update(dict(zip(self._free, map(float, theta))))
             ns = _namespace(params)
-            info, C, se, tq, s2, combos, null = _analyse(J, r, z_names, scale, P, self._model, ns, self._free,
-                                                         lb, ub, z)
+            info, C, se, tq, s2, combos, null = _analyse(
+                J, r, z_names, scale, P, self._model, ns, self._free, lb, ub, z
+            )
             if attempt or not null.size:
                 break
             d = (z - z0) / scale
@@ -1100,7 +1336,9 @@ class _GreyBoxEstimator:
             z = zp
         self.estimates_ = dict(zip(self._free, map(float, theta)))
         self.std_errors_ = dict(zip(self._free, map(float, se[:P])))
-        self.conf_int_ = {k: (v - tq * s, v + tq * s) for (k, v), s in zip(self.estimates_.items(), se[:P])}
+        self.conf_int_ = {
+            k: (v - tq * s, v + tq * s) for (k, v), s in zip(self.estimates_.items(), se[:P])
+        }
         self.cov_ = C[:P, :P]
         self.combinations_ = combos
         self.identifiability_ = info
@@ -1124,8 +1362,11 @@ class _GreyBoxEstimator:
             self.warnings_.append(f"least_squares stopped without converging: {res.message}")
         for name in self._model.inputs:
             if not np.any(prob.tau[:, :, FORCES.index(name)]):
-                self.warnings_.insert(0, f"input {name} is zero in every experiment: the axis it drives is "
-                                         "not excited, and parameters only it reveals cannot be identified")
+                self.warnings_.insert(
+                    0,
+                    f"input {name} is zero in every experiment: the axis it drives is "
+                    "not excited, and parameters only it reveals cannot be identified",
+                )
         return z
 
     def _scale_z(self, z):
@@ -1149,14 +1390,18 @@ class _GreyBoxEstimator:
         """Simulated outputs of the fitted model for ``experiments`` (initial state estimated)."""
         self._check_fitted()
         prob = self._setup_like(experiments)
-        _, _, _, outs = self._compare(prob, np.array([self.estimates_[k] for k in self.free_]), self._w_final)
+        _, _, _, outs = self._compare(
+            prob, np.array([self.estimates_[k] for k in self.free_]), self._w_final
+        )
         return [dict(zip(prob.outputs, o.T)) for o in outs]
 
     def score(self, experiments) -> float:
         """Mean simulation fit (%) over the outputs (MATLAB's compare)."""
         self._check_fitted()
         prob = self._setup_like(experiments)
-        pooled, _, _, _ = self._compare(prob, np.array([self.estimates_[k] for k in self.free_]), self._w_final)
+        pooled, _, _, _ = self._compare(
+            prob, np.array([self.estimates_[k] for k in self.free_]), self._w_final
+        )
         return float(np.mean(list(pooled.values())))
 
     def _setup_like(self, experiments):
@@ -1171,15 +1416,27 @@ class _GreyBoxEstimator:
         """Plain-data summary (JSON-ready) of the fit."""
         self._check_fitted()
         return {
-            "method": self.method, "model": self.model_.name, "free": self.free_,
-            "initial": self.initial_, "fixed": self.fixed_, "estimates": self.estimates_,
-            "std_errors": self.std_errors_, "conf_int": {k: list(v) for k, v in self.conf_int_.items()},
-            "identifiable": self.identifiable_, "combinations": self.combinations_,
-            "fit": self.fit_, "fit_per_experiment": self.fit_per_experiment_, "initial_fit": self.initial_fit_,
-            "noise_std": self.noise_std_, "warnings": self.warnings_,
+            "method": self.method,
+            "model": self.model_.name,
+            "free": self.free_,
+            "initial": self.initial_,
+            "fixed": self.fixed_,
+            "estimates": self.estimates_,
+            "std_errors": self.std_errors_,
+            "conf_int": {k: list(v) for k, v in self.conf_int_.items()},
+            "identifiable": self.identifiable_,
+            "combinations": self.combinations_,
+            "fit": self.fit_,
+            "fit_per_experiment": self.fit_per_experiment_,
+            "initial_fit": self.initial_fit_,
+            "noise_std": self.noise_std_,
+            "warnings": self.warnings_,
             "identifiability": {k: v for k, v in self.identifiability_.items() if k != "messages"},
-            "n_simulations": self.n_simulations_, "n_engine_calls": self.n_engine_calls_,
-            "n_steps": self.n_steps_, "fit_time": self.fit_time_, "experiments": self.experiments_,
+            "n_simulations": self.n_simulations_,
+            "n_engine_calls": self.n_engine_calls_,
+            "n_steps": self.n_steps_,
+            "fit_time": self.fit_time_,
+            "experiments": self.experiments_,
         }
 
 
@@ -1263,7 +1520,9 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
     def _fit(self, experiments):
         t0 = time.perf_counter()
         if self.initial_state not in ("estimate", "measured", "zero"):
-            raise ValidationError(f"initial_state = {self.initial_state!r}: expected estimate, measured or zero")
+            raise ValidationError(
+                f"initial_state = {self.initial_state!r}: expected estimate, measured or zero"
+            )
         prob = self._setup(experiments)
         w = self._weights0(prob)
         init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
@@ -1286,7 +1545,7 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
             fun = _SimResidual(prob, w, x0_mode=mode)
             res = self._solve(fun, res.x, self._scale_z(res.x), lb, ub)
         zf = self._finish(prob, fun, res, w, names, z0)
-        theta = zf[:len(self._free)]
+        theta = zf[: len(self._free)]
         sig = self._residual_std(prob, fun(zf), w, fun.off)
         self.noise_std_ = dict(zip(prob.outputs, map(float, sig)))
         _, x0s = fun.split(zf)
@@ -1364,9 +1623,13 @@ class PredictionErrorEstimator(_GreyBoxEstimator):
         r = fun(theta)
         sig = self._residual_std(prob, r, w, fun.off)
         self.noise_std_ = dict(zip(prob.outputs, map(float, sig)))
-        ys = np.vstack([prob.y[e][self.horizon:] for e in range(prob.E)])
-        err = np.vstack([r[fun.off[e]:fun.off[e + 1]].reshape(-1, prob.ny) / w for e in range(prob.E)])
-        self.prediction_fit_ = dict(zip(prob.outputs, map(float, np.atleast_1d(fit_percent(ys, ys - err)))))
+        ys = np.vstack([prob.y[e][self.horizon :] for e in range(prob.E)])
+        err = np.vstack(
+            [r[fun.off[e] : fun.off[e + 1]].reshape(-1, prob.ny) / w for e in range(prob.E)]
+        )
+        self.prediction_fit_ = dict(
+            zip(prob.outputs, map(float, np.atleast_1d(fit_percent(ys, ys - err))))
+        )
         pooled, per, x0, outs = self._compare(prob, theta, w)
         self.fit_, self.fit_per_experiment_ = pooled, per
         self.initial_fit_ = init_pooled
@@ -1381,8 +1644,18 @@ ESTIMATORS = {"sim": SimulationErrorEstimator, "pem": PredictionErrorEstimator}
 
 
 # ================================================================ one call for the CLI
-def identify(experiments, model, *, method: str = "both", free=None, bounds=None, initial=None,
-             vehicle: Vehicle | None = None, horizon: int = 1, noise_std=None) -> dict:
+def identify(
+    experiments,
+    model,
+    *,
+    method: str = "both",
+    free=None,
+    bounds=None,
+    initial=None,
+    vehicle: Vehicle | None = None,
+    horizon: int = 1,
+    noise_std=None,
+) -> dict:
     """Fit a model with one or both estimators and return plain data.
 
     Returns
@@ -1400,12 +1673,21 @@ def identify(experiments, model, *, method: str = "both", free=None, bounds=None
     kw = dict(vehicle=vehicle, free=free, bounds=bounds, initial=initial, noise_std=noise_std)
     fitted = {}
     for meth in methods:
-        est = SimulationErrorEstimator(m, **kw) if meth == "sim" else PredictionErrorEstimator(m, horizon=horizon, **kw)
+        est = (
+            SimulationErrorEstimator(m, **kw)
+            if meth == "sim"
+            else PredictionErrorEstimator(m, horizon=horizon, **kw)
+        )
         fitted[meth] = est.fit(experiments)
     first = fitted[methods[0]]
     out = {
-        "model": m.name, "title": m.title, "methods": methods, "free": first.free_,
-        "initial": first.initial_, "fixed": first.fixed_, "outputs": list(m.outputs),
+        "model": m.name,
+        "title": m.title,
+        "methods": methods,
+        "free": first.free_,
+        "initial": first.initial_,
+        "fixed": first.fixed_,
+        "outputs": list(m.outputs),
         "experiments": first.experiments_,
         "estimates": {k: e.estimates_ for k, e in fitted.items()},
         "std_errors": {k: e.std_errors_ for k, e in fitted.items()},
@@ -1416,8 +1698,10 @@ def identify(experiments, model, *, method: str = "both", free=None, bounds=None
         "combinations": {k: e.combinations_ for k, e in fitted.items()},
         "noise_std": {k: e.noise_std_ for k, e in fitted.items()},
         "warnings": {k: e.warnings_ for k, e in fitted.items()},
-        "identifiability": {k: {kk: vv for kk, vv in e.identifiability_.items() if kk != "messages"}
-                            for k, e in fitted.items()},
+        "identifiability": {
+            k: {kk: vv for kk, vv in e.identifiability_.items() if kk != "messages"}
+            for k, e in fitted.items()
+        },
         "n_simulations": {k: e.n_simulations_ for k, e in fitted.items()},
         "n_engine_calls": {k: e.n_engine_calls_ for k, e in fitted.items()},
         "seconds": {k: e.fit_time_ for k, e in fitted.items()},
@@ -1433,14 +1717,17 @@ def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehi
     meth = method or ("sim" if "sim" in result["methods"] else result["methods"][0])
     est = result["estimators"][meth]
     if est.vehicle_ is None:
-        raise ValidationError(f"method {meth}: the estimates do not make a valid vehicle: "
-                              f"{est.warnings_[-1]}")
+        raise ValidationError(
+            f"method {meth}: the estimates do not make a valid vehicle: {est.warnings_[-1]}"
+        )
     prov = {
         "identified_by": "auvtune identify",
         "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
-        "model": result["model"], "method": meth,
-        "estimator": "simulation error (nlgreyest-like)" if meth == "sim" else
-        f"{result.get('prediction_fit', {}).get('horizon', 1)}-step prediction error (pem-like)",
+        "model": result["model"],
+        "method": meth,
+        "estimator": "simulation error (nlgreyest-like)"
+        if meth == "sim"
+        else f"{result.get('prediction_fit', {}).get('horizon', 1)}-step prediction error (pem-like)",
         "logs": [str(x) for x in logs] or result["experiments"],
         "free": result["free"],
         "fit_percent": {k: round(v, 3) for k, v in result["fit"][meth].items()},
@@ -1460,6 +1747,7 @@ def table1_row(result: dict) -> dict:
     A column with several outputs shows each output's fit; the single number
     is their mean.
     """
+
     def fmt(d):
         return ", ".join(f"{k} = {v:.4g}" for k, v in d.items())
 
@@ -1479,9 +1767,17 @@ def table1_row(result: dict) -> dict:
 
 
 # ================================================================ Table 1 reproduction
-def reproduce_table1(seed: int = 0, *, noise="realistic", excitation: str = "prbs", rate: float = 50.0,
-                     duration: float | None = None, hold: str = "final", models=None,
-                     horizon: int = 1) -> dict:
+def reproduce_table1(
+    seed: int = 0,
+    *,
+    noise="realistic",
+    excitation: str = "prbs",
+    rate: float = 50.0,
+    duration: float | None = None,
+    hold: str = "final",
+    models=None,
+    horizon: int = 1,
+) -> dict:
     """Reproduce Table 1 on synthetic experiments.
 
     For each row: a synthetic experiment of the row's model is generated from
@@ -1530,8 +1826,15 @@ def reproduce_table1(seed: int = 0, *, noise="realistic", excitation: str = "prb
         t0 = time.perf_counter()
         m = get_model(name)
         tb = m.table1
-        exp = experiment(m, truth_v, excitation=excitation, duration=duration, rate=rate, noise=noise,
-                         seed=seed + i)
+        exp = experiment(
+            m,
+            truth_v,
+            excitation=excitation,
+            duration=duration,
+            rate=rate,
+            noise=noise,
+            seed=seed + i,
+        )
         free = [p for p in m.free if p in tb["params"]]
         held = [p for p in tb["params"] if p not in free]
         initial = {p: float(tb["initial"][p]) for p in free}
@@ -1543,32 +1846,56 @@ def reproduce_table1(seed: int = 0, *, noise="realistic", excitation: str = "prb
             kw = {"horizon": horizon} if meth == "pem" else {}
             fitted[meth] = cls(m, vehicle=truth_v, free=free, initial=initial, **kw).fit([exp])
         # the "sim" column: every printed initial guess, as the paper's initial model
-        init_est = SimulationErrorEstimator(m, vehicle=truth_v, free=free,
-                                            initial={p: float(tb["initial"][p]) for p in tb["params"]})
+        init_est = SimulationErrorEstimator(
+            m,
+            vehicle=truth_v,
+            free=free,
+            initial={p: float(tb["initial"][p]) for p in tb["params"]},
+        )
         prob = init_est._setup([exp])
         fit_init, _, _, _ = init_est._compare(prob, init_est._theta0, 1.0 / prob.y_std)
         true = {p: float(getattr(truth_v, p)) for p in tb["params"]}
         params_true = _namespace({f: getattr(truth_v, f) for f in _VEHICLE_FIELDS})
         row = {
-            "motion": m.title, "model": name, "free": free, "held": {p: initial[p] for p in held},
+            "motion": m.title,
+            "model": name,
+            "free": free,
+            "held": {p: initial[p] for p in held},
             "initial": {p: float(tb["initial"][p]) for p in tb["params"]},
             "true": true,
             "estimates": {k: e.estimates_ for k, e in fitted.items()},
             "std_errors": {k: e.std_errors_ for k, e in fitted.items()},
-            "conf_int": {k: {p: list(v) for p, v in e.conf_int_.items()} for k, e in fitted.items()},
-            "relative_error": {k: {p: (v - true[p]) / abs(true[p]) for p, v in e.estimates_.items()}
-                               for k, e in fitted.items()},
-            "covered": {k: {p: bool(e.conf_int_[p][0] <= true[p] <= e.conf_int_[p][1]) for p in free}
-                        for k, e in fitted.items()},
-            "combinations": {c.name: {"true": c.value(params_true),
-                                      **{k: e.combinations_.get(c.name, {}).get("estimate") for k, e in fitted.items()},
-                                      **{f"{k}_std_error": e.combinations_.get(c.name, {}).get("std_error")
-                                         for k, e in fitted.items()}}
-                             for c in m.combinations},
+            "conf_int": {
+                k: {p: list(v) for p, v in e.conf_int_.items()} for k, e in fitted.items()
+            },
+            "relative_error": {
+                k: {p: (v - true[p]) / abs(true[p]) for p, v in e.estimates_.items()}
+                for k, e in fitted.items()
+            },
+            "covered": {
+                k: {p: bool(e.conf_int_[p][0] <= true[p] <= e.conf_int_[p][1]) for p in free}
+                for k, e in fitted.items()
+            },
+            "combinations": {
+                c.name: {
+                    "true": c.value(params_true),
+                    **{
+                        k: e.combinations_.get(c.name, {}).get("estimate")
+                        for k, e in fitted.items()
+                    },
+                    **{
+                        f"{k}_std_error": e.combinations_.get(c.name, {}).get("std_error")
+                        for k, e in fitted.items()
+                    },
+                }
+                for c in m.combinations
+            },
             "fit": {"sim": fit_init, "nlgreyest": fitted["sim"].fit_, "pem": fitted["pem"].fit_},
-            "fit_mean": {"sim": float(np.mean(list(fit_init.values()))),
-                         "nlgreyest": float(np.mean(list(fitted["sim"].fit_.values()))),
-                         "pem": float(np.mean(list(fitted["pem"].fit_.values())))},
+            "fit_mean": {
+                "sim": float(np.mean(list(fit_init.values()))),
+                "nlgreyest": float(np.mean(list(fitted["sim"].fit_.values()))),
+                "pem": float(np.mean(list(fitted["pem"].fit_.values()))),
+            },
             "paper_fit": dict(tb["fit"]),
             "paper_final": dict(tb["final"]),
             "noise_std": exp.truth["noise_std"],
@@ -1579,8 +1906,15 @@ def reproduce_table1(seed: int = 0, *, noise="realistic", excitation: str = "prb
         rows.append(row)
     return {
         "description": "Table 1 reproduced on synthetic experiments generated from Table 1's final "
-                       "estimates (the default vehicle, m = 10 kg assumed) with sensor noise; estimators "
-                       "start from Table 1's initial guesses.",
-        "seed": seed, "noise": noise, "excitation": excitation, "rate": rate, "duration": duration,
-        "hold": hold, "horizon": horizon, "rows": rows, "seconds": time.perf_counter() - t_all,
+        "estimates (the default vehicle, m = 10 kg assumed) with sensor noise; estimators "
+        "start from Table 1's initial guesses.",
+        "seed": seed,
+        "noise": noise,
+        "excitation": excitation,
+        "rate": rate,
+        "duration": duration,
+        "hold": hold,
+        "horizon": horizon,
+        "rows": rows,
+        "seconds": time.perf_counter() - t_all,
     }

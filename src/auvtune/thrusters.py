@@ -7,8 +7,8 @@ the Blue Robotics T200 at 16 V (``data/t200_16v.csv``); read that file's header
 for where its numbers come from (a table constructed from the published
 headline figures, not the measured sheet).
 
-The second half of the module is the thruster *model* of the simulation
-(issue 6): per-thruster thrust limits read from such a curve, a first-order
+The second half of the module is the thruster *model* of the simulation:
+per-thruster thrust limits read from such a curve, a first-order
 lag, and the strategy that decides what gives when a demanded generalised
 force is beyond the limits (:class:`ThrusterModel`). It is data: the optional
 ``[thruster_model]`` table of a vehicle file (see ``docs/realistic.md``), off
@@ -131,7 +131,9 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
         try:
             text = Path(path).read_text()
         except OSError as exc:
-            raise ValidationError(f"thrust curve file '{where}': cannot be read ({exc.strerror})") from None
+            raise ValidationError(
+                f"thrust curve file '{where}': cannot be read ({exc.strerror})"
+            ) from None
     comments, rows = [], []
     header = None
     for n, line in enumerate(text.splitlines(), start=1):
@@ -148,7 +150,9 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
             continue
         rows.append((n, cells))
     if header is None or "pwm_us" not in header or not ({"thrust_kgf", "thrust_n"} & set(header)):
-        raise ValidationError(f"{where}: header {header!r}: expected columns pwm_us and thrust_kgf (or thrust_n)")
+        raise ValidationError(
+            f"{where}: header {header!r}: expected columns pwm_us and thrust_kgf (or thrust_n)"
+        )
     ip = header.index("pwm_us")
     kgf = "thrust_kgf" in header
     it = header.index("thrust_kgf" if kgf else "thrust_n")
@@ -158,10 +162,14 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
             pwm.append(float(cells[ip]))
             thr.append(float(cells[it]))
         except (ValueError, IndexError):
-            raise ValidationError(f"{where}: line {n} = {','.join(cells)!r}: expected two numbers") from None
+            raise ValidationError(
+                f"{where}: line {n} = {','.join(cells)!r}: expected two numbers"
+            ) from None
     p, f = np.array(pwm), np.array(thr) * (G0 if kgf else 1.0)
     if p.size < 2 or np.any(np.diff(p) <= 0) or not np.all(np.isfinite(p) & np.isfinite(f)):
-        raise ValidationError(f"{where}: pwm_us: expected at least two finite, strictly increasing values")
+        raise ValidationError(
+            f"{where}: pwm_us: expected at least two finite, strictly increasing values"
+        )
     if np.any(np.diff(f) < 0):
         raise ValidationError(f"{where}: thrust: expected thrust non-decreasing with PWM")
     name = comments[0] if comments else where
@@ -174,14 +182,23 @@ def t200_16v() -> ThrustCurve:
     return load_curve(None)
 
 
-# ============================================================ thruster model (issue 6)
+# ============================================================ thruster model
 #: Names of the generalised forces of eq. (9), in the order of ``tau``.
 AXES = ("X", "Y", "Z", "K", "M", "N")
 #: The forces the controllers demand (tau_c = (X, 0, Z, 0, 0, N)), by index in ``tau``.
 DEMANDED = {"X": 0, "Z": 2, "N": 5}
 ALLOCATIONS = ("priority", "scale")
 #: Keys of the ``[thruster_model]`` table.
-MODEL_KEYS = ("curve", "lag", "allocation", "priority", "dead_band", "max_forward", "max_reverse", "limits")
+MODEL_KEYS = (
+    "curve",
+    "lag",
+    "allocation",
+    "priority",
+    "dead_band",
+    "max_forward",
+    "max_reverse",
+    "limits",
+)
 N_THRUSTERS = 5
 
 
@@ -227,20 +244,32 @@ class ThrusterModel:
         for name in ("f_min", "f_max"):
             v = getattr(self, name)
             if len(v) != N_THRUSTERS:
-                raise ValidationError(f"thruster_model.{name} = {list(v)!r}: expected {N_THRUSTERS} values")
+                raise ValidationError(
+                    f"thruster_model.{name} = {list(v)!r}: expected {N_THRUSTERS} values"
+                )
         for j, (lo, hi) in enumerate(zip(self.f_min, self.f_max)):
             if not (lo <= 0.0 <= hi) or math.isnan(lo) or math.isnan(hi):
-                raise ValidationError(f"thruster_model: f{j + 1} limits = [{lo!r}, {hi!r}]: expected "
-                                      "max_reverse <= 0 <= max_forward (N)")
+                raise ValidationError(
+                    f"thruster_model: f{j + 1} limits = [{lo!r}, {hi!r}]: expected "
+                    "max_reverse <= 0 <= max_forward (N)"
+                )
         if not (math.isfinite(self.lag) and self.lag >= 0):
-            raise ValidationError(f"thruster_model.lag = {self.lag!r}: expected a time constant >= 0 s")
+            raise ValidationError(
+                f"thruster_model.lag = {self.lag!r}: expected a time constant >= 0 s"
+            )
         if self.allocation not in ALLOCATIONS:
-            raise ValidationError(f"thruster_model.allocation = {self.allocation!r}: expected priority or scale")
+            raise ValidationError(
+                f"thruster_model.allocation = {self.allocation!r}: expected priority or scale"
+            )
         if sorted(self.priority) != ["N", "X", "Z"]:
-            raise ValidationError(f"thruster_model.priority = {list(self.priority)!r}: expected X, Z and N "
-                                  "once each, highest priority first (e.g. [\"N\", \"Z\", \"X\"])")
+            raise ValidationError(
+                f"thruster_model.priority = {list(self.priority)!r}: expected X, Z and N "
+                'once each, highest priority first (e.g. ["N", "Z", "X"])'
+            )
         if not (math.isfinite(self.dead_band) and self.dead_band >= 0):
-            raise ValidationError(f"thruster_model.dead_band = {self.dead_band!r}: expected a thrust >= 0 N")
+            raise ValidationError(
+                f"thruster_model.dead_band = {self.dead_band!r}: expected a thrust >= 0 N"
+            )
 
     # -- derived ------------------------------------------------------------------
     @property
@@ -287,7 +316,9 @@ class ThrusterModel:
                 F_lo, F_hi = max(F_lo, hi[j] / a[j]), min(F_hi, lo[j] / a[j])
 
         def inside(F):
-            with np.errstate(invalid="ignore"):  # 0 * inf where a thruster does not serve the force
+            with np.errstate(
+                invalid="ignore"
+            ):  # 0 * inf where a thruster does not serve the force
                 f = a * F
             return bool(np.all((a == 0) | ((f >= lo) & (f <= hi))))
 
@@ -327,17 +358,24 @@ class ThrusterModel:
         if any(len(g) > 2 for g in groups):
             raise ValidationError(
                 "thruster_model.allocation = 'priority': X, Z and N all share thrusters in this geometry: "
-                "expected at most two demanded forces per group of thrusters (use allocation = \"scale\")")
+                'expected at most two demanded forces per group of thrusters (use allocation = "scale")'
+            )
         out = np.full((len(groups), 2), -1, np.int64)
         for i, g in enumerate(groups):
-            out[i, :len(g)] = g
+            out[i, : len(g)] = g
         return out
 
     def to_dict(self) -> dict:
         """The ``[thruster_model]`` table (explicit limits; round-trips through :func:`model_from_dict`)."""
-        d = {"lag": float(self.lag), "allocation": self.allocation, "priority": list(self.priority),
-             "dead_band": float(self.dead_band), "limits": bool(self.limits),
-             "max_forward": [float(x) for x in self.f_max], "max_reverse": [float(x) for x in self.f_min]}
+        d = {
+            "lag": float(self.lag),
+            "allocation": self.allocation,
+            "priority": list(self.priority),
+            "dead_band": float(self.dead_band),
+            "limits": bool(self.limits),
+            "max_forward": [float(x) for x in self.f_max],
+            "max_reverse": [float(x) for x in self.f_min],
+        }
         if self.curve:
             d["curve"] = self.curve
         return d
@@ -349,9 +387,16 @@ def _five(where: str, v, sign: float) -> tuple:
         raise ValidationError(f"{where} = {v!r}: expected one number or {N_THRUSTERS} (f1..f5)")
     out = []
     for x in vals:
-        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x) or x * sign < 0:
-            raise ValidationError(f"{where} = {v!r}: expected {'positive' if sign > 0 else 'negative'} "
-                                  "thrust(s) in N")
+        if (
+            isinstance(x, bool)
+            or not isinstance(x, (int, float))
+            or not math.isfinite(x)
+            or x * sign < 0
+        ):
+            raise ValidationError(
+                f"{where} = {v!r}: expected {'positive' if sign > 0 else 'negative'} "
+                "thrust(s) in N"
+            )
         out.append(float(x))
     return tuple(out)
 
@@ -370,7 +415,9 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
         raise ValidationError(f"{where} = {d!r}: expected a table [thruster_model]")
     for k in d:
         if k not in MODEL_KEYS:
-            raise ValidationError(f"{where}.{k}: unknown key: expected one of {', '.join(MODEL_KEYS)}")
+            raise ValidationError(
+                f"{where}.{k}: unknown key: expected one of {', '.join(MODEL_KEYS)}"
+            )
     curve_name = d.get("curve", "t200_16v")
     if not isinstance(curve_name, str):
         raise ValidationError(f"{where}.curve = {curve_name!r}: expected 't200_16v' or a CSV path")
@@ -401,7 +448,9 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     if "priority" in d:
         pr = d["priority"]
         if not isinstance(pr, (list, tuple)):
-            raise ValidationError(f"{where}.priority = {pr!r}: expected a list such as [\"N\", \"Z\", \"X\"]")
+            raise ValidationError(
+                f'{where}.priority = {pr!r}: expected a list such as ["N", "Z", "X"]'
+            )
         kw["priority"] = tuple(pr)
     if "limits" in d:
         if not isinstance(d["limits"], bool):
@@ -448,16 +497,20 @@ def kernel_arrays(model: ThrusterModel | None, vehicle, axis: int | None, dt: fl
     if model is None:
         return rt, 0, groups
     Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)
-    rt[kn.RT_LO:kn.RT_LO + N_THRUSTERS] = model.lo
-    rt[kn.RT_HI:kn.RT_HI + N_THRUSTERS] = model.hi
+    rt[kn.RT_LO : kn.RT_LO + N_THRUSTERS] = model.lo
+    rt[kn.RT_HI : kn.RT_HI + N_THRUSTERS] = model.hi
     rt[kn.RT_E], rt[kn.RT_G] = model.lag_coefficients(dt)
     rt[kn.RT_DB] = model.dead_band
-    rf = ((kn.RT_LIMITS if model.limits else 0) | (kn.RT_LAG if model.lag > 0 else 0)
-          | (kn.RT_DEADBAND if model.dead_band > 0 else 0) | (kn.RT_SCALE if model.allocation == "scale" else 0))
+    rf = (
+        (kn.RT_LIMITS if model.limits else 0)
+        | (kn.RT_LAG if model.lag > 0 else 0)
+        | (kn.RT_DEADBAND if model.dead_band > 0 else 0)
+        | (kn.RT_SCALE if model.allocation == "scale" else 0)
+    )
     if axis is not None:
         rt[kn.RT_FLO], rt[kn.RT_FHI] = model.force_interval(Ta[:, axis])
-        rt[kn.RT_A:kn.RT_A + N_THRUSTERS] = Ta[:, axis]
-        rt[kn.RT_T:kn.RT_T + N_THRUSTERS] = T[axis]
+        rt[kn.RT_A : kn.RT_A + N_THRUSTERS] = Ta[:, axis]
+        rt[kn.RT_T : kn.RT_T + N_THRUSTERS] = T[axis]
     elif model.allocation == "priority":
         groups = model.groups(Ta)
     return rt, rf, groups
@@ -494,5 +547,7 @@ def allocate_limited(vehicle, tau_c, model: ThrusterModel | None = None):
     rt, rf, groups = kernel_arrays(model, vehicle, None, 0.01)
     f = np.zeros((tau.shape[0], N_THRUSTERS))
     sat = np.zeros(tau.shape[0], np.int64)
-    kn.allocate_batch(tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat)
+    kn.allocate_batch(
+        tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat
+    )
     return f, sat

@@ -2,7 +2,7 @@
 
 A vehicle is data: one TOML file per vehicle, validated on load. The paper's
 BlueROV prototype (Table 1 final estimates, eq. 9 geometry, mass assumption of
-model-conventions.md) ships as :func:`default_vehicle`.
+docs/model.md) ships as :func:`default_vehicle`.
 
 Symbols follow Fossen (2021) and the paper. The roll damping derivative is
 ``roll.K_p``; the PI controller's proportional gain is called
@@ -37,7 +37,7 @@ SCHEMA: dict[str, tuple[str, ...]] = {
 # Fields that default to 0 when absent (quadratic damping is not in Table 1).
 OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"}
 TOP_LEVEL = {"name", "description", "assumptions", "provenance"}
-# Optional table of real thrusters (issue 6): limits, lag, saturating allocation.
+# Optional table of real thrusters: limits, lag, saturating allocation.
 # Absent: the paper's ideal thrusters. Validated by auvtune.thrusters.model_from_dict.
 THRUSTER_MODEL = "thruster_model"
 # Below this an effective mass/inertia is treated as zero (division by it).
@@ -92,7 +92,7 @@ class Vehicle:
     assumptions: dict = dataclasses.field(default_factory=dict)
     provenance: dict = dataclasses.field(default_factory=dict)
     source: str = "<memory>"
-    #: The ``[thruster_model]`` table (issue 6) as validated; empty: ideal thrusters.
+    #: The ``[thruster_model]`` table as validated; empty: ideal thrusters.
     thruster_model: dict = dataclasses.field(default_factory=dict)
 
     # -- derived quantities (eqs. 2-4 denominators) -------------------------
@@ -113,7 +113,7 @@ class Vehicle:
             "I_z - N_rdot": self.I_z - self.N_rdot,
         }
 
-    def replace(self, **changes) -> "Vehicle":
+    def replace(self, **changes) -> Vehicle:
         """Return a validated copy with some parameters changed."""
         new = dataclasses.replace(self, **changes)
         new.validate()
@@ -128,7 +128,7 @@ class Vehicle:
 
         return model_from_dict(self.thruster_model, source=self.source)
 
-    def with_thrusters(self, model) -> "Vehicle":
+    def with_thrusters(self, model) -> Vehicle:
         """A copy with real thrusters (a :class:`~auvtune.thrusters.ThrusterModel`; ``None``: ideal)."""
         return dataclasses.replace(self, thruster_model={} if model is None else model.to_dict())
 
@@ -299,12 +299,28 @@ def vehicle_to_array(v: Vehicle) -> np.ndarray:
 
     eff = v.effective
     values = {
-        "m_u": eff["m - X_udot"], "X_u": v.X_u, "X_uu": v.X_uu,
-        "m_v": eff["m - Y_vdot"], "Y_v": v.Y_v, "Y_vv": v.Y_vv, "Y_r": v.Y_r,
-        "m_w": eff["m - Z_wdot"], "Z_w": v.Z_w, "Z_ww": v.Z_ww, "Z_q": v.Z_q,
-        "I_xe": eff["I_x - K_pdot"], "K_p": v.K_p, "K_pp": v.K_pp,
-        "I_ye": eff["I_y - M_qdot"], "M_q": v.M_q, "M_qq": v.M_qq, "M_w": v.M_w,
-        "I_ze": eff["I_z - N_rdot"], "N_r": v.N_r, "N_rr": v.N_rr, "N_v": v.N_v,
+        "m_u": eff["m - X_udot"],
+        "X_u": v.X_u,
+        "X_uu": v.X_uu,
+        "m_v": eff["m - Y_vdot"],
+        "Y_v": v.Y_v,
+        "Y_vv": v.Y_vv,
+        "Y_r": v.Y_r,
+        "m_w": eff["m - Z_wdot"],
+        "Z_w": v.Z_w,
+        "Z_ww": v.Z_ww,
+        "Z_q": v.Z_q,
+        "I_xe": eff["I_x - K_pdot"],
+        "K_p": v.K_p,
+        "K_pp": v.K_pp,
+        "I_ye": eff["I_y - M_qdot"],
+        "M_q": v.M_q,
+        "M_qq": v.M_qq,
+        "M_w": v.M_w,
+        "I_ze": eff["I_z - N_rdot"],
+        "N_r": v.N_r,
+        "N_rr": v.N_rr,
+        "N_v": v.N_v,
         "Wzb": v.W * v.z_b,
     }
     return np.array([values[n] for n in P_NAMES], dtype=np.float64)
