@@ -7,6 +7,7 @@ smoothing filter, the responsiveness metric (eq. 10) and the brute-force search.
 """
 
 from . import reference
+from ._version import __version__
 from .allocation import allocate, allocation_matrix
 from .control import PIDesign, SMCDesign, design_pi, design_smc, design_smc_one
 from .dynamics import linear_model, thruster_matrix
@@ -21,8 +22,6 @@ from .engine import (
 )
 from .errors import AuvtuneError, DesignError, ValidationError
 from .vehicle import Vehicle, default_vehicle, load_vehicle
-
-__version__ = "0.1.0"
 
 __all__ = [
     "reference",

@@ -16,7 +16,7 @@ import numpy as np
 from rich.console import Console
 from rich.table import Table
 
-from . import __version__
+from ._version import __version__
 from . import reference as refmod
 from .control import STATUS_NAMES
 from .errors import AuvtuneError, ValidationError

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from . import reference as refmod
 from .control import DEFAULT_ETA, DEFAULT_PHI, OK, design_pi, design_smc
 from .engine import CombinedDesign, Settings, simulate_vehicle

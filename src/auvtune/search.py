@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
+from ._version import __version__
 from . import reference as refmod
 from .allocation import allocation_matrix
 from .control import DEFAULT_ETA, DEFAULT_PHI, DESIGN_FAILED, DIVERGED, OK, design_pi, design_smc
