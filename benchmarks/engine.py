@@ -394,7 +394,8 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
     The two calls alternate ``repeat`` times and the best of each is kept, so
     a load change on the machine affects both alike.
     """
-    from auvtune.scenarios import load_scenarios, scenario_kwargs
+    from auvtune.scenarios import load_scenarios
+    from auvtune.search import scenario_kwargs
     from auvtune.thrusters import default_model
 
     th = default_model()
@@ -407,7 +408,7 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
         n = max(1, N // S)
         rep = np.tile(
             np.arange(n), S
-        )  # run s n + c: candidate c in scenario s (scenarios.scenario_kwargs)
+        )  # run s n + c: candidate c in scenario s (search.scenario_kwargs)
         kw = scenario_kwargs(arr, n)
         if sub == "surge":
             dp, _ = stable_pi(v, n, rng)

@@ -62,14 +62,16 @@ def main() -> None:
         for p, v in est.estimates_.items():
             se = est.std_errors_[p]
             print(
-                f"  {p:8s} {v:12.6g} +- {se:9.2g}   true {truth[p]:<8g} ({(v - truth[p]) / se:+.1f} se)"
+                f"  {p:8s} {v:12.6g} +- {se:9.2g}   true {truth[p]:<8g} "
+                f"({(v - truth[p]) / se:+.1f} se)"
             )
         print("  fit %: " + ", ".join(f"{k} {v:.1f}" for k, v in est.fit_.items()))
         for w in est.warnings_:
             print(f"  warning: {w}")
     verdict = "PASS" if total <= BUDGET_S else "FAIL"
     print(
-        f"\nboth estimators: {total:.2f} s (budget {BUDGET_S:g} s, {total / BUDGET_S:.2f} of it): {verdict}"
+        f"\nboth estimators: {total:.2f} s (budget {BUDGET_S:g} s, "
+        f"{total / BUDGET_S:.2f} of it): {verdict}"
     )
 
 

@@ -143,20 +143,22 @@ def main(argv=None) -> int:
             sweep("diving", 0.1, (0.0, -10.0), work, a.quick),
         ]
         print(
-            f"{'sweep':<8} {'candidates':>10} {'pre-flight s':>12} {'sweep s':>8} {'total s':>8}  "
-            f"{'enumeration/s':>13} {'design/s':>10} {'simulation/s':>12} {'storage/s':>10}  db MB"
+            f"{'sweep':<8} {'candidates':>10} {'pre-flight s':>12} {'sweep s':>8} "
+            f"{'total s':>8}  {'enumeration/s':>13} {'design/s':>10} {'simulation/s':>12} "
+            f"{'storage/s':>10}  db MB"
         )
         for r in runs:
             st = r["stages"]
             print(
-                f"{r['sub']:<8} {r['candidates']:>10,} {r['preflight_s']:>12.2f} {r['run_s']:>8.2f} {r['total_s']:>8.2f}  "
-                f"{st['enumeration']:>13,.0f} {st['design']:>10,.0f} {st['simulation']:>12,.0f} {st['storage']:>10,.0f}"
+                f"{r['sub']:<8} {r['candidates']:>10,} {r['preflight_s']:>12.2f} "
+                f"{r['run_s']:>8.2f} {r['total_s']:>8.2f}  {st['enumeration']:>13,.0f} "
+                f"{st['design']:>10,.0f} {st['simulation']:>12,.0f} {st['storage']:>10,.0f}"
                 f"  {r['db_mb']:.1f}"
             )
             slowest = min(st, key=st.get)
             print(
-                f"         slowest stage: {slowest} ({r['stage_s'][slowest]:.2f} s); best {r['best']} "
-                f"(integral error {r['best_error']:.6g})"
+                f"         slowest stage: {slowest} ({r['stage_s'][slowest]:.2f} s); "
+                f"best {r['best']} (integral error {r['best_error']:.6g})"
             )
         print()
         for r in runs:
@@ -169,20 +171,24 @@ def main(argv=None) -> int:
             if not a.quick:
                 ok &= t_ok and r_ok
             print(
-                f"{r['sub']}: Optuna GridSampler + SQLite, {o['trials']} trials at {o['per_trial_s'] * 1e3:.1f} ms "
-                f"({1 / o['per_trial_s']:,.0f} candidates/s), setup {o['setup_s']:.2f} s -> "
-                f"{extrapolated:,.0f} s for {r['candidates']:,}; auvtune {r['total_s']:.2f} s: ratio {ratio:,.0f}x"
+                f"{r['sub']}: Optuna GridSampler + SQLite, {o['trials']} trials at "
+                f"{o['per_trial_s'] * 1e3:.1f} ms ({1 / o['per_trial_s']:,.0f} candidates/s), "
+                f"setup {o['setup_s']:.2f} s -> {extrapolated:,.0f} s for {r['candidates']:,}; "
+                f"auvtune {r['total_s']:.2f} s: ratio {ratio:,.0f}x"
             )
             if a.quick:
                 print(
-                    f"  (--quick: bars not applied) time {r['total_s']:.2f} s, speed-up {ratio:,.0f}x"
+                    f"  (--quick: bars not applied) time {r['total_s']:.2f} s, "
+                    f"speed-up {ratio:,.0f}x"
                 )
             else:
                 print(
-                    f"  {'PASS' if t_ok else 'FAIL'} {r['sub']} sweep {r['total_s']:.2f} s <= {bar_t:g} s"
+                    f"  {'PASS' if t_ok else 'FAIL'} {r['sub']} sweep {r['total_s']:.2f} s "
+                    f"<= {bar_t:g} s"
                 )
                 print(
-                    f"  {'PASS' if r_ok else 'FAIL'} {r['sub']} {ratio:,.0f}x >= {SPEEDUP:g}x faster than Optuna"
+                    f"  {'PASS' if r_ok else 'FAIL'} {r['sub']} {ratio:,.0f}x >= {SPEEDUP:g}x "
+                    "faster than Optuna"
                 )
     print("overall:", "PASS" if ok else "FAIL")
     return 0 if ok else 1

@@ -56,7 +56,7 @@ def test_unknown_key(tmp_path, capsys):
     p = tmp_path / "v.toml"
     p.write_text(default_vehicle().to_toml().replace("[yaw]", "[yaw]\nN_vv = 2.0"))
     code, out, err = run(["vehicle", "show", str(p)], capsys)
-    assert_one_line_error(code, err, "unknown key 'yaw.N_vv'", "2.0", "expected one of")
+    assert_one_line_error(code, err, "yaw.N_vv = 2.0", "expected one of the known keys N_r")
 
 
 def test_nan_value(tmp_path, capsys):
@@ -67,7 +67,7 @@ def test_nan_value(tmp_path, capsys):
 @pytest.mark.parametrize("mass", ["-10.0", "0.0"])
 def test_non_positive_mass(tmp_path, capsys, mass):
     code, _, err = run(SIM + ["--vehicle", vehicle_file(tmp_path, m=mass)], capsys)
-    assert_one_line_error(code, err, "rigid_body.m", mass, "expected a positive number")
+    assert_one_line_error(code, err, f"rigid_body.m = {mass}", "expected a finite number > 0")
 
 
 def test_zero_effective_inertia(tmp_path, capsys):

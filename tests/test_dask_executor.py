@@ -8,6 +8,9 @@ import pytest
 from auvtune import search
 from auvtune.errors import ValidationError
 from auvtune.executors import DaskExecutor, make_executor
+from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
+from auvtune.thrusters import default_model
+from auvtune.vehicle import default_vehicle
 
 distributed = pytest.importorskip("distributed")
 
@@ -86,10 +89,6 @@ def test_bad_scheduler_is_a_clear_error():
 def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
     """A robust study ships its scenario set and thruster model to the workers: the
     cluster's trials equal the local ones, candidate by candidate."""
-    from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
-    from auvtune.thrusters import default_model
-    from auvtune.vehicle import default_vehicle
-
     s = load_scenarios()
     small = ScenarioSet(
         "small", "", Uncertainty(samples=2, percent=20.0, seed=3), s.disturbances, s.noise

@@ -7,9 +7,11 @@ import re
 import numpy as np
 import pytest
 
+from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
+from auvtune.dynamics import thruster_matrix
 from auvtune.errors import LogError
-from auvtune.logs import Experiment, load_experiment, load_experiments, parse_map, write_log
+from auvtune.sysid import Experiment, load_experiment, load_experiments, parse_map, write_log
 from auvtune.thrusters import t200_16v
 
 EPOCH_NS = 1_700_000_000_123_456_789  # ns since 1970: more digits than a double holds
@@ -165,9 +167,6 @@ def test_write_and_read_back(tmp_path, kind, vehicle):
     tau[:, 2] = rng.uniform(-5, 5, n)
     tau[:, 4] = rng.uniform(-0.3, 0.3, n)
     if kind == "pwm":  # forces a whole-microsecond command can make
-        from auvtune.allocation import allocation_matrix
-        from auvtune.dynamics import thruster_matrix
-
         c = t200_16v()
         tau = (
             c.thrust(np.rint(c.pwm(tau @ allocation_matrix(vehicle).T)))

@@ -9,8 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from auvtune import search
+from auvtune import __version__, search
+from auvtune.errors import ValidationError
 from auvtune.scenarios import pareto_front
+from auvtune.store import TRIAL_COLUMNS, LevelInfo, MemoryStore, new_owner
 
 
 def brute_front(e, f):
@@ -49,7 +51,7 @@ def test_front_matches_brute_force_with_many_ties(points):
 
 
 def test_study_front_on_a_small_grid_matches_enumeration():
-    """A real (small) heading sweep: the stored front equals brute enumeration of the same trials."""
+    """A real (small) heading sweep: the stored front is the brute enumeration of its trials."""
     cfg = search.default_config("heading", accuracy=5, range=(0, -40))
     study = search.run_study(cfg, search.MemoryStore(), progress=None, calibrate=False)
     trials = [t for t in study.trials() if t.status == "ok"]
@@ -74,9 +76,6 @@ def test_study_front_on_a_small_grid_matches_enumeration():
 
 def test_study_front_streams_pages():
     """More trials than one page of Study.pareto: the merged front equals the brute-force one."""
-    from auvtune import __version__
-    from auvtune.store import TRIAL_COLUMNS, LevelInfo, MemoryStore, new_owner
-
     cfg = search.default_config("surge")
     store = MemoryStore()
     info = store.open_study("synthetic", cfg.to_dict(), cfg.identity(), __version__)
@@ -116,8 +115,6 @@ def brute_front_fast(e, f):
 
 
 def test_bad_shapes_are_refused():
-    from auvtune.errors import ValidationError
-
     with pytest.raises(ValidationError, match="expected two equal 1-D arrays"):
         pareto_front([1, 2], [1])
 

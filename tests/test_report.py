@@ -16,10 +16,13 @@ from html.parser import HTMLParser
 
 import numpy as np
 import pytest
+import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
 
+from auvtune import default_vehicle
 from auvtune import reference as refmod
 from auvtune.cli import main
-from auvtune.report import paper_values
+from auvtune.control import design_smc
+from auvtune.report import paper_values, table3
 
 SIGNALS = ("step", "ramp", "parabolic", "sinusoid")
 
@@ -133,12 +136,8 @@ def test_database_holds_every_candidate(quick_report):
 
 
 def test_table3_cells_match_an_independent_resimulation(quick_report):
-    """A report cell is the responsiveness of the stated parameters (checked with the reference model)."""
-    import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
-
-    from auvtune import default_vehicle
-    from auvtune.control import design_smc
-
+    """A report cell is the responsiveness of the stated parameters (checked with the reference
+    model)."""
     res = json.loads((quick_report / "results.json").read_text())
     params = res["table3_params"]
     ref = refmod.test_signal("ramp", duration=res["config"]["test_duration"])
@@ -161,11 +160,7 @@ def test_table3_cells_match_an_independent_resimulation(quick_report):
 
 
 def test_same_command_twice_gives_same_numbers(quick_report, tmp_path):
-    from auvtune.report import table3
-
     res = json.loads((quick_report / "results.json").read_text())
-    from auvtune import default_vehicle
-
     again = table3(default_vehicle(), res["table3_params"], model="combined")
     for sub in ("surge", "heading", "diving"):
         for kind in ("raw", "smoothed"):

@@ -99,7 +99,8 @@ def test_robust_surge_study_and_the_nominal_identity_is_unchanged():
     np.testing.assert_allclose(
         [t.sae for t in trials], per_scenario(robust, params).mean(axis=1), rtol=1e-12
     )
-    # a study reloaded from its record evaluates the same (scenarios rebuilt from the stored definition)
+    # a study reloaded from its record evaluates the same (scenarios rebuilt from the stored
+    # definition)
     again = search.StudyConfig.from_dict(st.info.config, source="record")
     assert again.identity() == robust.identity()
 
@@ -142,7 +143,7 @@ def test_robust_study_files_are_validated(tmp_path):
     )
     with pytest.raises(
         ValidationError,
-        match=r"robust.statistic = 'median': expected one of mean, worst, percentile",
+        match=r"robust.statistic = 'median': expected one of 'mean', 'worst', 'percentile'",
     ):
         search.load_config(f)
     f.write_text(
@@ -158,3 +159,28 @@ def test_robust_study_files_are_validated(tmp_path):
     )
     cfg = search.load_config(f)
     assert cfg.robust.scenarios.size == 2 and cfg.robust.statistic == "worst"
+
+
+def test_run_scenarios_is_one_scenario_major_batch_of_the_single_run_path():
+    """run_scenarios' runs are those of simulation.simulate, one scenario at a time."""
+    vt = V.with_thrusters(default_model())
+    cfg = search.default_config(
+        "heading", accuracy=10, range=(0, -40), vehicle=vt, robust=RobustSpec(small_set())
+    )
+    ev = search.Evaluator(cfg)
+    arr = ev.scenario_arrays()
+    assert ev.scenario_arrays() is arr  # built once
+    P = np.array([[0.0, -30.0, -40.0], [0.0, -10.0, -20.0], [0.0, 0.0, -10.0]])
+    run = search.run_scenarios(ev, P)
+    assert isinstance(run, search.ScenarioRun) and run.arrays is arr
+    assert (run.N, run.S, len(run.result)) == (3, arr.S, 3 * arr.S)
+    assert run.failed.tolist() == [False, False, True]  # two zeros: the design is refused
+    assert run.reasons()[2].startswith("design failed: ") and run.reasons()[0] is None
+    assert set(run.seconds) == {"design", "simulate"}
+    sae = run.per_candidate(run.result.sae)
+    assert sae.shape == (3, arr.S)
+    assert run.per_candidate(run.result.thrust_peak).shape == (3, arr.S, 5)
+    want = per_scenario(cfg, P[:2])
+    np.testing.assert_array_equal(sae[:2], want)  # the same arithmetic, bit for bit
+    with pytest.raises(ValidationError, match="robust = None: expected a robust study"):
+        search.Evaluator(dataclasses.replace(cfg, robust=None)).scenario_arrays()

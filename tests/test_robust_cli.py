@@ -20,7 +20,7 @@ from auvtune import report, search
         (["--thrusters", "nowhere.toml"], ["--thrusters = 'nowhere.toml': not found"]),
         (
             ["--percentile", "120", "--statistic", "percentile"],
-            ["robust.percentile = 120.0: expected 0..100"],
+            ["robust.percentile = 120.0: expected a number in [0, 100]"],
         ),
         (["--top", "0"], ["--top = 0"]),
     ],

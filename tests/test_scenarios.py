@@ -12,11 +12,16 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 import auvtune as at
 from auvtune.errors import ValidationError
 from auvtune.scenarios import (
     HYDRODYNAMIC,
+    SET_FIELDS,
+    TLOSS_FIELDS,
+    UNCERTAINTY_FIELDS,
     Current,
     ScenarioSet,
     TLoss,
@@ -60,7 +65,8 @@ def test_build_is_reproducible_and_noise_is_common_to_candidates():
         s.noise,
     )
     assert np.array_equal(small.build(V, K1, DT).noise, a.noise[:8])
-    # the noise has the specified standard deviation in every column (chi-square tolerance, 12 sigma)
+    # the noise has the specified standard deviation in every column (chi-square tolerance,
+    # 12 sigma)
     sd = np.array([s.noise.std.get(n, 0.0) for n in at.dynamics.FULL_STATE])
     got = a.noise.reshape(-1, 12).std(axis=0)
     n = a.noise.shape[0] * K1
@@ -116,7 +122,10 @@ def test_uncertainty_from_an_identification_result():
     assert np.abs(x.mean(axis=0) - [1.2, 9.5]).max() < 6 * 0.5 / math.sqrt(2000)
     assert np.abs(x.std(axis=0) - [0.1, 0.5]).max() < 0.05
     FakeEstimator.cov_ = np.array([[np.inf, 0], [0, 1.0]])
-    with pytest.raises(ValidationError, match="estimator.cov_: not finite"):
+    with pytest.raises(
+        ValidationError,
+        match=r"estimator\.cov_ = \[\[inf, 0\.0\], \[0\.0, 1\.0\]\]: expected a finite",
+    ):
         Uncertainty.from_estimator(FakeEstimator(), samples=3)
 
 
@@ -180,21 +189,28 @@ def test_disturbance_case_sums_t_loss_per_axis():
     "table, message",
     [
         ({"uncertainty": {"samples": 0}}, "uncertainty.samples = 0: expected an integer >= 1"),
-        ({"uncertainty": {"percent": 120}}, "expected less than 100"),
-        ({"uncertainty": {"parameters": ["g"]}}, "uncertainty.parameters: 'g'"),
-        ({"noise": {"std": {"psi": -1}}}, "noise.std.psi = -1: expected a number >= 0"),
-        ({"noise": {"std": {"yaw": 1}}}, "noise.std.yaw: unknown key"),
+        (
+            {"uncertainty": {"percent": 120}},
+            "uncertainty.percent = 120: expected a number in [0, 100) (%) or a table",
+        ),
+        (
+            {"uncertainty": {"parameters": ["g"]}},
+            "uncertainty.parameters = ['g']: expected 'hydrodynamic' or a list of items, "
+            "each a vehicle coefficient (not g)",
+        ),
+        ({"noise": {"std": {"psi": -1}}}, "noise.std.psi = -1: expected a finite number >= 0"),
+        ({"noise": {"std": {"yaw": 1}}}, "noise.std.yaw = 1: expected one of the known keys x_n"),
         (
             {"disturbances": [{"current": {"speed": -1}}]},
-            "disturbances[0].current.speed = -1.0: expected a speed >= 0",
+            "disturbances[0].current.speed = -1: expected a finite number >= 0 (m/s",
         ),
         ({"disturbances": [{"t_loss": [{"axis": "x"}]}]}, "disturbances[0].t_loss[0].axis = 'x'"),
         (
             {"disturbances": [{"t_loss": [{"axis": "u", "kind": "ou", "tau": 0}]}]},
-            "t_loss[0].tau = 0: expected a positive",
+            "t_loss[0].tau = 0: expected a finite number > 0 (s)",
         ),
         ({"disturbances": []}, "expected a non-empty array of tables"),
-        ({"colour": 1}, "set.toml.colour: unknown key"),
+        ({"colour": 1}, "set.toml: colour = 1: expected one of the known keys name, description"),
     ],
 )
 def test_bad_scenario_files_name_the_field(table, message):
@@ -202,6 +218,56 @@ def test_bad_scenario_files_name_the_field(table, message):
         ScenarioSet.from_dict(table, source="set.toml")
     msg = str(ei.value)
     assert message in msg and msg.startswith("set.toml") and "\n" not in msg
+
+
+_LEAF = (
+    st.booleans()
+    | st.integers(-5, 50)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.sampled_from(["u", "r", "step", "ou", "file", "hydrodynamic", "X_u", "g", ""])
+)
+_ANY = st.recursive(
+    _LEAF,
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=3), inner),
+    max_leaves=6,
+)
+
+
+def _table(keys):
+    return st.dictionaries(st.sampled_from(sorted(keys) + ["bogus"]), _ANY, max_size=4)
+
+
+SCENARIO_TABLES = st.fixed_dictionaries(
+    {},
+    optional={
+        "uncertainty": _table(UNCERTAINTY_FIELDS) | _ANY,
+        "noise": st.fixed_dictionaries({}, optional={"std": _table(at.dynamics.FULL_STATE)})
+        | _ANY,
+        "disturbances": st.lists(
+            st.fixed_dictionaries(
+                {},
+                optional={
+                    "current": _table(["speed", "period", "direction"]),
+                    "t_loss": st.lists(_table(TLOSS_FIELDS), max_size=2),
+                },
+            ),
+            max_size=2,
+        )
+        | _ANY,
+        "name": _ANY,
+    },
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(SCENARIO_TABLES | _table(SET_FIELDS))
+def test_any_scenario_table_gives_a_set_or_a_one_line_error(table):
+    try:
+        s = ScenarioSet.from_dict(table, source="set.toml")
+    except ValidationError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("set.toml: "), str(exc)
+        return
+    assert s.size >= 1
 
 
 def test_scenario_set_round_trips_through_its_json_record():

@@ -250,6 +250,17 @@ def test_searched_extras_are_recorded_per_candidate():
     assert rows[0].error != rows[1].error
 
 
+def test_parameter_formats_of_the_cli_and_the_report():
+    """Table 2's form (every decimal, -0 on a negative range) and the report's short form
+    (six significant digits, -0 where the value is -0.0)."""
+    diving = [-10.0, -0.0, -0.00001, -1.0]
+    assert search.format_params(("a", "b"), [0.0, -0.00001], True) == "[a, b] = [-0, -0.00001]"
+    assert search.format_params(("a", "b"), [0.0, 12.3456789], False) == "[a, b] = [0, 12.3456789]"
+    assert search.format_values(diving, negative=None, short=True) == "[-10, -0, -1e-05, -1]"
+    assert search.format_values([0.0, 12.3456789], None, True) == "[0, 12.3457]"
+    assert search.format_value(None) == search.format_value(float("nan")) == "nan"
+
+
 def test_table2_heading_default_reproduces_the_known_optimum(tmp_path):
     """Heading, Table 2's grid on the raw schedule (C(40, 2) = 780 sets): the paper's
     parameters [-0, -39, -40], at iae 2.050 (paper: 2.98), flagged on the edge."""

@@ -6,6 +6,7 @@ A new backend joins by adding itself to the ``store`` fixture's params.
 from __future__ import annotations
 
 import math
+import socket
 import subprocess
 import sys
 
@@ -54,8 +55,6 @@ def _cols(idx, sae=None, status=None):
 def _dead_owner():
     p = subprocess.Popen([sys.executable, "-c", "pass"])
     p.wait()
-    import socket
-
     return f"{socket.gethostname()}:{p.pid}:dead"
 
 

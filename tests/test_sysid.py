@@ -14,7 +14,7 @@ import pytest
 
 from auvtune import sysid
 from auvtune.errors import ValidationError
-from auvtune.logs import Experiment
+from auvtune.sysid import Experiment
 
 
 # ------------------------------------------------------------------ fit measure

@@ -62,7 +62,10 @@ def test_inverse_of_zero_is_neutral_and_beyond_limits_is_clipped():
 
 
 def test_out_of_range_commands_are_refused():
-    with pytest.raises(ValidationError, match="2000.*expected 1100..1900"):
+    with pytest.raises(
+        ValidationError,
+        match=r"PWM command \[1\] = 2000\.0: expected a number in \[1100, 1900\] \(us\)",
+    ):
         t200_16v().thrust([1500, 2000])
 
 

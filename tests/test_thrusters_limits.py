@@ -25,6 +25,7 @@ from auvtune import reference as R
 from auvtune.engine import CombinedDesign
 from auvtune.errors import ValidationError
 from auvtune.thrusters import (
+    MODEL_KEYS,
     ThrusterModel,
     allocate_limited,
     default_model,
@@ -114,18 +115,27 @@ def test_force_interval_against_linprog_and_to_the_last_bit(a, up, down):
 @pytest.mark.parametrize(
     "table, message",
     [
-        ({"lag": -0.1}, "thruster_model.lag = -0.1: expected a time constant >= 0 s"),
+        ({"lag": -0.1}, "v.toml: thruster_model.lag = -0.1: expected a finite number >= 0 (s)"),
         (
             {"allocation": "greedy"},
-            "thruster_model.allocation = 'greedy': expected priority or scale",
+            "thruster_model.allocation = 'greedy': expected one of 'priority', 'scale'",
         ),
-        ({"priority": ["N", "X"]}, "thruster_model.priority"),
+        (
+            {"priority": ["N", "X"]},
+            "thruster_model.priority = ['N', 'X']: expected a list of 3 distinct items, "
+            "each one of 'X', 'Z', 'N'",
+        ),
         (
             {"max_forward": -3.0},
-            "thruster_model.max_forward = -3.0: expected positive thrust(s) in N",
+            "thruster_model.max_forward = -3.0: expected a finite number >= 0 (N) "
+            "or a list of 5 finite numbers >= 0 (N)",
         ),
-        ({"max_reverse": [-1.0, -2.0]}, "expected one number or 5"),
-        ({"speed": 3}, "thruster_model.speed: unknown key"),
+        (
+            {"max_reverse": [-1.0, -2.0]},
+            "thruster_model.max_reverse = [-1.0, -2.0]: expected a finite number <= 0 (N) "
+            "or a list of 5 finite numbers <= 0 (N)",
+        ),
+        ({"speed": 3}, "thruster_model.speed = 3: expected one of the known keys curve, lag"),
         ({"curve": "nowhere.csv"}, "thrust curve file"),
     ],
 )
@@ -135,19 +145,50 @@ def test_bad_thruster_tables_name_the_field(table, message):
     assert message in str(ei.value) and "\n" not in str(ei.value)
 
 
+TOML_VALUES = st.recursive(
+    st.booleans()
+    | st.integers(-100, 100)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.sampled_from(["t200_16v", "priority", "scale", "N", "Z", "X", "", "x"]),
+    lambda inner: st.lists(inner, max_size=6) | st.dictionaries(st.text(max_size=3), inner),
+    max_leaves=8,
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.dictionaries(st.sampled_from(MODEL_KEYS + ("speed",)), TOML_VALUES))
+def test_any_thruster_table_gives_a_model_or_a_one_line_error(table):
+    try:
+        m = model_from_dict(table, source="v.toml")
+    except ValidationError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith(("v.toml: ", "thrust curve file"))
+        return
+    assert isinstance(m, ThrusterModel) and model_from_dict(m.to_dict()) == m
+
+
+def test_force_limits_are_the_force_interval_of_each_demanded_axis():
+    m = default_model()
+    limits = m.force_limits(TA)
+    assert list(limits) == ["X", "Z", "N"]
+    for ax, j in AX.items():
+        assert limits[ax] == m.force_interval(TA[:, j])
+
+
 def test_vehicle_file_thruster_table_round_trips_and_is_validated():
     import tomllib
 
     v = V.with_thrusters(default_model())
     back = vehicle_from_dict(tomllib.loads(v.to_toml()), "v.toml")
-    assert back.thrusters == default_model()
+    assert back.thrusters == default_model() and back == v.replace(source="v.toml")
+    assert back.thrusters is back.thrusters  # read once, at construction
     assert (
         V.thrusters is None and "thruster_model" not in V.to_toml()
     )  # the paper's vehicle stays ideal
     bad = tomllib.loads(v.to_toml())
     bad["thruster_model"]["lag"] = "fast"
     with pytest.raises(
-        ValidationError, match=r"v\.toml: thruster_model\.lag = 'fast': expected a number"
+        ValidationError,
+        match=r"v\.toml: thruster_model\.lag = 'fast': expected a finite number >= 0 \(s\)",
     ):
         vehicle_from_dict(bad, "v.toml")
 
@@ -215,7 +256,8 @@ def test_allocation_within_limits_and_exact_whenever_feasible(taus, m):
             ref, frac = lp_reference((X, Z, N), m)
             assert np.abs(f[i] - ref).max() <= 1e-7 * scale, (f[i], ref)
             assert sat[i] != 0
-            # a channel is flagged exactly when its fraction met is below 1 (scale: every channel asked for)
+            # a channel is flagged exactly when its fraction met is below 1 (scale: every channel
+            # asked for)
             for ch, k in ((0, 0), (1, 2), (2, 1)):  # surge <- X, heading <- N, diving <- Z
                 flagged = bool(sat[i] & (1 << ch))
                 if m.allocation == "scale":

@@ -11,11 +11,13 @@ import math
 import numpy as np
 import pytest
 import reference_model as rm
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from auvtune.allocation import achieved, allocate, allocation_matrix
 from auvtune.dynamics import linear_model, thruster_matrix, velocity_model
 from auvtune.errors import ValidationError
-from auvtune.vehicle import default_vehicle, load_vehicle, vehicle_from_dict
+from auvtune.vehicle import SCHEMA, default_vehicle, load_vehicle, vehicle_from_dict
 
 # Table 1 final estimates (and the conventions page's m = 10 kg, g = 9.81 and lever arms)
 TABLE1 = dict(
@@ -270,16 +272,16 @@ def test_round_trip(tmp_path, vehicle):
 @pytest.mark.parametrize(
     "text_change,words",
     [
-        ({"m": "-1.0"}, ["rigid_body.m", "-1.0", "positive"]),
-        ({"m": "0.0"}, ["rigid_body.m", "0.0", "positive"]),
+        ({"m": "-1.0"}, ["rigid_body.m = -1.0", "expected a finite number > 0 (kg)"]),
+        ({"m": "0.0"}, ["rigid_body.m = 0.0", "expected a finite number > 0 (kg)"]),
         ({"X_u": "nan"}, ["surge.X_u", "nan", "finite"]),
         ({"Y_v": "inf"}, ["sway.Y_v", "inf", "finite"]),
         ({"N_rdot": "0.015"}, ["I_z - N_rdot", "0.0", "non-zero effective"]),
         ({"Z_wdot": "10.0"}, ["m - Z_wdot", "non-zero effective"]),
-        ({"Z_q": '"one"'}, ["heave.Z_q", "'one'", "expected a number"]),
-        ({"K_p": "true"}, ["roll.K_p", "True", "expected a number"]),
-        ({"M_w": None}, ["pitch.M_w", "missing"]),
-        ({"l_x5": "-0.17"}, ["thrusters.l_x5", "-0.17", "positive lever arm"]),
+        ({"Z_q": '"one"'}, ["heave.Z_q = 'one'", "expected a finite number"]),
+        ({"K_p": "true"}, ["roll.K_p = True", "expected a finite number"]),
+        ({"M_w": None}, ["pitch.M_w = <missing>", "expected a finite number"]),
+        ({"l_x5": "-0.17"}, ["thrusters.l_x5 = -0.17", "expected a finite number > 0 (m)"]),
     ],
 )
 def test_bad_values_name_the_field(tmp_path, vehicle, text_change, words):
@@ -297,17 +299,52 @@ def test_unknown_keys_and_malformed_toml(tmp_path, vehicle):
     p = tmp_path / "bad.toml"
     p.write_text(vehicle.to_toml().replace("[surge]", "[surge]\nX_uuu = 1.0"))
     with pytest.raises(
-        ValidationError, match=r"unknown key 'surge\.X_uuu' = 1\.0: expected one of X_u"
+        ValidationError, match=r"surge\.X_uuu = 1\.0: expected one of the known keys X_u, X_udot"
     ):
         load_vehicle(p)
     p.write_text(vehicle.to_toml() + "\n[hull]\nlength = 0.4\n")
-    with pytest.raises(ValidationError, match=r"unknown key 'hull'"):
+    with pytest.raises(
+        ValidationError, match=r"hull = \{'length': 0\.4\}: expected one of the known keys rigid"
+    ):
         load_vehicle(p)
     p.write_text("[surge\nX_u = 1")
     with pytest.raises(ValidationError, match=r"malformed TOML .*expected a valid TOML file"):
         load_vehicle(p)
     with pytest.raises(ValidationError, match=r"not found"):
         load_vehicle(tmp_path / "missing.toml")
+
+
+TOML_VALUES = st.recursive(
+    st.booleans()
+    | st.integers(-(10**20), 10**20)
+    | st.floats(allow_nan=True, allow_infinity=True)
+    | st.text(max_size=5),
+    lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=3), inner),
+    max_leaves=6,
+)
+SECTIONS = sorted(SCHEMA) + ["name", "assumptions", "thruster_model", "hull"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.sampled_from(SECTIONS),
+    st.text(max_size=6) | st.sampled_from(["m", "X_u", "l_x5"]),
+    TOML_VALUES,
+)
+def test_any_change_to_a_vehicle_file_gives_a_vehicle_or_a_one_line_error(section, key, value):
+    import tomllib
+
+    data = tomllib.loads(default_vehicle().to_toml())
+    if section in data and isinstance(data[section], dict) and key:
+        data[section][key] = value
+    else:
+        data[section] = value
+    try:
+        v = vehicle_from_dict(data, source="x.toml")
+    except ValidationError as exc:
+        assert "\n" not in str(exc) and str(exc).startswith("x.toml: "), str(exc)
+        return
+    assert all(isinstance(x, float) for x in v.parameters().values())
 
 
 def test_replace_validates(vehicle):
@@ -320,6 +357,8 @@ def test_replace_validates(vehicle):
     with pytest.raises(ValidationError, match=r"x: rigid_body\.m = -2"):
         vehicle_from_dict(data, source="x")
     del data["rigid_body"]["g"]
-    with pytest.raises(ValidationError, match=r"missing key 'rigid_body\.g'"):
+    with pytest.raises(
+        ValidationError, match=r"x: rigid_body\.g = <missing>: expected a finite number > 0"
+    ):
         vehicle_from_dict(data, source="x")
     assert default_vehicle().replace(m=12.0).effective["m - X_udot"] == pytest.approx(10.0)

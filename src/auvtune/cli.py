@@ -151,13 +151,10 @@ def vehicle_show(file, as_json):
 
 
 def _force_limits(v) -> dict:
-    """What the thrusters can give on each demanded axis alone (ThrusterModel.force_interval)."""
+    """What the thrusters can give on each demanded axis alone (ThrusterModel.force_limits)."""
     from .allocation import allocation_matrix
 
-    Ta = allocation_matrix(v)
-    return {
-        ax: list(v.thrusters.force_interval(Ta[:, j])) for ax, j in (("X", 0), ("Z", 2), ("N", 5))
-    }
+    return v.thrusters.force_limits(allocation_matrix(v))
 
 
 # -------------------------------------------------------------------- simulate
@@ -1114,7 +1111,7 @@ def experiment_cmd(
 ):
     """Write a synthetic log of MODEL: excitation, simulation, sensor noise (test identifiability first)."""
     from . import sysid
-    from .logs import write_log
+    from .sysid import write_log
     from .vehicle import load_vehicle
 
     v = load_vehicle(vehicle_file)
@@ -1242,7 +1239,7 @@ def identify_cmd(
     from rich.markup import escape
 
     from . import sysid
-    from .logs import load_experiments
+    from .sysid import load_experiments
     from .vehicle import load_vehicle
 
     v = load_vehicle(vehicle_file)

@@ -16,6 +16,7 @@ on the linear model ``s_dot = -eta tanh(s / phi)``.
 from __future__ import annotations
 
 import dataclasses
+import enum
 
 import numpy as np
 
@@ -31,9 +32,29 @@ DEFAULT_ETA = 1.0
 #: Default boundary layer phi: the paper writes tanh(s), i.e. phi = 1.
 DEFAULT_PHI = 1.0
 
-# Status codes shared by the engine and the results store.
-OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
-STATUS_NAMES = {OK: "ok", DESIGN_FAILED: "design-failed", DIVERGED: "diverged"}
+
+
+class Status(enum.IntEnum):
+    """Outcome of one candidate: the one definition of the codes.
+
+    The designs (:attr:`SMCDesign.status`), the engine's kernels and results
+    (:attr:`auvtune.engine.BatchResult.status`, int8 arrays of these values)
+    and the results store (:attr:`text`, its ``status`` column) all use it.
+    """
+
+    OK = 0
+    DESIGN_FAILED = 1  # the sliding-mode design was rejected: the candidate is never simulated
+    DIVERGED = 2  # a state became non-finite or exceeded the engine's bound
+
+    @property
+    def text(self) -> str:
+        """``"ok"``, ``"design-failed"`` or ``"diverged"`` (the store's and the CLI's spelling)."""
+        return self.name.lower().replace("_", "-")
+
+
+# The members under their old names: the search, robust and report code compares with them.
+OK, DESIGN_FAILED, DIVERGED = Status.OK, Status.DESIGN_FAILED, Status.DIVERGED
+STATUS_NAMES = {s: s.text for s in Status}  # TEMPORARY
 
 # Degeneracy thresholds (docs/model.md): recorded with every study.
 ZERO_TOL = 1e-12  # |lambda| below this counts as the required zero eigenvalue
@@ -122,7 +143,7 @@ class SMCDesign:
     hb : ndarray (N,)
         ``h^T b``.
     status : ndarray (N,) of int8
-        :data:`OK` or :data:`DESIGN_FAILED`.
+        :attr:`Status.OK` or :attr:`Status.DESIGN_FAILED`.
     reason_code, reason_value : ndarray (N,)
         Why a design failed (see :meth:`reason`).
     """
@@ -143,7 +164,7 @@ class SMCDesign:
 
     @property
     def ok(self) -> np.ndarray:
-        return self.status == OK
+        return self.status == Status.OK
 
     def reason(self, i: int) -> str:
         """Human-readable reason of candidate ``i``'s failure ('' when ok)."""
@@ -223,7 +244,7 @@ def design_smc(
     Returns
     -------
     SMCDesign
-        Failed candidates have ``status == DESIGN_FAILED`` and a reason; they
+        Failed candidates have ``status == Status.DESIGN_FAILED`` and a reason; they
         are never an exception here.
     """
     check_subsystem(subsystem)
@@ -258,7 +279,7 @@ def design_smc(
             z,
             z.copy(),
             np.zeros(N),
-            np.full(N, DESIGN_FAILED, np.int8),
+            np.full(N, Status.DESIGN_FAILED, np.int8),
             code,
             value,
             A,
@@ -313,7 +334,7 @@ def design_smc(
     code[sel], value[sel] = R_POLY, err[sel]
     good &= ~sel
 
-    status = np.where(good, OK, DESIGN_FAILED).astype(np.int8)
+    status = np.where(good, Status.OK, Status.DESIGN_FAILED).astype(np.int8)
     k = np.where(good[:, None], k, 0.0)
     h = np.where(good[:, None], h, 0.0)
     hb = np.where(good, hb, 0.0)
@@ -324,7 +345,7 @@ def design_smc_one(vehicle: Vehicle, subsystem: str, eigenvalues) -> SMCDesign:
     """Design one sliding-mode controller; raise :class:`DesignError` if it fails."""
     lam = np.asarray(eigenvalues, float).reshape(1, -1)
     d = design_smc(vehicle, subsystem, lam)
-    if d.status[0] != OK:
+    if d.status[0] != Status.OK:
         raise DesignError(
             f"{subsystem} eigenvalues = {[float(x) for x in lam[0]]}: design failed: {d.reason(0)}"
         )

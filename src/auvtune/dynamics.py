@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ValidationError
+from .validation import Options, check
 from .vehicle import Vehicle
 
 SUBSYSTEMS = ("surge", "heading", "diving")
@@ -34,9 +34,8 @@ FULL_STATE = ("x_n", "y_n", "z_n", "phi", "theta", "psi", "u", "v", "w", "p", "q
 
 
 def check_subsystem(name: str) -> str:
-    if name not in SUBSYSTEMS:
-        raise ValidationError(f"subsystem = {name!r}: expected one of {', '.join(SUBSYSTEMS)}")
-    return name
+    """``name`` if it is one of :data:`SUBSYSTEMS`; a ValidationError otherwise."""
+    return check("subsystem", name, Options(*SUBSYSTEMS))
 
 
 def thruster_matrix(v: Vehicle) -> np.ndarray:

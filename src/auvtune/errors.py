@@ -7,6 +7,9 @@ built-in so that ``except ValueError`` keeps working for library users.
 
 from __future__ import annotations
 
+import tomllib
+from pathlib import Path
+
 
 class AuvtuneError(Exception):
     """Base class of every error raised deliberately by auvtune."""
@@ -15,8 +18,16 @@ class AuvtuneError(Exception):
 class ValidationError(AuvtuneError, ValueError):
     """An input (file, argument, option) is malformed or out of range.
 
-    The message names the field, the value and what was expected.
+    The message names the field, the value and what was expected
+    (``[SOURCE: ]FIELD = VALUE: expected DESCRIPTION``, written by
+    :mod:`auvtune.validation`, which also sets the four attributes below on
+    the errors it builds; they stay ``None`` on the others).
     """
+
+    field: str | None = None
+    value: object = None
+    expected: str | None = None
+    source: str | None = None
 
 
 class DesignError(AuvtuneError, ValueError):
@@ -35,21 +46,6 @@ class LogError(ValidationError):
     """A measurement log cannot be used (missing column, NaN, bad time stamps)."""
 
 
-def fail(where: str, value, expected: str) -> ValidationError:
-    """Build the one-line message used across the project.
-
-    Parameters
-    ----------
-    where : str
-        The field or argument, e.g. ``"vehicle.toml: surge.X_udot"``.
-    value : object
-        The offending value.
-    expected : str
-        What would have been accepted.
-    """
-    return ValidationError(f"{where} = {value!r}: expected {expected}")
-
-
 def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
     """Read a TOML input file, turning I/O and syntax problems into one-line errors.
 
@@ -61,17 +57,15 @@ def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
     expected : str
         What a missing file's message asks for instead.
     """
-    import tomllib
-    from pathlib import Path
-
     p = Path(path)
     try:
         text = p.read_text()
     except FileNotFoundError:
         raise ValidationError(f"{what} '{p}': not found: expected {expected}") from None
-    except OSError as exc:
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8 text, a NUL in the name
+        reason = getattr(exc, "strerror", None) or type(exc).__name__
         raise ValidationError(
-            f"{what} '{p}': cannot be read ({exc.strerror}): expected a readable TOML file"
+            f"{what} '{p}': cannot be read ({reason}): expected a readable TOML file"
         ) from None
     try:
         return tomllib.loads(text)

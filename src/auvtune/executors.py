@@ -75,7 +75,8 @@ class DaskExecutor:
         if client is None:
             if not address:
                 raise ValidationError(
-                    "--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with --executor dask"
+                    "--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with "
+                    "--executor dask"
                 )
             try:
                 client = Client(address, timeout=timeout)

@@ -48,6 +48,24 @@ import numpy as np
 
 from .dynamics import FULL_STATE
 from .errors import ValidationError, read_toml
+from .validation import (
+    MISSING,
+    Array,
+    Boolean,
+    InstanceOf,
+    Integer,
+    ListOf,
+    Options,
+    PathLike,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+    resolve_path,
+    sourced,
+)
 from .vehicle import SCHEMA, Vehicle, vehicle_to_array
 
 #: Axes of the T_loss series (eqs. 2-4 and roll), the columns of a disturbance array.
@@ -83,32 +101,70 @@ HYDRODYNAMIC = (
 _NUMERIC = tuple(f for sec in SCHEMA.values() for f in sec)
 
 
-# ============================================================================ helpers
-def _num(where: str, v, *, positive=False, nonneg=False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValidationError(f"{where} = {v!r}: expected a finite number")
-    if positive and v <= 0:
-        raise ValidationError(f"{where} = {v!r}: expected a positive number")
-    if nonneg and v < 0:
-        raise ValidationError(f"{where} = {v!r}: expected a number >= 0")
-    return float(v)
-
-
-def _int(where: str, v, lo: int = 0) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-        raise ValidationError(f"{where} = {v!r}: expected an integer >= {lo}")
-    return int(v)
-
-
-def _keys(where: str, d, allowed) -> dict:
-    if not isinstance(d, dict):
-        raise ValidationError(f"{where} = {d!r}: expected a table")
-    for k in d:
-        if k not in allowed:
-            raise ValidationError(
-                f"{where}.{k}: unknown key: expected one of {', '.join(allowed)}"
-            )
-    return d
+# ====================================================================== declarations
+_NUMBER = Real()
+_NONNEGATIVE = Real(lo=0.0)
+_SEED = Integer(lo=0)
+_PERCENT = Real(lo=0.0, hi=100.0, closed="left", unit="%")
+#: What a scenario may perturb: every numeric vehicle field but g.
+_COEFFICIENTS = tuple(f for f in _NUMERIC if f != "g")
+UNCERTAINTY_FIELDS = {
+    "samples": Integer(lo=1),
+    "percent": [_PERCENT, Table()],
+    "parameters": [
+        Options("hydrodynamic"),
+        ListOf(Options(*_COEFFICIENTS, desc="a vehicle coefficient (not g)")),
+    ],
+    "include_nominal": Boolean(),
+    "covariance": [None, Table()],
+    "seed": _SEED,
+}
+# built in Python, the parameters are the names themselves
+_UNCERTAINTY_ATTRIBUTES = {**UNCERTAINTY_FIELDS, "parameters": UNCERTAINTY_FIELDS["parameters"][1]}
+COVARIANCE_FIELDS = {
+    "names": ListOf(Options(*_NUMERIC, desc="a vehicle field name"), nonempty=True),
+    "mean": [None, Array()],
+    "matrix": Array((None, None)),
+}
+CURRENT_FIELDS = {
+    "speed": Real(lo=0.0, unit="m/s; direction gives the sense"),
+    "direction": Real(unit="deg"),
+    "vertical": Real(unit="m/s"),
+    "amplitude": Real(unit="m/s"),
+    "period": Real(lo=0.0, closed="neither", unit="s"),
+    "phase": Real(unit="rad"),
+    "turn_rate": Real(unit="deg/s"),
+}
+TLOSS_FIELDS = {
+    "axis": Options(*TLOSS_AXES),
+    "kind": Options(*TLOSS_KINDS),
+    "value": _NUMBER,
+    "at": Real(unit="s"),
+    "amplitude": _NUMBER,
+    "period": Real(lo=0.0, closed="neither", unit="s"),
+    "phase": Real(unit="rad"),
+    "std": _NONNEGATIVE,
+    "tau": Real(lo=0.0, closed="neither", unit="s"),
+    "seed": _SEED,
+    "file": PathLike(desc="a CSV path"),
+}
+NOISE_FIELDS = {"std": Table(), "seed": _SEED}
+#: Standard deviation of the noise on each measured state (SI units, rad).
+NOISE_STD = dict.fromkeys(FULL_STATE, _NONNEGATIVE)
+DISTURBANCE_FIELDS = {
+    "name": String(),
+    "current": Table(),
+    "t_loss": ListOf(Table(), desc="an array of tables"),
+}
+SET_FIELDS = {
+    "name": String(),
+    "description": String(),
+    "uncertainty": Table(),
+    "disturbances": ListOf(
+        Table(), nonempty=True, desc="a non-empty array of tables [[disturbances]]"
+    ),
+    "noise": Table(),
+}
 
 
 def _times(K1: int, dt: float) -> np.ndarray:
@@ -147,78 +203,47 @@ class Uncertainty:
     seed: int = 0
 
     def __post_init__(self):
-        _int("uncertainty.samples", self.samples, 1)
-        _int("uncertainty.seed", self.seed, 0)
-        for p in self.parameters:
-            if p not in _NUMERIC or p == "g":
-                raise ValidationError(
-                    f"uncertainty.parameters: {p!r}: expected vehicle coefficients "
-                    f"({', '.join(HYDRODYNAMIC)}, ...)"
-                )
-        pct = (
-            self.percent
-            if isinstance(self.percent, dict)
-            else {p: self.percent for p in self.parameters}
-        )
-        for p, v in pct.items():
-            if p not in self.parameters:
-                raise ValidationError(
-                    f"uncertainty.percent.{p}: expected one of uncertainty.parameters"
-                )
-            v = _num(
-                f"uncertainty.percent.{p}"
-                if isinstance(self.percent, dict)
-                else "uncertainty.percent",
-                v,
-                nonneg=True,
-            )
-            if v >= 100:
-                raise ValidationError(
-                    f"uncertainty.percent = {v!r}: expected less than 100 (a coefficient "
-                    "must keep its sign)"
-                )
+        own = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        check_fields(own, _UNCERTAINTY_ATTRIBUTES, prefix="uncertainty.")
+        if isinstance(self.percent, dict):
+            widths = dict.fromkeys(self.parameters, _PERCENT)
+            check_fields(self.percent, widths, prefix="uncertainty.percent.")
         if self.covariance is not None:
-            c = _keys("uncertainty.covariance", self.covariance, ("names", "mean", "matrix"))
-            names = c.get("names")
-            if not (
-                isinstance(names, (list, tuple)) and names and all(n in _NUMERIC for n in names)
-            ):
-                raise ValidationError(
-                    f"uncertainty.covariance.names = {names!r}: expected vehicle field names"
-                )
-            n = len(names)
-            M = np.asarray(c.get("matrix"), dtype=float) if c.get("matrix") is not None else None
-            if (
-                M is None
-                or M.shape != (n, n)
-                or not np.all(np.isfinite(M))
-                or not np.allclose(M, M.T)
-            ):
-                raise ValidationError(
-                    f"uncertainty.covariance.matrix: expected a symmetric {n} x {n} matrix of "
-                    "finite numbers"
-                )
-            if np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(1.0, np.abs(M).max()):
-                raise ValidationError(
-                    "uncertainty.covariance.matrix: not positive semi-definite: expected a "
-                    "covariance matrix"
-                )
-            if c.get("mean") is not None and len(c["mean"]) != n:
-                raise ValidationError(
-                    f"uncertainty.covariance.mean: {len(c['mean'])} values: expected {n}"
-                )
+            self._check_covariance()
+
+    def _check_covariance(self) -> None:
+        where = "uncertainty.covariance"
+        c = check_fields(
+            self.covariance, COVARIANCE_FIELDS, prefix=f"{where}.", required=("names", "matrix")
+        )
+        n = len(c["names"])
+        M = check(f"{where}.matrix", c["matrix"], Array((n, n)))
+        if not np.allclose(M, M.T):
+            raise invalid(
+                f"{where}.matrix", self.covariance["matrix"], f"a symmetric {n} x {n} matrix"
+            )
+        if np.min(np.linalg.eigvalsh(M)) < -1e-12 * max(1.0, np.abs(M).max()):
+            raise invalid(
+                f"{where}.matrix",
+                self.covariance["matrix"],
+                "a covariance matrix (positive semi-definite)",
+            )
+        if c.get("mean") is not None:
+            check(f"{where}.mean", c["mean"], Array((n,)))
 
     def _percent(self, p: str) -> float:
         return float(self.percent.get(p, 0.0) if isinstance(self.percent, dict) else self.percent)
 
     @classmethod
     def from_estimator(cls, estimator, samples: int, seed: int = 0, include_nominal: bool = True):
-        """Sample from an identification result: ``estimates_`` as the mean, ``cov_`` as the covariance."""
+        """Sample from an identification result: mean ``estimates_``, covariance ``cov_``."""
         names = list(estimator.free_)
-        if not np.all(np.isfinite(estimator.cov_)):
-            raise ValidationError(
-                "estimator.cov_: not finite (a parameter is not identifiable): expected an "
-                "identifiable set of free parameters"
+        if not Array((None, None)).accepts(estimator.cov_):
+            raise invalid(
+                "estimator.cov_",
+                estimator.cov_,
+                "a finite covariance (a parameter that is not identifiable makes it infinite: "
+                "free fewer parameters)",
             )
         return cls(
             samples=samples,
@@ -255,7 +280,8 @@ class Uncertainty:
                 changes = dict(zip(names, map(float, x)))
             else:
                 for p in self.parameters:
-                    # one draw per parameter, always, so a sample does not depend on the others' widths
+                    # one draw per parameter, always, so a sample does not depend on the
+                    # others' widths
                     z = rng.uniform(-1.0, 1.0)
                     changes[p] = float(getattr(vehicle, p) * (1.0 + self._percent(p) / 100.0 * z))
             try:
@@ -281,33 +307,16 @@ class Uncertainty:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "uncertainty") -> Uncertainty:
-        d = _keys(
-            where, d, ("samples", "percent", "parameters", "include_nominal", "covariance", "seed")
-        )
-        kw = dict(d)
-        if "parameters" in kw:
-            ps = kw["parameters"]
-            if ps == "hydrodynamic":
-                kw["parameters"] = HYDRODYNAMIC
-            elif isinstance(ps, (list, tuple)):
-                kw["parameters"] = tuple(ps)
-            else:
-                raise ValidationError(
-                    f'{where}.parameters = {ps!r}: expected "hydrodynamic" or a list of names'
-                )
-        if "covariance" in kw and "parameters" not in d:
-            kw["parameters"] = tuple(kw["covariance"].get("names") or ())
-        if "include_nominal" in kw and not isinstance(kw["include_nominal"], bool):
-            raise ValidationError(
-                f"{where}.include_nominal = {kw['include_nominal']!r}: expected true or false"
-            )
-        if "percent" in kw and not isinstance(kw["percent"], dict):
-            kw["percent"] = _num(f"{where}.percent", kw["percent"], nonneg=True)
-        try:
+    def from_dict(cls, d: dict, source: str | None = None) -> Uncertainty:
+        """The ``[uncertainty]`` table of a scenario file (:data:`UNCERTAINTY_FIELDS`)."""
+        kw = check_fields(d, UNCERTAINTY_FIELDS, source=source, prefix="uncertainty.")
+        if kw.get("parameters") == "hydrodynamic":
+            kw["parameters"] = HYDRODYNAMIC
+        if kw.get("covariance") is not None and "parameters" not in kw:
+            names = kw["covariance"].get("names")
+            kw["parameters"] = tuple(names) if isinstance(names, (list, tuple)) else ()
+        with sourced(source):
             return cls(**kw)
-        except ValidationError as exc:
-            raise ValidationError(f"{where}: {exc}") from None
 
 
 # ============================================================================ current
@@ -346,23 +355,9 @@ class Current:
         return np.column_stack([sp * np.cos(ang), sp * np.sin(ang), np.full(K1, self.vertical)])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str) -> Current:
-        d = _keys(
-            where,
-            d,
-            ("speed", "direction", "vertical", "amplitude", "period", "phase", "turn_rate"),
-        )
-        kw = {k: _num(f"{where}.{k}", v) for k, v in d.items()}
-        if "period" in kw and kw["period"] <= 0:
-            raise ValidationError(
-                f"{where}.period = {kw['period']!r}: expected a positive number of seconds"
-            )
-        if kw.get("speed", 0.0) < 0:
-            raise ValidationError(
-                f"{where}.speed = {kw['speed']!r}: expected a speed >= 0 m/s (direction "
-                "gives the sense)"
-            )
-        return cls(**kw)
+    def from_dict(cls, d: dict, where: str = "current", source: str | None = None) -> Current:
+        """A ``current`` table (:data:`CURRENT_FIELDS`); ``where`` is its path in the file."""
+        return cls(**check_fields(d, CURRENT_FIELDS, source=source, prefix=f"{where}."))
 
     def describe(self) -> str:
         if self.speed == 0 and self.vertical == 0 and self.amplitude == 0:
@@ -423,59 +418,38 @@ class TLoss:
         return np.interp(t, data["t"], data[self.axis])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str, base: Path | None = None) -> TLoss:
-        d = _keys(where, d, tuple(f.name for f in dataclasses.fields(cls)))
-        axis = d.get("axis")
-        if axis not in TLOSS_AXES:
-            raise ValidationError(
-                f"{where}.axis = {axis!r}: expected one of {', '.join(TLOSS_AXES)}"
-            )
-        kind = d.get("kind", "constant")
-        if kind not in TLOSS_KINDS:
-            raise ValidationError(
-                f"{where}.kind = {kind!r}: expected one of {', '.join(TLOSS_KINDS)}"
-            )
-        kw = {"axis": axis, "kind": kind}
-        for k in ("value", "at", "amplitude", "phase"):
-            if k in d:
-                kw[k] = _num(f"{where}.{k}", d[k])
-        for k in ("period", "tau"):
-            if k in d:
-                kw[k] = _num(f"{where}.{k}", d[k], positive=True)
-        if "std" in d:
-            kw["std"] = _num(f"{where}.std", d["std"], nonneg=True)
-        if "seed" in d:
-            kw["seed"] = _int(f"{where}.seed", d["seed"])
-        if kind == "file":
-            f = d.get("file")
-            if not isinstance(f, str):
-                raise ValidationError(
-                    f"{where}.file = {f!r}: expected a CSV path (columns t, {axis})"
+    def from_dict(
+        cls, d: dict, where: str, base: Path | None = None, source: str | None = None
+    ) -> TLoss:
+        """A ``t_loss`` table (:data:`TLOSS_FIELDS`); a CSV file is relative to ``base``."""
+        kw = check_fields(d, TLOSS_FIELDS, source=source, prefix=f"{where}.", required=("axis",))
+        path = kw.pop("file", None)
+        if kw.get("kind") == "file":
+            axis = kw["axis"]
+            if path is None:
+                raise invalid(
+                    f"{where}.file", MISSING, f"a CSV path (columns t, {axis})", source=source
                 )
-            p = Path(f)
-            if base is not None and not p.is_absolute():
-                p = base / p
+            p = resolve_path(path, base)
             try:
                 data = np.genfromtxt(p, delimiter=",", names=True)
-            except OSError:
-                raise ValidationError(
-                    f"{where}.file = '{p}': cannot be read: expected a CSV file"
+            except (OSError, ValueError):  # ValueError: malformed rows
+                raise invalid(
+                    f"{where}.file", str(p), "a readable CSV file", source=source
                 ) from None
-            if (
-                data.dtype.names is None
-                or "t" not in data.dtype.names
-                or axis not in data.dtype.names
-            ):
-                raise ValidationError(
-                    f"{where}.file = '{p}': columns {data.dtype.names}: expected t and {axis}"
-                )
+            names = data.dtype.names or ()
             if not (
-                np.all(np.isfinite(data["t"]))
-                and np.all(np.isfinite(data[axis]))
-                and np.all(np.diff(data["t"]) > 0)
+                "t" in names
+                and axis in names
+                and Array(monotonic="increasing").accepts(data["t"])
+                and Array().accepts(data[axis])
             ):
-                raise ValidationError(
-                    f"{where}.file = '{p}': expected finite values and increasing t"
+                raise invalid(
+                    f"{where}.file",
+                    str(p),
+                    f"a CSV file with columns t (increasing) and {axis}, finite numbers "
+                    f"(its columns: {', '.join(names) or 'none'})",
+                    source=source,
                 )
             kw["file"] = str(p)
         return cls(**kw)
@@ -485,7 +459,8 @@ class TLoss:
         return {
             "constant": f"{self.axis} {self.value:g} {unit}",
             "step": f"{self.axis} step {self.value:g} {unit} at {self.at:g} s",
-            "sine": f"{self.axis} {self.value:g} + {self.amplitude:g} sin(2 pi t / {self.period:g}) {unit}",
+            "sine": f"{self.axis} {self.value:g} + {self.amplitude:g} "
+            f"sin(2 pi t / {self.period:g}) {unit}",
             "ou": f"{self.axis} random (std {self.std:g} {unit}, tau {self.tau:g} s)",
             "file": f"{self.axis} from {Path(self.file).name}",
         }[self.kind]
@@ -531,13 +506,11 @@ class Noise:
         return np.array([float(self.std.get(n, 0.0)) for n in FULL_STATE])
 
     @classmethod
-    def from_dict(cls, d: dict, where: str = "noise") -> Noise:
-        d = _keys(where, d, ("std", "seed"))
-        std = _keys(f"{where}.std", d.get("std", {}), FULL_STATE)
-        return cls(
-            {k: _num(f"{where}.std.{k}", v, nonneg=True) for k, v in std.items()},
-            _int(f"{where}.seed", d.get("seed", 0)),
-        )
+    def from_dict(cls, d: dict, where: str = "noise", source: str | None = None) -> Noise:
+        """A ``[noise]`` table (:data:`NOISE_FIELDS`, standard deviations :data:`NOISE_STD`)."""
+        kw = check_fields(d, NOISE_FIELDS, source=source, prefix=f"{where}.")
+        std = check_fields(kw.get("std", {}), NOISE_STD, source=source, prefix=f"{where}.std.")
+        return cls(std, kw.get("seed", 0))
 
 
 # ======================================================================== scenario set
@@ -603,7 +576,8 @@ class ScenarioSet:
         noise = np.zeros((S, K1, len(FULL_STATE)))
         if self.noise.on:
             for s in range(S):
-                # one generator per scenario: scenario s's noise does not depend on how many there are
+                # one generator per scenario: scenario s's noise does not depend on how many
+                # there are
                 rng = np.random.default_rng([self.noise.seed, 7, s])
                 noise[s] = rng.standard_normal((K1, len(FULL_STATE))) * sd
         d_of = np.arange(S) % D
@@ -666,43 +640,32 @@ class ScenarioSet:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> ScenarioSet:
-        """Validate a scenario set (the TOML structure); errors name the file and the key."""
-        try:
-            d = _keys(source, d, ("name", "description", "uncertainty", "disturbances", "noise"))
-            unc = Uncertainty.from_dict(d.get("uncertainty", {}))
-            dl = d.get("disturbances", [{}])
-            if not isinstance(dl, list) or not dl:
-                raise ValidationError(
-                    f"disturbances = {dl!r}: expected a non-empty array of tables [[disturbances]]"
+        """Validate a scenario set (the TOML structure, :data:`SET_FIELDS`).
+
+        Errors name ``source``, the file, and the key.
+        """
+        top = check_fields(d, SET_FIELDS, source=source)
+        dists = []
+        for i, x in enumerate(top.get("disturbances", ({},))):
+            w = f"disturbances[{i}]"
+            x = check_fields(x, DISTURBANCE_FIELDS, source=source, prefix=f"{w}.")
+            t_loss = x.get("t_loss", ())
+            dists.append(
+                Disturbance(
+                    x.get("name", f"case {i}"),
+                    Current.from_dict(x.get("current", {}), f"{w}.current", source=source),
+                    tuple(
+                        TLoss.from_dict(t, f"{w}.t_loss[{j}]", base, source=source)
+                        for j, t in enumerate(t_loss)
+                    ),
                 )
-            dists = []
-            for i, x in enumerate(dl):
-                w = f"disturbances[{i}]"
-                x = _keys(w, x, ("name", "current", "t_loss"))
-                tl = x.get("t_loss", [])
-                if not isinstance(tl, list):
-                    raise ValidationError(f"{w}.t_loss = {tl!r}: expected an array of tables")
-                name = x.get("name", f"case {i}")
-                if not isinstance(name, str):
-                    raise ValidationError(f"{w}.name = {name!r}: expected a string")
-                dists.append(
-                    Disturbance(
-                        name,
-                        Current.from_dict(x.get("current", {}), f"{w}.current"),
-                        tuple(
-                            TLoss.from_dict(t, f"{w}.t_loss[{j}]", base) for j, t in enumerate(tl)
-                        ),
-                    )
-                )
-            noise = Noise.from_dict(d.get("noise", {}))
-            for k in ("name", "description"):
-                if k in d and not isinstance(d[k], str):
-                    raise ValidationError(f"{k} = {d[k]!r}: expected a string")
-        except ValidationError as exc:
-            msg = str(exc)
-            raise ValidationError(msg if msg.startswith(source) else f"{source}: {msg}") from None
+            )
         return cls(
-            d.get("name", Path(source).stem), d.get("description", ""), unc, tuple(dists), noise
+            top.get("name", Path(source).stem),
+            top.get("description", ""),
+            Uncertainty.from_dict(top.get("uncertainty", {}), source=source),
+            tuple(dists),
+            Noise.from_dict(top.get("noise", {}), source=source),
         )
 
 
@@ -740,9 +703,7 @@ def aggregate(values, statistic: str = "mean", percentile: float = 90.0) -> np.n
     elif statistic == "percentile":
         out = np.percentile(w, percentile, axis=1)
     else:
-        raise ValidationError(
-            f"statistic = {statistic!r}: expected one of {', '.join(STATISTICS)}"
-        )
+        raise invalid("statistic", statistic, ROBUST_FIELDS["statistic"].describe())
     return np.where(bad, np.inf, out)
 
 
@@ -757,9 +718,7 @@ def pareto_front(error, effort) -> np.ndarray:
     e = np.asarray(error, np.float64)
     f = np.asarray(effort, np.float64)
     if e.shape != f.shape or e.ndim != 1:
-        raise ValidationError(
-            f"pareto_front: shapes {e.shape} and {f.shape}: expected two equal 1-D arrays"
-        )
+        raise invalid("pareto_front shapes", (e.shape, f.shape), "two equal 1-D arrays")
     ok = np.flatnonzero(np.isfinite(e) & np.isfinite(f))
     order = ok[np.lexsort((ok, f[ok], e[ok]))]
     keep = []
@@ -777,6 +736,14 @@ def pareto_front(error, effort) -> np.ndarray:
     return np.array(keep, np.int64)
 
 
+ROBUST_FIELDS = {
+    "scenarios": [Options("realistic"), String(desc="a scenario file"), Table()],
+    "statistic": Options(*STATISTICS),
+    "percentile": Real(lo=0.0, hi=100.0),
+    "effort": Options(*EFFORTS, desc="'int_sq' (integral of f^2) or 'tv' (total variation)"),
+}
+
+
 @dataclasses.dataclass(frozen=True)
 class RobustSpec:
     """The robust part of a study: scenarios, the ranking statistic, the effort measure."""
@@ -788,17 +755,9 @@ class RobustSpec:
     source: str = ""
 
     def __post_init__(self):
-        if self.statistic not in STATISTICS:
-            raise ValidationError(
-                f"robust.statistic = {self.statistic!r}: expected one of {', '.join(STATISTICS)}"
-            )
-        if not (0 <= _num("robust.percentile", self.percentile) <= 100):
-            raise ValidationError(f"robust.percentile = {self.percentile!r}: expected 0..100")
-        if self.effort not in EFFORTS:
-            raise ValidationError(
-                f"robust.effort = {self.effort!r}: expected int_sq (integral of f^2) or tv "
-                "(total variation)"
-            )
+        check("robust.scenarios", self.scenarios, InstanceOf(ScenarioSet))
+        for k in ("statistic", "percentile", "effort"):
+            check(f"robust.{k}", getattr(self, k), ROBUST_FIELDS[k])
 
     @property
     def label(self) -> str:
@@ -815,173 +774,19 @@ class RobustSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: dict, source: str = "robust", base: Path | None = None) -> RobustSpec:
-        d = _keys(source, d, ("scenarios", "statistic", "percentile", "effort"))
+    def from_dict(cls, d: dict, source: str | None = None, base: Path | None = None) -> RobustSpec:
+        """The ``[robust]`` table of a study (:data:`ROBUST_FIELDS`).
+
+        A scenario file it names is relative to ``base``, the study file's folder.
+        """
+        check_fields(d, ROBUST_FIELDS, source=source, prefix="robust.")
         sc = d.get("scenarios", "realistic")
         if isinstance(sc, str):
-            p = (
-                sc
-                if sc == "realistic" or base is None or Path(sc).is_absolute()
-                else str(base / sc)
-            )
-            scen = load_scenarios(p)
-        elif isinstance(sc, dict):
-            scen = ScenarioSet.from_dict(sc, source=f"{source}.scenarios", base=base)
+            scen = load_scenarios(sc if sc == "realistic" else resolve_path(sc, base))
         else:
-            raise ValidationError(
-                f"{source}.scenarios = {sc!r}: expected 'realistic', a file or a table"
-            )
+            inline = f"{source}: robust.scenarios" if source else "robust.scenarios"
+            scen = ScenarioSet.from_dict(sc, source=inline, base=base)
+        # the values as written (not coerced): the study record keeps what the file says
         kw = {k: d[k] for k in ("statistic", "percentile", "effort") if k in d}
-        return cls(scen, **kw)
-
-
-# ================================================================ robust evaluation
-def study_arrays(evaluator) -> ScenarioArrays:
-    """The scenario arrays of a study's evaluator, built once on its reference grid."""
-    arr = getattr(evaluator, "_scenario_arrays", None)
-    if arr is None:
-        ref = evaluator.refs[0]
-        arr = evaluator.config.robust.scenarios.build(evaluator.vehicle, ref.steps, ref.dt)
-        evaluator._scenario_arrays = arr
-    return arr
-
-
-def scenario_kwargs(arr: ScenarioArrays, N: int) -> dict:
-    """Engine keywords running ``N`` candidates x every scenario: run ``s N + c`` is candidate ``c`` in
-    scenario ``s`` (scenario-major: runs in flight together mostly share a scenario's arrays in cache)."""
-    S = arr.S
-    s = np.repeat(np.arange(S, dtype=np.int64), N)
-    return {
-        "vehicles": arr.vehicles,
-        "veh_idx": arr.veh_idx[s],
-        "disturbance": arr.tloss,
-        "current": arr.current if arr.has_current else None,
-        "noise": arr.noise if arr.has_noise else None,
-        "dist_idx": s,
-    }
-
-
-def run_scenarios(evaluator, params: np.ndarray, extras: dict | None = None):
-    """Every candidate of ``params`` over every scenario of the evaluator's study, one engine call.
-
-    Returns ``(result, failed, omega, eta, phi, seconds)``: the :class:`~auvtune.engine.BatchResult`
-    of the ``N x S`` runs (run ``s N + c`` is candidate ``c`` in scenario ``s``; :func:`per_candidate`
-    turns a per-run array into (N, S)), ``(failed, design)`` (which candidates' designs failed and the
-    design of the runs, whose first N rows are the candidates'), the searched extras per candidate and
-    ``(design, simulate)`` seconds.
-    """
-    import time
-
-    from .control import DESIGN_FAILED, design_pi, design_smc
-    from .engine import simulate_smc, simulate_surge
-
-    extras = extras or {}
-    arr = study_arrays(evaluator)
-    S = arr.S
-    params = np.asarray(params, np.float64)
-    N = params.shape[0]
-    t0 = time.perf_counter()
-    ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
-    rep = np.tile(np.arange(N), S)  # the candidate of each run
-    kw = scenario_kwargs(arr, N)
-    if evaluator.sub == "surge":
-        design = design_pi(evaluator.vehicle, params[rep, 0], params[rep, 1])
-        t1 = time.perf_counter()
-        res = simulate_surge(
-            evaluator.vehicle,
-            design,
-            evaluator.refs,
-            ref_idx[rep],
-            settings=evaluator.settings,
-            **kw,
-        )
-        failed = np.zeros(N, bool), None
-    else:
-        # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
-        design = design_smc(evaluator.vehicle, evaluator.sub, params[rep])
-        failed = design.status[:N] == DESIGN_FAILED, design
-        t1 = time.perf_counter()
-        res = simulate_smc(
-            evaluator.vehicle,
-            design,
-            evaluator.refs,
-            ref_idx[rep],
-            eta=eta[rep],
-            phi=phi[rep],
-            settings=evaluator.settings,
-            **kw,
-        )
-    return res, failed, omega, eta, phi, (t1 - t0, time.perf_counter() - t1)
-
-
-def per_candidate(a, N: int) -> np.ndarray:
-    """A per-run array of :func:`run_scenarios` (length ``N S`` or ``N S`` rows) as (N, S[, ...])."""
-    a = np.asarray(a)
-    return np.swapaxes(a.reshape((-1, N) + a.shape[1:]), 0, 1)
-
-
-def evaluate_robust(evaluator, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
-    """Evaluate candidates over every scenario of the study (the robust :class:`~auvtune.search.Evaluator`).
-
-    Every candidate runs once per scenario in the same batched engine call
-    (``N x S`` runs through the engine's index arrays: scenario ``s``'s
-    vehicle row, T_loss, current and noise rows), on the vehicle's thrusters.
-    The columns of :data:`auvtune.store.TRIAL_COLUMNS` then hold, per
-    candidate: ``sae``, ``iae``, ``thrust_tv`` and ``thrust_int_sq`` the
-    chosen statistic over the scenarios (:func:`aggregate`), ``thrust_peak``
-    the worst peak, the responsiveness columns their mean. A candidate that
-    diverges in one scenario is ``diverged`` (the reason says in how many).
-    """
-    from .control import DESIGN_FAILED, DIVERGED, OK
-
-    rs = evaluator.config.robust
-    arr = study_arrays(evaluator)
-    S = arr.S
-    params = np.asarray(params, np.float64)
-    N = params.shape[0]
-    res, (failed, d1), omega, eta, phi, (t_design, t_sim) = run_scenarios(
-        evaluator, params, extras
-    )
-    reason = [None] * N
-    for i in np.flatnonzero(failed):
-        reason[i] = "design failed: " + d1.reason(int(i))
-    st = per_candidate(res.status, N)
-    div = np.any(st == DIVERGED, axis=1) & ~failed
-    status = np.where(failed, DESIGN_FAILED, np.where(div, DIVERGED, OK)).astype(np.int8)
-    for i in np.flatnonzero(div):
-        bad = np.flatnonzero(st[i] == DIVERGED)
-        reason[i] = (
-            f"diverged in {len(bad)} of {S} scenarios (first: {arr.names[bad[0]]}, at t = "
-            f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)"
-        )
-    ok = status == OK
-    stat, q = rs.statistic, rs.percentile
-
-    def agg(a):
-        return np.where(
-            ok, aggregate(per_candidate(np.asarray(a, np.float64), N), stat, q), np.nan
-        )
-
-    def mean(a):
-        return np.where(ok, per_candidate(np.asarray(a, np.float64), N).mean(axis=1), np.nan)
-
-    nan = np.full(N, np.nan)
-    cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
-    cols.update(
-        eta=eta,
-        phi=phi,
-        omega_o=np.asarray(omega, np.float64),
-        sae=agg(res.sae),
-        iae=agg(res.iae),
-        responsiveness=mean(res.responsiveness),
-        normalised_responsiveness=mean(res.normalised_responsiveness),
-        excluded_samples=mean(np.asarray(res.excluded_samples, np.float64)),
-        status=status,
-        reason=reason,
-        thrust_peak=np.where(
-            ok, per_candidate(res.thrust_peak.max(axis=1), N).max(axis=1), np.nan
-        ),
-        thrust_tv=agg(res.thrust_tv.sum(axis=1)),
-        thrust_int_sq=agg(res.thrust_integral_sq.sum(axis=1)),
-    )
-    return cols, {"design": t_design, "simulate": t_sim}
+        with sourced(source):
+            return cls(scen, **kw)

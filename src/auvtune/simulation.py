@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import reference as refmod
-from .control import DEFAULT_ETA, DEFAULT_PHI, design_pi, design_smc
+from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, design_pi, design_smc
 from .dynamics import STATE_NAMES, check_subsystem
 from .engine import BatchResult, Settings, simulate_smc, simulate_surge
 from .errors import ValidationError
@@ -37,12 +37,24 @@ def check_params(subsystem: str, params) -> np.ndarray:
     return p
 
 
+def design_candidates(vehicle: Vehicle, subsystem: str, params) -> PIDesign | SMCDesign:
+    """The controllers of candidate rows (validated as :func:`check_params`).
+
+    The PI of eqs. (5)-(6) for surge, the sliding mode of eqs. (7)-(8) for heading and diving.
+    """
+    p = check_params(subsystem, params)
+    if subsystem == "surge":
+        return design_pi(vehicle, p[:, 0], p[:, 1])
+    return design_smc(vehicle, subsystem, p)
+
+
 def simulate(
     vehicle: Vehicle,
     subsystem: str,
     params,
     ref: refmod.Reference,
     *,
+    ref_idx=None,
     eta: float = DEFAULT_ETA,
     phi: float = DEFAULT_PHI,
     settings: Settings = Settings(),
@@ -52,6 +64,9 @@ def simulate(
     current=None,
     noise=None,
     vehicles=None,
+    veh_idx=None,
+    dist_idx=None,
+    design: PIDesign | SMCDesign | None = None,
 ) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
@@ -64,12 +79,22 @@ def simulate(
         Real thrusters, ocean current and sensor noise, as in
         :func:`auvtune.engine.simulate_surge` (docs/realistic.md). Default: the
         vehicle file's thrusters, still water, perfect sensors.
-    vehicles
+    ref, ref_idx
+        The reference, or a list of them and the one each candidate tracks.
+    vehicles, veh_idx, dist_idx
         The plant's parameter row(s) when it is not ``vehicle`` (a scenario's
-        sample); the controllers are designed on ``vehicle``.
+        sample) and the row of ``vehicles`` and of the disturbance, current
+        and noise arrays of each candidate; the controllers are designed on
+        ``vehicle``.
+    design
+        The controllers of ``params`` when already designed
+        (:func:`design_candidates`).
     """
     p = check_params(subsystem, params)
+    if design is None:
+        design = design_candidates(vehicle, subsystem, p)
     kw = dict(
+        ref_idx=ref_idx,
         settings=settings,
         record=record,
         disturbance=disturbance,
@@ -77,10 +102,12 @@ def simulate(
         current=current,
         noise=noise,
         vehicles=vehicles,
+        veh_idx=veh_idx,
+        dist_idx=dist_idx,
     )
     if subsystem == "surge":
-        return simulate_surge(vehicle, design_pi(vehicle, p[:, 0], p[:, 1]), ref, **kw)
-    return simulate_smc(vehicle, design_smc(vehicle, subsystem, p), ref, eta=eta, phi=phi, **kw)
+        return simulate_surge(vehicle, design, ref, **kw)
+    return simulate_smc(vehicle, design, ref, eta=eta, phi=phi, **kw)
 
 
 def trajectory_columns(subsystem: str) -> tuple[str, ...]:

@@ -40,6 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .control import Status
 from .errors import AuvtuneError, StudyMismatchError, ValidationError
 
 #: Columns of a trial row besides (study, level, index), in storage order.
@@ -68,7 +69,7 @@ TRIAL_COLUMNS = (
     "thrust_tv",
     "thrust_int_sq",
 )
-STATUS_TEXT = {0: "ok", 1: "design-failed", 2: "diverged"}
+STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
 #: Seconds a claim stays valid without a write from its owner (other hosts,
 #: or a pid reused on this host). Claims of dead local processes go at once.
@@ -177,7 +178,12 @@ _DIFF_ORDER = (
 _NOT_IDENTITY = ("description", "table2")
 
 
-def _mismatch(name: str, where: str, old: dict, new: dict) -> StudyMismatchError:
+def mismatch_error(name: str, where: str, old: dict, new: dict) -> StudyMismatchError:
+    """The error for study ``name`` asked with configuration ``new`` but stored with ``old``.
+
+    It names the most telling difference first (the grid before the engine, ...).
+    """
+
     def rank(path):
         top = path.split(".")[0]
         return (_DIFF_ORDER.index(top) if top in _DIFF_ORDER else len(_DIFF_ORDER), path)
@@ -299,7 +305,8 @@ class Store(abc.ABC):
         """Every trial, by level then index (streamed, bounded memory)."""
 
     def close(self) -> None:  # pragma: no cover - trivial
-        pass
+        """Release what the store holds (a connection); by default it holds nothing."""
+        return None
 
     def __enter__(self):
         return self
@@ -486,16 +493,18 @@ class SQLiteStore(Store):
             ).fetchone()
             if row is None:
                 c.execute(
-                    "INSERT INTO studies (name, identity, config, version, created) VALUES (?, ?, ?, ?, ?)",
+                    "INSERT INTO studies (name, identity, config, version, created) "
+                    "VALUES (?, ?, ?, ?, ?)",
                     (name, identity, _canonical(config), version, time.time()),
                 )
                 row = c.execute(
-                    "SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
+                    "SELECT id, name, identity, config, version, created FROM studies "
+                    "WHERE name = ?",
                     (name,),
                 ).fetchone()
         info = self._info(row)
         if info.identity != identity:
-            raise _mismatch(name, self.where, info.config, config)
+            raise mismatch_error(name, self.where, info.config, config)
         return info
 
     def get_study(self, name):
@@ -563,13 +572,14 @@ class SQLiteStore(Store):
         now = time.time()
         with self._tx() as c:
             rows = c.execute(
-                "SELECT chunk, lo, hi FROM chunks WHERE study_id = ? AND level = ? AND state = 'todo' "
-                "ORDER BY chunk LIMIT ?",
+                "SELECT chunk, lo, hi FROM chunks WHERE study_id = ? AND level = ? "
+                "AND state = 'todo' ORDER BY chunk LIMIT ?",
                 (study, level, n),
             ).fetchall()
             if len(rows) < n:
                 for chunk, lo, hi, other, until in c.execute(
-                    "SELECT chunk, lo, hi, owner, lease FROM chunks WHERE study_id = ? AND level = ? "
+                    "SELECT chunk, lo, hi, owner, lease FROM chunks "
+                    "WHERE study_id = ? AND level = ? "
                     "AND state = 'claimed' AND owner != ? ORDER BY chunk",
                     (study, level, owner),
                 ).fetchall():
@@ -608,7 +618,8 @@ class SQLiteStore(Store):
         try:
             with self._tx() as c:
                 cur = c.execute(
-                    "UPDATE chunks SET state = 'done', lease = NULL WHERE study_id = ? AND level = ? "
+                    "UPDATE chunks SET state = 'done', lease = NULL "
+                    "WHERE study_id = ? AND level = ? "
                     "AND chunk = ? AND state = 'claimed' AND owner = ?",
                     (study, chunk.level, chunk.chunk, owner),
                 )
@@ -616,7 +627,8 @@ class SQLiteStore(Store):
                     raise _LostClaim
                 c.executemany(_INSERT, rows)
                 c.execute(
-                    "UPDATE chunks SET lease = ? WHERE study_id = ? AND owner = ? AND state = 'claimed'",
+                    "UPDATE chunks SET lease = ? "
+                    "WHERE study_id = ? AND owner = ? AND state = 'claimed'",
                     (time.time() + lease, study, owner),
                 )
         except _LostClaim:
@@ -641,7 +653,8 @@ class SQLiteStore(Store):
     def begin_run(self, study, owner, executor):
         with self._tx() as c:
             cur = c.execute(
-                "INSERT INTO runs (study_id, owner, executor, started, state) VALUES (?, ?, ?, ?, 'running')",
+                "INSERT INTO runs (study_id, owner, executor, started, state) "
+                "VALUES (?, ?, ?, ?, 'running')",
                 (study, owner, executor, time.time()),
             )
             return cur.lastrowid
@@ -723,9 +736,10 @@ def _check_level(where: str, stored: LevelInfo, new: LevelInfo) -> None:
     )
     if not same:
         raise StoreError(
-            f"{where}: level {new.level} stored as {stored.kind} with {stored.count} candidates at accuracy "
-            f"{stored.accuracy:g}, now {new.kind} with {new.count} at {new.accuracy:g}: expected the same level "
-            "(the database was changed outside auvtune?)"
+            f"{where}: level {new.level} stored as {stored.kind} with {stored.count} candidates "
+            f"at accuracy {stored.accuracy:g}, now {new.kind} with {new.count} at "
+            f"{new.accuracy:g}: expected the same level (the database was changed outside "
+            "auvtune?)"
         )
 
 
@@ -760,7 +774,7 @@ class MemoryStore(Store):
                 )
                 self._studies[name] = info
         if info.identity != identity:
-            raise _mismatch(name, self.where, info.config, config)
+            raise mismatch_error(name, self.where, info.config, config)
         return info
 
     def get_study(self, name):

@@ -21,12 +21,27 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
+import tomllib
 from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from .errors import ValidationError, read_toml
+from .validation import (
+    MISSING,
+    Array,
+    Boolean,
+    ListOf,
+    Options,
+    Real,
+    String,
+    check,
+    check_fields,
+    invalid,
+    resolve_path,
+    sourced,
+)
 
 #: Standard gravity: kilogram-force to newton.
 G0 = 9.80665
@@ -95,8 +110,11 @@ class ThrustCurve:
         if np.any(bad):
             i = int(np.flatnonzero(bad.ravel())[0])
             lo, hi = self.pwm_range
-            raise ValidationError(
-                f"PWM command [{i}] = {p.ravel()[i]!r} us: expected {lo:g}..{hi:g} us ({self.name})"
+            within = Real(lo=lo, hi=hi, unit="us").describe()
+            raise invalid(
+                f"PWM command [{i}]",
+                float(p.ravel()[i]),
+                f"{within}, the range of the thrust table ({self.name})",
             )
         return np.interp(p, self.pwm_us, self.thrust_n)
 
@@ -117,6 +135,14 @@ class ThrustCurve:
         return out
 
 
+#: The columns of a thrust table, in file units (one of the two thrust columns).
+CURVE_COLUMNS = {
+    "pwm_us": Array(min_size=2, monotonic="increasing"),
+    "thrust_kgf": Array(monotonic="non-decreasing"),
+    "thrust_n": Array(monotonic="non-decreasing"),
+}
+
+
 def load_curve(path: str | Path | None = None) -> ThrustCurve:
     """Read a thrust table: CSV with ``pwm_us`` and ``thrust_kgf`` (or ``thrust_n``) columns.
 
@@ -130,9 +156,10 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
         where = str(path)
         try:
             text = Path(path).read_text()
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: not UTF-8 text, a NUL in the name
+            reason = getattr(exc, "strerror", None) or type(exc).__name__
             raise ValidationError(
-                f"thrust curve file '{where}': cannot be read ({exc.strerror})"
+                f"thrust curve file '{where}': cannot be read ({reason})"
             ) from None
     comments, rows = [], []
     header = None
@@ -150,28 +177,21 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
             continue
         rows.append((n, cells))
     if header is None or "pwm_us" not in header or not ({"thrust_kgf", "thrust_n"} & set(header)):
-        raise ValidationError(
-            f"{where}: header {header!r}: expected columns pwm_us and thrust_kgf (or thrust_n)"
+        raise invalid(
+            "header", header, "columns pwm_us and thrust_kgf (or thrust_n)", source=where
         )
-    ip = header.index("pwm_us")
     kgf = "thrust_kgf" in header
-    it = header.index("thrust_kgf" if kgf else "thrust_n")
-    pwm, thr = [], []
+    columns = ("pwm_us", "thrust_kgf" if kgf else "thrust_n")
+    at = [header.index(c) for c in columns]
+    values: list[list[float]] = [[], []]
     for n, cells in rows:
         try:
-            pwm.append(float(cells[ip]))
-            thr.append(float(cells[it]))
+            for col, i in zip(values, at):
+                col.append(float(cells[i]))
         except (ValueError, IndexError):
-            raise ValidationError(
-                f"{where}: line {n} = {','.join(cells)!r}: expected two numbers"
-            ) from None
-    p, f = np.array(pwm), np.array(thr) * (G0 if kgf else 1.0)
-    if p.size < 2 or np.any(np.diff(p) <= 0) or not np.all(np.isfinite(p) & np.isfinite(f)):
-        raise ValidationError(
-            f"{where}: pwm_us: expected at least two finite, strictly increasing values"
-        )
-    if np.any(np.diff(f) < 0):
-        raise ValidationError(f"{where}: thrust: expected thrust non-decreasing with PWM")
+            raise invalid(f"line {n}", ",".join(cells), "two numbers", source=where) from None
+    table = check_fields(dict(zip(columns, values)), CURVE_COLUMNS, source=where)
+    p, f = table["pwm_us"], table[columns[1]] * (G0 if kgf else 1.0)
     name = comments[0] if comments else where
     return ThrustCurve(p, f, name=name, source="\n".join(comments))
 
@@ -183,23 +203,32 @@ def t200_16v() -> ThrustCurve:
 
 
 # ============================================================ thruster model
-#: Names of the generalised forces of eq. (9), in the order of ``tau``.
-AXES = ("X", "Y", "Z", "K", "M", "N")
 #: The forces the controllers demand (tau_c = (X, 0, Z, 0, 0, N)), by index in ``tau``.
 DEMANDED = {"X": 0, "Z": 2, "N": 5}
 ALLOCATIONS = ("priority", "scale")
-#: Keys of the ``[thruster_model]`` table.
-MODEL_KEYS = (
-    "curve",
-    "lag",
-    "allocation",
-    "priority",
-    "dead_band",
-    "max_forward",
-    "max_reverse",
-    "limits",
-)
 N_THRUSTERS = 5
+PACKAGED_CURVE = "t200_16v"
+_FORWARD = Real(lo=0.0, unit="N")
+_REVERSE = Real(hi=0.0, unit="N")
+#: The ``[thruster_model]`` table: key -> constraint (see :func:`model_from_dict`).
+MODEL_FIELDS = {
+    "curve": [Options(PACKAGED_CURVE), String(desc="a CSV path")],
+    "lag": Real(lo=0.0, unit="s"),
+    "allocation": Options(*ALLOCATIONS),
+    "priority": ListOf(Options(*DEMANDED), length=len(DEMANDED), unique=True),
+    "dead_band": Real(lo=0.0, unit="N"),
+    "max_forward": [_FORWARD, Array((N_THRUSTERS,), lo=0.0, unit="N")],
+    "max_reverse": [_REVERSE, Array((N_THRUSTERS,), hi=0.0, unit="N")],
+    "limits": Boolean(),
+}
+MODEL_KEYS = tuple(MODEL_FIELDS)
+#: Constraints of a :class:`ThrusterModel`'s own fields, however it is built.
+_MODEL_ATTRIBUTES = {
+    "f_min": Array((N_THRUSTERS,), finite=False, hi=0.0, unit="N"),
+    "f_max": Array((N_THRUSTERS,), finite=False, lo=0.0, unit="N"),
+    **{k: MODEL_FIELDS[k] for k in ("lag", "allocation", "priority", "dead_band", "limits")},
+    "curve": String(),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -241,35 +270,8 @@ class ThrusterModel:
     curve: str = ""
 
     def __post_init__(self):
-        for name in ("f_min", "f_max"):
-            v = getattr(self, name)
-            if len(v) != N_THRUSTERS:
-                raise ValidationError(
-                    f"thruster_model.{name} = {list(v)!r}: expected {N_THRUSTERS} values"
-                )
-        for j, (lo, hi) in enumerate(zip(self.f_min, self.f_max)):
-            if not (lo <= 0.0 <= hi) or math.isnan(lo) or math.isnan(hi):
-                raise ValidationError(
-                    f"thruster_model: f{j + 1} limits = [{lo!r}, {hi!r}]: expected "
-                    "max_reverse <= 0 <= max_forward (N)"
-                )
-        if not (math.isfinite(self.lag) and self.lag >= 0):
-            raise ValidationError(
-                f"thruster_model.lag = {self.lag!r}: expected a time constant >= 0 s"
-            )
-        if self.allocation not in ALLOCATIONS:
-            raise ValidationError(
-                f"thruster_model.allocation = {self.allocation!r}: expected priority or scale"
-            )
-        if sorted(self.priority) != ["N", "X", "Z"]:
-            raise ValidationError(
-                f"thruster_model.priority = {list(self.priority)!r}: expected X, Z and N "
-                'once each, highest priority first (e.g. ["N", "Z", "X"])'
-            )
-        if not (math.isfinite(self.dead_band) and self.dead_band >= 0):
-            raise ValidationError(
-                f"thruster_model.dead_band = {self.dead_band!r}: expected a thrust >= 0 N"
-            )
+        for name, spec in _MODEL_ATTRIBUTES.items():
+            check(f"thruster_model.{name}", getattr(self, name), spec)
 
     # -- derived ------------------------------------------------------------------
     @property
@@ -322,12 +324,23 @@ class ThrusterModel:
                 f = a * F
             return bool(np.all((a == 0) | ((f >= lo) & (f <= hi))))
 
-        # the quotients are rounded: step inwards until every a_i F is within its limit to the last bit
+        # the quotients are rounded: step inwards until every a_i F is within its limit
+        # to the last bit
         while not inside(F_hi):
             F_hi = float(np.nextafter(F_hi, -np.inf))
         while not inside(F_lo):
             F_lo = float(np.nextafter(F_lo, np.inf))
         return float(F_lo), float(F_hi)
+
+    def force_limits(self, Ta) -> dict[str, tuple[float, float]]:
+        """What the thrusters can give on each demanded axis alone: ``{"X": (lo, hi), ...}``.
+
+        ``Ta`` is the allocation matrix ``pinv(T)`` of eq. (9)
+        (:func:`auvtune.allocation.allocation_matrix`); each interval is
+        :meth:`force_interval` of its column (N for X and Z, N m for N).
+        """
+        Ta = np.asarray(Ta)
+        return {ax: self.force_interval(Ta[:, j]) for ax, j in DEMANDED.items()}
 
     def groups(self, Ta) -> np.ndarray:
         """Groups of the ``priority`` strategy: demanded axes that share thrusters.
@@ -356,9 +369,11 @@ class ThrusterModel:
             merged = [x for g in hit for x in g] + [m]
             groups = [g for g in groups if g not in hit] + [sorted(merged, key=axes.index)]
         if any(len(g) > 2 for g in groups):
-            raise ValidationError(
-                "thruster_model.allocation = 'priority': X, Z and N all share thrusters in this geometry: "
-                'expected at most two demanded forces per group of thrusters (use allocation = "scale")'
+            raise invalid(
+                "thruster_model.allocation",
+                "priority",
+                "at most two demanded forces per group of thrusters (X, Z and N all share "
+                'thrusters in this geometry: use allocation = "scale")',
             )
         out = np.full((len(groups), 2), -1, np.int64)
         for i, g in enumerate(groups):
@@ -366,7 +381,7 @@ class ThrusterModel:
         return out
 
     def to_dict(self) -> dict:
-        """The ``[thruster_model]`` table (explicit limits; round-trips through :func:`model_from_dict`)."""
+        """The ``[thruster_model]`` table, limits explicit (:func:`model_from_dict` reads it)."""
         d = {
             "lag": float(self.lag),
             "allocation": self.allocation,
@@ -381,91 +396,40 @@ class ThrusterModel:
         return d
 
 
-def _five(where: str, v, sign: float) -> tuple:
-    vals = v if isinstance(v, (list, tuple)) else [v] * N_THRUSTERS
-    if len(vals) != N_THRUSTERS:
-        raise ValidationError(f"{where} = {v!r}: expected one number or {N_THRUSTERS} (f1..f5)")
-    out = []
-    for x in vals:
-        if (
-            isinstance(x, bool)
-            or not isinstance(x, (int, float))
-            or not math.isfinite(x)
-            or x * sign < 0
-        ):
-            raise ValidationError(
-                f"{where} = {v!r}: expected {'positive' if sign > 0 else 'negative'} "
-                "thrust(s) in N"
-            )
-        out.append(float(x))
-    return tuple(out)
+def _five(limit) -> tuple | None:
+    """One limit for every thruster, or five (f1..f5), as a tuple of floats."""
+    if limit is None:
+        return None
+    if isinstance(limit, float):
+        return (limit,) * N_THRUSTERS
+    return tuple(float(x) for x in limit)
 
 
 def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -> ThrusterModel:
-    """Validate a ``[thruster_model]`` table and build the :class:`ThrusterModel`.
+    """The :class:`ThrusterModel` of a ``[thruster_model]`` table, checked by :data:`MODEL_FIELDS`.
 
     Keys: ``curve`` (``"t200_16v"``, the packaged table, or a CSV path,
-    relative to the vehicle file), ``max_forward`` / ``max_reverse``
-    (override the curve: one number or five), ``lag`` (s), ``allocation``
-    (``priority`` or ``scale``), ``priority`` (e.g. ``["N", "Z", "X"]``),
-    ``dead_band`` (N), ``limits`` (bool).
+    relative to ``base``, the vehicle file's folder), ``max_forward`` /
+    ``max_reverse`` (override the curve: one number or five), ``lag`` (s),
+    ``allocation`` (``priority`` or ``scale``), ``priority`` (e.g.
+    ``["N", "Z", "X"]``), ``dead_band`` (N), ``limits`` (bool).
     """
-    where = f"{source}: thruster_model"
-    if not isinstance(d, dict):
-        raise ValidationError(f"{where} = {d!r}: expected a table [thruster_model]")
-    for k in d:
-        if k not in MODEL_KEYS:
-            raise ValidationError(
-                f"{where}.{k}: unknown key: expected one of {', '.join(MODEL_KEYS)}"
-            )
-    curve_name = d.get("curve", "t200_16v")
-    if not isinstance(curve_name, str):
-        raise ValidationError(f"{where}.curve = {curve_name!r}: expected 't200_16v' or a CSV path")
-    f_max = f_min = None
-    if "max_forward" in d:
-        f_max = _five(f"{where}.max_forward", d["max_forward"], 1.0)
-    if "max_reverse" in d:
-        f_min = _five(f"{where}.max_reverse", d["max_reverse"], -1.0)
+    kw = check_fields(d, MODEL_FIELDS, source=source, prefix="thruster_model.")
+    curve_name = kw.pop("curve", PACKAGED_CURVE)
+    f_max, f_min = _five(kw.pop("max_forward", None)), _five(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
-        if curve_name == "t200_16v":
+        if curve_name == PACKAGED_CURVE:
             curve = t200_16v()
         else:
-            p = Path(curve_name)
-            if base is not None and not p.is_absolute():
-                p = base / p
-            curve = load_curve(p)
+            curve = load_curve(resolve_path(curve_name, base))
         f_max = f_max or (curve.max_forward,) * N_THRUSTERS
         f_min = f_min or (curve.max_reverse,) * N_THRUSTERS
-    kw = {}
-    for k in ("lag", "dead_band"):
-        if k in d:
-            v = d[k]
-            if isinstance(v, bool) or not isinstance(v, (int, float)):
-                raise ValidationError(f"{where}.{k} = {v!r}: expected a number")
-            kw[k] = float(v)
-    if "allocation" in d:
-        kw["allocation"] = d["allocation"]
-    if "priority" in d:
-        pr = d["priority"]
-        if not isinstance(pr, (list, tuple)):
-            raise ValidationError(
-                f'{where}.priority = {pr!r}: expected a list such as ["N", "Z", "X"]'
-            )
-        kw["priority"] = tuple(pr)
-    if "limits" in d:
-        if not isinstance(d["limits"], bool):
-            raise ValidationError(f"{where}.limits = {d['limits']!r}: expected true or false")
-        kw["limits"] = d["limits"]
-    try:
+    with sourced(source):
         return ThrusterModel(f_min=f_min, f_max=f_max, curve=curve_name, **kw)
-    except ValidationError as exc:
-        raise ValidationError(f"{source}: {exc}") from None
 
 
 def default_model() -> ThrusterModel:
     """The packaged realistic thrusters: five T200 at 16 V (``data/scenarios/t200.toml``)."""
-    import tomllib
-
     text = resources.files("auvtune.data").joinpath("scenarios").joinpath("t200.toml").read_text()
     return model_from_dict(tomllib.loads(text)["thruster_model"], source="scenarios/t200.toml")
 
@@ -477,7 +441,7 @@ def load_model(name_or_path: str | Path) -> ThrusterModel:
     p = Path(name_or_path)
     data = read_toml(p, "--thrusters =", expected="'t200' or a TOML file")
     if "thruster_model" not in data:
-        raise ValidationError(f"{p}: no [thruster_model] table: expected one")
+        raise invalid("thruster_model", MISSING, "a table [thruster_model]", source=str(p))
     return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)
 
 

@@ -12,7 +12,6 @@ Symbols follow Fossen (2021) and the paper. The roll damping derivative is
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -20,26 +19,51 @@ from typing import Any
 
 import numpy as np
 
-from .errors import ValidationError, read_toml
+from .errors import read_toml
+from .thrusters import ThrusterModel, model_from_dict
+from .validation import InstanceOf, Real, String, Table, check, check_fields, invalid
 
-# Section -> ordered field names. The schema is the single source of truth for
+_COEFFICIENT = Real()
+_INERTIA = Real(lo=0.0, unit="kg m^2")
+_LEVER_ARM = Real(lo=0.0, closed="neither", unit="m")
+# Section -> field -> constraint, in file order. The single source of truth for
 # loading, validation, printing and writing.
-SCHEMA: dict[str, tuple[str, ...]] = {
-    "rigid_body": ("m", "g", "I_x", "I_y", "I_z", "z_b"),
-    "surge": ("X_u", "X_udot", "X_uu"),
-    "sway": ("Y_v", "Y_vdot", "Y_r", "Y_vv"),
-    "heave": ("Z_w", "Z_wdot", "Z_q", "Z_ww"),
-    "roll": ("K_p", "K_pdot", "K_pp"),
-    "pitch": ("M_q", "M_qdot", "M_w", "M_qq"),
-    "yaw": ("N_r", "N_rdot", "N_v", "N_rr"),
-    "thrusters": ("l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"),
+FIELDS: dict[str, dict[str, Real]] = {
+    "rigid_body": {
+        "m": Real(lo=0.0, closed="neither", unit="kg"),
+        "g": Real(lo=0.0, closed="neither", unit="m/s^2"),
+        "I_x": _INERTIA,
+        "I_y": _INERTIA,
+        "I_z": _INERTIA,
+        "z_b": _COEFFICIENT,
+    },
+    "surge": dict.fromkeys(("X_u", "X_udot", "X_uu"), _COEFFICIENT),
+    "sway": dict.fromkeys(("Y_v", "Y_vdot", "Y_r", "Y_vv"), _COEFFICIENT),
+    "heave": dict.fromkeys(("Z_w", "Z_wdot", "Z_q", "Z_ww"), _COEFFICIENT),
+    "roll": dict.fromkeys(("K_p", "K_pdot", "K_pp"), _COEFFICIENT),
+    "pitch": dict.fromkeys(("M_q", "M_qdot", "M_w", "M_qq"), _COEFFICIENT),
+    "yaw": dict.fromkeys(("N_r", "N_rdot", "N_v", "N_rr"), _COEFFICIENT),
+    "thrusters": dict.fromkeys(
+        ("l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"), _LEVER_ARM
+    ),
 }
+#: Section -> ordered field names.
+SCHEMA: dict[str, tuple[str, ...]] = {sec: tuple(fields) for sec, fields in FIELDS.items()}
 # Fields that default to 0 when absent (quadratic damping is not in Table 1).
 OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"}
-TOP_LEVEL = {"name", "description", "assumptions", "provenance"}
 # Optional table of real thrusters: limits, lag, saturating allocation.
 # Absent: the paper's ideal thrusters. Validated by auvtune.thrusters.model_from_dict.
 THRUSTER_MODEL = "thruster_model"
+#: The top level of a vehicle file: the sections and the documentation.
+TOP_LEVEL = {
+    **dict.fromkeys(FIELDS, Table()),
+    THRUSTER_MODEL: Table(),
+    "name": String(),
+    "description": String(),
+    "assumptions": Table(),
+    "provenance": Table(),
+}
+_THRUSTERS = [None, InstanceOf(ThrusterModel)]
 # Below this an effective mass/inertia is treated as zero (division by it).
 _EFFECTIVE_MIN = 1e-9
 
@@ -92,8 +116,8 @@ class Vehicle:
     assumptions: dict = dataclasses.field(default_factory=dict)
     provenance: dict = dataclasses.field(default_factory=dict)
     source: str = "<memory>"
-    #: The ``[thruster_model]`` table as validated; empty: ideal thrusters.
-    thruster_model: dict = dataclasses.field(default_factory=dict)
+    #: Real thrusters (the ``[thruster_model]`` table, read once); ``None``: the paper's ideal.
+    thrusters: ThrusterModel | None = None
 
     # -- derived quantities (eqs. 2-4 denominators) -------------------------
     @property
@@ -119,18 +143,9 @@ class Vehicle:
         new.validate()
         return new
 
-    @property
-    def thrusters(self):
-        """The :class:`~auvtune.thrusters.ThrusterModel` of the vehicle file, or ``None`` (ideal)."""
-        if not self.thruster_model:
-            return None
-        from .thrusters import model_from_dict
-
-        return model_from_dict(self.thruster_model, source=self.source)
-
-    def with_thrusters(self, model) -> Vehicle:
-        """A copy with real thrusters (a :class:`~auvtune.thrusters.ThrusterModel`; ``None``: ideal)."""
-        return dataclasses.replace(self, thruster_model={} if model is None else model.to_dict())
+    def with_thrusters(self, model: ThrusterModel | None) -> Vehicle:
+        """A validated copy with real thrusters (a ThrusterModel); ``None``: ideal thrusters."""
+        return self.replace(thrusters=model)
 
     def parameters(self) -> dict[str, float]:
         """All numeric parameters as a flat dict, in schema order."""
@@ -138,32 +153,24 @@ class Vehicle:
 
     # -- validation -----------------------------------------------------------
     def validate(self) -> None:
-        """Check every field; raise :class:`ValidationError` naming the first bad one."""
-        where = self.source
-        for section, fields in SCHEMA.items():
-            for f in fields:
-                v = getattr(self, f)
-                _check_number(f"{where}: {section}.{f}", v)
-        for f in ("m", "g"):
-            if getattr(self, f) <= 0:
-                raise ValidationError(
-                    f"{where}: rigid_body.{f} = {getattr(self, f)!r}: expected a positive number"
-                )
-        for f in ("I_x", "I_y", "I_z"):
-            if getattr(self, f) < 0:
-                raise ValidationError(
-                    f"{where}: rigid_body.{f} = {getattr(self, f)!r}: expected a non-negative inertia"
-                )
-        for f in SCHEMA["thrusters"]:
-            if getattr(self, f) <= 0:
-                raise ValidationError(
-                    f"{where}: thrusters.{f} = {getattr(self, f)!r}: expected a positive lever arm (m)"
-                )
+        """Check every field against :data:`FIELDS`.
+
+        Raises
+        ------
+        ValidationError
+            The first bad field, named with the vehicle's source.
+        """
+        for section, fields in FIELDS.items():
+            for f, spec in fields.items():
+                check(f"{section}.{f}", getattr(self, f), spec, source=self.source)
+        check(THRUSTER_MODEL, self.thrusters, _THRUSTERS, source=self.source)
         for label, value in self.effective.items():
             if abs(value) < _EFFECTIVE_MIN:
-                raise ValidationError(
-                    f"{where}: effective {label} = {value!r}: expected a non-zero effective "
-                    "mass/inertia (it divides eqs. 2-4)"
+                raise invalid(
+                    f"effective {label}",
+                    value,
+                    "a non-zero effective mass/inertia (it divides eqs. 2-4)",
+                    source=self.source,
                 )
 
     # -- I/O ------------------------------------------------------------------
@@ -176,8 +183,12 @@ class Vehicle:
             lines.append(f"\n[{section}]")
             for f in fields:
                 lines.append(f"{f} = {float(getattr(self, f))!r}")
-        for table in ("assumptions", "provenance", THRUSTER_MODEL):
-            data = getattr(self, table)
+        model = {} if self.thrusters is None else self.thrusters.to_dict()
+        for table, data in (
+            ("assumptions", self.assumptions),
+            ("provenance", self.provenance),
+            (THRUSTER_MODEL, model),
+        ):
             if data:
                 lines.append(f"\n[{table}]")
                 for k, v in data.items():
@@ -204,65 +215,28 @@ def _toml_value(v: Any) -> str:
     return _toml_str(str(v))
 
 
-def _check_number(where: str, v: Any) -> None:
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValidationError(f"{where} = {v!r}: expected a number")
-    if not math.isfinite(v):
-        raise ValidationError(f"{where} = {v!r}: expected a finite number")
-
-
 def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
-    """Build and validate a :class:`Vehicle` from the nested TOML structure."""
-    if not isinstance(data, dict):
-        raise ValidationError(f"{source}: top level = {type(data).__name__}: expected a table")
+    """Build and validate a :class:`Vehicle` from the nested TOML structure (:data:`FIELDS`)."""
+    top = check_fields(data, TOP_LEVEL, source=source)
     kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        if key in TOP_LEVEL or key == THRUSTER_MODEL:
-            continue
-        if key not in SCHEMA:
-            raise ValidationError(
-                f"{source}: unknown key '{key}' = {value!r}: expected one of "
-                + ", ".join(sorted(set(SCHEMA) | TOP_LEVEL | {THRUSTER_MODEL}))
-            )
-        if not isinstance(value, dict):
-            raise ValidationError(f"{source}: {key} = {value!r}: expected a table [{key}]")
-        for f, v in value.items():
-            if f not in SCHEMA[key]:
-                raise ValidationError(
-                    f"{source}: unknown key '{key}.{f}' = {v!r}: expected one of "
-                    + ", ".join(SCHEMA[key])
-                )
-            _check_number(f"{source}: {key}.{f}", v)
-            kwargs[f] = float(v)
-    for section, fields in SCHEMA.items():
-        for f in fields:
-            if f not in kwargs:
-                if f in OPTIONAL_ZERO:
-                    kwargs[f] = 0.0
-                else:
-                    raise ValidationError(
-                        f"{source}: missing key '{section}.{f}': expected a number"
-                    )
-    for key in ("assumptions", "provenance"):
-        if key in data and not isinstance(data[key], dict):
-            raise ValidationError(f"{source}: {key} = {data[key]!r}: expected a table")
-    for key in ("name", "description"):
-        if key in data and not isinstance(data[key], str):
-            raise ValidationError(f"{source}: {key} = {data[key]!r}: expected a string")
-    tm = {}
-    if THRUSTER_MODEL in data:
-        from .thrusters import model_from_dict
-
+    for section, fields in FIELDS.items():
+        required = [f for f in fields if f not in OPTIONAL_ZERO]
+        given = check_fields(
+            top.get(section, {}), fields, source=source, prefix=f"{section}.", required=required
+        )
+        kwargs.update({f: given.get(f, 0.0) for f in fields})
+    model = None
+    if THRUSTER_MODEL in top:
+        # a curve file named in the table is relative to the vehicle file
         base = Path(source).parent if source and not source.startswith("<") else None
-        # validate now (the error names the file and the key); keep the explicit table
-        tm = model_from_dict(data[THRUSTER_MODEL], source=source, base=base).to_dict()
+        model = model_from_dict(top[THRUSTER_MODEL], source=source, base=base)
     veh = Vehicle(
         **kwargs,
-        thruster_model=tm,
-        name=data.get("name", Path(source).stem),
-        description=data.get("description", ""),
-        assumptions=dict(data.get("assumptions", {})),
-        provenance=dict(data.get("provenance", {})),
+        thrusters=model,
+        name=top.get("name", Path(source).stem),
+        description=top.get("description", ""),
+        assumptions=dict(top.get("assumptions", {})),
+        provenance=dict(top.get("provenance", {})),
         source=source,
     )
     veh.validate()

@@ -40,10 +40,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics import FULL_STATE, thruster_matrix
-from .errors import LogError, ValidationError
-from .thrusters import ThrustCurve, t200_16v
-from .vehicle import Vehicle, default_vehicle
+from ..allocation import achieved, allocate
+from ..dynamics import FULL_STATE
+from ..errors import LogError, ValidationError
+from ..thrusters import ThrustCurve, t200_16v
+from ..vehicle import Vehicle, default_vehicle
 
 FORCES = ("X", "Y", "Z", "K", "M", "N")
 THRUSTS = ("f1", "f2", "f3", "f4", "f5")
@@ -121,6 +122,21 @@ class Experiment:
                 raise LogError(f"{self.source}: output {k}: expected {n} finite samples")
 
 
+def check_positive(name: str, value, expected: str) -> None:
+    """Raise ``name = value: expected ...`` unless ``value`` is a finite positive number."""
+    if not (math.isfinite(value) and value > 0):
+        raise ValidationError(f"{name} = {value!r}: expected {expected}")
+
+
+def pwm_commands(tau, vehicle: Vehicle, curve: ThrustCurve) -> np.ndarray:
+    """Whole-microsecond PWM commands (..., 5) that demand generalised forces ``tau`` (..., 6).
+
+    The thrusts ``f = pinv(T) tau`` (eq. 9) through the inverse thrust curve,
+    rounded as an ESC receives them.
+    """
+    return np.rint(curve.pwm(allocate(vehicle, tau)))
+
+
 # ---------------------------------------------------------------- column mapping
 @dataclasses.dataclass(frozen=True)
 class MapRule:
@@ -164,7 +180,8 @@ def parse_map(specs) -> list[MapRule]:
                 )
             if field in TIME_FIELDS:
                 raise ValidationError(
-                    f"--map {spec!r}: a time column takes no factor: expected time, time_s or time_ns"
+                    f"--map {spec!r}: a time column takes no factor: expected time, time_s or "
+                    "time_ns"
                 )
         file = None
         if ":" in left:
@@ -360,8 +377,8 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
         if len(targets) > 1 and r.field not in TIME_FIELDS:
             which = " and ".join(tables[i].path for i in targets)
             raise LogError(
-                f"{which}: column '{r.column}' (from --map {r.text}) is in several files: expected "
-                f"FILE:COLUMN=FIELD to say which"
+                f"{which}: column '{r.column}' (from --map {r.text}) is in several files: "
+                "expected FILE:COLUMN=FIELD to say which"
             )
         for i in targets:
             assign[i][r.field if r.field not in ("time_s", "time_ns", "time") else "time"] = (
@@ -492,8 +509,8 @@ def load_experiment(
                 if bad.size:
                     lo, hi = curve.pwm_range
                     raise LogError(
-                        f"{tab.where(col, int(bad[0]))}: {float(vals[bad[0]]):g} us: expected a PWM "
-                        f"command within {lo:g}..{hi:g} us ({curve.name.split(':')[0]})"
+                        f"{tab.where(col, int(bad[0]))}: {float(vals[bad[0]]):g} us: expected a "
+                        f"PWM command within {lo:g}..{hi:g} us ({curve.name.split(':')[0]})"
                     )
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
@@ -518,8 +535,7 @@ def load_experiment(
             dt = float(
                 f"{step[id(slowest[0])]:.3g}"
             )  # jittered stamps: the nominal 0.05 s, not 0.0499597 s
-    if not (dt > 0 and math.isfinite(dt)):
-        raise ValidationError(f"dt = {dt!r}: expected a positive grid interval (s)")
+    check_positive("dt", dt, "a positive grid interval (s)")
     start = max(s[1][0] for s in rel_streams)
     end = min(s[1][-1] for s in rel_streams)
     if end <= start:
@@ -532,7 +548,7 @@ def load_experiment(
     tol = 1e-6 * dt
     ok = np.ones(n, bool)
     held = []
-    for tab, trel, data, tcol in rel_streams:
+    for tab, trel, _data, _tcol in rel_streams:
         thr = max_gap if max_gap is not None else gap_factor * step[id(tab)]
         idx = np.searchsorted(trel, grid + tol, side="right") - 1
         idx = np.clip(idx, 0, len(trel) - 1)
@@ -563,7 +579,7 @@ def load_experiment(
     if not keep:
         # name the widest gap: the row where it ends
         worst = None
-        for tab, trel, data, tcol in rel_streams:
+        for tab, trel, _data, tcol in rel_streams:
             d = np.diff(trel)
             i = int(np.argmax(d))
             ratio = d[i] / step[id(tab)]
@@ -574,7 +590,7 @@ def load_experiment(
             f"{tab.where(tcol, i)}: {gap:g} s gap; with the other files, no stretch of at least "
             f"{min_samples} samples at dt = {dt:g} s remains: expected a longer log without gaps"
         )
-    T = thruster_matrix(vehicle or default_vehicle())
+    vehicle = vehicle or default_vehicle()
     exps = []
     for si, (a, b) in enumerate(keep):
         g = grid[a:b]
@@ -582,7 +598,7 @@ def load_experiment(
         tau = np.zeros((b - a, 6))
         outs = {}
         given = set()
-        for (tab, trel, data, tcol), idx in zip(rel_streams, held):
+        for (_tab, trel, data, _tcol), idx in zip(rel_streams, held):
             for name, vals in data.items():
                 if name in THRUSTS:
                     f[:, THRUSTS.index(name)] = vals[idx[a:b]]
@@ -593,7 +609,7 @@ def load_experiment(
                 else:
                     outs[name] = np.interp(g, trel, vals)
         if kinds == {"thrust"}:
-            tau = f @ T.T
+            tau = achieved(vehicle, f)
         src = (
             label
             if len(keep) == 1
@@ -620,8 +636,8 @@ def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
     dts = {round(e.dt, 9) for e in out}
     if len(dts) > 1:
         raise LogError(
-            f"{', '.join(str(s) for s in sources)}: grid intervals {sorted(dts)} s differ: expected "
-            "one sampling interval for all logs (pass dt)"
+            f"{', '.join(str(s) for s in sources)}: grid intervals {sorted(dts)} s differ: "
+            "expected one sampling interval for all logs (pass dt)"
         )
     return out
 
@@ -637,14 +653,14 @@ def write_log(
     vehicle: Vehicle | None = None,
     curve: ThrustCurve | None = None,
 ) -> Path:
-    """Write an experiment as one CSV (``time`` in s, inputs, outputs) that :func:`load_experiment` reads.
+    """Write an experiment as one CSV that :func:`load_experiment` reads.
+
+    Columns: ``time`` in s, the inputs, the outputs.
 
     ``inputs`` is ``forces`` (the generalised forces named in ``forces``),
     ``thrusts`` (f1..f5 = pinv(T) tau, eq. 9) or ``pwm`` (pwm1..pwm5 through the
     inverse thrust curve, rounded to whole microseconds as an ESC receives them).
     """
-    from .allocation import allocation_matrix
-
     p = Path(path)
     cols = ["time"]
     data = [exp.t]
@@ -653,12 +669,13 @@ def write_log(
             cols.append(name)
             data.append(exp.tau[:, FORCES.index(name)])
     elif inputs in ("thrusts", "pwm"):
-        f = exp.tau @ allocation_matrix(vehicle or default_vehicle()).T
+        vehicle = vehicle or default_vehicle()
         if inputs == "thrusts":
+            f = allocate(vehicle, exp.tau)
             cols += list(THRUSTS)
             data += [f[:, i] for i in range(5)]
         else:
-            pwm = np.rint((curve or t200_16v()).pwm(f))
+            pwm = pwm_commands(exp.tau, vehicle, curve or t200_16v())
             cols += list(PWMS)
             data += [pwm[:, i] for i in range(5)]
     else:

@@ -1,0 +1,85 @@
+"""The reproduction report: the paper's experiments beside ours.
+
+:func:`reproduce` runs, on one vehicle, Table 2 (the brute-force tunings under
+every reading of the paper's error), Table 3 (responsiveness on the four test
+signals, raw and smoothed, on the combined vehicle of Fig. 1 and on the
+subsystem models), Fig. 2, the paper's averages, a set of sensitivity runs and
+the findings, and the robust tuning beyond the paper, and writes
+``report.html`` (self-contained), ``report.md``, ``results.json``, the SQLite
+databases and the figures.
+
+One concern per module: :mod:`~auvtune.report.paper` (the paper's experiments
+and their sections), :mod:`~auvtune.report.robust` (beyond the paper),
+:mod:`~auvtune.report.figures` (every figure), :mod:`~auvtune.report.render`
+(Markdown, HTML, JSON) and :mod:`~auvtune.report.reproduce` (the whole run).
+Only the paper's values are typed in (``data/paper.toml``); every other number
+comes from the run.
+"""
+
+from __future__ import annotations
+
+from .paper import (
+    CHANNEL,
+    QUICK_OVERRIDES,
+    READINGS,
+    SIGNALS,
+    ProgressFn,
+    averages,
+    explanations,
+    figure2,
+    findings,
+    paper_optimum_under_model,
+    paper_sections,
+    paper_table3_mean,
+    paper_values,
+    reading_name,
+    sensitivity,
+    study_config,
+    table1_section,
+    table2,
+    table3,
+)
+from .render import Section, fmt, fmt_params, jsonable, render_html, render_markdown, write_json
+from .reproduce import Stopwatch, build_sections, reproduce
+from .robust import (
+    ROBUST_SHOWN_SCENARIO,
+    robust_explanations,
+    robust_section,
+    robust_study,
+)
+
+__all__ = [
+    "CHANNEL",
+    "QUICK_OVERRIDES",
+    "READINGS",
+    "ROBUST_SHOWN_SCENARIO",
+    "SIGNALS",
+    "ProgressFn",
+    "Section",
+    "Stopwatch",
+    "averages",
+    "build_sections",
+    "explanations",
+    "figure2",
+    "findings",
+    "fmt",
+    "fmt_params",
+    "jsonable",
+    "paper_optimum_under_model",
+    "paper_sections",
+    "paper_table3_mean",
+    "paper_values",
+    "reading_name",
+    "render_html",
+    "render_markdown",
+    "reproduce",
+    "robust_explanations",
+    "robust_section",
+    "robust_study",
+    "sensitivity",
+    "study_config",
+    "table1_section",
+    "table2",
+    "table3",
+    "write_json",
+]

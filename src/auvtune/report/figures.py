@@ -1,0 +1,126 @@
+"""Every figure of the report, drawn with :mod:`auvtune.plots`.
+
+The experiments compute; these functions only say what a figure shows (title,
+labels, colours) and where it goes.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..plots import plot_pareto, plot_per_scenario, plot_response
+from .render import fmt_params
+
+#: Colour and legend text of each candidate the robust section compares.
+ROLE_COLOURS = {"paper": "k", "nominal": "0.5", "robust_mean": "C0", "robust_worst": "C2"}
+ROLE_LABELS = {
+    "paper": "paper's optimum",
+    "nominal": "nominal optimum (ideal vehicle)",
+    "robust_mean": "robust optimum (mean)",
+    "robust_worst": "robust optimum (worst case)",
+}
+
+
+def draw_figure2(runs: list[tuple[str, dict]], heading: list, path: Path) -> Path:
+    """Fig. 2: heading response and thrusts for the raw and the smoothed schedule."""
+    return plot_response(
+        runs, path, title=f"Fig. 2 reproduced: heading SMC {list(heading)}", tracked="psi"
+    )
+
+
+def _distinct(cands: dict) -> list[tuple[str, str]]:
+    """One marker per distinct parameter set, labelled with every role it has."""
+    first: dict = {}
+    for n in cands:
+        first.setdefault(tuple(cands[n]), []).append(n)
+    return [(ns[0], " = ".join(ROLE_LABELS[m] for m in ns)) for ns in first.values()]
+
+
+def draw_robust_scenarios(
+    path: Path,
+    sub: str,
+    cands: dict,
+    err: np.ndarray,
+    sat: np.ndarray,
+    *,
+    reading: str,
+    block: int,
+) -> Path:
+    """Error and time in saturation of each compared candidate in each scenario.
+
+    ``cands`` maps a role to its parameters; ``err`` and ``sat`` are (N, S) in
+    the order of ``cands``; ``block`` is the number of disturbance cases per
+    vehicle sample.
+    """
+    names = list(cands)
+    series = []
+    for n, text in _distinct(cands):
+        i = names.index(n)
+        series.append((f"{text} {fmt_params(cands[n])}", ROLE_COLOURS[n], err[i], sat[i]))
+    return plot_per_scenario(
+        series,
+        path,
+        block=block,
+        top_label=f"error ({reading})",
+        bottom_label="time in saturation (s)",
+        xlabel="scenario (vehicle sample x disturbance: still, head current, cross current, "
+        "thrust loss)",
+        title=f"{sub}: the optima across the {err.shape[1]} scenarios (T200 thrusters)",
+    )
+
+
+def draw_robust_pareto(
+    path: Path,
+    sub: str,
+    cands: dict,
+    rows: dict,
+    *,
+    effort: list[float],
+    error: list[float],
+    pareto: list[dict],
+    reading: str,
+    scenarios: int,
+) -> Path:
+    """Every candidate's mean error against its mean thrust effort, the Pareto front, the optima.
+
+    ``effort`` and ``error``: every successful candidate of the study;
+    ``pareto``: the front's members (``effort``, ``error``); ``rows``: the
+    compared candidates' figures (``effort_mean``, ``error_mean``).
+    """
+    marked = []
+    for n, text in _distinct(cands):
+        r = rows[n]
+        if math.isfinite(r["error_mean"]):
+            label = f"{text} {fmt_params(cands[n])}"
+            marked.append((label, ROLE_COLOURS[n], r["effort_mean"], r["error_mean"]))
+    return plot_pareto(
+        (effort, error, f"every candidate ({len(effort)})"),
+        (
+            [t["effort"] for t in pareto],
+            [t["error"] for t in pareto],
+            f"Pareto front ({len(pareto)})",
+        ),
+        marked,
+        path,
+        xlabel="thrust effort: integral of f^2 over the 5 thrusters, mean over scenarios (N^2 s)",
+        ylabel=f"error ({reading}), mean over scenarios",
+        title=f"{sub}: error against thrust effort, {scenarios} scenarios, T200 thrusters",
+    )
+
+
+def draw_robust_response(
+    path: Path, sub: str, cands: dict, trajectories: list[dict], scenario: str
+) -> Path:
+    """Time response and applied thrusts of the candidates ``cands`` (role -> parameters)."""
+    return plot_response(
+        [
+            (f"{ROLE_LABELS[n]} {fmt_params(p)}", tr)
+            for (n, p), tr in zip(cands.items(), trajectories)
+        ],
+        path,
+        title=f"{sub} in scenario '{scenario}' on T200 thrusters",
+        tracked="u" if sub == "surge" else "psi",
+    )

@@ -1,0 +1,876 @@
+"""The paper's experiments and their sections of the report.
+
+Table 2 (the brute-force tunings under every reading of the paper's error),
+Table 3 (responsiveness, eq. 10, on the four test signals, raw and smoothed, on
+the combined vehicle of Fig. 1 and on the subsystem models), Fig. 2, the
+paper's averages, the sensitivity runs, the findings and the explanations.
+Only the paper's values are typed in (``data/paper.toml``); every other number
+comes from the run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Callable
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .. import reference as refmod
+from ..control import DEFAULT_ETA, DEFAULT_PHI, OK, design_pi, design_smc
+from ..engine import CombinedDesign, Settings, simulate_vehicle
+from ..search import StudyConfig, default_config, run_study
+from ..simulation import simulate
+from ..vehicle import Vehicle
+from .figures import draw_figure2
+from .render import Section, fmt, fmt_params
+
+CHANNEL = {"surge": 0, "heading": 1, "diving": 2}
+SIGNALS = refmod.TEST_SIGNALS
+SUBSYSTEMS = ("surge", "heading", "diving")
+
+#: ``progress(stage, fraction)``: what a long run reports as it goes.
+ProgressFn = Callable[[str, float], None]
+
+
+def paper_values() -> dict:
+    """The paper's Table 2, Table 3 and averages (``data/paper.toml``)."""
+    return tomllib.loads(resources.files("auvtune.data").joinpath("paper.toml").read_text())
+
+
+# ------------------------------------------------------------------ Table 3
+def _combined_design(v: Vehicle, params: dict, eta: float, phi: float) -> CombinedDesign:
+    return CombinedDesign(
+        design_pi(v, params["surge"][0], params["surge"][1]),
+        design_smc(v, "heading", [params["heading"]]),
+        design_smc(v, "diving", [params["diving"]]),
+        eta,
+        phi,
+        eta,
+        phi,
+    )
+
+
+def _cell(res, ch: int | None) -> dict:
+    """Responsiveness, error and thrust figures of a one-candidate result."""
+
+    def pick(a):
+        a = np.asarray(a)
+        return float(a[0] if a.ndim == 1 else a[0, ch])
+
+    return {
+        "R": pick(res.responsiveness),
+        "normalised": pick(res.normalised_responsiveness),
+        "excluded": int(pick(res.excluded_samples)),
+        "iae": pick(res.iae),
+        "sae": pick(res.sae),
+        "status": res.status_names[0],
+        "peak_thrust": float(np.max(res.thrust_peak[0])),
+        "thrust_tv": float(np.sum(res.thrust_tv[0])),
+        "thrust_int_sq": float(np.sum(res.thrust_integral_sq[0])),
+    }
+
+
+def table3(
+    v: Vehicle,
+    params: dict,
+    *,
+    model: str = "combined",
+    desired: str = "paper",
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    duration: float = refmod.TEST_DURATION,
+    omega_o: float = 2.0,
+) -> dict:
+    """Responsiveness of the three controllers on Table 3's signals, raw and smoothed.
+
+    Parameters
+    ----------
+    params : dict
+        ``{"surge": (zeta_s, omega_ns), "heading": (h_h1..h_h3), "diving": (h_d1..h_d4)}``.
+    model : {"combined", "subsystem"}
+        ``combined``: the vehicle of Fig. 1 (allocation, all three controllers, the
+        other channels commanded to zero); ``subsystem``: each loop on its own model.
+
+    Returns
+    -------
+    dict
+        ``[subsystem][raw|smoothed][signal] -> figures`` (R in percent, eq. 10).
+    """
+    settings = Settings(dt=dt, desired=desired)
+    out: dict = {}
+    cd = _combined_design(v, params, eta, phi) if model == "combined" else None
+    for sub in SUBSYSTEMS:
+        out[sub] = {}
+        for smooth in (False, True):
+            row = {}
+            for sig in SIGNALS:
+                ref = refmod.make(
+                    sig, sub, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o
+                )
+                if model == "combined":
+                    res = simulate_vehicle(v, cd, **{sub: ref}, settings=settings)
+                    row[sig] = _cell(res, CHANNEL[sub])
+                else:
+                    res = simulate(v, sub, params[sub], ref, eta=eta, phi=phi, settings=settings)
+                    row[sig] = _cell(res, None)
+            out[sub]["smoothed" if smooth else "raw"] = row
+    return out
+
+
+def averages(t3: dict, key: str = "R") -> dict:
+    """The averages the paper quotes, computed from a Table 3."""
+
+    def mean(vals):
+        vals = [x for x in vals if x is not None and math.isfinite(x)]
+        return float(np.mean(vals)) if vals else float("nan")
+
+    out = {}
+    for sub in t3:
+        for kind in ("raw", "smoothed"):
+            out[f"{kind}_{sub}"] = mean([t3[sub][kind][s][key] for s in SIGNALS])
+    for kind in ("raw", "smoothed"):
+        out[f"{kind}_overall"] = mean([t3[sub][kind][s][key] for sub in t3 for s in SIGNALS])
+    return out
+
+
+def paper_table3_mean(paper: dict, kind: str) -> float:
+    """Mean of the paper's own Table 3 cells of one kind (``raw`` or ``smoothed``)."""
+    t = paper["table3"]
+    return float(np.mean([t[sub][kind][s] for sub in t for s in SIGNALS]))
+
+
+# ------------------------------------------------------------------ Fig. 2
+def figure2(
+    v: Vehicle, params: dict, path: Path, *, eta=DEFAULT_ETA, phi=DEFAULT_PHI, dt: float = 0.01
+) -> dict:
+    """Heading response and thrusts for the raw and the smoothed schedule (Fig. 2).
+
+    Draws the figure into ``path`` and returns the figures of both runs.
+    """
+    cd = _combined_design(v, params, eta, phi)
+    runs, figs = [], {}
+    for smooth in (False, True):
+        ref = refmod.make("schedule", "heading", dt=dt, smooth=smooth)
+        res = simulate_vehicle(v, cd, heading=ref, settings=Settings(dt=dt), record=1)
+        label = f"heading, {'smoothed' if smooth else 'raw'} schedule, combined vehicle"
+        runs.append((label, res.trajectory(0)))
+        figs["smoothed" if smooth else "raw"] = _cell(res, CHANNEL["heading"])
+    draw_figure2(runs, params["heading"], path)
+    return figs
+
+
+# ------------------------------------------------------------------ findings
+def findings(t3: dict, paper: dict) -> list[dict]:
+    """Which of the paper's claims hold here, decided from the numbers."""
+    out = []
+    cells = [(sub, s) for sub in t3 for s in SIGNALS]
+    raised = [(sub, s) for sub, s in cells if t3[sub]["smoothed"][s]["R"] > t3[sub]["raw"][s]["R"]]
+    lower = [f"{sub}/{s}" for sub, s in cells if (sub, s) not in raised]
+    out.append(
+        {
+            "claim": "Smoothing raises responsiveness in every cell",
+            "holds": len(raised) == len(cells),
+            "evidence": f"{len(raised)} of {len(cells)} cells raised"
+            + (f"; not raised: {', '.join(lower)}" if lower else ""),
+        }
+    )
+    sm = [(f"{sub}/{s}", t3[sub]["smoothed"][s]["R"]) for sub, s in cells]
+    below = [f"{c} ({r:.1f} %)" for c, r in sm if not r > 85.0]
+    out.append(
+        {
+            "claim": "Every smoothed value is above 85 %",
+            "holds": not below,
+            "evidence": "all above 85 %" if not below else "below 85 %: " + ", ".join(below),
+        }
+    )
+    av = averages(t3)
+    best = {kind: max(t3, key=lambda sub: av[f"{kind}_{sub}"]) for kind in ("raw", "smoothed")}
+    out.append(
+        {
+            "claim": "The PI (surge) is the most responsive controller",
+            "holds": best["raw"] == "surge" and best["smoothed"] == "surge",
+            "evidence": "; ".join(
+                f"{kind}: mean R " + ", ".join(f"{sub} {av[f'{kind}_{sub}']:.2f} %" for sub in t3)
+                for kind in ("raw", "smoothed")
+            ),
+        }
+    )
+    ratios_tv, ratios_pk = [], []
+    for sub, s in cells:
+        r, m = t3[sub]["raw"][s], t3[sub]["smoothed"][s]
+        if r["thrust_tv"] > 0:
+            ratios_tv.append(m["thrust_tv"] / r["thrust_tv"])
+        if r["peak_thrust"] > 0:
+            ratios_pk.append(m["peak_thrust"] / r["peak_thrust"])
+    out.append(
+        {
+            "claim": "Under smoothed references the thrust changes more gradually",
+            "holds": bool(ratios_tv) and max(ratios_tv) < 1.0,
+            "evidence": (
+                f"total variation smoothed/raw: median {np.median(ratios_tv):.3f}, "
+                f"max {max(ratios_tv):.3f}; "
+                f"peak |f| smoothed/raw: median {np.median(ratios_pk):.3f}, "
+                f"max {max(ratios_pk):.3f} "
+                f"over {len(ratios_tv)} cells"
+            )
+            if ratios_tv
+            else "no thrust recorded",
+        }
+    )
+    return out
+
+
+# ------------------------------------------------------------------ sensitivity
+def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
+    """How the assumptions the paper leaves open move the numbers.
+
+    Varies one assumption at a time from the defaults: the mass m (not in the
+    paper), the SMC switching gain eta (not in the paper), the desired heading
+    state (paper vs feasible), and reports the Table 3 averages and the Table 2
+    errors of the paper's surge and heading optima under both error readings.
+    """
+    out: dict = {"mass": {}, "eta": {}, "desired": {}}
+    for m in (5.0, 10.0, 20.0):
+        vm = v.replace(m=m)
+        t3 = table3(vm, params, model="combined", dt=dt)
+        out["mass"][m] = {"averages": averages(t3), **_table2_errors(vm, params, dt=dt)}
+    for eta in (0.5, 1.0, 2.0, 5.0):
+        t3 = table3(v, params, model="combined", eta=eta, dt=dt)
+        out["eta"][eta] = {"averages": averages(t3), **_table2_errors(v, params, eta=eta, dt=dt)}
+    for mode in ("paper", "feasible"):
+        t3 = table3(v, params, model="combined", desired=mode, dt=dt)
+        out["desired"][mode] = {"averages": averages(t3)}
+    return out
+
+
+def _table2_errors(v: Vehicle, params: dict, *, eta=DEFAULT_ETA, dt=0.01) -> dict:
+    out = {}
+    for sub in SUBSYSTEMS:
+        for smooth in (False, True):
+            ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+            r = simulate(v, sub, params[sub], ref, eta=eta, settings=Settings(dt=dt))
+            key = f"{sub}_{'smoothed' if smooth else 'raw'}"
+            out[key] = {"sae": float(r.sae[0]), "iae": float(r.iae[0])}
+    return {"table2_errors": out}
+
+
+# ------------------------------------------------------------------ Table 2
+READINGS = [(err, smooth) for smooth in (False, True) for err in ("sum", "integral")]
+
+
+def reading_name(error: str, smooth: bool) -> str:
+    """``bare sum, raw``: one reading of the paper's error (the sum or the integral, eq. 11)
+    on the raw or the smoothed schedule."""
+    return f"{'bare sum' if error == 'sum' else 'integral'}, {'smoothed' if smooth else 'raw'}"
+
+
+#: --quick: coarser grids (a fast look; the figures are indicative only)
+QUICK_OVERRIDES = {
+    "surge": {"accuracy": 2.0},
+    "heading": {"accuracy": 2.0},
+    "diving": {"refine_to": 0.1},
+}
+
+
+def study_config(sub: str, quick: bool = False, **over) -> StudyConfig:
+    """Table 2's study of ``sub`` (:func:`auvtune.search.default_config` with ``over``).
+
+    ``quick``: the coarser grid of :data:`QUICK_OVERRIDES` (``accuracy``: the
+    grid's; ``refine_to``: where the refinement stops).
+    """
+    q = QUICK_OVERRIDES[sub] if quick else {}
+    if "accuracy" in q:
+        over["accuracy"] = q["accuracy"]
+    cfg = default_config(sub, **over)
+    if "refine_to" in q:
+        cfg = cfg.replace(grid=dataclasses.replace(cfg.grid, accuracy=q["refine_to"]))
+    return cfg
+
+
+def _same_params(a, b) -> bool:
+    return (
+        a is not None and len(a) == len(b) and bool(np.allclose(np.abs(a), np.abs(b), atol=1e-9))
+    )
+
+
+def table2(
+    v: Vehicle,
+    db: str | Path,
+    *,
+    quick: bool = False,
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    progress: ProgressFn | None = None,
+) -> dict:
+    """Table 2's three brute-force tunings under the four readings of the error.
+
+    Each (row, reading) is one study in ``db`` (every candidate stored). The
+    diving row reaches Table 2's accuracy (0.00001) by refinement from the
+    complete accuracy-1 grid; its levels are returned.
+
+    Returns
+    -------
+    dict
+        ``[subsystem]`` with ``readings`` (one entry per reading), and the
+        reading that reproduces the paper's row (same optimum first, then the
+        closest minimum) as ``reading``, ``params``, ``error``.
+    """
+    paper = paper_values()["table2"]
+    out: dict = {}
+    for sub in SUBSYSTEMS:
+        readings = {}
+        for err, smooth in READINGS:
+            over = dict(error=err, smooth=smooth, vehicle=v, dt=dt)
+            if sub != "surge":
+                over.update(eta=eta, phi=phi)
+            cfg = study_config(sub, quick, **over)
+            name = (
+                f"table2-{sub}-{err}-{'smoothed' if smooth else 'raw'}{'-quick' if quick else ''}"
+            )
+            label = reading_name(err, smooth)
+            if progress:
+                progress(f"Table 2 {sub}: {label}", 0.0)
+            study = run_study(cfg, db, name, calibrate=False)
+            b = study.best()
+            c = study.counts()
+            summ = study.summary()
+            readings[label] = {
+                "study": name,
+                "params": None if b is None else [float(x) for x in b.params],
+                "error": None if b is None else float(b.error),
+                "sae": None if b is None else b.sae,
+                "iae": None if b is None else b.iae,
+                "candidates": c["candidates"],
+                "excluded": c["excluded"],
+                "failed": c["failed"],
+                "diverged": c["diverged"],
+                "edge": [] if b is None else study.edges(b),
+                "levels": summ["levels"],
+                "refinement": summ.get("refinement"),
+                "accuracy": cfg.grid.accuracy,
+            }
+        pv = paper[sub]
+        key = min(
+            readings,
+            key=lambda k: (
+                0 if _same_params(readings[k]["params"], pv["params"]) else 1,
+                abs(
+                    (readings[k]["error"] if readings[k]["error"] is not None else 1e300)
+                    - pv["error"]
+                ),
+            ),
+        )
+        row = {
+            "readings": readings,
+            "reading": key,
+            "params": readings[key]["params"],
+            "error": readings[key]["error"],
+        }
+        lv = readings[key]["levels"]
+        if len(lv) > 1:
+            by_acc: dict = {}
+            for x in lv:
+                by_acc.setdefault(x["accuracy"], []).append(x["count"])
+            row["note"] = (
+                f"reached by refinement in {len(lv)} levels (complete grid at accuracy "
+                f"{lv[0]['accuracy']:g}, then around the best cells; candidates per accuracy, "
+                "re-centred searches counted in): "
+                + ", ".join(f"{a:g}: {sum(c)}" for a, c in by_acc.items())
+                + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets "
+                "and is refused by the pre-flight check."
+            )
+        out[sub] = row
+    return out
+
+
+def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> dict:
+    """The paper's Table 2 optima simulated under our model, all four readings."""
+    out = {}
+    for sub in SUBSYSTEMS:
+        p = paper["table2"][sub]["params"]
+        row = {"params": p}
+        if sub != "surge":
+            d = design_smc(v, sub, [p])
+            row["design"] = "ok" if d.status[0] == OK else d.reason(0)
+        for err, smooth in READINGS:
+            ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+            r = simulate(v, sub, p, ref, settings=Settings(dt=dt))
+            val = float(r.sae[0] if err == "sum" else r.iae[0])
+            row[reading_name(err, smooth)] = val if r.status[0] == OK else None
+        out[sub] = row
+    return out
+
+
+# ------------------------------------------------------------------ explanations
+def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[str]:
+    """Trace the differences from the paper to modelling assumptions, citing this run's numbers."""
+    out = []
+    comb = t3["combined"]
+    av = averages(comb)
+    # 1. The diving optimum.
+    out.append(
+        f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])} "
+        f"is refused by the design checks here ({po['diving'].get('design')}): a second "
+        "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
+        "would hardly see z_n. The literal Table 1 diving pair is nearly uncontrollable from "
+        "Z alone (M_w = 0.0001), which also keeps our diving responsiveness "
+        f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) "
+        "away from the paper's "
+        f"({np.mean([paper['table3']['diving']['raw'][s] for s in SIGNALS]):.2f} / "
+        f"{paper['averages']['smoothed_diving']:.2f} %)."
+    )
+    # 2. Smoothing and eq. (10) near zero.
+    sm_lower = [
+        (sub, s)
+        for sub in comb
+        for s in SIGNALS
+        if comb[sub]["smoothed"][s]["R"] <= comb[sub]["raw"][s]["R"]
+    ]
+    if sm_lower:
+        norm_up = [
+            c
+            for c in sm_lower
+            if comb[c[0]]["smoothed"][c[1]]["normalised"] > comb[c[0]]["raw"][c[1]]["normalised"]
+        ]
+        out.append(
+            "**Smoothing and eq. (10).** Where smoothing does not raise R_t "
+            f"({', '.join(f'{a}/{b}' for a, b in sm_lower)}), the cause is the metric as much "
+            "as the loop: the smoothed desired signal starts at 0 and grows slowly, so eq. (10) "
+            "divides by small |d| on many early samples (see the table of left-out samples: the "
+            "threshold only removes the smallest). The normalised form, which weights samples "
+            f"by |d|, is higher with smoothing in {len(norm_up)} of these "
+            f"{len(sm_lower)} cells."
+        )
+    # 3. Desired states.
+    fav = averages(t3["combined_feasible"])
+    feas = t3["combined_feasible"]["heading"]
+    gains = [
+        feas[k][s]["R"] - comb["heading"][k][s]["R"]
+        for k in ("raw", "smoothed")
+        for s in ("ramp", "parabolic", "sinusoid")
+    ]
+    out.append(
+        "**Desired states (the largest single cause).** Eq. (7) implies v_d = 0, which the sway "
+        "model cannot follow while r_d is not 0 (Y_r r couples yaw rate into sway), so ramps, "
+        "parabolas and sinusoids keep a steady error; with the 'feasible' desired state the "
+        f"heading R_t changes by {fmt(min(gains))} to {fmt(max(gains))} "
+        "points on those signals. Eq. (8)'s diving target (z_dot_d, 0, 0, z_d) is not a "
+        "trajectory of the model either (M_w w drives pitch), and the sliding surface sees depth "
+        "only through |h_z| ~ 1e-4, so the small violation becomes a large depth error. With "
+        "feasible desired states the smoothed means become "
+        f"surge {fmt(fav['smoothed_surge'])} %, heading {fmt(fav['smoothed_heading'])} %, diving "
+        f"{fmt(fav['smoothed_diving'])} % (paper: {paper['averages']['smoothed_surge']:.2f}, "
+        f"{paper['averages']['smoothed_heading']:.2f}, "
+        f"{paper['averages']['smoothed_diving']:.2f} %)."
+    )
+    # 4. eta and the mass.
+    e = sen["eta"]
+    ek = sorted(e)
+    spread = {
+        kind: max(e[k]["averages"][f"{kind}_overall"] for k in ek)
+        - min(e[k]["averages"][f"{kind}_overall"] for k in ek)
+        for kind in ("raw", "smoothed")
+    }
+    out.append(
+        "**Switching gain eta (not in the paper).** Mean R_t over all controllers, "
+        "raw / smoothed: "
+        + ", ".join(
+            f"{fmt(e[k]['averages']['raw_overall'])} / "
+            f"{fmt(e[k]['averages']['smoothed_overall'])} % (eta = {k:g})"
+            for k in ek
+        )
+        + f" (spread {fmt(spread['raw'])} / {fmt(spread['smoothed'])} points); the heading row's "
+        "Table 2 error at [-0, -39, -40] (integral, raw schedule): "
+        + ", ".join(f"{fmt(e[k]['table2_errors']['heading_raw']['iae'], 3)}" for k in ek)
+        + ". eta / phi is the rate at which s returns to 0 after a jump of the reference, a pole "
+        "the eigenvalue search does not move, so eta weighs on raw steps and on Table 2's "
+        "raw-schedule errors. A smoothed reference starts at rest and the feed-forward "
+        "h^T xdot_d keeps s at 0, so there eta hardly matters."
+    )
+    m = sen["mass"]
+    mk = sorted(m)
+    mass_spread = max(m[k]["averages"]["smoothed_overall"] for k in mk) - min(
+        m[k]["averages"]["smoothed_overall"] for k in mk
+    )
+    out.append(
+        "**Mass m (not in the paper).** Mean smoothed R_t: "
+        + ", ".join(f"{fmt(m[k]['averages']['smoothed_overall'])} % (m = {k:g} kg)" for k in mk)
+        + "; surge [2, 40] sae on the smoothed schedule: "
+        + ", ".join(f"{fmt(m[k]['table2_errors']['surge_smoothed']['sae'], 3)}" for k in mk)
+        + ". The PI loop is insensitive to m (pole placement, eq. 6, contains m - X_udot, so the "
+        "closed loop keeps its poles); the SMC loops with the 'paper' desired states are not, "
+        "because m enters the sway and heave models whose infeasible targets set the steady "
+        "errors "
+        f"(spread of mean smoothed R_t over these masses: {fmt(mass_spread)} points)."
+    )
+    return out
+
+
+# ------------------------------------------------------------------ sections
+def _t3_rows(t3: dict, paper: dict | None, key: str = "R") -> list[list[str]]:
+    rows = []
+    for sub in SUBSYSTEMS:
+        for kind in ("raw", "smoothed"):
+            row = [f"{sub} ({kind})"]
+            for s in SIGNALS:
+                ours = t3[sub][kind][s]
+                cell = f"{fmt(ours[key])}"
+                if key == "R":
+                    cell += f" ({fmt(ours['normalised'])})"
+                if paper is not None:
+                    pv = paper["table3"][sub][kind][s]
+                    diff = fmt(ours[key] - pv, 2) if math.isfinite(ours[key]) else "n/a"
+                    cell += f" / {pv:.2f} / {diff}"
+                row.append(cell)
+            rows.append(row)
+    return rows
+
+
+def _setup_section(res: dict) -> Section:
+    cfg = res["config"]
+    s = Section("Set-up")
+    s.paragraphs += [
+        f"Vehicle **{cfg['vehicle']}**: {cfg['vehicle_description']}. Mass m = {cfg['m']} kg "
+        f"({cfg['mass_assumption']}). Sample interval dt = {cfg['dt']} s, RK4, all initial "
+        "conditions zero.",
+        f"Sliding-mode switching gain eta = {cfg['eta']}, boundary layer phi = {cfg['phi']} "
+        "(the paper gives neither; it writes tanh(s), i.e. phi = 1). Responsiveness (eq. 10) "
+        f"leaves out samples with |d| < {cfg['epsilon']} max|d| (the number left out is "
+        "given); the normalised form 100 (1 - sum|d - a| / sum|d|) is given beside it in "
+        "parentheses.",
+        "Test signals (Table 3): unit step, ramp t, parabola t^2/2 and sin t over "
+        f"{cfg['test_duration']} s; smoothing filter zeta = 1, omega_o = 2. auvtune "
+        + cfg["version"]
+        + (" -- QUICK run: coarser grids, figures are indicative only." if cfg["quick"] else "."),
+    ]
+    return s
+
+
+def _table2_section(res: dict) -> Section:
+    paper = res["paper"]
+    t2 = res["table2"]
+    s = Section("Table 2: brute-force tuning under the four readings of the paper's error")
+    s.paragraphs.append(
+        "The paper minimises a 'sum of absolute error' without saying whether it is the bare sum "
+        "over the samples (sae) or the integral (iae = sae dt), nor whether it tuned on the raw "
+        "or the smoothed schedule. Each row was tuned under all four readings; every candidate "
+        "is in `results.db`. A candidate on the edge of its range is flagged (edge): the range "
+        "was too small."
+    )
+    header = [
+        "controller",
+        "reading",
+        "candidates (excluded / failed)",
+        "our optimum",
+        "our min error",
+        "paper optimum",
+        "paper error",
+        "difference",
+        "same optimum?",
+    ]
+    rows = []
+    for sub in SUBSYSTEMS:
+        pv = paper["table2"][sub]
+        for name, r in t2[sub]["readings"].items():
+            rows.append(
+                [
+                    sub,
+                    name,
+                    f"{r['candidates']} ({r['excluded']} / {r['failed']})",
+                    fmt_params(r["params"]) + (" (edge)" if r.get("edge") else ""),
+                    fmt(r["error"], 4),
+                    fmt_params(pv["params"]),
+                    fmt(pv["error"], 2),
+                    fmt(r["error"] - pv["error"], 3) if r["error"] is not None else "-",
+                    "yes" if _same_params(r["params"], pv["params"]) else "no",
+                ]
+            )
+    s.tables.append(("Table 2 reproduced: ours / paper's / difference", header, rows))
+    match_rows = []
+    for sub in SUBSYSTEMS:
+        key = t2[sub]["reading"]  # chosen by table2: same optimum first, then closest minimum
+        best = t2[sub]["readings"][key]
+        match_rows.append(
+            [
+                sub,
+                key,
+                fmt_params(best["params"]),
+                fmt(best["error"], 4),
+                fmt(paper["table2"][sub]["error"], 2),
+            ]
+        )
+    s.tables.append(
+        (
+            "Reading that best reproduces each row (same optimum first, then closest minimum)",
+            ["controller", "reading", "optimum", "min error", "paper error"],
+            match_rows,
+        )
+    )
+    for sub in SUBSYSTEMS:
+        if t2[sub].get("note"):
+            s.paragraphs.append(f"**{sub}**: {t2[sub]['note']}")
+    po = res["paper_optima"]
+    rows = []
+    for sub in SUBSYSTEMS:
+        r = po[sub]
+        rows.append(
+            [sub, fmt_params(r["params"]), r.get("design", "ok")]
+            + [fmt(r[reading_name(e, sm)], 4) for e, sm in READINGS]
+        )
+    s.tables.append(
+        (
+            "The paper's optima evaluated under our model",
+            ["controller", "paper optimum", "design"]
+            + [reading_name(e, sm) for e, sm in READINGS],
+            rows,
+        )
+    )
+    return s
+
+
+def _table3_section(res: dict) -> Section:
+    paper = res["paper"]
+    s = Section("Table 3: responsiveness on the test signals")
+    p3 = res["table3_params"]
+    s.paragraphs.append(
+        "Evaluated on the **combined vehicle of Fig. 1**: thrust allocation pinv(T) and all three "
+        "controllers active, the channels not under test commanded to zero. Parameters: surge "
+        f"{fmt_params(p3['surge'])}, heading {fmt_params(p3['heading'])}, diving "
+        f"{fmt_params(p3['diving'])} ({res['table3_params_note']}). Each cell: ours R_t % "
+        "(normalised %) / paper / difference."
+    )
+    hdr = ["controller"] + list(SIGNALS)
+    s.tables.append(
+        ("Table 3 reproduced (combined vehicle)", hdr, _t3_rows(res["table3"]["combined"], paper))
+    )
+    s.tables.append(
+        (
+            "Same parameters on the subsystem models (each loop alone): R_t % (normalised %)",
+            hdr,
+            _t3_rows(res["table3"]["subsystem"], None),
+        )
+    )
+    rows = []
+    for sub in ("heading", "diving"):
+        hf = res["table3"]["combined_feasible"][sub]
+        hp = res["table3"]["combined"][sub]
+        for kind in ("raw", "smoothed"):
+            rows.append(
+                [f"{sub}, paper x_d ({kind})"]
+                + [f"{fmt(hp[kind][x]['R'])} ({fmt(hp[kind][x]['normalised'])})" for x in SIGNALS]
+            )
+            rows.append(
+                [f"{sub}, feasible x_d ({kind})"]
+                + [f"{fmt(hf[kind][x]['R'])} ({fmt(hf[kind][x]['normalised'])})" for x in SIGNALS]
+            )
+    s.tables.append(
+        (
+            "SMC loops: the 'paper' desired state of eqs. (7)-(8) against the 'feasible' one "
+            "(heading: v_d from the sway model; diving: q_d, theta_d from the pitch model), "
+            "combined vehicle",
+            hdr,
+            rows,
+        )
+    )
+    ex_rows = []
+    for sub in SUBSYSTEMS:
+        for kind in ("raw", "smoothed"):
+            ex_rows.append(
+                [f"{sub} ({kind})"]
+                + [str(res["table3"]["combined"][sub][kind][x]["excluded"]) for x in SIGNALS]
+            )
+    s.tables.append(
+        (
+            f"Samples left out of eq. (10) (|d| < epsilon max|d|), of "
+            f"{res['config']['test_samples']}",
+            hdr,
+            ex_rows,
+        )
+    )
+    return s
+
+
+def _averages_section(res: dict) -> Section:
+    paper = res["paper"]
+    s = Section("The paper's averages")
+    av = res["averages"]
+    avn = averages(res["table3"]["combined"], "normalised")
+    avf = averages(res["table3"]["combined_feasible"])
+    pa = paper["averages"]
+    rows = []
+    for key, label, pv in (
+        ("smoothed_surge", "surge, smoothed", pa["smoothed_surge"]),
+        ("smoothed_heading", "heading, smoothed", pa["smoothed_heading"]),
+        ("smoothed_diving", "diving, smoothed", pa["smoothed_diving"]),
+        ("smoothed_overall", "overall, smoothed", pa["smoothed_overall"]),
+        ("raw_overall", "overall, raw (abstract)", pa["raw_overall_abstract"]),
+        ("raw_overall", "overall, raw (mean of paper's Table 3)", res["paper_raw_mean"]),
+    ):
+        rows.append([label, fmt(av[key]), fmt(avn[key]), fmt(avf[key]), f"{pv:.2f}"])
+    s.tables.append(
+        (
+            "Mean responsiveness (%), combined vehicle",
+            [
+                "average",
+                "ours, R_t eq. (10)",
+                "ours, normalised",
+                "ours, R_t with feasible x_d",
+                "paper",
+            ],
+            rows,
+        )
+    )
+    s.paragraphs.append(
+        f"The abstract's {pa['raw_overall_abstract']:.2f} % for non-smooth signals is not the "
+        "mean of the paper's own Table 3 non-smooth cells, which is "
+        f"{res['paper_raw_mean']:.2f} %."
+    )
+    return s
+
+
+def _figure2_section(res: dict, path: Path) -> Section:
+    s = Section("Fig. 2: heading response and thrusts, raw and smoothed")
+    f2 = res["figure2"]
+    s.paragraphs.append(
+        "Table 2's heading schedule on the combined vehicle. Raw: peak |f| "
+        f"{fmt(f2['raw']['peak_thrust'], 1)} N, total variation {fmt(f2['raw']['thrust_tv'], 1)} "
+        f"N; smoothed: peak |f| {fmt(f2['smoothed']['peak_thrust'], 1)} N, total variation "
+        f"{fmt(f2['smoothed']['thrust_tv'], 1)} N."
+    )
+    s.images.append(
+        (
+            "Heading response (top) and thrusts f1..f5 (bottom) for the raw and the smoothed "
+            "schedule",
+            path,
+        )
+    )
+    return s
+
+
+def _findings_section(res: dict) -> Section:
+    s = Section("Findings: which of the paper's claims hold here")
+    rows = [
+        [f["claim"], "HOLDS" if f["holds"] else "FAILS", f["evidence"]] for f in res["findings"]
+    ]
+    s.tables.append(("", ["claim", "here", "evidence (from this run)"], rows))
+    s.paragraphs += res.get("explanations", [])
+    return s
+
+
+def _sensitivity_section(res: dict) -> Section:
+    sen = res["sensitivity"]
+    s = Section("Sensitivity: what the open assumptions do")
+    rows = []
+    for group, label in (("mass", "m (kg)"), ("eta", "eta"), ("desired", "heading x_d")):
+        for val, d in sen[group].items():
+            a = d["averages"]
+            e = d.get("table2_errors", {})
+            rows.append(
+                [
+                    f"{label} = {val}",
+                    fmt(a["raw_overall"]),
+                    fmt(a["smoothed_overall"]),
+                    fmt(a["smoothed_surge"]),
+                    fmt(a["smoothed_heading"]),
+                    fmt(a["smoothed_diving"]),
+                    fmt(e.get("surge_smoothed", {}).get("sae"), 3) if e else "-",
+                    fmt(e.get("heading_raw", {}).get("iae"), 3) if e else "-",
+                ]
+            )
+    s.tables.append(
+        (
+            "One assumption varied at a time (combined vehicle, Table 3 parameters)",
+            [
+                "assumption",
+                "mean R raw",
+                "mean R smoothed",
+                "surge sm.",
+                "heading sm.",
+                "diving sm.",
+                "surge [2,40] sae (smoothed sched.)",
+                "heading [-0,-39,-40] iae (raw sched.)",
+            ],
+            rows,
+        )
+    )
+    return s
+
+
+def paper_sections(res: dict, fig2: Path) -> list[Section]:
+    """The report's sections on the paper's experiments, from the results of ``reproduce``.
+
+    ``res["table3"]`` holds the detailed cells (:func:`table3`); ``fig2`` is the
+    PNG of Fig. 2.
+    """
+    return [
+        _setup_section(res),
+        _table2_section(res),
+        _table3_section(res),
+        _averages_section(res),
+        _figure2_section(res, fig2),
+        _findings_section(res),
+        _sensitivity_section(res),
+    ]
+
+
+def table1_section(t1: dict) -> Section:
+    """Table 1 (system identification) section, from :func:`auvtune.sysid.reproduce_table1`."""
+    s = Section("Table 1: system identification on synthetic experiments")
+    noise: dict = {}
+    for r in t1.get("rows", []):  # each row's experiment measures its own outputs
+        if isinstance(r.get("noise_std"), dict):
+            noise.update(r["noise_std"])
+    s.paragraphs.append(
+        t1.get("description", "")
+        + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
+        + (
+            f", sensor noise (std, SI units) {', '.join(f'{k} {v:g}' for k, v in noise.items())}"
+            if noise
+            else ""
+        )
+        + ". The fit is MATLAB compare's NRMSE, 100 (1 - ||y - y_hat|| / ||y - mean(y)||), "
+        "averaged over the outputs. Parameters the data cannot separate from a partner are held "
+        "(see docs/sysid.md)."
+    )
+    rows = []
+    for r in t1.get("rows", []):
+        est = r["estimates"]["sim"]
+        se = r["std_errors"]["sim"]
+        rows.append(
+            [
+                r["motion"],
+                ", ".join(f"{k} = {v:g}" for k, v in r["initial"].items()),
+                f"{fmt(r['fit_mean']['sim'], 1)} ({fmt(r['paper_fit'].get('sim'), 1)})",
+                f"{fmt(r['fit_mean']['nlgreyest'], 1)} "
+                f"({fmt(r['paper_fit'].get('nlgreyest'), 1)})",
+                f"{fmt(r['fit_mean']['pem'], 1)} ({fmt(r['paper_fit'].get('pem'), 1)})",
+                ", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est),
+                ", ".join(f"{k} = {v:g}" for k, v in r["true"].items()),
+                ", ".join(f"{k}" for k in r["held"]) or "-",
+            ]
+        )
+    s.tables.append(
+        (
+            "Ours (paper's in brackets): fit % of the initial guess (sim), the simulation-error "
+            "estimator (nlgreyest) and the prediction-error estimator (pem); simulation-error "
+            "estimates +- standard error",
+            [
+                "motion",
+                "initial guess",
+                "sim",
+                "nlgreyest",
+                "pem",
+                "estimates",
+                "truth (Table 1 final)",
+                "held",
+            ],
+            rows,
+        )
+    )
+    return s

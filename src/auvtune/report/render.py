@@ -1,0 +1,156 @@
+"""Rendering of the report: sections, number formats, Markdown, self-contained HTML and JSON."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import html
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Section:
+    """One section of the report: paragraphs, then tables ``(caption, header, rows)``, then
+    figures ``(caption, path of the PNG)``."""
+
+    title: str
+    paragraphs: list[str] = dataclasses.field(default_factory=list)
+    tables: list[tuple[str, list[str], list[list[str]]]] = dataclasses.field(default_factory=list)
+    images: list[tuple[str, Path]] = dataclasses.field(default_factory=list)
+
+
+def fmt(x, nd=2) -> str:
+    """A number with ``nd`` decimals; ``-`` for None, ``n/a`` for NaN, strings as they are."""
+    if x is None:
+        return "-"
+    if isinstance(x, str):
+        return x
+    if isinstance(x, float) and not math.isfinite(x):
+        return "n/a" if math.isnan(x) else ("inf" if x > 0 else "-inf")
+    return f"{x:.{nd}f}"
+
+
+def fmt_params(p) -> str:
+    """A parameter set as Table 2 writes it, ``[-0, -39, -40]`` (the sign of a zero kept)."""
+
+    def one(x):
+        x = float(x)
+        if x == 0:
+            return "-0" if math.copysign(1, x) < 0 else "0"
+        return f"{x:g}"
+
+    return "[" + ", ".join(one(x) for x in p) + "]"
+
+
+def render_markdown(title: str, sections: list[Section]) -> str:
+    """The report as Markdown; the figures are linked by file name."""
+    lines = [f"# {title}", ""]
+    for s in sections:
+        lines += [f"## {s.title}", ""]
+        for p in s.paragraphs:
+            lines += [p, ""]
+        for caption, header, rows in s.tables:
+            if caption:
+                lines += [f"**{caption}**", ""]
+            lines.append("| " + " | ".join(header) + " |")
+            lines.append("|" + "|".join("---" for _ in header) + "|")
+            for r in rows:
+                lines.append("| " + " | ".join(r) + " |")
+            lines.append("")
+        for caption, path in s.images:
+            lines += [f"![{caption}]({path.name})", "", f"*{caption}*", ""]
+    return "\n".join(lines)
+
+
+_CSS = (
+    "\n"
+    "body{font-family:-apple-system,Segoe UI,Helvetica,Arial,sans-serif;max-width:1100px;"
+    "margin:2em auto;padding:0 1em;color:#222;line-height:1.45}\n"
+    "h1{font-size:1.7em;border-bottom:2px solid #345;padding-bottom:.2em}"
+    "h2{font-size:1.3em;margin-top:1.8em;color:#234}\n"
+    "table{border-collapse:collapse;margin:.6em 0 1.2em;font-size:.92em}"
+    "th,td{border:1px solid #bbb;padding:.3em .6em;text-align:left}td.num{text-align:right}\n"
+    "th{background:#e8eef4}td:first-child,th:first-child{text-align:left}"
+    "caption{caption-side:top;text-align:left;font-weight:600;padding:.3em 0}\n"
+    "tr:nth-child(even) td{background:#f7f9fb}img{max-width:100%;border:1px solid #ccc}"
+    "figure{margin:1em 0}figcaption{font-style:italic;color:#555}\n"
+    ".ok{color:#176c2a;font-weight:600}.no{color:#a31b1b;font-weight:600}"
+    "code{background:#f2f2f2;padding:0 .2em}\n"
+)
+
+
+def _inline(text: str) -> str:
+    t = html.escape(text)
+    # `code` spans and **bold**, the two inline forms the report uses
+    parts = t.split("`")
+    t = "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
+    parts = t.split("**")
+    t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    return t.replace("HOLDS", '<span class="ok">holds</span>').replace(
+        "FAILS", '<span class="no">does not hold</span>'
+    )
+
+
+_NUMERIC = re.compile(r"^\s*[-+]?(\d|\[|inf|n/a)")
+
+
+def render_html(title: str, sections: list[Section]) -> str:
+    """The report as one HTML page that opens offline: the figures are embedded as base64 PNG."""
+    out = [
+        "<!DOCTYPE html>",
+        '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
+        f"<h1>{html.escape(title)}</h1>",
+    ]
+    for s in sections:
+        out.append(f"<h2>{html.escape(s.title)}</h2>")
+        for p in s.paragraphs:
+            out.append(f"<p>{_inline(p)}</p>")
+        for caption, header, rows in s.tables:
+            out.append("<table>")
+            if caption:
+                out.append(f"<caption>{_inline(caption)}</caption>")
+            out.append("<tr>" + "".join(f"<th>{_inline(h)}</th>" for h in header) + "</tr>")
+            for r in rows:
+                out.append(
+                    "<tr>"
+                    + "".join(
+                        f'<td class="{"num" if _NUMERIC.match(c) else "txt"}">{_inline(c)}</td>'
+                        for c in r
+                    )
+                    + "</tr>"
+                )
+            out.append("</table>")
+        for caption, path in s.images:
+            data = base64.b64encode(Path(path).read_bytes()).decode()
+            out.append(
+                f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
+                f"<figcaption>{html.escape(caption)}</figcaption></figure>"
+            )
+    out.append("</body></html>")
+    return "\n".join(out)
+
+
+def jsonable(o):
+    """Plain, strict-JSON data: numpy values to Python, NaN and infinities to null, keys to str."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {str(k): jsonable(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [jsonable(v) for v in o]
+    if isinstance(o, np.generic):
+        return jsonable(o.item())
+    if isinstance(o, np.ndarray):
+        return jsonable(o.tolist())
+    return o
+
+
+def write_json(path: Path, obj) -> None:
+    """Write ``obj`` as indented strict JSON (see :func:`jsonable`)."""
+    Path(path).write_text(json.dumps(jsonable(obj), indent=2, allow_nan=False))

@@ -1,0 +1,213 @@
+"""The whole reproduction: every experiment in turn, timed, then the report's files."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from .. import reference as refmod
+from .._version import __version__
+from ..control import DEFAULT_ETA, DEFAULT_PHI
+from ..engine import Settings
+from ..sysid import reproduce_table1
+from ..vehicle import Vehicle, default_vehicle
+from .paper import (
+    QUICK_OVERRIDES,
+    ProgressFn,
+    averages,
+    explanations,
+    figure2,
+    findings,
+    paper_optimum_under_model,
+    paper_sections,
+    paper_table3_mean,
+    paper_values,
+    reading_name,
+    sensitivity,
+    table1_section,
+    table2,
+    table3,
+)
+from .render import Section, fmt_params, render_html, render_markdown, write_json
+from .robust import robust_section, robust_study
+
+__all__ = ["QUICK_OVERRIDES", "Stopwatch", "build_sections", "reproduce"]
+
+TITLE = "auvtune reproduction of Yusof et al.: brute-forced and smoothed AUV controllers"
+
+
+class Stopwatch:
+    """Wall-clock time per stage, printed at the end of a run."""
+
+    def __init__(self):
+        self.stages: list[tuple[str, float]] = []
+        self._t = time.perf_counter()
+
+    def lap(self, name: str) -> float:
+        now = time.perf_counter()
+        self.stages.append((name, now - self._t))
+        self._t = now
+        return self.stages[-1][1]
+
+    @property
+    def total(self) -> float:
+        return sum(s for _, s in self.stages)
+
+
+def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
+    """Turn the results of :func:`reproduce` into report sections."""
+    secs = paper_sections(res, figs["fig2"])
+    if res.get("table1"):
+        secs.append(table1_section(res["table1"]))
+    if res.get("robust"):  # beyond the paper
+        secs.append(robust_section(res["robust"], figs["fig2"].parent))
+    s = Section("Run time per stage")
+    s.tables.append(
+        ("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()])
+    )
+    secs.append(s)
+    return secs
+
+
+def _r_only(tab: dict, key: str = "R") -> dict:
+    return {
+        sub: {k: {sig: d[key] for sig, d in row.items()} for k, row in t.items()}
+        for sub, t in tab.items()
+    }
+
+
+def reproduce(
+    out_dir: str | Path = "auvtune-report",
+    vehicle: Vehicle | None = None,
+    *,
+    quick: bool = False,
+    progress: ProgressFn | None = None,
+    eta: float = DEFAULT_ETA,
+    phi: float = DEFAULT_PHI,
+    dt: float = 0.01,
+    robust: bool = True,
+) -> dict:
+    """Reproduce the paper's experiments and write the report into ``out_dir``.
+
+    Runs, on one vehicle, Table 2, the paper's optima under our model, Table 3,
+    Fig. 2, the sensitivity runs, Table 1 (identification) and, with
+    ``robust``, the section beyond the paper (:func:`robust_study`), run after,
+    and independent of, everything the paper's part computes. ``quick``:
+    coarser grids (:data:`QUICK_OVERRIDES`) and shorter identification
+    experiments. Writes ``report.html`` (self-contained), ``report.md``,
+    ``results.json``, the SQLite databases and the figures; returns the
+    results dictionary written to ``results.json``.
+    """
+    v = vehicle or default_vehicle()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    figdir = out / "figures"
+    figdir.mkdir(exist_ok=True)
+    paper = paper_values()
+    watch = Stopwatch()
+    say = progress or (lambda stage, frac: None)
+
+    say("Table 2: brute-force tunings", 0.0)
+    db = out / "results.db"
+    t2 = table2(v, db, quick=quick, eta=eta, phi=phi, dt=dt, progress=say)
+    watch.lap("table 2 (tuning)")
+
+    say("paper optima under our model", 0.0)
+    po = paper_optimum_under_model(v, paper, dt=dt)
+    # Table 3 uses Table 2's optimised parameters. Surge and heading: the paper's optima
+    # (valid designs here). Diving: the paper's optimum is degenerate under the design
+    # checks, so our own optimum (integral reading, raw schedule) stands in.
+    p3 = {
+        "surge": list(paper["table2"]["surge"]["params"]),
+        "heading": list(paper["table2"]["heading"]["params"]),
+    }
+    dive_key = reading_name("integral", False)
+    p3["diving"] = list(t2["diving"]["readings"][dive_key]["params"])
+    note = (
+        "surge and heading: the paper's Table 2 optima; diving: the paper's optimum "
+        f"{fmt_params(paper['table2']['diving']['params'])} is refused by the design checks "
+        f"({po['diving'].get('design')}), so our diving optimum ({dive_key}) is used"
+    )
+    watch.lap("paper optima")
+
+    say("Table 3", 0.0)
+    t3 = {
+        "combined": table3(v, p3, model="combined", eta=eta, phi=phi, dt=dt),
+        "subsystem": table3(v, p3, model="subsystem", eta=eta, phi=phi, dt=dt),
+        "combined_feasible": table3(
+            v, p3, model="combined", desired="feasible", eta=eta, phi=phi, dt=dt
+        ),
+    }
+    watch.lap("table 3")
+
+    say("Fig. 2", 0.0)
+    fig2_path = figdir / "fig2_heading.png"
+    fig2 = figure2(v, p3, fig2_path, eta=eta, phi=phi, dt=dt)
+    watch.lap("fig. 2")
+
+    say("sensitivity runs", 0.0)
+    sen = sensitivity(v, p3, dt=dt)
+    watch.lap("sensitivity")
+
+    say("Table 1: identification", 0.0)
+    # --quick: shorter experiments (30 s instead of each model's default)
+    t1 = reproduce_table1(seed=0, duration=30.0 if quick else None)
+    watch.lap("table 1 (identification)")
+
+    rob = None
+    if robust:  # beyond the paper: reads the paper's part, changes nothing in it
+        say("beyond the paper: robust tuning on T200 thrusters", 0.0)
+        # its own database: results.db holds Table 2's trials only
+        rob = robust_study(
+            v, out / "robust.db", figdir, t2=t2, paper=paper, quick=quick, progress=say, dt=dt
+        )
+        watch.lap("robust tuning")
+
+    av = averages(t3["combined"])
+    res = {
+        "config": {
+            "vehicle": v.name,
+            "vehicle_description": v.description,
+            "m": v.m,
+            "mass_assumption": v.assumptions.get("m", "given in the vehicle file"),
+            "dt": dt,
+            "eta": eta,
+            "phi": phi,
+            "epsilon": Settings().epsilon,
+            "test_duration": refmod.TEST_DURATION,
+            "test_samples": int(round(refmod.TEST_DURATION / dt)) + 1,
+            "quick": quick,
+            "version": __version__,
+        },
+        "paper": paper,
+        "paper_raw_mean": paper_table3_mean(paper, "raw"),
+        "table2": t2,
+        "paper_optima": po,
+        "table3_params": p3,
+        "table3_params_note": note,
+        # results.json: table3.{surge,heading,diving}.{raw,smoothed}.{signal} in percent
+        # (combined vehicle); the other models and every figure of each cell beside it.
+        "table3": _r_only(t3["combined"]),
+        "table3_normalised": _r_only(t3["combined"], "normalised"),
+        "table3_subsystem": _r_only(t3["subsystem"]),
+        "table3_feasible": _r_only(t3["combined_feasible"]),
+        "table3_detail": t3,
+        "averages": av,
+        "figure2": fig2,
+        "findings": findings(t3["combined"], paper),
+        "explanations": explanations(t3, t2, po, sen, paper),
+        "sensitivity": sen,
+        "table1": t1,
+        "robust": rob,
+    }
+    watch.lap("findings")
+    res["timing"] = dict(watch.stages)
+    res["timing"]["total"] = watch.total
+    # The report renders the detailed Table 3 cells; results.json keeps both views.
+    view = dict(res)
+    view["table3"] = t3
+    sections = build_sections(view, {"fig2": fig2_path})
+    (out / "report.md").write_text(render_markdown(TITLE, sections))
+    (out / "report.html").write_text(render_html(TITLE, sections))
+    write_json(out / "results.json", res)
+    return res

@@ -1,0 +1,357 @@
+"""Designing and simulating the candidates of a study (steps 7-8), nominal or robust.
+
+An :class:`Evaluator` turns a chunk of candidates (parameter rows and the
+searched extras) into the trial columns of :data:`auvtune.store.TRIAL_COLUMNS`.
+A nominal study runs every candidate once on the study's vehicle; a robust one
+(``StudyConfig.robust``) runs it once per scenario of its set, in the same
+batched engine call, and ranks it by a statistic over the scenarios
+(:func:`auvtune.scenarios.aggregate`). Both design and simulate through
+:func:`auvtune.simulation.simulate`, the path of a single run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from .. import reference as refmod
+from ..control import SMCDesign, Status
+from ..engine import BatchResult
+from ..errors import ValidationError
+from ..scenarios import ScenarioArrays, aggregate
+from ..simulation import design_candidates, simulate
+from ..store import TRIAL_COLUMNS
+from .config import StudyConfig
+from .grid import DIGITS
+
+#: The columns of a trial row that a simulation measures (the others are the
+#: candidate, its status and the reason); NaN unless the candidate is ok.
+FIGURES = (
+    "sae",
+    "iae",
+    "responsiveness",
+    "normalised_responsiveness",
+    "excluded_samples",
+    "thrust_peak",
+    "thrust_tv",
+    "thrust_int_sq",
+)
+
+
+def run_figures(res: BatchResult) -> dict[str, np.ndarray]:
+    """The :data:`FIGURES` of every run of ``res``: thrust over the five thrusters (the
+    largest peak, the summed total variation and the summed integral of f^2)."""
+    return {
+        "sae": res.sae,
+        "iae": res.iae,
+        "responsiveness": res.responsiveness,
+        "normalised_responsiveness": res.normalised_responsiveness,
+        "excluded_samples": np.asarray(res.excluded_samples, np.float64),
+        "thrust_peak": res.thrust_peak.max(axis=1),
+        "thrust_tv": res.thrust_tv.sum(axis=1),
+        "thrust_int_sq": res.thrust_integral_sq.sum(axis=1),
+    }
+
+
+def trial_columns(
+    params: np.ndarray, omega_o, eta, phi, status, reason: list, figures: dict
+) -> dict:
+    """The columns of :data:`auvtune.store.TRIAL_COLUMNS` of ``N`` candidates.
+
+    ``p1..p4`` are the parameter rows (NaN past the subsystem's count), the
+    ``figures`` (one value per candidate) are kept only where ``status`` is ok.
+    """
+    N = params.shape[0]
+    ok = np.asarray(status) == Status.OK
+    nan = np.full(N, np.nan)
+    cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
+    cols.update(
+        eta=eta,
+        phi=phi,
+        omega_o=np.asarray(omega_o, np.float64),
+        status=np.asarray(status).astype(np.int8),
+        reason=reason,
+    )
+    for k in FIGURES:
+        cols[k] = np.where(ok, np.asarray(figures[k], np.float64), np.nan)
+    return {c: cols[c] for c in TRIAL_COLUMNS}
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ScenarioRun:
+    """Candidates designed and simulated in every scenario of a study (:func:`run_scenarios`).
+
+    Attributes
+    ----------
+    result : BatchResult
+        The ``N x S`` runs, scenario-major: run ``s N + c`` is candidate ``c``
+        in scenario ``s`` (runs in flight together mostly share a scenario's
+        arrays in cache). :meth:`per_candidate` turns a per-run array into
+        (N, S, ...).
+    arrays : ScenarioArrays or None
+        The scenarios; None for the nominal vehicle (S = 1).
+    failed : ndarray (N,) of bool
+        Candidates whose design failed.
+    design : PIDesign or SMCDesign
+        The design of every run, on the nominal vehicle: its first N rows are
+        the candidates'.
+    omega_o, eta, phi : ndarray (N,)
+        Per candidate: the smoothing filter's omega_o (NaN when raw), eta and
+        phi (NaN for surge).
+    seconds : dict
+        Seconds spent in ``"design"`` and ``"simulate"``.
+    """
+
+    result: BatchResult
+    arrays: ScenarioArrays | None
+    failed: np.ndarray
+    design: object
+    omega_o: np.ndarray
+    eta: np.ndarray
+    phi: np.ndarray
+    seconds: dict
+
+    @property
+    def N(self) -> int:
+        return len(self.failed)
+
+    @property
+    def S(self) -> int:
+        return 1 if self.arrays is None else self.arrays.S
+
+    def per_candidate(self, a) -> np.ndarray:
+        """A per-run array (length ``N S``, or ``N S`` rows) as (N, S, ...)."""
+        a = np.asarray(a)
+        return np.swapaxes(a.reshape((-1, self.N) + a.shape[1:]), 0, 1)
+
+    def reasons(self) -> list:
+        """Per candidate: why its design failed, else None."""
+        reason = [None] * self.N
+        for i in np.flatnonzero(self.failed):
+            reason[i] = "design failed: " + self.design.reason(int(i))
+        return reason
+
+
+class Evaluator:
+    """Designs and simulates candidates of a study (steps 7-8), one chunk at a time.
+
+    Built from a :class:`StudyConfig`; holds the vehicle and the reference(s)
+    (one per searched omega_o). Calling it returns the trial columns of
+    :data:`auvtune.store.TRIAL_COLUMNS` and the seconds spent designing and
+    simulating.
+    """
+
+    def __init__(self, config: StudyConfig):
+        self.config = config
+        self.vehicle = config.vehicle
+        self.sub = config.subsystem
+        self.settings = config.settings
+        self._refs: dict[float, int] = {}
+        self._arrays: ScenarioArrays | None = None
+        self.refs: list[refmod.Reference] = []
+        for name, ax in config.extra_axes():
+            if name == "omega_o":
+                for w in ax.values():
+                    self._ref(float(w))
+        self._ref(float(config.reference.omega_o))
+
+    def _ref(self, omega_o: float) -> int:
+        key = round(omega_o, DIGITS)
+        if key not in self._refs:
+            r = self.config.reference
+            self.refs.append(
+                refmod.make(
+                    r.signal,
+                    self.sub,
+                    dt=self.settings.dt,
+                    duration=r.duration,
+                    smooth=r.smooth,
+                    omega_o=omega_o,
+                    zeta_o=r.zeta_o,
+                )
+            )
+            self._refs[key] = len(self.refs) - 1
+        return self._refs[key]
+
+    def candidate_inputs(self, extras: dict, N: int):
+        """Per candidate: reference index, omega_o (NaN when raw), eta and phi (NaN for surge).
+
+        From the searched extras where the grid has them, else the study's values.
+        """
+        cfg = self.config
+        omega = extras.get("omega_o")
+        if omega is None:
+            ref_idx = np.full(N, self._ref(cfg.reference.omega_o), np.int64)
+            omega = np.full(N, cfg.reference.omega_o if cfg.reference.smooth else np.nan)
+        else:
+            ref_idx = np.array([self._ref(float(w)) for w in omega], np.int64)
+        if self.sub == "surge":
+            eta = phi = np.full(N, np.nan)
+        else:
+            eta = np.asarray(extras.get("eta", np.full(N, cfg.eta)), np.float64)
+            phi = np.asarray(extras.get("phi", np.full(N, cfg.phi)), np.float64)
+        return ref_idx, omega, eta, phi
+
+    def scenario_arrays(self) -> ScenarioArrays:
+        """The arrays of the robust study's scenarios on its reference grid (built once)."""
+        if self._arrays is None:
+            if self.config.robust is None:
+                raise ValidationError(
+                    "Evaluator.scenario_arrays: robust = None: expected a robust study "
+                    "(StudyConfig.robust, a RobustSpec)"
+                )
+            ref = self.refs[0]
+            self._arrays = self.config.robust.scenarios.build(self.vehicle, ref.steps, ref.dt)
+        return self._arrays
+
+    def __call__(self, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
+        if self.config.robust is not None:  # every candidate over the scenario set
+            return evaluate_robust(self, params, extras)
+        run = _design_and_simulate(self, params, extras, None)
+        res, dt = run.result, self.settings.dt
+        reason = run.reasons()
+        st = np.asarray(res.status)
+        for i in np.flatnonzero(st == Status.DIVERGED):
+            reason[i] = (
+                f"diverged at t = {(int(res.steps_run[i]) - 1) * dt:.2f} s "
+                f"(a state left |x| <= {self.settings.bound:g} or became non-finite)"
+            )
+        cols = trial_columns(
+            np.asarray(params, np.float64),
+            run.omega_o,
+            run.eta,
+            run.phi,
+            st,
+            reason,
+            run_figures(res),
+        )
+        return cols, run.seconds
+
+
+def scenario_kwargs(arr: ScenarioArrays, N: int) -> dict:
+    """Engine keywords running ``N`` candidates x every scenario of ``arr``, scenario-major.
+
+    Run ``s N + c`` is candidate ``c`` in scenario ``s``: its vehicle row,
+    T_loss, current and noise are scenario ``s``'s.
+    """
+    s = np.repeat(np.arange(arr.S, dtype=np.int64), N)
+    return {
+        "vehicles": arr.vehicles,
+        "veh_idx": arr.veh_idx[s],
+        "disturbance": arr.tloss,
+        "current": arr.current if arr.has_current else None,
+        "noise": arr.noise if arr.has_noise else None,
+        "dist_idx": s,
+    }
+
+
+def _design_and_simulate(
+    evaluator: Evaluator, params, extras: dict, arrays: ScenarioArrays | None
+) -> ScenarioRun:
+    """Every candidate in every scenario of ``arrays`` (None: once, on the study's vehicle)."""
+    params = np.asarray(params, np.float64)
+    N = params.shape[0]
+    S = 1 if arrays is None else arrays.S
+    environment = {} if arrays is None else scenario_kwargs(arrays, N)
+    t0 = time.perf_counter()
+    ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
+    rep = np.tile(np.arange(N), S)  # the candidate of each run
+    # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
+    design = design_candidates(evaluator.vehicle, evaluator.sub, params[rep])
+    t1 = time.perf_counter()
+    res = simulate(
+        evaluator.vehicle,
+        evaluator.sub,
+        params[rep],
+        evaluator.refs,
+        ref_idx=ref_idx[rep],
+        eta=eta[rep],
+        phi=phi[rep],
+        settings=evaluator.settings,
+        design=design,
+        **environment,
+    )
+    t2 = time.perf_counter()
+    if isinstance(design, SMCDesign):
+        failed = design.status[:N] == Status.DESIGN_FAILED
+    else:  # a PI design is never refused: non-finite gains diverge in the engine
+        failed = np.zeros(N, bool)
+    return ScenarioRun(
+        res, arrays, failed, design, omega, eta, phi, {"design": t1 - t0, "simulate": t2 - t1}
+    )
+
+
+def run_scenarios(
+    evaluator: Evaluator, params: np.ndarray, extras: dict | None = None
+) -> ScenarioRun:
+    """Every candidate of ``params`` over every scenario of the evaluator's study, one engine call.
+
+    Returns
+    -------
+    ScenarioRun
+        The ``N x S`` runs (scenario-major), which designs failed, the
+        searched extras per candidate and the seconds per stage.
+    """
+    return _design_and_simulate(evaluator, params, extras or {}, evaluator.scenario_arrays())
+
+
+def evaluate_robust(evaluator: Evaluator, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
+    """Evaluate candidates over every scenario of the study (the robust :class:`Evaluator`).
+
+    Every candidate runs once per scenario in the same batched engine call
+    (``N x S`` runs through the engine's index arrays: scenario ``s``'s
+    vehicle row, T_loss, current and noise rows), on the vehicle's thrusters.
+    The columns of :data:`auvtune.store.TRIAL_COLUMNS` then hold, per
+    candidate: ``sae``, ``iae``, ``thrust_tv`` and ``thrust_int_sq`` the
+    chosen statistic over the scenarios (:func:`~auvtune.scenarios.aggregate`),
+    ``thrust_peak`` the worst peak, the responsiveness columns their mean. A
+    candidate that diverges in one scenario is ``diverged`` (the reason says
+    in how many).
+    """
+    rs = evaluator.config.robust
+    run = run_scenarios(evaluator, params, extras)
+    res, names, N, S = run.result, run.arrays.names, run.N, run.S
+    reason = run.reasons()
+    st = run.per_candidate(res.status)
+    div = np.any(st == Status.DIVERGED, axis=1) & ~run.failed
+    status = np.where(div, Status.DIVERGED, Status.OK)
+    status = np.where(run.failed, Status.DESIGN_FAILED, status).astype(np.int8)
+    for i in np.flatnonzero(div):
+        bad = np.flatnonzero(st[i] == Status.DIVERGED)
+        reason[i] = (
+            f"diverged in {len(bad)} of {S} scenarios (first: {names[bad[0]]}, at t = "
+            f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)"
+        )
+    per = {k: run.per_candidate(np.asarray(v, np.float64)) for k, v in run_figures(res).items()}
+    figures = {
+        k: aggregate(per[k], rs.statistic, rs.percentile)
+        for k in ("sae", "iae", "thrust_tv", "thrust_int_sq")
+    }
+    figures["thrust_peak"] = per["thrust_peak"].max(axis=1)
+    for k in ("responsiveness", "normalised_responsiveness", "excluded_samples"):
+        figures[k] = per[k].mean(axis=1)
+    cols = trial_columns(
+        np.asarray(params, np.float64), run.omega_o, run.eta, run.phi, status, reason, figures
+    )
+    return cols, run.seconds
+
+
+_EVALUATORS: dict[str, Evaluator] = {}
+
+
+def evaluate_task(
+    config: dict, identity: str, params: np.ndarray, extras: dict
+) -> tuple[dict, dict]:
+    """Evaluate one chunk from a configuration dict: the function executors (dask) run remotely.
+
+    The :class:`Evaluator` is cached per study identity, so a worker builds the
+    references once per study, not once per chunk.
+    """
+    ev = _EVALUATORS.get(identity)
+    if ev is None:
+        if len(_EVALUATORS) > 8:
+            _EVALUATORS.clear()
+        ev = _EVALUATORS[identity] = Evaluator(StudyConfig.from_dict(config, source="study"))
+    return ev(params, extras)

@@ -1,0 +1,682 @@
+"""A study in a store, and the run that fills it (steps 5-11).
+
+:func:`run_study` walks the levels of a :class:`~auvtune.search.Plan` (the
+grid, then the refinement steps, decided as it goes), claims chunks of
+candidates, has them evaluated where the executor runs them and writes each
+result to the store as it arrives; a study resumes where it stopped and
+several processes can share it. :class:`Study` reads a stored study back: its
+configuration, counts, ranking (step 11: errors ascending), the refinement's
+levels and the Pareto front of error against thrust effort.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from .._version import __version__
+from ..errors import ValidationError
+from ..executors import make_executor
+from ..scenarios import EFFORTS, pareto_front
+from ..store import (
+    ERROR_COLUMN,
+    LevelInfo,
+    Store,
+    StudyInfo,
+    mismatch_error,
+    new_owner,
+    open_store,
+)
+from .config import EXTRA_PARAMS, StudyConfig
+from .evaluate import evaluate_task
+from .grid import ExplicitSpace
+from .plan import DEFAULT_MAX_CANDIDATES, LevelPlan, Plan, make_plan
+from .refine import refine_candidates
+
+#: Candidates per chunk: the unit of work, claim and commit.
+DEFAULT_CHUNK = 4096
+
+
+def format_value(x: float | None, negative: bool | None = False, short: bool = False) -> str:
+    """A parameter as Table 2 prints it: plain decimals, zero as ``-0`` on a negative range.
+
+    Parameters
+    ----------
+    x : float or None
+        None and NaN print ``nan``.
+    negative : bool or None
+        Print a zero as ``-0`` (the range is negative); None: when ``x`` is -0.0.
+    short : bool
+        Six significant digits (``%g``: 0.00001 prints ``1e-05``) instead of
+        every decimal down to 1e-10.
+    """
+    if x is None:
+        return "nan"
+    x = float(x)
+    if math.isnan(x):
+        return "nan"
+    if x == 0:
+        minus = math.copysign(1.0, x) < 0 if negative is None else negative
+        return "-0" if minus else "0"
+    if short:
+        return f"{x:g}"
+    return f"{x:.10f}".rstrip("0").rstrip(".")
+
+
+def format_values(values, negative: bool | None = False, short: bool = False) -> str:
+    """``[2, 40]``: parameter values as :func:`format_value` prints them."""
+    return f"[{', '.join(format_value(v, negative, short) for v in values)}]"
+
+
+def format_params(names, values, negative: bool | None = False) -> str:
+    """``[zeta_s, omega_ns] = [2, 40]``: the form of Table 2's last column."""
+    return f"[{', '.join(names)}] = {format_values(values, negative)}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Trial:
+    """One evaluated candidate, as stored."""
+
+    level: int
+    index: int
+    names: tuple[str, ...]
+    params: tuple[float, ...]
+    extras: dict
+    error: float | None
+    sae: float | None
+    iae: float | None
+    responsiveness: float | None
+    normalised_responsiveness: float | None
+    excluded_samples: int | None
+    status: str
+    reason: str | None
+    thrust_peak: float | None
+    thrust_tv: float | None
+    thrust_int_sq: float | None
+
+    def label(self, negative: bool = False) -> str:
+        return format_params(self.names, self.params, negative)
+
+    def as_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["params"] = list(self.params)
+        d["names"] = list(self.names)
+        return d
+
+
+class Study:
+    """A study in a store: its configuration, levels, counts and ranking.
+
+    Obtain one from :func:`run_study` or :func:`load_study`.
+    """
+
+    def __init__(
+        self, store: Store, info: StudyInfo, stats: dict | None = None, plan: Plan | None = None
+    ):
+        self.store, self.info = store, info
+        self.config = StudyConfig.from_dict(info.config, source=f"study {info.name!r}")
+        self.stats = stats or {}
+        self.plan = plan
+
+    @property
+    def name(self) -> str:
+        return self.info.name
+
+    @property
+    def error(self) -> str:
+        return self.config.error
+
+    @property
+    def levels(self) -> list[LevelInfo]:
+        return self.store.levels(self.info.id)
+
+    @property
+    def negative(self) -> bool:
+        g = self.config.grid
+        return min(g.range) < 0 and max(g.range) <= 0
+
+    def _trial(self, row: dict) -> Trial:
+        names = self.config.names
+        extras = {}
+        for k in EXTRA_PARAMS:
+            if row.get(k) is not None:
+                extras[k] = row[k]
+        ecol = ERROR_COLUMN[self.config.error]
+        return Trial(
+            row["level"],
+            row["idx"],
+            names,
+            tuple(row[f"p{j + 1}"] for j in range(len(names))),
+            extras,
+            row[ecol],
+            row["sae"],
+            row["iae"],
+            row["responsiveness"],
+            row["normalised_responsiveness"],
+            None if row["excluded_samples"] is None else int(row["excluded_samples"]),
+            row["status"],
+            row["reason"],
+            row["thrust_peak"],
+            row["thrust_tv"],
+            row["thrust_int_sq"],
+        )
+
+    def top(self, k: int = 10, level: int | None = None, distinct: bool = True) -> list[Trial]:
+        """The ``k`` best ok candidates, ascending error (step 11).
+
+        ``distinct`` drops repeats of a parameter set evaluated again at a finer
+        refinement level (a centre is part of its own window).
+        """
+        by = ERROR_COLUMN[self.config.error]
+        nlev = max(1, len(self.levels))
+        rows = self.store.top(self.info.id, k * nlev if distinct else k, by=by, level=level)
+        out, seen = [], set()
+        for r in rows:
+            t = self._trial(r)
+            key = (t.params, tuple(sorted(t.extras.items())))
+            if distinct and key in seen:
+                continue
+            seen.add(key)
+            out.append(t)
+            if len(out) == k:
+                break
+        return out
+
+    def best(self, level: int | None = None) -> Trial | None:
+        """The best ok candidate (of one level, or of the whole study)."""
+        t = self.top(1, level)
+        return t[0] if t else None
+
+    def counts(self) -> dict:
+        """Trials stored (``candidates``), ``ok``, ``failed`` (design failed), ``diverged``,
+        ``excluded`` (left out by the constraint), ``expected`` and ``complete``."""
+        c = self.store.counts(self.info.id)
+        levels = self.levels
+        expected = sum(lv.count for lv in levels)
+        done = all(
+            self.store.chunk_counts(self.info.id, lv.level)["done"] == lv.n_chunks for lv in levels
+        )
+        # a run that ended normally walked the whole schedule (refinement levels are made as it
+        # goes)
+        finished = any(r["state"] == "complete" for r in self.store.runs(self.info.id))
+        complete = bool(levels) and done and finished and c["total"] == expected
+        return {
+            "candidates": c["total"],
+            "ok": c["ok"],
+            "failed": c["design-failed"],
+            "diverged": c["diverged"],
+            "excluded": levels[0].excluded if levels else 0,
+            "expected": expected,
+            "complete": complete,
+        }
+
+    @property
+    def seconds(self) -> float:
+        """Compute seconds of every run of the study."""
+        return float(sum(r["seconds"] or 0.0 for r in self.store.runs(self.info.id)))
+
+    def trials(self, level: int | None = None) -> Iterator[Trial]:
+        """Every stored trial, by level then index."""
+        for r in self.store.trials(self.info.id, level):
+            yield self._trial(r)
+
+    def edges(self, trial: Trial) -> list[str]:
+        """Parameters of ``trial`` on the edge of their range.
+
+        Table 2's optima are: the range was too small. The required zero of an
+        eigenvalue set is not an edge: it is fixed.
+        """
+        out = []
+        cfg = self.config
+        zero = cfg.grid.constraint == "zero"
+        for name, v, ax in zip(cfg.names, trial.params, cfg.axes(cfg.grid.accuracy)):
+            if v is None or (zero and v == 0) or ax.n == 1:
+                continue
+            if abs(v - ax.lo) <= 1e-9 * max(1, abs(ax.lo)) or abs(v - ax.hi) <= 1e-9 * max(
+                1, abs(ax.hi)
+            ):
+                out.append(
+                    f"{name} = {format_value(v, self.negative)} (range {ax.lo:g}..{ax.hi:g})"
+                )
+        for name, ax in cfg.extra_axes():
+            v = trial.extras.get(name)
+            if v is not None and ax.n > 1 and (abs(v - ax.lo) < 1e-12 or abs(v - ax.hi) < 1e-12):
+                out.append(f"{name} = {v:g} (range {ax.lo:g}..{ax.hi:g})")
+        return out
+
+    def refinement(self) -> dict | None:
+        """Per-level bests and, when verification ran, the gap to the exhaustive optimum."""
+        levels = self.levels
+        if len(levels) <= 1 and not any(lv.kind != "grid" for lv in levels):
+            return None
+        out = {"levels": []}
+        for lv in levels:
+            b = self.best(lv.level)
+            out["levels"].append(
+                {
+                    "level": lv.level,
+                    "kind": lv.kind,
+                    "accuracy": lv.accuracy,
+                    "count": lv.count,
+                    "best_error": None if b is None else b.error,
+                    "best_params": None if b is None else list(b.params),
+                }
+            )
+        search = [
+            x for x in out["levels"] if x["kind"] != "exhaustive" and x["best_error"] is not None
+        ]
+        ex = [
+            x for x in out["levels"] if x["kind"] == "exhaustive" and x["best_error"] is not None
+        ]
+        if search:
+            best = min(search, key=lambda x: x["best_error"])
+            out["refined_best_error"], out["refined_best_params"] = (
+                best["best_error"],
+                best["best_params"],
+            )
+            out["coarse_best_error"] = search[0]["best_error"]
+        if search and ex:
+            out["exhaustive_best_error"] = ex[0]["best_error"]
+            out["exhaustive_best_params"] = ex[0]["best_params"]
+            same = out["refined_best_params"] == ex[0]["best_params"]
+            # the same candidate in another batch can differ in the last bit: call it no gap
+            out["gap"] = 0.0 if same else out["refined_best_error"] - ex[0]["best_error"]
+            out["found_exhaustive_optimum"] = same
+        return out
+
+    # ---- error against thrust effort ----
+    def pareto(self, effort: str | None = None, level: int | None = None) -> list[Trial]:
+        """The Pareto front of error against thrust effort: the ok trials no other beats on both.
+
+        ``effort``: ``"int_sq"`` (integral of f^2 summed over the thrusters,
+        ``thrust_int_sq``) or ``"tv"`` (total variation, ``thrust_tv``);
+        default the robust study's choice, else ``int_sq``. Streamed page by
+        page (only the front so far is kept), ascending error; a parameter
+        set repeated at a finer refinement level counts once.
+        """
+        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
+        if eff not in EFFORTS:
+            raise ValidationError(f"--effort = {eff!r}: expected int_sq or tv")
+        col = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}[eff]
+        ecol = ERROR_COLUMN[self.config.error]
+        front: list[dict] = []
+        page: list[dict] = []
+        seen = set()
+
+        def merge(rows):
+            if not rows:
+                return rows
+            e = np.array([r[ecol] for r in rows], np.float64)
+            f = np.array([r[col] for r in rows], np.float64)
+            return [rows[i] for i in pareto_front(e, f)]
+
+        for r in self.store.trials(self.info.id, level):
+            if r["status"] != "ok" or r[ecol] is None or r[col] is None:
+                continue
+            key = tuple(r[f"p{j + 1}"] for j in range(4)) + tuple(r[k] for k in EXTRA_PARAMS)
+            if key in seen:
+                continue
+            seen.add(key)
+            page.append(r)
+            if len(page) >= 5000:
+                front, page = merge(front + page), []
+        front = merge(front + page)
+        return [self._trial(r) for r in front]
+
+    def summary(self) -> dict:
+        """JSON-ready summary: ``best`` (params, error), counts, seconds, levels, Table 2."""
+        b = self.best()
+        c = self.counts()
+        out = {
+            "study": self.name,
+            "subsystem": self.config.subsystem,
+            "error_measure": self.config.error,
+            "best": None
+            if b is None
+            else {
+                "params": dict(zip(b.names, b.params)),
+                "extras": b.extras,
+                "error": b.error,
+                "sae": b.sae,
+                "iae": b.iae,
+                "level": b.level,
+                "index": b.index,
+                "label": b.label(self.negative),
+                "responsiveness": b.responsiveness,
+                "edge": self.edges(b),
+            },
+            "candidates": c["candidates"],
+            "excluded": c["excluded"],
+            "failed": c["failed"],
+            "diverged": c["diverged"],
+            "ok": c["ok"],
+            "expected": c["expected"],
+            "complete": c["complete"],
+            "seconds": self.stats.get("seconds", self.seconds),
+            "levels": [
+                {"level": lv.level, "kind": lv.kind, "accuracy": lv.accuracy, "count": lv.count}
+                for lv in self.levels
+            ],
+        }
+        if self.stats:
+            out["run"] = {k: v for k, v in self.stats.items() if k != "seconds"}
+        ref = self.refinement()
+        if ref:
+            out["refinement"] = ref
+        if self.config.table2:
+            out["table2"] = self.config.table2
+        return out
+
+
+def load_study(store: Store | str | Path, name: str | None = None) -> Study:
+    """Open a stored study (the only one in the store when ``name`` is None)."""
+    st = open_store(store, create=False)
+    if name is None:
+        all_ = st.studies()
+        if len(all_) != 1:
+            raise ValidationError(
+                f"--study: {len(all_)} studies in {st.where} "
+                f"({', '.join(s.name for s in all_) or 'none'}): expected a study name"
+            )
+        return Study(st, all_[0])
+    info = st.get_study(name)
+    if info is None:
+        names = ", ".join(s.name for s in st.studies()) or "none"
+        raise ValidationError(f"--study = {name!r}: not in {st.where}: expected one of {names}")
+    return Study(st, info)
+
+
+def check_study_name(
+    config: StudyConfig, store: Store | str | Path, name: str | None = None
+) -> None:
+    """Raise :class:`~auvtune.errors.StudyMismatchError` now if ``name`` holds another config.
+
+    The CLI calls it before the pre-flight calibration so that a wrong
+    ``--study`` fails at once; :func:`run_study` checks again atomically.
+    """
+    p = store if isinstance(store, Store) else Path(store)
+    if not isinstance(p, Store) and not p.exists():
+        return
+    st = open_store(store, create=False)
+    info = st.get_study(name or config.default_name())
+    if info is not None and info.identity != config.identity():
+        raise mismatch_error(info.name, st.where, info.config, config.to_dict())
+
+
+def list_studies(store: Store | str | Path) -> list[Study]:
+    """Every study of a store."""
+    st = open_store(store, create=False)
+    return [Study(st, info) for info in st.studies()]
+
+
+# ============================================================================ running
+@dataclasses.dataclass
+class Progress:
+    """What a progress callback receives after every chunk."""
+
+    done: int
+    total: int
+    level: int
+    levels: int
+    rate: float
+    seconds: float
+
+    @property
+    def eta(self) -> float:
+        return (self.total - self.done) / self.rate if self.rate > 0 else float("inf")
+
+
+def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
+    """The candidate space of a level: a grid (by index) or a refinement window (rows)."""
+    if lp.kind in ("grid", "exhaustive"):
+        sp = config.space(lp.accuracy)
+        return sp, {"accuracy": lp.accuracy}, sp.count
+    prev = lp.prev
+    top = _group_best(study, lp.centres_from, config.refine.keep)
+    centers = [(t.params, t.extras) for t in top]
+    if not centers:
+        return None, {"centers": []}, 0
+    P, X, dropped = refine_candidates(config, centers, lp.accuracy, prev)
+    if lp.exclude_from:
+        names = [n for n, _ in config.extra_axes()]
+        seen = {
+            (t.params, tuple(t.extras.get(n) for n in names))
+            for lv in lp.exclude_from
+            for t in study.trials(lv)
+        }
+        keep = np.array(
+            [
+                (tuple(p), tuple(X[n][i] for n in names)) not in seen
+                for i, p in enumerate(P.tolist())
+            ],
+            bool,
+        )
+        P, X = P[keep], {n: v[keep] for n, v in X.items()}
+    info = {
+        "centers": [list(c[0]) + [c[1].get(n) for n, _ in config.extra_axes()] for c in centers],
+        "step": lp.accuracy,
+        "previous_step": prev,
+        "dropped_by_constraint": dropped,
+    }
+    return ExplicitSpace(P, X), info, len(P)
+
+
+def _group_best(study: Study, levels, k: int) -> list[Trial]:
+    """The ``k`` best distinct candidates over several levels."""
+    rows = sorted(
+        (t for lv in levels for t in study.top(k, level=lv)),
+        key=lambda t: (t.error, t.level, t.index),
+    )
+    out, seen = [], set()
+    for t in rows:
+        key = (t.params, tuple(sorted(t.extras.items())))
+        if key not in seen:
+            seen.add(key)
+            out.append(t)
+    return out[:k]
+
+
+def _schedule(config: StudyConfig, plan: Plan, study: Study):
+    """The levels of a run, decided as it goes: the plan's grid and steps, plus re-centrings.
+
+    Yields ``(level plan, space, info, count)``. A refinement step starts with
+    one level around the best cells of the step before. While a level improves
+    on the best found so far at its step, the step is searched again around its
+    best cells, skipping what was already evaluated at that step (at most
+    ``refine.moves`` times, and never as an empty level). The decisions read
+    only stored results, so a resumed or a second cooperating process takes
+    the same path.
+    """
+    L = 0
+    prev_group: list[int] = []
+    for lp in plan.levels:
+        if lp.kind != "refine":
+            lp = dataclasses.replace(lp, level=L)
+            yield (lp, *_level_space(config, study, plan, lp))
+            prev_group = [L]
+            L += 1
+            continue
+        group: list[int] = []
+        for move in range(config.refine.moves + 1):
+            if move == 0:
+                lv = dataclasses.replace(
+                    lp, level=L, kind="refine", count=lp.window, centres_from=tuple(prev_group)
+                )
+            else:
+                lv = dataclasses.replace(
+                    lp,
+                    level=L,
+                    kind="recentre",
+                    count=lp.window,
+                    centres_from=tuple(group),
+                    exclude_from=tuple(group),
+                )
+            space, info, count = _level_space(config, study, plan, lv)
+            if space is None or (move > 0 and count == 0):
+                break
+            before = _group_best(study, group or prev_group, 1)
+            yield lv, space, info, count
+            group.append(L)
+            L += 1
+            new = study.best(L - 1)
+            if new is None or not before or not new.error < before[0].error:
+                break
+        if not group:
+            return
+        prev_group = group
+
+
+def run_study(
+    config: StudyConfig,
+    store: Store | str | Path = "auvtune.db",
+    name: str | None = None,
+    *,
+    executor=None,
+    scheduler: str | None = None,
+    progress: Callable[[Progress], None] | None = None,
+    max_candidates: int = DEFAULT_MAX_CANDIDATES,
+    chunk_size: int | None = None,
+    plan: Plan | None = None,
+    calibrate: bool = True,
+) -> Study:
+    """Run (or resume) a study: every candidate designed, simulated and stored (steps 5-11).
+
+    Parameters
+    ----------
+    config : StudyConfig
+    store : Store or path
+        Results store; a path opens (or creates) an SQLite file.
+    name : str, optional
+        Study name; default ``<subsystem>-<identity[:8]>``, so running the same
+        configuration again resumes it. A name taken by another configuration
+        raises :class:`~auvtune.errors.StudyMismatchError`.
+    executor : None, "local", "dask" or an executor object
+        Where chunks run (:mod:`auvtune.executors`); ``"dask"`` needs ``scheduler``.
+    progress : callable, optional
+        Called with a :class:`Progress` after every chunk.
+    max_candidates : int
+        Pre-flight limit (:func:`make_plan`).
+    chunk_size : int, optional
+        Candidates per chunk for new levels (a stored level keeps its own).
+    plan : Plan, optional
+        A plan already made (the CLI prints it first).
+
+    Returns
+    -------
+    Study
+        With ``stats``: seconds, candidates evaluated by this run and the
+        seconds per stage (design, simulate, storage).
+    """
+    plan = plan or make_plan(config, max_candidates, calibrate=calibrate)
+    st = open_store(store)
+    name = name or config.default_name()
+    if not isinstance(name, str) or not name.strip():
+        raise ValidationError(f"--study = {name!r}: expected a non-empty name")
+    cs = DEFAULT_CHUNK if chunk_size is None else chunk_size
+    if not (isinstance(cs, int) and cs >= 1):
+        raise ValidationError(f"--chunk-size = {chunk_size!r}: expected a positive integer")
+    info = st.open_study(name, config.to_dict(), config.identity(), __version__)
+    study = Study(st, info, plan=plan)
+    exe, own = make_executor(executor, scheduler)
+    owner = new_owner()
+    run_id = st.begin_run(info.id, owner, exe.name)
+    cfg_dict, ident = config.to_dict(), config.identity()
+    stats = {
+        "evaluated": 0,
+        "design_s": 0.0,
+        "simulate_s": 0.0,
+        "storage_s": 0.0,
+        "decode_s": 0.0,
+        "lost_chunks": 0,
+        "executor": exe.name,
+    }
+    t_start = time.perf_counter()
+    done_before = st.counts(info.id)["total"]
+    done = done_before
+    state = "failed"
+    try:
+        remaining = {lp.step: (lp.count if lp.exact else lp.window) for lp in plan.levels}
+        total = done_before + sum(remaining.values())
+        for lp, space, linfo, count in _schedule(config, plan, study):
+            # progress total: what is stored, this level, and one window per step still ahead
+            remaining.pop(lp.step, None)
+            stored_here = st.counts(info.id, lp.level)["total"]
+            total = st.counts(info.id)["total"] - stored_here + count + sum(remaining.values())
+            linfo["kind"] = lp.kind
+            lv = st.ensure_level(
+                info.id,
+                LevelInfo(
+                    lp.level,
+                    lp.kind,
+                    lp.accuracy,
+                    count,
+                    lp.excluded,
+                    min(cs, max(count, 1)),
+                    linfo,
+                ),
+            )
+            pending: dict = {}
+            while True:
+                while len(pending) < exe.slots:
+                    claimed = st.claim(info.id, lv.level, owner, 1)
+                    if not claimed:
+                        break
+                    ch = claimed[0]
+                    t0 = time.perf_counter()
+                    params, extras = space.decode(np.arange(ch.lo, ch.hi))
+                    stats["decode_s"] += time.perf_counter() - t0
+                    pending[exe.submit(evaluate_task, cfg_dict, ident, params, extras)] = ch
+                if not pending:
+                    cc = st.chunk_counts(info.id, lv.level)
+                    if cc["todo"] == 0 and cc["claimed"] == 0:
+                        break
+                    time.sleep(
+                        0.2
+                    )  # another process holds the last chunks: wait or take them over
+                    continue
+                handle, (cols, times) = exe.next_done(pending)
+                ch = pending.pop(handle)
+                stats["design_s"] += times["design"]
+                stats["simulate_s"] += times["simulate"]
+                t0 = time.perf_counter()
+                ok = st.write_chunk(info.id, ch, owner, np.arange(ch.lo, ch.hi), cols)
+                stats["storage_s"] += time.perf_counter() - t0
+                if ok:
+                    n = ch.hi - ch.lo
+                    stats["evaluated"] += n
+                    done += n
+                else:
+                    stats["lost_chunks"] += 1
+                if progress is not None:
+                    el = time.perf_counter() - t_start
+                    progress(
+                        Progress(
+                            done,
+                            max(total, done),
+                            lv.level,
+                            len(plan.levels),
+                            stats["evaluated"] / el if el > 0 else 0.0,
+                            el,
+                        )
+                    )
+        state = "complete"
+    except BaseException:
+        state = "interrupted"
+        raise
+    finally:
+        try:
+            st.release(info.id, owner)
+        finally:
+            secs = time.perf_counter() - t_start
+            st.end_run(run_id, stats["evaluated"], secs, state)
+            if own:
+                exe.close()
+    stats["seconds"] = secs
+    stats["resumed_from"] = done_before
+    study.stats = stats
+    return study

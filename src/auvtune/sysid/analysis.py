@@ -1,0 +1,235 @@
+"""Identifiability and the fit measure: what the data determine, how well a model fits.
+
+What the data can determine (docs/sysid.md): only the effective
+masses and inertias ``m - X_udot``, ``I_z - N_rdot``... (m is fixed) and
+``W z_b``; sway is never driven directly (eq. 9's Y row is zero), so its
+derivatives appear only as ratios to ``m - Y_vdot``; from r and psi alone
+``Y_r`` and ``N_v`` appear only as a product; ``M_w`` needs differential
+vertical thrust (the diving model's input M). The default free sets are
+identifiable; freeing both members of a pair is allowed, and then the
+identifiable combination is estimated and reported.
+
+At an estimate, :func:`_analyse` takes the SVD of the weighted Jacobian with
+its columns scaled by the parameter magnitudes: singular values below
+:data:`RANK_RTOL` of the largest are directions the outputs do not depend on,
+named in words; the other parameters get standard errors from the
+pseudo-inverse covariance and 95 % intervals with the t quantile
+(:func:`interval`), and the model's identifiable combinations get theirs by
+the delta method.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from ..errors import ValidationError
+from .models import _namespace
+
+#: Singular values below this fraction of the largest count as zero: the
+#: central-difference Jacobian is accurate to about 1e-8 relative.
+RANK_RTOL = 1e-6
+
+
+def fit_percent(y, yhat) -> np.ndarray | float:
+    """NRMSE fit in percent, as MATLAB's ``compare``: ``100 (1 - ||y - yhat|| / ||y - mean(y)||)``.
+
+    Per column for 2-D input (one value per output). 100 is a perfect fit, 0 is
+    no better than the mean, and it is unbounded below (Table 1's -16.8 %).
+    A constant output gives NaN (the measure is undefined).
+    """
+    y = np.asarray(y, float)
+    yh = np.asarray(yhat, float)
+    if y.shape != yh.shape:
+        raise ValidationError(
+            f"fit_percent: shapes {y.shape} and {yh.shape}: expected equal shapes"
+        )
+    num = np.linalg.norm(y - yh, axis=0)
+    den = np.linalg.norm(y - y.mean(axis=0), axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(den > 0, 100.0 * (1.0 - num / np.where(den > 0, den, 1.0)), np.nan)
+    return float(out) if out.ndim == 0 else out
+
+
+def fit_by_output(outputs, y, yhat) -> dict:
+    """:func:`fit_percent` of each column of ``y`` against ``yhat``, keyed by output name."""
+    return dict(zip(outputs, map(float, np.atleast_1d(fit_percent(y, yhat)))))
+
+
+def interval(value, std_error, tq) -> tuple:
+    """The interval ``value -+ tq std_error`` (tq: the t quantile of the confidence level)."""
+    return (value - tq * std_error, value + tq * std_error)
+
+
+def _components(mask_idx, P, tol=1e-4):
+    """Connected groups of parameters that share null directions."""
+    n = len(mask_idx)
+    parent = list(range(n))
+
+    def find(a):
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        return a
+
+    for a in range(n):
+        for b in range(a + 1, n):
+            if abs(P[mask_idx[a], mask_idx[b]]) > tol:
+                parent[find(a)] = find(b)
+    groups = {}
+    for a in range(n):
+        groups.setdefault(find(a), []).append(mask_idx[a])
+    return list(groups.values())
+
+
+def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
+    """Rank check, covariance and words for the directions the data do not determine.
+
+    ``J`` is the weighted Jacobian at the optimum, ``scale`` the parameter
+    scales: singular values are those of ``J diag(scale)`` (relative changes).
+    """
+    m, nz = J.shape
+    Js = J * scale[None, :]
+    colnorm = np.linalg.norm(Js, axis=0)
+    U, s, Vt = np.linalg.svd(Js, full_matrices=False)
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    rank = int(np.sum(s > RANK_RTOL * smax))
+    dof = max(m - rank, 1)
+    s2 = float(r @ r) / dof
+    V = Vt.T
+    Vk = V[:, :rank]
+    Cs = s2 * (Vk / s[:rank] ** 2) @ Vk.T  # pseudo-inverse covariance, scaled coordinates
+    C = Cs * np.outer(scale, scale)
+    null = V[:, rank:]
+    Pnull = null @ null.T
+    involved = np.linalg.norm(null, axis=1) > 1e-4 if null.size else np.zeros(nz, bool)
+    se = np.sqrt(np.maximum(np.diag(C), 0.0))
+    se[involved] = np.inf
+    tq = float(stats.t.ppf(0.975, dof))
+    messages, directions = [], []
+    zero_effect = [j for j in range(nz) if colnorm[j] <= RANK_RTOL * smax]
+    for j in zero_effect:
+        messages.append(
+            f"{names[j]} is not identifiable: it has no effect on the outputs at the estimate "
+            "(the inputs never excite it, or the fit ended where it drops out, such as a coupling "
+            "pair at zero: check that the experiment drives this axis, try other initial values)"
+        )
+        directions.append(
+            {
+                "parameters": [names[j]],
+                "direction": {names[j]: 1.0},
+                "kind": "no effect",
+                "text": messages[-1],
+            }
+        )
+    # identifiable quantities of the model and their uncertainty (delta method)
+    combos = {}
+    for c in model.combinations:
+        vars_free = [v for v in c.variables if v in free]
+        if not vars_free:
+            continue
+        val = c.value(params_ns)
+        g = np.zeros(nz)
+        for v in vars_free:
+            j = free.index(v)
+            hj = 1e-6 * max(abs(params_ns[v]), scale[j])
+            up, dn = dict(params_ns), dict(params_ns)
+            up[v] += hj
+            dn[v] -= hj
+            g[j] = (c.value(_namespace(up)) - c.value(_namespace(dn))) / (2 * hj)
+        gs = g * scale
+        leak = np.linalg.norm(null.T @ gs) / max(np.linalg.norm(gs), 1e-300) if null.size else 0.0
+        ident = leak < 1e-4
+        var = float(g @ C @ g) if ident else np.inf
+        sd = math.sqrt(max(var, 0.0)) if ident else math.inf
+        combos[c.name] = {
+            "estimate": val,
+            "std_error": sd,
+            "conf_int": interval(val, sd, tq),
+            "identifiable": bool(ident),
+            "variables": sorted(c.variables),
+            "why": c.why,
+        }
+    cand = [j for j in np.flatnonzero(involved) if j not in zero_effect]
+    for grp in _components(cand, Pnull):
+        gnames = [names[j] for j in grp]
+        sub = null[grp]
+        dim = int(np.linalg.matrix_rank(sub, tol=1e-6)) if sub.size else 0
+        if len(grp) == 1:
+            messages.append(
+                f"{gnames[0]} is not identifiable: the outputs do not depend on it "
+                "independently of the other parameters"
+            )
+            directions.append(
+                {
+                    "parameters": gnames,
+                    "direction": {gnames[0]: 1.0},
+                    "kind": "null",
+                    "text": messages[-1],
+                }
+            )
+            continue
+        # the dominant null direction restricted to the group, in parameter units
+        u, sv, vt = np.linalg.svd(sub, full_matrices=False)
+        d = u[:, 0] * scale[grp]
+        d = d / d[np.argmax(np.abs(d))]
+        dirtext = ", ".join(f"{n} {x:+.3g}" for n, x in zip(gnames, d))
+        related = [
+            k for k, v in combos.items() if v["identifiable"] and set(v["variables"]) & set(gnames)
+        ]
+        why = "; ".join(combos[k]["why"] for k in related)
+        text = (
+            f"not identifiable: {', '.join(gnames)} cannot be told apart"
+            + (f" ({dim} directions)" if dim > 1 else "")
+            + f": moving them together ({dirtext}, any multiple) leaves every output unchanged; "
+            + (
+                f"the data determine only {', '.join(related)} ({why})"
+                if related
+                else "the data determine only a combination of them"
+            )
+        )
+        messages.append(text)
+        directions.append(
+            {
+                "parameters": gnames,
+                "direction": dict(zip(gnames, map(float, d))),
+                "kind": "null",
+                "dimension": dim,
+                "text": text,
+            }
+        )
+    for j in range(min(n_theta, nz)):
+        if involved[j] or j in zero_effect:
+            continue
+        lo, hi = interval(z[j], se[j], tq)
+        if abs(se[j]) > abs(z[j]) and se[j] > 0:
+            messages.append(
+                f"{names[j]} is poorly determined: {z[j]:.4g} +- {se[j]:.2g} (95 % interval "
+                f"{lo:.3g} .. {hi:.3g}); the data barely excite it"
+            )
+        if (np.isfinite(lb[j]) and z[j] - lb[j] <= 1e-9 * max(abs(z[j]), scale[j])) or (
+            np.isfinite(ub[j]) and ub[j] - z[j] <= 1e-9 * max(abs(z[j]), scale[j])
+        ):
+            messages.append(
+                f"{names[j]} = {z[j]:.4g} is at its bound: its interval is not meaningful"
+            )
+    ident = {names[j]: bool(not involved[j] and j not in zero_effect) for j in range(nz)}
+    return (
+        {
+            "rank": rank,
+            "n_parameters": nz,
+            "singular_values": (s / smax).tolist(),
+            "condition_number": float(smax / s[rank - 1]) if rank else math.inf,
+            "identifiable": ident,
+            "directions": directions,
+            "messages": messages,
+        },
+        C,
+        se,
+        tq,
+        s2,
+        combos,
+        null,
+    )

@@ -1,0 +1,1032 @@
+"""Grey-box estimators: Table 1's parameters from experiments, scikit-learn style.
+
+Two estimators, each ``fit`` on a list of :class:`~auvtune.sysid.Experiment`,
+then the learned attributes ending in ``_`` (``estimates_``, ``std_errors_``,
+``conf_int_``, ``fit_``, ``combinations_``, ``warnings_``...):
+
+* :class:`SimulationErrorEstimator` (like ``nlgreyest``): the parameters (and
+  the measured states' initial values) minimise the error between the measured
+  outputs and the model simulated from the measured inputs;
+* :class:`PredictionErrorEstimator` (like ``pem``): the parameters minimise the
+  k-step-ahead prediction error, each prediction started from the measured
+  state (k = 1 by default).
+
+Both use :func:`scipy.optimize.least_squares` (trust-region reflective, with
+bounds), give standard errors and 95 % intervals from the Jacobian with the
+noise variance estimated from the residuals, and check the Jacobian's rank
+(SVD, :mod:`auvtune.sysid.analysis`) to name, in words, the parameter
+directions the data do not determine. Finite-difference Jacobian columns and
+k-step predictions are candidates of a batched engine call
+(:func:`auvtune.engine.simulate_open_loop`), not separate simulations.
+
+:func:`identify` fits one or both and returns plain data (the CLI's
+``identify`` command); :func:`identified_vehicle` turns that into a vehicle
+with a provenance record.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..dynamics import FULL_STATE
+from ..engine import Settings, simulate_open_loop
+from ..errors import LogError, ValidationError
+from ..vehicle import Vehicle, default_vehicle, vehicle_to_array
+from ._threads import engine_threads, one_blas_thread
+from .analysis import _analyse, fit_by_output, interval
+from .experiments import REALISTIC_NOISE, noise_levels
+from .logs import FORCES, Experiment
+from .models import _VEHICLE_FIELDS, GreyBoxModel, _model_vehicle, _namespace, get_model
+
+METHODS = ("sim", "pem")
+#: Residual used for a candidate whose simulation diverged (rejects the step).
+_PENALTY = 1e6
+_FORWARD_STEP = 1e-7
+_CENTRAL_STEP = 1e-5
+
+
+# ================================================================ the problem (engine interface)
+class _Problem:
+    """Data of a model and its experiments, arranged for batched engine calls."""
+
+    def __init__(self, model: GreyBoxModel, base: Vehicle, free: list, exps: list, substeps: int):
+        if not exps:
+            raise ValidationError("experiments = []: expected at least one experiment")
+        self.model, self.base, self.free = model, base, list(free)
+        dt = exps[0].dt
+        for e in exps:
+            e.check()
+            if abs(e.dt - dt) > 1e-9 * dt:
+                raise ValidationError(
+                    f"{e.source}: sample interval {e.dt:g} s: expected the same as "
+                    f"{exps[0].source} ({dt:g} s)"
+                )
+            for o in model.outputs:
+                if o not in e.outputs:
+                    raise LogError(
+                        f"{e.source}: no output '{o}': expected the outputs of model "
+                        f"{model.name} ({', '.join(model.outputs)})"
+                    )
+        self.dt = dt
+        self.E = len(exps)
+        self.K = np.array([e.samples - 1 for e in exps], np.int64)
+        self.K1 = int(self.K.max()) + 1
+        self.tau = np.zeros((self.E, self.K1, 6))
+        idx = [FORCES.index(i) for i in model.inputs]
+        for e, ex in enumerate(exps):
+            self.tau[e, : ex.samples, idx] = ex.tau[:, idx].T
+        self.outputs = model.outputs
+        self.ny = len(self.outputs)
+        self.out_idx = np.array([FULL_STATE.index(o) for o in self.outputs])
+        self.y = [np.column_stack([ex.outputs[o] for o in self.outputs]) for ex in exps]
+        meas = [s for s in model.states if s in self.outputs]
+        self.meas_names = meas
+        self.meas_idx = np.array([FULL_STATE.index(s) for s in meas], np.int64)
+        self.meas_cols = np.array([self.outputs.index(s) for s in meas], np.int64)
+        self.latent_idx = np.array(
+            [FULL_STATE.index(s) for s in model.states if s not in self.outputs], np.int64
+        )
+        self.Xmeas = []
+        for y in self.y:
+            X = np.zeros((y.shape[0], 12))
+            X[:, self.meas_idx] = y[:, self.meas_cols]
+            self.Xmeas.append(X)
+        self.settings = Settings(dt=dt, substeps=substeps, bound=1e8)
+        pooled = np.vstack(self.y)
+        floor = np.array([1e-3 * REALISTIC_NOISE[o] for o in self.outputs])
+        self.y_std = np.maximum(pooled.std(axis=0), floor)
+        self.noise_floor = np.array([1e-9 * REALISTIC_NOISE[o] for o in self.outputs])
+        self.sources = [e.source for e in exps]
+        self.n_calls = 0
+        self.n_steps = 0
+        self.n_candidates = 0
+
+    # -- engine -------------------------------------------------------------
+    def rows(self, thetas) -> np.ndarray:
+        thetas = np.atleast_2d(thetas)
+        out = np.empty((thetas.shape[0], 23))
+        for s, th in enumerate(thetas):
+            out[s] = vehicle_to_array(
+                dataclasses.replace(self.base, **dict(zip(self.free, map(float, th))))
+            )
+        return out
+
+    def _run(self, rows, veh_idx, ref_idx, x0, k0, steps, record):
+        work = int(np.sum(steps))
+        self.n_calls += 1
+        self.n_steps += work
+        self.n_candidates += len(veh_idx)
+        with engine_threads(work), np.errstate(all="ignore"):
+            return simulate_open_loop(
+                self.base,
+                self.tau,
+                self.dt,
+                x0=x0,
+                k0=k0,
+                steps=steps,
+                ref_idx=ref_idx,
+                settings=self.settings,
+                vehicles=rows,
+                veh_idx=veh_idx,
+                record=record,
+            )
+
+    def x0_vector(self, e: int, x0p) -> np.ndarray:
+        x = np.zeros(12)
+        x[self.meas_idx] = x0p
+        return x
+
+    def simulate(self, rows, cand_set, cand_exp, cand_x0):
+        """Full-length simulations.
+
+        Returns outputs (C, K1, ny), latent states (C, K1, nl) and ok flags (C,).
+        """
+        C = len(cand_set)
+        out = np.zeros((C, self.K1, self.ny))
+        lat = np.zeros((C, self.K1, len(self.latent_idx)))
+        ok = np.zeros(C, bool)
+        per = max(1, int(4e7 // (self.K1 * 20)))  # keep the engine's record under ~320 MB
+        for a in range(0, C, per):
+            b = min(C, a + per)
+            _, rec, status = self._run(
+                rows,
+                np.asarray(cand_set[a:b], np.int64),
+                np.asarray(cand_exp[a:b], np.int64),
+                np.asarray(cand_x0[a:b]),
+                np.zeros(b - a, np.int64),
+                self.K[np.asarray(cand_exp[a:b])],
+                b - a,
+            )
+            out[a:b] = rec[:, :, self.out_idx]
+            if len(self.latent_idx):
+                lat[a:b] = rec[:, :, self.latent_idx]
+            ok[a:b] = status == 0
+        return out, lat, ok
+
+    def n_simulations(self) -> float:
+        """Simulated sample intervals expressed as full-length simulations of all experiments."""
+        return self.n_steps / max(1, int(np.sum(self.K)))
+
+
+# ---------------------------------------------------------------- simulation-error residuals
+class _SimResidual:
+    """r(z) = w (y - y_sim), z = (theta, x0 of the measured states per experiment)."""
+
+    def __init__(
+        self, prob: _Problem, weights, theta_fixed=None, x0_mode="estimate", x0_fixed=None
+    ):
+        self.p = prob
+        self.w = np.asarray(weights, float)
+        self.P = len(prob.free)
+        self.nm = len(prob.meas_idx)
+        self.x0_mode = x0_mode
+        self.theta_fixed = theta_fixed  # only x0 free when given
+        self.x0_fixed = x0_fixed
+        self._cache = None
+        sizes = [(k + 1) * prob.ny for k in prob.K]
+        self.off = np.concatenate([[0], np.cumsum(sizes)])
+        self.m = int(self.off[-1])
+
+    # z <-> (theta, x0)
+    def split(self, z):
+        if self.theta_fixed is not None:
+            theta, x0 = self.theta_fixed, z
+        else:
+            theta, x0 = z[: self.P], z[self.P :]
+        if self.x0_mode == "estimate":
+            x0s = [
+                self.p.x0_vector(e, x0[e * self.nm : (e + 1) * self.nm]) for e in range(self.p.E)
+            ]
+        elif self.x0_mode == "given":
+            x0s = [self.p.x0_vector(e, self.x0_fixed[e]) for e in range(self.p.E)]
+        elif self.x0_mode == "measured":
+            x0s = [self.p.Xmeas[e][0].copy() for e in range(self.p.E)]
+        else:
+            x0s = [np.zeros(12) for _ in range(self.p.E)]
+        return np.asarray(theta, float), x0s
+
+    def n_theta_free(self):
+        return 0 if self.theta_fixed is not None else self.P
+
+    def _resid(self, out_c, e):
+        k1 = self.p.K[e] + 1
+        return ((self.p.y[e] - out_c[:k1]) * self.w).ravel()
+
+    def _assemble(self, rows, cands):
+        """cands: list of (set index, experiment, x0 vector)."""
+        cs = np.array([c[0] for c in cands], np.int64)
+        ce = np.array([c[1] for c in cands], np.int64)
+        cx = np.array([c[2] for c in cands])
+        return self.p.simulate(rows, cs, ce, cx)
+
+    def __call__(self, z):
+        key = z.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        theta, x0s = self.split(z)
+        rows = self.p.rows(theta[None])
+        out, _, ok = self._assemble(rows, [(0, e, x0s[e]) for e in range(self.p.E)])
+        r = np.empty(self.m)
+        for e in range(self.p.E):
+            r[self.off[e] : self.off[e + 1]] = self._resid(out[e], e) if ok[e] else _PENALTY
+        self._cache = (key, r, out)
+        return r
+
+    def outputs(self, z):
+        self(z)
+        return self._cache[2]
+
+    def jacobian(self, z, central=False, scale=None):
+        theta, x0s = self.split(z)
+        P = self.n_theta_free()
+        nz = z.size
+        rel = _CENTRAL_STEP if central else _FORWARD_STEP
+        sc = np.ones(nz) if scale is None else scale
+        h = rel * np.maximum(np.abs(z), sc)
+        signs = (1.0, -1.0) if central else (1.0,)
+        thetas = [theta]
+        cands = []
+        cols = []  # (column, sign, candidate indices, experiments)
+        for j in range(P):
+            for sg in signs:
+                th = theta.copy()
+                th[j] += sg * h[j]
+                thetas.append(th)
+                s = len(thetas) - 1
+                idx = list(range(len(cands), len(cands) + self.p.E))
+                cands += [(s, e, x0s[e]) for e in range(self.p.E)]
+                cols.append((j, sg, idx, list(range(self.p.E))))
+        if self.x0_mode == "estimate":
+            for e in range(self.p.E):
+                for i in range(self.nm):
+                    j = P + e * self.nm + i
+                    for sg in signs:
+                        x = x0s[e].copy()
+                        x[self.p.meas_idx[i]] += sg * h[j]
+                        cols.append((j, sg, [len(cands)], [e]))
+                        cands.append((0, e, x))
+        base = None
+        if not central:
+            base = self(z)
+        rows = self.p.rows(np.array(thetas))
+        out, _, ok = self._assemble(rows, cands)
+        J = np.zeros((self.m, nz))
+        plus = {}
+        for j, sg, idx, exps in cols:
+            block = np.zeros(self.m)
+            good = True
+            for c, e in zip(idx, exps):
+                if not ok[c]:
+                    good = False
+                    break
+                block[self.off[e] : self.off[e + 1]] = self._resid(out[c], e)
+            if not good:
+                continue
+            if central:
+                if sg > 0:
+                    plus[j] = (block, exps)
+                else:
+                    bp, _ = plus.pop(j, (None, None))
+                    if bp is not None:
+                        J[:, j] = (bp - block) / (2 * h[j])
+            else:
+                d = np.zeros(self.m)
+                for e in exps:
+                    sl = slice(self.off[e], self.off[e + 1])
+                    d[sl] = block[sl] - base[sl]
+                J[:, j] = d / h[j]
+        # an x0 column touches one experiment only: the rows of the others stay exactly zero
+        return J
+
+
+# ---------------------------------------------------------------- prediction-error residuals
+class _PemResidual:
+    """r(theta) = w (y[k0 + k] - prediction from the measured state at k0), k = horizon.
+
+    States that are not measured (sway v of the heading model) come from the
+    model's own simulation with the same parameters.
+    """
+
+    def __init__(self, prob: _Problem, weights, horizon: int):
+        self.p = prob
+        self.w = np.asarray(weights, float)
+        self.k = int(horizon)
+        if np.any(prob.K < self.k):
+            raise ValidationError(
+                f"horizon = {horizon}: expected fewer steps than an experiment has samples"
+            )
+        self.P = len(prob.free)
+        self.n0 = [int(K - self.k + 1) for K in prob.K]  # predictions per experiment
+        sizes = [n * prob.ny for n in self.n0]
+        self.off = np.concatenate([[0], np.cumsum(sizes)])
+        self.m = int(self.off[-1])
+        self._cache = None
+
+    def _predict(self, thetas):
+        """Residual vectors (S, m) and ok flags (S,) for parameter sets ``thetas``."""
+        p = self.p
+        S = thetas.shape[0]
+        rows = p.rows(thetas)
+        lat = None
+        if len(p.latent_idx):
+            cs = np.repeat(np.arange(S), p.E)
+            ce = np.tile(np.arange(p.E), S)
+            cx = np.array([p.Xmeas[e][0] for e in ce])
+            _, lat, okl = p.simulate(rows, cs, ce, cx)
+        else:
+            okl = np.ones(S * p.E, bool)
+        veh, ref, k0s, x0s = [], [], [], []
+        for s in range(S):
+            for e in range(p.E):
+                n = self.n0[e]
+                X = p.Xmeas[e][:n].copy()
+                if lat is not None:
+                    X[:, p.latent_idx] = lat[s * p.E + e, :n]
+                veh.append(np.full(n, s))
+                ref.append(np.full(n, e))
+                k0s.append(np.arange(n))
+                x0s.append(X)
+        veh = np.concatenate(veh)
+        ref = np.concatenate(ref)
+        k0 = np.concatenate(k0s)
+        x0 = np.concatenate(x0s)
+        xend, _, status = p._run(rows, veh, ref, x0, k0, np.full(veh.size, self.k, np.int64), 0)
+        pred = xend[:, p.out_idx]
+        R = np.empty((S, self.m))
+        ok = np.ones(S, bool)
+        pos = 0
+        for s in range(S):
+            for e in range(p.E):
+                n = self.n0[e]
+                sl = slice(pos, pos + n)
+                pos += n
+                bad = np.any(status[sl] != 0) or not okl[s * p.E + e]
+                if bad:
+                    ok[s] = False
+                    R[s, self.off[e] : self.off[e + 1]] = _PENALTY
+                    continue
+                R[s, self.off[e] : self.off[e + 1]] = (
+                    (p.y[e][self.k :] - pred[sl]) * self.w
+                ).ravel()
+        return R, ok
+
+    def __call__(self, z):
+        key = z.tobytes()
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        R, _ = self._predict(np.asarray(z, float)[None])
+        self._cache = (key, R[0])
+        return R[0]
+
+    def jacobian(self, z, central=False, scale=None):
+        z = np.asarray(z, float)
+        P = z.size
+        rel = _CENTRAL_STEP if central else _FORWARD_STEP
+        sc = np.ones(P) if scale is None else scale
+        h = rel * np.maximum(np.abs(z), sc)
+        sets = []
+        for j in range(P):
+            for sg in (1.0, -1.0) if central else (1.0,):
+                th = z.copy()
+                th[j] += sg * h[j]
+                sets.append(th)
+        R, ok = self._predict(np.array(sets))
+        J = np.zeros((self.m, P))
+        if central:
+            for j in range(P):
+                if ok[2 * j] and ok[2 * j + 1]:
+                    J[:, j] = (R[2 * j] - R[2 * j + 1]) / (2 * h[j])
+        else:
+            base = self(z)
+            for j in range(P):
+                if ok[j]:
+                    J[:, j] = (R[j] - base) / h[j]
+        return J
+
+
+def _as_list(experiments) -> list:
+    return [experiments] if isinstance(experiments, Experiment) else list(experiments)
+
+
+# ================================================================ estimators
+class _GreyBoxEstimator:
+    """Common machinery of the two estimators (scikit-learn style: ``fit`` then the
+    learned attributes ending in ``_``)."""
+
+    method = ""
+
+    def __init__(
+        self,
+        model="surge",
+        *,
+        vehicle: Vehicle | None = None,
+        free=None,
+        bounds=None,
+        initial=None,
+        noise_std=None,
+        substeps: int = 1,
+        max_nfev: int = 200,
+        reweight: bool = True,
+    ):
+        self.model = model
+        self.vehicle = vehicle
+        self.free = free
+        self.bounds = bounds
+        self.initial = initial
+        self.noise_std = noise_std
+        self.substeps = substeps
+        self.max_nfev = max_nfev
+        self.reweight = reweight
+
+    def get_params(self) -> dict:
+        return {
+            k: getattr(self, k)
+            for k in (
+                "model",
+                "vehicle",
+                "free",
+                "bounds",
+                "initial",
+                "noise_std",
+                "substeps",
+                "max_nfev",
+                "reweight",
+            )
+        }
+
+    def fit(self, experiments):
+        """Estimate the free parameters from ``experiments``.
+
+        ``experiments`` is an :class:`~auvtune.sysid.Experiment` or a list of them.
+        """
+        with one_blas_thread():
+            return self._fit(experiments)
+
+    # -- set-up ----------------------------------------------------------------
+    def _setup(self, experiments):
+        model = get_model(self.model)
+        exps = _as_list(experiments)
+        vehicle = self.vehicle or default_vehicle()
+        free = list(model.free if self.free is None else self.free)
+        if not free:
+            raise ValidationError("free = []: expected at least one free parameter")
+        for p in free:
+            if p not in model.parameters:
+                raise ValidationError(
+                    f"free parameter {p!r}: expected one of model {model.name}'s "
+                    f"parameters ({', '.join(model.parameters)})"
+                )
+        if len(set(free)) != len(free):
+            raise ValidationError(f"free = {free}: expected each parameter once")
+        init = {p: getattr(vehicle, p) for p in model.parameters}
+        for k, v in (self.initial or {}).items():
+            if k not in model.parameters:
+                raise ValidationError(
+                    f"initial {k!r}: expected one of model {model.name}'s parameters "
+                    f"({', '.join(model.parameters)})"
+                )
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ValidationError(f"initial {k} = {v!r}: expected a finite number")
+            init[k] = float(v)
+        lb = np.full(len(free), -np.inf)
+        ub = np.full(len(free), np.inf)
+        for k, b in (self.bounds or {}).items():
+            if k not in free:
+                raise ValidationError(
+                    f"bound on {k!r}: expected a free parameter ({', '.join(free)})"
+                )
+            lo, hi = float(b[0]), float(b[1])
+            if not lo < hi:
+                raise ValidationError(f"bound on {k} = ({lo}, {hi}): expected lower < upper")
+            j = free.index(k)
+            lb[j], ub[j] = lo, hi
+            if not lo <= init[k] <= hi:
+                raise ValidationError(
+                    f"initial {k} = {init[k]!r}: expected within its bounds ({lo}, {hi})"
+                )
+        base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
+        prob = _Problem(model, base, free, exps, self.substeps)
+        theta0 = np.array([init[p] for p in free])
+        if self.noise_std is not None:
+            sig = noise_levels(self.noise_std, model.outputs)
+            if any(v <= 0 for v in sig.values()):
+                raise ValidationError(
+                    f"noise_std = {self.noise_std!r}: expected a positive std for every output"
+                )
+            self._fixed_w = 1.0 / np.array([sig[o] for o in model.outputs])
+        else:
+            self._fixed_w = None
+        self._model, self._vehicle, self._free, self._init = model, vehicle, free, init
+        self._prob, self._theta0, self._lb, self._ub = prob, theta0, lb, ub
+        self._theta_scale = np.where(theta0 != 0, np.abs(theta0), 1.0)
+        return prob
+
+    def _weights0(self, prob):
+        return self._fixed_w if self._fixed_w is not None else 1.0 / prob.y_std
+
+    def _residual_std(self, prob, r, w, offsets):
+        """Raw RMS of each output's residual (the noise estimate)."""
+        sq = np.zeros(prob.ny)
+        n = 0
+        for e in range(prob.E):
+            blk = r[offsets[e] : offsets[e + 1]].reshape(-1, prob.ny) / w
+            sq += np.sum(blk**2, axis=0)
+            n += blk.shape[0]
+        return np.sqrt(sq / max(n, 1))
+
+    def _solve(self, fun, z0, scale, lb, ub):
+        res = least_squares(
+            fun,
+            z0,
+            jac=lambda z: fun.jacobian(z, scale=scale),
+            bounds=(lb, ub),
+            x_scale=scale,
+            method="trf",
+            ftol=1e-12,
+            xtol=1e-12,
+            gtol=1e-12,
+            max_nfev=self.max_nfev,
+        )
+        return res
+
+    def _solve_reweighted(self, prob, residual, w, z0, lb, ub):
+        """Least squares with weights ``w``, then once more with the noise weights.
+
+        Unless the weights are fixed, the second pass weights each output by
+        1 / (its estimated noise std), the maximum-likelihood weighting for white
+        sensor noise. ``residual(w)`` builds the residual; returns ``(fun, res, w)``.
+        """
+        fun = residual(w)
+        res = self._solve(fun, z0, self._scale_z(z0), lb, ub)
+        if self.reweight and self._fixed_w is None and prob.ny > 1:
+            sig = np.maximum(self._residual_std(prob, fun(res.x), w, fun.off), prob.noise_floor)
+            w = 1.0 / sig
+            fun = residual(w)
+            res = self._solve(fun, res.x, self._scale_z(res.x), lb, ub)
+        return fun, res, w
+
+    # -- the fit measure of a parameter set -------------------------------------
+    def _compare(self, prob, theta, w, x0=None):
+        """Simulation fit (%) per output, pooled and per experiment, with the initial
+        state estimated as MATLAB's compare does (unless ``x0`` is given)."""
+        if x0 is None:
+            fx = _SimResidual(prob, w, theta_fixed=np.asarray(theta, float))
+            z0 = np.concatenate([prob.Xmeas[e][0, prob.meas_idx] for e in range(prob.E)])
+            if z0.size:
+                sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
+                res = least_squares(
+                    fx,
+                    z0,
+                    jac=lambda z: fx.jacobian(z, scale=sc),
+                    x_scale=sc,
+                    method="trf",
+                    ftol=1e-10,
+                    xtol=1e-10,
+                    gtol=1e-10,
+                    max_nfev=30,
+                )
+                z = res.x
+            else:
+                z = z0
+            out = fx.outputs(z)
+            x0 = [z[e * len(prob.meas_idx) : (e + 1) * len(prob.meas_idx)] for e in range(prob.E)]
+        else:
+            fx = _SimResidual(
+                prob, w, theta_fixed=np.asarray(theta, float), x0_mode="given", x0_fixed=x0
+            )
+            out = fx.outputs(np.zeros(0))
+        per = []
+        ys, yh = [], []
+        for e in range(prob.E):
+            k1 = prob.K[e] + 1
+            per.append(fit_by_output(prob.outputs, prob.y[e], out[e, :k1]))
+            ys.append(prob.y[e])
+            yh.append(out[e, :k1])
+        pooled = fit_by_output(prob.outputs, np.vstack(ys), np.vstack(yh))
+        return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
+
+    def _finish(self, prob, fun, res, w, z_names, z0):
+        """Covariance and identifiability at the optimum; returns the final z.
+
+        Along a direction the data do not determine the optimum is anywhere on
+        a line; the estimate is moved back along it to the starting point, so
+        that an unidentifiable member of a pair keeps its initial value (as far
+        as that leaves the residual unchanged) instead of drifting.
+        """
+        z = res.x
+        P = len(self._free)
+        lb = np.concatenate([self._lb, np.full(z.size - P, -np.inf)])
+        ub = np.concatenate([self._ub, np.full(z.size - P, np.inf)])
+        for attempt in range(2):
+            scale = self._scale_z(z)
+            J = fun.jacobian(z, central=True, scale=scale)
+            r = fun(z)
+            theta = z[:P]
+            params = {f: getattr(self._vehicle, f) for f in _VEHICLE_FIELDS}
+            params.update({k: v for k, v in self._init.items()})
+            params.update(dict(zip(self._free, map(float, theta))))
+            ns = _namespace(params)
+            info, C, se, tq, s2, combos, null = _analyse(
+                J, r, z_names, scale, P, self._model, ns, self._free, lb, ub, z
+            )
+            if attempt or not null.size:
+                break
+            d = (z - z0) / scale
+            zp = np.clip(z - scale * (null @ (null.T @ d)), lb, ub)
+            rp = fun(zp)
+            if not (rp @ rp <= (r @ r) * (1 + 1e-8) + 1e-300):
+                fun(z)
+                break
+            z = zp
+        self.estimates_ = dict(zip(self._free, map(float, theta)))
+        self.std_errors_ = dict(zip(self._free, map(float, se[:P])))
+        self.conf_int_ = {
+            k: interval(v, s, tq) for (k, v), s in zip(self.estimates_.items(), se[:P])
+        }
+        self.cov_ = C[:P, :P]
+        self.combinations_ = combos
+        self.identifiability_ = info
+        self.identifiable_ = {k: info["identifiable"][k] for k in self._free}
+        self.warnings_ = list(info["messages"])
+        self.residual_variance_ = s2
+        self.result_ = res
+        self.initial_ = {k: float(self._init[k]) for k in self._free}
+        self.fixed_ = {k: float(v) for k, v in self._init.items() if k not in self._free}
+        self.free_ = list(self._free)
+        self.model_ = self._model
+        vals = {**{k: v for k, v in self._init.items() if k not in self._free}, **self.estimates_}
+        v = dataclasses.replace(self._vehicle, **vals)
+        try:
+            v.validate()
+            self.vehicle_ = v
+        except ValidationError as exc:
+            self.vehicle_ = None
+            self.warnings_.append(f"the estimates do not make a valid vehicle: {exc}")
+        if not res.success:
+            self.warnings_.append(f"least_squares stopped without converging: {res.message}")
+        for name in self._model.inputs:
+            if not np.any(prob.tau[:, :, FORCES.index(name)]):
+                self.warnings_.insert(
+                    0,
+                    f"input {name} is zero in every experiment: the axis it drives is "
+                    "not excited, and parameters only it reveals cannot be identified",
+                )
+        return z
+
+    def _scale_z(self, z):
+        P = len(self._free)
+        th = np.where(z[:P] != 0, np.abs(z[:P]), self._theta_scale)
+        rest = z[P:]
+        if rest.size:
+            sc_x0 = np.concatenate([self._prob.y_std[self._prob.meas_cols]] * self._prob.E)
+            return np.concatenate([th, sc_x0])
+        return th
+
+    def _record(self, prob, t_start, fun, r, w, initial_fit, compared):
+        """Learned attributes every fit sets: noise, fits, simulated outputs, work, time."""
+        sig = self._residual_std(prob, r, w, fun.off)
+        self.noise_std_ = dict(zip(prob.outputs, map(float, sig)))
+        pooled, per, _, outs = compared
+        self.fit_, self.fit_per_experiment_ = pooled, per
+        self.initial_fit_ = initial_fit
+        self.simulated_ = [dict(zip(prob.outputs, o.T)) for o in outs]
+        self._w_final = w
+        self.n_engine_calls_ = prob.n_calls
+        self.n_candidates_ = prob.n_candidates
+        self.n_steps_ = prob.n_steps
+        self.n_simulations_ = prob.n_simulations()
+        self.fit_time_ = time.perf_counter() - t_start
+        self.experiments_ = list(prob.sources)
+
+    def predict(self, experiments) -> list[dict]:
+        """Simulated outputs of the fitted model for ``experiments`` (initial state estimated)."""
+        prob, (_, _, _, outs) = self._compare_fitted(experiments)
+        return [dict(zip(prob.outputs, o.T)) for o in outs]
+
+    def score(self, experiments) -> float:
+        """Mean simulation fit (%) over the outputs (MATLAB's compare)."""
+        _, (pooled, _, _, _) = self._compare_fitted(experiments)
+        return float(np.mean(list(pooled.values())))
+
+    def _compare_fitted(self, experiments):
+        """:meth:`_compare` of the estimate on other experiments: (problem, its result)."""
+        self._check_fitted()
+        prob = _Problem(
+            self._model, self._prob.base, self._free, _as_list(experiments), self.substeps
+        )
+        theta = np.array([self.estimates_[k] for k in self.free_])
+        return prob, self._compare(prob, theta, self._w_final)
+
+    def _check_fitted(self):
+        if not hasattr(self, "estimates_"):
+            raise ValidationError(f"{type(self).__name__}: not fitted: expected fit(...) first")
+
+    def summary(self) -> dict:
+        """Plain-data summary (JSON-ready) of the fit."""
+        self._check_fitted()
+        return {
+            "method": self.method,
+            "model": self.model_.name,
+            "free": self.free_,
+            "initial": self.initial_,
+            "fixed": self.fixed_,
+            "estimates": self.estimates_,
+            "std_errors": self.std_errors_,
+            "conf_int": {k: list(v) for k, v in self.conf_int_.items()},
+            "identifiable": self.identifiable_,
+            "combinations": self.combinations_,
+            "fit": self.fit_,
+            "fit_per_experiment": self.fit_per_experiment_,
+            "initial_fit": self.initial_fit_,
+            "noise_std": self.noise_std_,
+            "warnings": self.warnings_,
+            "identifiability": {k: v for k, v in self.identifiability_.items() if k != "messages"},
+            "n_simulations": self.n_simulations_,
+            "n_engine_calls": self.n_engine_calls_,
+            "n_steps": self.n_steps_,
+            "fit_time": self.fit_time_,
+            "experiments": self.experiments_,
+        }
+
+
+class SimulationErrorEstimator(_GreyBoxEstimator):
+    """Simulation-error (output-error) grey-box estimator, in the spirit of ``nlgreyest``.
+
+    The free parameters and the initial values of the measured states of each
+    experiment minimise ``sum_j w_j^2 ||y_j - y_sim,j||^2``, where ``y_sim`` is
+    the model (eqs. 1-4, Table 1's row) simulated from the measured inputs.
+    The weights ``w_j`` are 1/std of each output at first, then 1/(estimated
+    noise std) in a second pass (the maximum-likelihood weighting for white
+    sensor noise), unless ``noise_std`` is given. With white measurement noise
+    and exactly known inputs this is the maximum-likelihood estimator, so the
+    Jacobian's covariance gives honest intervals.
+
+    Parameters
+    ----------
+    model : str or GreyBoxModel
+        Table 1 row: surge, heave, roll, pitch, yaw, heading, diving.
+    vehicle : Vehicle, optional
+        Values of every parameter not freed (default: the paper's vehicle).
+    free : list of str, optional
+        Parameters to estimate (default: the model's identifiable set).
+    bounds : dict, optional
+        ``{name: (lower, upper)}`` for free parameters (default unbounded:
+        Table 1 read literally has negative effective inertias, so no sign is
+        assumed).
+    initial : dict, optional
+        Starting values of free parameters and values of fixed ones.
+    noise_std : float, dict or "realistic", optional
+        Known sensor noise; fixes the weights.
+    initial_state : {"estimate", "measured", "zero"}
+        Initial state of each experiment's simulation.
+    substeps : int
+        RK4 steps per sample interval.
+    max_nfev : int
+        Iteration limit of each least-squares pass.
+
+    Attributes
+    ----------
+    estimates_, std_errors_, conf_int_ : dict
+        Estimates, standard errors and 95 % intervals (t quantile) of the free
+        parameters; ``inf`` where a parameter is not identifiable.
+    cov_ : ndarray
+        Covariance of the free parameters.
+    combinations_ : dict
+        Identifiable combinations (``I_z - N_rdot``...) with estimate, std_error, conf_int.
+    identifiability_ : dict
+        Jacobian rank, singular values, unidentifiable directions in words.
+    identifiable_ : dict
+        Per free parameter.
+    fit_, initial_fit_ : dict
+        Simulation NRMSE fit % per output (MATLAB ``compare``) of the estimate and
+        of the initial model; ``fit_per_experiment_`` per experiment.
+    x0_ : list of dict
+        Estimated initial states.
+    noise_std_ : dict
+        Estimated sensor noise per output (residual RMS).
+    warnings_ : list of str
+    vehicle_ : Vehicle
+        The vehicle with the estimates (``None`` if they make an invalid vehicle).
+    n_simulations_, n_engine_calls_ : float, int
+        Work done (full-length simulations of all experiments; batched engine calls).
+    result_ : scipy.optimize.OptimizeResult
+    """
+
+    method = "sim"
+
+    def __init__(self, model="surge", *, initial_state: str = "estimate", **kw):
+        super().__init__(model, **kw)
+        self.initial_state = initial_state
+
+    def get_params(self) -> dict:
+        return {**super().get_params(), "initial_state": self.initial_state}
+
+    def _fit(self, experiments):
+        t0 = time.perf_counter()
+        if self.initial_state not in ("estimate", "measured", "zero"):
+            raise ValidationError(
+                f"initial_state = {self.initial_state!r}: expected estimate, measured or zero"
+            )
+        prob = self._setup(experiments)
+        w = self._weights0(prob)
+        init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
+        mode = self.initial_state
+        nm = len(prob.meas_idx)
+        names = list(self._free)
+        z0 = self._theta0.copy()
+        if mode == "estimate" and nm:
+            z0 = np.concatenate([z0] + [prob.Xmeas[e][0, prob.meas_idx] for e in range(prob.E)])
+            names += [f"x0[{e + 1}].{s}" for e in range(prob.E) for s in prob.meas_names]
+        elif mode == "estimate":
+            mode = "zero"
+        lb = np.concatenate([self._lb, np.full(z0.size - len(self._free), -np.inf)])
+        ub = np.concatenate([self._ub, np.full(z0.size - len(self._free), np.inf)])
+        fun, res, w = self._solve_reweighted(
+            prob, lambda wt: _SimResidual(prob, wt, x0_mode=mode), w, z0, lb, ub
+        )
+        zf = self._finish(prob, fun, res, w, names, z0)
+        theta = zf[: len(self._free)]
+        r = fun(zf)
+        _, x0s = fun.split(zf)
+        self.x0_ = [{s: float(x[FULL_STATE.index(s)]) for s in self._model.states} for x in x0s]
+        compared = self._compare(prob, theta, w, x0=[x[prob.meas_idx] for x in x0s])
+        self._record(prob, t0, fun, r, w, init_pooled, compared)
+        return self
+
+
+class PredictionErrorEstimator(_GreyBoxEstimator):
+    """k-step prediction-error grey-box estimator, in the spirit of ``pem``.
+
+    Every sample k0 starts a prediction from the measured state (states that
+    are not measured come from the model's own simulation with the same
+    parameters) and runs the model ``horizon`` steps with the measured inputs;
+    the free parameters minimise the weighted prediction errors. With k = 1
+    this is one-step-ahead prediction error minimisation.
+
+    On noisy data this estimator is biased: the measured states it starts from
+    are regressors carrying the sensor noise, an errors-in-variables problem,
+    so the fit pulls the damping and the effective masses (the coefficients of
+    the noisy states) and the residuals of neighbouring predictions are
+    correlated; its intervals do not have their nominal coverage. A longer
+    horizon reduces the bias; ``horizon`` = the experiment length is the
+    simulation-error estimator. See docs/sysid.md.
+
+    Parameters
+    ----------
+    model, vehicle, free, bounds, initial, noise_std, substeps, max_nfev
+        As :class:`SimulationErrorEstimator`.
+    horizon : int
+        Prediction horizon k in samples (1 by default).
+
+    Attributes
+    ----------
+    As :class:`SimulationErrorEstimator` (``fit_`` is the simulation fit of the
+    estimate, as MATLAB's compare reports it), plus ``prediction_fit_``: the
+    k-step prediction fit % per output.
+    """
+
+    method = "pem"
+
+    def __init__(self, model="surge", *, horizon: int = 1, **kw):
+        super().__init__(model, **kw)
+        self.horizon = horizon
+
+    def get_params(self) -> dict:
+        return {**super().get_params(), "horizon": self.horizon}
+
+    def _fit(self, experiments):
+        t0 = time.perf_counter()
+        if not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 1):
+            raise ValidationError(f"horizon = {self.horizon!r}: expected an integer >= 1")
+        prob = self._setup(experiments)
+        w = self._weights0(prob)
+        init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
+        z0 = self._theta0.copy()
+        fun, res, w = self._solve_reweighted(
+            prob, lambda wt: _PemResidual(prob, wt, self.horizon), w, z0, self._lb, self._ub
+        )
+        theta = self._finish(prob, fun, res, w, list(self._free), z0)
+        r = fun(theta)
+        ys = np.vstack([prob.y[e][self.horizon :] for e in range(prob.E)])
+        err = np.vstack(
+            [r[fun.off[e] : fun.off[e + 1]].reshape(-1, prob.ny) / w for e in range(prob.E)]
+        )
+        self.prediction_fit_ = fit_by_output(prob.outputs, ys, ys - err)
+        compared = self._compare(prob, theta, w)
+        self.x0_ = [{s: float(v) for s, v in zip(prob.meas_names, x)} for x in compared[2]]
+        self._record(prob, t0, fun, r, w, init_pooled, compared)
+        return self
+
+
+ESTIMATORS = {"sim": SimulationErrorEstimator, "pem": PredictionErrorEstimator}
+
+
+def make_estimator(method: str, model, *, horizon: int = 1, **kw) -> _GreyBoxEstimator:
+    """An unfitted estimator of ``method`` (``sim`` or ``pem``; ``horizon`` is pem's only)."""
+    if method == "pem":
+        kw["horizon"] = horizon
+    return ESTIMATORS[method](model, **kw)
+
+
+def final_method(result: dict) -> str:
+    """The method whose estimates a result reports as final: sim if it ran, else the first."""
+    return "sim" if "sim" in result["methods"] else result["methods"][0]
+
+
+# ================================================================ one call for the CLI
+def identify(
+    experiments,
+    model,
+    *,
+    method: str = "both",
+    free=None,
+    bounds=None,
+    initial=None,
+    vehicle: Vehicle | None = None,
+    horizon: int = 1,
+    noise_std=None,
+) -> dict:
+    """Fit a model with one or both estimators and return plain data.
+
+    Returns
+    -------
+    dict
+        ``estimates``, ``std_errors``, ``conf_int``, ``fit`` (per method, per
+        output, %; ``fit["initial"]`` is the initial model's), ``combinations``,
+        ``warnings``, ``identifiability``, ``noise_std``, work counters, and
+        ``estimators`` (the fitted objects, not JSON data).
+    """
+    if method not in ("sim", "pem", "both"):
+        raise ValidationError(f"method = {method!r}: expected sim, pem or both")
+    methods = list(METHODS) if method == "both" else [method]
+    m = get_model(model)
+    kw = dict(vehicle=vehicle, free=free, bounds=bounds, initial=initial, noise_std=noise_std)
+    fitted = {}
+    for meth in methods:
+        fitted[meth] = make_estimator(meth, m, horizon=horizon, **kw).fit(experiments)
+    first = fitted[methods[0]]
+    out = {
+        "model": m.name,
+        "title": m.title,
+        "methods": methods,
+        "free": first.free_,
+        "initial": first.initial_,
+        "fixed": first.fixed_,
+        "outputs": list(m.outputs),
+        "experiments": first.experiments_,
+        "estimates": {k: e.estimates_ for k, e in fitted.items()},
+        "std_errors": {k: e.std_errors_ for k, e in fitted.items()},
+        "conf_int": {k: {p: list(ci) for p, ci in e.conf_int_.items()} for k, e in fitted.items()},
+        "identifiable": {k: e.identifiable_ for k, e in fitted.items()},
+        "fit": {"initial": first.initial_fit_, **{k: e.fit_ for k, e in fitted.items()}},
+        "fit_per_experiment": {k: e.fit_per_experiment_ for k, e in fitted.items()},
+        "combinations": {k: e.combinations_ for k, e in fitted.items()},
+        "noise_std": {k: e.noise_std_ for k, e in fitted.items()},
+        "warnings": {k: e.warnings_ for k, e in fitted.items()},
+        "identifiability": {
+            k: {kk: vv for kk, vv in e.identifiability_.items() if kk != "messages"}
+            for k, e in fitted.items()
+        },
+        "n_simulations": {k: e.n_simulations_ for k, e in fitted.items()},
+        "n_engine_calls": {k: e.n_engine_calls_ for k, e in fitted.items()},
+        "seconds": {k: e.fit_time_ for k, e in fitted.items()},
+        "estimators": fitted,
+    }
+    if "pem" in fitted:
+        out["prediction_fit"] = {"pem": fitted["pem"].prediction_fit_, "horizon": horizon}
+    return out
+
+
+def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehicle:
+    """The vehicle with a method's estimates and a provenance record (logs, method, fit)."""
+    meth = method or final_method(result)
+    est = result["estimators"][meth]
+    horizon = result.get("prediction_fit", {}).get("horizon", 1)
+    if est.vehicle_ is None:
+        raise ValidationError(
+            f"method {meth}: the estimates do not make a valid vehicle: {est.warnings_[-1]}"
+        )
+    prov = {
+        "identified_by": "auvtune identify",
+        "date": time.strftime("%Y-%m-%dT%H:%M:%S"),
+        "model": result["model"],
+        "method": meth,
+        "estimator": "simulation error (nlgreyest-like)"
+        if meth == "sim"
+        else f"{horizon}-step prediction error (pem-like)",
+        "logs": [str(x) for x in logs] or result["experiments"],
+        "free": result["free"],
+        "fit_percent": {k: round(v, 3) for k, v in result["fit"][meth].items()},
+        "initial_fit_percent": {k: round(v, 3) for k, v in result["fit"]["initial"].items()},
+        "std_errors": result["std_errors"][meth],
+        "based_on": est.vehicle_.source,
+    }
+    unident = [k for k, ok in result["identifiable"][meth].items() if not ok]
+    if unident:
+        prov["not_identifiable"] = unident
+    return dataclasses.replace(est.vehicle_, provenance=prov)
