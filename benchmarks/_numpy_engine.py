@@ -18,13 +18,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from auvtune.engine import vehicle_rows
 from auvtune.kernels import P_NAMES
-from auvtune.vehicle import vehicle_to_array
 
 
 def params(vehicle) -> dict[str, float]:
     """Vehicle parameters by name (effective masses ``m_u`` = m - X_udot and so on)."""
-    return dict(zip(P_NAMES, (float(x) for x in vehicle_to_array(vehicle))))
+    return dict(zip(P_NAMES, (float(x) for x in vehicle_rows([vehicle])[0])))
 
 
 class _Metrics:

@@ -44,6 +44,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import subprocess
@@ -69,7 +70,8 @@ RATIO_BAR = 3.0
 
 # ---------------------------------------------------------------------- candidates
 def eigen_sets(lo: float, n: int, N: int, rng) -> np.ndarray:
-    """N distinct sets (0, a_1..a_{n-1}), a_j distinct values of -acc..-lo, coarsest grid that has N."""
+    """N distinct sets (0, a_1..a_{n-1}) of distinct values of -acc..-lo, on the coarsest grid
+    that has N."""
     for acc in (1.0, 0.5, 0.25, 0.1, 0.05, 0.025, 0.01):
         m = int(round(lo / acc))
         grid = -acc * np.arange(1, m + 1)
@@ -125,7 +127,7 @@ def stable_pi(v, N, rng):
 
 # --------------------------------------------------------------------------- timing
 def best_of(fn, repeat):
-    """Best wall time of ``repeat`` calls, the CPU time of that call (all threads) and the output."""
+    """Best wall time of ``repeat`` calls, that call's CPU time (all threads) and its output."""
     best, cpu, out = np.inf, np.nan, None
     for _ in range(repeat):
         c0, t0 = time.process_time(), time.perf_counter()
@@ -212,7 +214,8 @@ def main(argv=None):
     print(
         f"auvtune {at.__version__}, numba {numba.__version__}, "
         f"numpy {np.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} cpus, "
-        f"load average {os.getloadavg()[0]:.2f} (other processes slow the 2-thread engine more than NumPy)"
+        f"load average {os.getloadavg()[0]:.2f} "
+        "(other processes slow the 2-thread engine more than NumPy)"
     )
 
     dh, acc_h = designs(v, "heading", 40, 3, N, rng)
@@ -220,7 +223,8 @@ def main(argv=None):
     refs = {s: R.schedule(s) for s in ("surge", "heading", "diving")}
     K1 = refs["heading"].steps
     print(
-        f"{N} candidates x {K1} samples (dt = {dt} s, 30 s, Table 2 schedules, RK4, 1 step per sample); "
+        f"{N} candidates x {K1} samples "
+        f"(dt = {dt} s, 30 s, Table 2 schedules, RK4, 1 step per sample); "
         f"heading grid accuracy {acc_h:g}, diving {acc_d:g}; NumPy on {Nn}"
     )
 
@@ -281,7 +285,8 @@ def main(argv=None):
     if "combined" in wanted:
         dp, n_stable = stable_pi(v, N, rng)
         print(
-            f"combined: PI pairs drawn from the {n_stable} of 1681 grid pairs whose surge loop is stable"
+            f"combined: PI pairs drawn from the {n_stable} of 1681 grid pairs "
+            "whose surge loop is stable"
         )
         cd = CombinedDesign(dp, dh, dd)
         sh, sd = _take(dh, np.arange(Nn)), _take(dd, np.arange(Nn))
@@ -310,7 +315,8 @@ def main(argv=None):
 
     print()
     hdr = (
-        f"{'case':<9} {'engine s':>9} {'cand-steps/s':>12} {'cores':>5} {'numpy s':>8} {'cand-steps/s':>12} "
+        f"{'case':<9} {'engine s':>9} {'cand-steps/s':>12} {'cores':>5} "
+        f"{'numpy s':>8} {'cand-steps/s':>12} "
         f"{'cores':>5} {'ratio':>6} {'max|dIAE|':>10} {'max rel':>8} {'bar':>6}"
     )
     print(hdr)
@@ -318,10 +324,14 @@ def main(argv=None):
     verdicts = []
     for r in rows:
         ok_rate = r["engine_rate"] >= BARS[r["name"]]
-        line = f"{r['name']:<9} {r['engine_s']:>9.3f} {r['engine_rate']:>12.3e} {r['engine_cores']:>5.2f} "
+        line = (
+            f"{r['name']:<9} {r['engine_s']:>9.3f} {r['engine_rate']:>12.3e} "
+            f"{r['engine_cores']:>5.2f} "
+        )
         if "numpy_s" in r:
             line += (
-                f"{r['numpy_s']:>8.3f} {r['numpy_rate']:>12.3e} {r['numpy_cores']:>5.2f} {r['ratio']:>6.1f} "
+                f"{r['numpy_s']:>8.3f} {r['numpy_rate']:>12.3e} {r['numpy_cores']:>5.2f} "
+                f"{r['ratio']:>6.1f} "
                 f"{r['iae_maxdiff']:>10.2e} {fmt(r['iae_maxrel']):>8}"
             )
         else:
@@ -345,7 +355,8 @@ def main(argv=None):
                 )
             )
     print(
-        "(cores = CPU time / wall time of the timed call: below 2 for the engine means other processes"
+        "(cores = CPU time / wall time of the timed call: below 2 for the engine means other "
+        "processes"
         " took part of the machine)"
     )
 
@@ -355,7 +366,8 @@ def main(argv=None):
     if not a.skip_compile:
         c = first_call_times()
         print(
-            "\nfirst call in a fresh process (import, then one call of each kernel on a batch of one), s:"
+            "\nfirst call in a fresh process "
+            "(import, then one call of each kernel on a batch of one), s:"
         )
         print(
             f"{'':<13}{'import':>8}{'heading':>9}{'diving':>8}{'surge':>8}{'combined':>10}{'total':>8}"
@@ -363,7 +375,8 @@ def main(argv=None):
         for label, text in (("cold", "empty cache"), ("warm", "populated")):
             t = c[label]
             print(
-                f"{text:<13}{t['import']:>8.2f}{t['heading']:>9.2f}{t['diving']:>8.2f}{t['surge']:>8.2f}"
+                f"{text:<13}{t['import']:>8.2f}{t['heading']:>9.2f}{t['diving']:>8.2f}"
+                f"{t['surge']:>8.2f}"
                 f"{t['combined']:>10.2f}{t['total']:>8.2f}"
             )
         print(
@@ -372,7 +385,8 @@ def main(argv=None):
         )
 
     print(
-        f"\nnumba threading layer {numba.threading_layer()}; load average at the end {os.getloadavg()[0]:.2f}"
+        f"\nnumba threading layer {numba.threading_layer()}; "
+        f"load average at the end {os.getloadavg()[0]:.2f}"
     )
     for text, ok, val in verdicts:
         print(f"{'PASS' if ok else 'FAIL'}  {text}  ({val})")
@@ -413,15 +427,15 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
         if sub == "surge":
             dp, _ = stable_pi(v, n, rng)
             d = at.design_pi(v, dp.zeta[rep], dp.omega[rep])
-            nominal = lambda: at.simulate_surge(v, d, ref)  # noqa: E731
-            real = lambda: at.simulate_surge(v, d, ref, thrusters=th, **kw)  # noqa: E731
+            nominal = functools.partial(at.simulate_surge, v, d, ref)
+            real = functools.partial(at.simulate_surge, v, d, ref, thrusters=th, **kw)
         else:
             dd, _ = designs(
                 v, sub, 40 if sub == "heading" else 10, 3 if sub == "heading" else 4, n, rng
             )
             d = _take(dd, rep)
-            nominal = lambda: at.simulate_smc(v, d, ref)  # noqa: E731
-            real = lambda: at.simulate_smc(v, d, ref, thrusters=th, **kw)  # noqa: E731
+            nominal = functools.partial(at.simulate_smc, v, d, ref)
+            real = functools.partial(at.simulate_smc, v, d, ref, thrusters=th, **kw)
         nominal(), real()  # compile or load the cache
         tn = tr = np.inf
         for _ in range(repeat):

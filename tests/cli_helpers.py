@@ -1,6 +1,9 @@
-"""What the CLI tests share: run the entry point in-process, check a one-line error."""
+"""What the CLI tests share: run the entry point in-process, read its JSON, check a one-line
+error."""
 
 from __future__ import annotations
+
+import json
 
 from auvtune.cli import main
 
@@ -16,11 +19,24 @@ def run(argv, capsys):
     return code, cap.out, cap.err
 
 
-def one_line_error(code, err, *words):
-    """Exit code 2, no traceback, one line ``error: ...`` (pre-flight lines aside) containing ``words``."""
+def run_json(argv, capsys):
+    """Run a command that must succeed (exit code 0) and print one JSON object; return it."""
+    code, out, err = run(argv, capsys)
+    assert code == 0, err
+    return json.loads(out)
+
+
+def one_line_error(code, err, *words, preflight=True):
+    """Exit code 2, no traceback, one line ``error: ...`` containing ``words``.
+
+    ``preflight``: the pre-flight lines of a search may come before it (and blank lines);
+    False: the error is all of stderr.
+    """
     assert code == 2, (code, err)
     assert "Traceback" not in err
-    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("pre-flight")]
+    lines = err.splitlines()
+    if preflight:
+        lines = [ln for ln in lines if ln.strip() and not ln.startswith("pre-flight")]
     assert len(lines) == 1 and lines[0].startswith("error: "), err
     for w in words:
         assert w in lines[0], (w, lines[0])

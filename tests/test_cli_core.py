@@ -15,12 +15,14 @@ import shutil
 import subprocess
 import sys
 
+import matplotlib.image as mpimg
 import numpy as np
 import pytest
 import reference_model as rm
 from cli_helpers import one_line_error as assert_one_line_error
-from cli_helpers import run
+from cli_helpers import run, run_json
 
+from auvtune.control import design_smc_one
 from auvtune.vehicle import default_vehicle
 
 
@@ -49,7 +51,7 @@ def test_malformed_toml(tmp_path, capsys):
     p = tmp_path / "bad.toml"
     p.write_text("[rigid_body\nm = 10\n")
     code, out, err = run(SIM + ["--vehicle", str(p)], capsys)
-    assert_one_line_error(code, err, "bad.toml", "malformed TOML", "expected a valid TOML file")
+    assert_one_line_error(code, err, "bad.toml", "malformed TOML", "expected valid TOML")
 
 
 def test_unknown_key(tmp_path, capsys):
@@ -98,16 +100,18 @@ def test_non_numeric_and_nan_params(capsys):
 
 def test_unknown_signal(capsys):
     code, _, err = run(SIM + ["--signal", "chirp"], capsys)
-    assert_one_line_error(code, err, "--signal", "'chirp'", "expected one of schedule, step, ramp")
+    assert_one_line_error(
+        code, err, "--signal = 'chirp'", "expected one of 'schedule', 'step', 'ramp'"
+    )
 
 
 def test_bad_numbers_in_options(capsys):
     code, _, err = run(SIM + ["--dt", "0"], capsys)
-    assert_one_line_error(code, err, "dt = 0.0", "expected a positive")
+    assert_one_line_error(code, err, "--dt = 0.0: expected a finite number > 0 (s)")
     code, _, err = run(SIM + ["--phi", "-1"], capsys)
-    assert_one_line_error(code, err, "phi = -1.0", "expected a positive")
+    assert_one_line_error(code, err, "--phi = -1.0: expected a finite number > 0")
     code, _, err = run(SIM + ["--duration", "-3"], capsys)
-    assert_one_line_error(code, err, "duration = -3.0", "expected a positive")
+    assert_one_line_error(code, err, "--duration = -3.0: expected a finite number > 0 (s)")
 
 
 def test_missing_vehicle_file(tmp_path, capsys):
@@ -144,8 +148,6 @@ def test_simulate_json_heading_matches_reference(capsys, accuracy):
     assert data["iae"] == pytest.approx(0.01 * data["sae"], rel=1e-12)
     assert len(data["peak_thrust"]) == 5 and len(data["thrust_total_variation"]) == 5
     # the figures against the independent reference simulator
-    from auvtune.control import design_smc_one
-
     v = default_vehicle()
     d = design_smc_one(v, "heading", (0, -39, -40))
     ref = rm.simulate(v, "heading", rm.table2_schedule("heading"), 0.01, k=d.k[0], h=d.h[0])
@@ -171,11 +173,9 @@ def test_simulate_json_heading_matches_reference(capsys, accuracy):
     ],
 )
 def test_simulate_json_other_subsystems(capsys, sub, params, signal):
-    code, out, err = run(
+    data = run_json(
         ["simulate", sub, f"--params={params}", "--signal", signal, "--smooth", "--json"], capsys
     )
-    assert code == 0, err
-    data = json.loads(out)
     assert data["status"] == "ok" and data["smoothed"] is True
     assert data["duration"] == pytest.approx(10.0)
     assert all(k in data for k in JSON_KEYS)
@@ -194,9 +194,7 @@ def test_simulate_design_failure_is_reported(capsys):
 
 def test_simulate_out_writes_csv_and_png(tmp_path, capsys):
     d = tmp_path / "run"
-    code, out, err = run(SIM + ["--out", str(d), "--json"], capsys)
-    assert code == 0, err
-    data = json.loads(out)
+    data = run_json(SIM + ["--out", str(d), "--json"], capsys)
     with (d / "trajectory.csv").open(newline="") as fh:
         rows = list(csv.reader(fh))
     header, body = rows[0], np.array(rows[1:], float)
@@ -215,8 +213,6 @@ def test_simulate_out_writes_csv_and_png(tmp_path, capsys):
     assert np.abs(c["desired"] - c["actual"]).sum() == pytest.approx(data["sae"], rel=1e-7)
     png = (d / "response.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
-    import matplotlib.image as mpimg
-
     img = mpimg.imread(str(d / "response.png"))
     assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
     assert img[..., :3].std() > 0.01  # not a blank canvas
@@ -253,9 +249,7 @@ def test_vehicle_show_prints_effective_masses_and_eigenvalues(capsys):
 
 
 def test_vehicle_show_json(capsys):
-    code, out, err = run(["vehicle", "show", "--json"], capsys)
-    assert code == 0, err
-    data = json.loads(out)
+    data = run_json(["vehicle", "show", "--json"], capsys)
     assert data["effective"]["I_z - N_rdot"] == pytest.approx(-0.485)
     assert data["effective"]["m - X_udot"] == pytest.approx(8.0)
     A = np.array(data["linear_models"]["heading"]["A"])

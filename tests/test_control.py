@@ -20,14 +20,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from auvtune.control import (
-    DESIGN_FAILED,
-    OK,
     R_INPUT,
     R_MANY_ZERO,
     R_NO_ZERO,
     R_NONFINITE,
     R_TRACK,
     TRACK_TOL,
+    Status,
     design_pi,
     design_smc,
     design_smc_one,
@@ -138,7 +137,7 @@ def test_hand_models_match(vehicle):
 def test_smc_design_places_requested_roots(vehicle, subsystem, lam):
     A, b = _hand_model(subsystem)
     d = design_smc(vehicle, subsystem, [lam])
-    assert d.status[0] == OK, d.reason(0)
+    assert d.status[0] == Status.OK, d.reason(0)
     _check_design(d, 0, lam, A, b)
 
 
@@ -169,8 +168,9 @@ def test_h_is_left_null_vector_independent(vehicle):
 
 
 def test_sliding_dynamics_on_linear_model(vehicle):
-    """With h^T A_c = 0 the control law gives s_dot = h^T xdot_d - ... = -eta tanh(s/phi) + h^T xdot_d
-    on the linear model: check at random states (independent evaluation of eqs. 7-8)."""
+    """With h^T A_c = 0 the control law gives
+    s_dot = h^T xdot_d - ... = -eta tanh(s/phi) + h^T xdot_d on the linear model:
+    check at random states (independent evaluation of eqs. 7-8)."""
     rng = np.random.default_rng(3)
     for sub, lam in (("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))):
         A, b = _hand_model(sub)
@@ -210,10 +210,10 @@ def test_heading_psi_gain_is_zero(vehicle):
 )
 def test_refused_sets_batch_and_single(vehicle, subsystem, lam, code, words):
     d = design_smc(vehicle, subsystem, [lam, (0, -1, -2, -3)[: len(lam)]])
-    assert d.status[0] == DESIGN_FAILED
+    assert d.status[0] == Status.DESIGN_FAILED
     assert d.reason_code[0] == code
     assert words in d.reason(0)
-    assert d.status[1] == OK  # a bad set does not affect its neighbour
+    assert d.status[1] == Status.OK  # a bad set does not affect its neighbour
     assert np.all(d.k[0] == 0) and np.all(d.h[0] == 0)
     with pytest.raises(DesignError) as exc:
         design_smc_one(vehicle, subsystem, lam)
@@ -249,7 +249,7 @@ def test_input_degeneracy_relative_threshold(vehicle):
     """The diving pair is nearly uncontrollable (M_w = 1e-4), so h^T b is tiny compared with b;
     the threshold is relative to |b| and must accept ordinary diving sets."""
     d = design_smc(vehicle, "diving", [(0, -1, -2, -3), (0, -0.5, -1, -1.5)])
-    assert np.all(d.status == OK)
+    assert np.all(d.status == Status.OK)
     rel = np.abs(d.hb) / np.linalg.norm(_hand_model("diving")[1])
     assert np.all(rel > 1e-9)
     assert R_INPUT not in d.reason_code
@@ -273,7 +273,7 @@ def test_heading_random_sets_with_a_zero(vehicle, others, pos):
     lam.insert(pos, 0.0)
     A, b = _hand_model("heading")
     d = design_smc(vehicle, "heading", [lam])
-    assert d.status[0] == OK, (lam, d.reason(0))
+    assert d.status[0] == Status.OK, (lam, d.reason(0))
     _check_design(d, 0, lam, A, b)
 
 
@@ -287,7 +287,7 @@ def test_diving_random_sets_with_a_zero(vehicle, others, pos):
     lam.insert(pos, 0.0)
     A, b = _hand_model("diving")
     d = design_smc(vehicle, "diving", [lam])
-    assert d.status[0] == OK, (lam, d.reason(0))
+    assert d.status[0] == Status.OK, (lam, d.reason(0))
     _check_design(d, 0, lam, A, b, tol_poly=1e-8)
 
 
@@ -295,7 +295,7 @@ def test_diving_random_sets_with_a_zero(vehicle, others, pos):
 @given(lam=st.lists(st.floats(-40, -0.01, allow_nan=False), min_size=3, max_size=3))
 def test_random_sets_without_zero_are_refused(vehicle, lam):
     d = design_smc(vehicle, "heading", [lam])
-    assert d.status[0] == DESIGN_FAILED and d.reason_code[0] == R_NO_ZERO
+    assert d.status[0] == Status.DESIGN_FAILED and d.reason_code[0] == R_NO_ZERO
 
 
 # ------------------------------------------------------------------ batch
@@ -323,10 +323,10 @@ def test_batch_design_20k_vectorised(vehicle):
     lam[: N // 2, 0] = 0.0  # half of them contain a zero
     d = design_smc(vehicle, "heading", lam)
     nzero = (lam == 0).sum(axis=1)
-    assert np.all(d.status[nzero != 1] == DESIGN_FAILED)
+    assert np.all(d.status[nzero != 1] == Status.DESIGN_FAILED)
     assert np.all(d.reason_code[nzero == 0] == R_NO_ZERO)
     assert np.all(d.reason_code[nzero > 1] == R_MANY_ZERO)
-    ok = d.status == OK
+    ok = d.status == Status.OK
     assert np.all(ok[nzero == 1])  # integer grid sets with one zero are all fine for heading
     A, b = _hand_model("heading")
     Ac = A[None] - b[None, :, None] * d.k[ok][:, None, :]

@@ -18,7 +18,7 @@ import pytest
 import reference_model as rm
 
 import auvtune as at
-from auvtune.control import DESIGN_FAILED, DIVERGED, OK
+from auvtune.control import Status
 from auvtune.dynamics import STATE_NAMES
 from auvtune.engine import CombinedDesign, Settings
 from auvtune.simulation import simulate
@@ -29,6 +29,7 @@ SAE_TOL = 1e-6  # relative
 R_TOL = 1e-4  # percentage points
 
 NONLINEAR = dict(X_uu=-3.0, Y_vv=-5.0, Z_ww=-4.0, K_pp=0.1, M_qq=0.1, N_rr=0.5)
+DEFAULT_SETTINGS = Settings()
 
 
 def rel(a, b):
@@ -43,7 +44,7 @@ def rel(a, b):
     return float((np.abs(a - b).max(axis=0) / scale).max())
 
 
-def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=Settings(), tloss=None):
+def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=DEFAULT_SETTINGS, tloss=None):
     dist = None if tloss is None else np.asarray(tloss, float)
     res = simulate(
         veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1, disturbance=dist
@@ -378,7 +379,7 @@ def test_plant_integration_converges_rk4_order4_euler_order1(
     ref = at.reference.piecewise([6], [rm.TABLE2[sub][0]], duration, dt)
     np.testing.assert_array_equal(raw, ref.value)
     out = run_reference(vehicle, sub, params, raw, dt=dt, rtol=1e-13, atol=1e-15)
-    for method, order, lo, hi in (("rk4", 4, 3.7, 4.3), ("euler", 1, 0.9, 1.15)):
+    for method, _order, lo, hi in (("rk4", 4, 3.7, 4.3), ("euler", 1, 0.9, 1.15)):
         errs = []
         for ns in (1, 2, 4, 8):
             _, _, x, _, _ = run_engine(
@@ -429,7 +430,13 @@ def test_diverged_candidate_does_not_poison_the_batch(vehicle):
     mixed = [good[0], bad, good[1], bad, good[2]]
     rm_ = simulate(vehicle, "heading", mixed, ref, record=5)
     rg = simulate(vehicle, "heading", good, ref, record=3)
-    assert rm_.status.tolist() == [OK, DIVERGED, OK, DIVERGED, OK]
+    assert rm_.status.tolist() == [
+        Status.OK,
+        Status.DIVERGED,
+        Status.OK,
+        Status.DIVERGED,
+        Status.OK,
+    ]
     assert rm_.status_names[1] == "diverged"
     assert np.isinf(rm_.sae[1]) and np.isnan(rm_.responsiveness[1])
     assert rm_.steps_run[1] < ref.steps  # it stopped early
@@ -446,7 +453,7 @@ def test_design_failed_candidate_costs_nothing(vehicle):
     res = simulate(
         vehicle, "diving", [(-10, -0.0, -0.00001, -1), (0, -1, -2, -3), (-1, -2, -3, -4)], ref
     )
-    assert res.status.tolist() == [DESIGN_FAILED, OK, DESIGN_FAILED]
+    assert res.status.tolist() == [Status.DESIGN_FAILED, Status.OK, Status.DESIGN_FAILED]
     assert res.steps_run.tolist() == [0, ref.steps, 0]
     assert np.isinf(res.sae[0]) and np.isfinite(res.sae[1])
     assert res.status_names == ["design-failed", "ok", "design-failed"]
@@ -483,7 +490,7 @@ def test_batch_of_one_equals_member_of_large_batch(vehicle):
     d = at.design_smc(vehicle, "heading", lam)
     big = at.simulate_smc(vehicle, d, ref, record=pick + 1)
     one = at.simulate_smc(vehicle, _take(d, pick), ref, record=1)
-    assert big.status[pick] == OK == one.status[0]
+    assert big.status[pick] == Status.OK == one.status[0]
     for a in (
         "sae",
         "responsiveness",
@@ -506,7 +513,7 @@ def test_batch_of_one_equals_member_of_large_batch(vehicle):
     refu = at.reference.schedule("surge")
     bigs = at.simulate_surge(vehicle, dp, refu)
     ones = at.simulate_surge(vehicle, _take(dp, pick), refu)
-    assert ones.status[0] == OK
+    assert ones.status[0] == Status.OK
     for a in ("sae", "responsiveness", "thrust_tv", "steps_run"):
         _same(getattr(bigs, a)[pick], getattr(ones, a)[0], a)
 
@@ -521,7 +528,7 @@ def test_combined_batch_member_equals_single(vehicle):
         at.design_pi(vehicle, 2, 40), hd, at.design_smc(vehicle, "diving", [(0, -1, -2, -3)])
     )
     res = at.simulate_vehicle(vehicle, d, refs["surge"], refs["heading"], refs["diving"], record=N)
-    assert res.status[2] == DIVERGED and np.all(res.status[[0, 1, 3]] == OK)
+    assert res.status[2] == Status.DIVERGED and np.all(res.status[[0, 1, 3]] == Status.OK)
     for i in (0, 3):
         di = CombinedDesign(d.surge, _take(hd, i), d.diving)
         one = at.simulate_vehicle(
@@ -579,20 +586,20 @@ def test_pitch_through_ninety_degrees_stops_the_candidate():
     tau[0, :, 5] = -0.05
     xend, rec, status = at.simulate_open_loop(v, tau, 0.01, record=1)
     theta = rec[0, :, 4]
-    assert status[0] == at.control.DIVERGED
+    assert status[0] == Status.DIVERGED
     reached = np.flatnonzero(np.abs(theta) >= np.pi / 2 - 1e-9)
     assert reached.size == 0 or np.all(
         theta[reached] == 0
     )  # nothing recorded beyond the singularity
     # the same push for a short time stays below 90 degrees and is ok
     xend, rec, status = at.simulate_open_loop(v, tau[:, :50], 0.01, record=1)
-    assert status[0] == at.control.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2
+    assert status[0] == Status.OK and np.max(np.abs(rec[0, :50, 4])) < np.pi / 2
 
 
 def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
-    """The kernels' branch-free tanh (the switching term of eqs. 7, 8) against tanh in extended precision
-    (x87 long double, rounded to double): absolute error at most 1.2e-16 (an ulp of values near 1) from
-    1e-300 to overflow, odd, +-1 at +-inf, NaN at NaN."""
+    """The kernels' branch-free tanh (the switching term of eqs. 7, 8) against tanh in extended
+    precision (x87 long double, rounded to double): absolute error at most 1.2e-16 (an ulp of
+    values near 1) from 1e-300 to overflow, odd, +-1 at +-inf, NaN at NaN."""
     import math
 
     from auvtune.kernels import tanh
@@ -616,7 +623,8 @@ def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
 
 
 def test_kernel_sincos_matches_libm():
-    """The kernels' own sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp, and defer outside |x| <= 1e5."""
+    """The kernels' own sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp, and defer to them
+    outside |x| <= 1e5."""
     import math
 
     from auvtune.kernels import sincos

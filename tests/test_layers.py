@@ -22,6 +22,7 @@ LAYERS = {
     "_version": 0,
     "errors": 0,
     "validation": 0,
+    "files": 0,
     "vehicle": 1,
     "dynamics": 1,
     "allocation": 1,

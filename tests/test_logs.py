@@ -10,7 +10,7 @@ import pytest
 from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
 from auvtune.dynamics import thruster_matrix
-from auvtune.errors import LogError
+from auvtune.errors import LogError, ValidationError
 from auvtune.sysid import Experiment, load_experiment, load_experiments, parse_map, write_log
 from auvtune.thrusters import t200_16v
 
@@ -202,7 +202,9 @@ def test_several_logs_and_map_syntax(tmp_path):
         "r",
         -1.0,
     )
-    with pytest.raises(Exception, match="field 'speed'"):
+    with pytest.raises(
+        ValidationError, match=r"--map 'u=speed': field = 'speed': expected one of"
+    ):
         parse_map(["u=speed"])
 
 
@@ -224,62 +226,65 @@ def _bad(kind, tmp_path):
         return (
             _csv(tmp_path, [r.rsplit(",", 1)[0] for r in rows], header="time,X"),
             maps,
-            r"no column gives output 'u'",
+            r"log\.csv: u = <missing>: expected a column named u or --map COLUMN=u",
         )
     if kind == "misnamed":
         return (
             _csv(tmp_path, rows, header="time,X,speed"),
             ["velocity=u"],
-            r"column 'velocity' .*not found in the header \(row 1\)",
+            r"--map 'velocity=u': column = 'velocity': expected a column of the header "
+            r"of log\.csv \(time, X, speed\)",
         )
     if kind == "nan":
         rows[4] = "0.08,1.0,nan"
-        return _csv(tmp_path, rows), maps, r"column 'u', row 5 \(line 6\): 'nan'"
+        return _csv(tmp_path, rows), maps, r"log\.csv:6: u\[row 5\] = nan: expected a finite"
     if kind == "empty":
         rows[6] = "0.12,,0.06"
-        return _csv(tmp_path, rows), maps, r"column 'X', row 7 \(line 8\): empty"
+        return _csv(tmp_path, rows), maps, r"log\.csv:8: X\[row 7\] = '': expected a finite"
     if kind == "non-monotonic":
         rows[9] = "0.10,1.0,0.09"
         return (
             _csv(tmp_path, rows),
             maps,
-            r"column 'time', row 10 \(line 11\): timestamp 0.10 is earlier",
+            r"log\.csv:11: time\[row 10\] = 0\.1: expected increasing times \(after row 9's "
+            r"0\.16\)",
         )
     if kind == "duplicate":
         rows[3] = "0.04,1.0,0.03"
         return (
             _csv(tmp_path, rows),
             maps,
-            r"column 'time', row 4 \(line 5\): duplicate timestamp 0.04",
+            r"log\.csv:5: time\[row 4\] = 0\.04: expected strictly increasing times \(row 3 "
+            r"has the same stamp\)",
         )
     if kind == "too-few":
         return (
             _csv(tmp_path, rows[:5]),
             maps,
-            r"column 'time', row 5 \(line 6\): the last of only 5 samples",
+            r"log\.csv: samples of time = 5: expected at least 20",
         )
     if kind == "ns-as-s":
         rows = [f"{EPOCH_NS + k * 20_000_000},1.0,{0.01 * k}" for k in range(30)]
         return (
             _csv(tmp_path, rows),
             maps,
-            r"column 'time', row 1 \(line 2\).*nanoseconds read as seconds",
+            r"log\.csv:2: time\[row 1\] = 1\.7\d*e\+18: expected .*nanoseconds read as seconds",
         )
     if kind == "s-as-ns":
         return (
             _csv(tmp_path, rows, header="%time,X,u"),
             maps,
-            r"column '%time', row 1 \(line 2\).*not an integer",
+            r"log\.csv:2: %time\[row 1\] = '0\.00': expected integer nanoseconds",
         )
     if kind == "fields":
         rows[2] = "0.04,1.0"
-        return _csv(tmp_path, rows), maps, r"row 3 \(line 4\): 2 fields: expected 3"
+        return _csv(tmp_path, rows), maps, r"log\.csv:4: row 3 = '0\.04,1\.0': expected 3 fields"
     if kind == "pwm-range":
         rows = [f"{0.02 * k:.2f},{1500 if k != 11 else 2100},{0.01 * k}" for k in range(30)]
         return (
             _csv(tmp_path, rows, header="time,pwm3,u"),
             maps,
-            r"column 'pwm3', row 12 \(line 13\): 2100 us",
+            r"log\.csv:13: pwm3\[row 12\] = 2100\.0: expected a number in \[1100, 1900\] \(us\)",
         )
     raise AssertionError(kind)
 
@@ -326,5 +331,5 @@ def test_files_that_do_not_overlap(tmp_path):
     d.mkdir()
     (d / "a.csv").write_text("time,X\n" + "".join(f"{0.1 * k},1\n" for k in range(30)))
     (d / "b.csv").write_text("time,u\n" + "".join(f"{100 + 0.1 * k},1\n" for k in range(30)))
-    with pytest.raises(LogError, match="do not overlap"):
+    with pytest.raises(LogError, match="common time span = .*: expected files that overlap in"):
         load_experiment(d)

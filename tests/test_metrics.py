@@ -76,7 +76,8 @@ def test_sine_excluded_samples_count():
     _, excl = M.responsiveness(d, d * 0.9)
     expected = int(np.sum(np.abs(np.sin(t)) < 0.01 * np.abs(d).max()))
     assert excl == expected
-    # the zero crossings at 0, pi, 2 pi, 3 pi each give 1 or 2 samples below 0.01 (|t - n pi| < 0.01)
+    # the zero crossings at 0, pi, 2 pi, 3 pi each give 1 or 2 samples below 0.01
+    # (|t - n pi| < 0.01)
     assert 4 <= excl <= 8
 
 

@@ -24,6 +24,8 @@ from auvtune.cli import main
 from auvtune.control import design_smc
 from auvtune.report import paper_values, table3
 
+pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
+
 SIGNALS = ("step", "ramp", "parabolic", "sinusoid")
 
 

@@ -13,13 +13,16 @@ import pytest
 
 from auvtune import search
 
+pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
+
 # heading at accuracy 0.25 over 0..-40: C(160, 2) = 12,720 sets in 20 chunks, a couple
 # of seconds of work: long enough to be killed in the middle.
 ARGS = ["tune", "heading", "--accuracy", "0.25", "--chunk-size", "636", "--study", "h", "--json"]
 N, CHUNK, CHUNKS = 12_720, 636, 20
 COLUMNS = (
     "level, idx, p1, p2, p3, p4, eta, phi, omega_o, sae, iae, responsiveness, "
-    "normalised_responsiveness, excluded_samples, status, reason, thrust_peak, thrust_tv, thrust_int_sq"
+    "normalised_responsiveness, excluded_samples, status, reason, thrust_peak, thrust_tv, "
+    "thrust_int_sq"
 )
 
 

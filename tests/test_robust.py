@@ -37,7 +37,7 @@ def per_scenario(cfg, params):
     out = np.zeros((len(params), arr.S))
     for s in range(arr.S):
         kw = dict(
-            vehicles=arr.vehicles[arr.veh_idx[s]][None],
+            vehicles=[arr.vehicles[arr.veh_idx[s]]],
             disturbance=arr.tloss[s],
             current=arr.current[s],
             noise=arr.noise[s],
@@ -150,7 +150,7 @@ def test_robust_study_files_are_validated(tmp_path):
         'subsystem = "heading"\n[grid]\naccuracy = 10.0\nrange = [0.0, -40.0]\n'
         '[robust]\nscenarios = "missing.toml"\n'
     )
-    with pytest.raises(ValidationError, match="scenario file .*missing.toml.*: not found"):
+    with pytest.raises(ValidationError, match=r"scenario file = .*missing.toml.*\(not found\)"):
         search.load_config(f)
     (tmp_path / "set.toml").write_text("[uncertainty]\nsamples = 2\npercent = 10.0\n")
     f.write_text(

@@ -1,26 +1,29 @@
-"""`auvtune robust`, `auvtune results --pareto`, `auvtune scenarios show` and the report's robust section."""
+"""`auvtune robust`, `auvtune results --pareto`, `auvtune scenarios show` and the report's robust
+section."""
 
 from __future__ import annotations
 
-import json
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
 import pytest
-from cli_helpers import one_line_error, run
+from cli_helpers import one_line_error, run, run_json
 
 import auvtune as at
 from auvtune import report, search
+from auvtune.allocation import allocation_matrix
+from auvtune.thrusters import default_model
 
 
 @pytest.mark.parametrize(
     "args, words",
     [
-        (["--scenarios", "nowhere.toml"], ["scenario file 'nowhere.toml': not found"]),
-        (["--thrusters", "nowhere.toml"], ["--thrusters = 'nowhere.toml': not found"]),
+        (["--scenarios", "nowhere.toml"], ["scenario file = 'nowhere.toml'", "(not found)"]),
+        (["--thrusters", "nowhere.toml"], ["--thrusters = 'nowhere.toml'", "(not found)"]),
         (
             ["--percentile", "120", "--statistic", "percentile"],
-            ["robust.percentile = 120.0: expected a number in [0, 100]"],
+            ["--percentile = 120.0: expected a number in [0, 100]"],
         ),
         (["--top", "0"], ["--top = 0"]),
     ],
@@ -41,9 +44,7 @@ def test_bad_scenario_file_names_its_field(capsys, tmp_path):
 
 def test_robust_run_then_results_pareto_prints_the_front(capsys, tmp_path):
     db = tmp_path / "r.db"
-    code, out, err = run(["robust", "heading", "--accuracy", "10", "--db", db, "--json"], capsys)
-    assert code == 0, err
-    res = json.loads(out)
+    res = run_json(["robust", "heading", "--accuracy", "10", "--db", db, "--json"], capsys)
     assert res["scenarios"] == 32 and res["statistic"] == "mean" and res["ok"] == 6
     front = res["pareto"]
     st = search.load_study(db, res["study"])
@@ -65,28 +66,28 @@ def test_robust_run_then_results_pareto_prints_the_front(capsys, tmp_path):
         st.pareto()[i].label(st.negative).partition(" = ")[2] for i in range(len(want))
     )
     assert len(rows) == len(want) and "[-0, -10, -20]" in rows
-    code, out, _ = run(["results", "--db", db, "--pareto", "--effort", "tv", "--json"], capsys)
-    assert code == 0 and "pareto" in json.loads(out)["studies"][0]
+    out = run_json(["results", "--db", db, "--pareto", "--effort", "tv", "--json"], capsys)
+    assert "pareto" in out["studies"][0]
 
 
 def test_scenarios_show(capsys):
-    code, out, _ = run(["scenarios", "show", "--json"], capsys)
-    assert code == 0
-    d = json.loads(out)
+    d = run_json(["scenarios", "show", "--json"], capsys)
     assert len(d["table"]) == 32 and d["table"][5]["disturbance"] == "head current"
 
 
 def test_report_robust_section_quick(tmp_path):
-    """The report's sweep over 32 scenarios (quick grid): its figures agree with the stored study and
-    the robust optimum is at least as good as every other candidate of the grid, the paper's included."""
+    """The report's sweep over 32 scenarios (quick grid): its figures agree with the stored study
+    and the robust optimum is at least as good as every other candidate of the grid, the paper's
+    included."""
     v = at.default_vehicle()
     rob = report.robust_study(v, tmp_path / "robust.db", tmp_path, quick=True)
     assert set(rob["subsystems"]) == {"surge", "heading"} and len(rob["scenario_names"]) == 32
-    for sub, info in rob["subsystems"].items():
+    for info in rob["subsystems"].values():
         rows = info["rows"]
         st = search.load_study(tmp_path / "robust.db", info["study"])
         best = st.best()
-        # the study stores the mean over the scenarios; the report's own re-run of the optimum agrees
+        # the study stores the mean over the scenarios; the report's own re-run of the optimum
+        # agrees
         assert rows["robust_mean"]["error_mean"] == pytest.approx(best.error, rel=1e-12)
         assert all(t.error >= best.error for t in st.trials() if t.status == "ok")
         assert rows["robust_mean"]["error_mean"] <= rows["paper"]["error_mean"]
@@ -103,11 +104,10 @@ def test_report_robust_section_quick(tmp_path):
 
 
 def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
-    """`auvtune simulate --thrusters t200 --current ...`: the figures are the engine's with that model and
-    current, the applied thrusts in the CSV stay within the T200 limits, and bad values are one line."""
-    from auvtune.thrusters import default_model
-
-    code, out, err = run(
+    """`auvtune simulate --thrusters t200 --current ...`: the figures are the engine's with that
+    model and current, the applied thrusts in the CSV stay within the T200 limits, and bad values
+    are one line."""
+    got = run_json(
         [
             "simulate",
             "heading",
@@ -121,8 +121,6 @@ def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
         ],
         capsys,
     )
-    assert code == 0, err
-    got = json.loads(out)
     m = default_model()
     v = at.default_vehicle().with_thrusters(m)
     res = at.simulate_smc(
@@ -147,32 +145,24 @@ def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
     assert np.all(f <= np.array(m.f_max)) and np.all(f >= np.array(m.f_min))
     assert "N_applied" in rows.dtype.names
     code, _, err = run(["simulate", "heading", "--params=-0,-39,-40", "--current=0.1,0"], capsys)
-    one_line_error(code, err, "--current = '0.1,0'", "expected three numbers")
+    one_line_error(code, err, "--current = '0.1,0'", "expected three finite numbers")
 
 
 def test_vehicle_show_prints_the_thruster_model_and_what_each_axis_can_get(capsys, tmp_path):
-    from importlib import resources
-
-    from auvtune.allocation import allocation_matrix
-    from auvtune.thrusters import default_model
-
     f = tmp_path / "v.toml"
     f.write_text(
         resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
         + '\n[thruster_model]\ncurve = "t200_16v"\nlag = 0.1\n'
     )
-    code, out, err = run(["vehicle", "show", f, "--json"], capsys)
-    assert code == 0, err
-    tm = json.loads(out)["thruster_model"]
+    tm = run_json(["vehicle", "show", f, "--json"], capsys)["thruster_model"]
     v = at.default_vehicle()
     want = default_model().force_interval(allocation_matrix(v)[:, 5])
     assert tm["lag"] == 0.1 and tm["force_limits"]["N"] == pytest.approx(list(want), rel=1e-15)
     assert -9 < want[0] < -8.8 and 8.8 < want[1] < 9  # two T200 at 0.11 m: 2 x 40.2 N x 0.11 m
-    code, out, _ = run(["vehicle", "show", "--json"], capsys)
-    assert code == 0 and json.loads(out)["thruster_model"] is None
+    assert run_json(["vehicle", "show", "--json"], capsys)["thruster_model"] is None
 
 
 def test_a_directory_for_a_file_is_one_line_too(capsys, tmp_path):
-    for opt, words in (("--thrusters", "--thrusters = '"), ("--scenarios", "scenario file '")):
+    for opt, words in (("--thrusters", "--thrusters = '"), ("--scenarios", "scenario file = '")):
         code, _, err = run(["robust", "heading", opt, tmp_path, "--db", tmp_path / "r.db"], capsys)
         one_line_error(code, err, words, "cannot be read")

@@ -38,11 +38,11 @@ def test_packaged_set_is_32_scenarios_uncertainty_times_disturbances():
     s = load_scenarios()
     assert s.size == 32 and s.uncertainty.samples == 8 and len(s.disturbances) == 4
     arr = s.build(V, K1, DT)
-    assert arr.vehicles.shape == (8, 23) and arr.tloss.shape == (32, K1, 6)
+    assert len(arr.vehicles) == 8 and arr.tloss.shape == (32, K1, 6)
     assert arr.current.shape == (32, K1, 3) and arr.noise.shape == (32, K1, 12)
     assert arr.veh_idx.tolist() == [s_ // 4 for s_ in range(32)]
     assert np.array_equal(
-        arr.vehicles[0], at.vehicle.vehicle_to_array(V)
+        at.engine.vehicle_rows(arr.vehicles[:1]), at.engine.vehicle_rows([V])
     )  # sample 0 is the nominal vehicle
     # scenario s = u * 4 + d: same disturbance for equal d, same vehicle for equal u
     assert np.array_equal(arr.current[1], arr.current[5]) and not np.array_equal(

@@ -126,8 +126,9 @@ def test_current_off_by_default_and_zero_current_changes_nothing():
 
 # --------------------------------------------------- the subsystems, reference
 def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None, eta=1.0, phi=1.0):
-    """One candidate, one subsystem, from the equations. The subsystem keeps the other DOFs at 0:
-    surge at psi = theta = 0, heading at theta = phi = 0, diving at psi = phi = 0 (and u = v = 0)."""
+    """One candidate, one subsystem, from the equations. The subsystem keeps the other DOFs at
+    0: surge at psi = theta = 0, heading at theta = phi = 0, diving at psi = phi = 0 (and
+    u = v = 0)."""
     K1 = len(r)
     tl = np.zeros((K1, 6)) if tl is None else tl
     cur = np.zeros((K1, 3)) if cur is None else cur
@@ -172,7 +173,7 @@ def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None,
         tau[axis] = (T @ fapp)[axis]
         free = {"surge": [6], "heading": [7, 11, 5], "diving": [8, 10, 4, 2]}[sub]
 
-        def rhs(t, z, tau=tau, k=k):
+        def rhs(t, z, tau=tau, k=k, free=free):
             full = np.zeros(12)
             full[free] = z
             ph, th, ps = full[3], full[4], full[5]
@@ -247,7 +248,7 @@ def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, para
 
 # --------------------------------------------------- the combined vehicle, reference
 def lex_alloc(tau_c, thr):
-    """Allocation under limits: exact pinv when it fits, else lexicographic LPs in priority order."""
+    """Allocation under limits: exact pinv when it fits, else lexicographic LPs by priority."""
     T = Tmat(V)
     P = np.linalg.pinv(T)
     X, Z, N = tau_c
@@ -359,10 +360,10 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
 
 
 def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
-    """numba's first process compiles the kernels, later ones load them from its cache: both must give
-    the same figures to the last bit, even for a candidate chattering at its thrust limits (the paper's
-    PI on T200 thrusters), which turns any rounding difference into per-cent differences. Fast-math
-    're-association' broke this once (kernels._FM)."""
+    """numba's first process compiles the kernels, later ones load them from its cache: both
+    must give the same figures to the last bit, even for a candidate chattering at its thrust
+    limits (the paper's PI on T200 thrusters), which turns any rounding difference into per-cent
+    differences. Fast-math 're-association' broke this once (kernels._FM)."""
     import json
     import os
     import subprocess
@@ -373,7 +374,8 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
         "from auvtune.thrusters import default_model\n"
         "v = at.default_vehicle()\n"
         "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
-        "                      at.reference.smoothed(at.reference.schedule('surge')), thrusters=default_model())\n"
+        "                      at.reference.smoothed(at.reference.schedule('surge')),\n"
+        "                      thrusters=default_model())\n"
         "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n"
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))

@@ -119,6 +119,7 @@ def test_refinement_that_misses_says_how_far_and_recentring_recovers():
     assert hit["refined_best_params"] == list(full.params)
 
 
+@pytest.mark.slow
 def test_diving_default_refinement_path_completes_down_to_table2_accuracy():
     """Table 2's diving grid by the default refinement path (a 6 s schedule keeps the
     test short; the grid, constraint and levels are the default's)."""

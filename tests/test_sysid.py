@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from auvtune import sysid
-from auvtune.errors import ValidationError
+from auvtune.errors import LogError, ValidationError
 from auvtune.sysid import Experiment
 
 
@@ -132,6 +132,7 @@ def _coverage(model, n, duration):
     return {k: np.mean(v, axis=0) for k, v in hits.items()}, sysid.get_model(model).free
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["surge", "yaw"])
 def test_simulation_error_intervals_cover_the_truth(model, capsys):
     """100 seeded trials with the stated realistic noise (0.01 m/s, 0.01 rad/s, 0.5 deg)."""
@@ -251,9 +252,11 @@ def test_bounds_are_respected_and_a_bound_estimate_is_flagged():
     # the literal reading: I_z - N_rdot < 0 must not be excluded by default bounds
     est = sysid.SimulationErrorEstimator("yaw").fit([exp])
     assert est.combinations_["I_z - N_rdot"]["estimate"] < 0
-    with pytest.raises(ValidationError, match="expected within its bounds"):
+    with pytest.raises(ValidationError, match=r"initial\.N_r = 1\.3: expected within its bounds"):
         sysid.SimulationErrorEstimator("yaw", bounds={"N_r": (2, 3)}).fit([exp])
-    with pytest.raises(ValidationError, match="free parameter 'N_v'"):
+    with pytest.raises(
+        ValidationError, match=r"free = \['N_v'\]: expected .*a parameter of model yaw"
+    ):
         sysid.SimulationErrorEstimator("yaw", free=["N_v"]).fit([exp])
 
 
@@ -298,7 +301,9 @@ def test_model_definitions_are_consistent():
         assert set(m.table1["initial"]) == set(m.table1["params"]) == set(m.table1["final"])
         assert set(m.table1["fit"]) == {"sim", "nlgreyest", "pem"}
     exp = Experiment(t=np.arange(30) * 0.1, tau=np.zeros((30, 6)), outputs={"u": np.zeros(30)})
-    with pytest.raises(Exception, match="no output 'r'"):
+    with pytest.raises(
+        LogError, match=r"outputs\.r = <missing>: expected the outputs of model yaw"
+    ):
         sysid.SimulationErrorEstimator("yaw").fit([exp])
 
 

@@ -22,12 +22,11 @@ from scipy.optimize import linprog
 
 import auvtune as at
 from auvtune import reference as R
-from auvtune.engine import CombinedDesign
+from auvtune.engine import CombinedDesign, allocate_limited
 from auvtune.errors import ValidationError
 from auvtune.thrusters import (
     MODEL_KEYS,
     ThrusterModel,
-    allocate_limited,
     default_model,
     load_model,
     model_from_dict,
@@ -238,6 +237,7 @@ models = st.builds(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(demands, min_size=1, max_size=8), models)
 def test_allocation_within_limits_and_exact_whenever_feasible(taus, m):

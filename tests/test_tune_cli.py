@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import csv
-import json
 import subprocess
 import sys
 
 import pytest
-from cli_helpers import one_line_error, run
+from cli_helpers import one_line_error, run, run_json
 
 
 @pytest.mark.parametrize(
@@ -62,9 +61,7 @@ def test_database_holding_another_configuration_under_the_name(capsys, tmp_path)
 
 def test_tune_json_and_results_ranking_in_table2_form(capsys, tmp_path):
     db = tmp_path / "s.db"
-    code, out, err = run(["tune", "surge", "--accuracy", "10", "--db", db, "--json"], capsys)
-    assert code == 0, err
-    s = json.loads(out)
+    s = run_json(["tune", "surge", "--accuracy", "10", "--db", db, "--json"], capsys)
     for key in ("best", "candidates", "excluded", "failed", "seconds"):
         assert key in s
     assert set(s["best"]) >= {"params", "error"}
@@ -96,8 +93,7 @@ def test_table2_heading_row_end_to_end_with_the_paper_beside_it(capsys, tmp_path
     assert (
         code == 0 and "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out2 and "paper (Table 2)" in out2
     )
-    code, out3, _ = run(["tune", "heading", "--db", db, "--json"], capsys)
-    j = json.loads(out3)
+    j = run_json(["tune", "heading", "--db", db, "--json"], capsys)
     assert j["run"]["evaluated"] == 0 and j["candidates"] == 780
 
 

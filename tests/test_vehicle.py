@@ -308,7 +308,7 @@ def test_unknown_keys_and_malformed_toml(tmp_path, vehicle):
     ):
         load_vehicle(p)
     p.write_text("[surge\nX_u = 1")
-    with pytest.raises(ValidationError, match=r"malformed TOML .*expected a valid TOML file"):
+    with pytest.raises(ValidationError, match=r"expected valid TOML \(malformed TOML\)"):
         load_vehicle(p)
     with pytest.raises(ValidationError, match=r"not found"):
         load_vehicle(tmp_path / "missing.toml")

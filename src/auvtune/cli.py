@@ -2,48 +2,556 @@
 
 Every deliberate error (:class:`~auvtune.errors.AuvtuneError`) becomes one line
 on stderr and exit code 2; click's own usage errors also exit with 2.
+
+Options are checked once, as click reads them, against the constraints of
+:mod:`auvtune.validation` declared below (:class:`Checked`); options the
+library checks itself (a study's configuration, the identification's
+settings) are only read as numbers here, and the library's refusal names the
+option the user typed (:data:`LIBRARY_FIELDS`). Output paths are checked
+before any work (:class:`OutputPath`).
+
+An option that several commands declare is declared once (:data:`SHARED_OPTIONS`, stacked in
+each command's ``--help`` order by :func:`options`); the options both searches (tune, robust)
+share reach them as one value each (:class:`StudyOptions`, :class:`RunOptions`).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
+import functools
 import json
+import os
 import sys
 from pathlib import Path
 
 import click
 import numpy as np
+from click.core import ParameterSource
 from rich.console import Console
+from rich.markup import escape
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    SpinnerColumn,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
 from rich.table import Table
 
-from ._version import __version__
 from . import reference as refmod
-from .control import STATUS_NAMES
-from .errors import AuvtuneError, ValidationError
+from . import report, search, sysid
+from ._version import __version__
+from .allocation import allocation_matrix
+from .control import DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
+from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
+from .engine import METHODS, Settings
+from .errors import AuvtuneError, DesignError, ValidationError
+from .plots import plot_response
+from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
+from .simulation import PARAM_NAMES, check_params, trajectory_columns
+from .simulation import simulate as simulate_one
+from .thrusters import load_model
+from .validation import Integer, ListOf, Options, Real, check, describe, invalid
+from .vehicle import SCHEMA, default_vehicle, load_vehicle
 
 console = Console()
 err_console = Console(stderr=True)
 
+# ------------------------------------------------------------------ option constraints
+#: Read as a number only: the library checks the value (and LIBRARY_FIELDS names the option).
+NUMBER = Real(finite=False)
+#: Read as an integer only: the library checks the value.
+INTEGER = Integer()
+#: Most rows a ranking prints (``--csv`` exports every trial).
+MAX_TOP = 1_000_000
 
-def parse_floats(text: str, option: str) -> list[float]:
-    """Parse ``"0,-39,-40"`` into floats, naming the option on failure."""
+SUBSYSTEM = Options(*SUBSYSTEMS)
+#: What the options the CLI checks itself may hold (those no library check reaches before the
+#: work starts), by option name, or ``"command --option"`` where commands differ.
+OPTIONS = {
+    "--dt": Real(lo=0, closed="neither", unit="s"),
+    "--duration": Real(lo=0, closed="neither", unit="s"),
+    "--substeps": Integer(lo=1),
+    "--omega-o": Real(lo=0, closed="neither", unit="rad/s"),
+    "--eta": Real(lo=0),
+    "--phi": Real(lo=0, closed="neither"),
+    "--signal": Options(*refmod.SIGNALS),
+    "--method": Options(*METHODS),
+    "--desired": Options(*refmod.DESIRED_MODES),
+    "--params": ListOf(NUMBER, nonempty=True, desc="comma-separated numbers"),
+    "--current": ListOf(Real(unit="m/s"), length=3, desc="three finite numbers V_N,V_E,V_D (m/s)"),
+    "--range": ListOf(NUMBER, length=2, desc="LO:HI, e.g. 0:-40"),
+    "--grid": ListOf(NUMBER, length=3, desc="START:STOP:STEP, e.g. 0:-10:0.5"),
+    "--top": Integer(lo=1, hi=MAX_TOP),
+    "--level": Integer(lo=0),
+    # the search checks it too, but only once the database is open
+    "--chunk-size": Integer(lo=1),
+    "--enumerate": Options(*search.MODES),
+    "--constraint": Options(*search.CONSTRAINTS),
+    "--error": Options(*search.ERRORS),
+    "--executor": Options("local", "dask"),
+    "--statistic": Options(*STATISTICS),
+    "--effort": Options(*EFFORTS),
+    "--model": Options(*sysid.model_names()),
+    "--excitation": Options(*sysid.EXCITATIONS),
+    "--inputs": Options("forces", "thrusts", "pwm"),
+    "identify --method": Options(*sysid.METHODS, "both"),
+}
+#: Options that apply to the sliding mode only (heading, diving): refused for surge rather than
+#: silently ignored.
+SLIDING_MODE_ONLY = ("--eta", "--phi", "--desired")
+#: The library's name of a value an option gives, and the option: a refusal raised by the
+#: library names what the user typed (when the option was typed).
+LIBRARY_FIELDS = {
+    "params": "--params",
+    "grid.accuracy": "--accuracy",
+    "grid.range": "--range",
+    "reference.duration": "--duration",
+    "reference.omega_o": "--omega-o",
+    "controller.eta": "--eta",
+    "controller.phi": "--phi",
+    "engine.dt": "--dt",
+    "eta": "--eta",
+    "phi": "--phi",
+    "dt": "--dt",
+    "refine.coarse": "--refine",
+    "refine.keep": "--keep",
+    "refine.moves": "--moves",
+    "robust.percentile": "--percentile",
+    "duration": "--duration",
+    "rate": "--rate",
+    "noise": "--noise",
+    "seed": "--seed",
+    "horizon": "--horizon",
+    "max_gap": "--max-gap",
+}
+DESIRED_HELP = (
+    "Desired state of the heading and diving SMC: as eqs. (7)-(8) imply, or feasible (the "
+    "sway v_d, or the pitch q_d and theta_d, that the model follows)."
+)
+THRUSTERS_HELP = (
+    "'t200', 'ideal' or a TOML file with [thruster_model] (default: the vehicle file's"
+)
+
+
+def _option_name(param: click.Parameter) -> str:
+    """``--omega-o`` for an option, ``SUBSYSTEM`` for an argument."""
+    longs = [o for o in param.opts if o.startswith("--")]
+    return longs[0] if longs else param.human_readable_name
+
+
+def _read(text, spec):
+    """Command-line text as the number it spells, for ``spec`` to check (else the text itself).
+
+    An integer constraint reads ``"3"`` as 3 and ``"1e23"`` as 1e23 (refused with that value);
+    any other reads a float, so ``"-0"`` keeps its sign (Table 2's ``-0``).
+    """
+    if not isinstance(text, str) or isinstance(spec, Options):
+        return text
+    readers = (int, float) if isinstance(spec, Integer) else (float,)
+    for read in readers:
+        try:
+            return read(text)
+        except ValueError:
+            pass
+    return text
+
+
+def read_list(field: str, text, spec: ListOf, sep: str = ","):
+    """``"0,-39,-40"`` (items split at ``sep``, empty ones skipped) checked by ``spec``.
+
+    A refusal shows the text as typed: ``--current = '0.1,0': expected three ...``.
+    """
+    if not isinstance(text, str):
+        return check(field, text, spec)
+    item = spec.item[0]
+    values = [_read(x.strip(), item) for x in text.split(sep) if x.strip() != ""]
     try:
-        vals = [float(x) for x in text.split(",") if x.strip() != ""]
-    except ValueError:
-        raise ValidationError(f"{option} = {text!r}: expected comma-separated numbers") from None
-    if not vals:
-        raise ValidationError(f"{option} = {text!r}: expected comma-separated numbers")
-    return vals
+        return check(field, values, spec)
+    except ValidationError:
+        raise invalid(field, text, describe(spec)) from None
+
+
+class Checked(click.ParamType):
+    """A click type checked by a :mod:`auvtune.validation` constraint (one line on refusal).
+
+    Parameters
+    ----------
+    spec : Constraint
+        What the value may hold; a :class:`~auvtune.validation.ListOf` reads a
+        ``sep``-separated list.
+    sep : str
+        Separator of a list's items.
+    """
+
+    def __init__(self, spec, sep: str = ","):
+        self.spec, self.sep = spec, sep
+        if isinstance(spec, Options):
+            self.name = "choice"
+        elif isinstance(spec, ListOf):
+            self.name = "text"
+        else:
+            self.name = "integer" if isinstance(spec, Integer) else "float"
+
+    def get_metavar(self, param, ctx=None):
+        if not isinstance(self.spec, Options):
+            return None
+        text = "|".join(self.spec.choices)
+        return f"{{{text}}}" if param.param_type_name == "argument" else f"[{text}]"
+
+    def convert(self, value, param, ctx):
+        field = _option_name(param)
+        if isinstance(self.spec, ListOf):
+            return read_list(field, value, self.spec, self.sep)
+        return check(field, _read(value, self.spec), self.spec)
+
+
+def declared(key: str) -> Checked:
+    """The click type of an option declared in :data:`OPTIONS` (``"--dt"``,
+    ``"identify --method"``)."""
+    return Checked(OPTIONS[key], sep=":" if key in ("--range", "--grid") else ",")
+
+
+class OutputPath(click.ParamType):
+    """A file (or directory) the command writes, checked before any work.
+
+    A file needs an existing, writable folder and must not be a directory; a
+    directory is created with its missing parents, so the nearest existing
+    one must be a writable directory, and the path must not be a file.
+    """
+
+    def __init__(self, directory: bool = False):
+        self.directory = directory
+        self.name = "directory" if directory else "file"
+
+    def convert(self, value, param, ctx):
+        check_output(_option_name(param), value, directory=self.directory)
+        return value
+
+
+def check_output(option: str, value, directory: bool = False) -> None:
+    """Refuse an output path that cannot be written (see :class:`OutputPath`)."""
+    p = Path(value)
+    kind = "a directory" if directory else "a file path"
+    if p.exists() and p.is_dir() != directory:
+        what = "a file" if directory else "a directory"
+        raise invalid(option, str(value), f"{kind} ('{p}' is {what})")
+    if directory:
+        folder = next((a for a in (p, *p.parents) if a.exists()), Path("."))
+    else:
+        folder = p.parent
+        if not folder.is_dir():
+            why = "is a file" if folder.exists() else "does not exist"
+            raise invalid(
+                option, str(value), f"{kind} in an existing directory ('{folder}' {why})"
+            )
+    if not folder.is_dir():
+        raise invalid(option, str(value), f"{kind} ('{folder}' is a file)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise invalid(option, str(value), f"{kind} in a writable directory ('{folder}' is not)")
+
+
+def _param(ctx: click.Context, option: str) -> click.Parameter | None:
+    return next((p for p in ctx.command.params if option in p.opts), None)
+
+
+def given(option: str, ctx: click.Context | None = None) -> bool:
+    """Whether the user typed ``option`` (not its default) for the running command."""
+    ctx = ctx or click.get_current_context()
+    p = _param(ctx, option)
+    return p is not None and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE
+
+
+def _typed(option: str):
+    ctx = click.get_current_context()
+    return ctx.params[_param(ctx, option).name]
+
+
+def _named(exc: ValidationError, ctx: click.Context) -> ValidationError:
+    """The library's refusal of a value the user typed, naming the option
+    (:data:`LIBRARY_FIELDS`)."""
+    text = str(exc)
+    for field, option in LIBRARY_FIELDS.items():
+        if text.startswith(f"{field} = ") and given(option, ctx):
+            out = type(exc)(option + text[len(field) :])
+            out.field = None if exc.field is None else option
+            out.value, out.expected, out.source = exc.value, exc.expected, exc.source
+            return out
+    return exc
+
+
+class _Command(click.Command):
+    """A command whose library refusals name the options the user typed."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except ValidationError as exc:
+            named = _named(exc, ctx)
+            if named is exc:
+                raise
+            raise named from None
+
+
+class _Group(click.Group):
+    command_class = _Command
+    group_class = type  # subgroups are _Group too
+
+
+def check_sliding_mode(subsystem: str) -> None:
+    """Refuse eta, phi or the desired state typed for surge: they belong to the sliding mode
+    of heading and diving, and would be silently ignored."""
+    if subsystem != "surge":
+        return
+    for option in SLIDING_MODE_ONLY:
+        if given(option):
+            raise invalid(
+                option,
+                _typed(option),
+                "nothing for surge (eta, phi and --desired apply to heading and diving only)",
+            )
+
+
+def check_smoothing(smooth: bool) -> None:
+    """Refuse --omega-o typed for a raw reference: the smoothing filter's, it would be ignored."""
+    if not smooth and given("--omega-o"):
+        raise invalid(
+            "--omega-o", _typed("--omega-o"), "--smooth with it (the smoothing filter's omega_o)"
+        )
+
+
+def check_samples(signal: str, duration: float | None, dt: float) -> None:
+    """Refuse a typed --dt or --duration that leaves the reference fewer than MIN_SAMPLES samples.
+
+    The floor is the identification's (:data:`auvtune.sysid.MIN_SAMPLES`): fewer samples show
+    no response. Values from a study file are the study's business.
+    """
+    if not (given("--dt") or given("--duration")):
+        return
+    if duration is None:
+        duration = refmod.SCHEDULE_DURATION if signal == "schedule" else refmod.TEST_DURATION
+    intervals = duration / dt
+    if not np.isfinite(intervals) or round(intervals) + 1 >= sysid.MIN_SAMPLES:
+        return
+    need = f"at least {sysid.MIN_SAMPLES} samples"
+    if given("--dt"):
+        raise invalid(
+            "--dt",
+            dt,
+            f"at most {duration / (sysid.MIN_SAMPLES - 1):.4g} s (the {duration:g} s reference "
+            f"needs {need})",
+        )
+    raise invalid(
+        "--duration",
+        duration,
+        f"at least {(sysid.MIN_SAMPLES - 1) * dt:.4g} s (at dt = {dt:g} s, {need})",
+    )
 
 
 def emit_json(obj) -> None:
     """Print one strict JSON object (non-finite numbers as null)."""
-    from .report import jsonable
-
-    click.echo(json.dumps(jsonable(obj), allow_nan=False))
+    click.echo(json.dumps(report.jsonable(obj), allow_nan=False))
 
 
-@click.group()
+def _say(text: str) -> None:
+    """Print without wrapping: a result line stays one line (and greppable) in any terminal."""
+    console.print(text, soft_wrap=True)
+
+
+def _say_err(text: str) -> None:
+    err_console.print(text, soft_wrap=True)
+
+
+def _write_csv(path, header, rows) -> int:
+    """Write a CSV file (one header row); return the number of data rows."""
+    n = 0
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for row in rows:
+            w.writerow(row)
+            n += 1
+    return n
+
+
+def vehicle_option(vehicle_file, thrusters=None, *, default=None, fallback=None):
+    """``--vehicle`` with ``--thrusters`` applied: the vehicle both options describe.
+
+    Parameters
+    ----------
+    vehicle_file : str or None
+        Vehicle TOML file; None: ``default`` (a Vehicle), else the paper's BlueROV.
+    thrusters : str or None
+        'ideal', 't200' or a TOML file with [thruster_model]; None: the
+        vehicle file's model, else ``fallback`` (same forms; None: ideal thrusters).
+    """
+    v = load_vehicle(vehicle_file) if vehicle_file or default is None else default
+    if thrusters is None:
+        if v.thrusters is not None or fallback is None:
+            return v
+        thrusters = fallback
+    if thrusters == "ideal":
+        return v.with_thrusters(None)
+    return v.with_thrusters(load_model(thrusters))
+
+
+# ------------------------------------------------------------------ shared options
+def _shared(*decls, **attrs):
+    """An option declared once: call it, with the attributes a command changes, for the
+    command's ``click.option`` decorator."""
+    return functools.partial(click.option, *decls, **attrs)
+
+
+#: Options that several commands declare, by option name, or ``"search --option"`` for the
+#: form of the searches (tune, robust: None keeps the study's value) where the other commands
+#: give it a default.
+SHARED_OPTIONS = {
+    "--json": _shared("--json", "as_json", is_flag=True, help="Print one JSON object."),
+    "--vehicle": _shared(
+        "--vehicle",
+        "vehicle_file",
+        default=None,
+        type=click.Path(dir_okay=False),
+        help="Vehicle TOML file (default: the paper's BlueROV).",
+    ),
+    "--thrusters": _shared("--thrusters", default=None, help=f"{THRUSTERS_HELP}, else ideal)."),
+    "--signal": _shared(
+        "--signal",
+        default=None,
+        type=declared("--signal"),
+        metavar="SIGNAL",
+        help="schedule (Table 2), step, ramp, parabolic or sinusoid.",
+    ),
+    "--eta": _shared(
+        "--eta",
+        default=DEFAULT_ETA,
+        type=declared("--eta"),
+        help="SMC switching gain eta (default 1).",
+    ),
+    "--phi": _shared(
+        "--phi",
+        default=DEFAULT_PHI,
+        type=declared("--phi"),
+        help="SMC boundary layer phi (default 1, the paper's tanh(s)).",
+    ),
+    "--desired": _shared("--desired", default=None, type=declared("--desired"), help=DESIRED_HELP),
+    "--model": _shared(
+        "--model", required=True, type=declared("--model"), help="Table 1 row to excite."
+    ),
+    "--top": _shared(
+        "--top",
+        "k",
+        default=10,
+        show_default=True,
+        type=declared("--top"),
+        help="How many to rank.",
+    ),
+    "--study": _shared(
+        "--study",
+        "study_name",
+        default=None,
+        help="Study name (default: subsystem and config hash).",
+    ),
+    # the searches' (tune, robust)
+    "--accuracy": _shared(
+        "--accuracy", type=Checked(NUMBER), default=None, help="Grid step (Table 2's accuracy)."
+    ),
+    "--range": _shared(
+        "--range",
+        "range_",
+        default=None,
+        type=declared("--range"),
+        help="LO:HI of the design parameters, e.g. 0:-40.",
+    ),
+    "--grid": _shared(
+        "--grid",
+        "grids",
+        multiple=True,
+        metavar="NAME=START:STOP:STEP",
+        help="Per-parameter grid (implies product) or an extra searched parameter (eta, phi, "
+        "omega_o). Repeatable.",
+    ),
+    "--error": _shared(
+        "--error",
+        default=None,
+        type=declared("--error"),
+        help="Ranking error: bare sum of |e| over the samples, or its integral (sum x dt).",
+    ),
+    "--smooth": _shared(
+        "--smooth/--raw",
+        default=None,
+        help="Track the smoothed or the raw reference (default: the study's).",
+    ),
+    "search --eta": _shared(
+        "--eta", default=None, type=Checked(NUMBER), help="SMC switching gain eta."
+    ),
+    "--study-file": _shared(
+        "--study-file", default=None, type=click.Path(dir_okay=False), help="TOML study file."
+    ),
+    "--db": _shared(
+        "--db", default="auvtune.db", show_default=True, help="Results database (SQLite file)."
+    ),
+    "--executor": _shared(
+        "--executor", default="local", show_default=True, type=declared("--executor")
+    ),
+    "--scheduler": _shared(
+        "--scheduler", default=None, help="dask scheduler address (with --executor dask)."
+    ),
+    "--max-candidates": _shared(
+        "--max-candidates",
+        default=None,
+        type=Checked(INTEGER),
+        help="Refuse grids larger than this (default 5,000,000).",
+    ),
+    "--chunk-size": _shared(
+        "--chunk-size",
+        default=None,
+        type=declared("--chunk-size"),
+        help="Candidates per chunk (commit unit).",
+    ),
+}
+
+
+def option(name: str, **changes):
+    """The decorator of the shared option ``name`` (:data:`SHARED_OPTIONS`), with ``changes``
+    to its attributes (``help=...``)."""
+    return SHARED_OPTIONS[name](**changes)
+
+
+def options(*items):
+    """One decorator for several options, in the order ``--help`` lists them: names of shared
+    options, or option decorators."""
+    decorators = [option(item) if isinstance(item, str) else item for item in items]
+
+    def stack(f):
+        for decorate in reversed(decorators):
+            f = decorate(f)
+        return f
+
+    return stack
+
+
+def gathered(**groups):
+    """Hand a command the values of the options that fill a dataclass's fields as one argument:
+    ``gathered(run=RunOptions)`` calls it with ``run=RunOptions(db=..., ...)``."""
+
+    def decorate(f):
+        @functools.wraps(f)
+        def command(**values):
+            for name, cls in groups.items():
+                fields = dataclasses.fields(cls)
+                values[name] = cls(**{fd.name: values.pop(fd.name) for fd in fields})
+            return f(**values)
+
+        return command
+
+    return decorate
+
+
+@click.group(cls=_Group)
 @click.version_option(__version__, prog_name="auvtune")
 def cli():
     """auvtune: model, tune and check the motion controllers of a small AUV."""
@@ -57,12 +565,9 @@ def vehicle():
 
 @vehicle.command("show")
 @click.argument("file", required=False, type=click.Path(dir_okay=False))
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def vehicle_show(file, as_json):
     """Print a vehicle's parameters and derived quantities (default: the paper's BlueROV)."""
-    from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
-    from .vehicle import SCHEMA, load_vehicle
-
     v = load_vehicle(file)
     lin = {}
     for s in SUBSYSTEMS:
@@ -127,7 +632,7 @@ def vehicle_show(file, as_json):
         console.print(f"thruster matrix T (eq. 9), tau = T f:\n{thruster_matrix(v)}")
     if v.thrusters is None:
         console.print(
-            _esc(
+            escape(
                 "thrusters: ideal (unlimited, instant; add a [thruster_model] table for real ones)"
             )
         )
@@ -139,10 +644,10 @@ def vehicle_show(file, as_json):
         return f"{x[0]:.4g}" if same else "[" + ", ".join(f"{y:.4g}" for y in x) + "]"
 
     console.print(
-        _esc(
+        escape(
             f"thrusters: {m.curve or 'custom'}, f_i from {limits(m.f_min)} to {limits(m.f_max)} N"
-            f"{'' if m.limits else ' (limits off)'}, lag {m.lag:g} s, dead band {m.dead_band:g} N, "
-            f"{m.allocation} allocation"
+            f"{'' if m.limits else ' (limits off)'}, lag {m.lag:g} s, "
+            f"dead band {m.dead_band:g} N, {m.allocation} allocation"
             + (f" {' > '.join(m.priority)}" if m.allocation == "priority" else "")
         )
     )
@@ -152,88 +657,70 @@ def vehicle_show(file, as_json):
 
 def _force_limits(v) -> dict:
     """What the thrusters can give on each demanded axis alone (ThrusterModel.force_limits)."""
-    from .allocation import allocation_matrix
-
     return v.thrusters.force_limits(allocation_matrix(v))
 
 
 # -------------------------------------------------------------------- simulate
 @cli.command()
-@click.argument("subsystem", type=click.Choice(["surge", "heading", "diving"]))
+@click.argument("subsystem", type=Checked(SUBSYSTEM))
 @click.option(
     "--params",
-    "params_text",
+    "params",
     required=True,
+    type=declared("--params"),
     help="Design parameters: zeta_s,omega_ns (surge); h_h1,h_h2,h_h3 (heading); "
     "h_d1,h_d2,h_d3,h_d4 (diving). Use --params=-0,-39,-40 for negatives.",
 )
-@click.option(
-    "--signal",
-    default="schedule",
-    show_default=True,
-    help="schedule (Table 2), step, ramp, parabolic or sinusoid.",
-)
+@option("--signal", default="schedule", show_default=True)
 @click.option("--smooth", is_flag=True, help="Pass the reference through the smoothing filter.")
 @click.option(
-    "--omega-o", default=2.0, show_default=True, type=float, help="Smoothing filter omega_o."
+    "--omega-o",
+    default=2.0,
+    show_default=True,
+    type=declared("--omega-o"),
+    help="Smoothing filter omega_o.",
 )
-@click.option("--eta", default=None, type=float, help="SMC switching gain eta (default 1).")
+@options("--eta", "--phi")
 @click.option(
-    "--phi",
-    default=None,
-    type=float,
-    help="SMC boundary layer phi (default 1, the paper's tanh(s)).",
+    "--dt",
+    default=refmod.DEFAULT_DT,
+    show_default=True,
+    type=declared("--dt"),
+    help="Controller sample interval (s).",
 )
 @click.option(
-    "--dt", default=0.01, show_default=True, type=float, help="Controller sample interval (s)."
+    "--substeps",
+    default=1,
+    show_default=True,
+    type=declared("--substeps"),
+    help="Plant integration steps per dt.",
 )
-@click.option(
-    "--substeps", default=1, show_default=True, type=int, help="Plant integration steps per dt."
-)
-@click.option("--method", default="rk4", show_default=True, type=click.Choice(["rk4", "euler"]))
+@click.option("--method", default="rk4", show_default=True, type=declared("--method"))
 @click.option(
     "--duration",
     default=None,
-    type=float,
+    type=declared("--duration"),
     help="Duration (s); default 30 for the schedule, 10 for test signals.",
 )
-@click.option(
-    "--desired",
-    default="paper",
-    show_default=True,
-    type=click.Choice(["paper", "feasible"]),
-    help="Heading desired state: as eq. (7) implies, or with the feasible sway v_d.",
-)
-@click.option(
-    "--vehicle",
-    "vehicle_file",
-    default=None,
-    type=click.Path(dir_okay=False),
-    help="Vehicle TOML file (default: the paper's BlueROV).",
-)
-@click.option(
-    "--thrusters",
-    default=None,
-    help="'t200', 'ideal' or a TOML file with [thruster_model] (default: the vehicle file's, else ideal).",
-)
+@options(option("--desired", default="paper", show_default=True), "--vehicle", "--thrusters")
 @click.option(
     "--current",
-    "current_text",
     default=None,
     metavar="V_N,V_E,V_D",
+    type=declared("--current"),
     help="Constant ocean current in the NED frame (m/s), e.g. --current=-0.2,0,0.",
 )
 @click.option(
     "--out",
     "out_dir",
     default=None,
-    type=click.Path(file_okay=False),
+    type=OutputPath(directory=True),
     help="Write trajectory.csv and response.png here.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def simulate(
     subsystem,
-    params_text,
+    params,
     signal,
     smooth,
     omega_o,
@@ -246,47 +733,29 @@ def simulate(
     desired,
     vehicle_file,
     thrusters,
-    current_text,
+    current,
     out_dir,
     as_json,
 ):
     """Simulate one controller of SUBSYSTEM (surge, heading, diving) and print its figures."""
-    from .control import DEFAULT_ETA, DEFAULT_PHI
-    from .engine import Settings
-    from .simulation import check_params, trajectory_columns
-    from .simulation import simulate as run
-    from .vehicle import load_vehicle
-
-    v = load_vehicle(vehicle_file)
-    params = check_params(subsystem, parse_floats(params_text, "--params"))
-    if signal not in refmod.SIGNALS:
-        raise ValidationError(
-            f"--signal = {signal!r}: expected one of {', '.join(refmod.SIGNALS)}"
-        )
+    check_sliding_mode(subsystem)
+    check_smoothing(smooth)
+    check_samples(signal, duration, dt)
+    v = vehicle_option(vehicle_file, thrusters)
+    params = check_params(subsystem, params)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
-    eta = DEFAULT_ETA if eta is None else eta
-    phi = DEFAULT_PHI if phi is None else phi
-    if thrusters is not None:  # without the option: the vehicle file's thrusters, else ideal
-        v = _thrusters_option(thrusters, v)
-    current = None
-    if current_text is not None:
-        current = parse_floats(current_text, "--current")
-        if len(current) != 3:
-            raise ValidationError(
-                f"--current = {current_text!r}: expected three numbers V_N,V_E,V_D (m/s)"
-            )
-    res = run(
+    current = None if current is None else list(current)
+    res = simulate_one(
         v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, current=current
     )
     summary = res.summary(0)
     if subsystem != "surge":
-        from .control import design_smc
-
         d = design_smc(v, subsystem, params)
         summary["design_reason"] = d.reason(0)
         summary["k"] = d.k[0].tolist()
         summary["h"] = d.h[0].tolist()
+    title = f"{subsystem} {signal}{' (smoothed)' if smooth else ''}"
     out = {
         "subsystem": subsystem,
         "params": params[0].tolist(),
@@ -301,39 +770,22 @@ def simulate(
         "current": current,
         **summary,
     }
-    if out_dir and res.status[0] != 1:
-        from .plots import plot_response
-
-        d = Path(out_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        tr = res.trajectory(0)
-        cols = trajectory_columns(subsystem) + tuple(c for c in tr if c.endswith("_applied"))
-        with (d / "trajectory.csv").open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(cols)
-            for row in zip(*(tr[c] for c in cols)):
-                w.writerow([f"{x:.10g}" for x in row])
-        tracked = {"surge": "u", "heading": "psi", "diving": "z_n"}[subsystem]
-        label = (
-            f"{subsystem} {signal}{' (smoothed)' if smooth else ''}, params {params[0].tolist()}"
+    if out_dir and res.status[0] != Status.DESIGN_FAILED:
+        out["files"] = _write_response(
+            Path(out_dir), res.trajectory(0), subsystem, f"{title}, params {params[0].tolist()}"
         )
-        plot_response([(label, tr)], d / "response.png", tracked=tracked)
-        out["files"] = [str(d / "trajectory.csv"), str(d / "response.png")]
     if as_json:
         emit_json(out)
-    if res.status[0] == 1:
+    if res.status[0] == Status.DESIGN_FAILED:
         # A set that cannot be designed is bad input for a single simulation.
-        from .errors import DesignError
-
-        raise DesignError(
-            f"--params = {params[0].tolist()}: design failed: {summary.get('design_reason')}"
-        )
+        shown = search.format_values(params[0], negative=None, short=True)
+        raise DesignError(f"--params = {shown}: design failed: {summary.get('design_reason')}")
     if as_json:
         return
     t = Table(title=f"{subsystem} on {signal}{' (smoothed)' if smooth else ''}")
     t.add_column("figure")
     t.add_column("value", justify="right")
-    t.add_row("status", STATUS_NAMES[int(res.status[0])])
+    t.add_row("status", Status(int(res.status[0])).text)
     t.add_row("sum of |e| over samples (sae)", f"{summary['sae']:.6g}")
     t.add_row("integral of |e| (iae = sae dt)", f"{summary['iae']:.6g}")
     t.add_row("responsiveness eq. (10) %", f"{summary['responsiveness']:.4g}")
@@ -353,6 +805,17 @@ def simulate(
         console.print(f"wrote {f}")
 
 
+def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
+    """``trajectory.csv`` and ``response.png`` of one simulated trajectory in ``d``."""
+    d.mkdir(parents=True, exist_ok=True)
+    cols = trajectory_columns(subsystem) + tuple(c for c in tr if c.endswith("_applied"))
+    rows = ([f"{x:.10g}" for x in row] for row in zip(*(tr[c] for c in cols)))
+    _write_csv(d / "trajectory.csv", cols, rows)
+    tracked = {"surge": "u", "heading": "psi", "diving": "z_n"}[subsystem]
+    plot_response([(label, tr)], d / "response.png", tracked=tracked)
+    return [str(d / "trajectory.csv"), str(d / "response.png")]
+
+
 # ---- reproduce (report) ----
 @cli.command()
 @click.option(
@@ -360,29 +823,17 @@ def simulate(
     "out_dir",
     default="auvtune-report",
     show_default=True,
-    type=click.Path(file_okay=False),
+    type=OutputPath(directory=True),
     help="Directory for report.html, report.md, results.json, results.db and figures.",
 )
-@click.option(
-    "--vehicle",
-    "vehicle_file",
-    default=None,
-    type=click.Path(dir_okay=False),
-    help="Vehicle TOML file (default: the paper's BlueROV).",
-)
+@option("--vehicle")
 @click.option(
     "--quick", is_flag=True, help="Coarser grids for a fast look (figures indicative only)."
 )
-@click.option("--eta", default=None, type=float, help="SMC switching gain eta (default 1).")
-@click.option("--phi", default=None, type=float, help="SMC boundary layer phi (default 1).")
+@options("--eta", option("--phi", help="SMC boundary layer phi (default 1)."))
 def reproduce(out_dir, vehicle_file, quick, eta, phi):
-    """Reproduce the paper's Tables 2-3 and Fig. 2 and write a report beside the paper's numbers."""
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-    from .control import DEFAULT_ETA, DEFAULT_PHI
-    from .report import reproduce as run
-    from .vehicle import load_vehicle
-
+    """Reproduce the paper's Tables 2-3 and Fig. 2 and write a report beside the paper's
+    numbers."""
     v = load_vehicle(vehicle_file)
     with Progress(
         SpinnerColumn(),
@@ -396,42 +847,34 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
         def progress(stage, frac):
             bar.update(task, description=stage)
 
-        res = run(
-            out_dir,
-            v,
-            quick=quick,
-            progress=progress,
-            eta=DEFAULT_ETA if eta is None else eta,
-            phi=DEFAULT_PHI if phi is None else phi,
-        )
-    from .report import SIGNALS, fmt, fmt_params
-
+        res = report.reproduce(out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi)
     paper = res["paper"]
     t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):
         t.add_column(c)
-    for sub in ("surge", "heading", "diving"):
+    for sub in SUBSYSTEMS:
         r = res["table2"][sub]
         t.add_row(
             sub,
             r["reading"],
-            fmt_params(r["params"]),
-            fmt(r["error"], 4),
-            fmt_params(paper["table2"][sub]["params"]),
+            report.fmt_params(r["params"]),
+            report.fmt(r["error"], 4),
+            report.fmt_params(paper["table2"][sub]["params"]),
             f"{paper['table2'][sub]['error']:.2f}",
         )
     console.print(t)
     t = Table(title="Table 3: responsiveness R_t % on the combined vehicle, ours / paper")
     t.add_column("controller")
-    for s in SIGNALS:
+    for s in report.SIGNALS:
         t.add_column(s, justify="right")
-    for sub in ("surge", "heading", "diving"):
+    for sub in SUBSYSTEMS:
         for kind in ("raw", "smoothed"):
             t.add_row(
                 f"{sub} ({kind})",
                 *[
-                    f"{fmt(res['table3'][sub][kind][s])} / {paper['table3'][sub][kind][s]:.2f}"
-                    for s in SIGNALS
+                    f"{report.fmt(res['table3'][sub][kind][s])} / "
+                    f"{paper['table3'][sub][kind][s]:.2f}"
+                    for s in report.SIGNALS
                 ],
             )
     console.print(t)
@@ -448,89 +891,60 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
 
 
 # ---- tune / results (search) ----
-def _parse_range(text: str, option: str) -> tuple[float, float]:
-    """``"0:-40"`` -> (0.0, -40.0)."""
-    parts = text.split(":")
-    try:
-        if len(parts) != 2:
-            raise ValueError
-        return float(parts[0]), float(parts[1])
-    except ValueError:
-        raise ValidationError(f"{option} = {text!r}: expected LO:HI, e.g. 0:-40") from None
-
-
 def _parse_grids(items, subsystem: str) -> tuple[dict, dict]:
     """Repeated ``NAME=START:STOP:STEP`` -> (design-parameter grids, extra searched parameters)."""
-    from .search import EXTRA_PARAMS
-    from .simulation import PARAM_NAMES
-
     names = PARAM_NAMES[subsystem]
-    extras = EXTRA_PARAMS if subsystem != "surge" else ("omega_o",)
-    params, search = {}, {}
+    extras = search.EXTRA_PARAMS if subsystem != "surge" else ("omega_o",)
+    params, extra = {}, {}
     for item in items:
         name, sep, spec = item.partition("=")
         name = name.strip()
         if not sep:
-            raise ValidationError(f"--grid = {item!r}: expected NAME=START:STOP:STEP")
+            raise invalid("--grid", item, "NAME=START:STOP:STEP")
         if name not in names and name not in extras:
             raise ValidationError(
                 f"--grid {name}: unknown parameter of {subsystem}: expected one of "
                 f"{', '.join(names + tuple(extras))}"
             )
-        bits = spec.split(":")
-        try:
-            if len(bits) != 3:
-                raise ValueError
-            triple = tuple(float(b) for b in bits)
-        except ValueError:
-            raise ValidationError(
-                f"--grid {name} = {spec!r}: expected START:STOP:STEP, e.g. 0:-10:0.5"
-            ) from None
-        (params if name in names else search)[name] = triple
-    return params, search
+        triple = read_list(f"--grid {name}", spec, OPTIONS["--grid"], sep=":")
+        (params if name in names else extra)[name] = triple
+    return params, extra
 
 
-def _say(text: str) -> None:
-    """Print without wrapping: a result line stays one line (and greppable) in any terminal."""
-    console.print(text, soft_wrap=True)
-
-
-def _say_err(text: str) -> None:
-    err_console.print(text, soft_wrap=True)
-
-
-def _esc(text: str) -> str:
-    """Escape rich markup: Table 2's ``[h_h1, h_h2, h_h3]`` is not a style tag."""
-    from rich.markup import escape
-
-    return escape(text)
+def _grid_overrides(subsystem: str, range_, grids) -> dict:
+    """The search-config overrides of --range and --grid (None: the study's)."""
+    params, extra = _parse_grids(grids, subsystem)
+    return {"range": range_, "params": params or None, "search": extra or None}
 
 
 def _paper_line(cfg, negative: bool) -> str | None:
-    from .search import format_params
-
     t2 = cfg.table2
     if not t2:
         return None
     return (
-        f"paper (Table 2): {t2['error']:g} at {format_params(cfg.names, t2['params'], negative)}"
+        f"paper (Table 2): {t2['error']:g} at "
+        f"{search.format_params(cfg.names, t2['params'], negative)}"
     )
 
 
 def _param_cells(study, tr) -> tuple[str, str]:
-    """Column header (the parameter names, Table 2's form) and a trial's values (and searched extras)."""
+    """Column header (the parameter names, Table 2's form) and a trial's values (and searched
+    extras)."""
     names, _, values = tr.label(study.negative).partition(" = ")
     if tr.extras and study.config.grid.search:
         values += "  " + ", ".join(
-            f"{n}={v:g}" for n, v in tr.extras.items() if n in study.config.grid.search
+            f"{n}={search.format_value(v, None, short=True)}"
+            for n, v in tr.extras.items()
+            if n in study.config.grid.search
         )
     return f"{names} =", values
 
 
 def _ranking_table(study, k: int, level: int | None = None) -> Table:
     cfg = study.config
+    error = "sum of |e| over samples" if cfg.error == "sum" else "integral of |e| (sum x dt)"
     title = (
-        f"{study.name}: {cfg.subsystem}, error = {'sum of |e| over samples' if cfg.error == 'sum' else 'integral of |e| (sum x dt)'}"
+        f"{study.name}: {cfg.subsystem}, error = {error}"
         f", {'smoothed' if cfg.reference.smooth else 'raw'} {cfg.reference.signal}"
     )
     if cfg.robust is not None:
@@ -544,7 +958,7 @@ def _ranking_table(study, k: int, level: int | None = None) -> Table:
     rows = [
         [
             str(i),
-            _esc(_param_cells(study, tr)[1]),
+            escape(_param_cells(study, tr)[1]),
             f"{tr.error:.6g}",
             f"{tr.sae:.6g}",
             f"{tr.iae:.6g}",
@@ -558,12 +972,12 @@ def _ranking_table(study, k: int, level: int | None = None) -> Table:
 
 
 def _table(title: str, cols, rows, left: str) -> Table:
-    """A rich table whose values never get cut: each column at least as wide as its longest value (headers
-    may wrap on a narrow terminal)."""
+    """A rich table whose values never get cut: each column at least as wide as its longest
+    value (headers may wrap on a narrow terminal)."""
     t = Table(title=title)
     for j, c in enumerate(cols):
         t.add_column(
-            _esc(c),
+            escape(c),
             justify="left" if c == left else "right",
             min_width=max([len(r[j]) for r in rows] + [1]),
         )
@@ -588,24 +1002,20 @@ def _print_study(study, k: int, level: int | None = None) -> None:
     edges = study.edges(b)
     if edges:
         _say(
-            f"[yellow]optimum on the edge of its range[/yellow]: {_esc('; '.join(edges))}: "
+            f"[yellow]optimum on the edge of its range[/yellow]: {escape('; '.join(edges))}: "
             "the range may be too small to contain the optimum"
         )
     ref = study.refinement()
     if ref:
         for lv in ref["levels"]:
-            from .search import format_params
-
-            best = (
-                "-"
-                if lv["best_params"] is None
-                else (
-                    f"{format_params(study.config.names, lv['best_params'], study.negative)}  {lv['best_error']:.6g}"
-                )
-            )
+            if lv["best_params"] is None:
+                best = "-"
+            else:
+                shown = search.format_params(study.config.names, lv["best_params"], study.negative)
+                best = f"{shown}  {lv['best_error']:.6g}"
             _say(
                 f"level {lv['level']} ({lv['kind']}, accuracy {lv['accuracy']:g}, {lv['count']:,} "
-                f"candidates): {_esc(best)}"
+                f"candidates): {escape(best)}"
             )
         if "gap" in ref:
             same = (
@@ -619,35 +1029,104 @@ def _print_study(study, k: int, level: int | None = None) -> None:
             )
     line = _paper_line(study.config, study.negative)
     if line:
-        _say(_esc(f"ours: {b.error:.4g} at {b.label(study.negative)}   {line}"))
+        _say(escape(f"ours: {b.error:.4g} at {b.label(study.negative)}   {line}"))
 
 
-def _study_config(study_file, subsystem: str):
-    """The study file's configuration (its subsystem must be SUBSYSTEM) or Table 2's row."""
-    from . import search
-
-    if not study_file:
-        return search.default_config(subsystem)
-    cfg = search.load_config(study_file)
-    if cfg.subsystem != subsystem:
-        raise ValidationError(
-            f"--study-file {study_file}: subsystem = {cfg.subsystem!r}: expected {subsystem!r}"
-        )
-    return cfg
-
-
-def _run_with_bar(cfg, db, study_name, plan, label: str, quiet: bool, levels: bool = False, **kw):
-    """``search.run_study`` behind a progress bar (candidates/s, ETA) on stderr; Ctrl-C says how to resume."""
-    from rich.progress import (
-        BarColumn,
-        MofNCompleteColumn,
-        Progress,
-        TextColumn,
-        TimeRemainingColumn,
+def _print_pareto(study, effort=None, level=None) -> None:
+    """The Pareto front of error against thrust effort, ascending error."""
+    front = study.pareto(effort, level)
+    eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
+    label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
+    head = _param_cells(study, front[0])[0] if front else "parameters"
+    rows = [
+        [
+            escape(_param_cells(study, tr)[1]),
+            f"{tr.error:.6g}",
+            f"{tr.thrust_int_sq if eff == 'int_sq' else tr.thrust_tv:.6g}",
+            "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}",
+            "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}",
+        ]
+        for tr in front
+    ]
+    t = _table(
+        f"{study.name}: Pareto front, error against thrust effort ({len(front)} candidates)",
+        [head, "error", f"effort: {label}", "peak |f| N", "R_t %"],
+        rows,
+        left=head,
     )
+    console.print(t)
 
-    from . import search
 
+@dataclasses.dataclass(frozen=True)
+class StudyOptions:
+    """What both searches may change in the study file's configuration (else Table 2's row):
+    ``--study-file``, ``--accuracy``, ``--range``, ``--grid``, ``--error``, ``--smooth/--raw``
+    (None: the study's)."""
+
+    study_file: str | None
+    accuracy: float | None
+    range_: tuple | None
+    grids: tuple[str, ...]
+    error: str | None
+    smooth: bool | None
+
+    def config(self, subsystem: str):
+        """The study file's configuration (its subsystem must be SUBSYSTEM) or Table 2's row."""
+        if not self.study_file:
+            return search.default_config(subsystem)
+        cfg = search.load_config(self.study_file)
+        if cfg.subsystem != subsystem:
+            raise ValidationError(
+                f"--study-file {self.study_file}: subsystem = {cfg.subsystem!r}: "
+                f"expected {subsystem!r}"
+            )
+        return cfg
+
+    def overrides(self, subsystem: str, **own) -> dict:
+        """The keywords of ``StudyConfig.replace``: these options', a command's ``own``, then
+        the grids'. The library checks the keywords in this order and refuses the first bad
+        one: ``own`` keeps the order of the command's values."""
+        return dict(
+            accuracy=self.accuracy,
+            error=self.error,
+            smooth=self.smooth,
+            **own,
+            **_grid_overrides(subsystem, self.range_, self.grids),
+        )
+
+
+@dataclasses.dataclass(frozen=True)
+class RunOptions:
+    """Where a search is stored and how it runs: ``--db``, ``--study``, ``--executor``,
+    ``--scheduler``, ``--max-candidates``, ``--chunk-size``."""
+
+    db: str
+    study_name: str | None
+    executor: str
+    scheduler: str | None
+    max_candidates: int | None
+    chunk_size: int | None
+
+    def check(self) -> None:
+        """Refuse ``--executor dask`` without the scheduler's address."""
+        if self.executor == "dask" and not self.scheduler:
+            raise invalid(
+                "--scheduler",
+                self.scheduler,
+                "ADDRESS (e.g. tcp://host:8786) with --executor dask",
+            )
+
+
+def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), levels=False):
+    """Pre-flight (printed on stderr unless ``quiet``), then ``search.run_study`` behind a
+    progress bar (candidates/s, ETA); Ctrl-C says how to resume. Returns (study, plan)."""
+    db = run.db
+    search.check_study_name(cfg, db, run.study_name)
+    limit = search.DEFAULT_MAX_CANDIDATES if run.max_candidates is None else run.max_candidates
+    plan = search.make_plan(cfg, limit)
+    if not quiet:
+        for line in [*preflight, *plan.lines()]:
+            _say_err(escape(f"pre-flight: {line}"))
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),
@@ -665,88 +1144,67 @@ def _run_with_bar(cfg, db, study_name, plan, label: str, quiet: bool, levels: bo
             bar.update(task, completed=p.done, total=p.total, rate=p.rate, description=desc)
 
         try:
-            return search.run_study(cfg, db, study_name, progress=progress, plan=plan, **kw)
+            study = search.run_study(
+                cfg,
+                db,
+                run.study_name,
+                executor=run.executor,
+                scheduler=run.scheduler,
+                chunk_size=run.chunk_size,
+                progress=progress,
+                plan=plan,
+            )
         except KeyboardInterrupt:
             _say_err(
                 f"interrupted: every finished chunk is in {db}; run the same command to resume"
             )
             raise
+    return study, plan
 
 
 @cli.command()
-@click.argument("subsystem", type=click.Choice(["surge", "heading", "diving"]))
-@click.option("--accuracy", type=float, default=None, help="Grid step (Table 2's accuracy).")
-@click.option(
-    "--range", "range_text", default=None, help="LO:HI of the design parameters, e.g. 0:-40."
-)
+@click.argument("subsystem", type=Checked(SUBSYSTEM))
+@options("--accuracy", "--range")
 @click.option(
     "--enumerate",
     "mode",
     default=None,
-    type=click.Choice(["combinations", "product", "multiset"]),
+    type=declared("--enumerate"),
     help="Sets of distinct values, ordered tuples, or sets with repeats.",
 )
 @click.option(
     "--constraint",
     default=None,
-    type=click.Choice(["zero", "none"]),
-    help="zero: only eigenvalue sets with exactly one zero (default for SMC); none: all, refusals recorded.",
+    type=declared("--constraint"),
+    help="zero: only eigenvalue sets with exactly one zero (default for SMC); none: all, "
+    "refusals recorded.",
 )
-@click.option(
-    "--grid",
-    "grids",
-    multiple=True,
-    metavar="NAME=START:STOP:STEP",
-    help="Per-parameter grid (implies product) or an extra searched parameter (eta, phi, omega_o). Repeatable.",
-)
-@click.option(
-    "--error",
-    default=None,
-    type=click.Choice(["sum", "integral"]),
-    help="Ranking error: bare sum of |e| over the samples, or its integral (sum x dt).",
-)
-@click.option(
-    "--smooth/--raw",
-    default=None,
-    help="Track the smoothed or the raw reference (default: the study's).",
-)
-@click.option(
-    "--signal", default=None, help="schedule (Table 2), step, ramp, parabolic or sinusoid."
-)
-@click.option("--duration", default=None, type=float, help="Reference duration (s).")
-@click.option("--omega-o", default=None, type=float, help="Smoothing filter omega_o.")
-@click.option("--eta", default=None, type=float, help="SMC switching gain eta.")
-@click.option("--phi", default=None, type=float, help="SMC boundary layer phi.")
-@click.option(
-    "--desired",
-    default=None,
-    type=click.Choice(["paper", "feasible"]),
-    help="Heading desired state.",
-)
-@click.option("--dt", default=None, type=float, help="Controller sample interval (s).")
-@click.option(
-    "--vehicle",
-    "vehicle_file",
-    default=None,
-    type=click.Path(dir_okay=False),
-    help="Vehicle TOML file (default: the paper's BlueROV).",
-)
+@options("--grid", "--error", "--smooth", "--signal")
+@click.option("--duration", default=None, type=Checked(NUMBER), help="Reference duration (s).")
+@click.option("--omega-o", default=None, type=Checked(NUMBER), help="Smoothing filter omega_o.")
+@option("search --eta")
+@click.option("--phi", default=None, type=Checked(NUMBER), help="SMC boundary layer phi.")
+@option("--desired")
+@click.option("--dt", default=None, type=Checked(NUMBER), help="Controller sample interval (s).")
+@option("--vehicle")
 @click.option(
     "--refine",
     "refine",
     default=None,
-    type=float,
+    type=Checked(NUMBER),
     metavar="COARSE",
     help="Coarse-to-fine: complete grid at COARSE, refined down to --accuracy.",
 )
 @click.option(
     "--no-refine", is_flag=True, help="The complete grid at --accuracy (diving's default refines)."
 )
-@click.option("--keep", default=None, type=int, help="Refinement: best cells refined per level.")
+@click.option(
+    "--keep", default=None, type=Checked(INTEGER), help="Refinement: best cells refined per level."
+)
 @click.option(
     "--moves",
     default=None,
-    type=int,
+    type=Checked(INTEGER),
     help="Refinement: re-centrings per step while the best moves (default 3).",
 )
 @click.option(
@@ -754,36 +1212,21 @@ def _run_with_bar(cfg, db, study_name, plan, label: str, quiet: bool, levels: bo
     is_flag=True,
     help="Refinement: also run the complete fine grid and report the gap.",
 )
-@click.option(
-    "--study-file", default=None, type=click.Path(dir_okay=False), help="TOML study file."
-)
-@click.option(
-    "--db", default="auvtune.db", show_default=True, help="Results database (SQLite file)."
-)
-@click.option(
-    "--study", "study_name", default=None, help="Study name (default: subsystem and config hash)."
-)
-@click.option(
-    "--executor", default="local", show_default=True, type=click.Choice(["local", "dask"])
-)
-@click.option("--scheduler", default=None, help="dask scheduler address (with --executor dask).")
-@click.option(
+@options(
+    "--study-file",
+    "--db",
+    "--study",
+    "--executor",
+    "--scheduler",
     "--max-candidates",
-    default=None,
-    type=int,
-    help="Refuse grids larger than this (default 5,000,000).",
+    "--chunk-size",
+    "--json",
 )
-@click.option("--chunk-size", default=None, type=int, help="Candidates per chunk (commit unit).")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@gathered(opts=StudyOptions, run=RunOptions)
 def tune(
     subsystem,
-    accuracy,
-    range_text,
     mode,
     constraint,
-    grids,
-    error,
-    smooth,
     signal,
     duration,
     omega_o,
@@ -797,42 +1240,24 @@ def tune(
     keep,
     moves,
     verify,
-    study_file,
-    db,
-    study_name,
-    executor,
-    scheduler,
-    max_candidates,
-    chunk_size,
+    opts,
+    run,
     as_json,
 ):
-    """Brute-force search of SUBSYSTEM's design parameters (the paper's steps 1-11), stored in --db.
+    """Brute-force search of SUBSYSTEM's design parameters (the paper's steps 1-11), stored
+    in --db.
 
     Defaults are Table 2's rows. Running the same command again resumes the study.
     """
-    from . import search
-
-    cfg = _study_config(study_file, subsystem)
-    params, extra = _parse_grids(grids, subsystem)
+    check_sliding_mode(subsystem)
     if refine is not None and no_refine:
-        raise ValidationError(f"--refine = {refine:g} with --no-refine: expected one of them")
-    if executor == "dask" and not scheduler:
-        raise ValidationError(
-            "--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with --executor dask"
-        )
-    if subsystem == "surge" and (eta is not None or phi is not None):
-        raise ValidationError(
-            "--eta/--phi for surge: expected heading or diving (the PI has no eta, phi)"
-        )
-    over = dict(
-        accuracy=accuracy,
-        range=_parse_range(range_text, "--range") if range_text else None,
+        raise invalid("--refine", refine, "either --refine or --no-refine, not both")
+    run.check()
+    cfg = opts.config(subsystem)
+    over = opts.overrides(
+        subsystem,
         enumerate=mode,
         constraint=constraint,
-        params=params or None,
-        search=extra or None,
-        error=error,
-        smooth=smooth,
         signal=signal,
         duration=duration,
         omega_o=omega_o,
@@ -849,53 +1274,100 @@ def tune(
     cfg = cfg.replace(**over)
     if keep is not None or moves is not None or verify:
         cfg = cfg.replace(keep=keep, moves=moves, verify=True if verify else None)
-    search.check_study_name(cfg, db, study_name)
-    plan = search.make_plan(cfg, max_candidates or search.DEFAULT_MAX_CANDIDATES)
-    if not as_json:
-        for line in plan.lines():
-            _say_err(_esc(f"pre-flight: {line}"))
-    study = _run_with_bar(
-        cfg,
-        db,
-        study_name,
-        plan,
-        subsystem,
-        as_json,
-        levels=True,
-        executor=executor,
-        scheduler=scheduler,
-        chunk_size=chunk_size,
-    )
-    summary = study.summary()
+    check_smoothing(cfg.reference.smooth)
+    check_samples(cfg.reference.signal, cfg.reference.duration, cfg.settings.dt)
+    study, plan = _run_search(cfg, run, label=subsystem, quiet=as_json, levels=True)
     if as_json:
-        emit_json({**summary, "db": str(db), "preflight": plan.as_dict()})
+        emit_json({**study.summary(), "db": str(run.db), "preflight": plan.as_dict()})
         return
     _print_study(study, 10)
-    run = study.stats
-    ev = max(run["evaluated"], 1)
+    stats = study.stats
+    ev = max(stats["evaluated"], 1)
+
+    def rate(seconds):
+        return f"{ev / max(seconds, 1e-9):,.0f}/s"
+
     _say(
-        f"this run: {run['evaluated']:,} candidates in {run['seconds']:.2f} s "
-        f"({run['evaluated'] / max(run['seconds'], 1e-9):,.0f}/s; design {ev / max(run['design_s'], 1e-9):,.0f}/s, "
-        f"simulation {ev / max(run['simulate_s'], 1e-9):,.0f}/s, storage {ev / max(run['storage_s'], 1e-9):,.0f}/s)"
-        f"; study {study.name!r} in {db}"
+        f"this run: {stats['evaluated']:,} candidates in {stats['seconds']:.2f} s "
+        f"({stats['evaluated'] / max(stats['seconds'], 1e-9):,.0f}/s; "
+        f"design {rate(stats['design_s'])}, simulation {rate(stats['simulate_s'])}, "
+        f"storage {rate(stats['storage_s'])}); study {study.name!r} in {run.db}"
     )
+
+
+#: Columns of ``results --csv`` after the parameters' (``pcols``).
+CSV_EXTRAS = ("eta", "phi", "omega_o")
+CSV_FIGURES = ("sae", "iae", "responsiveness", "normalised_responsiveness", "excluded_samples")
+CSV_THRUST = ("thrust_peak", "thrust_tv", "thrust_int_sq")
+
+
+def _csv_rows(studies, level, same: bool, width: int):
+    """Every trial of ``studies`` as a row of ``results --csv``."""
+
+    def blank(v):
+        return "" if v is None else v
+
+    for s in studies:
+        pad = [] if same else [""] * (width - len(s.config.names)) + [" ".join(s.config.names)]
+        for tr in s.trials(level):
+            yield [
+                s.name,
+                tr.level,
+                tr.index,
+                *tr.params,
+                *pad,
+                *[tr.extras.get(x, "") for x in CSV_EXTRAS],
+                *[blank(getattr(tr, f)) for f in CSV_FIGURES],
+                tr.status,
+                tr.reason or "",
+                *[blank(getattr(tr, f)) for f in CSV_THRUST],
+            ]
+
+
+def _export_csv(path, studies, level) -> int:
+    """``results --csv``: one header (the parameters' own names, or p1..p4 and a names column
+    when the studies differ), every trial; returns the rows written."""
+    same = len({s.config.names for s in studies}) == 1
+    width = max(len(s.config.names) for s in studies)
+    pcols = (
+        list(studies[0].config.names) if same else [f"p{j + 1}" for j in range(width)] + ["names"]
+    )
+    header = [
+        "study",
+        "level",
+        "index",
+        *pcols,
+        *CSV_EXTRAS,
+        *CSV_FIGURES,
+        "status",
+        "reason",
+        *CSV_THRUST,
+    ]
+    return _write_csv(path, header, _csv_rows(studies, level, same, width))
+
+
+def _check_level(studies, level: int | None) -> None:
+    """Refuse a --level that a study does not have, naming the levels it has."""
+    if level is None:
+        return
+    for s in studies:
+        have = [lv.level for lv in s.levels]
+        if level not in have:
+            levels = ", ".join(map(str, have)) if have else "none"
+            raise invalid("--level", level, f"a level of study {s.name!r} (it has: {levels})")
 
 
 @cli.command()
 @click.option("--db", required=True, help="Results database written by `auvtune tune`.")
+@options(option("--study", help="Study name (default: every study in the database)."), "--top")
 @click.option(
-    "--study",
-    "study_name",
-    default=None,
-    help="Study name (default: every study in the database).",
+    "--level", default=None, type=declared("--level"), help="Only this refinement level."
 )
-@click.option("--top", "k", default=10, show_default=True, type=int, help="How many to rank.")
-@click.option("--level", default=None, type=int, help="Only this refinement level.")
 @click.option(
     "--csv",
     "csv_file",
     default=None,
-    type=click.Path(dir_okay=False),
+    type=OutputPath(),
     help="Export every trial here.",
 )
 @click.option(
@@ -906,88 +1378,20 @@ def tune(
 @click.option(
     "--effort",
     default=None,
-    type=click.Choice(["int_sq", "tv"]),
-    help="Effort of --pareto: integral of f^2 or total variation (default: the study's, else int_sq).",
+    type=declared("--effort"),
+    help="Effort of --pareto: integral of f^2 or total variation (default: the study's, else "
+    "int_sq).",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def results(db, study_name, k, level, csv_file, pareto, effort, as_json):
     """Rank a study's candidates ascending by error (step 11) and export its trials."""
-    from . import search
-
-    if k < 1:
-        raise ValidationError(f"--top = {k}: expected a positive integer")
     studies = [search.load_study(db, study_name)] if study_name else search.list_studies(db)
     if not studies:
         raise ValidationError(
             f"--db = {db!r}: no study: expected a database written by `auvtune tune`"
         )
-    if csv_file:
-        n = 0
-        # one header: the parameters' own names, or p1..p4 and a names column when studies differ
-        same = len({s.config.names for s in studies}) == 1
-        width = max(len(s.config.names) for s in studies)
-        pcols = (
-            list(studies[0].config.names)
-            if same
-            else [f"p{j + 1}" for j in range(width)] + ["names"]
-        )
-        with open(csv_file, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(
-                [
-                    "study",
-                    "level",
-                    "index",
-                    *pcols,
-                    "eta",
-                    "phi",
-                    "omega_o",
-                    "sae",
-                    "iae",
-                    "responsiveness",
-                    "normalised_responsiveness",
-                    "excluded_samples",
-                    "status",
-                    "reason",
-                    "thrust_peak",
-                    "thrust_tv",
-                    "thrust_int_sq",
-                ]
-            )
-            for s in studies:
-                pad = (
-                    []
-                    if same
-                    else [""] * (width - len(s.config.names)) + [" ".join(s.config.names)]
-                )
-                for tr in s.trials(level):
-                    w.writerow(
-                        [
-                            s.name,
-                            tr.level,
-                            tr.index,
-                            *tr.params,
-                            *pad,
-                            *[tr.extras.get(x, "") for x in ("eta", "phi", "omega_o")],
-                            *[
-                                "" if v is None else v
-                                for v in (
-                                    tr.sae,
-                                    tr.iae,
-                                    tr.responsiveness,
-                                    tr.normalised_responsiveness,
-                                    tr.excluded_samples,
-                                )
-                            ],
-                            tr.status,
-                            tr.reason or "",
-                            *[
-                                "" if v is None else v
-                                for v in (tr.thrust_peak, tr.thrust_tv, tr.thrust_int_sq)
-                            ],
-                        ]
-                    )
-                    n += 1
+    _check_level(studies, level)
+    n = _export_csv(csv_file, studies, level) if csv_file else 0
     if as_json:
         emit_json(
             {
@@ -1016,9 +1420,6 @@ def results(db, study_name, k, level, csv_file, pareto, effort, as_json):
 
 
 # ---- identify / experiment (sysid) ----
-SYSID_MODELS = ("surge", "heave", "roll", "pitch", "yaw", "heading", "diving")
-
-
 def _sysid_pairs(items, option: str, parse) -> dict:
     """``NAME=VALUE`` options (repeatable, or comma-separated) into a dict."""
     out = {}
@@ -1028,47 +1429,45 @@ def _sysid_pairs(items, option: str, parse) -> dict:
                 continue
             name, eq, value = part.partition("=")
             if not eq or not name.strip():
-                raise ValidationError(f"{option} {part!r}: expected NAME=VALUE")
-            out[name.strip()] = parse(value.strip(), f"{option} {part!r}")
+                raise invalid(option, part, "NAME=VALUE")
+            out[name.strip()] = parse(value.strip(), f"{option} {name.strip()}")
     return out
 
 
-def _sysid_float(text: str, where: str) -> float:
-    try:
-        return float(text)
-    except ValueError:
-        raise ValidationError(f"{where}: expected a number") from None
+def _sysid_number(text: str, field: str) -> float:
+    """A number for the identification to check (it names the parameter when it refuses)."""
+    return check(field, _read(text, NUMBER), NUMBER)
 
 
-def _sysid_range(text: str, where: str) -> tuple[float, float]:
+def _sysid_range(text: str, field: str) -> tuple[float, float]:
+    """``LOWER:UPPER``; an empty side (or -inf, inf) leaves it open."""
     lo, colon, hi = text.partition(":")
     if not colon:
-        raise ValidationError(f"{where}: expected NAME=LOWER:UPPER (e.g. N_rdot=-5:5)")
+        raise invalid(field, text, "LOWER:UPPER (e.g. N_rdot=-5:5)")
     return (
-        float("-inf") if lo.strip() in ("", "-inf") else _sysid_float(lo, where),
-        float("inf") if hi.strip() in ("", "inf") else _sysid_float(hi, where),
+        float("-inf") if lo.strip() in ("", "-inf") else _sysid_number(lo, field),
+        float("inf") if hi.strip() in ("", "inf") else _sysid_number(hi, field),
     )
 
 
 @cli.command("experiment")
-@click.option(
-    "--model", required=True, type=click.Choice(SYSID_MODELS), help="Table 1 row to excite."
+@options(
+    "--model",
+    option(
+        "--vehicle",
+        help="The true vehicle (default: the paper's BlueROV, Table 1's final estimates).",
+    ),
 )
+@click.option("--excitation", default="prbs", show_default=True, type=declared("--excitation"))
 @click.option(
-    "--vehicle",
-    "vehicle_file",
+    "--duration",
     default=None,
-    type=click.Path(dir_okay=False),
-    help="The true vehicle (default: the paper's BlueROV, Table 1's final estimates).",
+    type=Checked(NUMBER),
+    help="Seconds (default: the model's, 120).",
 )
 @click.option(
-    "--excitation",
-    default="prbs",
-    show_default=True,
-    type=click.Choice(["steps", "prbs", "multisine"]),
+    "--rate", default=50.0, show_default=True, type=Checked(NUMBER), help="Sampling rate (Hz)."
 )
-@click.option("--duration", default=None, type=float, help="Seconds (default: the model's, 120).")
-@click.option("--rate", default=50.0, show_default=True, type=float, help="Sampling rate (Hz).")
 @click.option(
     "--noise",
     default="realistic",
@@ -1076,13 +1475,19 @@ def _sysid_range(text: str, where: str) -> tuple[float, float]:
     help="Sensor noise std: 'realistic' (0.01 m/s, 0.01 rad/s, 0.5 deg, 1 cm), one number in SI "
     "units for every output, or OUTPUT=STD,...",
 )
-@click.option("--seed", default=0, show_default=True, type=int, help="Seeds excitation and noise.")
+@click.option(
+    "--seed",
+    default=0,
+    show_default=True,
+    type=Checked(INTEGER),
+    help="Seeds excitation and noise.",
+)
 @click.option(
     "--inputs",
     "inputs_kind",
     default="forces",
     show_default=True,
-    type=click.Choice(["forces", "thrusts", "pwm"]),
+    type=declared("--inputs"),
     help="Log generalised forces, thrusts f1..f5 or T200 PWM pwm1..pwm5 (whole microseconds).",
 )
 @click.option(
@@ -1092,10 +1497,10 @@ def _sysid_range(text: str, where: str) -> tuple[float, float]:
     "--out",
     "out_file",
     required=True,
-    type=click.Path(dir_okay=False),
+    type=OutputPath(),
     help="The log CSV to write.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def experiment_cmd(
     model,
     vehicle_file,
@@ -1109,11 +1514,9 @@ def experiment_cmd(
     out_file,
     as_json,
 ):
-    """Write a synthetic log of MODEL: excitation, simulation, sensor noise (test identifiability first)."""
-    from . import sysid
-    from .sysid import write_log
-    from .vehicle import load_vehicle
-
+    """Write a synthetic log of MODEL: excitation, simulation, sensor noise (test
+    identifiability first)."""
+    amplitude = _sysid_pairs(amplitude, "--amplitude", _sysid_number)
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
     exp = sysid.experiment(
@@ -1124,13 +1527,13 @@ def experiment_cmd(
         rate=rate,
         noise=noise,
         seed=seed,
-        amplitude=_sysid_pairs(amplitude, "--amplitude", _sysid_float),
+        amplitude=amplitude,
         pwm=inputs_kind == "pwm",
     )
     tr = exp.truth
     comments = [
-        f"auvtune experiment: model {m.name} ({m.title}), {excitation}, {exp.samples} samples at {rate:g} Hz, "
-        f"seed {seed}",
+        f"auvtune experiment: model {m.name} ({m.title}), {excitation}, {exp.samples} samples "
+        f"at {rate:g} Hz, seed {seed}",
         f"vehicle: {v.name} ({v.source}); inputs {', '.join(m.inputs)} amplitude "
         + ", ".join(f"{k} = {a:g}" for k, a in tr["amplitude"].items()),
         "sensor noise std: " + ", ".join(f"{k} = {s:g}" for k, s in tr["noise_std"].items()),
@@ -1140,7 +1543,9 @@ def experiment_cmd(
         comments.append(
             "model assumptions: " + ", ".join(f"{k} = {val:g}" for k, val in m.overrides.items())
         )
-    write_log(out_file, exp, inputs=inputs_kind, forces=m.inputs, vehicle=v, comments=comments)
+    sysid.write_log(
+        out_file, exp, inputs=inputs_kind, forces=m.inputs, vehicle=v, comments=comments
+    )
     info = {
         "out": out_file,
         "model": m.name,
@@ -1164,14 +1569,12 @@ def experiment_cmd(
 
 @cli.command("identify")
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
-@click.option(
-    "--model", required=True, type=click.Choice(SYSID_MODELS), help="Table 1 row to fit."
-)
+@option("--model", help="Table 1 row to fit.")
 @click.option(
     "--method",
     default="both",
     show_default=True,
-    type=click.Choice(["sim", "pem", "both"]),
+    type=declared("identify --method"),
     help="sim: simulation error (nlgreyest-like); pem: k-step prediction error (pem-like).",
 )
 @click.option(
@@ -1198,28 +1601,31 @@ def experiment_cmd(
     metavar="NAME=VALUE",
     help="Starting value of a free parameter, or the value of a fixed one.",
 )
+@option("--vehicle", help="Values of the parameters not freed (default: the paper's BlueROV).")
 @click.option(
-    "--vehicle",
-    "vehicle_file",
+    "--horizon",
+    default=1,
+    show_default=True,
+    type=Checked(INTEGER),
+    help="pem prediction horizon (samples).",
+)
+@click.option(
+    "--dt", default=None, type=Checked(NUMBER), help="Grid interval for joining topic files (s)."
+)
+@click.option(
+    "--max-gap",
     default=None,
-    type=click.Path(dir_okay=False),
-    help="Values of the parameters not freed (default: the paper's BlueROV).",
-)
-@click.option(
-    "--horizon", default=1, show_default=True, type=int, help="pem prediction horizon (samples)."
-)
-@click.option("--dt", default=None, type=float, help="Grid interval for joining topic files (s).")
-@click.option(
-    "--max-gap", default=None, type=float, help="Split the log at gaps longer than this (s)."
+    type=Checked(NUMBER),
+    help="Split the log at gaps longer than this (s).",
 )
 @click.option(
     "--out",
     "out_file",
     default=None,
-    type=click.Path(dir_okay=False),
+    type=OutputPath(),
     help="Write the identified vehicle TOML (with provenance) here.",
 )
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def identify_cmd(
     logs,
     model,
@@ -1235,16 +1641,13 @@ def identify_cmd(
     out_file,
     as_json,
 ):
-    """Estimate MODEL's parameters from LOGS (CSV files or directories of topic CSVs, one per experiment)."""
-    from rich.markup import escape
-
-    from . import sysid
-    from .sysid import load_experiments
-    from .vehicle import load_vehicle
-
+    """Estimate MODEL's parameters from LOGS (CSV files or directories of topic CSVs, one per
+    experiment)."""
+    bounds = _sysid_pairs(bounds, "--bound", _sysid_range)
+    initial = _sysid_pairs(initial, "--initial", _sysid_number)
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
-    exps = load_experiments(
+    exps = sysid.load_experiments(
         list(logs), list(maps), outputs=m.outputs, dt=dt, max_gap=max_gap, vehicle=v
     )
     free_list = [p.strip() for item in free for p in item.split(",") if p.strip()] or None
@@ -1255,8 +1658,8 @@ def identify_cmd(
         free=free_list,
         vehicle=v,
         horizon=horizon,
-        bounds=_sysid_pairs(bounds, "--bound", _sysid_range),
-        initial=_sysid_pairs(initial, "--initial", _sysid_float),
+        bounds=bounds,
+        initial=initial,
     )
     written = None
     if out_file:
@@ -1272,8 +1675,15 @@ def identify_cmd(
             }
         )
         return
+    _print_identification(res, m, len(exps))
+    if written:
+        console.print(f"wrote {written}")
+
+
+def _print_identification(res: dict, m, n_experiments: int) -> None:
+    """Table 1's row, the estimates with their intervals and the fit of one identification."""
     row = sysid.table1_row(res)
-    t = Table(title=f"Table 1 row: {escape(m.title)} ({len(exps)} experiment(s))")
+    t = Table(title=f"Table 1 row: {escape(m.title)} ({n_experiments} experiment(s))")
     for c in (
         "Motion",
         "Initial guessed values",
@@ -1344,51 +1754,18 @@ def identify_cmd(
             for meth in res["methods"]
         )
     )
-    if written:
-        console.print(f"wrote {written}")
 
 
 # ---- realistic vehicle / robust ----
-def _thrusters_option(text, vehicle):
-    """``--thrusters``: 'ideal', 't200' or a TOML file with [thruster_model]; None: the vehicle file's, else t200."""
-    from .thrusters import default_model, load_model
-
-    if text is None:
-        return (
-            vehicle if vehicle.thrusters is not None else vehicle.with_thrusters(default_model())
-        )
-    if text == "ideal":
-        return vehicle.with_thrusters(None)
-    return vehicle.with_thrusters(load_model(text))
-
-
-def _print_pareto(study, effort=None, level=None) -> None:
-    """The Pareto front of error against thrust effort, ascending error."""
-    front = study.pareto(effort, level)
-    eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
-    label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
-    head = _param_cells(study, front[0])[0] if front else "parameters"
-    rows = [
-        [
-            _esc(_param_cells(study, tr)[1]),
-            f"{tr.error:.6g}",
-            f"{tr.thrust_int_sq if eff == 'int_sq' else tr.thrust_tv:.6g}",
-            "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}",
-            "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}",
-        ]
-        for tr in front
-    ]
-    t = _table(
-        f"{study.name}: Pareto front, error against thrust effort ({len(front)} candidates)",
-        [head, "error", f"effort: {label}", "peak |f| N", "R_t %"],
-        rows,
-        left=head,
-    )
-    console.print(t)
+def _thrusters_line(v) -> str:
+    m = v.thrusters
+    if m is None:
+        return "ideal"
+    return f"{m.curve or 'custom'}, lag {m.lag:g} s, {m.allocation} allocation"
 
 
 @cli.command("robust")
-@click.argument("subsystem", type=click.Choice(["surge", "heading", "diving"]))
+@click.argument("subsystem", type=Checked(SUBSYSTEM))
 @click.option(
     "--scenarios",
     default="realistic",
@@ -1399,73 +1776,50 @@ def _print_pareto(study, effort=None, level=None) -> None:
     "--statistic",
     default="mean",
     show_default=True,
-    type=click.Choice(["mean", "worst", "percentile"]),
+    type=declared("--statistic"),
     help="Rank by the mean, the worst case or a percentile of the error over the scenarios.",
 )
 @click.option(
     "--percentile",
     default=90.0,
     show_default=True,
-    type=float,
+    type=Checked(NUMBER),
     help="With --statistic percentile.",
 )
 @click.option(
     "--effort",
     default="int_sq",
     show_default=True,
-    type=click.Choice(["int_sq", "tv"]),
+    type=declared("--effort"),
     help="Second objective of the Pareto front: integral of f^2 or total variation.",
 )
-@click.option(
-    "--thrusters",
-    default=None,
-    help="'t200', 'ideal' or a TOML file with [thruster_model] (default: the vehicle file's, else t200).",
-)
-@click.option(
+@options(
+    option("--thrusters", help=f"{THRUSTERS_HELP}, else t200)."),
     "--vehicle",
-    "vehicle_file",
-    default=None,
-    type=click.Path(dir_okay=False),
-    help="Vehicle TOML file (default: the paper's BlueROV).",
+    "--accuracy",
+    "--range",
+    option(
+        "--grid",
+        help="Per-parameter grid or an extra searched parameter (eta, phi, omega_o). Repeatable.",
+    ),
+    option("--error", help="Error measure."),
+    option("--smooth", help="Track the smoothed or the raw reference."),
+    "search --eta",
+    option(
+        "--study-file",
+        help="TOML study file (its [robust] table, if any, wins over --scenarios, --statistic "
+        "and --effort).",
+    ),
+    "--db",
+    "--study",
+    option("--max-candidates", help="Refuse grids larger than this."),
+    option("--chunk-size", help="Candidates per chunk (each runs every scenario)."),
+    "--executor",
+    "--scheduler",
+    "--top",
+    "--json",
 )
-@click.option("--accuracy", type=float, default=None, help="Grid step (Table 2's accuracy).")
-@click.option(
-    "--range", "range_text", default=None, help="LO:HI of the design parameters, e.g. 0:-40."
-)
-@click.option(
-    "--grid",
-    "grids",
-    multiple=True,
-    metavar="NAME=START:STOP:STEP",
-    help="Per-parameter grid or an extra searched parameter (eta, phi, omega_o). Repeatable.",
-)
-@click.option(
-    "--error", default=None, type=click.Choice(["sum", "integral"]), help="Error measure."
-)
-@click.option("--smooth/--raw", default=None, help="Track the smoothed or the raw reference.")
-@click.option("--eta", default=None, type=float, help="SMC switching gain eta.")
-@click.option(
-    "--study-file",
-    default=None,
-    type=click.Path(dir_okay=False),
-    help="TOML study file (its [robust] table, if any, wins over --scenarios/--statistic/--effort).",
-)
-@click.option(
-    "--db", default="auvtune.db", show_default=True, help="Results database (SQLite file)."
-)
-@click.option(
-    "--study", "study_name", default=None, help="Study name (default: subsystem and config hash)."
-)
-@click.option("--max-candidates", default=None, type=int, help="Refuse grids larger than this.")
-@click.option(
-    "--chunk-size", default=None, type=int, help="Candidates per chunk (each runs every scenario)."
-)
-@click.option(
-    "--executor", default="local", show_default=True, type=click.Choice(["local", "dask"])
-)
-@click.option("--scheduler", default=None, help="dask scheduler address (with --executor dask).")
-@click.option("--top", "k", default=10, show_default=True, type=int, help="How many to rank.")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@gathered(opts=StudyOptions, run=RunOptions)
 def robust_cmd(
     subsystem,
     scenarios,
@@ -1474,19 +1828,9 @@ def robust_cmd(
     effort,
     thrusters,
     vehicle_file,
-    accuracy,
-    range_text,
-    grids,
-    error,
-    smooth,
     eta,
-    study_file,
-    db,
-    study_name,
-    max_candidates,
-    chunk_size,
-    executor,
-    scheduler,
+    opts,
+    run,
     k,
     as_json,
 ):
@@ -1497,69 +1841,32 @@ def robust_cmd(
     its error; the ranking and the Pareto front of error against thrust effort
     are printed. Defaults: Table 2's grid, the packaged 32 scenarios, T200 thrusters.
     """
-    import dataclasses
-
-    from . import search
-    from .scenarios import RobustSpec, load_scenarios
-    from .vehicle import load_vehicle
-
-    if k < 1:
-        raise ValidationError(f"--top = {k}: expected a positive integer")
-    cfg = _study_config(study_file, subsystem)
-    if subsystem == "surge" and eta is not None:
-        raise ValidationError("--eta for surge: expected heading or diving (the PI has no eta)")
-    params, extra = _parse_grids(grids, subsystem)
-    veh = load_vehicle(vehicle_file) if vehicle_file else cfg.vehicle
+    check_sliding_mode(subsystem)
+    run.check()
+    cfg = opts.config(subsystem)
     rs = cfg.robust or RobustSpec(
         load_scenarios(scenarios), statistic=statistic, percentile=percentile, effort=effort
     )
     cfg = cfg.replace(
-        accuracy=accuracy,
-        range=_parse_range(range_text, "--range") if range_text else None,
-        params=params or None,
-        search=extra or None,
-        error=error,
-        smooth=smooth,
-        eta=eta,
-        vehicle=_thrusters_option(thrusters, veh),
-        robust=rs,
-    )
-    cfg = dataclasses.replace(
-        cfg, table2=None
-    )  # Table 2's figures are the ideal vehicle's, not this study's
-    search.check_study_name(cfg, db, study_name)
-    plan = search.make_plan(cfg, max_candidates or search.DEFAULT_MAX_CANDIDATES)
-    if not as_json:
-        _say_err(
-            _esc(
-                f"pre-flight: {rs.scenarios.size} scenarios per candidate ({rs.scenarios.name}), ranked by "
-                f"the {rs.label} of the error; thrusters: "
-                + (
-                    "ideal"
-                    if cfg.vehicle.thrusters is None
-                    else f"{cfg.vehicle.thrusters.curve or 'custom'}, lag {cfg.vehicle.thrusters.lag:g} s, "
-                    f"{cfg.vehicle.thrusters.allocation} allocation"
-                )
-            )
+        **opts.overrides(
+            subsystem,
+            eta=eta,
+            vehicle=vehicle_option(vehicle_file, thrusters, default=cfg.vehicle, fallback="t200"),
+            robust=rs,
         )
-        for line in plan.lines():
-            _say_err(_esc(f"pre-flight: {line}"))
-    study = _run_with_bar(
-        cfg,
-        db,
-        study_name,
-        plan,
-        f"{subsystem} robust",
-        as_json,
-        chunk_size=chunk_size,
-        executor=executor,
-        scheduler=scheduler,
     )
+    # Table 2's figures are the ideal vehicle's, not this study's
+    cfg = dataclasses.replace(cfg, table2=None)
+    scen = (
+        f"{rs.scenarios.size} scenarios per candidate ({rs.scenarios.name}), ranked by the "
+        f"{rs.label} of the error; thrusters: {_thrusters_line(cfg.vehicle)}"
+    )
+    study, _ = _run_search(cfg, run, label=f"{subsystem} robust", quiet=as_json, preflight=[scen])
     if as_json:
         emit_json(
             {
                 **study.summary(),
-                "db": str(db),
+                "db": str(run.db),
                 "statistic": rs.statistic,
                 "scenarios": rs.scenarios.size,
                 "pareto": [t.as_dict() for t in study.pareto()],
@@ -1569,7 +1876,8 @@ def robust_cmd(
     _print_study(study, k)
     _print_pareto(study)
     _say(
-        f"study {study.name!r} in {db}: `auvtune results --db {db} --study {study.name} --pareto` shows it again"
+        f"study {study.name!r} in {run.db}: `auvtune results --db {run.db} --study {study.name} "
+        "--pareto` shows it again"
     )
 
 
@@ -1580,12 +1888,9 @@ def scenarios_grp():
 
 @scenarios_grp.command("show")
 @click.argument("file", required=False, default="realistic")
-@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@option("--json")
 def scenarios_show(file, as_json):
     """Print a scenario set (default: the packaged 'realistic' one) scenario by scenario."""
-    from .scenarios import load_scenarios
-    from .vehicle import default_vehicle
-
     s = load_scenarios(file)
     rows = s.table(default_vehicle())
     if as_json:
@@ -1601,12 +1906,12 @@ def scenarios_show(file, as_json):
         t.add_row(
             str(r["scenario"]),
             str(r["vehicle_sample"]),
-            _esc(r["disturbance"]),
-            _esc(r["disturbance_detail"]),
+            escape(r["disturbance"]),
+            escape(r["disturbance_detail"]),
         )
     console.print(t)
     if s.description:
-        _say(_esc(s.description))
+        _say(escape(s.description))
 
 
 def main(argv=None) -> None:

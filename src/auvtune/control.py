@@ -33,7 +33,6 @@ DEFAULT_ETA = 1.0
 DEFAULT_PHI = 1.0
 
 
-
 class Status(enum.IntEnum):
     """Outcome of one candidate: the one definition of the codes.
 
@@ -51,10 +50,6 @@ class Status(enum.IntEnum):
         """``"ok"``, ``"design-failed"`` or ``"diverged"`` (the store's and the CLI's spelling)."""
         return self.name.lower().replace("_", "-")
 
-
-# The members under their old names: the search, robust and report code compares with them.
-OK, DESIGN_FAILED, DIVERGED = Status.OK, Status.DESIGN_FAILED, Status.DIVERGED
-STATUS_NAMES = {s: s.text for s in Status}  # TEMPORARY
 
 # Degeneracy thresholds (docs/model.md): recorded with every study.
 ZERO_TOL = 1e-12  # |lambda| below this counts as the required zero eigenvalue

@@ -23,16 +23,15 @@ import numpy as np
 
 from . import kernels as kn
 from .allocation import allocation_matrix
-from .control import DEFAULT_ETA, DEFAULT_PHI, DIVERGED, OK, STATUS_NAMES, PIDesign, SMCDesign
+from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, Status
 from .dynamics import FORCE_AXIS, FULL_STATE, STATE_NAMES, TRACKED, thruster_matrix
 from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
-from .thrusters import ThrusterModel, kernel_arrays
-from .vehicle import Vehicle, vehicle_to_array
+from .thrusters import N_THRUSTERS, ThrusterModel, default_model
+from .vehicle import Vehicle
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
-DIST_AXES = ("u", "v", "w", "p", "q", "r")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +50,7 @@ class Settings:
     epsilon : float
         Eq. (10) exclusion threshold as a fraction of max |d|.
     desired : {"paper", "feasible"}
-        Desired state of the heading SMC (docs/model.md).
+        Desired state of the heading and diving SMC (docs/model.md).
     """
 
     dt: float = 0.01
@@ -102,7 +101,7 @@ class BatchResult:
 
     def _chan(self, col):
         a = self.acc[:, :, col].copy()
-        a[self.status != OK] = np.nan if col != kn.ACC_RCNT else 0
+        a[self.status != Status.OK] = np.nan if col != kn.ACC_RCNT else 0
         return a
 
     def _squeeze(self, a):
@@ -112,7 +111,7 @@ class BatchResult:
     def sae(self) -> np.ndarray:
         """Bare sum of |d - a| over the samples (inf when not ok)."""
         a = self.acc[:, :, kn.ACC_SAE].copy()
-        a[self.status != OK] = np.inf
+        a[self.status != Status.OK] = np.inf
         return self._squeeze(a)
 
     @property
@@ -144,9 +143,9 @@ class BatchResult:
 
     @property
     def saturated_samples(self) -> np.ndarray:
-        """Samples whose demanded force the thrust limits cut, per channel (0 with ideal thrusters)."""
+        """Samples whose demanded force the thrust limits cut, per channel (0: ideal thrusters)."""
         a = self.acc[:, :, kn.ACC_SAT].copy()
-        a[self.status != OK] = np.nan
+        a[self.status != Status.OK] = np.nan
         return self._squeeze(a)
 
     @property
@@ -156,7 +155,7 @@ class BatchResult:
 
     @property
     def status_names(self) -> list[str]:
-        return [STATUS_NAMES[int(s)] for s in self.status]
+        return [Status(int(s)).text for s in self.status]
 
     def summary(self, i: int = 0, channel: int | None = None) -> dict:
         """Figures of candidate ``i`` as plain Python values (for JSON)."""
@@ -166,7 +165,7 @@ class BatchResult:
             return float(a[i] if a.ndim == 1 else a[i, c])
 
         return {
-            "status": STATUS_NAMES[int(self.status[i])],
+            "status": Status(int(self.status[i])).text,
             "sae": pick(self.sae),
             "iae": pick(self.iae),
             "responsiveness": pick(self.responsiveness),
@@ -220,16 +219,25 @@ def _real(rf: int):
     return True if rf else None
 
 
-def _launch(kernel, work: int, *args) -> None:
-    """Call a kernel, on one thread when the batch is small (same code, same numbers).
+def _flat(a) -> list:
+    """The kernel parameters of an argument: a group's fields in order (nested groups too).
 
     Every array goes in writeable and C-contiguous: numba compiles one version
     per argument type, and a read-only view (``np.broadcast_to``, a frozen
     scenario array) is another type, i.e. another full compile of the kernel.
     """
-    args = tuple(
-        np.require(a, requirements=("C", "W")) if isinstance(a, np.ndarray) else a for a in args
-    )
+    if isinstance(a, tuple):  # an argument group (kernels.PI, kernels.Plant, ...)
+        return [x for field in a for x in _flat(field)]
+    if isinstance(a, np.ndarray):
+        return [np.require(a, requirements=("C", "W"))]
+    return [a]
+
+
+def _launch(kernel, work: int, *groups) -> None:
+    """Call a kernel with the fields of its argument groups, on one thread when the batch is
+    small (same code, same numbers)."""
+    args = [x for g in groups for x in _flat(g)]
+    assert len(args) == kernel.py_func.__code__.co_argcount, "groups do not match the kernel"
     n = numba.get_num_threads()
     if work >= SERIAL_BELOW or n == 1:
         kernel(*args)
@@ -268,10 +276,51 @@ def _index(idx, N, R, what):
     return idx
 
 
-def _vehicles(vehicle, vehicles, veh_idx, N):
-    """Vehicle parameter rows: one vehicle, or per-candidate vehicles (uncertainty, identification)."""
+def vehicle_rows(vehicles) -> np.ndarray:
+    """The kernels' parameter rows of a sequence of vehicles: shape (V, len(kernels.P_NAMES)).
+
+    Row ``j`` holds ``vehicles[j]``'s parameters in the order of
+    :data:`auvtune.kernels.P_NAMES` (:class:`auvtune.kernels.Plant`): the
+    effective masses and inertias (``m_u`` = m - X_udot ...), the damping and
+    coupling coefficients, and ``Wzb`` = W z_b. The ``vehicles`` keyword of the
+    ``simulate_*`` functions takes these rows or the vehicles themselves.
+    """
+    rows = np.empty((len(vehicles), len(kn.P_NAMES)))
+    for j, v in enumerate(vehicles):
+        eff = v.effective
+        values = {
+            "m_u": eff["m - X_udot"],
+            "X_u": v.X_u,
+            "X_uu": v.X_uu,
+            "m_v": eff["m - Y_vdot"],
+            "Y_v": v.Y_v,
+            "Y_vv": v.Y_vv,
+            "Y_r": v.Y_r,
+            "m_w": eff["m - Z_wdot"],
+            "Z_w": v.Z_w,
+            "Z_ww": v.Z_ww,
+            "Z_q": v.Z_q,
+            "I_xe": eff["I_x - K_pdot"],
+            "K_p": v.K_p,
+            "K_pp": v.K_pp,
+            "I_ye": eff["I_y - M_qdot"],
+            "M_q": v.M_q,
+            "M_qq": v.M_qq,
+            "M_w": v.M_w,
+            "I_ze": eff["I_z - N_rdot"],
+            "N_r": v.N_r,
+            "N_rr": v.N_rr,
+            "N_v": v.N_v,
+            "Wzb": v.W * v.z_b,
+        }
+        rows[j] = [values[n] for n in kn.P_NAMES]
+    return rows
+
+
+def _plant(vehicle, vehicles, veh_idx, N) -> kn.Plant:
+    """The vehicle rows: one vehicle, or per-candidate vehicles (uncertainty, identification)."""
     if vehicles is None:
-        rows = vehicle_to_array(vehicle)[None]
+        rows = vehicle_rows([vehicle])
     elif isinstance(vehicles, np.ndarray):
         rows = np.ascontiguousarray(vehicles, dtype=np.float64)
         if rows.ndim != 2 or rows.shape[1] != len(kn.P_NAMES):
@@ -279,17 +328,83 @@ def _vehicles(vehicle, vehicles, veh_idx, N):
                 f"vehicles array shape {rows.shape}: expected (V, {len(kn.P_NAMES)})"
             )
     else:
-        rows = np.stack([vehicle_to_array(v) for v in vehicles])
-    return rows, _index(veh_idx, N, rows.shape[0], "vehicles")
+        rows = vehicle_rows(vehicles)
+    return kn.Plant(rows, _index(veh_idx, N, rows.shape[0], "vehicles"))
 
 
 # ---- realistic thrusters and environment ----
+def thruster_arrays(model: ThrusterModel | None, vehicle: Vehicle, axis: int | None, dt: float):
+    """The kernels' view of a thruster model: the vector ``rt``, feature bits, priority groups.
+
+    ``axis`` is a subsystem's single force (0 X, 2 Z, 5 N) or ``None`` for the
+    combined vehicle. ``None`` as model: ideal thrusters (no bit set).
+    Layout: :data:`auvtune.kernels.N_RT` and the ``RT_*`` constants
+    (:class:`auvtune.kernels.Conditions`).
+    """
+    rt = np.zeros(kn.N_RT)
+    groups = np.full((1, 2), -1, np.int64)
+    if model is None:
+        return rt, 0, groups
+    Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)
+    rt[kn.RT_LO : kn.RT_LO + N_THRUSTERS] = model.lo
+    rt[kn.RT_HI : kn.RT_HI + N_THRUSTERS] = model.hi
+    rt[kn.RT_E], rt[kn.RT_G] = model.lag_coefficients(dt)
+    rt[kn.RT_DB] = model.dead_band
+    rf = (
+        (kn.RT_LIMITS if model.limits else 0)
+        | (kn.RT_LAG if model.lag > 0 else 0)
+        | (kn.RT_DEADBAND if model.dead_band > 0 else 0)
+        | (kn.RT_SCALE if model.allocation == "scale" else 0)
+    )
+    if axis is not None:
+        rt[kn.RT_FLO], rt[kn.RT_FHI] = model.force_interval(Ta[:, axis])
+        rt[kn.RT_A : kn.RT_A + N_THRUSTERS] = Ta[:, axis]
+        rt[kn.RT_T : kn.RT_T + N_THRUSTERS] = T[axis]
+    elif model.allocation == "priority":
+        groups = model.groups(Ta)
+    return rt, rf, groups
+
+
+def allocate_limited(vehicle: Vehicle, tau_c, model: ThrusterModel | None = None):
+    """Thrusts f1..f5 for demands within the thrust limits (the simulation's own allocation).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+    tau_c : array_like (M, 3)
+        Demanded (X, Z, N): the generalised forces the controllers ask for
+        (tau_c = (X, 0, Z, 0, 0, N), eq. 9).
+    model : ThrusterModel, optional
+        Default: the vehicle file's, else the packaged T200 model.
+
+    Returns
+    -------
+    f : ndarray (M, 5)
+        ``pinv(T) tau_c`` whenever that is within the limits (the demand is met
+        exactly); otherwise what the model's strategy decides
+        (``kernels.allocate_rt``). Always within the limits.
+    saturated : ndarray (M,) of int
+        Bits of the channels whose demand was cut: 1 surge, 2 heading, 4 diving.
+    """
+    model = model or vehicle.thrusters or default_model()
+    tau = np.ascontiguousarray(np.atleast_2d(np.asarray(tau_c, np.float64)))
+    if tau.ndim != 2 or tau.shape[1] != 3 or not np.all(np.isfinite(tau)):
+        raise ValidationError(f"tau_c shape {tau.shape}: expected finite rows of (X, Z, N)")
+    rt, rf, groups = thruster_arrays(model, vehicle, None, 0.01)
+    f = np.zeros((tau.shape[0], N_THRUSTERS))
+    sat = np.zeros(tau.shape[0], np.int64)
+    kn.allocate_batch(
+        tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat
+    )
+    return f, sat
+
+
 def _thrusters(vehicle, thrusters, axis, dt):
-    """The thrusters simulated and the kernels' view of them (``rt``, feature bits, priority groups).
+    """The thrusters simulated and the kernels' view of them (``rt``, feature bits, groups).
 
     ``thrusters``: a ThrusterModel, ``False`` (ideal) or ``None`` (the vehicle
     file's); ``axis``: a subsystem's force (0 X, 2 Z, 5 N) or ``None`` for the
-    combined vehicle (:func:`auvtune.thrusters.kernel_arrays`).
+    combined vehicle (:func:`thruster_arrays`).
     """
     if thrusters is False:
         model = None
@@ -301,7 +416,7 @@ def _thrusters(vehicle, thrusters, axis, dt):
         raise ValidationError(
             f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False"
         )
-    return (model,) + kernel_arrays(model, vehicle, axis, dt)
+    return (model,) + thruster_arrays(model, vehicle, axis, dt)
 
 
 def _series(a, K1, width, name):
@@ -369,7 +484,7 @@ def _noise_columns(nz, subsystem, rf):
 
 
 def _subsystem_thrusts(vehicle, subsystem, ust, J):
-    """Thrust figures (N, 5) of a subsystem: per thruster from the kernel (real thrusters) or expanded."""
+    """Thrust figures (N, 5) of a subsystem: per thruster from the kernel, or expanded (ideal)."""
     if J == 5:
         return (
             ust[:, :, kn.ST_PEAK].copy(),
@@ -396,13 +511,55 @@ def _thresholds(desired_tracked: list[np.ndarray], eps: float) -> np.ndarray:
     return np.array([[eps * (np.max(np.abs(d)) if d.size else 0.0)] for d in desired_tracked])
 
 
-def _new_outputs(N, C, J):
-    return (
-        np.zeros((N, C, kn.N_ACC)),
-        np.zeros((N, J, 3)),
-        np.zeros(N, np.int8),
-        np.zeros(N, np.int64),
+def _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups) -> kn.Conditions:
+    """The kernels' environment and thrusters group (:class:`auvtune.kernels.Conditions`)."""
+    return kn.Conditions(
+        tloss=dist,
+        current=cur,
+        current_on=np.any(cur != 0, axis=(1, 2)).astype(np.int8),
+        noise=nz,
+        idx=didx,
+        rt=rt,
+        rf=rf,
+        groups=groups,
+        T=thruster_matrix(vehicle),
+        Ta=allocation_matrix(vehicle),
     )
+
+
+def _integration(settings: Settings, dt: float) -> kn.Integration:
+    """The kernels' integration group; ``dt`` is the grid's (the open loop's own argument)."""
+    return kn.Integration(
+        dt=float(dt),
+        nsub=int(settings.substeps),
+        method=METHODS[settings.method],
+        bound=float(settings.bound),
+    )
+
+
+def _outputs(N, C, J, record_shape, final_state=False) -> kn.Outputs:
+    """Zeroed outputs: N candidates, C tracking channels, J thrust statistics (kernels.Outputs)."""
+    return kn.Outputs(
+        rec=np.zeros(record_shape),
+        acc=np.zeros((N, C, kn.N_ACC)),
+        thrust=np.zeros((N, J, 3)),
+        xend=np.zeros((N if final_state else 0, 12)),
+        status=np.zeros(N, np.int8),
+        steps=np.zeros(N, np.int64),
+    )
+
+
+#: The controller group of an open-loop run of the vehicle kernel: no rows, hence no
+#: controller; the reference holds the generalised force (kernels.Combined).
+_OPEN_LOOP = kn.Combined(
+    surge=kn.PI(kp=np.zeros(0), ki=np.zeros(0)),
+    heading=kn.SMC(
+        k=np.zeros((0, 3)), h=np.zeros((0, 3)), hbinv=np.zeros(0), eta=np.zeros(0), phi=np.zeros(0)
+    ),
+    diving=kn.SMC(
+        k=np.zeros((0, 4)), h=np.zeros((0, 4)), hbinv=np.zeros(0), eta=np.zeros(0), phi=np.zeros(0)
+    ),
+)
 
 
 def _expand_forces(vehicle, subsystem, ust):
@@ -448,46 +605,34 @@ def simulate_surge(
     N, K1 = len(design), refs[0].steps
     ref = np.ascontiguousarray(np.stack([r.value for r in refs])[:, :, None])
     ridx = _index(ref_idx, N, len(refs), "references")
-    veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
+    plant = _plant(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model, rt, rf, _ = _thrusters(vehicle, thrusters, FORCE_AXIS["surge"], settings.dt)
+    model, rt, rf, groups = _thrusters(vehicle, thrusters, FORCE_AXIS["surge"], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, "surge", rf)
     J = (
         5 if rf & kn.RT_DEADBAND else 1
     )  # per-thruster statistics only with a dead band (kernels._sub_force)
     thr = _thresholds([r.value for r in refs], settings.epsilon)
-    acc, ust, status, nrun = _new_outputs(N, 1, J)
-    status[~(np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain))] = DIVERGED
-    rec = np.zeros((min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)))
+    out = _outputs(N, 1, J, (min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)))
+    finite = np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain)
+    out.status[~finite] = Status.DIVERGED
     _launch(
         kn.surge_kernel,
         N * K1,
-        _bcast(design.proportional_gain, N, "K_p"),
-        _bcast(design.integral_gain, N, "K_i"),
-        veh,
-        vidx,
-        ref,
-        ridx,
-        thr,
-        dist,
-        didx,
-        cur,
-        nz,
-        rt,
-        rf,
+        kn.PI(
+            kp=_bcast(design.proportional_gain, N, "K_p"),
+            ki=_bcast(design.integral_gain, N, "K_i"),
+        ),
+        plant,
+        kn.Desired(ref, ridx, thr),
+        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
         _real(rf),
-        settings.dt,
-        settings.substeps,
-        METHODS[settings.method],
-        settings.bound,
-        rec,
-        acc,
-        ust,
-        status,
-        nrun,
+        _integration(settings, settings.dt),
+        out,
     )
-    (pk, tv, sq), a = _subsystem_thrusts(vehicle, "surge", ust, J)
+    status, acc, nrun, rec = out.status, out.acc, out.steps, out.rec
+    (pk, tv, sq), a = _subsystem_thrusts(vehicle, "surge", out.thrust, J)
     meta = {
         "columns": ("u", "X")
         + (("X_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()),
@@ -522,7 +667,7 @@ def simulate_smc(
 
     ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge`.
 
-    Candidates whose design failed keep ``status == DESIGN_FAILED`` and cost
+    Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
     """
     sub = design.subsystem
@@ -531,12 +676,13 @@ def simulate_smc(
     des = [desired_state(sub, r, vehicle, settings.desired) for r in refs]
     ref = np.ascontiguousarray(np.stack([np.concatenate([xd, xdd], axis=1) for xd, xdd in des]))
     ridx = _index(ref_idx, N, len(refs), "references")
-    veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
+    plant = _plant(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model, rt, rf, _ = _thrusters(vehicle, thrusters, FORCE_AXIS[sub], settings.dt)
+    model, rt, rf, groups = _thrusters(vehicle, thrusters, FORCE_AXIS[sub], settings.dt)
     rf |= rf_env
     nz = _noise_columns(nz, sub, rf)
-    # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory traffic
+    # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory
+    # traffic
     dist = np.ascontiguousarray(dist[:, :, [1, 5] if sub == "heading" else [2, 4]])
     J = (
         5 if rf & kn.RT_DEADBAND else 1
@@ -553,45 +699,32 @@ def simulate_smc(
         raise ValidationError(
             f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0"
         )
-    acc, ust, status, nrun = _new_outputs(N, 1, J)
-    status[:] = design.status
+    out = _outputs(N, 1, J, (min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)))
+    out.status[:] = design.status
     with np.errstate(divide="ignore"):
-        hbinv = np.where(design.status == OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0)
-    rec = np.zeros((min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)))
-    kmodel = kn.HEADING if sub == "heading" else kn.DIVING
+        hbinv = np.where(
+            design.status == Status.OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0
+        )
     _launch(
         kn.smc_kernel,
-        int(np.sum(status == OK)) * K1,
-        kmodel,
-        np.ascontiguousarray(design.k),
-        np.ascontiguousarray(design.h),
-        hbinv,
-        eta_a,
-        phi_a,
-        veh,
-        vidx,
-        ref,
-        ridx,
-        thr,
-        dist,
-        didx,
-        cur,
-        np.any(cur != 0, axis=(1, 2)).astype(np.int8),
-        nz,
-        rt,
-        rf,
+        int(np.sum(out.status == Status.OK)) * K1,
+        kn.HEADING if sub == "heading" else kn.DIVING,
+        kn.SMC(
+            k=np.ascontiguousarray(design.k),
+            h=np.ascontiguousarray(design.h),
+            hbinv=hbinv,
+            eta=eta_a,
+            phi=phi_a,
+        ),
+        plant,
+        kn.Desired(ref, ridx, thr),
+        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
         _real(rf),
-        settings.dt,
-        settings.substeps,
-        METHODS[settings.method],
-        settings.bound,
-        rec,
-        acc,
-        ust,
-        status,
-        nrun,
+        _integration(settings, settings.dt),
+        out,
     )
-    (pk, tv, sq), a = _subsystem_thrusts(vehicle, sub, ust, J)
+    status, acc, nrun, rec = out.status, out.acc, out.steps, out.rec
+    (pk, tv, sq), a = _subsystem_thrusts(vehicle, sub, out.thrust, J)
     force = "N" if sub == "heading" else "Z"
     extra = (f"{force}_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()
     meta = {
@@ -678,17 +811,16 @@ def simulate_vehicle(
         ]
     )
     N = len(design)
-    veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
+    plant = _plant(vehicle, vehicles, veh_idx, N)
     dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
     model, rt, rf, groups = _thrusters(vehicle, thrusters, None, settings.dt)
     rf |= rf_env
-    acc, fst, status, nrun = _new_outputs(N, 3, 5)
+    out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
     hd, dd = design.heading, design.diving
-    st = np.maximum(
+    out.status[:] = np.maximum(
         _rows(hd.status, N, "heading").astype(np.int8),
         _rows(dd.status, N, "diving").astype(np.int8),
     )
-    status[:] = st
     with np.errstate(divide="ignore"):
         hbh = np.where(
             _rows(hd.hb, N, "heading") != 0,
@@ -700,72 +832,61 @@ def simulate_vehicle(
             1.0 / _rows(np.where(dd.hb == 0, 1, dd.hb), N, "diving"),
             0.0,
         )
-    rec = np.zeros((min(record, N), K1, kn.N_CREC))
-    xend = np.zeros((N, 12))
     _launch(
         kn.vehicle_kernel,
         N * K1,
-        0,
-        _rows(design.surge.proportional_gain, N, "surge"),
-        _rows(design.surge.integral_gain, N, "surge"),
-        _rows(hd.k, N, "heading"),
-        _rows(hd.h, N, "heading"),
-        hbh,
-        _bcast(design.eta_heading, N, "eta_heading"),
-        _bcast(design.phi_heading, N, "phi_heading"),
-        _rows(dd.k, N, "diving"),
-        _rows(dd.h, N, "diving"),
-        hbd,
-        _bcast(design.eta_diving, N, "eta_diving"),
-        _bcast(design.phi_diving, N, "phi_diving"),
-        thruster_matrix(vehicle),
-        allocation_matrix(vehicle),
-        veh,
-        vidx,
-        ref,
-        np.zeros(N, np.int64),
-        thr,
-        dist,
-        didx,
-        cur,
-        nz,
-        rt,
-        rf,
+        kn.Combined(
+            surge=kn.PI(
+                kp=_rows(design.surge.proportional_gain, N, "surge"),
+                ki=_rows(design.surge.integral_gain, N, "surge"),
+            ),
+            heading=kn.SMC(
+                k=_rows(hd.k, N, "heading"),
+                h=_rows(hd.h, N, "heading"),
+                hbinv=hbh,
+                eta=_bcast(design.eta_heading, N, "eta_heading"),
+                phi=_bcast(design.phi_heading, N, "phi_heading"),
+            ),
+            diving=kn.SMC(
+                k=_rows(dd.k, N, "diving"),
+                h=_rows(dd.h, N, "diving"),
+                hbinv=hbd,
+                eta=_bcast(design.eta_diving, N, "eta_diving"),
+                phi=_bcast(design.phi_diving, N, "phi_diving"),
+            ),
+        ),
+        plant,
+        kn.Desired(ref, np.zeros(N, np.int64), thr),
+        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
         _real(rf),
-        groups,
-        np.zeros((0, 12)),
-        np.zeros(N, np.int64),
-        np.full(N, K1 - 1, np.int64),
-        settings.dt,
-        settings.substeps,
-        METHODS[settings.method],
-        settings.bound,
-        rec,
-        acc,
-        fst,
-        xend,
-        status,
-        nrun,
+        _integration(settings, settings.dt),
+        kn.Span(
+            x0=np.zeros((0, 12)),
+            k0=np.zeros(N, np.int64),
+            nk=np.full(N, K1 - 1, np.int64),
+        ),
+        out,
     )
+    fst = out.thrust
     meta = {
         "columns": FULL_STATE + ("f1", "f2", "f3", "f4", "f5", "X", "Z", "N"),
         "tracked": "psi" if heading is not None else ("z_n" if diving is not None else "u"),
         "desired": [
             (he.value if heading is not None else di.value if diving is not None else su.value)
         ]
-        * rec.shape[0],
+        * out.rec.shape[0],
     }
     return BatchResult(
         "combined",
         dt,
         K1,
-        status,
-        acc,
+        out.status,
+        out.acc,
         fst[:, :, kn.ST_PEAK].copy(),
         fst[:, :, kn.ST_TV].copy(),
         fst[:, :, kn.ST_SQ].copy(),
-        nrun,
-        rec,
+        out.steps,
+        out.rec,
         meta,
         model,
     )
@@ -817,7 +938,7 @@ def simulate_open_loop(
         if arr is not None:
             N = len(arr)
             break
-    veh, vidx = _vehicles(vehicle, vehicles, veh_idx, N)
+    plant = _plant(vehicle, vehicles, veh_idx, N)
     ridx = _index(ref_idx, N, E, "experiments")
     k0a = np.zeros(N, np.int64) if k0 is None else np.asarray(k0, np.int64)
     nk = np.full(N, K1 - 1, np.int64) - k0a if steps is None else np.asarray(steps, np.int64)
@@ -825,54 +946,18 @@ def simulate_open_loop(
         raise ValidationError(f"k0 + steps: expected within the {K1} samples of the experiment")
     x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0, np.float64)
     dist, cur, nz, didx, rf = _environment(disturbance, current, None, K1, N, dist_idx)
-    acc, fst, status, nrun = _new_outputs(N, 3, 5)
-    rec = np.zeros((min(record, N), K1, kn.N_CREC))
-    xend = np.zeros((N, 12))
-    z1, z3, z4 = np.zeros(N), np.zeros((N, 3)), np.zeros((N, 4))
-    eye = np.zeros((5, 6))
+    rt, _, groups = thruster_arrays(None, vehicle, None, dt)  # no thrusters: tau is applied
+    out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
     _launch(
         kn.vehicle_kernel,
         int(np.sum(nk)) + N,
-        1,
-        z1,
-        z1,
-        z3,
-        z3,
-        z1,
-        z1,
-        np.ones(N),
-        z4,
-        z4,
-        z1,
-        z1,
-        np.ones(N),
-        np.zeros((6, 5)),
-        eye,
-        veh,
-        vidx,
-        ref,
-        ridx,
-        np.zeros((E, 3)),
-        dist,
-        didx,
-        cur,
-        nz,
-        np.zeros(kn.N_RT),
-        rf,
+        _OPEN_LOOP,
+        plant,
+        kn.Desired(ref, ridx, np.zeros((E, 3))),
+        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
         _real(rf),
-        np.full((1, 2), -1, np.int64),
-        x0a,
-        k0a,
-        nk,
-        dt,
-        settings.substeps,
-        METHODS[settings.method],
-        settings.bound,
-        rec,
-        acc,
-        fst,
-        xend,
-        status,
-        nrun,
+        _integration(settings, dt),
+        kn.Span(x0=x0a, k0=k0a, nk=nk),
+        out,
     )
-    return xend, rec, status
+    return out.xend, out.rec, out.status

@@ -20,7 +20,15 @@ from __future__ import annotations
 
 import itertools
 
-from .errors import ValidationError
+from .validation import Integer, Options, Real, String, check, invalid
+
+#: What :func:`make_executor` and :class:`DaskExecutor` accept, as the command line names it.
+OPTIONS = {
+    "--executor": Options("local", "dask", desc="local or dask"),
+    "--scheduler": String(nonempty=True, desc="ADDRESS (e.g. tcp://host:8786)"),
+    "inflight": [None, Integer(lo=1)],
+    "timeout": Real(lo=0.0, closed="neither", unit="s"),
+}
 
 
 class LocalExecutor:
@@ -71,19 +79,22 @@ class DaskExecutor:
     ):
         from distributed import Client, as_completed
 
+        check("inflight", inflight, OPTIONS["inflight"])
+        check("timeout", timeout, OPTIONS["timeout"])
         self._own = client is None
         if client is None:
-            if not address:
-                raise ValidationError(
-                    "--scheduler = None: expected ADDRESS (e.g. tcp://host:8786) with "
-                    "--executor dask"
+            if address is None:
+                raise invalid(
+                    "--scheduler", address, "ADDRESS (e.g. tcp://host:8786) with --executor dask"
                 )
+            check("--scheduler", address, OPTIONS["--scheduler"])
             try:
                 client = Client(address, timeout=timeout)
             except (OSError, TimeoutError) as exc:
-                raise ValidationError(
-                    f"--scheduler = {address!r}: cannot connect ({exc}): "
-                    "expected the address of a running dask scheduler"
+                raise invalid(
+                    "--scheduler",
+                    address,
+                    f"the address of a running dask scheduler (cannot connect: {exc})",
                 ) from None
         self.client = client
         threads = sum(client.nthreads().values()) or 1
@@ -106,16 +117,20 @@ class DaskExecutor:
 
 def make_executor(executor=None, scheduler: str | None = None):
     """An executor from a name (``local``/``dask``) or an object; returns ``(executor, owned)``."""
+    if scheduler is not None:
+        check("--scheduler", scheduler, OPTIONS["--scheduler"])
+    if isinstance(executor, str):
+        check("--executor", executor, OPTIONS["--executor"])
     if executor is None or executor == "local":
-        if scheduler:
-            raise ValidationError(
-                f"--scheduler = {scheduler!r}: expected --executor dask with a scheduler"
+        if scheduler is not None:
+            raise invalid(
+                "--scheduler",
+                scheduler,
+                "None with the local executor (a scheduler needs --executor dask)",
             )
         return LocalExecutor(), True
     if executor == "dask":
         return DaskExecutor(scheduler), True
-    if isinstance(executor, str):
-        raise ValidationError(f"--executor = {executor!r}: expected local or dask")
     if hasattr(executor, "submit") and hasattr(executor, "next_done"):
         return executor, False
     try:  # a distributed.Client
@@ -125,6 +140,4 @@ def make_executor(executor=None, scheduler: str | None = None):
             return DaskExecutor(client=executor), True
     except ImportError:  # pragma: no cover
         pass
-    raise ValidationError(
-        f"executor = {executor!r}: expected local, dask, a Client or an executor object"
-    )
+    raise invalid("executor", executor, "local, dask, a Client or an executor object")

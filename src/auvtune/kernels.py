@@ -10,6 +10,13 @@ candidate runs its samples ``k = 0..K`` in order:
 3. the plant is integrated over ``[t_k, t_{k+1}]`` with ``nsub`` RK4 (or Euler)
    sub-steps.
 
+Each kernel's parameters come in a few documented groups (named tuples, section
+*arguments* below): the controller (:class:`PI`, :class:`SMC`, :class:`Combined`),
+the vehicle rows (:class:`Plant`), the reference (:class:`Desired`), the
+environment and thrusters (:class:`Conditions`), the integration
+(:class:`Integration`, :class:`Span`) and the outputs (:class:`Outputs`).
+:mod:`auvtune.engine` builds the groups and passes their fields in order.
+
 A candidate whose state becomes non-finite or exceeds ``bound`` is marked
 diverged and stops. ``fastmath`` omits the no-NaN/no-Inf flags on purpose (the
 divergence test must see NaN) and re-association (see :data:`_FM`).
@@ -67,11 +74,15 @@ independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-# Layout of a vehicle parameter row (see vehicle.vehicle_to_array).
+from .control import Status
+
+# ------------------------------------------------------------------ layouts
+# Layout of a vehicle parameter row (engine.vehicle_rows builds them).
 P_NAMES = (
     "m_u",
     "X_u",
@@ -126,13 +137,35 @@ P_NAMES = (
 # Subsystem models of the SMC kernel.
 HEADING, DIVING = 0, 1
 RK4, EULER = 0, 1
-OK, DESIGN_FAILED, DIVERGED = 0, 1, 2
+# Status codes as plain ints: numba compiles a module global as a constant.
+OK, DIVERGED = int(Status.OK), int(Status.DIVERGED)
 # Columns of the per-channel tracking accumulators.
 ACC_SAE, ACC_RSUM, ACC_RCNT, ACC_DSUM = 0, 1, 2, 3
 ACC_SAT = 4  # samples whose demand the thrust limits cut (0 with ideal thrusters)
 N_ACC = 5
 # Columns of the per-actuator statistics.
 ST_PEAK, ST_TV, ST_SQ = 0, 1, 2
+# Bits of the realistic-feature mask ``rf`` (:class:`Conditions`). The kernels also take
+# ``real``: ``None`` when ``rf`` is 0, else ``True``. Its *type* picks one of two compiled
+# versions: with ``None`` the kernel sets ``rf = 0`` and the compiler drops the realistic
+# code (the paper's reproduction runs exactly the arithmetic, and at the speed, it had
+# before the realistic features). A type, not a value: numba's ``literally`` would do the
+# same but re-enters the compiler on every call (about 1 s). And an argument of its own,
+# not a field of a group: numba prunes a branch on the type of an argument only.
+RT_LIMITS, RT_LAG, RT_DEADBAND, RT_CURRENT, RT_NOISE, RT_SCALE = 1, 2, 4, 8, 16, 32
+RT_THRUST = RT_LIMITS | RT_LAG | RT_DEADBAND
+# Layout of the thruster vector ``rt`` (engine.thruster_arrays builds it from a
+# ThrusterModel): f_min (5), f_max (5), lag coefficients e and g, dead band, the single
+# force's feasible interval (subsystems), its allocation column a = pinv(T)[:, axis] and
+# its row T[axis, :].
+RT_LO, RT_HI, RT_E, RT_G, RT_DB, RT_FLO, RT_FHI, RT_A, RT_T = 0, 5, 10, 11, 12, 13, 14, 15, 20
+N_RT = 25
+# Combined-vehicle reference layout: u_d | x_d heading (3) | xdot_d heading (3) from
+# CR_H + 3 | x_d diving (4) | xdot_d diving (4) from CR_D + 4.
+CR_U, CR_H, CR_D = 0, 1, 7
+N_CREF = 15
+# Record columns of the combined vehicle: 12 states, 5 thrusts, X, Z, N demanded.
+N_CREC = 20
 
 #: Candidates in flight per chunk (see the module docstring).
 LANES = 4
@@ -145,6 +178,159 @@ CHUNK = 64
 # 0.1 % on candidates that chatter at their thrust limits. Without it both are the same.
 _FM = {"nsz", "arcp", "contract", "afn"}
 _OPTS = dict(cache=True, fastmath=_FM, error_model="numpy")
+
+
+# ------------------------------------------------------------------ arguments
+# The kernels' parameters come in the groups below, in this order: the controller
+# (PI, SMC or Combined), Plant, Desired, Conditions, ``real``, Integration, Span (the
+# combined vehicle only) and Outputs. The engine builds the groups and engine._launch
+# passes their fields, flattened in order, as the kernel's positional parameters (whose
+# names are the kernels' own, in the comments of each signature).
+# Not the tuples themselves, for two reasons measured here: numba's parallel loops can
+# drop writes to an array taken out of a tuple argument (numba issues 5872 and 7135; the
+# DIVERGED mark of the realistic surge kernel was lost), and arrays read out of tuples
+# made the realistic heading kernel 3-6 % slower (a different compiled loop). Flattened,
+# the compiled kernels are those of separate arguments.
+# N is the number of candidates (runs) of the batch, K + 1 the number of samples. Arrays
+# are float64 and C-contiguous unless said otherwise (engine._launch makes them so).
+
+
+class Plant(NamedTuple):
+    """The vehicle model of each candidate: candidate ``i`` is integrated with ``rows[idx[i]]``."""
+
+    #: (V, len(P_NAMES)) parameter rows in the order of :data:`P_NAMES`: effective masses
+    #: and inertias (kg, kg m^2; ``m_u`` = m - X_udot ...), linear and quadratic damping
+    #: (N s/m, N s^2/m^2 and their rotational counterparts), the couplings Y_r, Z_q, M_w,
+    #: N_v, and ``Wzb`` = W z_b (N m), the restoring moment's coefficient.
+    rows: np.ndarray
+    #: (N,) int64: row of each candidate.
+    idx: np.ndarray
+
+
+class Desired(NamedTuple):
+    """What each candidate tracks: reference ``value[idx[i]]``, its thresholds ``thr[idx[i]]``."""
+
+    #: (R, K + 1, W) per sample k. Surge: W = 1, u_d (m/s). Heading, diving: W = 2 n,
+    #: the desired state x_d (n values) then its derivative xdot_d (SI units, rad).
+    #: Combined vehicle: W = N_CREF, the CR_* layout; open loop: the generalised force
+    #: (X, Y, Z, K, M, N) (N, N m) applied at sample k in its first 6 columns.
+    value: np.ndarray
+    #: (N,) int64: reference row of each candidate.
+    idx: np.ndarray
+    #: (R, C) eq. (10)'s exclusion threshold |d| >= thr of each tracking channel
+    #: (C = 1 for a subsystem; surge, heading, diving for the combined vehicle).
+    thr: np.ndarray
+
+
+class PI(NamedTuple):
+    """Eq. (5)'s gains per candidate (surge kernel; the surge of :class:`Combined`)."""
+
+    #: (N,) K_p (N per m/s).
+    kp: np.ndarray
+    #: (N,) K_i (N per m).
+    ki: np.ndarray
+
+
+class SMC(NamedTuple):
+    """Eqs. (7)-(8)'s sliding-mode controller per candidate, n = 3 (heading) or 4 (diving)."""
+
+    #: (N, n) state feedback gains k (A_c = A - b k^T).
+    k: np.ndarray
+    #: (N, n) sliding surface s = h^T (x - x_d), h of unit norm.
+    h: np.ndarray
+    #: (N,) 1 / (h^T b) (0 where the design failed).
+    hbinv: np.ndarray
+    #: (N,) switching gain eta (units of s per second).
+    eta: np.ndarray
+    #: (N,) boundary layer phi (units of s), > 0.
+    phi: np.ndarray
+
+
+class Combined(NamedTuple):
+    """The three controllers of the combined vehicle (Fig. 1), one row per candidate.
+
+    A group with no rows runs the vehicle open loop (engine._OPEN_LOOP): no controller, the
+    force of ``Desired.value`` applied directly (identification).
+    """
+
+    surge: PI
+    heading: SMC
+    diving: SMC
+
+
+class Conditions(NamedTuple):
+    """What the plant runs in: T_loss, current, sensor noise and the thrusters.
+
+    Candidate ``i`` reads row ``idx[i]`` of ``tloss``, ``current`` and ``noise`` (one row
+    is shared by all). A series with its feature bit off has one row of one sample.
+    """
+
+    #: (E, K + 1, A) T_loss accelerations (m/s^2, rad/s^2) added to the rates: A = 6 in the
+    #: order (u, v, w, p, q, r) for surge (column 0 read) and the combined vehicle; A = 2
+    #: for heading (v, r) and diving (w, q).
+    tloss: np.ndarray
+    #: (E, K + 1, 3) ocean current in NED (m/s); the damping acts on the relative velocity.
+    current: np.ndarray
+    #: (E,) int8: 1 where a row of ``current`` is not all zero (heading, diving).
+    current_on: np.ndarray
+    #: (E, K + 1, M) sensor noise added to the states the controllers read: M = 12 in the
+    #: 6-DOF state order (combined), the subsystem's states in its order otherwise.
+    noise: np.ndarray
+    #: (N,) int64: row of each candidate.
+    idx: np.ndarray
+    #: (N_RT,) the thrusters' limits, lag, dead band, single-force column (RT_* layout).
+    rt: np.ndarray
+    #: int: the realistic features on (RT_* bits); 0 for ideal thrusters in still water.
+    rf: int
+    #: (G, 2) int64: the priority groups of allocated forces (columns of tau_c, -1: none),
+    #: highest first (combined vehicle with RT_LIMITS, priority allocation).
+    groups: np.ndarray
+    #: (6, 5) configuration matrix T of eq. (9): tau = T f (combined vehicle).
+    T: np.ndarray
+    #: (5, 6) allocation pinv(T): f = Ta tau_c (combined vehicle).
+    Ta: np.ndarray
+
+
+class Integration(NamedTuple):
+    """How the plant is integrated."""
+
+    #: Controller sample interval (s).
+    dt: float
+    #: Integration steps per sample interval.
+    nsub: int
+    #: RK4 or EULER.
+    method: int
+    #: A state whose magnitude exceeds this (or is not finite) counts as diverged.
+    bound: float
+
+
+class Span(NamedTuple):
+    """Where each candidate of the combined vehicle starts and how far it runs."""
+
+    #: (N, 12) or (0, 12): initial 6-DOF state (rows: from rest at the origin).
+    x0: np.ndarray
+    #: (N,) int64: first sample.
+    k0: np.ndarray
+    #: (N,) int64: sample intervals to run (k0 + nk <= K).
+    nk: np.ndarray
+
+
+class Outputs(NamedTuple):
+    """What the kernels write (the engine allocates it; ``status`` is also an input)."""
+
+    #: (M, K + 1, W) trajectories of the first M candidates (W: the kernel's record columns).
+    rec: np.ndarray
+    #: (N, C, N_ACC) tracking sums per channel (ACC_* columns), accumulated onto its contents.
+    acc: np.ndarray
+    #: (N, J, 3) peak, total variation and sum of squares (ST_* columns) of the force(s):
+    #: J = 1 a subsystem's single force, 5 each thruster; accumulated onto its contents.
+    thrust: np.ndarray
+    #: (N, 12) or (0, 12): final 6-DOF state (combined vehicle).
+    xend: np.ndarray
+    #: (N,) int8 Status: only candidates that are OK run; DIVERGED is written.
+    status: np.ndarray
+    #: (N,) int64: samples run.
+    steps: np.ndarray
 
 
 # ------------------------------------------------------------------ scheduling
@@ -324,7 +510,7 @@ def _f_heading(v, r, N, p, tlv, tlr):
 
 @njit(inline="always", **_OPTS)
 def _f_diving(w, q, th, Z, p, tlw, tlq):
-    """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. (1) at u = v = phi = 0)."""
+    """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. 1, u = v = phi = 0)."""
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
     sth, cth = sincos(th)
     return (
@@ -375,20 +561,8 @@ def _interval_diving(w, q, th, z, Z, p, tlw, tlq, h, nsub, method):
 
 
 # ------------------------------------------- realistic thrusters and environment
-# Bits of the realistic-feature mask ``rf`` of the kernels; each feature is a branch on
-# its bit. The kernels also take ``real``: ``None`` when ``rf`` is 0, else ``True``. Its
-# *type* picks one of two compiled versions: with ``None`` the kernel sets ``rf = 0``
-# and the compiler drops this section's code (the paper's reproduction runs exactly the
-# arithmetic, and at the speed, it had before the realistic features). A type, not a value: numba's
-# ``literally`` would do the same but re-enters the compiler on every call (about 1 s).
-RT_LIMITS, RT_LAG, RT_DEADBAND, RT_CURRENT, RT_NOISE, RT_SCALE = 1, 2, 4, 8, 16, 32
-RT_THRUST = RT_LIMITS | RT_LAG | RT_DEADBAND
-# Layout of the thruster vector ``rt`` (auvtune.engine builds it from a ThrusterModel):
-# f_min (5), f_max (5), lag coefficients e and g, dead band, the single force's
-# feasible interval (subsystems), its allocation column a = pinv(T)[:, axis] and
-# its row T[axis, :].
-RT_LO, RT_HI, RT_E, RT_G, RT_DB, RT_FLO, RT_FHI, RT_A, RT_T = 0, 5, 10, 11, 12, 13, 14, 15, 20
-N_RT = 25
+# Each realistic feature is a branch on its bit of ``rf`` (RT_LIMITS ... above); with
+# ``real`` None the kernels set ``rf = 0`` and the compiler drops this section's code.
 # Columns of tau_c = (X, 0, Z, 0, 0, N) and the tracking channel each one serves.
 _CH_OF_AXIS = (0, -1, 2, -1, -1, 1)
 
@@ -572,7 +746,7 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
 
 @njit(parallel=True, **_OPTS)
 def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
-    """:func:`allocate_rt` for a batch of demands (rows of (X, Z, N)); for the library and the tests."""
+    """:func:`allocate_rt` for a batch of demands (rows of (X, Z, N)): library and tests."""
     n = tau_c.shape[0]
     for c in prange((n + 63) // 64):
         fl = np.zeros((1, 5))
@@ -588,9 +762,12 @@ def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
 
 @njit(inline="always", **_OPTS)
 def _f_heading_rel(v, r, c, s, VN, VE, N, p, tlv, tlr):
-    """Eq. (3) with the damping on the relative sway v_r = v - v_c, v_c = -sin(psi) V_N + cos(psi) V_E
-    the current's body y component (theta = phi = 0); (c, s) = (cos psi, sin psi) ride along as states
-    (c' = -r s, s' = r c), so no trigonometric call is needed."""
+    """Eq. (3) with the damping on the relative sway v_r = v - v_c.
+
+    v_c = -sin(psi) V_N + cos(psi) V_E is the current's body y component
+    (theta = phi = 0); (c, s) = (cos psi, sin psi) ride along as states
+    (c' = -r s, s' = r c), so no trigonometric call is needed.
+    """
     Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
     vr = v - (-s * VN + c * VE)
     return (
@@ -647,8 +824,11 @@ def _interval_heading_rel(v, r, ps, c, s, VN, VE, N, p, tlv, tlr, h, nsub, metho
 
 @njit(inline="always", **_OPTS)
 def _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq):
-    """Eq. (4) with the damping on the relative heave w_r = w - w_c, w_c = sin(theta) V_N + cos(theta) V_D
-    (psi = phi = 0); kinematics on w; (c, s) = (cos theta, sin theta) ride along (c' = -q s, s' = q c)."""
+    """Eq. (4) with the damping on the relative heave w_r = w - w_c.
+
+    w_c = sin(theta) V_N + cos(theta) V_D (psi = phi = 0); the kinematics on w;
+    (c, s) = (cos theta, sin theta) ride along (c' = -q s, s' = q c).
+    """
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
     wr = w - (s * VN + c * VD)
     return (
@@ -887,31 +1067,48 @@ def tanh(x):
 # --------------------------------------------------------------------------- kernels
 @njit(parallel=True, **_OPTS)
 def surge_kernel(
+    # PI
     kp,
     ki,
+    # Plant
     veh,
     veh_idx,
+    # Desired
     ref,
     ref_idx,
     thr,
+    # Conditions
     dist,
-    dist_idx,
     cur,
+    cur_on,
     noise,
+    dist_idx,
     rt,
     rf,
+    groups,
+    Tm,
+    Ta,
     real,
+    # Integration
     dt,
     nsub,
     method,
     bound,
+    # Outputs
     rec,
     acc,
     ust,
+    xend,
     status,
     nrun,
 ):
     """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
+
+    Parameters: the fields of :class:`PI`, :class:`Plant`, :class:`Desired`
+    (u_d), :class:`Conditions` (T_loss: column 0 read; ``cur_on``, ``groups``,
+    ``Tm``, ``Ta`` unused), ``real`` (see RT_LIMITS), :class:`Integration`,
+    :class:`Outputs` (records: u, X, and with real thrusters X applied,
+    f1..f5; ``xend`` unused).
 
     Realistic features (``rf``): the PI reads ``u + noise[di, k, 0]``;
     X goes through the thrusters (:func:`_sub_force`); damping acts on
@@ -983,37 +1180,53 @@ def surge_kernel(
 @njit(parallel=True, **_OPTS)
 def smc_kernel(
     model,
+    # SMC
     kgain,
     hvec,
     hbinv,
     eta,
     phi,
+    # Plant
     veh,
     veh_idx,
+    # Desired
     ref,
     ref_idx,
     thr,
+    # Conditions
     dist,
-    dist_idx,
     cur,
     cur_on,
     noise,
+    dist_idx,
     rt,
     rf,
+    groups,
+    Tm,
+    Ta,
     real,
+    # Integration
     dt,
     nsub,
     method,
     bound,
+    # Outputs
     rec,
     acc,
     ust,
+    xend,
     status,
     nrun,
 ):
-    """Sliding-mode loop of the heading (model 0) or diving (model 1) subsystem.
+    """Sliding-mode loop of the heading (``model`` HEADING) or diving (DIVING) subsystem.
 
-    ``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d`` (n values).
+    Parameters: ``model``, then the fields of :class:`SMC`, :class:`Plant`,
+    :class:`Desired` (``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d``
+    (n values)), :class:`Conditions` (``groups``, ``Tm``, ``Ta`` unused),
+    ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Outputs`
+    (records: the n states, the force, and with real thrusters the force
+    applied, f1..f5; ``xend`` unused).
+
     Realistic features (``rf``): the controller reads the states plus
     ``noise[di, k]`` (one column per subsystem state), its force goes through the
     thrusters (:func:`_sub_force`, per-thruster statistics in ``ust[:, j]``),
@@ -1101,7 +1314,7 @@ def smc_kernel(
                             if model == DIVING:
                                 m3 = m3 + noise[di, k, 3]
                                 xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
-                            else:  # one value for the second loop instead of the three measured states
+                            else:  # the second loop needs one value, not the 3 measured states
                                 xm[l, 0] = _ueq3(m0, m1, m2, kgain, i)
                         if model == HEADING:
                             sw[l] = tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
@@ -1247,17 +1460,9 @@ def smc_kernel(
                         ks[l] = k + 1
 
 
-# Combined-vehicle reference layout: u_d | x_d heading (3) | xdot_d heading (3) |
-# x_d diving (4) | xdot_d diving (4)
-CR_U, CR_H, CR_HD, CR_D, CR_DD = 0, 1, 4, 7, 11
-N_CREF = 15
-# Record columns of the combined vehicle: 12 states, 5 thrusts, X, Z, N demanded.
-N_CREC = 20
-
-
 @njit(parallel=True, **_OPTS)
 def vehicle_kernel(
-    open_loop,
+    # Combined: surge PI, heading SMC, diving SMC
     kp,
     ki,
     kh,
@@ -1270,28 +1475,35 @@ def vehicle_kernel(
     hbd,
     etad,
     phid,
-    Tm,
-    Ta,
+    # Plant
     veh,
     veh_idx,
+    # Desired
     ref,
     ref_idx,
     thr,
+    # Conditions
     dist,
-    dist_idx,
     cur,
+    cur_on,
     noise,
+    dist_idx,
     rt,
     rf,
-    real,
     groups,
-    x0,
-    k0,
-    nk,
+    Tm,
+    Ta,
+    real,
+    # Integration
     dt,
     nsub,
     method,
     bound,
+    # Span
+    x0,
+    k0,
+    nk,
+    # Outputs
     rec,
     acc,
     fst,
@@ -1301,10 +1513,17 @@ def vehicle_kernel(
 ):
     """The combined vehicle of Fig. 1: PI surge, SMC heading, SMC diving, allocation, 6-DOF plant.
 
-    Closed loop (``open_loop == 0``): the controllers demand tau_c = (X, 0, Z, 0, 0, N);
+    Parameters: the fields of :class:`Combined` (surge ``kp, ki``; heading
+    ``kh, hh, hbh, etah, phih``; diving ``kd, hd, hbd, etad, phid``),
+    :class:`Plant`, :class:`Desired`, :class:`Conditions` (``cur_on`` unused),
+    ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Span`,
+    :class:`Outputs` (records: N_CREC columns).
+
+    Closed loop: the controllers demand tau_c = (X, 0, Z, 0, 0, N);
     the allocation gives ``f = Ta tau_c`` (Ta = pinv(T)) and the plant receives
-    ``tau = T f`` (eq. 9 used both ways). Open loop (``open_loop == 1``): ``ref[r, k, :6]``
-    is the generalised force applied at sample k (used by identification).
+    ``tau = T f`` (eq. 9 used both ways). Open loop (a controller without rows):
+    ``ref[r, k, :6]`` is the generalised force applied at sample k (used by
+    identification).
 
     Candidate ``i`` starts from ``x0[i]`` (if ``x0`` has rows) at sample ``k0[i]``
     and runs ``nk[i]`` intervals; ``xend`` receives its final state.
@@ -1315,6 +1534,7 @@ def vehicle_kernel(
     (:func:`_thrust`); the damping acts on the velocity relative to the
     current ``cur[di, k]``. Open loop applies ``tau`` directly (no thrusters).
     """
+    open_loop = 1 if kp.shape[0] == 0 else 0  # a controller group without rows
     if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
     nrec = rec.shape[0]
@@ -1378,8 +1598,9 @@ def vehicle_kernel(
                         if i >= 0:
                             k = k0[i] + ks[l]
                             ri = ref_idx[i]
-                            # the controllers see the measured states (values, not a second copy of the
-                            # control law: with every feature off the arithmetic is the ideal model's)
+                            # the controllers see the measured states (values, not a second copy
+                            # of the control law: with every feature off the arithmetic is the
+                            # ideal model's)
                             m2, m4, m5, m7, m8, m10, m11 = (
                                 x[l, 2],
                                 x[l, 4],
@@ -1506,8 +1727,9 @@ def vehicle_kernel(
                             cur,
                             rf,
                         )
-                        # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2, and a
-                        # sample-time test of cos(theta) alone misses a crossing between samples
+                        # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2,
+                        # and a sample-time test of cos(theta) alone misses a crossing between
+                        # samples
                         bad = not (abs(x[l, 4]) < _THETA_MAX)
                         for j in range(12):
                             if not (abs(x[l, j]) <= bound):  # also true for NaN

@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import expm
 
-from .errors import ValidationError, read_toml
+from .errors import ValidationError
+from .files import read_toml
 from .vehicle import Vehicle
 
 SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
@@ -101,7 +102,8 @@ def piecewise(
     values = np.asarray(values, float)
     if times.shape != values.shape or times.ndim != 1 or len(times) == 0:
         raise ValidationError(
-            f"{name}: times and values = {times.shape}, {values.shape}: expected equal-length lists"
+            f"{name}: times and values = {times.shape}, {values.shape}: "
+            "expected equal-length lists"
         )
     if np.any(np.diff(times) <= 0) or times[0] <= 0:
         raise ValidationError(

@@ -47,7 +47,8 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import FULL_STATE
-from .errors import ValidationError, read_toml
+from .errors import ValidationError
+from .files import read_toml
 from .validation import (
     MISSING,
     Array,
@@ -66,7 +67,7 @@ from .validation import (
     resolve_path,
     sourced,
 )
-from .vehicle import SCHEMA, Vehicle, vehicle_to_array
+from .vehicle import SCHEMA, Vehicle
 
 #: Axes of the T_loss series (eqs. 2-4 and roll), the columns of a disturbance array.
 TLOSS_AXES = ("u", "v", "w", "p", "q", "r")
@@ -523,12 +524,11 @@ class ScenarioArrays:
     """
 
     names: list
-    vehicles: np.ndarray  # (U, P) vehicle parameter rows
+    vehicles: tuple  # the U vehicle samples (the engine lays out their parameter rows)
     veh_idx: np.ndarray  # (S,)
     tloss: np.ndarray  # (S, K+1, 6)
     current: np.ndarray  # (S, K+1, 3) NED
     noise: np.ndarray  # (S, K+1, 12) in FULL_STATE order
-    samples: list  # the U vehicles
 
     @property
     def S(self) -> int:
@@ -569,7 +569,6 @@ class ScenarioSet:
         U, D = self.uncertainty.samples, len(self.disturbances)
         S = U * D
         samples = self.uncertainty.sample(vehicle)
-        rows = np.stack([vehicle_to_array(v) for v in samples])
         tl = np.stack([d.tloss_series(K1, dt) for d in self.disturbances])
         cu = np.stack([d.current.series(K1, dt) for d in self.disturbances])
         sd = self.noise.vector()
@@ -583,12 +582,11 @@ class ScenarioSet:
         d_of = np.arange(S) % D
         return ScenarioArrays(
             self.scenario_names(),
-            rows,
+            tuple(samples),
             np.arange(S, dtype=np.int64) // D,
             np.ascontiguousarray(tl[d_of]),
             np.ascontiguousarray(cu[d_of]),
             noise,
-            samples,
         )
 
     def table(self, vehicle: Vehicle | None = None) -> list[dict]:

@@ -41,7 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from .control import Status
-from .errors import AuvtuneError, StudyMismatchError, ValidationError
+from .errors import AuvtuneError, StudyMismatchError
+from .validation import InstanceOf, Options, PathLike, check, invalid
 
 #: Columns of a trial row besides (study, level, index), in storage order.
 #: p1..p4 are the design parameters in the order of
@@ -71,6 +72,8 @@ TRIAL_COLUMNS = (
 )
 STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
+#: The column a ranking sorts by.
+RANK_BY = Options(*ERROR_COLUMN.values(), desc="sae or iae")
 #: Seconds a claim stays valid without a write from its owner (other hosts,
 #: or a pid reused on this host). Claims of dead local processes go at once.
 DEFAULT_LEASE = 600.0
@@ -316,9 +319,7 @@ class Store(abc.ABC):
 
 
 def _check_by(by: str) -> str:
-    if by not in ("sae", "iae"):
-        raise ValidationError(f"by = {by!r}: expected sae or iae")
-    return by
+    return check("by", by, RANK_BY)
 
 
 def _row_lists(idx: np.ndarray, cols: dict) -> list[list]:
@@ -427,13 +428,13 @@ class SQLiteStore(Store):
         if self.path != ":memory:":
             p = Path(self.path)
             if not create and not p.exists():
-                raise ValidationError(
-                    f"--db = '{p}': not found: expected an existing results database"
-                )
+                raise invalid("--db", str(p), "an existing results database (not found)")
             if p.exists() and p.is_dir():
-                raise ValidationError(f"--db = '{p}': is a directory: expected a database file")
+                raise invalid("--db", str(p), "a database file (this is a directory)")
             if not p.parent.exists():
-                raise ValidationError(f"--db = '{p}': directory '{p.parent}' does not exist")
+                raise invalid(
+                    "--db", str(p), f"a file in an existing directory ('{p.parent}' is not one)"
+                )
         try:
             self.con = sqlite3.connect(
                 self.path, timeout=timeout, isolation_level=None, check_same_thread=False
@@ -925,10 +926,11 @@ class MemoryStore(Store):
             yield dict(r)
 
 
+#: What :func:`open_store` opens: a store, or the path of an SQLite file.
+STORE = [InstanceOf(Store), PathLike(desc="a database path")]
+
+
 def open_store(store: Store | str | Path, create: bool = True) -> Store:
     """A :class:`Store` from a store or a path (SQLite file)."""
-    if isinstance(store, Store):
-        return store
-    if isinstance(store, (str, Path)):
-        return SQLiteStore(store, create=create)
-    raise ValidationError(f"store = {store!r}: expected a Store or a database path")
+    check("store", store, STORE)
+    return store if isinstance(store, Store) else SQLiteStore(store, create=create)

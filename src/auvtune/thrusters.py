@@ -27,7 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ValidationError, read_toml
+from .errors import ValidationError
+from .files import read_text, read_toml
 from .validation import (
     MISSING,
     Array,
@@ -154,13 +155,7 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
         where = "t200_16v.csv"
     else:
         where = str(path)
-        try:
-            text = Path(path).read_text()
-        except (OSError, ValueError) as exc:  # ValueError: not UTF-8 text, a NUL in the name
-            reason = getattr(exc, "strerror", None) or type(exc).__name__
-            raise ValidationError(
-                f"thrust curve file '{where}': cannot be read ({reason})"
-            ) from None
+        text = read_text(path, "thrust curve file", "a CSV file of pwm_us, thrust_kgf")
     comments, rows = [], []
     header = None
     for n, line in enumerate(text.splitlines(), start=1):
@@ -439,79 +434,7 @@ def load_model(name_or_path: str | Path) -> ThrusterModel:
     if str(name_or_path) == "t200":
         return default_model()
     p = Path(name_or_path)
-    data = read_toml(p, "--thrusters =", expected="'t200' or a TOML file")
+    data = read_toml(p, "--thrusters", expected="'t200' or a TOML file")
     if "thruster_model" not in data:
         raise invalid("thruster_model", MISSING, "a table [thruster_model]", source=str(p))
     return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)
-
-
-def kernel_arrays(model: ThrusterModel | None, vehicle, axis: int | None, dt: float):
-    """The kernels' view of a thruster model: the vector ``rt``, the feature bits, the priority groups.
-
-    ``axis`` is a subsystem's single force (0 X, 2 Z, 5 N) or ``None`` for the
-    combined vehicle. ``None`` as model: ideal thrusters (no bit set).
-    Layout: :data:`auvtune.kernels.N_RT` and the ``RT_*`` constants.
-    """
-    from . import kernels as kn
-    from .allocation import allocation_matrix
-    from .dynamics import thruster_matrix
-
-    rt = np.zeros(kn.N_RT)
-    groups = np.full((1, 2), -1, np.int64)
-    if model is None:
-        return rt, 0, groups
-    Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)
-    rt[kn.RT_LO : kn.RT_LO + N_THRUSTERS] = model.lo
-    rt[kn.RT_HI : kn.RT_HI + N_THRUSTERS] = model.hi
-    rt[kn.RT_E], rt[kn.RT_G] = model.lag_coefficients(dt)
-    rt[kn.RT_DB] = model.dead_band
-    rf = (
-        (kn.RT_LIMITS if model.limits else 0)
-        | (kn.RT_LAG if model.lag > 0 else 0)
-        | (kn.RT_DEADBAND if model.dead_band > 0 else 0)
-        | (kn.RT_SCALE if model.allocation == "scale" else 0)
-    )
-    if axis is not None:
-        rt[kn.RT_FLO], rt[kn.RT_FHI] = model.force_interval(Ta[:, axis])
-        rt[kn.RT_A : kn.RT_A + N_THRUSTERS] = Ta[:, axis]
-        rt[kn.RT_T : kn.RT_T + N_THRUSTERS] = T[axis]
-    elif model.allocation == "priority":
-        groups = model.groups(Ta)
-    return rt, rf, groups
-
-
-def allocate_limited(vehicle, tau_c, model: ThrusterModel | None = None):
-    """Thrusts f1..f5 for demands within the thrust limits (the simulation's own allocation).
-
-    Parameters
-    ----------
-    vehicle : Vehicle
-    tau_c : array_like (M, 3)
-        Demanded (X, Z, N): the generalised forces the controllers ask for
-        (tau_c = (X, 0, Z, 0, 0, N), eq. 9).
-    model : ThrusterModel, optional
-        Default: the vehicle file's, else the packaged T200 model.
-
-    Returns
-    -------
-    f : ndarray (M, 5)
-        ``pinv(T) tau_c`` whenever that is within the limits (the demand is met
-        exactly); otherwise what the model's strategy decides
-        (``kernels.allocate_rt``). Always within the limits.
-    saturated : ndarray (M,) of int
-        Bits of the channels whose demand was cut: 1 surge, 2 heading, 4 diving.
-    """
-    from . import kernels as kn
-    from .allocation import allocation_matrix
-
-    model = model or vehicle.thrusters or default_model()
-    tau = np.ascontiguousarray(np.atleast_2d(np.asarray(tau_c, np.float64)))
-    if tau.ndim != 2 or tau.shape[1] != 3 or not np.all(np.isfinite(tau)):
-        raise ValidationError(f"tau_c shape {tau.shape}: expected finite rows of (X, Z, N)")
-    rt, rf, groups = kernel_arrays(model, vehicle, None, 0.01)
-    f = np.zeros((tau.shape[0], N_THRUSTERS))
-    sat = np.zeros(tau.shape[0], np.int64)
-    kn.allocate_batch(
-        tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat
-    )
-    return f, sat

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import read_toml
+from .files import read_toml
 from .thrusters import ThrusterModel, model_from_dict
 from .validation import InstanceOf, Real, String, Table, check, check_fields, invalid
 

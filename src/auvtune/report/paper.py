@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import reference as refmod
-from ..control import DEFAULT_ETA, DEFAULT_PHI, OK, design_pi, design_smc
+from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import simulate
@@ -397,12 +397,12 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
         row = {"params": p}
         if sub != "surge":
             d = design_smc(v, sub, [p])
-            row["design"] = "ok" if d.status[0] == OK else d.reason(0)
+            row["design"] = "ok" if d.status[0] == Status.OK else d.reason(0)
         for err, smooth in READINGS:
             ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
             r = simulate(v, sub, p, ref, settings=Settings(dt=dt))
             val = float(r.sae[0] if err == "sum" else r.iae[0])
-            row[reading_name(err, smooth)] = val if r.status[0] == OK else None
+            row[reading_name(err, smooth)] = val if r.status[0] == Status.OK else None
         out[sub] = row
     return out
 

@@ -12,6 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..search import format_values
+
 
 @dataclasses.dataclass
 class Section:
@@ -36,15 +38,12 @@ def fmt(x, nd=2) -> str:
 
 
 def fmt_params(p) -> str:
-    """A parameter set as Table 2 writes it, ``[-0, -39, -40]`` (the sign of a zero kept)."""
+    """A parameter set as Table 2 writes it, ``[-0, -39, -40]`` (the sign of a zero kept).
 
-    def one(x):
-        x = float(x)
-        if x == 0:
-            return "-0" if math.copysign(1, x) < 0 else "0"
-        return f"{x:g}"
-
-    return "[" + ", ".join(one(x) for x in p) + "]"
+    The search's formatter (:func:`auvtune.search.format_values`), so the report
+    and the CLI print a parameter set the same way.
+    """
+    return format_values(p, negative=None, short=True)
 
 
 def render_markdown(title: str, sections: list[Section]) -> str:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..allocation import allocation_matrix
-from ..control import OK
+from ..control import Status
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import Evaluator, describe_grid, run_scenarios, run_study
 from ..simulation import simulate
@@ -69,7 +69,7 @@ def _candidate_rows(cands: dict, run, ideal: dict, error: str, scenario_names: l
             "saturation_mean_s": float(np.nanmean(sat[i])),
             "saturation_worst_s": float(np.nanmax(sat[i])),
             "effort_mean": float(np.nanmean(effort[i])),
-            "diverged_scenarios": int(np.sum(status[i] != OK)),
+            "diverged_scenarios": int(np.sum(status[i] != Status.OK)),
             "per_scenario": {
                 "error": err[i].tolist(),
                 "saturation_s": sat[i].tolist(),
@@ -109,7 +109,7 @@ def _ablation(vt: Vehicle, sub: str, cands: dict, cfg, ref, noise) -> dict:
                 thrusters=thr,
                 noise=nz,
             )
-            ok = r1.status[0] == OK
+            ok = r1.status[0] == Status.OK
             row[label] = {
                 "error": float((r1.sae if cfg.error == "sum" else r1.iae)[0]),
                 "status": r1.status_names[0],
@@ -237,7 +237,7 @@ def robust_study(
             phi=cfg.phi,
             settings=cfg.settings,
             record=len(shown),
-            vehicles=arr.vehicles[arr.veh_idx[s0]][None],
+            vehicles=[arr.vehicles[arr.veh_idx[s0]]],
             disturbance=arr.tloss[s0],
             current=arr.current[s0],
             noise=arr.noise[s0],

@@ -5,6 +5,15 @@ A :class:`StudyConfig` is recorded in full in the database; its
 decides whether running a configuration again resumes a stored study. Build
 one from Table 2's rows (:func:`default_config`, ``data/studies/*.toml``), a
 TOML study file (:func:`load_config`) or a dict.
+
+What each table of a study file may hold is declared here as data
+(:data:`TOP_FIELDS`, :data:`SECTIONS`: field -> constraint of
+:mod:`auvtune.validation`), and so are the keywords of :func:`default_config`
+(:data:`OVERRIDES`); :meth:`StudyConfig.validate` checks them and the
+conditions between fields (a range and its accuracy, a refinement and the
+accuracy it reaches). Every refusal reads ``[SOURCE: ]FIELD = VALUE: expected
+...``, the field named as the file (``grid.accuracy``) or the keyword
+(``--accuracy``) gave it.
 """
 
 from __future__ import annotations
@@ -12,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import math
 import tomllib
 from importlib import resources
 from pathlib import Path
@@ -22,18 +30,128 @@ from .._version import __version__
 from ..allocation import allocation_matrix
 from ..control import DEFAULT_ETA, DEFAULT_PHI
 from ..dynamics import FORCE_AXIS
-from ..engine import Settings
-from ..errors import ValidationError, read_toml
+from ..engine import METHODS, Settings
+from ..errors import ValidationError
+from ..files import read_toml
 from ..scenarios import RobustSpec
 from ..simulation import PARAM_NAMES
+from ..validation import (
+    Array,
+    Boolean,
+    InstanceOf,
+    Integer,
+    ListOf,
+    Options,
+    PathLike,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+    resolve_path,
+    sourced,
+)
 from ..vehicle import Vehicle, default_vehicle, load_vehicle, vehicle_from_dict
-from .grid import Axis, CandidateSpace, ProductSpace, SetSpace
+from .grid import ENDS, STEP, TRIPLE, Axis, CandidateSpace, ProductSpace, SetSpace
 from .refine import refine_steps
 
 MODES = ("combinations", "product", "multiset")
 CONSTRAINTS = ("zero", "none")
 ERRORS = ("sum", "integral")
 EXTRA_PARAMS = ("eta", "phi", "omega_o")
+
+
+def _positive(unit: str = "") -> Real:
+    """A finite number > 0 (``unit`` appended to the description)."""
+    desc = "a positive finite number" + (f" ({unit})" if unit else "")
+    return Real(lo=0.0, closed="neither", unit=unit, desc=desc)
+
+
+# ============================================================ declared tables
+#: The top level of a study file, or of a study's record in a database.
+TOP_FIELDS = {
+    "subsystem": Options(*PARAM_NAMES, desc="surge, heading or diving"),
+    "description": String(),
+    "vehicle": [
+        None,
+        String(nonempty=True, desc="a vehicle file path"),
+        Table(desc="a table with the vehicle file's text as toml (a stored study)"),
+    ],
+    "grid": Table(),
+    "refine": [None, Table()],
+    "reference": [None, Table()],
+    "objective": [None, Table()],
+    "controller": [None, Table()],
+    "engine": [None, Table()],
+    # scenarios and the robust statistic: auvtune.scenarios.ROBUST_FIELDS
+    "robust": [None, Table()],
+    "table2": [None, Table()],
+    # written by to_dict and not read back: the version and the allocation column
+    "auvtune_version": String(),
+    "allocation": Array(),
+}
+#: ``[grid]``: step 2 of the paper (:class:`GridSpec`).
+GRID_FIELDS = {
+    "accuracy": STEP,
+    "range": ENDS,
+    "enumerate": Options(*MODES),
+    "constraint": Options(*CONSTRAINTS, desc="zero or none"),
+    "params": Table(),  # design parameter -> [START, STOP, STEP] (grid.TRIPLE)
+    "search": Table(),  # eta, phi, omega_o -> [START, STOP, STEP]
+}
+#: ``[refine]``: coarse-to-fine refinement (:class:`RefineSpec`). The bounds keep the
+#: pre-flight's arithmetic finite: no level can divide the step by more than 1000.
+REFINE_FIELDS = {
+    "coarse": STEP,
+    "factor": Integer(lo=2, hi=1000),
+    "keep": Integer(lo=1),
+    "halfwidth": Real(lo=0.0, hi=1e6, closed="right", unit="previous steps"),
+    "moves": Integer(lo=0),
+    "verify": Boolean(),
+}
+#: ``[reference]``: step 3 (:class:`ReferenceSpec`).
+REFERENCE_FIELDS = {
+    "signal": Options(*refmod.SIGNALS),
+    "smooth": Boolean(),
+    "omega_o": _positive("rad/s"),
+    "zeta_o": _positive(),
+    "duration": [None, _positive("s")],
+}
+#: ``[objective]``: the ranking error, eq. (11) read as a bare sum or an integral.
+OBJECTIVE_FIELDS = {"error": Options(*ERRORS, desc="sum or integral")}
+#: ``[controller]``: the sliding-mode switching gain and boundary layer (not for surge).
+CONTROLLER_FIELDS = {"eta": Real(lo=0.0), "phi": _positive()}
+#: ``[engine]``: the :class:`~auvtune.engine.Settings` recorded with the study.
+ENGINE_FIELDS = {
+    "dt": _positive("s"),
+    "substeps": Integer(lo=1),
+    "method": Options(*METHODS),
+    "bound": _positive(),
+    "epsilon": Real(lo=0.0, hi=1.0, closed="left"),
+    "desired": Options("paper", "feasible"),
+}
+#: ``[table2]``: the paper's figures for the row, printed next to the study's.
+TABLE2_FIELDS = {
+    "error": Real(lo=0.0),
+    "params": ListOf(Real(), nonempty=True),
+    "accuracy": STEP,
+    "range": ENDS,
+}
+#: Table of a study file -> its fields.
+SECTIONS = {
+    "grid": GRID_FIELDS,
+    "refine": REFINE_FIELDS,
+    "reference": REFERENCE_FIELDS,
+    "objective": OBJECTIVE_FIELDS,
+    "controller": CONTROLLER_FIELDS,
+    "engine": ENGINE_FIELDS,
+    "table2": TABLE2_FIELDS,
+}
+#: The fields a table must have when it is given.
+REQUIRED = {"grid": ("accuracy", "range"), "refine": ("coarse",), "table2": ("error", "params")}
+#: ``vehicle`` in a study's record: the vehicle file's text.
+VEHICLE_RECORD = {"name": String(), "toml": String()}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -117,47 +235,6 @@ class ReferenceSpec:
         return dataclasses.asdict(self)
 
 
-_TOP_KEYS = {
-    "subsystem",
-    "description",
-    "vehicle",
-    "grid",
-    "refine",
-    "reference",
-    "objective",
-    "controller",
-    "engine",
-    "table2",
-    "auvtune_version",
-    "robust",
-}  # scenarios and the robust statistic (auvtune.scenarios.RobustSpec)
-_SECTION_KEYS = {
-    "grid": {"accuracy", "range", "enumerate", "constraint", "params", "search"},
-    "refine": {"coarse", "factor", "keep", "halfwidth", "moves", "verify"},
-    "reference": {"signal", "smooth", "omega_o", "zeta_o", "duration"},
-    "objective": {"error"},
-    "controller": {"eta", "phi"},
-    "engine": {"dt", "substeps", "method", "bound", "epsilon", "desired"},
-    "table2": {"error", "params", "accuracy", "range"},
-}
-
-
-def _num(where, v, positive=False, nonneg=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValidationError(f"{where} = {v!r}: expected a finite number")
-    if positive and v <= 0:
-        raise ValidationError(f"{where} = {v!r}: expected a positive number")
-    if nonneg and v < 0:
-        raise ValidationError(f"{where} = {v!r}: expected a number >= 0")
-    return float(v)
-
-
-def _triple(where, v):
-    if not (isinstance(v, (list, tuple)) and len(v) == 3):
-        raise ValidationError(f"{where} = {v!r}: expected [start, stop, step]")
-    return tuple(_num(f"{where}[{i}]", x) for i, x in enumerate(v))
-
-
 @dataclasses.dataclass(frozen=True)
 class StudyConfig:
     """Everything that defines a study; recorded in full in the database.
@@ -190,104 +267,128 @@ class StudyConfig:
         return PARAM_NAMES[self.subsystem]
 
     def validate(self) -> None:
-        """Check every field; raise :class:`ValidationError` naming the first bad one."""
-        sub = self.subsystem
-        if sub not in PARAM_NAMES:
-            raise ValidationError(f"subsystem = {sub!r}: expected surge, heading or diving")
-        g = self.grid
-        if g.enumerate not in MODES:
-            raise ValidationError(
-                f"grid.enumerate = {g.enumerate!r}: expected one of {', '.join(MODES)}"
-            )
-        if g.constraint not in CONSTRAINTS:
-            raise ValidationError(f"grid.constraint = {g.constraint!r}: expected zero or none")
+        """Check every field (:data:`SECTIONS`) and the conditions between fields.
+
+        Raises
+        ------
+        ValidationError
+            The first bad field, named as in a study file (``grid.accuracy``).
+        """
+        check("subsystem", self.subsystem, TOP_FIELDS["subsystem"])
+        for name, value, spec in (
+            ("grid", self.grid, InstanceOf(GridSpec)),
+            ("reference", self.reference, InstanceOf(ReferenceSpec)),
+            ("engine", self.settings, InstanceOf(Settings)),
+            ("vehicle", self.vehicle, InstanceOf(Vehicle)),
+            ("refine", self.refine, [None, InstanceOf(RefineSpec)]),
+            ("robust", self.robust, [None, InstanceOf(RobustSpec)]),
+            ("table2", self.table2, TOP_FIELDS["table2"]),
+            ("description", self.description, TOP_FIELDS["description"]),
+            ("objective.error", self.error, OBJECTIVE_FIELDS["error"]),
+            ("controller.eta", self.eta, CONTROLLER_FIELDS["eta"]),
+            ("controller.phi", self.phi, CONTROLLER_FIELDS["phi"]),
+        ):
+            check(name, value, spec)
+        for section, part in (
+            ("grid", self.grid),
+            ("reference", self.reference),
+            ("engine", self.settings),
+            ("refine", self.refine),
+        ):
+            if part is not None:
+                for name, spec in SECTIONS[section].items():
+                    check(f"{section}.{name}", getattr(part, name), spec)
+        for kind in ("params", "search"):
+            for name, triple in getattr(self.grid, kind).items():
+                check(f"grid.{kind}.{name}", triple, TRIPLE)
+        if self.table2 is not None:
+            check_fields(self.table2, TABLE2_FIELDS, prefix="table2.", required=REQUIRED["table2"])
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """The conditions between fields, each refused naming the field that breaks it."""
+        sub, g, names = self.subsystem, self.grid, self.names
         if sub == "surge" and g.constraint == "zero":
-            raise ValidationError(
-                "grid.constraint = 'zero' for surge: expected none (the PI design has no "
-                "eigenvalue constraint)"
+            raise invalid(
+                "grid.constraint",
+                g.constraint,
+                "none for surge (the PI design has no eigenvalue constraint)",
             )
-        for name in g.params:
-            if name not in self.names:
-                raise ValidationError(
-                    f"grid.params.{name}: unknown parameter of {sub}: expected one of "
-                    f"{', '.join(self.names)} (extra searched parameters go in grid.search)"
+        for name, triple in g.params.items():
+            if name not in names:
+                raise invalid(
+                    f"grid.params.{name}",
+                    triple,
+                    f"one of {', '.join(names)} (unknown parameter of {sub}; extra searched "
+                    "parameters go in grid.search)",
                 )
         allowed = EXTRA_PARAMS if sub != "surge" else ("omega_o",)
-        for name in g.search:
+        for name, triple in g.search.items():
             if name not in allowed:
-                raise ValidationError(
-                    f"grid.search.{name}: unknown searched parameter of {sub}: expected one of "
-                    f"{', '.join(allowed)} (design parameters: {', '.join(self.names)})"
+                raise invalid(
+                    f"grid.search.{name}",
+                    triple,
+                    f"one of {', '.join(allowed)} (unknown searched parameter of {sub}; design "
+                    f"parameters {', '.join(names)} go in grid.params)",
                 )
         if "omega_o" in g.search and not self.reference.smooth:
-            raise ValidationError(
-                "grid.search.omega_o: the smoothing filter is off: expected --smooth "
-                "(reference.smooth = true) to search omega_o"
+            raise invalid(
+                "grid.search.omega_o",
+                g.search["omega_o"],
+                "reference.smooth = true (--smooth): omega_o belongs to the smoothing filter, "
+                "which is off",
             )
         if g.params and g.enumerate != "product":
-            raise ValidationError(
-                f"grid.enumerate = {g.enumerate!r} with per-parameter grids "
-                f"({', '.join(g.params)}): expected product"
+            raise invalid(
+                "grid.enumerate",
+                g.enumerate,
+                f"product with per-parameter grids ({', '.join(g.params)})",
             )
-        if self.error not in ERRORS:
-            raise ValidationError(f"error = {self.error!r}: expected sum or integral")
-        _num("eta", self.eta, nonneg=True)
-        _num("phi", self.phi, positive=True)
-        r = self.reference
-        if r.signal not in refmod.SIGNALS:
-            raise ValidationError(
-                f"reference.signal = {r.signal!r}: expected one of {', '.join(refmod.SIGNALS)}"
-            )
-        _num("reference.omega_o", r.omega_o, positive=True)
-        _num("reference.zeta_o", r.zeta_o, positive=True)
-        if r.duration is not None:
-            _num("reference.duration", r.duration, positive=True)
-        self.space()  # validates every range and the constraint (nothing is enumerated)
-        if self.robust is not None:
-            if not isinstance(self.robust, RobustSpec):
-                raise ValidationError(
-                    f"robust = {self.robust!r}: expected an auvtune.scenarios.RobustSpec"
-                )
-        if self.refine is not None:
-            rf = self.refine
+        self.space()  # every range with its accuracy, and the constraint (nothing is enumerated)
+        rf = self.refine
+        if rf is not None:
             if g.params:
-                raise ValidationError(
-                    "refine with per-parameter grids: expected one shared range "
-                    "(refinement works on --accuracy and --range)"
+                raise invalid(
+                    "refine.coarse",
+                    rf.coarse,
+                    "no refinement with per-parameter grids (refinement works on one shared "
+                    "accuracy and range)",
                 )
-            _num("refine.coarse", rf.coarse, positive=True)
-            if not (
-                isinstance(rf.factor, int) and not isinstance(rf.factor, bool) and rf.factor >= 2
-            ):
-                raise ValidationError(f"refine.factor = {rf.factor!r}: expected an integer >= 2")
-            if not (isinstance(rf.keep, int) and not isinstance(rf.keep, bool) and rf.keep >= 1):
-                raise ValidationError(f"refine.keep = {rf.keep!r}: expected an integer >= 1")
-            _num("refine.halfwidth", rf.halfwidth, positive=True)
-            if not (
-                isinstance(rf.moves, int) and not isinstance(rf.moves, bool) and rf.moves >= 0
-            ):
-                raise ValidationError(f"refine.moves = {rf.moves!r}: expected an integer >= 0")
+            if rf.coarse < g.accuracy * (1 - 1e-12):
+                raise invalid(
+                    "refine.coarse",
+                    rf.coarse,
+                    f"a step >= the accuracy {g.accuracy:g} (a refinement starts from a coarse "
+                    "complete grid and ends at the accuracy), or no refinement",
+                )
             if rf.coarse > g.accuracy:
-                Axis(g.range[0], g.range[1], rf.coarse, "refine.coarse")
+                Axis(g.range[0], g.range[1], rf.coarse, "grid.range", step_where="refine.coarse")
                 refine_steps(rf.coarse, g.accuracy, rf.factor)
+        if self.table2 is not None and len(self.table2["params"]) != len(names):
+            raise invalid(
+                "table2.params",
+                self.table2["params"],
+                f"{len(names)} numbers ({', '.join(names)})",
+            )
 
     def axes(self, accuracy: float | None = None) -> list[Axis]:
         """One axis per design parameter (shared range or per-parameter grid)."""
         g = self.grid
         acc = g.accuracy if accuracy is None else accuracy
-        shared = Axis(g.range[0], g.range[1], acc, "--range/--accuracy")
+        step = "grid.accuracy" if accuracy is None else "accuracy"
+        shared = Axis(g.range[0], g.range[1], acc, "grid.range", step_where=step)
         out = []
         for name in self.names:
             if name in g.params:
                 lo, hi, st = g.params[name]
-                out.append(Axis(lo, hi, st, f"--grid {name}", single=True))
+                out.append(Axis(lo, hi, st, f"grid.params.{name}", single=True))
             else:
                 out.append(shared)
         return out
 
     def extra_axes(self) -> list[tuple[str, Axis]]:
         return [
-            (name, Axis(*self.grid.search[name], f"--grid {name}", single=True))
+            (name, Axis(*self.grid.search[name], f"grid.search.{name}", single=True))
             for name in EXTRA_PARAMS
             if name in self.grid.search
         ]
@@ -353,103 +454,63 @@ class StudyConfig:
 
     @classmethod
     def from_dict(cls, d: dict, source: str = "<dict>", base: Path | None = None) -> StudyConfig:
-        """Build from the TOML/JSON structure (a study file or a database record)."""
-        if not isinstance(d, dict):
-            raise ValidationError(f"{source}: top level = {type(d).__name__}: expected a table")
-        for k in d:
-            if k not in _TOP_KEYS and k != "allocation":
-                raise ValidationError(
-                    f"{source}: unknown key '{k}': expected one of {', '.join(sorted(_TOP_KEYS))}"
+        """Build from the TOML/JSON structure (a study file or a database record).
+
+        Every table is checked against its declaration (:data:`TOP_FIELDS`,
+        :data:`SECTIONS`); a refusal names ``source``. A vehicle or scenario
+        file named in it is relative to ``base`` (the study file's folder).
+        """
+        with sourced(source):
+            top = check_fields(d, TOP_FIELDS, required=("subsystem", "grid"))
+            sub = top["subsystem"]
+            given = {name: top[name] for name in SECTIONS if top.get(name) is not None}
+            sec = {
+                name: check_fields(
+                    table, SECTIONS[name], prefix=f"{name}.", required=REQUIRED.get(name, ())
                 )
-        for sec, keys in _SECTION_KEYS.items():
-            val = d.get(sec)
-            if val is None:
-                continue
-            if not isinstance(val, dict):
-                raise ValidationError(f"{source}: {sec} = {val!r}: expected a table [{sec}]")
-            for k in val:
-                if k not in keys:
-                    raise ValidationError(
-                        f"{source}: unknown key '{sec}.{k}': expected one of "
-                        f"{', '.join(sorted(keys))}"
-                    )
-        sub = d.get("subsystem")
-        if sub not in PARAM_NAMES:
-            raise ValidationError(
-                f"{source}: subsystem = {sub!r}: expected surge, heading or diving"
+                for name, table in given.items()
+            }
+            if sub == "surge" and sec.get("controller"):
+                raise invalid(
+                    "controller",
+                    given["controller"],
+                    "no [controller] table for surge (the PI design has no eta or phi)",
+                )
+            gd = sec["grid"]
+            grid = GridSpec(
+                accuracy=gd["accuracy"],
+                range=gd["range"],
+                enumerate=gd.get("enumerate", "product" if sub == "surge" else "combinations"),
+                constraint=gd.get("constraint", "none" if sub == "surge" else "zero"),
+                params=_triples("grid.params", gd.get("params", {})),
+                search=_triples("grid.search", gd.get("search", {})),
             )
-        gd = d.get("grid") or {}
-        if "accuracy" not in gd or "range" not in gd:
-            raise ValidationError(
-                f"{source}: grid = {gd!r}: expected grid.accuracy and grid.range"
+            # the other tables are recorded as written (the grid's numbers always were floats)
+            kw = {
+                name: {k: _as_written(given[name][k], v) for k, v in sec[name].items()}
+                for name in ("refine", "reference", "controller", "engine")
+                if name in sec
+            }
+            ctl = kw.get("controller", {})
+            rb = top.get("robust")
+            robust = None
+            if rb is not None:  # a record also holds the scenarios it drew
+                rb = {k: v for k, v in rb.items() if k != "scenario_table"}
+                robust = RobustSpec.from_dict(rb, source=source, base=base)
+            return cls(
+                robust=robust,
+                subsystem=sub,
+                grid=grid,
+                reference=ReferenceSpec(**kw.get("reference", {})),
+                error=sec.get("objective", {}).get("error", "sum"),
+                eta=ctl.get("eta", DEFAULT_ETA),
+                phi=ctl.get("phi", DEFAULT_PHI),
+                settings=Settings(**kw.get("engine", {})),
+                vehicle=_vehicle(top.get("vehicle"), source, base),
+                refine=RefineSpec(**kw["refine"]) if "refine" in kw else None,
+                table2=top.get("table2"),
+                description=top.get("description", ""),
             )
-        rng = gd["range"]
-        if not (isinstance(rng, (list, tuple)) and len(rng) == 2):
-            raise ValidationError(f"{source}: grid.range = {rng!r}: expected [LO, HI]")
-        for key in ("params", "search"):
-            if not isinstance(gd.get(key, {}), dict):
-                raise ValidationError(f"{source}: grid.{key} = {gd.get(key)!r}: expected a table")
-        grid = GridSpec(
-            accuracy=_num(f"{source}: grid.accuracy", gd["accuracy"]),
-            range=(
-                _num(f"{source}: grid.range[0]", rng[0]),
-                _num(f"{source}: grid.range[1]", rng[1]),
-            ),
-            enumerate=gd.get("enumerate", "product" if sub == "surge" else "combinations"),
-            constraint=gd.get("constraint", "none" if sub == "surge" else "zero"),
-            params={
-                k: _triple(f"{source}: grid.params.{k}", v)
-                for k, v in gd.get("params", {}).items()
-            },
-            search={
-                k: _triple(f"{source}: grid.search.{k}", v)
-                for k, v in gd.get("search", {}).items()
-            },
-        )
-        rf = d.get("refine")
-        refine = None if not rf else RefineSpec(**rf)
-        reference = ReferenceSpec(**(d.get("reference") or {}))
-        obj = d.get("objective") or {}
-        ctl = d.get("controller") or {}
-        eng = d.get("engine") or {}
-        try:
-            settings = Settings(**eng)
-        except TypeError as exc:
-            raise ValidationError(f"{source}: engine: {exc}") from None
-        veh = d.get("vehicle")
-        if veh is None:
-            vehicle = default_vehicle()
-        elif isinstance(veh, str):
-            p = Path(veh)
-            if base is not None and not p.is_absolute():
-                p = base / p
-            vehicle = load_vehicle(p)
-        elif isinstance(veh, dict) and "toml" in veh:
-            vehicle = vehicle_from_dict(tomllib.loads(veh["toml"]), source=f"{source}: vehicle")
-        else:
-            raise ValidationError(f"{source}: vehicle = {veh!r}: expected a vehicle file path")
-        robust = None
-        if d.get("robust") is not None:
-            rb = (
-                {k: v for k, v in d["robust"].items() if k != "scenario_table"}
-                if isinstance(d["robust"], dict)
-                else d["robust"]
-            )
-            robust = RobustSpec.from_dict(rb, source=source, base=base)
-        return cls(
-            robust=robust,
-            subsystem=sub,
-            grid=grid,
-            reference=reference,
-            error=obj.get("error", "sum"),
-            eta=ctl.get("eta", DEFAULT_ETA),
-            phi=ctl.get("phi", DEFAULT_PHI),
-            settings=settings,
-            vehicle=vehicle,
-            refine=refine,
-            table2=d.get("table2"),
-            description=d.get("description", ""),
-        )
 
     def replace(self, **kw) -> StudyConfig:
         """A validated copy with some fields changed.
@@ -457,6 +518,37 @@ class StudyConfig:
         Dataclass fields, or the shortcuts of :func:`default_config`.
         """
         return _override(self, **kw)
+
+
+def _triples(where: str, table: dict) -> dict:
+    """``name -> (start, stop, step)`` of a ``grid.params`` or ``grid.search`` table."""
+    return {k: check(f"{where}.{k}", v, TRIPLE) for k, v in table.items()}
+
+
+def _as_written(value, checked):
+    """``checked`` (``value`` as its constraint coerced it), with numbers written as ints kept.
+
+    A study's identity hashes the JSON of its configuration, where ``1`` and
+    ``1.0`` differ: what is recorded as written stays as written, so checking
+    it does not change the identity of a stored study.
+    """
+    if isinstance(checked, tuple) and isinstance(value, (list, tuple)):
+        return tuple(_as_written(v, c) for v, c in zip(value, checked))
+    return value if type(value) is int and isinstance(checked, float) else checked
+
+
+def _vehicle(value, source: str, base: Path | None) -> Vehicle:
+    """The ``vehicle`` of a study: the paper's (absent), a file, or a record's TOML text."""
+    if value is None:
+        return default_vehicle()
+    if isinstance(value, str):
+        return load_vehicle(resolve_path(value, base))
+    rec = check_fields(value, VEHICLE_RECORD, prefix="vehicle.", required=("toml",))
+    try:
+        data = tomllib.loads(rec["toml"])
+    except tomllib.TOMLDecodeError as exc:
+        raise invalid("vehicle.toml", rec["toml"], f"the text of a vehicle file ({exc})") from None
+    return vehicle_from_dict(data, source=f"{source}: vehicle")
 
 
 def load_config(path: str | Path) -> StudyConfig:
@@ -469,11 +561,15 @@ def load_config(path: str | Path) -> StudyConfig:
 def default_config(subsystem: str, **overrides) -> StudyConfig:
     """Table 2's row for ``subsystem`` (``data/studies/<subsystem>.toml``), with overrides.
 
-    Overrides: any :class:`StudyConfig` field, or the shortcuts ``accuracy``,
-    ``range``, ``enumerate``, ``constraint``, ``params``, ``search``,
-    ``signal``, ``smooth``, ``omega_o``, ``duration``, ``dt``, ``desired``,
-    ``refine`` (a coarse accuracy, a :class:`RefineSpec` or ``None``/``False``
-    to switch it off), ``keep``, ``verify``.
+    Overrides (:data:`OVERRIDES`): any :class:`StudyConfig` field, or the
+    shortcuts ``accuracy``, ``range``, ``enumerate``, ``constraint``,
+    ``params``, ``search``, ``signal``, ``smooth``, ``omega_o``, ``zeta_o``,
+    ``duration``, ``dt``, ``substeps``, ``method``, ``bound``, ``epsilon``,
+    ``desired``, ``refine`` (a coarse accuracy, a :class:`RefineSpec` or
+    ``None``/``False`` to switch it off), ``keep``, ``verify``, ``factor``,
+    ``halfwidth``, ``moves``. ``None`` leaves a setting as it is (except
+    ``refine``). A refusal names the keyword as the command-line option
+    (``--accuracy = 0.0: expected ...``).
 
     Examples
     --------
@@ -481,8 +577,7 @@ def default_config(subsystem: str, **overrides) -> StudyConfig:
     >>> cfg.grid.accuracy, cfg.grid.range
     (1.0, (0.0, -40.0))
     """
-    if subsystem not in PARAM_NAMES:
-        raise ValidationError(f"subsystem = {subsystem!r}: expected surge, heading or diving")
+    check("subsystem", subsystem, TOP_FIELDS["subsystem"])
     text = (
         resources.files("auvtune.data")
         .joinpath("studies")
@@ -493,36 +588,89 @@ def default_config(subsystem: str, **overrides) -> StudyConfig:
     return _override(cfg, **overrides) if overrides else cfg
 
 
+#: The study field each shortcut keyword of :func:`default_config` sets (its constraint is
+#: that field's in :data:`SECTIONS`).
+SHORTCUTS = {
+    "accuracy": "grid.accuracy",
+    "range": "grid.range",
+    "enumerate": "grid.enumerate",
+    "constraint": "grid.constraint",
+    "params": "grid.params",
+    "search": "grid.search",
+    "signal": "reference.signal",
+    "smooth": "reference.smooth",
+    "omega_o": "reference.omega_o",
+    "zeta_o": "reference.zeta_o",
+    "duration": "reference.duration",
+    "dt": "engine.dt",
+    "substeps": "engine.substeps",
+    "method": "engine.method",
+    "bound": "engine.bound",
+    "epsilon": "engine.epsilon",
+    "desired": "engine.desired",
+    "keep": "refine.keep",
+    "verify": "refine.verify",
+    "factor": "refine.factor",
+    "halfwidth": "refine.halfwidth",
+    "moves": "refine.moves",
+    "error": "objective.error",
+    "eta": "controller.eta",
+    "phi": "controller.phi",
+}
+#: Keywords of :func:`default_config` and :meth:`StudyConfig.replace` -> constraint.
+OVERRIDES = {
+    **{k: SECTIONS[f.split(".")[0]][f.split(".")[1]] for k, f in SHORTCUTS.items()},
+    "refine": [None, Options(False), InstanceOf(RefineSpec), STEP],
+    "vehicle": [InstanceOf(Vehicle), PathLike(desc="a vehicle file path")],
+    "subsystem": TOP_FIELDS["subsystem"],
+    "grid": InstanceOf(GridSpec),
+    "reference": InstanceOf(ReferenceSpec),
+    "settings": InstanceOf(Settings),
+    "robust": [None, InstanceOf(RobustSpec)],
+    "table2": TOP_FIELDS["table2"],
+    "description": TOP_FIELDS["description"],
+}
+# the keywords named as command-line options in refusals (the others are objects), and the
+# study field each sets
+_OPTIONS = {**SHORTCUTS, "refine": "refine.coarse", "vehicle": "vehicle"}
+# keywords recorded as floats, as they always were (the others as written)
+_AS_FLOAT = ("accuracy", "refine")
+
+
+def _option(keyword: str) -> str:
+    """How a refusal names a keyword: ``--omega-o`` for a shortcut, else the keyword."""
+    return f"--{keyword.replace('_', '-')}" if keyword in _OPTIONS else keyword
+
+
 def _override(cfg: StudyConfig, **kw) -> StudyConfig:
+    # None leaves a setting as it is, except refine=None, which switches the refinement off
+    kw = {k: v for k, v in kw.items() if v is not None or k == "refine"}
+    for k, v in kw.items():
+        if k not in OVERRIDES:
+            raise invalid(k, v, "one of the known keywords " + ", ".join(OVERRIDES))
+        checked = check(_option(k), v, OVERRIDES[k])
+        kw[k] = checked if k in _AS_FLOAT else _as_written(v, checked)
+    for k in ("params", "search"):
+        if k in kw:
+            kw[k] = {
+                name: _as_written(t, check(f"--grid {name}", t, TRIPLE))
+                for name, t in kw[k].items()
+            }
+    # a refusal of what the keywords changed names them as the caller wrote them
+    names = {_OPTIONS[k]: _option(k) for k in kw if k in _OPTIONS}
     g = cfg.grid
-    grid_kw = {}
-    for k in ("accuracy", "enumerate", "constraint", "params", "search"):
-        if k in kw and kw[k] is not None:
-            grid_kw[k] = kw.pop(k)
-        else:
-            kw.pop(k, None)
-    if kw.get("range") is not None:
-        grid_kw["range"] = tuple(kw.pop("range"))
-    kw.pop("range", None)
-    if "accuracy" in grid_kw:
-        grid_kw["accuracy"] = _num("--accuracy", grid_kw["accuracy"])
-        if grid_kw["accuracy"] <= 0:
-            raise ValidationError(
-                f"--accuracy = {grid_kw['accuracy']:g}: expected a positive step"
-            )
-    if "params" in grid_kw and grid_kw["params"] and "enumerate" not in grid_kw:
+    grid_kw = {k: kw.pop(k) for k in ("accuracy", "range", "enumerate", "constraint") if k in kw}
+    if kw.get("params") and "enumerate" not in grid_kw:
         grid_kw["enumerate"] = "product"
-    if "params" in grid_kw:
-        grid_kw["params"] = {**g.params, **grid_kw["params"]}
-    if "search" in grid_kw:
-        grid_kw["search"] = {**g.search, **grid_kw["search"]}
+    for k in ("params", "search"):
+        if k in kw:
+            grid_kw[k] = {**getattr(g, k), **kw.pop(k)}
     new = {}
     if grid_kw:
         new["grid"] = dataclasses.replace(g, **grid_kw)
     ref_kw = {
         k: kw.pop(k) for k in ("signal", "smooth", "omega_o", "zeta_o", "duration") if k in kw
     }
-    ref_kw = {k: v for k, v in ref_kw.items() if v is not None}
     if ref_kw:
         new["reference"] = dataclasses.replace(cfg.reference, **ref_kw)
     set_kw = {
@@ -530,7 +678,6 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
         for k in ("dt", "substeps", "method", "bound", "epsilon", "desired")
         if k in kw
     }
-    set_kw = {k: v for k, v in set_kw.items() if v is not None}
     if set_kw:
         new["settings"] = dataclasses.replace(cfg.settings, **set_kw)
     refine = cfg.refine
@@ -541,32 +688,20 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
         elif isinstance(r, RefineSpec):
             refine = r
         else:
-            refine = (
-                dataclasses.replace(refine, coarse=_num("--refine", r))
-                if refine
-                else RefineSpec(coarse=_num("--refine", r))
-            )
+            refine = dataclasses.replace(refine, coarse=r) if refine else RefineSpec(coarse=r)
     for k in ("keep", "verify", "factor", "halfwidth", "moves"):
-        if kw.get(k) is not None:
+        if k in kw:
             if refine is None:
-                raise ValidationError(
-                    f"--{k} = {kw[k]!r}: only with refinement: expected --refine COARSE"
-                )
+                raise invalid(_option(k), kw[k], "a refinement to apply to (--refine COARSE)")
             refine = dataclasses.replace(refine, **{k: kw.pop(k)})
-        kw.pop(k, None)
     new["refine"] = refine
-    if kw.get("vehicle") is not None and not isinstance(kw["vehicle"], Vehicle):
+    if "vehicle" in kw and not isinstance(kw["vehicle"], Vehicle):
         kw["vehicle"] = load_vehicle(kw["vehicle"])
-    for k, v in kw.items():
-        if v is None:
-            continue
-        if k not in {f.name for f in dataclasses.fields(StudyConfig)}:
-            raise ValidationError(
-                f"{k} = {v!r}: unknown study setting: expected one of "
-                + ", ".join(f.name for f in dataclasses.fields(StudyConfig))
-            )
-        new[k] = v
-    out = dataclasses.replace(cfg, **new)
+    new.update(kw)
+    try:
+        out = dataclasses.replace(cfg, **new)
+    except ValidationError as exc:
+        raise _renamed(exc, names) from None
     # Table 2's figures belong only to Table 2's reference and range
     if out.table2 and (
         out.reference.signal != "schedule"
@@ -575,3 +710,15 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
     ):
         out = dataclasses.replace(out, table2=None)
     return out
+
+
+def _renamed(exc: ValidationError, names: dict[str, str]) -> ValidationError:
+    """``exc`` naming its field as the keyword that set it (``grid.params.x``: ``--grid x``)."""
+    field = exc.field
+    if type(exc) is not ValidationError or field is None:
+        return exc
+    shown = names.get(field)
+    for table in ("grid.params", "grid.search"):
+        if shown is None and table in names and field.startswith(f"{table}."):
+            shown = f"--grid {field[len(table) + 1 :]}"
+    return exc if shown is None else invalid(shown, exc.value, exc.expected, source=exc.source)

@@ -19,10 +19,10 @@ import numpy as np
 from .. import reference as refmod
 from ..control import SMCDesign, Status
 from ..engine import BatchResult
-from ..errors import ValidationError
 from ..scenarios import ScenarioArrays, aggregate
 from ..simulation import design_candidates, simulate
 from ..store import TRIAL_COLUMNS
+from ..validation import invalid
 from .config import StudyConfig
 from .grid import DIGITS
 
@@ -198,10 +198,7 @@ class Evaluator:
         """The arrays of the robust study's scenarios on its reference grid (built once)."""
         if self._arrays is None:
             if self.config.robust is None:
-                raise ValidationError(
-                    "Evaluator.scenario_arrays: robust = None: expected a robust study "
-                    "(StudyConfig.robust, a RobustSpec)"
-                )
+                raise invalid("robust", None, "a robust study (StudyConfig.robust, a RobustSpec)")
             ref = self.refs[0]
             self._arrays = self.config.robust.scenarios.build(self.vehicle, ref.steps, ref.dt)
         return self._arrays

@@ -17,11 +17,24 @@ import math
 
 import numpy as np
 
-from ..errors import GridTooLargeError, ValidationError
+from ..errors import GridTooLargeError
+from ..validation import ListOf, Real, check, invalid, message
 
 #: Grid values are rounded to this many decimals so that ``lo + k * step`` does
 #: not carry float noise into the database (0.1 * 3 = 0.30000000000000004).
 DIGITS = 12
+#: A grid step (an accuracy): no finer than the decimals the values are kept to,
+#: below which neighbouring values would be rounded into one.
+STEP = Real(
+    lo=float(f"1e-{DIGITS}"),
+    desc=f"a positive step >= 1e-{DIGITS} (grid values are kept to {DIGITS} decimals)",
+)
+#: The first and last value of a shared range.
+ENDS = ListOf(Real(), length=2, desc="[LO, HI], two finite numbers")
+#: A grid of its own: first value, last value, step.
+TRIPLE = ListOf(Real(), length=3, desc="[START, STOP, STEP], three finite numbers")
+#: Most steps on one axis: a value is computed from its index in float64, exact up to 2^53.
+_MAX_STEPS = 2**53
 #: Unranking keeps a table of C(c, j) for c < M: refuse beyond this many values.
 _MAX_TABLE = 20_000_000
 _I64_SAFE = 2**62
@@ -51,45 +64,75 @@ class Axis:
         First and last value; the axis runs from ``lo`` towards ``hi`` (Table 2
         writes "0 to 40" and "-0 to -40").
     step : float
-        The accuracy, > 0. It must divide ``|hi - lo|``: otherwise nothing is
-        run and the error names the nearest accuracies and range that would.
+        The accuracy (:data:`STEP`). It must divide ``|hi - lo|``: otherwise
+        nothing is run and the error names the nearest accuracies and range
+        that would.
     where : str
-        Name used in error messages (``--range``, ``grid.params.h_h1``, ...).
+        The field named in error messages: the range (``grid.range``) when
+        ``step_where`` names the step (``grid.accuracy``), else the field
+        holding all three numbers (``grid.params.h_h1``).
     single : bool
         Allow ``lo == hi`` (a parameter held at one value).
+    step_where : str, optional
+        The field of the step, when it is not part of ``where``.
     """
 
     def __init__(
-        self, lo: float, hi: float, step: float, where: str = "range", single: bool = False
+        self,
+        lo: float,
+        hi: float,
+        step: float,
+        where: str = "range",
+        single: bool = False,
+        step_where: str | None = None,
     ):
-        for nm, v in (("start", lo), ("stop", hi), ("accuracy", step)):
-            if (
-                isinstance(v, bool)
-                or not isinstance(v, (int, float, np.floating, np.integer))
-                or not math.isfinite(v)
-            ):
-                raise ValidationError(f"{where}: {nm} = {v!r}: expected a finite number")
+        if step_where is None:  # one field [start, stop, step]
+            self.shown = [lo, hi, step]
+            check(where, self.shown, TRIPLE)
+            if not STEP.accepts(step):
+                raise invalid(
+                    where, self.shown, f"[START, STOP, STEP] with STEP {STEP.describe()}"
+                )
+            step_field, step_value = where, self.shown
+        else:
+            self.shown = [lo, hi]
+            check(where, self.shown, ENDS)
+            check(step_where, step, STEP)
+            step_field, step_value = step_where, step
         lo, hi, step = float(lo), float(hi), float(step)
-        if step <= 0:
-            raise ValidationError(f"{where}: accuracy = {step:g}: expected a positive step")
         span = abs(hi - lo)
+        if not math.isfinite(span):
+            raise invalid(where, self.shown, "a range of finite span")
         if span == 0 and not single:
-            raise ValidationError(f"{where} = {lo:g}:{hi:g}: empty range: expected LO != HI")
+            raise invalid(where, self.shown, f"LO != HI ({lo:g}:{hi:g} is an empty range)")
         steps = span / step
+        if steps > _MAX_STEPS:
+            raise invalid(
+                step_field,
+                step_value,
+                f"at most 2^53 steps over the range {lo:g}..{hi:g} ({steps:.3g} steps: a value "
+                "is computed from its index in float64)",
+            )
         k = round(steps)
         if abs(steps - k) > 1e-9 * max(1.0, steps):
             lower = math.floor(steps)
             sign = 1.0 if hi >= lo else -1.0
             alt = _nice_divisors(span, step)
-            raise ValidationError(
-                f"{where}: accuracy = {step:g} does not divide the range {lo:g}..{hi:g} "
-                f"({steps:.6g} steps): nothing was run; expected an accuracy that divides {span:g}"
-                + (f" (e.g. {' or '.join(f'{a:.6g}' for a in alt)})" if alt else "")
+            raise invalid(
+                step_field,
+                step_value,
+                f"a step that divides the range ({step:g} does not divide the range "
+                f"{lo:g}..{hi:g} ({steps:.6g} steps); nothing was run)"
+                + (f", e.g. {' or '.join(f'{a:.6g}' for a in alt)}" if alt else "")
                 + (
-                    f" or the range {lo:g}..{round(lo + sign * lower * step, DIGITS) + 0.0:g}"
+                    f", or the range {lo:g}..{round(lo + sign * lower * step, DIGITS) + 0.0:g}"
                     if lower > 0
                     else ""
-                )
+                ),
+            )
+        if k == 0 and span > 0:
+            raise invalid(
+                step_field, step_value, f"a step <= {span:g}, the span of the range {lo:g}..{hi:g}"
             )
         self.lo, self.hi, self.step, self.where = lo, hi, step, where
         self.sign = 1.0 if hi >= lo else -1.0
@@ -111,7 +154,7 @@ class Axis:
     def values(self) -> np.ndarray:
         if self.n > 50_000_000:
             raise GridTooLargeError(
-                f"{self.where}: {self.n:,} values: expected at most 50,000,000 on one axis"
+                message(self.where, self.shown, f"at most 50,000,000 values ({self.n:,})")
             )
         return self.value(np.arange(self.n))
 
@@ -158,8 +201,7 @@ def unrank_combinations(idx, M: int, k: int, table: np.ndarray | None = None) ->
         raise GridTooLargeError(
             f"{total:.3g} combinations: expected at most 2^62 to address by index"
         )
-    if idx.size and (idx.min() < 0 or idx.max() >= total):
-        raise ValidationError(f"index: expected integers in [0, {total})")
+    _check_index(idx, total)
     T = _comb_table(M, k) if table is None else table
     r = np.int64(total - 1) - idx
     out = np.empty((idx.size, k), np.int64)
@@ -168,6 +210,12 @@ def unrank_combinations(idx, M: int, k: int, table: np.ndarray | None = None) ->
         r = r - T[j, c]
         out[:, pos] = (M - 1) - c
     return out
+
+
+def _check_index(idx: np.ndarray, count: int) -> None:
+    bad = idx[(idx < 0) | (idx >= count)]
+    if bad.size:
+        raise invalid("index", int(bad[0]), f"an integer in [0, {count})")
 
 
 def rank_combinations(x, M: int, k: int, table: np.ndarray | None = None) -> np.ndarray:
@@ -179,6 +227,13 @@ def rank_combinations(x, M: int, k: int, table: np.ndarray | None = None) -> np.
     for pos, j in enumerate(range(k, 0, -1)):
         colex += T[j, (M - 1) - x[:, pos]]
     return np.int64(total - 1) - colex
+
+
+# the sliding-mode constraint on a range (docs/model.md)
+_NEEDS_ZERO = (
+    "a range that includes 0 ({}: the sliding-mode design needs exactly one "
+    "zero eigenvalue), or constraint none"
+)
 
 
 class SetSpace:
@@ -193,10 +248,10 @@ class SetSpace:
         self.axis, self.k, self.repeats, self.zero = axis, k, repeats, zero
         V = axis.n
         if zero and axis.zero is None:
-            raise ValidationError(
-                f"{axis.where} = {axis.lo:g}:{axis.hi:g} does not contain 0: the sliding-mode "
-                "design needs exactly one zero eigenvalue; expected a range that includes 0 "
-                "(or constraint none)"
+            raise invalid(
+                axis.where,
+                axis.shown,
+                _NEEDS_ZERO.format(f"{axis.lo:g}..{axis.hi:g} does not contain 0"),
             )
         self.M = V - 1 if zero else V
         self.kk = k - 1 if zero else k
@@ -241,8 +296,9 @@ class SetSpace:
         ix = np.atleast_2d(np.asarray(ix, np.int64))
         if self.zero:
             z = self.axis.zero
-            if np.any((ix == z).sum(axis=1) != 1):
-                raise ValidationError("rank: expected exactly one zero in every row")
+            bad = np.flatnonzero((ix == z).sum(axis=1) != 1)
+            if bad.size:
+                raise invalid("rank", ix[bad[0]].tolist(), "a row with exactly one zero")
             ix = ix[ix != z].reshape(ix.shape[0], self.kk)
             ix = ix - (ix > z)
         if self.repeats:
@@ -287,10 +343,12 @@ class ProductSpace:
             self.count = self.unconstrained
             return
         if all(a.zero is None for a in self.axes):
-            raise ValidationError(
-                f"{self.axes[0].where}: no parameter's range contains 0: the sliding-mode design "
-                "needs exactly one zero eigenvalue; expected a range that includes 0 "
-                "(or constraint none)"
+            fields = {a.where: a for a in self.axes}  # a shared range once
+            shown = [a.shown for a in fields.values()]
+            raise invalid(
+                ", ".join(fields),
+                shown[0] if len(shown) == 1 else shown,
+                _NEEDS_ZERO.format("no parameter's range contains 0"),
             )
         n = len(self.axes)
         self.hz = [a.zero is not None for a in self.axes]
@@ -312,8 +370,7 @@ class ProductSpace:
             raise GridTooLargeError(
                 f"{self.count:.3g} tuples: expected at most 2^62 to address by index"
             )
-        if idx.size and (idx.min() < 0 or idx.max() >= self.count):
-            raise ValidationError(f"index: expected integers in [0, {self.count})")
+        _check_index(idx, self.count)
 
     def unrank(self, idx) -> np.ndarray:
         idx = np.asarray(idx, np.int64)

@@ -18,6 +18,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import GridTooLargeError, ValidationError
 from ..store import LevelInfo, SQLiteStore
+from ..validation import Integer, check, invalid
 from .config import RefineSpec, StudyConfig
 from .evaluate import Evaluator
 from .grid import DIGITS, CandidateSpace
@@ -26,6 +27,8 @@ from .refine import refine_steps, window_bound
 #: Default ceiling of a grid; ``--max-candidates`` changes it. At ~8,000
 #: candidates/s on two cores this is about ten minutes of simulation.
 DEFAULT_MAX_CANDIDATES = 5_000_000
+#: ``--max-candidates`` (None: :data:`DEFAULT_MAX_CANDIDATES`).
+MAX_CANDIDATES = Integer(lo=1, desc="a positive integer")
 
 
 @dataclasses.dataclass
@@ -272,21 +275,26 @@ def _plan_levels(config: StudyConfig, max_candidates: int):
 
 
 def make_plan(
-    config: StudyConfig, max_candidates: int = DEFAULT_MAX_CANDIDATES, calibrate: bool = True
+    config: StudyConfig,
+    max_candidates: int | None = DEFAULT_MAX_CANDIDATES,
+    calibrate: bool = True,
 ) -> Plan:
     """Pre-flight: count the candidates, estimate time and database size, refuse an oversized grid.
 
+    ``max_candidates`` (:data:`MAX_CANDIDATES`): the limit; None for the default.
+
     Raises
     ------
+    ValidationError
+        ``max_candidates`` is not a positive integer; the grid has no candidate.
     GridTooLargeError
         The grid has more than ``max_candidates`` candidates. The message gives
         the count, the estimated time and database size, and a refinement that
         reaches the same accuracy.
     """
-    if not (isinstance(max_candidates, int) and max_candidates >= 1):
-        raise ValidationError(
-            f"--max-candidates = {max_candidates!r}: expected a positive integer"
-        )
+    if max_candidates is None:
+        max_candidates = DEFAULT_MAX_CANDIDATES
+    max_candidates = check("--max-candidates", max_candidates, MAX_CANDIDATES)
     levels, space0, notes = _plan_levels(config, max_candidates)
     total = sum(lv.count for lv in levels)
     if calibrate and space0.count > 0:
@@ -309,9 +317,7 @@ def make_plan(
         rates,
     )
     if space0.count == 0:
-        raise ValidationError(
-            f"{describe_grid(config)}: no candidate: expected a grid with at least one"
-        )
+        raise invalid("grid", describe_grid(config), "a grid with at least one candidate")
     if total > max_candidates:
         raise GridTooLargeError(_too_large(config, plan))
     return plan

@@ -7,11 +7,12 @@ each level on the final grid (:class:`~auvtune.search.RefineSpec`).
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..errors import ValidationError
+from ..validation import invalid
 from .grid import DIGITS
 
 if TYPE_CHECKING:
@@ -29,15 +30,14 @@ def refine_steps(coarse: float, accuracy: float, factor: int) -> list[float]:
     R = coarse / accuracy
     Ri = round(R)
     if Ri < 1 or abs(R - Ri) > 1e-9 * max(1.0, R):
-        raise ValidationError(
-            f"refine.coarse = {coarse:g}: expected a multiple of the accuracy {accuracy:g} "
-            f"(ratio {R:.6g})"
+        raise invalid(
+            "refine.coarse", coarse, f"a multiple of the accuracy {accuracy:g} (ratio {R:.6g})"
         )
     ratios, rem = [], Ri
     while rem > 1:
         d = next((d for d in range(min(factor, rem), 1, -1) if rem % d == 0), None)
         if d is None:  # a prime factor above `factor`: take it in one level
-            d = next(p for p in range(2, rem + 1) if rem % p == 0)
+            d = _smallest_prime_factor(rem)
         ratios.append(d)
         rem //= d
     steps, prod = [], Ri
@@ -46,6 +46,11 @@ def refine_steps(coarse: float, accuracy: float, factor: int) -> list[float]:
         prod //= d
         steps.append(float(np.round(accuracy * prod, DIGITS)) if prod > 1 else accuracy)
     return steps
+
+
+def _smallest_prime_factor(n: int) -> int:
+    """The smallest prime factor of ``n`` >= 2 (``n`` itself when it is prime)."""
+    return next((p for p in range(2, math.isqrt(n) + 1) if n % p == 0), n)
 
 
 def refine_candidates(

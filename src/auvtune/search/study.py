@@ -20,9 +20,8 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..errors import ValidationError
 from ..executors import make_executor
-from ..scenarios import EFFORTS, pareto_front
+from ..scenarios import ROBUST_FIELDS, pareto_front
 from ..store import (
     ERROR_COLUMN,
     LevelInfo,
@@ -32,14 +31,22 @@ from ..store import (
     new_owner,
     open_store,
 )
+from ..validation import Integer, String, check, invalid
 from .config import EXTRA_PARAMS, StudyConfig
 from .evaluate import evaluate_task
 from .grid import ExplicitSpace
-from .plan import DEFAULT_MAX_CANDIDATES, LevelPlan, Plan, make_plan
+from .plan import DEFAULT_MAX_CANDIDATES, MAX_CANDIDATES, LevelPlan, Plan, make_plan
 from .refine import refine_candidates
 
 #: Candidates per chunk: the unit of work, claim and commit.
 DEFAULT_CHUNK = 4096
+#: The options of a run (keywords of :func:`run_study`, None: the default), as the command
+#: line names them.
+RUN_OPTIONS = {
+    "--study": String(nonempty=True, desc="a non-empty name"),
+    "--max-candidates": MAX_CANDIDATES,
+    "--chunk-size": Integer(lo=1, desc="a positive integer"),
+}
 
 
 def format_value(x: float | None, negative: bool | None = False, short: bool = False) -> str:
@@ -300,8 +307,7 @@ class Study:
         set repeated at a finer refinement level counts once.
         """
         eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
-        if eff not in EFFORTS:
-            raise ValidationError(f"--effort = {eff!r}: expected int_sq or tv")
+        check("--effort", eff, ROBUST_FIELDS["effort"])
         col = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}[eff]
         ecol = ERROR_COLUMN[self.config.error]
         front: list[dict] = []
@@ -379,15 +385,18 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
     if name is None:
         all_ = st.studies()
         if len(all_) != 1:
-            raise ValidationError(
-                f"--study: {len(all_)} studies in {st.where} "
-                f"({', '.join(s.name for s in all_) or 'none'}): expected a study name"
+            raise invalid(
+                "--study",
+                None,
+                f"a study name ({len(all_)} studies in {st.where}: "
+                f"{', '.join(s.name for s in all_) or 'none'})",
             )
         return Study(st, all_[0])
+    name = check("--study", name, RUN_OPTIONS["--study"])
     info = st.get_study(name)
     if info is None:
         names = ", ".join(s.name for s in st.studies()) or "none"
-        raise ValidationError(f"--study = {name!r}: not in {st.where}: expected one of {names}")
+        raise invalid("--study", name, f"one of {names} (the studies in {st.where})")
     return Study(st, info)
 
 
@@ -539,7 +548,7 @@ def run_study(
     executor=None,
     scheduler: str | None = None,
     progress: Callable[[Progress], None] | None = None,
-    max_candidates: int = DEFAULT_MAX_CANDIDATES,
+    max_candidates: int | None = DEFAULT_MAX_CANDIDATES,
     chunk_size: int | None = None,
     plan: Plan | None = None,
     calibrate: bool = True,
@@ -559,8 +568,8 @@ def run_study(
         Where chunks run (:mod:`auvtune.executors`); ``"dask"`` needs ``scheduler``.
     progress : callable, optional
         Called with a :class:`Progress` after every chunk.
-    max_candidates : int
-        Pre-flight limit (:func:`make_plan`).
+    max_candidates : int, optional
+        Pre-flight limit (:func:`make_plan`; None: the default).
     chunk_size : int, optional
         Candidates per chunk for new levels (a stored level keeps its own).
     plan : Plan, optional
@@ -572,14 +581,17 @@ def run_study(
         With ``stats``: seconds, candidates evaluated by this run and the
         seconds per stage (design, simulate, storage).
     """
+    # checked before the pre-flight calibration, so a bad option fails at once
+    given = {"--study": name, "--max-candidates": max_candidates, "--chunk-size": chunk_size}
+    name, max_candidates, chunk_size = (
+        None if v is None else check(k, v, RUN_OPTIONS[k]) for k, v in given.items()
+    )
+    if name is not None and not name.strip():
+        raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
     plan = plan or make_plan(config, max_candidates, calibrate=calibrate)
     st = open_store(store)
     name = name or config.default_name()
-    if not isinstance(name, str) or not name.strip():
-        raise ValidationError(f"--study = {name!r}: expected a non-empty name")
     cs = DEFAULT_CHUNK if chunk_size is None else chunk_size
-    if not (isinstance(cs, int) and cs >= 1):
-        raise ValidationError(f"--chunk-size = {chunk_size!r}: expected a positive integer")
     info = st.open_study(name, config.to_dict(), config.identity(), __version__)
     study = Study(st, info, plan=plan)
     exe, own = make_executor(executor, scheduler)

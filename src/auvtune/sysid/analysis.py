@@ -25,7 +25,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from ..errors import ValidationError
+from ..validation import invalid
 from .models import _namespace
 
 #: Singular values below this fraction of the largest count as zero: the
@@ -43,9 +43,7 @@ def fit_percent(y, yhat) -> np.ndarray | float:
     y = np.asarray(y, float)
     yh = np.asarray(yhat, float)
     if y.shape != yh.shape:
-        raise ValidationError(
-            f"fit_percent: shapes {y.shape} and {yh.shape}: expected equal shapes"
-        )
+        raise invalid("yhat.shape", yh.shape, f"{y.shape}, the shape of y")
     num = np.linalg.norm(y - yh, axis=0)
     den = np.linalg.norm(y - y.mean(axis=0), axis=0)
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -35,19 +35,58 @@ from scipy.optimize import least_squares
 
 from ..dynamics import FULL_STATE
 from ..engine import Settings, simulate_open_loop
-from ..errors import LogError, ValidationError
+from ..errors import ValidationError
+from ..validation import (
+    MISSING,
+    Array,
+    Boolean,
+    InstanceOf,
+    Integer,
+    ListOf,
+    Options,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+)
 from ..vehicle import Vehicle, default_vehicle, vehicle_to_array
 from ._threads import engine_threads, one_blas_thread
 from .analysis import _analyse, fit_by_output, interval
-from .experiments import REALISTIC_NOISE, noise_levels
-from .logs import FORCES, Experiment
+from .experiments import NOISE, REALISTIC_NOISE, noise_levels
+from .logs import FORCES, Experiment, log_error
 from .models import _VEHICLE_FIELDS, GreyBoxModel, _model_vehicle, _namespace, get_model
 
 METHODS = ("sim", "pem")
+INITIAL_STATES = ("estimate", "measured", "zero")
 #: Residual used for a candidate whose simulation diverged (rejects the step).
 _PENALTY = 1e6
 _FORWARD_STEP = 1e-7
 _CENTRAL_STEP = 1e-5
+
+# ====================================================================== declarations
+#: The experiments a fit takes: one, or a non-empty list.
+EXPERIMENTS = [InstanceOf(Experiment), ListOf(InstanceOf(Experiment), nonempty=True)]
+#: The options of an estimator, checked when it is fitted (scikit-learn's convention);
+#: ``free``, ``initial`` and ``bounds`` are checked again against the model's parameters.
+ESTIMATOR_FIELDS = {
+    "model": [InstanceOf(GreyBoxModel), String()],
+    "vehicle": [None, InstanceOf(Vehicle)],
+    "free": [None, ListOf(String(), nonempty=True, unique=True)],
+    "bounds": [None, Table()],
+    "initial": [None, Table()],
+    "noise_std": [None, *NOISE],
+    "substeps": Integer(lo=1),
+    "max_nfev": Integer(lo=1),
+    "reweight": Boolean(),
+    "initial_state": Options(*INITIAL_STATES),
+    "horizon": Integer(lo=1),
+}
+#: The bounds of one free parameter: (lower, upper), either end may be infinite.
+_BOUND = Array((2,), finite=False, lo=-math.inf, hi=math.inf)
+#: A known sensor noise fixes the weights 1 / std: each must be positive.
+_KNOWN_STD = Real(lo=0.0, closed="neither")
 
 
 # ================================================================ the problem (engine interface)
@@ -55,22 +94,25 @@ class _Problem:
     """Data of a model and its experiments, arranged for batched engine calls."""
 
     def __init__(self, model: GreyBoxModel, base: Vehicle, free: list, exps: list, substeps: int):
-        if not exps:
-            raise ValidationError("experiments = []: expected at least one experiment")
         self.model, self.base, self.free = model, base, list(free)
-        dt = exps[0].dt
         for e in exps:
             e.check()
+        dt = exps[0].dt
+        for i, e in enumerate(exps):
             if abs(e.dt - dt) > 1e-9 * dt:
-                raise ValidationError(
-                    f"{e.source}: sample interval {e.dt:g} s: expected the same as "
-                    f"{exps[0].source} ({dt:g} s)"
+                raise invalid(
+                    f"experiments[{i}].dt",
+                    e.dt,
+                    f"the sample interval of experiments[0], {exps[0].source} ({dt:g} s)",
+                    source=e.source,
                 )
             for o in model.outputs:
                 if o not in e.outputs:
-                    raise LogError(
-                        f"{e.source}: no output '{o}': expected the outputs of model "
-                        f"{model.name} ({', '.join(model.outputs)})"
+                    raise log_error(
+                        f"outputs.{o}",
+                        MISSING,
+                        f"the outputs of model {model.name} ({', '.join(model.outputs)})",
+                        source=e.source,
                     )
         self.dt = dt
         self.E = len(exps)
@@ -317,8 +359,10 @@ class _PemResidual:
         self.w = np.asarray(weights, float)
         self.k = int(horizon)
         if np.any(prob.K < self.k):
-            raise ValidationError(
-                f"horizon = {horizon}: expected fewer steps than an experiment has samples"
+            raise invalid(
+                "horizon",
+                horizon,
+                f"at most {int(prob.K.min())}, the sample intervals of the shortest experiment",
             )
         self.P = len(prob.free)
         self.n0 = [int(K - self.k + 1) for K in prob.K]  # predictions per experiment
@@ -410,7 +454,8 @@ class _PemResidual:
 
 
 def _as_list(experiments) -> list:
-    return [experiments] if isinstance(experiments, Experiment) else list(experiments)
+    exps = check("experiments", experiments, EXPERIMENTS)
+    return [exps] if isinstance(exps, Experiment) else list(exps)
 
 
 # ================================================================ estimators
@@ -469,58 +514,40 @@ class _GreyBoxEstimator:
 
     # -- set-up ----------------------------------------------------------------
     def _setup(self, experiments):
+        opts = check_fields(self.get_params(), ESTIMATOR_FIELDS)
         model = get_model(self.model)
         exps = _as_list(experiments)
         vehicle = self.vehicle or default_vehicle()
-        free = list(model.free if self.free is None else self.free)
-        if not free:
-            raise ValidationError("free = []: expected at least one free parameter")
-        for p in free:
-            if p not in model.parameters:
-                raise ValidationError(
-                    f"free parameter {p!r}: expected one of model {model.name}'s "
-                    f"parameters ({', '.join(model.parameters)})"
-                )
-        if len(set(free)) != len(free):
-            raise ValidationError(f"free = {free}: expected each parameter once")
-        init = {p: getattr(vehicle, p) for p in model.parameters}
-        for k, v in (self.initial or {}).items():
-            if k not in model.parameters:
-                raise ValidationError(
-                    f"initial {k!r}: expected one of model {model.name}'s parameters "
-                    f"({', '.join(model.parameters)})"
-                )
-            if not (isinstance(v, (int, float)) and math.isfinite(v)):
-                raise ValidationError(f"initial {k} = {v!r}: expected a finite number")
-            init[k] = float(v)
+        params = model.parameters
+        own = f"a parameter of model {model.name} ({', '.join(params)})"
+        free = list(model.free if self.free is None else opts["free"])
+        check("free", free, ListOf(Options(*params, desc=own), nonempty=True, unique=True))
+        init = {p: getattr(vehicle, p) for p in params}
+        init.update(
+            check_fields(self.initial or {}, dict.fromkeys(params, Real()), prefix="initial.")
+        )
         lb = np.full(len(free), -np.inf)
         ub = np.full(len(free), np.inf)
-        for k, b in (self.bounds or {}).items():
-            if k not in free:
-                raise ValidationError(
-                    f"bound on {k!r}: expected a free parameter ({', '.join(free)})"
-                )
-            lo, hi = float(b[0]), float(b[1])
+        bounds = check_fields(self.bounds or {}, dict.fromkeys(free, _BOUND), prefix="bounds.")
+        for k, (lo, hi) in bounds.items():
+            lo, hi = float(lo), float(hi)
             if not lo < hi:
-                raise ValidationError(f"bound on {k} = ({lo}, {hi}): expected lower < upper")
+                raise invalid(f"bounds.{k}", self.bounds[k], "(lower, upper) with lower < upper")
             j = free.index(k)
             lb[j], ub[j] = lo, hi
             if not lo <= init[k] <= hi:
-                raise ValidationError(
-                    f"initial {k} = {init[k]!r}: expected within its bounds ({lo}, {hi})"
+                raise invalid(
+                    f"initial.{k}", init[k], f"within its bounds [{lo:g}, {hi:g}] (bounds.{k})"
                 )
         base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
-        prob = _Problem(model, base, free, exps, self.substeps)
+        prob = _Problem(model, base, free, exps, opts["substeps"])
         theta0 = np.array([init[p] for p in free])
         if self.noise_std is not None:
-            sig = noise_levels(self.noise_std, model.outputs)
-            if any(v <= 0 for v in sig.values()):
-                raise ValidationError(
-                    f"noise_std = {self.noise_std!r}: expected a positive std for every output"
-                )
+            sig = noise_levels(self.noise_std, model.outputs, field="noise_std", std=_KNOWN_STD)
             self._fixed_w = 1.0 / np.array([sig[o] for o in model.outputs])
         else:
             self._fixed_w = None
+        self._opts = opts
         self._model, self._vehicle, self._free, self._init = model, vehicle, free, init
         self._prob, self._theta0, self._lb, self._ub = prob, theta0, lb, ub
         self._theta_scale = np.where(theta0 != 0, np.abs(theta0), 1.0)
@@ -550,7 +577,7 @@ class _GreyBoxEstimator:
             ftol=1e-12,
             xtol=1e-12,
             gtol=1e-12,
-            max_nfev=self.max_nfev,
+            max_nfev=self._opts["max_nfev"],
         )
         return res
 
@@ -563,7 +590,7 @@ class _GreyBoxEstimator:
         """
         fun = residual(w)
         res = self._solve(fun, z0, self._scale_z(z0), lb, ub)
-        if self.reweight and self._fixed_w is None and prob.ny > 1:
+        if self._opts["reweight"] and self._fixed_w is None and prob.ny > 1:
             sig = np.maximum(self._residual_std(prob, fun(res.x), w, fun.off), prob.noise_floor)
             w = 1.0 / sig
             fun = residual(w)
@@ -716,15 +743,18 @@ class _GreyBoxEstimator:
     def _compare_fitted(self, experiments):
         """:meth:`_compare` of the estimate on other experiments: (problem, its result)."""
         self._check_fitted()
-        prob = _Problem(
-            self._model, self._prob.base, self._free, _as_list(experiments), self.substeps
-        )
+        exps = _as_list(experiments)
+        prob = _Problem(self._model, self._prob.base, self._free, exps, self._opts["substeps"])
         theta = np.array([self.estimates_[k] for k in self.free_])
         return prob, self._compare(prob, theta, self._w_final)
 
     def _check_fitted(self):
         if not hasattr(self, "estimates_"):
-            raise ValidationError(f"{type(self).__name__}: not fitted: expected fit(...) first")
+            raise invalid(
+                f"{type(self).__name__}.estimates_",
+                MISSING,
+                "fit(...) first (the estimator is not fitted)",
+            )
 
     def summary(self) -> dict:
         """Plain-data summary (JSON-ready) of the fit."""
@@ -828,10 +858,6 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
 
     def _fit(self, experiments):
         t0 = time.perf_counter()
-        if self.initial_state not in ("estimate", "measured", "zero"):
-            raise ValidationError(
-                f"initial_state = {self.initial_state!r}: expected estimate, measured or zero"
-            )
         prob = self._setup(experiments)
         w = self._weights0(prob)
         init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
@@ -901,18 +927,17 @@ class PredictionErrorEstimator(_GreyBoxEstimator):
 
     def _fit(self, experiments):
         t0 = time.perf_counter()
-        if not (isinstance(self.horizon, (int, np.integer)) and self.horizon >= 1):
-            raise ValidationError(f"horizon = {self.horizon!r}: expected an integer >= 1")
         prob = self._setup(experiments)
         w = self._weights0(prob)
         init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
         z0 = self._theta0.copy()
+        horizon = self._opts["horizon"]
         fun, res, w = self._solve_reweighted(
-            prob, lambda wt: _PemResidual(prob, wt, self.horizon), w, z0, self._lb, self._ub
+            prob, lambda wt: _PemResidual(prob, wt, horizon), w, z0, self._lb, self._ub
         )
         theta = self._finish(prob, fun, res, w, list(self._free), z0)
         r = fun(theta)
-        ys = np.vstack([prob.y[e][self.horizon :] for e in range(prob.E)])
+        ys = np.vstack([prob.y[e][horizon:] for e in range(prob.E)])
         err = np.vstack(
             [r[fun.off[e] : fun.off[e + 1]].reshape(-1, prob.ny) / w for e in range(prob.E)]
         )
@@ -961,8 +986,7 @@ def identify(
         ``warnings``, ``identifiability``, ``noise_std``, work counters, and
         ``estimators`` (the fitted objects, not JSON data).
     """
-    if method not in ("sim", "pem", "both"):
-        raise ValidationError(f"method = {method!r}: expected sim, pem or both")
+    check("method", method, Options(*METHODS, "both"))
     methods = list(METHODS) if method == "both" else [method]
     m = get_model(model)
     kw = dict(vehicle=vehicle, free=free, bounds=bounds, initial=initial, noise_std=noise_std)
@@ -1004,12 +1028,14 @@ def identify(
 
 def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehicle:
     """The vehicle with a method's estimates and a provenance record (logs, method, fit)."""
-    meth = method or final_method(result)
+    meth = check("method", method, [None, Options(*result["methods"])]) or final_method(result)
     est = result["estimators"][meth]
     horizon = result.get("prediction_fit", {}).get("horizon", 1)
     if est.vehicle_ is None:
-        raise ValidationError(
-            f"method {meth}: the estimates do not make a valid vehicle: {est.warnings_[-1]}"
+        raise invalid(
+            "method",
+            meth,
+            f"a method whose estimates make a valid vehicle ({est.warnings_[-1]})",
         )
     prov = {
         "identified_by": "auvtune identify",

@@ -18,11 +18,23 @@ import numpy as np
 from ..allocation import achieved
 from ..dynamics import FULL_STATE
 from ..engine import Settings, simulate_open_loop
-from ..errors import ValidationError
 from ..thrusters import ThrustCurve, t200_16v
+from ..validation import (
+    Boolean,
+    InstanceOf,
+    Integer,
+    Options,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    describe,
+    invalid,
+)
 from ..vehicle import Vehicle, default_vehicle
-from .logs import FORCES, MIN_SAMPLES, Experiment, check_positive, pwm_commands
-from .models import _model_vehicle, get_model
+from .logs import FORCES, MAX_SAMPLES, MIN_SAMPLES, Experiment, pwm_commands
+from .models import AMPLITUDE, GreyBoxModel, _model_vehicle, get_model
 
 #: Stated realistic sensor noise (standard deviation, SI units): a DVL-class
 #: velocity 0.01 m/s, a MEMS gyro 0.01 rad/s, an AHRS angle 0.5 degrees, a
@@ -43,6 +55,30 @@ REALISTIC_NOISE = {
     "r": 0.01,
 }
 EXCITATIONS = ("steps", "prbs", "multisine")
+
+# ====================================================================== declarations
+#: A sensor noise standard deviation (SI units, rad).
+_STD = Real(lo=0.0)
+#: A noise specification (:func:`noise_levels`): a table is checked by output.
+NOISE = [
+    Options("realistic"),
+    _STD,
+    Table(desc="a table {output: std}"),
+    String(desc="OUTPUT=STD,... or a number as text"),
+]
+#: The options of :func:`experiment` (``noise``: :data:`NOISE`; ``amplitude``: by input).
+EXPERIMENT_FIELDS = {
+    "model": [InstanceOf(GreyBoxModel), String()],
+    "vehicle": [None, InstanceOf(Vehicle)],
+    "excitation": Options(*EXCITATIONS),
+    "duration": [None, Real(lo=0.0, closed="neither", unit="s")],
+    "rate": Real(lo=0.0, closed="neither", unit="Hz"),
+    "seed": Integer(lo=0),
+    "amplitude": [None, Table()],
+    "pwm": Boolean(),
+    "curve": [None, InstanceOf(ThrustCurve)],
+    "substeps": Integer(lo=1),
+}
 
 
 def _lfsr_prbs(n_bits: int, rng) -> np.ndarray:
@@ -97,45 +133,49 @@ def excitation_signal(
         ph = rng.uniform(0, 2 * np.pi, freqs.size)
         s = np.sum(np.cos(2 * np.pi * freqs[None, :] * (t[:, None] - t[0]) + ph[None, :]), axis=1)
         return amplitude * s / np.max(np.abs(s))
-    raise ValidationError(f"excitation = {kind!r}: expected one of {', '.join(EXCITATIONS)}")
+    raise invalid("excitation", kind, EXPERIMENT_FIELDS["excitation"].describe())
 
 
-def noise_levels(noise, outputs) -> dict:
-    """Resolve a noise specification: ``"realistic"``, one std for every output (SI
-    units), or a dict ``{output: std}`` (missing outputs get 0)."""
+def _text_number(text: str):
+    """``text`` as a float if it reads as one, else ``text`` itself (its constraint refuses it)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def noise_levels(noise, outputs, *, field: str = "noise", std: Real = _STD) -> dict:
+    """Resolve a noise specification (:data:`NOISE`) to ``{output: std}``.
+
+    ``"realistic"`` (:data:`REALISTIC_NOISE`), one std for every output (SI
+    units), a dict ``{state: std}`` (outputs not in it get 0, states that are
+    not outputs are ignored) or the text ``OUTPUT=STD,...`` (each a model
+    output). Every std must satisfy ``std`` (by default a finite number >= 0);
+    ``field`` names the option in messages.
+    """
+    check(field, noise, NOISE)
     if isinstance(noise, str):
-        s = noise.strip()
-        if s == "realistic":
+        text = noise.strip()
+        if text == "realistic":
             return {o: REALISTIC_NOISE[o] for o in outputs}
-        if "=" in s:
-            out = {o: 0.0 for o in outputs}
-            for part in s.split(","):
-                k, _, v = part.partition("=")
-                k = k.strip()
-                if k not in outputs:
-                    raise ValidationError(
-                        f"noise {part!r}: output {k!r}: expected one of {', '.join(outputs)}"
-                    )
-                try:
-                    out[k] = float(v)
-                except ValueError:
-                    raise ValidationError(f"noise {part!r}: expected OUTPUT=STD") from None
-            noise = out
+        if "=" in text:
+            parts = [part.partition("=") for part in text.split(",")]
+            if not all(eq and k.strip() in outputs for k, eq, _ in parts):
+                expected = f"OUTPUT=STD,... with OUTPUT one of {', '.join(outputs)}"
+                raise invalid(field, noise, expected)
+            noise = {k.strip(): _text_number(v) for k, _, v in parts}
+        elif isinstance(_text_number(text), float):
+            noise = _text_number(text)
         else:
-            try:
-                noise = float(s)
-            except ValueError:
-                raise ValidationError(
-                    f"noise = {noise!r}: expected a number, 'realistic' or OUTPUT=STD,..."
-                ) from None
+            raise invalid(field, noise, describe(NOISE))
     if isinstance(noise, dict):
-        out = {o: float(noise.get(o, 0.0)) for o in outputs}
+        # a table may hold every sensor's noise: the states that are not outputs are ignored
+        known = {state: std if state in outputs else _STD for state in FULL_STATE}
+        check_fields(noise, known, prefix=f"{field}.")
+        levels = {o: noise.get(o, 0.0) for o in outputs}
     else:
-        out = {o: float(noise) for o in outputs}
-    for o, v in out.items():
-        if not (math.isfinite(v) and v >= 0):
-            raise ValidationError(f"noise {o} = {v!r}: expected a non-negative standard deviation")
-    return out
+        levels = dict.fromkeys(outputs, check(field, noise, std))
+    return check_fields(levels, dict.fromkeys(outputs, std), prefix=f"{field}.")
 
 
 def experiment(
@@ -183,26 +223,42 @@ def experiment(
     Experiment
         ``truth`` holds the true parameters, the noise-free outputs and the noise levels.
     """
+    opts = check_fields(
+        {
+            "model": model,
+            "vehicle": vehicle,
+            "excitation": excitation,
+            "duration": duration,
+            "rate": rate,
+            "seed": seed,
+            "amplitude": amplitude,
+            "pwm": pwm,
+            "curve": curve,
+            "substeps": substeps,
+        },
+        EXPERIMENT_FIELDS,
+    )
     m = get_model(model)
     v = vehicle or default_vehicle()
-    check_positive("rate", rate, "a positive sampling rate (Hz)")
+    sig = noise_levels(noise, m.outputs)
+    rate = opts["rate"]
     duration = float(m.excitation["duration"] if duration is None else duration)
-    check_positive("duration", duration, "a positive duration (s)")
     dt = 1.0 / rate
-    K = int(round(duration * rate))
-    if K + 1 < MIN_SAMPLES:
-        raise ValidationError(
-            f"duration x rate = {K + 1} samples: expected at least {MIN_SAMPLES}"
+    intervals = duration * rate
+    K = int(round(intervals)) if intervals < MAX_SAMPLES else MAX_SAMPLES
+    if not MIN_SAMPLES <= K + 1 <= MAX_SAMPLES:
+        raise invalid(
+            "duration",
+            duration,
+            f"between {(MIN_SAMPLES - 1) / rate:g} and {(MAX_SAMPLES - 1) / rate:g} s at "
+            f"rate = {rate:g} Hz ({MIN_SAMPLES} to {MAX_SAMPLES} samples)",
         )
     t = np.arange(K + 1) * dt
     amps = dict(m.excitation["amplitude"])
-    for k, a in (amplitude or {}).items():
-        if k not in m.inputs:
-            raise ValidationError(
-                f"amplitude {k!r}: expected one of the model's inputs {', '.join(m.inputs)}"
-            )
-        amps[k] = float(a)
-    ss = np.random.SeedSequence(int(seed))
+    amps.update(
+        check_fields(amplitude or {}, dict.fromkeys(m.inputs, AMPLITUDE), prefix="amplitude.")
+    )
+    ss = np.random.SeedSequence(opts["seed"])
     streams = [np.random.default_rng(s) for s in ss.spawn(len(m.inputs) + 1)]
     tau = np.zeros((K + 1, 6))
     for i, name in enumerate(m.inputs):
@@ -220,11 +276,10 @@ def experiment(
         truev, applied[None], dt, record=1, settings=Settings(dt=dt, substeps=substeps, bound=1e8)
     )
     if status[0] != 0:
-        raise ValidationError(
-            f"experiment {m.name}: the simulation diverged: expected smaller input amplitudes"
+        raise invalid(
+            "amplitude", amps, f"smaller input amplitudes (the simulation of {m.name} diverged)"
         )
     states = rec[0, :, :12]
-    sig = noise_levels(noise, m.outputs)
     rng = streams[-1]
     outs, clean = {}, {}
     for o in m.outputs:
@@ -237,7 +292,7 @@ def experiment(
         "outputs": clean,
         "noise_std": sig,
         "excitation": excitation,
-        "seed": int(seed),
+        "seed": opts["seed"],
         "amplitude": amps,
         "vehicle": v.name,
     }

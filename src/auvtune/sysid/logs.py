@@ -27,15 +27,28 @@ How files are joined (docs/sysid.md has the long form):
 Inputs are thrusts ``f1..f5`` (N), thruster PWM ``pwm1..pwm5`` (us, converted
 by a :class:`~auvtune.thrusters.ThrustCurve`, the T200 at 16 V by default) or
 generalised forces ``X, Y, Z, K, M, N``; thrusts become generalised forces
-through eq. (9), ``tau = T f``. Every error is a :class:`~auvtune.errors.LogError`
-naming the file, the column and the row.
+through eq. (9), ``tau = T f``.
+
+Files are read as UTF-8 (a byte-order mark before the header is dropped). A
+refused option (``dt``, ``max_gap``, a ``--map`` rule) is a
+:class:`~auvtune.errors.ValidationError` checked against its declared
+constraint (:data:`LOAD_FIELDS`, :data:`MAP_FIELDS`); a problem of the data is
+a :class:`~auvtune.errors.LogError` of the same one-line form naming the file,
+its line, the column and the data row (counted from 1)::
+
+    log.csv:13: time[row 12] = 0.1: expected increasing times (after row 11's 0.2)
+    log.csv:6: u[row 5] = inf: expected a finite number of magnitude <= 1e+09
+    log.csv: u = <missing>: expected a column named u or --map COLUMN=u
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import math
+import os
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +56,22 @@ import numpy as np
 from ..allocation import achieved, allocate
 from ..dynamics import FULL_STATE
 from ..errors import LogError, ValidationError
+from ..files import read_text
 from ..thrusters import ThrustCurve, t200_16v
+from ..validation import (
+    MISSING,
+    Array,
+    InstanceOf,
+    Integer,
+    ListOf,
+    Options,
+    PathLike,
+    Real,
+    String,
+    check,
+    check_fields,
+    invalid,
+)
 from ..vehicle import Vehicle, default_vehicle
 
 FORCES = ("X", "Y", "Z", "K", "M", "N")
@@ -60,10 +88,53 @@ AUTO_COLUMNS = {**{f: f for f in FIELDS}, "%time": "time_ns", "t": "time"}
 MIN_SAMPLES = 20
 #: A gap is an interval longer than this many median intervals of its file.
 GAP_FACTOR = 5.0
+#: Largest magnitude of a logged value (SI units; us for PWM): a larger one is an export or
+#: unit mistake, and its square would overflow the fit.
+MAX_VALUE = 1e9
+#: Most samples of an experiment (more is a gap or a unit mistake in a log's stamps, or a
+#: synthetic experiment too long to hold in memory).
+MAX_SAMPLES = 10_000_000
 #: Plausibility limits of timestamps, used to catch unit mistakes.
 _MAX_SECONDS = 1e11  # later than the year 5000: nanoseconds read as seconds
 _MAX_STEP_S = 1e4  # hours between samples
 _MIN_STEP_NS = 100.0  # 10 MHz: seconds (or ms) read as nanoseconds
+
+# ====================================================================== declarations
+#: A data cell of a log (any column but time).
+_VALUE = Real(lo=-MAX_VALUE, hi=MAX_VALUE, desc=f"a finite number of magnitude <= {MAX_VALUE:g}")
+#: A time stamp in seconds (beyond the limit: nanoseconds read as seconds).
+_SECONDS = Real(
+    lo=-_MAX_SECONDS, hi=_MAX_SECONDS, desc=f"a time in seconds of magnitude <= {_MAX_SECONDS:g}"
+)
+#: A time stamp in integer nanoseconds, as ROS writes ``%time``.
+_NANOSECONDS = Integer(lo=-(2**63), hi=2**63 - 1, desc="integer nanoseconds (int64)")
+_POSITIVE_S = Real(lo=0.0, closed="neither", unit="s")
+
+
+def log_error(field: str, value, expected: str, *, source: str | None = None) -> LogError:
+    """The :class:`~auvtune.errors.LogError` of :func:`auvtune.validation.invalid`, to ``raise``.
+
+    For a problem of a log's data (a cell, a column, the time stamps): the same
+    one-line form ``[SOURCE: ]FIELD = VALUE: expected ...`` and attributes.
+    """
+    return _as_log_error(invalid(field, value, expected, source=source))
+
+
+def _as_log_error(exc: ValidationError) -> LogError:
+    err = LogError(str(exc))
+    err.field, err.value, err.expected, err.source = exc.field, exc.value, exc.expected, exc.source
+    return err
+
+
+@contextlib.contextmanager
+def _log_data() -> Iterator[None]:
+    """Refusals raised inside are :class:`~auvtune.errors.LogError`: the log's data is wrong."""
+    try:
+        yield
+    except LogError:
+        raise
+    except ValidationError as exc:
+        raise _as_log_error(exc) from None
 
 
 @dataclasses.dataclass
@@ -103,29 +174,19 @@ class Experiment:
 
     def check(self) -> None:
         """Raise :class:`LogError` if the arrays are inconsistent."""
-        n = self.samples
-        if n < 2:
-            raise LogError(f"{self.source}: {n} samples: expected at least 2")
-        d = np.diff(self.t)
-        if not (np.all(d > 0) and np.ptp(d) <= 1e-6 * d[0]):
-            raise LogError(f"{self.source}: time: expected a uniform, increasing grid")
-        if self.tau.shape != (n, 6) or not np.all(np.isfinite(self.tau)):
-            raise LogError(
-                f"{self.source}: inputs: expected {n} finite rows of 6 generalised forces"
+        with _log_data():
+            t = check("t", self.t, Array(min_size=2, monotonic="increasing"), source=self.source)
+            d = np.diff(t)
+            if np.ptp(d) > 1e-6 * d[0]:
+                raise invalid("t", self.t, "a uniform grid (equal steps)", source=self.source)
+            n = t.shape[0]
+            check("tau", self.tau, Array((n, 6)), source=self.source)
+            check_fields(
+                self.outputs,
+                dict.fromkeys(OUTPUTS, Array((n,))),
+                source=self.source,
+                prefix="outputs.",
             )
-        for k, y in self.outputs.items():
-            if k not in OUTPUTS:
-                raise LogError(
-                    f"{self.source}: output {k!r}: expected one of {', '.join(OUTPUTS)}"
-                )
-            if np.shape(y) != (n,) or not np.all(np.isfinite(y)):
-                raise LogError(f"{self.source}: output {k}: expected {n} finite samples")
-
-
-def check_positive(name: str, value, expected: str) -> None:
-    """Raise ``name = value: expected ...`` unless ``value`` is a finite positive number."""
-    if not (math.isfinite(value) and value > 0):
-        raise ValidationError(f"{name} = {value!r}: expected {expected}")
 
 
 def pwm_commands(tau, vehicle: Vehicle, curve: ThrustCurve) -> np.ndarray:
@@ -149,46 +210,53 @@ class MapRule:
     text: str = ""
 
 
+#: The parts of a ``--map`` rule ``[FILE:]COLUMN=FIELD[*FACTOR]`` (:func:`parse_map`).
+MAP_FIELDS = {
+    "column": String(nonempty=True),
+    "field": Options(*FIELDS),
+    "factor": [Real(lo=0.0, closed="neither"), Real(hi=0.0, closed="neither")],
+}
+
+
+def _number(text: str):
+    """``text`` as a float if it reads as one, else ``text`` itself (its constraint refuses it)."""
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
 def parse_map(specs) -> list[MapRule]:
     """Parse ``--map`` entries such as ``field.data=z_n``, ``imu:field.yaw=psi*0.0174533``.
 
     A ``FILE:`` prefix (file name or stem) restricts the rule to one file of a
     multi-file log; ``*FACTOR`` converts units (degrees to radians, a sign flip).
+    The parts are checked by :data:`MAP_FIELDS`.
     """
     rules = []
-    for spec in specs or ():
-        left, eq, right = str(spec).rpartition("=")
+    for spec in check("--map", specs, [None, ListOf(String())]) or ():
+        left, eq, right = spec.rpartition("=")
         if not eq or not left or not right:
-            raise ValidationError(f"--map {spec!r}: expected COLUMN=FIELD (e.g. field.data=z_n)")
+            raise invalid("--map", spec, "[FILE:]COLUMN=FIELD[*FACTOR] (e.g. field.data=z_n)")
         field, star, factor = right.partition("*")
-        field = field.strip()
-        if field not in FIELDS:
-            raise ValidationError(
-                f"--map {spec!r}: field {field!r}: expected one of {', '.join(FIELDS)}"
-            )
-        scale = 1.0
+        parts = {"column": left, "field": field.strip()}
         if star:
-            try:
-                scale = float(factor)
-            except ValueError:
-                raise ValidationError(
-                    f"--map {spec!r}: factor {factor!r}: expected a number"
-                ) from None
-            if not math.isfinite(scale) or scale == 0:
-                raise ValidationError(
-                    f"--map {spec!r}: factor {factor!r}: expected a finite non-zero number"
-                )
-            if field in TIME_FIELDS:
-                raise ValidationError(
-                    f"--map {spec!r}: a time column takes no factor: expected time, time_s or "
-                    "time_ns"
-                )
+            parts["factor"] = _number(factor)
+        where = f"--map {spec!r}"
+        got = check_fields(parts, MAP_FIELDS, source=where)
+        if star and got["field"] in TIME_FIELDS:
+            raise invalid(
+                "factor",
+                got["factor"],
+                "none: a time column is in seconds (time, time_s) or nanoseconds (time_ns)",
+                source=where,
+            )
         file = None
         if ":" in left:
             f, _, c = left.partition(":")
             if f and c:
                 file, left = f, c
-        rules.append(MapRule(left, field, scale, file, str(spec)))
+        rules.append(MapRule(left, got["field"], got.get("factor", 1.0), file, spec))
     return rules
 
 
@@ -200,71 +268,79 @@ class _Table:
     rows: list
     lines: list  # file line number of each data row
 
-    def where(self, column: str, i: int) -> str:
-        """``file: column 'c', row i (line n)``: i counts data rows from 1."""
-        return f"{self.path}: column '{column}', row {i + 1} (line {self.lines[i]})"
+    def cell_error(self, column: str, i: int, value, expected: str) -> LogError:
+        """``FILE:LINE: COLUMN[row I] = VALUE: expected ...``; ``i`` counts data rows from 0."""
+        return log_error(
+            f"{column}[row {i + 1}]", value, expected, source=f"{self.path}:{self.lines[i]}"
+        )
 
 
 def read_table(path) -> _Table:
-    """Read a CSV with a header row; ``#`` lines before the header are comments."""
+    """Read a CSV with a header row; ``#`` lines before the header are comments.
+
+    The file is UTF-8 (a byte-order mark before the header is dropped).
+    """
     p = Path(path)
-    try:
-        fh = p.open(newline="")
-    except FileNotFoundError:
-        raise LogError(f"log file '{p}': not found: expected an existing CSV file") from None
-    except OSError as exc:
-        raise LogError(f"log file '{p}': cannot be read ({exc.strerror})") from None
-    with fh:
-        text = fh.read()
+    with _log_data():
+        text = read_text(p, "log file", "an existing CSV file")
     lines = text.splitlines()
     skip = 0
     while skip < len(lines) and (not lines[skip].strip() or lines[skip].lstrip().startswith("#")):
         skip += 1
     if skip == len(lines):
-        raise LogError(f"{p}: no header row: expected a CSV header naming the columns")
+        raise log_error("header", MISSING, "a CSV header naming the columns", source=str(p))
     reader = csv.reader(lines[skip:])
     header = [h.strip() for h in next(reader)]
-    seen = set()
-    for h in header:
+    where = f"{p}:{skip + 1}"
+    for k, h in enumerate(header):
         if not h:
-            raise LogError(
-                f"{p}: header (line {skip + 1}): an empty column name: expected every column named"
+            raise log_error(f"header[column {k + 1}]", h, "a column name", source=where)
+        if h in header[:k]:
+            first = header.index(h) + 1
+            raise log_error(
+                f"header[column {k + 1}]",
+                h,
+                f"unique column names (column {first} has this one)",
+                source=where,
             )
-        if h in seen:
-            raise LogError(
-                f"{p}: header (line {skip + 1}): column '{h}' appears twice: expected unique names"
-            )
-        seen.add(h)
     rows, nums = [], []
     for row in reader:
         line = reader.line_num + skip
         if not row or all(not c.strip() for c in row):
             continue
         if len(row) != len(header):
-            raise LogError(
-                f"{p}: row {len(rows) + 1} (line {line}): {len(row)} fields: expected "
-                f"{len(header)}, one per header column"
+            raise log_error(
+                f"row {len(rows) + 1}",
+                ",".join(row),
+                f"{len(header)} fields, one per header column (found {len(row)})",
+                source=f"{p}:{line}",
             )
         rows.append(row)
         nums.append(line)
     return _Table(str(p), header, rows, nums)
 
 
-def _floats(tab: _Table, column: str) -> np.ndarray:
+def _first_refused(values: np.ndarray, cell: Real) -> int | None:
+    """Index of the first value the constraint ``cell`` refuses (None: it accepts them all)."""
+    column = Array(finite=cell.finite, lo=cell.lo, hi=cell.hi, closed=cell.closed)
+    if column.accepts(values):
+        return None
+    return next(i for i, x in enumerate(values.tolist()) if not cell.accepts(x))
+
+
+def _floats(tab: _Table, column: str, cell: Real = _VALUE, hint: str = "") -> np.ndarray:
+    """The numbers of a column, each accepted by ``cell`` (``hint`` follows its description)."""
     j = tab.header.index(column)
     out = np.empty(len(tab.rows))
     for i, row in enumerate(tab.rows):
         s = row[j].strip()
         try:
-            x = float(s)
+            out[i] = float(s)
         except ValueError:
-            what = "empty" if not s else f"{s!r} is not a number"
-            raise LogError(f"{tab.where(column, i)}: {what}: expected a finite number") from None
-        if not math.isfinite(x):
-            raise LogError(
-                f"{tab.where(column, i)}: {s!r}: expected a finite number (NaN or inf found)"
-            )
-        out[i] = x
+            raise tab.cell_error(column, i, s, cell.describe() + hint) from None
+    i = _first_refused(out, cell)
+    if i is not None:
+        raise tab.cell_error(column, i, float(out[i]), cell.describe() + hint)
     return out
 
 
@@ -272,81 +348,90 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
     """Parse and check a time column; returns (absolute first stamp in s, relative times in s)."""
     j = tab.header.index(column)
     n = len(tab.rows)
-    if n == 0:
-        raise LogError(
-            f"{tab.path}: column '{column}': no data rows after the header: expected at least "
-            f"{min_samples} samples"
-        )
     if n < min_samples:
-        raise LogError(
-            f"{tab.where(column, n - 1)}: the last of only {n} samples: expected at least "
-            f"{min_samples} samples"
+        raise log_error(
+            f"samples of {column}", n, f"at least {min_samples} (min_samples)", source=tab.path
         )
     if unit == "ns":
+        hint = f" (a column in seconds is mapped as time_s: --map {column}=time_s)"
         raw = []
         for i, row in enumerate(tab.rows):
             s = row[j].strip()
             try:
-                raw.append(int(s))
+                x = int(s)
             except ValueError:
-                what = "empty" if not s else f"{s!r} is not an integer"
-                raise LogError(
-                    f"{tab.where(column, i)}: {what}: expected integer nanoseconds (a column in "
-                    f"seconds is mapped with --map {column}=time_s)"
-                ) from None
+                raise tab.cell_error(column, i, s, _NANOSECONDS.describe() + hint) from None
+            if not _NANOSECONDS.accepts(x):
+                raise tab.cell_error(column, i, x, _NANOSECONDS.describe() + hint)
+            raw.append(x)
         first = raw[0]
         # integer arithmetic first: epoch nanoseconds do not fit a double exactly
         rel = np.array([r - first for r in raw], dtype=np.float64) * 1e-9
         absolute = first * 1e-9
+        stamps = raw
     else:
-        vals = _floats(tab, column)
+        hint = (
+            f" (a larger stamp is nanoseconds read as seconds: map the column as time_ns, "
+            f"--map {column}=time_ns)"
+        )
+        vals = _floats(tab, column, _SECONDS, hint)
         absolute = float(vals[0])
         rel = vals - vals[0]
-    shown = [row[j].strip() for row in tab.rows]
+        stamps = vals.tolist()
     d = np.diff(rel)
     bad = np.flatnonzero(d <= 0)
     if bad.size:
         i = int(bad[0]) + 1
         if d[i - 1] == 0:
-            raise LogError(
-                f"{tab.where(column, i)}: duplicate timestamp {shown[i]} (same as row {i}): "
-                "expected strictly increasing time"
-            )
-        raise LogError(
-            f"{tab.where(column, i)}: timestamp {shown[i]} is earlier than row {i} "
-            f"({shown[i - 1]}): expected increasing time"
-        )
+            expected = f"strictly increasing times (row {i} has the same stamp)"
+        else:
+            expected = f"increasing times (after row {i}'s {stamps[i - 1]!r})"
+        raise tab.cell_error(column, i, stamps[i], expected)
     step = float(np.median(d))
-    if unit == "s" and (abs(absolute) > _MAX_SECONDS or step > _MAX_STEP_S):
-        raise LogError(
-            f"{tab.where(column, 0)}: {shown[0]} s with median step {step:g} s: these look like "
-            f"nanoseconds read as seconds: expected seconds (map the column as time_ns: "
-            f"--map {column}=time_ns)"
+    if unit == "s" and step > _MAX_STEP_S:
+        raise tab.cell_error(
+            column,
+            0,
+            stamps[0],
+            f"seconds (the median step {step:g} s says nanoseconds read as seconds: map the "
+            f"column as time_ns, --map {column}=time_ns)",
         )
     if unit == "ns" and step < _MIN_STEP_NS * 1e-9:
-        raise LogError(
-            f"{tab.where(column, 0)}: median step {step * 1e9:g} ns: these look like seconds read "
-            f"as nanoseconds: expected integer nanoseconds (map the column as time_s: "
-            f"--map {column}=time_s)"
+        raise tab.cell_error(
+            column,
+            0,
+            stamps[0],
+            f"integer nanoseconds (the median step {step * 1e9:g} ns says seconds read as "
+            f"nanoseconds: map the column as time_s, --map {column}=time_s)",
         )
     return absolute, rel
 
 
 # ---------------------------------------------------------------- loading
+_LOG = PathLike(desc="a CSV file or a directory of CSV files")
+#: Several logs (:func:`load_experiments`): each one a file, a directory or a list of files.
+_LOGS = [
+    _LOG,
+    ListOf([_LOG, ListOf(_LOG)], nonempty=True, desc="a non-empty list of such logs (or lists)"),
+]
+
+
 def _files(source) -> list[Path]:
     if isinstance(source, (list, tuple)):
         out = []
         for s in source:
             out.extend(_files(s))
         return out
-    p = Path(source)
+    p = check("log", source, _LOG)
     if p.is_dir():
         files = sorted(p.glob("*.csv"))
         if not files:
-            raise LogError(f"log directory '{p}': no .csv files: expected one CSV per topic")
+            raise log_error(
+                "log directory", str(p), "a directory of CSV files, one per topic (none in it)"
+            )
         return files
     if not p.exists():
-        raise LogError(f"log '{p}': not found: expected a CSV file or a directory of CSV files")
+        raise log_error("log", str(p), f"{_LOG.describe()} (not found)")
     return [p]
 
 
@@ -367,18 +452,23 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
             for i, t in enumerate(tables)
             if (r.file is None or r.file in names[i]) and r.column in t.header
         ]
+        rule = f"--map {r.text or f'{r.column}={r.field}'!r}"
         if not targets:
             where = ", ".join(t.path for t in tables)
-            cols = "; ".join(f"{Path(t.path).name}: {', '.join(t.header)}" for t in tables)
-            raise LogError(
-                f"{where}: column '{r.column}' (from --map {r.text}) not found in the header "
-                f"(row 1): expected one of the columns ({cols})"
+            cols = " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
+            raise log_error(
+                "column",
+                r.column,
+                f"a column of the header of {cols}",
+                source=f"{where}: {rule}",
             )
         if len(targets) > 1 and r.field not in TIME_FIELDS:
-            which = " and ".join(tables[i].path for i in targets)
-            raise LogError(
-                f"{which}: column '{r.column}' (from --map {r.text}) is in several files: "
-                "expected FILE:COLUMN=FIELD to say which"
+            which = ", ".join(tables[i].path for i in targets)
+            raise log_error(
+                "column",
+                r.column,
+                "a column of one file (it is in several): FILE:COLUMN=FIELD says which",
+                source=f"{which}: {rule}",
             )
         for i in targets:
             assign[i][r.field if r.field not in ("time_s", "time_ns", "time") else "time"] = (
@@ -403,12 +493,28 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
                 continue
             if f in seen:
                 j, cj = seen[f]
-                raise LogError(
-                    f"{tables[j].path}: column '{cj}' and {t.path}: column '{col}' both give "
-                    f"'{f}' (header, row 1): expected one column per field (use --map)"
+                raise log_error(
+                    f,
+                    (cj, col),
+                    f"one column per field (column '{cj}' of {tables[j].path} and '{col}' of "
+                    f"{t.path} both give it: choose one with --map)",
+                    source=f"{tables[j].path}, {t.path}",
                 )
             seen[f] = (i, col)
     return assign
+
+
+#: The options of :func:`load_experiment`.
+LOAD_FIELDS = {
+    "mapping": [None, ListOf([String(), InstanceOf(MapRule)])],
+    "outputs": [None, ListOf(Options(*OUTPUTS))],
+    "dt": [None, _POSITIVE_S],
+    "gap_factor": Real(lo=1.0),
+    "max_gap": [None, _POSITIVE_S],
+    "min_samples": Integer(lo=2),
+    "vehicle": [None, InstanceOf(Vehicle)],
+    "curve": [None, InstanceOf(ThrustCurve)],
+}
 
 
 def load_experiment(
@@ -453,14 +559,33 @@ def load_experiment(
 
     Raises
     ------
+    ValidationError
+        An option breaks :data:`LOAD_FIELDS`, or ``dt`` leaves fewer than
+        ``min_samples`` (or more than :data:`MAX_SAMPLES`) grid points.
     LogError
-        One line naming the file, the column and the row.
+        A problem of the data: one line naming the file, the line, the column
+        and the row.
     """
+    check_fields(
+        {
+            "mapping": mapping,
+            "outputs": outputs,
+            "dt": dt,
+            "gap_factor": gap_factor,
+            "max_gap": max_gap,
+            "min_samples": min_samples,
+            "vehicle": vehicle,
+            "curve": curve,
+        },
+        LOAD_FIELDS,
+    )
     mapping = list(mapping or ())
     rules = [m for m in mapping if isinstance(m, MapRule)] + parse_map(
         [m for m in mapping if not isinstance(m, MapRule)]
     )
     files = _files(source)
+    if not files:
+        raise invalid("source", source, f"{_LOG.describe()}, or a non-empty list of them")
     tables = [read_table(f) for f in files]
     assign = _resolve(tables, rules)
     label = (
@@ -472,20 +597,23 @@ def load_experiment(
     provided = {f for a in assign for f in a if f != "time"}
     for o in outputs or ():
         if o not in provided:
-            raise LogError(
-                f"{every}: no column gives output '{o}' (header, row 1): expected a column "
-                f"named {o} or --map COLUMN={o}"
-            )
-    if not provided & set(INPUT_FIELDS):
-        raise LogError(
-            f"{every}: no input column (header, row 1): expected thrusts f1..f5, PWM "
-            f"pwm1..pwm5 or generalised forces X, Y, Z, K, M, N (or --map COLUMN=FIELD)"
+            raise log_error(o, MISSING, f"a column named {o} or --map COLUMN={o}", source=every)
+    inputs = provided & set(INPUT_FIELDS)
+    if not inputs:
+        raise log_error(
+            "inputs",
+            MISSING,
+            "columns of thrusts f1..f5, PWM pwm1..pwm5 or generalised forces X, Y, Z, K, M, N "
+            "(or --map COLUMN=FIELD)",
+            source=every,
         )
-    kinds = {"thrust" if f in THRUSTS + PWMS else "force" for f in provided & set(INPUT_FIELDS)}
+    kinds = {"thrust" if f in THRUSTS + PWMS else "force" for f in inputs}
     if len(kinds) > 1:
-        raise LogError(
-            f"{every}: both thrusts/PWM and generalised forces are mapped (header, row 1): "
-            "expected one kind of input"
+        raise log_error(
+            "inputs",
+            tuple(f for f in INPUT_FIELDS if f in inputs),
+            "one kind: thrusts f1..f5 or PWM pwm1..pwm5, or generalised forces X..N",
+            source=every,
         )
     curve = curve or t200_16v()
     streams = []  # (table, t_rel, {field: values}, first_abs)
@@ -494,9 +622,11 @@ def load_experiment(
         if not fields:
             continue
         if "time" not in a:
-            raise LogError(
-                f"{tab.path}: no time column (header, row 1): expected a column named time or "
-                "%time, or --map COLUMN=time"
+            raise log_error(
+                "time",
+                MISSING,
+                "a column named time or %time, or --map COLUMN=time",
+                source=tab.path,
             )
         tcol, _, tfield = a["time"]
         unit = "ns" if tfield == "time_ns" else "s"
@@ -508,9 +638,12 @@ def load_experiment(
                 bad = np.flatnonzero(curve.out_of_range(vals))
                 if bad.size:
                     lo, hi = curve.pwm_range
-                    raise LogError(
-                        f"{tab.where(col, int(bad[0]))}: {float(vals[bad[0]]):g} us: expected a "
-                        f"PWM command within {lo:g}..{hi:g} us ({curve.name.split(':')[0]})"
+                    within = Real(lo=lo, hi=hi, unit="us").describe()
+                    raise tab.cell_error(
+                        col,
+                        int(bad[0]),
+                        float(vals[bad[0]]),
+                        f"{within}, the PWM range of {curve.name.split(':')[0]}",
                     )
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
@@ -524,6 +657,7 @@ def load_experiment(
     ]
     out_streams = [s for s in rel_streams if set(s[2]) & set(OUTPUTS)] or rel_streams
     step = {id(s[0]): float(np.median(np.diff(s[1]))) for s in rel_streams}
+    given_dt = dt is not None
     if dt is None:
         slowest = max(out_streams, key=lambda s: step[id(s[0])])
         d = np.diff(slowest[1])
@@ -535,15 +669,25 @@ def load_experiment(
             dt = float(
                 f"{step[id(slowest[0])]:.3g}"
             )  # jittered stamps: the nominal 0.05 s, not 0.0499597 s
-    check_positive("dt", dt, "a positive grid interval (s)")
     start = max(s[1][0] for s in rel_streams)
     end = min(s[1][-1] for s in rel_streams)
     if end <= start:
-        raise LogError(
-            f"{every}: the files do not overlap in time (header, row 1): expected files "
-            "recorded over the same period"
+        raise log_error(
+            "common time span",
+            (float(start), float(end)),
+            "files that overlap in time (from the latest start to the earliest end)",
+            source=every,
         )
     n = int(math.floor((end - start) / dt + 1e-9)) + 1
+    if not min_samples <= n <= MAX_SAMPLES:
+        span = float(end - start)
+        expected = (
+            f"between {min_samples} (min_samples) and {MAX_SAMPLES} samples over the {span:g} s "
+            f"the files share, i.e. dt in [{span / MAX_SAMPLES:g}, {span / (min_samples - 1):g}] s"
+        )
+        if given_dt:
+            raise invalid("dt", dt, expected)
+        raise log_error("dt", dt, expected, source=every)
     grid = start + dt * np.arange(n)
     tol = 1e-6 * dt
     ok = np.ones(n, bool)
@@ -586,9 +730,13 @@ def load_experiment(
             if worst is None or ratio > worst[0]:
                 worst = (ratio, tab, tcol, i + 1, d[i])
         _, tab, tcol, i, gap = worst
-        raise LogError(
-            f"{tab.where(tcol, i)}: {gap:g} s gap; with the other files, no stretch of at least "
-            f"{min_samples} samples at dt = {dt:g} s remains: expected a longer log without gaps"
+        thr = max_gap if max_gap is not None else gap_factor * step[id(tab)]
+        raise log_error(
+            f"step to {tcol}[row {i + 1}]",
+            float(gap),
+            f"at most {thr:g} s (a longer step is a gap; with the other files no stretch of at "
+            f"least {min_samples} samples at dt = {dt:g} s remains: a longer log without gaps)",
+            source=f"{tab.path}:{tab.lines[i]}",
         )
     vehicle = vehicle or default_vehicle()
     exps = []
@@ -628,21 +776,33 @@ def load_experiment(
 
 def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
     """Several logs (each a file or a directory of topic files): all their segments."""
-    if isinstance(sources, (str, Path)):
+    check("logs", sources, _LOGS)
+    if isinstance(sources, (str, os.PathLike)):
         sources = [sources]
     out = []
     for s in sources:
         out.extend(load_experiment(s, mapping, **kw))
     dts = {round(e.dt, 9) for e in out}
     if len(dts) > 1:
-        raise LogError(
-            f"{', '.join(str(s) for s in sources)}: grid intervals {sorted(dts)} s differ: "
-            "expected one sampling interval for all logs (pass dt)"
+        raise log_error(
+            "dt",
+            tuple(sorted(dts)),
+            "one sampling interval for all logs (pass dt)",
+            source=", ".join(str(s) for s in sources),
         )
     return out
 
 
 # ---------------------------------------------------------------- writing
+#: The options of :func:`write_log`.
+WRITE_FIELDS = {
+    "inputs": Options("forces", "thrusts", "pwm"),
+    "forces": ListOf(Options(*FORCES), unique=True),
+    "vehicle": [None, InstanceOf(Vehicle)],
+    "curve": [None, InstanceOf(ThrustCurve)],
+}
+
+
 def write_log(
     path,
     exp: Experiment,
@@ -661,14 +821,18 @@ def write_log(
     ``thrusts`` (f1..f5 = pinv(T) tau, eq. 9) or ``pwm`` (pwm1..pwm5 through the
     inverse thrust curve, rounded to whole microseconds as an ESC receives them).
     """
-    p = Path(path)
+    p = check("path", path, PathLike())
+    check("exp", exp, InstanceOf(Experiment))
+    check_fields(
+        {"inputs": inputs, "forces": forces, "vehicle": vehicle, "curve": curve}, WRITE_FIELDS
+    )
     cols = ["time"]
     data = [exp.t]
     if inputs == "forces":
         for name in forces:
             cols.append(name)
             data.append(exp.tau[:, FORCES.index(name)])
-    elif inputs in ("thrusts", "pwm"):
+    else:
         vehicle = vehicle or default_vehicle()
         if inputs == "thrusts":
             f = allocate(vehicle, exp.tau)
@@ -678,8 +842,6 @@ def write_log(
             pwm = pwm_commands(exp.tau, vehicle, curve or t200_16v())
             cols += list(PWMS)
             data += [pwm[:, i] for i in range(5)]
-    else:
-        raise ValidationError(f"inputs = {inputs!r}: expected forces, thrusts or pwm")
     for name, y in exp.outputs.items():
         cols.append(name)
         data.append(y)

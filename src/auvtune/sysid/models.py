@@ -21,11 +21,30 @@ from importlib import resources
 
 from ..dynamics import FULL_STATE
 from ..errors import ValidationError
+from ..files import decode, read_text
+from ..validation import (
+    Array,
+    InstanceOf,
+    ListOf,
+    Options,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+)
 from ..vehicle import SCHEMA, Vehicle
 from .logs import FORCES
 
 _VEHICLE_FIELDS = tuple(f for sec in SCHEMA.values() for f in sec)
 _FIXED_ALWAYS = ("m", "g")
+#: Vehicle fields a model may free or fix (every one but m and g).
+_MODEL_PARAMETERS = tuple(f for f in _VEHICLE_FIELDS if f not in _FIXED_ALWAYS)
+#: The packaged model table.
+MODELS_FILE = "sysid_models.toml"
+#: An input amplitude of an experiment (a force or a moment).
+AMPLITUDE = Real(unit="N or N m")
 
 
 class _Expr:
@@ -46,19 +65,15 @@ class _Expr:
         ast.UAdd,
     )
 
-    def __init__(self, text: str):
+    def __init__(self, text: str, field: str = "expr"):
+        expected = "+ - * / of parameter names and numbers"
         try:
             tree = ast.parse(text, mode="eval")
         except SyntaxError:
-            raise ValidationError(
-                f"expression {text!r}: expected arithmetic of parameter names"
-            ) from None
+            raise invalid(field, text, expected) from None
         for node in ast.walk(tree):
             if not isinstance(node, self._NODES):
-                raise ValidationError(
-                    f"expression {text!r}: {type(node).__name__} not allowed: "
-                    "expected + - * / of parameter names and numbers"
-                )
+                raise invalid(field, text, f"{expected} (not {type(node).__name__})")
         self.text = text
         self.names = frozenset(n.id for n in ast.walk(tree) if isinstance(n, ast.Name))
         self._code = compile(tree, "<combination>", "eval")
@@ -127,41 +142,110 @@ class GreyBoxModel:
     table1: dict
 
 
-def _check_model(name: str, d: dict) -> GreyBoxModel:
-    where = f"sysid_models.toml: {name}"
-    for key in (
-        "title",
-        "inputs",
-        "states",
-        "outputs",
-        "parameters",
-        "free",
-        "excitation",
-        "table1",
-    ):
-        if key not in d:
-            raise ValidationError(f"{where}: missing key '{key}'")
-    for i in d["inputs"]:
-        if i not in FORCES:
-            raise ValidationError(f"{where}.inputs: {i!r}: expected one of {', '.join(FORCES)}")
-    for s in list(d["states"]) + list(d["outputs"]):
-        if s not in FULL_STATE:
-            raise ValidationError(f"{where}: state {s!r}: expected one of {', '.join(FULL_STATE)}")
-    for p in list(d["parameters"]) + list(d.get("overrides", {})):
-        if p not in _VEHICLE_FIELDS or p in _FIXED_ALWAYS:
-            raise ValidationError(
-                f"{where}: parameter {p!r}: expected a vehicle field other than m, g"
-            )
-    for p in d["free"]:
-        if p not in d["parameters"]:
-            raise ValidationError(f"{where}.free: {p!r}: expected one of its parameters")
-    combos = tuple(Combination(c["name"], c["expr"], c["why"]) for c in d.get("combinations", ()))
-    for c in combos:
-        unknown = c.variables - set(_VEHICLE_FIELDS) - {"W"}
+# ====================================================================== declarations
+_NAMES = ListOf(String(nonempty=True), unique=True)
+#: One model of ``data/sysid_models.toml`` (a table per row of Table 1).
+MODEL_FIELDS = {
+    "title": String(nonempty=True),
+    "equations": String(),
+    "inputs": ListOf(Options(*FORCES), nonempty=True, unique=True),
+    "states": ListOf(Options(*FULL_STATE), nonempty=True, unique=True),
+    "outputs": ListOf(Options(*FULL_STATE), nonempty=True, unique=True),
+    "parameters": ListOf(
+        Options(*_MODEL_PARAMETERS, desc="a vehicle field other than m, g"),
+        nonempty=True,
+        unique=True,
+    ),
+    "free": _NAMES,
+    "overrides": Table(),
+    "combinations": ListOf(Table(), desc="an array of tables [[NAME.combinations]]"),
+    "excitation": Table(),
+    "table1": Table(),
+}
+_MODEL_REQUIRED = tuple(
+    k for k in MODEL_FIELDS if k not in ("equations", "overrides", "combinations")
+)
+COMBINATION_FIELDS = {"name": String(nonempty=True), "expr": String(), "why": String()}
+EXCITATION_FIELDS = {
+    "amplitude": Table(),
+    "hold": Real(lo=0.0, closed="neither", unit="s"),
+    "band": Array((2,), lo=0.0, closed="neither", monotonic="increasing", unit="Hz"),
+    "duration": Real(lo=0.0, closed="neither", unit="s"),
+}
+TABLE1_FIELDS = {"params": _NAMES, "initial": Table(), "final": Table(), "fit": Table()}
+_FIT_COLUMNS = ("sim", "nlgreyest", "pem")
+
+
+def _subset(field: str, names, allowed, what: str, source: str) -> tuple:
+    """``names`` checked to be distinct members of ``allowed`` (``what`` says which)."""
+    spec = ListOf(Options(*allowed, desc=f"{what} ({', '.join(allowed)})"), unique=True)
+    return check(field, names, spec, source=source)
+
+
+def _check_model(name: str, d: dict, source: str = MODELS_FILE) -> GreyBoxModel:
+    """One table of the model file, checked by :data:`MODEL_FIELDS` and the tables below it."""
+    at = f"{name}."
+    f = check_fields(d, MODEL_FIELDS, source=source, prefix=at, required=_MODEL_REQUIRED)
+    params = f["parameters"]
+    # the lists as written are shown when refused
+    _subset(f"{at}outputs", d["outputs"], f["states"], "one of its states", source)
+    free = _subset(f"{at}free", d["free"], params, "one of its parameters", source)
+    numbers = dict.fromkeys(_MODEL_PARAMETERS, Real())
+    overrides = check_fields(
+        f.get("overrides", {}), numbers, source=source, prefix=f"{at}overrides."
+    )
+    exc = check_fields(
+        f["excitation"],
+        EXCITATION_FIELDS,
+        source=source,
+        prefix=f"{at}excitation.",
+        required=tuple(EXCITATION_FIELDS),
+    )
+    check_fields(
+        exc["amplitude"],
+        dict.fromkeys(f["inputs"], AMPLITUDE),
+        source=source,
+        prefix=f"{at}excitation.amplitude.",
+        required=f["inputs"],
+    )
+    tb = check_fields(
+        f["table1"],
+        TABLE1_FIELDS,
+        source=source,
+        prefix=f"{at}table1.",
+        required=tuple(TABLE1_FIELDS),
+    )
+    printed = _subset(
+        f"{at}table1.params", d["table1"]["params"], params, "one of its parameters", source
+    )
+    for key, columns in (("initial", printed), ("final", printed), ("fit", _FIT_COLUMNS)):
+        check_fields(
+            tb[key],
+            dict.fromkeys(columns, Real()),
+            source=source,
+            prefix=f"{at}table1.{key}.",
+            required=columns,
+        )
+    combos = []
+    for i, c in enumerate(f.get("combinations", ())):
+        where = f"{at}combinations[{i}]."
+        c = check_fields(
+            c, COMBINATION_FIELDS, source=source, prefix=where, required=tuple(COMBINATION_FIELDS)
+        )
+        combo = Combination(c["name"], c["expr"], c["why"])
+        try:
+            names = _Expr(c["expr"], field=f"{where}expr").names
+        except ValidationError as exc:
+            raise invalid(exc.field, exc.value, exc.expected, source=source) from None
+        unknown = names - set(_VEHICLE_FIELDS) - {"W"}
         if unknown:
-            raise ValidationError(
-                f"{where}: combination {c.name!r}: unknown names {sorted(unknown)}"
+            raise invalid(
+                f"{where}expr",
+                c["expr"],
+                f"names of vehicle fields or W = m g (not {', '.join(sorted(unknown))})",
+                source=source,
             )
+        combos.append(combo)
     return GreyBoxModel(
         name=name,
         title=d["title"],
@@ -170,18 +254,43 @@ def _check_model(name: str, d: dict) -> GreyBoxModel:
         states=tuple(d["states"]),
         outputs=tuple(d["outputs"]),
         parameters=tuple(d["parameters"]),
-        free=tuple(d["free"]),
-        overrides=dict(d.get("overrides", {})),
-        combinations=combos,
+        free=tuple(free),
+        overrides=dict(overrides),
+        combinations=tuple(combos),
         excitation=dict(d["excitation"]),
         table1=dict(d["table1"]),
     )
 
 
+def load_models(path=None) -> dict:
+    """The grey-box models of a model file (default: the packaged ``data/sysid_models.toml``).
+
+    Raises
+    ------
+    ValidationError
+        The file is missing, not UTF-8 (naming the byte), not TOML, or a model
+        breaks :data:`MODEL_FIELDS`; one line naming the file.
+    """
+    if path is None:
+        source = MODELS_FILE
+        text = decode(resources.files("auvtune.data").joinpath(MODELS_FILE).read_bytes(), source)
+    else:
+        source = str(path)
+        text = read_text(path, "model file", "an existing TOML file of grey-box models")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise invalid("model file", source, f"valid TOML ({exc})") from None
+    models = {}
+    for name, d in data.items():
+        check(name, d, Table(desc="a table [NAME] of one model"), source=source)
+        models[name] = _check_model(name, d, source)
+    return models
+
+
 @functools.lru_cache(maxsize=1)
 def _models() -> dict:
-    text = resources.files("auvtune.data").joinpath("sysid_models.toml").read_text()
-    return {k: _check_model(k, v) for k, v in tomllib.loads(text).items()}
+    return load_models()
 
 
 def model_names() -> tuple:
@@ -192,12 +301,9 @@ def model_names() -> tuple:
 def get_model(name) -> GreyBoxModel:
     """The grey-box model of one Table 1 row (``surge``, ``heave``, ``roll``, ``pitch``,
     ``yaw``, ``heading``, ``diving``)."""
-    if isinstance(name, GreyBoxModel):
-        return name
     m = _models()
-    if name not in m:
-        raise ValidationError(f"model = {name!r}: expected one of {', '.join(m)}")
-    return m[name]
+    got = check("model", name, [InstanceOf(GreyBoxModel), Options(*m)])
+    return got if isinstance(got, GreyBoxModel) else m[got]
 
 
 def _namespace(params: dict) -> dict:

@@ -14,11 +14,19 @@ import time
 
 import numpy as np
 
-from ..errors import ValidationError
+from ..validation import Integer, ListOf, Options, String, check_fields
 from ..vehicle import default_vehicle
 from .estimators import METHODS, SimulationErrorEstimator, final_method, make_estimator
 from .experiments import experiment
 from .models import _VEHICLE_FIELDS, _namespace, get_model, model_names
+
+#: The options of :func:`reproduce_table1` that it reads itself (the experiment's and the
+#: estimators' are checked by :func:`~auvtune.sysid.experiment` and the estimators).
+TABLE1_OPTIONS = {
+    "seed": Integer(lo=0),
+    "hold": Options("final", "initial"),
+    "models": [None, ListOf(String(), nonempty=True, unique=True)],
+}
 
 
 def _mean_fit(fit: dict) -> float:
@@ -98,9 +106,11 @@ def reproduce_table1(
         std_errors, conf_int, relative_error, covered, combinations, fit, fit_mean,
         paper_fit, warnings, seconds, n_simulations); plus the settings used.
     """
-    if hold not in ("final", "initial"):
-        raise ValidationError(f"hold = {hold!r}: expected final or initial")
+    # checked, not coerced: the result records the options as given
+    check_fields({"seed": seed, "hold": hold, "models": models}, TABLE1_OPTIONS)
     names = list(models or model_names())
+    for name in names:
+        get_model(name)  # every row's name is checked before the first row is fitted
     truth_v = default_vehicle()
     rows = []
     t_all = time.perf_counter()

@@ -1,0 +1,89 @@
+"""Input files as text: UTF-8 (a byte-order mark accepted), TOML parsed, errors in one line.
+
+Every file a user gives auvtune (vehicle, study, scenario, thruster and waypoint
+TOML files, logs, curves) is read here, so that a missing, unreadable or
+mis-encoded file is refused the same way everywhere::
+
+    vehicle file = 'v.toml': expected an existing TOML file (not found)
+    v.toml:3: byte 41 = b'\\xb0': expected UTF-8 text (save the file as UTF-8)
+    v.toml: TOML = 'Expected '=' after a key (at line 2, column 5)': expected valid TOML
+
+A spreadsheet saving "CSV UTF-8" writes a byte-order mark before the header; a
+file in another encoding (a Latin-1 degree sign in a column name) is refused
+naming the file, the line and the byte, not with a traceback.
+"""
+
+from __future__ import annotations
+
+import codecs
+import tomllib
+from pathlib import Path
+
+from .validation import invalid
+
+
+def decode(raw: bytes, source: str) -> str:
+    """The text of a file's bytes: UTF-8, a leading byte-order mark dropped.
+
+    Raises
+    ------
+    ValidationError
+        ``SOURCE:LINE: byte N = b'\\xff': expected UTF-8 text ...``, N counting
+        the file's bytes from 0.
+    """
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        # positions of utf-8-sig count from after the mark; the message counts the file's bytes
+        at = exc.start + (len(codecs.BOM_UTF8) if raw.startswith(codecs.BOM_UTF8) else 0)
+        line = raw.count(b"\n", 0, at) + 1
+        bad = raw[at : at + exc.end - exc.start]
+        raise invalid(
+            f"byte {at}",
+            bad,
+            "UTF-8 text (save the file as UTF-8)",
+            source=f"{source}:{line}",
+        ) from None
+
+
+def read_text(path, what: str, expected: str) -> str:
+    """The text of the file ``path`` (:func:`decode`); ``what`` and ``expected`` name it.
+
+    Raises
+    ------
+    ValidationError
+        ``WHAT = 'PATH': expected EXPECTED (not found)``, unreadable, or not UTF-8.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except FileNotFoundError:
+        raise invalid(what, str(p), f"{expected} (not found)") from None
+    except (OSError, ValueError) as exc:  # a directory, no permission, a NUL in the name
+        reason = getattr(exc, "strerror", None) or type(exc).__name__
+        raise invalid(what, str(p), f"{expected} (cannot be read: {reason})") from None
+    return decode(raw, str(p))
+
+
+def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
+    """Read a TOML input file (:func:`read_text`, then :mod:`tomllib`).
+
+    Parameters
+    ----------
+    path : str or Path
+    what : str
+        What the file is, for the message (``"vehicle file"``, ``"study file"``...).
+    expected : str
+        What a missing file should have been.
+
+    Raises
+    ------
+    ValidationError
+        One line: the file not found, unreadable, not UTF-8, or not valid TOML (with
+        tomllib's line and column).
+    """
+    text = read_text(path, what, expected)
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise invalid("TOML", str(exc), "valid TOML (malformed TOML)", source=str(path)) from None

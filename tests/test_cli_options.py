@@ -1,0 +1,307 @@
+"""Bad option values: each refused as one line before any work, naming the option.
+
+Every case runs the entry point in-process (``cli_helpers.run``, as the other CLI
+tests) and checks exit code 2, exactly one line on stderr, ``error: OPTION =
+VALUE: expected ...``, no traceback, and that nothing was written: no output
+file, no database, no directory.
+"""
+
+from __future__ import annotations
+
+import pytest
+from cli_helpers import one_line_error, run
+
+from auvtune import search
+
+SIM = ["simulate", "heading", "--params=0,-39,-40"]
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory):
+    """A database with one study (surge, accuracy 20: nine candidates, one level)."""
+    path = tmp_path_factory.mktemp("db") / "s.db"
+    search.run_study(search.default_config("surge", accuracy=20), path, progress=None)
+    return path
+
+
+def files(root):
+    return sorted(p.relative_to(root) for p in root.rglob("*"))
+
+
+def refused(argv, capsys, tmp_path, monkeypatch, *words):
+    """Run ``argv`` in an empty working directory; return the one error line."""
+    monkeypatch.chdir(tmp_path)
+    before = files(tmp_path)
+    code, _, err = run(argv, capsys)
+    line = one_line_error(code, err, *words, preflight=False)
+    assert files(tmp_path) == before, "a refused command wrote to disk"
+    return line
+
+
+# ------------------------------------------------------------- the hostile user's list
+def test_nan_duration_is_refused_not_run_for_30_s(capsys, tmp_path, monkeypatch):
+    refused(
+        SIM + ["--duration", "nan"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "error: --duration = nan: expected a finite number > 0 (s)",
+    )
+
+
+def test_a_level_the_study_does_not_have_names_the_levels_it_has(
+    db, capsys, tmp_path, monkeypatch
+):
+    line = refused(
+        ["results", "--db", db, "--level", "99"], capsys, tmp_path, monkeypatch, "--level = 99"
+    )
+    assert "expected a level of study 'surge-" in line and "(it has: 0)" in line
+
+
+def test_a_huge_top_is_refused_without_a_traceback(db, capsys, tmp_path, monkeypatch):
+    refused(
+        ["results", "--db", db, "--top", "1e23"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--top = 1e+23: expected an integer in [1, 1000000]",
+    )
+
+
+@pytest.mark.parametrize(
+    "option, value, shown",
+    [("--eta", "5", "5.0"), ("--phi", "0.5", "0.5"), ("--desired", "feasible", "'feasible'")],
+)
+def test_sliding_mode_options_for_surge_are_refused_not_ignored(
+    option, value, shown, capsys, tmp_path, monkeypatch
+):
+    refused(
+        ["simulate", "surge", "--params=2,40", option, value],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        f"{option} = {shown}: expected nothing for surge",
+        "apply to heading and diving only",
+    )
+
+
+@pytest.mark.parametrize("command", ["tune", "robust"])
+def test_eta_for_a_surge_search_is_refused(command, capsys, tmp_path, monkeypatch):
+    refused(
+        [command, "surge", "--eta", "5", "--db", tmp_path / "x.db"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--eta = 5.0: expected nothing for surge",
+    )
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "surge", "--params=2,40", "--dt", "50"],
+        ["tune", "heading", "--accuracy", "10", "--dt", "50", "--db", "x.db"],
+    ],
+    ids=["simulate", "tune"],
+)
+def test_a_dt_that_leaves_two_samples_is_refused(argv, capsys, tmp_path, monkeypatch):
+    refused(
+        argv,
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--dt = 50.0: expected at most 1.579 s",
+        "the 30 s reference needs at least 20 samples",
+    )
+
+
+def test_a_duration_that_leaves_too_few_samples_names_duration(capsys, tmp_path, monkeypatch):
+    refused(
+        SIM + ["--duration", "0.1"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--duration = 0.1: expected at least 0.19 s (at dt = 0.01 s, at least 20 samples)",
+    )
+
+
+# ------------------------------------------------------------- output paths, before any work
+@pytest.mark.parametrize(
+    "argv, option",
+    [
+        (["identify", "log.csv", "--model", "surge", "--out", "/missing/dir/x.toml"], "--out"),
+        (["experiment", "--model", "surge", "--out", "/missing/dir/log.csv"], "--out"),
+        (["results", "--db", "DB", "--csv", "/missing/dir/all.csv"], "--csv"),
+    ],
+    ids=["identify", "experiment", "results"],
+)
+def test_an_output_file_in_a_missing_directory(argv, option, db, capsys, tmp_path, monkeypatch):
+    argv = [db if a == "DB" else a for a in argv]
+    refused(
+        argv,
+        capsys,
+        tmp_path,
+        monkeypatch,
+        f"{option} = '/missing/dir/",
+        "expected a file path in an existing directory ('/missing/dir' does not exist)",
+    )
+
+
+def test_an_output_directory_under_a_file(capsys, tmp_path, monkeypatch):
+    (tmp_path / "notes.txt").write_text("a file\n")
+    refused(
+        SIM + ["--out", "notes.txt/run"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--out = 'notes.txt/run': expected a directory ('notes.txt' is a file)",
+    )
+
+
+def test_an_output_file_that_is_a_directory(capsys, tmp_path, monkeypatch):
+    (tmp_path / "logs").mkdir()
+    refused(
+        ["experiment", "--model", "surge", "--out", "logs"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--out = 'logs': expected a file path ('logs' is a directory)",
+    )
+
+
+# ------------------------------------------------------------- options the CLI declares
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (SIM + ["--dt", "0"], "--dt = 0.0: expected a finite number > 0 (s)"),
+        (SIM + ["--dt", "inf"], "--dt = inf: expected a finite number > 0 (s)"),
+        (SIM + ["--substeps", "0"], "--substeps = 0: expected an integer >= 1"),
+        (SIM + ["--substeps", "2.5"], "--substeps = 2.5: expected an integer >= 1"),
+        (
+            SIM + ["--smooth", "--omega-o", "-1"],
+            "--omega-o = -1.0: expected a finite number > 0 (rad/s)",
+        ),
+        (SIM + ["--omega-o", "3"], "--omega-o = 3.0: expected --smooth with it"),
+        (SIM + ["--eta", "-1"], "--eta = -1.0: expected a finite number >= 0"),
+        (SIM + ["--phi", "nan"], "--phi = nan: expected a finite number > 0"),
+        (SIM + ["--eta", "x"], "--eta = 'x': expected a finite number >= 0"),
+        (SIM + ["--method", "rk45"], "--method = 'rk45': expected one of 'rk4', 'euler'"),
+        (SIM + ["--signal", "chirp"], "--signal = 'chirp': expected one of 'schedule'"),
+        (SIM + ["--desired", "best"], "--desired = 'best': expected one of 'paper', 'feasible'"),
+        (
+            SIM + ["--current=nan,0,0"],
+            "--current = 'nan,0,0': expected three finite numbers V_N,V_E,V_D (m/s)",
+        ),
+        (
+            ["simulate", "roll", "--params=1,2"],
+            "SUBSYSTEM = 'roll': expected one of 'surge', 'heading', 'diving'",
+        ),
+        (["simulate", "heading", "--params=a,b"], "--params = 'a,b': expected comma-separated"),
+        (
+            ["reproduce", "--phi", "0", "--out", "report"],
+            "--phi = 0.0: expected a finite number > 0",
+        ),
+        (
+            ["tune", "heading", "--chunk-size", "0", "--db", "x.db"],
+            "--chunk-size = 0: expected an integer >= 1",
+        ),
+        (
+            ["tune", "heading", "--enumerate", "all", "--db", "x.db"],
+            "--enumerate = 'all': expected one of 'combinations', 'product', 'multiset'",
+        ),
+        (
+            ["tune", "heading", "--range", "0:x", "--db", "x.db"],
+            "--range = '0:x': expected LO:HI, e.g. 0:-40",
+        ),
+        (
+            ["tune", "heading", "--grid", "eta=0:1:x", "--db", "x.db"],
+            "--grid eta = '0:1:x': expected START:STOP:STEP",
+        ),
+        (
+            ["tune", "heading", "--accuracy", "ten", "--db", "x.db"],
+            "--accuracy = 'ten': expected a number",
+        ),
+        (
+            ["tune", "heading", "--keep", "1.5", "--db", "x.db"],
+            "--keep = 1.5: expected an integer",
+        ),
+        (
+            ["robust", "heading", "--top", "0", "--db", "x.db"],
+            "--top = 0: expected an integer in [1, 1000000]",
+        ),
+        (
+            ["robust", "heading", "--statistic", "median", "--db", "x.db"],
+            "--statistic = 'median': expected one of 'mean', 'worst', 'percentile'",
+        ),
+        (
+            ["experiment", "--model", "sway", "--out", "x.csv"],
+            "--model = 'sway': expected one of 'surge', 'heave'",
+        ),
+        (
+            ["experiment", "--model", "surge", "--seed", "x", "--out", "x.csv"],
+            "--seed = 'x': expected an integer",
+        ),
+        (
+            ["experiment", "--model", "surge", "--amplitude", "X=big", "--out", "x.csv"],
+            "--amplitude X = 'big': expected a number",
+        ),
+        (
+            ["identify", "log.csv", "--model", "surge", "--method", "ls"],
+            "--method = 'ls': expected one of 'sim', 'pem', 'both'",
+        ),
+        (
+            ["identify", "log.csv", "--model", "surge", "--bound", "X_u=-5"],
+            "--bound X_u = '-5': expected LOWER:UPPER",
+        ),
+    ],
+)
+def test_declared_options(argv, words, capsys, tmp_path, monkeypatch):
+    refused(argv, capsys, tmp_path, monkeypatch, words)
+
+
+def test_level_below_zero(db, capsys, tmp_path, monkeypatch):
+    refused(
+        ["results", "--db", db, "--level", "-1"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+        "--level = -1: expected an integer >= 0",
+    )
+
+
+# ------------------------------------------------------------- options the library checks
+@pytest.mark.parametrize(
+    "argv, start",
+    [
+        (["tune", "heading", "--duration", "nan"], "--duration = nan: expected"),
+        (["tune", "heading", "--accuracy", "nan"], "--accuracy = nan: expected"),
+        (["tune", "heading", "--eta", "-1"], "--eta = -1.0: expected"),
+        (["tune", "heading", "--phi", "0"], "--phi = 0.0: expected"),
+        (["tune", "heading", "--dt", "0"], "--dt = 0.0: expected"),
+        (["tune", "heading", "--smooth", "--omega-o", "0"], "--omega-o = 0.0: expected"),
+        (["tune", "heading", "--max-candidates", "0"], "--max-candidates = 0: expected"),
+        (
+            ["robust", "heading", "--statistic", "percentile", "--percentile", "120"],
+            "--percentile = 120.0: expected",
+        ),
+        (["simulate", "heading", "--params=0,-1"], "--params = "),
+    ],
+)
+def test_library_refusals_name_the_option(argv, start, capsys, tmp_path, monkeypatch):
+    db = [] if argv[0] == "simulate" else ["--db", "x.db"]
+    line = refused(argv + db, capsys, tmp_path, monkeypatch)
+    assert line.startswith(f"error: {start}"), line
+
+
+@pytest.mark.parametrize(
+    "option, value",
+    [("--duration", "nan"), ("--rate", "0"), ("--seed", "-1")],
+)
+def test_experiment_settings_name_the_option(option, value, capsys, tmp_path, monkeypatch):
+    line = refused(
+        ["experiment", "--model", "surge", option, value, "--out", "x.csv"],
+        capsys,
+        tmp_path,
+        monkeypatch,
+    )
+    assert line.startswith(f"error: {option} = ") and "expected" in line, line
