@@ -1,7 +1,8 @@
-"""kill -9 in the middle of a sweep, and two processes on one database."""
+"""kill -9, SIGTERM and Ctrl-C in the middle of a sweep, and two processes on one database."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sqlite3
@@ -10,6 +11,7 @@ import sys
 import time
 
 import pytest
+from cli_helpers import run
 
 from auvtune import search
 
@@ -26,8 +28,8 @@ COLUMNS = (
 )
 
 
-def _cmd(db):
-    return [sys.executable, "-m", "auvtune.cli", *ARGS, "--db", str(db)]
+def _cmd(db, module="auvtune.cli"):
+    return [sys.executable, "-m", module, *ARGS, "--db", str(db)]
 
 
 def _done_chunks(db) -> int:
@@ -49,6 +51,47 @@ def _trials(db):
         con.close()
 
 
+def _runs(db):
+    con = sqlite3.connect(db)
+    try:
+        cols = ("evaluated", "seconds", "state")
+        rows = con.execute(f"SELECT {', '.join(cols)} FROM runs ORDER BY id").fetchall()
+        return [dict(zip(cols, r)) for r in rows]
+    finally:
+        con.close()
+
+
+def _stop_mid_sweep(db, sig):
+    """Start the sweep, send ``sig`` once 3 chunks are committed; (process, stderr, chunks)."""
+    p = subprocess.Popen(_cmd(db), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while _done_chunks(db) < 3:
+            assert p.poll() is None, f"finished before it could be stopped: {p.stderr.read()!r}"
+            assert time.time() - t0 < 120, "no chunk committed within 120 s"
+            time.sleep(0.01)
+        os.kill(p.pid, sig)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    return p, err, _done_chunks(db)
+
+
+def _resume_equals_reference(db, reference_db, resumed_from):
+    """The same command again: it completes with exactly the uninterrupted run's rows."""
+    r = subprocess.run(_cmd(db), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["candidates"] == N and out["complete"]
+    assert out["run"]["resumed_from"] == resumed_from
+    final = _trials(db)
+    assert len({(lv, i) for lv, i, *_ in final}) == len(final) == N  # each row once
+    assert final == _trials(reference_db)  # the same rows as an uninterrupted run
+    return out
+
+
 @pytest.fixture(scope="module")
 def reference_db(tmp_path_factory):
     """An uninterrupted run of the same study, in-process."""
@@ -60,35 +103,113 @@ def reference_db(tmp_path_factory):
 
 def test_sigkill_mid_sweep_then_resume_equals_an_uninterrupted_run(tmp_path, reference_db):
     db = tmp_path / "killed.db"
-    p = subprocess.Popen(_cmd(db), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        t0 = time.time()
-        while _done_chunks(db) < 3:
-            assert p.poll() is None, f"finished before it could be killed: {p.stderr.read()!r}"
-            assert time.time() - t0 < 120, "no chunk committed within 120 s"
-            time.sleep(0.01)
-        os.kill(p.pid, signal.SIGKILL)
-        p.wait()
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    p, _, done = _stop_mid_sweep(db, signal.SIGKILL)
     assert p.returncode == -signal.SIGKILL
-    done = _done_chunks(db)
     assert 3 <= done < CHUNKS, done  # killed in the middle
     rows = _trials(db)
     assert len(rows) == CHUNK * done  # every committed chunk whole, nothing half-written
+    (killed,) = _runs(db)
+    assert killed["state"] == "running" and killed["seconds"] > 0  # its time up to its last chunk
     # resume: the same command continues where it stopped
-    r = subprocess.run(_cmd(db), capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    import json
+    out = _resume_equals_reference(db, reference_db, CHUNK * done)
+    lost, resumed = _runs(db)
+    # the resuming process found the killed one gone: lost, with what its chunks account for
+    assert lost == {"evaluated": CHUNK * done, "seconds": killed["seconds"], "state": "lost"}
+    assert resumed["state"] == "complete" and resumed["evaluated"] == N - CHUNK * done
+    assert out["seconds"] == pytest.approx(lost["seconds"] + resumed["seconds"])
 
-    out = json.loads(r.stdout)
-    assert out["candidates"] == N and out["complete"]
-    assert out["run"]["resumed_from"] == CHUNK * done
-    final = _trials(db)
-    assert len({(lv, i) for lv, i, *_ in final}) == len(final) == N  # each row once
-    assert final == _trials(reference_db)  # the same rows as an uninterrupted run
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_sigint_or_sigterm_mid_sweep_keeps_the_chunks_and_the_runs_time(
+    sig, code, tmp_path, reference_db
+):
+    db = tmp_path / "stopped.db"
+    p, err, done = _stop_mid_sweep(db, sig)
+    assert p.returncode == code, err
+    assert "Traceback" not in err
+    assert err.splitlines() == [
+        f"interrupted: every finished chunk is in {db}; run the same command to resume"
+    ]
+    assert 3 <= done < CHUNKS, done
+    assert len(_trials(db)) == CHUNK * done
+    (stopped,) = _runs(db)
+    # recorded by the process itself: interrupted, with every candidate it stored and its time
+    assert stopped["state"] == "interrupted" and stopped["evaluated"] == CHUNK * done
+    assert stopped["seconds"] > 0
+    out = _resume_equals_reference(db, reference_db, CHUNK * done)
+    first, resumed = _runs(db)
+    assert first == stopped and resumed["state"] == "complete"
+    assert out["seconds"] == pytest.approx(stopped["seconds"] + resumed["seconds"])
+
+
+def _importing(pid) -> bool:
+    """Whether process ``pid`` has loaded numpy: past the interpreter's own start-up (a
+    ``.pth`` file of site-packages may import things there too), inside auvtune's import."""
+    try:
+        with open(f"/proc/{pid}/maps") as fh:
+            return "_multiarray_umath" in fh.read()
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/maps"), reason="needs /proc")
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_while_the_command_imports_is_one_line(sig, code, tmp_path):
+    """The console script's entry point holds the signal back until the import is done."""
+    db = tmp_path / "early.db"
+    p = subprocess.Popen(
+        _cmd(db, module="_auvtune_entry"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    t0 = time.time()
+    while not _importing(p.pid):
+        assert p.poll() is None and time.time() - t0 < 60, "numpy not loaded within 60 s"
+        time.sleep(0.002)
+    p.send_signal(sig)
+    out, err = p.communicate(timeout=120)
+    assert p.returncode == code, err
+    assert "Traceback" not in err and out == ""
+    (line,) = err.splitlines()
+    assert line.startswith("interrupted"), line  # while starting, or (late) in the pre-flight
+    assert not db.exists()
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_an_interrupt_in_the_pre_flight_is_one_line(sig, code, capsys, tmp_path, monkeypatch):
+    def interrupted(*args, **kwargs):
+        os.kill(os.getpid(), sig)  # delivered to the handler main() installed
+        time.sleep(5)  # not reached: the signal's exception arrives first
+
+    monkeypatch.setattr(search, "make_plan", interrupted)
+    before = signal.getsignal(signal.SIGTERM)
+    code_, _, err = run(["tune", "surge", "--accuracy", "20", "--db", tmp_path / "x.db"], capsys)
+    assert code_ == code
+    assert err.splitlines() == ["interrupted in the pre-flight: nothing was run"]
+    assert signal.getsignal(signal.SIGTERM) is before  # main() put the old handler back
+    assert not (tmp_path / "x.db").exists()
+
+
+def test_a_resumed_run_with_nothing_to_do_prints_no_rate(capsys, tmp_path):
+    db = tmp_path / "r.db"
+    argv = ["tune", "surge", "--accuracy", "20", "--db", db]
+    code, out, err = run(argv, capsys)
+    assert code == 0, err
+    assert "this run: 9 candidates in" in out
+    code, out, err = run(argv, capsys)
+    assert code == 0, err
+    (line,) = [ln for ln in out.splitlines() if ln.startswith("this run:")]
+    assert line.startswith("this run: nothing to do (every candidate was already stored)")
+    assert "/s" not in line
+
+
+def test_a_stage_without_measurable_time_has_no_rate():
+    study = search.run_study(search.default_config("surge", accuracy=20), search.MemoryStore())
+    study.stats.update(storage_s=0.0)
+    line = study.describe_run()
+    assert line.startswith("9 candidates in ") and line.endswith(", storage -)")
+    assert search.study.format_rate(9, 0.0) == search.study.format_rate(0, 1.0) == "-"
 
 
 def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):
@@ -100,8 +221,6 @@ def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):
     outs = [p.communicate(timeout=300) for p in procs]
     for p, (_, err) in zip(procs, outs):
         assert p.returncode == 0, err
-    import json
-
     runs = [json.loads(o)["run"]["evaluated"] for o, _ in outs]
     print("evaluated per process:", runs)
     assert all(json.loads(o)["complete"] for o, _ in outs)

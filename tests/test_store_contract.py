@@ -9,12 +9,17 @@ import math
 import socket
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
 
-from auvtune.errors import StudyMismatchError
+from auvtune import search
+from auvtune import store as store_module
+from auvtune.errors import StudyMismatchError, ValidationError
 from auvtune.store import (
+    DEFAULT_LEASE,
+    RUN_STATES,
     TRIAL_COLUMNS,
     Chunk,
     LevelInfo,
@@ -177,9 +182,102 @@ def test_levels_are_separate_index_spaces(store):
 def test_runs_are_recorded(store):
     sid = store.open_study("s", {}, "i", "v").id
     r = store.begin_run(sid, "o", "local")
+    assert store.runs(sid)[0]["state"] == "running"
     store.end_run(r, 10, 1.5, "complete")
     (run,) = store.runs(sid)
     assert run["evaluated"] == 10 and run["seconds"] == 1.5 and run["state"] == "complete"
+    assert run["finished"] >= run["started"] and run["executor"] == "local"
+    for state in ("running", "stopped"):  # a run ends in one of the other states
+        with pytest.raises(ValidationError, match=r"state = '\w+': expected one of 'complete'"):
+            store.end_run(r, 10, 1.5, state)
+    assert store.runs(sid)[0]["state"] == "complete"
+
+
+def _write(store, sid, owner, level=0):
+    """Claim and write one chunk as ``owner``; its (lo, hi)."""
+    (ch,) = store.claim(sid, level, owner, 1)
+    idx = np.arange(ch.lo, ch.hi)
+    assert store.write_chunk(sid, ch, owner, idx, _cols(idx))
+    return ch.lo, ch.hi
+
+
+def test_a_committed_chunk_records_its_runs_time(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 6, 0, 2, {}))
+    me, other = new_owner(), new_owner()
+    r = store.begin_run(sid, me, "local")
+    store.begin_run(sid, other, "local")
+    time.sleep(0.02)
+    _write(store, sid, me)
+    mine, theirs = store.runs(sid)
+    # the time up to the commit, in the same transaction as the chunk: a crash keeps it
+    assert mine["state"] == "running" and 0.02 <= mine["seconds"] < 60
+    assert theirs["seconds"] is None  # another owner's run is not touched
+    store.end_run(r, 2, 0.5, "interrupted")
+    assert store.runs(sid)[0]["seconds"] == 0.5  # the run's own figure at its end wins
+
+
+def test_runs_whose_process_is_gone_are_marked_lost_with_their_time(store, monkeypatch):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 0, 2, {}))
+    dead, alive, remote = _dead_owner(), new_owner(), "some-other-host:1:x"
+    for owner in (dead, alive, remote):
+        store.begin_run(sid, owner, "local")
+    time.sleep(0.01)
+    _write(store, sid, dead)
+    _write(store, sid, dead)
+    _write(store, sid, alive)
+    before = store.runs(sid)
+    assert [r["state"] for r in before] == ["running"] * 3
+    # a refused configuration changes nothing
+    with pytest.raises(StudyMismatchError):
+        store.open_study("s", {"x": 1}, "other-identity", "v")
+    assert store.runs(sid) == before
+    store.open_study("s", {}, "i", "v")  # what a resuming process does first
+    lost, running, far = store.runs(sid)
+    assert lost["state"] == "lost" and lost["evaluated"] == 4  # its two committed chunks
+    assert lost["seconds"] == before[0]["seconds"] > 0  # the time up to its last commit
+    assert lost["finished"] == pytest.approx(lost["started"] + lost["seconds"])
+    assert running["state"] == far["state"] == "running"  # alive, or on another host
+    # another host's run silent for longer than a lease is gone too
+    later = time.time() + DEFAULT_LEASE + 1
+    monkeypatch.setattr(store_module.time, "time", lambda: later)
+    store.open_study("s", {}, "i", "v")
+    monkeypatch.undo()
+    assert [r["state"] for r in store.runs(sid)] == ["lost", "lost", "lost"]
+    assert store.runs(sid)[2]["evaluated"] == 0 and store.runs(sid)[2]["seconds"] is None
+    # a run taken for lost that commits again was alive after all
+    _write(store, sid, alive)
+    assert [r["state"] for r in store.runs(sid)] == ["lost", "running", "lost"]
+    assert set(RUN_STATES) >= {r["state"] for r in store.runs(sid)}
+
+
+def test_an_interrupted_run_is_recorded_with_its_time_and_counts_in_the_totals(store):
+    cfg = search.default_config("heading", accuracy=2)  # 190 candidates
+    calls = []
+
+    def stop_after_three(p):
+        calls.append(p.done)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, store, "h", chunk_size=20, progress=stop_after_three)
+    (run,) = store.runs(store.get_study("h").id)
+    assert run["state"] == "interrupted" and run["evaluated"] == 60 and run["seconds"] > 0
+    # a run killed without a word (kill -9): its chunks are written, then its process is gone
+    sid = store.get_study("h").id
+    dead = _dead_owner()
+    store.begin_run(sid, dead, "local")
+    _write(store, sid, dead)
+    study = search.run_study(cfg, store, "h", chunk_size=20)
+    first, killed, last = store.runs(sid)
+    assert killed["state"] == "lost" and killed["evaluated"] == 20
+    assert last["state"] == "complete" and last["evaluated"] == 190 - 80
+    total = first["seconds"] + killed["seconds"] + last["seconds"]
+    assert study.seconds == pytest.approx(total) and study.summary()["seconds"] == study.seconds
+    assert study.summary()["run"]["seconds"] == last["seconds"]  # this run's own
+    assert study.counts()["complete"] and study.counts()["candidates"] == 190
 
 
 def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):
@@ -195,3 +293,16 @@ def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):
     s2 = SQLiteStore(p, create=False)
     assert s2.counts(sid)["total"] == 2 and s2.get_study("s").config == {"a": 1}
     s2.close()
+
+
+def test_failed_runs_are_recorded_as_failed(store, monkeypatch):
+    cfg = search.default_config("heading", accuracy=10)
+
+    def broken(*args):
+        raise RuntimeError("the evaluation broke")
+
+    monkeypatch.setattr(search.study, "evaluate_task", broken)
+    with pytest.raises(RuntimeError):
+        search.run_study(cfg, store, "h")
+    (run,) = store.runs(store.get_study("h").id)
+    assert run["state"] == "failed" and run["evaluated"] == 0 and run["seconds"] >= 0

@@ -22,7 +22,9 @@ import dataclasses
 import functools
 import json
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
 import click
@@ -283,8 +285,31 @@ def _named(exc: ValidationError, ctx: click.Context) -> ValidationError:
     return exc
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt (:func:`main` installs it):
+    a sweep stops the same way, its committed chunks kept and its run recorded as
+    interrupted."""
+
+
+def _terminate(signum, frame):
+    raise Terminated
+
+
+def _interrupt_code(exc: BaseException) -> int:
+    """128 + the signal's number, as a shell reports a process the signal ended: 130 for
+    Ctrl-C (SIGINT), 143 for SIGTERM."""
+    return 128 + (signal.SIGTERM if isinstance(exc, Terminated) else signal.SIGINT)
+
+
+def _stop(exc: KeyboardInterrupt, text: str = "interrupted"):
+    """Answer an interrupt with one line on stderr and its exit code."""
+    _say_err(escape(text))
+    sys.exit(_interrupt_code(exc))
+
+
 class _Command(click.Command):
-    """A command whose library refusals name the options the user typed."""
+    """A command whose library refusals name the options the user typed, and which answers
+    an interrupt with one line (click's own answer is a blank line and "aborted")."""
 
     def invoke(self, ctx):
         try:
@@ -294,6 +319,8 @@ class _Command(click.Command):
             if named is exc:
                 raise
             raise named from None
+        except KeyboardInterrupt as exc:
+            _stop(exc)
 
 
 class _Group(click.Group):
@@ -847,7 +874,10 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
         def progress(stage, frac):
             bar.update(task, description=stage)
 
-        res = report.reproduce(out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi)
+        try:
+            res = report.reproduce(out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi)
+        except KeyboardInterrupt as exc:
+            _stop_sweep(exc, Path(out_dir) / "results.db", Path(out_dir) / "robust.db")
     paper = res["paper"]
     t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):
@@ -1119,11 +1149,15 @@ class RunOptions:
 
 def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), levels=False):
     """Pre-flight (printed on stderr unless ``quiet``), then ``search.run_study`` behind a
-    progress bar (candidates/s, ETA); Ctrl-C says how to resume. Returns (study, plan)."""
+    progress bar (candidates/s, ETA); Ctrl-C or SIGTERM says how to resume. Returns (study,
+    plan)."""
     db = run.db
-    search.check_study_name(cfg, db, run.study_name)
-    limit = search.DEFAULT_MAX_CANDIDATES if run.max_candidates is None else run.max_candidates
-    plan = search.make_plan(cfg, limit)
+    try:
+        search.check_study_name(cfg, db, run.study_name)
+        limit = search.DEFAULT_MAX_CANDIDATES if run.max_candidates is None else run.max_candidates
+        plan = search.make_plan(cfg, limit)
+    except KeyboardInterrupt as exc:
+        _stop(exc, "interrupted in the pre-flight: nothing was run")
     if not quiet:
         for line in [*preflight, *plan.lines()]:
             _say_err(escape(f"pre-flight: {line}"))
@@ -1154,12 +1188,15 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
                 progress=progress,
                 plan=plan,
             )
-        except KeyboardInterrupt:
-            _say_err(
-                f"interrupted: every finished chunk is in {db}; run the same command to resume"
-            )
-            raise
+        except KeyboardInterrupt as exc:
+            _stop_sweep(exc, db)
     return study, plan
+
+
+def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
+    """Answer an interrupted sweep: where its finished chunks are, and how to resume."""
+    where = " and ".join(str(d) for d in dbs)
+    _stop(exc, f"interrupted: every finished chunk is in {where}; run the same command to resume")
 
 
 @cli.command()
@@ -1281,18 +1318,7 @@ def tune(
         emit_json({**study.summary(), "db": str(run.db), "preflight": plan.as_dict()})
         return
     _print_study(study, 10)
-    stats = study.stats
-    ev = max(stats["evaluated"], 1)
-
-    def rate(seconds):
-        return f"{ev / max(seconds, 1e-9):,.0f}/s"
-
-    _say(
-        f"this run: {stats['evaluated']:,} candidates in {stats['seconds']:.2f} s "
-        f"({stats['evaluated'] / max(stats['seconds'], 1e-9):,.0f}/s; "
-        f"design {rate(stats['design_s'])}, simulation {rate(stats['simulate_s'])}, "
-        f"storage {rate(stats['storage_s'])}); study {study.name!r} in {run.db}"
-    )
+    _say(escape(f"this run: {study.describe_run()}; study {study.name!r} in {run.db}"))
 
 
 #: Columns of ``results --csv`` after the parameters' (``pcols``).
@@ -1915,10 +1941,16 @@ def scenarios_show(file, as_json):
 
 
 def main(argv=None) -> None:
-    """Entry point: run the CLI, turning auvtune errors into one line and exit code 2."""
+    """Entry point: run the CLI, turning auvtune errors into one line and exit code 2, and
+    an interrupt (Ctrl-C, or SIGTERM, handled alike) into one line and exit code 130 or 143."""
+    # a signal handler can be installed from the main thread only
+    here = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if here else None
     try:
         cli.main(args=argv, prog_name="auvtune", standalone_mode=False)
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:
+        if isinstance(exc.__cause__, KeyboardInterrupt):  # while click read the options
+            _stop(exc.__cause__)
         err_console.print("aborted")
         sys.exit(130)
     except click.exceptions.Exit as exc:
@@ -1929,9 +1961,11 @@ def main(argv=None) -> None:
     except AuvtuneError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except KeyboardInterrupt:
-        click.echo("interrupted", err=True)
-        sys.exit(130)
+    except KeyboardInterrupt as exc:
+        _stop(exc)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

@@ -1,8 +1,9 @@
 """Input files as text: UTF-8 (a byte-order mark accepted), TOML parsed, errors in one line.
 
-Every file a user gives auvtune (vehicle, study, scenario, thruster and waypoint
-TOML files, logs, curves) is read here, so that a missing, unreadable or
-mis-encoded file is refused the same way everywhere::
+Every file a user gives auvtune (vehicle, study, scenario, thruster, model and
+waypoint TOML files, logs, curves, disturbance tables) is read here, so that a
+missing, unreadable or mis-encoded file is refused the same way everywhere; so
+are auvtune's own data files (:func:`packaged_text`), whatever the locale::
 
     vehicle file = 'v.toml': expected an existing TOML file (not found)
     v.toml:3: byte 41 = b'\\xb0': expected UTF-8 text (save the file as UTF-8)
@@ -17,9 +18,13 @@ from __future__ import annotations
 
 import codecs
 import tomllib
+from importlib import resources
 from pathlib import Path
 
 from .validation import invalid
+
+#: The package that holds auvtune's own data files (the paper's vehicle, studies, scenarios).
+DATA_PACKAGE = "auvtune.data"
 
 
 def decode(raw: bytes, source: str) -> str:
@@ -87,3 +92,16 @@ def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise invalid("TOML", str(exc), "valid TOML (malformed TOML)", source=str(path)) from None
+
+
+def packaged_text(name: str) -> str:
+    """The text of one of auvtune's own data files, e.g. ``"studies/heading.toml"`` (UTF-8)."""
+    ref = resources.files(DATA_PACKAGE)
+    for part in name.split("/"):
+        ref = ref.joinpath(part)
+    return decode(ref.read_bytes(), name)
+
+
+def packaged_toml(name: str) -> dict:
+    """One of auvtune's own TOML data files, parsed (:func:`packaged_text`)."""
+    return tomllib.loads(packaged_text(name))

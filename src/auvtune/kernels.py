@@ -262,7 +262,8 @@ class Conditions(NamedTuple):
     """What the plant runs in: T_loss, current, sensor noise and the thrusters.
 
     Candidate ``i`` reads row ``idx[i]`` of ``tloss``, ``current`` and ``noise`` (one row
-    is shared by all). A series with its feature bit off has one row of one sample.
+    is shared by all). ``current`` and ``noise`` with their feature bit off (RT_CURRENT,
+    RT_NOISE) have one row of one sample.
     """
 
     #: (E, K + 1, A) T_loss accelerations (m/s^2, rad/s^2) added to the rates: A = 6 in the
@@ -307,7 +308,7 @@ class Integration(NamedTuple):
 class Span(NamedTuple):
     """Where each candidate of the combined vehicle starts and how far it runs."""
 
-    #: (N, 12) or (0, 12): initial 6-DOF state (rows: from rest at the origin).
+    #: (N, 12) initial 6-DOF state, or (0, 12): every candidate from rest at the origin.
     x0: np.ndarray
     #: (N,) int64: first sample.
     k0: np.ndarray

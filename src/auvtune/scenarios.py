@@ -39,16 +39,15 @@ thrust effort.
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
-import tomllib
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
 from .dynamics import FULL_STATE
 from .errors import ValidationError
-from .files import read_toml
+from .files import packaged_toml, read_text, read_toml
 from .validation import (
     MISSING,
     Array,
@@ -415,8 +414,8 @@ class TLoss:
             for k in range(1, K1):
                 x[k] = a * x[k - 1] + w[k]
             return x
-        data = np.genfromtxt(self.file, delimiter=",", names=True)
-        return np.interp(t, data["t"], data[self.axis])
+        times, values = _tloss_table(self.file, self.axis, "t_loss.file")
+        return np.interp(t, times, values)
 
     @classmethod
     def from_dict(
@@ -432,26 +431,7 @@ class TLoss:
                     f"{where}.file", MISSING, f"a CSV path (columns t, {axis})", source=source
                 )
             p = resolve_path(path, base)
-            try:
-                data = np.genfromtxt(p, delimiter=",", names=True)
-            except (OSError, ValueError):  # ValueError: malformed rows
-                raise invalid(
-                    f"{where}.file", str(p), "a readable CSV file", source=source
-                ) from None
-            names = data.dtype.names or ()
-            if not (
-                "t" in names
-                and axis in names
-                and Array(monotonic="increasing").accepts(data["t"])
-                and Array().accepts(data[axis])
-            ):
-                raise invalid(
-                    f"{where}.file",
-                    str(p),
-                    f"a CSV file with columns t (increasing) and {axis}, finite numbers "
-                    f"(its columns: {', '.join(names) or 'none'})",
-                    source=source,
-                )
+            _tloss_table(p, axis, f"{where}.file", source=source)
             kw["file"] = str(p)
         return cls(**kw)
 
@@ -465,6 +445,44 @@ class TLoss:
             "ou": f"{self.axis} random (std {self.std:g} {unit}, tau {self.tau:g} s)",
             "file": f"{self.axis} from {Path(self.file).name}",
         }[self.kind]
+
+
+def _tloss_table(path, axis: str, field: str, source: str | None = None):
+    """The columns ``t`` and ``axis`` of a ``t_loss`` CSV file (read as UTF-8), checked.
+
+    Raises
+    ------
+    ValidationError
+        The file missing, not UTF-8 (naming the line and byte), malformed, or
+        without two or more rows of increasing ``t`` and finite values.
+    """
+    expected = f"a CSV file with columns t (increasing) and {axis}, two or more rows of numbers"
+    with sourced(source):
+        text = read_text(path, field, expected)
+    if not any(ln.strip() and not ln.lstrip().startswith("#") for ln in text.splitlines()):
+        # genfromtxt warns, then fails with an IndexError, on a file of nothing but comments
+        raise invalid(field, str(path), f"{expected} (the file has none)", source=source)
+    try:
+        # one row reads as a 0-d array
+        data = np.atleast_1d(
+            np.genfromtxt(io.StringIO(text, newline=None), delimiter=",", names=True)
+        )
+    except ValueError:  # rows of different lengths
+        raise invalid(field, str(path), "a readable CSV file", source=source) from None
+    names = data.dtype.names or ()
+    if not (
+        "t" in names
+        and axis in names
+        and Array(min_size=2, monotonic="increasing").accepts(data["t"])
+        and Array().accepts(data[axis])
+    ):
+        raise invalid(
+            field,
+            str(path),
+            f"{expected} (its columns: {', '.join(names) or 'none'})",
+            source=source,
+        )
+    return data["t"], data[axis]
 
 
 # ======================================================================= disturbances
@@ -670,13 +688,8 @@ class ScenarioSet:
 def load_scenarios(path: str | Path | None = None) -> ScenarioSet:
     """A scenario-set TOML file; ``None`` or ``"realistic"`` gives the packaged 32 scenarios."""
     if path is None or str(path) == "realistic":
-        text = (
-            resources.files("auvtune.data")
-            .joinpath("scenarios")
-            .joinpath("realistic.toml")
-            .read_text()
-        )
-        return ScenarioSet.from_dict(tomllib.loads(text), source="scenarios/realistic.toml")
+        name = "scenarios/realistic.toml"
+        return ScenarioSet.from_dict(packaged_toml(name), source=name)
     p = Path(path)
     data = read_toml(p, "scenario file", expected="'realistic' or an existing TOML file")
     return ScenarioSet.from_dict(data, source=str(p), base=p.parent)

@@ -20,13 +20,23 @@ Safety rules every backend keeps:
 * a process writes a chunk only while it holds that chunk's claim. Claims of a
   process that is gone (same host, pid no longer alive) or whose lease expired
   are taken over, which is how a run resumes after ``kill -9`` and how several
-  processes cooperate on one study.
+  processes cooperate on one study;
+* every run is recorded with its time: the commit of a chunk also records the
+  time its run has taken so far, so a run that ends without a word (``kill
+  -9``) keeps the time its committed chunks account for; the next process
+  that opens the study marks it ``lost`` (:data:`RUN_STATES`).
+
+:class:`SQLiteStore` opens only its own files: a file that is not SQLite, an
+SQLite file with other tables, one written by a newer schema
+(:data:`SCHEMA_VERSION`) or, to write, a read-only file, is refused as one
+line before anything in it is touched.
 """
 
 from __future__ import annotations
 
 import abc
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -77,6 +87,11 @@ RANK_BY = Options(*ERROR_COLUMN.values(), desc="sae or iae")
 #: Seconds a claim stays valid without a write from its owner (other hosts,
 #: or a pid reused on this host). Claims of dead local processes go at once.
 DEFAULT_LEASE = 600.0
+#: What a run's ``state`` says: still ``running``; ended ``complete``; stopped by a
+#: signal (Ctrl-C, SIGTERM) as ``interrupted``, or by an error as ``failed``, each with
+#: its time so far; ``lost``: its process died without a word (kill -9) and a later
+#: process found it gone, keeping the time up to its last committed chunk.
+RUN_STATES = ("running", "complete", "interrupted", "failed", "lost")
 
 
 class StoreError(AuvtuneError):
@@ -145,6 +160,16 @@ def owner_alive(owner: str) -> bool:
     except PermissionError:
         return True
     return True
+
+
+def run_gone(owner: str, started: float, seconds: float | None, now: float) -> bool:
+    """Whether a run still recorded as running has no process behind it any more.
+
+    Its owner is dead (:func:`owner_alive`), or it has not committed a chunk for
+    longer than a lease (another host, or a pid reused here), as for its claims.
+    ``started + seconds`` is the time of its last commit.
+    """
+    return not owner_alive(owner) or started + (seconds or 0.0) + DEFAULT_LEASE < now
 
 
 def _canonical(obj) -> str:
@@ -224,6 +249,11 @@ class Store(abc.ABC):
     def open_study(self, name: str, config: dict, identity: str, version: str) -> StudyInfo:
         """Create the study, or return it if it exists with the same identity.
 
+        Opening an existing study marks its runs whose process is gone
+        (:func:`run_gone`) ``lost``: ``evaluated`` becomes the candidates of
+        the chunks they committed and ``finished`` their last commit; their
+        ``seconds`` (the time up to that commit) are kept.
+
         Raises
         ------
         StudyMismatchError
@@ -273,6 +303,9 @@ class Store(abc.ABC):
     ) -> bool:
         """Record a chunk's trials and mark it done, atomically.
 
+        In the same commit, the run begun by ``owner`` (if any) records the
+        seconds since it started, so its time survives a crash; a run marked
+        ``lost`` while its process was in fact alive is ``running`` again.
         Returns ``False`` (and writes nothing) when ``owner`` no longer holds
         the claim (it went stale and another process took it over).
         """
@@ -288,11 +321,12 @@ class Store(abc.ABC):
 
     @abc.abstractmethod
     def end_run(self, run: int, evaluated: int, seconds: float, state: str) -> None:
-        """Record the end of a run."""
+        """Record the end of a run: ``state`` is one of :data:`RUN_STATES` but ``running``."""
 
     @abc.abstractmethod
     def runs(self, study: int) -> list[dict]:
-        """The runs of a study (owner, executor, evaluated, seconds, state)."""
+        """The runs of a study, oldest first (owner, executor, started, finished,
+        evaluated, seconds, state)."""
 
     # -- queries -----------------------------------------------------------------
     @abc.abstractmethod
@@ -320,6 +354,10 @@ class Store(abc.ABC):
 
 def _check_by(by: str) -> str:
     return check("by", by, RANK_BY)
+
+
+def _check_end_state(state: str) -> str:
+    return check("state", state, Options(*RUN_STATES[1:]))
 
 
 def _row_lists(idx: np.ndarray, cols: dict) -> list[list]:
@@ -403,6 +441,67 @@ _INSERT = (
     f"INSERT INTO trials (study_id, level, idx, {', '.join(TRIAL_COLUMNS)}) VALUES "
     f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})"
 )
+#: The layout of :data:`_SCHEMA`, recorded in the file's ``PRAGMA user_version``. Files
+#: written before the version was recorded hold 0 and the same layout.
+SCHEMA_VERSION = 1
+#: What is refused, by SQLite's error name, as the ``expected`` part of the message.
+_SQLITE_REFUSALS = {
+    "SQLITE_NOTADB": "an auvtune results database (this file is not SQLite)",
+    "SQLITE_CORRUPT": "an auvtune results database (this SQLite file is corrupt)",
+    "SQLITE_READONLY": "a database file auvtune can write (this one is read-only)",
+    "SQLITE_CANTOPEN": "a database file auvtune can open (in a directory it can write)",
+    "SQLITE_PERM": "a database file auvtune may open",
+}
+
+
+@functools.cache
+def _schema_tables() -> dict[str, set[str]]:
+    """Table -> columns of :data:`_SCHEMA` (read from SQLite itself, so never out of step)."""
+    con = sqlite3.connect(":memory:")
+    try:
+        con.executescript(_SCHEMA)
+        return _tables(con)
+    finally:
+        con.close()
+
+
+def _tables(con: sqlite3.Connection) -> dict[str, set[str]]:
+    """Table -> columns of a database, SQLite's own tables left out."""
+    names = [
+        r[0]
+        for r in con.execute(
+            "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%'"
+        )
+    ]
+    return {
+        n: {r[0] for r in con.execute("SELECT name FROM pragma_table_info(?)", (n,))}
+        for n in names
+    }
+
+
+def _foreign(tables: dict[str, set[str]], version: int) -> str | None:
+    """Why a database is not one this version may use (the ``expected`` part), or None.
+
+    Ours: no table yet, or every table of :data:`_SCHEMA` that it has with at
+    least our columns (a schema cut short at creation is completed), and a
+    schema version no newer than :data:`SCHEMA_VERSION`.
+    """
+    if version > SCHEMA_VERSION:
+        return (
+            f"a results database of schema version {SCHEMA_VERSION} or older (this one is "
+            f"version {version}: written by a newer auvtune)"
+        )
+    ours = _schema_tables()
+    shared = [t for t in ours if t in tables]
+    if tables and (not shared or any(not ours[t] <= tables[t] for t in shared)):
+        found = sorted(tables)
+        listed = ", ".join(found[:5]) + (", ..." if len(found) > 5 else "")
+        return f"an auvtune results database (this SQLite file's tables are not ours: {listed})"
+    return None
+
+
+def _writable(path: Path) -> bool:
+    return os.access(path, os.W_OK)
 
 
 class SQLiteStore(Store):
@@ -420,11 +519,22 @@ class SQLiteStore(Store):
         The database file (created if missing) or ``":memory:"``.
     timeout : float
         Seconds to wait for another writer's lock before giving up.
+    create : bool
+        A writer: create the file and its tables if missing. False: a reader; the
+        file must exist and nothing is written to it (without auvtune's tables, it
+        holds no study).
+
+    Raises
+    ------
+    ValidationError
+        The file is not one auvtune may use (see the module docstring), as one
+        line naming ``--db``, the path and what was expected.
     """
 
     def __init__(self, path: str | Path, timeout: float = 60.0, create: bool = True):
         self.path = str(path)
         self.where = self.path
+        self._lock = threading.RLock()
         if self.path != ":memory:":
             p = Path(self.path)
             if not create and not p.exists():
@@ -435,19 +545,45 @@ class SQLiteStore(Store):
                 raise invalid(
                     "--db", str(p), f"a file in an existing directory ('{p.parent}' is not one)"
                 )
+            if create and p.exists() and not _writable(p):
+                raise invalid("--db", str(p), _SQLITE_REFUSALS["SQLITE_READONLY"])
+        self.con = None
         try:
             self.con = sqlite3.connect(
                 self.path, timeout=timeout, isolation_level=None, check_same_thread=False
             )
-            self.con.execute("PRAGMA journal_mode=WAL")
+            # read what the file holds before anything could write to it
+            tables = _tables(self.con)
+            version = self.con.execute("PRAGMA user_version").fetchone()[0]
+            problem = _foreign(tables, version)
+            if problem:
+                raise invalid("--db", self.path, problem)
+            complete = set(_schema_tables()) <= set(tables)
+            # a reader of a file without our tables (empty) sees no study and writes nothing
+            self._empty = not complete and not create
+            if create:
+                self.con.execute("PRAGMA journal_mode=WAL")
+                if not complete:
+                    self._create_schema()
             self.con.execute("PRAGMA synchronous=NORMAL")
-            self._lock = threading.RLock()
-            # CREATE ... IF NOT EXISTS is idempotent, so racing creators are harmless
-            self.con.executescript(_SCHEMA)
         except sqlite3.DatabaseError as exc:
-            raise StoreError(
-                f"--db = '{self.path}': {exc}: expected an auvtune results database (SQLite)"
-            ) from None
+            self.close()
+            expected = _SQLITE_REFUSALS.get(
+                getattr(exc, "sqlite_errorname", ""), f"an auvtune results database ({exc})"
+            )
+            raise invalid("--db", self.path, expected) from None
+        except BaseException:
+            self.close()
+            raise
+
+    def _create_schema(self) -> None:
+        """The tables and the schema version, in one transaction: never half a schema."""
+        with self._tx() as c:
+            # CREATE ... IF NOT EXISTS is idempotent, so racing creators are harmless
+            for statement in _SCHEMA.split(";"):
+                if statement.strip():
+                    c.execute(statement)
+            c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     # a transaction that takes the write lock at once (no upgrade deadlocks)
     class _Tx:
@@ -459,7 +595,12 @@ class SQLiteStore(Store):
             try:
                 self.s.con.execute("BEGIN IMMEDIATE" if self.immediate else "BEGIN")
             except BaseException:
-                self.s._lock.release()
+                # an interrupt just after BEGIN must not leave the transaction open
+                try:
+                    if self.s.con.in_transaction:
+                        self.s.con.execute("ROLLBACK")
+                finally:
+                    self.s._lock.release()
                 raise
             return self.s.con
 
@@ -477,6 +618,8 @@ class SQLiteStore(Store):
         return SQLiteStore._Tx(self, immediate)
 
     def close(self) -> None:
+        if self.con is None:
+            return
         try:
             self.con.close()
         except sqlite3.Error:  # pragma: no cover
@@ -503,12 +646,35 @@ class SQLiteStore(Store):
                     "WHERE name = ?",
                     (name,),
                 ).fetchone()
+            elif row[2] == identity:
+                self._mark_lost(c, row[0])
         info = self._info(row)
         if info.identity != identity:
             raise mismatch_error(name, self.where, info.config, config)
         return info
 
+    @staticmethod
+    def _mark_lost(c, study: int) -> None:
+        now = time.time()
+        for run, owner, started, seconds in c.execute(
+            "SELECT id, owner, started, seconds FROM runs "
+            "WHERE study_id = ? AND state = 'running'",
+            (study,),
+        ).fetchall():
+            if run_gone(owner, started, seconds, now):
+                (evaluated,) = c.execute(
+                    "SELECT COALESCE(SUM(hi - lo), 0) FROM chunks "
+                    "WHERE study_id = ? AND owner = ? AND state = 'done'",
+                    (study, owner),
+                ).fetchone()
+                c.execute(
+                    "UPDATE runs SET state = 'lost', evaluated = ?, finished = ? WHERE id = ?",
+                    (evaluated, started + (seconds or 0.0), run),
+                )
+
     def get_study(self, name):
+        if self._empty:
+            return None
         row = self.con.execute(
             "SELECT id, name, identity, config, version, created FROM studies WHERE name = ?",
             (name,),
@@ -516,6 +682,8 @@ class SQLiteStore(Store):
         return None if row is None else self._info(row)
 
     def studies(self):
+        if self._empty:
+            return []
         rows = self.con.execute(
             "SELECT id, name, identity, config, version, created FROM studies ORDER BY id"
         ).fetchall()
@@ -627,10 +795,16 @@ class SQLiteStore(Store):
                 if cur.rowcount != 1:
                     raise _LostClaim
                 c.executemany(_INSERT, rows)
+                now = time.time()
                 c.execute(
                     "UPDATE chunks SET lease = ? "
                     "WHERE study_id = ? AND owner = ? AND state = 'claimed'",
-                    (time.time() + lease, study, owner),
+                    (now + lease, study, owner),
+                )
+                c.execute(
+                    "UPDATE runs SET seconds = ? - started, state = 'running' "
+                    "WHERE study_id = ? AND owner = ? AND state IN ('running', 'lost')",
+                    (now, study, owner),
                 )
         except _LostClaim:
             return False
@@ -661,6 +835,7 @@ class SQLiteStore(Store):
             return cur.lastrowid
 
     def end_run(self, run, evaluated, seconds, state):
+        state = _check_end_state(state)
         with self._tx() as c:
             c.execute(
                 "UPDATE runs SET finished = ?, evaluated = ?, seconds = ?, state = ? WHERE id = ?",
@@ -774,9 +949,30 @@ class MemoryStore(Store):
                     time.time(),
                 )
                 self._studies[name] = info
+            elif info.identity == identity:
+                self._mark_lost(info.id)
         if info.identity != identity:
             raise mismatch_error(name, self.where, info.config, config)
         return info
+
+    def _mark_lost(self, study: int) -> None:
+        now = time.time()
+        for r in self._runs:
+            if (
+                r["study"] == study
+                and r["state"] == "running"
+                and run_gone(r["owner"], r["started"], r["seconds"], now)
+            ):
+                evaluated = sum(
+                    c["hi"] - c["lo"]
+                    for (s, _, _), c in self._chunks.items()
+                    if s == study and c["owner"] == r["owner"] and c["state"] == "done"
+                )
+                r.update(
+                    state="lost",
+                    evaluated=evaluated,
+                    finished=r["started"] + (r["seconds"] or 0.0),
+                )
 
     def get_study(self, name):
         return self._studies.get(name)
@@ -864,9 +1060,17 @@ class MemoryStore(Store):
                     row[name] = _none_nan(lists[ci + 1][j])
                 self._trials[key] = row
             c.update(state="done", lease=None)
+            now = time.time()
             for (s, _, _), other in self._chunks.items():
                 if s == study and other["owner"] == owner and other["state"] == "claimed":
-                    other["lease"] = time.time() + lease
+                    other["lease"] = now + lease
+            for r in self._runs:
+                if (
+                    r["study"] == study
+                    and r["owner"] == owner
+                    and r["state"] in ("running", "lost")
+                ):
+                    r.update(seconds=now - r["started"], state="running")
             return True
 
     def chunk_counts(self, study, level):
@@ -892,9 +1096,11 @@ class MemoryStore(Store):
             return len(self._runs) - 1
 
     def end_run(self, run, evaluated, seconds, state):
-        self._runs[run].update(
-            finished=time.time(), evaluated=evaluated, seconds=seconds, state=state
-        )
+        state = _check_end_state(state)
+        with self._lock:
+            self._runs[run].update(
+                finished=time.time(), evaluated=evaluated, seconds=seconds, state=state
+            )
 
     def runs(self, study):
         return [

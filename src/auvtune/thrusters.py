@@ -21,14 +21,11 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-import tomllib
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
 
-from .errors import ValidationError
-from .files import read_text, read_toml
+from .files import packaged_text, packaged_toml, read_text, read_toml
 from .validation import (
     MISSING,
     Array,
@@ -136,11 +133,15 @@ class ThrustCurve:
         return out
 
 
+#: Largest magnitude of a thrust in a table (kgf or N): beyond any thruster, and small enough
+#: for the conversion to N and the allocation's products to stay finite.
+MAX_TABLE_THRUST = 1e9
+_TABLE_THRUST = Array(lo=-MAX_TABLE_THRUST, hi=MAX_TABLE_THRUST, monotonic="non-decreasing")
 #: The columns of a thrust table, in file units (one of the two thrust columns).
 CURVE_COLUMNS = {
     "pwm_us": Array(min_size=2, monotonic="increasing"),
-    "thrust_kgf": Array(monotonic="non-decreasing"),
-    "thrust_n": Array(monotonic="non-decreasing"),
+    "thrust_kgf": _TABLE_THRUST,
+    "thrust_n": _TABLE_THRUST,
 }
 
 
@@ -151,7 +152,7 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
     and are kept as :attr:`ThrustCurve.source`. ``None`` gives the T200 at 16 V.
     """
     if path is None:
-        text = resources.files("auvtune.data").joinpath("t200_16v.csv").read_text()
+        text = packaged_text("t200_16v.csv")
         where = "t200_16v.csv"
     else:
         where = str(path)
@@ -425,8 +426,8 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
 
 def default_model() -> ThrusterModel:
     """The packaged realistic thrusters: five T200 at 16 V (``data/scenarios/t200.toml``)."""
-    text = resources.files("auvtune.data").joinpath("scenarios").joinpath("t200.toml").read_text()
-    return model_from_dict(tomllib.loads(text)["thruster_model"], source="scenarios/t200.toml")
+    name = "scenarios/t200.toml"
+    return model_from_dict(packaged_toml(name)["thruster_model"], source=name)
 
 
 def load_model(name_or_path: str | Path) -> ThrusterModel:

@@ -12,14 +12,10 @@ Symbols follow Fossen (2021) and the paper. The roll damping derivative is
 from __future__ import annotations
 
 import dataclasses
-import tomllib
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
-from .files import read_toml
+from .files import packaged_toml, read_toml
 from .thrusters import ThrusterModel, model_from_dict
 from .validation import InstanceOf, Real, String, Table, check, check_fields, invalid
 
@@ -64,6 +60,15 @@ TOP_LEVEL = {
     "provenance": Table(),
 }
 _THRUSTERS = [None, InstanceOf(ThrusterModel)]
+#: Largest magnitude of a vehicle's number: the dynamics multiply and divide a few of them
+#: (W = m g, W z_b / (I_y - M_qdot), the pseudo-inverse of eq. 9's matrix), which must stay
+#: finite and well-conditioned in float64.
+MAX_MAGNITUDE = 1e9
+_MAGNITUDE = Real(
+    lo=-MAX_MAGNITUDE,
+    hi=MAX_MAGNITUDE,
+    desc=f"a finite number of magnitude <= {MAX_MAGNITUDE:g} (the dynamics' products overflow)",
+)
 # Below this an effective mass/inertia is treated as zero (division by it).
 _EFFECTIVE_MIN = 1e-9
 
@@ -153,7 +158,8 @@ class Vehicle:
 
     # -- validation -----------------------------------------------------------
     def validate(self) -> None:
-        """Check every field against :data:`FIELDS`.
+        """Check every field against :data:`FIELDS`, and its magnitude against
+        :data:`MAX_MAGNITUDE`.
 
         Raises
         ------
@@ -162,7 +168,8 @@ class Vehicle:
         """
         for section, fields in FIELDS.items():
             for f, spec in fields.items():
-                check(f"{section}.{f}", getattr(self, f), spec, source=self.source)
+                value = check(f"{section}.{f}", getattr(self, f), spec, source=self.source)
+                check(f"{section}.{f}", value, _MAGNITUDE, source=self.source)
         check(THRUSTER_MODEL, self.thrusters, _THRUSTERS, source=self.source)
         for label, value in self.effective.items():
             if abs(value) < _EFFECTIVE_MIN:
@@ -196,7 +203,7 @@ class Vehicle:
         return "\n".join(lines) + "\n"
 
     def save(self, path: str | Path) -> None:
-        Path(path).write_text(self.to_toml())
+        Path(path).write_text(self.to_toml(), encoding="utf-8")
 
 
 def _toml_str(s: str) -> str:
@@ -260,41 +267,4 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
 
 def default_vehicle() -> Vehicle:
     """The paper's BlueROV prototype (Table 1 final estimates, m = 10 kg assumed)."""
-    text = resources.files("auvtune.data").joinpath("bluerov_paper.toml").read_text()
-    return vehicle_from_dict(tomllib.loads(text), source="bluerov_paper.toml")
-
-
-def vehicle_to_array(v: Vehicle) -> np.ndarray:
-    """Pack the parameters into the flat vector the simulation kernels read.
-
-    The layout is :data:`auvtune.kernels.P_NAMES`.
-    """
-    from .kernels import P_NAMES  # local import: keep vehicle importable without numba compile
-
-    eff = v.effective
-    values = {
-        "m_u": eff["m - X_udot"],
-        "X_u": v.X_u,
-        "X_uu": v.X_uu,
-        "m_v": eff["m - Y_vdot"],
-        "Y_v": v.Y_v,
-        "Y_vv": v.Y_vv,
-        "Y_r": v.Y_r,
-        "m_w": eff["m - Z_wdot"],
-        "Z_w": v.Z_w,
-        "Z_ww": v.Z_ww,
-        "Z_q": v.Z_q,
-        "I_xe": eff["I_x - K_pdot"],
-        "K_p": v.K_p,
-        "K_pp": v.K_pp,
-        "I_ye": eff["I_y - M_qdot"],
-        "M_q": v.M_q,
-        "M_qq": v.M_qq,
-        "M_w": v.M_w,
-        "I_ze": eff["I_z - N_rdot"],
-        "N_r": v.N_r,
-        "N_rr": v.N_rr,
-        "N_v": v.N_v,
-        "Wzb": v.W * v.z_b,
-    }
-    return np.array([values[n] for n in P_NAMES], dtype=np.float64)
+    return vehicle_from_dict(packaged_toml("bluerov_paper.toml"), source="bluerov_paper.toml")

@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from collections.abc import Callable
-from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +20,7 @@ import numpy as np
 from .. import reference as refmod
 from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
+from ..files import packaged_toml
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import simulate
 from ..vehicle import Vehicle
@@ -38,7 +37,7 @@ ProgressFn = Callable[[str, float], None]
 
 def paper_values() -> dict:
     """The paper's Table 2, Table 3 and averages (``data/paper.toml``)."""
-    return tomllib.loads(resources.files("auvtune.data").joinpath("paper.toml").read_text())
+    return packaged_toml("paper.toml")
 
 
 # ------------------------------------------------------------------ Table 3

@@ -22,7 +22,6 @@ import dataclasses
 import hashlib
 import json
 import tomllib
-from importlib import resources
 from pathlib import Path
 
 from .. import reference as refmod
@@ -32,7 +31,7 @@ from ..control import DEFAULT_ETA, DEFAULT_PHI
 from ..dynamics import FORCE_AXIS
 from ..engine import METHODS, Settings
 from ..errors import ValidationError
-from ..files import read_toml
+from ..files import packaged_toml, read_toml
 from ..scenarios import RobustSpec
 from ..simulation import PARAM_NAMES
 from ..validation import (
@@ -578,13 +577,8 @@ def default_config(subsystem: str, **overrides) -> StudyConfig:
     (1.0, (0.0, -40.0))
     """
     check("subsystem", subsystem, TOP_FIELDS["subsystem"])
-    text = (
-        resources.files("auvtune.data")
-        .joinpath("studies")
-        .joinpath(f"{subsystem}.toml")
-        .read_text()
-    )
-    cfg = StudyConfig.from_dict(tomllib.loads(text), source=f"studies/{subsystem}.toml")
+    name = f"studies/{subsystem}.toml"
+    cfg = StudyConfig.from_dict(packaged_toml(name), source=name)
     return _override(cfg, **overrides) if overrides else cfg
 
 

@@ -49,6 +49,21 @@ RUN_OPTIONS = {
 }
 
 
+#: Shorter than this (seconds), a stage took no measurable time and has no rate.
+MEASURABLE = 1e-6
+
+
+def format_rate(count: int, seconds: float) -> str:
+    """``5,506/s``: ``count`` per second, or ``-`` when nothing ran or no time was measured.
+
+    >>> format_rate(12_720, 2.31), format_rate(0, 0.05), format_rate(10, 0.0)
+    ('5,506/s', '-', '-')
+    """
+    if count <= 0 or not seconds >= MEASURABLE:
+        return "-"
+    return f"{count / seconds:,.0f}/s"
+
+
 def format_value(x: float | None, negative: bool | None = False, short: bool = False) -> str:
     """A parameter as Table 2 prints it: plain decimals, zero as ``-0`` on a negative range.
 
@@ -224,8 +239,35 @@ class Study:
 
     @property
     def seconds(self) -> float:
-        """Compute seconds of every run of the study."""
+        """Compute seconds of every run of the study: complete, interrupted, failed, lost
+        (up to its last committed chunk) and still running (likewise)."""
         return float(sum(r["seconds"] or 0.0 for r in self.store.runs(self.info.id)))
+
+    def describe_run(self) -> str:
+        """What the run that returned this study did, in one line for the command line.
+
+        ``12,720 candidates in 2.31 s (5,506/s; design 1,020,000/s, simulation
+        6,010/s, storage 251,000/s)``; a stage that took no measurable time has
+        ``-`` for its rate, and a run that evaluated nothing says so instead.
+        """
+        s = self.stats
+        n = s.get("evaluated", 0)
+        if not n:
+            lost = s.get("lost_chunks", 0)
+            if lost:
+                return f"nothing stored (another process took over its {lost:,} chunk(s))"
+            return "nothing to do (every candidate was already stored)"
+        stages = ", ".join(
+            f"{label} {format_rate(n, s[key])}"
+            for label, key in (
+                ("design", "design_s"),
+                ("simulation", "simulate_s"),
+                ("storage", "storage_s"),
+            )
+        )
+        return (
+            f"{n:,} candidates in {s['seconds']:.2f} s ({format_rate(n, s['seconds'])}; {stages})"
+        )
 
     def trials(self, level: int | None = None) -> Iterator[Trial]:
         """Every stored trial, by level then index."""
@@ -335,7 +377,11 @@ class Study:
         return [self._trial(r) for r in front]
 
     def summary(self) -> dict:
-        """JSON-ready summary: ``best`` (params, error), counts, seconds, levels, Table 2."""
+        """JSON-ready summary: ``best`` (params, error), counts, seconds, levels, Table 2.
+
+        ``seconds`` is the study's (:attr:`seconds`, every run's); a study returned by
+        :func:`run_study` adds ``run``, this run's own figures (:attr:`stats`).
+        """
         b = self.best()
         c = self.counts()
         out = {
@@ -363,14 +409,14 @@ class Study:
             "ok": c["ok"],
             "expected": c["expected"],
             "complete": c["complete"],
-            "seconds": self.stats.get("seconds", self.seconds),
+            "seconds": self.seconds,
             "levels": [
                 {"level": lv.level, "kind": lv.kind, "accuracy": lv.accuracy, "count": lv.count}
                 for lv in self.levels
             ],
         }
         if self.stats:
-            out["run"] = {k: v for k, v in self.stats.items() if k != "seconds"}
+            out["run"] = dict(self.stats)
         ref = self.refinement()
         if ref:
             out["refinement"] = ref
@@ -596,7 +642,6 @@ def run_study(
     study = Study(st, info, plan=plan)
     exe, own = make_executor(executor, scheduler)
     owner = new_owner()
-    run_id = st.begin_run(info.id, owner, exe.name)
     cfg_dict, ident = config.to_dict(), config.identity()
     stats = {
         "evaluated": 0,
@@ -607,10 +652,12 @@ def run_study(
         "lost_chunks": 0,
         "executor": exe.name,
     }
-    t_start = time.perf_counter()
     done_before = st.counts(info.id)["total"]
     done = done_before
-    state = "failed"
+    # from here every way out records the run, with its time (a signal too: SIGTERM
+    # arrives as an interrupt when the CLI runs it)
+    run_id = st.begin_run(info.id, owner, exe.name)
+    t_start = time.perf_counter()
     try:
         remaining = {lp.step: (lp.count if lp.exact else lp.window) for lp in plan.levels}
         total = done_before + sum(remaining.values())
@@ -677,7 +724,10 @@ def run_study(
                         )
                     )
         state = "complete"
-    except BaseException:
+    except Exception:
+        state = "failed"
+        raise
+    except BaseException:  # KeyboardInterrupt: Ctrl-C or SIGTERM
         state = "interrupted"
         raise
     finally:

@@ -34,7 +34,7 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from ..dynamics import FULL_STATE
-from ..engine import Settings, simulate_open_loop
+from ..engine import Settings, simulate_open_loop, vehicle_rows
 from ..errors import ValidationError
 from ..validation import (
     MISSING,
@@ -51,7 +51,7 @@ from ..validation import (
     check_fields,
     invalid,
 )
-from ..vehicle import Vehicle, default_vehicle, vehicle_to_array
+from ..vehicle import Vehicle, default_vehicle
 from ._threads import engine_threads, one_blas_thread
 from .analysis import _analyse, fit_by_output, interval
 from .experiments import NOISE, REALISTIC_NOISE, noise_levels
@@ -150,13 +150,12 @@ class _Problem:
 
     # -- engine -------------------------------------------------------------
     def rows(self, thetas) -> np.ndarray:
-        thetas = np.atleast_2d(thetas)
-        out = np.empty((thetas.shape[0], 23))
-        for s, th in enumerate(thetas):
-            out[s] = vehicle_to_array(
+        return vehicle_rows(
+            [
                 dataclasses.replace(self.base, **dict(zip(self.free, map(float, th))))
-            )
-        return out
+                for th in np.atleast_2d(thetas)
+            ]
+        )
 
     def _run(self, rows, veh_idx, ref_idx, x0, k0, steps, record):
         work = int(np.sum(steps))

@@ -846,7 +846,7 @@ def write_log(
         cols.append(name)
         data.append(y)
     arr = np.column_stack(data)
-    with p.open("w", newline="") as fh:
+    with p.open("w", newline="", encoding="utf-8") as fh:
         for c in comments:
             for line in str(c).splitlines():
                 fh.write(f"# {line}\n")

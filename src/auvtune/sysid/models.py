@@ -17,11 +17,10 @@ import ast
 import dataclasses
 import functools
 import tomllib
-from importlib import resources
 
 from ..dynamics import FULL_STATE
 from ..errors import ValidationError
-from ..files import decode, read_text
+from ..files import packaged_text, read_text
 from ..validation import (
     Array,
     InstanceOf,
@@ -273,7 +272,7 @@ def load_models(path=None) -> dict:
     """
     if path is None:
         source = MODELS_FILE
-        text = decode(resources.files("auvtune.data").joinpath(MODELS_FILE).read_bytes(), source)
+        text = packaged_text(MODELS_FILE)
     else:
         source = str(path)
         text = read_text(path, "model file", "an existing TOML file of grey-box models")

@@ -1,0 +1,658 @@
+"""The bad-input catalogue: one case per class of failure a hostile user found, per file type.
+
+The classes are those of the reliability review: files that are not UTF-8 (and a
+byte-order mark, which is accepted), files that do not parse, values of the
+wrong type, out of range or inconsistent with the others, values that used to
+end in a traceback, output paths that would throw finished work away, and
+resources a command would exhaust. The file types are every file auvtune reads:
+vehicle, study, scenario, thruster TOML, thrust-curve CSV, disturbance CSV (a
+scenario's ``t_loss`` table), log CSV, waypoint TOML, reference CSV and model
+file.
+
+A refusal is checked the same way everywhere (:func:`refused`): the CLI entry
+point run in-process exits with 2, stderr is exactly one line ``error: ...``
+naming the field or option, the value and what was expected, there is no
+traceback, and no file in the working directory (or the ones the command names)
+was created, changed or removed. The readers the CLI never reaches (waypoints,
+reference CSV, model files) are called as the library's API and must raise an
+:class:`~auvtune.errors.AuvtuneError` of one line.
+
+Cases marked ``xfail(strict=True)`` are known failures in modules being reworked
+elsewhere; the mark names the failure, and the case turns red when it is fixed so
+that the mark is removed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import shutil
+import sqlite3
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_helpers import one_line_error, run
+
+from auvtune import reference, search, sysid
+from auvtune.errors import AuvtuneError
+from auvtune.files import packaged_text
+from auvtune.scenarios import load_scenarios
+from auvtune.sysid.models import load_models
+
+SIM = ["simulate", "heading", "--params=0,-39,-40"]
+LATIN1 = b"# caf\xe9\n"  # a Latin-1 e acute (UTF-8 would be two bytes), at byte 5 of line 1
+BOM = b"\xef\xbb\xbf"
+REFERENCE_PY = "reference.py (reworked by another helper): "
+#: --db is opened for writing only after the pre-flight lines are printed.
+DB_AFTER_PREFLIGHT = (
+    "store.py / search/study.py (reworked by another helper): a --db that cannot be written is "
+    "refused after the pre-flight lines, so stderr is not one line"
+)
+
+
+# ================================================================== the valid files
+def _log_bytes() -> bytes:
+    """A 10 s synthetic surge log, as `auvtune experiment` writes it."""
+    exp = sysid.experiment("surge", duration=10.0, seed=0)
+    tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"auvtune-catalogue-{os.getpid()}.csv"
+    try:
+        sysid.write_log(tmp, exp, forces=("X",), comments=["synthetic surge log"])
+        return tmp.read_bytes()
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+@pytest.fixture(scope="module")
+def base() -> dict[str, bytes]:
+    """File name -> bytes of a valid file of each type."""
+    t200 = packaged_text("scenarios/t200.toml")
+    return {
+        "vehicle.toml": packaged_text("bluerov_paper.toml").encode(),
+        "study.toml": packaged_text("studies/heading.toml").encode(),
+        "scenarios.toml": packaged_text("scenarios/realistic.toml").encode(),
+        "thrusters.toml": t200.encode(),
+        "curved.toml": t200.replace('curve = "t200_16v"', 'curve = "curve.csv"').encode(),
+        "curve.csv": packaged_text("t200_16v.csv").encode(),
+        "tloss.toml": b'[[disturbances]]\nname = "table"\n'
+        b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
+        "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",
+        "log.csv": _log_bytes(),
+        "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n",
+        "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
+        "models.toml": packaged_text("sysid_models.toml").encode(),
+    }
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory) -> Path:
+    """A results database with one small study (surge, accuracy 20: nine candidates)."""
+    path = tmp_path_factory.mktemp("db") / "s.db"
+    search.run_study(search.default_config("surge", accuracy=20), path, progress=None)
+    return path
+
+
+@pytest.fixture
+def work(base, tmp_path, monkeypatch) -> Path:
+    """An empty working directory holding one valid file of each type."""
+    for name, data in base.items():
+        (tmp_path / name).write_bytes(data)
+    monkeypatch.chdir(tmp_path)
+    return tmp_path
+
+
+def snapshot(*roots) -> dict:
+    """Every file and directory under ``roots``: path -> bytes (None for a directory)."""
+    out = {}
+    for root in map(Path, roots):
+        if root.is_file():
+            out[root] = root.read_bytes()
+            continue
+        for p in root.rglob("*"):
+            out[p] = None if p.is_dir() else p.read_bytes()
+    return out
+
+
+def refused(argv, capsys, root, *words, watch=()) -> str:
+    """Run the CLI: exit 2, one line ``error: ...`` holding ``words`` and an expectation, no
+    traceback, nothing under ``root`` (or the paths in ``watch``) changed. Returns the line."""
+    before = snapshot(root, *watch)
+    code, _, err = run(argv, capsys)
+    line = one_line_error(code, err, *words, preflight=False)
+    assert ": expected " in line, line
+    assert snapshot(root, *watch) == before, "a refused command changed files on disk"
+    return line
+
+
+def library_refuses(call, root, *words) -> str:
+    """A library reader's refusal: an AuvtuneError of one line holding ``words``; no file
+    changed."""
+    before = snapshot(root)
+    with pytest.raises(AuvtuneError) as info:
+        call()
+    line = str(info.value)
+    assert "\n" not in line and ": expected " in line, line
+    for w in words:
+        assert w in line, (w, line)
+    assert snapshot(root) == before
+    return line
+
+
+# ================================================================== every file type
+#: File type -> (the file, how auvtune reads it: CLI arguments, or a library call).
+READERS = {
+    "vehicle": ("vehicle.toml", ["vehicle", "show", "vehicle.toml", "--json"]),
+    "study": (
+        "study.toml",
+        ["tune", "heading", "--study-file", "study.toml", "--accuracy", "20", "--json"],
+    ),
+    "scenario": ("scenarios.toml", ["scenarios", "show", "scenarios.toml", "--json"]),
+    "thruster": ("thrusters.toml", SIM + ["--thrusters", "thrusters.toml", "--json"]),
+    "curve": ("curve.csv", SIM + ["--thrusters", "curved.toml", "--json"]),
+    "disturbance": ("tloss.csv", ["scenarios", "show", "tloss.toml", "--json"]),
+    "log": ("log.csv", ["identify", "log.csv", "--model", "surge", "--method", "pem", "--json"]),
+    "waypoint": ("waypoints.toml", lambda: reference.waypoints("waypoints.toml")),
+    "reference": ("reference.csv", lambda: reference.from_csv("reference.csv")),
+    "model": ("models.toml", lambda: load_models("models.toml")),
+}
+#: Readers that do not go through auvtune.files yet: reference.from_csv opens the file in the
+#: locale's encoding and its csv module sees a BOM as part of the first column's name.
+NOT_UTF8_YET = {
+    "reference": REFERENCE_PY + "from_csv opens the file with the locale's encoding (a "
+    "UnicodeDecodeError traceback) instead of auvtune.files.read_text",
+}
+
+
+def _read(kind, capsys, db_path):
+    """Run the reader of ``kind`` in the working directory; return what it read (the
+    command's JSON, or the library's object)."""
+    _, how = READERS[kind]
+    if callable(how):
+        return how()
+    argv = how + (["--db", db_path] if how[0] == "tune" else [])
+    code, out, err = run(argv, capsys)
+    assert code == 0, err
+    return json.loads(out)
+
+
+def _refuse(kind, capsys, root, *words):
+    _, how = READERS[kind]
+    if callable(how):
+        return library_refuses(how, root, *words)
+    argv = how + (["--db", "x.db"] if how[0] == "tune" else [])
+    return refused(argv, capsys, root, *words)
+
+
+def assert_same(a, b, where="") -> None:
+    """``a`` and ``b`` hold the same values (dataclasses, dicts and arrays compared field by
+    field)."""
+    if dataclasses.is_dataclass(a) and not isinstance(a, type):
+        assert type(a) is type(b), where
+        for f in dataclasses.fields(a):
+            assert_same(getattr(a, f.name), getattr(b, f.name), f"{where}.{f.name}")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif isinstance(a, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    else:
+        assert a == b, where
+
+
+def _marked(kinds, failing):
+    return [
+        pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=failing[k]))
+        if k in failing
+        else k
+        for k in kinds
+    ]
+
+
+@pytest.mark.parametrize("kind", _marked(READERS, NOT_UTF8_YET))
+def test_a_latin1_byte_names_the_file_line_and_byte(kind, work, capsys):
+    name, _ = READERS[kind]
+    (work / name).write_bytes(LATIN1 + (work / name).read_bytes())
+    _refuse(kind, capsys, work, f"{name}:1: byte 5 = b'\\xe9': expected UTF-8 text")
+
+
+@pytest.mark.parametrize("kind", _marked(READERS, NOT_UTF8_YET))
+def test_a_utf16_file_is_refused_at_its_first_byte(kind, work, capsys):
+    name, _ = READERS[kind]
+    (work / name).write_bytes((work / name).read_text(encoding="utf-8").encode("utf-16"))
+    _refuse(kind, capsys, work, f"{name}:1: byte 0 = b'\\xff': expected UTF-8 text")
+
+
+def test_a_latin1_degree_sign_in_a_log_header_names_its_line(work, capsys):
+    text = (work / "log.csv").read_bytes()
+    header = text.index(b"time,")
+    line = text.count(b"\n", 0, header) + 1
+    (work / "log.csv").write_bytes(text.replace(b"time,X,u", b"time,X,u \xb0C", 1))
+    refused(
+        READERS["log"][1],
+        capsys,
+        work,
+        f"log.csv:{line}: byte {text.index(b'time,X,u') + 9} = b'\\xb0'",
+    )
+
+
+NOT_BOM_YET = {
+    "reference": REFERENCE_PY + "from_csv keeps the BOM in the first column's name "
+    "(\"columns = ['\\ufefft', 'value']: expected 't' and 'value'\")",
+}
+
+
+@pytest.mark.parametrize("kind", _marked(READERS, NOT_BOM_YET))
+def test_a_utf8_byte_order_mark_is_accepted_and_changes_nothing(kind, work, capsys):
+    name, _ = READERS[kind]
+    plain = _read(kind, capsys, "plain.db")
+    (work / name).write_bytes(BOM + (work / name).read_bytes())
+    marked = _read(kind, capsys, "bom.db")
+    if kind == "study":  # same configuration (its hash names the study), same optimum
+        assert (marked["study"], marked["best"]) == (plain["study"], plain["best"])
+    elif kind == "log":
+        assert marked["estimates"] == plain["estimates"]
+    else:
+        assert_same(marked, plain)
+    if kind == "disturbance":  # the table is read again when the scenario runs
+        tl = load_scenarios("tloss.toml").disturbances[0].t_loss[0]
+        (work / name).write_bytes((work / name).read_bytes()[len(BOM) :])
+        plain_tl = load_scenarios("tloss.toml").disturbances[0].t_loss[0]
+        np.testing.assert_array_equal(tl.series(3001, 0.01), plain_tl.series(3001, 0.01))
+
+
+# ------------------------------------------------------------------ files that do not parse
+NOT_PARSED = [
+    ("vehicle", b"[rigid_body\nm = 10\n", "vehicle.toml: TOML = ", "expected valid TOML"),
+    ("study", b"subsystem = heading\n", "study.toml: TOML = ", "expected valid TOML"),
+    ("scenario", b"[[disturbances]\n", "scenarios.toml: TOML = ", "expected valid TOML"),
+    ("thruster", b"[thruster_model]\nlag = = 1\n", "thrusters.toml: TOML = ", "valid TOML"),
+    ("curve", b"pwm_us,thrust_kgf\n1100,-4.1\n1500,zero\n", "line 3 = '1500,zero'", "numbers"),
+    ("disturbance", b"t,u\n0,0,0\n1,1\n", "t_loss[0].file = ", "expected a readable CSV"),
+    (
+        "log",
+        b"time,X,u\n" + b"".join(b"%d,1,%s\n" % (k, b"x" if k == 7 else b"0") for k in range(30)),
+        "log.csv:9: u[row 8] = 'x'",
+        "expected a finite number",
+    ),
+    ("waypoint", b"times = [6, 12\n", "waypoints.toml: TOML = ", "expected valid TOML"),
+    ("model", b"[surge\n", "model file = 'models.toml'", "expected valid TOML"),
+]
+
+
+@pytest.mark.parametrize("kind, data, field, expected", NOT_PARSED, ids=[c[0] for c in NOT_PARSED])
+def test_a_file_that_does_not_parse_is_one_line(kind, data, field, expected, work, capsys):
+    name, _ = READERS[kind]
+    (work / name).write_bytes(data)
+    _refuse(kind, capsys, work, field, expected)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason=REFERENCE_PY + "from_csv raises TypeError (float() of None) on a short row",
+)
+def test_a_reference_csv_with_a_short_row(work):
+    (work / "reference.csv").write_bytes(b"t,value\n0,0\n1\n2,1\n")
+    library_refuses(READERS["reference"][1], work, "reference.csv")
+
+
+def test_an_inline_vehicle_that_is_not_toml(work, capsys):
+    study = (work / "study.toml").read_text()
+    (work / "study.toml").write_text('vehicle = { toml = "[rigid_body" }\n' + study)
+    refused(
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        capsys,
+        work,
+        "study.toml: vehicle.toml = '[rigid_body': expected the text of a vehicle file",
+    )
+
+
+# ================================================================== values
+def _edit(path: Path, old: str, new: str) -> None:
+    text = path.read_text()
+    assert old in text, old
+    path.write_text(text.replace(old, new, 1))
+
+
+#: (id, file, old text, new text, CLI arguments, words of the refusal)
+FILE_VALUES = [
+    (
+        "vehicle m = 1e308 (vehicle show raised LinAlgError)",
+        "vehicle.toml",
+        "m = 10.0",
+        "m = 1e308",
+        ["vehicle", "show", "vehicle.toml"],
+        ["vehicle.toml: rigid_body.m = 1e+308: expected a finite number of magnitude <= 1e+09"],
+    ),
+    (
+        "a 1e308 lever arm (gave zero thrust figures)",
+        "vehicle.toml",
+        "l_y3 = 0.11",
+        "l_y3 = 1e308",
+        SIM + ["--vehicle", "vehicle.toml", "--thrusters", "t200"],
+        ["vehicle.toml: thrusters.l_y3 = 1e+308: expected a finite number of magnitude"],
+    ),
+    (
+        "a vehicle coefficient that is a string",
+        "vehicle.toml",
+        "X_u = -5.0",
+        'X_u = "-5"',
+        ["vehicle", "show", "vehicle.toml"],
+        ["vehicle.toml: surge.X_u = '-5': expected a finite number"],
+    ),
+    (
+        'smooth = "no" (ran smoothed)',
+        "study.toml",
+        "smooth = false",
+        'smooth = "no"',
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: reference.smooth = 'no': expected true or false"],
+    ),
+    (
+        'engine.bound = "x" (reached numba)',
+        "study.toml",
+        'desired = "paper"',
+        'desired = "paper"\nbound = "x"',
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: engine.bound = 'x': expected a positive finite number"],
+    ),
+    (
+        "engine.bound = nan (every candidate diverged, exit 0)",
+        "study.toml",
+        'desired = "paper"',
+        'desired = "paper"\nbound = nan',
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: engine.bound = nan: expected a positive finite number"],
+    ),
+    (
+        "[table2] without error (KeyError after the sweep)",
+        "study.toml",
+        "error = 2.98\n",
+        "",
+        ["tune", "heading", "--study-file", "study.toml", "--accuracy", "20", "--db", "x.db"],
+        ["study.toml: table2.error = <missing>: expected a finite number"],
+    ),
+    (
+        "a scenario count that is a string",
+        "scenarios.toml",
+        "samples = 8",
+        'samples = "8"',
+        ["scenarios", "show", "scenarios.toml"],
+        ["scenarios.toml: uncertainty.samples = '8': expected an integer >= 1"],
+    ),
+    (
+        "a thruster lag that is a string",
+        "thrusters.toml",
+        "lag = 0.1",
+        'lag = "fast"',
+        SIM + ["--thrusters", "thrusters.toml"],
+        ["thrusters.toml: thruster_model.lag = 'fast': expected a finite number >= 0 (s)"],
+    ),
+    (
+        "a 1e308 thrust in a curve (overflowed to inf N)",
+        "curve.csv",
+        "1900,",
+        "1900,1e308,",
+        SIM + ["--thrusters", "curved.toml"],
+        ["curve.csv: thrust_kgf = ", "expected a list of numbers in [-1e+09, 1e+09]"],
+    ),
+    (
+        "a disturbance table with one row",
+        "tloss.csv",
+        "10,-0.1\n30,-0.1\n",
+        "",
+        ["scenarios", "show", "tloss.toml"],
+        ["tloss.toml: disturbances[0].t_loss[0].file = ", "two or more rows of numbers"],
+    ),
+    (
+        "an empty disturbance table (IndexError in genfromtxt)",
+        "tloss.csv",
+        "t,u\n0,0\n10,-0.1\n30,-0.1\n",
+        "",
+        ["scenarios", "show", "tloss.toml"],
+        ["tloss.toml: disturbances[0].t_loss[0].file = ", "(the file has none)"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "file, old, new, argv, words", [c[1:] for c in FILE_VALUES], ids=[c[0] for c in FILE_VALUES]
+)
+def test_a_bad_value_in_a_file(file, old, new, argv, words, work, capsys):
+    _edit(work / file, old, new)
+    refused(argv, capsys, work, *words)
+
+
+def test_a_log_value_of_1e200(work, capsys):
+    """It reached scipy's least squares (an x_scale error); now the reader refuses it."""
+    lines = (work / "log.csv").read_text().splitlines()
+    first = next(i for i, ln in enumerate(lines) if ln.startswith("time,")) + 1
+    cells = lines[first].split(",")
+    cells[1] = "1e200"
+    lines[first] = ",".join(cells)
+    (work / "log.csv").write_text("\n".join(lines) + "\n")
+    refused(
+        ["identify", "log.csv", "--model", "surge"],
+        capsys,
+        work,
+        f"log.csv:{first + 1}: X[row 1] = 1e+200: expected a finite number of magnitude <= 1e+09",
+    )
+
+
+def test_a_model_file_with_a_bad_value(work):
+    _edit(work / "models.toml", 'inputs = ["X"]', 'inputs = "X"')
+    library_refuses(
+        READERS["model"][1], work, "models.toml: surge.inputs = 'X': expected a non-empty list"
+    )
+
+
+@pytest.mark.parametrize(
+    "old, new",
+    [("values = [1.5, 1.0, 0]", "values = ['a', 1.0, 0]"), ("duration = 30", "duration = 'x'")],
+    ids=["a value", "the duration"],
+)
+@pytest.mark.xfail(
+    strict=True,
+    reason=REFERENCE_PY + "waypoints calls float() on the values and the duration unchecked: "
+    "ValueError \"could not convert string to float: 'a'\", not a ValidationError",
+)
+def test_a_waypoint_that_is_a_string(old, new, work):
+    _edit(work / "waypoints.toml", old, new)
+    library_refuses(READERS["waypoint"][1], work, "waypoints.toml")
+
+
+# ------------------------------------------------------------------ options
+OPTION_VALUES = [
+    (
+        "results --top 1e23",
+        ["results", "--db", "DB", "--top", "1e23"],
+        ["--top = 1e+23: expected an integer in [1, 1000000]"],
+    ),
+    (
+        "results --level 99 (printed an empty table)",
+        ["results", "--db", "DB", "--level", "99"],
+        ["--level = 99: expected a level of study", "(it has: 0)"],
+    ),
+    (
+        "experiment --seed -1",
+        ["experiment", "--model", "surge", "--seed", "-1", "--out", "log2.csv"],
+        ["--seed = -1: expected an integer >= 0"],
+    ),
+    (
+        "--accuracy 1e-14 (ZeroDivisionError)",
+        ["tune", "heading", "--accuracy", "1e-14", "--db", "x.db"],
+        ["--accuracy = 1e-14: expected a positive step >= 1e-12"],
+    ),
+    (
+        "--accuracy 1e-20 (int64 overflow)",
+        ["tune", "heading", "--accuracy", "1e-20", "--db", "x.db"],
+        ["--accuracy = 1e-20: expected a positive step >= 1e-12"],
+    ),
+    (
+        "simulate --duration nan (ran 30 s)",
+        SIM + ["--duration", "nan"],
+        ["--duration = nan: expected a finite number > 0 (s)"],
+    ),
+    (
+        "tune --duration nan",
+        ["tune", "heading", "--duration", "nan", "--db", "x.db"],
+        ["--duration = nan: expected"],
+    ),
+    (
+        "--dt 50 with a 30 s reference (two samples, said ok)",
+        ["simulate", "surge", "--params=2,40", "--dt", "50"],
+        ["--dt = 50.0: expected at most 1.579 s", "needs at least 20 samples"],
+    ),
+    (
+        "--max-candidates 0 (became 5,000,000)",
+        ["tune", "heading", "--max-candidates", "0", "--db", "x.db"],
+        ["--max-candidates = 0: expected a positive integer"],
+    ),
+    (
+        "--refine finer than --accuracy (was dropped)",
+        ["tune", "heading", "--accuracy", "10", "--refine", "5", "--db", "x.db"],
+        ["--refine = 5.0: expected a step >= the accuracy 10"],
+    ),
+    (
+        "--max-gap -5",
+        ["identify", "log.csv", "--model", "surge", "--max-gap", "-5"],
+        ["--max-gap = -5.0: expected", "> 0 (s)"],
+    ),
+    (
+        "simulate surge --eta 5 (was ignored)",
+        ["simulate", "surge", "--params=2,40", "--eta", "5"],
+        ["--eta = 5.0: expected nothing for surge"],
+    ),
+    (
+        "identify --dt 1e-9 (MemoryError)",
+        ["identify", "log.csv", "--model", "surge", "--dt", "1e-9"],
+        ["--dt = 1e-09: expected between 20 (min_samples) and 10000000 samples"],
+    ),
+    (
+        "experiment --duration 1e9 (MemoryError)",
+        ["experiment", "--model", "surge", "--duration", "1e9", "--out", "log2.csv"],
+        ["--duration = 1000000000.0: expected between"],
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    "argv, words", [c[1:] for c in OPTION_VALUES], ids=[c[0] for c in OPTION_VALUES]
+)
+def test_a_bad_option_value(argv, words, work, db, capsys):
+    argv = [str(db) if a == "DB" else a for a in argv]
+    refused(argv, capsys, work, *words, watch=[db])
+
+
+def test_refine_coarser_than_accuracy_is_kept(work, capsys):
+    code, out, err = run(
+        ["tune", "heading", "--accuracy", "10", "--refine", "20", "--db", "r.db", "--json"], capsys
+    )
+    assert code == 0, err
+    levels = json.loads(out)["refinement"]["levels"]
+    assert [(lv["kind"], lv["accuracy"]) for lv in levels] == [("grid", 20.0), ("refine", 10.0)]
+
+
+# ------------------------------------------------------------------ output paths
+OUTPUTS = [
+    (
+        "identify --out in a missing directory (failed after the fit)",
+        ["identify", "log.csv", "--model", "surge", "--out", "missing/dir/x.toml"],
+        "--out = 'missing/dir/x.toml': expected a file path in an existing directory "
+        "('missing/dir' does not exist)",
+    ),
+    (
+        "experiment --out under a file",
+        ["experiment", "--model", "surge", "--out", "vehicle.toml/log.csv"],
+        "--out = 'vehicle.toml/log.csv': expected a file path in an existing directory "
+        "('vehicle.toml' is a file)",
+    ),
+    (
+        "results --csv under a file",
+        ["results", "--db", "DB", "--csv", "vehicle.toml/all.csv"],
+        "--csv = 'vehicle.toml/all.csv': expected a file path in an existing directory",
+    ),
+    (
+        "results --csv in a missing directory",
+        ["results", "--db", "DB", "--csv", "missing/all.csv"],
+        "('missing' does not exist)",
+    ),
+    (
+        "simulate --out under a file",
+        SIM + ["--out", "vehicle.toml/run"],
+        "--out = 'vehicle.toml/run': expected a directory ('vehicle.toml' is a file)",
+    ),
+    pytest.param(
+        "tune --db in a missing directory",
+        ["tune", "heading", "--accuracy", "20", "--db", "missing/x.db"],
+        "--db = 'missing/x.db': expected a file in an existing directory",
+        marks=pytest.mark.xfail(strict=True, reason=DB_AFTER_PREFLIGHT),
+    ),
+]
+
+
+def _ids(cases):
+    return [c.values[0] if hasattr(c, "values") else c[0] for c in cases]
+
+
+def _args(cases):
+    """The cases without their ids (a ``pytest.param`` keeps its marks)."""
+    return [
+        pytest.param(*c.values[1:], marks=c.marks) if hasattr(c, "values") else c[1:]
+        for c in cases
+    ]
+
+
+@pytest.mark.parametrize("argv, words", _args(OUTPUTS), ids=_ids(OUTPUTS))
+def test_an_output_path_is_checked_before_the_work(argv, words, work, db, capsys):
+    argv = [str(db) if a == "DB" else a for a in argv]
+    refused(argv, capsys, work, words, watch=[db])
+
+
+# ------------------------------------------------------------------ databases
+def test_a_foreign_sqlite_file_with_a_studies_table(work, capsys):
+    con = sqlite3.connect(work / "other.db")
+    con.execute("CREATE TABLE studies (id INTEGER, note TEXT)")
+    con.execute("INSERT INTO studies VALUES (1, 'not auvtune')")
+    con.commit()
+    con.close()
+    for argv in (
+        ["results", "--db", "other.db"],
+        ["tune", "surge", "--accuracy", "20", "--db", "other.db"],
+    ):
+        refused(argv, capsys, work, "--db = 'other.db': expected an auvtune results database")
+
+
+@contextlib.contextmanager
+def read_only(path: Path):
+    """``path`` made read-only for the block (root ignores file modes: the immutable flag)."""
+    if os.geteuid() != 0:
+        path.chmod(0o444)
+        try:
+            yield
+        finally:
+            path.chmod(0o644)
+        return
+    if shutil.which("chattr") is None:
+        pytest.skip("running as root without chattr: cannot make a file read-only")
+    if subprocess.run(["chattr", "+i", str(path)], capture_output=True).returncode != 0:
+        pytest.skip("chattr +i is not supported here")
+    try:
+        yield
+    finally:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+
+
+@pytest.mark.xfail(strict=True, reason=DB_AFTER_PREFLIGHT)
+def test_a_read_only_database(work, db, capsys):
+    shutil.copy(db, work / "ro.db")
+    with read_only(work / "ro.db"):
+        refused(
+            ["tune", "surge", "--accuracy", "10", "--db", "ro.db"],
+            capsys,
+            work,
+            "--db = 'ro.db': expected a database file auvtune can write",
+        )

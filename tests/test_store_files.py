@@ -1,0 +1,182 @@
+"""Database files that are not ours, or not usable: refused as one line, left untouched.
+
+Each case runs a writer (``tune``) and a reader (``results``) on the file and checks
+the exit code, the single line naming ``--db``, the path and what was expected, and
+that neither the file's bytes nor its directory changed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import sqlite3
+import subprocess
+
+import pytest
+from cli_helpers import one_line_error, run
+
+from auvtune import search
+from auvtune.errors import ValidationError
+from auvtune.store import SCHEMA_VERSION, SQLiteStore
+
+TUNE = ["tune", "surge", "--accuracy", "20", "--json"]
+
+
+def _state(path):
+    """The file's bytes (hashed) and its directory's listing: what must not change."""
+    digest = None if path.is_dir() else hashlib.sha256(path.read_bytes()).hexdigest()
+    return digest, sorted(p.name for p in path.parent.iterdir())
+
+
+def _ours(path):
+    """A real results database: one surge study."""
+    search.run_study(search.default_config("surge", accuracy=20), path, name="s")
+    return path
+
+
+def _text(path):
+    path.write_text("study,error\nsurge,0.45\n")
+    return path
+
+
+def _foreign(path):
+    con = sqlite3.connect(path)
+    con.execute("CREATE TABLE studies (title TEXT, year INTEGER)")
+    con.execute("INSERT INTO studies VALUES ('a survey', 2020)")
+    con.commit()
+    con.close()
+    return path
+
+
+def _newer(path):
+    _ours(path)
+    con = sqlite3.connect(path)
+    con.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
+    con.commit()
+    con.close()
+    return path
+
+
+def _directory(path):
+    path.mkdir()
+    return path
+
+
+REFUSED = {
+    "not SQLite": (_text, "expected an auvtune results database (this file is not SQLite)"),
+    "foreign SQLite": (
+        _foreign,
+        "expected an auvtune results database (this SQLite file's tables are not ours: studies)",
+    ),
+    "newer schema": (
+        _newer,
+        f"expected a results database of schema version {SCHEMA_VERSION} or older (this one "
+        f"is version {SCHEMA_VERSION + 1}: written by a newer auvtune)",
+    ),
+    "directory": (_directory, "expected a database file (this is a directory)"),
+}
+
+
+@pytest.mark.parametrize("command", ["tune", "results"])
+@pytest.mark.parametrize("case", list(REFUSED))
+def test_a_file_that_is_not_our_database_is_refused_untouched(case, command, capsys, tmp_path):
+    make, expected = REFUSED[case]
+    db = make(tmp_path / "x.db")
+    before = _state(db)
+    argv = [*TUNE, "--db", db] if command == "tune" else ["results", "--db", db]
+    code, _, err = run(argv, capsys)
+    one_line_error(code, err, f"error: --db = '{db}': {expected}", preflight=False)
+    assert _state(db) == before
+
+
+@pytest.mark.parametrize("case", list(REFUSED))
+def test_the_library_refuses_the_same_files(case, tmp_path):
+    make, expected = REFUSED[case]
+    db = make(tmp_path / "x.db")
+    before = _state(db)
+    for create in (True, False):
+        with pytest.raises(ValidationError) as exc:
+            SQLiteStore(db, create=create)
+        assert str(exc.value) == f"--db = '{db}': {expected}"
+    assert _state(db) == before
+
+
+@contextlib.contextmanager
+def _read_only(path):
+    """Make ``path`` read-only even for root (the immutable attribute), then undo it."""
+    if os.geteuid() != 0:
+        os.chmod(path, 0o444)
+        try:
+            yield
+        finally:
+            os.chmod(path, 0o644)
+        return
+    r = subprocess.run(["chattr", "+i", str(path)], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot make a file read-only as root here: {r.stderr.strip()}")
+    try:
+        yield
+    finally:
+        subprocess.run(["chattr", "-i", str(path)], check=True)
+
+
+def test_a_read_only_database_is_refused_to_write_and_still_read(capsys, tmp_path):
+    db = _ours(tmp_path / "x.db")
+    with _read_only(db):
+        before = _state(db)
+        code, _, err = run([*TUNE, "--db", db], capsys)
+        one_line_error(
+            code,
+            err,
+            f"error: --db = '{db}': expected a database file auvtune can write (this one is "
+            "read-only)",
+            preflight=False,
+        )
+        assert _state(db) == before
+        # reading needs no writing: the ranking of an archived study still prints
+        code, out, err = run(["results", "--db", db, "--json"], capsys)
+        assert code == 0, err
+        assert _state(db)[0] == before[0]  # (SQLite may add its -shm beside it to read)
+
+
+def test_an_empty_file_is_a_new_database_to_a_writer_and_no_study_to_a_reader(capsys, tmp_path):
+    db = tmp_path / "x.db"
+    db.touch()
+    code, _, err = run(["results", "--db", db], capsys)
+    one_line_error(code, err, f"--db = '{db}': no study", preflight=False)
+    assert db.stat().st_size == 0  # a reader wrote nothing into it
+    code, _, err = run([*TUNE, "--db", db], capsys)
+    assert code == 0, err
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    con.close()
+
+
+def test_databases_written_before_the_schema_version_was_recorded_still_open(tmp_path):
+    db = _ours(tmp_path / "old.db")
+    con = sqlite3.connect(db)
+    con.execute("PRAGMA user_version = 0")
+    con.commit()
+    con.close()
+    assert search.load_study(db, "s").counts()["complete"]
+    again = search.run_study(search.default_config("surge", accuracy=20), db, name="s")
+    assert again.stats["evaluated"] == 0
+
+
+def test_a_schema_cut_short_is_completed_and_extra_tables_are_tolerated(tmp_path):
+    db = tmp_path / "x.db"
+    con = sqlite3.connect(db)
+    ours = SQLiteStore(":memory:")
+    create = ours.con.execute("SELECT sql FROM sqlite_master WHERE name = 'studies'").fetchone()
+    ours.close()
+    con.execute(create[0])  # a creation that stopped after the first table
+    con.commit()
+    con.close()
+    assert search.list_studies(db) == []  # a reader sees no study and changes nothing
+    _ours(db)
+    con = sqlite3.connect(db)
+    con.execute("CREATE TABLE notes (text TEXT)")  # the user's own table beside ours
+    con.commit()
+    con.close()
+    assert search.load_study(db, "s").counts()["candidates"] == 9
