@@ -409,7 +409,6 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
     a load change on the machine affects both alike.
     """
     from auvtune.scenarios import load_scenarios
-    from auvtune.search import scenario_kwargs
     from auvtune.thrusters import default_model
 
     th = default_model()
@@ -422,20 +421,20 @@ def scenario_cases(v, N, rng, repeat, subsystems=("surge", "heading", "diving"))
         n = max(1, N // S)
         rep = np.tile(
             np.arange(n), S
-        )  # run s n + c: candidate c in scenario s (search.scenario_kwargs)
-        kw = scenario_kwargs(arr, n)
+        )  # run s n + c: candidate c in scenario s (ScenarioArrays.environment)
+        env = arr.environment(n, thrusters=th)
         if sub == "surge":
             dp, _ = stable_pi(v, n, rng)
             d = at.design_pi(v, dp.zeta[rep], dp.omega[rep])
             nominal = functools.partial(at.simulate_surge, v, d, ref)
-            real = functools.partial(at.simulate_surge, v, d, ref, thrusters=th, **kw)
+            real = functools.partial(at.simulate_surge, v, d, ref, environment=env)
         else:
             dd, _ = designs(
                 v, sub, 40 if sub == "heading" else 10, 3 if sub == "heading" else 4, n, rng
             )
             d = _take(dd, rep)
             nominal = functools.partial(at.simulate_smc, v, d, ref)
-            real = functools.partial(at.simulate_smc, v, d, ref, thrusters=th, **kw)
+            real = functools.partial(at.simulate_smc, v, d, ref, environment=env)
         nominal(), real()  # compile or load the cache
         tn = tr = np.inf
         for _ in range(repeat):

@@ -91,7 +91,8 @@ def base() -> dict[str, bytes]:
 def db(tmp_path_factory) -> Path:
     """A results database with one small study (surge, accuracy 20: nine candidates)."""
     path = tmp_path_factory.mktemp("db") / "s.db"
-    search.run_study(search.default_config("surge", accuracy=20), path, progress=None)
+    study = search.run_study(search.default_config("surge", accuracy=20), path, progress=None)
+    study.store.close()  # its write-ahead log is folded into the file now, not at a later gc
     return path
 
 
@@ -457,7 +458,7 @@ def test_a_model_file_with_a_bad_value(work):
 @pytest.mark.xfail(
     strict=True,
     reason=REFERENCE_PY + "waypoints calls float() on the values and the duration unchecked: "
-    "ValueError \"could not convert string to float: 'a'\", not a ValidationError",
+    "ValueError 'could not convert string to float', not a ValidationError",
 )
 def test_a_waypoint_that_is_a_string(old, new, work):
     _edit(work / "waypoints.toml", old, new)
@@ -529,7 +530,7 @@ OPTION_VALUES = [
     (
         "identify --dt 1e-9 (MemoryError)",
         ["identify", "log.csv", "--model", "surge", "--dt", "1e-9"],
-        ["--dt = 1e-09: expected between 20 (min_samples) and 10000000 samples"],
+        ["--dt = 1e-09: expected at most 10,000,000 samples per signal"],
     ),
     (
         "experiment --duration 1e9 (MemoryError)",

@@ -106,7 +106,7 @@ def test_pi_closed_loop_polynomial(vehicle, zeta, omega):
 
 
 def test_pi_rejects_non_finite(vehicle):
-    with pytest.raises(ValidationError, match="expected finite"):
+    with pytest.raises(ValidationError, match=r"zeta_s = \[nan\]: expected a list of finite numbers"):
         design_pi(vehicle, float("nan"), 1.0)
 
 
@@ -256,7 +256,7 @@ def test_input_degeneracy_relative_threshold(vehicle):
 
 
 def test_wrong_number_of_eigenvalues(vehicle):
-    with pytest.raises(ValidationError, match=r"eigenvalues of heading = 4 values: expected 3"):
+    with pytest.raises(ValidationError, match=r"eigenvalues of heading = \[\[0, -1, -2, -3\]\]: expected rows of 3 numbers"):
         design_smc(vehicle, "heading", [(0, -1, -2, -3)])
     with pytest.raises(ValidationError, match="surge"):
         design_smc(vehicle, "surge", [(0, -1)])

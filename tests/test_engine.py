@@ -45,9 +45,9 @@ def rel(a, b):
 
 
 def run_engine(veh, sub, params, ref, *, eta=1.0, phi=1.0, settings=DEFAULT_SETTINGS, tloss=None):
-    dist = None if tloss is None else np.asarray(tloss, float)
+    env = at.Environment(tloss=tloss)
     res = simulate(
-        veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1, disturbance=dist
+        veh, sub, [params], ref, eta=eta, phi=phi, settings=settings, record=1, environment=env
     )
     assert res.status_names == ["ok"], res.status_names
     tr = res.trajectory(0)
@@ -291,7 +291,7 @@ def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
         refs["heading"],
         refs["diving"],
         record=1,
-        disturbance=tl,
+        environment=at.Environment(tloss=tl),
         settings=settings,
     )
     assert res.status_names == ["ok"]
@@ -414,7 +414,7 @@ def test_combined_vehicle_converges_rk4(vehicle):
             refs["heading"],
             refs["diving"],
             record=1,
-            disturbance=tl,
+            environment=at.Environment(tloss=tl),
             settings=Settings(dt=dt, substeps=ns),
         )
         errs.append(np.abs(res.records[0, :, :12] - out["x"]).max())
@@ -549,7 +549,8 @@ def test_per_candidate_vehicles(vehicle):
     v2 = vehicle.replace(m=12.0, N_rdot=0.6)
     ref = at.reference.schedule("surge")
     d = at.design_pi(vehicle, [2, 2], [40, 40])
-    both = at.simulate_surge(vehicle, d, ref, vehicles=[vehicle, v2], veh_idx=[0, 1])
+    env = at.Environment(vehicles=(vehicle, v2), veh_idx=[0, 1])
+    both = at.simulate_surge(vehicle, d, ref, environment=env)
     a = at.simulate_surge(vehicle, at.design_pi(vehicle, 2, 40), ref)
     b = at.simulate_surge(v2, at.design_pi(vehicle, 2, 40), ref)
     assert both.sae[0] == pytest.approx(a.sae[0], rel=1e-12)

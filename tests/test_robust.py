@@ -36,13 +36,7 @@ def per_scenario(cfg, params):
     arr = cfg.robust.scenarios.build(cfg.vehicle, ev.refs[0].steps, ev.refs[0].dt)
     out = np.zeros((len(params), arr.S))
     for s in range(arr.S):
-        kw = dict(
-            vehicles=[arr.vehicles[arr.veh_idx[s]]],
-            disturbance=arr.tloss[s],
-            current=arr.current[s],
-            noise=arr.noise[s],
-            settings=cfg.settings,
-        )
+        kw = dict(environment=arr.scenario(s), settings=cfg.settings)
         if cfg.subsystem == "surge":
             r = at.simulate_surge(
                 cfg.vehicle, at.design_pi(cfg.vehicle, params[:, 0], params[:, 1]), ev.refs, **kw

@@ -127,7 +127,7 @@ def test_simulate_with_t200_thrusters_and_a_current(capsys, tmp_path):
         v,
         at.design_smc(v, "heading", [[0, -39, -40]]),
         at.reference.schedule("heading"),
-        current=[-0.2, 0.1, 0.0],
+        environment=at.Environment(current=[-0.2, 0.1, 0.0]),
     )
     assert got["iae"] == pytest.approx(float(res.iae[0]), rel=1e-12)
     assert (

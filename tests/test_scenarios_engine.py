@@ -98,7 +98,8 @@ def test_vehicle_drifts_at_the_current_speed_with_the_controller_off(speed, dire
     cur = np.array(
         [speed * math.cos(math.radians(direction)), speed * math.sin(math.radians(direction)), 0.0]
     )
-    xend, rec, st = at.simulate_open_loop(V, np.zeros((K + 1, 6)), dt, record=1, current=cur)
+    env = at.Environment(current=cur)
+    xend, rec, st = at.simulate_open_loop(V, np.zeros((K + 1, 6)), dt, record=1, environment=env)
     assert st[0] == 0
     x = rec[0, :, :12]
     t = np.arange(K + 1) * dt
@@ -118,9 +119,8 @@ def test_vehicle_drifts_at_the_current_speed_with_the_controller_off(speed, dire
 def test_current_off_by_default_and_zero_current_changes_nothing():
     d = at.design_smc(V, "heading", [[0, -3, -4]])
     a = at.simulate_smc(V, d, R.schedule("heading"))
-    b = at.simulate_smc(
-        V, d, R.schedule("heading"), current=np.zeros(3), noise=np.zeros((3001, 12))
-    )
+    still = at.Environment(current=np.zeros(3), noise=np.zeros((3001, 12)))
+    b = at.simulate_smc(V, d, R.schedule("heading"), environment=still)
     assert np.array_equal(a.acc, b.acc) and np.array_equal(a.thrust_tv, b.thrust_tv)
 
 
@@ -214,17 +214,14 @@ def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, para
     thr = ThrusterModel(
         f_min=(-6.0,) * 5, f_max=(8.0,) * 5, lag=0.08
     )  # small limits: saturation happens
+    env = at.Environment(thrusters=thr, current=cur, noise=noise, tloss=tl)
     if sub == "surge":
         d = at.design_pi(V, params[0], params[1])
-        res = at.simulate_surge(
-            V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1
-        )
+        res = at.simulate_surge(V, d, ref, environment=env, record=1)
         gains = (d.proportional_gain[0], d.integral_gain[0])
     else:
         d = at.design_smc(V, sub, [params])
-        res = at.simulate_smc(
-            V, d, ref, thrusters=thr, current=cur, noise=noise, disturbance=tl, record=1
-        )
+        res = at.simulate_smc(V, d, ref, environment=env, record=1)
         n = len(params)
         xd = np.zeros((ref.steps, 2 * n))
         xd[:, {"heading": 2, "diving": 3}[sub]] = (
@@ -288,9 +285,7 @@ def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
         mk(ru),
         mk(rpsi),
         mk(rz),
-        thrusters=thr,
-        current=cur,
-        noise=noise,
+        environment=at.Environment(thrusters=thr, current=cur, noise=noise),
         record=1,
     )
     T = Tmat(V)
@@ -344,7 +339,9 @@ def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
 def test_thrusters_off_by_default_even_with_a_realistic_model_available():
     d = at.design_smc(V, "heading", [[0, -39, -40]])
     ideal = at.simulate_smc(V, d, R.schedule("heading"))
-    real = at.simulate_smc(V, d, R.schedule("heading"), thrusters=default_model())
+    real = at.simulate_smc(
+        V, d, R.schedule("heading"), environment=at.Environment(thrusters=default_model())
+    )
     assert ideal.thrusters is None and real.thrusters == default_model()
     assert np.all(ideal.time_in_saturation == 0)
     # the paper's heading optimum asks for more than two T200s give; on real thrusters it saturates
@@ -355,7 +352,10 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
     again = at.simulate_smc(vt, d, R.schedule("heading"))
     assert np.array_equal(again.acc, real.acc)
     assert np.array_equal(
-        at.simulate_smc(vt, d, R.schedule("heading"), thrusters=False).acc, ideal.acc
+        at.simulate_smc(
+            vt, d, R.schedule("heading"), environment=at.Environment(thrusters=False)
+        ).acc,
+        ideal.acc,
     )
 
 
@@ -375,7 +375,7 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
         "v = at.default_vehicle()\n"
         "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
         "                      at.reference.smoothed(at.reference.schedule('surge')),\n"
-        "                      thrusters=default_model())\n"
+        "                      environment=at.Environment(thrusters=default_model()))\n"
         "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n"
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))

@@ -327,7 +327,13 @@ def test_combined_vehicle_never_exceeds_a_limit_and_meets_feasible_demands(
         at.design_smc(V, "diving", [[0, -1, -2, -3], [0, -2, -3, -4]]),
     )
     res = at.simulate_vehicle(
-        V, d, _piecewise(ref[0]), _piecewise(ref[1]), _piecewise(ref[2]), thrusters=m, record=2
+        V,
+        d,
+        _piecewise(ref[0]),
+        _piecewise(ref[1]),
+        _piecewise(ref[2]),
+        environment=at.Environment(thrusters=m),
+        record=2,
     )
     lo, hi = _box(m)
     for i in range(2):
@@ -368,7 +374,7 @@ def test_subsystems_never_exceed_a_limit_and_meet_feasible_demands(sub, amp, lag
             V,
             at.design_pi(V, rng.uniform(0.5, 3, 3), rng.uniform(0.5, 10, 3)),
             ref,
-            thrusters=m,
+            environment=at.Environment(thrusters=m),
             record=3,
         )
         n_state = 1
@@ -378,7 +384,9 @@ def test_subsystems_never_exceed_a_limit_and_meet_feasible_demands(sub, amp, lag
             [np.zeros(3), -np.sort(rng.choice(np.arange(1, 25), (3, n - 1)), axis=1)]
         )
         lam[:, 1:] -= np.arange(n - 1) * 0.5  # distinct values
-        res = at.simulate_smc(V, at.design_smc(V, sub, lam), ref, thrusters=m, record=3)
+        res = at.simulate_smc(
+            V, at.design_smc(V, sub, lam), ref, environment=at.Environment(thrusters=m), record=3
+        )
         n_state = n
     axis = {"surge": 0, "heading": 5, "diving": 2}[sub]
     F_lo, F_hi = m.force_interval(TA[:, axis])

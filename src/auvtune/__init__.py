@@ -20,6 +20,7 @@ from .engine import (
     simulate_surge,
     simulate_vehicle,
 )
+from .environment import NOMINAL, Environment
 from .errors import AuvtuneError, DesignError, ValidationError
 from .vehicle import Vehicle, default_vehicle, load_vehicle
 
@@ -41,6 +42,8 @@ __all__ = [
     "simulate_smc",
     "simulate_surge",
     "simulate_vehicle",
+    "Environment",
+    "NOMINAL",
     "AuvtuneError",
     "DesignError",
     "ValidationError",

@@ -44,13 +44,15 @@ from rich.progress import (
 from rich.table import Table
 
 from . import reference as refmod
-from . import report, search, sysid
+from . import report, resources, search, sysid
 from ._version import __version__
 from .allocation import allocation_matrix
 from .control import DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
 from .engine import METHODS, Settings
+from .environment import Environment
 from .errors import AuvtuneError, DesignError, ValidationError
+from .kernels import N_CREC
 from .plots import plot_response
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
@@ -375,6 +377,27 @@ def check_samples(signal: str, duration: float | None, dt: float) -> None:
         "--duration",
         duration,
         f"at least {(sysid.MIN_SAMPLES - 1) * dt:.4g} s (at dt = {dt:g} s, {need})",
+    )
+
+
+def check_trajectory(subsystem: str, ref: refmod.Reference) -> None:
+    """Refuse a simulation whose recorded trajectory would exceed the memory limit.
+
+    One run records every sample (:data:`auvtune.kernels.N_CREC` columns), the desired
+    states and the trajectory table printed or written from them.
+    """
+    K1, cols = ref.steps, len(trajectory_columns(subsystem))
+    resources.preflight(
+        "--duration / --dt",
+        f"{(K1 - 1) * ref.dt:g} s / {ref.dt:g} s",
+        [
+            ("recorded trajectory", (1, K1, N_CREC)),
+            ("desired states", (2, K1, 4)),
+            ("trajectory table", (K1, cols)),
+        ],
+        samples=K1,
+        counts=f"1 run x {K1:,} samples x {N_CREC + 8 + cols} columns",
+        alternative=resources.grid_alternative((K1 - 1) * ref.dt, ref.dt),
     )
 
 
@@ -772,9 +795,10 @@ def simulate(
     params = check_params(subsystem, params)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
-    current = None if current is None else list(current)
+    check_trajectory(subsystem, ref)
+    env = Environment(current=None if current is None else list(current))
     res = simulate_one(
-        v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, current=current
+        v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, environment=env
     )
     summary = res.summary(0)
     if subsystem != "surge":
@@ -1155,7 +1179,7 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
     try:
         search.check_study_name(cfg, db, run.study_name)
         limit = search.DEFAULT_MAX_CANDIDATES if run.max_candidates is None else run.max_candidates
-        plan = search.make_plan(cfg, limit)
+        plan = search.make_plan(cfg, limit, chunk_size=run.chunk_size)
     except KeyboardInterrupt as exc:
         _stop(exc, "interrupted in the pre-flight: nothing was run")
     if not quiet:

@@ -21,7 +21,8 @@ import enum
 import numpy as np
 
 from .dynamics import TRACKED, check_subsystem, controllability_matrix, linear_model
-from .errors import DesignError, ValidationError
+from .errors import DesignError
+from .validation import Array, Options, check, invalid
 from .vehicle import Vehicle
 
 #: Default switching gain eta of eqs. (7)-(8). The paper never gives it. On the
@@ -91,6 +92,10 @@ class PIDesign:
         return len(self.zeta)
 
 
+#: Damping ratio zeta_s and natural frequency omega_ns of eq. (6): finite numbers, any count.
+_GAINS = Array(shape=(None,))
+
+
 def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
     """Pole placement for the PI surge controller, eq. (6).
 
@@ -104,13 +109,14 @@ def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
         Damping ratio zeta_s and natural frequency omega_ns (rad/s), broadcast
         against each other.
     """
-    z, w = np.broadcast_arrays(
-        np.atleast_1d(np.asarray(zeta, float)), np.atleast_1d(np.asarray(omega, float))
-    )
-    if not (np.all(np.isfinite(z)) and np.all(np.isfinite(w))):
-        raise ValidationError(
-            f"zeta_s, omega_ns = {z.tolist()}, {w.tolist()}: expected finite numbers"
-        )
+    z = check("zeta_s", np.atleast_1d(np.asarray(zeta)), _GAINS)
+    w = check("omega_ns", np.atleast_1d(np.asarray(omega)), _GAINS)
+    try:
+        z, w = np.broadcast_arrays(z, w)
+    except ValueError:
+        raise invalid(
+            "zeta_s, omega_ns", f"shapes {z.shape}, {w.shape}", "shapes that broadcast"
+        ) from None
     m_u = vehicle.m - vehicle.X_udot
     return PIDesign(
         zeta=z.copy(),
@@ -243,15 +249,18 @@ def design_smc(
         are never an exception here.
     """
     check_subsystem(subsystem)
-    if subsystem == "surge":
-        raise ValidationError(
-            "subsystem = 'surge': expected heading or diving (surge uses design_pi)"
-        )
+    check(
+        "subsystem",
+        subsystem,
+        Options("heading", "diving", desc="heading or diving (surge uses design_pi)"),
+    )
     A, b = linear_model(vehicle, subsystem)
     n = A.shape[0]
-    lam = np.atleast_2d(np.asarray(eigenvalues, float))
-    if lam.shape[1] != n:
-        raise ValidationError(f"eigenvalues of {subsystem} = {lam.shape[1]} values: expected {n}")
+    lam = check(
+        f"eigenvalues of {subsystem}",
+        np.atleast_2d(np.asarray(eigenvalues)),
+        Array(shape=(None, n), finite=False, desc=f"rows of {n} numbers"),
+    )
     N = lam.shape[0]
     lam = lam + 0.0  # turn -0.0 into 0.0
     code = np.zeros(N, np.int8)

@@ -25,10 +25,12 @@ from . import kernels as kn
 from .allocation import allocation_matrix
 from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, Status
 from .dynamics import FORCE_AXIS, FULL_STATE, STATE_NAMES, TRACKED, thruster_matrix
+from .environment import NOMINAL, Environment
 from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
 from .thrusters import N_THRUSTERS, ThrusterModel, default_model
+from .validation import InstanceOf, check, invalid
 from .vehicle import Vehicle
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
@@ -76,6 +78,10 @@ class Settings:
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+#: The default engine settings (the paper's sample interval, RK4).
+DEFAULT_SETTINGS = Settings()
 
 
 @dataclasses.dataclass
@@ -282,8 +288,8 @@ def vehicle_rows(vehicles) -> np.ndarray:
     Row ``j`` holds ``vehicles[j]``'s parameters in the order of
     :data:`auvtune.kernels.P_NAMES` (:class:`auvtune.kernels.Plant`): the
     effective masses and inertias (``m_u`` = m - X_udot ...), the damping and
-    coupling coefficients, and ``Wzb`` = W z_b. The ``vehicles`` keyword of the
-    ``simulate_*`` functions takes these rows or the vehicles themselves.
+    coupling coefficients, and ``Wzb`` = W z_b. The ``vehicles`` field of an
+    :class:`~auvtune.environment.Environment` takes these rows or the vehicles themselves.
     """
     rows = np.empty((len(vehicles), len(kn.P_NAMES)))
     for j, v in enumerate(vehicles):
@@ -317,19 +323,22 @@ def vehicle_rows(vehicles) -> np.ndarray:
     return rows
 
 
-def _plant(vehicle, vehicles, veh_idx, N) -> kn.Plant:
+def _plant(vehicle, environment: Environment, N) -> kn.Plant:
     """The vehicle rows: one vehicle, or per-candidate vehicles (uncertainty, identification)."""
+    vehicles = environment.vehicles
     if vehicles is None:
         rows = vehicle_rows([vehicle])
     elif isinstance(vehicles, np.ndarray):
         rows = np.ascontiguousarray(vehicles, dtype=np.float64)
-        if rows.ndim != 2 or rows.shape[1] != len(kn.P_NAMES):
-            raise ValidationError(
-                f"vehicles array shape {rows.shape}: expected (V, {len(kn.P_NAMES)})"
+        if rows.shape[1] != len(kn.P_NAMES):
+            raise invalid(
+                "environment.vehicles shape",
+                rows.shape,
+                f"(V, {len(kn.P_NAMES)}) parameter rows (vehicle_rows)",
             )
     else:
         rows = vehicle_rows(vehicles)
-    return kn.Plant(rows, _index(veh_idx, N, rows.shape[0], "vehicles"))
+    return kn.Plant(rows, _index(environment.veh_idx, N, rows.shape[0], "vehicles"))
 
 
 # ---- realistic thrusters and environment ----
@@ -399,58 +408,49 @@ def allocate_limited(vehicle: Vehicle, tau_c, model: ThrusterModel | None = None
     return f, sat
 
 
-def _thrusters(vehicle, thrusters, axis, dt):
-    """The thrusters simulated and the kernels' view of them (``rt``, feature bits, groups).
-
-    ``thrusters``: a ThrusterModel, ``False`` (ideal) or ``None`` (the vehicle
-    file's); ``axis``: a subsystem's force (0 X, 2 Z, 5 N) or ``None`` for the
-    combined vehicle (:func:`thruster_arrays`).
-    """
-    if thrusters is False:
-        model = None
-    elif thrusters is None:
-        model = vehicle.thrusters
-    elif isinstance(thrusters, ThrusterModel):
-        model = thrusters
-    else:
-        raise ValidationError(
-            f"thrusters = {thrusters!r}: expected a ThrusterModel, None (the vehicle's) or False"
-        )
-    return (model,) + thruster_arrays(model, vehicle, axis, dt)
-
-
 def _series(a, K1, width, name):
-    a = np.asarray(a, np.float64)
-    if a.ndim == 1 and a.shape == (width,):
-        a = np.broadcast_to(a, (1, K1, width))
-    elif a.ndim == 2 and a.shape == (K1, width):
-        a = a[None]
-    if a.ndim != 3 or a.shape[1:] != (K1, width):
-        raise ValidationError(
-            f"{name} shape {a.shape}: expected ({width},), ({K1}, {width}) or (E, {K1}, {width})"
+    """A validated series (:class:`Environment`) as (E, K+1, width); K+1 is checked here."""
+    if a.ndim == 1:
+        return np.broadcast_to(a, (1, K1, width))
+    if a.shape[-2] != K1:
+        raise invalid(
+            f"environment.{name} shape",
+            a.shape,
+            f"({width},), ({K1}, {width}) or (E, {K1}, {width}) on the {K1} samples",
         )
-    if not np.all(np.isfinite(a)):
-        raise ValidationError(f"{name}: expected finite values")
-    return a
+    return a[None] if a.ndim == 2 else a
 
 
-def _environment(disturbance, current, noise, K1, N, dist_idx):
-    """T_loss, current (NED, m/s) and sensor noise (6-DOF state order) on a common row count.
+def _kernel_environment(
+    vehicle: Vehicle, environment: Environment, K1: int, N: int, subsystem: str, dt: float
+):
+    """The kernels' plant and conditions of ``N`` runs of ``K1`` samples in ``environment``.
 
-    Every array has 1 row or E rows; run ``i`` reads row ``dist_idx[i]`` of all
-    three. Returns the arrays, the index and the feature bits.
+    ``subsystem``: ``"surge"``, ``"heading"``, ``"diving"`` (the kernel reads
+    that subsystem's force, T_loss axes and noise columns), ``"combined"`` (6-DOF)
+    or ``"open loop"`` (no thrusters: the generalised force is applied as given).
+
+    Returns
+    -------
+    plant : kernels.Plant
+    conditions : kernels.Conditions
+        T_loss, current (NED, m/s) and sensor noise on a common row count E
+        (run ``i`` reads row ``dist_idx[i]`` of all three), the thruster arrays
+        and the feature bits ``rf``.
+    model : ThrusterModel or None
+        The thrusters simulated (``None``: ideal).
     """
+    env = check("environment", environment, InstanceOf(Environment))
+    plant = _plant(vehicle, env, N)
     parts = [
-        _series(disturbance, K1, 6, "disturbance") if disturbance is not None else None,
-        _series(current, K1, 3, "current") if current is not None else None,
-        _series(noise, K1, 12, "noise") if noise is not None else None,
-    ]
-    rows = {p.shape[0] for p in parts if p is not None} - {1}
-    if len(rows) > 1:
-        raise ValidationError(
-            f"disturbance, current, noise: {sorted(rows)} rows: expected 1 or one common count"
+        None if a is None else _series(a, K1, w, name)
+        for a, w, name in (
+            (env.tloss, 6, "tloss"),
+            (env.current, 3, "current"),
+            (env.noise, 12, "noise"),
         )
-    E = rows.pop() if rows else 1
+    ]
+    E = env.rows
     rf = 0
     if parts[1] is not None and np.any(parts[1] != 0):
         rf |= kn.RT_CURRENT
@@ -470,9 +470,36 @@ def _environment(disturbance, current, noise, K1, N, dist_idx):
         if rf & kn.RT_NOISE
         else np.zeros((1, 1, 12))
     )
-    if dist_idx is None and E == 1:
-        return dist, cur, nz, np.zeros(N, np.int64), rf
-    return dist, cur, nz, _index(dist_idx, N, E, "disturbance"), rf
+    if env.dist_idx is None and E == 1:
+        didx = np.zeros(N, np.int64)
+    else:
+        didx = _index(env.dist_idx, N, E, "environment.dist_idx")
+    if subsystem == "open loop" or env.thrusters is False:
+        model = None
+    else:
+        model = vehicle.thrusters if env.thrusters is None else env.thrusters
+    axis = FORCE_AXIS.get(subsystem)
+    rt, rf_thr, groups = thruster_arrays(model, vehicle, axis, dt)
+    rf |= rf_thr
+    if subsystem in STATE_NAMES:
+        nz = _noise_columns(nz, subsystem, rf)
+    if subsystem in ("heading", "diving"):
+        # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the
+        # memory traffic
+        dist = np.ascontiguousarray(dist[:, :, [1, 5] if subsystem == "heading" else [2, 4]])
+    conditions = kn.Conditions(
+        tloss=dist,
+        current=cur,
+        current_on=np.any(cur != 0, axis=(1, 2)).astype(np.int8),
+        noise=nz,
+        idx=didx,
+        rt=rt,
+        rf=rf,
+        groups=groups,
+        T=thruster_matrix(vehicle),
+        Ta=allocation_matrix(vehicle),
+    )
+    return plant, conditions, model
 
 
 def _noise_columns(nz, subsystem, rf):
@@ -509,22 +536,6 @@ def _bcast(x, N, name):
 
 def _thresholds(desired_tracked: list[np.ndarray], eps: float) -> np.ndarray:
     return np.array([[eps * (np.max(np.abs(d)) if d.size else 0.0)] for d in desired_tracked])
-
-
-def _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups) -> kn.Conditions:
-    """The kernels' environment and thrusters group (:class:`auvtune.kernels.Conditions`)."""
-    return kn.Conditions(
-        tloss=dist,
-        current=cur,
-        current_on=np.any(cur != 0, axis=(1, 2)).astype(np.int8),
-        noise=nz,
-        idx=didx,
-        rt=rt,
-        rf=rf,
-        groups=groups,
-        T=thruster_matrix(vehicle),
-        Ta=allocation_matrix(vehicle),
-    )
 
 
 def _integration(settings: Settings, dt: float) -> kn.Integration:
@@ -583,33 +594,25 @@ def simulate_surge(
     references,
     ref_idx=None,
     *,
-    settings: Settings = Settings(),
+    settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
-    disturbance=None,
-    dist_idx=None,
-    vehicles=None,
-    veh_idx=None,
-    thrusters=None,
-    current=None,
-    noise=None,
+    environment: Environment = NOMINAL,
 ) -> BatchResult:
     """Simulate the PI surge loop (eqs. 2, 5, 6) for every candidate of ``design``.
 
-    Realistic features (all off by default): ``thrusters`` (a ThrusterModel, ``False``
-    for ideal, default the vehicle file's), ``current`` (NED m/s: (3,),
-    (K+1, 3) or (E, K+1, 3)) and ``noise`` (sensor noise in the 6-DOF state
-    order, (K+1, 12) or (E, K+1, 12)); row ``dist_idx[i]`` of the T_loss,
-    current and noise arrays goes to run ``i`` (docs/realistic.md).
+    ``environment`` (:class:`auvtune.environment.Environment`): the simulated
+    vehicles, T_loss, ocean current, sensor noise and thrusters of the runs;
+    default the design vehicle in still water, perfect sensors, the vehicle
+    file's thrusters (docs/realistic.md).
     """
     refs = _as_refs(references)
     N, K1 = len(design), refs[0].steps
     ref = np.ascontiguousarray(np.stack([r.value for r in refs])[:, :, None])
     ridx = _index(ref_idx, N, len(refs), "references")
-    plant = _plant(vehicle, vehicles, veh_idx, N)
-    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model, rt, rf, groups = _thrusters(vehicle, thrusters, FORCE_AXIS["surge"], settings.dt)
-    rf |= rf_env
-    nz = _noise_columns(nz, "surge", rf)
+    plant, conditions, model = _kernel_environment(
+        vehicle, environment, K1, N, "surge", settings.dt
+    )
+    rf = conditions.rf
     J = (
         5 if rf & kn.RT_DEADBAND else 1
     )  # per-thruster statistics only with a dead band (kernels._sub_force)
@@ -626,7 +629,7 @@ def simulate_surge(
         ),
         plant,
         kn.Desired(ref, ridx, thr),
-        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
+        conditions,
         _real(rf),
         _integration(settings, settings.dt),
         out,
@@ -653,19 +656,13 @@ def simulate_smc(
     *,
     eta=DEFAULT_ETA,
     phi=DEFAULT_PHI,
-    settings: Settings = Settings(),
+    settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
-    disturbance=None,
-    dist_idx=None,
-    vehicles=None,
-    veh_idx=None,
-    thrusters=None,
-    current=None,
-    noise=None,
+    environment: Environment = NOMINAL,
 ) -> BatchResult:
     """Simulate the heading (eq. 7) or diving (eq. 8) sliding-mode loop.
 
-    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge`.
+    ``environment``: as :func:`simulate_surge`.
 
     Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
@@ -676,14 +673,8 @@ def simulate_smc(
     des = [desired_state(sub, r, vehicle, settings.desired) for r in refs]
     ref = np.ascontiguousarray(np.stack([np.concatenate([xd, xdd], axis=1) for xd, xdd in des]))
     ridx = _index(ref_idx, N, len(refs), "references")
-    plant = _plant(vehicle, vehicles, veh_idx, N)
-    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model, rt, rf, groups = _thrusters(vehicle, thrusters, FORCE_AXIS[sub], settings.dt)
-    rf |= rf_env
-    nz = _noise_columns(nz, sub, rf)
-    # the subsystem's two T_loss axes only (sway, yaw or heave, pitch): a third of the memory
-    # traffic
-    dist = np.ascontiguousarray(dist[:, :, [1, 5] if sub == "heading" else [2, 4]])
+    plant, conditions, model = _kernel_environment(vehicle, environment, K1, N, sub, settings.dt)
+    rf = conditions.rf
     J = (
         5 if rf & kn.RT_DEADBAND else 1
     )  # per-thruster statistics only with a dead band (kernels._sub_force)
@@ -718,7 +709,7 @@ def simulate_smc(
         ),
         plant,
         kn.Desired(ref, ridx, thr),
-        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
+        conditions,
         _real(rf),
         _integration(settings, settings.dt),
         out,
@@ -772,23 +763,17 @@ def simulate_vehicle(
     heading=None,
     diving=None,
     *,
-    settings: Settings = Settings(),
+    settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
-    disturbance=None,
-    dist_idx=None,
-    vehicles=None,
-    veh_idx=None,
-    thrusters=None,
-    current=None,
-    noise=None,
+    environment: Environment = NOMINAL,
 ) -> BatchResult:
     """Simulate the combined vehicle of Fig. 1 (6-DOF, allocation, three controllers).
 
     ``surge``, ``heading``, ``diving`` are the references of each channel (a
     channel without one is commanded to zero). Tracking metrics are returned
     per channel: column 0 surge (u), 1 heading (psi), 2 diving (z_n).
-    ``thrusters``, ``current``, ``noise``: as :func:`simulate_surge`;
-    with real thrusters the recorded f1..f5 are the thrusts applied.
+    ``environment``: as :func:`simulate_surge`; with real thrusters the
+    recorded f1..f5 are the thrusts applied.
     """
     given = [r for r in (surge, heading, diving) if r is not None]
     if not given:
@@ -811,10 +796,10 @@ def simulate_vehicle(
         ]
     )
     N = len(design)
-    plant = _plant(vehicle, vehicles, veh_idx, N)
-    dist, cur, nz, didx, rf_env = _environment(disturbance, current, noise, K1, N, dist_idx)
-    model, rt, rf, groups = _thrusters(vehicle, thrusters, None, settings.dt)
-    rf |= rf_env
+    plant, conditions, model = _kernel_environment(
+        vehicle, environment, K1, N, "combined", settings.dt
+    )
+    rf = conditions.rf
     out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
     hd, dd = design.heading, design.diving
     out.status[:] = np.maximum(
@@ -857,7 +842,7 @@ def simulate_vehicle(
         ),
         plant,
         kn.Desired(ref, np.zeros(N, np.int64), thr),
-        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
+        conditions,
         _real(rf),
         _integration(settings, settings.dt),
         kn.Span(
@@ -902,19 +887,17 @@ def simulate_open_loop(
     steps=None,
     ref_idx=None,
     settings: Settings | None = None,
-    vehicles=None,
-    veh_idx=None,
     record: int = 0,
-    disturbance=None,
-    dist_idx=None,
-    current=None,
+    environment: Environment = NOMINAL,
 ):
     """Drive the 6-DOF model with given generalised forces (no controller).
 
     Used by identification: ``tau`` has shape (E, K+1, 6) (E experiments) and
     candidate i runs experiment ``ref_idx[i]`` from sample ``k0[i]`` for
-    ``steps[i]`` intervals, starting at ``x0[i]``. ``current``: an
-    ocean current as in :func:`simulate_surge`, indexed like ``disturbance``.
+    ``steps[i]`` intervals, starting at ``x0[i]``. ``environment``: the
+    vehicles, T_loss and current as in :func:`simulate_surge`; no sensor noise
+    and no thrusters (``tau`` is the force applied), so ``noise`` must be
+    ``None`` and ``thrusters`` ``None`` or ``False``.
 
     Returns
     -------
@@ -924,6 +907,17 @@ def simulate_open_loop(
         Recorded states (columns 0..11) of the first ``record`` candidates.
     status : ndarray (N,)
     """
+    environment = check("environment", environment, InstanceOf(Environment))
+    if environment.noise is not None:
+        raise invalid(
+            "environment.noise", environment.noise, "None for an open-loop run (no sensors)"
+        )
+    if environment.thrusters not in (None, False):
+        raise invalid(
+            "environment.thrusters",
+            environment.thrusters,
+            "None or False for an open-loop run (tau is the force applied)",
+        )
     settings = settings or Settings(dt=dt)
     tau = np.asarray(tau, np.float64)
     if tau.ndim == 2:
@@ -933,20 +927,19 @@ def simulate_open_loop(
         raise ValidationError(f"tau shape {tau.shape}: expected (E, K+1, 6)")
     ref = np.zeros((E, K1, kn.N_CREF))
     ref[:, :, :6] = tau
+    vehicles, veh_idx = environment.vehicles, environment.veh_idx
     N = max(1, 0 if vehicles is None else (len(vehicles) if veh_idx is None else len(veh_idx)))
     for arr in (x0, k0, steps, ref_idx, veh_idx):
         if arr is not None:
             N = len(arr)
             break
-    plant = _plant(vehicle, vehicles, veh_idx, N)
     ridx = _index(ref_idx, N, E, "experiments")
     k0a = np.zeros(N, np.int64) if k0 is None else np.asarray(k0, np.int64)
     nk = np.full(N, K1 - 1, np.int64) - k0a if steps is None else np.asarray(steps, np.int64)
     if np.any(k0a + nk > K1 - 1) or np.any(nk < 0) or np.any(k0a < 0):
         raise ValidationError(f"k0 + steps: expected within the {K1} samples of the experiment")
     x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0, np.float64)
-    dist, cur, nz, didx, rf = _environment(disturbance, current, None, K1, N, dist_idx)
-    rt, _, groups = thruster_arrays(None, vehicle, None, dt)  # no thrusters: tau is applied
+    plant, conditions, _ = _kernel_environment(vehicle, environment, K1, N, "open loop", dt)
     out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
     _launch(
         kn.vehicle_kernel,
@@ -954,8 +947,8 @@ def simulate_open_loop(
         _OPEN_LOOP,
         plant,
         kn.Desired(ref, ridx, np.zeros((E, 3))),
-        _conditions(vehicle, dist, cur, nz, didx, rt, rf, groups),
-        _real(rf),
+        conditions,
+        _real(conditions.rf),
         _integration(settings, dt),
         kn.Span(x0=x0a, k0=k0a, nk=nk),
         out,

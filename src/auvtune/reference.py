@@ -23,6 +23,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,7 @@ from scipy.linalg import expm
 
 from .errors import ValidationError
 from .files import read_toml
+from .resources import grid_alternative, preflight
 from .vehicle import Vehicle
 
 SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
@@ -76,12 +78,33 @@ def _grid(duration: float, dt: float) -> np.ndarray:
         raise ValidationError(f"dt = {dt!r}: expected a positive number of seconds")
     if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
         raise ValidationError(f"duration = {duration!r}: expected a positive number of seconds")
-    K = int(round(duration / dt))
+    intervals = duration / dt
+    # a dt of 1e-320 makes the count inf, which round() refuses: the largest float, refused below
+    K = int(round(intervals)) if math.isfinite(intervals) else int(sys.float_info.max)
     if K < 1:
         raise ValidationError(
             f"duration = {duration!r}: expected at least one sample interval dt = {dt}"
         )
+    check_grid(duration, dt, K + 1)
     return np.arange(K + 1) * dt
+
+
+def check_grid(duration: float, dt: float, samples: int, signals: int = 1) -> None:
+    """Refuse a reference grid of ``samples`` (K + 1) over the resource limits, before allocating.
+
+    A reference holds its times, value and two derivatives on the grid, ``signals`` times
+    (one per smoothing filter searched).
+    """
+    shape = (samples,) if signals == 1 else (signals, samples)
+    arrays = [(name, shape) for name in ("t", "value", "d1", "d2")]
+    preflight(
+        "duration / dt",
+        f"{duration:g} s / {dt:g} s",
+        arrays,
+        samples=samples,
+        counts="the reference grid",
+        alternative=grid_alternative(duration, dt),
+    )
 
 
 def piecewise(

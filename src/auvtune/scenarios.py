@@ -46,8 +46,10 @@ from pathlib import Path
 import numpy as np
 
 from .dynamics import FULL_STATE
+from .environment import Environment
 from .errors import ValidationError
 from .files import packaged_toml, read_text, read_toml
+from .resources import preflight
 from .validation import (
     MISSING,
     Array,
@@ -108,8 +110,13 @@ _SEED = Integer(lo=0)
 _PERCENT = Real(lo=0.0, hi=100.0, closed="left", unit="%")
 #: What a scenario may perturb: every numeric vehicle field but g.
 _COEFFICIENTS = tuple(f for f in _NUMERIC if f != "g")
+#: Most vehicle samples of a scenario set: each is a vehicle every candidate of a robust search
+#: runs in (times the disturbance cases); 10,000 already take seconds to list.
+MAX_VEHICLE_SAMPLES = 10_000
 UNCERTAINTY_FIELDS = {
-    "samples": Integer(lo=1),
+    "samples": Integer(
+        lo=1, hi=MAX_VEHICLE_SAMPLES, desc=f"an integer >= 1, at most {MAX_VEHICLE_SAMPLES:,}"
+    ),
     "percent": [_PERCENT, Table()],
     "parameters": [
         Options("hydrodynamic"),
@@ -467,7 +474,7 @@ def _tloss_table(path, axis: str, field: str, source: str | None = None):
         data = np.atleast_1d(
             np.genfromtxt(io.StringIO(text, newline=None), delimiter=",", names=True)
         )
-    except ValueError:  # rows of different lengths
+    except (ValueError, IndexError):  # rows of different lengths; a header it cannot split
         raise invalid(field, str(path), "a readable CSV file", source=source) from None
     names = data.dtype.names or ()
     if not (
@@ -537,8 +544,9 @@ class Noise:
 class ScenarioArrays:
     """The arrays of a scenario set on one sample grid, ready for the engine.
 
-    Run ``i`` of scenario ``s`` uses ``vehicles[veh_idx[s]]`` and row ``s`` of
-    ``tloss``, ``current`` and ``noise`` (the engine's ``dist_idx``).
+    Scenario ``s`` is vehicle ``vehicles[veh_idx[s]]`` with row ``s`` of
+    ``tloss``, ``current`` and ``noise``; :meth:`environment` and
+    :meth:`scenario` give the engine's :class:`~auvtune.environment.Environment`.
     """
 
     names: list
@@ -559,6 +567,34 @@ class ScenarioArrays:
     @property
     def has_noise(self) -> bool:
         return bool(np.any(self.noise != 0))
+
+    def environment(self, N: int, thrusters=None) -> Environment:
+        """The environment running ``N`` candidates x every scenario, scenario-major.
+
+        Run ``s N + c`` is candidate ``c`` in scenario ``s``: its vehicle,
+        T_loss, current and noise are scenario ``s``'s. ``thrusters``: as
+        :class:`~auvtune.environment.Environment` (None: the vehicle file's).
+        """
+        s = np.repeat(np.arange(self.S, dtype=np.int64), N)
+        return Environment(
+            vehicles=self.vehicles,
+            veh_idx=self.veh_idx[s],
+            tloss=self.tloss,
+            current=self.current if self.has_current else None,
+            noise=self.noise if self.has_noise else None,
+            dist_idx=s,
+            thrusters=thrusters,
+        )
+
+    def scenario(self, s: int, thrusters=None) -> Environment:
+        """The environment of scenario ``s`` alone (every run of a batch in it)."""
+        return Environment(
+            vehicles=(self.vehicles[self.veh_idx[s]],),
+            tloss=self.tloss[s],
+            current=self.current[s],
+            noise=self.noise[s],
+            thrusters=thrusters,
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -586,6 +622,26 @@ class ScenarioSet:
         """Arrays of every scenario on a grid of ``K1`` samples at ``dt`` (deterministic)."""
         U, D = self.uncertainty.samples, len(self.disturbances)
         S = U * D
+
+        def fewer(fit: int) -> str:
+            # the series grow with scenarios x samples: fit / K1 of the vehicle samples fit
+            grid = f"at most {fit:,} samples per signal"
+            if U * fit // K1 < 1:
+                return grid
+            return f"at most {U * fit // K1:,} vehicle samples (uncertainty.samples), or {grid}"
+
+        preflight(
+            "uncertainty.samples",
+            U,
+            [
+                ("T_loss series", (S, K1, 6)),
+                ("current series", (S, K1, 3)),
+                ("noise series", (S, K1, len(FULL_STATE))),
+            ],
+            samples=K1,
+            counts=f"{U:,} vehicle samples x {D:,} disturbance cases x {K1:,} samples",
+            alternative=fewer,
+        )
         samples = self.uncertainty.sample(vehicle)
         tl = np.stack([d.tloss_series(K1, dt) for d in self.disturbances])
         cu = np.stack([d.current.series(K1, dt) for d in self.disturbances])

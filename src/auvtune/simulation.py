@@ -12,8 +12,9 @@ import numpy as np
 from . import reference as refmod
 from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, design_pi, design_smc
 from .dynamics import STATE_NAMES, check_subsystem
-from .engine import BatchResult, Settings, simulate_smc, simulate_surge
-from .errors import ValidationError
+from .engine import DEFAULT_SETTINGS, BatchResult, Settings, simulate_smc, simulate_surge
+from .environment import NOMINAL, Environment
+from .validation import Array, check
 from .vehicle import Vehicle
 
 PARAM_NAMES = {
@@ -23,18 +24,25 @@ PARAM_NAMES = {
 }
 
 
+def _shape_constraints(names: tuple[str, ...]) -> list:
+    n = len(names)
+    return [
+        Array(shape=(n,), finite=False, desc=f"{n} numbers ({', '.join(names)})"),
+        Array(shape=(None, n), finite=False, desc="rows of them"),
+    ]
+
+
+#: The constraints on a subsystem's design parameters: one vector or rows of them, of the
+#: subsystem's length, then finite.
+PARAM_SHAPES = {sub: _shape_constraints(names) for sub, names in PARAM_NAMES.items()}
+PARAM_VALUES = Array(shape=(None, None), desc="finite numbers")
+
+
 def check_params(subsystem: str, params) -> np.ndarray:
-    """Validate a design-parameter vector (or rows of them) for a subsystem."""
+    """Validate a design-parameter vector (or rows of them) for a subsystem; rows (N, n)."""
     check_subsystem(subsystem)
-    p = np.atleast_2d(np.asarray(params, float))
-    names = PARAM_NAMES[subsystem]
-    if p.shape[1] != len(names):
-        raise ValidationError(
-            f"params = {p.shape[1]} values: expected {len(names)} ({', '.join(names)}) for {subsystem}"
-        )
-    if not np.all(np.isfinite(p)):
-        raise ValidationError(f"params = {p.tolist()}: expected finite numbers")
-    return p
+    p = np.atleast_2d(check("params", params, PARAM_SHAPES[subsystem]))
+    return check("params", p, PARAM_VALUES)
 
 
 def design_candidates(vehicle: Vehicle, subsystem: str, params) -> PIDesign | SMCDesign:
@@ -54,18 +62,12 @@ def simulate(
     params,
     ref: refmod.Reference,
     *,
-    ref_idx=None,
     eta: float = DEFAULT_ETA,
     phi: float = DEFAULT_PHI,
-    settings: Settings = Settings(),
+    settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
-    disturbance=None,
-    thrusters=None,
-    current=None,
-    noise=None,
-    vehicles=None,
-    veh_idx=None,
-    dist_idx=None,
+    environment: Environment = NOMINAL,
+    ref_idx=None,
     design: PIDesign | SMCDesign | None = None,
 ) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
@@ -75,17 +77,13 @@ def simulate(
     params : array_like (N, n_params) or (n_params,)
         (zeta_s, omega_ns) for surge, (h_h1, h_h2, h_h3) for heading,
         (h_d1, h_d2, h_d3, h_d4) for diving.
-    thrusters, current, noise
-        Real thrusters, ocean current and sensor noise, as in
-        :func:`auvtune.engine.simulate_surge` (docs/realistic.md). Default: the
-        vehicle file's thrusters, still water, perfect sensors.
     ref, ref_idx
         The reference, or a list of them and the one each candidate tracks.
-    vehicles, veh_idx, dist_idx
-        The plant's parameter row(s) when it is not ``vehicle`` (a scenario's
-        sample) and the row of ``vehicles`` and of the disturbance, current
-        and noise arrays of each candidate; the controllers are designed on
-        ``vehicle``.
+    environment : Environment
+        The simulated vehicles (a scenario's samples), T_loss, ocean current,
+        sensor noise and thrusters (:class:`auvtune.environment.Environment`,
+        docs/realistic.md). Default: ``vehicle`` with its file's thrusters,
+        still water, perfect sensors. The controllers are designed on ``vehicle``.
     design
         The controllers of ``params`` when already designed
         (:func:`design_candidates`).
@@ -93,18 +91,7 @@ def simulate(
     p = check_params(subsystem, params)
     if design is None:
         design = design_candidates(vehicle, subsystem, p)
-    kw = dict(
-        ref_idx=ref_idx,
-        settings=settings,
-        record=record,
-        disturbance=disturbance,
-        thrusters=thrusters,
-        current=current,
-        noise=noise,
-        vehicles=vehicles,
-        veh_idx=veh_idx,
-        dist_idx=dist_idx,
-    )
+    kw = dict(ref_idx=ref_idx, settings=settings, record=record, environment=environment)
     if subsystem == "surge":
         return simulate_surge(vehicle, design, ref, **kw)
     return simulate_smc(vehicle, design, ref, eta=eta, phi=phi, **kw)

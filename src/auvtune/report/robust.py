@@ -17,6 +17,7 @@ import numpy as np
 
 from ..allocation import allocation_matrix
 from ..control import Status
+from ..environment import Environment
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import Evaluator, describe_grid, run_scenarios, run_study
 from ..simulation import simulate
@@ -106,8 +107,7 @@ def _ablation(vt: Vehicle, sub: str, cands: dict, cfg, ref, noise) -> dict:
                 eta=cfg.eta,
                 phi=cfg.phi,
                 settings=cfg.settings,
-                thrusters=thr,
-                noise=nz,
+                environment=Environment(thrusters=thr, noise=nz),
             )
             ok = r1.status[0] == Status.OK
             row[label] = {
@@ -237,10 +237,7 @@ def robust_study(
             phi=cfg.phi,
             settings=cfg.settings,
             record=len(shown),
-            vehicles=[arr.vehicles[arr.veh_idx[s0]]],
-            disturbance=arr.tloss[s0],
-            current=arr.current[s0],
-            noise=arr.noise[s0],
+            environment=arr.scenario(s0),
         )
         p_resp = draw_robust_response(
             figdir / f"robust_{sub}_response.png",

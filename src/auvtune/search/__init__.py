@@ -62,7 +62,6 @@ from .evaluate import (
     evaluate_robust,
     evaluate_task,
     run_scenarios,
-    scenario_kwargs,
 )
 from .grid import (
     Axis,
@@ -121,7 +120,6 @@ __all__ = [
     "evaluate_robust",
     "ScenarioRun",
     "run_scenarios",
-    "scenario_kwargs",
     "refine_steps",
     "refine_candidates",
     "suggest_refinement",

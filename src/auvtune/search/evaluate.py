@@ -19,6 +19,7 @@ import numpy as np
 from .. import reference as refmod
 from ..control import SMCDesign, Status
 from ..engine import BatchResult
+from ..environment import NOMINAL
 from ..scenarios import ScenarioArrays, aggregate
 from ..simulation import design_candidates, simulate
 from ..store import TRIAL_COLUMNS
@@ -227,23 +228,6 @@ class Evaluator:
         return cols, run.seconds
 
 
-def scenario_kwargs(arr: ScenarioArrays, N: int) -> dict:
-    """Engine keywords running ``N`` candidates x every scenario of ``arr``, scenario-major.
-
-    Run ``s N + c`` is candidate ``c`` in scenario ``s``: its vehicle row,
-    T_loss, current and noise are scenario ``s``'s.
-    """
-    s = np.repeat(np.arange(arr.S, dtype=np.int64), N)
-    return {
-        "vehicles": arr.vehicles,
-        "veh_idx": arr.veh_idx[s],
-        "disturbance": arr.tloss,
-        "current": arr.current if arr.has_current else None,
-        "noise": arr.noise if arr.has_noise else None,
-        "dist_idx": s,
-    }
-
-
 def _design_and_simulate(
     evaluator: Evaluator, params, extras: dict, arrays: ScenarioArrays | None
 ) -> ScenarioRun:
@@ -251,7 +235,7 @@ def _design_and_simulate(
     params = np.asarray(params, np.float64)
     N = params.shape[0]
     S = 1 if arrays is None else arrays.S
-    environment = {} if arrays is None else scenario_kwargs(arrays, N)
+    environment = NOMINAL if arrays is None else arrays.environment(N)
     t0 = time.perf_counter()
     ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
     rep = np.tile(np.arange(N), S)  # the candidate of each run
@@ -268,7 +252,7 @@ def _design_and_simulate(
         phi=phi[rep],
         settings=evaluator.settings,
         design=design,
-        **environment,
+        environment=environment,
     )
     t2 = time.perf_counter()
     if isinstance(design, SMCDesign):

@@ -11,12 +11,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import time
 
 import numpy as np
 
+from .. import reference as refmod
 from .._version import __version__
 from ..errors import GridTooLargeError, ValidationError
+from ..kernels import N_ACC
+from ..resources import grid_alternative, preflight
 from ..store import LevelInfo, SQLiteStore
 from ..validation import Integer, check, invalid
 from .config import RefineSpec, StudyConfig
@@ -29,6 +33,11 @@ from .refine import refine_steps, window_bound
 DEFAULT_MAX_CANDIDATES = 5_000_000
 #: ``--max-candidates`` (None: :data:`DEFAULT_MAX_CANDIDATES`).
 MAX_CANDIDATES = Integer(lo=1, desc="a positive integer")
+#: Candidates per chunk: the unit of work, claim and commit.
+DEFAULT_CHUNK = 4096
+#: Float64 figures the kernels keep per run of a chunk: three tracking channels of
+#: accumulators, five thrusters' statistics, the final state, the step count.
+_PER_RUN = 3 * N_ACC + 5 * 3 + 12 + 1
 
 
 @dataclasses.dataclass
@@ -274,14 +283,63 @@ def _plan_levels(config: StudyConfig, max_candidates: int):
     return levels, space0, notes
 
 
+def check_memory(config: StudyConfig, candidates: int, chunk_size: int | None = None) -> int:
+    """Refuse a study whose arrays would exceed the resource limits, before building any.
+
+    What a sweep holds at once: its references (one per searched omega_o) with their
+    desired states, the scenario set's series (robust studies) and the kernels' figures of
+    one chunk of candidates x scenarios. Returns the bytes.
+
+    Raises
+    ------
+    auvtune.resources.ResourceError
+        Over the sample or the memory limit (:mod:`auvtune.resources`): the candidates x
+        samples x scenarios, the memory, the limit and a feasible dt or duration.
+    """
+    r = config.reference
+    dt = float(config.settings.dt)
+    if r.duration is not None:
+        duration = float(r.duration)
+    elif r.signal == "schedule":
+        duration = refmod.SCHEDULE_DURATION
+    else:
+        duration = refmod.TEST_DURATION
+    intervals = duration / dt
+    K1 = int(round(intervals)) + 1 if math.isfinite(intervals) else int(sys.float_info.max)
+    refs = 1
+    for name, ax in config.extra_axes():
+        if name == "omega_o":
+            refs = max(refs, len(ax.values()))
+    S = config.robust.scenarios.size if config.robust is not None else 1
+    runs = min(DEFAULT_CHUNK if chunk_size is None else int(chunk_size), max(candidates, 1)) * S
+    arrays = [
+        ("references", (refs, 4, K1)),
+        ("desired states", (refs, 2, K1, 4)),
+        ("chunk figures", (runs, _PER_RUN)),
+    ]
+    if config.robust is not None:
+        arrays.append(("scenario series", (S, K1, 21)))
+    return preflight(
+        "duration / dt",
+        f"{duration:g} s / {dt:g} s",
+        arrays,
+        samples=K1,
+        counts=f"{candidates:,} candidates x {K1:,} samples x {S:,} scenario(s)",
+        alternative=grid_alternative(duration, dt),
+    )
+
+
 def make_plan(
     config: StudyConfig,
     max_candidates: int | None = DEFAULT_MAX_CANDIDATES,
     calibrate: bool = True,
+    chunk_size: int | None = None,
 ) -> Plan:
     """Pre-flight: count the candidates, estimate time and database size, refuse an oversized grid.
 
     ``max_candidates`` (:data:`MAX_CANDIDATES`): the limit; None for the default.
+    ``chunk_size``: candidates per chunk (None: :data:`DEFAULT_CHUNK`), for the memory
+    estimate (:func:`check_memory`).
 
     Raises
     ------
@@ -291,12 +349,15 @@ def make_plan(
         The grid has more than ``max_candidates`` candidates. The message gives
         the count, the estimated time and database size, and a refinement that
         reaches the same accuracy.
+    auvtune.resources.ResourceError
+        The study's arrays exceed a resource limit (:func:`check_memory`).
     """
     if max_candidates is None:
         max_candidates = DEFAULT_MAX_CANDIDATES
     max_candidates = check("--max-candidates", max_candidates, MAX_CANDIDATES)
     levels, space0, notes = _plan_levels(config, max_candidates)
     total = sum(lv.count for lv in levels)
+    check_memory(config, total, chunk_size)
     if calibrate and space0.count > 0:
         # refinement spends its time at the fine accuracy: calibrate on a sample of that grid
         rates = _calibrate(config, config.space() if config.refining else space0)

@@ -35,11 +35,16 @@ from ..validation import Integer, String, check, invalid
 from .config import EXTRA_PARAMS, StudyConfig
 from .evaluate import evaluate_task
 from .grid import ExplicitSpace
-from .plan import DEFAULT_MAX_CANDIDATES, MAX_CANDIDATES, LevelPlan, Plan, make_plan
+from .plan import (
+    DEFAULT_CHUNK,
+    DEFAULT_MAX_CANDIDATES,
+    MAX_CANDIDATES,
+    LevelPlan,
+    Plan,
+    make_plan,
+)
 from .refine import refine_candidates
 
-#: Candidates per chunk: the unit of work, claim and commit.
-DEFAULT_CHUNK = 4096
 #: The options of a run (keywords of :func:`run_study`, None: the default), as the command
 #: line names them.
 RUN_OPTIONS = {
@@ -634,7 +639,7 @@ def run_study(
     )
     if name is not None and not name.strip():
         raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
-    plan = plan or make_plan(config, max_candidates, calibrate=calibrate)
+    plan = plan or make_plan(config, max_candidates, calibrate=calibrate, chunk_size=chunk_size)
     st = open_store(store)
     name = name or config.default_name()
     cs = DEFAULT_CHUNK if chunk_size is None else chunk_size

@@ -35,6 +35,7 @@ from scipy.optimize import least_squares
 
 from ..dynamics import FULL_STATE
 from ..engine import Settings, simulate_open_loop, vehicle_rows
+from ..environment import Environment
 from ..errors import ValidationError
 from ..validation import (
     MISSING,
@@ -172,9 +173,8 @@ class _Problem:
                 steps=steps,
                 ref_idx=ref_idx,
                 settings=self.settings,
-                vehicles=rows,
-                veh_idx=veh_idx,
                 record=record,
+                environment=Environment(vehicles=rows, veh_idx=veh_idx),
             )
 
     def x0_vector(self, e: int, x0p) -> np.ndarray:

@@ -57,6 +57,7 @@ from ..allocation import achieved, allocate
 from ..dynamics import FULL_STATE
 from ..errors import LogError, ValidationError
 from ..files import read_text
+from ..resources import DEFAULT_MAX_SAMPLES, preflight
 from ..thrusters import ThrustCurve, t200_16v
 from ..validation import (
     MISSING,
@@ -91,9 +92,10 @@ GAP_FACTOR = 5.0
 #: Largest magnitude of a logged value (SI units; us for PWM): a larger one is an export or
 #: unit mistake, and its square would overflow the fit.
 MAX_VALUE = 1e9
-#: Most samples of an experiment (more is a gap or a unit mistake in a log's stamps, or a
-#: synthetic experiment too long to hold in memory).
-MAX_SAMPLES = 10_000_000
+#: Most samples of an experiment by default (more is a gap or a unit mistake in a log's stamps,
+#: or a synthetic experiment too long to hold in memory); ``AUVTUNE_MAX_SAMPLES`` changes the
+#: limit of a log's grid (:mod:`auvtune.resources`).
+MAX_SAMPLES = DEFAULT_MAX_SAMPLES
 #: Plausibility limits of timestamps, used to catch unit mistakes.
 _MAX_SECONDS = 1e11  # later than the year 5000: nanoseconds read as seconds
 _MAX_STEP_S = 1e4  # hours between samples
@@ -678,22 +680,48 @@ def load_experiment(
             "files that overlap in time (from the latest start to the earliest end)",
             source=every,
         )
-    n = int(math.floor((end - start) / dt + 1e-9)) + 1
-    if not min_samples <= n <= MAX_SAMPLES:
-        span = float(end - start)
+    span = float(end - start)
+    intervals = span / dt
+    # beyond 2**52 grid indices are no longer exact floats (and a dt of 1e-320 makes the
+    # count inf): such a grid is refused by the pre-flight below, gaps or not
+    n = int(math.floor(intervals + 1e-9)) + 1 if intervals < 2**52 else None
+    if n is not None and n < min_samples:
         expected = (
-            f"between {min_samples} (min_samples) and {MAX_SAMPLES} samples over the {span:g} s "
-            f"the files share, i.e. dt in [{span / MAX_SAMPLES:g}, {span / (min_samples - 1):g}] s"
+            f"at least {min_samples} (min_samples) samples over the {span:g} s the files "
+            f"share, i.e. dt <= {span / (min_samples - 1):g} s"
         )
         if given_dt:
             raise invalid("dt", dt, expected)
         raise log_error("dt", dt, expected, source=every)
-    grid = start + dt * np.arange(n)
+    # the gaps first: only the grid points outside them are allocated
+    thresholds = [
+        max_gap if max_gap is not None else gap_factor * step[id(s[0])] for s in rel_streams
+    ]
+    ranges = [(0, 0)] if n is None else _outside_gaps(rel_streams, thresholds, start, dt, n)
+    m = sum(b - a for a, b in ranges) if n is not None else int(min(intervals, 1e300))
+    # the dt that leaves ``fit`` points: the span outside the gaps over fit intervals
+    outside = dt * m if n is not None else span
+    n_out = sum(len(set(s[2]) & set(OUTPUTS)) for s in rel_streams)
+    preflight(
+        "dt",
+        dt,
+        [
+            ("grid", (m,)),
+            ("held indices", (len(rel_streams), m), np.int64),
+            ("interpolation temporaries", (4, m)),
+            ("inputs and outputs", (m, 5 + 6 + n_out)),
+        ],
+        samples=m,
+        counts=f"the grid outside the gaps of the {span:g} s the files share",
+        alternative=lambda fit: f"a dt of at least {outside / fit:.4g} s, or shorter logs",
+        source=None if given_dt else every,
+    )
+    kidx = np.concatenate([np.arange(a, b) for a, b in ranges])
+    grid = start + dt * kidx
     tol = 1e-6 * dt
-    ok = np.ones(n, bool)
+    ok = np.ones(len(kidx), bool)
     held = []
-    for tab, trel, _data, _tcol in rel_streams:
-        thr = max_gap if max_gap is not None else gap_factor * step[id(tab)]
+    for (_tab, trel, _data, _tcol), thr in zip(rel_streams, thresholds):
         idx = np.searchsorted(trel, grid + tol, side="right") - 1
         idx = np.clip(idx, 0, len(trel) - 1)
         at_sample = np.abs(trel[idx] - grid) <= tol
@@ -701,17 +729,16 @@ def load_experiment(
         covered = at_sample | ((trel[nxt] - trel[idx]) <= thr)
         ok &= covered
         held.append(idx)
-    segments = []
-    k = 0
-    while k < n:
-        if not ok[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and ok[j]:
-            j += 1
-        segments.append((k, j))
-        k = j
+    # segments: runs of covered points of consecutive grid indices
+    joined = np.diff(kidx) == 1
+    prev = np.concatenate([[False], ok[:-1] & joined])
+    following = np.concatenate([ok[1:] & joined, [False]])
+    segments = list(
+        zip(
+            np.flatnonzero(ok & ~prev).tolist(),
+            (np.flatnonzero(ok & ~following) + 1).tolist(),
+        )
+    )
     notes = []
     keep = [(a, b) for a, b in segments if b - a >= min_samples]
     for a, b in segments:
@@ -772,6 +799,33 @@ def load_experiment(
         exp.check()
         exps.append(exp)
     return exps
+
+
+def _outside_gaps(streams, thresholds, start: float, dt: float, n: int) -> list[tuple[int, int]]:
+    """Ranges ``[a, b)`` of the grid ``start + k dt, k < n`` that no file's gap surely covers.
+
+    A gap of a file is a step longer than its threshold; the grid points two or more
+    intervals inside one are dropped whatever the tolerance of the exact test, so they are
+    never allocated. The points left are tested exactly by :func:`load_experiment`.
+    """
+    lo, hi = [], []
+    for (_tab, trel, _data, _tcol), thr in zip(streams, thresholds):
+        gaps = np.flatnonzero(np.diff(trel) > thr)
+        lo.append(np.ceil((trel[gaps] - start) / dt) + 2)
+        hi.append(np.floor((trel[gaps + 1] - start) / dt) - 1)  # exclusive
+    lo = np.clip(np.concatenate(lo), 0, n)
+    hi = np.clip(np.concatenate(hi), 0, n)
+    keep = hi > lo
+    if not keep.any():
+        return [(0, n)]
+    order = np.argsort(lo[keep], kind="stable")
+    lo, hi = lo[keep][order], hi[keep][order]
+    reach = np.maximum.accumulate(hi)
+    new = np.concatenate([[True], lo[1:] > reach[:-1]])
+    last = np.concatenate([new[1:], [True]])
+    starts = np.concatenate([[0], reach[last]]).astype(np.int64)
+    stops = np.concatenate([lo[new], [n]]).astype(np.int64)
+    return [(int(a), int(b)) for a, b in zip(starts, stops) if b > a]
 
 
 def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:

@@ -1,0 +1,636 @@
+"""Fuzz tests: no input makes auvtune fail other than with its own errors.
+
+A *target* is one way a user's input reaches auvtune: a file reader (vehicle,
+study, scenario, thruster, curve, log, waypoint and the other file types) fed
+random bytes, random text or a valid file with random mutations, or a command
+(simulate, tune, results, experiment, identify) given random option values.
+Each run of a target ends one of three ways (:func:`outcome`):
+
+* accepted -- the reader returned, the command exited with 0;
+* refused -- an :class:`~auvtune.errors.AuvtuneError` (exit code 2 from the CLI,
+  one line and no traceback), or one of click's usage errors (exit code 2);
+* crashed -- anything else: another exception, another exit code, a traceback.
+
+The suite runs a small budget per target (the whole file in about 20 s);
+``scripts/fuzz.py`` runs the same targets for a given time each, counts the
+outcomes and saves the crashing inputs. Values that only cost time or memory
+(a 1e7 s duration, a 1e-9 s step) are left out of the strategies: bounding
+those is the resource pre-flight's business, and a fuzzer would only hang on
+them. Crashes already known and owned by modules being reworked are listed in
+:data:`KNOWN` (so that a new crash fails, and the known ones are counted apart).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import re
+import shutil
+import signal
+import tempfile
+import traceback
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from auvtune import reference, search
+from auvtune.allocation import allocation_matrix
+from auvtune.cli import main
+from auvtune.errors import AuvtuneError
+from auvtune.files import packaged_text
+from auvtune.scenarios import load_scenarios
+from auvtune.sysid.models import load_models
+from auvtune.thrusters import load_curve, load_model
+from auvtune.vehicle import default_vehicle
+
+
+# ================================================================== outcomes
+class Timeout(Exception):
+    """A run took longer than its limit (raised from a SIGALRM handler)."""
+
+
+@dataclasses.dataclass
+class Outcome:
+    """How one run ended: ``kind`` is ``accepted``, ``refused`` or ``crashed``; a crash has
+    its ``detail`` (the traceback or the output) and ``known`` (why, if in :data:`KNOWN`)."""
+
+    kind: str
+    detail: str = ""
+    known: str | None = None
+
+
+#: Crashes found and not fixed yet, each in a module another helper is reworking:
+#: (exception type, the innermost auvtune file in its traceback, what happens).
+KNOWN = [
+    (
+        "OverflowError",
+        "reference.py",
+        "reference._grid: int() of duration/dt when it is inf (--dt 1e-320, --duration 1e308)",
+    ),
+    (
+        "ValueError",
+        "reference.py",
+        "reference._grid: np.arange of 1e21 samples (--duration 1e23): 'Maximum allowed size "
+        "exceeded'; reference.waypoints: float() of a string value",
+    ),
+    (
+        "TypingError",
+        "simulation.py",
+        "engine.Settings: an integer --substeps past int64 (1e308) reaches numba's typing",
+    ),
+    (
+        "TypeError",
+        "reference.py",
+        "reference.from_csv: float() of None on a short row",
+    ),
+    (
+        "UnicodeDecodeError",
+        "reference.py",
+        "reference.from_csv: reads with the locale's encoding, not auvtune.files",
+    ),
+]
+
+
+def _known(exc: BaseException) -> str | None:
+    """Why a crash is known (:data:`KNOWN`), or None."""
+    frames = traceback.extract_tb(exc.__traceback__)
+    ours = [Path(f.filename).name for f in frames if "/auvtune/" in f.filename]
+    innermost = ours[-1] if ours else None
+    for name, where, why in KNOWN:
+        if type(exc).__name__ == name and innermost == where:
+            return why
+    return None
+
+
+def outcome(run: Callable[[], int | None], timeout: float | None = None) -> Outcome:
+    """Run ``run`` (a reader, or a CLI call returning its exit code and raising nothing else
+    than the CLI does) and classify how it ended; ``timeout`` seconds at most (main thread)."""
+    if timeout:
+        previous = signal.signal(signal.SIGALRM, _alarm)
+        signal.setitimer(signal.ITIMER_REAL, timeout)
+    try:
+        code = run()
+    except AuvtuneError:
+        return Outcome("refused")
+    except Timeout:
+        return Outcome("crashed", f"timeout: more than {timeout:g} s")
+    except Exception as exc:  # anything else is what the fuzzer looks for
+        return Outcome("crashed", traceback.format_exc(), _known(exc))
+    finally:
+        if timeout:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+    if isinstance(code, CliResult):
+        return code.outcome()
+    return Outcome("accepted")
+
+
+def _alarm(signum, frame):
+    raise Timeout
+
+
+@dataclasses.dataclass
+class CliResult:
+    code: int
+    out: str
+    err: str
+
+    def outcome(self) -> Outcome:
+        if "Traceback" in self.err:
+            return Outcome("crashed", self.err)
+        if self.code == 0:
+            return Outcome("accepted")
+        if self.code == 2:
+            return Outcome("refused")
+        return Outcome("crashed", f"exit code {self.code}\n{self.err}")
+
+
+def cli(argv) -> CliResult:
+    """The CLI entry point in-process, its output captured; an exception escapes."""
+    out, err = io.StringIO(), io.StringIO()
+    code = 0
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            main([str(a) for a in argv])
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return CliResult(code, out.getvalue(), err.getvalue())
+
+
+# ================================================================== the valid files
+def _synthetic_log() -> bytes:
+    """A 4 s surge log at 50 Hz: u of m_u u' = X + X_u u (Euler), X a +-5 N square wave."""
+    rng = np.random.default_rng(0)
+    t = np.arange(201) * 0.02
+    x = np.where((t // 0.5) % 2 == 0, 5.0, -5.0)
+    u = np.zeros_like(t)
+    for k in range(1, t.size):
+        u[k] = u[k - 1] + 0.02 * (x[k - 1] - 5.0 * u[k - 1]) / 8.0
+    u += 0.01 * rng.standard_normal(t.size)
+    rows = "".join(f"{a:.2f},{b:g},{c:.6g}\n" for a, b, c in zip(t, x, u))
+    return ("# synthetic surge log\ntime,X,u\n" + rows).encode()
+
+
+def _seeds() -> dict[str, bytes]:
+    """File name -> a valid file of each type (the companions every run can find)."""
+    t200 = packaged_text("scenarios/t200.toml")
+    return {
+        "vehicle.toml": packaged_text("bluerov_paper.toml").encode(),
+        "study.toml": packaged_text("studies/heading.toml").encode(),
+        "scenarios.toml": packaged_text("scenarios/realistic.toml").encode(),
+        "thrusters.toml": t200.encode(),
+        "curved.toml": t200.replace('curve = "t200_16v"', 'curve = "curve.csv"').encode(),
+        "curve.csv": packaged_text("t200_16v.csv").encode(),
+        "tloss.toml": b'[[disturbances]]\nname = "table"\n'
+        b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
+        "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",
+        "log.csv": _synthetic_log(),
+        "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n"
+        b'name = "w"\n',
+        "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
+        "models.toml": packaged_text("sysid_models.toml").encode(),
+    }
+
+
+SEEDS = _seeds()
+
+
+class Scratch:
+    """Directories for runs: each a fresh copy of the seed files and a small results
+    database (``s.db``, built once)."""
+
+    def __init__(self):
+        self.root = Path(tempfile.mkdtemp(prefix="auvtune-fuzz-"))
+        self.template = self.root / "template"
+        self.template.mkdir()
+        for name, data in SEEDS.items():
+            (self.template / name).write_bytes(data)
+        cfg = search.default_config("surge", accuracy=20)
+        study = search.run_study(cfg, self.template / "s.db", progress=None)
+        study.store.close()
+        self.n = 0
+
+    @contextlib.contextmanager
+    def run_dir(self):
+        self.n += 1
+        d = self.root / f"run{self.n}"
+        shutil.copytree(self.template, d)
+        try:
+            yield d
+        finally:
+            shutil.rmtree(d, ignore_errors=True)
+
+    def close(self):
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+# ================================================================== file strategies
+#: What a number, a string or a name of a file may be replaced with.
+INTERESTING = [
+    b"nan",
+    b"inf",
+    b"-inf",
+    b"-1",
+    b"0",
+    b"-0",
+    b"0.5",
+    b"2",
+    b"1e308",
+    b"-1e308",
+    b"1e-320",
+    b"1e23",
+    b"1e200",
+    b"9223372036854775808",
+    b"true",
+    b'"x"',
+    b'""',
+    b"[]",
+    b"{}",
+    b"[1, 2]",
+    b"x",
+    b"",
+    b",",
+    b'"\\u00e9"',
+    b"\xe9",
+]
+_TOKEN = re.compile(rb"-?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?|\"[^\"\n]*\"|[A-Za-z_][A-Za-z0-9_]*")
+
+
+@st.composite
+def mutated(draw, seed: bytes) -> bytes:
+    """``seed`` with one to four random edits: a token (number, string, name) replaced, bytes
+    set, inserted or deleted, a line repeated or dropped, cut short, or re-encoded."""
+    data = bytes(seed)
+    for _ in range(draw(st.integers(1, 4))):
+        kind = draw(
+            st.sampled_from(
+                ["token", "token", "token", "byte", "insert", "delete", "line", "cut", "encoding"]
+            )
+        )
+        n = len(data)
+        if kind == "token":
+            tokens = list(_TOKEN.finditer(data))
+            if not tokens:
+                continue
+            m = tokens[draw(st.integers(0, len(tokens) - 1))]
+            new = draw(st.one_of(st.sampled_from(INTERESTING), st.binary(max_size=6)))
+            data = data[: m.start()] + new + data[m.end() :]
+        elif kind == "byte" and n:
+            i = draw(st.integers(0, n - 1))
+            data = data[:i] + bytes([draw(st.integers(0, 255))]) + data[i + 1 :]
+        elif kind == "insert":
+            i = draw(st.integers(0, n))
+            data = data[:i] + draw(st.binary(min_size=1, max_size=8)) + data[i:]
+        elif kind == "delete" and n:
+            i = draw(st.integers(0, n - 1))
+            data = data[:i] + data[i + draw(st.integers(1, 16)) :]
+        elif kind == "line":
+            lines = data.split(b"\n")
+            i = draw(st.integers(0, len(lines) - 1))
+            if draw(st.booleans()):
+                lines.insert(i, lines[i])
+            else:
+                del lines[i]
+            data = b"\n".join(lines)
+        elif kind == "cut":
+            data = data[: draw(st.integers(0, n))]
+        elif kind == "encoding":
+            how = draw(st.sampled_from(["bom", "utf16", "latin1", "crlf", "cr", "nul"]))
+            if how == "bom":
+                data = b"\xef\xbb\xbf" + data
+            elif how == "utf16":
+                data = data.decode("utf-8", "replace").encode("utf-16")
+            elif how == "latin1":
+                data = data.decode("utf-8", "replace").encode("latin-1", "replace")
+            elif how == "crlf":
+                data = data.replace(b"\n", b"\r\n")
+            elif how == "cr":
+                data = data.replace(b"\n", b"\r")
+            else:
+                i = draw(st.integers(0, n))
+                data = data[:i] + b"\x00" + data[i:]
+    return data
+
+
+def file_inputs(seed: bytes) -> st.SearchStrategy[bytes]:
+    """Random bytes, random text, or (most often) the valid ``seed`` mutated."""
+    return st.one_of(
+        mutated(seed),
+        st.binary(max_size=300),
+        st.text(max_size=200).map(lambda s: s.encode("utf-8", "surrogatepass")),
+    )
+
+
+# ================================================================== targets
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """One way input reaches auvtune: ``inputs`` draws an input; ``run(input, dir)`` feeds it
+    to auvtune in the scratch directory ``dir`` (returning a :class:`CliResult` for a command);
+    ``file`` is the name a file input is written under (None: an argument list)."""
+
+    name: str
+    inputs: st.SearchStrategy
+    run: Callable[[object, Path], object]
+    file: str | None = None
+
+    def __call__(self, value, scratch: Scratch, timeout: float | None = None) -> Outcome:
+        with scratch.run_dir() as d:
+            if self.file is not None:
+                (d / self.file).write_bytes(value)
+            return outcome(lambda: self.run(value, d), timeout)
+
+
+def _vehicle(value, d):
+    return cli(["vehicle", "show", d / "vehicle.toml", "--json"])
+
+
+def _study(value, d):
+    cfg = search.load_config(d / "study.toml")
+    json.dumps(cfg.to_dict(), allow_nan=False)  # what a study's identity is hashed from
+
+
+def _scenario(value, d):
+    return cli(["scenarios", "show", d / "scenarios.toml", "--json"])
+
+
+def _thrusters(name):
+    def run(value, d):
+        v = default_vehicle().with_thrusters(load_model(d / name))
+        v.thrusters.force_limits(allocation_matrix(v))
+
+    return run
+
+
+def _curve(value, d):
+    _thrusters("curved.toml")(value, d)
+    curve = load_curve(d / "curve.csv")
+    curve.thrust(np.linspace(*curve.pwm_range, 7))
+    curve.pwm(np.linspace(curve.max_reverse - 1, curve.max_forward + 1, 7))
+
+
+def _disturbance(value, d):
+    s = load_scenarios(d / "tloss.toml")
+    for case in s.disturbances:
+        for tl in case.t_loss:
+            tl.series(301, 0.01)
+
+
+def _log(value, d):
+    return cli(["identify", d / "log.csv", "--model", "surge", "--method", "pem", "--json"])
+
+
+def _waypoint(value, d):
+    reference.waypoints(d / "waypoints.toml")
+
+
+def _reference(value, d):
+    reference.from_csv(d / "reference.csv")
+
+
+def _model(value, d):
+    load_models(d / "models.toml")
+
+
+FILE_TARGETS = {
+    name: Target(name, file_inputs(SEEDS[file]), run, file)
+    for name, file, run in [
+        ("vehicle", "vehicle.toml", _vehicle),
+        ("study", "study.toml", _study),
+        ("scenario", "scenarios.toml", _scenario),
+        ("thruster", "thrusters.toml", _thrusters("thrusters.toml")),
+        ("curve", "curve.csv", _curve),
+        ("disturbance", "tloss.csv", _disturbance),
+        ("log", "log.csv", _log),
+        ("waypoint", "waypoints.toml", _waypoint),
+        ("reference", "reference.csv", _reference),
+        ("model", "models.toml", _model),
+    ]
+}
+
+
+# ------------------------------------------------------------------ command strategies
+#: Values no option should crash on (refused or, for some options, accepted).
+HOSTILE = ["nan", "inf", "-inf", "-1", "0", "-0", "1e308", "-1e308", "1e23", "x", "", "1,2"]
+#: The same for options whose value sets a number of samples or steps: without the values
+#: that only cost time or memory (1e308, 1e23 and 1e-320 crash, known, see KNOWN).
+HOSTILE_COUNT = ["nan", "inf", "-inf", "-1", "0", "-0", "x", "", "1.5", "1,2"]
+
+
+def values(*moderate, hostile=HOSTILE, floats=False) -> st.SearchStrategy[str]:
+    """An option's value: one of ``moderate`` (first: hypothesis draws the first branch most,
+    so that a run gets past the checks of its other options), a hostile one, or (``floats``)
+    any float."""
+    choices = [st.sampled_from([str(m) for m in moderate])] if moderate else []
+    choices.append(st.sampled_from(hostile))
+    if floats:
+        choices.append(st.floats().map(repr))
+    return st.one_of(*choices)
+
+
+def number_list(n_max: int, sep: str = ",", valid=()) -> st.SearchStrategy[str]:
+    """A list of numbers (``valid`` ones most often)."""
+    item = st.one_of(st.sampled_from(["0", "-0", "-1", "-39", "-40", "2", "40"]), values())
+    random = st.lists(item, max_size=n_max).map(sep.join)
+    return st.one_of(st.sampled_from(valid), random) if valid else random
+
+
+SIMULATE_PARAMS = number_list(5).map(lambda text: f"--params={text}")
+PATHS = ["@/out", "@/vehicle.toml/x", "@/missing/dir/x", "@", "@/vehicle.toml", ""]
+
+
+def paths(name: str) -> st.SearchStrategy[str]:
+    """An output path in the scratch directory ``@``, or a bad one."""
+    return st.sampled_from([f"@/{name}", *PATHS])
+
+
+@st.composite
+def command(draw, head, options, always=()) -> list[str]:
+    """``head`` (strategies of an argument or a list of them), then ``always`` and a random
+    subset of ``options`` (name -> value strategy, None for a flag), in random order."""
+    argv = []
+    for h in head:
+        drawn = draw(h)
+        argv += drawn if isinstance(drawn, list) else [drawn]
+    names = draw(st.lists(st.sampled_from(sorted(options)), unique=True, max_size=4))
+    for name in [*always, *names]:
+        strategy = options[name]
+        if strategy is None:
+            argv.append(name)
+        else:
+            value = draw(strategy)
+            # --opt=value keeps a negative number from reading as an option
+            argv.append(f"{name}={value}")
+    return argv
+
+
+SUBSYSTEMS = st.sampled_from(["surge", "heading", "diving", "roll", ""])
+#: Table 2's optimum of each subsystem (most often) or random parameters.
+DESIGNS = st.one_of(
+    st.sampled_from(
+        [
+            ["surge", "--params=2,40"],
+            ["heading", "--params=-0,-39,-40"],
+            ["diving", "--params=-10,-0,-0.00001,-1"],
+        ]
+    ),
+    st.tuples(SUBSYSTEMS, SIMULATE_PARAMS).map(list),
+)
+VEHICLES = st.sampled_from(["@/vehicle.toml"] * 3 + ["@/missing.toml", "@/log.csv", "@"])
+SIMULATE = {
+    "--signal": st.sampled_from(["schedule", "step", "ramp", "parabolic", "sinusoid", "chirp"]),
+    "--smooth": None,
+    "--omega-o": values(0.5, 2, 10, floats=True),
+    "--eta": values(0.5, 1, 5, floats=True),
+    "--phi": values(0.1, 1, floats=True),
+    "--dt": values(0.01, 0.02, 0.1, 1, hostile=HOSTILE_COUNT),
+    "--substeps": values(1, 2, 4, hostile=HOSTILE_COUNT),
+    "--method": st.sampled_from(["rk4", "euler", "rk45"]),
+    "--duration": values(1, 5, 10, 30, hostile=HOSTILE_COUNT),
+    "--desired": st.sampled_from(["paper", "feasible", "best"]),
+    "--vehicle": VEHICLES,
+    "--thrusters": st.sampled_from(["ideal", "t200", "@/thrusters.toml", "@/missing.toml", "x"]),
+    "--current": number_list(4, valid=["0,0,0", "-0.2,0.1,0"]),
+    "--out": paths("run"),
+    "--json": None,
+}
+TUNE = {
+    "--accuracy": values(5, 10, 20, 40, hostile=HOSTILE_COUNT),
+    "--range": number_list(3, sep=":", valid=["0:-40", "0:40", "0:-10"]),
+    "--enumerate": st.sampled_from(["combinations", "product", "multiset", "all"]),
+    "--constraint": st.sampled_from(["zero", "none", "x"]),
+    "--error": st.sampled_from(["sum", "integral", "x"]),
+    "--smooth": None,
+    "--raw": None,
+    "--signal": SIMULATE["--signal"],
+    "--duration": values(1, 5, 30, hostile=HOSTILE_COUNT),
+    "--omega-o": SIMULATE["--omega-o"],
+    "--eta": SIMULATE["--eta"],
+    "--phi": SIMULATE["--phi"],
+    "--desired": SIMULATE["--desired"],
+    "--dt": values(0.01, 0.05, 0.1, hostile=HOSTILE_COUNT),
+    "--vehicle": VEHICLES,
+    "--refine": values(20, 40, 5, hostile=HOSTILE_COUNT),
+    "--no-refine": None,
+    "--keep": values(1, 3, hostile=HOSTILE_COUNT),
+    "--moves": values(0, 1, 3, hostile=HOSTILE_COUNT),
+    "--study-file": st.sampled_from(["@/study.toml", "@/missing.toml", "@/vehicle.toml"]),
+    "--study": st.sampled_from(["a", "surge-0", "", "x" * 300, "\u00e9t\u00e9"]),
+    "--executor": st.sampled_from(["local", "dask", "x"]),
+    "--chunk-size": values(1, 7, 1000, hostile=HOSTILE_COUNT),
+    "--grid": st.sampled_from(["eta=0.5:1:0.5", "h_h1=0:-10:10", "x=1:2:1", "eta=1"]),
+    "--db": st.sampled_from(["@/t.db"] * 4 + ["@/s.db", "@/vehicle.toml", "@/missing/t.db", "@"]),
+    "--json": None,
+}
+RESULTS = {
+    "--study": st.sampled_from(["surge-x", "", "a"]),
+    "--top": values(1, 10, 1000000, hostile=HOSTILE + ["1e23"]),
+    "--level": values(0, 1, 99, hostile=HOSTILE + ["1e23"]),
+    "--csv": paths("all.csv"),
+    "--pareto": None,
+    "--effort": st.sampled_from(["int_sq", "tv", "x"]),
+    "--json": None,
+}
+MODELS = st.sampled_from(
+    ["surge"] * 6 + ["heave", "roll", "pitch", "yaw", "heading", "diving", "sway"]
+)
+EXPERIMENT = {
+    "--vehicle": VEHICLES,
+    "--excitation": st.sampled_from(["prbs", "step", "multisine", "chirp", "x"]),
+    "--duration": values(1, 2, 5, hostile=HOSTILE_COUNT),
+    "--rate": values(10, 50, 100, hostile=HOSTILE_COUNT),
+    "--noise": st.one_of(values(0, 0.01, 1), st.sampled_from(["realistic", "u=0.1", "u=x"])),
+    "--seed": values(0, 1, 2**32, hostile=HOSTILE + ["1e23"]),
+    "--inputs": st.sampled_from(["forces", "thrusts", "pwm", "x"]),
+    "--amplitude": st.sampled_from(["X=5", "X=0", "X=nan", "X=1e308", "Z=5", "X", "=5"]),
+    "--json": None,
+}
+IDENTIFY = {
+    "--method": st.sampled_from(["sim", "pem", "both", "ls"]),
+    "--map": st.sampled_from(["time=time", "X=X*2", "u=u*nan", "x=y", "X=u", "log.csv:X=X"]),
+    "--free": st.sampled_from(["X_u", "X_u,X_udot", "X_u,X_udot,X_uu", "m", "x", ""]),
+    "--bound": st.sampled_from(["X_u=-10:0", "X_u=0:-10", "X_u=nan:1", "X_u=:", "X_u"]),
+    "--initial": st.sampled_from(["X_u=-5", "X_u=0", "X_u=1e308", "X_udot=nan", "X_u=x"]),
+    "--vehicle": VEHICLES,
+    "--horizon": values(1, 2, 5, hostile=HOSTILE_COUNT),
+    "--dt": values(0.02, 0.05, 0.1, hostile=HOSTILE_COUNT),
+    "--max-gap": values(0.1, 1, 10, floats=True),
+    "--out": paths("id.toml"),
+    "--json": None,
+}
+MAX_CANDIDATES = values(10, 100, 300, hostile=HOSTILE_COUNT)
+
+
+def _command(prefix):
+    def run(argv, d):
+        return cli([str(a).replace("@", str(d)) for a in [*prefix, *argv]])
+
+    return run
+
+
+COMMAND_TARGETS = {
+    "simulate": Target("simulate", command([DESIGNS], SIMULATE), _command(["simulate"])),
+    "tune": Target(
+        "tune",
+        command(
+            [SUBSYSTEMS],
+            {**TUNE, "--max-candidates": MAX_CANDIDATES},
+            always=["--max-candidates", "--accuracy", "--db"],
+        ),
+        _command(["tune"]),
+    ),
+    "results": Target("results", command([], RESULTS), _command(["results", "--db", "@/s.db"])),
+    "experiment": Target(
+        "experiment",
+        command([], {**EXPERIMENT, "--model": MODELS, "--out": paths("log2.csv")}, ["--model"]),
+        _command(["experiment", "--out", "@/log2.csv"]),
+    ),
+    "identify": Target(
+        "identify",
+        command(
+            [st.sampled_from(["@/log.csv", "@/missing.csv", "@", "@/vehicle.toml", "@/log.csv"])],
+            {**IDENTIFY, "--model": MODELS},
+            ["--model"],
+        ),
+        _command(["identify"]),
+    ),
+}
+TARGETS = {**FILE_TARGETS, **COMMAND_TARGETS}
+
+
+# ================================================================== the suite
+#: Examples per target in the suite (the whole file in about 20 s).
+EXAMPLES = {"tune": 40, "identify": 40, "log": 40}
+DEFAULT_EXAMPLES = 60
+
+
+@pytest.fixture(scope="module")
+def scratch():
+    s = Scratch()
+    yield s
+    s.close()
+
+
+@pytest.mark.parametrize("name", TARGETS)
+def test_no_input_crashes(name, scratch):
+    """Every input of the target is accepted or refused (a crash in :data:`KNOWN` aside)."""
+    target = TARGETS[name]
+
+    @settings(
+        max_examples=EXAMPLES.get(name, DEFAULT_EXAMPLES),
+        deadline=None,
+        database=None,
+        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
+    )
+    @given(value=target.inputs)
+    def check(value):
+        result = target(value, scratch, timeout=60.0)
+        if result.kind == "crashed" and result.known is None:
+            raise AssertionError(f"{name} crashed on {value!r}:\n{result.detail}")
+
+    check()
