@@ -106,7 +106,8 @@ def test_pi_closed_loop_polynomial(vehicle, zeta, omega):
 
 
 def test_pi_rejects_non_finite(vehicle):
-    with pytest.raises(ValidationError, match=r"zeta_s = \[nan\]: expected a list of finite numbers"):
+    msg = r"zeta_s = \[nan\]: expected a list of finite numbers"
+    with pytest.raises(ValidationError, match=msg):
         design_pi(vehicle, float("nan"), 1.0)
 
 
@@ -256,7 +257,8 @@ def test_input_degeneracy_relative_threshold(vehicle):
 
 
 def test_wrong_number_of_eigenvalues(vehicle):
-    with pytest.raises(ValidationError, match=r"eigenvalues of heading = \[\[0, -1, -2, -3\]\]: expected rows of 3 numbers"):
+    msg = r"eigenvalues of heading = \[\[0, -1, -2, -3\]\]: expected rows of 3 numbers"
+    with pytest.raises(ValidationError, match=msg):
         design_smc(vehicle, "heading", [(0, -1, -2, -3)])
     with pytest.raises(ValidationError, match="surge"):
         design_smc(vehicle, "surge", [(0, -1)])

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-import numpy as np
 import pytest
+from search_helpers import assert_same_trials
 
 from auvtune import search
 from auvtune.errors import ValidationError
@@ -31,28 +31,6 @@ def client():
         Client(cluster) as c,
     ):
         yield c
-
-
-def assert_same_trials(a, b):
-    """Same candidates and statuses; figures equal to rounding (a candidate's last bit
-    can depend on its place in a vectorised batch, and the chunks differ here)."""
-    ra, rb = list(a.trials()), list(b.trials())
-    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == [
-        (t.level, t.index, t.params, t.extras, t.status) for t in rb
-    ]
-    for f in (
-        "sae",
-        "iae",
-        "responsiveness",
-        "normalised_responsiveness",
-        "thrust_peak",
-        "thrust_tv",
-        "thrust_int_sq",
-        "excluded_samples",
-    ):
-        x = np.array([getattr(t, f) for t in ra], dtype=float)
-        y = np.array([getattr(t, f) for t in rb], dtype=float)
-        np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
 
 
 def test_local_cluster_gives_the_local_results(client, tmp_path):

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 import reference_model as rm
+from search_helpers import assert_same_trials
 
 from auvtune import search
 from auvtune.control import design_pi, design_smc
@@ -17,27 +18,6 @@ from auvtune.search import MemoryStore, SQLiteStore
 
 def _rows(study):
     return [(t.level, t.index, t.params, t.status, t.sae) for t in study.trials()]
-
-
-def assert_same_trials(a, b):
-    """Same candidates, statuses and figures. A candidate's figures can differ in the
-    last bit when it sits elsewhere in a batch (vectorised kernels), hence rtol."""
-    ra, rb = list(a.trials()), list(b.trials())
-    assert [(t.level, t.index, t.params, t.extras, t.status) for t in ra] == [
-        (t.level, t.index, t.params, t.extras, t.status) for t in rb
-    ]
-    for f in (
-        "sae",
-        "iae",
-        "responsiveness",
-        "normalised_responsiveness",
-        "thrust_peak",
-        "thrust_tv",
-        "thrust_int_sq",
-    ):
-        x = np.array([getattr(t, f) for t in ra], dtype=float)
-        y = np.array([getattr(t, f) for t in rb], dtype=float)
-        np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
 
 
 # ----------------------------------------------------------------- combinations vs product

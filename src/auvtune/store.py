@@ -360,6 +360,18 @@ def _check_end_state(state: str) -> str:
     return check("state", state, Options(*RUN_STATES[1:]))
 
 
+def _chunk_indices(chunk: Chunk, idx) -> np.ndarray:
+    """The candidate indices written for ``chunk``: every index of its range, no other."""
+    idx = np.asarray(idx, np.int64)
+    if len(idx) != chunk.hi - chunk.lo or (
+        len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)
+    ):
+        raise StoreError(
+            f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})"
+        )
+    return idx
+
+
 def _row_lists(idx: np.ndarray, cols: dict) -> list[list]:
     """Column lists ready for binding: NaN/inf become NULL, status becomes text."""
     out = [np.asarray(idx, np.int64).tolist()]
@@ -773,13 +785,7 @@ class SQLiteStore(Store):
             return cur.rowcount
 
     def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
-        idx = np.asarray(idx, np.int64)
-        if len(idx) != chunk.hi - chunk.lo or (
-            len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)
-        ):
-            raise StoreError(
-                f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})"
-            )
+        idx = _chunk_indices(chunk, idx)
         lists = _row_lists(idx, cols)
         n = len(idx)
         head = [study] * n, [chunk.level] * n
@@ -1036,13 +1042,7 @@ class MemoryStore(Store):
             return n
 
     def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
-        idx = np.asarray(idx, np.int64)
-        if len(idx) != chunk.hi - chunk.lo or (
-            len(idx) and (idx.min() < chunk.lo or idx.max() >= chunk.hi)
-        ):
-            raise StoreError(
-                f"chunk {chunk.chunk}: {len(idx)} indices given: expected [{chunk.lo}, {chunk.hi})"
-            )
+        idx = _chunk_indices(chunk, idx)
         lists = _row_lists(idx, cols)
         with self._lock:
             c = self._chunks.get((study, chunk.level, chunk.chunk))
