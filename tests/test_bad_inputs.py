@@ -16,10 +16,6 @@ traceback, and no file in the working directory (or the ones the command names)
 was created, changed or removed. The readers the CLI never reaches (waypoints,
 reference CSV, model files) are called as the library's API and must raise an
 :class:`~auvtune.errors.AuvtuneError` of one line.
-
-Cases marked ``xfail(strict=True)`` are known failures in modules being reworked
-elsewhere; the mark names the failure, and the case turns red when it is fixed so
-that the mark is removed.
 """
 
 from __future__ import annotations
@@ -46,29 +42,16 @@ from auvtune.sysid.models import load_models
 SIM = ["simulate", "heading", "--params=0,-39,-40"]
 LATIN1 = b"# caf\xe9\n"  # a Latin-1 e acute (UTF-8 would be two bytes), at byte 5 of line 1
 BOM = b"\xef\xbb\xbf"
-REFERENCE_PY = "reference.py (reworked by another helper): "
-#: --db is opened for writing only after the pre-flight lines are printed.
-DB_AFTER_PREFLIGHT = (
-    "store.py / search/study.py (reworked by another helper): a --db that cannot be written is "
-    "refused after the pre-flight lines, so stderr is not one line"
-)
 
 
 # ================================================================== the valid files
-def _log_bytes() -> bytes:
-    """A 10 s synthetic surge log, as `auvtune experiment` writes it."""
-    exp = sysid.experiment("surge", duration=10.0, seed=0)
-    tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"auvtune-catalogue-{os.getpid()}.csv"
-    try:
-        sysid.write_log(tmp, exp, forces=("X",), comments=["synthetic surge log"])
-        return tmp.read_bytes()
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 @pytest.fixture(scope="module")
-def base() -> dict[str, bytes]:
-    """File name -> bytes of a valid file of each type."""
+def base(tmp_path_factory) -> dict[str, bytes]:
+    """File name -> bytes of a valid file of each type (the log: 10 s of synthetic surge, as
+    `auvtune experiment` writes it)."""
+    log = tmp_path_factory.mktemp("log") / "log.csv"
+    exp = sysid.experiment("surge", duration=10.0, seed=0)
+    sysid.write_log(log, exp, forces=("X",), comments=["synthetic surge log"])
     t200 = packaged_text("scenarios/t200.toml")
     return {
         "vehicle.toml": packaged_text("bluerov_paper.toml").encode(),
@@ -80,7 +63,7 @@ def base() -> dict[str, bytes]:
         "tloss.toml": b'[[disturbances]]\nname = "table"\n'
         b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
         "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",
-        "log.csv": _log_bytes(),
+        "log.csv": log.read_bytes(),
         "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n",
         "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
         "models.toml": packaged_text("sysid_models.toml").encode(),
@@ -159,12 +142,6 @@ READERS = {
     "reference": ("reference.csv", lambda: reference.from_csv("reference.csv")),
     "model": ("models.toml", lambda: load_models("models.toml")),
 }
-#: Readers that do not go through auvtune.files yet: reference.from_csv opens the file in the
-#: locale's encoding and its csv module sees a BOM as part of the first column's name.
-NOT_UTF8_YET = {
-    "reference": REFERENCE_PY + "from_csv opens the file with the locale's encoding (a "
-    "UnicodeDecodeError traceback) instead of auvtune.files.read_text",
-}
 
 
 def _read(kind, capsys, db_path):
@@ -204,23 +181,23 @@ def assert_same(a, b, where="") -> None:
         assert a == b, where
 
 
-def _marked(kinds, failing):
-    return [
-        pytest.param(k, marks=pytest.mark.xfail(strict=True, reason=failing[k]))
-        if k in failing
-        else k
-        for k in kinds
-    ]
+def _ids(cases):
+    return [c[0] for c in cases]
 
 
-@pytest.mark.parametrize("kind", _marked(READERS, NOT_UTF8_YET))
+def _args(cases):
+    """The cases without their ids."""
+    return [c[1:] for c in cases]
+
+
+@pytest.mark.parametrize("kind", READERS)
 def test_a_latin1_byte_names_the_file_line_and_byte(kind, work, capsys):
     name, _ = READERS[kind]
     (work / name).write_bytes(LATIN1 + (work / name).read_bytes())
     _refuse(kind, capsys, work, f"{name}:1: byte 5 = b'\\xe9': expected UTF-8 text")
 
 
-@pytest.mark.parametrize("kind", _marked(READERS, NOT_UTF8_YET))
+@pytest.mark.parametrize("kind", READERS)
 def test_a_utf16_file_is_refused_at_its_first_byte(kind, work, capsys):
     name, _ = READERS[kind]
     (work / name).write_bytes((work / name).read_text(encoding="utf-8").encode("utf-16"))
@@ -240,13 +217,7 @@ def test_a_latin1_degree_sign_in_a_log_header_names_its_line(work, capsys):
     )
 
 
-NOT_BOM_YET = {
-    "reference": REFERENCE_PY + "from_csv keeps the BOM in the first column's name "
-    "(\"columns = ['\\ufefft', 'value']: expected 't' and 'value'\")",
-}
-
-
-@pytest.mark.parametrize("kind", _marked(READERS, NOT_BOM_YET))
+@pytest.mark.parametrize("kind", READERS)
 def test_a_utf8_byte_order_mark_is_accepted_and_changes_nothing(kind, work, capsys):
     name, _ = READERS[kind]
     plain = _read(kind, capsys, "plain.db")
@@ -291,13 +262,12 @@ def test_a_file_that_does_not_parse_is_one_line(kind, data, field, expected, wor
     _refuse(kind, capsys, work, field, expected)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=REFERENCE_PY + "from_csv raises TypeError (float() of None) on a short row",
-)
 def test_a_reference_csv_with_a_short_row(work):
+    """It raised TypeError (float() of None)."""
     (work / "reference.csv").write_bytes(b"t,value\n0,0\n1\n2,1\n")
-    library_refuses(READERS["reference"][1], work, "reference.csv")
+    library_refuses(
+        READERS["reference"][1], work, "reference.csv:3: row = ['1']: expected 2 cells"
+    )
 
 
 def test_an_inline_vehicle_that_is_not_toml(work, capsys):
@@ -385,6 +355,14 @@ FILE_VALUES = [
         ["scenarios.toml: uncertainty.samples = '8': expected an integer >= 1"],
     ),
     (
+        "uncertainty.samples = 1e308 (hung)",
+        "scenarios.toml",
+        "samples = 8",
+        "samples = 1e308",
+        ["scenarios", "show", "scenarios.toml"],
+        ["scenarios.toml: uncertainty.samples = 1e+308: expected an integer >= 1, at most 10,000"],
+    ),
+    (
         "a thruster lag that is a string",
         "thrusters.toml",
         "lag = 0.1",
@@ -451,18 +429,17 @@ def test_a_model_file_with_a_bad_value(work):
 
 
 @pytest.mark.parametrize(
-    "old, new",
-    [("values = [1.5, 1.0, 0]", "values = ['a', 1.0, 0]"), ("duration = 30", "duration = 'x'")],
+    "old, new, expected",
+    [
+        ("values = [1.5, 1.0, 0]", "values = ['a', 1.0, 0]", "a list of finite numbers"),
+        ("duration = 30", "duration = 'x'", "a finite number > 0 (s)"),
+    ],
     ids=["a value", "the duration"],
 )
-@pytest.mark.xfail(
-    strict=True,
-    reason=REFERENCE_PY + "waypoints calls float() on the values and the duration unchecked: "
-    "ValueError 'could not convert string to float', not a ValidationError",
-)
-def test_a_waypoint_that_is_a_string(old, new, work):
+def test_a_waypoint_that_is_a_string(old, new, expected, work):
+    """It raised ValueError (float() of the string)."""
     _edit(work / "waypoints.toml", old, new)
-    library_refuses(READERS["waypoint"][1], work, "waypoints.toml")
+    library_refuses(READERS["waypoint"][1], work, f"waypoints.toml: {new}: expected {expected}")
 
 
 # ------------------------------------------------------------------ options
@@ -518,6 +495,48 @@ OPTION_VALUES = [
         ["--refine = 5.0: expected a step >= the accuracy 10"],
     ),
     (
+        "--keep 1e308 (OverflowError in the pre-flight)",
+        [
+            "tune",
+            "heading",
+            "--accuracy",
+            "10",
+            "--refine",
+            "20",
+            "--keep",
+            "1e308",
+            "--db",
+            "x.db",
+        ],
+        ["--keep = 1000000000", "expected an integer >= 1, at most 1,000,000"],
+    ),
+    (
+        "--moves 1e308 (OverflowError in the pre-flight)",
+        [
+            "tune",
+            "heading",
+            "--accuracy",
+            "10",
+            "--refine",
+            "20",
+            "--moves",
+            "1e308",
+            "--db",
+            "x.db",
+        ],
+        ["--moves = 1000000000", "expected an integer >= 0, at most 1,000"],
+    ),
+    (
+        "identify --dt 1e-320 (OverflowError: the sample count is inf)",
+        ["identify", "log.csv", "--model", "surge", "--dt", "1e-320"],
+        ["--dt = 1e-320: expected"],
+    ),
+    (
+        "simulate --substeps 1e23 (numba's TypingError: 'Int value is too large')",
+        SIM + ["--substeps", "1e23"],
+        ["--substeps = 1e+23: expected an integer in [1, "],
+    ),
+    (
         "--max-gap -5",
         ["identify", "log.csv", "--model", "surge", "--max-gap", "-5"],
         ["--max-gap = -5.0: expected", "> 0 (s)"],
@@ -540,9 +559,7 @@ OPTION_VALUES = [
 ]
 
 
-@pytest.mark.parametrize(
-    "argv, words", [c[1:] for c in OPTION_VALUES], ids=[c[0] for c in OPTION_VALUES]
-)
+@pytest.mark.parametrize("argv, words", _args(OPTION_VALUES), ids=_ids(OPTION_VALUES))
 def test_a_bad_option_value(argv, words, work, db, capsys):
     argv = [str(db) if a == "DB" else a for a in argv]
     refused(argv, capsys, work, *words, watch=[db])
@@ -586,25 +603,12 @@ OUTPUTS = [
         SIM + ["--out", "vehicle.toml/run"],
         "--out = 'vehicle.toml/run': expected a directory ('vehicle.toml' is a file)",
     ),
-    pytest.param(
-        "tune --db in a missing directory",
+    (
+        "tune --db in a missing directory (refused after the pre-flight)",
         ["tune", "heading", "--accuracy", "20", "--db", "missing/x.db"],
         "--db = 'missing/x.db': expected a file in an existing directory",
-        marks=pytest.mark.xfail(strict=True, reason=DB_AFTER_PREFLIGHT),
     ),
 ]
-
-
-def _ids(cases):
-    return [c.values[0] if hasattr(c, "values") else c[0] for c in cases]
-
-
-def _args(cases):
-    """The cases without their ids (a ``pytest.param`` keeps its marks)."""
-    return [
-        pytest.param(*c.values[1:], marks=c.marks) if hasattr(c, "values") else c[1:]
-        for c in cases
-    ]
 
 
 @pytest.mark.parametrize("argv, words", _args(OUTPUTS), ids=_ids(OUTPUTS))
@@ -647,7 +651,6 @@ def read_only(path: Path):
         subprocess.run(["chattr", "-i", str(path)], check=True)
 
 
-@pytest.mark.xfail(strict=True, reason=DB_AFTER_PREFLIGHT)
 def test_a_read_only_database(work, db, capsys):
     shutil.copy(db, work / "ro.db")
     with read_only(work / "ro.db"):

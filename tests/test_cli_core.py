@@ -280,6 +280,7 @@ def _auvtune(*args, tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_entry_point_subprocess_errors_and_success(tmp_path):
     bad = vehicle_file(tmp_path, m="-1.0")
     p = _auvtune("simulate", "diving", "--params=0,-1,-2,-3", "--vehicle", bad, tmp_path=tmp_path)

@@ -16,8 +16,9 @@ The suite runs a small budget per target (the whole file in about 20 s);
 outcomes and saves the crashing inputs. Values that only cost time or memory
 (a 1e7 s duration, a 1e-9 s step) are left out of the strategies: bounding
 those is the resource pre-flight's business, and a fuzzer would only hang on
-them. Crashes already known and owned by modules being reworked are listed in
-:data:`KNOWN` (so that a new crash fails, and the known ones are counted apart).
+them. Crashes already known and owned by modules being reworked can be listed
+in :data:`KNOWN` (so that a new crash fails, and the known ones are counted
+apart).
 """
 
 from __future__ import annotations
@@ -65,36 +66,10 @@ class Outcome:
     known: str | None = None
 
 
-#: Crashes found and not fixed yet, each in a module another helper is reworking:
-#: (exception type, the innermost auvtune file in its traceback, what happens).
-KNOWN = [
-    (
-        "OverflowError",
-        "reference.py",
-        "reference._grid: int() of duration/dt when it is inf (--dt 1e-320, --duration 1e308)",
-    ),
-    (
-        "ValueError",
-        "reference.py",
-        "reference._grid: np.arange of 1e21 samples (--duration 1e23): 'Maximum allowed size "
-        "exceeded'; reference.waypoints: float() of a string value",
-    ),
-    (
-        "TypingError",
-        "simulation.py",
-        "engine.Settings: an integer --substeps past int64 (1e308) reaches numba's typing",
-    ),
-    (
-        "TypeError",
-        "reference.py",
-        "reference.from_csv: float() of None on a short row",
-    ),
-    (
-        "UnicodeDecodeError",
-        "reference.py",
-        "reference.from_csv: reads with the locale's encoding, not auvtune.files",
-    ),
-]
+#: Crashes found and not fixed yet, owned by modules being reworked elsewhere: (exception
+#: types, the innermost auvtune file of the traceback, what happens). Empty: the crashes this
+#: fuzzer found (reference.waypoints and from_csv, --substeps past int64) are fixed.
+KNOWN: list[tuple[tuple[str, ...], str, str]] = []
 
 
 def _known(exc: BaseException) -> str | None:
@@ -102,15 +77,15 @@ def _known(exc: BaseException) -> str | None:
     frames = traceback.extract_tb(exc.__traceback__)
     ours = [Path(f.filename).name for f in frames if "/auvtune/" in f.filename]
     innermost = ours[-1] if ours else None
-    for name, where, why in KNOWN:
-        if type(exc).__name__ == name and innermost == where:
+    for names, where, why in KNOWN:
+        if type(exc).__name__ in names and innermost == where:
             return why
     return None
 
 
-def outcome(run: Callable[[], int | None], timeout: float | None = None) -> Outcome:
-    """Run ``run`` (a reader, or a CLI call returning its exit code and raising nothing else
-    than the CLI does) and classify how it ended; ``timeout`` seconds at most (main thread)."""
+def outcome(run: Callable[[], object], timeout: float | None = None) -> Outcome:
+    """Run ``run`` (a reader, or a CLI call returning a :class:`CliResult`) and classify how
+    it ended; ``timeout`` seconds at most (SIGALRM: call it from the main thread)."""
     if timeout:
         previous = signal.signal(signal.SIGALRM, _alarm)
         signal.setitimer(signal.ITIMER_REAL, timeout)
@@ -137,11 +112,15 @@ def _alarm(signum, frame):
 
 @dataclasses.dataclass
 class CliResult:
+    """What a CLI run gave: its exit code, stdout and stderr."""
+
     code: int
     out: str
     err: str
 
     def outcome(self) -> Outcome:
+        """Exit 0: accepted; exit 2: refused (one of auvtune's lines or a click usage error);
+        a traceback or another exit code: crashed."""
         if "Traceback" in self.err:
             return Outcome("crashed", self.err)
         if self.code == 0:
@@ -353,6 +332,7 @@ def _vehicle(value, d):
 def _study(value, d):
     cfg = search.load_config(d / "study.toml")
     json.dumps(cfg.to_dict(), allow_nan=False)  # what a study's identity is hashed from
+    search.make_plan(cfg, 10_000, calibrate=False)  # the grid's arithmetic, nothing run
 
 
 def _scenario(value, d):
@@ -416,21 +396,42 @@ FILE_TARGETS = {
 
 # ------------------------------------------------------------------ command strategies
 #: Values no option should crash on (refused or, for some options, accepted).
-HOSTILE = ["nan", "inf", "-inf", "-1", "0", "-0", "1e308", "-1e308", "1e23", "x", "", "1,2"]
-#: The same for options whose value sets a number of samples or steps: without the values
-#: that only cost time or memory (1e308, 1e23 and 1e-320 crash, known, see KNOWN).
-HOSTILE_COUNT = ["nan", "inf", "-inf", "-1", "0", "-0", "x", "", "1.5", "1,2"]
+HOSTILE = [
+    "nan",
+    "inf",
+    "-inf",
+    "-1",
+    "0",
+    "-0",
+    "0.5",
+    "1.5",
+    "1e308",
+    "-1e308",
+    "1e23",
+    "1e-320",
+    "9223372036854775808",
+    "x",
+    "",
+    "1,2",
+]
+_HUGE = ("1e308", "-1e308", "1e23", "9223372036854775808")
+#: For --max-candidates: the bound that keeps every drawn grid small.
+HOSTILE_SMALL = [v for v in HOSTILE if v not in _HUGE]
 
 
 def values(*moderate, hostile=HOSTILE, floats=False) -> st.SearchStrategy[str]:
-    """An option's value: one of ``moderate`` (first: hypothesis draws the first branch most,
-    so that a run gets past the checks of its other options), a hostile one, or (``floats``)
-    any float."""
-    choices = [st.sampled_from([str(m) for m in moderate])] if moderate else []
-    choices.append(st.sampled_from(hostile))
-    if floats:
-        choices.append(st.floats().map(repr))
-    return st.one_of(*choices)
+    """An option's value: one of ``moderate`` (three times in four, so that a run often gets
+    past the checks of its other options), a hostile one, or (``floats``) any float."""
+    common = weighted([str(m) for m in moderate], hostile)
+    return st.one_of(common, st.floats().map(repr)) if floats else common
+
+
+def weighted(common, rare, odds: int = 3) -> st.SearchStrategy:
+    """One of ``common`` about ``odds`` times as often as one of ``rare``."""
+    if not common:
+        return st.sampled_from(rare)
+    repeat = max(1, round(odds * len(rare) / len(common)))
+    return st.sampled_from([*common * repeat, *rare])
 
 
 def number_list(n_max: int, sep: str = ",", valid=()) -> st.SearchStrategy[str]:
@@ -446,7 +447,7 @@ PATHS = ["@/out", "@/vehicle.toml/x", "@/missing/dir/x", "@", "@/vehicle.toml", 
 
 def paths(name: str) -> st.SearchStrategy[str]:
     """An output path in the scratch directory ``@``, or a bad one."""
-    return st.sampled_from([f"@/{name}", *PATHS])
+    return weighted([f"@/{name}"], PATHS)
 
 
 @st.composite
@@ -469,29 +470,29 @@ def command(draw, head, options, always=()) -> list[str]:
     return argv
 
 
-SUBSYSTEMS = st.sampled_from(["surge", "heading", "diving", "roll", ""])
+SUBSYSTEMS = weighted(["surge", "heading", "diving"], ["roll", ""])
 #: Table 2's optimum of each subsystem (most often) or random parameters.
 DESIGNS = st.one_of(
     st.sampled_from(
         [
             ["surge", "--params=2,40"],
             ["heading", "--params=-0,-39,-40"],
-            ["diving", "--params=-10,-0,-0.00001,-1"],
+            ["diving", "--params=0,-1,-2,-3"],
         ]
     ),
     st.tuples(SUBSYSTEMS, SIMULATE_PARAMS).map(list),
 )
-VEHICLES = st.sampled_from(["@/vehicle.toml"] * 3 + ["@/missing.toml", "@/log.csv", "@"])
+VEHICLES = weighted(["@/vehicle.toml"], ["@/missing.toml", "@/log.csv", "@"])
 SIMULATE = {
     "--signal": st.sampled_from(["schedule", "step", "ramp", "parabolic", "sinusoid", "chirp"]),
     "--smooth": None,
     "--omega-o": values(0.5, 2, 10, floats=True),
     "--eta": values(0.5, 1, 5, floats=True),
     "--phi": values(0.1, 1, floats=True),
-    "--dt": values(0.01, 0.02, 0.1, 1, hostile=HOSTILE_COUNT),
-    "--substeps": values(1, 2, 4, hostile=HOSTILE_COUNT),
+    "--dt": values(0.01, 0.02, 0.1, 1),
+    "--substeps": values(1, 2, 4),
     "--method": st.sampled_from(["rk4", "euler", "rk45"]),
-    "--duration": values(1, 5, 10, 30, hostile=HOSTILE_COUNT),
+    "--duration": values(1, 5, 10, 30),
     "--desired": st.sampled_from(["paper", "feasible", "best"]),
     "--vehicle": VEHICLES,
     "--thrusters": st.sampled_from(["ideal", "t200", "@/thrusters.toml", "@/missing.toml", "x"]),
@@ -500,7 +501,7 @@ SIMULATE = {
     "--json": None,
 }
 TUNE = {
-    "--accuracy": values(5, 10, 20, 40, hostile=HOSTILE_COUNT),
+    "--accuracy": values(5, 10, 20, 40),
     "--range": number_list(3, sep=":", valid=["0:-40", "0:40", "0:-10"]),
     "--enumerate": st.sampled_from(["combinations", "product", "multiset", "all"]),
     "--constraint": st.sampled_from(["zero", "none", "x"]),
@@ -508,44 +509,42 @@ TUNE = {
     "--smooth": None,
     "--raw": None,
     "--signal": SIMULATE["--signal"],
-    "--duration": values(1, 5, 30, hostile=HOSTILE_COUNT),
+    "--duration": values(1, 5, 30),
     "--omega-o": SIMULATE["--omega-o"],
     "--eta": SIMULATE["--eta"],
     "--phi": SIMULATE["--phi"],
     "--desired": SIMULATE["--desired"],
-    "--dt": values(0.01, 0.05, 0.1, hostile=HOSTILE_COUNT),
+    "--dt": values(0.01, 0.05, 0.1),
     "--vehicle": VEHICLES,
-    "--refine": values(20, 40, 5, hostile=HOSTILE_COUNT),
+    "--refine": values(20, 40, 5),
     "--no-refine": None,
-    "--keep": values(1, 3, hostile=HOSTILE_COUNT),
-    "--moves": values(0, 1, 3, hostile=HOSTILE_COUNT),
+    "--keep": values(1, 3),
+    "--moves": values(0, 1, 3),
     "--study-file": st.sampled_from(["@/study.toml", "@/missing.toml", "@/vehicle.toml"]),
     "--study": st.sampled_from(["a", "surge-0", "", "x" * 300, "\u00e9t\u00e9"]),
     "--executor": st.sampled_from(["local", "dask", "x"]),
-    "--chunk-size": values(1, 7, 1000, hostile=HOSTILE_COUNT),
+    "--chunk-size": values(1, 7, 1000),
     "--grid": st.sampled_from(["eta=0.5:1:0.5", "h_h1=0:-10:10", "x=1:2:1", "eta=1"]),
-    "--db": st.sampled_from(["@/t.db"] * 4 + ["@/s.db", "@/vehicle.toml", "@/missing/t.db", "@"]),
+    "--db": weighted(["@/t.db"], ["@/s.db", "@/vehicle.toml", "@/missing/t.db", "@"]),
     "--json": None,
 }
 RESULTS = {
     "--study": st.sampled_from(["surge-x", "", "a"]),
-    "--top": values(1, 10, 1000000, hostile=HOSTILE + ["1e23"]),
-    "--level": values(0, 1, 99, hostile=HOSTILE + ["1e23"]),
+    "--top": values(1, 10, 1000000),
+    "--level": values(0, 1, 99),
     "--csv": paths("all.csv"),
     "--pareto": None,
     "--effort": st.sampled_from(["int_sq", "tv", "x"]),
     "--json": None,
 }
-MODELS = st.sampled_from(
-    ["surge"] * 6 + ["heave", "roll", "pitch", "yaw", "heading", "diving", "sway"]
-)
+MODELS = weighted(["surge"], ["heave", "roll", "pitch", "yaw", "heading", "diving", "sway"])
 EXPERIMENT = {
     "--vehicle": VEHICLES,
-    "--excitation": st.sampled_from(["prbs", "step", "multisine", "chirp", "x"]),
-    "--duration": values(1, 2, 5, hostile=HOSTILE_COUNT),
-    "--rate": values(10, 50, 100, hostile=HOSTILE_COUNT),
+    "--excitation": weighted(["prbs", "steps", "multisine"], ["chirp", "x"]),
+    "--duration": values(1, 2, 5),
+    "--rate": values(10, 50, 100),
     "--noise": st.one_of(values(0, 0.01, 1), st.sampled_from(["realistic", "u=0.1", "u=x"])),
-    "--seed": values(0, 1, 2**32, hostile=HOSTILE + ["1e23"]),
+    "--seed": values(0, 1, 2**32),
     "--inputs": st.sampled_from(["forces", "thrusts", "pwm", "x"]),
     "--amplitude": st.sampled_from(["X=5", "X=0", "X=nan", "X=1e308", "Z=5", "X", "=5"]),
     "--json": None,
@@ -557,13 +556,13 @@ IDENTIFY = {
     "--bound": st.sampled_from(["X_u=-10:0", "X_u=0:-10", "X_u=nan:1", "X_u=:", "X_u"]),
     "--initial": st.sampled_from(["X_u=-5", "X_u=0", "X_u=1e308", "X_udot=nan", "X_u=x"]),
     "--vehicle": VEHICLES,
-    "--horizon": values(1, 2, 5, hostile=HOSTILE_COUNT),
-    "--dt": values(0.02, 0.05, 0.1, hostile=HOSTILE_COUNT),
+    "--horizon": values(1, 2, 5),
+    "--dt": values(0.02, 0.05, 0.1),
     "--max-gap": values(0.1, 1, 10, floats=True),
     "--out": paths("id.toml"),
     "--json": None,
 }
-MAX_CANDIDATES = values(10, 100, 300, hostile=HOSTILE_COUNT)
+MAX_CANDIDATES = values(10, 100, 300, hostile=HOSTILE_SMALL)
 
 
 def _command(prefix):
@@ -593,7 +592,7 @@ COMMAND_TARGETS = {
     "identify": Target(
         "identify",
         command(
-            [st.sampled_from(["@/log.csv", "@/missing.csv", "@", "@/vehicle.toml", "@/log.csv"])],
+            [weighted(["@/log.csv"], ["@/missing.csv", "@", "@/vehicle.toml"])],
             {**IDENTIFY, "--model": MODELS},
             ["--model"],
         ),

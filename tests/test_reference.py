@@ -168,7 +168,7 @@ def test_waypoints_file(tmp_path):
     with pytest.raises(ValidationError, match="strictly increasing"):
         R.waypoints(p)
     p.write_text("times = [1]\nvalues = [3.0]\nspeed = 2\n")
-    with pytest.raises(ValidationError, match="unknown key 'speed'"):
+    with pytest.raises(ValidationError, match="speed = 2: expected one of the known keys times"):
         R.waypoints(p)
     p.write_text("times = [1\n")
     with pytest.raises(ValidationError, match="malformed TOML"):
@@ -186,7 +186,7 @@ def test_csv_reference(tmp_path):
     )  # linear interpolation of a 0.1 s grid
     np.testing.assert_allclose(ref.d1[5:-5], np.cos(ref.t[5:-5]), atol=5e-2)
     p.write_text("t,value\n0,1\n1,nan\n")
-    with pytest.raises(ValidationError, match="row 3 .*expected finite numbers"):
+    with pytest.raises(ValidationError, match=r"ref.csv:3: value = nan: expected a finite number"):
         R.from_csv(p)
     p.write_text("time,value\n0,1\n")
     with pytest.raises(ValidationError, match="expected 't' and 'value'"):

@@ -26,8 +26,18 @@ from auvtune.scenarios import load_scenarios
 from auvtune.sysid.logs import load_experiment
 from auvtune.vehicle import default_vehicle
 
-#: Peak resident memory a refused command may reach (the interpreter, numpy, numba, scipy).
-PEAK_RSS_KB = 600_000
+#: Address space a refused command runs in: the interpreter, numpy, numba and scipy fit with
+#: room to spare, the arrays the unbounded commands asked for (7.5 to 224 GiB) do not, so an
+#: allocation before the refusal would end in a MemoryError traceback, not in the one line.
+#: (The child's peak RSS is no measure here: a child forked from a large test process starts
+#: with the parent's resident pages counted.)
+ADDRESS_SPACE = 6 * 2**30
+
+
+def _limit_address_space() -> None:
+    resource.setrlimit(resource.RLIMIT_AS, (ADDRESS_SPACE, ADDRESS_SPACE))
+
+
 SECONDS = 20.0  # generous for a loaded machine: a refusal itself takes about 2 s of imports
 
 
@@ -41,6 +51,7 @@ def run_cli(*args: str, env: dict | None = None) -> tuple[subprocess.CompletedPr
             stderr=err,
             stdin=subprocess.DEVNULL,
             env={**os.environ, **(env or {})},
+            preexec_fn=_limit_address_space,
         )
         # wait4 gives this child's own rusage (RUSAGE_CHILDREN is the largest child so far)
         _, status, usage = os.wait4(child.pid, 0)
@@ -57,7 +68,6 @@ def assert_refused(proc, peak_kb: int, seconds: float, *words: str) -> str:
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1, proc.stderr
     assert "Traceback" not in proc.stderr
-    assert peak_kb < PEAK_RSS_KB, peak_kb
     assert seconds < SECONDS, seconds
     for w in words:
         assert w in lines[0], lines[0]
@@ -110,6 +120,7 @@ PARAMS = "--params=-0,-39,-40"
     ],
     ids=["tune-duration", "simulate-dt", "simulate-duration", "simulate-tiny-dt", "experiment"],
 )
+@pytest.mark.slow
 def test_an_unbounded_command_is_refused(args, words, tmp_path):
     extra = ["--db", str(tmp_path / "s.db")] if args[0] == "tune" else []
     if args[0] == "experiment":
@@ -120,11 +131,13 @@ def test_an_unbounded_command_is_refused(args, words, tmp_path):
     assert not (tmp_path / "e.csv").exists()
 
 
+@pytest.mark.slow
 def test_identify_with_a_tiny_dt_is_refused(yaw_log):
     proc, peak, secs = run_cli("identify", "--model", "yaw", str(yaw_log), "--dt", "1e-9")
     assert_refused(proc, peak, secs, "--dt = 1e-09", "AUVTUNE_MAX_SAMPLES", "a dt of at least")
 
 
+@pytest.mark.slow
 def test_a_scenario_file_with_too_many_samples_is_refused(tmp_path):
     text = (Path(resources.__file__).parent / "data/scenarios/realistic.toml").read_text()
     path = tmp_path / "big.toml"
@@ -138,6 +151,7 @@ def test_a_scenario_file_with_too_many_samples_is_refused(tmp_path):
         assert_refused(proc, peak, secs, "uncertainty.samples = 100000000")
 
 
+@pytest.mark.slow
 def test_the_memory_limit_follows_the_environment():
     proc, peak, secs = run_cli(
         "simulate", "heading", PARAMS, env={resources.ENV_MAX_MEMORY: "500KiB"}

@@ -75,6 +75,7 @@ def test_scenarios_show(capsys):
     assert len(d["table"]) == 32 and d["table"][5]["disturbance"] == "head current"
 
 
+@pytest.mark.slow
 def test_report_robust_section_quick(tmp_path):
     """The report's sweep over 32 scenarios (quick grid): its figures agree with the stored study
     and the robust optimum is at least as good as every other candidate of the grid, the paper's

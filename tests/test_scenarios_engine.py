@@ -265,6 +265,7 @@ def lex_alloc(tau_c, thr):
     return np.clip(D @ x, lo, hi)
 
 
+@pytest.mark.slow
 def test_combined_vehicle_with_everything_on_vs_reference(accuracy):
     dur, dt = 6.0, 0.01
     K1 = int(round(dur / dt)) + 1
@@ -359,6 +360,7 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
     )
 
 
+@pytest.mark.slow
 def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     """numba's first process compiles the kernels, later ones load them from its cache: both
     must give the same figures to the last bit, even for a candidate chattering at its thrust

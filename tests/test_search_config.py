@@ -218,7 +218,11 @@ def test_a_range_too_fine_to_index_is_refused():
             "controller = {'eta': 1.0}",
             "no [controller] table for surge",
         ),
-        (HEADING + "[engine]\nsubsteps = 1.5\n", "engine.substeps = 1.5", "an integer >= 1"),
+        (
+            HEADING + "[engine]\nsubsteps = 1.5\n",
+            "engine.substeps = 1.5",
+            "an integer in [1, 10000]",
+        ),
         (HEADING + '[engine]\nmethod = "RK4"\n', "engine.method = 'RK4'", "one of 'rk4'"),
         (HEADING + "[engine]\ndt = 0.0\n", "engine.dt = 0.0", "a positive finite number (s)"),
         (

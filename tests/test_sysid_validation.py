@@ -135,7 +135,7 @@ def test_max_gap_dt_and_min_samples_are_refused(tmp_path):
 def test_a_grid_interval_with_too_few_samples_is_refused(tmp_path):
     """A 30 s log on a 50 s grid: fewer than the minimum samples, an option error."""
     f = _log(tmp_path, _rows(31, dt=1.0))
-    msg = refused(lambda: sysid.load_experiment(f, dt=50), "dt", "50", "between 20 (min_samples)")
+    msg = refused(lambda: sysid.load_experiment(f, dt=50), "dt", "50", "at least 20 (min_samples)")
     assert "over the 30 s the files share" in msg
     with pytest.raises(ValidationError) as info:
         sysid.load_experiment(f, dt=50)
@@ -359,7 +359,7 @@ def test_cli_refusals_are_one_line(tmp_path, capsys, log_30s):
     code, _, err = run(["identify", log_30s, "--model", "surge", "--max-gap", "-5"], capsys)
     one_line_error(code, err, "max-gap = -5.0: expected", "a finite number > 0 (s)")
     code, _, err = run(["identify", log_30s, "--model", "surge", "--dt", "50"], capsys)
-    one_line_error(code, err, "dt = 50.0: expected between 20 (min_samples)")
+    one_line_error(code, err, "dt = 50.0: expected at least 20 (min_samples)")
 
 
 # ------------------------------------------------------------------ random options

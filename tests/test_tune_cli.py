@@ -106,6 +106,7 @@ def test_results_errors(capsys, tmp_path):
     one_line_error(code, err, "--study = 'nope'", "expected one of surge-")
 
 
+@pytest.mark.slow
 def test_installed_command_exit_code_and_no_traceback(tmp_path):
     r = subprocess.run(
         [

@@ -49,7 +49,7 @@ from ._version import __version__
 from .allocation import allocation_matrix
 from .control import DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
-from .engine import METHODS, Settings
+from .engine import METHODS, SETTINGS_FIELDS, Settings
 from .environment import Environment
 from .errors import AuvtuneError, DesignError, ValidationError
 from .kernels import N_CREC
@@ -57,6 +57,7 @@ from .plots import plot_response
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
 from .simulation import simulate as simulate_one
+from .store import check_database_path
 from .thrusters import load_model
 from .validation import Integer, ListOf, Options, Real, check, describe, invalid
 from .vehicle import SCHEMA, default_vehicle, load_vehicle
@@ -78,7 +79,7 @@ SUBSYSTEM = Options(*SUBSYSTEMS)
 OPTIONS = {
     "--dt": Real(lo=0, closed="neither", unit="s"),
     "--duration": Real(lo=0, closed="neither", unit="s"),
-    "--substeps": Integer(lo=1),
+    "--substeps": SETTINGS_FIELDS["substeps"],
     "--omega-o": Real(lo=0, closed="neither", unit="rad/s"),
     "--eta": Real(lo=0),
     "--phi": Real(lo=0, closed="neither"),
@@ -118,6 +119,8 @@ LIBRARY_FIELDS = {
     "controller.eta": "--eta",
     "controller.phi": "--phi",
     "engine.dt": "--dt",
+    "engine.substeps": "--substeps",
+    "substeps": "--substeps",
     "eta": "--eta",
     "phi": "--phi",
     "dt": "--dt",
@@ -418,7 +421,7 @@ def _say_err(text: str) -> None:
 def _write_csv(path, header, rows) -> int:
     """Write a CSV file (one header row); return the number of data rows."""
     n = 0
-    with open(path, "w", newline="") as fh:
+    with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(header)
         for row in rows:
@@ -1177,6 +1180,7 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
     plan)."""
     db = run.db
     try:
+        check_database_path(db, create=True)
         search.check_study_name(cfg, db, run.study_name)
         limit = search.DEFAULT_MAX_CANDIDATES if run.max_candidates is None else run.max_candidates
         plan = search.make_plan(cfg, limit, chunk_size=run.chunk_size)

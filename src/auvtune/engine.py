@@ -30,10 +30,22 @@ from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
 from .thrusters import N_THRUSTERS, ThrusterModel, default_model
-from .validation import InstanceOf, check, invalid
+from .validation import InstanceOf, Integer, Options, Real, check, invalid
 from .vehicle import Vehicle
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
+
+
+#: What each engine setting may be (:class:`Settings`, a study file's ``[engine]`` table).
+SETTINGS_FIELDS = {
+    "dt": Real(lo=0.0, closed="neither", unit="s", desc="a positive finite number (s)"),
+    # more substeps than this would not change a figure beyond rounding, only the run time
+    "substeps": Integer(lo=1, hi=10_000),
+    "method": Options(*METHODS),
+    "bound": Real(lo=0.0, closed="neither", desc="a positive finite number"),
+    "epsilon": Real(lo=0.0, hi=1.0, closed="left"),
+    "desired": Options("paper", "feasible"),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,18 +75,11 @@ class Settings:
     desired: str = "paper"
 
     def __post_init__(self):
-        if not (np.isfinite(self.dt) and self.dt > 0):
-            raise ValidationError(f"dt = {self.dt!r}: expected a positive number of seconds")
-        if not (isinstance(self.substeps, (int, np.integer)) and self.substeps >= 1):
-            raise ValidationError(f"substeps = {self.substeps!r}: expected an integer >= 1")
-        if self.method not in METHODS:
-            raise ValidationError(
-                f"method = {self.method!r}: expected one of {', '.join(METHODS)}"
-            )
-        if self.desired not in ("paper", "feasible"):
-            raise ValidationError(f"desired = {self.desired!r}: expected paper or feasible")
-        if not (0 <= self.epsilon < 1):
-            raise ValidationError(f"epsilon = {self.epsilon!r}: expected a fraction in [0, 1)")
+        for name, constraint in SETTINGS_FIELDS.items():
+            value = check(name, getattr(self, name), constraint)
+            # numbers stay as written (a study's identity hashes them); the kernels need an int
+            if name == "substeps":
+                object.__setattr__(self, name, value)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)

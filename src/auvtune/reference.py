@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import io
 import math
 import sys
 from pathlib import Path
@@ -30,8 +31,9 @@ import numpy as np
 from scipy.linalg import expm
 
 from .errors import ValidationError
-from .files import read_toml
+from .files import read_text, read_toml
 from .resources import grid_alternative, preflight
+from .validation import Array, Real, String, check, check_fields, invalid, sourced
 from .vehicle import Vehicle
 
 SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
@@ -242,6 +244,16 @@ def smoothed(ref: Reference, omega_o: float = 2.0, zeta_o: float = 1.0) -> Refer
     return Reference(ref.name, dt, x[:, 0].copy(), x[:, 1].copy(), x2, True, w, z)
 
 
+#: The keys of a waypoint file (:func:`waypoints`).
+WAYPOINT_FIELDS = {
+    "times": Array(min_size=0, unit="s"),
+    "values": Array(),
+    "duration": Real(lo=0, closed="neither", unit="s"),
+    "initial": Real(),
+    "name": String(nonempty=True),
+}
+
+
 def waypoints(path: str | Path, dt: float = DEFAULT_DT) -> Reference:
     """Load a piecewise schedule of waypoints from TOML.
 
@@ -253,61 +265,70 @@ def waypoints(path: str | Path, dt: float = DEFAULT_DT) -> Reference:
         initial = 0             # optional, value at t = 0
     """
     p = Path(path)
-    data = read_toml(p, "waypoint file")
-    for key in data:
-        if key not in ("times", "values", "duration", "initial", "name"):
-            raise ValidationError(
-                f"{p}: unknown key '{key}': expected times, values, duration, initial, name"
-            )
-    for key in ("times", "values"):
-        if key not in data or not isinstance(data[key], list):
-            raise ValidationError(f"{p}: {key} = {data.get(key)!r}: expected a list of numbers")
-    duration = float(data.get("duration", data["times"][-1] if data["times"] else 0))
-    return piecewise(
-        data["times"],
-        data["values"],
-        duration,
-        dt,
-        name=data.get("name", p.stem),
-        initial=float(data.get("initial", 0.0)),
+    d = check_fields(
+        read_toml(p, "waypoint file"),
+        WAYPOINT_FIELDS,
+        source=str(p),
+        required=("times", "values"),
     )
+    times = d["times"]
+    duration = d.get("duration", float(times[-1]) if len(times) else 0.0)
+    with sourced(str(p)):
+        return piecewise(
+            times.tolist(),
+            d["values"].tolist(),
+            duration,
+            dt,
+            name=d.get("name", p.stem),
+            initial=d.get("initial", 0.0),
+        )
 
 
 def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") -> Reference:
     """Sampled reference from CSV columns ``t`` and ``value``, linearly interpolated onto the grid.
 
-    Derivatives are taken by finite differences of the interpolated signal.
+    Derivatives are taken by finite differences of the interpolated signal. The file is
+    read as UTF-8 (:func:`auvtune.files.read_text`: a byte-order mark is accepted).
     """
     p = Path(path)
-    try:
-        with p.open(newline="") as fh:
-            rows = list(csv.DictReader(fh))
-    except FileNotFoundError:
-        raise ValidationError(
-            f"reference file '{p}': not found: expected an existing CSV file"
-        ) from None
-    if not rows or "t" not in rows[0] or column not in rows[0]:
-        raise ValidationError(
-            f"{p}: columns = {list(rows[0]) if rows else []}: expected 't' and '{column}'"
-        )
-    try:
-        t = np.array([float(r["t"]) for r in rows])
-        y = np.array([float(r[column]) for r in rows])
-    except ValueError as exc:
-        raise ValidationError(f"{p}: {exc}: expected numbers") from None
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(y))):
-        bad = int(np.flatnonzero(~(np.isfinite(t) & np.isfinite(y)))[0])
-        raise ValidationError(f"{p}: row {bad + 2} = {rows[bad]!r}: expected finite numbers")
+    text = read_text(p, "reference file", "an existing CSV file")
+    rows = list(csv.reader(io.StringIO(text, newline="")))
+    rows = [r for r in rows if any(c.strip() for c in r)]
+    header = [c.strip() for c in rows[0]] if rows else []
+    if "t" not in header or column not in header:
+        raise invalid("columns", header, f"'t' and '{column}'", source=str(p))
+    it, iy = header.index("t"), header.index(column)
+    t, y = np.empty(len(rows) - 1), np.empty(len(rows) - 1)
+    for n, r in enumerate(rows[1:]):
+        line = f"{p}:{n + 2}"
+        if len(r) != len(header):
+            raise invalid("row", r, f"{len(header)} cells ({', '.join(header)})", source=line)
+        t[n] = check("t", _number(r[it]), _CSV_NUMBER, source=line)
+        y[n] = check(column, _number(r[iy]), _CSV_NUMBER, source=line)
+    if len(t) < 2:
+        raise invalid("rows", len(t), "at least 2 samples", source=str(p))
     if np.any(np.diff(t) <= 0):
         bad = int(np.flatnonzero(np.diff(t) <= 0)[0])
-        raise ValidationError(
-            f"{p}: column 't' row {bad + 3} = {t[bad + 1]}: expected strictly increasing times"
+        raise invalid(
+            f"t[row {bad + 3}]", float(t[bad + 1]), "strictly increasing times", source=str(p)
         )
     grid = _grid(t[-1] - t[0], dt) + t[0]
     v = np.interp(grid, t, y)
     d1 = np.gradient(v, dt)
     d2 = np.gradient(d1, dt)
     return Reference(p.stem, dt, v, d1, d2)
+
+
+#: A number read from a CSV cell.
+_CSV_NUMBER = Real(desc="a finite number")
+
+
+def _number(cell: str):
+    """A CSV cell as a float when it reads as one, else the text itself (refused by the check)."""
+    try:
+        return float(cell)
+    except ValueError:
+        return cell.strip()
 
 
 def desired_state(

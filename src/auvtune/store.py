@@ -516,6 +516,33 @@ def _writable(path: Path) -> bool:
     return os.access(path, os.W_OK)
 
 
+def check_database_path(path: str | Path, create: bool = True) -> None:
+    """Refuse a database path that cannot serve, before anything is run or written.
+
+    A writer (``create``) needs an existing, writable file or a writable directory
+    to create it in; a reader needs the file. What the file holds is checked when
+    it is opened (:class:`SQLiteStore`).
+
+    Raises
+    ------
+    ValidationError
+        One line naming ``--db``, the path and what was expected.
+    """
+    if str(path) == ":memory:":
+        return
+    p = Path(path)
+    if not create and not p.exists():
+        raise invalid("--db", str(p), "an existing results database (not found)")
+    if p.exists() and p.is_dir():
+        raise invalid("--db", str(p), "a database file (this is a directory)")
+    if not p.parent.exists():
+        raise invalid("--db", str(p), f"a file in an existing directory ('{p.parent}' is not one)")
+    if create and p.exists() and not _writable(p):
+        raise invalid("--db", str(p), _SQLITE_REFUSALS["SQLITE_READONLY"])
+    if create and not p.exists() and not _writable(p.parent):
+        raise invalid("--db", str(p), f"a file in a writable directory ('{p.parent}' is not)")
+
+
 class SQLiteStore(Store):
     """One SQLite file (stdlib ``sqlite3``), WAL mode.
 
@@ -547,18 +574,7 @@ class SQLiteStore(Store):
         self.path = str(path)
         self.where = self.path
         self._lock = threading.RLock()
-        if self.path != ":memory:":
-            p = Path(self.path)
-            if not create and not p.exists():
-                raise invalid("--db", str(p), "an existing results database (not found)")
-            if p.exists() and p.is_dir():
-                raise invalid("--db", str(p), "a database file (this is a directory)")
-            if not p.parent.exists():
-                raise invalid(
-                    "--db", str(p), f"a file in an existing directory ('{p.parent}' is not one)"
-                )
-            if create and p.exists() and not _writable(p):
-                raise invalid("--db", str(p), _SQLITE_REFUSALS["SQLITE_READONLY"])
+        check_database_path(self.path, create)
         self.con = None
         try:
             self.con = sqlite3.connect(

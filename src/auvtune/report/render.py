@@ -152,4 +152,4 @@ def jsonable(o):
 
 def write_json(path: Path, obj) -> None:
     """Write ``obj`` as indented strict JSON (see :func:`jsonable`)."""
-    Path(path).write_text(json.dumps(jsonable(obj), indent=2, allow_nan=False))
+    Path(path).write_text(json.dumps(jsonable(obj), indent=2, allow_nan=False), encoding="utf-8")

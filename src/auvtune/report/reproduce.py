@@ -207,7 +207,8 @@ def reproduce(
     view = dict(res)
     view["table3"] = t3
     sections = build_sections(view, {"fig2": fig2_path})
-    (out / "report.md").write_text(render_markdown(TITLE, sections))
-    (out / "report.html").write_text(render_html(TITLE, sections))
+    # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
+    (out / "report.md").write_text(render_markdown(TITLE, sections), encoding="utf-8")
+    (out / "report.html").write_text(render_html(TITLE, sections), encoding="utf-8")
     write_json(out / "results.json", res)
     return res

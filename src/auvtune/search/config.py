@@ -29,7 +29,7 @@ from .._version import __version__
 from ..allocation import allocation_matrix
 from ..control import DEFAULT_ETA, DEFAULT_PHI
 from ..dynamics import FORCE_AXIS
-from ..engine import METHODS, Settings
+from ..engine import SETTINGS_FIELDS, Settings
 from ..errors import ValidationError
 from ..files import packaged_toml, read_toml
 from ..scenarios import RobustSpec
@@ -100,13 +100,14 @@ GRID_FIELDS = {
     "search": Table(),  # eta, phi, omega_o -> [START, STOP, STEP]
 }
 #: ``[refine]``: coarse-to-fine refinement (:class:`RefineSpec`). The bounds keep the
-#: pre-flight's arithmetic finite: no level can divide the step by more than 1000.
+#: pre-flight's arithmetic finite: no level can divide the step by more than 1000, keep
+#: more cells than a grid may have candidates, or re-centre more than 1000 times.
 REFINE_FIELDS = {
     "coarse": STEP,
     "factor": Integer(lo=2, hi=1000),
-    "keep": Integer(lo=1),
+    "keep": Integer(lo=1, hi=1_000_000, desc="an integer >= 1, at most 1,000,000"),
     "halfwidth": Real(lo=0.0, hi=1e6, closed="right", unit="previous steps"),
-    "moves": Integer(lo=0),
+    "moves": Integer(lo=0, hi=1000, desc="an integer >= 0, at most 1,000"),
     "verify": Boolean(),
 }
 #: ``[reference]``: step 3 (:class:`ReferenceSpec`).
@@ -122,14 +123,7 @@ OBJECTIVE_FIELDS = {"error": Options(*ERRORS, desc="sum or integral")}
 #: ``[controller]``: the sliding-mode switching gain and boundary layer (not for surge).
 CONTROLLER_FIELDS = {"eta": Real(lo=0.0), "phi": _positive()}
 #: ``[engine]``: the :class:`~auvtune.engine.Settings` recorded with the study.
-ENGINE_FIELDS = {
-    "dt": _positive("s"),
-    "substeps": Integer(lo=1),
-    "method": Options(*METHODS),
-    "bound": _positive(),
-    "epsilon": Real(lo=0.0, hi=1.0, closed="left"),
-    "desired": Options("paper", "feasible"),
-}
+ENGINE_FIELDS = SETTINGS_FIELDS
 #: ``[table2]``: the paper's figures for the row, printed next to the study's.
 TABLE2_FIELDS = {
     "error": Real(lo=0.0),
