@@ -175,8 +175,8 @@ def test_an_output_file_that_is_a_directory(capsys, tmp_path, monkeypatch):
     [
         (SIM + ["--dt", "0"], "--dt = 0.0: expected a finite number > 0 (s)"),
         (SIM + ["--dt", "inf"], "--dt = inf: expected a finite number > 0 (s)"),
-        (SIM + ["--substeps", "0"], "--substeps = 0: expected an integer >= 1"),
-        (SIM + ["--substeps", "2.5"], "--substeps = 2.5: expected an integer >= 1"),
+        (SIM + ["--substeps", "0"], "--substeps = 0: expected an integer in [1, 10000]"),
+        (SIM + ["--substeps", "2.5"], "--substeps = 2.5: expected an integer in [1, 10000]"),
         (
             SIM + ["--smooth", "--omega-o", "-1"],
             "--omega-o = -1.0: expected a finite number > 0 (rad/s)",
