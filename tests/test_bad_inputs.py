@@ -32,10 +32,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 from cli_helpers import one_line_error, run
+from input_files import valid_files
 
 from auvtune import reference, search, sysid
 from auvtune.errors import AuvtuneError
-from auvtune.files import packaged_text
 from auvtune.scenarios import load_scenarios
 from auvtune.sysid.models import load_models
 
@@ -52,22 +52,7 @@ def base(tmp_path_factory) -> dict[str, bytes]:
     log = tmp_path_factory.mktemp("log") / "log.csv"
     exp = sysid.experiment("surge", duration=10.0, seed=0)
     sysid.write_log(log, exp, forces=("X",), comments=["synthetic surge log"])
-    t200 = packaged_text("scenarios/t200.toml")
-    return {
-        "vehicle.toml": packaged_text("bluerov_paper.toml").encode(),
-        "study.toml": packaged_text("studies/heading.toml").encode(),
-        "scenarios.toml": packaged_text("scenarios/realistic.toml").encode(),
-        "thrusters.toml": t200.encode(),
-        "curved.toml": t200.replace('curve = "t200_16v"', 'curve = "curve.csv"').encode(),
-        "curve.csv": packaged_text("t200_16v.csv").encode(),
-        "tloss.toml": b'[[disturbances]]\nname = "table"\n'
-        b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
-        "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",
-        "log.csv": log.read_bytes(),
-        "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n",
-        "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
-        "models.toml": packaged_text("sysid_models.toml").encode(),
-    }
+    return valid_files(log.read_bytes())
 
 
 @pytest.fixture(scope="module")

@@ -39,12 +39,12 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from input_files import valid_files
 
 from auvtune import reference, search
 from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
 from auvtune.errors import AuvtuneError
-from auvtune.files import packaged_text
 from auvtune.scenarios import load_scenarios
 from auvtune.sysid.models import load_models
 from auvtune.thrusters import load_curve, load_model
@@ -158,23 +158,9 @@ def _synthetic_log() -> bytes:
 
 def _seeds() -> dict[str, bytes]:
     """File name -> a valid file of each type (the companions every run can find)."""
-    t200 = packaged_text("scenarios/t200.toml")
-    return {
-        "vehicle.toml": packaged_text("bluerov_paper.toml").encode(),
-        "study.toml": packaged_text("studies/heading.toml").encode(),
-        "scenarios.toml": packaged_text("scenarios/realistic.toml").encode(),
-        "thrusters.toml": t200.encode(),
-        "curved.toml": t200.replace('curve = "t200_16v"', 'curve = "curve.csv"').encode(),
-        "curve.csv": packaged_text("t200_16v.csv").encode(),
-        "tloss.toml": b'[[disturbances]]\nname = "table"\n'
-        b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
-        "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",
-        "log.csv": _synthetic_log(),
-        "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n"
-        b'name = "w"\n',
-        "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
-        "models.toml": packaged_text("sysid_models.toml").encode(),
-    }
+    files = valid_files(_synthetic_log())
+    files["waypoints.toml"] += b'name = "w"\n'
+    return files
 
 
 SEEDS = _seeds()
