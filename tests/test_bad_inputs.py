@@ -236,7 +236,7 @@ NOT_PARSED = [
         "expected a finite number",
     ),
     ("waypoint", b"times = [6, 12\n", "waypoints.toml: TOML = ", "expected valid TOML"),
-    ("model", b"[surge\n", "model file = 'models.toml'", "expected valid TOML"),
+    ("model", b"[surge\n", "models.toml: TOML = ", "expected valid TOML"),
 ]
 
 
@@ -539,7 +539,7 @@ OPTION_VALUES = [
     (
         "experiment --duration 1e9 (MemoryError)",
         ["experiment", "--model", "surge", "--duration", "1e9", "--out", "log2.csv"],
-        ["--duration = 1000000000.0: expected between"],
+        ["--duration = 1000000000.0: expected at most 10,000,000 samples per signal"],
     ),
 ]
 

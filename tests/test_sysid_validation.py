@@ -340,7 +340,11 @@ def test_a_model_file_that_is_not_utf8_or_not_toml(tmp_path):
     msg = refused(lambda: load_models(f), "byte 5", "b'\\xe8'", "UTF-8 text")
     assert msg.startswith(f"{f}:1: ")
     f.write_text("[surge\n", encoding="utf-8")
-    refused(lambda: load_models(f), "model file", repr(str(f)), "valid TOML (")
+    with pytest.raises(ValidationError) as info:
+        load_models(f)
+    msg = str(info.value)  # tomllib's reason, with its line and column, as the value
+    assert msg.startswith(f'{f}: TOML = "Expected \']\' at the end of a table declaration (at')
+    assert msg.endswith(": expected valid TOML (malformed TOML)") and "\n" not in msg
 
 
 # ------------------------------------------------------------------ from the command line

@@ -467,7 +467,7 @@ SHARED_OPTIONS = {
         "--vehicle",
         "vehicle_file",
         default=None,
-        type=click.Path(dir_okay=False),
+        type=click.Path(),
         help="Vehicle TOML file (default: the paper's BlueROV).",
     ),
     "--thrusters": _shared("--thrusters", default=None, help=f"{THRUSTERS_HELP}, else ideal)."),
@@ -542,7 +542,7 @@ SHARED_OPTIONS = {
         "--eta", default=None, type=Checked(NUMBER), help="SMC switching gain eta."
     ),
     "--study-file": _shared(
-        "--study-file", default=None, type=click.Path(dir_okay=False), help="TOML study file."
+        "--study-file", default=None, type=click.Path(), help="TOML study file."
     ),
     "--db": _shared(
         "--db", default="auvtune.db", show_default=True, help="Results database (SQLite file)."
@@ -617,7 +617,7 @@ def vehicle():
 
 
 @vehicle.command("show")
-@click.argument("file", required=False, type=click.Path(dir_okay=False))
+@click.argument("file", required=False, type=click.Path())
 @option("--json")
 def vehicle_show(file, as_json):
     """Print a vehicle's parameters and derived quantities (default: the paper's BlueROV)."""

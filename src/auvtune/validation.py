@@ -473,6 +473,9 @@ class Array(Constraint):
         Order of a 1-D array (``"increasing"``: strictly).
     unit : str
         Appended to the description.
+    copy : bool
+        Return a new array (the default), or the value itself when it already is a
+        float64 ndarray: for a large array that is checked, not kept.
 
     Booleans are refused, also inside a list (``[1.0, true]``).
     """
@@ -488,6 +491,7 @@ class Array(Constraint):
         monotonic=None,
         unit="",
         desc=None,
+        copy=True,
     ):
         _check_closed(closed)
         if monotonic not in (None, "increasing", "non-decreasing"):
@@ -497,6 +501,7 @@ class Array(Constraint):
         self.shape = tuple(None if n is None or n < 0 else int(n) for n in shape)
         self.element = Real(lo=lo, hi=hi, closed=closed, finite=finite, unit=unit)
         self.min_size, self.monotonic, self.desc = min_size, monotonic, desc
+        self.copy = bool(copy)
 
     def _coerce(self, value):
         if isinstance(value, (str, bytes, Mapping)) or _has_bool(value):
@@ -506,7 +511,7 @@ class Array(Constraint):
             return _REFUSED
         if any(n is not None and n != m for n, m in zip(self.shape, a.shape)):
             return _REFUSED
-        a = np.array(a, dtype=np.float64)
+        a = np.array(a, dtype=np.float64) if self.copy else np.asarray(a, dtype=np.float64)
         e = self.element
         if a.size < self.min_size or (e.finite and not np.all(np.isfinite(a))):
             return _REFUSED

@@ -33,10 +33,12 @@ import time
 import numpy as np
 from scipy.optimize import least_squares
 
+from .. import kernels as kn
 from ..dynamics import FULL_STATE
 from ..engine import Settings, simulate_open_loop, vehicle_rows
 from ..environment import Environment
 from ..errors import ValidationError
+from ..resources import max_memory, preflight, total_bytes
 from ..validation import (
     MISSING,
     Array,
@@ -63,6 +65,10 @@ METHODS = ("sim", "pem")
 INITIAL_STATES = ("estimate", "measured", "zero")
 #: Residual used for a candidate whose simulation diverged (rejects the step).
 _PENALTY = 1e6
+#: Most values the engine records in one call of a full-length simulation (8 bytes each).
+RECORD_BUDGET = 10_000_000
+#: Most one-step predictions in one engine call (the prediction-error method).
+PREDICTION_BLOCK = 131_072
 _FORWARD_STEP = 1e-7
 _CENTRAL_STEP = 1e-5
 
@@ -119,10 +125,9 @@ class _Problem:
         self.E = len(exps)
         self.K = np.array([e.samples - 1 for e in exps], np.int64)
         self.K1 = int(self.K.max()) + 1
-        self.tau = np.zeros((self.E, self.K1, 6))
-        idx = [FORCES.index(i) for i in model.inputs]
-        for e, ex in enumerate(exps):
-            self.tau[e, : ex.samples, idx] = ex.tau[:, idx].T
+        # the experiments' own arrays, not a copy: a window is copied per engine call
+        self.input_idx = [FORCES.index(i) for i in model.inputs]
+        self.tau = [ex.tau for ex in exps]
         self.outputs = model.outputs
         self.ny = len(self.outputs)
         self.out_idx = np.array([FULL_STATE.index(o) for o in self.outputs])
@@ -134,11 +139,8 @@ class _Problem:
         self.latent_idx = np.array(
             [FULL_STATE.index(s) for s in model.states if s not in self.outputs], np.int64
         )
-        self.Xmeas = []
-        for y in self.y:
-            X = np.zeros((y.shape[0], 12))
-            X[:, self.meas_idx] = y[:, self.meas_cols]
-            self.Xmeas.append(X)
+        #: The measured states at each experiment's first sample (the x0 of "measured").
+        self.x0_measured = [self.measured_states(e, 0, 1)[0] for e in range(self.E)]
         self.settings = Settings(dt=dt, substeps=substeps, bound=1e8)
         pooled = np.vstack(self.y)
         floor = np.array([1e-3 * REALISTIC_NOISE[o] for o in self.outputs])
@@ -158,20 +160,34 @@ class _Problem:
             ]
         )
 
-    def _run(self, rows, veh_idx, ref_idx, x0, k0, steps, record):
+    def measured_states(self, e: int, a: int, b: int) -> np.ndarray:
+        """Full states (b - a, 12) of samples ``a..b-1`` of experiment ``e``: the measured
+        ones from the log, the others zero."""
+        X = np.zeros((b - a, 12))
+        X[:, self.meas_idx] = self.y[e][a:b, self.meas_cols]
+        return X
+
+    def _run(self, rows, veh_idx, e, a, b, x0, k0, steps, record):
+        """One engine call on samples ``a..b-1`` of experiment ``e`` (``k0`` counts from ``a``).
+
+        Only that window of the inputs reaches the engine, whose per-call arrays grow with
+        the samples it is given: a long log is simulated a window at a time.
+        """
         work = int(np.sum(steps))
         self.n_calls += 1
         self.n_steps += work
         self.n_candidates += len(veh_idx)
+        tau = np.zeros((1, b - a, 6))
+        tau[0][:, self.input_idx] = self.tau[e][a:b, self.input_idx]  # the model's inputs only
         with engine_threads(work), np.errstate(all="ignore"):
             return simulate_open_loop(
                 self.base,
-                self.tau,
+                tau,
                 self.dt,
                 x0=x0,
                 k0=k0,
                 steps=steps,
-                ref_idx=ref_idx,
+                ref_idx=np.zeros(len(veh_idx), np.int64),
                 settings=self.settings,
                 record=record,
                 environment=Environment(vehicles=rows, veh_idx=veh_idx),
@@ -183,30 +199,49 @@ class _Problem:
         return x
 
     def simulate(self, rows, cand_set, cand_exp, cand_x0):
-        """Full-length simulations.
+        """Full-length simulations, a window of samples at a time.
+
+        The state at the end of a window starts the next one: the open loop has no
+        other state (no controller, sensor or thruster), so the result is the same
+        as one call over the whole experiment, with the engine's record bounded by
+        :data:`RECORD_BUDGET` values.
 
         Returns outputs (C, K1, ny), latent states (C, K1, nl) and ok flags (C,).
         """
+        cand_set = np.asarray(cand_set, np.int64)
+        cand_exp = np.asarray(cand_exp, np.int64)
+        cand_x0 = np.asarray(cand_x0, np.float64)
         C = len(cand_set)
         out = np.zeros((C, self.K1, self.ny))
         lat = np.zeros((C, self.K1, len(self.latent_idx)))
         ok = np.zeros(C, bool)
-        per = max(1, int(4e7 // (self.K1 * 20)))  # keep the engine's record under ~320 MB
-        for a in range(0, C, per):
-            b = min(C, a + per)
-            _, rec, status = self._run(
-                rows,
-                np.asarray(cand_set[a:b], np.int64),
-                np.asarray(cand_exp[a:b], np.int64),
-                np.asarray(cand_x0[a:b]),
-                np.zeros(b - a, np.int64),
-                self.K[np.asarray(cand_exp[a:b])],
-                b - a,
-            )
-            out[a:b] = rec[:, :, self.out_idx]
-            if len(self.latent_idx):
-                lat[a:b] = rec[:, :, self.latent_idx]
-            ok[a:b] = status == 0
+        for e in range(self.E):
+            K = int(self.K[e])
+            window = max(1, min(K, RECORD_BUDGET // kn.N_CREC // 4))
+            per = max(1, RECORD_BUDGET // ((window + 1) * kn.N_CREC))
+            mine = np.flatnonzero(cand_exp == e)
+            for g in range(0, len(mine), per):
+                cands = mine[g : g + per]
+                x = cand_x0[cands]
+                good = np.ones(len(cands), bool)
+                for a in range(0, K, window):
+                    b = min(K, a + window)
+                    x, rec, status = self._run(
+                        rows,
+                        cand_set[cands],
+                        e,
+                        a,
+                        b + 1,
+                        x,
+                        np.zeros(len(cands), np.int64),
+                        np.full(len(cands), b - a, np.int64),
+                        len(cands),
+                    )
+                    out[cands, a : b + 1] = rec[:, :, self.out_idx]
+                    if len(self.latent_idx):
+                        lat[cands, a : b + 1] = rec[:, :, self.latent_idx]
+                    good &= status == 0
+                ok[cands] = good
         return out, lat, ok
 
     def n_simulations(self) -> float:
@@ -246,7 +281,7 @@ class _SimResidual:
         elif self.x0_mode == "given":
             x0s = [self.p.x0_vector(e, self.x0_fixed[e]) for e in range(self.p.E)]
         elif self.x0_mode == "measured":
-            x0s = [self.p.Xmeas[e][0].copy() for e in range(self.p.E)]
+            x0s = [self.p.x0_measured[e].copy() for e in range(self.p.E)]
         else:
             x0s = [np.zeros(12) for _ in range(self.p.E)]
         return np.asarray(theta, float), x0s
@@ -371,7 +406,12 @@ class _PemResidual:
         self._cache = None
 
     def _predict(self, thetas):
-        """Residual vectors (S, m) and ok flags (S,) for parameter sets ``thetas``."""
+        """Residual vectors (S, m) and ok flags (S,) for parameter sets ``thetas``.
+
+        The predictions of all sets from a block of start samples share one engine
+        call, which sees only that block's inputs: the engine's arrays stay bounded
+        (:data:`PREDICTION_BLOCK` candidates) however long the log.
+        """
         p = self.p
         S = thetas.shape[0]
         rows = p.rows(thetas)
@@ -379,43 +419,40 @@ class _PemResidual:
         if len(p.latent_idx):
             cs = np.repeat(np.arange(S), p.E)
             ce = np.tile(np.arange(p.E), S)
-            cx = np.array([p.Xmeas[e][0] for e in ce])
+            cx = np.array([p.x0_measured[e] for e in ce])
             _, lat, okl = p.simulate(rows, cs, ce, cx)
         else:
             okl = np.ones(S * p.E, bool)
-        veh, ref, k0s, x0s = [], [], [], []
-        for s in range(S):
-            for e in range(p.E):
-                n = self.n0[e]
-                X = p.Xmeas[e][:n].copy()
-                if lat is not None:
-                    X[:, p.latent_idx] = lat[s * p.E + e, :n]
-                veh.append(np.full(n, s))
-                ref.append(np.full(n, e))
-                k0s.append(np.arange(n))
-                x0s.append(X)
-        veh = np.concatenate(veh)
-        ref = np.concatenate(ref)
-        k0 = np.concatenate(k0s)
-        x0 = np.concatenate(x0s)
-        xend, _, status = p._run(rows, veh, ref, x0, k0, np.full(veh.size, self.k, np.int64), 0)
-        pred = xend[:, p.out_idx]
         R = np.empty((S, self.m))
         ok = np.ones(S, bool)
-        pos = 0
-        for s in range(S):
-            for e in range(p.E):
-                n = self.n0[e]
-                sl = slice(pos, pos + n)
-                pos += n
-                bad = np.any(status[sl] != 0) or not okl[s * p.E + e]
-                if bad:
-                    ok[s] = False
-                    R[s, self.off[e] : self.off[e + 1]] = _PENALTY
-                    continue
-                R[s, self.off[e] : self.off[e + 1]] = (
-                    (p.y[e][self.k :] - pred[sl]) * self.w
-                ).ravel()
+        block = max(1, PREDICTION_BLOCK // S)
+        for e in range(p.E):
+            n = self.n0[e]
+            good = okl[np.arange(S) * p.E + e].copy()
+            for a in range(0, n, block):
+                b = min(n, a + block)
+                X = np.tile(p.measured_states(e, a, b), (S, 1))
+                if lat is not None:
+                    X[:, p.latent_idx] = lat[np.arange(S) * p.E + e, a:b].reshape(S * (b - a), -1)
+                xend, _, status = p._run(
+                    rows,
+                    np.repeat(np.arange(S), b - a),
+                    e,
+                    a,
+                    b + self.k,
+                    X,
+                    np.tile(np.arange(b - a), S),
+                    np.full(S * (b - a), self.k, np.int64),
+                    0,
+                )
+                good &= ~np.any(status.reshape(S, b - a) != 0, axis=1)
+                pred = xend[:, p.out_idx].reshape(S, b - a, p.ny)
+                lo = self.off[e] + a * p.ny
+                R[:, lo : lo + (b - a) * p.ny] = (
+                    (p.y[e][a + self.k : b + self.k] - pred) * self.w
+                ).reshape(S, -1)
+            R[~good, self.off[e] : self.off[e + 1]] = _PENALTY
+            ok &= good
         return R, ok
 
     def __call__(self, z):
@@ -450,6 +487,33 @@ class _PemResidual:
                 if ok[j]:
                     J[:, j] = (R[j] - base) / h[j]
         return J
+
+
+def _preflight(model: GreyBoxModel, free: list, exps: list) -> None:
+    """Refuse a fit whose arrays would exceed the memory limit (:mod:`auvtune.resources`).
+
+    A fit holds, beside the experiments, a few residual vectors and its Jacobian
+    (samples x outputs rows, one column per free parameter and estimated initial
+    state), which least_squares copies while it factorises; the engine's own
+    arrays are bounded per call (:data:`RECORD_BUDGET`, :data:`PREDICTION_BLOCK`).
+    """
+    samples = sum(e.samples for e in exps)
+    rows = samples * len(model.outputs)
+    columns = len(free) + len(exps) * len([s for s in model.states if s in model.outputs])
+    arrays = [
+        ("Jacobian and least_squares' copies of it", (5, rows, columns)),
+        ("residual vectors and simulated outputs", (2 * columns + 4, rows)),
+    ]
+    nbytes = total_bytes(arrays)
+    fit = int(samples * max_memory() / max(nbytes, 1))
+    preflight(
+        "experiments",
+        f"{samples:,} samples",
+        arrays,
+        counts=f"{samples:,} samples x {len(model.outputs)} outputs x {columns} free values",
+        alternative=f"at most {fit:,} samples in all: a coarser dt (every k-th sample) or "
+        "shorter logs",
+    )
 
 
 def _as_list(experiments) -> list:
@@ -538,6 +602,7 @@ class _GreyBoxEstimator:
                 raise invalid(
                     f"initial.{k}", init[k], f"within its bounds [{lo:g}, {hi:g}] (bounds.{k})"
                 )
+        _preflight(model, free, exps)
         base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
         prob = _Problem(model, base, free, exps, opts["substeps"])
         theta0 = np.array([init[p] for p in free])
@@ -602,7 +667,7 @@ class _GreyBoxEstimator:
         state estimated as MATLAB's compare does (unless ``x0`` is given)."""
         if x0 is None:
             fx = _SimResidual(prob, w, theta_fixed=np.asarray(theta, float))
-            z0 = np.concatenate([prob.Xmeas[e][0, prob.meas_idx] for e in range(prob.E)])
+            z0 = np.concatenate([prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
             if z0.size:
                 sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
                 res = least_squares(
@@ -696,7 +761,7 @@ class _GreyBoxEstimator:
         if not res.success:
             self.warnings_.append(f"least_squares stopped without converging: {res.message}")
         for name in self._model.inputs:
-            if not np.any(prob.tau[:, :, FORCES.index(name)]):
+            if not any(np.any(tau[:, FORCES.index(name)]) for tau in prob.tau):
                 self.warnings_.insert(
                     0,
                     f"input {name} is zero in every experiment: the axis it drives is "
@@ -865,7 +930,7 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         names = list(self._free)
         z0 = self._theta0.copy()
         if mode == "estimate" and nm:
-            z0 = np.concatenate([z0] + [prob.Xmeas[e][0, prob.meas_idx] for e in range(prob.E)])
+            z0 = np.concatenate([z0] + [prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
             names += [f"x0[{e + 1}].{s}" for e in range(prob.E) for s in prob.meas_names]
         elif mode == "estimate":
             mode = "zero"

@@ -15,9 +15,11 @@ import math
 
 import numpy as np
 
+from .. import kernels as kn
 from ..allocation import achieved
 from ..dynamics import FULL_STATE
 from ..engine import Settings, simulate_open_loop
+from ..resources import max_samples, preflight
 from ..thrusters import ThrustCurve, t200_16v
 from ..validation import (
     Boolean,
@@ -33,7 +35,7 @@ from ..validation import (
     invalid,
 )
 from ..vehicle import Vehicle, default_vehicle
-from .logs import FORCES, MAX_SAMPLES, MIN_SAMPLES, Experiment, pwm_commands
+from .logs import FORCES, MIN_SAMPLES, Experiment, pwm_commands
 from .models import AMPLITUDE, GreyBoxModel, _model_vehicle, get_model
 
 #: Stated realistic sensor noise (standard deviation, SI units): a DVL-class
@@ -245,14 +247,28 @@ def experiment(
     duration = float(m.excitation["duration"] if duration is None else duration)
     dt = 1.0 / rate
     intervals = duration * rate
-    K = int(round(intervals)) if intervals < MAX_SAMPLES else MAX_SAMPLES
-    if not MIN_SAMPLES <= K + 1 <= MAX_SAMPLES:
+    n = int(round(min(intervals, 1e300))) + 1  # a Python int: no overflow before the check
+    if n < MIN_SAMPLES:
         raise invalid(
             "duration",
             duration,
-            f"between {(MIN_SAMPLES - 1) / rate:g} and {(MAX_SAMPLES - 1) / rate:g} s at "
-            f"rate = {rate:g} Hz ({MIN_SAMPLES} to {MAX_SAMPLES} samples)",
+            f"at least {(MIN_SAMPLES - 1) / rate:g} s at rate = {rate:g} Hz ({MIN_SAMPLES} to "
+            f"{max_samples():,} samples)",
         )
+    preflight(
+        "duration",
+        duration,
+        [
+            ("simulation record", (n, kn.N_CREC)),
+            ("engine inputs", (n, kn.N_CREF)),
+            ("inputs", (3, n, 6)),
+            ("outputs", (2 * len(m.outputs) + 1, n)),
+        ],
+        samples=n,
+        counts=f"{duration:g} s at rate = {rate:g} Hz",
+        alternative=lambda fit: f"a duration of at most {(fit - 1) / rate:g} s at {rate:g} Hz",
+    )
+    K = n - 1
     t = np.arange(K + 1) * dt
     amps = dict(m.excitation["amplitude"])
     amps.update(

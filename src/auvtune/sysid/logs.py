@@ -43,9 +43,11 @@ its line, the column and the data row (counted from 1)::
 
 from __future__ import annotations
 
+import array
 import contextlib
 import csv
 import dataclasses
+import itertools
 import math
 import os
 from collections.abc import Iterator
@@ -177,15 +179,20 @@ class Experiment:
     def check(self) -> None:
         """Raise :class:`LogError` if the arrays are inconsistent."""
         with _log_data():
-            t = check("t", self.t, Array(min_size=2, monotonic="increasing"), source=self.source)
+            t = check(
+                "t",
+                self.t,
+                Array(min_size=2, monotonic="increasing", copy=False),
+                source=self.source,
+            )
             d = np.diff(t)
             if np.ptp(d) > 1e-6 * d[0]:
                 raise invalid("t", self.t, "a uniform grid (equal steps)", source=self.source)
             n = t.shape[0]
-            check("tau", self.tau, Array((n, 6)), source=self.source)
+            check("tau", self.tau, Array((n, 6), copy=False), source=self.source)
             check_fields(
                 self.outputs,
-                dict.fromkeys(OUTPUTS, Array((n,))),
+                dict.fromkeys(OUTPUTS, Array((n,), copy=False)),
                 source=self.source,
                 prefix="outputs.",
             )
@@ -263,12 +270,66 @@ def parse_map(specs) -> list[MapRule]:
 
 
 # ---------------------------------------------------------------- CSV reading
+#: Data rows converted to numbers at a time: bounds the Python objects a long log costs.
+_CHUNK_ROWS = 8192
+#: Grid points joined at a time (the temporaries of a long log's join stay a few MB).
+_GRID_BLOCK = 262144
+
+
+def _text_lines(text: str) -> Iterator[str]:
+    """The lines of ``text`` one at a time (``\\n``, ``\\r\\n`` or ``\\r`` ends one).
+
+    A generator, not ``splitlines``: a long log would otherwise exist twice, once as
+    a list of line strings.
+    """
+    if "\r" in text:
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
+    pos, n = 0, len(text)
+    while pos < n:
+        end = text.find("\n", pos)
+        if end < 0:
+            end = n
+        yield text[pos:end]
+        pos = end + 1
+
+
 @dataclasses.dataclass
+class _Cells:
+    """One column's values, converted; ``bad`` is its first cell that is no value of the
+    kind asked for (row index, cell text or value), or None."""
+
+    values: np.ndarray
+    bad: tuple[int, object] | None
+
+
 class _Table:
-    path: str
-    header: list
-    rows: list
-    lines: list  # file line number of each data row
+    """One CSV file of a log: its header at once, the columns a caller needs on request.
+
+    :func:`read_table` checks the header; :meth:`parse` reads the data rows once,
+    converting only the requested columns, a chunk of rows at a time, so that a
+    long log costs its text and one array per used column, not a Python string
+    per cell.
+
+    Attributes
+    ----------
+    path : str
+    header : list of str
+        The column names.
+    lines : ndarray of int64
+        The file line of each data row (after :meth:`parse`).
+    """
+
+    def __init__(self, path: str, header: list, text: str, skip: int):
+        self.path = path
+        self.header = header
+        self.lines = np.zeros(0, np.int64)
+        self._text = text
+        self._skip = skip
+        self._cells: dict[str, _Cells] = {}
+
+    @property
+    def n_rows(self) -> int:
+        return int(self.lines.shape[0])
 
     def cell_error(self, column: str, i: int, value, expected: str) -> LogError:
         """``FILE:LINE: COLUMN[row I] = VALUE: expected ...``; ``i`` counts data rows from 0."""
@@ -276,24 +337,143 @@ class _Table:
             f"{column}[row {i + 1}]", value, expected, source=f"{self.path}:{self.lines[i]}"
         )
 
+    def parse(self, kinds: dict[str, str]) -> None:
+        """Read the data rows, converting the columns ``kinds`` names (``"float"``, or
+        ``"int"`` for exact integer nanoseconds); the file's text is dropped after.
+
+        Raises
+        ------
+        LogError
+            A row with another number of fields than the header, or a row the CSV
+            parser cannot read.
+        """
+        text, self._text = self._text, None
+        if text is None:
+            raise RuntimeError("a table is parsed once")
+        cols = [c for c in kinds if c in self.header]
+        index = [self.header.index(c) for c in cols]
+        convert = [_ints if kinds[c] == "int" else _floats_of for c in cols]
+        parts: list[list] = [[] for _ in cols]
+        bad: list = [None] * len(cols)
+        lines, chunk = array.array("q"), []
+        width = len(self.header)
+
+        def flush():
+            offset = len(lines) - len(chunk)
+            for k, column in enumerate(zip(*chunk) if chunk else [()] * len(cols)):
+                values, first = convert[k](column)
+                parts[k].append(values)
+                if bad[k] is None and first is not None:
+                    bad[k] = (offset + first[0], first[1])
+            chunk.clear()
+
+        reader = csv.reader(itertools.islice(_text_lines(text), self._skip, None))
+        try:
+            next(reader)  # the header, checked by read_table
+            for row in reader:
+                line = reader.line_num + self._skip
+                if not row or (not row[0] or row[0].isspace()) and all(not c.strip() for c in row):
+                    continue
+                if len(row) != width:
+                    raise log_error(
+                        f"row {len(lines) + 1}",
+                        ",".join(row),
+                        f"{width} fields, one per header column (found {len(row)})",
+                        source=f"{self.path}:{line}",
+                    )
+                chunk.append([row[j] for j in index])
+                lines.append(line)
+                if len(chunk) == _CHUNK_ROWS:
+                    flush()
+        except csv.Error as exc:
+            raise log_error(
+                f"row {len(lines) + 1}",
+                str(exc),
+                "a CSV row (fields separated by commas, quotes closed)",
+                source=f"{self.path}:{reader.line_num + self._skip}",
+            ) from None
+        flush()
+        del text
+        self.lines = (
+            np.frombuffer(lines, dtype=np.int64).copy() if lines else np.zeros(0, np.int64)
+        )
+        for k, c in enumerate(cols):
+            dtype = np.int64 if kinds[c] == "int" else np.float64
+            values = np.concatenate(parts[k]) if parts[k] else np.zeros(0, dtype)
+            self._cells[c] = _Cells(values, bad[k])
+
+    def cells(self, column: str) -> _Cells:
+        """A column :meth:`parse` converted."""
+        return self._cells[column]
+
+    def release(self) -> None:
+        """Forget the converted columns (their arrays live on where they were taken)."""
+        self._cells.clear()
+
+
+def _floats_of(cells) -> tuple[np.ndarray, tuple[int, str] | None]:
+    """Numbers of a chunk of cells (NaN where a cell is none) and the first cell that is none."""
+    try:
+        return np.array(list(map(float, cells)), dtype=np.float64), None
+    except ValueError:
+        pass
+    out = np.empty(len(cells))
+    first = None
+    for i, s in enumerate(cells):
+        try:
+            out[i] = float(s)
+        except ValueError:
+            out[i] = np.nan
+            if first is None:
+                first = (i, s.strip())
+    return out, first
+
+
+def _ints(cells) -> tuple[np.ndarray, tuple[int, object] | None]:
+    """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and the
+    first such cell (its text, or its integer value when it is one outside int64)."""
+    try:
+        return np.array(list(map(int, cells)), dtype=np.int64), None
+    except (ValueError, OverflowError):
+        pass
+    out = np.zeros(len(cells), np.int64)
+    first = None
+    for i, s in enumerate(cells):
+        try:
+            x = int(s)
+        except ValueError:
+            x = s.strip()
+        if isinstance(x, int) and _NANOSECONDS.accepts(x):
+            out[i] = x
+        elif first is None:
+            first = (i, x)
+    return out, first
+
 
 def read_table(path) -> _Table:
-    """Read a CSV with a header row; ``#`` lines before the header are comments.
+    """Read the header of a CSV log file; ``#`` lines before the header are comments.
 
-    The file is UTF-8 (a byte-order mark before the header is dropped).
+    The file is UTF-8 (a byte-order mark before the header is dropped). The data
+    rows are read by :meth:`_Table.parse`, for the columns a log's mapping uses.
     """
     p = Path(path)
     with _log_data():
         text = read_text(p, "log file", "an existing CSV file")
-    lines = text.splitlines()
     skip = 0
-    while skip < len(lines) and (not lines[skip].strip() or lines[skip].lstrip().startswith("#")):
+    for line in _text_lines(text):
+        if line.strip() and not line.lstrip().startswith("#"):
+            break
         skip += 1
-    if skip == len(lines):
+    else:
         raise log_error("header", MISSING, "a CSV header naming the columns", source=str(p))
-    reader = csv.reader(lines[skip:])
-    header = [h.strip() for h in next(reader)]
     where = f"{p}:{skip + 1}"
+    try:
+        header = next(csv.reader(itertools.islice(_text_lines(text), skip, None)))
+    except csv.Error as exc:
+        raise log_error(
+            "header", str(exc), "a CSV header naming the columns", source=where
+        ) from None
+    header = [h.strip() for h in header]
     for k, h in enumerate(header):
         if not h:
             raise log_error(f"header[column {k + 1}]", h, "a column name", source=where)
@@ -305,21 +485,7 @@ def read_table(path) -> _Table:
                 f"unique column names (column {first} has this one)",
                 source=where,
             )
-    rows, nums = [], []
-    for row in reader:
-        line = reader.line_num + skip
-        if not row or all(not c.strip() for c in row):
-            continue
-        if len(row) != len(header):
-            raise log_error(
-                f"row {len(rows) + 1}",
-                ",".join(row),
-                f"{len(header)} fields, one per header column (found {len(row)})",
-                source=f"{p}:{line}",
-            )
-        rows.append(row)
-        nums.append(line)
-    return _Table(str(p), header, rows, nums)
+    return _Table(str(p), header, text, skip)
 
 
 def _first_refused(values: np.ndarray, cell: Real) -> int | None:
@@ -332,43 +498,34 @@ def _first_refused(values: np.ndarray, cell: Real) -> int | None:
 
 def _floats(tab: _Table, column: str, cell: Real = _VALUE, hint: str = "") -> np.ndarray:
     """The numbers of a column, each accepted by ``cell`` (``hint`` follows its description)."""
-    j = tab.header.index(column)
-    out = np.empty(len(tab.rows))
-    for i, row in enumerate(tab.rows):
-        s = row[j].strip()
-        try:
-            out[i] = float(s)
-        except ValueError:
-            raise tab.cell_error(column, i, s, cell.describe() + hint) from None
-    i = _first_refused(out, cell)
+    got = tab.cells(column)
+    if got.bad is not None:
+        raise tab.cell_error(column, got.bad[0], got.bad[1], cell.describe() + hint)
+    i = _first_refused(got.values, cell)
     if i is not None:
-        raise tab.cell_error(column, i, float(out[i]), cell.describe() + hint)
-    return out
+        raise tab.cell_error(column, i, float(got.values[i]), cell.describe() + hint)
+    return got.values
 
 
 def _times(tab: _Table, column: str, unit: str, min_samples: int):
     """Parse and check a time column; returns (absolute first stamp in s, relative times in s)."""
-    j = tab.header.index(column)
-    n = len(tab.rows)
+    n = tab.n_rows
     if n < min_samples:
         raise log_error(
             f"samples of {column}", n, f"at least {min_samples} (min_samples)", source=tab.path
         )
     if unit == "ns":
         hint = f" (a column in seconds is mapped as time_s: --map {column}=time_s)"
-        raw = []
-        for i, row in enumerate(tab.rows):
-            s = row[j].strip()
-            try:
-                x = int(s)
-            except ValueError:
-                raise tab.cell_error(column, i, s, _NANOSECONDS.describe() + hint) from None
-            if not _NANOSECONDS.accepts(x):
-                raise tab.cell_error(column, i, x, _NANOSECONDS.describe() + hint)
-            raw.append(x)
-        first = raw[0]
-        # integer arithmetic first: epoch nanoseconds do not fit a double exactly
-        rel = np.array([r - first for r in raw], dtype=np.float64) * 1e-9
+        got = tab.cells(column)
+        if got.bad is not None:
+            raise tab.cell_error(column, got.bad[0], got.bad[1], _NANOSECONDS.describe() + hint)
+        raw = got.values
+        first = int(raw[0])
+        if int(raw.max()) - int(raw.min()) < 2**62:
+            # integer arithmetic first: epoch nanoseconds do not fit a double exactly
+            rel = (raw - raw[0]).astype(np.float64) * 1e-9
+        else:  # a span of centuries: refused below or by the pre-flight, exactness moot
+            rel = (raw.astype(np.float64) - float(first)) * 1e-9
         absolute = first * 1e-9
         stamps = raw
     else:
@@ -379,7 +536,7 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
         vals = _floats(tab, column, _SECONDS, hint)
         absolute = float(vals[0])
         rel = vals - vals[0]
-        stamps = vals.tolist()
+        stamps = vals
     d = np.diff(rel)
     bad = np.flatnonzero(d <= 0)
     if bad.size:
@@ -387,14 +544,14 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
         if d[i - 1] == 0:
             expected = f"strictly increasing times (row {i} has the same stamp)"
         else:
-            expected = f"increasing times (after row {i}'s {stamps[i - 1]!r})"
-        raise tab.cell_error(column, i, stamps[i], expected)
+            expected = f"increasing times (after row {i}'s {stamps[i - 1].item()!r})"
+        raise tab.cell_error(column, i, stamps[i].item(), expected)
     step = float(np.median(d))
     if unit == "s" and step > _MAX_STEP_S:
         raise tab.cell_error(
             column,
             0,
-            stamps[0],
+            stamps[0].item(),
             f"seconds (the median step {step:g} s says nanoseconds read as seconds: map the "
             f"column as time_ns, --map {column}=time_ns)",
         )
@@ -402,7 +559,7 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
         raise tab.cell_error(
             column,
             0,
-            stamps[0],
+            stamps[0].item(),
             f"integer nanoseconds (the median step {step * 1e9:g} ns says seconds read as "
             f"nanoseconds: map the column as time_s, --map {column}=time_s)",
         )
@@ -590,6 +747,11 @@ def load_experiment(
         raise invalid("source", source, f"{_LOG.describe()}, or a non-empty list of them")
     tables = [read_table(f) for f in files]
     assign = _resolve(tables, rules)
+    for tab, a in zip(tables, assign):
+        if any(f != "time" for f in a):
+            tab.parse(
+                {col: "int" if field == "time_ns" else "float" for col, _, field in a.values()}
+            )
     label = (
         files[0].name
         if len(files) == 1
@@ -635,7 +797,9 @@ def load_experiment(
         first, trel = _times(tab, tcol, unit, min_samples)
         data = {}
         for f, (col, scale, _) in fields.items():
-            vals = _floats(tab, col) * scale
+            vals = _floats(tab, col)
+            if scale != 1.0:
+                vals = vals * scale
             if f in PWMS:
                 bad = np.flatnonzero(curve.out_of_range(vals))
                 if bad.size:
@@ -653,6 +817,7 @@ def load_experiment(
                 vals = np.unwrap(vals)  # a wrapped heading would be interpolated through 0
             data[f] = vals
         streams.append((tab, trel, data, first, tcol))
+        tab.release()
     origin = min(s[3] for s in streams)
     rel_streams = [
         (tab, trel + (first - origin), data, tcol) for tab, trel, data, first, tcol in streams
@@ -720,15 +885,17 @@ def load_experiment(
     grid = start + dt * kidx
     tol = 1e-6 * dt
     ok = np.ones(len(kidx), bool)
-    held = []
-    for (_tab, trel, _data, _tcol), thr in zip(rel_streams, thresholds):
-        idx = np.searchsorted(trel, grid + tol, side="right") - 1
-        idx = np.clip(idx, 0, len(trel) - 1)
-        at_sample = np.abs(trel[idx] - grid) <= tol
-        nxt = np.minimum(idx + 1, len(trel) - 1)
-        covered = at_sample | ((trel[nxt] - trel[idx]) <= thr)
-        ok &= covered
-        held.append(idx)
+    held = [np.empty(len(kidx), np.int64) for _ in rel_streams]
+    # in blocks of grid points: the temporaries of a long log stay small
+    for lo in range(0, len(kidx), _GRID_BLOCK):
+        g = grid[lo : lo + _GRID_BLOCK]
+        for (_tab, trel, _data, _tcol), thr, h in zip(rel_streams, thresholds, held):
+            idx = np.searchsorted(trel, g + tol, side="right") - 1
+            np.clip(idx, 0, len(trel) - 1, out=idx)
+            at_sample = np.abs(trel[idx] - g) <= tol
+            nxt = np.minimum(idx + 1, len(trel) - 1)
+            ok[lo : lo + len(g)] &= at_sample | ((trel[nxt] - trel[idx]) <= thr)
+            h[lo : lo + len(g)] = idx
     # segments: runs of covered points of consecutive grid indices
     joined = np.diff(kidx) == 1
     prev = np.concatenate([[False], ok[:-1] & joined])
@@ -769,22 +936,27 @@ def load_experiment(
     exps = []
     for si, (a, b) in enumerate(keep):
         g = grid[a:b]
-        f = np.zeros((b - a, 5))
         tau = np.zeros((b - a, 6))
         outs = {}
         given = set()
+        thrusts = []  # (thruster, values, held indices)
         for (_tab, trel, data, _tcol), idx in zip(rel_streams, held):
             for name, vals in data.items():
                 if name in THRUSTS:
-                    f[:, THRUSTS.index(name)] = vals[idx[a:b]]
+                    thrusts.append((THRUSTS.index(name), vals, idx))
                     given.add(name)
                 elif name in FORCES:
                     tau[:, FORCES.index(name)] = vals[idx[a:b]]
                     given.add(name)
                 else:
                     outs[name] = np.interp(g, trel, vals)
-        if kinds == {"thrust"}:
-            tau = achieved(vehicle, f)
+        # eq. (9) a block of samples at a time: the thrusts never exist as one (n, 5) array
+        for lo in range(a, b, _GRID_BLOCK) if thrusts else ():
+            hi = min(b, lo + _GRID_BLOCK)
+            f = np.zeros((hi - lo, 5))
+            for j, vals, idx in thrusts:
+                f[:, j] = vals[idx[lo:hi]]
+            tau[lo - a : hi - a] = achieved(vehicle, f)
         src = (
             label
             if len(keep) == 1

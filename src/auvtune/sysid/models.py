@@ -16,11 +16,10 @@ from __future__ import annotations
 import ast
 import dataclasses
 import functools
-import tomllib
 
 from ..dynamics import FULL_STATE
 from ..errors import ValidationError
-from ..files import packaged_text, read_text
+from ..files import packaged_toml, read_toml
 from ..validation import (
     Array,
     InstanceOf,
@@ -272,14 +271,10 @@ def load_models(path=None) -> dict:
     """
     if path is None:
         source = MODELS_FILE
-        text = packaged_text(MODELS_FILE)
+        data = packaged_toml(MODELS_FILE)
     else:
         source = str(path)
-        text = read_text(path, "model file", "an existing TOML file of grey-box models")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise invalid("model file", source, f"valid TOML ({exc})") from None
+        data = read_toml(path, "model file", "an existing TOML file of grey-box models")
     models = {}
     for name, d in data.items():
         check(name, d, Table(desc="a table [NAME] of one model"), source=source)
