@@ -343,7 +343,7 @@ def test_a_model_file_that_is_not_utf8_or_not_toml(tmp_path):
     with pytest.raises(ValidationError) as info:
         load_models(f)
     msg = str(info.value)  # tomllib's reason, with its line and column, as the value
-    assert msg.startswith(f'{f}: TOML = "Expected \']\' at the end of a table declaration (at')
+    assert msg.startswith(f"{f}: TOML = \"Expected ']' at the end of a table declaration (at")
     assert msg.endswith(": expected valid TOML (malformed TOML)") and "\n" not in msg
 
 
