@@ -38,7 +38,7 @@ class _TimeUp(Exception):
 def _save(folder: Path, target, value, result) -> Path:
     """The crashing input (the file's bytes, or the argument list as JSON) and its traceback."""
     folder.mkdir(parents=True, exist_ok=True)
-    raw = value if isinstance(value, bytes) else json.dumps(value).encode()
+    raw = value if isinstance(value, bytes) else json.dumps(value, default=repr).encode()
     digest = hashlib.sha1(raw).hexdigest()[:12]
     suffix = Path(target.file).suffix if target.file else ".json"
     path = folder / f"{target.name}-{digest}{suffix}"

@@ -27,6 +27,7 @@ import contextlib
 import dataclasses
 import io
 import json
+import math
 import re
 import shutil
 import signal
@@ -41,11 +42,13 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from input_files import valid_files
 
-from auvtune import reference, search
+from auvtune import control, metrics, reference, search, simulation, sysid
 from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
+from auvtune.engine import Settings
 from auvtune.errors import AuvtuneError
 from auvtune.scenarios import load_scenarios
+from auvtune.search.config import OVERRIDES
 from auvtune.sysid.models import load_models
 from auvtune.thrusters import load_curve, load_model
 from auvtune.vehicle import default_vehicle
@@ -585,7 +588,176 @@ COMMAND_TARGETS = {
         _command(["identify"]),
     ),
 }
-TARGETS = {**FILE_TARGETS, **COMMAND_TARGETS}
+
+
+# ------------------------------------------------------------------ library strategies
+#: Python values no public function should crash on (refused with a ValidationError, or
+#: accepted where they are valid).
+HOSTILE_PY = [
+    math.nan,
+    math.inf,
+    -math.inf,
+    -1,
+    0,
+    -0.0,
+    0.5,
+    1e308,
+    -1e308,
+    1e-320,
+    2**70,
+    True,
+    None,
+    "x",
+    "",
+    "1",
+    [],
+    [1, 2],
+    {},
+    {"a": 1},
+    np.array([math.nan]),
+    np.float32(2.0),
+    np.int64(3),
+    np.zeros((2, 2)),
+    b"1",
+    object(),
+]
+
+
+def py_values(*moderate) -> st.SearchStrategy:
+    """A library argument: one of ``moderate`` three times in four, else a hostile value."""
+    return st.one_of(weighted(list(moderate), HOSTILE_PY), st.floats())
+
+
+def _api(call):
+    """A target calling the library: ``value`` is a dict of keyword arguments."""
+
+    def run(value, d):
+        call(**value)
+
+    return run
+
+
+def _design(subsystem, params):
+    from_params = {"surge": 2, "heading": 3, "diving": 4}
+    if isinstance(subsystem, str) and subsystem in from_params and isinstance(params, list):
+        return simulation.design_candidates(default_vehicle(), subsystem, params)
+    if isinstance(subsystem, str) and subsystem == "surge":
+        return control.design_pi(default_vehicle(), zeta=params, omega=params)
+    return control.design_smc(default_vehicle(), subsystem, params)
+
+
+def _reference(kind, duration, dt, amplitude, omega, omega_o):
+    ref = reference.test_signal(kind, duration=duration, dt=dt, amplitude=amplitude, omega=omega)
+    reference.smoothed(ref, omega_o=omega_o)
+
+
+def _simulate(subsystem, params, duration, dt, eta, phi, substeps, method):
+    ref = reference.make("step", subsystem, dt=dt, duration=duration)
+    settings = Settings(dt=dt, substeps=substeps, method=method)
+    simulation.simulate(
+        default_vehicle(), subsystem, params, ref, eta=eta, phi=phi, settings=settings
+    )
+
+
+def _metrics(desired, actual, epsilon, dt):
+    metrics.responsiveness(desired, actual, epsilon=epsilon)
+    metrics.iae(desired, actual, dt)
+
+
+_VEHICLE_FIELDS = [f.name for f in dataclasses.fields(default_vehicle())]
+
+
+def _vehicle_field(field, value):
+    v = dataclasses.replace(default_vehicle(), **{field: value})
+    v.validate()
+    control.design_smc(v, "heading", [-1.0, -2.0, -3.0])
+
+
+def _config(subsystem, key, value):
+    search.default_config(subsystem, **{key: value})
+
+
+def _synthetic(model, duration, rate, noise, seed, amplitude):
+    sysid.experiment(
+        model, duration=duration, rate=rate, noise=noise, seed=seed, amplitude=amplitude
+    )
+
+
+PARAMS = st.one_of(
+    st.sampled_from([[2.0, 40.0], [-0.0, -39.0, -40.0], [0.0, -1.0, -2.0, -3.0]]),
+    st.lists(py_values(-1.0, -40.0, 2.0), max_size=5),
+    py_values(),
+)
+SUBSYSTEM_ARG = py_values("surge", "heading", "diving")
+API_TARGETS = {
+    name: Target(name, st.fixed_dictionaries(args), _api(call))
+    for name, call, args in [
+        ("api-design", _design, {"subsystem": SUBSYSTEM_ARG, "params": PARAMS}),
+        (
+            "api-reference",
+            _reference,
+            {
+                "kind": py_values("step", "ramp", "parabolic", "sinusoid"),
+                "duration": py_values(1.0, 5.0),
+                "dt": py_values(0.01, 0.1),
+                "amplitude": py_values(1.0, -2.0),
+                "omega": py_values(1.0, 0.1),
+                "omega_o": py_values(2.0, 10.0),
+            },
+        ),
+        (
+            "api-simulate",
+            _simulate,
+            {
+                "subsystem": SUBSYSTEM_ARG,
+                "params": PARAMS,
+                "duration": py_values(1.0, 2.0),
+                "dt": py_values(0.01, 0.05),
+                "eta": py_values(1.0, 0.5),
+                "phi": py_values(1.0, 0.1),
+                "substeps": py_values(1, 2),
+                "method": py_values("rk4", "euler"),
+            },
+        ),
+        (
+            "api-metrics",
+            _metrics,
+            {
+                "desired": st.one_of(st.lists(st.floats(), max_size=6), py_values()),
+                "actual": st.one_of(st.lists(st.floats(), max_size=6), py_values()),
+                "epsilon": py_values(0.01, 0.1),
+                "dt": py_values(0.01),
+            },
+        ),
+        (
+            "api-vehicle",
+            _vehicle_field,
+            {"field": st.sampled_from(_VEHICLE_FIELDS), "value": py_values(1.0, -1.0, 10.0)},
+        ),
+        (
+            "api-config",
+            _config,
+            {
+                "subsystem": SUBSYSTEM_ARG,
+                "key": st.sampled_from(sorted(set(OVERRIDES) - {"subsystem"})),
+                "value": py_values(1.0, 5.0, "sum", "zero", "product", "step"),
+            },
+        ),
+        (
+            "api-experiment",
+            _synthetic,
+            {
+                "model": py_values("surge", "yaw", "heave"),
+                "duration": py_values(1.0, 2.0),
+                "rate": py_values(50.0, 10.0),
+                "noise": py_values("realistic", 0.01, {"u": 0.1}),
+                "seed": py_values(0, 1),
+                "amplitude": py_values(None, {"X": 5.0}, {"X": math.nan}),
+            },
+        ),
+    ]
+}
+TARGETS = {**FILE_TARGETS, **COMMAND_TARGETS, **API_TARGETS}
 
 
 # ================================================================== the suite

@@ -93,7 +93,7 @@ def test_filter_of_step_signal_starts_one_sample_late():
 
 
 def test_filter_rejects_bad_parameters():
-    with pytest.raises(ValidationError, match=r"omega_o = 0\.0: expected a positive number"):
+    with pytest.raises(ValidationError, match=r"omega_o = 0\.0: expected a finite number > 0"):
         R.smoothed(_const(1.0), omega_o=0.0)
     with pytest.raises(ValidationError, match="zeta_o"):
         R.smoothed(_const(1.0), zeta_o=float("nan"))

@@ -18,17 +18,42 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import ValidationError
+from .validation import Array, Real, check
+
 #: Default exclusion threshold of eq. (10), as a fraction of max |d|.
 DEFAULT_EPSILON = 0.01
+
+#: The arguments of the figures: a desired series and the actual one (a diverged run's
+#: actual values may be inf or nan: its figures are then inf or nan, not an error).
+FIELDS = {
+    "desired": Array((None,)),
+    "actual": Array((None,), finite=False),
+    "epsilon": Real(lo=0.0, hi=1.0),
+    "dt": Real(lo=0.0, closed="neither", unit="s"),
+}
+
+
+def _series(desired, actual) -> tuple[np.ndarray, np.ndarray]:
+    """The two series, checked (:data:`FIELDS`) and of one length."""
+    d = check("desired", desired, FIELDS["desired"])
+    a = check("actual", actual, FIELDS["actual"])
+    if a.shape != d.shape:
+        raise ValidationError(
+            f"actual = {a.shape[0]} samples: expected as many as desired ({d.shape[0]})"
+        )
+    return d, a
 
 
 def sae(desired, actual) -> float:
     """Bare sum of absolute error over the samples."""
-    return float(np.sum(np.abs(np.asarray(desired) - np.asarray(actual))))
+    d, a = _series(desired, actual)
+    return float(np.sum(np.abs(d - a)))
 
 
 def iae(desired, actual, dt: float) -> float:
     """Integral of absolute error, ``dt * sum |d - a|`` (rectangle rule on the samples)."""
+    dt = check("dt", dt, FIELDS["dt"])
     return dt * sae(desired, actual)
 
 
@@ -42,8 +67,8 @@ def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[f
     excluded : int
         Number of samples with ``|d| < epsilon max|d|`` (or ``d == 0``).
     """
-    d = np.asarray(desired, float)
-    a = np.asarray(actual, float)
+    d, a = _series(desired, actual)
+    epsilon = check("epsilon", epsilon, FIELDS["epsilon"])
     thr = epsilon * np.max(np.abs(d)) if d.size else 0.0
     keep = (np.abs(d) >= thr) & (d != 0)
     excluded = int(d.size - keep.sum())
@@ -54,8 +79,7 @@ def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[f
 
 def normalised_responsiveness(desired, actual) -> float:
     """``100 (1 - sum|d - a| / sum|d|)``: eq. (10) weighted by |d|, no exclusions."""
-    d = np.asarray(desired, float)
-    a = np.asarray(actual, float)
+    d, a = _series(desired, actual)
     den = np.sum(np.abs(d))
     if den == 0:
         return float("nan")
@@ -69,7 +93,8 @@ def thrust_figures(f, dt: float) -> dict[str, np.ndarray]:
     * ``total_variation``: sum |f_i[k] - f_i[k-1]|, the paper's "thruster strain";
     * ``integral_sq``: dt * sum f_i^2, the integral of f^2 under zero-order hold.
     """
-    f = np.asarray(f, float)
+    f = check("f", f, Array((None, None), finite=False))
+    dt = check("dt", dt, FIELDS["dt"])
     return {
         "peak": np.max(np.abs(f), axis=0),
         "total_variation": np.sum(np.abs(np.diff(f, axis=0)), axis=0),

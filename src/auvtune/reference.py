@@ -33,7 +33,17 @@ from scipy.linalg import expm
 from .errors import ValidationError
 from .files import read_text, read_toml
 from .resources import grid_alternative, preflight
-from .validation import Array, Real, String, check, check_fields, invalid, sourced
+from .validation import (
+    Array,
+    InstanceOf,
+    Options,
+    Real,
+    String,
+    check,
+    check_fields,
+    invalid,
+    sourced,
+)
 from .vehicle import Vehicle
 
 SIGNALS = ("schedule", "step", "ramp", "parabolic", "sinusoid")
@@ -161,6 +171,20 @@ def schedule(subsystem: str, dt: float = DEFAULT_DT) -> Reference:
     )
 
 
+#: The shape arguments of :func:`test_signal` (the grid's are checked by the grid).
+TEST_SIGNAL_FIELDS = {
+    "kind": Options(*SIGNALS[1:]),
+    # bounded so that a omega^2 and a t^2 stay finite; a faster sinusoid aliases anyway
+    "amplitude": Real(lo=-1e9, hi=1e9),
+    "omega": Real(lo=0.0, hi=1e6, unit="rad/s"),
+}
+#: The smoothing filter's parameters (:func:`smoothed`).
+SMOOTHING_FIELDS = {
+    "omega_o": Real(lo=0.0, closed="neither", unit="rad/s"),
+    "zeta_o": Real(lo=0.0, closed="neither"),
+}
+
+
 def test_signal(
     kind: str,
     duration: float = TEST_DURATION,
@@ -169,8 +193,10 @@ def test_signal(
     omega: float = 1.0,
 ) -> Reference:
     """Table 3's test signals in their textbook unit forms (scaled by ``amplitude``)."""
+    check_fields({"kind": kind, "amplitude": amplitude, "omega": omega}, TEST_SIGNAL_FIELDS)
     t = _grid(duration, dt)
     a = float(amplitude)
+    omega = float(omega)
     if kind == "step":
         y = np.full_like(t, a)
         y[0] = 0.0  # 0 at t = 0 like Table 2's schedules: the step happens at 0+
@@ -224,10 +250,9 @@ def smoothed(ref: Reference, omega_o: float = 2.0, zeta_o: float = 1.0) -> Refer
     Exact zero-order-hold discretisation of
     ``x_ddot = omega_o^2 (r - x) - 2 zeta_o omega_o x_dot`` from rest.
     """
-    for nm, val in (("omega_o", omega_o), ("zeta_o", zeta_o)):
-        if not (math.isfinite(val) and val > 0):
-            raise ValidationError(f"{nm} = {val!r}: expected a positive number")
-    w, z, dt = float(omega_o), float(zeta_o), ref.dt
+    got = check_fields({"omega_o": omega_o, "zeta_o": zeta_o}, SMOOTHING_FIELDS)
+    check("ref", ref, InstanceOf(Reference))
+    w, z, dt = got["omega_o"], got["zeta_o"], ref.dt
     Ac = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     Bc = np.array([0.0, w * w])
     # Van Loan: expm of the augmented matrix gives Ad and Bd in one go.
