@@ -42,7 +42,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from input_files import valid_files
 
-from auvtune import control, metrics, reference, search, simulation, sysid
+from auvtune import control, engine, metrics, reference, search, simulation, sysid
 from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
 from auvtune.engine import Settings
@@ -624,8 +624,9 @@ HOSTILE_PY = [
 
 
 def py_values(*moderate) -> st.SearchStrategy:
-    """A library argument: one of ``moderate`` three times in four, else a hostile value."""
-    return st.one_of(weighted(list(moderate), HOSTILE_PY), st.floats())
+    """A library argument: one of ``moderate`` (most often, so that a call often gets past
+    the checks of its other arguments) or a hostile value."""
+    return weighted(list(moderate), HOSTILE_PY, odds=8)
 
 
 def _api(call):
@@ -683,6 +684,62 @@ def _synthetic(model, duration, rate, noise, seed, amplitude):
     )
 
 
+def _open_loop(tau, dt, x0, k0, steps, ref_idx, record):
+    engine.simulate_open_loop(
+        default_vehicle(), tau, dt, x0=x0, k0=k0, steps=steps, ref_idx=ref_idx, record=record
+    )
+
+
+def _closed_loop(subsystem, design, n_refs, ref_idx, eta, phi, record):
+    vehicle = default_vehicle()
+    if isinstance(n_refs, int) and 0 <= n_refs <= 3:
+        references = [reference.make("step", "heading", duration=1.0)] * n_refs
+    else:
+        references = n_refs
+    if subsystem == "surge":
+        engine.simulate_surge(vehicle, design, references, ref_idx, record=record)
+    else:
+        engine.simulate_smc(vehicle, design, references, ref_idx, eta=eta, phi=phi, record=record)
+
+
+#: Arrays of every kind: right and wrong shapes, dtypes, values.
+ARRAYS = st.sampled_from(
+    [
+        np.zeros((1, 11, 6)),
+        np.ones((2, 11, 6)),
+        np.zeros((11, 6)),
+        np.zeros((1, 11, 5)),
+        np.zeros((0, 11, 6)),
+        np.full((1, 11, 6), math.nan),
+        np.full((1, 11, 6), 1e308),
+        np.zeros((1, 1, 6)),
+        np.zeros(12),
+        np.zeros((1, 12)),
+        np.zeros((3, 12)),
+        np.array([0]),
+        np.array([5]),
+        np.array([-1]),
+        np.array([0, 0]),
+        np.array([10]),
+        np.array([2**62]),
+        np.array([0.5]),
+        np.array([True]),
+        np.array(["x"]),
+        [[0.0] * 6] * 11,
+    ]
+)
+HOSTILE_ARRAYS = st.one_of(ARRAYS, py_values())
+#: Candidate designs of both kinds, valid and not.
+DESIGN_OBJECTS = st.sampled_from(
+    [
+        control.design_pi(default_vehicle(), zeta=[2.0], omega=[40.0]),
+        control.design_smc(default_vehicle(), "heading", [[-0.0, -39.0, -40.0]]),
+        control.design_smc(default_vehicle(), "diving", [[-0.0, -1.0, -2.0, -3.0]]),
+        None,
+        "x",
+        [2.0, 40.0],
+    ]
+)
 PARAMS = st.one_of(
     st.sampled_from([[2.0, 40.0], [-0.0, -39.0, -40.0], [0.0, -1.0, -2.0, -3.0]]),
     st.lists(py_values(-1.0, -40.0, 2.0), max_size=5),
@@ -727,6 +784,32 @@ API_TARGETS = {
                 "actual": st.one_of(st.lists(st.floats(), max_size=6), py_values()),
                 "epsilon": py_values(0.01, 0.1),
                 "dt": py_values(0.01),
+            },
+        ),
+        (
+            "api-open-loop",
+            _open_loop,
+            {
+                "tau": HOSTILE_ARRAYS,
+                "dt": py_values(0.01, 0.1),
+                "x0": st.one_of(st.just(None), HOSTILE_ARRAYS),
+                "k0": st.one_of(st.just(None), HOSTILE_ARRAYS),
+                "steps": st.one_of(st.just(None), HOSTILE_ARRAYS),
+                "ref_idx": st.one_of(st.just(None), HOSTILE_ARRAYS),
+                "record": py_values(0, 1, 2),
+            },
+        ),
+        (
+            "api-closed-loop",
+            _closed_loop,
+            {
+                "subsystem": st.sampled_from(["surge", "heading"]),
+                "design": DESIGN_OBJECTS,
+                "n_refs": py_values(1, 2, 0),
+                "ref_idx": st.one_of(st.just(None), HOSTILE_ARRAYS),
+                "eta": py_values(1.0, 0.5),
+                "phi": py_values(1.0, 0.1),
+                "record": py_values(0, 1, 2),
             },
         ),
         (

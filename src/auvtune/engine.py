@@ -30,7 +30,17 @@ from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
 from .thrusters import N_THRUSTERS, ThrusterModel, default_model
-from .validation import InstanceOf, Integer, Options, Real, check, invalid
+from .validation import (
+    Array,
+    InstanceOf,
+    Integer,
+    ListOf,
+    Options,
+    Real,
+    check,
+    check_fields,
+    invalid,
+)
 from .vehicle import Vehicle
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
@@ -260,10 +270,29 @@ def _launch(kernel, work: int, *groups) -> None:
         numba.set_num_threads(n)
 
 
-def _as_refs(references) -> list[Reference]:
+#: The arguments every ``simulate_*`` function shares, checked once at its boundary.
+CALL_FIELDS = {
+    "vehicle": InstanceOf(Vehicle),
+    "settings": InstanceOf(Settings),
+    "record": Integer(lo=0),
+    "environment": InstanceOf(Environment),
+}
+_REFERENCES = [
+    InstanceOf(Reference),
+    ListOf(InstanceOf(Reference), nonempty=True, desc="a non-empty list of Reference"),
+]
+
+
+def _check_call(vehicle, settings, record, environment) -> None:
+    check_fields(
+        {"vehicle": vehicle, "settings": settings, "record": record, "environment": environment},
+        CALL_FIELDS,
+    )
+
+
+def _as_refs(references, name: str = "references") -> list[Reference]:
+    references = check(name, references, _REFERENCES)
     refs = [references] if isinstance(references, Reference) else list(references)
-    if not refs:
-        raise ValidationError("references = []: expected at least one Reference")
     n = refs[0].steps
     for r in refs:
         if r.steps != n or abs(r.dt - refs[0].dt) > 1e-15:
@@ -281,10 +310,29 @@ def _index(idx, N, R, what):
                 f"{what}: {R} given for {N} candidates: expected 1, {N} or an index array"
             )
         return np.zeros(N, np.int64) if R == 1 else np.arange(N, dtype=np.int64)
-    idx = np.asarray(idx, np.int64)
-    if idx.shape != (N,) or (N and (idx.min() < 0 or idx.max() >= R)):
-        raise ValidationError(f"{what} index: expected {N} integers in [0, {R})")
-    return idx
+    return _integers(f"{what} index", idx, N, 0, R - 1)
+
+
+def _length(name, value) -> int:
+    """The number of entries of an array argument (one per candidate)."""
+    try:
+        shape = np.shape(value) if not isinstance(value, (str, bytes, dict)) else ()
+    except ValueError:  # a ragged list
+        shape = ()
+    if len(shape) < 1:
+        raise invalid(name, value, "an array with one entry per candidate")
+    return int(shape[0])
+
+
+def _integers(name, value, N, lo, hi) -> np.ndarray:
+    """``value`` as N int64 integers in [lo, hi], or a one-line ValidationError."""
+    a = np.asarray(value) if not isinstance(value, (str, bytes, dict)) else np.asarray(None)
+    expected = f"{N} integers in [{lo}, {hi}]" if N else "an empty index array"
+    if a.dtype.kind not in "iu" or a.shape != (N,):
+        raise invalid(name, value, expected)
+    if N and (int(a.min()) < lo or int(a.max()) > hi):
+        raise invalid(name, value, expected)
+    return a.astype(np.int64)
 
 
 def vehicle_rows(vehicles) -> np.ndarray:
@@ -527,7 +575,8 @@ def _subsystem_thrusts(vehicle, subsystem, ust, J):
 
 
 def _bcast(x, N, name):
-    a = np.asarray(x, np.float64)
+    a = check(name, x, [Real(finite=False), Array((None,), finite=False)])
+    a = np.asarray(a, np.float64)
     if a.ndim == 0:
         a = np.full(N, float(a))
     if a.shape != (N,):
@@ -610,6 +659,8 @@ def simulate_surge(
     default the design vehicle in still water, perfect sensors, the vehicle
     file's thrusters (docs/realistic.md).
     """
+    _check_call(vehicle, settings, record, environment)
+    design = check("design", design, InstanceOf(PIDesign))
     refs = _as_refs(references)
     N, K1 = len(design), refs[0].steps
     ref = np.ascontiguousarray(np.stack([r.value for r in refs])[:, :, None])
@@ -672,6 +723,8 @@ def simulate_smc(
     Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
     """
+    _check_call(vehicle, settings, record, environment)
+    design = check("design", design, InstanceOf(SMCDesign))
     sub = design.subsystem
     refs = _as_refs(references)
     N, K1, n = len(design), refs[0].steps, design.k.shape[1]
@@ -780,6 +833,10 @@ def simulate_vehicle(
     ``environment``: as :func:`simulate_surge`; with real thrusters the
     recorded f1..f5 are the thrusts applied.
     """
+    _check_call(vehicle, settings, record, environment)
+    design = check("design", design, InstanceOf(CombinedDesign))
+    for name, r in (("surge", surge), ("heading", heading), ("diving", diving)):
+        check(name, r, [None, InstanceOf(Reference)])
     given = [r for r in (surge, heading, diving) if r is not None]
     if not given:
         raise ValidationError("references: expected at least one of surge, heading, diving")
@@ -912,7 +969,9 @@ def simulate_open_loop(
         Recorded states (columns 0..11) of the first ``record`` candidates.
     status : ndarray (N,)
     """
-    environment = check("environment", environment, InstanceOf(Environment))
+    dt = check("dt", dt, Real(lo=0.0, closed="neither", unit="s"))
+    settings = settings or Settings(dt=dt)
+    _check_call(vehicle, settings, record, environment)
     if environment.noise is not None:
         raise invalid(
             "environment.noise", environment.noise, "None for an open-loop run (no sensors)"
@@ -923,27 +982,35 @@ def simulate_open_loop(
             environment.thrusters,
             "None or False for an open-loop run (tau is the force applied)",
         )
-    settings = settings or Settings(dt=dt)
-    tau = np.asarray(tau, np.float64)
+    tau = check("tau", tau, [Array((None, None, 6), min_size=6), Array((None, 6), min_size=6)])
     if tau.ndim == 2:
         tau = tau[None]
     E, K1 = tau.shape[0], tau.shape[1]
-    if tau.shape[2] != 6:
-        raise ValidationError(f"tau shape {tau.shape}: expected (E, K+1, 6)")
     ref = np.zeros((E, K1, kn.N_CREF))
     ref[:, :, :6] = tau
+    x0 = check("x0", x0, [None, Array((None, 12), desc="an array of N rows of 12 states")])
     vehicles, veh_idx = environment.vehicles, environment.veh_idx
     N = max(1, 0 if vehicles is None else (len(vehicles) if veh_idx is None else len(veh_idx)))
-    for arr in (x0, k0, steps, ref_idx, veh_idx):
+    for name, arr in (("x0", x0), ("k0", k0), ("steps", steps), ("ref_idx", ref_idx)):
         if arr is not None:
-            N = len(arr)
+            N = _length(name, arr)
             break
     ridx = _index(ref_idx, N, E, "experiments")
-    k0a = np.zeros(N, np.int64) if k0 is None else np.asarray(k0, np.int64)
-    nk = np.full(N, K1 - 1, np.int64) - k0a if steps is None else np.asarray(steps, np.int64)
-    if np.any(k0a + nk > K1 - 1) or np.any(nk < 0) or np.any(k0a < 0):
-        raise ValidationError(f"k0 + steps: expected within the {K1} samples of the experiment")
-    x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0, np.float64)
+    k0a = np.zeros(N, np.int64) if k0 is None else _integers("k0", k0, N, 0, K1 - 1)
+    if steps is None:
+        nk = np.full(N, K1 - 1, np.int64) - k0a
+    else:
+        nk = _integers("steps", steps, N, 0, K1 - 1)
+    if np.any(k0a + nk > K1 - 1):
+        i = int(np.argmax(k0a + nk > K1 - 1))
+        raise invalid(
+            f"k0[{i}] + steps[{i}]",
+            int(k0a[i] + nk[i]),
+            f"at most {K1 - 1}, the last sample of the experiment",
+        )
+    if x0 is not None and x0.shape[0] != N:
+        raise invalid("x0", f"{x0.shape[0]} rows", f"{N} rows of 12 states, one per candidate")
+    x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0)
     plant, conditions, _ = _kernel_environment(vehicle, environment, K1, N, "open loop", dt)
     out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
     _launch(
