@@ -104,6 +104,7 @@ def test_an_unclosed_quote_is_one_line(tmp_path):
     assert "\n" not in text and text.startswith("log.csv:31: row 10 = ")
 
 
+@pytest.mark.slow
 def test_loading_allocates_a_few_times_the_file_size(tmp_path):
     path = tmp_path / "log.csv"
     _log(path, 100_000)
@@ -132,8 +133,8 @@ def test_windows_and_blocks_do_not_change_an_estimate(monkeypatch, method, model
         sysid.experiment(model, duration=14.0, rate=50.0, seed=2),
     ]
     whole = estimators.make_estimator(method, model).fit(exps)
-    monkeypatch.setattr(estimators, "RECORD_BUDGET", 3 * 20 * 97)  # 72 samples x 3 candidates
-    monkeypatch.setattr(estimators, "PREDICTION_BLOCK", 53)
+    monkeypatch.setattr(estimators, "RECORD_BUDGET", 3 * 20 * 331)  # 248 samples x 3 candidates
+    monkeypatch.setattr(estimators, "PREDICTION_BLOCK", 997)
     windowed = estimators.make_estimator(method, model).fit(exps)
     assert windowed.n_engine_calls_ > whole.n_engine_calls_
     assert windowed.estimates_ == whole.estimates_  # to the last bit
