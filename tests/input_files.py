@@ -14,7 +14,7 @@ def valid_files(log: bytes) -> dict[str, bytes]:
         "scenarios.toml": packaged_text("scenarios/realistic.toml").encode(),
         "thrusters.toml": t200.encode(),
         "curved.toml": t200.replace('curve = "t200_16v"', 'curve = "curve.csv"').encode(),
-        "curve.csv": packaged_text("t200_16v.csv").encode(),
+        "curve.csv": packaged_text("t200/t200_16v.csv").encode(),
         "tloss.toml": b'[[disturbances]]\nname = "table"\n'
         b't_loss = [{ axis = "u", kind = "file", file = "tloss.csv" }]\n',
         "tloss.csv": b"t,u\n0,0\n10,-0.1\n30,-0.1\n",

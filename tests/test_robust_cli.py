@@ -159,7 +159,8 @@ def test_vehicle_show_prints_the_thruster_model_and_what_each_axis_can_get(capsy
     v = at.default_vehicle()
     want = default_model().force_interval(allocation_matrix(v)[:, 5])
     assert tm["lag"] == 0.1 and tm["force_limits"]["N"] == pytest.approx(list(want), rel=1e-15)
-    assert -9 < want[0] < -8.8 and 8.8 < want[1] < 9  # two T200 at 0.11 m: 2 x 40.2 N x 0.11 m
+    # two T200 at 0.11 m, reverse-limited: 2 x 39.91 N x 0.11 m
+    assert -8.8 < want[0] < -8.75 and 8.75 < want[1] < 8.8
     assert run_json(["vehicle", "show", "--json"], capsys)["thruster_model"] is None
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,31 +12,63 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from auvtune.errors import ValidationError
-from auvtune.thrusters import G0, load_curve, t200_16v
+from auvtune.thrusters import G0, T200_VOLTAGES, load_curve, t200, t200_16v
 
 
 def _raw_table():
-    """The CSV read with the csv module, independently of load_curve."""
-    text = resources.files("auvtune.data").joinpath("t200_16v.csv").read_text()
+    """The packaged CSV read with the csv module, independently of load_curve."""
+    text = resources.files("auvtune.data").joinpath("t200/t200_16v.csv").read_text()
     rows = [
         r
         for r in csv.reader(
             line for line in text.splitlines() if line and not line.startswith("#")
         )
     ]
-    assert rows[0] == ["pwm_us", "thrust_kgf"]
-    return np.array([[float(a), float(b)] for a, b in rows[1:]])
+    assert rows[0][:2] == ["pwm_us", "thrust_kgf"]
+    return np.array([[float(a), float(b)] for a, b, *_ in rows[1:]])
 
 
-def test_packaged_curve_has_the_published_headline_figures():
+SHEETS = Path(__file__).resolve().parents[2] / "shared" / "data" / "t200"
+
+
+def test_packaged_curve_has_the_manufacturers_headline_figures():
     c = t200_16v()
     # Blue Robotics at 16 V: 5.25 kgf forward, about 4.1 kgf reverse, dead band 1472-1528 us
-    assert c.max_forward == pytest.approx(5.25 * 9.80665, rel=1e-9)
-    assert 39.5 < -c.max_reverse < 41.0
+    assert c.max_forward == pytest.approx(5.24504 * 9.80665, rel=1e-12)
+    assert c.max_reverse == pytest.approx(-4.06948 * 9.80665, rel=1e-12)
     assert c.dead_band == (1472.0, 1528.0)
     assert c.pwm_range == (1100.0, 1900.0)
     assert float(c.thrust(1500.0)) == 0.0
-    assert "CONSTRUCTED" in c.source  # says plainly that it is not the measured sheet
+    assert "MEASURED" in c.source  # the manufacturer's sheet, not a constructed table
+
+
+@pytest.mark.parametrize("volts", T200_VOLTAGES)
+def test_each_packaged_voltage_is_the_measured_sheet_made_monotone(volts):
+    c = t200(volts)
+    assert c is t200(volts) and f"{volts} V" in c.name
+    assert np.all(np.diff(c.thrust_n) >= 0) and c.pwm_range == (1100.0, 1900.0)
+    sheet = SHEETS / f"t200_{volts}v.csv"
+    if not sheet.exists():  # a clone without the shared data: the packaged file alone
+        return
+    with sheet.open(newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    pwm = np.array([float(r["pwm_us"]) for r in rows])
+    measured = np.array([float(r["force_kgf"]) for r in rows]) * G0
+    np.testing.assert_array_equal(c.pwm_us, pwm)
+    # isotonic regression: every row that is in order stays, each run of rows that dips is
+    # pooled to its mean (a few rows per sheet, by grams-force)
+    changed = np.abs(c.thrust_n - measured) > 1e-9
+    assert changed.sum() <= 4 and np.max(np.abs(c.thrust_n - measured)) < 0.01 * G0
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], changed.astype(int), [0]])))
+    for a, b in zip(edges[::2], edges[1::2]):
+        assert np.ptp(c.thrust_n[a:b]) < 1e-9  # one value per pooled run
+        # the pooled mean, to the file's 6 significant digits
+        assert np.mean(c.thrust_n[a:b]) == pytest.approx(np.mean(measured[a:b]), abs=2e-4)
+
+
+def test_a_voltage_without_a_sheet_is_refused():
+    with pytest.raises(ValidationError, match=r"voltage = 15: expected one of 10, 12, 14"):
+        t200(15)
 
 
 def test_thrust_at_table_rows_and_between_them():

@@ -40,7 +40,7 @@ AX = {"X": 0, "Z": 2, "N": 5}
 
 
 def _table_extremes():
-    text = resources.files("auvtune.data").joinpath("t200_16v.csv").read_text()
+    text = resources.files("auvtune.data").joinpath("t200/t200_16v.csv").read_text()
     rows = list(
         csv.reader(line for line in text.splitlines() if line and not line.startswith("#"))
     )
@@ -55,7 +55,7 @@ def test_packaged_model_takes_its_limits_from_the_t200_table():
     assert m.f_max == pytest.approx((fmax,) * 5, rel=1e-12) and m.f_min == pytest.approx(
         (fmin,) * 5, rel=1e-12
     )
-    assert 51 < fmax < 52 and -41 < fmin < -40  # Blue Robotics' +51 N / -40 N at 16 V
+    assert 51 < fmax < 52 and -40 < fmin < -39.5  # the measured +51.4 N / -39.9 N at 16 V
     assert m.lag > 0 and m.allocation == "priority" and m.priority == ("N", "Z", "X")
     assert load_model("t200") == m
 

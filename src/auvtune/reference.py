@@ -85,11 +85,13 @@ class Reference:
         return len(self.value)
 
 
+#: The grid of every reference: a sample interval and a duration (s).
+_SECONDS = Real(lo=0.0, closed="neither", desc="a positive number of seconds")
+
+
 def _grid(duration: float, dt: float) -> np.ndarray:
-    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
-        raise ValidationError(f"dt = {dt!r}: expected a positive number of seconds")
-    if not (isinstance(duration, (int, float)) and math.isfinite(duration) and duration > 0):
-        raise ValidationError(f"duration = {duration!r}: expected a positive number of seconds")
+    dt = check("dt", dt, _SECONDS)  # a float: an integer dt of 2**70 is not an int64
+    duration = check("duration", duration, _SECONDS)
     intervals = duration / dt
     # a dt of 1e-320 makes the count inf, which round() refuses: the largest float, refused below
     K = int(round(intervals)) if math.isfinite(intervals) else int(sys.float_info.max)

@@ -2,10 +2,11 @@
 
 The thrusts f1..f5 of eq. (9) are forces; real logs usually record the PWM pulse
 width sent to each ESC instead. A :class:`ThrustCurve` maps one to the other by
-linear interpolation in a table of (PWM in microseconds, thrust). The default is
-the Blue Robotics T200 at 16 V (``data/t200_16v.csv``); read that file's header
-for where its numbers come from (a table constructed from the published
-headline figures, not the measured sheet).
+linear interpolation in a table of (PWM in microseconds, thrust). auvtune packages
+Blue Robotics' measured T200 sheets at 10, 12, 14, 16, 18 and 20 V
+(``data/t200/t200_<V>v.csv``, :func:`t200`); the default is 16 V. Each file's
+header says where its numbers come from and how the few rows where the sheet's
+thrust dips (by at most 7 gf, mostly at full command) were made monotone.
 
 The second half of the module is the thruster *model* of the simulation:
 per-thruster thrust limits read from such a curve, a first-order
@@ -145,18 +146,41 @@ CURVE_COLUMNS = {
 }
 
 
+#: Supply voltages of the packaged, measured T200 sheets.
+T200_VOLTAGES = (10, 12, 14, 16, 18, 20)
+#: The packaged curves by name (``curve = "t200_12v"`` in a ``[thruster_model]`` table).
+PACKAGED_CURVES = tuple(f"t200_{v}v" for v in T200_VOLTAGES)
+DEFAULT_VOLTAGE = 16
+
+
 def load_curve(path: str | Path | None = None) -> ThrustCurve:
     """Read a thrust table: CSV with ``pwm_us`` and ``thrust_kgf`` (or ``thrust_n``) columns.
 
     Lines starting with ``#`` before the header are the table's documentation
-    and are kept as :attr:`ThrustCurve.source`. ``None`` gives the T200 at 16 V.
+    and are kept as :attr:`ThrustCurve.source`; other columns are ignored.
+    ``None`` gives the T200 at 16 V (:func:`t200`).
     """
     if path is None:
-        text = packaged_text("t200_16v.csv")
-        where = "t200_16v.csv"
-    else:
-        where = str(path)
-        text = read_text(path, "thrust curve file", "a CSV file of pwm_us, thrust_kgf")
+        return t200(DEFAULT_VOLTAGE)
+    return _parse_curve(
+        read_text(path, "thrust curve file", "a CSV file of pwm_us, thrust_kgf"), str(path)
+    )
+
+
+@functools.lru_cache(maxsize=len(T200_VOLTAGES))
+def t200(voltage: int = DEFAULT_VOLTAGE) -> ThrustCurve:
+    """Blue Robotics' measured T200 curve at ``voltage`` (10, 12, 14, 16, 18 or 20 V).
+
+    From the manufacturer's performance sheet (Basic ESC R3, bollard thrust,
+    4 us steps); see the packaged file's header (:attr:`ThrustCurve.source`).
+    """
+    v = check("voltage", voltage, Options(*T200_VOLTAGES))
+    name = f"t200/t200_{v}v.csv"
+    return _parse_curve(packaged_text(name), name)
+
+
+def _parse_curve(text: str, where: str) -> ThrustCurve:
+    """The :class:`ThrustCurve` of a table's text (``where`` names it in messages)."""
     comments, rows = [], []
     header = None
     for n, line in enumerate(text.splitlines(), start=1):
@@ -192,10 +216,9 @@ def load_curve(path: str | Path | None = None) -> ThrustCurve:
     return ThrustCurve(p, f, name=name, source="\n".join(comments))
 
 
-@functools.lru_cache(maxsize=1)
 def t200_16v() -> ThrustCurve:
-    """The packaged Blue Robotics T200 curve at 16 V (see the CSV header for its provenance)."""
-    return load_curve(None)
+    """The measured T200 curve at 16 V, the default (:func:`t200`)."""
+    return t200(16)
 
 
 # ============================================================ thruster model
@@ -203,12 +226,12 @@ def t200_16v() -> ThrustCurve:
 DEMANDED = {"X": 0, "Z": 2, "N": 5}
 ALLOCATIONS = ("priority", "scale")
 N_THRUSTERS = 5
-PACKAGED_CURVE = "t200_16v"
+PACKAGED_CURVE = "t200_16v"  # the default curve of a [thruster_model] table
 _FORWARD = Real(lo=0.0, unit="N")
 _REVERSE = Real(hi=0.0, unit="N")
 #: The ``[thruster_model]`` table: key -> constraint (see :func:`model_from_dict`).
 MODEL_FIELDS = {
-    "curve": [Options(PACKAGED_CURVE), String(desc="a CSV path")],
+    "curve": [Options(*PACKAGED_CURVES), String(desc="a CSV path")],
     "lag": Real(lo=0.0, unit="s"),
     "allocation": Options(*ALLOCATIONS),
     "priority": ListOf(Options(*DEMANDED), length=len(DEMANDED), unique=True),
@@ -404,7 +427,8 @@ def _five(limit) -> tuple | None:
 def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -> ThrusterModel:
     """The :class:`ThrusterModel` of a ``[thruster_model]`` table, checked by :data:`MODEL_FIELDS`.
 
-    Keys: ``curve`` (``"t200_16v"``, the packaged table, or a CSV path,
+    Keys: ``curve`` (``"t200_16v"``, a packaged measured T200 curve
+    ``"t200_<V>v"`` for V in :data:`T200_VOLTAGES`, or a CSV path,
     relative to ``base``, the vehicle file's folder), ``max_forward`` /
     ``max_reverse`` (override the curve: one number or five), ``lag`` (s),
     ``allocation`` (``priority`` or ``scale``), ``priority`` (e.g.
@@ -414,8 +438,8 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     curve_name = kw.pop("curve", PACKAGED_CURVE)
     f_max, f_min = _five(kw.pop("max_forward", None)), _five(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
-        if curve_name == PACKAGED_CURVE:
-            curve = t200_16v()
+        if curve_name in PACKAGED_CURVES:
+            curve = t200(int(curve_name[5:-1]))
         else:
             curve = load_curve(resolve_path(curve_name, base))
         f_max = f_max or (curve.max_forward,) * N_THRUSTERS
