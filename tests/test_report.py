@@ -11,12 +11,14 @@ from __future__ import annotations
 
 import base64
 import json
+import re
 import sqlite3
 from html.parser import HTMLParser
 
 import numpy as np
 import pytest
 import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
+from markdown_it import MarkdownIt
 
 from auvtune import default_vehicle
 from auvtune import reference as refmod
@@ -118,6 +120,32 @@ def test_report_html_parses_with_tables_and_embedded_figures(quick_report):
     assert "http://" not in text and "https://" not in text  # opens offline
     md = (quick_report / "report.md").read_text()
     assert "## Table 2" in md and "## Table 3" in md and "## Table 1" in md
+
+
+def test_report_markdown_parses_with_whole_tables_and_working_images(quick_report):
+    """report.md read by a CommonMark parser (with GFM tables): every row of a table has as
+    many cells in its source line as the header (the parser silently drops extra cells, so a
+    stray | in |f| would lose data), and every image resolves to a PNG."""
+    md = (quick_report / "report.md").read_text(encoding="utf-8")
+    lines = md.splitlines()
+    tokens = MarkdownIt("commonmark").enable("table").parse(md)
+
+    def cells(line: str) -> int:  # the parser's cell rule: | not escaped by a backslash
+        return len(re.split(r"(?<!\\)\|", line.strip().strip("|")))
+
+    width, rows, images = None, 0, []
+    for t in tokens:
+        if t.type == "thead_open":
+            width = cells(lines[t.map[0]])
+        elif t.type == "tr_open" and t.map:
+            assert cells(lines[t.map[0]]) == width, lines[t.map[0]]
+            rows += 1
+        elif t.type == "inline":
+            images += [c.attrs["src"] for c in t.children or [] if c.type == "image"]
+    assert width and rows > 20 and len(images) >= 3
+    for src in images:
+        png = (quick_report / src).read_bytes()
+        assert png[:8] == b"\x89PNG\r\n\x1a\n", src
 
 
 def test_database_holds_every_candidate(quick_report):

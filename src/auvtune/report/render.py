@@ -46,8 +46,14 @@ def fmt_params(p) -> str:
     return format_values(p, negative=None, short=True)
 
 
-def render_markdown(title: str, sections: list[Section]) -> str:
-    """The report as Markdown; the figures are linked by file name."""
+def _cell(text: str) -> str:
+    """A table cell's text for Markdown: a ``|`` (``|f|``, ``|h^T e|``) would end the cell."""
+    return str(text).replace("|", "\\|")
+
+
+def render_markdown(title: str, sections: list[Section], base: Path | None = None) -> str:
+    """The report as Markdown; the figures are linked relative to ``base``, the folder the
+    Markdown file is written to (default: by file name)."""
     lines = [f"# {title}", ""]
     for s in sections:
         lines += [f"## {s.title}", ""]
@@ -56,14 +62,23 @@ def render_markdown(title: str, sections: list[Section]) -> str:
         for caption, header, rows in s.tables:
             if caption:
                 lines += [f"**{caption}**", ""]
-            lines.append("| " + " | ".join(header) + " |")
+            lines.append("| " + " | ".join(map(_cell, header)) + " |")
             lines.append("|" + "|".join("---" for _ in header) + "|")
             for r in rows:
-                lines.append("| " + " | ".join(r) + " |")
+                lines.append("| " + " | ".join(map(_cell, r)) + " |")
             lines.append("")
         for caption, path in s.images:
-            lines += [f"![{caption}]({path.name})", "", f"*{caption}*", ""]
+            link = Path(path).name if base is None else _relative(Path(path), Path(base))
+            lines += [f"![{caption}]({link})", "", f"*{caption}*", ""]
     return "\n".join(lines)
+
+
+def _relative(path: Path, base: Path) -> str:
+    """``path`` relative to ``base`` in URL form (``figures/fig2_heading.png``)."""
+    try:
+        return path.resolve().relative_to(base.resolve()).as_posix()
+    except ValueError:  # a figure outside the report's folder: by absolute path
+        return path.resolve().as_uri()
 
 
 _CSS = (

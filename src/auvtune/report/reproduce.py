@@ -208,7 +208,7 @@ def reproduce(
     view["table3"] = t3
     sections = build_sections(view, {"fig2": fig2_path})
     # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
-    (out / "report.md").write_text(render_markdown(TITLE, sections), encoding="utf-8")
+    (out / "report.md").write_text(render_markdown(TITLE, sections, base=out), encoding="utf-8")
     (out / "report.html").write_text(render_html(TITLE, sections), encoding="utf-8")
     write_json(out / "results.json", res)
     return res
