@@ -13,7 +13,7 @@ is the least-squares non-decreasing fit to ``force_kgf`` (isotonic regression): 
 equals the measured value wherever the sheet is monotone and pools the rows that are
 not; the header lists every changed row and the largest change::
 
-    python scripts/package_t200.py ../shared/data/t200
+    python scripts/package_t200.py SHEETS  # a folder of the sheets as t200_<V>v.csv
 """
 
 from __future__ import annotations

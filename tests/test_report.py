@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
 from markdown_it import MarkdownIt
+from test_user_text import FORBIDDEN
 
 from auvtune import default_vehicle
 from auvtune import reference as refmod
@@ -120,6 +121,9 @@ def test_report_html_parses_with_tables_and_embedded_figures(quick_report):
     assert "http://" not in text and "https://" not in text  # opens offline
     md = (quick_report / "report.md").read_text()
     assert "## Table 2" in md and "## Table 3" in md and "## Table 1" in md
+    for name in ("report.md", "report.html", "results.json"):  # nothing internal reaches users
+        m = FORBIDDEN.search((quick_report / name).read_text(encoding="utf-8"))
+        assert m is None, f"{name}: {m.group(0)!r}"
 
 
 def test_report_markdown_parses_with_whole_tables_and_working_images(quick_report):

@@ -1,0 +1,53 @@
+"""What a user reads names no work item and no file outside the repository.
+
+Work-item numbers belong in commit messages and notes; a user of a clone has neither the
+project's issue list nor the folders beside the repository. Checked: the package's sources
+and data files, the docs, the README, and the help text of every command. (The report is
+checked in ``test_report.py``, on a reproduction it runs anyway.)
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import click
+import pytest
+
+from auvtune.cli import cli
+
+ROOT = Path(__file__).resolve().parent.parent
+#: Work-item numbers, the conventions file the docs restate, and folders outside the clone.
+FORBIDDEN = re.compile(r"\b(issue|work item|ticket) #?\d+|model-conventions|\.\./shared", re.I)
+
+
+def _files():
+    yield ROOT / "README.md"
+    yield from sorted((ROOT / "docs").glob("*.md"))
+    for ext in ("py", "toml", "csv"):
+        yield from sorted((ROOT / "src" / "auvtune").rglob(f"*.{ext}"))
+
+
+@pytest.mark.parametrize("path", list(_files()), ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_internal_reference_in_a_file_users_read(path):
+    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
+        assert not FORBIDDEN.search(line), f"{path.relative_to(ROOT)}:{n}: {line.strip()}"
+
+
+def _commands(group: click.Group, prefix=()):
+    for name, cmd in group.commands.items():
+        yield (*prefix, name), cmd
+        if isinstance(cmd, click.Group):
+            yield from _commands(cmd, (*prefix, name))
+
+
+def test_no_internal_reference_in_any_help_text():
+    ctx = click.Context(cli, info_name="auvtune")
+    texts = {"auvtune": cli.get_help(ctx)}
+    for path, cmd in _commands(cli):
+        sub = click.Context(cmd, info_name=" ".join(path), parent=ctx)
+        texts[" ".join(path)] = cmd.get_help(sub)
+    assert len(texts) > 8
+    for name, text in texts.items():
+        m = FORBIDDEN.search(text)
+        assert m is None, f"auvtune {name} --help: {m.group(0)!r}"
