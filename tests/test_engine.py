@@ -648,3 +648,28 @@ def test_kernel_sincos_matches_libm():
         )
     s, c = sincos(float("nan"))
     assert math.isnan(s) and math.isnan(c)
+
+
+def test_engine_arguments_are_checked_at_the_boundary():
+    """A record count may be any integral number; a wrong argument is one ValidationError."""
+    v = at.default_vehicle()
+    tau = np.zeros((1, 11, 6))
+    simulate_open_loop, ValidationError = at.simulate_open_loop, at.ValidationError
+    for record in (np.float32(2.0), np.int64(2), 2.0):
+        _, rec, _ = simulate_open_loop(v, tau, 0.01, k0=np.array([0, 0]), record=record)
+        assert rec.shape == (2, 11, 20)
+    for kw, field in [
+        ({"record": 1.5}, "record"),
+        ({"record": -1}, "record"),
+        ({"k0": np.array([0.5])}, "k0"),
+        ({"steps": np.array([11])}, "steps"),
+        ({"ref_idx": np.array([1])}, "experiments index"),
+        ({"x0": np.zeros((1, 11))}, "x0"),
+    ]:
+        with pytest.raises(ValidationError) as info:
+            simulate_open_loop(v, tau, 0.01, **kw)
+        assert str(info.value).startswith(f"{field} = ") and "\n" not in str(info.value)
+    with pytest.raises(ValidationError, match=r"^tau = "):
+        simulate_open_loop(v, np.zeros(6), 0.01)
+    with pytest.raises(ValidationError, match=r"^design = "):
+        at.simulate_smc(v, at.design_pi(v, [2.0], [40.0]), at.reference.make("step", "heading"))

@@ -283,11 +283,14 @@ _REFERENCES = [
 ]
 
 
-def _check_call(vehicle, settings, record, environment) -> None:
-    check_fields(
+def _check_call(vehicle, settings, record, environment) -> int:
+    """Check the shared arguments (:data:`CALL_FIELDS`); returns ``record`` as an int (2.0 and
+    ``np.int64(2)`` are records of 2)."""
+    got = check_fields(
         {"vehicle": vehicle, "settings": settings, "record": record, "environment": environment},
         CALL_FIELDS,
     )
+    return got["record"]
 
 
 def _as_refs(references, name: str = "references") -> list[Reference]:
@@ -659,7 +662,7 @@ def simulate_surge(
     default the design vehicle in still water, perfect sensors, the vehicle
     file's thrusters (docs/realistic.md).
     """
-    _check_call(vehicle, settings, record, environment)
+    record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(PIDesign))
     refs = _as_refs(references)
     N, K1 = len(design), refs[0].steps
@@ -723,7 +726,7 @@ def simulate_smc(
     Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
     """
-    _check_call(vehicle, settings, record, environment)
+    record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(SMCDesign))
     sub = design.subsystem
     refs = _as_refs(references)
@@ -833,7 +836,7 @@ def simulate_vehicle(
     ``environment``: as :func:`simulate_surge`; with real thrusters the
     recorded f1..f5 are the thrusts applied.
     """
-    _check_call(vehicle, settings, record, environment)
+    record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(CombinedDesign))
     for name, r in (("surge", surge), ("heading", heading), ("diving", diving)):
         check(name, r, [None, InstanceOf(Reference)])
@@ -971,7 +974,7 @@ def simulate_open_loop(
     """
     dt = check("dt", dt, Real(lo=0.0, closed="neither", unit="s"))
     settings = settings or Settings(dt=dt)
-    _check_call(vehicle, settings, record, environment)
+    record = _check_call(vehicle, settings, record, environment)
     if environment.noise is not None:
         raise invalid(
             "environment.noise", environment.noise, "None for an open-loop run (no sensors)"
