@@ -79,6 +79,27 @@ def fuzz(target, scratch, seconds: float, timeout: float, crashes: Path) -> dict
     return counts
 
 
+#: Commands that compile every kernel variant a command target can reach (ideal and
+#: realistic thrusters, a current, sensor noise; each subsystem and the open loop).
+WARM_UP = [
+    [sub, f"--params={params}", *extra]
+    for sub, params in [("surge", "2,40"), ("heading", "-0,-39,-40"), ("diving", "0,-1,-2,-3")]
+    for extra in ([], ["--thrusters=t200", "--current=0.1,0,0"], ["--method=euler"])
+]
+
+
+def warm_up(scratch) -> float:
+    """Compile the kernels before any input is timed: a cold numba compile of the realistic
+    kernels takes 20-40 s, which the per-input timeout would count as a hang."""
+    start = time.monotonic()
+    with scratch.run_dir() as d:
+        for argv in WARM_UP:
+            test_fuzz.cli(["simulate", *argv, "--duration=1"])
+        test_fuzz.cli(["experiment", "--model=surge", "--duration=1", f"--out={d / 'w.csv'}"])
+        test_fuzz.cli(["identify", d / "w.csv", "--model=surge"])
+    return time.monotonic() - start
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds-per-reader", type=float, default=600.0)
@@ -89,6 +110,9 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--crashes", type=Path, default=Path("fuzz-crashes"))
     ap.add_argument("--timeout", type=float, default=30.0, help="seconds per input")
+    ap.add_argument(
+        "--cold", action="store_true", help="skip the kernel warm-up (a compile then counts)"
+    )
     ap.add_argument(
         "--memory-gb",
         type=float,
@@ -108,6 +132,8 @@ def main(argv=None) -> int:
     scratch = test_fuzz.Scratch()
     unknown_crashes = 0
     try:
+        if not args.cold:
+            print(f"kernels compiled in {warm_up(scratch):.1f} s (untimed)", flush=True)
         for name in names:
             c = fuzz(
                 test_fuzz.TARGETS[name],
