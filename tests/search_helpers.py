@@ -25,3 +25,16 @@ def assert_same_trials(a, b):
         x = np.array([getattr(t, f) for t in ra], dtype=float)
         y = np.array([getattr(t, f) for t in rb], dtype=float)
         np.testing.assert_allclose(x, y, rtol=1e-12, atol=0, equal_nan=True, err_msg=f)
+
+
+def interrupt_at(n: int):
+    """A ``progress`` callback that raises KeyboardInterrupt (a Ctrl-C) at its ``n``-th call,
+    i.e. after ``n`` chunks are committed."""
+    calls = []
+
+    def progress(p):
+        calls.append(p.done)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+
+    return progress

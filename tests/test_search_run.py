@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 import reference_model as rm
-from search_helpers import assert_same_trials
+from search_helpers import assert_same_trials, interrupt_at
 
 from auvtune import search
 from auvtune.control import design_pi, design_smc
@@ -181,15 +181,8 @@ def test_sqlite_and_memory_backends_give_the_same_study(tmp_path):
 def test_interrupted_run_resumes_without_losing_or_repeating_a_candidate(tmp_path):
     cfg = search.default_config("heading", accuracy=2)
     db = tmp_path / "r.db"
-    calls = []
-
-    def stop_after_three(p):
-        calls.append(p.done)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        search.run_study(cfg, db, chunk_size=20, progress=stop_after_three)
+        search.run_study(cfg, db, chunk_size=20, progress=interrupt_at(3))
     part = search.load_study(db)
     assert part.counts()["candidates"] == 60 and not part.counts()["complete"]
     again = search.run_study(cfg, db, chunk_size=999)  # a stored level keeps its chunks

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from search_helpers import interrupt_at
 
 from auvtune import search
 from auvtune import store as store_module
@@ -254,15 +255,8 @@ def test_runs_whose_process_is_gone_are_marked_lost_with_their_time(store, monke
 
 def test_an_interrupted_run_is_recorded_with_its_time_and_counts_in_the_totals(store):
     cfg = search.default_config("heading", accuracy=2)  # 190 candidates
-    calls = []
-
-    def stop_after_three(p):
-        calls.append(p.done)
-        if len(calls) == 3:
-            raise KeyboardInterrupt
-
     with pytest.raises(KeyboardInterrupt):
-        search.run_study(cfg, store, "h", chunk_size=20, progress=stop_after_three)
+        search.run_study(cfg, store, "h", chunk_size=20, progress=interrupt_at(3))
     (run,) = store.runs(store.get_study("h").id)
     assert run["state"] == "interrupted" and run["evaluated"] == 60 and run["seconds"] > 0
     # a run killed without a word (kill -9): its chunks are written, then its process is gone

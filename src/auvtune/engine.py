@@ -293,8 +293,8 @@ def _check_call(vehicle, settings, record, environment) -> int:
     return got["record"]
 
 
-def _as_refs(references, name: str = "references") -> list[Reference]:
-    references = check(name, references, _REFERENCES)
+def _as_refs(references) -> list[Reference]:
+    references = check("references", references, _REFERENCES)
     refs = [references] if isinstance(references, Reference) else list(references)
     n = refs[0].steps
     for r in refs:

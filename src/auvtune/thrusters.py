@@ -148,8 +148,8 @@ CURVE_COLUMNS = {
 
 #: Supply voltages of the packaged, measured T200 sheets.
 T200_VOLTAGES = (10, 12, 14, 16, 18, 20)
-#: The packaged curves by name (``curve = "t200_12v"`` in a ``[thruster_model]`` table).
-PACKAGED_CURVES = tuple(f"t200_{v}v" for v in T200_VOLTAGES)
+#: The packaged curves by name (``curve = "t200_12v"`` in a ``[thruster_model]`` table): voltage.
+PACKAGED_CURVES = {f"t200_{v}v": v for v in T200_VOLTAGES}
 DEFAULT_VOLTAGE = 16
 
 
@@ -439,7 +439,7 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     f_max, f_min = _five(kw.pop("max_forward", None)), _five(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
         if curve_name in PACKAGED_CURVES:
-            curve = t200(int(curve_name[5:-1]))
+            curve = t200(PACKAGED_CURVES[curve_name])
         else:
             curve = load_curve(resolve_path(curve_name, base))
         f_max = f_max or (curve.max_forward,) * N_THRUSTERS

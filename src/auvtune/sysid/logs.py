@@ -277,13 +277,12 @@ _GRID_BLOCK = 262144
 
 
 def _text_lines(text: str) -> Iterator[str]:
-    """The lines of ``text`` one at a time (``\\n``, ``\\r\\n`` or ``\\r`` ends one).
+    """The lines of ``text`` (``\\n`` ends one: :func:`read_table` made it the only line
+    end) one at a time.
 
     A generator, not ``splitlines``: a long log would otherwise exist twice, once as
     a list of line strings.
     """
-    if "\r" in text:
-        text = text.replace("\r\n", "\n").replace("\r", "\n")
     pos, n = 0, len(text)
     while pos < n:
         end = text.find("\n", pos)
@@ -393,10 +392,8 @@ class _Table:
                 source=f"{self.path}:{reader.line_num + self._skip}",
             ) from None
         flush()
-        del text
-        self.lines = (
-            np.frombuffer(lines, dtype=np.int64).copy() if lines else np.zeros(0, np.int64)
-        )
+        del text, reader  # the text (held by the reader's line generator) goes before the join
+        self.lines = np.array(lines, dtype=np.int64)
         for k, c in enumerate(cols):
             dtype = np.int64 if kinds[c] == "int" else np.float64
             values = np.concatenate(parts[k]) if parts[k] else np.zeros(0, dtype)
@@ -459,6 +456,8 @@ def read_table(path) -> _Table:
     p = Path(path)
     with _log_data():
         text = read_text(p, "log file", "an existing CSV file")
+    if "\r" in text:  # Windows (\r\n) and old Mac (\r) line ends, once for every later pass
+        text = text.replace("\r\n", "\n").replace("\r", "\n")
     skip = 0
     for line in _text_lines(text):
         if line.strip() and not line.lstrip().startswith("#"):
