@@ -77,7 +77,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from llvmlite import ir as llvm_ir
+from numba import njit, prange, types
+from numba.extending import intrinsic
 
 from .control import Status
 
@@ -408,18 +410,17 @@ def _reduce(x):
 
 
 @njit(inline="always", **_OPTS)
-def sincos(x):
-    """(sin x, cos x) in one go, for the trigonometric terms of eqs. (1) and (4).
+def _sincos(x):
+    """(sin x, cos x) without a branch: what :func:`sincos` computes for |x| <= 1e5.
 
     Reduction to |r| <= pi/4 (:func:`_reduce`), the polynomials above in
     Estrin's form (short dependency chains), then the quadrant q mod 4 picks
-    and signs them. Within 2 ulp of the correctly rounded values for
-    |x| <= 1e5 (checked against mpmath when written); outside that range, and
-    for NaN / inf, it defers to ``math.sin`` and ``math.cos``. Cheaper than the
-    two libm calls it replaces, and it inlines (no call in the step).
+    and signs them (selects, not branches, so that a loop over the candidates
+    of a block vectorises). Within 2 ulp of the correctly rounded values for
+    |x| <= 1e5 (checked against mpmath when written); the reduction stays exact
+    up to |x| ~ 1.6e6 and degrades beyond (an angle the vectorised diving loop
+    only meets on a tumbling candidate). NaN gives NaN.
     """
-    if not (abs(x) <= 1e5):
-        return math.sin(x), math.cos(x)
     r, q = _reduce(x)
     z = r * r
     z2 = z * z
@@ -428,12 +429,24 @@ def sincos(x):
     pc = (_C[0] + z * _C[1]) + z2 * (_C[2] + z * _C[3]) + z4 * (_C[4] + z * _C[5])
     s = r + r * z * ps
     c = 1.0 - 0.5 * z + z2 * pc
-    n = int(q)
+    n = np.int64(q) if abs(q) <= 1e15 else np.int64(0)  # NaN: any quadrant, the value is NaN
     ss = 1.0 - (n & 2)  # sign of sin: - in quadrants 2, 3
     sc = 1.0 - ((n + 1) & 2)  # sign of cos: - in quadrants 1, 2
-    if n & 1:
-        return ss * c, sc * s
-    return ss * s, sc * c
+    odd = (n & 1) == 1
+    return ss * (c if odd else s), sc * (s if odd else c)
+
+
+@njit(inline="always", **_OPTS)
+def sincos(x):
+    """(sin x, cos x) in one go, for the trigonometric terms of eqs. (1) and (4).
+
+    :func:`_sincos` for |x| <= 1e5; outside that range, and for NaN / inf, it
+    defers to ``math.sin`` and ``math.cos``. Cheaper than the two libm calls it
+    replaces, and it inlines (no call in the step).
+    """
+    if not (abs(x) <= 1e5):
+        return math.sin(x), math.cos(x)
+    return _sincos(x)
 
 
 # --------------------------------------------------------------------- metrics
@@ -513,7 +526,7 @@ def _f_heading(v, r, N, p, tlv, tlr):
 def _f_diving(w, q, th, Z, p, tlw, tlq):
     """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. 1, u = v = phi = 0)."""
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
-    sth, cth = sincos(th)
+    sth, cth = _sincos(th)  # branch-free: this runs in the vectorised loop over a block
     return (
         ((Zw + Zww * abs(w)) * w + Zq * q + Z) * imw + tlw,
         ((Mq + Mqq * abs(q)) * q + Mw * w + Wzb * sth) * iiy + tlq,
@@ -1047,21 +1060,67 @@ def _control4(x0, x1, x2, x3, ref, ri, k, o, kk, hh, i, hbinv, eta, sw):
     return -ueq + hbinv * (hxd - eta * sw)
 
 
+@intrinsic
+def _f64_from_bits(typingctx, bits):
+    """The float64 whose IEEE-754 bits are the int64 ``bits`` (an LLVM bitcast, which
+    vectorises; numba has no operator for it)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.DoubleType())
+
+    return types.float64(types.int64), codegen
+
+
+# ln 2 in two parts (the first with trailing zero bits, so that n ln2_hi is exact for the
+# n met here), 1 / ln 2, and 1 / j! for the Taylor polynomial of e^r, |r| <= ln(2) / 2,
+# of degree 13 (truncation below 5e-18 relative).
+_LN2_HI, _LN2_LO = 6.93147180369123816490e-01, 1.90821492927058770002e-10
+_INV_LN2 = 1.4426950408889634
+_E = tuple(1.0 / math.factorial(j) for j in range(14))
+
+
+@njit(inline="always", **_OPTS)
+def _exp_neg(y):
+    """e^-y for 0 <= y <= 40, without a call or a branch (the lanes of a block vectorise).
+
+    e^-y = 2^-n e^r with n = round(y / ln 2), r = n ln 2 - y (Cody-Waite); e^r
+    from its Taylor polynomial in Estrin's form, 2^-n from its bits. Within 1 ulp
+    of e^-y (the tanh test bounds the result). NaN gives NaN.
+    """
+    n = math.floor(y * _INV_LN2 + 0.5)
+    r = (n * _LN2_HI - y) + n * _LN2_LO
+    r2 = r * r
+    r4 = r2 * r2
+    r8 = r4 * r4
+    # 1 + (r + r^2 (...)): the 1 added last, so that the rounding of the small terms is scaled
+    # down against it (about 0.6 ulp in all; 1 + r + ... from the left was 1.6)
+    tail = (
+        (_E[2] + r * _E[3])
+        + r2 * (_E[4] + r * _E[5])
+        + r4 * ((_E[6] + r * _E[7]) + r2 * (_E[8] + r * _E[9]))
+        + r8 * ((_E[10] + r * _E[11]) + r2 * (_E[12] + r * _E[13]))
+    )
+    p = 1.0 + (r + r2 * tail)
+    ni = np.int64(n) if n <= 60.0 else np.int64(0)  # NaN: p is NaN already
+    return p * _f64_from_bits((1023 - ni) << 52)
+
+
 @njit(inline="always", **_OPTS)
 def tanh(x):
     """tanh x = sign(x) (1 - e) / (1 + e), e = exp(-2 |x|): the switching term of eqs. (7), (8).
 
-    libm's tanh picks one of several formulas by the size of |x|; a noisy or
-    chattering sliding surface crosses those ranges at random, and each
-    crossing is a mispredicted branch (measured: 8 % of a noisy realistic
-    sweep). This form has no branch on x. Its absolute error is at most
+    libm's tanh picks one of several formulas by the size of |x|, and its exp
+    is a call: either keeps the loop over a block's candidates from
+    vectorising, and a chattering sliding surface crossing libm's ranges at
+    random is a mispredicted branch each time. This form has no branch on x
+    and its exp (:func:`_exp_neg`) inlines. Its absolute error is at most
     1.2e-16 everywhere (tests/test_engine.py, against extended precision);
     below |x| ~ 1e-16 that is more than an ulp of x (it returns +-0), which
     no controller output can tell apart.
     """
     ax = abs(x)
-    # beyond 20 the result rounds to 1 anyway; capping keeps exp off its slow underflow path
-    e = math.exp(-2.0 * (20.0 if ax > 20.0 else ax))
+    # beyond 20 the result rounds to 1 anyway; NaN stays NaN (the comparison is false)
+    e = _exp_neg(2.0 * (20.0 if ax > 20.0 else ax))
     return math.copysign((1.0 - e) / (1.0 + e), x)
 
 
@@ -1178,6 +1237,506 @@ def surge_kernel(
                 break
 
 
+# ---------------------------------------------------------------- vectorised blocks
+#: Candidates per block of the vectorised kernels (module docstring, *how the work is
+#: laid out*): a multiple of the SIMD width, and small enough that the rows a step
+#: touches stay in the level-1 cache.
+BLOCK = 128
+
+# Rows of a block's lane array ``L`` (row, candidate of the block): one array, so that
+# the compiler sees every access of a loop as the same base at fixed row offsets and
+# vectorises without runtime alias checks (separate arrays defeat it past a handful).
+B_X = 0  # the state, 4 rows (heading uses 3; the fourth stays 0)
+B_CS = 4  # cos and sin of psi (heading) or theta (diving), riding along in a current
+B_M = 6  # the states the controller reads: the state, plus sensor noise (4)
+B_K = 10  # the gains k (4)
+B_H = 14  # the surface h (4)
+B_HB, B_ETA, B_PHI = 18, 19, 20  # 1 / (h^T b), eta, phi
+B_P = 21  # the subsystem's coefficients (_p_heading: 8, _p_diving: 9)
+B_THR = 30  # eq. (10)'s exclusion threshold
+B_XD, B_XDD = 31, 35  # desired state and its derivative at the sample (4 each)
+B_TL = 39  # T_loss accelerations at the sample (2)
+B_CUR = 41  # the current's two components the subsystem feels (2)
+B_CON = 43  # 1.0 where the candidate's current row is on
+B_F, B_FA = 44, 45  # the force commanded and applied
+B_ACC = 46  # the N_ACC tracking sums
+B_ST = 51  # statistics of the applied force (3 rows), or of thruster t at B_ST + 3 t
+B_LAG = 66  # thruster lag states (5)
+B_FQ = 71  # previous applied force (row 0), or previous thrust of each thruster (5)
+B_NEW = 76  # the state at the interval's end in a current, before the blend (4)
+B_ALIVE = 80  # 1.0 while the candidate runs
+N_BROWS = 81
+
+
+@njit(inline="always", **_OPTS)
+def _block_of(todo, b):
+    """Candidates of block ``b`` (-1 past the end) and how many there are."""
+    ids = np.full(BLOCK, -1, np.int64)
+    m = min(BLOCK, todo.shape[0] - b * BLOCK)
+    for j in range(m):
+        ids[j] = todo[b * BLOCK + j]
+    return ids, m
+
+
+@njit(inline="always", **_OPTS)
+def _uniform(idx, ids, m):
+    """Whether the block's candidates share one row of ``idx`` (the usual sweep: every
+    candidate on one reference, in one environment), and that row."""
+    r0 = idx[ids[0]]
+    same = True
+    for j in range(1, m):
+        same = same and idx[ids[j]] == r0
+    return same, r0
+
+
+@njit(inline="always", **_OPTS)
+def _fill(L, row, arr, idx, ids, m, k, cols, same, r0):
+    """Rows ``row + c`` := ``arr[idx[i], k, cols[c]]`` of each candidate i of the block:
+    one read broadcast when the block shares its row, else a gather."""
+    for c in range(len(cols)):
+        if same:
+            val = arr[r0, k, cols[c]]
+            for j in range(BLOCK):
+                L[row + c, j] = val
+        else:
+            for j in range(m):
+                L[row + c, j] = arr[idx[ids[j]], k, cols[c]]
+
+
+@njit(inline="always", **_OPTS)
+def _stat_lane(L, row, j, u, u_prev, k):
+    """Peak |u|, total variation and sum of u^2 of one actuator (rows row + ST_*), as
+    selects: :func:`_stat` for a block's lane."""
+    au = abs(u)
+    pk = L[row + ST_PEAK, j]
+    L[row + ST_PEAK, j] = au if au > pk else pk
+    L[row + ST_TV, j] += abs(u - u_prev) if k > 0 else 0.0
+    L[row + ST_SQ, j] += u * u
+
+
+@njit(inline="always", **_OPTS)
+def _track_lane(L, j, d, a):
+    """:func:`_track` for a block's lane: sum |e|, sum |d|, eq. (10)'s ratio (|d| >= thr)."""
+    e = abs(d - a)
+    L[B_ACC + ACC_SAE, j] += e
+    ad = abs(d)
+    L[B_ACC + ACC_DSUM, j] += ad
+    inc = (ad >= L[B_THR, j]) & (ad > 0.0)
+    L[B_ACC + ACC_RSUM, j] += e / ad if inc else 0.0
+    L[B_ACC + ACC_RCNT, j] += 1.0 if inc else 0.0
+
+
+@njit(inline="always", **_OPTS)
+def _smc_control(L, model, k, rf):
+    """Eq. (7) (heading) or (8) (diving) for every lane, with the sample's tracking sums
+    and, for ideal thrusters, the force's statistics.
+
+    u = -k^T x_m + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x_m - x_d), on the
+    measured states x_m; the tracking error is of the true state.
+    """
+    stats = not (rf & RT_THRUST)
+    if model == HEADING:
+        for j in range(BLOCK):
+            m0, m1, m2 = L[B_M, j], L[B_M + 1, j], L[B_M + 2, j]
+            h0, h1, h2 = L[B_H, j], L[B_H + 1, j], L[B_H + 2, j]
+            s = h0 * (m0 - L[B_XD, j]) + h1 * (m1 - L[B_XD + 1, j]) + h2 * (m2 - L[B_XD + 2, j])
+            sw = tanh(s / L[B_PHI, j])
+            ueq = L[B_K, j] * m0 + L[B_K + 1, j] * m1 + L[B_K + 2, j] * m2
+            hxd = h0 * L[B_XDD, j] + h1 * L[B_XDD + 1, j] + h2 * L[B_XDD + 2, j]
+            f = -ueq + L[B_HB, j] * (hxd - L[B_ETA, j] * sw)
+            L[B_F, j] = f
+            L[B_FA, j] = f
+            _track_lane(L, j, L[B_XD + 2, j], L[B_X + 2, j])
+            if stats:
+                _stat_lane(L, B_ST, j, f, L[B_FQ, j], k)
+                L[B_FQ, j] = f
+    else:
+        for j in range(BLOCK):
+            m0, m1, m2, m3 = L[B_M, j], L[B_M + 1, j], L[B_M + 2, j], L[B_M + 3, j]
+            h0, h1, h2, h3 = L[B_H, j], L[B_H + 1, j], L[B_H + 2, j], L[B_H + 3, j]
+            s = (
+                h0 * (m0 - L[B_XD, j])
+                + h1 * (m1 - L[B_XD + 1, j])
+                + h2 * (m2 - L[B_XD + 2, j])
+                + h3 * (m3 - L[B_XD + 3, j])
+            )
+            sw = tanh(s / L[B_PHI, j])
+            ueq = L[B_K, j] * m0 + L[B_K + 1, j] * m1 + L[B_K + 2, j] * m2 + L[B_K + 3, j] * m3
+            hxd = (
+                h0 * L[B_XDD, j]
+                + h1 * L[B_XDD + 1, j]
+                + h2 * L[B_XDD + 2, j]
+                + h3 * L[B_XDD + 3, j]
+            )
+            f = -ueq + L[B_HB, j] * (hxd - L[B_ETA, j] * sw)
+            L[B_F, j] = f
+            L[B_FA, j] = f
+            _track_lane(L, j, L[B_XD + 3, j], L[B_X + 3, j])
+            if stats:
+                _stat_lane(L, B_ST, j, f, L[B_FQ, j], k)
+                L[B_FQ, j] = f
+
+
+@njit(inline="always", **_OPTS)
+def _thrust_lanes(L, rt, rf, k):
+    """A subsystem's single force through real thrusters, every lane (thrusts f_t = a_t F).
+
+    ``rt[RT_FLO], rt[RT_FHI]``: the force's feasible interval (the engine narrows it so
+    that every a_t F is within its limits to the last bit); for one force every
+    strategy keeps its direction: F is clipped (as min/max). Without a dead band the
+    thrusts stay proportional to F and one lag state on F is the lag of every thruster
+    (they share the time constant), so the statistics are kept for the applied force and
+    scaled by |a_t| afterwards; with a dead band each thruster has its own state and
+    statistics (:func:`_thrust`). Writes the force applied on the subsystem's axis and
+    counts the clipped samples.
+    """
+    flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]
+    for j in range(BLOCK):
+        F = L[B_F, j]
+        if rf & RT_LIMITS:
+            Fc = min(max(F, flo), fhi)
+            L[B_ACC + ACC_SAT, j] += 1.0 if Fc != F else 0.0
+            F = Fc
+        if not (rf & RT_DEADBAND):
+            Fap = F
+            if rf & RT_LAG:
+                lag = L[B_LAG, j]
+                Fap = min(max(F + (lag - F) * lg, flo), fhi)
+                L[B_LAG, j] = F + (lag - F) * le
+            _stat_lane(L, B_ST, j, Fap, L[B_FQ, j], k)
+            L[B_FQ, j] = Fap
+        else:
+            Fap = 0.0
+            for t in range(5):
+                a = rt[RT_A + t]
+                if a == 0.0:
+                    continue
+                lo, hi = rt[RT_LO + t], rt[RT_HI + t]
+                fap, L[B_LAG + t, j] = _thrust(
+                    min(max(a * F, lo), hi), L[B_LAG + t, j], lo, hi, rt, rf
+                )
+                _stat_lane(L, B_ST + 3 * t, j, fap, L[B_FQ + t, j], k)
+                L[B_FQ + t, j] = fap
+                Fap += rt[RT_T + t] * fap
+        L[B_FA, j] = Fap
+
+
+@njit(inline="always", **_OPTS)
+def _p_lane(L, j, model):
+    """The subsystem coefficients of a lane (the tuple of :func:`_p_heading` or
+    :func:`_p_diving`)."""
+    if model == HEADING:
+        return (
+            L[B_P, j],
+            L[B_P + 1, j],
+            L[B_P + 2, j],
+            L[B_P + 3, j],
+            L[B_P + 4, j],
+            L[B_P + 5, j],
+            L[B_P + 6, j],
+            L[B_P + 7, j],
+        )
+    return (
+        L[B_P, j],
+        L[B_P + 1, j],
+        L[B_P + 2, j],
+        L[B_P + 3, j],
+        L[B_P + 4, j],
+        L[B_P + 5, j],
+        L[B_P + 6, j],
+        L[B_P + 7, j],
+        L[B_P + 8, j],
+    )
+
+
+_COLS2 = (0, 1)
+_COLS02 = (0, 2)
+_COLS3 = (0, 1, 2)
+_COLS3D = (3, 4, 5)
+_COLS4 = (0, 1, 2, 3)
+_COLS4D = (4, 5, 6, 7)
+
+
+@njit(inline="always", **_OPTS)
+def _heading_lanes(L, h, method, dst):
+    """One integration step of eq. (3) for every lane, no current; the state to rows
+    ``dst`` (a constant at each call, so the compiler sees fixed row offsets) and the
+    measured rows."""
+    for j in range(BLOCK):
+        p = (
+            L[B_P, j],
+            L[B_P + 1, j],
+            L[B_P + 2, j],
+            L[B_P + 3, j],
+            L[B_P + 4, j],
+            L[B_P + 5, j],
+            L[B_P + 6, j],
+            L[B_P + 7, j],
+        )
+        v, r, ps = _interval_heading(
+            L[B_X, j],
+            L[B_X + 1, j],
+            L[B_X + 2, j],
+            L[B_FA, j],
+            p,
+            L[B_TL, j],
+            L[B_TL + 1, j],
+            h,
+            1,
+            method,
+        )
+        L[dst, j], L[dst + 1, j], L[dst + 2, j] = v, r, ps
+        L[B_M, j], L[B_M + 1, j], L[B_M + 2, j] = v, r, ps
+
+
+@njit(inline="always", **_OPTS)
+def _heading_rel_lanes(L, h, method):
+    """:func:`_heading_lanes` in a current (:func:`_interval_heading_rel`), to rows B_NEW."""
+    for j in range(BLOCK):
+        p = (
+            L[B_P, j],
+            L[B_P + 1, j],
+            L[B_P + 2, j],
+            L[B_P + 3, j],
+            L[B_P + 4, j],
+            L[B_P + 5, j],
+            L[B_P + 6, j],
+            L[B_P + 7, j],
+        )
+        v, r, ps, c, s = _interval_heading_rel(
+            L[B_X, j],
+            L[B_X + 1, j],
+            L[B_X + 2, j],
+            L[B_CS, j],
+            L[B_CS + 1, j],
+            L[B_CUR, j],
+            L[B_CUR + 1, j],
+            L[B_FA, j],
+            p,
+            L[B_TL, j],
+            L[B_TL + 1, j],
+            h,
+            1,
+            method,
+        )
+        L[B_NEW, j], L[B_NEW + 1, j], L[B_NEW + 2, j] = v, r, ps
+        L[B_CS, j], L[B_CS + 1, j] = c, s
+
+
+@njit(inline="always", **_OPTS)
+def _diving_lanes(L, h, method, dst):
+    """One integration step of eq. (4) for every lane, no current (as :func:`_heading_lanes`)."""
+    for j in range(BLOCK):
+        p = (
+            L[B_P, j],
+            L[B_P + 1, j],
+            L[B_P + 2, j],
+            L[B_P + 3, j],
+            L[B_P + 4, j],
+            L[B_P + 5, j],
+            L[B_P + 6, j],
+            L[B_P + 7, j],
+            L[B_P + 8, j],
+        )
+        w, q, th, z = _interval_diving(
+            L[B_X, j],
+            L[B_X + 1, j],
+            L[B_X + 2, j],
+            L[B_X + 3, j],
+            L[B_FA, j],
+            p,
+            L[B_TL, j],
+            L[B_TL + 1, j],
+            h,
+            1,
+            method,
+        )
+        L[dst, j], L[dst + 1, j], L[dst + 2, j], L[dst + 3, j] = w, q, th, z
+        L[B_M, j], L[B_M + 1, j], L[B_M + 2, j], L[B_M + 3, j] = w, q, th, z
+
+
+@njit(inline="always", **_OPTS)
+def _diving_rel_lanes(L, h, method):
+    """:func:`_diving_lanes` in a current (:func:`_interval_diving_rel`), to rows B_NEW."""
+    for j in range(BLOCK):
+        p = (
+            L[B_P, j],
+            L[B_P + 1, j],
+            L[B_P + 2, j],
+            L[B_P + 3, j],
+            L[B_P + 4, j],
+            L[B_P + 5, j],
+            L[B_P + 6, j],
+            L[B_P + 7, j],
+            L[B_P + 8, j],
+        )
+        w, q, th, z, c, s = _interval_diving_rel(
+            L[B_X, j],
+            L[B_X + 1, j],
+            L[B_X + 2, j],
+            L[B_X + 3, j],
+            L[B_CS, j],
+            L[B_CS + 1, j],
+            L[B_CUR, j],
+            L[B_CUR + 1, j],
+            L[B_FA, j],
+            p,
+            L[B_TL, j],
+            L[B_TL + 1, j],
+            h,
+            1,
+            method,
+        )
+        L[B_NEW, j], L[B_NEW + 1, j], L[B_NEW + 2, j], L[B_NEW + 3, j] = w, q, th, z
+        L[B_CS, j], L[B_CS + 1, j] = c, s
+
+
+@njit(inline="always", **_OPTS)
+def _blend_lanes(L):
+    """In a current: the lanes whose current is on take the state of rows B_NEW."""
+    for j in range(BLOCK):
+        on = L[B_CON, j] != 0.0
+        for c in range(4):
+            x = L[B_NEW + c, j] if on else L[B_X + c, j]
+            L[B_X + c, j] = x
+            L[B_M + c, j] = x
+
+
+@njit(inline="always", **_OPTS)
+def _measure_lanes(L):
+    """Sensor noise: the controller reads the state plus the noise filled into rows B_NEW."""
+    for j in range(BLOCK):
+        for c in range(4):
+            L[B_M + c, j] = L[B_X + c, j] + L[B_NEW + c, j]
+
+
+@njit(inline="always", **_OPTS)
+def _within(L, j, bound):
+    """Whether lane j's state is finite and within ``bound`` (not (|x| <= bound) is also
+    true for NaN)."""
+    return (
+        (abs(L[B_X, j]) <= bound)
+        & (abs(L[B_X + 1, j]) <= bound)
+        & (abs(L[B_X + 2, j]) <= bound)
+        & (abs(L[B_X + 3, j]) <= bound)
+    )
+
+
+@njit(inline="always", **_OPTS)
+def _count_diverged(L, bound):
+    """Running lanes whose state left the bound in the last interval."""
+    nb = 0
+    for j in range(BLOCK):
+        nb += 1 if (not _within(L, j, bound)) & (L[B_ALIVE, j] != 0.0) else 0
+    return nb
+
+
+@njit(inline="always", **_OPTS)
+def _smc_write(L, j, i, steps, acc, ust, J, nrun):
+    """Write lane j's figures to candidate i and stop the lane."""
+    for c in range(N_ACC):
+        acc[i, 0, c] = L[B_ACC + c, j]
+    for t in range(J):
+        for c in range(3):
+            ust[i, t, c] = L[B_ST + 3 * t + c, j]
+    nrun[i] = steps
+    L[B_ALIVE, j] = 0.0
+
+
+@njit(inline="always", **_OPTS)
+def _smc_load(
+    L,
+    ids,
+    m,
+    model,
+    kgain,
+    hvec,
+    hbinv,
+    eta,
+    phi,
+    veh,
+    veh_idx,
+    iv,
+    thr,
+    ref_idx,
+    cur_on,
+    dist_idx,
+    rf,
+    acc,
+    ust,
+    J,
+):
+    """Rows of the block's candidates: their controller, coefficients, threshold, the
+    sums they carry in; the angle starts at 0 (cos 1, sin 0)."""
+    n = kgain.shape[1]
+    for j in range(BLOCK):
+        L[B_PHI, j] = 1.0  # lanes past the end compute finite nothing
+        L[B_CS, j] = 1.0
+    for j in range(m):
+        i = ids[j]
+        for c in range(n):
+            L[B_K + c, j] = kgain[i, c]
+            L[B_H + c, j] = hvec[i, c]
+        L[B_HB, j] = hbinv[i]
+        L[B_ETA, j] = eta[i]
+        L[B_PHI, j] = phi[i]
+        if model == HEADING:
+            ph = _p_heading(veh, veh_idx[i], iv)
+            for c in range(8):
+                L[B_P + c, j] = ph[c]
+        else:
+            pd = _p_diving(veh, veh_idx[i], iv)
+            for c in range(9):
+                L[B_P + c, j] = pd[c]
+        L[B_THR, j] = thr[ref_idx[i], 0]
+        if rf & RT_CURRENT:
+            L[B_CON, j] = 1.0 if cur_on[dist_idx[i]] else 0.0
+        for c in range(N_ACC):
+            L[B_ACC + c, j] = acc[i, 0, c]
+        for t in range(J):
+            for c in range(3):
+                L[B_ST + 3 * t + c, j] = ust[i, t, c]
+        L[B_ALIVE, j] = 1.0
+
+
+@njit(inline="always", **_OPTS)
+def _smc_record(L, ids, m, k, n, rec, rt, rf):
+    """Trajectories of the block's candidates below rec.shape[0] (ids increase)."""
+    for j in range(m):
+        i = ids[j]
+        if i >= rec.shape[0]:
+            break
+        if L[B_ALIVE, j] == 0.0:
+            continue
+        for c in range(n):
+            rec[i, k, c] = L[B_X + c, j]
+        rec[i, k, n] = L[B_F, j]
+        if rec.shape[2] > n + 1:
+            fap = L[B_FA, j]
+            rec[i, k, n + 1] = fap
+            for t in range(5):
+                rec[i, k, n + 2 + t] = L[B_FQ + t, j] if rf & RT_DEADBAND else rt[RT_A + t] * fap
+
+
+@njit(inline="always", **_OPTS)
+def _smc_interval(L, model, h, method, cur_here, mixed):
+    """Integrate every lane over one sub-step: in a current the relative-velocity model
+    to rows B_NEW, the still-water one in place where some lane's current is off, then
+    the blend."""
+    if model == HEADING:
+        if cur_here:
+            _heading_rel_lanes(L, h, method)
+        if mixed:
+            _heading_lanes(L, h, method, B_X)
+    else:
+        if cur_here:
+            _diving_rel_lanes(L, h, method)
+        if mixed:
+            _diving_lanes(L, h, method, B_X)
+    if cur_here:
+        _blend_lanes(L)
+
+
 @njit(parallel=True, **_OPTS)
 def smc_kernel(
     model,
@@ -1228,237 +1787,93 @@ def smc_kernel(
     (records: the n states, the force, and with real thrusters the force
     applied, f1..f5; ``xend`` unused).
 
+    Candidates run in blocks of :data:`BLOCK`, a sample at a time for the whole
+    block, each step of a sample a loop over the block's lanes (rows of ``L``).
+
     Realistic features (``rf``): the controller reads the states plus
     ``noise[di, k]`` (one column per subsystem state), its force goes through the
-    thrusters (:func:`_sub_force`, per-thruster statistics in ``ust[:, j]``),
+    thrusters (:func:`_thrust_lanes`, per-thruster statistics in ``ust[:, t]``),
     and the damping acts on the velocity relative to the current (runs whose
-    current row ``cur_on[di]`` is all zero skip it).
+    current row ``cur_on[di]`` is all zero keep the still-water model).
     """
     if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
-    n = kgain.shape[1]
     K1 = ref.shape[1]
-    nrec = rec.shape[0]
-    tr = n - 1 if model == DIVING else 2  # tracked state: z_n or psi
+    n = kgain.shape[1]
     h = dt / nsub
     iv = _inverses(veh)
-    todo, nch = _deal(status)
-    nt = todo.shape[0]
-    for c in prange(nch):
-        slot = np.full(LANES, -1, np.int64)  # candidate of each lane, -1 when idle
-        ks = np.zeros(LANES, np.int64)  # its next sample
-        x = np.zeros((LANES, n))
-        a = np.zeros((LANES, 1, N_ACC))
-        J = (
-            1 if real is None else ust.shape[1]
-        )  # 1: statistics of the force; 5: of each thruster (dead band)
-        st = np.zeros((LANES, J, 3))
-        fp = np.zeros(LANES)
-        sw = np.zeros(LANES)
-        fa = np.zeros((LANES, 5))  # thruster lag states
-        fq = np.zeros((LANES, 5))  # previous applied thrusts
-        cs = np.zeros((LANES, 2))  # cos and sin of psi (heading) or theta (diving), in a current
-        xm = np.zeros(
-            (LANES, 4)
-        )  # sensor noise: the measured states (diving), or k^T of them (heading)
-        flo, fhi, le, lg = (
-            rt[RT_FLO],
-            rt[RT_FHI],
-            rt[RT_E],
-            rt[RT_G],
-        )  # scalars: not reloaded after each store
-        taken = 0  # candidates of this chunk started so far
-        while True:
-            live = 0
-            for l in range(LANES):
-                if slot[l] < 0 and _dealt(c, taken, nch) < nt:
-                    i = todo[_dealt(c, taken, nch)]
-                    taken += 1
-                    slot[l] = i
-                    ks[l] = 0
-                    fp[l] = 0.0
-                    for j in range(n):
-                        x[l, j] = 0.0
-                    for j in range(N_ACC):
-                        a[l, 0, j] = acc[i, 0, j]
-                    for jj in range(J):
-                        for j in range(3):
-                            st[l, jj, j] = ust[i, jj, j]
-                    for j in range(5):
-                        fa[l, j] = 0.0
-                        fq[l, j] = 0.0
-                    cs[l, 0], cs[l, 1] = 1.0, 0.0  # the angle starts at 0
-                if slot[l] >= 0:
-                    live += 1
-            if live == 0:
+    todo = np.nonzero(status == OK)[0]
+    J = 1 if real is None else ust.shape[1]
+    for b in prange((todo.shape[0] + BLOCK - 1) // BLOCK):
+        L = np.zeros((N_BROWS, BLOCK))
+        ids, m = _block_of(todo, b)
+        _smc_load(
+            L,
+            ids,
+            m,
+            model,
+            kgain,
+            hvec,
+            hbinv,
+            eta,
+            phi,
+            veh,
+            veh_idx,
+            iv,
+            thr,
+            ref_idx,
+            cur_on,
+            dist_idx,
+            rf,
+            acc,
+            ust,
+            J,
+        )
+        rsame, r0 = _uniform(ref_idx, ids, m)
+        dsame, d0 = _uniform(dist_idx, ids, m)
+        on = 0.0
+        for j in range(m):
+            on += L[B_CON, j]
+        cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
+        mixed = not cur_here or on < m
+        live = m
+        for k in range(K1):
+            if model == HEADING:
+                _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
+                _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
+                if rf & RT_NOISE:
+                    _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
+            else:
+                _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
+                _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
+                if rf & RT_NOISE:
+                    _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
+            if rf & RT_NOISE:
+                _measure_lanes(L)
+            _smc_control(L, model, k, rf)
+            if rf & RT_THRUST:
+                _thrust_lanes(L, rt, rf, k)
+            if ids[0] < rec.shape[0]:
+                _smc_record(L, ids, m, k, n, rec, rt, rf)
+            if k == K1 - 1:
                 break
-            busy = True
-            while busy:
-                for l in range(
-                    LANES
-                ):  # the switching terms first: libm calls with little else live
-                    i = slot[l]
-                    if i >= 0:
-                        k = ks[l]
-                        ri = ref_idx[i]
-                        # the controller sees the measured states (values: with the noise off the
-                        # arithmetic is the ideal model's)
-                        m0, m1, m2 = x[l, 0], x[l, 1], x[l, 2]
-                        m3 = x[l, 3] if model == DIVING else 0.0
-                        if rf & RT_NOISE:
-                            di = dist_idx[i]
-                            m0, m1, m2 = (
-                                m0 + noise[di, k, 0],
-                                m1 + noise[di, k, 1],
-                                m2 + noise[di, k, 2],
-                            )
-                            if model == DIVING:
-                                m3 = m3 + noise[di, k, 3]
-                                xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3] = m0, m1, m2, m3
-                            else:  # the second loop needs one value, not the 3 measured states
-                                xm[l, 0] = _ueq3(m0, m1, m2, kgain, i)
-                        if model == HEADING:
-                            sw[l] = tanh(_surface3(m0, m1, m2, ref, ri, k, 0, hvec, i) / phi[i])
-                        else:
-                            s = _surface4(m0, m1, m2, m3, ref, ri, k, 0, hvec, i)
-                            sw[l] = tanh(s / phi[i])
-                for l in range(LANES):
-                    i = slot[l]
-                    if i < 0:
-                        continue
-                    k = ks[l]
-                    ri = ref_idx[i]
-                    m0, m1, m2 = x[l, 0], x[l, 1], x[l, 2]
-                    m3 = x[l, 3] if model == DIVING else 0.0
-                    if rf & RT_NOISE and model == DIVING:
-                        m0, m1, m2, m3 = xm[l, 0], xm[l, 1], xm[l, 2], xm[l, 3]
-                    if model == HEADING:
-                        if rf & RT_NOISE:  # k^T x of the measured states, from the first loop
-                            f = _control3u(
-                                xm[l, 0], ref, ri, k, 0, hvec, i, hbinv[i], eta[i], sw[l]
-                            )
-                        else:
-                            f = _control3(
-                                m0, m1, m2, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l]
-                            )
-                    else:
-                        f = _control4(
-                            m0, m1, m2, m3, ref, ri, k, 0, kgain, hvec, i, hbinv[i], eta[i], sw[l]
-                        )
-                    _track(a, l, 0, ref[ri, k, tr], x[l, tr], thr[ri, 0])
-                    fap = f  # the force the thrusters apply
-                    if rf & RT_THRUST:  # statistics of the applied force: fq, not fp
-                        fap, sat = _sub_force(f, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k)
-                        a[l, 0, ACC_SAT] += sat
-                    else:
-                        _stat(st, l, 0, f, fp[l], k)
-                        fp[l] = f
-                    if i < nrec:
-                        for j in range(n):
-                            rec[i, k, j] = x[l, j]
-                        rec[i, k, n] = f
-                        if rec.shape[2] > n + 1:
-                            rec[i, k, n + 1] = fap
-                            for j in range(5):
-                                rec[i, k, n + 2 + j] = (
-                                    fq[l, j] if rf & RT_DEADBAND else rt[RT_A + j] * fap
-                                )
-                    done = k == K1 - 1
-                    if not done:
-                        vi = veh_idx[i]
-                        di = dist_idx[i]
-                        if (
-                            rf & RT_CURRENT and cur_on[di]
-                        ):  # held in the world frame; cos, sin of the angle ride along
-                            x3 = 0.0
-                            if model == HEADING:
-                                x0, x1, x2, cs[l, 0], cs[l, 1] = _interval_heading_rel(
-                                    x[l, 0],
-                                    x[l, 1],
-                                    x[l, 2],
-                                    cs[l, 0],
-                                    cs[l, 1],
-                                    cur[di, k, 0],
-                                    cur[di, k, 1],
-                                    fap,
-                                    _p_heading(veh, vi, iv),
-                                    dist[di, k, 0],
-                                    dist[di, k, 1],
-                                    h,
-                                    nsub,
-                                    method,
-                                )
-                            else:
-                                x0, x1, x2, x3, cs[l, 0], cs[l, 1] = _interval_diving_rel(
-                                    x[l, 0],
-                                    x[l, 1],
-                                    x[l, 2],
-                                    x[l, 3],
-                                    cs[l, 0],
-                                    cs[l, 1],
-                                    cur[di, k, 0],
-                                    cur[di, k, 2],
-                                    fap,
-                                    _p_diving(veh, vi, iv),
-                                    dist[di, k, 0],
-                                    dist[di, k, 1],
-                                    h,
-                                    nsub,
-                                    method,
-                                )
-                                x[l, 3] = x3
-                        elif model == HEADING:
-                            x0, x1, x2 = _interval_heading(
-                                x[l, 0],
-                                x[l, 1],
-                                x[l, 2],
-                                fap,
-                                _p_heading(veh, vi, iv),
-                                dist[di, k, 0],
-                                dist[di, k, 1],
-                                h,
-                                nsub,
-                                method,
-                            )
-                            x3 = 0.0
-                        else:
-                            x0, x1, x2, x3 = _interval_diving(
-                                x[l, 0],
-                                x[l, 1],
-                                x[l, 2],
-                                x[l, 3],
-                                fap,
-                                _p_diving(veh, vi, iv),
-                                dist[di, k, 0],
-                                dist[di, k, 1],
-                                h,
-                                nsub,
-                                method,
-                            )
-                            x[l, 3] = x3
-                        x[l, 0] = x0
-                        x[l, 1] = x1
-                        x[l, 2] = x2
-                        # not (|x| <= bound) is also true for NaN
-                        if not (
-                            abs(x0) <= bound
-                            and abs(x1) <= bound
-                            and abs(x2) <= bound
-                            and abs(x3) <= bound
-                        ):
-                            status[i] = DIVERGED
-                            done = True
-                    if done:
-                        for j in range(N_ACC):
-                            acc[i, 0, j] = a[l, 0, j]
-                        for jj in range(J):
-                            for j in range(3):
-                                ust[i, jj, j] = st[l, jj, j]
-                        nrun[i] = k + 1
-                        slot[l] = -1
-                        busy = False
-                    else:
-                        ks[l] = k + 1
+            _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
+            if cur_here:
+                cols = _COLS2 if model == HEADING else _COLS02
+                _fill(L, B_CUR, cur, dist_idx, ids, m, k, cols, dsame, d0)
+            for _ in range(nsub):
+                _smc_interval(L, model, h, method, cur_here, mixed)
+            if _count_diverged(L, bound) > 0:
+                for j in range(m):
+                    if L[B_ALIVE, j] != 0.0 and not _within(L, j, bound):
+                        status[ids[j]] = DIVERGED
+                        _smc_write(L, j, ids[j], k + 1, acc, ust, J, nrun)
+                        live -= 1
+                if live == 0:
+                    break
+        for j in range(m):
+            if L[B_ALIVE, j] != 0.0:
+                _smc_write(L, j, ids[j], K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)
