@@ -15,7 +15,8 @@ generous to Optuna: its GridSampler looks at every finished trial each time).
 Numba's cache is warmed first and process start is not counted. The script
 prints the candidates/s of each stage (enumeration, design, simulation,
 storage) so the slowest one is visible, and PASS/FAIL of the bars: heading
-<= 10 s, diving <= 60 s, >= 100x faster than the Optuna route.
+<= 1.5 s, diving <= 5 s, >= 100x faster than the Optuna route (needs the ``bench``
+extra: ``pip install -e .[bench]``; ``--skip-optuna`` times auvtune alone).
 
 Usage::
 
@@ -29,6 +30,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -39,7 +41,7 @@ from auvtune.engine import simulate_smc
 from auvtune.reference import schedule
 from auvtune.vehicle import default_vehicle
 
-BARS = {"heading": 10.0, "diving": 60.0}
+BARS = {"heading": 1.5, "diving": 5.0}
 SPEEDUP = 100.0
 
 
@@ -133,7 +135,18 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--optuna-sample", type=int, default=500, help="Optuna trials timed (default 500)"
     )
+    ap.add_argument("--skip-optuna", action="store_true", help="time auvtune alone")
     a = ap.parse_args(argv)
+    if not a.skip_optuna:
+        try:
+            import optuna  # noqa: F401
+        except ImportError:
+            print(
+                "benchmarks/tune.py: optuna is not installed: pip install -e .[bench], "
+                "or --skip-optuna",
+                file=sys.stderr,
+            )
+            return 2
     warm()
     ok = True
     with tempfile.TemporaryDirectory() as tmp:
@@ -162,6 +175,15 @@ def main(argv=None) -> int:
             )
         print()
         for r in runs:
+            bar_t = BARS[r["sub"]]
+            t_ok = r["total_s"] <= bar_t
+            if a.skip_optuna:
+                ok &= t_ok or a.quick
+                print(
+                    f"  {'PASS' if t_ok else 'FAIL'} {r['sub']} sweep {r['total_s']:.2f} s "
+                    f"<= {bar_t:g} s (Optuna not timed)"
+                )
+                continue
             o = optuna_route(r["cfg"], a.optuna_sample, work)
             extrapolated = o["setup_s"] + o["per_trial_s"] * r["candidates"]
             ratio = extrapolated / r["total_s"]

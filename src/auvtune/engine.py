@@ -760,7 +760,7 @@ def simulate_smc(
     _launch(
         kn.smc_kernel,
         int(np.sum(out.status == Status.OK)) * K1,
-        kn.HEADING if sub == "heading" else kn.DIVING,
+        None if sub == "heading" else True,  # a type switch: kernels.smc_kernel
         kn.SMC(
             k=np.ascontiguousarray(design.k),
             h=np.ascontiguousarray(design.h),

@@ -1268,7 +1268,7 @@ B_ALIVE = 80  # 1.0 while the candidate runs
 N_BROWS = 81
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _block_of(todo, b):
     """Candidates of block ``b`` (-1 past the end) and how many there are."""
     ids = np.full(BLOCK, -1, np.int64)
@@ -1278,7 +1278,7 @@ def _block_of(todo, b):
     return ids, m
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _uniform(idx, ids, m):
     """Whether the block's candidates share one row of ``idx`` (the usual sweep: every
     candidate on one reference, in one environment), and that row."""
@@ -1297,87 +1297,114 @@ def _fill(L, row, arr, idx, ids, m, k, cols, same, r0):
         if same:
             val = arr[r0, k, cols[c]]
             for j in range(BLOCK):
-                L[row + c, j] = val
+                L[(row + c) * BLOCK + j] = val
         else:
             for j in range(m):
-                L[row + c, j] = arr[idx[ids[j]], k, cols[c]]
+                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k, cols[c]]
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _stat_lane(L, row, j, u, u_prev, k):
     """Peak |u|, total variation and sum of u^2 of one actuator (rows row + ST_*), as
     selects: :func:`_stat` for a block's lane."""
     au = abs(u)
-    pk = L[row + ST_PEAK, j]
-    L[row + ST_PEAK, j] = au if au > pk else pk
-    L[row + ST_TV, j] += abs(u - u_prev) if k > 0 else 0.0
-    L[row + ST_SQ, j] += u * u
+    pk = L[(row + ST_PEAK) * BLOCK + j]
+    L[(row + ST_PEAK) * BLOCK + j] = au if au > pk else pk
+    L[(row + ST_TV) * BLOCK + j] += abs(u - u_prev) if k > 0 else 0.0
+    L[(row + ST_SQ) * BLOCK + j] += u * u
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _track_lane(L, j, d, a):
     """:func:`_track` for a block's lane: sum |e|, sum |d|, eq. (10)'s ratio (|d| >= thr)."""
     e = abs(d - a)
-    L[B_ACC + ACC_SAE, j] += e
+    L[(B_ACC + ACC_SAE) * BLOCK + j] += e
     ad = abs(d)
-    L[B_ACC + ACC_DSUM, j] += ad
-    inc = (ad >= L[B_THR, j]) & (ad > 0.0)
-    L[B_ACC + ACC_RSUM, j] += e / ad if inc else 0.0
-    L[B_ACC + ACC_RCNT, j] += 1.0 if inc else 0.0
+    L[(B_ACC + ACC_DSUM) * BLOCK + j] += ad
+    inc = (ad >= L[B_THR * BLOCK + j]) & (ad > 0.0)
+    L[(B_ACC + ACC_RSUM) * BLOCK + j] += e / ad if inc else 0.0
+    L[(B_ACC + ACC_RCNT) * BLOCK + j] += 1.0 if inc else 0.0
 
 
 @njit(inline="always", **_OPTS)
-def _smc_control(L, model, k, rf):
-    """Eq. (7) (heading) or (8) (diving) for every lane, with the sample's tracking sums
-    and, for ideal thrusters, the force's statistics.
+def _heading_control(L, k, stats):
+    """Eq. (7) for every lane, with the sample's tracking sums and, with ``stats`` (ideal
+    thrusters), the force's statistics.
 
     u = -k^T x_m + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x_m - x_d), on the
-    measured states x_m; the tracking error is of the true state.
+    measured states x_m; the tracking error is of the true state (psi).
     """
-    stats = not (rf & RT_THRUST)
-    if model == HEADING:
-        for j in range(BLOCK):
-            m0, m1, m2 = L[B_M, j], L[B_M + 1, j], L[B_M + 2, j]
-            h0, h1, h2 = L[B_H, j], L[B_H + 1, j], L[B_H + 2, j]
-            s = h0 * (m0 - L[B_XD, j]) + h1 * (m1 - L[B_XD + 1, j]) + h2 * (m2 - L[B_XD + 2, j])
-            sw = tanh(s / L[B_PHI, j])
-            ueq = L[B_K, j] * m0 + L[B_K + 1, j] * m1 + L[B_K + 2, j] * m2
-            hxd = h0 * L[B_XDD, j] + h1 * L[B_XDD + 1, j] + h2 * L[B_XDD + 2, j]
-            f = -ueq + L[B_HB, j] * (hxd - L[B_ETA, j] * sw)
-            L[B_F, j] = f
-            L[B_FA, j] = f
-            _track_lane(L, j, L[B_XD + 2, j], L[B_X + 2, j])
-            if stats:
-                _stat_lane(L, B_ST, j, f, L[B_FQ, j], k)
-                L[B_FQ, j] = f
-    else:
-        for j in range(BLOCK):
-            m0, m1, m2, m3 = L[B_M, j], L[B_M + 1, j], L[B_M + 2, j], L[B_M + 3, j]
-            h0, h1, h2, h3 = L[B_H, j], L[B_H + 1, j], L[B_H + 2, j], L[B_H + 3, j]
-            s = (
-                h0 * (m0 - L[B_XD, j])
-                + h1 * (m1 - L[B_XD + 1, j])
-                + h2 * (m2 - L[B_XD + 2, j])
-                + h3 * (m3 - L[B_XD + 3, j])
-            )
-            sw = tanh(s / L[B_PHI, j])
-            ueq = L[B_K, j] * m0 + L[B_K + 1, j] * m1 + L[B_K + 2, j] * m2 + L[B_K + 3, j] * m3
-            hxd = (
-                h0 * L[B_XDD, j]
-                + h1 * L[B_XDD + 1, j]
-                + h2 * L[B_XDD + 2, j]
-                + h3 * L[B_XDD + 3, j]
-            )
-            f = -ueq + L[B_HB, j] * (hxd - L[B_ETA, j] * sw)
-            L[B_F, j] = f
-            L[B_FA, j] = f
-            _track_lane(L, j, L[B_XD + 3, j], L[B_X + 3, j])
-            if stats:
-                _stat_lane(L, B_ST, j, f, L[B_FQ, j], k)
-                L[B_FQ, j] = f
+    for j in range(BLOCK):
+        m0, m1, m2 = L[B_M * BLOCK + j], L[(B_M + 1) * BLOCK + j], L[(B_M + 2) * BLOCK + j]
+        h0, h1, h2 = L[B_H * BLOCK + j], L[(B_H + 1) * BLOCK + j], L[(B_H + 2) * BLOCK + j]
+        s = (
+            h0 * (m0 - L[B_XD * BLOCK + j])
+            + h1 * (m1 - L[(B_XD + 1) * BLOCK + j])
+            + h2 * (m2 - L[(B_XD + 2) * BLOCK + j])
+        )
+        sw = tanh(s / L[B_PHI * BLOCK + j])
+        ueq = (
+            L[B_K * BLOCK + j] * m0 + L[(B_K + 1) * BLOCK + j] * m1 + L[(B_K + 2) * BLOCK + j] * m2
+        )
+        hxd = (
+            h0 * L[B_XDD * BLOCK + j]
+            + h1 * L[(B_XDD + 1) * BLOCK + j]
+            + h2 * L[(B_XDD + 2) * BLOCK + j]
+        )
+        f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
+        L[B_F * BLOCK + j] = f
+        L[B_FA * BLOCK + j] = f
+        _track_lane(L, j, L[(B_XD + 2) * BLOCK + j], L[(B_X + 2) * BLOCK + j])
+        if stats:
+            _stat_lane(L, B_ST, j, f, L[B_FQ * BLOCK + j], k)
+            L[B_FQ * BLOCK + j] = f
 
 
 @njit(inline="always", **_OPTS)
+def _diving_control(L, k, stats):
+    """Eq. (8) for every lane, as :func:`_heading_control` (4 states, tracking z_n)."""
+    for j in range(BLOCK):
+        m0, m1, m2, m3 = (
+            L[B_M * BLOCK + j],
+            L[(B_M + 1) * BLOCK + j],
+            L[(B_M + 2) * BLOCK + j],
+            L[(B_M + 3) * BLOCK + j],
+        )
+        h0, h1, h2, h3 = (
+            L[B_H * BLOCK + j],
+            L[(B_H + 1) * BLOCK + j],
+            L[(B_H + 2) * BLOCK + j],
+            L[(B_H + 3) * BLOCK + j],
+        )
+        s = (
+            h0 * (m0 - L[B_XD * BLOCK + j])
+            + h1 * (m1 - L[(B_XD + 1) * BLOCK + j])
+            + h2 * (m2 - L[(B_XD + 2) * BLOCK + j])
+            + h3 * (m3 - L[(B_XD + 3) * BLOCK + j])
+        )
+        sw = tanh(s / L[B_PHI * BLOCK + j])
+        ueq = (
+            L[B_K * BLOCK + j] * m0
+            + L[(B_K + 1) * BLOCK + j] * m1
+            + L[(B_K + 2) * BLOCK + j] * m2
+            + L[(B_K + 3) * BLOCK + j] * m3
+        )
+        hxd = (
+            h0 * L[B_XDD * BLOCK + j]
+            + h1 * L[(B_XDD + 1) * BLOCK + j]
+            + h2 * L[(B_XDD + 2) * BLOCK + j]
+            + h3 * L[(B_XDD + 3) * BLOCK + j]
+        )
+        f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
+        L[B_F * BLOCK + j] = f
+        L[B_FA * BLOCK + j] = f
+        _track_lane(L, j, L[(B_XD + 3) * BLOCK + j], L[(B_X + 3) * BLOCK + j])
+        if stats:
+            _stat_lane(L, B_ST, j, f, L[B_FQ * BLOCK + j], k)
+            L[B_FQ * BLOCK + j] = f
+
+
+@njit(**_OPTS)
 def _thrust_lanes(L, rt, rf, k):
     """A subsystem's single force through real thrusters, every lane (thrusts f_t = a_t F).
 
@@ -1392,19 +1419,19 @@ def _thrust_lanes(L, rt, rf, k):
     """
     flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]
     for j in range(BLOCK):
-        F = L[B_F, j]
+        F = L[B_F * BLOCK + j]
         if rf & RT_LIMITS:
             Fc = min(max(F, flo), fhi)
-            L[B_ACC + ACC_SAT, j] += 1.0 if Fc != F else 0.0
+            L[(B_ACC + ACC_SAT) * BLOCK + j] += 1.0 if Fc != F else 0.0
             F = Fc
         if not (rf & RT_DEADBAND):
             Fap = F
             if rf & RT_LAG:
-                lag = L[B_LAG, j]
+                lag = L[B_LAG * BLOCK + j]
                 Fap = min(max(F + (lag - F) * lg, flo), fhi)
-                L[B_LAG, j] = F + (lag - F) * le
-            _stat_lane(L, B_ST, j, Fap, L[B_FQ, j], k)
-            L[B_FQ, j] = Fap
+                L[B_LAG * BLOCK + j] = F + (lag - F) * le
+            _stat_lane(L, B_ST, j, Fap, L[B_FQ * BLOCK + j], k)
+            L[B_FQ * BLOCK + j] = Fap
         else:
             Fap = 0.0
             for t in range(5):
@@ -1412,41 +1439,13 @@ def _thrust_lanes(L, rt, rf, k):
                 if a == 0.0:
                     continue
                 lo, hi = rt[RT_LO + t], rt[RT_HI + t]
-                fap, L[B_LAG + t, j] = _thrust(
-                    min(max(a * F, lo), hi), L[B_LAG + t, j], lo, hi, rt, rf
+                fap, L[(B_LAG + t) * BLOCK + j] = _thrust(
+                    min(max(a * F, lo), hi), L[(B_LAG + t) * BLOCK + j], lo, hi, rt, rf
                 )
-                _stat_lane(L, B_ST + 3 * t, j, fap, L[B_FQ + t, j], k)
-                L[B_FQ + t, j] = fap
+                _stat_lane(L, B_ST + 3 * t, j, fap, L[(B_FQ + t) * BLOCK + j], k)
+                L[(B_FQ + t) * BLOCK + j] = fap
                 Fap += rt[RT_T + t] * fap
-        L[B_FA, j] = Fap
-
-
-@njit(inline="always", **_OPTS)
-def _p_lane(L, j, model):
-    """The subsystem coefficients of a lane (the tuple of :func:`_p_heading` or
-    :func:`_p_diving`)."""
-    if model == HEADING:
-        return (
-            L[B_P, j],
-            L[B_P + 1, j],
-            L[B_P + 2, j],
-            L[B_P + 3, j],
-            L[B_P + 4, j],
-            L[B_P + 5, j],
-            L[B_P + 6, j],
-            L[B_P + 7, j],
-        )
-    return (
-        L[B_P, j],
-        L[B_P + 1, j],
-        L[B_P + 2, j],
-        L[B_P + 3, j],
-        L[B_P + 4, j],
-        L[B_P + 5, j],
-        L[B_P + 6, j],
-        L[B_P + 7, j],
-        L[B_P + 8, j],
-    )
+        L[B_FA * BLOCK + j] = Fap
 
 
 _COLS2 = (0, 1)
@@ -1458,156 +1457,170 @@ _COLS4D = (4, 5, 6, 7)
 
 
 @njit(inline="always", **_OPTS)
-def _heading_lanes(L, h, method, dst):
-    """One integration step of eq. (3) for every lane, no current; the state to rows
-    ``dst`` (a constant at each call, so the compiler sees fixed row offsets) and the
-    measured rows."""
+def _heading_lanes(L, h, method):
+    """One integration step of eq. (3) for every lane, no current: the state, and the
+    measured rows (the state until noise is added)."""
     for j in range(BLOCK):
         p = (
-            L[B_P, j],
-            L[B_P + 1, j],
-            L[B_P + 2, j],
-            L[B_P + 3, j],
-            L[B_P + 4, j],
-            L[B_P + 5, j],
-            L[B_P + 6, j],
-            L[B_P + 7, j],
+            L[B_P * BLOCK + j],
+            L[(B_P + 1) * BLOCK + j],
+            L[(B_P + 2) * BLOCK + j],
+            L[(B_P + 3) * BLOCK + j],
+            L[(B_P + 4) * BLOCK + j],
+            L[(B_P + 5) * BLOCK + j],
+            L[(B_P + 6) * BLOCK + j],
+            L[(B_P + 7) * BLOCK + j],
         )
         v, r, ps = _interval_heading(
-            L[B_X, j],
-            L[B_X + 1, j],
-            L[B_X + 2, j],
-            L[B_FA, j],
+            L[B_X * BLOCK + j],
+            L[(B_X + 1) * BLOCK + j],
+            L[(B_X + 2) * BLOCK + j],
+            L[B_FA * BLOCK + j],
             p,
-            L[B_TL, j],
-            L[B_TL + 1, j],
+            L[B_TL * BLOCK + j],
+            L[(B_TL + 1) * BLOCK + j],
             h,
             1,
             method,
         )
-        L[dst, j], L[dst + 1, j], L[dst + 2, j] = v, r, ps
-        L[B_M, j], L[B_M + 1, j], L[B_M + 2, j] = v, r, ps
+        L[(B_X) * BLOCK + j], L[(B_X + 1) * BLOCK + j], L[(B_X + 2) * BLOCK + j] = v, r, ps
+        L[B_M * BLOCK + j], L[(B_M + 1) * BLOCK + j], L[(B_M + 2) * BLOCK + j] = v, r, ps
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _heading_rel_lanes(L, h, method):
     """:func:`_heading_lanes` in a current (:func:`_interval_heading_rel`), to rows B_NEW."""
     for j in range(BLOCK):
         p = (
-            L[B_P, j],
-            L[B_P + 1, j],
-            L[B_P + 2, j],
-            L[B_P + 3, j],
-            L[B_P + 4, j],
-            L[B_P + 5, j],
-            L[B_P + 6, j],
-            L[B_P + 7, j],
+            L[B_P * BLOCK + j],
+            L[(B_P + 1) * BLOCK + j],
+            L[(B_P + 2) * BLOCK + j],
+            L[(B_P + 3) * BLOCK + j],
+            L[(B_P + 4) * BLOCK + j],
+            L[(B_P + 5) * BLOCK + j],
+            L[(B_P + 6) * BLOCK + j],
+            L[(B_P + 7) * BLOCK + j],
         )
         v, r, ps, c, s = _interval_heading_rel(
-            L[B_X, j],
-            L[B_X + 1, j],
-            L[B_X + 2, j],
-            L[B_CS, j],
-            L[B_CS + 1, j],
-            L[B_CUR, j],
-            L[B_CUR + 1, j],
-            L[B_FA, j],
+            L[B_X * BLOCK + j],
+            L[(B_X + 1) * BLOCK + j],
+            L[(B_X + 2) * BLOCK + j],
+            L[B_CS * BLOCK + j],
+            L[(B_CS + 1) * BLOCK + j],
+            L[B_CUR * BLOCK + j],
+            L[(B_CUR + 1) * BLOCK + j],
+            L[B_FA * BLOCK + j],
             p,
-            L[B_TL, j],
-            L[B_TL + 1, j],
+            L[B_TL * BLOCK + j],
+            L[(B_TL + 1) * BLOCK + j],
             h,
             1,
             method,
         )
-        L[B_NEW, j], L[B_NEW + 1, j], L[B_NEW + 2, j] = v, r, ps
-        L[B_CS, j], L[B_CS + 1, j] = c, s
+        L[B_NEW * BLOCK + j], L[(B_NEW + 1) * BLOCK + j], L[(B_NEW + 2) * BLOCK + j] = v, r, ps
+        L[B_CS * BLOCK + j], L[(B_CS + 1) * BLOCK + j] = c, s
 
 
 @njit(inline="always", **_OPTS)
-def _diving_lanes(L, h, method, dst):
+def _diving_lanes(L, h, method):
     """One integration step of eq. (4) for every lane, no current (as :func:`_heading_lanes`)."""
     for j in range(BLOCK):
         p = (
-            L[B_P, j],
-            L[B_P + 1, j],
-            L[B_P + 2, j],
-            L[B_P + 3, j],
-            L[B_P + 4, j],
-            L[B_P + 5, j],
-            L[B_P + 6, j],
-            L[B_P + 7, j],
-            L[B_P + 8, j],
+            L[B_P * BLOCK + j],
+            L[(B_P + 1) * BLOCK + j],
+            L[(B_P + 2) * BLOCK + j],
+            L[(B_P + 3) * BLOCK + j],
+            L[(B_P + 4) * BLOCK + j],
+            L[(B_P + 5) * BLOCK + j],
+            L[(B_P + 6) * BLOCK + j],
+            L[(B_P + 7) * BLOCK + j],
+            L[(B_P + 8) * BLOCK + j],
         )
         w, q, th, z = _interval_diving(
-            L[B_X, j],
-            L[B_X + 1, j],
-            L[B_X + 2, j],
-            L[B_X + 3, j],
-            L[B_FA, j],
+            L[B_X * BLOCK + j],
+            L[(B_X + 1) * BLOCK + j],
+            L[(B_X + 2) * BLOCK + j],
+            L[(B_X + 3) * BLOCK + j],
+            L[B_FA * BLOCK + j],
             p,
-            L[B_TL, j],
-            L[B_TL + 1, j],
+            L[B_TL * BLOCK + j],
+            L[(B_TL + 1) * BLOCK + j],
             h,
             1,
             method,
         )
-        L[dst, j], L[dst + 1, j], L[dst + 2, j], L[dst + 3, j] = w, q, th, z
-        L[B_M, j], L[B_M + 1, j], L[B_M + 2, j], L[B_M + 3, j] = w, q, th, z
+        (
+            L[(B_X) * BLOCK + j],
+            L[(B_X + 1) * BLOCK + j],
+            L[(B_X + 2) * BLOCK + j],
+            L[(B_X + 3) * BLOCK + j],
+        ) = w, q, th, z
+        (
+            L[B_M * BLOCK + j],
+            L[(B_M + 1) * BLOCK + j],
+            L[(B_M + 2) * BLOCK + j],
+            L[(B_M + 3) * BLOCK + j],
+        ) = w, q, th, z
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _diving_rel_lanes(L, h, method):
     """:func:`_diving_lanes` in a current (:func:`_interval_diving_rel`), to rows B_NEW."""
     for j in range(BLOCK):
         p = (
-            L[B_P, j],
-            L[B_P + 1, j],
-            L[B_P + 2, j],
-            L[B_P + 3, j],
-            L[B_P + 4, j],
-            L[B_P + 5, j],
-            L[B_P + 6, j],
-            L[B_P + 7, j],
-            L[B_P + 8, j],
+            L[B_P * BLOCK + j],
+            L[(B_P + 1) * BLOCK + j],
+            L[(B_P + 2) * BLOCK + j],
+            L[(B_P + 3) * BLOCK + j],
+            L[(B_P + 4) * BLOCK + j],
+            L[(B_P + 5) * BLOCK + j],
+            L[(B_P + 6) * BLOCK + j],
+            L[(B_P + 7) * BLOCK + j],
+            L[(B_P + 8) * BLOCK + j],
         )
         w, q, th, z, c, s = _interval_diving_rel(
-            L[B_X, j],
-            L[B_X + 1, j],
-            L[B_X + 2, j],
-            L[B_X + 3, j],
-            L[B_CS, j],
-            L[B_CS + 1, j],
-            L[B_CUR, j],
-            L[B_CUR + 1, j],
-            L[B_FA, j],
+            L[B_X * BLOCK + j],
+            L[(B_X + 1) * BLOCK + j],
+            L[(B_X + 2) * BLOCK + j],
+            L[(B_X + 3) * BLOCK + j],
+            L[B_CS * BLOCK + j],
+            L[(B_CS + 1) * BLOCK + j],
+            L[B_CUR * BLOCK + j],
+            L[(B_CUR + 1) * BLOCK + j],
+            L[B_FA * BLOCK + j],
             p,
-            L[B_TL, j],
-            L[B_TL + 1, j],
+            L[B_TL * BLOCK + j],
+            L[(B_TL + 1) * BLOCK + j],
             h,
             1,
             method,
         )
-        L[B_NEW, j], L[B_NEW + 1, j], L[B_NEW + 2, j], L[B_NEW + 3, j] = w, q, th, z
-        L[B_CS, j], L[B_CS + 1, j] = c, s
+        (
+            L[B_NEW * BLOCK + j],
+            L[(B_NEW + 1) * BLOCK + j],
+            L[(B_NEW + 2) * BLOCK + j],
+            L[(B_NEW + 3) * BLOCK + j],
+        ) = w, q, th, z
+        L[B_CS * BLOCK + j], L[(B_CS + 1) * BLOCK + j] = c, s
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _blend_lanes(L):
     """In a current: the lanes whose current is on take the state of rows B_NEW."""
     for j in range(BLOCK):
-        on = L[B_CON, j] != 0.0
+        on = L[B_CON * BLOCK + j] != 0.0
         for c in range(4):
-            x = L[B_NEW + c, j] if on else L[B_X + c, j]
-            L[B_X + c, j] = x
-            L[B_M + c, j] = x
+            x = L[(B_NEW + c) * BLOCK + j] if on else L[(B_X + c) * BLOCK + j]
+            L[(B_X + c) * BLOCK + j] = x
+            L[(B_M + c) * BLOCK + j] = x
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _measure_lanes(L):
     """Sensor noise: the controller reads the state plus the noise filled into rows B_NEW."""
     for j in range(BLOCK):
         for c in range(4):
-            L[B_M + c, j] = L[B_X + c, j] + L[B_NEW + c, j]
+            L[(B_M + c) * BLOCK + j] = L[(B_X + c) * BLOCK + j] + L[(B_NEW + c) * BLOCK + j]
 
 
 @njit(inline="always", **_OPTS)
@@ -1615,10 +1628,10 @@ def _within(L, j, bound):
     """Whether lane j's state is finite and within ``bound`` (not (|x| <= bound) is also
     true for NaN)."""
     return (
-        (abs(L[B_X, j]) <= bound)
-        & (abs(L[B_X + 1, j]) <= bound)
-        & (abs(L[B_X + 2, j]) <= bound)
-        & (abs(L[B_X + 3, j]) <= bound)
+        (abs(L[B_X * BLOCK + j]) <= bound)
+        & (abs(L[(B_X + 1) * BLOCK + j]) <= bound)
+        & (abs(L[(B_X + 2) * BLOCK + j]) <= bound)
+        & (abs(L[(B_X + 3) * BLOCK + j]) <= bound)
     )
 
 
@@ -1627,28 +1640,28 @@ def _count_diverged(L, bound):
     """Running lanes whose state left the bound in the last interval."""
     nb = 0
     for j in range(BLOCK):
-        nb += 1 if (not _within(L, j, bound)) & (L[B_ALIVE, j] != 0.0) else 0
+        nb += 1 if (not _within(L, j, bound)) & (L[B_ALIVE * BLOCK + j] != 0.0) else 0
     return nb
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _smc_write(L, j, i, steps, acc, ust, J, nrun):
     """Write lane j's figures to candidate i and stop the lane."""
     for c in range(N_ACC):
-        acc[i, 0, c] = L[B_ACC + c, j]
+        acc[i, 0, c] = L[(B_ACC + c) * BLOCK + j]
     for t in range(J):
         for c in range(3):
-            ust[i, t, c] = L[B_ST + 3 * t + c, j]
+            ust[i, t, c] = L[(B_ST + 3 * t + c) * BLOCK + j]
     nrun[i] = steps
-    L[B_ALIVE, j] = 0.0
+    L[B_ALIVE * BLOCK + j] = 0.0
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _smc_load(
     L,
     ids,
     m,
-    model,
+    diving,
     kgain,
     hvec,
     hbinv,
@@ -1670,76 +1683,193 @@ def _smc_load(
     sums they carry in; the angle starts at 0 (cos 1, sin 0)."""
     n = kgain.shape[1]
     for j in range(BLOCK):
-        L[B_PHI, j] = 1.0  # lanes past the end compute finite nothing
-        L[B_CS, j] = 1.0
+        L[B_PHI * BLOCK + j] = 1.0  # lanes past the end compute finite nothing
+        L[B_CS * BLOCK + j] = 1.0
     for j in range(m):
         i = ids[j]
         for c in range(n):
-            L[B_K + c, j] = kgain[i, c]
-            L[B_H + c, j] = hvec[i, c]
-        L[B_HB, j] = hbinv[i]
-        L[B_ETA, j] = eta[i]
-        L[B_PHI, j] = phi[i]
-        if model == HEADING:
+            L[(B_K + c) * BLOCK + j] = kgain[i, c]
+            L[(B_H + c) * BLOCK + j] = hvec[i, c]
+        L[B_HB * BLOCK + j] = hbinv[i]
+        L[B_ETA * BLOCK + j] = eta[i]
+        L[B_PHI * BLOCK + j] = phi[i]
+        if diving is None:
             ph = _p_heading(veh, veh_idx[i], iv)
             for c in range(8):
-                L[B_P + c, j] = ph[c]
+                L[(B_P + c) * BLOCK + j] = ph[c]
         else:
             pd = _p_diving(veh, veh_idx[i], iv)
             for c in range(9):
-                L[B_P + c, j] = pd[c]
-        L[B_THR, j] = thr[ref_idx[i], 0]
+                L[(B_P + c) * BLOCK + j] = pd[c]
+        L[B_THR * BLOCK + j] = thr[ref_idx[i], 0]
         if rf & RT_CURRENT:
-            L[B_CON, j] = 1.0 if cur_on[dist_idx[i]] else 0.0
+            L[B_CON * BLOCK + j] = 1.0 if cur_on[dist_idx[i]] else 0.0
         for c in range(N_ACC):
-            L[B_ACC + c, j] = acc[i, 0, c]
+            L[(B_ACC + c) * BLOCK + j] = acc[i, 0, c]
         for t in range(J):
             for c in range(3):
-                L[B_ST + 3 * t + c, j] = ust[i, t, c]
-        L[B_ALIVE, j] = 1.0
+                L[(B_ST + 3 * t + c) * BLOCK + j] = ust[i, t, c]
+        L[B_ALIVE * BLOCK + j] = 1.0
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _smc_record(L, ids, m, k, n, rec, rt, rf):
     """Trajectories of the block's candidates below rec.shape[0] (ids increase)."""
     for j in range(m):
         i = ids[j]
         if i >= rec.shape[0]:
             break
-        if L[B_ALIVE, j] == 0.0:
+        if L[B_ALIVE * BLOCK + j] == 0.0:
             continue
         for c in range(n):
-            rec[i, k, c] = L[B_X + c, j]
-        rec[i, k, n] = L[B_F, j]
+            rec[i, k, c] = L[(B_X + c) * BLOCK + j]
+        rec[i, k, n] = L[B_F * BLOCK + j]
         if rec.shape[2] > n + 1:
-            fap = L[B_FA, j]
+            fap = L[B_FA * BLOCK + j]
             rec[i, k, n + 1] = fap
             for t in range(5):
-                rec[i, k, n + 2 + t] = L[B_FQ + t, j] if rf & RT_DEADBAND else rt[RT_A + t] * fap
+                rec[i, k, n + 2 + t] = (
+                    L[(B_FQ + t) * BLOCK + j] if rf & RT_DEADBAND else rt[RT_A + t] * fap
+                )
 
 
-@njit(inline="always", **_OPTS)
-def _smc_interval(L, model, h, method, cur_here, mixed):
-    """Integrate every lane over one sub-step: in a current the relative-velocity model
-    to rows B_NEW, the still-water one in place where some lane's current is off, then
-    the blend."""
-    if model == HEADING:
-        if cur_here:
-            _heading_rel_lanes(L, h, method)
-        if mixed:
-            _heading_lanes(L, h, method, B_X)
-    else:
-        if cur_here:
-            _diving_rel_lanes(L, h, method)
-        if mixed:
-            _diving_lanes(L, h, method, B_X)
-    if cur_here:
-        _blend_lanes(L)
+@njit(**_OPTS)
+def _smc_block(
+    b,
+    todo,
+    iv,
+    diving,
+    kgain,
+    hvec,
+    hbinv,
+    eta,
+    phi,
+    veh,
+    veh_idx,
+    ref,
+    ref_idx,
+    thr,
+    dist,
+    cur,
+    cur_on,
+    noise,
+    dist_idx,
+    rt,
+    rf,
+    real,
+    dt,
+    nsub,
+    method,
+    bound,
+    rec,
+    acc,
+    ust,
+    status,
+    nrun,
+):
+    """Block ``b`` of :func:`smc_kernel`'s candidates ``todo``, every sample.
+
+    ``diving`` and ``real`` are type switches (see RT_LIMITS): the compiler types and
+    compiles only the model in use, and the realistic code only when ``real`` is not
+    None. Every step of a sample is a loop over the block's lanes.
+    """
+    if real is None:
+        rf = 0
+    K1 = ref.shape[1]
+    n = kgain.shape[1]
+    h = dt / nsub
+    J = 1 if real is None else ust.shape[1]
+    stats = real is None or not (rf & RT_THRUST)  # ideal thrusters: statistics of the force
+    L = np.zeros(N_BROWS * BLOCK)
+    ids, m = _block_of(todo, b)
+    _smc_load(
+        L,
+        ids,
+        m,
+        diving,
+        kgain,
+        hvec,
+        hbinv,
+        eta,
+        phi,
+        veh,
+        veh_idx,
+        iv,
+        thr,
+        ref_idx,
+        cur_on,
+        dist_idx,
+        rf,
+        acc,
+        ust,
+        J,
+    )
+    rsame, r0 = _uniform(ref_idx, ids, m)
+    dsame, d0 = _uniform(dist_idx, ids, m)
+    on = 0.0
+    for j in range(m):
+        on += L[B_CON * BLOCK + j]
+    cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
+    mixed = not cur_here or on < m  # some lane in still water
+    live = m
+    for k in range(K1):
+        if diving is None:
+            _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
+            _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
+        else:
+            _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
+            _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
+        if real is not None and rf & RT_NOISE:
+            if diving is None:
+                _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
+            else:
+                _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
+            _measure_lanes(L)
+        if diving is None:
+            _heading_control(L, k, stats)
+        else:
+            _diving_control(L, k, stats)
+        if real is not None and rf & RT_THRUST:
+            _thrust_lanes(L, rt, rf, k)
+        if ids[0] < rec.shape[0]:
+            _smc_record(L, ids, m, k, n, rec, rt, rf)
+        if k == K1 - 1:
+            break
+        _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
+        if real is not None and cur_here:  # the current's components along the subsystem
+            if diving is None:
+                _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS2, dsame, d0)
+            else:
+                _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS02, dsame, d0)
+        for _ in range(nsub):
+            if real is not None and cur_here:  # the relative-velocity model to rows B_NEW
+                if diving is None:
+                    _heading_rel_lanes(L, h, method)
+                else:
+                    _diving_rel_lanes(L, h, method)
+            if real is None or mixed:
+                if diving is None:
+                    _heading_lanes(L, h, method)
+                else:
+                    _diving_lanes(L, h, method)
+            if real is not None and cur_here:
+                _blend_lanes(L)
+        if _count_diverged(L, bound) > 0:
+            for j in range(m):
+                if L[B_ALIVE * BLOCK + j] != 0.0 and not _within(L, j, bound):
+                    status[ids[j]] = DIVERGED
+                    _smc_write(L, j, ids[j], k + 1, acc, ust, J, nrun)
+                    live -= 1
+            if live == 0:
+                break
+    for j in range(m):
+        if L[B_ALIVE * BLOCK + j] != 0.0:
+            _smc_write(L, j, ids[j], K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)
 def smc_kernel(
-    model,
+    diving,
     # SMC
     kgain,
     hvec,
@@ -1778,17 +1908,18 @@ def smc_kernel(
     status,
     nrun,
 ):
-    """Sliding-mode loop of the heading (``model`` HEADING) or diving (DIVING) subsystem.
+    """Sliding-mode loop of the heading (``diving`` None) or diving (``diving`` True) subsystem.
 
-    Parameters: ``model``, then the fields of :class:`SMC`, :class:`Plant`,
+    Parameters: ``diving``, then the fields of :class:`SMC`, :class:`Plant`,
     :class:`Desired` (``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d``
     (n values)), :class:`Conditions` (``groups``, ``Tm``, ``Ta`` unused),
     ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Outputs`
     (records: the n states, the force, and with real thrusters the force
-    applied, f1..f5; ``xend`` unused).
+    applied, f1..f5; ``xend`` unused). ``diving`` is a type switch like ``real``:
+    each model is its own compiled version.
 
-    Candidates run in blocks of :data:`BLOCK`, a sample at a time for the whole
-    block, each step of a sample a loop over the block's lanes (rows of ``L``).
+    Candidates run in blocks of :data:`BLOCK` (:func:`_smc_block`), the blocks in
+    parallel.
 
     Realistic features (``rf``): the controller reads the states plus
     ``noise[di, k]`` (one column per subsystem state), its force goes through the
@@ -1796,22 +1927,14 @@ def smc_kernel(
     and the damping acts on the velocity relative to the current (runs whose
     current row ``cur_on[di]`` is all zero keep the still-water model).
     """
-    if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
-        rf = 0
-    K1 = ref.shape[1]
-    n = kgain.shape[1]
-    h = dt / nsub
-    iv = _inverses(veh)
     todo = np.nonzero(status == OK)[0]
-    J = 1 if real is None else ust.shape[1]
+    iv = _inverses(veh)
     for b in prange((todo.shape[0] + BLOCK - 1) // BLOCK):
-        L = np.zeros((N_BROWS, BLOCK))
-        ids, m = _block_of(todo, b)
-        _smc_load(
-            L,
-            ids,
-            m,
-            model,
+        _smc_block(
+            np.int64(b),  # the parallel loop's index is unsigned: one compiled _smc_block, not two
+            todo,
+            iv,
+            diving,
             kgain,
             hvec,
             hbinv,
@@ -1819,61 +1942,27 @@ def smc_kernel(
             phi,
             veh,
             veh_idx,
-            iv,
-            thr,
+            ref,
             ref_idx,
+            thr,
+            dist,
+            cur,
             cur_on,
+            noise,
             dist_idx,
+            rt,
             rf,
+            real,
+            dt,
+            nsub,
+            method,
+            bound,
+            rec,
             acc,
             ust,
-            J,
+            status,
+            nrun,
         )
-        rsame, r0 = _uniform(ref_idx, ids, m)
-        dsame, d0 = _uniform(dist_idx, ids, m)
-        on = 0.0
-        for j in range(m):
-            on += L[B_CON, j]
-        cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
-        mixed = not cur_here or on < m
-        live = m
-        for k in range(K1):
-            if model == HEADING:
-                _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
-                _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
-                if rf & RT_NOISE:
-                    _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
-            else:
-                _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
-                _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
-                if rf & RT_NOISE:
-                    _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
-            if rf & RT_NOISE:
-                _measure_lanes(L)
-            _smc_control(L, model, k, rf)
-            if rf & RT_THRUST:
-                _thrust_lanes(L, rt, rf, k)
-            if ids[0] < rec.shape[0]:
-                _smc_record(L, ids, m, k, n, rec, rt, rf)
-            if k == K1 - 1:
-                break
-            _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
-            if cur_here:
-                cols = _COLS2 if model == HEADING else _COLS02
-                _fill(L, B_CUR, cur, dist_idx, ids, m, k, cols, dsame, d0)
-            for _ in range(nsub):
-                _smc_interval(L, model, h, method, cur_here, mixed)
-            if _count_diverged(L, bound) > 0:
-                for j in range(m):
-                    if L[B_ALIVE, j] != 0.0 and not _within(L, j, bound):
-                        status[ids[j]] = DIVERGED
-                        _smc_write(L, j, ids[j], k + 1, acc, ust, J, nrun)
-                        live -= 1
-                if live == 0:
-                    break
-        for j in range(m):
-            if L[B_ALIVE, j] != 0.0:
-                _smc_write(L, j, ids[j], K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)
