@@ -1125,118 +1125,6 @@ def tanh(x):
 
 
 # --------------------------------------------------------------------------- kernels
-@njit(parallel=True, **_OPTS)
-def surge_kernel(
-    # PI
-    kp,
-    ki,
-    # Plant
-    veh,
-    veh_idx,
-    # Desired
-    ref,
-    ref_idx,
-    thr,
-    # Conditions
-    dist,
-    cur,
-    cur_on,
-    noise,
-    dist_idx,
-    rt,
-    rf,
-    groups,
-    Tm,
-    Ta,
-    real,
-    # Integration
-    dt,
-    nsub,
-    method,
-    bound,
-    # Outputs
-    rec,
-    acc,
-    ust,
-    xend,
-    status,
-    nrun,
-):
-    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
-
-    Parameters: the fields of :class:`PI`, :class:`Plant`, :class:`Desired`
-    (u_d), :class:`Conditions` (T_loss: column 0 read; ``cur_on``, ``groups``,
-    ``Tm``, ``Ta`` unused), ``real`` (see RT_LIMITS), :class:`Integration`,
-    :class:`Outputs` (records: u, X, and with real thrusters X applied,
-    f1..f5; ``xend`` unused).
-
-    Realistic features (``rf``): the PI reads ``u + noise[di, k, 0]``;
-    X goes through the thrusters (:func:`_sub_force`); damping acts on
-    ``u - V_N`` (the subsystem keeps psi = theta = 0).
-    """
-    if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
-        rf = 0
-    N = kp.shape[0]
-    K1 = ref.shape[1]
-    nrec = rec.shape[0]
-    h = dt / nsub
-    for i in prange(N):
-        if status[i] != OK:
-            continue
-        p = veh[veh_idx[i]]
-        ri = ref_idx[i]
-        di = dist_idx[i]
-        a = acc[i : i + 1]
-        st = ust[i : i + 1]
-        u = 0.0
-        integ = 0.0
-        X_prev = 0.0
-        fa = np.zeros((1, 5))  # thruster lag states
-        fq = np.zeros((1, 5))  # previous applied thrusts
-        for k in range(K1):
-            ud = ref[ri, k, 0]
-            um = u
-            if rf & RT_NOISE:
-                um = u + noise[di, k, 0]
-            e = ud - um
-            X = kp[i] * e + ki[i] * integ
-            integ += e * dt
-            _track(a, 0, 0, ud, u, thr[ri, 0])
-            Xa = X
-            if rf & RT_THRUST:
-                Xa, sat = _sub_force(
-                    X, rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G], rt, rf, fa, fq, st, 0, k
-                )
-                a[0, 0, ACC_SAT] += sat
-            else:
-                _stat(st, 0, 0, X, X_prev, k)
-            X_prev = X
-            if i < nrec:
-                rec[i, k, 0] = u
-                rec[i, k, 1] = X
-                if rec.shape[2] > 2:
-                    rec[i, k, 2] = Xa
-                    for j in range(5):
-                        rec[i, k, 3 + j] = fq[0, j] if rf & RT_DEADBAND else rt[RT_A + j] * Xa
-            nrun[i] = k + 1
-            if k == K1 - 1:
-                break
-            tl = dist[di, k, 0]
-            uc = cur[di, k, 0] if rf & RT_CURRENT else 0.0  # u - 0.0 is u: exact when off
-            for _ in range(nsub):
-                if method == EULER:
-                    u = u + h * rhs_surge(u - uc, Xa, p, tl)
-                else:
-                    a1 = rhs_surge(u - uc, Xa, p, tl)
-                    a2 = rhs_surge(u + 0.5 * h * a1 - uc, Xa, p, tl)
-                    a3 = rhs_surge(u + 0.5 * h * a2 - uc, Xa, p, tl)
-                    a4 = rhs_surge(u + h * a3 - uc, Xa, p, tl)
-                    u = u + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-            if not (abs(u) <= bound):
-                status[i] = DIVERGED
-                break
-
-
 # ---------------------------------------------------------------- vectorised blocks
 #: Candidates per block of the vectorised kernels (module docstring, *how the work is
 #: laid out*): a multiple of the SIMD width, and small enough that the rows a step
@@ -1269,12 +1157,45 @@ N_BROWS = 81
 
 
 @njit(**_OPTS)
-def _block_of(todo, b):
-    """Candidates of block ``b`` (-1 past the end) and how many there are."""
+def _blocks(status, ref_idx, dist_idx):
+    """The candidates to run (status OK) and where each block starts among them.
+
+    A block holds at most :data:`BLOCK` candidates. A run of candidates on one
+    reference and environment row (a sweep laid out by scenario) is cut at its
+    ends, so that its blocks read each row once per sample instead of gathering
+    it lane by lane; runs shorter than half a block (rows interleaved) share
+    blocks.
+    """
+    todo = np.nonzero(status == OK)[0]
+    n = todo.shape[0]
+    starts = np.empty(n + 1, np.int64)
+    nb = 0
+    p = 0
+    while p < n:
+        starts[nb] = p
+        nb += 1
+        q = p + 1
+        while (
+            q < n
+            and q - p < BLOCK
+            and ref_idx[todo[q]] == ref_idx[todo[q - 1]]
+            and dist_idx[todo[q]] == dist_idx[todo[q - 1]]
+        ):
+            q += 1
+        if q - p < BLOCK // 2:
+            q = min(p + BLOCK, n)
+        p = q
+    starts[nb] = n
+    return todo, starts[: nb + 1]
+
+
+@njit(**_OPTS)
+def _block_of(todo, starts, b):
+    """Candidates of block ``b`` (-1 past its end) and how many there are."""
     ids = np.full(BLOCK, -1, np.int64)
-    m = min(BLOCK, todo.shape[0] - b * BLOCK)
+    m = starts[b + 1] - starts[b]
     for j in range(m):
-        ids[j] = todo[b * BLOCK + j]
+        ids[j] = todo[starts[b] + j]
     return ids, m
 
 
@@ -1448,6 +1369,7 @@ def _thrust_lanes(L, rt, rf, k):
         L[B_FA * BLOCK + j] = Fap
 
 
+_COLS1 = (0,)
 _COLS2 = (0, 1)
 _COLS02 = (0, 2)
 _COLS3 = (0, 1, 2)
@@ -1645,7 +1567,7 @@ def _count_diverged(L, bound):
 
 
 @njit(**_OPTS)
-def _smc_write(L, j, i, steps, acc, ust, J, nrun):
+def _write_lane(L, j, i, steps, acc, ust, J, nrun):
     """Write lane j's figures to candidate i and stop the lane."""
     for c in range(N_ACC):
         acc[i, 0, c] = L[(B_ACC + c) * BLOCK + j]
@@ -1737,6 +1659,7 @@ def _smc_record(L, ids, m, k, n, rec, rt, rf):
 def _smc_block(
     b,
     todo,
+    starts,
     iv,
     diving,
     kgain,
@@ -1767,7 +1690,7 @@ def _smc_block(
     status,
     nrun,
 ):
-    """Block ``b`` of :func:`smc_kernel`'s candidates ``todo``, every sample.
+    """Block ``b`` of :func:`smc_kernel`'s candidates ``todo`` (:func:`_blocks`), every sample.
 
     ``diving`` and ``real`` are type switches (see RT_LIMITS): the compiler types and
     compiles only the model in use, and the realistic code only when ``real`` is not
@@ -1781,7 +1704,7 @@ def _smc_block(
     J = 1 if real is None else ust.shape[1]
     stats = real is None or not (rf & RT_THRUST)  # ideal thrusters: statistics of the force
     L = np.zeros(N_BROWS * BLOCK)
-    ids, m = _block_of(todo, b)
+    ids, m = _block_of(todo, starts, b)
     _smc_load(
         L,
         ids,
@@ -1825,10 +1748,17 @@ def _smc_block(
             else:
                 _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
             _measure_lanes(L)
-        if diving is None:
-            _heading_control(L, k, stats)
+        # the statistics flag as a constant at each call: each inlined loop is branch-free
+        # (a flag known only at run time kept the loop from vectorising)
+        if real is None or stats:
+            if diving is None:
+                _heading_control(L, k, True)
+            else:
+                _diving_control(L, k, True)
+        elif diving is None:
+            _heading_control(L, k, False)
         else:
-            _diving_control(L, k, stats)
+            _diving_control(L, k, False)
         if real is not None and rf & RT_THRUST:
             _thrust_lanes(L, rt, rf, k)
         if ids[0] < rec.shape[0]:
@@ -1858,13 +1788,13 @@ def _smc_block(
             for j in range(m):
                 if L[B_ALIVE * BLOCK + j] != 0.0 and not _within(L, j, bound):
                     status[ids[j]] = DIVERGED
-                    _smc_write(L, j, ids[j], k + 1, acc, ust, J, nrun)
+                    _write_lane(L, j, ids[j], k + 1, acc, ust, J, nrun)
                     live -= 1
             if live == 0:
                 break
     for j in range(m):
         if L[B_ALIVE * BLOCK + j] != 0.0:
-            _smc_write(L, j, ids[j], K1, acc, ust, J, nrun)
+            _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)
@@ -1927,12 +1857,13 @@ def smc_kernel(
     and the damping acts on the velocity relative to the current (runs whose
     current row ``cur_on[di]`` is all zero keep the still-water model).
     """
-    todo = np.nonzero(status == OK)[0]
+    todo, starts = _blocks(status, ref_idx, dist_idx)
     iv = _inverses(veh)
-    for b in prange((todo.shape[0] + BLOCK - 1) // BLOCK):
+    for b in prange(starts.shape[0] - 1):
         _smc_block(
             np.int64(b),  # the parallel loop's index is unsigned: one compiled _smc_block, not two
             todo,
+            starts,
             iv,
             diving,
             kgain,
@@ -1948,6 +1879,250 @@ def smc_kernel(
             dist,
             cur,
             cur_on,
+            noise,
+            dist_idx,
+            rt,
+            rf,
+            real,
+            dt,
+            nsub,
+            method,
+            bound,
+            rec,
+            acc,
+            ust,
+            status,
+            nrun,
+        )
+
+
+# Rows of the surge kernel's lanes, where they differ from the sliding-mode ones: the
+# gains, the integral of the error and the coefficients (m - X_udot, X_u, X_u|u|).
+S_KP, S_KI, S_INT, S_P = B_K, B_K + 1, B_H, B_P
+
+
+@njit(inline="always", **_OPTS)
+def _surge_lanes(L, h, method):
+    """One integration step of eq. (2) for every lane, on u relative to the current's V_N
+    (row B_CUR, zero in still water: u - 0.0 is u)."""
+    for j in range(BLOCK):
+        p = (L[S_P * BLOCK + j], L[(S_P + 1) * BLOCK + j], L[(S_P + 2) * BLOCK + j])
+        u = L[B_X * BLOCK + j]
+        uc = L[B_CUR * BLOCK + j]
+        tl = L[B_TL * BLOCK + j]
+        X = L[B_FA * BLOCK + j]
+        if method == EULER:
+            u = u + h * rhs_surge(u - uc, X, p, tl)
+        else:
+            a1 = rhs_surge(u - uc, X, p, tl)
+            a2 = rhs_surge(u + 0.5 * h * a1 - uc, X, p, tl)
+            a3 = rhs_surge(u + 0.5 * h * a2 - uc, X, p, tl)
+            a4 = rhs_surge(u + h * a3 - uc, X, p, tl)
+            u = u + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        L[B_X * BLOCK + j] = u
+        L[B_M * BLOCK + j] = u
+
+
+@njit(inline="always", **_OPTS)
+def _surge_control(L, k, dt, stats):
+    """Eq. (5) for every lane: X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt, e_k = u_d - u_m
+    on the measured u_m; tracking sums of the true u; the force's statistics with
+    ``stats`` (ideal thrusters)."""
+    for j in range(BLOCK):
+        ud = L[B_XD * BLOCK + j]
+        e = ud - L[B_M * BLOCK + j]
+        integ = L[S_INT * BLOCK + j]
+        X = L[S_KP * BLOCK + j] * e + L[S_KI * BLOCK + j] * integ
+        L[S_INT * BLOCK + j] = integ + e * dt
+        L[B_F * BLOCK + j] = X
+        L[B_FA * BLOCK + j] = X
+        _track_lane(L, j, ud, L[B_X * BLOCK + j])
+        if stats:
+            _stat_lane(L, B_ST, j, X, L[B_FQ * BLOCK + j], k)
+            L[B_FQ * BLOCK + j] = X
+
+
+@njit(**_OPTS)
+def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J):
+    """Rows of the block's surge candidates (as :func:`_smc_load`)."""
+    for j in range(BLOCK):
+        L[(S_P + M_U) * BLOCK + j] = 1.0  # lanes past the end compute finite nothing
+    for j in range(m):
+        i = ids[j]
+        L[S_KP * BLOCK + j] = kp[i]
+        L[S_KI * BLOCK + j] = ki[i]
+        vi = veh_idx[i]
+        for c in range(3):  # m_u, X_u, X_uu: the first three of P_NAMES
+            L[(S_P + c) * BLOCK + j] = veh[vi, c]
+        L[B_THR * BLOCK + j] = thr[ref_idx[i], 0]
+        for c in range(N_ACC):
+            L[(B_ACC + c) * BLOCK + j] = acc[i, 0, c]
+        for t in range(J):
+            for c in range(3):
+                L[(B_ST + 3 * t + c) * BLOCK + j] = ust[i, t, c]
+        L[B_ALIVE * BLOCK + j] = 1.0
+
+
+@njit(**_OPTS)
+def _surge_record(L, ids, m, k, rec, rt, rf):
+    """Trajectories of the block's candidates below rec.shape[0]: u, X, and with real
+    thrusters X applied and f1..f5."""
+    for j in range(m):
+        i = ids[j]
+        if i >= rec.shape[0]:
+            break
+        if L[B_ALIVE * BLOCK + j] == 0.0:
+            continue
+        rec[i, k, 0] = L[B_X * BLOCK + j]
+        rec[i, k, 1] = L[B_F * BLOCK + j]
+        if rec.shape[2] > 2:
+            xa = L[B_FA * BLOCK + j]
+            rec[i, k, 2] = xa
+            for t in range(5):
+                rec[i, k, 3 + t] = (
+                    L[(B_FQ + t) * BLOCK + j] if rf & RT_DEADBAND else rt[RT_A + t] * xa
+                )
+
+
+@njit(**_OPTS)
+def _surge_block(
+    b,
+    todo,
+    starts,
+    kp,
+    ki,
+    veh,
+    veh_idx,
+    ref,
+    ref_idx,
+    thr,
+    dist,
+    cur,
+    noise,
+    dist_idx,
+    rt,
+    rf,
+    real,
+    dt,
+    nsub,
+    method,
+    bound,
+    rec,
+    acc,
+    ust,
+    status,
+    nrun,
+):
+    """Block ``b`` of :func:`surge_kernel`'s candidates, every sample (as :func:`_smc_block`)."""
+    if real is None:
+        rf = 0
+    K1 = ref.shape[1]
+    h = dt / nsub
+    J = 1 if real is None else ust.shape[1]
+    stats = real is None or not (rf & RT_THRUST)
+    L = np.zeros(N_BROWS * BLOCK)
+    ids, m = _block_of(todo, starts, b)
+    _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J)
+    rsame, r0 = _uniform(ref_idx, ids, m)
+    dsame, d0 = _uniform(dist_idx, ids, m)
+    live = m
+    for k in range(K1):
+        _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
+        if real is not None and rf & RT_NOISE:
+            _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
+            _measure_lanes(L)
+        if real is None or stats:
+            _surge_control(L, k, dt, True)
+        else:
+            _surge_control(L, k, dt, False)
+        if real is not None and rf & RT_THRUST:
+            _thrust_lanes(L, rt, rf, k)
+        if ids[0] < rec.shape[0]:
+            _surge_record(L, ids, m, k, rec, rt, rf)
+        if k == K1 - 1:
+            break
+        _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS1, dsame, d0)
+        if real is not None and rf & RT_CURRENT:
+            _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
+        for _ in range(nsub):
+            _surge_lanes(L, h, method)
+        if _count_diverged(L, bound) > 0:
+            for j in range(m):
+                if L[B_ALIVE * BLOCK + j] != 0.0 and not _within(L, j, bound):
+                    status[ids[j]] = DIVERGED
+                    _write_lane(L, j, ids[j], k + 1, acc, ust, J, nrun)
+                    live -= 1
+            if live == 0:
+                break
+    for j in range(m):
+        if L[B_ALIVE * BLOCK + j] != 0.0:
+            _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
+
+
+@njit(parallel=True, **_OPTS)
+def surge_kernel(
+    # PI
+    kp,
+    ki,
+    # Plant
+    veh,
+    veh_idx,
+    # Desired
+    ref,
+    ref_idx,
+    thr,
+    # Conditions
+    dist,
+    cur,
+    cur_on,
+    noise,
+    dist_idx,
+    rt,
+    rf,
+    groups,
+    Tm,
+    Ta,
+    real,
+    # Integration
+    dt,
+    nsub,
+    method,
+    bound,
+    # Outputs
+    rec,
+    acc,
+    ust,
+    xend,
+    status,
+    nrun,
+):
+    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
+
+    Parameters: the fields of :class:`PI`, :class:`Plant`, :class:`Desired`
+    (u_d), :class:`Conditions` (T_loss: column 0 read; ``cur_on``, ``groups``,
+    ``Tm``, ``Ta`` unused), ``real`` (see RT_LIMITS), :class:`Integration`,
+    :class:`Outputs` (records: u, X, and with real thrusters X applied,
+    f1..f5; ``xend`` unused). Candidates run in blocks (:func:`_surge_block`).
+
+    Realistic features (``rf``): the PI reads ``u + noise[di, k, 0]``;
+    X goes through the thrusters (:func:`_thrust_lanes`); damping acts on
+    ``u - V_N`` (the subsystem keeps psi = theta = 0).
+    """
+    todo, starts = _blocks(status, ref_idx, dist_idx)
+    for b in prange(starts.shape[0] - 1):
+        _surge_block(
+            np.int64(b),
+            todo,
+            starts,
+            kp,
+            ki,
+            veh,
+            veh_idx,
+            ref,
+            ref_idx,
+            thr,
+            dist,
+            cur,
             noise,
             dist_idx,
             rt,
