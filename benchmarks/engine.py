@@ -64,8 +64,10 @@ import auvtune as at  # noqa: E402
 from auvtune import reference as R  # noqa: E402
 from auvtune.engine import CombinedDesign, Settings  # noqa: E402
 
-BARS = {"heading": 3e7, "diving": 1e7, "combined": 3e6}
-RATIO_BAR = 3.0
+BARS = {"heading": 2.5e8, "diving": 1.2e8, "combined": 3e7}
+RATIO_BAR = 15.0
+#: A fresh process with an empty numba cache: import and the first heading simulation (s).
+COLD_BAR = 8.0
 
 
 # ---------------------------------------------------------------------- candidates
@@ -380,8 +382,16 @@ def main(argv=None):
                 f"{t['combined']:>10.2f}{t['total']:>8.2f}"
             )
         print(
-            f"({c['cache_files']} cache files written; heading and diving share one kernel, "
-            "so its compile time is charged to heading)"
+            f"({c['cache_files']} cache files written; heading and diving are versions of one "
+            "kernel, each compiled when first used)"
+        )
+        cold = c["cold"]["import"] + c["cold"]["heading"]
+        verdicts.append(
+            (
+                f"cold first simulation (import + heading) <= {COLD_BAR:g} s",
+                cold <= COLD_BAR,
+                f"{cold:.1f} s",
+            )
         )
 
     print(

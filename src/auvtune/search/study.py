@@ -504,10 +504,12 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
     P, X, dropped = refine_candidates(config, centers, lp.accuracy, prev)
     if lp.exclude_from:
         names = [n for n, _ in config.extra_axes()]
+        cols = [f"p{j + 1}" for j in range(len(config.names))]
+        # the stored rows as they come: a Trial per row cost most of a refinement's time
         seen = {
-            (t.params, tuple(t.extras.get(n) for n in names))
+            (tuple(r[c] for c in cols), tuple(r.get(n) for n in names))
             for lv in lp.exclude_from
-            for t in study.trials(lv)
+            for r in study.store.trials(study.info.id, lv)
         }
         keep = np.array(
             [
