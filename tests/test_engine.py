@@ -673,3 +673,81 @@ def test_engine_arguments_are_checked_at_the_boundary():
         simulate_open_loop(v, np.zeros(6), 0.01)
     with pytest.raises(ValidationError, match=r"^design = "):
         at.simulate_smc(v, at.design_pi(v, [2.0], [40.0]), at.reference.make("step", "heading"))
+
+
+# ------------------------------------------------------------ exact discretisation
+@pytest.mark.parametrize(
+    "params,tloss", [((0, -39, -40), None), ((0, -4, -6), (0, 0.02, 0, 0, 0, -0.01))]
+)
+def test_exact_heading_matches_solve_ivp_beyond_rk4(vehicle, accuracy, params, tloss):
+    """method = "exact" (the linear heading model by its matrix exponential, the force held
+    over each step) against solve_ivp at rtol 1e-12: the states agree to integration
+    tolerance, two orders of magnitude closer than RK4 at the same dt, with T_loss too."""
+    raw = rm.table2_schedule("heading")
+    ref = at.reference.schedule("heading")
+    tl = None if tloss is None else np.array(tloss, float)
+    out = run_reference(vehicle, "heading", params, raw, tloss=tl, rtol=1e-12, atol=1e-14)
+    ex = run_engine(vehicle, "heading", params, ref, settings=Settings(method="exact"), tloss=tl)
+    rk = run_engine(vehicle, "heading", params, ref, tloss=tl)
+    e_exact, e_rk4 = rel(ex[2], out["x"]), rel(rk[2], out["x"])
+    accuracy(f"exact heading {params}: states vs solve_ivp", e_exact, 1e-8)
+    assert e_exact < e_rk4 / 100, (e_exact, e_rk4)
+    check_against_reference(accuracy, f"exact heading {params}", *ex, out, state_tol=1e-8)
+
+
+def test_exact_discretisation_is_the_matrix_exponential():
+    """exact_heading's A_d is expm(A h) of eq. (3)'s matrix, and composing two half steps
+    gives one whole step (the semigroup property of an exact discretisation)."""
+    from scipy.linalg import expm
+
+    from auvtune import kernels as kn
+    from auvtune.engine import exact_heading, vehicle_rows
+
+    rows = vehicle_rows([at.default_vehicle()])
+    p = rows[0]
+    A = np.array(
+        [
+            [p[kn.Y_V] / p[kn.M_V], p[kn.Y_R] / p[kn.M_V], 0.0],
+            [p[kn.N_V] / p[kn.I_ZE], p[kn.N_R] / p[kn.I_ZE], 0.0],
+            [0.0, 1.0, 0.0],
+        ]
+    )
+    z = exact_heading(rows, 0.02)[0]
+    np.testing.assert_allclose(z[:9].reshape(3, 3), expm(A * 0.02), rtol=1e-13, atol=1e-16)
+    half = exact_heading(rows, 0.01)[0]
+    Ah, bh = half[:9].reshape(3, 3), half[9:12]
+    np.testing.assert_allclose(Ah @ Ah, z[:9].reshape(3, 3), rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(Ah @ bh + bh, z[9:12], rtol=1e-12, atol=1e-18)
+
+
+def test_exact_is_refused_where_the_model_is_not_linear(vehicle):
+    """One ValidationError naming settings.method and the reason: diving, surge, the combined
+    vehicle, quadratic damping, a current."""
+    ex = Settings(method="exact")
+    cases = {
+        "diving model": lambda: at.simulate_smc(
+            vehicle,
+            at.design_smc(vehicle, "diving", [[0, -1, -2, -3]]),
+            at.reference.schedule("diving"),
+            settings=ex,
+        ),
+        "surge model": lambda: at.simulate_surge(
+            vehicle, at.design_pi(vehicle, 2, 4), at.reference.schedule("surge"), settings=ex
+        ),
+        "quadratic damping": lambda: at.simulate_smc(
+            vehicle.replace(Y_vv=-5.0),
+            at.design_smc(vehicle, "heading", [[0, -1, -2]]),
+            at.reference.schedule("heading"),
+            settings=ex,
+        ),
+        "current": lambda: at.simulate_smc(
+            vehicle,
+            at.design_smc(vehicle, "heading", [[0, -1, -2]]),
+            at.reference.schedule("heading"),
+            settings=ex,
+            environment=at.Environment(current=np.array([0.2, 0.1, 0.0])),
+        ),
+    }
+    for why, call in cases.items():
+        with pytest.raises(at.ValidationError, match=rf"settings.method = 'exact'.*{why}"):
+            call()

@@ -99,6 +99,10 @@ def test_results_json_structure(quick_report):
     dive = res["table2"]["diving"]["readings"][res["table2"]["diving"]["reading"]]
     assert len(dive["levels"]) >= 2 and dive["levels"][0]["accuracy"] == 1.0
     assert res["timing"]["total"] > 0
+    # the heading optimum with the exact discretisation: RK4's error is integration error only
+    ex = res["table2"]["heading"]["exact"]
+    assert ex["exact"] != ex["rk4"] and 0 < ex["relative"] < 1e-6
+    assert ex["relative"] == pytest.approx(abs(ex["exact"] - ex["rk4"]) / ex["exact"])
 
 
 def test_report_html_parses_with_tables_and_embedded_figures(quick_report):

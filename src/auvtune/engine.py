@@ -43,7 +43,7 @@ from .validation import (
 )
 from .vehicle import Vehicle
 
-METHODS = {"rk4": kn.RK4, "euler": kn.EULER}
+METHODS = {"rk4": kn.RK4, "euler": kn.EULER, "exact": kn.EXACT}
 
 
 #: What each engine setting may be (:class:`Settings`, a study file's ``[engine]`` table).
@@ -68,7 +68,10 @@ class Settings:
         Controller sample interval (s); the paper's 0.01.
     substeps : int
         Plant integration steps per sample interval.
-    method : {"rk4", "euler"}
+    method : {"rk4", "euler", "exact"}
+        How the plant is integrated over a step. ``"exact"``: the heading subsystem's
+        linear model (no quadratic damping, no current) by its matrix exponential,
+        the force held over the step (zero-order hold): no integration error.
     bound : float
         A state whose magnitude exceeds this counts as diverged.
     epsilon : float
@@ -595,13 +598,68 @@ def _thresholds(desired_tracked: list[np.ndarray], eps: float) -> np.ndarray:
     return np.array([[eps * (np.max(np.abs(d)) if d.size else 0.0)] for d in desired_tracked])
 
 
-def _integration(settings: Settings, dt: float) -> kn.Integration:
-    """The kernels' integration group; ``dt`` is the grid's (the open loop's own argument)."""
+def exact_heading(rows: np.ndarray, h: float) -> np.ndarray:
+    """The heading model of eq. (3) discretised exactly over a step ``h`` (zero-order hold).
+
+    With Y_v|v| = N_r|r| = 0 the model is linear, xdot = A x + b N + G t_loss for
+    x = (v, r, psi), and over a step with N and t_loss held it is exactly
+    x+ = A_d x + b_d N + G_d t_loss, [A_d, b_d, G_d] = the top rows of
+    expm([[A, b, G], [0, 0, 0]] h).
+
+    Parameters
+    ----------
+    rows : ndarray (V, len(kernels.P_NAMES))
+        Vehicle parameter rows (:func:`vehicle_rows`).
+    h : float
+        Step (s).
+
+    Returns
+    -------
+    ndarray (V, kernels.N_ZOH)
+        A_d row by row, b_d, G_d row by row (the layout of ``kernels.N_ZOH``).
+    """
+    from scipy.linalg import expm
+
+    out = np.empty((rows.shape[0], kn.N_ZOH))
+    for i, p in enumerate(rows):
+        imv, iiz = 1.0 / p[kn.M_V], 1.0 / p[kn.I_ZE]
+        M = np.zeros((6, 6))
+        M[0, :2] = p[kn.Y_V] * imv, p[kn.Y_R] * imv
+        M[1, :2] = p[kn.N_V] * iiz, p[kn.N_R] * iiz
+        M[2, 1] = 1.0  # psi_dot = r
+        M[1, 3] = iiz  # N
+        M[0, 4] = M[1, 5] = 1.0  # T_loss accelerations on v and r
+        E = expm(M * h)
+        out[i, :9] = E[:3, :3].ravel()
+        out[i, 9:12] = E[:3, 3]
+        out[i, 12:] = E[:3, 4:6].ravel()
+    return out
+
+
+def _integration(settings: Settings, dt: float, plant=None, subsystem=None, rf=0):
+    """The kernels' integration group; ``dt`` is the grid's (the open loop's own argument).
+
+    ``method = "exact"`` is the heading subsystem's only (``subsystem``, its ``plant``
+    and feature bits ``rf`` given): refused, with the reason, anywhere else.
+    """
+    zoh = np.zeros((0, kn.N_ZOH))
+    if settings.method == "exact":
+        why = None
+        if subsystem != "heading":
+            why = f"the {subsystem} model is integrated by rk4 or euler only"
+        elif np.any(plant.rows[:, [kn.Y_VV, kn.N_RR]] != 0):
+            why = "the heading model has quadratic damping (Y_v|v|, N_r|r|): it is not linear"
+        elif rf & kn.RT_CURRENT:
+            why = "a current makes the heading model nonlinear (the damping acts on v - v_c(psi))"
+        if why:
+            raise invalid("settings.method", "exact", f"'rk4' or 'euler' here: {why}")
+        zoh = exact_heading(plant.rows, float(dt) / int(settings.substeps))
     return kn.Integration(
         dt=float(dt),
         nsub=int(settings.substeps),
         method=METHODS[settings.method],
         bound=float(settings.bound),
+        zoh=zoh,
     )
 
 
@@ -690,7 +748,7 @@ def simulate_surge(
         kn.Desired(ref, ridx, thr),
         conditions,
         _real(rf),
-        _integration(settings, settings.dt),
+        _integration(settings, settings.dt, plant, "surge", rf),
         out,
     )
     status, acc, nrun, rec = out.status, out.acc, out.steps, out.rec
@@ -772,7 +830,7 @@ def simulate_smc(
         kn.Desired(ref, ridx, thr),
         conditions,
         _real(rf),
-        _integration(settings, settings.dt),
+        _integration(settings, settings.dt, plant, sub, rf),
         out,
     )
     status, acc, nrun, rec = out.status, out.acc, out.steps, out.rec
@@ -909,7 +967,7 @@ def simulate_vehicle(
         kn.Desired(ref, np.zeros(N, np.int64), thr),
         conditions,
         _real(rf),
-        _integration(settings, settings.dt),
+        _integration(settings, settings.dt, subsystem="combined vehicle"),
         kn.Span(
             x0=np.zeros((0, 12)),
             k0=np.zeros(N, np.int64),
@@ -1024,7 +1082,7 @@ def simulate_open_loop(
         kn.Desired(ref, ridx, np.zeros((E, 3))),
         conditions,
         _real(conditions.rf),
-        _integration(settings, dt),
+        _integration(settings, dt, subsystem="open-loop"),
         kn.Span(x0=x0a, k0=k0a, nk=nk),
         out,
     )

@@ -138,7 +138,10 @@ P_NAMES = (
 
 # Subsystem models of the SMC kernel.
 HEADING, DIVING = 0, 1
-RK4, EULER = 0, 1
+RK4, EULER, EXACT = 0, 1, 2
+#: Coefficients of the exact discrete heading model (Integration.zoh): A_d (3 x 3, row by
+#: row), B_d (3) and G_d (3 x 2, the T_loss accelerations), x+ = A_d x + B_d N + G_d t_loss.
+N_ZOH = 18
 # Status codes as plain ints: numba compiles a module global as a constant.
 OK, DIVERGED = int(Status.OK), int(Status.DIVERGED)
 # Columns of the per-channel tracking accumulators.
@@ -305,6 +308,9 @@ class Integration(NamedTuple):
     method: int
     #: A state whose magnitude exceeds this (or is not finite) counts as diverged.
     bound: float
+    #: (V, N_ZOH) the exact zero-order-hold heading model of each vehicle row over one
+    #: integration step (``method`` EXACT), else (0, N_ZOH).
+    zoh: np.ndarray
 
 
 class Span(NamedTuple):
@@ -1153,7 +1159,8 @@ B_LAG = 66  # thruster lag states (5)
 B_FQ = 71  # previous applied force (row 0), or previous thrust of each thruster (5)
 B_NEW = 76  # the state at the interval's end in a current, before the blend (4)
 B_ALIVE = 80  # 1.0 while the candidate runs
-N_BROWS = 81
+B_ZOH = 81  # the exact discrete heading model (N_ZOH rows; method EXACT)
+N_BROWS = 81 + N_ZOH
 
 
 @njit(**_OPTS)
@@ -1444,6 +1451,36 @@ def _heading_rel_lanes(L, h, method):
 
 
 @njit(inline="always", **_OPTS)
+def _zoh_row(L, j, c, v, r, ps, N, tv, tr):
+    """Row c of x+ = A_d x + B_d N + G_d t_loss for lane j (rows B_ZOH, N_ZOH layout)."""
+    z = B_ZOH * BLOCK + j
+    return (
+        L[z + (3 * c) * BLOCK] * v
+        + L[z + (3 * c + 1) * BLOCK] * r
+        + L[z + (3 * c + 2) * BLOCK] * ps
+        + L[z + (9 + c) * BLOCK] * N
+        + L[z + (12 + 2 * c) * BLOCK] * tv
+        + L[z + (13 + 2 * c) * BLOCK] * tr
+    )
+
+
+@njit(inline="always", **_OPTS)
+def _heading_exact_lanes(L):
+    """One step of the linear heading model (eq. 3 with Y_v|v| = N_r|r| = 0) for every
+    lane, exactly: x+ = A_d x + B_d N + G_d t_loss, N and t_loss held over the step
+    (rows B_ZOH: engine.exact_heading's matrix exponential)."""
+    for j in range(BLOCK):
+        v, r, ps = L[B_X * BLOCK + j], L[(B_X + 1) * BLOCK + j], L[(B_X + 2) * BLOCK + j]
+        N = L[B_FA * BLOCK + j]
+        tv, tr = L[B_TL * BLOCK + j], L[(B_TL + 1) * BLOCK + j]
+        v1 = _zoh_row(L, j, 0, v, r, ps, N, tv, tr)
+        r1 = _zoh_row(L, j, 1, v, r, ps, N, tv, tr)
+        p1 = _zoh_row(L, j, 2, v, r, ps, N, tv, tr)
+        L[B_X * BLOCK + j], L[(B_X + 1) * BLOCK + j], L[(B_X + 2) * BLOCK + j] = v1, r1, p1
+        L[B_M * BLOCK + j], L[(B_M + 1) * BLOCK + j], L[(B_M + 2) * BLOCK + j] = v1, r1, p1
+
+
+@njit(inline="always", **_OPTS)
 def _diving_lanes(L, h, method):
     """One integration step of eq. (4) for every lane, no current (as :func:`_heading_lanes`)."""
     for j in range(BLOCK):
@@ -1583,6 +1620,7 @@ def _smc_load(
     L,
     ids,
     m,
+    zoh,
     diving,
     kgain,
     hvec,
@@ -1615,6 +1653,9 @@ def _smc_load(
         L[B_HB * BLOCK + j] = hbinv[i]
         L[B_ETA * BLOCK + j] = eta[i]
         L[B_PHI * BLOCK + j] = phi[i]
+        if zoh.shape[0] > 0:  # the exact discrete model (heading, method EXACT)
+            for c in range(N_ZOH):
+                L[(B_ZOH + c) * BLOCK + j] = zoh[veh_idx[i], c]
         if diving is None:
             ph = _p_heading(veh, veh_idx[i], iv)
             for c in range(8):
@@ -1684,6 +1725,7 @@ def _smc_block(
     nsub,
     method,
     bound,
+    zoh,
     rec,
     acc,
     ust,
@@ -1709,6 +1751,7 @@ def _smc_block(
         L,
         ids,
         m,
+        zoh,
         diving,
         kgain,
         hvec,
@@ -1778,10 +1821,12 @@ def _smc_block(
                 else:
                     _diving_rel_lanes(L, h, method)
             if real is None or mixed:
-                if diving is None:
-                    _heading_lanes(L, h, method)
-                else:
+                if diving is not None:
                     _diving_lanes(L, h, method)
+                elif method == EXACT:
+                    _heading_exact_lanes(L)
+                else:
+                    _heading_lanes(L, h, method)
             if real is not None and cur_here:
                 _blend_lanes(L)
         if _count_diverged(L, bound) > 0:
@@ -1830,6 +1875,7 @@ def smc_kernel(
     nsub,
     method,
     bound,
+    zoh,
     # Outputs
     rec,
     acc,
@@ -1888,6 +1934,7 @@ def smc_kernel(
             nsub,
             method,
             bound,
+            zoh,
             rec,
             acc,
             ust,
@@ -2088,6 +2135,7 @@ def surge_kernel(
     nsub,
     method,
     bound,
+    zoh,
     # Outputs
     rec,
     acc,
@@ -2179,6 +2227,7 @@ def vehicle_kernel(
     nsub,
     method,
     bound,
+    zoh,
     # Span
     x0,
     k0,

@@ -384,8 +384,26 @@ def table2(
                 + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets "
                 "and is refused by the pre-flight check."
             )
+        if sub == "heading" and row["params"] is not None:
+            row["exact"] = _exact_vs_rk4(v, row["params"], key, eta=eta, phi=phi, dt=dt)
         out[sub] = row
     return out
+
+
+def _exact_vs_rk4(v: Vehicle, params, reading: str, *, eta, phi, dt) -> dict:
+    """The heading optimum's error under ``reading`` with RK4 (the tuning's) and with the
+    exact discretisation of the linear heading model: how much integration error the
+    figures carry."""
+    err, smooth = next((e, sm) for e, sm in READINGS if reading_name(e, sm) == reading)
+    ref = refmod.make("schedule", "heading", dt=dt, smooth=smooth)
+    got = {}
+    for method in ("rk4", "exact"):
+        r = simulate(
+            v, "heading", params, ref, eta=eta, phi=phi, settings=Settings(dt=dt, method=method)
+        )
+        got[method] = float(r.sae[0] if err == "sum" else r.iae[0])
+    got["relative"] = abs(got["exact"] - got["rk4"]) / abs(got["exact"])
+    return got
 
 
 def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> dict:
@@ -614,6 +632,15 @@ def _table2_section(res: dict) -> Section:
     for sub in SUBSYSTEMS:
         if t2[sub].get("note"):
             s.paragraphs.append(f"**{sub}**: {t2[sub]['note']}")
+    ex = t2["heading"].get("exact")
+    if ex:
+        s.paragraphs.append(
+            f"**Integration error.** The heading optimum's error ({t2['heading']['reading']}) "
+            f"is {fmt(ex['rk4'], 6)} with RK4 at dt = 0.01 s, as tuned, and {fmt(ex['exact'], 6)} "
+            "with the linear heading model discretised exactly (matrix exponential, the force "
+            f"held over each sample): a relative difference of {ex['relative']:.1e}, far below "
+            "the differences between candidates."
+        )
     po = res["paper_optima"]
     rows = []
     for sub in SUBSYSTEMS:
