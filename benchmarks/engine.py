@@ -338,12 +338,12 @@ def main(argv=None):
             )
         else:
             line += f"{'-':>8} {'-':>12} {'-':>5} {'-':>6} {'-':>10} {'-':>8}"
-        print(line + f" {BARS[r['name']]:>6.0e}")
+        print(line + f" {BARS[r['name']]:>6.2g}")
         if r["not_ok"]:
             print(f"          ({r['not_ok']} candidates not ok: counted by the steps they ran)")
         verdicts.append(
             (
-                f"{r['name']} >= {BARS[r['name']]:.0e} candidate-steps/s",
+                f"{r['name']} >= {BARS[r['name']]:.2g} candidate-steps/s",
                 ok_rate,
                 f"{r['engine_rate']:.3e}",
             )

@@ -136,19 +136,27 @@ def test_claims_of_a_dead_process_or_an_expired_lease_are_taken_over(store):
 
 def test_top_is_sorted_ascending_over_ok_trials_only(store):
     sid = store.open_study("s", {}, "i", "v").id
-    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 6, 0, 6, {}))
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 7, 0, 7, {}))
     me = new_owner()
     (ch,) = store.claim(sid, 0, me, 1)
-    sae = np.array([5.0, 1.0, 3.0, 0.5, 2.0, 1.0])
-    status = np.array([0, 0, 0, 1, 0, 2])
-    store.write_chunk(sid, ch, me, np.arange(6), _cols(range(6), sae, status))
+    sae = np.array([5.0, 1.0, 3.0, 0.5, 2.0, 1.0, 0.2])
+    status = np.array([0, 0, 0, 1, 0, 2, 3])
+    store.write_chunk(sid, ch, me, np.arange(7), _cols(range(7), sae, status))
     top = store.top(sid, 10, by="sae")
-    assert [r["idx"] for r in top] == [1, 4, 2, 0]  # failed (0.5) and diverged (1.0) never rank
+    # failed (0.5), diverged (1.0) and pruned (0.2, a lower bound) never rank
+    assert [r["idx"] for r in top] == [1, 4, 2, 0]
     assert [r["sae"] for r in top] == sorted(r["sae"] for r in top)
     assert [r["idx"] for r in store.top(sid, 2, by="iae")] == [1, 4]
-    assert store.counts(sid) == {"ok": 4, "design-failed": 1, "diverged": 1, "total": 6}
+    assert store.counts(sid) == {
+        "ok": 4,
+        "design-failed": 1,
+        "diverged": 1,
+        "pruned": 1,
+        "total": 7,
+    }
     rows = list(store.trials(sid))
-    assert [r["idx"] for r in rows] == list(range(6))
+    assert [r["idx"] for r in rows] == list(range(7))
+    assert rows[6]["status"] == "pruned"
     failed = rows[3]
     assert failed["status"] == "design-failed" and failed["reason"] == "reason 3"
     assert failed["sae"] is None and rows[0]["reason"] is None  # not a number, not an error of 0

@@ -126,6 +126,7 @@ LIBRARY_FIELDS = {
     "dt": "--dt",
     "refine.coarse": "--refine",
     "refine.keep": "--keep",
+    "objective.prune": "--prune",
     "refine.moves": "--moves",
     "robust.percentile": "--percentile",
     "duration": "--duration",
@@ -1049,8 +1050,14 @@ def _print_study(study, k: int, level: int | None = None) -> None:
     _say(
         f"candidates {c['candidates']:,} of {c['expected']:,}"
         f"{'' if c['complete'] else ' (incomplete: run tune again to resume)'}; ok {c['ok']:,}, "
-        f"design failed {c['failed']:,}, diverged {c['diverged']:,}; left out by the constraint "
-        f"{c['excluded']:,}; {study.seconds:.1f} s of compute"
+        f"design failed {c['failed']:,}, diverged {c['diverged']:,}"
+        + (
+            f", pruned {c['pruned']:,} (stopped once worse than the best "
+            f"{study.config.prune}: their errors are lower bounds)"
+            if c["pruned"]
+            else ""
+        )
+        + f"; left out by the constraint {c['excluded']:,}; {study.seconds:.1f} s of compute"
     )
     b = study.best()
     if b is None:
@@ -1277,6 +1284,15 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     is_flag=True,
     help="Refinement: also run the complete fine grid and report the gap.",
 )
+@click.option(
+    "--prune",
+    default=None,
+    type=Checked(INTEGER),
+    metavar="K",
+    help="Stop a candidate once its running error passes the K-th best finished one of its "
+    "level (stored as pruned, its error a lower bound): the best K are those of a full run. "
+    "Default: every candidate runs to the end.",
+)
 @options(
     "--study-file",
     "--db",
@@ -1305,6 +1321,7 @@ def tune(
     keep,
     moves,
     verify,
+    prune,
     opts,
     run,
     as_json,
@@ -1331,6 +1348,7 @@ def tune(
         desired=desired,
         dt=dt,
         vehicle=vehicle_file,
+        prune=prune,
     )
     if no_refine:
         over["refine"] = None

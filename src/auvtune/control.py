@@ -45,10 +45,12 @@ class Status(enum.IntEnum):
     OK = 0
     DESIGN_FAILED = 1  # the sliding-mode design was rejected: the candidate is never simulated
     DIVERGED = 2  # a state became non-finite or exceeded the engine's bound
+    PRUNED = 3  # stopped early: its running error passed a bound (its figures are lower bounds)
 
     @property
     def text(self) -> str:
-        """``"ok"``, ``"design-failed"`` or ``"diverged"`` (the store's and the CLI's spelling)."""
+        """``"ok"``, ``"design-failed"``, ``"diverged"`` or ``"pruned"`` (the store's and the
+        CLI's spelling)."""
         return self.name.lower().replace("_", "-")
 
 

@@ -20,6 +20,7 @@ import dataclasses
 
 import numba
 import numpy as np
+from scipy.linalg import expm
 
 from . import kernels as kn
 from .allocation import allocation_matrix
@@ -618,8 +619,6 @@ def exact_heading(rows: np.ndarray, h: float) -> np.ndarray:
     ndarray (V, kernels.N_ZOH)
         A_d row by row, b_d, G_d row by row (the layout of ``kernels.N_ZOH``).
     """
-    from scipy.linalg import expm
-
     out = np.empty((rows.shape[0], kn.N_ZOH))
     for i, p in enumerate(rows):
         imv, iiz = 1.0 / p[kn.M_V], 1.0 / p[kn.I_ZE]
@@ -663,8 +662,21 @@ def _integration(settings: Settings, dt: float, plant=None, subsystem=None, rf=0
     )
 
 
-def _outputs(N, C, J, record_shape, final_state=False) -> kn.Outputs:
-    """Zeroed outputs: N candidates, C tracking channels, J thrust statistics (kernels.Outputs)."""
+def _outputs(N, C, J, record_shape, final_state=False, prune=None) -> kn.Outputs:
+    """Zeroed outputs: N candidates, C tracking channels, J thrust statistics (kernels.Outputs);
+    ``prune``: the running sum |e| at which each candidate stops (None: never)."""
+    cut = np.full(N, np.inf)
+    if prune is not None:
+        try:
+            a = np.asarray(prune, np.float64)
+        except (TypeError, ValueError):
+            raise invalid("prune", prune, "a number or one per candidate") from None
+        if a.ndim > 1 or (a.ndim == 1 and a.shape[0] != N):
+            raise invalid("prune", prune, f"a number or {N} numbers (one per candidate)")
+        cut[:] = a
+        if np.any(np.isnan(cut) | (cut < 0)):
+            bad = float(cut[np.isnan(cut) | (cut < 0)][0])
+            raise invalid("prune", bad, "a bound >= 0 on the running sum |e| (inf: never)")
     return kn.Outputs(
         rec=np.zeros(record_shape),
         acc=np.zeros((N, C, kn.N_ACC)),
@@ -672,6 +684,7 @@ def _outputs(N, C, J, record_shape, final_state=False) -> kn.Outputs:
         xend=np.zeros((N if final_state else 0, 12)),
         status=np.zeros(N, np.int8),
         steps=np.zeros(N, np.int64),
+        cut=cut,
     )
 
 
@@ -712,6 +725,7 @@ def simulate_surge(
     settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
     environment: Environment = NOMINAL,
+    prune=None,
 ) -> BatchResult:
     """Simulate the PI surge loop (eqs. 2, 5, 6) for every candidate of ``design``.
 
@@ -719,6 +733,11 @@ def simulate_surge(
     vehicles, T_loss, ocean current, sensor noise and thrusters of the runs;
     default the design vehicle in still water, perfect sensors, the vehicle
     file's thrusters (docs/realistic.md).
+
+    ``prune`` (a number, or one per candidate): a candidate whose running sum of
+    |e| over the samples (``sae``, which only grows) passes it stops with status
+    ``PRUNED``; its figures are then lower bounds, its ``steps_run`` where it stopped.
+    Default: none stops (every figure complete).
     """
     record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(PIDesign))
@@ -734,7 +753,7 @@ def simulate_surge(
         5 if rf & kn.RT_DEADBAND else 1
     )  # per-thruster statistics only with a dead band (kernels._sub_force)
     thr = _thresholds([r.value for r in refs], settings.epsilon)
-    out = _outputs(N, 1, J, (min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)))
+    out = _outputs(N, 1, J, (min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)), prune=prune)
     finite = np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain)
     out.status[~finite] = Status.DIVERGED
     _launch(
@@ -776,10 +795,11 @@ def simulate_smc(
     settings: Settings = DEFAULT_SETTINGS,
     record: int = 0,
     environment: Environment = NOMINAL,
+    prune=None,
 ) -> BatchResult:
     """Simulate the heading (eq. 7) or diving (eq. 8) sliding-mode loop.
 
-    ``environment``: as :func:`simulate_surge`.
+    ``environment``, ``prune``: as :func:`simulate_surge`.
 
     Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
@@ -809,7 +829,9 @@ def simulate_smc(
         raise ValidationError(
             f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0"
         )
-    out = _outputs(N, 1, J, (min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)))
+    out = _outputs(
+        N, 1, J, (min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)), prune=prune
+    )
     out.status[:] = design.status
     with np.errstate(divide="ignore"):
         hbinv = np.where(

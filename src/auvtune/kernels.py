@@ -29,43 +29,49 @@ environment* below).
 How the work is laid out (this is what makes the kernels fast; the arithmetic
 of a candidate is the same whatever the layout):
 
-* Only candidates with ``status == OK`` are run (:func:`_deal`). They are dealt
-  into chunks in blocks of :data:`LANES` neighbours, block ``c``, ``c + nch``, ...
-  to chunk ``c`` (:func:`_dealt`), so every chunk samples the whole batch evenly
-  (sweeps are ordered by their grid and diverging candidates cluster) while the
-  candidates in flight together are neighbours; the chunks run in parallel
-  (``prange``).
-* Within a chunk, :data:`LANES` candidates are in flight at once, one per
-  lane; the sample loop goes round the lanes, and a lane whose candidate has
-  finished (or diverged) takes the next one of the chunk. One candidate's
-  samples are a chain of dependent floating-point operations, so a single
-  candidate leaves the core waiting on latencies; the independent chains of
-  the other lanes fill those gaps. This works the same for the nonlinear
-  models as for the linear one.
-* The state and the running sums of a lane live in small per-chunk arrays
-  (one row per lane); outputs are written once per candidate when it finishes,
-  so the threads never write to the same cache line in the sample loop.
+* **Surge and the subsystems (heading, diving): blocks of candidates across
+  SIMD lanes.** Only candidates with ``status == OK`` run. They are cut into
+  blocks of at most :data:`BLOCK` (:func:`_blocks`; a run of candidates on one
+  reference and environment row is cut at its ends), and the blocks run in
+  parallel (``prange``). A block advances one sample at a time for all its
+  candidates; each step of a sample (reading the reference, the controller
+  with its tracking sums, the thrusters, the plant's RK4 step, the divergence
+  test) is a loop over the block's lanes. Those loops have no branches that
+  depend on a lane (limits, lag and saturation as min/max, eq. (10)'s threshold
+  and the statistics as selects) and no calls (:func:`tanh` from an inlined
+  exp, :func:`_sincos`), so the compiler vectorises them: four candidates per
+  AVX2 instruction. A block's state, parameters and running sums are rows of
+  one flat array (``L[row * BLOCK + j]``): every access of a loop is then the
+  same base at fixed offsets, which the compiler can prove independent. A
+  candidate that diverges is caught by the test after each sample: its figures
+  are written then (frozen) and it stops counting; its lane still computes
+  (masked) until the block ends or every lane has stopped. The model and the
+  realistic features are type switches (``diving``, ``real``): each compiled
+  version holds only the code it runs.
+* **The combined vehicle (6-DOF, Fig. 1) and the open loop: lanes.**
+  :data:`LANES` candidates in flight per chunk of the batch, the sample loop
+  going round them and a lane whose candidate finishes taking the next
+  (:func:`_deal`, :func:`_dealt`): the independent chains of the other lanes
+  fill a candidate's floating-point latencies. Its allocation with priorities
+  and saturation is not yet written branch-free, so it has not moved to blocks.
+  Its state and running sums live in small per-chunk arrays; outputs are
+  written once per candidate when it finishes.
 * ``1 / (m - X_udot)`` and the other effective masses are inverted once per
-  vehicle row (:func:`_inverses`); the subsystem coefficients are read once
-  per sample interval into a tuple (:func:`_p_heading`, :func:`_p_diving`);
-  the state of a subsystem is scalars, not a small array; the controllers
-  are written out for 3 and 4 states (:func:`_control3`, :func:`_control4`).
+  vehicle row (:func:`_inverses`); the subsystem coefficients are read once per
+  candidate into its block's rows.
 * sin and cos of the same angle come from one inlined :func:`sincos`; the
-  controllers' tanh (:func:`tanh`: a libm exp call) is taken for all lanes before the rest of
-  their step, so that the call does not force the whole step's live values
-  out of the registers.
-
-* The 6-DOF RK4 is a loop over its four stages, so the compiled code holds
-  one copy of the model, not four: that halves the kernel's compile time
-  for a few per cent of speed. All kernels are cached on disk
-  (``cache=True``): the first process compiles them (about 20 s for the ideal
-  versions, 30 s more for the realistic ones when first used), later ones load
-  them (well under a second) and compute the same bits.
+  6-DOF RK4 is a loop over its four stages, so the compiled code holds one copy
+  of that model (a subsystem's RK4 is written out: its stage loop kept the lane
+  loop from vectorising). All kernels are cached on disk (``cache=True``): the
+  first process compiles what it uses (about 8 s for the ideal heading version,
+  11 s for diving, 2 s for surge, 19 s for the combined vehicle), later ones
+  load them (well under a second) and compute the same bits.
 
 Per candidate the arithmetic is the one of the equations; the results agree
-with a plain one-candidate-at-a-time loop to rounding (relative 2e-14 on the
+with a plain one-candidate-at-a-time loop to rounding (relative 1e-14 on the
 subsystems, ~1e-11 on the combined vehicle, whose lightly damped modes
-amplify rounding differences). ``benchmarks/engine.py`` times the kernels.
+amplify rounding differences). ``method`` EXACT integrates the linear heading
+model by its matrix exponential (``Integration.zoh``). ``benchmarks/engine.py`` times the kernels.
 
 The plain reference that the tests check these against is written
 independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
@@ -143,7 +149,7 @@ RK4, EULER, EXACT = 0, 1, 2
 #: row), B_d (3) and G_d (3 x 2, the T_loss accelerations), x+ = A_d x + B_d N + G_d t_loss.
 N_ZOH = 18
 # Status codes as plain ints: numba compiles a module global as a constant.
-OK, DIVERGED = int(Status.OK), int(Status.DIVERGED)
+OK, DIVERGED, PRUNED = int(Status.OK), int(Status.DIVERGED), int(Status.PRUNED)
 # Columns of the per-channel tracking accumulators.
 ACC_SAE, ACC_RSUM, ACC_RCNT, ACC_DSUM = 0, 1, 2, 3
 ACC_SAT = 4  # samples whose demand the thrust limits cut (0 with ideal thrusters)
@@ -340,6 +346,9 @@ class Outputs(NamedTuple):
     status: np.ndarray
     #: (N,) int64: samples run.
     steps: np.ndarray
+    #: (N,) a candidate whose running sum |e| (ACC_SAE) passes this stops, PRUNED (its sums
+    #: are then lower bounds of its figures); inf: never (surge and subsystem kernels).
+    cut: np.ndarray
 
 
 # ------------------------------------------------------------------ scheduling
@@ -1159,8 +1168,9 @@ B_LAG = 66  # thruster lag states (5)
 B_FQ = 71  # previous applied force (row 0), or previous thrust of each thruster (5)
 B_NEW = 76  # the state at the interval's end in a current, before the blend (4)
 B_ALIVE = 80  # 1.0 while the candidate runs
-B_ZOH = 81  # the exact discrete heading model (N_ZOH rows; method EXACT)
-N_BROWS = 81 + N_ZOH
+B_CUT = 81  # the running sum |e| past which the candidate stops, pruned
+B_ZOH = 82  # the exact discrete heading model (N_ZOH rows; method EXACT)
+N_BROWS = 82 + N_ZOH
 
 
 @njit(**_OPTS)
@@ -1218,13 +1228,13 @@ def _uniform(idx, ids, m):
 
 
 @njit(inline="always", **_OPTS)
-def _fill(L, row, arr, idx, ids, m, k, cols, same, r0):
+def _fill(L, nl, row, arr, idx, ids, m, k, cols, same, r0):
     """Rows ``row + c`` := ``arr[idx[i], k, cols[c]]`` of each candidate i of the block:
     one read broadcast when the block shares its row, else a gather."""
     for c in range(len(cols)):
         if same:
             val = arr[r0, k, cols[c]]
-            for j in range(BLOCK):
+            for j in range(nl):
                 L[(row + c) * BLOCK + j] = val
         else:
             for j in range(m):
@@ -1255,14 +1265,14 @@ def _track_lane(L, j, d, a):
 
 
 @njit(inline="always", **_OPTS)
-def _heading_control(L, k, stats):
+def _heading_control(L, nl, k, stats):
     """Eq. (7) for every lane, with the sample's tracking sums and, with ``stats`` (ideal
     thrusters), the force's statistics.
 
     u = -k^T x_m + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x_m - x_d), on the
     measured states x_m; the tracking error is of the true state (psi).
     """
-    for j in range(BLOCK):
+    for j in range(nl):
         m0, m1, m2 = L[B_M * BLOCK + j], L[(B_M + 1) * BLOCK + j], L[(B_M + 2) * BLOCK + j]
         h0, h1, h2 = L[B_H * BLOCK + j], L[(B_H + 1) * BLOCK + j], L[(B_H + 2) * BLOCK + j]
         s = (
@@ -1289,9 +1299,9 @@ def _heading_control(L, k, stats):
 
 
 @njit(inline="always", **_OPTS)
-def _diving_control(L, k, stats):
+def _diving_control(L, nl, k, stats):
     """Eq. (8) for every lane, as :func:`_heading_control` (4 states, tracking z_n)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         m0, m1, m2, m3 = (
             L[B_M * BLOCK + j],
             L[(B_M + 1) * BLOCK + j],
@@ -1333,7 +1343,7 @@ def _diving_control(L, k, stats):
 
 
 @njit(**_OPTS)
-def _thrust_lanes(L, rt, rf, k):
+def _thrust_lanes(L, nl, rt, rf, k):
     """A subsystem's single force through real thrusters, every lane (thrusts f_t = a_t F).
 
     ``rt[RT_FLO], rt[RT_FHI]``: the force's feasible interval (the engine narrows it so
@@ -1346,7 +1356,7 @@ def _thrust_lanes(L, rt, rf, k):
     counts the clipped samples.
     """
     flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]
-    for j in range(BLOCK):
+    for j in range(nl):
         F = L[B_F * BLOCK + j]
         if rf & RT_LIMITS:
             Fc = min(max(F, flo), fhi)
@@ -1386,10 +1396,10 @@ _COLS4D = (4, 5, 6, 7)
 
 
 @njit(inline="always", **_OPTS)
-def _heading_lanes(L, h, method):
+def _heading_lanes(L, nl, h, method):
     """One integration step of eq. (3) for every lane, no current: the state, and the
     measured rows (the state until noise is added)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         p = (
             L[B_P * BLOCK + j],
             L[(B_P + 1) * BLOCK + j],
@@ -1417,9 +1427,9 @@ def _heading_lanes(L, h, method):
 
 
 @njit(**_OPTS)
-def _heading_rel_lanes(L, h, method):
+def _heading_rel_lanes(L, nl, h, method):
     """:func:`_heading_lanes` in a current (:func:`_interval_heading_rel`), to rows B_NEW."""
-    for j in range(BLOCK):
+    for j in range(nl):
         p = (
             L[B_P * BLOCK + j],
             L[(B_P + 1) * BLOCK + j],
@@ -1465,11 +1475,11 @@ def _zoh_row(L, j, c, v, r, ps, N, tv, tr):
 
 
 @njit(inline="always", **_OPTS)
-def _heading_exact_lanes(L):
+def _heading_exact_lanes(L, nl):
     """One step of the linear heading model (eq. 3 with Y_v|v| = N_r|r| = 0) for every
     lane, exactly: x+ = A_d x + B_d N + G_d t_loss, N and t_loss held over the step
     (rows B_ZOH: engine.exact_heading's matrix exponential)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         v, r, ps = L[B_X * BLOCK + j], L[(B_X + 1) * BLOCK + j], L[(B_X + 2) * BLOCK + j]
         N = L[B_FA * BLOCK + j]
         tv, tr = L[B_TL * BLOCK + j], L[(B_TL + 1) * BLOCK + j]
@@ -1481,9 +1491,9 @@ def _heading_exact_lanes(L):
 
 
 @njit(inline="always", **_OPTS)
-def _diving_lanes(L, h, method):
+def _diving_lanes(L, nl, h, method):
     """One integration step of eq. (4) for every lane, no current (as :func:`_heading_lanes`)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         p = (
             L[B_P * BLOCK + j],
             L[(B_P + 1) * BLOCK + j],
@@ -1523,9 +1533,9 @@ def _diving_lanes(L, h, method):
 
 
 @njit(**_OPTS)
-def _diving_rel_lanes(L, h, method):
+def _diving_rel_lanes(L, nl, h, method):
     """:func:`_diving_lanes` in a current (:func:`_interval_diving_rel`), to rows B_NEW."""
-    for j in range(BLOCK):
+    for j in range(nl):
         p = (
             L[B_P * BLOCK + j],
             L[(B_P + 1) * BLOCK + j],
@@ -1564,9 +1574,9 @@ def _diving_rel_lanes(L, h, method):
 
 
 @njit(**_OPTS)
-def _blend_lanes(L):
+def _blend_lanes(L, nl):
     """In a current: the lanes whose current is on take the state of rows B_NEW."""
-    for j in range(BLOCK):
+    for j in range(nl):
         on = L[B_CON * BLOCK + j] != 0.0
         for c in range(4):
             x = L[(B_NEW + c) * BLOCK + j] if on else L[(B_X + c) * BLOCK + j]
@@ -1575,9 +1585,9 @@ def _blend_lanes(L):
 
 
 @njit(**_OPTS)
-def _measure_lanes(L):
+def _measure_lanes(L, nl):
     """Sensor noise: the controller reads the state plus the noise filled into rows B_NEW."""
-    for j in range(BLOCK):
+    for j in range(nl):
         for c in range(4):
             L[(B_M + c) * BLOCK + j] = L[(B_X + c) * BLOCK + j] + L[(B_NEW + c) * BLOCK + j]
 
@@ -1595,12 +1605,67 @@ def _within(L, j, bound):
 
 
 @njit(inline="always", **_OPTS)
-def _count_diverged(L, bound):
-    """Running lanes whose state left the bound in the last interval."""
+def _count_stopped(L, nl, bound):
+    """Running lanes that stop after this sample: their state left the bound in the last
+    interval (diverged), or their running sum |e| passed their cut (pruned)."""
     nb = 0
-    for j in range(BLOCK):
-        nb += 1 if (not _within(L, j, bound)) & (L[B_ALIVE * BLOCK + j] != 0.0) else 0
+    for j in range(nl):
+        stop = (not _within(L, j, bound)) | (
+            L[(B_ACC + ACC_SAE) * BLOCK + j] > L[B_CUT * BLOCK + j]
+        )
+        nb += 1 if stop & (L[B_ALIVE * BLOCK + j] != 0.0) else 0
     return nb
+
+
+@njit(**_OPTS)
+def _load_cuts(L, ids, m, cut):
+    """Each lane's cut (:class:`Outputs`); lanes past the end never stop on it."""
+    for j in range(BLOCK):
+        L[B_CUT * BLOCK + j] = cut[ids[j]] if j < m else np.inf
+
+
+#: Lanes per SIMD instruction (AVX2, float64): a block's loops run over a multiple of it.
+SIMD = 4
+
+
+@njit(**_OPTS)
+def _compact(L, ids, m):
+    """Move the running lanes of a block to its front, rows and ids in order.
+
+    Stopped lanes (diverged, pruned) still cost their share of every vectorised loop;
+    once half have stopped the loops are narrowed to the running ones. Returns their
+    count and the new loop width (a multiple of :data:`SIMD`).
+    """
+    w = 0
+    for j in range(m):
+        if L[B_ALIVE * BLOCK + j] != 0.0:
+            if w != j:
+                for r in range(N_BROWS):
+                    L[r * BLOCK + w] = L[r * BLOCK + j]
+                ids[w] = ids[j]
+            w += 1
+    for j in range(w, m):  # the columns left behind: stopped copies
+        L[B_ALIVE * BLOCK + j] = 0.0
+    return w, max(SIMD, (w + SIMD - 1) // SIMD * SIMD)
+
+
+@njit(**_OPTS)
+def _retire(L, ids, m, k, bound, acc, ust, J, status, nrun):
+    """Stop the lanes :func:`_count_stopped` counted: DIVERGED or PRUNED, figures written
+    as they stand after sample k. Returns how many stopped."""
+    gone = 0
+    for j in range(m):
+        if L[B_ALIVE * BLOCK + j] == 0.0:
+            continue
+        if not _within(L, j, bound):
+            status[ids[j]] = DIVERGED
+        elif L[(B_ACC + ACC_SAE) * BLOCK + j] > L[B_CUT * BLOCK + j]:
+            status[ids[j]] = PRUNED
+        else:
+            continue
+        _write_lane(L, j, ids[j], k + 1, acc, ust, J, nrun)
+        gone += 1
+    return gone
 
 
 @njit(**_OPTS)
@@ -1731,6 +1796,7 @@ def _smc_block(
     ust,
     status,
     nrun,
+    cut,
 ):
     """Block ``b`` of :func:`smc_kernel`'s candidates ``todo`` (:func:`_blocks`), every sample.
 
@@ -1770,6 +1836,7 @@ def _smc_block(
         ust,
         J,
     )
+    _load_cuts(L, ids, m, cut)
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
     on = 0.0
@@ -1778,65 +1845,64 @@ def _smc_block(
     cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
     mixed = not cur_here or on < m  # some lane in still water
     live = m
+    nl = BLOCK  # the lanes the loops run over (narrowed as candidates stop)
     for k in range(K1):
         if diving is None:
-            _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
-            _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
+            _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
+            _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
         else:
-            _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
-            _fill(L, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
+            _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
+            _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
         if real is not None and rf & RT_NOISE:
             if diving is None:
-                _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
+                _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
             else:
-                _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
-            _measure_lanes(L)
+                _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
+            _measure_lanes(L, nl)
         # the statistics flag as a constant at each call: each inlined loop is branch-free
         # (a flag known only at run time kept the loop from vectorising)
         if real is None or stats:
             if diving is None:
-                _heading_control(L, k, True)
+                _heading_control(L, nl, k, True)
             else:
-                _diving_control(L, k, True)
+                _diving_control(L, nl, k, True)
         elif diving is None:
-            _heading_control(L, k, False)
+            _heading_control(L, nl, k, False)
         else:
-            _diving_control(L, k, False)
+            _diving_control(L, nl, k, False)
         if real is not None and rf & RT_THRUST:
-            _thrust_lanes(L, rt, rf, k)
+            _thrust_lanes(L, nl, rt, rf, k)
         if ids[0] < rec.shape[0]:
             _smc_record(L, ids, m, k, n, rec, rt, rf)
         if k == K1 - 1:
             break
-        _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
+        _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
         if real is not None and cur_here:  # the current's components along the subsystem
             if diving is None:
-                _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS2, dsame, d0)
+                _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS2, dsame, d0)
             else:
-                _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS02, dsame, d0)
+                _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS02, dsame, d0)
         for _ in range(nsub):
             if real is not None and cur_here:  # the relative-velocity model to rows B_NEW
                 if diving is None:
-                    _heading_rel_lanes(L, h, method)
+                    _heading_rel_lanes(L, nl, h, method)
                 else:
-                    _diving_rel_lanes(L, h, method)
+                    _diving_rel_lanes(L, nl, h, method)
             if real is None or mixed:
                 if diving is not None:
-                    _diving_lanes(L, h, method)
+                    _diving_lanes(L, nl, h, method)
                 elif method == EXACT:
-                    _heading_exact_lanes(L)
+                    _heading_exact_lanes(L, nl)
                 else:
-                    _heading_lanes(L, h, method)
+                    _heading_lanes(L, nl, h, method)
             if real is not None and cur_here:
-                _blend_lanes(L)
-        if _count_diverged(L, bound) > 0:
-            for j in range(m):
-                if L[B_ALIVE * BLOCK + j] != 0.0 and not _within(L, j, bound):
-                    status[ids[j]] = DIVERGED
-                    _write_lane(L, j, ids[j], k + 1, acc, ust, J, nrun)
-                    live -= 1
+                _blend_lanes(L, nl)
+        if _count_stopped(L, nl, bound) > 0:
+            live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
             if live == 0:
                 break
+            if 2 * live <= nl and nl > SIMD:
+                m, nl = _compact(L, ids, m)
     for j in range(m):
         if L[B_ALIVE * BLOCK + j] != 0.0:
             _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
@@ -1883,6 +1949,7 @@ def smc_kernel(
     xend,
     status,
     nrun,
+    cut,
 ):
     """Sliding-mode loop of the heading (``diving`` None) or diving (``diving`` True) subsystem.
 
@@ -1940,6 +2007,7 @@ def smc_kernel(
             ust,
             status,
             nrun,
+            cut,
         )
 
 
@@ -1949,10 +2017,10 @@ S_KP, S_KI, S_INT, S_P = B_K, B_K + 1, B_H, B_P
 
 
 @njit(inline="always", **_OPTS)
-def _surge_lanes(L, h, method):
+def _surge_lanes(L, nl, h, method):
     """One integration step of eq. (2) for every lane, on u relative to the current's V_N
     (row B_CUR, zero in still water: u - 0.0 is u)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         p = (L[S_P * BLOCK + j], L[(S_P + 1) * BLOCK + j], L[(S_P + 2) * BLOCK + j])
         u = L[B_X * BLOCK + j]
         uc = L[B_CUR * BLOCK + j]
@@ -1971,11 +2039,11 @@ def _surge_lanes(L, h, method):
 
 
 @njit(inline="always", **_OPTS)
-def _surge_control(L, k, dt, stats):
+def _surge_control(L, nl, k, dt, stats):
     """Eq. (5) for every lane: X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt, e_k = u_d - u_m
     on the measured u_m; tracking sums of the true u; the force's statistics with
     ``stats`` (ideal thrusters)."""
-    for j in range(BLOCK):
+    for j in range(nl):
         ud = L[B_XD * BLOCK + j]
         e = ud - L[B_M * BLOCK + j]
         integ = L[S_INT * BLOCK + j]
@@ -2059,6 +2127,7 @@ def _surge_block(
     ust,
     status,
     nrun,
+    cut,
 ):
     """Block ``b`` of :func:`surge_kernel`'s candidates, every sample (as :func:`_smc_block`)."""
     if real is None:
@@ -2070,37 +2139,37 @@ def _surge_block(
     L = np.zeros(N_BROWS * BLOCK)
     ids, m = _block_of(todo, starts, b)
     _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J)
+    _load_cuts(L, ids, m, cut)
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
     live = m
+    nl = BLOCK  # the lanes the loops run over (narrowed as candidates stop)
     for k in range(K1):
-        _fill(L, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
+        _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
         if real is not None and rf & RT_NOISE:
-            _fill(L, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
-            _measure_lanes(L)
+            _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
+            _measure_lanes(L, nl)
         if real is None or stats:
-            _surge_control(L, k, dt, True)
+            _surge_control(L, nl, k, dt, True)
         else:
-            _surge_control(L, k, dt, False)
+            _surge_control(L, nl, k, dt, False)
         if real is not None and rf & RT_THRUST:
-            _thrust_lanes(L, rt, rf, k)
+            _thrust_lanes(L, nl, rt, rf, k)
         if ids[0] < rec.shape[0]:
             _surge_record(L, ids, m, k, rec, rt, rf)
         if k == K1 - 1:
             break
-        _fill(L, B_TL, dist, dist_idx, ids, m, k, _COLS1, dsame, d0)
+        _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS1, dsame, d0)
         if real is not None and rf & RT_CURRENT:
-            _fill(L, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
+            _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
         for _ in range(nsub):
-            _surge_lanes(L, h, method)
-        if _count_diverged(L, bound) > 0:
-            for j in range(m):
-                if L[B_ALIVE * BLOCK + j] != 0.0 and not _within(L, j, bound):
-                    status[ids[j]] = DIVERGED
-                    _write_lane(L, j, ids[j], k + 1, acc, ust, J, nrun)
-                    live -= 1
+            _surge_lanes(L, nl, h, method)
+        if _count_stopped(L, nl, bound) > 0:
+            live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
             if live == 0:
                 break
+            if 2 * live <= nl and nl > SIMD:
+                m, nl = _compact(L, ids, m)
     for j in range(m):
         if L[B_ALIVE * BLOCK + j] != 0.0:
             _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
@@ -2143,6 +2212,7 @@ def surge_kernel(
     xend,
     status,
     nrun,
+    cut,
 ):
     """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
 
@@ -2185,6 +2255,7 @@ def surge_kernel(
             ust,
             status,
             nrun,
+            cut,
         )
 
 
@@ -2239,6 +2310,7 @@ def vehicle_kernel(
     xend,
     status,
     nrun,
+    cut,
 ):
     """The combined vehicle of Fig. 1: PI surge, SMC heading, SMC diving, allocation, 6-DOF plant.
 

@@ -69,6 +69,7 @@ def simulate(
     environment: Environment = NOMINAL,
     ref_idx=None,
     design: PIDesign | SMCDesign | None = None,
+    prune=None,
 ) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
@@ -87,11 +88,16 @@ def simulate(
     design
         The controllers of ``params`` when already designed
         (:func:`design_candidates`).
+    prune
+        Stop a candidate whose running sum |e| passes this (status ``PRUNED``;
+        :func:`auvtune.engine.simulate_surge`).
     """
     p = check_params(subsystem, params)
     if design is None:
         design = design_candidates(vehicle, subsystem, p)
-    kw = dict(ref_idx=ref_idx, settings=settings, record=record, environment=environment)
+    kw = dict(
+        ref_idx=ref_idx, settings=settings, record=record, environment=environment, prune=prune
+    )
     if subsystem == "surge":
         return simulate_surge(vehicle, design, ref, **kw)
     return simulate_smc(vehicle, design, ref, eta=eta, phi=phi, **kw)

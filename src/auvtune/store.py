@@ -896,7 +896,7 @@ class SQLiteStore(Store):
         if level is not None:
             where += " AND level = ?"
             args.append(level)
-        out = {"ok": 0, "design-failed": 0, "diverged": 0}
+        out = {"ok": 0, "design-failed": 0, "diverged": 0, "pruned": 0}
         for s, n in self.con.execute(
             f"SELECT status, COUNT(*) FROM trials WHERE {where} GROUP BY status", args
         ):
@@ -1137,7 +1137,7 @@ class MemoryStore(Store):
         return [dict(r) for r in rows[: int(k)]]
 
     def counts(self, study, level=None):
-        out = {"ok": 0, "design-failed": 0, "diverged": 0}
+        out = {"ok": 0, "design-failed": 0, "diverged": 0, "pruned": 0}
         for r in self._select(study, level):
             out[r["status"]] += 1
         out["total"] = sum(out.values())

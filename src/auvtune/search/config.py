@@ -119,7 +119,11 @@ REFERENCE_FIELDS = {
     "duration": [None, _positive("s")],
 }
 #: ``[objective]``: the ranking error, eq. (11) read as a bare sum or an integral.
-OBJECTIVE_FIELDS = {"error": Options(*ERRORS, desc="sum or integral")}
+OBJECTIVE_FIELDS = {
+    "error": Options(*ERRORS, desc="sum or integral"),
+    # stop a candidate once its running error passes the prune-th best finished one
+    "prune": [None, Integer(lo=1)],
+}
 #: ``[controller]``: the sliding-mode switching gain and boundary layer (not for surge).
 CONTROLLER_FIELDS = {"eta": Real(lo=0.0), "phi": _positive()}
 #: ``[engine]``: the :class:`~auvtune.engine.Settings` recorded with the study.
@@ -250,6 +254,9 @@ class StudyConfig:
     description: str = ""
     # every candidate evaluated over a scenario set; None: the nominal vehicle only
     robust: RobustSpec | None = None
+    # stop a candidate once its running error passes the prune-th best finished error (of
+    # its level); None: every candidate runs to the end (the paper's way)
+    prune: int | None = None
 
     def __post_init__(self):
         self.validate()
@@ -278,6 +285,7 @@ class StudyConfig:
             ("table2", self.table2, TOP_FIELDS["table2"]),
             ("description", self.description, TOP_FIELDS["description"]),
             ("objective.error", self.error, OBJECTIVE_FIELDS["error"]),
+            ("objective.prune", self.prune, OBJECTIVE_FIELDS["prune"]),
             ("controller.eta", self.eta, CONTROLLER_FIELDS["eta"]),
             ("controller.phi", self.phi, CONTROLLER_FIELDS["phi"]),
         ):
@@ -357,6 +365,22 @@ class StudyConfig:
             if rf.coarse > g.accuracy:
                 Axis(g.range[0], g.range[1], rf.coarse, "grid.range", step_where="refine.coarse")
                 refine_steps(rf.coarse, g.accuracy, rf.factor)
+        if self.prune is not None:
+            if self.robust is not None and self.robust.statistic == "percentile":
+                raise invalid(
+                    "objective.prune",
+                    self.prune,
+                    "no pruning with robust.statistic = percentile: a partial sum bounds one "
+                    "scenario's error from below, not a percentile over the scenarios (use the "
+                    "mean or the worst case, or no pruning)",
+                )
+            if self.refining and self.prune < self.refine.keep:
+                raise invalid(
+                    "objective.prune",
+                    self.prune,
+                    f">= refine.keep ({self.refine.keep}) with refinement: each level is "
+                    f"re-centred on its best {self.refine.keep}, which pruning must not change",
+                )
         if self.table2 is not None and len(self.table2["params"]) != len(names):
             raise invalid(
                 "table2.params",
@@ -411,7 +435,9 @@ class StudyConfig:
             "grid": self.grid.to_dict(),
             "refine": None if self.refine is None else self.refine.to_dict(),
             "reference": self.reference.to_dict(),
-            "objective": {"error": self.error},
+            # prune only when set: the identity of a study without it stays as it was
+            "objective": {"error": self.error}
+            | ({} if self.prune is None else {"prune": self.prune}),
             "controller": {"eta": self.eta, "phi": self.phi} if self.subsystem != "surge" else {},
             "engine": self.settings.as_dict(),
             "vehicle": {"name": self.vehicle.name, "toml": self.vehicle.to_toml()},
@@ -496,6 +522,7 @@ class StudyConfig:
                 grid=grid,
                 reference=ReferenceSpec(**kw.get("reference", {})),
                 error=sec.get("objective", {}).get("error", "sum"),
+                prune=sec.get("objective", {}).get("prune"),
                 eta=ctl.get("eta", DEFAULT_ETA),
                 phi=ctl.get("phi", DEFAULT_PHI),
                 settings=Settings(**kw.get("engine", {})),
@@ -602,6 +629,7 @@ SHORTCUTS = {
     "halfwidth": "refine.halfwidth",
     "moves": "refine.moves",
     "error": "objective.error",
+    "prune": "objective.prune",
     "eta": "controller.eta",
     "phi": "controller.phi",
 }

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from .. import kernels as kn
 from .. import reference as refmod
 from ..control import SMCDesign, Status
 from ..engine import BatchResult
@@ -62,10 +63,12 @@ def trial_columns(
     """The columns of :data:`auvtune.store.TRIAL_COLUMNS` of ``N`` candidates.
 
     ``p1..p4`` are the parameter rows (NaN past the subsystem's count), the
-    ``figures`` (one value per candidate) are kept only where ``status`` is ok.
+    ``figures`` (one value per candidate) are kept only where ``status`` is ok; a
+    pruned candidate keeps ``sae`` and ``iae``, lower bounds of its error.
     """
     N = params.shape[0]
     ok = np.asarray(status) == Status.OK
+    bounded = ok | (np.asarray(status) == Status.PRUNED)
     nan = np.full(N, np.nan)
     cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
     cols.update(
@@ -76,7 +79,8 @@ def trial_columns(
         reason=reason,
     )
     for k in FIGURES:
-        cols[k] = np.where(ok, np.asarray(figures[k], np.float64), np.nan)
+        keep = bounded if k in ("sae", "iae") else ok
+        cols[k] = np.where(keep, np.asarray(figures[k], np.float64), np.nan)
     return {c: cols[c] for c in TRIAL_COLUMNS}
 
 
@@ -204,10 +208,25 @@ class Evaluator:
             self._arrays = self.config.robust.scenarios.build(self.vehicle, ref.steps, ref.dt)
         return self._arrays
 
-    def __call__(self, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
+    def cut(self, bound: float | None) -> float:
+        """The engine's prune bound (on the running sum |e|) for a bound on the study's error.
+
+        The error is the sum (``sae``) or the integral (``sae dt``); the relative margin
+        of 1e-12 keeps the division's rounding from pruning a candidate that ties.
+        """
+        if bound is None or not np.isfinite(bound):
+            return np.inf
+        per = 1.0 if self.config.error == "sum" else self.settings.dt
+        return float(bound) / per * (1.0 + 1e-12)
+
+    def __call__(
+        self, params: np.ndarray, extras: dict, bound: float | None = None
+    ) -> tuple[dict, dict]:
+        """Evaluate a chunk. ``bound``: a candidate whose error is sure to exceed it stops
+        early, stored as pruned (its error columns then hold lower bounds)."""
         if self.config.robust is not None:  # every candidate over the scenario set
-            return evaluate_robust(self, params, extras)
-        run = _design_and_simulate(self, params, extras, None)
+            return evaluate_robust(self, params, extras, bound)
+        run = _design_and_simulate(self, params, extras, None, self.cut(bound))
         res, dt = run.result, self.settings.dt
         reason = run.reasons()
         st = np.asarray(res.status)
@@ -216,6 +235,8 @@ class Evaluator:
                 f"diverged at t = {(int(res.steps_run[i]) - 1) * dt:.2f} s "
                 f"(a state left |x| <= {self.settings.bound:g} or became non-finite)"
             )
+        for i in np.flatnonzero(st == Status.PRUNED):
+            reason[i] = _pruned_reason(int(res.steps_run[i]), res.samples, dt, bound)
         cols = trial_columns(
             np.asarray(params, np.float64),
             run.omega_o,
@@ -223,13 +244,30 @@ class Evaluator:
             run.phi,
             st,
             reason,
-            run_figures(res),
+            _with_bounds(run_figures(res), res),
         )
         return cols, run.seconds
 
 
+def _pruned_reason(steps: int, samples: int, dt: float, bound: float) -> str:
+    return (
+        f"pruned at t = {(steps - 1) * dt:.2f} s (sample {steps} of {samples}): its running "
+        f"error had passed {bound:.6g}, the prune bound; its sae and iae are lower bounds"
+    )
+
+
+def _with_bounds(figures: dict, res: BatchResult) -> dict:
+    """``figures`` with the running sums of the pruned runs as their sae and iae."""
+    pr = np.asarray(res.status) == Status.PRUNED
+    if np.any(pr):
+        part = res.acc[:, 0, kn.ACC_SAE]
+        figures["sae"] = np.where(pr, part, figures["sae"])
+        figures["iae"] = np.where(pr, part * res.dt, figures["iae"])
+    return figures
+
+
 def _design_and_simulate(
-    evaluator: Evaluator, params, extras: dict, arrays: ScenarioArrays | None
+    evaluator: Evaluator, params, extras: dict, arrays: ScenarioArrays | None, cut=None
 ) -> ScenarioRun:
     """Every candidate in every scenario of ``arrays`` (None: once, on the study's vehicle)."""
     params = np.asarray(params, np.float64)
@@ -253,6 +291,7 @@ def _design_and_simulate(
         settings=evaluator.settings,
         design=design,
         environment=environment,
+        prune=cut,
     )
     t2 = time.perf_counter()
     if isinstance(design, SMCDesign):
@@ -278,7 +317,15 @@ def run_scenarios(
     return _design_and_simulate(evaluator, params, extras or {}, evaluator.scenario_arrays())
 
 
-def evaluate_robust(evaluator: Evaluator, params: np.ndarray, extras: dict) -> tuple[dict, dict]:
+#: The robust statistics a partial sum bounds below, and the bound a single run must pass
+#: for its candidate's statistic to pass ``b``: the mean of S runs passes b once one run
+#: passes S b (the others are >= 0); the worst case once one passes b.
+PRUNABLE = {"mean": lambda b, S: b * S, "worst": lambda b, S: b}
+
+
+def evaluate_robust(
+    evaluator: Evaluator, params: np.ndarray, extras: dict, bound: float | None = None
+) -> tuple[dict, dict]:
     """Evaluate candidates over every scenario of the study (the robust :class:`Evaluator`).
 
     Every candidate runs once per scenario in the same batched engine call
@@ -292,12 +339,21 @@ def evaluate_robust(evaluator: Evaluator, params: np.ndarray, extras: dict) -> t
     in how many).
     """
     rs = evaluator.config.robust
-    run = run_scenarios(evaluator, params, extras)
+    cut = evaluator.cut(bound)
+    if np.isfinite(cut):
+        if rs.statistic not in PRUNABLE:
+            raise invalid(
+                "objective.prune", bound, "no pruning with the percentile statistic (robust)"
+            )
+        cut = PRUNABLE[rs.statistic](cut, evaluator.scenario_arrays().S)
+    arrays = evaluator.scenario_arrays()
+    run = _design_and_simulate(evaluator, params, extras, arrays, cut)
     res, names, N, S = run.result, run.arrays.names, run.N, run.S
     reason = run.reasons()
     st = run.per_candidate(res.status)
     div = np.any(st == Status.DIVERGED, axis=1) & ~run.failed
-    status = np.where(div, Status.DIVERGED, Status.OK)
+    pruned = np.any(st == Status.PRUNED, axis=1) & ~div & ~run.failed
+    status = np.where(div, Status.DIVERGED, np.where(pruned, Status.PRUNED, Status.OK))
     status = np.where(run.failed, Status.DESIGN_FAILED, status).astype(np.int8)
     for i in np.flatnonzero(div):
         bad = np.flatnonzero(st[i] == Status.DIVERGED)
@@ -305,7 +361,17 @@ def evaluate_robust(evaluator: Evaluator, params: np.ndarray, extras: dict) -> t
             f"diverged in {len(bad)} of {S} scenarios (first: {names[bad[0]]}, at t = "
             f"{(int(res.steps_run[bad[0] * N + i]) - 1) * evaluator.settings.dt:.2f} s)"
         )
-    per = {k: run.per_candidate(np.asarray(v, np.float64)) for k, v in run_figures(res).items()}
+    for i in np.flatnonzero(pruned):
+        cut_runs = np.flatnonzero(st[i] == Status.PRUNED)
+        j = cut_runs[0] * N + i
+        reason[i] = (
+            _pruned_reason(int(res.steps_run[j]), res.samples, evaluator.settings.dt, bound)
+            + f"; {len(cut_runs)} of {S} scenarios passed it (first: {names[cut_runs[0]]})"
+        )
+    per = {
+        k: run.per_candidate(np.asarray(v, np.float64))
+        for k, v in _with_bounds(run_figures(res), res).items()
+    }
     figures = {
         k: aggregate(per[k], rs.statistic, rs.percentile)
         for k in ("sae", "iae", "thrust_tv", "thrust_int_sq")
@@ -323,7 +389,7 @@ _EVALUATORS: dict[str, Evaluator] = {}
 
 
 def evaluate_task(
-    config: dict, identity: str, params: np.ndarray, extras: dict
+    config: dict, identity: str, params: np.ndarray, extras: dict, bound: float | None = None
 ) -> tuple[dict, dict]:
     """Evaluate one chunk from a configuration dict: the function executors (dask) run remotely.
 
@@ -335,4 +401,4 @@ def evaluate_task(
         if len(_EVALUATORS) > 8:
             _EVALUATORS.clear()
         ev = _EVALUATORS[identity] = Evaluator(StudyConfig.from_dict(config, source="study"))
-    return ev(params, extras)
+    return ev(params, extras, bound)

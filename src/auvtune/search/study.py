@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
+from ..control import Status
 from ..executors import make_executor
 from ..scenarios import ROBUST_FIELDS, pareto_front
 from ..store import (
@@ -221,7 +222,8 @@ class Study:
 
     def counts(self) -> dict:
         """Trials stored (``candidates``), ``ok``, ``failed`` (design failed), ``diverged``,
-        ``excluded`` (left out by the constraint), ``expected`` and ``complete``."""
+        ``pruned`` (stopped early, objective.prune), ``excluded`` (left out by the
+        constraint), ``expected`` and ``complete``."""
         c = self.store.counts(self.info.id)
         levels = self.levels
         expected = sum(lv.count for lv in levels)
@@ -237,6 +239,7 @@ class Study:
             "ok": c["ok"],
             "failed": c["design-failed"],
             "diverged": c["diverged"],
+            "pruned": c["pruned"],
             "excluded": levels[0].excluded if levels else 0,
             "expected": expected,
             "complete": complete,
@@ -411,6 +414,7 @@ class Study:
             "excluded": c["excluded"],
             "failed": c["failed"],
             "diverged": c["diverged"],
+            "pruned": c["pruned"],
             "ok": c["ok"],
             "expected": c["expected"],
             "complete": c["complete"],
@@ -593,6 +597,41 @@ def _schedule(config: StudyConfig, plan: Plan, study: Study):
         prev_group = group
 
 
+class _Best:
+    """The prune bound of a level: its K-th best finished error (``objective.prune``).
+
+    K is the prune count, or refine.keep when larger (a level's best ``keep`` re-centre
+    the next one). A candidate pruned at this bound is worse than K finished ones of its
+    own level, so it is in neither the study's top K nor the level's top ``keep``. The
+    level's stored trials seed it (a resumed run); every chunk written updates it.
+    """
+
+    def __init__(self, store, study: int, level: int, config: StudyConfig):
+        self.k = None
+        if config.prune is not None:
+            keep = config.refine.keep if config.refining else 0
+            self.k = max(config.prune, keep)
+        self.col = ERROR_COLUMN[config.error]
+        self.errors = np.empty(0)
+        if self.k is not None:
+            top = store.top(study, self.k, by=self.col, level=level)
+            self.errors = np.array([r[self.col] for r in top], np.float64)
+
+    @property
+    def bound(self) -> float | None:
+        if self.k is None or len(self.errors) < self.k:
+            return None
+        return float(self.errors.max())
+
+    def add(self, cols: dict) -> None:
+        if self.k is None:
+            return
+        ok = np.asarray(cols["status"]) == Status.OK
+        e = np.concatenate([self.errors, np.asarray(cols[self.col], np.float64)[ok]])
+        e = e[np.isfinite(e)]
+        self.errors = np.sort(e)[: self.k] if len(e) > self.k else e
+
+
 def run_study(
     config: StudyConfig,
     store: Store | str | Path = "auvtune.db",
@@ -687,6 +726,7 @@ def run_study(
                 ),
             )
             pending: dict = {}
+            best = _Best(st, info.id, lv.level, config)
             while True:
                 while len(pending) < exe.slots:
                     claimed = st.claim(info.id, lv.level, owner, 1)
@@ -696,7 +736,9 @@ def run_study(
                     t0 = time.perf_counter()
                     params, extras = space.decode(np.arange(ch.lo, ch.hi))
                     stats["decode_s"] += time.perf_counter() - t0
-                    pending[exe.submit(evaluate_task, cfg_dict, ident, params, extras)] = ch
+                    pending[
+                        exe.submit(evaluate_task, cfg_dict, ident, params, extras, best.bound)
+                    ] = ch
                 if not pending:
                     cc = st.chunk_counts(info.id, lv.level)
                     if cc["todo"] == 0 and cc["claimed"] == 0:
@@ -713,6 +755,7 @@ def run_study(
                 ok = st.write_chunk(info.id, ch, owner, np.arange(ch.lo, ch.hi), cols)
                 stats["storage_s"] += time.perf_counter() - t0
                 if ok:
+                    best.add(cols)
                     n = ch.hi - ch.lo
                     stats["evaluated"] += n
                     done += n
