@@ -20,6 +20,7 @@ from auvtune import store as store_module
 from auvtune.errors import StudyMismatchError, ValidationError
 from auvtune.store import (
     DEFAULT_LEASE,
+    KEY_COLUMNS,
     RUN_STATES,
     TRIAL_COLUMNS,
     Chunk,
@@ -308,3 +309,19 @@ def test_failed_runs_are_recorded_as_failed(store, monkeypatch):
         search.run_study(cfg, store, "h")
     (run,) = store.runs(store.get_study("h").id)
     assert run["state"] == "failed" and run["evaluated"] == 0 and run["seconds"] >= 0
+
+
+def test_keys_are_the_candidates_of_a_level(store):
+    """keys(study, level): the parameter and extra columns of every trial of that level, as
+    trials() gives them (a refinement skips these as already evaluated)."""
+    sid = store.open_study("s", {}, "i", "v").id
+    me = new_owner()
+    for level in (0, 1):
+        store.ensure_level(sid, LevelInfo(level, "grid", 1.0, 3, 0, 3, {}))
+        (ch,) = store.claim(sid, level, me, 1)
+        store.write_chunk(sid, ch, me, np.arange(3), _cols([10 * level + i for i in range(3)]))
+    for level in (0, 1):
+        want = sorted(tuple(r[c] for c in KEY_COLUMNS) for r in store.trials(sid, level))
+        got = store.keys(sid, level)
+        assert sorted(got) == want and len(got) == 3
+        assert {k[0] for k in got} == {10.0 * level + i for i in range(3)}

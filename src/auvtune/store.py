@@ -81,6 +81,8 @@ TRIAL_COLUMNS = (
     "thrust_int_sq",
 )
 STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
+#: The columns that identify a candidate within a level (Store.keys).
+KEY_COLUMNS = ("p1", "p2", "p3", "p4", "eta", "phi", "omega_o")
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
 #: The column a ranking sorts by.
 RANK_BY = Options(*ERROR_COLUMN.values(), desc="sae or iae")
@@ -340,6 +342,11 @@ class Store(abc.ABC):
     @abc.abstractmethod
     def trials(self, study: int, level: int | None = None) -> Iterator[dict]:
         """Every trial, by level then index (streamed, bounded memory)."""
+
+    @abc.abstractmethod
+    def keys(self, study: int, level: int) -> list[tuple]:
+        """``(p1, p2, p3, p4, eta, phi, omega_o)`` of every trial of a level (None where
+        empty), in no particular order: what a refinement skips as already evaluated."""
 
     def close(self) -> None:  # pragma: no cover - trivial
         """Release what the store holds (a connection); by default it holds nothing."""
@@ -920,6 +927,12 @@ class SQLiteStore(Store):
                 break
             yield from self._dicts(page)
 
+    def keys(self, study, level):
+        return self.con.execute(
+            f"SELECT {', '.join(KEY_COLUMNS)} FROM trials WHERE study_id = ? AND level = ?",
+            (study, level),
+        ).fetchall()
+
 
 class _LostClaim(Exception):
     pass
@@ -1146,6 +1159,9 @@ class MemoryStore(Store):
     def trials(self, study, level=None):
         for r in self._select(study, level):
             yield dict(r)
+
+    def keys(self, study, level):
+        return [tuple(r[c] for c in KEY_COLUMNS) for r in self._select(study, level)]
 
 
 #: What :func:`open_store` opens: a store, or the path of an SQLite file.

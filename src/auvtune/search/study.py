@@ -508,12 +508,14 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
     P, X, dropped = refine_candidates(config, centers, lp.accuracy, prev)
     if lp.exclude_from:
         names = [n for n, _ in config.extra_axes()]
-        cols = [f"p{j + 1}" for j in range(len(config.names))]
-        # the stored rows as they come: a Trial per row cost most of a refinement's time
+        n = len(config.names)
+        at = [4 + EXTRA_PARAMS.index(x) for x in names]  # in KEY_COLUMNS
+        # the key columns only: a Trial (or a dict) per stored row cost most of a
+        # refinement's time
         seen = {
-            (tuple(r[c] for c in cols), tuple(r.get(n) for n in names))
+            (r[:n], tuple(r[j] for j in at))
             for lv in lp.exclude_from
-            for r in study.store.trials(study.info.id, lv)
+            for r in study.store.keys(study.info.id, lv)
         }
         keep = np.array(
             [
