@@ -251,8 +251,8 @@ class Evaluator:
 
 def _pruned_reason(steps: int, samples: int, dt: float, bound: float) -> str:
     return (
-        f"pruned at t = {(steps - 1) * dt:.2f} s (sample {steps} of {samples}): its running "
-        f"error had passed {bound:.6g}, the prune bound; its sae and iae are lower bounds"
+        f"pruned at t = {(steps - 1) * dt:.2f} s (sample {steps} of {samples}): error past "
+        f"the bound {bound:.6g}; sae and iae are lower bounds"
     )
 
 

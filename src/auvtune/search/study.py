@@ -625,6 +625,22 @@ class _Best:
             return None
         return float(self.errors.max())
 
+    #: Candidates evaluated, spread over a level, to seed its bound.
+    SEED = 512
+
+    def seed(self, space, count: int, cfg_dict: dict, ident: str) -> None:
+        """Seed the bound from a sample spread evenly over the level (evaluated here, not
+        stored: their chunks evaluate them again). The K-th best of any subset of a level
+        is no better than the level's own, so the bound stays exact; candidates are
+        enumerated in grid order, and without a seed the first chunks' bound is only as
+        good as that corner of the grid."""
+        if self.k is None or self.bound is not None or count <= 2 * self.SEED:
+            return
+        idx = np.unique(np.linspace(0, count - 1, self.SEED).astype(np.int64))
+        params, extras = space.decode(idx)
+        cols, _ = evaluate_task(cfg_dict, ident, params, extras)
+        self.add(cols)
+
     def add(self, cols: dict) -> None:
         if self.k is None:
             return
@@ -729,6 +745,7 @@ def run_study(
             )
             pending: dict = {}
             best = _Best(st, info.id, lv.level, config)
+            best.seed(space, count, cfg_dict, ident)
             while True:
                 while len(pending) < exe.slots:
                     claimed = st.claim(info.id, lv.level, owner, 1)
