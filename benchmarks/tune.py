@@ -14,8 +14,10 @@ generous to Optuna: its GridSampler looks at every finished trial each time).
 
 Numba's cache is warmed first and process start is not counted. The script
 prints the candidates/s of each stage (enumeration, design, simulation,
-storage) so the slowest one is visible, and PASS/FAIL of the bars: heading
-<= 1.5 s, diving <= 5 s, >= 100x faster than the Optuna route (needs the ``bench``
+storage) so the slowest one is visible, the heading sweep again with
+``prune = 10`` (its time against the full run's, and whether its best 10 are the
+full run's), and PASS/FAIL of the bars: heading <= 1.5 s, diving <= 5 s, pruned
+heading <= 0.5 s with the same best 10, >= 100x faster than the Optuna route (needs the ``bench``
 extra: ``pip install -e .[bench]``; ``--skip-optuna`` times auvtune alone).
 
 Usage::
@@ -43,6 +45,8 @@ from auvtune.vehicle import default_vehicle
 
 BARS = {"heading": 1.5, "diving": 5.0}
 SPEEDUP = 100.0
+#: heading at accuracy 0.1 with --prune 10: its time (s), and the same best 10 as the full run
+PRUNE_K, PRUNE_BAR = 10, 0.5
 
 
 def warm():
@@ -92,6 +96,24 @@ def sweep(sub: str, accuracy: float, rng: tuple[float, float], workdir: Path, qu
         "best": best.label(study.negative),
         "best_error": best.error,
         "cfg": cfg,
+        "top": [(t.level, t.index, t.params, t.error) for t in study.top(PRUNE_K)],
+    }
+
+
+def pruned_heading(full: dict, workdir: Path) -> dict:
+    """The heading sweep again with ``prune = PRUNE_K``: its time and whether its best
+    PRUNE_K are the full run's, candidate for candidate and bit for bit."""
+    cfg = full["cfg"].replace(prune=PRUNE_K)
+    t0 = time.perf_counter()
+    plan = search.make_plan(cfg)
+    study = search.run_study(cfg, workdir / "heading-pruned.db", plan=plan)
+    secs = time.perf_counter() - t0
+    key = [(t.level, t.index, t.params, t.error) for t in study.top(PRUNE_K)]
+    return {
+        "total_s": secs,
+        "same": key == full["top"],
+        "pruned": study.counts()["pruned"],
+        "candidates": study.counts()["candidates"],
     }
 
 
@@ -173,6 +195,21 @@ def main(argv=None) -> int:
                 f"         slowest stage: {slowest} ({r['stage_s'][slowest]:.2f} s); "
                 f"best {r['best']} (integral error {r['best_error']:.6g})"
             )
+        p = pruned_heading(runs[0], work)
+        p_ok = p["total_s"] <= PRUNE_BAR and p["same"]
+        if not a.quick:
+            ok &= p_ok
+        print(
+            f"heading with prune = {PRUNE_K}: {p['total_s']:.2f} s ({p['pruned']:,} of "
+            f"{p['candidates']:,} pruned; best {PRUNE_K} {'the same as' if p['same'] else 'NOT'} "
+            f"the full run's); full run {runs[0]['total_s']:.2f} s: ratio "
+            f"{runs[0]['total_s'] / p['total_s']:.2f}x"
+        )
+        print(
+            f"  {'PASS' if p_ok else 'FAIL'} heading pruned sweep {p['total_s']:.2f} s <= "
+            f"{PRUNE_BAR:g} s with the same best {PRUNE_K}"
+            + ("  (--quick: bars not applied)" if a.quick else "")
+        )
         print()
         for r in runs:
             bar_t = BARS[r["sub"]]
