@@ -480,7 +480,7 @@ SIMULATE = {
     "--phi": values(0.1, 1, floats=True),
     "--dt": values(0.01, 0.02, 0.1, 1),
     "--substeps": values(1, 2, 4),
-    "--method": st.sampled_from(["rk4", "euler", "rk45"]),
+    "--method": st.sampled_from(["rk4", "euler", "exact", "rk45"]),
     "--duration": values(1, 5, 10, 30),
     "--desired": st.sampled_from(["paper", "feasible", "best"]),
     "--vehicle": VEHICLES,
@@ -509,6 +509,7 @@ TUNE = {
     "--no-refine": None,
     "--keep": values(1, 3),
     "--moves": values(0, 1, 3),
+    "--prune": values(1, 3, 10),
     "--study-file": st.sampled_from(["@/study.toml", "@/missing.toml", "@/vehicle.toml"]),
     "--study": st.sampled_from(["a", "surge-0", "", "x" * 300, "\u00e9t\u00e9"]),
     "--executor": st.sampled_from(["local", "dask", "x"]),
@@ -652,11 +653,11 @@ def _reference(kind, duration, dt, amplitude, omega, omega_o):
     reference.smoothed(ref, omega_o=omega_o)
 
 
-def _simulate(subsystem, params, duration, dt, eta, phi, substeps, method):
+def _simulate(subsystem, params, duration, dt, eta, phi, substeps, method, prune):
     ref = reference.make("step", subsystem, dt=dt, duration=duration)
     settings = Settings(dt=dt, substeps=substeps, method=method)
     simulation.simulate(
-        default_vehicle(), subsystem, params, ref, eta=eta, phi=phi, settings=settings
+        default_vehicle(), subsystem, params, ref, eta=eta, phi=phi, settings=settings, prune=prune
     )
 
 
@@ -773,7 +774,8 @@ API_TARGETS = {
                 "eta": py_values(1.0, 0.5),
                 "phi": py_values(1.0, 0.1),
                 "substeps": py_values(1, 2),
-                "method": py_values("rk4", "euler"),
+                "method": py_values("rk4", "euler", "exact"),
+                "prune": st.one_of(st.none(), py_values(0.0, 1.0, 1e3)),
             },
         ),
         (

@@ -119,6 +119,8 @@ def test_prune_is_refused_where_it_would_not_be_exact():
         search.default_config("diving", refine=1.0, keep=3, prune=2)
     with pytest.raises(ValidationError, match=r"--prune = 0"):
         search.default_config("heading", prune=0)
+    with pytest.raises(ValidationError, match=r"--prune = 1e\+23"):  # found by the fuzzer
+        search.default_config("heading", prune=1e23)
     # off by default, and absent from the identity then: stored studies keep theirs
     cfg = search.default_config("heading")
     assert cfg.prune is None and "prune" not in cfg.to_dict()["objective"]

@@ -121,8 +121,9 @@ REFERENCE_FIELDS = {
 #: ``[objective]``: the ranking error, eq. (11) read as a bare sum or an integral.
 OBJECTIVE_FIELDS = {
     "error": Options(*ERRORS, desc="sum or integral"),
-    # stop a candidate once its running error passes the prune-th best finished one
-    "prune": [None, Integer(lo=1)],
+    # stop a candidate once its running error passes the prune-th best finished one (the
+    # bound keeps that many errors per level: a million is past any ranking anyone reads)
+    "prune": [None, Integer(lo=1, hi=1_000_000)],
 }
 #: ``[controller]``: the sliding-mode switching gain and boundary layer (not for surge).
 CONTROLLER_FIELDS = {"eta": Real(lo=0.0), "phi": _positive()}
