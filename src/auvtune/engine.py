@@ -751,7 +751,7 @@ def simulate_surge(
     rf = conditions.rf
     J = (
         5 if rf & kn.RT_DEADBAND else 1
-    )  # per-thruster statistics only with a dead band (kernels._sub_force)
+    )  # per-thruster statistics only with a dead band (kernels._thrust_lanes)
     thr = _thresholds([r.value for r in refs], settings.epsilon)
     out = _outputs(N, 1, J, (min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)), prune=prune)
     finite = np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain)
@@ -816,7 +816,7 @@ def simulate_smc(
     rf = conditions.rf
     J = (
         5 if rf & kn.RT_DEADBAND else 1
-    )  # per-thruster statistics only with a dead band (kernels._sub_force)
+    )  # per-thruster statistics only with a dead band (kernels._thrust_lanes)
     tracked = TRACKED[sub]
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")

@@ -43,9 +43,10 @@ of a candidate is the same whatever the layout):
   AVX2 instruction. A block's state, parameters and running sums are rows of
   one flat array (``L[row * BLOCK + j]``): every access of a loop is then the
   same base at fixed offsets, which the compiler can prove independent. A
-  candidate that diverges is caught by the test after each sample: its figures
-  are written then (frozen) and it stops counting; its lane still computes
-  (masked) until the block ends or every lane has stopped. The model and the
+  candidate that diverges (or is pruned) is caught by the test after each
+  sample: its figures are written then (frozen) and it stops counting; its lane
+  still computes, masked, until half of the block has stopped, when the loops are
+  narrowed to the running lanes (:func:`_compact`). The model and the
   realistic features are type switches (``diving``, ``real``): each compiled
   version holds only the code it runs.
 * **The combined vehicle (6-DOF, Fig. 1) and the open loop: lanes.**
@@ -610,48 +611,6 @@ def _thrust(fc, fa, lo, hi, rt, rf):
     if rf & RT_LAG:
         return min(max(fc + (fa - fc) * rt[RT_G], lo), hi), fc + (fa - fc) * rt[RT_E]
     return fc, fc
-
-
-@njit(inline="always", **_OPTS)
-def _sub_force(F, flo, fhi, le, lg, rt, rf, fa, fq, st, l, k):
-    """A subsystem's single force F through real thrusters (thrusts f_j = a_j F).
-
-    ``flo, fhi``: the force's feasible interval (the engine narrows it so that
-    every a_j F is within its limits to the last bit); ``le, lg``: the lag
-    coefficients (see :func:`_thrust`). For one force every strategy keeps
-    its direction: F is clipped. Without a dead band the thrusts stay
-    proportional to F and one lag state on F is the lag of every thruster
-    (they share the time constant), so the statistics are kept for the
-    applied force and scaled by |a_j| afterwards; with a dead band each
-    thruster has its own state and statistics. Returns (the force applied on
-    the subsystem's axis, 1.0 if F was clipped else 0.0).
-    """
-    sat = 0.0
-    if (
-        rf & RT_LIMITS
-    ):  # branch-free: a controller chattering at its limit defeats branch prediction
-        Fc = min(max(F, flo), fhi)
-        sat = 1.0 if Fc != F else 0.0
-        F = Fc
-    if not (rf & RT_DEADBAND):
-        Fap = F
-        if rf & RT_LAG:
-            Fap = min(max(F + (fa[l, 0] - F) * lg, flo), fhi)
-            fa[l, 0] = F + (fa[l, 0] - F) * le
-        _stat(st, l, 0, Fap, fq[l, 0], k)
-        fq[l, 0] = Fap
-        return Fap, sat
-    Fa = 0.0
-    for j in range(5):
-        a = rt[RT_A + j]
-        if a == 0.0:
-            continue
-        lo, hi = rt[RT_LO + j], rt[RT_HI + j]
-        fap, fa[l, j] = _thrust(min(max(a * F, lo), hi), fa[l, j], lo, hi, rt, rf)
-        _stat(st, l, j, fap, fq[l, j], k)
-        fq[l, j] = fap
-        Fa += rt[RT_T + j] * fap
-    return Fa, sat
 
 
 @njit(**_OPTS)
@@ -1617,13 +1576,6 @@ def _count_stopped(L, nl, bound):
     return nb
 
 
-@njit(**_OPTS)
-def _load_cuts(L, ids, m, cut):
-    """Each lane's cut (:class:`Outputs`); lanes past the end never stop on it."""
-    for j in range(BLOCK):
-        L[B_CUT * BLOCK + j] = cut[ids[j]] if j < m else np.inf
-
-
 #: Lanes per SIMD instruction (AVX2, float64): a block's loops run over a multiple of it.
 SIMD = 4
 
@@ -1669,6 +1621,39 @@ def _retire(L, ids, m, k, bound, acc, ust, J, status, nrun):
 
 
 @njit(**_OPTS)
+def _start_lane(L, j, i, acc, ust, J, cut):
+    """Start candidate i in lane j: the sums it carries in, its cut; the lane runs.
+    (:func:`_write_lane` is the way back.)"""
+    for c in range(N_ACC):
+        L[(B_ACC + c) * BLOCK + j] = acc[i, 0, c]
+    for t in range(J):
+        for c in range(3):
+            L[(B_ST + 3 * t + c) * BLOCK + j] = ust[i, t, c]
+    L[B_CUT * BLOCK + j] = cut[i]
+    L[B_ALIVE * BLOCK + j] = 1.0
+
+
+@njit(**_OPTS)
+def _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun):
+    """After sample k: stop the lanes that diverged or passed their cut (:func:`_retire`),
+    and narrow the loops once half of the block has stopped (:func:`_compact`). Returns
+    the block's lanes, the loop width and the running lanes."""
+    if _count_stopped(L, nl, bound) > 0:
+        live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
+        if live > 0 and 2 * live <= nl and nl > SIMD:
+            m, nl = _compact(L, ids, m)
+    return m, nl, live
+
+
+@njit(**_OPTS)
+def _end_block(L, ids, m, K1, acc, ust, J, nrun):
+    """The figures of the lanes that ran all K1 samples."""
+    for j in range(m):
+        if L[B_ALIVE * BLOCK + j] != 0.0:
+            _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
+
+
+@njit(**_OPTS)
 def _write_lane(L, j, i, steps, acc, ust, J, nrun):
     """Write lane j's figures to candidate i and stop the lane."""
     for c in range(N_ACC):
@@ -1703,6 +1688,7 @@ def _smc_load(
     acc,
     ust,
     J,
+    cut,
 ):
     """Rows of the block's candidates: their controller, coefficients, threshold, the
     sums they carry in; the angle starts at 0 (cos 1, sin 0)."""
@@ -1732,12 +1718,7 @@ def _smc_load(
         L[B_THR * BLOCK + j] = thr[ref_idx[i], 0]
         if rf & RT_CURRENT:
             L[B_CON * BLOCK + j] = 1.0 if cur_on[dist_idx[i]] else 0.0
-        for c in range(N_ACC):
-            L[(B_ACC + c) * BLOCK + j] = acc[i, 0, c]
-        for t in range(J):
-            for c in range(3):
-                L[(B_ST + 3 * t + c) * BLOCK + j] = ust[i, t, c]
-        L[B_ALIVE * BLOCK + j] = 1.0
+        _start_lane(L, j, i, acc, ust, J, cut)
 
 
 @njit(**_OPTS)
@@ -1835,8 +1816,8 @@ def _smc_block(
         acc,
         ust,
         J,
+        cut,
     )
-    _load_cuts(L, ids, m, cut)
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
     on = 0.0
@@ -1897,15 +1878,10 @@ def _smc_block(
                     _heading_lanes(L, nl, h, method)
             if real is not None and cur_here:
                 _blend_lanes(L, nl)
-        if _count_stopped(L, nl, bound) > 0:
-            live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
-            if live == 0:
-                break
-            if 2 * live <= nl and nl > SIMD:
-                m, nl = _compact(L, ids, m)
-    for j in range(m):
-        if L[B_ALIVE * BLOCK + j] != 0.0:
-            _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
+        m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
+        if live == 0:
+            break
+    _end_block(L, ids, m, K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)
@@ -2058,7 +2034,7 @@ def _surge_control(L, nl, k, dt, stats):
 
 
 @njit(**_OPTS)
-def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J):
+def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J, cut):
     """Rows of the block's surge candidates (as :func:`_smc_load`)."""
     for j in range(BLOCK):
         L[(S_P + M_U) * BLOCK + j] = 1.0  # lanes past the end compute finite nothing
@@ -2070,12 +2046,7 @@ def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J):
         for c in range(3):  # m_u, X_u, X_uu: the first three of P_NAMES
             L[(S_P + c) * BLOCK + j] = veh[vi, c]
         L[B_THR * BLOCK + j] = thr[ref_idx[i], 0]
-        for c in range(N_ACC):
-            L[(B_ACC + c) * BLOCK + j] = acc[i, 0, c]
-        for t in range(J):
-            for c in range(3):
-                L[(B_ST + 3 * t + c) * BLOCK + j] = ust[i, t, c]
-        L[B_ALIVE * BLOCK + j] = 1.0
+        _start_lane(L, j, i, acc, ust, J, cut)
 
 
 @njit(**_OPTS)
@@ -2138,8 +2109,7 @@ def _surge_block(
     stats = real is None or not (rf & RT_THRUST)
     L = np.zeros(N_BROWS * BLOCK)
     ids, m = _block_of(todo, starts, b)
-    _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J)
-    _load_cuts(L, ids, m, cut)
+    _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
     live = m
@@ -2164,15 +2134,10 @@ def _surge_block(
             _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
         for _ in range(nsub):
             _surge_lanes(L, nl, h, method)
-        if _count_stopped(L, nl, bound) > 0:
-            live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
-            if live == 0:
-                break
-            if 2 * live <= nl and nl > SIMD:
-                m, nl = _compact(L, ids, m)
-    for j in range(m):
-        if L[B_ALIVE * BLOCK + j] != 0.0:
-            _write_lane(L, j, ids[j], K1, acc, ust, J, nrun)
+        m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
+        if live == 0:
+            break
+    _end_block(L, ids, m, K1, acc, ust, J, nrun)
 
 
 @njit(parallel=True, **_OPTS)

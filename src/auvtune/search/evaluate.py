@@ -339,14 +339,14 @@ def evaluate_robust(
     in how many).
     """
     rs = evaluator.config.robust
+    arrays = evaluator.scenario_arrays()
     cut = evaluator.cut(bound)
     if np.isfinite(cut):
         if rs.statistic not in PRUNABLE:
             raise invalid(
                 "objective.prune", bound, "no pruning with the percentile statistic (robust)"
             )
-        cut = PRUNABLE[rs.statistic](cut, evaluator.scenario_arrays().S)
-    arrays = evaluator.scenario_arrays()
+        cut = PRUNABLE[rs.statistic](cut, arrays.S)
     run = _design_and_simulate(evaluator, params, extras, arrays, cut)
     res, names, N, S = run.result, run.arrays.names, run.N, run.S
     reason = run.reasons()
