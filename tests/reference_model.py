@@ -34,6 +34,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import scipy.linalg
 from scipy.integrate import solve_ivp
 
 RTOL = 1e-10
@@ -93,14 +94,22 @@ class Plant:
             "N_r",
             "N_rr",
             "N_v",
-            "l_y1",
-            "l_y2",
-            "l_y3",
-            "l_y4",
-            "l_x1",
-            "l_x2",
-            "l_x5",
         ):
+            setattr(self, name, g(name))
+        self.geometry = getattr(veh, "geometry", None)
+        if self.geometry is not None:
+            # any number of thrusters: a column (force d, moment r x d) each, by numpy's cross
+            self.T = np.array(
+                [
+                    np.concatenate([t.direction, np.cross(t.position, t.direction)])
+                    for t in self.geometry
+                ]
+            ).T
+            self.Tpinv = None
+            self.b_heading = np.array([0.0, 1.0 / self.Iz, 0.0])
+            self.b_diving = np.array([1.0 / self.mw, 0.0, 0.0, 0.0])
+            return
+        for name in ("l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"):
             setattr(self, name, g(name))
         # eq. (9): rows X, Y, Z, K, M, N; columns f1..f5
         self.T = np.array(
@@ -121,11 +130,27 @@ class Plant:
 
     # -- thrusters ----------------------------------------------------------
     def thrusts(self, X=0.0, Z=0.0, N=0.0) -> np.ndarray:
-        """Allocation: f = pinv(T) (X, 0, Z, 0, 0, N)."""
-        return self.Tpinv @ np.array([X, 0.0, Z, 0.0, 0.0, N])
+        """Allocation: f = pinv(T) (X, 0, Z, 0, 0, N) (eq. 9's layout).
+
+        A geometry: the demanded (X, Z, N) exactly, then the other rows as near zero as
+        least squares gets them, then the smallest thrusts: ``f = f0 + V z`` with f0 the
+        least-norm solution of the demanded rows, V a basis of their null space (scipy)
+        and z the least-norm least-squares solution of ``T_o (f0 + V z) = 0``.
+        """
+        if self.geometry is None:
+            return self.Tpinv @ np.array([X, 0.0, Z, 0.0, 0.0, N])
+        Td, To = self.T[[0, 2, 5]], self.T[[1, 3, 4]]
+        f0 = np.linalg.lstsq(Td, np.array([X, Z, N]), rcond=None)[0]
+        V = scipy.linalg.null_space(Td)
+        if V.shape[1] == 0:
+            return f0
+        z = np.linalg.lstsq(To @ V, -To @ f0, rcond=1e-10)[0]
+        return f0 + V @ z
 
     def forces(self, f) -> np.ndarray:
-        """Generalised forces (X, Y, Z, K, M, N) produced by thrusts f1..f5 (eq. 9 rows)."""
+        """Generalised forces (X, Y, Z, K, M, N) produced by the thrusts (eq. 9 rows)."""
+        if self.geometry is not None:
+            return self.T @ np.asarray(f)
         f1, f2, f3, f4, f5 = f
         return np.array(
             [
@@ -362,7 +387,7 @@ def simulate_vehicle(
     K1 = len(r_u)
     y = np.zeros(12)
     X_hist = np.zeros((K1, 12))
-    f_hist = np.zeros((K1, 5))
+    f_hist = np.zeros((K1, P.T.shape[1]))
     tau_c_hist = np.zeros((K1, 3))
     integ = 0.0
     kh, hh, kd, hd = (np.asarray(a, float) for a in (kh, hh, kd, hd))

@@ -13,6 +13,8 @@ the convergence tests show it is RK4's (order 4) and vanishes with substeps.
 
 from __future__ import annotations
 
+import tomllib
+
 import numpy as np
 import pytest
 import reference_model as rm
@@ -751,3 +753,64 @@ def test_exact_is_refused_where_the_model_is_not_linear(vehicle):
     for why, call in cases.items():
         with pytest.raises(at.ValidationError, match=rf"settings.method = 'exact'.*{why}"):
             call()
+
+
+# ------------------------------------------------------------ thruster geometries
+def _with_geometry(veh, name):
+    """``veh``'s hydrodynamics with the thrusters of the packaged vehicle ``name``: the
+    paper's couplings keep its SMC designs possible, the geometry is the other vehicle's."""
+    data = tomllib.loads(veh.to_toml())
+    data.pop("thrusters")
+    data["thruster"] = [
+        {"name": t.name, "position": list(t.position), "direction": list(t.direction)}
+        for t in at.vehicle.packaged_vehicle(name).geometry
+    ]
+    return at.vehicle.vehicle_from_dict(data, source=name)
+
+
+@pytest.mark.parametrize("name", ["bluerov2", "bluerov2-heavy"])
+def test_combined_vehicle_with_6_and_8_thrusters_vs_reference(vehicle, accuracy, name):
+    """Fig. 1 on the BlueROV2 (6 thrusters) and the Heavy (8): T from [d; r x d] by numpy's
+    cross product, the allocation by a null-space least-squares solve (tests/reference_model),
+    integrated by solve_ivp. On the 6-thruster frame the horizontal thrusters' 8.5 cm below the
+    centre of gravity pitch the vehicle with every surge force, which the verticals cannot
+    balance; with the paper's pitch inertia (I_y - M_qdot = -0.349) that diverges within a
+    second, so there the surge reference is held at zero (pure yaw moments cancel in pitch)."""
+    veh = _with_geometry(vehicle, name)
+    assert veh.n_thrusters == len(at.vehicle.packaged_vehicle(name).geometry)
+    duration = 12.0
+    subs = ("surge", "heading", "diving")
+    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
+    if name == "bluerov2":
+        raws["surge"] = np.zeros_like(raws["surge"])
+    refs = {
+        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
+    }
+    if name == "bluerov2":
+        refs["surge"] = at.reference.piecewise([6, 12, 18, 24, 30], [0.0] * 5, duration, 0.01)
+    d = _combined(veh)
+    # two RK4 substeps: with one, the roll the verticals' sway compensation excites makes
+    # RK4's own error 2.6e-6 (relative) on the 6-thruster frame
+    res = at.simulate_vehicle(
+        veh,
+        d,
+        refs["surge"],
+        refs["heading"],
+        refs["diving"],
+        record=1,
+        settings=Settings(substeps=2),
+    )
+    assert res.status_names == ["ok"]
+    n = veh.n_thrusters
+    rec = res.records[0]
+    assert rec.shape[1] == 12 + n + 3
+    out = _combined_reference(veh, d, raws)
+    label = f"combined {name} ({n} thrusters) {duration:g} s"
+    accuracy(f"{label}: 12 states", rel(rec[:, :12], out["x"]), STATE_TOL)
+    accuracy(f"{label}: thrusts", rel(rec[:, 12 : 12 + n], out["f"]), FORCE_TOL)
+    accuracy(f"{label}: demanded X, Z, N", rel(rec[:, 12 + n :], out["tau_c"]), FORCE_TOL)
+    ts = rm.thrust_stats(out["f"])
+    assert res.thrust_peak.shape == (1, n)
+    assert rel(res.thrust_peak[0], ts["peak"]) <= 5 * FORCE_TOL
+    tr = res.trajectory(0)
+    assert tr["thrusters"] == veh.thruster_names and all(k in tr for k in veh.thruster_names)

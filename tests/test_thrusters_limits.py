@@ -52,9 +52,13 @@ def _table_extremes():
 def test_packaged_model_takes_its_limits_from_the_t200_table():
     fmax, fmin = _table_extremes()
     m = default_model()
-    assert m.f_max == pytest.approx((fmax,) * 5, rel=1e-12) and m.f_min == pytest.approx(
-        (fmin,) * 5, rel=1e-12
+    # one limit for every thruster, whatever their number
+    assert m.f_max == pytest.approx((fmax,), rel=1e-12) and m.f_min == pytest.approx(
+        (fmin,), rel=1e-12
     )
+    for n in (5, 6, 8):
+        lo, hi = m.limits_for(n)
+        assert np.all(hi == m.f_max[0]) and np.all(lo == m.f_min[0]) and lo.shape == (n,)
     assert 51 < fmax < 52 and -40 < fmin < -39.5  # the measured +51.4 N / -39.9 N at 16 V
     assert m.lag > 0 and m.allocation == "priority" and m.priority == ("N", "Z", "X")
     assert load_model("t200") == m
@@ -127,12 +131,12 @@ def test_force_interval_against_linprog_and_to_the_last_bit(a, up, down):
         (
             {"max_forward": -3.0},
             "thruster_model.max_forward = -3.0: expected a finite number >= 0 (N) "
-            "or a list of 5 finite numbers >= 0 (N)",
+            "or a list of finite numbers >= 0 (N), one per thruster",
         ),
         (
-            {"max_reverse": [-1.0, -2.0]},
-            "thruster_model.max_reverse = [-1.0, -2.0]: expected a finite number <= 0 (N) "
-            "or a list of 5 finite numbers <= 0 (N)",
+            {"max_reverse": [-1.0, 2.0]},
+            "thruster_model.max_reverse = [-1.0, 2.0]: expected a finite number <= 0 (N) "
+            "or a list of finite numbers <= 0 (N), one per thruster",
         ),
         ({"speed": 3}, "thruster_model.speed = 3: expected one of the known keys curve, lag"),
         ({"curve": "nowhere.csv"}, "thrust curve file"),

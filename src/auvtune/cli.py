@@ -17,9 +17,12 @@ share reach them as one value each (:class:`StudyOptions`, :class:`RunOptions`).
 
 from __future__ import annotations
 
+import collections
 import csv
 import dataclasses
+import datetime
 import functools
+import itertools
 import json
 import os
 import signal
@@ -52,7 +55,8 @@ from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
 from .engine import METHODS, SETTINGS_FIELDS, Settings
 from .environment import Environment
 from .errors import AuvtuneError, DesignError, ValidationError
-from .kernels import N_CREC
+from .files import packaged_text
+from .kernels import crec_columns
 from .plots import plot_response
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
@@ -60,7 +64,7 @@ from .simulation import simulate as simulate_one
 from .store import check_database_path
 from .thrusters import load_model
 from .validation import Integer, ListOf, Options, Real, check, describe, invalid
-from .vehicle import SCHEMA, default_vehicle, load_vehicle
+from .vehicle import PACKAGED, default_vehicle, load_vehicle
 
 console = Console()
 err_console = Console(stderr=True)
@@ -384,13 +388,15 @@ def check_samples(signal: str, duration: float | None, dt: float) -> None:
     )
 
 
-def check_trajectory(subsystem: str, ref: refmod.Reference) -> None:
+def check_trajectory(subsystem: str, ref: refmod.Reference, n_thrusters: int = 5) -> None:
     """Refuse a simulation whose recorded trajectory would exceed the memory limit.
 
-    One run records every sample (:data:`auvtune.kernels.N_CREC` columns), the desired
-    states and the trajectory table printed or written from them.
+    One run records every sample (:func:`auvtune.kernels.crec_columns` columns), the
+    desired states and the trajectory table printed or written from them.
     """
-    K1, cols = ref.steps, len(trajectory_columns(subsystem))
+    names = tuple(f"f{j + 1}" for j in range(n_thrusters))
+    K1, cols = ref.steps, len(trajectory_columns(subsystem, names))
+    N_CREC = crec_columns(n_thrusters)
     resources.preflight(
         "--duration / --dt",
         f"{(K1 - 1) * ref.dt:g} s / {ref.dt:g} s",
@@ -469,7 +475,8 @@ SHARED_OPTIONS = {
         "vehicle_file",
         default=None,
         type=click.Path(),
-        help="Vehicle TOML file (default: the paper's BlueROV).",
+        help="Vehicle TOML file, or a packaged vehicle: bluerov-paper (the default, the "
+        "paper's BlueROV), bluerov2, bluerov2-heavy.",
     ),
     "--thrusters": _shared("--thrusters", default=None, help=f"{THRUSTERS_HELP}, else ideal)."),
     "--signal": _shared(
@@ -614,7 +621,42 @@ def cli():
 # ----------------------------------------------------------------- vehicle show
 @cli.group()
 def vehicle():
-    """Inspect vehicle files."""
+    """Start, inspect and check vehicle files."""
+
+
+@vehicle.command("init")
+@click.option(
+    "--from",
+    "source",
+    type=click.Choice(list(PACKAGED)),
+    default="bluerov-paper",
+    show_default=True,
+    help="The packaged vehicle to start from.",
+)
+@click.option("--out", "out", required=True, type=click.Path(), help="The vehicle file to write.")
+@click.option("--force", is_flag=True, help="Overwrite an existing file.")
+def vehicle_init(source, out, force):
+    """Write an annotated vehicle file to edit: a packaged vehicle, sources and assumptions marked.
+
+    Every value says where it comes from; ASSUMPTION marks the ones no source gives. Check
+    the result with ``auvtune vehicle show FILE``.
+    """
+    p = Path(out)
+    if p.exists() and not force:
+        raise invalid("--out", out, "a file that does not exist yet (or --force to overwrite it)")
+    if p.is_dir():
+        raise invalid("--out", out, "a file path, not a folder")
+    if not p.parent.exists():
+        raise invalid("--out", out, f"a path in an existing folder ({p.parent} does not exist)")
+    text = packaged_text(PACKAGED[source])
+    head = (
+        f"# Written by 'auvtune vehicle init --from {source}' on {datetime.date.today()}.\n"
+        "# Edit the values to your vehicle; keep or replace the sources named. Lines marked\n"
+        "# ASSUMPTION are values no source gives. Check with: auvtune vehicle show THIS_FILE\n\n"
+    )
+    p.write_text(head + text, encoding="utf-8")
+    v = load_vehicle(p)
+    console.print(f"wrote {p}: '{v.name}', {v.n_thrusters} thrusters (from '{source}')")
 
 
 @vehicle.command("show")
@@ -647,6 +689,15 @@ def vehicle_show(file, as_json):
                 },
                 "velocity_eigenvalues": [[float(e.real), float(e.imag)] for e in vel_eig],
                 "thruster_matrix": thruster_matrix(v),
+                "thrusters": [
+                    {"name": n, "position": None, "direction": None} for n in v.thruster_names
+                ]
+                if v.geometry is None
+                else [
+                    {"name": t.name, "position": list(t.position), "direction": list(t.direction)}
+                    for t in v.geometry
+                ],
+                "allocation_matrix": allocation_matrix(v),
                 "thruster_model": None
                 if v.thrusters is None
                 else {**v.thrusters.to_dict(), "force_limits": _force_limits(v)},
@@ -659,11 +710,22 @@ def vehicle_show(file, as_json):
     t = Table(title="Parameters", show_lines=False)
     t.add_column("section")
     t.add_column("parameters")
-    for sec, fields in SCHEMA.items():
+    for sec, fields in v.sections().items():
         t.add_row(sec, "  ".join(f"{f}={getattr(v, f):g}" for f in fields))
     console.print(t)
+    if v.geometry is not None:
+        t = Table(title=f"Thrusters ({v.n_thrusters}): position r and direction d, body frame")
+        for c in ("thruster", "r (m)", "d"):
+            t.add_column(c)
+        for th in v.geometry:
+            t.add_row(
+                th.name,
+                " ".join(f"{x:+.4g}" for x in th.position),
+                " ".join(f"{x:+.4g}" for x in th.direction),
+            )
+        console.print(t)
     for k, text in v.assumptions.items():
-        console.print(f"[yellow]assumption[/yellow] {k}: {text}")
+        console.print(f"[yellow]assumption[/yellow] {escape(k)}: {escape(str(text))}")
     t = Table(title="Effective masses and inertias (eqs. 2-4 denominators)")
     t.add_column("quantity")
     t.add_column("value", justify="right")
@@ -799,7 +861,7 @@ def simulate(
     params = check_params(subsystem, params)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
-    check_trajectory(subsystem, ref)
+    check_trajectory(subsystem, ref, v.n_thrusters)
     env = Environment(current=None if current is None else list(current))
     res = simulate_one(
         v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, environment=env
@@ -863,7 +925,9 @@ def simulate(
 def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     """``trajectory.csv`` and ``response.png`` of one simulated trajectory in ``d``."""
     d.mkdir(parents=True, exist_ok=True)
-    cols = trajectory_columns(subsystem) + tuple(c for c in tr if c.endswith("_applied"))
+    cols = trajectory_columns(subsystem, tr["thrusters"]) + tuple(
+        c for c in tr if c.endswith("_applied")
+    )
     rows = ([f"{x:.10g}" for x in row] for row in zip(*(tr[c] for c in cols)))
     _write_csv(d / "trajectory.csv", cols, rows)
     tracked = {"surge": "u", "heading": "psi", "diving": "z_n"}[subsystem]
@@ -1062,6 +1126,12 @@ def _print_study(study, k: int, level: int | None = None) -> None:
     b = study.best()
     if b is None:
         _say("[red]no candidate succeeded[/red]")
+        # why: the commonest reasons among the first failures stored
+        why = collections.Counter(
+            t.reason for t in itertools.islice(study.trials(), 10_000) if t.reason
+        )
+        for reason, n in why.most_common(3):
+            _say(f"  {n:,} x {escape(reason)}")
         return
     edges = study.edges(b)
     if edges:

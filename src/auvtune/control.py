@@ -72,7 +72,11 @@ _REASONS = {
     R_INPUT: "degenerate h: |h^T b| / |b| = {d:.3g} < " + f"{INPUT_TOL:g}",
     R_NONFINITE: "non-finite gains or eigenvector",
     R_POLY: "ill-conditioned: achieved characteristic polynomial off by {d:.3g} (relative)",
-    R_UNCONTROLLABLE: "the pair (A, b) is not controllable",
+    R_UNCONTROLLABLE: (
+        "the pair (A, b) is not controllable (rank {d:g}): N reaches sway only through Y_r "
+        "(heading), Z reaches pitch only through M_w (diving); with it 0 the paper's "
+        "sliding-mode design cannot place every eigenvalue"
+    ),
 }
 
 
@@ -276,8 +280,10 @@ def design_smc(
     code[~finite_in] = R_NONFINITE
 
     C = controllability_matrix(A, b)
-    if np.linalg.matrix_rank(C) < n:
+    rank = np.linalg.matrix_rank(C)
+    if rank < n:
         code[:] = R_UNCONTROLLABLE
+        value[:] = rank
         z = np.zeros((N, n))
         return SMCDesign(
             subsystem,

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .validation import Options, check
-from .vehicle import Vehicle
+from .vehicle import Vehicle, configuration_matrix
 
 SUBSYSTEMS = ("surge", "heading", "diving")
 STATE_NAMES = {
@@ -41,20 +41,31 @@ def check_subsystem(name: str) -> str:
 def thruster_matrix(v: Vehicle) -> np.ndarray:
     """Thruster configuration matrix T of eq. (9): ``tau = (X, Y, Z, K, M, N) = T f``.
 
-    Columns are thrusters f1..f5 (f1, f2, f5 vertical; f3, f4 horizontal).
-    Used in both directions: the dynamics apply ``tau = T f`` and the
-    allocation solves ``f = pinv(T) tau`` (docs/model.md, resolution 2).
+    Eq. (9)'s layout (lever arms): columns f1..f5 (f1, f2, f5 vertical; f3, f4
+    horizontal). The geometry form: one column ``[d; r x d]`` per ``[[thruster]]``
+    (position r, unit direction d), shape (6, n). Used in both directions: the
+    dynamics apply ``tau = T f`` and the allocation solves for f
+    (:func:`auvtune.allocation.allocation_matrix`; docs/model.md, resolution 2).
     """
-    return np.array(
-        [
-            [0.0, 0.0, 1.0, 1.0, 0.0],
-            [0.0, 0.0, 0.0, 0.0, 0.0],
-            [-1.0, -1.0, 0.0, 0.0, -1.0],
-            [v.l_y1, -v.l_y2, 0.0, 0.0, 0.0],
-            [-v.l_x1, -v.l_x2, 0.0, 0.0, v.l_x5],
-            [0.0, 0.0, -v.l_y3, v.l_y4, 0.0],
-        ]
-    )
+    return configuration_matrix(v)
+
+
+def lever_arm_geometry(v: Vehicle) -> list[dict]:
+    """Eq. (9)'s five thrusters as ``[[thruster]]`` tables (position, direction).
+
+    The reading of eq. (9)'s columns: f1 and f2 push up (``d = -z``, NED) at
+    ``(-l_x1, -l_y1, 0)`` and ``(-l_x2, l_y2, 0)``, f5 up at ``(l_x5, 0, 0)``; f3 and f4
+    push forward at ``(0, l_y3, 0)`` and ``(0, -l_y4, 0)``. Built into a vehicle, they
+    give eq. (9)'s matrix exactly (only signs change).
+    """
+    up, fwd = [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]
+    return [
+        {"name": "f1", "position": [-v.l_x1, -v.l_y1, 0.0], "direction": up},
+        {"name": "f2", "position": [-v.l_x2, v.l_y2, 0.0], "direction": up},
+        {"name": "f3", "position": [0.0, v.l_y3, 0.0], "direction": fwd},
+        {"name": "f4", "position": [0.0, -v.l_y4, 0.0], "direction": fwd},
+        {"name": "f5", "position": [v.l_x5, 0.0, 0.0], "direction": up},
+    ]
 
 
 def linear_model(v: Vehicle, subsystem: str) -> tuple[np.ndarray, np.ndarray]:

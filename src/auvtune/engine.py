@@ -30,7 +30,7 @@ from .environment import NOMINAL, Environment
 from .errors import ValidationError
 from .metrics import DEFAULT_EPSILON
 from .reference import Reference, desired_state
-from .thrusters import N_THRUSTERS, ThrusterModel, default_model
+from .thrusters import ThrusterModel, default_model
 from .validation import (
     Array,
     InstanceOf,
@@ -113,9 +113,9 @@ class BatchResult:
     samples: int
     status: np.ndarray
     acc: np.ndarray
-    thrust_peak: np.ndarray  # (N, 5)
-    thrust_tv: np.ndarray  # (N, 5)
-    thrust_sq: np.ndarray  # (N, 5) sum f^2 over samples
+    thrust_peak: np.ndarray  # (N, n) per thruster
+    thrust_tv: np.ndarray  # (N, n)
+    thrust_sq: np.ndarray  # (N, n) sum f^2 over samples
     steps_run: np.ndarray
     records: np.ndarray | None = None
     record_meta: dict | None = None
@@ -163,7 +163,7 @@ class BatchResult:
 
     @property
     def thrust_integral_sq(self) -> np.ndarray:
-        """dt * sum f_i^2 per thruster (N, 5)."""
+        """dt * sum f_i^2 per thruster (N, n)."""
         return self.thrust_sq * self.dt
 
     @property
@@ -212,7 +212,8 @@ class BatchResult:
         """Recorded trajectory of candidate ``i`` (needs ``record > i``).
 
         Keys: ``t``, ``desired``, ``actual``, the subsystem's state names,
-        ``f1``..``f5`` and the demanded force(s).
+        the thrusts (``f1``..``f5`` in eq. (9)'s layout, else the thrusters' names)
+        and the demanded force(s); ``thrusters`` holds the thrust columns' names.
         """
         if self.records is None or i >= self.records.shape[0]:
             raise ValidationError(
@@ -226,10 +227,11 @@ class BatchResult:
             out[name] = rec[:, j].copy()
         if "alloc" in meta:  # subsystem: thrusts follow the single force linearly
             force = out[meta["force"]]
-            for j in range(5):
-                out[f"f{j + 1}"] = meta["alloc"][j] * force
+            for name, a in zip(meta["thrusters"], meta["alloc"]):
+                out[name] = a * force
         out["desired"] = meta["desired"][i][:n]
         out["actual"] = out[meta["tracked"]]
+        out["thrusters"] = meta["thrusters"]
         return out
 
 
@@ -415,8 +417,9 @@ def thruster_arrays(model: ThrusterModel | None, vehicle: Vehicle, axis: int | N
     if model is None:
         return rt, 0, groups
     Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)
-    rt[kn.RT_LO : kn.RT_LO + N_THRUSTERS] = model.lo
-    rt[kn.RT_HI : kn.RT_HI + N_THRUSTERS] = model.hi
+    n = vehicle.n_thrusters
+    rt[kn.RT_NT] = n
+    rt[kn.RT_LO : kn.RT_LO + n], rt[kn.RT_HI : kn.RT_HI + n] = model.limits_for(n)
     rt[kn.RT_E], rt[kn.RT_G] = model.lag_coefficients(dt)
     rt[kn.RT_DB] = model.dead_band
     rf = (
@@ -427,15 +430,15 @@ def thruster_arrays(model: ThrusterModel | None, vehicle: Vehicle, axis: int | N
     )
     if axis is not None:
         rt[kn.RT_FLO], rt[kn.RT_FHI] = model.force_interval(Ta[:, axis])
-        rt[kn.RT_A : kn.RT_A + N_THRUSTERS] = Ta[:, axis]
-        rt[kn.RT_T : kn.RT_T + N_THRUSTERS] = T[axis]
+        rt[kn.RT_A : kn.RT_A + n] = Ta[:, axis]
+        rt[kn.RT_T : kn.RT_T + n] = T[axis]
     elif model.allocation == "priority":
         groups = model.groups(Ta)
     return rt, rf, groups
 
 
 def allocate_limited(vehicle: Vehicle, tau_c, model: ThrusterModel | None = None):
-    """Thrusts f1..f5 for demands within the thrust limits (the simulation's own allocation).
+    """Thrusts for demands within the thrust limits (the simulation's own allocation).
 
     Parameters
     ----------
@@ -448,8 +451,8 @@ def allocate_limited(vehicle: Vehicle, tau_c, model: ThrusterModel | None = None
 
     Returns
     -------
-    f : ndarray (M, 5)
-        ``pinv(T) tau_c`` whenever that is within the limits (the demand is met
+    f : ndarray (M, n)
+        ``Ta tau_c`` whenever that is within the limits (the demand is met
         exactly); otherwise what the model's strategy decides
         (``kernels.allocate_rt``). Always within the limits.
     saturated : ndarray (M,) of int
@@ -460,7 +463,7 @@ def allocate_limited(vehicle: Vehicle, tau_c, model: ThrusterModel | None = None
     if tau.ndim != 2 or tau.shape[1] != 3 or not np.all(np.isfinite(tau)):
         raise ValidationError(f"tau_c shape {tau.shape}: expected finite rows of (X, Z, N)")
     rt, rf, groups = thruster_arrays(model, vehicle, None, 0.01)
-    f = np.zeros((tau.shape[0], N_THRUSTERS))
+    f = np.zeros((tau.shape[0], vehicle.n_thrusters))
     sat = np.zeros(tau.shape[0], np.int64)
     kn.allocate_batch(
         tau, allocation_matrix(vehicle), rt, rf | kn.RT_LIMITS * model.limits, groups, f, sat
@@ -571,8 +574,8 @@ def _noise_columns(nz, subsystem, rf):
 
 
 def _subsystem_thrusts(vehicle, subsystem, ust, J):
-    """Thrust figures (N, 5) of a subsystem: per thruster from the kernel, or expanded (ideal)."""
-    if J == 5:
+    """Thrust figures (N, n) of a subsystem: per thruster from the kernel, or expanded (ideal)."""
+    if J > 1:
         return (
             ust[:, :, kn.ST_PEAK].copy(),
             ust[:, :, kn.ST_TV].copy(),
@@ -749,11 +752,12 @@ def simulate_surge(
         vehicle, environment, K1, N, "surge", settings.dt
     )
     rf = conditions.rf
-    J = (
-        5 if rf & kn.RT_DEADBAND else 1
-    )  # per-thruster statistics only with a dead band (kernels._thrust_lanes)
+    # per-thruster statistics only with a dead band (kernels._thrust_lanes)
+    J = vehicle.n_thrusters if rf & kn.RT_DEADBAND else 1
     thr = _thresholds([r.value for r in refs], settings.epsilon)
-    out = _outputs(N, 1, J, (min(record, N), K1, 2 + (6 if rf & kn.RT_THRUST else 0)), prune=prune)
+    nthr = vehicle.n_thrusters
+    width = 2 + (1 + nthr if rf & kn.RT_THRUST else 0)
+    out = _outputs(N, 1, J, (min(record, N), K1, width), prune=prune)
     finite = np.isfinite(design.proportional_gain) & np.isfinite(design.integral_gain)
     out.status[~finite] = Status.DIVERGED
     _launch(
@@ -774,7 +778,8 @@ def simulate_surge(
     (pk, tv, sq), a = _subsystem_thrusts(vehicle, "surge", out.thrust, J)
     meta = {
         "columns": ("u", "X")
-        + (("X_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()),
+        + (("X_applied",) + vehicle.thruster_names if rf & kn.RT_THRUST else ()),
+        "thrusters": vehicle.thruster_names,
         "tracked": "u",
         "force": "X",
         "desired": [refs[ridx[i]].value for i in range(rec.shape[0])],
@@ -814,9 +819,8 @@ def simulate_smc(
     ridx = _index(ref_idx, N, len(refs), "references")
     plant, conditions, model = _kernel_environment(vehicle, environment, K1, N, sub, settings.dt)
     rf = conditions.rf
-    J = (
-        5 if rf & kn.RT_DEADBAND else 1
-    )  # per-thruster statistics only with a dead band (kernels._thrust_lanes)
+    # per-thruster statistics only with a dead band (kernels._thrust_lanes)
+    J = vehicle.n_thrusters if rf & kn.RT_DEADBAND else 1
     tracked = TRACKED[sub]
     thr = _thresholds([xd[:, tracked] for xd, _ in des], settings.epsilon)
     eta_a, phi_a = _bcast(eta, N, "eta"), _bcast(phi, N, "phi")
@@ -829,9 +833,8 @@ def simulate_smc(
         raise ValidationError(
             f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0"
         )
-    out = _outputs(
-        N, 1, J, (min(record, N), K1, n + 1 + (6 if rf & kn.RT_THRUST else 0)), prune=prune
-    )
+    width = n + 1 + (1 + vehicle.n_thrusters if rf & kn.RT_THRUST else 0)
+    out = _outputs(N, 1, J, (min(record, N), K1, width), prune=prune)
     out.status[:] = design.status
     with np.errstate(divide="ignore"):
         hbinv = np.where(
@@ -858,9 +861,10 @@ def simulate_smc(
     status, acc, nrun, rec = out.status, out.acc, out.steps, out.rec
     (pk, tv, sq), a = _subsystem_thrusts(vehicle, sub, out.thrust, J)
     force = "N" if sub == "heading" else "Z"
-    extra = (f"{force}_applied", "f1", "f2", "f3", "f4", "f5") if rf & kn.RT_THRUST else ()
+    extra = (f"{force}_applied",) + vehicle.thruster_names if rf & kn.RT_THRUST else ()
     meta = {
         "columns": STATE_NAMES[sub] + (force,) + extra,
+        "thrusters": vehicle.thruster_names,
         "tracked": STATE_NAMES[sub][tracked],
         "force": force,
         "desired": [des[ridx[i]][0][:, tracked] for i in range(rec.shape[0])],
@@ -945,7 +949,8 @@ def simulate_vehicle(
         vehicle, environment, K1, N, "combined", settings.dt
     )
     rf = conditions.rf
-    out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
+    nthr = vehicle.n_thrusters
+    out = _outputs(N, 3, nthr, (min(record, N), K1, kn.crec_columns(nthr)), final_state=True)
     hd, dd = design.heading, design.diving
     out.status[:] = np.maximum(
         _rows(hd.status, N, "heading").astype(np.int8),
@@ -999,7 +1004,8 @@ def simulate_vehicle(
     )
     fst = out.thrust
     meta = {
-        "columns": FULL_STATE + ("f1", "f2", "f3", "f4", "f5", "X", "Z", "N"),
+        "columns": FULL_STATE + vehicle.thruster_names + ("X", "Z", "N"),
+        "thrusters": vehicle.thruster_names,
         "tracked": "psi" if heading is not None else ("z_n" if diving is not None else "u"),
         "desired": [
             (he.value if heading is not None else di.value if diving is not None else su.value)
@@ -1095,7 +1101,8 @@ def simulate_open_loop(
         raise invalid("x0", f"{x0.shape[0]} rows", f"{N} rows of 12 states, one per candidate")
     x0a = np.zeros((0, 12)) if x0 is None else np.ascontiguousarray(x0)
     plant, conditions, _ = _kernel_environment(vehicle, environment, K1, N, "open loop", dt)
-    out = _outputs(N, 3, 5, (min(record, N), K1, kn.N_CREC), final_state=True)
+    nthr = vehicle.n_thrusters
+    out = _outputs(N, 3, nthr, (min(record, N), K1, kn.crec_columns(nthr)), final_state=True)
     _launch(
         kn.vehicle_kernel,
         int(np.sum(nk)) + N,

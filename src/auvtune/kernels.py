@@ -89,6 +89,7 @@ from numba import njit, prange, types
 from numba.extending import intrinsic
 
 from .control import Status
+from .thrusters import MAX_THRUSTERS
 
 # ------------------------------------------------------------------ layouts
 # Layout of a vehicle parameter row (engine.vehicle_rows builds them).
@@ -167,17 +168,24 @@ ST_PEAK, ST_TV, ST_SQ = 0, 1, 2
 RT_LIMITS, RT_LAG, RT_DEADBAND, RT_CURRENT, RT_NOISE, RT_SCALE = 1, 2, 4, 8, 16, 32
 RT_THRUST = RT_LIMITS | RT_LAG | RT_DEADBAND
 # Layout of the thruster vector ``rt`` (engine.thruster_arrays builds it from a
-# ThrusterModel): f_min (5), f_max (5), lag coefficients e and g, dead band, the single
-# force's feasible interval (subsystems), its allocation column a = pinv(T)[:, axis] and
-# its row T[axis, :].
-RT_LO, RT_HI, RT_E, RT_G, RT_DB, RT_FLO, RT_FHI, RT_A, RT_T = 0, 5, 10, 11, 12, 13, 14, 15, 20
-N_RT = 25
+# ThrusterModel): f_min and f_max (a slot per thruster, MAX_THRUSTERS), lag coefficients
+# e and g, dead band, the single force's feasible interval (subsystems), its allocation
+# column a = Ta[:, axis] and its row T[axis, :], and the vehicle's number of thrusters.
+_MT = MAX_THRUSTERS
+RT_LO, RT_HI = 0, _MT
+RT_E, RT_G, RT_DB, RT_FLO, RT_FHI = range(2 * _MT, 2 * _MT + 5)
+RT_A, RT_T, RT_NT = 2 * _MT + 5, 3 * _MT + 5, 4 * _MT + 5
+N_RT = 4 * _MT + 6
 # Combined-vehicle reference layout: u_d | x_d heading (3) | xdot_d heading (3) from
 # CR_H + 3 | x_d diving (4) | xdot_d diving (4) from CR_D + 4.
 CR_U, CR_H, CR_D = 0, 1, 7
 N_CREF = 15
-# Record columns of the combined vehicle: 12 states, 5 thrusts, X, Z, N demanded.
-N_CREC = 20
+
+
+def crec_columns(n_thrusters: int) -> int:
+    """Record columns of the combined vehicle: 12 states, the n thrusts, X, Z, N demanded."""
+    return 12 + n_thrusters + 3
+
 
 #: Candidates in flight per chunk (see the module docstring).
 LANES = 4
@@ -613,6 +621,15 @@ def _thrust(fc, fa, lo, hi, rt, rf):
     return fc, fc
 
 
+@njit(inline="always", **_OPTS)
+def _no_q(q, lo, hi, j):
+    """Thruster j takes no part of the second force: none, or below 1e-12 of its range
+    (subnormal demands would otherwise make the products of :func:`_lex2` meaningless; the
+    final clamp absorbs it)."""
+    w = hi[j] - lo[j]
+    return q[j] == 0.0 or (abs(q[j]) <= 1e-12 * w and w < 1e300)
+
+
 @njit(**_OPTS)
 def _lex2(p, q, lo, hi):
     """Lexicographic maximum of (b1, b2) in [0, 1]^2 with lo <= b1 p + b2 q <= hi.
@@ -624,20 +641,16 @@ def _lex2(p, q, lo, hi):
     pair is one linear inequality A b1 >= B, written multiplied out by
     |q_a| |q_c| so that no slope -p/q is formed (it overflows when q is
     tiny). The feasible b1 form an interval containing 0; b1* is its upper
-    end and b2* the least upper bound at b1*. Exact: no search.
+    end and b2* the least upper bound at b1*. Exact: no search. Any number of
+    thrusters (the length of ``p``).
     """
-    # a second-force thrust below 1e-12 of the thruster's range counts as none (subnormal demands
-    # would otherwise make the products below meaningless); the final clamp absorbs it
-    qz = np.empty(5, np.bool_)
-    for j in range(5):
-        w = hi[j] - lo[j]
-        qz[j] = q[j] == 0.0 or (abs(q[j]) <= 1e-12 * w and w < 1e300)
+    n = p.shape[0]
     b1 = 1.0
-    for j in range(5):  # thrusters the second force does not use bound b1 directly
-        if qz[j] and p[j] != 0.0:
+    for j in range(n):  # thrusters the second force does not use bound b1 directly
+        if _no_q(q, lo, hi, j) and p[j] != 0.0:
             b1 = min(b1, (hi[j] if p[j] > 0 else lo[j]) / p[j])
-    for a in range(5):
-        if qz[a]:
+    for a in range(n):
+        if _no_q(q, lo, hi, a):
             continue
         sa, qa = (1.0, q[a]) if q[a] > 0 else (-1.0, -q[a])
         ua = hi[a] if q[a] > 0 else lo[a]
@@ -650,8 +663,8 @@ def _lex2(p, q, lo, hi):
         A, B = sa * p[a], sa * la - qa
         if A < 0.0:
             b1 = min(b1, B / A)
-        for c in range(5):  # U_a >= L_c
-            if c == a or qz[c]:
+        for c in range(n):  # U_a >= L_c
+            if c == a or _no_q(q, lo, hi, c):
                 continue
             sc, qc = (1.0, q[c]) if q[c] > 0 else (-1.0, -q[c])
             lc = lo[c] if q[c] > 0 else hi[c]
@@ -661,8 +674,8 @@ def _lex2(p, q, lo, hi):
                 b1 = min(b1, B / A)
     b1 = max(b1, 0.0)
     up, low = 1.0, 0.0
-    for j in range(5):
-        if not qz[j]:
+    for j in range(n):
+        if not _no_q(q, lo, hi, j):
             r = (hi[j] - b1 * p[j]) / q[j]
             s = (lo[j] - b1 * p[j]) / q[j]
             up = min(up, max(r, s))
@@ -674,7 +687,8 @@ def _lex2(p, q, lo, hi):
 def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
     """Thrusts ``f[l]`` for the demand tau_c = (X, 0, Z, 0, 0, N) within the thrust limits.
 
-    ``f = pinv(T) tau_c`` whenever that is within the limits (the demand is
+    ``f = Ta tau_c`` (the allocation of :func:`auvtune.allocation.allocation_matrix`,
+    n thrusters: the rows of ``Ta``) whenever that is within the limits (the demand is
     met exactly). Otherwise, with ``RT_SCALE`` the whole demand is scaled by
     the largest factor in [0, 1] that fits (its direction is kept); else each
     group of forces sharing thrusters (``groups``, highest priority first)
@@ -683,8 +697,9 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
     Returns a bit per tracking channel whose demand was not met (1 surge,
     2 heading, 4 diving).
     """
+    n = Ta.shape[0]
     out = True
-    for j in range(5):
+    for j in range(n):
         fj = Ta[j, 0] * X + Ta[j, 2] * Z + Ta[j, 5] * N
         f[l, j] = fj
         if not (rt[RT_LO + j] <= fj <= rt[RT_HI + j]):
@@ -693,40 +708,40 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
         return 0
     if rf & RT_SCALE:
         b = 1.0
-        for j in range(5):
+        for j in range(n):
             if f[l, j] > rt[RT_HI + j]:
                 b = min(b, rt[RT_HI + j] / f[l, j])
             elif f[l, j] < rt[RT_LO + j]:
                 b = min(b, rt[RT_LO + j] / f[l, j])
-        for j in range(5):
+        for j in range(n):
             f[l, j] = min(max(b * f[l, j], rt[RT_LO + j]), rt[RT_HI + j])
         return (1 if X != 0.0 else 0) | (4 if Z != 0.0 else 0) | (2 if N != 0.0 else 0)
-    for j in range(5):
+    for j in range(n):
         dd[l, 0, j] = Ta[j, 0] * X
         dd[l, 2, j] = Ta[j, 2] * Z
         dd[l, 5, j] = Ta[j, 5] * N
     sat = 0
-    lo = rt[RT_LO : RT_LO + 5]
-    hi = rt[RT_HI : RT_HI + 5]
+    lo = rt[RT_LO : RT_LO + n]
+    hi = rt[RT_HI : RT_HI + n]
     for g in range(groups.shape[0]):
         m1, m2 = groups[g, 0], groups[g, 1]
         fits = True
-        for j in range(5):
+        for j in range(n):
             if (dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)) and not (
                 lo[j] <= f[l, j] <= hi[j]
             ):
                 fits = False
         if fits:
             continue
-        for j in range(5):
+        for j in range(n):
             pq[l, 0, j] = dd[l, m1, j]
             pq[l, 1, j] = dd[l, m2, j] if m2 >= 0 else 0.0
-        b1, b2 = _lex2(pq[l, 0], pq[l, 1], lo, hi)
+        b1, b2 = _lex2(pq[l, 0, :n], pq[l, 1, :n], lo, hi)
         if b1 < 1.0:
             sat |= 1 << _CH_OF_AXIS[m1]
         if m2 >= 0 and b2 < 1.0:
             sat |= 1 << _CH_OF_AXIS[m2]
-        for j in range(5):
+        for j in range(n):
             if pq[l, 0, j] != 0.0 or pq[l, 1, j] != 0.0:
                 f[l, j] = min(max(b1 * pq[l, 0, j] + b2 * pq[l, 1, j], lo[j]), hi[j])
     return sat
@@ -736,15 +751,16 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
 def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
     """:func:`allocate_rt` for a batch of demands (rows of (X, Z, N)): library and tests."""
     n = tau_c.shape[0]
+    nt = Ta.shape[0]
     for c in prange((n + 63) // 64):
-        fl = np.zeros((1, 5))
-        dd = np.zeros((1, 6, 5))
-        pq = np.zeros((1, 2, 5))
+        fl = np.zeros((1, nt))
+        dd = np.zeros((1, 6, nt))
+        pq = np.zeros((1, 2, nt))
         for i in range(c * 64, min(n, c * 64 + 64)):
             sat[i] = allocate_rt(
                 tau_c[i, 0], tau_c[i, 1], tau_c[i, 2], Ta, rt, rf, groups, fl, dd, pq, 0
             )
-            for j in range(5):
+            for j in range(nt):
                 f[i, j] = fl[0, j]
 
 
@@ -1123,13 +1139,13 @@ B_CON = 43  # 1.0 where the candidate's current row is on
 B_F, B_FA = 44, 45  # the force commanded and applied
 B_ACC = 46  # the N_ACC tracking sums
 B_ST = 51  # statistics of the applied force (3 rows), or of thruster t at B_ST + 3 t
-B_LAG = 66  # thruster lag states (5)
-B_FQ = 71  # previous applied force (row 0), or previous thrust of each thruster (5)
-B_NEW = 76  # the state at the interval's end in a current, before the blend (4)
-B_ALIVE = 80  # 1.0 while the candidate runs
-B_CUT = 81  # the running sum |e| past which the candidate stops, pruned
-B_ZOH = 82  # the exact discrete heading model (N_ZOH rows; method EXACT)
-N_BROWS = 82 + N_ZOH
+B_LAG = B_ST + 3 * _MT  # thruster lag states (a row per thruster)
+B_FQ = B_LAG + _MT  # previous applied force (row 0), or previous thrust of each thruster
+B_NEW = B_FQ + _MT  # the state at the interval's end in a current, before the blend (4)
+B_ALIVE = B_NEW + 4  # 1.0 while the candidate runs
+B_CUT = B_ALIVE + 1  # the running sum |e| past which the candidate stops, pruned
+B_ZOH = B_CUT + 1  # the exact discrete heading model (N_ZOH rows; method EXACT)
+N_BROWS = B_ZOH + N_ZOH
 
 
 @njit(**_OPTS)
@@ -1315,6 +1331,7 @@ def _thrust_lanes(L, nl, rt, rf, k):
     counts the clipped samples.
     """
     flo, fhi, le, lg = rt[RT_FLO], rt[RT_FHI], rt[RT_E], rt[RT_G]
+    nt = int(rt[RT_NT])
     for j in range(nl):
         F = L[B_F * BLOCK + j]
         if rf & RT_LIMITS:
@@ -1331,7 +1348,7 @@ def _thrust_lanes(L, nl, rt, rf, k):
             L[B_FQ * BLOCK + j] = Fap
         else:
             Fap = 0.0
-            for t in range(5):
+            for t in range(nt):
                 a = rt[RT_A + t]
                 if a == 0.0:
                     continue
@@ -1736,7 +1753,7 @@ def _smc_record(L, ids, m, k, n, rec, rt, rf):
         if rec.shape[2] > n + 1:
             fap = L[B_FA * BLOCK + j]
             rec[i, k, n + 1] = fap
-            for t in range(5):
+            for t in range(int(rt[RT_NT])):
                 rec[i, k, n + 2 + t] = (
                     L[(B_FQ + t) * BLOCK + j] if rf & RT_DEADBAND else rt[RT_A + t] * fap
                 )
@@ -2064,7 +2081,7 @@ def _surge_record(L, ids, m, k, rec, rt, rf):
         if rec.shape[2] > 2:
             xa = L[B_FA * BLOCK + j]
             rec[i, k, 2] = xa
-            for t in range(5):
+            for t in range(int(rt[RT_NT])):
                 rec[i, k, 3 + t] = (
                     L[(B_FQ + t) * BLOCK + j] if rf & RT_DEADBAND else rt[RT_A + t] * xa
                 )
@@ -2283,7 +2300,7 @@ def vehicle_kernel(
     ``kh, hh, hbh, etah, phih``; diving ``kd, hd, hbd, etad, phid``),
     :class:`Plant`, :class:`Desired`, :class:`Conditions` (``cur_on`` unused),
     ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Span`,
-    :class:`Outputs` (records: N_CREC columns).
+    :class:`Outputs` (records: :func:`crec_columns` columns).
 
     Closed loop: the controllers demand tau_c = (X, 0, Z, 0, 0, N);
     the allocation gives ``f = Ta tau_c`` (Ta = pinv(T)) and the plant receives
@@ -2306,6 +2323,8 @@ def vehicle_kernel(
     nrec = rec.shape[0]
     h = dt / nsub
     iv = _inverses(veh)
+    nthr = Tm.shape[1]
+    crx = 12 + nthr  # record column of X demanded (then Z, N)
     todo, nch = _deal(status)
     nt = todo.shape[0]
     for c in prange(nch):
@@ -2318,11 +2337,11 @@ def vehicle_kernel(
         a3 = np.empty((LANES, 12))
         a4 = np.empty((LANES, 12))
         tau = np.zeros((LANES, 6))
-        f = np.zeros((LANES, 5))
-        fp = np.zeros((LANES, 5))
-        fa = np.zeros((LANES, 5))  # thruster lag states
-        dd = np.zeros((LANES, 6, 5))  # allocation work arrays
-        pq = np.zeros((LANES, 2, 5))
+        f = np.zeros((LANES, nthr))
+        fp = np.zeros((LANES, nthr))
+        fa = np.zeros((LANES, nthr))  # thruster lag states
+        dd = np.zeros((LANES, 6, nthr))  # allocation work arrays
+        pq = np.zeros((LANES, 2, nthr))
         xm = np.zeros((LANES, 12))  # the states as measured
         integ = np.zeros(LANES)
         swh = np.zeros(LANES)
@@ -2343,7 +2362,7 @@ def vehicle_kernel(
                         x[l, j] = x0[i, j] if x0.shape[0] > 0 else 0.0
                     for j in range(6):
                         tau[l, j] = 0.0
-                    for j in range(5):
+                    for j in range(nthr):
                         f[l, j] = 0.0
                         fp[l, j] = 0.0
                         fa[l, j] = 0.0
@@ -2446,29 +2465,29 @@ def vehicle_kernel(
                             for ch in range(3):
                                 if sat & (1 << ch):
                                     a[l, ch, ACC_SAT] += 1.0
-                            for j in range(5):
+                            for j in range(nthr):
                                 f[l, j], fa[l, j] = _thrust(
                                     f[l, j], fa[l, j], rt[RT_LO + j], rt[RT_HI + j], rt, rf
                                 )
                         else:
-                            for j in range(5):
+                            for j in range(nthr):
                                 f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
                         for m in range(6):
                             s = 0.0
-                            for j in range(5):
+                            for j in range(nthr):
                                 s += Tm[m, j] * f[l, j]
                             tau[l, m] = s
                         if i < nrec:
-                            rec[i, kk, 17] = X
-                            rec[i, kk, 18] = Zf
-                            rec[i, kk, 19] = Nf
-                    for j in range(5):
+                            rec[i, kk, crx] = X
+                            rec[i, kk, crx + 1] = Zf
+                            rec[i, kk, crx + 2] = Nf
+                    for j in range(nthr):
                         _stat(st, l, j, f[l, j], fp[l, j], kk)
                         fp[l, j] = f[l, j]
                     if i < nrec:
                         for j in range(12):
                             rec[i, kk, j] = x[l, j]
-                        for j in range(5):
+                        for j in range(nthr):
                             rec[i, kk, 12 + j] = f[l, j]
                     done = kk == nk[i]
                     if not done:
@@ -2507,7 +2526,7 @@ def vehicle_kernel(
                         for ch in range(3):
                             for m in range(N_ACC):
                                 acc[i, ch, m] = a[l, ch, m]
-                        for j in range(5):
+                        for j in range(nthr):
                             for m in range(3):
                                 fst[i, j, m] = st[l, j, m]
                         for j in range(12):

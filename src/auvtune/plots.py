@@ -28,15 +28,21 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def plot_response(
-    trajectories: list[tuple[str, dict]], path: str | Path, title: str = "", tracked: str = "psi"
+    trajectories: list[tuple[str, dict]],
+    path: str | Path,
+    title: str = "",
+    tracked: str = "psi",
+    thrusters: tuple[str, ...] | None = None,
 ) -> Path:
-    """Desired vs actual on top, the five thrusts below, for one or more runs.
+    """Desired vs actual on top, the thrusts below, for one or more runs.
 
     Parameters
     ----------
     trajectories : list of (label, trajectory)
         ``trajectory`` as returned by :meth:`auvtune.engine.BatchResult.trajectory`.
     path : path of the PNG to write.
+    thrusters : the thrust columns to draw; default: each trajectory's own
+        (``trajectory["thrusters"]``, the vehicle's thruster names).
     """
     ncol = len(trajectories)
     fig, axes = plt.subplots(2, ncol, figsize=(6.0 * ncol, 6.5), sharex="col", squeeze=False)
@@ -48,12 +54,13 @@ def plot_response(
         top.set_title(label)
         top.grid(alpha=0.3)
         top.legend(loc="best", fontsize=8)
-        for j in range(5):
-            bottom.plot(tr["t"], tr[f"f{j + 1}"], lw=1.0, label=f"f{j + 1}")
+        names = thrusters or tr["thrusters"]
+        for name in names:
+            bottom.plot(tr["t"], tr[name], lw=1.0, label=name)
         bottom.set_xlabel("time t (s)")
         bottom.set_ylabel("thrust (N)")
         bottom.grid(alpha=0.3)
-        bottom.legend(loc="best", fontsize=8, ncol=5)
+        bottom.legend(loc="best", fontsize=8, ncol=min(len(names), 5))
     if title:
         fig.suptitle(title)
     return _save(fig, path)

@@ -103,8 +103,12 @@ def simulate(
     return simulate_smc(vehicle, design, ref, eta=eta, phi=phi, **kw)
 
 
-def trajectory_columns(subsystem: str) -> tuple[str, ...]:
+def trajectory_columns(
+    subsystem: str, thrusters: tuple[str, ...] = ("f1", "f2", "f3", "f4", "f5")
+) -> tuple[str, ...]:
+    """Columns of a subsystem's trajectory table: time, desired, actual, states, force, thrusts.
+
+    ``thrusters``: the vehicle's names (:attr:`auvtune.vehicle.Vehicle.thruster_names`).
+    """
     force = {"surge": "X", "heading": "N", "diving": "Z"}[subsystem]
-    return (
-        ("t", "desired", "actual") + STATE_NAMES[subsystem] + (force, "f1", "f2", "f3", "f4", "f5")
-    )
+    return ("t", "desired", "actual") + STATE_NAMES[subsystem] + (force,) + tuple(thrusters)

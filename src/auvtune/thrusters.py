@@ -225,7 +225,8 @@ def t200_16v() -> ThrustCurve:
 #: The forces the controllers demand (tau_c = (X, 0, Z, 0, 0, N)), by index in ``tau``.
 DEMANDED = {"X": 0, "Z": 2, "N": 5}
 ALLOCATIONS = ("priority", "scale")
-N_THRUSTERS = 5
+#: Most thrusters a vehicle may have (the kernels' per-thruster slots).
+MAX_THRUSTERS = 12
 PACKAGED_CURVE = "t200_16v"  # the default curve of a [thruster_model] table
 _FORWARD = Real(lo=0.0, unit="N")
 _REVERSE = Real(hi=0.0, unit="N")
@@ -236,15 +237,25 @@ MODEL_FIELDS = {
     "allocation": Options(*ALLOCATIONS),
     "priority": ListOf(Options(*DEMANDED), length=len(DEMANDED), unique=True),
     "dead_band": Real(lo=0.0, unit="N"),
-    "max_forward": [_FORWARD, Array((N_THRUSTERS,), lo=0.0, unit="N")],
-    "max_reverse": [_REVERSE, Array((N_THRUSTERS,), hi=0.0, unit="N")],
+    "max_forward": [
+        _FORWARD,
+        Array(
+            (None,), lo=0.0, min_size=1, desc="a list of finite numbers >= 0 (N), one per thruster"
+        ),
+    ],
+    "max_reverse": [
+        _REVERSE,
+        Array(
+            (None,), hi=0.0, min_size=1, desc="a list of finite numbers <= 0 (N), one per thruster"
+        ),
+    ],
     "limits": Boolean(),
 }
 MODEL_KEYS = tuple(MODEL_FIELDS)
 #: Constraints of a :class:`ThrusterModel`'s own fields, however it is built.
 _MODEL_ATTRIBUTES = {
-    "f_min": Array((N_THRUSTERS,), finite=False, hi=0.0, unit="N"),
-    "f_max": Array((N_THRUSTERS,), finite=False, lo=0.0, unit="N"),
+    "f_min": Array((None,), finite=False, hi=0.0, min_size=1, unit="N"),
+    "f_max": Array((None,), finite=False, lo=0.0, min_size=1, unit="N"),
     **{k: MODEL_FIELDS[k] for k in ("lag", "allocation", "priority", "dead_band", "limits")},
     "curve": String(),
 }
@@ -256,8 +267,9 @@ class ThrusterModel:
 
     Attributes
     ----------
-    f_min, f_max : tuple of 5 floats
-        Thrust limits of f1..f5 (N), ``f_min <= 0 <= f_max``. The limit is on
+    f_min, f_max : tuple of floats
+        Thrust limits (N), ``f_min <= 0 <= f_max``: one value for every thruster,
+        or one per thruster of the vehicle (:meth:`limits_for`). The limit is on
         the thrust ``f_i`` itself, whatever sign the generalised force it
         serves has in the dynamics: with Table 1's literal signs the yaw and
         pitch input gains are negative (b_yaw = 1 / (I_z - N_rdot) = -2.06),
@@ -279,8 +291,8 @@ class ThrusterModel:
         Where the limits came from (a packaged table's name or a CSV path).
     """
 
-    f_min: tuple = (-math.inf,) * N_THRUSTERS
-    f_max: tuple = (math.inf,) * N_THRUSTERS
+    f_min: tuple = (-math.inf,)
+    f_max: tuple = (math.inf,)
     lag: float = 0.0
     allocation: str = "priority"
     priority: tuple = ("N", "Z", "X")
@@ -293,15 +305,26 @@ class ThrusterModel:
             check(f"thruster_model.{name}", getattr(self, name), spec)
 
     # -- derived ------------------------------------------------------------------
-    @property
-    def lo(self) -> np.ndarray:
-        """Lower thrust limits (N), ``-inf`` when limits are off."""
-        return np.array(self.f_min if self.limits else (-math.inf,) * N_THRUSTERS, np.float64)
+    def limits_for(self, n: int, source: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper thrust limits (N) of ``n`` thrusters; ``-inf, inf`` when limits are off.
 
-    @property
-    def hi(self) -> np.ndarray:
-        """Upper thrust limits (N), ``inf`` when limits are off."""
-        return np.array(self.f_max if self.limits else (math.inf,) * N_THRUSTERS, np.float64)
+        Raises
+        ------
+        ValidationError
+            The model gives per-thruster limits for another number of thrusters.
+        """
+        for name, v in (("max_reverse", self.f_min), ("max_forward", self.f_max)):
+            if len(v) not in (1, n):
+                raise invalid(
+                    f"thruster_model.{name}",
+                    f"{len(v)} values",
+                    f"one value, or {n} (one per thruster of the vehicle)",
+                    source=source,
+                )
+        if not self.limits:
+            return np.full(n, -math.inf), np.full(n, math.inf)
+        lo = np.broadcast_to(np.asarray(self.f_min, np.float64), (n,)).copy()
+        return lo, np.broadcast_to(np.asarray(self.f_max, np.float64), (n,)).copy()
 
     def lag_coefficients(self, dt: float) -> tuple[float, float]:
         """``(e, g)`` of the exact discretisation of ``T f_dot = c - f`` over one interval.
@@ -328,9 +351,9 @@ class ThrusterModel:
         of the dynamics play no part (see the class docstring).
         """
         a = np.asarray(column, np.float64)
-        lo, hi = self.lo, self.hi
+        lo, hi = self.limits_for(a.shape[0])
         F_lo, F_hi = -math.inf, math.inf
-        for j in range(N_THRUSTERS):
+        for j in range(a.shape[0]):
             if a[j] > 0:
                 F_lo, F_hi = max(F_lo, lo[j] / a[j]), min(F_hi, hi[j] / a[j])
             elif a[j] < 0:
@@ -407,20 +430,25 @@ class ThrusterModel:
             "priority": list(self.priority),
             "dead_band": float(self.dead_band),
             "limits": bool(self.limits),
-            "max_forward": [float(x) for x in self.f_max],
-            "max_reverse": [float(x) for x in self.f_min],
+            "max_forward": _listed(self.f_max),
+            "max_reverse": _listed(self.f_min),
         }
         if self.curve:
             d["curve"] = self.curve
         return d
 
 
-def _five(limit) -> tuple | None:
-    """One limit for every thruster, or five (f1..f5), as a tuple of floats."""
+def _listed(limits: tuple):
+    """A limit as a vehicle file writes it: one number for every thruster, else a list."""
+    return float(limits[0]) if len(limits) == 1 else [float(x) for x in limits]
+
+
+def _limits(limit) -> tuple | None:
+    """One limit for every thruster, or one per thruster, as a tuple of floats."""
     if limit is None:
         return None
     if isinstance(limit, float):
-        return (limit,) * N_THRUSTERS
+        return (limit,)
     return tuple(float(x) for x in limit)
 
 
@@ -430,26 +458,29 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     Keys: ``curve`` (``"t200_16v"``, a packaged measured T200 curve
     ``"t200_<V>v"`` for V in :data:`T200_VOLTAGES`, or a CSV path,
     relative to ``base``, the vehicle file's folder), ``max_forward`` /
-    ``max_reverse`` (override the curve: one number or five), ``lag`` (s),
+    ``max_reverse`` (override the curve: one number, or one per thruster), ``lag`` (s),
     ``allocation`` (``priority`` or ``scale``), ``priority`` (e.g.
     ``["N", "Z", "X"]``), ``dead_band`` (N), ``limits`` (bool).
     """
     kw = check_fields(d, MODEL_FIELDS, source=source, prefix="thruster_model.")
     curve_name = kw.pop("curve", PACKAGED_CURVE)
-    f_max, f_min = _five(kw.pop("max_forward", None)), _five(kw.pop("max_reverse", None))
+    f_max, f_min = _limits(kw.pop("max_forward", None)), _limits(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
         if curve_name in PACKAGED_CURVES:
             curve = t200(PACKAGED_CURVES[curve_name])
         else:
             curve = load_curve(resolve_path(curve_name, base))
-        f_max = f_max or (curve.max_forward,) * N_THRUSTERS
-        f_min = f_min or (curve.max_reverse,) * N_THRUSTERS
+        f_max = f_max or (curve.max_forward,)
+        f_min = f_min or (curve.max_reverse,)
     with sourced(source):
         return ThrusterModel(f_min=f_min, f_max=f_max, curve=curve_name, **kw)
 
 
 def default_model() -> ThrusterModel:
-    """The packaged realistic thrusters: five T200 at 16 V (``data/scenarios/t200.toml``)."""
+    """The packaged realistic thrusters: T200 at 16 V on every thruster.
+
+    The table is ``data/scenarios/t200.toml``.
+    """
     name = "scenarios/t200.toml"
     return model_from_dict(packaged_toml(name)["thruster_model"], source=name)
 

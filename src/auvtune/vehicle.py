@@ -2,7 +2,14 @@
 
 A vehicle is data: one TOML file per vehicle, validated on load. The paper's
 BlueROV prototype (Table 1 final estimates, eq. 9 geometry, mass assumption of
-docs/model.md) ships as :func:`default_vehicle`.
+docs/model.md) ships as :func:`default_vehicle`; a 6-thruster BlueROV2 and an
+8-thruster BlueROV2 Heavy ship beside it (:data:`PACKAGED`).
+
+The thrusters are given in one of two forms: eq. (9)'s five thrusters by their
+lever arms (the ``[thrusters]`` table, the paper's layout), or any number of
+thrusters by position and direction (``[[thruster]]`` tables), from which the
+configuration matrix of eq. (9) is built column by column as ``[d; r x d]``
+(:func:`auvtune.dynamics.thruster_matrix`).
 
 Symbols follow Fossen (2021) and the paper. The roll damping derivative is
 ``roll.K_p``; the PI controller's proportional gain is called
@@ -15,9 +22,22 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .files import packaged_toml, read_toml
-from .thrusters import ThrusterModel, model_from_dict
-from .validation import InstanceOf, Real, String, Table, check, check_fields, invalid
+from .thrusters import MAX_THRUSTERS, ThrusterModel, model_from_dict
+from .validation import (
+    Array,
+    InstanceOf,
+    ListOf,
+    Options,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+)
 
 _COEFFICIENT = Real()
 _INERTIA = Real(lo=0.0, unit="kg m^2")
@@ -58,6 +78,21 @@ TOP_LEVEL = {
     "description": String(),
     "assumptions": Table(),
     "provenance": Table(),
+    "thruster": ListOf(Table(), nonempty=True, desc="a list of [[thruster]] tables"),
+}
+# Trajectory columns a thruster's name must not shadow.
+_RESERVED = {
+    *("x_n", "y_n", "z_n", "phi", "theta", "psi", "u", "v", "w", "p", "q", "r"),
+    *("X", "Y", "Z", "K", "M", "N", "t", "desired", "actual", "thrusters"),
+}
+#: Largest thruster offset from the centre of gravity (m): a small vehicle's frame.
+MAX_OFFSET = 100.0
+#: One ``[[thruster]]`` table: position and direction in the body frame (x forward,
+#: y starboard, z down, from the centre of gravity) and an optional name.
+THRUSTER_FIELDS = {
+    "name": String(),
+    "position": Array((3,), lo=-MAX_OFFSET, hi=MAX_OFFSET, unit="m"),
+    "direction": Array((3,), lo=-1e3, hi=1e3),
 }
 _THRUSTERS = [None, InstanceOf(ThrusterModel)]
 #: Largest magnitude of a vehicle's number: the dynamics multiply and divide a few of them
@@ -71,6 +106,58 @@ _MAGNITUDE = Real(
 )
 # Below this an effective mass/inertia is treated as zero (division by it).
 _EFFECTIVE_MIN = 1e-9
+
+
+@dataclasses.dataclass(frozen=True)
+class Thruster:
+    """One thruster of the geometry form: where it is and which way it pushes.
+
+    Attributes
+    ----------
+    name : str
+    position : tuple of 3 floats
+        ``r`` (m) from the centre of gravity, body frame (x forward, y starboard, z down).
+    direction : tuple of 3 floats
+        ``d``, the unit vector of the force of a positive thrust (normalised on load).
+    """
+
+    name: str
+    position: tuple
+    direction: tuple
+
+    def column(self) -> tuple:
+        """Eq. (9)'s column of this thruster: ``[d; r x d]`` (force, then moment about the CG)."""
+        (rx, ry, rz), (dx, dy, dz) = self.position, self.direction
+        return (dx, dy, dz, ry * dz - rz * dy, rz * dx - rx * dz, rx * dy - ry * dx)
+
+
+_GEOMETRY = [None, ListOf(InstanceOf(Thruster), nonempty=True)]
+_UNIT = Array((3,), lo=-1.0, hi=1.0, desc="a unit vector of 3 numbers")
+
+
+def _thruster_from_dict(d: dict, i: int, source: str) -> Thruster:
+    field = f"thruster[{i}]"
+    if not isinstance(d, dict):
+        raise invalid(field, d, "a [[thruster]] table", source=source)
+    kw = check_fields(
+        d, THRUSTER_FIELDS, source=source, prefix=f"{field}.", required=("position", "direction")
+    )
+    norm = float(sum(x * x for x in kw["direction"]) ** 0.5)
+    if not norm > 1e-6:
+        raise invalid(
+            f"{field}.direction",
+            [float(x) for x in kw["direction"]],
+            "a non-zero direction vector (it is normalised)",
+            source=source,
+        )
+    # a vector already of unit length to rounding is kept as written: normalising it again
+    # would move it by an ulp, and a saved file would not load back to the same vehicle
+    scale = 1.0 if abs(norm - 1.0) <= 1e-15 else norm
+    return Thruster(
+        name=str(kw.get("name", f"f{i + 1}")),
+        position=tuple(float(x) for x in kw["position"]),
+        direction=tuple(float(x) / scale for x in kw["direction"]),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,13 +196,13 @@ class Vehicle:
     N_rdot: float
     N_v: float
     N_rr: float
-    l_y1: float
-    l_y2: float
-    l_y3: float
-    l_y4: float
-    l_x1: float
-    l_x2: float
-    l_x5: float
+    l_y1: float | None
+    l_y2: float | None
+    l_y3: float | None
+    l_y4: float | None
+    l_x1: float | None
+    l_x2: float | None
+    l_x5: float | None
     name: str = "vehicle"
     description: str = ""
     assumptions: dict = dataclasses.field(default_factory=dict)
@@ -123,6 +210,21 @@ class Vehicle:
     source: str = "<memory>"
     #: Real thrusters (the ``[thruster_model]`` table, read once); ``None``: the paper's ideal.
     thrusters: ThrusterModel | None = None
+    #: The thrusters by position and direction (``[[thruster]]``); ``None``: eq. (9)'s five
+    #: thrusters by the lever arms of ``[thrusters]``.
+    geometry: tuple[Thruster, ...] | None = None
+
+    @property
+    def n_thrusters(self) -> int:
+        """How many thrusters: 5 in eq. (9)'s layout, else the ``[[thruster]]`` tables'."""
+        return 5 if self.geometry is None else len(self.geometry)
+
+    @property
+    def thruster_names(self) -> tuple[str, ...]:
+        """``f1``..``f5`` in eq. (9)'s layout, else the names of the ``[[thruster]]`` tables."""
+        if self.geometry is None:
+            return tuple(f"f{j + 1}" for j in range(5))
+        return tuple(t.name for t in self.geometry)
 
     # -- derived quantities (eqs. 2-4 denominators) -------------------------
     @property
@@ -152,9 +254,16 @@ class Vehicle:
         """A validated copy with real thrusters (a ThrusterModel); ``None``: ideal thrusters."""
         return self.replace(thrusters=model)
 
+    def sections(self) -> dict[str, tuple[str, ...]]:
+        """The numeric sections of this vehicle's file: :data:`SCHEMA`, without the
+        ``[thrusters]`` lever arms when the geometry form gives the thrusters."""
+        if self.geometry is None:
+            return SCHEMA
+        return {k: v for k, v in SCHEMA.items() if k != "thrusters"}
+
     def parameters(self) -> dict[str, float]:
         """All numeric parameters as a flat dict, in schema order."""
-        return {f: getattr(self, f) for sec in SCHEMA.values() for f in sec}
+        return {f: getattr(self, f) for sec in self.sections().values() for f in sec}
 
     # -- validation -----------------------------------------------------------
     def validate(self) -> None:
@@ -166,11 +275,29 @@ class Vehicle:
         ValidationError
             The first bad field, named with the vehicle's source.
         """
-        for section, fields in FIELDS.items():
-            for f, spec in fields.items():
+        for section in self.sections():
+            for f, spec in FIELDS[section].items():
                 value = check(f"{section}.{f}", getattr(self, f), spec, source=self.source)
                 check(f"{section}.{f}", value, _MAGNITUDE, source=self.source)
         check(THRUSTER_MODEL, self.thrusters, _THRUSTERS, source=self.source)
+        check("geometry", self.geometry, _GEOMETRY, source=self.source)
+        for i, t in enumerate(self.geometry or ()):
+            for name, spec in (("position", THRUSTER_FIELDS["position"]), ("direction", _UNIT)):
+                check(f"thruster[{i}].{name}", getattr(t, name), spec, source=self.source)
+            if abs(float(np.linalg.norm(t.direction)) - 1.0) > 1e-9:
+                raise invalid(
+                    f"thruster[{i}].direction", list(t.direction), _UNIT.desc, source=self.source
+                )
+        if self.geometry is not None and not 1 <= len(self.geometry) <= MAX_THRUSTERS:
+            raise invalid(
+                "thruster",
+                f"{len(self.geometry)} tables",
+                f"1 to {MAX_THRUSTERS} [[thruster]] tables",
+                source=self.source,
+            )
+        if self.thrusters is not None:
+            self.thrusters.limits_for(self.n_thrusters, source=self.source)
+        _check_controllable(self)
         for label, value in self.effective.items():
             if abs(value) < _EFFECTIVE_MIN:
                 raise invalid(
@@ -186,10 +313,15 @@ class Vehicle:
         lines = [f"name = {_toml_str(self.name)}"]
         if self.description:
             lines.append(f"description = {_toml_str(self.description)}")
-        for section, fields in SCHEMA.items():
+        for section, fields in self.sections().items():
             lines.append(f"\n[{section}]")
             for f in fields:
                 lines.append(f"{f} = {float(getattr(self, f))!r}")
+        for t in self.geometry or ():
+            lines.append("\n[[thruster]]")
+            lines.append(f"name = {_toml_str(t.name)}")
+            lines.append(f"position = {_toml_value(list(t.position))}")
+            lines.append(f"direction = {_toml_value(list(t.direction))}")
         model = {} if self.thrusters is None else self.thrusters.to_dict()
         for table, data in (
             ("assumptions", self.assumptions),
@@ -225,8 +357,36 @@ def _toml_value(v: Any) -> str:
 def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
     """Build and validate a :class:`Vehicle` from the nested TOML structure (:data:`FIELDS`)."""
     top = check_fields(data, TOP_LEVEL, source=source)
+    geometry = None
+    if "thruster" in top:
+        if "thrusters" in top:
+            raise invalid(
+                "thrusters",
+                "a table beside [[thruster]] tables",
+                "one form of the thrusters: eq. (9)'s lever arms [thrusters] or "
+                "[[thruster]] tables with position and direction",
+                source=source,
+            )
+        geometry = tuple(_thruster_from_dict(d, i, source) for i, d in enumerate(top["thruster"]))
+        names = [t.name for t in geometry]
+        for i, n in enumerate(names):
+            if n in names[:i]:
+                raise invalid(
+                    f"thruster[{i}].name", n, "a name no other thruster has", source=source
+                )
+            if n in _RESERVED or not n.isidentifier():
+                raise invalid(
+                    f"thruster[{i}].name",
+                    n,
+                    "a name of letters, digits and _ that is not a state, force or column "
+                    "name (u, psi, X, t, desired ...)",
+                    source=source,
+                )
     kwargs: dict[str, Any] = {}
     for section, fields in FIELDS.items():
+        if section == "thrusters" and geometry is not None:
+            kwargs.update(dict.fromkeys(fields))
+            continue
         required = [f for f in fields if f not in OPTIONAL_ZERO]
         given = check_fields(
             top.get(section, {}), fields, source=source, prefix=f"{section}.", required=required
@@ -240,6 +400,7 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
     veh = Vehicle(
         **kwargs,
         thrusters=model,
+        geometry=geometry,
         name=top.get("name", Path(source).stem),
         description=top.get("description", ""),
         assumptions=dict(top.get("assumptions", {})),
@@ -250,8 +411,63 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
     return veh
 
 
+def configuration_matrix(v: Vehicle) -> np.ndarray:
+    """Eq. (9)'s T (6 x n) of ``v``: :func:`auvtune.dynamics.thruster_matrix` documents it."""
+    if v.geometry is not None:
+        return np.array([t.column() for t in v.geometry], np.float64).T
+    return np.array(
+        [
+            [0.0, 0.0, 1.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 0.0, 0.0],
+            [-1.0, -1.0, 0.0, 0.0, -1.0],
+            [v.l_y1, -v.l_y2, 0.0, 0.0, 0.0],
+            [-v.l_x1, -v.l_x2, 0.0, 0.0, v.l_x5],
+            [0.0, 0.0, -v.l_y3, v.l_y4, 0.0],
+        ]
+    )
+
+
+def _check_controllable(v: Vehicle) -> None:
+    """The thrusters must produce X, Z and N independently (the three controllers' forces)."""
+    T = configuration_matrix(v)
+    demanded = T[[0, 2, 5]]
+    scale = max(float(np.abs(demanded).max()), 1e-300)
+    rank = int(np.linalg.matrix_rank(demanded / scale, tol=1e-9))
+    if rank < 3:
+        axes = [a for a, row in zip("XZN", demanded) if not np.any(row)]
+        what = (
+            f"no thruster produces {', '.join(axes)}"
+            if axes
+            else f"X, Z and N are not independent (rank {rank} of 3)"
+        )
+        raise invalid(
+            "thruster" if v.geometry is not None else "thrusters",
+            what,
+            "thrusters that produce surge force X, heave force Z and yaw moment N independently",
+            source=v.source,
+        )
+
+
+#: The packaged vehicles by name: ``--vehicle bluerov2`` and ``vehicle init --from``.
+PACKAGED = {
+    "bluerov-paper": "bluerov_paper.toml",
+    "bluerov2": "bluerov2.toml",
+    "bluerov2-heavy": "bluerov2_heavy.toml",
+}
+
+
+def packaged_vehicle(name: str) -> Vehicle:
+    """A packaged vehicle by name (:data:`PACKAGED`)."""
+    check("vehicle", name, Options(*PACKAGED))
+    f = PACKAGED[name]
+    return vehicle_from_dict(packaged_toml(f), source=f)
+
+
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Load and validate a vehicle TOML file; ``None`` gives the default vehicle.
+
+    A packaged vehicle's name (:data:`PACKAGED`: ``bluerov-paper``, ``bluerov2``,
+    ``bluerov2-heavy``) loads it, unless a file of that name exists.
 
     Raises
     ------
@@ -261,6 +477,8 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     if path is None:
         return default_vehicle()
     p = Path(path)
+    if str(path) in PACKAGED and not p.exists():
+        return packaged_vehicle(str(path))
     data = read_toml(p, "vehicle file")
     return vehicle_from_dict(data, source=str(p))
 

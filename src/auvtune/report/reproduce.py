@@ -5,11 +5,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI
+from ..dynamics import controllability_matrix, linear_model
 from ..engine import Settings
 from ..sysid import reproduce_table1
+from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
 from .paper import (
     QUICK_OVERRIDES,
@@ -99,6 +103,18 @@ def reproduce(
     results dictionary written to ``results.json``.
     """
     v = vehicle or default_vehicle()
+    for sub in ("heading", "diving"):  # the paper's part needs both SMC designs
+        A, b = linear_model(v, sub)
+        rank = int(np.linalg.matrix_rank(controllability_matrix(A, b)))
+        if rank < A.shape[0]:
+            coupling = "Y_r" if sub == "heading" else "M_w"
+            raise invalid(
+                "--vehicle",
+                v.name,
+                f"a vehicle whose {sub} model is controllable, as the paper's sliding-mode "
+                f"design needs (rank {rank} of {A.shape[0]}: {coupling} = "
+                f"{getattr(v, coupling):g} decouples it)",
+            )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "figures"

@@ -151,8 +151,9 @@ def robust_study(
         "scenario_names": names,
         "scenario_table": scen.table(v),
         "thrusters": vt.thrusters.to_dict(),
+        "n_thrusters": vt.n_thrusters,
         "subsystems": {},
-        # what the five thrusters can give on each demanded axis alone (N, N m)
+        # what the thrusters can give on each demanded axis alone (N, N m)
         "force_limits": vt.thrusters.force_limits(allocation_matrix(vt)),
     }
     for sub in ("surge", "heading"):
@@ -262,8 +263,8 @@ def _ablation_error(ab: dict, label: str) -> str:
 def robust_explanations(rob: dict) -> list[str]:
     """Why the robust optimum differs from the paper's (or does not), from this run's numbers."""
     lag = rob["thrusters"]["lag"]
-    fmax = max(rob["thrusters"]["max_forward"])
-    fmin = min(rob["thrusters"]["max_reverse"])
+    fmax = float(np.max(rob["thrusters"]["max_forward"]))  # one number, or one per thruster
+    fmin = float(np.min(rob["thrusters"]["max_reverse"]))
     out = []
     for sub, info in rob["subsystems"].items():
         rows = info["rows"]
@@ -372,8 +373,9 @@ def robust_section(rob: dict, figdir: Path) -> Section:
     s.paragraphs.append(
         "The paper tunes an ideal vehicle. Here the same grids (PI and heading, Table 2's "
         "ranges) are searched on "
-        f"the same vehicle with five T200 thrusters ({max(th['max_forward']):.1f} N forward, "
-        f"{min(th['max_reverse']):.1f} N reverse, first-order lag {th['lag']:g} s, "
+        f"the same vehicle with {rob.get('n_thrusters', 5)} T200 thrusters "
+        f"({float(np.max(th['max_forward'])):.1f} N forward, "
+        f"{float(np.min(th['max_reverse'])):.1f} N reverse, first-order lag {th['lag']:g} s, "
         f"{th['allocation']} allocation "
         f"{' > '.join(th['priority'])}), every candidate in each of "
         f"{len(rob['scenario_names'])} scenarios: "

@@ -217,8 +217,9 @@ class _Problem:
         ok = np.zeros(C, bool)
         for e in range(self.E):
             K = int(self.K[e])
-            window = max(1, min(K, RECORD_BUDGET // kn.N_CREC // 4))
-            per = max(1, RECORD_BUDGET // ((window + 1) * kn.N_CREC))
+            ncol = kn.crec_columns(self.base.n_thrusters)
+            window = max(1, min(K, RECORD_BUDGET // ncol // 4))
+            per = max(1, RECORD_BUDGET // ((window + 1) * ncol))
             mine = np.flatnonzero(cand_exp == e)
             for g in range(0, len(mine), per):
                 cands = mine[g : g + per]

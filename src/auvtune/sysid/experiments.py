@@ -259,7 +259,7 @@ def experiment(
         "duration",
         duration,
         [
-            ("simulation record", (n, kn.N_CREC)),
+            ("simulation record", (n, kn.crec_columns(v.n_thrusters))),
             ("engine inputs", (n, kn.N_CREF)),
             ("inputs", (3, n, 6)),
             ("outputs", (2 * len(m.outputs) + 1, n)),
