@@ -96,6 +96,9 @@ class Plant:
             "N_v",
         ):
             setattr(self, name, g(name))
+        # constant generalised forces: net buoyancy, trim moments, biases (0 in the paper)
+        for name in ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0"):
+            setattr(self, name, float(getattr(veh, name, 0.0)))
         self.geometry = getattr(veh, "geometry", None)
         if self.geometry is not None:
             # any number of thrusters: a column (force d, moment r x d) each, by numpy's cross
@@ -165,17 +168,17 @@ class Plant:
 
     # -- eqs. (2)-(4) and roll ---------------------------------------------
     def u_dot(self, u, X, tl=0.0):
-        return ((self.X_u + self.X_uu * abs(u)) * u + X) / self.mu + tl
+        return ((self.X_u + self.X_uu * abs(u)) * u + X + self.X_0) / self.mu + tl
 
     def v_dot(self, v, r, Y, tl=0.0):
-        return ((self.Y_v + self.Y_vv * abs(v)) * v + self.Y_r * r + Y) / self.mv + tl
+        return ((self.Y_v + self.Y_vv * abs(v)) * v + self.Y_r * r + Y + self.Y_0) / self.mv + tl
 
     def w_dot(self, w, q, Z, tl=0.0):
-        return ((self.Z_w + self.Z_ww * abs(w)) * w + self.Z_q * q + Z) / self.mw + tl
+        return ((self.Z_w + self.Z_ww * abs(w)) * w + self.Z_q * q + Z + self.Z_0) / self.mw + tl
 
     def p_dot(self, p, phi, K, tl=0.0):
         return (
-            (self.K_p + self.K_pp * abs(p)) * p + self.W * self.zb * math.sin(phi) + K
+            (self.K_p + self.K_pp * abs(p)) * p + self.W * self.zb * math.sin(phi) + K + self.K_0
         ) / self.Ix + tl
 
     def q_dot(self, q, w, theta, M, tl=0.0):
@@ -184,10 +187,11 @@ class Plant:
             + self.M_w * w
             + self.W * self.zb * math.sin(theta)
             + M
+            + self.M_0
         ) / self.Iy + tl
 
     def r_dot(self, r, v, N, tl=0.0):
-        return ((self.N_r + self.N_rr * abs(r)) * r + self.N_v * v + N) / self.Iz + tl
+        return ((self.N_r + self.N_rr * abs(r)) * r + self.N_v * v + N + self.N_0) / self.Iz + tl
 
 
 def rotation(phi, theta, psi) -> np.ndarray:

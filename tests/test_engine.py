@@ -814,3 +814,61 @@ def test_combined_vehicle_with_6_and_8_thrusters_vs_reference(vehicle, accuracy,
     assert rel(res.thrust_peak[0], ts["peak"]) <= 5 * FORCE_TOL
     tr = res.trajectory(0)
     assert tr["thrusters"] == veh.thruster_names and all(k in tr for k in veh.thruster_names)
+
+
+# ------------------------------------------------------------ constant forces (offsets)
+OFFSETS = {"X_0": 0.4, "Y_0": -0.2, "Z_0": 1.5, "K_0": 0.01, "M_0": -0.02, "N_0": 0.05}
+
+
+@pytest.mark.parametrize(
+    "sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))]
+)
+def test_subsystem_with_constant_forces_vs_reference(vehicle, accuracy, sub, params):
+    """Net buoyancy, trim moments and biases (the [offsets] of a vehicle file) with a T_loss
+    beside them: the reference adds each force in its rate equation, the engine turns it
+    into an acceleration on the T_loss path."""
+    veh = vehicle.replace(**OFFSETS)
+    tl = np.array([0.05, 0.02, -0.01, 0.03, 0.01, -0.02])
+    raw = rm.table2_schedule(sub, duration=12.0)
+    ref = at.reference.piecewise([6, 12], rm.TABLE2[sub][:2], 12.0, 0.01)
+    res, tr, x, force, f = run_engine(veh, sub, params, ref, tloss=tl)
+    out = run_reference(veh, sub, params, raw, tloss=tl)
+    check_against_reference(
+        accuracy, f"{sub} {params} offsets + T_loss 12 s", res, tr, x, force, f, out
+    )
+    # and they matter: without them the trajectory is another one
+    res0, *_ = run_engine(vehicle, sub, params, ref, tloss=tl)
+    assert abs(res0.sae[0] - res.sae[0]) > 1e-3 * res.sae[0]
+
+
+def test_combined_vehicle_with_constant_forces_and_per_candidate_vehicles(vehicle, accuracy):
+    """Two candidates on two vehicles (one with offsets, one without) in one batch: each
+    against the reference, so the rows the engine builds per (condition, vehicle) pair are
+    the right ones."""
+    veh = vehicle.replace(**OFFSETS)
+    duration = 12.0
+    subs = ("surge", "heading", "diving")
+    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
+    refs = {
+        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
+    }
+    d = _combined(vehicle)
+    two = CombinedDesign(
+        at.design_pi(vehicle, [2, 2], [40, 40]),
+        at.design_smc(vehicle, "heading", [[0, -39, -40]] * 2),
+        at.design_smc(vehicle, "diving", [[0, -1, -2, -3]] * 2),
+    )
+    res = at.simulate_vehicle(
+        vehicle,
+        two,
+        refs["surge"],
+        refs["heading"],
+        refs["diving"],
+        record=2,
+        environment=at.Environment(vehicles=[veh, vehicle], veh_idx=[0, 1]),
+    )
+    assert res.status_names == ["ok", "ok"]
+    for i, v in enumerate((veh, vehicle)):
+        out = _combined_reference(v, d, raws)
+        label = f"combined {'with' if i == 0 else 'without'} offsets {duration:g} s"
+        accuracy(f"{label}: 12 states", rel(res.records[i][:, :12], out["x"]), STATE_TOL)

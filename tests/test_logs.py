@@ -249,13 +249,13 @@ def _bad(kind, tmp_path):
             r"log\.csv:11: time\[row 10\] = 0\.1: expected increasing times \(after row 9's "
             r"0\.16\)",
         )
-    if kind == "duplicate":
-        rows[3] = "0.04,1.0,0.03"
+    if kind == "duplicate":  # a repeated stamp keeps the last row; too few distinct is refused
+        rows = [f"{0.02 * (k // 3):.2f},1.0,{0.01 * k}" for k in range(30)]
         return (
             _csv(tmp_path, rows),
             maps,
-            r"log\.csv:5: time\[row 4\] = 0\.04: expected strictly increasing times \(row 3 "
-            r"has the same stamp\)",
+            r"log\.csv: samples of time = 10: expected at least 20 \(min_samples\) distinct "
+            r"stamps",
         )
     if kind == "too-few":
         return (
@@ -333,3 +333,11 @@ def test_files_that_do_not_overlap(tmp_path):
     (d / "b.csv").write_text("time,u\n" + "".join(f"{100 + 0.1 * k},1\n" for k in range(30)))
     with pytest.raises(LogError, match="common time span = .*: expected files that overlap in"):
         load_experiment(d)
+
+
+def test_a_repeated_stamp_keeps_the_last_row_and_says_so(tmp_path):
+    rows = [f"{0.02 * k:.2f},1.0,{0.01 * k}" for k in range(30)]
+    rows.insert(3, "0.06,1.0,99.0")  # the same stamp as the next row, an older value
+    (e,) = load_experiment(_csv(tmp_path, rows), outputs=["u"])
+    assert e.samples == 30 and np.all(e.outputs["u"] < 1.0)  # 99 was dropped
+    assert any("1 rows repeat the previous row's time: the last row" in n for n in e.notes)

@@ -289,7 +289,7 @@ def test_the_packaged_model_table_is_valid():
             'free = ["X_u", "N_r"]',
             "surge.free",
             "['X_u', 'N_r']",
-            "each one of its parameters (X_u, X_udot, X_uu)",
+            "each one of its parameters (X_u, X_udot, X_uu, X_0)",
         ),
         (
             'outputs = ["u"]',
@@ -299,7 +299,7 @@ def test_the_packaged_model_table_is_valid():
             "each one of its states (u)",
         ),
         (
-            'parameters = ["X_u", "X_udot", "X_uu"]',
+            'parameters = ["X_u", "X_udot", "X_uu", "X_0"]',
             'parameters = ["X_u", "X_udot", "m"]',
             "surge.parameters",
             "['X_u', 'X_udot', 'm']",

@@ -57,7 +57,12 @@ from .environment import Environment
 from .errors import AuvtuneError, DesignError, ValidationError
 from .files import packaged_text
 from .kernels import crec_columns
-from .plots import plot_response
+from .plots import (
+    plot_compare,
+    plot_residual_correlation,
+    plot_response,
+    residual_autocorrelation,
+)
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
 from .simulation import simulate as simulate_one
@@ -1709,6 +1714,66 @@ def experiment_cmd(
     )
 
 
+def _log_options(f):
+    """The options that say how logs are read (identify, validate)."""
+    for deco in reversed(
+        [
+            click.option(
+                "--map",
+                "maps",
+                multiple=True,
+                metavar="[FILE:]COL=FIELD[*FACTOR]",
+                help="Which log column is which field (time, time_ns, f1..fn, pwm1..pwmn, "
+                "cmd_surge.. and gain through the vehicle's mixer, X..N, u..r, z_n).",
+            ),
+            click.option(
+                "--where",
+                "wheres",
+                multiple=True,
+                metavar="COL=TEXT|COL>NUMBER",
+                help="Use only the rows that pass (repeat: all must): COL=TEXT, COL!=TEXT, "
+                "COL>NUMBER (>=, <, <=), e.g. mode=hold:DY, depth_m>0.2. Rows left out split "
+                "the log like a gap.",
+            ),
+            click.option(
+                "--derive-window",
+                default=sysid.logs.DERIVE_WINDOW,
+                show_default=True,
+                type=Checked(NUMBER),
+                help="Window (s) of the Savitzky-Golay derivative of an output the log lacks "
+                "(r from psi, w from z_n).",
+            ),
+            click.option(
+                "--dt",
+                default=None,
+                type=Checked(NUMBER),
+                help="Grid interval for joining topic files (s).",
+            ),
+            click.option(
+                "--max-gap",
+                default=None,
+                type=Checked(NUMBER),
+                help="Split the log at gaps longer than this (s).",
+            ),
+        ]
+    ):
+        f = deco(f)
+    return f
+
+
+def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
+    return sysid.load_experiments(
+        list(logs),
+        list(maps),
+        outputs=m.outputs,
+        dt=dt,
+        max_gap=max_gap,
+        vehicle=v,
+        where=list(wheres),
+        derive_window=derive_window,
+    )
+
+
 @cli.command("identify")
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @option("--model", help="Table 1 row to fit.")
@@ -1718,13 +1783,6 @@ def experiment_cmd(
     show_default=True,
     type=declared("identify --method"),
     help="sim: simulation error (nlgreyest-like); pem: k-step prediction error (pem-like).",
-)
-@click.option(
-    "--map",
-    "maps",
-    multiple=True,
-    metavar="[FILE:]COL=FIELD[*FACTOR]",
-    help="Which log column is which field (time, time_ns, f1..f5, pwm1..pwm5, X..N, u..r, z_n).",
 )
 @click.option(
     "--free",
@@ -1752,35 +1810,38 @@ def experiment_cmd(
     help="pem prediction horizon (samples).",
 )
 @click.option(
-    "--dt", default=None, type=Checked(NUMBER), help="Grid interval for joining topic files (s)."
-)
-@click.option(
-    "--max-gap",
-    default=None,
-    type=Checked(NUMBER),
-    help="Split the log at gaps longer than this (s).",
-)
-@click.option(
     "--out",
     "out_file",
     default=None,
     type=OutputPath(),
     help="Write the identified vehicle TOML (with provenance) here.",
 )
+@_log_options
+@click.option(
+    "--holdout",
+    "holdout",
+    multiple=True,
+    type=click.Path(),
+    help="A log kept out of the fit (repeat): the identified model's fit on it is reported "
+    "beside the fit on LOGS.",
+)
 @option("--json")
 def identify_cmd(
     logs,
     model,
     method,
-    maps,
     free,
     bounds,
     initial,
     vehicle_file,
     horizon,
+    out_file,
+    maps,
+    wheres,
+    derive_window,
     dt,
     max_gap,
-    out_file,
+    holdout,
     as_json,
 ):
     """Estimate MODEL's parameters from LOGS (CSV files or directories of topic CSVs, one per
@@ -1789,9 +1850,8 @@ def identify_cmd(
     initial = _sysid_pairs(initial, "--initial", _sysid_number)
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
-    exps = sysid.load_experiments(
-        list(logs), list(maps), outputs=m.outputs, dt=dt, max_gap=max_gap, vehicle=v
-    )
+    exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
+    held = _load_logs(holdout, m, v, maps, wheres, derive_window, dt, max_gap) if holdout else []
     free_list = [p.strip() for item in free for p in item.split(",") if p.strip()] or None
     res = sysid.identify(
         exps,
@@ -1804,6 +1864,12 @@ def identify_cmd(
         initial=initial,
     )
     written = None
+    test = None
+    if held:
+        fitted = sysid.identified_vehicle(res, logs=logs)
+        test = sysid.compare(held, m.name, fitted)
+        res["test_fit"] = test["fit"]
+        res["holdout"] = list(holdout)
     if out_file:
         sysid.identified_vehicle(res, logs=logs).save(out_file)
         written = out_file
@@ -1818,8 +1884,134 @@ def identify_cmd(
         )
         return
     _print_identification(res, m, len(exps))
+    if test is not None:
+        train = res["fit"][sysid.estimators.final_method(res)] if "fit" in res else {}
+        _say(
+            "fit % on the held-out logs (not used for fitting): "
+            + ", ".join(f"{o} {test['fit'][o]:.1f}" for o in test["outputs"])
+            + (
+                "; on the fitted logs: " + ", ".join(f"{o} {train[o]:.1f}" for o in train)
+                if train
+                else ""
+            )
+        )
     if written:
         console.print(f"wrote {written}")
+
+
+@cli.command("validate")
+@click.argument("logs", nargs=-1, required=True, type=click.Path())
+@option("--model", help="Table 1 row whose outputs are compared.")
+@option("--vehicle", help="The vehicle file to check (its parameters are simulated, none fitted).")
+@_log_options
+@click.option(
+    "--out",
+    "out_dir",
+    default=None,
+    type=OutputPath(directory=True),
+    help="Write compare.png/.svg (measured against simulated, residuals) and "
+    "residuals.png/.svg (their autocorrelation) here.",
+)
+@option("--json")
+def validate_cmd(
+    logs, model, vehicle_file, maps, wheres, derive_window, dt, max_gap, out_dir, as_json
+):
+    """Check a vehicle file on LOGS it was not identified on (MATLAB's compare): fit % per
+    file and overall, residual whiteness, and the figures."""
+    v = load_vehicle(vehicle_file)
+    m = sysid.get_model(model)
+    exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
+    res = sysid.compare(exps, m.name, v)
+    files = _per_file(res)
+    white = _whiteness(res)
+    written = []
+    if out_dir:
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        written += plot_compare(res, d / "compare.png")
+        written += plot_residual_correlation(res, d / "residuals.png")
+    if as_json:
+        emit_json(
+            {
+                "model": m.name,
+                "vehicle": v.name,
+                "outputs": res["outputs"],
+                "fit": res["fit"],
+                "files": files,
+                "experiments": [
+                    {k: e[k] for k in ("source", "samples", "fit")} for e in res["experiments"]
+                ],
+                "whiteness": white,
+                "figures": [str(p) for p in written],
+            }
+        )
+        return
+    t = Table(title=f"Fit % (NRMSE) of {escape(v.name)}, model {m.name}, on {len(logs)} log(s)")
+    t.add_column("log")
+    t.add_column("experiments", justify="right")
+    t.add_column("samples", justify="right")
+    for o in res["outputs"]:
+        t.add_column(f"{o} fit %", justify="right")
+    for name, f in files.items():
+        t.add_row(
+            escape(name),
+            str(f["experiments"]),
+            f"{f['samples']:,}",
+            *(f"{f['fit'][o]:.1f}" for o in res["outputs"]),
+        )
+    t.add_row(
+        "all",
+        str(len(res["experiments"])),
+        f"{sum(e['samples'] for e in res['experiments']):,}",
+        *(f"{res['fit'][o]:.1f}" for o in res["outputs"]),
+    )
+    console.print(t)
+    for o, w in white.items():
+        if not w["white"]:
+            _say(
+                f"[yellow]warning[/yellow]: the {o} residual is not white (autocorrelation "
+                f"{w['worst']:.2f} at lag {w['lag']}, outside +-{w['band']:.3f}): the model "
+                "leaves dynamics or coloured noise unexplained, and white-noise intervals "
+                "are too narrow"
+            )
+    for p in written:
+        console.print(f"wrote {p}")
+
+
+def _per_file(res: dict) -> dict:
+    """Fit % per log file: the experiments (segments) of a file pooled."""
+    groups: dict = {}
+    for e in res["experiments"]:
+        groups.setdefault(e["source"].split(" [segment")[0], []).append(e)
+    out = {}
+    for name, es in groups.items():
+        y = np.vstack([e["measured"] for e in es])
+        yh = np.vstack([e["simulated"] for e in es])
+        out[name] = {
+            "experiments": len(es),
+            "samples": int(sum(e["samples"] for e in es)),
+            "fit": sysid.analysis.fit_by_output(res["outputs"], y, yh),
+        }
+    return out
+
+
+def _whiteness(res: dict, lags: int = 25) -> dict:
+    """Per output: the largest residual autocorrelation at lags 1..``lags`` against the 99 %
+    band of a white residual."""
+    out = {}
+    for j, o in enumerate(res["outputs"]):
+        acf, n = residual_autocorrelation(
+            [e["measured"][:, j] - e["simulated"][:, j] for e in res["experiments"]], lags
+        )
+        k = int(np.argmax(np.abs(acf[1:]))) + 1
+        band = 2.58 / np.sqrt(n)
+        out[o] = {
+            "worst": float(acf[k]),
+            "lag": k,
+            "band": band,
+            "white": bool(abs(acf[k]) <= band),
+        }
+    return out
 
 
 def _print_identification(res: dict, m, n_experiments: int) -> None:

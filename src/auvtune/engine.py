@@ -380,6 +380,7 @@ def vehicle_rows(vehicles) -> np.ndarray:
             "N_rr": v.N_rr,
             "N_v": v.N_v,
             "Wzb": v.W * v.z_b,
+            **{f: getattr(v, f) for f in ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0")},
         }
         rows[j] = [values[n] for n in kn.P_NAMES]
     return rows
@@ -537,6 +538,7 @@ def _kernel_environment(
         didx = np.zeros(N, np.int64)
     else:
         didx = _index(env.dist_idx, N, E, "environment.dist_idx")
+    dist, cur, nz, didx = _with_offsets(plant, dist, cur, nz, didx, rf)
     if subsystem == "open loop" or env.thrusters is False:
         model = None
     else:
@@ -563,6 +565,35 @@ def _kernel_environment(
         Ta=allocation_matrix(vehicle),
     )
     return plant, conditions, model
+
+
+_OFFSET_COLS = [kn.P_NAMES.index(f) for f in ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0")]
+_MASS_COLS = [kn.P_NAMES.index(f) for f in ("m_u", "m_v", "m_w", "I_xe", "I_ye", "I_ze")]
+
+
+def _with_offsets(plant: kn.Plant, dist, cur, nz, didx, rf):
+    """T_loss rows with the vehicles' constant forces added, divided by their effective masses.
+
+    A constant generalised force F in a rate equation ``nu_dot = (... + tau) / m_e`` is the
+    acceleration F / m_e, which is what a T_loss row adds: every kernel then applies it
+    with no code of its own. Candidates whose (condition row, vehicle row) pairs differ get
+    a row each; the current and noise rows (read with the same index) follow.
+    """
+    acc = plant.rows[:, _OFFSET_COLS] / plant.rows[:, _MASS_COLS]
+    if not np.any(acc):
+        return dist, cur, nz, didx
+    pairs, inverse = np.unique(np.column_stack([didx, plant.idx]), axis=0, return_inverse=True)
+    rows = dist[pairs[:, 0]] + acc[pairs[:, 1]][:, None, :]
+
+    def follow(a, on):  # a feature that is off has one row that no kernel reads
+        return np.ascontiguousarray(a[pairs[:, 0]]) if on else a
+
+    return (
+        np.ascontiguousarray(rows),
+        follow(cur, rf & kn.RT_CURRENT),
+        follow(nz, rf & kn.RT_NOISE),
+        inverse.reshape(-1).astype(np.int64),
+    )
 
 
 def _noise_columns(nz, subsystem, rf):
@@ -1054,7 +1085,7 @@ def simulate_open_loop(
     -------
     xend : ndarray (N, 12)
         Final state of each candidate.
-    records : ndarray (record, K+1, 20)
+    records : ndarray (record, K+1, 12 + n + 3)
         Recorded states (columns 0..11) of the first ``record`` candidates.
     status : ndarray (N,)
     """

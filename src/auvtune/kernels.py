@@ -117,6 +117,14 @@ P_NAMES = (
     "N_rr",
     "N_v",
     "Wzb",
+    # constant generalised forces (Vehicle.X_0 ..): the engine adds them, divided by the
+    # effective masses, to the T_loss accelerations, so no kernel reads these columns
+    "X_0",
+    "Y_0",
+    "Z_0",
+    "K_0",
+    "M_0",
+    "N_0",
 )
 (
     M_U,
@@ -142,6 +150,12 @@ P_NAMES = (
     N_RR,
     N_V,
     WZB,
+    X_0,
+    Y_0,
+    Z_0,
+    K_0,
+    M_0,
+    N_0,
 ) = range(len(P_NAMES))
 
 # Subsystem models of the SMC kernel.

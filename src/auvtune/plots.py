@@ -138,3 +138,110 @@ def plot_pareto(
     ax.legend(fontsize=8)
     ax.set_title(title)
     return _save(fig, path)
+
+
+#: Axis labels of the measured outputs of identification (SI units, NED).
+OUTPUT_UNITS = {
+    "u": "u (m/s)",
+    "v": "v (m/s)",
+    "w": "w (m/s, down)",
+    "p": "p (rad/s)",
+    "q": "q (rad/s)",
+    "r": "r (rad/s)",
+    "phi": "phi (rad)",
+    "theta": "theta (rad)",
+    "psi": "psi (rad)",
+    "z_n": "z_n (m, down)",
+}
+
+
+def _end_to_end(experiments):
+    """Experiments laid end to end on one time axis, 1 s apart: (offsets, total)."""
+    off, t0 = [], 0.0
+    for e in experiments:
+        off.append(t0)
+        t0 += float(e["t"][-1]) + 1.0
+    return off
+
+
+def plot_compare(result: dict, path: str | Path) -> list[Path]:
+    """Measured against simulated outputs (MATLAB's ``compare``), and the residuals.
+
+    ``result`` is :func:`auvtune.sysid.compare`'s. One column per output: top the
+    measured and simulated signals of every experiment laid end to end (a dotted line
+    between experiments), bottom the residual. Written as PNG (200 dpi) and SVG beside it;
+    returns both paths.
+    """
+    outs, exps = result["outputs"], result["experiments"]
+    off = _end_to_end(exps)
+    fig, axes = plt.subplots(2, len(outs), figsize=(6.5 * len(outs), 6.0), squeeze=False)
+    for j, o in enumerate(outs):
+        top, bottom = axes[0, j], axes[1, j]
+        for i, (e, t0) in enumerate(zip(exps, off)):
+            t = e["t"] + t0
+            top.plot(t, e["measured"][:, j], "k", lw=1.0, label="measured" if i == 0 else None)
+            top.plot(t, e["simulated"][:, j], "C1", lw=1.0, label="simulated" if i == 0 else None)
+            bottom.plot(t, e["measured"][:, j] - e["simulated"][:, j], "C0", lw=0.8)
+            if i:
+                for ax in (top, bottom):
+                    ax.axvline(t0 - 0.5, color="0.6", ls=":", lw=0.8)
+        top.set_title(f"{o}: fit {result['fit'][o]:.1f} % over {len(exps)} experiment(s)")
+        top.set_ylabel(OUTPUT_UNITS.get(o, o))
+        top.legend(loc="best", fontsize=8)
+        bottom.set_ylabel(f"residual {OUTPUT_UNITS.get(o, o)}")
+        bottom.set_xlabel("time t (s), experiments end to end")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+    fig.suptitle(
+        f"model {result['model']} with vehicle {result['vehicle']}: measured and simulated"
+    )
+    return _save_both(fig, path)
+
+
+def plot_residual_correlation(result: dict, path: str | Path, lags: int = 25) -> list[Path]:
+    """Autocorrelation of each output's residual with its 99 % band (MATLAB's ``resid``).
+
+    A white residual stays inside ``+-2.58 / sqrt(N)`` at every lag but 0; values outside
+    say the model leaves dynamics (or coloured noise) unexplained. PNG and SVG.
+    """
+    outs, exps = result["outputs"], result["experiments"]
+    fig, axes = plt.subplots(1, len(outs), figsize=(5.5 * len(outs), 3.8), squeeze=False)
+    for j, o in enumerate(outs):
+        ax = axes[0, j]
+        acf, n = residual_autocorrelation(
+            [e["measured"][:, j] - e["simulated"][:, j] for e in exps], lags
+        )
+        ax.bar(np.arange(lags + 1), acf, width=0.6, color="C0")
+        band = 2.58 / np.sqrt(n)
+        ax.axhspan(-band, band, color="C2", alpha=0.2, label="99 % band of a white residual")
+        ax.set_xlabel("lag (samples)")
+        ax.set_ylabel(f"autocorrelation of the {o} residual")
+        ax.set_ylim(-1.05, 1.05)
+        ax.grid(alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    fig.suptitle(f"residual whiteness, model {result['model']}")
+    return _save_both(fig, path)
+
+
+def residual_autocorrelation(residuals: list[np.ndarray], lags: int) -> tuple[np.ndarray, int]:
+    """Normalised autocorrelation at lags 0..``lags`` of residuals pooled over experiments
+    (each experiment's products only within itself); returns it and the sample count."""
+    num = np.zeros(lags + 1)
+    den, n = 0.0, 0
+    for r in residuals:
+        r = np.asarray(r, float) - np.mean(r)
+        den += float(r @ r)
+        n += len(r)
+        for k in range(min(lags, len(r) - 1) + 1):
+            num[k] += float(r[: len(r) - k] @ r[k:])
+    return (num / den if den > 0 else num), n
+
+
+def _save_both(fig, path: str | Path) -> list[Path]:
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=200)
+    svg = path.with_suffix(".svg")
+    fig.savefig(svg)
+    plt.close(fig)
+    return [path, svg]

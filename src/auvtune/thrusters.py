@@ -35,6 +35,7 @@ from .validation import (
     Options,
     Real,
     String,
+    Table,
     check,
     check_fields,
     invalid,
@@ -494,3 +495,121 @@ def load_model(name_or_path: str | Path) -> ThrusterModel:
     if "thruster_model" not in data:
         raise invalid("thruster_model", MISSING, "a table [thruster_model]", source=str(p))
     return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)
+
+
+# ===================================================================== mixer
+#: The normalised commands a mixer may combine (joystick axes, each in [-1, 1]).
+COMMANDS = ("surge", "strafe", "heave", "yaw", "roll", "pitch")
+#: The ``[mixer]`` table of a vehicle file (:func:`mixer_from_dict`).
+MIXER_FIELDS = {
+    "commands": ListOf(Options(*COMMANDS), unique=True, nonempty=True),
+    "neutral": Real(lo=0.0, closed="neither", unit="us"),
+    "span": Real(lo=0.0, closed="neither", unit="us"),
+    "curve": [Options(*PACKAGED_CURVES), String(desc="a CSV path")],
+    "matrix": Table(),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class Mixer:
+    """Normalised commands to thruster PWM and thrust, as a vehicle's autopilot mixes them.
+
+    ``pwm_j = neutral + span * gain * sum_c matrix[j, c] * command_c``, clipped to the
+    curve's PWM range (the ESC's), then ``f_j = curve.thrust(pwm_j)``. ``gain`` is the
+    throttle (1: full range), per sample.
+
+    Attributes
+    ----------
+    commands : tuple of str
+        The commands, in the order of the matrix columns (:data:`COMMANDS`).
+    matrix : tuple of tuples (n, C)
+        One row per thruster (the vehicle's order), one column per command.
+    neutral, span : float
+        PWM (us) of a zero command, and the change of a mix value of 1 at full gain.
+    curve : ThrustCurve
+        PWM to thrust of every thruster.
+    curve_name : str
+        Where the curve came from (a packaged name or a path).
+    """
+
+    commands: tuple
+    matrix: tuple
+    neutral: float
+    span: float
+    curve: ThrustCurve
+    curve_name: str = PACKAGED_CURVE
+
+    def pwm(self, commands: np.ndarray, gain: np.ndarray | float = 1.0) -> np.ndarray:
+        """PWM (K, n) of the commands (K, C) at the gains (K,), within the curve's range."""
+        c = np.asarray(commands, np.float64)
+        g = np.broadcast_to(np.asarray(gain, np.float64), c.shape[:1])
+        lo, hi = self.curve.pwm_range
+        M = np.array(self.matrix, np.float64)
+        return np.clip(self.neutral + self.span * g[:, None] * (c @ M.T), lo, hi)
+
+    def thrusts(self, commands: np.ndarray, gain: np.ndarray | float = 1.0) -> np.ndarray:
+        """Thrusts (K, n) in N of the commands (K, C) at the gains (K,)."""
+        return self.curve.thrust(self.pwm(commands, gain))
+
+    def to_dict(self, names) -> dict:
+        """The ``[mixer]`` table (``names``: the thrusters' names, the matrix's rows)."""
+        return {
+            "commands": list(self.commands),
+            "neutral": float(self.neutral),
+            "span": float(self.span),
+            "curve": self.curve_name,
+            "matrix": {n: [float(x) for x in row] for n, row in zip(names, self.matrix)},
+        }
+
+
+def mixer_from_dict(d: dict, names, source: str = "<dict>", base: Path | None = None) -> Mixer:
+    """The :class:`Mixer` of a ``[mixer]`` table for thrusters ``names`` (:data:`MIXER_FIELDS`).
+
+    ``matrix`` has one key per thruster name, each a list of one coefficient per command.
+    """
+    kw = check_fields(
+        d,
+        MIXER_FIELDS,
+        source=source,
+        prefix="mixer.",
+        required=("commands", "matrix"),
+    )
+    commands = kw["commands"]
+    rows = kw["matrix"]
+    for key in rows:
+        if key not in names:
+            raise invalid(
+                f"mixer.matrix.{key}",
+                rows[key],
+                f"a row named after a thruster ({', '.join(names)})",
+                source=source,
+            )
+    matrix = np.zeros((len(names), len(commands)))
+    coeff = Array(
+        (len(commands),),
+        lo=-1e3,
+        hi=1e3,
+        desc=f"a list of {len(commands)} numbers, one per command ({', '.join(commands)})",
+    )
+    for j, name in enumerate(names):
+        if name not in rows:
+            raise invalid(
+                f"mixer.matrix.{name}",
+                MISSING,
+                f"a row for every thruster ({len(commands)} coefficients)",
+                source=source,
+            )
+        matrix[j] = check(f"mixer.matrix.{name}", rows[name], coeff, source=source)
+    curve_name = kw.get("curve", PACKAGED_CURVE)
+    if curve_name in PACKAGED_CURVES:
+        curve = t200(PACKAGED_CURVES[curve_name])
+    else:
+        curve = load_curve(resolve_path(curve_name, base))
+    return Mixer(
+        commands=tuple(commands),
+        matrix=tuple(tuple(float(x) for x in row) for row in matrix),
+        neutral=float(kw.get("neutral", NEUTRAL_PWM)),
+        span=float(kw.get("span", 400.0)),
+        curve=curve,
+        curve_name=curve_name,
+    )

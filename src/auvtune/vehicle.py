@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from .files import packaged_toml, read_toml
-from .thrusters import MAX_THRUSTERS, ThrusterModel, model_from_dict
+from .thrusters import MAX_THRUSTERS, Mixer, ThrusterModel, mixer_from_dict, model_from_dict
 from .validation import (
     Array,
     InstanceOf,
@@ -42,6 +42,10 @@ from .validation import (
 _COEFFICIENT = Real()
 _INERTIA = Real(lo=0.0, unit="kg m^2")
 _LEVER_ARM = Real(lo=0.0, closed="neither", unit="m")
+#: Constant generalised forces (N, N m) added to eqs. (2)-(4): ``Z_0`` is the net weight in
+#: water (W - B, positive down, NED), ``K_0`` and ``M_0`` trim moments, ``X_0``, ``Y_0``,
+#: ``N_0`` biases (a tether, a thruster's offset). 0 in the paper's model.
+OFFSETS = ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0")
 # Section -> field -> constraint, in file order. The single source of truth for
 # loading, validation, printing and writing.
 FIELDS: dict[str, dict[str, Real]] = {
@@ -62,11 +66,13 @@ FIELDS: dict[str, dict[str, Real]] = {
     "thrusters": dict.fromkeys(
         ("l_y1", "l_y2", "l_y3", "l_y4", "l_x1", "l_x2", "l_x5"), _LEVER_ARM
     ),
+    # constant generalised forces in the body frame: net buoyancy W - B in Z, trim moments
+    "offsets": dict.fromkeys(OFFSETS, _COEFFICIENT),
 }
 #: Section -> ordered field names.
 SCHEMA: dict[str, tuple[str, ...]] = {sec: tuple(fields) for sec, fields in FIELDS.items()}
 # Fields that default to 0 when absent (quadratic damping is not in Table 1).
-OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"}
+OPTIONAL_ZERO = {"X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr", *OFFSETS}
 # Optional table of real thrusters: limits, lag, saturating allocation.
 # Absent: the paper's ideal thrusters. Validated by auvtune.thrusters.model_from_dict.
 THRUSTER_MODEL = "thruster_model"
@@ -79,6 +85,7 @@ TOP_LEVEL = {
     "assumptions": Table(),
     "provenance": Table(),
     "thruster": ListOf(Table(), nonempty=True, desc="a list of [[thruster]] tables"),
+    "mixer": Table(),
 }
 # Trajectory columns a thruster's name must not shadow.
 _RESERVED = {
@@ -203,6 +210,12 @@ class Vehicle:
     l_x1: float | None
     l_x2: float | None
     l_x5: float | None
+    X_0: float = 0.0
+    Y_0: float = 0.0
+    Z_0: float = 0.0
+    K_0: float = 0.0
+    M_0: float = 0.0
+    N_0: float = 0.0
     name: str = "vehicle"
     description: str = ""
     assumptions: dict = dataclasses.field(default_factory=dict)
@@ -213,6 +226,9 @@ class Vehicle:
     #: The thrusters by position and direction (``[[thruster]]``); ``None``: eq. (9)'s five
     #: thrusters by the lever arms of ``[thrusters]``.
     geometry: tuple[Thruster, ...] | None = None
+    #: How the vehicle's autopilot turns normalised commands into thruster PWM (``[mixer]``):
+    #: logs of joystick-style commands are inputs through it; ``None``: no mixer given.
+    mixer: Mixer | None = None
 
     @property
     def n_thrusters(self) -> int:
@@ -256,10 +272,12 @@ class Vehicle:
 
     def sections(self) -> dict[str, tuple[str, ...]]:
         """The numeric sections of this vehicle's file: :data:`SCHEMA`, without the
-        ``[thrusters]`` lever arms when the geometry form gives the thrusters."""
-        if self.geometry is None:
-            return SCHEMA
-        return {k: v for k, v in SCHEMA.items() if k != "thrusters"}
+        ``[thrusters]`` lever arms when the geometry form gives the thrusters, and without
+        ``[offsets]`` when they are all 0."""
+        drop = {"thrusters"} if self.geometry is not None else set()
+        if not any(getattr(self, f) for f in OFFSETS):
+            drop.add("offsets")  # the paper's model: none, and its files do not list them
+        return {k: v for k, v in SCHEMA.items() if k not in drop}
 
     def parameters(self) -> dict[str, float]:
         """All numeric parameters as a flat dict, in schema order."""
@@ -275,7 +293,9 @@ class Vehicle:
         ValidationError
             The first bad field, named with the vehicle's source.
         """
-        for section in self.sections():
+        for section in FIELDS:
+            if section == "thrusters" and self.geometry is not None:
+                continue  # the geometry form gives the thrusters
             for f, spec in FIELDS[section].items():
                 value = check(f"{section}.{f}", getattr(self, f), spec, source=self.source)
                 check(f"{section}.{f}", value, _MAGNITUDE, source=self.source)
@@ -297,6 +317,14 @@ class Vehicle:
             )
         if self.thrusters is not None:
             self.thrusters.limits_for(self.n_thrusters, source=self.source)
+        check("mixer", self.mixer, [None, InstanceOf(Mixer)], source=self.source)
+        if self.mixer is not None and len(self.mixer.matrix) != self.n_thrusters:
+            raise invalid(
+                "mixer.matrix",
+                f"{len(self.mixer.matrix)} rows",
+                f"one row per thruster ({self.n_thrusters})",
+                source=self.source,
+            )
         _check_controllable(self)
         for label, value in self.effective.items():
             if abs(value) < _EFFECTIVE_MIN:
@@ -323,6 +351,14 @@ class Vehicle:
             lines.append(f"position = {_toml_value(list(t.position))}")
             lines.append(f"direction = {_toml_value(list(t.direction))}")
         model = {} if self.thrusters is None else self.thrusters.to_dict()
+        if self.mixer is not None:
+            mix = self.mixer.to_dict(self.thruster_names)
+            lines.append("\n[mixer]")
+            for k in ("commands", "neutral", "span", "curve"):
+                lines.append(f"{k} = {_toml_value(mix[k])}")
+            lines.append("[mixer.matrix]")
+            for k, row in mix["matrix"].items():
+                lines.append(f"{k} = {_toml_value(row)}")
         for table, data in (
             ("assumptions", self.assumptions),
             ("provenance", self.provenance),
@@ -397,10 +433,20 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
         # a curve file named in the table is relative to the vehicle file
         base = Path(source).parent if source and not source.startswith("<") else None
         model = model_from_dict(top[THRUSTER_MODEL], source=source, base=base)
+    mixer = None
+    if "mixer" in top:
+        base = Path(source).parent if source and not source.startswith("<") else None
+        names = (
+            tuple(f"f{j + 1}" for j in range(5))
+            if geometry is None
+            else tuple(t.name for t in geometry)
+        )
+        mixer = mixer_from_dict(top["mixer"], names, source=source, base=base)
     veh = Vehicle(
         **kwargs,
         thrusters=model,
         geometry=geometry,
+        mixer=mixer,
         name=top.get("name", Path(source).stem),
         description=top.get("description", ""),
         assumptions=dict(top.get("assumptions", {})),

@@ -33,6 +33,7 @@ from .estimators import (
     METHODS,
     PredictionErrorEstimator,
     SimulationErrorEstimator,
+    compare,
     identified_vehicle,
     identify,
 )
@@ -57,9 +58,12 @@ from .logs import (
     TIME_FIELDS,
     Experiment,
     MapRule,
+    Where,
+    derivative,
     load_experiment,
     load_experiments,
     parse_map,
+    parse_where,
     read_table,
     write_log,
 )
@@ -86,9 +90,12 @@ __all__ = [
     "TIME_FIELDS",
     "Experiment",
     "MapRule",
+    "Where",
+    "derivative",
     "load_experiment",
     "load_experiments",
     "parse_map",
+    "parse_where",
     "read_table",
     "write_log",
     # experiments
@@ -102,6 +109,7 @@ __all__ = [
     "METHODS",
     "PredictionErrorEstimator",
     "SimulationErrorEstimator",
+    "compare",
     "identified_vehicle",
     "identify",
     # analysis

@@ -522,6 +522,46 @@ def _as_list(experiments) -> list:
     return [exps] if isinstance(exps, Experiment) else list(exps)
 
 
+def _compare_sim(prob, theta, w, x0=None):
+    """Simulation fit (%) per output, pooled and per experiment, with the initial
+    state estimated as MATLAB's compare does (unless ``x0`` is given)."""
+    if x0 is None:
+        fx = _SimResidual(prob, w, theta_fixed=np.asarray(theta, float))
+        z0 = np.concatenate([prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
+        if z0.size:
+            sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
+            res = least_squares(
+                fx,
+                z0,
+                jac=lambda z: fx.jacobian(z, scale=sc),
+                x_scale=sc,
+                method="trf",
+                ftol=1e-10,
+                xtol=1e-10,
+                gtol=1e-10,
+                max_nfev=30,
+            )
+            z = res.x
+        else:
+            z = z0
+        out = fx.outputs(z)
+        x0 = [z[e * len(prob.meas_idx) : (e + 1) * len(prob.meas_idx)] for e in range(prob.E)]
+    else:
+        fx = _SimResidual(
+            prob, w, theta_fixed=np.asarray(theta, float), x0_mode="given", x0_fixed=x0
+        )
+        out = fx.outputs(np.zeros(0))
+    per = []
+    ys, yh = [], []
+    for e in range(prob.E):
+        k1 = prob.K[e] + 1
+        per.append(fit_by_output(prob.outputs, prob.y[e], out[e, :k1]))
+        ys.append(prob.y[e])
+        yh.append(out[e, :k1])
+    pooled = fit_by_output(prob.outputs, np.vstack(ys), np.vstack(yh))
+    return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
+
+
 # ================================================================ estimators
 class _GreyBoxEstimator:
     """Common machinery of the two estimators (scikit-learn style: ``fit`` then the
@@ -664,43 +704,8 @@ class _GreyBoxEstimator:
 
     # -- the fit measure of a parameter set -------------------------------------
     def _compare(self, prob, theta, w, x0=None):
-        """Simulation fit (%) per output, pooled and per experiment, with the initial
-        state estimated as MATLAB's compare does (unless ``x0`` is given)."""
-        if x0 is None:
-            fx = _SimResidual(prob, w, theta_fixed=np.asarray(theta, float))
-            z0 = np.concatenate([prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
-            if z0.size:
-                sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
-                res = least_squares(
-                    fx,
-                    z0,
-                    jac=lambda z: fx.jacobian(z, scale=sc),
-                    x_scale=sc,
-                    method="trf",
-                    ftol=1e-10,
-                    xtol=1e-10,
-                    gtol=1e-10,
-                    max_nfev=30,
-                )
-                z = res.x
-            else:
-                z = z0
-            out = fx.outputs(z)
-            x0 = [z[e * len(prob.meas_idx) : (e + 1) * len(prob.meas_idx)] for e in range(prob.E)]
-        else:
-            fx = _SimResidual(
-                prob, w, theta_fixed=np.asarray(theta, float), x0_mode="given", x0_fixed=x0
-            )
-            out = fx.outputs(np.zeros(0))
-        per = []
-        ys, yh = [], []
-        for e in range(prob.E):
-            k1 = prob.K[e] + 1
-            per.append(fit_by_output(prob.outputs, prob.y[e], out[e, :k1]))
-            ys.append(prob.y[e])
-            yh.append(out[e, :k1])
-        pooled = fit_by_output(prob.outputs, np.vstack(ys), np.vstack(yh))
-        return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
+        """:func:`_compare_sim` of this estimator's problem."""
+        return _compare_sim(prob, theta, w, x0)
 
     def _finish(self, prob, fun, res, w, z_names, z0):
         """Covariance and identifiability at the optimum; returns the final z.
@@ -1121,3 +1126,44 @@ def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehi
     if unident:
         prov["not_identifiable"] = unident
     return dataclasses.replace(est.vehicle_, provenance=prov)
+
+
+def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
+    """MATLAB's ``compare``: ``model`` with ``vehicle``'s parameters, simulated on logs.
+
+    Nothing is fitted but each experiment's initial state (estimated on the measured
+    outputs, as ``compare`` does): the fit says how well the vehicle file predicts data it
+    was not identified on.
+
+    Returns
+    -------
+    dict
+        ``outputs``; ``fit`` (% per output, all experiments pooled); ``experiments``: per
+        experiment its ``source``, ``samples``, ``fit``, and the arrays ``t``, ``measured``
+        and ``simulated`` (samples x outputs).
+    """
+    m = get_model(model)
+    exps = _as_list(experiments)
+    v = vehicle or default_vehicle()
+    base = _model_vehicle(v, m, {})
+    free = [m.free[0]]  # the problem's shape; its value stays the vehicle's
+    prob = _Problem(m, base, free, exps, 1)
+    theta = np.array([getattr(base, free[0])], float)
+    pooled, per, _, outs = _compare_sim(prob, theta, 1.0 / prob.y_std)
+    return {
+        "model": m.name,
+        "vehicle": v.name,
+        "outputs": list(m.outputs),
+        "fit": pooled,
+        "experiments": [
+            {
+                "source": e.source,
+                "samples": e.samples,
+                "fit": per[i],
+                "t": e.t,
+                "measured": prob.y[i],
+                "simulated": outs[i],
+            }
+            for i, e in enumerate(exps)
+        ],
+    }

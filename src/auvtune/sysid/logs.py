@@ -24,10 +24,18 @@ How files are joined (docs/sysid.md has the long form):
    the value at a grid point is the last command at or before it, as the ESC
    holds it. Angles are unwrapped before interpolation.
 
-Inputs are thrusts ``f1..f5`` (N), thruster PWM ``pwm1..pwm5`` (us, converted
-by a :class:`~auvtune.thrusters.ThrustCurve`, the T200 at 16 V by default) or
-generalised forces ``X, Y, Z, K, M, N``; thrusts become generalised forces
-through eq. (9), ``tau = T f``.
+Inputs are thrusts ``f1..fn`` (N, the vehicle's n thrusters in its order),
+thruster PWM ``pwm1..pwmn`` (us, converted by a
+:class:`~auvtune.thrusters.ThrustCurve`, the T200 at 16 V by default),
+normalised commands ``cmd_surge, cmd_strafe, ...`` and a ``gain`` through the
+vehicle's mixer (:class:`~auvtune.thrusters.Mixer`), or generalised forces
+``X, Y, Z, K, M, N``; thrusts become generalised forces through eq. (9),
+``tau = T f``.
+
+Rows can be chosen by ``where`` rules (a mode, a depth); rows that repeat a stamp
+keep the last; outputs a log lacks are derived (a rate from its angle, the heave
+speed from depth) by a Savitzky-Golay derivative; an output that never moves
+(a dead sensor) is refused.
 
 Files are read as UTF-8 (a byte-order mark before the header is dropped). A
 refused option (``dt``, ``max_gap``, a ``--map`` rule) is a
@@ -54,13 +62,14 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
+from scipy.signal import savgol_filter
 
 from ..allocation import achieved, allocate
 from ..dynamics import FULL_STATE
 from ..errors import LogError, ValidationError
 from ..files import read_text
 from ..resources import DEFAULT_MAX_SAMPLES, preflight
-from ..thrusters import ThrustCurve, t200_16v
+from ..thrusters import COMMANDS, MAX_THRUSTERS, ThrustCurve, t200_16v
 from ..validation import (
     MISSING,
     Array,
@@ -78,15 +87,29 @@ from ..validation import (
 from ..vehicle import Vehicle, default_vehicle
 
 FORCES = ("X", "Y", "Z", "K", "M", "N")
-THRUSTS = ("f1", "f2", "f3", "f4", "f5")
-PWMS = ("pwm1", "pwm2", "pwm3", "pwm4", "pwm5")
+#: Thrust and PWM columns of thruster j (1-based) of the vehicle, in its order.
+THRUSTS = tuple(f"f{j + 1}" for j in range(MAX_THRUSTERS))
+PWMS = tuple(f"pwm{j + 1}" for j in range(MAX_THRUSTERS))
+#: Normalised commands through the vehicle's mixer, and the throttle gain (1: full range).
+COMMAND_FIELDS = tuple(f"cmd_{c}" for c in COMMANDS) + ("gain",)
 OUTPUTS = FULL_STATE
 ANGLES = ("phi", "theta", "psi")
 TIME_FIELDS = ("time", "time_s", "time_ns")
-INPUT_FIELDS = FORCES + THRUSTS + PWMS
+INPUT_FIELDS = FORCES + THRUSTS + PWMS + COMMAND_FIELDS
 FIELDS = TIME_FIELDS + INPUT_FIELDS + OUTPUTS
-#: Column names mapped without ``--map``: every field name, and ROS's ``%time``.
-AUTO_COLUMNS = {**{f: f for f in FIELDS}, "%time": "time_ns", "t": "time"}
+#: Column names mapped without ``--map``: every field name, and ROS's ``%time`` (receive
+#: time) and ``field.header.stamp`` (the message's own stamp, preferred when both exist).
+AUTO_COLUMNS = {
+    **{f: f for f in FIELDS},
+    "%time": "time_ns",
+    "field.header.stamp": "time_ns",
+    "t": "time",
+}
+#: Outputs a log may lack, derived from another by a smoothing differentiator:
+#: rate <- angle, heave speed <- depth (w = z_n_dot at zero pitch).
+DERIVABLE = {"r": "psi", "q": "theta", "p": "phi", "w": "z_n", "u": "x_n"}
+#: Window (s) of the Savitzky-Golay differentiator of derived outputs (order 2).
+DERIVE_WINDOW = 0.5
 #: Fewest samples a file or an experiment segment may have.
 MIN_SAMPLES = 20
 #: A gap is an interval longer than this many median intervals of its file.
@@ -199,9 +222,9 @@ class Experiment:
 
 
 def pwm_commands(tau, vehicle: Vehicle, curve: ThrustCurve) -> np.ndarray:
-    """Whole-microsecond PWM commands (..., 5) that demand generalised forces ``tau`` (..., 6).
+    """Whole-microsecond PWM commands (..., n) that demand generalised forces ``tau`` (..., 6).
 
-    The thrusts ``f = pinv(T) tau`` (eq. 9) through the inverse thrust curve,
+    The thrusts ``f = Ta tau`` (eq. 9) through the inverse thrust curve,
     rounded as an ESC receives them.
     """
     return np.rint(curve.pwm(allocate(vehicle, tau)))
@@ -294,11 +317,79 @@ def _text_lines(text: str) -> Iterator[str]:
 
 @dataclasses.dataclass
 class _Cells:
-    """One column's values, converted; ``bad`` is its first cell that is no value of the
-    kind asked for (row index, cell text or value), or None."""
+    """One column's values, converted; ``bads`` its cells that are no value of the kind
+    asked for (row index, cell text or value), in row order."""
 
     values: np.ndarray
-    bad: tuple[int, object] | None
+    bads: tuple = ()
+
+    @property
+    def bad(self) -> tuple[int, object] | None:
+        """The first cell that is no value, or None."""
+        return self.bads[0] if self.bads else None
+
+    def kept(self, keep: np.ndarray) -> _Cells:
+        """The cells of the rows ``keep`` (a boolean mask) says stay."""
+        new = np.cumsum(keep) - 1
+        return _Cells(self.values[keep], tuple((int(new[i]), x) for i, x in self.bads if keep[i]))
+
+
+# ---------------------------------------------------------------- row selection
+@dataclasses.dataclass(frozen=True)
+class Where:
+    """``COLUMN OP VALUE``: the rows of a log to use (``mode=hold:DY``, ``depth_m>0.2``).
+
+    ``=`` and ``!=`` compare the cell's text (spaces stripped), ``>``, ``>=``, ``<``, ``<=``
+    its number (a cell that is no number is not selected).
+    """
+
+    column: str
+    op: str
+    value: str
+    text: str = ""
+
+    def test(self, cell: str) -> bool:
+        c = cell.strip()
+        if self.op == "=":
+            return c == self.value
+        if self.op == "!=":
+            return c != self.value
+        try:
+            x = float(c)
+        except ValueError:
+            return False
+        y = float(self.value)
+        return {">": x > y, ">=": x >= y, "<": x < y, "<=": x <= y}[self.op]
+
+
+_WHERE_OPS = ("!=", ">=", "<=", "=", ">", "<")
+
+
+def parse_where(specs) -> list[Where]:
+    """Parse ``--where`` rules: ``COLUMN=TEXT``, ``COLUMN!=TEXT``, ``COLUMN>NUMBER`` (also
+    ``>=``, ``<``, ``<=``). Several rules: a row must pass all."""
+    out = []
+    for s in specs or ():
+        if isinstance(s, Where):
+            out.append(s)
+            continue
+        text = check("--where", s, String(nonempty=True))
+        for op in _WHERE_OPS:
+            col, sep, val = text.partition(op)
+            if sep and col.strip():
+                if op not in ("=", "!=") and not isinstance(_number(val.strip()), float):
+                    raise invalid(
+                        "--where",
+                        text,
+                        f"COLUMN{op}NUMBER (after {op!r}: a number, not {val.strip()!r})",
+                    )
+                out.append(Where(col.strip(), op, val.strip(), text))
+                break
+        else:
+            raise invalid(
+                "--where", text, "COLUMN=TEXT, COLUMN!=TEXT or COLUMN>NUMBER (>=, <, <=)"
+            )
+    return out
 
 
 class _Table:
@@ -325,6 +416,7 @@ class _Table:
         self._text = text
         self._skip = skip
         self._cells: dict[str, _Cells] = {}
+        self.notes: list[str] = []
 
     @property
     def n_rows(self) -> int:
@@ -336,9 +428,11 @@ class _Table:
             f"{column}[row {i + 1}]", value, expected, source=f"{self.path}:{self.lines[i]}"
         )
 
-    def parse(self, kinds: dict[str, str]) -> None:
+    def parse(self, kinds: dict[str, str], where: list[Where] = ()) -> None:
         """Read the data rows, converting the columns ``kinds`` names (``"float"``, or
         ``"int"`` for exact integer nanoseconds); the file's text is dropped after.
+        Rows that fail a ``where`` rule of one of this file's columns are skipped (their
+        cells are never read as numbers).
 
         Raises
         ------
@@ -351,19 +445,20 @@ class _Table:
             raise RuntimeError("a table is parsed once")
         cols = [c for c in kinds if c in self.header]
         index = [self.header.index(c) for c in cols]
+        rules = [(self.header.index(w.column), w) for w in where if w.column in self.header]
+        skipped = 0
         convert = [_ints if kinds[c] == "int" else _floats_of for c in cols]
         parts: list[list] = [[] for _ in cols]
-        bad: list = [None] * len(cols)
+        bad: list[list] = [[] for _ in cols]
         lines, chunk = array.array("q"), []
         width = len(self.header)
 
         def flush():
             offset = len(lines) - len(chunk)
             for k, column in enumerate(zip(*chunk) if chunk else [()] * len(cols)):
-                values, first = convert[k](column)
+                values, bads = convert[k](column)
                 parts[k].append(values)
-                if bad[k] is None and first is not None:
-                    bad[k] = (offset + first[0], first[1])
+                bad[k].extend((offset + i, x) for i, x in bads)
             chunk.clear()
 
         reader = csv.reader(itertools.islice(_text_lines(text), self._skip, None))
@@ -380,6 +475,9 @@ class _Table:
                         f"{width} fields, one per header column (found {len(row)})",
                         source=f"{self.path}:{line}",
                     )
+                if rules and not all(w.test(row[j]) for j, w in rules):
+                    skipped += 1
+                    continue
                 chunk.append([row[j] for j in index])
                 lines.append(line)
                 if len(chunk) == _CHUNK_ROWS:
@@ -392,49 +490,58 @@ class _Table:
                 source=f"{self.path}:{reader.line_num + self._skip}",
             ) from None
         flush()
+        if rules:
+            self.notes.append(
+                f"{Path(self.path).name}: {len(lines):,} rows selected by "
+                f"{', '.join(repr(w.text or w.column) for _, w in rules)}, {skipped:,} left out"
+            )
         del text, reader  # the text (held by the reader's line generator) goes before the join
         self.lines = np.array(lines, dtype=np.int64)
         for k, c in enumerate(cols):
             dtype = np.int64 if kinds[c] == "int" else np.float64
             values = np.concatenate(parts[k]) if parts[k] else np.zeros(0, dtype)
-            self._cells[c] = _Cells(values, bad[k])
+            self._cells[c] = _Cells(values, tuple(bad[k]))
 
     def cells(self, column: str) -> _Cells:
         """A column :meth:`parse` converted."""
         return self._cells[column]
+
+    def keep_rows(self, keep: np.ndarray) -> None:
+        """Keep only the rows ``keep`` (a boolean mask over the parsed rows) says stay."""
+        self.lines = self.lines[keep]
+        self._cells = {c: cells.kept(keep) for c, cells in self._cells.items()}
 
     def release(self) -> None:
         """Forget the converted columns (their arrays live on where they were taken)."""
         self._cells.clear()
 
 
-def _floats_of(cells) -> tuple[np.ndarray, tuple[int, str] | None]:
-    """Numbers of a chunk of cells (NaN where a cell is none) and the first cell that is none."""
+def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
+    """Numbers of a chunk of cells (NaN where a cell is none) and the cells that are none."""
     try:
-        return np.array(list(map(float, cells)), dtype=np.float64), None
+        return np.array(list(map(float, cells)), dtype=np.float64), []
     except ValueError:
         pass
     out = np.empty(len(cells))
-    first = None
+    bads = []
     for i, s in enumerate(cells):
         try:
             out[i] = float(s)
         except ValueError:
             out[i] = np.nan
-            if first is None:
-                first = (i, s.strip())
-    return out, first
+            bads.append((i, s.strip()))
+    return out, bads
 
 
-def _ints(cells) -> tuple[np.ndarray, tuple[int, object] | None]:
+def _ints(cells) -> tuple[np.ndarray, list[tuple[int, object]]]:
     """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and the
-    first such cell (its text, or its integer value when it is one outside int64)."""
+    such cells (their text, or their integer value when it is one outside int64)."""
     try:
-        return np.array(list(map(int, cells)), dtype=np.int64), None
+        return np.array(list(map(int, cells)), dtype=np.int64), []
     except (ValueError, OverflowError):
         pass
     out = np.zeros(len(cells), np.int64)
-    first = None
+    bads = []
     for i, s in enumerate(cells):
         try:
             x = int(s)
@@ -442,9 +549,9 @@ def _ints(cells) -> tuple[np.ndarray, tuple[int, object] | None]:
             x = s.strip()
         if isinstance(x, int) and _NANOSECONDS.accepts(x):
             out[i] = x
-        elif first is None:
-            first = (i, x)
-    return out, first
+        else:
+            bads.append((i, x))
+    return out, bads
 
 
 def read_table(path) -> _Table:
@@ -506,6 +613,28 @@ def _floats(tab: _Table, column: str, cell: Real = _VALUE, hint: str = "") -> np
     return got.values
 
 
+#: Intervals over which a file's rate is measured (:func:`_typical_step`).
+_RATE_WINDOW = 16
+
+
+def _typical_step(d: np.ndarray) -> tuple[float, float]:
+    """A file's typical sample interval, and the spacing its gaps are judged against.
+
+    Receive-time stamps of a topic arrive in bursts (a 100 Hz topic with a median
+    interval of 0.1 ms, then a pause): the median interval describes the bursts, and a
+    few of it would call every pause a gap. The step is the median over the file of the
+    mean interval of :data:`_RATE_WINDOW` consecutive ones (the rate; a few real gaps do
+    not move a median); the spacing is the median of the intervals longer than that step
+    (the usual pause between bursts; the step itself on an even clock).
+    """
+    m = min(_RATE_WINDOW, len(d))
+    c = np.concatenate([[0.0], np.cumsum(d)])
+    step = float(max(np.median(d), np.median((c[m:] - c[:-m]) / m)))
+    longer = d[d > step]
+    spacing = float(np.median(longer)) if longer.size else step
+    return step, max(step, min(spacing, 10.0 * step))
+
+
 def _times(tab: _Table, column: str, unit: str, min_samples: int):
     """Parse and check a time column; returns (absolute first stamp in s, relative times in s)."""
     n = tab.n_rows
@@ -537,14 +666,31 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
         rel = vals - vals[0]
         stamps = vals
     d = np.diff(rel)
-    bad = np.flatnonzero(d <= 0)
+    bad = np.flatnonzero(d < 0)
     if bad.size:
         i = int(bad[0]) + 1
-        if d[i - 1] == 0:
-            expected = f"strictly increasing times (row {i} has the same stamp)"
-        else:
-            expected = f"increasing times (after row {i}'s {stamps[i - 1].item()!r})"
+        expected = f"increasing times (after row {i}'s {stamps[i - 1].item()!r})"
         raise tab.cell_error(column, i, stamps[i].item(), expected)
+    same = d == 0
+    if same.any():
+        # a logger that writes a row per received message repeats a stamp when two arrive
+        # in one tick: the last row of each stamp is the latest state, and is kept
+        keep = np.ones(len(rel), bool)
+        keep[:-1][same] = False
+        tab.keep_rows(keep)
+        rel, stamps = rel[keep], stamps[keep]
+        tab.notes.append(
+            f"{Path(tab.path).name}: {int(same.sum()):,} rows repeat the previous row's "
+            f"{column}: the last row of each stamp is kept"
+        )
+        if len(rel) < min_samples:
+            raise log_error(
+                f"samples of {column}",
+                len(rel),
+                f"at least {min_samples} (min_samples) distinct stamps",
+                source=tab.path,
+            )
+        d = np.diff(rel)
     step = float(np.median(d))
     if unit == "s" and step > _MAX_STEP_S:
         raise tab.cell_error(
@@ -636,13 +782,19 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
             )
             explicit_cols[i].add(r.column)
     for i, t in enumerate(tables):
-        for col in t.header:
+        # a message's own stamp before its receive time (ROS: field.header.stamp, %time)
+        for col in sorted(t.header, key=lambda c: c != "field.header.stamp"):
             if col in explicit_cols[i] or col not in AUTO_COLUMNS:
                 continue
             f = AUTO_COLUMNS[col]
             key = "time" if f in TIME_FIELDS else f
             if key not in assign[i]:
                 assign[i][key] = (col, 1.0, f)
+                if col == "field.header.stamp" and "%time" in t.header:
+                    t.notes.append(
+                        f"{Path(t.path).name}: time from field.header.stamp (the message's "
+                        "own stamp), not %time (its receive time)"
+                    )
     # a field may come from one column only
     seen = {}
     for i, t in enumerate(tables):
@@ -672,6 +824,8 @@ LOAD_FIELDS = {
     "min_samples": Integer(lo=2),
     "vehicle": [None, InstanceOf(Vehicle)],
     "curve": [None, InstanceOf(ThrustCurve)],
+    "where": [None, ListOf([String(), InstanceOf(Where)])],
+    "derive_window": _POSITIVE_S,
 }
 
 
@@ -686,6 +840,8 @@ def load_experiment(
     min_samples: int = MIN_SAMPLES,
     vehicle: Vehicle | None = None,
     curve: ThrustCurve | None = None,
+    where=(),
+    derive_window: float = DERIVE_WINDOW,
 ) -> list[Experiment]:
     """Read one log (a CSV, a directory of CSVs, or a list of CSVs) into experiment segments.
 
@@ -697,18 +853,27 @@ def load_experiment(
         ``[FILE:]COLUMN=FIELD[*FACTOR]`` rules (see :func:`parse_map`). Columns
         named like a field (``time``, ``u``, ``f1``, ``%time``...) need none.
     outputs : list of str, optional
-        Outputs the caller needs (a model's); each must be provided.
+        Outputs the caller needs (a model's); each must be provided, or derivable
+        (:data:`DERIVABLE`: r from psi, q from theta, p from phi, w from z_n, by a
+        Savitzky-Golay derivative over ``derive_window`` s, order 2, on each segment).
     dt : float, optional
-        Grid interval (s); default: the slowest output stream's median interval.
+        Grid interval (s); default: the slowest output stream's typical interval.
     gap_factor, max_gap : float
-        An interval longer than ``gap_factor`` median intervals of its file (or
-        than ``max_gap`` s) is a gap; the grid is split there.
+        An interval longer than ``gap_factor`` typical intervals of its file (the
+        median, or the mean where longer: bursty receive times), or than ``max_gap``
+        s, is a gap; the grid is split there.
     min_samples : int
         Fewest samples per file and per segment.
     vehicle : Vehicle, optional
-        Lever arms for ``tau = T f`` (eq. 9); default the paper's vehicle.
+        Thrusters for ``tau = T f`` (eq. 9) and the mixer of ``cmd_*`` commands;
+        default the paper's vehicle.
     curve : ThrustCurve, optional
         PWM -> thrust; default the T200 at 16 V.
+    where : list of str or Where
+        Rows to use (:func:`parse_where`: ``mode=hold:DY``, ``depth_m>0.2``); the rows
+        left out split the log like a gap.
+    derive_window : float
+        Window (s) of the differentiator of derived outputs.
 
     Returns
     -------
@@ -734,9 +899,13 @@ def load_experiment(
             "min_samples": min_samples,
             "vehicle": vehicle,
             "curve": curve,
+            "where": list(where or ()) or None,
+            "derive_window": derive_window,
         },
         LOAD_FIELDS,
     )
+    wheres = parse_where(where)
+    vehicle = vehicle or default_vehicle()
     mapping = list(mapping or ())
     rules = [m for m in mapping if isinstance(m, MapRule)] + parse_map(
         [m for m in mapping if not isinstance(m, MapRule)]
@@ -746,11 +915,25 @@ def load_experiment(
         raise invalid("source", source, f"{_LOG.describe()}, or a non-empty list of them")
     tables = [read_table(f) for f in files]
     assign = _resolve(tables, rules)
+    for w in wheres:
+        if not any(w.column in t.header for t in tables):
+            cols = " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
+            raise invalid("--where", w.text or w.column, f"a rule on a column of {cols}")
     for tab, a in zip(tables, assign):
         if any(f != "time" for f in a):
             tab.parse(
-                {col: "int" if field == "time_ns" else "float" for col, _, field in a.values()}
+                {col: "int" if field == "time_ns" else "float" for col, _, field in a.values()},
+                wheres,
             )
+            ruled = [w.text or w.column for w in wheres if w.column in tab.header]
+            if ruled and tab.n_rows < min_samples:
+                raise log_error(
+                    "rows selected",
+                    tab.n_rows,
+                    f"at least {min_samples} (min_samples) rows passing --where "
+                    f"{', '.join(map(repr, ruled))}",
+                    source=tab.path,
+                )
     label = (
         files[0].name
         if len(files) == 1
@@ -758,26 +941,72 @@ def load_experiment(
     )
     every = ", ".join(str(f) for f in files)
     provided = {f for a in assign for f in a if f != "time"}
+    derive = {}
     for o in outputs or ():
         if o not in provided:
-            raise log_error(o, MISSING, f"a column named {o} or --map COLUMN={o}", source=every)
+            src = DERIVABLE.get(o)
+            if src is not None and src in provided:
+                derive[o] = src
+                continue
+            also = f", or a column of {src} to derive it from" if src else ""
+            raise log_error(
+                o, MISSING, f"a column named {o} or --map COLUMN={o}{also}", source=every
+            )
     inputs = provided & set(INPUT_FIELDS)
+    nthr = vehicle.n_thrusters
+    thr_names = f"f1..f{nthr}" if nthr > 1 else "f1"
     if not inputs:
         raise log_error(
             "inputs",
             MISSING,
-            "columns of thrusts f1..f5, PWM pwm1..pwm5 or generalised forces X, Y, Z, K, M, N "
-            "(or --map COLUMN=FIELD)",
+            f"columns of thrusts {thr_names}, PWM pwm1..pwm{nthr}, generalised forces X, Y, Z, "
+            "K, M, N, or commands cmd_surge.. through the vehicle's mixer (or --map "
+            "COLUMN=FIELD)",
             source=every,
         )
-    kinds = {"thrust" if f in THRUSTS + PWMS else "force" for f in inputs}
+    kinds = {
+        "thrust" if f in THRUSTS + PWMS else "command" if f in COMMAND_FIELDS else "force"
+        for f in inputs
+    }
     if len(kinds) > 1:
         raise log_error(
             "inputs",
             tuple(f for f in INPUT_FIELDS if f in inputs),
-            "one kind: thrusts f1..f5 or PWM pwm1..pwm5, or generalised forces X..N",
+            f"one kind: thrusts {thr_names} or PWM pwm1..pwm{nthr}, generalised forces X..N, "
+            "or commands cmd_* through the mixer",
             source=every,
         )
+    beyond = sorted(
+        (f for f in inputs if f in THRUSTS + PWMS and int(f.lstrip("fpwm")) > nthr),
+        key=lambda f: int(f.lstrip("fpwm")),
+    )
+    if beyond:
+        raise log_error(
+            beyond[0],
+            "a column",
+            f"thrusts {thr_names} (PWM pwm1..pwm{nthr}) of the vehicle's {nthr} thrusters "
+            f"({vehicle.name}: --vehicle names the vehicle the log is from)",
+            source=every,
+        )
+    if kinds == {"command"}:
+        if vehicle.mixer is None:
+            raise log_error(
+                "inputs",
+                tuple(f for f in COMMAND_FIELDS if f in inputs),
+                f"a vehicle with a [mixer] table to turn commands into thrust ({vehicle.name} "
+                "has none: --vehicle FILE)",
+                source=every,
+            )
+        unused = [
+            f for f in inputs if f.startswith("cmd_") and f[4:] not in vehicle.mixer.commands
+        ]
+        if unused:
+            raise log_error(
+                unused[0],
+                "a column",
+                f"a command of the vehicle's mixer ({', '.join(vehicle.mixer.commands)})",
+                source=every,
+            )
     curve = curve or t200_16v()
     streams = []  # (table, t_rel, {field: values}, first_abs)
     for tab, a in zip(tables, assign):
@@ -822,7 +1051,9 @@ def load_experiment(
         (tab, trel + (first - origin), data, tcol) for tab, trel, data, first, tcol in streams
     ]
     out_streams = [s for s in rel_streams if set(s[2]) & set(OUTPUTS)] or rel_streams
-    step = {id(s[0]): float(np.median(np.diff(s[1]))) for s in rel_streams}
+    typical = {id(s[0]): _typical_step(np.diff(s[1])) for s in rel_streams}
+    step = {k: v[0] for k, v in typical.items()}
+    spacing = {k: v[1] for k, v in typical.items()}
     given_dt = dt is not None
     if dt is None:
         slowest = max(out_streams, key=lambda s: step[id(s[0])])
@@ -859,7 +1090,7 @@ def load_experiment(
         raise log_error("dt", dt, expected, source=every)
     # the gaps first: only the grid points outside them are allocated
     thresholds = [
-        max_gap if max_gap is not None else gap_factor * step[id(s[0])] for s in rel_streams
+        max_gap if max_gap is not None else gap_factor * spacing[id(s[0])] for s in rel_streams
     ]
     ranges = [(0, 0)] if n is None else _outside_gaps(rel_streams, thresholds, start, dt, n)
     m = sum(b - a for a, b in ranges) if n is not None else int(min(intervals, 1e300))
@@ -919,11 +1150,11 @@ def load_experiment(
         for tab, trel, _data, tcol in rel_streams:
             d = np.diff(trel)
             i = int(np.argmax(d))
-            ratio = d[i] / step[id(tab)]
+            ratio = d[i] / spacing[id(tab)]
             if worst is None or ratio > worst[0]:
                 worst = (ratio, tab, tcol, i + 1, d[i])
         _, tab, tcol, i, gap = worst
-        thr = max_gap if max_gap is not None else gap_factor * step[id(tab)]
+        thr = max_gap if max_gap is not None else gap_factor * spacing[id(tab)]
         raise log_error(
             f"step to {tcol}[row {i + 1}]",
             float(gap),
@@ -931,7 +1162,8 @@ def load_experiment(
             f"least {min_samples} samples at dt = {dt:g} s remains: a longer log without gaps)",
             source=f"{tab.path}:{tab.lines[i]}",
         )
-    vehicle = vehicle or default_vehicle()
+    notes = [n for t in tables for n in t.notes] + notes
+    mixer = vehicle.mixer
     exps = []
     for si, (a, b) in enumerate(keep):
         g = grid[a:b]
@@ -939,6 +1171,8 @@ def load_experiment(
         outs = {}
         given = set()
         thrusts = []  # (thruster, values, held indices)
+        commands = []  # (command column of the mixer, values, held indices)
+        gain = None
         for (_tab, trel, data, _tcol), idx in zip(rel_streams, held):
             for name, vals in data.items():
                 if name in THRUSTS:
@@ -947,15 +1181,38 @@ def load_experiment(
                 elif name in FORCES:
                     tau[:, FORCES.index(name)] = vals[idx[a:b]]
                     given.add(name)
+                elif name == "gain":
+                    gain = (vals, idx)
+                elif name in COMMAND_FIELDS:
+                    commands.append((mixer.commands.index(name[4:]), vals, idx))
+                    given.add(name)
                 else:
                     outs[name] = np.interp(g, trel, vals)
-        # eq. (9) a block of samples at a time: the thrusts never exist as one (n, 5) array
-        for lo in range(a, b, _GRID_BLOCK) if thrusts else ():
+        # eq. (9) a block of samples at a time: the thrusts never exist as one (n, nthr) array
+        for lo in range(a, b, _GRID_BLOCK) if thrusts or commands else ():
             hi = min(b, lo + _GRID_BLOCK)
-            f = np.zeros((hi - lo, 5))
-            for j, vals, idx in thrusts:
-                f[:, j] = vals[idx[lo:hi]]
+            if commands:
+                c = np.zeros((hi - lo, len(mixer.commands)))
+                for j, vals, idx in commands:
+                    c[:, j] = vals[idx[lo:hi]]
+                f = mixer.thrusts(c, 1.0 if gain is None else gain[0][gain[1][lo:hi]])
+            else:
+                f = np.zeros((hi - lo, nthr))
+                for j, vals, idx in thrusts:
+                    f[:, j] = vals[idx[lo:hi]]
             tau[lo - a : hi - a] = achieved(vehicle, f)
+        for o in [o for o in outs if outputs is None or o in outputs]:
+            y = outs[o]
+            if np.ptp(y) == 0.0 and b - a > 1:
+                hint = f" and {o} is derived from {DERIVABLE[o]}" if o in DERIVABLE else ""
+                raise log_error(
+                    o,
+                    f"{float(y[0]):g} on every sample of t = {g[0]:.3f}..{g[-1]:.3f} s",
+                    f"a channel that moves (a constant output is a dead sensor: unmap it{hint})",
+                    source=every,
+                )
+        for o, srcname in derive.items():
+            outs[o] = derivative(outs[srcname], dt, derive_window)
         src = (
             label
             if len(keep) == 1
@@ -963,13 +1220,42 @@ def load_experiment(
         )
         seg_notes = list(notes)
         if kinds == {"thrust"}:
-            missing = [x for x in THRUSTS if x not in given]
+            missing = [x for x in THRUSTS[:nthr] if x not in given]
             if missing:
                 seg_notes.append(f"thrusts {', '.join(missing)} not in the log: taken as 0")
+        if kinds == {"command"}:
+            missing = [c for c in mixer.commands if f"cmd_{c}" not in given]
+            if missing:
+                seg_notes.append(f"commands {', '.join(missing)} not in the log: taken as 0")
+            if gain is None:
+                seg_notes.append("no gain column: the mixer's full range (gain 1)")
+        for o, srcname in derive.items():
+            seg_notes.append(
+                f"{o} derived from {srcname}: Savitzky-Golay derivative, window "
+                f"{_window(dt, derive_window)} samples ({derive_window:g} s), order 2"
+            )
         exp = Experiment(t=g - g[0], tau=tau, outputs=outs, source=src, notes=seg_notes)
         exp.check()
         exps.append(exp)
     return exps
+
+
+def _window(dt: float, seconds: float) -> int:
+    """The odd number of samples of a differentiator window of about ``seconds``."""
+    return max(5, 2 * int(round(seconds / dt / 2)) + 1)
+
+
+def derivative(y: np.ndarray, dt: float, window: float = DERIVE_WINDOW) -> np.ndarray:
+    """The time derivative of a sampled signal: a Savitzky-Golay filter (scipy.signal),
+    order 2, over :func:`_window` samples (fitted at the ends: ``mode="interp"``).
+
+    Order 2 over a window of ``W`` samples differentiates a quadratic exactly and damps
+    noise above roughly ``1 / (W dt)`` Hz; angles are unwrapped before (at load).
+    """
+    w = _window(dt, window)
+    if len(y) < w:
+        w = max(3, len(y) - (1 - len(y) % 2))
+    return savgol_filter(y, w, min(2, w - 1), deriv=1, delta=dt, mode="interp")
 
 
 def _outside_gaps(streams, thresholds, start: float, dt: float, n: int) -> list[tuple[int, int]]:
@@ -1000,21 +1286,27 @@ def _outside_gaps(streams, thresholds, start: float, dt: float, n: int) -> list[
 
 
 def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
-    """Several logs (each a file or a directory of topic files): all their segments."""
+    """Several logs (each a file or a directory of topic files): all their segments.
+
+    The experiments of one fit share a sample interval. Logs whose own grids differ (and
+    no ``dt`` given) are read again on the slowest one's, which invents no samples for
+    any of them; every experiment's notes say so.
+    """
     check("logs", sources, _LOGS)
     if isinstance(sources, (str, os.PathLike)):
         sources = [sources]
     out = []
     for s in sources:
         out.extend(load_experiment(s, mapping, **kw))
-    dts = {round(e.dt, 9) for e in out}
-    if len(dts) > 1:
-        raise log_error(
-            "dt",
-            tuple(sorted(dts)),
-            "one sampling interval for all logs (pass dt)",
-            source=", ".join(str(s) for s in sources),
-        )
+    dts = sorted({round(e.dt, 9) for e in out})
+    if len(dts) > 1 and kw.get("dt") is None:
+        common = dts[-1]
+        out = []
+        for s in sources:
+            out.extend(load_experiment(s, mapping, **{**kw, "dt": common}))
+        own = ", ".join(f"{d:g}" for d in dts)
+        for e in out:
+            e.notes.append(f"common grid dt = {common:g} s, the slowest of the logs' ({own} s)")
     return out
 
 
@@ -1043,7 +1335,7 @@ def write_log(
     Columns: ``time`` in s, the inputs, the outputs.
 
     ``inputs`` is ``forces`` (the generalised forces named in ``forces``),
-    ``thrusts`` (f1..f5 = pinv(T) tau, eq. 9) or ``pwm`` (pwm1..pwm5 through the
+    ``thrusts`` (f1..fn = Ta tau, eq. 9) or ``pwm`` (pwm1..pwmn through the
     inverse thrust curve, rounded to whole microseconds as an ESC receives them).
     """
     p = check("path", path, PathLike())
@@ -1059,14 +1351,15 @@ def write_log(
             data.append(exp.tau[:, FORCES.index(name)])
     else:
         vehicle = vehicle or default_vehicle()
+        n = vehicle.n_thrusters
         if inputs == "thrusts":
             f = allocate(vehicle, exp.tau)
-            cols += list(THRUSTS)
-            data += [f[:, i] for i in range(5)]
+            cols += list(THRUSTS[:n])
+            data += [f[:, i] for i in range(n)]
         else:
             pwm = pwm_commands(exp.tau, vehicle, curve or t200_16v())
-            cols += list(PWMS)
-            data += [pwm[:, i] for i in range(5)]
+            cols += list(PWMS[:n])
+            data += [pwm[:, i] for i in range(n)]
     for name, y in exp.outputs.items():
         cols.append(name)
         data.append(y)

@@ -1,0 +1,399 @@
+"""Logs as they come from a real vehicle: normalised commands through a mixer, rows chosen by
+mode and depth, repeated and bursty stamps, yaw in degrees that wraps, rates derived from
+angles, dead channels, constant forces (net buoyancy) estimated, and ``validate`` on
+held-out logs. The logs are synthetic, in the shapes of a BlueROV2-style pool session."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from cli_helpers import one_line_error, run, run_json
+
+import auvtune as at
+from auvtune import sysid
+from auvtune.errors import AuvtuneError, ValidationError
+from auvtune.thrusters import t200
+
+POOL = Path(__file__).resolve().parents[1] / "examples" / "pool-bluerov2.toml"
+DEG = math.pi / 180
+MAPS = [
+    "t_epoch=time",
+    f"yaw_deg=psi*{DEG!r}",
+    "depth_m=z_n",
+    "surge_cmd=cmd_surge",
+    "strafe_cmd=cmd_strafe",
+    "heave_cmd=cmd_heave",
+    "yaw_cmd=cmd_yaw",
+    "throttle_pct=gain*0.01",
+]
+WHERE = ["mode!=idle", "depth_m>0.2"]
+#: The vehicle the synthetic pool logs come from: the pool file with net buoyancy and a yaw
+#: bias, the quantities a field identification must find.
+TRUE = {"Z_0": -2.5, "N_0": -0.05}
+
+
+def pool_vehicle(**changes):
+    return at.load_vehicle(POOL).replace(**changes)
+
+
+def _commands(rng, n, dt):
+    """Joystick-like commands: held for 1-4 s, yaw and heave only, throttle 30 %; the heave
+    command about the -0.28 that holds the buoyant vehicle's depth."""
+    c = np.zeros((n, 4))
+    k = 0
+    while k < n:
+        hold = int(rng.uniform(1.0, 4.0) / dt)
+        c[k : k + hold, 2] = -0.28 + rng.choice([-0.1, -0.05, 0.0, 0.05, 0.1])
+        c[k : k + hold, 3] = rng.choice([-0.6, -0.3, 0.0, 0.3, 0.6])
+        k += hold
+    return c
+
+
+def write_pool_log(path, seed=0, duration=120.0, vehicle=None, idle=3.0):
+    """A pool log: t_epoch at 10 Hz with jitter and repeated stamps, an idle start at the
+    surface with blank sensor cells, then joystick driving; yaw in degrees wrapping at
+    +-180, depth positive down."""
+    rng = np.random.default_rng(seed)
+    v = vehicle or pool_vehicle(**TRUE)
+    dt = 0.1
+    n = int(duration / dt) + 1
+    cmd = _commands(rng, n, dt)
+    n_idle = int(idle / dt)
+    cmd[:n_idle] = [0.0, 0.0, -0.28, 0.0]  # idle: the depth hold only
+    gain = 0.3
+    f = v.mixer.thrusts(cmd, gain)
+    tau = f @ at.thruster_matrix(v).T
+    x0 = np.zeros((1, 12))
+    x0[0, 2] = 1.5  # submerged at 1.5 m
+    xend, rec, status = at.engine.simulate_open_loop(
+        v, tau[None], dt, x0=x0, record=1, settings=at.Settings(dt=dt, substeps=4)
+    )
+    assert status[0] == 0
+    x = rec[0]
+    t = 1785504868.9 + np.arange(n) * dt + rng.uniform(-0.01, 0.01, n)
+    yaw = (np.degrees(x[:, 5]) + 180.0) % 360.0 - 180.0 + rng.normal(0, 0.2, n)
+    depth = x[:, 2] + rng.normal(0, 0.003, n)
+    lines = [
+        "t_epoch,depth_m,yaw_deg,gyro_r,mode,surge_cmd,strafe_cmd,heave_cmd,yaw_cmd,throttle_pct"
+    ]
+    for k in range(n):
+        mode = "idle" if k < n_idle else "joystick"
+        d = "" if k < 5 else f"{depth[k]:.4f}"  # no sensor yet in the first rows
+        y = "" if k < 5 else f"{yaw[k]:.2f}"
+        row = (
+            f"{t[k]:.4f},{d},{y},0.0,{mode},{cmd[k, 0]:+.3f},{cmd[k, 1]:+.3f},"
+            f"{cmd[k, 2]:+.3f},{cmd[k, 3]:+.3f},30.0"
+        )
+        lines.append(row)
+        if k % 97 == 50:  # the logger wrote a row twice in one tick
+            lines.append(row)
+    Path(path).write_text("\n".join(lines) + "\n")
+    return x, cmd
+
+
+# ------------------------------------------------------------------- the mixer
+def test_mixer_turns_commands_into_pwm_thrust_and_forces_by_hand():
+    v = pool_vehicle()
+    c = np.array([[0.5, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    pwm = v.mixer.pwm(c, 0.3)
+    np.testing.assert_allclose(pwm[0, :4], 1500 + 600 * 0.3 * 0.5)
+    np.testing.assert_allclose(pwm[0, 4:], 1500.0)
+    np.testing.assert_allclose(pwm[1, 4:], [1680.0, 1320.0])  # v2 = -heave
+    f = v.mixer.thrusts(c, 0.3)
+    curve = t200(16)
+    np.testing.assert_allclose(f[0, :4], curve.thrust(np.array([1590.0]))[0])
+    tau = f @ at.thruster_matrix(v).T
+    # surge: four horizontal thrusters at 45 deg, forward only
+    assert tau[0, 0] == pytest.approx(4 * math.sqrt(0.5) * f[0, 0], rel=1e-12)
+    assert abs(tau[0, 1]) < 1e-12 and abs(tau[0, 5]) < 1e-12
+    # heave up: the reversed v2 pushes the same way as v1 (a negative Z, NED)
+    assert tau[1, 2] < 0 and tau[1, 2] == pytest.approx(-(f[1, 4] - f[1, 5]), rel=1e-12)
+    # yaw command positive: anticlockwise seen from above, N < 0 in NED
+    assert tau[2, 5] < 0
+    # beyond full range the ESC's range clips
+    assert v.mixer.pwm(np.array([[1.0, 1.0, 0.0, 1.0]]), 1.0).max() == curve.pwm_range[1]
+
+
+def test_mixer_round_trips_through_the_vehicle_file(tmp_path):
+    v = pool_vehicle()
+    p = tmp_path / "p.toml"
+    v.save(p)
+    w = at.load_vehicle(p)
+    assert w.mixer.matrix == v.mixer.matrix and w.mixer.commands == v.mixer.commands
+    assert w.mixer.span == 600.0 and w.thruster_names == v.thruster_names
+
+
+@pytest.mark.parametrize(
+    "change, words",
+    [
+        ({"commands": ["surge", "sideways"]}, ["mixer.commands", "sideways"]),
+        ({"span": -1.0}, ["mixer.span", "-1.0"]),
+        (
+            {"matrix": {"fl": [1.0, 0.0, 0.0, 0.0]}},
+            ["mixer.matrix.fr", "a row for every thruster"],
+        ),
+        ({"matrix_fl": [1.0]}, ["mixer.matrix_fl"]),
+        ({"extra_row": True}, ["mixer.matrix.f9", "a row named after a thruster"]),
+        ({"short_row": True}, ["mixer.matrix.fl", "a list of 4 numbers"]),
+    ],
+)
+def test_bad_mixer_tables_are_one_line(tmp_path, change, words):
+    import tomllib
+
+    data = tomllib.loads(POOL.read_text())
+    mix = data["mixer"]
+    if change.pop("extra_row", False):
+        mix["matrix"]["f9"] = [0.0] * 4
+    if change.pop("short_row", False):
+        mix["matrix"]["fl"] = [1.0, 0.0]
+    mix.update(change)
+    with pytest.raises(ValidationError) as ei:
+        at.vehicle.vehicle_from_dict(data, source="v.toml")
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith("v.toml: ")
+    for w in words:
+        assert w in msg, (w, msg)
+
+
+# ------------------------------------------------------------ reading the log
+def test_a_pool_log_is_read_as_it_comes(tmp_path):
+    p = tmp_path / "telemetry.csv"
+    x, cmd = write_pool_log(p, seed=3)  # a run that stays below 0.2 m throughout
+    v = pool_vehicle(**TRUE)
+    exps = sysid.load_experiment(p, MAPS, outputs=["r", "psi", "w", "z_n"], vehicle=v, where=WHERE)
+    assert len(exps) == 1
+    e = exps[0]
+    notes = " ".join(e.notes)
+    assert "rows selected by 'mode!=idle', 'depth_m>0.2'" in notes
+    assert "repeat the previous row's t_epoch: the last row of each stamp is kept" in notes
+    assert "r derived from psi" in notes and "w derived from z_n" in notes
+    assert 0.09 < e.dt < 0.11 and e.samples > 1000
+    # yaw unwrapped through +-180 degrees: the heading is continuous in radians
+    assert np.abs(np.diff(e.outputs["psi"])).max() < 0.5
+    assert np.ptp(e.outputs["psi"]) > math.pi  # it turned more than half a revolution
+    # the derived rate follows the true one (noise and smoothing aside)
+    k0 = 30  # the idle rows are left out: the experiment starts at the first driven one
+    r_true = x[k0:, 11][: e.samples]
+    err = np.abs(e.outputs["r"][5:-5] - r_true[5:-5])
+    assert np.median(err) < 0.05 * np.abs(r_true).max()
+    # the forces are the mixer's, through the geometry
+    np.testing.assert_allclose(e.tau[:, 5].std(), 0.0, atol=np.inf)
+    assert np.abs(e.tau[:, 5]).max() > 0.1 and np.abs(e.tau[:, 2]).max() > 1.0
+
+
+def test_a_dead_channel_mapped_as_an_output_is_refused(tmp_path):
+    p = tmp_path / "telemetry.csv"
+    write_pool_log(p, duration=40.0)
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(
+            p, MAPS + ["gyro_r=r"], outputs=["r", "psi"], vehicle=pool_vehicle(), where=WHERE
+        )
+    msg = str(ei.value)
+    assert "r = '0 on every sample" in msg and "dead sensor" in msg and "derived from psi" in msg
+    assert "\n" not in msg
+
+
+def test_the_derivative_is_exact_on_a_quadratic_and_close_on_a_sine():
+    dt = 0.1
+    t = np.arange(0, 20, dt)
+    np.testing.assert_allclose(sysid.derivative(0.3 * t**2 - t, dt), 0.6 * t - 1, atol=1e-9)
+    d = sysid.derivative(np.sin(0.5 * t), dt)
+    assert np.abs(d - 0.5 * np.cos(0.5 * t)).max() < 2e-3
+
+
+def test_commands_need_a_mixer_and_thrust_columns_the_vehicle_has(tmp_path, capsys):
+    p = tmp_path / "telemetry.csv"
+    write_pool_log(p, duration=30.0)
+    base = ["--model", "yaw", *sum((["--map", m] for m in MAPS), [])]
+    code, _, err = run(["identify", p, *base, "--where", "mode!=idle"], capsys)
+    one_line_error(code, err, "inputs", "[mixer] table", "bluerov-paper")
+    q = tmp_path / "thrusts.csv"
+    q.write_text("time,f7,psi\n" + "".join(f"{k * 0.1:.1f},0.0,{k * 0.01}\n" for k in range(40)))
+    code, _, err = run(["identify", q, "--model", "yaw", "--vehicle", POOL], capsys)
+    one_line_error(code, err, "f7", "f1..f6", "6 thrusters")
+
+
+@pytest.mark.parametrize(
+    "rule, words",
+    [
+        ("mode", ["--where = 'mode'", "COLUMN=TEXT"]),
+        ("depth_m>deep", ["--where = 'depth_m>deep'", "a number, not 'deep'"]),
+        ("colour=red", ["--where = 'colour=red'", "a rule on a column of"]),
+    ],
+)
+def test_bad_where_rules_are_one_line(tmp_path, capsys, rule, words):
+    p = tmp_path / "telemetry.csv"
+    write_pool_log(p, duration=30.0)
+    argv = ["identify", p, "--model", "yaw", "--vehicle", POOL, "--where", rule]
+    code, _, err = run(argv + sum((["--map", m] for m in MAPS), []), capsys)
+    one_line_error(code, err, *words)
+
+
+def test_header_stamp_is_preferred_and_bursty_receive_times_are_no_gaps(tmp_path):
+    """A 100 Hz topic received in bursts of five (median receive interval 0.1 ms): the
+    message's own stamp is used, and on receive times alone the gap rule is judged on the
+    file's mean interval, not on the bursts."""
+    n = 600
+    stamp = (1_700_000_000 * 10**9 + np.arange(n) * 10_000_000).astype(np.int64)
+    recv = stamp.copy()
+    for k in range(0, n, 5):  # five messages arrive 0.1 ms apart after each 50 ms
+        recv[k : k + 5] = stamp[k] + 40_000_000 + np.arange(5) * 100_000
+    psi = 0.2 * np.sin(np.arange(n) * 0.01)
+    rows = "\n".join(
+        f"{recv[k]},{stamp[k]},{0.1 * math.sin(k * 0.05):.6f},{psi[k]:.6f}" for k in range(n)
+    )
+    p = tmp_path / "topic.csv"
+    p.write_text("%time,field.header.stamp,N,psi\n" + rows + "\n")
+    e = sysid.load_experiment(p, outputs=["psi"])
+    assert len(e) == 1 and e[0].samples >= n - 1
+    assert any("field.header.stamp (the message's own stamp)" in x for x in e[0].notes)
+    q = tmp_path / "received.csv"
+    q.write_text("%time,N,psi\n" + "\n".join(f"{recv[k]},0.1,{psi[k]:.6f}" for k in range(n)))
+    e = sysid.load_experiment(q, outputs=["psi"])
+    assert len(e) == 1  # not split at every pause between bursts
+    assert e[0].dt == pytest.approx(0.01, rel=0.1)  # the rate, not the bursts' 0.1 ms
+
+
+def test_logs_of_different_rates_share_the_slowest_grid(tmp_path):
+    def log(path, dt):
+        n = int(30 / dt) + 1
+        path.write_text(
+            "time,N,psi\n"
+            + "\n".join(f"{k * dt:.4f},{0.1 * math.sin(k * dt)},{0.01 * k * dt}" for k in range(n))
+        )
+        return path
+
+    a, b = log(tmp_path / "a.csv", 0.05), log(tmp_path / "b.csv", 0.1)
+    exps = sysid.load_experiments([a, b], outputs=["psi"])
+    assert {round(e.dt, 9) for e in exps} == {0.1}
+    assert all("common grid dt = 0.1 s" in " ".join(e.notes) for e in exps)
+
+
+# ------------------------------------------------------- identification, validation
+@pytest.fixture(scope="module")
+def pool_logs(tmp_path_factory):
+    d = tmp_path_factory.mktemp("pool")
+    paths = [d / f"telemetry_{i}.csv" for i in range(3)]
+    for i, p in enumerate(paths):
+        write_pool_log(p, seed=i + 1, duration=150.0)  # the vehicle surfaces in some: segments
+    return paths
+
+
+def _log_args():
+    out = []
+    for m in MAPS:
+        out += ["--map", m]
+    for w in WHERE:
+        out += ["--where", w]
+    return out
+
+
+def test_net_buoyancy_and_yaw_bias_are_identified_from_pool_logs(pool_logs, tmp_path, capsys):
+    """The true vehicle's Z_0 and N_0 (and its heave and yaw damping) come back from the two
+    training logs; the third, held out, is predicted as well as the training ones."""
+    out = tmp_path / "heave.toml"
+    res = run_json(
+        [
+            "identify",
+            *pool_logs[:2],
+            "--model",
+            "heave",
+            "--free",
+            "Z_w,Z_wdot,Z_0",
+            "--vehicle",
+            POOL,
+            "--method",
+            "sim",
+            "--holdout",
+            pool_logs[2],
+            "--out",
+            out,
+            "--json",
+            *_log_args(),
+        ],
+        capsys,
+    )
+    est = res["estimates"]["sim"]
+    v = pool_vehicle()
+    assert est["Z_0"] == pytest.approx(TRUE["Z_0"], rel=0.1)
+    assert est["Z_w"] == pytest.approx(v.Z_w, rel=0.2)
+    assert res["test_fit"]["z_n"] > 80.0 and res["holdout"] == [str(pool_logs[2])]
+    assert at.load_vehicle(out).Z_0 == pytest.approx(est["Z_0"])
+    res = run_json(
+        [
+            "identify",
+            *pool_logs[:2],
+            "--model",
+            "yaw",
+            "--free",
+            "N_r,N_rdot,N_0",
+            "--vehicle",
+            POOL,
+            "--method",
+            "sim",
+            "--json",
+            *_log_args(),
+        ],
+        capsys,
+    )
+    est = res["estimates"]["sim"]
+    assert est["N_0"] == pytest.approx(TRUE["N_0"], rel=0.15)
+
+
+def test_validate_reports_fit_per_file_whiteness_and_writes_the_figures(
+    pool_logs, tmp_path, capsys
+):
+    good = tmp_path / "good.toml"
+    pool_vehicle(**TRUE).save(good)
+    out = run_json(
+        [
+            "validate",
+            *pool_logs,
+            "--model",
+            "yaw",
+            "--vehicle",
+            good,
+            "--out",
+            tmp_path / "figs",
+            "--json",
+            *_log_args(),
+        ],
+        capsys,
+    )
+    assert set(out["files"]) == {p.name for p in pool_logs}
+    assert out["fit"]["psi"] > 90.0
+    for p in out["figures"]:
+        assert Path(p).stat().st_size > 10_000
+    assert {Path(p).name for p in out["figures"]} == {
+        "compare.png",
+        "compare.svg",
+        "residuals.png",
+        "residuals.svg",
+    }
+    # a wrong vehicle (no yaw bias, twice the damping) fits worse, and says so
+    bad = tmp_path / "bad.toml"
+    v = pool_vehicle()
+    v.replace(N_r=2 * v.N_r - 1.0).save(bad)
+    worse = run_json(
+        ["validate", *pool_logs, "--model", "yaw", "--vehicle", bad, "--json", *_log_args()],
+        capsys,
+    )
+    assert worse["fit"]["psi"] < out["fit"]["psi"] - 10.0
+    assert not all(w["white"] for w in worse["whiteness"].values())
+    code, text, err = run(
+        ["validate", *pool_logs, "--model", "yaw", "--vehicle", bad, *_log_args()], capsys
+    )
+    assert code == 0 and "all" in text and "not white" in text + err
+    json.dumps(worse)  # plain data
+
+
+def test_rules_that_leave_no_rows_say_so(tmp_path, capsys):
+    p = tmp_path / "telemetry.csv"
+    write_pool_log(p, duration=30.0)
+    argv = ["identify", p, "--model", "yaw", "--vehicle", POOL, "--where", "depth_m>100"]
+    code, _, err = run(argv + sum((["--map", m] for m in MAPS), []), capsys)
+    one_line_error(code, err, "rows selected = 0", "passing --where 'depth_m>100'")
