@@ -397,3 +397,105 @@ def test_rules_that_leave_no_rows_say_so(tmp_path, capsys):
     argv = ["identify", p, "--model", "yaw", "--vehicle", POOL, "--where", "depth_m>100"]
     code, _, err = run(argv + sum((["--map", m] for m in MAPS), []), capsys)
     one_line_error(code, err, "rows selected = 0", "passing --where 'depth_m>100'")
+
+
+def test_identify_out_writes_a_named_vehicle_with_its_provenance(pool_logs, tmp_path, capsys):
+    out = tmp_path / "mine.toml"
+    code, text, err = run(
+        [
+            "identify",
+            pool_logs[0],
+            "--model",
+            "yaw",
+            "--free",
+            "N_r,N_rdot,N_0",
+            "--vehicle",
+            POOL,
+            "--method",
+            "sim",
+            "--holdout",
+            pool_logs[1],
+            "--out",
+            out,
+            "--name",
+            "my-rov",
+            *_log_args(),
+        ],
+        capsys,
+    )
+    assert code == 0, err
+    assert "not estimated, taken from" in text and "I_z = 0.16" in text
+    assert "fit % on the held-out logs" in text
+    v = at.load_vehicle(out)  # valid TOML, a valid vehicle
+    prov = v.provenance
+    assert v.name == "my-rov" and v.mixer is not None and v.n_thrusters == 6
+    assert prov["free"] == ["N_r", "N_rdot", "N_0"] and "I_z" in prov["inherited"]
+    assert prov["based_on"] == str(POOL) and prov["holdout_logs"] == [str(pool_logs[1])]
+    lo, hi = prov["intervals_95"]["N_0"]
+    assert lo < v.N_0 < hi and set(prov["test_fit_percent"]) == {"r", "psi"}
+
+
+# ------------------------------------------------------------ intervals, coloured noise
+def _coloured(e, rho, sig, rng):
+    """``e`` with AR(1) noise of correlation ``rho`` per sample on every output."""
+    outs = {}
+    for o, y in e.outputs.items():
+        w = rng.normal(0.0, sig * np.std(y) * np.sqrt(1 - rho**2), len(y))
+        n = np.zeros(len(y))
+        for k in range(1, len(y)):
+            n[k] = rho * n[k - 1] + w[k]
+        outs[o] = y + n
+    return outs
+
+
+def _halves(e, outs):
+    from auvtune.sysid.logs import Experiment
+
+    h = len(e.t) // 2
+    return [
+        Experiment(
+            t=e.t[s] - e.t[s][0],
+            tau=e.tau[s],
+            outputs={o: y[s] for o, y in outs.items()},
+            source=name,
+        )
+        for s, name in ((slice(0, h), "first half"), (slice(h, None), "second half"))
+    ]
+
+
+def test_coloured_intervals_are_the_white_ones_on_white_noise_and_wider_on_coloured():
+    """Newey-West on white residuals gives back the white-noise errors (within sampling); on
+    AR(1) residuals (rho = 0.95, a correlation time of 20 samples) it widens them several
+    times, as the correlation says it must."""
+    e = sysid.experiment("yaw", duration=300.0, rate=10.0, noise=0.0, seed=4)
+    rng = np.random.default_rng(7)
+    ratios = {}
+    for rho in (0.0, 0.95):
+        est = sysid.SimulationErrorEstimator(model="yaw").fit(
+            _halves(e, _coloured(e, rho, 0.05, rng))[0]
+        )
+        ratios[rho] = {p: est.coloured_std_errors_[p] / est.std_errors_[p] for p in est.free_}
+        assert est.hac_lags_ >= 1
+    assert all(0.6 < x < 1.6 for x in ratios[0.0].values()), ratios
+    assert all(x > 1.5 for x in ratios[0.95].values()) and max(ratios[0.95].values()) > 3.0
+
+
+def test_two_halves_check_white_intervals_fail_on_coloured_noise():
+    """Fit each half of a coloured-noise experiment; is each estimate inside the other half's
+    95 % interval? With white-noise intervals that fails in most of 8 experiments (the test
+    can fail); the coloured-residual intervals pass more often. (Even exact intervals pass
+    about 70 % of such checks: the two estimates each carry their own error.)"""
+    white = coloured = 0
+    checks = 0
+    for seed in range(8):
+        e = sysid.experiment("yaw", duration=400.0, rate=10.0, noise=0.0, seed=seed)
+        outs = _coloured(e, 0.95, 0.05, np.random.default_rng(100 + seed))
+        a, b = (sysid.SimulationErrorEstimator(model="yaw").fit(x) for x in _halves(e, outs))
+        for p in a.free_:
+            ea, eb = a.estimates_[p], b.estimates_[p]
+            inside = lambda ci, x: ci[0] <= x <= ci[1]  # noqa: E731
+            white += inside(a.conf_int_[p], eb) and inside(b.conf_int_[p], ea)
+            coloured += inside(a.coloured_conf_int_[p], eb) and inside(b.coloured_conf_int_[p], ea)
+            checks += 1
+    assert white <= checks // 2 + 2, (white, checks)
+    assert coloured > white, (coloured, white, checks)

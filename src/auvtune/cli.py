@@ -1818,6 +1818,12 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
 )
 @_log_options
 @click.option(
+    "--name",
+    "name",
+    default=None,
+    help="Name of the vehicle --out writes (default: the base vehicle's name + -identified).",
+)
+@click.option(
     "--holdout",
     "holdout",
     multiple=True,
@@ -1841,6 +1847,7 @@ def identify_cmd(
     derive_window,
     dt,
     max_gap,
+    name,
     holdout,
     as_json,
 ):
@@ -1866,12 +1873,11 @@ def identify_cmd(
     written = None
     test = None
     if held:
-        fitted = sysid.identified_vehicle(res, logs=logs)
-        test = sysid.compare(held, m.name, fitted)
+        test = sysid.compare(held, m.name, sysid.identified_vehicle(res, logs=logs))
         res["test_fit"] = test["fit"]
         res["holdout"] = list(holdout)
     if out_file:
-        sysid.identified_vehicle(res, logs=logs).save(out_file)
+        sysid.identified_vehicle(res, logs=logs, name=name).save(out_file)
         written = out_file
     if as_json:
         emit_json(
@@ -1884,6 +1890,12 @@ def identify_cmd(
         )
         return
     _print_identification(res, m, len(exps))
+    kept = [p for p in m.parameters if p not in res["free"]]
+    _say(
+        f"not estimated, taken from {escape(v.source)}: "
+        + ", ".join(f"{p} = {getattr(v, p):g}" for p in kept + ["m"])
+        + " (and every parameter of the other axes)"
+    )
     if test is not None:
         train = res["fit"][sysid.estimators.final_method(res)] if "fit" in res else {}
         _say(
@@ -2043,18 +2055,26 @@ def _print_identification(res: dict, m, n_experiments: int) -> None:
     d = Table(title="Estimates (95 % intervals from the Jacobian)")
     d.add_column("parameter")
     d.add_column("initial", justify="right")
+    coloured = res.get("coloured_conf_int", {})
     for meth in res["methods"]:
-        d.add_column(f"{meth} estimate +- std error [95 %]", justify="right")
+        d.add_column(f"{meth} estimate +- std error [95 %] (white noise)", justify="right")
+        if meth in coloured:
+            d.add_column(f"{meth} [95 %] coloured residuals", justify="right")
     for p in res["free"]:
         cells = [p, f"{res['initial'][p]:.5g}"]
         for meth in res["methods"]:
             est, se = res["estimates"][meth][p], res["std_errors"][meth][p]
             lo, hi = res["conf_int"][meth][p]
+            ok = se == se and se != float("inf")
             cells.append(
                 f"{est:.5g} +- {se:.2g} [{lo:.4g}, {hi:.4g}]"
-                if se == se and se != float("inf")
+                if ok
                 else f"{est:.5g} (not identifiable)"
             )
+            if meth in coloured:
+                clo, chi = coloured[meth][p]
+                cse = res["coloured_std_errors"][meth][p]
+                cells.append(f"+- {cse:.2g} [{clo:.4g}, {chi:.4g}]" if ok else "-")
         d.add_row(*map(escape, cells))
     first = res["methods"][0]
     for name in res["combinations"][first]:

@@ -218,7 +218,7 @@ def plot_residual_correlation(result: dict, path: str | Path, lags: int = 25) ->
         ax.set_ylabel(f"autocorrelation of the {o} residual")
         ax.set_ylim(-1.05, 1.05)
         ax.grid(alpha=0.3)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="lower left", fontsize=8)
     fig.suptitle(f"residual whiteness, model {result['model']}")
     return _save_both(fig, path)
 

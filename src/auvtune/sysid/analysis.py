@@ -231,3 +231,60 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
         combos,
         null,
     )
+
+
+def coloured_covariance(J, r, scale, offsets, ny: int, rank_tol: float = 1e-9):
+    """Covariance of the estimates when the residuals are coloured (Newey-West).
+
+    The white-noise covariance ``s^2 (J^T J)^-1`` assumes independent residuals; the
+    residuals of an output-error fit to real data are strongly autocorrelated, and then it
+    is too small by the factor the correlation time gives. The sandwich
+    ``(J^T J)^-1 S (J^T J)^-1`` with ``S`` the Bartlett-weighted sum of the score products
+    ``g_t g_(t-l)^T`` (``g_t = J_t^T r_t`` over the outputs of sample t, within each
+    experiment) up to ``L`` lags is consistent whatever the residuals' correlation, for
+    ``L`` longer than it. ``L`` is twice the first lag at which the residuals'
+    autocorrelation (pooled over experiments and outputs) falls below ``2 / sqrt(N)``, at
+    most a quarter of the longest experiment (a shorter one sums the lags it has).
+
+    ``offsets``: the residual vector's experiment boundaries (sample-major, ``ny`` outputs
+    per sample). Returns the covariance (in the units of ``z``) and ``L``.
+    """
+    J = np.asarray(J, float)
+    r = np.asarray(r, float)
+    Js = J * scale[None, :]
+    U, s, Vt = np.linalg.svd(Js, full_matrices=False)
+    smax = s[0] if s.size and s[0] > 0 else 1.0
+    k = int(np.sum(s > rank_tol * smax))
+    V = Vt.T[:, :k]
+    A = (V / s[:k] ** 2) @ V.T
+    blocks = [(int(offsets[e]), int(offsets[e + 1])) for e in range(len(offsets) - 1)]
+    T_max = max((b - a) // ny for a, b in blocks)
+    resid = [r[a:b].reshape(-1, ny) for a, b in blocks]
+    L = _bandwidth(resid, max(1, T_max // 4))
+    S = np.zeros((Js.shape[1], Js.shape[1]))
+    for a, b in blocks:
+        T = (b - a) // ny
+        G = (Js[a:b] * r[a:b, None]).reshape(T, ny, -1).sum(axis=1)
+        S += G.T @ G
+        for lag in range(1, min(L, T - 1) + 1):
+            M = G[lag:].T @ G[:-lag]
+            S += (1.0 - lag / (L + 1.0)) * (M + M.T)
+    return (A @ S @ A) * np.outer(scale, scale), L
+
+
+def _bandwidth(resid: list, cap: int) -> int:
+    """Twice the first lag at which the pooled residual autocorrelation is below 2 / sqrt(N)."""
+    n = sum(x.shape[0] for x in resid)
+    band = 2.0 / np.sqrt(n)
+    den = sum(float(np.sum((x - x.mean(0)) ** 2)) for x in resid)
+    if den <= 0:
+        return 1
+    for lag in range(1, cap + 1):
+        num = sum(
+            float(np.sum((x[lag:] - x.mean(0)) * (x[:-lag] - x.mean(0))))
+            for x in resid
+            if x.shape[0] > lag
+        )
+        if num / den < band:
+            return min(cap, 4 * lag)
+    return cap

@@ -56,7 +56,7 @@ from ..validation import (
 )
 from ..vehicle import Vehicle, default_vehicle
 from ._threads import engine_threads, one_blas_thread
-from .analysis import _analyse, fit_by_output, interval
+from .analysis import _analyse, coloured_covariance, fit_by_output, interval
 from .experiments import NOISE, REALISTIC_NOISE, noise_levels
 from .logs import FORCES, Experiment, log_error
 from .models import _VEHICLE_FIELDS, GreyBoxModel, _model_vehicle, _namespace, get_model
@@ -745,6 +745,17 @@ class _GreyBoxEstimator:
         self.conf_int_ = {
             k: interval(v, s, tq) for (k, v), s in zip(self.estimates_.items(), se[:P])
         }
+        # the same estimates' intervals for coloured residuals (the sim residual's layout)
+        self.coloured_std_errors_, self.coloured_conf_int_, self.hac_lags_ = {}, {}, 0
+        if hasattr(fun, "off"):
+            Ch, lags = coloured_covariance(J, r, scale, fun.off, prob.ny)
+            seh = np.sqrt(np.maximum(np.diag(Ch), 0.0))[:P]
+            seh = np.where(np.isfinite(se[:P]), seh, np.inf)
+            self.coloured_std_errors_ = dict(zip(self._free, map(float, seh)))
+            self.coloured_conf_int_ = {
+                k: interval(v, s, tq) for (k, v), s in zip(self.estimates_.items(), seh)
+            }
+            self.hac_lags_ = int(lags)
         self.cov_ = C[:P, :P]
         self.combinations_ = combos
         self.identifiability_ = info
@@ -1076,6 +1087,16 @@ def identify(
         "estimates": {k: e.estimates_ for k, e in fitted.items()},
         "std_errors": {k: e.std_errors_ for k, e in fitted.items()},
         "conf_int": {k: {p: list(ci) for p, ci in e.conf_int_.items()} for k, e in fitted.items()},
+        # intervals for coloured residuals (Newey-West; simulation error only)
+        "coloured_std_errors": {
+            k: e.coloured_std_errors_ for k, e in fitted.items() if e.coloured_std_errors_
+        },
+        "coloured_conf_int": {
+            k: {p: [float(x) for x in ci] for p, ci in e.coloured_conf_int_.items()}
+            for k, e in fitted.items()
+            if e.coloured_conf_int_
+        },
+        "coloured_lags": {k: e.hac_lags_ for k, e in fitted.items() if e.coloured_conf_int_},
         "identifiable": {k: e.identifiable_ for k, e in fitted.items()},
         "fit": {"initial": first.initial_fit_, **{k: e.fit_ for k, e in fitted.items()}},
         "fit_per_experiment": {k: e.fit_per_experiment_ for k, e in fitted.items()},
@@ -1096,8 +1117,16 @@ def identify(
     return out
 
 
-def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehicle:
-    """The vehicle with a method's estimates and a provenance record (logs, method, fit)."""
+def identified_vehicle(
+    result: dict, method: str | None = None, logs=(), name: str | None = None
+) -> Vehicle:
+    """The vehicle with a method's estimates and a provenance record.
+
+    The record names the logs, the method, the parameters estimated and the ones
+    inherited (and from which file), the fit (and the held-out fit, where the result
+    has one), the intervals and the date. ``name``: the new vehicle's name (default: the
+    base vehicle's with ``-identified``).
+    """
     meth = check("method", method, [None, Options(*result["methods"])]) or final_method(result)
     est = result["estimators"][meth]
     horizon = result.get("prediction_fit", {}).get("horizon", 1)
@@ -1120,12 +1149,26 @@ def identified_vehicle(result: dict, method: str | None = None, logs=()) -> Vehi
         "fit_percent": {k: round(v, 3) for k, v in result["fit"][meth].items()},
         "initial_fit_percent": {k: round(v, 3) for k, v in result["fit"]["initial"].items()},
         "std_errors": result["std_errors"][meth],
+        "intervals_95": {k: [float(x) for x in v] for k, v in result["conf_int"][meth].items()},
+        "intervals_95_coloured": result.get("coloured_conf_int", {}).get(meth, {}),
         "based_on": est.vehicle_.source,
+        "inherited": [p for p in est.vehicle_.parameters() if p not in result["free"]],
     }
+    if "test_fit" in result:
+        prov["holdout_logs"] = result.get("holdout", [])
+        prov["test_fit_percent"] = {k: round(v, 3) for k, v in result["test_fit"].items()}
     unident = [k for k, ok in result["identifiable"][meth].items() if not ok]
     if unident:
         prov["not_identifiable"] = unident
-    return dataclasses.replace(est.vehicle_, provenance=prov)
+    new_name = name or f"{est.vehicle_.name}-identified"
+    check("name", new_name, String(nonempty=True))
+    return dataclasses.replace(
+        est.vehicle_,
+        provenance=prov,
+        name=new_name,
+        description=f"{result['model']} identified from {len(prov['logs'])} log(s) by "
+        f"auvtune identify ({meth}), on {est.vehicle_.name}",
+    )
 
 
 def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
