@@ -499,3 +499,18 @@ def test_two_halves_check_white_intervals_fail_on_coloured_noise():
             checks += 1
     assert white <= checks // 2 + 2, (white, checks)
     assert coloured > white, (coloured, white, checks)
+
+
+def test_a_model_that_diverges_at_the_estimate_is_said_to_diverge():
+    """With the paper's negative yaw inertia, N_r bounded below -2 makes the yaw axis unstable:
+    the fit cannot leave it, and the first warning says the simulation diverges (before the
+    "not identifiable" its flat residual would otherwise be blamed on)."""
+    e = sysid.experiment("yaw", duration=60.0, rate=10.0, noise=0.01, seed=1)
+    est = sysid.SimulationErrorEstimator(
+        model="yaw",
+        initial={"N_r": -3.0, "N_rdot": 0.5},
+        bounds={"N_r": (-5.0, -2.0), "N_rdot": (0.4, 0.6)},
+    ).fit(e)
+    assert est.warnings_[0].startswith("the model simulated with these estimates diverges")
+    good = sysid.SimulationErrorEstimator(model="yaw").fit(e)
+    assert not any("diverges" in w for w in good.warnings_)

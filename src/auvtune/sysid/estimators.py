@@ -777,6 +777,21 @@ class _GreyBoxEstimator:
             self.warnings_.append(f"the estimates do not make a valid vehicle: {exc}")
         if not res.success:
             self.warnings_.append(f"least_squares stopped without converging: {res.message}")
+        if hasattr(fun, "off"):
+            gone = [
+                prob.sources[e]
+                for e in range(prob.E)
+                if np.all(r[fun.off[e] : fun.off[e + 1]] == _PENALTY)
+            ]
+            if gone:
+                # a diverged simulation leaves a constant residual: the Jacobian is zero there
+                # and every parameter would be called "not identifiable", which is not the cause
+                self.warnings_.insert(
+                    0,
+                    f"the model simulated with these estimates diverges on {len(gone)} of "
+                    f"{prob.E} experiment(s) ({gone[0]}): they are not a fit; start from other "
+                    "values (--initial) or bound the parameters (--bound)",
+                )
         for name in self._model.inputs:
             if not any(np.any(tau[:, FORCES.index(name)]) for tau in prob.tau):
                 self.warnings_.insert(
