@@ -514,3 +514,13 @@ def test_a_model_that_diverges_at_the_estimate_is_said_to_diverge():
     assert est.warnings_[0].startswith("the model simulated with these estimates diverges")
     good = sysid.SimulationErrorEstimator(model="yaw").fit(e)
     assert not any("diverges" in w for w in good.warnings_)
+
+
+def test_the_mass_is_set_by_initial_and_said_to_be(pool_logs, tmp_path, capsys):
+    out = tmp_path / "m.toml"
+    argv = ["identify", pool_logs[0], "--model", "yaw", "--vehicle", POOL, "--method", "sim"]
+    code, text, err = run([*argv, "--initial", "m=12.5", "--out", out, *_log_args()], capsys)
+    assert code == 0, err
+    assert "set by --initial: m = 12.5" in text and at.load_vehicle(out).m == 12.5
+    code, _, err = run([*argv, "--initial", "m=-1", *_log_args()], capsys)
+    one_line_error(code, err, "initial.m = -1.0", "> 0 (kg)", preflight=False)

@@ -1890,11 +1890,17 @@ def identify_cmd(
         )
         return
     _print_identification(res, m, len(exps))
-    kept = [p for p in m.parameters if p not in res["free"]]
+    kept = [p for p in (*m.parameters, "m") if p not in res["free"]]
+    given = {p: initial[p] for p in kept if p in (initial or {})}
     _say(
         f"not estimated, taken from {escape(v.source)}: "
-        + ", ".join(f"{p} = {getattr(v, p):g}" for p in kept + ["m"])
+        + ", ".join(f"{p} = {getattr(v, p):g}" for p in kept if p not in given)
         + " (and every parameter of the other axes)"
+        + (
+            "; set by --initial: " + ", ".join(f"{p} = {x:g}" for p, x in given.items())
+            if given
+            else ""
+        )
     )
     if test is not None:
         train = res["fit"][sysid.estimators.final_method(res)] if "fit" in res else {}

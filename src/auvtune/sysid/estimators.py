@@ -627,8 +627,13 @@ class _GreyBoxEstimator:
         free = list(model.free if self.free is None else opts["free"])
         check("free", free, ListOf(Options(*params, desc=own), nonempty=True, unique=True))
         init = {p: getattr(vehicle, p) for p in params}
+        # the mass is never estimated (it enters only with the added masses) but may be set
         init.update(
-            check_fields(self.initial or {}, dict.fromkeys(params, Real()), prefix="initial.")
+            check_fields(
+                self.initial or {},
+                {**dict.fromkeys(params, Real()), "m": Real(lo=0.0, closed="neither", unit="kg")},
+                prefix="initial.",
+            )
         )
         lb = np.full(len(free), -np.inf)
         ub = np.full(len(free), np.inf)
