@@ -305,3 +305,31 @@ def test_experiment_settings_name_the_option(option, value, capsys, tmp_path, mo
         monkeypatch,
     )
     assert line.startswith(f"error: {option} = ") and "expected" in line, line
+
+
+def test_a_table_wider_than_the_terminal_is_printed_whole_one_block_per_row(tmp_path, capsys):
+    """At 60 columns the ranking keeps every column and every digit (a block per row)."""
+    import os
+
+    from cli_helpers import run
+
+    db = tmp_path / "t.db"
+    code, _, err = run(["tune", "heading", "--accuracy", "2", "--db", db], capsys)
+    assert code == 0, err
+    old = os.environ.get("COLUMNS")
+    os.environ["COLUMNS"] = "60"
+    try:
+        from auvtune import cli
+
+        cli.console.width = 60
+        code, out, err = run(["results", "--db", db, "--top", "2"], capsys)
+    finally:
+        cli.console.width = int(old) if old else 80
+        if old is None:
+            os.environ.pop("COLUMNS")
+        else:
+            os.environ["COLUMNS"] = old
+    assert code == 0, err
+    for field in ("rank: 1", "error: ", "sae: ", "iae: ", "R_t %: ", "peak |f| N: "):
+        assert field in out, field
+    assert "[h_h1, h_h2, h_h3]: [-0, " in out  # names fixed by position, no stray "="

@@ -60,7 +60,7 @@ def test_robust_run_then_results_pareto_prints_the_front(capsys, tmp_path):
     code, out, err = run(["results", "--db", db, "--pareto"], capsys)
     assert code == 0, err
     pareto = out[out.index("Pareto front") :]
-    assert "[h_h1, h_h2, h_h3] =" in pareto  # Table 2's names head the column, one row per member
+    assert "[h_h1, h_h2, h_h3]" in pareto  # Table 2's names head the column, one row per member
     rows = [ln.split("│")[1].strip() for ln in pareto.splitlines() if ln.startswith("│ [")]
     assert sorted(rows) == sorted(
         st.pareto()[i].label(st.negative).partition(" = ")[2] for i in range(len(want))

@@ -35,6 +35,7 @@ import numpy as np
 from click.core import ParameterSource
 from rich.console import Console
 from rich.markup import escape
+from rich.measure import Measurement
 from rich.progress import (
     BarColumn,
     MofNCompleteColumn,
@@ -73,6 +74,23 @@ from .vehicle import PACKAGED, default_vehicle, load_vehicle
 
 console = Console()
 err_console = Console(stderr=True)
+
+
+def _show(table: Table) -> None:
+    """Print a table whole: where the terminal is narrower than its narrowest layout, one
+    block per row, ``column: value`` per line, so that no column or cell is cut."""
+    wide = console.options.update_width(1_000_000)  # the table's own minimum, not clamped
+    if Measurement.get(console, wide, table).minimum <= console.width:
+        console.print(table)
+        return
+    if table.title:
+        console.print(table.title)
+    columns = [(c.header, list(c.cells)) for c in table.columns]
+    for i in range(table.row_count):
+        for header, cells in columns:
+            console.print(f"  {header}: {cells[i] if i < len(cells) else ''}")
+        console.print()
+
 
 # ------------------------------------------------------------------ option constraints
 #: Read as a number only: the library checks the value (and LIBRARY_FIELDS names the option).
@@ -717,7 +735,7 @@ def vehicle_show(file, as_json):
     t.add_column("parameters")
     for sec, fields in v.sections().items():
         t.add_row(sec, "  ".join(f"{f}={getattr(v, f):g}" for f in fields))
-    console.print(t)
+    _show(t)
     if v.geometry is not None:
         t = Table(title=f"Thrusters ({v.n_thrusters}): position r and direction d, body frame")
         for c in ("thruster", "r (m)", "d"):
@@ -728,7 +746,7 @@ def vehicle_show(file, as_json):
                 " ".join(f"{x:+.4g}" for x in th.position),
                 " ".join(f"{x:+.4g}" for x in th.direction),
             )
-        console.print(t)
+        _show(t)
     for k, text in v.assumptions.items():
         console.print(f"[yellow]assumption[/yellow] {escape(k)}: {escape(str(text))}")
     t = Table(title="Effective masses and inertias (eqs. 2-4 denominators)")
@@ -737,7 +755,7 @@ def vehicle_show(file, as_json):
     for k, val in v.effective.items():
         t.add_row(k, f"{val:.6g}")
     t.add_row("W = m g", f"{v.W:.6g}")
-    console.print(t)
+    _show(t)
     for s, d in lin.items():
         with np.printoptions(precision=4, suppress=True):
             console.print(f"[bold]{s}[/bold] linear model x_dot = A x + b u")
@@ -922,7 +940,7 @@ def simulate(
     )
     if v.thrusters is not None:
         t.add_row("time in saturation (s)", f"{summary['time_in_saturation']:.4g}")
-    console.print(t)
+    _show(t)
     for f in out.get("files", []):
         console.print(f"wrote {f}")
 
@@ -989,7 +1007,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
             report.fmt_params(paper["table2"][sub]["params"]),
             f"{paper['table2'][sub]['error']:.2f}",
         )
-    console.print(t)
+    _show(t)
     t = Table(title="Table 3: responsiveness R_t % on the combined vehicle, ours / paper")
     t.add_column("controller")
     for s in report.SIGNALS:
@@ -1004,7 +1022,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
                     for s in report.SIGNALS
                 ],
             )
-    console.print(t)
+    _show(t)
     for f in res["findings"]:
         mark = "[green]holds[/green]" if f["holds"] else "[red]does not hold[/red]"
         console.print(f"{f['claim']}: {mark} ({f['evidence']})")
@@ -1013,7 +1031,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
     t.add_column("s", justify="right")
     for k, val in res["timing"].items():
         t.add_row(k, f"{val:.2f}")
-    console.print(t)
+    _show(t)
     console.print(f"report: {Path(out_dir) / 'report.html'}")
 
 
@@ -1064,7 +1082,7 @@ def _param_cells(study, tr) -> tuple[str, str]:
             for n, v in tr.extras.items()
             if n in study.config.grid.search
         )
-    return f"{names} =", values
+    return names, values
 
 
 def _ranking_table(study, k: int, level: int | None = None) -> Table:
@@ -1115,7 +1133,7 @@ def _table(title: str, cols, rows, left: str) -> Table:
 
 def _print_study(study, k: int, level: int | None = None) -> None:
     c = study.counts()
-    console.print(_ranking_table(study, k, level))
+    _show(_ranking_table(study, k, level))
     _say(
         f"candidates {c['candidates']:,} of {c['expected']:,}"
         f"{'' if c['complete'] else ' (incomplete: run tune again to resume)'}; ok {c['ok']:,}, "
@@ -1193,7 +1211,7 @@ def _print_pareto(study, effort=None, level=None) -> None:
         rows,
         left=head,
     )
-    console.print(t)
+    _show(t)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -1983,7 +2001,7 @@ def validate_cmd(
         f"{sum(e['samples'] for e in res['experiments']):,}",
         *(f"{res['fit'][o]:.1f}" for o in res["outputs"]),
     )
-    console.print(t)
+    _show(t)
     for o, w in white.items():
         if not w["white"]:
             _say(
@@ -2057,7 +2075,7 @@ def _print_identification(res: dict, m, n_experiments: int) -> None:
         pct(row["pem"]),
         escape(row["final"] + f"  ({row['final_method']})"),
     )
-    console.print(t)
+    _show(t)
     d = Table(title="Estimates (95 % intervals from the Jacobian)")
     d.add_column("parameter")
     d.add_column("initial", justify="right")
@@ -2092,7 +2110,7 @@ def _print_identification(res: dict, m, n_experiments: int) -> None:
                 f"{c['estimate']:.5g} +- {c['std_error']:.2g}" if ok else "not identifiable"
             )
         d.add_row(*map(escape, cells))
-    console.print(d)
+    _show(d)
     f = Table(title="NRMSE fit % per output (MATLAB compare: 100 (1 - |y - yhat| / |y - mean y|))")
     f.add_column("output")
     cols = ["initial"] + res["methods"]
@@ -2269,7 +2287,7 @@ def scenarios_show(file, as_json):
             escape(r["disturbance"]),
             escape(r["disturbance_detail"]),
         )
-    console.print(t)
+    _show(t)
     if s.description:
         _say(escape(s.description))
 
