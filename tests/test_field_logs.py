@@ -524,3 +524,33 @@ def test_the_mass_is_set_by_initial_and_said_to_be(pool_logs, tmp_path, capsys):
     assert "set by --initial: m = 12.5" in text and at.load_vehicle(out).m == 12.5
     code, _, err = run([*argv, "--initial", "m=-1", *_log_args()], capsys)
     one_line_error(code, err, "initial.m = -1.0", "> 0 (kg)", preflight=False)
+
+
+def test_the_equation_error_start_recovers_a_fit_that_runs_away_from_the_vehicle():
+    """From N_r = -3 (an unstable yaw axis with the paper's negative inertia) the simulation
+    error diverges; started from the equation-error estimate (no simulation) it finds the
+    true N_r = 1.3, N_rdot = 0.5. The start itself is already within 15 %."""
+    e = sysid.experiment("yaw", duration=60.0, rate=10.0, noise=0.01, seed=1)
+    bad = {"N_r": -3.0, "N_rdot": 0.9}
+    ran = sysid.SimulationErrorEstimator(model="yaw", initial=bad).fit(e)
+    assert ran.warnings_ and "diverges" in ran.warnings_[0]
+    est = sysid.SimulationErrorEstimator(model="yaw", initial=bad, start="equation-error").fit(e)
+    assert est.start_["start"] == "equation-error"
+    assert est.start_["values"]["N_r"] == pytest.approx(1.3, rel=0.15)
+    assert est.estimates_["N_r"] == pytest.approx(1.3, rel=0.01)
+    assert est.estimates_["N_rdot"] == pytest.approx(0.5, rel=0.02)
+    # a model whose states are not all measured (heading: v) starts from the vehicle, and
+    # says why
+    h = sysid.experiment("heading", duration=30.0, rate=10.0, noise=0.0, seed=0)
+    assert "v" not in h.outputs
+    est = sysid.SimulationErrorEstimator(model="heading", start="equation-error").fit(h)
+    assert est.start_["start"] == "vehicle" and "v is not" in est.start_["note"]
+
+
+def test_identify_start_from_the_cli(pool_logs, capsys):
+    argv = ["identify", pool_logs[0], "--model", "yaw", "--vehicle", POOL, "--method", "sim"]
+    code, text, err = run([*argv, "--start", "equation-error", *_log_args()], capsys)
+    assert code == 0, err
+    assert "started from the equation-error estimate: N_r = " in text
+    code, _, err = run([*argv, "--start", "guess", *_log_args()], capsys)
+    assert code == 2 and "guess" in err and "Traceback" not in err

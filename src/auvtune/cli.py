@@ -1836,6 +1836,15 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
 )
 @_log_options
 @click.option(
+    "--start",
+    default="vehicle",
+    show_default=True,
+    type=click.Choice(["vehicle", "equation-error"]),
+    help="Where the simulation-error fit starts: the vehicle's values, or the equation-error "
+    "estimate (least squares of the rate equations at the logged states: no simulation, so "
+    "no runaway from a poor first guess).",
+)
+@click.option(
     "--name",
     "name",
     default=None,
@@ -1865,6 +1874,7 @@ def identify_cmd(
     derive_window,
     dt,
     max_gap,
+    start,
     name,
     holdout,
     as_json,
@@ -1887,6 +1897,7 @@ def identify_cmd(
         horizon=horizon,
         bounds=bounds,
         initial=initial,
+        start=start,
     )
     written = None
     test = None
@@ -1908,6 +1919,14 @@ def identify_cmd(
         )
         return
     _print_identification(res, m, len(exps))
+    began = res.get("start", {}).get("sim")
+    if began and start == "equation-error":
+        _say(
+            "started from the equation-error estimate: "
+            + ", ".join(f"{p} = {x:.5g}" for p, x in began["values"].items())
+            if began["start"] == "equation-error"
+            else escape(began.get("note", ""))
+        )
     kept = [p for p in (*m.parameters, "m") if p not in res["free"]]
     given = {p: initial[p] for p in kept if p in (initial or {})}
     _say(

@@ -596,6 +596,28 @@ def _with_offsets(plant: kn.Plant, dist, cur, nz, didx, rf):
     )
 
 
+def rates(vehicles, x, tau) -> np.ndarray:
+    """The model's rates at logged states: (V, K, 12) for ``vehicles`` (or their parameter rows),
+    states ``x`` (K, 12) and generalised forces ``tau`` (K, 6), eqs. (1)-(4) with the
+    vehicles' constant forces; T_loss and current 0."""
+    rows = (
+        np.ascontiguousarray(vehicles, np.float64)
+        if isinstance(vehicles, np.ndarray)
+        else vehicle_rows(vehicles)
+    )
+    acc = rows[:, _OFFSET_COLS] / rows[:, _MASS_COLS]
+    out = np.empty((rows.shape[0], len(x), 12))
+    kn.rates_kernel(
+        np.ascontiguousarray(x, np.float64),
+        np.ascontiguousarray(tau, np.float64),
+        rows,
+        np.arange(rows.shape[0], dtype=np.int64),
+        np.ascontiguousarray(acc[:, None, :]),
+        out,
+    )
+    return out
+
+
 def _noise_columns(nz, subsystem, rf):
     """A subsystem's columns of the 6-DOF sensor noise, in its state order (the kernel reads them
     contiguously: a quarter of the memory traffic of the full rows)."""

@@ -975,6 +975,28 @@ def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx, cur, rf):
     ] + dist[di, k, 5]
 
 
+@njit(**_OPTS)
+def rates_kernel(x, tau, veh, vidx, dist, out):
+    """The 6-DOF rates :func:`rhs_full` gives at logged states: ``out[c, k]`` for the states
+    ``x[k]`` and forces ``tau[k]`` with vehicle row ``vidx[c]`` and T_loss row ``dist[c, 0]``
+    (the vehicle's constant forces). The equation error of identification reads it: the
+    model's own right-hand side, not a second copy of it."""
+    iv = _inverses(veh)
+    xl = np.empty((1, 12))
+    tl = np.empty((1, 6))
+    dx = np.empty((1, 12))
+    cur = np.zeros((1, 1, 3))
+    for c in range(vidx.shape[0]):
+        for k in range(x.shape[0]):
+            for j in range(12):
+                xl[0, j] = x[k, j]
+            for j in range(6):
+                tl[0, j] = tau[k, j]
+            rhs_full(xl, 0, tl, veh, vidx[c], iv, dist, c, 0, dx, cur, 0)
+            for j in range(12):
+                out[c, k, j] = dx[0, j]
+
+
 @njit(inline="always", **_OPTS)
 def _interval_full(
     x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method, cur, rf

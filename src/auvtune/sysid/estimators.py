@@ -35,7 +35,7 @@ from scipy.optimize import least_squares
 
 from .. import kernels as kn
 from ..dynamics import FULL_STATE
-from ..engine import Settings, simulate_open_loop, vehicle_rows
+from ..engine import Settings, rates, simulate_open_loop, vehicle_rows
 from ..environment import Environment
 from ..errors import ValidationError
 from ..resources import max_memory, preflight, total_bytes
@@ -77,6 +77,9 @@ _CENTRAL_STEP = 1e-5
 EXPERIMENTS = [InstanceOf(Experiment), ListOf(InstanceOf(Experiment), nonempty=True)]
 #: The options of an estimator, checked when it is fitted (scikit-learn's convention);
 #: ``free``, ``initial`` and ``bounds`` are checked again against the model's parameters.
+#: Where the simulation-error fit starts: the vehicle's values (with ``initial``), or the
+#: equation-error estimate (:func:`equation_error`).
+STARTS = ("vehicle", "equation-error")
 ESTIMATOR_FIELDS = {
     "model": [InstanceOf(GreyBoxModel), String()],
     "vehicle": [None, InstanceOf(Vehicle)],
@@ -89,6 +92,7 @@ ESTIMATOR_FIELDS = {
     "reweight": Boolean(),
     "initial_state": Options(*INITIAL_STATES),
     "horizon": Integer(lo=1),
+    "start": Options(*STARTS),
 }
 #: The bounds of one free parameter: (lower, upper), either end may be infinite.
 _BOUND = Array((2,), finite=False, lo=-math.inf, hi=math.inf)
@@ -562,6 +566,72 @@ def _compare_sim(prob, theta, w, x0=None):
     return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
 
 
+#: Window (s) of the integrated equation error (:func:`equation_error`).
+EQUATION_WINDOW = 2.0
+
+
+def equation_error(prob: _Problem, theta0, lb, ub) -> tuple[np.ndarray | None, str]:
+    """The equation-error estimate: least squares of the model's rate equations at the
+    logged states, in integrated form.
+
+    For each rate state s of the model (u, v, w, p, q, r) and each window of
+    :data:`EQUATION_WINDOW` seconds (half overlapping), the change of the measured s over
+    the window against the integral (trapezoidal) of ``f_s(x(t), tau(t); theta)`` at the
+    measured states, each rate weighted by 1 / std of its changes; ``f`` is the engine's own
+    right-hand side (:func:`auvtune.engine.rates`). The integral form differentiates
+    nothing (a rate derived from an angle is already one derivative: a second one is mostly
+    noise, and least squares then prefers an infinite inertia). No simulation: it cannot
+    diverge, and it is the usual start of an output-error fit. It needs every state of the
+    model measured (or derived). Returns (theta or None, why not).
+    """
+    rate = [s for s in prob.model.states if s in ("u", "v", "w", "p", "q", "r")]
+    missing = [s for s in prob.model.states if s not in prob.outputs]
+    if missing or not rate:
+        return None, (
+            f"the equation error needs every state of model {prob.model.name} measured "
+            f"({', '.join(missing)} is not): the fit starts from the vehicle's values"
+        )
+    idx = [FULL_STATE.index(s) for s in rate]
+    L = max(2, int(round(EQUATION_WINDOW / prob.dt)))
+    data = []
+    for e in range(prob.E):
+        K1 = prob.K[e] + 1
+        x = prob.measured_states(e, 0, K1)
+        tau = np.zeros((K1, 6))
+        tau[:, prob.input_idx] = prob.tau[e][:, prob.input_idx]
+        starts = np.arange(0, max(K1 - L, 1), max(1, L // 2))
+        ends = np.minimum(starts + L, K1 - 1)
+        change = x[ends][:, idx] - x[starts][:, idx]
+        data.append((x, tau, starts, ends, change))
+    scale = np.maximum(np.concatenate([c for *_, c in data]).std(axis=0), 1e-12)
+
+    def residual(theta):
+        rows = prob.rows(np.asarray(theta)[None])
+        out = []
+        for x, tau, starts, ends, change in data:
+            with np.errstate(all="ignore"):
+                f = rates(rows, x, tau)[0][:, idx]
+                # trapezoidal integral of f from sample a to sample b, by cumulative sums
+                c = np.concatenate([np.zeros((1, f.shape[1])), np.cumsum(f, axis=0)])
+                integral = prob.dt * (c[ends + 1] - c[starts] - 0.5 * (f[starts] + f[ends]))
+            out.append(((change - integral) / scale).ravel())
+        r = np.concatenate(out)
+        return np.where(np.isfinite(r), r, 1e6)
+
+    x0 = np.clip(np.asarray(theta0, float), lb, ub)
+    sc = np.where(x0 != 0, np.abs(x0), 1.0)
+    try:
+        res = least_squares(residual, x0, bounds=(lb, ub), x_scale=sc, method="trf", max_nfev=200)
+    except ValueError as exc:  # a degenerate start (a bound hit exactly) or a NaN model
+        return None, f"the equation error did not run ({exc}): the fit starts from the vehicle's"
+    if not np.all(np.isfinite(res.x)):
+        return (
+            None,
+            "the equation error gave no finite estimate: the fit starts from the vehicle's",
+        )
+    return res.x, ""
+
+
 # ================================================================ estimators
 class _GreyBoxEstimator:
     """Common machinery of the two estimators (scikit-learn style: ``fit`` then the
@@ -915,6 +985,10 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         Known sensor noise; fixes the weights.
     initial_state : {"estimate", "measured", "zero"}
         Initial state of each experiment's simulation.
+    start : {"vehicle", "equation-error"}
+        Where the fit starts: the vehicle's (and ``initial``'s) values, or the
+        equation-error estimate (:func:`equation_error`; ``start_`` records it), which
+        needs no simulation and so cannot run away from a poor first guess.
     substeps : int
         RK4 steps per sample interval.
     max_nfev : int
@@ -950,12 +1024,15 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
 
     method = "sim"
 
-    def __init__(self, model="surge", *, initial_state: str = "estimate", **kw):
+    def __init__(
+        self, model="surge", *, initial_state: str = "estimate", start: str = "vehicle", **kw
+    ):
         super().__init__(model, **kw)
         self.initial_state = initial_state
+        self.start = start
 
     def get_params(self) -> dict:
-        return {**super().get_params(), "initial_state": self.initial_state}
+        return {**super().get_params(), "initial_state": self.initial_state, "start": self.start}
 
     def _fit(self, experiments):
         t0 = time.perf_counter()
@@ -966,6 +1043,17 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         nm = len(prob.meas_idx)
         names = list(self._free)
         z0 = self._theta0.copy()
+        self.start_ = {"start": "vehicle", "values": dict(zip(names, map(float, z0)))}
+        if self.start == "equation-error":
+            theta, note = equation_error(prob, self._theta0, self._lb, self._ub)
+            if theta is None:
+                self.start_["note"] = note
+            else:
+                z0 = theta
+                self.start_ = {
+                    "start": "equation-error",
+                    "values": dict(zip(names, map(float, theta))),
+                }
         if mode == "estimate" and nm:
             z0 = np.concatenate([z0] + [prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
             names += [f"x0[{e + 1}].{s}" for e in range(prob.E) for s in prob.meas_names]
@@ -1076,8 +1164,10 @@ def identify(
     vehicle: Vehicle | None = None,
     horizon: int = 1,
     noise_std=None,
+    start: str = "vehicle",
 ) -> dict:
-    """Fit a model with one or both estimators and return plain data.
+    """Fit a model with one or both estimators and return plain data (``start``: where the
+    simulation-error fit starts, :class:`SimulationErrorEstimator`).
 
     Returns
     -------
@@ -1092,8 +1182,10 @@ def identify(
     m = get_model(model)
     kw = dict(vehicle=vehicle, free=free, bounds=bounds, initial=initial, noise_std=noise_std)
     fitted = {}
+    check("start", start, Options(*STARTS))
     for meth in methods:
-        fitted[meth] = make_estimator(meth, m, horizon=horizon, **kw).fit(experiments)
+        extra = {"start": start} if meth == "sim" else {}
+        fitted[meth] = make_estimator(meth, m, horizon=horizon, **kw, **extra).fit(experiments)
     first = fitted[methods[0]]
     out = {
         "model": m.name,
@@ -1117,6 +1209,7 @@ def identify(
             if e.coloured_conf_int_
         },
         "coloured_lags": {k: e.hac_lags_ for k, e in fitted.items() if e.coloured_conf_int_},
+        "start": {k: e.start_ for k, e in fitted.items() if hasattr(e, "start_")},
         "identifiable": {k: e.identifiable_ for k, e in fitted.items()},
         "fit": {"initial": first.initial_fit_, **{k: e.fit_ for k, e in fitted.items()}},
         "fit_per_experiment": {k: e.fit_per_experiment_ for k, e in fitted.items()},
