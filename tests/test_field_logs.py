@@ -554,3 +554,22 @@ def test_identify_start_from_the_cli(pool_logs, capsys):
     assert "started from the equation-error estimate: N_r = " in text
     code, _, err = run([*argv, "--start", "guess", *_log_args()], capsys)
     assert code == 2 and "guess" in err and "Traceback" not in err
+
+
+def test_intervals_across_experiments_leave_each_out_and_cover_the_truth():
+    """Four synthetic yaw experiments: leaving each out and refitting gives the jackknife
+    spread; with white noise it is of the size of the white-noise error (a few times at most)
+    and its 95 % interval holds the true value. Fewer than three experiments are refused."""
+    exps = [
+        sysid.experiment("yaw", duration=60.0, rate=10.0, noise=0.02, seed=s) for s in range(4)
+    ]
+    res = sysid.identify(exps, "yaw", method="sim", across=True)
+    a = res["across"]["sim"]
+    assert a["experiments"] == 4 and len(a["estimates_left_out"]["N_r"]) == 4
+    for p, truth in (("N_r", 1.3), ("N_rdot", 0.5)):
+        lo, hi = a["conf_int"][p]
+        assert lo < truth < hi, (p, lo, hi)
+        ratio = a["std_errors"][p] / res["std_errors"]["sim"][p]
+        assert 0.2 < ratio < 10.0, (p, ratio)
+    with pytest.raises(ValidationError, match="at least 3 experiments"):
+        sysid.identify(exps[:2], "yaw", method="sim", across=True)

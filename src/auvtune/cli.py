@@ -1845,6 +1845,12 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
     "no runaway from a poor first guess).",
 )
 @click.option(
+    "--across",
+    is_flag=True,
+    help="Also intervals from the spread across experiments: each log (or segment) left out "
+    "in turn and the rest refitted (needs 3 or more).",
+)
+@click.option(
     "--name",
     "name",
     default=None,
@@ -1875,6 +1881,7 @@ def identify_cmd(
     dt,
     max_gap,
     start,
+    across,
     name,
     holdout,
     as_json,
@@ -1898,6 +1905,7 @@ def identify_cmd(
         bounds=bounds,
         initial=initial,
         start=start,
+        across=across,
     )
     written = None
     test = None
@@ -1919,6 +1927,12 @@ def identify_cmd(
         )
         return
     _print_identification(res, m, len(exps))
+    for meth, a in res.get("across", {}).items():
+        _say(
+            f"{meth}: 95 % intervals across the {a['experiments']} experiments (each left out "
+            "in turn): "
+            + ", ".join(f"{p} [{lo:.4g}, {hi:.4g}]" for p, (lo, hi) in a["conf_int"].items())
+        )
     began = res.get("start", {}).get("sim")
     if began and start == "equation-error":
         _say(

@@ -31,6 +31,7 @@ import math
 import time
 
 import numpy as np
+from scipy import stats
 from scipy.optimize import least_squares
 
 from .. import kernels as kn
@@ -1165,6 +1166,7 @@ def identify(
     horizon: int = 1,
     noise_std=None,
     start: str = "vehicle",
+    across: bool = False,
 ) -> dict:
     """Fit a model with one or both estimators and return plain data (``start``: where the
     simulation-error fit starts, :class:`SimulationErrorEstimator`).
@@ -1227,6 +1229,57 @@ def identify(
     }
     if "pem" in fitted:
         out["prediction_fit"] = {"pem": fitted["pem"].prediction_fit_, "horizon": horizon}
+    if across:
+        out["across"] = across_experiments(experiments, m, fitted, kw, start)
+    return out
+
+
+def across_experiments(experiments, model, fitted: dict, kw: dict, start: str) -> dict:
+    """Intervals from the spread of the estimates across experiments (leave one out).
+
+    Each experiment is left out in turn and the rest refitted (from the full fit's
+    estimates); the jackknife standard error ``sqrt((E - 1) / E sum (theta_-e - mean)^2)``
+    says how much the estimates move between experiments, whatever the noise, the model's
+    errors or the closed loop that made them: what the white-noise and coloured-residual
+    intervals, both computed from within each experiment, cannot see. 95 % intervals with
+    the t quantile on E - 1 degrees of freedom. Needs three experiments or more.
+    """
+    exps = _as_list(experiments)
+    E = len(exps)
+    if E < 3:
+        raise invalid(
+            "experiments",
+            f"{E} experiment(s)",
+            "at least 3 experiments (logs or segments) to leave one out at a time",
+        )
+    out = {}
+    for meth, est in fitted.items():
+        names = est.free_
+        init = {**(kw.get("initial") or {}), **est.estimates_}
+        extra = {"start": start} if meth == "sim" else {}
+        thetas = []
+        for e in range(E):
+            rest = exps[:e] + exps[e + 1 :]
+            refit = make_estimator(
+                meth,
+                model,
+                horizon=est.get_params().get("horizon", 1),
+                **{**kw, "initial": init},
+                **extra,
+            ).fit(rest)
+            thetas.append([refit.estimates_[p] for p in names])
+        th = np.array(thetas)
+        se = np.sqrt((E - 1) / E * np.sum((th - th.mean(axis=0)) ** 2, axis=0))
+        tq = float(stats.t.ppf(0.975, E - 1))
+        out[meth] = {
+            "experiments": E,
+            "estimates_left_out": {p: th[:, j].tolist() for j, p in enumerate(names)},
+            "std_errors": dict(zip(names, map(float, se))),
+            "conf_int": {
+                p: [est.estimates_[p] - tq * s, est.estimates_[p] + tq * s]
+                for p, s in zip(names, map(float, se))
+            },
+        }
     return out
 
 
@@ -1264,6 +1317,9 @@ def identified_vehicle(
         "std_errors": result["std_errors"][meth],
         "intervals_95": {k: [float(x) for x in v] for k, v in result["conf_int"][meth].items()},
         "intervals_95_coloured": result.get("coloured_conf_int", {}).get(meth, {}),
+        "intervals_95_across_experiments": result.get("across", {})
+        .get(meth, {})
+        .get("conf_int", {}),
         "based_on": est.vehicle_.source,
         "inherited": [p for p in est.vehicle_.parameters() if p not in result["free"]],
     }
