@@ -333,3 +333,13 @@ def test_a_table_wider_than_the_terminal_is_printed_whole_one_block_per_row(tmp_
     for field in ("rank: 1", "error: ", "sae: ", "iae: ", "R_t %: ", "peak |f| N: "):
         assert field in out, field
     assert "[h_h1, h_h2, h_h3]: [-0, " in out  # names fixed by position, no stray "="
+
+
+def test_progress_is_plain_lines_with_times_when_stderr_is_not_a_terminal(tmp_path, capsys):
+    import re
+
+    from cli_helpers import run
+
+    code, _, err = run(["tune", "heading", "--accuracy", "1", "--db", tmp_path / "t.db"], capsys)
+    assert code == 0, err
+    assert re.search(r"^\[\s*\d+\.\d s\] heading.*100 % \(780 of 780\)$", err, re.M), err

@@ -28,6 +28,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from pathlib import Path
 
 import click
@@ -74,6 +75,27 @@ from .vehicle import PACKAGED, default_vehicle, load_vehicle
 
 console = Console()
 err_console = Console(stderr=True)
+
+
+class _PlainLog:
+    """Progress as plain lines on stderr where it is not a terminal (a pipe, a CI log): a
+    line per stage, and per tenth of a sweep, each with the seconds since the start; a
+    terminal gets the live bar instead."""
+
+    def __init__(self):
+        self.on = not err_console.is_terminal
+        self.t0 = time.perf_counter()
+        self.last = None
+
+    def stage(self, text: str) -> None:
+        if self.on and text != self.last:
+            self.last = text
+            err_console.print(f"[{time.perf_counter() - self.t0:7.1f} s] {escape(text)}")
+
+    def sweep(self, label: str, done: int, total: int) -> None:
+        if self.on and total:
+            tenth = min(10, int(10 * done / total))
+            self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,})")
 
 
 def _show(table: Table) -> None:
@@ -985,9 +1007,11 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
         transient=True,
     ) as bar:
         task = bar.add_task("starting", total=None)
+        plain = _PlainLog()
 
         def progress(stage, frac):
             bar.update(task, description=stage)
+            plain.stage(stage)
 
         try:
             res = report.reproduce(out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi)
@@ -1300,10 +1324,13 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
         disable=quiet,
     ) as bar:
         task = bar.add_task(label, total=plan.candidates, rate=0.0)
+        plain = _PlainLog() if not quiet else None
 
         def progress(p):
             desc = f"{label} level {p.level + 1}/{p.levels}" if levels else label
             bar.update(task, completed=p.done, total=p.total, rate=p.rate, description=desc)
+            if plain is not None:
+                plain.sweep(desc, p.done, p.total)
 
         try:
             study = search.run_study(
