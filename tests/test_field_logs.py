@@ -573,3 +573,28 @@ def test_intervals_across_experiments_leave_each_out_and_cover_the_truth():
         assert 0.2 < ratio < 10.0, (p, ratio)
     with pytest.raises(ValidationError, match="at least 3 experiments"):
         sysid.identify(exps[:2], "yaw", method="sim", across=True)
+
+
+def test_array_valued_cells_are_addressed_as_col_i(tmp_path):
+    """A topic dump with all six PWM commands in one cell, ``[1500 1500 ...]``: each mapped
+    as ``pwm[i]=pwm(i+1)``; an element the cell does not have is refused in one line."""
+    v = pool_vehicle()
+    n = 60
+    rows = []
+    for k in range(n):
+        pw = [1500 + (60 if (k // 10) % 2 else -60) * (j in (0, 3)) for j in range(6)]
+        rows.append(f'{k * 0.1:.1f},"[{" ".join(str(p) for p in pw)}]",{0.01 * k:.4f}')
+    p = tmp_path / "pwm.csv"
+    p.write_text("time,pwm,psi\n" + "\n".join(rows) + "\n")
+    maps = [f"pwm[{j}]=pwm{j + 1}" for j in range(6)]
+    (e,) = sysid.load_experiment(p, maps, outputs=["psi"], vehicle=v)
+    f = t200(16).thrust(np.array([1440.0, 1560.0]))
+    # thrusters fl and rl (0 and 3 of the file order fr, fl, rr, rl ... ) at 1440 or 1560 us
+    fr = np.zeros((2, 6))
+    fr[0, [0, 3]] = f[0]
+    fr[1, [0, 3]] = f[1]
+    taus = fr @ at.thruster_matrix(v).T
+    np.testing.assert_allclose(e.tau[0], taus[0], atol=1e-12)
+    np.testing.assert_allclose(e.tau[10], taus[1], atol=1e-12)
+    with pytest.raises(AuvtuneError, match=r"pwm\[7\]"):
+        sysid.load_experiment(p, ["pwm[7]=pwm1"], outputs=["psi"], vehicle=v)

@@ -1769,7 +1769,8 @@ def _log_options(f):
                 multiple=True,
                 metavar="[FILE:]COL=FIELD[*FACTOR]",
                 help="Which log column is which field (time, time_ns, f1..fn, pwm1..pwmn, "
-                "cmd_surge.. and gain through the vehicle's mixer, X..N, u..r, z_n).",
+                "cmd_surge.. and gain through the vehicle's mixer, X..N, u..r, z_n); COL[i]: "
+                "element i of an array-valued column.",
             ),
             click.option(
                 "--where",

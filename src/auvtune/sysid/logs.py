@@ -422,6 +422,10 @@ class _Table:
     def n_rows(self) -> int:
         return int(self.lines.shape[0])
 
+    def has(self, column: str) -> bool:
+        """A column of the header, or ``NAME[i]``: element i of an array-valued column."""
+        return _element(column, self.header) is not None
+
     def cell_error(self, column: str, i: int, value, expected: str) -> LogError:
         """``FILE:LINE: COLUMN[row I] = VALUE: expected ...``; ``i`` counts data rows from 0."""
         return log_error(
@@ -443,8 +447,8 @@ class _Table:
         text, self._text = self._text, None
         if text is None:
             raise RuntimeError("a table is parsed once")
-        cols = [c for c in kinds if c in self.header]
-        index = [self.header.index(c) for c in cols]
+        cols = [c for c in kinds if self.has(c)]
+        where_in = [_element(c, self.header) for c in cols]
         rules = [(self.header.index(w.column), w) for w in where if w.column in self.header]
         skipped = 0
         convert = [_ints if kinds[c] == "int" else _floats_of for c in cols]
@@ -478,7 +482,9 @@ class _Table:
                 if rules and not all(w.test(row[j]) for j, w in rules):
                     skipped += 1
                     continue
-                chunk.append([row[j] for j in index])
+                chunk.append(
+                    [row[j] if e is None else _cell_element(row[j], e) for j, e in where_in]
+                )
                 lines.append(line)
                 if len(chunk) == _CHUNK_ROWS:
                     flush()
@@ -516,6 +522,23 @@ class _Table:
         self._cells.clear()
 
 
+def _element(column: str, header: list):
+    """(header index, element or None) of ``column`` or ``NAME[i]``; None if neither."""
+    if column in header:
+        return header.index(column), None
+    name, sep, rest = column.partition("[")
+    if sep and rest.endswith("]") and rest[:-1].isdigit() and name in header:
+        return header.index(name), int(rest[:-1])
+    return None
+
+
+def _cell_element(cell: str, i: int) -> str:
+    """Element ``i`` of an array-valued cell (``[1500 1500 1480]``, ``1500;1500``): its text,
+    or the whole cell where it has no such element (then refused as no number)."""
+    parts = cell.strip().strip("[]()").replace(",", " ").replace(";", " ").split()
+    return parts[i] if i < len(parts) else cell
+
+
 def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
     """Numbers of a chunk of cells (NaN where a cell is none) and the cells that are none."""
     try:
@@ -534,8 +557,8 @@ def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
 
 
 def _ints(cells) -> tuple[np.ndarray, list[tuple[int, object]]]:
-    """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and the
-    such cells (their text, or their integer value when it is one outside int64)."""
+    """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and
+    those cells (their text, or their integer value when it is one outside int64)."""
     try:
         return np.array(list(map(int, cells)), dtype=np.int64), []
     except (ValueError, OverflowError):
@@ -754,7 +777,7 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
         targets = [
             i
             for i, t in enumerate(tables)
-            if (r.file is None or r.file in names[i]) and r.column in t.header
+            if (r.file is None or r.file in names[i]) and t.has(r.column)
         ]
         rule = f"--map {r.text or f'{r.column}={r.field}'!r}"
         if not targets:
