@@ -53,7 +53,7 @@ def _commands(rng, n, dt):
     return c
 
 
-def write_pool_log(path, seed=0, duration=120.0, vehicle=None, idle=3.0):
+def write_pool_log(path, seed=0, duration=120.0, vehicle=None, idle=3.0, lag=0):
     """A pool log: t_epoch at 10 Hz with jitter and repeated stamps, an idle start at the
     surface with blank sensor cells, then joystick driving; yaw in degrees wrapping at
     +-180, depth positive down."""
@@ -67,6 +67,8 @@ def write_pool_log(path, seed=0, duration=120.0, vehicle=None, idle=3.0):
     gain = 0.3
     f = v.mixer.thrusts(cmd, gain)
     tau = f @ at.thruster_matrix(v).T
+    if lag:  # the vehicle acts on each command `lag` samples later
+        tau = np.concatenate([np.repeat(tau[:1], lag, axis=0), tau])[: len(tau)]
     x0 = np.zeros((1, 12))
     x0[0, 2] = 1.5  # submerged at 1.5 m
     xend, rec, status = at.engine.simulate_open_loop(
@@ -598,3 +600,20 @@ def test_array_valued_cells_are_addressed_as_col_i(tmp_path):
     np.testing.assert_allclose(e.tau[10], taus[1], atol=1e-12)
     with pytest.raises(AuvtuneError, match=r"pwm\[7\]"):
         sysid.load_experiment(p, ["pwm[7]=pwm1"], outputs=["psi"], vehicle=v)
+
+
+def test_an_input_delay_is_found_by_searching_it(tmp_path, capsys):
+    """A vehicle that acts 0.3 s after each command: identify --delay auto keeps 0.2 or 0.3 s
+    (the best of 0 to 0.5 s; the log's jittered stamps already delay a held command by half a
+    sample on average), and its fit is better than without the delay."""
+    p = tmp_path / "late.csv"
+    write_pool_log(p, seed=3, duration=150.0, lag=3)
+    argv = ["identify", p, "--model", "yaw", "--free", "N_r,N_rdot,N_0", "--vehicle", POOL]
+    res = run_json([*argv, "--method", "sim", "--delay", "auto", "--json", *_log_args()], capsys)
+    assert res["input_delay"] == pytest.approx(0.25, abs=0.06)
+    fits = {round(d["delay"], 2): d["fit"] for d in res["delay_search"]}
+    best = round(res["input_delay"], 2)
+    assert fits[best] == max(fits.values()) and fits[best] > fits[0.0] + 1.0
+    assert fits[0.5] < fits[best] - 1.0  # and a longer delay is worse again
+    code, _, err = run([*argv, "--delay", "-1", *_log_args()], capsys)
+    one_line_error(code, err, "--delay = -1.0", "[0, 60] s", preflight=False)

@@ -1801,13 +1801,25 @@ def _log_options(f):
                 type=Checked(NUMBER),
                 help="Split the log at gaps longer than this (s).",
             ),
+            click.option(
+                "--delay",
+                default="0",
+                show_default=True,
+                metavar="SECONDS|auto",
+                help="Input delay: the vehicle acts on each command this much later (whole "
+                "samples). identify --delay auto searches 0 to 0.5 s and keeps the best fit.",
+            ),
         ]
     ):
         f = deco(f)
     return f
 
 
-def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
+#: An input delay (s): at most a minute (longer is a unit mistake).
+_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s, or auto (identify)")
+
+
+def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     return sysid.load_experiments(
         list(logs),
         list(maps),
@@ -1817,6 +1829,7 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap):
         vehicle=v,
         where=list(wheres),
         derive_window=derive_window,
+        delay=delay,
     )
 
 
@@ -1908,6 +1921,7 @@ def identify_cmd(
     derive_window,
     dt,
     max_gap,
+    delay,
     start,
     across,
     name,
@@ -1920,20 +1934,41 @@ def identify_cmd(
     initial = _sysid_pairs(initial, "--initial", _sysid_number)
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
-    exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
-    held = _load_logs(holdout, m, v, maps, wheres, derive_window, dt, max_gap) if holdout else []
     free_list = [p.strip() for item in free for p in item.split(",") if p.strip()] or None
-    res = sysid.identify(
-        exps,
-        m,
-        method=method,
-        free=free_list,
-        vehicle=v,
-        horizon=horizon,
-        bounds=bounds,
-        initial=initial,
-        start=start,
-        across=across,
+
+    def fit(d, with_across):
+        exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)
+        return exps, sysid.identify(
+            exps,
+            m,
+            method=method,
+            free=free_list,
+            vehicle=v,
+            horizon=horizon,
+            bounds=bounds,
+            initial=initial,
+            start=start,
+            across=with_across,
+        )
+
+    searched = []
+    if delay == "auto":
+        step = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)[0].dt
+        for k in range(int(round(0.5 / step)) + 1):
+            _, r = fit(k * step, False)
+            score = float(np.mean(list(r["fit"][sysid.estimators.final_method(r)].values())))
+            searched.append((k * step, score))
+        delay_s = max(searched, key=lambda x: x[1])[0]
+    else:
+        delay_s = check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    exps, res = fit(delay_s, across)
+    res["input_delay"] = delay_s
+    if searched:
+        res["delay_search"] = [{"delay": d, "fit": f} for d, f in searched]
+    held = (
+        _load_logs(holdout, m, v, maps, wheres, derive_window, dt, max_gap, delay_s)
+        if holdout
+        else []
     )
     written = None
     test = None
@@ -1960,6 +1995,12 @@ def identify_cmd(
             f"{meth}: 95 % intervals across the {a['experiments']} experiments (each left out "
             "in turn): "
             + ", ".join(f"{p} [{lo:.4g}, {hi:.4g}]" for p, (lo, hi) in a["conf_int"].items())
+        )
+    if searched:
+        _say(
+            "input delay searched (mean fit %): "
+            + ", ".join(f"{d:g} s {f:.1f}" for d, f in searched)
+            + f"; kept {delay_s:g} s (validate with --delay {delay_s:g})"
         )
     began = res.get("start", {}).get("sim")
     if began and start == "equation-error":
@@ -2011,13 +2052,14 @@ def identify_cmd(
 )
 @option("--json")
 def validate_cmd(
-    logs, model, vehicle_file, maps, wheres, derive_window, dt, max_gap, out_dir, as_json
+    logs, model, vehicle_file, maps, wheres, derive_window, dt, max_gap, delay, out_dir, as_json
 ):
     """Check a vehicle file on LOGS it was not identified on (MATLAB's compare): fit % per
     file and overall, residual whiteness, and the figures."""
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
-    exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
+    d = check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)
     res = sysid.compare(exps, m.name, v)
     files = _per_file(res)
     white = _whiteness(res)

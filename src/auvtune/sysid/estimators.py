@@ -1323,6 +1323,8 @@ def identified_vehicle(
         "based_on": est.vehicle_.source,
         "inherited": [p for p in est.vehicle_.parameters() if p not in result["free"]],
     }
+    if result.get("input_delay"):
+        prov["input_delay_s"] = float(result["input_delay"])
     if "test_fit" in result:
         prov["holdout_logs"] = result.get("holdout", [])
         prov["test_fit_percent"] = {k: round(v, 3) for k, v in result["test_fit"].items()}

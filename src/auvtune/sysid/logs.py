@@ -849,6 +849,7 @@ LOAD_FIELDS = {
     "curve": [None, InstanceOf(ThrustCurve)],
     "where": [None, ListOf([String(), InstanceOf(Where)])],
     "derive_window": _POSITIVE_S,
+    "delay": Real(lo=0.0, hi=60.0, unit="s"),
 }
 
 
@@ -865,6 +866,7 @@ def load_experiment(
     curve: ThrustCurve | None = None,
     where=(),
     derive_window: float = DERIVE_WINDOW,
+    delay: float = 0.0,
 ) -> list[Experiment]:
     """Read one log (a CSV, a directory of CSVs, or a list of CSVs) into experiment segments.
 
@@ -897,6 +899,9 @@ def load_experiment(
         left out split the log like a gap.
     derive_window : float
         Window (s) of the differentiator of derived outputs.
+    delay : float
+        Input delay (s, rounded to whole samples): the inputs act this much later (the
+        ESC's and the thrusters' latency; ``identify --delay auto`` searches it).
 
     Returns
     -------
@@ -924,6 +929,7 @@ def load_experiment(
             "curve": curve,
             "where": list(where or ()) or None,
             "derive_window": derive_window,
+            "delay": delay,
         },
         LOAD_FIELDS,
     )
@@ -1256,6 +1262,17 @@ def load_experiment(
             seg_notes.append(
                 f"{o} derived from {srcname}: Savitzky-Golay derivative, window "
                 f"{_window(dt, derive_window)} samples ({derive_window:g} s), order 2"
+            )
+        shift = int(round(delay / dt)) if delay else 0
+        if shift:
+            # the vehicle feels a command `delay` later: the inputs move that many samples on
+            # (the first held before it), within the segment
+            tau = np.concatenate([np.repeat(tau[:1], min(shift, len(tau)), axis=0), tau])[
+                : len(tau)
+            ]
+            seg_notes.append(
+                f"inputs delayed by {shift} samples ({shift * dt:g} s): the vehicle acts on "
+                "each command that much later"
             )
         exp = Experiment(t=g - g[0], tau=tau, outputs=outs, source=src, notes=seg_notes)
         exp.check()
