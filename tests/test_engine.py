@@ -872,3 +872,26 @@ def test_combined_vehicle_with_constant_forces_and_per_candidate_vehicles(vehicl
         out = _combined_reference(v, d, raws)
         label = f"combined {'with' if i == 0 else 'without'} offsets {duration:g} s"
         accuracy(f"{label}: 12 states", rel(res.records[i][:, :12], out["x"]), STATE_TOL)
+
+
+def test_combined_batch_with_8_thrusters_equals_each_run_alone(vehicle):
+    """Eight candidates in flight together on the 8-thruster geometry: each one's thrust
+    figures and states are those of its run alone (per-thruster arrays sized by the vehicle,
+    not by eq. 9's five)."""
+    veh = _with_geometry(vehicle, "bluerov2-heavy")
+    refs = {s: at.reference.schedule(s) for s in ("surge", "heading", "diving")}
+    hl = [[0, -39 + j, -40 + j] for j in range(8)]
+    d = CombinedDesign(
+        at.design_pi(veh, [2.0] * 8, [40.0 - j for j in range(8)]),
+        at.design_smc(veh, "heading", hl),
+        at.design_smc(veh, "diving", [[0, -1, -2, -3]] * 8),
+    )
+    res = at.simulate_vehicle(veh, d, refs["surge"], refs["heading"], refs["diving"], record=8)
+    for i in range(8):
+        di = CombinedDesign(_take(d.surge, [i]), _take(d.heading, [i]), _take(d.diving, [i]))
+        one = at.simulate_vehicle(
+            veh, di, refs["surge"], refs["heading"], refs["diving"], record=1
+        )
+        np.testing.assert_array_equal(res.thrust_peak[i], one.thrust_peak[0])
+        np.testing.assert_array_equal(res.thrust_tv[i], one.thrust_tv[0])
+        np.testing.assert_array_equal(res.records[i], one.records[0])

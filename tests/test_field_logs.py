@@ -617,3 +617,95 @@ def test_an_input_delay_is_found_by_searching_it(tmp_path, capsys):
     assert fits[0.5] < fits[best] - 1.0  # and a longer delay is worse again
     code, _, err = run([*argv, "--delay", "-1", *_log_args()], capsys)
     one_line_error(code, err, "--delay = -1.0", "[0, 60] s", preflight=False)
+
+
+def _psi_log(path, n=200, dt=0.1, extra=None, mode=None, gap_at=None, gap=0.0):
+    t = np.arange(n) * dt
+    if gap_at is not None:
+        t[gap_at:] += gap
+    cols = "time,N,psi" + (",mode" if mode is not None else "")
+    rows = []
+    for k in range(n):
+        r = f"{t[k]:.4f},{0.1 * math.sin(0.3 * k)},{0.01 * k}"
+        if mode is not None:
+            r += f",{mode(k)}"
+        rows.append(r)
+    path.write_text(cols + "\n" + "\n".join(rows) + "\n")
+    return path
+
+
+def test_rows_left_out_split_the_log_however_few(tmp_path):
+    """Three rows left out in the middle are a gap (not bridged by interpolation), and a file
+    of rules only (time and mode, another topic) cuts the other files too."""
+    p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if 100 <= k < 103 else "run")
+    exps = sysid.load_experiment(p, outputs=["psi"], where=["mode=run"])
+    assert [e.samples for e in exps] == [100, 97]
+    d = tmp_path / "topics"
+    d.mkdir()
+    _psi_log(d / "state.csv")
+    (d / "mode.csv").write_text(
+        "time,mode\n"
+        + "\n".join(f"{k * 0.1:.4f},{'idle' if 100 <= k < 103 else 'run'}" for k in range(200))
+    )
+    exps = sysid.load_experiment(d, outputs=["psi"], where=["mode=run"])
+    assert len(exps) == 2 and exps[0].samples == 100
+    assert any("rows selected by 'mode=run'" in n for n in exps[0].notes)
+
+
+def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
+    """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
+    bursty topics does."""
+    p = _psi_log(tmp_path / "even.csv", n=300, dt=0.25, gap_at=150, gap=10.0)
+    exps = sysid.load_experiment(p, outputs=["psi"])
+    assert [e.samples for e in exps] == [150, 150]
+
+
+def test_errors_after_selection_name_the_files_data_row(tmp_path):
+    p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if k < 50 else "run")
+    lines = p.read_text().splitlines()
+    lines[61] = lines[61].replace(lines[61].split(",")[2], "nan")  # data row 61
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(p, outputs=["psi"], where=["mode=run"])
+    assert "a.csv:62: psi[row 61] = nan" in str(ei.value)
+
+
+def test_commands_in_percent_and_a_holdout_among_the_fitted_are_refused(
+    pool_logs, tmp_path, capsys
+):
+    p = tmp_path / "pct.csv"
+    write_pool_log(p, duration=30.0)
+    text = p.read_text().replace(",-0.280,", ",-28.0,")  # a heave command in percent
+    p.write_text(text)
+    argv = ["identify", p, "--model", "heave", "--vehicle", POOL, *_log_args()]
+    code, _, err = run(argv, capsys)
+    one_line_error(code, err, "heave_cmd[row", "a command in [-1, 1]", "*0.01", preflight=False)
+    argv = ["identify", pool_logs[0], "--model", "yaw", "--vehicle", POOL, *_log_args()]
+    code, _, err = run([*argv, "--holdout", pool_logs[0]], capsys)
+    one_line_error(code, err, "--holdout", "not among the logs fitted", preflight=False)
+
+
+def test_a_mixer_curve_file_is_found_after_the_vehicle_is_written_elsewhere(tmp_path):
+    import shutil
+    import tomllib
+
+    d = tmp_path / "veh"
+    d.mkdir()
+    src = Path(at.__file__).parent / "data" / "t200" / "t200_12v.csv"
+    shutil.copy(src, d / "my_curve.csv")
+    data = tomllib.loads(POOL.read_text())
+    data["mixer"]["curve"] = "my_curve.csv"  # relative to the vehicle file
+    v = at.vehicle.vehicle_from_dict(data, source=str(d / "v.toml"))
+    out = tmp_path / "elsewhere" / "w.toml"
+    out.parent.mkdir()
+    v.save(out)
+    w = at.load_vehicle(out)
+    assert w.mixer.curve.max_forward == v.mixer.curve.max_forward
+
+
+def test_lever_arm_uncertainty_on_a_geometry_vehicle_is_one_line():
+    from auvtune.scenarios import Uncertainty
+
+    u = Uncertainty(samples=3, parameters=("l_y1",), percent=10.0)
+    with pytest.raises(ValidationError, match="uncertainty.parameters = 'l_y1'"):
+        u.sample(pool_vehicle())

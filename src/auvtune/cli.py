@@ -95,7 +95,9 @@ class _PlainLog:
     def sweep(self, label: str, done: int, total: int) -> None:
         if self.on and total:
             tenth = min(10, int(10 * done / total))
-            self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,})")
+            if (label, tenth) != getattr(self, "_tenth", None):
+                self._tenth = (label, tenth)
+                self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,})")
 
 
 def _show(table: Table) -> None:
@@ -699,7 +701,10 @@ def vehicle_init(source, out, force):
         "# Edit the values to your vehicle; keep or replace the sources named. Lines marked\n"
         "# ASSUMPTION are values no source gives. Check with: auvtune vehicle show THIS_FILE\n\n"
     )
-    p.write_text(head + text, encoding="utf-8")
+    try:
+        p.write_text(head + text, encoding="utf-8")
+    except OSError as exc:
+        raise invalid("--out", out, f"a file that can be written ({exc.strerror})") from None
     v = load_vehicle(p)
     console.print(f"wrote {p}: '{v.name}', {v.n_thrusters} thrusters (from '{source}')")
 
@@ -1961,6 +1966,13 @@ def identify_cmd(
         delay_s = max(searched, key=lambda x: x[1])[0]
     else:
         delay_s = check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    overlap = {Path(x).resolve() for x in holdout} & {Path(x).resolve() for x in logs}
+    if overlap:
+        raise invalid(
+            "--holdout",
+            str(sorted(overlap)[0]),
+            "a log not among the logs fitted (a held-out fit on fitted data says nothing)",
+        )
     exps, res = fit(delay_s, across)
     res["input_delay"] = delay_s
     if searched:
@@ -2118,7 +2130,8 @@ def validate_cmd(
 
 
 def _per_file(res: dict) -> dict:
-    """Fit % per log file: the experiments (segments) of a file pooled."""
+    """Fit % per log file: the experiments (segments) of a file pooled (an experiment's
+    source is its file's name, or its path where two logs share a name)."""
     groups: dict = {}
     for e in res["experiments"]:
         groups.setdefault(e["source"].split(" [segment")[0], []).append(e)

@@ -2383,7 +2383,7 @@ def vehicle_kernel(
         swh = np.zeros(LANES)
         swd = np.zeros(LANES)
         a = np.zeros((LANES, 3, N_ACC))
-        st = np.zeros((LANES, 5, 3))
+        st = np.zeros((LANES, nthr, 3))
         taken = 0  # candidates of this chunk started so far
         while True:
             live = 0

@@ -273,6 +273,16 @@ class Uncertainty:
             A sample is not a valid vehicle (e.g. an effective mass through 0).
         """
         rng = np.random.default_rng([self.seed, 6])
+        names = list(self.covariance["names"]) if self.covariance is not None else []
+        have = vehicle.parameters()
+        for p in [*self.parameters, *names]:
+            if p not in have:  # eq. (9)'s lever arms on a vehicle given by [[thruster]] tables
+                raise invalid(
+                    "uncertainty.parameters",
+                    p,
+                    f"a parameter of vehicle {vehicle.name} (its thrusters are given by position "
+                    "and direction: perturb those in its file instead)",
+                )
         out = []
         for u in range(self.samples):
             if u == 0 and self.include_nominal:

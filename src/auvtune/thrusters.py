@@ -604,7 +604,10 @@ def mixer_from_dict(d: dict, names, source: str = "<dict>", base: Path | None = 
     if curve_name in PACKAGED_CURVES:
         curve = t200(PACKAGED_CURVES[curve_name])
     else:
-        curve = load_curve(resolve_path(curve_name, base))
+        path = resolve_path(curve_name, base)
+        curve = load_curve(path)
+        # absolute: a vehicle written elsewhere (identify --out) still finds it
+        curve_name = str(Path(path).resolve())
     return Mixer(
         commands=tuple(commands),
         matrix=tuple(tuple(float(x) for x in row) for row in matrix),

@@ -412,7 +412,7 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
                 raise invalid(
                     f"thruster[{i}].name", n, "a name no other thruster has", source=source
                 )
-            if n in _RESERVED or not n.isidentifier():
+            if n in _RESERVED or not n.isidentifier() or n.endswith("_applied"):
                 raise invalid(
                     f"thruster[{i}].name",
                     n,

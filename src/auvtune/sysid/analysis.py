@@ -242,7 +242,7 @@ def coloured_covariance(J, r, scale, offsets, ny: int, rank_tol: float = 1e-9):
     ``(J^T J)^-1 S (J^T J)^-1`` with ``S`` the Bartlett-weighted sum of the score products
     ``g_t g_(t-l)^T`` (``g_t = J_t^T r_t`` over the outputs of sample t, within each
     experiment) up to ``L`` lags is consistent whatever the residuals' correlation, for
-    ``L`` longer than it. ``L`` is twice the first lag at which the residuals'
+    ``L`` longer than it. ``L`` is four times the first lag at which the residuals'
     autocorrelation (pooled over experiments and outputs) falls below ``2 / sqrt(N)``, at
     most a quarter of the longest experiment (a shorter one sums the lags it has).
 
@@ -273,7 +273,8 @@ def coloured_covariance(J, r, scale, offsets, ny: int, rank_tol: float = 1e-9):
 
 
 def _bandwidth(resid: list, cap: int) -> int:
-    """Twice the first lag at which the pooled residual autocorrelation is below 2 / sqrt(N)."""
+    """Four times the first lag at which the pooled residual autocorrelation is below
+    2 / sqrt(N), at most ``cap``."""
     n = sum(x.shape[0] for x in resid)
     band = 2.0 / np.sqrt(n)
     den = sum(float(np.sum((x - x.mean(0)) ** 2)) for x in resid)

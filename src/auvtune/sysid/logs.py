@@ -107,7 +107,7 @@ AUTO_COLUMNS = {
 }
 #: Outputs a log may lack, derived from another by a smoothing differentiator:
 #: rate <- angle, heave speed <- depth (w = z_n_dot at zero pitch).
-DERIVABLE = {"r": "psi", "q": "theta", "p": "phi", "w": "z_n", "u": "x_n"}
+DERIVABLE = {"r": "psi", "q": "theta", "p": "phi", "w": "z_n"}
 #: Window (s) of the Savitzky-Golay differentiator of derived outputs (order 2).
 DERIVE_WINDOW = 0.5
 #: Fewest samples a file or an experiment segment may have.
@@ -417,6 +417,10 @@ class _Table:
         self._skip = skip
         self._cells: dict[str, _Cells] = {}
         self.notes: list[str] = []
+        #: Per parsed row: its data-row index in the file (0-based, rows left out counted),
+        #: and True where rows were left out just before it (the log is split there).
+        self.rows = np.zeros(0, np.int64)
+        self.breaks = np.zeros(0, bool)
 
     @property
     def n_rows(self) -> int:
@@ -428,8 +432,9 @@ class _Table:
 
     def cell_error(self, column: str, i: int, value, expected: str) -> LogError:
         """``FILE:LINE: COLUMN[row I] = VALUE: expected ...``; ``i`` counts data rows from 0."""
+        row = int(self.rows[i]) + 1 if len(self.rows) > i else i + 1
         return log_error(
-            f"{column}[row {i + 1}]", value, expected, source=f"{self.path}:{self.lines[i]}"
+            f"{column}[row {row}]", value, expected, source=f"{self.path}:{self.lines[i]}"
         )
 
     def parse(self, kinds: dict[str, str], where: list[Where] = ()) -> None:
@@ -455,6 +460,7 @@ class _Table:
         parts: list[list] = [[] for _ in cols]
         bad: list[list] = [[] for _ in cols]
         lines, chunk = array.array("q"), []
+        rownums, brk, gap_before = array.array("q"), [], False
         width = len(self.header)
 
         def flush():
@@ -474,18 +480,22 @@ class _Table:
                     continue
                 if len(row) != width:
                     raise log_error(
-                        f"row {len(lines) + 1}",
+                        f"row {len(lines) + skipped + 1}",
                         ",".join(row),
                         f"{width} fields, one per header column (found {len(row)})",
                         source=f"{self.path}:{line}",
                     )
                 if rules and not all(w.test(row[j]) for j, w in rules):
                     skipped += 1
+                    gap_before = True
                     continue
                 chunk.append(
                     [row[j] if e is None else _cell_element(row[j], e) for j, e in where_in]
                 )
                 lines.append(line)
+                rownums.append(len(lines) - 1 + skipped)
+                brk.append(gap_before and len(lines) > 1)
+                gap_before = False
                 if len(chunk) == _CHUNK_ROWS:
                     flush()
         except csv.Error as exc:
@@ -503,6 +513,8 @@ class _Table:
             )
         del text, reader  # the text (held by the reader's line generator) goes before the join
         self.lines = np.array(lines, dtype=np.int64)
+        self.rows = np.array(rownums, dtype=np.int64)
+        self.breaks = np.array(brk, dtype=bool)
         for k, c in enumerate(cols):
             dtype = np.int64 if kinds[c] == "int" else np.float64
             values = np.concatenate(parts[k]) if parts[k] else np.zeros(0, dtype)
@@ -514,7 +526,12 @@ class _Table:
 
     def keep_rows(self, keep: np.ndarray) -> None:
         """Keep only the rows ``keep`` (a boolean mask over the parsed rows) says stay."""
-        self.lines = self.lines[keep]
+        # a row left out before a dropped one is left out before the next kept one
+        brk = self.breaks.copy()
+        for i in np.flatnonzero(~keep):
+            if i + 1 < len(brk):
+                brk[i + 1] |= brk[i]
+        self.lines, self.rows, self.breaks = self.lines[keep], self.rows[keep], brk[keep]
         self._cells = {c: cells.kept(keep) for c, cells in self._cells.items()}
 
     def release(self) -> None:
@@ -653,9 +670,12 @@ def _typical_step(d: np.ndarray) -> tuple[float, float]:
     m = min(_RATE_WINDOW, len(d))
     c = np.concatenate([[0.0], np.cumsum(d)])
     step = float(max(np.median(d), np.median((c[m:] - c[:-m]) / m)))
-    longer = d[d > step]
-    spacing = float(np.median(longer)) if longer.size else step
-    return step, max(step, min(spacing, 10.0 * step))
+    longer = d[d > step * (1.0 + 1e-6)]
+    # bursts: a pause after every few messages, a good share of all intervals; on an even
+    # clock the few longer intervals are the gaps themselves and must not set the spacing
+    if longer.size < 0.05 * d.size:
+        return step, step
+    return step, max(step, min(float(np.median(longer)), 10.0 * step))
 
 
 def _times(tab: _Table, column: str, unit: str, min_samples: int):
@@ -949,7 +969,8 @@ def load_experiment(
             cols = " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
             raise invalid("--where", w.text or w.column, f"a rule on a column of {cols}")
     for tab, a in zip(tables, assign):
-        if any(f != "time" for f in a):
+        ruled_here = any(w.column in tab.header for w in wheres)
+        if any(f != "time" for f in a) or (ruled_here and "time" in a):
             tab.parse(
                 {col: "int" if field == "time_ns" else "float" for col, _, field in a.values()},
                 wheres,
@@ -1040,8 +1061,9 @@ def load_experiment(
     streams = []  # (table, t_rel, {field: values}, first_abs)
     for tab, a in zip(tables, assign):
         fields = {f: v for f, v in a.items() if f != "time"}
-        if not fields:
-            continue
+        if not fields and not any(w.column in tab.header for w in wheres):
+            continue  # a file with nothing this log uses (a file of rules only stays: its
+            # left-out rows cut the others)
         if "time" not in a:
             raise log_error(
                 "time",
@@ -1057,6 +1079,17 @@ def load_experiment(
             vals = _floats(tab, col)
             if scale != 1.0:
                 vals = vals * scale
+            if f in COMMAND_FIELDS:
+                lo, hi = (0.0, 1.0) if f == "gain" else (-1.0, 1.0)
+                bad = np.flatnonzero((vals < lo - 1e-9) | (vals > hi + 1e-9))
+                if bad.size:
+                    what = "a throttle gain in [0, 1]" if f == "gain" else "a command in [-1, 1]"
+                    raise tab.cell_error(
+                        col,
+                        int(bad[0]),
+                        float(vals[bad[0]]),
+                        f"{what} (a column in percent: --map {col}={f}*0.01)",
+                    )
             if f in PWMS:
                 bad = np.flatnonzero(curve.out_of_range(vals))
                 if bad.size:
@@ -1148,12 +1181,14 @@ def load_experiment(
     # in blocks of grid points: the temporaries of a long log stay small
     for lo in range(0, len(kidx), _GRID_BLOCK):
         g = grid[lo : lo + _GRID_BLOCK]
-        for (_tab, trel, _data, _tcol), thr, h in zip(rel_streams, thresholds, held):
+        for (tab, trel, _data, _tcol), thr, h in zip(rel_streams, thresholds, held):
             idx = np.searchsorted(trel, g + tol, side="right") - 1
             np.clip(idx, 0, len(trel) - 1, out=idx)
             at_sample = np.abs(trel[idx] - g) <= tol
             nxt = np.minimum(idx + 1, len(trel) - 1)
-            ok[lo : lo + len(g)] &= at_sample | ((trel[nxt] - trel[idx]) <= thr)
+            # an interval over rows --where left out is a gap, however short
+            bridged = ((trel[nxt] - trel[idx]) <= thr) & ~tab.breaks[nxt]
+            ok[lo : lo + len(g)] &= at_sample | bridged
             h[lo : lo + len(g)] = idx
     # segments: runs of covered points of consecutive grid indices
     joined = np.diff(kidx) == 1
@@ -1306,8 +1341,8 @@ def _outside_gaps(streams, thresholds, start: float, dt: float, n: int) -> list[
     never allocated. The points left are tested exactly by :func:`load_experiment`.
     """
     lo, hi = [], []
-    for (_tab, trel, _data, _tcol), thr in zip(streams, thresholds):
-        gaps = np.flatnonzero(np.diff(trel) > thr)
+    for (tab, trel, _data, _tcol), thr in zip(streams, thresholds):
+        gaps = np.flatnonzero((np.diff(trel) > thr) | tab.breaks[1:])
         lo.append(np.ceil((trel[gaps] - start) / dt) + 2)
         hi.append(np.floor((trel[gaps + 1] - start) / dt) - 1)  # exclusive
     lo = np.clip(np.concatenate(lo), 0, n)
