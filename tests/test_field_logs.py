@@ -709,3 +709,17 @@ def test_lever_arm_uncertainty_on_a_geometry_vehicle_is_one_line():
     u = Uncertainty(samples=3, parameters=("l_y1",), percent=10.0)
     with pytest.raises(ValidationError, match="uncertainty.parameters = 'l_y1'"):
         u.sample(pool_vehicle())
+
+
+def test_logs_of_one_name_in_two_folders_are_told_apart(tmp_path, capsys):
+    paths = []
+    for d, seed in (("monday", 1), ("tuesday", 2)):
+        (tmp_path / d).mkdir()
+        paths.append(tmp_path / d / "telemetry.csv")
+        write_pool_log(paths[-1], seed=seed, duration=60.0)
+    good = tmp_path / "good.toml"
+    pool_vehicle(**TRUE).save(good)
+    out = run_json(
+        ["validate", *paths, "--model", "yaw", "--vehicle", good, "--json", *_log_args()], capsys
+    )
+    assert set(out["files"]) == {str(p) for p in paths}

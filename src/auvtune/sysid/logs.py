@@ -1370,15 +1370,25 @@ def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
     check("logs", sources, _LOGS)
     if isinstance(sources, (str, os.PathLike)):
         sources = [sources]
-    out = []
-    for s in sources:
-        out.extend(load_experiment(s, mapping, **kw))
+
+    def read(kw):
+        names = [Path(s).name for s in sources if isinstance(s, (str, os.PathLike))]
+        out = []
+        for s in sources:
+            exps = load_experiment(s, mapping, **kw)
+            if isinstance(s, (str, os.PathLike)) and names.count(Path(s).name) > 1:
+                # two logs of one name in different folders: each is told by its path
+                for e in exps:
+                    if e.source.startswith(Path(s).name):
+                        e.source = str(s) + e.source[len(Path(s).name) :]
+            out.extend(exps)
+        return out
+
+    out = read(kw)
     dts = sorted({round(e.dt, 9) for e in out})
     if len(dts) > 1 and kw.get("dt") is None:
         common = dts[-1]
-        out = []
-        for s in sources:
-            out.extend(load_experiment(s, mapping, **{**kw, "dt": common}))
+        out = read({**kw, "dt": common})
         own = ", ".join(f"{d:g}" for d in dts)
         for e in out:
             e.notes.append(f"common grid dt = {common:g} s, the slowest of the logs' ({own} s)")
