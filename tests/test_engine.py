@@ -252,6 +252,17 @@ def _combined(veh, ph=(0, -39, -40), pd=(0, -1, -2, -3), pi=(2, 40)):
     )
 
 
+def _table2_schedules(duration):
+    """Table 2's schedules of the three channels: the reference model's raw arrays and the
+    engine's references."""
+    subs = ("surge", "heading", "diving")
+    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
+    refs = {
+        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
+    }
+    return raws, refs
+
+
 def _combined_reference(veh, d, raws, tloss=None, dt=0.01, rtol=rm.RTOL, atol=rm.ATOL):
     return rm.simulate_vehicle(
         veh,
@@ -280,11 +291,7 @@ def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
     veh = vehicle.replace(**NONLINEAR) if nonlinear else vehicle
     settings = Settings(substeps=4 if nonlinear else 1)
     tl = np.array([0.05, 0.02, -0.005, 0.03, 0.01, -0.02]) if nonlinear else None
-    subs = ("surge", "heading", "diving")
-    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
-    refs = {
-        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
-    }
+    raws, refs = _table2_schedules(duration)
     d = _combined(veh)
     res = at.simulate_vehicle(
         veh,
@@ -779,13 +786,9 @@ def test_combined_vehicle_with_6_and_8_thrusters_vs_reference(vehicle, accuracy,
     veh = _with_geometry(vehicle, name)
     assert veh.n_thrusters == len(at.vehicle.packaged_vehicle(name).geometry)
     duration = 12.0
-    subs = ("surge", "heading", "diving")
-    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
+    raws, refs = _table2_schedules(duration)
     if name == "bluerov2":
         raws["surge"] = np.zeros_like(raws["surge"])
-    refs = {
-        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
-    }
     if name == "bluerov2":
         refs["surge"] = at.reference.piecewise([6, 12, 18, 24, 30], [0.0] * 5, duration, 0.01)
     d = _combined(veh)
@@ -847,11 +850,7 @@ def test_combined_vehicle_with_constant_forces_and_per_candidate_vehicles(vehicl
     the right ones."""
     veh = vehicle.replace(**OFFSETS)
     duration = 12.0
-    subs = ("surge", "heading", "diving")
-    raws = {s: rm.table2_schedule(s, duration=duration) for s in subs}
-    refs = {
-        s: at.reference.piecewise([6, 12, 18, 24, 30], rm.TABLE2[s], duration, 0.01) for s in subs
-    }
+    raws, refs = _table2_schedules(duration)
     d = _combined(vehicle)
     two = CombinedDesign(
         at.design_pi(vehicle, [2, 2], [40, 40]),

@@ -435,15 +435,15 @@ def check_samples(signal: str, duration: float | None, dt: float) -> None:
     )
 
 
-def check_trajectory(subsystem: str, ref: refmod.Reference, n_thrusters: int = 5) -> None:
+def check_trajectory(subsystem: str, ref: refmod.Reference, thrusters: tuple[str, ...]) -> None:
     """Refuse a simulation whose recorded trajectory would exceed the memory limit.
 
     One run records every sample (:func:`auvtune.kernels.crec_columns` columns), the
-    desired states and the trajectory table printed or written from them.
+    desired states and the trajectory table printed or written from them (``thrusters``:
+    the vehicle's thruster names, its columns).
     """
-    names = tuple(f"f{j + 1}" for j in range(n_thrusters))
-    K1, cols = ref.steps, len(trajectory_columns(subsystem, names))
-    N_CREC = crec_columns(n_thrusters)
+    K1, cols = ref.steps, len(trajectory_columns(subsystem, thrusters))
+    N_CREC = crec_columns(len(thrusters))
     resources.preflight(
         "--duration / --dt",
         f"{(K1 - 1) * ref.dt:g} s / {ref.dt:g} s",
@@ -911,7 +911,7 @@ def simulate(
     params = check_params(subsystem, params)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
-    check_trajectory(subsystem, ref, v.n_thrusters)
+    check_trajectory(subsystem, ref, v.thruster_names)
     env = Environment(current=None if current is None else list(current))
     res = simulate_one(
         v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, environment=env
@@ -1940,9 +1940,20 @@ def identify_cmd(
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
     free_list = [p.strip() for item in free for p in item.split(",") if p.strip()] or None
+    overlap = {Path(x).resolve() for x in holdout} & {Path(x).resolve() for x in logs}
+    if overlap:
+        raise invalid(
+            "--holdout",
+            str(sorted(overlap)[0]),
+            "a log not among the logs fitted (a held-out fit on fitted data says nothing)",
+        )
+    auto = delay == "auto"
+    delay_s = 0.0 if auto else check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    # the logs are read once; each delay tried shifts their inputs
+    read = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
 
     def fit(d, with_across):
-        exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)
+        exps = [sysid.delay_inputs(e, d) for e in read]
         return exps, sysid.identify(
             exps,
             m,
@@ -1957,22 +1968,13 @@ def identify_cmd(
         )
 
     searched = []
-    if delay == "auto":
-        step = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)[0].dt
+    if auto:
+        step = read[0].dt
         for k in range(int(round(0.5 / step)) + 1):
             _, r = fit(k * step, False)
             score = float(np.mean(list(r["fit"][sysid.estimators.final_method(r)].values())))
             searched.append((k * step, score))
         delay_s = max(searched, key=lambda x: x[1])[0]
-    else:
-        delay_s = check("--delay", _sysid_number(delay, "--delay"), _DELAY)
-    overlap = {Path(x).resolve() for x in holdout} & {Path(x).resolve() for x in logs}
-    if overlap:
-        raise invalid(
-            "--holdout",
-            str(sorted(overlap)[0]),
-            "a log not among the logs fitted (a held-out fit on fitted data says nothing)",
-        )
     exps, res = fit(delay_s, across)
     res["input_delay"] = delay_s
     if searched:

@@ -42,7 +42,7 @@ from .validation import (
     check_fields,
     invalid,
 )
-from .vehicle import Vehicle
+from .vehicle import OFFSETS, Vehicle
 
 METHODS = {"rk4": kn.RK4, "euler": kn.EULER, "exact": kn.EXACT}
 
@@ -380,7 +380,7 @@ def vehicle_rows(vehicles) -> np.ndarray:
             "N_rr": v.N_rr,
             "N_v": v.N_v,
             "Wzb": v.W * v.z_b,
-            **{f: getattr(v, f) for f in ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0")},
+            **{f: getattr(v, f) for f in OFFSETS},
         }
         rows[j] = [values[n] for n in kn.P_NAMES]
     return rows
@@ -567,8 +567,14 @@ def _kernel_environment(
     return plant, conditions, model
 
 
-_OFFSET_COLS = [kn.P_NAMES.index(f) for f in ("X_0", "Y_0", "Z_0", "K_0", "M_0", "N_0")]
+_OFFSET_COLS = [kn.P_NAMES.index(f) for f in OFFSETS]
 _MASS_COLS = [kn.P_NAMES.index(f) for f in ("m_u", "m_v", "m_w", "I_xe", "I_ye", "I_ze")]
+
+
+def _offset_accelerations(rows: np.ndarray) -> np.ndarray:
+    """(V, 6): each vehicle row's constant forces over its effective masses (the T_loss
+    accelerations they are)."""
+    return rows[:, _OFFSET_COLS] / rows[:, _MASS_COLS]
 
 
 def _with_offsets(plant: kn.Plant, dist, cur, nz, didx, rf):
@@ -579,7 +585,7 @@ def _with_offsets(plant: kn.Plant, dist, cur, nz, didx, rf):
     with no code of its own. Candidates whose (condition row, vehicle row) pairs differ get
     a row each; the current and noise rows (read with the same index) follow.
     """
-    acc = plant.rows[:, _OFFSET_COLS] / plant.rows[:, _MASS_COLS]
+    acc = _offset_accelerations(plant.rows)
     if not np.any(acc):
         return dist, cur, nz, didx
     pairs, inverse = np.unique(np.column_stack([didx, plant.idx]), axis=0, return_inverse=True)
@@ -605,7 +611,7 @@ def rates(vehicles, x, tau) -> np.ndarray:
         if isinstance(vehicles, np.ndarray)
         else vehicle_rows(vehicles)
     )
-    acc = rows[:, _OFFSET_COLS] / rows[:, _MASS_COLS]
+    acc = _offset_accelerations(rows)
     out = np.empty((rows.shape[0], len(x), 12))
     kn.rates_kernel(
         np.ascontiguousarray(x, np.float64),

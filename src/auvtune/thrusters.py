@@ -467,14 +467,21 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     curve_name = kw.pop("curve", PACKAGED_CURVE)
     f_max, f_min = _limits(kw.pop("max_forward", None)), _limits(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
-        if curve_name in PACKAGED_CURVES:
-            curve = t200(PACKAGED_CURVES[curve_name])
-        else:
-            curve = load_curve(resolve_path(curve_name, base))
+        curve, _ = _named_curve(curve_name, base)
         f_max = f_max or (curve.max_forward,)
         f_min = f_min or (curve.max_reverse,)
     with sourced(source):
         return ThrusterModel(f_min=f_min, f_max=f_max, curve=curve_name, **kw)
+
+
+def _named_curve(name: str, base: Path | None) -> tuple[ThrustCurve, str]:
+    """A table's ``curve``: a packaged T200 sheet by name, or a CSV path relative to
+    ``base`` (the vehicle file's folder); returns it and its name (the absolute path for a
+    CSV)."""
+    if name in PACKAGED_CURVES:
+        return t200(PACKAGED_CURVES[name]), name
+    path = resolve_path(name, base)
+    return load_curve(path), str(Path(path).resolve())
 
 
 def default_model() -> ThrusterModel:
@@ -600,14 +607,8 @@ def mixer_from_dict(d: dict, names, source: str = "<dict>", base: Path | None = 
                 source=source,
             )
         matrix[j] = check(f"mixer.matrix.{name}", rows[name], coeff, source=source)
-    curve_name = kw.get("curve", PACKAGED_CURVE)
-    if curve_name in PACKAGED_CURVES:
-        curve = t200(PACKAGED_CURVES[curve_name])
-    else:
-        path = resolve_path(curve_name, base)
-        curve = load_curve(path)
-        # absolute: a vehicle written elsewhere (identify --out) still finds it
-        curve_name = str(Path(path).resolve())
+    # a CSV by absolute path: a vehicle written elsewhere (identify --out) still finds it
+    curve, curve_name = _named_curve(kw.get("curve", PACKAGED_CURVE), base)
     return Mixer(
         commands=tuple(commands),
         matrix=tuple(tuple(float(x) for x in row) for row in matrix),

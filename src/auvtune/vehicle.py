@@ -138,6 +138,13 @@ class Thruster:
         return (dx, dy, dz, ry * dz - rz * dy, rz * dx - rx * dz, rx * dy - ry * dx)
 
 
+def _thruster_names(geometry) -> tuple[str, ...]:
+    """The thrusters' names: ``f1``..``f5`` for eq. (9)'s layout (``geometry`` None)."""
+    if geometry is None:
+        return tuple(f"f{j + 1}" for j in range(5))
+    return tuple(t.name for t in geometry)
+
+
 _GEOMETRY = [None, ListOf(InstanceOf(Thruster), nonempty=True)]
 _UNIT = Array((3,), lo=-1.0, hi=1.0, desc="a unit vector of 3 numbers")
 
@@ -238,9 +245,7 @@ class Vehicle:
     @property
     def thruster_names(self) -> tuple[str, ...]:
         """``f1``..``f5`` in eq. (9)'s layout, else the names of the ``[[thruster]]`` tables."""
-        if self.geometry is None:
-            return tuple(f"f{j + 1}" for j in range(5))
-        return tuple(t.name for t in self.geometry)
+        return _thruster_names(self.geometry)
 
     # -- derived quantities (eqs. 2-4 denominators) -------------------------
     @property
@@ -406,7 +411,7 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
                 source=source,
             )
         geometry = tuple(_thruster_from_dict(d, i, source) for i, d in enumerate(top["thruster"]))
-        names = [t.name for t in geometry]
+        names = _thruster_names(geometry)
         for i, n in enumerate(names):
             if n in names[:i]:
                 raise invalid(
@@ -430,20 +435,14 @@ def vehicle_from_dict(data: dict, source: str = "<dict>") -> Vehicle:
             top.get(section, {}), fields, source=source, prefix=f"{section}.", required=required
         )
         kwargs.update({f: given.get(f, 0.0) for f in fields})
+    # a curve file named in the thruster model or the mixer is relative to the vehicle file
+    base = Path(source).parent if source and not source.startswith("<") else None
     model = None
     if THRUSTER_MODEL in top:
-        # a curve file named in the table is relative to the vehicle file
-        base = Path(source).parent if source and not source.startswith("<") else None
         model = model_from_dict(top[THRUSTER_MODEL], source=source, base=base)
     mixer = None
     if "mixer" in top:
-        base = Path(source).parent if source and not source.startswith("<") else None
-        names = (
-            tuple(f"f{j + 1}" for j in range(5))
-            if geometry is None
-            else tuple(t.name for t in geometry)
-        )
-        mixer = mixer_from_dict(top["mixer"], names, source=source, base=base)
+        mixer = mixer_from_dict(top["mixer"], _thruster_names(geometry), source=source, base=base)
     veh = Vehicle(
         **kwargs,
         thrusters=model,

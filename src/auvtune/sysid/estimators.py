@@ -779,10 +779,6 @@ class _GreyBoxEstimator:
         return fun, res, w
 
     # -- the fit measure of a parameter set -------------------------------------
-    def _compare(self, prob, theta, w, x0=None):
-        """:func:`_compare_sim` of this estimator's problem."""
-        return _compare_sim(prob, theta, w, x0)
-
     def _finish(self, prob, fun, res, w, z_names, z0):
         """Covariance and identifiability at the optimum; returns the final z.
 
@@ -918,7 +914,7 @@ class _GreyBoxEstimator:
         exps = _as_list(experiments)
         prob = _Problem(self._model, self._prob.base, self._free, exps, self._opts["substeps"])
         theta = np.array([self.estimates_[k] for k in self.free_])
-        return prob, self._compare(prob, theta, self._w_final)
+        return prob, _compare_sim(prob, theta, self._w_final)
 
     def _check_fitted(self):
         if not hasattr(self, "estimates_"):
@@ -1039,7 +1035,7 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         t0 = time.perf_counter()
         prob = self._setup(experiments)
         w = self._weights0(prob)
-        init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
+        init_pooled, _, _, _ = _compare_sim(prob, self._theta0, w)
         mode = self.initial_state
         nm = len(prob.meas_idx)
         names = list(self._free)
@@ -1070,7 +1066,7 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         r = fun(zf)
         _, x0s = fun.split(zf)
         self.x0_ = [{s: float(x[FULL_STATE.index(s)]) for s in self._model.states} for x in x0s]
-        compared = self._compare(prob, theta, w, x0=[x[prob.meas_idx] for x in x0s])
+        compared = _compare_sim(prob, theta, w, x0=[x[prob.meas_idx] for x in x0s])
         self._record(prob, t0, fun, r, w, init_pooled, compared)
         return self
 
@@ -1119,7 +1115,7 @@ class PredictionErrorEstimator(_GreyBoxEstimator):
         t0 = time.perf_counter()
         prob = self._setup(experiments)
         w = self._weights0(prob)
-        init_pooled, _, _, _ = self._compare(prob, self._theta0, w)
+        init_pooled, _, _, _ = _compare_sim(prob, self._theta0, w)
         z0 = self._theta0.copy()
         horizon = self._opts["horizon"]
         fun, res, w = self._solve_reweighted(
@@ -1132,7 +1128,7 @@ class PredictionErrorEstimator(_GreyBoxEstimator):
             [r[fun.off[e] : fun.off[e + 1]].reshape(-1, prob.ny) / w for e in range(prob.E)]
         )
         self.prediction_fit_ = fit_by_output(prob.outputs, ys, ys - err)
-        compared = self._compare(prob, theta, w)
+        compared = _compare_sim(prob, theta, w)
         self.x0_ = [{s: float(v) for s, v in zip(prob.meas_names, x)} for x in compared[2]]
         self._record(prob, t0, fun, r, w, init_pooled, compared)
         return self

@@ -782,6 +782,11 @@ def _files(source) -> list[Path]:
     return [p]
 
 
+def _headers(tables: list[_Table]) -> str:
+    """The files of a log and their columns, for a message: ``a.csv (time, u) or b.csv (...)``."""
+    return " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
+
+
 def _resolve(tables: list[_Table], rules: list[MapRule]):
     """Decide which column of which table gives which field.
 
@@ -802,11 +807,10 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
         rule = f"--map {r.text or f'{r.column}={r.field}'!r}"
         if not targets:
             where = ", ".join(t.path for t in tables)
-            cols = " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
             raise log_error(
                 "column",
                 r.column,
-                f"a column of the header of {cols}",
+                f"a column of the header of {_headers(tables)}",
                 source=f"{where}: {rule}",
             )
         if len(targets) > 1 and r.field not in TIME_FIELDS:
@@ -966,8 +970,9 @@ def load_experiment(
     assign = _resolve(tables, rules)
     for w in wheres:
         if not any(w.column in t.header for t in tables):
-            cols = " or ".join(f"{Path(t.path).name} ({', '.join(t.header)})" for t in tables)
-            raise invalid("--where", w.text or w.column, f"a rule on a column of {cols}")
+            raise invalid(
+                "--where", w.text or w.column, f"a rule on a column of {_headers(tables)}"
+            )
     for tab, a in zip(tables, assign):
         ruled_here = any(w.column in tab.header for w in wheres)
         if any(f != "time" for f in a) or (ruled_here and "time" in a):
@@ -1298,21 +1303,26 @@ def load_experiment(
                 f"{o} derived from {srcname}: Savitzky-Golay derivative, window "
                 f"{_window(dt, derive_window)} samples ({derive_window:g} s), order 2"
             )
-        shift = int(round(delay / dt)) if delay else 0
-        if shift:
-            # the vehicle feels a command `delay` later: the inputs move that many samples on
-            # (the first held before it), within the segment
-            tau = np.concatenate([np.repeat(tau[:1], min(shift, len(tau)), axis=0), tau])[
-                : len(tau)
-            ]
-            seg_notes.append(
-                f"inputs delayed by {shift} samples ({shift * dt:g} s): the vehicle acts on "
-                "each command that much later"
-            )
         exp = Experiment(t=g - g[0], tau=tau, outputs=outs, source=src, notes=seg_notes)
         exp.check()
-        exps.append(exp)
+        exps.append(delay_inputs(exp, delay, dt) if delay else exp)
     return exps
+
+
+def delay_inputs(exp: Experiment, seconds: float, dt: float | None = None) -> Experiment:
+    """``exp`` with its inputs acting ``seconds`` later (whole samples of ``dt``, default the
+    experiment's): the first input is held before them, and a note says so."""
+    dt = exp.dt if dt is None else dt
+    shift = int(round(seconds / dt))
+    if not shift:
+        return exp
+    # the vehicle feels each command that much later: the inputs move on, within the segment
+    tau = np.concatenate([np.repeat(exp.tau[:1], min(shift, len(exp.tau)), axis=0), exp.tau])
+    note = (
+        f"inputs delayed by {shift} samples ({shift * dt:g} s): the vehicle acts on "
+        "each command that much later"
+    )
+    return dataclasses.replace(exp, tau=tau[: len(exp.tau)], notes=[*exp.notes, note])
 
 
 def _window(dt: float, seconds: float) -> int:

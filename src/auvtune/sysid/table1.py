@@ -16,7 +16,13 @@ import numpy as np
 
 from ..validation import Integer, ListOf, Options, String, check_fields
 from ..vehicle import default_vehicle
-from .estimators import METHODS, SimulationErrorEstimator, final_method, make_estimator
+from .estimators import (
+    METHODS,
+    SimulationErrorEstimator,
+    _compare_sim,
+    final_method,
+    make_estimator,
+)
 from .experiments import experiment
 from .models import _VEHICLE_FIELDS, _namespace, get_model, model_names
 
@@ -146,7 +152,7 @@ def reproduce_table1(
             initial={p: float(tb["initial"][p]) for p in tb["params"]},
         )
         prob = init_est._setup([exp])
-        fit_init, _, _, _ = init_est._compare(prob, init_est._theta0, 1.0 / prob.y_std)
+        fit_init, _, _, _ = _compare_sim(prob, init_est._theta0, 1.0 / prob.y_std)
         true = {p: float(getattr(truth_v, p)) for p in tb["params"]}
         params_true = _namespace({f: getattr(truth_v, f) for f in _VEHICLE_FIELDS})
         row = {
