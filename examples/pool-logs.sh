@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The field path on real pool logs of a 6-thruster BlueROV2-style vehicle, with nothing but
-# auvtune: yaw and heave identified on five logs, checked on three held out.
+# auvtune: yaw and heave identified on five logs, checked on three held out, then heading
+# and depth controllers tuned on the identified vehicle.
 #
 #   bash examples/pool-logs.sh [LOG_FOLDER] [OUT_FOLDER]
 #
@@ -35,3 +36,8 @@ auvtune identify "${train[@]}" --model heave --free Z_w,Z_wdot,Z_0 --method sim 
   --name pool-rov
 auvtune validate "${test[@]}" --model heave --vehicle "$OUT/pool-rov.toml" \
   "${MAPS[@]}" "${WHERE[@]}" --out "$OUT/validate-heave"
+
+# controllers for the identified vehicle: sway and pitch are out of N's and Z's reach on it,
+# so each sliding-mode design places two eigenvalues
+auvtune tune heading --vehicle "$OUT/pool-rov.toml" --db "$OUT/pool.db"
+auvtune tune diving --vehicle "$OUT/pool-rov.toml" --db "$OUT/pool.db"

@@ -265,7 +265,7 @@ def simulate(
     Returns
     -------
     dict with ``t``, ``x`` (K + 1, n) the state at the samples, ``force`` (K + 1,) the
-    held controller output, ``f`` (K + 1, 5) thrusts, ``desired`` the tracked desired
+    held controller output, ``f`` (K + 1, n) thrusts, ``desired`` the tracked desired
     value, ``actual`` the tracked state.
     """
     P = Plant(veh)
@@ -279,7 +279,7 @@ def simulate(
     y = np.zeros(n + nf + (1 if feasible else 0))
     X_hist = np.zeros((K1, n))
     F_hist = np.zeros(K1)
-    f_hist = np.zeros((K1, 5))
+    f_hist = np.zeros((K1, P.T.shape[1]))
     d_hist = np.zeros(K1)
     integ = 0.0
     if subsystem != "surge":

@@ -365,3 +365,69 @@ def test_batch_equals_single(vehicle):
         assert s.status[0] == d.status[i]
         np.testing.assert_allclose(s.k[0], d.k[i], rtol=1e-12)
         np.testing.assert_allclose(s.h[0], d.h[i], rtol=1e-12, atol=1e-15)
+
+
+# ------------------------------------------------------- reduced order (decoupled vehicles)
+@pytest.mark.parametrize(
+    "sub,lam,keep",
+    [
+        ("heading", (0.0, -2.5), [1, 2]),  # N reaches (r, psi), not sway
+        ("heading", (-7.0, 0.0), [1, 2]),
+        ("diving", (0.0, -1.5), [0, 3]),  # Z reaches (w, z_n), not pitch
+        ("diving", (-4.0, 0.0), [0, 3]),
+    ],
+)
+def test_reduced_order_design_on_the_bluerov2(sub, lam, keep):
+    """Y_r = N_v = Z_q = M_w = 0: the design places len(lam) eigenvalues on the states the
+    input reaches (python-control's acker on that pair, picked by hand), leaves the others'
+    eigenvalues where they are, and h and k are zero on the unreachable states."""
+    from auvtune.vehicle import packaged_vehicle
+
+    v = packaged_vehicle("bluerov2")
+    A, b = linear_model(v, sub)
+    rest = [i for i in range(A.shape[0]) if i not in keep]
+    d = design_smc(v, sub, [lam])
+    assert d.status[0] == Status.OK, d.reason(0)
+    k, h = d.k[0], d.h[0]
+    np.testing.assert_allclose(k[keep], _acker(A[np.ix_(keep, keep)], b[keep], lam), rtol=1e-10)
+    assert np.all(k[rest] == 0) and np.all(h[rest] == 0)
+    Ac = A - np.outer(b, k)
+    want = np.polymul(np.poly(lam), np.poly(A[np.ix_(rest, rest)]))
+    np.testing.assert_allclose(np.poly(Ac), want, rtol=1e-9, atol=1e-9)
+    assert np.abs(h @ Ac).max() <= 1e-12 * np.abs(Ac).max()
+    assert np.linalg.norm(h) == pytest.approx(1.0) and h[TRACKED[sub]] > TRACK_TOL
+    # the paper's count is refused in one line that says why
+    with pytest.raises(ValidationError, match=r"rows of 2 numbers \(this vehicle's") as e:
+        design_smc(v, sub, [(0.0, -1.0, -2.0, -3.0)[: A.shape[0]]])
+    assert "\n" not in str(e.value)
+
+
+def test_reduced_order_cancels_what_the_unreachable_mode_feeds_in():
+    """N_v != 0 with Y_r = 0: sway is out of N's reach but drives yaw. k's sway entry must
+    cancel it, so that h^T A_c = 0 on the whole state (s_dot = -eta tanh(s / phi))."""
+    from auvtune.vehicle import packaged_vehicle
+
+    v = packaged_vehicle("bluerov2").replace(N_v=0.8)
+    A, b = linear_model(v, "heading")
+    d = design_smc(v, "heading", [(0.0, -3.0)])
+    assert d.status[0] == Status.OK
+    k, h = d.k[0], d.h[0]
+    Ac = A - np.outer(b, k)
+    assert k[0] != 0 and h[0] == 0
+    assert np.abs(h @ Ac).max() <= 1e-12 * np.abs(Ac).max()
+    np.testing.assert_allclose(
+        np.poly(Ac), np.polymul(np.poly([0.0, -3.0]), [1.0, -A[0, 0]]), rtol=1e-9, atol=1e-9
+    )
+
+
+def test_an_unstable_unreachable_mode_fails_every_candidate():
+    """Pitch out of Z's reach and statically unstable (the centre of buoyancy below the centre
+    of gravity): no sliding surface keeps it bounded."""
+    from auvtune.control import R_UNCONTROLLABLE
+    from auvtune.vehicle import packaged_vehicle
+
+    v = packaged_vehicle("bluerov2")
+    v = v.replace(z_b=-v.z_b)
+    d = design_smc(v, "diving", [(0.0, -1.0, -2.0, -3.0)])
+    assert d.status[0] == Status.DESIGN_FAILED and d.reason_code[0] == R_UNCONTROLLABLE
+    assert "not all stable" in d.reason(0)

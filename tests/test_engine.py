@@ -894,3 +894,28 @@ def test_combined_batch_with_8_thrusters_equals_each_run_alone(vehicle):
         np.testing.assert_array_equal(res.thrust_peak[i], one.thrust_peak[0])
         np.testing.assert_array_equal(res.thrust_tv[i], one.thrust_tv[0])
         np.testing.assert_array_equal(res.records[i], one.records[0])
+
+
+# ------------------------------------------------------------ reduced-order designs
+@pytest.mark.parametrize("sub,params", [("heading", (0.0, -6.0)), ("diving", (0.0, -2.0))])
+def test_reduced_order_smc_on_the_bluerov2_vs_reference(accuracy, sub, params):
+    """The BlueROV2's decoupled heading and diving (two eigenvalues placed, quadratic damping
+    in the plant) on Table 2's schedule for 12 s, against solve_ivp with the same k and h."""
+    veh = at.vehicle.packaged_vehicle("bluerov2")
+    duration = 12.0
+    raws, refs = _table2_schedules(duration)
+    raw, ref = raws[sub], refs[sub]
+    res = simulate(veh, sub, [params], ref, record=1)
+    assert res.status_names == ["ok"], res.status_names
+    tr = res.trajectory(0)
+    x = np.column_stack([tr[n] for n in STATE_NAMES[sub]])
+    force = tr[{"heading": "N", "diving": "Z"}[sub]]
+    out = run_reference(veh, sub, params, raw)
+    label = f"{sub} {params} bluerov2 (reduced order) {duration:g} s"
+    accuracy(f"{label}: states", rel(x, out["x"]), STATE_TOL)
+    accuracy(f"{label}: controller output", rel(force, out["force"]), FORCE_TOL)
+    sae = rm.sum_abs_error(out["desired"], out["actual"])
+    accuracy(f"{label}: sum |e| (relative)", abs(res.sae[0] - sae) / sae, SAE_TOL)
+    # the unreachable states stay at rest: nothing drives them in the subsystem model
+    rest = ("v",) if sub == "heading" else ("q", "theta")
+    assert all(np.all(tr[n] == 0) for n in rest)

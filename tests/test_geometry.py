@@ -4,6 +4,7 @@ one line, ``vehicle init``."""
 
 from __future__ import annotations
 
+import json
 import tomllib
 
 import numpy as np
@@ -318,6 +319,54 @@ def test_a_packaged_name_works_as_vehicle_option(capsys):
     assert out["vehicle"] == "bluerov2" and len(out["peak_thrust"]) == 6
 
 
-def test_reproduce_refuses_a_decoupled_vehicle_in_one_line(tmp_path, capsys):
-    code, _, err = run(["reproduce", "--vehicle", "bluerov2", "--out", tmp_path / "r"], capsys)
-    one_line_error(code, err, "--vehicle", "heading model is controllable", "Y_r = 0")
+@pytest.mark.parametrize("name", ["bluerov2", "bluerov2-heavy"])
+def test_the_6_and_8_thruster_vehicles_tune_and_reproduce(name, tmp_path, capsys):
+    """Sway and pitch are out of N's and Z's reach on both (Y_r = N_v = Z_q = M_w = 0): the
+    sliding-mode designs place two eigenvalues each, tune finds a valid optimum, and the
+    reproduction runs on the vehicle, with its own optimum where the paper's count differs."""
+    db = tmp_path / "t.db"
+    for sub, names in (("heading", ["h_h1", "h_h2"]), ("diving", ["h_d1", "h_d2"])):
+        out = run_json(["tune", sub, "--vehicle", name, "--db", db, "--json"], capsys)
+        assert list(out["best"]["params"]) == names and out["ok"] == out["candidates"] > 0
+        assert np.isfinite(out["best"]["error"])
+    code, _, err = run(
+        ["reproduce", "--quick", "--vehicle", name, "--out", tmp_path / "r"], capsys
+    )
+    assert code == 0, err
+    res = json.loads((tmp_path / "r" / "results.json").read_text())
+    assert res["config"]["vehicle"] == name
+    assert len(res["table3_params"]["heading"]) == len(res["table3_params"]["diving"]) == 2
+    assert "heading: this vehicle's design places 2 eigenvalues" in res["table3_params_note"]
+    assert res["paper_optima"]["heading"]["design"].startswith("this vehicle's heading design")
+    for kind in ("raw", "smoothed"):  # a heading cell on the combined vehicle
+        assert 0 < res["table3"]["heading"][kind]["step"] <= 100
+    rows = res["robust"]["subsystems"]["heading"]["rows"]
+    assert "paper" not in rows and "robust_mean" in rows
+    html = (tmp_path / "r" / "report.html").read_text()
+    assert "Traceback" not in html and "nan %" not in html
+
+
+def test_reproduce_refuses_an_unstable_unreachable_mode_in_one_line(tmp_path, capsys):
+    """Pitch out of Z's reach and statically unstable (centre of buoyancy below gravity's)."""
+    p = tmp_path / "flipped.toml"
+    assert run(["vehicle", "init", "--from", "bluerov2", "--out", p], capsys)[0] == 0
+    v = packaged_vehicle("bluerov2")
+    p.write_text(p.read_text().replace(f"z_b = {v.z_b!r}", f"z_b = {-v.z_b!r}", 1))
+    assert at.load_vehicle(p).z_b == -v.z_b
+    code, _, err = run(["reproduce", "--vehicle", p, "--out", tmp_path / "r"], capsys)
+    one_line_error(code, err, "--vehicle", "modes its input cannot reach are stable")
+
+
+def test_the_paper_count_of_eigenvalues_on_a_decoupled_vehicle_is_one_line(capsys):
+    code, _, err = run(
+        ["simulate", "heading", "--params", "0,-39,-40", "--vehicle", "bluerov2"], capsys
+    )
+    one_line_error(code, err, "--params", "2 numbers (h_h1, h_h2)", "reaches only r, psi")
+    code, _, err = run(
+        ["simulate", "diving", "--params", "0,-1,-2,-3", "--vehicle", "bluerov2"], capsys
+    )
+    one_line_error(code, err, "--params", "2 numbers (h_d1, h_d2)", "reaches only w, z_n")
+    out = run_json(
+        ["simulate", "diving", "--params", "0,-2", "--vehicle", "bluerov2", "--json"], capsys
+    )
+    assert out["status"] == "ok"

@@ -63,7 +63,6 @@ from .plots import (
     plot_compare,
     plot_residual_correlation,
     plot_response,
-    residual_autocorrelation,
 )
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
@@ -908,7 +907,7 @@ def simulate(
     check_smoothing(smooth)
     check_samples(signal, duration, dt)
     v = vehicle_option(vehicle_file, thrusters)
-    params = check_params(subsystem, params)
+    params = check_params(subsystem, params, v)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
     check_trajectory(subsystem, ref, v.thruster_names)
@@ -2076,13 +2075,13 @@ def validate_cmd(
     exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)
     res = sysid.compare(exps, m.name, v)
     files = _per_file(res)
-    white = _whiteness(res)
+    resid = sysid.analysis.residual_test(res)
     written = []
     if out_dir:
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         written += plot_compare(res, d / "compare.png")
-        written += plot_residual_correlation(res, d / "residuals.png")
+        written += plot_residual_correlation(res, resid, d / "residuals.png")
     if as_json:
         emit_json(
             {
@@ -2094,7 +2093,19 @@ def validate_cmd(
                 "experiments": [
                     {k: e[k] for k in ("source", "samples", "fit")} for e in res["experiments"]
                 ],
-                "whiteness": white,
+                # per output: its autocorrelation's worst lag, and per input the
+                # cross-correlation's (MATLAB's resid)
+                "whiteness": {
+                    o: {k: r[k] for k in ("worst", "lag", "band", "white")}
+                    for o, r in resid.items()
+                },
+                "cross_correlation": {
+                    o: {
+                        u: {k: c[k] for k in c if k != "cross_correlation"}
+                        for u, c in r["inputs"].items()
+                    }
+                    for o, r in resid.items()
+                },
                 "figures": [str(p) for p in written],
             }
         )
@@ -2119,7 +2130,7 @@ def validate_cmd(
         *(f"{res['fit'][o]:.1f}" for o in res["outputs"]),
     )
     _show(t)
-    for o, w in white.items():
+    for o, w in resid.items():
         if not w["white"]:
             _say(
                 f"[yellow]warning[/yellow]: the {o} residual is not white (autocorrelation "
@@ -2127,6 +2138,25 @@ def validate_cmd(
                 "leaves dynamics or coloured noise unexplained, and white-noise intervals "
                 "are too narrow"
             )
+        for u, c in w["inputs"].items():
+            past = f"{c['worst']:.2f} at lag {c['lag']}, outside +-{c['band']:.3f}"
+            if c["closed_loop"]:
+                _say(
+                    f"note: the {o} residual leads {u} ({c['feedback_worst']:.2f} at lag "
+                    f"{c['feedback_lag']}): feedback, a closed-loop log"
+                    + (
+                        f"; its correlation with past {u} ({past}) may be the loop's, not "
+                        "the model's (the test cannot tell them apart in a closed loop)"
+                        if not c["independent"]
+                        else ""
+                    )
+                )
+            elif not c["independent"]:
+                _say(
+                    f"[yellow]warning[/yellow]: the {o} residual correlates with past {u} "
+                    f"({past}): part of {u}'s effect is not in the model (missing dynamics, "
+                    "a delay or a wrong gain)"
+                )
     for p in written:
         console.print(f"wrote {p}")
 
@@ -2145,25 +2175,6 @@ def _per_file(res: dict) -> dict:
             "experiments": len(es),
             "samples": int(sum(e["samples"] for e in es)),
             "fit": sysid.analysis.fit_by_output(res["outputs"], y, yh),
-        }
-    return out
-
-
-def _whiteness(res: dict, lags: int = 25) -> dict:
-    """Per output: the largest residual autocorrelation at lags 1..``lags`` against the 99 %
-    band of a white residual."""
-    out = {}
-    for j, o in enumerate(res["outputs"]):
-        acf, n = residual_autocorrelation(
-            [e["measured"][:, j] - e["simulated"][:, j] for e in res["experiments"]], lags
-        )
-        k = int(np.argmax(np.abs(acf[1:]))) + 1
-        band = 2.58 / np.sqrt(n)
-        out[o] = {
-            "worst": float(acf[k]),
-            "lag": k,
-            "band": band,
-            "white": bool(abs(acf[k]) <= band),
         }
     return out
 

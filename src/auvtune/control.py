@@ -20,7 +20,7 @@ import enum
 
 import numpy as np
 
-from .dynamics import TRACKED, check_subsystem, controllability_matrix, linear_model
+from .dynamics import STATE_NAMES, TRACKED, check_subsystem, controllability_matrix, linear_model
 from .errors import DesignError
 from .validation import Array, Options, check, invalid
 from .vehicle import Vehicle
@@ -73,11 +73,87 @@ _REASONS = {
     R_NONFINITE: "non-finite gains or eigenvector",
     R_POLY: "ill-conditioned: achieved characteristic polynomial off by {d:.3g} (relative)",
     R_UNCONTROLLABLE: (
-        "the pair (A, b) is not controllable (rank {d:g}): N reaches sway only through Y_r "
-        "(heading), Z reaches pitch only through M_w (diving); with it 0 the paper's "
-        "sliding-mode design cannot place every eigenvalue"
+        "the pair (A, b) is not controllable (rank {d:g}) and the modes it cannot reach are "
+        "not all stable: no sliding surface keeps them bounded"
     ),
 }
+
+#: Uncontrollable modes count as stable when their real parts are below -STABLE_TOL times
+#: the largest |eigenvalue| of A (a marginal mode would drift without the controller seeing it).
+STABLE_TOL = 1e-9
+#: Entries of the controllable subspace's basis below this are zero: a decoupling by a zero
+#: parameter (Y_r = N_v = 0) then gives a basis of coordinate axes, and k no entry on them.
+BASIS_TOL = 1e-12
+
+
+@dataclasses.dataclass(frozen=True)
+class SMCModel:
+    """The part of a subsystem's linear model on which eqs. (7)-(8) place eigenvalues.
+
+    With the paper's couplings (Y_r, N_v in heading; Z_q, M_w in diving) the pair (A, b)
+    is controllable and the design places all n eigenvalues. A vehicle without them (the
+    BlueROV2 files: sway and yaw, heave and pitch decoupled) has modes the single input
+    cannot reach; when those are stable the design works on the controllable subspace
+    ``x_c = Q^T x`` (Kalman's decomposition), with ``order`` eigenvalues, and leaves the
+    others where they are (docs/model.md, Reduced-order sliding surface).
+
+    Attributes
+    ----------
+    A, b : ndarray
+        The subsystem's full linear model.
+    Q : ndarray (n, order)
+        Orthonormal basis of the controllable subspace (the identity when controllable).
+    order : int
+        How many eigenvalues the design places (the design parameters' count).
+    free : ndarray of complex
+        The eigenvalues of the uncontrollable part (empty when controllable).
+    states : tuple of str
+        The states the basis spans where it is made of coordinate axes, else all of them.
+    """
+
+    subsystem: str
+    A: np.ndarray
+    b: np.ndarray
+    Q: np.ndarray
+    order: int
+    free: np.ndarray
+    states: tuple[str, ...]
+
+    @property
+    def reduced(self) -> bool:
+        return self.order < self.A.shape[0]
+
+    @property
+    def stable(self) -> bool:
+        """Whether the modes the design cannot move decay."""
+        if not self.reduced:
+            return True
+        scale = max(float(np.abs(np.linalg.eigvals(self.A)).max()), 1.0)
+        return bool(np.all(self.free.real < -STABLE_TOL * scale))
+
+
+def smc_model(vehicle: Vehicle, subsystem: str) -> SMCModel:
+    """The controllable part of a subsystem's linear model (see :class:`SMCModel`)."""
+    check(
+        "subsystem",
+        subsystem,
+        Options("heading", "diving", desc="heading or diving (surge uses design_pi)"),
+    )
+    A, b = linear_model(vehicle, subsystem)
+    n = A.shape[0]
+    C = controllability_matrix(A, b)
+    rank = int(np.linalg.matrix_rank(C))
+    names = STATE_NAMES[subsystem]
+    if rank == n:
+        return SMCModel(subsystem, A, b, np.eye(n), n, np.zeros(0, complex), names)
+    U = np.linalg.svd(C)[0]
+    Q = np.linalg.qr(np.where(np.abs(U[:, :rank]) < BASIS_TOL, 0.0, U[:, :rank]))[0]
+    Q = np.where(np.abs(Q) < BASIS_TOL, 0.0, Q)
+    P = U[:, rank:]
+    free = np.linalg.eigvals(P.T @ A @ P)
+    axes = np.abs(Q).sum(axis=1) > 0
+    states = tuple(nm for nm, a in zip(names, axes) if a) if axes.sum() == rank else names
+    return SMCModel(subsystem, A, b, Q, rank, free, states)
 
 
 # --------------------------------------------------------------------------- PI
@@ -240,13 +316,19 @@ def design_smc(
 ) -> SMCDesign:
     """Design sliding-mode controllers for a batch of desired eigenvalue sets.
 
+    Eqs. (7)-(8): k places the eigenvalues of ``A_c = A - b k^T`` (Ackermann), h is the
+    left null vector of A_c (the sliding surface ``s = h^T x``). On a vehicle whose pair
+    (A, b) is not controllable but whose unreachable modes are stable, the design places
+    :attr:`SMCModel.order` eigenvalues on the controllable part and h is zero on the rest
+    (:func:`smc_model`).
+
     Parameters
     ----------
     vehicle : Vehicle
     subsystem : {"heading", "diving"}
     eigenvalues : array_like, shape (N, n) or (n,)
-        Desired closed-loop eigenvalues, n = 3 (heading) or 4 (diving).
-        Exactly one must be 0.
+        Desired closed-loop eigenvalues, n = 3 (heading) or 4 (diving), or the
+        controllable part's order on a reduced vehicle. Exactly one must be 0.
 
     Returns
     -------
@@ -255,17 +337,20 @@ def design_smc(
         are never an exception here.
     """
     check_subsystem(subsystem)
-    check(
-        "subsystem",
-        subsystem,
-        Options("heading", "diving", desc="heading or diving (surge uses design_pi)"),
-    )
-    A, b = linear_model(vehicle, subsystem)
-    n = A.shape[0]
+    model = smc_model(vehicle, subsystem)
+    A, b = model.A, model.b
+    n_full = A.shape[0]
+    n = model.order if model.stable else n_full
+    what = f"rows of {n} numbers"
+    if model.reduced and model.stable:
+        what += (
+            f" (this vehicle's {subsystem} input reaches only {', '.join(model.states)}: "
+            f"{n} eigenvalues are placed)"
+        )
     lam = check(
         f"eigenvalues of {subsystem}",
         np.atleast_2d(np.asarray(eigenvalues)),
-        Array(shape=(None, n), finite=False, desc=f"rows of {n} numbers"),
+        Array(shape=(None, n), finite=False, desc=what),
     )
     N = lam.shape[0]
     lam = lam + 0.0  # turn -0.0 into 0.0
@@ -279,12 +364,10 @@ def design_smc(
     finite_in = np.all(np.isfinite(lam), axis=1)
     code[~finite_in] = R_NONFINITE
 
-    C = controllability_matrix(A, b)
-    rank = np.linalg.matrix_rank(C)
-    if rank < n:
+    if not model.stable:
         code[:] = R_UNCONTROLLABLE
-        value[:] = rank
-        z = np.zeros((N, n))
+        value[:] = model.order
+        z = np.zeros((N, n_full))
         return SMCDesign(
             subsystem,
             lam,
@@ -298,9 +381,11 @@ def design_smc(
             b,
         )
 
+    # The design on x_c = Q^T x; Q is the identity when (A, b) is controllable.
+    Ar, br = (A, b) if not model.reduced else (model.Q.T @ A @ model.Q, model.Q.T @ b)
     safe = np.where(np.isfinite(lam), lam, 0.0)
-    k = acker_batch(A, b, safe)
-    Ac = A[None] - b[None, :, None] * k[:, None, :]
+    k = acker_batch(Ar, br, safe)
+    Ac = Ar[None] - br[None, :, None] * k[:, None, :]
 
     # h from a row of prod_{j != zero} (A_c - lambda_j I): by Cayley-Hamilton its
     # rows are left null vectors of A_c, robust for repeated eigenvalues.
@@ -313,6 +398,8 @@ def design_smc(
     rownorm = np.linalg.norm(P, axis=2)
     best = np.argmax(rownorm, axis=1)
     h = P[np.arange(N), best]
+    if model.reduced:
+        h = h @ model.Q.T
     hn = np.linalg.norm(h, axis=1)
     with np.errstate(invalid="ignore", divide="ignore"):
         h = h / hn[:, None]
@@ -320,7 +407,11 @@ def design_smc(
     sign = np.where(h[:, t] < 0, -1.0, 1.0)
     h = h * sign[:, None]
     hb = h @ b
-
+    if model.reduced:
+        # k^T = h^T A / (h^T b) makes h^T (A - b k^T) = 0 on the whole state: on x_c it is
+        # the Ackermann gain, and it cancels what the unreachable modes feed into s.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            k = (h @ A) / hb[:, None]
     good = code == R_OK
     finite = np.all(np.isfinite(k), axis=1) & np.all(np.isfinite(h), axis=1) & (hn > 0)
     sel = good & ~finite

@@ -198,43 +198,46 @@ def plot_compare(result: dict, path: str | Path) -> list[Path]:
     return _save_both(fig, path)
 
 
-def plot_residual_correlation(result: dict, path: str | Path, lags: int = 25) -> list[Path]:
-    """Autocorrelation of each output's residual with its 99 % band (MATLAB's ``resid``).
+def plot_residual_correlation(result: dict, test: dict, path: str | Path) -> list[Path]:
+    """MATLAB's ``resid`` for each output: the residual's autocorrelation (top) and its
+    cross-correlation with each input (bottom), with their 99 % bands.
 
     A white residual stays inside ``+-2.58 / sqrt(N)`` at every lag but 0; values outside
-    say the model leaves dynamics (or coloured noise) unexplained. PNG and SVG.
+    say the model leaves dynamics (or coloured noise) unexplained. A cross-correlation
+    outside its band at lags >= 1 (the input leads) says part of the input's effect is not
+    in the model; at lags <= 0 it is feedback (a closed-loop log).
+    ``test`` is :func:`auvtune.sysid.analysis.residual_test` of ``result``. PNG and SVG.
     """
-    outs, exps = result["outputs"], result["experiments"]
-    fig, axes = plt.subplots(1, len(outs), figsize=(5.5 * len(outs), 3.8), squeeze=False)
+    outs = result["outputs"]
+    rows = 2 if any(test[o]["inputs"] for o in outs) else 1
+    fig, axes = plt.subplots(rows, len(outs), figsize=(5.5 * len(outs), 3.6 * rows), squeeze=False)
     for j, o in enumerate(outs):
+        w = test[o]
         ax = axes[0, j]
-        acf, n = residual_autocorrelation(
-            [e["measured"][:, j] - e["simulated"][:, j] for e in exps], lags
-        )
-        ax.bar(np.arange(lags + 1), acf, width=0.6, color="C0")
-        band = 2.58 / np.sqrt(n)
+        lags = len(w["autocorrelation"]) - 1
+        ax.bar(np.arange(lags + 1), w["autocorrelation"], width=0.6, color="C0")
+        band = w["band"]
         ax.axhspan(-band, band, color="C2", alpha=0.2, label="99 % band of a white residual")
         ax.set_xlabel("lag (samples)")
         ax.set_ylabel(f"autocorrelation of the {o} residual")
         ax.set_ylim(-1.05, 1.05)
         ax.grid(alpha=0.3)
         ax.legend(loc="lower left", fontsize=8)
-    fig.suptitle(f"residual whiteness, model {result['model']}")
+        if rows == 1:
+            continue
+        ax = axes[1, j]
+        k = np.arange(-lags, lags + 1)
+        for i, (u, c) in enumerate(w["inputs"].items()):
+            colour = f"C{i}"
+            ax.plot(k, c["cross_correlation"], "o-", ms=3, color=colour, label=f"with {u}")
+            ax.hlines([-c["band"], c["band"]], -lags, lags, colors=colour, linestyles="--", lw=0.9)
+        ax.axvline(0, color="0.4", lw=0.8)
+        ax.set_xlabel("lag (samples): <= 0 feedback, >= 1 the input leads")
+        ax.set_ylabel(f"{o} residual x input")
+        ax.grid(alpha=0.3)
+        ax.legend(loc="lower left", fontsize=8, title="dashed: 99 % band", title_fontsize=8)
+    fig.suptitle(f"residual analysis, model {result['model']}")
     return _save_both(fig, path)
-
-
-def residual_autocorrelation(residuals: list[np.ndarray], lags: int) -> tuple[np.ndarray, int]:
-    """Normalised autocorrelation at lags 0..``lags`` of residuals pooled over experiments
-    (each experiment's products only within itself); returns it and the sample count."""
-    num = np.zeros(lags + 1)
-    den, n = 0.0, 0
-    for r in residuals:
-        r = np.asarray(r, float) - np.mean(r)
-        den += float(r @ r)
-        n += len(r)
-        for k in range(min(lags, len(r) - 1) + 1):
-            num[k] += float(r[: len(r) - k] @ r[k:])
-    return (num / den if den > 0 else num), n
 
 
 def _save_both(fig, path: str | Path) -> list[Path]:

@@ -10,7 +10,15 @@ from __future__ import annotations
 import numpy as np
 
 from . import reference as refmod
-from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, design_pi, design_smc
+from .control import (
+    DEFAULT_ETA,
+    DEFAULT_PHI,
+    PIDesign,
+    SMCDesign,
+    design_pi,
+    design_smc,
+    smc_model,
+)
 from .dynamics import STATE_NAMES, check_subsystem
 from .engine import DEFAULT_SETTINGS, BatchResult, Settings, simulate_smc, simulate_surge
 from .environment import NOMINAL, Environment
@@ -24,11 +32,11 @@ PARAM_NAMES = {
 }
 
 
-def _shape_constraints(names: tuple[str, ...]) -> list:
+def _shape_constraints(names: tuple[str, ...], why: str = "") -> list:
     n = len(names)
     return [
         Array(shape=(n,), finite=False, desc=f"{n} numbers ({', '.join(names)})"),
-        Array(shape=(None, n), finite=False, desc="rows of them"),
+        Array(shape=(None, n), finite=False, desc="rows of them" + why),
     ]
 
 
@@ -38,10 +46,34 @@ PARAM_SHAPES = {sub: _shape_constraints(names) for sub, names in PARAM_NAMES.ite
 PARAM_VALUES = Array(shape=(None, None), desc="finite numbers")
 
 
-def check_params(subsystem: str, params) -> np.ndarray:
-    """Validate a design-parameter vector (or rows of them) for a subsystem; rows (N, n)."""
+def param_names(subsystem: str, vehicle: Vehicle | None = None) -> tuple[str, ...]:
+    """A subsystem's design parameters on ``vehicle`` (the paper's names).
+
+    Heading and diving on a vehicle whose input reaches only part of the subsystem
+    (:func:`auvtune.control.smc_model`) have as many as that part's order: the first
+    of the paper's names.
+    """
     check_subsystem(subsystem)
-    p = np.atleast_2d(check("params", params, PARAM_SHAPES[subsystem]))
+    names = PARAM_NAMES[subsystem]
+    if vehicle is None or subsystem == "surge":
+        return names
+    model = smc_model(vehicle, subsystem)
+    return names[: model.order] if model.stable else names
+
+
+def check_params(subsystem: str, params, vehicle: Vehicle | None = None) -> np.ndarray:
+    """Validate a design-parameter vector (or rows of them) for a subsystem; rows (N, n).
+
+    With ``vehicle``, the count is that of :func:`param_names` on it.
+    """
+    names = param_names(subsystem, vehicle)
+    if names == PARAM_NAMES[subsystem]:
+        shapes = PARAM_SHAPES[subsystem]
+    else:
+        reach = ", ".join(smc_model(vehicle, subsystem).states)
+        why = f" (on vehicle {vehicle.name!r} the {subsystem} input reaches only {reach})"
+        shapes = _shape_constraints(names, why)
+    p = np.atleast_2d(check("params", params, shapes))
     return check("params", p, PARAM_VALUES)
 
 
@@ -50,7 +82,7 @@ def design_candidates(vehicle: Vehicle, subsystem: str, params) -> PIDesign | SM
 
     The PI of eqs. (5)-(6) for surge, the sliding mode of eqs. (7)-(8) for heading and diving.
     """
-    p = check_params(subsystem, params)
+    p = check_params(subsystem, params, vehicle)
     if subsystem == "surge":
         return design_pi(vehicle, p[:, 0], p[:, 1])
     return design_smc(vehicle, subsystem, p)
@@ -92,7 +124,7 @@ def simulate(
         Stop a candidate whose running sum |e| passes this (status ``PRUNED``;
         :func:`auvtune.engine.simulate_surge`).
     """
-    p = check_params(subsystem, params)
+    p = check_params(subsystem, params, vehicle)
     if design is None:
         design = design_candidates(vehicle, subsystem, p)
     kw = dict(

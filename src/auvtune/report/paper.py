@@ -22,7 +22,7 @@ from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..files import packaged_toml
 from ..search import StudyConfig, default_config, run_study
-from ..simulation import simulate
+from ..simulation import param_names, simulate
 from ..vehicle import Vehicle
 from .figures import draw_figure2
 from .render import Section, fmt, fmt_params
@@ -169,7 +169,12 @@ def findings(t3: dict, paper: dict) -> list[dict]:
     out = []
     cells = [(sub, s) for sub in t3 for s in SIGNALS]
     raised = [(sub, s) for sub, s in cells if t3[sub]["smoothed"][s]["R"] > t3[sub]["raw"][s]["R"]]
-    lower = [f"{sub}/{s}" for sub, s in cells if (sub, s) not in raised]
+
+    def gone(sub, s):  # a run that diverged has no R to compare
+        runs = [t3[sub][k][s] for k in ("raw", "smoothed")]
+        return " (diverged)" if any(c.get("status", "ok") != "ok" for c in runs) else ""
+
+    lower = [f"{sub}/{s}{gone(sub, s)}" for sub, s in cells if (sub, s) not in raised]
     out.append(
         {
             "claim": "Smoothing raises responsiveness in every cell",
@@ -179,7 +184,9 @@ def findings(t3: dict, paper: dict) -> list[dict]:
         }
     )
     sm = [(f"{sub}/{s}", t3[sub]["smoothed"][s]["R"]) for sub, s in cells]
-    below = [f"{c} ({r:.1f} %)" for c, r in sm if not r > 85.0]
+    below = [
+        f"{c} ({r:.1f} %)" if np.isfinite(r) else f"{c} (diverged)" for c, r in sm if not r > 85.0
+    ]
     out.append(
         {
             "claim": "Every smoothed value is above 85 %",
@@ -384,7 +391,9 @@ def table2(
                 + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets "
                 "and is refused by the pre-flight check."
             )
-        if sub == "heading" and row["params"] is not None:
+        # the exact discretisation holds for the linear heading model only
+        linear = v.Y_vv == 0 and v.N_rr == 0
+        if sub == "heading" and row["params"] is not None and linear:
             row["exact"] = _exact_vs_rk4(v, row["params"], key, eta=eta, phi=phi, dt=dt)
         out[sub] = row
     return out
@@ -412,6 +421,12 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
     for sub in SUBSYSTEMS:
         p = paper["table2"][sub]["params"]
         row = {"params": p}
+        n = len(param_names(sub, v))
+        if len(p) != n:
+            row["design"] = f"this vehicle's {sub} design places {n} eigenvalues, not {len(p)}"
+            row.update({reading_name(err, smooth): None for err, smooth in READINGS})
+            out[sub] = row
+            continue
         if sub != "surge":
             d = design_smc(v, sub, [p])
             row["design"] = "ok" if d.status[0] == Status.OK else d.reason(0)
@@ -425,23 +440,49 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
 
 
 # ------------------------------------------------------------------ explanations
-def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[str]:
-    """Trace the differences from the paper to modelling assumptions, citing this run's numbers."""
+def explanations(
+    t3: dict,
+    t2: dict,
+    po: dict,
+    sen: dict,
+    paper: dict,
+    params: dict | None = None,
+    reduced: tuple[str, ...] = (),
+) -> list[str]:
+    """Trace the differences from the paper to modelling assumptions, citing this run's numbers.
+
+    ``params``: Table 3's parameters (default: the paper's surge and heading optima);
+    ``reduced``: the subsystems whose design on this vehicle places fewer eigenvalues than
+    the paper's (:func:`auvtune.control.smc_model`), where the paper's couplings are absent.
+    """
     out = []
     comb = t3["combined"]
     av = averages(comb)
-    # 1. The diving optimum.
-    out.append(
-        f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])} "
-        f"is refused by the design checks here ({po['diving'].get('design')}): a second "
-        "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
-        "would hardly see z_n. The literal Table 1 diving pair is nearly uncontrollable from "
-        "Z alone (M_w = 0.0001), which also keeps our diving responsiveness "
-        f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) "
-        "away from the paper's "
+    p3 = params or {sub: paper["table2"][sub]["params"] for sub in SUBSYSTEMS}
+    paper_dive = (
         f"({np.mean([paper['table3']['diving']['raw'][s] for s in SIGNALS]):.2f} / "
-        f"{paper['averages']['smoothed_diving']:.2f} %)."
+        f"{paper['averages']['smoothed_diving']:.2f} %)"
     )
+    # 1. The diving optimum.
+    if "diving" in reduced:
+        out.append(
+            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])}"
+            " has four eigenvalues; on this vehicle Z reaches heave and depth only (Z_q = M_w = "
+            "0: pitch is out of its reach), so the design places two and Table 3 uses this "
+            f"run's optimum {fmt_params(p3['diving'])}. Mean diving R_t raw "
+            f"{fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %, against the "
+            f"paper's {paper_dive}."
+        )
+    else:
+        out.append(
+            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])} "
+            f"is refused by the design checks here ({po['diving'].get('design')}): a second "
+            "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
+            "would hardly see z_n. The literal Table 1 diving pair is nearly uncontrollable "
+            "from Z alone (M_w = 0.0001), which also keeps our diving responsiveness "
+            f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) "
+            f"away from the paper's {paper_dive}."
+        )
     # 2. Smoothing and eq. (10) near zero.
     sm_lower = [
         (sub, s)
@@ -472,20 +513,32 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
         for k in ("raw", "smoothed")
         for s in ("ramp", "parabolic", "sinusoid")
     ]
-    out.append(
-        "**Desired states (the largest single cause).** Eq. (7) implies v_d = 0, which the sway "
-        "model cannot follow while r_d is not 0 (Y_r r couples yaw rate into sway), so ramps, "
-        "parabolas and sinusoids keep a steady error; with the 'feasible' desired state the "
-        f"heading R_t changes by {fmt(min(gains))} to {fmt(max(gains))} "
-        "points on those signals. Eq. (8)'s diving target (z_dot_d, 0, 0, z_d) is not a "
-        "trajectory of the model either (M_w w drives pitch), and the sliding surface sees depth "
-        "only through |h_z| ~ 1e-4, so the small violation becomes a large depth error. With "
-        "feasible desired states the smoothed means become "
+    means = (
         f"surge {fmt(fav['smoothed_surge'])} %, heading {fmt(fav['smoothed_heading'])} %, diving "
         f"{fmt(fav['smoothed_diving'])} % (paper: {paper['averages']['smoothed_surge']:.2f}, "
         f"{paper['averages']['smoothed_heading']:.2f}, "
         f"{paper['averages']['smoothed_diving']:.2f} %)."
     )
+    changes = f"{fmt(min(gains))} to {fmt(max(gains))} points"
+    if "heading" in reduced and "diving" in reduced:
+        out.append(
+            "**Desired states.** On this vehicle sway and yaw, heave and pitch are decoupled "
+            "(Y_r = N_v = Z_q = M_w = 0), so eqs. (7)-(8)'s targets (v_d = 0; q_d = theta_d = 0) "
+            "are trajectories of the models: the 'feasible' desired state changes the heading "
+            f"R_t on ramps, parabolas and sinusoids by {changes}, and the smoothed means become "
+            + means
+        )
+    else:
+        out.append(
+            "**Desired states (the largest single cause).** Eq. (7) implies v_d = 0, which the "
+            "sway model cannot follow while r_d is not 0 (Y_r r couples yaw rate into sway), so "
+            "ramps, parabolas and sinusoids keep a steady error; with the 'feasible' desired "
+            f"state the heading R_t changes by {changes} on those signals. Eq. (8)'s diving "
+            "target (z_dot_d, 0, 0, z_d) is not a trajectory of the model either (M_w w drives "
+            "pitch), and the sliding surface sees depth only through |h_z| ~ 1e-4, so the small "
+            "violation becomes a large depth error. With feasible desired states the smoothed "
+            "means become " + means
+        )
     # 4. eta and the mass.
     e = sen["eta"]
     ek = sorted(e)
@@ -503,7 +556,7 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
             for k in ek
         )
         + f" (spread {fmt(spread['raw'])} / {fmt(spread['smoothed'])} points); the heading row's "
-        "Table 2 error at [-0, -39, -40] (integral, raw schedule): "
+        f"Table 2 error at {fmt_params(p3['heading'])} (integral, raw schedule): "
         + ", ".join(f"{fmt(e[k]['table2_errors']['heading_raw']['iae'], 3)}" for k in ek)
         + ". eta / phi is the rate at which s returns to 0 after a jump of the reference, a pole "
         "the eigenvalue search does not move, so eta weighs on raw steps and on Table 2's "
@@ -518,13 +571,20 @@ def explanations(t3: dict, t2: dict, po: dict, sen: dict, paper: dict) -> list[s
     out.append(
         "**Mass m (not in the paper).** Mean smoothed R_t: "
         + ", ".join(f"{fmt(m[k]['averages']['smoothed_overall'])} % (m = {k:g} kg)" for k in mk)
-        + "; surge [2, 40] sae on the smoothed schedule: "
+        + f"; surge {fmt_params(p3['surge'])} sae on the smoothed schedule: "
         + ", ".join(f"{fmt(m[k]['table2_errors']['surge_smoothed']['sae'], 3)}" for k in mk)
-        + ". The PI loop is insensitive to m (pole placement, eq. 6, contains m - X_udot, so the "
-        "closed loop keeps its poles); the SMC loops with the 'paper' desired states are not, "
-        "because m enters the sway and heave models whose infeasible targets set the steady "
-        "errors "
-        f"(spread of mean smoothed R_t over these masses: {fmt(mass_spread)} points)."
+        + ". The PI loop keeps its closed-loop poles whatever m (eq. 6 contains m - X_udot); "
+        "its zero -K_i / K_p = -omega_ns^2 (m - X_udot) / (2 zeta_s omega_ns (m - X_udot) - X_u) "
+        "moves with m, and with it the surge error above"
+        + (
+            "; the sliding-mode loops are designed on linear models that contain m as well, "
+            "so what m moves is what those models leave out (quadratic damping, the couplings "
+            "of the 6-DOF vehicle, W = m g in the restoring moments)"
+            if "heading" in reduced and "diving" in reduced
+            else "; the SMC loops with the 'paper' desired states are not, because m enters "
+            "the sway and heave models whose infeasible targets set the steady errors"
+        )
+        + f" (spread of mean smoothed R_t over these masses: {fmt(mass_spread)} points)."
     )
     return out
 
@@ -537,9 +597,12 @@ def _t3_rows(t3: dict, paper: dict | None, key: str = "R") -> list[list[str]]:
             row = [f"{sub} ({kind})"]
             for s in SIGNALS:
                 ours = t3[sub][kind][s]
-                cell = f"{fmt(ours[key])}"
-                if key == "R":
-                    cell += f" ({fmt(ours['normalised'])})"
+                if ours.get("status", "ok") != "ok":
+                    cell = ours["status"]  # no R for a run that stopped (diverged)
+                else:
+                    cell = f"{fmt(ours[key])}"
+                    if key == "R":
+                        cell += f" ({fmt(ours['normalised'])})"
                 if paper is not None:
                     pv = paper["table3"][sub][kind][s]
                     diff = fmt(ours[key] - pv, 2) if math.isfinite(ours[key]) else "n/a"
@@ -791,6 +854,7 @@ def _findings_section(res: dict) -> Section:
 
 def _sensitivity_section(res: dict) -> Section:
     sen = res["sensitivity"]
+    p3 = res["table3_params"]
     s = Section("Sensitivity: what the open assumptions do")
     rows = []
     for group, label in (("mass", "m (kg)"), ("eta", "eta"), ("desired", "heading x_d")):
@@ -819,8 +883,8 @@ def _sensitivity_section(res: dict) -> Section:
                 "surge sm.",
                 "heading sm.",
                 "diving sm.",
-                "surge [2,40] sae (smoothed sched.)",
-                "heading [-0,-39,-40] iae (raw sched.)",
+                f"surge {fmt_params(p3['surge'])} sae (smoothed sched.)",
+                f"heading {fmt_params(p3['heading'])} iae (raw sched.)",
             ],
             rows,
         )

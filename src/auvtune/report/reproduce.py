@@ -9,8 +9,7 @@ import numpy as np
 
 from .. import reference as refmod
 from .._version import __version__
-from ..control import DEFAULT_ETA, DEFAULT_PHI
-from ..dynamics import controllability_matrix, linear_model
+from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
 from ..engine import Settings
 from ..sysid import reproduce_table1
 from ..validation import invalid
@@ -104,16 +103,14 @@ def reproduce(
     """
     v = vehicle or default_vehicle()
     for sub in ("heading", "diving"):  # the paper's part needs both SMC designs
-        A, b = linear_model(v, sub)
-        rank = int(np.linalg.matrix_rank(controllability_matrix(A, b)))
-        if rank < A.shape[0]:
-            coupling = "Y_r" if sub == "heading" else "M_w"
+        model = smc_model(v, sub)
+        if not model.stable:
             raise invalid(
                 "--vehicle",
                 v.name,
-                f"a vehicle whose {sub} model is controllable, as the paper's sliding-mode "
-                f"design needs (rank {rank} of {A.shape[0]}: {coupling} = "
-                f"{getattr(v, coupling):g} decouples it)",
+                f"a vehicle whose {sub} model is controllable, or whose modes its input cannot "
+                f"reach are stable, as the sliding-mode design needs (rank {model.order} of "
+                f"{model.A.shape[0]}; unreachable eigenvalues {np.round(model.free, 4).tolist()})",
             )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -132,17 +129,29 @@ def reproduce(
     po = paper_optimum_under_model(v, paper, dt=dt)
     # Table 3 uses Table 2's optimised parameters. Surge and heading: the paper's optima
     # (valid designs here). Diving: the paper's optimum is degenerate under the design
-    # checks, so our own optimum (integral reading, raw schedule) stands in.
-    p3 = {
-        "surge": list(paper["table2"]["surge"]["params"]),
-        "heading": list(paper["table2"]["heading"]["params"]),
-    }
-    dive_key = reading_name("integral", False)
-    p3["diving"] = list(t2["diving"]["readings"][dive_key]["params"])
+    # checks, so our own optimum (integral reading, raw schedule) stands in; so does ours
+    # for a subsystem whose design has fewer parameters on this vehicle than the paper's.
+    own_key = reading_name("integral", False)
+    p3, ours = {}, []
+    for sub in ("surge", "heading"):
+        mine = len(t2[sub]["readings"][own_key]["params"])
+        if len(paper["table2"][sub]["params"]) == mine:
+            p3[sub] = list(paper["table2"][sub]["params"])
+        else:
+            p3[sub] = list(t2[sub]["readings"][own_key]["params"])
+            ours.append(sub)
+    p3["diving"] = list(t2["diving"]["readings"][own_key]["params"])
+    kept = [sub for sub in ("surge", "heading") if sub not in ours]
     note = (
-        "surge and heading: the paper's Table 2 optima; diving: the paper's optimum "
-        f"{fmt_params(paper['table2']['diving']['params'])} is refused by the design checks "
-        f"({po['diving'].get('design')}), so our diving optimum ({dive_key}) is used"
+        (f"{' and '.join(kept)}: the paper's Table 2 optima; " if kept else "")
+        + f"diving: the paper's optimum {fmt_params(paper['table2']['diving']['params'])} "
+        f"is refused by the design checks ({po['diving'].get('design')}), so our diving "
+        f"optimum ({own_key}) is used"
+        + "".join(
+            f"; {sub}: this vehicle's design places {len(p3[sub])} eigenvalues, not the "
+            f"paper's {len(paper['table2'][sub]['params'])}, so our optimum ({own_key}) is used"
+            for sub in ours
+        )
     )
     watch.lap("paper optima")
 
@@ -211,7 +220,15 @@ def reproduce(
         "averages": av,
         "figure2": fig2,
         "findings": findings(t3["combined"], paper),
-        "explanations": explanations(t3, t2, po, sen, paper),
+        "explanations": explanations(
+            t3,
+            t2,
+            po,
+            sen,
+            paper,
+            params=p3,
+            reduced=tuple(sub for sub in ("heading", "diving") if smc_model(v, sub).reduced),
+        ),
         "sensitivity": sen,
         "table1": t1,
         "robust": rob,

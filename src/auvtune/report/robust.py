@@ -171,7 +171,10 @@ def robust_study(
             )
         st = studies["mean"]
         reading = reading_name(base.error, base.reference.smooth)
-        cands = {"paper": [float(x) for x in (paper or paper_values())["table2"][sub]["params"]]}
+        cands = {}
+        theirs = [float(x) for x in (paper or paper_values())["table2"][sub]["params"]]
+        if len(theirs) == len(base.names):  # not on a vehicle whose design has fewer
+            cands["paper"] = theirs
         nominal = ((t2 or {}).get(sub, {}).get("readings", {}).get(reading) or {}).get("params")
         if nominal is not None:
             cands["nominal"] = [float(x) for x in nominal]

@@ -33,7 +33,7 @@ from ..engine import SETTINGS_FIELDS, Settings
 from ..errors import ValidationError
 from ..files import packaged_toml, read_toml
 from ..scenarios import RobustSpec
-from ..simulation import PARAM_NAMES
+from ..simulation import PARAM_NAMES, param_names
 from ..validation import (
     Array,
     Boolean,
@@ -86,9 +86,11 @@ TOP_FIELDS = {
     # scenarios and the robust statistic: auvtune.scenarios.ROBUST_FIELDS
     "robust": [None, Table()],
     "table2": [None, Table()],
-    # written by to_dict and not read back: the version and the allocation column
+    # written by to_dict and not read back: the version, the allocation column and, where
+    # the vehicle makes them fewer than the paper's, the design parameters' names
     "auvtune_version": String(),
     "allocation": Array(),
+    "params": ListOf(String()),
 }
 #: ``[grid]``: step 2 of the paper (:class:`GridSpec`).
 GRID_FIELDS = {
@@ -265,7 +267,7 @@ class StudyConfig:
     # -- validation ------------------------------------------------------------
     @property
     def names(self) -> tuple[str, ...]:
-        return PARAM_NAMES[self.subsystem]
+        return param_names(self.subsystem, self.vehicle)
 
     def validate(self) -> None:
         """Check every field (:data:`SECTIONS`) and the conditions between fields.
@@ -430,22 +432,37 @@ class StudyConfig:
     # -- (de)serialisation -----------------------------------------------------
     def to_dict(self) -> dict:
         """JSON-able form; what the database records."""
-        return {
-            "subsystem": self.subsystem,
-            "description": self.description,
-            "grid": self.grid.to_dict(),
-            "refine": None if self.refine is None else self.refine.to_dict(),
-            "reference": self.reference.to_dict(),
-            # prune only when set: the identity of a study without it stays as it was
-            "objective": {"error": self.error}
-            | ({} if self.prune is None else {"prune": self.prune}),
-            "controller": {"eta": self.eta, "phi": self.phi} if self.subsystem != "surge" else {},
-            "engine": self.settings.as_dict(),
-            "vehicle": {"name": self.vehicle.name, "toml": self.vehicle.to_toml()},
-            "allocation": allocation_matrix(self.vehicle)[:, FORCE_AXIS[self.subsystem]].tolist(),
-            "table2": self.table2,
-            "auvtune_version": __version__,
-        } | self._robust_dict()
+        return (
+            {
+                "subsystem": self.subsystem,
+                "description": self.description,
+                "grid": self.grid.to_dict(),
+                "refine": None if self.refine is None else self.refine.to_dict(),
+                "reference": self.reference.to_dict(),
+                # prune only when set: the identity of a study without it stays as it was
+                "objective": {"error": self.error}
+                | ({} if self.prune is None else {"prune": self.prune}),
+                "controller": {"eta": self.eta, "phi": self.phi}
+                if self.subsystem != "surge"
+                else {},
+                "engine": self.settings.as_dict(),
+                "vehicle": {"name": self.vehicle.name, "toml": self.vehicle.to_toml()},
+                "allocation": allocation_matrix(self.vehicle)[
+                    :, FORCE_AXIS[self.subsystem]
+                ].tolist(),
+                "table2": self.table2,
+                "auvtune_version": __version__,
+            }
+            | self._robust_dict()
+            | self._names_dict()
+        )
+
+    def _names_dict(self) -> dict:
+        """The design parameters, only where the vehicle makes them fewer than the paper's
+        (identities of the paper's designs are unchanged)."""
+        if self.names == PARAM_NAMES[self.subsystem]:
+            return {}
+        return {"params": list(self.names)}
 
     def _robust_dict(self) -> dict:
         """The scenario set (definition and what it drew), only for robust studies (identities
@@ -715,6 +732,13 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
     if "vehicle" in kw and not isinstance(kw["vehicle"], Vehicle):
         kw["vehicle"] = load_vehicle(kw["vehicle"])
     new.update(kw)
+    t2 = cfg.table2
+    if (
+        t2
+        and "vehicle" in kw
+        and len(t2["params"]) != len(param_names(cfg.subsystem, kw["vehicle"]))
+    ):
+        new["table2"] = None  # the paper's optimum has another count than this vehicle's design
     try:
         out = dataclasses.replace(cfg, **new)
     except ValidationError as exc:

@@ -289,3 +289,99 @@ def _bandwidth(resid: list, cap: int) -> int:
         if num / den < band:
             return min(cap, 4 * lag)
     return cap
+
+
+# ------------------------------------------------------------------ residual analysis
+#: The two-sided 99 % quantile of the normal distribution: the bands of :func:`residual_test`.
+Z99 = 2.58
+
+
+def correlation(a: list, b: list, lags: int) -> tuple[np.ndarray, int]:
+    """Normalised cross-correlation of two signals pooled over experiments.
+
+    ``r(k) = sum_t a(t) b(t - k) / sqrt(sum a^2 sum b^2)`` for k = -lags..lags (each
+    experiment's mean removed, its products only within itself); ``a is b`` gives the
+    autocorrelation. Returns r (index ``k + lags``) and the sample count.
+    """
+    num = np.zeros(2 * lags + 1)
+    aa = bb = 0.0
+    n = 0
+    for x, y in zip(a, b):
+        x = np.asarray(x, float) - np.mean(x)
+        y = np.asarray(y, float) - np.mean(y)
+        aa, bb, n = aa + float(x @ x), bb + float(y @ y), n + len(x)
+        for k in range(-min(lags, len(x) - 1), min(lags, len(x) - 1) + 1):
+            num[k + lags] += float(x[k:] @ y[: len(y) - k]) if k >= 0 else float(x[:k] @ y[-k:])
+    den = math.sqrt(aa * bb)
+    return (num / den if den > 0 else num), n
+
+
+def residual_test(result: dict, lags: int = 25) -> dict:
+    """MATLAB's ``resid``: are a simulation's residuals white and independent of the input?
+
+    For each output of a :func:`auvtune.sysid.compare` result: the residual's
+    autocorrelation at lags 1..``lags`` against the 99 % band of a white residual,
+    ``+-2.58 / sqrt(N)``; and its cross-correlation with each input at lags -lags..lags. A
+    correlation with *past* inputs (k >= 1: an input held from sample t - k, which the
+    outputs felt) outside its band says the model leaves part of the input's effect
+    unexplained (missing dynamics, a delay, a wrong gain). At k <= 0 the input came at or
+    after the residual, which it cannot have caused: a feedback loop (a closed-loop log, a
+    pilot) makes those, and they are reported, not judged; with feedback the test at k >= 1
+    cannot tell a model error from the loop either (``closed_loop``). The cross-correlation's
+    band is Bartlett's, ``2.58 sqrt(sum_j rho_e(j) rho_u(j) / N)``, which holds when the
+    residual and the input are independent whatever their colour (it is ``2.58 / sqrt(N)``
+    for a white residual).
+
+    Returns
+    -------
+    dict
+        Per output: ``autocorrelation`` (the array, lags 0..lags), ``worst``, ``lag``,
+        ``band``, ``white``; ``inputs``: per input its ``cross_correlation`` (lags
+        -lags..lags), ``worst`` and ``lag`` at k >= 1, ``band``, ``independent``, and
+        ``feedback_worst``, ``feedback_lag`` at k <= 0, ``closed_loop`` (feedback outside the
+        band).
+    """
+    outs, exps = result["outputs"], result["experiments"]
+    inputs = result.get("inputs", [])
+    out = {}
+    for j, o in enumerate(outs):
+        e = [x["measured"][:, j] - x["simulated"][:, j] for x in exps]
+        acf2, n = correlation(e, e, lags)
+        acf = acf2[lags:]
+        k = int(np.argmax(np.abs(acf[1:]))) + 1 if lags > 0 else 0
+        band = Z99 / math.sqrt(max(n, 1))
+        row = {
+            "autocorrelation": acf,
+            "worst": float(acf[k]),
+            "lag": k,
+            "band": band,
+            "white": bool(abs(acf[k]) <= band),
+            "inputs": {},
+        }
+        for i, name in enumerate(inputs):
+            u = [x["input"][:, i] for x in exps]
+            if all(np.ptp(x) == 0 for x in u):
+                continue  # an input that never moved says nothing
+            ccf, _ = correlation(e, u, lags)
+            uacf = correlation(u, u, lags)[0][lags:]
+            P = 1.0 + 2.0 * float(acf[1:] @ uacf[1:])
+            cb = Z99 * math.sqrt(max(P, 1.0) / max(n, 1))
+            # an input held from sample t reaches the outputs from t + 1 on: lag 0 is the
+            # controller's answer to the sample it saw, i.e. feedback
+            past, fed = ccf[lags + 1 :], ccf[: lags + 1]
+            kp = int(np.argmax(np.abs(past))) if lags > 0 else 0
+            kf = int(np.argmax(np.abs(fed)))
+            row["inputs"][name] = {
+                "cross_correlation": ccf,
+                "worst": float(past[kp]) if lags > 0 else 0.0,
+                "lag": kp + 1,
+                "band": cb,
+                "independent": bool(lags == 0 or abs(past[kp]) <= cb),
+                "feedback_worst": float(fed[kf]),
+                "feedback_lag": kf - lags,
+                # with feedback the residual's past drives the input, so a correlation at
+                # k >= 1 may be the loop's, not the model's (MATLAB says the same of resid)
+                "closed_loop": bool(abs(fed[kf]) > cb),
+            }
+        out[o] = row
+    return out

@@ -1360,10 +1360,12 @@ def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
     prob = _Problem(m, base, free, exps, 1)
     theta = np.array([getattr(base, free[0])], float)
     pooled, per, _, outs = _compare_sim(prob, theta, 1.0 / prob.y_std)
+    cols = [FORCES.index(f) for f in m.inputs]
     return {
         "model": m.name,
         "vehicle": v.name,
         "outputs": list(m.outputs),
+        "inputs": list(m.inputs),
         "fit": pooled,
         "experiments": [
             {
@@ -1373,6 +1375,7 @@ def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
                 "t": e.t,
                 "measured": prob.y[i],
                 "simulated": outs[i],
+                "input": e.tau[:, cols],
             }
             for i, e in enumerate(exps)
         ],
