@@ -1855,7 +1855,18 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     help="Parameter to estimate (repeat; default: the model's).",
 )
 @click.option(
-    "--bound", "bounds", multiple=True, metavar="NAME=LO:HI", help="Bounds of a free parameter."
+    "--bound",
+    "bounds",
+    multiple=True,
+    metavar="NAME=LO:HI",
+    help="Bounds of a free parameter (replace its physical ones; -inf and inf allowed).",
+)
+@click.option(
+    "--physical/--no-physical",
+    default=True,
+    show_default=True,
+    help="Keep each axis physical where its start is: effective mass >= 1 % of the rigid "
+    "body's, damping derivatives <= 0.",
 )
 @click.option(
     "--initial",
@@ -1916,6 +1927,7 @@ def identify_cmd(
     method,
     free,
     bounds,
+    physical,
     initial,
     vehicle_file,
     horizon,
@@ -1964,6 +1976,7 @@ def identify_cmd(
             initial=initial,
             start=start,
             across=with_across,
+            physical=physical,
         )
 
     searched = []
@@ -2023,6 +2036,8 @@ def identify_cmd(
             if began["start"] == "equation-error"
             else escape(began.get("note", ""))
         )
+    for note in res.get("bounds", []):
+        _say(escape(note))
     kept = [p for p in (*m.parameters, "m") if p not in res["free"]]
     given = {p: initial[p] for p in kept if p in (initial or {})}
     _say(

@@ -202,16 +202,20 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
         if involved[j] or j in zero_effect:
             continue
         lo, hi = interval(z[j], se[j], tq)
-        if abs(se[j]) > abs(z[j]) and se[j] > 0:
+        tol = 1e-9 * max(abs(z[j]), scale[j])
+        if (np.isfinite(lb[j]) and z[j] - lb[j] <= tol) or (
+            np.isfinite(ub[j]) and ub[j] - z[j] <= tol
+        ):
+            # an estimate held by a bound: the data would take it further, so neither its
+            # interval nor a comparison of it with its standard error says anything
+            messages.append(
+                f"{names[j]} = {z[j]:.4g} is at its bound: the data pull it beyond, and its "
+                "interval is not meaningful"
+            )
+        elif abs(se[j]) > abs(z[j]) and se[j] > 0:
             messages.append(
                 f"{names[j]} is poorly determined: {z[j]:.4g} +- {se[j]:.2g} (95 % interval "
                 f"{lo:.3g} .. {hi:.3g}); the data barely excite it"
-            )
-        if (np.isfinite(lb[j]) and z[j] - lb[j] <= 1e-9 * max(abs(z[j]), scale[j])) or (
-            np.isfinite(ub[j]) and ub[j] - z[j] <= 1e-9 * max(abs(z[j]), scale[j])
-        ):
-            messages.append(
-                f"{names[j]} = {z[j]:.4g} is at its bound: its interval is not meaningful"
             )
     ident = {names[j]: bool(not involved[j] and j not in zero_effect) for j in range(nz)}
     return (

@@ -91,12 +91,67 @@ ESTIMATOR_FIELDS = {
     "substeps": Integer(lo=1),
     "max_nfev": Integer(lo=1),
     "reweight": Boolean(),
+    "physical": Boolean(),
     "initial_state": Options(*INITIAL_STATES),
     "horizon": Integer(lo=1),
     "start": Options(*STARTS),
 }
 #: The bounds of one free parameter: (lower, upper), either end may be infinite.
 _BOUND = Array((2,), finite=False, lo=-math.inf, hi=math.inf)
+#: Per axis: its added mass (or inertia), the rigid-body value it is taken from, and its
+#: damping derivatives. Physical (Fossen's signs): the effective mass positive, the damping
+#: not negative work, i.e. every damping derivative <= 0.
+PHYSICAL_AXES = {
+    "surge": ("X_udot", "m", ("X_u", "X_uu")),
+    "sway": ("Y_vdot", "m", ("Y_v", "Y_vv")),
+    "heave": ("Z_wdot", "m", ("Z_w", "Z_ww")),
+    "roll": ("K_pdot", "I_x", ("K_p", "K_pp")),
+    "pitch": ("M_qdot", "I_y", ("M_q", "M_qq")),
+    "yaw": ("N_rdot", "I_z", ("N_r", "N_rr")),
+}
+#: The smallest effective mass physical bounds allow, as a share of the rigid-body value.
+MIN_EFFECTIVE = 0.01
+
+
+def physical_bounds(init: dict, free: list, given=()) -> tuple[dict, list[str]]:
+    """Default bounds that keep an axis physical where its start is (Fossen's signs).
+
+    For every axis with a free added mass or damping derivative whose starting values are
+    physical (rigid-body value minus added mass >= ``MIN_EFFECTIVE`` times the rigid-body
+    value, damping derivatives <= 0): the added
+    mass at most ``(1 - MIN_EFFECTIVE)`` times the rigid-body value, the damping derivatives
+    at most 0. An axis that starts outside (the paper's Table 1 has negative effective
+    inertias in yaw and pitch, with positive damping derivatives: the same physics in
+    other signs) is left unbounded, and said so. Parameters in ``given`` (the user's own
+    bounds) are left to them.
+
+    Returns the bounds ``{name: (lower, upper)}`` and one note per axis.
+    """
+    out, notes = {}, []
+    for axis, (added, rigid, damping) in PHYSICAL_AXES.items():
+        names = [p for p in (added, *damping) if p in free and p not in given]
+        if not names:
+            continue
+        effective = init[rigid] - init[added]
+        if effective >= MIN_EFFECTIVE * init[rigid] and all(init[d] <= 0 for d in damping):
+            if added in names:
+                out[added] = (-math.inf, (1.0 - MIN_EFFECTIVE) * init[rigid])
+            out.update({d: (-math.inf, 0.0) for d in damping if d in names})
+            notes.append(
+                f"physical bounds on {axis}: "
+                + ", ".join(f"{p} <= {out[p][1]:.4g}" for p in names)
+                + f" ({rigid} - {added} >= {MIN_EFFECTIVE:g} {rigid}, damping <= 0)"
+            )
+        else:
+            notes.append(
+                f"no physical bounds on {axis}: its start is not in Fossen's signs "
+                f"({rigid} - {added} = {effective:.4g}, "
+                + ", ".join(f"{d} = {init[d]:.4g}" for d in damping)
+                + ")"
+            )
+    return out, notes
+
+
 #: A known sensor noise fixes the weights 1 / std: each must be positive.
 _KNOWN_STD = Real(lo=0.0, closed="neither")
 
@@ -652,6 +707,7 @@ class _GreyBoxEstimator:
         substeps: int = 1,
         max_nfev: int = 200,
         reweight: bool = True,
+        physical: bool = True,
     ):
         self.model = model
         self.vehicle = vehicle
@@ -662,6 +718,7 @@ class _GreyBoxEstimator:
         self.substeps = substeps
         self.max_nfev = max_nfev
         self.reweight = reweight
+        self.physical = physical
 
     def get_params(self) -> dict:
         return {
@@ -676,6 +733,7 @@ class _GreyBoxEstimator:
                 "substeps",
                 "max_nfev",
                 "reweight",
+                "physical",
             )
         }
 
@@ -709,6 +767,19 @@ class _GreyBoxEstimator:
         lb = np.full(len(free), -np.inf)
         ub = np.full(len(free), np.inf)
         bounds = check_fields(self.bounds or {}, dict.fromkeys(free, _BOUND), prefix="bounds.")
+        self.bound_notes_ = []
+        if opts["physical"]:
+            values = {**{n: getattr(vehicle, n) for n in ("m", "I_x", "I_y", "I_z")}, **init}
+            values.update(
+                {
+                    n: getattr(vehicle, n)
+                    for ax in PHYSICAL_AXES.values()
+                    for n in (ax[0], *ax[2])
+                    if n not in values
+                }
+            )
+            phys, self.bound_notes_ = physical_bounds(values, free, given=bounds)
+            bounds = {**phys, **bounds}
         for k, (lo, hi) in bounds.items():
             lo, hi = float(lo), float(hi)
             if not lo < hi:
@@ -875,7 +946,10 @@ class _GreyBoxEstimator:
 
     def _scale_z(self, z):
         P = len(self._free)
-        th = np.where(z[:P] != 0, np.abs(z[:P]), self._theta_scale)
+        # an estimate near 0 (a bound at 0) keeps a step the Jacobian can see
+        th = np.where(
+            z[:P] != 0, np.maximum(np.abs(z[:P]), 1e-3 * self._theta_scale), self._theta_scale
+        )
         rest = z[P:]
         if rest.size:
             sc_x0 = np.concatenate([self._prob.y_std[self._prob.meas_cols]] * self._prob.E)
@@ -943,6 +1017,7 @@ class _GreyBoxEstimator:
             "initial_fit": self.initial_fit_,
             "noise_std": self.noise_std_,
             "warnings": self.warnings_,
+            "bounds": self.bound_notes_,
             "identifiability": {k: v for k, v in self.identifiability_.items() if k != "messages"},
             "n_simulations": self.n_simulations_,
             "n_engine_calls": self.n_engine_calls_,
@@ -973,9 +1048,12 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
     free : list of str, optional
         Parameters to estimate (default: the model's identifiable set).
     bounds : dict, optional
-        ``{name: (lower, upper)}`` for free parameters (default unbounded:
-        Table 1 read literally has negative effective inertias, so no sign is
-        assumed).
+        ``{name: (lower, upper)}`` for free parameters; they replace the physical ones.
+    physical : bool
+        Bound an axis's free added mass and damping derivatives so that it stays physical
+        where its start is (:func:`physical_bounds`; ``bound_notes_`` says what was done).
+        Table 1 read literally has negative effective inertias in yaw and pitch: those
+        axes start outside and stay unbounded.
     initial : dict, optional
         Starting values of free parameters and values of fixed ones.
     noise_std : float, dict or "realistic", optional
@@ -1163,9 +1241,11 @@ def identify(
     noise_std=None,
     start: str = "vehicle",
     across: bool = False,
+    physical: bool = True,
 ) -> dict:
     """Fit a model with one or both estimators and return plain data (``start``: where the
-    simulation-error fit starts, :class:`SimulationErrorEstimator`).
+    simulation-error fit starts, :class:`SimulationErrorEstimator`; ``physical``: default
+    bounds that keep the axes physical where they start so, :func:`physical_bounds`).
 
     Returns
     -------
@@ -1178,7 +1258,14 @@ def identify(
     check("method", method, Options(*METHODS, "both"))
     methods = list(METHODS) if method == "both" else [method]
     m = get_model(model)
-    kw = dict(vehicle=vehicle, free=free, bounds=bounds, initial=initial, noise_std=noise_std)
+    kw = dict(
+        vehicle=vehicle,
+        free=free,
+        bounds=bounds,
+        initial=initial,
+        noise_std=noise_std,
+        physical=physical,
+    )
     fitted = {}
     check("start", start, Options(*STARTS))
     for meth in methods:
@@ -1214,6 +1301,7 @@ def identify(
         "combinations": {k: e.combinations_ for k, e in fitted.items()},
         "noise_std": {k: e.noise_std_ for k, e in fitted.items()},
         "warnings": {k: e.warnings_ for k, e in fitted.items()},
+        "bounds": first.bound_notes_,
         "identifiability": {
             k: {kk: vv for kk, vv in e.identifiability_.items() if kk != "messages"}
             for k, e in fitted.items()
@@ -1316,6 +1404,7 @@ def identified_vehicle(
         "intervals_95_across_experiments": result.get("across", {})
         .get(meth, {})
         .get("conf_int", {}),
+        "bounds": result.get("bounds", []),
         "based_on": est.vehicle_.source,
         "inherited": [p for p in est.vehicle_.parameters() if p not in result["free"]],
     }
