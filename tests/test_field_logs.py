@@ -483,13 +483,18 @@ def test_coloured_intervals_are_the_white_ones_on_white_noise_and_wider_on_colou
 
 
 def test_two_halves_check_white_intervals_fail_on_coloured_noise():
-    """Fit each half of a coloured-noise experiment; is each estimate inside the other half's
-    95 % interval? With white-noise intervals that fails in most of 8 experiments (the test
-    can fail); the coloured-residual intervals pass more often. (Even exact intervals pass
-    about 70 % of such checks: the two estimates each carry their own error.)"""
+    """Fit each half of a coloured-noise experiment (AR(1), rho = 0.95) and compare.
+
+    The literal check (each estimate inside the other half's 95 % interval) fails with the
+    white-noise intervals in most of 12 experiments (the test can fail), and passes more often
+    with the coloured-residual ones; but even exact intervals pass it only about 70 % of the
+    time, since both estimates carry their own error. The sound form of the check is the
+    two-sample one, ``z = (a - b) / sqrt(se_a^2 + se_b^2)``: with honest standard errors z is
+    standard normal. With the coloured-residual errors its spread over the 24 checks is about
+    1 and 95 % of them pass |z| < 1.96; with the white-noise errors it is about 3."""
     white = coloured = 0
-    checks = 0
-    for seed in range(8):
+    zw, zc = [], []
+    for seed in range(12):
         e = sysid.experiment("yaw", duration=400.0, rate=10.0, noise=0.0, seed=seed)
         outs = _coloured(e, 0.95, 0.05, np.random.default_rng(100 + seed))
         a, b = (sysid.SimulationErrorEstimator(model="yaw").fit(x) for x in _halves(e, outs))
@@ -498,9 +503,15 @@ def test_two_halves_check_white_intervals_fail_on_coloured_noise():
             inside = lambda ci, x: ci[0] <= x <= ci[1]  # noqa: E731
             white += inside(a.conf_int_[p], eb) and inside(b.conf_int_[p], ea)
             coloured += inside(a.coloured_conf_int_[p], eb) and inside(b.coloured_conf_int_[p], ea)
-            checks += 1
+            zw.append((ea - eb) / np.hypot(a.std_errors_[p], b.std_errors_[p]))
+            zc.append((ea - eb) / np.hypot(a.coloured_std_errors_[p], b.coloured_std_errors_[p]))
+    checks = len(zc)
     assert white <= checks // 2 + 2, (white, checks)
     assert coloured > white, (coloured, white, checks)
+    zw, zc = np.abs(zw), np.abs(zc)
+    assert np.sqrt(np.mean(zw**2)) > 2.0, zw
+    assert 0.6 < np.sqrt(np.mean(zc**2)) < 1.5, zc
+    assert np.mean(zc < 1.96) >= 0.85 and np.mean(zw < 1.96) <= 0.8, (zc, zw)
 
 
 def test_a_model_that_diverges_at_the_estimate_is_said_to_diverge():

@@ -126,7 +126,10 @@ def lp_reference(v, m, X, Z, N):
     return D @ r.x
 
 
-@pytest.mark.parametrize("name, alloc", [("bluerov2", "priority"), ("bluerov2-heavy", "scale")])
+@pytest.mark.parametrize(
+    "name, alloc",
+    [("bluerov2", "priority"), ("bluerov2-heavy", "scale"), ("bluerov2-heavy", "priority")],
+)
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     tau=st.lists(
@@ -138,8 +141,9 @@ def lp_reference(v, m, X, Z, N):
 )
 def test_limited_allocation_of_6_and_8_thrusters_against_linprog(name, alloc, tau, prio):
     """The Heavy's allocation of X uses the verticals too (they cancel the horizontals' pitch
-    moment), so X, Z and N share thrusters: priority groups of two cannot order them (refused,
-    tested below) and the scale strategy is the one it takes."""
+    moment), so X, Z and N share thrusters: one priority group of three, ordered by the
+    three-force lexicographic maximum (against scipy's sequential LPs), or the scale
+    strategy."""
     v = packaged_vehicle(name)
     m = ThrusterModel(
         f_min=default_model().f_min, f_max=default_model().f_max, priority=prio, allocation=alloc
@@ -255,10 +259,17 @@ def test_bad_geometry_is_one_line_naming_the_field(thrusters, extra, words):
         assert w in msg, (w, msg)
 
 
-def test_priority_allocation_is_refused_where_three_forces_share_thrusters():
+def test_the_heavy_has_one_priority_group_of_three_and_a_saturating_demand_keeps_the_first():
+    """X, Z and N share the Heavy's thrusters: one group, in the model's priority order; a
+    demand beyond the limits meets the first force in full where the others can give way."""
     v = packaged_vehicle("bluerov2-heavy")
-    with pytest.raises(ValidationError, match=r'use allocation = "scale"'):
-        allocate_limited(v, np.zeros((1, 3)), default_model())
+    m = default_model()
+    g = m.groups(allocation_matrix(v))
+    assert g.tolist() == [[5, 2, 0]]  # N, Z, X: the default priority
+    f, sat = allocate_limited(v, np.array([[400.0, 10.0, 5.0]]), m)
+    tau = thruster_matrix(v) @ f[0]
+    assert tau[5] == pytest.approx(5.0, abs=1e-9) and tau[2] == pytest.approx(10.0, abs=1e-9)
+    assert 0 < tau[0] < 400.0 and sat[0] == 1  # surge short, flagged
 
 
 def test_both_forms_of_the_thrusters_are_refused():

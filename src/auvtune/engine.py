@@ -414,7 +414,7 @@ def thruster_arrays(model: ThrusterModel | None, vehicle: Vehicle, axis: int | N
     (:class:`auvtune.kernels.Conditions`).
     """
     rt = np.zeros(kn.N_RT)
-    groups = np.full((1, 2), -1, np.int64)
+    groups = np.full((1, 3), -1, np.int64)
     if model is None:
         return rt, 0, groups
     Ta, T = allocation_matrix(vehicle), thruster_matrix(vehicle)

@@ -317,7 +317,7 @@ class Conditions(NamedTuple):
     rt: np.ndarray
     #: int: the realistic features on (RT_* bits); 0 for ideal thrusters in still water.
     rf: int
-    #: (G, 2) int64: the priority groups of allocated forces (columns of tau_c, -1: none),
+    #: (G, 3) int64: the priority groups of allocated forces (columns of tau_c, -1: none),
     #: highest first (combined vehicle with RT_LIMITS, priority allocation).
     groups: np.ndarray
     #: (6, 5) configuration matrix T of eq. (9): tau = T f (combined vehicle).
@@ -698,6 +698,95 @@ def _lex2(p, q, lo, hi):
 
 
 @njit(**_OPTS)
+def _interval2(p, q, lo, hi):
+    """The b1 in [0, 1] for which some b2 in [0, 1] has lo <= b1 p + b2 q <= hi.
+
+    :func:`_lex2`'s elimination of b2 without its assumption that b1 = b2 = 0 is
+    feasible: every pair of bounds on b2 (and 0, 1) is one inequality A b1 >= B, lower
+    or upper bound as A's sign says; ``A == 0`` with ``B > 0`` leaves no b1. Returns
+    (a, b), empty when a > b.
+    """
+    n = p.shape[0]
+    a, b = 0.0, 1.0
+    for j in range(n):
+        if _no_q(q, lo, hi, j):
+            if p[j] > 0.0:
+                a, b = max(a, lo[j] / p[j]), min(b, hi[j] / p[j])
+            elif p[j] < 0.0:
+                a, b = max(a, hi[j] / p[j]), min(b, lo[j] / p[j])
+            elif not lo[j] <= 0.0 <= hi[j]:
+                return 1.0, 0.0
+            continue
+        sa, qa = (1.0, q[j]) if q[j] > 0 else (-1.0, -q[j])
+        ua = hi[j] if q[j] > 0 else lo[j]
+        la = lo[j] if q[j] > 0 else hi[j]
+        for k in range(3 + n):
+            if k == 0:  # U_j >= 0
+                A, B = -sa * p[j], -sa * ua
+            elif k == 1:  # 1 >= L_j
+                A, B = sa * p[j], sa * la - qa
+            else:  # U_j >= L_c
+                c = k - 2
+                if c >= n or c == j or _no_q(q, lo, hi, c):
+                    continue
+                sc, qc = (1.0, q[c]) if q[c] > 0 else (-1.0, -q[c])
+                lc = lo[c] if q[c] > 0 else hi[c]
+                A = sc * qa * p[c] - sa * qc * p[j]
+                B = sc * qa * lc - sa * qc * ua
+            if A > 0.0:
+                a = max(a, B / A)
+            elif A < 0.0:
+                b = min(b, B / A)
+            elif B > 0.0:
+                return 1.0, 0.0
+    return a, b
+
+
+@njit(**_OPTS)
+def _lex3(p, q, r, lo, hi, sl, sh):
+    """Lexicographic maximum of (b1, b2, b3) in [0, 1]^3 with lo <= b1 p + b2 q + b3 r <= hi.
+
+    The feasible b1 form an interval containing 0 (the set is convex and holds 0): its upper
+    end is found by bisection to the last bit, each step asking :func:`_interval2` whether
+    some (b2, b3) fit; then (b2, b3) are the upper ends of the intervals left, b2 by
+    :func:`_interval2` on the limits less b1 p, b3 from the thrusters' bounds given both.
+    ``sl``, ``sh``: work arrays of the thrusters' count (the shifted limits).
+    """
+    n = p.shape[0]
+    for j in range(n):
+        sl[j], sh[j] = lo[j] - p[j], hi[j] - p[j]
+    a, b = _interval2(q, r, sl, sh)
+    if a <= b:
+        b1 = 1.0
+    else:
+        good, bad = 0.0, 1.0
+        for _ in range(64):
+            mid = 0.5 * (good + bad)
+            if mid <= good or mid >= bad:
+                break
+            for j in range(n):
+                sl[j], sh[j] = lo[j] - mid * p[j], hi[j] - mid * p[j]
+            a, b = _interval2(q, r, sl, sh)
+            if a <= b:
+                good = mid
+            else:
+                bad = mid
+        b1 = good
+    for j in range(n):
+        sl[j], sh[j] = lo[j] - b1 * p[j], hi[j] - b1 * p[j]
+    a, b = _interval2(q, r, sl, sh)
+    b2 = max(a, b)
+    up, low = 1.0, 0.0
+    for j in range(n):
+        if not _no_q(r, sl, sh, j):
+            u = (sh[j] - b2 * q[j]) / r[j]
+            v = (sl[j] - b2 * q[j]) / r[j]
+            up = min(up, max(u, v))
+            low = max(low, min(u, v))
+    return b1, b2, max(low, min(up, 1.0))
+
+
+@njit(**_OPTS)
 def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
     """Thrusts ``f[l]`` for the demand tau_c = (X, 0, Z, 0, 0, N) within the thrust limits.
 
@@ -707,7 +796,8 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
     the largest factor in [0, 1] that fits (its direction is kept); else each
     group of forces sharing thrusters (``groups``, highest priority first)
     gets the lexicographic maximum of the fractions of its forces met
-    (:func:`_lex2`): the first force as much as possible, then the second.
+    (:func:`_lex2` for two, :func:`_lex3` for three): the first force as much as possible,
+    then the second, then the third.
     Returns a bit per tracking channel whose demand was not met (1 surge,
     2 heading, 4 diving).
     """
@@ -738,26 +828,35 @@ def allocate_rt(X, Z, N, Ta, rt, rf, groups, f, dd, pq, l):
     lo = rt[RT_LO : RT_LO + n]
     hi = rt[RT_HI : RT_HI + n]
     for g in range(groups.shape[0]):
-        m1, m2 = groups[g, 0], groups[g, 1]
+        m1, m2, m3 = groups[g, 0], groups[g, 1], groups[g, 2]
         fits = True
         for j in range(n):
-            if (dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)) and not (
-                lo[j] <= f[l, j] <= hi[j]
-            ):
+            mine = dd[l, m1, j] != 0.0 or (m2 >= 0 and dd[l, m2, j] != 0.0)
+            if (mine or (m3 >= 0 and dd[l, m3, j] != 0.0)) and not (lo[j] <= f[l, j] <= hi[j]):
                 fits = False
         if fits:
             continue
         for j in range(n):
             pq[l, 0, j] = dd[l, m1, j]
             pq[l, 1, j] = dd[l, m2, j] if m2 >= 0 else 0.0
-        b1, b2 = _lex2(pq[l, 0, :n], pq[l, 1, :n], lo, hi)
+            pq[l, 2, j] = dd[l, m3, j] if m3 >= 0 else 0.0
+        b3 = 0.0
+        if m3 >= 0:  # X, Z and N share thrusters (the Heavy: its verticals trim the surge)
+            b1, b2, b3 = _lex3(
+                pq[l, 0, :n], pq[l, 1, :n], pq[l, 2, :n], lo, hi, pq[l, 3, :n], pq[l, 4, :n]
+            )
+        else:
+            b1, b2 = _lex2(pq[l, 0, :n], pq[l, 1, :n], lo, hi)
         if b1 < 1.0:
             sat |= 1 << _CH_OF_AXIS[m1]
         if m2 >= 0 and b2 < 1.0:
             sat |= 1 << _CH_OF_AXIS[m2]
+        if m3 >= 0 and b3 < 1.0:
+            sat |= 1 << _CH_OF_AXIS[m3]
         for j in range(n):
-            if pq[l, 0, j] != 0.0 or pq[l, 1, j] != 0.0:
-                f[l, j] = min(max(b1 * pq[l, 0, j] + b2 * pq[l, 1, j], lo[j]), hi[j])
+            if pq[l, 0, j] != 0.0 or pq[l, 1, j] != 0.0 or pq[l, 2, j] != 0.0:
+                fj = b1 * pq[l, 0, j] + b2 * pq[l, 1, j] + b3 * pq[l, 2, j]
+                f[l, j] = min(max(fj, lo[j]), hi[j])
     return sat
 
 
@@ -769,7 +868,7 @@ def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
     for c in prange((n + 63) // 64):
         fl = np.zeros((1, nt))
         dd = np.zeros((1, 6, nt))
-        pq = np.zeros((1, 2, nt))
+        pq = np.zeros((1, 5, nt))
         for i in range(c * 64, min(n, c * 64 + 64)):
             sat[i] = allocate_rt(
                 tau_c[i, 0], tau_c[i, 1], tau_c[i, 2], Ta, rt, rf, groups, fl, dd, pq, 0
@@ -2377,7 +2476,7 @@ def vehicle_kernel(
         fp = np.zeros((LANES, nthr))
         fa = np.zeros((LANES, nthr))  # thruster lag states
         dd = np.zeros((LANES, 6, nthr))  # allocation work arrays
-        pq = np.zeros((LANES, 2, nthr))
+        pq = np.zeros((LANES, 5, nthr))  # the group's forces, then _lex3's work rows
         xm = np.zeros((LANES, 12))  # the states as measured
         integ = np.zeros(LANES)
         swh = np.zeros(LANES)

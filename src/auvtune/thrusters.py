@@ -388,17 +388,12 @@ class ThrusterModel:
     def groups(self, Ta) -> np.ndarray:
         """Groups of the ``priority`` strategy: demanded axes that share thrusters.
 
-        Returns an int array (G, 2) of indices into ``tau`` (X = 0, Z = 2,
+        Returns an int array (G, 3) of indices into ``tau`` (X = 0, Z = 2,
         N = 5), highest priority first, -1 for an empty slot. With eq. (9)'s
         geometry X and N share f3, f4 and Z alone drives f1, f2, f5, so the
         priority decides between surge and heading only, and heave is scaled
-        on its own thrusters.
-
-        Raises
-        ------
-        ValidationError
-            Three demanded axes share thrusters (a geometry eq. (9) cannot
-            produce); the ``scale`` strategy handles any geometry.
+        on its own thrusters. On the BlueROV2 Heavy the verticals also trim the
+        horizontals' pitch moment, so X, Z and N form one group of three.
         """
         Ta = np.asarray(Ta)
         axes = [DEMANDED[a] for a in self.priority]
@@ -411,14 +406,7 @@ class ThrusterModel:
                 continue
             merged = [x for g in hit for x in g] + [m]
             groups = [g for g in groups if g not in hit] + [sorted(merged, key=axes.index)]
-        if any(len(g) > 2 for g in groups):
-            raise invalid(
-                "thruster_model.allocation",
-                "priority",
-                "at most two demanded forces per group of thrusters (X, Z and N all share "
-                'thrusters in this geometry: use allocation = "scale")',
-            )
-        out = np.full((len(groups), 2), -1, np.int64)
+        out = np.full((len(groups), 3), -1, np.int64)
         for i, g in enumerate(groups):
             out[i, : len(g)] = g
         return out
