@@ -57,3 +57,37 @@ def test_yaw_from_real_pool_logs_predicts_a_held_out_log(tmp_path, capsys):
         ["validate", log("112950"), "--model", "yaw", "--vehicle", out, "--json", *ARGS], capsys
     )
     assert val["fit"]["psi"] > 50.0 and val["files"]["telemetry_log_20260731_112950.csv"]
+
+
+@pytest.mark.slow
+def test_two_halves_of_the_pool_logs_agree_only_within_the_across_experiment_intervals(capsys):
+    """Yaw fitted on two disjoint sets of four logs. The two-sample check z = (a - b) /
+    sqrt(se_a^2 + se_b^2) fails with the white-noise errors by tens of standard errors, is at
+    the edge with the coloured-residual ones (closed-loop holds: the structure, not the noise,
+    differs between the sets), and holds with the errors across experiments (each log's
+    segments left out in turn), the only ones that see that spread."""
+
+    def fit(stamps):
+        argv = ["identify", *(log(s) for s in stamps), "--model", "yaw", "--method", "sim"]
+        argv += ["--free", "N_r,N_rdot,N_0", "--vehicle", VEHICLE, "--across", "--json"]
+        return run_json([*argv, *ARGS], capsys)
+
+    a = fit(("094244", "095000", "095620", "100058"))
+    b = fit(("105630", "112541", "112950", "114323"))
+
+    def se(r, kind):
+        if kind == "across":
+            return r["across"]["sim"]["std_errors"]
+        return r["std_errors" if kind == "white" else "coloured_std_errors"]["sim"]
+
+    z = {
+        kind: {
+            p: abs(a["estimates"]["sim"][p] - b["estimates"]["sim"][p])
+            / (se(a, kind)[p] ** 2 + se(b, kind)[p] ** 2) ** 0.5
+            for p in a["free"]
+        }
+        for kind in ("white", "coloured", "across")
+    }
+    assert max(z["white"].values()) > 10.0, z
+    assert all(x < 1.96 for x in z["across"].values()), z
+    assert all(z["across"][p] < z["coloured"][p] < z["white"][p] for p in a["free"]), z
