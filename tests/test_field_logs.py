@@ -734,3 +734,12 @@ def test_logs_of_one_name_in_two_folders_are_told_apart(tmp_path, capsys):
         ["validate", *paths, "--model", "yaw", "--vehicle", good, "--json", *_log_args()], capsys
     )
     assert set(out["files"]) == {str(p) for p in paths}
+
+
+def test_a_missing_mixer_curve_names_the_vehicle_file_and_the_field(tmp_path, capsys):
+    bad = tmp_path / "v.toml"
+    text = POOL.read_text()
+    assert 'curve = "t200_16v"' in text
+    bad.write_text(text.replace('curve = "t200_16v"', 'curve = "nowhere.csv"', 1))
+    code, _, err = run(["vehicle", "show", bad], capsys)
+    one_line_error(code, err, f"{bad}: mixer.curve = 'nowhere.csv'", "t200_16v", "not found")

@@ -11,7 +11,14 @@ from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
 from auvtune.dynamics import thruster_matrix
 from auvtune.errors import LogError, ValidationError
-from auvtune.sysid import Experiment, load_experiment, load_experiments, parse_map, write_log
+from auvtune.sysid import (
+    Experiment,
+    experiment,
+    load_experiment,
+    load_experiments,
+    parse_map,
+    write_log,
+)
 from auvtune.thrusters import t200_16v
 
 EPOCH_NS = 1_700_000_000_123_456_789  # ns since 1970: more digits than a double holds
@@ -341,3 +348,17 @@ def test_a_repeated_stamp_keeps_the_last_row_and_says_so(tmp_path):
     (e,) = load_experiment(_csv(tmp_path, rows), outputs=["u"])
     assert e.samples == 30 and np.all(e.outputs["u"] < 1.0)  # 99 was dropped
     assert any("1 rows repeat the previous row's time: the last row" in n for n in e.notes)
+
+
+def test_a_common_grid_that_fails_says_it_was_chosen_not_given(tmp_path):
+    """Logs of 100 Hz and 2 Hz share the 2 Hz grid; the short 100 Hz log has too few samples
+    on it: the refusal says the dt was the common grid auvtune chose, and how to choose."""
+    a, b = tmp_path / "fast.csv", tmp_path / "slow.csv"
+    write_log(a, experiment("yaw", duration=2, rate=100, seed=1))
+    write_log(b, experiment("yaw", duration=60, rate=2, seed=2))
+    with pytest.raises(ValidationError) as ei:
+        load_experiments([a, b])
+    msg = str(ei.value)
+    assert "\n" not in msg and msg.startswith("dt = 0.5: expected at least 20")
+    assert "the common grid chosen because the logs' own intervals differ (0.01, 0.5 s)" in msg
+    assert "--dt sets another" in msg

@@ -139,7 +139,10 @@ def test_force_interval_against_linprog_and_to_the_last_bit(a, up, down):
             "or a list of finite numbers <= 0 (N), one per thruster",
         ),
         ({"speed": 3}, "thruster_model.speed = 3: expected one of the known keys curve, lag"),
-        ({"curve": "nowhere.csv"}, "thrust curve file"),
+        (
+            {"curve": "nowhere.csv"},
+            "v.toml: thruster_model.curve = 'nowhere.csv': expected one of",
+        ),
     ],
 )
 def test_bad_thruster_tables_name_the_field(table, message):
@@ -164,7 +167,7 @@ def test_any_thruster_table_gives_a_model_or_a_one_line_error(table):
     try:
         m = model_from_dict(table, source="v.toml")
     except ValidationError as exc:
-        assert "\n" not in str(exc) and str(exc).startswith(("v.toml: ", "thrust curve file"))
+        assert "\n" not in str(exc) and str(exc).startswith("v.toml: ")
         return
     assert isinstance(m, ThrusterModel) and model_from_dict(m.to_dict()) == m
 

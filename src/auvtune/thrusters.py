@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ValidationError
 from .files import packaged_text, packaged_toml, read_text, read_toml
 from .validation import (
     MISSING,
@@ -455,21 +456,33 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     curve_name = kw.pop("curve", PACKAGED_CURVE)
     f_max, f_min = _limits(kw.pop("max_forward", None)), _limits(kw.pop("max_reverse", None))
     if f_max is None or f_min is None:
-        curve, _ = _named_curve(curve_name, base)
+        curve, _ = _named_curve(curve_name, base, field="thruster_model.curve", source=source)
         f_max = f_max or (curve.max_forward,)
         f_min = f_min or (curve.max_reverse,)
     with sourced(source):
         return ThrusterModel(f_min=f_min, f_max=f_max, curve=curve_name, **kw)
 
 
-def _named_curve(name: str, base: Path | None) -> tuple[ThrustCurve, str]:
+def _named_curve(
+    name: str, base: Path | None, field: str = "curve", source: str | None = None
+) -> tuple[ThrustCurve, str]:
     """A table's ``curve``: a packaged T200 sheet by name, or a CSV path relative to
     ``base`` (the vehicle file's folder); returns it and its name (the absolute path for a
-    CSV)."""
+    CSV). A CSV that cannot be read is refused as ``field`` of ``source``: the file that
+    names the curve is the one to fix."""
     if name in PACKAGED_CURVES:
         return t200(PACKAGED_CURVES[name]), name
     path = resolve_path(name, base)
-    return load_curve(path), str(Path(path).resolve())
+    try:
+        return load_curve(path), str(Path(path).resolve())
+    except ValidationError as exc:
+        raise invalid(
+            field,
+            name,
+            f"one of {', '.join(PACKAGED_CURVES)} or a readable CSV of pwm_us, thrust_kgf "
+            f"relative to the vehicle file ({exc})",
+            source=source,
+        ) from None
 
 
 def default_model() -> ThrusterModel:
@@ -596,7 +609,9 @@ def mixer_from_dict(d: dict, names, source: str = "<dict>", base: Path | None = 
             )
         matrix[j] = check(f"mixer.matrix.{name}", rows[name], coeff, source=source)
     # a CSV by absolute path: a vehicle written elsewhere (identify --out) still finds it
-    curve, curve_name = _named_curve(kw.get("curve", PACKAGED_CURVE), base)
+    curve, curve_name = _named_curve(
+        kw.get("curve", PACKAGED_CURVE), base, field="mixer.curve", source=source
+    )
     return Mixer(
         commands=tuple(commands),
         matrix=tuple(tuple(float(x) for x in row) for row in matrix),

@@ -363,7 +363,8 @@ class StudyConfig:
                     "refine.coarse",
                     rf.coarse,
                     f"a step >= the accuracy {g.accuracy:g} (a refinement starts from a coarse "
-                    "complete grid and ends at the accuracy), or no refinement",
+                    "complete grid and ends at the accuracy), or no refinement (--no-refine: "
+                    "the complete grid at that accuracy)",
                 )
             if rf.coarse > g.accuracy:
                 Axis(g.range[0], g.range[1], rf.coarse, "grid.range", step_where="refine.coarse")

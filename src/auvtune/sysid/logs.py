@@ -1398,8 +1398,15 @@ def load_experiments(sources, mapping=(), **kw) -> list[Experiment]:
     dts = sorted({round(e.dt, 9) for e in out})
     if len(dts) > 1 and kw.get("dt") is None:
         common = dts[-1]
-        out = read({**kw, "dt": common})
         own = ", ".join(f"{d:g}" for d in dts)
+        try:
+            out = read({**kw, "dt": common})
+        except ValidationError as exc:
+            # the dt was auvtune's choice, not the user's: say so, and how to choose
+            raise type(exc)(
+                f"{exc} (dt = {common:g} s is the common grid chosen because the logs' own "
+                f"intervals differ ({own} s); --dt sets another)"
+            ) from None
         for e in out:
             e.notes.append(f"common grid dt = {common:g} s, the slowest of the logs' ({own} s)")
     return out
