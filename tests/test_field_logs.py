@@ -371,10 +371,7 @@ def test_validate_reports_fit_per_file_whiteness_and_writes_the_figures(
     for p in out["figures"]:
         assert Path(p).stat().st_size > 10_000
     assert {Path(p).name for p in out["figures"]} == {
-        "compare.png",
-        "compare.svg",
-        "residuals.png",
-        "residuals.svg",
+        f"{n}.{ext}" for n in ("compare", "residuals") for ext in ("png", "svg", "pdf")
     }
     # a wrong vehicle (no yaw bias, twice the damping) fits worse, and says so
     bad = tmp_path / "bad.toml"

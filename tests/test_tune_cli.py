@@ -87,7 +87,7 @@ def test_table2_heading_row_end_to_end_with_the_paper_beside_it(capsys, tmp_path
     assert "pre-flight" in err and "780 of 10,660" in err and "9,880 left out" in err
     assert "[h_h1, h_h2, h_h3] = [-0, -39, -40]" in out
     assert "paper (Table 2): 2.98 at [h_h1, h_h2, h_h3] = [-0, -39, -40]" in out
-    assert "optimum on the edge of its range" in out and "h_h3 = -40" in out
+    assert "optimum at the fast end of its range: h_h3 = -40" in out
     # results shows the same, and a second tune resumes instead of recomputing
     code, out2, _ = run(["results", "--db", db, "--top", "1"], capsys)
     assert (
@@ -126,3 +126,39 @@ def test_installed_command_exit_code_and_no_traceback(tmp_path):
     )
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert r.stderr.startswith("error: ") and "does not divide" in r.stderr
+
+
+def test_parameter_names_do_not_depend_on_the_direction_of_the_range(tmp_path, capsys):
+    """An eigenvalue set is a set: its values are listed largest first whichever way the range
+    runs, so h_h3 is the same eigenvalue (and the same edge) for 0:-40 and -40:0."""
+    out = {}
+    for rng in ("0:-40", "-40:0"):
+        out[rng] = run_json(
+            ["tune", "heading", "--accuracy", "2", "--range", rng, "--json"]
+            + ["--db", tmp_path / f"{rng}.db"],
+            capsys,
+        )
+    a, b = out["0:-40"]["best"], out["-40:0"]["best"]
+    assert a["params"] == b["params"] == {"h_h1": 0.0, "h_h2": -38.0, "h_h3": -40.0}
+    assert a["error"] == b["error"]
+    assert [e.split(" ")[0] for e in a["edge"]] == [e.split(" ")[0] for e in b["edge"]] == ["h_h3"]
+
+
+def test_an_ideal_thruster_optimum_at_the_fast_end_is_explained_not_blamed_on_the_range(
+    tmp_path, capsys
+):
+    code, text, err = run(
+        ["tune", "heading", "--accuracy", "2", "--db", tmp_path / "a.db"], capsys
+    )
+    said = text + err
+    assert code == 0 and "optimum at the fast end of its range: h_h3 = -40" in said
+    assert "the range may be too small" not in said and "thrust it has" in said
+    # with thrusters in the vehicle file the thrust limits bound it: the plain edge warning
+    v = tmp_path / "v.toml"
+    assert run(["vehicle", "init", "--out", v], capsys)[0] == 0
+    v.write_text(v.read_text() + '\n[thruster_model]\ncurve = "t200_16v"\n')
+    code, text, err = run(
+        ["tune", "heading", "--accuracy", "2", "--vehicle", v, "--db", tmp_path / "b.db"], capsys
+    )
+    assert code == 0 and "the range may be too small" in text + err
+    assert "fast end" not in text + err

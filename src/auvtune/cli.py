@@ -1159,6 +1159,23 @@ def _table(title: str, cols, rows, left: str) -> Table:
     return t
 
 
+def _fast_edges(study, best, edges: list[str]) -> list[str]:
+    """The edges of ``edges`` at the fast end of an ideal-thruster study's range: the most
+    negative eigenvalue (heading, diving) or the largest omega_ns (surge)."""
+    cfg = study.config
+    if cfg.vehicle.thrusters is not None or cfg.robust is not None:
+        return []
+    out = []
+    for name, v, ax in zip(cfg.names, best.params, cfg.axes(cfg.grid.accuracy)):
+        text = next((e for e in edges if e.startswith(f"{name} = ")), None)
+        if text is None or name == "zeta_s":
+            continue
+        far = max(ax.lo, ax.hi, key=abs)
+        if abs(v - far) <= 1e-9 * max(1.0, abs(far)):
+            out.append(text)
+    return out
+
+
 def _print_study(study, k: int, level: int | None = None) -> None:
     c = study.counts()
     _show(_ranking_table(study, k, level))
@@ -1185,9 +1202,19 @@ def _print_study(study, k: int, level: int | None = None) -> None:
             _say(f"  {n:,} x {escape(reason)}")
         return
     edges = study.edges(b)
-    if edges:
+    fast = _fast_edges(study, b, edges)
+    slow = [e for e in edges if e not in fast]
+    if fast:
         _say(
-            f"[yellow]optimum on the edge of its range[/yellow]: {escape('; '.join(edges))}: "
+            f"optimum at the fast end of its range: {escape('; '.join(fast))}: on ideal "
+            "thrusters the error has no effort term, so the fastest design tends to win and a "
+            "wider range moves the optimum with its edge until the sample interval stops it; "
+            "what bounds it on a vehicle is the thrust it has (a [thruster_model] in the "
+            "vehicle file, or `auvtune robust`)"
+        )
+    if slow:
+        _say(
+            f"[yellow]optimum on the edge of its range[/yellow]: {escape('; '.join(slow))}: "
             "the range may be too small to contain the optimum"
         )
     ref = study.refinement()
@@ -2075,8 +2102,8 @@ def identify_cmd(
     "out_dir",
     default=None,
     type=OutputPath(directory=True),
-    help="Write compare.png/.svg (measured against simulated, residuals) and "
-    "residuals.png/.svg (their autocorrelation) here.",
+    help="Write compare.png/.svg/.pdf (measured against simulated, residuals) and "
+    "residuals.png/.svg/.pdf (their autocorrelation, their correlation with the inputs) here.",
 )
 @option("--json")
 def validate_cmd(

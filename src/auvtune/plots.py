@@ -2,8 +2,8 @@
 markers and error-against-effort (Pareto) plots.
 
 Each function draws one figure from plain arrays and labels, writes it as a PNG
-(110 dpi) and returns its path; what the figures say (titles, labels, colours)
-is the caller's.
+(200 dpi) with an SVG and a PDF beside it, and returns the PNG's path; what the
+figures say (titles, labels, colours) is the caller's.
 """
 
 from __future__ import annotations
@@ -17,14 +17,40 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 UNITS = {"u": "surge speed u (m/s)", "psi": "heading psi (rad)", "z_n": "depth z_n (m, down)"}
+#: Angles are drawn in degrees unless a caller asks for radians.
+DEGREES = {"psi": "heading psi (deg)", "theta": "pitch theta (deg)", "phi": "roll phi (deg)"}
+#: The formats every figure is written in (the PNG first: the report embeds it).
+FORMATS = ("png", "svg", "pdf")
+DPI = 200
 
 
 def _save(fig, path: str | Path) -> Path:
+    """Write ``path`` (PNG, :data:`DPI`) and the same figure as SVG and PDF beside it."""
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=110)
+    for ext in FORMATS:
+        fig.savefig(path.with_suffix(f".{ext}"), dpi=DPI)
     plt.close(fig)
     return path
+
+
+def coincident(series: dict[str, np.ndarray], rtol: float = 1e-9) -> list[list[str]]:
+    """Names of series that lie on top of each other, grouped (each group in order).
+
+    Two series coincide when they differ nowhere by more than ``rtol`` times the largest
+    magnitude of all of them: drawn, one would hide the other.
+    """
+    scale = max((float(np.max(np.abs(v))) for v in series.values() if len(v)), default=0.0)
+    groups: list[list[str]] = []
+    for name, v in series.items():
+        for g in groups:
+            w = series[g[0]]
+            if len(w) == len(v) and np.all(np.abs(w - v) <= rtol * max(scale, 1e-300)):
+                g.append(name)
+                break
+        else:
+            groups.append([name])
+    return groups
 
 
 def plot_response(
@@ -33,6 +59,10 @@ def plot_response(
     title: str = "",
     tracked: str = "psi",
     thrusters: tuple[str, ...] | None = None,
+    *,
+    limits: tuple | None = None,
+    limits_label: str = "thrust limits",
+    degrees: bool = True,
 ) -> Path:
     """Desired vs actual on top, the thrusts below, for one or more runs.
 
@@ -40,27 +70,45 @@ def plot_response(
     ----------
     trajectories : list of (label, trajectory)
         ``trajectory`` as returned by :meth:`auvtune.engine.BatchResult.trajectory`.
-    path : path of the PNG to write.
+    path : path of the PNG to write (SVG and PDF beside it).
     thrusters : the thrust columns to draw; default: each trajectory's own
         (``trajectory["thrusters"]``, the vehicle's thruster names).
+    limits : (lower, upper), optional
+        Thrust limits (one value or one per thruster) drawn as dashed lines, labelled
+        ``limits_label`` (say whether the run applied them).
+    degrees : bool
+        Angles (psi) in degrees; radians otherwise.
+
+    Thrusts that coincide over the whole run are drawn once and named together in the
+    legend (``f1 = f2 = f5``), so that no legend entry stands for an invisible line.
     """
     ncol = len(trajectories)
     fig, axes = plt.subplots(2, ncol, figsize=(6.0 * ncol, 6.5), sharex="col", squeeze=False)
+    angle = degrees and tracked in DEGREES
+    k = 180.0 / np.pi if angle else 1.0
     for c, (label, tr) in enumerate(trajectories):
         top, bottom = axes[0, c], axes[1, c]
-        top.plot(tr["t"], tr["desired"], "k--", lw=1.5, label="desired")
-        top.plot(tr["t"], tr["actual"], "C0", lw=1.2, label="actual")
-        top.set_ylabel(UNITS.get(tracked, tracked))
+        top.plot(tr["t"], k * np.asarray(tr["desired"]), "k--", lw=1.5, label="desired")
+        top.plot(tr["t"], k * np.asarray(tr["actual"]), "C0", lw=1.2, label="actual")
+        top.set_ylabel(DEGREES[tracked] if angle else UNITS.get(tracked, tracked))
         top.set_title(label)
         top.grid(alpha=0.3)
         top.legend(loc="best", fontsize=8)
         names = thrusters or tr["thrusters"]
-        for name in names:
-            bottom.plot(tr["t"], tr[name], lw=1.0, label=name)
+        groups = coincident({n: np.asarray(tr[n]) for n in names})
+        for i, g in enumerate(groups):
+            same = " = ".join(g)
+            if not np.any(np.asarray(tr[g[0]])):
+                same += " = 0"
+            bottom.plot(tr["t"], tr[g[0]], lw=1.0, color=f"C{i % 10}", label=same)
+        if limits is not None:
+            lo, hi = (float(np.min(limits[0])), float(np.max(limits[1])))
+            bottom.axhline(hi, color="0.3", ls="--", lw=0.9, label=limits_label)
+            bottom.axhline(lo, color="0.3", ls="--", lw=0.9)
         bottom.set_xlabel("time t (s)")
         bottom.set_ylabel("thrust (N)")
         bottom.grid(alpha=0.3)
-        bottom.legend(loc="best", fontsize=8, ncol=min(len(names), 5))
+        bottom.legend(loc="best", fontsize=8, ncol=min(len(groups) + (limits is not None), 3))
     if title:
         fig.suptitle(title)
     return _save(fig, path)
@@ -169,8 +217,8 @@ def plot_compare(result: dict, path: str | Path) -> list[Path]:
 
     ``result`` is :func:`auvtune.sysid.compare`'s. One column per output: top the
     measured and simulated signals of every experiment laid end to end (a dotted line
-    between experiments), bottom the residual. Written as PNG (200 dpi) and SVG beside it;
-    returns both paths.
+    between experiments), bottom the residual. Written as PNG (200 dpi), SVG and PDF;
+    returns the three paths.
     """
     outs, exps = result["outputs"], result["experiments"]
     off = _end_to_end(exps)
@@ -206,7 +254,7 @@ def plot_residual_correlation(result: dict, test: dict, path: str | Path) -> lis
     say the model leaves dynamics (or coloured noise) unexplained. A cross-correlation
     outside its band at lags >= 1 (the input leads) says part of the input's effect is not
     in the model; at lags <= 0 it is feedback (a closed-loop log).
-    ``test`` is :func:`auvtune.sysid.analysis.residual_test` of ``result``. PNG and SVG.
+    ``test`` is :func:`auvtune.sysid.analysis.residual_test` of ``result``. PNG, SVG and PDF.
     """
     outs = result["outputs"]
     rows = 2 if any(test[o]["inputs"] for o in outs) else 1
@@ -241,10 +289,6 @@ def plot_residual_correlation(result: dict, test: dict, path: str | Path) -> lis
 
 
 def _save_both(fig, path: str | Path) -> list[Path]:
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=200)
-    svg = path.with_suffix(".svg")
-    fig.savefig(svg)
-    plt.close(fig)
-    return [path, svg]
+    """:func:`_save`, returning every file written."""
+    path = _save(fig, path)
+    return [path.with_suffix(f".{ext}") for ext in FORMATS]

@@ -24,10 +24,31 @@ ROLE_LABELS = {
 }
 
 
-def draw_figure2(runs: list[tuple[str, dict]], heading: list, path: Path) -> Path:
-    """Fig. 2: heading response and thrusts for the raw and the smoothed schedule."""
+#: The unit of each subsystem's tracking error e, and of its integral.
+ERROR_UNITS = {"surge": ("m/s", "m"), "heading": ("rad", "rad s"), "diving": ("m", "m s")}
+
+
+def error_label(sub: str, reading: str) -> str:
+    """An error axis's label with its unit: the bare sum of |e| has e's, the integral e's
+    times seconds."""
+    unit = ERROR_UNITS[sub][0 if reading.startswith("bare sum") else 1]
+    return f"error ({reading}, {unit})"
+
+
+def draw_figure2(
+    runs: list[tuple[str, dict]], heading: list, path: Path, *, limits=None, limits_label=""
+) -> Path:
+    """Fig. 2: heading response and thrusts for the raw and the smoothed schedule.
+
+    ``limits``: thrust limits to draw for comparison (the runs' thrusters are ideal, so
+    ``limits_label`` says they were not applied)."""
     return plot_response(
-        runs, path, title=f"Fig. 2 reproduced: heading SMC {list(heading)}", tracked="psi"
+        runs,
+        path,
+        title=f"Fig. 2 reproduced: heading SMC {fmt_params(heading)}",
+        tracked="psi",
+        limits=limits,
+        limits_label=limits_label,
     )
 
 
@@ -64,7 +85,7 @@ def draw_robust_scenarios(
         series,
         path,
         block=block,
-        top_label=f"error ({reading})",
+        top_label=error_label(sub, reading),
         bottom_label="time in saturation (s)",
         xlabel="scenario (vehicle sample x disturbance: still, head current, cross current, "
         "thrust loss)",
@@ -105,16 +126,17 @@ def draw_robust_pareto(
         ),
         marked,
         path,
-        xlabel="thrust effort: integral of f^2 over the 5 thrusters, mean over scenarios (N^2 s)",
-        ylabel=f"error ({reading}), mean over scenarios",
+        xlabel="thrust effort: integral of f^2 over the thrusters, mean over scenarios (N^2 s)",
+        ylabel=f"{error_label(sub, reading)}, mean over scenarios",
         title=f"{sub}: error against thrust effort, {scenarios} scenarios, T200 thrusters",
     )
 
 
 def draw_robust_response(
-    path: Path, sub: str, cands: dict, trajectories: list[dict], scenario: str
+    path: Path, sub: str, cands: dict, trajectories: list[dict], scenario: str, limits=None
 ) -> Path:
-    """Time response and applied thrusts of the candidates ``cands`` (role -> parameters)."""
+    """Time response and applied thrusts of the candidates ``cands`` (role -> parameters);
+    ``limits``: the thrusters' (applied)."""
     return plot_response(
         [
             (f"{ROLE_LABELS[n]} {fmt_params(p)}", tr)
@@ -123,4 +145,6 @@ def draw_robust_response(
         path,
         title=f"{sub} in scenario '{scenario}' on T200 thrusters",
         tracked="u" if sub == "surge" else "psi",
+        limits=limits,
+        limits_label="T200 limits (applied)",
     )

@@ -23,6 +23,7 @@ from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..files import packaged_toml
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
+from ..thrusters import default_model
 from ..vehicle import Vehicle
 from .figures import draw_figure2
 from .render import Section, fmt, fmt_params
@@ -159,7 +160,15 @@ def figure2(
         label = f"heading, {'smoothed' if smooth else 'raw'} schedule, combined vehicle"
         runs.append((label, res.trajectory(0)))
         figs["smoothed" if smooth else "raw"] = _cell(res, CHANNEL["heading"])
-    draw_figure2(runs, params["heading"], path)
+    # a vehicle file's thrusters are simulated; ideal ones get a T200's limits for scale
+    model = v.thrusters or default_model()
+    draw_figure2(
+        runs,
+        params["heading"],
+        path,
+        limits=model.limits_for(v.n_thrusters),
+        limits_label="thrust limits (applied)" if v.thrusters else "T200 limits (not applied)",
+    )
     return figs
 
 
@@ -590,28 +599,6 @@ def explanations(
 
 
 # ------------------------------------------------------------------ sections
-def _t3_rows(t3: dict, paper: dict | None, key: str = "R") -> list[list[str]]:
-    rows = []
-    for sub in SUBSYSTEMS:
-        for kind in ("raw", "smoothed"):
-            row = [f"{sub} ({kind})"]
-            for s in SIGNALS:
-                ours = t3[sub][kind][s]
-                if ours.get("status", "ok") != "ok":
-                    cell = ours["status"]  # no R for a run that stopped (diverged)
-                else:
-                    cell = f"{fmt(ours[key])}"
-                    if key == "R":
-                        cell += f" ({fmt(ours['normalised'])})"
-                if paper is not None:
-                    pv = paper["table3"][sub][kind][s]
-                    diff = fmt(ours[key] - pv, 2) if math.isfinite(ours[key]) else "n/a"
-                    cell += f" / {pv:.2f} / {diff}"
-                row.append(cell)
-            rows.append(row)
-    return rows
-
-
 def _setup_section(res: dict) -> Section:
     cfg = res["config"]
     s = Section("Set-up")
@@ -622,14 +609,47 @@ def _setup_section(res: dict) -> Section:
         f"Sliding-mode switching gain eta = {cfg['eta']}, boundary layer phi = {cfg['phi']} "
         "(the paper gives neither; it writes tanh(s), i.e. phi = 1). Responsiveness (eq. 10) "
         f"leaves out samples with |d| < {cfg['epsilon']} max|d| (the number left out is "
-        "given); the normalised form 100 (1 - sum|d - a| / sum|d|) is given beside it in "
-        "parentheses.",
+        "given); the normalised form 100 (1 - sum|d - a| / sum|d|) is given beside it.",
         "Test signals (Table 3): unit step, ramp t, parabola t^2/2 and sin t over "
         f"{cfg['test_duration']} s; smoothing filter zeta = 1, omega_o = 2. auvtune "
         + cfg["version"]
         + (" -- QUICK run: coarser grids, figures are indicative only." if cfg["quick"] else "."),
+        "Every figure is in `figures/` as a 200 dpi PNG (embedded here), an SVG and a PDF of "
+        "the same name. Angles are in degrees, errors in the unit of the tracked quantity "
+        "(times seconds for the integral), thrusts in N.",
     ]
     return s
+
+
+def _table2_counts(t2: dict) -> str:
+    """What the count columns of Table 2 say, with this run's numbers."""
+    parts = [
+        "**The counts.** *Candidates* were designed and simulated; *left out* are the "
+        "eigenvalue sets of the grid without exactly one zero, which the sliding-mode design "
+        "cannot use (docs/model.md) and which are therefore not enumerated (so a row can leave "
+        "out more sets than it simulates); *design failed* were refused by the design checks; "
+        "*diverged* left the engine's bound and have no error."
+    ]
+    for sub in SUBSYSTEMS:
+        r = t2[sub]["readings"][t2[sub]["reading"]]
+        n, d = r["candidates"], r.get("diverged", 0)
+        if d:
+            why = (
+                "the continuous-time pole placement of eq. (6) is stable for every (zeta_s, "
+                "omega_ns), but with the zero-order hold and the forward-Euler integral at "
+                "dt = 0.01 s the loop of the large gains is not"
+                if sub == "surge"
+                else "their closed loops leave the engine's bound"
+            )
+            parts.append(
+                f"{sub.capitalize()}: {d:,} of the {n:,} candidates ({100 * d / n:.0f} %) "
+                f"diverge: {why}."
+            )
+        if r["excluded"]:
+            parts.append(
+                f"{sub.capitalize()}: {r['excluded']:,} sets left out for {n:,} simulated."
+            )
+    return " ".join(parts)
 
 
 def _table2_section(res: dict) -> Section:
@@ -646,12 +666,15 @@ def _table2_section(res: dict) -> Section:
     header = [
         "controller",
         "reading",
-        "candidates (excluded / failed)",
+        "candidates",
+        "left out",
+        "design failed",
+        "diverged",
         "our optimum",
         "our min error",
         "paper optimum",
         "paper error",
-        "difference",
+        "ours - paper",
         "same optimum?",
     ]
     rows = []
@@ -662,7 +685,10 @@ def _table2_section(res: dict) -> Section:
                 [
                     sub,
                     name,
-                    f"{r['candidates']} ({r['excluded']} / {r['failed']})",
+                    str(r["candidates"]),
+                    str(r["excluded"]),
+                    str(r["failed"]),
+                    str(r.get("diverged", 0)),
                     fmt_params(r["params"]) + (" (edge)" if r.get("edge") else ""),
                     fmt(r["error"], 4),
                     fmt_params(pv["params"]),
@@ -672,6 +698,7 @@ def _table2_section(res: dict) -> Section:
                 ]
             )
     s.tables.append(("Table 2 reproduced: ours / paper's / difference", header, rows))
+    s.paragraphs.append(_table2_counts(t2))
     match_rows = []
     for sub in SUBSYSTEMS:
         key = t2[sub]["reading"]  # chosen by table2: same optimum first, then closest minimum
@@ -731,42 +758,97 @@ def _table3_section(res: dict) -> Section:
         "Evaluated on the **combined vehicle of Fig. 1**: thrust allocation pinv(T) and all three "
         "controllers active, the channels not under test commanded to zero. Parameters: surge "
         f"{fmt_params(p3['surge'])}, heading {fmt_params(p3['heading'])}, diving "
-        f"{fmt_params(p3['diving'])} ({res['table3_params_note']}). Each cell: ours R_t % "
-        "(normalised %) / paper / difference."
+        f"{fmt_params(p3['diving'])} ({res['table3_params_note']})."
     )
-    hdr = ["controller"] + list(SIGNALS)
-    s.tables.append(
-        ("Table 3 reproduced (combined vehicle)", hdr, _t3_rows(res["table3"]["combined"], paper))
-    )
-    s.tables.append(
-        (
-            "Same parameters on the subsystem models (each loop alone): R_t % (normalised %)",
-            hdr,
-            _t3_rows(res["table3"]["subsystem"], None),
-        )
-    )
+    comb, alone = res["table3"]["combined"], res["table3"]["subsystem"]
+    cells = [(sub, kind, x) for sub in SUBSYSTEMS for kind in ("raw", "smoothed") for x in SIGNALS]
+
+    def r_of(t3, sub, kind, x, key="R"):
+        c = t3[sub][kind][x]
+        return c["status"] if c.get("status", "ok") != "ok" else fmt(c[key])
+
     rows = []
-    for sub in ("heading", "diving"):
-        hf = res["table3"]["combined_feasible"][sub]
-        hp = res["table3"]["combined"][sub]
-        for kind in ("raw", "smoothed"):
-            rows.append(
-                [f"{sub}, paper x_d ({kind})"]
-                + [f"{fmt(hp[kind][x]['R'])} ({fmt(hp[kind][x]['normalised'])})" for x in SIGNALS]
-            )
-            rows.append(
-                [f"{sub}, feasible x_d ({kind})"]
-                + [f"{fmt(hf[kind][x]['R'])} ({fmt(hf[kind][x]['normalised'])})" for x in SIGNALS]
-            )
+    for sub, kind, x in cells:
+        pv = paper["table3"][sub][kind][x]
+        ours = comb[sub][kind][x]
+        ok = ours.get("status", "ok") == "ok" and math.isfinite(ours["R"])
+        rows.append(
+            [
+                sub,
+                kind,
+                x,
+                r_of(comb, sub, kind, x),
+                r_of(comb, sub, kind, x, "normalised"),
+                f"{pv:.2f}",
+                fmt(ours["R"] - pv, 2) if ok else "n/a",
+            ]
+        )
     s.tables.append(
         (
-            "SMC loops: the 'paper' desired state of eqs. (7)-(8) against the 'feasible' one "
-            "(heading: v_d from the sway model; diving: q_d, theta_d from the pitch model), "
-            "combined vehicle",
-            hdr,
+            "Table 3 reproduced (combined vehicle)",
+            [
+                "controller",
+                "reference",
+                "signal",
+                "ours R_t %",
+                "ours normalised %",
+                "paper R_t %",
+                "ours - paper (points)",
+            ],
             rows,
         )
     )
+    negative = [f"{sub}/{kind}/{x}" for sub, kind, x in cells if comb[sub][kind][x]["R"] < 0]
+    if negative:
+        s.paragraphs.append(
+            f"R_t below 0 ({', '.join(negative)}): eq. (10) averages |d - a| / |d| over the "
+            "samples, and where |d| is small (just above the threshold) one sample's error "
+            "can exceed the reference many times over; the normalised form, which weighs "
+            "each sample by |d|, stays in 0..100 for a loop that tracks at all."
+        )
+    same = all(r_of(comb, *c) == r_of(alone, *c) for c in cells) and all(
+        r_of(comb, *c, "normalised") == r_of(alone, *c, "normalised") for c in cells
+    )
+    if same:
+        s.paragraphs.append(
+            "On the subsystem models (each loop alone, same parameters) every R_t and its "
+            "normalised form equal the combined vehicle's to the two decimals shown: with the "
+            "other channels commanded to zero they do not disturb the loop under test here."
+        )
+    else:
+        s.tables.append(
+            (
+                "Same parameters on the subsystem models (each loop alone)",
+                ["controller", "reference", "signal", "R_t %", "normalised %", "combined R_t %"],
+                [
+                    [sub, kind, x]
+                    + [r_of(alone, sub, kind, x), r_of(alone, sub, kind, x, "normalised")]
+                    + [r_of(comb, sub, kind, x)]
+                    for sub, kind, x in cells
+                ],
+            )
+        )
+    rows = []
+    for sub in ("heading", "diving"):
+        for kind in ("raw", "smoothed"):
+            for x in SIGNALS:
+                rows.append(
+                    [sub, kind, x]
+                    + [
+                        r_of(comb, sub, kind, x),
+                        r_of(res["table3"]["combined_feasible"], sub, kind, x),
+                    ]
+                )
+    s.tables.append(
+        (
+            "SMC loops: R_t % with the 'paper' desired state of eqs. (7)-(8) and with the "
+            "'feasible' one (heading: v_d from the sway model; diving: q_d, theta_d from the "
+            "pitch model), combined vehicle",
+            ["controller", "reference", "signal", "paper x_d", "feasible x_d"],
+            rows,
+        )
+    )
+    hdr = ["controller"] + list(SIGNALS)
     ex_rows = []
     for sub in SUBSYSTEMS:
         for kind in ("raw", "smoothed"):

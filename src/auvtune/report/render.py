@@ -54,7 +54,8 @@ def _cell(text: str) -> str:
 def render_markdown(title: str, sections: list[Section], base: Path | None = None) -> str:
     """The report as Markdown; the figures are linked relative to ``base``, the folder the
     Markdown file is written to (default: by file name)."""
-    lines = [f"# {title}", ""]
+    lines = [f"# {title}", "", "Contents:", ""]
+    lines += [f"{i + 1}. {s.title}" for i, s in enumerate(sections)] + [""]
     for s in sections:
         lines += [f"## {s.title}", ""]
         for p in s.paragraphs:
@@ -95,7 +96,21 @@ _CSS = (
     "figure{margin:1em 0}figcaption{font-style:italic;color:#555}\n"
     ".ok{color:#176c2a;font-weight:600}.no{color:#a31b1b;font-weight:600}"
     "code{background:#f2f2f2;padding:0 .2em}\n"
+    "nav.toc{border:1px solid #ccd;background:#f6f8fa;padding:.4em 1.2em;margin:1em 0}"
+    "nav.toc ol{margin:.3em 0;padding-left:1.4em}\n"
+    # on paper: no page width, tables and figures kept whole, links' targets not needed
+    "@media print{body{max-width:none;margin:0;font-size:10pt;color:#000}"
+    "nav.toc{display:none}h2{page-break-after:avoid;break-after:avoid}"
+    "table,figure{page-break-inside:avoid;break-inside:avoid}"
+    "tr:nth-child(even) td,th{background:none}img{border:none;max-width:100%}"
+    "a{color:#000;text-decoration:none}}\n"
 )
+
+
+def _anchor(title: str, i: int) -> str:
+    """A section's id: its number and its title's words (stable, ASCII)."""
+    words = re.sub(r"[^a-z0-9]+", "-", title.lower()).strip("-")
+    return f"s{i + 1}-{words}"[:60]
 
 
 def _inline(text: str) -> str:
@@ -120,9 +135,15 @@ def render_html(title: str, sections: list[Section]) -> str:
         '<html lang="en"><head><meta charset="utf-8">',
         f"<title>{html.escape(title)}</title><style>{_CSS}</style></head><body>",
         f"<h1>{html.escape(title)}</h1>",
+        '<nav class="toc"><b>Contents</b><ol>',
+        *(
+            f'<li><a href="#{_anchor(s.title, i)}">{html.escape(s.title)}</a></li>'
+            for i, s in enumerate(sections)
+        ),
+        "</ol></nav>",
     ]
-    for s in sections:
-        out.append(f"<h2>{html.escape(s.title)}</h2>")
+    for i, s in enumerate(sections):
+        out.append(f'<h2 id="{_anchor(s.title, i)}">{html.escape(s.title)}</h2>')
         for p in s.paragraphs:
             out.append(f"<p>{_inline(p)}</p>")
         for caption, header, rows in s.tables:

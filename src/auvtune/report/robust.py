@@ -249,6 +249,7 @@ def robust_study(
             shown,
             [rr.trajectory(i) for i in range(len(shown))],
             names[s0],
+            limits=vt.thrusters.limits_for(vt.n_thrusters),
         )
         info["figures"] = {"scenarios": p_dist.name, "pareto": p_par.name, "response": p_resp.name}
         info["ablation"] = _ablation(vt, sub, shown, cfg, ev.refs[0], arr.noise[0])

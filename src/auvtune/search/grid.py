@@ -470,16 +470,24 @@ class CandidateSpace:
             if self.design.n
             else np.zeros((idx.size, 0))
         )
+        params = self._canonical(params)
         extras = {}
         for name, axis in reversed(self.extras):
             e, digit = np.divmod(e, axis.n)
             extras[name] = axis.value(digit)
         return params, extras
 
+    def _canonical(self, params: np.ndarray) -> np.ndarray:
+        """A set's values largest first (the paper's (-0, -39, -40)), whichever way its range
+        runs: the names h_h1, h_h2, ... then mean the same place in every study."""
+        if isinstance(self.design, SetSpace):
+            return -np.sort(-params, axis=1) + 0.0
+        return params
+
     def sample(self, m: int, rng: np.random.Generator) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         ix = self.design.sample(m, rng)
-        params = np.column_stack(
-            [self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)]
+        params = self._canonical(
+            np.column_stack([self.design.axis_of(j).value(ix[:, j]) for j in range(self.design.n)])
         )
         extras = {name: axis.value(rng.integers(0, axis.n, m)) for name, axis in self.extras}
         return params, extras

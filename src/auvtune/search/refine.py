@@ -69,7 +69,6 @@ def refine_candidates(
     w = _halfwidth(config, step, prev)
     offs = step * np.arange(-w, w + 1)
     zero = g.constraint == "zero"
-    sign = -1.0 if g.range[1] < g.range[0] else 1.0
     rows, extra_rows, dropped = [], [], 0
     ex_names = [n for n, _ in config.extra_axes()]
     for params, extras in centers:
@@ -86,7 +85,7 @@ def refine_candidates(
             wins.append(v)
         grid = np.stack(np.meshgrid(*wins, indexing="ij"), axis=-1).reshape(-1, len(params))
         if g.enumerate != "product":
-            grid = np.sort(grid * sign, axis=1) * sign + 0.0  # grid order: from lo towards hi
+            grid = -np.sort(-grid, axis=1) + 0.0  # a set's values largest first, as decoded
             if g.enumerate == "combinations":
                 grid = grid[np.all(np.diff(grid, axis=1) != 0, axis=1)]
         rows.append(grid)
