@@ -22,6 +22,7 @@ import reference_model as rm
 from cli_helpers import one_line_error as assert_one_line_error
 from cli_helpers import run, run_json
 
+from auvtune.cli import main
 from auvtune.control import design_smc_one
 from auvtune.vehicle import default_vehicle
 
@@ -300,3 +301,23 @@ def test_entry_point_subprocess_errors_and_success(tmp_path):
 def test_negative_eta_is_refused(capsys):
     code, out, err = run(["simulate", "heading", "--params=0,-1,-2", "--eta", "-1"], capsys)
     assert code == 2 and "eta = -1.0" in err and "Traceback" not in err
+
+
+def test_top_level_help_lists_every_command_with_a_whole_sentence(capsys):
+    """click cuts a docstring's first sentence at its first full stop ("Fig." of "Fig. 2")
+    and marks a cut with "...": each command has a short help of its own."""
+    code, out, _ = run(["--help"], capsys)
+    assert code == 0
+    rows = [ln.strip() for ln in out.split("Commands:")[1].splitlines() if ln.strip()]
+    assert len(rows) >= 10
+    for row in rows:
+        assert not row.endswith(("...", "Fig.")), row
+
+
+def test_shell_completion_answers(monkeypatch, capsys):
+    monkeypatch.setenv("_AUVTUNE_COMPLETE", "bash_complete")
+    monkeypatch.setenv("COMP_WORDS", "auvtune tu")
+    monkeypatch.setenv("COMP_CWORD", "1")
+    with pytest.raises(SystemExit):
+        main([])
+    assert "tune" in capsys.readouterr().out

@@ -343,3 +343,31 @@ def test_progress_is_plain_lines_with_times_when_stderr_is_not_a_terminal(tmp_pa
     code, _, err = run(["tune", "heading", "--accuracy", "1", "--db", tmp_path / "t.db"], capsys)
     assert code == 0, err
     assert re.search(r"^\[\s*\d+\.\d s\] heading.*100 % \(780 of 780\)$", err, re.M), err
+
+
+def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_plan(
+    tmp_path, capsys
+):
+    """Diving by refinement: a line per tenth of each level, whose count is exact; the step
+    never exceeds the plan's (re-centrings are passes of a step), the running total grows."""
+    import re
+
+    from cli_helpers import run
+
+    code, _, err = run(["tune", "diving", "--db", tmp_path / "d.db"], capsys)
+    assert code == 0, err
+    pat = re.compile(
+        r"^\[\s*\d+\.\d s\] diving step (\d)/(\d) \(accuracy [^,)]+(?:, pass (\d))?\): "
+        r"(\d+) % \(([\d,]+) of ([\d,]+)(?:; [\d.,]+ s left)?; ([\d,]+) in all\)$",
+        re.M,
+    )
+    rows = pat.findall(err)
+    assert len(rows) >= 6, err
+    steps = [(int(a), int(b)) for a, b, *_ in rows]
+    assert all(1 <= k <= n == 6 for k, n in steps) and steps == sorted(steps)
+    assert {k for k, _ in steps} == set(range(1, 7))
+    alls = [int(r[6].replace(",", "")) for r in rows]
+    assert alls == sorted(alls)
+    for *_, pct, done, total, _ in rows:
+        d, t = int(done.replace(",", "")), int(total.replace(",", ""))
+        assert d <= t and int(pct) == min(100, 10 * int(10 * d / t))

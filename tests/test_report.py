@@ -205,3 +205,36 @@ def test_same_command_twice_gives_same_numbers(quick_report, tmp_path):
             for s in SIGNALS:
                 a, b = res["table3"][sub][kind][s], again[sub][kind][s]["R"]
                 assert (a is None and not np.isfinite(b)) or a == b  # bitwise: deterministic
+
+
+BROWSERS = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable", "chrome")
+
+
+def test_report_html_renders_in_a_headless_browser(quick_report, tmp_path):
+    """Where a Chromium is installed, report.html renders offline to a screenshot that is not
+    blank; elsewhere (no browser, as on CI) the test says so and skips."""
+    import shutil
+    import subprocess
+
+    exe = next((shutil.which(b) for b in BROWSERS if shutil.which(b)), None)
+    if exe is None:
+        pytest.skip("no headless Chromium on this machine")
+    shot = tmp_path / "report.png"
+    subprocess.run(
+        [
+            exe,
+            "--headless",
+            "--disable-gpu",
+            "--no-sandbox",
+            f"--screenshot={shot}",
+            "--window-size=1280,4000",
+            (quick_report / "report.html").resolve().as_uri(),
+        ],
+        check=True,
+        timeout=120,
+        capture_output=True,
+    )
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(shot)
+    assert img.shape[0] >= 1000 and float(np.std(img[..., :3])) > 0.01

@@ -24,6 +24,7 @@ import datetime
 import functools
 import itertools
 import json
+import math
 import os
 import signal
 import sys
@@ -89,14 +90,22 @@ class _PlainLog:
     def stage(self, text: str) -> None:
         if self.on and text != self.last:
             self.last = text
-            err_console.print(f"[{time.perf_counter() - self.t0:7.1f} s] {escape(text)}")
+            # one line whatever its length: a log is read by lines, not at 80 columns
+            err_console.print(
+                f"[{time.perf_counter() - self.t0:7.1f} s] {escape(text)}", soft_wrap=True
+            )
 
-    def sweep(self, label: str, done: int, total: int) -> None:
+    def sweep(
+        self, label: str, done: int, total: int, eta: float = math.inf, tail: str = ""
+    ) -> None:
+        """A line per tenth of ``total`` (per label: a refinement's levels each have theirs),
+        with the time left at the current rate."""
         if self.on and total:
             tenth = min(10, int(10 * done / total))
             if (label, tenth) != getattr(self, "_tenth", None):
                 self._tenth = (label, tenth)
-                self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,})")
+                left = f"; {eta:,.1f} s left" if math.isfinite(eta) and done < total else ""
+                self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,}{left}{tail})")
 
 
 def _show(table: Table) -> None:
@@ -826,7 +835,7 @@ def _force_limits(v) -> dict:
 
 
 # -------------------------------------------------------------------- simulate
-@cli.command()
+@cli.command(short_help="Simulate one controller and print its figures (and plots).")
 @click.argument("subsystem", type=Checked(SUBSYSTEM))
 @click.option(
     "--params",
@@ -985,7 +994,7 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
 
 
 # ---- reproduce (report) ----
-@cli.command()
+@cli.command(short_help="Reproduce the paper: Tables 1-3, Fig. 2, a report.")
 @click.option(
     "--out",
     "out_dir",
@@ -1356,12 +1365,26 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
     ) as bar:
         task = bar.add_task(label, total=plan.candidates, rate=0.0)
         plain = _PlainLog() if not quiet else None
+        exact = all(lp.exact for lp in plan.levels)
 
         def progress(p):
-            desc = f"{label} level {p.level + 1}/{p.levels}" if levels else label
+            desc = label
+            if levels and not exact:
+                # a refinement's count is known level by level: the bar follows the level,
+                # the description says where in the plan it is
+                desc += f" step {p.level + 1}/{p.levels}"
+                if p.accuracy is not None:
+                    desc += f" (accuracy {p.accuracy:g}"
+                    desc += f", pass {p.passes})" if p.passes > 1 else ")"
+                done, total = (p.level_done, p.level_total) if p.level_total else (p.done, p.done)
+                bar.update(task, completed=done, total=total, rate=p.rate, description=desc)
+                if plain is not None:
+                    left = (total - done) / p.rate if p.rate > 0 else math.inf
+                    plain.sweep(desc, done, total, left, f"; {p.done:,} in all")
+                return
             bar.update(task, completed=p.done, total=p.total, rate=p.rate, description=desc)
             if plain is not None:
-                plain.sweep(desc, p.done, p.total)
+                plain.sweep(desc, p.done, p.total, p.eta)
 
         try:
             study = search.run_study(
@@ -1385,7 +1408,7 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     _stop(exc, f"interrupted: every finished chunk is in {where}; run the same command to resume")
 
 
-@cli.command()
+@cli.command(short_help="Brute-force search of a controller's design parameters.")
 @click.argument("subsystem", type=Checked(SUBSYSTEM))
 @options("--accuracy", "--range")
 @click.option(
@@ -1580,7 +1603,7 @@ def _check_level(studies, level: int | None) -> None:
             raise invalid("--level", level, f"a level of study {s.name!r} (it has: {levels})")
 
 
-@cli.command()
+@cli.command(short_help="Rank a study's candidates by error; CSV, Pareto front.")
 @click.option("--db", required=True, help="Results database written by `auvtune tune`.")
 @options(option("--study", help="Study name (default: every study in the database)."), "--top")
 @click.option(
@@ -1673,7 +1696,7 @@ def _sysid_range(text: str, field: str) -> tuple[float, float]:
     )
 
 
-@cli.command("experiment")
+@cli.command("experiment", short_help="Write a synthetic identification log of a model.")
 @options(
     "--model",
     option(
@@ -1864,7 +1887,7 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     )
 
 
-@cli.command("identify")
+@cli.command("identify", short_help="Identify a model's parameters from logs (grey box).")
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @option("--model", help="Table 1 row to fit.")
 @click.option(
@@ -2092,7 +2115,7 @@ def identify_cmd(
         console.print(f"wrote {written}")
 
 
-@cli.command("validate")
+@cli.command("validate", short_help="Check a vehicle file on logs it was not fitted on.")
 @click.argument("logs", nargs=-1, required=True, type=click.Path())
 @option("--model", help="Table 1 row whose outputs are compared.")
 @option("--vehicle", help="The vehicle file to check (its parameters are simulated, none fitted).")
@@ -2313,7 +2336,7 @@ def _thrusters_line(v) -> str:
     return f"{m.curve or 'custom'}, lag {m.lag:g} s, {m.allocation} allocation"
 
 
-@cli.command("robust")
+@cli.command("robust", short_help="Robust search: every candidate over a scenario set.")
 @click.argument("subsystem", type=Checked(SUBSYSTEM))
 @click.option(
     "--scenarios",

@@ -481,7 +481,14 @@ def list_studies(store: Store | str | Path) -> list[Study]:
 # ============================================================================ running
 @dataclasses.dataclass
 class Progress:
-    """What a progress callback receives after every chunk."""
+    """What a progress callback receives after every chunk.
+
+    ``total`` is the pre-flight's figure (refinement steps at their upper bound), fixed for
+    the run, so ``done / total`` never goes back; a refinement that needs fewer candidates
+    ends below it, and the last call has ``total == done``. ``level`` is the plan's step
+    (0 the complete grid, then one per accuracy) of ``levels``; ``passes`` counts the
+    step's searches so far (1, then one more per re-centring).
+    """
 
     done: int
     total: int
@@ -489,9 +496,15 @@ class Progress:
     levels: int
     rate: float
     seconds: float
+    passes: int = 1
+    accuracy: float | None = None
+    #: the current level's candidates done and its count (exact, known when it starts)
+    level_done: int = 0
+    level_total: int = 0
 
     @property
     def eta(self) -> float:
+        """Seconds left at the current rate (at most: the total is an upper bound)."""
         return (self.total - self.done) / self.rate if self.rate > 0 else float("inf")
 
 
@@ -723,13 +736,12 @@ def run_study(
     run_id = st.begin_run(info.id, owner, exe.name)
     t_start = time.perf_counter()
     try:
-        remaining = {lp.step: (lp.count if lp.exact else lp.window) for lp in plan.levels}
-        total = done_before + sum(remaining.values())
+        # the pre-flight's bound, fixed for the run (a bar whose total moves tells nothing)
+        total = max(plan.candidates, done_before)
+        passes: dict = {}
         for lp, space, linfo, count in _schedule(config, plan, study):
-            # progress total: what is stored, this level, and one window per step still ahead
-            remaining.pop(lp.step, None)
-            stored_here = st.counts(info.id, lp.level)["total"]
-            total = st.counts(info.id)["total"] - stored_here + count + sum(remaining.values())
+            passes[lp.step] = passes.get(lp.step, 0) + 1
+            level_start = done - st.counts(info.id, lp.level)["total"]  # a resumed level too
             linfo["kind"] = lp.kind
             lv = st.ensure_level(
                 info.id,
@@ -786,13 +798,33 @@ def run_study(
                         Progress(
                             done,
                             max(total, done),
-                            lv.level,
+                            lp.step,
                             len(plan.levels),
                             stats["evaluated"] / el if el > 0 else 0.0,
                             el,
+                            passes[lp.step],
+                            lp.accuracy,
+                            done - level_start,
+                            count,
                         )
                     )
         state = "complete"
+        if progress is not None and plan.levels:  # done: the bar ends full
+            el = time.perf_counter() - t_start
+            rate = stats["evaluated"] / el if el > 0 else 0.0
+            last = plan.levels[-1]
+            progress(
+                Progress(
+                    done,
+                    done,
+                    last.step,
+                    len(plan.levels),
+                    rate,
+                    el,
+                    passes.get(last.step, 1),
+                    last.accuracy,
+                )
+            )
     except Exception:
         state = "failed"
         raise
