@@ -21,6 +21,7 @@ import reference_model as rm  # tests/reference_model.py: independent solve_ivp 
 from markdown_it import MarkdownIt
 from test_user_text import FORBIDDEN
 
+import auvtune as at
 from auvtune import default_vehicle
 from auvtune import reference as refmod
 from auvtune.cli import main
@@ -238,3 +239,20 @@ def test_report_html_renders_in_a_headless_browser(quick_report, tmp_path):
 
     img = mpimg.imread(shot)
     assert img.shape[0] >= 1000 and float(np.std(img[..., :3])) > 0.01
+
+
+def test_the_heading_error_at_the_papers_optimum_is_traced_to_eta_and_m(quick_report):
+    """Our heading error at (-0, -39, -40) is 2.05, the paper's 2.98: the report finds the eta
+    and the m (neither in the paper) at which ours equals it, and they do (re-simulated)."""
+    res = json.loads((quick_report / "results.json").read_text())
+    c = res["table2_causes"]["heading"]
+    assert c["reading"] == "integral, raw" and c["paper"] == 2.98
+    assert 0.5 < c["eta"] < 1.0 and 5.0 < c["m"] < 10.0
+    v = default_vehicle()
+    ref = refmod.make("schedule", "heading")
+    p = res["paper"]["table2"]["heading"]["params"]
+    at_eta = at.simulation.simulate(v, "heading", p, ref, eta=c["eta"]).iae[0]
+    at_m = at.simulation.simulate(v.replace(m=c["m"]), "heading", p, ref).iae[0]
+    assert at_eta == pytest.approx(2.98, rel=1e-3) and at_m == pytest.approx(2.98, rel=1e-3)
+    md = (quick_report / "report.md").read_text()
+    assert "**Heading error at the paper's optimum.**" in md and f"{c['eta']:.3g}" in md

@@ -20,6 +20,7 @@ import numpy as np
 from .. import reference as refmod
 from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
+from ..errors import ValidationError
 from ..files import packaged_toml
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
@@ -448,6 +449,67 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
     return out
 
 
+# ------------------------------------------------------------------ causes
+#: Values of what the paper leaves open, tried to find where its Table 2 error is met.
+OPEN_VALUES = {"eta": (0.1, 0.25, 0.5, 1.0, 2.0, 5.0), "m": (3.0, 5.0, 10.0, 20.0, 40.0)}
+
+
+def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.01) -> dict:
+    """Why our error at the paper's Table 2 optimum is not the paper's: the values of the
+    switching gain eta (heading, diving) and of the mass m (neither in the paper) at which
+    it equals the paper's, each with the other at its default, under the reading that best
+    reproduces the row (``t2[sub]["reading"]``); ``po``: the paper's optima under our model.
+
+    Each is found by bisection between the two tried values (:data:`OPEN_VALUES`) the
+    paper's error falls between, to 1e-4 relative; ``None`` when it falls between none.
+    Rows whose paper optimum the design refuses are left out.
+    """
+    out = {}
+    for sub in SUBSYSTEMS:
+        key = t2[sub]["reading"]
+        pv = paper["table2"][sub]
+        if po[sub].get("design", "ok") != "ok" or po[sub].get(key) is None:
+            continue
+        row = {"params": pv["params"]}
+        err, smooth = next((e, sm) for e, sm in READINGS if reading_name(e, sm) == key)
+        ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+
+        def error(name, x, sub=sub, err=err, ref=ref, row=row):
+            try:
+                veh = v.replace(m=x) if name == "m" else v
+            except ValidationError:  # a mass that leaves an effective mass of 0
+                return math.nan
+            eta = x if name == "eta" else DEFAULT_ETA
+            r = simulate(veh, sub, row["params"], ref, eta=eta, settings=Settings(dt=dt))
+            if r.status[0] != Status.OK:
+                return math.nan
+            return float(r.sae[0] if err == "sum" else r.iae[0])
+
+        found = {"reading": key, "ours": po[sub][key], "paper": pv["error"], "m_default": v.m}
+        for name, xs in OPEN_VALUES.items():
+            if name == "eta" and sub == "surge":
+                continue
+            found[name] = None
+            ys = [error(name, x) - pv["error"] for x in xs]
+            for (a, ya), (b, yb) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
+                if math.isfinite(ya) and math.isfinite(yb) and ya * yb <= 0:
+                    for _ in range(40):
+                        mid = math.sqrt(a * b)  # geometric: the values span decades
+                        ym = error(name, mid) - pv["error"]
+                        if not math.isfinite(ym):
+                            break
+                        if ya * ym <= 0:
+                            b, yb = mid, ym
+                        else:
+                            a, ya = mid, ym
+                        if b / a - 1 < 1e-4:
+                            break
+                    found[name] = math.sqrt(a * b)
+                    break
+        out[sub] = found
+    return out
+
+
 # ------------------------------------------------------------------ explanations
 def explanations(
     t3: dict,
@@ -457,6 +519,7 @@ def explanations(
     paper: dict,
     params: dict | None = None,
     reduced: tuple[str, ...] = (),
+    causes: dict | None = None,
 ) -> list[str]:
     """Trace the differences from the paper to modelling assumptions, citing this run's numbers.
 
@@ -492,6 +555,32 @@ def explanations(
             f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) "
             f"away from the paper's {paper_dive}."
         )
+    # 1b. Table 2's errors at the paper's own optima.
+    for sub, c in (causes or {}).items():
+        what = []
+        if c.get("eta") is not None:
+            what.append(f"eta = {c['eta']:.3g} (with m = {c['m_default']:g} kg)")
+        if c.get("m") is not None:
+            other = f" (with eta = {DEFAULT_ETA:g})" if sub != "surge" else ""
+            what.append(f"m = {c['m']:.3g} kg{other}")
+        head = (
+            f"**{sub.capitalize()} error at the paper's optimum.** Under the {c['reading']} "
+            f"reading our error there is {fmt(c['ours'], 4)} against the paper's "
+            f"{c['paper']:g}. "
+        )
+        if what:
+            out.append(
+                head
+                + "What the paper leaves open moves it that far: it equals the paper's at "
+                + " or at ".join(what)
+                + " (found by bisection). The unstated values alone can account for the "
+                "difference."
+            )
+        else:
+            out.append(
+                head + "No value of eta or m in the range tried reaches the paper's: "
+                "unexplained here."
+            )
     # 2. Smoothing and eq. (10) near zero.
     sm_lower = [
         (sub, s)

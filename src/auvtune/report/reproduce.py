@@ -29,6 +29,7 @@ from .paper import (
     sensitivity,
     table1_section,
     table2,
+    table2_causes,
     table3,
 )
 from .render import Section, fmt_params, render_html, render_markdown, write_json
@@ -127,6 +128,7 @@ def reproduce(
 
     say("paper optima under our model", 0.0)
     po = paper_optimum_under_model(v, paper, dt=dt)
+    causes = table2_causes(v, t2, po, paper, dt=dt)
     # Table 3 uses Table 2's optimised parameters. Surge and heading: the paper's optima
     # (valid designs here). Diving: the paper's optimum is degenerate under the design
     # checks, so our own optimum (integral reading, raw schedule) stands in; so does ours
@@ -208,6 +210,8 @@ def reproduce(
         "paper_raw_mean": paper_table3_mean(paper, "raw"),
         "table2": t2,
         "paper_optima": po,
+        # eta and m (not in the paper) at which our error at its optimum equals its error
+        "table2_causes": causes,
         "table3_params": p3,
         "table3_params_note": note,
         # results.json: table3.{surge,heading,diving}.{raw,smoothed}.{signal} in percent
@@ -228,6 +232,7 @@ def reproduce(
             paper,
             params=p3,
             reduced=tuple(sub for sub in ("heading", "diving") if smc_model(v, sub).reduced),
+            causes=causes,
         ),
         "sensitivity": sen,
         "table1": t1,
