@@ -354,8 +354,9 @@ def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_pla
 
     from cli_helpers import run
 
-    code, _, err = run(["tune", "diving", "--db", tmp_path / "d.db"], capsys)
+    code, out, err = run(["tune", "diving", "--db", tmp_path / "d.db"], capsys)
     assert code == 0, err
+    assert "the 10 best agree to 6 digits" in out + err  # converged, and said so
     pat = re.compile(
         r"^\[\s*\d+\.\d s\] diving step (\d)/(\d) \(accuracy [^,)]+(?:, pass (\d))?\): "
         r"(\d+) % \(([\d,]+) of ([\d,]+)(?:; [\d.,]+ s left)?; ([\d,]+) in all\)$",
@@ -371,3 +372,41 @@ def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_pla
     for *_, pct, done, total, _ in rows:
         d, t = int(done.replace(",", "")), int(total.replace(",", ""))
         assert d <= t and int(pct) == min(100, 10 * int(10 * d / t))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("command", ["tune", "reproduce"])
+def test_narrow_piped_output_keeps_every_figure(command, tmp_path, capsys, monkeypatch):
+    """60 columns and stdout/stderr not terminals (captured): the stages are plain lines with
+    their times, each on one line, and every table keeps every column and every digit."""
+    import json
+    import re
+
+    from cli_helpers import run
+
+    from auvtune import cli
+
+    monkeypatch.setenv("COLUMNS", "60")
+    monkeypatch.setattr(cli.console, "width", 60)
+    monkeypatch.setattr(cli.err_console, "width", 60)
+    if command == "tune":
+        argv = ["tune", "heading", "--accuracy", "2", "--db", tmp_path / "t.db"]
+    else:
+        argv = ["reproduce", "--quick", "--out", tmp_path / "r"]
+    code, out, err = run(argv, capsys)
+    assert code == 0, err
+    stamped = [ln for ln in err.splitlines() if re.match(r"^\[\s*\d+\.\d s\] ", ln)]
+    assert stamped
+    if command == "reproduce":  # a stage longer than the width is one line, not wrapped
+        assert any(len(ln) > 60 for ln in stamped)
+    if command == "tune":
+        for field in ("rank: 1", "rank: 3", "error: ", "R_t %: ", "peak |f| N: "):
+            assert field in out, field
+        assert "[h_h1, h_h2, h_h3]: [-0, -38, -40]" in out
+        return
+    res = json.loads((tmp_path / "r" / "results.json").read_text())
+    for sub in ("surge", "heading", "diving"):  # every Table 3 cell printed, all digits
+        for kind in ("raw", "smoothed"):
+            for sig, r in res["table3"][sub][kind].items():
+                if r is not None:
+                    assert f"{r:.2f}" in out, (sub, kind, sig)

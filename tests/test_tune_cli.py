@@ -152,7 +152,7 @@ def test_an_ideal_thruster_optimum_at_the_fast_end_is_explained_not_blamed_on_th
     )
     said = text + err
     assert code == 0 and "optimum at the fast end of its range: h_h3 = -40" in said
-    assert "the range may be too small" not in said and "thrust it has" in said
+    assert "the range may be too small" not in said and "thrust it has (a [thruster_model]" in said
     # with thrusters in the vehicle file the thrust limits bound it: the plain edge warning
     v = tmp_path / "v.toml"
     assert run(["vehicle", "init", "--out", v], capsys)[0] == 0

@@ -1210,6 +1210,13 @@ def _print_study(study, k: int, level: int | None = None) -> None:
         for reason, n in why.most_common(3):
             _say(f"  {n:,} x {escape(reason)}")
         return
+    shown = study.top(k, level)
+    errs = [t.error for t in shown if t.error is not None]
+    if len(errs) > 1 and study.refinement() and max(errs) - min(errs) <= 5e-7 * abs(min(errs)):
+        _say(
+            f"the {len(errs)} best agree to 6 digits ({min(errs):.6g}): the refinement has "
+            "converged: their parameters differ by less than the error can tell apart"
+        )
     edges = study.edges(b)
     fast = _fast_edges(study, b, edges)
     slow = [e for e in edges if e not in fast]
@@ -1218,8 +1225,10 @@ def _print_study(study, k: int, level: int | None = None) -> None:
             f"optimum at the fast end of its range: {escape('; '.join(fast))}: on ideal "
             "thrusters the error has no effort term, so the fastest design tends to win and a "
             "wider range moves the optimum with its edge until the sample interval stops it; "
-            "what bounds it on a vehicle is the thrust it has (a [thruster_model] in the "
-            "vehicle file, or `auvtune robust`)"
+            + escape(
+                "what bounds it on a vehicle is the thrust it has (a [thruster_model] in the "
+                "vehicle file, or `auvtune robust`)"
+            )
         )
     if slow:
         _say(
