@@ -1008,10 +1008,23 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     "--quick", is_flag=True, help="Coarser grids for a fast look (figures indicative only)."
 )
 @options("--eta", option("--phi", help="SMC boundary layer phi (default 1)."))
-def reproduce(out_dir, vehicle_file, quick, eta, phi):
+@click.option(
+    "--explain",
+    is_flag=True,
+    help="Also search the assumptions the paper leaves open (mass, eta, phi, test signals, "
+    "desired states, eq. (10)'s exclusion, model, integrator) for the sets that best explain "
+    "its Table 3 (about a minute; data/explain.toml).",
+)
+def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
     """Reproduce the paper's Tables 2-3 and Fig. 2 and write a report beside the paper's
     numbers."""
     v = load_vehicle(vehicle_file)
+    if explain:
+        plan = report.explain_plan()
+        _say_err(
+            f"pre-flight: explain: {plan['size']:,} assumption sets scored from "
+            f"{plan['simulations']:,} simulations (about a minute on two cores)"
+        )
     with Progress(
         SpinnerColumn(),
         TextColumn("{task.description}"),
@@ -1027,7 +1040,9 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi):
             plain.stage(stage)
 
         try:
-            res = report.reproduce(out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi)
+            res = report.reproduce(
+                out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi, explain=explain
+            )
         except KeyboardInterrupt as exc:
             _stop_sweep(exc, Path(out_dir) / "results.db", Path(out_dir) / "robust.db")
     paper = res["paper"]

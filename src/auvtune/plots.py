@@ -188,6 +188,39 @@ def plot_pareto(
     return _save(fig, path)
 
 
+def plot_cells(
+    labels: list[str],
+    series: list[tuple[str, list, str]],
+    path: str | Path,
+    *,
+    ylabel: str,
+    title: str,
+) -> Path:
+    """Values per cell as grouped bars, one group per label, one bar per series.
+
+    ``series``: (legend text, one value per label (None: not computed), colour). A value of
+    None is drawn as a cross at 0 so that a missing bar is not read as a zero.
+    """
+    n, k = len(labels), len(series)
+    fig, ax = plt.subplots(figsize=(max(10.0, 0.45 * n * k / 2), 5.0))
+    x = np.arange(n)
+    w = 0.8 / k
+    for j, (label, values, colour) in enumerate(series):
+        xs = x - 0.4 + w * (j + 0.5)
+        v = np.array([np.nan if y is None else y for y in values], float)
+        ax.bar(xs, np.nan_to_num(v), width=w, color=colour, label=label)
+        missing = ~np.isfinite(v)
+        if missing.any():
+            ax.plot(xs[missing], np.zeros(missing.sum()), "x", color=colour, ms=7)
+    ax.set_xticks(x)
+    ax.set_xticklabels(labels, rotation=60, ha="right", fontsize=8)
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    ax.set_title(title)
+    return _save(fig, path)
+
+
 #: Axis labels of the measured outputs of identification (SI units, NED).
 OUTPUT_UNITS = {
     "u": "u (m/s)",

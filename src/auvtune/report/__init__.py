@@ -10,6 +10,7 @@ databases and the figures.
 
 One concern per module: :mod:`~auvtune.report.paper` (the paper's experiments
 and their sections), :mod:`~auvtune.report.robust` (beyond the paper),
+:mod:`~auvtune.report.explain` (the search of the paper's open assumptions),
 :mod:`~auvtune.report.figures` (every figure), :mod:`~auvtune.report.render`
 (Markdown, HTML, JSON) and :mod:`~auvtune.report.reproduce` (the whole run).
 Only the paper's values are typed in (``data/paper.toml``); every other number
@@ -18,6 +19,7 @@ comes from the run.
 
 from __future__ import annotations
 
+from .explain import explain, explain_plan, explain_section
 from .paper import (
     CHANNEL,
     QUICK_OVERRIDES,
@@ -59,6 +61,9 @@ __all__ = [
     "Stopwatch",
     "averages",
     "build_sections",
+    "explain",
+    "explain_plan",
+    "explain_section",
     "explanations",
     "figure2",
     "findings",

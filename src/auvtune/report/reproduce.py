@@ -14,6 +14,8 @@ from ..engine import Settings
 from ..sysid import reproduce_table1
 from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
+from .explain import explain as explain_table3
+from .explain import explain_section
 from .paper import (
     QUICK_OVERRIDES,
     ProgressFn,
@@ -63,6 +65,8 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     secs = paper_sections(res, figs["fig2"])
     if res.get("table1"):
         secs.append(table1_section(res["table1"]))
+    if res.get("explain"):
+        secs.append(explain_section(res["explain"], res["paper"], figs["fig2"].parent))
     if res.get("robust"):  # beyond the paper
         secs.append(robust_section(res["robust"], figs["fig2"].parent))
     s = Section("Run time per stage")
@@ -90,6 +94,7 @@ def reproduce(
     phi: float = DEFAULT_PHI,
     dt: float = 0.01,
     robust: bool = True,
+    explain: bool | dict = False,
 ) -> dict:
     """Reproduce the paper's experiments and write the report into ``out_dir``.
 
@@ -98,9 +103,11 @@ def reproduce(
     ``robust``, the section beyond the paper (:func:`robust_study`), run after,
     and independent of, everything the paper's part computes. ``quick``:
     coarser grids (:data:`QUICK_OVERRIDES`) and shorter identification
-    experiments. Writes ``report.html`` (self-contained), ``report.md``,
-    ``results.json``, the SQLite databases and the figures; returns the
-    results dictionary written to ``results.json``.
+    experiments. ``explain``: also search the assumptions the paper leaves open for
+    the sets that best explain its Table 3 (:func:`auvtune.report.explain.explain`;
+    ``data/explain.toml``'s grid, or a dict of the same form). Writes ``report.html``
+    (self-contained), ``report.md``, ``results.json``, the SQLite databases and the
+    figures; returns the results dictionary written to ``results.json``.
     """
     v = vehicle or default_vehicle()
     for sub in ("heading", "diving"):  # the paper's part needs both SMC designs
@@ -190,6 +197,13 @@ def reproduce(
         )
         watch.lap("robust tuning")
 
+    ex = None
+    if explain:  # which open assumptions explain Table 3 (data/explain.toml)
+        say("explaining Table 3: the open assumptions", 0.0)
+        grid = explain if isinstance(explain, dict) else None  # a grid of one's own
+        ex = explain_table3(v, p3, grid=grid, dt=dt, progress=say)
+        watch.lap("explaining table 3")
+
     av = averages(t3["combined"])
     res = {
         "config": {
@@ -237,6 +251,7 @@ def reproduce(
         "sensitivity": sen,
         "table1": t1,
         "robust": rob,
+        "explain": ex,
     }
     watch.lap("findings")
     res["timing"] = dict(watch.stages)

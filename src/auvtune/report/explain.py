@@ -1,0 +1,632 @@
+"""Which of the assumptions the paper leaves open explain its Table 3: a brute-force search.
+
+The paper never states the mass, the sliding-mode gains eta and phi, the test signals'
+duration and amplitude, eq. (10)'s treatment of small references, whether each loop ran
+alone or on the combined vehicle, or the integrator. :func:`explain` tries every
+combination of the values in ``data/explain.toml`` and scores each by its distance to the paper:
+the mean, over Table 3's 24 cells and the two Table 2 rows whose optimum the design
+accepts, of |ours - paper| in points (a Table 2 error as 100 |ours / paper - 1|).
+
+The score separates by subsystem: surge's cells do not depend on eta, heading's not on the
+diving loop's eta. Each subsystem is simulated once per combination of what it depends on
+(its eta and phi values as one batch), eq. (10) is applied to the recorded runs for every
+epsilon, and the joint scores are sums of the parts, so the whole product is scored
+without simulating it.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+
+import numpy as np
+
+from .. import reference as refmod
+from ..control import design_pi, design_smc
+from ..engine import CombinedDesign, Settings, simulate_vehicle
+from ..errors import ValidationError
+from ..files import packaged_toml
+from ..metrics import responsiveness
+from ..plots import plot_cells
+from ..simulation import simulate
+from ..validation import ListOf, Options, Real, String, Table, check_fields
+from ..vehicle import Vehicle
+from .paper import READINGS, SIGNALS, SUBSYSTEMS, ProgressFn, paper_values, reading_name
+from .render import Section, fmt
+
+#: The order of the assumptions in every array and table of the search.
+NAMES = (
+    "m",
+    "eta_heading",
+    "eta_diving",
+    "phi",
+    "duration",
+    "amplitude",
+    "desired",
+    "epsilon",
+    "model",
+    "method",
+)
+#: What each subsystem's figures depend on (the others leave them unchanged).
+DEPENDS = {
+    "surge": ("m", "duration", "amplitude", "epsilon", "model", "method"),
+    "heading": (
+        "m",
+        "eta_heading",
+        "phi",
+        "duration",
+        "amplitude",
+        "desired",
+        "epsilon",
+        "model",
+        "method",
+    ),
+    "diving": (
+        "m",
+        "eta_diving",
+        "phi",
+        "duration",
+        "amplitude",
+        "desired",
+        "epsilon",
+        "model",
+        "method",
+    ),
+}
+#: A cell (or Table 2 row) that cannot be computed under a set (a run diverged, every
+#: sample left out) counts this many points.
+PENALTY = 100.0
+#: Cells further than this from the paper under the best set are listed as unexplained.
+UNEXPLAINED = 5.0
+#: Table 2's rows that enter the score, under the reading that reproduces each.
+TABLE2_READINGS = {"surge": "bare sum, smoothed", "heading": "integral, raw"}
+
+_POSITIVE = ListOf(Real(lo=0.0, closed="neither"), nonempty=True, unique=True)
+GRID_FIELDS = {
+    "m": _POSITIVE,
+    "eta": ListOf(Real(lo=0.0), nonempty=True, unique=True),
+    "phi": _POSITIVE,
+    "duration": ListOf(Real(lo=0.5, hi=600.0), nonempty=True, unique=True),
+    "amplitude": _POSITIVE,
+    "desired": ListOf(Options("paper", "feasible"), nonempty=True, unique=True),
+    "epsilon": ListOf(Real(lo=0.0, hi=0.5), nonempty=True, unique=True),
+    "model": ListOf(Options("subsystem", "combined"), nonempty=True, unique=True),
+    "method": ListOf(Options("rk4", "euler"), nonempty=True, unique=True),
+}
+
+
+def load_grid(data: dict | None = None) -> tuple[dict, dict]:
+    """The assumptions' values and the reproduction's defaults (``data/explain.toml``
+    unless ``data`` gives the same tables), validated; each default among its values."""
+    data = packaged_toml("explain.toml") if data is None else data
+    top = check_fields(
+        data, {"assumptions": Table(), "defaults": Table()}, required=("assumptions", "defaults")
+    )
+    grid = check_fields(
+        top["assumptions"], GRID_FIELDS, prefix="assumptions.", required=tuple(GRID_FIELDS)
+    )
+    defaults = check_fields(
+        top["defaults"],
+        dict.fromkeys(GRID_FIELDS, [Real(), String()]),
+        prefix="defaults.",
+        required=tuple(GRID_FIELDS),
+    )
+    grid = {k: list(v) for k, v in grid.items()}
+    for k, v in defaults.items():
+        if v not in grid[k]:
+            raise ValidationError(
+                f"defaults.{k} = {v!r}: expected one of assumptions.{k} {grid[k]}"
+            )
+    return grid, dict(defaults)
+
+
+def _axes(grid: dict) -> dict[str, list]:
+    """The search's axes in :data:`NAMES` order (eta twice: one per SMC loop)."""
+    return {
+        "m": grid["m"],
+        "eta_heading": grid["eta"],
+        "eta_diving": grid["eta"],
+        "phi": grid["phi"],
+        "duration": grid["duration"],
+        "amplitude": grid["amplitude"],
+        "desired": grid["desired"],
+        "epsilon": grid["epsilon"],
+        "model": grid["model"],
+        "method": grid["method"],
+    }
+
+
+def explain_plan(grid: dict | None = None) -> dict:
+    """The search's size before it runs: assumption sets scored and simulations run."""
+    values, _ = load_grid(grid)
+    axes = _axes(values)
+    n = {k: len(v) for k, v in axes.items()}
+    size = math.prod(n.values())
+    outer = n["m"] * n["duration"] * n["amplitude"] * n["model"] * n["method"]
+    smc = n["desired"] * n["phi"] * 8
+    sims = outer * 8 + outer * smc * (n["eta_heading"] + n["eta_diving"])
+    # Table 2's rows at the paper's optima: once per (m, model, method)
+    sims += n["m"] * n["model"] * n["method"] * (1 + n["desired"] * n["eta_heading"] * n["phi"])
+    return {"size": size, "simulations": sims}
+
+
+def _reference(sig: str, smooth: bool, duration: float, amplitude: float, dt: float):
+    ref = refmod.test_signal(sig, duration, dt, amplitude=amplitude)
+    return refmod.smoothed(ref) if smooth else ref
+
+
+def _runs(v, sub, params, ref, etas, phis, desired, model, method, dt):
+    """The recorded (desired, actual) of each (eta, phi) pair of a subsystem's run."""
+    pairs = list(itertools.product(etas, phis)) if sub != "surge" else [(1.0, 1.0)]
+    n = len(pairs)
+    eta = np.array([p[0] for p in pairs])
+    phi = np.array([p[1] for p in pairs])
+    settings = Settings(dt=dt, method=method, desired=desired)
+    if model == "subsystem":
+        rows = np.repeat(np.atleast_2d(params[sub]), n, axis=0)
+        kw = {"eta": eta, "phi": phi} if sub != "surge" else {}
+        res = simulate(v, sub, rows, ref, settings=settings, record=n, **kw)
+    else:
+        design = CombinedDesign(
+            design_pi(v, params["surge"][0], params["surge"][1]),
+            design_smc(v, "heading", np.repeat([params["heading"]], n, axis=0)),
+            design_smc(v, "diving", np.repeat([params["diving"]], n, axis=0)),
+            eta if sub == "heading" else 1.0,
+            phi if sub == "heading" else 1.0,
+            eta if sub == "diving" else 1.0,
+            phi if sub == "diving" else 1.0,
+        )
+        res = simulate_vehicle(v, design, settings=settings, record=n, **{sub: ref})
+    out = []
+    for i in range(n):
+        if res.status[i] != 0:
+            out.append(None)
+            continue
+        tr = res.trajectory(i)
+        out.append((np.asarray(tr["desired"]), np.asarray(tr["actual"])))
+    return out
+
+
+def _r(run, eps: float) -> float:
+    if run is None:
+        return math.nan
+    r, _ = responsiveness(run[0], run[1], eps)
+    return r
+
+
+def explain(
+    vehicle: Vehicle,
+    params: dict,
+    *,
+    target: dict | None = None,
+    grid: dict | None = None,
+    dt: float = 0.01,
+    top: int = 10,
+    progress: ProgressFn | None = None,
+) -> dict:
+    """Search the open assumptions for the sets that best explain Table 3 (and Table 2).
+
+    Parameters
+    ----------
+    vehicle : Vehicle
+        The vehicle whose mass is varied (its other parameters as they are).
+    params : dict
+        Table 3's design parameters per subsystem (the reproduction's).
+    target : dict, optional
+        The figures to explain, in the paper's form (``table3[sub][raw|smoothed][signal]``
+        and ``table2[sub]["error"]``); default: the paper's (``data/paper.toml``).
+    grid : dict, optional
+        ``{"assumptions": ..., "defaults": ...}`` as ``data/explain.toml``.
+    top : int
+        How many of the best sets to return.
+
+    Returns
+    -------
+    dict
+        ``size`` (sets scored), ``simulations``, ``seconds``; ``top``: the best sets with
+        their distance, their 24 cells and Table 2 errors; ``default``: the same for the
+        reproduction's own set; ``closes``: per assumption, the best distance with it free
+        and the rest at the defaults, and with it at its default and the rest free;
+        ``unexplained``: the cells still more than :data:`UNEXPLAINED` points off under the
+        best set; ``claims``: the paper's claims under the best set.
+    """
+    say = progress or (lambda stage, frac: None)
+    values, defaults = load_grid(grid)
+    axes = _axes(values)
+    paper = target or paper_values()
+    t0 = time.perf_counter()
+    shape = {k: len(v) for k, v in axes.items()}
+    n_sims = 0
+    # per subsystem: cells (its own axes..., 2 kinds x 4 signals) and its Table 2 term
+    cells = {sub: np.full([shape[a] for a in DEPENDS[sub]] + [8], np.nan) for sub in SUBSYSTEMS}
+    t2 = {sub: np.full([shape[a] for a in DEPENDS[sub]], 0.0) for sub in TABLE2_READINGS}
+    t2err = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in TABLE2_READINGS}
+    outer = list(
+        itertools.product(
+            range(shape["m"]),
+            range(shape["duration"]),
+            range(shape["amplitude"]),
+            range(shape["model"]),
+            range(shape["method"]),
+        )
+    )
+    plan = explain_plan(grid)
+    shown = -1
+    for step, (im, idur, iamp, imod, imeth) in enumerate(outer):
+        tenth = 10 * step // len(outer)
+        if tenth != shown:  # a stage line per tenth, with the time left at the rate so far
+            shown = tenth
+            el = time.perf_counter() - t0
+            left = f", about {el / step * (len(outer) - step):.0f} s left" if step else ""
+            say(
+                f"explain: {plan['size']:,} assumption sets, {plan['simulations']:,} "
+                f"simulations: {10 * tenth} %{left}",
+                step / len(outer),
+            )
+        try:
+            vm = vehicle.replace(m=axes["m"][im])
+        except ValidationError:  # a mass that leaves an effective mass of 0: no such vehicle
+            continue
+        model, method = axes["model"][imod], axes["method"][imeth]
+        for sub in SUBSYSTEMS:
+            desireds = range(shape["desired"]) if sub != "surge" else [None]
+            eta_axis = f"eta_{sub}" if sub != "surge" else None
+            for ides in desireds:
+                desired = axes["desired"][ides] if ides is not None else "paper"
+                for c, (smooth, sig) in enumerate(itertools.product((False, True), SIGNALS)):
+                    ref = _reference(
+                        sig, smooth, axes["duration"][idur], axes["amplitude"][iamp], dt
+                    )
+                    runs = _runs(
+                        vm,
+                        sub,
+                        params,
+                        ref,
+                        axes[eta_axis] if eta_axis else [1.0],
+                        axes["phi"],
+                        desired,
+                        model,
+                        method,
+                        dt,
+                    )
+                    n_sims += len(runs)
+                    for ieps, eps in enumerate(axes["epsilon"]):
+                        for j, run in enumerate(runs):
+                            idx = {
+                                "m": im,
+                                "duration": idur,
+                                "amplitude": iamp,
+                                "epsilon": ieps,
+                                "model": imod,
+                                "method": imeth,
+                            }
+                            if sub != "surge":
+                                idx[eta_axis] = j // shape["phi"]
+                                idx["phi"] = j % shape["phi"]
+                                idx["desired"] = ides
+                            key = tuple(idx[a] for a in DEPENDS[sub])
+                            cells[sub][key + (c,)] = _r(run, eps)
+            # Table 2's row at the paper's optimum (it does not depend on the test signals)
+            if sub in TABLE2_READINGS and idur == 0 and iamp == 0:
+                err, smooth = next(
+                    (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
+                )
+                ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+                want = float(paper["table2"][sub]["error"])
+                for ides in desireds:
+                    desired = axes["desired"][ides] if ides is not None else "paper"
+                    pairs = (
+                        list(itertools.product(axes[eta_axis], axes["phi"]))
+                        if eta_axis
+                        else [(1.0, 1.0)]
+                    )
+                    rows = np.repeat([paper_values()["table2"][sub]["params"]], len(pairs), axis=0)
+                    kw = (
+                        {
+                            "eta": np.array([p[0] for p in pairs]),
+                            "phi": np.array([p[1] for p in pairs]),
+                        }
+                        if eta_axis
+                        else {}
+                    )
+                    res = simulate(
+                        vm,
+                        sub,
+                        rows,
+                        ref,
+                        settings=Settings(dt=dt, method=method, desired=desired),
+                        **kw,
+                    )
+                    n_sims += len(pairs)
+                    got = res.sae if err == "sum" else res.iae
+                    for j in range(len(pairs)):
+                        term = (
+                            100.0 * abs(float(got[j]) / want - 1.0)
+                            if res.status[j] == 0 and math.isfinite(float(got[j]))
+                            else PENALTY
+                        )
+                        idx = {"m": im, "model": imod, "method": imeth}
+                        if eta_axis:
+                            idx[eta_axis] = j // shape["phi"]
+                            idx["phi"] = j % shape["phi"]
+                            idx["desired"] = ides
+                        for idur2 in range(shape["duration"]):
+                            for iamp2 in range(shape["amplitude"]):
+                                for ieps in range(shape["epsilon"]):
+                                    full = {
+                                        **idx,
+                                        "duration": idur2,
+                                        "amplitude": iamp2,
+                                        "epsilon": ieps,
+                                    }
+                                    key = tuple(full[a] for a in DEPENDS[sub])
+                                    t2[sub][key] = term
+                                    t2err[sub][key] = float(got[j])
+    say(f"explain: {plan['size']:,} assumption sets: 100 %", 1.0)
+    pv = np.array(
+        [
+            [paper["table3"][sub][k][s] for k in ("raw", "smoothed") for s in SIGNALS]
+            for sub in SUBSYSTEMS
+        ]
+    )
+    # the joint score over the whole product, by broadcasting each part onto NAMES' axes
+    order = list(NAMES)
+
+    def spread(a, deps):
+        extra = a.ndim - len(deps)
+        perm = [deps.index(n) for n in order if n in deps]
+        a = np.transpose(a, perm + list(range(len(deps), len(deps) + extra)))
+        kept = [n for n in order if n in deps]
+        full = [shape[n] if n in kept else 1 for n in order]
+        return a.reshape(full + list(a.shape[len(deps) :]))
+
+    dist_cells = {}
+    total = 0.0
+    for i, sub in enumerate(SUBSYSTEMS):
+        d = np.abs(cells[sub] - pv[i])
+        d = np.where(np.isfinite(d), d, PENALTY)
+        dist_cells[sub] = spread(d, DEPENDS[sub])
+        total = total + dist_cells[sub].sum(axis=-1)
+    for sub in TABLE2_READINGS:
+        total = total + spread(t2[sub], DEPENDS[sub])
+    terms = 24 + len(TABLE2_READINGS)
+    score = total / terms
+    size = int(score.size)
+    flat = score.ravel()
+    best = np.argsort(flat, kind="stable")[:top]
+
+    def describe_set(flat_index):
+        ix = np.unravel_index(flat_index, score.shape)
+        sel = dict(zip(order, ix))
+        out = {
+            "assumptions": {n: axes[n][sel[n]] for n in order},
+            "distance": float(flat[flat_index]),
+            "cells": {},
+            "table2_terms": {},
+        }
+        for sub in SUBSYSTEMS:
+            vals = cells[sub][tuple(sel[a] for a in DEPENDS[sub])]
+            out["cells"][sub] = {
+                kind: {
+                    sig: float(x) if math.isfinite(x) else None
+                    for sig, x in zip(SIGNALS, vals[4 * k : 4 * k + 4])
+                }
+                for k, kind in enumerate(("raw", "smoothed"))
+            }
+        out["table2"] = {}
+        for sub in TABLE2_READINGS:
+            key = tuple(sel[a] for a in DEPENDS[sub])
+            out["table2_terms"][sub] = float(t2[sub][key])
+            err = float(t2err[sub][key])
+            out["table2"][sub] = {
+                "reading": TABLE2_READINGS[sub],
+                "error": err if math.isfinite(err) else None,
+            }
+        return out
+
+    dflt = {**defaults, "eta_heading": defaults["eta"], "eta_diving": defaults["eta"]}
+    dix = tuple(axes[n].index(dflt[n]) for n in order)
+    d_default = float(score[dix])
+    closes = {}
+    for a, n in enumerate(order):
+        sl = tuple(slice(None) if k == a else dix[k] for k in range(len(order)))
+        one = score[sl]
+        fixed = np.take(score, dix[a], axis=a)
+        closes[n] = {
+            "best_value": axes[n][int(np.argmin(one))],
+            "alone": float(one.min()),
+            "closed_points": d_default - float(one.min()),
+            "with_it_at_default": float(fixed.min()),
+            "needed_points": float(fixed.min()) - float(flat[best[0]]),
+        }
+    top_sets = [describe_set(i) for i in best]
+    b = top_sets[0]
+    unexplained = []
+    for sub in SUBSYSTEMS:
+        for k in ("raw", "smoothed"):
+            for s in SIGNALS:
+                ours = b["cells"][sub][k][s]
+                theirs = paper["table3"][sub][k][s]
+                if ours is None or abs(ours - theirs) > UNEXPLAINED:
+                    unexplained.append({"cell": f"{sub}/{k}/{s}", "ours": ours, "paper": theirs})
+    raised = [
+        (sub, s)
+        for sub in SUBSYSTEMS
+        for s in SIGNALS
+        if b["cells"][sub]["smoothed"][s] is not None
+        and b["cells"][sub]["raw"][s] is not None
+        and b["cells"][sub]["smoothed"][s] > b["cells"][sub]["raw"][s]
+    ]
+    above = [
+        (sub, s)
+        for sub in SUBSYSTEMS
+        for s in SIGNALS
+        if (b["cells"][sub]["smoothed"][s] or -math.inf) > 85.0
+    ]
+    return {
+        "grid": values,
+        "defaults": defaults,
+        "size": size,
+        "simulations": n_sims,
+        "seconds": time.perf_counter() - t0,
+        "terms": terms,
+        "top": top_sets,
+        "default": describe_set(int(np.ravel_multi_index(dix, score.shape))),
+        "closes": closes,
+        "unexplained": unexplained,
+        "claims": {
+            "smoothing raises every cell": {"holds": len(raised) == 12, "cells": len(raised)},
+            "every smoothed value above 85 %": {"holds": len(above) == 12, "cells": len(above)},
+        },
+    }
+
+
+# ------------------------------------------------------------------ the report's section
+def _set_text(a: dict) -> str:
+    return (
+        f"m {a['m']:g} kg, eta {a['eta_heading']:g} / {a['eta_diving']:g}, phi {a['phi']:g}, "
+        f"{a['duration']:g} s x {a['amplitude']:g}, x_d {a['desired']}, epsilon "
+        f"{a['epsilon']:g}, {a['model']}, {a['method']}"
+    )
+
+
+def explain_section(ex: dict, paper: dict, figdir) -> Section:
+    """The search's results as a report section, with its figure (``explain_cells.png``)."""
+    s = Section("Explaining Table 3: the paper's open assumptions searched")
+    g = ex["grid"]
+    s.paragraphs.append(
+        "The paper does not state the mass, eta and phi, the test signals' duration and "
+        "amplitude, the desired states, eq. (10)'s exclusion of small references, whether "
+        "each loop ran alone or on the combined vehicle, or the integrator. Every combination "
+        "of "
+        + "; ".join(f"{k} {', '.join(str(x) for x in v)}" for k, v in g.items())
+        + " (eta chosen per sliding-mode loop) was scored by its distance to the paper: the "
+        f"mean over {ex['terms']} terms (Table 3's 24 cells in points, the surge and heading "
+        "rows of Table 2 as 100 |ours / paper - 1| at the paper's optima; the diving row's "
+        f"optimum is refused by the design) of |ours - paper|. {ex['size']:,} sets were "
+        f"scored from {ex['simulations']:,} simulations in {ex['seconds']:.0f} s (the figures "
+        "of a subsystem depend on its own assumptions only, so each subsystem is simulated "
+        "once per combination of those and the sets' scores are sums)."
+    )
+    d0, d1 = ex["default"]["distance"], ex["top"][0]["distance"]
+    s.paragraphs.append(
+        f"The reproduction's own set ({_set_text(ex['default']['assumptions'])}) is "
+        f"{fmt(d0)} points from the paper on average; the best set "
+        f"({_set_text(ex['top'][0]['assumptions'])}) is {fmt(d1)}."
+    )
+    s.tables.append(
+        (
+            f"The {len(ex['top'])} sets closest to the paper",
+            ["rank", "distance (points)", "assumptions"],
+            [
+                [str(i + 1), fmt(t["distance"], 3), _set_text(t["assumptions"])]
+                for i, t in enumerate(ex["top"])
+            ],
+        )
+    )
+    s.tables.append(
+        (
+            "What each assumption does: the best distance with it alone changed from the "
+            "reproduction's set, and the best with every other free but it at the "
+            "reproduction's value (how much the best set needs it)",
+            [
+                "assumption",
+                "best value alone",
+                "distance alone",
+                "closes (points)",
+                "best without it",
+                "needed (points)",
+            ],
+            [
+                [
+                    n,
+                    str(c["best_value"]),
+                    fmt(c["alone"]),
+                    fmt(c["closed_points"]),
+                    fmt(c["with_it_at_default"]),
+                    fmt(c["needed_points"]),
+                ]
+                for n, c in ex["closes"].items()
+            ],
+        )
+    )
+    best, dflt = ex["top"][0]["cells"], ex["default"]["cells"]
+    labels, rows = [], []
+    for sub in SUBSYSTEMS:
+        for kind in ("raw", "smoothed"):
+            for sig in SIGNALS:
+                pv = paper["table3"][sub][kind][sig]
+                labels.append(f"{sub} {kind} {sig}")
+                rows.append(
+                    [
+                        sub,
+                        kind,
+                        sig,
+                        f"{pv:.2f}",
+                        fmt(dflt[sub][kind][sig]),
+                        fmt(best[sub][kind][sig]),
+                    ]
+                )
+    s.tables.append(
+        (
+            "Table 3 cells: the paper, the reproduction's set and the best-explaining set (R_t %)",
+            ["controller", "reference", "signal", "paper", "reproduction's set", "best set"],
+            rows,
+        )
+    )
+    path = plot_cells(
+        labels,
+        [
+            (
+                "paper",
+                [
+                    paper["table3"][a][b][c]
+                    for a in SUBSYSTEMS
+                    for b in ("raw", "smoothed")
+                    for c in SIGNALS
+                ],
+                "k",
+            ),
+            (
+                "reproduction's set",
+                [dflt[a][b][c] for a in SUBSYSTEMS for b in ("raw", "smoothed") for c in SIGNALS],
+                "0.6",
+            ),
+            (
+                "best-explaining set",
+                [best[a][b][c] for a in SUBSYSTEMS for b in ("raw", "smoothed") for c in SIGNALS],
+                "C0",
+            ),
+        ],
+        figdir / "explain_cells.png",
+        ylabel="responsiveness R_t (%)",
+        title="Table 3: the paper against the reproduction's and the best-explaining assumptions",
+    )
+    un = ex["unexplained"]
+    s.paragraphs.append(
+        (
+            f"Still more than {UNEXPLAINED:g} points from the paper under the best set, so "
+            "not explained by any assumption of the grid: "
+            + ", ".join(f"{u['cell']} ({fmt(u['ours'])} against {u['paper']:.2f})" for u in un)
+            + "."
+        )
+        if un
+        else f"Every cell is within {UNEXPLAINED:g} points of the paper under the best set."
+    )
+    c = ex["claims"]
+    s.paragraphs.append(
+        "The paper's claims under the best set: smoothing raises every cell "
+        f"{'HOLDS' if c['smoothing raises every cell']['holds'] else 'FAILS'} "
+        f"({c['smoothing raises every cell']['cells']} of 12 raised); every smoothed value "
+        f"above 85 % {'HOLDS' if c['every smoothed value above 85 %']['holds'] else 'FAILS'} "
+        f"({c['every smoothed value above 85 %']['cells']} of 12)."
+    )
+    s.images.append(
+        (
+            "Table 3 cells: the paper (black), the reproduction's assumptions (grey) and the "
+            "best-explaining ones (blue)",
+            path,
+        )
+    )
+    return s
