@@ -142,3 +142,13 @@ def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
     assert "figures/explain_cells.png" in md
     for ext in ("png", "svg", "pdf"):
         assert (tmp_path / "figures" / f"explain_cells.{ext}").stat().st_size > 5_000
+    # every scored set in a real SQLite file, best first
+    import sqlite3
+
+    with sqlite3.connect(tmp_path / ex["db"]) as con:
+        rows = con.execute(
+            "SELECT rank, distance, desired, m FROM assumption_sets ORDER BY rank"
+        ).fetchall()
+    assert [r[0] for r in rows] == [1, 2]
+    assert rows[0][1] == pytest.approx(ex["top"][0]["distance"])
+    assert rows[0][2] == ex["top"][0]["assumptions"]["desired"] and rows[0][3] == 7.5

@@ -16,8 +16,10 @@ without simulating it.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
+import sqlite3
 import time
 
 import numpy as np
@@ -151,6 +153,26 @@ def explain_plan(grid: dict | None = None) -> dict:
     return {"size": size, "simulations": sims}
 
 
+def _write_sets(path, score: np.ndarray, axes: dict, order: list[str]) -> None:
+    """Every scored set into ``path``'s table ``assumption_sets``, best first (replaced if
+    there: a search is one table)."""
+    flat = score.ravel()
+    rank = np.argsort(flat, kind="stable")
+    ix = np.unravel_index(rank, score.shape)
+    cols = {n: np.asarray(axes[n], dtype=object)[ix[k]] for k, n in enumerate(order)}
+    rows = ((r + 1, float(flat[i]), *(cols[n][r] for n in order)) for r, i in enumerate(rank))
+    with contextlib.closing(sqlite3.connect(path)) as con, con:
+        con.execute("DROP TABLE IF EXISTS assumption_sets")
+        con.execute(
+            "CREATE TABLE assumption_sets (rank INTEGER PRIMARY KEY, distance REAL, "
+            + ", ".join(f"{n} {'TEXT' if isinstance(axes[n][0], str) else 'REAL'}" for n in order)
+            + ")"
+        )
+        con.executemany(
+            f"INSERT INTO assumption_sets VALUES ({', '.join('?' * (2 + len(order)))})", rows
+        )
+
+
 def _reference(sig: str, smooth: bool, duration: float, amplitude: float, dt: float):
     ref = refmod.test_signal(sig, duration, dt, amplitude=amplitude)
     return refmod.smoothed(ref) if smooth else ref
@@ -204,6 +226,7 @@ def explain(
     dt: float = 0.01,
     top: int = 10,
     progress: ProgressFn | None = None,
+    db=None,
 ) -> dict:
     """Search the open assumptions for the sets that best explain Table 3 (and Table 2).
 
@@ -220,6 +243,9 @@ def explain(
         ``{"assumptions": ..., "defaults": ...}`` as ``data/explain.toml``.
     top : int
         How many of the best sets to return.
+    db : path, optional
+        An SQLite file to write every scored set to (table ``assumption_sets``: rank,
+        distance, the assumptions; ascending by distance).
 
     Returns
     -------
@@ -440,6 +466,8 @@ def explain(
             "with_it_at_default": float(fixed.min()),
             "needed_points": float(fixed.min()) - float(flat[best[0]]),
         }
+    if db is not None:
+        _write_sets(db, score, axes, order)
     top_sets = [describe_set(i) for i in best]
     b = top_sets[0]
     unexplained = []
@@ -508,6 +536,11 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         f"scored from {ex['simulations']:,} simulations in {ex['seconds']:.0f} s (the figures "
         "of a subsystem depend on its own assumptions only, so each subsystem is simulated "
         "once per combination of those and the sets' scores are sums)."
+        + (
+            f" Every scored set is in `{ex['db']}` (table `assumption_sets`)."
+            if ex.get("db")
+            else ""
+        )
     )
     d0, d1 = ex["default"]["distance"], ex["top"][0]["distance"]
     s.paragraphs.append(

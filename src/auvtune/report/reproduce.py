@@ -201,7 +201,8 @@ def reproduce(
     if explain:  # which open assumptions explain Table 3 (data/explain.toml)
         say("explaining Table 3: the open assumptions", 0.0)
         grid = explain if isinstance(explain, dict) else None  # a grid of one's own
-        ex = explain_table3(v, p3, grid=grid, dt=dt, progress=say)
+        ex = explain_table3(v, p3, grid=grid, dt=dt, progress=say, db=out / "explain.db")
+        ex["db"] = "explain.db"
         watch.lap("explaining table 3")
 
     av = averages(t3["combined"])
