@@ -125,3 +125,27 @@ def test_brute_front_agrees_with_itertools_on_exhaustive_tiny_sets():
         e = np.array(pts[:4], float)
         f = np.array(pts[4:], float)
         assert sorted(pareto_front(e, f).tolist()) == brute_front(e, f)
+
+
+@pytest.mark.parametrize("effort, attr", [("int_sq", "thrust_int_sq"), ("tv", "thrust_tv")])
+def test_weighted_best_is_the_argmin_over_every_trial(effort, attr):
+    """error + lambda x effort: the candidate the front gives for each lambda minimises the
+    objective over every stored trial (enumerated here), and lambda = 0 is the study's best."""
+    cfg = search.default_config("heading", accuracy=5, range=(0, -40))
+    study = search.run_study(cfg, search.MemoryStore(), progress=None, calibrate=False)
+    trials = [t for t in study.trials() if t.status == "ok"]
+    e = np.array([t.error for t in trials])
+    f = np.array([getattr(t, attr) for t in trials])
+    scale = e.min() / f[np.argmin(e)]
+    weights = [0.0] + [scale * x for x in (0.01, 0.1, 1.0, 10.0, 100.0)]
+    got = study.weighted(weights, effort)
+    assert got[0]["trial"].params == study.best().params
+    chosen = set()
+    for w, row in zip(weights, got):
+        obj = e + w * f
+        assert row["objective"] == pytest.approx(obj.min(), rel=1e-12)
+        assert row["trial"].params in {trials[i].params for i in np.flatnonzero(obj == obj.min())}
+        chosen.add(row["trial"].params)
+    assert len(chosen) > 1  # the effort term changes the choice on this grid
+    with pytest.raises(ValidationError):
+        study.weighted([-1.0])

@@ -256,3 +256,19 @@ def test_the_heading_error_at_the_papers_optimum_is_traced_to_eta_and_m(quick_re
     assert at_eta == pytest.approx(2.98, rel=1e-3) and at_m == pytest.approx(2.98, rel=1e-3)
     md = (quick_report / "report.md").read_text()
     assert "**Heading error at the paper's optimum.**" in md and f"{c['eta']:.3g}" in md
+
+
+def test_the_robust_section_sweeps_the_effort_weight(quick_report):
+    """lambda = 0 gives the robust optimum (mean); growing lambda never raises the effort of
+    the choice, nor lowers its error (the front's trade)."""
+    res = json.loads((quick_report / "results.json").read_text())
+    for sub, info in res["robust"]["subsystems"].items():
+        wt = info["weighted"]
+        rows = wt["rows"]
+        assert wt["lambda0"] > 0 and [r["relative"] for r in rows] == [0, 0.1, 0.3, 1, 3, 10]
+        assert rows[0]["params"] == info["rows"]["robust_mean"]["params"], sub
+        eff = [r["effort"] for r in rows]
+        err = [r["error"] for r in rows]
+        assert eff == sorted(eff, reverse=True) and err == sorted(err), (sub, eff, err)
+    md = (quick_report / "report.md").read_text()
+    assert "the best candidate by error + lambda x effort" in md

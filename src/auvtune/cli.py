@@ -1302,6 +1302,26 @@ def _print_pareto(study, effort=None, level=None) -> None:
     _show(t)
 
 
+def _print_weighted(study, weights, effort=None, level=None) -> None:
+    """The best candidate by error + lambda x effort for each lambda."""
+    rows = study.weighted(weights, effort, level)
+    eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
+    label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
+    shown = [r for r in rows if r["trial"] is not None]
+    head = _param_cells(study, shown[0]["trial"])[0] if shown else "parameters"
+    t = _table(
+        f"{study.name}: best by error + lambda x effort ({label})",
+        ["lambda", head, "error", "effort", "error + lambda x effort"],
+        [
+            [f"{r['weight']:g}", escape(_param_cells(study, r["trial"])[1])]
+            + [f"{r['trial'].error:.6g}", f"{r['effort']:.6g}", f"{r['objective']:.6g}"]
+            for r in shown
+        ],
+        left=head,
+    )
+    _show(t)
+
+
 @dataclasses.dataclass(frozen=True)
 class StudyOptions:
     """What both searches may change in the study file's configuration (else Table 2's row):
@@ -1652,8 +1672,17 @@ def _check_level(studies, level: int | None) -> None:
     help="Effort of --pareto: integral of f^2 or total variation (default: the study's, else "
     "int_sq).",
 )
+@click.option(
+    "--weight",
+    "weights",
+    multiple=True,
+    type=Checked(Real(lo=0.0)),
+    metavar="LAMBDA",
+    help="Also the best candidate by error + LAMBDA x effort (--effort; repeat for a sweep; "
+    "0 is the paper's objective).",
+)
 @option("--json")
-def results(db, study_name, k, level, csv_file, pareto, effort, as_json):
+def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json):
     """Rank a study's candidates ascending by error (step 11) and export its trials."""
     studies = [search.load_study(db, study_name)] if study_name else search.list_studies(db)
     if not studies:
@@ -1674,6 +1703,16 @@ def results(db, study_name, k, level, csv_file, pareto, effort, as_json):
                             if pareto
                             else {}
                         ),
+                        **(
+                            {
+                                "weighted": [
+                                    {**w, "trial": w["trial"] and w["trial"].as_dict()}
+                                    for w in s.weighted(weights, effort, level)
+                                ]
+                            }
+                            if weights
+                            else {}
+                        ),
                     }
                     for s in studies
                 ],
@@ -1685,6 +1724,8 @@ def results(db, study_name, k, level, csv_file, pareto, effort, as_json):
         _print_study(s, k, level)
         if pareto:
             _print_pareto(s, effort, level)
+        if weights:
+            _print_weighted(s, weights, effort, level)
     if csv_file:
         _say(f"wrote {n:,} rows to {csv_file}")
 

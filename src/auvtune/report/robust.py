@@ -206,6 +206,7 @@ def robust_study(
                 for t in front
             ],
             "worst_case_study": studies["worst"].name,
+            "weighted": _weighted(st),
         }
         p_dist = draw_robust_scenarios(
             figdir / f"robust_{sub}_scenarios.png",
@@ -257,6 +258,35 @@ def robust_study(
         say(f"robust {sub}", 1.0)
     out["explanations"] = robust_explanations(out)
     return out
+
+
+#: The effort weights of the report's sweep, in units of lambda_0 = e* / f* (the error and
+#: the effort of the error-only optimum): from the paper's objective to effort-dominated.
+WEIGHT_SWEEP = (0.0, 0.1, 0.3, 1.0, 3.0, 10.0)
+
+
+def _weighted(st) -> dict:
+    """The best candidate by error + lambda x effort (mean over the scenarios) for each
+    lambda of :data:`WEIGHT_SWEEP` times lambda_0."""
+    b = st.best()
+    if b is None or not b.thrust_int_sq:
+        return {"lambda0": None, "rows": []}
+    lam0 = b.error / b.thrust_int_sq
+    rows = st.weighted([lam0 * x for x in WEIGHT_SWEEP], "int_sq")
+    return {
+        "lambda0": lam0,
+        "rows": [
+            {
+                "relative": x,
+                "weight": r["weight"],
+                "params": list(r["trial"].params),
+                "error": r["trial"].error,
+                "effort": r["effort"],
+            }
+            for x, r in zip(WEIGHT_SWEEP, rows)
+            if r["trial"] is not None
+        ],
+    }
 
 
 def _ablation_error(ab: dict, label: str) -> str:
@@ -469,6 +499,37 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             if front
             else f"{sub}: no candidate succeeded in every scenario."
         )
+        wt = info.get("weighted") or {}
+        if wt.get("rows"):
+            lam0 = wt["lambda0"]
+            s.tables.append(
+                (
+                    f"{sub}: the best candidate by error + lambda x effort (means over the 32 "
+                    f"scenarios; effort the integral of f^2), lambda in units of lambda_0 = "
+                    f"{lam0:.3g} (the error-only optimum's error over its effort)",
+                    ["lambda / lambda_0", "parameters", "error, mean", "effort, mean (N^2 s)"],
+                    [
+                        [f"{r['relative']:g}", fmt_params(r["params"]), fmt(r["error"], 3)]
+                        + [f"{r['effort']:.4g}"]
+                        for r in wt["rows"]
+                    ],
+                )
+            )
+            moved = [r for r in wt["rows"] if r["params"] != wt["rows"][0]["params"]]
+            s.paragraphs.append(
+                f"{sub}: the tables above rank by the error alone (lambda = 0), the paper's "
+                "objective, so that the robust optimum answers the paper's question on real "
+                "thrusters; the effort weight is a choice the paper does not make, so the "
+                "report sweeps it instead of choosing one. "
+                + (
+                    f"At lambda = lambda_0 (error and effort weighed equally at the optimum's "
+                    f"scale) the choice is {fmt_params(wt['rows'][3]['params'])}; the first "
+                    f"weight that changes it is {moved[0]['relative']:g} lambda_0."
+                    if moved and len(wt["rows"]) > 3
+                    else "No weight of the sweep changes the choice: the error-only optimum "
+                    "also spends the least thrust among the candidates near its error."
+                )
+            )
         f = info["figures"]
         s.images.append(
             (

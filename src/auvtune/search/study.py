@@ -32,7 +32,7 @@ from ..store import (
     new_owner,
     open_store,
 )
-from ..validation import Integer, String, check, invalid
+from ..validation import Integer, ListOf, Real, String, check, invalid
 from .config import EXTRA_PARAMS, StudyConfig
 from .evaluate import evaluate_task
 from .grid import ExplicitSpace
@@ -383,6 +383,31 @@ class Study:
                 front, page = merge(front + page), []
         front = merge(front + page)
         return [self._trial(r) for r in front]
+
+    def weighted(self, weights, effort: str | None = None, level: int | None = None) -> list[dict]:
+        """The best candidate by error + lambda x effort, for each lambda of ``weights``.
+
+        The objective weighs thrust effort (``effort`` as :meth:`pareto`) against the error
+        the study ranks by; lambda = 0 is the paper's objective. For lambda >= 0 a minimiser
+        of a weighted sum is on the Pareto front, so every lambda is answered from the
+        front of every stored candidate, without simulating again. On a refined study the
+        candidates are those the refinement chose by the error alone.
+
+        Returns one dict per lambda: ``weight``, ``trial``, ``effort`` and ``objective``.
+        """
+        ws = check("weights", [float(w) for w in weights], ListOf(Real(lo=0.0), nonempty=True))
+        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
+        front = self.pareto(eff, level)
+        out = []
+        for w in ws:
+            if not front:
+                out.append({"weight": w, "trial": None, "effort": None, "objective": None})
+                continue
+            f = [t.thrust_int_sq if eff == "int_sq" else t.thrust_tv for t in front]
+            obj = [t.error + w * x for t, x in zip(front, f)]
+            i = int(np.argmin(obj))  # the first (lowest error) of equal objectives
+            out.append({"weight": w, "trial": front[i], "effort": f[i], "objective": obj[i]})
+        return out
 
     def summary(self) -> dict:
         """JSON-ready summary: ``best`` (params, error), counts, seconds, levels, Table 2.
