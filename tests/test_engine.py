@@ -474,7 +474,12 @@ def _take(design, idx):
 
     idx = np.atleast_1d(idx)
     if isinstance(design, at.PIDesign):
-        return at.PIDesign(*(getattr(design, f.name)[idx] for f in dataclasses.fields(design)))
+        return at.PIDesign(
+            *(
+                v[idx] if isinstance(v, np.ndarray) else v
+                for v in (getattr(design, f.name) for f in dataclasses.fields(design))
+            )
+        )
     kw = {f.name: getattr(design, f.name) for f in dataclasses.fields(design)}
     for name in ("eigenvalues", "k", "h", "hb", "status", "reason_code", "reason_value"):
         kw[name] = kw[name][idx]

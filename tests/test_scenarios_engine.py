@@ -125,10 +125,15 @@ def test_current_off_by_default_and_zero_current_changes_nothing():
 
 
 # --------------------------------------------------- the subsystems, reference
-def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None, eta=1.0, phi=1.0):
+def ref_subsystem(
+    sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None, eta=1.0, phi=1.0, aw=None
+):
     """One candidate, one subsystem, from the equations. The subsystem keeps the other DOFs at
     0: surge at psi = theta = 0, heading at theta = phi = 0, diving at psi = phi = 0 (and
-    u = v = 0)."""
+    u = v = 0). ``aw``: the surge PI's anti-windup as (kind, K_t), written out here from its
+    textbook form: back-calculation I' = e + K_t (X_s - X) with X_s the clipped force
+    ("back-calculation") or the force the lagged thrusters applied ("...-delivered");
+    conditional integration I' = 0 while the limits cut X and e X > 0."""
     K1 = len(r)
     tl = np.zeros((K1, 6)) if tl is None else tl
     cur = np.zeros((K1, 3)) if cur is None else cur
@@ -153,7 +158,6 @@ def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None,
         if sub == "surge":
             e = r[k] - meas[6]
             F = gains[0] * e + gains[1] * integ
-            integ += e * dt
         else:
             kk, hh, hb, xd = gains
             xm = meas[idx]
@@ -167,6 +171,14 @@ def ref_subsystem(sub, gains, r, dt, *, thr=None, cur=None, noise=None, tl=None,
         for j in range(5):
             fapp[j], fl[j] = lag_step(fc[j], fl[j], 0.0 if thr is None else thr.lag, dt)
         out["f"][k] = fapp
+        if sub == "surge":
+            kind, kt = aw or ("none", 0.0)
+            applied = (T @ fapp)[axis]
+            if kind == "conditional":
+                integ += 0.0 if (Fc != F and e * F > 0) else e * dt
+            else:
+                target = applied if kind == "back-calculation-delivered" else Fc
+                integ += (e + kt * (target - F)) * dt
         if k == K1 - 1:
             break
         tau = np.zeros(6)
@@ -241,6 +253,63 @@ def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, para
     assert res.time_in_saturation[0] > 0  # the case does saturate
     peak = np.abs(out["f"]).max(axis=0)
     accuracy(f"realistic {sub}: peak thrust", rel(res.thrust_peak[0], peak), TOL)
+
+
+@pytest.mark.parametrize(
+    "kind", ["none", "back-calculation", "back-calculation-delivered", "conditional"]
+)
+def test_surge_antiwindup_vs_reference(kind, accuracy):
+    """The PI's anti-windup kinds on small limits and a lag (the integral winds up without
+    one): states and thrusts against the reference's own loop; each kind keeps the limits,
+    and every anti-windup beats eq. (5)'s PI here."""
+    ref, cur, noise, tl = _case("surge", 12.0)
+    thr = ThrusterModel(f_min=(-6.0,) * 5, f_max=(8.0,) * 5, lag=0.08)
+    env = at.Environment(thrusters=thr, current=cur, noise=noise, tloss=tl)
+    d = at.design_pi(V, 1.0, 3.0, antiwindup=kind)
+    res = at.simulate_surge(V, d, ref, environment=env, record=1)
+    out = ref_subsystem(
+        "surge",
+        (d.proportional_gain[0], d.integral_gain[0]),
+        ref.value,
+        0.01,
+        thr=thr,
+        cur=cur,
+        noise=noise,
+        tl=tl,
+        aw=(kind, float(np.atleast_1d(d.tracking_gain)[0])),
+    )
+    tr = res.trajectory(0)
+    accuracy(f"surge anti-windup {kind}: u", rel(tr["u"], out["x"][:, 0]), TOL)
+    accuracy(f"surge anti-windup {kind}: X commanded", rel(tr["X"], out["F"]), TOL)
+    f = np.column_stack([tr[f"f{j}"] for j in range(1, 6)])
+    accuracy(f"surge anti-windup {kind}: thrusts", rel(f, out["f"]), TOL)
+    assert res.time_in_saturation[0] > 0
+    if kind != "none":
+        plain = at.simulate_surge(V, at.design_pi(V, 1.0, 3.0), ref, environment=env)
+        assert res.sae[0] < plain.sae[0]
+
+
+def test_antiwindup_codes_match_the_kernels_and_the_combined_vehicle_refuses_one():
+    from auvtune import kernels as kn
+    from auvtune.control import ANTIWINDUP, AW_CODES
+    from auvtune.errors import ValidationError
+
+    assert [AW_CODES[k] for k in ANTIWINDUP] == [
+        kn.AW_NONE,
+        kn.AW_DEMANDED,
+        kn.AW_DELIVERED,
+        kn.AW_CONDITIONAL,
+    ]
+    d = CombinedDesign(
+        at.design_pi(V, 2.0, 9.0, antiwindup="conditional"),
+        at.design_smc(V, "heading", [[0, -3, -4]]),
+        at.design_smc(V, "diving", [[0, -1, -2, -3]]),
+    )
+    with pytest.raises(ValidationError, match="design.surge.antiwindup = 'conditional'"):
+        at.simulate_vehicle(V, d, R.schedule("surge"))
+    with pytest.raises(ValidationError, match="antiwindup = 'windup'"):
+        at.design_pi(V, 2.0, 9.0, antiwindup="windup")
+    assert np.all(at.design_pi(V, 2.0, 9.0).tracking_gain == 0)
 
 
 # --------------------------------------------------- the combined vehicle, reference

@@ -162,23 +162,37 @@ class PIDesign:
     """PI surge controller, eqs. (5)-(6), for a batch of (zeta_s, omega_ns).
 
     ``proportional_gain`` is the paper's K_p = 2 zeta_s omega_ns (m - X_udot) + X_u
-    and ``integral_gain`` its K_i = omega_ns^2 (m - X_udot).
+    and ``integral_gain`` its K_i = omega_ns^2 (m - X_udot). ``antiwindup`` (one of
+    :data:`ANTIWINDUP`) and ``tracking_gain`` K_t say what the integral does when the
+    thrusters cannot give the force (docs/realistic.md, Anti-windup); ``"none"`` is
+    eq. (5).
     """
 
     zeta: np.ndarray
     omega: np.ndarray
     proportional_gain: np.ndarray
     integral_gain: np.ndarray
+    antiwindup: str = "none"
+    tracking_gain: np.ndarray | float = 0.0
 
     def __len__(self) -> int:
         return len(self.zeta)
+
+
+#: The PI's anti-windup kinds: none (eq. 5); back-calculation on the force the limits let
+#: through, or on the force the lagged thrusters deliver; conditional integration.
+ANTIWINDUP = ("none", "back-calculation", "back-calculation-delivered", "conditional")
+#: The kernels' code of each kind (kernels.AW_NONE ... AW_CONDITIONAL, in this order).
+AW_CODES = {kind: code for code, kind in enumerate(ANTIWINDUP)}
 
 
 #: Damping ratio zeta_s and natural frequency omega_ns of eq. (6): finite numbers, any count.
 _GAINS = Array(shape=(None,))
 
 
-def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
+def design_pi(
+    vehicle: Vehicle, zeta, omega, antiwindup: str = "none", tracking_time=None
+) -> PIDesign:
     """Pole placement for the PI surge controller, eq. (6).
 
     The closed loop of eq. (2) (linear part) with eq. (5) has the characteristic
@@ -190,6 +204,13 @@ def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
     zeta, omega : float or array_like
         Damping ratio zeta_s and natural frequency omega_ns (rad/s), broadcast
         against each other.
+    antiwindup : str
+        One of :data:`ANTIWINDUP` ("none": eq. 5, the paper's).
+    tracking_time : float or array_like, optional
+        Back-calculation's tracking time T_t (s): the integral's share of the force,
+        K_i I, returns to what the thrusters give with time constant T_t, so
+        ``K_t = 1 / (K_i T_t)``. Default: T_t = K_p / K_i, the integral time (Astrom and
+        Hagglund's rule for a PI).
     """
     z = check("zeta_s", np.atleast_1d(np.asarray(zeta)), _GAINS)
     w = check("omega_ns", np.atleast_1d(np.asarray(omega)), _GAINS)
@@ -199,12 +220,29 @@ def design_pi(vehicle: Vehicle, zeta, omega) -> PIDesign:
         raise invalid(
             "zeta_s, omega_ns", f"shapes {z.shape}, {w.shape}", "shapes that broadcast"
         ) from None
+    check("antiwindup", antiwindup, Options(*ANTIWINDUP))
     m_u = vehicle.m - vehicle.X_udot
+    kp = 2.0 * z * w * m_u + vehicle.X_u
+    ki = w**2 * m_u
+    kt = np.zeros_like(kp)
+    if antiwindup.startswith("back-calculation"):
+        if tracking_time is None:
+            tt = np.divide(kp, ki, out=np.full_like(kp, np.inf), where=ki != 0)
+        else:
+            tt = check(
+                "tracking_time",
+                np.broadcast_to(np.asarray(tracking_time, float), kp.shape).copy(),
+                Array(shape=(None,), lo=0.0, closed="neither", desc="times > 0 (s)"),
+            )
+        with np.errstate(divide="ignore", invalid="ignore"):
+            kt = np.where((ki * tt > 0) & np.isfinite(ki * tt), 1.0 / (ki * tt), 0.0)
     return PIDesign(
         zeta=z.copy(),
         omega=w.copy(),
-        proportional_gain=2.0 * z * w * m_u + vehicle.X_u,
-        integral_gain=w**2 * m_u,
+        proportional_gain=kp,
+        integral_gain=ki,
+        antiwindup=antiwindup,
+        tracking_gain=kt,
     )
 
 

@@ -24,7 +24,7 @@ from scipy.linalg import expm
 
 from . import kernels as kn
 from .allocation import allocation_matrix
-from .control import DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, Status
+from .control import AW_CODES, DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, Status
 from .dynamics import FORCE_AXIS, FULL_STATE, STATE_NAMES, TRACKED, thruster_matrix
 from .environment import NOMINAL, Environment
 from .errors import ValidationError
@@ -822,9 +822,11 @@ def simulate_surge(
     _launch(
         kn.surge_kernel,
         N * K1,
-        kn.PI(
+        kn.SurgePI(
             kp=_bcast(design.proportional_gain, N, "K_p"),
             ki=_bcast(design.integral_gain, N, "K_i"),
+            kt=_bcast(design.tracking_gain, N, "K_t"),
+            aw=np.full(N, float(AW_CODES[design.antiwindup])),
         ),
         plant,
         kn.Desired(ref, ridx, thr),
@@ -981,6 +983,13 @@ def simulate_vehicle(
     """
     record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(CombinedDesign))
+    if design.surge.antiwindup != "none":
+        raise invalid(
+            "design.surge.antiwindup",
+            design.surge.antiwindup,
+            "'none': the combined vehicle runs eq. (5)'s PI (anti-windup is the surge "
+            "subsystem's)",
+        )
     for name, r in (("surge", surge), ("heading", heading), ("diving", diving)):
         check(name, r, [None, InstanceOf(Reference)])
     given = [r for r in (surge, heading, diving) if r is not None]

@@ -257,12 +257,27 @@ class Desired(NamedTuple):
 
 
 class PI(NamedTuple):
-    """Eq. (5)'s gains per candidate (surge kernel; the surge of :class:`Combined`)."""
+    """Eq. (5)'s gains per candidate (the surge of :class:`Combined`)."""
 
     #: (N,) K_p (N per m/s).
     kp: np.ndarray
     #: (N,) K_i (N per m).
     ki: np.ndarray
+
+
+class SurgePI(NamedTuple):
+    """The surge kernel's PI: eq. (5)'s gains and an anti-windup per candidate."""
+
+    #: (N,) K_p (N per m/s).
+    kp: np.ndarray
+    #: (N,) K_i (N per m).
+    ki: np.ndarray
+    #: (N,) back-calculation gain K_t ((m/s) per N: :func:`_surge_integrate`); 0: none.
+    kt: np.ndarray
+    #: (N,) anti-windup: AW_NONE, AW_DEMANDED or AW_DELIVERED (back-calculation on the
+    #: force the limits let through, or on the force the lagged thrusters apply), or
+    #: AW_CONDITIONAL (the integral held while the limits cut the force and e pushes on).
+    aw: np.ndarray
 
 
 class SMC(NamedTuple):
@@ -2140,8 +2155,13 @@ def smc_kernel(
 
 
 # Rows of the surge kernel's lanes, where they differ from the sliding-mode ones: the
-# gains, the integral of the error and the coefficients (m - X_udot, X_u, X_u|u|).
+# gains, the integral of the error and the coefficients (m - X_udot, X_u, X_u|u|), the
+# anti-windup's gain and kind, and the sample's error (the integral is updated after the
+# thrusters, which the anti-windup reads).
 S_KP, S_KI, S_INT, S_P = B_K, B_K + 1, B_H, B_P
+S_KT, S_AW, S_E = B_K + 2, B_K + 3, B_H + 1
+#: Anti-windup kinds of the PI (:class:`PI`'s ``aw``).
+AW_NONE, AW_DEMANDED, AW_DELIVERED, AW_CONDITIONAL = 0, 1, 2, 3
 
 
 @njit(inline="always", **_OPTS)
@@ -2168,15 +2188,15 @@ def _surge_lanes(L, nl, h, method):
 
 @njit(inline="always", **_OPTS)
 def _surge_control(L, nl, k, dt, stats):
-    """Eq. (5) for every lane: X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt, e_k = u_d - u_m
-    on the measured u_m; tracking sums of the true u; the force's statistics with
-    ``stats`` (ideal thrusters)."""
+    """Eq. (5) for every lane: X_k = K_p e_k + K_i I_k, e_k = u_d - u_m on the measured
+    u_m (the integral's update, :func:`_surge_integrate`, follows the thrusters); tracking
+    sums of the true u; the force's statistics with ``stats`` (ideal thrusters)."""
     for j in range(nl):
         ud = L[B_XD * BLOCK + j]
         e = ud - L[B_M * BLOCK + j]
         integ = L[S_INT * BLOCK + j]
         X = L[S_KP * BLOCK + j] * e + L[S_KI * BLOCK + j] * integ
-        L[S_INT * BLOCK + j] = integ + e * dt
+        L[S_E * BLOCK + j] = e
         L[B_F * BLOCK + j] = X
         L[B_FA * BLOCK + j] = X
         _track_lane(L, j, ud, L[B_X * BLOCK + j])
@@ -2185,8 +2205,30 @@ def _surge_control(L, nl, k, dt, stats):
             L[B_FQ * BLOCK + j] = X
 
 
+@njit(inline="always", **_OPTS)
+def _surge_integrate(L, nl, dt, rt, rf):
+    """The PI's integral for every lane: I_{k+1} = I_k + dt (c e_k + K_t (X_s - X_k)).
+
+    Eq. (5) is K_t = 0, c = 1. Back-calculation feeds the force the thrusters cut back
+    into the integral: X_s is X clipped to the force's limits (AW_DEMANDED) or the force
+    the lagged thrusters applied (AW_DELIVERED). Conditional integration (AW_CONDITIONAL)
+    sets c = 0 while the limits cut X and e pushes it further (e X > 0). Selects, no
+    branches on the lane: with ideal thrusters X_s = X and every kind is eq. (5).
+    """
+    flo, fhi = rt[RT_FLO], rt[RT_FHI]
+    lim = rf & RT_LIMITS
+    for j in range(nl):
+        e = L[S_E * BLOCK + j]
+        X = L[B_F * BLOCK + j]
+        Xc = min(max(X, flo), fhi) if lim else X
+        aw = L[S_AW * BLOCK + j]
+        Xs = L[B_FA * BLOCK + j] if aw == AW_DELIVERED else Xc
+        hold = 1.0 if (aw == AW_CONDITIONAL and Xc != X and e * X > 0.0) else 0.0
+        L[S_INT * BLOCK + j] += dt * (e * (1.0 - hold) + L[S_KT * BLOCK + j] * (Xs - X))
+
+
 @njit(**_OPTS)
-def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J, cut):
+def _surge_load(L, ids, m, kp, ki, kt, aw, veh, veh_idx, thr, ref_idx, acc, ust, J, cut):
     """Rows of the block's surge candidates (as :func:`_smc_load`)."""
     for j in range(BLOCK):
         L[(S_P + M_U) * BLOCK + j] = 1.0  # lanes past the end compute finite nothing
@@ -2194,6 +2236,8 @@ def _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
         i = ids[j]
         L[S_KP * BLOCK + j] = kp[i]
         L[S_KI * BLOCK + j] = ki[i]
+        L[S_KT * BLOCK + j] = kt[i]
+        L[S_AW * BLOCK + j] = aw[i]
         vi = veh_idx[i]
         for c in range(3):  # m_u, X_u, X_uu: the first three of P_NAMES
             L[(S_P + c) * BLOCK + j] = veh[vi, c]
@@ -2229,6 +2273,8 @@ def _surge_block(
     starts,
     kp,
     ki,
+    kt,
+    aw,
     veh,
     veh_idx,
     ref,
@@ -2261,7 +2307,7 @@ def _surge_block(
     stats = real is None or not (rf & RT_THRUST)
     L = np.zeros(N_BROWS * BLOCK)
     ids, m = _block_of(todo, starts, b)
-    _surge_load(L, ids, m, kp, ki, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
+    _surge_load(L, ids, m, kp, ki, kt, aw, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
     live = m
@@ -2277,6 +2323,7 @@ def _surge_block(
             _surge_control(L, nl, k, dt, False)
         if real is not None and rf & RT_THRUST:
             _thrust_lanes(L, nl, rt, rf, k)
+        _surge_integrate(L, nl, dt, rt, rf)
         if ids[0] < rec.shape[0]:
             _surge_record(L, ids, m, k, rec, rt, rf)
         if k == K1 - 1:
@@ -2297,6 +2344,8 @@ def surge_kernel(
     # PI
     kp,
     ki,
+    kt,
+    aw,
     # Plant
     veh,
     veh_idx,
@@ -2331,9 +2380,10 @@ def surge_kernel(
     nrun,
     cut,
 ):
-    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt.
+    """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt (with
+    an anti-windup per candidate, :func:`_surge_integrate`).
 
-    Parameters: the fields of :class:`PI`, :class:`Plant`, :class:`Desired`
+    Parameters: the fields of :class:`SurgePI`, :class:`Plant`, :class:`Desired`
     (u_d), :class:`Conditions` (T_loss: column 0 read; ``cur_on``, ``groups``,
     ``Tm``, ``Ta`` unused), ``real`` (see RT_LIMITS), :class:`Integration`,
     :class:`Outputs` (records: u, X, and with real thrusters X applied,
@@ -2351,6 +2401,8 @@ def surge_kernel(
             starts,
             kp,
             ki,
+            kt,
+            aw,
             veh,
             veh_idx,
             ref,
