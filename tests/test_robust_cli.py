@@ -168,3 +168,53 @@ def test_a_directory_for_a_file_is_one_line_too(capsys, tmp_path):
     for opt, words in (("--thrusters", "--thrusters = '"), ("--scenarios", "scenario file = '")):
         code, _, err = run(["robust", "heading", opt, tmp_path, "--db", tmp_path / "r.db"], capsys)
         one_line_error(code, err, words, "cannot be read")
+
+
+def test_robust_surge_with_antiwindup_rescues_the_papers_pi(tmp_path, capsys):
+    """On T200 thrusters over the 32 scenarios the paper's [2, 40] winds up (its integral
+    keeps growing while the thrusters are at their limits); back-calculation brings its mean
+    error down several times. A separate study: the anti-windup is part of its identity."""
+    from cli_helpers import run_json
+
+    grid = ["--grid", "zeta_s=2:2:1", "--grid", "omega_ns=10:40:30"]
+    errs = {}
+    for kind in ("none", "back-calculation"):
+        out = run_json(
+            ["robust", "surge", *grid, "--antiwindup", kind, "--db", tmp_path / "r.db", "--json"],
+            capsys,
+        )
+        assert out["candidates"] == 2
+        from auvtune import search
+
+        st = search.load_study(tmp_path / "r.db", out["study"])
+        assert st.config.antiwindup == kind
+        errs[kind] = {t.params: t.error for t in st.trials()}
+    assert errs["back-calculation"][(2.0, 40.0)] < errs["none"][(2.0, 40.0)] / 3
+
+
+def test_antiwindup_in_a_study_file_and_its_refusals(tmp_path, capsys):
+    from cli_helpers import one_line_error, run
+
+    from auvtune import search
+
+    p = tmp_path / "s.toml"
+    p.write_text(
+        'subsystem = "surge"\n[grid]\naccuracy = 20.0\nrange = [0.0, 40.0]\n'
+        '[controller]\nantiwindup = "conditional"\n'
+    )
+    cfg = search.load_config(p)
+    assert cfg.antiwindup == "conditional" and cfg.tracking_time is None
+    assert search.StudyConfig.from_dict(cfg.to_dict()).identity() == cfg.identity()
+    assert cfg.identity() != cfg.replace(antiwindup="none").identity()
+    p.write_text(p.read_text().replace('"conditional"', '"conditional"\ntracking_time = 0.5'))
+    code, _, err = run(["tune", "surge", "--study-file", p, "--db", tmp_path / "a.db"], capsys)
+    one_line_error(code, err, "controller.tracking_time = 0.5", "back-calculation")
+    code, _, err = run(
+        ["tune", "heading", "--antiwindup", "back-calculation", "--db", tmp_path / "b.db"],
+        capsys,
+    )
+    one_line_error(code, err, "--antiwindup = 'back-calculation'", "sliding-mode loop")
+    code, _, err = run(
+        ["tune", "surge", "--antiwindup", "windup", "--db", tmp_path / "c.db"], capsys
+    )
+    assert code == 2 and "windup" in err and "Traceback" not in err

@@ -215,8 +215,13 @@ def test_a_range_too_fine_to_index_is_refused():
         (
             'subsystem = "surge"\n[grid]\naccuracy = 10.0\nrange = [0.0, 40.0]\n'
             "[controller]\neta = 1.0\n",
-            "controller = {'eta': 1.0}",
-            "no [controller] table for surge",
+            "controller.eta = 1.0",
+            "nothing for surge (the PI design has no eta or phi)",
+        ),
+        (
+            HEADING + '[controller]\nantiwindup = "conditional"\n',
+            "controller.antiwindup = 'conditional'",
+            "nothing for a sliding-mode loop",
         ),
         (
             HEADING + "[engine]\nsubsteps = 1.5\n",

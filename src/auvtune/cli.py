@@ -53,7 +53,7 @@ from . import reference as refmod
 from . import report, resources, search, sysid
 from ._version import __version__
 from .allocation import allocation_matrix
-from .control import DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
+from .control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
 from .engine import METHODS, SETTINGS_FIELDS, Settings
 from .environment import Environment
@@ -145,6 +145,8 @@ OPTIONS = {
     "--signal": Options(*refmod.SIGNALS),
     "--method": Options(*METHODS),
     "--desired": Options(*refmod.DESIRED_MODES),
+    "--antiwindup": Options(*ANTIWINDUP),
+    "--tracking-time": Real(lo=0, closed="neither", unit="s"),
     "--params": ListOf(NUMBER, nonempty=True, desc="comma-separated numbers"),
     "--current": ListOf(Real(unit="m/s"), length=3, desc="three finite numbers V_N,V_E,V_D (m/s)"),
     "--range": ListOf(NUMBER, length=2, desc="LO:HI, e.g. 0:-40"),
@@ -554,6 +556,20 @@ SHARED_OPTIONS = {
         help="SMC boundary layer phi (default 1, the paper's tanh(s)).",
     ),
     "--desired": _shared("--desired", default=None, type=declared("--desired"), help=DESIRED_HELP),
+    "--antiwindup": _shared(
+        "--antiwindup",
+        default=None,
+        type=declared("--antiwindup"),
+        help="Surge: the PI's anti-windup: none (eq. 5, the paper's), back-calculation (on "
+        "the force the limits let through), back-calculation-delivered (on the force the "
+        "lagged thrusters apply) or conditional (the integral held while saturated).",
+    ),
+    "--tracking-time": _shared(
+        "--tracking-time",
+        default=None,
+        type=declared("--tracking-time"),
+        help="Back-calculation's tracking time T_t (s; default K_p / K_i).",
+    ),
     "--model": _shared(
         "--model", required=True, type=declared("--model"), help="Table 1 row to excite."
     ),
@@ -1512,6 +1528,8 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     "Default: every candidate runs to the end.",
 )
 @options(
+    "--antiwindup",
+    "--tracking-time",
     "--study-file",
     "--db",
     "--study",
@@ -1540,6 +1558,8 @@ def tune(
     moves,
     verify,
     prune,
+    antiwindup,
+    tracking_time,
     opts,
     run,
     as_json,
@@ -1567,6 +1587,8 @@ def tune(
         dt=dt,
         vehicle=vehicle_file,
         prune=prune,
+        antiwindup=antiwindup,
+        tracking_time=tracking_time,
     )
     if no_refine:
         over["refine"] = None
@@ -2442,6 +2464,8 @@ def _thrusters_line(v) -> str:
     option("--error", help="Error measure."),
     option("--smooth", help="Track the smoothed or the raw reference."),
     "search --eta",
+    "--antiwindup",
+    "--tracking-time",
     option(
         "--study-file",
         help="TOML study file (its [robust] table, if any, wins over --scenarios, --statistic "
@@ -2466,6 +2490,8 @@ def robust_cmd(
     thrusters,
     vehicle_file,
     eta,
+    antiwindup,
+    tracking_time,
     opts,
     run,
     k,
@@ -2488,6 +2514,8 @@ def robust_cmd(
         **opts.overrides(
             subsystem,
             eta=eta,
+            antiwindup=antiwindup,
+            tracking_time=tracking_time,
             vehicle=vehicle_option(vehicle_file, thrusters, default=cfg.vehicle, fallback="t200"),
             robust=rs,
         )

@@ -77,14 +77,22 @@ def check_params(subsystem: str, params, vehicle: Vehicle | None = None) -> np.n
     return check("params", p, PARAM_VALUES)
 
 
-def design_candidates(vehicle: Vehicle, subsystem: str, params) -> PIDesign | SMCDesign:
+def design_candidates(
+    vehicle: Vehicle,
+    subsystem: str,
+    params,
+    *,
+    antiwindup: str = "none",
+    tracking_time=None,
+) -> PIDesign | SMCDesign:
     """The controllers of candidate rows (validated as :func:`check_params`).
 
-    The PI of eqs. (5)-(6) for surge, the sliding mode of eqs. (7)-(8) for heading and diving.
+    The PI of eqs. (5)-(6) for surge (with ``antiwindup``, :func:`auvtune.control.design_pi`),
+    the sliding mode of eqs. (7)-(8) for heading and diving.
     """
     p = check_params(subsystem, params, vehicle)
     if subsystem == "surge":
-        return design_pi(vehicle, p[:, 0], p[:, 1])
+        return design_pi(vehicle, p[:, 0], p[:, 1], antiwindup, tracking_time)
     return design_smc(vehicle, subsystem, p)
 
 

@@ -27,7 +27,7 @@ from pathlib import Path
 from .. import reference as refmod
 from .._version import __version__
 from ..allocation import allocation_matrix
-from ..control import DEFAULT_ETA, DEFAULT_PHI
+from ..control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI
 from ..dynamics import FORCE_AXIS
 from ..engine import SETTINGS_FIELDS, Settings
 from ..errors import ValidationError
@@ -128,7 +128,13 @@ OBJECTIVE_FIELDS = {
     "prune": [None, Integer(lo=1, hi=1_000_000)],
 }
 #: ``[controller]``: the sliding-mode switching gain and boundary layer (not for surge).
-CONTROLLER_FIELDS = {"eta": Real(lo=0.0), "phi": _positive()}
+CONTROLLER_FIELDS = {
+    "eta": Real(lo=0.0),
+    "phi": _positive(),
+    # surge only: the PI's anti-windup (control.ANTIWINDUP) and its tracking time (s)
+    "antiwindup": Options(*ANTIWINDUP),
+    "tracking_time": [None, _positive("s")],
+}
 #: ``[engine]``: the :class:`~auvtune.engine.Settings` recorded with the study.
 ENGINE_FIELDS = SETTINGS_FIELDS
 #: ``[table2]``: the paper's figures for the row, printed next to the study's.
@@ -250,6 +256,10 @@ class StudyConfig:
     error: str = "sum"
     eta: float = DEFAULT_ETA
     phi: float = DEFAULT_PHI
+    # surge: the PI's anti-windup ("none": eq. (5), the paper's) and back-calculation's
+    # tracking time (None: K_p / K_i)
+    antiwindup: str = "none"
+    tracking_time: float | None = None
     settings: Settings = Settings()
     vehicle: Vehicle = dataclasses.field(default_factory=default_vehicle)
     refine: RefineSpec | None = None
@@ -291,6 +301,8 @@ class StudyConfig:
             ("objective.prune", self.prune, OBJECTIVE_FIELDS["prune"]),
             ("controller.eta", self.eta, CONTROLLER_FIELDS["eta"]),
             ("controller.phi", self.phi, CONTROLLER_FIELDS["phi"]),
+            ("controller.antiwindup", self.antiwindup, CONTROLLER_FIELDS["antiwindup"]),
+            ("controller.tracking_time", self.tracking_time, CONTROLLER_FIELDS["tracking_time"]),
         ):
             check(name, value, spec)
         for section, part in (
@@ -312,6 +324,18 @@ class StudyConfig:
     def _check_relations(self) -> None:
         """The conditions between fields, each refused naming the field that breaks it."""
         sub, g, names = self.subsystem, self.grid, self.names
+        if sub != "surge" and self.antiwindup != "none":
+            raise invalid(
+                "controller.antiwindup",
+                self.antiwindup,
+                "'none' for a sliding-mode loop (the anti-windup is the surge PI's)",
+            )
+        if self.tracking_time is not None and not self.antiwindup.startswith("back-"):
+            raise invalid(
+                "controller.tracking_time",
+                self.tracking_time,
+                "a back-calculation anti-windup to apply to (controller.antiwindup)",
+            )
         if sub == "surge" and g.constraint == "zero":
             raise invalid(
                 "grid.constraint",
@@ -445,7 +469,12 @@ class StudyConfig:
                 | ({} if self.prune is None else {"prune": self.prune}),
                 "controller": {"eta": self.eta, "phi": self.phi}
                 if self.subsystem != "surge"
-                else {},
+                # an anti-windup only when set: the paper's surge studies keep their identity
+                else (
+                    {}
+                    if self.antiwindup == "none"
+                    else {"antiwindup": self.antiwindup, "tracking_time": self.tracking_time}
+                ),
                 "engine": self.settings.as_dict(),
                 "vehicle": {"name": self.vehicle.name, "toml": self.vehicle.to_toml()},
                 "allocation": allocation_matrix(self.vehicle)[
@@ -508,12 +537,16 @@ class StudyConfig:
                 )
                 for name, table in given.items()
             }
-            if sub == "surge" and sec.get("controller"):
-                raise invalid(
-                    "controller",
-                    given["controller"],
-                    "no [controller] table for surge (the PI design has no eta or phi)",
-                )
+            ctl_given = sec.get("controller") or {}
+            for key in ("eta", "phi") if sub == "surge" else ("antiwindup", "tracking_time"):
+                if key in ctl_given:
+                    raise invalid(
+                        f"controller.{key}",
+                        given["controller"][key],
+                        "nothing for surge (the PI design has no eta or phi)"
+                        if sub == "surge"
+                        else "nothing for a sliding-mode loop (the anti-windup is the surge PI's)",
+                    )
             gd = sec["grid"]
             grid = GridSpec(
                 accuracy=gd["accuracy"],
@@ -544,6 +577,8 @@ class StudyConfig:
                 prune=sec.get("objective", {}).get("prune"),
                 eta=ctl.get("eta", DEFAULT_ETA),
                 phi=ctl.get("phi", DEFAULT_PHI),
+                antiwindup=ctl.get("antiwindup", "none"),
+                tracking_time=ctl.get("tracking_time"),
                 settings=Settings(**kw.get("engine", {})),
                 vehicle=_vehicle(top.get("vehicle"), source, base),
                 refine=RefineSpec(**kw["refine"]) if "refine" in kw else None,
@@ -651,6 +686,8 @@ SHORTCUTS = {
     "prune": "objective.prune",
     "eta": "controller.eta",
     "phi": "controller.phi",
+    "antiwindup": "controller.antiwindup",
+    "tracking_time": "controller.tracking_time",
 }
 #: Keywords of :func:`default_config` and :meth:`StudyConfig.replace` -> constraint.
 OVERRIDES = {

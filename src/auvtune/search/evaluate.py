@@ -278,7 +278,14 @@ def _design_and_simulate(
     ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
     rep = np.tile(np.arange(N), S)  # the candidate of each run
     # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
-    design = design_candidates(evaluator.vehicle, evaluator.sub, params[rep])
+    cfg = evaluator.config
+    design = design_candidates(
+        evaluator.vehicle,
+        evaluator.sub,
+        params[rep],
+        antiwindup=cfg.antiwindup,
+        tracking_time=cfg.tracking_time,
+    )
     t1 = time.perf_counter()
     res = simulate(
         evaluator.vehicle,
