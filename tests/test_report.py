@@ -272,3 +272,17 @@ def test_the_robust_section_sweeps_the_effort_weight(quick_report):
         assert eff == sorted(eff, reverse=True) and err == sorted(err), (sub, eff, err)
     md = (quick_report / "report.md").read_text()
     assert "the best candidate by error + lambda x effort" in md
+
+
+def test_the_robust_section_compares_the_antiwindup_pi(quick_report):
+    """Each anti-windup kind at the paper's optimum and at its own robust optimum, measured
+    over the scenarios: every kind takes the paper's winding-up [2, 40] down, and the text
+    names the winner with its factor."""
+    res = json.loads((quick_report / "results.json").read_text())
+    rows = res["robust"]["subsystems"]["surge"]["rows"]
+    for kind in ("back-calculation", "back-calculation-delivered", "conditional"):
+        assert rows[f"paper_{kind}"]["error_mean"] < rows["paper"]["error_mean"] / 3
+        assert rows[f"robust_{kind}"]["error_mean"] <= rows["robust_mean"]["error_mean"] * 1.0001
+    md = (quick_report / "report.md").read_text()
+    assert "**Surge: anti-windup against eq. (5)'s PI**" in md
+    assert "Best robust surge controller:" in md

@@ -39,6 +39,50 @@ ROLES = {
 }
 
 
+#: The surge PI's anti-windup kinds the robust section compares with eq. (5)'s PI.
+AW_KINDS = ("back-calculation", "back-calculation-delivered", "conditional")
+
+
+def role_label(n: str) -> str:
+    """A compared candidate's name in the tables (anti-windup roles: ``paper_<kind>``,
+    ``robust_<kind>``)."""
+    if n in ROLES:
+        return ROLES[n]
+    where, kind = n.split("_", 1)
+    at = "paper's optimum (Table 2)" if where == "paper" else "its robust optimum (mean)"
+    return f"PI with {kind} anti-windup at {at}"
+
+
+def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
+    """The surge PI with each anti-windup kind: its robust study (mean), then the paper's
+    optimum and its own robust optimum over the scenarios and on the ideal vehicle."""
+    rows, studies = {}, {}
+    for kind in AW_KINDS:
+        cfg = dataclasses.replace(
+            base, robust=RobustSpec(scen, statistic="mean"), table2=None, antiwindup=kind
+        )
+        st = run_study(
+            cfg,
+            db,
+            f"robust-surge-mean-{kind}{'-quick' if quick else ''}",
+            progress=None,
+            calibrate=False,
+        )
+        b = st.best()
+        cands = {} if paper_params is None else {f"paper_{kind}": paper_params}
+        if b is not None:
+            cands[f"robust_{kind}"] = [float(x) for x in b.params]
+        if not cands:
+            continue
+        P = np.array(list(cands.values()))
+        run = run_scenarios(Evaluator(st.config), P)
+        ideal = Evaluator(dataclasses.replace(st.config, vehicle=v, robust=None))(P, {})[0]
+        got, _, _ = _candidate_rows(cands, run, ideal, base.error, names)
+        rows.update(got)
+        studies[kind] = st.name
+    return {"rows": rows, "studies": studies}
+
+
 def _candidate_rows(cands: dict, run, ideal: dict, error: str, scenario_names: list) -> tuple:
     """Per compared candidate: its figures over the scenarios and on the ideal vehicle.
 
@@ -188,6 +232,10 @@ def robust_study(
         # the same candidates on the ideal vehicle in still water (what the paper's search saw)
         ideal = Evaluator(dataclasses.replace(base, vehicle=v, robust=None))(P, {})[0]
         rows, err, sat = _candidate_rows(cands, run, ideal, base.error, names)
+        aw = None
+        if sub == "surge":  # the anti-windup PI beside eq. (5)'s
+            aw = _antiwindup_rows(base, scen, db, quick, v, cands.get("paper"), names)
+            rows = {**rows, **aw["rows"]}
         front = st.pareto()
         c = st.counts()
         info = {
@@ -206,6 +254,7 @@ def robust_study(
                 for t in front
             ],
             "worst_case_study": studies["worst"].name,
+            "antiwindup_studies": (aw or {}).get("studies", {}),
             "weighted": _weighted(st),
         }
         p_dist = draw_robust_scenarios(
@@ -287,6 +336,44 @@ def _weighted(st) -> dict:
             if r["trial"] is not None
         ],
     }
+
+
+def _antiwindup_text(rows: dict) -> str:
+    """Which surge controller wins over the scenarios, measured: eq. (5)'s PI at its robust
+    optimum against each anti-windup at its own, and what each does to the paper's gains."""
+    base = rows.get("robust_mean")
+    parts = ["**Surge: anti-windup against eq. (5)'s PI** (mean error over the scenarios)."]
+    best = None
+    for kind in AW_KINDS:
+        r = rows.get(f"robust_{kind}")
+        if r is None:
+            continue
+        if best is None or r["error_mean"] < best[1]["error_mean"]:
+            best = (kind, r)
+        pa, pk = rows.get("paper"), rows.get(f"paper_{kind}")
+        if pa is not None and pk is not None:
+            parts.append(
+                f"{kind}: the paper's {fmt_params(pa['params'])} goes from "
+                f"{fmt(pa['error_mean'], 3)} to {fmt(pk['error_mean'], 3)} (saturated "
+                f"{fmt(pa['saturation_mean_s'], 1)} s -> {fmt(pk['saturation_mean_s'], 1)} s "
+                "on average), its own robust optimum "
+                f"{fmt_params(r['params'])} reaches {fmt(r['error_mean'], 3)}."
+            )
+    if best is not None and base is not None:
+        gain = base["error_mean"] / best[1]["error_mean"] if best[1]["error_mean"] > 0 else 1.0
+        winner = f"the PI with {best[0]} anti-windup" if gain > 1.001 else "eq. (5) itself"
+        parts.append(
+            f"Best robust surge controller: {winner}"
+            f" ({fmt(min(best[1]['error_mean'], base['error_mean']), 3)} against eq. (5)'s "
+            f"{fmt(base['error_mean'], 3)} at its robust optimum {fmt_params(base['params'])}"
+            + (
+                f": {gain:.3g} times less error)."
+                if gain > 1.001
+                else "): no anti-windup wins at the robust gains, which rarely saturate; "
+                "anti-windup rescues aggressive gains instead)."
+            )
+        )
+    return " ".join(parts)
 
 
 def _ablation_error(ab: dict, label: str) -> str:
@@ -430,7 +517,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
         for n, r in info["rows"].items():
             rows.append(
                 [
-                    ROLES[n],
+                    role_label(n),
                     fmt_params(r["params"]),
                     fmt(r["ideal_error"], 3),
                     fmt(r["error_mean"], 3),
@@ -464,6 +551,8 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                 rows,
             )
         )
+        if any(n.partition("_")[2] in AW_KINDS for n in info["rows"]):
+            s.paragraphs.append(_antiwindup_text(info["rows"]))
         ab = info.get("ablation", {})
         if ab:
             labels = list(next(iter(ab.values())))
@@ -473,7 +562,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                     "(error; time in saturation)",
                     ["candidate"] + labels,
                     [
-                        [ROLES[n]]
+                        [role_label(n)]
                         + [
                             (
                                 "diverged"
