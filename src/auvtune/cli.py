@@ -73,8 +73,17 @@ from .thrusters import load_model
 from .validation import Integer, ListOf, Options, Real, check, describe, invalid
 from .vehicle import PACKAGED, default_vehicle, load_vehicle
 
-console = Console()
-err_console = Console(stderr=True)
+
+def _console(stderr: bool = False) -> Console:
+    """A console that does not wrap at 80 columns where nobody reads it at 80 columns: a
+    pipe or a log gets 200 (COLUMNS, when set, wins; a terminal gets its own width)."""
+    stream = sys.stderr if stderr else sys.stdout
+    piped = not (hasattr(stream, "isatty") and stream.isatty())
+    return Console(stderr=stderr, width=200 if piped and "COLUMNS" not in os.environ else None)
+
+
+console = _console()
+err_console = _console(stderr=True)
 
 
 class _PlainLog:

@@ -221,19 +221,22 @@ def plot_cells(
     return _save(fig, path)
 
 
-#: Axis labels of the measured outputs of identification (SI units, NED).
+#: Axis labels of the measured outputs of identification (SI units, NED; angles and their
+#: rates as drawn: in degrees).
 OUTPUT_UNITS = {
     "u": "u (m/s)",
     "v": "v (m/s)",
     "w": "w (m/s, down)",
-    "p": "p (rad/s)",
-    "q": "q (rad/s)",
-    "r": "r (rad/s)",
-    "phi": "phi (rad)",
-    "theta": "theta (rad)",
-    "psi": "psi (rad)",
+    "p": "p (deg/s)",
+    "q": "q (deg/s)",
+    "r": "r (deg/s)",
+    "phi": "phi (deg)",
+    "theta": "theta (deg)",
+    "psi": "psi (deg)",
     "z_n": "z_n (m, down)",
 }
+#: The outputs drawn in degrees (the data stay in radians).
+ANGULAR = {"p", "q", "r", "phi", "theta", "psi"}
 
 
 def _end_to_end(experiments):
@@ -258,11 +261,13 @@ def plot_compare(result: dict, path: str | Path) -> list[Path]:
     fig, axes = plt.subplots(2, len(outs), figsize=(6.5 * len(outs), 6.0), squeeze=False)
     for j, o in enumerate(outs):
         top, bottom = axes[0, j], axes[1, j]
+        k = 180.0 / np.pi if o in ANGULAR else 1.0
         for i, (e, t0) in enumerate(zip(exps, off)):
             t = e["t"] + t0
-            top.plot(t, e["measured"][:, j], "k", lw=1.0, label="measured" if i == 0 else None)
-            top.plot(t, e["simulated"][:, j], "C1", lw=1.0, label="simulated" if i == 0 else None)
-            bottom.plot(t, e["measured"][:, j] - e["simulated"][:, j], "C0", lw=0.8)
+            y, ys = k * e["measured"][:, j], k * e["simulated"][:, j]
+            top.plot(t, y, "k", lw=1.0, label="measured" if i == 0 else None)
+            top.plot(t, ys, "C1", lw=1.0, label="simulated" if i == 0 else None)
+            bottom.plot(t, y - ys, "C0", lw=0.8)
             if i:
                 for ax in (top, bottom):
                     ax.axvline(t0 - 0.5, color="0.6", ls=":", lw=0.8)
