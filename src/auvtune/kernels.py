@@ -702,14 +702,21 @@ def _lex2(p, q, lo, hi):
             if A < 0.0:
                 b1 = min(b1, B / A)
     b1 = max(b1, 0.0)
+    return b1, _last(p, q, lo, hi, b1)
+
+
+@njit(inline="always", **_OPTS)
+def _last(p, q, lo, hi, b1):
+    """The largest b2 in [0, 1] with lo <= b1 p + b2 q <= hi where b1 leaves one (clamped
+    into the interval the thrusters allow: the final clamp absorbs rounding)."""
     up, low = 1.0, 0.0
-    for j in range(n):
+    for j in range(p.shape[0]):
         if not _no_q(q, lo, hi, j):
             r = (hi[j] - b1 * p[j]) / q[j]
             s = (lo[j] - b1 * p[j]) / q[j]
             up = min(up, max(r, s))
             low = max(low, min(r, s))
-    return b1, max(low, min(up, 1.0))
+    return max(low, min(up, 1.0))
 
 
 @njit(**_OPTS)
@@ -791,14 +798,7 @@ def _lex3(p, q, r, lo, hi, sl, sh):
         sl[j], sh[j] = lo[j] - b1 * p[j], hi[j] - b1 * p[j]
     a, b = _interval2(q, r, sl, sh)
     b2 = max(a, b)
-    up, low = 1.0, 0.0
-    for j in range(n):
-        if not _no_q(r, sl, sh, j):
-            u = (sh[j] - b2 * q[j]) / r[j]
-            v = (sl[j] - b2 * q[j]) / r[j]
-            up = min(up, max(u, v))
-            low = max(low, min(u, v))
-    return b1, b2, max(low, min(up, 1.0))
+    return b1, b2, _last(q, r, sl, sh, b2)
 
 
 @njit(**_OPTS)

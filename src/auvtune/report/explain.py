@@ -51,30 +51,11 @@ NAMES = (
     "method",
 )
 #: What each subsystem's figures depend on (the others leave them unchanged).
+_SMC_DEPENDS = ("phi", "duration", "amplitude", "desired", "epsilon", "model", "method")
 DEPENDS = {
     "surge": ("m", "duration", "amplitude", "epsilon", "model", "method"),
-    "heading": (
-        "m",
-        "eta_heading",
-        "phi",
-        "duration",
-        "amplitude",
-        "desired",
-        "epsilon",
-        "model",
-        "method",
-    ),
-    "diving": (
-        "m",
-        "eta_diving",
-        "phi",
-        "duration",
-        "amplitude",
-        "desired",
-        "epsilon",
-        "model",
-        "method",
-    ),
+    "heading": ("m", "eta_heading", *_SMC_DEPENDS),
+    "diving": ("m", "eta_diving", *_SMC_DEPENDS),
 }
 #: A cell (or Table 2 row) that cannot be computed under a set (a run diverged, every
 #: sample left out) counts this many points.
