@@ -152,3 +152,17 @@ def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
     assert [r[0] for r in rows] == [1, 2]
     assert rows[0][1] == pytest.approx(ex["top"][0]["distance"])
     assert rows[0][2] == ex["top"][0]["assumptions"]["desired"] and rows[0][3] == 7.5
+
+
+def test_the_search_runs_on_a_decoupled_vehicle_and_leaves_out_the_rows_it_cannot_take():
+    """On the BlueROV2 the heading design places two eigenvalues: Table 2's heading optimum
+    (three) is not scored, the surge row is, and the count of terms says so."""
+    from auvtune.vehicle import packaged_vehicle
+
+    v = packaged_vehicle("bluerov2")
+    params = {"surge": [2.0, 40.0], "heading": [0.0, -4.0], "diving": [0.0, -2.0]}
+    values = {k: [x] for k, x in KNOWN.items()}
+    res = explain(v, params, grid=_grid(values))
+    assert res["table2_rows"] == ["surge"] and res["terms"] == 25
+    assert explain_plan(_grid(values), v)["simulations"] == res["simulations"]
+    assert set(res["top"][0]["table2"]) == {"surge"}

@@ -149,3 +149,11 @@ def test_weighted_best_is_the_argmin_over_every_trial(effort, attr):
     assert len(chosen) > 1  # the effort term changes the choice on this grid
     with pytest.raises(ValidationError):
         study.weighted([-1.0])
+
+
+def test_weighted_refuses_a_non_number_in_one_line():
+    cfg = search.default_config("heading", accuracy=20, range=(0, -40))
+    study = search.run_study(cfg, search.MemoryStore(), progress=None, calibrate=False)
+    with pytest.raises(ValidationError) as ei:
+        study.weighted(["lots"])
+    assert str(ei.value).startswith("weights = ") and "\n" not in str(ei.value)

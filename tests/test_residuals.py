@@ -109,3 +109,10 @@ def test_on_a_synthetic_log_the_wrong_gain_correlates_with_the_input():
     bad = base.replace(N_rdot=base.I_z - 2 * (base.I_z - base.N_rdot))  # I_z - N_rdot doubled
     worse = residual_test(sysid.compare([exp], "yaw", bad))
     assert not all(c["independent"] for r in worse.values() for c in r["inputs"].values())
+
+
+def test_no_lags_is_refused_in_one_line():
+    from auvtune.errors import ValidationError
+
+    with pytest.raises(ValidationError, match=r"^lags = 0: expected"):
+        residual_test(_result(np.zeros(10), np.zeros(10)), lags=0)

@@ -461,3 +461,16 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     cold, warm = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
     assert any((tmp_path / "cache").rglob("*.nbi"))  # the second run did load a cache
     assert cold == warm
+
+
+def test_tracking_time_defaults_and_refusals():
+    from auvtune.errors import ValidationError
+
+    d = at.design_pi(V, [2.0, 0.01], [9.0, 0.1], antiwindup="back-calculation")
+    assert d.proportional_gain[1] <= 0  # mostly integral: K_p / K_i has no meaning there
+    np.testing.assert_allclose(d.tracking_gain[0], 1.0 / d.proportional_gain[0])
+    np.testing.assert_allclose(d.tracking_gain[1], 0.1 / d.integral_gain[1])  # 1 / omega_ns
+    with pytest.raises(ValidationError, match=r"^tracking_time = \[0.5, 1.0, 2.0\]: expected"):
+        at.design_pi(V, [2.0, 1.0], [9.0, 3.0], "back-calculation", [0.5, 1.0, 2.0])
+    with pytest.raises(ValidationError, match=r"^tracking_time = "):
+        at.design_pi(V, 2.0, 9.0, "back-calculation", -1.0)

@@ -1045,7 +1045,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
     numbers."""
     v = load_vehicle(vehicle_file)
     if explain:
-        plan = report.explain_plan()
+        plan = report.explain_plan(vehicle=v)
         _say_err(
             f"pre-flight: explain: {plan['size']:,} assumption sets scored from "
             f"{plan['simulations']:,} simulations (about a minute on two cores)"

@@ -210,7 +210,7 @@ def design_pi(
         Back-calculation's tracking time T_t (s): the integral's share of the force,
         K_i I, returns to what the thrusters give with time constant T_t, so
         ``K_t = 1 / (K_i T_t)``. Default: T_t = K_p / K_i, the integral time (Astrom and
-        Hagglund's rule for a PI).
+        Hagglund's rule for a PI), or 1 / omega_ns where K_p <= 0.
     """
     z = check("zeta_s", np.atleast_1d(np.asarray(zeta)), _GAINS)
     w = check("omega_ns", np.atleast_1d(np.asarray(omega)), _GAINS)
@@ -227,13 +227,21 @@ def design_pi(
     kt = np.zeros_like(kp)
     if antiwindup.startswith("back-calculation"):
         if tracking_time is None:
-            tt = np.divide(kp, ki, out=np.full_like(kp, np.inf), where=ki != 0)
+            # the integral time K_p / K_i; where K_p <= 0 (a PI that is mostly integral) it
+            # has no meaning, and 1 / omega_ns, the loop's own time, stands in
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = np.where(kp > 0, kp / ki, 1.0 / w)
         else:
             tt = check(
                 "tracking_time",
-                np.broadcast_to(np.asarray(tracking_time, float), kp.shape).copy(),
+                np.atleast_1d(np.asarray(tracking_time)),
                 Array(shape=(None,), lo=0.0, closed="neither", desc="times > 0 (s)"),
             )
+            if tt.shape != kp.shape and tt.shape != (1,):
+                raise invalid(
+                    "tracking_time", tt.tolist(), f"one time or {kp.shape[0]} (one per candidate)"
+                )
+            tt = np.broadcast_to(tt, kp.shape).astype(float)
         with np.errstate(divide="ignore", invalid="ignore"):
             kt = np.where((ki * tt > 0) & np.isfinite(ki * tt), 1.0 / (ki * tt), 0.0)
     return PIDesign(

@@ -3,15 +3,16 @@
 The paper never states the mass, the sliding-mode gains eta and phi, the test signals'
 duration and amplitude, eq. (10)'s treatment of small references, whether each loop ran
 alone or on the combined vehicle, or the integrator. :func:`explain` tries every
-combination of the values in ``data/explain.toml`` and scores each by its distance to the paper:
-the mean, over Table 3's 24 cells and the two Table 2 rows whose optimum the design
-accepts, of |ours - paper| in points (a Table 2 error as 100 |ours / paper - 1|).
+combination of the values in ``data/explain.toml`` and scores each by its distance to the
+paper: the mean, over Table 3's 24 cells and the Table 2 rows whose optimum the vehicle's
+design takes, of |ours - paper| in points (a Table 2 error as 100 |ours / paper - 1|).
 
 The score separates by subsystem: surge's cells do not depend on eta, heading's not on the
-diving loop's eta. Each subsystem is simulated once per combination of what it depends on
-(its eta and phi values as one batch), eq. (10) is applied to the recorded runs for every
-epsilon, and the joint scores are sums of the parts, so the whole product is scored
-without simulating it.
+diving loop's eta (on the combined vehicle the loops not under test run with eta = phi = 1;
+commanded to zero they hardly act, so there the separation is an approximation). Each
+subsystem is simulated once per combination of what it depends on (its eta and phi values
+as one batch), eq. (10) is applied to the recorded runs for every epsilon, and the joint
+scores are sums of the parts, so the whole product is scored without simulating it.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from ..errors import ValidationError
 from ..files import packaged_toml
 from ..metrics import responsiveness
 from ..plots import plot_cells
-from ..simulation import simulate
+from ..simulation import param_names, simulate
 from ..validation import ListOf, Options, Real, String, Table, check_fields
 from ..vehicle import Vehicle
 from .paper import READINGS, SIGNALS, SUBSYSTEMS, ProgressFn, paper_values, reading_name
@@ -120,7 +121,23 @@ def _axes(grid: dict) -> dict[str, list]:
     }
 
 
-def explain_plan(grid: dict | None = None) -> dict:
+def table2_rows(vehicle: Vehicle | None) -> tuple[str, ...]:
+    """The Table 2 rows that enter the score on ``vehicle``: those whose printed optimum this
+    vehicle's design takes (its count of parameters; the design checks)."""
+    if vehicle is None:
+        return tuple(TABLE2_READINGS)
+    out = []
+    for sub in TABLE2_READINGS:
+        p = paper_values()["table2"][sub]["params"]
+        if len(p) != len(param_names(sub, vehicle)):
+            continue
+        if sub != "surge" and design_smc(vehicle, sub, [p]).status[0] != 0:
+            continue
+        out.append(sub)
+    return tuple(out)
+
+
+def explain_plan(grid: dict | None = None, vehicle: Vehicle | None = None) -> dict:
     """The search's size before it runs: assumption sets scored and simulations run."""
     values, _ = load_grid(grid)
     axes = _axes(values)
@@ -129,8 +146,9 @@ def explain_plan(grid: dict | None = None) -> dict:
     outer = n["m"] * n["duration"] * n["amplitude"] * n["model"] * n["method"]
     smc = n["desired"] * n["phi"] * 8
     sims = outer * 8 + outer * smc * (n["eta_heading"] + n["eta_diving"])
-    # Table 2's rows at the paper's optima: once per (m, model, method)
-    sims += n["m"] * n["model"] * n["method"] * (1 + n["desired"] * n["eta_heading"] * n["phi"])
+    # Table 2's rows at the paper's optima (on the subsystem model): once per (m, method)
+    per = {"surge": 1, "heading": n["desired"] * n["eta_heading"] * n["phi"]}
+    sims += n["m"] * n["method"] * sum(per[sub] for sub in table2_rows(vehicle))
     return {"size": size, "simulations": sims}
 
 
@@ -247,8 +265,9 @@ def explain(
     n_sims = 0
     # per subsystem: cells (its own axes..., 2 kinds x 4 signals) and its Table 2 term
     cells = {sub: np.full([shape[a] for a in DEPENDS[sub]] + [8], np.nan) for sub in SUBSYSTEMS}
-    t2 = {sub: np.full([shape[a] for a in DEPENDS[sub]], 0.0) for sub in TABLE2_READINGS}
-    t2err = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in TABLE2_READINGS}
+    rows2 = table2_rows(vehicle)
+    t2 = {sub: np.full([shape[a] for a in DEPENDS[sub]], PENALTY) for sub in rows2}
+    t2err = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in rows2}
     outer = list(
         itertools.product(
             range(shape["m"]),
@@ -258,7 +277,7 @@ def explain(
             range(shape["method"]),
         )
     )
-    plan = explain_plan(grid)
+    plan = explain_plan(grid, vehicle)
     shown = -1
     for step, (im, idur, iamp, imod, imeth) in enumerate(outer):
         tenth = 10 * step // len(outer)
@@ -315,7 +334,7 @@ def explain(
                             key = tuple(idx[a] for a in DEPENDS[sub])
                             cells[sub][key + (c,)] = _r(run, eps)
             # Table 2's row at the paper's optimum (it does not depend on the test signals)
-            if sub in TABLE2_READINGS and idur == 0 and iamp == 0:
+            if sub in rows2 and idur == 0 and iamp == 0 and imod == 0:
                 err, smooth = next(
                     (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
                 )
@@ -353,23 +372,16 @@ def explain(
                             if res.status[j] == 0 and math.isfinite(float(got[j]))
                             else PENALTY
                         )
-                        idx = {"m": im, "model": imod, "method": imeth}
+                        idx = {"m": im, "method": imeth}
                         if eta_axis:
                             idx[eta_axis] = j // shape["phi"]
                             idx["phi"] = j % shape["phi"]
                             idx["desired"] = ides
-                        for idur2 in range(shape["duration"]):
-                            for iamp2 in range(shape["amplitude"]):
-                                for ieps in range(shape["epsilon"]):
-                                    full = {
-                                        **idx,
-                                        "duration": idur2,
-                                        "amplitude": iamp2,
-                                        "epsilon": ieps,
-                                    }
-                                    key = tuple(full[a] for a in DEPENDS[sub])
-                                    t2[sub][key] = term
-                                    t2err[sub][key] = float(got[j])
+                        # the row is the subsystem's alone: the same for every test signal,
+                        # exclusion rule and model of the set
+                        sel = tuple(idx[a] if a in idx else slice(None) for a in DEPENDS[sub])
+                        t2[sub][sel] = term
+                        t2err[sub][sel] = float(got[j])
     say(f"explain: {plan['size']:,} assumption sets: 100 %", 1.0)
     pv = np.array(
         [
@@ -395,9 +407,9 @@ def explain(
         d = np.where(np.isfinite(d), d, PENALTY)
         dist_cells[sub] = spread(d, DEPENDS[sub])
         total = total + dist_cells[sub].sum(axis=-1)
-    for sub in TABLE2_READINGS:
+    for sub in rows2:
         total = total + spread(t2[sub], DEPENDS[sub])
-    terms = 24 + len(TABLE2_READINGS)
+    terms = 24 + len(rows2)
     score = total / terms
     size = int(score.size)
     flat = score.ravel()
@@ -422,7 +434,7 @@ def explain(
                 for k, kind in enumerate(("raw", "smoothed"))
             }
         out["table2"] = {}
-        for sub in TABLE2_READINGS:
+        for sub in rows2:
             key = tuple(sel[a] for a in DEPENDS[sub])
             out["table2_terms"][sub] = float(t2[sub][key])
             err = float(t2err[sub][key])
@@ -480,6 +492,7 @@ def explain(
         "simulations": n_sims,
         "seconds": time.perf_counter() - t0,
         "terms": terms,
+        "table2_rows": list(rows2),
         "top": top_sets,
         "default": describe_set(int(np.ravel_multi_index(dix, score.shape))),
         "closes": closes,
@@ -511,9 +524,14 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         "of "
         + "; ".join(f"{k} {', '.join(str(x) for x in v)}" for k, v in g.items())
         + " (eta chosen per sliding-mode loop) was scored by its distance to the paper: the "
-        f"mean over {ex['terms']} terms (Table 3's 24 cells in points, the surge and heading "
-        "rows of Table 2 as 100 |ours / paper - 1| at the paper's optima; the diving row's "
-        f"optimum is refused by the design) of |ours - paper|. {ex['size']:,} sets were "
+        f"mean over {ex['terms']} terms (Table 3's 24 cells in points"
+        + (
+            f"; the {' and '.join(ex['table2_rows'])} row(s) of Table 2 as 100 |ours / paper "
+            "- 1| at the paper's optima, the rows whose optimum this vehicle's design takes"
+            if ex["table2_rows"]
+            else "; no Table 2 row: this vehicle's design takes none of the paper's optima"
+        )
+        + f") of |ours - paper|. {ex['size']:,} sets were "
         f"scored from {ex['simulations']:,} simulations in {ex['seconds']:.0f} s (the figures "
         "of a subsystem depend on its own assumptions only, so each subsystem is simulated "
         "once per combination of those and the sets' scores are sums)."

@@ -493,18 +493,20 @@ def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.
             ys = [error(name, x) - pv["error"] for x in xs]
             for (a, ya), (b, yb) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
                 if math.isfinite(ya) and math.isfinite(yb) and ya * yb <= 0:
+                    converged = False
                     for _ in range(40):
                         mid = math.sqrt(a * b)  # geometric: the values span decades
                         ym = error(name, mid) - pv["error"]
                         if not math.isfinite(ym):
-                            break
+                            break  # a run diverged inside the bracket: no value to give
                         if ya * ym <= 0:
                             b, yb = mid, ym
                         else:
                             a, ya = mid, ym
                         if b / a - 1 < 1e-4:
+                            converged = True
                             break
-                    found[name] = math.sqrt(a * b)
+                    found[name] = math.sqrt(a * b) if converged else None
                     break
         out[sub] = found
     return out

@@ -395,7 +395,9 @@ class Study:
 
         Returns one dict per lambda: ``weight``, ``trial``, ``effort`` and ``objective``.
         """
-        ws = check("weights", [float(w) for w in weights], ListOf(Real(lo=0.0), nonempty=True))
+        ws = [
+            float(w) for w in check("weights", list(weights), ListOf(Real(lo=0.0), nonempty=True))
+        ]
         eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
         front = self.pareto(eff, level)
         out = []

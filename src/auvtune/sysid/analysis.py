@@ -25,7 +25,7 @@ import math
 import numpy as np
 from scipy import stats
 
-from ..validation import invalid
+from ..validation import Integer, check, invalid
 from .models import _namespace
 
 #: Singular values below this fraction of the largest count as zero: the
@@ -345,6 +345,7 @@ def residual_test(result: dict, lags: int = 25) -> dict:
         ``feedback_worst``, ``feedback_lag`` at k <= 0, ``closed_loop`` (feedback outside the
         band).
     """
+    lags = check("lags", lags, Integer(lo=1))  # lag 0 of an autocorrelation is always 1
     outs, exps = result["outputs"], result["experiments"]
     inputs = result.get("inputs", [])
     out = {}

@@ -121,7 +121,8 @@ def physical_bounds(init: dict, free: list, given=()) -> tuple[dict, list[str]]:
     value, damping derivatives <= 0): the added
     mass at most ``(1 - MIN_EFFECTIVE)`` times the rigid-body value, the damping derivatives
     at most 0. An axis that starts outside (the paper's Table 1 has negative effective
-    inertias in yaw and pitch, with positive damping derivatives: the same physics in
+    inertias in yaw and pitch with positive damping derivatives, and a positive roll
+    damping: the same physics in
     other signs) is left unbounded, and said so. Parameters in ``given`` (the user's own
     bounds) are left to them.
 
@@ -1052,8 +1053,8 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
     physical : bool
         Bound an axis's free added mass and damping derivatives so that it stays physical
         where its start is (:func:`physical_bounds`; ``bound_notes_`` says what was done).
-        Table 1 read literally has negative effective inertias in yaw and pitch: those
-        axes start outside and stay unbounded.
+        Table 1 read literally has negative effective inertias in yaw and pitch and a
+        positive roll damping: those axes start outside and stay unbounded.
     initial : dict, optional
         Starting values of free parameters and values of fixed ones.
     noise_std : float, dict or "realistic", optional
