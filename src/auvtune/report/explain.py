@@ -487,6 +487,7 @@ def explain(
     ]
     return {
         "grid": values,
+        "vehicle_m": float(vehicle.m),
         "defaults": defaults,
         "size": size,
         "simulations": n_sims,
@@ -542,8 +543,18 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         )
     )
     d0, d1 = ex["default"]["distance"], ex["top"][0]["distance"]
+    m0, mv = (
+        ex["default"]["assumptions"]["m"],
+        ex.get("vehicle_m", ex["default"]["assumptions"]["m"]),
+    )
+    own = (
+        "The reproduction's own set"
+        if m0 == mv
+        else f"The grid's reference set (the reproduction's readings, but m {m0:g} kg, not the "
+        f"vehicle's {mv:g} kg)"
+    )
     s.paragraphs.append(
-        f"The reproduction's own set ({_set_text(ex['default']['assumptions'])}) is "
+        f"{own} ({_set_text(ex['default']['assumptions'])}) is "
         f"{fmt(d0)} points from the paper on average; the best set "
         f"({_set_text(ex['top'][0]['assumptions'])}) is {fmt(d1)}."
     )
