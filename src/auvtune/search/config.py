@@ -19,6 +19,7 @@ accuracy it reaches). Every refusal reads ``[SOURCE: ]FIELD = VALUE: expected
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import tomllib
@@ -275,8 +276,9 @@ class StudyConfig:
         self.validate()
 
     # -- validation ------------------------------------------------------------
-    @property
+    @functools.cached_property
     def names(self) -> tuple[str, ...]:
+        # once per configuration: every stored trial a study reads names its parameters
         return param_names(self.subsystem, self.vehicle)
 
     def validate(self) -> None:
