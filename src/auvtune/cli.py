@@ -68,7 +68,7 @@ from .plots import (
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import PARAM_NAMES, check_params, trajectory_columns
 from .simulation import simulate as simulate_one
-from .store import check_database_path
+from .store import EFFORT_COLUMN, check_database_path
 from .thrusters import load_model
 from .validation import Integer, ListOf, Options, Real, check, describe, invalid
 from .vehicle import PACKAGED, default_vehicle, load_vehicle
@@ -1302,17 +1302,21 @@ def _print_study(study, k: int, level: int | None = None) -> None:
         _say(escape(f"ours: {b.error:.4g} at {b.label(study.negative)}   {line}"))
 
 
+#: How the tables name each thrust effort measure.
+EFFORT_LABELS = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}
+
+
 def _print_pareto(study, effort=None, level=None) -> None:
     """The Pareto front of error against thrust effort, ascending error."""
     front = study.pareto(effort, level)
-    eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
-    label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
+    eff = study.effort(effort)
+    label = EFFORT_LABELS[eff]
     head = _param_cells(study, front[0])[0] if front else "parameters"
     rows = [
         [
             escape(_param_cells(study, tr)[1]),
             f"{tr.error:.6g}",
-            f"{tr.thrust_int_sq if eff == 'int_sq' else tr.thrust_tv:.6g}",
+            f"{getattr(tr, EFFORT_COLUMN[eff]):.6g}",
             "-" if tr.thrust_peak is None else f"{tr.thrust_peak:.4g}",
             "-" if tr.responsiveness is None else f"{tr.responsiveness:.2f}",
         ]
@@ -1330,8 +1334,7 @@ def _print_pareto(study, effort=None, level=None) -> None:
 def _print_weighted(study, weights, effort=None, level=None) -> None:
     """The best candidate by error + lambda x effort for each lambda."""
     rows = study.weighted(weights, effort, level)
-    eff = effort or (study.config.robust.effort if study.config.robust is not None else "int_sq")
-    label = {"int_sq": "integral f^2 (N^2 s)", "tv": "total variation (N)"}[eff]
+    label = EFFORT_LABELS[study.effort(effort)]
     shown = [r for r in rows if r["trial"] is not None]
     head = _param_cells(study, shown[0]["trial"])[0] if shown else "parameters"
     t = _table(

@@ -84,6 +84,8 @@ STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
 #: The columns that identify a candidate within a level (Store.keys).
 KEY_COLUMNS = ("p1", "p2", "p3", "p4", "eta", "phi", "omega_o")
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
+#: The trial column of each thrust effort measure (scenarios.EFFORTS).
+EFFORT_COLUMN = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}
 #: The column a ranking sorts by.
 RANK_BY = Options(*ERROR_COLUMN.values(), desc="sae or iae")
 #: Seconds a claim stays valid without a write from its owner (other hosts,

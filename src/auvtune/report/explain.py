@@ -58,6 +58,11 @@ DEPENDS = {
     "heading": ("m", "eta_heading", *_SMC_DEPENDS),
     "diving": ("m", "eta_diving", *_SMC_DEPENDS),
 }
+#: Table 3's cells in the order of every array and table of the search:
+#: (subsystem, raw or smoothed, signal).
+CELLS = tuple(
+    (sub, kind, sig) for sub in SUBSYSTEMS for kind in ("raw", "smoothed") for sig in SIGNALS
+)
 #: A cell (or Table 2 row) that cannot be computed under a set (a run diverged, every
 #: sample left out) counts this many points.
 PENALTY = 100.0
@@ -177,12 +182,23 @@ def _reference(sig: str, smooth: bool, duration: float, amplitude: float, dt: fl
     return refmod.smoothed(ref) if smooth else ref
 
 
-def _runs(v, sub, params, ref, etas, phis, desired, model, method, dt):
-    """The recorded (desired, actual) of each (eta, phi) pair of a subsystem's run."""
-    pairs = list(itertools.product(etas, phis)) if sub != "surge" else [(1.0, 1.0)]
-    n = len(pairs)
-    eta = np.array([p[0] for p in pairs])
-    phi = np.array([p[1] for p in pairs])
+def _pairs(axes: dict, sub: str) -> tuple[np.ndarray, np.ndarray]:
+    """The eta and phi of a subsystem's batch: every pair of its loop's eta values and the
+    phi values, phi fastest (surge: one candidate, no eta or phi)."""
+    if sub == "surge":
+        return np.ones(1), np.ones(1)
+    pairs = list(itertools.product(axes[f"eta_{sub}"], axes["phi"]))
+    return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
+
+
+def _pair_index(sub: str, j: int, nphi: int) -> dict:
+    """The axes' indices of candidate ``j`` of a :func:`_pairs` batch."""
+    return {} if sub == "surge" else {f"eta_{sub}": j // nphi, "phi": j % nphi}
+
+
+def _runs(v, sub, params, ref, eta, phi, desired, model, method, dt):
+    """The recorded (desired, actual) of each (eta, phi) candidate of a subsystem's run."""
+    n = len(eta)
     settings = Settings(dt=dt, method=method, desired=desired)
     if model == "subsystem":
         rows = np.repeat(np.atleast_2d(params[sub]), n, axis=0)
@@ -207,6 +223,48 @@ def _runs(v, sub, params, ref, etas, phis, desired, model, method, dt):
         tr = res.trajectory(i)
         out.append((np.asarray(tr["desired"]), np.asarray(tr["actual"])))
     return out
+
+
+def _table2_terms(vehicle, axes: dict, shape: dict, rows2, target: dict, dt: float):
+    """Table 2's rows at the paper's optima on the subsystem models, for every mass, method
+    and (SMC) desired state, eta and phi; the same for every test signal, exclusion rule and
+    model of a set, so broadcast over those. Returns the terms (100 |ours / paper - 1|,
+    :data:`PENALTY` where not computed), the errors and the simulations run."""
+    printed = paper_values()["table2"]
+    terms = {sub: np.full([shape[a] for a in DEPENDS[sub]], PENALTY) for sub in rows2}
+    errors = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in rows2}
+    n_sims = 0
+    for sub in rows2:
+        err, smooth = next(
+            (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
+        )
+        ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+        want = float(target["table2"][sub]["error"])
+        eta, phi = _pairs(axes, sub)
+        rows = np.repeat([printed[sub]["params"]], len(eta), axis=0)
+        kw = {} if sub == "surge" else {"eta": eta, "phi": phi}
+        desireds = [None] if sub == "surge" else range(shape["desired"])
+        for im, imeth, ides in itertools.product(
+            range(shape["m"]), range(shape["method"]), desireds
+        ):
+            try:
+                vm = vehicle.replace(m=axes["m"][im])
+            except ValidationError:  # no such vehicle: its terms stay the penalty
+                continue
+            desired = axes["desired"][ides] if ides is not None else "paper"
+            settings = Settings(dt=dt, method=axes["method"][imeth], desired=desired)
+            res = simulate(vm, sub, rows, ref, settings=settings, **kw)
+            n_sims += len(eta)
+            got = res.sae if err == "sum" else res.iae
+            for j in range(len(eta)):
+                idx = {"m": im, "method": imeth, **_pair_index(sub, j, shape["phi"])}
+                if ides is not None:
+                    idx["desired"] = ides
+                sel = tuple(idx[a] if a in idx else slice(None) for a in DEPENDS[sub])
+                ok = res.status[j] == 0 and math.isfinite(float(got[j]))
+                terms[sub][sel] = 100.0 * abs(float(got[j]) / want - 1.0) if ok else PENALTY
+                errors[sub][sel] = float(got[j])
+    return terms, errors, n_sims
 
 
 def _r(run, eps: float) -> float:
@@ -266,8 +324,7 @@ def explain(
     # per subsystem: cells (its own axes..., 2 kinds x 4 signals) and its Table 2 term
     cells = {sub: np.full([shape[a] for a in DEPENDS[sub]] + [8], np.nan) for sub in SUBSYSTEMS}
     rows2 = table2_rows(vehicle)
-    t2 = {sub: np.full([shape[a] for a in DEPENDS[sub]], PENALTY) for sub in rows2}
-    t2err = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in rows2}
+    t2, t2err, n_sims = _table2_terms(vehicle, axes, shape, rows2, paper, dt)
     outer = list(
         itertools.product(
             range(shape["m"]),
@@ -295,100 +352,27 @@ def explain(
         except ValidationError:  # a mass that leaves an effective mass of 0: no such vehicle
             continue
         model, method = axes["model"][imod], axes["method"][imeth]
+        base = {"m": im, "duration": idur, "amplitude": iamp, "model": imod, "method": imeth}
         for sub in SUBSYSTEMS:
-            desireds = range(shape["desired"]) if sub != "surge" else [None]
-            eta_axis = f"eta_{sub}" if sub != "surge" else None
-            for ides in desireds:
+            eta, phi = _pairs(axes, sub)
+            for ides in range(shape["desired"]) if sub != "surge" else [None]:
                 desired = axes["desired"][ides] if ides is not None else "paper"
                 for c, (smooth, sig) in enumerate(itertools.product((False, True), SIGNALS)):
                     ref = _reference(
                         sig, smooth, axes["duration"][idur], axes["amplitude"][iamp], dt
                     )
-                    runs = _runs(
-                        vm,
-                        sub,
-                        params,
-                        ref,
-                        axes[eta_axis] if eta_axis else [1.0],
-                        axes["phi"],
-                        desired,
-                        model,
-                        method,
-                        dt,
-                    )
+                    runs = _runs(vm, sub, params, ref, eta, phi, desired, model, method, dt)
                     n_sims += len(runs)
-                    for ieps, eps in enumerate(axes["epsilon"]):
-                        for j, run in enumerate(runs):
-                            idx = {
-                                "m": im,
-                                "duration": idur,
-                                "amplitude": iamp,
-                                "epsilon": ieps,
-                                "model": imod,
-                                "method": imeth,
-                            }
-                            if sub != "surge":
-                                idx[eta_axis] = j // shape["phi"]
-                                idx["phi"] = j % shape["phi"]
-                                idx["desired"] = ides
+                    for j, run in enumerate(runs):
+                        idx = {**base, **_pair_index(sub, j, shape["phi"])}
+                        if ides is not None:
+                            idx["desired"] = ides
+                        for ieps, eps in enumerate(axes["epsilon"]):
+                            idx["epsilon"] = ieps
                             key = tuple(idx[a] for a in DEPENDS[sub])
                             cells[sub][key + (c,)] = _r(run, eps)
-            # Table 2's row at the paper's optimum (it does not depend on the test signals)
-            if sub in rows2 and idur == 0 and iamp == 0 and imod == 0:
-                err, smooth = next(
-                    (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
-                )
-                ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
-                want = float(paper["table2"][sub]["error"])
-                for ides in desireds:
-                    desired = axes["desired"][ides] if ides is not None else "paper"
-                    pairs = (
-                        list(itertools.product(axes[eta_axis], axes["phi"]))
-                        if eta_axis
-                        else [(1.0, 1.0)]
-                    )
-                    rows = np.repeat([paper_values()["table2"][sub]["params"]], len(pairs), axis=0)
-                    kw = (
-                        {
-                            "eta": np.array([p[0] for p in pairs]),
-                            "phi": np.array([p[1] for p in pairs]),
-                        }
-                        if eta_axis
-                        else {}
-                    )
-                    res = simulate(
-                        vm,
-                        sub,
-                        rows,
-                        ref,
-                        settings=Settings(dt=dt, method=method, desired=desired),
-                        **kw,
-                    )
-                    n_sims += len(pairs)
-                    got = res.sae if err == "sum" else res.iae
-                    for j in range(len(pairs)):
-                        term = (
-                            100.0 * abs(float(got[j]) / want - 1.0)
-                            if res.status[j] == 0 and math.isfinite(float(got[j]))
-                            else PENALTY
-                        )
-                        idx = {"m": im, "method": imeth}
-                        if eta_axis:
-                            idx[eta_axis] = j // shape["phi"]
-                            idx["phi"] = j % shape["phi"]
-                            idx["desired"] = ides
-                        # the row is the subsystem's alone: the same for every test signal,
-                        # exclusion rule and model of the set
-                        sel = tuple(idx[a] if a in idx else slice(None) for a in DEPENDS[sub])
-                        t2[sub][sel] = term
-                        t2err[sub][sel] = float(got[j])
     say(f"explain: {plan['size']:,} assumption sets: 100 %", 1.0)
-    pv = np.array(
-        [
-            [paper["table3"][sub][k][s] for k in ("raw", "smoothed") for s in SIGNALS]
-            for sub in SUBSYSTEMS
-        ]
-    )
+    pv = np.array([paper["table3"][a][b][c] for a, b, c in CELLS]).reshape(len(SUBSYSTEMS), 8)
     # the joint score over the whole product, by broadcasting each part onto NAMES' axes
     order = list(NAMES)
 
@@ -464,13 +448,10 @@ def explain(
     top_sets = [describe_set(i) for i in best]
     b = top_sets[0]
     unexplained = []
-    for sub in SUBSYSTEMS:
-        for k in ("raw", "smoothed"):
-            for s in SIGNALS:
-                ours = b["cells"][sub][k][s]
-                theirs = paper["table3"][sub][k][s]
-                if ours is None or abs(ours - theirs) > UNEXPLAINED:
-                    unexplained.append({"cell": f"{sub}/{k}/{s}", "ours": ours, "paper": theirs})
+    for sub, k, s in CELLS:
+        ours, theirs = b["cells"][sub][k][s], paper["table3"][sub][k][s]
+        if ours is None or abs(ours - theirs) > UNEXPLAINED:
+            unexplained.append({"cell": f"{sub}/{k}/{s}", "ours": ours, "paper": theirs})
     raised = [
         (sub, s)
         for sub in SUBSYSTEMS
@@ -594,23 +575,11 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
             ],
         )
     )
-    best, dflt = ex["top"][0]["cells"], ex["default"]["cells"]
-    labels, rows = [], []
-    for sub in SUBSYSTEMS:
-        for kind in ("raw", "smoothed"):
-            for sig in SIGNALS:
-                pv = paper["table3"][sub][kind][sig]
-                labels.append(f"{sub} {kind} {sig}")
-                rows.append(
-                    [
-                        sub,
-                        kind,
-                        sig,
-                        f"{pv:.2f}",
-                        fmt(dflt[sub][kind][sig]),
-                        fmt(best[sub][kind][sig]),
-                    ]
-                )
+    best, dflt, pt3 = ex["top"][0]["cells"], ex["default"]["cells"], paper["table3"]
+    rows = [
+        [a, b, c, f"{pt3[a][b][c]:.2f}", fmt(dflt[a][b][c]), fmt(best[a][b][c])]
+        for a, b, c in CELLS
+    ]
     s.tables.append(
         (
             "Table 3 cells: the paper, the reproduction's set and the best-explaining set (R_t %)",
@@ -619,28 +588,14 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         )
     )
     path = plot_cells(
-        labels,
+        [f"{a} {b} {c}" for a, b, c in CELLS],
         [
-            (
-                "paper",
-                [
-                    paper["table3"][a][b][c]
-                    for a in SUBSYSTEMS
-                    for b in ("raw", "smoothed")
-                    for c in SIGNALS
-                ],
-                "k",
-            ),
-            (
-                "reproduction's set",
-                [dflt[a][b][c] for a in SUBSYSTEMS for b in ("raw", "smoothed") for c in SIGNALS],
-                "0.6",
-            ),
-            (
-                "best-explaining set",
-                [best[a][b][c] for a in SUBSYSTEMS for b in ("raw", "smoothed") for c in SIGNALS],
-                "C0",
-            ),
+            (label, [t[a][b][c] for a, b, c in CELLS], colour)
+            for label, t, colour in (
+                ("paper", pt3, "k"),
+                ("reproduction's set", dflt, "0.6"),
+                ("best-explaining set", best, "C0"),
+            )
         ],
         figdir / "explain_cells.png",
         ylabel="responsiveness R_t (%)",

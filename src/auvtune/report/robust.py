@@ -74,13 +74,21 @@ def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
             cands[f"robust_{kind}"] = [float(x) for x in b.params]
         if not cands:
             continue
-        P = np.array(list(cands.values()))
-        run = run_scenarios(Evaluator(st.config), P)
-        ideal = Evaluator(dataclasses.replace(st.config, vehicle=v, robust=None))(P, {})[0]
-        got, _, _ = _candidate_rows(cands, run, ideal, base.error, names)
-        rows.update(got)
+        rows.update(_evaluate(cands, st.config, v, names)[0])
         studies[kind] = st.name
     return {"rows": rows, "studies": studies}
+
+
+def _evaluate(cands: dict, config, v: Vehicle, names: list) -> tuple:
+    """The candidates ``cands`` (role -> parameters) over ``config``'s scenarios and on the
+    ideal vehicle ``v`` in still water (what the paper's search saw): their rows, (N, S)
+    errors and times in saturation (:func:`_candidate_rows`), the run and its evaluator."""
+    P = np.array(list(cands.values()))
+    ev = Evaluator(config)
+    run = run_scenarios(ev, P)
+    ideal = Evaluator(dataclasses.replace(config, vehicle=v, robust=None))(P, {})[0]
+    rows, err, sat = _candidate_rows(cands, run, ideal, config.error, names)
+    return rows, err, sat, run, ev
 
 
 def _candidate_rows(cands: dict, run, ideal: dict, error: str, scenario_names: list) -> tuple:
@@ -226,12 +234,7 @@ def robust_study(
             b = s_.best()
             if b is not None:
                 cands[f"robust_{stat}"] = [float(x) for x in b.params]
-        P = np.array(list(cands.values()))
-        ev = Evaluator(st.config)
-        run = run_scenarios(ev, P)
-        # the same candidates on the ideal vehicle in still water (what the paper's search saw)
-        ideal = Evaluator(dataclasses.replace(base, vehicle=v, robust=None))(P, {})[0]
-        rows, err, sat = _candidate_rows(cands, run, ideal, base.error, names)
+        rows, err, sat, run, ev = _evaluate(cands, st.config, v, names)
         aw = None
         if sub == "surge":  # the anti-windup PI beside eq. (5)'s
             aw = _antiwindup_rows(base, scen, db, quick, v, cands.get("paper"), names)

@@ -24,6 +24,7 @@ from ..control import Status
 from ..executors import make_executor
 from ..scenarios import ROBUST_FIELDS, pareto_front
 from ..store import (
+    EFFORT_COLUMN,
     ERROR_COLUMN,
     LevelInfo,
     Store,
@@ -347,6 +348,12 @@ class Study:
         return out
 
     # ---- error against thrust effort ----
+    def effort(self, effort: str | None = None) -> str:
+        """The effort measure meant by ``effort`` (checked): itself, else the robust study's
+        choice, else ``int_sq``."""
+        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
+        return check("--effort", eff, ROBUST_FIELDS["effort"])
+
     def pareto(self, effort: str | None = None, level: int | None = None) -> list[Trial]:
         """The Pareto front of error against thrust effort: the ok trials no other beats on both.
 
@@ -356,9 +363,7 @@ class Study:
         page (only the front so far is kept), ascending error; a parameter
         set repeated at a finer refinement level counts once.
         """
-        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
-        check("--effort", eff, ROBUST_FIELDS["effort"])
-        col = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}[eff]
+        col = EFFORT_COLUMN[self.effort(effort)]
         ecol = ERROR_COLUMN[self.config.error]
         front: list[dict] = []
         page: list[dict] = []
@@ -398,14 +403,14 @@ class Study:
         ws = [
             float(w) for w in check("weights", list(weights), ListOf(Real(lo=0.0), nonempty=True))
         ]
-        eff = effort or (self.config.robust.effort if self.config.robust is not None else "int_sq")
+        eff = self.effort(effort)
         front = self.pareto(eff, level)
         out = []
         for w in ws:
             if not front:
                 out.append({"weight": w, "trial": None, "effort": None, "objective": None})
                 continue
-            f = [t.thrust_int_sq if eff == "int_sq" else t.thrust_tv for t in front]
+            f = [getattr(t, EFFORT_COLUMN[eff]) for t in front]
             obj = [t.error + w * x for t, x in zip(front, f)]
             i = int(np.argmin(obj))  # the first (lowest error) of equal objectives
             out.append({"weight": w, "trial": front[i], "effort": f[i], "objective": obj[i]})
