@@ -286,3 +286,40 @@ def test_the_robust_section_compares_the_antiwindup_pi(quick_report):
     md = (quick_report / "report.md").read_text()
     assert "**Surge: anti-windup against eq. (5)'s PI**" in md
     assert "Best robust surge controller:" in md
+
+
+def test_the_controllers_section_measures_each_new_controller(quick_report):
+    """Per subsystem the paper's controller at its robust optimum against each new one at its
+    own, over the 32 scenarios: the winner named by its measured ratio, the lag-aware design's
+    extra eigenvalue, the response figures, and the numbers the text states."""
+    res = json.loads((quick_report / "results.json").read_text())
+    c = res["robust"]["controllers"]
+    assert set(c["subsystems"]) == {"surge", "heading", "diving"}
+    for sub, info in c["subsystems"].items():
+        rows = info["rows"]
+        assert "robust" in rows
+        for r in rows.values():
+            assert r["error_mean"] <= r["error_worst"] and r["tv_mean"] > 0
+        w = c["winners"][sub]
+        best = rows[w["best"]]
+        assert w["ratio"] == pytest.approx(rows["robust"]["error_mean"] / best["error_mean"])
+        others = [r for k, r in rows.items() if k.startswith(("aw_", "lag")) and k != "lag_paper"]
+        assert best["error_mean"] == min(r["error_mean"] for r in others)
+        png = quick_report / "figures" / info["figure"]
+        assert png.stat().st_size > 20_000 and png.with_suffix(".svg").exists()
+    for sub, n in (("heading", 4), ("diving", 5)):
+        rows = c["subsystems"][sub]["rows"]
+        assert len(rows["lag"]["params"]) == len(rows["lag_bounded"]["params"]) == n
+        assert rows["lag_paper"]["params"][-1] == -1 / c["lag"]
+    # the paper's diving optimum is refused by the design: this run's stands in
+    assert (
+        c["subsystems"]["diving"].get("paper_refused")
+        and "nominal" in c["subsystems"]["diving"]["rows"]
+    )
+    md = (quick_report / "report.md").read_text()
+    assert "## Beyond the paper: controllers that know the thrusters" in md
+    for sub in ("surge", "heading", "diving"):
+        assert f"## Controllers on T200 thrusters: {sub}" in md
+        assert f"figures/controllers_{sub}_response.png" in md
+        w = c["winners"][sub]
+        assert (" wins: mean error" if w["wins"] else "No new controller wins") in md

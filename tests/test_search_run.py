@@ -245,3 +245,23 @@ def test_table2_heading_default_reproduces_the_known_optimum(tmp_path):
     assert study.edges(best) == ["h_h3 = -40 (range 0..-40)"]
     s = study.summary()
     assert s["candidates"] == 780 and s["excluded"] == 9880 and s["table2"]["error"] == 2.98
+
+
+def test_recentring_with_a_searched_extra_never_evaluates_a_candidate_twice():
+    """A refinement whose grid also searches eta: the re-centred levels skip what the levels
+    of their accuracy already evaluated, judged on the parameters and eta together."""
+    cfg = search.default_config(
+        "heading",
+        accuracy=0.5,
+        range=(0, -40),
+        search={"eta": (0.5, 1.5, 0.5)},
+        refine=search.RefineSpec(coarse=2.0, keep=1, halfwidth=0.25, moves=3),
+    )
+    study = search.run_study(cfg, MemoryStore())
+    assert "recentre" in [lv.kind for lv in study.levels]
+    seen: dict = {}
+    for t in study.trials():
+        acc = study.levels[t.level].accuracy
+        key = (acc, t.params, t.extras["eta"])
+        assert key not in seen, (key, seen.get(key), t.level)
+        seen[key] = t.level

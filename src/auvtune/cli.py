@@ -141,6 +141,11 @@ INTEGER = Integer()
 #: Most rows a ranking prints (``--csv`` exports every trial).
 MAX_TOP = 1_000_000
 
+#: ``--controller``: the paper's controllers, the surge PI with an anti-windup, the
+#: lag-aware sliding mode.
+CONTROLLERS = ("paper", "antiwindup", "lag-aware")
+
+
 SUBSYSTEM = Options(*SUBSYSTEMS)
 #: What the options the CLI checks itself may hold (those no library check reaches before the
 #: work starts), by option name, or ``"command --option"`` where commands differ.
@@ -155,6 +160,7 @@ OPTIONS = {
     "--method": Options(*METHODS),
     "--desired": Options(*refmod.DESIRED_MODES),
     "--antiwindup": Options(*ANTIWINDUP),
+    "--controller": Options(*CONTROLLERS),
     "--tracking-time": Real(lo=0, closed="neither", unit="s"),
     "--params": ListOf(NUMBER, nonempty=True, desc="comma-separated numbers"),
     "--current": ListOf(Real(unit="m/s"), length=3, desc="three finite numbers V_N,V_E,V_D (m/s)"),
@@ -418,6 +424,50 @@ def check_sliding_mode(subsystem: str) -> None:
             )
 
 
+def controller_overrides(subsystem: str, controller, antiwindup, bound_switching) -> dict:
+    """The study keywords of ``--controller``, ``--antiwindup`` and ``--bound-switching``."""
+    over = {"antiwindup": antiwindup}
+    if bound_switching:
+        over["bound_switching"] = True
+    if controller is None:
+        return over
+    surge = subsystem == "surge"
+    if controller == "antiwindup" and not surge or controller == "lag-aware" and surge:
+        raise invalid(
+            "--controller",
+            controller,
+            "paper or antiwindup for surge (the lag-aware design is the sliding mode's)"
+            if surge
+            else "paper or lag-aware for a sliding-mode loop (the anti-windup is the surge PI's)",
+        )
+    if controller == "paper" and antiwindup not in (None, "none"):
+        raise invalid(
+            "--antiwindup", antiwindup, "none with --controller paper (eq. 5's PI has none)"
+        )
+    if controller == "antiwindup":
+        over["antiwindup"] = antiwindup or "back-calculation-delivered"
+    elif controller == "lag-aware":
+        over["lag_aware"] = True
+    elif not surge:
+        over["lag_aware"] = False
+    else:
+        over["antiwindup"] = "none"
+    return over
+
+
+def with_overrides(cfg, over: dict):
+    """``cfg.replace(**over)``, a refusal of what ``--controller`` set naming that option."""
+    try:
+        return cfg.replace(**over)
+    except ValidationError as exc:
+        if exc.field in ("--lag-aware", "--bound-switching") and type(exc) is ValidationError:
+            shown = (
+                ("--controller", "lag-aware") if exc.field == "--lag-aware" else (exc.field, True)
+            )
+            raise invalid(*shown, exc.expected) from None
+        raise
+
+
 def check_smoothing(smooth: bool) -> None:
     """Refuse --omega-o typed for a raw reference: the smoothing filter's, it would be ignored."""
     if not smooth and given("--omega-o"):
@@ -572,6 +622,21 @@ SHARED_OPTIONS = {
         help="Surge: the PI's anti-windup: none (eq. 5, the paper's), back-calculation (on "
         "the force the limits let through), back-calculation-delivered (on the force the "
         "lagged thrusters apply) or conditional (the integral held while saturated).",
+    ),
+    "--controller": _shared(
+        "--controller",
+        default=None,
+        type=declared("--controller"),
+        help="paper (eqs. 5-8, the default), antiwindup (surge: the PI with --antiwindup, "
+        "default back-calculation-delivered) or lag-aware (heading, diving: designed on the "
+        "plant with the thrust lag, one more eigenvalue).",
+    ),
+    "--bound-switching": _shared(
+        "--bound-switching",
+        is_flag=True,
+        default=False,
+        help="Heading, diving: lower eta and phi together where the switching term could ask "
+        "more than the thrusters deliver.",
     ),
     "--tracking-time": _shared(
         "--tracking-time",
@@ -1540,8 +1605,11 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     "Default: every candidate runs to the end.",
 )
 @options(
+    "--controller",
     "--antiwindup",
     "--tracking-time",
+    "--bound-switching",
+    option("--thrusters", help=f"{THRUSTERS_HELP}, else the vehicle file's)."),
     "--study-file",
     "--db",
     "--study",
@@ -1570,8 +1638,11 @@ def tune(
     moves,
     verify,
     prune,
+    controller,
     antiwindup,
     tracking_time,
+    bound_switching,
+    thrusters,
     opts,
     run,
     as_json,
@@ -1597,16 +1668,18 @@ def tune(
         phi=phi,
         desired=desired,
         dt=dt,
-        vehicle=vehicle_file,
+        vehicle=vehicle_file
+        if thrusters is None
+        else vehicle_option(vehicle_file, thrusters, default=cfg.vehicle),
         prune=prune,
-        antiwindup=antiwindup,
+        **controller_overrides(subsystem, controller, antiwindup, bound_switching),
         tracking_time=tracking_time,
     )
     if no_refine:
         over["refine"] = None
     elif refine is not None:
         over["refine"] = refine
-    cfg = cfg.replace(**over)
+    cfg = with_overrides(cfg, over)
     if keep is not None or moves is not None or verify:
         cfg = cfg.replace(keep=keep, moves=moves, verify=True if verify else None)
     check_smoothing(cfg.reference.smooth)
@@ -1649,7 +1722,7 @@ def _csv_rows(studies, level, same: bool, width: int):
 
 
 def _export_csv(path, studies, level) -> int:
-    """``results --csv``: one header (the parameters' own names, or p1..p4 and a names column
+    """``results --csv``: one header (the parameters' own names, or p1, p2, .. and a names column
     when the studies differ), every trial; returns the rows written."""
     same = len({s.config.names for s in studies}) == 1
     width = max(len(s.config.names) for s in studies)
@@ -2476,8 +2549,10 @@ def _thrusters_line(v) -> str:
     option("--error", help="Error measure."),
     option("--smooth", help="Track the smoothed or the raw reference."),
     "search --eta",
+    "--controller",
     "--antiwindup",
     "--tracking-time",
+    "--bound-switching",
     option(
         "--study-file",
         help="TOML study file (its [robust] table, if any, wins over --scenarios, --statistic "
@@ -2502,8 +2577,10 @@ def robust_cmd(
     thrusters,
     vehicle_file,
     eta,
+    controller,
     antiwindup,
     tracking_time,
+    bound_switching,
     opts,
     run,
     k,
@@ -2522,15 +2599,16 @@ def robust_cmd(
     rs = cfg.robust or RobustSpec(
         load_scenarios(scenarios), statistic=statistic, percentile=percentile, effort=effort
     )
-    cfg = cfg.replace(
-        **opts.overrides(
+    cfg = with_overrides(
+        cfg,
+        opts.overrides(
             subsystem,
             eta=eta,
-            antiwindup=antiwindup,
-            tracking_time=tracking_time,
             vehicle=vehicle_option(vehicle_file, thrusters, default=cfg.vehicle, fallback="t200"),
+            **controller_overrides(subsystem, controller, antiwindup, bound_switching),
+            tracking_time=tracking_time,
             robust=rs,
-        )
+        ),
     )
     # Table 2's figures are the ideal vehicle's, not this study's
     cfg = dataclasses.replace(cfg, table2=None)

@@ -22,7 +22,7 @@ import numpy as np
 
 from .dynamics import STATE_NAMES, TRACKED, check_subsystem, controllability_matrix, linear_model
 from .errors import DesignError
-from .validation import Array, Options, check, invalid
+from .validation import Array, Options, Real, check, invalid
 from .vehicle import Vehicle
 
 #: Default switching gain eta of eqs. (7)-(8). The paper never gives it. On the
@@ -132,18 +132,43 @@ class SMCModel:
         return bool(np.all(self.free.real < -STABLE_TOL * scale))
 
 
-def smc_model(vehicle: Vehicle, subsystem: str) -> SMCModel:
-    """The controllable part of a subsystem's linear model (see :class:`SMCModel`)."""
+def lag_model(A: np.ndarray, b: np.ndarray, lag: float) -> tuple[np.ndarray, np.ndarray]:
+    """The subsystem's linear model with the thrust lag as one more state.
+
+    The force F the thrusters apply follows the command u by ``lag F_dot = u - F``
+    (:class:`auvtune.thrusters.ThrusterModel`), so with ``x_a = (x, F)``::
+
+        A_a = [[A, b], [0, -1 / lag]]      b_a = (0, ..., 0, 1 / lag)
+    """
+    n = A.shape[0]
+    Aa = np.zeros((n + 1, n + 1))
+    Aa[:n, :n] = A
+    Aa[:n, n] = b
+    Aa[n, n] = -1.0 / lag
+    ba = np.zeros(n + 1)
+    ba[n] = 1.0 / lag
+    return Aa, ba
+
+
+def smc_model(vehicle: Vehicle, subsystem: str, lag: float = 0.0) -> SMCModel:
+    """The controllable part of a subsystem's linear model (see :class:`SMCModel`).
+
+    ``lag`` > 0: of the model with the thrust lag as its last state (:func:`lag_model`),
+    the lag-aware design's plant.
+    """
     check(
         "subsystem",
         subsystem,
         Options("heading", "diving", desc="heading or diving (surge uses design_pi)"),
     )
     A, b = linear_model(vehicle, subsystem)
+    names = STATE_NAMES[subsystem]
+    if lag > 0:
+        A, b = lag_model(A, b, lag)
+        names = names + ("F",)
     n = A.shape[0]
     C = controllability_matrix(A, b)
     rank = int(np.linalg.matrix_rank(C))
-    names = STATE_NAMES[subsystem]
     if rank == n:
         return SMCModel(subsystem, A, b, np.eye(n), n, np.zeros(0, complex), names)
     U = np.linalg.svd(C)[0]
@@ -266,7 +291,7 @@ class SMCDesign:
     eigenvalues : ndarray (N, n)
         The requested closed-loop eigenvalues (the paper's h_h* / h_d*).
     k : ndarray (N, n)
-        State-feedback gains, ``A_c = A - b k^T``.
+        State-feedback gains, ``A_c = A - b k^T`` (n + 1 with a ``lag``: the last on F).
     h : ndarray (N, n)
         Unit left eigenvector of A_c for the zero eigenvalue (sliding surface).
     hb : ndarray (N,)
@@ -287,9 +312,16 @@ class SMCDesign:
     reason_value: np.ndarray
     A: np.ndarray
     b: np.ndarray
+    #: The thrust lag (s) the design models (``x`` then ends with the applied force F:
+    #: :func:`lag_model`); 0: the paper's design on the plant without it.
+    lag: float = 0.0
 
     def __len__(self) -> int:
         return len(self.status)
+
+    @property
+    def lag_aware(self) -> bool:
+        return self.lag > 0
 
     @property
     def ok(self) -> np.ndarray:
@@ -359,6 +391,7 @@ def design_smc(
     vehicle: Vehicle,
     subsystem: str,
     eigenvalues,
+    lag: float = 0.0,
 ) -> SMCDesign:
     """Design sliding-mode controllers for a batch of desired eigenvalue sets.
 
@@ -375,6 +408,10 @@ def design_smc(
     eigenvalues : array_like, shape (N, n) or (n,)
         Desired closed-loop eigenvalues, n = 3 (heading) or 4 (diving), or the
         controllable part's order on a reduced vehicle. Exactly one must be 0.
+    lag : float
+        > 0: the lag-aware design, on the plant with the thrusters' first-order lag
+        (time constant ``lag`` s) as one more state (:func:`lag_model`): one more
+        eigenvalue, and k, h gain an entry on the applied force F. 0: the paper's.
 
     Returns
     -------
@@ -383,11 +420,14 @@ def design_smc(
         are never an exception here.
     """
     check_subsystem(subsystem)
-    model = smc_model(vehicle, subsystem)
+    lag = check("lag", lag, Real(lo=0.0, unit="s"))
+    model = smc_model(vehicle, subsystem, lag)
     A, b = model.A, model.b
     n_full = A.shape[0]
     n = model.order if model.stable else n_full
     what = f"rows of {n} numbers"
+    if lag > 0:
+        what += " (the lag-aware design places one more, for the thrust lag)"
     if model.reduced and model.stable:
         what += (
             f" (this vehicle's {subsystem} input reaches only {', '.join(model.states)}: "
@@ -425,6 +465,7 @@ def design_smc(
             value,
             A,
             b,
+            lag,
         )
 
     # The design on x_c = Q^T x; Q is the identity when (A, b) is controllable.
@@ -487,13 +528,34 @@ def design_smc(
     k = np.where(good[:, None], k, 0.0)
     h = np.where(good[:, None], h, 0.0)
     hb = np.where(good, hb, 0.0)
-    return SMCDesign(subsystem, lam, k, h, hb, status, code, value, A, b)
+    return SMCDesign(subsystem, lam, k, h, hb, status, code, value, A, b, lag)
 
 
-def design_smc_one(vehicle: Vehicle, subsystem: str, eigenvalues) -> SMCDesign:
+def bounded_switching(design: SMCDesign, eta, phi, force: float) -> tuple:
+    """The lag-aware design's switching gain and boundary layer within the available thrust.
+
+    The switching term ``(h^T b)^-1 eta tanh(s / phi)`` can ask for up to
+    ``eta / |h^T b|``; where that exceeds ``force`` (what the thrusters deliver on the
+    subsystem's axis, :func:`auvtune.engine.design_force`) eta is lowered to
+    ``|h^T b| force`` and phi by the same factor, so that the slope eta / phi inside the
+    boundary layer, the loop's gain near the surface, is kept. Per candidate; unchanged
+    where the bound is not reached or ``force`` is infinite.
+    """
+    eta = np.asarray(eta, float)
+    phi = np.asarray(phi, float)
+    if not np.isfinite(force):
+        return eta, phi
+    cap = np.abs(design.hb) * force
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = np.where((eta > cap) & (eta > 0), cap / np.where(eta > 0, eta, 1.0), 1.0)
+    scale = np.where(design.status == Status.OK, scale, 1.0)
+    return eta * scale, phi * scale
+
+
+def design_smc_one(vehicle: Vehicle, subsystem: str, eigenvalues, lag: float = 0.0) -> SMCDesign:
     """Design one sliding-mode controller; raise :class:`DesignError` if it fails."""
     lam = np.asarray(eigenvalues, float).reshape(1, -1)
-    d = design_smc(vehicle, subsystem, lam)
+    d = design_smc(vehicle, subsystem, lam, lag)
     if d.status[0] != Status.OK:
         raise DesignError(
             f"{subsystem} eigenvalues = {[float(x) for x in lam[0]]}: design failed: {d.reason(0)}"

@@ -17,6 +17,7 @@ True
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numba
 import numpy as np
@@ -24,7 +25,15 @@ from scipy.linalg import expm
 
 from . import kernels as kn
 from .allocation import allocation_matrix
-from .control import AW_CODES, DEFAULT_ETA, DEFAULT_PHI, PIDesign, SMCDesign, Status
+from .control import (
+    AW_CODES,
+    DEFAULT_ETA,
+    DEFAULT_PHI,
+    PIDesign,
+    SMCDesign,
+    Status,
+    bounded_switching,
+)
 from .dynamics import FORCE_AXIS, FULL_STATE, STATE_NAMES, TRACKED, thruster_matrix
 from .environment import NOMINAL, Environment
 from .errors import ValidationError
@@ -862,6 +871,7 @@ def simulate_smc(
     record: int = 0,
     environment: Environment = NOMINAL,
     prune=None,
+    bound_switching: bool = False,
 ) -> BatchResult:
     """Simulate the heading (eq. 7) or diving (eq. 8) sliding-mode loop.
 
@@ -869,14 +879,22 @@ def simulate_smc(
 
     Candidates whose design failed keep ``status == Status.DESIGN_FAILED`` and cost
     nothing. ``eta`` and ``phi`` are scalars or one value per candidate.
+    ``bound_switching``: lower eta and phi together where the switching term could ask
+    more than the vehicle's thrusters deliver on the axis
+    (:func:`auvtune.control.bounded_switching`). A lag-aware design (``design.lag``)
+    also models the applied force (:class:`auvtune.kernels.LagModel`).
     """
     record = _check_call(vehicle, settings, record, environment)
     design = check("design", design, InstanceOf(SMCDesign))
     sub = design.subsystem
     refs = _as_refs(references)
-    N, K1, n = len(design), refs[0].steps, design.k.shape[1]
+    N, K1 = len(design), refs[0].steps
+    n = design.k.shape[1] - (1 if design.lag_aware else 0)  # the subsystem's states
     des = [desired_state(sub, r, vehicle, settings.desired) for r in refs]
-    ref = np.ascontiguousarray(np.stack([np.concatenate([xd, xdd], axis=1) for xd, xdd in des]))
+    ref = np.stack([np.concatenate([xd, xdd], axis=1) for xd, xdd in des])
+    if design.lag_aware:
+        ref = np.concatenate([ref, lag_desired(design, des, settings.dt)], axis=2)
+    ref = np.ascontiguousarray(ref)
     ridx = _index(ref_idx, N, len(refs), "references")
     plant, conditions, model = _kernel_environment(vehicle, environment, K1, N, sub, settings.dt)
     rf = conditions.rf
@@ -894,6 +912,8 @@ def simulate_smc(
         raise ValidationError(
             f"eta = {float(eta_a[eta_a < 0][0])!r}: expected a switching gain >= 0"
         )
+    if bound_switching:
+        eta_a, phi_a = bounded_switching(design, eta_a, phi_a, design_force(vehicle, sub))
     width = n + 1 + (1 + vehicle.n_thrusters if rf & kn.RT_THRUST else 0)
     out = _outputs(N, 1, J, (min(record, N), K1, width), prune=prune)
     out.status[:] = design.status
@@ -901,17 +921,25 @@ def simulate_smc(
         hbinv = np.where(
             design.status == Status.OK, 1.0 / np.where(design.hb == 0, 1.0, design.hb), 0.0
         )
+    lagm = kn.LagModel(kf=np.zeros(0), hf=np.zeros(0), le=np.zeros(0))
+    if design.lag_aware:
+        lagm = kn.LagModel(
+            kf=np.ascontiguousarray(design.k[:, n]),
+            hf=np.ascontiguousarray(design.h[:, n]),
+            le=np.full(N, math.exp(-settings.dt / design.lag)),
+        )
     _launch(
         kn.smc_kernel,
         int(np.sum(out.status == Status.OK)) * K1,
         None if sub == "heading" else True,  # a type switch: kernels.smc_kernel
         kn.SMC(
-            k=np.ascontiguousarray(design.k),
-            h=np.ascontiguousarray(design.h),
+            k=np.ascontiguousarray(design.k[:, :n]),
+            h=np.ascontiguousarray(design.h[:, :n]),
             hbinv=hbinv,
             eta=eta_a,
             phi=phi_a,
         ),
+        lagm,
         plant,
         kn.Desired(ref, ridx, thr),
         conditions,
@@ -933,6 +961,34 @@ def simulate_smc(
     if a is not None and not rf & kn.RT_THRUST:
         meta["alloc"] = a
     return BatchResult(sub, settings.dt, K1, status, acc, pk, tv, sq, nrun, rec, meta, model)
+
+
+def lag_desired(design: SMCDesign, des: list, dt: float) -> np.ndarray:
+    """(R, K + 1, 2): the lag-aware design's desired applied force and its derivative.
+
+    F_d is the force that makes the desired state's derivative the model's on the input's
+    row, ``F_d = b^T (xdot_d - A x_d) / b^T b`` (A, b the design's model without the lag);
+    its derivative is taken over the samples (second order, the reference being known in
+    advance as its own derivatives are).
+    """
+    n = design.A.shape[0] - 1
+    A, b = design.A[:n, :n], design.A[:n, n]
+    out = []
+    for xd, xdd in des:
+        fd = (xdd - xd @ A.T) @ b / (b @ b)
+        fdd = np.gradient(fd, dt, edge_order=2) if len(fd) > 2 else np.zeros_like(fd)
+        out.append(np.stack([fd, fdd], axis=1))
+    return np.stack(out)
+
+
+def design_force(vehicle: Vehicle, subsystem: str) -> float:
+    """The force (N, N m) the vehicle's thrusters can deliver on a subsystem's axis in either
+    direction, ``min(-F_lo, F_hi)`` (inf with ideal thrusters or without limits)."""
+    model = vehicle.thrusters
+    if model is None or not model.limits:
+        return math.inf
+    lo, hi = model.force_interval(allocation_matrix(vehicle)[:, FORCE_AXIS[subsystem]])
+    return min(-lo, hi)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -990,6 +1046,14 @@ def simulate_vehicle(
             "'none': the combined vehicle runs eq. (5)'s PI (anti-windup is the surge "
             "subsystem's)",
         )
+    for name in ("heading", "diving"):
+        if getattr(design, name).lag_aware:
+            raise invalid(
+                f"design.{name}.lag",
+                getattr(design, name).lag,
+                "0: the combined vehicle runs eqs. (7)-(8)'s design (the lag-aware design is "
+                "the subsystem's)",
+            )
     for name, r in (("surge", surge), ("heading", heading), ("diving", diving)):
         check(name, r, [None, InstanceOf(Reference)])
     given = [r for r in (surge, heading, diving) if r is not None]

@@ -295,6 +295,18 @@ class SMC(NamedTuple):
     phi: np.ndarray
 
 
+class LagModel(NamedTuple):
+    """The lag-aware sliding mode's entries on the applied force F (eqs. 7-8 on the plant
+    with the thrust lag as its last state; zeros: the paper's design)."""
+
+    #: (N,) gain k_F on the controller's model of F.
+    kf: np.ndarray
+    #: (N,) sliding-surface entry h_F.
+    hf: np.ndarray
+    #: (N,) the model's lag coefficient over a sample, exp(-dt / lag) (0: no model).
+    le: np.ndarray
+
+
 class Combined(NamedTuple):
     """The three controllers of the combined vehicle (Fig. 1), one row per candidate.
 
@@ -1295,7 +1307,12 @@ B_NEW = B_FQ + _MT  # the state at the interval's end in a current, before the b
 B_ALIVE = B_NEW + 4  # 1.0 while the candidate runs
 B_CUT = B_ALIVE + 1  # the running sum |e| past which the candidate stops, pruned
 B_ZOH = B_CUT + 1  # the exact discrete heading model (N_ZOH rows; method EXACT)
-N_BROWS = B_ZOH + N_ZOH
+# The lag-aware design's applied force F (:class:`LagModel`): the controller's model of
+# it, its gain k_F, surface entry h_F, desired F_d and F_d's derivative, the model's lag
+# coefficient; all 0 for the paper's design, whose terms in F then add exact zeros.
+B_FH = B_ZOH + N_ZOH
+B_KF, B_HF, B_FD, B_FDD, B_LE = B_FH + 1, B_FH + 2, B_FH + 3, B_FH + 4, B_FH + 5
+N_BROWS = B_LE + 1
 
 
 @njit(**_OPTS)
@@ -1395,7 +1412,8 @@ def _heading_control(L, nl, k, stats):
     thrusters), the force's statistics.
 
     u = -k^T x_m + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x_m - x_d), on the
-    measured states x_m; the tracking error is of the true state (psi).
+    measured states x_m; the tracking error is of the true state (psi). The lag-aware design
+    adds its applied-force entries (rows B_FH..B_FDD; exact zeros for the paper's).
     """
     for j in range(nl):
         m0, m1, m2 = L[B_M * BLOCK + j], L[(B_M + 1) * BLOCK + j], L[(B_M + 2) * BLOCK + j]
@@ -1405,14 +1423,20 @@ def _heading_control(L, nl, k, stats):
             + h1 * (m1 - L[(B_XD + 1) * BLOCK + j])
             + h2 * (m2 - L[(B_XD + 2) * BLOCK + j])
         )
+        fh, hf = L[B_FH * BLOCK + j], L[B_HF * BLOCK + j]
+        s += hf * (fh - L[B_FD * BLOCK + j])
         sw = tanh(s / L[B_PHI * BLOCK + j])
         ueq = (
-            L[B_K * BLOCK + j] * m0 + L[(B_K + 1) * BLOCK + j] * m1 + L[(B_K + 2) * BLOCK + j] * m2
+            L[B_K * BLOCK + j] * m0
+            + L[(B_K + 1) * BLOCK + j] * m1
+            + L[(B_K + 2) * BLOCK + j] * m2
+            + L[B_KF * BLOCK + j] * fh
         )
         hxd = (
             h0 * L[B_XDD * BLOCK + j]
             + h1 * L[(B_XDD + 1) * BLOCK + j]
             + h2 * L[(B_XDD + 2) * BLOCK + j]
+            + hf * L[B_FDD * BLOCK + j]
         )
         f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
         L[B_F * BLOCK + j] = f
@@ -1445,18 +1469,22 @@ def _diving_control(L, nl, k, stats):
             + h2 * (m2 - L[(B_XD + 2) * BLOCK + j])
             + h3 * (m3 - L[(B_XD + 3) * BLOCK + j])
         )
+        fh, hf = L[B_FH * BLOCK + j], L[B_HF * BLOCK + j]
+        s += hf * (fh - L[B_FD * BLOCK + j])
         sw = tanh(s / L[B_PHI * BLOCK + j])
         ueq = (
             L[B_K * BLOCK + j] * m0
             + L[(B_K + 1) * BLOCK + j] * m1
             + L[(B_K + 2) * BLOCK + j] * m2
             + L[(B_K + 3) * BLOCK + j] * m3
+            + L[B_KF * BLOCK + j] * fh
         )
         hxd = (
             h0 * L[B_XDD * BLOCK + j]
             + h1 * L[(B_XDD + 1) * BLOCK + j]
             + h2 * L[(B_XDD + 2) * BLOCK + j]
             + h3 * L[(B_XDD + 3) * BLOCK + j]
+            + hf * L[B_FDD * BLOCK + j]
         )
         f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
         L[B_F * BLOCK + j] = f
@@ -1512,6 +1540,16 @@ def _thrust_lanes(L, nl, rt, rf, k):
         L[B_FA * BLOCK + j] = Fap
 
 
+@njit(**_OPTS)
+def _lag_model_lanes(L, nl, flo, fhi):
+    """The lag-aware controller's model of the applied force over the next interval, every
+    lane: the command as the limits let it through, then the exact first-order lag,
+    ``F+ = F_c + (F - F_c) exp(-dt / lag)`` (as the thrusters' own, :func:`_thrust_lanes`)."""
+    for j in range(nl):
+        fc = min(max(L[B_F * BLOCK + j], flo), fhi)
+        L[B_FH * BLOCK + j] = fc + (L[B_FH * BLOCK + j] - fc) * L[B_LE * BLOCK + j]
+
+
 _COLS1 = (0,)
 _COLS2 = (0, 1)
 _COLS02 = (0, 2)
@@ -1519,6 +1557,8 @@ _COLS3 = (0, 1, 2)
 _COLS3D = (3, 4, 5)
 _COLS4 = (0, 1, 2, 3)
 _COLS4D = (4, 5, 6, 7)
+_COLS67 = (6, 7)
+_COLS89 = (8, 9)
 
 
 @njit(inline="always", **_OPTS)
@@ -1844,6 +1884,9 @@ def _smc_load(
     hbinv,
     eta,
     phi,
+    kf,
+    hf,
+    le,
     veh,
     veh_idx,
     iv,
@@ -1871,6 +1914,10 @@ def _smc_load(
         L[B_HB * BLOCK + j] = hbinv[i]
         L[B_ETA * BLOCK + j] = eta[i]
         L[B_PHI * BLOCK + j] = phi[i]
+        if kf.shape[0] > 0:
+            L[B_KF * BLOCK + j] = kf[i]
+            L[B_HF * BLOCK + j] = hf[i]
+            L[B_LE * BLOCK + j] = le[i]
         if zoh.shape[0] > 0:  # the exact discrete model (heading, method EXACT)
             for c in range(N_ZOH):
                 L[(B_ZOH + c) * BLOCK + j] = zoh[veh_idx[i], c]
@@ -1921,6 +1968,9 @@ def _smc_block(
     hbinv,
     eta,
     phi,
+    kf,
+    hf,
+    le,
     veh,
     veh_idx,
     ref,
@@ -1972,6 +2022,9 @@ def _smc_block(
         hbinv,
         eta,
         phi,
+        kf,
+        hf,
+        le,
         veh,
         veh_idx,
         iv,
@@ -1987,6 +2040,10 @@ def _smc_block(
     )
     rsame, r0 = _uniform(ref_idx, ids, m)
     dsame, d0 = _uniform(dist_idx, ids, m)
+    aware = kf.shape[0] > 0  # the lag-aware design: ref holds F_d, F_d's derivative last
+    flo, fhi = -np.inf, np.inf
+    if real is not None and rf & RT_LIMITS:
+        flo, fhi = rt[RT_FLO], rt[RT_FHI]
     on = 0.0
     for j in range(m):
         on += L[B_CON * BLOCK + j]
@@ -2001,6 +2058,11 @@ def _smc_block(
         else:
             _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
             _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
+        if aware:
+            if diving is None:
+                _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS67, rsame, r0)
+            else:
+                _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS89, rsame, r0)
         if real is not None and rf & RT_NOISE:
             if diving is None:
                 _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
@@ -2018,6 +2080,8 @@ def _smc_block(
             _heading_control(L, nl, k, False)
         else:
             _diving_control(L, nl, k, False)
+        if aware:
+            _lag_model_lanes(L, nl, flo, fhi)
         if real is not None and rf & RT_THRUST:
             _thrust_lanes(L, nl, rt, rf, k)
         if ids[0] < rec.shape[0]:
@@ -2060,6 +2124,10 @@ def smc_kernel(
     hbinv,
     eta,
     phi,
+    # LagModel
+    kf,
+    hf,
+    le,
     # Plant
     veh,
     veh_idx,
@@ -2096,9 +2164,10 @@ def smc_kernel(
 ):
     """Sliding-mode loop of the heading (``diving`` None) or diving (``diving`` True) subsystem.
 
-    Parameters: ``diving``, then the fields of :class:`SMC`, :class:`Plant`,
-    :class:`Desired` (``ref[r, k]`` holds ``x_d`` (n values) then ``xdot_d``
-    (n values)), :class:`Conditions` (``groups``, ``Tm``, ``Ta`` unused),
+    Parameters: ``diving``, then the fields of :class:`SMC`, :class:`LagModel` (empty
+    arrays: the paper's design), :class:`Plant`, :class:`Desired` (``ref[r, k]`` holds
+    ``x_d`` (n values) then ``xdot_d`` (n values), and with a lag model F_d and its
+    derivative), :class:`Conditions` (``groups``, ``Tm``, ``Ta`` unused),
     ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Outputs`
     (records: the n states, the force, and with real thrusters the force
     applied, f1..f5; ``xend`` unused). ``diving`` is a type switch like ``real``:
@@ -2127,6 +2196,9 @@ def smc_kernel(
             hbinv,
             eta,
             phi,
+            kf,
+            hf,
+            le,
             veh,
             veh_idx,
             ref,

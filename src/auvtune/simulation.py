@@ -40,37 +40,52 @@ def _shape_constraints(names: tuple[str, ...], why: str = "") -> list:
     ]
 
 
+#: The lag-aware design's parameters: one eigenvalue more than the paper's, named on.
+LAG_AWARE_NAMES = {
+    "heading": PARAM_NAMES["heading"] + ("h_h4",),
+    "diving": PARAM_NAMES["diving"] + ("h_d5",),
+}
+
+
 #: The constraints on a subsystem's design parameters: one vector or rows of them, of the
 #: subsystem's length, then finite.
 PARAM_SHAPES = {sub: _shape_constraints(names) for sub, names in PARAM_NAMES.items()}
 PARAM_VALUES = Array(shape=(None, None), desc="finite numbers")
 
 
-def param_names(subsystem: str, vehicle: Vehicle | None = None) -> tuple[str, ...]:
+def param_names(
+    subsystem: str, vehicle: Vehicle | None = None, lag: float = 0.0
+) -> tuple[str, ...]:
     """A subsystem's design parameters on ``vehicle`` (the paper's names).
 
     Heading and diving on a vehicle whose input reaches only part of the subsystem
     (:func:`auvtune.control.smc_model`) have as many as that part's order: the first
-    of the paper's names.
+    of the paper's names. ``lag`` > 0 (the lag-aware design) adds one (h_h4, h_d5).
     """
     check_subsystem(subsystem)
-    names = PARAM_NAMES[subsystem]
-    if vehicle is None or subsystem == "surge":
+    if subsystem == "surge":
+        return PARAM_NAMES[subsystem]
+    names = LAG_AWARE_NAMES[subsystem] if lag > 0 else PARAM_NAMES[subsystem]
+    if vehicle is None:
         return names
-    model = smc_model(vehicle, subsystem)
+    model = smc_model(vehicle, subsystem, lag)
     return names[: model.order] if model.stable else names
 
 
-def check_params(subsystem: str, params, vehicle: Vehicle | None = None) -> np.ndarray:
+def check_params(
+    subsystem: str, params, vehicle: Vehicle | None = None, lag: float = 0.0
+) -> np.ndarray:
     """Validate a design-parameter vector (or rows of them) for a subsystem; rows (N, n).
 
     With ``vehicle``, the count is that of :func:`param_names` on it.
     """
-    names = param_names(subsystem, vehicle)
+    names = param_names(subsystem, vehicle, lag)
     if names == PARAM_NAMES[subsystem]:
         shapes = PARAM_SHAPES[subsystem]
+    elif vehicle is None or not smc_model(vehicle, subsystem, lag).reduced:
+        shapes = _shape_constraints(names, " (the lag-aware design: one more for the thrust lag)")
     else:
-        reach = ", ".join(smc_model(vehicle, subsystem).states)
+        reach = ", ".join(smc_model(vehicle, subsystem, lag).states)
         why = f" (on vehicle {vehicle.name!r} the {subsystem} input reaches only {reach})"
         shapes = _shape_constraints(names, why)
     p = np.atleast_2d(check("params", params, shapes))
@@ -84,16 +99,18 @@ def design_candidates(
     *,
     antiwindup: str = "none",
     tracking_time=None,
+    lag: float = 0.0,
 ) -> PIDesign | SMCDesign:
     """The controllers of candidate rows (validated as :func:`check_params`).
 
     The PI of eqs. (5)-(6) for surge (with ``antiwindup``, :func:`auvtune.control.design_pi`),
-    the sliding mode of eqs. (7)-(8) for heading and diving.
+    the sliding mode of eqs. (7)-(8) for heading and diving (``lag`` > 0: the lag-aware
+    design, :func:`auvtune.control.design_smc`).
     """
-    p = check_params(subsystem, params, vehicle)
+    p = check_params(subsystem, params, vehicle, lag)
     if subsystem == "surge":
         return design_pi(vehicle, p[:, 0], p[:, 1], antiwindup, tracking_time)
-    return design_smc(vehicle, subsystem, p)
+    return design_smc(vehicle, subsystem, p, lag)
 
 
 def simulate(
@@ -110,6 +127,7 @@ def simulate(
     ref_idx=None,
     design: PIDesign | SMCDesign | None = None,
     prune=None,
+    bound_switching: bool = False,
 ) -> BatchResult:
     """Design and simulate a batch of candidates of one subsystem.
 
@@ -131,8 +149,11 @@ def simulate(
     prune
         Stop a candidate whose running sum |e| passes this (status ``PRUNED``;
         :func:`auvtune.engine.simulate_surge`).
+    bound_switching
+        Keep the switching term within the thrust (:func:`auvtune.engine.simulate_smc`).
     """
-    p = check_params(subsystem, params, vehicle)
+    lag = design.lag if isinstance(design, SMCDesign) else 0.0
+    p = check_params(subsystem, params, vehicle, lag)
     if design is None:
         design = design_candidates(vehicle, subsystem, p)
     kw = dict(
@@ -140,7 +161,9 @@ def simulate(
     )
     if subsystem == "surge":
         return simulate_surge(vehicle, design, ref, **kw)
-    return simulate_smc(vehicle, design, ref, eta=eta, phi=phi, **kw)
+    return simulate_smc(
+        vehicle, design, ref, eta=eta, phi=phi, bound_switching=bound_switching, **kw
+    )
 
 
 def trajectory_columns(

@@ -55,8 +55,9 @@ from .errors import AuvtuneError, StudyMismatchError
 from .validation import InstanceOf, Options, PathLike, check, invalid
 
 #: Columns of a trial row besides (study, level, index), in storage order.
-#: p1..p4 are the design parameters in the order of
-#: :data:`auvtune.simulation.PARAM_NAMES` (unused ones are NULL). The thrust
+#: p1..p5 are the design parameters in the order of
+#: :data:`auvtune.simulation.PARAM_NAMES` (unused ones are NULL; p5 holds the lag-aware
+#: diving design's fifth eigenvalue). The thrust
 #: figures are over the five thrusters: the largest peak |f_i|, the summed total
 #: variation and the summed integral of f_i^2. A subsystem drives the thrusters
 #: through one force F with f_i = a_i F (the allocation column recorded in the
@@ -66,6 +67,7 @@ TRIAL_COLUMNS = (
     "p2",
     "p3",
     "p4",
+    "p5",
     "eta",
     "phi",
     "omega_o",
@@ -82,7 +84,9 @@ TRIAL_COLUMNS = (
 )
 STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
 #: The columns that identify a candidate within a level (Store.keys).
-KEY_COLUMNS = ("p1", "p2", "p3", "p4", "eta", "phi", "omega_o")
+KEY_COLUMNS = ("p1", "p2", "p3", "p4", "p5", "eta", "phi", "omega_o")
+#: How many design parameters a trial row holds (p1..p5).
+MAX_PARAMS = 5
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
 #: The trial column of each thrust effort measure (scenarios.EFFORTS).
 EFFORT_COLUMN = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}
@@ -347,7 +351,7 @@ class Store(abc.ABC):
 
     @abc.abstractmethod
     def keys(self, study: int, level: int) -> list[tuple]:
-        """``(p1, p2, p3, p4, eta, phi, omega_o)`` of every trial of a level (None where
+        """``(p1, .., p5, eta, phi, omega_o)`` of every trial of a level (None where
         empty), in no particular order: what a refinement skips as already evaluated."""
 
     def close(self) -> None:  # pragma: no cover - trivial
@@ -449,7 +453,7 @@ CREATE TABLE IF NOT EXISTS trials (
     study_id INTEGER NOT NULL,
     level INTEGER NOT NULL,
     idx INTEGER NOT NULL,
-    p1 REAL, p2 REAL, p3 REAL, p4 REAL,
+    p1 REAL, p2 REAL, p3 REAL, p4 REAL, p5 REAL,
     eta REAL, phi REAL, omega_o REAL,
     sae REAL, iae REAL,
     responsiveness REAL, normalised_responsiveness REAL, excluded_samples INTEGER,
@@ -463,8 +467,9 @@ _INSERT = (
     f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})"
 )
 #: The layout of :data:`_SCHEMA`, recorded in the file's ``PRAGMA user_version``. Files
-#: written before the version was recorded hold 0 and the same layout.
-SCHEMA_VERSION = 1
+#: written before the version was recorded hold 0 and the layout of version 1, which had
+#: no p5: a writer adds it (:meth:`SQLiteStore._upgrade`), a reader sees it as NULL.
+SCHEMA_VERSION = 2
 #: What is refused, by SQLite's error name, as the ``expected`` part of the message.
 _SQLITE_REFUSALS = {
     "SQLITE_NOTADB": "an auvtune results database (this file is not SQLite)",
@@ -592,6 +597,9 @@ class SQLiteStore(Store):
             # read what the file holds before anything could write to it
             tables = _tables(self.con)
             version = self.con.execute("PRAGMA user_version").fetchone()[0]
+            old = version < 2 and "p5" not in tables.get("trials", {"p5"})
+            if old:  # version 1's layout: the same but for p5
+                tables["trials"] = tables["trials"] | {"p5"}
             problem = _foreign(tables, version)
             if problem:
                 raise invalid("--db", self.path, problem)
@@ -602,6 +610,14 @@ class SQLiteStore(Store):
                 self.con.execute("PRAGMA journal_mode=WAL")
                 if not complete:
                     self._create_schema()
+                elif old:
+                    self._upgrade()
+            elif old:
+                # a temporary view shadows the file's table in this connection only: the
+                # reader writes nothing and sees p5 as NULL
+                self.con.execute(
+                    "CREATE TEMP VIEW trials AS SELECT *, NULL AS p5 FROM main.trials"
+                )
             self.con.execute("PRAGMA synchronous=NORMAL")
         except sqlite3.DatabaseError as exc:
             self.close()
@@ -620,6 +636,14 @@ class SQLiteStore(Store):
             for statement in _SCHEMA.split(";"):
                 if statement.strip():
                     c.execute(statement)
+            c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+
+    def _upgrade(self) -> None:
+        """A version-1 file to version 2 (the p5 column), in one transaction."""
+        with self._tx() as c:
+            have = {r[0] for r in c.execute("SELECT name FROM pragma_table_info('trials')")}
+            if "p5" not in have:  # another writer may have upgraded it meanwhile
+                c.execute("ALTER TABLE trials ADD COLUMN p5 REAL")
             c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     # a transaction that takes the write lock at once (no upgrade deadlocks)

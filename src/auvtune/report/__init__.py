@@ -19,6 +19,7 @@ comes from the run.
 
 from __future__ import annotations
 
+from .controllers import controllers_section, controllers_study
 from .explain import explain, explain_plan, explain_section
 from .paper import (
     CHANNEL,
@@ -61,6 +62,8 @@ __all__ = [
     "Stopwatch",
     "averages",
     "build_sections",
+    "controllers_section",
+    "controllers_study",
     "explain",
     "explain_plan",
     "explain_section",

@@ -12,8 +12,10 @@ from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
 from ..engine import Settings
 from ..sysid import reproduce_table1
+from ..thrusters import default_model
 from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
+from .controllers import controllers_section, controllers_study
 from .explain import explain as explain_table3
 from .explain import explain_section
 from .paper import (
@@ -69,6 +71,8 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
         secs.append(explain_section(res["explain"], res["paper"], figs["fig2"].parent))
     if res.get("robust"):  # beyond the paper
         secs.append(robust_section(res["robust"], figs["fig2"].parent))
+        if res["robust"].get("controllers"):
+            secs += controllers_section(res["robust"]["controllers"], figs["fig2"].parent)
     s = Section("Run time per stage")
     s.tables.append(
         ("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()])
@@ -196,6 +200,19 @@ def reproduce(
             v, out / "robust.db", figdir, t2=t2, paper=paper, quick=quick, progress=say, dt=dt
         )
         watch.lap("robust tuning")
+        say("beyond the paper: controllers that know the thrusters", 0.0)
+        rob["controllers"] = controllers_study(
+            v,
+            v.with_thrusters(v.thrusters or default_model()),
+            out / "robust.db",
+            figdir,
+            rob,
+            t2=t2,
+            paper_params={k: r["params"] for k, r in paper["table2"].items()},
+            quick=quick,
+            dt=dt,
+        )
+        watch.lap("controllers on real thrusters")
 
     ex = None
     if explain:  # which open assumptions explain Table 3 (data/explain.toml)

@@ -135,7 +135,13 @@ CONTROLLER_FIELDS = {
     # surge only: the PI's anti-windup (control.ANTIWINDUP) and its tracking time (s)
     "antiwindup": Options(*ANTIWINDUP),
     "tracking_time": [None, _positive("s")],
+    # heading, diving: the design on the plant with the thrust lag (one more eigenvalue),
+    # and the switching term kept within the thrust
+    "lag_aware": Boolean(),
+    "bound_switching": Boolean(),
 }
+#: The controller fields of the surge PI and of the sliding-mode loops (the others refused).
+PI_ONLY, SMC_ONLY = ("antiwindup", "tracking_time"), ("eta", "phi", "lag_aware", "bound_switching")
 #: ``[engine]``: the :class:`~auvtune.engine.Settings` recorded with the study.
 ENGINE_FIELDS = SETTINGS_FIELDS
 #: ``[table2]``: the paper's figures for the row, printed next to the study's.
@@ -261,6 +267,10 @@ class StudyConfig:
     # tracking time (None: K_p / K_i)
     antiwindup: str = "none"
     tracking_time: float | None = None
+    # heading, diving: the lag-aware design (the vehicle's thruster lag as a state of the
+    # eigenvalue design) and the switching term bounded by the thrust
+    lag_aware: bool = False
+    bound_switching: bool = False
     settings: Settings = Settings()
     vehicle: Vehicle = dataclasses.field(default_factory=default_vehicle)
     refine: RefineSpec | None = None
@@ -279,7 +289,14 @@ class StudyConfig:
     @functools.cached_property
     def names(self) -> tuple[str, ...]:
         # once per configuration: every stored trial a study reads names its parameters
-        return param_names(self.subsystem, self.vehicle)
+        return param_names(self.subsystem, self.vehicle, self.design_lag)
+
+    @property
+    def design_lag(self) -> float:
+        """The thrust lag (s) the sliding-mode design models: the vehicle's with
+        ``lag_aware``, else 0 (the paper's design)."""
+        th = self.vehicle.thrusters
+        return th.lag if self.lag_aware and th is not None else 0.0
 
     def validate(self) -> None:
         """Check every field (:data:`SECTIONS`) and the conditions between fields.
@@ -305,6 +322,12 @@ class StudyConfig:
             ("controller.phi", self.phi, CONTROLLER_FIELDS["phi"]),
             ("controller.antiwindup", self.antiwindup, CONTROLLER_FIELDS["antiwindup"]),
             ("controller.tracking_time", self.tracking_time, CONTROLLER_FIELDS["tracking_time"]),
+            ("controller.lag_aware", self.lag_aware, CONTROLLER_FIELDS["lag_aware"]),
+            (
+                "controller.bound_switching",
+                self.bound_switching,
+                CONTROLLER_FIELDS["bound_switching"],
+            ),
         ):
             check(name, value, spec)
         for section, part in (
@@ -331,6 +354,30 @@ class StudyConfig:
                 "controller.antiwindup",
                 self.antiwindup,
                 "'none' for a sliding-mode loop (the anti-windup is the surge PI's)",
+            )
+        for name in ("lag_aware", "bound_switching"):
+            if sub == "surge" and getattr(self, name):
+                raise invalid(
+                    f"controller.{name}",
+                    True,
+                    "false for surge (a sliding-mode option; the PI's is controller.antiwindup)",
+                )
+        th = self.vehicle.thrusters
+        if self.lag_aware and (th is None or th.lag <= 0):
+            raise invalid(
+                "controller.lag_aware",
+                True,
+                f"a vehicle with a thrust lag to design on (vehicle {self.vehicle.name!r} has "
+                + ("ideal thrusters" if th is None else "thruster_model.lag = 0")
+                + ": give it real thrusters, e.g. --thrusters t200)",
+            )
+        if self.bound_switching and (th is None or not th.limits):
+            raise invalid(
+                "controller.bound_switching",
+                True,
+                f"a vehicle with thrust limits to bound by (vehicle {self.vehicle.name!r} has "
+                + ("ideal thrusters" if th is None else "its limits off")
+                + ")",
             )
         if self.tracking_time is not None and not self.antiwindup.startswith("back-"):
             raise invalid(
@@ -469,7 +516,12 @@ class StudyConfig:
                 # prune only when set: the identity of a study without it stays as it was
                 "objective": {"error": self.error}
                 | ({} if self.prune is None else {"prune": self.prune}),
-                "controller": {"eta": self.eta, "phi": self.phi}
+                "controller": (
+                    {"eta": self.eta, "phi": self.phi}
+                    # the new options only when set: the paper's studies keep their identity
+                    | ({"lag_aware": True} if self.lag_aware else {})
+                    | ({"bound_switching": True} if self.bound_switching else {})
+                )
                 if self.subsystem != "surge"
                 # an anti-windup only when set: the paper's surge studies keep their identity
                 else (
@@ -540,12 +592,17 @@ class StudyConfig:
                 for name, table in given.items()
             }
             ctl_given = sec.get("controller") or {}
-            for key in ("eta", "phi") if sub == "surge" else ("antiwindup", "tracking_time"):
+            for key in SMC_ONLY if sub == "surge" else PI_ONLY:
                 if key in ctl_given:
                     raise invalid(
                         f"controller.{key}",
                         given["controller"][key],
-                        "nothing for surge (the PI design has no eta or phi)"
+                        (
+                            "nothing for surge (the PI design has no eta or phi)"
+                            if key in ("eta", "phi")
+                            else "nothing for surge (a sliding-mode option; the PI's is "
+                            "controller.antiwindup)"
+                        )
                         if sub == "surge"
                         else "nothing for a sliding-mode loop (the anti-windup is the surge PI's)",
                     )
@@ -581,6 +638,8 @@ class StudyConfig:
                 phi=ctl.get("phi", DEFAULT_PHI),
                 antiwindup=ctl.get("antiwindup", "none"),
                 tracking_time=ctl.get("tracking_time"),
+                lag_aware=ctl.get("lag_aware", False),
+                bound_switching=ctl.get("bound_switching", False),
                 settings=Settings(**kw.get("engine", {})),
                 vehicle=_vehicle(top.get("vehicle"), source, base),
                 refine=RefineSpec(**kw["refine"]) if "refine" in kw else None,
@@ -690,6 +749,8 @@ SHORTCUTS = {
     "phi": "controller.phi",
     "antiwindup": "controller.antiwindup",
     "tracking_time": "controller.tracking_time",
+    "lag_aware": "controller.lag_aware",
+    "bound_switching": "controller.bound_switching",
 }
 #: Keywords of :func:`default_config` and :meth:`StudyConfig.replace` -> constraint.
 OVERRIDES = {
@@ -773,12 +834,11 @@ def _override(cfg: StudyConfig, **kw) -> StudyConfig:
         kw["vehicle"] = load_vehicle(kw["vehicle"])
     new.update(kw)
     t2 = cfg.table2
-    if (
-        t2
-        and "vehicle" in kw
-        and len(t2["params"]) != len(param_names(cfg.subsystem, kw["vehicle"]))
-    ):
-        new["table2"] = None  # the paper's optimum has another count than this vehicle's design
+    if t2 and ("vehicle" in kw or kw.get("lag_aware")):
+        v = kw.get("vehicle", cfg.vehicle)
+        lag = v.thrusters.lag if kw.get("lag_aware") and v.thrusters is not None else 0.0
+        if len(t2["params"]) != len(param_names(cfg.subsystem, v, lag)):
+            new["table2"] = None  # the paper's optimum has another count than this design
     try:
         out = dataclasses.replace(cfg, **new)
     except ValidationError as exc:

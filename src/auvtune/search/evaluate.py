@@ -23,7 +23,7 @@ from ..engine import BatchResult
 from ..environment import NOMINAL
 from ..scenarios import ScenarioArrays, aggregate
 from ..simulation import design_candidates, simulate
-from ..store import TRIAL_COLUMNS
+from ..store import MAX_PARAMS, TRIAL_COLUMNS
 from ..validation import invalid
 from .config import StudyConfig
 from .grid import DIGITS
@@ -62,7 +62,7 @@ def trial_columns(
 ) -> dict:
     """The columns of :data:`auvtune.store.TRIAL_COLUMNS` of ``N`` candidates.
 
-    ``p1..p4`` are the parameter rows (NaN past the subsystem's count), the
+    ``p1..p5`` are the parameter rows (NaN past the subsystem's count), the
     ``figures`` (one value per candidate) are kept only where ``status`` is ok; a
     pruned candidate keeps ``sae`` and ``iae``, lower bounds of its error.
     """
@@ -70,7 +70,7 @@ def trial_columns(
     ok = np.asarray(status) == Status.OK
     bounded = ok | (np.asarray(status) == Status.PRUNED)
     nan = np.full(N, np.nan)
-    cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(4)}
+    cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(MAX_PARAMS)}
     cols.update(
         eta=eta,
         phi=phi,
@@ -285,6 +285,7 @@ def _design_and_simulate(
         params[rep],
         antiwindup=cfg.antiwindup,
         tracking_time=cfg.tracking_time,
+        lag=cfg.design_lag,
     )
     t1 = time.perf_counter()
     res = simulate(
@@ -299,6 +300,7 @@ def _design_and_simulate(
         design=design,
         environment=environment,
         prune=cut,
+        bound_switching=cfg.bound_switching,
     )
     t2 = time.perf_counter()
     if isinstance(design, SMCDesign):

@@ -26,6 +26,8 @@ from ..scenarios import ROBUST_FIELDS, pareto_front
 from ..store import (
     EFFORT_COLUMN,
     ERROR_COLUMN,
+    KEY_COLUMNS,
+    MAX_PARAMS,
     LevelInfo,
     Store,
     StudyInfo,
@@ -379,7 +381,9 @@ class Study:
         for r in self.store.trials(self.info.id, level):
             if r["status"] != "ok" or r[ecol] is None or r[col] is None:
                 continue
-            key = tuple(r[f"p{j + 1}"] for j in range(4)) + tuple(r[k] for k in EXTRA_PARAMS)
+            key = tuple(r[f"p{j + 1}"] for j in range(MAX_PARAMS)) + tuple(
+                r[k] for k in EXTRA_PARAMS
+            )
             if key in seen:
                 continue
             seen.add(key)
@@ -554,7 +558,7 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
     if lp.exclude_from:
         names = [n for n, _ in config.extra_axes()]
         n = len(config.names)
-        at = [4 + EXTRA_PARAMS.index(x) for x in names]  # in KEY_COLUMNS
+        at = [KEY_COLUMNS.index(x) for x in names]
         # the key columns only: a Trial (or a dict) per stored row cost most of a
         # refinement's time
         seen = {

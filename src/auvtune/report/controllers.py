@@ -1,0 +1,426 @@
+"""Beyond the paper: controllers that know the thrusters, against the paper's, on T200s.
+
+:func:`controllers_study` compares, per subsystem over the robust section's 32 scenarios
+on T200 thrusters, the paper's controller at the paper's optimum and at its robust optimum
+with each new controller at its own robust optimum: the PI with anti-windup for surge
+(from the robust section's runs), the lag-aware sliding mode for heading and diving (its
+own robust searches here), and the lag-aware design with the switching term bounded by the
+thrust. :func:`controllers_section` writes the report's section.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..control import Status
+from ..plots import plot_response
+from ..scenarios import RobustSpec, load_scenarios
+from ..search import Evaluator, describe_grid, run_scenarios, run_study
+from ..simulation import design_candidates, simulate
+from ..vehicle import Vehicle
+from .figures import ERROR_UNITS
+from .paper import reading_name, study_config
+from .render import Section, fmt, fmt_params
+from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows
+
+#: The searches of this section: grid accuracy (full, quick) of each subsystem's robust
+#: search, a complete grid on Table 2's range (no refinement: a lag-aware diving design has
+#: five eigenvalues and the refinement's neighbourhoods grow as the fourth power).
+GRIDS = {"heading": (2.0, 4.0), "diving": (0.5, 1.0)}
+
+#: Row labels, by role.
+LABELS = {
+    "paper": "paper's controller at the paper's optimum (Table 2)",
+    "nominal": "paper's controller at this run's Table 2 optimum",
+    "robust": "paper's controller at its robust optimum",
+    "lag_paper": "lag-aware at the paper's optimum, with -1/T added",
+    "lag": "lag-aware at its robust optimum",
+    "lag_bounded": "lag-aware at its robust optimum, switching bounded by the thrust",
+}
+
+
+#: The tracked state of each subsystem's response figure.
+TRACKED_NAME = {"surge": "u", "heading": "psi", "diving": "z_n"}
+
+
+def label(role: str) -> str:
+    if role in LABELS:
+        return LABELS[role]
+    kind = role.removeprefix("aw_")
+    return f"PI with {kind} anti-windup at its robust optimum"
+
+
+def _rows(cfg, cands: dict, names: list) -> tuple[dict, object, Evaluator]:
+    """``cands`` (role -> parameters) over ``cfg``'s scenarios; no ideal-vehicle column (a
+    lag-aware design is made for the thrusters)."""
+    P = np.array(list(cands.values()), float)
+    ev = Evaluator(cfg)
+    run = run_scenarios(ev, P)
+    nan = {k: np.full(len(P), np.nan) for k in ("sae", "iae", "thrust_peak")}
+    rows = _candidate_rows(cands, run, nan, cfg.error, names)[0]
+    tv = run.per_candidate(run.result.thrust_tv.sum(axis=1))
+    for i, r in enumerate(rows.values()):
+        r["tv_mean"] = float(np.nanmean(tv[i]))
+        r.pop("ideal_error"), r.pop("ideal_peak_thrust")
+    return rows, run, ev
+
+
+def _keep(row: dict) -> dict:
+    """A robust-section row with this section's figures only."""
+    keys = (
+        "params",
+        "error_mean",
+        "error_worst",
+        "saturation_mean_s",
+        "saturation_worst_s",
+        "tv_mean",
+        "diverged_scenarios",
+        "peak_thrust",
+    )
+    return {k: row.get(k) for k in keys}
+
+
+def _search(base, scen, db, name: str, quick: bool, **over):
+    acc = GRIDS[base.subsystem][1 if quick else 0]
+    cfg = dataclasses.replace(
+        base.replace(accuracy=acc, refine=None, **over),
+        robust=RobustSpec(scen, statistic="mean"),
+        table2=None,
+    )
+    return run_study(cfg, db, name + ("-quick" if quick else ""), progress=None, calibrate=False)
+
+
+def controllers_study(
+    v: Vehicle,
+    vt: Vehicle,
+    db: str | Path,
+    figdir: Path,
+    rob: dict,
+    *,
+    t2: dict | None = None,
+    paper_params: dict | None = None,
+    quick: bool = False,
+    dt: float = 0.01,
+) -> dict:
+    """The paper's controllers against the new ones, per subsystem, over the 32 scenarios.
+
+    ``rob``: :func:`auvtune.report.robust.robust_study`'s subsystems (its surge and heading
+    rows are reused); ``vt``: the vehicle on T200 thrusters; ``paper_params``: Table 2's
+    optima by subsystem; ``t2``: this run's Table 2 (the diving row's optimum, the paper's
+    being refused by the design).
+    """
+    scen = load_scenarios()
+    names = scen.scenario_names()
+    lag = vt.thrusters.lag
+    out = {"lag": lag, "subsystems": {}, "shown_scenario": names[ROBUST_SHOWN_SCENARIO]}
+    for sub in ("surge", "heading", "diving"):
+        info: dict = {"rows": {}, "studies": {}, "grids": {}}
+        error = study_config(sub, quick).error
+        info["unit"] = ERROR_UNITS[sub][1 if error == "integral" else 0]
+        if sub == "surge":
+            srows = rob["subsystems"]["surge"]["rows"]
+            for role, key in (("paper", "paper"), ("robust", "robust_mean")):
+                if key in srows:
+                    info["rows"][role] = _keep(srows[key])
+            for kind in AW_KINDS:
+                if f"robust_{kind}" in srows:
+                    info["rows"][f"aw_{kind}"] = _keep(srows[f"robust_{kind}"])
+            # the thrust's total variation: the robust section does not keep it
+            cfg = dataclasses.replace(
+                study_config(sub, quick, dt=dt, vehicle=vt),
+                robust=RobustSpec(scen, statistic="mean"),
+                table2=None,
+            )
+            plain = {
+                r: info["rows"][r]["params"] for r in ("paper", "robust") if r in info["rows"]
+            }
+            if plain:
+                for r, row in _rows(cfg, plain, names)[0].items():
+                    info["rows"][r]["tv_mean"] = row["tv_mean"]
+            for kind in AW_KINDS:
+                role = f"aw_{kind}"
+                if role in info["rows"]:
+                    row = _rows(
+                        cfg.replace(antiwindup=kind), {role: info["rows"][role]["params"]}, names
+                    )[0]
+                    info["rows"][role]["tv_mean"] = row[role]["tv_mean"]
+            aws = [r for r in info["rows"] if r.startswith("aw_")]
+            if "robust" in info["rows"] and aws:
+                best = min(aws, key=lambda r: info["rows"][r]["error_mean"])
+                shown = [("robust", cfg), (best, cfg.replace(antiwindup=best[3:]))]
+                info["figure"] = _response(sub, shown, info["rows"], vt, figdir, names)
+            out["subsystems"][sub] = info
+            continue
+        base = study_config(sub, quick, dt=dt, vehicle=vt)
+        # the paper's controller: its robust optimum on this section's grid
+        st = _search(base, scen, db, f"controllers-{sub}-paper", quick)
+        aware = _search(base, scen, db, f"controllers-{sub}-lag-aware", quick, lag_aware=True)
+        info["studies"] = {"paper": st.name, "lag": aware.name}
+        info["grids"] = {"paper": describe_grid(st.config), "lag": describe_grid(aware.config)}
+        info["seconds"] = {"paper": st.seconds, "lag": aware.seconds}
+        cands = {}
+        theirs = list((paper_params or {}).get(sub, []))
+        ok = len(theirs) == len(base.names)
+        if ok and design_candidates(vt, sub, [theirs]).status[0] == Status.OK:
+            cands["paper"] = [float(x) for x in theirs]
+        else:
+            reading = reading_name(base.error, base.reference.smooth)
+            mine = ((t2 or {}).get(sub, {}).get("readings", {}).get(reading) or {}).get("params")
+            if mine is not None:
+                cands["nominal"] = [float(x) for x in mine]
+            info["paper_refused"] = ok  # the paper's optimum has a degenerate design
+        if st.best() is not None:
+            cands["robust"] = [float(x) for x in st.best().params]
+        rows = _rows(st.config, cands, names)[0]
+        lag_cands = {}
+        first = cands.get("paper") or cands.get("nominal")
+        if first is not None:
+            lag_cands["lag_paper"] = first + [-1.0 / lag]
+        if aware.best() is not None:
+            lag_cands["lag"] = [float(x) for x in aware.best().params]
+        if lag_cands:
+            rows.update(_rows(aware.config, lag_cands, names)[0])
+        if "lag" in lag_cands:
+            brows = _rows(
+                aware.config.replace(bound_switching=True),
+                {"lag_bounded": lag_cands["lag"]},
+                names,
+            )[0]
+            rows.update(brows)
+        info["rows"] = rows
+        info["edges"] = {
+            "paper": st.edges(st.best()) if st.best() else [],
+            "lag": aware.edges(aware.best()) if aware.best() else [],
+        }
+        shown = [(r, c) for r, c in (("robust", st.config), ("lag", aware.config)) if r in rows]
+        if shown:
+            info["figure"] = _response(sub, shown, rows, vt, figdir, names)
+        out["subsystems"][sub] = info
+    out["winners"] = winners(out)
+    return out
+
+
+#: Short names of the anti-windup kinds, for figure titles.
+_AW_SHORT = {
+    "back-calculation": "back-calculation",
+    "back-calculation-delivered": "delivered",
+    "conditional": "conditional",
+}
+
+
+def short_label(role: str) -> str:
+    """A row's name in a figure's panel title."""
+    if role.startswith("aw_"):
+        return f"PI + anti-windup ({_AW_SHORT[role[3:]]}), robust optimum"
+    return {"robust": "paper's, robust optimum", "lag": "lag-aware, robust optimum"}.get(
+        role, label(role)
+    )
+
+
+def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, names) -> str:
+    """The response figure of the rows ``shown`` ((role, study configuration) pairs) in the
+    scenario the robust section shows; returns its file name."""
+    s0 = ROBUST_SHOWN_SCENARIO
+    runs = []
+    for role, cfg in shown:
+        ev = Evaluator(cfg)
+        p = np.array([rows[role]["params"]])
+        d = design_candidates(vt, sub, p, antiwindup=cfg.antiwindup, lag=cfg.design_lag)
+        r1 = simulate(
+            vt,
+            sub,
+            p,
+            ev.refs[0],
+            eta=cfg.eta,
+            phi=cfg.phi,
+            settings=cfg.settings,
+            record=1,
+            environment=ev.scenario_arrays().scenario(s0),
+            design=d,
+            bound_switching=cfg.bound_switching,
+        )
+        runs.append((f"{short_label(role)} {fmt_params(rows[role]['params'])}", r1.trajectory(0)))
+    return plot_response(
+        runs,
+        figdir / f"controllers_{sub}_response.png",
+        title=f"{sub} in scenario '{names[s0]}' on T200 thrusters",
+        tracked=TRACKED_NAME[sub],
+        limits=vt.thrusters.limits_for(vt.n_thrusters),
+        limits_label="T200 limits (applied)",
+    ).name
+
+
+def winners(res: dict) -> dict:
+    """Per subsystem: the new controller with the least mean error against the paper's
+    controller at its robust optimum, and the ratio."""
+    out = {}
+    for sub, info in res["subsystems"].items():
+        rows = info["rows"]
+        base = rows.get("robust")
+        new = {
+            r: x
+            for r, x in rows.items()
+            if r.startswith(("aw_", "lag")) and r != "lag_paper" and math.isfinite(x["error_mean"])
+        }
+        if base is None or not new:
+            continue
+        best = min(new, key=lambda r: new[r]["error_mean"])
+        ratio = (
+            base["error_mean"] / new[best]["error_mean"] if new[best]["error_mean"] > 0 else 1.0
+        )
+        out[sub] = {"best": best, "ratio": ratio, "wins": ratio > 1.001}
+    return out
+
+
+def controllers_section(res: dict, figdir: Path) -> list[Section]:
+    """Report sections: the paper's controllers against those that know the thrusters (an
+    overview with the winner per subsystem, then one section per subsystem)."""
+    s = Section("Beyond the paper: controllers that know the thrusters")
+    lag = res["lag"]
+    s.paragraphs.append(
+        "The robust section can only choose gentler gains of the paper's controllers. Here "
+        "controllers that know the thrusters are searched over the same 32 scenarios on T200 "
+        "thrusters and compared with the paper's: for surge the PI with anti-windup "
+        "(back-calculation on the force the limits let through or on the force the lagged "
+        "thrusters deliver, or conditional integration; the robust section's searches), for "
+        "heading and diving the sliding mode designed on the plant with the thrust lag as one "
+        f"more state (T F_dot = u - F, T = {lag:g} s: one more eigenvalue, and a gain and a "
+        "surface entry on the applied force, which the controller follows with its own model "
+        "of the lag and the limits). The lag-aware design is also run with its switching term "
+        "bounded by the thrust the thrusters give on the axis (eta and phi lowered together, "
+        "their ratio kept). Errors are means over the scenarios (the robust section's "
+        "reading); thrust TV is the total variation of the applied thrusts summed over the "
+        "thrusters, a measure of chattering. Every figure is measured in this run."
+    )
+    summary = []
+    for sub, w in res.get("winners", {}).items():
+        rows = res["subsystems"][sub]["rows"]
+        base, best = rows["robust"], rows[w["best"]]
+        summary.append(
+            [
+                sub,
+                fmt(base["error_mean"], 3),
+                label(w["best"]),
+                fmt(best["error_mean"], 3),
+                f"{w['ratio']:.3g}",
+                "yes" if w["wins"] else "no",
+            ]
+        )
+    s.tables.append(
+        (
+            "The winner per subsystem: the best new controller at its robust optimum against "
+            "the paper's controller at its robust optimum (mean error over the 32 scenarios)",
+            [
+                "subsystem",
+                "paper's controller, robust optimum",
+                "best new controller",
+                "its error",
+                "paper's / new",
+                "new wins?",
+            ],
+            summary,
+        )
+    )
+    out = [s]
+    for sub, info in res["subsystems"].items():
+        t = Section(f"Controllers on T200 thrusters: {sub}")
+        out.append(t)
+        if info.get("paper_refused"):
+            t.paragraphs.append(
+                "The paper's own optimum is refused by the design (its sliding surface does not "
+                "see the tracked state), so this run's Table 2 optimum stands in for it."
+            )
+        w = res.get("winners", {}).get(sub)
+        if w:
+            base, best = info["rows"]["robust"], info["rows"][w["best"]]
+            t.paragraphs.append(
+                (
+                    f"{label(w['best']).capitalize()} wins: mean error "
+                    f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
+                    f"paper's controller at its robust optimum, {w['ratio']:.3g} times less."
+                    if w["wins"]
+                    else f"No new controller wins: the best, {label(w['best'])}, reaches "
+                    f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
+                    f"paper's controller at its robust optimum ({1 / w['ratio']:.3g} times its "
+                    "error)."
+                )
+                + _why(info, lag)
+            )
+        what = "32 scenarios on T200 thrusters"
+        if info.get("grids"):
+            what += (
+                f"; the paper's controller searched on {info['grids']['paper']}, the lag-aware "
+                f"on {info['grids']['lag']} (complete grids)"
+            )
+        t.tables.append(
+            (
+                f"{sub}: {what}",
+                [
+                    "controller",
+                    "parameters",
+                    f"error, mean ({info['unit']})",
+                    "error, worst",
+                    "saturation s, mean",
+                    "thrust TV N, mean",
+                    "diverged",
+                ],
+                [
+                    [
+                        label(r),
+                        fmt_params(x["params"]),
+                        fmt(x["error_mean"], 3),
+                        fmt(x["error_worst"], 3),
+                        fmt(x["saturation_mean_s"], 2),
+                        f"{x['tv_mean']:.4g}" if x.get("tv_mean") is not None else "-",
+                        str(x["diverged_scenarios"]),
+                    ]
+                    for r, x in info["rows"].items()
+                ],
+            )
+        )
+        if info.get("figure"):
+            t.images.append(
+                (
+                    f"{sub}: the paper's controller and the best new one at their robust optima "
+                    f"in scenario '{res['shown_scenario']}' (response on top, applied thrusts "
+                    "below, T200 limits drawn)",
+                    figdir / info["figure"],
+                )
+            )
+    return out
+
+
+def _why(info: dict, lag: float) -> str:
+    """What the rows say beyond the winner, from their numbers."""
+    r = info["rows"]
+    out = ""
+    first = r.get("paper") or r.get("nominal")
+    lp = r.get("lag_paper")
+    if first is not None and lp is not None:
+        whose = "the paper's optimum" if "paper" in r else "this run's Table 2 optimum"
+        out += (
+            f" Designed with the lag, {whose} plus -1/T = {-1 / lag:g} goes "
+            f"from {fmt(first['error_mean'], 3)} to {fmt(lp['error_mean'], 3)} (saturated "
+            f"{fmt(first['saturation_mean_s'], 1)} s -> {fmt(lp['saturation_mean_s'], 1)} s on "
+            "average): the lag is then part of the design, but a fast design's gains still "
+            "amplify the sensor noise to the thrust limits."
+        )
+    lb, la = r.get("lag_bounded"), r.get("lag")
+    if lb is not None and la is not None:
+        worse = lb["error_mean"] > la["error_mean"]
+        out += (
+            f" Bounding the switching term by the thrust gives {fmt(lb['error_mean'], 3)} "
+            f"against {fmt(la['error_mean'], 3)}: "
+            + (
+                "it loses. With |h^T b| small the bound leaves a reaching rate of only |h^T b| "
+                "times the available force, and the equivalent control, which the bound keeps "
+                "whole, spends the thrust holding s where it is."
+                if worse
+                else "it helps here."
+            )
+        )
+    return out
