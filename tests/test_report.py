@@ -283,7 +283,14 @@ def test_the_robust_section_compares_the_antiwindup_pi(quick_report):
     for kind in ("back-calculation", "back-calculation-delivered", "conditional"):
         assert rows[f"paper_{kind}"]["error_mean"] < rows["paper"]["error_mean"] / 3
         assert rows[f"robust_{kind}"]["error_mean"] <= rows["robust_mean"]["error_mean"] * 1.0001
+    # back-calculation's tracking time is searched with the gains and printed with them
+    for kind in ("back-calculation", "back-calculation-delivered"):
+        tt = rows[f"robust_{kind}"]["tracking_time"]
+        assert any(abs(tt - (0.01 + 0.05 * j)) < 1e-12 for j in range(4)), tt
+    assert "tracking_time" not in rows["robust_conditional"]
     md = (quick_report / "report.md").read_text()
+    tt = rows["robust_back-calculation-delivered"]["tracking_time"]
+    assert f"T_t = {tt:g} s" in md
     assert "**Surge: anti-windup against eq. (5)'s PI**" in md
     assert "Best robust surge controller:" in md
 
@@ -303,14 +310,19 @@ def test_the_controllers_section_measures_each_new_controller(quick_report):
         w = c["winners"][sub]
         best = rows[w["best"]]
         assert w["ratio"] == pytest.approx(rows["robust"]["error_mean"] / best["error_mean"])
-        others = [r for k, r in rows.items() if k.startswith(("aw_", "lag")) and k != "lag_paper"]
+        others = [
+            r
+            for k, r in rows.items()
+            if k.startswith(("aw_", "lag")) and k not in ("lag_paper", "lag_nominal")
+        ]
         assert best["error_mean"] == min(r["error_mean"] for r in others)
         png = quick_report / "figures" / info["figure"]
         assert png.stat().st_size > 20_000 and png.with_suffix(".svg").exists()
     for sub, n in (("heading", 4), ("diving", 5)):
         rows = c["subsystems"][sub]["rows"]
         assert len(rows["lag"]["params"]) == len(rows["lag_bounded"]["params"]) == n
-        assert rows["lag_paper"]["params"][-1] == -1 / c["lag"]
+        first = "lag_paper" if "lag_paper" in rows else "lag_nominal"
+        assert rows[first]["params"][-1] == -1 / c["lag"]
     # the paper's diving optimum is refused by the design: this run's stands in
     assert (
         c["subsystems"]["diving"].get("paper_refused")
@@ -323,3 +335,23 @@ def test_the_controllers_section_measures_each_new_controller(quick_report):
         assert f"figures/controllers_{sub}_response.png" in md
         w = c["winners"][sub]
         assert (" wins: mean error" if w["wins"] else "No new controller wins") in md
+
+
+def test_reproduce_into_a_folder_of_another_configuration_says_which_folder(tmp_path, capsys):
+    """A study of the same name and another configuration in --out's database: one line
+    naming the study, the difference and --out, exit code 2; nothing is overwritten."""
+    from cli_helpers import one_line_error, run
+
+    from auvtune import search
+
+    out = tmp_path / "rep"
+    out.mkdir()
+    name = "table2-surge-sum-raw-quick"
+    search.run_study(search.default_config("surge", accuracy=20), out / "results.db", name=name)
+    code, _, err = run(["reproduce", "--quick", "--out", out], capsys)
+    # the progress log's stage lines come first when stderr is not a terminal
+    lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith("[")]
+    one_line_error(
+        code, "\n".join(lines), f"study {name!r}", "grid.accuracy", f"--out {str(out)!r}"
+    )
+    assert search.load_study(out / "results.db", name).config.grid.accuracy == 20

@@ -218,3 +218,73 @@ def test_antiwindup_in_a_study_file_and_its_refusals(tmp_path, capsys):
         ["tune", "surge", "--antiwindup", "windup", "--db", tmp_path / "c.db"], capsys
     )
     assert code == 2 and "windup" in err and "Traceback" not in err
+
+
+def test_the_tracking_time_is_a_searched_parameter_of_back_calculation(tmp_path, capsys):
+    """``--grid tracking_time=...``: every (zeta_s, omega_ns, T_t) of the grid stored with its
+    T_t, each equal to a separate design with that tracking time; refused without a
+    back-calculation, with T_t <= 0 or beside a fixed tracking time."""
+    from cli_helpers import one_line_error, run, run_json
+
+    import auvtune as at
+    from auvtune import reference as R
+    from auvtune import search
+
+    db = tmp_path / "t.db"
+    grid = ["--accuracy", "20", "--grid", "tracking_time=0.05:0.45:0.2", "--thrusters", "t200"]
+    out = run_json(
+        ["tune", "surge", "--antiwindup", "back-calculation", *grid, "--json", "--db", db], capsys
+    )
+    st = search.load_study(db, out["study"])
+    trials = list(st.trials())
+    assert sorted({t.extras["tracking_time"] for t in trials}) == pytest.approx([0.05, 0.25, 0.45])
+    assert len(trials) == st.config.space().count and len(trials) % 3 == 0
+    vt = st.config.vehicle
+    # the study's reference, built on its own: the smoothed schedule (surge's Table 2 reading)
+    assert st.config.reference.smooth and st.config.reference.omega_o == 2.0
+    ref = R.make("schedule", "surge", smooth=True, omega_o=2.0)
+    for t in trials[:6]:
+        d = at.design_pi(
+            vt, *t.params, antiwindup="back-calculation", tracking_time=t.extras["tracking_time"]
+        )
+        r = at.simulate_surge(vt, d, ref)
+        assert (t.status == "ok") == (r.status[0] == 0)
+        if t.status == "ok":
+            assert t.sae == r.sae[0]
+    by_params: dict = {}
+    for t in trials:
+        by_params.setdefault(t.params, set()).add(t.sae)
+    assert any(len(v) == 3 for v in by_params.values())  # the tracking time matters
+    code, _, err = run(["tune", "surge", *grid, "--db", db], capsys)
+    one_line_error(code, err, "--grid tracking_time", "back-calculation anti-windup")
+    code, _, err = run(
+        [
+            "tune",
+            "surge",
+            "--antiwindup",
+            "back-calculation",
+            "--accuracy",
+            "20",
+            "--grid",
+            "tracking_time=0:0.4:0.2",
+            "--db",
+            db,
+        ],
+        capsys,
+    )
+    one_line_error(code, err, "--grid tracking_time", "tracking times > 0")
+    code, _, err = run(
+        [
+            "tune",
+            "surge",
+            "--antiwindup",
+            "back-calculation",
+            *grid,
+            "--tracking-time",
+            "0.3",
+            "--db",
+            db,
+        ],
+        capsys,
+    )
+    one_line_error(code, err, "--tracking-time = 0.3", "grid.search.tracking_time")

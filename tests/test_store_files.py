@@ -183,10 +183,11 @@ def test_a_schema_cut_short_is_completed_and_extra_tables_are_tolerated(tmp_path
 
 
 def _version_1(path):
-    """A database as version 1 wrote it: no p5 column."""
+    """A database as version 1 wrote it: no p5 or tracking_time column."""
     _ours(path)
     con = sqlite3.connect(path)
     con.execute("ALTER TABLE trials DROP COLUMN p5")
+    con.execute("ALTER TABLE trials DROP COLUMN tracking_time")
     con.execute("PRAGMA user_version = 1")
     con.commit()
     con.close()
@@ -198,12 +199,13 @@ def test_a_version_1_database_is_read_untouched_and_upgraded_by_a_writer(tmp_pat
     before = _state(db)
     st = search.load_study(db, "s")  # a reader: p5 seen as NULL, nothing written
     assert st.counts()["candidates"] == 9 and len(st.best().params) == 2
-    assert st.store.keys(st.info.id, 0)[0][4] is None  # p5
+    key = st.store.keys(st.info.id, 0)[0]
+    assert key[4] is None and key[8] is None  # p5, tracking_time
     st.store.close()
     assert _state(db) == before
     again = search.run_study(search.default_config("surge", accuracy=20), db, name="s")
     assert again.stats["evaluated"] == 0  # the same study, resumed
     con = sqlite3.connect(db)
     assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
-    assert "p5" in {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    assert {"p5", "tracking_time"} <= {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     con.close()

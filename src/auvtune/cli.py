@@ -57,7 +57,7 @@ from .control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
 from .engine import METHODS, SETTINGS_FIELDS, Settings
 from .environment import Environment
-from .errors import AuvtuneError, DesignError, ValidationError
+from .errors import AuvtuneError, DesignError, StudyMismatchError, ValidationError
 from .files import packaged_text
 from .kernels import crec_columns
 from .plots import (
@@ -66,7 +66,7 @@ from .plots import (
     plot_response,
 )
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
-from .simulation import PARAM_NAMES, check_params, trajectory_columns
+from .simulation import LAG_AWARE_NAMES, PARAM_NAMES, check_params, trajectory_columns
 from .simulation import simulate as simulate_one
 from .store import EFFORT_COLUMN, check_database_path
 from .thrusters import load_model
@@ -1135,6 +1135,15 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
             )
         except KeyboardInterrupt as exc:
             _stop_sweep(exc, Path(out_dir) / "results.db", Path(out_dir) / "robust.db")
+        except StudyMismatchError as exc:
+            # reproduce names its studies itself: what the user can change is the folder
+            raise StudyMismatchError(
+                str(exc).replace(
+                    "(use another --study name or --db)",
+                    f"(--out {str(out_dir)!r} holds a reproduction by another configuration or "
+                    "version of auvtune: give another --out, or remove that folder)",
+                )
+            ) from None
     paper = res["paper"]
     t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):
@@ -1180,8 +1189,9 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
 # ---- tune / results (search) ----
 def _parse_grids(items, subsystem: str) -> tuple[dict, dict]:
     """Repeated ``NAME=START:STOP:STEP`` -> (design-parameter grids, extra searched parameters)."""
-    names = PARAM_NAMES[subsystem]
-    extras = search.EXTRA_PARAMS if subsystem != "surge" else ("omega_o",)
+    # the lag-aware design's names too: the study refuses the extra one without it
+    names = LAG_AWARE_NAMES.get(subsystem, PARAM_NAMES[subsystem])
+    extras = search.SEARCHABLE["surge" if subsystem == "surge" else "smc"]
     params, extra = {}, {}
     for item in items:
         name, sep, spec = item.partition("=")
@@ -1680,6 +1690,8 @@ def tune(
     elif refine is not None:
         over["refine"] = refine
     cfg = with_overrides(cfg, over)
+    if thrusters not in (None, "ideal"):  # Table 2's figures are the ideal vehicle's
+        cfg = dataclasses.replace(cfg, table2=None)
     if keep is not None or moves is not None or verify:
         cfg = cfg.replace(keep=keep, moves=moves, verify=True if verify else None)
     check_smoothing(cfg.reference.smooth)
@@ -1693,7 +1705,7 @@ def tune(
 
 
 #: Columns of ``results --csv`` after the parameters' (``pcols``).
-CSV_EXTRAS = ("eta", "phi", "omega_o")
+CSV_EXTRAS = ("eta", "phi", "omega_o", "tracking_time")
 CSV_FIGURES = ("sae", "iae", "responsiveness", "normalised_responsiveness", "excluded_samples")
 CSV_THRUST = ("thrust_peak", "thrust_tv", "thrust_int_sq")
 

@@ -71,6 +71,7 @@ TRIAL_COLUMNS = (
     "eta",
     "phi",
     "omega_o",
+    "tracking_time",
     "sae",
     "iae",
     "responsiveness",
@@ -84,7 +85,7 @@ TRIAL_COLUMNS = (
 )
 STATUS_TEXT = {int(s): s.text for s in Status}  # the status column's values
 #: The columns that identify a candidate within a level (Store.keys).
-KEY_COLUMNS = ("p1", "p2", "p3", "p4", "p5", "eta", "phi", "omega_o")
+KEY_COLUMNS = ("p1", "p2", "p3", "p4", "p5", "eta", "phi", "omega_o", "tracking_time")
 #: How many design parameters a trial row holds (p1..p5).
 MAX_PARAMS = 5
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
@@ -351,7 +352,7 @@ class Store(abc.ABC):
 
     @abc.abstractmethod
     def keys(self, study: int, level: int) -> list[tuple]:
-        """``(p1, .., p5, eta, phi, omega_o)`` of every trial of a level (None where
+        """``(p1, .., p5, eta, phi, omega_o, tracking_time)`` of every trial of a level (None where
         empty), in no particular order: what a refinement skips as already evaluated."""
 
     def close(self) -> None:  # pragma: no cover - trivial
@@ -454,7 +455,7 @@ CREATE TABLE IF NOT EXISTS trials (
     level INTEGER NOT NULL,
     idx INTEGER NOT NULL,
     p1 REAL, p2 REAL, p3 REAL, p4 REAL, p5 REAL,
-    eta REAL, phi REAL, omega_o REAL,
+    eta REAL, phi REAL, omega_o REAL, tracking_time REAL,
     sae REAL, iae REAL,
     responsiveness REAL, normalised_responsiveness REAL, excluded_samples INTEGER,
     status TEXT NOT NULL, reason TEXT,
@@ -468,8 +469,11 @@ _INSERT = (
 )
 #: The layout of :data:`_SCHEMA`, recorded in the file's ``PRAGMA user_version``. Files
 #: written before the version was recorded hold 0 and the layout of version 1, which had
-#: no p5: a writer adds it (:meth:`SQLiteStore._upgrade`), a reader sees it as NULL.
+#: neither p5 nor tracking_time (:data:`ADDED`): a writer adds them
+#: (:meth:`SQLiteStore._upgrade`), a reader sees them as NULL.
 SCHEMA_VERSION = 2
+#: The trial columns version 2 added.
+ADDED = ("p5", "tracking_time")
 #: What is refused, by SQLite's error name, as the ``expected`` part of the message.
 _SQLITE_REFUSALS = {
     "SQLITE_NOTADB": "an auvtune results database (this file is not SQLite)",
@@ -597,9 +601,11 @@ class SQLiteStore(Store):
             # read what the file holds before anything could write to it
             tables = _tables(self.con)
             version = self.con.execute("PRAGMA user_version").fetchone()[0]
-            old = version < 2 and "p5" not in tables.get("trials", {"p5"})
-            if old:  # version 1's layout: the same but for p5
-                tables["trials"] = tables["trials"] | {"p5"}
+            # an older layout: the same but for (some of) the columns version 2 added
+            missing = [c for c in ADDED if c not in tables.get("trials", ADDED)]
+            old = bool(missing) and version <= SCHEMA_VERSION
+            if old:
+                tables["trials"] = tables["trials"] | set(ADDED)
             problem = _foreign(tables, version)
             if problem:
                 raise invalid("--db", self.path, problem)
@@ -614,10 +620,9 @@ class SQLiteStore(Store):
                     self._upgrade()
             elif old:
                 # a temporary view shadows the file's table in this connection only: the
-                # reader writes nothing and sees p5 as NULL
-                self.con.execute(
-                    "CREATE TEMP VIEW trials AS SELECT *, NULL AS p5 FROM main.trials"
-                )
+                # reader writes nothing and sees the added columns as NULL
+                nulls = ", ".join(f"NULL AS {c}" for c in missing)
+                self.con.execute(f"CREATE TEMP VIEW trials AS SELECT *, {nulls} FROM main.trials")
             self.con.execute("PRAGMA synchronous=NORMAL")
         except sqlite3.DatabaseError as exc:
             self.close()
@@ -639,11 +644,12 @@ class SQLiteStore(Store):
             c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     def _upgrade(self) -> None:
-        """A version-1 file to version 2 (the p5 column), in one transaction."""
+        """A version-1 file to version 2 (the columns :data:`ADDED`), in one transaction."""
         with self._tx() as c:
             have = {r[0] for r in c.execute("SELECT name FROM pragma_table_info('trials')")}
-            if "p5" not in have:  # another writer may have upgraded it meanwhile
-                c.execute("ALTER TABLE trials ADD COLUMN p5 REAL")
+            for col in ADDED:
+                if col not in have:  # another writer may have upgraded it meanwhile
+                    c.execute(f"ALTER TABLE trials ADD COLUMN {col} REAL")
             c.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
 
     # a transaction that takes the write lock at once (no upgrade deadlocks)

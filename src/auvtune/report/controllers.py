@@ -24,8 +24,8 @@ from ..simulation import design_candidates, simulate
 from ..vehicle import Vehicle
 from .figures import ERROR_UNITS
 from .paper import reading_name, study_config
-from .render import Section, fmt, fmt_params
-from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows
+from .render import Section, fmt
+from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows, row_params
 
 #: The searches of this section: grid accuracy (full, quick) of each subsystem's robust
 #: search, a complete grid on Table 2's range (no refinement: a lag-aware diving design has
@@ -38,6 +38,7 @@ LABELS = {
     "nominal": "paper's controller at this run's Table 2 optimum",
     "robust": "paper's controller at its robust optimum",
     "lag_paper": "lag-aware at the paper's optimum, with -1/T added",
+    "lag_nominal": "lag-aware at this run's Table 2 optimum, with -1/T added",
     "lag": "lag-aware at its robust optimum",
     "lag_bounded": "lag-aware at its robust optimum, switching bounded by the thrust",
 }
@@ -54,19 +55,14 @@ def label(role: str) -> str:
     return f"PI with {kind} anti-windup at its robust optimum"
 
 
-def _rows(cfg, cands: dict, names: list) -> tuple[dict, object, Evaluator]:
+def _rows(cfg, cands: dict, names: list) -> dict:
     """``cands`` (role -> parameters) over ``cfg``'s scenarios; no ideal-vehicle column (a
     lag-aware design is made for the thrusters)."""
     P = np.array(list(cands.values()), float)
-    ev = Evaluator(cfg)
-    run = run_scenarios(ev, P)
+    run = run_scenarios(Evaluator(cfg), P)
     nan = {k: np.full(len(P), np.nan) for k in ("sae", "iae", "thrust_peak")}
     rows = _candidate_rows(cands, run, nan, cfg.error, names)[0]
-    tv = run.per_candidate(run.result.thrust_tv.sum(axis=1))
-    for i, r in enumerate(rows.values()):
-        r["tv_mean"] = float(np.nanmean(tv[i]))
-        r.pop("ideal_error"), r.pop("ideal_peak_thrust")
-    return rows, run, ev
+    return {r: _keep(x) for r, x in rows.items()}
 
 
 def _keep(row: dict) -> dict:
@@ -80,8 +76,10 @@ def _keep(row: dict) -> dict:
         "tv_mean",
         "diverged_scenarios",
         "peak_thrust",
+        "tracking_time",
+        "worst_scenario",
     )
-    return {k: row.get(k) for k in keys}
+    return {k: row[k] for k in keys if k in row}
 
 
 def _search(base, scen, db, name: str, quick: bool, **over):
@@ -129,25 +127,11 @@ def controllers_study(
             for kind in AW_KINDS:
                 if f"robust_{kind}" in srows:
                     info["rows"][f"aw_{kind}"] = _keep(srows[f"robust_{kind}"])
-            # the thrust's total variation: the robust section does not keep it
             cfg = dataclasses.replace(
                 study_config(sub, quick, dt=dt, vehicle=vt),
                 robust=RobustSpec(scen, statistic="mean"),
                 table2=None,
             )
-            plain = {
-                r: info["rows"][r]["params"] for r in ("paper", "robust") if r in info["rows"]
-            }
-            if plain:
-                for r, row in _rows(cfg, plain, names)[0].items():
-                    info["rows"][r]["tv_mean"] = row["tv_mean"]
-            for kind in AW_KINDS:
-                role = f"aw_{kind}"
-                if role in info["rows"]:
-                    row = _rows(
-                        cfg.replace(antiwindup=kind), {role: info["rows"][role]["params"]}, names
-                    )[0]
-                    info["rows"][role]["tv_mean"] = row[role]["tv_mean"]
             aws = [r for r in info["rows"] if r.startswith("aw_")]
             if "robust" in info["rows"] and aws:
                 best = min(aws, key=lambda r: info["rows"][r]["error_mean"])
@@ -175,21 +159,21 @@ def controllers_study(
             info["paper_refused"] = ok  # the paper's optimum has a degenerate design
         if st.best() is not None:
             cands["robust"] = [float(x) for x in st.best().params]
-        rows = _rows(st.config, cands, names)[0]
+        rows = _rows(st.config, cands, names)
         lag_cands = {}
-        first = cands.get("paper") or cands.get("nominal")
-        if first is not None:
-            lag_cands["lag_paper"] = first + [-1.0 / lag]
+        for role in ("paper", "nominal"):
+            if role in cands:
+                lag_cands[f"lag_{role}"] = cands[role] + [-1.0 / lag]
         if aware.best() is not None:
             lag_cands["lag"] = [float(x) for x in aware.best().params]
         if lag_cands:
-            rows.update(_rows(aware.config, lag_cands, names)[0])
+            rows.update(_rows(aware.config, lag_cands, names))
         if "lag" in lag_cands:
             brows = _rows(
                 aware.config.replace(bound_switching=True),
                 {"lag_bounded": lag_cands["lag"]},
                 names,
-            )[0]
+            )
             rows.update(brows)
         info["rows"] = rows
         info["edges"] = {
@@ -212,11 +196,16 @@ _AW_SHORT = {
 }
 
 
-def short_label(role: str) -> str:
+def _upper(text: str) -> str:
+    return text[:1].upper() + text[1:]
+
+
+def short_label(role: str, sub: str) -> str:
     """A row's name in a figure's panel title."""
     if role.startswith("aw_"):
         return f"PI + anti-windup ({_AW_SHORT[role[3:]]}), robust optimum"
-    return {"robust": "paper's, robust optimum", "lag": "lag-aware, robust optimum"}.get(
+    paper = "eq. (5)'s PI" if sub == "surge" else "eqs. (7)-(8)"
+    return {"robust": f"{paper}, robust optimum", "lag": "lag-aware, robust optimum"}.get(
         role, label(role)
     )
 
@@ -229,7 +218,14 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
     for role, cfg in shown:
         ev = Evaluator(cfg)
         p = np.array([rows[role]["params"]])
-        d = design_candidates(vt, sub, p, antiwindup=cfg.antiwindup, lag=cfg.design_lag)
+        d = design_candidates(
+            vt,
+            sub,
+            p,
+            antiwindup=cfg.antiwindup,
+            tracking_time=rows[role].get("tracking_time", cfg.tracking_time),
+            lag=cfg.design_lag,
+        )
         r1 = simulate(
             vt,
             sub,
@@ -243,7 +239,7 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
             design=d,
             bound_switching=cfg.bound_switching,
         )
-        runs.append((f"{short_label(role)} {fmt_params(rows[role]['params'])}", r1.trajectory(0)))
+        runs.append((f"{short_label(role, sub)} {row_params(rows[role])}", r1.trajectory(0)))
     return plot_response(
         runs,
         figdir / f"controllers_{sub}_response.png",
@@ -264,7 +260,9 @@ def winners(res: dict) -> dict:
         new = {
             r: x
             for r, x in rows.items()
-            if r.startswith(("aw_", "lag")) and r != "lag_paper" and math.isfinite(x["error_mean"])
+            if r.startswith(("aw_", "lag"))
+            and r not in ("lag_paper", "lag_nominal")
+            and math.isfinite(x["error_mean"])
         }
         if base is None or not new:
             continue
@@ -339,7 +337,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
             base, best = info["rows"]["robust"], info["rows"][w["best"]]
             t.paragraphs.append(
                 (
-                    f"{label(w['best']).capitalize()} wins: mean error "
+                    f"{_upper(label(w['best']))} wins: mean error "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
                     f"paper's controller at its robust optimum, {w['ratio']:.3g} times less."
                     if w["wins"]
@@ -371,7 +369,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 [
                     [
                         label(r),
-                        fmt_params(x["params"]),
+                        row_params(x),
                         fmt(x["error_mean"], 3),
                         fmt(x["error_worst"], 3),
                         fmt(x["saturation_mean_s"], 2),
@@ -398,10 +396,10 @@ def _why(info: dict, lag: float) -> str:
     """What the rows say beyond the winner, from their numbers."""
     r = info["rows"]
     out = ""
-    first = r.get("paper") or r.get("nominal")
-    lp = r.get("lag_paper")
+    role = "paper" if "paper" in r else "nominal"
+    first, lp = r.get(role), r.get(f"lag_{role}")
     if first is not None and lp is not None:
-        whose = "the paper's optimum" if "paper" in r else "this run's Table 2 optimum"
+        whose = "the paper's optimum" if role == "paper" else "this run's Table 2 optimum"
         out += (
             f" Designed with the lag, {whose} plus -1/T = {-1 / lag:g} goes "
             f"from {fmt(first['error_mean'], 3)} to {fmt(lp['error_mean'], 3)} (saturated "

@@ -53,40 +53,63 @@ def role_label(n: str) -> str:
     return f"PI with {kind} anti-windup at {at}"
 
 
+#: Back-calculation's tracking times T_t (s) the robust section searches, START:STOP:STEP,
+#: from the sample interval up (the default K_p / K_i is 0.1 s at the paper's [2, 40] and
+#: 0.44 s at [2, 9]; below dt the discrete correction dt / T_t would overshoot).
+TRACKING_TIMES = (0.01, 0.16, 0.05)
+
+
+def row_params(row: dict) -> str:
+    """A compared candidate's parameters as the tables print them, with the tracking time
+    where back-calculation's was searched."""
+    tt = row.get("tracking_time")
+    return fmt_params(row["params"]) + ("" if tt is None else f", T_t = {tt:g} s")
+
+
 def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
-    """The surge PI with each anti-windup kind: its robust study (mean), then the paper's
-    optimum and its own robust optimum over the scenarios and on the ideal vehicle."""
+    """The surge PI with each anti-windup kind: its robust study (mean; back-calculation's
+    tracking time searched beside the gains), then the paper's optimum (with the default
+    tracking time) and its own robust optimum over the scenarios and on the ideal vehicle."""
     rows, studies = {}, {}
     for kind in AW_KINDS:
         cfg = dataclasses.replace(
             base, robust=RobustSpec(scen, statistic="mean"), table2=None, antiwindup=kind
         )
+        searched = cfg
+        if kind.startswith("back-"):
+            searched = cfg.replace(search={"tracking_time": TRACKING_TIMES})
         st = run_study(
-            cfg,
+            searched,
             db,
             f"robust-surge-mean-{kind}{'-quick' if quick else ''}",
             progress=None,
             calibrate=False,
         )
-        b = st.best()
-        cands = {} if paper_params is None else {f"paper_{kind}": paper_params}
-        if b is not None:
-            cands[f"robust_{kind}"] = [float(x) for x in b.params]
-        if not cands:
-            continue
-        rows.update(_evaluate(cands, st.config, v, names)[0])
         studies[kind] = st.name
+        if paper_params is not None:
+            rows.update(_evaluate({f"paper_{kind}": paper_params}, cfg, v, names)[0])
+        b = st.best()
+        if b is None:
+            continue
+        role = f"robust_{kind}"
+        tt = b.extras.get("tracking_time")
+        extras = None if tt is None else {"tracking_time": np.array([tt])}
+        found = _evaluate({role: [float(x) for x in b.params]}, searched, v, names, extras)[0]
+        if tt is not None:
+            found[role]["tracking_time"] = float(tt)
+        rows.update(found)
     return {"rows": rows, "studies": studies}
 
 
-def _evaluate(cands: dict, config, v: Vehicle, names: list) -> tuple:
-    """The candidates ``cands`` (role -> parameters) over ``config``'s scenarios and on the
-    ideal vehicle ``v`` in still water (what the paper's search saw): their rows, (N, S)
-    errors and times in saturation (:func:`_candidate_rows`), the run and its evaluator."""
+def _evaluate(cands: dict, config, v: Vehicle, names: list, extras: dict | None = None) -> tuple:
+    """The candidates ``cands`` (role -> parameters; ``extras``: their searched extras, one
+    value each) over ``config``'s scenarios and on the ideal vehicle ``v`` in still water
+    (what the paper's search saw): their rows, (N, S) errors and times in saturation
+    (:func:`_candidate_rows`), the run and its evaluator."""
     P = np.array(list(cands.values()))
     ev = Evaluator(config)
-    run = run_scenarios(ev, P)
-    ideal = Evaluator(dataclasses.replace(config, vehicle=v, robust=None))(P, {})[0]
+    run = run_scenarios(ev, P, extras)
+    ideal = Evaluator(dataclasses.replace(config, vehicle=v, robust=None))(P, extras or {})[0]
     rows, err, sat = _candidate_rows(cands, run, ideal, config.error, names)
     return rows, err, sat, run, ev
 
@@ -103,6 +126,7 @@ def _candidate_rows(cands: dict, run, ideal: dict, error: str, scenario_names: l
     sat = run.per_candidate(res.time_in_saturation)
     peak = run.per_candidate(res.thrust_peak.max(axis=1))
     effort = run.per_candidate(res.thrust_integral_sq.sum(axis=1))
+    tv = run.per_candidate(res.thrust_tv.sum(axis=1))
     resp = run.per_candidate(res.responsiveness)
     status = run.per_candidate(res.status)
     rows = {}
@@ -122,6 +146,8 @@ def _candidate_rows(cands: dict, run, ideal: dict, error: str, scenario_names: l
             "saturation_mean_s": float(np.nanmean(sat[i])),
             "saturation_worst_s": float(np.nanmax(sat[i])),
             "effort_mean": float(np.nanmean(effort[i])),
+            # the thrusts' total variation summed over the thrusters (N): chattering
+            "tv_mean": float(np.nanmean(tv[i])),
             "diverged_scenarios": int(np.sum(status[i] != Status.OK)),
             "per_scenario": {
                 "error": err[i].tolist(),
@@ -360,7 +386,7 @@ def _antiwindup_text(rows: dict) -> str:
                 f"{fmt(pa['error_mean'], 3)} to {fmt(pk['error_mean'], 3)} (saturated "
                 f"{fmt(pa['saturation_mean_s'], 1)} s -> {fmt(pk['saturation_mean_s'], 1)} s "
                 "on average), its own robust optimum "
-                f"{fmt_params(r['params'])} reaches {fmt(r['error_mean'], 3)}."
+                f"{row_params(r)} reaches {fmt(r['error_mean'], 3)}."
             )
     if best is not None and base is not None:
         gain = base["error_mean"] / best[1]["error_mean"] if best[1]["error_mean"] > 0 else 1.0
@@ -521,7 +547,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             rows.append(
                 [
                     role_label(n),
-                    fmt_params(r["params"]),
+                    row_params(r),
                     fmt(r["ideal_error"], 3),
                     fmt(r["error_mean"], 3),
                     fmt(r["error_worst"], 3),

@@ -59,7 +59,10 @@ from .refine import refine_steps
 MODES = ("combinations", "product", "multiset")
 CONSTRAINTS = ("zero", "none")
 ERRORS = ("sum", "integral")
-EXTRA_PARAMS = ("eta", "phi", "omega_o")
+EXTRA_PARAMS = ("eta", "phi", "omega_o", "tracking_time")
+#: The extra searched parameters of each kind of loop: the sliding mode's eta and phi, the
+#: smoothing filter's omega_o, back-calculation's tracking time.
+SEARCHABLE = {"smc": ("eta", "phi", "omega_o"), "surge": ("omega_o", "tracking_time")}
 
 
 def _positive(unit: str = "") -> Real:
@@ -399,7 +402,7 @@ class StudyConfig:
                     f"one of {', '.join(names)} (unknown parameter of {sub}; extra searched "
                     "parameters go in grid.search)",
                 )
-        allowed = EXTRA_PARAMS if sub != "surge" else ("omega_o",)
+        allowed = SEARCHABLE["surge" if sub == "surge" else "smc"]
         for name, triple in g.search.items():
             if name not in allowed:
                 raise invalid(
@@ -408,6 +411,24 @@ class StudyConfig:
                     f"one of {', '.join(allowed)} (unknown searched parameter of {sub}; design "
                     f"parameters {', '.join(names)} go in grid.params)",
                 )
+        if "tracking_time" in g.search and not self.antiwindup.startswith("back-"):
+            raise invalid(
+                "grid.search.tracking_time",
+                g.search["tracking_time"],
+                "a back-calculation anti-windup to apply to (controller.antiwindup)",
+            )
+        if "tracking_time" in g.search and min(g.search["tracking_time"][:2]) <= 0:
+            raise invalid(
+                "grid.search.tracking_time",
+                g.search["tracking_time"],
+                "tracking times > 0 (s): START and STOP both positive",
+            )
+        if "tracking_time" in g.search and self.tracking_time is not None:
+            raise invalid(
+                "controller.tracking_time",
+                self.tracking_time,
+                "nothing when grid.search.tracking_time searches it",
+            )
         if "omega_o" in g.search and not self.reference.smooth:
             raise invalid(
                 "grid.search.omega_o",

@@ -58,7 +58,7 @@ def run_figures(res: BatchResult) -> dict[str, np.ndarray]:
 
 
 def trial_columns(
-    params: np.ndarray, omega_o, eta, phi, status, reason: list, figures: dict
+    params: np.ndarray, omega_o, eta, phi, status, reason: list, figures: dict, tracking_time=None
 ) -> dict:
     """The columns of :data:`auvtune.store.TRIAL_COLUMNS` of ``N`` candidates.
 
@@ -75,6 +75,7 @@ def trial_columns(
         eta=eta,
         phi=phi,
         omega_o=np.asarray(omega_o, np.float64),
+        tracking_time=nan if tracking_time is None else np.asarray(tracking_time, np.float64),
         status=np.asarray(status).astype(np.int8),
         reason=reason,
     )
@@ -102,9 +103,10 @@ class ScenarioRun:
     design : PIDesign or SMCDesign
         The design of every run, on the nominal vehicle: its first N rows are
         the candidates'.
-    omega_o, eta, phi : ndarray (N,)
+    omega_o, eta, phi, tracking_time : ndarray (N,)
         Per candidate: the smoothing filter's omega_o (NaN when raw), eta and
-        phi (NaN for surge).
+        phi (NaN for surge), the searched tracking time of back-calculation (NaN where
+        it is not searched).
     seconds : dict
         Seconds spent in ``"design"`` and ``"simulate"``.
     """
@@ -117,6 +119,7 @@ class ScenarioRun:
     eta: np.ndarray
     phi: np.ndarray
     seconds: dict
+    tracking_time: np.ndarray | None = None
 
     @property
     def N(self) -> int:
@@ -245,6 +248,7 @@ class Evaluator:
             st,
             reason,
             _with_bounds(run_figures(res), res),
+            run.tracking_time,
         )
         return cols, run.seconds
 
@@ -276,6 +280,8 @@ def _design_and_simulate(
     environment = NOMINAL if arrays is None else arrays.environment(N)
     t0 = time.perf_counter()
     ref_idx, omega, eta, phi = evaluator.candidate_inputs(extras, N)
+    tt = extras.get("tracking_time")
+    tt = None if tt is None else np.asarray(tt, np.float64)
     rep = np.tile(np.arange(N), S)  # the candidate of each run
     # designed on the nominal vehicle, so run c (scenario 0) holds candidate c's design and reason
     cfg = evaluator.config
@@ -284,7 +290,7 @@ def _design_and_simulate(
         evaluator.sub,
         params[rep],
         antiwindup=cfg.antiwindup,
-        tracking_time=cfg.tracking_time,
+        tracking_time=cfg.tracking_time if tt is None else tt[rep],
         lag=cfg.design_lag,
     )
     t1 = time.perf_counter()
@@ -308,7 +314,15 @@ def _design_and_simulate(
     else:  # a PI design is never refused: non-finite gains diverge in the engine
         failed = np.zeros(N, bool)
     return ScenarioRun(
-        res, arrays, failed, design, omega, eta, phi, {"design": t1 - t0, "simulate": t2 - t1}
+        res,
+        arrays,
+        failed,
+        design,
+        omega,
+        eta,
+        phi,
+        {"design": t1 - t0, "simulate": t2 - t1},
+        tt,
     )
 
 
@@ -389,7 +403,14 @@ def evaluate_robust(
     for k in ("responsiveness", "normalised_responsiveness", "excluded_samples"):
         figures[k] = per[k].mean(axis=1)
     cols = trial_columns(
-        np.asarray(params, np.float64), run.omega_o, run.eta, run.phi, status, reason, figures
+        np.asarray(params, np.float64),
+        run.omega_o,
+        run.eta,
+        run.phi,
+        status,
+        reason,
+        figures,
+        run.tracking_time,
     )
     return cols, run.seconds
 
