@@ -122,6 +122,7 @@ def test_the_packaged_grid_is_valid_and_holds_the_reproductions_set():
     assert size == len(list(itertools.product(*values.values()))) * len(values["eta"])
 
 
+@pytest.mark.slow  # a reproduction run
 def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
     """The API's reproduce with a small grid of its own: results.json holds the search, the
     report its section (with the figure, as PNG, SVG and PDF)."""

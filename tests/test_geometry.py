@@ -330,6 +330,7 @@ def test_a_packaged_name_works_as_vehicle_option(capsys):
     assert out["vehicle"] == "bluerov2" and len(out["peak_thrust"]) == 6
 
 
+@pytest.mark.slow  # a reproduction run each
 @pytest.mark.parametrize("name", ["bluerov2", "bluerov2-heavy"])
 def test_the_6_and_8_thruster_vehicles_tune_and_reproduce(name, tmp_path, capsys):
     """Sway and pitch are out of N's and Z's reach on both (Y_r = N_v = Z_q = M_w = 0): the
