@@ -410,3 +410,31 @@ def test_narrow_piped_output_keeps_every_figure(command, tmp_path, capsys, monke
             for sig, r in res["table3"][sub][kind].items():
                 if r is not None:
                     assert f"{r:.2f}" in out, (sub, kind, sig)
+
+
+@pytest.mark.parametrize("width", [60, 62, 70])
+def test_the_pareto_front_at_a_narrow_width_keeps_every_column(
+    width, tmp_path, capsys, monkeypatch
+):
+    """rich's minimum width of the Pareto table is short of what its layout needs between 60
+    and 64 columns (it cut the last column there): the table is checked as printed, and
+    printed a block per row when any header word or cell would be lost."""
+    from cli_helpers import run
+
+    from auvtune import cli
+
+    db = tmp_path / "r.db"
+    argv = ["robust", "heading", "--controller", "lag-aware", "--accuracy", "10", "--db", db]
+    code, _, err = run(argv, capsys)
+    assert code == 0, err
+    monkeypatch.setenv("COLUMNS", str(width))
+    monkeypatch.setattr(cli.console, "width", width)
+    code, out, err = run(["results", "--db", db, "--pareto"], capsys)
+    assert code == 0, err
+    front = out[out.index("Pareto front") :]  # the ranking before it has the same headers
+    assert all(len(ln) <= width for ln in front.splitlines())
+    for word in ("effort:", "integral", "(N^2", "peak", "|f|", "R_t", "%", "error"):
+        assert word in front, word
+    st = __import__("auvtune").search.load_study(db)
+    for t in st.pareto():
+        assert f"{t.responsiveness:.2f}" in front and f"{t.error:.6g}" in front

@@ -22,6 +22,7 @@ import csv
 import dataclasses
 import datetime
 import functools
+import io
 import itertools
 import json
 import math
@@ -48,6 +49,7 @@ from rich.progress import (
     TimeRemainingColumn,
 )
 from rich.table import Table
+from rich.text import Text
 
 from . import reference as refmod
 from . import report, resources, search, sysid
@@ -117,11 +119,25 @@ class _PlainLog:
                 self.stage(f"{label}: {10 * tenth} % ({done:,} of {total:,}{left}{tail})")
 
 
+def _fits(table: Table, width: int) -> bool:
+    """Whether ``table`` printed ``width`` columns wide shows every cell and every word of
+    its headers: rich's own minimum can be short of what its layout then needs, and it cuts
+    the last column rather than wrap a header."""
+    wide = console.options.update_width(1_000_000)  # the table's own minimum, not clamped
+    if Measurement.get(console, wide, table).minimum > width:
+        return False
+    probe = Console(width=width, record=True, file=io.StringIO(), color_system=None)
+    probe.print(table)
+    shown = probe.export_text()
+    words = [w for c in table.columns for w in Text.from_markup(str(c.header)).plain.split()]
+    cells = [Text.from_markup(str(x)).plain for c in table.columns for x in c.cells]
+    return all(w in shown for w in words + cells)
+
+
 def _show(table: Table) -> None:
     """Print a table whole: where the terminal is narrower than its narrowest layout, one
     block per row, ``column: value`` per line, so that no column or cell is cut."""
-    wide = console.options.update_width(1_000_000)  # the table's own minimum, not clamped
-    if Measurement.get(console, wide, table).minimum <= console.width:
+    if _fits(table, console.width):
         console.print(table)
         return
     if table.title:
