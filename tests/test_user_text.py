@@ -51,3 +51,17 @@ def test_no_internal_reference_in_any_help_text():
     for name, text in texts.items():
         m = FORBIDDEN.search(text)
         assert m is None, f"auvtune {name} --help: {m.group(0)!r}"
+
+
+def test_the_html_report_renders_the_inline_markup_the_markdown_uses():
+    """*emphasis*, **bold** and `code` become tags in report.html as CommonMark reads them in
+    report.md (markdown-it-py, the Markdown check's parser, is the reference); a star between
+    spaces stays a star."""
+    from markdown_it import MarkdownIt
+
+    from auvtune.report import Section, render_html
+
+    text = "**The counts.** *Candidates* were run; *left out* sets, `a*b`, a * b and |d|*2."
+    want = MarkdownIt("commonmark").renderInline(text)
+    got = render_html("t", [Section("s", paragraphs=[text])])
+    assert want in got, (want, got)

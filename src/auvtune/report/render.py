@@ -113,13 +113,21 @@ def _anchor(title: str, i: int) -> str:
     return f"s{i + 1}-{words}"[:60]
 
 
+#: ``*emphasis*`` as CommonMark reads it in the report's text: a star against a word on
+#: each side (``a * b`` and ``|d - a|*`` are left alone).
+_EMPHASIS = re.compile(r"(?<![\w*])\*(?=[^\s*])([^*\n]*?[^\s*])\*(?![\w*])")
+
+
 def _inline(text: str) -> str:
     t = html.escape(text)
-    # `code` spans and **bold**, the two inline forms the report uses
+    # `code` spans, **bold** and *emphasis*, the inline forms the report uses
     parts = t.split("`")
-    t = "".join(f"<code>{p}</code>" if i % 2 else p for i, p in enumerate(parts))
-    parts = t.split("**")
-    t = "".join(f"<b>{p}</b>" if i % 2 else p for i, p in enumerate(parts))
+    t = "".join(
+        f"<code>{p}</code>" if i % 2 else _EMPHASIS.sub(r"<em>\1</em>", p.replace("**", "\0"))
+        for i, p in enumerate(parts)
+    )
+    parts = t.split("\0")
+    t = "".join(f"<strong>{p}</strong>" if i % 2 else p for i, p in enumerate(parts))
     return t.replace("HOLDS", '<span class="ok">holds</span>').replace(
         "FAILS", '<span class="no">does not hold</span>'
     )
