@@ -134,13 +134,14 @@ def _reference_loop(sub, d, ref, thr, *, cur, noise, tl, fd):
 
 def _desired_force(sub, ref):
     """F_d = (m_eff xdot_d - linear terms of x_d) on the input's row, from Table 1's
-    values written out here, and its derivative over the samples."""
+    values written out here, and its forward difference."""
     xd, xdd = at.reference.desired_state(sub, ref, V, "paper")
     if sub == "heading":  # (I_z - N_rdot) r_dot = N_v v + N_r r + N
         fd = (0.015 - 0.5) * xdd[:, 1] - (10 * xd[:, 0] + 1.3 * xd[:, 1])
     else:  # (m - Z_wdot) w_dot = Z_w w + Z_q q + Z
         fd = 6.5 * xdd[:, 0] - (-3 * xd[:, 0] + 1 * xd[:, 1])
-    return np.column_stack([fd, np.gradient(fd, ref.dt, edge_order=2)])
+    # the derivative over the interval each command is held for (forward difference)
+    return np.column_stack([fd, np.append(np.diff(fd) / ref.dt, 0.0)])
 
 
 @pytest.mark.parametrize(
@@ -311,3 +312,151 @@ def test_lag_aware_in_a_study_file_and_on_the_command_line(tmp_path, capsys):
         capsys,
     )
     assert len(out["best"]["params"]) == 4 and out["scenarios"] == 32
+
+
+def test_a_jump_of_the_desired_force_is_one_samples_impulse_of_its_size():
+    """On the smoothed schedule the filter's acceleration jumps at every step, and with it
+    F_d: its derivative is nonzero only on the sample before each jump's interval ends, and
+    sums to the jump (no half impulse ahead of it, none doubled at t = 0)."""
+    from auvtune.engine import lag_desired
+
+    ref = R.make("schedule", "heading", smooth=True, omega_o=2.0)
+    d = at.design_smc(VT, "heading", [[0, -2, -20, -40]], lag=LAG)
+    des = [at.reference.desired_state("heading", ref, VT, "paper")]
+    fd, fdd = lag_desired(d, des, ref.dt)[0].T
+    want = _desired_force("heading", ref)
+    np.testing.assert_allclose(fd, want[:, 0], rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(fdd, want[:, 1], rtol=1e-9, atol=1e-9)
+    assert np.sum(fdd) * ref.dt == pytest.approx(fd[-1] - fd[0], abs=1e-9)
+    jumps = np.flatnonzero(np.abs(np.diff(fd)) > 0.5)  # the steps of the schedule
+    assert len(jumps) == 5
+    for k in jumps:
+        assert fdd[k] * ref.dt == pytest.approx(fd[k + 1] - fd[k], rel=1e-9)
+        assert abs(fdd[k - 1]) < abs(fdd[k]) / 50  # nothing of it a sample early
+
+
+def test_lag_aware_lanes_that_stop_leave_the_others_figures_unchanged():
+    """Half of a block pruned early: the lag-aware rows are carried when the running lanes
+    are moved together, so the others' figures are those of the batch without pruning."""
+    rng = np.random.default_rng(3)
+    lam = np.column_stack(
+        [
+            np.zeros(256),
+            -rng.uniform(0.5, 5, 256),
+            -rng.uniform(6, 20, 256),
+            -rng.uniform(21, 40, 256),
+        ]
+    )
+    d = at.design_smc(VT, "heading", lam, lag=LAG)
+    ref = R.schedule("heading")
+    full = at.simulate_smc(VT, d, ref)
+    cut = np.where(np.arange(256) % 2 == 0, 1.0, np.inf)  # every other one stops at once
+    part = at.simulate_smc(VT, d, ref, prune=cut)
+    keep = np.arange(256) % 2 == 1
+    assert np.all(part.status[~keep] == Status.PRUNED)
+    assert np.array_equal(part.sae[keep], full.sae[keep])
+    assert np.array_equal(part.thrust_tv[keep], full.thrust_tv[keep])
+
+
+def test_the_controllers_section_skips_what_the_thrusters_do_not_have(tmp_path):
+    """Thrusters without lag and without limits: no lag-aware or bounded rows, said so, and
+    no failure after the stages before it."""
+    from auvtune.report import controllers_study
+    from auvtune.report.controllers import controllers_section
+
+    vt = V.with_thrusters(ThrusterModel(lag=0.0, limits=False))
+    rob = {"subsystems": {"surge": {"rows": {}}}}
+    res = controllers_study(V, vt, tmp_path / "r.db", tmp_path, rob, quick=True)
+    for sub in ("heading", "diving"):
+        info = res["subsystems"][sub]
+        assert "no lag" in info["skipped"]
+        assert not any(r.startswith("lag") for r in info["rows"]) and "robust" in info["rows"]
+    text = "\n".join(p for sec in controllers_section(res, tmp_path) for p in sec.paragraphs)
+    assert "No lag-aware rows: the thrusters have no lag" in text
+
+
+def test_controller_options_that_contradict_each_other_are_refused(tmp_path, capsys):
+    from cli_helpers import one_line_error, run
+
+    db = tmp_path / "c.db"
+    cases = [
+        (
+            ["tune", "surge", "--controller", "antiwindup", "--antiwindup", "none"],
+            ("--antiwindup = 'none'", "an anti-windup kind with --controller antiwindup"),
+        ),
+        (
+            ["tune", "heading", "--controller", "paper", "--antiwindup", "conditional"],
+            ("--antiwindup = 'conditional'", "the anti-windup is the surge PI's"),
+        ),
+        (
+            ["tune", "surge", "--controller", "paper", "--antiwindup", "conditional"],
+            ("--antiwindup = 'conditional'", "eq. 5's PI has none"),
+        ),
+        (
+            ["tune", "heading", "--grid", "h_h4=0:-10:5"],
+            ("--grid h_h4", "the lag-aware design's", "--controller lag-aware"),
+        ),
+        (
+            ["tune", "surge", "--bound-switching", "--thrusters", "t200"],
+            ("--bound-switching = True", "an option of the sliding mode"),
+        ),
+    ]
+    for argv, words in cases:
+        code, _, err = run([*argv, "--db", db], capsys)
+        one_line_error(code, err, *words)
+
+
+def test_a_model_without_limits_round_trips_through_its_table():
+    """Infinite limits are not written (a file holds finite numbers), and a table with
+    limits = false and none given reads back as the same model, so a study's record of
+    such a vehicle rebuilds it."""
+    from auvtune.thrusters import model_from_dict
+
+    m = ThrusterModel(lag=0.05, limits=False)
+    d = m.to_dict()
+    assert "max_forward" not in d and "max_reverse" not in d
+    back = model_from_dict(d)
+    assert back.to_dict() == d and back.limits is False and back.lag == 0.05
+    assert model_from_dict(default_model().to_dict()) == default_model()
+
+
+def test_simulate_runs_the_controller_a_study_tuned(capsys):
+    """``simulate --controller lag-aware`` and ``--controller antiwindup --tracking-time``:
+    the figures of the library's run of the same design."""
+    from cli_helpers import run_json
+
+    out = run_json(
+        [
+            "simulate",
+            "heading",
+            "--params=0,-2,-36,-40",
+            "--controller",
+            "lag-aware",
+            "--thrusters",
+            "t200",
+            "--json",
+        ],
+        capsys,
+    )
+    d = at.design_smc(VT, "heading", [[0, -2, -36, -40]], lag=LAG)
+    r = at.simulate_smc(VT, d, R.schedule("heading"))
+    assert out["controller"] == "lag-aware" and out["sae"] == r.sae[0]
+    assert out["k"] == d.k[0].tolist() and len(out["h"]) == 4
+    out = run_json(
+        [
+            "simulate",
+            "surge",
+            "--params=2,40",
+            "--controller",
+            "antiwindup",
+            "--tracking-time",
+            "0.01",
+            "--thrusters",
+            "t200",
+            "--json",
+        ],
+        capsys,
+    )
+    pi = at.design_pi(VT, 2.0, 40.0, "back-calculation-delivered", 0.01)
+    assert out["antiwindup"] == "back-calculation-delivered"
+    assert out["sae"] == at.simulate_surge(VT, pi, R.schedule("surge")).sae[0]

@@ -209,3 +209,20 @@ def test_a_version_1_database_is_read_untouched_and_upgraded_by_a_writer(tmp_pat
     assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
     assert {"p5", "tracking_time"} <= {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     con.close()
+
+
+def test_an_old_file_cut_short_is_completed_and_upgraded_in_one_go(tmp_path):
+    """A version-0 file without p5 and tracking_time whose runs table is missing: a writer
+    completes the tables and adds the columns before its first write."""
+    db = _version_1(tmp_path / "cut.db")
+    con = sqlite3.connect(db)
+    con.execute("DROP TABLE runs")
+    con.execute("PRAGMA user_version = 0")
+    con.commit()
+    con.close()
+    st = search.run_study(search.default_config("surge", accuracy=10), db, name="s2")
+    assert st.counts()["complete"]
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    assert {"p5", "tracking_time"} <= {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    con.close()

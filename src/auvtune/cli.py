@@ -55,7 +55,7 @@ from . import reference as refmod
 from . import report, resources, search, sysid
 from ._version import __version__
 from .allocation import allocation_matrix
-from .control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI, Status, design_smc
+from .control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI, Status
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
 from .engine import METHODS, SETTINGS_FIELDS, Settings
 from .environment import Environment
@@ -68,7 +68,13 @@ from .plots import (
     plot_response,
 )
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
-from .simulation import LAG_AWARE_NAMES, PARAM_NAMES, check_params, trajectory_columns
+from .simulation import (
+    LAG_AWARE_NAMES,
+    PARAM_NAMES,
+    check_params,
+    design_candidates,
+    trajectory_columns,
+)
 from .simulation import simulate as simulate_one
 from .store import EFFORT_COLUMN, check_database_path
 from .thrusters import load_model
@@ -458,7 +464,18 @@ def controller_overrides(subsystem: str, controller, antiwindup, bound_switching
         )
     if controller == "paper" and antiwindup not in (None, "none"):
         raise invalid(
-            "--antiwindup", antiwindup, "none with --controller paper (eq. 5's PI has none)"
+            "--antiwindup",
+            antiwindup,
+            "none with --controller paper (eq. 5's PI has none)"
+            if surge
+            else "nothing for a sliding-mode loop (the anti-windup is the surge PI's)",
+        )
+    if controller == "antiwindup" and antiwindup == "none":
+        raise invalid(
+            "--antiwindup",
+            antiwindup,
+            "an anti-windup kind with --controller antiwindup (back-calculation, "
+            "back-calculation-delivered or conditional; none is --controller paper)",
         )
     if controller == "antiwindup":
         over["antiwindup"] = antiwindup or "back-calculation-delivered"
@@ -643,9 +660,9 @@ SHARED_OPTIONS = {
         "--controller",
         default=None,
         type=declared("--controller"),
-        help="paper (eqs. 5-8, the default), antiwindup (surge: the PI with --antiwindup, "
-        "default back-calculation-delivered) or lag-aware (heading, diving: designed on the "
-        "plant with the thrust lag, one more eigenvalue).",
+        help="paper (eqs. 5-8), antiwindup (surge: the PI with --antiwindup, default "
+        "back-calculation-delivered) or lag-aware (heading, diving: designed on the plant with "
+        "the thrust lag, one more eigenvalue). Default: a study file's setting, else paper.",
     ),
     "--bound-switching": _shared(
         "--bound-switching",
@@ -997,7 +1014,7 @@ def _force_limits(v) -> dict:
     type=OutputPath(directory=True),
     help="Write trajectory.csv and response.png here.",
 )
-@option("--json")
+@options("--controller", "--antiwindup", "--tracking-time", "--bound-switching", "--json")
 def simulate(
     subsystem,
     params,
@@ -1015,6 +1032,10 @@ def simulate(
     thrusters,
     current,
     out_dir,
+    controller,
+    antiwindup,
+    tracking_time,
+    bound_switching,
     as_json,
 ):
     """Simulate one controller of SUBSYSTEM (surge, heading, diving) and print its figures."""
@@ -1022,17 +1043,45 @@ def simulate(
     check_smoothing(smooth)
     check_samples(signal, duration, dt)
     v = vehicle_option(vehicle_file, thrusters)
-    params = check_params(subsystem, params, v)
+    # the controller a tuned study names (--controller, --antiwindup, ...), checked as a
+    # study's configuration is
+    ctl = None
+    if (controller, antiwindup, tracking_time, bound_switching) != (None, None, None, False):
+        over = controller_overrides(subsystem, controller, antiwindup, bound_switching)
+        ctl = with_overrides(
+            search.default_config(subsystem),
+            {**over, "tracking_time": tracking_time, "vehicle": v},
+        )
+    lag = 0.0 if ctl is None else ctl.design_lag
+    params = check_params(subsystem, params, v, lag)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
     check_trajectory(subsystem, ref, v.thruster_names)
     env = Environment(current=None if current is None else list(current))
+    design = design_candidates(
+        v,
+        subsystem,
+        params,
+        antiwindup="none" if ctl is None else ctl.antiwindup,
+        tracking_time=None if ctl is None else ctl.tracking_time,
+        lag=lag,
+    )
     res = simulate_one(
-        v, subsystem, params, ref, eta=eta, phi=phi, settings=settings, record=1, environment=env
+        v,
+        subsystem,
+        params,
+        ref,
+        eta=eta,
+        phi=phi,
+        settings=settings,
+        record=1,
+        environment=env,
+        design=design,
+        bound_switching=bool(ctl is not None and ctl.bound_switching),
     )
     summary = res.summary(0)
     if subsystem != "surge":
-        d = design_smc(v, subsystem, params)
+        d = design
         summary["design_reason"] = d.reason(0)
         summary["k"] = d.k[0].tolist()
         summary["h"] = d.h[0].tolist()
@@ -1049,6 +1098,10 @@ def simulate(
         "vehicle": v.name,
         "thrusters": "ideal" if v.thrusters is None else v.thrusters.to_dict(),
         "current": current,
+        "controller": "lag-aware"
+        if lag > 0
+        else ("antiwindup" if ctl and ctl.antiwindup != "none" else "paper"),
+        "antiwindup": None if ctl is None else ctl.antiwindup,
         **summary,
     }
     if out_dir and res.status[0] != Status.DESIGN_FAILED:

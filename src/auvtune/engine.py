@@ -967,16 +967,19 @@ def lag_desired(design: SMCDesign, des: list, dt: float) -> np.ndarray:
     """(R, K + 1, 2): the lag-aware design's desired applied force and its derivative.
 
     F_d is the force that makes the desired state's derivative the model's on the input's
-    row, ``F_d = b^T (xdot_d - A x_d) / b^T b`` (A, b the design's model without the lag);
-    its derivative is taken over the samples (second order, the reference being known in
-    advance as its own derivatives are).
+    row, ``F_d = b^T (xdot_d - A x_d) / b^T b`` (A, b the design's model without the lag).
+    Its derivative at sample k is the forward difference ``(F_d[k+1] - F_d[k]) / dt`` over the
+    interval the command is held for (the reference is known in advance, as its own
+    derivatives are; 0 at the last sample): a jump of F_d (a smoothed step's acceleration
+    jumps) is one sample's impulse whose sum is the jump itself, ``sum F_d_dot dt = Delta F``.
     """
     n = design.A.shape[0] - 1
     A, b = design.A[:n, :n], design.A[:n, n]
     out = []
     for xd, xdd in des:
         fd = (xdd - xd @ A.T) @ b / (b @ b)
-        fdd = np.gradient(fd, dt, edge_order=2) if len(fd) > 2 else np.zeros_like(fd)
+        fdd = np.zeros_like(fd)
+        fdd[:-1] = np.diff(fd) / dt
         out.append(np.stack([fd, fdd], axis=1))
     return np.stack(out)
 

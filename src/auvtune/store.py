@@ -614,9 +614,9 @@ class SQLiteStore(Store):
             self._empty = not complete and not create
             if create:
                 self.con.execute("PRAGMA journal_mode=WAL")
-                if not complete:
+                if not complete:  # a schema cut short: its tables completed
                     self._create_schema()
-                elif old:
+                if old:  # an older layout's trials table gets version 2's columns
                     self._upgrade()
             elif old:
                 # a temporary view shadows the file's table in this connection only: the

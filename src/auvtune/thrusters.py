@@ -413,16 +413,21 @@ class ThrusterModel:
         return out
 
     def to_dict(self) -> dict:
-        """The ``[thruster_model]`` table, limits explicit (:func:`model_from_dict` reads it)."""
+        """The ``[thruster_model]`` table, limits explicit (:func:`model_from_dict` reads it).
+
+        Infinite limits (a model without them, built in code) are left out: a file holds
+        finite numbers, and with ``limits = false`` the reader takes none.
+        """
         d = {
             "lag": float(self.lag),
             "allocation": self.allocation,
             "priority": list(self.priority),
             "dead_band": float(self.dead_band),
             "limits": bool(self.limits),
-            "max_forward": _listed(self.f_max),
-            "max_reverse": _listed(self.f_min),
         }
+        for key, lim in (("max_forward", self.f_max), ("max_reverse", self.f_min)):
+            if all(math.isfinite(x) for x in lim):
+                d[key] = _listed(lim)
         if self.curve:
             d["curve"] = self.curve
         return d
@@ -453,8 +458,11 @@ def model_from_dict(d: dict, source: str = "<dict>", base: Path | None = None) -
     ``["N", "Z", "X"]``), ``dead_band`` (N), ``limits`` (bool).
     """
     kw = check_fields(d, MODEL_FIELDS, source=source, prefix="thruster_model.")
-    curve_name = kw.pop("curve", PACKAGED_CURVE)
+    curve_name = kw.pop("curve", None)
     f_max, f_min = _limits(kw.pop("max_forward", None)), _limits(kw.pop("max_reverse", None))
+    if kw.get("limits") is False and curve_name is None and f_max is None and f_min is None:
+        f_max, f_min, curve_name = (math.inf,), (-math.inf,), ""  # none applied, none read
+    curve_name = PACKAGED_CURVE if curve_name is None else curve_name
     if f_max is None or f_min is None:
         curve, _ = _named_curve(curve_name, base, field="thruster_model.curve", source=source)
         f_max = f_max or (curve.max_forward,)

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control import Status
+from ..engine import design_force
 from ..plots import plot_response
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import Evaluator, describe_grid, run_scenarios, run_study
@@ -25,7 +26,7 @@ from ..vehicle import Vehicle
 from .figures import ERROR_UNITS
 from .paper import reading_name, study_config
 from .render import Section, fmt
-from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows, row_params
+from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows, _edges_text, row_params
 
 #: The searches of this section: grid accuracy (full, quick) of each subsystem's robust
 #: search, a complete grid on Table 2's range (no refinement: a lag-aware diving design has
@@ -78,6 +79,7 @@ def _keep(row: dict) -> dict:
         "peak_thrust",
         "tracking_time",
         "worst_scenario",
+        "edges",
     )
     return {k: row[k] for k in keys if k in row}
 
@@ -142,10 +144,18 @@ def controllers_study(
         base = study_config(sub, quick, dt=dt, vehicle=vt)
         # the paper's controller: its robust optimum on this section's grid
         st = _search(base, scen, db, f"controllers-{sub}-paper", quick)
-        aware = _search(base, scen, db, f"controllers-{sub}-lag-aware", quick, lag_aware=True)
-        info["studies"] = {"paper": st.name, "lag": aware.name}
-        info["grids"] = {"paper": describe_grid(st.config), "lag": describe_grid(aware.config)}
-        info["seconds"] = {"paper": st.seconds, "lag": aware.seconds}
+        aware = None
+        if lag > 0:
+            aware = _search(base, scen, db, f"controllers-{sub}-lag-aware", quick, lag_aware=True)
+        else:
+            info["skipped"] = (
+                "the thrusters have no lag (thruster_model.lag = 0): there is nothing for a "
+                "lag-aware design to model"
+            )
+        info["studies"] = {"paper": st.name} | ({"lag": aware.name} if aware else {})
+        info["grids"] = {"paper": describe_grid(st.config)} | (
+            {"lag": describe_grid(aware.config)} if aware else {}
+        )
         cands = {}
         theirs = list((paper_params or {}).get(sub, []))
         ok = len(theirs) == len(base.names)
@@ -161,26 +171,40 @@ def controllers_study(
             cands["robust"] = [float(x) for x in st.best().params]
         rows = _rows(st.config, cands, names)
         lag_cands = {}
-        for role in ("paper", "nominal"):
-            if role in cands:
-                lag_cands[f"lag_{role}"] = cands[role] + [-1.0 / lag]
-        if aware.best() is not None:
-            lag_cands["lag"] = [float(x) for x in aware.best().params]
+        if aware is not None:
+            for role in ("paper", "nominal"):
+                if role in cands:
+                    lag_cands[f"lag_{role}"] = cands[role] + [-1.0 / lag]
+            if aware.best() is not None:
+                lag_cands["lag"] = [float(x) for x in aware.best().params]
         if lag_cands:
             rows.update(_rows(aware.config, lag_cands, names))
+        info["force_max"] = design_force(vt, sub)
         if "lag" in lag_cands:
-            brows = _rows(
-                aware.config.replace(bound_switching=True),
-                {"lag_bounded": lag_cands["lag"]},
-                names,
-            )
-            rows.update(brows)
+            d = design_candidates(vt, sub, [lag_cands["lag"]], lag=lag)
+            rows["lag"]["hb"] = float(abs(d.hb[0]))
+            if vt.thrusters.limits:
+                rows.update(
+                    _rows(
+                        aware.config.replace(bound_switching=True),
+                        {"lag_bounded": lag_cands["lag"]},
+                        names,
+                    )
+                )
+        for role in [r for r in ("lag_paper", "lag_nominal") if r in rows]:
+            # what the fast design's saturation owes to the sensor noise: the nominal scenario
+            # with and without it
+            rows[role]["noise_check"] = _without_noise(sub, aware.config, lag_cands[role], vt)
         info["rows"] = rows
         info["edges"] = {
             "paper": st.edges(st.best()) if st.best() else [],
-            "lag": aware.edges(aware.best()) if aware.best() else [],
+            "lag": aware.edges(aware.best()) if aware and aware.best() else [],
         }
-        shown = [(r, c) for r, c in (("robust", st.config), ("lag", aware.config)) if r in rows]
+        shown = [
+            (r, c)
+            for r, c in (("robust", st.config), ("lag", aware and aware.config))
+            if r in rows
+        ]
         if shown:
             info["figure"] = _response(sub, shown, rows, vt, figdir, names)
         out["subsystems"][sub] = info
@@ -248,6 +272,34 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
         limits=vt.thrusters.limits_for(vt.n_thrusters),
         limits_label="T200 limits (applied)",
     ).name
+
+
+def _without_noise(sub: str, cfg, params, vt: Vehicle) -> dict:
+    """Error and time in saturation of ``params`` in the first scenario (nominal vehicle,
+    still water), with its sensor noise and without."""
+    ev = Evaluator(cfg)
+    env = ev.scenario_arrays().scenario(0)
+    p = np.array([params])
+    d = design_candidates(vt, sub, p, lag=cfg.design_lag)
+    out = {}
+    for key, e in (("noise", env), ("no_noise", dataclasses.replace(env, noise=None))):
+        r = simulate(
+            vt,
+            sub,
+            p,
+            ev.refs[0],
+            eta=cfg.eta,
+            phi=cfg.phi,
+            settings=cfg.settings,
+            environment=e,
+            design=d,
+        )
+        ok = r.status[0] == Status.OK
+        out[key] = {
+            "error": float((r.sae if cfg.error == "sum" else r.iae)[0]) if ok else math.inf,
+            "saturation_s": float(r.time_in_saturation[0]) if ok else math.nan,
+        }
+    return out
 
 
 def winners(res: dict) -> dict:
@@ -327,6 +379,8 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
     for sub, info in res["subsystems"].items():
         t = Section(f"Controllers on T200 thrusters: {sub}")
         out.append(t)
+        if info.get("skipped"):
+            t.paragraphs.append(f"No lag-aware rows: {info['skipped']}.")
         if info.get("paper_refused"):
             t.paragraphs.append(
                 "The paper's own optimum is refused by the design (its sliding surface does not "
@@ -339,7 +393,9 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 (
                     f"{_upper(label(w['best']))} wins: mean error "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
-                    f"paper's controller at its robust optimum, {w['ratio']:.3g} times less."
+                    f"paper's controller at its robust optimum, {w['ratio']:.3g} times less"
+                    + _edges_text(best)
+                    + "."
                     if w["wins"]
                     else f"No new controller wins: the best, {label(w['best'])}, reaches "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
@@ -349,11 +405,12 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 + _why(info, lag)
             )
         what = "32 scenarios on T200 thrusters"
-        if info.get("grids"):
-            what += (
-                f"; the paper's controller searched on {info['grids']['paper']}, the lag-aware "
-                f"on {info['grids']['lag']} (complete grids)"
+        grids = info.get("grids") or {}
+        if grids:
+            what += f"; the paper's controller searched on {grids['paper']}" + (
+                f", the lag-aware on {grids['lag']}" if "lag" in grids else ""
             )
+            what += " (complete grids)"
         t.tables.append(
             (
                 f"{sub}: {what}",
@@ -393,7 +450,8 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
 
 
 def _why(info: dict, lag: float) -> str:
-    """What the rows say beyond the winner, from their numbers."""
+    """What the rows say beyond the winner, from their numbers (the noise check and h^T b
+    measured in this run)."""
     r = info["rows"]
     out = ""
     role = "paper" if "paper" in r else "nominal"
@@ -404,21 +462,32 @@ def _why(info: dict, lag: float) -> str:
             f" Designed with the lag, {whose} plus -1/T = {-1 / lag:g} goes "
             f"from {fmt(first['error_mean'], 3)} to {fmt(lp['error_mean'], 3)} (saturated "
             f"{fmt(first['saturation_mean_s'], 1)} s -> {fmt(lp['saturation_mean_s'], 1)} s on "
-            "average): the lag is then part of the design, but a fast design's gains still "
-            "amplify the sensor noise to the thrust limits."
+            "average)."
         )
+        nc = lp.get("noise_check")
+        if nc:
+            a, b = nc["noise"]["saturation_s"], nc["no_noise"]["saturation_s"]
+            out += (
+                f" On the nominal vehicle in still water it saturates {fmt(a, 1)} s with the "
+                f"sensor noise and {fmt(b, 1)} s without: "
+                + (
+                    "the noise, amplified by the fast design's gains, drives it to the limits."
+                    if b < 0.5 * a
+                    else "it meets the limits on the reference itself, noise or not."
+                )
+            )
     lb, la = r.get("lag_bounded"), r.get("lag")
     if lb is not None and la is not None:
         worse = lb["error_mean"] > la["error_mean"]
         out += (
             f" Bounding the switching term by the thrust gives {fmt(lb['error_mean'], 3)} "
-            f"against {fmt(la['error_mean'], 3)}: "
-            + (
-                "it loses. With |h^T b| small the bound leaves a reaching rate of only |h^T b| "
-                "times the available force, and the equivalent control, which the bound keeps "
-                "whole, spends the thrust holding s where it is."
-                if worse
-                else "it helps here."
-            )
+            f"against {fmt(la['error_mean'], 3)}: " + ("it loses." if worse else "it helps here.")
         )
+        hb, fmax = la.get("hb"), info.get("force_max")
+        if hb is not None and fmax is not None and math.isfinite(fmax):
+            out += (
+                f" The bound holds the switching term to the {fmax:.3g} the thrusters give on "
+                f"the axis; with |h^T b| = {hb:.3g} it then moves s by at most "
+                f"|h^T b| F_max = {hb * fmax:.3g} per second, against eta = 1 without it."
+            )
     return out

@@ -695,8 +695,8 @@ def _setup_section(res: dict) -> Section:
     s = Section("Set-up")
     s.paragraphs += [
         f"Vehicle **{cfg['vehicle']}**: {cfg['vehicle_description']}. Mass m = {cfg['m']} kg "
-        f"({cfg['mass_assumption'].rstrip('.')}). Sample interval dt = {cfg['dt']} s, RK4, all initial "
-        "conditions zero.",
+        f"({cfg['mass_assumption'].rstrip('.')}). Sample interval dt = {cfg['dt']} s, RK4, "
+        "all initial conditions zero.",
         f"Sliding-mode switching gain eta = {cfg['eta']}, boundary layer phi = {cfg['phi']} "
         "(the paper gives neither; it writes tanh(s), i.e. phi = 1). Responsiveness (eq. 10) "
         f"leaves out samples with |d| < {cfg['epsilon']} max|d| (the number left out is "

@@ -97,6 +97,7 @@ def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
         found = _evaluate({role: [float(x) for x in b.params]}, searched, v, names, extras)[0]
         if tt is not None:
             found[role]["tracking_time"] = float(tt)
+        found[role]["edges"] = st.edges(b)  # an optimum on its search's edge is said to be
         rows.update(found)
     return {"rows": rows, "studies": studies}
 
@@ -367,6 +368,21 @@ def _weighted(st) -> dict:
     }
 
 
+def _edges_text(row: dict) -> str:
+    """`` (on the edge of its search: ...)`` for a row whose optimum is, else ''; a tracking
+    time at the searched range's lower end is the sample interval, and says so."""
+    edges = row.get("edges") or []
+    if not edges:
+        return ""
+    why = ""
+    if row.get("tracking_time") == TRACKING_TIMES[0]:
+        why = (
+            f"; T_t = {TRACKING_TIMES[0]:g} s is the sample interval, below which the discrete "
+            "correction dt / T_t overshoots"
+        )
+    return f" (on the edge of its search: {'; '.join(edges)}{why})"
+
+
 def _antiwindup_text(rows: dict) -> str:
     """Which surge controller wins over the scenarios, measured: eq. (5)'s PI at its robust
     optimum against each anti-windup at its own, and what each does to the paper's gains."""
@@ -386,7 +402,7 @@ def _antiwindup_text(rows: dict) -> str:
                 f"{fmt(pa['error_mean'], 3)} to {fmt(pk['error_mean'], 3)} (saturated "
                 f"{fmt(pa['saturation_mean_s'], 1)} s -> {fmt(pk['saturation_mean_s'], 1)} s "
                 "on average), its own robust optimum "
-                f"{row_params(r)} reaches {fmt(r['error_mean'], 3)}."
+                f"{row_params(r)} reaches {fmt(r['error_mean'], 3)}" + _edges_text(r) + "."
             )
     if best is not None and base is not None:
         gain = base["error_mean"] / best[1]["error_mean"] if best[1]["error_mean"] > 0 else 1.0
@@ -473,7 +489,7 @@ def robust_explanations(rob: dict) -> list[str]:
                 " The single feature that hurts it most is the "
                 f"{worst_single.replace(' only', '')}."
             )
-        if sub == "surge":
+        if sub == "surge" and lag > 0:
             w_p, w_r = pa["params"][1], ro["params"][1]
             txt += (
                 f" The PI places its closed-loop poles at omega_ns = {w_p:g} rad/s, "

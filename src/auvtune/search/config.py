@@ -34,7 +34,7 @@ from ..engine import SETTINGS_FIELDS, Settings
 from ..errors import ValidationError
 from ..files import packaged_toml, read_toml
 from ..scenarios import RobustSpec
-from ..simulation import PARAM_NAMES, param_names
+from ..simulation import LAG_AWARE_NAMES, PARAM_NAMES, param_names
 from ..validation import (
     Array,
     Boolean,
@@ -363,7 +363,8 @@ class StudyConfig:
                 raise invalid(
                     f"controller.{name}",
                     True,
-                    "false for surge (a sliding-mode option; the PI's is controller.antiwindup)",
+                    "false for surge (an option of the sliding mode; the PI has an anti-windup "
+                    "instead)",
                 )
         th = self.vehicle.thrusters
         if self.lag_aware and (th is None or th.lag <= 0):
@@ -372,7 +373,8 @@ class StudyConfig:
                 True,
                 f"a vehicle with a thrust lag to design on (vehicle {self.vehicle.name!r} has "
                 + ("ideal thrusters" if th is None else "thruster_model.lag = 0")
-                + ": give it real thrusters, e.g. --thrusters t200)",
+                + ": give it real thrusters, a [thruster_model] with a lag in its file or "
+                "--thrusters t200 on the command line)",
             )
         if self.bound_switching and (th is None or not th.limits):
             raise invalid(
@@ -396,11 +398,19 @@ class StudyConfig:
             )
         for name, triple in g.params.items():
             if name not in names:
+                lagged = not self.lag_aware and name in LAG_AWARE_NAMES.get(sub, ())
                 raise invalid(
                     f"grid.params.{name}",
                     triple,
-                    f"one of {', '.join(names)} (unknown parameter of {sub}; extra searched "
-                    "parameters go in grid.search)",
+                    f"one of {', '.join(names)} ("
+                    + (
+                        f"{name} is the lag-aware design's: controller.lag_aware, --controller "
+                        "lag-aware"
+                        if lagged
+                        else f"unknown parameter of {sub}; extra searched parameters go in "
+                        "grid.search"
+                    )
+                    + ")",
                 )
         allowed = SEARCHABLE["surge" if sub == "surge" else "smc"]
         for name, triple in g.search.items():
@@ -415,7 +425,7 @@ class StudyConfig:
             raise invalid(
                 "grid.search.tracking_time",
                 g.search["tracking_time"],
-                "a back-calculation anti-windup to apply to (controller.antiwindup)",
+                "a back-calculation anti-windup to apply to (controller.antiwindup, --antiwindup)",
             )
         if "tracking_time" in g.search and min(g.search["tracking_time"][:2]) <= 0:
             raise invalid(
@@ -621,8 +631,8 @@ class StudyConfig:
                         (
                             "nothing for surge (the PI design has no eta or phi)"
                             if key in ("eta", "phi")
-                            else "nothing for surge (a sliding-mode option; the PI's is "
-                            "controller.antiwindup)"
+                            else "nothing for surge (an option of the sliding mode; the PI "
+                            "has an anti-windup instead)"
                         )
                         if sub == "surge"
                         else "nothing for a sliding-mode loop (the anti-windup is the surge PI's)",
