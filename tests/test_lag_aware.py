@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 from test_control import _check_design, _hand_model
-from test_scenarios_engine import TOL, Rot, Tmat, V, _case, lag_step, nu_dot, ode, rel
+from test_scenarios_engine import TOL, Tmat, V, _case, lag_step, ode, rel, subsystem_rhs
 
 import auvtune as at
 from auvtune import reference as R
@@ -115,20 +115,7 @@ def _reference_loop(sub, d, ref, thr, *, cur, noise, tl, fd):
         tau = np.zeros(6)
         tau[axis] = (T @ fapp)[axis]
 
-        def rhs(t, z, tau=tau, kk=kk):
-            full = np.zeros(12)
-            full[idx] = z
-            ph, th, ps = full[3], full[4], full[5]
-            nu = full[6:]
-            nu_r = nu.copy()
-            nu_r[:3] = nu[:3] - Rot(ph, th, ps).T @ cur[kk]
-            acc = nu_dot(V, nu, nu_r, full[3:6], tau, tl[kk])
-            dd = np.zeros(12)
-            dd[6:] = acc
-            dd[5], dd[4], dd[2] = nu[5], nu[4], nu[2] * math.cos(th)
-            return dd[idx]
-
-        y[idx] = ode(rhs, y[idx], kk * dt, (kk + 1) * dt)
+        y[idx] = ode(subsystem_rhs(idx, tau, cur[kk], tl[kk]), y[idx], kk * dt, (kk + 1) * dt)
     return out
 
 

@@ -255,36 +255,18 @@ def test_the_tracking_time_is_a_searched_parameter_of_back_calculation(tmp_path,
     for t in trials:
         by_params.setdefault(t.params, set()).add(t.sae)
     assert any(len(v) == 3 for v in by_params.values())  # the tracking time matters
-    code, _, err = run(["tune", "surge", *grid, "--db", db], capsys)
-    one_line_error(code, err, "--grid tracking_time", "back-calculation anti-windup")
-    code, _, err = run(
-        [
-            "tune",
-            "surge",
-            "--antiwindup",
-            "back-calculation",
-            "--accuracy",
-            "20",
-            "--grid",
-            "tracking_time=0:0.4:0.2",
-            "--db",
-            db,
-        ],
-        capsys,
-    )
-    one_line_error(code, err, "--grid tracking_time", "tracking times > 0")
-    code, _, err = run(
-        [
-            "tune",
-            "surge",
-            "--antiwindup",
-            "back-calculation",
-            *grid,
-            "--tracking-time",
-            "0.3",
-            "--db",
-            db,
-        ],
-        capsys,
-    )
-    one_line_error(code, err, "--tracking-time = 0.3", "grid.search.tracking_time")
+    aw = ["--antiwindup", "back-calculation"]
+    refused = [
+        (grid, ("--grid tracking_time", "back-calculation anti-windup")),
+        (
+            [*aw, "--accuracy", "20", "--grid", "tracking_time=0:0.4:0.2"],
+            ("--grid tracking_time", "tracking times > 0"),
+        ),
+        (
+            [*aw, *grid, "--tracking-time", "0.3"],
+            ("--tracking-time = 0.3", "grid.search.tracking_time"),
+        ),
+    ]
+    for argv, words in refused:
+        code, _, err = run(["tune", "surge", *argv, "--db", db], capsys)
+        one_line_error(code, err, *words)

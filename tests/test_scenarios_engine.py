@@ -184,24 +184,31 @@ def ref_subsystem(
         tau = np.zeros(6)
         tau[axis] = (T @ fapp)[axis]
         free = {"surge": [6], "heading": [7, 11, 5], "diving": [8, 10, 4, 2]}[sub]
-
-        def rhs(t, z, tau=tau, k=k, free=free):
-            full = np.zeros(12)
-            full[free] = z
-            ph, th, ps = full[3], full[4], full[5]
-            nu = full[6:]
-            nu_r = nu.copy()
-            nu_r[:3] = nu[:3] - Rot(ph, th, ps).T @ cur[k]
-            acc = nu_dot(V, nu, nu_r, full[3:6], tau, tl[k])
-            d = np.zeros(12)
-            d[6:] = acc
-            d[5] = nu[5]  # heading: psi_dot = r
-            d[4] = nu[4]  # diving: theta_dot = q
-            d[2] = nu[2] * math.cos(th)  # diving: z_n_dot = w cos theta (u = v = phi = 0)
-            return d[free]
-
-        y[free] = ode(rhs, y[free], k * dt, (k + 1) * dt)
+        y[free] = ode(subsystem_rhs(free, tau, cur[k], tl[k]), y[free], k * dt, (k + 1) * dt)
     return out
+
+
+def subsystem_rhs(free, tau, cur, tl):
+    """The right-hand side of one subsystem's states ``free`` (indices into (x, y, z, phi,
+    theta, psi, nu)) over an interval with forces ``tau``, current ``cur`` and T_loss ``tl``
+    held; the other DOFs stay 0."""
+
+    def rhs(t, z):
+        full = np.zeros(12)
+        full[free] = z
+        ph, th, ps = full[3], full[4], full[5]
+        nu = full[6:]
+        nu_r = nu.copy()
+        nu_r[:3] = nu[:3] - Rot(ph, th, ps).T @ cur
+        acc = nu_dot(V, nu, nu_r, full[3:6], tau, tl)
+        d = np.zeros(12)
+        d[6:] = acc
+        d[5] = nu[5]  # heading: psi_dot = r
+        d[4] = nu[4]  # diving: theta_dot = q
+        d[2] = nu[2] * math.cos(th)  # diving: z_n_dot = w cos theta (u = v = phi = 0)
+        return d[free]
+
+    return rhs
 
 
 def _case(sub, dur):

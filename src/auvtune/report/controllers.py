@@ -240,29 +240,7 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
     s0 = ROBUST_SHOWN_SCENARIO
     runs = []
     for role, cfg in shown:
-        ev = Evaluator(cfg)
-        p = np.array([rows[role]["params"]])
-        d = design_candidates(
-            vt,
-            sub,
-            p,
-            antiwindup=cfg.antiwindup,
-            tracking_time=rows[role].get("tracking_time", cfg.tracking_time),
-            lag=cfg.design_lag,
-        )
-        r1 = simulate(
-            vt,
-            sub,
-            p,
-            ev.refs[0],
-            eta=cfg.eta,
-            phi=cfg.phi,
-            settings=cfg.settings,
-            record=1,
-            environment=ev.scenario_arrays().scenario(s0),
-            design=d,
-            bound_switching=cfg.bound_switching,
-        )
+        r1 = _run_one(sub, cfg, rows[role], vt, lambda env: env, scenario=s0, record=1)
         runs.append((f"{short_label(role, sub)} {row_params(rows[role])}", r1.trajectory(0)))
     return plot_response(
         runs,
@@ -274,26 +252,43 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
     ).name
 
 
+def _run_one(sub: str, cfg, row: dict, vt: Vehicle, env_of, scenario: int = 0, record: int = 0):
+    """One row's controller (its parameters and tracking time, the study's design) in one
+    scenario of ``cfg``'s set, its environment passed through ``env_of``."""
+    ev = Evaluator(cfg)
+    p = np.array([row["params"]])
+    d = design_candidates(
+        vt,
+        sub,
+        p,
+        antiwindup=cfg.antiwindup,
+        tracking_time=row.get("tracking_time", cfg.tracking_time),
+        lag=cfg.design_lag,
+    )
+    return simulate(
+        vt,
+        sub,
+        p,
+        ev.refs[0],
+        eta=cfg.eta,
+        phi=cfg.phi,
+        settings=cfg.settings,
+        record=record,
+        environment=env_of(ev.scenario_arrays().scenario(scenario)),
+        design=d,
+        bound_switching=cfg.bound_switching,
+    )
+
+
 def _without_noise(sub: str, cfg, params, vt: Vehicle) -> dict:
     """Error and time in saturation of ``params`` in the first scenario (nominal vehicle,
     still water), with its sensor noise and without."""
-    ev = Evaluator(cfg)
-    env = ev.scenario_arrays().scenario(0)
-    p = np.array([params])
-    d = design_candidates(vt, sub, p, lag=cfg.design_lag)
     out = {}
-    for key, e in (("noise", env), ("no_noise", dataclasses.replace(env, noise=None))):
-        r = simulate(
-            vt,
-            sub,
-            p,
-            ev.refs[0],
-            eta=cfg.eta,
-            phi=cfg.phi,
-            settings=cfg.settings,
-            environment=e,
-            design=d,
-        )
+    for key, env_of in (
+        ("noise", lambda env: env),
+        ("no_noise", lambda env: dataclasses.replace(env, noise=None)),
+    ):
+        r = _run_one(sub, cfg, {"params": params}, vt, env_of)
         ok = r.status[0] == Status.OK
         out[key] = {
             "error": float((r.sae if cfg.error == "sum" else r.iae)[0]) if ok else math.inf,
