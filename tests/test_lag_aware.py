@@ -447,3 +447,34 @@ def test_simulate_runs_the_controller_a_study_tuned(capsys):
     pi = at.design_pi(VT, 2.0, 40.0, "back-calculation-delivered", 0.01)
     assert out["antiwindup"] == "back-calculation-delivered"
     assert out["sae"] == at.simulate_surge(VT, pi, R.schedule("surge")).sae[0]
+
+
+def test_robust_takes_the_refinement_options_its_messages_name(tmp_path, capsys):
+    """``robust diving`` refines by default (Table 2's diving row); the refusal of an accuracy
+    coarser than the refinement's start names --no-refine, which robust takes."""
+    from cli_helpers import one_line_error, run, run_json
+
+    from auvtune import search
+
+    db = tmp_path / "r.db"
+    code, _, err = run(["robust", "diving", "--accuracy", "2", "--db", db], capsys)
+    one_line_error(code, err, "refine.coarse = 1.0", "--no-refine")
+    out = run_json(
+        [
+            "robust",
+            "diving",
+            "--accuracy",
+            "2",
+            "--range",
+            "0:-6",
+            "--no-refine",
+            "--json",
+            "--db",
+            db,
+        ],
+        capsys,
+    )
+    st = search.load_study(db, out["study"])
+    assert st.config.refine is None and [lv.kind for lv in st.levels] == ["grid"]
+    code, _, err = run(["robust", "diving", "--refine", "2", "--no-refine", "--db", db], capsys)
+    one_line_error(code, err, "--refine = 2", "either --refine or --no-refine")

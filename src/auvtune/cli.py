@@ -671,6 +671,19 @@ SHARED_OPTIONS = {
         help="Heading, diving: lower eta and phi together where the switching term could ask "
         "more than the thrusters deliver.",
     ),
+    "--refine": _shared(
+        "--refine",
+        "refine",
+        default=None,
+        type=Checked(NUMBER),
+        metavar="COARSE",
+        help="Coarse-to-fine: complete grid at COARSE, refined down to --accuracy.",
+    ),
+    "--no-refine": _shared(
+        "--no-refine",
+        is_flag=True,
+        help="The complete grid at --accuracy (diving's default refines).",
+    ),
     "--tracking-time": _shared(
         "--tracking-time",
         default=None,
@@ -1649,17 +1662,8 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
 @option("--desired")
 @click.option("--dt", default=None, type=Checked(NUMBER), help="Controller sample interval (s).")
 @option("--vehicle")
-@click.option(
-    "--refine",
-    "refine",
-    default=None,
-    type=Checked(NUMBER),
-    metavar="COARSE",
-    help="Coarse-to-fine: complete grid at COARSE, refined down to --accuracy.",
-)
-@click.option(
-    "--no-refine", is_flag=True, help="The complete grid at --accuracy (diving's default refines)."
-)
+@option("--refine")
+@option("--no-refine")
 @click.option(
     "--keep", default=None, type=Checked(INTEGER), help="Refinement: best cells refined per level."
 )
@@ -2630,6 +2634,8 @@ def _thrusters_line(v) -> str:
     option("--error", help="Error measure."),
     option("--smooth", help="Track the smoothed or the raw reference."),
     "search --eta",
+    "--refine",
+    "--no-refine",
     "--controller",
     "--antiwindup",
     "--tracking-time",
@@ -2658,6 +2664,8 @@ def robust_cmd(
     thrusters,
     vehicle_file,
     eta,
+    refine,
+    no_refine,
     controller,
     antiwindup,
     tracking_time,
@@ -2675,8 +2683,11 @@ def robust_cmd(
     are printed. Defaults: Table 2's grid, the packaged 32 scenarios, T200 thrusters.
     """
     check_sliding_mode(subsystem)
+    if refine is not None and no_refine:
+        raise invalid("--refine", refine, "either --refine or --no-refine, not both")
     run.check()
     cfg = opts.config(subsystem)
+    refined = {"refine": None} if no_refine else ({} if refine is None else {"refine": refine})
     rs = cfg.robust or RobustSpec(
         load_scenarios(scenarios), statistic=statistic, percentile=percentile, effort=effort
     )
@@ -2689,7 +2700,8 @@ def robust_cmd(
             **controller_overrides(subsystem, controller, antiwindup, bound_switching),
             tracking_time=tracking_time,
             robust=rs,
-        ),
+        )
+        | refined,
     )
     # Table 2's figures are the ideal vehicle's, not this study's
     cfg = dataclasses.replace(cfg, table2=None)
