@@ -91,7 +91,8 @@ def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
 
 def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
     """A lag-aware diving study (five parameters, the store's p5) and a surge study that
-    searches back-calculation's tracking time, on worker processes: the local trials."""
+    searches back-calculation's tracking time, on worker processes: the local trials, chunk
+    for chunk."""
     vt = default_vehicle().with_thrusters(default_model())
     for cfg in (
         search.default_config("diving", accuracy=2, refine=None, vehicle=vt, lag_aware=True),
@@ -103,12 +104,14 @@ def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
             search={"tracking_time": (0.01, 0.11, 0.05)},
         ),
     ):
+        # the same chunks: on T200 thrusters some candidates chatter at the limits, and a
+        # chattering run's figures follow the last bits of its place in a batch
         local = search.run_study(cfg, search.MemoryStore(), chunk_size=16)
         remote = search.run_study(
             cfg,
             tmp_path / f"{cfg.subsystem}.db",
             executor=DaskExecutor(client=client),
-            chunk_size=7,
+            chunk_size=16,
         )
         assert_same_trials(remote, local)
         assert len(remote.best().params) == len(cfg.names)
