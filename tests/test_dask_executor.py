@@ -9,7 +9,7 @@ from auvtune import search
 from auvtune.errors import ValidationError
 from auvtune.executors import DaskExecutor, make_executor
 from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
-from auvtune.thrusters import ThrusterModel, default_model
+from auvtune.thrusters import default_model
 from auvtune.vehicle import default_vehicle
 
 distributed = pytest.importorskip("distributed")
@@ -91,20 +91,17 @@ def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
 
 def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
     """A lag-aware diving study (five parameters, the store's p5) and a surge study that
-    searches back-calculation's tracking time, on worker processes: the local trials, chunk
-    for chunk. The surge study's thrusters lag but have no limits, so that back-calculation
-    has nothing to cut: the process that compiles its kernel and those that load it from the
-    cache give other last bits when it does (docs/realistic.md), which a saturating loop
-    amplifies."""
+    searches back-calculation's tracking time on T200 thrusters (saturating candidates,
+    which amplify any difference of the last bits: the workers load the kernels from the
+    cache that the test process may have compiled), on worker processes: the local trials."""
     vt = default_vehicle().with_thrusters(default_model())
-    lagged = default_vehicle().with_thrusters(ThrusterModel(lag=0.1, limits=False))
     for cfg in (
         search.default_config("diving", accuracy=2, refine=None, vehicle=vt, lag_aware=True),
         search.default_config(
             "surge",
             accuracy=10,
-            vehicle=lagged,
-            antiwindup="back-calculation",
+            vehicle=vt,
+            antiwindup="back-calculation-delivered",
             search={"tracking_time": (0.01, 0.11, 0.05)},
         ),
     ):
@@ -113,7 +110,7 @@ def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
             cfg,
             tmp_path / f"{cfg.subsystem}.db",
             executor=DaskExecutor(client=client),
-            chunk_size=16,
+            chunk_size=7,
         )
         assert_same_trials(remote, local)
         assert len(remote.best().params) == len(cfg.names)

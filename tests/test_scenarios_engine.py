@@ -440,8 +440,9 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
 def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     """numba's first process compiles the kernels, later ones load them from its cache: both
     must give the same figures to the last bit, even for a candidate chattering at its thrust
-    limits (the paper's PI on T200 thrusters), which turns any rounding difference into per-cent
-    differences. Fast-math 're-association' broke this once (kernels._FM)."""
+    limits (the paper's PI on T200 thrusters, with each anti-windup kind), which turns any
+    rounding difference into per-cent differences. Fast-math 're-association' broke this once
+    (kernels._FM), contraction in the anti-windup's integral update another time."""
     import json
     import os
     import subprocess
@@ -451,10 +452,13 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
         "import json, auvtune as at\n"
         "from auvtune.thrusters import default_model\n"
         "v = at.default_vehicle()\n"
-        "r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0]),\n"
-        "                      at.reference.smoothed(at.reference.schedule('surge')),\n"
-        "                      environment=at.Environment(thrusters=default_model()))\n"
-        "print(json.dumps([float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]))\n"
+        "out = []\n"
+        "for aw in ('none', 'back-calculation', 'back-calculation-delivered', 'conditional'):\n"
+        "    r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0], aw),\n"
+        "                          at.reference.smoothed(at.reference.schedule('surge')),\n"
+        "                          environment=at.Environment(thrusters=default_model()))\n"
+        "    out += [float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]\n"
+        "print(json.dumps(out))\n"
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     runs = [

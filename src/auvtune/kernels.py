@@ -2277,7 +2277,10 @@ def _surge_control(L, nl, k, dt, stats):
             L[B_FQ * BLOCK + j] = X
 
 
-@njit(inline="always", **_OPTS)
+# Its own flags, without contraction, and not inlined: with 'contract' the code numba runs
+# right after compiling and the code it loads from its cache fused this update differently,
+# and the back-calculation anti-windup's figures differed between a first run and later ones.
+@njit(cache=True, fastmath={"nsz"}, error_model="numpy")
 def _surge_integrate(L, nl, dt, rt, rf):
     """The PI's integral for every lane: I_{k+1} = I_k + dt (c e_k + K_t (X_s - X_k)).
 
