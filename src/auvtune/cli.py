@@ -1094,10 +1094,9 @@ def simulate(
     )
     summary = res.summary(0)
     if subsystem != "surge":
-        d = design
-        summary["design_reason"] = d.reason(0)
-        summary["k"] = d.k[0].tolist()
-        summary["h"] = d.h[0].tolist()
+        summary["design_reason"] = design.reason(0)
+        summary["k"] = design.k[0].tolist()
+        summary["h"] = design.h[0].tolist()
     title = f"{subsystem} {signal}{' (smoothed)' if smooth else ''}"
     out = {
         "subsystem": subsystem,

@@ -82,11 +82,13 @@ def check_params(
     names = param_names(subsystem, vehicle, lag)
     if names == PARAM_NAMES[subsystem]:
         shapes = PARAM_SHAPES[subsystem]
-    elif vehicle is None or not smc_model(vehicle, subsystem, lag).reduced:
-        shapes = _shape_constraints(names, " (the lag-aware design: one more for the thrust lag)")
-    else:
-        reach = ", ".join(smc_model(vehicle, subsystem, lag).states)
-        why = f" (on vehicle {vehicle.name!r} the {subsystem} input reaches only {reach})"
+    else:  # a lag-aware design, or a vehicle whose input reaches part of the subsystem
+        model = None if vehicle is None else smc_model(vehicle, subsystem, lag)
+        if model is None or not model.reduced:
+            why = " (the lag-aware design: one more for the thrust lag)"
+        else:
+            reach = ", ".join(model.states)
+            why = f" (on vehicle {vehicle.name!r} the {subsystem} input reaches only {reach})"
         shapes = _shape_constraints(names, why)
     p = np.atleast_2d(check("params", params, shapes))
     return check("params", p, PARAM_VALUES)

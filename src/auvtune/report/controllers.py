@@ -119,8 +119,8 @@ def controllers_study(
     out = {"lag": lag, "subsystems": {}, "shown_scenario": names[ROBUST_SHOWN_SCENARIO]}
     for sub in ("surge", "heading", "diving"):
         info: dict = {"rows": {}, "studies": {}, "grids": {}}
-        error = study_config(sub, quick).error
-        info["unit"] = ERROR_UNITS[sub][1 if error == "integral" else 0]
+        base = study_config(sub, quick, dt=dt, vehicle=vt)
+        info["unit"] = ERROR_UNITS[sub][1 if base.error == "integral" else 0]
         if sub == "surge":
             srows = rob["subsystems"]["surge"]["rows"]
             for role, key in (("paper", "paper"), ("robust", "robust_mean")):
@@ -129,11 +129,7 @@ def controllers_study(
             for kind in AW_KINDS:
                 if f"robust_{kind}" in srows:
                     info["rows"][f"aw_{kind}"] = _keep(srows[f"robust_{kind}"])
-            cfg = dataclasses.replace(
-                study_config(sub, quick, dt=dt, vehicle=vt),
-                robust=RobustSpec(scen, statistic="mean"),
-                table2=None,
-            )
+            cfg = dataclasses.replace(base, robust=RobustSpec(scen, statistic="mean"), table2=None)
             aws = [r for r in info["rows"] if r.startswith("aw_")]
             if "robust" in info["rows"] and aws:
                 best = min(aws, key=lambda r: info["rows"][r]["error_mean"])
@@ -141,7 +137,6 @@ def controllers_study(
                 info["figure"] = _response(sub, shown, info["rows"], vt, figdir, names)
             out["subsystems"][sub] = info
             continue
-        base = study_config(sub, quick, dt=dt, vehicle=vt)
         # the paper's controller: its robust optimum on this section's grid
         st = _search(base, scen, db, f"controllers-{sub}-paper", quick)
         aware = None
@@ -240,7 +235,8 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
     s0 = ROBUST_SHOWN_SCENARIO
     runs = []
     for role, cfg in shown:
-        r1 = _run_one(sub, cfg, rows[role], vt, lambda env: env, scenario=s0, record=1)
+        ev = Evaluator(cfg)
+        r1 = _run_one(sub, ev, rows[role], vt, ev.scenario_arrays().scenario(s0), record=1)
         runs.append((f"{short_label(role, sub)} {row_params(rows[role])}", r1.trajectory(0)))
     return plot_response(
         runs,
@@ -252,10 +248,10 @@ def _response(sub: str, shown: list, rows: dict, vt: Vehicle, figdir: Path, name
     ).name
 
 
-def _run_one(sub: str, cfg, row: dict, vt: Vehicle, env_of, scenario: int = 0, record: int = 0):
-    """One row's controller (its parameters and tracking time, the study's design) in one
-    scenario of ``cfg``'s set, its environment passed through ``env_of``."""
-    ev = Evaluator(cfg)
+def _run_one(sub: str, ev: Evaluator, row: dict, vt: Vehicle, environment, record: int = 0):
+    """One row's controller (its parameters and tracking time, the design of the evaluator's
+    study) on the study's reference in ``environment``."""
+    cfg = ev.config
     p = np.array([row["params"]])
     d = design_candidates(
         vt,
@@ -274,7 +270,7 @@ def _run_one(sub: str, cfg, row: dict, vt: Vehicle, env_of, scenario: int = 0, r
         phi=cfg.phi,
         settings=cfg.settings,
         record=record,
-        environment=env_of(ev.scenario_arrays().scenario(scenario)),
+        environment=environment,
         design=d,
         bound_switching=cfg.bound_switching,
     )
@@ -283,12 +279,11 @@ def _run_one(sub: str, cfg, row: dict, vt: Vehicle, env_of, scenario: int = 0, r
 def _without_noise(sub: str, cfg, params, vt: Vehicle) -> dict:
     """Error and time in saturation of ``params`` in the first scenario (nominal vehicle,
     still water), with its sensor noise and without."""
+    ev = Evaluator(cfg)  # the scenario set built once for both runs
+    env = ev.scenario_arrays().scenario(0)
     out = {}
-    for key, env_of in (
-        ("noise", lambda env: env),
-        ("no_noise", lambda env: dataclasses.replace(env, noise=None)),
-    ):
-        r = _run_one(sub, cfg, {"params": params}, vt, env_of)
+    for key, e in (("noise", env), ("no_noise", dataclasses.replace(env, noise=None))):
+        r = _run_one(sub, ev, {"params": params}, vt, e)
         ok = r.status[0] == Status.OK
         out[key] = {
             "error": float((r.sae if cfg.error == "sum" else r.iae)[0]) if ok else math.inf,
