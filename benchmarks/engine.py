@@ -395,7 +395,7 @@ def main(argv=None):
         )
 
     print(
-        f"\nnumba threading layer {numba.threading_layer()}; "
+        f"\nengine threads {numba.get_num_threads()} (Python threads, kernels.run_blocks); "
         f"load average at the end {os.getloadavg()[0]:.2f}"
     )
     for text, ok, val in verdicts:

@@ -46,8 +46,9 @@ LAYERS = {
     "__init__": 8,  # the package's own namespace re-exports the library
     "__main__": 8,
 }
-#: Imports allowed inside functions: optional dependencies heavy to import.
-LAZY_ALLOWED = {"distributed", "dask"}
+#: Imports allowed inside functions: optional dependencies heavy to import, and scipy's
+#: stats and signal (0.6 and 0.8 s at every CLI start, for one function each).
+LAZY_ALLOWED = {"distributed", "dask", "scipy"}
 
 
 def modules() -> list[Path]:

@@ -270,19 +270,12 @@ def _flat(a) -> list:
 
 
 def _launch(kernel, work: int, *groups) -> None:
-    """Call a kernel with the fields of its argument groups, on one thread when the batch is
-    small (same code, same numbers)."""
+    """Call a kernel with the fields of its argument groups, its blocks dealt to numba's
+    number of threads, or on the calling thread when the batch is small (same code, same
+    numbers)."""
     args = [x for g in groups for x in _flat(g)]
-    assert len(args) == kernel.py_func.__code__.co_argcount, "groups do not match the kernel"
-    n = numba.get_num_threads()
-    if work >= SERIAL_BELOW or n == 1:
-        kernel(*args)
-        return
-    numba.set_num_threads(1)
-    try:
-        kernel(*args)
-    finally:
-        numba.set_num_threads(n)
+    assert len(args) + 4 == kernel.py_func.__code__.co_argcount, "groups do not match"
+    kn.run_blocks(kernel, args, numba.get_num_threads() if work >= SERIAL_BELOW else 1)
 
 
 #: The arguments every ``simulate_*`` function shares, checked once at its boundary.

@@ -32,8 +32,8 @@ of a candidate is the same whatever the layout):
 * **Surge and the subsystems (heading, diving): blocks of candidates across
   SIMD lanes.** Only candidates with ``status == OK`` run. They are cut into
   blocks of at most :data:`BLOCK` (:func:`_blocks`; a run of candidates on one
-  reference and environment row is cut at its ends), and the blocks run in
-  parallel (``prange``). A block advances one sample at a time for all its
+  reference and environment row is cut at its ends), and the blocks are dealt to
+  threads (:func:`run_blocks`). A block advances one sample at a time for all its
   candidates; each step of a sample (reading the reference, the controller
   with its tracking sums, the thrusters, the plant's RK4 step, the divergence
   test) is a loop over the block's lanes. Those loops have no branches that
@@ -56,17 +56,25 @@ of a candidate is the same whatever the layout):
   fill a candidate's floating-point latencies. Its allocation with priorities
   and saturation is not yet written branch-free, so it has not moved to blocks.
   Its state and running sums live in small per-chunk arrays; outputs are
-  written once per candidate when it finishes.
+  written once per candidate when it finishes. The chunks are dealt to threads
+  as the blocks are.
 * ``1 / (m - X_udot)`` and the other effective masses are inverted once per
   vehicle row (:func:`_inverses`); the subsystem coefficients are read once per
   candidate into its block's rows.
 * sin and cos of the same angle come from one inlined :func:`sincos`; the
   6-DOF RK4 is a loop over its four stages, so the compiled code holds one copy
   of that model (a subsystem's RK4 is written out: its stage loop kept the lane
-  loop from vectorising). All kernels are cached on disk (``cache=True``): the
-  first process compiles what it uses (about 8 s for the ideal heading version,
-  11 s for diving, 2 s for surge, 19 s for the combined vehicle), later ones
-  load them (well under a second) and compute the same bits.
+  loop from vectorising). The right-hand sides (:func:`_f_heading`, ...) and
+  :func:`_sincos` are plain functions that the compiler inlines into the lane
+  loops: inlining them in numba's own pass (``inline="always"``) cost seconds of
+  every cold start for the same machine code.
+* **Compile time.** All kernels are cached on disk (``cache=True``): the first
+  process compiles what it uses, later ones load it (well under a second) and
+  compute the same bits. What a cold start costs is kept down by compiling each
+  kernel once: a kernel is one function from its blocks to its samples, called
+  on Python threads (it releases the GIL), not a numba parallel region, which
+  compiled the kernel's body a second time (``benchmarks/README.md`` gives the
+  compile times).
 
 Per candidate the arithmetic is the one of the equations; the results agree
 with a plain one-candidate-at-a-time loop to rounding (relative 1e-14 on the
@@ -81,6 +89,8 @@ independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
 from __future__ import annotations
 
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -402,7 +412,7 @@ class Outputs(NamedTuple):
 
 
 # ------------------------------------------------------------------ scheduling
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _deal(status):
     """Candidates to run (status OK) and the number of chunks they are dealt into."""
     todo = np.nonzero(status == OK)[0]
@@ -474,7 +484,7 @@ def _reduce(x):
     return ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3, q
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _sincos(x):
     """(sin x, cos x) without a branch: what :func:`sincos` computes for |x| <= 1e5.
 
@@ -576,7 +586,7 @@ def _p_diving(veh, vi, iv):
     )
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _f_heading(v, r, N, p, tlv, tlr):
     """Eq. (3) with Y_r r in sway: (v_dot, r_dot, psi_dot) under yaw moment N."""
     Yv, Yvv, Yr, imv, Nr, Nrr, Nv, iiz = p
@@ -587,7 +597,7 @@ def _f_heading(v, r, N, p, tlv, tlr):
     )
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _f_diving(w, q, th, Z, p, tlw, tlq):
     """Eq. (4): (w_dot, q_dot, theta_dot, z_n_dot) under heave force Z (eq. 1, u = v = phi = 0)."""
     Zw, Zww, Zq, imw, Mq, Mqq, Mw, Wzb, iiy = p
@@ -904,7 +914,7 @@ def allocate_batch(tau_c, Ta, rt, rf, groups, f, sat):
                 f[i, j] = fl[0, j]
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _f_heading_rel(v, r, c, s, VN, VE, N, p, tlv, tlr):
     """Eq. (3) with the damping on the relative sway v_r = v - v_c.
 
@@ -966,7 +976,7 @@ def _interval_heading_rel(v, r, ps, c, s, VN, VE, N, p, tlv, tlr, h, nsub, metho
     return v, r, ps, c, s
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _f_diving_rel(w, q, th, c, s, VN, VD, Z, p, tlw, tlq):
     """Eq. (4) with the damping on the relative heave w_r = w - w_c.
 
@@ -1956,167 +1966,13 @@ def _smc_record(L, ids, m, k, n, rec, rt, rf):
                 )
 
 
-@njit(**_OPTS)
-def _smc_block(
-    b,
+@njit(nogil=True, **_OPTS)
+def smc_kernel(
+    # the blocks to run (run_blocks)
     todo,
     starts,
-    iv,
-    diving,
-    kgain,
-    hvec,
-    hbinv,
-    eta,
-    phi,
-    kf,
-    hf,
-    le,
-    veh,
-    veh_idx,
-    ref,
-    ref_idx,
-    thr,
-    dist,
-    cur,
-    cur_on,
-    noise,
-    dist_idx,
-    rt,
-    rf,
-    real,
-    dt,
-    nsub,
-    method,
-    bound,
-    zoh,
-    rec,
-    acc,
-    ust,
-    status,
-    nrun,
-    cut,
-):
-    """Block ``b`` of :func:`smc_kernel`'s candidates ``todo`` (:func:`_blocks`), every sample.
-
-    ``diving`` and ``real`` are type switches (see RT_LIMITS): the compiler types and
-    compiles only the model in use, and the realistic code only when ``real`` is not
-    None. Every step of a sample is a loop over the block's lanes.
-    """
-    if real is None:
-        rf = 0
-    K1 = ref.shape[1]
-    n = kgain.shape[1]
-    h = dt / nsub
-    J = 1 if real is None else ust.shape[1]
-    stats = real is None or not (rf & RT_THRUST)  # ideal thrusters: statistics of the force
-    L = np.zeros(N_BROWS * BLOCK)
-    ids, m = _block_of(todo, starts, b)
-    _smc_load(
-        L,
-        ids,
-        m,
-        zoh,
-        diving,
-        kgain,
-        hvec,
-        hbinv,
-        eta,
-        phi,
-        kf,
-        hf,
-        le,
-        veh,
-        veh_idx,
-        iv,
-        thr,
-        ref_idx,
-        cur_on,
-        dist_idx,
-        rf,
-        acc,
-        ust,
-        J,
-        cut,
-    )
-    rsame, r0 = _uniform(ref_idx, ids, m)
-    dsame, d0 = _uniform(dist_idx, ids, m)
-    aware = kf.shape[0] > 0  # the lag-aware design: ref holds F_d, F_d's derivative last
-    flo, fhi = -np.inf, np.inf
-    if real is not None and rf & RT_LIMITS:
-        flo, fhi = rt[RT_FLO], rt[RT_FHI]
-    on = 0.0
-    for j in range(m):
-        on += L[B_CON * BLOCK + j]
-    cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
-    mixed = not cur_here or on < m  # some lane in still water
-    live = m
-    nl = BLOCK  # the lanes the loops run over (narrowed as candidates stop)
-    for k in range(K1):
-        if diving is None:
-            _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
-            _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
-        else:
-            _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
-            _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
-        if aware:
-            if diving is None:
-                _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS67, rsame, r0)
-            else:
-                _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS89, rsame, r0)
-        if real is not None and rf & RT_NOISE:
-            if diving is None:
-                _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
-            else:
-                _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
-            _measure_lanes(L, nl)
-        # the statistics flag as a constant at each call: each inlined loop is branch-free
-        # (a flag known only at run time kept the loop from vectorising)
-        if real is None or stats:
-            if diving is None:
-                _heading_control(L, nl, k, True)
-            else:
-                _diving_control(L, nl, k, True)
-        elif diving is None:
-            _heading_control(L, nl, k, False)
-        else:
-            _diving_control(L, nl, k, False)
-        if aware:
-            _lag_model_lanes(L, nl, flo, fhi)
-        if real is not None and rf & RT_THRUST:
-            _thrust_lanes(L, nl, rt, rf, k)
-        if ids[0] < rec.shape[0]:
-            _smc_record(L, ids, m, k, n, rec, rt, rf)
-        if k == K1 - 1:
-            break
-        _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
-        if real is not None and cur_here:  # the current's components along the subsystem
-            if diving is None:
-                _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS2, dsame, d0)
-            else:
-                _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS02, dsame, d0)
-        for _ in range(nsub):
-            if real is not None and cur_here:  # the relative-velocity model to rows B_NEW
-                if diving is None:
-                    _heading_rel_lanes(L, nl, h, method)
-                else:
-                    _diving_rel_lanes(L, nl, h, method)
-            if real is None or mixed:
-                if diving is not None:
-                    _diving_lanes(L, nl, h, method)
-                elif method == EXACT:
-                    _heading_exact_lanes(L, nl)
-                else:
-                    _heading_lanes(L, nl, h, method)
-            if real is not None and cur_here:
-                _blend_lanes(L, nl)
-        m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
-        if live == 0:
-            break
-    _end_block(L, ids, m, K1, acc, ust, J, nrun)
-
-
-@njit(parallel=True, **_OPTS)
-def smc_kernel(
+    first,
+    stride,
     diving,
     # SMC
     kgain,
@@ -2164,7 +2020,9 @@ def smc_kernel(
 ):
     """Sliding-mode loop of the heading (``diving`` None) or diving (``diving`` True) subsystem.
 
-    Parameters: ``diving``, then the fields of :class:`SMC`, :class:`LagModel` (empty
+    Parameters: the blocks to run (``todo``, ``starts`` of :func:`_blocks`; blocks
+    ``first``, ``first + stride``, ...: :func:`run_blocks`), ``diving``, then the fields
+    of :class:`SMC`, :class:`LagModel` (empty
     arrays: the paper's design), :class:`Plant`, :class:`Desired` (``ref[r, k]`` holds
     ``x_d`` (n values) then ``xdot_d`` (n values), and with a lag model F_d and its
     derivative), :class:`Conditions` (``groups``, ``Tm``, ``Ta`` unused),
@@ -2173,8 +2031,10 @@ def smc_kernel(
     applied, f1..f5; ``xend`` unused). ``diving`` is a type switch like ``real``:
     each model is its own compiled version.
 
-    Candidates run in blocks of :data:`BLOCK` (:func:`_smc_block`), the blocks in
-    parallel.
+    Candidates run in blocks of :data:`BLOCK`, a sample at a time for all the block's
+    lanes (module docstring); :func:`run_blocks` deals the blocks to threads. One
+    function from the blocks to the samples: a block function of its own was compiled
+    again into its caller (about 1.5 s of a cold start).
 
     Realistic features (``rf``): the controller reads the states plus
     ``noise[di, k]`` (one column per subsystem state), its force goes through the
@@ -2182,14 +2042,22 @@ def smc_kernel(
     and the damping acts on the velocity relative to the current (runs whose
     current row ``cur_on[di]`` is all zero keep the still-water model).
     """
-    todo, starts = _blocks(status, ref_idx, dist_idx)
     iv = _inverses(veh)
-    for b in prange(starts.shape[0] - 1):
-        _smc_block(
-            np.int64(b),  # the parallel loop's index is unsigned: one compiled _smc_block, not two
-            todo,
-            starts,
-            iv,
+    if real is None:
+        rf = 0
+    K1 = ref.shape[1]
+    n = kgain.shape[1]
+    h = dt / nsub
+    J = 1 if real is None else ust.shape[1]
+    stats = real is None or not (rf & RT_THRUST)  # ideal thrusters: statistics of the force
+    for b in range(first, starts.shape[0] - 1, stride):
+        L = np.zeros(N_BROWS * BLOCK)
+        ids, m = _block_of(todo, starts, b)
+        _smc_load(
+            L,
+            ids,
+            m,
+            zoh,
             diving,
             kgain,
             hvec,
@@ -2201,29 +2069,93 @@ def smc_kernel(
             le,
             veh,
             veh_idx,
-            ref,
-            ref_idx,
+            iv,
             thr,
-            dist,
-            cur,
+            ref_idx,
             cur_on,
-            noise,
             dist_idx,
-            rt,
             rf,
-            real,
-            dt,
-            nsub,
-            method,
-            bound,
-            zoh,
-            rec,
             acc,
             ust,
-            status,
-            nrun,
+            J,
             cut,
         )
+        rsame, r0 = _uniform(ref_idx, ids, m)
+        dsame, d0 = _uniform(dist_idx, ids, m)
+        aware = kf.shape[0] > 0  # the lag-aware design: ref holds F_d, F_d's derivative last
+        flo, fhi = -np.inf, np.inf
+        if real is not None and rf & RT_LIMITS:
+            flo, fhi = rt[RT_FLO], rt[RT_FHI]
+        on = 0.0
+        for j in range(m):
+            on += L[B_CON * BLOCK + j]
+        cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
+        mixed = not cur_here or on < m  # some lane in still water
+        live = m
+        nl = np.int64(BLOCK)  # the lanes the loops run over (narrowed as candidates stop); a
+        # variable, not the literal: one compiled version of the functions it is passed to
+        for k in range(K1):
+            if diving is None:
+                _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
+                _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS3D, rsame, r0)
+            else:
+                _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS4, rsame, r0)
+                _fill(L, nl, B_XDD, ref, ref_idx, ids, m, k, _COLS4D, rsame, r0)
+            if aware:
+                if diving is None:
+                    _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS67, rsame, r0)
+                else:
+                    _fill(L, nl, B_FD, ref, ref_idx, ids, m, k, _COLS89, rsame, r0)
+            if real is not None and rf & RT_NOISE:
+                if diving is None:
+                    _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
+                else:
+                    _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
+                _measure_lanes(L, nl)
+            # the statistics flag as a constant at each call: each inlined loop is branch-free
+            # (a flag known only at run time kept the loop from vectorising)
+            if real is None or stats:
+                if diving is None:
+                    _heading_control(L, nl, k, True)
+                else:
+                    _diving_control(L, nl, k, True)
+            elif diving is None:
+                _heading_control(L, nl, k, False)
+            else:
+                _diving_control(L, nl, k, False)
+            if aware:
+                _lag_model_lanes(L, nl, flo, fhi)
+            if real is not None and rf & RT_THRUST:
+                _thrust_lanes(L, nl, rt, rf, k)
+            if ids[0] < rec.shape[0]:
+                _smc_record(L, ids, m, k, n, rec, rt, rf)
+            if k == K1 - 1:
+                break
+            _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS2, dsame, d0)
+            if real is not None and cur_here:  # the current's components along the subsystem
+                if diving is None:
+                    _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS2, dsame, d0)
+                else:
+                    _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS02, dsame, d0)
+            for _ in range(nsub):
+                if real is not None and cur_here:  # the relative-velocity model to rows B_NEW
+                    if diving is None:
+                        _heading_rel_lanes(L, nl, h, method)
+                    else:
+                        _diving_rel_lanes(L, nl, h, method)
+                if real is None or mixed:
+                    if diving is not None:
+                        _diving_lanes(L, nl, h, method)
+                    elif method == EXACT:
+                        _heading_exact_lanes(L, nl)
+                    else:
+                        _heading_lanes(L, nl, h, method)
+                if real is not None and cur_here:
+                    _blend_lanes(L, nl)
+            m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
+            if live == 0:
+                break
+        _end_block(L, ids, m, K1, acc, ust, J, nrun)
 
 
 # Rows of the surge kernel's lanes, where they differ from the sliding-mode ones: the
@@ -2341,81 +2273,13 @@ def _surge_record(L, ids, m, k, rec, rt, rf):
                 )
 
 
-@njit(**_OPTS)
-def _surge_block(
-    b,
+@njit(nogil=True, **_OPTS)
+def surge_kernel(
+    # the blocks to run (run_blocks)
     todo,
     starts,
-    kp,
-    ki,
-    kt,
-    aw,
-    veh,
-    veh_idx,
-    ref,
-    ref_idx,
-    thr,
-    dist,
-    cur,
-    noise,
-    dist_idx,
-    rt,
-    rf,
-    real,
-    dt,
-    nsub,
-    method,
-    bound,
-    rec,
-    acc,
-    ust,
-    status,
-    nrun,
-    cut,
-):
-    """Block ``b`` of :func:`surge_kernel`'s candidates, every sample (as :func:`_smc_block`)."""
-    if real is None:
-        rf = 0
-    K1 = ref.shape[1]
-    h = dt / nsub
-    J = 1 if real is None else ust.shape[1]
-    stats = real is None or not (rf & RT_THRUST)
-    L = np.zeros(N_BROWS * BLOCK)
-    ids, m = _block_of(todo, starts, b)
-    _surge_load(L, ids, m, kp, ki, kt, aw, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
-    rsame, r0 = _uniform(ref_idx, ids, m)
-    dsame, d0 = _uniform(dist_idx, ids, m)
-    live = m
-    nl = BLOCK  # the lanes the loops run over (narrowed as candidates stop)
-    for k in range(K1):
-        _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
-        if real is not None and rf & RT_NOISE:
-            _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
-            _measure_lanes(L, nl)
-        if real is None or stats:
-            _surge_control(L, nl, k, dt, True)
-        else:
-            _surge_control(L, nl, k, dt, False)
-        if real is not None and rf & RT_THRUST:
-            _thrust_lanes(L, nl, rt, rf, k)
-        _surge_integrate(L, nl, dt, rt, rf)
-        if ids[0] < rec.shape[0]:
-            _surge_record(L, ids, m, k, rec, rt, rf)
-        if k == K1 - 1:
-            break
-        _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS1, dsame, d0)
-        if real is not None and rf & RT_CURRENT:
-            _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
-        for _ in range(nsub):
-            _surge_lanes(L, nl, h, method)
-        m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
-        if live == 0:
-            break
-    _end_block(L, ids, m, K1, acc, ust, J, nrun)
-
-
-@njit(parallel=True, **_OPTS)
-def surge_kernel(
+    first,
+    stride,
     # PI
     kp,
     ki,
@@ -2458,53 +2322,112 @@ def surge_kernel(
     """PI surge loop, eqs. (2), (5): X_k = K_p e_k + K_i I_k, I_{k+1} = I_k + e_k dt (with
     an anti-windup per candidate, :func:`_surge_integrate`).
 
-    Parameters: the fields of :class:`SurgePI`, :class:`Plant`, :class:`Desired`
+    Parameters: the blocks to run (as :func:`smc_kernel`), the fields of
+    :class:`SurgePI`, :class:`Plant`, :class:`Desired`
     (u_d), :class:`Conditions` (T_loss: column 0 read; ``cur_on``, ``groups``,
     ``Tm``, ``Ta`` unused), ``real`` (see RT_LIMITS), :class:`Integration`,
     :class:`Outputs` (records: u, X, and with real thrusters X applied,
-    f1..f5; ``xend`` unused). Candidates run in blocks (:func:`_surge_block`).
+    f1..f5; ``xend`` unused). Candidates run in blocks as in :func:`smc_kernel`.
 
     Realistic features (``rf``): the PI reads ``u + noise[di, k, 0]``;
     X goes through the thrusters (:func:`_thrust_lanes`); damping acts on
     ``u - V_N`` (the subsystem keeps psi = theta = 0).
     """
-    todo, starts = _blocks(status, ref_idx, dist_idx)
-    for b in prange(starts.shape[0] - 1):
-        _surge_block(
-            np.int64(b),
-            todo,
-            starts,
-            kp,
-            ki,
-            kt,
-            aw,
-            veh,
-            veh_idx,
-            ref,
-            ref_idx,
-            thr,
-            dist,
-            cur,
-            noise,
-            dist_idx,
-            rt,
-            rf,
-            real,
-            dt,
-            nsub,
-            method,
-            bound,
-            rec,
-            acc,
-            ust,
-            status,
-            nrun,
-            cut,
-        )
+    if real is None:
+        rf = 0
+    K1 = ref.shape[1]
+    h = dt / nsub
+    J = 1 if real is None else ust.shape[1]
+    stats = real is None or not (rf & RT_THRUST)
+    for b in range(first, starts.shape[0] - 1, stride):
+        L = np.zeros(N_BROWS * BLOCK)
+        ids, m = _block_of(todo, starts, b)
+        _surge_load(L, ids, m, kp, ki, kt, aw, veh, veh_idx, thr, ref_idx, acc, ust, J, cut)
+        rsame, r0 = _uniform(ref_idx, ids, m)
+        dsame, d0 = _uniform(dist_idx, ids, m)
+        live = m
+        nl = np.int64(BLOCK)  # the lanes the loops run over (narrowed as candidates stop); a
+        # variable, not the literal: one compiled version of the functions it is passed to
+        for k in range(K1):
+            _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
+            if real is not None and rf & RT_NOISE:
+                _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
+                _measure_lanes(L, nl)
+            if real is None or stats:
+                _surge_control(L, nl, k, dt, True)
+            else:
+                _surge_control(L, nl, k, dt, False)
+            if real is not None and rf & RT_THRUST:
+                _thrust_lanes(L, nl, rt, rf, k)
+            _surge_integrate(L, nl, dt, rt, rf)
+            if ids[0] < rec.shape[0]:
+                _surge_record(L, ids, m, k, rec, rt, rf)
+            if k == K1 - 1:
+                break
+            _fill(L, nl, B_TL, dist, dist_idx, ids, m, k, _COLS1, dsame, d0)
+            if real is not None and rf & RT_CURRENT:
+                _fill(L, nl, B_CUR, cur, dist_idx, ids, m, k, _COLS1, dsame, d0)
+            for _ in range(nsub):
+                _surge_lanes(L, nl, h, method)
+            m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
+            if live == 0:
+                break
+        _end_block(L, ids, m, K1, acc, ust, J, nrun)
 
 
-@njit(parallel=True, **_OPTS)
+# ------------------------------------------------------------------ threads
+# The block kernels run on Python threads (they release the GIL), not in a numba parallel
+# region: a prange over blocks compiled the whole block again into numba's parallel
+# function, about 3 s of a cold start, for no speed the threads do not give as well.
+_POOLS: dict = {}
+
+
+def _forget_pools() -> None:
+    _POOLS.clear()  # a forked child has the pool objects but not their threads
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_pools)
+
+
+def run_blocks(kernel, args, threads: int) -> None:
+    """Run a kernel (:func:`smc_kernel`, :func:`surge_kernel`, :func:`vehicle_kernel`) on
+    ``threads`` threads.
+
+    ``args`` are the kernel's arguments after its first four. The candidates to run and
+    their blocks (:func:`_blocks`; the combined vehicle's chunks, :func:`_deal`) are found
+    once, before any thread changes a status; thread t runs blocks t, t + threads, ...
+    (neighbouring blocks tend to cost alike: candidates that diverge early sit together
+    in a grid). Each block writes its own candidates' outputs only,
+    so the figures do not depend on the threads or their order.
+    """
+    names = kernel.py_func.__code__.co_varnames[4 : kernel.py_func.__code__.co_argcount]
+    at = dict(zip(names, args))
+    if kernel is vehicle_kernel:  # chunks of lanes (_deal)
+        todo, plan = _deal(at["status"])
+        nblocks = plan
+    else:
+        todo, plan = _blocks(at["status"], at["ref_idx"], at["dist_idx"])
+        nblocks = plan.shape[0] - 1
+    threads = max(1, min(threads, nblocks))
+    if threads == 1:
+        kernel(todo, plan, 0, 1, *args)
+        return
+    pool = _POOLS.get(threads)
+    if pool is None:
+        pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="auvtune-engine")
+    futures = [pool.submit(kernel, todo, plan, t, threads, *args) for t in range(threads)]
+    for f in futures:
+        f.result()
+
+
+@njit(nogil=True, **_OPTS)
 def vehicle_kernel(
+    # the chunks to run (run_blocks)
+    todo,
+    nch,
+    first,
+    stride,
     # Combined: surge PI, heading SMC, diving SMC
     kp,
     ki,
@@ -2587,9 +2510,8 @@ def vehicle_kernel(
     iv = _inverses(veh)
     nthr = Tm.shape[1]
     crx = 12 + nthr  # record column of X demanded (then Z, N)
-    todo, nch = _deal(status)
     nt = todo.shape[0]
-    for c in prange(nch):
+    for c in range(first, nch, stride):
         slot = np.full(LANES, -1, np.int64)
         ks = np.zeros(LANES, np.int64)
         x = np.zeros((LANES, 12))

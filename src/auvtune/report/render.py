@@ -134,6 +134,12 @@ def _inline(text: str) -> str:
 
 
 _NUMERIC = re.compile(r"^\s*[-+]?(\d|\[|inf|n/a)")
+# A sentence that happens to open with a number ("4 of 12 cells raised; ...") reads as text.
+_NUMERIC_MAX = 40
+
+
+def _cell_class(c: str) -> str:
+    return "num" if _NUMERIC.match(c) and len(c) <= _NUMERIC_MAX else "txt"
 
 
 def render_html(title: str, sections: list[Section]) -> str:
@@ -162,10 +168,7 @@ def render_html(title: str, sections: list[Section]) -> str:
             for r in rows:
                 out.append(
                     "<tr>"
-                    + "".join(
-                        f'<td class="{"num" if _NUMERIC.match(c) else "txt"}">{_inline(c)}</td>'
-                        for c in r
-                    )
+                    + "".join(f'<td class="{_cell_class(c)}">{_inline(c)}</td>' for c in r)
                     + "</tr>"
                 )
             out.append("</table>")

@@ -1,7 +1,8 @@
 """Thread control around a fit: single-threaded OpenBLAS, one numba thread for small batches.
 
-Two thread pools share the cores during identification: numba's OpenMP pool
-(the engine's kernels) and OpenBLAS's (least_squares' linear algebra). On a
+Two sets of threads share the cores during identification: the engine's (its kernels
+run on ``numba.get_num_threads()`` threads) and OpenBLAS's (least_squares' linear
+algebra). On a
 2-core machine they fight for the cores; these helpers keep each out of the
 other's way (docs/sysid.md, Performance).
 """
@@ -89,8 +90,8 @@ class one_blas_thread:
 def engine_threads(work: int):
     """Run an engine call of ``work`` simulated steps on one numba thread if it is small.
 
-    A fit makes hundreds of small engine calls. The kernels' parallel region
-    needs every pool thread scheduled; on a busy 2-core machine that costs a
+    A fit makes hundreds of small engine calls. A kernel dealt to threads needs
+    every thread scheduled; on a busy 2-core machine that costs a
     scheduler time slice (10-20 ms) per call, far more than a small batch's
     work (~1 ms), so small batches run on one thread.
     """

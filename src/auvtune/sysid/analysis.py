@@ -23,7 +23,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats
 
 from ..validation import Integer, check, invalid
 from .models import _namespace
@@ -105,6 +104,8 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
     involved = np.linalg.norm(null, axis=1) > 1e-4 if null.size else np.zeros(nz, bool)
     se = np.sqrt(np.maximum(np.diag(C), 0.0))
     se[involved] = np.inf
+    from scipy import stats  # imported here: it costs every CLI start 0.6 s
+
     tq = float(stats.t.ppf(0.975, dof))
     messages, directions = [], []
     zero_effect = [j for j in range(nz) if colnorm[j] <= RANK_RTOL * smax]

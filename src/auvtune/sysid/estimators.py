@@ -31,7 +31,6 @@ import math
 import time
 
 import numpy as np
-from scipy import stats
 from scipy.optimize import least_squares
 
 from .. import kernels as kn
@@ -1355,6 +1354,8 @@ def across_experiments(experiments, model, fitted: dict, kw: dict, start: str) -
             thetas.append([refit.estimates_[p] for p in names])
         th = np.array(thetas)
         se = np.sqrt((E - 1) / E * np.sum((th - th.mean(axis=0)) ** 2, axis=0))
+        from scipy import stats  # imported here: it costs every CLI start 0.6 s
+
         tq = float(stats.t.ppf(0.975, E - 1))
         out[meth] = {
             "experiments": E,

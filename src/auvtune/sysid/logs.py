@@ -62,7 +62,6 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import savgol_filter
 
 from ..allocation import achieved, allocate
 from ..dynamics import FULL_STATE
@@ -1337,6 +1336,9 @@ def derivative(y: np.ndarray, dt: float, window: float = DERIVE_WINDOW) -> np.nd
     Order 2 over a window of ``W`` samples differentiates a quadratic exactly and damps
     noise above roughly ``1 / (W dt)`` Hz; angles are unwrapped before (at load).
     """
+    # imported here: scipy.signal costs every CLI start 0.8 s
+    from scipy.signal import savgol_filter
+
     w = _window(dt, window)
     if len(y) < w:
         w = max(3, len(y) - (1 - len(y) % 2))
