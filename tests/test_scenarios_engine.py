@@ -439,25 +439,41 @@ def test_thrusters_off_by_default_even_with_a_realistic_model_available():
 @pytest.mark.slow
 def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     """numba's first process compiles the kernels, later ones load them from its cache: both
-    must give the same figures to the last bit, even for a candidate chattering at its thrust
-    limits (the paper's PI on T200 thrusters, with each anti-windup kind), which turns any
-    rounding difference into per-cent differences. Fast-math 're-association' broke this once
-    (kernels._FM), contraction in the anti-windup's integral update another time."""
+    must give the same figures to the last bit, even for candidates chattering at their
+    thrust limits, which turn any rounding difference into per-cent differences: the
+    paper's PI on T200 thrusters with each anti-windup kind, the paper's heading and
+    diving designs and the lag-aware ones, the combined vehicle. Fast-math
+    're-association' broke this once (kernels._FM), contraction in the anti-windup's
+    integral update another time."""
     import json
     import os
     import subprocess
     import sys
 
     code = (
-        "import json, auvtune as at\n"
+        "import json, numpy as np, auvtune as at\n"
         "from auvtune.thrusters import default_model\n"
+        "from auvtune.engine import CombinedDesign\n"
+        "R = at.reference\n"
         "v = at.default_vehicle()\n"
+        "env = at.Environment(thrusters=default_model())\n"
         "out = []\n"
+        "def add(r):\n"
+        "    figs = [r.acc, r.thrust_peak, r.thrust_tv, r.thrust_sq]\n"
+        "    out.extend(float(x).hex() for a in figs for x in np.ravel(a))\n"
         "for aw in ('none', 'back-calculation', 'back-calculation-delivered', 'conditional'):\n"
-        "    r = at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0], aw),\n"
-        "                          at.reference.smoothed(at.reference.schedule('surge')),\n"
-        "                          environment=at.Environment(thrusters=default_model()))\n"
-        "    out += [float(x).hex() for x in list(r.sae) + list(r.thrust_peak.ravel())]\n"
+        "    add(at.simulate_surge(v, at.design_pi(v, [2.0, 1.0], [40.0, 3.0], aw),\n"
+        "                          R.smoothed(R.schedule('surge')), environment=env))\n"
+        "hp, dp = [[0, -39, -40], [0, -2, -20]], [[0, -1, -2, -2.5]]\n"
+        "for sub, p, lag in (('heading', hp, 0.0), ('diving', dp, 0.0),\n"
+        "                    ('heading', [[0, -39, -40, -10], [0, -2, -36, -40]], 0.1),\n"
+        "                    ('diving', [[0, -1.5, -2, -2.5, -3]], 0.1)):\n"
+        "    d = at.design_smc(v, sub, p, lag=lag)\n"
+        "    add(at.simulate_smc(v, d, R.schedule(sub), environment=env))\n"
+        "cd = CombinedDesign(at.design_pi(v, 2.0, 40.0), at.design_smc(v, 'heading', hp[:1]),\n"
+        "                    at.design_smc(v, 'diving', dp))\n"
+        "refs = [R.schedule(s) for s in ('surge', 'heading', 'diving')]\n"
+        "add(at.simulate_vehicle(v, cd, *refs, environment=env))\n"
         "print(json.dumps(out))\n"
     )
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
