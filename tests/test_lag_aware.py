@@ -387,9 +387,18 @@ def test_controller_options_that_contradict_each_other_are_refused(tmp_path, cap
             ["tune", "surge", "--bound-switching", "--thrusters", "t200"],
             ("--bound-switching = True", "an option of the sliding mode"),
         ),
+        (  # the lag-aware design's count, without the lag-aware controller
+            ["simulate", "heading", "--params=0,-2,-36,-40", "--out", tmp_path],
+            ("--params = (0.0, -2.0, -36.0, -40.0)", "expected 3 numbers", "lag-aware"),
+        ),
+        (
+            ["simulate", "diving", "--params=0,-1,-2,-2.5,-3", "--out", tmp_path],
+            ("expected 4 numbers (h_d1, h_d2, h_d3, h_d4)", "--controller lag-aware"),
+        ),
     ]
     for argv, words in cases:
-        code, _, err = run([*argv, "--db", db], capsys)
+        extra = [] if argv[0] == "simulate" else ["--db", db]
+        code, _, err = run([*argv, *extra], capsys)
         one_line_error(code, err, *words)
 
 

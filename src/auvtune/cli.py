@@ -73,6 +73,7 @@ from .simulation import (
     PARAM_NAMES,
     check_params,
     design_candidates,
+    param_names,
     trajectory_columns,
 )
 from .simulation import simulate as simulate_one
@@ -1066,6 +1067,15 @@ def simulate(
             {**over, "tracking_time": tracking_time, "vehicle": v},
         )
     lag = 0.0 if ctl is None else ctl.design_lag
+    if lag == 0.0 and subsystem != "surge":  # one number too many: the lag-aware design's count
+        names = param_names(subsystem, v)
+        if np.ndim(params) == 1 and len(params) == len(names) + 1:
+            raise invalid(
+                "params",
+                tuple(params),
+                f"{len(names)} numbers ({', '.join(names)}); {len(names) + 1} are the "
+                "lag-aware design's: add --controller lag-aware (on a vehicle with a thrust lag)",
+            )
     params = check_params(subsystem, params, v, lag)
     settings = Settings(dt=dt, substeps=substeps, method=method, desired=desired)
     ref = refmod.make(signal, subsystem, dt=dt, duration=duration, smooth=smooth, omega_o=omega_o)
