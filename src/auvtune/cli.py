@@ -1069,7 +1069,8 @@ def simulate(
     lag = 0.0 if ctl is None else ctl.design_lag
     if lag == 0.0 and subsystem != "surge":  # one number too many: the lag-aware design's count
         names = param_names(subsystem, v)
-        if np.ndim(params) == 1 and len(params) == len(names) + 1:
+        full = names == PARAM_NAMES[subsystem]  # a reduced vehicle has its own refusal
+        if full and np.ndim(params) == 1 and len(params) == len(names) + 1:
             raise invalid(
                 "params",
                 tuple(params),

@@ -1749,23 +1749,46 @@ def _diving_rel_lanes(L, nl, h, method):
         L[B_CS * BLOCK + j], L[(B_CS + 1) * BLOCK + j] = c, s
 
 
-@njit(**_OPTS)
-def _blend_lanes(L, nl):
-    """In a current: the lanes whose current is on take the state of rows B_NEW."""
+@njit(inline="always", **_OPTS)
+def _blend_row(L, nl, c):
     for j in range(nl):
         on = L[B_CON * BLOCK + j] != 0.0
-        for c in range(4):
-            x = L[(B_NEW + c) * BLOCK + j] if on else L[(B_X + c) * BLOCK + j]
-            L[(B_X + c) * BLOCK + j] = x
-            L[(B_M + c) * BLOCK + j] = x
+        new, old = L[(B_NEW + c) * BLOCK + j], L[(B_X + c) * BLOCK + j]  # both: a select
+        x = new if on else old
+        L[(B_X + c) * BLOCK + j] = x
+        L[(B_M + c) * BLOCK + j] = x
 
 
 @njit(**_OPTS)
-def _measure_lanes(L, nl):
-    """Sensor noise: the controller reads the state plus the noise filled into rows B_NEW."""
+def _blend_lanes(L, nl, n):
+    """In a current: the lanes whose current is on take the state of rows B_NEW (its n
+    rows). A loop over the lanes per row, the row a constant in each: with the row a
+    loop variable the compiler did not vectorise it (noise and current cost the heading
+    kernel a third of its time)."""
+    _blend_row(L, nl, 0)
+    if n > 1:
+        _blend_row(L, nl, 1)
+        _blend_row(L, nl, 2)
+    if n > 3:
+        _blend_row(L, nl, 3)
+
+
+@njit(inline="always", **_OPTS)
+def _measure_row(L, nl, c):
     for j in range(nl):
-        for c in range(4):
-            L[(B_M + c) * BLOCK + j] = L[(B_X + c) * BLOCK + j] + L[(B_NEW + c) * BLOCK + j]
+        L[(B_M + c) * BLOCK + j] = L[(B_X + c) * BLOCK + j] + L[(B_NEW + c) * BLOCK + j]
+
+
+@njit(**_OPTS)
+def _measure_lanes(L, nl, n):
+    """Sensor noise: the controller reads the state plus the noise filled into rows B_NEW
+    (the subsystem's n states, a row at a time as :func:`_blend_lanes`)."""
+    _measure_row(L, nl, 0)
+    if n > 1:
+        _measure_row(L, nl, 1)
+        _measure_row(L, nl, 2)
+    if n > 3:
+        _measure_row(L, nl, 3)
 
 
 @njit(inline="always", **_OPTS)
@@ -2111,7 +2134,7 @@ def smc_kernel(
                     _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS3, dsame, d0)
                 else:
                     _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS4, dsame, d0)
-                _measure_lanes(L, nl)
+                _measure_lanes(L, nl, n)
             # the statistics flag as a constant at each call: each inlined loop is branch-free
             # (a flag known only at run time kept the loop from vectorising)
             if real is None or stats:
@@ -2151,7 +2174,7 @@ def smc_kernel(
                     else:
                         _heading_lanes(L, nl, h, method)
                 if real is not None and cur_here:
-                    _blend_lanes(L, nl)
+                    _blend_lanes(L, nl, n)
             m, nl, live = _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun)
             if live == 0:
                 break
@@ -2352,7 +2375,7 @@ def surge_kernel(
             _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
             if real is not None and rf & RT_NOISE:
                 _fill(L, nl, B_NEW, noise, dist_idx, ids, m, k, _COLS1, dsame, d0)
-                _measure_lanes(L, nl)
+                _measure_lanes(L, nl, 1)
             if real is None or stats:
                 _surge_control(L, nl, k, dt, True)
             else:
