@@ -265,3 +265,32 @@ def test_recentring_with_a_searched_extra_never_evaluates_a_candidate_twice():
         key = (acc, t.params, t.extras["eta"])
         assert key not in seen, (key, seen.get(key), t.level)
         seen[key] = t.level
+
+
+def test_a_study_that_differs_only_in_its_ranking_takes_the_same_runs_figures():
+    """Table 2 reads the error as a sum and as an integral: the same candidates simulated
+    the same way. The second study takes the first's trial columns (no time designing or
+    simulating) and stores exactly what simulating them would give; a study whose runs
+    differ (another eta) simulates its own."""
+    from auvtune.search import evaluate
+
+    kw = dict(accuracy=2, range=(0, -20), refine=None)
+    evaluate._SAME_RUNS.clear()
+    first = search.run_study(search.default_config("heading", error="sum", **kw), MemoryStore())
+    second = search.run_study(
+        search.default_config("heading", error="integral", **kw), MemoryStore()
+    )
+    assert first.stats["simulate_s"] > 0 and second.stats["simulate_s"] == 0.0
+    evaluate._SAME_RUNS.clear()  # the same study simulated afresh
+    fresh = search.run_study(
+        search.default_config("heading", error="integral", **kw), MemoryStore()
+    )
+    assert fresh.stats["simulate_s"] > 0
+    rows = [t.as_dict() for t in second.trials()]
+    assert rows == [t.as_dict() for t in fresh.trials()] and len(rows) == 45
+    assert [t.sae for t in first.trials()] == [t.sae for t in second.trials()]
+    other = search.run_study(
+        search.default_config("heading", error="integral", eta=0.5, **kw), MemoryStore()
+    )
+    assert other.stats["simulate_s"] > 0
+    assert [t.sae for t in other.trials()] != [t.sae for t in second.trials()]

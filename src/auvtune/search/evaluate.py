@@ -11,7 +11,9 @@ batched engine call, and ranks it by a statistic over the scenarios
 
 from __future__ import annotations
 
+import collections
 import dataclasses
+import json
 import time
 
 import numpy as np
@@ -417,6 +419,35 @@ def evaluate_robust(
 
 _EVALUATORS: dict[str, Evaluator] = {}
 
+#: The parts of a study's configuration that decide which candidates it runs and how it
+#: ranks them, not what a candidate's run gives (a trial holds sae and iae both).
+_RANKING_ONLY = ("description", "grid", "refine", "objective")
+#: Chunks evaluated lately, by everything that decides their figures: studies that differ
+#: only in their ranking or their grid run the same candidates the same way (Table 2's
+#: readings of the error as a sum and as an integral), and the second takes the first's
+#: trial columns instead of simulating them again. Newest kept, up to this many candidates.
+SAME_RUNS_MAX = 200_000
+_SAME_RUNS: collections.OrderedDict = collections.OrderedDict()
+_RUN_KEYS: dict[str, str] = {}
+
+
+def _copy_columns(cols: dict) -> dict:
+    return {k: list(v) if isinstance(v, list) else np.array(v, copy=True) for k, v in cols.items()}
+
+
+def _same_runs_key(config: dict, identity: str, params, extras: dict, bound) -> tuple:
+    sim = _RUN_KEYS.get(identity)
+    if sim is None:
+        if len(_RUN_KEYS) > 64:
+            _RUN_KEYS.clear()
+        kept = {k: v for k, v in config.items() if k not in _RANKING_ONLY}
+        sim = _RUN_KEYS[identity] = json.dumps(kept, sort_keys=True, default=str)
+    p = np.ascontiguousarray(params, np.float64)
+    ex = tuple(
+        (k, np.ascontiguousarray(v, np.float64).tobytes()) for k, v in sorted(extras.items())
+    )
+    return sim, p.shape, p.tobytes(), ex, None if bound is None else float(bound)
+
 
 def evaluate_task(
     config: dict, identity: str, params: np.ndarray, extras: dict, bound: float | None = None
@@ -424,11 +455,24 @@ def evaluate_task(
     """Evaluate one chunk from a configuration dict: the function executors (dask) run remotely.
 
     The :class:`Evaluator` is cached per study identity, so a worker builds the
-    references once per study, not once per chunk.
+    references once per study, not once per chunk. A chunk this process evaluated
+    lately under a configuration that differs only in ranking or grid (``_RANKING_ONLY``)
+    returns that evaluation's columns, with no time spent designing or simulating.
     """
+    key = _same_runs_key(config, identity, params, extras, bound)
+    hit = _SAME_RUNS.get(key)
+    if hit is not None:
+        _SAME_RUNS.move_to_end(key)
+        return _copy_columns(hit), {"design": 0.0, "simulate": 0.0}
     ev = _EVALUATORS.get(identity)
     if ev is None:
         if len(_EVALUATORS) > 8:
             _EVALUATORS.clear()
         ev = _EVALUATORS[identity] = Evaluator(StudyConfig.from_dict(config, source="study"))
-    return ev(params, extras, bound)
+    cols, seconds = ev(params, extras, bound)
+    _SAME_RUNS[key] = _copy_columns(cols)
+    held = sum(len(c["status"]) for c in _SAME_RUNS.values())
+    while held > SAME_RUNS_MAX and len(_SAME_RUNS) > 1:
+        _, old = _SAME_RUNS.popitem(last=False)
+        held -= len(old["status"])
+    return cols, seconds
