@@ -488,6 +488,18 @@ def test_a_compiling_run_and_a_cached_run_give_the_same_bits(tmp_path):
     cold, warm = (json.loads(r.stdout.strip().splitlines()[-1]) for r in runs)
     assert any((tmp_path / "cache").rglob("*.nbi"))  # the second run did load a cache
     assert cold == warm
+    # the reproduction compiles the realistic kernels beside its run only when the cache
+    # lacks them: it tells from numba's index
+    probe = "import auvtune.kernels as k; print(k.realistic_cached())"
+    for cache, want in ((tmp_path / "cache", "True"), (tmp_path / "empty", "False")):
+        r = subprocess.run(
+            [sys.executable, "-c", probe],
+            env=dict(os.environ, NUMBA_CACHE_DIR=str(cache)),
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
+        assert r.stdout.strip() == want, (cache, r.stdout, r.stderr)
 
 
 def test_tracking_time_defaults_and_refusals():

@@ -2444,6 +2444,24 @@ def run_blocks(kernel, args, threads: int) -> None:
         f.result()
 
 
+def realistic_cached() -> bool:
+    """Whether numba's on-disk cache already holds the realistic versions of the
+    sliding-mode (heading and diving) and surge kernels, for this code and this CPU.
+
+    Reads numba's cache index (a private interface): on any surprise, False.
+    """
+    try:
+        for kernel, versions in ((smc_kernel, 2), (surge_kernel, 1)):
+            code = kernel.py_func.__code__
+            at = code.co_varnames[: code.co_argcount].index("real")
+            index = kernel._cache._cache_file._load_index()
+            if sum(1 for key in index if str(key[0][at]) != "none") < versions:
+                return False
+        return True
+    except Exception:  # another numba, caching disabled: compile beside the run
+        return False
+
+
 @njit(nogil=True, **_OPTS)
 def vehicle_kernel(
     # the chunks to run (run_blocks)

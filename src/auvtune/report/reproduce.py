@@ -2,15 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
+import multiprocessing
 import time
 from pathlib import Path
 
 import numpy as np
 
+from .. import kernels
 from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
 from ..engine import Settings
+from ..scenarios import RobustSpec, load_scenarios
+from ..search import MemoryStore, run_study
 from ..sysid import reproduce_table1
 from ..thrusters import default_model
 from ..validation import invalid
@@ -31,6 +36,7 @@ from .paper import (
     paper_values,
     reading_name,
     sensitivity,
+    study_config,
     table1_section,
     table2,
     table2_causes,
@@ -88,6 +94,53 @@ def _r_only(tab: dict, key: str = "R") -> dict:
     }
 
 
+#: The grid steps of the small studies :func:`compile_realistic` runs (a few candidates).
+_WARM_ACCURACY = {"surge": 40.0, "heading": 20.0, "diving": 2.5}
+
+
+def compile_realistic(dt: float = 0.01) -> None:
+    """Run a few candidates of each subsystem through the path of the studies on real
+    thrusters (the packaged scenarios, T200 thrusters), so that numba compiles their
+    kernels, or loads them from its cache.
+
+    :func:`reproduce` runs it in a second process while it works on the paper's part:
+    on a first run (an empty cache) those kernels are then compiled beside it, not after
+    it (the sliding-mode and PI kernels on real thrusters take 15-20 s to compile).
+    """
+    vt = default_vehicle().with_thrusters(default_model())
+    spec = RobustSpec(load_scenarios(), statistic="mean")
+    for sub, acc in _WARM_ACCURACY.items():
+        cfg = study_config(sub, True, dt=dt, vehicle=vt)
+        cfg = cfg.replace(grid=dataclasses.replace(cfg.grid, accuracy=acc), refine=None)
+        run_study(
+            dataclasses.replace(cfg, robust=spec, table2=None), MemoryStore(), calibrate=False
+        )
+
+
+def _compile_quietly() -> None:
+    """:func:`compile_realistic` in the second process: whatever stops it (Ctrl-C, an
+    error), it says nothing; the run compiles what it still lacks itself."""
+    try:
+        compile_realistic()
+    except BaseException:
+        pass
+
+
+def _compiling_beside(robust: bool):
+    """A second process running :func:`compile_realistic` (a daemon: it ends with the run);
+    None without the robust part or when numba's cache holds those kernels already (the
+    process would cost a warm run about 2 s of the second core for nothing)."""
+    if not robust or kernels.realistic_cached():
+        return None
+    proc = multiprocessing.get_context("spawn").Process(target=_compile_quietly, daemon=True)
+    proc.start()
+    return proc
+
+
+#: How long the run waits for the second process before it compiles what it needs itself.
+COMPILE_WAIT = 300.0
+
+
 def reproduce(
     out_dir: str | Path = "auvtune-report",
     vehicle: Vehicle | None = None,
@@ -132,6 +185,7 @@ def reproduce(
     watch = Stopwatch()
     say = progress or (lambda stage, frac: None)
 
+    beside = _compiling_beside(robust)
     say("Table 2: brute-force tunings", 0.0)
     db = out / "results.db"
     t2 = table2(v, db, quick=quick, eta=eta, phi=phi, dt=dt, progress=say)
@@ -193,6 +247,10 @@ def reproduce(
     watch.lap("table 1 (identification)")
 
     rob = None
+    if beside is not None:  # the kernels it compiles are the ones used from here on
+        beside.join(COMPILE_WAIT)
+        if beside.is_alive():
+            beside.terminate()
     if robust:  # beyond the paper: reads the paper's part, changes nothing in it
         say("beyond the paper: robust tuning on T200 thrusters", 0.0)
         # its own database: results.db holds Table 2's trials only
