@@ -110,3 +110,45 @@ def test_a_forked_child_runs_the_kernels_after_its_parent_did(monkeypatch):
         if p.is_alive():
             p.kill()
     np.testing.assert_array_equal(there, here)
+
+
+def _blocks_by_the_rule(status, ref_idx, dist_idx, block):
+    """The blocking rule candidate by candidate: a block grows while its candidates share a
+    reference and environment row, up to ``block``; one that would stay under half a block
+    takes the next ``block`` candidates whatever their rows."""
+    todo = [i for i, s in enumerate(status) if s == int(Status.OK)]
+    starts, p, n = [], 0, len(todo)
+    while p < n:
+        starts.append(p)
+        q = p + 1
+        while (
+            q < n
+            and q - p < block
+            and (ref_idx[todo[q]], dist_idx[todo[q]])
+            == (
+                ref_idx[todo[q - 1]],
+                dist_idx[todo[q - 1]],
+            )
+        ):
+            q += 1
+        if q - p < block // 2:
+            q = min(p + block, n)
+        p = q
+    starts.append(n)
+    return todo, starts
+
+
+def test_blocks_follow_the_rule_on_every_layout():
+    from auvtune import kernels as kn
+
+    rng = np.random.default_rng(5)
+    for trial in range(200):
+        n = int(rng.integers(0, 1500))
+        status = rng.choice([0, 0, 0, 1, 2], n).astype(np.int8)
+        run = [200, 1, 90, 7][trial % 4]
+        ref = np.repeat(rng.integers(0, 4, n // run + 1), run)[:n]
+        dist = np.repeat(rng.integers(0, 3, n // 70 + 1), 70)[:n]
+        todo, starts = kn._blocks(status, ref, dist)
+        want_todo, want_starts = _blocks_by_the_rule(status, ref, dist, kn.BLOCK)
+        assert todo.tolist() == want_todo and starts.tolist() == want_starts, trial
+        assert np.all(np.diff(starts) <= kn.BLOCK) and np.all(np.diff(starts) > 0)

@@ -1325,7 +1325,6 @@ B_KF, B_HF, B_FD, B_FDD, B_LE = B_FH + 1, B_FH + 2, B_FH + 3, B_FH + 4, B_FH + 5
 N_BROWS = B_LE + 1
 
 
-@njit(**_OPTS)
 def _blocks(status, ref_idx, dist_idx):
     """The candidates to run (status OK) and where each block starts among them.
 
@@ -1333,29 +1332,25 @@ def _blocks(status, ref_idx, dist_idx):
     reference and environment row (a sweep laid out by scenario) is cut at its
     ends, so that its blocks read each row once per sample instead of gathering
     it lane by lane; runs shorter than half a block (rows interleaved) share
-    blocks.
+    blocks. Plain NumPy, a step per block (called once per kernel call, before the
+    threads start; compiled, it cost half a second of every cold start).
     """
-    todo = np.nonzero(status == OK)[0]
+    todo = np.flatnonzero(np.asarray(status) == OK).astype(np.int64)
     n = todo.shape[0]
-    starts = np.empty(n + 1, np.int64)
-    nb = 0
+    if n == 0:
+        return todo, np.zeros(1, np.int64)
+    r, d = np.asarray(ref_idx)[todo], np.asarray(dist_idx)[todo]
+    ends = np.append(np.flatnonzero((r[1:] != r[:-1]) | (d[1:] != d[:-1])) + 1, n)
+    run_end = np.repeat(ends, np.diff(ends, prepend=0))  # where the run of each position ends
+    starts = [0]
     p = 0
     while p < n:
-        starts[nb] = p
-        nb += 1
-        q = p + 1
-        while (
-            q < n
-            and q - p < BLOCK
-            and ref_idx[todo[q]] == ref_idx[todo[q - 1]]
-            and dist_idx[todo[q]] == dist_idx[todo[q - 1]]
-        ):
-            q += 1
+        q = min(int(run_end[p]), p + BLOCK)
         if q - p < BLOCK // 2:
             q = min(p + BLOCK, n)
         p = q
-    starts[nb] = n
-    return todo, starts[: nb + 1]
+        starts.append(p)
+    return todo, np.asarray(starts, np.int64)
 
 
 @njit(**_OPTS)
