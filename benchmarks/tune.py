@@ -41,6 +41,7 @@ from auvtune import search
 from auvtune.control import design_smc
 from auvtune.engine import simulate_smc
 from auvtune.reference import schedule
+from auvtune.search.evaluate import forget_same_runs
 from auvtune.vehicle import default_vehicle
 
 BARS = {"heading": 1.5, "diving": 5.0}
@@ -68,6 +69,7 @@ def sweep(sub: str, accuracy: float, rng: tuple[float, float], workdir: Path, qu
             sub, accuracy=accuracy, range=(rng[0], round(hi, 10)), refine=None
         )
         plan = search.make_plan(cfg, calibrate=False)
+    forget_same_runs()  # each sweep simulates its own candidates
     study = search.run_study(cfg, db, plan=plan)
     t2 = time.perf_counter()
     s = study.stats
@@ -106,6 +108,7 @@ def pruned_heading(full: dict, workdir: Path) -> dict:
     cfg = full["cfg"].replace(prune=PRUNE_K)
     t0 = time.perf_counter()
     plan = search.make_plan(cfg)
+    forget_same_runs()  # the full run's chunks are not reused: the pruned run simulates
     study = search.run_study(cfg, workdir / "heading-pruned.db", plan=plan)
     secs = time.perf_counter() - t0
     key = [(t.level, t.index, t.params, t.error) for t in study.top(PRUNE_K)]

@@ -275,13 +275,13 @@ def test_a_study_that_differs_only_in_its_ranking_takes_the_same_runs_figures():
     from auvtune.search import evaluate
 
     kw = dict(accuracy=2, range=(0, -20), refine=None)
-    evaluate._SAME_RUNS.clear()
+    evaluate.forget_same_runs()
     first = search.run_study(search.default_config("heading", error="sum", **kw), MemoryStore())
     second = search.run_study(
         search.default_config("heading", error="integral", **kw), MemoryStore()
     )
     assert first.stats["simulate_s"] > 0 and second.stats["simulate_s"] == 0.0
-    evaluate._SAME_RUNS.clear()  # the same study simulated afresh
+    evaluate.forget_same_runs()  # the same study simulated afresh
     fresh = search.run_study(
         search.default_config("heading", error="integral", **kw), MemoryStore()
     )

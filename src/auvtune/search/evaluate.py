@@ -431,6 +431,11 @@ _SAME_RUNS: collections.OrderedDict = collections.OrderedDict()
 _RUN_KEYS: dict[str, str] = {}
 
 
+def forget_same_runs() -> None:
+    """Drop the chunks kept for reuse (a benchmark timing a study from scratch)."""
+    _SAME_RUNS.clear()
+
+
 def _copy_columns(cols: dict) -> dict:
     return {k: list(v) if isinstance(v, list) else np.array(v, copy=True) for k, v in cols.items()}
 
