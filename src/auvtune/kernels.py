@@ -412,10 +412,10 @@ class Outputs(NamedTuple):
 
 
 # ------------------------------------------------------------------ scheduling
-@njit(**_OPTS)
 def _deal(status):
-    """Candidates to run (status OK) and the number of chunks they are dealt into."""
-    todo = np.nonzero(status == OK)[0]
+    """Candidates to run (status OK) and the number of chunks they are dealt into (plain
+    NumPy, as :func:`_blocks`: called once per kernel call, before the threads start)."""
+    todo = np.flatnonzero(np.asarray(status) == OK).astype(np.int64)
     n = todo.shape[0]
     per = min(CHUNK, max(LANES, n // 32))  # >= 32 chunks once there are enough candidates
     return todo, (n + per - 1) // per
@@ -2068,6 +2068,10 @@ def smc_kernel(
     h = dt / nsub
     J = 1 if real is None else ust.shape[1]
     stats = real is None or not (rf & RT_THRUST)  # ideal thrusters: statistics of the force
+    aware = kf.shape[0] > 0  # the lag-aware design: ref holds F_d, F_d's derivative last
+    flo, fhi = -np.inf, np.inf
+    if real is not None and rf & RT_LIMITS:
+        flo, fhi = rt[RT_FLO], rt[RT_FHI]
     for b in range(first, starts.shape[0] - 1, stride):
         L = np.zeros(N_BROWS * BLOCK)
         ids, m = _block_of(todo, starts, b)
@@ -2100,10 +2104,6 @@ def smc_kernel(
         )
         rsame, r0 = _uniform(ref_idx, ids, m)
         dsame, d0 = _uniform(dist_idx, ids, m)
-        aware = kf.shape[0] > 0  # the lag-aware design: ref holds F_d, F_d's derivative last
-        flo, fhi = -np.inf, np.inf
-        if real is not None and rf & RT_LIMITS:
-            flo, fhi = rt[RT_FLO], rt[RT_FHI]
         on = 0.0
         for j in range(m):
             on += L[B_CON * BLOCK + j]
