@@ -92,6 +92,28 @@ def test_filter_of_step_signal_starts_one_sample_late():
     assert ref.d2[0] == 0.0
 
 
+def test_smoothed_is_remembered_read_only_and_keyed_on_its_inputs():
+    R._SMOOTHED.clear()
+    raw = R.schedule("heading")
+    a = R.smoothed(raw)
+    assert R.smoothed(R.schedule("heading")) is a
+    with pytest.raises(ValueError, match="read-only"):
+        a.value[1] = 0.0
+    R._SMOOTHED.clear()
+    fresh = R.smoothed(raw)
+    assert fresh is not a
+    for f in ("value", "d1", "d2"):
+        assert np.array_equal(getattr(fresh, f), getattr(a, f))
+    # every input that changes the output changes the key
+    assert R.smoothed(raw, omega_o=3.0).omega_o == 3.0
+    assert R.smoothed(raw, zeta_o=0.5).zeta_o == 0.5
+    assert R.smoothed(R.Reference("other", raw.dt, raw.value, raw.d1, raw.d2)).name == "other"
+    half = R.Reference(raw.name, raw.dt, raw.value / 2, raw.d1, raw.d2)
+    assert np.array_equal(R.smoothed(half).value * 2, a.value)  # linear filter, exact halving
+    slower = R.Reference(raw.name, 0.02, raw.value, raw.d1, raw.d2)
+    assert not np.array_equal(R.smoothed(slower).value, a.value)
+
+
 def test_filter_rejects_bad_parameters():
     with pytest.raises(ValidationError, match=r"omega_o = 0\.0: expected a finite number > 0"):
         R.smoothed(_const(1.0), omega_o=0.0)

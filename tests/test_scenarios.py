@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import auvtune as at
+import auvtune.scenarios as scen
 from auvtune.errors import ValidationError
 from auvtune.scenarios import (
     HYDRODYNAMIC,
@@ -53,7 +54,9 @@ def test_packaged_set_is_32_scenarios_uncertainty_times_disturbances():
 
 def test_build_is_reproducible_and_noise_is_common_to_candidates():
     s = load_scenarios()
-    a, b = s.build(V, K1, DT), s.build(V, K1, DT)
+    a = s.build(V, K1, DT)
+    scen._SERIES.clear()  # drawn again from the seeds, not the remembered series
+    b = s.build(V, K1, DT)
     for f in ("vehicles", "tloss", "current", "noise"):
         assert np.array_equal(getattr(a, f), getattr(b, f))
     # scenario s's noise does not depend on how many scenarios there are
@@ -71,6 +74,29 @@ def test_build_is_reproducible_and_noise_is_common_to_candidates():
     got = a.noise.reshape(-1, 12).std(axis=0)
     n = a.noise.shape[0] * K1
     assert np.all(np.abs(got / sd - 1) < 12 / math.sqrt(2 * n))
+
+
+def test_build_remembers_the_series_read_only_but_draws_the_vehicles_anew():
+    s = load_scenarios()
+    scen._SERIES.clear()
+    a = s.build(V, K1, DT)
+    other = V.replace(source="another file")  # the same vehicle, read from elsewhere
+    b = s.build(other, K1, DT)
+    assert b.tloss is a.tloss and b.current is a.current and b.noise is a.noise
+    for arr in (a.tloss, a.current, a.noise):
+        with pytest.raises(ValueError, match="read-only"):
+            arr[0, 0, 0] = 1.0
+    # sample 0 is the caller's own vehicle, and every sample names the caller's source
+    assert a.vehicles[0] is V and b.vehicles[0] is other
+    assert {v.source for v in b.vehicles} == {"another file"}
+    b.names.append("changed")  # a caller's list, not the next caller's
+    assert len(s.build(V, K1, DT).names) == 32
+    # what decides the series is in the key: another grid, another seed
+    assert s.build(V, 301, DT).noise.shape == (32, 301, 12)
+    reseeded = ScenarioSet(
+        s.name, s.description, s.uncertainty, s.disturbances, type(s.noise)(s.noise.std, 1)
+    )
+    assert not np.array_equal(reseeded.build(V, K1, DT).noise, a.noise)
 
 
 def test_uniform_uncertainty_within_percent_zero_stays_zero_and_seeded():

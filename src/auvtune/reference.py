@@ -32,7 +32,7 @@ from scipy.linalg import expm
 
 from .errors import ValidationError
 from .files import read_text, read_toml
-from .resources import grid_alternative, preflight
+from .resources import BoundedCache, grid_alternative, preflight, read_only
 from .validation import (
     Array,
     InstanceOf,
@@ -246,15 +246,39 @@ def make(
     return smoothed(ref, omega_o, zeta_o) if smooth else ref
 
 
+#: Smoothed references by everything that decides them: a report smooths the same few
+#: schedules hundreds of times (every study, Table 3, the sensitivity runs), and each is a
+#: Python loop of one step per sample.
+_SMOOTHED = BoundedCache(64 * 2**20)
+
+
 def smoothed(ref: Reference, omega_o: float = 2.0, zeta_o: float = 1.0) -> Reference:
     """Pass a reference through the paper's second-order smoothing filter.
 
     Exact zero-order-hold discretisation of
     ``x_ddot = omega_o^2 (r - x) - 2 zeta_o omega_o x_dot`` from rest.
+
+    The result is remembered (:data:`_SMOOTHED`, by the reference's name, ``dt`` and
+    values and the filter's parameters), so its arrays are read-only.
     """
     got = check_fields({"omega_o": omega_o, "zeta_o": zeta_o}, SMOOTHING_FIELDS)
     check("ref", ref, InstanceOf(Reference))
-    w, z, dt = got["omega_o"], got["zeta_o"], ref.dt
+    w, z = got["omega_o"], got["zeta_o"]
+    r = np.asarray(ref.value)
+    if r.dtype.kind not in "biuf":  # no bytes that stand for the values
+        return _smooth(ref, w, z)
+    key = (ref.name, ref.dt, w, z, r.dtype.str, r.shape, r.tobytes())
+    out = _SMOOTHED.get(key)
+    if out is None:
+        out = _smooth(ref, w, z)
+        read_only(out.value, out.d1, out.d2)
+        _SMOOTHED.put(key, out, 4 * r.nbytes)  # three arrays, and the key's copy of the values
+    return out
+
+
+def _smooth(ref: Reference, w: float, z: float) -> Reference:
+    """:func:`smoothed`'s filter, computed."""
+    dt = ref.dt
     Ac = np.array([[0.0, 1.0], [-w * w, -2 * z * w]])
     Bc = np.array([0.0, w * w])
     # Van Loan: expm of the augmented matrix gives Ad and Bd in one go.

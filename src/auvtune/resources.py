@@ -17,15 +17,20 @@ Limits (defaults; an environment variable overrides each one):
 
 The variables are read at every check, so a test or a shell may change them
 between calls.
+
+:class:`BoundedCache` keeps results a command computes again and again (a smoothed
+reference, a scenario set's series) within a memory bound of its own.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 import os
 import re
-from collections.abc import Callable, Iterable
+import threading
+from collections.abc import Callable, Hashable, Iterable
 
 import numpy as np
 
@@ -245,3 +250,62 @@ def _down(x: float) -> str:
         return f"{x:g}"
     e = math.floor(math.log10(x)) - 3
     return f"{math.floor(x / 10**e) * 10**e:.4g}"
+
+
+class BoundedCache:
+    """Values by key, the least recently used dropped once their sizes pass ``limit`` bytes.
+
+    The memo of pure functions whose results are arrays: whoever stores a value hands
+    over its arrays read-only, so that no caller can change what the next one is given.
+    A value larger than the limit on its own is not kept.
+
+    >>> c = BoundedCache(100)
+    >>> c.put("a", 1, nbytes=60); c.put("b", 2, nbytes=60)
+    >>> c.get("a"), c.get("b"), len(c)
+    (None, 2, 1)
+    """
+
+    def __init__(self, limit: int):
+        self.limit = int(limit)
+        self._values: collections.OrderedDict = collections.OrderedDict()
+        self._held = 0
+        # a dask worker evaluates its tasks in threads of one process
+        self._lock = threading.Lock()
+
+    def __len__(self) -> int:
+        return len(self._values)
+
+    def get(self, key: Hashable):
+        """The value stored under ``key`` (now the most recently used), or None."""
+        with self._lock:
+            hit = self._values.get(key)
+            if hit is None:
+                return None
+            self._values.move_to_end(key)
+            return hit[0]
+
+    def put(self, key: Hashable, value, nbytes: int) -> None:
+        """Store ``value`` (``nbytes``: its size, the key's included) under ``key``."""
+        if nbytes > self.limit:
+            return
+        with self._lock:
+            old = self._values.pop(key, None)
+            if old is not None:
+                self._held -= old[1]
+            self._values[key] = (value, nbytes)
+            self._held += nbytes
+            while self._held > self.limit:
+                _, (_, n) = self._values.popitem(last=False)
+                self._held -= n
+
+    def clear(self) -> None:
+        """Drop every value (a benchmark timing the computation itself)."""
+        with self._lock:
+            self._values.clear()
+            self._held = 0
+
+
+def read_only(*arrays: np.ndarray) -> None:
+    """Mark arrays read-only in place: they are shared through a :class:`BoundedCache`."""
+    for a in arrays:
+        a.setflags(write=False)

@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import dataclasses
 import io
+import json
 import math
 from pathlib import Path
 
@@ -49,7 +50,7 @@ from .dynamics import FULL_STATE
 from .environment import Environment
 from .errors import ValidationError
 from .files import packaged_toml, read_text, read_toml
-from .resources import preflight
+from .resources import BoundedCache, preflight, read_only
 from .validation import (
     MISSING,
     Array,
@@ -607,6 +608,11 @@ class ScenarioArrays:
         )
 
 
+#: Scenario series by what decides them: every robust study, and every comparison after it,
+#: builds the same set on the same grid (32 scenarios of noise drawn per build).
+_SERIES = BoundedCache(256 * 2**20)
+
+
 @dataclasses.dataclass(frozen=True)
 class ScenarioSet:
     """Uncertainty samples x disturbance cases, with sensor noise (a TOML file)."""
@@ -652,7 +658,42 @@ class ScenarioSet:
             counts=f"{U:,} vehicle samples x {D:,} disturbance cases x {K1:,} samples",
             alternative=fewer,
         )
+        # the vehicle samples are cheap and carry the caller's vehicle (sample 0, and every
+        # sample's source): drawn anew, only the series are remembered
         samples = self.uncertainty.sample(vehicle)
+        tl, cu, noise = self._series(K1, dt)
+        return ScenarioArrays(
+            self.scenario_names(),
+            tuple(samples),
+            np.arange(S, dtype=np.int64) // D,
+            tl,
+            cu,
+            noise,
+        )
+
+    def _series(self, K1: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The T_loss, current and noise series of every scenario, read-only.
+
+        Remembered (:data:`_SERIES`) by the disturbances, the noise, the number of vehicle
+        samples and the grid, which are all they depend on; not for a ``t_loss`` file,
+        which may change on disk between two calls.
+        """
+        if any(t.kind == "file" for d in self.disturbances for t in d.t_loss):
+            return self._compute_series(K1, dt)
+        d = self.to_dict()
+        what = {k: d[k] for k in ("disturbances", "noise")}
+        key = (json.dumps(what, sort_keys=True, default=repr), self.uncertainty.samples, K1, dt)
+        out = _SERIES.get(key)
+        if out is None:
+            out = self._compute_series(K1, dt)
+            read_only(*out)
+            _SERIES.put(key, out, sum(a.nbytes for a in out))
+        return out
+
+    def _compute_series(self, K1: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`_series`, computed: (S, K1, 6) T_loss, (S, K1, 3) current, (S, K1, 12) noise."""
+        D = len(self.disturbances)
+        S = self.uncertainty.samples * D
         tl = np.stack([d.tloss_series(K1, dt) for d in self.disturbances])
         cu = np.stack([d.current.series(K1, dt) for d in self.disturbances])
         sd = self.noise.vector()
@@ -664,14 +705,7 @@ class ScenarioSet:
                 rng = np.random.default_rng([self.noise.seed, 7, s])
                 noise[s] = rng.standard_normal((K1, len(FULL_STATE))) * sd
         d_of = np.arange(S) % D
-        return ScenarioArrays(
-            self.scenario_names(),
-            tuple(samples),
-            np.arange(S, dtype=np.int64) // D,
-            np.ascontiguousarray(tl[d_of]),
-            np.ascontiguousarray(cu[d_of]),
-            noise,
-        )
+        return np.ascontiguousarray(tl[d_of]), np.ascontiguousarray(cu[d_of]), noise
 
     def table(self, vehicle: Vehicle | None = None) -> list[dict]:
         """One row per scenario: what it contains (for the report and the study record)."""
