@@ -83,6 +83,40 @@ def test_robust_heading_study_matches_scenario_by_scenario_runs(statistic):
     assert "thruster_model" in st.info.config["vehicle"]["toml"]
 
 
+def test_a_robust_study_ranked_by_another_statistic_takes_the_same_runs():
+    """The report's mean and worst-case sweeps run the same candidates in the same
+    scenarios: the second study simulates nothing and stores exactly what simulating would
+    give; a study over other scenarios simulates its own."""
+    from auvtune.search import evaluate
+
+    vt = V.with_thrusters(default_model())
+
+    def study(statistic, scenarios=None):
+        cfg = search.default_config(
+            "heading",
+            accuracy=10,
+            range=(0, -40),
+            refine=None,
+            vehicle=vt,
+            robust=RobustSpec(scenarios or small_set(), statistic=statistic),
+        )
+        return search.run_study(cfg, search.MemoryStore(), progress=None, calibrate=False)
+
+    def rows(st):
+        return [repr(t.as_dict()) for t in sorted(st.trials(), key=lambda t: t.index)]
+
+    evaluate.forget_same_runs()
+    mean, worst = study("mean"), study("worst")
+    assert mean.stats["simulate_s"] > 0 and worst.stats["simulate_s"] == 0.0
+    evaluate.forget_same_runs()  # the same study simulated afresh
+    fresh = study("worst")
+    assert fresh.stats["simulate_s"] > 0 and rows(worst) == rows(fresh)
+    assert rows(mean) != rows(worst)
+    s = small_set()
+    other = dataclasses.replace(s, uncertainty=dataclasses.replace(s.uncertainty, seed=7))
+    assert study("worst", other).stats["simulate_s"] > 0
+
+
 def test_robust_surge_study_and_the_nominal_identity_is_unchanged():
     nominal = search.default_config("surge", accuracy=20, range=(0.0, 40.0))
     robust = nominal.replace(robust=RobustSpec(small_set()))

@@ -253,14 +253,15 @@ def _down(x: float) -> str:
 
 
 class BoundedCache:
-    """Values by key, the least recently used dropped once their sizes pass ``limit`` bytes.
+    """Values by key, the least recently used dropped once their summed sizes pass ``limit``.
 
     The memo of pure functions whose results are arrays: whoever stores a value hands
-    over its arrays read-only, so that no caller can change what the next one is given.
-    A value larger than the limit on its own is not kept.
+    over its arrays read-only (or never hands them out), so that no caller can change
+    what the next one is given. A size is what its user measures (bytes, runs); a value
+    larger than the limit on its own is not kept.
 
     >>> c = BoundedCache(100)
-    >>> c.put("a", 1, nbytes=60); c.put("b", 2, nbytes=60)
+    >>> c.put("a", 1, size=60); c.put("b", 2, size=60)
     >>> c.get("a"), c.get("b"), len(c)
     (None, 2, 1)
     """
@@ -284,16 +285,16 @@ class BoundedCache:
             self._values.move_to_end(key)
             return hit[0]
 
-    def put(self, key: Hashable, value, nbytes: int) -> None:
-        """Store ``value`` (``nbytes``: its size, the key's included) under ``key``."""
-        if nbytes > self.limit:
+    def put(self, key: Hashable, value, size: float) -> None:
+        """Store ``value`` under ``key`` (``size``: its size, in bytes the key's included)."""
+        if size > self.limit:
             return
         with self._lock:
             old = self._values.pop(key, None)
             if old is not None:
                 self._held -= old[1]
-            self._values[key] = (value, nbytes)
-            self._held += nbytes
+            self._values[key] = (value, size)
+            self._held += size
             while self._held > self.limit:
                 _, (_, n) = self._values.popitem(last=False)
                 self._held -= n

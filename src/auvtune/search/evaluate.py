@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import functools
 import json
 import time
 
@@ -23,6 +24,7 @@ from .. import reference as refmod
 from ..control import SMCDesign, Status
 from ..engine import BatchResult
 from ..environment import NOMINAL
+from ..resources import BoundedCache
 from ..scenarios import ScenarioArrays, aggregate
 from ..simulation import design_candidates, simulate
 from ..store import MAX_PARAMS, TRIAL_COLUMNS
@@ -73,11 +75,12 @@ def trial_columns(
     bounded = ok | (np.asarray(status) == Status.PRUNED)
     nan = np.full(N, np.nan)
     cols = {f"p{j + 1}": (params[:, j] if j < params.shape[1] else nan) for j in range(MAX_PARAMS)}
+    # copies: a remembered robust run (_ROBUST_RUNS) holds the per-candidate arrays
     cols.update(
-        eta=eta,
-        phi=phi,
-        omega_o=np.asarray(omega_o, np.float64),
-        tracking_time=nan if tracking_time is None else np.asarray(tracking_time, np.float64),
+        eta=np.array(eta, np.float64),
+        phi=np.array(phi, np.float64),
+        omega_o=np.array(omega_o, np.float64),
+        tracking_time=nan if tracking_time is None else np.array(tracking_time, np.float64),
         status=np.asarray(status).astype(np.int8),
         reason=reason,
     )
@@ -203,6 +206,18 @@ class Evaluator:
             eta = np.asarray(extras.get("eta", np.full(N, cfg.eta)), np.float64)
             phi = np.asarray(extras.get("phi", np.full(N, cfg.phi)), np.float64)
         return ref_idx, omega, eta, phi
+
+    @functools.cached_property
+    def runs_key(self) -> str:
+        """Everything in the configuration that decides a robust chunk's runs: not its
+        ranking (``_RANKING_ONLY``) nor the statistic over the scenarios
+        (``_AGGREGATION_ONLY``)."""
+        kept = {k: v for k, v in self.config.to_dict().items() if k not in _RANKING_ONLY}
+        if kept.get("robust") is not None:
+            kept["robust"] = {
+                k: v for k, v in kept["robust"].items() if k not in _AGGREGATION_ONLY
+            }
+        return json.dumps(kept, sort_keys=True, default=str)
 
     def scenario_arrays(self) -> ScenarioArrays:
         """The arrays of the robust study's scenarios on its reference grid (built once)."""
@@ -372,7 +387,7 @@ def evaluate_robust(
                 "objective.prune", bound, "no pruning with the percentile statistic (robust)"
             )
         cut = PRUNABLE[rs.statistic](cut, arrays.S)
-    run = _design_and_simulate(evaluator, params, extras, arrays, cut)
+    run = _robust_runs(evaluator, params, extras, arrays, cut)
     res, names, N, S = run.result, run.arrays.names, run.N, run.S
     reason = run.reasons()
     st = run.per_candidate(res.status)
@@ -417,6 +432,25 @@ def evaluate_robust(
     return cols, run.seconds
 
 
+def _robust_runs(
+    evaluator: Evaluator, params, extras: dict, arrays: ScenarioArrays, cut: float
+) -> ScenarioRun:
+    """:func:`_design_and_simulate` of a robust chunk, or the same runs done lately.
+
+    Remembered (:data:`_ROBUST_RUNS`) by the evaluator's :attr:`~Evaluator.runs_key`, the
+    candidates and the engine's prune cut: a study ranked by another statistic over the
+    same scenarios (the report's mean and worst-case sweeps) simulates nothing again. A
+    run taken from there reports no time designing or simulating.
+    """
+    key = (evaluator.runs_key, *_chunk_key(params, extras), float(cut))
+    run = _ROBUST_RUNS.get(key)
+    if run is not None:
+        return dataclasses.replace(run, seconds={"design": 0.0, "simulate": 0.0})
+    run = _design_and_simulate(evaluator, params, extras, arrays, cut)
+    _ROBUST_RUNS.put(key, run, run.N * run.S)
+    return run
+
+
 _EVALUATORS: dict[str, Evaluator] = {}
 
 #: The parts of a study's configuration that decide which candidates it runs and how it
@@ -429,11 +463,19 @@ _RANKING_ONLY = ("description", "grid", "refine", "objective")
 SAME_RUNS_MAX = 200_000
 _SAME_RUNS: collections.OrderedDict = collections.OrderedDict()
 _RUN_KEYS: dict[str, str] = {}
+#: The parts of a robust study's configuration that only aggregate its runs over the
+#: scenarios: studies that differ there (and in ``_RANKING_ONLY``) simulate the same runs.
+_AGGREGATION_ONLY = ("statistic", "percentile")
+#: Robust chunks' runs simulated lately (:func:`_robust_runs`), up to this many runs (a
+#: candidate in a scenario).
+ROBUST_RUNS_MAX = 200_000
+_ROBUST_RUNS = BoundedCache(ROBUST_RUNS_MAX)
 
 
 def forget_same_runs() -> None:
-    """Drop the chunks kept for reuse (a benchmark timing a study from scratch)."""
+    """Drop the chunks and runs kept for reuse (a benchmark timing a study from scratch)."""
     _SAME_RUNS.clear()
+    _ROBUST_RUNS.clear()
 
 
 def _copy_columns(cols: dict) -> dict:
@@ -447,11 +489,16 @@ def _same_runs_key(config: dict, identity: str, params, extras: dict, bound) -> 
             _RUN_KEYS.clear()
         kept = {k: v for k, v in config.items() if k not in _RANKING_ONLY}
         sim = _RUN_KEYS[identity] = json.dumps(kept, sort_keys=True, default=str)
+    return sim, *_chunk_key(params, extras), None if bound is None else float(bound)
+
+
+def _chunk_key(params, extras: dict) -> tuple:
+    """A chunk's candidates as a key: the parameter rows and the searched extras, bytes."""
     p = np.ascontiguousarray(params, np.float64)
     ex = tuple(
         (k, np.ascontiguousarray(v, np.float64).tobytes()) for k, v in sorted(extras.items())
     )
-    return sim, p.shape, p.tobytes(), ex, None if bound is None else float(bound)
+    return p.shape, p.tobytes(), ex
 
 
 def evaluate_task(
