@@ -558,21 +558,16 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
     if lp.exclude_from:
         names = [n for n, _ in config.extra_axes()]
         n = len(config.names)
-        at = [KEY_COLUMNS.index(x) for x in names]
+        at = list(range(n)) + [KEY_COLUMNS.index(x) for x in names]
         # the key columns only: a Trial (or a dict) per stored row cost most of a
         # refinement's time
-        seen = {
-            (r[:n], tuple(r[j] for j in at))
+        stored = [
+            np.array(study.store.keys(study.info.id, lv), np.float64).reshape(-1, len(KEY_COLUMNS))
             for lv in lp.exclude_from
-            for r in study.store.keys(study.info.id, lv)
-        }
-        keep = np.array(
-            [
-                (tuple(p), tuple(X[n][i] for n in names)) not in seen
-                for i, p in enumerate(P.tolist())
-            ],
-            bool,
-        )
+        ]
+        seen = np.concatenate(stored)[:, at]
+        cand = np.column_stack([P, *(np.asarray(X[x], np.float64) for x in names)])
+        keep = ~np.isin(_row_bytes(cand), _row_bytes(seen[~np.isnan(seen).any(axis=1)]))
         P, X = P[keep], {n: v[keep] for n, v in X.items()}
     info = {
         "centers": [list(c[0]) + [c[1].get(n) for n, _ in config.extra_axes()] for c in centers],
@@ -581,6 +576,17 @@ def _level_space(config: StudyConfig, study: Study, plan: Plan, lp: LevelPlan):
         "dropped_by_constraint": dropped,
     }
     return ExplicitSpace(P, X), info, len(P)
+
+
+def _row_bytes(a: np.ndarray) -> np.ndarray:
+    """The rows of a 2-D float array as single values (their bytes), to compare rows whole.
+
+    With ``-0.0`` read as ``0.0``, two rows without NaN have equal bytes exactly when their
+    numbers are equal (``==``); the caller drops the stored rows with a NaN, so that a NaN
+    matches nothing, as under ``==``.
+    """
+    a = np.ascontiguousarray(np.asarray(a, np.float64) + 0.0)  # -0.0 + 0.0 is 0.0
+    return a.view(np.dtype((np.void, a.dtype.itemsize * a.shape[1]))).ravel()
 
 
 def _group_best(study: Study, levels, k: int) -> list[Trial]:
