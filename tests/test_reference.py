@@ -247,3 +247,25 @@ def test_desired_state_feasible_follows_sway_model(vehicle):
     assert xd[-1, 0] == pytest.approx(-0.1 * ref.d1[-1], rel=5e-3)
     with pytest.raises(ValidationError, match="expected a vehicle"):
         R.desired_state("heading", ref, None, mode="feasible")
+
+
+@pytest.mark.parametrize("sub", ["heading", "diving"])
+def test_feasible_desired_state_is_remembered_by_what_its_model_reads(vehicle, sub):
+    R._FEASIBLE.clear()
+    ref = R.smoothed(R.schedule(sub))
+    xd, xdd = R.desired_state(sub, ref, vehicle, mode="feasible")
+    again = R.desired_state(sub, ref, vehicle.replace(name="renamed"), mode="feasible")
+    assert again[0] is xd and again[1] is xdd  # the name is not in the model
+    with pytest.raises(ValueError, match="read-only"):
+        xd[1, 0] = 0.0
+    R._FEASIBLE.clear()
+    fresh = R.desired_state(sub, ref, vehicle, mode="feasible")
+    assert np.array_equal(fresh[0], xd) and np.array_equal(fresh[1], xdd)
+    # every parameter the model reads is in the key
+    for p in R._FEASIBLE_PARAMETERS[sub]:
+        other = vehicle.replace(**{p: getattr(vehicle, p) * 1.5 + 0.25})
+        got = R.desired_state(sub, ref, other, mode="feasible")[1]
+        assert not np.array_equal(got, xdd), p
+    # the paper's desired state is cheap, and never shared
+    a = R.desired_state(sub, ref, vehicle)[0]
+    assert a.flags.writeable and a is not R.desired_state(sub, ref, vehicle)[0]

@@ -405,9 +405,46 @@ def desired_state(
     Returns
     -------
     x_d, xdot_d : ndarray, shape (K + 1, n)
+        Read-only for ``mode="feasible"`` (heading, diving): remembered
+        (:data:`_FEASIBLE`) by the reference, the subsystem and the vehicle
+        parameters its model reads.
     """
     if mode not in DESIRED_MODES:
         raise ValidationError(f"desired = {mode!r}: expected one of {', '.join(DESIRED_MODES)}")
+    if mode != "feasible" or subsystem not in _FEASIBLE_PARAMETERS or vehicle is None:
+        return _desired_state(subsystem, ref, vehicle, mode)
+    arrays = [np.asarray(a) for a in (ref.value, ref.d1, ref.d2)]
+    if any(a.dtype.kind not in "biuf" for a in arrays):
+        return _desired_state(subsystem, ref, vehicle, mode)
+    key = (
+        subsystem,
+        ref.dt,
+        # bytes, not numbers: a -0.0 may give another sign of zero than 0.0
+        np.array([getattr(vehicle, p) for p in _FEASIBLE_PARAMETERS[subsystem]], float).tobytes(),
+        *((a.dtype.str, a.shape, a.tobytes()) for a in arrays),
+    )
+    out = _FEASIBLE.get(key)
+    if out is None:
+        out = _desired_state(subsystem, ref, vehicle, mode)
+        read_only(*out)
+        _FEASIBLE.put(key, out, sum(a.nbytes for a in (*out, *arrays)))
+    return out
+
+
+#: The vehicle parameters the "feasible" desired state integrates (:func:`desired_state`).
+_FEASIBLE_PARAMETERS = {
+    "heading": ("m", "Y_vdot", "Y_v", "Y_vv", "Y_r"),
+    "diving": ("I_y", "M_qdot", "m", "g", "z_b", "M_q", "M_qq", "M_w"),
+}
+#: Feasible desired states by what decides them: the engine asks for them at every call
+#: (hundreds in a report), and each is a Python RK4 loop of one step per sample.
+_FEASIBLE = BoundedCache(64 * 2**20)
+
+
+def _desired_state(
+    subsystem: str, ref: Reference, vehicle: Vehicle | None, mode: str
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`desired_state`, computed."""
     n = len(ref.value)
     z = np.zeros(n)
     if subsystem == "surge":
