@@ -638,29 +638,29 @@ def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
 
 
 def test_kernel_sincos_matches_libm():
-    """The kernels' own sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp, and defer to them
-    outside |x| <= 1e5."""
+    """The kernels' own branch-free sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp
+    for |x| <= 1e5, and give NaN for NaN."""
     import math
 
-    from auvtune.kernels import sincos
+    from auvtune.kernels import _sincos
 
     rng = np.random.default_rng(7)
     xs = np.concatenate(
         [
             rng.uniform(-4, 4, 2000),
             rng.uniform(-1e5, 1e5, 2000),
-            [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 2e5, -3e7],
+            [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 1e5, -1e5],
         ]
     )
     for x in xs:
-        s, c = sincos(float(x))
+        s, c = _sincos(float(x))
         assert abs(s - math.sin(x)) <= 4 * np.spacing(max(abs(math.sin(x)), 1e-300)) + 1e-16 * (
             abs(x) > 1
         )
         assert abs(c - math.cos(x)) <= 4 * np.spacing(max(abs(math.cos(x)), 1e-300)) + 1e-16 * (
             abs(x) > 1
         )
-    s, c = sincos(float("nan"))
+    s, c = _sincos(float("nan"))
     assert math.isnan(s) and math.isnan(c)
 
 

@@ -9,6 +9,7 @@ and others never).
 
 from __future__ import annotations
 
+import dataclasses
 import multiprocessing as mp
 
 import numpy as np
@@ -148,7 +149,154 @@ def test_blocks_follow_the_rule_on_every_layout():
         run = [200, 1, 90, 7][trial % 4]
         ref = np.repeat(rng.integers(0, 4, n // run + 1), run)[:n]
         dist = np.repeat(rng.integers(0, 3, n // 70 + 1), 70)[:n]
-        todo, starts = kn._blocks(status, ref, dist)
-        want_todo, want_starts = _blocks_by_the_rule(status, ref, dist, kn.BLOCK)
+        size = [kn.BLOCK, kn.SIMD, 3 * kn.SIMD][trial % 3]  # small batches: smaller blocks
+        todo, starts = kn._blocks(status, ref, dist, size)
+        want_todo, want_starts = _blocks_by_the_rule(status, ref, dist, size)
         assert todo.tolist() == want_todo and starts.tolist() == want_starts, trial
-        assert np.all(np.diff(starts) <= kn.BLOCK) and np.all(np.diff(starts) > 0)
+        assert np.all(np.diff(starts) <= size) and np.all(np.diff(starts) > 0)
+
+
+def test_a_small_batch_is_dealt_to_every_thread(monkeypatch):
+    """A batch too small for a full block per thread is cut into smaller blocks (a multiple
+    of the SIMD width), so that no thread idles while another runs the whole batch."""
+    from auvtune import kernels as kn
+
+    seen = []
+    real = kn._blocks
+
+    def spy(*a):
+        todo, starts = real(*a)
+        seen.append(np.diff(starts))
+        return todo, starts
+
+    monkeypatch.setattr(kn, "_blocks", spy)
+    monkeypatch.setattr(engine, "SERIAL_BELOW", 0)
+    monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
+    v = at.default_vehicle()
+    d = at.design_smc(v, "heading", np.c_[np.zeros(20), -np.ones(20), -2 * np.ones(20)])
+    assert kn.SIMD == 8
+    at.simulate_smc(v, d, R.schedule("heading"))
+    assert seen[-1].tolist() == [16, 4], seen[-1]  # ceil(20 / 2) up to a multiple of 8
+
+
+def _one_at_a_time(call, n):
+    """Each candidate of a batch run alone (a batch of one) with the same inputs."""
+    return [call(np.array([i])) for i in range(n)]
+
+
+def _take(design, sel):
+    """Candidates ``sel`` of a batch design, its arrays sliced (not designed again: a
+    design computed for a batch may differ from one computed alone in its last bits)."""
+    n = len(design)
+    return dataclasses.replace(
+        design,
+        **{
+            f.name: getattr(design, f.name)[sel]
+            for f in dataclasses.fields(design)
+            if isinstance(getattr(design, f.name), np.ndarray)
+            and getattr(design, f.name).shape[:1] == (n,)
+        },
+    )
+
+
+def test_an_open_loop_candidate_runs_as_in_a_batch_of_one():
+    """Identification's open loop: candidates with their own start sample, number of
+    intervals, initial state and experiment share blocks; the lanes that have run their
+    intervals stop while the others go on (and are compacted away). Each candidate's final
+    state, records and status are those of the same candidate run alone, bit for bit."""
+    v = at.default_vehicle()
+    rng = np.random.default_rng(11)
+    n, K1 = 150, 401
+    tau = rng.normal(0, 15, (3, K1, 6))
+    tau[2] *= 40  # an experiment that drives some candidates out of the bound
+    x0 = rng.normal(0, 0.2, (n, 12))
+    x0[:, 4] *= 0.2
+    k0 = rng.integers(0, 200, n)
+    steps = np.where(rng.random(n) < 0.7, rng.integers(0, 12, n), rng.integers(100, 200, n))
+    ref_idx = rng.integers(0, 3, n)
+    s = at.Settings(dt=0.02, bound=50.0)
+
+    def call(sel):
+        return at.simulate_open_loop(
+            v,
+            tau,
+            0.02,
+            x0=x0[sel],
+            k0=k0[sel],
+            steps=steps[sel],
+            ref_idx=ref_idx[sel],
+            settings=s,
+            record=len(sel),
+        )
+
+    xend, rec, status = call(np.arange(n))
+    assert 0 < np.sum(status == int(Status.DIVERGED)) < n // 2
+    for i, (xe1, rec1, st1) in enumerate(_one_at_a_time(call, n)):
+        np.testing.assert_array_equal(xe1[0], xend[i], err_msg=f"candidate {i}")
+        np.testing.assert_array_equal(rec1[0], rec[i], err_msg=f"candidate {i}")
+        assert st1[0] == status[i], i
+
+
+def test_a_combined_vehicle_candidate_runs_as_in_a_batch_of_one():
+    """The combined vehicle: a batch holding candidates that diverge part-way gives each
+    candidate the figures and trajectory it has alone."""
+    v = at.default_vehicle()
+    rng = np.random.default_rng(12)
+    n = 12
+    hh = np.c_[np.zeros(n), -np.sort(rng.uniform(0.5, 40, (n, 2)), axis=1)[:, ::-1]]
+    dd = np.c_[np.zeros(n), -np.sort(rng.uniform(0.5, 10, (n, 3)), axis=1)[:, ::-1]]
+    kp, ki = rng.uniform(0, 40, n), rng.uniform(0, 40, n)
+    kp[:4] = -30.0  # a surge loop that runs away
+    refs = [R.schedule(s) for s in ("surge", "heading", "diving")]
+    settings = at.Settings(bound=1e3)
+    pi, hd, dv = (
+        at.design_pi(v, kp, ki),
+        at.design_smc(v, "heading", hh),
+        at.design_smc(v, "diving", dd),
+    )
+
+    def call(sel):
+        design = engine.CombinedDesign(_take(pi, sel), _take(hd, sel), _take(dv, sel))
+        return at.simulate_vehicle(v, design, *refs, settings=settings, record=len(sel))
+
+    batch = call(np.arange(n))
+    gone = batch.status == int(Status.DIVERGED)
+    assert 0 < gone.sum() < n and np.all(batch.steps_run[gone] < 3001)
+    whole = _figures(batch)
+    for i, alone in enumerate(_one_at_a_time(call, n)):
+        for name, a in _figures(alone).items():
+            np.testing.assert_array_equal(a[0], whole[name][i], err_msg=f"{name} {i}")
+        np.testing.assert_array_equal(alone.records[0], batch.records[i], err_msg=f"rec {i}")
+
+
+@pytest.mark.parametrize("sub", ["surge", "heading", "diving"])
+def test_a_subsystem_candidate_runs_as_in_a_batch_of_one(sub):
+    """A sweep's candidate, some of whose neighbours diverge (the block is narrowed to the
+    running lanes), has the figures it has alone: the report's re-simulation of an
+    optimum gives the sweep's numbers."""
+    v = at.default_vehicle()
+    rng = np.random.default_rng(13)
+    n = 40
+    settings = at.Settings(bound=100.0)
+    if sub == "surge":
+        kp, ki = rng.uniform(0, 40, n), rng.uniform(0, 40, n)
+        kp[::3] = -20.0  # runaway loops
+        design = at.design_pi(v, kp, ki)
+
+        def call(sel):
+            return at.simulate_surge(v, _take(design, sel), R.schedule(sub), settings=settings)
+
+    else:
+        k = {"heading": 2, "diving": 3}[sub]
+        eig = -np.sort(rng.uniform(0.05, 10, (n, k)), axis=1)[:, ::-1]
+        eig[::3, 0] = 1.5  # an unstable closed loop
+        design = at.design_smc(v, sub, np.c_[np.zeros(n), eig])
+
+        def call(sel):
+            return at.simulate_smc(v, _take(design, sel), R.schedule(sub), settings=settings)
+
+    batch = _figures(call(np.arange(n)))
+    assert 0 < np.sum(batch["status"] == int(Status.DIVERGED)) < n
+    for i, alone in enumerate(_one_at_a_time(call, n)):
+        for name, a in _figures(alone).items():
+            np.testing.assert_array_equal(a[0], batch[name][i], err_msg=f"{sub} {name} {i}")

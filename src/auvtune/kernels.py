@@ -29,45 +29,46 @@ environment* below).
 How the work is laid out (this is what makes the kernels fast; the arithmetic
 of a candidate is the same whatever the layout):
 
-* **Surge and the subsystems (heading, diving): blocks of candidates across
-  SIMD lanes.** Only candidates with ``status == OK`` run. They are cut into
-  blocks of at most :data:`BLOCK` (:func:`_blocks`; a run of candidates on one
-  reference and environment row is cut at its ends), and the blocks are dealt to
-  threads (:func:`run_blocks`). A block advances one sample at a time for all its
-  candidates; each step of a sample (reading the reference, the controller
-  with its tracking sums, the thrusters, the plant's RK4 step, the divergence
-  test) is a loop over the block's lanes. Those loops have no branches that
-  depend on a lane (limits, lag and saturation as min/max, eq. (10)'s threshold
-  and the statistics as selects) and no calls (:func:`tanh` from an inlined
-  exp, :func:`_sincos`), so the compiler vectorises them: four candidates per
-  AVX2 instruction. A block's state, parameters and running sums are rows of
-  one flat array (``L[row * BLOCK + j]``): every access of a loop is then the
-  same base at fixed offsets, which the compiler can prove independent. A
-  candidate that diverges (or is pruned) is caught by the test after each
-  sample: its figures are written then (frozen) and it stops counting; its lane
-  still computes, masked, until half of the block has stopped, when the loops are
-  narrowed to the running lanes (:func:`_compact`). The model and the
-  realistic features are type switches (``diving``, ``real``): each compiled
-  version holds only the code it runs.
-* **The combined vehicle (6-DOF, Fig. 1) and the open loop: lanes.**
-  :data:`LANES` candidates in flight per chunk of the batch, the sample loop
-  going round them and a lane whose candidate finishes taking the next
-  (:func:`_deal`, :func:`_dealt`): the independent chains of the other lanes
-  fill a candidate's floating-point latencies. Its allocation with priorities
-  and saturation is not yet written branch-free, so it has not moved to blocks.
-  Its state and running sums live in small per-chunk arrays; outputs are
-  written once per candidate when it finishes. The chunks are dealt to threads
-  as the blocks are.
+* **Blocks of candidates across SIMD lanes, in every kernel** (surge, heading,
+  diving, the combined vehicle and the open loop). Only candidates with
+  ``status == OK`` run. They are cut into blocks of at most :data:`BLOCK`
+  (:func:`_blocks`; a run of candidates on one reference and environment row is
+  cut at its ends; a small batch in smaller blocks, one per thread), and the
+  blocks are dealt to threads (:func:`run_blocks`). A block advances one sample at
+  a time for all its candidates; each step of a sample (reading the reference,
+  the controller with its tracking sums, the thrusters, the plant's RK4 step, the
+  divergence test) is a loop over the block's lanes. Those loops have no branches
+  that depend on a lane (limits, lag and saturation as min/max, eq. (10)'s
+  threshold and the statistics as selects) and no calls (:func:`tanh` from an
+  inlined exp, :func:`_sincos`), so the compiler vectorises them: four candidates
+  per AVX2 instruction, eight per AVX-512 one. A block's state, parameters and
+  running sums are rows of one flat array (``L[row * BLOCK + j]``): every access
+  of a loop is then the same base at fixed offsets, which the compiler can prove
+  independent. A candidate that diverges (or is pruned, or has run its
+  intervals) is caught by the test after each sample: its figures are written
+  then (frozen) and it stops counting; its lane still computes, masked, until
+  half of the block has stopped, when the loops are narrowed to the running
+  lanes (:func:`_compact`). The model and the realistic features are type
+  switches (``diving``, ``real``): each compiled version holds only the code it
+  runs.
+* **The combined vehicle (6-DOF, Fig. 1) and the open loop** (:func:`vehicle_kernel`):
+  the 6-DOF model, the three controllers, the allocation ``f = Ta tau_c`` and
+  ``tau = T f`` are loops over a block's lanes (thruster by thruster, so that the
+  lane loop is the inner one). A candidate starts at its own sample and runs its
+  own number of intervals (identification's predictions). The allocation of real
+  thrusters (limits, priorities, saturation: :func:`allocate_rt`) is a loop over
+  the lanes one at a time: its branches do not vectorise.
 * ``1 / (m - X_udot)`` and the other effective masses are inverted once per
-  vehicle row (:func:`_inverses`); the subsystem coefficients are read once per
-  candidate into its block's rows.
-* sin and cos of the same angle come from one inlined :func:`sincos`; the
-  6-DOF RK4 is a loop over its four stages, so the compiled code holds one copy
-  of that model (a subsystem's RK4 is written out: its stage loop kept the lane
-  loop from vectorising). The right-hand sides (:func:`_f_heading`, ...) and
-  :func:`_sincos` are plain functions that the compiler inlines into the lane
-  loops: inlining them in numba's own pass (``inline="always"``) cost seconds of
-  every cold start for the same machine code.
+  vehicle row (:func:`_inverses`); the coefficients are read once per candidate
+  into its block's rows.
+* sin and cos of the same angle come from one :func:`_sincos`; the 6-DOF RK4 is
+  a loop over its four stages around the lane loop of the model, so the compiled
+  code holds one copy of that model (a subsystem's RK4 is written out inside its
+  lane loop: a stage loop there kept it from vectorising). The right-hand sides
+  (:func:`_f_heading`, ...) and :func:`_sincos` are plain functions that the
+  compiler inlines into the lane loops: inlining them in numba's own pass
+  (``inline="always"``) cost seconds of every cold start for the same machine
+  code.
 * **Compile time.** All kernels are cached on disk (``cache=True``): the first
   process compiles what it uses, later ones load it (well under a second) and
   compute the same bits. What a cold start costs is kept down by compiling each
@@ -210,11 +211,6 @@ def crec_columns(n_thrusters: int) -> int:
     """Record columns of the combined vehicle: 12 states, the n thrusts, X, Z, N demanded."""
     return 12 + n_thrusters + 3
 
-
-#: Candidates in flight per chunk (see the module docstring).
-LANES = 4
-#: Most candidates per chunk.
-CHUNK = 64
 
 # No 'nnan'/'ninf': the divergence test must see NaN. No 'reassoc': with it, the code
 # numba runs right after compiling and the code it loads from its cache round
@@ -412,28 +408,6 @@ class Outputs(NamedTuple):
 
 
 # ------------------------------------------------------------------ scheduling
-def _deal(status):
-    """Candidates to run (status OK) and the number of chunks they are dealt into (plain
-    NumPy, as :func:`_blocks`: called once per kernel call, before the threads start)."""
-    todo = np.flatnonzero(np.asarray(status) == OK).astype(np.int64)
-    n = todo.shape[0]
-    per = min(CHUNK, max(LANES, n // 32))  # >= 32 chunks once there are enough candidates
-    return todo, (n + per - 1) // per
-
-
-@njit(inline="always", **_OPTS)
-def _dealt(c, taken, nch):
-    """Position in ``todo`` of the ``taken``-th candidate of chunk ``c`` (of ``nch``).
-
-    Blocks of LANES consecutive candidates are dealt round-robin: the lanes in
-    flight together are neighbours (in a scenario sweep, runs of one scenario
-    sharing its arrays in cache and its branches), while every chunk still
-    samples the whole batch (threads get equal shares of the cheap and the
-    expensive candidates).
-    """
-    return (c + (taken // LANES) * nch) * LANES + taken % LANES
-
-
 @njit(inline="always", **_OPTS)
 def _inverses(veh):
     """1 / effective mass or inertia of each vehicle row, axes (u, v, w, p, q, r)."""
@@ -486,7 +460,7 @@ def _reduce(x):
 
 @njit(**_OPTS)
 def _sincos(x):
-    """(sin x, cos x) without a branch: what :func:`sincos` computes for |x| <= 1e5.
+    """(sin x, cos x) without a branch, for the trigonometric terms of eqs. (1) and (4).
 
     Reduction to |r| <= pi/4 (:func:`_reduce`), the polynomials above in
     Estrin's form (short dependency chains), then the quadrant q mod 4 picks
@@ -511,43 +485,7 @@ def _sincos(x):
     return ss * (c if odd else s), sc * (s if odd else c)
 
 
-@njit(inline="always", **_OPTS)
-def sincos(x):
-    """(sin x, cos x) in one go, for the trigonometric terms of eqs. (1) and (4).
-
-    :func:`_sincos` for |x| <= 1e5; outside that range, and for NaN / inf, it
-    defers to ``math.sin`` and ``math.cos``. Cheaper than the two libm calls it
-    replaces, and it inlines (no call in the step).
-    """
-    if not (abs(x) <= 1e5):
-        return math.sin(x), math.cos(x)
-    return _sincos(x)
-
-
 # --------------------------------------------------------------------- metrics
-@njit(inline="always", **_OPTS)
-def _track(acc, l, c, d, a, thr):
-    """Accumulate sample metrics: sum |e|, eq. (10)'s ratio (|d| >= thr only), sum |d|."""
-    e = abs(d - a)
-    acc[l, c, ACC_SAE] += e
-    ad = abs(d)
-    acc[l, c, ACC_DSUM] += ad
-    if ad >= thr and ad > 0.0:
-        acc[l, c, ACC_RSUM] += e / ad
-        acc[l, c, ACC_RCNT] += 1.0
-
-
-@njit(inline="always", **_OPTS)
-def _stat(st, l, j, u, u_prev, k):
-    """Peak |u|, total variation and sum of u^2 of actuator j."""
-    au = abs(u)
-    if au > st[l, j, ST_PEAK]:
-        st[l, j, ST_PEAK] = au
-    if k > 0:
-        st[l, j, ST_TV] += abs(u - u_prev)
-    st[l, j, ST_SQ] += u * u
-
-
 # ----------------------------------------------------------------- right-hand sides
 @njit(inline="always", **_OPTS)
 def rhs_surge(u, X, p, tl):
@@ -1048,119 +986,6 @@ def _interval_diving_rel(w, q, th, z, c, s, VN, VD, Z, p, tlw, tlq, h, nsub, met
     return w, q, th, z, c, s
 
 
-@njit(inline="always", **_OPTS)
-def rhs_full(x, l, tau, veh, vi, iv, dist, di, k, dx, cur, rf):
-    """6-DOF model of lane ``l``: eq. (1) kinematics in full and eqs. (2)-(4) plus roll.
-
-    ``x[l] = (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r)``,
-    ``tau[l] = (X, Y, Z, K, M, N)``, ``dist[di, k]`` the T_loss accelerations;
-    the rates go to ``dx[l]``. With ``RT_CURRENT`` the damping and coupling
-    terms act on ``nu_r = nu - R^T v_c`` (``cur[di, k]`` = v_c in NED); the
-    kinematics keep ``nu``.
-    """
-    ph, th, ps = x[l, 3], x[l, 4], x[l, 5]
-    u, v, w, pr, q, r = x[l, 6], x[l, 7], x[l, 8], x[l, 9], x[l, 10], x[l, 11]
-    sph, cph = sincos(ph)
-    sth, cth = sincos(th)
-    sps, cps = sincos(ps)
-    icth = 1.0 / cth
-    tth = sth * icth
-    dx[l, 0] = (
-        u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
-    )
-    dx[l, 1] = (
-        u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
-    )
-    dx[l, 2] = -u * sth + v * cth * sph + w * cth * cph
-    dx[l, 3] = pr + q * sph * tth + r * cph * tth
-    dx[l, 4] = q * cph - r * sph
-    dx[l, 5] = (q * sph + r * cph) * icth
-    if rf & RT_CURRENT:  # nu_r = nu - R^T v_c (R^T's rows are the columns of the rotation above)
-        VN, VE, VD = cur[di, k, 0], cur[di, k, 1], cur[di, k, 2]
-        u = u - (cps * cth * VN + sps * cth * VE - sth * VD)
-        v = v - (
-            (cps * sth * sph - sps * cph) * VN
-            + (cps * cph + sph * sth * sps) * VE
-            + cth * sph * VD
-        )
-        w = w - (
-            (sps * sph + cps * cph * sth) * VN
-            + (sth * sps * cph - cps * sph) * VE
-            + cth * cph * VD
-        )
-    dx[l, 6] = ((veh[vi, X_U] + veh[vi, X_UU] * abs(u)) * u + tau[l, 0]) * iv[vi, 0] + dist[
-        di, k, 0
-    ]
-    dx[l, 7] = ((veh[vi, Y_V] + veh[vi, Y_VV] * abs(v)) * v + veh[vi, Y_R] * r + tau[l, 1]) * iv[
-        vi, 1
-    ] + dist[di, k, 1]
-    dx[l, 8] = ((veh[vi, Z_W] + veh[vi, Z_WW] * abs(w)) * w + veh[vi, Z_Q] * q + tau[l, 2]) * iv[
-        vi, 2
-    ] + dist[di, k, 2]
-    dx[l, 9] = (
-        (veh[vi, K_P] + veh[vi, K_PP] * abs(pr)) * pr + veh[vi, WZB] * sph + tau[l, 3]
-    ) * iv[vi, 3] + dist[di, k, 3]
-    dx[l, 10] = (
-        (veh[vi, M_Q] + veh[vi, M_QQ] * abs(q)) * q
-        + veh[vi, M_WW] * w
-        + veh[vi, WZB] * sth
-        + tau[l, 4]
-    ) * iv[vi, 4] + dist[di, k, 4]
-    dx[l, 11] = ((veh[vi, N_R] + veh[vi, N_RR] * abs(r)) * r + veh[vi, N_V] * v + tau[l, 5]) * iv[
-        vi, 5
-    ] + dist[di, k, 5]
-
-
-@njit(**_OPTS)
-def rates_kernel(x, tau, veh, vidx, dist, out):
-    """The 6-DOF rates :func:`rhs_full` gives at logged states: ``out[c, k]`` for the states
-    ``x[k]`` and forces ``tau[k]`` with vehicle row ``vidx[c]`` and T_loss row ``dist[c, 0]``
-    (the vehicle's constant forces). The equation error of identification reads it: the
-    model's own right-hand side, not a second copy of it."""
-    iv = _inverses(veh)
-    xl = np.empty((1, 12))
-    tl = np.empty((1, 6))
-    dx = np.empty((1, 12))
-    cur = np.zeros((1, 1, 3))
-    for c in range(vidx.shape[0]):
-        for k in range(x.shape[0]):
-            for j in range(12):
-                xl[0, j] = x[k, j]
-            for j in range(6):
-                tl[0, j] = tau[k, j]
-            rhs_full(xl, 0, tl, veh, vidx[c], iv, dist, c, 0, dx, cur, 0)
-            for j in range(12):
-                out[c, k, j] = dx[0, j]
-
-
-@njit(inline="always", **_OPTS)
-def _interval_full(
-    x, xt, a1, a2, a3, a4, l, tau, veh, vi, iv, dist, di, k, h, nsub, method, cur, rf
-):
-    """Integrate lane ``l`` of the 6-DOF model over one sample interval (tau held).
-
-    RK4 as a loop over its four stages (one copy of the model in the compiled
-    code): stage rates ``a1[l]``, the weighted sum in ``a2[l]``.
-    """
-    for _ in range(nsub):
-        for j in range(12):
-            xt[l, j] = x[l, j]
-        for s in range(4):
-            rhs_full(xt, l, tau, veh, vi, iv, dist, di, k, a1, cur, rf)
-            if method == EULER:
-                for j in range(12):
-                    x[l, j] += h * a1[l, j]
-                break
-            w = 2.0 if s == 1 or s == 2 else 1.0
-            c = h if s == 2 else 0.5 * h
-            for j in range(12):
-                a2[l, j] = a1[l, j] if s == 0 else a2[l, j] + w * a1[l, j]
-                xt[l, j] = x[l, j] + c * a1[l, j]
-            if s == 3:
-                for j in range(12):
-                    x[l, j] += h / 6.0 * a2[l, j]
-
-
 # Eqs. (7)-(8): u = -k^T x + (h^T b)^-1 (h^T xdot_d - eta tanh(s / phi)), s = h^T (x - x_d),
 # written out for the 3 heading states and the 4 diving states. The state is
 # (x0, x1, ...); the desired state is ref[ri, k, o:o+n] and its derivative
@@ -1291,7 +1116,7 @@ def tanh(x):
 #: Candidates per block of the vectorised kernels (module docstring, *how the work is
 #: laid out*): a multiple of the SIMD width, and small enough that the rows a step
 #: touches stay in the level-1 cache.
-BLOCK = 128
+BLOCK = 64
 
 # Rows of a block's lane array ``L`` (row, candidate of the block): one array, so that
 # the compiler sees every access of a loop as the same base at fixed row offsets and
@@ -1325,11 +1150,12 @@ B_KF, B_HF, B_FD, B_FDD, B_LE = B_FH + 1, B_FH + 2, B_FH + 3, B_FH + 4, B_FH + 5
 N_BROWS = B_LE + 1
 
 
-def _blocks(status, ref_idx, dist_idx):
+def _blocks(status, ref_idx, dist_idx, size=BLOCK):
     """The candidates to run (status OK) and where each block starts among them.
 
-    A block holds at most :data:`BLOCK` candidates. A run of candidates on one
-    reference and environment row (a sweep laid out by scenario) is cut at its
+    A block holds at most ``size`` candidates (:data:`BLOCK`; fewer for a batch too
+    small to give every thread a block of that size, :func:`run_blocks`). A run of
+    candidates on one reference and environment row (a sweep laid out by scenario) is cut at its
     ends, so that its blocks read each row once per sample instead of gathering
     it lane by lane; runs shorter than half a block (rows interleaved) share
     blocks. Plain NumPy, a step per block (called once per kernel call, before the
@@ -1345,9 +1171,9 @@ def _blocks(status, ref_idx, dist_idx):
     starts = [0]
     p = 0
     while p < n:
-        q = min(int(run_end[p]), p + BLOCK)
-        if q - p < BLOCK // 2:
-            q = min(p + BLOCK, n)
+        q = min(int(run_end[p]), p + size)
+        if q - p < size // 2:
+            q = min(p + size, n)
         p = q
         starts.append(p)
     return todo, np.asarray(starts, np.int64)
@@ -1400,15 +1226,16 @@ def _stat_lane(L, row, j, u, u_prev, k):
 
 
 @njit(**_OPTS)
-def _track_lane(L, j, d, a):
-    """:func:`_track` for a block's lane: sum |e|, sum |d|, eq. (10)'s ratio (|d| >= thr)."""
+def _track_lane(L, acc, thr, j, d, a):
+    """A sample's tracking sums of lane j (rows ``acc + ACC_*``): sum |e|, sum |d|, and
+    eq. (10)'s ratio where |d| >= the threshold in row ``thr``, as selects."""
     e = abs(d - a)
-    L[(B_ACC + ACC_SAE) * BLOCK + j] += e
+    L[(acc + ACC_SAE) * BLOCK + j] += e
     ad = abs(d)
-    L[(B_ACC + ACC_DSUM) * BLOCK + j] += ad
-    inc = (ad >= L[B_THR * BLOCK + j]) & (ad > 0.0)
-    L[(B_ACC + ACC_RSUM) * BLOCK + j] += e / ad if inc else 0.0
-    L[(B_ACC + ACC_RCNT) * BLOCK + j] += 1.0 if inc else 0.0
+    L[(acc + ACC_DSUM) * BLOCK + j] += ad
+    inc = (ad >= L[thr * BLOCK + j]) & (ad > 0.0)
+    L[(acc + ACC_RSUM) * BLOCK + j] += e / ad if inc else 0.0
+    L[(acc + ACC_RCNT) * BLOCK + j] += 1.0 if inc else 0.0
 
 
 @njit(inline="always", **_OPTS)
@@ -1446,7 +1273,7 @@ def _heading_control(L, nl, k, stats):
         f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
         L[B_F * BLOCK + j] = f
         L[B_FA * BLOCK + j] = f
-        _track_lane(L, j, L[(B_XD + 2) * BLOCK + j], L[(B_X + 2) * BLOCK + j])
+        _track_lane(L, B_ACC, B_THR, j, L[(B_XD + 2) * BLOCK + j], L[(B_X + 2) * BLOCK + j])
         if stats:
             _stat_lane(L, B_ST, j, f, L[B_FQ * BLOCK + j], k)
             L[B_FQ * BLOCK + j] = f
@@ -1494,7 +1321,7 @@ def _diving_control(L, nl, k, stats):
         f = -ueq + L[B_HB * BLOCK + j] * (hxd - L[B_ETA * BLOCK + j] * sw)
         L[B_F * BLOCK + j] = f
         L[B_FA * BLOCK + j] = f
-        _track_lane(L, j, L[(B_XD + 3) * BLOCK + j], L[(B_X + 3) * BLOCK + j])
+        _track_lane(L, B_ACC, B_THR, j, L[(B_XD + 3) * BLOCK + j], L[(B_X + 3) * BLOCK + j])
         if stats:
             _stat_lane(L, B_ST, j, f, L[B_FQ * BLOCK + j], k)
             L[B_FQ * BLOCK + j] = f
@@ -1811,8 +1638,17 @@ def _count_stopped(L, nl, bound):
     return nb
 
 
-#: Lanes per SIMD instruction (AVX2, float64): a block's loops run over a multiple of it.
-SIMD = 4
+#: Lanes per SIMD instruction (AVX-512, float64; AVX2 takes half): a block's loops run
+#: over a multiple of it. A loop narrower than the compiler's vector width runs in its
+#: scalar remainder: a block of 4 candidates ran at a third of a block of 8's speed here.
+SIMD = 8
+
+
+@njit(inline="always", **_OPTS)
+def _width(m):
+    """The lanes a block's loops run over for ``m`` candidates: a multiple of
+    :data:`SIMD`, so that they run in the vector loop."""
+    return np.int64(max(SIMD, (m + SIMD - 1) // SIMD * SIMD))
 
 
 @njit(**_OPTS)
@@ -1833,7 +1669,7 @@ def _compact(L, ids, m):
             w += 1
     for j in range(w, m):  # the columns left behind: stopped copies
         L[B_ALIVE * BLOCK + j] = 0.0
-    return w, max(SIMD, (w + SIMD - 1) // SIMD * SIMD)
+    return w, _width(w)
 
 
 @njit(**_OPTS)
@@ -2110,8 +1946,7 @@ def smc_kernel(
         cur_here = (rf & RT_CURRENT) != 0 and on > 0.0
         mixed = not cur_here or on < m  # some lane in still water
         live = m
-        nl = np.int64(BLOCK)  # the lanes the loops run over (narrowed as candidates stop); a
-        # variable, not the literal: one compiled version of the functions it is passed to
+        nl = _width(m)  # the lanes the loops run over (narrowed as candidates stop)
         for k in range(K1):
             if diving is None:
                 _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS3, rsame, r0)
@@ -2221,7 +2056,7 @@ def _surge_control(L, nl, k, dt, stats):
         L[S_E * BLOCK + j] = e
         L[B_F * BLOCK + j] = X
         L[B_FA * BLOCK + j] = X
-        _track_lane(L, j, ud, L[B_X * BLOCK + j])
+        _track_lane(L, B_ACC, B_THR, j, ud, L[B_X * BLOCK + j])
         if stats:
             _stat_lane(L, B_ST, j, X, L[B_FQ * BLOCK + j], k)
             L[B_FQ * BLOCK + j] = X
@@ -2364,8 +2199,7 @@ def surge_kernel(
         rsame, r0 = _uniform(ref_idx, ids, m)
         dsame, d0 = _uniform(dist_idx, ids, m)
         live = m
-        nl = np.int64(BLOCK)  # the lanes the loops run over (narrowed as candidates stop); a
-        # variable, not the literal: one compiled version of the functions it is passed to
+        nl = _width(m)  # the lanes the loops run over (narrowed as candidates stop)
         for k in range(K1):
             _fill(L, nl, B_XD, ref, ref_idx, ids, m, k, _COLS1, rsame, r0)
             if real is not None and rf & RT_NOISE:
@@ -2413,20 +2247,20 @@ def run_blocks(kernel, args, threads: int) -> None:
     ``threads`` threads.
 
     ``args`` are the kernel's arguments after its first four. The candidates to run and
-    their blocks (:func:`_blocks`; the combined vehicle's chunks, :func:`_deal`) are found
-    once, before any thread changes a status; thread t runs blocks t, t + threads, ...
-    (neighbouring blocks tend to cost alike: candidates that diverge early sit together
-    in a grid). Each block writes its own candidates' outputs only,
-    so the figures do not depend on the threads or their order.
+    their blocks (:func:`_blocks`) are found once, before any thread changes a status;
+    thread t runs blocks t, t + threads, ... (neighbouring blocks tend to cost alike:
+    candidates that diverge early sit together in a grid). Each block writes its own
+    candidates' outputs only, so the figures do not depend on the threads or their order.
     """
     names = kernel.py_func.__code__.co_varnames[4 : kernel.py_func.__code__.co_argcount]
     at = dict(zip(names, args))
-    if kernel is vehicle_kernel:  # chunks of lanes (_deal)
-        todo, plan = _deal(at["status"])
-        nblocks = plan
-    else:
-        todo, plan = _blocks(at["status"], at["ref_idx"], at["dist_idx"])
-        nblocks = plan.shape[0] - 1
+    size = BLOCK
+    if threads > 1:  # a small batch in smaller blocks, so that every thread has some
+        n = int(np.count_nonzero(np.asarray(at["status"]) == OK))
+        per = -(-n // threads)  # ceil(n / threads), then up to a multiple of SIMD
+        size = min(BLOCK, max(SIMD, -(-per // SIMD) * SIMD))
+    todo, plan = _blocks(at["status"], at["ref_idx"], at["dist_idx"], size)
+    nblocks = plan.shape[0] - 1
     threads = max(1, min(threads, nblocks))
     if threads == 1:
         kernel(todo, plan, 0, 1, *args)
@@ -2457,11 +2291,500 @@ def realistic_cached() -> bool:
         return False
 
 
+# ---------------------------------------------------------------- the combined vehicle
+# Rows of the combined vehicle's block array (``L[row * BLOCK + j]``, as the subsystems'):
+V_X = 0  # the 6-DOF state x = (x_n, y_n, z_n, phi, theta, psi, u, v, w, p, q, r)
+V_XT = 12  # an RK4 stage's state
+V_DX = 24  # the model's rates at it (_rhs_lanes)
+V_SUM = 36  # RK4's weighted sum of the stage rates
+V_NZ = 48  # sensor noise at the sample (12, the state's order)
+V_TAU = 60  # the generalised force applied (X, Y, Z, K, M, N)
+V_TL = 66  # T_loss accelerations at the sample (6)
+V_CUR = 72  # the current at the sample, NED (3)
+V_REF = 75  # the reference at the sample (N_CREF: the CR_* layout; open loop: tau)
+V_P = V_REF + N_CREF  # the vehicle row's coefficients, P_NAMES up to Wzb (23)
+V_IV = V_P + 23  # 1 / effective mass or inertia (6)
+V_KP, V_KI, V_INT = V_IV + 6, V_IV + 7, V_IV + 8  # eq. (5)'s gains and the integral of e
+V_KH, V_HH = V_INT + 1, V_INT + 4  # heading: k, h (3 each), then 1 / (h^T b), eta, phi
+V_HBH, V_ETAH, V_PHIH = V_INT + 7, V_INT + 8, V_INT + 9
+V_KD, V_HD = V_PHIH + 1, V_PHIH + 5  # diving: k, h (4 each), then 1 / (h^T b), eta, phi
+V_HBD, V_ETAD, V_PHID = V_PHIH + 9, V_PHIH + 10, V_PHIH + 11
+V_THR = V_PHID + 1  # eq. (10)'s thresholds of the three channels
+V_DEM = V_THR + 3  # the demand tau_c's X, Z, N
+V_ACC = V_DEM + 3  # the tracking sums of channel c at V_ACC + N_ACC c
+V_F = V_ACC + 3 * N_ACC  # thrust of thruster t (a row each, MAX_THRUSTERS)
+V_FP = V_F + _MT  # its thrust at the previous sample
+V_LAG = V_FP + _MT  # its lag state
+V_ST = V_LAG + _MT  # its statistics (3 rows each)
+V_ALIVE = V_ST + 3 * _MT  # 1.0 while the candidate runs
+N_VROWS = V_ALIVE + 1
+
+
+@njit(inline="always", **_OPTS)
+def _vehicle_row(L, j, veh, vi, iv):
+    """Lane j's rows of vehicle row ``vi``: its coefficients and inverse masses."""
+    for c in range(23):
+        L[(V_P + c) * BLOCK + j] = veh[vi, c]
+    for c in range(6):
+        L[(V_IV + c) * BLOCK + j] = iv[vi, c]
+
+
+@njit(inline="always", **_OPTS)
+def _rhs_lanes(L, nl, cur):
+    """The 6-DOF model for every lane: eq. (1) in full, eqs. (2)-(4) plus roll.
+
+    The rates at the stage state (rows V_XT, in the state order of V_X) go to rows
+    V_DX, under the force in V_TAU and the T_loss accelerations in V_TL. With
+    ``cur`` the damping and coupling terms act on ``nu_r = nu - R^T v_c`` (v_c in
+    V_CUR, NED); the kinematics keep ``nu``. Branch-free (:func:`_sincos`), so the
+    loop vectorises; its reduction stays exact while |phi|, |psi| < 1.6e6 rad, far
+    beyond anything but a candidate spinning out of control.
+    """
+    for j in range(nl):
+        o = V_XT * BLOCK + j
+        ph, th, ps = L[o + 3 * BLOCK], L[o + 4 * BLOCK], L[o + 5 * BLOCK]
+        u, v, w = L[o + 6 * BLOCK], L[o + 7 * BLOCK], L[o + 8 * BLOCK]
+        pr, q, r = L[o + 9 * BLOCK], L[o + 10 * BLOCK], L[o + 11 * BLOCK]
+        sph, cph = _sincos(ph)
+        sth, cth = _sincos(th)
+        sps, cps = _sincos(ps)
+        icth = 1.0 / cth
+        tth = sth * icth
+        d = V_DX * BLOCK + j
+        L[d] = (
+            u * cps * cth + v * (cps * sth * sph - sps * cph) + w * (sps * sph + cps * cph * sth)
+        )
+        L[d + BLOCK] = (
+            u * sps * cth + v * (cps * cph + sph * sth * sps) + w * (sth * sps * cph - cps * sph)
+        )
+        L[d + 2 * BLOCK] = -u * sth + v * cth * sph + w * cth * cph
+        L[d + 3 * BLOCK] = pr + q * sph * tth + r * cph * tth
+        L[d + 4 * BLOCK] = q * cph - r * sph
+        L[d + 5 * BLOCK] = (q * sph + r * cph) * icth
+        if cur:  # nu_r = nu - R^T v_c (R^T's rows are the columns of the rotation above)
+            VN = L[V_CUR * BLOCK + j]
+            VE = L[(V_CUR + 1) * BLOCK + j]
+            VD = L[(V_CUR + 2) * BLOCK + j]
+            u = u - (cps * cth * VN + sps * cth * VE - sth * VD)
+            v = v - (
+                (cps * sth * sph - sps * cph) * VN
+                + (cps * cph + sph * sth * sps) * VE
+                + cth * sph * VD
+            )
+            w = w - (
+                (sps * sph + cps * cph * sth) * VN
+                + (sth * sps * cph - cps * sph) * VE
+                + cth * cph * VD
+            )
+        p = V_P * BLOCK + j
+        t = V_TAU * BLOCK + j
+        a = V_TL * BLOCK + j
+        i = V_IV * BLOCK + j
+        L[d + 6 * BLOCK] = ((L[p + X_U * BLOCK] + L[p + X_UU * BLOCK] * abs(u)) * u + L[t]) * L[
+            i
+        ] + L[a]
+        L[d + 7 * BLOCK] = (
+            (L[p + Y_V * BLOCK] + L[p + Y_VV * BLOCK] * abs(v)) * v
+            + L[p + Y_R * BLOCK] * r
+            + L[t + BLOCK]
+        ) * L[i + BLOCK] + L[a + BLOCK]
+        L[d + 8 * BLOCK] = (
+            (L[p + Z_W * BLOCK] + L[p + Z_WW * BLOCK] * abs(w)) * w
+            + L[p + Z_Q * BLOCK] * q
+            + L[t + 2 * BLOCK]
+        ) * L[i + 2 * BLOCK] + L[a + 2 * BLOCK]
+        L[d + 9 * BLOCK] = (
+            (L[p + K_P * BLOCK] + L[p + K_PP * BLOCK] * abs(pr)) * pr
+            + L[p + WZB * BLOCK] * sph
+            + L[t + 3 * BLOCK]
+        ) * L[i + 3 * BLOCK] + L[a + 3 * BLOCK]
+        L[d + 10 * BLOCK] = (
+            (L[p + M_Q * BLOCK] + L[p + M_QQ * BLOCK] * abs(q)) * q
+            + L[p + M_WW * BLOCK] * w
+            + L[p + WZB * BLOCK] * sth
+            + L[t + 4 * BLOCK]
+        ) * L[i + 4 * BLOCK] + L[a + 4 * BLOCK]
+        L[d + 11 * BLOCK] = (
+            (L[p + N_R * BLOCK] + L[p + N_RR * BLOCK] * abs(r)) * r
+            + L[p + N_V * BLOCK] * v
+            + L[t + 5 * BLOCK]
+        ) * L[i + 5 * BLOCK] + L[a + 5 * BLOCK]
+
+
+@njit(**_OPTS)
+def rates_kernel(x, tau, veh, vidx, dist, out):
+    """The 6-DOF rates :func:`_rhs_lanes` gives at logged states: ``out[c, k]`` for the
+    states ``x[k]`` and forces ``tau[k]`` with vehicle row ``vidx[c]`` and T_loss row
+    ``dist[c, 0]`` (the vehicle's constant forces). The equation error of identification
+    reads it: the model's own right-hand side, not a second copy of it."""
+    iv = _inverses(veh)
+    L = np.zeros(N_VROWS * BLOCK)
+    K = x.shape[0]
+    for c in range(vidx.shape[0]):
+        for k0 in range(0, K, BLOCK):
+            nl = min(BLOCK, K - k0)
+            for j in range(nl):
+                for r in range(12):
+                    L[(V_XT + r) * BLOCK + j] = x[k0 + j, r]
+                for r in range(6):
+                    L[(V_TAU + r) * BLOCK + j] = tau[k0 + j, r]
+                    L[(V_TL + r) * BLOCK + j] = dist[c, 0, r]
+                _vehicle_row(L, j, veh, vidx[c], iv)
+            _rhs_lanes(L, nl, False)
+            for j in range(nl):
+                for r in range(12):
+                    out[c, k0 + j, r] = L[(V_DX + r) * BLOCK + j]
+
+
+@njit(inline="always", **_OPTS)
+def _rk4_lanes(L, nl, h, nsub, method, cur):
+    """Integrate every lane of the 6-DOF model over one sample interval (tau held).
+
+    RK4 as a loop over its four stages around one copy of the model (:func:`_rhs_lanes`);
+    each stage's update is a loop over the lanes per state row.
+    """
+    for _ in range(nsub):
+        for r in range(12):
+            for j in range(nl):
+                L[(V_XT + r) * BLOCK + j] = L[(V_X + r) * BLOCK + j]
+        for s in range(4):
+            _rhs_lanes(L, nl, cur)
+            if method == EULER:
+                for r in range(12):
+                    for j in range(nl):
+                        L[(V_X + r) * BLOCK + j] += h * L[(V_DX + r) * BLOCK + j]
+                break
+            w = 2.0 if s == 1 or s == 2 else 1.0
+            c = h if s == 2 else 0.5 * h
+            for r in range(12):
+                for j in range(nl):
+                    dx = L[(V_DX + r) * BLOCK + j]
+                    sm = dx if s == 0 else L[(V_SUM + r) * BLOCK + j] + w * dx
+                    L[(V_SUM + r) * BLOCK + j] = sm
+                    L[(V_XT + r) * BLOCK + j] = L[(V_X + r) * BLOCK + j] + c * dx
+            if s == 3:
+                for r in range(12):
+                    for j in range(nl):
+                        L[(V_X + r) * BLOCK + j] += h / 6.0 * L[(V_SUM + r) * BLOCK + j]
+
+
+#: The tracked channels' desired and true values: u, psi, z_n (reference and state columns).
+_TRACKED_REF = (CR_U, CR_H + 2, CR_D + 3)
+_TRACKED_X = (6, 5, 2)
+
+
+@njit(inline="always", **_OPTS)
+def _vehicle_control(L, nl, dt, noisy):
+    """Fig. 1's three controllers for every lane: eq. (5)'s PI on u, eq. (7) on (v, r, psi),
+    eq. (8) on (w, q, theta, z_n), on the measured states (the state plus the noise rows
+    with ``noisy``); the demand tau_c's X, Z, N to rows V_DEM, the tracking sums of the
+    three channels (true states: u, psi, z_n)."""
+    for j in range(nl):
+        x = V_X * BLOCK + j
+        m2, m4, m5, m6 = L[x + 2 * BLOCK], L[x + 4 * BLOCK], L[x + 5 * BLOCK], L[x + 6 * BLOCK]
+        m7, m8, m10, m11 = L[x + 7 * BLOCK], L[x + 8 * BLOCK], L[x + 10 * BLOCK], L[x + 11 * BLOCK]
+        if noisy:
+            z = V_NZ * BLOCK + j
+            m2 += L[z + 2 * BLOCK]
+            m4 += L[z + 4 * BLOCK]
+            m5 += L[z + 5 * BLOCK]
+            m6 += L[z + 6 * BLOCK]
+            m7 += L[z + 7 * BLOCK]
+            m8 += L[z + 8 * BLOCK]
+            m10 += L[z + 10 * BLOCK]
+            m11 += L[z + 11 * BLOCK]
+        g = V_REF * BLOCK + j
+        hh = V_HH * BLOCK + j
+        hd = V_HD * BLOCK + j
+        sh = (
+            L[hh] * (m7 - L[g + CR_H * BLOCK])
+            + L[hh + BLOCK] * (m11 - L[g + (CR_H + 1) * BLOCK])
+            + L[hh + 2 * BLOCK] * (m5 - L[g + (CR_H + 2) * BLOCK])
+        )
+        sd = (
+            L[hd] * (m8 - L[g + CR_D * BLOCK])
+            + L[hd + BLOCK] * (m10 - L[g + (CR_D + 1) * BLOCK])
+            + L[hd + 2 * BLOCK] * (m4 - L[g + (CR_D + 2) * BLOCK])
+            + L[hd + 3 * BLOCK] * (m2 - L[g + (CR_D + 3) * BLOCK])
+        )
+        swh = tanh(sh / L[V_PHIH * BLOCK + j])
+        swd = tanh(sd / L[V_PHID * BLOCK + j])
+        e = L[g + CR_U * BLOCK] - m6
+        X = L[V_KP * BLOCK + j] * e + L[V_KI * BLOCK + j] * L[V_INT * BLOCK + j]
+        L[V_INT * BLOCK + j] += e * dt
+        kh = V_KH * BLOCK + j
+        ueq = L[kh] * m7 + L[kh + BLOCK] * m11 + L[kh + 2 * BLOCK] * m5
+        hxd = (
+            L[hh] * L[g + (CR_H + 3) * BLOCK]
+            + L[hh + BLOCK] * L[g + (CR_H + 4) * BLOCK]
+            + L[hh + 2 * BLOCK] * L[g + (CR_H + 5) * BLOCK]
+        )
+        Nf = -ueq + L[V_HBH * BLOCK + j] * (hxd - L[V_ETAH * BLOCK + j] * swh)
+        kd = V_KD * BLOCK + j
+        ueq = L[kd] * m8 + L[kd + BLOCK] * m10 + L[kd + 2 * BLOCK] * m4 + L[kd + 3 * BLOCK] * m2
+        hxd = (
+            L[hd] * L[g + (CR_D + 4) * BLOCK]
+            + L[hd + BLOCK] * L[g + (CR_D + 5) * BLOCK]
+            + L[hd + 2 * BLOCK] * L[g + (CR_D + 6) * BLOCK]
+            + L[hd + 3 * BLOCK] * L[g + (CR_D + 7) * BLOCK]
+        )
+        Zf = -ueq + L[V_HBD * BLOCK + j] * (hxd - L[V_ETAD * BLOCK + j] * swd)
+        L[V_DEM * BLOCK + j] = X
+        L[(V_DEM + 1) * BLOCK + j] = Zf
+        L[(V_DEM + 2) * BLOCK + j] = Nf
+    for c in range(3):  # a loop of its own: three calls in the one above kept it scalar
+        d, a = V_REF + _TRACKED_REF[c], V_X + _TRACKED_X[c]
+        for j in range(nl):
+            _track_lane(L, V_ACC + c * N_ACC, V_THR + c, j, L[d * BLOCK + j], L[a * BLOCK + j])
+
+
+@njit(**_OPTS)
+def _vehicle_thrust(L, nl, m, nthr, Ta, rt, rf, groups, fw, dd, pq):
+    """The thrusters of every lane: the demand tau_c = (X, 0, Z, 0, 0, N) allocated,
+    ``f = Ta tau_c`` (eq. 9), or with RT_THRUST the real thrusters: :func:`allocate_rt`
+    (limits, strategy, priorities; a lane at a time: its branches do not vectorise), then
+    each thruster's dead band and lag (:func:`_thrust`). Thrusts to rows V_F."""
+    if rf & RT_THRUST:
+        for j in range(m):
+            sat = allocate_rt(
+                L[V_DEM * BLOCK + j],
+                L[(V_DEM + 1) * BLOCK + j],
+                L[(V_DEM + 2) * BLOCK + j],
+                Ta,
+                rt,
+                rf,
+                groups,
+                fw,
+                dd,
+                pq,
+                j,
+            )
+            for ch in range(3):
+                L[(V_ACC + ch * N_ACC + ACC_SAT) * BLOCK + j] += 1.0 if sat & (1 << ch) else 0.0
+        for t in range(nthr):
+            lo, hi = rt[RT_LO + t], rt[RT_HI + t]
+            for j in range(m):
+                L[(V_F + t) * BLOCK + j], L[(V_LAG + t) * BLOCK + j] = _thrust(
+                    fw[j, t], L[(V_LAG + t) * BLOCK + j], lo, hi, rt, rf
+                )
+        return
+    for t in range(nthr):
+        a0, a2, a5 = Ta[t, 0], Ta[t, 2], Ta[t, 5]
+        for j in range(nl):
+            L[(V_F + t) * BLOCK + j] = (
+                a0 * L[V_DEM * BLOCK + j]
+                + a2 * L[(V_DEM + 1) * BLOCK + j]
+                + a5 * L[(V_DEM + 2) * BLOCK + j]
+            )
+
+
+@njit(inline="always", **_OPTS)
+def _vehicle_force(L, nl, nthr, Tm):
+    """tau = T f (eq. 9) for every lane, to rows V_TAU."""
+    for a in range(6):
+        for j in range(nl):
+            L[(V_TAU + a) * BLOCK + j] = 0.0
+        for t in range(nthr):
+            c = Tm[a, t]
+            for j in range(nl):
+                L[(V_TAU + a) * BLOCK + j] += c * L[(V_F + t) * BLOCK + j]
+
+
+@njit(inline="always", **_OPTS)
+def _vehicle_stats(L, nl, nthr, s):
+    """Each thruster's statistics over its thrust, every lane: :func:`_stat_lane` written
+    out (called here, with its rows a function of the thruster, the loop ran scalar)."""
+    for t in range(nthr):
+        st, fr, fq = (V_ST + 3 * t) * BLOCK, (V_F + t) * BLOCK, (V_FP + t) * BLOCK
+        for j in range(nl):
+            f = L[fr + j]
+            au = abs(f)
+            pk = L[st + ST_PEAK * BLOCK + j]
+            L[st + ST_PEAK * BLOCK + j] = au if au > pk else pk
+            L[st + ST_TV * BLOCK + j] += abs(f - L[fq + j]) if s > 0 else 0.0
+            L[st + ST_SQ * BLOCK + j] += f * f
+            L[fq + j] = f
+
+
+@njit(**_OPTS)
+def _vfill(L, nl, row, arr, idx, ids, m, k0l, s, n, same, r0):
+    """Rows ``row + c`` := ``arr[idx[i], k0[i] + s, c]``, c < n, of each candidate i of the
+    block: one read broadcast when the block shares its row and first sample, else a
+    gather (identification's candidates start at their own samples)."""
+    for c in range(n):
+        if same:
+            val = arr[r0, k0l[0] + s, c]
+            for j in range(nl):
+                L[(row + c) * BLOCK + j] = val
+        else:
+            for j in range(m):
+                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k0l[j] + s, c]
+
+
+@njit(**_OPTS)
+def _vehicle_load(
+    L,
+    ids,
+    m,
+    nl,
+    k0l,
+    nkl,
+    open_loop,
+    kp,
+    ki,
+    kh,
+    hh,
+    hbh,
+    etah,
+    phih,
+    kd,
+    hd,
+    hbd,
+    etad,
+    phid,
+    veh,
+    veh_idx,
+    iv,
+    thr,
+    ref_idx,
+    x0,
+    k0,
+    nk,
+    acc,
+    fst,
+    nthr,
+):
+    """Rows of the block's candidates: their state (``x0`` or rest), vehicle row,
+    controllers, thresholds, the sums they carry in; the lane runs.
+
+    ``L`` is the thread's, reused from block to block: the rows a step reads before
+    writing are set here for the lanes the loops run over (``nl``); the others are
+    written first. A lane past the block's candidates keeps another's finite values and
+    is masked."""
+    for j in range(BLOCK):
+        L[V_ALIVE * BLOCK + j] = 1.0 if j < m else 0.0
+    for j in range(m, nl):  # lanes past the end compute finite nothing
+        for c in range(12):
+            L[(V_X + c) * BLOCK + j] = 0.0
+        L[V_PHIH * BLOCK + j] = 1.0
+        L[V_PHID * BLOCK + j] = 1.0
+    for j in range(nl):
+        L[V_INT * BLOCK + j] = 0.0
+        for t in range(nthr):
+            L[(V_F + t) * BLOCK + j] = 0.0
+            L[(V_FP + t) * BLOCK + j] = 0.0
+            L[(V_LAG + t) * BLOCK + j] = 0.0
+    for j in range(m):
+        i = ids[j]
+        k0l[j], nkl[j] = k0[i], nk[i]
+        for c in range(12):
+            L[(V_X + c) * BLOCK + j] = x0[i, c] if x0.shape[0] > 0 else 0.0
+        _vehicle_row(L, j, veh, veh_idx[i], iv)
+        if not open_loop:
+            L[V_KP * BLOCK + j], L[V_KI * BLOCK + j] = kp[i], ki[i]
+            for c in range(3):
+                L[(V_KH + c) * BLOCK + j] = kh[i, c]
+                L[(V_HH + c) * BLOCK + j] = hh[i, c]
+            for c in range(4):
+                L[(V_KD + c) * BLOCK + j] = kd[i, c]
+                L[(V_HD + c) * BLOCK + j] = hd[i, c]
+            L[V_HBH * BLOCK + j], L[V_ETAH * BLOCK + j] = hbh[i], etah[i]
+            L[V_PHIH * BLOCK + j] = phih[i]
+            L[V_HBD * BLOCK + j], L[V_ETAD * BLOCK + j] = hbd[i], etad[i]
+            L[V_PHID * BLOCK + j] = phid[i]
+        for ch in range(3):
+            L[(V_THR + ch) * BLOCK + j] = thr[ref_idx[i], ch]
+            for c in range(N_ACC):
+                L[(V_ACC + ch * N_ACC + c) * BLOCK + j] = acc[i, ch, c]
+        for t in range(nthr):
+            for c in range(3):
+                L[(V_ST + 3 * t + c) * BLOCK + j] = fst[i, t, c]
+    for j in range(m, BLOCK):
+        k0l[j], nkl[j] = k0l[0], nkl[0]
+
+
+@njit(**_OPTS)
+def _vehicle_write(L, j, i, steps, acc, fst, xend, nthr, nrun):
+    """Write lane j's figures and final state to candidate i and stop the lane."""
+    for ch in range(3):
+        for c in range(N_ACC):
+            acc[i, ch, c] = L[(V_ACC + ch * N_ACC + c) * BLOCK + j]
+    for t in range(nthr):
+        for c in range(3):
+            fst[i, t, c] = L[(V_ST + 3 * t + c) * BLOCK + j]
+    for c in range(12):
+        xend[i, c] = L[(V_X + c) * BLOCK + j]
+    nrun[i] = steps
+    L[V_ALIVE * BLOCK + j] = 0.0
+
+
+@njit(inline="always", **_OPTS)
+def _vwithin(L, j, bound):
+    """Whether lane j's state is finite and within ``bound``, and theta inside
+    (-pi/2, pi/2): eq. (1) is singular at +-pi/2, and a sample-time test of cos(theta)
+    alone misses a crossing between samples."""
+    ok = abs(L[(V_X + 4) * BLOCK + j]) < _THETA_MAX
+    for c in range(12):
+        ok = ok & (abs(L[(V_X + c) * BLOCK + j]) <= bound)  # false for NaN
+    return ok
+
+
+@njit(**_OPTS)
+def _vehicle_end_sample(
+    L, ids, k0l, nkl, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun
+):
+    """After the interval of sample s: the lanes that left the bound stop, DIVERGED, their
+    figures written as they stand; the loops are narrowed once half of the block has
+    stopped and more than a few samples are ``left`` (the lanes moved to the front, as
+    :func:`_compact`). Returns the block's lanes, the loop width and the running lanes."""
+    nb = 0
+    for j in range(nl):
+        nb += 1 if (not _vwithin(L, j, bound)) & (L[V_ALIVE * BLOCK + j] != 0.0) else 0
+    if nb > 0:
+        for j in range(m):
+            if L[V_ALIVE * BLOCK + j] != 0.0 and not _vwithin(L, j, bound):
+                status[ids[j]] = DIVERGED
+                _vehicle_write(L, j, ids[j], s + 1, acc, fst, xend, nthr, nrun)
+                live -= 1
+    if live > 0 and 2 * live <= nl and nl > SIMD and left > 4:  # worth the copy
+        w = 0
+        for j in range(m):
+            if L[V_ALIVE * BLOCK + j] != 0.0:
+                if w != j:
+                    for r in range(N_VROWS):
+                        L[r * BLOCK + w] = L[r * BLOCK + j]
+                    ids[w], k0l[w], nkl[w] = ids[j], k0l[j], nkl[j]
+                w += 1
+        for j in range(w, m):
+            L[V_ALIVE * BLOCK + j] = 0.0
+        m, nl = w, _width(w)
+    return m, nl, live
+
+
+@njit(**_OPTS)
+def _vehicle_record(L, ids, m, s, nthr, rec, open_loop):
+    """Trajectories of the block's candidates below rec.shape[0] (ids increase): the
+    state, the thrusts and (closed loop) the demand X, Z, N."""
+    for j in range(m):
+        i = ids[j]
+        if i >= rec.shape[0]:
+            break
+        if L[V_ALIVE * BLOCK + j] == 0.0:
+            continue
+        for c in range(12):
+            rec[i, s, c] = L[(V_X + c) * BLOCK + j]
+        for t in range(nthr):
+            rec[i, s, 12 + t] = L[(V_F + t) * BLOCK + j]
+        if not open_loop:
+            for c in range(3):
+                rec[i, s, 12 + nthr + c] = L[(V_DEM + c) * BLOCK + j]
+
+
 @njit(nogil=True, **_OPTS)
 def vehicle_kernel(
-    # the chunks to run (run_blocks)
+    # the blocks to run (run_blocks)
     todo,
-    nch,
+    starts,
     first,
     stride,
     # Combined: surge PI, heading SMC, diving SMC
@@ -2517,11 +2840,12 @@ def vehicle_kernel(
 ):
     """The combined vehicle of Fig. 1: PI surge, SMC heading, SMC diving, allocation, 6-DOF plant.
 
-    Parameters: the fields of :class:`Combined` (surge ``kp, ki``; heading
-    ``kh, hh, hbh, etah, phih``; diving ``kd, hd, hbd, etad, phid``),
-    :class:`Plant`, :class:`Desired`, :class:`Conditions` (``cur_on`` unused),
-    ``real`` (see RT_LIMITS), :class:`Integration`, :class:`Span`,
-    :class:`Outputs` (records: :func:`crec_columns` columns).
+    Parameters: the blocks to run (as :func:`smc_kernel`), the fields of
+    :class:`Combined` (surge ``kp, ki``; heading ``kh, hh, hbh, etah, phih``; diving
+    ``kd, hd, hbd, etad, phid``), :class:`Plant`, :class:`Desired`, :class:`Conditions`
+    (``cur_on`` unused), ``real`` (see RT_LIMITS), :class:`Integration` (``zoh``
+    unused), :class:`Span`, :class:`Outputs` (records: :func:`crec_columns` columns;
+    ``cut`` unused).
 
     Closed loop: the controllers demand tau_c = (X, 0, Z, 0, 0, N);
     the allocation gives ``f = Ta tau_c`` (Ta = pinv(T)) and the plant receives
@@ -2530,7 +2854,9 @@ def vehicle_kernel(
     identification).
 
     Candidate ``i`` starts from ``x0[i]`` (if ``x0`` has rows) at sample ``k0[i]``
-    and runs ``nk[i]`` intervals; ``xend`` receives its final state.
+    and runs ``nk[i]`` intervals; ``xend`` receives its final state. The candidates of
+    a block advance together, a step of each at a time (its own sample k0 + s); one
+    that has run its intervals stops, as one that diverged does.
 
     Realistic features (``rf``): the controllers read the states plus
     ``noise[di, k]``; the demand goes through :func:`allocate_rt` (limits,
@@ -2538,221 +2864,105 @@ def vehicle_kernel(
     (:func:`_thrust`); the damping acts on the velocity relative to the
     current ``cur[di, k]``. Open loop applies ``tau`` directly (no thrusters).
     """
-    open_loop = 1 if kp.shape[0] == 0 else 0  # a controller group without rows
+    open_loop = kp.shape[0] == 0  # a controller group without rows
     if real is None:  # the ideal version: the realistic code is compiled out (see RT_LIMITS)
         rf = 0
-    nrec = rec.shape[0]
     h = dt / nsub
     iv = _inverses(veh)
     nthr = Tm.shape[1]
-    crx = 12 + nthr  # record column of X demanded (then Z, N)
-    nt = todo.shape[0]
-    for c in range(first, nch, stride):
-        slot = np.full(LANES, -1, np.int64)
-        ks = np.zeros(LANES, np.int64)
-        x = np.zeros((LANES, 12))
-        xt = np.empty((LANES, 12))
-        a1 = np.empty((LANES, 12))
-        a2 = np.empty((LANES, 12))
-        a3 = np.empty((LANES, 12))
-        a4 = np.empty((LANES, 12))
-        tau = np.zeros((LANES, 6))
-        f = np.zeros((LANES, nthr))
-        fp = np.zeros((LANES, nthr))
-        fa = np.zeros((LANES, nthr))  # thruster lag states
-        dd = np.zeros((LANES, 6, nthr))  # allocation work arrays
-        pq = np.zeros((LANES, 5, nthr))  # the group's forces, then _lex3's work rows
-        xm = np.zeros((LANES, 12))  # the states as measured
-        integ = np.zeros(LANES)
-        swh = np.zeros(LANES)
-        swd = np.zeros(LANES)
-        a = np.zeros((LANES, 3, N_ACC))
-        st = np.zeros((LANES, nthr, 3))
-        taken = 0  # candidates of this chunk started so far
-        while True:
-            live = 0
-            for l in range(LANES):
-                if slot[l] < 0 and _dealt(c, taken, nch) < nt:
-                    i = todo[_dealt(c, taken, nch)]
-                    taken += 1
-                    slot[l] = i
-                    ks[l] = 0
-                    integ[l] = 0.0
-                    for j in range(12):
-                        x[l, j] = x0[i, j] if x0.shape[0] > 0 else 0.0
-                    for j in range(6):
-                        tau[l, j] = 0.0
-                    for j in range(nthr):
-                        f[l, j] = 0.0
-                        fp[l, j] = 0.0
-                        fa[l, j] = 0.0
-                        for m in range(3):
-                            st[l, j, m] = fst[i, j, m]
-                    for ch in range(3):
-                        for m in range(N_ACC):
-                            a[l, ch, m] = acc[i, ch, m]
-                if slot[l] >= 0:
-                    live += 1
+    nref = 6 if open_loop else N_CREF
+    L = np.zeros(N_VROWS * BLOCK)  # a block's rows, reused (_vehicle_load)
+    k0l = np.zeros(BLOCK, np.int64)
+    nkl = np.zeros(BLOCK, np.int64)
+    fw = np.zeros((BLOCK, nthr))  # allocation work arrays (real thrusters)
+    dd = np.zeros((BLOCK, 6, nthr))
+    pq = np.zeros((BLOCK, 5, nthr))
+    for b in range(first, starts.shape[0] - 1, stride):
+        ids, m = _block_of(todo, starts, b)
+        nl = _width(m)
+        _vehicle_load(
+            L,
+            ids,
+            m,
+            nl,
+            k0l,
+            nkl,
+            open_loop,
+            kp,
+            ki,
+            kh,
+            hh,
+            hbh,
+            etah,
+            phih,
+            kd,
+            hd,
+            hbd,
+            etad,
+            phid,
+            veh,
+            veh_idx,
+            iv,
+            thr,
+            ref_idx,
+            x0,
+            k0,
+            nk,
+            acc,
+            fst,
+            nthr,
+        )
+        kfix, nfix, smax = True, True, nkl[0]
+        for j in range(1, m):
+            kfix = kfix and k0l[j] == k0l[0]
+            nfix = nfix and nkl[j] == nkl[0]
+            smax = max(smax, nkl[j])
+        rsame, r0 = _uniform(ref_idx, ids, m)
+        dsame, d0 = _uniform(dist_idx, ids, m)
+        rsame, dsame = rsame and kfix, dsame and kfix
+        cur_here = (rf & RT_CURRENT) != 0
+        noisy = (rf & RT_NOISE) != 0 and not open_loop
+        live = m
+        for s in range(smax + 1):
+            _vfill(L, nl, V_REF, ref, ref_idx, ids, m, k0l, s, nref, rsame, r0)
+            if open_loop:
+                for a in range(6):
+                    for j in range(nl):
+                        L[(V_TAU + a) * BLOCK + j] = L[(V_REF + a) * BLOCK + j]
+            else:
+                if real is None:
+                    _vehicle_control(L, nl, dt, False)
+                else:
+                    if noisy:
+                        _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, s, 12, dsame, d0)
+                    _vehicle_control(L, nl, dt, noisy)
+                _vehicle_thrust(L, nl, m, nthr, Ta, rt, rf, groups, fw, dd, pq)
+                _vehicle_force(L, nl, nthr, Tm)
+            _vehicle_stats(L, nl, nthr, s)
+            if ids[0] < rec.shape[0]:
+                _vehicle_record(L, ids, m, s, nthr, rec, open_loop)
+            if s == smax:
+                break
+            if not nfix:  # candidates whose intervals are run stop here
+                for j in range(m):
+                    if L[V_ALIVE * BLOCK + j] != 0.0 and nkl[j] == s:
+                        _vehicle_write(L, j, ids[j], s + 1, acc, fst, xend, nthr, nrun)
+                        live -= 1
+                if live == 0:
+                    break
+            _vfill(L, nl, V_TL, dist, dist_idx, ids, m, k0l, s, 6, dsame, d0)
+            if real is None:
+                _rk4_lanes(L, nl, h, nsub, method, False)
+            else:
+                if cur_here:
+                    _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, s, 3, dsame, d0)
+                _rk4_lanes(L, nl, h, nsub, method, cur_here)
+            left = smax - s
+            m, nl, live = _vehicle_end_sample(
+                L, ids, k0l, nkl, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun
+            )
             if live == 0:
                 break
-            busy = True
-            while busy:
-                if open_loop == 0:  # switching terms first (libm calls, little else live)
-                    for l in range(LANES):
-                        i = slot[l]
-                        if i >= 0:
-                            k = k0[i] + ks[l]
-                            ri = ref_idx[i]
-                            # the controllers see the measured states (values, not a second copy
-                            # of the control law: with every feature off the arithmetic is the
-                            # ideal model's)
-                            m2, m4, m5, m7, m8, m10, m11 = (
-                                x[l, 2],
-                                x[l, 4],
-                                x[l, 5],
-                                x[l, 7],
-                                x[l, 8],
-                                x[l, 10],
-                                x[l, 11],
-                            )
-                            if rf & RT_NOISE:
-                                di = dist_idx[i]
-                                for j in range(12):
-                                    xm[l, j] = x[l, j] + noise[di, k, j]
-                                m2, m4, m5, m7, m8, m10, m11 = (
-                                    xm[l, 2],
-                                    xm[l, 4],
-                                    xm[l, 5],
-                                    xm[l, 7],
-                                    xm[l, 8],
-                                    xm[l, 10],
-                                    xm[l, 11],
-                                )
-                            swh[l] = tanh(
-                                _surface3(m7, m11, m5, ref, ri, k, CR_H, hh, i) / phih[i]
-                            )
-                            s = _surface4(m8, m10, m4, m2, ref, ri, k, CR_D, hd, i)
-                            swd[l] = tanh(s / phid[i])
-                for l in range(LANES):
-                    i = slot[l]
-                    if i < 0:
-                        continue
-                    kk = ks[l]
-                    k = k0[i] + kk
-                    ri = ref_idx[i]
-                    if open_loop == 1:
-                        for j in range(6):
-                            tau[l, j] = ref[ri, k, j]
-                    else:
-                        m2, m4, m5, m6, m7, m8, m10, m11 = (
-                            x[l, 2],
-                            x[l, 4],
-                            x[l, 5],
-                            x[l, 6],
-                            x[l, 7],
-                            x[l, 8],
-                            x[l, 10],
-                            x[l, 11],
-                        )
-                        if rf & RT_NOISE:
-                            m2, m4, m5, m6, m7, m8, m10, m11 = (
-                                xm[l, 2],
-                                xm[l, 4],
-                                xm[l, 5],
-                                xm[l, 6],
-                                xm[l, 7],
-                                xm[l, 8],
-                                xm[l, 10],
-                                xm[l, 11],
-                            )
-                        e = ref[ri, k, CR_U] - m6
-                        X = kp[i] * e + ki[i] * integ[l]
-                        integ[l] += e * dt
-                        Nf = _control3(
-                            m7, m11, m5, ref, ri, k, CR_H, kh, hh, i, hbh[i], etah[i], swh[l]
-                        )
-                        Zf = _control4(
-                            m8, m10, m4, m2, ref, ri, k, CR_D, kd, hd, i, hbd[i], etad[i], swd[l]
-                        )
-                        _track(a, l, 0, ref[ri, k, CR_U], x[l, 6], thr[ri, 0])
-                        _track(a, l, 1, ref[ri, k, CR_H + 2], x[l, 5], thr[ri, 1])
-                        _track(a, l, 2, ref[ri, k, CR_D + 3], x[l, 2], thr[ri, 2])
-                        # tau_c = (X, 0, Z, 0, 0, N): f = Ta tau_c, tau = T f
-                        if (
-                            rf & RT_THRUST
-                        ):  # within the limits (exactly Ta tau_c when that fits), dead band, lag
-                            sat = allocate_rt(X, Zf, Nf, Ta, rt, rf, groups, f, dd, pq, l)
-                            for ch in range(3):
-                                if sat & (1 << ch):
-                                    a[l, ch, ACC_SAT] += 1.0
-                            for j in range(nthr):
-                                f[l, j], fa[l, j] = _thrust(
-                                    f[l, j], fa[l, j], rt[RT_LO + j], rt[RT_HI + j], rt, rf
-                                )
-                        else:
-                            for j in range(nthr):
-                                f[l, j] = Ta[j, 0] * X + Ta[j, 2] * Zf + Ta[j, 5] * Nf
-                        for m in range(6):
-                            s = 0.0
-                            for j in range(nthr):
-                                s += Tm[m, j] * f[l, j]
-                            tau[l, m] = s
-                        if i < nrec:
-                            rec[i, kk, crx] = X
-                            rec[i, kk, crx + 1] = Zf
-                            rec[i, kk, crx + 2] = Nf
-                    for j in range(nthr):
-                        _stat(st, l, j, f[l, j], fp[l, j], kk)
-                        fp[l, j] = f[l, j]
-                    if i < nrec:
-                        for j in range(12):
-                            rec[i, kk, j] = x[l, j]
-                        for j in range(nthr):
-                            rec[i, kk, 12 + j] = f[l, j]
-                    done = kk == nk[i]
-                    if not done:
-                        _interval_full(
-                            x,
-                            xt,
-                            a1,
-                            a2,
-                            a3,
-                            a4,
-                            l,
-                            tau,
-                            veh,
-                            veh_idx[i],
-                            iv,
-                            dist,
-                            dist_idx[i],
-                            k,
-                            h,
-                            nsub,
-                            method,
-                            cur,
-                            rf,
-                        )
-                        # theta must stay inside (-pi/2, pi/2): eq. (1) is singular at +-pi/2,
-                        # and a sample-time test of cos(theta) alone misses a crossing between
-                        # samples
-                        bad = not (abs(x[l, 4]) < _THETA_MAX)
-                        for j in range(12):
-                            if not (abs(x[l, j]) <= bound):  # also true for NaN
-                                bad = True
-                        if bad:
-                            status[i] = DIVERGED
-                            done = True
-                    if done:
-                        for ch in range(3):
-                            for m in range(N_ACC):
-                                acc[i, ch, m] = a[l, ch, m]
-                        for j in range(nthr):
-                            for m in range(3):
-                                fst[i, j, m] = st[l, j, m]
-                        for j in range(12):
-                            xend[i, j] = x[l, j]
-                        nrun[i] = kk + 1
-                        slot[l] = -1
-                        busy = False
-                    else:
-                        ks[l] = kk + 1
+        for j in range(m):
+            if L[V_ALIVE * BLOCK + j] != 0.0:
+                _vehicle_write(L, j, ids[j], nkl[j] + 1, acc, fst, xend, nthr, nrun)
