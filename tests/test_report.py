@@ -359,24 +359,28 @@ def test_reproduce_into_a_folder_of_another_configuration_says_which_folder(tmp_
 
 @pytest.mark.slow
 def test_the_realistic_kernels_are_compiled_beside_a_first_run_only(monkeypatch):
-    """reproduce starts a second process compiling the kernels on real thrusters only when
-    numba's cache lacks them; what that process runs is the robust studies' path, so that
-    afterwards the cache holds them."""
+    """reproduce starts a second process compiling the combined vehicle's kernel and the
+    kernels on real thrusters only when numba's cache lacks them; what that process runs
+    is the runs' own path, so that afterwards the cache holds them."""
     import importlib
 
     from auvtune import kernels
 
     rp = importlib.import_module("auvtune.report.reproduce")  # the module, not the function
 
+    rp.compile_vehicle()
+    assert kernels.vehicle_cached()
     assert rp._compiling_beside(False) is None
     rp.compile_realistic()
     assert kernels.realistic_cached()
     assert rp._compiling_beside(True) is None
-    monkeypatch.setattr(kernels, "realistic_cached", lambda: False)
-    proc = rp._compiling_beside(True)
-    try:
-        proc.join(120)
-        assert proc.exitcode == 0
-    finally:
-        if proc.is_alive():
-            proc.terminate()
+    for name in ("realistic_cached", "vehicle_cached"):
+        with monkeypatch.context() as m:
+            m.setattr(kernels, name, lambda: False)
+            proc = rp._compiling_beside(name == "realistic_cached")
+            try:
+                proc.join(120)
+                assert proc.exitcode == 0
+            finally:
+                if proc.is_alive():
+                    proc.terminate()

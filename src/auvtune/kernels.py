@@ -2273,22 +2273,33 @@ def run_blocks(kernel, args, threads: int) -> None:
         f.result()
 
 
-def realistic_cached() -> bool:
-    """Whether numba's on-disk cache already holds the realistic versions of the
-    sliding-mode (heading and diving) and surge kernels, for this code and this CPU.
-
-    Reads numba's cache index (a private interface): on any surprise, False.
-    """
+def _cached(kernels, realistic: bool) -> bool:
+    """Whether numba's on-disk cache holds, for this code and this CPU, at least ``n``
+    versions of each ``(kernel, n)`` of ``kernels`` whose ``real`` is not None (realistic)
+    or is None (ideal). Reads numba's cache index (a private interface): on any
+    surprise, False."""
     try:
-        for kernel, versions in ((smc_kernel, 2), (surge_kernel, 1)):
+        for kernel, versions in kernels:
             code = kernel.py_func.__code__
             at = code.co_varnames[: code.co_argcount].index("real")
             index = kernel._cache._cache_file._load_index()
-            if sum(1 for key in index if str(key[0][at]) != "none") < versions:
+            if sum(1 for key in index if (str(key[0][at]) != "none") == realistic) < versions:
                 return False
         return True
     except Exception:  # another numba, caching disabled: compile beside the run
         return False
+
+
+def realistic_cached() -> bool:
+    """Whether the realistic versions of the sliding-mode (heading and diving) and surge
+    kernels are in numba's cache (:func:`_cached`)."""
+    return _cached(((smc_kernel, 2), (surge_kernel, 1)), True)
+
+
+def vehicle_cached() -> bool:
+    """Whether the ideal version of :func:`vehicle_kernel` (the combined vehicle and the
+    open loop) is in numba's cache (:func:`_cached`)."""
+    return _cached(((vehicle_kernel, 1),), False)
 
 
 # ---------------------------------------------------------------- the combined vehicle
@@ -2329,8 +2340,8 @@ def _vehicle_row(L, j, veh, vi, iv):
         L[(V_IV + c) * BLOCK + j] = iv[vi, c]
 
 
-@njit(inline="always", **_OPTS)
-def _rhs_lanes(L, nl, cur):
+@njit(**_OPTS)
+def _rhs_lanes(L, nl, real, cur):
     """The 6-DOF model for every lane: eq. (1) in full, eqs. (2)-(4) plus roll.
 
     The rates at the stage state (rows V_XT, in the state order of V_X) go to rows
@@ -2361,7 +2372,7 @@ def _rhs_lanes(L, nl, cur):
         L[d + 3 * BLOCK] = pr + q * sph * tth + r * cph * tth
         L[d + 4 * BLOCK] = q * cph - r * sph
         L[d + 5 * BLOCK] = (q * sph + r * cph) * icth
-        if cur:  # nu_r = nu - R^T v_c (R^T's rows are the columns of the rotation above)
+        if real is not None and cur:  # nu_r = nu - R^T v_c (R^T's rows: the rotation's columns)
             VN = L[V_CUR * BLOCK + j]
             VE = L[(V_CUR + 1) * BLOCK + j]
             VD = L[(V_CUR + 2) * BLOCK + j]
@@ -2430,14 +2441,14 @@ def rates_kernel(x, tau, veh, vidx, dist, out):
                     L[(V_TAU + r) * BLOCK + j] = tau[k0 + j, r]
                     L[(V_TL + r) * BLOCK + j] = dist[c, 0, r]
                 _vehicle_row(L, j, veh, vidx[c], iv)
-            _rhs_lanes(L, nl, False)
+            _rhs_lanes(L, nl, None, False)
             for j in range(nl):
                 for r in range(12):
                     out[c, k0 + j, r] = L[(V_DX + r) * BLOCK + j]
 
 
-@njit(inline="always", **_OPTS)
-def _rk4_lanes(L, nl, h, nsub, method, cur):
+@njit(**_OPTS)
+def _rk4_lanes(L, nl, h, nsub, method, real, cur):
     """Integrate every lane of the 6-DOF model over one sample interval (tau held).
 
     RK4 as a loop over its four stages around one copy of the model (:func:`_rhs_lanes`);
@@ -2448,7 +2459,7 @@ def _rk4_lanes(L, nl, h, nsub, method, cur):
             for j in range(nl):
                 L[(V_XT + r) * BLOCK + j] = L[(V_X + r) * BLOCK + j]
         for s in range(4):
-            _rhs_lanes(L, nl, cur)
+            _rhs_lanes(L, nl, real, cur)
             if method == EULER:
                 for r in range(12):
                     for j in range(nl):
@@ -2473,8 +2484,8 @@ _TRACKED_REF = (CR_U, CR_H + 2, CR_D + 3)
 _TRACKED_X = (6, 5, 2)
 
 
-@njit(inline="always", **_OPTS)
-def _vehicle_control(L, nl, dt, noisy):
+@njit(**_OPTS)
+def _vehicle_control(L, nl, dt, real, noisy):
     """Fig. 1's three controllers for every lane: eq. (5)'s PI on u, eq. (7) on (v, r, psi),
     eq. (8) on (w, q, theta, z_n), on the measured states (the state plus the noise rows
     with ``noisy``); the demand tau_c's X, Z, N to rows V_DEM, the tracking sums of the
@@ -2483,7 +2494,7 @@ def _vehicle_control(L, nl, dt, noisy):
         x = V_X * BLOCK + j
         m2, m4, m5, m6 = L[x + 2 * BLOCK], L[x + 4 * BLOCK], L[x + 5 * BLOCK], L[x + 6 * BLOCK]
         m7, m8, m10, m11 = L[x + 7 * BLOCK], L[x + 8 * BLOCK], L[x + 10 * BLOCK], L[x + 11 * BLOCK]
-        if noisy:
+        if real is not None and noisy:
             z = V_NZ * BLOCK + j
             m2 += L[z + 2 * BLOCK]
             m4 += L[z + 4 * BLOCK]
@@ -2539,35 +2550,9 @@ def _vehicle_control(L, nl, dt, noisy):
 
 
 @njit(**_OPTS)
-def _vehicle_thrust(L, nl, m, nthr, Ta, rt, rf, groups, fw, dd, pq):
-    """The thrusters of every lane: the demand tau_c = (X, 0, Z, 0, 0, N) allocated,
-    ``f = Ta tau_c`` (eq. 9), or with RT_THRUST the real thrusters: :func:`allocate_rt`
-    (limits, strategy, priorities; a lane at a time: its branches do not vectorise), then
-    each thruster's dead band and lag (:func:`_thrust`). Thrusts to rows V_F."""
-    if rf & RT_THRUST:
-        for j in range(m):
-            sat = allocate_rt(
-                L[V_DEM * BLOCK + j],
-                L[(V_DEM + 1) * BLOCK + j],
-                L[(V_DEM + 2) * BLOCK + j],
-                Ta,
-                rt,
-                rf,
-                groups,
-                fw,
-                dd,
-                pq,
-                j,
-            )
-            for ch in range(3):
-                L[(V_ACC + ch * N_ACC + ACC_SAT) * BLOCK + j] += 1.0 if sat & (1 << ch) else 0.0
-        for t in range(nthr):
-            lo, hi = rt[RT_LO + t], rt[RT_HI + t]
-            for j in range(m):
-                L[(V_F + t) * BLOCK + j], L[(V_LAG + t) * BLOCK + j] = _thrust(
-                    fw[j, t], L[(V_LAG + t) * BLOCK + j], lo, hi, rt, rf
-                )
-        return
+def _vehicle_allocate(L, nl, nthr, Ta):
+    """The demand tau_c = (X, 0, Z, 0, 0, N) allocated, ``f = Ta tau_c`` (eq. 9), every
+    lane: thrusts to rows V_F."""
     for t in range(nthr):
         a0, a2, a5 = Ta[t, 0], Ta[t, 2], Ta[t, 5]
         for j in range(nl):
@@ -2578,7 +2563,36 @@ def _vehicle_thrust(L, nl, m, nthr, Ta, rt, rf, groups, fw, dd, pq):
             )
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
+def _vehicle_thrusters(L, m, nthr, Ta, rt, rf, groups, fw, dd, pq):
+    """The demand through real thrusters, every candidate of the block: :func:`allocate_rt`
+    (limits, strategy, priorities; a lane at a time: its branches do not vectorise), then
+    each thruster's dead band and lag (:func:`_thrust`). Thrusts to rows V_F."""
+    for j in range(m):
+        sat = allocate_rt(
+            L[V_DEM * BLOCK + j],
+            L[(V_DEM + 1) * BLOCK + j],
+            L[(V_DEM + 2) * BLOCK + j],
+            Ta,
+            rt,
+            rf,
+            groups,
+            fw,
+            dd,
+            pq,
+            j,
+        )
+        for ch in range(3):
+            L[(V_ACC + ch * N_ACC + ACC_SAT) * BLOCK + j] += 1.0 if sat & (1 << ch) else 0.0
+    for t in range(nthr):
+        lo, hi = rt[RT_LO + t], rt[RT_HI + t]
+        for j in range(m):
+            L[(V_F + t) * BLOCK + j], L[(V_LAG + t) * BLOCK + j] = _thrust(
+                fw[j, t], L[(V_LAG + t) * BLOCK + j], lo, hi, rt, rf
+            )
+
+
+@njit(**_OPTS)
 def _vehicle_force(L, nl, nthr, Tm):
     """tau = T f (eq. 9) for every lane, to rows V_TAU."""
     for a in range(6):
@@ -2590,7 +2604,7 @@ def _vehicle_force(L, nl, nthr, Tm):
                 L[(V_TAU + a) * BLOCK + j] += c * L[(V_F + t) * BLOCK + j]
 
 
-@njit(inline="always", **_OPTS)
+@njit(**_OPTS)
 def _vehicle_stats(L, nl, nthr, s):
     """Each thruster's statistics over its thrust, every lane: :func:`_stat_lane` written
     out (called here, with its rows a function of the thruster, the loop ran scalar)."""
@@ -2930,13 +2944,13 @@ def vehicle_kernel(
                     for j in range(nl):
                         L[(V_TAU + a) * BLOCK + j] = L[(V_REF + a) * BLOCK + j]
             else:
-                if real is None:
-                    _vehicle_control(L, nl, dt, False)
+                if real is not None and noisy:
+                    _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, s, 12, dsame, d0)
+                _vehicle_control(L, nl, dt, real, noisy)
+                if real is not None and rf & RT_THRUST:
+                    _vehicle_thrusters(L, m, nthr, Ta, rt, rf, groups, fw, dd, pq)
                 else:
-                    if noisy:
-                        _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, s, 12, dsame, d0)
-                    _vehicle_control(L, nl, dt, noisy)
-                _vehicle_thrust(L, nl, m, nthr, Ta, rt, rf, groups, fw, dd, pq)
+                    _vehicle_allocate(L, nl, nthr, Ta)
                 _vehicle_force(L, nl, nthr, Tm)
             _vehicle_stats(L, nl, nthr, s)
             if ids[0] < rec.shape[0]:
@@ -2951,12 +2965,9 @@ def vehicle_kernel(
                 if live == 0:
                     break
             _vfill(L, nl, V_TL, dist, dist_idx, ids, m, k0l, s, 6, dsame, d0)
-            if real is None:
-                _rk4_lanes(L, nl, h, nsub, method, False)
-            else:
-                if cur_here:
-                    _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, s, 3, dsame, d0)
-                _rk4_lanes(L, nl, h, nsub, method, cur_here)
+            if real is not None and cur_here:
+                _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, s, 3, dsame, d0)
+            _rk4_lanes(L, nl, h, nsub, method, real, cur_here)
             left = smax - s
             m, nl, live = _vehicle_end_sample(
                 L, ids, k0l, nkl, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun

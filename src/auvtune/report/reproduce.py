@@ -13,7 +13,7 @@ from .. import kernels
 from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
-from ..engine import Settings
+from ..engine import Settings, simulate_open_loop
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import MemoryStore, run_study
 from ..sysid import reproduce_table1
@@ -117,22 +117,35 @@ def compile_realistic(dt: float = 0.01) -> None:
         )
 
 
-def _compile_quietly() -> None:
-    """:func:`compile_realistic` in the second process: whatever stops it (Ctrl-C, an
-    error), it says nothing; the run compiles what it still lacks itself."""
+def compile_vehicle() -> None:
+    """One open-loop run of the 6-DOF model, so that numba compiles the combined vehicle's
+    kernel (Table 3, Fig. 2, identification), or loads it from its cache."""
+    simulate_open_loop(default_vehicle(), np.zeros((1, 11, 6)), 0.01)
+
+
+def _compile_quietly(robust: bool) -> None:
+    """What the second process compiles, the kernels the run needs first first: the
+    combined vehicle's, then with ``robust`` the realistic ones. Whatever stops it
+    (Ctrl-C, an error), it says nothing; the run compiles what it still lacks itself."""
     try:
-        compile_realistic()
+        if not kernels.vehicle_cached():
+            compile_vehicle()
+        if robust:
+            compile_realistic()
     except BaseException:
         pass
 
 
 def _compiling_beside(robust: bool):
-    """A second process running :func:`compile_realistic` (a daemon: it ends with the run);
-    None without the robust part or when numba's cache holds those kernels already (the
+    """A second process compiling the kernels the paper's part reaches late (the combined
+    vehicle's) and, with ``robust``, the realistic ones (:func:`_compile_quietly`; a
+    daemon: it ends with the run); None when numba's cache holds them already (the
     process would cost a warm run about 2 s of the second core for nothing)."""
-    if not robust or kernels.realistic_cached():
+    if kernels.vehicle_cached() and (not robust or kernels.realistic_cached()):
         return None
-    proc = multiprocessing.get_context("spawn").Process(target=_compile_quietly, daemon=True)
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_compile_quietly, args=(robust,), daemon=True
+    )
     proc.start()
     return proc
 
