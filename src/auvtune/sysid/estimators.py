@@ -31,7 +31,6 @@ import math
 import time
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .. import kernels as kn
 from ..dynamics import FULL_STATE
@@ -110,6 +109,14 @@ PHYSICAL_AXES = {
 }
 #: The smallest effective mass physical bounds allow, as a share of the rigid-body value.
 MIN_EFFECTIVE = 0.01
+
+
+def _least_squares():
+    """:func:`scipy.optimize.least_squares`, imported when first used: scipy.optimize costs
+    every CLI start about 0.2 s, and only identification needs it."""
+    from scipy.optimize import least_squares
+
+    return least_squares
 
 
 def physical_bounds(init: dict, free: list, given=()) -> tuple[dict, list[str]]:
@@ -590,7 +597,7 @@ def _compare_sim(prob, theta, w, x0=None):
         z0 = np.concatenate([prob.x0_measured[e][prob.meas_idx] for e in range(prob.E)])
         if z0.size:
             sc = np.concatenate([prob.y_std[prob.meas_cols]] * prob.E)
-            res = least_squares(
+            res = _least_squares()(
                 fx,
                 z0,
                 jac=lambda z: fx.jacobian(z, scale=sc),
@@ -677,7 +684,9 @@ def equation_error(prob: _Problem, theta0, lb, ub) -> tuple[np.ndarray | None, s
     x0 = np.clip(np.asarray(theta0, float), lb, ub)
     sc = np.where(x0 != 0, np.abs(x0), 1.0)
     try:
-        res = least_squares(residual, x0, bounds=(lb, ub), x_scale=sc, method="trf", max_nfev=200)
+        res = _least_squares()(
+            residual, x0, bounds=(lb, ub), x_scale=sc, method="trf", max_nfev=200
+        )
     except ValueError as exc:  # a degenerate start (a bound hit exactly) or a NaN model
         return None, f"the equation error did not run ({exc}): the fit starts from the vehicle's"
     if not np.all(np.isfinite(res.x)):
@@ -819,7 +828,7 @@ class _GreyBoxEstimator:
         return np.sqrt(sq / max(n, 1))
 
     def _solve(self, fun, z0, scale, lb, ub):
-        res = least_squares(
+        res = _least_squares()(
             fun,
             z0,
             jac=lambda z: fun.jacobian(z, scale=scale),
