@@ -300,3 +300,44 @@ def test_a_subsystem_candidate_runs_as_in_a_batch_of_one(sub):
     for i, alone in enumerate(_one_at_a_time(call, n)):
         for name, a in _figures(alone).items():
             np.testing.assert_array_equal(a[0], batch[name][i], err_msg=f"{sub} {name} {i}")
+
+
+def test_the_kernels_leave_the_garbage_collector_as_they_found_it(monkeypatch):
+    """A kernel runs with Python's garbage collector paused (its first call compiles, and
+    the collector slowed that by 15 %); afterwards the collector is on again if it was on,
+    also when the kernel fails, and stays off if the caller had turned it off."""
+    import gc
+
+    from auvtune import kernels as kn
+
+    real = kn.smc_kernel
+
+    class Spy:
+        py_func = real.py_func
+        seen: list = []
+        fail = False
+
+        def __call__(self, *a):
+            self.seen.append(gc.isenabled())
+            if self.fail:
+                raise RuntimeError("the kernel failed")
+            return real(*a)
+
+    spy = Spy()
+    monkeypatch.setattr(kn, "smc_kernel", spy)
+    call = _smc_batch(at.default_vehicle(), "heading", 20)
+    was = gc.isenabled()
+    try:
+        gc.enable()
+        call()
+        assert spy.seen == [False] and gc.isenabled()
+        gc.disable()
+        call()
+        assert not gc.isenabled()
+        gc.enable()
+        spy.fail = True
+        with pytest.raises(RuntimeError, match="the kernel failed"):
+            call()
+        assert gc.isenabled() and spy.seen == [False, False, False]
+    finally:
+        (gc.enable if was else gc.disable)()

@@ -89,6 +89,8 @@ independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import math
 import os
 from concurrent.futures import ThreadPoolExecutor
@@ -2242,6 +2244,24 @@ if hasattr(os, "register_at_fork"):
     os.register_at_fork(after_in_child=_forget_pools)
 
 
+@contextlib.contextmanager
+def _collector_paused():
+    """Python's cyclic garbage collector off for the duration (and back on after, if it was).
+
+    A kernel's first call compiles it, and numba's compiler makes a great many short-lived
+    objects: in a process that has imported matplotlib and rich (the CLI), the collector's
+    passes over their objects made the first heading call 15 % slower (6.3 s against
+    5.3 s). A kernel itself makes no Python objects.
+    """
+    was = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was:
+            gc.enable()
+
+
 def run_blocks(kernel, args, threads: int) -> None:
     """Run a kernel (:func:`smc_kernel`, :func:`surge_kernel`, :func:`vehicle_kernel`) on
     ``threads`` threads.
@@ -2262,15 +2282,18 @@ def run_blocks(kernel, args, threads: int) -> None:
     todo, plan = _blocks(at["status"], at["ref_idx"], at["dist_idx"], size)
     nblocks = plan.shape[0] - 1
     threads = max(1, min(threads, nblocks))
-    if threads == 1:
-        kernel(todo, plan, 0, 1, *args)
-        return
-    pool = _POOLS.get(threads)
-    if pool is None:
-        pool = _POOLS[threads] = ThreadPoolExecutor(threads, thread_name_prefix="auvtune-engine")
-    futures = [pool.submit(kernel, todo, plan, t, threads, *args) for t in range(threads)]
-    for f in futures:
-        f.result()
+    with _collector_paused():
+        if threads == 1:
+            kernel(todo, plan, 0, 1, *args)
+            return
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = _POOLS[threads] = ThreadPoolExecutor(
+                threads, thread_name_prefix="auvtune-engine"
+            )
+        futures = [pool.submit(kernel, todo, plan, t, threads, *args) for t in range(threads)]
+        for f in futures:
+            f.result()
 
 
 def _cached(kernels, realistic: bool) -> bool:
