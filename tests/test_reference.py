@@ -266,6 +266,23 @@ def test_feasible_desired_state_is_remembered_by_what_its_model_reads(vehicle, s
         other = vehicle.replace(**{p: getattr(vehicle, p) * 1.5 + 0.25})
         got = R.desired_state(sub, ref, other, mode="feasible")[1]
         assert not np.array_equal(got, xdd), p
+    # and nothing else the vehicle holds changes the model's output (the list is complete)
+    import dataclasses
+
+    base = R._desired_state(sub, ref, vehicle, "feasible")
+    tried = 0
+    for f in dataclasses.fields(vehicle):
+        value = getattr(vehicle, f.name)
+        if f.name in R._FEASIBLE_PARAMETERS[sub] or type(value) is not float:
+            continue
+        try:
+            other = vehicle.replace(**{f.name: value * 1.1 + 0.01})
+        except Exception:  # a value this vehicle refuses: not a vehicle the model meets
+            continue
+        got = R._desired_state(sub, ref, other, "feasible")
+        assert all(np.array_equal(g, b) for g, b in zip(got, base)), f.name
+        tried += 1
+    assert tried >= 15  # the vehicle's other coefficients were all tried
     # the paper's desired state is cheap, and never shared
     a = R.desired_state(sub, ref, vehicle)[0]
     assert a.flags.writeable and a is not R.desired_state(sub, ref, vehicle)[0]
