@@ -2659,45 +2659,20 @@ def _vfill(L, nl, row, arr, idx, ids, m, k0l, s, n, same, r0):
 
 
 @njit(**_OPTS)
-def _vehicle_load(
-    L,
-    ids,
-    m,
-    nl,
-    k0l,
-    nkl,
-    open_loop,
-    kp,
-    ki,
-    kh,
-    hh,
-    hbh,
-    etah,
-    phih,
-    kd,
-    hd,
-    hbd,
-    etad,
-    phid,
-    veh,
-    veh_idx,
-    iv,
-    thr,
-    ref_idx,
-    x0,
-    k0,
-    nk,
-    acc,
-    fst,
-    nthr,
-):
+def _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, fst, nthr):
     """Rows of the block's candidates: their state (``x0`` or rest), vehicle row,
     controllers, thresholds, the sums they carry in; the lane runs.
 
     ``L`` is the thread's, reused from block to block: the rows a step reads before
     writing are set here for the lanes the loops run over (``nl``); the others are
     written first. A lane past the block's candidates keeps another's finite values and
-    is masked."""
+    is masked. ``ctl``: the fields of :class:`Combined` in the kernel's order; ``plant``:
+    the vehicle rows, each candidate's row and their inverse masses; ``span``: ``x0, k0,
+    nk``."""
+    kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad, phid = ctl
+    veh, veh_idx, iv = plant
+    x0, k0, nk = span
+    open_loop = kp.shape[0] == 0
     for j in range(BLOCK):
         L[V_ALIVE * BLOCK + j] = 1.0 if j < m else 0.0
     for j in range(m, nl):  # lanes past the end compute finite nothing
@@ -2908,6 +2883,8 @@ def vehicle_kernel(
     iv = _inverses(veh)
     nthr = Tm.shape[1]
     nref = 6 if open_loop else N_CREF
+    ctl = (kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad, phid)
+    plant, span = (veh, veh_idx, iv), (x0, k0, nk)
     L = np.zeros(N_VROWS * BLOCK)  # a block's rows, reused (_vehicle_load)
     k0l = np.zeros(BLOCK, np.int64)
     nkl = np.zeros(BLOCK, np.int64)
@@ -2917,38 +2894,7 @@ def vehicle_kernel(
     for b in range(first, starts.shape[0] - 1, stride):
         ids, m = _block_of(todo, starts, b)
         nl = _width(m)
-        _vehicle_load(
-            L,
-            ids,
-            m,
-            nl,
-            k0l,
-            nkl,
-            open_loop,
-            kp,
-            ki,
-            kh,
-            hh,
-            hbh,
-            etah,
-            phih,
-            kd,
-            hd,
-            hbd,
-            etad,
-            phid,
-            veh,
-            veh_idx,
-            iv,
-            thr,
-            ref_idx,
-            x0,
-            k0,
-            nk,
-            acc,
-            fst,
-            nthr,
-        )
+        _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, fst, nthr)
         kfix, nfix, smax = True, True, nkl[0]
         for j in range(1, m):
             kfix = kfix and k0l[j] == k0l[0]
