@@ -237,31 +237,51 @@ def test_an_open_loop_candidate_runs_as_in_a_batch_of_one():
         assert st1[0] == status[i], i
 
 
-def test_a_combined_vehicle_candidate_runs_as_in_a_batch_of_one():
-    """The combined vehicle: a batch holding candidates that diverge part-way gives each
-    candidate the figures and trajectory it has alone."""
+@pytest.mark.parametrize("real", [False, True], ids=["ideal", "realistic"])
+def test_a_combined_vehicle_candidate_runs_as_in_a_batch_of_one(real, monkeypatch):
+    """The combined vehicle: a batch of two blocks, dealt to two threads, holding candidates
+    that diverge part-way (ideal thrusters) or saturate (T200 thrusters, with sensor noise,
+    a current and T_loss in two environments, where any difference in the arithmetic would
+    grow), gives each candidate the figures and trajectory it has alone."""
+    from auvtune.thrusters import default_model
+
+    monkeypatch.setattr(engine, "SERIAL_BELOW", 0)
+    monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
     v = at.default_vehicle()
     rng = np.random.default_rng(12)
-    n = 12
+    n = 70
     hh = np.c_[np.zeros(n), -np.sort(rng.uniform(0.5, 40, (n, 2)), axis=1)[:, ::-1]]
     dd = np.c_[np.zeros(n), -np.sort(rng.uniform(0.5, 10, (n, 3)), axis=1)[:, ::-1]]
     kp, ki = rng.uniform(0, 40, n), rng.uniform(0, 40, n)
-    kp[:4] = -30.0  # a surge loop that runs away
+    kp[::5] = -30.0  # a surge loop that runs away
     refs = [R.schedule(s) for s in ("surge", "heading", "diving")]
+    K1 = refs[0].steps
     settings = at.Settings(bound=1e3)
-    pi, hd, dv = (
-        at.design_pi(v, kp, ki),
-        at.design_smc(v, "heading", hh),
-        at.design_smc(v, "diving", dd),
-    )
+    pi = at.design_pi(v, kp, ki)
+    hd, dv = at.design_smc(v, "heading", hh), at.design_smc(v, "diving", dd)
+    env, dist = {}, np.zeros(n, np.int64)
+    if real:
+        dist = rng.integers(0, 2, n)
+        env = dict(
+            thrusters=default_model(),
+            noise=rng.normal(0, 0.002, (2, K1, 12)),
+            current=np.array([[0.2, -0.1, 0.0], [0.0, 0.3, 0.05]])[:, None, :].repeat(K1, 1),
+            tloss=rng.normal(0, 0.01, (2, K1, 6)),
+        )
 
     def call(sel):
         design = engine.CombinedDesign(_take(pi, sel), _take(hd, sel), _take(dv, sel))
-        return at.simulate_vehicle(v, design, *refs, settings=settings, record=len(sel))
+        e = at.Environment(dist_idx=dist[sel], **env) if real else at.NOMINAL
+        return at.simulate_vehicle(
+            v, design, *refs, settings=settings, record=len(sel), environment=e
+        )
 
     batch = call(np.arange(n))
     gone = batch.status == int(Status.DIVERGED)
-    assert 0 < gone.sum() < n and np.all(batch.steps_run[gone] < 3001)
+    if real:  # the limits hold the runaway loops, which saturate instead
+        assert np.sum(np.any(batch.acc[:, :, 4] > 0, axis=1)) >= n // 5
+    else:
+        assert 0 < gone.sum() < n and np.all(batch.steps_run[gone] < K1)
     whole = _figures(batch)
     for i, alone in enumerate(_one_at_a_time(call, n)):
         for name, a in _figures(alone).items():
@@ -341,3 +361,33 @@ def test_the_kernels_leave_the_garbage_collector_as_they_found_it(monkeypatch):
         assert gc.isenabled() and spy.seen == [False, False, False]
     finally:
         (gc.enable if was else gc.disable)()
+
+
+@pytest.mark.slow
+def test_a_stopped_candidate_reads_no_sample_past_its_experiment(tmp_path):
+    """A candidate that has run its intervals stays in its block, masked, while a longer one
+    goes on: it must not read the inputs past its own last sample, which for a window that
+    ends at the experiment's end lies past the arrays. Run with numba's bounds checks on
+    (compiled apart, in its own cache): an out-of-bounds read raises there."""
+    import os
+    import subprocess
+    import sys
+
+    code = (
+        "import numpy as np, auvtune as at\n"
+        "v = at.default_vehicle()\n"
+        "K1 = 51\n"
+        "tau = np.random.default_rng(0).normal(0, 0.5, (2, K1, 6))\n"
+        "k0 = np.array([K1 - 1, 0, K1 - 4, 7])\n"
+        "steps = np.array([0, K1 - 1, 3, 30])\n"
+        "x0 = np.full((4, 12), 0.01)\n"
+        "xend, rec, st = at.simulate_open_loop(v, tau, 0.02, x0=x0, k0=k0, steps=steps,\n"
+        "                                      ref_idx=np.array([0, 1, 0, 1]), record=4)\n"
+        "assert np.array_equal(xend[0], x0[0]) and np.all(st == 0)\n"
+        "print('ok')\n"
+    )
+    env = dict(os.environ, NUMBA_BOUNDSCHECK="1", NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    r = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]

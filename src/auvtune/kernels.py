@@ -80,8 +80,13 @@ of a candidate is the same whatever the layout):
 Per candidate the arithmetic is the one of the equations; the results agree
 with a plain one-candidate-at-a-time loop to rounding (relative 1e-14 on the
 subsystems, ~1e-11 on the combined vehicle, whose lightly damped modes
-amplify rounding differences). ``method`` EXACT integrates the linear heading
-model by its matrix exponential (``Integration.zoh``). ``benchmarks/engine.py`` times the kernels.
+amplify rounding differences). A candidate that chatters at its thrust limits
+amplifies any rounding difference to the size of its chattering: its figures are
+the same bits run after run and in any batch, but another implementation's agree
+with them only as far as the chattering allows (the realistic combined runs
+in a current moved by that much from the lane scheduler to blocks). ``method`` EXACT integrates
+the linear heading model by its matrix exponential (``Integration.zoh``).
+``benchmarks/engine.py`` times the kernels.
 
 The plain reference that the tests check these against is written
 independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
@@ -2644,18 +2649,19 @@ def _vehicle_stats(L, nl, nthr, s):
 
 
 @njit(**_OPTS)
-def _vfill(L, nl, row, arr, idx, ids, m, k0l, s, n, same, r0):
+def _vfill(L, nl, row, arr, idx, ids, m, k0l, nkl, s, n, same, r0):
     """Rows ``row + c`` := ``arr[idx[i], k0[i] + s, c]``, c < n, of each candidate i of the
-    block: one read broadcast when the block shares its row and first sample, else a
-    gather (identification's candidates start at their own samples)."""
+    block: one read broadcast when the block shares its row and first sample (then
+    ``k0 + s`` is within every row: s is at most the block's longest run), else a gather
+    (identification's candidates start at their own samples and run their own intervals)."""
     for c in range(n):
         if same:
             val = arr[r0, k0l[0] + s, c]
             for j in range(nl):
                 L[(row + c) * BLOCK + j] = val
-        else:
+        else:  # a lane that has run its intervals reads its last sample (masked, in bounds)
             for j in range(m):
-                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k0l[j] + s, c]
+                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k0l[j] + min(s, nkl[j]), c]
 
 
 @njit(**_OPTS)
@@ -2907,14 +2913,14 @@ def vehicle_kernel(
         noisy = (rf & RT_NOISE) != 0 and not open_loop
         live = m
         for s in range(smax + 1):
-            _vfill(L, nl, V_REF, ref, ref_idx, ids, m, k0l, s, nref, rsame, r0)
+            _vfill(L, nl, V_REF, ref, ref_idx, ids, m, k0l, nkl, s, nref, rsame, r0)
             if open_loop:
                 for a in range(6):
                     for j in range(nl):
                         L[(V_TAU + a) * BLOCK + j] = L[(V_REF + a) * BLOCK + j]
             else:
                 if real is not None and noisy:
-                    _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, s, 12, dsame, d0)
+                    _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, nkl, s, 12, dsame, d0)
                 _vehicle_control(L, nl, dt, real, noisy)
                 if real is not None and rf & RT_THRUST:
                     _vehicle_thrusters(L, m, nthr, Ta, rt, rf, groups, fw, dd, pq)
@@ -2933,9 +2939,9 @@ def vehicle_kernel(
                         live -= 1
                 if live == 0:
                     break
-            _vfill(L, nl, V_TL, dist, dist_idx, ids, m, k0l, s, 6, dsame, d0)
+            _vfill(L, nl, V_TL, dist, dist_idx, ids, m, k0l, nkl, s, 6, dsame, d0)
             if real is not None and cur_here:
-                _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, s, 3, dsame, d0)
+                _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, nkl, s, 3, dsame, d0)
             _rk4_lanes(L, nl, h, nsub, method, real, cur_here)
             left = smax - s
             m, nl, live = _vehicle_end_sample(
