@@ -199,11 +199,14 @@ def _take(design, sel):
     )
 
 
-def test_an_open_loop_candidate_runs_as_in_a_batch_of_one():
+def test_an_open_loop_candidate_runs_as_in_a_batch_of_one(monkeypatch):
     """Identification's open loop: candidates with their own start sample, number of
     intervals, initial state and experiment share blocks; the lanes that have run their
     intervals stop while the others go on (and are compacted away). Each candidate's final
-    state, records and status are those of the same candidate run alone, bit for bit."""
+    state, records and status are those of the same candidate run alone, bit for bit
+    (the batch in three blocks on two threads)."""
+    monkeypatch.setattr(engine, "SERIAL_BELOW", 0)
+    monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
     v = at.default_vehicle()
     rng = np.random.default_rng(11)
     n, K1 = 150, 401
