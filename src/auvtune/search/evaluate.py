@@ -11,7 +11,6 @@ batched engine call, and ranks it by a statistic over the scenarios
 
 from __future__ import annotations
 
-import collections
 import dataclasses
 import functools
 import json
@@ -210,14 +209,8 @@ class Evaluator:
     @functools.cached_property
     def runs_key(self) -> str:
         """Everything in the configuration that decides a robust chunk's runs: not its
-        ranking (``_RANKING_ONLY``) nor the statistic over the scenarios
-        (``_AGGREGATION_ONLY``)."""
-        kept = {k: v for k, v in self.config.to_dict().items() if k not in _RANKING_ONLY}
-        if kept.get("robust") is not None:
-            kept["robust"] = {
-                k: v for k, v in kept["robust"].items() if k not in _AGGREGATION_ONLY
-            }
-        return json.dumps(kept, sort_keys=True, default=str)
+        ranking nor the statistic over the scenarios (:func:`_runs_key`)."""
+        return _runs_key(self.config.to_dict(), aggregation=True)
 
     def scenario_arrays(self) -> ScenarioArrays:
         """The arrays of the robust study's scenarios on its reference grid (built once)."""
@@ -459,9 +452,10 @@ _RANKING_ONLY = ("description", "grid", "refine", "objective")
 #: Chunks evaluated lately, by everything that decides their figures: studies that differ
 #: only in their ranking or their grid run the same candidates the same way (Table 2's
 #: readings of the error as a sum and as an integral), and the second takes the first's
-#: trial columns instead of simulating them again. Newest kept, up to this many candidates.
+#: trial columns instead of simulating them again. The most recently used kept, up to this
+#: many candidates (:class:`~auvtune.resources.BoundedCache`: dask threads share it).
 SAME_RUNS_MAX = 200_000
-_SAME_RUNS: collections.OrderedDict = collections.OrderedDict()
+_SAME_RUNS = BoundedCache(SAME_RUNS_MAX)
 _RUN_KEYS: dict[str, str] = {}
 #: The parts of a robust study's configuration that only aggregate its runs over the
 #: scenarios: studies that differ there (and in ``_RANKING_ONLY``) simulate the same runs.
@@ -478,6 +472,16 @@ def forget_same_runs() -> None:
     _ROBUST_RUNS.clear()
 
 
+def _runs_key(config: dict, aggregation: bool = False) -> str:
+    """A study configuration (its dict) without what does not decide its runs: its ranking
+    (``_RANKING_ONLY``) and, with ``aggregation``, the statistic of a robust study over its
+    scenarios (``_AGGREGATION_ONLY``)."""
+    kept = {k: v for k, v in config.items() if k not in _RANKING_ONLY}
+    if aggregation and kept.get("robust") is not None:
+        kept["robust"] = {k: v for k, v in kept["robust"].items() if k not in _AGGREGATION_ONLY}
+    return json.dumps(kept, sort_keys=True, default=str)
+
+
 def _copy_columns(cols: dict) -> dict:
     return {k: list(v) if isinstance(v, list) else np.array(v, copy=True) for k, v in cols.items()}
 
@@ -487,8 +491,7 @@ def _same_runs_key(config: dict, identity: str, params, extras: dict, bound) -> 
     if sim is None:
         if len(_RUN_KEYS) > 64:
             _RUN_KEYS.clear()
-        kept = {k: v for k, v in config.items() if k not in _RANKING_ONLY}
-        sim = _RUN_KEYS[identity] = json.dumps(kept, sort_keys=True, default=str)
+        sim = _RUN_KEYS[identity] = _runs_key(config)
     return sim, *_chunk_key(params, extras), None if bound is None else float(bound)
 
 
@@ -514,7 +517,6 @@ def evaluate_task(
     key = _same_runs_key(config, identity, params, extras, bound)
     hit = _SAME_RUNS.get(key)
     if hit is not None:
-        _SAME_RUNS.move_to_end(key)
         return _copy_columns(hit), {"design": 0.0, "simulate": 0.0}
     ev = _EVALUATORS.get(identity)
     if ev is None:
@@ -522,9 +524,5 @@ def evaluate_task(
             _EVALUATORS.clear()
         ev = _EVALUATORS[identity] = Evaluator(StudyConfig.from_dict(config, source="study"))
     cols, seconds = ev(params, extras, bound)
-    _SAME_RUNS[key] = _copy_columns(cols)
-    held = sum(len(c["status"]) for c in _SAME_RUNS.values())
-    while held > SAME_RUNS_MAX and len(_SAME_RUNS) > 1:
-        _, old = _SAME_RUNS.popitem(last=False)
-        held -= len(old["status"])
+    _SAME_RUNS.put(key, _copy_columns(cols), len(cols["status"]))
     return cols, seconds
