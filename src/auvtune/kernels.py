@@ -1659,23 +1659,24 @@ def _width(m):
 
 
 @njit(**_OPTS)
-def _compact(L, ids, m):
-    """Move the running lanes of a block to its front, rows and ids in order.
+def _compact(L, ids, m, nrows, alive):
+    """Move the running lanes of a block to its front, their ``nrows`` rows and ids in
+    order (row ``alive`` is 1.0 where a lane runs: B_ALIVE, V_ALIVE).
 
-    Stopped lanes (diverged, pruned) still cost their share of every vectorised loop;
-    once half have stopped the loops are narrowed to the running ones. Returns their
-    count and the new loop width (a multiple of :data:`SIMD`).
+    Stopped lanes (diverged, pruned, or through their intervals) still cost their share of
+    every vectorised loop; once half have stopped the loops are narrowed to the running
+    ones. Returns their count and the new loop width (a multiple of :data:`SIMD`).
     """
     w = 0
     for j in range(m):
-        if L[B_ALIVE * BLOCK + j] != 0.0:
+        if L[alive * BLOCK + j] != 0.0:
             if w != j:
-                for r in range(N_BROWS):
+                for r in range(nrows):
                     L[r * BLOCK + w] = L[r * BLOCK + j]
                 ids[w] = ids[j]
             w += 1
     for j in range(w, m):  # the columns left behind: stopped copies
-        L[B_ALIVE * BLOCK + j] = 0.0
+        L[alive * BLOCK + j] = 0.0
     return w, _width(w)
 
 
@@ -1719,7 +1720,7 @@ def _end_sample(L, ids, m, nl, live, k, bound, acc, ust, J, status, nrun):
     if _count_stopped(L, nl, bound) > 0:
         live -= _retire(L, ids, m, k, bound, acc, ust, J, status, nrun)
         if live > 0 and 2 * live <= nl and nl > SIMD:
-            m, nl = _compact(L, ids, m)
+            m, nl = _compact(L, ids, m, N_BROWS, B_ALIVE)
     return m, nl, live
 
 
@@ -2356,7 +2357,8 @@ V_FP = V_F + _MT  # its thrust at the previous sample
 V_LAG = V_FP + _MT  # its lag state
 V_ST = V_LAG + _MT  # its statistics (3 rows each)
 V_ALIVE = V_ST + 3 * _MT  # 1.0 while the candidate runs
-N_VROWS = V_ALIVE + 1
+V_K0, V_NK = V_ALIVE + 1, V_ALIVE + 2  # its first sample, the intervals it runs (exact)
+N_VROWS = V_NK + 1
 
 
 @njit(inline="always", **_OPTS)
@@ -2649,23 +2651,24 @@ def _vehicle_stats(L, nl, nthr, s):
 
 
 @njit(**_OPTS)
-def _vfill(L, nl, row, arr, idx, ids, m, k0l, nkl, s, n, same, r0):
+def _vfill(L, nl, row, arr, idx, ids, m, s, n, same, r0):
     """Rows ``row + c`` := ``arr[idx[i], k0[i] + s, c]``, c < n, of each candidate i of the
     block: one read broadcast when the block shares its row and first sample (then
     ``k0 + s`` is within every row: s is at most the block's longest run), else a gather
     (identification's candidates start at their own samples and run their own intervals)."""
     for c in range(n):
         if same:
-            val = arr[r0, k0l[0] + s, c]
+            val = arr[r0, int(L[V_K0 * BLOCK]) + s, c]
             for j in range(nl):
                 L[(row + c) * BLOCK + j] = val
         else:  # a lane that has run its intervals reads its last sample (masked, in bounds)
             for j in range(m):
-                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k0l[j] + min(s, nkl[j]), c]
+                k = int(L[V_K0 * BLOCK + j]) + min(s, int(L[V_NK * BLOCK + j]))
+                L[(row + c) * BLOCK + j] = arr[idx[ids[j]], k, c]
 
 
 @njit(**_OPTS)
-def _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, fst, nthr):
+def _vehicle_load(L, ids, m, nl, ctl, plant, thr, ref_idx, span, acc, fst, nthr):
     """Rows of the block's candidates: their state (``x0`` or rest), vehicle row,
     controllers, thresholds, the sums they carry in; the lane runs.
 
@@ -2694,7 +2697,7 @@ def _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, 
             L[(V_LAG + t) * BLOCK + j] = 0.0
     for j in range(m):
         i = ids[j]
-        k0l[j], nkl[j] = k0[i], nk[i]
+        L[V_K0 * BLOCK + j], L[V_NK * BLOCK + j] = k0[i], nk[i]
         for c in range(12):
             L[(V_X + c) * BLOCK + j] = x0[i, c] if x0.shape[0] > 0 else 0.0
         _vehicle_row(L, j, veh, veh_idx[i], iv)
@@ -2717,8 +2720,6 @@ def _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, 
         for t in range(nthr):
             for c in range(3):
                 L[(V_ST + 3 * t + c) * BLOCK + j] = fst[i, t, c]
-    for j in range(m, BLOCK):
-        k0l[j], nkl[j] = k0l[0], nkl[0]
 
 
 @njit(**_OPTS)
@@ -2748,13 +2749,11 @@ def _vwithin(L, j, bound):
 
 
 @njit(**_OPTS)
-def _vehicle_end_sample(
-    L, ids, k0l, nkl, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun
-):
+def _vehicle_end_sample(L, ids, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun):
     """After the interval of sample s: the lanes that left the bound stop, DIVERGED, their
     figures written as they stand; the loops are narrowed once half of the block has
-    stopped and more than a few samples are ``left`` (the lanes moved to the front, as
-    :func:`_compact`). Returns the block's lanes, the loop width and the running lanes."""
+    stopped and more than a few samples are ``left`` (:func:`_compact`). Returns the
+    block's lanes, the loop width and the running lanes."""
     nb = 0
     for j in range(nl):
         nb += 1 if (not _vwithin(L, j, bound)) & (L[V_ALIVE * BLOCK + j] != 0.0) else 0
@@ -2765,17 +2764,7 @@ def _vehicle_end_sample(
                 _vehicle_write(L, j, ids[j], s + 1, acc, fst, xend, nthr, nrun)
                 live -= 1
     if live > 0 and 2 * live <= nl and nl > SIMD and left > 4:  # worth the copy
-        w = 0
-        for j in range(m):
-            if L[V_ALIVE * BLOCK + j] != 0.0:
-                if w != j:
-                    for r in range(N_VROWS):
-                        L[r * BLOCK + w] = L[r * BLOCK + j]
-                    ids[w], k0l[w], nkl[w] = ids[j], k0l[j], nkl[j]
-                w += 1
-        for j in range(w, m):
-            L[V_ALIVE * BLOCK + j] = 0.0
-        m, nl = w, _width(w)
+        m, nl = _compact(L, ids, m, N_VROWS, V_ALIVE)
     return m, nl, live
 
 
@@ -2892,20 +2881,18 @@ def vehicle_kernel(
     ctl = (kp, ki, kh, hh, hbh, etah, phih, kd, hd, hbd, etad, phid)
     plant, span = (veh, veh_idx, iv), (x0, k0, nk)
     L = np.zeros(N_VROWS * BLOCK)  # a block's rows, reused (_vehicle_load)
-    k0l = np.zeros(BLOCK, np.int64)
-    nkl = np.zeros(BLOCK, np.int64)
     fw = np.zeros((BLOCK, nthr))  # allocation work arrays (real thrusters)
     dd = np.zeros((BLOCK, 6, nthr))
     pq = np.zeros((BLOCK, 5, nthr))
     for b in range(first, starts.shape[0] - 1, stride):
         ids, m = _block_of(todo, starts, b)
         nl = _width(m)
-        _vehicle_load(L, ids, m, nl, k0l, nkl, ctl, plant, thr, ref_idx, span, acc, fst, nthr)
-        kfix, nfix, smax = True, True, nkl[0]
+        _vehicle_load(L, ids, m, nl, ctl, plant, thr, ref_idx, span, acc, fst, nthr)
+        kfix, nfix, smax = True, True, int(L[V_NK * BLOCK])
         for j in range(1, m):
-            kfix = kfix and k0l[j] == k0l[0]
-            nfix = nfix and nkl[j] == nkl[0]
-            smax = max(smax, nkl[j])
+            kfix = kfix and L[V_K0 * BLOCK + j] == L[V_K0 * BLOCK]
+            nfix = nfix and L[V_NK * BLOCK + j] == L[V_NK * BLOCK]
+            smax = max(smax, int(L[V_NK * BLOCK + j]))
         rsame, r0 = _uniform(ref_idx, ids, m)
         dsame, d0 = _uniform(dist_idx, ids, m)
         rsame, dsame = rsame and kfix, dsame and kfix
@@ -2913,14 +2900,14 @@ def vehicle_kernel(
         noisy = (rf & RT_NOISE) != 0 and not open_loop
         live = m
         for s in range(smax + 1):
-            _vfill(L, nl, V_REF, ref, ref_idx, ids, m, k0l, nkl, s, nref, rsame, r0)
+            _vfill(L, nl, V_REF, ref, ref_idx, ids, m, s, nref, rsame, r0)
             if open_loop:
                 for a in range(6):
                     for j in range(nl):
                         L[(V_TAU + a) * BLOCK + j] = L[(V_REF + a) * BLOCK + j]
             else:
                 if real is not None and noisy:
-                    _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, k0l, nkl, s, 12, dsame, d0)
+                    _vfill(L, nl, V_NZ, noise, dist_idx, ids, m, s, 12, dsame, d0)
                 _vehicle_control(L, nl, dt, real, noisy)
                 if real is not None and rf & RT_THRUST:
                     _vehicle_thrusters(L, m, nthr, Ta, rt, rf, groups, fw, dd, pq)
@@ -2934,21 +2921,22 @@ def vehicle_kernel(
                 break
             if not nfix:  # candidates whose intervals are run stop here
                 for j in range(m):
-                    if L[V_ALIVE * BLOCK + j] != 0.0 and nkl[j] == s:
+                    if L[V_ALIVE * BLOCK + j] != 0.0 and L[V_NK * BLOCK + j] == s:
                         _vehicle_write(L, j, ids[j], s + 1, acc, fst, xend, nthr, nrun)
                         live -= 1
                 if live == 0:
                     break
-            _vfill(L, nl, V_TL, dist, dist_idx, ids, m, k0l, nkl, s, 6, dsame, d0)
+            _vfill(L, nl, V_TL, dist, dist_idx, ids, m, s, 6, dsame, d0)
             if real is not None and cur_here:
-                _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, k0l, nkl, s, 3, dsame, d0)
+                _vfill(L, nl, V_CUR, cur, dist_idx, ids, m, s, 3, dsame, d0)
             _rk4_lanes(L, nl, h, nsub, method, real, cur_here)
             left = smax - s
             m, nl, live = _vehicle_end_sample(
-                L, ids, k0l, nkl, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun
+                L, ids, m, nl, live, s, left, bound, acc, fst, xend, nthr, status, nrun
             )
             if live == 0:
                 break
         for j in range(m):
             if L[V_ALIVE * BLOCK + j] != 0.0:
-                _vehicle_write(L, j, ids[j], nkl[j] + 1, acc, fst, xend, nthr, nrun)
+                steps = int(L[V_NK * BLOCK + j]) + 1
+                _vehicle_write(L, j, ids[j], steps, acc, fst, xend, nthr, nrun)
