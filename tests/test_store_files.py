@@ -30,8 +30,10 @@ def _state(path):
 
 
 def _ours(path):
-    """A real results database: one surge study."""
-    search.run_study(search.default_config("surge", accuracy=20), path, name="s")
+    """A real results database: one surge study, its connection closed (left to the garbage
+    collector, it would close, and fold its write-ahead log into the file, whenever a
+    collection ran: perhaps during the command under test)."""
+    search.run_study(search.default_config("surge", accuracy=20), path, name="s").store.close()
     return path
 
 
