@@ -116,3 +116,38 @@ def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
         assert len(remote.best().params) == len(cfg.names)
         extras = {t.extras.get("tracking_time") for t in remote.trials()}
         assert extras == ({None} if cfg.subsystem == "diving" else {0.01, 0.06, 0.11})
+
+
+def test_an_assumption_search_on_the_cluster_gives_the_local_answer(client, tmp_path):
+    """The search of the paper's open assumptions, its chunks on two worker processes, and a
+    refinement level decided from what they wrote."""
+    from auvtune.report.explain import explain
+
+    values = {
+        "m": [7.5, 10.0],
+        "eta": [1.0, 2.0],
+        "phi": [1.0],
+        "duration": [5.0],
+        "amplitude": [1.0],
+        "desired": ["paper", "feasible"],
+        "epsilon": [0.0, 0.01],
+        "model": ["subsystem"],
+        "method": ["euler"],
+    }
+    grid = {
+        "assumptions": values,
+        "defaults": {k: v[0] for k, v in values.items()},
+        "refine": {"levels": 1},
+    }
+    params = {
+        "surge": [2.0, 40.0],
+        "heading": [0.0, -39.0, -40.0],
+        "diving": [0.0, -1.5, -1.6, -10.0],
+    }
+    v = default_vehicle()
+    local = explain(v, params, grid=grid)
+    exe = DaskExecutor(client=client)
+    remote = explain(v, params, grid=grid, db=tmp_path / "explain.db", executor=exe, chunk_size=5)
+    assert remote["evaluated"] == local["evaluated"] == 32 + local["refined"]
+    for key in ("top", "default", "closes", "levels", "unexplained"):
+        assert remote[key] == local[key], key

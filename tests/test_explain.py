@@ -12,7 +12,7 @@ import itertools
 import pytest
 
 from auvtune.errors import ValidationError
-from auvtune.report.explain import NAMES, explain, explain_plan, load_grid
+from auvtune.report.explain import NAMES, explain, explain_plan, forget_figures, load_grid
 from auvtune.report.paper import paper_values
 from auvtune.vehicle import default_vehicle
 
@@ -30,18 +30,27 @@ KNOWN = {
 }
 
 
-def _grid(values: dict) -> dict:
-    return {"assumptions": values, "defaults": {k: v[0] for k, v in values.items()}}
+def _grid(values: dict, levels: int = 0) -> dict:
+    return {
+        "assumptions": values,
+        "defaults": {k: v[0] for k, v in values.items()},
+        "refine": {"levels": levels},
+    }
+
+
+def _made_under(assumptions: dict) -> dict:
+    """Table 3 cells and Table 2 errors that auvtune computed under one assumption set."""
+    one = explain(default_vehicle(), PARAMS, grid=_grid({k: [x] for k, x in assumptions.items()}))
+    made = one["top"][0]
+    return {
+        "table3": made["cells"],
+        "table2": {s: {"error": made["table2"][s]["error"]} for s in made["table2"]},
+    }
 
 
 def test_the_search_recovers_a_known_assumption_set():
     v = default_vehicle()
-    one = explain(v, PARAMS, grid=_grid({k: [x] for k, x in KNOWN.items()}))
-    made = one["top"][0]
-    target = {
-        "table3": made["cells"],
-        "table2": {s: {"error": made["table2"][s]["error"]} for s in made["table2"]},
-    }
+    target = _made_under(KNOWN)
     grid = {
         "m": [7.5, 10.0],
         "eta": [1.0, 2.0],
@@ -53,15 +62,26 @@ def test_the_search_recovers_a_known_assumption_set():
         "model": ["subsystem"],
         "method": ["rk4", "euler"],
     }
+    forget_figures()  # count every simulation the search needs
     res = explain(v, PARAMS, target=target, grid=_grid(grid))
     assert res["size"] == 2 * 2 * 2 * 1 * 2 * 1 * 2 * 2 * 1 * 2
-    assert explain_plan(_grid(grid)) == {"size": res["size"], "simulations": res["simulations"]}
+    plan = explain_plan(_grid(grid))
+    assert (plan["size"], plan["simulations"]) == (res["size"], res["simulations"])
     best = res["top"][0]
     want = {**KNOWN, "eta_heading": 2.0, "eta_diving": 2.0}
     want.pop("eta")
     assert best["assumptions"] == {n: want[n] for n in NAMES}
     assert best["distance"] == pytest.approx(0.0, abs=1e-9)
     assert res["top"][1]["distance"] > 1e-3
+    assert res["levels"] == [
+        {
+            "level": 0,
+            "kind": "grid",
+            "sets": res["size"],
+            "simulations": plan["simulations"],
+            "axes": {n: grid["eta" if n.startswith("eta_") else n] for n in NAMES},
+        }
+    ]
     # what each assumption does: the known values are the ones that close the gap
     assert res["closes"]["desired"]["with_it_at_default"] > 0  # 'paper' is the grid's default
     assert res["unexplained"] == []
@@ -114,7 +134,8 @@ def test_a_default_outside_its_values_is_refused():
 
 
 def test_the_packaged_grid_is_valid_and_holds_the_reproductions_set():
-    values, defaults = load_grid()
+    values, defaults, levels = load_grid()
+    assert levels >= 1  # the packaged search refines its best set
     assert defaults["m"] == 10.0 and defaults["epsilon"] == 0.01
     size = 1
     for k, v in values.items():
@@ -148,11 +169,16 @@ def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
 
     with sqlite3.connect(tmp_path / ex["db"]) as con:
         rows = con.execute(
-            "SELECT rank, distance, desired, m FROM assumption_sets ORDER BY rank"
+            "SELECT distance, json_extract(assumptions, '$.desired'), "
+            "json_extract(assumptions, '$.m') FROM assumption_sets ORDER BY distance, idx"
         ).fetchall()
-    assert [r[0] for r in rows] == [1, 2]
-    assert rows[0][1] == pytest.approx(ex["top"][0]["distance"])
-    assert rows[0][2] == ex["top"][0]["assumptions"]["desired"] and rows[0][3] == 7.5
+    assert len(rows) == 2
+    assert rows[0][0] == pytest.approx(ex["top"][0]["distance"])
+    assert rows[0][1] == ex["top"][0]["assumptions"]["desired"] and rows[0][2] == 7.5
+    # a second run of the same reproduction finds the search done
+    reproduce(tmp_path, quick=True, robust=False, explain=grid)
+    again = json.loads((tmp_path / "results.json").read_text())["explain"]
+    assert again["evaluated"] == 0 and again["top"] == ex["top"]
 
 
 def test_the_search_runs_on_a_decoupled_vehicle_and_leaves_out_the_rows_it_cannot_take():
@@ -163,7 +189,140 @@ def test_the_search_runs_on_a_decoupled_vehicle_and_leaves_out_the_rows_it_canno
     v = packaged_vehicle("bluerov2")
     params = {"surge": [2.0, 40.0], "heading": [0.0, -4.0], "diving": [0.0, -2.0]}
     values = {k: [x] for k, x in KNOWN.items()}
+    forget_figures()
     res = explain(v, params, grid=_grid(values))
     assert res["table2_rows"] == ["surge"] and res["terms"] == 25
     assert explain_plan(_grid(values), v)["simulations"] == res["simulations"]
     assert set(res["top"][0]["table2"]) == {"surge"}
+
+
+SMALL = {
+    "m": [7.5, 10.0],
+    "eta": [1.0, 2.0],
+    "phi": [1.0],
+    "duration": [5.0],
+    "amplitude": [1.0],
+    "desired": ["paper", "feasible"],
+    "epsilon": [0.0],
+    "model": ["subsystem"],
+    "method": ["euler"],
+}
+
+
+def test_refinement_finds_a_set_between_the_grids_values():
+    """The known set's mass and gains lie between the grid's values (8.75 between 7.5 and 10,
+    1.5 between 1 and 2): no set of the grid is it, the first refinement level holds it and
+    ranks it first, at distance 0; the readings stay at the grid's best."""
+    known = {**KNOWN, "m": 8.75, "eta": 1.5}
+    target = _made_under(known)
+    res = explain(default_vehicle(), PARAMS, target=target, grid=_grid(SMALL, levels=2))
+    assert res["grid_best"] > 1e-3  # not on the grid
+    best = res["top"][0]
+    assert best["distance"] == pytest.approx(0.0, abs=1e-9)
+    assert (best["assumptions"]["m"], best["assumptions"]["eta_heading"]) == (8.75, 1.5)
+    assert (
+        best["assumptions"]["eta_diving"] == 1.5 and best["assumptions"]["desired"] == "feasible"
+    )
+    lv = res["levels"]
+    assert [x["kind"] for x in lv] == ["grid", "refine", "refine"]
+    assert lv[1]["axes"]["m"] == [7.5, 8.75] or lv[1]["axes"]["m"] == [8.75, 10.0]
+    assert lv[1]["axes"]["desired"] == ["feasible"]  # a reading is not bisected
+    assert res["refined"] == lv[1]["sets"] + lv[2]["sets"]
+    assert res["improved_by_refinement"]
+    # what each assumption does is read on the grid, whose best is not the refined one
+    assert res["closes"]["m"]["needed_points"] >= 0
+
+
+def test_an_interrupted_search_keeps_its_sets_and_resumes_where_it_stopped(tmp_path):
+    import sqlite3
+
+    grid = _grid(SMALL, levels=1)
+    db = tmp_path / "explain.db"
+    seen = []
+
+    def stop_at_the_third_report(stage, frac):
+        seen.append(frac)
+        if len(seen) == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        explain(
+            default_vehicle(),
+            PARAMS,
+            grid=grid,
+            db=db,
+            chunk_size=2,
+            progress=stop_at_the_third_report,
+        )
+    with sqlite3.connect(db) as con:
+        kept = con.execute("SELECT COUNT(*) FROM assumption_sets").fetchone()[0]
+        state = con.execute("SELECT state, evaluated FROM runs").fetchall()
+    assert 0 < kept < 16 and state == [("interrupted", kept)]
+    again = explain(default_vehicle(), PARAMS, grid=grid, db=db, chunk_size=2)
+    assert again["resumed_from"] == kept
+    assert again["evaluated"] == again["size"] + again["refined"] - kept
+    whole = explain(default_vehicle(), PARAMS, grid=grid, db=tmp_path / "whole.db", chunk_size=2)
+    for key in ("top", "default", "closes", "levels", "unexplained", "claims"):
+        assert again[key] == whole[key], key
+    # run once more: nothing left to do, the same answer from the stored sets
+    third = explain(default_vehicle(), PARAMS, grid=grid, db=db, chunk_size=2)
+    assert third["evaluated"] == 0 and third["top"] == whole["top"]
+
+
+def test_a_search_in_a_database_is_listed_by_results_and_not_taken_for_a_study(tmp_path, capsys):
+    from cli_helpers import run
+
+    from auvtune import search
+    from auvtune.report.explain import ranked_sets, stored_searches
+
+    db = tmp_path / "explain.db"
+    res = explain(default_vehicle(), PARAMS, grid=_grid(SMALL), db=db)
+    (info,) = stored_searches(db)
+    top = ranked_sets(db, info.id, 3)
+    assert [r["distance"] for r in top] == [t["distance"] for t in res["top"][:3]]
+    assert search.list_studies(db) == []
+    with pytest.raises(
+        ValidationError, match=r"^--study = 'explain': expected a study of controllers"
+    ):
+        search.load_study(db, "explain")
+    code, out, err = run(["results", "--db", db, "--top", "2"], capsys)
+    assert code == 0, err
+    assert "the sets nearest to the paper" in out and "x_d feasible" in out
+    code, out, err = run(["results", "--db", db, "--pareto"], capsys)
+    assert code == 2 and err.count("\n") == 1 and "a study of controllers" in err
+    code, out, err = run(["results", "--db", db, "--csv", tmp_path / "sets.csv"], capsys)
+    assert code == 0, err
+    lines = (tmp_path / "sets.csv").read_text().splitlines()
+    assert lines[0].startswith("study,level,index,m,eta_heading") and len(lines) == 1 + 16
+
+
+def test_a_grid_over_the_limit_is_refused_before_anything_runs(tmp_path):
+    from auvtune.errors import GridTooLargeError
+
+    with pytest.raises(GridTooLargeError) as ei:
+        explain(default_vehicle(), PARAMS, grid=_grid(SMALL), db=tmp_path / "x.db", max_sets=10)
+    msg = str(ei.value)
+    assert msg.startswith("assumptions: 16 sets") and "expected at most 10" in msg
+    assert "\n" not in msg and not (tmp_path / "x.db").exists()
+
+
+def test_the_pre_flight_states_size_time_and_database(tmp_path):
+    from auvtune.store import SQLiteStore
+
+    plan = explain_plan(_grid(SMALL, levels=1), default_vehicle(), calibrate=True)
+    assert plan["size"] == 16 and plan["refine_levels"] == 1
+    # at most the best value and two midpoints on m and each eta (the axes of two values)
+    assert plan["refine_sets"] == 3**3
+    assert plan["seconds"] > 0
+    # many sets from few simulations: epsilon is applied to the recorded runs
+    many = _grid({**SMALL, "epsilon": [round(0.001 * k, 3) for k in range(60)]})
+    plan = explain_plan(many, default_vehicle())
+    assert (
+        plan["size"] == 16 * 60
+        and plan["simulations"] == explain_plan(_grid(SMALL))["simulations"]
+    )
+    SQLiteStore(tmp_path / "empty.db").close()
+    db = tmp_path / "explain.db"
+    explain(default_vehicle(), PARAMS, grid=many, db=db)
+    grown = db.stat().st_size - (tmp_path / "empty.db").stat().st_size
+    assert 0.5 < grown / plan["database_bytes"] < 2.0

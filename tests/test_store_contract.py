@@ -165,6 +165,61 @@ def test_top_is_sorted_ascending_over_ok_trials_only(store):
     assert rows[0]["excluded_samples"] == 3
 
 
+def _sets(idx, distance, status=None):
+    n = len(idx)
+    return {
+        "assumptions": [f'{{"m": {i}}}' for i in idx],
+        "distance": np.asarray(distance, float),
+        "status": ["ok"] * n if status is None else list(status),
+    }
+
+
+def test_assumption_sets_are_a_table_of_their_own_ranked_by_distance(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 5, 0, 3, {}))
+    me = new_owner()
+    a, b = store.claim(sid, 0, me, 2)
+    d = np.array([4.0, 1.0, 3.0, 0.5, 2.0])
+    st = ["ok", "ok", "partial", "ok", "partial"]
+    assert store.write_chunk(
+        sid, a, me, np.arange(3), _sets(range(3), d[:3], st[:3]), table="assumption_sets"
+    )
+    # the claim is the same for either table: a chunk done is done
+    assert not store.write_chunk(
+        sid, a, me, np.arange(3), _sets(range(3), d[:3]), table="assumption_sets"
+    )
+    assert store.write_chunk(
+        sid, b, me, np.arange(3, 5), _sets(range(3, 5), d[3:], st[3:]), table="assumption_sets"
+    )
+    # a partial set ranks by its distance (its penalties count in it)
+    top = store.top(sid, 3, by="distance", table="assumption_sets")
+    assert [r["idx"] for r in top] == [3, 1, 4]
+    assert top[0] == {
+        "level": 0,
+        "idx": 3,
+        "assumptions": '{"m": 3}',
+        "distance": 0.5,
+        "status": "ok",
+    }
+    assert store.counts(sid, table="assumption_sets") == {"ok": 3, "partial": 2, "total": 5}
+    assert store.counts(sid) == {
+        "ok": 0,
+        "design-failed": 0,
+        "diverged": 0,
+        "pruned": 0,
+        "total": 0,
+    }
+    assert list(store.trials(sid)) == []
+    rows = list(store.trials(sid, table="assumption_sets"))
+    assert [r["distance"] for r in rows] == d.tolist()
+    with pytest.raises(ValidationError, match=r"^by = 'sae': expected 'distance'$"):
+        store.top(sid, 3, by="sae", table="assumption_sets")
+    with pytest.raises(
+        ValidationError, match=r"^table = 'sets': expected one of 'trials', 'assumption_sets'$"
+    ):
+        store.counts(sid, table="sets")
+
+
 def test_levels_are_separate_index_spaces(store):
     sid = store.open_study("s", {}, "i", "v").id
     me = new_owner()

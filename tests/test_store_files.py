@@ -190,6 +190,7 @@ def _version_1(path):
     con = sqlite3.connect(path)
     con.execute("ALTER TABLE trials DROP COLUMN p5")
     con.execute("ALTER TABLE trials DROP COLUMN tracking_time")
+    con.execute("DROP TABLE assumption_sets")
     con.execute("PRAGMA user_version = 1")
     con.commit()
     con.close()
@@ -208,8 +209,32 @@ def test_a_version_1_database_is_read_untouched_and_upgraded_by_a_writer(tmp_pat
     again = search.run_study(search.default_config("surge", accuracy=20), db, name="s")
     assert again.stats["evaluated"] == 0  # the same study, resumed
     con = sqlite3.connect(db)
-    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 2
+    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION == 3
     assert {"p5", "tracking_time"} <= {r[1] for r in con.execute("PRAGMA table_info(trials)")}
+    assert "assumption_sets" in {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+    con.close()
+
+
+def test_a_version_2_database_is_read_untouched_and_gains_the_assumption_sets_table(tmp_path):
+    db = _ours(tmp_path / "v2.db")
+    con = sqlite3.connect(db)
+    con.execute("DROP TABLE assumption_sets")
+    con.execute("PRAGMA user_version = 2")
+    con.commit()
+    con.close()
+    before = _state(db)
+    st = search.load_study(db, "s")  # a reader sees the studies, and no assumption set
+    assert st.counts()["candidates"] == 9
+    assert list(st.store.trials(st.info.id, table="assumption_sets")) == []
+    assert st.store.counts(st.info.id, table="assumption_sets")["total"] == 0
+    st.store.close()
+    assert _state(db) == before
+    again = search.run_study(search.default_config("surge", accuracy=20), db, name="s")
+    assert again.stats["evaluated"] == 0
+    again.store.close()
+    con = sqlite3.connect(db)
+    assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
+    assert "assumption_sets" in {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
     con.close()
 
 

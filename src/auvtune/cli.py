@@ -67,6 +67,8 @@ from .plots import (
     plot_residual_correlation,
     plot_response,
 )
+from .report.explain import NAMES as ASSUMPTIONS
+from .report.explain import ranked_sets, set_text, stored_sets
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import (
     LAG_AWARE_NAMES,
@@ -1195,18 +1197,16 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     is_flag=True,
     help="Also search the assumptions the paper leaves open (mass, eta, phi, test signals, "
     "desired states, eq. (10)'s exclusion, model, integrator) for the sets that best explain "
-    "its Table 3 (about a minute; data/explain.toml).",
+    "its Table 3, kept in explain.db and resumed there (its size and time in the pre-flight; "
+    "data/explain.toml).",
 )
 def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
     """Reproduce the paper's Tables 2-3 and Fig. 2 and write a report beside the paper's
     numbers."""
     v = load_vehicle(vehicle_file)
     if explain:
-        plan = report.explain_plan(vehicle=v)
-        _say_err(
-            f"pre-flight: explain: {plan['size']:,} assumption sets scored from "
-            f"{plan['simulations']:,} simulations (about a minute on two cores)"
-        )
+        for line in report.explain_plan_lines(report.explain_plan(vehicle=v, calibrate=True)):
+            _say_err(line)
     with Progress(
         SpinnerColumn(),
         TextColumn("{task.description}"),
@@ -1226,7 +1226,8 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
                 out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi, explain=explain
             )
         except KeyboardInterrupt as exc:
-            _stop_sweep(exc, Path(out_dir) / "results.db", Path(out_dir) / "robust.db")
+            dbs = ["results.db", "robust.db"] + (["explain.db"] if explain else [])
+            _stop_sweep(exc, *(Path(out_dir) / d for d in dbs))
         except StudyMismatchError as exc:
             # reproduce names its studies itself: what the user can change is the folder
             raise StudyMismatchError(
@@ -1643,7 +1644,9 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
 
 def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     """Answer an interrupted sweep: where its finished chunks are, and how to resume."""
-    where = " and ".join(str(d) for d in dbs)
+    where = (
+        ", ".join(str(d) for d in dbs[:-1]) + f" and {dbs[-1]}" if len(dbs) > 1 else str(dbs[0])
+    )
     _stop(exc, f"interrupted: every finished chunk is in {where}; run the same command to resume")
 
 
@@ -1849,6 +1852,79 @@ def _check_level(studies, level: int | None) -> None:
             raise invalid("--level", level, f"a level of study {s.name!r} (it has: {levels})")
 
 
+def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json) -> None:
+    """``results`` on a database of assumption searches: each one's best sets."""
+    for opt, given in (("--pareto", pareto), ("--weights", weights)):
+        if given:
+            raise invalid(
+                opt,
+                given,
+                f"a study of controllers ({db} holds a search of the paper's open "
+                "assumptions, ranked by its distance to the paper only)",
+            )
+    with search.SQLiteStore(db, create=False) as st:
+        for info in infos:
+            have = [lv.level for lv in st.levels(info.id)]
+            if level is not None and level not in have:
+                levels = ", ".join(map(str, have)) or "none"
+                raise invalid("--level", level, f"a level of study {info.name!r} ({levels})")
+        n = 0
+        if csv_file:
+            names = list(ASSUMPTIONS)
+            rows = (
+                [
+                    info.name,
+                    r["level"],
+                    r["idx"],
+                    *(r["assumptions"][a] for a in names),
+                    r["distance"],
+                    r["status"],
+                ]
+                for info in infos
+                for r in stored_sets(st, info.id, level)
+            )
+            header = ["study", "level", "index", *names, "distance", "status"]
+            n = _write_csv(csv_file, header, rows)
+        ranked = {info.name: ranked_sets(st, info.id, k, level) for info in infos}
+        counts = {info.name: st.counts(info.id, table="assumption_sets") for info in infos}
+    if as_json:
+        emit_json(
+            {
+                "searches": [
+                    {"name": name, "sets": counts[name], "top": top}
+                    for name, top in ranked.items()
+                ],
+                **({"csv": csv_file, "rows": n} if csv_file else {}),
+            }
+        )
+        return
+    for name, top in ranked.items():
+        c = counts[name]
+        _show(
+            _table(
+                f"{name}: the paper's open assumptions, the sets nearest to the paper",
+                ["rank", "assumptions", "distance (points)", "status", "level"],
+                [
+                    [
+                        str(i),
+                        escape(set_text(r["assumptions"])),
+                        f"{r['distance']:.4g}",
+                        r["status"],
+                        str(r["level"]),
+                    ]
+                    for i, r in enumerate(top, 1)
+                ],
+                left="assumptions",
+            )
+        )
+        _say(
+            f"sets {c['total']:,}; partial {c['partial']:,} (a figure not computed counts "
+            "as a penalty); the report's section says what each assumption closes"
+        )
+    if csv_file:
+        _say(f"wrote {n:,} rows to {csv_file}")
+
+
 @cli.command(short_help="Rank a study's candidates by error; CSV, Pareto front.")
 @click.option("--db", required=True, help="Results database written by `auvtune tune`.")
 @options(option("--study", help="Study name (default: every study in the database)."), "--top")
@@ -1885,7 +1961,12 @@ def _check_level(studies, level: int | None) -> None:
 )
 @option("--json")
 def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json):
-    """Rank a study's candidates ascending by error (step 11) and export its trials."""
+    """Rank a study's candidates ascending by error (step 11) and export its trials; a
+    search of the paper's open assumptions (`reproduce --explain`): its sets by distance."""
+    sets = report.stored_searches(db, study_name)
+    if sets:
+        _results_of_searches(db, sets, k, level, csv_file, pareto, weights, as_json)
+        return
     studies = [search.load_study(db, study_name)] if study_name else search.list_studies(db)
     if not studies:
         raise ValidationError(

@@ -91,8 +91,25 @@ MAX_PARAMS = 5
 ERROR_COLUMN = {"sum": "sae", "integral": "iae"}
 #: The trial column of each thrust effort measure (scenarios.EFFORTS).
 EFFORT_COLUMN = {"int_sq": "thrust_int_sq", "tv": "thrust_tv"}
-#: The column a ranking sorts by.
-RANK_BY = Options(*ERROR_COLUMN.values(), desc="sae or iae")
+#: The columns of a row of ``assumption_sets``: one set of a search of the assumptions a
+#: paper leaves open (:mod:`auvtune.report.explain`), as JSON (name -> value), its distance
+#: to the paper's figures, and ``ok`` when every figure of it was computed or ``partial``
+#: when some (a run that diverged, a mass that leaves no vehicle) count as a penalty.
+SET_COLUMNS = ("assumptions", "distance", "status")
+#: The tables of evaluated candidates: a study of controllers writes ``trials``, a search of
+#: assumptions ``assumption_sets``; the chunks, levels and runs of both are the same.
+TABLES = {"trials": TRIAL_COLUMNS, "assumption_sets": SET_COLUMNS}
+TABLE = Options(*TABLES)
+#: The statuses a table's rows take, in the order :meth:`Store.counts` lists them.
+TABLE_STATUSES = {
+    "trials": ("ok", "design-failed", "diverged", "pruned"),
+    "assumption_sets": ("ok", "partial"),
+}
+#: The column a ranking sorts by, per table (trials: only the ``ok`` ones are ranked).
+RANK_BY = {
+    "trials": Options(*ERROR_COLUMN.values(), desc="sae or iae"),
+    "assumption_sets": Options("distance"),
+}
 #: Seconds a claim stays valid without a write from its owner (other hosts,
 #: or a pid reused on this host). Claims of dead local processes go at once.
 DEFAULT_LEASE = 600.0
@@ -309,8 +326,10 @@ class Store(abc.ABC):
         idx: np.ndarray,
         cols: dict,
         lease: float = DEFAULT_LEASE,
+        table: str = "trials",
     ) -> bool:
-        """Record a chunk's trials and mark it done, atomically.
+        """Record a chunk's rows (``cols``: the columns of :data:`TABLES` ``[table]``) and
+        mark it done, atomically.
 
         In the same commit, the run begun by ``owner`` (if any) records the
         seconds since it started, so its time survives a crash; a run marked
@@ -339,16 +358,28 @@ class Store(abc.ABC):
 
     # -- queries -----------------------------------------------------------------
     @abc.abstractmethod
-    def top(self, study: int, k: int, by: str = "sae", level: int | None = None) -> list[dict]:
-        """The ``k`` best ok trials sorted ascending by ``by`` (step 11); ties by level, index."""
+    def top(
+        self,
+        study: int,
+        k: int,
+        by: str = "sae",
+        level: int | None = None,
+        table: str = "trials",
+    ) -> list[dict]:
+        """The ``k`` best rows sorted ascending by ``by`` (step 11), ties by level, index:
+        the ok trials, or any assumption set (``by="distance"``)."""
 
     @abc.abstractmethod
-    def counts(self, study: int, level: int | None = None) -> dict[str, int]:
-        """Number of trials per status (``ok``, ``design-failed``, ``diverged``) and ``total``."""
+    def counts(
+        self, study: int, level: int | None = None, table: str = "trials"
+    ) -> dict[str, int]:
+        """Number of rows per status (:data:`TABLE_STATUSES`) and ``total``."""
 
     @abc.abstractmethod
-    def trials(self, study: int, level: int | None = None) -> Iterator[dict]:
-        """Every trial, by level then index (streamed, bounded memory)."""
+    def trials(
+        self, study: int, level: int | None = None, table: str = "trials"
+    ) -> Iterator[dict]:
+        """Every row of ``table``, by level then index (streamed, bounded memory)."""
 
     @abc.abstractmethod
     def keys(self, study: int, level: int) -> list[tuple]:
@@ -366,8 +397,8 @@ class Store(abc.ABC):
         self.close()
 
 
-def _check_by(by: str) -> str:
-    return check("by", by, RANK_BY)
+def _check_by(by: str, table: str) -> str:
+    return check("by", by, RANK_BY[check("table", table, TABLE)])
 
 
 def _check_end_state(state: str) -> str:
@@ -386,15 +417,17 @@ def _chunk_indices(chunk: Chunk, idx) -> np.ndarray:
     return idx
 
 
-def _row_lists(idx: np.ndarray, cols: dict) -> list[list]:
-    """Column lists ready for binding: NaN/inf become NULL, status becomes text."""
+def _row_lists(idx: np.ndarray, cols: dict, table: str = "trials") -> list[list]:
+    """Column lists ready for binding: NaN/inf become NULL, a trial's status becomes text."""
     out = [np.asarray(idx, np.int64).tolist()]
-    for c in TRIAL_COLUMNS:
+    for c in TABLES[check("table", table, TABLE)]:
         a = cols[c]
-        if c == "status":
+        if c == "status" and table == "trials":
             out.append([STATUS_TEXT[int(s)] for s in np.asarray(a)])
         elif c == "reason":
             out.append(list(a))
+        elif c in ("assumptions", "status"):
+            out.append([str(x) for x in a])
         else:
             a = np.asarray(a, np.float64)
             # SQLite stores NaN as NULL; infinities (failed candidates) must go too
@@ -462,18 +495,32 @@ CREATE TABLE IF NOT EXISTS trials (
     thrust_peak REAL, thrust_tv REAL, thrust_int_sq REAL,
     UNIQUE (study_id, level, idx)
 );
+CREATE TABLE IF NOT EXISTS assumption_sets (
+    study_id INTEGER NOT NULL,
+    level INTEGER NOT NULL,
+    idx INTEGER NOT NULL,
+    assumptions TEXT NOT NULL,
+    distance REAL,
+    status TEXT NOT NULL,
+    UNIQUE (study_id, level, idx)
+);
 """
-_INSERT = (
-    f"INSERT INTO trials (study_id, level, idx, {', '.join(TRIAL_COLUMNS)}) VALUES "
-    f"({', '.join(['?'] * (len(TRIAL_COLUMNS) + 3))})"
-)
+_INSERT = {
+    t: f"INSERT INTO {t} (study_id, level, idx, {', '.join(c)}) VALUES "
+    f"({', '.join(['?'] * (len(c) + 3))})"
+    for t, c in TABLES.items()
+}
 #: The layout of :data:`_SCHEMA`, recorded in the file's ``PRAGMA user_version``. Files
 #: written before the version was recorded hold 0 and the layout of version 1, which had
 #: neither p5 nor tracking_time (:data:`ADDED`): a writer adds them
-#: (:meth:`SQLiteStore._upgrade`), a reader sees them as NULL.
-SCHEMA_VERSION = 2
+#: (:meth:`SQLiteStore._upgrade`), a reader sees them as NULL. Version 3 added the table
+#: ``assumption_sets`` (:data:`ADDED_TABLES`): a writer creates it, a reader of an older
+#: file sees it empty.
+SCHEMA_VERSION = 3
 #: The trial columns version 2 added.
 ADDED = ("p5", "tracking_time")
+#: The tables version 3 added.
+ADDED_TABLES = ("assumption_sets",)
 #: What is refused, by SQLite's error name, as the ``expected`` part of the message.
 _SQLITE_REFUSALS = {
     "SQLITE_NOTADB": "an auvtune results database (this file is not SQLite)",
@@ -482,6 +529,11 @@ _SQLITE_REFUSALS = {
     "SQLITE_CANTOPEN": "a database file auvtune can open (in a directory it can write)",
     "SQLITE_PERM": "a database file auvtune may open",
 }
+
+
+def _table_statement(table: str) -> str:
+    """The ``CREATE TABLE`` statement of ``table`` in :data:`_SCHEMA`."""
+    return next(st for st in _SCHEMA.split(";") if f" EXISTS {table} (" in st).strip()
 
 
 @functools.cache
@@ -610,19 +662,30 @@ class SQLiteStore(Store):
             if problem:
                 raise invalid("--db", self.path, problem)
             complete = set(_schema_tables()) <= set(tables)
+            # an older file lacks only the tables later versions added
+            older = set(_schema_tables()) - set(ADDED_TABLES) <= set(tables)
             # a reader of a file without our tables (empty) sees no study and writes nothing
-            self._empty = not complete and not create
+            self._empty = not older and not create
             if create:
                 self.con.execute("PRAGMA journal_mode=WAL")
                 if not complete:  # a schema cut short: its tables completed
                     self._create_schema()
                 if old:  # an older layout's trials table gets version 2's columns
                     self._upgrade()
-            elif old:
-                # a temporary view shadows the file's table in this connection only: the
-                # reader writes nothing and sees the added columns as NULL
-                nulls = ", ".join(f"NULL AS {c}" for c in missing)
-                self.con.execute(f"CREATE TEMP VIEW trials AS SELECT *, {nulls} FROM main.trials")
+            else:
+                if old:
+                    # a temporary view shadows the file's table in this connection only:
+                    # the reader writes nothing and sees the added columns as NULL
+                    nulls = ", ".join(f"NULL AS {c}" for c in missing)
+                    self.con.execute(
+                        f"CREATE TEMP VIEW trials AS SELECT *, {nulls} FROM main.trials"
+                    )
+                if older and not complete:  # and the added tables, empty, likewise
+                    for t in ADDED_TABLES:
+                        if t not in tables:
+                            self.con.execute(
+                                _table_statement(t).replace(" TABLE ", " TEMP TABLE ", 1)
+                            )
             self.con.execute("PRAGMA synchronous=NORMAL")
         except sqlite3.DatabaseError as exc:
             self.close()
@@ -839,9 +902,9 @@ class SQLiteStore(Store):
             )
             return cur.rowcount
 
-    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
+    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE, table="trials"):
         idx = _chunk_indices(chunk, idx)
-        lists = _row_lists(idx, cols)
+        lists = _row_lists(idx, cols, table)
         n = len(idx)
         head = [study] * n, [chunk.level] * n
         rows = zip(*head, *lists)
@@ -855,7 +918,7 @@ class SQLiteStore(Store):
                 )
                 if cur.rowcount != 1:
                     raise _LostClaim
-                c.executemany(_INSERT, rows)
+                c.executemany(_INSERT[table], rows)
                 now = time.time()
                 c.execute(
                     "UPDATE chunks SET lease = ? "
@@ -911,39 +974,40 @@ class SQLiteStore(Store):
         return [dict(zip(cols, r)) for r in rows]
 
     # -- queries -----------------------------------------------------------------
-    _COLS = ("level", "idx") + TRIAL_COLUMNS
+    _COLS = {t: ("level", "idx") + c for t, c in TABLES.items()}
 
-    def _dicts(self, cur):
+    def _dicts(self, cur, table):
         for r in cur:
-            yield {k: v for k, v in zip(self._COLS, r)}
+            yield {k: v for k, v in zip(self._COLS[table], r)}
 
-    def top(self, study, k, by="sae", level=None):
-        by = _check_by(by)
-        where, args = "study_id = ? AND status = 'ok'", [study]
+    def top(self, study, k, by="sae", level=None, table="trials"):
+        by = _check_by(by, table)
+        where, args = "study_id = ?" + (" AND status = 'ok'" if table == "trials" else ""), [study]
         if level is not None:
             where += " AND level = ?"
             args.append(level)
         cur = self.con.execute(
-            f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} "
+            f"SELECT {', '.join(self._COLS[table])} FROM {table} WHERE {where} "
             f"ORDER BY {by} ASC, level ASC, idx ASC LIMIT ?",
             (*args, int(k)),
         )
-        return list(self._dicts(cur))
+        return list(self._dicts(cur, table))
 
-    def counts(self, study, level=None):
+    def counts(self, study, level=None, table="trials"):
         where, args = "study_id = ?", [study]
         if level is not None:
             where += " AND level = ?"
             args.append(level)
-        out = {"ok": 0, "design-failed": 0, "diverged": 0, "pruned": 0}
+        out = dict.fromkeys(TABLE_STATUSES[check("table", table, TABLE)], 0)
         for s, n in self.con.execute(
-            f"SELECT status, COUNT(*) FROM trials WHERE {where} GROUP BY status", args
+            f"SELECT status, COUNT(*) FROM {table} WHERE {where} GROUP BY status", args
         ):
             out[s] = n
         out["total"] = sum(out.values())
         return out
 
-    def trials(self, study, level=None):
+    def trials(self, study, level=None, table="trials"):
+        check("table", table, TABLE)
         where, args = "study_id = ?", [study]
         if level is not None:
             where += " AND level = ?"
@@ -951,13 +1015,15 @@ class SQLiteStore(Store):
         # a separate cursor, fetched in pages, so an export never holds the table
         cur = self.con.cursor()
         cur.execute(
-            f"SELECT {', '.join(self._COLS)} FROM trials WHERE {where} ORDER BY level, idx", args
+            f"SELECT {', '.join(self._COLS[table])} FROM {table} WHERE {where} "
+            "ORDER BY level, idx",
+            args,
         )
         while True:
             page = cur.fetchmany(5000)
             if not page:
                 break
-            yield from self._dicts(page)
+            yield from self._dicts(page, table)
 
     def keys(self, study, level):
         return self.con.execute(
@@ -1000,7 +1066,7 @@ class MemoryStore(Store):
         self._studies: dict[str, StudyInfo] = {}
         self._levels: dict[tuple[int, int], LevelInfo] = {}
         self._chunks: dict[tuple[int, int, int], dict] = {}
-        self._trials: dict[tuple[int, int, int], dict] = {}
+        self._rows: dict[str, dict[tuple[int, int, int], dict]] = {t: {} for t in TABLES}
         self._runs: list[dict] = []
 
     def open_study(self, name, config, identity, version):
@@ -1102,24 +1168,25 @@ class MemoryStore(Store):
                     n += 1
             return n
 
-    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE):
+    def write_chunk(self, study, chunk, owner, idx, cols, lease=DEFAULT_LEASE, table="trials"):
         idx = _chunk_indices(chunk, idx)
-        lists = _row_lists(idx, cols)
+        lists = _row_lists(idx, cols, table)
+        rows = self._rows[table]
         with self._lock:
             c = self._chunks.get((study, chunk.level, chunk.chunk))
             if c is None or c["state"] != "claimed" or c["owner"] != owner:
                 return False
             keys = [(study, chunk.level, i) for i in lists[0]]
-            if any(k in self._trials for k in keys) or len(set(keys)) != len(keys):
+            if any(k in rows for k in keys) or len(set(keys)) != len(keys):
                 raise StoreError(
                     f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: duplicate index: "
                     "expected every candidate to be recorded once"
                 )
             for j, key in enumerate(keys):
                 row = {"level": chunk.level, "idx": key[2]}
-                for ci, name in enumerate(TRIAL_COLUMNS):
+                for ci, name in enumerate(TABLES[table]):
                     row[name] = _none_nan(lists[ci + 1][j])
-                self._trials[key] = row
+                rows[key] = row
             c.update(state="done", lease=None)
             now = time.time()
             for (s, _, _), other in self._chunks.items():
@@ -1168,28 +1235,33 @@ class MemoryStore(Store):
             {k: v for k, v in r.items() if k != "study"} for r in self._runs if r["study"] == study
         ]
 
-    def _select(self, study, level):
+    def _select(self, study, level, table="trials"):
         return [
             r
-            for (s, lv, _), r in sorted(self._trials.items())
+            for (s, lv, _), r in sorted(self._rows[check("table", table, TABLE)].items())
             if s == study and (level is None or lv == level)
         ]
 
-    def top(self, study, k, by="sae", level=None):
-        by = _check_by(by)
-        rows = [r for r in self._select(study, level) if r["status"] == "ok"]
-        rows.sort(key=lambda r: (r[by], r["level"], r["idx"]))
+    def top(self, study, k, by="sae", level=None, table="trials"):
+        by = _check_by(by, table)
+        rows = [
+            r
+            for r in self._select(study, level, table)
+            if table != "trials" or r["status"] == "ok"
+        ]
+        # SQLite sorts NULL first
+        rows.sort(key=lambda r: (r[by] is not None, r[by] or 0.0, r["level"], r["idx"]))
         return [dict(r) for r in rows[: int(k)]]
 
-    def counts(self, study, level=None):
-        out = {"ok": 0, "design-failed": 0, "diverged": 0, "pruned": 0}
-        for r in self._select(study, level):
+    def counts(self, study, level=None, table="trials"):
+        out = dict.fromkeys(TABLE_STATUSES[check("table", table, TABLE)], 0)
+        for r in self._select(study, level, table):
             out[r["status"]] += 1
         out["total"] = sum(out.values())
         return out
 
-    def trials(self, study, level=None):
-        for r in self._select(study, level):
+    def trials(self, study, level=None, table="trials"):
+        for r in self._select(study, level, table):
             yield dict(r)
 
     def keys(self, study, level):

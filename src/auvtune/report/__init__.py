@@ -20,7 +20,8 @@ comes from the run.
 from __future__ import annotations
 
 from .controllers import controllers_section, controllers_study
-from .explain import explain, explain_plan, explain_section
+from .explain import explain, explain_plan, explain_section, stored_searches
+from .explain import plan_lines as explain_plan_lines
 from .paper import (
     CHANNEL,
     QUICK_OVERRIDES,
@@ -66,6 +67,8 @@ __all__ = [
     "controllers_study",
     "explain",
     "explain_plan",
+    "explain_plan_lines",
+    "stored_searches",
     "explain_section",
     "explanations",
     "figure2",

@@ -7,34 +7,50 @@ combination of the values in ``data/explain.toml`` and scores each by its distan
 paper: the mean, over Table 3's 24 cells and the Table 2 rows whose optimum the vehicle's
 design takes, of |ours - paper| in points (a Table 2 error as 100 |ours / paper - 1|).
 
-The score separates by subsystem: surge's cells do not depend on eta, heading's not on the
-diving loop's eta (on the combined vehicle the loops not under test run with eta = phi = 1;
-commanded to zero they hardly act, so there the separation is an approximation). Each
-subsystem is simulated once per combination of what it depends on (its eta and phi values
-as one batch), eq. (10) is applied to the recorded runs for every epsilon, and the joint
-scores are sums of the parts, so the whole product is scored without simulating it.
+The search is a study of the results store, as a search of controllers is: its sets are
+enumerated by index (a :class:`~auvtune.search.grid.ProductSpace` of the assumptions'
+:class:`~auvtune.search.grid.Choices`), evaluated a chunk at a time on an executor (in
+process, or dask), and committed with their chunk to the table ``assumption_sets``, so an
+interrupted search keeps what it wrote and resumes where it stopped. Refinement levels then
+bisect the numeric assumptions around the best set so far (``[refine]`` of the grid file).
+
+A subsystem's figures depend on its own assumptions only (:data:`DEPENDS`): surge's cells
+not on eta, heading's not on the diving loop's eta (on the combined vehicle the loops not
+under test run with eta = phi = 1; commanded to zero they hardly act, so there the
+separation is an approximation). A chunk simulates each subsystem once per combination of
+the assumptions its runs depend on (its eta and phi values as one batch; eq. (10)'s epsilon
+applied to the recorded runs), and a process remembers those figures for the chunks after,
+so the search costs the simulations of its parts, not of its product.
 """
 
 from __future__ import annotations
 
-import contextlib
+import hashlib
 import itertools
+import json
 import math
-import sqlite3
 import time
+import tomllib
 
 import numpy as np
 
 from .. import reference as refmod
+from .._version import __version__
 from ..control import design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
-from ..errors import ValidationError
+from ..errors import GridTooLargeError, ValidationError
+from ..executors import make_executor
 from ..files import packaged_toml
 from ..metrics import responsiveness
 from ..plots import plot_cells
+from ..resources import BoundedCache
+from ..search.grid import DIGITS, Choices, ProductSpace
+from ..search.plan import DEFAULT_CHUNK, DEFAULT_MAX_CANDIDATES, human_bytes, human_seconds
+from ..search.study import recorded_run, work_level
 from ..simulation import param_names, simulate
-from ..validation import ListOf, Options, Real, String, Table, check_fields
-from ..vehicle import Vehicle
+from ..store import LevelInfo, MemoryStore, new_owner, open_store
+from ..validation import Integer, ListOf, Options, Real, String, Table, check_fields
+from ..vehicle import Vehicle, vehicle_from_dict
 from .paper import READINGS, SIGNALS, SUBSYSTEMS, ProgressFn, paper_values, reading_name
 from .render import Section, fmt
 
@@ -58,6 +74,16 @@ DEPENDS = {
     "heading": ("m", "eta_heading", *_SMC_DEPENDS),
     "diving": ("m", "eta_diving", *_SMC_DEPENDS),
 }
+#: What a subsystem's runs depend on: the rest of :data:`DEPENDS` (its eta and phi, the
+#: candidates of one batch; epsilon, applied to the recorded runs) is not simulated apart.
+RUN_AXES = {
+    sub: tuple(a for a in d if a not in ("eta_heading", "eta_diving", "phi", "epsilon"))
+    for sub, d in DEPENDS.items()
+}
+#: And a Table 2 row's: its schedule is fixed, and its error is not eq. (10)'s.
+TABLE2_AXES = {"surge": ("m", "method"), "heading": ("m", "desired", "method")}
+#: The assumptions a refinement level bisects (amounts; the others are readings).
+NUMERIC = ("m", "eta_heading", "eta_diving", "phi", "duration", "amplitude", "epsilon")
 #: Table 3's cells in the order of every array and table of the search:
 #: (subsystem, raw or smoothed, signal).
 CELLS = tuple(
@@ -70,6 +96,9 @@ PENALTY = 100.0
 UNEXPLAINED = 5.0
 #: Table 2's rows that enter the score, under the reading that reproduces each.
 TABLE2_READINGS = {"surge": "bare sum, smoothed", "heading": "integral, raw"}
+#: The table of the results store the sets are written to, and the study's default name.
+TABLE = "assumption_sets"
+STUDY = "explain"
 
 _POSITIVE = ListOf(Real(lo=0.0, closed="neither"), nonempty=True, unique=True)
 GRID_FIELDS = {
@@ -83,14 +112,18 @@ GRID_FIELDS = {
     "model": ListOf(Options("subsystem", "combined"), nonempty=True, unique=True),
     "method": ListOf(Options("rk4", "euler"), nonempty=True, unique=True),
 }
+REFINE_FIELDS = {"levels": Integer(lo=0, hi=20)}
 
 
-def load_grid(data: dict | None = None) -> tuple[dict, dict]:
-    """The assumptions' values and the reproduction's defaults (``data/explain.toml``
-    unless ``data`` gives the same tables), validated; each default among its values."""
+def load_grid(data: dict | None = None) -> tuple[dict, dict, int]:
+    """The assumptions' values, the reproduction's defaults (each among its values) and the
+    refinement levels after the grid (``data/explain.toml`` unless ``data`` gives the same
+    tables; ``[refine]`` is optional: none), validated."""
     data = packaged_toml("explain.toml") if data is None else data
     top = check_fields(
-        data, {"assumptions": Table(), "defaults": Table()}, required=("assumptions", "defaults")
+        data,
+        {"assumptions": Table(), "defaults": Table(), "refine": Table()},
+        required=("assumptions", "defaults"),
     )
     grid = check_fields(
         top["assumptions"], GRID_FIELDS, prefix="assumptions.", required=tuple(GRID_FIELDS)
@@ -101,29 +134,19 @@ def load_grid(data: dict | None = None) -> tuple[dict, dict]:
         prefix="defaults.",
         required=tuple(GRID_FIELDS),
     )
+    refine = check_fields(top.get("refine", {}), REFINE_FIELDS, prefix="refine.")
     grid = {k: list(v) for k, v in grid.items()}
     for k, v in defaults.items():
         if v not in grid[k]:
             raise ValidationError(
                 f"defaults.{k} = {v!r}: expected one of assumptions.{k} {grid[k]}"
             )
-    return grid, dict(defaults)
+    return grid, dict(defaults), int(refine.get("levels", 0))
 
 
 def _axes(grid: dict) -> dict[str, list]:
     """The search's axes in :data:`NAMES` order (eta twice: one per SMC loop)."""
-    return {
-        "m": grid["m"],
-        "eta_heading": grid["eta"],
-        "eta_diving": grid["eta"],
-        "phi": grid["phi"],
-        "duration": grid["duration"],
-        "amplitude": grid["amplitude"],
-        "desired": grid["desired"],
-        "epsilon": grid["epsilon"],
-        "model": grid["model"],
-        "method": grid["method"],
-    }
+    return {n: grid["eta" if n.startswith("eta_") else n] for n in NAMES}
 
 
 def table2_rows(vehicle: Vehicle | None) -> tuple[str, ...]:
@@ -142,58 +165,94 @@ def table2_rows(vehicle: Vehicle | None) -> tuple[str, ...]:
     return tuple(out)
 
 
-def explain_plan(grid: dict | None = None, vehicle: Vehicle | None = None) -> dict:
-    """The search's size before it runs: assumption sets scored and simulations run."""
-    values, _ = load_grid(grid)
-    axes = _axes(values)
-    n = {k: len(v) for k, v in axes.items()}
-    size = math.prod(n.values())
-    outer = n["m"] * n["duration"] * n["amplitude"] * n["model"] * n["method"]
-    smc = n["desired"] * n["phi"] * 8
-    sims = outer * 8 + outer * smc * (n["eta_heading"] + n["eta_diving"])
-    # Table 2's rows at the paper's optima (on the subsystem model): once per (m, method)
-    per = {"surge": 1, "heading": n["desired"] * n["eta_heading"] * n["phi"]}
-    sims += n["m"] * n["method"] * sum(per[sub] for sub in table2_rows(vehicle))
-    return {"size": size, "simulations": sims}
+# ------------------------------------------------------------------ what the search is
+def search_record(
+    vehicle: Vehicle,
+    params: dict,
+    target: dict,
+    grid: dict,
+    defaults: dict,
+    refine: int,
+    dt: float,
+) -> dict:
+    """The search's configuration as the results store records it: everything its sets'
+    distances depend on (the vehicle, the design parameters, the figures explained, the
+    grid, the time step and auvtune's version)."""
+    rows2 = table2_rows(vehicle)
+    return {
+        "kind": "explain",
+        "vehicle": {"name": vehicle.name, "toml": vehicle.to_toml()},
+        "params": {k: [float(x) for x in np.atleast_1d(v)] for k, v in params.items()},
+        "target": {
+            "table3": {
+                a: {
+                    b: {c: float(target["table3"][a][b][c]) for c in SIGNALS}
+                    for b in ("raw", "smoothed")
+                }
+                for a in SUBSYSTEMS
+            },
+            "table2": {sub: float(target["table2"][sub]["error"]) for sub in rows2},
+        },
+        "assumptions": grid,
+        "defaults": defaults,
+        "refine": {"levels": refine},
+        "dt": dt,
+        "auvtune_version": __version__,
+    }
 
 
-def _write_sets(path, score: np.ndarray, axes: dict, order: list[str]) -> None:
-    """Every scored set into ``path``'s table ``assumption_sets``, best first (replaced if
-    there: a search is one table)."""
-    flat = score.ravel()
-    rank = np.argsort(flat, kind="stable")
-    ix = np.unravel_index(rank, score.shape)
-    cols = {n: np.asarray(axes[n], dtype=object)[ix[k]] for k, n in enumerate(order)}
-    rows = ((r + 1, float(flat[i]), *(cols[n][r] for n in order)) for r, i in enumerate(rank))
-    with contextlib.closing(sqlite3.connect(path)) as con, con:
-        con.execute("DROP TABLE IF EXISTS assumption_sets")
-        con.execute(
-            "CREATE TABLE assumption_sets (rank INTEGER PRIMARY KEY, distance REAL, "
-            + ", ".join(f"{n} {'TEXT' if isinstance(axes[n][0], str) else 'REAL'}" for n in order)
-            + ")"
-        )
-        con.executemany(
-            f"INSERT INTO assumption_sets VALUES ({', '.join('?' * (2 + len(order)))})", rows
-        )
+def record_identity(record: dict) -> str:
+    """The hash of a search's record: the same record, the same study (resumed)."""
+    text = json.dumps(record, sort_keys=True, separators=(",", ":"))
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
+class _Search:
+    """What a process needs of a record to evaluate its sets (parsed once per process)."""
+
+    def __init__(self, record: dict):
+        self.vehicle = vehicle_from_dict(tomllib.loads(record["vehicle"]["toml"]))
+        self.params = {k: np.asarray(v, np.float64) for k, v in record["params"].items()}
+        self.dt = float(record["dt"])
+        t3 = record["target"]["table3"]
+        self.paper = np.array([t3[a][b][c] for a, b, c in CELLS]).reshape(len(SUBSYSTEMS), 8)
+        self.table2 = dict(record["target"]["table2"])
+        self.terms = len(CELLS) + len(self.table2)
+
+
+_SEARCHES = BoundedCache(8)
+#: Figures a process keeps for the chunks after (numbers held; a grid's blocks are small).
+FIGURES_MAX = 4_000_000
+_FIGURES = BoundedCache(FIGURES_MAX)
+
+
+def forget_figures() -> None:
+    """Forget the figures this process remembers (a benchmark or a test that times or counts
+    a search's simulations from scratch)."""
+    _FIGURES.clear()
+
+
+def _search(record: dict, identity: str) -> _Search:
+    got = _SEARCHES.get(identity)
+    if got is None:
+        got = _Search(record)
+        _SEARCHES.put(identity, got, size=1)
+    return got
+
+
+# ------------------------------------------------------------------ simulating
 def _reference(sig: str, smooth: bool, duration: float, amplitude: float, dt: float):
     ref = refmod.test_signal(sig, duration, dt, amplitude=amplitude)
     return refmod.smoothed(ref) if smooth else ref
 
 
-def _pairs(axes: dict, sub: str) -> tuple[np.ndarray, np.ndarray]:
+def _pairs(sub: str, etas, phis) -> tuple[np.ndarray, np.ndarray]:
     """The eta and phi of a subsystem's batch: every pair of its loop's eta values and the
     phi values, phi fastest (surge: one candidate, no eta or phi)."""
     if sub == "surge":
         return np.ones(1), np.ones(1)
-    pairs = list(itertools.product(axes[f"eta_{sub}"], axes["phi"]))
+    pairs = list(itertools.product(etas, phis))
     return np.array([p[0] for p in pairs]), np.array([p[1] for p in pairs])
-
-
-def _pair_index(sub: str, j: int, nphi: int) -> dict:
-    """The axes' indices of candidate ``j`` of a :func:`_pairs` batch."""
-    return {} if sub == "surge" else {f"eta_{sub}": j // nphi, "phi": j % nphi}
 
 
 def _runs(v, sub, params, ref, eta, phi, desired, model, method, dt):
@@ -225,53 +284,323 @@ def _runs(v, sub, params, ref, eta, phi, desired, model, method, dt):
     return out
 
 
-def _table2_terms(vehicle, axes: dict, shape: dict, rows2, target: dict, dt: float):
-    """Table 2's rows at the paper's optima on the subsystem models, for every mass, method
-    and (SMC) desired state, eta and phi; the same for every test signal, exclusion rule and
-    model of a set, so broadcast over those. Returns the terms (100 |ours / paper - 1|,
-    :data:`PENALTY` where not computed), the errors and the simulations run."""
-    printed = paper_values()["table2"]
-    terms = {sub: np.full([shape[a] for a in DEPENDS[sub]], PENALTY) for sub in rows2}
-    errors = {sub: np.full([shape[a] for a in DEPENDS[sub]], np.nan) for sub in rows2}
-    n_sims = 0
-    for sub in rows2:
-        err, smooth = next(
-            (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
-        )
-        ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
-        want = float(target["table2"][sub]["error"])
-        eta, phi = _pairs(axes, sub)
-        rows = np.repeat([printed[sub]["params"]], len(eta), axis=0)
-        kw = {} if sub == "surge" else {"eta": eta, "phi": phi}
-        desireds = [None] if sub == "surge" else range(shape["desired"])
-        for im, imeth, ides in itertools.product(
-            range(shape["m"]), range(shape["method"]), desireds
-        ):
-            try:
-                vm = vehicle.replace(m=axes["m"][im])
-            except ValidationError:  # no such vehicle: its terms stay the penalty
-                continue
-            desired = axes["desired"][ides] if ides is not None else "paper"
-            settings = Settings(dt=dt, method=axes["method"][imeth], desired=desired)
-            res = simulate(vm, sub, rows, ref, settings=settings, **kw)
-            n_sims += len(eta)
-            got = res.sae if err == "sum" else res.iae
-            for j in range(len(eta)):
-                idx = {"m": im, "method": imeth, **_pair_index(sub, j, shape["phi"])}
-                if ides is not None:
-                    idx["desired"] = ides
-                sel = tuple(idx[a] if a in idx else slice(None) for a in DEPENDS[sub])
-                ok = res.status[j] == 0 and math.isfinite(float(got[j]))
-                terms[sub][sel] = 100.0 * abs(float(got[j]) / want - 1.0) if ok else PENALTY
-                errors[sub][sel] = float(got[j])
-    return terms, errors, n_sims
-
-
 def _r(run, eps: float) -> float:
     if run is None:
         return math.nan
     r, _ = responsiveness(run[0], run[1], eps)
     return r
+
+
+def _with_mass(vehicle: Vehicle, m: float) -> Vehicle | None:
+    try:
+        return vehicle.replace(m=m)
+    except ValidationError:  # a mass that leaves an effective mass of 0: no such vehicle
+        return None
+
+
+def _cells(s: _Search, sub: str, run: dict, etas, phis, epsilons) -> tuple[np.ndarray, int]:
+    """A subsystem's 8 Table 3 cells under one combination ``run`` of :data:`RUN_AXES`, for
+    every (eta, phi, epsilon): shape (eta, phi, epsilon, 8), NaN where not computed; and the
+    simulations it ran."""
+    ne, nphi = (1, 1) if sub == "surge" else (len(etas), len(phis))
+    out = np.full((ne, nphi, len(epsilons), 8), np.nan)
+    vm = _with_mass(s.vehicle, run["m"])
+    if vm is None:
+        return out, 0
+    eta, phi = _pairs(sub, etas, phis)
+    desired = run.get("desired", "paper")
+    sims = 0
+    for c, (smooth, sig) in enumerate(itertools.product((False, True), SIGNALS)):
+        ref = _reference(sig, smooth, run["duration"], run["amplitude"], s.dt)
+        runs = _runs(vm, sub, s.params, ref, eta, phi, desired, run["model"], run["method"], s.dt)
+        sims += len(runs)
+        for j, rec in enumerate(runs):
+            for k, eps in enumerate(epsilons):
+                out[j // nphi, j % nphi, k, c] = _r(rec, eps)
+    return out, sims
+
+
+def _table2(s: _Search, sub: str, run: dict, etas, phis) -> tuple[np.ndarray, int]:
+    """A Table 2 row's error at the paper's optimum under ``run`` (:data:`TABLE2_AXES`), for
+    every (eta, phi): shape (eta, phi), NaN where not computed; and the simulations run."""
+    ne, nphi = (1, 1) if sub == "surge" else (len(etas), len(phis))
+    out = np.full((ne, nphi), np.nan)
+    vm = _with_mass(s.vehicle, run["m"])
+    if vm is None:
+        return out, 0
+    err, smooth = next(
+        (e, sm) for e, sm in READINGS if reading_name(e, sm) == TABLE2_READINGS[sub]
+    )
+    ref = refmod.make("schedule", sub, dt=s.dt, smooth=smooth)
+    eta, phi = _pairs(sub, etas, phis)
+    rows = np.repeat([paper_values()["table2"][sub]["params"]], len(eta), axis=0)
+    kw = {} if sub == "surge" else {"eta": eta, "phi": phi}
+    settings = Settings(dt=s.dt, method=run["method"], desired=run.get("desired", "paper"))
+    res = simulate(vm, sub, rows, ref, settings=settings, **kw)
+    got = np.asarray(res.sae if err == "sum" else res.iae, np.float64)
+    ok = (np.asarray(res.status) == 0) & np.isfinite(got)
+    out.ravel()[:] = np.where(ok, got, np.nan)
+    return out, len(eta)
+
+
+def _remembered(identity: str, compute, s: _Search, sub: str, run: dict, *axes):
+    """``compute(s, sub, run, *axes)``'s figures and simulations, from this process's
+    memory (no simulation) when a chunk before asked for them."""
+    key = (identity, compute.__name__, sub, tuple(sorted(run.items())), *map(tuple, axes))
+    got = _FIGURES.get(key)
+    if got is not None:
+        return got, 0
+    figures, sims = compute(s, sub, run, *axes)
+    figures.setflags(write=False)
+    _FIGURES.put(key, figures, size=figures.size)
+    return figures, sims
+
+
+def evaluate_sets(
+    record: dict, identity: str, axes: dict, idx, details: bool = False
+) -> tuple[dict, dict]:
+    """The distance to the paper of the sets ``idx`` of a level (a chunk's evaluation).
+
+    Parameters
+    ----------
+    record, identity : dict, str
+        The search (:func:`search_record`, :func:`record_identity`).
+    axes : dict
+        The level's values of every assumption (:data:`NAMES`): its sets are their product,
+        last name fastest.
+    idx : array of int
+        The sets to evaluate, by index in that product.
+    details : bool
+        Also return each set's cells and Table 2 errors.
+
+    Returns
+    -------
+    cols : dict
+        The columns of the store's ``assumption_sets`` (``assumptions`` as JSON,
+        ``distance``, ``status``).
+    info : dict
+        ``simulations`` run for it (figures remembered from an earlier chunk cost none) and
+        ``seconds``; with ``details``, ``cells`` (N, 3, 8), ``table2_errors`` and
+        ``table2_terms`` (N, rows).
+    """
+    t0 = time.perf_counter()
+    s = _search(record, identity)
+    idx = np.asarray(idx, np.int64)
+    space = ProductSpace([Choices(axes[n], n) for n in NAMES])
+    ix = space.unrank(idx)
+    col = {n: k for k, n in enumerate(NAMES)}
+    N = len(idx)
+    cells = np.empty((N, len(SUBSYSTEMS), 8))
+    rows2 = list(s.table2)
+    t2 = np.empty((N, len(rows2)))
+    sims = 0
+    for si, sub in enumerate(SUBSYSTEMS):
+        # surge's runs take neither eta nor phi: one candidate per combination
+        etas, phis = ([1.0], [1.0]) if sub == "surge" else (axes[f"eta_{sub}"], axes["phi"])
+        ie = np.zeros(N, np.int64) if sub == "surge" else ix[:, col[f"eta_{sub}"]]
+        ip = np.zeros(N, np.int64) if sub == "surge" else ix[:, col["phi"]]
+        jobs = [(_cells, RUN_AXES[sub])]
+        if sub in s.table2:
+            jobs.append((_table2, TABLE2_AXES[sub]))
+        for compute, names in jobs:
+            keys, inv = np.unique(ix[:, [col[n] for n in names]], axis=0, return_inverse=True)
+            inv = inv.ravel()
+            for g, key in enumerate(keys):
+                run = {n: axes[n][k] for n, k in zip(names, key)}
+                rows = np.flatnonzero(inv == g)
+                if compute is _cells:
+                    block, n = _remembered(
+                        identity, _cells, s, sub, run, etas, phis, axes["epsilon"]
+                    )
+                    cells[rows, si] = block[ie[rows], ip[rows], ix[rows, col["epsilon"]]]
+                else:
+                    block, n = _remembered(identity, _table2, s, sub, run, etas, phis)
+                    t2[rows, rows2.index(sub)] = block[ie[rows], ip[rows]]
+                sims += n
+    d = np.abs(cells - s.paper)
+    d = np.where(np.isfinite(d), d, PENALTY)
+    want = np.array([s.table2[sub] for sub in rows2])
+    terms2 = np.where(np.isfinite(t2), 100.0 * np.abs(t2 / want - 1.0), PENALTY)
+    distance = (d.sum(axis=(1, 2)) + terms2.sum(axis=1)) / s.terms
+    complete = np.isfinite(cells).all(axis=(1, 2)) & np.isfinite(t2).all(axis=1)
+    values = {n: np.asarray(axes[n], dtype=object)[ix[:, col[n]]] for n in NAMES}
+    cols = {
+        "assumptions": [
+            json.dumps({n: values[n][i] for n in NAMES}, separators=(",", ":")) for i in range(N)
+        ],
+        "distance": distance,
+        "status": np.where(complete, "ok", "partial").tolist(),
+    }
+    info = {"simulations": sims, "seconds": time.perf_counter() - t0}
+    if details:
+        info.update(cells=cells, table2_errors=t2, table2_terms=terms2, rows=rows2)
+    return cols, info
+
+
+# ------------------------------------------------------------------ levels and pre-flight
+def _bisect(values, best) -> list:
+    """The values a refinement tries on one axis: the best one and the midpoints between it
+    and its neighbours among ``values`` (every value the levels before tried on the axis;
+    an axis of one value stays as it is)."""
+    v = sorted(set(values))
+    i = v.index(best)
+    out = {best}
+    if i > 0:
+        out.add(round((v[i - 1] + best) / 2, DIGITS) + 0.0)
+    if i + 1 < len(v):
+        out.add(round((best + v[i + 1]) / 2, DIGITS) + 0.0)
+    return sorted(out)
+
+
+def refine_axes(tried: dict, best: dict) -> dict:
+    """A refinement level's axes around the ``best`` set: its numeric assumptions bisected
+    between the values ``tried`` so far (:data:`NUMERIC`, :func:`_bisect`), its readings
+    held at the best set's."""
+    return {n: _bisect(tried[n], best[n]) if n in NUMERIC else [best[n]] for n in NAMES}
+
+
+def _count(axes: dict) -> int:
+    return math.prod(len(axes[n]) for n in NAMES)
+
+
+def _simulations(axes: dict, rows2) -> int:
+    """The simulations a level's sets need (each subsystem's runs once per combination)."""
+    n = {k: len(v) for k, v in axes.items()}
+    sims = 0
+    for sub in SUBSYSTEMS:
+        batch = 1 if sub == "surge" else n[f"eta_{sub}"] * n["phi"]
+        sims += 8 * batch * math.prod(n[a] for a in RUN_AXES[sub])
+    for sub in rows2:
+        batch = 1 if sub == "surge" else n["eta_heading"] * n["phi"]
+        sims += batch * math.prod(n[a] for a in TABLE2_AXES[sub])
+    return sims
+
+
+def _refine_bound(axes: dict, levels: int) -> int:
+    """The most sets a refinement level can hold: three values per numeric axis of more
+    than one value, one per reading."""
+    if not levels:
+        return 0
+    return math.prod(3 if len(axes[n]) > 1 else 1 for n in NUMERIC)
+
+
+def _calibrate(record: dict, identity: str, axes: dict) -> dict[str, float]:
+    """Seconds per combination of a subsystem's runs (its 8 test signals, its eta and phi
+    values as one batch), per (surge or heading, model), timed at the grid's middle
+    duration after a first call has loaded (or compiled) the kernels."""
+    s = _search(record, identity)
+    mid = min(axes["duration"], key=lambda d: abs(d - float(np.mean(axes["duration"]))))
+    out = {}
+    for model in axes["model"]:
+        run = {
+            "m": axes["m"][0],
+            "duration": mid,
+            "amplitude": axes["amplitude"][0],
+            "model": model,
+            "method": axes["method"][0],
+            "desired": axes["desired"][0],
+        }
+        for sub in ("surge", "heading"):  # diving's pace is heading's
+            args = (s, sub, run, axes["eta_heading"], axes["phi"], axes["epsilon"])
+            _cells(*args)  # the kernels loaded: what is timed is the search's own pace
+            t0 = time.perf_counter()
+            _cells(*args)
+            out[(sub, model)] = time.perf_counter() - t0
+    return out
+
+
+def stand_in_params(vehicle: Vehicle) -> dict:
+    """Design parameters that time a search as well as its own (a run's cost is its samples,
+    not its gains): eigenvalues 0, -1, -2, ... of each subsystem's count on ``vehicle``
+    (one zero, as the sliding-mode design needs), and surge's PI pole pair (2, 40)."""
+    out = {"surge": [2.0, 40.0]}
+    for sub in ("heading", "diving"):
+        out[sub] = [-float(k) + 0.0 for k in range(len(param_names(sub, vehicle)))]
+    return out
+
+
+def explain_plan(
+    grid: dict | None = None,
+    vehicle: Vehicle | None = None,
+    *,
+    params: dict | None = None,
+    dt: float = 0.01,
+    calibrate: bool = False,
+    max_sets: int | None = None,
+) -> dict:
+    """The search's pre-flight: its size, simulations, time and database before it runs.
+
+    Returns ``size`` (the grid's sets), ``simulations`` (theirs), ``refine_levels`` and
+    ``refine_sets`` (at most per level), ``database_bytes`` (about); with ``calibrate``
+    (needs ``vehicle``; ``params`` default :func:`stand_in_params`), ``seconds``: the time
+    the grid's simulations take at the rate of one combination per model timed here.
+
+    Raises
+    ------
+    GridTooLargeError
+        More sets than ``max_sets`` (default: the limit of a study's candidates).
+    """
+    values, _, levels = load_grid(grid)
+    axes = _axes(values)
+    size = _count(axes)
+    limit = DEFAULT_MAX_CANDIDATES if max_sets is None else max_sets
+    if size > limit:
+        n = {k: len(v) for k, v in values.items()}
+        biggest = max(n, key=n.get)
+        raise GridTooLargeError(
+            f"assumptions: {size:,} sets ({' x '.join(str(x) for x in n.values())}): expected at "
+            f"most {limit:,}; e.g. fewer values of assumptions.{biggest} ({n[biggest]})"
+        )
+    rows2 = table2_rows(vehicle)
+    per_row = len(json.dumps({n: axes[n][-1] for n in NAMES}, separators=(",", ":"))) + 40
+    bound = _refine_bound(axes, levels)
+    out = {
+        "size": size,
+        "simulations": _simulations(axes, rows2),
+        "refine_levels": levels,
+        "refine_sets": bound,
+        "database_bytes": (size + levels * bound) * per_row,
+    }
+    if calibrate:
+        if vehicle is None:
+            raise ValueError("calibrate needs the vehicle")
+        values_, defaults, _ = load_grid(grid)
+        params = params or stand_in_params(vehicle)
+        record = search_record(vehicle, params, paper_values(), values_, defaults, levels, dt)
+        per = _calibrate(record, record_identity(record), axes)
+        n = {k: len(v) for k, v in axes.items()}
+        # every subsystem's combinations at the timed pace of its model, the durations at
+        # their mean over the timed one's (a run's cost is about its samples)
+        mid = min(axes["duration"], key=lambda d: abs(d - float(np.mean(axes["duration"]))))
+        scale = float(np.mean(axes["duration"])) / mid
+        out["seconds"] = scale * sum(
+            per[("surge" if sub == "surge" else "heading", model)]
+            * math.prod(n[a] for a in RUN_AXES[sub] if a != "model")
+            for sub in SUBSYSTEMS
+            for model in axes["model"]
+        )
+    return out
+
+
+def plan_lines(plan: dict) -> list[str]:
+    """The pre-flight as the command line prints it."""
+    more = (
+        f" and up to {plan['refine_levels']} refinement level(s) of at most "
+        f"{plan['refine_sets']:,} sets"
+        if plan["refine_levels"]
+        else ""
+    )
+    took = f", about {human_seconds(plan['seconds'])}" if "seconds" in plan else ""
+    return [
+        f"pre-flight: explain: {plan['size']:,} assumption sets{more}, "
+        f"{plan['simulations']:,} simulations for the grid{took}; "
+        f"database about {human_bytes(plan['database_bytes'])}"
+    ]
+
+
+# ------------------------------------------------------------------ the search
+def _stored_levels(st, study: int) -> dict[int, dict]:
+    return {lv.level: lv.info["axes"] for lv in st.levels(study)}
 
 
 def explain(
@@ -284,6 +613,11 @@ def explain(
     top: int = 10,
     progress: ProgressFn | None = None,
     db=None,
+    name: str | None = None,
+    executor=None,
+    scheduler: str | None = None,
+    chunk_size: int | None = None,
+    max_sets: int | None = None,
 ) -> dict:
     """Search the open assumptions for the sets that best explain Table 3 (and Table 2).
 
@@ -297,143 +631,197 @@ def explain(
         The figures to explain, in the paper's form (``table3[sub][raw|smoothed][signal]``
         and ``table2[sub]["error"]``); default: the paper's (``data/paper.toml``).
     grid : dict, optional
-        ``{"assumptions": ..., "defaults": ...}`` as ``data/explain.toml``.
+        ``{"assumptions": ..., "defaults": ..., "refine": ...}`` as ``data/explain.toml``.
     top : int
         How many of the best sets to return.
-    db : path, optional
-        An SQLite file to write every scored set to (table ``assumption_sets``: rank,
-        distance, the assumptions; ascending by distance).
+    db : Store or path, optional
+        The results store of the search (an SQLite file: created, or resumed when it holds
+        the same search); default an in-memory store.
+    name : str, optional
+        The study's name in the store (default ``explain``).
+    executor, scheduler
+        Where chunks run, as for :func:`auvtune.search.run_study`.
+    chunk_size : int, optional
+        Sets per chunk (the unit of work and of commit).
+    max_sets : int, optional
+        The pre-flight's limit on the grid's sets.
 
     Returns
     -------
     dict
-        ``size`` (sets scored), ``simulations``, ``seconds``; ``top``: the best sets with
-        their distance, their 24 cells and Table 2 errors; ``default``: the same for the
-        reproduction's own set; ``closes``: per assumption, the best distance with it free
-        and the rest at the defaults, and with it at its default and the rest free;
-        ``unexplained``: the cells still more than :data:`UNEXPLAINED` points off under the
-        best set; ``claims``: the paper's claims under the best set.
+        ``size`` (sets of the grid), ``refined`` (sets of the refinement levels),
+        ``levels``, ``simulations`` (run by this call), ``seconds`` (the study's, over every
+        run), ``evaluated`` and ``resumed_from``; ``top``: the best distinct sets of every
+        level with their distance, their 24 cells and Table 2 errors; ``default``: the same
+        for the reproduction's own set; ``closes``: on the grid, per assumption, the best
+        distance with it free and the rest at the defaults, and with it at its default and
+        the rest free; ``unexplained``: the cells still more than :data:`UNEXPLAINED` points
+        off under the best set; ``claims``: the paper's claims under the best set.
     """
     say = progress or (lambda stage, frac: None)
-    values, defaults = load_grid(grid)
+    values, defaults, levels = load_grid(grid)
     axes = _axes(values)
     paper = target or paper_values()
-    t0 = time.perf_counter()
-    shape = {k: len(v) for k, v in axes.items()}
-    n_sims = 0
-    # per subsystem: cells (its own axes..., 2 kinds x 4 signals) and its Table 2 term
-    cells = {sub: np.full([shape[a] for a in DEPENDS[sub]] + [8], np.nan) for sub in SUBSYSTEMS}
-    rows2 = table2_rows(vehicle)
-    t2, t2err, n_sims = _table2_terms(vehicle, axes, shape, rows2, paper, dt)
-    outer = list(
-        itertools.product(
-            range(shape["m"]),
-            range(shape["duration"]),
-            range(shape["amplitude"]),
-            range(shape["model"]),
-            range(shape["method"]),
-        )
-    )
-    plan = explain_plan(grid, vehicle)
-    shown = -1
-    for step, (im, idur, iamp, imod, imeth) in enumerate(outer):
-        tenth = 10 * step // len(outer)
-        if tenth != shown:  # a stage line per tenth, with the time left at the rate so far
-            shown = tenth
-            el = time.perf_counter() - t0
-            left = f", about {el / step * (len(outer) - step):.0f} s left" if step else ""
-            say(
-                f"explain: {plan['size']:,} assumption sets, {plan['simulations']:,} "
-                f"simulations: {10 * tenth} %{left}",
-                step / len(outer),
-            )
+    plan = explain_plan(grid, vehicle, max_sets=max_sets)
+    record = search_record(vehicle, params, paper, values, defaults, levels, dt)
+    ident = record_identity(record)
+    st = open_store(MemoryStore() if db is None else db)
+    try:  # a store opened here (a path, or in memory) is closed here, however it ends
+        info = st.open_study(name or STUDY, record, ident, __version__)
+        exe, own = make_executor(executor, scheduler)
+        owner = new_owner()
+        cs = DEFAULT_CHUNK if chunk_size is None else int(chunk_size)
+        stats = {"evaluated": 0, "simulations": 0}
+        done_before = st.counts(info.id, table=TABLE)["total"]
+        t0 = time.perf_counter()
         try:
-            vm = vehicle.replace(m=axes["m"][im])
-        except ValidationError:  # a mass that leaves an effective mass of 0: no such vehicle
-            continue
-        model, method = axes["model"][imod], axes["method"][imeth]
-        base = {"m": im, "duration": idur, "amplitude": iamp, "model": imod, "method": imeth}
-        for sub in SUBSYSTEMS:
-            eta, phi = _pairs(axes, sub)
-            for ides in range(shape["desired"]) if sub != "surge" else [None]:
-                desired = axes["desired"][ides] if ides is not None else "paper"
-                for c, (smooth, sig) in enumerate(itertools.product((False, True), SIGNALS)):
-                    ref = _reference(
-                        sig, smooth, axes["duration"][idur], axes["amplitude"][iamp], dt
+            with recorded_run(st, info.id, owner, exe.name, lambda: stats["evaluated"]):
+                stored = _stored_levels(st, info.id)
+                tried: dict = {n: [] for n in NAMES}
+                for L in range(levels + 1):
+                    if L in stored:  # a resumed level keeps the axes it was given
+                        level_axes = stored[L]
+                    elif L == 0:
+                        level_axes = axes
+                    else:  # decided from stored results only: a resumed run takes the same path
+                        best = json.loads(
+                            st.top(info.id, 1, by="distance", table=TABLE)[0]["assumptions"]
+                        )
+                        level_axes = refine_axes(tried, best)
+                        if not any(set(level_axes[n]) - set(tried[n]) for n in NAMES):
+                            break  # no value left between those tried: nothing new to score
+                    for n in NAMES:
+                        tried[n] += level_axes[n]
+                    count = _count(level_axes)
+                    lv = st.ensure_level(
+                        info.id,
+                        LevelInfo(
+                            L,
+                            "grid" if L == 0 else "refine",
+                            0.0,
+                            count,
+                            0,
+                            min(cs, count),
+                            {
+                                "axes": level_axes,
+                                "simulations": _simulations(
+                                    level_axes, record["target"]["table2"]
+                                ),
+                            },
+                        ),
                     )
-                    runs = _runs(vm, sub, params, ref, eta, phi, desired, model, method, dt)
-                    n_sims += len(runs)
-                    for j, run in enumerate(runs):
-                        idx = {**base, **_pair_index(sub, j, shape["phi"])}
-                        if ides is not None:
-                            idx["desired"] = ides
-                        for ieps, eps in enumerate(axes["epsilon"]):
-                            idx["epsilon"] = ieps
-                            key = tuple(idx[a] for a in DEPENDS[sub])
-                            cells[sub][key + (c,)] = _r(run, eps)
-    say(f"explain: {plan['size']:,} assumption sets: 100 %", 1.0)
-    pv = np.array([paper["table3"][a][b][c] for a, b, c in CELLS]).reshape(len(SUBSYSTEMS), 8)
-    # the joint score over the whole product, by broadcasting each part onto NAMES' axes
-    order = list(NAMES)
+                    written = st.counts(info.id, L, table=TABLE)["total"]
 
-    def spread(a, deps):
-        extra = a.ndim - len(deps)
-        perm = [deps.index(n) for n in order if n in deps]
-        a = np.transpose(a, perm + list(range(len(deps), len(deps) + extra)))
-        kept = [n for n in order if n in deps]
-        full = [shape[n] if n in kept else 1 for n in order]
-        return a.reshape(full + list(a.shape[len(deps) :]))
+                    def submit(ch, la=level_axes):
+                        return exe.submit(
+                            evaluate_sets, record, ident, la, np.arange(ch.lo, ch.hi)
+                        )
 
-    dist_cells = {}
-    total = 0.0
-    for i, sub in enumerate(SUBSYSTEMS):
-        d = np.abs(cells[sub] - pv[i])
-        d = np.where(np.isfinite(d), d, PENALTY)
-        dist_cells[sub] = spread(d, DEPENDS[sub])
-        total = total + dist_cells[sub].sum(axis=-1)
-    for sub in rows2:
-        total = total + spread(t2[sub], DEPENDS[sub])
-    terms = 24 + len(rows2)
-    score = total / terms
-    size = int(score.size)
-    flat = score.ravel()
-    best = np.argsort(flat, kind="stable")[:top]
+                    shown = -1
+                    for ch, (cols, ran) in work_level(st, info.id, lv.level, owner, exe, submit):
+                        if st.write_chunk(
+                            info.id, ch, owner, np.arange(ch.lo, ch.hi), cols, table=TABLE
+                        ):
+                            stats["evaluated"] += ch.hi - ch.lo
+                            written += ch.hi - ch.lo
+                        stats["simulations"] += ran["simulations"]
+                        frac = written / count
+                        if int(10 * frac) != shown:  # a stage line per tenth, with the time left
+                            shown = int(10 * frac)
+                            el = time.perf_counter() - t0
+                            done = stats["evaluated"]
+                            left = (count - written) * el / done if done else math.nan
+                            say(
+                                f"explain: level {L} ({'grid' if L == 0 else 'refine'}): "
+                                f"{count:,} sets: {100 * frac:.0f} %"
+                                + (
+                                    f", about {left:.0f} s left"
+                                    if math.isfinite(left) and frac < 1
+                                    else ""
+                                ),
+                                frac,
+                            )
+        finally:
+            if own:
+                exe.close()
+        result = _results(st, info.id, record, ident, axes, defaults, top)
+        result.update(
+            grid=values,
+            vehicle_m=float(vehicle.m),
+            defaults=defaults,
+            size=plan["size"],
+            grid_simulations=plan["simulations"],
+            simulations=stats["simulations"],
+            evaluated=stats["evaluated"],
+            resumed_from=done_before,
+            seconds=sum(r["seconds"] or 0.0 for r in st.runs(info.id)),
+            this_run_seconds=time.perf_counter() - t0,
+            study=info.name,
+        )
+    finally:
+        if st is not db:
+            st.close()
+    return result
 
-    def describe_set(flat_index):
-        ix = np.unravel_index(flat_index, score.shape)
-        sel = dict(zip(order, ix))
-        out = {
-            "assumptions": {n: axes[n][sel[n]] for n in order},
-            "distance": float(flat[flat_index]),
-            "cells": {},
-            "table2_terms": {},
-        }
-        for sub in SUBSYSTEMS:
-            vals = cells[sub][tuple(sel[a] for a in DEPENDS[sub])]
-            out["cells"][sub] = {
-                kind: {
-                    sig: float(x) if math.isfinite(x) else None
-                    for sig, x in zip(SIGNALS, vals[4 * k : 4 * k + 4])
+
+def _describe(record: dict, identity: str, level_axes: dict, picks: list[tuple]) -> list:
+    """The distance, cells and Table 2 errors of each ``(level, index)`` of ``picks``
+    (evaluated on their level's axes, so a process that ran the search simulates nothing)."""
+    out = {}
+    for L in sorted({lv for lv, _ in picks}):
+        idx = sorted({i for lv, i in picks if lv == L})
+        cols, info = evaluate_sets(record, identity, level_axes[L], idx, details=True)
+        for j, i in enumerate(idx):
+            d = {
+                "level": L,
+                "assumptions": json.loads(cols["assumptions"][j]),
+                "distance": float(cols["distance"][j]),
+                "cells": {},
+                "table2_terms": {},
+                "table2": {},
+            }
+            for si, sub in enumerate(SUBSYSTEMS):
+                d["cells"][sub] = {
+                    kind: {
+                        sig: float(x) if math.isfinite(x) else None
+                        for sig, x in zip(SIGNALS, info["cells"][j, si, 4 * k : 4 * k + 4])
+                    }
+                    for k, kind in enumerate(("raw", "smoothed"))
                 }
-                for k, kind in enumerate(("raw", "smoothed"))
-            }
-        out["table2"] = {}
-        for sub in rows2:
-            key = tuple(sel[a] for a in DEPENDS[sub])
-            out["table2_terms"][sub] = float(t2[sub][key])
-            err = float(t2err[sub][key])
-            out["table2"][sub] = {
-                "reading": TABLE2_READINGS[sub],
-                "error": err if math.isfinite(err) else None,
-            }
-        return out
+            for r, sub in enumerate(info["rows"]):
+                err = float(info["table2_errors"][j, r])
+                d["table2_terms"][sub] = float(info["table2_terms"][j, r])
+                d["table2"][sub] = {
+                    "reading": TABLE2_READINGS[sub],
+                    "error": err if math.isfinite(err) else None,
+                }
+            out[(L, i)] = d
+    return [out[p] for p in picks]
 
+
+def _results(st, study: int, record: dict, identity: str, axes: dict, defaults: dict, k: int):
+    """What the stored sets say: the best ones, the reproduction's, what each assumption
+    closes and needs (on the grid, level 0), the cells left unexplained, the paper's claims."""
+    order = list(NAMES)
+    shape = tuple(len(axes[n]) for n in order)
+    score = np.empty(math.prod(shape))
+    for r in st.trials(study, 0, table=TABLE):
+        score[r["idx"]] = r["distance"]
+    score = score.reshape(shape)
+    levels = st.levels(study)
+    # the best distinct sets over every level (a refinement holds its centre again)
+    picks = [(r["level"], r["idx"]) for r in ranked_sets(st, study, k)]
     dflt = {**defaults, "eta_heading": defaults["eta"], "eta_diving": defaults["eta"]}
     dix = tuple(axes[n].index(dflt[n]) for n in order)
     d_default = float(score[dix])
+    level_axes = {lv.level: lv.info["axes"] for lv in levels}
+    *top_sets, default = _describe(
+        record, identity, level_axes, [*picks, (0, int(np.ravel_multi_index(dix, shape)))]
+    )
+    d_best = top_sets[0]["distance"]
     closes = {}
     for a, n in enumerate(order):
-        sl = tuple(slice(None) if k == a else dix[k] for k in range(len(order)))
+        sl = tuple(slice(None) if j == a else dix[j] for j in range(len(order)))
         one = score[sl]
         fixed = np.take(score, dix[a], axis=a)
         closes[n] = {
@@ -441,42 +829,47 @@ def explain(
             "alone": float(one.min()),
             "closed_points": d_default - float(one.min()),
             "with_it_at_default": float(fixed.min()),
-            "needed_points": float(fixed.min()) - float(flat[best[0]]),
+            "needed_points": float(fixed.min()) - float(score.min()),
         }
-    if db is not None:
-        _write_sets(db, score, axes, order)
-    top_sets = [describe_set(i) for i in best]
     b = top_sets[0]
+    target = record["target"]["table3"]
     unexplained = []
-    for sub, k, s in CELLS:
-        ours, theirs = b["cells"][sub][k][s], paper["table3"][sub][k][s]
+    for sub, kind, sig in CELLS:
+        ours, theirs = b["cells"][sub][kind][sig], target[sub][kind][sig]
         if ours is None or abs(ours - theirs) > UNEXPLAINED:
-            unexplained.append({"cell": f"{sub}/{k}/{s}", "ours": ours, "paper": theirs})
+            unexplained.append({"cell": f"{sub}/{kind}/{sig}", "ours": ours, "paper": theirs})
     raised = [
-        (sub, s)
+        (sub, sig)
         for sub in SUBSYSTEMS
-        for s in SIGNALS
-        if b["cells"][sub]["smoothed"][s] is not None
-        and b["cells"][sub]["raw"][s] is not None
-        and b["cells"][sub]["smoothed"][s] > b["cells"][sub]["raw"][s]
+        for sig in SIGNALS
+        if b["cells"][sub]["smoothed"][sig] is not None
+        and b["cells"][sub]["raw"][sig] is not None
+        and b["cells"][sub]["smoothed"][sig] > b["cells"][sub]["raw"][sig]
     ]
     above = [
-        (sub, s)
+        (sub, sig)
         for sub in SUBSYSTEMS
-        for s in SIGNALS
-        if (b["cells"][sub]["smoothed"][s] or -math.inf) > 85.0
+        for sig in SIGNALS
+        if (b["cells"][sub]["smoothed"][sig] or -math.inf) > 85.0
     ]
     return {
-        "grid": values,
-        "vehicle_m": float(vehicle.m),
-        "defaults": defaults,
-        "size": size,
-        "simulations": n_sims,
-        "seconds": time.perf_counter() - t0,
-        "terms": terms,
-        "table2_rows": list(rows2),
+        "terms": len(CELLS) + len(record["target"]["table2"]),
+        "table2_rows": list(record["target"]["table2"]),
+        "levels": [
+            {
+                "level": lv.level,
+                "kind": lv.kind,
+                "sets": lv.count,
+                "simulations": lv.info["simulations"],
+                "axes": lv.info["axes"],
+            }
+            for lv in levels
+        ],
+        "refined": sum(lv.count for lv in levels if lv.level > 0),
+        "grid_best": float(score.min()),
         "top": top_sets,
-        "default": describe_set(int(np.ravel_multi_index(dix, score.shape))),
+        "default": default,
+        "improved_by_refinement": d_best < float(score.min()),
         "closes": closes,
         "unexplained": unexplained,
         "claims": {
@@ -486,8 +879,49 @@ def explain(
     }
 
 
+# ------------------------------------------------------------------ reading a stored search
+def is_search(info) -> bool:
+    """Whether a stored study (a :class:`~auvtune.store.StudyInfo`) is a search of the
+    paper's open assumptions."""
+    return info.config.get("kind") == "explain"
+
+
+def stored_searches(store, name: str | None = None) -> list:
+    """The assumption searches of a store (the one called ``name``, if it is one)."""
+    st = open_store(store, create=False)
+    return [i for i in st.studies() if is_search(i) and (name is None or i.name == name)]
+
+
+def ranked_sets(
+    store, study: int, k: int, level: int | None = None, distinct: bool = True
+) -> list[dict]:
+    """The ``k`` sets of the stored search ``study`` (its id) nearest to the paper, of one
+    level or of all, ascending by distance: level, index, distance, status and the
+    assumptions by name. With ``distinct``, a set that several levels scored (a
+    refinement's centre) is listed once, at its first level."""
+    st = open_store(store, create=False)
+    levels = 1 if level is not None or not distinct else len(st.levels(study))
+    rows = st.top(study, k * levels, by="distance", level=level, table=TABLE)
+    out, seen = [], set()
+    for r in rows:
+        if distinct and r["assumptions"] in seen:
+            continue
+        seen.add(r["assumptions"])
+        out.append({**r, "assumptions": json.loads(r["assumptions"])})
+    return out[:k]
+
+
+def stored_sets(store, study: int, level: int | None = None):
+    """Every set of the stored search ``study``, by level and index (as
+    :func:`ranked_sets`)."""
+    st = open_store(store, create=False)
+    for r in st.trials(study, level, table=TABLE):
+        yield {**r, "assumptions": json.loads(r["assumptions"])}
+
+
 # ------------------------------------------------------------------ the report's section
-def _set_text(a: dict) -> str:
+def set_text(a: dict) -> str:
+    """An assumption set in one line."""
     return (
         f"m {a['m']:g} kg, eta {a['eta_heading']:g} / {a['eta_diving']:g}, phi {a['phi']:g}, "
         f"{a['duration']:g} s x {a['amplitude']:g}, x_d {a['desired']}, epsilon "
@@ -513,12 +947,21 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
             if ex["table2_rows"]
             else "; no Table 2 row: this vehicle's design takes none of the paper's optima"
         )
-        + f") of |ours - paper|. {ex['size']:,} sets were "
-        f"scored from {ex['simulations']:,} simulations in {ex['seconds']:.0f} s (the figures "
-        "of a subsystem depend on its own assumptions only, so each subsystem is simulated "
-        "once per combination of those and the sets' scores are sums)."
+        + f") of |ours - paper|. {ex['size']:,} sets of the grid"
         + (
-            f" Every scored set is in `{ex['db']}` (table `assumption_sets`)."
+            f" and {ex['refined']:,} of {len(ex['levels']) - 1} refinement level(s) (each "
+            "bisecting the numeric assumptions around the best set so far)"
+            if ex.get("refined")
+            else ""
+        )
+        + f" were scored from {sum(lv['simulations'] for lv in ex['levels']):,} simulations "
+        f"in {ex['seconds']:.0f} s (the figures of a subsystem depend on its own assumptions "
+        "only, so each subsystem is simulated once per combination of those and the sets' "
+        "scores are sums)."
+        + (
+            f" Every scored set is in `{ex['db']}` (study `{ex['study']}`, table "
+            "`assumption_sets`: the set as JSON, its distance, and `partial` where a figure "
+            "could not be computed and counts as a penalty)."
             if ex.get("db")
             else ""
         )
@@ -535,25 +978,39 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         f"vehicle's {mv:g} kg)"
     )
     s.paragraphs.append(
-        f"{own} ({_set_text(ex['default']['assumptions'])}) is "
+        f"{own} ({set_text(ex['default']['assumptions'])}) is "
         f"{fmt(d0)} points from the paper on average; the best set "
-        f"({_set_text(ex['top'][0]['assumptions'])}) is {fmt(d1)}."
+        f"({set_text(ex['top'][0]['assumptions'])}) is {fmt(d1)}"
+        + (
+            f" (the grid's best: {fmt(ex['grid_best'])}; refinement moved the amounts "
+            "between the grid's values)."
+            if ex.get("improved_by_refinement")
+            else "."
+        )
     )
+    levels = {lv["level"]: lv["kind"] for lv in ex.get("levels", [])}
     s.tables.append(
         (
             f"The {len(ex['top'])} sets closest to the paper",
-            ["rank", "distance (points)", "assumptions"],
+            ["rank", "distance (points)", "assumptions", "found on"],
             [
-                [str(i + 1), fmt(t["distance"], 3), _set_text(t["assumptions"])]
+                [
+                    str(i + 1),
+                    fmt(t["distance"], 3),
+                    set_text(t["assumptions"]),
+                    "the grid"
+                    if levels.get(t.get("level"), "grid") == "grid"
+                    else f"refinement level {t['level']}",
+                ]
                 for i, t in enumerate(ex["top"])
             ],
         )
     )
     s.tables.append(
         (
-            "What each assumption does: the best distance with it alone changed from the "
-            "reproduction's set, and the best with every other free but it at the "
-            "reproduction's value (how much the best set needs it)",
+            "What each assumption does, on the grid: the best distance with it alone changed "
+            "from the reproduction's set, and the best with every other free but it at the "
+            "reproduction's value (how much the grid's best set needs it)",
             [
                 "assumption",
                 "best value alone",
@@ -585,6 +1042,31 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
             "Table 3 cells: the paper, the reproduction's set and the best-explaining set (R_t %)",
             ["controller", "reference", "signal", "paper", "reproduction's set", "best set"],
             rows,
+        )
+    )
+    s.tables.append(
+        (
+            f"Distance per cell of the {len(ex['top'])} closest sets: |ours - paper| in points "
+            "(sets by rank; a cell not computed counts "
+            f"{PENALTY:g})",
+            ["controller", "reference", "signal", *(f"#{i + 1}" for i in range(len(ex["top"])))],
+            [
+                [a, b, c]
+                + [
+                    fmt(
+                        PENALTY
+                        if t["cells"][a][b][c] is None
+                        else abs(t["cells"][a][b][c] - pt3[a][b][c])
+                    )
+                    for t in ex["top"]
+                ]
+                for a, b, c in CELLS
+            ]
+            + [
+                ["Table 2", sub, "100 |ours / paper - 1|"]
+                + [fmt(t["table2_terms"][sub]) for t in ex["top"]]
+                for sub in ex["table2_rows"]
+            ],
         )
     )
     path = plot_cells(

@@ -165,6 +165,37 @@ class Axis:
         return f"Axis({self.lo:g}..{self.hi:g} step {self.step:g}, {self.n} values)"
 
 
+class Choices:
+    """The listed values of one axis, numbers or names (an assumption's readings), in order.
+
+    The axis of a :class:`ProductSpace` whose values are given, not a range: index ``i``
+    is ``values[i]``.
+
+    Parameters
+    ----------
+    values : sequence
+        The values, at least one.
+    where : str
+        The field that listed them, named in error messages.
+    """
+
+    zero = None  # the sliding-mode constraint reads numeric ranges only
+
+    def __init__(self, values, where: str = "values"):
+        self.values_, self.where = list(values), where
+        self.shown = self.values_
+        if not self.values_:
+            raise invalid(where, self.values_, "at least one value")
+        self.n = len(self.values_)
+
+    def value(self, i) -> np.ndarray:
+        """The values at indices ``i`` (an object array: names and numbers alike)."""
+        return np.asarray(self.values_, dtype=object)[np.asarray(i, np.int64)]
+
+    def __repr__(self) -> str:
+        return f"Choices({self.values_!r})"
+
+
 # ==================================================================== enumeration
 def _comb_table(M: int, k: int) -> np.ndarray:
     """``T[j, c] = C(c, j)`` for ``c < M``, ``j <= k`` (int64; entries past 2^62 capped).
@@ -329,6 +360,8 @@ class SetSpace:
 
 class ProductSpace:
     """Ordered tuples, one value per axis (itertools.product order, last axis fastest).
+
+    The axes are :class:`Axis` ranges or :class:`Choices` lists.
 
     With ``zero=True`` only tuples with exactly one zero are enumerated, still in
     the lexicographic order of the full product, by a two-state count of the

@@ -11,6 +11,7 @@ levels and the Pareto front of error against thrust effort.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
@@ -470,11 +471,18 @@ class Study:
         return out
 
 
+def _of_controllers(info: StudyInfo) -> bool:
+    """A study of controllers: every study but another kind of search sharing the store's
+    chunks and runs (the paper's open assumptions, ``kind = "explain"``)."""
+    return info.config.get("kind", "controllers") == "controllers"
+
+
 def load_study(store: Store | str | Path, name: str | None = None) -> Study:
-    """Open a stored study (the only one in the store when ``name`` is None)."""
+    """Open a stored study of controllers (the only one in the store when ``name`` is
+    None)."""
     st = open_store(store, create=False)
     if name is None:
-        all_ = st.studies()
+        all_ = [i for i in st.studies() if _of_controllers(i)]
         if len(all_) != 1:
             raise invalid(
                 "--study",
@@ -488,6 +496,13 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
     if info is None:
         names = ", ".join(s.name for s in st.studies()) or "none"
         raise invalid("--study", name, f"one of {names} (the studies in {st.where})")
+    if not _of_controllers(info):
+        raise invalid(
+            "--study",
+            name,
+            "a study of controllers (this one is a search of the paper's open assumptions, "
+            "`reproduce --explain`: `auvtune results` ranks its sets)",
+        )
     return Study(st, info)
 
 
@@ -509,9 +524,9 @@ def check_study_name(
 
 
 def list_studies(store: Store | str | Path) -> list[Study]:
-    """Every study of a store."""
+    """Every study of controllers of a store."""
     st = open_store(store, create=False)
-    return [Study(st, info) for info in st.studies()]
+    return [Study(st, info) for info in st.studies() if _of_controllers(info)]
 
 
 # ============================================================================ running
@@ -705,6 +720,59 @@ class _Best:
         self.errors = np.sort(e)[: self.k] if len(e) > self.k else e
 
 
+@contextlib.contextmanager
+def recorded_run(store: Store, study: int, owner: str, executor: str, evaluated: Callable):
+    """Record a run of ``owner`` on ``study`` from start to end, whichever way it ends.
+
+    Yields a dict whose ``seconds`` is set on the way out. The run ends ``complete``,
+    ``failed`` (an exception) or ``interrupted`` (Ctrl-C, or SIGTERM as the CLI raises it),
+    with the candidates ``evaluated()`` counts and its time; ``owner``'s claims not
+    written are given back first.
+    """
+    run_id = store.begin_run(study, owner, executor)
+    t0 = time.perf_counter()
+    out, state = {"seconds": 0.0}, "complete"
+    try:
+        yield out
+    except Exception:
+        state = "failed"
+        raise
+    except BaseException:  # KeyboardInterrupt: Ctrl-C or SIGTERM
+        state = "interrupted"
+        raise
+    finally:
+        try:
+            store.release(study, owner)
+        finally:
+            out["seconds"] = time.perf_counter() - t0
+            store.end_run(run_id, evaluated(), out["seconds"], state)
+
+
+def work_level(store: Store, study: int, level: int, owner: str, exe, submit: Callable):
+    """The chunks of a level as they finish: ``(chunk, result)``, until none is left.
+
+    Claims a chunk at a time while the executor has a free slot and hands it to
+    ``submit(chunk)``, which returns the executor's handle of its evaluation; the caller
+    writes each result (under ``owner``'s claim). When the chunks left are held by another
+    process, it waits, and takes them over if their owner is gone or its lease expires.
+    """
+    pending: dict = {}
+    while True:
+        while len(pending) < exe.slots:
+            claimed = store.claim(study, level, owner, 1)
+            if not claimed:
+                break
+            pending[submit(claimed[0])] = claimed[0]
+        if not pending:
+            cc = store.chunk_counts(study, level)
+            if cc["todo"] == 0 and cc["claimed"] == 0:
+                return
+            time.sleep(0.2)
+            continue
+        handle, result = exe.next_done(pending)
+        yield pending.pop(handle), result
+
+
 def run_study(
     config: StudyConfig,
     store: Store | str | Path = "auvtune.db",
@@ -775,113 +843,86 @@ def run_study(
     done = done_before
     # from here every way out records the run, with its time (a signal too: SIGTERM
     # arrives as an interrupt when the CLI runs it)
-    run_id = st.begin_run(info.id, owner, exe.name)
     t_start = time.perf_counter()
     try:
-        # the pre-flight's bound, fixed for the run (a bar whose total moves tells nothing)
-        total = max(plan.candidates, done_before)
-        passes: dict = {}
-        for lp, space, linfo, count in _schedule(config, plan, study):
-            passes[lp.step] = passes.get(lp.step, 0) + 1
-            level_start = done - st.counts(info.id, lp.level)["total"]  # a resumed level too
-            linfo["kind"] = lp.kind
-            lv = st.ensure_level(
-                info.id,
-                LevelInfo(
-                    lp.level,
-                    lp.kind,
-                    lp.accuracy,
-                    count,
-                    lp.excluded,
-                    min(cs, max(count, 1)),
-                    linfo,
-                ),
-            )
-            pending: dict = {}
-            best = _Best(st, info.id, lv.level, config)
-            best.seed(space, count, cfg_dict, ident)
-            while True:
-                while len(pending) < exe.slots:
-                    claimed = st.claim(info.id, lv.level, owner, 1)
-                    if not claimed:
-                        break
-                    ch = claimed[0]
+        with recorded_run(st, info.id, owner, exe.name, lambda: stats["evaluated"]) as run:
+            # the pre-flight's bound, fixed for the run (a bar whose total moves tells nothing)
+            total = max(plan.candidates, done_before)
+            passes: dict = {}
+            for lp, space, linfo, count in _schedule(config, plan, study):
+                passes[lp.step] = passes.get(lp.step, 0) + 1
+                level_start = done - st.counts(info.id, lp.level)["total"]  # a resumed level too
+                linfo["kind"] = lp.kind
+                lv = st.ensure_level(
+                    info.id,
+                    LevelInfo(
+                        lp.level,
+                        lp.kind,
+                        lp.accuracy,
+                        count,
+                        lp.excluded,
+                        min(cs, max(count, 1)),
+                        linfo,
+                    ),
+                )
+                best = _Best(st, info.id, lv.level, config)
+                best.seed(space, count, cfg_dict, ident)
+
+                def submit(ch, space=space, best=best):
                     t0 = time.perf_counter()
                     params, extras = space.decode(np.arange(ch.lo, ch.hi))
                     stats["decode_s"] += time.perf_counter() - t0
-                    pending[
-                        exe.submit(evaluate_task, cfg_dict, ident, params, extras, best.bound)
-                    ] = ch
-                if not pending:
-                    cc = st.chunk_counts(info.id, lv.level)
-                    if cc["todo"] == 0 and cc["claimed"] == 0:
-                        break
-                    time.sleep(
-                        0.2
-                    )  # another process holds the last chunks: wait or take them over
-                    continue
-                handle, (cols, times) = exe.next_done(pending)
-                ch = pending.pop(handle)
-                stats["design_s"] += times["design"]
-                stats["simulate_s"] += times["simulate"]
-                t0 = time.perf_counter()
-                ok = st.write_chunk(info.id, ch, owner, np.arange(ch.lo, ch.hi), cols)
-                stats["storage_s"] += time.perf_counter() - t0
-                if ok:
-                    best.add(cols)
-                    n = ch.hi - ch.lo
-                    stats["evaluated"] += n
-                    done += n
-                else:
-                    stats["lost_chunks"] += 1
-                if progress is not None:
-                    el = time.perf_counter() - t_start
-                    progress(
-                        Progress(
-                            done,
-                            max(total, done),
-                            lp.step,
-                            len(plan.levels),
-                            stats["evaluated"] / el if el > 0 else 0.0,
-                            el,
-                            passes[lp.step],
-                            lp.accuracy,
-                            done - level_start,
-                            count,
+                    return exe.submit(evaluate_task, cfg_dict, ident, params, extras, best.bound)
+
+                for ch, (cols, times) in work_level(st, info.id, lv.level, owner, exe, submit):
+                    stats["design_s"] += times["design"]
+                    stats["simulate_s"] += times["simulate"]
+                    t0 = time.perf_counter()
+                    ok = st.write_chunk(info.id, ch, owner, np.arange(ch.lo, ch.hi), cols)
+                    stats["storage_s"] += time.perf_counter() - t0
+                    if ok:
+                        best.add(cols)
+                        n = ch.hi - ch.lo
+                        stats["evaluated"] += n
+                        done += n
+                    else:
+                        stats["lost_chunks"] += 1
+                    if progress is not None:
+                        el = time.perf_counter() - t_start
+                        progress(
+                            Progress(
+                                done,
+                                max(total, done),
+                                lp.step,
+                                len(plan.levels),
+                                stats["evaluated"] / el if el > 0 else 0.0,
+                                el,
+                                passes[lp.step],
+                                lp.accuracy,
+                                done - level_start,
+                                count,
+                            )
                         )
+            if progress is not None and plan.levels:  # done: the bar ends full
+                el = time.perf_counter() - t_start
+                rate = stats["evaluated"] / el if el > 0 else 0.0
+                last = plan.levels[-1]
+                progress(
+                    Progress(
+                        done,
+                        done,
+                        last.step,
+                        len(plan.levels),
+                        rate,
+                        el,
+                        passes.get(last.step, 1),
+                        last.accuracy,
                     )
-        state = "complete"
-        if progress is not None and plan.levels:  # done: the bar ends full
-            el = time.perf_counter() - t_start
-            rate = stats["evaluated"] / el if el > 0 else 0.0
-            last = plan.levels[-1]
-            progress(
-                Progress(
-                    done,
-                    done,
-                    last.step,
-                    len(plan.levels),
-                    rate,
-                    el,
-                    passes.get(last.step, 1),
-                    last.accuracy,
                 )
-            )
-    except Exception:
-        state = "failed"
-        raise
-    except BaseException:  # KeyboardInterrupt: Ctrl-C or SIGTERM
-        state = "interrupted"
-        raise
     finally:
-        try:
-            st.release(info.id, owner)
-        finally:
-            secs = time.perf_counter() - t_start
-            st.end_run(run_id, stats["evaluated"], secs, state)
-            if own:
-                exe.close()
-    stats["seconds"] = secs
+        if own:
+            exe.close()
+    stats["seconds"] = run["seconds"]
     stats["resumed_from"] = done_before
     study.stats = stats
     return study
