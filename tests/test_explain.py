@@ -54,22 +54,22 @@ def test_the_search_recovers_a_known_assumption_set():
     grid = {
         "m": [7.5, 10.0],
         "eta": [1.0, 2.0],
-        "phi": [1.0],
+        "phi": [0.2, 1.0],
         "duration": [5.0, 10.0],
         "amplitude": [1.0],
         "desired": ["paper", "feasible"],
-        "epsilon": [0.0, 0.01],
+        "epsilon": ["none", 0.0, 0.01],
         "model": ["subsystem"],
         "method": ["rk4", "euler"],
     }
     forget_figures()  # count every simulation the search needs
     res = explain(v, PARAMS, target=target, grid=_grid(grid))
-    assert res["size"] == 2 * 2 * 2 * 1 * 2 * 1 * 2 * 2 * 1 * 2
+    # m, eta and phi per loop, duration, amplitude, desired, epsilon, model, method
+    assert res["size"] == 2 * (2 * 2) * (2 * 2) * 2 * 1 * 2 * 3 * 1 * 2
     plan = explain_plan(_grid(grid))
     assert (plan["size"], plan["simulations"]) == (res["size"], res["simulations"])
     best = res["top"][0]
-    want = {**KNOWN, "eta_heading": 2.0, "eta_diving": 2.0}
-    want.pop("eta")
+    want = {n: KNOWN[n.split("_")[0] if n.startswith(("eta_", "phi_")) else n] for n in NAMES}
     assert best["assumptions"] == {n: want[n] for n in NAMES}
     assert best["distance"] == pytest.approx(0.0, abs=1e-9)
     assert res["top"][1]["distance"] > 1e-3
@@ -79,7 +79,9 @@ def test_the_search_recovers_a_known_assumption_set():
             "kind": "grid",
             "sets": res["size"],
             "simulations": plan["simulations"],
-            "axes": {n: grid["eta" if n.startswith("eta_") else n] for n in NAMES},
+            "axes": {
+                n: grid[n.split("_")[0] if n.startswith(("eta_", "phi_")) else n] for n in NAMES
+            },
         }
     ]
     # what each assumption does: the known values are the ones that close the gap
@@ -139,8 +141,10 @@ def test_the_packaged_grid_is_valid_and_holds_the_reproductions_set():
     assert defaults["m"] == 10.0 and defaults["epsilon"] == 0.01
     size = 1
     for k, v in values.items():
-        size *= len(v) ** (2 if k == "eta" else 1)
-    assert size == len(list(itertools.product(*values.values()))) * len(values["eta"])
+        size *= len(v) ** (2 if k in ("eta", "phi") else 1)  # one per sliding-mode loop
+    per_loop = len(values["eta"]) * len(values["phi"])
+    assert size == len(list(itertools.product(*values.values()))) * per_loop
+    assert "none" in values["epsilon"]  # eq. (10) as printed is among the readings
 
 
 @pytest.mark.slow  # a reproduction run

@@ -145,3 +145,19 @@ def test_kernel_metrics_combined_per_channel(vehicle):
     f = np.column_stack([tr[f"f{j}"] for j in range(1, 6)])
     for c, (sub, state) in enumerate((("surge", "u"), ("heading", "psi"), ("diving", "z_n"))):
         _compare(res, 0, c, refs[sub].value, tr[state], f if c == 0 else None, 0.01)
+
+
+def test_eq10_over_every_sample_is_the_printed_formula():
+    """No sample left out: without zeros it is eq. (10) with exact zeros excluded; a zero of
+    the reference matched by the response counts as no error, one missed makes R -inf."""
+    from auvtune.metrics import responsiveness, responsiveness_every_sample
+
+    rng = np.random.default_rng(3)
+    d = rng.uniform(0.5, 2.0, 50) * rng.choice([-1.0, 1.0], 50)
+    a = d + rng.normal(0.0, 0.1, 50)
+    assert responsiveness_every_sample(d, a) == pytest.approx(responsiveness(d, a, 0.0)[0])
+    dz, az = np.concatenate([[0.0], d]), np.concatenate([[0.0], a])
+    ratio = np.abs((d - a) / d)
+    assert responsiveness_every_sample(dz, az) == pytest.approx(100 * (1 - ratio.sum() / 51))
+    az[0] = 1e-9
+    assert responsiveness_every_sample(dz, az) == -np.inf

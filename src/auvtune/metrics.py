@@ -77,6 +77,27 @@ def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[f
     return float(100.0 * (1.0 - np.mean(np.abs((d[keep] - a[keep]) / d[keep])))), excluded
 
 
+def responsiveness_every_sample(desired, actual) -> float:
+    """Eq. (10) over every sample, as printed: none left out.
+
+    A sample with ``d = 0`` adds no error where ``a = 0`` too (0/0 read as a perfect match)
+    and an infinite one otherwise, so ``R`` is ``-inf`` unless the response is exactly zero
+    wherever the reference is (NaN for no sample).
+
+    >>> responsiveness_every_sample([0.0, 1.0, 2.0], [0.0, 1.0, 1.0])
+    83.33333333333334
+    >>> responsiveness_every_sample([0.0, 1.0], [0.1, 1.0])
+    -inf
+    """
+    d, a = _series(desired, actual)
+    if not d.size:
+        return float("nan")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.abs((d - a) / d)
+    ratio = np.where((d == 0) & (a == 0), 0.0, ratio)
+    return float(100.0 * (1.0 - np.mean(ratio)))
+
+
 def normalised_responsiveness(desired, actual) -> float:
     """``100 (1 - sum|d - a| / sum|d|)``: eq. (10) weighted by |d|, no exclusions."""
     d, a = _series(desired, actual)

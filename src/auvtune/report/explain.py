@@ -41,7 +41,7 @@ from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..errors import GridTooLargeError, ValidationError
 from ..executors import make_executor
 from ..files import packaged_toml
-from ..metrics import responsiveness
+from ..metrics import responsiveness, responsiveness_every_sample
 from ..plots import plot_cells
 from ..resources import BoundedCache
 from ..search.grid import DIGITS, Choices, ProductSpace
@@ -59,7 +59,8 @@ NAMES = (
     "m",
     "eta_heading",
     "eta_diving",
-    "phi",
+    "phi_heading",
+    "phi_diving",
     "duration",
     "amplitude",
     "desired",
@@ -68,22 +69,23 @@ NAMES = (
     "method",
 )
 #: What each subsystem's figures depend on (the others leave them unchanged).
-_SMC_DEPENDS = ("phi", "duration", "amplitude", "desired", "epsilon", "model", "method")
+_SMC_DEPENDS = ("duration", "amplitude", "desired", "epsilon", "model", "method")
 DEPENDS = {
     "surge": ("m", "duration", "amplitude", "epsilon", "model", "method"),
-    "heading": ("m", "eta_heading", *_SMC_DEPENDS),
-    "diving": ("m", "eta_diving", *_SMC_DEPENDS),
+    "heading": ("m", "eta_heading", "phi_heading", *_SMC_DEPENDS),
+    "diving": ("m", "eta_diving", "phi_diving", *_SMC_DEPENDS),
 }
+#: A loop's own sliding-mode gains, searched as one batch of its runs.
+_GAINS = ("eta_heading", "eta_diving", "phi_heading", "phi_diving")
 #: What a subsystem's runs depend on: the rest of :data:`DEPENDS` (its eta and phi, the
 #: candidates of one batch; epsilon, applied to the recorded runs) is not simulated apart.
 RUN_AXES = {
-    sub: tuple(a for a in d if a not in ("eta_heading", "eta_diving", "phi", "epsilon"))
-    for sub, d in DEPENDS.items()
+    sub: tuple(a for a in d if a not in (*_GAINS, "epsilon")) for sub, d in DEPENDS.items()
 }
 #: And a Table 2 row's: its schedule is fixed, and its error is not eq. (10)'s.
 TABLE2_AXES = {"surge": ("m", "method"), "heading": ("m", "desired", "method")}
 #: The assumptions a refinement level bisects (amounts; the others are readings).
-NUMERIC = ("m", "eta_heading", "eta_diving", "phi", "duration", "amplitude", "epsilon")
+NUMERIC = ("m", *_GAINS, "duration", "amplitude", "epsilon")
 #: Table 3's cells in the order of every array and table of the search:
 #: (subsystem, raw or smoothed, signal).
 CELLS = tuple(
@@ -108,7 +110,7 @@ GRID_FIELDS = {
     "duration": ListOf(Real(lo=0.5, hi=600.0), nonempty=True, unique=True),
     "amplitude": _POSITIVE,
     "desired": ListOf(Options("paper", "feasible"), nonempty=True, unique=True),
-    "epsilon": ListOf(Real(lo=0.0, hi=0.5), nonempty=True, unique=True),
+    "epsilon": ListOf([Real(lo=0.0, hi=0.5), Options("none")], nonempty=True, unique=True),
     "model": ListOf(Options("subsystem", "combined"), nonempty=True, unique=True),
     "method": ListOf(Options("rk4", "euler"), nonempty=True, unique=True),
 }
@@ -145,8 +147,8 @@ def load_grid(data: dict | None = None) -> tuple[dict, dict, int]:
 
 
 def _axes(grid: dict) -> dict[str, list]:
-    """The search's axes in :data:`NAMES` order (eta twice: one per SMC loop)."""
-    return {n: grid["eta" if n.startswith("eta_") else n] for n in NAMES}
+    """The search's axes in :data:`NAMES` order (eta and phi twice: one per SMC loop)."""
+    return {n: grid[n.split("_")[0] if n in _GAINS else n] for n in NAMES}
 
 
 def table2_rows(vehicle: Vehicle | None) -> tuple[str, ...]:
@@ -284,9 +286,13 @@ def _runs(v, sub, params, ref, eta, phi, desired, model, method, dt):
     return out
 
 
-def _r(run, eps: float) -> float:
+def _r(run, eps) -> float:
+    """Eq. (10) of a recorded run under an exclusion rule: ``"none"`` (every sample, as
+    printed) or the threshold epsilon."""
     if run is None:
         return math.nan
+    if eps == "none":
+        return responsiveness_every_sample(run[0], run[1])
     r, _ = responsiveness(run[0], run[1], eps)
     return r
 
@@ -396,9 +402,9 @@ def evaluate_sets(
     sims = 0
     for si, sub in enumerate(SUBSYSTEMS):
         # surge's runs take neither eta nor phi: one candidate per combination
-        etas, phis = ([1.0], [1.0]) if sub == "surge" else (axes[f"eta_{sub}"], axes["phi"])
+        etas, phis = ([1.0], [1.0]) if sub == "surge" else (axes[f"eta_{sub}"], axes[f"phi_{sub}"])
         ie = np.zeros(N, np.int64) if sub == "surge" else ix[:, col[f"eta_{sub}"]]
-        ip = np.zeros(N, np.int64) if sub == "surge" else ix[:, col["phi"]]
+        ip = np.zeros(N, np.int64) if sub == "surge" else ix[:, col[f"phi_{sub}"]]
         jobs = [(_cells, RUN_AXES[sub])]
         if sub in s.table2:
             jobs.append((_table2, TABLE2_AXES[sub]))
@@ -442,7 +448,9 @@ def _bisect(values, best) -> list:
     """The values a refinement tries on one axis: the best one and the midpoints between it
     and its neighbours among ``values`` (every value the levels before tried on the axis;
     an axis of one value stays as it is)."""
-    v = sorted(set(values))
+    if isinstance(best, str):  # a reading among the numbers (epsilon's "none")
+        return [best]
+    v = sorted({x for x in values if not isinstance(x, str)})
     i = v.index(best)
     out = {best}
     if i > 0:
@@ -468,10 +476,10 @@ def _simulations(axes: dict, rows2) -> int:
     n = {k: len(v) for k, v in axes.items()}
     sims = 0
     for sub in SUBSYSTEMS:
-        batch = 1 if sub == "surge" else n[f"eta_{sub}"] * n["phi"]
+        batch = 1 if sub == "surge" else n[f"eta_{sub}"] * n[f"phi_{sub}"]
         sims += 8 * batch * math.prod(n[a] for a in RUN_AXES[sub])
     for sub in rows2:
-        batch = 1 if sub == "surge" else n["eta_heading"] * n["phi"]
+        batch = 1 if sub == "surge" else n["eta_heading"] * n["phi_heading"]
         sims += batch * math.prod(n[a] for a in TABLE2_AXES[sub])
     return sims
 
@@ -501,7 +509,7 @@ def _calibrate(record: dict, identity: str, axes: dict) -> dict[str, float]:
             "desired": axes["desired"][0],
         }
         for sub in ("surge", "heading"):  # diving's pace is heading's
-            args = (s, sub, run, axes["eta_heading"], axes["phi"], axes["epsilon"])
+            args = (s, sub, run, axes["eta_heading"], axes["phi_heading"], axes["epsilon"])
             _cells(*args)  # the kernels loaded: what is timed is the search's own pace
             t0 = time.perf_counter()
             _cells(*args)
@@ -811,7 +819,7 @@ def _results(st, study: int, record: dict, identity: str, axes: dict, defaults: 
     levels = st.levels(study)
     # the best distinct sets over every level (a refinement holds its centre again)
     picks = [(r["level"], r["idx"]) for r in ranked_sets(st, study, k)]
-    dflt = {**defaults, "eta_heading": defaults["eta"], "eta_diving": defaults["eta"]}
+    dflt = {n: defaults[n.split("_")[0] if n in _GAINS else n] for n in NAMES}
     dix = tuple(axes[n].index(dflt[n]) for n in order)
     d_default = float(score[dix])
     level_axes = {lv.level: lv.info["axes"] for lv in levels}
@@ -923,9 +931,11 @@ def stored_sets(store, study: int, level: int | None = None):
 def set_text(a: dict) -> str:
     """An assumption set in one line."""
     return (
-        f"m {a['m']:g} kg, eta {a['eta_heading']:g} / {a['eta_diving']:g}, phi {a['phi']:g}, "
+        f"m {a['m']:g} kg, eta {a['eta_heading']:g} / {a['eta_diving']:g}, phi "
+        f"{a['phi_heading']:g} / {a['phi_diving']:g}, "
         f"{a['duration']:g} s x {a['amplitude']:g}, x_d {a['desired']}, epsilon "
-        f"{a['epsilon']:g}, {a['model']}, {a['method']}"
+        f"{a['epsilon'] if isinstance(a['epsilon'], str) else format(a['epsilon'], 'g')}, "
+        f"{a['model']}, {a['method']}"
     )
 
 
