@@ -38,3 +38,33 @@ def interrupt_at(n: int):
             raise KeyboardInterrupt
 
     return progress
+
+
+#: The design parameters of the assumption searches' tests (the paper's Table 2 optima, our
+#: diving optimum).
+EXPLAIN_PARAMS = {
+    "surge": [2.0, 40.0],
+    "heading": [0.0, -39.0, -40.0],
+    "diving": [0.0, -1.5, -1.6, -10.0],
+}
+#: A small grid of the paper's open assumptions: 16 sets, a second or two.
+SMALL_ASSUMPTIONS = {
+    "m": [7.5, 10.0],
+    "eta": [1.0, 2.0],
+    "phi": [1.0],
+    "duration": [5.0],
+    "amplitude": [1.0],
+    "desired": ["paper", "feasible"],
+    "epsilon": [0.0],
+    "model": ["subsystem"],
+    "method": ["euler"],
+}
+
+
+def assumption_grid(values: dict, levels: int = 0) -> dict:
+    """A grid of the explain search: ``values``, each first value its default."""
+    return {
+        "assumptions": values,
+        "defaults": {k: v[0] for k, v in values.items()},
+        "refine": {"levels": levels},
+    }

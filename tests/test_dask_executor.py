@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from search_helpers import assert_same_trials
+from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assert_same_trials, assumption_grid
 
 from auvtune import search
 from auvtune.errors import ValidationError
@@ -123,27 +123,8 @@ def test_an_assumption_search_on_the_cluster_gives_the_local_answer(client, tmp_
     refinement level decided from what they wrote."""
     from auvtune.report.explain import explain
 
-    values = {
-        "m": [7.5, 10.0],
-        "eta": [1.0, 2.0],
-        "phi": [1.0],
-        "duration": [5.0],
-        "amplitude": [1.0],
-        "desired": ["paper", "feasible"],
-        "epsilon": [0.0, 0.01],
-        "model": ["subsystem"],
-        "method": ["euler"],
-    }
-    grid = {
-        "assumptions": values,
-        "defaults": {k: v[0] for k, v in values.items()},
-        "refine": {"levels": 1},
-    }
-    params = {
-        "surge": [2.0, 40.0],
-        "heading": [0.0, -39.0, -40.0],
-        "diving": [0.0, -1.5, -1.6, -10.0],
-    }
+    grid = assumption_grid({**SMALL_ASSUMPTIONS, "epsilon": [0.0, 0.01]}, levels=1)
+    params = EXPLAIN_PARAMS
     v = default_vehicle()
     local = explain(v, params, grid=grid)
     exe = DaskExecutor(client=client)

@@ -10,13 +10,14 @@ from __future__ import annotations
 import itertools
 
 import pytest
+from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assumption_grid
 
 from auvtune.errors import ValidationError
 from auvtune.report.explain import NAMES, explain, explain_plan, forget_figures, load_grid
 from auvtune.report.paper import paper_values
 from auvtune.vehicle import default_vehicle
 
-PARAMS = {"surge": [2.0, 40.0], "heading": [0.0, -39.0, -40.0], "diving": [0.0, -1.5, -1.6, -10.0]}
+PARAMS = EXPLAIN_PARAMS
 KNOWN = {
     "m": 7.5,
     "eta": 2.0,
@@ -30,12 +31,7 @@ KNOWN = {
 }
 
 
-def _grid(values: dict, levels: int = 0) -> dict:
-    return {
-        "assumptions": values,
-        "defaults": {k: v[0] for k, v in values.items()},
-        "refine": {"levels": levels},
-    }
+_grid = assumption_grid
 
 
 def _made_under(assumptions: dict) -> dict:
@@ -200,17 +196,7 @@ def test_the_search_runs_on_a_decoupled_vehicle_and_leaves_out_the_rows_it_canno
     assert set(res["top"][0]["table2"]) == {"surge"}
 
 
-SMALL = {
-    "m": [7.5, 10.0],
-    "eta": [1.0, 2.0],
-    "phi": [1.0],
-    "duration": [5.0],
-    "amplitude": [1.0],
-    "desired": ["paper", "feasible"],
-    "epsilon": [0.0],
-    "model": ["subsystem"],
-    "method": ["euler"],
-}
+SMALL = SMALL_ASSUMPTIONS
 
 
 def test_refinement_finds_a_set_between_the_grids_values():
@@ -330,3 +316,14 @@ def test_the_pre_flight_states_size_time_and_database(tmp_path):
     explain(default_vehicle(), PARAMS, grid=many, db=db)
     grown = db.stat().st_size - (tmp_path / "empty.db").stat().st_size
     assert 0.5 < grown / plan["database_bytes"] < 2.0
+
+
+@pytest.mark.parametrize(
+    "kw, field",
+    [({"chunk_size": 0}, "--chunk-size"), ({"name": " "}, "--study"), ({"top": -1}, "top")],
+)
+def test_bad_options_of_a_search_are_one_line(tmp_path, kw, field):
+    with pytest.raises(ValidationError) as ei:
+        explain(default_vehicle(), PARAMS, grid=_grid(SMALL), db=tmp_path / "x.db", **kw)
+    assert str(ei.value).startswith(f"{field} = ") and "\n" not in str(ei.value)
+    assert not (tmp_path / "x.db").exists()

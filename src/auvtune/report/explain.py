@@ -46,10 +46,20 @@ from ..plots import plot_cells
 from ..resources import BoundedCache
 from ..search.grid import DIGITS, Choices, ProductSpace
 from ..search.plan import DEFAULT_CHUNK, DEFAULT_MAX_CANDIDATES, human_bytes, human_seconds
-from ..search.study import recorded_run, work_level
+from ..search.study import RUN_OPTIONS, recorded_run, work_level
 from ..simulation import param_names, simulate
 from ..store import LevelInfo, MemoryStore, new_owner, open_store
-from ..validation import Integer, ListOf, Options, Real, String, Table, check_fields
+from ..validation import (
+    Integer,
+    ListOf,
+    Options,
+    Real,
+    String,
+    Table,
+    check,
+    check_fields,
+    invalid,
+)
 from ..vehicle import Vehicle, vehicle_from_dict
 from .paper import READINGS, SIGNALS, SUBSYSTEMS, ProgressFn, paper_values, reading_name
 from .render import Section, fmt
@@ -611,6 +621,72 @@ def _stored_levels(st, study: int) -> dict[int, dict]:
     return {lv.level: lv.info["axes"] for lv in st.levels(study)}
 
 
+def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tuple, say):
+    """Score the grid's sets, then each refinement level's, chunk by chunk, into ``st``.
+
+    ``search`` is the record and its identity; ``work`` the executor, the owner of the
+    claims, the chunk size and the counts to update (``evaluated``, ``simulations``). A
+    level's axes are decided from stored results only (a stored level keeps the axes it
+    was given), so a resumed run takes the same path.
+    """
+    record, ident = search
+    exe, owner, cs, stats = work
+    t0 = time.perf_counter()
+    stored = _stored_levels(st, study)
+    tried: dict = {n: [] for n in NAMES}
+    for L in range(levels + 1):
+        if L in stored:  # a resumed level keeps the axes it was given
+            level_axes = stored[L]
+        elif L == 0:
+            level_axes = axes
+        else:
+            best = json.loads(st.top(study, 1, by="distance", table=TABLE)[0]["assumptions"])
+            level_axes = refine_axes(tried, best)
+            if not any(set(level_axes[n]) - set(tried[n]) for n in NAMES):
+                break  # no value left between those tried: nothing new to score
+        for n in NAMES:
+            tried[n] += level_axes[n]
+        count = _count(level_axes)
+        lv = st.ensure_level(
+            study,
+            LevelInfo(
+                L,
+                "grid" if L == 0 else "refine",
+                0.0,
+                count,
+                0,
+                min(cs, count),
+                {
+                    "axes": level_axes,
+                    "simulations": _simulations(level_axes, record["target"]["table2"]),
+                },
+            ),
+        )
+        written = st.counts(study, L, table=TABLE)["total"]
+
+        def submit(ch, la=level_axes):
+            return exe.submit(evaluate_sets, record, ident, la, np.arange(ch.lo, ch.hi))
+
+        shown = -1
+        for ch, (cols, ran) in work_level(st, study, lv.level, owner, exe, submit):
+            if st.write_chunk(study, ch, owner, np.arange(ch.lo, ch.hi), cols, table=TABLE):
+                stats["evaluated"] += ch.hi - ch.lo
+                written += ch.hi - ch.lo
+            stats["simulations"] += ran["simulations"]
+            frac = written / count
+            if int(10 * frac) != shown:  # a stage line per tenth, with the time left
+                shown = int(10 * frac)
+                el = time.perf_counter() - t0
+                done = stats["evaluated"]
+                left = (count - written) * el / done if done else math.nan
+                say(
+                    f"explain: level {L} ({'grid' if L == 0 else 'refine'}): "
+                    f"{count:,} sets: {100 * frac:.0f} %"
+                    + (f", about {left:.0f} s left" if math.isfinite(left) and frac < 1 else ""),
+                    frac,
+                )
+
+
 def explain(
     vehicle: Vehicle,
     params: dict,
@@ -667,6 +743,14 @@ def explain(
         off under the best set; ``claims``: the paper's claims under the best set.
     """
     say = progress or (lambda stage, frac: None)
+    # checked before anything is opened or run, as a study's options are
+    given = {"--study": name, "--max-candidates": max_sets, "--chunk-size": chunk_size}
+    name, max_sets, chunk_size = (
+        None if v is None else check(k, v, RUN_OPTIONS[k]) for k, v in given.items()
+    )
+    if name is not None and not name.strip():
+        raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
+    top = check("top", top, RUN_OPTIONS["--chunk-size"])
     values, defaults, levels = load_grid(grid)
     axes = _axes(values)
     paper = target or paper_values()
@@ -678,77 +762,15 @@ def explain(
         info = st.open_study(name or STUDY, record, ident, __version__)
         exe, own = make_executor(executor, scheduler)
         owner = new_owner()
-        cs = DEFAULT_CHUNK if chunk_size is None else int(chunk_size)
+        cs = DEFAULT_CHUNK if chunk_size is None else chunk_size
         stats = {"evaluated": 0, "simulations": 0}
         done_before = st.counts(info.id, table=TABLE)["total"]
         t0 = time.perf_counter()
         try:
             with recorded_run(st, info.id, owner, exe.name, lambda: stats["evaluated"]):
-                stored = _stored_levels(st, info.id)
-                tried: dict = {n: [] for n in NAMES}
-                for L in range(levels + 1):
-                    if L in stored:  # a resumed level keeps the axes it was given
-                        level_axes = stored[L]
-                    elif L == 0:
-                        level_axes = axes
-                    else:  # decided from stored results only: a resumed run takes the same path
-                        best = json.loads(
-                            st.top(info.id, 1, by="distance", table=TABLE)[0]["assumptions"]
-                        )
-                        level_axes = refine_axes(tried, best)
-                        if not any(set(level_axes[n]) - set(tried[n]) for n in NAMES):
-                            break  # no value left between those tried: nothing new to score
-                    for n in NAMES:
-                        tried[n] += level_axes[n]
-                    count = _count(level_axes)
-                    lv = st.ensure_level(
-                        info.id,
-                        LevelInfo(
-                            L,
-                            "grid" if L == 0 else "refine",
-                            0.0,
-                            count,
-                            0,
-                            min(cs, count),
-                            {
-                                "axes": level_axes,
-                                "simulations": _simulations(
-                                    level_axes, record["target"]["table2"]
-                                ),
-                            },
-                        ),
-                    )
-                    written = st.counts(info.id, L, table=TABLE)["total"]
-
-                    def submit(ch, la=level_axes):
-                        return exe.submit(
-                            evaluate_sets, record, ident, la, np.arange(ch.lo, ch.hi)
-                        )
-
-                    shown = -1
-                    for ch, (cols, ran) in work_level(st, info.id, lv.level, owner, exe, submit):
-                        if st.write_chunk(
-                            info.id, ch, owner, np.arange(ch.lo, ch.hi), cols, table=TABLE
-                        ):
-                            stats["evaluated"] += ch.hi - ch.lo
-                            written += ch.hi - ch.lo
-                        stats["simulations"] += ran["simulations"]
-                        frac = written / count
-                        if int(10 * frac) != shown:  # a stage line per tenth, with the time left
-                            shown = int(10 * frac)
-                            el = time.perf_counter() - t0
-                            done = stats["evaluated"]
-                            left = (count - written) * el / done if done else math.nan
-                            say(
-                                f"explain: level {L} ({'grid' if L == 0 else 'refine'}): "
-                                f"{count:,} sets: {100 * frac:.0f} %"
-                                + (
-                                    f", about {left:.0f} s left"
-                                    if math.isfinite(left) and frac < 1
-                                    else ""
-                                ),
-                                frac,
-                            )
+                _run_levels(
+                    st, info.id, (record, ident), axes, levels, (exe, owner, cs, stats), say
+                )
         finally:
             if own:
                 exe.close()
