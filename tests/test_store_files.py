@@ -253,3 +253,21 @@ def test_an_old_file_cut_short_is_completed_and_upgraded_in_one_go(tmp_path):
     assert con.execute("PRAGMA user_version").fetchone()[0] == SCHEMA_VERSION
     assert {"p5", "tracking_time"} <= {r[1] for r in con.execute("PRAGMA table_info(trials)")}
     con.close()
+
+
+def test_a_study_closes_the_database_it_opened_and_only_that(tmp_path):
+    db = tmp_path / "s.db"
+    cfg = search.default_config("surge", accuracy=20)
+    with search.run_study(cfg, db) as st:
+        assert st.best() is not None
+        assert (tmp_path / "s.db-wal").exists()  # open, in WAL mode
+    # the last connection closed: SQLite folded its log into the file and removed it
+    assert not (tmp_path / "s.db-wal").exists()
+    with search.load_study(db) as again:
+        assert again.counts()["complete"]
+    assert not (tmp_path / "s.db-wal").exists()
+    given = SQLiteStore(db)
+    with search.run_study(cfg, given) as st:
+        pass
+    assert given.con.execute("SELECT COUNT(*) FROM studies").fetchone()[0] == 1  # still open
+    given.close()

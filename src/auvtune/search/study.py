@@ -144,7 +144,11 @@ class Trial:
 class Study:
     """A study in a store: its configuration, levels, counts and ranking.
 
-    Obtain one from :func:`run_study` or :func:`load_study`.
+    Obtain one from :func:`run_study` or :func:`load_study`. A study that opened its store
+    from a path closes it with :meth:`close`, or at the end of a ``with`` block::
+
+        with run_study(config, "auvtune.db") as study:
+            best = study.best()
     """
 
     def __init__(
@@ -154,6 +158,18 @@ class Study:
         self.config = StudyConfig.from_dict(info.config, source=f"study {info.name!r}")
         self.stats = stats or {}
         self.plan = plan
+        self.owns_store = False  # set where the store was opened for this study alone
+
+    def close(self) -> None:
+        """Close the store if this study opened it (a path); a store given is the giver's."""
+        if self.owns_store:
+            self.store.close()
+
+    def __enter__(self) -> Study:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def name(self) -> str:
@@ -490,7 +506,7 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
                 f"a study name ({len(all_)} studies in {st.where}: "
                 f"{', '.join(s.name for s in all_) or 'none'})",
             )
-        return Study(st, all_[0])
+        return _owning(Study(st, all_[0]), store)
     name = check("--study", name, RUN_OPTIONS["--study"])
     info = st.get_study(name)
     if info is None:
@@ -503,7 +519,14 @@ def load_study(store: Store | str | Path, name: str | None = None) -> Study:
             "a study of controllers (this one is a search of the paper's open assumptions, "
             "`reproduce --explain`: `auvtune results` ranks its sets)",
         )
-    return Study(st, info)
+    return _owning(Study(st, info), store)
+
+
+def _owning(study: Study, given) -> Study:
+    """``study``, closing its store when closed if that store was opened from ``given``, a
+    path."""
+    study.owns_store = not isinstance(given, Store)
+    return study
 
 
 def check_study_name(
@@ -812,7 +835,8 @@ def run_study(
     -------
     Study
         With ``stats``: seconds, candidates evaluated by this run and the
-        seconds per stage (design, simulate, storage).
+        seconds per stage (design, simulate, storage). Opened from a path, its store is
+        closed by :meth:`Study.close` (or a ``with`` block).
     """
     # checked before the pre-flight calibration, so a bad option fails at once
     given = {"--study": name, "--max-candidates": max_candidates, "--chunk-size": chunk_size}
@@ -826,7 +850,7 @@ def run_study(
     name = name or config.default_name()
     cs = DEFAULT_CHUNK if chunk_size is None else chunk_size
     info = st.open_study(name, config.to_dict(), config.identity(), __version__)
-    study = Study(st, info, plan=plan)
+    study = _owning(Study(st, info, plan=plan), store)
     exe, own = make_executor(executor, scheduler)
     owner = new_owner()
     cfg_dict, ident = config.to_dict(), config.identity()
