@@ -125,7 +125,7 @@ def test_the_packaged_grid_is_valid_and_holds_the_reproductions_set():
 @pytest.mark.slow  # a reproduction run
 def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
     """The API's reproduce with a small grid of its own: results.json holds the search, the
-    report its section (with the figure, as PNG, SVG and PDF)."""
+    report its section (with the figure, as PNG: the run is a quick one)."""
     import json
 
     from auvtune.report import reproduce
@@ -141,8 +141,9 @@ def test_reproduce_with_explain_writes_its_section_figure_and_results(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "## Explaining Table 3: the paper's open assumptions searched" in md
     assert "figures/explain_cells.png" in md
-    for ext in ("png", "svg", "pdf"):
-        assert (tmp_path / "figures" / f"explain_cells.{ext}").stat().st_size > 5_000
+    # a quick run writes the PNG only; the full run adds the SVG and the PDF
+    assert (tmp_path / "figures" / "explain_cells.png").stat().st_size > 5_000
+    assert not any((tmp_path / "figures" / f"explain_cells.{e}").exists() for e in ("svg", "pdf"))
     # every scored set in a real SQLite file, best first
     import sqlite3
 

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 import reference_model as rm  # tests/reference_model.py: independent solve_ivp simulator
 from markdown_it import MarkdownIt
+from PIL import Image
 from test_user_text import FORBIDDEN
 
 import auvtune as at
@@ -26,7 +27,7 @@ from auvtune import default_vehicle
 from auvtune import reference as refmod
 from auvtune.cli import main
 from auvtune.control import design_smc
-from auvtune.report import paper_values, table3
+from auvtune.report import QUICK_OUTPUT, paper_values, table3
 
 pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
 
@@ -317,7 +318,11 @@ def test_the_controllers_section_measures_each_new_controller(quick_report):
         ]
         assert best["error_mean"] == min(r["error_mean"] for r in others)
         png = quick_report / "figures" / info["figure"]
-        assert png.stat().st_size > 20_000 and png.with_suffix(".svg").exists()
+        assert png.stat().st_size > 20_000
+        # a quick run's figures: 100 dpi PNG only (the full run: 200 dpi, an SVG and a PDF)
+        assert not png.with_suffix(".svg").exists() and not png.with_suffix(".pdf").exists()
+        with Image.open(png) as im:
+            assert round(im.info["dpi"][0]) == QUICK_OUTPUT.dpi == 100
     for sub, n in (("heading", 4), ("diving", 5)):
         rows = c["subsystems"][sub]["rows"]
         assert len(rows["lag"]["params"]) == len(rows["lag_bounded"]["params"]) == n

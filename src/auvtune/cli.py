@@ -1187,7 +1187,10 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
 )
 @option("--vehicle")
 @click.option(
-    "--quick", is_flag=True, help="Coarser grids for a fast look (figures indicative only)."
+    "--quick",
+    is_flag=True,
+    help="Coarser grids for a fast look (figures indicative only, as 100 dpi PNG only: the "
+    "full run writes each as a 200 dpi PNG, an SVG and a PDF).",
 )
 @options("--eta", option("--phi", help="SMC boundary layer phi (default 1)."))
 @click.option(

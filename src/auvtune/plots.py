@@ -2,12 +2,17 @@
 markers and error-against-effort (Pareto) plots.
 
 Each function draws one figure from plain arrays and labels, writes it as a PNG
-(200 dpi) with an SVG and a PDF beside it, and returns the PNG's path; what the
-figures say (titles, labels, colours) is the caller's.
+(200 dpi) with an SVG and a PDF beside it (:data:`FORMATS`, :data:`DPI`; :func:`output`
+sets others for a block of code), and returns the PNG's path; what the figures say
+(titles, labels, colours) is the caller's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
+import dataclasses
+from collections.abc import Iterator
 from pathlib import Path
 
 import matplotlib
@@ -21,15 +26,84 @@ UNITS = {"u": "surge speed u (m/s)", "psi": "heading psi (rad)", "z_n": "depth z
 DEGREES = {"psi": "heading psi (deg)", "theta": "pitch theta (deg)", "phi": "roll phi (deg)"}
 #: The formats every figure is written in (the PNG first: the report embeds it).
 FORMATS = ("png", "svg", "pdf")
+#: The PNG's resolution (dots per inch).
 DPI = 200
 
 
+@dataclasses.dataclass(frozen=True)
+class Output:
+    """What the figures are written as.
+
+    Parameters
+    ----------
+    formats : tuple of str
+        A subset of :data:`FORMATS` that holds ``"png"`` (every function returns the
+        PNG's path, and the report embeds it), in any order: they are written in
+        :data:`FORMATS`' order.
+    dpi : int
+        The PNG's resolution.
+    """
+
+    formats: tuple[str, ...] = FORMATS
+    dpi: int = DPI
+
+    def __post_init__(self):
+        exts = tuple(self.formats)
+        if set(exts) - set(FORMATS) or "png" not in exts:
+            raise ValueError(f"formats {exts!r}: a subset of {FORMATS!r} holding 'png'")
+        if not (isinstance(self.dpi, int) and self.dpi > 0):
+            raise ValueError(f"dpi {self.dpi!r}: a positive integer")
+        object.__setattr__(self, "formats", tuple(e for e in FORMATS if e in exts))
+
+
+# a context variable, not a module global: a block of code sets the output of its own
+# figures only, whatever other threads draw meanwhile
+_output: contextvars.ContextVar[Output | None] = contextvars.ContextVar(
+    "auvtune_figure_output", default=None
+)
+
+
+@contextlib.contextmanager
+def output(out: Output) -> Iterator[Output]:
+    """Write the figures drawn inside the ``with`` block as ``out`` says.
+
+    Yields
+    ------
+    Output
+        ``out``.
+
+    Examples
+    --------
+    >>> with output(Output(("png",), dpi=100)):  # a preview: a smaller raster, no vector files
+    ...     active_output()
+    Output(formats=('png',), dpi=100)
+    >>> active_output().formats
+    ('png', 'svg', 'pdf')
+    """
+    token = _output.set(out)
+    try:
+        yield out
+    finally:
+        _output.reset(token)
+
+
+def active_output() -> Output:
+    """What a figure drawn now is written as (:data:`FORMATS` at :data:`DPI` unless in
+    :func:`output`)."""
+    return _output.get() or Output()
+
+
 def _save(fig, path: str | Path) -> Path:
-    """Write ``path`` (PNG, :data:`DPI`) and the same figure as SVG and PDF beside it."""
+    """Write ``path`` (PNG) and the same figure in the other formats beside it, as
+    :func:`active_output` says (200 dpi, SVG and PDF by default)."""
     fig.tight_layout()
     path = Path(path)
+    out = active_output()
     for ext in FORMATS:
-        fig.savefig(path.with_suffix(f".{ext}"), dpi=DPI)
+        if ext in out.formats:
+            fig.savefig(path.with_suffix(f".{ext}"), dpi=out.dpi)
+        else:  # an earlier run's SVG or PDF of this name would show another figure
+            path.with_suffix(f".{ext}").unlink(missing_ok=True)
     plt.close(fig)
     return path
 
@@ -253,8 +327,8 @@ def plot_compare(result: dict, path: str | Path) -> list[Path]:
 
     ``result`` is :func:`auvtune.sysid.compare`'s. One column per output: top the
     measured and simulated signals of every experiment laid end to end (a dotted line
-    between experiments), bottom the residual. Written as PNG (200 dpi), SVG and PDF;
-    returns the three paths.
+    between experiments), bottom the residual. Written as PNG (200 dpi), SVG and PDF
+    (unless in :func:`output`); returns the paths written.
     """
     outs, exps = result["outputs"], result["experiments"]
     off = _end_to_end(exps)
@@ -329,4 +403,4 @@ def plot_residual_correlation(result: dict, test: dict, path: str | Path) -> lis
 def _save_both(fig, path: str | Path) -> list[Path]:
     """:func:`_save`, returning every file written."""
     path = _save(fig, path)
-    return [path.with_suffix(f".{ext}") for ext in FORMATS]
+    return [path.with_suffix(f".{ext}") for ext in active_output().formats]

@@ -23,6 +23,7 @@ from .controllers import controllers_section, controllers_study
 from .explain import explain, explain_plan, explain_section
 from .paper import (
     CHANNEL,
+    QUICK_OUTPUT,
     QUICK_OVERRIDES,
     READINGS,
     SIGNALS,
@@ -53,6 +54,7 @@ from .robust import (
 
 __all__ = [
     "CHANNEL",
+    "QUICK_OUTPUT",
     "QUICK_OVERRIDES",
     "READINGS",
     "ROBUST_SHOWN_SCENARIO",

@@ -22,6 +22,7 @@ from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..errors import ValidationError
 from ..files import packaged_toml
+from ..plots import DPI, Output
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
 from ..thrusters import default_model
@@ -291,6 +292,10 @@ QUICK_OVERRIDES = {
     "heading": {"accuracy": 2.0},
     "diving": {"refine_to": 0.1},
 }
+#: What a quick run writes its figures as: a preview's figures are indicative only, and of
+#: the time its 10 figures took, the SVG and the PDF were 46 %; a 100 dpi PNG (matplotlib's
+#: default, legible on screen) takes a quarter less than a 200 dpi one.
+QUICK_OUTPUT = Output(formats=("png",), dpi=100)
 
 
 def study_config(sub: str, quick: bool = False, **over) -> StudyConfig:
@@ -705,8 +710,15 @@ def _setup_section(res: dict) -> Section:
         f"{cfg['test_duration']} s; smoothing filter zeta = 1, omega_o = 2. auvtune "
         + cfg["version"]
         + (" -- QUICK run: coarser grids, figures are indicative only." if cfg["quick"] else "."),
-        "Every figure is in `figures/` as a 200 dpi PNG (embedded here), an SVG and a PDF of "
-        "the same name. Angles are in degrees, errors in the unit of the tracked quantity "
+        (
+            f"Every figure is in `figures/` as a {QUICK_OUTPUT.dpi} dpi PNG (embedded here); "
+            f"a quick run writes no SVG or PDF, the full run a {DPI} dpi PNG with an SVG and "
+            "a PDF of the same name."
+            if cfg["quick"]
+            else f"Every figure is in `figures/` as a {DPI} dpi PNG (embedded here), an SVG "
+            "and a PDF of the same name."
+        )
+        + " Angles are in degrees, errors in the unit of the tracked quantity "
         "(times seconds for the integral), thrusts in N.",
     ]
     return s

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import kernels
+from .. import kernels, plots
 from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
@@ -24,6 +24,7 @@ from .controllers import controllers_section, controllers_study
 from .explain import explain as explain_table3
 from .explain import explain_section
 from .paper import (
+    QUICK_OUTPUT,
     QUICK_OVERRIDES,
     ProgressFn,
     averages,
@@ -45,7 +46,7 @@ from .paper import (
 from .render import Section, fmt_params, render_html, render_markdown, write_json
 from .robust import robust_section, robust_study
 
-__all__ = ["QUICK_OVERRIDES", "Stopwatch", "build_sections", "reproduce"]
+__all__ = ["QUICK_OUTPUT", "QUICK_OVERRIDES", "Stopwatch", "build_sections", "reproduce"]
 
 TITLE = "auvtune reproduction of Yusof et al.: brute-forced and smoothed AUV controllers"
 
@@ -172,12 +173,13 @@ def reproduce(
     Fig. 2, the sensitivity runs, Table 1 (identification) and, with
     ``robust``, the section beyond the paper (:func:`robust_study`), run after,
     and independent of, everything the paper's part computes. ``quick``:
-    coarser grids (:data:`QUICK_OVERRIDES`) and shorter identification
-    experiments. ``explain``: also search the assumptions the paper leaves open for
-    the sets that best explain its Table 3 (:func:`auvtune.report.explain.explain`;
-    ``data/explain.toml``'s grid, or a dict of the same form). Writes ``report.html``
-    (self-contained), ``report.md``, ``results.json``, the SQLite databases and the
-    figures; returns the results dictionary written to ``results.json``.
+    coarser grids (:data:`QUICK_OVERRIDES`), shorter identification experiments and
+    the figures as smaller PNGs only (:data:`QUICK_OUTPUT`). ``explain``: also search the
+    assumptions the paper leaves open for the sets that best explain its Table 3
+    (:func:`auvtune.report.explain.explain`; ``data/explain.toml``'s grid, or a dict of
+    the same form). Writes ``report.html`` (self-contained), ``report.md``,
+    ``results.json``, the SQLite databases and the figures; returns the results
+    dictionary written to ``results.json``.
     """
     v = vehicle or default_vehicle()
     for sub in ("heading", "diving"):  # the paper's part needs both SMC designs
@@ -190,7 +192,34 @@ def reproduce(
                 f"reach are stable, as the sliding-mode design needs (rank {model.order} of "
                 f"{model.A.shape[0]}; unreachable eigenvalues {np.round(model.free, 4).tolist()})",
             )
-    out = Path(out_dir)
+    with plots.output(QUICK_OUTPUT if quick else plots.Output()):
+        return _reproduce(
+            Path(out_dir),
+            v,
+            quick=quick,
+            progress=progress,
+            eta=eta,
+            phi=phi,
+            dt=dt,
+            robust=robust,
+            explain=explain,
+        )
+
+
+def _reproduce(
+    out: Path,
+    v: Vehicle,
+    *,
+    quick: bool,
+    progress: ProgressFn | None,
+    eta: float,
+    phi: float,
+    dt: float,
+    robust: bool,
+    explain: bool | dict,
+) -> dict:
+    """:func:`reproduce` on the checked vehicle ``v``, its figures written as
+    :func:`auvtune.plots.active_output` says."""
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)

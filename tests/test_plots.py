@@ -1,0 +1,63 @@
+"""What a figure is written as: PNG, SVG and PDF at 200 dpi by default, else as
+``plots.output`` says for a block of code."""
+
+from __future__ import annotations
+
+import pytest
+from PIL import Image
+
+from auvtune import plots
+
+
+def _pareto(path):
+    return plots.plot_pareto(
+        ([1.0, 2.0, 3.0], [3.0, 2.0, 1.5], "every candidate"),
+        ([1.0, 3.0], [3.0, 1.5], "front"),
+        [("marked", "C0", 2.0, 2.0)],
+        path,
+        xlabel="effort",
+        ylabel="error",
+        title="t",
+    )
+
+
+def test_a_figure_is_written_in_every_format_at_200_dpi_by_default(tmp_path):
+    png = _pareto(tmp_path / "f.png")
+    assert png == tmp_path / "f.png"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.pdf", "f.png", "f.svg"]
+    with Image.open(png) as im:
+        assert im.size == (7.5 * 200, 5.5 * 200)  # plot_pareto's 7.5 x 5.5 inches
+
+
+def test_inside_output_only_its_formats_are_written_and_an_earlier_runs_others_go(tmp_path):
+    """An SVG or PDF left by an earlier run beside the PNG would show another figure."""
+    _pareto(tmp_path / "f.png")
+    png = tmp_path / "f.png"
+    out = plots.Output(formats=("png",), dpi=100)
+    with plots.output(out) as o:
+        assert o is out and plots.active_output() is out
+        plots.plot_cells(["a", "b"], [("s", [1.0, None], "C0")], png, ylabel="y", title="t")
+    assert [p.name for p in tmp_path.iterdir()] == ["f.png"]
+    with Image.open(png) as im:
+        assert im.size == (10 * 100, 5 * 100)  # plot_cells' 10 x 5 inches
+    assert plots.active_output() == plots.Output()
+    assert plots.Output().formats == plots.FORMATS and plots.Output().dpi == plots.DPI == 200
+
+
+def test_the_formats_are_written_in_formats_order():
+    assert plots.Output(("pdf", "png")).formats == ("png", "pdf")
+
+
+@pytest.mark.parametrize(
+    "formats, dpi, message",
+    [
+        (("svg",), 200, "holding 'png'"),
+        (("png", "eps"), 200, "holding 'png'"),
+        ((), 200, "holding 'png'"),
+        (("png",), 0, "a positive integer"),
+        (("png",), 150.0, "a positive integer"),
+    ],
+)
+def test_an_output_needs_the_png_known_formats_and_a_positive_dpi(formats, dpi, message):
+    with pytest.raises(ValueError, match=message):
+        plots.Output(formats, dpi)
