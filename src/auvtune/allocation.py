@@ -17,6 +17,8 @@ demand with ``Y = 0``.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .dynamics import thruster_matrix
@@ -42,7 +44,20 @@ def allocated_rows(T: np.ndarray) -> list[int]:
 
 def allocation_matrix(v: Vehicle) -> np.ndarray:
     """The allocation (n x 6): thrusts per unit generalised force, ``f = Ta tau``."""
-    T = thruster_matrix(v)
+    T = np.ascontiguousarray(thruster_matrix(v), np.float64)
+    # a copy: the cached array is shared by every later call with this geometry
+    return _allocation(T.shape, T.tobytes()).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _allocation(shape: tuple[int, int], data: bytes) -> np.ndarray:
+    """:func:`allocation_matrix` of the thruster matrix ``data`` (float64, ``shape``).
+
+    Cached on the matrix's bytes: every simulation asks for it (identification several
+    hundred times per fit), the geometry rarely changes, and the rank tests and
+    pseudo-inverse cost about 0.1 ms a call.
+    """
+    T = np.frombuffer(data, np.float64).reshape(shape)
     rows = allocated_rows(T)
     dropped = [r for r in range(6) if r not in rows]
     if not np.any(T[dropped]):

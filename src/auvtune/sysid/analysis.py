@@ -104,9 +104,10 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
     involved = np.linalg.norm(null, axis=1) > 1e-4 if null.size else np.zeros(nz, bool)
     se = np.sqrt(np.maximum(np.diag(C), 0.0))
     se[involved] = np.inf
-    from scipy import stats  # imported here: it costs every CLI start 0.6 s
+    # stdtrit is what scipy.stats.t.ppf evaluates, without importing scipy.stats (0.4-0.6 s)
+    from scipy.special import stdtrit
 
-    tq = float(stats.t.ppf(0.975, dof))
+    tq = float(stdtrit(dof, 0.975))
     messages, directions = [], []
     zero_effect = [j for j in range(nz) if colnorm[j] <= RANK_RTOL * smax]
     for j in zero_effect:

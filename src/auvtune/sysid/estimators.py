@@ -1363,9 +1363,10 @@ def across_experiments(experiments, model, fitted: dict, kw: dict, start: str) -
             thetas.append([refit.estimates_[p] for p in names])
         th = np.array(thetas)
         se = np.sqrt((E - 1) / E * np.sum((th - th.mean(axis=0)) ** 2, axis=0))
-        from scipy import stats  # imported here: it costs every CLI start 0.6 s
+        # stdtrit is what scipy.stats.t.ppf evaluates, without importing scipy.stats (0.4-0.6 s)
+        from scipy.special import stdtrit
 
-        tq = float(stats.t.ppf(0.975, E - 1))
+        tq = float(stdtrit(E - 1, 0.975))
         out[meth] = {
             "experiments": E,
             "estimates_left_out": {p: th[:, j].tolist() for j, p in enumerate(names)},
