@@ -24,6 +24,7 @@ from .explain import explain, explain_plan, explain_section, stored_searches
 from .explain import plan_lines as explain_plan_lines
 from .paper import (
     CHANNEL,
+    QUICK_OUTPUT,
     QUICK_OVERRIDES,
     READINGS,
     SIGNALS,
@@ -54,6 +55,7 @@ from .robust import (
 
 __all__ = [
     "CHANNEL",
+    "QUICK_OUTPUT",
     "QUICK_OVERRIDES",
     "READINGS",
     "ROBUST_SHOWN_SCENARIO",
