@@ -328,3 +328,40 @@ def test_bad_options_of_a_search_are_one_line(tmp_path, kw, field):
         explain(default_vehicle(), PARAMS, grid=_grid(SMALL), db=tmp_path / "x.db", **kw)
     assert str(ei.value).startswith(f"{field} = ") and "\n" not in str(ei.value)
     assert not (tmp_path / "x.db").exists()
+
+
+def test_an_explain_db_of_an_earlier_layout_is_refused_untouched(tmp_path):
+    """An earlier auvtune kept its sets in a table of its own (rank, distance, one column per
+    assumption): one line says what to do, and the file is left as it was."""
+    import sqlite3
+
+    db = tmp_path / "explain.db"
+    with sqlite3.connect(db) as con:
+        con.execute(
+            "CREATE TABLE assumption_sets (rank INTEGER PRIMARY KEY, distance REAL, m REAL)"
+        )
+        con.execute("INSERT INTO assumption_sets VALUES (1, 9.47, 7.5)")
+    con.close()
+    before = db.read_bytes()
+    with pytest.raises(ValidationError) as ei:
+        explain(default_vehicle(), PARAMS, grid=_grid(SMALL), db=db)
+    msg = str(ei.value)
+    assert (
+        msg.startswith(f"explain.db = {str(db)!r}: expected a search database")
+        and "remove it" in msg
+    )
+    assert "\n" not in msg and db.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["explain.db"]
+
+
+def test_reproduce_refuses_such_a_file_before_anything_runs(tmp_path, capsys):
+    import sqlite3
+
+    from cli_helpers import run
+
+    with sqlite3.connect(tmp_path / "explain.db") as con:
+        con.execute("CREATE TABLE assumption_sets (rank INTEGER PRIMARY KEY, distance REAL)")
+    con.close()
+    code, out, err = run(["reproduce", "--quick", "--explain", "--out", tmp_path], capsys)
+    assert code == 2 and err.startswith("error: explain.db = ") and err.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["explain.db"]  # nothing run

@@ -68,7 +68,7 @@ from .plots import (
     plot_response,
 )
 from .report.explain import NAMES as ASSUMPTIONS
-from .report.explain import ranked_sets, set_text, stored_sets
+from .report.explain import check_search_db, ranked_sets, set_text, stored_sets
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import (
     LAG_AWARE_NAMES,
@@ -1208,6 +1208,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
     numbers."""
     v = load_vehicle(vehicle_file)
     if explain:
+        check_search_db(Path(out_dir) / "explain.db")  # before the pre-flight's timing
         for line in report.explain_plan_lines(report.explain_plan(vehicle=v, calibrate=True)):
             _say_err(line)
     with Progress(

@@ -25,12 +25,15 @@ so the search costs the simulations of its parts, not of its product.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import itertools
 import json
 import math
+import sqlite3
 import time
 import tomllib
+from pathlib import Path
 
 import numpy as np
 
@@ -48,7 +51,7 @@ from ..search.grid import DIGITS, Choices, ProductSpace
 from ..search.plan import DEFAULT_CHUNK, DEFAULT_MAX_CANDIDATES, human_bytes, human_seconds
 from ..search.study import RUN_OPTIONS, recorded_run, work_level
 from ..simulation import param_names, simulate
-from ..store import LevelInfo, MemoryStore, new_owner, open_store
+from ..store import LevelInfo, MemoryStore, Store, new_owner, open_store
 from ..validation import (
     Integer,
     ListOf,
@@ -687,6 +690,28 @@ def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tu
                 )
 
 
+def check_search_db(db) -> None:
+    """Refuse, as one line, an ``explain.db`` that an earlier auvtune wrote: its sets in a
+    table of their own (ranked, one column per assumption), with nothing to resume from.
+    Anything else is the results store's to judge when it opens the file."""
+    if db is None or isinstance(db, Store) or not Path(db).is_file():
+        return
+    try:
+        with contextlib.closing(sqlite3.connect(f"file:{db}?mode=ro", uri=True)) as con:
+            names = {r[0] for r in con.execute("SELECT name FROM sqlite_master")}
+            cols = {r[1] for r in con.execute("PRAGMA table_info(assumption_sets)")}
+    except sqlite3.DatabaseError:
+        return  # not SQLite: the store says so
+    if names == {TABLE} and "rank" in cols:
+        raise invalid(
+            "explain.db",
+            str(db),
+            "a search database of this auvtune (this one holds the ranked sets of an "
+            "earlier version's search, which kept nothing to resume: remove it, or give "
+            "another --out, to search again)",
+        )
+
+
 def explain(
     vehicle: Vehicle,
     params: dict,
@@ -757,6 +782,7 @@ def explain(
     plan = explain_plan(grid, vehicle, max_sets=max_sets)
     record = search_record(vehicle, params, paper, values, defaults, levels, dt)
     ident = record_identity(record)
+    check_search_db(db)
     st = open_store(MemoryStore() if db is None else db)
     try:  # a store opened here (a path, or in memory) is closed here, however it ends
         info = st.open_study(name or STUDY, record, ident, __version__)

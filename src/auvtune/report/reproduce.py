@@ -21,8 +21,8 @@ from ..thrusters import default_model
 from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
 from .controllers import controllers_section, controllers_study
+from .explain import check_search_db, explain_section
 from .explain import explain as explain_table3
-from .explain import explain_section
 from .paper import (
     QUICK_OUTPUT,
     QUICK_OVERRIDES,
@@ -192,6 +192,8 @@ def reproduce(
                 f"reach are stable, as the sliding-mode design needs (rank {model.order} of "
                 f"{model.A.shape[0]}; unreachable eigenvalues {np.round(model.free, 4).tolist()})",
             )
+    if explain:  # an explain.db this version cannot resume is refused before anything runs
+        check_search_db(Path(out_dir) / "explain.db")
     with plots.output(QUICK_OUTPUT if quick else plots.Output()):
         return _reproduce(
             Path(out_dir),
