@@ -997,8 +997,8 @@ def explain_section(ex: dict, paper: dict, figdir) -> Section:
         "each loop ran alone or on the combined vehicle, or the integrator. Every combination "
         "of "
         + "; ".join(f"{k} {', '.join(str(x) for x in v)}" for k, v in g.items())
-        + " (eta chosen per sliding-mode loop) was scored by its distance to the paper: the "
-        f"mean over {ex['terms']} terms (Table 3's 24 cells in points"
+        + " (eta and phi chosen per sliding-mode loop) was scored by its distance to the "
+        f"paper: the mean over {ex['terms']} terms (Table 3's 24 cells in points"
         + (
             f"; the {' and '.join(ex['table2_rows'])} row(s) of Table 2 as 100 |ours / paper "
             "- 1| at the paper's optima, the rows whose optimum this vehicle's design takes"
