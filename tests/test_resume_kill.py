@@ -228,3 +228,57 @@ def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):
     final = _trials(db)
     assert len(final) == N
     assert final == _trials(reference_db)
+
+
+_EXPLAIN = """
+import sys
+sys.path.insert(0, {tests!r})
+from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assumption_grid
+from auvtune.report.explain import explain
+from auvtune.vehicle import default_vehicle
+grid = assumption_grid(
+    {{**SMALL_ASSUMPTIONS, "duration": [5.0, 10.0, 20.0], "amplitude": [0.5, 1.0, 2.0]}}, levels=1
+)
+explain(default_vehicle(), EXPLAIN_PARAMS, grid=grid, db={db!r}, chunk_size=4)
+"""
+
+
+def test_an_assumption_search_killed_with_sigkill_resumes_where_it_stopped(tmp_path):
+    """The search of the paper's open assumptions, killed mid-grid: every chunk it committed
+    is kept, the run is found lost, and a second run scores only the rest, to the same
+    answer as a search run whole."""
+    from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assumption_grid
+
+    from auvtune.report.explain import explain
+    from auvtune.vehicle import default_vehicle
+
+    db = tmp_path / "explain.db"
+    code = _EXPLAIN.format(tests=os.path.dirname(__file__), db=str(db))
+    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
+    try:
+        t0 = time.time()
+        while _done_chunks(db) < 3:
+            assert p.poll() is None, f"finished before it could be stopped: {p.stderr.read()!r}"
+            assert time.time() - t0 < 120, "no chunk committed within 120 s"
+            time.sleep(0.01)
+        os.kill(p.pid, signal.SIGKILL)
+        p.wait(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    con = sqlite3.connect(db)
+    kept = con.execute("SELECT COUNT(*) FROM assumption_sets").fetchone()[0]
+    con.close()
+    assert 3 * 4 <= kept < 144  # whole chunks only, the grid not done
+    grid = assumption_grid(
+        {**SMALL_ASSUMPTIONS, "duration": [5.0, 10.0, 20.0], "amplitude": [0.5, 1.0, 2.0]},
+        levels=1,
+    )
+    again = explain(default_vehicle(), EXPLAIN_PARAMS, grid=grid, db=db, chunk_size=4)
+    assert again["resumed_from"] == kept
+    assert again["evaluated"] == 144 + again["refined"] - kept
+    assert [r["state"] for r in _runs(db)] == ["lost", "complete"]
+    whole = explain(default_vehicle(), EXPLAIN_PARAMS, grid=grid, db=tmp_path / "w.db")
+    for key in ("top", "default", "closes", "levels", "unexplained", "claims"):
+        assert again[key] == whole[key], key
