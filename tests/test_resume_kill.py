@@ -61,9 +61,11 @@ def _runs(db):
         con.close()
 
 
-def _stop_mid_sweep(db, sig):
-    """Start the sweep, send ``sig`` once 3 chunks are committed; (process, stderr, chunks)."""
-    p = subprocess.Popen(_cmd(db), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+def _stop_mid_sweep(db, sig, cmd=None):
+    """Start the sweep (``cmd``, default the tune command), send ``sig`` once 3 chunks are
+    committed; (process, stderr, chunks)."""
+    cmd = _cmd(db) if cmd is None else cmd
+    p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         t0 = time.time()
         while _done_chunks(db) < 3:
@@ -254,19 +256,7 @@ def test_an_assumption_search_killed_with_sigkill_resumes_where_it_stopped(tmp_p
 
     db = tmp_path / "explain.db"
     code = _EXPLAIN.format(tests=os.path.dirname(__file__), db=str(db))
-    p = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
-    try:
-        t0 = time.time()
-        while _done_chunks(db) < 3:
-            assert p.poll() is None, f"finished before it could be stopped: {p.stderr.read()!r}"
-            assert time.time() - t0 < 120, "no chunk committed within 120 s"
-            time.sleep(0.01)
-        os.kill(p.pid, signal.SIGKILL)
-        p.wait(timeout=60)
-    finally:
-        if p.poll() is None:
-            p.kill()
-            p.wait()
+    _stop_mid_sweep(db, signal.SIGKILL, [sys.executable, "-c", code])
     con = sqlite3.connect(db)
     kept = con.execute("SELECT COUNT(*) FROM assumption_sets").fetchone()[0]
     con.close()
