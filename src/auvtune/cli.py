@@ -68,7 +68,7 @@ from .plots import (
     plot_response,
 )
 from .report.explain import NAMES as ASSUMPTIONS
-from .report.explain import check_search_db, ranked_sets, set_text, stored_sets
+from .report.explain import check_search_db, ranked_sets, set_text, stored_searches, stored_sets
 from .scenarios import EFFORTS, STATISTICS, RobustSpec, load_scenarios
 from .simulation import (
     LAG_AWARE_NAMES,
@@ -1846,14 +1846,15 @@ def _export_csv(path, studies, level) -> int:
 
 
 def _check_level(studies, level: int | None) -> None:
-    """Refuse a --level that a study does not have, naming the levels it has."""
+    """Refuse a --level that a study does not have, naming the levels it has: ``studies``
+    as ``(name, levels)`` pairs."""
     if level is None:
         return
-    for s in studies:
-        have = [lv.level for lv in s.levels]
+    for name, levels in studies:
+        have = [lv.level for lv in levels]
         if level not in have:
-            levels = ", ".join(map(str, have)) if have else "none"
-            raise invalid("--level", level, f"a level of study {s.name!r} (it has: {levels})")
+            listed = ", ".join(map(str, have)) if have else "none"
+            raise invalid("--level", level, f"a level of study {name!r} (it has: {listed})")
 
 
 def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json) -> None:
@@ -1867,11 +1868,7 @@ def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json
                 "assumptions, ranked by its distance to the paper only)",
             )
     with search.SQLiteStore(db, create=False) as st:
-        for info in infos:
-            have = [lv.level for lv in st.levels(info.id)]
-            if level is not None and level not in have:
-                levels = ", ".join(map(str, have)) or "none"
-                raise invalid("--level", level, f"a level of study {info.name!r} ({levels})")
+        _check_level([(info.name, st.levels(info.id)) for info in infos], level)
         n = 0
         if csv_file:
             names = list(ASSUMPTIONS)
@@ -1967,7 +1964,7 @@ def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json
 def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json):
     """Rank a study's candidates ascending by error (step 11) and export its trials; a
     search of the paper's open assumptions (`reproduce --explain`): its sets by distance."""
-    sets = report.stored_searches(db, study_name)
+    sets = stored_searches(db, study_name)
     if sets:
         _results_of_searches(db, sets, k, level, csv_file, pareto, weights, as_json)
         return
@@ -1976,7 +1973,7 @@ def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json
         raise ValidationError(
             f"--db = {db!r}: no study: expected a database written by `auvtune tune`"
         )
-    _check_level(studies, level)
+    _check_level([(s.name, s.levels) for s in studies], level)
     n = _export_csv(csv_file, studies, level) if csv_file else 0
     if as_json:
         emit_json(

@@ -169,9 +169,9 @@ def table2_rows(vehicle: Vehicle | None) -> tuple[str, ...]:
     vehicle's design takes (its count of parameters; the design checks)."""
     if vehicle is None:
         return tuple(TABLE2_READINGS)
-    out = []
+    out, printed = [], paper_values()["table2"]
     for sub in TABLE2_READINGS:
-        p = paper_values()["table2"][sub]["params"]
+        p = printed[sub]["params"]
         if len(p) != len(param_names(sub, vehicle)):
             continue
         if sub != "surge" and design_smc(vehicle, sub, [p]).status[0] != 0:
@@ -233,6 +233,9 @@ class _Search:
         self.paper = np.array([t3[a][b][c] for a, b, c in CELLS]).reshape(len(SUBSYSTEMS), 8)
         self.table2 = dict(record["target"]["table2"])
         self.terms = len(CELLS) + len(self.table2)
+        # the designs whose Table 2 errors are compared: the paper's printed optima
+        printed = paper_values()["table2"]
+        self.optima = {sub: printed[sub]["params"] for sub in self.table2}
 
 
 _SEARCHES = BoundedCache(8)
@@ -352,7 +355,7 @@ def _table2(s: _Search, sub: str, run: dict, etas, phis) -> tuple[np.ndarray, in
     )
     ref = refmod.make("schedule", sub, dt=s.dt, smooth=smooth)
     eta, phi = _pairs(sub, etas, phis)
-    rows = np.repeat([paper_values()["table2"][sub]["params"]], len(eta), axis=0)
+    rows = np.repeat([s.optima[sub]], len(eta), axis=0)
     kw = {} if sub == "surge" else {"eta": eta, "phi": phi}
     settings = Settings(dt=s.dt, method=run["method"], desired=run.get("desired", "paper"))
     res = simulate(vm, sub, rows, ref, settings=settings, **kw)
@@ -505,12 +508,18 @@ def _refine_bound(axes: dict, levels: int) -> int:
     return math.prod(3 if len(axes[n]) > 1 else 1 for n in NUMERIC)
 
 
+def _middle_duration(axes: dict) -> float:
+    """The grid's duration nearest to the mean of its durations (the one timed)."""
+    mean = float(np.mean(axes["duration"]))
+    return min(axes["duration"], key=lambda d: abs(d - mean))
+
+
 def _calibrate(record: dict, identity: str, axes: dict) -> dict[str, float]:
     """Seconds per combination of a subsystem's runs (its 8 test signals, its eta and phi
     values as one batch), per (surge or heading, model), timed at the grid's middle
     duration after a first call has loaded (or compiled) the kernels."""
     s = _search(record, identity)
-    mid = min(axes["duration"], key=lambda d: abs(d - float(np.mean(axes["duration"]))))
+    mid = _middle_duration(axes)
     out = {}
     for model in axes["model"]:
         run = {
@@ -561,7 +570,7 @@ def explain_plan(
     GridTooLargeError
         More sets than ``max_sets`` (default: the limit of a study's candidates).
     """
-    values, _, levels = load_grid(grid)
+    values, defaults, levels = load_grid(grid)
     axes = _axes(values)
     size = _count(axes)
     limit = DEFAULT_MAX_CANDIDATES if max_sets is None else max_sets
@@ -585,15 +594,13 @@ def explain_plan(
     if calibrate:
         if vehicle is None:
             raise ValueError("calibrate needs the vehicle")
-        values_, defaults, _ = load_grid(grid)
         params = params or stand_in_params(vehicle)
-        record = search_record(vehicle, params, paper_values(), values_, defaults, levels, dt)
+        record = search_record(vehicle, params, paper_values(), values, defaults, levels, dt)
         per = _calibrate(record, record_identity(record), axes)
         n = {k: len(v) for k, v in axes.items()}
         # every subsystem's combinations at the timed pace of its model, the durations at
         # their mean over the timed one's (a run's cost is about its samples)
-        mid = min(axes["duration"], key=lambda d: abs(d - float(np.mean(axes["duration"]))))
-        scale = float(np.mean(axes["duration"])) / mid
+        scale = float(np.mean(axes["duration"])) / _middle_duration(axes)
         out["seconds"] = scale * sum(
             per[("surge" if sub == "surge" else "heading", model)]
             * math.prod(n[a] for a in RUN_AXES[sub] if a != "model")
@@ -942,10 +949,21 @@ def is_search(info) -> bool:
     return info.config.get("kind") == "explain"
 
 
+@contextlib.contextmanager
+def _reading(store):
+    """``store`` to read from: itself, or the file at a path, closed after."""
+    st = open_store(store, create=False)
+    try:
+        yield st
+    finally:
+        if st is not store:
+            st.close()
+
+
 def stored_searches(store, name: str | None = None) -> list:
     """The assumption searches of a store (the one called ``name``, if it is one)."""
-    st = open_store(store, create=False)
-    return [i for i in st.studies() if is_search(i) and (name is None or i.name == name)]
+    with _reading(store) as st:
+        return [i for i in st.studies() if is_search(i) and (name is None or i.name == name)]
 
 
 def ranked_sets(
@@ -955,9 +973,9 @@ def ranked_sets(
     level or of all, ascending by distance: level, index, distance, status and the
     assumptions by name. With ``distinct``, a set that several levels scored (a
     refinement's centre) is listed once, at its first level."""
-    st = open_store(store, create=False)
-    levels = 1 if level is not None or not distinct else len(st.levels(study))
-    rows = st.top(study, k * levels, by="distance", level=level, table=TABLE)
+    with _reading(store) as st:
+        levels = 1 if level is not None or not distinct else len(st.levels(study))
+        rows = st.top(study, k * levels, by="distance", level=level, table=TABLE)
     out, seen = [], set()
     for r in rows:
         if distinct and r["assumptions"] in seen:
@@ -970,9 +988,9 @@ def ranked_sets(
 def stored_sets(store, study: int, level: int | None = None):
     """Every set of the stored search ``study``, by level and index (as
     :func:`ranked_sets`)."""
-    st = open_store(store, create=False)
-    for r in st.trials(study, level, table=TABLE):
-        yield {**r, "assumptions": json.loads(r["assumptions"])}
+    with _reading(store) as st:
+        for r in st.trials(study, level, table=TABLE):
+            yield {**r, "assumptions": json.loads(r["assumptions"])}
 
 
 # ------------------------------------------------------------------ the report's section
