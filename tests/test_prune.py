@@ -9,6 +9,8 @@ they stopped.
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -67,6 +69,33 @@ def check_exact(cfg, k=K, chunk_size=16, expect_pruned=True):
 )
 def test_pruned_grid_keeps_the_full_runs_best(sub, over):
     check_exact(search.default_config(sub, **over))
+
+
+def test_a_pruned_rows_reason_gives_the_sample_its_bound_was_summed_to():
+    """The stored lower bound of a pruned candidate is its running sum |e| over the samples
+    its reason names (checked against the full run's trajectory), and that sample is where
+    the sum first passed the bound."""
+    cfg = search.default_config("heading", accuracy=2.0, range=(0, -40), refine=None)
+    pruned = _run(cfg, K, 16)
+    ref = at.reference.schedule("heading")
+    per = ref.dt if cfg.error == "integral" else 1.0  # the bound is in the study's error
+    rows = [t for t in pruned.trials() if t.status == "pruned"]
+    assert len(rows) >= 5
+    seen = set()
+    for t in rows[:: max(1, len(rows) // 6)]:
+        m = re.match(r"pruned at t = (\S+) s \(sample (\d+) of (\d+)\)", t.reason)
+        assert m, t.reason
+        at_t, sample, samples = float(m[1]), int(m[2]), int(m[3])
+        assert samples == len(ref.value) and at_t == pytest.approx((sample - 1) * ref.dt, abs=5e-3)
+        tr = at.simulate_smc(V, at.design_smc(V, "heading", [t.params]), ref, record=1)
+        running = np.cumsum(np.abs(ref.value - tr.trajectory(0)["psi"]))
+        assert t.sae == pytest.approx(running[sample - 1], rel=1e-12)
+        bound = float(t.reason.split("the bound ")[1].split(";")[0]) / per  # 6 digits
+        assert running[sample - 2] <= bound * (1 + 1e-5) and bound < running[sample - 1] * (
+            1 + 1e-5
+        )
+        seen.add(sample)
+    assert len(seen) > 1  # candidates stopping at different samples, each with its own text
 
 
 def test_pruned_refinement_keeps_the_levels_and_the_best():

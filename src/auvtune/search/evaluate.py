@@ -248,8 +248,9 @@ class Evaluator:
                 f"diverged at t = {(int(res.steps_run[i]) - 1) * dt:.2f} s "
                 f"(a state left |x| <= {self.settings.bound:g} or became non-finite)"
             )
-        for i in np.flatnonzero(st == Status.PRUNED):
-            reason[i] = _pruned_reason(int(res.steps_run[i]), res.samples, dt, bound)
+        pruned = np.flatnonzero(st == Status.PRUNED)
+        for i, text in zip(pruned, _pruned_reasons(res.steps_run[pruned], res.samples, dt, bound)):
+            reason[i] = text
         cols = trial_columns(
             np.asarray(params, np.float64),
             run.omega_o,
@@ -268,6 +269,14 @@ def _pruned_reason(steps: int, samples: int, dt: float, bound: float) -> str:
         f"pruned at t = {(steps - 1) * dt:.2f} s (sample {steps} of {samples}): error past "
         f"the bound {bound:.6g}; sae and iae are lower bounds"
     )
+
+
+def _pruned_reasons(steps: np.ndarray, samples: int, dt: float, bound: float) -> list[str]:
+    """:func:`_pruned_reason` of every pruned run, each text made once per sample stopped at
+    (a chunk's thousands of pruned runs stop at a few hundred samples)."""
+    at, which = np.unique(np.asarray(steps, np.int64), return_inverse=True)
+    texts = [_pruned_reason(int(k), samples, dt, bound) for k in at]
+    return [texts[w] for w in which.ravel()]
 
 
 def _with_bounds(figures: dict, res: BatchResult) -> dict:
