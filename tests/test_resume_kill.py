@@ -61,6 +61,25 @@ def _runs(db):
         con.close()
 
 
+@pytest.fixture(autouse=True)
+def _ctrl_c_reaches_the_children():
+    """Ctrl-C as a terminal delivers it, whatever started the tests.
+
+    A background job of a non-interactive shell starts with SIGINT ignored, and a child
+    inherits that through exec, so the command under test would never see the signal. A
+    handled signal (not an ignored one) is reset to its default in a child: the child's
+    Python then installs its own KeyboardInterrupt handler, as in a terminal.
+    """
+    before = signal.getsignal(signal.SIGINT)
+    if before == signal.SIG_IGN:
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        yield
+    finally:
+        if before == signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 def _stop_mid_sweep(db, sig, cmd=None):
     """Start the sweep (``cmd``, default the tune command), send ``sig`` once 3 chunks are
     committed; (process, stderr, chunks)."""
