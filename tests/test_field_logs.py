@@ -5,6 +5,7 @@ held-out logs. The logs are synthetic, in the shapes of a BlueROV2-style pool se
 
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -182,8 +183,18 @@ def test_a_pool_log_is_read_as_it_comes(tmp_path):
     r_true = x[k0:, 11][: e.samples]
     err = np.abs(e.outputs["r"][5:-5] - r_true[5:-5])
     assert np.median(err) < 0.05 * np.abs(r_true).max()
-    # the forces are the mixer's, through the geometry
-    np.testing.assert_allclose(e.tau[:, 5].std(), 0.0, atol=np.inf)
+    # the forces are the mixer's (the commands as logged, at 30 % throttle) through the
+    # geometry, each held from its row's stamp on the experiment's uniform grid
+    log = [r for r in csv.DictReader(p.open()) if r["mode"] != "idle"]
+    stamps = np.array([float(r["t_epoch"]) for r in log])
+    last = np.append(stamps[1:] != stamps[:-1], True)  # a repeated stamp: its last row
+    stamps = stamps[last] - stamps[0]
+    names = ("surge_cmd", "strafe_cmd", "heave_cmd", "yaw_cmd")
+    logged = np.array([[float(r[c]) for c in names] for r in log])[last]
+    row = np.searchsorted(stamps, e.t + 1e-9, side="right") - 1
+    want = v.mixer.thrusts(logged[row], 0.3) @ at.thruster_matrix(v).T
+    np.testing.assert_allclose(e.tau, want, rtol=1e-12, atol=1e-12)
+    assert np.any(row[1:] == row[:-1]) or np.any(row[1:] > row[:-1] + 1)  # the jitter shows
     assert np.abs(e.tau[:, 5]).max() > 0.1 and np.abs(e.tau[:, 2]).max() > 1.0
 
 

@@ -12,6 +12,7 @@ import math
 import numpy as np
 import pytest
 import reference_model as rm
+from cli_helpers import run
 
 from auvtune import reference as R
 from auvtune.errors import ValidationError
@@ -119,6 +120,22 @@ def test_filter_rejects_bad_parameters():
         R.smoothed(_const(1.0), omega_o=0.0)
     with pytest.raises(ValidationError, match="zeta_o"):
         R.smoothed(_const(1.0), zeta_o=float("nan"))
+
+
+def test_filter_refuses_a_rate_past_what_the_sample_interval_resolves(capsys):
+    """omega_o = 1e100 gave a reference of NaN (and NaN figures) without a word."""
+    ok = R.smoothed(_const(1.0, dt=0.01), omega_o=5e4)  # at the limit: a step within a sample
+    assert np.all(np.isfinite(ok.d2)) and ok.value[-1] == pytest.approx(1.0, abs=1e-12)
+    for w, z in ((5.1e4, 1.0), (1e100, 1.0), (2e4, 3.0)):
+        with pytest.raises(
+            ValidationError, match=r"omega_o, zeta_o = .*omega_o max\(1, 2 zeta_o\)"
+        ):
+            R.smoothed(_const(1.0, dt=0.01), omega_o=w, zeta_o=z)
+    code, out, err = run(
+        ["simulate", "heading", "--params=-0,-1,-2", "--smooth", "--omega-o", "1e100"], capsys
+    )
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert "omega_o <= 5e+04 rad/s" in err
 
 
 # ------------------------------------------------------------------ schedules

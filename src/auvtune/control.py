@@ -247,8 +247,18 @@ def design_pi(
         ) from None
     check("antiwindup", antiwindup, Options(*ANTIWINDUP))
     m_u = vehicle.m - vehicle.X_udot
-    kp = 2.0 * z * w * m_u + vehicle.X_u
-    ki = w**2 * m_u
+    with np.errstate(over="ignore", invalid="ignore"):  # refused below, by the inputs' names
+        kp = 2.0 * z * w * m_u + vehicle.X_u
+        ki = w**2 * m_u
+    bad = ~(np.isfinite(kp) & np.isfinite(ki))
+    if np.any(bad):
+        i = int(np.flatnonzero(bad)[0])
+        raise invalid(
+            "zeta_s, omega_ns",
+            f"{z[i]:g}, {w[i]:g}",
+            "values whose gains K_p = 2 zeta_s omega_ns (m - X_udot) + X_u and "
+            "K_i = omega_ns^2 (m - X_udot) are finite numbers",
+        )
     kt = np.zeros_like(kp)
     if antiwindup.startswith("back-calculation"):
         if tracking_time is None:
@@ -470,56 +480,59 @@ def design_smc(
 
     # The design on x_c = Q^T x; Q is the identity when (A, b) is controllable.
     Ar, br = (A, b) if not model.reduced else (model.Q.T @ A @ model.Q, model.Q.T @ b)
-    safe = np.where(np.isfinite(lam), lam, 0.0)
-    k = acker_batch(Ar, br, safe)
-    Ac = Ar[None] - br[None, :, None] * k[:, None, :]
+    # eigenvalues far out of range (1e200) overflow in the products below; such a design
+    # fails its checks (non-finite, degenerate h, polynomial) with a reason, not a warning
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+        safe = np.where(np.isfinite(lam), lam, 0.0)
+        k = acker_batch(Ar, br, safe)
+        Ac = Ar[None] - br[None, :, None] * k[:, None, :]
 
-    # h from a row of prod_{j != zero} (A_c - lambda_j I): by Cayley-Hamilton its
-    # rows are left null vectors of A_c, robust for repeated eigenvalues.
-    order = np.argsort(~iszero, axis=1, kind="stable")  # zero first
-    others = np.take_along_axis(safe, order, axis=1)[:, 1:]
-    I = np.eye(n)
-    P = np.broadcast_to(I, (N, n, n)).copy()
-    for j in range(n - 1):
-        P = P @ (Ac - others[:, j, None, None] * I)
-    rownorm = np.linalg.norm(P, axis=2)
-    best = np.argmax(rownorm, axis=1)
-    h = P[np.arange(N), best]
-    if model.reduced:
-        h = h @ model.Q.T
-    hn = np.linalg.norm(h, axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        h = h / hn[:, None]
-    t = TRACKED[subsystem]
-    sign = np.where(h[:, t] < 0, -1.0, 1.0)
-    h = h * sign[:, None]
-    hb = h @ b
-    if model.reduced:
-        # k^T = h^T A / (h^T b) makes h^T (A - b k^T) = 0 on the whole state: on x_c it is
-        # the Ackermann gain, and it cancels what the unreachable modes feed into s.
+        # h from a row of prod_{j != zero} (A_c - lambda_j I): by Cayley-Hamilton its
+        # rows are left null vectors of A_c, robust for repeated eigenvalues.
+        order = np.argsort(~iszero, axis=1, kind="stable")  # zero first
+        others = np.take_along_axis(safe, order, axis=1)[:, 1:]
+        I = np.eye(n)
+        P = np.broadcast_to(I, (N, n, n)).copy()
+        for j in range(n - 1):
+            P = P @ (Ac - others[:, j, None, None] * I)
+        rownorm = np.linalg.norm(P, axis=2)
+        best = np.argmax(rownorm, axis=1)
+        h = P[np.arange(N), best]
+        if model.reduced:
+            h = h @ model.Q.T
+        hn = np.linalg.norm(h, axis=1)
         with np.errstate(invalid="ignore", divide="ignore"):
-            k = (h @ A) / hb[:, None]
-    good = code == R_OK
-    finite = np.all(np.isfinite(k), axis=1) & np.all(np.isfinite(h), axis=1) & (hn > 0)
-    sel = good & ~finite
-    code[sel] = R_NONFINITE
-    good &= finite
+            h = h / hn[:, None]
+        t = TRACKED[subsystem]
+        sign = np.where(h[:, t] < 0, -1.0, 1.0)
+        h = h * sign[:, None]
+        hb = h @ b
+        if model.reduced:
+            # k^T = h^T A / (h^T b) makes h^T (A - b k^T) = 0 on the whole state: on x_c it is
+            # the Ackermann gain, and it cancels what the unreachable modes feed into s.
+            with np.errstate(invalid="ignore", divide="ignore"):
+                k = (h @ A) / hb[:, None]
+        good = code == R_OK
+        finite = np.all(np.isfinite(k), axis=1) & np.all(np.isfinite(h), axis=1) & (hn > 0)
+        sel = good & ~finite
+        code[sel] = R_NONFINITE
+        good &= finite
 
-    track = np.abs(h[:, t])
-    sel = good & (track < TRACK_TOL)
-    code[sel], value[sel] = R_TRACK, track[sel]
-    good &= ~sel
+        track = np.abs(h[:, t])
+        sel = good & (track < TRACK_TOL)
+        code[sel], value[sel] = R_TRACK, track[sel]
+        good &= ~sel
 
-    rel = np.abs(hb) / np.linalg.norm(b)
-    sel = good & (rel < INPUT_TOL)
-    code[sel], value[sel] = R_INPUT, rel[sel]
-    good &= ~sel
+        rel = np.abs(hb) / np.linalg.norm(b)
+        sel = good & (rel < INPUT_TOL)
+        code[sel], value[sel] = R_INPUT, rel[sel]
+        good &= ~sel
 
-    # The achieved polynomial must be the requested one (catches ill-conditioning).
-    want = poly_from_roots(safe)
-    got = char_poly(Ac)
-    scale = np.maximum(1.0, np.abs(want)).max(axis=1)
-    err = np.abs(got - want).max(axis=1) / scale
+        # The achieved polynomial must be the requested one (catches ill-conditioning).
+        want = poly_from_roots(safe)
+        got = char_poly(Ac)
+        scale = np.maximum(1.0, np.abs(want)).max(axis=1)
+        err = np.abs(got - want).max(axis=1) / scale
     sel = good & ~(err <= POLY_TOL)
     code[sel], value[sel] = R_POLY, err[sel]
     good &= ~sel

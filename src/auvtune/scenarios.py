@@ -42,6 +42,7 @@ import dataclasses
 import io
 import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -481,10 +482,15 @@ def _tloss_table(path, axis: str, field: str, source: str | None = None):
         # genfromtxt warns, then fails with an IndexError, on a file of nothing but comments
         raise invalid(field, str(path), f"{expected} (the file has none)", source=source)
     try:
-        # one row reads as a 0-d array
-        data = np.atleast_1d(
-            np.genfromtxt(io.StringIO(text, newline=None), delimiter=",", names=True)
-        )
+        with warnings.catch_warnings():
+            # "empty input file", on text whose lines Python splits and genfromtxt does not
+            warnings.simplefilter("error", UserWarning)
+            # one row reads as a 0-d array
+            data = np.atleast_1d(
+                np.genfromtxt(io.StringIO(text, newline=None), delimiter=",", names=True)
+            )
+    except UserWarning:
+        raise invalid(field, str(path), f"{expected} (the file has none)", source=source) from None
     except (ValueError, IndexError):  # rows of different lengths; a header it cannot split
         raise invalid(field, str(path), "a readable CSV file", source=source) from None
     names = data.dtype.names or ()

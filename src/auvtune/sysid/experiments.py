@@ -301,7 +301,12 @@ def experiment(
     for o in m.outputs:
         y = states[:, FULL_STATE.index(o)].copy()
         clean[o] = y
-        outs[o] = y + sig[o] * rng.standard_normal(K + 1)
+        with np.errstate(over="ignore", invalid="ignore"):  # refused just below, by name
+            outs[o] = y + sig[o] * rng.standard_normal(K + 1)
+        if not np.all(np.isfinite(outs[o])):
+            raise invalid(
+                f"noise.{o}", sig[o], "a standard deviation small enough that the log is finite"
+            )
     truth = {
         "parameters": {p: getattr(v, p) for p in m.parameters},
         "overrides": dict(m.overrides),
