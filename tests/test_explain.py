@@ -220,8 +220,11 @@ def test_refinement_finds_a_set_between_the_grids_values():
     assert lv[1]["axes"]["desired"] == ["feasible"]  # a reading is not bisected
     assert res["refined"] == lv[1]["sets"] + lv[2]["sets"]
     assert res["improved_by_refinement"]
-    # what each assumption does is read on the grid, whose best is not the refined one
-    assert res["closes"]["m"]["needed_points"] >= 0
+    # what each assumption does is read on the grid, whose best is not the refined one: its
+    # points are the grid's best with m at its default less the grid's best, not less 0
+    c = res["closes"]["m"]
+    assert c["needed_points"] == pytest.approx(c["with_it_at_default"] - res["grid_best"])
+    assert c["with_it_at_default"] >= res["grid_best"] > best["distance"] + 1e-3
 
 
 def test_an_interrupted_search_keeps_its_sets_and_resumes_where_it_stopped(tmp_path):

@@ -441,8 +441,15 @@ def test_identify_out_writes_a_named_vehicle_with_its_provenance(pool_logs, tmp_
     assert v.name == "my-rov" and v.mixer is not None and v.n_thrusters == 6
     assert prov["free"] == ["N_r", "N_rdot", "N_0"] and "I_z" in prov["inherited"]
     assert prov["based_on"] == str(POOL) and prov["holdout_logs"] == [str(pool_logs[1])]
-    lo, hi = prov["intervals_95"]["N_0"]
-    assert lo < v.N_0 < hi and set(prov["test_fit_percent"]) == {"r", "psi"}
+    assert set(prov["test_fit_percent"]) == {"r", "psi"}
+    # the file's estimate is near the logs' true one, and its interval is the estimate
+    # -+ t se (many samples: t ~ 1.96) of the standard error it records
+    assert v.N_0 == pytest.approx(TRUE["N_0"], rel=0.2)
+    se = prov["std_errors"]["N_0"]
+    assert 0 < se < 0.01
+    np.testing.assert_allclose(
+        prov["intervals_95"]["N_0"], [v.N_0 - 1.96 * se, v.N_0 + 1.96 * se], rtol=1e-3
+    )
 
 
 # ------------------------------------------------------------ intervals, coloured noise

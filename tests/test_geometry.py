@@ -165,32 +165,47 @@ def test_limited_allocation_of_6_and_8_thrusters_against_linprog(name, alloc, ta
 @pytest.mark.parametrize("sub", ["surge", "heading"])
 def test_subsystems_on_8_real_thrusters_with_a_dead_band_keep_every_limit(sub):
     """Per-thruster dead band and lag (one state per thruster, 8 of them): each thrust stays
-    in its limits, is zero inside the dead band, and the force applied is T's row times them."""
+    in its limits and the force applied is T's row times them; without the lag, each thrust
+    is zero or outside the dead band, and the band changes the run."""
     v = _geometry_vehicle([t.__dict__ for t in packaged_vehicle("bluerov2-heavy").geometry])
-    m = ThrusterModel(
-        f_min=default_model().f_min, f_max=default_model().f_max, lag=0.1, dead_band=0.5
-    )
     ref = at.reference.schedule(sub)
-    env = at.Environment(thrusters=m)
-    if sub == "surge":
-        res = at.simulate_surge(v, at.design_pi(v, [2, 1], [9, 2]), ref, environment=env, record=2)
-        n_state, axis = 1, 0
-    else:
+
+    def run(lag, dead_band):
+        lim = default_model()
+        m = ThrusterModel(f_min=lim.f_min, f_max=lim.f_max, lag=lag, dead_band=dead_band)
+        env = at.Environment(thrusters=m)
+        if sub == "surge":
+            d = at.design_pi(v, [2, 1], [9, 2])
+            return m, at.simulate_surge(v, d, ref, environment=env, record=2)
         d = at.design_smc(v, "heading", [[0, -39, -40], [0, -20, -30]])
-        res = at.simulate_smc(v, d, ref, environment=env, record=2)
-        n_state, axis = 3, 5
+        return m, at.simulate_smc(v, d, ref, environment=env, record=2)
+
+    n_state, axis = (1, 0) if sub == "surge" else (3, 5)
+    m, res = run(0.1, 0.5)
     lo, hi = m.limits_for(8)
     row = thruster_matrix(v)[axis]
-    for i in range(2):
-        k = int(res.steps_run[i])
-        rec = res.records[i, :k]
-        Fa, f = rec[:, n_state + 1], rec[:, n_state + 2 : n_state + 10]
+
+    def thrusts(res, i):
+        rec = res.records[i, : int(res.steps_run[i])]
         assert rec.shape[1] == n_state + 10
+        return rec, rec[:, n_state + 1], rec[:, n_state + 2 : n_state + 10]
+
+    for i in range(2):
+        rec, Fa, f = thrusts(res, i)
         assert np.all(f >= lo) and np.all(f <= hi)
         np.testing.assert_allclose(f @ row, Fa, rtol=1e-12, atol=1e-12)
-        assert np.abs(f).max() > 1.0 and np.all((f == 0) | (np.abs(f) > 0))
+        assert np.abs(f).max() > 1.0
         assert res.thrust_peak.shape == (2, 8)
         np.testing.assert_allclose(res.thrust_peak[i], np.abs(f).max(axis=0), rtol=1e-12)
+    # the lag smooths a thrust through the band; without it the band shows as it is
+    _, sharp = run(0.0, 0.5)
+    _, no_band = run(0.0, 0.0)
+    for i in range(2):
+        _, _, f = thrusts(sharp, i)
+        _, _, f0 = thrusts(no_band, i)
+        assert np.all((f == 0) | (np.abs(f) >= 0.5))
+        assert (f == 0).sum() > 100  # commands inside the band, given as zero
+        assert np.any((np.abs(f0) > 0) & (np.abs(f0) < 0.5))  # which the run without it keeps
 
 
 # ------------------------------------------------------------------ bad geometry

@@ -3,8 +3,9 @@
 The numbers themselves are checked where they are computed (engine, tuner,
 identification tests); here we check that the report carries them faithfully:
 results.json has the documented keys, report.html parses and holds the three
-tables and embedded PNG figures, each Table 3 cell of the report equals an
-independent re-simulation, and a second run gives the same numbers.
+tables and embedded PNG figures, every cell of the subsystems' Table 3 and the step
+cells of the combined vehicle's equal an independent re-simulation (solve_ivp), and a
+second run gives the same numbers.
 """
 
 from __future__ import annotations
@@ -176,27 +177,71 @@ def test_database_holds_every_candidate(quick_report):
 
 
 def test_table3_cells_match_an_independent_resimulation(quick_report):
-    """A report cell is the responsiveness of the stated parameters (checked with the reference
-    model)."""
+    """Every cell of the subsystems' Table 3 is the responsiveness of the stated parameters on
+    its signal, raw or smoothed (each re-simulated by the reference model, solve_ivp); and a
+    cell of the combined vehicle's Table 3 per subsystem, run alone, is its subsystem's."""
     res = json.loads((quick_report / "results.json").read_text())
-    params = res["table3_params"]
-    ref = refmod.test_signal("ramp", duration=res["config"]["test_duration"])
+    params, cfg = res["table3_params"], res["config"]
     v = default_vehicle()
-    d = design_smc(v, "heading", [params["heading"]])
-    out = rm.simulate(
-        v,
-        "heading",
-        ref.value,
-        0.01,
-        k=d.k[0],
-        h=d.h[0],
-        eta=res["config"]["eta"],
-        phi=res["config"]["phi"],
-        r_d1=ref.d1,
-        r_d2=ref.d2,
-    )
-    r, _ = rm.responsiveness(out["desired"], out["actual"], res["config"]["epsilon"])
-    assert res["table3_subsystem"]["heading"]["raw"]["ramp"] == pytest.approx(r, abs=1e-4)
+    pi = at.design_pi(v, *params["surge"])
+    gains = {"surge": {"kp": pi.proportional_gain[0], "ki": pi.integral_gain[0]}}
+    for sub in ("heading", "diving"):
+        d = design_smc(v, sub, [params[sub]])
+        gains[sub] = {"k": d.k[0], "h": d.h[0]}
+    checked = 0
+    for sub in ("surge", "heading", "diving"):
+        for kind in ("raw", "smoothed"):
+            for s in SIGNALS:
+                ref = refmod.test_signal(s, duration=cfg["test_duration"])
+                raw = kind == "raw"
+                out = rm.simulate(
+                    v,
+                    sub,
+                    ref.value,
+                    0.01,
+                    **gains[sub],
+                    eta=cfg["eta"],
+                    phi=cfg["phi"],
+                    smooth=not raw,
+                    r_d1=ref.d1 if raw else None,
+                    r_d2=ref.d2 if raw else None,
+                )
+                r, _ = rm.responsiveness(out["desired"], out["actual"], cfg["epsilon"])
+                cell = res["table3_subsystem"][sub][kind][s]
+                where = f"{sub} {kind} {s}"
+                if cell is None:
+                    assert not np.isfinite(r), where
+                else:
+                    assert cell == pytest.approx(r, abs=1e-4), where
+                    checked += 1
+    assert checked >= 20
+    # the combined vehicle, one channel commanded at a time (steps: the reference model's
+    # combined vehicle takes raw references without derivatives)
+    steps = {}
+    for sub in ("surge", "heading", "diving"):
+        steps[sub] = refmod.make("step", sub, duration=cfg["test_duration"]).value
+    zero = np.zeros_like(steps["surge"])
+    for sub, col in (("surge", 6), ("heading", 5), ("diving", 2)):
+        refs = {o: steps[o] if o == sub else zero for o in steps}
+        out = rm.simulate_vehicle(
+            v,
+            refs["surge"],
+            refs["heading"],
+            refs["diving"],
+            0.01,
+            kp=gains["surge"]["kp"],
+            ki=gains["surge"]["ki"],
+            kh=gains["heading"]["k"],
+            hh=gains["heading"]["h"],
+            kd=gains["diving"]["k"],
+            hd=gains["diving"]["h"],
+            eta_h=cfg["eta"],
+            phi_h=cfg["phi"],
+            eta_d=cfg["eta"],
+            phi_d=cfg["phi"],
+        )
+        r, _ = rm.responsiveness(steps[sub], out["x"][:, col], cfg["epsilon"])
+        assert res["table3"][sub]["raw"]["step"] == pytest.approx(r, abs=1e-4), sub
 
 
 def test_same_command_twice_gives_same_numbers(quick_report, tmp_path):
