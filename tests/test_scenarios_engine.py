@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 from scipy.optimize import linprog
+from test_engine import rel  # each state against its own size
 
 import auvtune as at
 from auvtune import reference as R
@@ -28,11 +29,6 @@ from auvtune.thrusters import ThrusterModel, default_model
 
 V = at.default_vehicle()
 TOL = 2e-6  # relative: the engine's RK4 at dt = 0.01 against solve_ivp (as tests/test_engine.py)
-
-
-def rel(a, b):
-    a, b = np.asarray(a, float), np.asarray(b, float)
-    return float(np.abs(a - b).max() / max(np.abs(b).max(), 1e-12))
 
 
 def Rot(ph, th, ps):
