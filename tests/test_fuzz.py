@@ -8,7 +8,8 @@ Each run of a target ends one of three ways (:func:`outcome`):
 
 * accepted -- the reader returned, the command exited with 0;
 * refused -- an :class:`~auvtune.errors.AuvtuneError` (exit code 2 from the CLI,
-  one line and no traceback), or one of click's usage errors (exit code 2);
+  one ``error:`` line, the last, and no traceback), or one of click's usage errors
+  (exit code 2);
 * crashed -- anything else: another exception, another exit code, a traceback.
 
 The suite runs a small budget per target (the whole file in about 20 s);
@@ -129,7 +130,13 @@ class CliResult:
         if self.code == 0:
             return Outcome("accepted")
         if self.code == 2:
-            return Outcome("refused")
+            lines = [ln for ln in self.err.splitlines() if ln.strip()]
+            if "Usage:" in self.err:  # click's usage error: usage, hint, then the error
+                return Outcome("refused")
+            errors = [ln for ln in lines if ln.startswith("error: ")]
+            if len(errors) == 1 and lines[-1] == errors[0]:
+                return Outcome("refused")
+            return Outcome("crashed", f"exit code 2 without one error line at the end\n{self.err}")
         return Outcome("crashed", f"exit code {self.code}\n{self.err}")
 
 

@@ -1,8 +1,9 @@
 """Resource limits: every unbounded input refused in one line, before allocating.
 
-Each command case runs in a subprocess (exit code 2, one line on stderr, a few
-seconds, a small peak RSS from ``resource.getrusage``); the library cases check the
-refusal and that the limits follow ``AUVTUNE_MAX_SAMPLES`` / ``AUVTUNE_MAX_MEMORY``.
+Each command case runs in a subprocess under a 6 GiB address-space limit (exit code 2,
+one line on stderr, a few seconds; an allocation before the refusal would end in a
+MemoryError traceback instead); the library cases check the refusal and that the limits
+follow ``AUVTUNE_MAX_SAMPLES`` / ``AUVTUNE_MAX_MEMORY``.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import tracemalloc
 from pathlib import Path
 
 import numpy as np
@@ -41,8 +43,8 @@ def _limit_address_space() -> None:
 SECONDS = 20.0  # generous for a loaded machine: a refusal itself takes about 2 s of imports
 
 
-def run_cli(*args: str, env: dict | None = None) -> tuple[subprocess.CompletedProcess, int, float]:
-    """Run ``auvtune ARGS`` in a child; returns it, its own peak RSS (kB) and its wall time."""
+def run_cli(*args: str, env: dict | None = None) -> tuple[subprocess.CompletedProcess, float]:
+    """Run ``auvtune ARGS`` in a child (:data:`ADDRESS_SPACE`); returns it and its wall time."""
     with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
         t0 = time.perf_counter()
         child = subprocess.Popen(
@@ -53,17 +55,16 @@ def run_cli(*args: str, env: dict | None = None) -> tuple[subprocess.CompletedPr
             env={**os.environ, **(env or {})},
             preexec_fn=_limit_address_space,
         )
-        # wait4 gives this child's own rusage (RUSAGE_CHILDREN is the largest child so far)
-        _, status, usage = os.wait4(child.pid, 0)
+        _, status, _ = os.wait4(child.pid, 0)
         seconds = time.perf_counter() - t0
         child.returncode = os.waitstatus_to_exitcode(status)
         out.seek(0)
         err.seek(0)
         proc = subprocess.CompletedProcess(child.args, child.returncode, out.read(), err.read())
-    return proc, usage.ru_maxrss, seconds
+    return proc, seconds
 
 
-def assert_refused(proc, peak_kb: int, seconds: float, *words: str) -> str:
+def assert_refused(proc, seconds: float, *words: str) -> str:
     lines = proc.stderr.strip().splitlines()
     assert proc.returncode == 2, proc.stderr
     assert len(lines) == 1, proc.stderr
@@ -125,16 +126,16 @@ def test_an_unbounded_command_is_refused(args, words, tmp_path):
     extra = ["--db", str(tmp_path / "s.db")] if args[0] == "tune" else []
     if args[0] == "experiment":
         extra = ["--out", str(tmp_path / "e.csv")]
-    proc, peak, secs = run_cli(*args, *extra)
-    line = assert_refused(proc, peak, secs, *words)
+    proc, secs = run_cli(*args, *extra)
+    line = assert_refused(proc, secs, *words)
     assert "expected" in line
     assert not (tmp_path / "e.csv").exists()
 
 
 @pytest.mark.slow
 def test_identify_with_a_tiny_dt_is_refused(yaw_log):
-    proc, peak, secs = run_cli("identify", "--model", "yaw", str(yaw_log), "--dt", "1e-9")
-    assert_refused(proc, peak, secs, "--dt = 1e-09", "AUVTUNE_MAX_SAMPLES", "a dt of at least")
+    proc, secs = run_cli("identify", "--model", "yaw", str(yaw_log), "--dt", "1e-9")
+    assert_refused(proc, secs, "--dt = 1e-09", "AUVTUNE_MAX_SAMPLES", "a dt of at least")
 
 
 @pytest.mark.slow
@@ -147,18 +148,16 @@ def test_a_scenario_file_with_too_many_samples_is_refused(tmp_path):
         ("robust", "heading", "--scenarios", str(path)),
     ):
         extra = ["--db", str(tmp_path / "r.db")] if args[0] == "robust" else []
-        proc, peak, secs = run_cli(*args, *extra)
-        assert_refused(proc, peak, secs, "uncertainty.samples = 100000000")
+        proc, secs = run_cli(*args, *extra)
+        assert_refused(proc, secs, "uncertainty.samples = 100000000")
 
 
 @pytest.mark.slow
 def test_the_memory_limit_follows_the_environment():
-    proc, peak, secs = run_cli(
-        "simulate", "heading", PARAMS, env={resources.ENV_MAX_MEMORY: "500KiB"}
-    )
-    assert_refused(proc, peak, secs, "AUVTUNE_MAX_MEMORY", "recorded trajectory", "Feasible")
-    proc, peak, secs = run_cli("simulate", "heading", PARAMS, env={resources.ENV_MAX_MEMORY: "x"})
-    assert_refused(proc, peak, secs, "AUVTUNE_MAX_MEMORY = 'x'")
+    proc, secs = run_cli("simulate", "heading", PARAMS, env={resources.ENV_MAX_MEMORY: "500KiB"})
+    assert_refused(proc, secs, "AUVTUNE_MAX_MEMORY", "recorded trajectory", "Feasible")
+    proc, secs = run_cli("simulate", "heading", PARAMS, env={resources.ENV_MAX_MEMORY: "x"})
+    assert_refused(proc, secs, "AUVTUNE_MAX_MEMORY = 'x'")
 
 
 # ---------------------------------------------------------------- logs
@@ -170,9 +169,13 @@ def test_a_far_timestamp_is_a_gap_found_before_the_grid(yaw_log, tmp_path):
     rows[-1] = ",".join(["1e10", *cells[1:]])
     path = tmp_path / "far.csv"
     path.write_text("\n".join(head + rows) + "\n")
-    ru0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    exps = load_experiment(path)
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - ru0 < 100_000
+    tracemalloc.start()  # numpy's buffers are traced: this is what the load allocates
+    try:
+        exps = load_experiment(path)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 50 * path.stat().st_size + 2**20, peak  # the grid would be 4 TB
     assert len(exps) == 1 and exps[0].samples == len(rows) - 1
     assert any("dropped 1 samples" in n for n in exps[0].notes)
 

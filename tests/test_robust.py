@@ -123,6 +123,7 @@ def test_robust_surge_study_and_the_nominal_identity_is_unchanged():
     assert "robust" not in nominal.to_dict() and nominal.identity() != robust.identity()
     st = search.run_study(robust, search.MemoryStore(), progress=None, calibrate=False)
     trials = [t for t in sorted(st.trials(), key=lambda t: t.index) if t.status == "ok"]
+    assert len(trials) >= 3
     params = np.array([t.params for t in trials])
     np.testing.assert_allclose(
         [t.sae for t in trials], per_scenario(robust, params).mean(axis=1), rtol=1e-12

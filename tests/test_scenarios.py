@@ -145,8 +145,9 @@ def test_uncertainty_from_an_identification_result():
     vs = u.sample(V)
     assert vs[0] is V
     x = np.array([[v.N_r, v.N_v] for v in vs[1:]])
-    assert np.abs(x.mean(axis=0) - [1.2, 9.5]).max() < 6 * 0.5 / math.sqrt(2000)
-    assert np.abs(x.std(axis=0) - [0.1, 0.5]).max() < 0.05
+    sd = np.array([0.1, 0.5])  # each parameter to 6 standard errors of its own statistics
+    assert np.all(np.abs(x.mean(axis=0) - [1.2, 9.5]) < 6 * sd / math.sqrt(2000))
+    np.testing.assert_allclose(x.std(axis=0), sd, rtol=6 / math.sqrt(2 * 2000))
     FakeEstimator.cov_ = np.array([[np.inf, 0], [0, 1.0]])
     with pytest.raises(
         ValidationError,

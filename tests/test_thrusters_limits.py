@@ -15,7 +15,7 @@ from importlib import resources
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 from scipy.optimize import linprog
@@ -398,7 +398,9 @@ def test_subsystems_never_exceed_a_limit_and_meet_feasible_demands(sub, amp, lag
     axis = {"surge": 0, "heading": 5, "diving": 2}[sub]
     F_lo, F_hi = m.force_interval(TA[:, axis])
     lo, hi = _box(m)
-    for i in np.flatnonzero(res.status == 0):
+    ran = np.flatnonzero(res.status == 0)
+    assume(len(ran) > 0)  # a draw whose candidates all diverge checks nothing
+    for i in ran:
         k = int(res.steps_run[i])
         rec = res.records[i, :k]
         F, Fa, f = rec[:, n_state], rec[:, n_state + 1], rec[:, n_state + 2 : n_state + 7]
