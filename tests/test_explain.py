@@ -8,6 +8,7 @@ others must rank it first, at distance 0, and every other set further away.
 from __future__ import annotations
 
 import itertools
+import json
 
 import pytest
 from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assumption_grid
@@ -288,6 +289,15 @@ def test_a_search_in_a_database_is_listed_by_results_and_not_taken_for_a_study(t
     assert code == 0, err
     lines = (tmp_path / "sets.csv").read_text().splitlines()
     assert lines[0].startswith("study,level,index,m,eta_heading") and len(lines) == 1 + 16
+    assert "also holds" not in err
+    # a study of controllers in the same file (the API allows it): named, and reached by name
+    cfg = search.default_config("heading", accuracy=10.0, range=(0, -40), refine=None)
+    search.run_study(cfg, db, name="h", calibrate=False).close()
+    code, out, err = run(["results", "--db", db, "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["searches"] and "also holds 1 study(ies) of controllers (h)" in err
+    code, out, err = run(["results", "--db", db, "--study", "h", "--json"], capsys)
+    assert code == 0 and json.loads(out)["studies"][0]["study"] == "h"
 
 
 def test_a_grid_over_the_limit_is_refused_before_anything_runs(tmp_path):

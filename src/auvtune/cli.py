@@ -1967,6 +1967,13 @@ def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json
     sets = stored_searches(db, study_name)
     if sets:
         _results_of_searches(db, sets, k, level, csv_file, pareto, weights, as_json)
+        others = [] if study_name else [s.name for s in search.list_studies(db)]
+        if others:  # a file written through the API can hold both kinds
+            _say_err(
+                f"{db} also holds {len(others)} study(ies) of controllers "
+                f"({', '.join(others[:3])}{', ...' if len(others) > 3 else ''}): "
+                "--study NAME ranks one"
+            )
         return
     studies = [search.load_study(db, study_name)] if study_name else search.list_studies(db)
     if not studies:
