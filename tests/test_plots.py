@@ -61,3 +61,37 @@ def test_the_formats_are_written_in_formats_order():
 def test_an_output_needs_the_png_known_formats_and_a_positive_dpi(formats, dpi, message):
     with pytest.raises(ValueError, match=message):
         plots.Output(formats, dpi)
+
+
+def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, monkeypatch):
+    """An 8-thruster vehicle's four idle verticals, named as its autopilot names them: their
+    legend entry is broken into lines at the '=' signs, in one column, and each axes keeps
+    its share of the figure (before, three such entries side by side were wider than the
+    figure, and the layout squeezed every axes to a sliver)."""
+    import numpy as np
+
+    t = np.linspace(0.0, 30.0, 301)
+    names = ("front_right", "front_left", "rear_right", "rear_left") + tuple(
+        f"vertical_{p}" for p in ("front_right", "front_left", "rear_right", "rear_left")
+    )
+    tr = {"t": t, "desired": np.sign(np.sin(t)), "actual": np.sin(t), "thrusters": names}
+    for i, n in enumerate(names):
+        tr[n] = np.zeros_like(t) if n.startswith("vertical") else np.cos(t + (i % 2))
+    laid_out, save = [], plots._save
+
+    def spy(fig, path):
+        out = save(fig, path)  # tight_layout, then the files
+        laid_out.extend(ax.get_position().width for ax in fig.axes)
+        return out
+
+    monkeypatch.setattr(plots, "_save", spy)
+    with plots.output(plots.Output(("png",), 100)):
+        p = plots.plot_response(
+            [("a", tr), ("b", tr)], tmp_path / "r.png", tracked="psi", limits=(-40.0, 50.0)
+        )
+    assert p.stat().st_size > 10_000
+    assert len(laid_out) == 4 and min(laid_out) > 0.35  # two columns: each near half
+    label = plots._same_label([n for n in names if n.startswith("vertical")], zero=True)
+    assert label.endswith("vertical_rear_left = 0") and label.count("\n") == 2
+    assert max(len(line) for line in label.splitlines()) <= 44
+    assert plots._same_label(["f1", "f2", "f5"], zero=True) == "f1 = f2 = f5 = 0"

@@ -127,6 +127,20 @@ def coincident(series: dict[str, np.ndarray], rtol: float = 1e-9) -> list[list[s
     return groups
 
 
+def _same_label(names: list[str], zero: bool, width: int = 40) -> str:
+    """``a = b = c`` (``= 0`` when the thrust is zero throughout), broken into lines of at
+    most about ``width`` characters at the ``=`` signs."""
+    parts = [*names, "0"] if zero else list(names)
+    lines, line = [], parts[0]
+    for i, p in enumerate(parts[1:], 1):
+        if len(line) + 3 + len(p) > width and not (zero and i == len(parts) - 1):
+            lines.append(line + " =")
+            line = p
+        else:
+            line += " = " + p
+    return "\n".join([*lines, line])
+
+
 def plot_response(
     trajectories: list[tuple[str, dict]],
     path: str | Path,
@@ -170,10 +184,8 @@ def plot_response(
         top.legend(loc="best", fontsize=8)
         names = thrusters or tr["thrusters"]
         groups = coincident({n: np.asarray(tr[n]) for n in names})
-        for i, g in enumerate(groups):
-            same = " = ".join(g)
-            if not np.any(np.asarray(tr[g[0]])):
-                same += " = 0"
+        labels = [_same_label(g, not np.any(np.asarray(tr[g[0]]))) for g in groups]
+        for i, (g, same) in enumerate(zip(groups, labels)):
             bottom.plot(tr["t"], tr[g[0]], lw=1.0, color=f"C{i % 10}", label=same)
         if limits is not None:
             lo, hi = (float(np.min(limits[0])), float(np.max(limits[1])))
@@ -182,7 +194,11 @@ def plot_response(
         bottom.set_xlabel("time t (s)")
         bottom.set_ylabel("thrust (N)")
         bottom.grid(alpha=0.3)
-        bottom.legend(loc="best", fontsize=8, ncol=min(len(groups) + (limits is not None), 3))
+        widest = max(len(line) for lab in labels for line in lab.split("\n"))
+        # long thruster names (an 8-thruster vehicle's) in one column: three of them side by
+        # side were wider than the figure, and squeezed the axes to nothing
+        most = 3 if widest <= 20 else 2 if widest <= 30 else 1
+        bottom.legend(loc="best", fontsize=8, ncol=min(len(groups) + (limits is not None), most))
     if title:
         fig.suptitle(title)
     return _save(fig, path)
