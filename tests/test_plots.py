@@ -95,3 +95,36 @@ def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, m
     assert label.endswith("vertical_rear_left = 0") and label.count("\n") == 2
     assert max(len(line) for line in label.splitlines()) <= 44
     assert plots._same_label(["f1", "f2", "f5"], zero=True) == "f1 = f2 = f5 = 0"
+
+
+@pytest.mark.parametrize("spread, scale", [(1.02, "linear"), (10.0, "log")])
+def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
+    tmp_path, monkeypatch, spread, scale
+):
+    """Errors within a factor of 3 on a linear axis (a log one labels its ticks 3.44 x 10^0);
+    over more, a log axis whose labels are plain numbers."""
+    import numpy as np
+
+    drawn, save = [], plots._save
+
+    def spy(fig, path):
+        out = save(fig, path)
+        drawn.append(fig.axes[0])
+        return out
+
+    monkeypatch.setattr(plots, "_save", spy)
+    top = 3.0 * spread ** np.linspace(0.0, 1.0, 8)
+    with plots.output(plots.Output(("png",), 100)):
+        plots.plot_per_scenario(
+            [("a", "C0", top, np.zeros(8))],
+            tmp_path / "s.png",
+            block=4,
+            top_label="error",
+            bottom_label="saturated",
+            xlabel="scenario",
+            title="t",
+        )
+    (ax,) = drawn
+    assert ax.get_yscale() == scale
+    labels = [t.get_text() for t in ax.get_yticklabels() + ax.get_yticklabels(minor=True)]
+    assert any(labels) and not any("times" in s or "^" in s for s in labels), labels

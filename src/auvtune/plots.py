@@ -20,6 +20,7 @@ import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.ticker as mticker  # noqa: E402
 
 UNITS = {"u": "surge speed u (m/s)", "psi": "heading psi (rad)", "z_n": "depth z_n (m, down)"}
 #: Angles are drawn in degrees unless a caller asks for radians.
@@ -204,6 +205,13 @@ def plot_response(
     return _save(fig, path)
 
 
+def _plain_log_ticks(axis) -> None:
+    """A log axis's tick labels as plain numbers (3, 10, 20), not 3 x 10^0."""
+    plain = mticker.FuncFormatter(lambda v, _: f"{v:g}")
+    axis.set_major_formatter(plain)
+    axis.set_minor_formatter(mticker.LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
+
+
 def plot_per_scenario(
     series: list[tuple[str, str, np.ndarray, np.ndarray]],
     path: str | Path,
@@ -230,8 +238,15 @@ def plot_per_scenario(
     x = np.arange(S)
     for j, (label, colour, top, bottom) in enumerate(series):
         off = (j - len(series) / 2) * 0.12
-        ax[0].semilogy(x + off, top, "o", color=colour, ms=4, label=label)
+        ax[0].plot(x + off, top, "o", color=colour, ms=4, label=label)
         ax[1].plot(x + off, bottom, "o", color=colour, ms=4)
+    tops = np.concatenate([np.asarray(t, float) for _, _, t, _ in series])
+    tops = tops[np.isfinite(tops) & (tops > 0)]
+    # a log scale for errors that span a factor of 3 or more; over a narrower span it only
+    # labels its ticks 3.44 x 10^0, 3.45 x 10^0, ...
+    if len(tops) and tops.max() >= 3.0 * tops.min():
+        ax[0].set_yscale("log")
+        _plain_log_ticks(ax[0].yaxis)
     for d in range(1, S // block):
         for a in ax:
             a.axvline(d * block - 0.5, color="0.85", lw=0.8)
@@ -270,6 +285,10 @@ def plot_pareto(
     ax.loglog(front[0], front[1], "-o", color="C3", ms=4, lw=1.2, label=front[2])
     for label, colour, effort, error in marked:
         ax.loglog([effort], [error], "*", color=colour, ms=13, label=label)
+    errors = np.asarray([*cloud[1], *front[1], *(m[3] for m in marked)], float)
+    errors = errors[np.isfinite(errors) & (errors > 0)]
+    if len(errors) and errors.max() < 100.0 * errors.min():  # within two decades: 4, 6, 10, 20
+        _plain_log_ticks(ax.yaxis)
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.grid(alpha=0.3, which="both")
