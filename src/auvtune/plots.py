@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -180,7 +181,7 @@ def plot_response(
         top.plot(tr["t"], k * np.asarray(tr["desired"]), "k--", lw=1.5, label="desired")
         top.plot(tr["t"], k * np.asarray(tr["actual"]), "C0", lw=1.2, label="actual")
         top.set_ylabel(DEGREES[tracked] if angle else UNITS.get(tracked, tracked))
-        top.set_title(label)
+        top.set_title(textwrap.fill(label, 56))  # a long one ran past its column
         top.grid(alpha=0.3)
         top.legend(loc="best", fontsize=8)
         names = thrusters or tr["thrusters"]
