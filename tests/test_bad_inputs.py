@@ -379,6 +379,14 @@ FILE_VALUES = [
         ["scenarios", "show", "tloss.toml"],
         ["tloss.toml: disturbances[0].t_loss[0].file = ", "(the file has none)"],
     ),
+    (
+        "a disturbance header ending in '#' and no rows (genfromtxt only warned)",
+        "tloss.csv",
+        "t,u\n0,0\n10,-0.1\n30,-0.1\n",
+        "t,u#\n",
+        ["scenarios", "show", "tloss.toml"],
+        ["tloss.toml: disturbances[0].t_loss[0].file = ", "(the file has none)"],
+    ),
 ]
 
 

@@ -115,7 +115,9 @@ def test_pi_refuses_gains_that_overflow_by_the_inputs_names(vehicle):
     """omega_ns = 1e200 is finite, its K_i is not: refused in one line, no overflow warning."""
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        with pytest.raises(ValidationError, match=r"zeta_s, omega_ns = '1, 1e\+200': expected"):
+        with pytest.raises(
+            ValidationError, match=r"zeta_s, omega_ns = \[1.0, 1e\+200\]: expected"
+        ):
             design_pi(vehicle, [1.0, 1.0], [2.0, 1e200])
 
 
@@ -124,7 +126,11 @@ def test_smc_eigenvalues_out_of_range_fail_with_a_reason_not_a_warning(vehicle):
         warnings.simplefilter("error")
         d = design_smc(vehicle, "heading", [[0, -1e200, -2], [0, -39, -40]])
     assert list(d.status) == [Status.DESIGN_FAILED, Status.OK]
-    assert d.reason(0) and not d.reason(1)
+    assert d.reason(0) == (
+        "eigenvalues too large: the design's products of them overflow "
+        "(largest |eigenvalue| 1e+200)"
+    )
+    assert not d.reason(1)
 
 
 # ------------------------------------------------------------------------ SMC

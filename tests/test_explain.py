@@ -221,11 +221,13 @@ def test_refinement_finds_a_set_between_the_grids_values():
     assert lv[1]["axes"]["desired"] == ["feasible"]  # a reading is not bisected
     assert res["refined"] == lv[1]["sets"] + lv[2]["sets"]
     assert res["improved_by_refinement"]
-    # what each assumption does is read on the grid, whose best is not the refined one: its
-    # points are the grid's best with m at its default less the grid's best, not less 0
+    # what each assumption does is read on the grid, whose best is not the refined one: the
+    # best with m at its default (7.5) is a search of the grid with m = 7.5 alone, and the
+    # points m is needed for are counted from the grid's best, not from the refined 0
     c = res["closes"]["m"]
-    assert c["needed_points"] == pytest.approx(c["with_it_at_default"] - res["grid_best"])
-    assert c["with_it_at_default"] >= res["grid_best"] > best["distance"] + 1e-3
+    alone = explain(default_vehicle(), PARAMS, target=target, grid=_grid({**SMALL, "m": [7.5]}))
+    assert c["with_it_at_default"] == pytest.approx(alone["grid_best"], rel=1e-12)
+    assert c["needed_points"] == pytest.approx(alone["grid_best"] - res["grid_best"], rel=1e-9)
 
 
 def test_an_interrupted_search_keeps_its_sets_and_resumes_where_it_stopped(tmp_path):
@@ -295,7 +297,7 @@ def test_a_search_in_a_database_is_listed_by_results_and_not_taken_for_a_study(t
     search.run_study(cfg, db, name="h", calibrate=False).close()
     code, out, err = run(["results", "--db", db, "--json"], capsys)
     assert code == 0, err
-    assert json.loads(out)["searches"] and "also holds 1 study(ies) of controllers (h)" in err
+    assert json.loads(out)["searches"] and "also holds 1 study of controllers (h)" in err
     code, out, err = run(["results", "--db", db, "--study", "h", "--json"], capsys)
     assert code == 0 and json.loads(out)["studies"][0]["study"] == "h"
 

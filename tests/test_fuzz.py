@@ -131,7 +131,7 @@ class CliResult:
             return Outcome("accepted")
         if self.code == 2:
             lines = [ln for ln in self.err.splitlines() if ln.strip()]
-            if "Usage:" in self.err:  # click's usage error: usage, hint, then the error
+            if lines and lines[0].startswith("Usage:"):  # click's: usage, hint, the error
                 return Outcome("refused")
             errors = [ln for ln in lines if ln.startswith("error: ")]
             if len(errors) == 1 and lines[-1] == errors[0]:

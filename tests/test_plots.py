@@ -3,6 +3,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 from PIL import Image
 
@@ -97,9 +99,11 @@ def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, m
     assert plots._same_label(["f1", "f2", "f5"], zero=True) == "f1 = f2 = f5 = 0"
 
 
-@pytest.mark.parametrize("spread, scale", [(1.02, "linear"), (10.0, "log")])
+@pytest.mark.parametrize(
+    "low, spread, scale", [(3.0, 1.02, "linear"), (3.0, 10.0, "log"), (0.03, 16.0, "log")]
+)
 def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
-    tmp_path, monkeypatch, spread, scale
+    tmp_path, monkeypatch, low, spread, scale
 ):
     """Errors within a factor of 3 on a linear axis (a log one labels its ticks 3.44 x 10^0);
     over more, a log axis whose labels are plain numbers."""
@@ -113,7 +117,7 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
         return out
 
     monkeypatch.setattr(plots, "_save", spy)
-    top = 3.0 * spread ** np.linspace(0.0, 1.0, 8)
+    top = low * spread ** np.linspace(0.0, 1.0, 8)
     with plots.output(plots.Output(("png",), 100)):
         plots.plot_per_scenario(
             [("a", "C0", top, np.zeros(8))],
@@ -127,4 +131,5 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
     (ax,) = drawn
     assert ax.get_yscale() == scale
     labels = [t.get_text() for t in ax.get_yticklabels() + ax.get_yticklabels(minor=True)]
-    assert any(labels) and not any("times" in s or "^" in s for s in labels), labels
+    shown = [s.replace("\N{MINUS SIGN}", "-") for s in labels if s]
+    assert len(shown) >= 3 and all(re.fullmatch(r"-?[0-9.]+", s) for s in shown), labels

@@ -8,6 +8,7 @@ against Table 2 as printed (and the reference model's own copy of it).
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -127,15 +128,17 @@ def test_filter_refuses_a_rate_past_what_the_sample_interval_resolves(capsys):
     ok = R.smoothed(_const(1.0, dt=0.01), omega_o=5e4)  # at the limit: a step within a sample
     assert np.all(np.isfinite(ok.d2)) and ok.value[-1] == pytest.approx(1.0, abs=1e-12)
     for w, z in ((5.1e4, 1.0), (1e100, 1.0), (2e4, 3.0)):
+        top = 1000.0 / (max(1.0, 2.0 * z) * 0.01)
         with pytest.raises(
-            ValidationError, match=r"omega_o, zeta_o = .*omega_o max\(1, 2 zeta_o\)"
+            ValidationError,
+            match="^" + re.escape(f"omega_o = {w!r}: expected at most {top:.4g} rad/s: "),
         ):
             R.smoothed(_const(1.0, dt=0.01), omega_o=w, zeta_o=z)
     code, out, err = run(
         ["simulate", "heading", "--params=-0,-1,-2", "--smooth", "--omega-o", "1e100"], capsys
     )
     assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
-    assert "omega_o <= 5e+04 rad/s" in err
+    assert err.startswith("error: --omega-o = 1e+100: expected at most 5e+04 rad/s")
 
 
 # ------------------------------------------------------------------ schedules

@@ -67,6 +67,7 @@ def _log(tmp_path, rows, header="time,X,u", name="log.csv"):
         ({"noise": "loud"}, "noise", "'loud'", "'realistic', a finite number >= 0"),
         ({"noise": {"uu": 0.1}}, "noise.uu", "0.1", "one of the known keys"),
         ({"noise": 1.7e308}, "noise.u", "1.7e+308", "small enough that the log is finite"),
+        ({"noise": 5e306}, "noise.u", "5e+306", "small enough that the log is finite"),
         ({"amplitude": {"Y": 1.0}}, "amplitude.Y", "1.0", "one of the known keys X"),
         ({"amplitude": {"X": math.inf}}, "amplitude.X", "inf", "a finite number (N or N m)"),
         ({"substeps": 0}, "substeps", "0", "an integer >= 1"),

@@ -213,10 +213,12 @@ SLIDING_MODE_ONLY = ("--eta", "--phi", "--desired")
 #: library names what the user typed (when the option was typed).
 LIBRARY_FIELDS = {
     "params": "--params",
+    "zeta_s, omega_ns": "--params",
     "grid.accuracy": "--accuracy",
     "grid.range": "--range",
     "reference.duration": "--duration",
     "reference.omega_o": "--omega-o",
+    "omega_o": "--omega-o",
     "controller.eta": "--eta",
     "controller.phi": "--phi",
     "engine.dt": "--dt",
@@ -1970,7 +1972,8 @@ def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json
         others = [] if study_name else [s.name for s in search.list_studies(db)]
         if others:  # a file written through the API can hold both kinds
             _say_err(
-                f"{db} also holds {len(others)} study(ies) of controllers "
+                f"{db} also holds {len(others)} "
+                f"{'study' if len(others) == 1 else 'studies'} of controllers "
                 f"({', '.join(others[:3])}{', ...' if len(others) > 3 else ''}): "
                 "--study NAME ranks one"
             )

@@ -62,6 +62,7 @@ POLY_TOL = 1e-6  # reject when the achieved characteristic polynomial is off by 
 
 # Reason codes for failed designs (batch mode keeps codes; strings on demand).
 R_OK, R_NO_ZERO, R_MANY_ZERO, R_TRACK, R_INPUT, R_NONFINITE, R_POLY, R_UNCONTROLLABLE = range(8)
+R_OVERFLOW = 8
 _REASONS = {
     R_OK: "",
     R_NO_ZERO: "no zero eigenvalue (the design needs exactly one)",
@@ -75,6 +76,10 @@ _REASONS = {
     R_UNCONTROLLABLE: (
         "the pair (A, b) is not controllable (rank {d:g}) and the modes it cannot reach are "
         "not all stable: no sliding surface keeps them bounded"
+    ),
+    R_OVERFLOW: (
+        "eigenvalues too large: the design's products of them overflow "
+        "(largest |eigenvalue| {d:.3g})"
     ),
 }
 
@@ -255,7 +260,7 @@ def design_pi(
         i = int(np.flatnonzero(bad)[0])
         raise invalid(
             "zeta_s, omega_ns",
-            f"{z[i]:g}, {w[i]:g}",
+            [float(z[i]), float(w[i])],
             "values whose gains K_p = 2 zeta_s omega_ns (m - X_udot) + X_u and "
             "K_i = omega_ns^2 (m - X_udot) are finite numbers",
         )
@@ -484,6 +489,9 @@ def design_smc(
     # fails its checks (non-finite, degenerate h, polynomial) with a reason, not a warning
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         safe = np.where(np.isfinite(lam), lam, 0.0)
+        # the design multiplies n factors of the eigenvalues' size (p(A), the products for h)
+        big = (code == R_OK) & ~np.isfinite(np.abs(safe).max(axis=1) ** n)
+        code[big], value[big] = R_OVERFLOW, np.abs(lam[big]).max(axis=1)
         k = acker_batch(Ar, br, safe)
         Ac = Ar[None] - br[None, :, None] * k[:, None, :]
 
@@ -501,8 +509,7 @@ def design_smc(
         if model.reduced:
             h = h @ model.Q.T
         hn = np.linalg.norm(h, axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            h = h / hn[:, None]
+        h = h / hn[:, None]
         t = TRACKED[subsystem]
         sign = np.where(h[:, t] < 0, -1.0, 1.0)
         h = h * sign[:, None]
@@ -510,8 +517,7 @@ def design_smc(
         if model.reduced:
             # k^T = h^T A / (h^T b) makes h^T (A - b k^T) = 0 on the whole state: on x_c it is
             # the Ackermann gain, and it cancels what the unreachable modes feed into s.
-            with np.errstate(invalid="ignore", divide="ignore"):
-                k = (h @ A) / hb[:, None]
+            k = (h @ A) / hb[:, None]
         good = code == R_OK
         finite = np.all(np.isfinite(k), axis=1) & np.all(np.isfinite(h), axis=1) & (hn > 0)
         sel = good & ~finite

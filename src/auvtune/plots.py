@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import dataclasses
+import math
 import textwrap
 from collections.abc import Iterator
 from pathlib import Path
@@ -196,21 +197,28 @@ def plot_response(
         bottom.set_xlabel("time t (s)")
         bottom.set_ylabel("thrust (N)")
         bottom.grid(alpha=0.3)
-        widest = max(len(line) for lab in labels for line in lab.split("\n"))
+        shown = labels + ([limits_label] if limits is not None and limits_label else [])
+        widest = max((len(line) for lab in shown for line in lab.split("\n")), default=0)
         # long thruster names (an 8-thruster vehicle's) in one column: three of them side by
         # side were wider than the figure, and squeezed the axes to nothing
-        most = 3 if widest <= 20 else 2 if widest <= 30 else 1
-        bottom.legend(loc="best", fontsize=8, ncol=min(len(groups) + (limits is not None), most))
+        most = 3 if widest <= 26 else 2 if widest <= 34 else 1
+        bottom.legend(loc="best", fontsize=8, ncol=max(1, min(len(shown), most)))
     if title:
         fig.suptitle(title)
     return _save(fig, path)
 
 
 def _plain_log_ticks(axis) -> None:
-    """A log axis's tick labels as plain numbers (3, 10, 20), not 3 x 10^0."""
-    plain = mticker.FuncFormatter(lambda v, _: f"{v:g}")
-    axis.set_major_formatter(plain)
-    axis.set_minor_formatter(mticker.LogFormatter(labelOnlyBase=False, minor_thresholds=(1, 0.4)))
+    """A log axis's tick labels as plain numbers (0.03, 3, 10, 20), not 3 x 10^0: the
+    decades, and between them 2, 3, 4 and 6 times a decade (the axes this is used on span
+    at most two decades)."""
+    axis.set_major_formatter(mticker.FuncFormatter(lambda v, _: f"{v:g}"))
+
+    def minor(v, _):
+        m = v / 10.0 ** math.floor(math.log10(v)) if v > 0 else 0.0
+        return f"{v:g}" if any(abs(m - d) < 1e-6 for d in (2, 3, 4, 6)) else ""
+
+    axis.set_minor_formatter(mticker.FuncFormatter(minor))
 
 
 def plot_per_scenario(
@@ -228,7 +236,8 @@ def plot_per_scenario(
     Parameters
     ----------
     series : list of (label, colour, top, bottom)
-        One candidate: ``top`` (drawn on a log scale, with the legend) and
+        One candidate: ``top`` (with the legend; on a log scale when the values of all
+        candidates span a factor of 3 or more) and
         ``bottom`` (linear), one value per scenario each. The candidates'
         markers are set side by side around each scenario's abscissa.
     block : int

@@ -180,10 +180,12 @@ TEST_SIGNAL_FIELDS = {
     "amplitude": Real(lo=-1e9, hi=1e9),
     "omega": Real(lo=0.0, hi=1e6, unit="rad/s"),
 }
-#: The smoothing filter's parameters (:func:`smoothed`).
-#: The smoothing filter's fastest rate times the sample interval, at most: a filter that
-#: fast follows a step within a sample (:func:`smoothed`).
+#: The smoothing filter's fastest rate times the sample interval, at most (:func:`smoothed`).
+#: The exact discretisation is accurate there (a critically damped step to 1e-16), loses
+#: digits beyond (4.7e-9 at 1e8) and overflows to NaN near 1e16; a critically damped filter
+#: that fast follows a step within a sample anyway.
 MAX_FILTER_RATE_DT = 1000.0
+#: The smoothing filter's parameters (:func:`smoothed`).
 SMOOTHING_FIELDS = {
     "omega_o": Real(lo=0.0, closed="neither", unit="rad/s"),
     "zeta_o": Real(lo=0.0, closed="neither"),
@@ -267,16 +269,17 @@ def smoothed(ref: Reference, omega_o: float = 2.0, zeta_o: float = 1.0) -> Refer
     got = check_fields({"omega_o": omega_o, "zeta_o": zeta_o}, SMOOTHING_FIELDS)
     check("ref", ref, InstanceOf(Reference))
     w, z = got["omega_o"], got["zeta_o"]
-    # The filter's fastest rate is about omega_o max(1, 2 zeta_o). Far past the sample rate
-    # the filter passes the reference through within a sample, and its discretisation
-    # overflows to NaN: omega_o = 1e100 gave a reference of NaN, and NaN figures, silently.
-    if not w * max(1.0, 2.0 * z) * ref.dt <= MAX_FILTER_RATE_DT:
+    # The filter's fastest rate is about omega_o max(1, 2 zeta_o); far past the sample rate
+    # the discretisation loses its accuracy, then overflows: omega_o = 1e100 gave a
+    # reference of NaN, and NaN figures, silently.
+    top = MAX_FILTER_RATE_DT / (max(1.0, 2.0 * z) * ref.dt)
+    if not w <= top:
         raise invalid(
-            "omega_o, zeta_o",
-            f"{w:g}, {z:g}",
-            f"a filter the sample interval resolves: omega_o max(1, 2 zeta_o) dt <= "
-            f"{MAX_FILTER_RATE_DT:g} (dt = {ref.dt:g} s: omega_o <= "
-            f"{MAX_FILTER_RATE_DT / (max(1.0, 2.0 * z) * ref.dt):.4g} rad/s)",
+            "omega_o",
+            w,
+            f"at most {top:.4g} rad/s: omega_o max(1, 2 zeta_o) dt <= {MAX_FILTER_RATE_DT:g} "
+            f"(zeta_o = {z:g}, dt = {ref.dt:g} s): the filter's fastest rate, past which its "
+            "discretisation loses digits",
         )
     r = np.asarray(ref.value)
     if r.dtype.kind not in "biuf":  # no bytes that stand for the values

@@ -483,8 +483,9 @@ def _tloss_table(path, axis: str, field: str, source: str | None = None):
         raise invalid(field, str(path), f"{expected} (the file has none)", source=source)
     try:
         with warnings.catch_warnings():
-            # "empty input file", on text whose lines Python splits and genfromtxt does not
-            warnings.simplefilter("error", UserWarning)
+            # a header ending in '#' and nothing after it: genfromtxt takes the text after
+            # the '#' as the header, finds no rows, and only warns
+            warnings.filterwarnings("error", message=".*Empty input file", category=UserWarning)
             # one row reads as a 0-d array
             data = np.atleast_1d(
                 np.genfromtxt(io.StringIO(text, newline=None), delimiter=",", names=True)

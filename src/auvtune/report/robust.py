@@ -667,8 +667,8 @@ def robust_section(rob: dict, figdir: Path) -> Section:
         f = info["figures"]
         s.images.append(
             (
-                f"{sub}: error (top, log scale) and time in saturation (bottom) of each optimum "
-                "in each scenario",
+                f"{sub}: error (top; on a log scale when the errors span a factor of 3 or "
+                "more) and time in saturation (bottom) of each optimum in each scenario",
                 figdir / f["scenarios"],
             )
         )

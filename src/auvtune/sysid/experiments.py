@@ -301,12 +301,15 @@ def experiment(
     for o in m.outputs:
         y = states[:, FULL_STATE.index(o)].copy()
         clean[o] = y
-        with np.errstate(over="ignore", invalid="ignore"):  # refused just below, by name
-            outs[o] = y + sig[o] * rng.standard_normal(K + 1)
-        if not np.all(np.isfinite(outs[o])):
+        # refused where 40 standard deviations overflow, a distance no draw reaches: the
+        # same noise is refused whatever the seed
+        with np.errstate(over="ignore"):
+            reach = 40.0 * sig[o] + np.abs(y).max()
+        if not np.isfinite(reach):
             raise invalid(
                 f"noise.{o}", sig[o], "a standard deviation small enough that the log is finite"
             )
+        outs[o] = y + sig[o] * rng.standard_normal(K + 1)
     truth = {
         "parameters": {p: getattr(v, p) for p in m.parameters},
         "overrides": dict(m.overrides),
