@@ -551,7 +551,7 @@ def test_the_mass_is_set_by_initial_and_said_to_be(pool_logs, tmp_path, capsys):
     assert code == 0, err
     assert "set by --initial: m = 12.5" in text and at.load_vehicle(out).m == 12.5
     code, _, err = run([*argv, "--initial", "m=-1", *_log_args()], capsys)
-    one_line_error(code, err, "initial.m = -1.0", "> 0 (kg)", preflight=False)
+    one_line_error(code, err, "initial.m = -1.0", "a number in (0, 1e+09] (kg)", preflight=False)
 
 
 def test_the_equation_error_start_recovers_a_fit_that_runs_away_from_the_vehicle():

@@ -11,6 +11,7 @@ the column and the row. A last test gives random option values to
 from __future__ import annotations
 
 import math
+import warnings
 from importlib import resources
 
 import pytest
@@ -100,6 +101,8 @@ def test_table1_options_are_refused():
         ({"initial": {"N_r": 1.0}}, "initial.N_r", "1.0", "one of the known keys X_u"),
         ({"initial": {"X_u": math.nan}}, "initial.X_u", "nan", "a finite number"),
         ({"initial": {"X_u": "-5"}}, "initial.X_u", "'-5'", "a finite number"),
+        ({"initial": {"X_u": -1e200}}, "initial.X_u", "-1e+200", "magnitude <= 1e+09"),
+        ({"initial": {"m": 0.0}}, "initial.m", "0.0", "a number in (0, 1e+09] (kg)"),
         ({"bounds": {"X_uu": (0, 1)}}, "bounds.X_uu", "(0, 1)", "one of the known keys X_u"),
         ({"bounds": {"X_u": (-1, -9)}}, "bounds.X_u", "(-1, -9)", "lower < upper"),
         ({"bounds": {"X_u": (math.nan, 1)}}, "bounds.X_u", "(nan, 1)", "a list of 2 numbers"),
@@ -112,6 +115,19 @@ def test_table1_options_are_refused():
 )
 def test_identify_options_are_refused(surge, kw, field, value, expected):
     refused(lambda: sysid.identify([surge], "surge", **kw), field, value, expected)
+
+
+def test_bounds_past_a_vehicles_range_are_its_range(surge):
+    """Bounds of +-1e300 (open, in effect) let the fit wander where the dynamics overflow;
+    they are held to a vehicle's range (its numbers' magnitude <= 1e9), without a warning."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        wide = sysid.identify([surge], "surge", bounds={"X_u": (-1e300, 1e300)}, physical=False)
+    est = sysid.identify([surge], "surge", physical=False)
+    w, e = wide["estimates"], est["estimates"]
+    w, e = (w.get("sim", w), e.get("sim", e))  # per method where there are several
+    assert w["X_u"] == pytest.approx(e["X_u"], rel=1e-6)
+    assert not any(wide["warnings"].values())
 
 
 def test_estimator_options_are_refused(surge):

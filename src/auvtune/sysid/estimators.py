@@ -53,7 +53,7 @@ from ..validation import (
     check_fields,
     invalid,
 )
-from ..vehicle import Vehicle, default_vehicle
+from ..vehicle import MAX_MAGNITUDE, Vehicle, default_vehicle
 from ._threads import engine_threads, one_blas_thread
 from .analysis import _analyse, coloured_covariance, fit_by_output, interval
 from .experiments import NOISE, REALISTIC_NOISE, noise_levels
@@ -96,6 +96,12 @@ ESTIMATOR_FIELDS = {
 }
 #: The bounds of one free parameter: (lower, upper), either end may be infinite.
 _BOUND = Array((2,), finite=False, lo=-math.inf, hi=math.inf)
+#: A starting value: a vehicle's number (:data:`auvtune.vehicle.MAX_MAGNITUDE`).
+_START = Real(
+    lo=-MAX_MAGNITUDE,
+    hi=MAX_MAGNITUDE,
+    desc=f"a finite number of magnitude <= {MAX_MAGNITUDE:g} (a vehicle's number)",
+)
 #: Per axis: its added mass (or inertia), the rigid-body value it is taken from, and its
 #: damping derivatives. Physical (Fossen's signs): the effective mass positive, the damping
 #: not negative work, i.e. every damping derivative <= 0.
@@ -769,7 +775,10 @@ class _GreyBoxEstimator:
         init.update(
             check_fields(
                 self.initial or {},
-                {**dict.fromkeys(params, Real()), "m": Real(lo=0.0, closed="neither", unit="kg")},
+                {
+                    **dict.fromkeys(params, _START),
+                    "m": Real(lo=0.0, hi=MAX_MAGNITUDE, closed="right", unit="kg"),
+                },
                 prefix="initial.",
             )
         )
@@ -793,6 +802,8 @@ class _GreyBoxEstimator:
             lo, hi = float(lo), float(hi)
             if not lo < hi:
                 raise invalid(f"bounds.{k}", self.bounds[k], "(lower, upper) with lower < upper")
+            # no estimate outside a vehicle's range: past it the dynamics overflow in the fit
+            lo, hi = max(lo, -MAX_MAGNITUDE), min(hi, MAX_MAGNITUDE)
             j = free.index(k)
             lb[j], ub[j] = lo, hi
             if not lo <= init[k] <= hi:
