@@ -924,3 +924,20 @@ def test_reduced_order_smc_on_the_bluerov2_vs_reference(accuracy, sub, params):
     # the unreachable states stay at rest: nothing drives them in the subsystem model
     rest = ("v",) if sub == "heading" else ("q", "theta")
     assert all(np.all(tr[n] == 0) for n in rest)
+
+
+def test_a_diverged_runs_idle_thrusters_report_no_thrust(vehicle):
+    """eta = 1e308 drives the heading loop's force to infinity: the run diverges, and the
+    thrusters with no share of the yaw moment report 0 (0 x inf was NaN, with numpy's
+    warning), the others infinity."""
+    import warnings
+
+    d = at.design_smc(vehicle, "heading", [[0, -39, -40]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        res = at.simulate_smc(vehicle, d, at.reference.schedule("heading"), eta=1e308)
+    assert res.status[0] == Status.DIVERGED
+    share = at.allocation.allocation_matrix(vehicle)[:, 5]
+    peak = np.asarray(res.thrust_peak)[0]
+    assert np.all(peak[share == 0] == 0) and np.all(np.isinf(peak[share != 0]))
+    assert np.any(share == 0) and np.any(share != 0)

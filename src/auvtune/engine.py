@@ -773,11 +773,14 @@ def _expand_forces(vehicle, subsystem, ust):
     """
     a = allocation_matrix(vehicle)[:, FORCE_AXIS[subsystem]]
     s = ust[:, 0, :]
-    return (
-        np.abs(a) * s[:, None, kn.ST_PEAK],
-        np.abs(a) * s[:, None, kn.ST_TV],
-        a**2 * s[:, None, kn.ST_SQ],
-    ), a
+
+    def scaled(w, col):
+        # a thruster with no share of the force gives none of it, even of a diverged run's
+        # infinite force (0 x inf would be NaN)
+        with np.errstate(invalid="ignore"):
+            return np.where(w == 0.0, 0.0, w * s[:, None, col])
+
+    return (scaled(np.abs(a), kn.ST_PEAK), scaled(np.abs(a), kn.ST_TV), scaled(a**2, kn.ST_SQ)), a
 
 
 def simulate_surge(
