@@ -802,8 +802,11 @@ class _GreyBoxEstimator:
             lo, hi = float(lo), float(hi)
             if not lo < hi:
                 raise invalid(f"bounds.{k}", self.bounds[k], "(lower, upper) with lower < upper")
-            # no estimate outside a vehicle's range: past it the dynamics overflow in the fit
-            lo, hi = max(lo, -MAX_MAGNITUDE), min(hi, MAX_MAGNITUDE)
+            # a finite bound past a vehicle's range is held to it (past it the dynamics
+            # overflow in the fit); an infinite one stays open, as the optimiser treats an
+            # open side on its own terms (its scaling differs for a finite bound)
+            lo = max(lo, -MAX_MAGNITUDE) if math.isfinite(lo) else lo
+            hi = min(hi, MAX_MAGNITUDE) if math.isfinite(hi) else hi
             j = free.index(k)
             lb[j], ub[j] = lo, hi
             if not lo <= init[k] <= hi:
