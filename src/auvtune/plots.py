@@ -256,7 +256,8 @@ def plot_per_scenario(
     # labels its ticks 3.44 x 10^0, 3.45 x 10^0, ...
     if len(tops) and tops.max() >= 3.0 * tops.min():
         ax[0].set_yscale("log")
-        _plain_log_ticks(ax[0].yaxis)
+        if tops.max() < 100.0 * tops.min():  # over more decades the default labels read well
+            _plain_log_ticks(ax[0].yaxis)
     for d in range(1, S // block):
         for a in ax:
             a.axvline(d * block - 0.5, color="0.85", lw=0.8)
