@@ -42,22 +42,26 @@ def _text(path):
     return path
 
 
-def _foreign(path):
+def _alter(path, *statements):
+    """Run SQL statements on the file at ``path`` (committed, the connection closed)."""
     con = sqlite3.connect(path)
-    con.execute("CREATE TABLE studies (title TEXT, year INTEGER)")
-    con.execute("INSERT INTO studies VALUES ('a survey', 2020)")
+    for sql in statements:
+        con.execute(sql)
     con.commit()
     con.close()
     return path
+
+
+def _foreign(path):
+    return _alter(
+        path,
+        "CREATE TABLE studies (title TEXT, year INTEGER)",
+        "INSERT INTO studies VALUES ('a survey', 2020)",
+    )
 
 
 def _newer(path):
-    _ours(path)
-    con = sqlite3.connect(path)
-    con.execute(f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
-    con.commit()
-    con.close()
-    return path
+    return _alter(_ours(path), f"PRAGMA user_version = {SCHEMA_VERSION + 1}")
 
 
 def _directory(path):
@@ -156,11 +160,7 @@ def test_an_empty_file_is_a_new_database_to_a_writer_and_no_study_to_a_reader(ca
 
 
 def test_databases_written_before_the_schema_version_was_recorded_still_open(tmp_path):
-    db = _ours(tmp_path / "old.db")
-    con = sqlite3.connect(db)
-    con.execute("PRAGMA user_version = 0")
-    con.commit()
-    con.close()
+    db = _alter(_ours(tmp_path / "old.db"), "PRAGMA user_version = 0")
     assert search.load_study(db, "s").counts()["complete"]
     again = search.run_study(search.default_config("surge", accuracy=20), db, name="s")
     assert again.stats["evaluated"] == 0
@@ -176,25 +176,19 @@ def test_a_schema_cut_short_is_completed_and_extra_tables_are_tolerated(tmp_path
     con.commit()
     con.close()
     assert search.list_studies(db) == []  # a reader sees no study and changes nothing
-    _ours(db)
-    con = sqlite3.connect(db)
-    con.execute("CREATE TABLE notes (text TEXT)")  # the user's own table beside ours
-    con.commit()
-    con.close()
+    _alter(_ours(db), "CREATE TABLE notes (text TEXT)")  # the user's own table beside ours
     assert search.load_study(db, "s").counts()["candidates"] == 9
 
 
 def _version_1(path):
     """A database as version 1 wrote it: no p5 or tracking_time column."""
-    _ours(path)
-    con = sqlite3.connect(path)
-    con.execute("ALTER TABLE trials DROP COLUMN p5")
-    con.execute("ALTER TABLE trials DROP COLUMN tracking_time")
-    con.execute("DROP TABLE assumption_sets")
-    con.execute("PRAGMA user_version = 1")
-    con.commit()
-    con.close()
-    return path
+    return _alter(
+        _ours(path),
+        "ALTER TABLE trials DROP COLUMN p5",
+        "ALTER TABLE trials DROP COLUMN tracking_time",
+        "DROP TABLE assumption_sets",
+        "PRAGMA user_version = 1",
+    )
 
 
 def test_a_version_1_database_is_read_untouched_and_upgraded_by_a_writer(tmp_path):
@@ -216,12 +210,7 @@ def test_a_version_1_database_is_read_untouched_and_upgraded_by_a_writer(tmp_pat
 
 
 def test_a_version_2_database_is_read_untouched_and_gains_the_assumption_sets_table(tmp_path):
-    db = _ours(tmp_path / "v2.db")
-    con = sqlite3.connect(db)
-    con.execute("DROP TABLE assumption_sets")
-    con.execute("PRAGMA user_version = 2")
-    con.commit()
-    con.close()
+    db = _alter(_ours(tmp_path / "v2.db"), "DROP TABLE assumption_sets", "PRAGMA user_version = 2")
     before = _state(db)
     st = search.load_study(db, "s")  # a reader sees the studies, and no assumption set
     assert st.counts()["candidates"] == 9
@@ -241,12 +230,7 @@ def test_a_version_2_database_is_read_untouched_and_gains_the_assumption_sets_ta
 def test_an_old_file_cut_short_is_completed_and_upgraded_in_one_go(tmp_path):
     """A version-0 file without p5 and tracking_time whose runs table is missing: a writer
     completes the tables and adds the columns before its first write."""
-    db = _version_1(tmp_path / "cut.db")
-    con = sqlite3.connect(db)
-    con.execute("DROP TABLE runs")
-    con.execute("PRAGMA user_version = 0")
-    con.commit()
-    con.close()
+    db = _alter(_version_1(tmp_path / "cut.db"), "DROP TABLE runs", "PRAGMA user_version = 0")
     st = search.run_study(search.default_config("surge", accuracy=10), db, name="s2")
     assert st.counts()["complete"]
     con = sqlite3.connect(db)
