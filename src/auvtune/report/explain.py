@@ -49,7 +49,7 @@ from ..plots import plot_cells
 from ..resources import BoundedCache
 from ..search.grid import DIGITS, Choices, ProductSpace
 from ..search.plan import DEFAULT_CHUNK, DEFAULT_MAX_CANDIDATES, human_bytes, human_seconds
-from ..search.study import RUN_OPTIONS, recorded_run, work_level
+from ..search.study import RUN_OPTIONS, check_run_options, recorded_run, work_level
 from ..simulation import param_names, simulate
 from ..store import LevelInfo, MemoryStore, Store, new_owner, open_store
 from ..validation import (
@@ -776,12 +776,7 @@ def explain(
     """
     say = progress or (lambda stage, frac: None)
     # checked before anything is opened or run, as a study's options are
-    given = {"--study": name, "--max-candidates": max_sets, "--chunk-size": chunk_size}
-    name, max_sets, chunk_size = (
-        None if v is None else check(k, v, RUN_OPTIONS[k]) for k, v in given.items()
-    )
-    if name is not None and not name.strip():
-        raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
+    name, max_sets, chunk_size = check_run_options(name, max_sets, chunk_size)
     top = check("top", top, RUN_OPTIONS["--chunk-size"])
     values, defaults, levels = load_grid(grid)
     axes = _axes(values)

@@ -59,6 +59,18 @@ RUN_OPTIONS = {
 }
 
 
+def check_run_options(name, max_candidates, chunk_size) -> tuple:
+    """A run's ``--study``, ``--max-candidates`` and ``--chunk-size`` (each None or checked
+    by :data:`RUN_OPTIONS`; a name of blanks is refused too)."""
+    given = {"--study": name, "--max-candidates": max_candidates, "--chunk-size": chunk_size}
+    name, max_candidates, chunk_size = (
+        None if v is None else check(k, v, RUN_OPTIONS[k]) for k, v in given.items()
+    )
+    if name is not None and not name.strip():
+        raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
+    return name, max_candidates, chunk_size
+
+
 #: Shorter than this (seconds), a stage took no measurable time and has no rate.
 MEASURABLE = 1e-6
 
@@ -839,12 +851,7 @@ def run_study(
         closed by :meth:`Study.close` (or a ``with`` block).
     """
     # checked before the pre-flight calibration, so a bad option fails at once
-    given = {"--study": name, "--max-candidates": max_candidates, "--chunk-size": chunk_size}
-    name, max_candidates, chunk_size = (
-        None if v is None else check(k, v, RUN_OPTIONS[k]) for k, v in given.items()
-    )
-    if name is not None and not name.strip():
-        raise invalid("--study", name, RUN_OPTIONS["--study"].describe())
+    name, max_candidates, chunk_size = check_run_options(name, max_candidates, chunk_size)
     plan = plan or make_plan(config, max_candidates, calibrate=calibrate, chunk_size=chunk_size)
     st = open_store(store)
     name = name or config.default_name()
