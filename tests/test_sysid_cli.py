@@ -126,3 +126,43 @@ def test_identify_ros_topic_dumps_with_pwm(tmp_path, capsys, vehicle):
     for p, true in (("N_r", 1.3), ("N_rdot", 0.5)):
         assert abs(res["estimates"]["sim"][p] - true) < 4 * res["std_errors"]["sim"][p]
     assert res["fit"]["sim"]["psi"] > 90
+
+
+def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypatch):
+    """With two methods and coloured intervals, each combination's estimate sits under its
+    own method's column, and the coloured-interval columns hold "-" for it."""
+    import io
+
+    from rich.console import Console
+
+    from auvtune import cli
+
+    log = tmp_path / "dive.csv"
+    _run(
+        ["experiment", "--model", "diving", "--excitation", "prbs", "--duration", "60"]
+        + ["--noise", "0.01", "--seed", "2", "--out", str(log)],
+        capsys,
+    )
+    wide = Console(width=600, file=io.StringIO(), color_system=None)
+    monkeypatch.setattr(cli, "console", wide)
+    _run(["identify", str(log), "--model", "diving", "--method", "both"], capsys)
+    lines = wide.file.getvalue().splitlines()
+    header = next(ln for ln in lines if "coloured residuals" in ln)
+    heads = [c.strip() for c in header.split("┃")[1:-1]]
+    data = json.loads(
+        _run(
+            ["identify", str(log), "--model", "diving", "--method", "both", "--json"], capsys
+        ).out
+    )
+    assert data["combinations"]["pem"], "no combination to check"
+    for name, c in data["combinations"]["pem"].items():
+        row = next(ln for ln in lines if ln.startswith(f"│ {name} "))
+        cells = dict(zip(heads, (c.strip() for c in row.split("│")[1:-1])))
+        assert len(cells) == len(heads) == 6
+        assert cells["pem estimate +- std error [95 %] (white noise)"].startswith(
+            f"{c['estimate']:.5g} +- "
+        )
+        sim = data["combinations"]["sim"][name]["estimate"]
+        assert cells["sim estimate +- std error [95 %] (white noise)"].startswith(f"{sim:.5g}")
+        assert cells["sim [95 %] coloured residuals"] == "-"
+        assert cells["pem [95 %] coloured residuals"] == "-"

@@ -2662,6 +2662,8 @@ def _print_identification(res: dict, m, n_experiments: int) -> None:
             cells.append(
                 f"{c['estimate']:.5g} +- {c['std_error']:.2g}" if ok else "not identifiable"
             )
+            if meth in coloured:  # a combination has no coloured-residual interval
+                cells.append("-")
         d.add_row(*map(escape, cells))
     _show(d)
     f = Table(title="NRMSE fit % per output (MATLAB compare: 100 (1 - |y - yhat| / |y - mean y|))")
