@@ -14,6 +14,7 @@ import math
 import warnings
 from importlib import resources
 
+import numpy as np
 import pytest
 from cli_helpers import one_line_error, run
 from hypothesis import HealthCheck, given, settings
@@ -191,6 +192,31 @@ def test_a_map_to_a_column_that_is_not_there(tmp_path):
         cls=LogError,
     )
     assert msg.startswith(f"{f}: --map 'speed=u': ")
+
+
+@pytest.mark.parametrize(
+    "rules, field, value",
+    [
+        (["speed=u", "u=u"], "u", "('speed', 'u')"),
+        (["t2=time", "time=time"], "time", "('t2', 'time')"),
+        (["t2=time_s", "time=time_ns"], "time", "('t2', 'time')"),
+    ],
+)
+def test_a_field_given_by_two_columns_of_one_file(tmp_path, rules, field, value):
+    """Two rules giving one field from two columns of a file: refused, not the last one
+    taken (a repeated rule for the same column stays accepted)."""
+    rows = [f"{r},{0.02 * k:.2f},{0.01 * k}" for k, r in enumerate(_rows())]
+    f = _log(tmp_path, rows, header="time,X,u,t2,speed")
+    msg = refused(
+        lambda: sysid.load_experiment(f, rules),
+        field,
+        value,
+        f"one column per field ({value[1:-1].replace(', ', ' and ')} both give it: map one",
+        cls=LogError,
+    )
+    assert msg.startswith(f"{f}: --map '{rules[1]}': {field} = ")
+    exp = sysid.load_experiment(f, ["speed=u", "speed=u"])
+    assert np.allclose(exp[0].outputs["u"], 0.01 * np.arange(30), rtol=0, atol=1e-12)
 
 
 def test_a_field_given_by_two_files_or_a_column_in_two_files(tmp_path):

@@ -820,12 +820,18 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
                 "a column of one file (it is in several): FILE:COLUMN=FIELD says which",
                 source=f"{which}: {rule}",
             )
+        key = r.field if r.field not in ("time_s", "time_ns", "time") else "time"
         for i in targets:
-            assign[i][r.field if r.field not in ("time_s", "time_ns", "time") else "time"] = (
-                r.column,
-                r.scale,
-                r.field,
-            )
+            given = assign[i].get(key)
+            if given is not None and given[0] != r.column:
+                raise log_error(
+                    key,
+                    (given[0], r.column),
+                    f"one column per field ('{given[0]}' and '{r.column}' both give it: "
+                    "map one of them)",
+                    source=f"{tables[i].path}: {rule}",
+                )
+            assign[i][key] = (r.column, r.scale, r.field)
             explicit_cols[i].add(r.column)
     for i, t in enumerate(tables):
         # a message's own stamp before its receive time (ROS: field.header.stamp, %time)
