@@ -150,9 +150,7 @@ def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypat
     header = next(ln for ln in lines if "coloured residuals" in ln)
     heads = [c.strip() for c in header.split("┃")[1:-1]]
     data = json.loads(
-        _run(
-            ["identify", str(log), "--model", "diving", "--method", "both", "--json"], capsys
-        ).out
+        _run(["identify", str(log), "--model", "diving", "--method", "both", "--json"], capsys).out
     )
     assert data["combinations"]["pem"], "no combination to check"
     for name, c in data["combinations"]["pem"].items():

@@ -8,11 +8,14 @@ checked in ``test_report.py``, on a reproduction it runs anyway.)
 
 from __future__ import annotations
 
+import math
 import re
 from pathlib import Path
 
 import click
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from auvtune.cli import cli
 
@@ -65,3 +68,21 @@ def test_the_html_report_renders_the_inline_markup_the_markdown_uses():
     want = MarkdownIt("commonmark").renderInline(text)
     got = render_html("t", [Section("s", paragraphs=[text])])
     assert want in got, (want, got)
+
+
+@given(
+    st.floats(1e-6, 1.0),
+    st.floats(1e-5, 0.5),
+    st.booleans(),
+)
+def test_a_value_past_its_band_prints_past_it(band, excess, negative):
+    """The whiteness warnings print the worst correlation and the band with digits enough
+    to show the one past the other (0.0334 outside +-0.0333, not 0.03 outside +-0.033)."""
+    from auvtune.cli import _apart
+
+    worst = band * (1 + excess) * (-1 if negative else 1)
+    a, b = _apart(worst, band)
+    assert abs(float(a)) > float(b)
+    assert math.isclose(float(a), worst, rel_tol=0.06) and math.isclose(
+        float(b), band, rel_tol=0.06
+    )

@@ -143,6 +143,16 @@ def _fits(table: Table, width: int) -> bool:
     return all(w in shown for w in words + cells)
 
 
+def _apart(value: float, limit: float) -> tuple[str, str]:
+    """``value`` and ``limit`` with the fewest significant digits (at least 2) that tell
+    their magnitudes apart, so that "0.034 outside +-0.033" never prints as 0.03 and 0.033."""
+    for d in range(2, 8):
+        a, b = f"{abs(value):.{d}g}", f"{limit:.{d}g}"
+        if a != b:
+            break
+    return f"{value:.{d}g}", b
+
+
 def _show(table: Table) -> None:
     """Print a table whole: where the terminal is narrower than its narrowest layout, one
     block per row, ``column: value`` per line, so that no column or cell is cut."""
@@ -1711,7 +1721,7 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     "--antiwindup",
     "--tracking-time",
     "--bound-switching",
-    option("--thrusters", help=f"{THRUSTERS_HELP}, else the vehicle file's)."),
+    option("--thrusters", help=f"{THRUSTERS_HELP}, or the study file's vehicle's, else ideal)."),
     "--study-file",
     "--db",
     "--study",
@@ -2556,14 +2566,16 @@ def validate_cmd(
     _show(t)
     for o, w in resid.items():
         if not w["white"]:
+            worst, band = _apart(w["worst"], w["band"])
             _say(
                 f"[yellow]warning[/yellow]: the {o} residual is not white (autocorrelation "
-                f"{w['worst']:.2f} at lag {w['lag']}, outside +-{w['band']:.3f}): the model "
+                f"{worst} at lag {w['lag']}, outside +-{band}): the model "
                 "leaves dynamics or coloured noise unexplained, and white-noise intervals "
                 "are too narrow"
             )
         for u, c in w["inputs"].items():
-            past = f"{c['worst']:.2f} at lag {c['lag']}, outside +-{c['band']:.3f}"
+            worst, band = _apart(c["worst"], c["band"])
+            past = f"{worst} at lag {c['lag']}, outside +-{band}"
             if c["closed_loop"]:
                 _say(
                     f"note: the {o} residual leads {u} ({c['feedback_worst']:.2f} at lag "
