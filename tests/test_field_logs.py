@@ -696,6 +696,25 @@ def test_errors_after_selection_name_the_files_data_row(tmp_path):
     assert "a.csv:62: psi[row 61] = nan" in str(ei.value)
 
 
+def test_time_going_back_after_selection_names_both_of_the_files_rows(tmp_path):
+    """The row a stamp goes back from is named as the file counts it, rows left out by
+    ``where`` or by a repeated stamp counted (not its place among the rows kept)."""
+    p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if k < 50 else "run")
+    lines = p.read_text().splitlines()
+    lines[56] = (
+        lines[57].split(",", 1)[0] + "," + lines[56].split(",", 1)[1]
+    )  # row 56 repeats 57's
+    back = lines[58].split(",")
+    back[0] = lines[55].split(",")[0]  # data row 58: 55's stamp
+    lines[58] = ",".join(back)
+    p.write_text("\n".join(lines) + "\n")
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(p, outputs=["psi"], where=["mode=run"])
+    msg = str(ei.value)
+    assert "a.csv:59: time[row 58] = " in msg, msg
+    assert f"expected increasing times (after row 57's {float(lines[57].split(',')[0])!r})" in msg
+
+
 def test_commands_in_percent_and_a_holdout_among_the_fitted_are_refused(
     pool_logs, tmp_path, capsys
 ):

@@ -429,9 +429,14 @@ class _Table:
         """A column of the header, or ``NAME[i]``: element i of an array-valued column."""
         return _element(column, self.header) is not None
 
+    def row_number(self, i: int) -> int:
+        """The file's data row (counted from 1) of parsed row ``i`` (counted from 0), rows
+        left out by ``where`` rules or repeated stamps counted."""
+        return int(self.rows[i]) + 1 if len(self.rows) > i else i + 1
+
     def cell_error(self, column: str, i: int, value, expected: str) -> LogError:
         """``FILE:LINE: COLUMN[row I] = VALUE: expected ...``; ``i`` counts data rows from 0."""
-        row = int(self.rows[i]) + 1 if len(self.rows) > i else i + 1
+        row = self.row_number(i)
         return log_error(
             f"{column}[row {row}]", value, expected, source=f"{self.path}:{self.lines[i]}"
         )
@@ -711,7 +716,9 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
     bad = np.flatnonzero(d < 0)
     if bad.size:
         i = int(bad[0]) + 1
-        expected = f"increasing times (after row {i}'s {stamps[i - 1].item()!r})"
+        expected = (
+            f"increasing times (after row {tab.row_number(i - 1)}'s {stamps[i - 1].item()!r})"
+        )
         raise tab.cell_error(column, i, stamps[i].item(), expected)
     same = d == 0
     if same.any():
