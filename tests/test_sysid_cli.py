@@ -164,3 +164,27 @@ def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypat
         assert cells["sim estimate +- std error [95 %] (white noise)"].startswith(f"{sim:.5g}")
         assert cells["sim [95 %] coloured residuals"] == "-"
         assert cells["pem [95 %] coloured residuals"] == "-"
+
+
+def test_validate_uses_the_delay_the_identification_found(tmp_path, capsys):
+    """A vehicle identified with an input delay records it; validate applies it unless
+    told otherwise, and says so on stderr."""
+    log, veh = tmp_path / "s.csv", tmp_path / "v.toml"
+    _run(
+        ["experiment", "--model", "surge", "--duration", "60", "--seed", "1"]
+        + ["--out", str(log)],
+        capsys,
+    )
+    _run(["identify", str(log), "--model", "surge", "--delay", "0.2", "--out", str(veh)], capsys)
+    assert load_vehicle(veh).provenance["input_delay_s"] == 0.2
+
+    def fit(*extra):
+        got = _run(
+            ["validate", str(log), "--model", "surge", "--vehicle", str(veh), "--json", *extra],
+            capsys,
+        )
+        return json.loads(got.out)["fit"], got.err
+
+    (default, note), (given, _), (none, _) = fit(), fit("--delay", "0.2"), fit("--delay", "0")
+    assert "input delay 0.2 s" in note
+    assert default == given and default != none

@@ -2224,22 +2224,25 @@ def _log_options(f):
                 type=Checked(NUMBER),
                 help="Split the log at gaps longer than this (s).",
             ),
-            click.option(
-                "--delay",
-                default="0",
-                show_default=True,
-                metavar="SECONDS|auto",
-                help="Input delay: the vehicle acts on each command this much later (whole "
-                "samples). identify --delay auto searches 0 to 0.5 s and keeps the best fit.",
-            ),
         ]
     ):
         f = deco(f)
     return f
 
 
+_DELAY_HELP = "Input delay: the vehicle acts on each command this much later (whole samples)."
+
+
 #: An input delay (s): at most a minute (longer is a unit mistake).
-_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s, or auto (identify)")
+_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s, or auto")
+_VALIDATE_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s")
+
+
+def _recorded_delay(v, model: str) -> float:
+    """The input delay a vehicle file's identification of ``model`` found (0 if none)."""
+    prov = v.provenance
+    d = prov.get("input_delay_s", 0.0) if prov.get("model") == model else 0.0
+    return float(d) if isinstance(d, (int, float)) and 0.0 <= d <= 60.0 else 0.0
 
 
 def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
@@ -2310,6 +2313,14 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     help="Write the identified vehicle TOML (with provenance) here.",
 )
 @_log_options
+@click.option(
+    "--delay",
+    default="0",
+    show_default=True,
+    metavar="SECONDS|auto",
+    help=f"{_DELAY_HELP} auto searches 0 to 0.5 s and keeps the best fit (the vehicle file "
+    "written records it).",
+)
 @click.option(
     "--start",
     default="vehicle",
@@ -2497,6 +2508,13 @@ def identify_cmd(
     help="Write compare.png/.svg/.pdf (measured against simulated, residuals) and "
     "residuals.png/.svg/.pdf (their autocorrelation, their correlation with the inputs) here.",
 )
+@click.option(
+    "--delay",
+    default=None,
+    metavar="SECONDS",
+    help=f"{_DELAY_HELP} Default: the delay the vehicle file's identification of this model "
+    "found (identify records it), else 0.",
+)
 @option("--json")
 def validate_cmd(
     logs, model, vehicle_file, maps, wheres, derive_window, dt, max_gap, delay, out_dir, as_json
@@ -2505,7 +2523,12 @@ def validate_cmd(
     file and overall, residual whiteness, and the figures."""
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
-    d = check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    if delay is None:
+        d = _recorded_delay(v, m.name)
+        if d:
+            _say_err(f"input delay {d:g} s (found by the vehicle file's identification)")
+    else:
+        d = check("--delay", _sysid_number(delay, "--delay"), _VALIDATE_DELAY)
     exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)
     res = sysid.compare(exps, m.name, v)
     files = _per_file(res)
