@@ -25,6 +25,7 @@ from cli_helpers import one_line_error, run, run_json
         (["--grid", "eta=1:2"], ["--grid eta", "START:STOP:STEP"]),
         (["--executor", "dask"], ["--scheduler", "ADDRESS"]),
         (["--range", "-1:-40"], ["does not contain 0"]),
+        (["--range", "0:40"], ["--range = '0:40'", "reaching below 0", "unstable"]),
     ],
 )
 def test_bad_input_is_one_line_and_exit_code_2(args, words, capsys, tmp_path):

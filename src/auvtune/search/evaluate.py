@@ -246,7 +246,7 @@ class Evaluator:
         for i in np.flatnonzero(st == Status.DIVERGED):
             reason[i] = (
                 f"diverged at t = {(int(res.steps_run[i]) - 1) * dt:.2f} s "
-                f"(a state left |x| <= {self.settings.bound:g} or became non-finite)"
+                f"(a state left the bound |x| <= {self.settings.bound:.3g} or became non-finite)"
             )
         pruned = np.flatnonzero(st == Status.PRUNED)
         for i, text in zip(pruned, _pruned_reasons(res.steps_run[pruned], res.samples, dt, bound)):

@@ -329,6 +329,21 @@ def check_memory(config: StudyConfig, candidates: int, chunk_size: int | None = 
     )
 
 
+def _check_some_stable(config: StudyConfig) -> None:
+    """Refuse a sliding-mode grid whose range holds no negative value: every surface it
+    places has its non-zero eigenvalues in the right half-plane, so every candidate
+    diverges (the sweep would store nothing but failures)."""
+    g = config.grid
+    if config.subsystem != "surge" and not g.params and min(g.range) >= 0 and max(g.range) > 0:
+        lo, hi = g.range
+        raise invalid(
+            "grid.range",
+            f"{lo:g}:{hi:g}",
+            "a range reaching below 0 (the sliding surface's eigenvalues: a positive one "
+            "is unstable, so this grid holds no candidate that can succeed)",
+        )
+
+
 def make_plan(
     config: StudyConfig,
     max_candidates: int | None = DEFAULT_MAX_CANDIDATES,
@@ -355,6 +370,7 @@ def make_plan(
     if max_candidates is None:
         max_candidates = DEFAULT_MAX_CANDIDATES
     max_candidates = check("--max-candidates", max_candidates, MAX_CANDIDATES)
+    _check_some_stable(config)
     levels, space0, notes = _plan_levels(config, max_candidates)
     total = sum(lv.count for lv in levels)
     check_memory(config, total, chunk_size)
