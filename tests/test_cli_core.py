@@ -298,6 +298,29 @@ def test_entry_point_subprocess_errors_and_success(tmp_path):
     assert json.loads(p.stdout)["status"] == "ok"
 
 
+def test_python_dash_m_runs_the_same_command(tmp_path):
+    """``python -m auvtune`` is the ``auvtune`` command: its output and its exit codes."""
+    cmd = [sys.executable, "-m", "auvtune"]
+    ok = subprocess.run(
+        cmd + ["simulate", "surge", "--params=2,40", "--json"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert ok.returncode == 0 and json.loads(ok.stdout)["status"] == "ok", ok.stderr
+    bad = subprocess.run(
+        cmd + ["simulate", "surge", "--params=2"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert (
+        bad.returncode == 2 and bad.stderr.startswith("error: ") and "Traceback" not in bad.stderr
+    )
+
+
 def test_negative_eta_is_refused(capsys):
     code, out, err = run(["simulate", "heading", "--params=0,-1,-2", "--eta", "-1"], capsys)
     assert code == 2 and "eta = -1.0" in err and "Traceback" not in err

@@ -63,6 +63,7 @@ from .errors import AuvtuneError, DesignError, StudyMismatchError, ValidationErr
 from .files import packaged_text
 from .kernels import crec_columns
 from .plots import (
+    active_output,
     plot_compare,
     plot_residual_correlation,
     plot_response,
@@ -827,7 +828,7 @@ def cli():
 # ----------------------------------------------------------------- vehicle show
 @cli.group()
 def vehicle():
-    """Start, inspect and check vehicle files."""
+    """Start and inspect vehicle files (showing one checks it)."""
 
 
 @vehicle.command("init")
@@ -845,7 +846,7 @@ def vehicle_init(source, out, force):
     """Write an annotated vehicle file to edit: a packaged vehicle, sources and assumptions marked.
 
     Every value says where it comes from; ASSUMPTION marks the ones no source gives. Check
-    the result with ``auvtune vehicle show FILE``.
+    the result with `auvtune vehicle show FILE`.
     """
     p = Path(out)
     if p.exists() and not force:
@@ -1040,7 +1041,7 @@ def _force_limits(v) -> dict:
     "out_dir",
     default=None,
     type=OutputPath(directory=True),
-    help="Write trajectory.csv and response.png here.",
+    help="Write trajectory.csv and response.png/.svg/.pdf here.",
 )
 @options("--controller", "--antiwindup", "--tracking-time", "--bound-switching", "--json")
 def simulate(
@@ -1177,7 +1178,8 @@ def simulate(
 
 
 def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
-    """``trajectory.csv`` and ``response.png`` of one simulated trajectory in ``d``."""
+    """``trajectory.csv`` and ``response.png`` (and its other formats) of one simulated
+    trajectory in ``d``: the files written."""
     d.mkdir(parents=True, exist_ok=True)
     cols = trajectory_columns(subsystem, tr["thrusters"]) + tuple(
         c for c in tr if c.endswith("_applied")
@@ -1185,8 +1187,10 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     rows = ([f"{x:.10g}" for x in row] for row in zip(*(tr[c] for c in cols)))
     _write_csv(d / "trajectory.csv", cols, rows)
     tracked = {"surge": "u", "heading": "psi", "diving": "z_n"}[subsystem]
-    plot_response([(label, tr)], d / "response.png", tracked=tracked)
-    return [str(d / "trajectory.csv"), str(d / "response.png")]
+    png = Path(plot_response([(label, tr)], d / "response.png", tracked=tracked))
+    return [str(d / "trajectory.csv")] + [
+        str(png.with_suffix(f".{ext}")) for ext in active_output().formats
+    ]
 
 
 # ---- reproduce (report) ----
@@ -1939,7 +1943,12 @@ def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json
 
 
 @cli.command(short_help="Rank a study's candidates by error; CSV, Pareto front.")
-@click.option("--db", required=True, help="Results database written by `auvtune tune`.")
+@click.option(
+    "--db",
+    required=True,
+    help="Results database written by `auvtune tune` or `robust` (and by `reproduce`: "
+    "results.db, robust.db, explain.db).",
+)
 @options(option("--study", help="Study name (default: every study in the database)."), "--top")
 @click.option(
     "--level", default=None, type=declared("--level"), help="Only this refinement level."
@@ -1974,7 +1983,7 @@ def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json
 )
 @option("--json")
 def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json):
-    """Rank a study's candidates ascending by error (step 11) and export its trials; a
+    """Rank a study's candidates ascending by error (the paper's step 11) and export its trials; a
     search of the paper's open assumptions (`reproduce --explain`): its sets by distance."""
     sets = stored_searches(db, study_name)
     if sets:
