@@ -236,6 +236,7 @@ def test_commands_need_a_mixer_and_thrust_columns_the_vehicle_has(tmp_path, caps
         ("mode", ["--where = 'mode'", "COLUMN=TEXT"]),
         ("depth_m>deep", ["--where = 'depth_m>deep'", "a number, not 'deep'"]),
         ("colour=red", ["--where = 'colour=red'", "a rule on a column of"]),
+        ("mode=!idle", ["rows selected = 0", "(did you mean 'mode!=idle'?)"]),
     ],
 )
 def test_bad_where_rules_are_one_line(tmp_path, capsys, rule, words):

@@ -247,7 +247,11 @@ def _bad(kind, tmp_path):
         return _csv(tmp_path, rows), maps, r"log\.csv:6: u\[row 5\] = nan: expected a finite"
     if kind == "empty":
         rows[6] = "0.12,,0.06"
-        return _csv(tmp_path, rows), maps, r"log\.csv:8: X\[row 7\] = '': expected a finite"
+        return (
+            _csv(tmp_path, rows),
+            maps,
+            r"log\.csv:8: X\[row 7\] = '': expected a finite .*\(a blank cell: --where rules",
+        )
     if kind == "non-monotonic":
         rows[9] = "0.10,1.0,0.09"
         return (

@@ -507,7 +507,7 @@ def load_model(name_or_path: str | Path) -> ThrusterModel:
     if str(name_or_path) == "t200":
         return default_model()
     p = Path(name_or_path)
-    data = read_toml(p, "--thrusters", expected="'t200' or a TOML file")
+    data = read_toml(p, "--thrusters", expected="'ideal', 't200' or a TOML file")
     if "thruster_model" not in data:
         raise invalid("thruster_model", MISSING, "a table [thruster_model]", source=str(p))
     return model_from_dict(data["thruster_model"], source=str(p), base=p.parent)

@@ -619,7 +619,8 @@ def _first(constraints: list[Constraint], value):
 
 def describe(spec: ConstraintSpec) -> str:
     """The description of a constraint or a list of them (``"a string or None"``)."""
-    parts = [c.describe() for c in _as_list(spec)]
+    # one description for alternatives that read alike (a number either side of 0)
+    parts = list(dict.fromkeys(c.describe() for c in _as_list(spec)))
     return parts[0] if len(parts) == 1 else ", ".join(parts[:-1]) + " or " + parts[-1]
 
 

@@ -245,7 +245,10 @@ class MapRule:
 MAP_FIELDS = {
     "column": String(nonempty=True),
     "field": Options(*FIELDS),
-    "factor": [Real(lo=0.0, closed="neither"), Real(hi=0.0, closed="neither")],
+    "factor": [
+        Real(lo=0.0, closed="neither", desc="a non-zero finite number"),
+        Real(hi=0.0, closed="neither", desc="a non-zero finite number"),
+    ],
 }
 
 
@@ -389,6 +392,12 @@ def parse_where(specs) -> list[Where]:
                 "--where", text, "COLUMN=TEXT, COLUMN!=TEXT or COLUMN>NUMBER (>=, <, <=)"
             )
     return out
+
+
+def _negation_hint(wheres) -> str:
+    """A hint for ``COLUMN=!TEXT``, read as "equals '!TEXT'" (the negation is ``!=``)."""
+    w = next((w for w in wheres if w.op == "=" and w.value.startswith("!")), None)
+    return f" (did you mean '{w.column}!={w.value[1:]}'?)" if w else ""
 
 
 class _Table:
@@ -650,6 +659,8 @@ def _floats(tab: _Table, column: str, cell: Real = _VALUE, hint: str = "") -> np
     """The numbers of a column, each accepted by ``cell`` (``hint`` follows its description)."""
     got = tab.cells(column)
     if got.bad is not None:
+        if got.bad[1] == "" and not hint:  # a logger's rows before a sensor reports
+            hint = " (a blank cell: --where rules can leave out the rows without this sensor)"
         raise tab.cell_error(column, got.bad[0], got.bad[1], cell.describe() + hint)
     i = _first_refused(got.values, cell)
     if i is not None:
@@ -998,7 +1009,7 @@ def load_experiment(
                     "rows selected",
                     tab.n_rows,
                     f"at least {min_samples} (min_samples) rows passing --where "
-                    f"{', '.join(map(repr, ruled))}",
+                    f"{', '.join(map(repr, ruled))}" + _negation_hint(wheres),
                     source=tab.path,
                 )
     label = (
