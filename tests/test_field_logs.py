@@ -687,6 +687,37 @@ def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     assert [e.samples for e in exps] == [150, 150]
 
 
+@pytest.mark.parametrize("gap", [600.0, 1e7, 1e10])
+def test_a_gap_however_long_splits_the_log_into_uniform_segments(tmp_path, gap):
+    """Far from the log's start the grid's times lose digits: each segment's times are
+    still whole multiples of its step, the step the other segment's."""
+    p = _psi_log(tmp_path / "far.csv", n=300, gap_at=150, gap=gap)
+    a, b = sysid.load_experiment(p, outputs=["psi"])
+    # the stamps themselves (written to 0.1 ms) lose a sample's phase at 1e10 s
+    assert a.samples == 150 and b.samples >= 149 and a.dt == b.dt
+    assert np.array_equal(b.t, a.dt * np.arange(b.samples))
+
+
+def test_the_loaders_notes_reach_the_command_line(tmp_path, capsys):
+    """Rows left out, repeated stamps and the derivative's window are said (stderr; the
+    JSON's log_notes), and the window is the one used when the segment is shorter."""
+    p = _psi_log(tmp_path / "a.csv", n=60, mode=lambda k: "idle" if k < 25 else "run")
+    lines = p.read_text().splitlines()
+    lines[40] = lines[41].split(",", 1)[0] + "," + lines[40].split(",", 1)[1]
+    p.write_text("\n".join(lines) + "\n")
+    argv = ["identify", p, "--model", "yaw", "--method", "sim", "--where", "mode=run"]
+    code, _, err = run([*argv, "--derive-window", "10"], capsys)
+    assert code == 0, err
+    notes = [ln for ln in err.splitlines() if ln.startswith("note: ")]
+    assert any("35 rows selected by 'mode=run', 25 left out" in n for n in notes), notes
+    assert any("1 rows repeat the previous row's time" in n for n in notes), notes
+    # 34 samples: the longest odd window that fits, 33 samples, not the 10 s asked
+    assert any("window 33 samples (" in n and "s; 10 s asked), order 2" in n for n in notes)
+    data = run_json([*argv, "--json"], capsys)
+    assert [f"note: {n}" for n in data["log_notes"][:-1]] == notes[:-1]
+    assert "window 5 samples (" in data["log_notes"][-1] and "asked" not in data["log_notes"][-1]
+
+
 def test_errors_after_selection_name_the_files_data_row(tmp_path):
     p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if k < 50 else "run")
     lines = p.read_text().splitlines()

@@ -2254,6 +2254,17 @@ def _recorded_delay(v, model: str) -> float:
     return float(d) if isinstance(d, (int, float)) and 0.0 <= d <= 60.0 else 0.0
 
 
+def _log_notes(exps) -> list[str]:
+    """What reading the logs did to them (rows left out or repeated, segments dropped,
+    rates derived), each note once."""
+    return list(dict.fromkeys(n for e in exps for n in e.notes))
+
+
+def _say_log_notes(exps, what: str = "") -> None:
+    for n in _log_notes(exps):
+        _say_err(f"note{what}: {escape(n)}")
+
+
 def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     return sysid.load_experiments(
         list(logs),
@@ -2451,9 +2462,14 @@ def identify_cmd(
                 "logs": list(logs),
                 "table1_row": sysid.table1_row(res),
                 "vehicle_file": written,
+                "log_notes": _log_notes(exps),
+                **({"holdout_notes": _log_notes(held)} if held else {}),
             }
         )
         return
+    _say_log_notes(exps)
+    if held:
+        _say_log_notes(held, " (held out)")
     _print_identification(res, m, len(exps))
     for meth, a in res.get("across", {}).items():
         _say(
@@ -2573,9 +2589,11 @@ def validate_cmd(
                     for o, r in resid.items()
                 },
                 "figures": [str(p) for p in written],
+                "log_notes": _log_notes(exps),
             }
         )
         return
+    _say_log_notes(exps)
     t = Table(title=f"Fit % (NRMSE) of {escape(v.name)}, model {m.name}, on {len(logs)} log(s)")
     t.add_column("log")
     t.add_column("experiments", justify="right")

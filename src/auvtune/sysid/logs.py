@@ -1233,7 +1233,7 @@ def load_experiment(
     for a, b in segments:
         if b - a < min_samples:
             notes.append(
-                f"dropped {b - a} samples at t = {grid[a]:.3f} s between gaps "
+                f"{label}: dropped {b - a} samples at t = {grid[a]:.3f} s between gaps "
                 f"(fewer than {min_samples})"
             )
     if not keep:
@@ -1322,11 +1322,16 @@ def load_experiment(
             if gain is None:
                 seg_notes.append("no gain column: the mixer's full range (gain 1)")
         for o, srcname in derive.items():
+            w = _used_window(b - a, dt, derive_window)
+            span = (w - 1) * dt  # what the window covers
+            asked = "" if abs(span - derive_window) <= dt else f"; {derive_window:g} s asked"
             seg_notes.append(
                 f"{o} derived from {srcname}: Savitzky-Golay derivative, window "
-                f"{_window(dt, derive_window)} samples ({derive_window:g} s), order 2"
+                f"{w} samples ({span:.3g} s{asked}), order 2"
             )
-        exp = Experiment(t=g - g[0], tau=tau, outputs=outs, source=src, notes=seg_notes)
+        # from the grid's indices: far from the log's start, g - g[0] loses the steps' equality
+        t = dt * (kidx[a:b] - kidx[a]).astype(np.float64)
+        exp = Experiment(t=t, tau=tau, outputs=outs, source=src, notes=seg_notes)
         exp.check()
         exps.append(delay_inputs(exp, delay, dt) if delay else exp)
     return exps
@@ -1353,6 +1358,13 @@ def _window(dt: float, seconds: float) -> int:
     return max(5, 2 * int(round(seconds / dt / 2)) + 1)
 
 
+def _used_window(n: int, dt: float, seconds: float) -> int:
+    """The window :func:`derivative` uses on ``n`` samples: :func:`_window`, cut to the
+    longest odd one that fits."""
+    w = _window(dt, seconds)
+    return w if w <= n else max(3, n - (1 - n % 2))
+
+
 def derivative(y: np.ndarray, dt: float, window: float = DERIVE_WINDOW) -> np.ndarray:
     """The time derivative of a sampled signal: a Savitzky-Golay filter (scipy.signal),
     order 2, over :func:`_window` samples (fitted at the ends: ``mode="interp"``).
@@ -1363,9 +1375,7 @@ def derivative(y: np.ndarray, dt: float, window: float = DERIVE_WINDOW) -> np.nd
     # imported here: scipy.signal costs every CLI start 0.8 s
     from scipy.signal import savgol_filter
 
-    w = _window(dt, window)
-    if len(y) < w:
-        w = max(3, len(y) - (1 - len(y) % 2))
+    w = _used_window(len(y), dt, window)
     return savgol_filter(y, w, min(2, w - 1), deriv=1, delta=dt, mode="interp")
 
 
