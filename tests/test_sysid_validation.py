@@ -104,6 +104,8 @@ def test_table1_options_are_refused():
         ({"initial": {"X_u": "-5"}}, "initial.X_u", "'-5'", "a finite number"),
         ({"initial": {"X_u": -1e200}}, "initial.X_u", "-1e+200", "magnitude <= 1e+09"),
         ({"initial": {"m": 0.0}}, "initial.m", "0.0", "a number in (0, 1e+09] (kg)"),
+        # a start whose effective mass is 0: refused before the fit, not warned after it
+        ({"initial": {"X_udot": 10.0}}, "effective m - X_udot", "0.0", "a non-zero effective"),
         ({"bounds": {"X_uu": (0, 1)}}, "bounds.X_uu", "(0, 1)", "one of the known keys X_u"),
         ({"bounds": {"X_u": (-1, -9)}}, "bounds.X_u", "(-1, -9)", "lower < upper"),
         ({"bounds": {"X_u": (math.nan, 1)}}, "bounds.X_u", "(nan, 1)", "a list of 2 numbers"),

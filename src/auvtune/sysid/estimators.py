@@ -782,6 +782,10 @@ class _GreyBoxEstimator:
                 prefix="initial.",
             )
         )
+        try:  # a start that is no vehicle (an effective inertia of 0) cannot be fitted from
+            dataclasses.replace(vehicle, **init).validate()
+        except ValidationError as exc:
+            raise type(exc)(f"the starting values (initial and the vehicle's): {exc}") from None
         lb = np.full(len(free), -np.inf)
         ub = np.full(len(free), np.inf)
         bounds = check_fields(self.bounds or {}, dict.fromkeys(free, _BOUND), prefix="bounds.")
