@@ -11,6 +11,10 @@ set -euo pipefail
 D=${1:-../shared/data/logs/bluerov-pool}
 OUT=${2:-pool-logs}
 VEHICLE=$(dirname "$0")/pool-bluerov2.toml
+if [ ! -f "$D/telemetry_log_20260731_094244.csv" ]; then
+  echo "error: LOG_FOLDER = '$D': expected the folder of the pool logs (docs/sysid.md, From your own logs, says where they are published)" >&2
+  exit 2
+fi
 mkdir -p "$OUT"
 MAPS=(
   --map t_epoch=time

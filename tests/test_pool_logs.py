@@ -52,6 +52,12 @@ def test_yaw_from_real_pool_logs_predicts_a_held_out_log(tmp_path, capsys):
     )
     v = at.load_vehicle(out)
     assert v.effective["I_z - N_rdot"] > 0 and v.N_r < 0  # a physical, stable yaw axis
+    # these closed-loop logs make it large, and identify says so
+    big = v.effective["I_z - N_rdot"] > 10 * v.I_z
+    assert big == any(
+        "I_z - N_rdot = " in w and "times the rigid body's I_z" in w
+        for w in res["warnings"]["sim"]
+    )
     assert res["fit"]["sim"]["psi"] > 80.0
     val = run_json(
         ["validate", log("112950"), "--model", "yaw", "--vehicle", out, "--json", *ARGS], capsys

@@ -20,6 +20,7 @@ from cli_helpers import one_line_error, run
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import auvtune as at
 from auvtune import sysid
 from auvtune.errors import LogError, ValidationError
 from auvtune.sysid.models import load_models
@@ -485,3 +486,16 @@ def test_random_identify_options_raise_only_validation_errors(short_surge, kw):
     except ValidationError:
         return
     assert set(res["estimates"]) == set(res["methods"])
+
+
+def test_an_added_mass_ten_times_the_rigid_bodys_is_warned_of():
+    """Only a freed axis, only a positive effective mass past ten times the rigid body's."""
+    from auvtune.sysid.estimators import _large_added_masses
+
+    v = at.default_vehicle().replace(Z_wdot=-600.0, N_rdot=-0.1, X_udot=-95.0)
+    got = _large_added_masses(v, ["Z_wdot", "N_rdot", "X_udot", "Z_w"])
+    assert [w.split(" = ")[0] for w in got] == ["m - Z_wdot", "m - X_udot"]
+    assert "61 times the rigid body's m = 10" in got[0]
+    assert _large_added_masses(v, ["Z_w", "N_r"]) == []  # not freed: not this fit's doing
+    paper = at.default_vehicle()  # negative effective inertias: not "large"
+    assert _large_added_masses(paper, ["K_pdot", "M_qdot", "N_rdot"]) == []

@@ -2245,6 +2245,7 @@ _DELAY_HELP = "Input delay: the vehicle acts on each command this much later (wh
 #: An input delay (s): at most a minute (longer is a unit mistake).
 _DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s, or auto")
 _VALIDATE_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s")
+_SUBSTEPS = Integer(lo=1, hi=sysid.estimators.MAX_SUBSTEPS, desc="auto or an integer in [1, 64]")
 
 
 def _recorded_delay(v, model: str) -> float:
@@ -2334,6 +2335,15 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
 )
 @_log_options
 @click.option(
+    "--substeps",
+    default="auto",
+    show_default=True,
+    metavar="N|auto",
+    help="RK4 steps per sample of the simulated model. auto: 1, 2, 4, ... until halving "
+    "the step no longer moves the fitted model's simulation (a coarse log's stiff fit "
+    "would otherwise fit the integrator's error).",
+)
+@click.option(
     "--delay",
     default="0",
     show_default=True,
@@ -2387,6 +2397,7 @@ def identify_cmd(
     derive_window,
     dt,
     max_gap,
+    substeps,
     delay,
     start,
     across,
@@ -2410,6 +2421,11 @@ def identify_cmd(
         )
     auto = delay == "auto"
     delay_s = 0.0 if auto else check("--delay", _sysid_number(delay, "--delay"), _DELAY)
+    steps = (
+        "auto"
+        if substeps == "auto"
+        else check("--substeps", _read(substeps, Integer()), _SUBSTEPS)
+    )
     # the logs are read once; each delay tried shifts their inputs
     read = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
 
@@ -2427,6 +2443,7 @@ def identify_cmd(
             start=start,
             across=with_across,
             physical=physical,
+            substeps=steps,
         )
 
     searched = []
@@ -2749,6 +2766,13 @@ def _print_identification(res: dict, m, n_experiments: int) -> None:
             for meth in res["methods"]
         )
     )
+    steps = res.get("substeps", {})
+    if any(n > 1 for n in steps.values()):
+        console.print(
+            f"integration: RK4, per sample of {res['dt']:.3g} s "
+            + ", ".join(f"{meth} {n} step{'s' if n > 1 else ''}" for meth, n in steps.items())
+            + " (the fewest at which the fitted simulation no longer depends on the step)"
+        )
 
 
 # ---- realistic vehicle / robust ----

@@ -79,6 +79,13 @@ EXPERIMENTS = [InstanceOf(Experiment), ListOf(InstanceOf(Experiment), nonempty=T
 #: Where the simulation-error fit starts: the vehicle's values (with ``initial``), or the
 #: equation-error estimate (:func:`equation_error`).
 STARTS = ("vehicle", "equation-error")
+#: Most RK4 steps per sample interval (``substeps``; "auto" stops doubling there).
+MAX_SUBSTEPS = 64
+#: Most RK4 steps per sample "auto" tries (a sample of 0.2 s in steps of 0.0125 s).
+MAX_AUTO_SUBSTEPS = 16
+#: "auto" substeps: the fit is done again with twice the steps until halving the step moves
+#: the fitted model's simulation by at most this fraction of its misfit (RMS, per output).
+STEP_TOLERANCE = 0.05
 ESTIMATOR_FIELDS = {
     "model": [InstanceOf(GreyBoxModel), String()],
     "vehicle": [None, InstanceOf(Vehicle)],
@@ -86,7 +93,7 @@ ESTIMATOR_FIELDS = {
     "bounds": [None, Table()],
     "initial": [None, Table()],
     "noise_std": [None, *NOISE],
-    "substeps": Integer(lo=1),
+    "substeps": [Options("auto"), Integer(lo=1, hi=MAX_SUBSTEPS)],
     "max_nfev": Integer(lo=1),
     "reweight": Boolean(),
     "physical": Boolean(),
@@ -635,6 +642,56 @@ def _compare_sim(prob, theta, w, x0=None):
     return pooled, per, x0, [out[e, : prob.K[e] + 1] for e in range(prob.E)]
 
 
+#: An effective mass or inertia past this many times the rigid body's is warned of.
+ADDED_MASS_RATIO = 10.0
+#: Each added-mass derivative, its rigid-body member and the effective mass they make.
+_ADDED = {
+    "X_udot": ("m", "m - X_udot"),
+    "Y_vdot": ("m", "m - Y_vdot"),
+    "Z_wdot": ("m", "m - Z_wdot"),
+    "K_pdot": ("I_x", "I_x - K_pdot"),
+    "M_qdot": ("I_y", "I_y - M_qdot"),
+    "N_rdot": ("I_z", "I_z - N_rdot"),
+}
+
+
+def _large_added_masses(v: Vehicle, free) -> list[str]:
+    """Warnings for the freed added masses whose effective mass is more than
+    :data:`ADDED_MASS_RATIO` times the rigid body's (a positive one: a negative one is
+    another matter, said by the physical bounds)."""
+    out = []
+    eff = v.effective
+    for p in free:
+        if p not in _ADDED:
+            continue
+        rigid, name = _ADDED[p]
+        r, e = getattr(v, rigid), eff[name]
+        if r > 0 and e > ADDED_MASS_RATIO * r:
+            out.append(
+                f"{name} = {e:.4g} is {e / r:.0f} times the rigid body's {rigid} = {r:g}: an "
+                "added mass that large is rarely the vehicle's (logs that hardly excite the "
+                "axis, such as closed-loop holds, trade it against damping), and a controller "
+                "tuned on it asks for more force than the vehicle needs"
+            )
+    return out
+
+
+def step_gap(prob: _Problem, exps, theta, w, x0, outs) -> float:
+    """How far a simulation (``outs``, from initial states ``x0``) moves when the step of
+    ``prob``'s integration is halved: the RMS change per output over the RMS misfit to
+    the measured outputs (floored at 1e-3 of the output's std), the largest of the outputs
+    (``inf`` when a run diverges)."""
+    fine = _Problem(prob.model, prob.base, prob.free, exps, 2 * prob.settings.substeps)
+    outs2 = _compare_sim(fine, theta, w, x0=x0)[3]
+    sim = np.vstack(outs)
+    dy, res = np.vstack(outs2) - sim, np.vstack(prob.y) - sim
+    with np.errstate(all="ignore"):  # a diverged run: inf, said as such
+        gap = np.sqrt(np.mean(dy**2, axis=0)) / np.maximum(
+            np.sqrt(np.mean(res**2, axis=0)), 1e-3 * prob.y_std
+        )
+    return float(np.max(gap)) if np.all(np.isfinite(gap)) else math.inf
+
+
 #: Window (s) of the integrated equation error (:func:`equation_error`).
 EQUATION_WINDOW = 2.0
 
@@ -719,7 +776,7 @@ class _GreyBoxEstimator:
         bounds=None,
         initial=None,
         noise_std=None,
-        substeps: int = 1,
+        substeps: int | str = "auto",
         max_nfev: int = 200,
         reweight: bool = True,
         physical: bool = True,
@@ -755,10 +812,41 @@ class _GreyBoxEstimator:
     def fit(self, experiments):
         """Estimate the free parameters from ``experiments``.
 
-        ``experiments`` is an :class:`~auvtune.sysid.Experiment` or a list of them.
+        ``experiments`` is an :class:`~auvtune.sysid.Experiment` or a list of them. With
+        ``substeps="auto"`` the fit is repeated (from the same start) with twice the RK4
+        steps per sample until the estimate's simulation no longer depends on the step
+        (:data:`STEP_TOLERANCE`): an estimate that fits the integrator's error instead of
+        the vehicle is not kept.
         """
+        steps = check("substeps", self.substeps, ESTIMATOR_FIELDS["substeps"])
         with one_blas_thread():
-            return self._fit(experiments)
+            n, before = (1 if steps == "auto" else steps), 0.0
+            while True:
+                self._n = n
+                self._fit(experiments)
+                self.substeps_, self.step_gap_ = n, self._step_gap()
+                if (
+                    steps != "auto"
+                    or self.step_gap_ <= STEP_TOLERANCE
+                    or n >= MAX_AUTO_SUBSTEPS
+                    # diverged twice: a finer step is not what the fit lacks
+                    or math.isinf(self.step_gap_)
+                    and math.isinf(before)
+                ):
+                    break
+                n, before = 2 * n, self.step_gap_
+        if math.isfinite(self.step_gap_) and self.step_gap_ > STEP_TOLERANCE:
+            self.warnings_.append(
+                f"the fitted model's simulation moves by {self.step_gap_:.2g} of its misfit "
+                f"when the integration step is halved ({n} RK4 steps per sample of "
+                f"{self._prob.dt:g} s): the estimates depend on the step"
+                + (", raise substeps" if steps != "auto" else "")
+            )
+        return self
+
+    def _step_gap(self) -> float:
+        theta = np.array([self.estimates_[k] for k in self.free_])
+        return step_gap(self._prob, self._exps, theta, self._w_final, self._x0_fitted, self._outs)
 
     # -- set-up ----------------------------------------------------------------
     def _setup(self, experiments):
@@ -819,7 +907,10 @@ class _GreyBoxEstimator:
                 )
         _preflight(model, free, exps)
         base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
-        prob = _Problem(model, base, free, exps, opts["substeps"])
+        # the step fit() is trying (a caller of _setup alone: the first it would try)
+        n = getattr(self, "_n", None) or (1 if opts["substeps"] == "auto" else opts["substeps"])
+        prob = _Problem(model, base, free, exps, n)
+        self._exps = exps
         theta0 = np.array([init[p] for p in free])
         if self.noise_std is not None:
             sig = noise_levels(self.noise_std, model.outputs, field="noise_std", std=_KNOWN_STD)
@@ -942,6 +1033,7 @@ class _GreyBoxEstimator:
         try:
             v.validate()
             self.vehicle_ = v
+            self.warnings_ += _large_added_masses(v, self._free)
         except ValidationError as exc:
             self.vehicle_ = None
             self.warnings_.append(f"the estimates do not make a valid vehicle: {exc}")
@@ -960,7 +1052,8 @@ class _GreyBoxEstimator:
                     0,
                     f"the model simulated with these estimates diverges on {len(gone)} of "
                     f"{prob.E} experiment(s) ({gone[0]}): they are not a fit; start from other "
-                    "values (--initial) or bound the parameters (--bound)",
+                    "values (--initial), bound the parameters (--bound) or take more "
+                    "integration steps per sample (--substeps)",
                 )
         for name in self._model.inputs:
             if not any(np.any(tau[:, FORCES.index(name)]) for tau in prob.tau):
@@ -987,7 +1080,9 @@ class _GreyBoxEstimator:
         """Learned attributes every fit sets: noise, fits, simulated outputs, work, time."""
         sig = self._residual_std(prob, r, w, fun.off)
         self.noise_std_ = dict(zip(prob.outputs, map(float, sig)))
-        pooled, per, _, outs = compared
+        pooled, per, x0, outs = compared
+        self._x0_fitted, self._outs = x0, outs
+        self.dt_ = prob.dt
         self.fit_, self.fit_per_experiment_ = pooled, per
         self.initial_fit_ = initial_fit
         self.simulated_ = [dict(zip(prob.outputs, o.T)) for o in outs]
@@ -1013,7 +1108,7 @@ class _GreyBoxEstimator:
         """:meth:`_compare` of the estimate on other experiments: (problem, its result)."""
         self._check_fitted()
         exps = _as_list(experiments)
-        prob = _Problem(self._model, self._prob.base, self._free, exps, self._opts["substeps"])
+        prob = _Problem(self._model, self._prob.base, self._free, exps, self.substeps_)
         theta = np.array([self.estimates_[k] for k in self.free_])
         return prob, _compare_sim(prob, theta, self._w_final)
 
@@ -1049,6 +1144,8 @@ class _GreyBoxEstimator:
             "n_simulations": self.n_simulations_,
             "n_engine_calls": self.n_engine_calls_,
             "n_steps": self.n_steps_,
+            "substeps": self.substeps_,
+            "step_gap": self.step_gap_,
             "fit_time": self.fit_time_,
             "experiments": self.experiments_,
         }
@@ -1091,8 +1188,10 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         Where the fit starts: the vehicle's (and ``initial``'s) values, or the
         equation-error estimate (:func:`equation_error`; ``start_`` records it), which
         needs no simulation and so cannot run away from a poor first guess.
-    substeps : int
-        RK4 steps per sample interval.
+    substeps : int or "auto"
+        RK4 steps per sample interval; "auto" (the default) finds the fewest, 1, 2, 4, ...,
+        at which the estimate no longer depends on them (:meth:`fit`; ``substeps_`` and
+        ``step_gap_`` record it).
     max_nfev : int
         Iteration limit of each least-squares pass.
 
@@ -1269,6 +1368,7 @@ def identify(
     start: str = "vehicle",
     across: bool = False,
     physical: bool = True,
+    substeps: int | str = "auto",
 ) -> dict:
     """Fit a model with one or both estimators and return plain data (``start``: where the
     simulation-error fit starts, :class:`SimulationErrorEstimator`; ``physical``: default
@@ -1279,8 +1379,10 @@ def identify(
     dict
         ``estimates``, ``std_errors``, ``conf_int``, ``fit`` (per method, per
         output, %; ``fit["initial"]`` is the initial model's), ``combinations``,
-        ``warnings``, ``identifiability``, ``noise_std``, work counters, and
-        ``estimators`` (the fitted objects, not JSON data).
+        ``warnings``, ``identifiability``, ``noise_std``, work counters, the RK4
+        ``substeps`` per sample each fit used (``substeps``: a number, or "auto",
+        :meth:`SimulationErrorEstimator.fit`) and ``estimators`` (the fitted objects, not
+        JSON data).
     """
     check("method", method, Options(*METHODS, "both"))
     methods = list(METHODS) if method == "both" else [method]
@@ -1292,6 +1394,7 @@ def identify(
         initial=initial,
         noise_std=noise_std,
         physical=physical,
+        substeps=substeps,
     )
     fitted = {}
     check("start", start, Options(*STARTS))
@@ -1336,6 +1439,9 @@ def identify(
         "n_simulations": {k: e.n_simulations_ for k, e in fitted.items()},
         "n_engine_calls": {k: e.n_engine_calls_ for k, e in fitted.items()},
         "seconds": {k: e.fit_time_ for k, e in fitted.items()},
+        "dt": first.dt_,
+        "substeps": {k: e.substeps_ for k, e in fitted.items()},
+        "step_gap": {k: e.step_gap_ for k, e in fitted.items()},
         "estimators": fitted,
     }
     if "pem" in fitted:
@@ -1375,7 +1481,8 @@ def across_experiments(experiments, model, fitted: dict, kw: dict, start: str) -
                 meth,
                 model,
                 horizon=est.get_params().get("horizon", 1),
-                **{**kw, "initial": init},
+                # the whole fit's step: the spread is the data's, not the integrator's
+                **{**kw, "initial": init, "substeps": est.substeps_},
                 **extra,
             ).fit(rest)
             thetas.append([refit.estimates_[p] for p in names])
@@ -1469,16 +1576,25 @@ def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
     dict
         ``outputs``; ``fit`` (% per output, all experiments pooled); ``experiments``: per
         experiment its ``source``, ``samples``, ``fit``, and the arrays ``t``, ``measured``
-        and ``simulated`` (samples x outputs).
+        and ``simulated`` (samples x outputs); ``substeps``, the RK4 steps per sample the
+        simulation needed (1, 2, 4, ...: halving the step moves it by at most
+        :data:`STEP_TOLERANCE` of its misfit, ``step_gap``).
     """
     m = get_model(model)
     exps = _as_list(experiments)
     v = vehicle or default_vehicle()
     base = _model_vehicle(v, m, {})
     free = [m.free[0]]  # the problem's shape; its value stays the vehicle's
-    prob = _Problem(m, base, free, exps, 1)
     theta = np.array([getattr(base, free[0])], float)
-    pooled, per, _, outs = _compare_sim(prob, theta, 1.0 / prob.y_std)
+    n = 1  # as the estimators' "auto": the fewest steps the simulation no longer depends on
+    while True:
+        prob = _Problem(m, base, free, exps, n)
+        w = 1.0 / prob.y_std
+        pooled, per, x0, outs = _compare_sim(prob, theta, w)
+        gap = step_gap(prob, exps, theta, w, x0, outs)
+        if gap <= STEP_TOLERANCE or n >= MAX_AUTO_SUBSTEPS:
+            break
+        n *= 2
     cols = [FORCES.index(f) for f in m.inputs]
     return {
         "model": m.name,
@@ -1486,6 +1602,8 @@ def compare(experiments, model, vehicle: Vehicle | None = None) -> dict:
         "outputs": list(m.outputs),
         "inputs": list(m.inputs),
         "fit": pooled,
+        "substeps": n,
+        "step_gap": gap,
         "experiments": [
             {
                 "source": e.source,
