@@ -679,6 +679,21 @@ def test_rows_left_out_split_the_log_however_few(tmp_path):
     assert any("rows selected by 'mode=run'" in n for n in exps[0].notes)
 
 
+def test_stamps_that_jitter_late_and_early_keep_the_clocks_rate(tmp_path):
+    """A 10 Hz clock whose stamps come on time, 50 ms late, 90 ms late (intervals 0.15,
+    0.14, 0.01 s): the grid is near the clock's 0.1 s (the mean of 16 intervals), not the
+    median interval's 0.14 s."""
+    k = np.arange(300)
+    t = 0.1 * k + np.array([0.0, 0.05, 0.09])[k % 3]
+    p = tmp_path / "jitter.csv"
+    p.write_text(
+        "time,N,psi\n" + "".join(f"{t[i]:.4f},{0.1 * math.sin(0.3 * i)},{0.01 * i}\n" for i in k)
+    )
+    assert np.median(np.diff(t)) > 0.13  # the median interval alone would say 7 Hz
+    (exp,) = sysid.load_experiment(p, outputs=["psi"])
+    assert exp.dt == pytest.approx(0.1, rel=0.05) and exp.samples >= 280
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

@@ -679,12 +679,18 @@ def _typical_step(d: np.ndarray) -> tuple[float, float]:
     interval of 0.1 ms, then a pause): the median interval describes the bursts, and a
     few of it would call every pause a gap. The step is the median over the file of the
     mean interval of :data:`_RATE_WINDOW` consecutive ones (the rate; a few real gaps do
-    not move a median); the spacing is the median of the intervals longer than that step
-    (the usual pause between bursts; the step itself on an even clock).
+    not move a median) where that is longer than the median interval, else the median (an
+    even clock), unless the median is more than 1.2 times the rate (stamps that jitter
+    late and early around an even clock); the spacing is the median of the intervals
+    longer than that step (the usual pause between bursts; the step itself on an even
+    clock).
     """
     m = min(_RATE_WINDOW, len(d))
     c = np.concatenate([[0.0], np.cumsum(d)])
-    step = float(max(np.median(d), np.median((c[m:] - c[:-m]) / m)))
+    med, rate = float(np.median(d)), float(np.median((c[m:] - c[:-m]) / m))
+    # the median, or the rate where longer (bursts); a median far above the rate is jitter
+    # (a late stamp, then an early one: 180 ms, 20 ms, ...), where the rate is the clock
+    step = rate if med > 1.2 * rate else max(med, rate)
     longer = d[d > step * (1.0 + 1e-6)]
     # bursts: a pause after every few messages, a good share of all intervals; on an even
     # clock the few longer intervals are the gaps themselves and must not set the spacing
