@@ -694,6 +694,35 @@ def test_stamps_that_jitter_late_and_early_keep_the_clocks_rate(tmp_path):
     assert exp.dt == pytest.approx(0.1, rel=0.05) and exp.samples >= 280
 
 
+@pytest.mark.parametrize("start_ms", [0.0, 1.7855e12])
+def test_milliseconds_are_read_as_time_ms_and_refused_as_seconds(tmp_path, start_ms):
+    """Stamps in ms (relative, or epoch): mapped as time_ms they give the log in seconds;
+    read as seconds, a 100 "s" step (or an epoch past the year 5000) is refused with the
+    mapping that reads them."""
+    p = _psi_log(tmp_path / "s.csv")
+    rows = p.read_text().splitlines()
+    ms = tmp_path / "ms.csv"
+    ms.write_text(
+        "\n".join(
+            [rows[0]]
+            + [
+                f"{start_ms + 1000 * float(r.split(',')[0]):.1f},{r.split(',', 1)[1]}"
+                for r in rows[1:]
+            ]
+        )
+        + "\n"
+    )
+    (a,) = sysid.load_experiment(p, outputs=["psi"])
+    (b,) = sysid.load_experiment(ms, ["time=time_ms"], outputs=["psi"])
+    assert a.dt == pytest.approx(b.dt, rel=1e-9) and np.allclose(
+        a.outputs["psi"], b.outputs["psi"]
+    )
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(ms, outputs=["psi"])
+    msg = str(ei.value)
+    assert "\n" not in msg and "--map time=time_ms" in msg, msg
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

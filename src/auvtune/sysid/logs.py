@@ -9,9 +9,9 @@ common uniform time grid; :func:`write_log` writes a synthetic one.
 
 How files are joined (docs/sysid.md has the long form):
 
-1. every file's time column is parsed (seconds, or integer nanoseconds for
-   ``%time``/``time_ns``) and checked: finite, strictly increasing, plausible
-   units, enough samples;
+1. every file's time column is parsed (seconds, milliseconds for ``time_ms``, or
+   integer nanoseconds for ``%time``/``time_ns``) and checked: finite, strictly
+   increasing, plausible units, enough samples;
 2. the common span is where all files have data; the grid interval is the
    slowest output stream's median interval (or ``dt``), so the grid never
    invents more samples than the sensors gave;
@@ -93,7 +93,7 @@ PWMS = tuple(f"pwm{j + 1}" for j in range(MAX_THRUSTERS))
 COMMAND_FIELDS = tuple(f"cmd_{c}" for c in COMMANDS) + ("gain",)
 OUTPUTS = FULL_STATE
 ANGLES = ("phi", "theta", "psi")
-TIME_FIELDS = ("time", "time_s", "time_ns")
+TIME_FIELDS = ("time", "time_s", "time_ms", "time_ns")
 INPUT_FIELDS = FORCES + THRUSTS + PWMS + COMMAND_FIELDS
 FIELDS = TIME_FIELDS + INPUT_FIELDS + OUTPUTS
 #: Column names mapped without ``--map``: every field name, and ROS's ``%time`` (receive
@@ -123,6 +123,9 @@ MAX_SAMPLES = DEFAULT_MAX_SAMPLES
 #: Plausibility limits of timestamps, used to catch unit mistakes.
 _MAX_SECONDS = 1e11  # later than the year 5000: nanoseconds read as seconds
 _MAX_STEP_S = 1e4  # hours between samples
+#: A typical step longer than this (s) is no log of a vehicle's motion: milliseconds read
+#: as seconds (a 10 Hz log's 100 "s" steps).
+_MAX_DYNAMICS_STEP_S = 10.0
 _MIN_STEP_NS = 100.0  # 10 MHz: seconds (or ms) read as nanoseconds
 
 # ====================================================================== declarations
@@ -131,6 +134,11 @@ _VALUE = Real(lo=-MAX_VALUE, hi=MAX_VALUE, desc=f"a finite number of magnitude <
 #: A time stamp in seconds (beyond the limit: nanoseconds read as seconds).
 _SECONDS = Real(
     lo=-_MAX_SECONDS, hi=_MAX_SECONDS, desc=f"a time in seconds of magnitude <= {_MAX_SECONDS:g}"
+)
+_MILLISECONDS = Real(
+    lo=-1e3 * _MAX_SECONDS,
+    hi=1e3 * _MAX_SECONDS,
+    desc=f"a time in milliseconds of magnitude <= {1e3 * _MAX_SECONDS:g}",
 )
 #: A time stamp in integer nanoseconds, as ROS writes ``%time``.
 _NANOSECONDS = Integer(lo=-(2**63), hi=2**63 - 1, desc="integer nanoseconds (int64)")
@@ -282,7 +290,8 @@ def parse_map(specs) -> list[MapRule]:
             raise invalid(
                 "factor",
                 got["factor"],
-                "none: a time column is in seconds (time, time_s) or nanoseconds (time_ns)",
+                "none: a time column is in seconds (time, time_s), milliseconds (time_ms) or "
+                "nanoseconds (time_ns)",
                 source=where,
             )
         file = None
@@ -720,10 +729,15 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
             rel = (raw.astype(np.float64) - float(first)) * 1e-9
         absolute = first * 1e-9
         stamps = raw
+    elif unit == "ms":
+        vals = _floats(tab, column, _MILLISECONDS)
+        absolute = float(vals[0]) * 1e-3
+        rel = (vals - vals[0]) * 1e-3
+        stamps = vals
     else:
         hint = (
-            f" (a larger stamp is nanoseconds read as seconds: map the column as time_ns, "
-            f"--map {column}=time_ns)"
+            f" (a larger stamp is milliseconds or nanoseconds read as seconds: map the "
+            f"column as time_ms or time_ns, --map {column}=time_ms)"
         )
         vals = _floats(tab, column, _SECONDS, hint)
         absolute = float(vals[0])
@@ -765,6 +779,14 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
             stamps[0].item(),
             f"seconds (the median step {step:g} s says nanoseconds read as seconds: map the "
             f"column as time_ns, --map {column}=time_ns)",
+        )
+    if unit == "s" and step > _MAX_DYNAMICS_STEP_S:
+        raise tab.cell_error(
+            column,
+            0,
+            stamps[0].item(),
+            f"seconds (the median step {step:g} s is no log of a vehicle's motion: "
+            f"milliseconds read as seconds? map the column as time_ms, --map {column}=time_ms)",
         )
     if unit == "ns" and step < _MIN_STEP_NS * 1e-9:
         raise tab.cell_error(
@@ -844,7 +866,7 @@ def _resolve(tables: list[_Table], rules: list[MapRule]):
                 "a column of one file (it is in several): FILE:COLUMN=FIELD says which",
                 source=f"{which}: {rule}",
             )
-        key = r.field if r.field not in ("time_s", "time_ns", "time") else "time"
+        key = "time" if r.field in TIME_FIELDS else r.field
         for i in targets:
             given = assign[i].get(key)
             if given is not None and given[0] != r.column:
@@ -1106,7 +1128,7 @@ def load_experiment(
                 source=tab.path,
             )
         tcol, _, tfield = a["time"]
-        unit = "ns" if tfield == "time_ns" else "s"
+        unit = {"time_ns": "ns", "time_ms": "ms"}.get(tfield, "s")
         first, trel = _times(tab, tcol, unit, min_samples)
         data = {}
         for f, (col, scale, _) in fields.items():
