@@ -14,6 +14,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
@@ -217,7 +218,13 @@ def test_simulate_out_writes_csv_and_png(tmp_path, capsys):
     img = mpimg.imread(str(d / "response.png"))
     assert img.ndim == 3 and img.shape[0] > 200 and img.shape[1] > 200
     assert img[..., :3].std() > 0.01  # not a blank canvas
-    assert sorted(data["files"]) == sorted([str(d / "trajectory.csv"), str(d / "response.png")])
+    # every file written, each listed: the CSV and the figure in its three formats
+    written = [
+        str(d / n) for n in ("trajectory.csv", "response.png", "response.svg", "response.pdf")
+    ]
+    assert sorted(data["files"]) == sorted(written) and all(
+        Path(f).stat().st_size for f in written
+    )
 
 
 def test_simulate_table_output(capsys):
