@@ -434,3 +434,34 @@ def test_the_realistic_kernels_are_compiled_beside_a_first_run_only(monkeypatch)
             finally:
                 if proc.is_alive():
                     proc.terminate()
+
+
+def test_the_counts_name_the_readings_whose_divergences_differ():
+    """Table 2's counts paragraph gives the reading its figure is of, and the others' counts
+    where they differ (the smoothed schedule lets one more surge candidate through)."""
+    from auvtune.report.paper import _table2_counts
+
+    def reading(d):
+        return {"candidates": 1681, "diverged": d, "excluded": 0}
+
+    t2 = {
+        "surge": {
+            "reading": "bare sum, smoothed",
+            "readings": {
+                "bare sum, raw": reading(1284),
+                "integral, raw": reading(1284),
+                "bare sum, smoothed": reading(1283),
+                "integral, smoothed": reading(1283),
+            },
+        },
+        **{
+            sub: {"reading": "bare sum, raw", "readings": {"bare sum, raw": reading(7)}}
+            for sub in ("heading", "diving")
+        },
+    }
+    text = _table2_counts(t2)
+    assert (
+        "Surge: 1,283 of the 1,681 candidates (76 %) diverge under the 'bare sum, smoothed' "
+        "reading (1,284 under 'bare sum, raw' and 'integral, raw'):" in text
+    )
+    assert "Heading: 7 of the 1,681 candidates (0 %) diverge: their closed loops" in text
