@@ -1670,7 +1670,29 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
     _stop(exc, f"interrupted: every finished chunk is in {where}; run the same command to resume")
 
 
-@cli.command(short_help="Brute-force search of a controller's design parameters.")
+def _table2_defaults() -> str:
+    """The per-subsystem defaults of tune and robust (Table 2's rows, read from the
+    packaged study files), for their help's epilog."""
+    lines = ["\b", "Defaults (Table 2's rows):"]
+    for sub in ("surge", "heading", "diving"):
+        c = search.default_config(sub)
+        g, rf = c.grid, c.refine
+        lo, hi = g.range
+        grid = f"accuracy {g.accuracy:g} over {lo:g}..{hi:g}"
+        if rf is not None:
+            grid += f" (refined from {rf.coarse:g})"
+        ref = "smoothed" if c.reference.smooth else "raw"
+        error = "bare sum" if c.error == "sum" else "integral"
+        smc = "" if sub == "surge" else f", eta {c.eta:g}, phi {c.phi:g}"
+        lines.append(f"  {sub}: {grid}; error: {error} on the {ref} schedule{smc}")
+    lines.append(f"  all: dt {search.default_config('surge').settings.dt:g} s, RK4")
+    return "\n".join(lines)
+
+
+@cli.command(
+    short_help="Brute-force search of a controller's design parameters.",
+    epilog=_table2_defaults(),
+)
 @click.argument("subsystem", type=Checked(SUBSYSTEM))
 @options("--accuracy", "--range")
 @click.option(
