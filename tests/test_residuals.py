@@ -116,3 +116,40 @@ def test_no_lags_is_refused_in_one_line():
 
     with pytest.raises(ValidationError, match=r"^lags = 0: expected"):
         residual_test(_result(np.zeros(10), np.zeros(10)), lags=0)
+
+
+@pytest.mark.parametrize("rho", [0.0, 0.95])
+def test_the_autocorrelation_panel_is_scaled_to_what_it_shows(tmp_path, monkeypatch, rho):
+    """Lags >= 1 and the band decide the axis: a nearly white residual's band fills a fair
+    part of it (on -1..1 both were invisible); a coloured one's keeps the whole range."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import pyplot as plt
+
+    from auvtune.plots import output, Output, plot_residual_correlation
+
+    rng = np.random.default_rng(3)
+    e = rng.normal(size=N)
+    for k in range(1, N):
+        e[k] += rho * e[k - 1]
+    result = _result(e, np.repeat(rng.choice([-1.0, 1.0], N // 20), 20))
+    test = residual_test(result)
+    grabbed = {}
+    close = plt.close
+
+    def keep(fig=None):
+        if fig is not None and not isinstance(fig, str):
+            grabbed["fig"] = fig
+        close(fig)
+
+    monkeypatch.setattr(plt, "close", keep)  # the figure, kept to read its axes
+    with output(Output(("png",), dpi=50)):
+        plot_residual_correlation(result, test, tmp_path / "r.png")
+    top = grabbed["fig"].axes[0].get_ylim()[1]
+    worst = np.abs(test["y"]["autocorrelation"][1:]).max()
+    band = test["y"]["band"]
+    assert worst <= top and (
+        top <= 1.05 if rho else top == pytest.approx(1.15 * max(3 * band, worst))
+    )
+    assert top > 0.9 if rho else band / top > 0.2

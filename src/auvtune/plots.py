@@ -426,7 +426,20 @@ def plot_residual_correlation(result: dict, test: dict, path: str | Path) -> lis
         ax.axhspan(-band, band, color="C2", alpha=0.2, label="99 % band of a white residual")
         ax.set_xlabel("lag (samples)")
         ax.set_ylabel(f"autocorrelation of the {o} residual")
-        ax.set_ylim(-1.05, 1.05)
+        # scaled to lags >= 1 and the band (lag 0 is 1 by definition): on a nearly white
+        # residual a -1..1 axis would hide both
+        rest = np.abs(np.asarray(w["autocorrelation"][1:], float))
+        top = min(1.05, 1.15 * max(3.0 * band, float(rest.max()) if rest.size else 0.0))
+        ax.set_ylim(-top, top)
+        if top < 1.0:
+            ax.annotate(
+                "lag 0: 1",
+                (0, top),
+                xytext=(4, -12),
+                textcoords="offset points",
+                fontsize=8,
+                color="C0",
+            )
         ax.grid(alpha=0.3)
         ax.legend(loc="lower left", fontsize=8)
         if rows == 1:
