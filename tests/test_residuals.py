@@ -127,7 +127,7 @@ def test_the_autocorrelation_panel_is_scaled_to_what_it_shows(tmp_path, monkeypa
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
 
-    from auvtune.plots import output, Output, plot_residual_correlation
+    from auvtune.plots import Output, output, plot_residual_correlation
 
     rng = np.random.default_rng(3)
     e = rng.normal(size=N)
