@@ -385,8 +385,9 @@ def plot_compare(result: dict, path: str | Path) -> list[Path]:
         for i, (e, t0) in enumerate(zip(exps, off)):
             t = e["t"] + t0
             y, ys = k * e["measured"][:, j], k * e["simulated"][:, j]
-            top.plot(t, y, "k", lw=1.0, label="measured" if i == 0 else None)
-            top.plot(t, ys, "C1", lw=1.0, label="simulated" if i == 0 else None)
+            # measured wide beneath, simulated narrow on top: a close fit shows both
+            top.plot(t, y, "k", lw=2.0, label="measured" if i == 0 else None)
+            top.plot(t, ys, "C1", lw=0.8, label="simulated" if i == 0 else None)
             bottom.plot(t, y - ys, "C0", lw=0.8)
             if i:
                 for ax in (top, bottom):
