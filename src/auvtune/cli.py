@@ -1143,8 +1143,16 @@ def simulate(
         **summary,
     }
     if out_dir and res.status[0] != Status.DESIGN_FAILED:
+        how = out["controller"] + (
+            f" controller, {v.thrusters.curve or 'custom'} thrusters"
+            if v.thrusters is not None
+            else " controller, ideal thrusters"
+        )
         out["files"] = _write_response(
-            Path(out_dir), res.trajectory(0), subsystem, f"{title}, params {params[0].tolist()}"
+            Path(out_dir),
+            res.trajectory(0),
+            subsystem,
+            f"{title}, params {params[0].tolist()}, {how}",
         )
     if as_json:
         emit_json(out)
@@ -1171,7 +1179,10 @@ def simulate(
         ", ".join(f"{x:.4g}" for x in summary["thrust_total_variation"]),
     )
     if v.thrusters is not None:
-        t.add_row("time in saturation (s)", f"{summary['time_in_saturation']:.4g}")
+        t.add_row(
+            "time in saturation (s: the limits cut the demand)",
+            f"{summary['time_in_saturation']:.4g}",
+        )
     _show(t)
     for f in out.get("files", []):
         console.print(f"wrote {f}")

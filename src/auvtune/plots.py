@@ -182,7 +182,8 @@ def plot_response(
         top.plot(tr["t"], k * np.asarray(tr["desired"]), "k--", lw=1.5, label="desired")
         top.plot(tr["t"], k * np.asarray(tr["actual"]), "C0", lw=1.2, label="actual")
         top.set_ylabel(DEGREES[tracked] if angle else UNITS.get(tracked, tracked))
-        top.set_title(textwrap.fill(label, 56))  # a long one ran past its column
+        # a long one ran past its column; "lag-aware" stays whole
+        top.set_title(textwrap.fill(label, 56, break_on_hyphens=False))
         top.grid(alpha=0.3)
         top.legend(loc="best", fontsize=8)
         names = thrusters or tr["thrusters"]
@@ -195,7 +196,10 @@ def plot_response(
             bottom.axhline(hi, color="0.3", ls="--", lw=0.9, label=limits_label)
             bottom.axhline(lo, color="0.3", ls="--", lw=0.9)
         bottom.set_xlabel("time t (s)")
-        bottom.set_ylabel("thrust (N)")
+        # on real thrusters the columns are what the thrusters deliver (lagged, limited),
+        # not the demand the controller sent
+        real = any(c.endswith("_applied") for c in tr)
+        bottom.set_ylabel("thrust delivered (N)" if real else "thrust (N)")
         bottom.grid(alpha=0.3)
         shown = labels + ([limits_label] if limits is not None and limits_label else [])
         widest = max((len(line) for lab in shown for line in lab.split("\n")), default=0)
