@@ -57,7 +57,7 @@ from ._version import __version__
 from .allocation import allocation_matrix
 from .control import ANTIWINDUP, DEFAULT_ETA, DEFAULT_PHI, Status
 from .dynamics import SUBSYSTEMS, linear_model, thruster_matrix, velocity_model
-from .engine import METHODS, SETTINGS_FIELDS, Settings
+from .engine import METHODS, SETTINGS_FIELDS, STATE_NAMES, Settings
 from .environment import Environment
 from .errors import AuvtuneError, DesignError, StudyMismatchError, ValidationError
 from .files import packaged_text
@@ -936,16 +936,25 @@ def vehicle_show(file, as_json):
         _show(t)
     for k, text in v.assumptions.items():
         console.print(f"[yellow]assumption[/yellow] {escape(k)}: {escape(str(text))}")
+    console.print(
+        "units (SI): masses and added masses kg (kg m^2 about an axis), lengths m, linear "
+        "damping N s/m (N m s/rad), quadratic N s^2/m^2 (N m s^2/rad^2)"
+    )
     t = Table(title="Effective masses and inertias (eqs. 2-4 denominators)")
     t.add_column("quantity")
     t.add_column("value", justify="right")
+    t.add_column("unit")
     for k, val in v.effective.items():
-        t.add_row(k, f"{val:.6g}")
-    t.add_row("W = m g", f"{v.W:.6g}")
+        t.add_row(k, f"{val:.6g}", "kg" if k.startswith("m ") else "kg m^2")
+    t.add_row("W = m g", f"{v.W:.6g}", "N")
     _show(t)
+    inputs = {"surge": "X (N)", "heading": "N (N m)", "diving": "Z (N)"}
     for s, d in lin.items():
         with np.printoptions(precision=4, suppress=True):
-            console.print(f"[bold]{s}[/bold] linear model x_dot = A x + b u")
+            console.print(
+                f"[bold]{s}[/bold] linear model x_dot = A x + b u, x = "
+                f"({', '.join(STATE_NAMES[s])}), u = {inputs[s]}"
+            )
             console.print(
                 f"A =\n{d['A']}\nb = {d['b']}\neigenvalues = {np.round(d['eigenvalues'], 5)}"
             )
