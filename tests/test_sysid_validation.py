@@ -69,8 +69,10 @@ def _log(tmp_path, rows, header="time,X,u", name="log.csv"):
         ({"noise": "psi=0.1"}, "noise", "'psi=0.1'", "OUTPUT=STD,... with OUTPUT one of u"),
         ({"noise": "loud"}, "noise", "'loud'", "'realistic', a finite number >= 0"),
         ({"noise": {"uu": 0.1}}, "noise.uu", "0.1", "one of the known keys"),
-        ({"noise": 1.7e308}, "noise.u", "1.7e+308", "small enough that the log is finite"),
-        ({"noise": 5e306}, "noise.u", "5e+306", "small enough that the log is finite"),
+        ({"noise": 1.7e308}, "noise.u", "1.7e+308", "keeps the log within the 1e+09"),
+        ({"noise": 5e306}, "noise.u", "5e+306", "keeps the log within the 1e+09"),
+        # finite, but a log the reader would refuse
+        ({"noise": 1e300}, "noise.u", "1e+300", "a log's cell may hold (at most 2.5e+07"),
         ({"amplitude": {"Y": 1.0}}, "amplitude.Y", "1.0", "one of the known keys X"),
         ({"amplitude": {"X": math.inf}}, "amplitude.X", "inf", "a finite number (N or N m)"),
         ({"substeps": 0}, "substeps", "0", "an integer >= 1"),

@@ -35,7 +35,7 @@ from ..validation import (
     invalid,
 )
 from ..vehicle import Vehicle, default_vehicle
-from .logs import FORCES, MIN_SAMPLES, Experiment, pwm_commands
+from .logs import FORCES, MAX_VALUE, MIN_SAMPLES, Experiment, pwm_commands
 from .models import AMPLITUDE, GreyBoxModel, _model_vehicle, get_model
 
 #: Stated realistic sensor noise (standard deviation, SI units): a DVL-class
@@ -301,13 +301,17 @@ def experiment(
     for o in m.outputs:
         y = states[:, FULL_STATE.index(o)].copy()
         clean[o] = y
-        # refused where 40 standard deviations overflow, a distance no draw reaches: the
-        # same noise is refused whatever the seed
+        # refused where 40 standard deviations (a distance no draw reaches: the same noise
+        # is refused whatever the seed) pass what a log may hold, which the reader refuses
         with np.errstate(over="ignore"):
             reach = 40.0 * sig[o] + np.abs(y).max()
-        if not np.isfinite(reach):
+        if not reach <= MAX_VALUE:
+            most = max(0.0, (MAX_VALUE - np.abs(y).max()) / 40.0)
             raise invalid(
-                f"noise.{o}", sig[o], "a standard deviation small enough that the log is finite"
+                f"noise.{o}",
+                sig[o],
+                f"a standard deviation that keeps the log within the {MAX_VALUE:g} a log's "
+                f"cell may hold (at most {most:.3g} here: 40 of them past the signal)",
             )
         outs[o] = y + sig[o] * rng.standard_normal(K + 1)
     truth = {
