@@ -723,6 +723,20 @@ def test_milliseconds_are_read_as_time_ms_and_refused_as_seconds(tmp_path, start
     assert "\n" not in msg and "--map time=time_ms" in msg, msg
 
 
+@pytest.mark.parametrize("cell", ["1_000", "\uff11\uff12", "0.5\u00a0"])
+def test_what_python_reads_as_a_number_but_no_csv_writer_writes_is_refused(tmp_path, cell):
+    """float() reads '1_000' as 1000 and full-width digits as digits; in a log they are a
+    corrupted cell, refused with its row."""
+    p = _psi_log(tmp_path / "a.csv")
+    lines = p.read_text(encoding="utf-8").splitlines()
+    t, n, _psi = lines[31].split(",")
+    lines[31] = f"{t},{n},{cell}"
+    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(p, outputs=["psi"])
+    assert "a.csv:32: psi[row 31] = " in str(ei.value), str(ei.value)
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

@@ -578,17 +578,27 @@ def _cell_element(cell: str, i: int) -> str:
     return parts[i] if i < len(parts) else cell
 
 
+def _csv_float(text: str) -> float:
+    """A CSV cell's number: Python's ``float`` without what no CSV writer means by one
+    (``1_000``, digits of other scripts such as full-width ``１２``)."""
+    if "_" in text or not text.isascii():
+        raise ValueError(text)
+    return float(text)
+
+
 def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
     """Numbers of a chunk of cells (NaN where a cell is none) and the cells that are none."""
-    try:
-        return np.array(list(map(float, cells)), dtype=np.float64), []
-    except ValueError:
-        pass
+    joined = "".join(cells)
+    if joined.isascii() and "_" not in joined:
+        try:
+            return np.array(list(map(float, cells)), dtype=np.float64), []
+        except ValueError:
+            pass
     out = np.empty(len(cells))
     bads = []
     for i, s in enumerate(cells):
         try:
-            out[i] = float(s)
+            out[i] = _csv_float(s)
         except ValueError:
             out[i] = np.nan
             bads.append((i, s.strip()))
@@ -598,14 +608,18 @@ def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
 def _ints(cells) -> tuple[np.ndarray, list[tuple[int, object]]]:
     """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and
     those cells (their text, or their integer value when it is one outside int64)."""
-    try:
-        return np.array(list(map(int, cells)), dtype=np.int64), []
-    except (ValueError, OverflowError):
-        pass
+    joined = "".join(cells)
+    if joined.isascii() and "_" not in joined:
+        try:
+            return np.array(list(map(int, cells)), dtype=np.int64), []
+        except (ValueError, OverflowError):
+            pass
     out = np.zeros(len(cells), np.int64)
     bads = []
     for i, s in enumerate(cells):
         try:
+            if "_" in s or not s.isascii():  # as _csv_float
+                raise ValueError(s)
             x = int(s)
         except ValueError:
             x = s.strip()
