@@ -737,6 +737,16 @@ def test_what_python_reads_as_a_number_but_no_csv_writer_writes_is_refused(tmp_p
     assert "a.csv:32: psi[row 31] = " in str(ei.value), str(ei.value)
 
 
+@pytest.mark.parametrize("sep", [";", "\t"])
+def test_a_file_separated_by_another_character_is_refused_as_such(tmp_path, sep):
+    p = tmp_path / "a.csv"
+    p.write_text(sep.join(["time", "N", "psi"]) + "\n" + sep.join(["0", "1", "2"]) + "\n")
+    with pytest.raises(AuvtuneError) as ei:
+        sysid.load_experiment(p, outputs=["psi"])
+    assert "a.csv:1: header = " in str(ei.value)
+    assert f"comma-separated columns (this file separates them by {sep!r}" in str(ei.value)
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

@@ -656,6 +656,17 @@ def read_table(path) -> _Table:
             "header", str(exc), "a CSV header naming the columns", source=where
         ) from None
     header = [h.strip() for h in header]
+    if len(header) == 1:
+        sep = next((c for c in (";", "\t", "|") if c in header[0]), None)
+        if sep is not None:  # a spreadsheet's export in another locale, a TSV
+            shown = header[0] if len(header[0]) <= 40 else header[0][:37] + "..."
+            raise log_error(
+                "header",
+                shown,
+                f"comma-separated columns (this file separates them by {sep!r}: export it "
+                "as CSV with commas)",
+                source=where,
+            )
     for k, h in enumerate(header):
         if not h:
             raise log_error(f"header[column {k + 1}]", h, "a column name", source=where)
