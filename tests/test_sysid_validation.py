@@ -501,3 +501,21 @@ def test_an_added_mass_ten_times_the_rigid_bodys_is_warned_of():
     assert _large_added_masses(v, ["Z_w", "N_r"]) == []  # not freed: not this fit's doing
     paper = at.default_vehicle()  # negative effective inertias: not "large"
     assert _large_added_masses(paper, ["K_pdot", "M_qdot", "N_rdot"]) == []
+
+
+def test_a_fit_worse_than_the_mean_is_said_to_be_no_fit():
+    """Surge damping held a hundred times too strong: the simulated speed stays near 0, the
+    fit is below 0 %, and the estimator says the model does not describe the log."""
+    e = sysid.experiment("surge", duration=20, rate=20, seed=1, excitation="steps")
+    r = sysid.identify(
+        [e],
+        "surge",
+        method="sim",
+        free=["X_u"],
+        bounds={"X_u": (-400, -300)},
+        initial={"X_u": -350},
+    )
+    assert r["fit"]["sim"]["u"] < 0
+    assert any("worse than a constant at the mean" in w for w in r["warnings"]["sim"])
+    good = sysid.identify([e], "surge", method="sim", free=["X_u"])
+    assert not any("worse than a constant" in w for w in good["warnings"]["sim"])

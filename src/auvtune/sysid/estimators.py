@@ -835,6 +835,14 @@ class _GreyBoxEstimator:
                 ):
                     break
                 n, before = 2 * n, self.step_gap_
+        worse = {o: f for o, f in self.fit_.items() if f < 0.0}
+        if worse and not any("diverges" in w for w in self.warnings_):
+            self.warnings_.append(
+                "the fitted model predicts "
+                + ", ".join(f"{o} ({f:.0f} %)" for o, f in worse.items())
+                + " worse than a constant at the mean: the model does not describe these "
+                "logs, and its intervals say nothing"
+            )
         if math.isfinite(self.step_gap_) and self.step_gap_ > STEP_TOLERANCE:
             self.warnings_.append(
                 f"the fitted model's simulation moves by {self.step_gap_:.2g} of its misfit "
