@@ -111,7 +111,8 @@ class Plan:
         if g.constraint == "zero":
             out.append(
                 f"constraint exactly one zero eigenvalue: {lv0.count:,} of "
-                f"{lv0.unconstrained:,} sets meet it ({lv0.excluded:,} left out)"
+                f"{lv0.unconstrained:,} sets at accuracy {lv0.accuracy:g} meet it "
+                f"({lv0.excluded:,} left out)"
             )
         for lv in self.levels:
             if lv.exact:
@@ -142,13 +143,14 @@ def describe_grid(c: StudyConfig) -> str:
         text = "product of " + ", ".join(parts)
     else:
         what = {
-            "combinations": "distinct values",
-            "multiset": "values, repeats allowed",
-            "product": "values, ordered",
-        }[g.enumerate]
+            "combinations": "sets of {k} distinct values",
+            "multiset": "sets of {k} values, repeats allowed",
+            "product": "ordered tuples of {k} values",
+        }[g.enumerate].format(k=len(c.names))
+        n = round(abs(g.range[1] - g.range[0]) / g.accuracy) + 1
         text = (
-            f"{g.enumerate}: {len(c.names)} {what} from accuracy {g.accuracy:g} over "
-            f"{g.range[0]:g}..{g.range[1]:g}"
+            f"{g.enumerate}: {what} ({', '.join(c.names)}) from the {n:,} values "
+            f"{g.range[0]:g}..{g.range[1]:g} at accuracy {g.accuracy:g}"
         )
     for name, ax in c.extra_axes():
         text += f"; {name} {ax.lo:g}..{ax.hi:g} step {ax.step:g}"
