@@ -133,3 +133,33 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
     labels = [t.get_text() for t in ax.get_yticklabels() + ax.get_yticklabels(minor=True)]
     shown = [s.replace("\N{MINUS SIGN}", "-") for s in labels if s]
     assert len(shown) >= 3 and all(re.fullmatch(r"-?[0-9.]+", s) for s in shown), labels
+
+
+def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_path, monkeypatch):
+    """Two clusters, at 17 and at 2,900: the log axis runs from 10 to 10^4, so that each
+    cluster sits next to a labelled decade (between 10^2 and 10^3 alone, 17 had none)."""
+    import numpy as np
+
+    drawn, save = [], plots._save
+
+    def spy(fig, path):
+        out = save(fig, path)
+        drawn.append(fig.axes[0])
+        return out
+
+    monkeypatch.setattr(plots, "_save", spy)
+    with plots.output(plots.Output(("png",), 100)):
+        plots.plot_per_scenario(
+            [
+                ("paper", "k", np.full(8, 2900.0), np.zeros(8)),
+                ("robust", "C0", np.full(8, 17.0), np.zeros(8)),
+            ],
+            tmp_path / "s.png",
+            block=4,
+            top_label="error",
+            bottom_label="saturated",
+            xlabel="scenario",
+            title="t",
+        )
+    (ax,) = drawn
+    assert ax.get_yscale() == "log" and ax.get_ylim() == pytest.approx((10.0, 1e4))

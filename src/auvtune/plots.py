@@ -262,6 +262,11 @@ def plot_per_scenario(
         ax[0].set_yscale("log")
         if tops.max() < 100.0 * tops.min():  # over more decades the default labels read well
             _plain_log_ticks(ax[0].yaxis)
+        else:  # out to whole decades, so that every cluster of points has a labelled one
+            ax[0].set_ylim(
+                10.0 ** math.floor(math.log10(tops.min())),
+                10.0 ** math.ceil(math.log10(tops.max())),
+            )
     for d in range(1, S // block):
         for a in ax:
             a.axvline(d * block - 0.5, color="0.85", lw=0.8)
