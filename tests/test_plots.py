@@ -163,3 +163,37 @@ def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_
         )
     (ax,) = drawn
     assert ax.get_yscale() == "log" and ax.get_ylim() == pytest.approx((10.0, 1e4))
+
+
+@pytest.mark.parametrize("n_thrusters", [5, 8])
+def test_the_thrust_legend_covers_no_thrust_and_no_limit_line(tmp_path, monkeypatch, n_thrusters):
+    """Spikes at every step that reach the top of the data (Fig. 2's heading): the legend
+    sits in the room left above them, clear of every drawn point and of the limit lines."""
+    import numpy as np
+
+    t = np.linspace(0.0, 30.0, 3001)
+    names = tuple(f"f{j + 1}" for j in range(n_thrusters))
+    spikes = sum(np.exp(-((t - s) ** 2) / 0.002) for s in (0.05, 6, 12, 18, 24, 29.9))
+    tr = {"t": t, "desired": np.sign(np.sin(t)), "actual": np.sin(t), "thrusters": names}
+    for j, n in enumerate(names):
+        tr[n] = (1000.0 if j % 2 else -1000.0) * spikes if j in (2, 3) else np.zeros_like(t)
+    figs, save = [], plots._save
+
+    def spy(fig, path):
+        out = save(fig, path)
+        figs.append(fig)
+        return out
+
+    monkeypatch.setattr(plots, "_save", spy)
+    with plots.output(plots.Output(("png",), 100)):
+        plots.plot_response([("a", tr)], tmp_path / "r.png", tracked="psi", limits=(-40.0, 1000.0))
+    (fig,) = figs
+    fig.canvas.draw()
+    ax = fig.axes[1]
+    box = ax.get_legend().get_window_extent()
+    for line in ax.get_lines():
+        xy = ax.transData.transform(np.column_stack(line.get_data()))
+        inside = (
+            (xy[:, 0] > box.x0) & (xy[:, 0] < box.x1) & (xy[:, 1] > box.y0) & (xy[:, 1] < box.y1)
+        )
+        assert not inside.any(), line.get_label()

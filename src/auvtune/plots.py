@@ -206,7 +206,16 @@ def plot_response(
         # long thruster names (an 8-thruster vehicle's) in one column: three of them side by
         # side were wider than the figure, and squeezed the axes to nothing
         most = 3 if widest <= 26 else 2 if widest <= 34 else 1
-        bottom.legend(loc="best", fontsize=8, ncol=max(1, min(len(shown), most)))
+        ncol = max(1, min(len(shown), most))
+        # room above the thrusts for the legend: "best" has no free corner where every
+        # step's spike reaches the top, and it covered a spike or a limit line
+        rows = sum(
+            max(lab.count("\n") + 1 for lab in shown[i : i + ncol])
+            for i in range(0, len(shown), ncol)
+        )
+        lo, hi = bottom.get_ylim()
+        bottom.set_ylim(lo, hi + (0.1 + 0.09 * rows) / (0.9 - 0.09 * rows) * (hi - lo))
+        bottom.legend(loc="upper center", fontsize=8, ncol=ncol)
     if title:
         fig.suptitle(title)
     return _save(fig, path)
