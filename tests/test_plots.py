@@ -23,6 +23,19 @@ def _pareto(path):
     )
 
 
+def _saved_figures(monkeypatch) -> list:
+    """The figures the plotting functions write, kept (laid out, written) to be read."""
+    figs, save = [], plots._save
+
+    def spy(fig, path):
+        out = save(fig, path)
+        figs.append(fig)
+        return out
+
+    monkeypatch.setattr(plots, "_save", spy)
+    return figs
+
+
 def test_a_figure_is_written_in_every_format_at_200_dpi_by_default(tmp_path):
     png = _pareto(tmp_path / "f.png")
     assert png == tmp_path / "f.png"
@@ -79,19 +92,13 @@ def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, m
     tr = {"t": t, "desired": np.sign(np.sin(t)), "actual": np.sin(t), "thrusters": names}
     for i, n in enumerate(names):
         tr[n] = np.zeros_like(t) if n.startswith("vertical") else np.cos(t + (i % 2))
-    laid_out, save = [], plots._save
-
-    def spy(fig, path):
-        out = save(fig, path)  # tight_layout, then the files
-        laid_out.extend(ax.get_position().width for ax in fig.axes)
-        return out
-
-    monkeypatch.setattr(plots, "_save", spy)
+    figs = _saved_figures(monkeypatch)
     with plots.output(plots.Output(("png",), 100)):
         p = plots.plot_response(
             [("a", tr), ("b", tr)], tmp_path / "r.png", tracked="psi", limits=(-40.0, 50.0)
         )
     assert p.stat().st_size > 10_000
+    laid_out = [ax.get_position().width for ax in figs[0].axes]  # after tight_layout
     assert len(laid_out) == 4 and min(laid_out) > 0.35  # two columns: each near half
     label = plots._same_label([n for n in names if n.startswith("vertical")], zero=True)
     assert label.endswith("vertical_rear_left = 0") and label.count("\n") == 2
@@ -109,14 +116,7 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
     over more, a log axis whose labels are plain numbers."""
     import numpy as np
 
-    drawn, save = [], plots._save
-
-    def spy(fig, path):
-        out = save(fig, path)
-        drawn.append(fig.axes[0])
-        return out
-
-    monkeypatch.setattr(plots, "_save", spy)
+    figs = _saved_figures(monkeypatch)
     top = low * spread ** np.linspace(0.0, 1.0, 8)
     with plots.output(plots.Output(("png",), 100)):
         plots.plot_per_scenario(
@@ -128,7 +128,7 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
             xlabel="scenario",
             title="t",
         )
-    (ax,) = drawn
+    ax = figs[0].axes[0]
     assert ax.get_yscale() == scale
     labels = [t.get_text() for t in ax.get_yticklabels() + ax.get_yticklabels(minor=True)]
     shown = [s.replace("\N{MINUS SIGN}", "-") for s in labels if s]
@@ -140,14 +140,7 @@ def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_
     cluster sits next to a labelled decade (between 10^2 and 10^3 alone, 17 had none)."""
     import numpy as np
 
-    drawn, save = [], plots._save
-
-    def spy(fig, path):
-        out = save(fig, path)
-        drawn.append(fig.axes[0])
-        return out
-
-    monkeypatch.setattr(plots, "_save", spy)
+    figs = _saved_figures(monkeypatch)
     with plots.output(plots.Output(("png",), 100)):
         plots.plot_per_scenario(
             [
@@ -161,7 +154,7 @@ def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_
             xlabel="scenario",
             title="t",
         )
-    (ax,) = drawn
+    ax = figs[0].axes[0]
     assert ax.get_yscale() == "log" and ax.get_ylim() == pytest.approx((10.0, 1e4))
 
 
@@ -177,14 +170,7 @@ def test_the_thrust_legend_covers_no_thrust_and_no_limit_line(tmp_path, monkeypa
     tr = {"t": t, "desired": np.sign(np.sin(t)), "actual": np.sin(t), "thrusters": names}
     for j, n in enumerate(names):
         tr[n] = (1000.0 if j % 2 else -1000.0) * spikes if j in (2, 3) else np.zeros_like(t)
-    figs, save = [], plots._save
-
-    def spy(fig, path):
-        out = save(fig, path)
-        figs.append(fig)
-        return out
-
-    monkeypatch.setattr(plots, "_save", spy)
+    figs = _saved_figures(monkeypatch)
     with plots.output(plots.Output(("png",), 100)):
         plots.plot_response([("a", tr)], tmp_path / "r.png", tracked="psi", limits=(-40.0, 1000.0))
     (fig,) = figs

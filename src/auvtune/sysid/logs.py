@@ -797,29 +797,26 @@ def _times(tab: _Table, column: str, unit: str, min_samples: int):
             )
         d = np.diff(rel)
     step = float(np.median(d))
+    # a step no clock of this unit has: (what it says, the field that reads the column)
+    wrong = None
     if unit == "s" and step > _MAX_STEP_S:
-        raise tab.cell_error(
-            column,
-            0,
-            stamps[0].item(),
-            f"seconds (the median step {step:g} s says nanoseconds read as seconds: map the "
-            f"column as time_ns, --map {column}=time_ns)",
+        wrong = f"the median step {step:g} s says nanoseconds read as seconds", "time_ns"
+    elif unit == "s" and step > _MAX_DYNAMICS_STEP_S:
+        wrong = (
+            f"the median step {step:g} s is no log of a vehicle's motion: milliseconds read "
+            "as seconds?",
+            "time_ms",
         )
-    if unit == "s" and step > _MAX_DYNAMICS_STEP_S:
+    elif unit == "ns" and step < _MIN_STEP_NS * 1e-9:
+        wrong = f"the median step {step * 1e9:g} ns says seconds read as nanoseconds", "time_s"
+    if wrong is not None:
+        says, field = wrong
+        kind = "integer nanoseconds" if unit == "ns" else "seconds"
         raise tab.cell_error(
             column,
             0,
             stamps[0].item(),
-            f"seconds (the median step {step:g} s is no log of a vehicle's motion: "
-            f"milliseconds read as seconds? map the column as time_ms, --map {column}=time_ms)",
-        )
-    if unit == "ns" and step < _MIN_STEP_NS * 1e-9:
-        raise tab.cell_error(
-            column,
-            0,
-            stamps[0].item(),
-            f"integer nanoseconds (the median step {step * 1e9:g} ns says seconds read as "
-            f"nanoseconds: map the column as time_s, --map {column}=time_s)",
+            f"{kind} ({says}: map the column as {field}, --map {column}={field})",
         )
     return absolute, rel
 
