@@ -106,6 +106,22 @@ def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, m
     assert plots._same_label(["f1", "f2", "f5"], zero=True) == "f1 = f2 = f5 = 0"
 
 
+def _per_scenario_axes(tmp_path, monkeypatch, series):
+    """The error axes of a per-scenario figure of ``series`` (two blocks of four)."""
+    figs = _saved_figures(monkeypatch)
+    with plots.output(plots.Output(("png",), 100)):
+        plots.plot_per_scenario(
+            series,
+            tmp_path / "s.png",
+            block=4,
+            top_label="error",
+            bottom_label="saturated",
+            xlabel="scenario",
+            title="t",
+        )
+    return figs[0].axes[0]
+
+
 @pytest.mark.parametrize(
     "low, spread, scale", [(3.0, 1.02, "linear"), (3.0, 10.0, "log"), (0.03, 16.0, "log")]
 )
@@ -116,19 +132,8 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
     over more, a log axis whose labels are plain numbers."""
     import numpy as np
 
-    figs = _saved_figures(monkeypatch)
     top = low * spread ** np.linspace(0.0, 1.0, 8)
-    with plots.output(plots.Output(("png",), 100)):
-        plots.plot_per_scenario(
-            [("a", "C0", top, np.zeros(8))],
-            tmp_path / "s.png",
-            block=4,
-            top_label="error",
-            bottom_label="saturated",
-            xlabel="scenario",
-            title="t",
-        )
-    ax = figs[0].axes[0]
+    ax = _per_scenario_axes(tmp_path, monkeypatch, [("a", "C0", top, np.zeros(8))])
     assert ax.get_yscale() == scale
     labels = [t.get_text() for t in ax.get_yticklabels() + ax.get_yticklabels(minor=True)]
     shown = [s.replace("\N{MINUS SIGN}", "-") for s in labels if s]
@@ -140,21 +145,10 @@ def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_
     cluster sits next to a labelled decade (between 10^2 and 10^3 alone, 17 had none)."""
     import numpy as np
 
-    figs = _saved_figures(monkeypatch)
-    with plots.output(plots.Output(("png",), 100)):
-        plots.plot_per_scenario(
-            [
-                ("paper", "k", np.full(8, 2900.0), np.zeros(8)),
-                ("robust", "C0", np.full(8, 17.0), np.zeros(8)),
-            ],
-            tmp_path / "s.png",
-            block=4,
-            top_label="error",
-            bottom_label="saturated",
-            xlabel="scenario",
-            title="t",
-        )
-    ax = figs[0].axes[0]
+    series = [("paper", "k", np.full(8, 2900.0), np.zeros(8))]
+    ax = _per_scenario_axes(
+        tmp_path, monkeypatch, series + [("robust", "C0", np.full(8, 17.0), np.zeros(8))]
+    )
     assert ax.get_yscale() == "log" and ax.get_ylim() == pytest.approx((10.0, 1e4))
 
 
