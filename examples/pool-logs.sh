@@ -43,5 +43,6 @@ auvtune validate "${test[@]}" --model heave --vehicle "$OUT/pool-rov.toml" \
 
 # controllers for the identified vehicle: sway and pitch are out of N's and Z's reach on it,
 # so each sliding-mode design places two eigenvalues
-auvtune tune heading --vehicle "$OUT/pool-rov.toml" --db "$OUT/pool.db"
-auvtune tune diving --vehicle "$OUT/pool-rov.toml" --db "$OUT/pool.db"
+# on the vehicle's T200s: on ideal thrusters the 618 kg heave mass asks for kN
+auvtune tune heading --vehicle "$OUT/pool-rov.toml" --thrusters t200 --db "$OUT/pool.db"
+auvtune tune diving --vehicle "$OUT/pool-rov.toml" --thrusters t200 --db "$OUT/pool.db"
