@@ -163,3 +163,16 @@ def test_an_ideal_thruster_optimum_at_the_fast_end_is_explained_not_blamed_on_th
     )
     assert code == 0 and "the range may be too small" in text + err
     assert "fast end" not in text + err
+
+
+def test_a_refinement_too_large_is_counted_as_one(capsys, tmp_path):
+    """A refined study's refusal gives the refinement's bound over its levels, not the
+    fine grid's count beside the coarse level's ("5.56e+05 sets ... (330 without the
+    constraint)" read as if the constraint added sets)."""
+    code, _, err = run(
+        ["tune", "diving", "--max-candidates", "10", "--db", tmp_path / "d.db"], capsys
+    )
+    line = one_line_error(
+        code, err, "diving refinement: at most ", " candidates over its 6 levels"
+    )
+    assert "without the constraint" not in line

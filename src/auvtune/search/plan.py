@@ -404,11 +404,19 @@ def make_plan(
 
 def _too_large(config: StudyConfig, plan: Plan) -> str:
     g = config.grid
-    what = "sets with exactly one zero" if g.constraint == "zero" else "candidates"
-    extra = f" ({plan.unconstrained:.3g} without the constraint)" if g.constraint == "zero" else ""
+    if config.refining:  # the count is the levels' bound, the constraint's is the first's
+        head = (
+            f"{config.subsystem} refinement: at most {plan.candidates:,} candidates over its "
+            f"{len(plan.levels)} levels"
+        )
+    else:
+        what = "sets with exactly one zero" if g.constraint == "zero" else "candidates"
+        extra = (
+            f" ({plan.unconstrained:.3g} without the constraint)" if g.constraint == "zero" else ""
+        )
+        head = f"{config.subsystem} grid: {plan.candidates:.3g} {what}{extra}"
     msg = (
-        f"{config.subsystem} grid: {plan.candidates:.3g} {what}{extra} "
-        f"({describe_grid(config)}) exceed --max-candidates = {plan.max_candidates:,}: "
+        f"{head} ({describe_grid(config)}) exceed --max-candidates = {plan.max_candidates:,}: "
         f"estimated {human_seconds(plan.seconds)} at {plan.rate:,.0f} candidates/s and a "
         f"{human_bytes(plan.db_bytes)} database; nothing was run"
     )
