@@ -410,6 +410,9 @@ def test_narrow_piped_output_keeps_every_figure(command, tmp_path, capsys, monke
             for sig, r in res["table3"][sub][kind].items():
                 if r is not None:
                     assert f"{r:.2f}" in out, (sub, kind, sig)
+    for row in res["table1"]["rows"]:  # and Table 1's fits, ours beside the paper's
+        for k in ("sim", "nlgreyest", "pem"):
+            assert f"{row['fit_mean'][k]:.1f} / {row['paper_fit'][k]:.1f}" in out, (row, k)
 
 
 @pytest.mark.parametrize("width", [60, 62, 70])

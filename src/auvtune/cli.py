@@ -1278,6 +1278,24 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
                 )
             ) from None
     paper = res["paper"]
+    if res.get("table1", {}).get("rows"):
+        t = Table(title="Table 1: fit % on synthetic logs, ours / paper, and the true values")
+        for c in (
+            "motion",
+            "sim (initial)",
+            "nlgreyest",
+            "pem",
+            "true values in the 95 % intervals",
+        ):
+            t.add_column(c, justify="left" if c == "motion" else "right")
+        for r in res["table1"]["rows"]:
+            fits = [
+                f"{r['fit_mean'][k]:.1f} / {r['paper_fit'][k]:.1f}"
+                for k in ("sim", "nlgreyest", "pem")
+            ]
+            held = [ok for cov in r["covered"].values() for ok in cov.values()]
+            t.add_row(r["motion"], *fits, f"{sum(held)} of {len(held)}")
+        _show(t)
     t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):
         t.add_column(c)
