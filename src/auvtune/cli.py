@@ -2039,7 +2039,8 @@ def _results_of_searches(db, infos, k, level, csv_file, pareto, weights, as_json
     type=Checked(Real(lo=0.0)),
     metavar="LAMBDA",
     help="Also the best candidate by error + LAMBDA x effort (--effort; repeat for a sweep; "
-    "0 is the paper's objective).",
+    "0 is the paper's objective). LAMBDA is in the error's unit per the effort's: per N^2 s "
+    "for int_sq, per N for tv.",
 )
 @option("--json")
 def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json):
