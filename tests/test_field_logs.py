@@ -747,6 +747,27 @@ def test_a_file_separated_by_another_character_is_refused_as_such(tmp_path, sep)
     assert f"comma-separated columns (this file separates them by {sep!r}" in str(ei.value)
 
 
+@pytest.mark.parametrize("column, value", [("psi", "1e9"), ("psi", "-4e3")])
+def test_an_isolated_spike_in_a_sensor_is_noted_with_its_row(tmp_path, column, value):
+    """One sample far from both neighbours (a glitch the 1e9 cell limit lets through, an
+    angle that unwrapping would fold away): kept, and noted with its file row; a yaw that
+    wraps (one turn) is no glitch."""
+    p = _psi_log(tmp_path / "a.csv")
+    lines = p.read_text().splitlines()
+    t, n, _ = lines[101].split(",")
+    lines[101] = f"{t},{n},{value}"
+    p.write_text("\n".join(lines) + "\n")
+    (exp,) = sysid.load_experiment(p, outputs=["psi"])
+    (note,) = [x for x in exp.notes if "glitch" in x]
+    assert note.startswith(f"a.csv: {column}[row 101] = {float(value):g} jumps from both")
+    wrapped = tmp_path / "wrap.csv"
+    k = np.arange(200)
+    psi = np.angle(np.exp(1j * 0.2 * k))  # a steady turn, wrapping at +-pi every 31 samples
+    wrapped.write_text("time,N,psi\n" + "".join(f"{0.1 * i:.1f},0.1,{psi[i]}\n" for i in k))
+    (exp,) = sysid.load_experiment(wrapped, outputs=["psi"])
+    assert not [x for x in exp.notes if "glitch" in x]
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

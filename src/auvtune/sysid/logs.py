@@ -706,6 +706,32 @@ def _floats(tab: _Table, column: str, cell: Real = _VALUE, hint: str = "") -> np
 _RATE_WINDOW = 16
 
 
+#: A sample that jumps from both neighbours, in opposite directions, by more than this many
+#: times its column's typical change from one row to the next is noted as a glitch.
+GLITCH_FACTOR = 1000.0
+
+
+def _note_glitch(tab: _Table, column: str, vals: np.ndarray, least: float) -> None:
+    """Note the first isolated spike of a sensor column (a pressure sensor's 1e9 m, a yaw
+    of 1e9 degrees, which unwrapping would fold out of sight): kept, but said, with its row.
+    A jump must also exceed ``least`` (two turns for an angle: a wrap is one)."""
+    d = np.diff(vals)
+    a = np.abs(d)
+    moving = a[a > 0]
+    if moving.size == 0:
+        return
+    thr = max(GLITCH_FACTOR * float(np.median(moving)), least)
+    spikes = np.flatnonzero((a[:-1] > thr) & (a[1:] > thr) & (d[:-1] * d[1:] < 0))
+    if spikes.size:
+        i = int(spikes[0]) + 1
+        more = f" (and {spikes.size - 1:,} more)" if spikes.size > 1 else ""
+        tab.notes.append(
+            f"{Path(tab.path).name}: {column}[row {tab.row_number(i)}] = {vals[i]:g} jumps from "
+            f"both neighbours by over {GLITCH_FACTOR:g} times the column's typical change: a "
+            f"glitch?{more} It is kept; a --where rule on {column} can leave such rows out"
+        )
+
+
 def _typical_step(d: np.ndarray) -> tuple[float, float]:
     """A file's typical sample interval, and the spacing its gaps are judged against.
 
@@ -1155,6 +1181,8 @@ def load_experiment(
         data = {}
         for f, (col, scale, _) in fields.items():
             vals = _floats(tab, col)
+            if f in OUTPUTS:  # on the file's numbers; two turns for an angle, in its unit
+                _note_glitch(tab, col, vals, 4.0 * np.pi / abs(scale) if f in ANGLES else 0.0)
             if scale != 1.0:
                 vals = vals * scale
             if f in COMMAND_FIELDS:
@@ -1181,7 +1209,7 @@ def load_experiment(
                     )
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
-            elif f in ANGLES:
+            if f in ANGLES:
                 vals = np.unwrap(vals)  # a wrapped heading would be interpolated through 0
             data[f] = vals
         streams.append((tab, trel, data, first, tcol))
