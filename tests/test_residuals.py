@@ -153,3 +153,19 @@ def test_the_autocorrelation_panel_is_scaled_to_what_it_shows(tmp_path, monkeypa
         top <= 1.05 if rho else top == pytest.approx(1.15 * max(3 * band, worst))
     )
     assert top > 0.9 if rho else band / top > 0.2
+
+
+def test_a_jacobian_of_no_effect_gives_no_covariance_warning():
+    """Singular values of 1e-160 (weights of 1e-300, a parameter with no effect): their
+    inverse squares would overflow; they count as no direction the data determine."""
+    import warnings
+
+    from auvtune.sysid.analysis import coloured_covariance
+
+    rng = np.random.default_rng(5)
+    J = 1e-160 * rng.normal(size=(200, 3))
+    r = rng.normal(size=200)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        C, _ = coloured_covariance(J, r, np.ones(3), [0, 200], 1)
+    assert np.all(np.isfinite(C)) and np.all(C == 0.0)

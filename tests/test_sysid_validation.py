@@ -115,8 +115,10 @@ def test_table1_options_are_refused():
         ({"bounds": {"X_u": (0, 1)}}, "initial.X_u", "-5.0", "within its bounds [0, 1]"),
         ({"horizon": 0}, "horizon", "0", "an integer >= 1"),
         ({"horizon": 500, "method": "pem"}, "horizon", "500", "at most 120"),
-        ({"noise_std": 0.0}, "noise_std", "0.0", "a finite number > 0"),
-        ({"noise_std": {"u": -1}}, "noise_std.u", "-1", "a finite number > 0"),
+        ({"noise_std": 0.0}, "noise_std", "0.0", "a number in [1e-12, 1e+09]"),
+        ({"noise_std": {"u": -1}}, "noise_std.u", "-1", "a number in [1e-12, 1e+09]"),
+        # weights of 1e-300 underflowed the covariance (numpy warnings, NaN intervals)
+        ({"noise_std": 1e300}, "noise_std", "1e+300", "a number in [1e-12, 1e+09]"),
     ],
 )
 def test_identify_options_are_refused(surge, kw, field, value, expected):

@@ -30,6 +30,10 @@ from .models import _namespace
 #: Singular values below this fraction of the largest count as zero: the
 #: central-difference Jacobian is accurate to about 1e-8 relative.
 RANK_RTOL = 1e-6
+#: Singular values (of the Jacobian in relative changes) at or below this are no direction
+#: the data determine, whatever the largest: their inverse squares, 1e200 and more, would
+#: overflow the covariance (an absurd log, a parameter with no effect).
+S_FLOOR = 1e-100
 
 
 def fit_percent(y, yhat) -> np.ndarray | float:
@@ -92,7 +96,7 @@ def _analyse(J, r, names, scale, n_theta, model, params_ns, free, lb, ub, z):
     colnorm = np.linalg.norm(Js, axis=0)
     U, s, Vt = np.linalg.svd(Js, full_matrices=False)
     smax = s[0] if s.size and s[0] > 0 else 1.0
-    rank = int(np.sum(s > RANK_RTOL * smax))
+    rank = int(np.sum(s > max(RANK_RTOL * smax, S_FLOOR)))
     dof = max(m - rank, 1)
     s2 = float(r @ r) / dof
     V = Vt.T
@@ -260,7 +264,7 @@ def coloured_covariance(J, r, scale, offsets, ny: int, rank_tol: float = 1e-9):
     Js = J * scale[None, :]
     U, s, Vt = np.linalg.svd(Js, full_matrices=False)
     smax = s[0] if s.size and s[0] > 0 else 1.0
-    k = int(np.sum(s > rank_tol * smax))
+    k = int(np.sum(s > max(rank_tol * smax, S_FLOOR)))
     V = Vt.T[:, :k]
     A = (V / s[:k] ** 2) @ V.T
     blocks = [(int(offsets[e]), int(offsets[e + 1])) for e in range(len(offsets) - 1)]

@@ -173,7 +173,9 @@ def physical_bounds(init: dict, free: list, given=()) -> tuple[dict, list[str]]:
 
 
 #: A known sensor noise fixes the weights 1 / std: each must be positive.
-_KNOWN_STD = Real(lo=0.0, closed="neither")
+#: A known sensor noise (SI units): past these its weights (1 / std) overflow the fit or
+#: underflow its covariance.
+_KNOWN_STD = Real(lo=1e-12, hi=1e9)
 
 
 # ================================================================ the problem (engine interface)
