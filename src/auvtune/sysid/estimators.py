@@ -172,9 +172,8 @@ def physical_bounds(init: dict, free: list, given=()) -> tuple[dict, list[str]]:
     return out, notes
 
 
-#: A known sensor noise fixes the weights 1 / std: each must be positive.
-#: A known sensor noise (SI units): past these its weights (1 / std) overflow the fit or
-#: underflow its covariance.
+#: A known sensor noise (SI units) fixes the weights 1 / std: past these bounds they
+#: overflow the fit or underflow its covariance.
 _KNOWN_STD = Real(lo=1e-12, hi=1e9)
 
 
@@ -646,27 +645,18 @@ def _compare_sim(prob, theta, w, x0=None):
 
 #: An effective mass or inertia past this many times the rigid body's is warned of.
 ADDED_MASS_RATIO = 10.0
-#: Each added-mass derivative, its rigid-body member and the effective mass they make.
-_ADDED = {
-    "X_udot": ("m", "m - X_udot"),
-    "Y_vdot": ("m", "m - Y_vdot"),
-    "Z_wdot": ("m", "m - Z_wdot"),
-    "K_pdot": ("I_x", "I_x - K_pdot"),
-    "M_qdot": ("I_y", "I_y - M_qdot"),
-    "N_rdot": ("I_z", "I_z - N_rdot"),
-}
 
 
 def _large_added_masses(v: Vehicle, free) -> list[str]:
     """Warnings for the freed added masses whose effective mass is more than
     :data:`ADDED_MASS_RATIO` times the rigid body's (a positive one: a negative one is
     another matter, said by the physical bounds)."""
-    out = []
+    rigid_of = {added: rigid for added, rigid, _ in PHYSICAL_AXES.values()}
     eff = v.effective
-    for p in free:
-        if p not in _ADDED:
-            continue
-        rigid, name = _ADDED[p]
+    out = []
+    for p in (p for p in free if p in rigid_of):
+        rigid = rigid_of[p]
+        name = f"{rigid} - {p}"  # as Vehicle.effective names it
         r, e = getattr(v, rigid), eff[name]
         if r > 0 and e > ADDED_MASS_RATIO * r:
             out.append(
@@ -824,8 +814,7 @@ class _GreyBoxEstimator:
         with one_blas_thread():
             n, before = (1 if steps == "auto" else steps), 0.0
             while True:
-                self._n = n
-                self._fit(experiments)
+                self._fit(experiments, n)
                 self.substeps_, self.step_gap_ = n, self._step_gap()
                 if (
                     steps != "auto"
@@ -859,7 +848,7 @@ class _GreyBoxEstimator:
         return step_gap(self._prob, self._exps, theta, self._w_final, self._x0_fitted, self._outs)
 
     # -- set-up ----------------------------------------------------------------
-    def _setup(self, experiments):
+    def _setup(self, experiments, substeps: int = 1):
         opts = check_fields(self.get_params(), ESTIMATOR_FIELDS)
         model = get_model(self.model)
         exps = _as_list(experiments)
@@ -917,9 +906,7 @@ class _GreyBoxEstimator:
                 )
         _preflight(model, free, exps)
         base = _model_vehicle(vehicle, model, {k: v for k, v in init.items() if k not in free})
-        # the step fit() is trying (a caller of _setup alone: the first it would try)
-        n = getattr(self, "_n", None) or (1 if opts["substeps"] == "auto" else opts["substeps"])
-        prob = _Problem(model, base, free, exps, n)
+        prob = _Problem(model, base, free, exps, substeps)
         self._exps = exps
         theta0 = np.array([init[p] for p in free])
         if self.noise_std is not None:
@@ -1245,9 +1232,9 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
     def get_params(self) -> dict:
         return {**super().get_params(), "initial_state": self.initial_state, "start": self.start}
 
-    def _fit(self, experiments):
+    def _fit(self, experiments, substeps: int):
         t0 = time.perf_counter()
-        prob = self._setup(experiments)
+        prob = self._setup(experiments, substeps)
         w = self._weights0(prob)
         init_pooled, _, _, _ = _compare_sim(prob, self._theta0, w)
         mode = self.initial_state
@@ -1325,9 +1312,9 @@ class PredictionErrorEstimator(_GreyBoxEstimator):
     def get_params(self) -> dict:
         return {**super().get_params(), "horizon": self.horizon}
 
-    def _fit(self, experiments):
+    def _fit(self, experiments, substeps: int):
         t0 = time.perf_counter()
-        prob = self._setup(experiments)
+        prob = self._setup(experiments, substeps)
         w = self._weights0(prob)
         init_pooled, _, _, _ = _compare_sim(prob, self._theta0, w)
         z0 = self._theta0.copy()
