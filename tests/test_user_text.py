@@ -86,3 +86,16 @@ def test_a_value_past_its_band_prints_past_it(band, excess, negative):
     assert math.isclose(float(a), worst, rel_tol=0.06) and math.isclose(
         float(b), band, rel_tol=0.06
     )
+
+
+def test_tune_help_ends_with_each_subsystems_defaults(capsys):
+    """The epilog is read from the packaged study files when the help is shown."""
+    from cli_helpers import run
+
+    from auvtune import search
+
+    code, out, _ = run(["tune", "--help"], capsys)
+    assert code == 0 and "Defaults (Table 2's rows):" in out
+    for sub in ("surge", "heading", "diving"):
+        g = search.default_config(sub).grid
+        assert f"{sub}: accuracy {g.accuracy:g} over {g.range[0]:g}..{g.range[1]:g}" in out

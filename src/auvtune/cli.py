@@ -1709,8 +1709,8 @@ def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
 
 
 def _table2_defaults() -> str:
-    """The per-subsystem defaults of tune and robust (Table 2's rows, read from the
-    packaged study files), for their help's epilog."""
+    """The per-subsystem defaults of tune (Table 2's rows, read from the packaged study
+    files), for its help's epilog."""
     lines = ["\b", "Defaults (Table 2's rows):"]
     for sub in ("surge", "heading", "diving"):
         c = search.default_config(sub)
@@ -1727,9 +1727,17 @@ def _table2_defaults() -> str:
     return "\n".join(lines)
 
 
+class _Table2Epilog(_Command):
+    """A command whose help ends with :func:`_table2_defaults`, read when the help is shown
+    (not on every start of the command line)."""
+
+    def format_epilog(self, ctx, formatter):
+        self.epilog = _table2_defaults()
+        super().format_epilog(ctx, formatter)
+
+
 @cli.command(
-    short_help="Brute-force search of a controller's design parameters.",
-    epilog=_table2_defaults(),
+    cls=_Table2Epilog, short_help="Brute-force search of a controller's design parameters."
 )
 @click.argument("subsystem", type=Checked(SUBSYSTEM))
 @options("--accuracy", "--range")
@@ -2306,7 +2314,6 @@ _DELAY_HELP = "Input delay: the vehicle acts on each command this much later (wh
 #: An input delay (s): at most a minute (longer is a unit mistake).
 _DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s, or auto")
 _VALIDATE_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s")
-_SUBSTEPS = Integer(lo=1, hi=sysid.estimators.MAX_SUBSTEPS, desc="auto or an integer in [1, 64]")
 
 
 def _recorded_delay(v, model: str) -> float:
@@ -2482,10 +2489,8 @@ def identify_cmd(
         )
     auto = delay == "auto"
     delay_s = 0.0 if auto else check("--delay", _sysid_number(delay, "--delay"), _DELAY)
-    steps = (
-        "auto"
-        if substeps == "auto"
-        else check("--substeps", _read(substeps, Integer()), _SUBSTEPS)
+    steps = check(
+        "--substeps", _read(substeps, INTEGER), sysid.estimators.ESTIMATOR_FIELDS["substeps"]
     )
     # the logs are read once; each delay tried shifts their inputs
     read = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)

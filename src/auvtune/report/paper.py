@@ -745,19 +745,15 @@ def _table2_counts(t2: dict) -> str:
                 else "their closed loops leave the engine's bound"
             )
             # the readings' counts can differ (the smoothed reference is gentler)
-            other = {
-                name: x.get("diverged", 0)
-                for name, x in t2[sub]["readings"].items()
-                if x.get("diverged", 0) != d
-            }
             by_count: dict[int, list[str]] = {}
-            for name, x in other.items():
-                by_count.setdefault(x, []).append(f"'{name}'")
+            for name, x in t2[sub]["readings"].items():
+                if x.get("diverged", 0) != d:
+                    by_count.setdefault(x.get("diverged", 0), []).append(f"'{name}'")
             under = (
                 f" under the '{t2[sub]['reading']}' reading ("
                 + "; ".join(f"{x:,} under {' and '.join(ns)}" for x, ns in by_count.items())
                 + ")"
-                if other
+                if by_count
                 else ""
             )
             parts.append(

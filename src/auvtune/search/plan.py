@@ -147,9 +147,8 @@ def describe_grid(c: StudyConfig) -> str:
             "multiset": "sets of {k} values, repeats allowed",
             "product": "ordered tuples of {k} values",
         }[g.enumerate].format(k=len(c.names))
-        n = round(abs(g.range[1] - g.range[0]) / g.accuracy) + 1
         text = (
-            f"{g.enumerate}: {what} ({', '.join(c.names)}) from the {n:,} values "
+            f"{g.enumerate}: {what} ({', '.join(c.names)}) from the {c.axes()[0].n:,} values "
             f"{g.range[0]:g}..{g.range[1]:g} at accuracy {g.accuracy:g}"
         )
     for name, ax in c.extra_axes():

@@ -578,18 +578,22 @@ def _cell_element(cell: str, i: int) -> str:
     return parts[i] if i < len(parts) else cell
 
 
+def _plain(text: str) -> bool:
+    """Whether ``text`` holds none of what Python's ``float`` and ``int`` read as a number
+    but no CSV writer writes (``1_000``, digits of other scripts such as full-width ``１２``)."""
+    return "_" not in text and text.isascii()
+
+
 def _csv_float(text: str) -> float:
-    """A CSV cell's number: Python's ``float`` without what no CSV writer means by one
-    (``1_000``, digits of other scripts such as full-width ``１２``)."""
-    if "_" in text or not text.isascii():
+    """A CSV cell's number: Python's ``float`` on :func:`_plain` text only."""
+    if not _plain(text):
         raise ValueError(text)
     return float(text)
 
 
 def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
     """Numbers of a chunk of cells (NaN where a cell is none) and the cells that are none."""
-    joined = "".join(cells)
-    if joined.isascii() and "_" not in joined:
+    if _plain("".join(cells)):
         try:
             return np.array(list(map(float, cells)), dtype=np.float64), []
         except ValueError:
@@ -608,8 +612,7 @@ def _floats_of(cells) -> tuple[np.ndarray, list[tuple[int, str]]]:
 def _ints(cells) -> tuple[np.ndarray, list[tuple[int, object]]]:
     """Exact integers of a chunk of cells (0 where a cell is none, or outside int64) and
     those cells (their text, or their integer value when it is one outside int64)."""
-    joined = "".join(cells)
-    if joined.isascii() and "_" not in joined:
+    if _plain("".join(cells)):
         try:
             return np.array(list(map(int, cells)), dtype=np.int64), []
         except (ValueError, OverflowError):
@@ -618,7 +621,7 @@ def _ints(cells) -> tuple[np.ndarray, list[tuple[int, object]]]:
     bads = []
     for i, s in enumerate(cells):
         try:
-            if "_" in s or not s.isascii():  # as _csv_float
+            if not _plain(s):
                 raise ValueError(s)
             x = int(s)
         except ValueError:
@@ -1209,7 +1212,7 @@ def load_experiment(
                     )
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
-            if f in ANGLES:
+            elif f in ANGLES:
                 vals = np.unwrap(vals)  # a wrapped heading would be interpolated through 0
             data[f] = vals
         streams.append((tab, trel, data, first, tcol))
