@@ -646,6 +646,20 @@ def test_an_input_delay_is_found_by_searching_it(tmp_path, capsys):
     one_line_error(code, err, "--delay = -1.0", "[0, 60] s", preflight=False)
 
 
+def _cells(path) -> list[list[str]]:
+    """A CSV log's lines split into cells (the header first, then data row 1, ...)."""
+    return [line.split(",") for line in path.read_text(encoding="utf-8").splitlines()]
+
+
+def _set_cells(path, changes: dict) -> None:
+    """Rewrite cells of a CSV log: ``{(line, column): text}``, line 0 the header (so a data
+    row's number is its line's)."""
+    rows = _cells(path)
+    for (i, j), text in changes.items():
+        rows[i][j] = text
+    path.write_text("\n".join(",".join(r) for r in rows) + "\n", encoding="utf-8")
+
+
 def _psi_log(path, n=200, dt=0.1, extra=None, mode=None, gap_at=None, gap=0.0):
     t = np.arange(n) * dt
     if gap_at is not None:
@@ -728,10 +742,7 @@ def test_what_python_reads_as_a_number_but_no_csv_writer_writes_is_refused(tmp_p
     """float() reads '1_000' as 1000 and full-width digits as digits; in a log they are a
     corrupted cell, refused with its row."""
     p = _psi_log(tmp_path / "a.csv")
-    lines = p.read_text(encoding="utf-8").splitlines()
-    t, n, _psi = lines[31].split(",")
-    lines[31] = f"{t},{n},{cell}"
-    p.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    _set_cells(p, {(31, 2): cell})
     with pytest.raises(AuvtuneError) as ei:
         sysid.load_experiment(p, outputs=["psi"])
     assert "a.csv:32: psi[row 31] = " in str(ei.value), str(ei.value)
@@ -753,10 +764,7 @@ def test_an_isolated_spike_in_a_sensor_is_noted_with_its_row(tmp_path, column, v
     angle that unwrapping would fold away): kept, and noted with its file row; a yaw that
     wraps (one turn) is no glitch."""
     p = _psi_log(tmp_path / "a.csv")
-    lines = p.read_text().splitlines()
-    t, n, _ = lines[101].split(",")
-    lines[101] = f"{t},{n},{value}"
-    p.write_text("\n".join(lines) + "\n")
+    _set_cells(p, {(101, 2): value})
     (exp,) = sysid.load_experiment(p, outputs=["psi"])
     (note,) = [x for x in exp.notes if "glitch" in x]
     assert note.startswith(f"a.csv: {column}[row 101] = {float(value):g} jumps from both")
@@ -791,9 +799,7 @@ def test_the_loaders_notes_reach_the_command_line(tmp_path, capsys):
     """Rows left out, repeated stamps and the derivative's window are said (stderr; the
     JSON's log_notes), and the window is the one used when the segment is shorter."""
     p = _psi_log(tmp_path / "a.csv", n=60, mode=lambda k: "idle" if k < 25 else "run")
-    lines = p.read_text().splitlines()
-    lines[40] = lines[41].split(",", 1)[0] + "," + lines[40].split(",", 1)[1]
-    p.write_text("\n".join(lines) + "\n")
+    _set_cells(p, {(40, 0): _cells(p)[41][0]})  # row 40 repeats 41's stamp
     argv = ["identify", p, "--model", "yaw", "--method", "sim", "--where", "mode=run"]
     code, _, err = run([*argv, "--derive-window", "10"], capsys)
     assert code == 0, err
@@ -809,9 +815,7 @@ def test_the_loaders_notes_reach_the_command_line(tmp_path, capsys):
 
 def test_errors_after_selection_name_the_files_data_row(tmp_path):
     p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if k < 50 else "run")
-    lines = p.read_text().splitlines()
-    lines[61] = lines[61].replace(lines[61].split(",")[2], "nan")  # data row 61
-    p.write_text("\n".join(lines) + "\n")
+    _set_cells(p, {(61, 2): "nan"})  # data row 61's psi
     with pytest.raises(AuvtuneError) as ei:
         sysid.load_experiment(p, outputs=["psi"], where=["mode=run"])
     assert "a.csv:62: psi[row 61] = nan" in str(ei.value)
@@ -821,19 +825,13 @@ def test_time_going_back_after_selection_names_both_of_the_files_rows(tmp_path):
     """The row a stamp goes back from is named as the file counts it, rows left out by
     ``where`` or by a repeated stamp counted (not its place among the rows kept)."""
     p = _psi_log(tmp_path / "a.csv", mode=lambda k: "idle" if k < 50 else "run")
-    lines = p.read_text().splitlines()
-    lines[56] = (
-        lines[57].split(",", 1)[0] + "," + lines[56].split(",", 1)[1]
-    )  # row 56 repeats 57's
-    back = lines[58].split(",")
-    back[0] = lines[55].split(",")[0]  # data row 58: 55's stamp
-    lines[58] = ",".join(back)
-    p.write_text("\n".join(lines) + "\n")
+    rows = _cells(p)
+    _set_cells(p, {(56, 0): rows[57][0], (58, 0): rows[55][0]})  # 56 repeats 57; 58 is 55's
     with pytest.raises(AuvtuneError) as ei:
         sysid.load_experiment(p, outputs=["psi"], where=["mode=run"])
     msg = str(ei.value)
     assert "a.csv:59: time[row 58] = " in msg, msg
-    assert f"expected increasing times (after row 57's {float(lines[57].split(',')[0])!r})" in msg
+    assert f"expected increasing times (after row 57's {float(rows[57][0])!r})" in msg
 
 
 def test_commands_in_percent_and_a_holdout_among_the_fitted_are_refused(
