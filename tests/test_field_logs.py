@@ -776,6 +776,18 @@ def test_an_isolated_spike_in_a_sensor_is_noted_with_its_row(tmp_path, column, v
     assert not [x for x in exp.notes if "glitch" in x]
 
 
+def test_a_grid_much_finer_than_the_logs_sampling_is_noted(tmp_path):
+    """--dt 0.001 on a 10 Hz log: a hundred grid points per sample, said with the factor;
+    a grid at the log's own rate, or 5 times finer, is not."""
+    p = _psi_log(tmp_path / "a.csv")
+    (exp,) = sysid.load_experiment(p, outputs=["psi"], dt=0.001)
+    (note,) = [n for n in exp.notes if "finer than the logs' sampling" in n]
+    assert note.startswith("dt = 0.001 s is 100 times finer") and "(0.1 s)" in note
+    for dt in (None, 0.02):
+        (exp,) = sysid.load_experiment(p, outputs=["psi"], dt=dt)
+        assert not [n for n in exp.notes if "finer than" in n]
+
+
 def test_a_gap_on_an_even_clock_splits_the_log(tmp_path):
     """A 0.25 s clock with a 10 s hole (40 intervals): a gap, whatever the spacing rule for
     bursty topics does."""

@@ -222,6 +222,22 @@ def test_diving_pitch_needs_differential_thrust():
     est = sysid.SimulationErrorEstimator("diving").fit([exp])
     assert est.identifiable_["Z_w"] and est.identifiable_["Z_wdot"]
     assert not est.identifiable_["M_w"] and not est.identifiable_["M_qdot"]
+    # the pitch terms end far along the ratio-only direction (I_y - M_qdot in the
+    # hundreds of thousands): they are said to be arbitrary, the heave terms are not
+    assert set(est.drifted_) == {"M_q", "M_qdot", "M_w", "z_b"}
+    assert abs(est.estimates_["M_qdot"] - 0.35) > sysid.estimators.DRIFT_FACTOR * 0.35
+    note = next(w for w in est.warnings_ if "are not determined by the logs" in w)
+    assert note.startswith("M_q, M_qdot, M_w, z_b = ") and "--free" in note
+
+
+def test_an_undetermined_estimate_near_its_start_is_not_called_arbitrary():
+    # the pair I_z, N_rdot: the fit moves it back along the undetermined direction
+    exp = sysid.experiment("yaw", duration=60, noise="realistic", seed=2)
+    est = sysid.SimulationErrorEstimator(
+        "yaw", free=["I_z", "N_r", "N_rdot"], initial={"I_z": 0.5, "N_r": 1.0, "N_rdot": 1.0}
+    ).fit([exp])
+    assert not est.identifiable_["I_z"] and est.drifted_ == []
+    assert not any("are not determined by the logs" in w for w in est.warnings_)
 
 
 def test_heading_as_printed_determines_two_combinations(accuracy):

@@ -188,3 +188,34 @@ def test_validate_uses_the_delay_the_identification_found(tmp_path, capsys):
     (default, note), (given, _), (none, _) = fit(), fit("--delay", "0.2"), fit("--delay", "0")
     assert "input delay 0.2 s" in note
     assert default == given and default != none
+
+
+def test_identify_does_not_write_estimates_the_logs_leave_arbitrary(tmp_path, capsys):
+    # no pitching moment: the pitch terms fit sensor noise, and this seed's end the
+    # effective pitch inertia 27 times its start
+    log, veh = tmp_path / "diving.csv", tmp_path / "diving.toml"
+    _run(
+        ["experiment", "--model", "diving", "--duration", "60", "--seed", "5"]
+        + ["--amplitude", "M=0", "--out", str(log)],
+        capsys,
+    )
+    args = ["identify", str(log), "--model", "diving", "--method", "sim", "--out", str(veh)]
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--json"])
+    out = capsys.readouterr()
+    res = json.loads(out.out)  # the result is still printed, without the file
+    assert exc.value.code == 2 and not veh.exists() and res["vehicle_file"] is None
+    drifted = res["drifted"]["sim"]
+    assert "M_qdot" in drifted and not {"Z_w", "Z_wdot"} & set(drifted)
+    assert abs(res["estimates"]["sim"]["M_qdot"] - 0.35) > 10 * 0.35
+    err = out.err.strip().splitlines()[-1]
+    assert err.startswith(f"error: --out = {str(veh)!r}: expected estimates the logs determine")
+    assert f"{', '.join(drifted)} are not" in err and "Traceback" not in out.err
+    with pytest.raises(SystemExit) as exc:
+        main(args)
+    out = capsys.readouterr()
+    assert exc.value.code == 2 and not veh.exists()
+    assert "are not determined by the logs" in out.out  # the table and its warnings first
+    # freeing only what the logs determine writes the file
+    _run([*args, "--free", "Z_w,Z_wdot"], capsys)
+    assert load_vehicle(veh).Z_w == pytest.approx(-3.0, rel=0.05)

@@ -112,6 +112,13 @@ def test_table1_options_are_refused():
         ({"bounds": {"X_uu": (0, 1)}}, "bounds.X_uu", "(0, 1)", "one of the known keys X_u"),
         ({"bounds": {"X_u": (-1, -9)}}, "bounds.X_u", "(-1, -9)", "lower < upper"),
         ({"bounds": {"X_u": (math.nan, 1)}}, "bounds.X_u", "(nan, 1)", "a list of 2 numbers"),
+        # wholly past a vehicle's numbers: it was held to the empty range [-1e9, -1e9]
+        (
+            {"bounds": {"X_u": (-1e10, -1e9)}},
+            "bounds.X_u",
+            "(-10000000000.0, -1000000000.0)",
+            "a range that overlaps a vehicle's numbers, [-1e+09, 1e+09]",
+        ),
         ({"bounds": {"X_u": (0, 1)}}, "initial.X_u", "-5.0", "within its bounds [0, 1]"),
         ({"horizon": 0}, "horizon", "0", "an integer >= 1"),
         ({"horizon": 500, "method": "pem"}, "horizon", "500", "at most 120"),

@@ -2535,7 +2535,9 @@ def identify_cmd(
         test = sysid.compare(held, m.name, sysid.identified_vehicle(res, logs=logs))
         res["test_fit"] = test["fit"]
         res["holdout"] = list(holdout)
-    if out_file:
+    final = sysid.estimators.final_method(res)
+    drifted = res["drifted"][final]
+    if out_file and not drifted:
         sysid.identified_vehicle(res, logs=logs, name=name).save(out_file)
         written = out_file
     if as_json:
@@ -2549,6 +2551,8 @@ def identify_cmd(
                 **({"holdout_notes": _log_notes(held)} if held else {}),
             }
         )
+        if out_file and drifted:
+            raise _not_determined(out_file, drifted)
         return
     _say_log_notes(exps)
     if held:
@@ -2601,6 +2605,18 @@ def identify_cmd(
         )
     if written:
         console.print(f"wrote {written}")
+    elif out_file and drifted:
+        raise _not_determined(out_file, drifted)
+
+
+def _not_determined(out_file, drifted) -> ValidationError:
+    """The refusal to write a vehicle file holding estimates the logs do not determine."""
+    return invalid(
+        "--out",
+        out_file,
+        f"estimates the logs determine (not written: {', '.join(drifted)} are not, as the "
+        "warnings say; leave them out of --free or fit logs that excite their axis)",
+    )
 
 
 @cli.command("validate", short_help="Check a vehicle file on logs it was not fitted on.")

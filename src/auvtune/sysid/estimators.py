@@ -31,6 +31,7 @@ import math
 import time
 
 import numpy as np
+from scipy.special import chdtri
 
 from .. import kernels as kn
 from ..dynamics import FULL_STATE
@@ -83,6 +84,9 @@ STARTS = ("vehicle", "equation-error")
 MAX_SUBSTEPS = 64
 #: Most RK4 steps per sample "auto" tries (a sample of 0.2 s in steps of 0.0125 s).
 MAX_AUTO_SUBSTEPS = 16
+#: An estimate the data do not determine (:attr:`drifted_`) that ends farther than this
+#: many times its start's size from its start.
+DRIFT_FACTOR = 10.0
 #: "auto" substeps: the fit is done again with twice the steps until halving the step moves
 #: the fitted model's simulation by at most this fraction of its misfit (RMS, per output).
 STEP_TOLERANCE = 0.05
@@ -898,6 +902,13 @@ class _GreyBoxEstimator:
             # open side on its own terms (its scaling differs for a finite bound)
             lo = max(lo, -MAX_MAGNITUDE) if math.isfinite(lo) else lo
             hi = min(hi, MAX_MAGNITUDE) if math.isfinite(hi) else hi
+            if not lo < hi:  # the whole range past a vehicle's numbers
+                raise invalid(
+                    f"bounds.{k}",
+                    self.bounds[k],
+                    f"a range that overlaps a vehicle's numbers, [-{MAX_MAGNITUDE:g}, "
+                    f"{MAX_MAGNITUDE:g}]",
+                )
             j = free.index(k)
             lb[j], ub[j] = lo, hi
             if not lo <= init[k] <= hi:
@@ -994,7 +1005,10 @@ class _GreyBoxEstimator:
             d = (z - z0) / scale
             zp = np.clip(z - scale * (null @ (null.T @ d)), lb, ub)
             rp = fun(zp)
-            if not (rp @ rp <= (r @ r) * (1 + 1e-8) + 1e-300):
+            # back as far as the data allow: the start may cost misfit, but no more than
+            # the 95 % likelihood-ratio region of the directions admits
+            allowed = s2 * chdtri(null.shape[1], 0.05) if s2 > 0 else 0.0
+            if not (rp @ rp <= (r @ r) * (1 + 1e-8) + allowed + 1e-300):
                 fun(z)
                 break
             z = zp
@@ -1019,6 +1033,24 @@ class _GreyBoxEstimator:
         self.identifiability_ = info
         self.identifiable_ = {k: info["identifiable"][k] for k in self._free}
         self.warnings_ = list(info["messages"])
+        # an undetermined estimate left far from its start was taken there by the model's
+        # fixed terms or by the optimiser's path, not by the data
+        self.drifted_ = [
+            k
+            for k in self._free
+            if not info["identifiable"][k]
+            and abs(self.estimates_[k] - self._init[k])
+            > DRIFT_FACTOR * max(abs(self._init[k]), self._theta_scale[self._free.index(k)])
+        ]
+        if self.drifted_:
+            self.warnings_.append(
+                f"{', '.join(self.drifted_)} = "
+                + ", ".join(f"{self.estimates_[p]:.4g}" for p in self.drifted_)
+                + " are not determined by the logs: the fit took them along a direction the "
+                f"outputs hardly depend on, more than {DRIFT_FACTOR:g} times their start's size "
+                "away, and no point nearer the start fits as well; fix them (leave them out of "
+                "--free) or fit logs that excite their axis"
+            )
         self.residual_variance_ = s2
         self.result_ = res
         self.initial_ = {k: float(self._init[k]) for k in self._free}
@@ -1130,6 +1162,7 @@ class _GreyBoxEstimator:
             "std_errors": self.std_errors_,
             "conf_int": {k: list(v) for k, v in self.conf_int_.items()},
             "identifiable": self.identifiable_,
+            "drifted": self.drifted_,
             "combinations": self.combinations_,
             "fit": self.fit_,
             "fit_per_experiment": self.fit_per_experiment_,
@@ -1205,6 +1238,10 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         Jacobian rank, singular values, unidentifiable directions in words.
     identifiable_ : dict
         Per free parameter.
+    drifted_ : list of str
+        Free parameters the data do not determine whose estimates ended more than
+        :data:`DRIFT_FACTOR` times their start's size from it: arbitrary, and not written
+        by ``identify --out``.
     fit_, initial_fit_ : dict
         Simulation NRMSE fit % per output (MATLAB ``compare``) of the estimate and
         of the initial model; ``fit_per_experiment_`` per experiment.
@@ -1423,6 +1460,7 @@ def identify(
         "coloured_lags": {k: e.hac_lags_ for k, e in fitted.items() if e.coloured_conf_int_},
         "start": {k: e.start_ for k, e in fitted.items() if hasattr(e, "start_")},
         "identifiable": {k: e.identifiable_ for k, e in fitted.items()},
+        "drifted": {k: e.drifted_ for k, e in fitted.items()},
         "fit": {"initial": first.initial_fit_, **{k: e.fit_ for k, e in fitted.items()}},
         "fit_per_experiment": {k: e.fit_per_experiment_ for k, e in fitted.items()},
         "combinations": {k: e.combinations_ for k, e in fitted.items()},
@@ -1542,6 +1580,9 @@ def identified_vehicle(
         "based_on": est.vehicle_.source,
         "inherited": [p for p in est.vehicle_.parameters() if p not in result["free"]],
     }
+    if est.drifted_:
+        # a library caller may still make the vehicle (the CLI refuses to write it)
+        prov["arbitrary"] = list(est.drifted_)
     if result.get("input_delay"):
         prov["input_delay_s"] = float(result["input_delay"])
     if "test_fit" in result:

@@ -712,6 +712,8 @@ _RATE_WINDOW = 16
 #: A sample that jumps from both neighbours, in opposite directions, by more than this many
 #: times its column's typical change from one row to the next is noted as a glitch.
 GLITCH_FACTOR = 1000.0
+#: A given dt this many times finer than the logs' sampling is noted.
+FINE_GRID_FACTOR = 10.0
 
 
 def _note_glitch(tab: _Table, column: str, vals: np.ndarray, least: float) -> None:
@@ -1237,6 +1239,15 @@ def load_experiment(
             dt = float(
                 f"{step[id(slowest[0])]:.3g}"
             )  # jittered stamps: the nominal 0.05 s, not 0.0499597 s
+    fine = []
+    sampled = max(step[id(s[0])] for s in out_streams)
+    if given_dt and dt * FINE_GRID_FACTOR < sampled:
+        # a valid choice (a stiff model), but it costs time and shows the data nothing new
+        fine.append(
+            f"dt = {dt:g} s is {sampled / dt:.3g} times finer than the logs' sampling "
+            f"({sampled:.3g} s): the grid interpolates between samples, and the fit takes as "
+            "many times longer; finer integration is --substeps"
+        )
     start = max(s[1][0] for s in rel_streams)
     end = min(s[1][-1] for s in rel_streams)
     if end <= start:
@@ -1335,7 +1346,7 @@ def load_experiment(
             f"least {min_samples} samples at dt = {dt:g} s remains: a longer log without gaps)",
             source=f"{tab.path}:{tab.lines[i]}",
         )
-    notes = [n for t in tables for n in t.notes] + notes
+    notes = [n for t in tables for n in t.notes] + fine + notes
     mixer = vehicle.mixer
     exps = []
     for si, (a, b) in enumerate(keep):
