@@ -108,6 +108,24 @@ def test_results_json_structure(quick_report):
     assert ex["relative"] == pytest.approx(abs(ex["exact"] - ex["rk4"]) / ex["exact"])
 
 
+def test_the_sensitivity_runs_vary_eq10s_threshold(quick_report):
+    """At the default epsilon the sensitivity run is Table 3 itself; the sinusoid cells move
+    with epsilon, and the report says by how much."""
+    res = json.loads((quick_report / "results.json").read_text())
+    eps = res["sensitivity"]["epsilon"]
+    assert sorted(map(float, eps)) == [0.001, 0.01, 0.05]
+    for sub in ("surge", "heading", "diving"):
+        for kind in ("raw", "smoothed"):
+            assert eps["0.01"]["sinusoid"][sub][kind] == pytest.approx(
+                res["table3"][sub][kind]["sinusoid"], rel=1e-12
+            )
+    heading = [eps[e]["sinusoid"]["heading"]["raw"] for e in ("0.001", "0.05")]
+    assert abs(heading[1] - heading[0]) > 1.0  # points of R: the cell is the threshold's
+    text = (quick_report / "report.md").read_text()
+    assert "**Eq. (10)'s threshold.**" in text and "eq. (10) epsilon = 0.05" in text
+    assert f"heading raw from {heading[0]:.2f} to {heading[1]:.2f}" in text
+
+
 def test_report_html_parses_with_tables_and_embedded_figures(quick_report):
     text = (quick_report / "report.html").read_text()
     p = _Collector()
@@ -385,6 +403,12 @@ def test_the_controllers_section_measures_each_new_controller(quick_report):
         assert f"figures/controllers_{sub}_response.png" in md
         w = c["winners"][sub]
         assert (" wins: mean error" if w["wins"] else "No new controller wins") in md
+        if w["wins"]:  # the ratio comes with both loops' responsiveness
+            rows = c["subsystems"][sub]["rows"]
+            a, b = rows[w["best"]]["responsiveness_mean"], rows["robust"]["responsiveness_mean"]
+            assert -1e4 < b <= 100 and -1e4 < a <= 100
+            assert f"mean responsiveness (eq. (10)) of {a:.1f} % against {b:.1f} %" in md
+    assert "*saturation s* is the time during which the T200 limits cut" in md
 
 
 def test_reproduce_into_a_folder_of_another_configuration_says_which_folder(tmp_path, capsys):

@@ -1221,7 +1221,8 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     default="auvtune-report",
     show_default=True,
     type=OutputPath(directory=True),
-    help="Directory for report.html, report.md, results.json, results.db and figures.",
+    help="Directory for report.html, report.md, results.json, the databases (results.db, "
+    "robust.db; explain.db with --explain) and figures.",
 )
 @option("--vehicle")
 @click.option(
@@ -1240,8 +1241,8 @@ def _write_response(d: Path, tr: dict, subsystem: str, label: str) -> list[str]:
     "data/explain.toml).",
 )
 def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
-    """Reproduce the paper's Tables 2-3 and Fig. 2 and write a report beside the paper's
-    numbers."""
+    """Reproduce the paper's Tables 1-3 and Fig. 2, and its controllers on T200 thrusters over
+    32 scenarios, and write a report beside the paper's numbers."""
     v = load_vehicle(vehicle_file)
     if explain:
         check_search_db(Path(out_dir) / "explain.db")  # before the pre-flight's timing

@@ -72,6 +72,7 @@ def _keep(row: dict) -> dict:
         "params",
         "error_mean",
         "error_worst",
+        "responsiveness_mean",
         "saturation_mean_s",
         "saturation_worst_s",
         "tv_mean",
@@ -365,6 +366,12 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
             summary,
         )
     )
+    s.paragraphs.append(
+        "In the tables below, *saturation s* is the time during which the T200 limits cut "
+        "the thrust demanded (the allocation's, before the lag), summed over the run; the "
+        "figures draw the thrust delivered, which the lag keeps off the limit lines while the "
+        "demand is being cut. *R_t* is eq. (10)'s responsiveness, averaged over the scenarios."
+    )
     out = [s]
     for sub, info in res["subsystems"].items():
         t = Section(f"Controllers on T200 thrusters: {sub}")
@@ -385,6 +392,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
                     f"paper's controller at its robust optimum, {w['ratio']:.3g} times less"
                     + _edges_text(best)
+                    + _responsiveness_text(best, base)
                     + "."
                     if w["wins"]
                     else f"No new controller wins: the best, {label(w['best'])}, reaches "
@@ -409,6 +417,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                     "parameters",
                     f"error, mean ({info['unit']})",
                     "error, worst",
+                    "R_t %, mean",
                     "saturation s, mean",
                     "thrust TV N, mean",
                     "diverged",
@@ -419,6 +428,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                         row_params(x),
                         fmt(x["error_mean"], 3),
                         fmt(x["error_worst"], 3),
+                        fmt(x.get("responsiveness_mean"), 1),
                         fmt(x["saturation_mean_s"], 2),
                         f"{x['tv_mean']:.4g}" if x.get("tv_mean") is not None else "-",
                         str(x["diverged_scenarios"]),
@@ -437,6 +447,17 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 )
             )
     return out
+
+
+def _responsiveness_text(best: dict, base: dict) -> str:
+    """The two rows' mean eq. (10) beside the error ratio: a ratio between two loops that
+    hardly track is no claim of good control."""
+    a, b = best.get("responsiveness_mean"), base.get("responsiveness_mean")
+    if a is None or b is None or not (math.isfinite(a) and math.isfinite(b)):
+        return ""
+    return f", with a mean responsiveness (eq. (10)) of {fmt(a, 1)} % against {fmt(b, 1)} %" + (
+        ": neither tracks the schedule closely" if max(a, b) < 50 else ""
+    )
 
 
 def _why(info: dict, lag: float) -> str:

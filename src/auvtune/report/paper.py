@@ -22,6 +22,7 @@ from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..errors import ValidationError
 from ..files import packaged_toml
+from ..metrics import DEFAULT_EPSILON
 from ..plots import DPI, Output
 from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
@@ -87,6 +88,7 @@ def table3(
     dt: float = 0.01,
     duration: float = refmod.TEST_DURATION,
     omega_o: float = 2.0,
+    epsilon: float = DEFAULT_EPSILON,
 ) -> dict:
     """Responsiveness of the three controllers on Table 3's signals, raw and smoothed.
 
@@ -97,13 +99,15 @@ def table3(
     model : {"combined", "subsystem"}
         ``combined``: the vehicle of Fig. 1 (allocation, all three controllers, the
         other channels commanded to zero); ``subsystem``: each loop on its own model.
+    epsilon : float
+        Eq. (10)'s exclusion threshold, a fraction of max |d|.
 
     Returns
     -------
     dict
         ``[subsystem][raw|smoothed][signal] -> figures`` (R in percent, eq. 10).
     """
-    settings = Settings(dt=dt, desired=desired)
+    settings = Settings(dt=dt, desired=desired, epsilon=epsilon)
     out: dict = {}
     cd = _combined_design(v, params, eta, phi) if model == "combined" else None
     for sub in SUBSYSTEMS:
@@ -247,11 +251,13 @@ def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
     """How the assumptions the paper leaves open move the numbers.
 
     Varies one assumption at a time from the defaults: the mass m (not in the
-    paper), the SMC switching gain eta (not in the paper), the desired heading
-    state (paper vs feasible), and reports the Table 3 averages and the Table 2
-    errors of the paper's surge and heading optima under both error readings.
+    paper), the SMC switching gain eta (not in the paper), the sliding-mode loops'
+    desired states (paper vs feasible), eq. (10)'s exclusion threshold epsilon (the
+    paper's "near zero" has no number), and reports the Table 3 averages, the
+    sinusoid cells (the ones epsilon moves most) and the Table 2 errors of the
+    paper's surge and heading optima under both error readings.
     """
-    out: dict = {"mass": {}, "eta": {}, "desired": {}}
+    out: dict = {"mass": {}, "eta": {}, "desired": {}, "epsilon": {}}
     for m in (5.0, 10.0, 20.0):
         vm = v.replace(m=m)
         t3 = table3(vm, params, model="combined", dt=dt)
@@ -262,7 +268,20 @@ def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
     for mode in ("paper", "feasible"):
         t3 = table3(v, params, model="combined", desired=mode, dt=dt)
         out["desired"][mode] = {"averages": averages(t3)}
+    for eps in EPSILONS:
+        t3 = table3(v, params, model="combined", epsilon=eps, dt=dt)
+        out["epsilon"][eps] = {
+            "averages": averages(t3),
+            "sinusoid": {
+                sub: {k: t3[sub][k]["sinusoid"]["R"] for k in ("raw", "smoothed")}
+                for sub in SUBSYSTEMS
+            },
+        }
     return out
+
+
+#: Eq. (10)'s thresholds the sensitivity runs try (the default is DEFAULT_EPSILON).
+EPSILONS = (0.001, 0.01, 0.05)
 
 
 def _table2_errors(v: Vehicle, params: dict, *, eta=DEFAULT_ETA, dt=0.01) -> dict:
@@ -580,8 +599,10 @@ def explanations(
                 head
                 + "What the paper leaves open moves it that far: it equals the paper's at "
                 + " or at ".join(what)
-                + " (found by bisection). The unstated values alone can account for the "
-                "difference."
+                + " (the first crossing found by bisection; the error may cross it again "
+                "elsewhere). So the values the paper leaves open can account for the "
+                "difference; one number matched by one free value does not say which value "
+                "the paper used."
             )
         else:
             out.append(
@@ -718,8 +739,10 @@ def _setup_section(res: dict) -> Section:
             else f"Every figure is in `figures/` as a {DPI} dpi PNG (embedded here), an SVG "
             "and a PDF of the same name."
         )
-        + " Angles are in degrees, errors in the unit of the tracked quantity "
-        "(times seconds for the integral), thrusts in N.",
+        + " Angles are in degrees in the figures and in the signals' descriptions; the "
+        "errors and eq. (10) are computed in SI units, so an error is in the unit of the "
+        "tracked quantity (m/s for surge, rad for heading, m for depth; times seconds for "
+        "the integral), thrusts in N.",
     ]
     return s
 
@@ -738,9 +761,10 @@ def _table2_counts(t2: dict) -> str:
         n, d = r["candidates"], r.get("diverged", 0)
         if d:
             why = (
-                "the continuous-time pole placement of eq. (6) is stable for every (zeta_s, "
-                "omega_ns), but with the zero-order hold and the forward-Euler integral at "
-                "dt = 0.01 s the loop of the large gains is not"
+                "the continuous-time pole placement of eq. (6) is stable for every zeta_s > 0 "
+                "and omega_ns > 0 (the grid's zeros put poles on the imaginary axis or at 0), "
+                "but with the zero-order hold and the forward-Euler integral at dt = 0.01 s "
+                "the loop of the large gains is not"
                 if sub == "surge"
                 else "their closed loops leave the engine's bound"
             )
@@ -995,10 +1019,15 @@ def _averages_section(res: dict) -> Section:
         ("smoothed_heading", "heading, smoothed", pa["smoothed_heading"]),
         ("smoothed_diving", "diving, smoothed", pa["smoothed_diving"]),
         ("smoothed_overall", "overall, smoothed", pa["smoothed_overall"]),
-        ("raw_overall", "overall, raw (abstract)", pa["raw_overall_abstract"]),
-        ("raw_overall", "overall, raw (mean of paper's Table 3)", res["paper_raw_mean"]),
+        (
+            "raw_overall",
+            "overall, raw",
+            f"{pa['raw_overall_abstract']:.2f} (abstract), {res['paper_raw_mean']:.2f} (mean "
+            "of its Table 3)",
+        ),
     ):
-        rows.append([label, fmt(av[key]), fmt(avn[key]), fmt(avf[key]), f"{pv:.2f}"])
+        pv = pv if isinstance(pv, str) else f"{pv:.2f}"
+        rows.append([label, fmt(av[key]), fmt(avn[key]), fmt(avf[key]), pv])
     s.tables.append(
         (
             "Mean responsiveness (%), combined vehicle",
@@ -1027,7 +1056,12 @@ def _figure2_section(res: dict, path: Path) -> Section:
         "Table 2's heading schedule on the combined vehicle. Raw: peak |f| "
         f"{fmt(f2['raw']['peak_thrust'], 1)} N, total variation {fmt(f2['raw']['thrust_tv'], 1)} "
         f"N; smoothed: peak |f| {fmt(f2['smoothed']['peak_thrust'], 1)} N, total variation "
-        f"{fmt(f2['smoothed']['thrust_tv'], 1)} N."
+        f"{fmt(f2['smoothed']['thrust_tv'], 1)} N. Where the heading runs ahead of the "
+        "smoothed desired signal at a transition, the cause is the paper's desired states, "
+        "not a time shift: they hold v_d = 0, which the model cannot keep while it turns, "
+        "and on the sliding surface s = 0 the heading is then psi_d - (h_v v + h_r (r - r_d)) "
+        "/ h_psi, off psi_d while the vehicle sways (docs/model.md; the sensitivity runs' "
+        "feasible x_d removes it)."
     )
     s.images.append(
         (
@@ -1054,8 +1088,14 @@ def _sensitivity_section(res: dict) -> Section:
     p3 = res["table3_params"]
     s = Section("Sensitivity: what the open assumptions do")
     rows = []
-    for group, label in (("mass", "m (kg)"), ("eta", "eta"), ("desired", "heading x_d")):
-        for val, d in sen[group].items():
+    groups = (
+        ("mass", "m (kg)"),
+        ("eta", "eta"),
+        ("desired", "heading and diving x_d"),
+        ("epsilon", "eq. (10) epsilon"),
+    )
+    for group, label in groups:
+        for val, d in sen.get(group, {}).items():
             a = d["averages"]
             e = d.get("table2_errors", {})
             rows.append(
@@ -1086,6 +1126,24 @@ def _sensitivity_section(res: dict) -> Section:
             rows,
         )
     )
+    eps = sen.get("epsilon", {})
+    if len(eps) > 1:
+        lo, hi = min(eps), max(eps)
+        moves = "; ".join(
+            f"{sub} {kind} from {fmt(eps[lo]['sinusoid'][sub][kind])} to "
+            f"{fmt(eps[hi]['sinusoid'][sub][kind])}"
+            for sub in SUBSYSTEMS
+            for kind in ("raw", "smoothed")
+        )
+        s.paragraphs.append(
+            "**Eq. (10)'s threshold.** The paper leaves out the samples where the desired "
+            f"value is near zero without saying how near; this run takes epsilon = "
+            f"{DEFAULT_EPSILON:g} of max |d|. The sinusoid cells depend on it most, as the sine "
+            f"passes through zero twice a period. From epsilon = {lo:g} to {hi:g} the "
+            f"sinusoid's R (%) goes: {moves}. Those cells, and every mean that includes "
+            "them, say as much about the threshold as about the loop; the normalised form "
+            "(Table 3) does not divide by small |d|."
+        )
     return s
 
 
