@@ -108,6 +108,23 @@ def test_results_json_structure(quick_report):
     assert ex["relative"] == pytest.approx(abs(ex["exact"] - ex["rk4"]) / ex["exact"])
 
 
+def test_table1_section_shows_both_estimators_and_their_coverage(quick_report):
+    """Both estimators' estimates, and per estimator how many true values its intervals
+    hold, counted from the intervals and the truth in results.json."""
+    res = json.loads((quick_report / "results.json").read_text())
+    md = (quick_report / "report.md").read_text()
+    assert "a check of the estimators" in md and "at the values that made the data" in md
+    for r in res["table1"]["rows"]:
+        line = next(x for x in md.splitlines() if x.startswith(f"| {r['motion']} |"))
+        counts = []
+        for meth, label in (("sim", "nlgreyest"), ("pem", "pem")):
+            inside = [lo <= r["true"][k] <= hi for k, (lo, hi) in r["conf_int"][meth].items()]
+            counts.append(f"{label} {sum(inside)} of {len(inside)}")
+            k, est = next(iter(r["estimates"][meth].items()))
+            assert f"{k} = {est:.4g} +-" in line
+        assert "; ".join(counts) in line
+
+
 def test_the_sensitivity_runs_vary_eq10s_threshold(quick_report):
     """At the default epsilon the sensitivity run is Table 3 itself; the sinusoid cells move
     with epsilon, and the report says by how much."""

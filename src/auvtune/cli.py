@@ -1294,8 +1294,11 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
                 f"{r['fit_mean'][k]:.1f} / {r['paper_fit'][k]:.1f}"
                 for k in ("sim", "nlgreyest", "pem")
             ]
-            held = [ok for cov in r["covered"].values() for ok in cov.values()]
-            t.add_row(r["motion"], *fits, f"{sum(held)} of {len(held)}")
+            held = "; ".join(
+                f"{'nlgreyest' if m == 'sim' else m} {sum(c.values())} of {len(c)}"
+                for m, c in r["covered"].items()
+            )
+            t.add_row(r["motion"], *fits, held)
         _show(t)
     t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):

@@ -1166,7 +1166,9 @@ def paper_sections(res: dict, fig2: Path) -> list[Section]:
 
 def table1_section(t1: dict) -> Section:
     """Table 1 (system identification) section, from :func:`auvtune.sysid.reproduce_table1`."""
-    s = Section("Table 1: system identification on synthetic experiments")
+    s = Section(
+        "Table 1: system identification on synthetic experiments (a check of the estimators)"
+    )
     noise: dict = {}
     for r in t1.get("rows", []):  # each row's experiment measures its own outputs
         if isinstance(r.get("noise_std"), dict):
@@ -1179,14 +1181,29 @@ def table1_section(t1: dict) -> Section:
             if noise
             else ""
         )
+        + (f", {t1['duration']:g} s per experiment" if t1.get("duration") else "")
         + ". The fit is MATLAB compare's NRMSE, 100 (1 - ||y - y_hat|| / ||y - mean(y)||), "
-        "averaged over the outputs. Parameters the data cannot separate from a partner are held "
-        "(see docs/sysid.md)."
+        "averaged over the outputs. The data are made by the model the estimators fit, so "
+        "this checks the estimators; the paper identified its vehicle from its own logs, and "
+        "its fit % (in brackets) is a point of reference, not a number to match. Parameters "
+        "the data cannot separate from a partner are held"
+        + (
+            " at the values that made the data (Table 1's final estimates), which favours the fit"
+            if t1.get("hold") == "final"
+            else ""
+        )
+        + " (see docs/sysid.md). The prediction-error estimator predicts one step from the "
+        "measured state, which carries the sensor noise: its estimates are biased toward more "
+        "damping and less inertia, and its intervals are not calibrated (docs/sysid.md), "
+        "whatever its fit %."
     )
     rows = []
     for r in t1.get("rows", []):
-        est = r["estimates"]["sim"]
-        se = r["std_errors"]["sim"]
+        cells = []
+        for meth in ("sim", "pem"):
+            est, se = r["estimates"][meth], r["std_errors"][meth]
+            cells.append(", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est))
+        held = {m: list(c.values()) for m, c in r["covered"].items()}
         rows.append(
             [
                 r["motion"],
@@ -1195,24 +1212,30 @@ def table1_section(t1: dict) -> Section:
                 f"{fmt(r['fit_mean']['nlgreyest'], 1)} "
                 f"({fmt(r['paper_fit'].get('nlgreyest'), 1)})",
                 f"{fmt(r['fit_mean']['pem'], 1)} ({fmt(r['paper_fit'].get('pem'), 1)})",
-                ", ".join(f"{k} = {est[k]:.4g} +- {se[k]:.2g}" for k in est),
+                *cells,
                 ", ".join(f"{k} = {v:g}" for k, v in r["true"].items()),
+                "; ".join(
+                    f"{'nlgreyest' if m == 'sim' else m} {sum(h)} of {len(h)}"
+                    for m, h in held.items()
+                ),
                 ", ".join(f"{k}" for k in r["held"]) or "-",
             ]
         )
     s.tables.append(
         (
             "Ours (paper's in brackets): fit % of the initial guess (sim), the simulation-error "
-            "estimator (nlgreyest) and the prediction-error estimator (pem); simulation-error "
-            "estimates +- standard error",
+            "estimator (nlgreyest) and the prediction-error estimator (pem); each estimator's "
+            "estimates +- standard error, and how many true values its 95 % intervals hold",
             [
                 "motion",
                 "initial guess",
                 "sim",
                 "nlgreyest",
                 "pem",
-                "estimates",
+                "nlgreyest estimates",
+                "pem estimates",
                 "truth (Table 1 final)",
+                "true values in the 95 % intervals",
                 "held",
             ],
             rows,
