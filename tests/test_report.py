@@ -125,6 +125,20 @@ def test_table1_section_shows_both_estimators_and_their_coverage(quick_report):
         assert "; ".join(counts) in line
 
 
+def test_a_near_double_eigenvalue_optimum_is_run_as_a_double_one(quick_report):
+    """The diving optimum's closest pair (one grid step apart in a quick run) is simulated
+    as one double eigenvalue, and the report quotes that error beside the optimum's."""
+    res = json.loads((quick_report / "results.json").read_text())
+    row = res["table2"]["diving"]
+    rep = row["repeated"]
+    assert len(set(rep["params"])) == len(rep["params"]) - 1  # one value twice
+    assert sorted(rep["params"]).count(sum(rep["pair"]) / 2) == 2
+    assert rep["steps"] <= 3 and np.isfinite(rep["error"])
+    md = (quick_report / "report.md").read_text()
+    assert f"the error is {rep['error']:.10g} against {row['error']:.10g}" in md
+    assert "The refinement is a local search" in md
+
+
 def test_the_sensitivity_runs_vary_eq10s_threshold(quick_report):
     """At the default epsilon the sensitivity run is Table 3 itself; the sinusoid cells move
     with epsilon, and the report says by how much."""
@@ -506,3 +520,33 @@ def test_the_counts_name_the_readings_whose_divergences_differ():
         "reading (1,284 under 'bare sum, raw' and 'integral, raw'):" in text
     )
     assert "Heading: 7 of the 1,681 candidates (0 %) diverge: their closed loops" in text
+
+
+def test_the_readings_paragraph_says_whether_one_reading_serves_every_row():
+    from auvtune.report.paper import _readings_text
+
+    paper = {
+        "surge": {"params": [2, 40]},
+        "heading": {"params": [0, -39, -40]},
+        "diving": {"params": [-10, 0, -1e-5, -1]},
+    }
+
+    def row(reading, params, edge):
+        return {"reading": reading, "params": params, "readings": {reading: {"edge": edge}}}
+
+    t2 = {
+        "surge": row("bare sum, smoothed", [2, 40], ["omega_ns"]),
+        "heading": row("integral, raw", [0, -39, -40], []),
+        "diving": row("integral, raw", [0, -1.5, -1.6, -10], []),
+    }
+    text = _readings_text(t2, paper)
+    assert "No single reading is closest for every row: surge under 'bare sum, smoothed'" in text
+    assert "found for surge (on the edge of its range), heading:" in text
+    assert "grid's fastest corner wins" in text
+    for sub in t2:
+        t2[sub]["reading"] = "integral, raw"
+        t2[sub]["readings"] = {"integral, raw": {"edge": []}}
+    t2["surge"]["params"] = t2["heading"]["params"] = [1, 1]
+    text = _readings_text(t2, paper)
+    assert "One reading, 'integral, raw', is closest for every row." in text
+    assert "No row has the paper's optimum" in text and "edge" not in text

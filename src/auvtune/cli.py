@@ -1300,7 +1300,10 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
             )
             t.add_row(r["motion"], *fits, held)
         _show(t)
-    t = Table(title="Table 2: our optimum (reading that reproduces the row) vs the paper's")
+    t = Table(
+        title="Table 2: our optimum under the reading closest to the paper's row (the same "
+        "optimum, else the nearest error) vs the paper's"
+    )
     for c in ("controller", "reading", "ours", "min error", "paper", "paper error"):
         t.add_column(c)
     for sub in SUBSYSTEMS:

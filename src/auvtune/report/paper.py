@@ -28,7 +28,7 @@ from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
 from ..thrusters import default_model
 from ..vehicle import Vehicle
-from .figures import draw_figure2
+from .figures import ERROR_UNITS, draw_figure2
 from .render import Section, fmt, fmt_params
 
 CHANNEL = {"surge": 0, "heading": 1, "diving": 2}
@@ -280,6 +280,9 @@ def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
     return out
 
 
+#: Eigenvalues of an optimum this many of its last accuracy's steps apart are said to be
+#: the grid's nearest to a repeated one.
+NEAR_REPEATED = 3
 #: Eq. (10)'s thresholds the sensitivity runs try (the default is DEFAULT_EPSILON).
 EPSILONS = (0.001, 0.01, 0.05)
 
@@ -423,14 +426,54 @@ def table2(
                 "re-centred searches counted in): "
                 + ", ".join(f"{a:g}: {sum(c)}" for a, c in by_acc.items())
                 + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets "
-                "and is refused by the pre-flight check."
+                "and is refused by the pre-flight check. The refinement is a local search: it "
+                "finds the best of the fine grid near the coarse grid's best cells, not the "
+                "best of the whole fine grid, which no run enumerates."
             )
+            rep = _repeated_eigenvalue(
+                v, sub, readings[key]["params"], key, lv[-1]["accuracy"], eta=eta, phi=phi, dt=dt
+            )
+            if rep:
+                row["repeated"] = rep
+                row["note"] += (
+                    f" Two of the optimum's eigenvalues, {rep['pair'][0]:.6g} and "
+                    f"{rep['pair'][1]:.6g}, are {rep['steps']} steps of the last accuracy "
+                    "apart, and the grid holds sets of distinct values only. With the pair "
+                    f"made one double eigenvalue at their mean, which the design allows, the "
+                    f"error is {rep['error']:.10g} against {readings[key]['error']:.10g}: the "
+                    "digits that tell the two apart are the grid's, not the optimum's."
+                )
         # the exact discretisation holds for the linear heading model only
         linear = v.Y_vv == 0 and v.N_rr == 0
         if sub == "heading" and row["params"] is not None and linear:
             row["exact"] = _exact_vs_rk4(v, row["params"], key, eta=eta, phi=phi, dt=dt)
         out[sub] = row
     return out
+
+
+def _repeated_eigenvalue(v: Vehicle, sub, params, reading, step, *, eta, phi, dt):
+    """The error of ``params`` with its closest pair of eigenvalues, when they are at most
+    :data:`NEAR_REPEATED` grid steps apart, made one double eigenvalue; None otherwise."""
+    if sub == "surge" or params is None:
+        return None
+    lam = sorted(float(x) for x in params)
+    gaps = [(b - a, i) for i, (a, b) in enumerate(zip(lam, lam[1:]))]
+    gap, i = min(gaps)
+    if gap > NEAR_REPEATED * step * (1 + 1e-9) or lam[i] == 0.0 or lam[i + 1] == 0.0:
+        return None
+    mid = (lam[i] + lam[i + 1]) / 2
+    merged = [mid if x in (lam[i], lam[i + 1]) else x for x in params]
+    err, smooth = next((e, sm) for e, sm in READINGS if reading_name(e, sm) == reading)
+    ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
+    r = simulate(v, sub, merged, ref, eta=eta, phi=phi, settings=Settings(dt=dt))
+    if r.status[0] != Status.OK:
+        return None
+    return {
+        "pair": [lam[i + 1], lam[i]],
+        "steps": int(round(gap / step)),
+        "params": merged,
+        "error": float(r.sae[0] if err == "sum" else r.iae[0]),
+    }
 
 
 def _exact_vs_rk4(v: Vehicle, params, reading: str, *, eta, phi, dt) -> dict:
@@ -791,6 +834,39 @@ def _table2_counts(t2: dict) -> str:
     return " ".join(parts)
 
 
+def _readings_text(t2: dict, paper: dict) -> str:
+    """What the chosen readings say together: whether one reading serves every row, and
+    which matches stand on the edge of their range."""
+    chosen = {sub: t2[sub]["reading"] for sub in SUBSYSTEMS}
+    same = [sub for sub in SUBSYSTEMS if _same_params(t2[sub]["params"], paper[sub]["params"])]
+    text = "**The readings.** " + (
+        f"One reading, '{chosen['surge']}', is closest for every row."
+        if len(set(chosen.values())) == 1
+        else "No single reading is closest for every row: "
+        + ", ".join(f"{sub} under '{k}'" for sub, k in chosen.items())
+        + ". The paper presumably used one definition; the table above gives every row "
+        "under all four. Its 'ours - paper' column takes the paper's number in each reading's "
+        "unit (a bare sum or an integral), so it compares like with like in one reading only."
+    )
+    if same:
+        edge = [sub for sub in same if t2[sub]["readings"][chosen[sub]].get("edge")]
+        text += (
+            " The same optimum as the paper's is found for "
+            + ", ".join(
+                sub + (" (on the edge of its range)" if sub in edge else "") for sub in same
+            )
+            + (
+                ": a match on an edge says that the grid's fastest corner wins, more than that "
+                "the models agree."
+                if edge
+                else "."
+            )
+        )
+    else:
+        text += " No row has the paper's optimum; the table gives the closest minimum."
+    return text
+
+
 def _table2_section(res: dict) -> Section:
     paper = res["paper"]
     t2 = res["table2"]
@@ -849,15 +925,17 @@ def _table2_section(res: dict) -> Section:
                 fmt_params(best["params"]),
                 fmt(best["error"], 4),
                 fmt(paper["table2"][sub]["error"], 2),
+                ERROR_UNITS[sub][0 if key.startswith("bare sum") else 1],
             ]
         )
     s.tables.append(
         (
             "Reading that best reproduces each row (same optimum first, then closest minimum)",
-            ["controller", "reading", "optimum", "min error", "paper error"],
+            ["controller", "reading", "optimum", "min error", "paper error", "unit"],
             match_rows,
         )
     )
+    s.paragraphs.append(_readings_text(t2, paper["table2"]))
     for sub in SUBSYSTEMS:
         if t2[sub].get("note"):
             s.paragraphs.append(f"**{sub}**: {t2[sub]['note']}")
