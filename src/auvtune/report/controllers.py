@@ -390,10 +390,8 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 (
                     f"{_upper(label(w['best']))} wins: mean error "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
-                    f"paper's controller at its robust optimum, {w['ratio']:.3g} times less"
-                    + _edges_text(best)
-                    + _responsiveness_text(best, base)
-                    + "."
+                    f"paper's controller at its robust optimum: a {w['ratio']:.3g} times "
+                    "smaller error" + _edges_text(best) + _responsiveness_text(best, base) + "."
                     if w["wins"]
                     else f"No new controller wins: the best, {label(w['best'])}, reaches "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "

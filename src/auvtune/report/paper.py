@@ -437,8 +437,9 @@ def table2(
                 row["repeated"] = rep
                 row["note"] += (
                     f" Two of the optimum's eigenvalues, {rep['pair'][0]:.6g} and "
-                    f"{rep['pair'][1]:.6g}, are {rep['steps']} steps of the last accuracy "
-                    "apart, and the grid holds sets of distinct values only. With the pair "
+                    f"{rep['pair'][1]:.6g}, are {rep['steps']} "
+                    f"step{'s' if rep['steps'] != 1 else ''} of the last accuracy apart, and "
+                    "the grid holds sets of distinct values only. With the pair "
                     f"made one double eigenvalue at their mean, which the design allows, the "
                     f"error is {rep['error']:.10g} against {readings[key]['error']:.10g}: the "
                     "digits that tell the two apart are the grid's, not the optimum's."
@@ -665,14 +666,32 @@ def explanations(
             for c in sm_lower
             if comb[c[0]]["smoothed"][c[1]]["normalised"] > comb[c[0]]["raw"][c[1]]["normalised"]
         ]
+        feas = t3.get("combined_feasible", {})
+        feas_lower = [
+            (a, b)
+            for a, b in sm_lower
+            if a in feas and feas[a]["smoothed"][b]["R"] <= feas[a]["raw"][b]["R"]
+        ]
+        part = (
+            "the metric is a large part of the cause"
+            if 2 * len(norm_up) >= len(sm_lower)
+            else "the metric is only part of the cause: the loop itself tracks the smoothed "
+            "schedule worse"
+        )
         out.append(
-            "**Smoothing and eq. (10).** Where smoothing does not raise R_t "
-            f"({', '.join(f'{a}/{b}' for a, b in sm_lower)}), the cause is the metric as much "
-            "as the loop: the smoothed desired signal starts at 0 and grows slowly, so eq. (10) "
-            "divides by small |d| on many early samples (see the table of left-out samples: the "
-            "threshold only removes the smallest). The normalised form, which weights samples "
-            f"by |d|, is higher with smoothing in {len(norm_up)} of these "
-            f"{len(sm_lower)} cells."
+            "**Smoothing and eq. (10).** Smoothing does not raise R_t in "
+            f"{len(sm_lower)} cells ({', '.join(f'{a}/{b}' for a, b in sm_lower)}). The "
+            "smoothed desired signal starts at 0 and grows slowly, so eq. (10) divides by small "
+            "|d| on many early samples (see the table of left-out samples: the threshold only "
+            "removes the smallest). But the normalised form, which weights samples by |d|, is "
+            f"higher with smoothing in only {len(norm_up)} of these cells, so {part}"
+            + (
+                f". With the feasible desired states (below) smoothing still lowers R_t in "
+                f"{len(feas_lower)} of them: what remains is the loop's response to the gentler "
+                "schedule, not a target the model cannot follow."
+                if feas
+                else "."
+            )
         )
     # 3. Desired states.
     fav = averages(t3["combined_feasible"])
@@ -767,7 +786,7 @@ def _setup_section(res: dict) -> Section:
         f"({cfg['mass_assumption'].rstrip('.')}). Sample interval dt = {cfg['dt']} s, RK4, "
         "all initial conditions zero.",
         f"Sliding-mode switching gain eta = {cfg['eta']}, boundary layer phi = {cfg['phi']} "
-        "(the paper gives neither; it writes tanh(s), i.e. phi = 1). Responsiveness (eq. 10) "
+        "(the paper gives no eta, and writes tanh(s): phi = 1). Responsiveness (eq. 10) "
         f"leaves out samples with |d| < {cfg['epsilon']} max|d| (the number left out is "
         "given); the normalised form 100 (1 - sum|d - a| / sum|d|) is given beside it.",
         "Test signals (Table 3): unit step, ramp t, parabola t^2/2 and sin t over "

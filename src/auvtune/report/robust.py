@@ -412,7 +412,7 @@ def _antiwindup_text(rows: dict) -> str:
             f" ({fmt(min(best[1]['error_mean'], base['error_mean']), 3)} against eq. (5)'s "
             f"{fmt(base['error_mean'], 3)} at its robust optimum {fmt_params(base['params'])}"
             + (
-                f": {gain:.3g} times less error)."
+                f": a {gain:.3g} times smaller error)."
                 if gain > 1.001
                 else "): no anti-windup wins at the robust gains, which rarely saturate; "
                 "anti-windup rescues aggressive gains instead)."
@@ -657,8 +657,10 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                 "report sweeps it instead of choosing one. "
                 + (
                     f"At lambda = lambda_0 (error and effort weighed equally at the optimum's "
-                    f"scale) the choice is {fmt_params(wt['rows'][3]['params'])}; the first "
-                    f"weight that changes it is {moved[0]['relative']:g} lambda_0."
+                    f"scale) the choice is {fmt_params(wt['rows'][3]['params'])}; it first "
+                    "departs from the error-only optimum between "
+                    f"{wt['rows'][wt['rows'].index(moved[0]) - 1]['relative']:g} and "
+                    f"{moved[0]['relative']:g} lambda_0, the sweep's weights on either side."
                     if moved and len(wt["rows"]) > 3
                     else "No weight of the sweep changes the choice: the error-only optimum "
                     "also spends the least thrust among the candidates near its error."
