@@ -28,6 +28,8 @@ from .paper import reading_name, study_config
 from .render import Section, fmt
 from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows, _edges_text, row_params
 
+#: The unit of the force each subsystem's thrust limit is given in (Z for diving).
+FORCE_UNITS = {"surge": "N", "heading": "N m", "diving": "N"}
 #: The searches of this section: grid accuracy (full, quick) of each subsystem's robust
 #: search, a complete grid on Table 2's range (no refinement: a lag-aware diving design has
 #: five eigenvalues and the refinement's neighbourhoods grow as the fourth power).
@@ -398,7 +400,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                     f"paper's controller at its robust optimum ({1 / w['ratio']:.3g} times its "
                     "error)."
                 )
-                + _why(info, lag)
+                + _why(info, lag, sub)
             )
         what = "32 scenarios on T200 thrusters"
         grids = info.get("grids") or {}
@@ -458,7 +460,7 @@ def _responsiveness_text(best: dict, base: dict) -> str:
     )
 
 
-def _why(info: dict, lag: float) -> str:
+def _why(info: dict, lag: float, sub: str) -> str:
     """What the rows say beyond the winner, from their numbers (the noise check and h^T b
     measured in this run)."""
     r = info["rows"]
@@ -495,8 +497,8 @@ def _why(info: dict, lag: float) -> str:
         hb, fmax = la.get("hb"), info.get("force_max")
         if hb is not None and fmax is not None and math.isfinite(fmax):
             out += (
-                f" The bound holds the switching term to the {fmax:.3g} the thrusters give on "
-                f"the axis; with |h^T b| = {hb:.3g} it then moves s by at most "
+                f" The bound holds the switching term to the {fmax:.3g} {FORCE_UNITS[sub]} the "
+                "thrusters give on the axis; with |h^T b| = {hb:.3g} it then moves s by at most "
                 f"|h^T b| F_max = {hb * fmax:.3g} per second, against eta = 1 without it."
             )
     return out

@@ -1274,7 +1274,12 @@ def table1_section(t1: dict) -> Section:
         t1.get("description", "")
         + f" Excitation {t1.get('excitation')} at {t1.get('rate')} Hz, seed {t1.get('seed')}"
         + (
-            f", sensor noise (std, SI units) {', '.join(f'{k} {v:g}' for k, v in noise.items())}"
+            ", sensor noise (std, SI units) "
+            + ", ".join(
+                f"{k} {v:.3g}"
+                + (f" ({math.degrees(v):.2g} deg)" if k in ("phi", "theta", "psi") else "")
+                for k, v in noise.items()
+            )
             if noise
             else ""
         )

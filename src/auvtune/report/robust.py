@@ -23,7 +23,7 @@ from ..search import Evaluator, describe_grid, run_scenarios, run_study
 from ..simulation import simulate
 from ..thrusters import default_model
 from ..vehicle import Vehicle
-from .figures import draw_robust_pareto, draw_robust_response, draw_robust_scenarios
+from .figures import ERROR_UNITS, draw_robust_pareto, draw_robust_response, draw_robust_scenarios
 from .paper import ProgressFn, paper_values, reading_name, study_config
 from .render import Section, fmt, fmt_params
 
@@ -532,6 +532,11 @@ def robust_explanations(rob: dict) -> list[str]:
     return out
 
 
+def _unit(sub: str, reading: str) -> str:
+    """The unit of ``sub``'s error under ``reading`` (``bare sum, raw``...)."""
+    return ERROR_UNITS[sub][0 if reading.startswith("bare sum") else 1]
+
+
 def robust_section(rob: dict, figdir: Path) -> Section:
     """Report section: the paper's optimum and the robust optimum on the realistic vehicle."""
     s = Section("Beyond the paper: real thrusters, disturbances and robust tuning")
@@ -547,7 +552,9 @@ def robust_section(rob: dict, figdir: Path) -> Section:
         f"{len(rob['scenario_names'])} scenarios: "
         f"{rob['scenarios']['uncertainty']['samples']} vehicle samples (sample 0 the nominal "
         "vehicle, the others every "
-        f"coefficient within +-{rob['scenarios']['uncertainty']['percent']:g} %) times "
+        f"coefficient drawn uniformly within +-{rob['scenarios']['uncertainty']['percent']:g} "
+        f"%, seed {rob['scenarios']['uncertainty'].get('seed', '-')}; the scenario set "
+        f"'{rob['scenarios'].get('name', '-')}') times "
         f"{len(rob['scenarios']['disturbances'])} disturbance cases ("
         + "; ".join(
             f"{d['disturbance']}: {d['disturbance_detail']}"
@@ -579,7 +586,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             (
                 f"{sub}: {info['grid']}; {info['candidates']:,} candidates x 32 scenarios = "
                 f"{info['candidate_scenario_runs']:,} runs in {info['seconds']:.1f} s; "
-                f"error = {info['error_reading']}",
+                f"error = {info['error_reading']}, in {_unit(sub, info['error_reading'])}",
                 [
                     "candidate",
                     "parameters",
@@ -640,7 +647,8 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                 (
                     f"{sub}: the best candidate by error + lambda x effort (means over the 32 "
                     f"scenarios; effort the integral of f^2), lambda in units of lambda_0 = "
-                    f"{lam0:.3g} (the error-only optimum's error over its effort)",
+                    f"{lam0:.3g} ({_unit(sub, info['error_reading'])}) / (N^2 s) (the "
+                    "error-only optimum's error over its effort)",
                     ["lambda / lambda_0", "parameters", "error, mean", "effort, mean (N^2 s)"],
                     [
                         [f"{r['relative']:g}", fmt_params(r["params"]), fmt(r["error"], 3)]
