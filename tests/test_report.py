@@ -27,7 +27,7 @@ import auvtune as at
 from auvtune import default_vehicle
 from auvtune import reference as refmod
 from auvtune.cli import main
-from auvtune.control import design_smc
+from auvtune.control import Status, design_smc
 from auvtune.report import QUICK_OUTPUT, paper_values, table3
 
 pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
@@ -550,3 +550,24 @@ def test_the_readings_paragraph_says_whether_one_reading_serves_every_row():
     text = _readings_text(t2, paper)
     assert "One reading, 'integral, raw', is closest for every row." in text
     assert "No row has the paper's optimum" in text and "edge" not in text
+
+
+def test_the_paper_diving_optimum_is_also_run_with_the_refused_check_set_aside(quick_report):
+    """The design refuses the paper's diving optimum (its surface hardly weighs depth); run
+    anyway with that check set aside, its raw integral error is the independent solve_ivp
+    simulator's, and the report says it is far from the paper's."""
+    res = json.loads((quick_report / "results.json").read_text())
+    po = res["paper_optima"]["diving"]
+    assert "h does not see the tracked state" in po["design"] and po["integral, raw"] is None
+    v = default_vehicle()
+    assert design_smc(v, "diving", [po["params"]]).status[0] != Status.OK
+    d = design_smc(v, "diving", [po["params"]], track_tol=0.0)
+    assert d.status[0] == Status.OK and abs(d.h[0][3]) < 1e-6  # the depth entry
+    ref = rm.simulate(v, "diving", rm.table2_schedule("diving"), 0.01, k=d.k[0], h=d.h[0])
+    iae = 0.01 * rm.sum_abs_error(ref["desired"], ref["actual"])
+    got = po["check_set_aside"]["integral, raw"]
+    assert got == pytest.approx(iae, rel=1e-6)
+    md = (quick_report / "report.md").read_text()
+    assert f"integral error of {got:.4f} on the raw schedule against the paper's 5.46" in md
+    with pytest.raises(ValueError, match="track_tol"):
+        design_smc(v, "diving", [po["params"]], track_tol=-1.0)

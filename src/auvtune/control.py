@@ -407,6 +407,7 @@ def design_smc(
     subsystem: str,
     eigenvalues,
     lag: float = 0.0,
+    track_tol: float = TRACK_TOL,
 ) -> SMCDesign:
     """Design sliding-mode controllers for a batch of desired eigenvalue sets.
 
@@ -427,6 +428,10 @@ def design_smc(
         > 0: the lag-aware design, on the plant with the thrusters' first-order lag
         (time constant ``lag`` s) as one more state (:func:`lag_model`): one more
         eigenvalue, and k, h gain an entry on the applied force F. 0: the paper's.
+    track_tol : float
+        A surface whose weight on the tracked state, ``|h^T e_tracked|`` (h of unit norm),
+        is below this fails ("h does not see the tracked state"). 0 sets the check aside,
+        to run such a design anyway and see what it does.
 
     Returns
     -------
@@ -436,6 +441,7 @@ def design_smc(
     """
     check_subsystem(subsystem)
     lag = check("lag", lag, Real(lo=0.0, unit="s"))
+    track_tol = check("track_tol", track_tol, Real(lo=0.0, hi=1.0))
     model = smc_model(vehicle, subsystem, lag)
     A, b = model.A, model.b
     n_full = A.shape[0]
@@ -525,7 +531,7 @@ def design_smc(
         good &= finite
 
         track = np.abs(h[:, t])
-        sel = good & (track < TRACK_TOL)
+        sel = good & (track < track_tol)
         code[sel], value[sel] = R_TRACK, track[sel]
         good &= ~sel
 

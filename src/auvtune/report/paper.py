@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import reference as refmod
-from ..control import DEFAULT_ETA, DEFAULT_PHI, Status, design_pi, design_smc
+from ..control import DEFAULT_ETA, DEFAULT_PHI, R_TRACK, Status, design_pi, design_smc
 from ..engine import CombinedDesign, Settings, simulate_vehicle
 from ..errors import ValidationError
 from ..files import packaged_toml
@@ -505,14 +505,26 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
             row.update({reading_name(err, smooth): None for err, smooth in READINGS})
             out[sub] = row
             continue
+        forced = None
         if sub != "surge":
             d = design_smc(v, sub, [p])
             row["design"] = "ok" if d.status[0] == Status.OK else d.reason(0)
+            if d.status[0] != Status.OK and d.reason_code[0] == R_TRACK:
+                # what the refused design would do: the check set aside, the result flagged
+                forced = design_smc(v, sub, [p], track_tol=0.0)
+                if forced.status[0] != Status.OK:
+                    forced = None
         for err, smooth in READINGS:
             ref = refmod.make("schedule", sub, dt=dt, smooth=smooth)
             r = simulate(v, sub, p, ref, settings=Settings(dt=dt))
             val = float(r.sae[0] if err == "sum" else r.iae[0])
             row[reading_name(err, smooth)] = val if r.status[0] == Status.OK else None
+            if forced is not None:
+                f = simulate(v, sub, p, ref, settings=Settings(dt=dt), design=forced)
+                fv = float(f.sae[0] if err == "sum" else f.iae[0])
+                row.setdefault("check_set_aside", {})[reading_name(err, smooth)] = (
+                    fv if f.status[0] == Status.OK else None
+                )
         out[sub] = row
     return out
 
@@ -975,6 +987,20 @@ def _table2_section(res: dict) -> Section:
             [sub, fmt_params(r["params"]), r.get("design", "ok")]
             + [fmt(r[reading_name(e, sm)], 4) for e, sm in READINGS]
         )
+        if r.get("check_set_aside"):
+            rows.append(
+                [sub, fmt_params(r["params"]), "run anyway, the tracked-state check set aside"]
+                + [fmt(r["check_set_aside"].get(reading_name(e, sm)), 4) for e, sm in READINGS]
+            )
+            raw = r["check_set_aside"].get("integral, raw")
+            if raw is not None:
+                s.paragraphs.append(
+                    f"**The paper's {sub} optimum.** Its sliding surface hardly weighs the "
+                    f"tracked state, so the design refuses it; run anyway, it reaches an "
+                    f"integral error of {fmt(raw, 4)} on the raw schedule against the paper's "
+                    f"{paper['table2'][sub]['error']:g}: under this model it does not give the "
+                    "paper's result."
+                )
     s.tables.append(
         (
             "The paper's optima evaluated under our model",
