@@ -351,6 +351,13 @@ def test_the_heading_error_at_the_papers_optimum_is_traced_to_eta_and_m(quick_re
     assert at_eta == pytest.approx(2.98, rel=1e-3) and at_m == pytest.approx(2.98, rel=1e-3)
     md = (quick_report / "report.md").read_text()
     assert "**Heading error at the paper's optimum.**" in md and f"{c['eta']:.3g}" in md
+    # the error is not monotonic in m: every crossing is found and named, and each is one
+    assert len(c["m_all"]) == 2 and c["m_all"][0] == c["m"] < 10.0 < c["m_all"][1]
+    for m in c["m_all"]:
+        assert at.simulation.simulate(v.replace(m=m), "heading", p, ref).iae[0] == pytest.approx(
+            2.98, rel=1e-3
+        )
+    assert f"m = {c['m_all'][0]:.3g} or {c['m_all'][1]:.3g} kg" in md
 
 
 def test_the_robust_section_sweeps_the_effort_weight(quick_report):

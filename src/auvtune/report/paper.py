@@ -540,9 +540,10 @@ def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.
     it equals the paper's, each with the other at its default, under the reading that best
     reproduces the row (``t2[sub]["reading"]``); ``po``: the paper's optima under our model.
 
-    Each is found by bisection between the two tried values (:data:`OPEN_VALUES`) the
-    paper's error falls between, to 1e-4 relative; ``None`` when it falls between none.
-    Rows whose paper optimum the design refuses are left out.
+    Each is found by bisection between two neighbouring tried values (:data:`OPEN_VALUES`)
+    the paper's error falls between, to 1e-4 relative: ``name`` holds the first such value
+    (``None`` when there is none), ``name_all`` every one, as the error need not be
+    monotonic in it. Rows whose paper optimum the design refuses are left out.
     """
     out = {}
     for sub in SUBSYSTEMS:
@@ -569,9 +570,11 @@ def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.
         for name, xs in OPEN_VALUES.items():
             if name == "eta" and sub == "surge":
                 continue
-            found[name] = None
+            roots = []
             ys = [error(name, x) - pv["error"] for x in xs]
             for (a, ya), (b, yb) in zip(zip(xs, ys), zip(xs[1:], ys[1:])):
+                if ya == 0 and roots and roots[-1] == a:
+                    continue  # a tried value that is a root closes one bracket and opens the next
                 if math.isfinite(ya) and math.isfinite(yb) and ya * yb <= 0:
                     converged = False
                     for _ in range(40):
@@ -586,10 +589,22 @@ def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.
                         if b / a - 1 < 1e-4:
                             converged = True
                             break
-                    found[name] = math.sqrt(a * b) if converged else None
-                    break
+                    if converged:
+                        roots.append(math.sqrt(a * b))
+            # every crossing between the tried values (the error need not be monotonic)
+            found[name] = roots[0] if roots else None
+            found[f"{name}_all"] = roots
         out[sub] = found
     return out
+
+
+def _tried(sub: str) -> str:
+    """The open values :func:`table2_causes` tries for ``sub``, as text."""
+    return "; ".join(
+        f"{k} = " + ", ".join(f"{x:g}" for x in xs)
+        for k, xs in OPEN_VALUES.items()
+        if k != "eta" or sub != "surge"
+    )
 
 
 # ------------------------------------------------------------------ explanations
@@ -641,10 +656,12 @@ def explanations(
     for sub, c in (causes or {}).items():
         what = []
         if c.get("eta") is not None:
-            what.append(f"eta = {c['eta']:.3g} (with m = {c['m_default']:g} kg)")
+            etas = " or ".join(f"{x:.3g}" for x in c.get("eta_all") or [c["eta"]])
+            what.append(f"eta = {etas} (with m = {c['m_default']:g} kg)")
         if c.get("m") is not None:
             other = f" (with eta = {DEFAULT_ETA:g})" if sub != "surge" else ""
-            what.append(f"m = {c['m']:.3g} kg{other}")
+            ms = " or ".join(f"{x:.3g}" for x in c.get("m_all") or [c["m"]])
+            what.append(f"m = {ms} kg{other}")
         head = (
             f"**{sub.capitalize()} error at the paper's optimum.** Under the {c['reading']} "
             f"reading our error there is {fmt(c['ours'], 4)} against the paper's "
@@ -655,10 +672,9 @@ def explanations(
                 head
                 + "What the paper leaves open moves it that far: it equals the paper's at "
                 + " or at ".join(what)
-                + " (the first crossing found by bisection; the error may cross it again "
-                "elsewhere). So the values the paper leaves open can account for the "
-                "difference; one number matched by one free value does not say which value "
-                "the paper used."
+                + f" (found by bisection between the values tried, {_tried(sub)}). "
+                "So the values the paper leaves open can account for the difference; one "
+                "number matched by one free value does not say which value the paper used."
             )
         else:
             out.append(
