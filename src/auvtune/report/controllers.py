@@ -26,7 +26,14 @@ from ..vehicle import Vehicle
 from .figures import ERROR_UNITS
 from .paper import reading_name, study_config
 from .render import Section, fmt
-from .robust import AW_KINDS, ROBUST_SHOWN_SCENARIO, _candidate_rows, _edges_text, row_params
+from .robust import (
+    AW_KINDS,
+    ROBUST_SHOWN_SCENARIO,
+    SHOWN_WHY,
+    _candidate_rows,
+    _edges_text,
+    row_params,
+)
 
 #: The unit of the force each subsystem's thrust limit is given in (Z for diving).
 FORCE_UNITS = {"surge": "N", "heading": "N m", "diving": "N"}
@@ -441,8 +448,8 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
             t.images.append(
                 (
                     f"{sub}: the paper's controller and the best new one at their robust optima "
-                    f"in scenario '{res['shown_scenario']}' (response on top, applied thrusts "
-                    "below, T200 limits drawn)",
+                    f"in scenario '{res['shown_scenario']}' ({SHOWN_WHY}; response on top, "
+                    "applied thrusts below, T200 limits drawn)",
                     figdir / info["figure"],
                 )
             )

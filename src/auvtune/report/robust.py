@@ -29,6 +29,11 @@ from .render import Section, fmt, fmt_params
 
 #: Scenario whose time response the report plots (vehicle 0 = nominal, in the head current).
 ROBUST_SHOWN_SCENARIO = 1
+#: Why that scenario, for the figures' captions.
+SHOWN_WHY = (
+    "the nominal vehicle: only the current, the thrusters and the sensor noise differ from the "
+    "ideal case"
+)
 
 #: The candidates the robust section compares, as its tables name them.
 ROLES = {
@@ -693,7 +698,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             (
                 f"{sub}: the paper's and the robust optimum in scenario "
                 f"'{rob['scenario_names'][ROBUST_SHOWN_SCENARIO]}'"
-                " (response on top, applied thrusts below)",
+                f" ({SHOWN_WHY}; response on top, applied thrusts below)",
                 figdir / f["response"],
             )
         )
