@@ -1265,7 +1265,7 @@ def _sensitivity_section(res: dict) -> Section:
             rows,
         )
     )
-    eps = sen.get("epsilon", {})
+    eps = {float(k): x for k, x in sen.get("epsilon", {}).items()}  # JSON's keys are text
     if len(eps) > 1:
         lo, hi = min(eps), max(eps)
         moves = "; ".join(
