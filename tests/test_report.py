@@ -578,3 +578,16 @@ def test_the_paper_diving_optimum_is_also_run_with_the_refused_check_set_aside(q
     assert f"integral error of {got:.4f} on the raw schedule against the paper's 5.46" in md
     with pytest.raises(ValueError, match="track_tol"):
         design_smc(v, "diving", [po["params"]], track_tol=-1.0)
+
+
+def test_the_report_text_is_made_from_results_json_alone(quick_report):
+    """Rendering the sections again from results.json (after its JSON round trip) gives
+    report.md to the byte: every number the report states is in results.json."""
+    from auvtune.report.render import render_markdown
+    from auvtune.report.reproduce import TITLE, build_sections
+
+    res = json.loads((quick_report / "results.json").read_text())
+    view = dict(res, table3=res["table3_detail"])
+    sections = build_sections(view, {"fig2": quick_report / "figures" / "fig2_heading.png"})
+    again = render_markdown(TITLE, sections, base=quick_report)
+    assert again == (quick_report / "report.md").read_text(encoding="utf-8")

@@ -1126,14 +1126,16 @@ def _table3_section(res: dict) -> Section:
             rows,
         )
     )
-    hdr = ["controller"] + list(SIGNALS)
+    hdr = ["controllers"] + list(SIGNALS)
     ex_rows = []
-    for sub in SUBSYSTEMS:
-        for kind in ("raw", "smoothed"):
-            ex_rows.append(
-                [f"{sub} ({kind})"]
-                + [str(res["table3"]["combined"][sub][kind][x]["excluded"]) for x in SIGNALS]
-            )
+    for kind in ("raw", "smoothed"):
+        # the count depends on the signal; controllers whose counts agree share a row
+        by_counts: dict[tuple, list[str]] = {}
+        for sub in SUBSYSTEMS:
+            c = tuple(res["table3"]["combined"][sub][kind][x]["excluded"] for x in SIGNALS)
+            by_counts.setdefault(c, []).append(sub)
+        for c, subs in by_counts.items():
+            ex_rows.append([f"{', '.join(subs)} ({kind})"] + [str(n) for n in c])
     s.tables.append(
         (
             f"Samples left out of eq. (10) (|d| < epsilon max|d|), of "
