@@ -1176,7 +1176,7 @@ def _averages_section(res: dict) -> Section:
                 "average",
                 "ours, R_t eq. (10)",
                 "ours, normalised",
-                "ours, R_t with feasible x_d",
+                "ours, R_t with feasible x_d (not the paper's design)",
                 "paper",
             ],
             rows,
