@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import contextlib
+import socket
+import threading
+import time
+
 import pytest
 from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assert_same_trials, assumption_grid
 
+import auvtune
 from auvtune import search
 from auvtune.errors import ValidationError
-from auvtune.executors import DaskExecutor, make_executor
+from auvtune.executors import DaskExecutor, _same_version, make_executor
 from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
 from auvtune.thrusters import default_model
 from auvtune.vehicle import default_vehicle
@@ -62,6 +68,86 @@ def test_bad_scheduler_is_a_clear_error():
         DaskExecutor("tcp://127.0.0.1:9", timeout=1)
     with pytest.raises(ValidationError, match="expected local or dask"):
         make_executor("spark")
+
+
+@contextlib.contextmanager
+def _server(reply: bytes | None):
+    """A TCP server on a free port that is no dask scheduler: it sends ``reply`` to each
+    connection (an HTTP answer, say) or, with None, accepts and never answers."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(8)
+    held = []
+
+    def serve():
+        while True:
+            try:
+                c, _ = srv.accept()
+            except OSError:
+                return
+            held.append(c)
+            if reply is not None:
+                with contextlib.suppress(OSError):
+                    c.sendall(reply)
+
+    threading.Thread(target=serve, daemon=True).start()
+    try:
+        yield f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
+
+
+@pytest.mark.parametrize(
+    "address, words",
+    [
+        ("tcp://127.0.0.1", "cannot connect: ValueError"),  # no port
+        ("foo://x", "running dask scheduler ("),  # refused or timed out: either in one line
+        ("silent", "nothing answered as one within 6 s"),
+        ("http", "cannot connect"),
+    ],
+)
+def test_an_address_that_is_no_dask_scheduler_is_one_line_in_bounded_time(address, words):
+    """A malformed address, a server that accepts and never answers (the dashboard's HTTP
+    port is one), one that answers HTTP (it made distributed allocate 3 EiB): each a
+    ValidationError naming --scheduler, within the timeout and a few seconds."""
+    reply = {"silent": None, "http": b"HTTP/1.1 200 OK\r\n\r\n" + b"x" * 64}
+    with contextlib.ExitStack() as stack:
+        if address in reply:
+            address = stack.enter_context(_server(reply[address]))
+        t0 = time.monotonic()
+        with pytest.raises(ValidationError) as exc:
+            DaskExecutor(address, timeout=1)
+        assert time.monotonic() - t0 < 30  # bounded (6 s for the silent one), not for ever
+    assert str(exc.value).startswith(f"--scheduler = {address!r}: expected the address of")
+    assert words in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_a_scheduler_without_workers_is_one_line_not_a_silent_wait():
+    from distributed import LocalCluster
+
+    with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cluster:
+        with pytest.raises(ValidationError) as exc:
+            DaskExecutor(cluster.scheduler_address, timeout=1)
+    assert str(exc.value) == (
+        f"--scheduler = {cluster.scheduler_address!r}: expected a dask scheduler with at least "
+        "one worker (none joined within 1 s: start one with `dask worker ADDRESS`)"
+    )
+
+
+def test_a_worker_of_another_auvtune_version_is_refused(client):
+    """The task a worker runs checks the driver's version against its own first: figures of
+    other code never enter a study."""
+    ok = client.submit(_same_version, auvtune.__version__, sum, [1, 2], pure=False)
+    assert ok.result() == 3
+    bad = client.submit(_same_version, "0.0.0-other", sum, [1, 2], pure=False)
+    with pytest.raises(ValidationError) as exc:
+        bad.result()
+    assert str(exc.value) == (
+        f"dask worker's auvtune = {auvtune.__version__!r}: expected 0.0.0-other, the driver's "
+        "(every worker runs the study's code: install the same auvtune on each)"
+    )
 
 
 def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):

@@ -12,8 +12,10 @@ import time
 
 import pytest
 from cli_helpers import run
+from search_helpers import interrupt_at
 
 from auvtune import search
+from auvtune.store import new_owner
 
 pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
 
@@ -231,6 +233,23 @@ def test_a_stage_without_measurable_time_has_no_rate():
     line = study.describe_run()
     assert line.startswith("9 candidates in ") and line.endswith(", storage -)")
     assert search.study.format_rate(9, 0.0) == search.study.format_rate(0, 1.0) == "-"
+
+
+def test_a_run_waiting_for_another_runs_claims_says_whose_and_until_when():
+    cfg = search.default_config("surge", accuracy=20)
+    store = search.MemoryStore()
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, store, chunk_size=3, progress=interrupt_at(1), calibrate=False)
+    sid = store.get_study(cfg.default_name()).id
+    other = new_owner()  # a live process (this one) whose claims run out in a moment
+    assert len(store.claim(sid, 0, other, 5, lease=0.6)) == 2
+    notes = []
+    study = search.run_study(cfg, store, chunk_size=3, notice=notes.append, calibrate=False)
+    assert study.counts()["candidates"] == 9 and study.counts()["complete"]
+    assert study.stats["evaluated"] == 6
+    (note,) = notes
+    assert note.startswith(f"waiting for the chunks another run holds: 2 chunks by {other} until ")
+    assert "UTC" in note and "taken over when they run out" in note
 
 
 def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):

@@ -98,7 +98,11 @@ def test_claims_partition_the_level_and_writes_need_the_claim(store):
     store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 10, 0, 4, {}))
     a, b = new_owner(), new_owner()
     ca = store.claim(sid, 0, a, 2)
-    cb = store.claim(sid, 0, b, 2)
+    t0 = time.time()
+    cb = store.claim(sid, 0, b, 2, lease=50.0)
+    held = store.holders(sid, 0)
+    assert sorted(held) == sorted([a, b]) and held[a][0] == 2 and held[b][0] == 1
+    assert t0 + 49.0 < held[b][1] < time.time() + 51.0
     assert [(c.lo, c.hi) for c in ca] == [(0, 4), (4, 8)]
     assert [(c.lo, c.hi) for c in cb] == [(8, 10)]  # live owners' claims are not taken
     assert store.claim(sid, 0, b, 1) == []
@@ -112,6 +116,7 @@ def test_claims_partition_the_level_and_writes_need_the_claim(store):
     assert store.chunk_counts(sid, 0) == {"todo": 0, "claimed": 2, "done": 1}
     assert store.release(sid, a) == 1
     assert store.chunk_counts(sid, 0) == {"todo": 1, "claimed": 1, "done": 1}
+    assert list(store.holders(sid, 0)) == [b]
     assert store.counts(sid)["total"] == 4
 
 

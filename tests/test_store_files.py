@@ -18,7 +18,7 @@ from cli_helpers import one_line_error, run
 
 from auvtune import search
 from auvtune.errors import ValidationError
-from auvtune.store import SCHEMA_VERSION, SQLiteStore
+from auvtune.store import SCHEMA_VERSION, SQLiteStore, StoreError
 
 TUNE = ["tune", "surge", "--accuracy", "20", "--json"]
 
@@ -112,11 +112,12 @@ def test_the_library_refuses_the_same_files(case, tmp_path):
 def _read_only(path):
     """Make ``path`` read-only even for root (the immutable attribute), then undo it."""
     if os.geteuid() != 0:
-        os.chmod(path, 0o444)
+        folder = os.path.isdir(path)
+        os.chmod(path, 0o555 if folder else 0o444)
         try:
             yield
         finally:
-            os.chmod(path, 0o644)
+            os.chmod(path, 0o755 if folder else 0o644)
         return
     r = subprocess.run(["chattr", "+i", str(path)], capture_output=True, text=True)
     if r.returncode != 0:
@@ -144,6 +145,28 @@ def test_a_read_only_database_is_refused_to_write_and_still_read(capsys, tmp_pat
         code, out, err = run(["results", "--db", db, "--json"], capsys)
         assert code == 0, err
         assert _state(db)[0] == before[0]  # (SQLite may add its -shm beside it to read)
+
+
+def test_a_database_in_a_folder_no_one_may_write_is_still_read(capsys, tmp_path):
+    """Read-only media: SQLite cannot make the shared-memory file a WAL database needs beside
+    it, and the file, with no write-ahead log left, is read as it is."""
+    folder = tmp_path / "archive"
+    folder.mkdir()
+    src = _ours(tmp_path / "x.db")
+    code, want, err = run(["results", "--db", src, "--json"], capsys)
+    assert code == 0, err
+    wal = tmp_path / "x.db-wal"
+    assert not wal.exists() or wal.stat().st_size == 0  # every row is in the file itself
+    db = folder / "x.db"
+    db.write_bytes(src.read_bytes())  # archived alone, as it is copied to other media
+    files = [db]
+    with _read_only(db), _read_only(folder):
+        code, out, err = run(["results", "--db", db, "--json"], capsys)
+        assert code == 0, err
+        assert out == want
+        code, _, err = run([*TUNE, "--db", db], capsys)
+        assert code == 2 and "\n" not in err.strip() and err.startswith(f"error: --db = '{db}'")
+    assert sorted(folder.iterdir()) == files
 
 
 def test_an_empty_file_is_a_new_database_to_a_writer_and_no_study_to_a_reader(capsys, tmp_path):
@@ -255,3 +278,84 @@ def test_a_study_closes_the_database_it_opened_and_only_that(tmp_path):
         pass
     assert given.con.execute("SELECT COUNT(*) FROM studies").fetchone()[0] == 1  # still open
     given.close()
+
+
+# ------------------------------------------------- failures met after the file was opened
+def _study(store):
+    cfg = search.default_config("heading", accuracy=10)
+    return store.open_study("s", cfg.to_dict(), cfg.identity(), "v")
+
+
+def test_a_lock_held_too_long_by_another_program_is_one_line(tmp_path):
+    db = tmp_path / "x.db"
+    SQLiteStore(db).close()
+    other = sqlite3.connect(db, isolation_level=None)
+    other.execute("BEGIN EXCLUSIVE")
+    try:
+        st = SQLiteStore(db, timeout=0.2)
+        with pytest.raises(StoreError) as exc:
+            _study(st)
+        st.close()
+    finally:
+        other.execute("ROLLBACK")
+        other.close()
+    assert str(exc.value) == (
+        f"--db = '{db}': database is locked: expected a database no other program holds "
+        "locked for more than 0.2 s (the chunks finished before are kept)"
+    )
+
+
+def test_a_full_disk_mid_sweep_is_one_line_and_keeps_what_was_written(tmp_path):
+    """SQLite's page limit stands in for a full disk: the chunks written before stay."""
+    db = tmp_path / "x.db"
+    cfg = search.default_config("heading", accuracy=1)
+    with SQLiteStore(db) as st:
+        search.run_study(cfg, st, chunk_size=500, max_candidates=10_000)
+        done = st.counts(st.studies()[0].id)["total"]
+        pages = st.con.execute("PRAGMA page_count").fetchone()[0]
+        st.con.execute(f"PRAGMA max_page_count = {pages + 2}")
+        finer = search.default_config("heading", accuracy=0.5)
+        with pytest.raises(StoreError) as exc:
+            search.run_study(finer, st, chunk_size=2000)
+    assert str(exc.value).startswith(f"--db = '{db}': database or disk is full: expected free")
+    with SQLiteStore(db, create=False) as st:
+        assert st.counts(st.studies()[0].id)["total"] == done
+
+
+def test_a_corrupt_page_or_record_met_while_reading_is_one_line(capsys, tmp_path):
+    db = tmp_path / "x.db"
+    search.run_study(search.default_config("heading", accuracy=1), db).store.close()
+    # a stored configuration that no longer parses (another program wrote it)
+    bad = tmp_path / "json.db"
+    bad.write_bytes(db.read_bytes())
+    _alter(bad, "UPDATE studies SET config = '{not json'")
+    code, _, err = run(["results", "--db", bad], capsys)
+    one_line_error(code, err, f"--db = '{bad}': a stored study or level record does not parse")
+    # random bytes over the trials' pages, past the schema SQLite reads on opening
+    data = bytearray(db.read_bytes())
+    assert len(data) > 60_000
+    data[len(data) // 2 : len(data) // 2 + 8192] = os.urandom(8192)
+    broken = tmp_path / "broken.db"
+    broken.write_bytes(bytes(data))
+    code, _, err = run(["results", "--db", broken, "--csv", tmp_path / "all.csv"], capsys)
+    one_line_error(code, err, f"--db = '{broken}'", "expected an intact auvtune results database")
+
+
+def test_rows_deleted_by_another_tool_are_evaluated_again_on_resume(tmp_path):
+    """A chunk marked done whose rows are gone would leave the study incomplete for ever:
+    resuming evaluates it again, and the study ends equal to one never touched."""
+    db = tmp_path / "x.db"
+    cfg = search.default_config("heading", accuracy=2)
+    whole = search.run_study(cfg, db, chunk_size=50)
+    want = [(t.index, t.params, t.iae) for t in whole.trials()]
+    whole.store.close()
+    _alter(
+        db, "DELETE FROM trials WHERE idx IN (3, 120, 121)", "DELETE FROM trials WHERE idx > 180"
+    )
+    with SQLiteStore(db, create=False) as st:
+        assert not search.Study(st, st.studies()[0]).counts()["complete"]
+    again = search.run_study(cfg, db, chunk_size=50)
+    assert again.stats["evaluated"] == 50 + 50 + 40  # chunks 0 and 2 and the last one
+    assert again.counts()["complete"]
+    assert [(t.index, t.params, t.iae) for t in again.trials()] == want
+    again.store.close()

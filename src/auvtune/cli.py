@@ -1700,6 +1700,7 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
                 scheduler=run.scheduler,
                 chunk_size=run.chunk_size,
                 progress=progress,
+                notice=lambda text: _say_err(escape(text)),
                 plan=plan,
             )
         except KeyboardInterrupt as exc:

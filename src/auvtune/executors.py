@@ -18,8 +18,11 @@ file nor a lock.
 
 from __future__ import annotations
 
+import concurrent.futures
 import itertools
+import threading
 
+from ._version import __version__
 from .validation import Integer, Options, Real, String, check, invalid
 
 #: What :func:`make_executor` and :class:`DaskExecutor` accept, as the command line names it.
@@ -88,31 +91,96 @@ class DaskExecutor:
                     "--scheduler", address, "ADDRESS (e.g. tcp://host:8786) with --executor dask"
                 )
             check("--scheduler", address, OPTIONS["--scheduler"])
+            client = _connect(Client, address, timeout)
+        self.address = address
+        self.client = client
+        if not client.nthreads():
+            # tasks sent to a scheduler without workers wait there, and the sweep with them
             try:
-                client = Client(address, timeout=timeout)
-            except (OSError, TimeoutError) as exc:
+                client.wait_for_workers(1, timeout=timeout)
+            except TimeoutError:
+                if self._own:
+                    client.close()
                 raise invalid(
                     "--scheduler",
-                    address,
-                    f"the address of a running dask scheduler (cannot connect: {exc})",
+                    address if address is not None else str(client.scheduler.address),
+                    f"a dask scheduler with at least one worker (none joined within {timeout:g} "
+                    "s: start one with `dask worker ADDRESS`)",
                 ) from None
-        self.client = client
         threads = sum(client.nthreads().values()) or 1
         self.slots = inflight or 2 * threads
         self._ac = as_completed()
 
     def submit(self, fn, *args):
-        fut = self.client.submit(fn, *args, pure=False)
+        # the worker checks that it runs the driver's version before it evaluates anything
+        fut = self.client.submit(_same_version, __version__, fn, *args, pure=False)
         self._ac.add(fut)
         return fut
 
     def next_done(self, pending):
         fut = next(self._ac)
-        return fut, fut.result()
+        try:
+            return fut, fut.result()
+        except concurrent.futures.CancelledError as exc:  # the scheduler went away
+            raise invalid(
+                "--scheduler",
+                self.address,
+                f"a dask scheduler that stays up for the run (its work was cancelled: {exc}; the "
+                "chunks finished before are kept: run the same command to resume)",
+            ) from None
 
     def close(self) -> None:
         if self._own:
             self.client.close()
+
+
+def _connect(Client, address: str, timeout: float):
+    """A client of the scheduler at ``address``, or a one-line refusal within ``timeout``
+    (and a few seconds): a server that is no dask scheduler may accept the connection and
+    never answer, and distributed's own timeout does not cover that."""
+    out: dict = {}
+
+    def connect():
+        try:
+            out["client"] = Client(address, timeout=timeout)
+        except BaseException as exc:  # any failure here is the address's, in one line
+            out["error"] = exc
+
+    t = threading.Thread(target=connect, name="auvtune-dask-connect", daemon=True)
+    t.start()
+    t.join(timeout + 5.0)
+    if t.is_alive():
+        raise invalid(
+            "--scheduler",
+            address,
+            f"the address of a running dask scheduler (nothing answered as one within "
+            f"{timeout + 5.0:g} s; the dashboard's port, 8787 by default, is not the "
+            "scheduler's, 8786 by default)",
+        )
+    if "error" in out:
+        exc = out["error"]
+        if isinstance(exc, KeyboardInterrupt):  # pragma: no cover - the main thread gets it
+            raise exc
+        what = f"{type(exc).__name__}: {exc}" if not isinstance(exc, OSError) else str(exc)
+        raise invalid(
+            "--scheduler",
+            address,
+            f"the address of a running dask scheduler (cannot connect: {what})",
+        ) from None
+    return out["client"]
+
+
+def _same_version(version: str, fn, *args):
+    """``fn(*args)`` on a worker whose auvtune is the driver's ``version``; a worker of
+    another version is refused, as its figures would enter the study under the driver's."""
+    if version != __version__:
+        raise invalid(
+            "dask worker's auvtune",
+            __version__,
+            f"{version}, the driver's (every worker runs the study's code: install the same "
+            "auvtune on each)",
+        )
+    return fn(*args)
 
 
 def make_executor(executor=None, scheduler: str | None = None):

@@ -37,6 +37,7 @@ from __future__ import annotations
 import abc
 import dataclasses
 import functools
+import inspect
 import json
 import math
 import os
@@ -300,7 +301,9 @@ class Store(abc.ABC):
         """Create a level with all its chunks 'todo', or return the stored one.
 
         A stored level wins (its chunk size is kept on resume); a stored level
-        with another kind, accuracy or count raises :class:`StoreError`.
+        with another kind, accuracy or count raises :class:`StoreError`. A stored chunk
+        marked done whose rows are not all there (deleted by another tool) is 'todo'
+        again, so that resuming evaluates it again.
         """
 
     @abc.abstractmethod
@@ -341,6 +344,11 @@ class Store(abc.ABC):
     @abc.abstractmethod
     def chunk_counts(self, study: int, level: int) -> dict[str, int]:
         """``{"todo": .., "claimed": .., "done": ..}`` for a level."""
+
+    @abc.abstractmethod
+    def holders(self, study: int, level: int) -> dict[str, tuple[int, float]]:
+        """The claims of a level by owner: ``{owner: (chunks, lease)}``, ``lease`` the
+        latest time (epoch seconds) its claims run to."""
 
     # -- runs --------------------------------------------------------------------
     @abc.abstractmethod
@@ -643,6 +651,7 @@ class SQLiteStore(Store):
     def __init__(self, path: str | Path, timeout: float = 60.0, create: bool = True):
         self.path = str(path)
         self.where = self.path
+        self.timeout = float(timeout)
         self._lock = threading.RLock()
         check_database_path(self.path, create)
         self.con = None
@@ -650,8 +659,23 @@ class SQLiteStore(Store):
             self.con = sqlite3.connect(
                 self.path, timeout=timeout, isolation_level=None, check_same_thread=False
             )
-            # read what the file holds before anything could write to it
-            tables = _tables(self.con)
+            try:
+                # read what the file holds before anything could write to it
+                tables = _tables(self.con)
+            except sqlite3.OperationalError as exc:
+                if not self._archived(exc, create):
+                    raise
+                # a WAL file on read-only media or in a directory no one may write: SQLite
+                # cannot make the shared-memory file beside it, but with nothing left in a
+                # write-ahead log the file alone holds every row and is read as it is
+                self.con.close()
+                self.con = sqlite3.connect(
+                    Path(self.path).resolve().as_uri() + "?immutable=1",
+                    uri=True,
+                    isolation_level=None,
+                    check_same_thread=False,
+                )
+                tables = _tables(self.con)
             version = self.con.execute("PRAGMA user_version").fetchone()[0]
             # an older layout: the same but for (some of) the columns version 2 added
             missing = [c for c in ADDED if c not in tables.get("trials", ADDED)]
@@ -697,6 +721,14 @@ class SQLiteStore(Store):
             self.close()
             raise
 
+    def _archived(self, exc: sqlite3.OperationalError, create: bool) -> bool:
+        """Whether a reader's failure to open is a complete file it can only read whole:
+        SQLite could not open its companions, and no write-ahead log beside it holds rows."""
+        if create or getattr(exc, "sqlite_errorname", "") != "SQLITE_CANTOPEN":
+            return False
+        wal = Path(self.path + "-wal")
+        return not wal.exists() or wal.stat().st_size == 0
+
     def _create_schema(self) -> None:
         """The tables and the schema version, in one transaction: never half a schema."""
         with self._tx() as c:
@@ -738,7 +770,7 @@ class SQLiteStore(Store):
             try:
                 if et is None:
                     self.s.con.execute("COMMIT")
-                else:
+                elif self.s.con.in_transaction:  # a full disk has SQLite roll back itself
                     self.s.con.execute("ROLLBACK")
             finally:
                 self.s._lock.release()
@@ -854,9 +886,52 @@ class SQLiteStore(Store):
                     ),
                 )
                 return level
-        stored = self._level(row)
-        _check_level(self.where, stored, level)
+            stored = self._level(row)
+            _check_level(self.where, stored, level)
+            self._redo_emptied(c, study, level.level)
         return stored
+
+    @staticmethod
+    def _redo_emptied(c, study: int, level: int) -> None:
+        """Chunks marked done whose rows are not all there (rows deleted by another tool)
+        go back to 'todo', their remaining rows removed, so that resuming does them again
+        (a study's rows are in one table: the one that holds any)."""
+        (done,) = c.execute(
+            "SELECT COALESCE(SUM(hi - lo), 0) FROM chunks "
+            "WHERE study_id = ? AND level = ? AND state = 'done'",
+            (study, level),
+        ).fetchone()
+        have = {
+            t: c.execute(
+                f"SELECT COUNT(*) FROM {t} WHERE study_id = ? AND level = ?", (study, level)
+            ).fetchone()[0]
+            for t in TABLES
+        }
+        if sum(have.values()) >= done:
+            return
+        held = [
+            t
+            for t in TABLES
+            if c.execute(f"SELECT 1 FROM {t} WHERE study_id = ? LIMIT 1", (study,)).fetchone()
+        ]
+        t = held[0] if held else "trials"
+        short = c.execute(
+            "SELECT ch.chunk, ch.lo, ch.hi FROM chunks ch WHERE ch.study_id = ? AND "
+            f"ch.level = ? AND ch.state = 'done' AND (SELECT COUNT(*) FROM {t} r "
+            "WHERE r.study_id = ch.study_id AND r.level = ch.level "
+            "AND r.idx >= ch.lo AND r.idx < ch.hi) < ch.hi - ch.lo",
+            (study, level),
+        ).fetchall()
+        for chunk, lo, hi in short:
+            c.execute(
+                f"DELETE FROM {t} WHERE study_id = ? AND level = ? AND idx >= ? AND idx < ?",
+                (study, level, lo, hi),
+            )
+            c.execute(
+                "UPDATE chunks SET state = 'todo', owner = NULL, lease = NULL "
+                "WHERE study_id = ? AND level = ? AND chunk = ?",
+                (study, level, chunk),
+            )
 
     def levels(self, study):
         rows = self.con.execute(
@@ -948,6 +1023,16 @@ class SQLiteStore(Store):
             out[state] = n
         return out
 
+    def holders(self, study, level):
+        return {
+            o: (n, until)
+            for o, n, until in self.con.execute(
+                "SELECT owner, COUNT(*), MAX(lease) FROM chunks WHERE study_id = ? "
+                "AND level = ? AND state = 'claimed' GROUP BY owner ORDER BY owner",
+                (study, level),
+            )
+        }
+
     # -- runs --------------------------------------------------------------------
     def begin_run(self, study, owner, executor):
         with self._tx() as c:
@@ -1032,6 +1117,57 @@ class SQLiteStore(Store):
         ).fetchall()
 
 
+#: What a database error met after the file was opened is refused as, by SQLite's error name
+#: (``expected`` part of the one-line message); the others name SQLite's own words.
+_SQLITE_FAILURES = {
+    "SQLITE_FULL": "free space on its disk (the chunks finished before are kept: free some "
+    "and run the same command to resume)",
+    "SQLITE_BUSY": "a database no other program holds locked for more than {timeout:g} s (the "
+    "chunks finished before are kept)",
+    "SQLITE_CORRUPT": "an intact auvtune results database (SQLite finds this one malformed; "
+    "'PRAGMA integrity_check' in the sqlite3 shell says where)",
+    "SQLITE_READONLY": "a database file auvtune can write (this one is read-only)",
+}
+
+
+def _guarded(method):
+    """``method`` of :class:`SQLiteStore` with SQLite's failures (a full disk, a lock held
+    too long, a corrupt page, a stored record that does not parse) as one-line refusals."""
+
+    def refusal(self, exc) -> StoreError:
+        if isinstance(exc, json.JSONDecodeError):
+            return StoreError(
+                f"--db = {self.path!r}: a stored study or level record does not parse ({exc}): "
+                "expected the records auvtune wrote (was the file changed by another program?)"
+            )
+        name = getattr(exc, "sqlite_errorname", "")
+        base = "SQLITE_IOERR" if name.startswith("SQLITE_IOERR") else name
+        expected = _SQLITE_FAILURES.get(base, "").format(timeout=self.timeout) or (
+            f"a database SQLite can use ({exc})"
+        )
+        return StoreError(f"--db = {self.path!r}: {exc}: expected {expected}")
+
+    if inspect.isgeneratorfunction(method):  # the rows of an export fail while it is read
+
+        @functools.wraps(method)
+        def rows(self, *args, **kwargs):
+            try:
+                yield from method(self, *args, **kwargs)
+            except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
+                raise refusal(self, exc) from None
+
+        return rows
+
+    @functools.wraps(method)
+    def call(self, *args, **kwargs):
+        try:
+            return method(self, *args, **kwargs)
+        except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
+            raise refusal(self, exc) from None
+
+    return call
+
+
 class _LostClaim(Exception):
     pass
 
@@ -1052,7 +1188,14 @@ def _check_level(where: str, stored: LevelInfo, new: LevelInfo) -> None:
         )
 
 
+# every method of the interface, so that a new one is guarded too
+for _name in sorted(Store.__abstractmethods__):
+    setattr(SQLiteStore, _name, _guarded(getattr(SQLiteStore, _name)))
+
+
 # ============================================================================ memory
+
+
 class MemoryStore(Store):
     """In-process store (dicts behind a lock): for tests, notebooks and throw-away sweeps.
 
@@ -1206,6 +1349,14 @@ class MemoryStore(Store):
         for _, c in self._level_chunks(study, level):
             out[c["state"]] += 1
         return out
+
+    def holders(self, study, level):
+        out: dict[str, tuple[int, float]] = {}
+        for _, c in self._level_chunks(study, level):
+            if c["state"] == "claimed":
+                n, until = out.get(c["owner"], (0, c["lease"]))
+                out[c["owner"]] = (n + 1, max(until, c["lease"]))
+        return dict(sorted(out.items()))
 
     def begin_run(self, study, owner, executor):
         with self._lock:

@@ -783,15 +783,25 @@ def recorded_run(store: Store, study: int, owner: str, executor: str, evaluated:
             store.end_run(run_id, evaluated(), out["seconds"], state)
 
 
-def work_level(store: Store, study: int, level: int, owner: str, exe, submit: Callable):
+def work_level(
+    store: Store,
+    study: int,
+    level: int,
+    owner: str,
+    exe,
+    submit: Callable,
+    waiting: Callable[[str], None] | None = None,
+):
     """The chunks of a level as they finish: ``(chunk, result)``, until none is left.
 
     Claims a chunk at a time while the executor has a free slot and hands it to
     ``submit(chunk)``, which returns the executor's handle of its evaluation; the caller
     writes each result (under ``owner``'s claim). When the chunks left are held by another
-    process, it waits, and takes them over if their owner is gone or its lease expires.
+    process, it waits, and takes them over if their owner is gone or its lease expires;
+    ``waiting`` is told who holds them and until when, each time that changes.
     """
     pending: dict = {}
+    told = None
     while True:
         while len(pending) < exe.slots:
             claimed = store.claim(study, level, owner, 1)
@@ -802,10 +812,33 @@ def work_level(store: Store, study: int, level: int, owner: str, exe, submit: Ca
             cc = store.chunk_counts(study, level)
             if cc["todo"] == 0 and cc["claimed"] == 0:
                 return
+            held = {o: n for o, (n, _) in store.holders(study, level).items() if o != owner}
+            if waiting is not None and held and held != told:
+                told = held
+                waiting(waiting_text(store.holders(study, level), owner))
             time.sleep(0.2)
             continue
         handle, result = exe.next_done(pending)
         yield pending.pop(handle), result
+
+
+def waiting_text(holders: dict[str, tuple[int, float]], owner: str, now=None) -> str:
+    """One line on the chunks a run waits for: who holds them and until when."""
+    now = time.time() if now is None else now
+    parts = []
+    for o, (n, until) in holders.items():
+        if o == owner:
+            continue
+        stamp = time.strftime("%H:%M:%S UTC", time.gmtime(until))
+        left = max(until - now, 0.0)
+        parts.append(f"{n} chunk{'s' if n != 1 else ''} by {o} until {stamp} ({left:,.0f} s)")
+    return (
+        "waiting for the chunks another run holds: "
+        + "; ".join(parts)
+        + ". Its claims run on while it writes; they are taken over when they run out, or at "
+        "once if that process is seen gone (a process on another host cannot be checked). "
+        "Ctrl-C keeps every written chunk."
+    )
 
 
 def run_study(
@@ -816,6 +849,7 @@ def run_study(
     executor=None,
     scheduler: str | None = None,
     progress: Callable[[Progress], None] | None = None,
+    notice: Callable[[str], None] | None = None,
     max_candidates: int | None = DEFAULT_MAX_CANDIDATES,
     chunk_size: int | None = None,
     plan: Plan | None = None,
@@ -836,6 +870,9 @@ def run_study(
         Where chunks run (:mod:`auvtune.executors`); ``"dask"`` needs ``scheduler``.
     progress : callable, optional
         Called with a :class:`Progress` after every chunk.
+    notice : callable, optional
+        Called with a line of text when the run waits for chunks another run holds (who
+        holds them, and until when), each time that changes.
     max_candidates : int, optional
         Pre-flight limit (:func:`make_plan`; None: the default).
     chunk_size : int, optional
@@ -905,7 +942,9 @@ def run_study(
                     stats["decode_s"] += time.perf_counter() - t0
                     return exe.submit(evaluate_task, cfg_dict, ident, params, extras, best.bound)
 
-                for ch, (cols, times) in work_level(st, info.id, lv.level, owner, exe, submit):
+                for ch, (cols, times) in work_level(
+                    st, info.id, lv.level, owner, exe, submit, notice
+                ):
                     stats["design_s"] += times["design"]
                     stats["simulate_s"] += times["simulate"]
                     t0 = time.perf_counter()
