@@ -136,6 +136,41 @@ def test_a_scheduler_without_workers_is_one_line_not_a_silent_wait():
     )
 
 
+def test_a_scheduler_lost_mid_run_is_one_line_and_keeps_the_written_chunks(tmp_path):
+    from distributed import LocalCluster
+
+    cfg = search.default_config("heading", accuracy=1)
+    db = tmp_path / "d.db"
+    cluster = LocalCluster(n_workers=1, processes=False, dashboard_address=":0")
+    address = cluster.scheduler_address
+
+    def lose_the_scheduler(p):
+        if p.done >= 400:
+            cluster.close()
+
+    with pytest.raises(ValidationError) as exc:
+        search.run_study(
+            cfg,
+            db,
+            executor="dask",
+            scheduler=address,
+            chunk_size=200,
+            progress=lose_the_scheduler,
+        )
+    assert str(exc.value).startswith(
+        f"--scheduler = {address!r}: expected a dask scheduler that stays up for the run (its "
+        "work was cancelled"
+    )
+    assert str(exc.value).endswith(
+        "; the chunks finished before are kept: run the same command to resume)"
+    )
+    resumed = search.run_study(cfg, db, chunk_size=200)
+    assert 0 < resumed.stats["resumed_from"] < resumed.counts()["candidates"]
+    assert resumed.counts()["complete"]
+    assert_same_trials(resumed, search.run_study(cfg, search.MemoryStore(), chunk_size=200))
+    resumed.store.close()
+
+
 def test_a_worker_of_another_auvtune_version_is_refused(client):
     """The task a worker runs checks the driver's version against its own first: figures of
     other code never enter a study."""

@@ -82,9 +82,9 @@ def _ctrl_c_reaches_the_children():
             signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _stop_mid_sweep(db, sig, cmd=None):
-    """Start the sweep (``cmd``, default the tune command), send ``sig`` once 3 chunks are
-    committed; (process, stderr, chunks)."""
+def _stop_mid_sweep(db, sig, cmd=None, times=1):
+    """Start the sweep (``cmd``, default the tune command), send ``sig`` (``times`` times,
+    a millisecond apart) once 3 chunks are committed; (process, stderr, chunks)."""
     cmd = _cmd(db) if cmd is None else cmd
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
@@ -93,7 +93,9 @@ def _stop_mid_sweep(db, sig, cmd=None):
             assert p.poll() is None, f"finished before it could be stopped: {p.stderr.read()!r}"
             assert time.time() - t0 < 120, "no chunk committed within 120 s"
             time.sleep(0.01)
-        os.kill(p.pid, sig)
+        for _ in range(times):
+            os.kill(p.pid, sig)
+            time.sleep(0.001)
         _, err = p.communicate(timeout=120)
     finally:
         if p.poll() is None:
@@ -163,6 +165,27 @@ def test_sigint_or_sigterm_mid_sweep_keeps_the_chunks_and_the_runs_time(
     first, resumed = _runs(db)
     assert first == stopped and resumed["state"] == "complete"
     assert out["seconds"] == pytest.approx(stopped["seconds"] + resumed["seconds"])
+
+
+@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_second_signal_does_not_break_the_first_ones_clean_up(sig, code, tmp_path):
+    """Ctrl-C pressed again while the first one's clean-up runs (claims given back, the run
+    recorded) is ignored, not a traceback out of that clean-up."""
+    db = tmp_path / "twice.db"
+    p, err, done = _stop_mid_sweep(db, sig, times=20)
+    assert p.returncode == code, err
+    assert err.splitlines() == [
+        f"interrupted: every finished chunk is in {db}; run the same command to resume"
+    ]
+    (stopped,) = _runs(db)
+    assert stopped["state"] == "interrupted" and stopped["evaluated"] == CHUNK * done
+    con = sqlite3.connect(db)
+    try:
+        assert con.execute("SELECT COUNT(*) FROM chunks WHERE state = 'claimed'").fetchone() == (
+            0,
+        )
+    finally:
+        con.close()
 
 
 def _importing(pid) -> bool:

@@ -18,6 +18,7 @@ share reach them as one value each (:class:`StudyOptions`, :class:`RunOptions`).
 from __future__ import annotations
 
 import collections
+import contextlib
 import csv
 import dataclasses
 import datetime
@@ -25,6 +26,7 @@ import functools
 import io
 import itertools
 import json
+import logging
 import math
 import os
 import signal
@@ -411,8 +413,21 @@ class Terminated(KeyboardInterrupt):
     interrupted."""
 
 
-def _terminate(signum, frame):
-    raise Terminated
+def _first_signal(exc_type):
+    """A handler that raises ``exc_type`` once: the signals that follow are ignored until
+    :func:`main` returns, so that a second Ctrl-C cannot break the clean-up the first one
+    began (claims given back, the run recorded) into a traceback."""
+
+    def handler(signum, frame):
+        for s in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(s, signal.SIG_IGN)
+        raise exc_type
+
+    return handler
+
+
+_terminate = _first_signal(Terminated)
+_interrupt = _first_signal(KeyboardInterrupt)
 
 
 def _interrupt_code(exc: BaseException) -> int:
@@ -1692,20 +1707,39 @@ def _run_search(cfg, run: RunOptions, *, label: str, quiet: bool, preflight=(), 
                 plain.sweep(desc, p.done, p.total, p.eta)
 
         try:
-            study = search.run_study(
-                cfg,
-                db,
-                run.study_name,
-                executor=run.executor,
-                scheduler=run.scheduler,
-                chunk_size=run.chunk_size,
-                progress=progress,
-                notice=lambda text: _say_err(escape(text)),
-                plan=plan,
-            )
+            with _quiet_dask(run.executor == "dask"):
+                study = search.run_study(
+                    cfg,
+                    db,
+                    run.study_name,
+                    executor=run.executor,
+                    scheduler=run.scheduler,
+                    chunk_size=run.chunk_size,
+                    progress=progress,
+                    notice=lambda text: _say_err(escape(text)),
+                    plan=plan,
+                )
         except KeyboardInterrupt as exc:
             _stop_sweep(exc, db)
     return study, plan
+
+
+@contextlib.contextmanager
+def _quiet_dask(on: bool):
+    """distributed's own log off while a sweep runs on it: a scheduler lost mid-run is one
+    line from the executor, not that line after distributed's reconnection tracebacks."""
+    if on:
+        import distributed  # noqa: F401  (its loggers exist, with the levels it gives them)
+    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
+    logs = [logging.getLogger(n) for n in ["distributed", *names]] if on else []
+    before = [log.level for log in logs]
+    for log in logs:
+        log.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        for log, level in zip(logs, before):
+            log.setLevel(level)
 
 
 def _stop_sweep(exc: KeyboardInterrupt, *dbs) -> None:
@@ -3047,7 +3081,11 @@ def main(argv=None) -> None:
     an interrupt (Ctrl-C, or SIGTERM, handled alike) into one line and exit code 130 or 143."""
     # a signal handler can be installed from the main thread only
     here = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if here else None
+    previous = {}
+    if here:
+        previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
+        if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            previous[signal.SIGINT] = signal.signal(signal.SIGINT, _interrupt)
     try:
         cli.main(args=argv, prog_name="auvtune", standalone_mode=False)
     except click.exceptions.Abort as exc:
@@ -3066,8 +3104,13 @@ def main(argv=None) -> None:
     except KeyboardInterrupt as exc:
         _stop(exc)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        # the program (argv from the command line) exits next: a signal that follows the
+        # first one stays ignored, not the default that would end it by that signal instead
+        # of the exit code the first one set
+        stopping = signal.getsignal(signal.SIGTERM) is signal.SIG_IGN and argv is None
+        for signum, handler in previous.items():
+            if not stopping:
+                signal.signal(signum, handler)
 
 
 if __name__ == "__main__":

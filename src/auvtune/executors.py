@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import itertools
+import re
 import threading
 
 from ._version import __version__
@@ -92,7 +93,7 @@ class DaskExecutor:
                 )
             check("--scheduler", address, OPTIONS["--scheduler"])
             client = _connect(Client, address, timeout)
-        self.address = address
+        self.address = address if address is not None else str(client.scheduler.address)
         self.client = client
         if not client.nthreads():
             # tasks sent to a scheduler without workers wait there, and the sweep with them
@@ -103,7 +104,7 @@ class DaskExecutor:
                     client.close()
                 raise invalid(
                     "--scheduler",
-                    address if address is not None else str(client.scheduler.address),
+                    self.address,
                     f"a dask scheduler with at least one worker (none joined within {timeout:g} "
                     "s: start one with `dask worker ADDRESS`)",
                 ) from None
@@ -122,11 +123,13 @@ class DaskExecutor:
         try:
             return fut, fut.result()
         except concurrent.futures.CancelledError as exc:  # the scheduler went away
+            why = re.search(r"reason: ([\w-]+)", str(exc))
             raise invalid(
                 "--scheduler",
                 self.address,
-                f"a dask scheduler that stays up for the run (its work was cancelled: {exc}; the "
-                "chunks finished before are kept: run the same command to resume)",
+                "a dask scheduler that stays up for the run (its work was cancelled"
+                + (f": {why[1]}" if why else "")
+                + "; the chunks finished before are kept: run the same command to resume)",
             ) from None
 
     def close(self) -> None:
