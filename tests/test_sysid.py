@@ -340,3 +340,8 @@ def test_reproduce_table1_returns_the_rows_as_data():
     assert roll["combinations"]["I_x - K_pdot"]["true"] == pytest.approx(0.001 - 0.4)
     assert abs(roll["combinations"]["I_x - K_pdot"]["sim"] - (0.001 - 0.4)) < 0.01
     assert set(roll["fit"]["nlgreyest"]) == {"p", "phi"}
+    # the two key sets a row holds, each named in the result's own words
+    assert set(surge["fit"]) == set(surge["paper_fit"]) == {"sim", "nlgreyest", "pem"}
+    assert set(surge["estimates"]) == set(surge["covered"]) == {"sim", "pem"}
+    assert "sim (the model at the initial guesses), nlgreyest" in out["keys"]
+    assert "sim (the simulation-error estimator) and pem" in out["keys"]

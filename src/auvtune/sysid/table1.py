@@ -207,6 +207,11 @@ def reproduce_table1(
         "description": "Table 1 reproduced on synthetic experiments generated from Table 1's "
         "final estimates (the default vehicle, m = 10 kg assumed) with sensor noise; estimators "
         "start from Table 1's initial guesses.",
+        "keys": "A row's fit, fit_mean and paper_fit are keyed by the paper's Table 1 columns: "
+        "sim (the model at the initial guesses), nlgreyest (the simulation-error estimator) and "
+        "pem; its estimates, std_errors, conf_int, relative_error, covered, warnings, "
+        "n_simulations and the combinations' estimates by the estimator's own name, as "
+        "auvtune identify --method names it: sim (the simulation-error estimator) and pem.",
         "seed": seed,
         "noise": noise,
         "excitation": excitation,
