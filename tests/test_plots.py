@@ -140,6 +140,21 @@ def test_per_scenario_errors_on_a_log_scale_only_when_they_span_one(
     assert len(shown) >= 3 and all(re.fullmatch(r"-?[0-9.]+", s) for s in shown), labels
 
 
+def test_per_scenario_abscissa_numbers_the_groups_and_marks_each_scenario(tmp_path, monkeypatch):
+    """Labels at the centres of the groups (blocks of four), a minor tick per scenario, and
+    no vertical grid that could be taken for a group's border."""
+    import numpy as np
+
+    ax = _per_scenario_axes(tmp_path, monkeypatch, [("a", "C0", np.arange(1.0, 9.0), np.zeros(8))])
+    bottom = ax.figure.axes[1]
+    assert list(bottom.get_xticks()) == [1.5, 5.5]
+    assert [t.get_text() for t in bottom.get_xticklabels()] == ["0", "1"]
+    assert list(bottom.get_xticks(minor=True)) == list(range(8))
+    assert not any(line.get_visible() for line in bottom.get_xgridlines())
+    borders = [ln.get_xdata()[0] for ln in bottom.get_lines() if ln.get_xdata()[0] == 3.5]
+    assert borders == [3.5]
+
+
 def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_path, monkeypatch):
     """Two clusters, at 17 and at 2,900: the log axis runs from 10 to 10^4, so that each
     cluster sits next to a labelled decade (between 10^2 and 10^3 alone, 17 had none)."""

@@ -254,7 +254,9 @@ def plot_per_scenario(
         ``bottom`` (linear), one value per scenario each. The candidates'
         markers are set side by side around each scenario's abscissa.
     block : int
-        Scenarios per group; thin vertical lines separate the groups.
+        Scenarios per group; thin vertical lines separate the groups, the abscissa's
+        labels number the groups (0, 1, ...) at their centres, and a minor tick marks
+        each scenario.
     """
     fig, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     S = len(series[0][2])
@@ -276,15 +278,21 @@ def plot_per_scenario(
                 10.0 ** math.floor(math.log10(tops.min())),
                 10.0 ** math.ceil(math.log10(tops.max())),
             )
-    for d in range(1, S // block):
+    groups = -(-S // block)
+    for d in range(1, groups):
         for a in ax:
-            a.axvline(d * block - 0.5, color="0.85", lw=0.8)
+            a.axvline(d * block - 0.5, color="0.75", lw=0.8)
+    # numbered groups, not scenarios: ticks every 5 scenarios fell across the groups
+    centres = [g * block + (min(block, S - g * block) - 1) / 2 for g in range(groups)]
+    ax[1].set_xticks(centres, [str(g) for g in range(groups)])
+    ax[1].set_xticks(x, minor=True)
+    ax[1].set_xlim(-0.5, S - 0.5)
     ax[0].set_ylabel(top_label)
     ax[0].legend(fontsize=8, loc="best")
-    ax[0].grid(alpha=0.3, which="both")
+    ax[0].grid(alpha=0.3, which="both", axis="y")
     ax[1].set_ylabel(bottom_label)
     ax[1].set_xlabel(xlabel)
-    ax[1].grid(alpha=0.3)
+    ax[1].grid(alpha=0.3, axis="y")
     fig.suptitle(title)
     return _save(fig, path)
 

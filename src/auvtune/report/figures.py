@@ -68,14 +68,15 @@ def draw_robust_scenarios(
     sat: np.ndarray,
     *,
     reading: str,
-    block: int,
+    disturbances: list[str],
 ) -> Path:
     """Error and time in saturation of each compared candidate in each scenario.
 
     ``cands`` maps a role to its parameters; ``err`` and ``sat`` are (N, S) in
-    the order of ``cands``; ``block`` is the number of disturbance cases per
-    vehicle sample.
+    the order of ``cands``, the scenarios vehicle sample by vehicle sample, each with
+    the ``disturbances`` in order.
     """
+    block = len(disturbances)
     names = list(cands)
     series = []
     for n, text in _distinct(cands):
@@ -87,8 +88,7 @@ def draw_robust_scenarios(
         block=block,
         top_label=error_label(sub, reading),
         bottom_label="time in saturation (s)",
-        xlabel="scenario (vehicle sample x disturbance: still, head current, cross current, "
-        "thrust loss)",
+        xlabel=f"vehicle sample (its {block} scenarios left to right: {', '.join(disturbances)})",
         title=f"{sub}: the optima across the {err.shape[1]} scenarios (T200 thrusters)",
     )
 

@@ -299,7 +299,7 @@ def robust_study(
             err,
             sat,
             reading=reading,
-            block=len(scen.disturbances),
+            disturbances=[d.name for d in scen.disturbances],
         )
         allt = [t for t in st.trials() if t.status == "ok"]
         p_par = draw_robust_pareto(
