@@ -275,6 +275,23 @@ def test_a_run_waiting_for_another_runs_claims_says_whose_and_until_when():
     assert "UTC" in note and "taken over when they run out" in note
 
 
+def test_an_interrupt_after_the_last_chunk_leaves_the_run_recorded_complete():
+    """The run is recorded before the progress bar's last call: a signal there stops the
+    command, but the study is complete and its run says so."""
+    cfg = search.default_config("surge", accuracy=20)
+    store = search.MemoryStore()
+
+    def stop_at_the_end(p):
+        if p.level_total == 0:  # the last call: the bar ends full
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, store, progress=stop_at_the_end, calibrate=False)
+    study = search.Study(store, store.studies()[0])
+    assert study.counts()["complete"]
+    assert [r["state"] for r in store.runs(study.info.id)] == ["complete"]
+
+
 def test_two_processes_on_one_database_cooperate(tmp_path, reference_db):
     db = tmp_path / "shared.db"
     procs = [

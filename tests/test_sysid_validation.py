@@ -74,7 +74,14 @@ def _log(tmp_path, rows, header="time,X,u", name="log.csv"):
         # finite, but a log the reader would refuse
         ({"noise": 1e300}, "noise.u", "1e+300", "a log's cell may hold (at most 2.5e+07"),
         ({"amplitude": {"Y": 1.0}}, "amplitude.Y", "1.0", "one of the known keys X"),
-        ({"amplitude": {"X": math.inf}}, "amplitude.X", "inf", "a finite number (N or N m)"),
+        ({"amplitude": {"X": math.inf}}, "amplitude.X", "inf", "a number in [-1e+09, 1e+09]"),
+        # finite, but past what a log's cell holds (a multisine's scaling overflowed)
+        (
+            {"amplitude": {"X": 1e300}, "excitation": "multisine"},
+            "amplitude.X",
+            "1e+300",
+            "a number in [-1e+09, 1e+09] (N or N m)",
+        ),
         ({"substeps": 0}, "substeps", "0", "an integer >= 1"),
         ({"pwm": "yes"}, "pwm", "'yes'", "true or false"),
     ],

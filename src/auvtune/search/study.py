@@ -973,22 +973,22 @@ def run_study(
                                 count,
                             )
                         )
-            if progress is not None and plan.levels:  # done: the bar ends full
-                el = time.perf_counter() - t_start
-                rate = stats["evaluated"] / el if el > 0 else 0.0
-                last = plan.levels[-1]
-                progress(
-                    Progress(
-                        done,
-                        done,
-                        last.step,
-                        len(plan.levels),
-                        rate,
-                        el,
-                        passes.get(last.step, 1),
-                        last.accuracy,
-                    )
+        if progress is not None and plan.levels:  # done, and recorded so: the bar ends full
+            el = time.perf_counter() - t_start
+            rate = stats["evaluated"] / el if el > 0 else 0.0
+            last = plan.levels[-1]
+            progress(
+                Progress(
+                    done,
+                    done,
+                    last.step,
+                    len(plan.levels),
+                    rate,
+                    el,
+                    passes.get(last.step, 1),
+                    last.accuracy,
                 )
+            )
     finally:
         if own:
             exe.close()

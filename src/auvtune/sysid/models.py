@@ -33,7 +33,7 @@ from ..validation import (
     invalid,
 )
 from ..vehicle import SCHEMA, Vehicle
-from .logs import FORCES
+from .logs import FORCES, MAX_VALUE
 
 _VEHICLE_FIELDS = tuple(f for sec in SCHEMA.values() for f in sec)
 _FIXED_ALWAYS = ("m", "g")
@@ -41,8 +41,9 @@ _FIXED_ALWAYS = ("m", "g")
 _MODEL_PARAMETERS = tuple(f for f in _VEHICLE_FIELDS if f not in _FIXED_ALWAYS)
 #: The packaged model table.
 MODELS_FILE = "sysid_models.toml"
-#: An input amplitude of an experiment (a force or a moment).
-AMPLITUDE = Real(unit="N or N m")
+#: An input amplitude of an experiment (a force or a moment): no larger than a log's cell
+#: may hold, which also keeps the excitation's arithmetic finite.
+AMPLITUDE = Real(lo=-MAX_VALUE, hi=MAX_VALUE, unit="N or N m")
 
 
 class _Expr:
