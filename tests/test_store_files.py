@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import json
 import os
 import sqlite3
 import subprocess
 
 import pytest
 from cli_helpers import one_line_error, run
+from search_helpers import interrupt_at
 
 from auvtune import search
 from auvtune.errors import ValidationError
@@ -359,3 +361,24 @@ def test_rows_deleted_by_another_tool_are_evaluated_again_on_resume(tmp_path):
     assert again.counts()["complete"]
     assert [(t.index, t.params, t.iae) for t in again.trials()] == want
     again.store.close()
+
+
+def test_a_reader_in_a_snapshot_sees_one_moment_while_a_sweep_writes(capsys, tmp_path):
+    """What `results` reads in one snapshot: another connection finishing the sweep
+    meanwhile changes neither the counts nor the rows it sees, until the block ends."""
+    db = tmp_path / "x.db"
+    cfg = search.default_config("heading", accuracy=2)
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, db, chunk_size=50, progress=interrupt_at(1))
+    with SQLiteStore(db, create=False) as reader:
+        sid = reader.studies()[0].id
+        with reader.snapshot():
+            assert reader.counts(sid)["total"] == 50
+            search.run_study(cfg, db, chunk_size=50).store.close()  # the sweep, finished
+            assert reader.counts(sid)["total"] == 50
+            assert len(list(reader.trials(sid))) == 50
+            assert reader.top(sid, 1000)[-1]["idx"] < 50
+        assert reader.counts(sid)["total"] == 190
+    code, out, err = run(["results", "--db", db, "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["studies"][0]["candidates"] == 190

@@ -2113,6 +2113,13 @@ def results(db, study_name, k, level, csv_file, pareto, effort, weights, as_json
         raise ValidationError(
             f"--db = {db!r}: no study: expected a database written by `auvtune tune`"
         )
+    # one snapshot: a sweep writing meanwhile does not make the counts and the ranking of
+    # two different moments
+    with studies[0].store.snapshot():
+        _print_results(studies, k, level, csv_file, pareto, effort, weights, as_json)
+
+
+def _print_results(studies, k, level, csv_file, pareto, effort, weights, as_json) -> None:
     _check_level([(s.name, s.levels) for s in studies], level)
     n = _export_csv(csv_file, studies, level) if csv_file else 0
     if as_json:

@@ -35,6 +35,7 @@ line before anything in it is touched.
 from __future__ import annotations
 
 import abc
+import contextlib
 import dataclasses
 import functools
 import inspect
@@ -397,6 +398,13 @@ class Store(abc.ABC):
     def close(self) -> None:  # pragma: no cover - trivial
         """Release what the store holds (a connection); by default it holds nothing."""
         return None
+
+    @contextlib.contextmanager
+    def snapshot(self):
+        """Reads inside see the store as it was when the block began, whatever another
+        process writes meanwhile (a ranking and its counts that agree while a sweep runs).
+        Nothing may be written inside. By default reads are consistent already."""
+        yield self
 
     def __enter__(self):
         return self
@@ -779,6 +787,27 @@ class SQLiteStore(Store):
     def _tx(self, immediate=True):
         return SQLiteStore._Tx(self, immediate)
 
+    @contextlib.contextmanager
+    def snapshot(self):
+        # one read transaction: in WAL mode its first read fixes what every later read sees
+        with self._lock:
+            if self.con.in_transaction:
+                yield self
+                return
+            try:
+                self.con.execute("BEGIN")
+                self.con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+            except sqlite3.DatabaseError as exc:
+                raise _refusal(self, exc) from None
+            try:
+                yield self
+            finally:
+                # a read transaction holds nothing to keep: ending it cannot lose a row, and
+                # a failure to end it must not hide the failure that ended the block
+                with contextlib.suppress(sqlite3.DatabaseError):
+                    if self.con.in_transaction:
+                        self.con.execute("ROLLBACK")
+
     def close(self) -> None:
         if self.con is None:
             return
@@ -1130,23 +1159,24 @@ _SQLITE_FAILURES = {
 }
 
 
+def _refusal(store: SQLiteStore, exc: Exception) -> StoreError:
+    """One line for a failure SQLite (or a stored record's JSON) met while working."""
+    if isinstance(exc, json.JSONDecodeError):
+        return StoreError(
+            f"--db = {store.path!r}: a stored study or level record does not parse ({exc}): "
+            "expected the records auvtune wrote (was the file changed by another program?)"
+        )
+    name = getattr(exc, "sqlite_errorname", "")
+    base = "SQLITE_IOERR" if name.startswith("SQLITE_IOERR") else name
+    expected = _SQLITE_FAILURES.get(base, "").format(timeout=store.timeout) or (
+        f"a database SQLite can use ({exc})"
+    )
+    return StoreError(f"--db = {store.path!r}: {exc}: expected {expected}")
+
+
 def _guarded(method):
     """``method`` of :class:`SQLiteStore` with SQLite's failures (a full disk, a lock held
     too long, a corrupt page, a stored record that does not parse) as one-line refusals."""
-
-    def refusal(self, exc) -> StoreError:
-        if isinstance(exc, json.JSONDecodeError):
-            return StoreError(
-                f"--db = {self.path!r}: a stored study or level record does not parse ({exc}): "
-                "expected the records auvtune wrote (was the file changed by another program?)"
-            )
-        name = getattr(exc, "sqlite_errorname", "")
-        base = "SQLITE_IOERR" if name.startswith("SQLITE_IOERR") else name
-        expected = _SQLITE_FAILURES.get(base, "").format(timeout=self.timeout) or (
-            f"a database SQLite can use ({exc})"
-        )
-        return StoreError(f"--db = {self.path!r}: {exc}: expected {expected}")
-
     if inspect.isgeneratorfunction(method):  # the rows of an export fail while it is read
 
         @functools.wraps(method)
@@ -1154,7 +1184,7 @@ def _guarded(method):
             try:
                 yield from method(self, *args, **kwargs)
             except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
-                raise refusal(self, exc) from None
+                raise _refusal(self, exc) from None
 
         return rows
 
@@ -1163,7 +1193,7 @@ def _guarded(method):
         try:
             return method(self, *args, **kwargs)
         except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
-            raise refusal(self, exc) from None
+            raise _refusal(self, exc) from None
 
     return call
 
