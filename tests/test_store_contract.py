@@ -385,3 +385,20 @@ def test_keys_are_the_candidates_of_a_level(store):
         got = store.keys(sid, level)
         assert sorted(got) == want and len(got) == 3
         assert {k[0] for k in got} == {10.0 * level + i for i in range(3)}
+
+
+def test_reads_in_a_snapshot_are_the_reads_outside_it(store):
+    sid = store.open_study("s", {}, "i", "v").id
+    store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 8, 0, 4, {}))
+    (c,) = store.claim(sid, 0, "me:1:a", 1)
+    assert store.write_chunk(sid, c, "me:1:a", np.arange(0, 4), _cols(range(4)))
+    outside = (store.counts(sid), store.top(sid, 3), list(store.trials(sid)))
+    with store.snapshot() as s:
+        assert s is store
+        with store.snapshot():  # nested: the outer one holds
+            inside = (store.counts(sid), store.top(sid, 3), list(store.trials(sid)))
+    assert inside == outside and outside[0]["total"] == 4
+    # and the store writes again after it
+    (c,) = store.claim(sid, 0, "me:1:a", 1)
+    assert store.write_chunk(sid, c, "me:1:a", np.arange(4, 8), _cols(range(4, 8)))
+    assert store.counts(sid)["total"] == 8
