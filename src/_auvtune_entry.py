@@ -27,13 +27,19 @@ _previous = {
     if signal.getsignal(s) is not signal.SIG_IGN
 }
 try:
-    from auvtune.cli import main
+    from auvtune.cli import main as _main
 finally:
     for _signum, _handler in _previous.items():
         signal.signal(_signum, _handler)
 if _held:
     sys.stderr.write("interrupted while starting: nothing was run\n")
     raise SystemExit(128 + _held[0])
+
+
+def main() -> None:
+    """The ``auvtune`` command: the process ends when it returns."""
+    _main(program=True)
+
 
 __all__ = ["main"]
 

@@ -188,6 +188,45 @@ def test_a_second_signal_does_not_break_the_first_ones_clean_up(sig, code, tmp_p
         con.close()
 
 
+def test_a_signal_after_the_grace_stops_a_command_whose_first_interrupt_was_lost():
+    """Signals within SIGNAL_GRACE of the last one raised are ignored (the clean-up runs);
+    a later one raises again: a first interrupt swallowed by a library's callback does not
+    leave the command deaf to Ctrl-C and SIGTERM."""
+    from auvtune import cli
+
+    cli._last_signal.clear()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            cli._interrupt(signal.SIGINT, None)
+        assert cli._terminate(signal.SIGTERM, None) is None  # within the grace: ignored
+        assert cli._interrupt(signal.SIGINT, None) is None
+        cli._last_signal[-1] -= cli.SIGNAL_GRACE  # the grace is over
+        with pytest.raises(cli.Terminated):
+            cli._terminate(signal.SIGTERM, None)
+    finally:
+        cli._last_signal.clear()
+
+
+def test_main_in_process_puts_back_the_callers_handlers_after_a_signal(capsys, monkeypatch):
+    def host(signum, frame):  # the caller's own Ctrl-C handling
+        pass
+
+    def interrupted(*args, **kwargs):
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(5)  # not reached
+
+    monkeypatch.setattr(search, "make_plan", interrupted)
+    old_int = signal.signal(signal.SIGINT, host)
+    old_term = signal.getsignal(signal.SIGTERM)
+    try:
+        code, _, err = run(["tune", "surge", "--accuracy", "20", "--db", ":memory:"], capsys)
+        assert code == 143, err
+        assert signal.getsignal(signal.SIGINT) is host
+        assert signal.getsignal(signal.SIGTERM) is old_term
+    finally:
+        signal.signal(signal.SIGINT, old_int)
+
+
 def _importing(pid) -> bool:
     """Whether process ``pid`` has loaded numpy: past the interpreter's own start-up (a
     ``.pth`` file of site-packages may import things there too), inside auvtune's import."""

@@ -413,14 +413,24 @@ class Terminated(KeyboardInterrupt):
     interrupted."""
 
 
+#: Seconds after a signal during which the next one is ignored: long enough for the
+#: clean-up the first one began (claims given back, the run recorded), short enough that a
+#: Ctrl-C pressed again later still stops a command that went on.
+SIGNAL_GRACE = 2.0
+_last_signal: list[float] = []
+
+
 def _first_signal(exc_type):
-    """A handler that raises ``exc_type`` once: the signals that follow are ignored until
-    :func:`main` returns, so that a second Ctrl-C cannot break the clean-up the first one
-    began (claims given back, the run recorded) into a traceback."""
+    """A handler that raises ``exc_type``, but not again within :data:`SIGNAL_GRACE` s of
+    the last signal it raised for: a second Ctrl-C cannot break the first one's clean-up
+    into a traceback, and one that comes later (the first was lost, say in a library's
+    callback) still stops the command."""
 
     def handler(signum, frame):
-        for s in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(s, signal.SIG_IGN)
+        now = time.monotonic()
+        if _last_signal and now - _last_signal[-1] < SIGNAL_GRACE:
+            return
+        _last_signal[:] = [now]
         raise exc_type
 
     return handler
@@ -3083,12 +3093,16 @@ def scenarios_show(file, as_json):
         _say(escape(s.description))
 
 
-def main(argv=None) -> None:
+def main(argv=None, *, program: bool = False) -> None:
     """Entry point: run the CLI, turning auvtune errors into one line and exit code 2, and
-    an interrupt (Ctrl-C, or SIGTERM, handled alike) into one line and exit code 130 or 143."""
+    an interrupt (Ctrl-C, or SIGTERM, handled alike) into one line and exit code 130 or 143.
+
+    ``program``: the process exits when this returns (the ``auvtune`` command), so the
+    signal handlers stay; otherwise the caller's are put back."""
     # a signal handler can be installed from the main thread only
     here = threading.current_thread() is threading.main_thread()
     previous = {}
+    _last_signal.clear()
     if here:
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, _terminate)
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:
@@ -3111,14 +3125,13 @@ def main(argv=None) -> None:
     except KeyboardInterrupt as exc:
         _stop(exc)
     finally:
-        # the program (argv from the command line) exits next: a signal that follows the
-        # first one stays ignored, not the default that would end it by that signal instead
-        # of the exit code the first one set
-        stopping = signal.getsignal(signal.SIGTERM) is signal.SIG_IGN and argv is None
-        for signum, handler in previous.items():
-            if not stopping:
+        # the program exits next: a signal just after the first one must meet this handler,
+        # not the default that would end the process by that signal instead of the exit
+        # code the first one set
+        if not program:
+            for signum, handler in previous.items():
                 signal.signal(signum, handler)
 
 
 if __name__ == "__main__":
-    main()
+    main(program=True)
