@@ -124,16 +124,27 @@ def test_an_address_that_is_no_dask_scheduler_is_one_line_in_bounded_time(addres
     assert words in str(exc.value) and "\n" not in str(exc.value)
 
 
-def test_a_scheduler_without_workers_is_one_line_not_a_silent_wait():
+def test_a_scheduler_without_workers_is_said_and_waited_for(tmp_path):
+    """Chunks wait on a scheduler until a worker joins (an adaptive cluster starts workers
+    for queued work): the run says so, then finishes once one has joined."""
     from distributed import LocalCluster
 
+    cfg = search.default_config("surge", accuracy=10)
+    notes = []
     with LocalCluster(n_workers=0, processes=False, dashboard_address=":0") as cluster:
-        with pytest.raises(ValidationError) as exc:
-            DaskExecutor(cluster.scheduler_address, timeout=1)
-    assert str(exc.value) == (
-        f"--scheduler = {cluster.scheduler_address!r}: expected a dask scheduler with at least "
-        "one worker (none joined within 1 s: start one with `dask worker ADDRESS`)"
-    )
+        address = cluster.scheduler_address
+        joined = threading.Timer(1.0, lambda: cluster.scale(1))
+        joined.start()
+        study = search.run_study(
+            cfg, tmp_path / "w.db", executor="dask", scheduler=address, notice=notes.append
+        )
+        joined.join()
+    assert notes == [
+        f"the dask scheduler at {address} has no worker yet: the chunks wait there until one "
+        f"joins (`dask worker {address}` starts one)"
+    ]
+    assert_same_trials(study, search.run_study(cfg, search.MemoryStore()))
+    study.store.close()
 
 
 def test_a_scheduler_lost_mid_run_is_one_line_and_keeps_the_written_chunks(tmp_path):

@@ -70,6 +70,10 @@ class DaskExecutor:
     inflight : int, optional
         Chunks kept in flight (default: two per worker thread, so a worker
         never waits for the driver to write).
+    timeout : float
+        Seconds to wait for the scheduler to answer.
+    notice : callable, optional
+        Called with a line of text when the scheduler has no worker yet.
     """
 
     name = "dask"
@@ -80,6 +84,7 @@ class DaskExecutor:
         client=None,
         inflight: int | None = None,
         timeout: float = 10.0,
+        notice=None,
     ):
         from distributed import Client, as_completed
 
@@ -95,19 +100,13 @@ class DaskExecutor:
             client = _connect(Client, address, timeout)
         self.address = address if address is not None else str(client.scheduler.address)
         self.client = client
-        if not client.nthreads():
-            # tasks sent to a scheduler without workers wait there, and the sweep with them
-            try:
-                client.wait_for_workers(1, timeout=timeout)
-            except TimeoutError:
-                if self._own:
-                    client.close()
-                raise invalid(
-                    "--scheduler",
-                    self.address,
-                    f"a dask scheduler with at least one worker (none joined within {timeout:g} "
-                    "s: start one with `dask worker ADDRESS`)",
-                ) from None
+        if not client.nthreads() and notice is not None:
+            # its chunks wait on the scheduler until a worker joins (an adaptive cluster starts
+            # them for queued work, a batch system later): not an error, but worth a word
+            notice(
+                f"the dask scheduler at {self.address} has no worker yet: the chunks wait "
+                f"there until one joins (`dask worker {self.address}` starts one)"
+            )
         threads = sum(client.nthreads().values()) or 1
         self.slots = inflight or 2 * threads
         self._ac = as_completed()
@@ -186,8 +185,10 @@ def _same_version(version: str, fn, *args):
     return fn(*args)
 
 
-def make_executor(executor=None, scheduler: str | None = None):
-    """An executor from a name (``local``/``dask``) or an object; returns ``(executor, owned)``."""
+def make_executor(executor=None, scheduler: str | None = None, notice=None):
+    """An executor from a name (``local``/``dask``) or an object; returns ``(executor, owned)``.
+    ``notice`` is told what a dask executor finds worth a word (a scheduler without
+    workers)."""
     if scheduler is not None:
         check("--scheduler", scheduler, OPTIONS["--scheduler"])
     if isinstance(executor, str):
@@ -201,14 +202,14 @@ def make_executor(executor=None, scheduler: str | None = None):
             )
         return LocalExecutor(), True
     if executor == "dask":
-        return DaskExecutor(scheduler), True
+        return DaskExecutor(scheduler, notice=notice), True
     if hasattr(executor, "submit") and hasattr(executor, "next_done"):
         return executor, False
     try:  # a distributed.Client
         from distributed import Client
 
         if isinstance(executor, Client):
-            return DaskExecutor(client=executor), True
+            return DaskExecutor(client=executor, notice=notice), True
     except ImportError:  # pragma: no cover
         pass
     raise invalid("executor", executor, "local, dask, a Client or an executor object")

@@ -871,8 +871,9 @@ def run_study(
     progress : callable, optional
         Called with a :class:`Progress` after every chunk.
     notice : callable, optional
-        Called with a line of text when the run waits for chunks another run holds (who
-        holds them, and until when), each time that changes.
+        Called with a line of text when the run waits: for chunks another run holds (who
+        holds them, and until when, each time that changes), or for a dask scheduler's
+        first worker.
     max_candidates : int, optional
         Pre-flight limit (:func:`make_plan`; None: the default).
     chunk_size : int, optional
@@ -895,7 +896,7 @@ def run_study(
     cs = DEFAULT_CHUNK if chunk_size is None else chunk_size
     info = st.open_study(name, config.to_dict(), config.identity(), __version__)
     study = _owning(Study(st, info, plan=plan), store)
-    exe, own = make_executor(executor, scheduler)
+    exe, own = make_executor(executor, scheduler, notice)
     owner = new_owner()
     cfg_dict, ident = config.to_dict(), config.identity()
     stats = {
