@@ -169,6 +169,17 @@ def test_a_database_in_a_folder_no_one_may_write_is_still_read(capsys, tmp_path)
         code, _, err = run([*TUNE, "--db", db], capsys)
         assert code == 2 and "\n" not in err.strip() and err.startswith(f"error: --db = '{db}'")
     assert sorted(folder.iterdir()) == files
+    # a write-ahead log beside it: a connection may have the file open, or rows may be in
+    # the log only; not read unlocked, but refused in one line
+    (folder / "x.db-wal").write_bytes(b"")
+    with _read_only(db), _read_only(folder):
+        code, _, err = run(["results", "--db", db], capsys)
+    one_line_error(
+        code,
+        err,
+        f"--db = '{db}': expected a database file auvtune can open (in a directory it can write)",
+        preflight=False,
+    )
 
 
 def test_an_empty_file_is_a_new_database_to_a_writer_and_no_study_to_a_reader(capsys, tmp_path):

@@ -673,9 +673,9 @@ class SQLiteStore(Store):
             except sqlite3.OperationalError as exc:
                 if not self._archived(exc, create):
                     raise
-                # a WAL file on read-only media or in a directory no one may write: SQLite
-                # cannot make the shared-memory file beside it, but with nothing left in a
-                # write-ahead log the file alone holds every row and is read as it is
+                # a WAL file on read-only media: SQLite cannot make the shared-memory file
+                # beside it, but with no write-ahead log the file alone holds every row and
+                # is read as it is
                 self.con.close()
                 self.con = sqlite3.connect(
                     Path(self.path).resolve().as_uri() + "?immutable=1",
@@ -730,12 +730,24 @@ class SQLiteStore(Store):
             raise
 
     def _archived(self, exc: sqlite3.OperationalError, create: bool) -> bool:
-        """Whether a reader's failure to open is a complete file it can only read whole:
-        SQLite could not open its companions, and no write-ahead log beside it holds rows."""
+        """Whether a reader's failure to open is a file on read-only media, complete in
+        itself: SQLite could not make its companions beside it, no write-ahead log is there
+        (so no connection has it open), and nobody may write its folder (a read-only file
+        system, or a folder without write permission for anyone, or one even root cannot
+        write), so no sweep can start on it while it is read unlocked."""
         if create or getattr(exc, "sqlite_errorname", "") != "SQLITE_CANTOPEN":
             return False
-        wal = Path(self.path + "-wal")
-        return not wal.exists() or wal.stat().st_size == 0
+        if os.path.exists(self.path + "-wal"):
+            return False
+        folder = os.path.dirname(os.path.abspath(self.path))
+        try:
+            if os.statvfs(folder).f_flag & os.ST_RDONLY:
+                return True
+            if not os.stat(folder).st_mode & 0o222:
+                return True
+        except OSError:
+            return False
+        return os.geteuid() == 0 and not os.access(folder, os.W_OK)
 
     def _create_schema(self) -> None:
         """The tables and the schema version, in one transaction: never half a schema."""
