@@ -367,8 +367,18 @@ def test_rows_deleted_by_another_tool_are_evaluated_again_on_resume(tmp_path):
     )
     with SQLiteStore(db, create=False) as st:
         assert not search.Study(st, st.studies()[0]).counts()["complete"]
-    again = search.run_study(cfg, db, chunk_size=50)
+    notes, seen = [], []
+    again = search.run_study(
+        cfg, db, chunk_size=50, notice=notes.append, progress=lambda p: seen.append(p)
+    )
     assert again.stats["evaluated"] == 50 + 50 + 40  # chunks 0 and 2 and the last one
+    assert again.stats["resumed_from"] == 50  # chunk 1, whole: the rows kept
+    assert notes == [
+        "level 0: 3 chunks marked done had rows missing (deleted outside auvtune?): evaluated "
+        "again"
+    ]
+    assert all(p.done <= p.total and p.level_done <= p.level_total for p in seen[:-1])
+    assert seen[-1].done == 190
     assert again.counts()["complete"]
     assert [(t.index, t.params, t.iae) for t in again.trials()] == want
     again.store.close()

@@ -920,7 +920,8 @@ def run_study(
             passes: dict = {}
             for lp, space, linfo, count in _schedule(config, plan, study):
                 passes[lp.step] = passes.get(lp.step, 0) + 1
-                level_start = done - st.counts(info.id, lp.level)["total"]  # a resumed level too
+                had = st.counts(info.id, lp.level)["total"]  # a resumed level's rows
+                todo = st.chunk_counts(info.id, lp.level)["todo"] if had else 0
                 linfo["kind"] = lp.kind
                 lv = st.ensure_level(
                     info.id,
@@ -934,6 +935,17 @@ def run_study(
                         linfo,
                     ),
                 )
+                kept = st.counts(info.id, lp.level)["total"] if had else 0
+                if kept < had:  # chunks with rows deleted outside auvtune, to be done again
+                    done -= had - kept
+                    stats["redone_rows"] = stats.get("redone_rows", 0) + had - kept
+                    if notice is not None:
+                        redo = st.chunk_counts(info.id, lp.level)["todo"] - todo
+                        notice(
+                            f"level {lv.level}: {redo} chunk{'s' if redo != 1 else ''} marked "
+                            "done had rows missing (deleted outside auvtune?): evaluated again"
+                        )
+                level_start = done - kept
                 best = _Best(st, info.id, lv.level, config)
                 best.seed(space, count, cfg_dict, ident)
 
@@ -994,6 +1006,6 @@ def run_study(
         if own:
             exe.close()
     stats["seconds"] = run["seconds"]
-    stats["resumed_from"] = done_before
+    stats["resumed_from"] = done_before - stats.pop("redone_rows", 0)
     study.stats = stats
     return study
