@@ -155,6 +155,26 @@ def test_per_scenario_abscissa_numbers_the_groups_and_marks_each_scenario(tmp_pa
     assert borders == [3.5]
 
 
+def test_per_scenario_abscissa_of_many_groups_keeps_its_labels_apart(tmp_path, monkeypatch):
+    import numpy as np
+
+    figs = _saved_figures(monkeypatch)
+    with plots.output(plots.Output(("png",), 100)):
+        plots.plot_per_scenario(
+            [("a", "C0", np.arange(1.0, 401.0), np.zeros(400))],
+            tmp_path / "s.png",
+            block=4,
+            top_label="error",
+            bottom_label="saturated",
+            xlabel="scenario",
+            title="t",
+        )
+    bottom = figs[0].axes[1]
+    labels = [t.get_text() for t in bottom.get_xticklabels()]
+    assert labels == [str(g) for g in range(0, 100, 10)]  # 100 groups, every 10th labelled
+    assert len(bottom.get_xticks(minor=True)) == 0  # 400 scenarios: no minor tick each
+
+
 def test_per_scenario_errors_over_decades_reach_a_labelled_decade_each_side(tmp_path, monkeypatch):
     """Two clusters, at 17 and at 2,900: the log axis runs from 10 to 10^4, so that each
     cluster sits next to a labelled decade (between 10^2 and 10^3 alone, 17 had none)."""

@@ -255,8 +255,8 @@ def plot_per_scenario(
         markers are set side by side around each scenario's abscissa.
     block : int
         Scenarios per group; thin vertical lines separate the groups, the abscissa's
-        labels number the groups (0, 1, ...) at their centres, and a minor tick marks
-        each scenario.
+        labels number the groups (0, 1, ..., at most 16 labels) at their centres, and a
+        minor tick marks each scenario (up to 256 of them).
     """
     fig, ax = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     S = len(series[0][2])
@@ -279,13 +279,17 @@ def plot_per_scenario(
                 10.0 ** math.ceil(math.log10(tops.max())),
             )
     groups = -(-S // block)
-    for d in range(1, groups):
+    for d in range(1, groups if groups <= 64 else 0):  # beyond, a grey wash
         for a in ax:
             a.axvline(d * block - 0.5, color="0.75", lw=0.8)
-    # numbered groups, not scenarios: ticks every 5 scenarios fell across the groups
-    centres = [g * block + (min(block, S - g * block) - 1) / 2 for g in range(groups)]
-    ax[1].set_xticks(centres, [str(g) for g in range(groups)])
-    ax[1].set_xticks(x, minor=True)
+    # numbered groups, not scenarios: ticks every 5 scenarios fell across the groups; at
+    # most 16 labels (every 2nd, 5th, ... group), a minor tick per scenario while they
+    # stay apart
+    step = next((n for n in (1, 2, 5, 10, 20, 50, 100) if groups <= 16 * n), -(-groups // 16))
+    shown = range(0, groups, step)
+    centres = [g * block + (min(block, S - g * block) - 1) / 2 for g in shown]
+    ax[1].set_xticks(centres, [str(g) for g in shown])
+    ax[1].set_xticks(x if S <= 256 else [], minor=True)
     ax[1].set_xlim(-0.5, S - 0.5)
     ax[0].set_ylabel(top_label)
     ax[0].legend(fontsize=8, loc="best")
