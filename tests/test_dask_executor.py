@@ -6,6 +6,7 @@ import contextlib
 import socket
 import threading
 import time
+from pathlib import Path
 
 import pytest
 from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assert_same_trials, assumption_grid
@@ -13,7 +14,7 @@ from search_helpers import EXPLAIN_PARAMS, SMALL_ASSUMPTIONS, assert_same_trials
 import auvtune
 from auvtune import search
 from auvtune.errors import ValidationError
-from auvtune.executors import DaskExecutor, _same_version, make_executor
+from auvtune.executors import DaskExecutor, _same_version, code_identity, make_executor
 from auvtune.scenarios import RobustSpec, ScenarioSet, Uncertainty, load_scenarios
 from auvtune.thrusters import default_model
 from auvtune.vehicle import default_vehicle
@@ -183,17 +184,34 @@ def test_a_scheduler_lost_mid_run_is_one_line_and_keeps_the_written_chunks(tmp_p
 
 
 def test_a_worker_of_another_auvtune_version_is_refused(client):
-    """The task a worker runs checks the driver's version against its own first: figures of
-    other code never enter a study."""
-    ok = client.submit(_same_version, auvtune.__version__, sum, [1, 2], pure=False)
+    """The task a worker runs checks the driver's code identity against its own first:
+    figures of other code never enter a study."""
+    mine = code_identity()
+    assert mine.startswith(auvtune.__version__ + "+")
+    ok = client.submit(_same_version, mine, sum, [1, 2], pure=False)
     assert ok.result() == 3
-    bad = client.submit(_same_version, "0.0.0-other", sum, [1, 2], pure=False)
+    bad = client.submit(_same_version, "0.0.0+other", sum, [1, 2], pure=False)
     with pytest.raises(ValidationError) as exc:
         bad.result()
     assert str(exc.value) == (
-        f"dask worker's auvtune = {auvtune.__version__!r}: expected 0.0.0-other, the driver's "
+        f"dask worker's auvtune = {mine!r}: expected 0.0.0+other, the driver's "
         "(every worker runs the study's code: install the same auvtune on each)"
     )
+
+
+def test_the_code_identity_follows_every_file_not_the_version_string(tmp_path):
+    import shutil
+
+    package = Path(auvtune.__file__).parent
+    copy = tmp_path / "auvtune"
+    shutil.copytree(package, copy, ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
+    assert code_identity(copy) == code_identity(package)
+    engine = copy / "engine.py"
+    engine.write_bytes(engine.read_bytes() + b"\n")  # one byte more, the same version
+    edited = code_identity(copy)
+    table = next((copy / "data").glob("*.toml"))
+    table.write_text(table.read_text() + "\n")
+    assert len({code_identity(package), edited, code_identity(copy)}) == 3
 
 
 def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):

@@ -16,7 +16,7 @@ import subprocess
 
 import pytest
 from cli_helpers import one_line_error, run
-from search_helpers import interrupt_at
+from search_helpers import assert_same_trials, interrupt_at
 
 from auvtune import search
 from auvtune.errors import ValidationError
@@ -319,20 +319,28 @@ def test_a_lock_held_too_long_by_another_program_is_one_line(tmp_path):
 
 
 def test_a_full_disk_mid_sweep_is_one_line_and_keeps_what_was_written(tmp_path):
-    """SQLite's page limit stands in for a full disk: the chunks written before stay."""
+    """SQLite's page limit stands in for a disk that fills after two chunks of the sweep:
+    those two stay whole, and the same sweep resumed (space freed) ends as a whole run."""
     db = tmp_path / "x.db"
-    cfg = search.default_config("heading", accuracy=1)
+    cfg = search.default_config("heading", accuracy=0.5)
     with SQLiteStore(db) as st:
-        search.run_study(cfg, st, chunk_size=500, max_candidates=10_000)
-        done = st.counts(st.studies()[0].id)["total"]
-        pages = st.con.execute("PRAGMA page_count").fetchone()[0]
-        st.con.execute(f"PRAGMA max_page_count = {pages + 2}")
-        finer = search.default_config("heading", accuracy=0.5)
+
+        def fill_the_disk(p):
+            if p.done == 1000:  # two chunks committed: room for no third
+                pages = st.con.execute("PRAGMA page_count").fetchone()[0]
+                st.con.execute(f"PRAGMA max_page_count = {pages + 2}")
+
         with pytest.raises(StoreError) as exc:
-            search.run_study(finer, st, chunk_size=2000)
+            search.run_study(cfg, st, chunk_size=500, progress=fill_the_disk)
     assert str(exc.value).startswith(f"--db = '{db}': database or disk is full: expected free")
     with SQLiteStore(db, create=False) as st:
-        assert st.counts(st.studies()[0].id)["total"] == done
+        sid = st.studies()[0].id
+        assert st.counts(sid)["total"] == 1000
+        assert st.chunk_counts(sid, 0)["done"] == 2
+    resumed = search.run_study(cfg, db, chunk_size=500)
+    assert resumed.stats["resumed_from"] == 1000 and resumed.counts()["complete"]
+    assert_same_trials(resumed, search.run_study(cfg, search.MemoryStore(), chunk_size=500))
+    resumed.store.close()
 
 
 def test_a_corrupt_page_or_record_met_while_reading_is_one_line(capsys, tmp_path):
@@ -403,3 +411,40 @@ def test_a_reader_in_a_snapshot_sees_one_moment_while_a_sweep_writes(capsys, tmp
     code, out, err = run(["results", "--db", db, "--json"], capsys)
     assert code == 0, err
     assert json.loads(out)["studies"][0]["candidates"] == 190
+
+
+_FILE_SIZE_LIMIT = """
+import os, resource, signal, sys
+import numpy as np
+from auvtune.store import TRIAL_COLUMNS, LevelInfo, SQLiteStore, StoreError, new_owner
+db = sys.argv[1]
+st = SQLiteStore(db)
+sid = st.open_study("s", {}, "id", "v").id
+st.ensure_level(sid, LevelInfo(0, "grid", 1.0, 2000, 0, 2000, {}))
+owner = new_owner()
+(ch,) = st.claim(sid, 0, owner)
+cols = {c: np.zeros(2000) for c in TRIAL_COLUMNS}
+cols["status"], cols["reason"] = np.zeros(2000, int), [""] * 2000
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # a write past the limit fails, not the process
+size = max(os.path.getsize(db), os.path.getsize(db + "-wal"))
+resource.setrlimit(resource.RLIMIT_FSIZE, (size, resource.RLIM_INFINITY))
+try:
+    st.write_chunk(sid, ch, owner, np.arange(ch.lo, ch.hi), cols)
+except StoreError as exc:
+    print(exc)
+"""
+
+
+def test_an_input_output_error_is_one_line_that_says_so(tmp_path):
+    """A write the system refuses (a file-size limit here: SQLite's SQLITE_IOERR_WRITE) is
+    one line under SQLite's I/O family, with SQLite's words once."""
+    import sys
+
+    db = tmp_path / "x.db"
+    r = subprocess.run(
+        [sys.executable, "-c", _FILE_SIZE_LIMIT, str(db)], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr
+    (line,) = r.stdout.splitlines()
+    assert line.startswith(f"--db = '{db}': disk I/O error: expected a disk that reads and ")
+    assert line.count("disk I/O error") == 1

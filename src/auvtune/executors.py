@@ -19,9 +19,12 @@ file nor a lock.
 from __future__ import annotations
 
 import concurrent.futures
+import functools
+import hashlib
 import itertools
 import re
 import threading
+from pathlib import Path
 
 from ._version import __version__
 from .validation import Integer, Options, Real, String, check, invalid
@@ -113,7 +116,7 @@ class DaskExecutor:
 
     def submit(self, fn, *args):
         # the worker checks that it runs the driver's version before it evaluates anything
-        fut = self.client.submit(_same_version, __version__, fn, *args, pure=False)
+        fut = self.client.submit(_same_version, code_identity(), fn, *args, pure=False)
         self._ac.add(fut)
         return fut
 
@@ -172,14 +175,39 @@ def _connect(Client, address: str, timeout: float):
     return out["client"]
 
 
-def _same_version(version: str, fn, *args):
-    """``fn(*args)`` on a worker whose auvtune is the driver's ``version``; a worker of
-    another version is refused, as its figures would enter the study under the driver's."""
-    if version != __version__:
+def code_identity(root: str | Path | None = None) -> str:
+    """auvtune's version and a digest of the code and data it runs (every ``.py``,
+    ``.toml`` and ``.csv`` file of the package, ``root`` by default its folder): two
+    installations agree only if every file does, whatever the version string says."""
+    return _installed_identity() if root is None else _identity(Path(root))
+
+
+@functools.cache
+def _installed_identity() -> str:
+    # read once per process: the files a process imported do not change under it
+    return _identity(Path(__file__).parent)
+
+
+def _identity(root: Path) -> str:
+    h = hashlib.sha256()
+    for p in sorted(
+        q for q in root.rglob("*") if q.suffix in (".py", ".toml", ".csv") and q.is_file()
+    ):
+        h.update(p.relative_to(root).as_posix().encode() + b"\0")
+        h.update(p.read_bytes())
+    return f"{__version__}+{h.hexdigest()[:12]}"
+
+
+def _same_version(identity: str, fn, *args):
+    """``fn(*args)`` on a worker whose auvtune is the driver's (:func:`code_identity`); a
+    worker of other code is refused, as its figures would enter the study as the
+    driver's."""
+    mine = code_identity()
+    if identity != mine:
         raise invalid(
             "dask worker's auvtune",
-            __version__,
-            f"{version}, the driver's (every worker runs the study's code: install the same "
+            mine,
+            f"{identity}, the driver's (every worker runs the study's code: install the same "
             "auvtune on each)",
         )
     return fn(*args)

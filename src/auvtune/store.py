@@ -346,10 +346,11 @@ class Store(abc.ABC):
     def chunk_counts(self, study: int, level: int) -> dict[str, int]:
         """``{"todo": .., "claimed": .., "done": ..}`` for a level."""
 
-    @abc.abstractmethod
     def holders(self, study: int, level: int) -> dict[str, tuple[int, float]]:
         """The claims of a level by owner: ``{owner: (chunks, lease)}``, ``lease`` the
-        latest time (epoch seconds) its claims run to."""
+        latest time (epoch seconds) its claims run to. A backend without it answers ``{}``
+        (a run waiting for another's claims then waits without saying whose)."""
+        return {}
 
     # -- runs --------------------------------------------------------------------
     @abc.abstractmethod
@@ -1168,6 +1169,8 @@ _SQLITE_FAILURES = {
     "SQLITE_CORRUPT": "an intact auvtune results database (SQLite finds this one malformed; "
     "'PRAGMA integrity_check' in the sqlite3 shell says where)",
     "SQLITE_READONLY": "a database file auvtune can write (this one is read-only)",
+    "SQLITE_IOERR": "a disk that reads and writes (the system reported an input/output "
+    "error, or a limit on file size or quota; the chunks finished before are kept)",
 }
 
 
@@ -1179,9 +1182,10 @@ def _refusal(store: SQLiteStore, exc: Exception) -> StoreError:
             "expected the records auvtune wrote (was the file changed by another program?)"
         )
     name = getattr(exc, "sqlite_errorname", "")
-    base = "SQLITE_IOERR" if name.startswith("SQLITE_IOERR") else name
-    expected = _SQLITE_FAILURES.get(base, "").format(timeout=store.timeout) or (
-        f"a database SQLite can use ({exc})"
+    # extended codes (SQLITE_IOERR_WRITE, SQLITE_BUSY_SNAPSHOT, ...) under their primary one
+    base = next((k for k in _SQLITE_FAILURES if name == k or name.startswith(k + "_")), "")
+    expected = _SQLITE_FAILURES.get(base, "a database SQLite can use").format(
+        timeout=store.timeout
     )
     return StoreError(f"--db = {store.path!r}: {exc}: expected {expected}")
 
@@ -1231,7 +1235,7 @@ def _check_level(where: str, stored: LevelInfo, new: LevelInfo) -> None:
 
 
 # every method of the interface, so that a new one is guarded too
-for _name in sorted(Store.__abstractmethods__):
+for _name in sorted(Store.__abstractmethods__ | {"holders"}):
     setattr(SQLiteStore, _name, _guarded(getattr(SQLiteStore, _name)))
 
 
