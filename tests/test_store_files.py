@@ -448,3 +448,12 @@ def test_an_input_output_error_is_one_line_that_says_so(tmp_path):
     (line,) = r.stdout.splitlines()
     assert line.startswith(f"--db = '{db}': disk I/O error: expected a disk that reads and ")
     assert line.count("disk I/O error") == 1
+
+
+def test_a_store_used_after_it_was_closed_is_a_programming_error_not_the_files(tmp_path):
+    """The one-line refusals are for what the file or its disk does; a store used wrongly is
+    a bug to see whole."""
+    st = SQLiteStore(tmp_path / "x.db")
+    st.close()
+    with pytest.raises(sqlite3.ProgrammingError):
+        st.studies()

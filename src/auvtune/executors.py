@@ -24,6 +24,7 @@ import hashlib
 import itertools
 import re
 import threading
+import uuid
 from pathlib import Path
 
 from ._version import __version__
@@ -116,7 +117,13 @@ class DaskExecutor:
 
     def submit(self, fn, *args):
         # the worker checks that it runs the driver's version before it evaluates anything
-        fut = self.client.submit(_same_version, code_identity(), fn, *args, pure=False)
+        fut = self.client.submit(
+            _same_version,
+            code_identity(),
+            fn,
+            *args,
+            key=f"auvtune-{getattr(fn, '__name__', 'task')}-{uuid.uuid4().hex}",
+        )
         self._ac.add(fut)
         return fut
 
@@ -147,14 +154,19 @@ def _connect(Client, address: str, timeout: float):
 
     def connect():
         try:
-            out["client"] = Client(address, timeout=timeout)
+            client = Client(address, timeout=timeout)
         except BaseException as exc:  # any failure here is the address's, in one line
             out["error"] = exc
+            return
+        out["client"] = client
+        if out.get("given up"):  # it answered after the refusal: nobody owns this client
+            client.close()
 
     t = threading.Thread(target=connect, name="auvtune-dask-connect", daemon=True)
     t.start()
     t.join(timeout + 5.0)
     if t.is_alive():
+        out["given up"] = True
         raise invalid(
             "--scheduler",
             address,

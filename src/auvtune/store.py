@@ -1174,6 +1174,10 @@ _SQLITE_FAILURES = {
 }
 
 
+#: A store used wrongly (closed, from another thread): a bug to see whole, not the file's fault.
+_PROGRAMMING_ERRORS = (sqlite3.ProgrammingError, sqlite3.InterfaceError)
+
+
 def _refusal(store: SQLiteStore, exc: Exception) -> StoreError:
     """One line for a failure SQLite (or a stored record's JSON) met while working."""
     if isinstance(exc, json.JSONDecodeError):
@@ -1199,6 +1203,8 @@ def _guarded(method):
         def rows(self, *args, **kwargs):
             try:
                 yield from method(self, *args, **kwargs)
+            except _PROGRAMMING_ERRORS:
+                raise
             except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
                 raise _refusal(self, exc) from None
 
@@ -1208,6 +1214,8 @@ def _guarded(method):
     def call(self, *args, **kwargs):
         try:
             return method(self, *args, **kwargs)
+        except _PROGRAMMING_ERRORS:
+            raise
         except (sqlite3.DatabaseError, json.JSONDecodeError) as exc:
             raise _refusal(self, exc) from None
 
