@@ -94,7 +94,10 @@ def _stop_mid_sweep(db, sig, cmd=None, times=1):
             assert time.time() - t0 < 120, "no chunk committed within 120 s"
             time.sleep(0.01)
         for _ in range(times):
-            os.kill(p.pid, sig)
+            try:
+                os.kill(p.pid, sig)
+            except ProcessLookupError:  # it has ended (and been reaped)
+                break
             time.sleep(0.001)
         _, err = p.communicate(timeout=120)
     finally:
@@ -172,7 +175,9 @@ def test_a_second_signal_does_not_break_the_first_ones_clean_up(sig, code, tmp_p
     """Ctrl-C pressed again while the first one's clean-up runs (claims given back, the run
     recorded) is ignored, not a traceback out of that clean-up."""
     db = tmp_path / "twice.db"
-    p, err, done = _stop_mid_sweep(db, sig, times=20)
+    # a signal a millisecond for a quarter of a second: through the clean-up, and through
+    # the interpreter's finalisation after it (where a handled signal is reset to default)
+    p, err, done = _stop_mid_sweep(db, sig, times=200)
     assert p.returncode == code, err
     assert err.splitlines() == [
         f"interrupted: every finished chunk is in {db}; run the same command to resume"

@@ -3125,12 +3125,15 @@ def main(argv=None, *, program: bool = False) -> None:
     except KeyboardInterrupt as exc:
         _stop(exc)
     finally:
-        # the program exits next: a signal just after the first one must meet this handler,
-        # not the default that would end the process by that signal instead of the exit
-        # code the first one set
         if not program:
             for signum, handler in previous.items():
                 signal.signal(signum, handler)
+        elif _last_signal and here:
+            # the program exits next, on the first signal's code: Python's finalisation
+            # puts a handled signal back to its default, which would end the process by the
+            # signal that follows (-15, not 143); an ignored one stays ignored
+            for signum in previous:
+                signal.signal(signum, signal.SIG_IGN)
 
 
 if __name__ == "__main__":
