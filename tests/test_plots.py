@@ -107,7 +107,7 @@ def test_coinciding_thrusters_with_long_names_keep_the_axes_readable(tmp_path, m
 
 
 def _per_scenario_axes(tmp_path, monkeypatch, series):
-    """The error axes of a per-scenario figure of ``series`` (two blocks of four)."""
+    """The error axes of a per-scenario figure of ``series`` (in blocks of four)."""
     figs = _saved_figures(monkeypatch)
     with plots.output(plots.Output(("png",), 100)):
         plots.plot_per_scenario(
@@ -158,18 +158,8 @@ def test_per_scenario_abscissa_numbers_the_groups_and_marks_each_scenario(tmp_pa
 def test_per_scenario_abscissa_of_many_groups_keeps_its_labels_apart(tmp_path, monkeypatch):
     import numpy as np
 
-    figs = _saved_figures(monkeypatch)
-    with plots.output(plots.Output(("png",), 100)):
-        plots.plot_per_scenario(
-            [("a", "C0", np.arange(1.0, 401.0), np.zeros(400))],
-            tmp_path / "s.png",
-            block=4,
-            top_label="error",
-            bottom_label="saturated",
-            xlabel="scenario",
-            title="t",
-        )
-    bottom = figs[0].axes[1]
+    series = [("a", "C0", np.arange(1.0, 401.0), np.zeros(400))]
+    bottom = _per_scenario_axes(tmp_path, monkeypatch, series).figure.axes[1]
     labels = [t.get_text() for t in bottom.get_xticklabels()]
     assert labels == [str(g) for g in range(0, 100, 10)]  # 100 groups, every 10th labelled
     assert len(bottom.get_xticks(minor=True)) == 0  # 400 scenarios: no minor tick each
