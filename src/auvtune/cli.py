@@ -1740,8 +1740,8 @@ def _quiet_dask(on: bool):
     line from the executor, not that line after distributed's reconnection tracebacks."""
     if on:
         import distributed  # noqa: F401  (its loggers exist, with the levels it gives them)
-    names = [n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"]
-    logs = [logging.getLogger(n) for n in ["distributed", *names]] if on else []
+    names = {n for n in logging.root.manager.loggerDict if n.split(".")[0] == "distributed"}
+    logs = [logging.getLogger(n) for n in sorted(names | {"distributed"})] if on else []
     before = [log.level for log in logs]
     for log in logs:
         log.setLevel(logging.CRITICAL + 1)

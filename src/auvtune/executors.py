@@ -116,7 +116,7 @@ class DaskExecutor:
         self._ac = as_completed()
 
     def submit(self, fn, *args):
-        # the worker checks that it runs the driver's version before it evaluates anything
+        # the worker checks that it runs the driver's code before it evaluates anything
         fut = self.client.submit(
             _same_version,
             code_identity(),

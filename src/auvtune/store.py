@@ -943,13 +943,13 @@ class SQLiteStore(Store):
             "WHERE study_id = ? AND level = ? AND state = 'done'",
             (study, level),
         ).fetchone()
-        have = {
-            t: c.execute(
+        have = sum(
+            c.execute(
                 f"SELECT COUNT(*) FROM {t} WHERE study_id = ? AND level = ?", (study, level)
             ).fetchone()[0]
             for t in TABLES
-        }
-        if sum(have.values()) >= done:
+        )
+        if have >= done:
             return
         held = [
             t
@@ -1248,8 +1248,6 @@ for _name in sorted(Store.__abstractmethods__ | {"holders"}):
 
 
 # ============================================================================ memory
-
-
 class MemoryStore(Store):
     """In-process store (dicts behind a lock): for tests, notebooks and throw-away sweeps.
 

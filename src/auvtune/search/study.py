@@ -812,10 +812,11 @@ def work_level(
             cc = store.chunk_counts(study, level)
             if cc["todo"] == 0 and cc["claimed"] == 0:
                 return
-            held = {o: n for o, (n, _) in store.holders(study, level).items() if o != owner}
+            holders = store.holders(study, level)
+            held = {o: n for o, (n, _) in holders.items() if o != owner}
             if waiting is not None and held and held != told:
                 told = held
-                waiting(waiting_text(store.holders(study, level), owner))
+                waiting(waiting_text(holders, owner))
             time.sleep(0.2)
             continue
         handle, result = exe.next_done(pending)
@@ -935,12 +936,14 @@ def run_study(
                         linfo,
                     ),
                 )
-                kept = st.counts(info.id, lp.level)["total"] if had else 0
-                if kept < had:  # chunks with rows deleted outside auvtune, to be done again
+                # chunks with rows deleted outside auvtune are 'todo' again (the level's rows
+                # are counted again only then: the chunks table is the cheap one)
+                redo = st.chunk_counts(info.id, lp.level)["todo"] - todo if had else 0
+                kept = st.counts(info.id, lp.level)["total"] if redo > 0 else had
+                if kept < had:
                     done -= had - kept
                     stats["redone_rows"] = stats.get("redone_rows", 0) + had - kept
                     if notice is not None:
-                        redo = st.chunk_counts(info.id, lp.level)["todo"] - todo
                         notice(
                             f"level {lv.level}: {redo} chunk{'s' if redo != 1 else ''} marked "
                             "done had rows missing (deleted outside auvtune?): evaluated again"
