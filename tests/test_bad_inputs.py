@@ -255,6 +255,17 @@ def test_a_reference_csv_with_a_short_row(work):
     )
 
 
+def test_a_reference_csv_value_whose_derivatives_overflow(work):
+    """A value of 1e300 is finite, but its finite-difference rate is not: the fuzzer found
+    numpy's overflow warning and an infinite derivative."""
+    (work / "reference.csv").write_bytes(b"t,value\n0,0\n1,1e300\n")
+    library_refuses(
+        READERS["reference"][1],
+        work,
+        "reference.csv:3: value = 1e+300: expected a finite number of magnitude <= 1e+09",
+    )
+
+
 def test_an_inline_vehicle_that_is_not_toml(work, capsys):
     study = (work / "study.toml").read_text()
     (work / "study.toml").write_text('vehicle = { toml = "[rigid_body" }\n' + study)
@@ -424,7 +435,11 @@ def test_a_model_file_with_a_bad_value(work):
 @pytest.mark.parametrize(
     "old, new, expected",
     [
-        ("values = [1.5, 1.0, 0]", "values = ['a', 1.0, 0]", "a list of finite numbers"),
+        (
+            "values = [1.5, 1.0, 0]",
+            "values = ['a', 1.0, 0]",
+            "a list of numbers in [-1e+09, 1e+09]",
+        ),
         ("duration = 30", "duration = 'x'", "a finite number > 0 (s)"),
     ],
     ids=["a value", "the duration"],

@@ -34,6 +34,7 @@ import shutil
 import signal
 import tempfile
 import traceback
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 
@@ -94,7 +95,11 @@ def outcome(run: Callable[[], object], timeout: float | None = None) -> Outcome:
         previous = signal.signal(signal.SIGALRM, _alarm)
         signal.setitimer(signal.ITIMER_REAL, timeout)
     try:
-        code = run()
+        with warnings.catch_warnings():
+            # numpy's overflow and invalid-value warnings mean figures went inf or NaN
+            # without a word: a crash as much as an exception is
+            warnings.simplefilter("error", RuntimeWarning)
+            code = run()
     except AuvtuneError:
         return Outcome("refused")
     except Timeout:
