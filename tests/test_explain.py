@@ -266,6 +266,34 @@ def test_an_interrupted_search_keeps_its_sets_and_resumes_where_it_stopped(tmp_p
     assert third["evaluated"] == 0 and third["top"] == whole["top"]
 
 
+def test_a_search_whose_rows_were_deleted_outside_auvtune_evaluates_them_again(tmp_path):
+    """Rows deleted by another tool from a finished search: their chunks are scored again on
+    the next run, which counts only the rows it kept as resumed, never reports more than
+    100 %, and gives the answer of a search run whole."""
+    import sqlite3
+
+    grid = _grid(SMALL, levels=1)
+    db = tmp_path / "explain.db"
+    whole = explain(default_vehicle(), PARAMS, grid=grid, db=db, chunk_size=2)
+    with sqlite3.connect(db) as con:
+        total = con.execute("SELECT COUNT(*) FROM assumption_sets").fetchone()[0]
+        con.execute("DELETE FROM assumption_sets WHERE level = 0 AND idx IN (0, 5)")
+    seen = []
+    again = explain(
+        default_vehicle(),
+        PARAMS,
+        grid=grid,
+        db=db,
+        chunk_size=2,
+        progress=lambda stage, frac: seen.append(frac),
+    )
+    # sets 0 and 5 sit in chunks [0, 2) and [4, 6): those four rows are scored again
+    assert again["evaluated"] == 4 and again["resumed_from"] == total - 4
+    assert seen and max(seen) <= 1.0
+    for key in ("top", "default", "closes", "levels", "unexplained", "claims"):
+        assert again[key] == whole[key], key
+
+
 def test_a_search_in_a_database_is_listed_by_results_and_not_taken_for_a_study(tmp_path, capsys):
     from cli_helpers import run
 

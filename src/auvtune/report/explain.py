@@ -657,6 +657,7 @@ def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tu
         for n in NAMES:
             tried[n] += level_axes[n]
         count = _count(level_axes)
+        had = st.counts(study, L, table=TABLE)["total"] if L in stored else 0
         lv = st.ensure_level(
             study,
             LevelInfo(
@@ -673,6 +674,7 @@ def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tu
             ),
         )
         written = st.counts(study, L, table=TABLE)["total"]
+        stats["redone_rows"] = stats.get("redone_rows", 0) + had - written
 
         def submit(ch, la=level_axes):
             return exe.submit(evaluate_sets, record, ident, la, np.arange(ch.lo, ch.hi))
@@ -811,7 +813,9 @@ def explain(
             grid_simulations=plan["simulations"],
             simulations=stats["simulations"],
             evaluated=stats["evaluated"],
-            resumed_from=done_before,
+            # what earlier runs left and this one kept: a chunk whose rows another tool
+            # deleted is evaluated again, and counts as this run's
+            resumed_from=done_before - stats.get("redone_rows", 0),
             seconds=sum(r["seconds"] or 0.0 for r in st.runs(info.id)),
             this_run_seconds=time.perf_counter() - t0,
             study=info.name,
