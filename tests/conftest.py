@@ -30,18 +30,26 @@ def vehicle():
 
 
 @pytest.fixture
-def accuracy():
-    """``accuracy(name, error, tol)``: assert ``error <= tol`` and record both for the summary."""
+def accuracy(request):
+    """``accuracy(name, error, tol)``: assert ``error <= tol`` and record both for the summary.
+
+    The figures travel in the test's report (``user_properties``), so that the summary has
+    them when the tests run in worker processes (pytest-xdist) as well as in this one."""
 
     def check(name: str, error: float, tol: float) -> float:
         error = float(error)
-        _ACCURACY.append((name, error, tol))
+        request.node.user_properties.append(("accuracy", (name, error, tol)))
         assert np.isfinite(error) and error <= tol, (
             f"{name}: error {error:.3e} > tolerance {tol:.1e}"
         )
         return error
 
     return check
+
+
+def pytest_runtest_logreport(report):
+    if report.when == "call":
+        _ACCURACY.extend(tuple(v) for k, v in report.user_properties if k == "accuracy")
 
 
 def pytest_terminal_summary(terminalreporter):

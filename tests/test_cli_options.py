@@ -374,12 +374,10 @@ def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_pla
         assert d <= t and int(pct) == min(100, 10 * int(10 * d / t))
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("command", ["tune", "reproduce"])
-def test_narrow_piped_output_keeps_every_figure(command, tmp_path, capsys, monkeypatch):
+def test_narrow_piped_output_keeps_every_figure(tmp_path, capsys, monkeypatch):
     """60 columns and stdout/stderr not terminals (captured): the stages are plain lines with
-    their times, each on one line, and every table keeps every column and every digit."""
-    import json
+    their times, each on one line, and every table keeps every column and every digit
+    (`reproduce`'s output: tests/test_report.py)."""
     import re
 
     from cli_helpers import run
@@ -389,30 +387,13 @@ def test_narrow_piped_output_keeps_every_figure(command, tmp_path, capsys, monke
     monkeypatch.setenv("COLUMNS", "60")
     monkeypatch.setattr(cli.console, "width", 60)
     monkeypatch.setattr(cli.err_console, "width", 60)
-    if command == "tune":
-        argv = ["tune", "heading", "--accuracy", "2", "--db", tmp_path / "t.db"]
-    else:
-        argv = ["reproduce", "--quick", "--out", tmp_path / "r"]
+    argv = ["tune", "heading", "--accuracy", "2", "--db", tmp_path / "t.db"]
     code, out, err = run(argv, capsys)
     assert code == 0, err
-    stamped = [ln for ln in err.splitlines() if re.match(r"^\[\s*\d+\.\d s\] ", ln)]
-    assert stamped
-    if command == "reproduce":  # a stage longer than the width is one line, not wrapped
-        assert any(len(ln) > 60 for ln in stamped)
-    if command == "tune":
-        for field in ("rank: 1", "rank: 3", "error: ", "R_t %: ", "peak |f| N: "):
-            assert field in out, field
-        assert "[h_h1, h_h2, h_h3]: [-0, -38, -40]" in out
-        return
-    res = json.loads((tmp_path / "r" / "results.json").read_text())
-    for sub in ("surge", "heading", "diving"):  # every Table 3 cell printed, all digits
-        for kind in ("raw", "smoothed"):
-            for sig, r in res["table3"][sub][kind].items():
-                if r is not None:
-                    assert f"{r:.2f}" in out, (sub, kind, sig)
-    for row in res["table1"]["rows"]:  # and Table 1's fits, ours beside the paper's
-        for k in ("sim", "nlgreyest", "pem"):
-            assert f"{row['fit_mean'][k]:.1f} / {row['paper_fit'][k]:.1f}" in out, (row, k)
+    assert [ln for ln in err.splitlines() if re.match(r"^\[\s*\d+\.\d s\] ", ln)]
+    for field in ("rank: 1", "rank: 3", "error: ", "R_t %: ", "peak |f| N: "):
+        assert field in out, field
+    assert "[h_h1, h_h2, h_h3]: [-0, -38, -40]" in out
 
 
 @pytest.mark.parametrize("width", [60, 62, 70])

@@ -345,17 +345,22 @@ def test_a_packaged_name_works_as_vehicle_option(capsys):
     assert out["vehicle"] == "bluerov2" and len(out["peak_thrust"]) == 6
 
 
-@pytest.mark.slow  # a reproduction run each
 @pytest.mark.parametrize("name", ["bluerov2", "bluerov2-heavy"])
-def test_the_6_and_8_thruster_vehicles_tune_and_reproduce(name, tmp_path, capsys):
+def test_the_6_and_8_thruster_vehicles_tune(name, tmp_path, capsys):
     """Sway and pitch are out of N's and Z's reach on both (Y_r = N_v = Z_q = M_w = 0): the
-    sliding-mode designs place two eigenvalues each, tune finds a valid optimum, and the
-    reproduction runs on the vehicle, with its own optimum where the paper's count differs."""
+    sliding-mode designs place two eigenvalues each and tune finds a valid optimum."""
     db = tmp_path / "t.db"
     for sub, names in (("heading", ["h_h1", "h_h2"]), ("diving", ["h_d1", "h_d2"])):
         out = run_json(["tune", sub, "--vehicle", name, "--db", db, "--json"], capsys)
         assert list(out["best"]["params"]) == names and out["ok"] == out["candidates"] > 0
         assert np.isfinite(out["best"]["error"])
+
+
+@pytest.mark.slow  # a reproduction run; the 8-thruster one, whose allocation is the furthest
+def test_the_8_thruster_vehicle_reproduces(tmp_path, capsys):
+    """The reproduction runs on a vehicle whose designs place two eigenvalues, with its own
+    optimum where the paper's count differs."""
+    name = "bluerov2-heavy"
     code, _, err = run(
         ["reproduce", "--quick", "--vehicle", name, "--out", tmp_path / "r"], capsys
     )

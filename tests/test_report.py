@@ -71,13 +71,50 @@ def _run(args, capsys):
 
 
 @pytest.fixture(scope="module")
-def quick_report(tmp_path_factory):
+def quick_run(tmp_path_factory):
+    """One `reproduce --quick` for the module: its folder, stdout and stderr. It runs as a
+    user's pipe into a 60-column log would (streams not terminals, COLUMNS=60), which
+    one of the tests checks; the files it writes do not depend on the width."""
+    import contextlib
+    import io
+
+    from auvtune import cli
+
     out = tmp_path_factory.mktemp("report")
-    try:
-        main(["reproduce", "--quick", "--out", str(out)])
-    except SystemExit as exc:  # click exits 0 through SystemExit only on errors here
-        assert exc.code in (0, None)
-    return out
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("COLUMNS", "60")
+        mp.setattr(cli.console, "width", 60)
+        mp.setattr(cli.err_console, "width", 60)
+        with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+            try:
+                main(["reproduce", "--quick", "--out", str(out)])
+            except SystemExit as exc:  # click exits 0 through SystemExit only on errors here
+                assert exc.code in (0, None), stderr.getvalue()
+    return out, stdout.getvalue(), stderr.getvalue()
+
+
+@pytest.fixture(scope="module")
+def quick_report(quick_run):
+    return quick_run[0]
+
+
+def test_narrow_piped_output_keeps_every_figure(quick_run):
+    """60 columns and stdout/stderr not terminals: the stages are plain lines with their
+    times, each on one line (a stage longer than the width too), and every table keeps every
+    column and every digit."""
+    out_dir, out, err = quick_run
+    stamped = [ln for ln in err.splitlines() if re.match(r"^\[\s*\d+\.\d s\] ", ln)]
+    assert stamped and any(len(ln) > 60 for ln in stamped)
+    res = json.loads((out_dir / "results.json").read_text())
+    for sub in ("surge", "heading", "diving"):  # every Table 3 cell printed, all digits
+        for kind in ("raw", "smoothed"):
+            for sig, r in res["table3"][sub][kind].items():
+                if r is not None:
+                    assert f"{r:.2f}" in out, (sub, kind, sig)
+    for row in res["table1"]["rows"]:  # and Table 1's fits, ours beside the paper's
+        for k in ("sim", "nlgreyest", "pem"):
+            assert f"{row['fit_mean'][k]:.1f} / {row['paper_fit'][k]:.1f}" in out, (row, k)
 
 
 def test_results_json_structure(quick_report):

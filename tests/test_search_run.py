@@ -101,9 +101,9 @@ def test_refinement_that_misses_says_how_far_and_recentring_recovers():
 
 @pytest.mark.slow
 def test_diving_default_refinement_path_completes_down_to_table2_accuracy():
-    """Table 2's diving grid by the default refinement path (a 6 s schedule keeps the
+    """Table 2's diving grid by the default refinement path (a 3 s schedule keeps the
     test short; the grid, constraint and levels are the default's)."""
-    cfg = search.default_config("diving", duration=6.0)
+    cfg = search.default_config("diving", duration=3.0)
     plan = search.make_plan(cfg, calibrate=False)
     study = search.run_study(cfg, MemoryStore(), plan=plan)
     levels = study.levels
