@@ -47,6 +47,30 @@ def accuracy(request):
     return check
 
 
+def pytest_sessionstart(session):
+    """With workers (pytest-xdist), have numba compile the common kernels once, here, before
+    they start: on an empty cache (a fresh clone, as on CI) each worker and each dask worker
+    process would otherwise compile them at the same time on two cores, which slowed the
+    start of distributed's event loops past their own 10 s limit once. A warm cache makes
+    this about 3 s of loading."""
+    config = session.config
+    if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
+        return
+    import importlib
+
+    from auvtune import default_vehicle, design_pi, design_smc, simulate_smc, simulate_surge
+    from auvtune import reference as R
+
+    rp = importlib.import_module("auvtune.report.reproduce")
+    beside = rp._compiling_beside(True)  # the combined vehicle's and the realistic kernels
+    v = default_vehicle()
+    simulate_surge(v, design_pi(v, 2.0, 40.0), R.schedule("surge"))
+    for sub, params in (("heading", [[0, -39, -40]]), ("diving", [[0, -1, -2, -2.5]])):
+        simulate_smc(v, design_smc(v, sub, params), R.schedule(sub))
+    if beside is not None:
+        beside.join(600)
+
+
 def pytest_runtest_logreport(report):
     if report.when == "call":
         _ACCURACY.extend(tuple(v) for k, v in report.user_properties if k == "accuracy")
