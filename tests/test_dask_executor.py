@@ -5,7 +5,6 @@ from __future__ import annotations
 import contextlib
 import socket
 import threading
-import time
 from pathlib import Path
 
 import pytest
@@ -112,17 +111,40 @@ def _server(reply: bytes | None):
 def test_an_address_that_is_no_dask_scheduler_is_one_line_in_bounded_time(address, words):
     """A malformed address, a server that accepts and never answers (the dashboard's HTTP
     port is one), one that answers HTTP (it made distributed allocate 3 EiB): each a
-    ValidationError naming --scheduler, within the timeout and a few seconds."""
+    ValidationError naming --scheduler, within the timeout and a few seconds.
+
+    Each runs in a child process, as a command would: a connection given up on goes on in
+    its thread until the server lets it go, and while it tears down, distributed's next
+    client in the same process waits for it (which made the next case time out once)."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import json, sys, time\n"
+        "from auvtune.errors import ValidationError\n"
+        "from auvtune.executors import DaskExecutor\n"
+        "t0 = time.monotonic()\n"
+        "try:\n"
+        "    DaskExecutor(sys.argv[1], timeout=1)\n"
+        "    out = None\n"
+        "except ValidationError as exc:\n"
+        "    out = str(exc)\n"
+        "print(json.dumps([out, time.monotonic() - t0]))\n"
+    )
     reply = {"silent": None, "http": b"HTTP/1.1 200 OK\r\n\r\n" + b"x" * 64}
     with contextlib.ExitStack() as stack:
         if address in reply:
             address = stack.enter_context(_server(reply[address]))
-        t0 = time.monotonic()
-        with pytest.raises(ValidationError) as exc:
-            DaskExecutor(address, timeout=1)
-        assert time.monotonic() - t0 < 30  # bounded (6 s for the silent one), not for ever
-    assert str(exc.value).startswith(f"--scheduler = {address!r}: expected the address of")
-    assert words in str(exc.value) and "\n" not in str(exc.value)
+        r = subprocess.run(
+            [sys.executable, "-c", code, address], capture_output=True, text=True, timeout=120
+        )
+    assert r.returncode == 0, r.stderr
+    message, seconds = json.loads(r.stdout.strip().splitlines()[-1])
+    assert message is not None, "accepted"
+    assert seconds < 30  # bounded (6 s for the silent one), not for ever
+    assert message.startswith(f"--scheduler = {address!r}: expected the address of")
+    assert words in message and "\n" not in message
 
 
 def test_a_scheduler_without_workers_is_said_and_waited_for(tmp_path):
