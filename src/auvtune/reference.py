@@ -34,6 +34,8 @@ from .errors import ValidationError
 from .files import read_text, read_toml
 from .resources import BoundedCache, grid_alternative, preflight, read_only
 from .validation import (
+    MAGNITUDE,
+    MAX_MAGNITUDE,
     Array,
     InstanceOf,
     Options,
@@ -173,15 +175,11 @@ def schedule(subsystem: str, dt: float = DEFAULT_DT) -> Reference:
     )
 
 
-#: The largest magnitude of a reference value: bounded so that its finite-difference
-#: derivatives, a omega^2 and a t^2 stay finite (m, m/s or rad, whichever the loop's).
-MAX_VALUE = 1e9
-
 #: The shape arguments of :func:`test_signal` (the grid's are checked by the grid).
 TEST_SIGNAL_FIELDS = {
     "kind": Options(*SIGNALS[1:]),
-    # a faster sinusoid aliases anyway
-    "amplitude": Real(lo=-MAX_VALUE, hi=MAX_VALUE),
+    # bounded so that a omega^2 and a t^2 stay finite; a faster sinusoid aliases anyway
+    "amplitude": Real(lo=-MAX_MAGNITUDE, hi=MAX_MAGNITUDE),
     "omega": Real(lo=0.0, hi=1e6, unit="rad/s"),
 }
 #: The smoothing filter's fastest rate times the sample interval, at most (:func:`smoothed`).
@@ -319,9 +317,10 @@ def _smooth(ref: Reference, w: float, z: float) -> Reference:
 #: The keys of a waypoint file (:func:`waypoints`).
 WAYPOINT_FIELDS = {
     "times": Array(min_size=0, unit="s"),
-    "values": Array(lo=-MAX_VALUE, hi=MAX_VALUE),
+    # bounded so that their finite-difference rates stay finite
+    "values": Array(lo=-MAX_MAGNITUDE, hi=MAX_MAGNITUDE),
     "duration": Real(lo=0, closed="neither", unit="s"),
-    "initial": Real(lo=-MAX_VALUE, hi=MAX_VALUE),
+    "initial": Real(lo=-MAX_MAGNITUDE, hi=MAX_MAGNITUDE),
     "name": String(nonempty=True),
 }
 
@@ -376,7 +375,7 @@ def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") ->
         if len(r) != len(header):
             raise invalid("row", r, f"{len(header)} cells ({', '.join(header)})", source=line)
         t[n] = check("t", _number(r[it]), _CSV_NUMBER, source=line)
-        y[n] = check(column, _number(r[iy]), _CSV_VALUE, source=line)
+        y[n] = check(column, _number(r[iy]), MAGNITUDE, source=line)
     if len(t) < 2:
         raise invalid("rows", len(t), "at least 2 samples", source=str(p))
     if np.any(np.diff(t) <= 0):
@@ -393,10 +392,6 @@ def from_csv(path: str | Path, dt: float = DEFAULT_DT, column: str = "value") ->
 
 #: A number read from a CSV cell.
 _CSV_NUMBER = Real(desc="a finite number")
-#: A value read from a CSV cell.
-_CSV_VALUE = Real(
-    lo=-MAX_VALUE, hi=MAX_VALUE, desc=f"a finite number of magnitude <= {MAX_VALUE:g}"
-)
 
 
 def _number(cell: str):

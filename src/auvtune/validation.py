@@ -299,6 +299,16 @@ class Real(Constraint):
         return "a " + self._noun(plural=False)
 
 
+#: Largest magnitude of a number auvtune takes from a file or an argument (a vehicle's
+#: parameter, a log's cell, a reference value, an input amplitude): products, squares and
+#: finite differences of a few of them must stay finite, and well within float64's range.
+MAX_MAGNITUDE = 1e9
+#: A finite number within :data:`MAX_MAGNITUDE`.
+MAGNITUDE = Real(
+    lo=-MAX_MAGNITUDE, hi=MAX_MAGNITUDE, desc=f"a finite number of magnitude <= {MAX_MAGNITUDE:g}"
+)
+
+
 class Integer(Constraint):
     """An integer, never a bool; an integral float (``3.0``) is accepted; coerced to ``int``.
 

@@ -27,6 +27,7 @@ import numpy as np
 from .files import packaged_toml, read_toml
 from .thrusters import MAX_THRUSTERS, Mixer, ThrusterModel, mixer_from_dict, model_from_dict
 from .validation import (
+    MAX_MAGNITUDE,
     Array,
     InstanceOf,
     ListOf,
@@ -102,10 +103,9 @@ THRUSTER_FIELDS = {
     "direction": Array((3,), lo=-1e3, hi=1e3),
 }
 _THRUSTERS = [None, InstanceOf(ThrusterModel)]
-#: Largest magnitude of a vehicle's number: the dynamics multiply and divide a few of them
-#: (W = m g, W z_b / (I_y - M_qdot), the pseudo-inverse of eq. 9's matrix), which must stay
-#: finite and well-conditioned in float64.
-MAX_MAGNITUDE = 1e9
+#: A vehicle's number: the dynamics multiply and divide a few of them (W = m g,
+#: W z_b / (I_y - M_qdot), the pseudo-inverse of eq. 9's matrix), which must stay finite and
+#: well-conditioned in float64.
 _MAGNITUDE = Real(
     lo=-MAX_MAGNITUDE,
     hi=MAX_MAGNITUDE,

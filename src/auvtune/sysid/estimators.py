@@ -40,6 +40,7 @@ from ..environment import Environment
 from ..errors import ValidationError
 from ..resources import max_memory, preflight, total_bytes
 from ..validation import (
+    MAX_MAGNITUDE,
     MISSING,
     Array,
     Boolean,
@@ -54,7 +55,7 @@ from ..validation import (
     check_fields,
     invalid,
 )
-from ..vehicle import MAX_MAGNITUDE, Vehicle, default_vehicle
+from ..vehicle import Vehicle, default_vehicle
 from ._threads import engine_threads, one_blas_thread
 from .analysis import _analyse, coloured_covariance, fit_by_output, interval
 from .experiments import NOISE, REALISTIC_NOISE, noise_levels
@@ -107,7 +108,7 @@ ESTIMATOR_FIELDS = {
 }
 #: The bounds of one free parameter: (lower, upper), either end may be infinite.
 _BOUND = Array((2,), finite=False, lo=-math.inf, hi=math.inf)
-#: A starting value: a vehicle's number (:data:`auvtune.vehicle.MAX_MAGNITUDE`).
+#: A starting value: a vehicle's number (:data:`auvtune.validation.MAX_MAGNITUDE`).
 _START = Real(
     lo=-MAX_MAGNITUDE,
     hi=MAX_MAGNITUDE,

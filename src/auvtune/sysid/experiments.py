@@ -22,6 +22,7 @@ from ..engine import Settings, simulate_open_loop
 from ..resources import max_samples, preflight
 from ..thrusters import ThrustCurve, t200_16v
 from ..validation import (
+    MAX_MAGNITUDE,
     Boolean,
     InstanceOf,
     Integer,
@@ -35,7 +36,7 @@ from ..validation import (
     invalid,
 )
 from ..vehicle import Vehicle, default_vehicle
-from .logs import FORCES, MAX_VALUE, MIN_SAMPLES, Experiment, pwm_commands
+from .logs import FORCES, MIN_SAMPLES, Experiment, pwm_commands
 from .models import AMPLITUDE, GreyBoxModel, _model_vehicle, get_model
 
 #: Stated realistic sensor noise (standard deviation, SI units): a DVL-class
@@ -305,12 +306,12 @@ def experiment(
         # is refused whatever the seed) pass what a log may hold, which the reader refuses
         with np.errstate(over="ignore"):
             reach = 40.0 * sig[o] + np.abs(y).max()
-        if not reach <= MAX_VALUE:
-            most = max(0.0, (MAX_VALUE - np.abs(y).max()) / 40.0)
+        if not reach <= MAX_MAGNITUDE:
+            most = max(0.0, (MAX_MAGNITUDE - np.abs(y).max()) / 40.0)
             raise invalid(
                 f"noise.{o}",
                 sig[o],
-                f"a standard deviation that keeps the log within the {MAX_VALUE:g} a log's "
+                f"a standard deviation that keeps the log within the {MAX_MAGNITUDE:g} a log's "
                 f"cell may hold (at most {most:.3g} here: 40 of them past the signal)",
             )
         outs[o] = y + sig[o] * rng.standard_normal(K + 1)

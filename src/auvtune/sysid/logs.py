@@ -70,6 +70,7 @@ from ..files import read_text
 from ..resources import DEFAULT_MAX_SAMPLES, preflight
 from ..thrusters import COMMANDS, MAX_THRUSTERS, ThrustCurve, t200_16v
 from ..validation import (
+    MAGNITUDE,
     MISSING,
     Array,
     InstanceOf,
@@ -113,9 +114,6 @@ DERIVE_WINDOW = 0.5
 MIN_SAMPLES = 20
 #: A gap is an interval longer than this many median intervals of its file.
 GAP_FACTOR = 5.0
-#: Largest magnitude of a logged value (SI units; us for PWM): a larger one is an export or
-#: unit mistake, and its square would overflow the fit.
-MAX_VALUE = 1e9
 #: Most samples of an experiment by default (more is a gap or a unit mistake in a log's stamps,
 #: or a synthetic experiment too long to hold in memory); ``AUVTUNE_MAX_SAMPLES`` changes the
 #: limit of a log's grid (:mod:`auvtune.resources`).
@@ -130,7 +128,9 @@ _MIN_STEP_NS = 100.0  # 10 MHz: seconds (or ms) read as nanoseconds
 
 # ====================================================================== declarations
 #: A data cell of a log (any column but time).
-_VALUE = Real(lo=-MAX_VALUE, hi=MAX_VALUE, desc=f"a finite number of magnitude <= {MAX_VALUE:g}")
+#: Larger (SI units; us for PWM) is an export or unit mistake, and its square would
+#: overflow the fit.
+_VALUE = MAGNITUDE
 #: A time stamp in seconds (beyond the limit: nanoseconds read as seconds).
 _SECONDS = Real(
     lo=-_MAX_SECONDS, hi=_MAX_SECONDS, desc=f"a time in seconds of magnitude <= {_MAX_SECONDS:g}"

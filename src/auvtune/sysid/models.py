@@ -21,6 +21,7 @@ from ..dynamics import FULL_STATE
 from ..errors import ValidationError
 from ..files import packaged_toml, read_toml
 from ..validation import (
+    MAX_MAGNITUDE,
     Array,
     InstanceOf,
     ListOf,
@@ -33,7 +34,7 @@ from ..validation import (
     invalid,
 )
 from ..vehicle import SCHEMA, Vehicle
-from .logs import FORCES, MAX_VALUE
+from .logs import FORCES
 
 _VEHICLE_FIELDS = tuple(f for sec in SCHEMA.values() for f in sec)
 _FIXED_ALWAYS = ("m", "g")
@@ -43,7 +44,7 @@ _MODEL_PARAMETERS = tuple(f for f in _VEHICLE_FIELDS if f not in _FIXED_ALWAYS)
 MODELS_FILE = "sysid_models.toml"
 #: An input amplitude of an experiment (a force or a moment): no larger than a log's cell
 #: may hold, which also keeps the excitation's arithmetic finite.
-AMPLITUDE = Real(lo=-MAX_VALUE, hi=MAX_VALUE, unit="N or N m")
+AMPLITUDE = Real(lo=-MAX_MAGNITUDE, hi=MAX_MAGNITUDE, unit="N or N m")
 
 
 class _Expr:
