@@ -49,7 +49,7 @@ from ..plots import plot_cells
 from ..resources import BoundedCache
 from ..search.grid import DIGITS, Choices, ProductSpace
 from ..search.plan import DEFAULT_CHUNK, DEFAULT_MAX_CANDIDATES, human_bytes, human_seconds
-from ..search.study import RUN_OPTIONS, check_run_options, recorded_run, work_level
+from ..search.study import RUN_OPTIONS, check_run_options, recorded_run, resume_level, work_level
 from ..simulation import param_names, simulate
 from ..store import LevelInfo, MemoryStore, Store, new_owner, open_store
 from ..validation import (
@@ -657,8 +657,8 @@ def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tu
         for n in NAMES:
             tried[n] += level_axes[n]
         count = _count(level_axes)
-        had = st.counts(study, L, table=TABLE)["total"] if L in stored else 0
-        lv = st.ensure_level(
+        lv, written, lost, _ = resume_level(
+            st,
             study,
             LevelInfo(
                 L,
@@ -672,9 +672,9 @@ def _run_levels(st, study: int, search: tuple, axes: dict, levels: int, work: tu
                     "simulations": _simulations(level_axes, record["target"]["table2"]),
                 },
             ),
+            table=TABLE,
         )
-        written = st.counts(study, L, table=TABLE)["total"]
-        stats["redone_rows"] = stats.get("redone_rows", 0) + had - written
+        stats["redone_rows"] = stats.get("redone_rows", 0) + lost
 
         def submit(ch, la=level_axes):
             return exe.submit(evaluate_sets, record, ident, la, np.arange(ch.lo, ch.hi))

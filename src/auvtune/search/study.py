@@ -783,6 +783,20 @@ def recorded_run(store: Store, study: int, owner: str, executor: str, evaluated:
             store.end_run(run_id, evaluated(), out["seconds"], state)
 
 
+def resume_level(store: Store, study: int, info: LevelInfo, table: str = "trials"):
+    """:meth:`Store.ensure_level`, and what became of the level's stored rows:
+    ``(level, kept, lost, chunks_redone)``. A chunk marked done whose rows were deleted
+    outside auvtune is put back to evaluate and its other rows removed: ``lost`` counts
+    them, the deleted ones aside. The rows are counted again only when chunks went back
+    (the chunks table is the cheap one to read)."""
+    had = store.counts(study, info.level, table=table)["total"]
+    todo = store.chunk_counts(study, info.level)["todo"] if had else 0
+    lv = store.ensure_level(study, info)
+    redo = store.chunk_counts(study, info.level)["todo"] - todo if had else 0
+    kept = store.counts(study, info.level, table=table)["total"] if redo > 0 else had
+    return lv, kept, had - kept, redo
+
+
 def work_level(
     store: Store,
     study: int,
@@ -921,10 +935,9 @@ def run_study(
             passes: dict = {}
             for lp, space, linfo, count in _schedule(config, plan, study):
                 passes[lp.step] = passes.get(lp.step, 0) + 1
-                had = st.counts(info.id, lp.level)["total"]  # a resumed level's rows
-                todo = st.chunk_counts(info.id, lp.level)["todo"] if had else 0
                 linfo["kind"] = lp.kind
-                lv = st.ensure_level(
+                lv, kept, lost, redo = resume_level(
+                    st,
                     info.id,
                     LevelInfo(
                         lp.level,
@@ -936,13 +949,9 @@ def run_study(
                         linfo,
                     ),
                 )
-                # chunks with rows deleted outside auvtune are 'todo' again (the level's rows
-                # are counted again only then: the chunks table is the cheap one)
-                redo = st.chunk_counts(info.id, lp.level)["todo"] - todo if had else 0
-                kept = st.counts(info.id, lp.level)["total"] if redo > 0 else had
-                if kept < had:
-                    done -= had - kept
-                    stats["redone_rows"] = stats.get("redone_rows", 0) + had - kept
+                if lost:
+                    done -= lost
+                    stats["redone_rows"] = stats.get("redone_rows", 0) + lost
                     if notice is not None:
                         notice(
                             f"level {lv.level}: {redo} chunk{'s' if redo != 1 else ''} marked "
