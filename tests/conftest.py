@@ -51,7 +51,7 @@ def pytest_sessionstart(session):
     """With workers (pytest-xdist), have numba compile the common kernels once, here, before
     they start: on an empty cache (a fresh clone, as on CI) each worker and each dask worker
     process would otherwise compile the same kernels at the same time on two cores (a fresh
-    clone's suite took 336 s with this, 444-475 s without). A warm cache makes this about
+    clone's suite took 321-336 s with this, 444-475 s without). A warm cache makes this about
     3 s of loading."""
     config = session.config
     if hasattr(config, "workerinput") or not getattr(config.option, "numprocesses", None):
