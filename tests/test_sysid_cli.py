@@ -190,6 +190,46 @@ def test_validate_uses_the_delay_the_identification_found(tmp_path, capsys):
     assert default == given and default != none
 
 
+def test_identify_writes_no_vehicle_from_logs_whose_inputs_are_all_zero(tmp_path, capsys):
+    # the yaw rate is sensor noise: N_r and N_rdot keep values near their start, which
+    # the Jacobian cannot call drifted, but nothing in the log determines them
+    log, veh = tmp_path / "yaw.csv", tmp_path / "yaw.toml"
+    _run(
+        ["experiment", "--model", "yaw", "--duration", "30", "--amplitude", "N=0"]
+        + ["--out", str(log)],
+        capsys,
+    )
+    args = ["identify", str(log), "--model", "yaw", "--method", "sim", "--out", str(veh)]
+    with pytest.raises(SystemExit) as exc:
+        main([*args, "--json"])
+    out = capsys.readouterr()
+    res = json.loads(out.out)
+    assert exc.value.code == 2 and not veh.exists() and res["vehicle_file"] is None
+    assert res["unexcited"] == ["N"] and res["drifted"]["sim"] == []
+    err = out.err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in out.err
+    assert err[0].startswith(f"error: --out = {str(veh)!r}: expected estimates the logs")
+    assert "input N is zero in every log" in err[0]
+
+
+def test_a_fit_worse_than_a_constant_is_no_vehicle_to_write():
+    res = {
+        "methods": ["sim"],
+        "inputs": ["N"],
+        "unexcited": [],
+        "fit": {"initial": {"r": 40.0, "psi": 60.0}, "sim": {"r": -3.0, "psi": 0.0}},
+        "drifted": {"sim": []},
+    }
+    reason = sysid.estimators.not_determined(res)
+    assert "no output better than a constant" in reason and "r -3.0, psi 0.0" in reason
+    res["fit"]["sim"]["psi"] = 0.5  # one output explained is a model to look at
+    assert sysid.estimators.not_determined(res) is None
+    res["drifted"]["sim"] = ["N_r"]
+    assert sysid.estimators.not_determined(res).startswith("N_r are not")
+    res["unexcited"] = ["N"]
+    assert "nothing excites the model" in sysid.estimators.not_determined(res)
+
+
 def test_identify_does_not_write_estimates_the_logs_leave_arbitrary(tmp_path, capsys):
     # no pitching moment: the pitch terms fit sensor noise, and this seed's end the
     # effective pitch inertia 27 times its start

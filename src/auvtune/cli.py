@@ -2595,8 +2595,8 @@ def identify_cmd(
         res["test_fit"] = test["fit"]
         res["holdout"] = list(holdout)
     final = sysid.estimators.final_method(res)
-    drifted = res["drifted"][final]
-    if out_file and not drifted:
+    refused = sysid.estimators.not_determined(res, final)
+    if out_file and not refused:
         sysid.identified_vehicle(res, logs=logs, name=name).save(out_file)
         written = out_file
     if as_json:
@@ -2610,8 +2610,8 @@ def identify_cmd(
                 **({"holdout_notes": _log_notes(held)} if held else {}),
             }
         )
-        if out_file and drifted:
-            raise _not_determined(out_file, drifted)
+        if out_file and refused:
+            raise _not_determined(out_file, refused)
         return
     _say_log_notes(exps)
     if held:
@@ -2664,18 +2664,13 @@ def identify_cmd(
         )
     if written:
         console.print(f"wrote {written}")
-    elif out_file and drifted:
-        raise _not_determined(out_file, drifted)
+    elif out_file and refused:
+        raise _not_determined(out_file, refused)
 
 
-def _not_determined(out_file, drifted) -> ValidationError:
+def _not_determined(out_file, reason: str) -> ValidationError:
     """The refusal to write a vehicle file holding estimates the logs do not determine."""
-    return invalid(
-        "--out",
-        out_file,
-        f"estimates the logs determine (not written: {', '.join(drifted)} are not, as the "
-        "warnings say; leave them out of --free or fit logs that excite their axis)",
-    )
+    return invalid("--out", out_file, f"estimates the logs determine (not written: {reason})")
 
 
 @cli.command("validate", short_help="Check a vehicle file on logs it was not fitted on.")

@@ -1085,13 +1085,17 @@ class _GreyBoxEstimator:
                     "values (--initial), bound the parameters (--bound) or take more "
                     "integration steps per sample (--substeps)",
                 )
-        for name in self._model.inputs:
-            if not any(np.any(tau[:, FORCES.index(name)]) for tau in prob.tau):
-                self.warnings_.insert(
-                    0,
-                    f"input {name} is zero in every experiment: the axis it drives is "
-                    "not excited, and parameters only it reveals cannot be identified",
-                )
+        self.unexcited_ = [
+            name
+            for name in self._model.inputs
+            if not any(np.any(tau[:, FORCES.index(name)]) for tau in prob.tau)
+        ]
+        for name in self.unexcited_:
+            self.warnings_.insert(
+                0,
+                f"input {name} is zero in every experiment: the axis it drives is "
+                "not excited, and parameters only it reveals cannot be identified",
+            )
         return z
 
     def _scale_z(self, z):
@@ -1164,6 +1168,7 @@ class _GreyBoxEstimator:
             "conf_int": {k: list(v) for k, v in self.conf_int_.items()},
             "identifiable": self.identifiable_,
             "drifted": self.drifted_,
+            "unexcited": self.unexcited_,
             "combinations": self.combinations_,
             "fit": self.fit_,
             "fit_per_experiment": self.fit_per_experiment_,
@@ -1243,6 +1248,9 @@ class SimulationErrorEstimator(_GreyBoxEstimator):
         Free parameters the data do not determine whose estimates ended more than
         :data:`DRIFT_FACTOR` times their start's size from it: arbitrary, and not written
         by ``identify --out``.
+    unexcited_ : list of str
+        The model's inputs that are zero in every experiment: the axes they drive are
+        not excited (with every input zero, ``identify --out`` writes no vehicle file).
     fit_, initial_fit_ : dict
         Simulation NRMSE fit % per output (MATLAB ``compare``) of the estimate and
         of the initial model; ``fit_per_experiment_`` per experiment.
@@ -1388,6 +1396,41 @@ def final_method(result: dict) -> str:
     return "sim" if "sim" in result["methods"] else result["methods"][0]
 
 
+def not_determined(result: dict, method: str | None = None) -> str | None:
+    """Why a result's estimates are no vehicle to use, or ``None`` if they may be.
+
+    Three cases, each said in the fit's warnings: every input of the model is zero in
+    every experiment (nothing excites it, so its parameters keep their start or go
+    anywhere; with one input of two at zero, the identifiability analysis says which
+    parameters it leaves undetermined); the fitted model predicts no output better than a constant
+    at its mean (fit % <= 0 for every output); or a free parameter the data do not
+    determine ended far from its start (:attr:`GreyBoxEstimator.drifted_`). The
+    command line writes no vehicle file for any of them; :func:`identified_vehicle`
+    still makes the vehicle for a library caller, with the case in its provenance.
+    """
+    meth = method or final_method(result)
+    zero = result.get("unexcited", [])
+    if zero and len(zero) == len(result.get("inputs", zero)):
+        return (
+            f"input {', '.join(zero)} {'is' if len(zero) == 1 else 'are'} zero in every log, "
+            "so nothing excites the model; fit logs in which the vehicle is driven"
+        )
+    fit = result["fit"][meth]
+    if fit and all(f <= 0 for f in fit.values()):
+        return (
+            "the fitted model predicts no output better than a constant at its mean (fit % "
+            + ", ".join(f"{o} {f:.1f}" for o, f in fit.items())
+            + "); the model does not describe these logs"
+        )
+    drifted = result["drifted"][meth]
+    if drifted:
+        return (
+            f"{', '.join(drifted)} are not, as the warnings say; leave them out of --free "
+            "or fit logs that excite their axis"
+        )
+    return None
+
+
 # ================================================================ one call for the CLI
 def identify(
     experiments,
@@ -1444,6 +1487,7 @@ def identify(
         "free": first.free_,
         "initial": first.initial_,
         "fixed": first.fixed_,
+        "inputs": list(m.inputs),
         "outputs": list(m.outputs),
         "experiments": first.experiments_,
         "estimates": {k: e.estimates_ for k, e in fitted.items()},
@@ -1462,6 +1506,7 @@ def identify(
         "start": {k: e.start_ for k, e in fitted.items() if hasattr(e, "start_")},
         "identifiable": {k: e.identifiable_ for k, e in fitted.items()},
         "drifted": {k: e.drifted_ for k, e in fitted.items()},
+        "unexcited": first.unexcited_,
         "fit": {"initial": first.initial_fit_, **{k: e.fit_ for k, e in fitted.items()}},
         "fit_per_experiment": {k: e.fit_per_experiment_ for k, e in fitted.items()},
         "combinations": {k: e.combinations_ for k, e in fitted.items()},
@@ -1584,6 +1629,8 @@ def identified_vehicle(
     if est.drifted_:
         # a library caller may still make the vehicle (the CLI refuses to write it)
         prov["arbitrary"] = list(est.drifted_)
+    if result.get("unexcited"):
+        prov["unexcited_inputs"] = list(result["unexcited"])
     if result.get("input_delay"):
         prov["input_delay_s"] = float(result["input_delay"])
     if "test_fit" in result:
