@@ -197,19 +197,19 @@ def test_a_signal_after_the_grace_stops_a_command_whose_first_interrupt_was_lost
     """Signals within SIGNAL_GRACE of the last one raised are ignored (the clean-up runs);
     a later one raises again: a first interrupt swallowed by a library's callback does not
     leave the command deaf to Ctrl-C and SIGTERM."""
-    from auvtune import cli
+    from auvtune.cli import signals
 
-    cli._last_signal.clear()
+    signals.last_signal.clear()
     try:
         with pytest.raises(KeyboardInterrupt):
-            cli._interrupt(signal.SIGINT, None)
-        assert cli._terminate(signal.SIGTERM, None) is None  # within the grace: ignored
-        assert cli._interrupt(signal.SIGINT, None) is None
-        cli._last_signal[-1] -= cli.SIGNAL_GRACE  # the grace is over
-        with pytest.raises(cli.Terminated):
-            cli._terminate(signal.SIGTERM, None)
+            signals.interrupt(signal.SIGINT, None)
+        assert signals.terminate(signal.SIGTERM, None) is None  # within the grace: ignored
+        assert signals.interrupt(signal.SIGINT, None) is None
+        signals.last_signal[-1] -= signals.SIGNAL_GRACE  # the grace is over
+        with pytest.raises(signals.Terminated):
+            signals.terminate(signal.SIGTERM, None)
     finally:
-        cli._last_signal.clear()
+        signals.last_signal.clear()
 
 
 def test_main_in_process_puts_back_the_callers_handlers_after_a_signal(capsys, monkeypatch):

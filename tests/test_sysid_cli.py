@@ -131,9 +131,6 @@ def test_identify_ros_topic_dumps_with_pwm(tmp_path, capsys, vehicle):
 def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypatch):
     """With two methods and coloured intervals, each combination's estimate sits under its
     own method's column, and the coloured-interval columns hold "-" for it."""
-    import io
-
-    from rich.console import Console
 
     from auvtune import cli
 
@@ -143,10 +140,11 @@ def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypat
         + ["--noise", "0.01", "--seed", "2", "--out", str(log)],
         capsys,
     )
-    wide = Console(width=600, file=io.StringIO(), color_system=None)
-    monkeypatch.setattr(cli, "console", wide)
-    _run(["identify", str(log), "--model", "diving", "--method", "both"], capsys)
-    lines = wide.file.getvalue().splitlines()
+    # the one console every command prints on, made wide and read back
+    monkeypatch.setattr(cli.console, "width", 600)
+    with cli.console.capture() as shown:
+        _run(["identify", str(log), "--model", "diving", "--method", "both"], capsys)
+    lines = shown.get().splitlines()
     header = next(ln for ln in lines if "coloured residuals" in ln)
     heads = [c.strip() for c in header.split("┃")[1:-1]]
     data = json.loads(

@@ -78,10 +78,10 @@ def test_the_html_report_renders_the_inline_markup_the_markdown_uses():
 def test_a_value_past_its_band_prints_past_it(band, excess, negative):
     """The whiteness warnings print the worst correlation and the band with digits enough
     to show the one past the other (0.0334 outside +-0.0333, not 0.03 outside +-0.033)."""
-    from auvtune.cli import _apart
+    from auvtune.cli.output import apart
 
     worst = band * (1 + excess) * (-1 if negative else 1)
-    a, b = _apart(worst, band)
+    a, b = apart(worst, band)
     assert abs(float(a)) > float(b)
     assert math.isclose(float(a), worst, rel_tol=0.06) and math.isclose(
         float(b), band, rel_tol=0.06

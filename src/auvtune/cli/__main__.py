@@ -1,0 +1,5 @@
+"""``python -m auvtune.cli``: the ``auvtune`` command."""
+
+from . import main
+
+main(program=True)
