@@ -345,3 +345,23 @@ def test_reproduce_table1_returns_the_rows_as_data():
     assert set(surge["estimates"]) == set(surge["covered"]) == {"sim", "pem"}
     assert "sim (the model at the initial guesses), nlgreyest" in out["keys"]
     assert "sim (the simulation-error estimator) and pem" in out["keys"]
+
+
+def test_search_delay_finds_the_samples_by_which_the_vehicle_acts_late():
+    """The log's commands lead the motion by 3 samples (the vehicle acts on each 0.15 s
+    late): every delay from 0 to 0.3 s is tried, and 0.15 s fits best."""
+    import dataclasses
+
+    e = sysid.experiment("yaw", duration=40.0, rate=20.0, noise=0.0, seed=4)
+    k = 3
+    # what was commanded k samples before each motion sample: the inputs run ahead
+    lead = np.concatenate([e.tau[k:], np.repeat(e.tau[-1:], k, axis=0)])
+    late = dataclasses.replace(e, tau=lead)
+    best, searched = sysid.search_delay([late], "yaw", method="sim", max_delay=0.3)
+    delays = [d for d, _ in searched]
+    assert delays == pytest.approx([0.05 * i for i in range(7)])
+    assert best == pytest.approx(k * e.dt)
+    fits = dict(searched)
+    assert fits[best] > 99.0 and all(f < fits[best] - 1.0 for d, f in searched if d != best)
+    with pytest.raises(ValidationError, match="max_delay = -1"):
+        sysid.search_delay([late], "yaw", max_delay=-1.0)

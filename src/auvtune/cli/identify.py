@@ -415,33 +415,22 @@ def identify_cmd(
     )
     # the logs are read once; each delay tried shifts their inputs
     read = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap)
-
-    def fit(d, with_across):
-        exps = [sysid.delay_inputs(e, d) for e in read]
-        return exps, sysid.identify(
-            exps,
-            m,
-            method=method,
-            free=free_list,
-            vehicle=v,
-            horizon=horizon,
-            bounds=bounds,
-            initial=initial,
-            start=start,
-            across=with_across,
-            physical=physical,
-            substeps=steps,
-        )
-
+    fit_args = dict(
+        method=method,
+        free=free_list,
+        vehicle=v,
+        horizon=horizon,
+        bounds=bounds,
+        initial=initial,
+        start=start,
+        physical=physical,
+        substeps=steps,
+    )
     searched = []
     if auto:
-        step = read[0].dt
-        for k in range(int(round(0.5 / step)) + 1):
-            _, r = fit(k * step, False)
-            score = float(np.mean(list(r["fit"][sysid.estimators.final_method(r)].values())))
-            searched.append((k * step, score))
-        delay_s = max(searched, key=lambda x: x[1])[0]
-    exps, res = fit(delay_s, across)
+        delay_s, searched = sysid.search_delay(read, m, **fit_args)
+    exps = [sysid.delay_inputs(e, delay_s) for e in read]
+    res = sysid.identify(exps, m, across=across, **fit_args)
     res["input_delay"] = delay_s
     if searched:
         res["delay_search"] = [{"delay": d, "fit": f} for d, f in searched]

@@ -36,6 +36,7 @@ from .estimators import (
     compare,
     identified_vehicle,
     identify,
+    search_delay,
 )
 from .experiments import (
     EXCITATIONS,
@@ -114,6 +115,7 @@ __all__ = [
     "compare",
     "identified_vehicle",
     "identify",
+    "search_delay",
     # analysis
     "RANK_RTOL",
     "fit_percent",

@@ -59,7 +59,7 @@ from ..vehicle import Vehicle, default_vehicle
 from ._threads import engine_threads, one_blas_thread
 from .analysis import _analyse, coloured_covariance, fit_by_output, interval
 from .experiments import NOISE, REALISTIC_NOISE, noise_levels
-from .logs import FORCES, Experiment, log_error
+from .logs import FORCES, Experiment, delay_inputs, log_error
 from .models import _VEHICLE_FIELDS, GreyBoxModel, _model_vehicle, _namespace, get_model
 
 METHODS = ("sim", "pem")
@@ -1394,6 +1394,41 @@ def make_estimator(method: str, model, *, horizon: int = 1, **kw) -> _GreyBoxEst
 def final_method(result: dict) -> str:
     """The method whose estimates a result reports as final: sim if it ran, else the first."""
     return "sim" if "sim" in result["methods"] else result["methods"][0]
+
+
+#: Longest input delay :func:`search_delay` tries by default (s).
+MAX_SEARCHED_DELAY = 0.5
+
+
+def search_delay(
+    experiments, model, *, max_delay: float = MAX_SEARCHED_DELAY, **identify_args
+) -> tuple[float, list[tuple[float, float]]]:
+    """The input delay at which a model fits the logs best, in whole samples from 0 to
+    ``max_delay`` s.
+
+    Each delay shifts the inputs (:func:`~auvtune.sysid.logs.delay_inputs`) and refits
+    (:func:`identify`, with ``identify_args``, without the across-experiment intervals);
+    the score is the final method's fit % averaged over the outputs.
+
+    Returns
+    -------
+    delay : float
+        The delay with the best score (the shortest of equal ones), s.
+    searched : list of (float, float)
+        Each delay tried and its score.
+    """
+    experiments = list(experiments)
+    if not experiments:
+        raise invalid("experiments", experiments, "at least one experiment")
+    check("max_delay", max_delay, Real(lo=0.0, hi=60.0, unit="s"))
+    step = experiments[0].dt
+    searched = []
+    for k in range(int(round(max_delay / step)) + 1):
+        delayed = [delay_inputs(e, k * step) for e in experiments]
+        r = identify(delayed, model, **{**identify_args, "across": False})
+        searched.append((k * step, float(np.mean(list(r["fit"][final_method(r)].values())))))
+    best = max(searched, key=lambda x: x[1])[0]
+    return best, searched
 
 
 def not_determined(result: dict, method: str | None = None) -> str | None:
