@@ -617,14 +617,37 @@ def test_the_paper_diving_optimum_is_also_run_with_the_refused_check_set_aside(q
         design_smc(v, "diving", [po["params"]], track_tol=-1.0)
 
 
-def test_the_report_text_is_made_from_results_json_alone(quick_report):
-    """Rendering the sections again from results.json (after its JSON round trip) gives
-    report.md to the byte: every number the report states is in results.json."""
-    from auvtune.report.render import render_markdown
-    from auvtune.report.reproduce import TITLE, build_sections
+def test_auvtune_report_writes_the_report_again_from_the_folder_alone(
+    quick_report, tmp_path, capsys
+):
+    """``auvtune report FOLDER`` writes report.md and report.html again, to the byte, from
+    results.json and the figures (a copy of the folder without its databases); a folder it
+    cannot render is refused in one line that says what is missing."""
+    import shutil
 
-    res = json.loads((quick_report / "results.json").read_text())
-    view = dict(res, table3=res["table3_detail"])
-    sections = build_sections(view, {"fig2": quick_report / "figures" / "fig2_heading.png"})
-    again = render_markdown(TITLE, sections, base=quick_report)
-    assert again == (quick_report / "report.md").read_text(encoding="utf-8")
+    from cli_helpers import one_line_error, run
+
+    d = tmp_path / "copy"
+    shutil.copytree(quick_report, d, ignore=shutil.ignore_patterns("*.db*"))
+    (d / "report.md").unlink()
+    (d / "report.html").unlink()
+    code, out, err = run(["report", d], capsys)
+    assert code == 0, err
+    assert out.split() == ["wrote", str(d / "report.md"), "and", str(d / "report.html")]
+    for name in ("report.md", "report.html"):
+        assert (d / name).read_bytes() == (quick_report / name).read_bytes(), name
+
+    code, _, err = run(["report", tmp_path / "empty"], capsys)
+    one_line_error(code, err, "folder = ", "empty", "holds no results.json", preflight=False)
+    res = json.loads((d / "results.json").read_text())
+    del res["timing"]
+    (d / "results.json").write_text(json.dumps(res))
+    code, _, err = run(["report", d], capsys)
+    one_line_error(code, err, "lacks 'timing'", "run auvtune reproduce again", preflight=False)
+    (d / "results.json").write_text('{"config": ')
+    code, _, err = run(["report", d], capsys)
+    one_line_error(code, err, "a readable results.json", preflight=False)
+    shutil.copy(quick_report / "results.json", d / "results.json")
+    (d / "figures" / "fig2_heading.png").unlink()
+    code, _, err = run(["report", d], capsys)
+    one_line_error(code, err, "fig2_heading.png is missing", preflight=False)

@@ -152,3 +152,12 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
         t.add_row(k, f"{val:.2f}")
     show_table(t)
     console.print(f"report: {Path(out_dir) / 'report.html'}")
+
+
+@cli.command("report", short_help="Write a reproduction's report again from its results.json.")
+@click.argument("folder", required=False, default="auvtune-report", type=click.Path())
+def report_cmd(folder):
+    """Write FOLDER's report.md and report.html again from its results.json and figures, as
+    this version writes them; nothing is simulated (default folder: auvtune-report)."""
+    md, page = report.render_report(folder)
+    console.print(f"wrote {md} and {page}")

@@ -45,7 +45,7 @@ from .paper import (
     table3,
 )
 from .render import Section, fmt, fmt_params, jsonable, render_html, render_markdown, write_json
-from .reproduce import Stopwatch, build_sections, reproduce
+from .reproduce import Stopwatch, build_sections, render_report, reproduce
 from .robust import (
     ROBUST_SHOWN_SCENARIO,
     robust_explanations,
@@ -65,6 +65,7 @@ __all__ = [
     "Stopwatch",
     "averages",
     "build_sections",
+    "render_report",
     "controllers_section",
     "controllers_study",
     "explain",

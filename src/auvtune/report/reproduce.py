@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import multiprocessing
 import time
 from pathlib import Path
@@ -46,7 +47,14 @@ from .paper import (
 from .render import Section, fmt_params, render_html, render_markdown, write_json
 from .robust import robust_section, robust_study
 
-__all__ = ["QUICK_OUTPUT", "QUICK_OVERRIDES", "Stopwatch", "build_sections", "reproduce"]
+__all__ = [
+    "QUICK_OUTPUT",
+    "QUICK_OVERRIDES",
+    "Stopwatch",
+    "build_sections",
+    "render_report",
+    "reproduce",
+]
 
 TITLE = "auvtune reproduction of Yusof et al.: brute-forced and smoothed AUV controllers"
 
@@ -379,9 +387,59 @@ def _reproduce(
     # The report renders the detailed Table 3 cells; results.json keeps both views.
     view = dict(res)
     view["table3"] = t3
-    sections = build_sections(view, {"fig2": fig2_path})
-    # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
-    (out / "report.md").write_text(render_markdown(TITLE, sections, base=out), encoding="utf-8")
-    (out / "report.html").write_text(render_html(TITLE, sections), encoding="utf-8")
+    _write_report(out, build_sections(view, {"fig2": fig2_path}))
     write_json(out / "results.json", res)
     return res
+
+
+def _write_report(out: Path, sections: list[Section]) -> tuple[Path, Path]:
+    md, page = out / "report.md", out / "report.html"
+    # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
+    md.write_text(render_markdown(TITLE, sections, base=out), encoding="utf-8")
+    page.write_text(render_html(TITLE, sections), encoding="utf-8")
+    return md, page
+
+
+def render_report(out_dir: str | Path) -> tuple[Path, Path]:
+    """Write ``report.md`` and ``report.html`` again from a reproduction's folder.
+
+    Every number the report states is in the folder's ``results.json``, and every figure
+    in ``figures/``: nothing is simulated. The text is this version's, so a folder that
+    :func:`reproduce` wrote is rendered as it would be today (the same bytes when the
+    version is the same). Returns the two paths.
+    """
+    out = Path(out_dir)
+    path = out / "results.json"
+    if not path.is_file():
+        raise invalid(
+            "folder", str(out), "a folder auvtune reproduce wrote (it holds no results.json)"
+        )
+    try:
+        res = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise invalid(
+            "folder", str(out), f"a readable results.json ({str(exc).splitlines()[0]})"
+        ) from None
+    made_by = res.get("config", {}).get("version") if isinstance(res, dict) else None
+    if made_by is None or "table3_detail" not in res:
+        raise invalid("folder", str(out), "a results.json that auvtune reproduce wrote")
+    try:
+        sections = build_sections(
+            dict(res, table3=res["table3_detail"]), {"fig2": out / "figures" / "fig2_heading.png"}
+        )
+    except (KeyError, TypeError, IndexError) as exc:
+        raise invalid(
+            "folder",
+            str(out),
+            f"results of a reproduction this version can render (written by auvtune "
+            f"{made_by}, which lacks {exc}; run auvtune reproduce again)",
+        ) from None
+    missing = [p for s in sections for _, p in s.images if not Path(p).is_file()]
+    if missing:
+        raise invalid(
+            "folder",
+            str(out),
+            f"the figures its report shows ({missing[0]} is missing, and "
+            f"{len(missing) - 1} more; run auvtune reproduce again)",
+        )
+    return _write_report(out, sections)
