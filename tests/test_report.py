@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import re
 import sqlite3
 from html.parser import HTMLParser
@@ -138,6 +139,11 @@ def test_results_json_structure(quick_report):
     # the diving row came by the refinement path, with its levels
     dive = res["table2"]["diving"]["readings"][res["table2"]["diving"]["reading"]]
     assert len(dive["levels"]) >= 2 and dive["levels"][0]["accuracy"] == 1.0
+    # the literal grid the refinement stands in for: one zero and three of the other 10^6
+    # values at accuracy 1e-5 over 0..-10, counted
+    assert res["table2"]["diving"]["literal_sets"] == math.comb(10**6, 3)
+    md = (quick_report / "report.md").read_text(encoding="utf-8")
+    assert "accuracy 1e-05 has about 1.7e17 sets" in md
     assert res["timing"]["total"] > 0
     # the heading optimum with the exact discretisation: RK4's error is integration error only
     ex = res["table2"]["heading"]["exact"]
@@ -633,7 +639,7 @@ def test_auvtune_report_writes_the_report_again_from_the_folder_alone(
     (d / "report.html").unlink()
     code, out, err = run(["report", d], capsys)
     assert code == 0, err
-    assert out.split() == ["wrote", str(d / "report.md"), "and", str(d / "report.html")]
+    assert out.splitlines() == [f"wrote {d / 'report.md'}", f"wrote {d / 'report.html'}"]
     for name in ("report.md", "report.html"):
         assert (d / name).read_bytes() == (quick_report / name).read_bytes(), name
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
+from rich.markup import escape
 from rich.progress import (
     Progress,
     SpinnerColumn,
@@ -20,7 +21,7 @@ from ..report.explain import check_search_db
 from ..vehicle import load_vehicle
 from .app import cli
 from .options import OutputPath, option, options
-from .output import PlainLog, console, err_console, say_err, show_table
+from .output import PlainLog, console, err_console, say, say_err, show_table
 from .tune import stop_sweep
 
 
@@ -159,5 +160,5 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
 def report_cmd(folder):
     """Write FOLDER's report.md and report.html again from its results.json and figures, as
     this version writes them; nothing is simulated (default folder: auvtune-report)."""
-    md, page = report.render_report(folder)
-    console.print(f"wrote {md} and {page}")
+    for path in report.render_report(folder):
+        say(f"wrote {escape(str(path))}")

@@ -437,7 +437,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                         fmt(x["error_worst"], 3),
                         fmt(x.get("responsiveness_mean"), 1),
                         fmt(x["saturation_mean_s"], 2),
-                        f"{x['tv_mean']:.4g}" if x.get("tv_mean") is not None else "-",
+                        f"{x['tv_mean']:,.1f}" if x.get("tv_mean") is not None else "-",
                         str(x["diverged_scenarios"]),
                     ]
                     for r, x in info["rows"].items()

@@ -335,6 +335,11 @@ def study_config(sub: str, quick: bool = False, **over) -> StudyConfig:
     return cfg
 
 
+def _about(n: int) -> str:
+    """A count too large to write out, to two digits: ``1.7e17``."""
+    return f"{n:.2g}".replace("e+", "e") if n >= 1e6 else f"{n:,}"
+
+
 def _same_params(a, b) -> bool:
     return (
         a is not None and len(a) == len(b) and bool(np.allclose(np.abs(a), np.abs(b), atol=1e-9))
@@ -420,13 +425,16 @@ def table2(
             by_acc: dict = {}
             for x in lv:
                 by_acc.setdefault(x["accuracy"], []).append(x["count"])
+            # the complete grid the paper's accuracy asks for, counted, not enumerated
+            row["literal_sets"] = cfg.space(pv["accuracy"]).count
             row["note"] = (
                 f"reached by refinement in {len(lv)} levels (complete grid at accuracy "
                 f"{lv[0]['accuracy']:g}, then around the best cells; candidates per accuracy, "
                 "re-centred searches counted in): "
-                + ", ".join(f"{a:g}: {sum(c)}" for a, c in by_acc.items())
-                + f". The literal grid at accuracy {pv['accuracy']:g} has about 1.7e17 sets "
-                "and is refused by the pre-flight check. The refinement is a local search: it "
+                + ", ".join(f"{a:g}: {sum(c):,}" for a, c in by_acc.items())
+                + f". The literal grid at accuracy {pv['accuracy']:g} has about "
+                f"{_about(row['literal_sets'])} sets and is refused by the pre-flight check. "
+                "The refinement is a local search: it "
                 "finds the best of the fine grid near the coarse grid's best cells, not the "
                 "best of the whole fine grid, which no run enumerates."
             )
@@ -947,10 +955,10 @@ def _table2_section(res: dict) -> Section:
                 [
                     sub,
                     name,
-                    str(r["candidates"]),
-                    str(r["excluded"]),
-                    str(r["failed"]),
-                    str(r.get("diverged", 0)),
+                    f"{r['candidates']:,}",
+                    f"{r['excluded']:,}",
+                    f"{r['failed']:,}",
+                    f"{r.get('diverged', 0):,}",
                     fmt_params(r["params"]) + (" (edge)" if r.get("edge") else ""),
                     fmt(r["error"], 4),
                     fmt_params(pv["params"]),
@@ -1135,7 +1143,7 @@ def _table3_section(res: dict) -> Section:
             c = tuple(res["table3"]["combined"][sub][kind][x]["excluded"] for x in SIGNALS)
             by_counts.setdefault(c, []).append(sub)
         for c, subs in by_counts.items():
-            ex_rows.append([f"{', '.join(subs)} ({kind})"] + [str(n) for n in c])
+            ex_rows.append([f"{', '.join(subs)} ({kind})"] + [f"{n:,}" for n in c])
     s.tables.append(
         (
             f"Samples left out of eq. (10) (|d| < epsilon max|d|), of "

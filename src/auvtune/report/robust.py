@@ -657,7 +657,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                     ["lambda / lambda_0", "parameters", "error, mean", "effort, mean (N^2 s)"],
                     [
                         [f"{r['relative']:g}", fmt_params(r["params"]), fmt(r["error"], 3)]
-                        + [f"{r['effort']:.4g}"]
+                        + [f"{r['effort']:,.1f}"]
                         for r in wt["rows"]
                     ],
                 )
