@@ -1,6 +1,6 @@
 """Beyond the paper: controllers that know the thrusters, against the paper's, on T200s.
 
-:func:`controllers_study` compares, per subsystem over the robust section's 32 scenarios
+:func:`controllers_study` compares, per subsystem over the robust section's scenarios
 on T200 thrusters, the paper's controller at the paper's optimum and at its robust optimum
 with each new controller at its own robust optimum: the PI with anti-windup for surge
 (from the robust section's runs), the lag-aware sliding mode for heading and diving (its
@@ -116,7 +116,7 @@ def controllers_study(
     quick: bool = False,
     dt: float = 0.01,
 ) -> dict:
-    """The paper's controllers against the new ones, per subsystem, over the 32 scenarios.
+    """The paper's controllers against the new ones, per subsystem, over the robust scenarios.
 
     ``rob``: :func:`auvtune.report.robust.robust_study`'s subsystems (its surge and heading
     rows are reused); ``vt``: the vehicle on T200 thrusters; ``paper_params``: Table 2's
@@ -126,7 +126,12 @@ def controllers_study(
     scen = load_scenarios()
     names = scen.scenario_names()
     lag = vt.thrusters.lag
-    out = {"lag": lag, "subsystems": {}, "shown_scenario": names[ROBUST_SHOWN_SCENARIO]}
+    out = {
+        "lag": lag,
+        "subsystems": {},
+        "shown_scenario": names[ROBUST_SHOWN_SCENARIO],
+        "scenarios": len(names),
+    }
     for sub in ("surge", "heading", "diving"):
         info: dict = {"rows": {}, "studies": {}, "grids": {}}
         base = study_config(sub, quick, dt=dt, vehicle=vt)
@@ -331,9 +336,10 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
     overview with the winner per subsystem, then one section per subsystem)."""
     s = Section("Beyond the paper: controllers that know the thrusters")
     lag = res["lag"]
+    n = res["scenarios"]
     s.paragraphs.append(
         "The robust section can only choose gentler gains of the paper's controllers. Here "
-        "controllers that know the thrusters are searched over the same 32 scenarios on T200 "
+        f"controllers that know the thrusters are searched over the same {n} scenarios on T200 "
         "thrusters and compared with the paper's: for surge the PI with anti-windup "
         "(back-calculation on the force the limits let through or on the force the lagged "
         "thrusters deliver, or conditional integration; the robust section's searches), for "
@@ -363,7 +369,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
     s.tables.append(
         (
             "The winner per subsystem: the best new controller at its robust optimum against "
-            "the paper's controller at its robust optimum (mean error over the 32 scenarios)",
+            f"the paper's controller at its robust optimum (mean error over the {n} scenarios)",
             [
                 "subsystem",
                 "paper's controller, robust optimum",
@@ -409,7 +415,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                 )
                 + _why(info, lag, sub)
             )
-        what = "32 scenarios on T200 thrusters"
+        what = f"{n} scenarios on T200 thrusters"
         grids = info.get("grids") or {}
         if grids:
             what += f"; the paper's controller searched on {grids['paper']}" + (

@@ -215,7 +215,8 @@ def robust_study(
     progress: ProgressFn | None = None,
     dt: float = 0.01,
 ) -> dict:
-    """The robust sweeps: the PI and heading grids over the packaged 32 scenarios, T200 thrusters.
+    """The robust sweeps: the PI and heading grids over the packaged realistic scenarios,
+    T200 thrusters.
 
     For surge and heading: Table 2's grid (``quick``: accuracy 2) evaluated in
     every scenario of ``data/scenarios/realistic.toml`` (uncertainty x
@@ -465,8 +466,8 @@ def robust_explanations(rob: dict) -> list[str]:
             f"forward, {-fmin:.1f} N reverse); the T200 also answers with a {lag:g} s lag. On "
             f"real thrusters it spends {fmt(pa['saturation_mean_s'], 1)} s of the run in "
             "saturation on average "
-            f"(worst {fmt(pa['saturation_worst_s'], 1)} s) and its mean error over the 32 "
-            "scenarios is "
+            f"(worst {fmt(pa['saturation_worst_s'], 1)} s) and its mean error over the "
+            f"{len(rob['scenario_names'])} scenarios is "
             f"{fmt(pa['error_mean'], 3)}, {ratio:.3g} times the robust optimum's "
             f"{fmt(ro['error_mean'], 3)} "
             f"({fmt_params(ro['params'])}; worst case {fmt(pa['error_worst'], 3)} against "
@@ -546,6 +547,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
     """Report section: the paper's optimum and the robust optimum on the realistic vehicle."""
     s = Section("Beyond the paper: real thrusters, disturbances and robust tuning")
     th = rob["thrusters"]
+    n_scen = len(rob["scenario_names"])
     s.paragraphs.append(
         "The paper tunes an ideal vehicle. Here the same grids (PI and heading, Table 2's "
         "ranges) are searched on "
@@ -589,14 +591,14 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             )
         s.tables.append(
             (
-                f"{sub}: {info['grid']}; {info['candidates']:,} candidates x 32 scenarios = "
+                f"{sub}: {info['grid']}; {info['candidates']:,} candidates x {n_scen} scenarios = "
                 f"{info['candidate_scenario_runs']:,} runs in {info['seconds']:.1f} s; "
                 f"error = {info['error_reading']}, in {_unit(sub, info['error_reading'])}",
                 [
                     "candidate",
                     "parameters",
                     "error, ideal vehicle",
-                    "error, mean of 32",
+                    f"error, mean of {n_scen}",
                     "error, worst",
                     "worst scenario",
                     "R_t % mean",
@@ -650,8 +652,9 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             lam0 = wt["lambda0"]
             s.tables.append(
                 (
-                    f"{sub}: the best candidate by error + lambda x effort (means over the 32 "
-                    f"scenarios; effort the integral of f^2), lambda in units of lambda_0 = "
+                    f"{sub}: the best candidate by error + lambda x effort (means over the "
+                    f"{n_scen} scenarios; effort the integral of f^2), lambda in units of "
+                    "lambda_0 = "
                     f"{lam0:.3g} ({_unit(sub, info['error_reading'])}) / (N^2 s) (the "
                     "error-only optimum's error over its effort)",
                     ["lambda / lambda_0", "parameters", "error, mean", "effort, mean (N^2 s)"],
