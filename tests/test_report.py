@@ -564,11 +564,12 @@ def test_the_counts_name_the_readings_whose_divergences_differ():
             for sub in ("heading", "diving")
         },
     }
-    text = _table2_counts(t2)
+    text = _table2_counts(t2, 0.02)
     assert (
         "Surge: 1,283 of the 1,681 candidates (76 %) diverge under the 'bare sum, smoothed' "
         "reading (1,284 under 'bare sum, raw' and 'integral, raw'):" in text
     )
+    assert "the forward-Euler integral at dt = 0.02 s the loop of the large gains" in text
     assert "Heading: 7 of the 1,681 candidates (0 %) diverge: their closed loops" in text
 
 

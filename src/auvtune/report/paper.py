@@ -845,7 +845,7 @@ def _setup_section(res: dict) -> Section:
     return s
 
 
-def _table2_counts(t2: dict) -> str:
+def _table2_counts(t2: dict, dt: float) -> str:
     """What the count columns of Table 2 say, with this run's numbers."""
     parts = [
         "**The counts.** *Candidates* were designed and simulated; *left out* are the "
@@ -861,7 +861,7 @@ def _table2_counts(t2: dict) -> str:
             why = (
                 "the continuous-time pole placement of eq. (6) is stable for every zeta_s > 0 "
                 "and omega_ns > 0 (the grid's zeros put poles on the imaginary axis or at 0), "
-                "but with the zero-order hold and the forward-Euler integral at dt = 0.01 s "
+                f"but with the zero-order hold and the forward-Euler integral at dt = {dt:g} s "
                 "the loop of the large gains is not"
                 if sub == "surge"
                 else "their closed loops leave the engine's bound"
@@ -968,7 +968,7 @@ def _table2_section(res: dict) -> Section:
                 ]
             )
     s.tables.append(("Table 2 reproduced: ours / paper's / difference", header, rows))
-    s.paragraphs.append(_table2_counts(t2))
+    s.paragraphs.append(_table2_counts(t2, res["config"]["dt"]))
     match_rows = []
     for sub in SUBSYSTEMS:
         key = t2[sub]["reading"]  # chosen by table2: same optimum first, then closest minimum
@@ -998,7 +998,8 @@ def _table2_section(res: dict) -> Section:
     if ex:
         s.paragraphs.append(
             f"**Integration error.** The heading optimum's error ({t2['heading']['reading']}) "
-            f"is {fmt(ex['rk4'], 6)} with RK4 at dt = 0.01 s, as tuned, and {fmt(ex['exact'], 6)} "
+            f"is {fmt(ex['rk4'], 6)} with RK4 at dt = {res['config']['dt']:g} s, as tuned, and "
+            f"{fmt(ex['exact'], 6)} "
             "with the linear heading model discretised exactly (matrix exponential, the force "
             f"held over each sample): a relative difference of {ex['relative']:.1e}, far below "
             "the differences between candidates."
