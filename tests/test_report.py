@@ -658,3 +658,24 @@ def test_auvtune_report_writes_the_report_again_from_the_folder_alone(
     (d / "figures" / "fig2_heading.png").unlink()
     code, _, err = run(["report", d], capsys)
     one_line_error(code, err, "fig2_heading.png is missing", preflight=False)
+
+
+def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
+    """The paper's diving optimum is refused; whether the explanation also calls the diving
+    pair nearly uncontrollable from Z depends on the vehicle's M_w, not on Table 1's."""
+    from auvtune.report.paper import _diving_optimum, averages
+
+    res = json.loads((quick_report / "results.json").read_text())
+    po, p3 = res["paper_optima"]["diving"], res["table3_params"]["diving"]
+    av = averages(res["table3_detail"]["combined"])
+
+    def diving(m_w, po=po):
+        return _diving_optimum(po, p3, av, "(68.32 / 87.72 %)", (), m_w)
+
+    assert diving(1e-4) in res["explanations"]  # the run's own, on the paper's vehicle
+    assert "nearly uncontrollable from Z alone (M_w = 0.0001)" in diving(1e-4)
+    assert "is refused by the design checks here (degenerate h" in diving(1e-4)
+    strong = diving(0.5)
+    assert "uncontrollable" not in strong and "M_w" not in strong
+    assert "Our diving responsiveness (mean raw" in strong and "stays away from" in strong
+    assert "passes the design checks" in diving(0.5, dict(po, design="ok"))

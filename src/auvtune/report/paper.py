@@ -616,6 +616,43 @@ def _tried(sub: str) -> str:
 
 
 # ------------------------------------------------------------------ explanations
+def _diving_optimum(po: dict, p3, av: dict, paper_dive: str, reduced, m_w) -> str:
+    """Why Table 3's diving row differs from the paper's: its optimum, on this vehicle."""
+    if "diving" in reduced:
+        return (
+            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['params'])}"
+            " has four eigenvalues; on this vehicle Z reaches heave and depth only (Z_q = M_w = "
+            "0: pitch is out of its reach), so the design places two and Table 3 uses this "
+            f"run's optimum {fmt_params(p3)}. Mean diving R_t raw "
+            f"{fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %, against the "
+            f"paper's {paper_dive}."
+        )
+    means = f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %)"
+    weak = m_w is not None and abs(m_w) <= WEAK_COUPLING
+    coupling = (
+        f"The diving pair is nearly uncontrollable from Z alone (M_w = {m_w:g}), which also "
+        f"keeps our diving responsiveness {means} away from the paper's {paper_dive}."
+        if weak
+        else f"Our diving responsiveness {means} stays away from the paper's {paper_dive}."
+    )
+    if po.get("design", "ok") == "ok":
+        return (
+            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['params'])} passes "
+            "the design checks here. " + coupling
+        )
+    return (
+        f"**Diving optimum.** The paper's diving optimum {fmt_params(po['params'])} "
+        f"is refused by the design checks here ({po.get('design')}): a second "
+        "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
+        "would hardly see z_n. " + coupling
+    )
+
+
+#: A heave-to-pitch coupling M_w this small (N m s/m) leaves the pitch nearly out of Z's
+#: reach: the report says so of the diving pair.
+WEAK_COUPLING = 1e-3
+
+
 def explanations(
     t3: dict,
     t2: dict,
@@ -625,12 +662,15 @@ def explanations(
     params: dict | None = None,
     reduced: tuple[str, ...] = (),
     causes: dict | None = None,
+    m_w: float | None = None,
 ) -> list[str]:
     """Trace the differences from the paper to modelling assumptions, citing this run's numbers.
 
     ``params``: Table 3's parameters (default: the paper's surge and heading optima);
     ``reduced``: the subsystems whose design on this vehicle places fewer eigenvalues than
-    the paper's (:func:`auvtune.control.smc_model`), where the paper's couplings are absent.
+    the paper's (:func:`auvtune.control.smc_model`), where the paper's couplings are absent;
+    ``m_w``: the vehicle's heave-to-pitch coupling M_w (the paper's Table 1: 0.0001), through
+    which alone Z reaches the pitch.
     """
     out = []
     comb = t3["combined"]
@@ -641,25 +681,7 @@ def explanations(
         f"{paper['averages']['smoothed_diving']:.2f} %)"
     )
     # 1. The diving optimum.
-    if "diving" in reduced:
-        out.append(
-            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])}"
-            " has four eigenvalues; on this vehicle Z reaches heave and depth only (Z_q = M_w = "
-            "0: pitch is out of its reach), so the design places two and Table 3 uses this "
-            f"run's optimum {fmt_params(p3['diving'])}. Mean diving R_t raw "
-            f"{fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %, against the "
-            f"paper's {paper_dive}."
-        )
-    else:
-        out.append(
-            f"**Diving optimum.** The paper's diving optimum {fmt_params(po['diving']['params'])} "
-            f"is refused by the design checks here ({po['diving'].get('design')}): a second "
-            "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
-            "would hardly see z_n. The literal Table 1 diving pair is nearly uncontrollable "
-            "from Z alone (M_w = 0.0001), which also keeps our diving responsiveness "
-            f"(mean raw {fmt(av['raw_diving'])} %, smoothed {fmt(av['smoothed_diving'])} %) "
-            f"away from the paper's {paper_dive}."
-        )
+    out.append(_diving_optimum(po["diving"], p3["diving"], av, paper_dive, reduced, m_w))
     # 1b. Table 2's errors at the paper's own optima.
     for sub, c in (causes or {}).items():
         what = []

@@ -375,6 +375,7 @@ def _reproduce(
             params=p3,
             reduced=tuple(sub for sub in ("heading", "diving") if smc_model(v, sub).reduced),
             causes=causes,
+            m_w=v.M_w,
         ),
         "sensitivity": sen,
         "table1": t1,
