@@ -305,6 +305,7 @@ def test_entry_point_subprocess_errors_and_success(tmp_path):
     assert json.loads(p.stdout)["status"] == "ok"
 
 
+@pytest.mark.slow
 def test_python_dash_m_runs_the_same_command(tmp_path):
     """``python -m auvtune`` is the ``auvtune`` command: its output and its exit codes."""
     cmd = [sys.executable, "-m", "auvtune"]

@@ -354,7 +354,9 @@ def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_pla
 
     from cli_helpers import run
 
-    code, out, err = run(["tune", "diving", "--db", tmp_path / "d.db"], capsys)
+    # a 3 s schedule: the same levels and passes as Table 2's 30 s, for a third of the time
+    argv = ["tune", "diving", "--duration", "3", "--db", tmp_path / "d.db"]
+    code, out, err = run(argv, capsys)
     assert code == 0, err
     assert "the 10 best agree to 6 digits" in out + err  # converged, and said so
     pat = re.compile(

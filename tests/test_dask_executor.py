@@ -39,6 +39,7 @@ def client():
         yield c
 
 
+@pytest.mark.slow
 def test_local_cluster_gives_the_local_results(client, tmp_path):
     cfg = search.default_config("heading", accuracy=2, search={"eta": (0.5, 1.5, 1.0)})
     local = search.run_study(cfg, search.MemoryStore(), chunk_size=64)
@@ -52,6 +53,7 @@ def test_local_cluster_gives_the_local_results(client, tmp_path):
     assert remote.best().params == local.best().params
 
 
+@pytest.mark.slow
 def test_dask_scheduler_address_via_the_cli_path(client, tmp_path):
     cfg = search.default_config("surge", accuracy=10)
     by_address = search.run_study(
@@ -103,8 +105,10 @@ def _server(reply: bytes | None):
     "address, words",
     [
         ("tcp://127.0.0.1", "cannot connect: ValueError"),  # no port
-        ("foo://x", "running dask scheduler ("),  # refused or timed out: either in one line
-        ("silent", "nothing answered as one within 6 s"),
+        # refused or timed out: either in one line
+        pytest.param("foo://x", "running dask scheduler (", marks=pytest.mark.slow),
+        # its 6 s are the connection's timeout, waited by design
+        pytest.param("silent", "nothing answered as one within 6 s", marks=pytest.mark.slow),
         ("http", "cannot connect"),
     ],
 )
@@ -205,6 +209,7 @@ def test_a_scheduler_lost_mid_run_is_one_line_and_keeps_the_written_chunks(tmp_p
     resumed.store.close()
 
 
+@pytest.mark.slow
 def test_a_worker_of_another_auvtune_version_is_refused(client):
     """The task a worker runs checks the driver's code identity against its own first:
     figures of other code never enter a study."""
@@ -236,6 +241,7 @@ def test_the_code_identity_follows_every_file_not_the_version_string(tmp_path):
     assert len({code_identity(package), edited, code_identity(copy)}) == 3
 
 
+@pytest.mark.slow
 def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
     """A robust study ships its scenario set and thruster model to the workers: the
     cluster's trials equal the local ones, candidate by candidate."""
@@ -261,6 +267,7 @@ def test_robust_study_on_the_cluster_gives_the_local_results(client, tmp_path):
     assert remote.best().params == local.best().params
 
 
+@pytest.mark.slow
 def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
     """A lag-aware diving study (five parameters, the store's p5) and a surge study that
     searches back-calculation's tracking time on T200 thrusters (saturating candidates,
@@ -290,6 +297,7 @@ def test_the_new_controllers_on_dask_give_the_local_results(client, tmp_path):
         assert extras == ({None} if cfg.subsystem == "diving" else {0.01, 0.06, 0.11})
 
 
+@pytest.mark.slow
 def test_an_assumption_search_on_the_cluster_gives_the_local_answer(client, tmp_path):
     """The search of the paper's open assumptions, its chunks on two worker processes, and a
     refinement level decided from what they wrote."""

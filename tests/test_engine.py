@@ -128,13 +128,14 @@ def check_against_reference(
 
 
 # ------------------------------------------------------------ subsystems, Table 2
+SLOW = pytest.mark.slow  # the full suite's cases; one of each kind stays in the edit loop
 CASES_30S = [
-    ("surge", (2, 40), False),  # Table 2's surge optimum
-    ("surge", (2, 40), True),
+    pytest.param("surge", (2, 40), False, marks=SLOW),  # Table 2's surge optimum
+    pytest.param("surge", (2, 40), True, marks=SLOW),
     ("heading", (0, -39, -40), False),  # Table 2's heading optimum
-    ("heading", (0, -39, -40), True),
-    ("diving", (0, -1, -2, -3), False),
-    ("diving", (-10, 0, -1, -2), True),
+    pytest.param("heading", (0, -39, -40), True, marks=SLOW),
+    pytest.param("diving", (0, -1, -2, -3), False, marks=SLOW),
+    pytest.param("diving", (-10, 0, -1, -2), True, marks=SLOW),
 ]
 
 
@@ -154,9 +155,9 @@ def test_subsystem_table2_schedule_vs_reference(vehicle, accuracy, sub, params, 
 @pytest.mark.parametrize(
     "sub,params,eta,phi",
     [
-        ("heading", (0, -4, -6), 3.0, 0.2),
+        pytest.param("heading", (0, -4, -6), 3.0, 0.2, marks=SLOW),
         ("diving", (0, -1, -2, -3), 0.5, 2.0),
-        ("heading", (-5, 0, -5), 0.2, 0.05),
+        pytest.param("heading", (-5, 0, -5), 0.2, 0.05, marks=SLOW),
     ],
 )
 def test_smc_eta_phi_vs_reference(vehicle, accuracy, sub, params, eta, phi):
@@ -170,7 +171,12 @@ def test_smc_eta_phi_vs_reference(vehicle, accuracy, sub, params, eta, phi):
 
 
 @pytest.mark.parametrize(
-    "sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))]
+    "sub,params",
+    [
+        pytest.param("surge", (1, 3), marks=SLOW),
+        pytest.param("heading", (0, -4, -6), marks=SLOW),
+        ("diving", (0, -1, -2, -3)),
+    ],
 )
 def test_nonlinear_vehicle_with_disturbance_vs_reference(vehicle, accuracy, sub, params):
     """Quadratic damping on, constant T_loss on every axis, smoothed 12 s schedule."""
@@ -185,8 +191,15 @@ def test_nonlinear_vehicle_with_disturbance_vs_reference(vehicle, accuracy, sub,
     )
 
 
-@pytest.mark.parametrize("mode", ["paper", "feasible"])
-@pytest.mark.parametrize("smooth", [False, True])
+@pytest.mark.parametrize(
+    "smooth, mode",
+    [
+        (False, "paper"),
+        pytest.param(False, "feasible", marks=SLOW),
+        pytest.param(True, "paper", marks=SLOW),
+        (True, "feasible"),
+    ],
+)
 def test_heading_ramp_desired_modes_vs_reference(vehicle, accuracy, mode, smooth):
     """Table 3's ramp (raw: analytic derivatives 1, 0) with the "paper" desired state
     (v_d = 0, infeasible with Y_r in sway: a steady error) and the "feasible" one (v_d from
@@ -282,7 +295,9 @@ def _combined_reference(veh, d, raws, tloss=None, dt=0.01, rtol=rm.RTOL, atol=rm
     )
 
 
-@pytest.mark.parametrize("nonlinear,duration", [(False, 30.0), (True, 12.0)])
+@pytest.mark.parametrize(
+    "nonlinear,duration", [pytest.param(False, 30.0, marks=SLOW), (True, 12.0)]
+)
 def test_combined_vehicle_vs_reference(vehicle, accuracy, nonlinear, duration):
     """Fig. 1: PI + two SMCs, allocation pinv(T), tau = T f, eq. (1) kinematics in full.
     The nonlinear case adds quadratic damping and a T_loss on every axis (roll moves). There
@@ -691,7 +706,11 @@ def test_engine_arguments_are_checked_at_the_boundary():
 
 # ------------------------------------------------------------ exact discretisation
 @pytest.mark.parametrize(
-    "params,tloss", [((0, -39, -40), None), ((0, -4, -6), (0, 0.02, 0, 0, 0, -0.01))]
+    "params,tloss",
+    [
+        pytest.param((0, -39, -40), None, marks=SLOW),
+        ((0, -4, -6), (0, 0.02, 0, 0, 0, -0.01)),
+    ],
 )
 def test_exact_heading_matches_solve_ivp_beyond_rk4(vehicle, accuracy, params, tloss):
     """method = "exact" (the linear heading model by its matrix exponential, the force held
@@ -780,7 +799,7 @@ def _with_geometry(veh, name):
     return at.vehicle.vehicle_from_dict(data, source=name)
 
 
-@pytest.mark.parametrize("name", ["bluerov2", "bluerov2-heavy"])
+@pytest.mark.parametrize("name", [pytest.param("bluerov2", marks=SLOW), "bluerov2-heavy"])
 def test_combined_vehicle_with_6_and_8_thrusters_vs_reference(vehicle, accuracy, name):
     """Fig. 1 on the BlueROV2 (6 thrusters) and the Heavy (8): T from [d; r x d] by numpy's
     cross product, the allocation by a null-space least-squares solve (tests/reference_model),
@@ -829,7 +848,12 @@ OFFSETS = {"X_0": 0.4, "Y_0": -0.2, "Z_0": 1.5, "K_0": 0.01, "M_0": -0.02, "N_0"
 
 
 @pytest.mark.parametrize(
-    "sub,params", [("surge", (1, 3)), ("heading", (0, -4, -6)), ("diving", (0, -1, -2, -3))]
+    "sub,params",
+    [
+        pytest.param("surge", (1, 3), marks=SLOW),
+        pytest.param("heading", (0, -4, -6), marks=SLOW),
+        ("diving", (0, -1, -2, -3)),
+    ],
 )
 def test_subsystem_with_constant_forces_vs_reference(vehicle, accuracy, sub, params):
     """Net buoyancy, trim moments and biases (the [offsets] of a vehicle file) with a T_loss
@@ -849,6 +873,7 @@ def test_subsystem_with_constant_forces_vs_reference(vehicle, accuracy, sub, par
     assert abs(res0.sae[0] - res.sae[0]) > 1e-3 * res.sae[0]
 
 
+@pytest.mark.slow
 def test_combined_vehicle_with_constant_forces_and_per_candidate_vehicles(vehicle, accuracy):
     """Two candidates on two vehicles (one with offsets, one without) in one batch: each
     against the reference, so the rows the engine builds per (condition, vehicle) pair are
@@ -902,7 +927,9 @@ def test_combined_batch_with_8_thrusters_equals_each_run_alone(vehicle):
 
 
 # ------------------------------------------------------------ reduced-order designs
-@pytest.mark.parametrize("sub,params", [("heading", (0.0, -6.0)), ("diving", (0.0, -2.0))])
+@pytest.mark.parametrize(
+    "sub,params", [("heading", (0.0, -6.0)), pytest.param("diving", (0.0, -2.0), marks=SLOW)]
+)
 def test_reduced_order_smc_on_the_bluerov2_vs_reference(accuracy, sub, params):
     """The BlueROV2's decoupled heading and diving (two eigenvalues placed, quadratic damping
     in the plant) on Table 2's schedule for 12 s, against solve_ivp with the same k and h."""

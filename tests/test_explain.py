@@ -45,6 +45,7 @@ def _made_under(assumptions: dict) -> dict:
     }
 
 
+@pytest.mark.slow
 def test_the_search_recovers_a_known_assumption_set():
     v = default_vehicle()
     target = _made_under(KNOWN)

@@ -306,6 +306,7 @@ def _log_args():
     return out
 
 
+@pytest.mark.slow
 def test_net_buoyancy_and_yaw_bias_are_identified_from_pool_logs(pool_logs, tmp_path, capsys):
     """The true vehicle's Z_0 and N_0 (and its heave and yaw damping) come back from the two
     training logs; the third, held out, is predicted as well as the training ones."""
@@ -358,6 +359,7 @@ def test_net_buoyancy_and_yaw_bias_are_identified_from_pool_logs(pool_logs, tmp_
     assert est["N_0"] == pytest.approx(TRUE["N_0"], rel=0.15)
 
 
+@pytest.mark.slow
 def test_validate_reports_fit_per_file_whiteness_and_writes_the_figures(
     pool_logs, tmp_path, capsys
 ):
@@ -498,6 +500,7 @@ def test_coloured_intervals_are_the_white_ones_on_white_noise_and_wider_on_colou
     assert all(x > 1.5 for x in ratios[0.95].values()) and max(ratios[0.95].values()) > 3.0
 
 
+@pytest.mark.slow
 def test_two_halves_check_white_intervals_fail_on_coloured_noise():
     """Fit each half of a coloured-noise experiment (AR(1), rho = 0.95) and compare.
 
@@ -629,6 +632,7 @@ def test_array_valued_cells_are_addressed_as_col_i(tmp_path):
         sysid.load_experiment(p, ["pwm[7]=pwm1"], outputs=["psi"], vehicle=v)
 
 
+@pytest.mark.slow
 def test_an_input_delay_is_found_by_searching_it(tmp_path, capsys):
     """A vehicle that acts 0.3 s after each command: identify --delay auto keeps 0.2 or 0.3 s
     (the best of 0 to 0.5 s; the log's jittered stamps already delay a held command by half a

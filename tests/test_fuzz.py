@@ -870,7 +870,14 @@ def scratch():
     s.close()
 
 
-@pytest.mark.parametrize("name", TARGETS)
+#: Targets each of whose examples is a whole command: in the full suite, not the edit loop.
+SLOW_TARGETS = {"simulate", "experiment", "identify", "results"}
+
+
+@pytest.mark.parametrize(
+    "name",
+    [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_TARGETS else n for n in TARGETS],
+)
 def test_no_input_crashes(name, scratch):
     """Every input of the target is accepted or refused (a crash in :data:`KNOWN` aside)."""
     target = TARGETS[name]

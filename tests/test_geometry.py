@@ -128,7 +128,11 @@ def lp_reference(v, m, X, Z, N):
 
 @pytest.mark.parametrize(
     "name, alloc",
-    [("bluerov2", "priority"), ("bluerov2-heavy", "scale"), ("bluerov2-heavy", "priority")],
+    [
+        pytest.param("bluerov2", "priority", marks=pytest.mark.slow),
+        pytest.param("bluerov2-heavy", "scale", marks=pytest.mark.slow),
+        ("bluerov2-heavy", "priority"),
+    ],
 )
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(

@@ -125,8 +125,15 @@ def _surge(samples=1501, seed=3):
     return sysid.experiment("surge", duration=(samples - 1) / 50.0, rate=50.0, seed=seed)
 
 
-@pytest.mark.parametrize("method", ["sim", "pem"])
-@pytest.mark.parametrize("model", ["surge", "heading"])
+@pytest.mark.parametrize(
+    "model, method",
+    [
+        ("surge", "sim"),
+        ("surge", "pem"),
+        ("heading", "sim"),
+        pytest.param("heading", "pem", marks=pytest.mark.slow),
+    ],
+)
 def test_windows_and_blocks_do_not_change_an_estimate(monkeypatch, method, model):
     exps = [
         sysid.experiment(model, duration=20.0, rate=50.0, seed=1),

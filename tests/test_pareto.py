@@ -119,6 +119,7 @@ def test_bad_shapes_are_refused():
         pareto_front([1, 2], [1])
 
 
+@pytest.mark.slow
 def test_brute_front_agrees_with_itertools_on_exhaustive_tiny_sets():
     # every assignment of 4 points on a 3x3 grid
     for pts in itertools.product(range(3), repeat=8):

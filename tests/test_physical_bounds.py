@@ -45,6 +45,7 @@ def pumped():
     return [sysid.experiment("heave", true, duration=40, rate=20, seed=s) for s in (1, 2)]
 
 
+@pytest.mark.slow
 def test_a_bound_that_binds_is_said_and_no_physical_lifts_it(pumped):
     start = packaged_vehicle("bluerov2").replace(Z_ww=0.0)
     kw = dict(vehicle=start, method="sim", free=["Z_w", "Z_wdot"])

@@ -22,6 +22,7 @@ import pytest
 
 from auvtune import reference as refmod
 from auvtune import resources, search
+from auvtune.cli import main
 from auvtune.errors import ValidationError
 from auvtune.resources import ArraySpec, ResourceError, preflight
 from auvtune.scenarios import load_scenarios
@@ -79,24 +80,10 @@ def assert_refused(proc, seconds: float, *words: str) -> str:
 def yaw_log(tmp_path_factory) -> Path:
     """A short synthetic yaw log (10 s at 50 Hz)."""
     path = tmp_path_factory.mktemp("log") / "yaw.csv"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "auvtune.cli",
-            "experiment",
-            "--model",
-            "yaw",
-            "--duration",
-            "10",
-            "--out",
-            str(path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
-    assert proc.returncode == 0, proc.stderr
+    try:
+        main(["experiment", "--model", "yaw", "--duration", "10", "--out", str(path)])
+    except SystemExit as exc:
+        assert exc.code in (0, None)
     return path
 
 

@@ -286,6 +286,7 @@ SCENARIO_TABLES = st.fixed_dictionaries(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(SCENARIO_TABLES | _table(SET_FIELDS))
 def test_any_scenario_table_gives_a_set_or_a_one_line_error(table):

@@ -259,7 +259,14 @@ def test_subsystem_with_current_noise_tloss_and_thrusters_vs_reference(sub, para
 
 
 @pytest.mark.parametrize(
-    "kind", ["none", "back-calculation", "back-calculation-delivered", "conditional"]
+    # "none" is the plain PI, which the realistic surge case above runs against the reference
+    "kind",
+    [
+        pytest.param("none", marks=pytest.mark.slow),
+        "back-calculation",
+        "back-calculation-delivered",
+        "conditional",
+    ],
 )
 def test_surge_antiwindup_vs_reference(kind, accuracy):
     """The PI's anti-windup kinds on small limits and a lag (the integral winds up without

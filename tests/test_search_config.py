@@ -469,6 +469,7 @@ def _study_dicts(draw):
     return d
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(_study_dicts() | _VALUES)
 def test_from_dict_returns_a_config_or_raises_validation_error(d):

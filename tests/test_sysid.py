@@ -72,8 +72,13 @@ def test_experiment_noise_has_the_stated_level():
 
 
 # ------------------------------------------------------------------ noise-free recovery
+#: In the full suite only: pem on the one-axis models, which the pem tests below cover, and
+#: heading's sim, which its pem case and the other models' sim cases cover.
+SLOW_CASES = {(m, "pem") for m in ("surge", "heave", "roll", "pitch", "yaw")} | {
+    ("heading", "sim")
+}
 CASES = [
-    (m, meth)
+    pytest.param(m, meth, marks=pytest.mark.slow) if (m, meth) in SLOW_CASES else (m, meth)
     for m in ("surge", "heave", "roll", "pitch", "yaw", "heading", "diving")
     for meth in ("sim", "pem")
 ]
@@ -164,6 +169,7 @@ def test_pem_is_one_step_least_squares(accuracy):
     accuracy("sysid pem k=1 vs numpy OLS: b", abs(b - b_ols) / b_ols, 1e-7)
 
 
+@pytest.mark.slow
 def test_pem_bias_is_the_errors_in_variables_attenuation():
     """With noisy regressors OLS shrinks a towards 0 by var(u) / (var(u) + sigma^2)
     (to first order): predicted from the noise-free moments, it is what pem returns."""

@@ -22,6 +22,7 @@ def _run(args, capsys):
     return capsys.readouterr()
 
 
+@pytest.mark.slow
 def test_experiment_then_identify_json_and_vehicle_file(tmp_path, capsys):
     log = tmp_path / "heave.csv"
     out = _run(
@@ -128,6 +129,7 @@ def test_identify_ros_topic_dumps_with_pwm(tmp_path, capsys, vehicle):
     assert res["fit"]["sim"]["psi"] > 90
 
 
+@pytest.mark.slow
 def test_identify_both_methods_table_columns_line_up(tmp_path, capsys, monkeypatch):
     """With two methods and coloured intervals, each combination's estimate sits under its
     own method's column, and the coloured-interval columns hold "-" for it."""
@@ -228,6 +230,7 @@ def test_a_fit_worse_than_a_constant_is_no_vehicle_to_write():
     assert "nothing excites the model" in sysid.estimators.not_determined(res)
 
 
+@pytest.mark.slow
 def test_identify_does_not_write_estimates_the_logs_leave_arbitrary(tmp_path, capsys):
     # no pitching moment: the pitch terms fit sensor noise, and this seed's end the
     # effective pitch inertia 27 times its start

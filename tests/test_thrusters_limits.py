@@ -161,6 +161,7 @@ TOML_VALUES = st.recursive(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(st.dictionaries(st.sampled_from(MODEL_KEYS + ("speed",)), TOML_VALUES))
 def test_any_thruster_table_gives_a_model_or_a_one_line_error(table):

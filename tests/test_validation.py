@@ -392,6 +392,7 @@ CONSTRAINTS = [
 ]
 
 
+@pytest.mark.slow
 @settings(max_examples=400, deadline=None)
 @given(VALUES, st.sampled_from(range(len(CONSTRAINTS))))
 def test_any_value_passes_coerced_or_is_refused_in_one_line(value, k):
@@ -413,6 +414,7 @@ def test_any_value_passes_coerced_or_is_refused_in_one_line(value, k):
         assert again == got and type(again) is type(got)
 
 
+@pytest.mark.slow
 @settings(max_examples=200, deadline=None)
 @given(st.dictionaries(st.sampled_from(["samples", "percent", "name", "other"]), VALUES))
 def test_any_table_passes_coerced_or_is_refused_in_one_line(data):

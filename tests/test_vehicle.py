@@ -325,6 +325,7 @@ TOML_VALUES = st.recursive(
 SECTIONS = sorted(SCHEMA) + ["name", "assumptions", "thruster_model", "hull"]
 
 
+@pytest.mark.slow
 @settings(max_examples=300, deadline=None)
 @given(
     st.sampled_from(SECTIONS),
