@@ -12,23 +12,11 @@ from rich.table import Table
 
 from .. import sysid
 from ..errors import ValidationError
-from ..plots import (
-    plot_compare,
-    plot_residual_correlation,
-)
+from ..plots import plot_compare, plot_residual_correlation
 from ..validation import Real, check, invalid
 from ..vehicle import load_vehicle
 from .app import cli
-from .options import (
-    INTEGER,
-    NUMBER,
-    Checked,
-    OutputPath,
-    declared,
-    option,
-    options,
-    read_value,
-)
+from .options import INTEGER, NUMBER, Checked, OutputPath, declared, option, options, read_value
 from .output import apart, console, emit_json, say, say_err, show_table
 
 

@@ -29,9 +29,7 @@ from ..engine import METHODS, SETTINGS_FIELDS
 from ..errors import ValidationError
 from ..kernels import crec_columns
 from ..scenarios import EFFORTS, STATISTICS
-from ..simulation import (
-    trajectory_columns,
-)
+from ..simulation import trajectory_columns
 from ..thrusters import load_model
 from ..validation import Integer, ListOf, Options, Real, check, describe, invalid
 from ..vehicle import load_vehicle

@@ -14,10 +14,7 @@ from ..control import Status
 from ..engine import Settings
 from ..environment import Environment
 from ..errors import DesignError
-from ..plots import (
-    active_output,
-    plot_response,
-)
+from ..plots import active_output, plot_response
 from ..simulation import (
     PARAM_NAMES,
     check_params,

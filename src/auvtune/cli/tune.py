@@ -10,20 +10,11 @@ import math
 
 import click
 from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .. import search
 from ..errors import ValidationError
-from ..simulation import (
-    LAG_AWARE_NAMES,
-    PARAM_NAMES,
-)
+from ..simulation import LAG_AWARE_NAMES, PARAM_NAMES
 from ..store import check_database_path
 from ..validation import invalid
 from .app import AuvtuneCommand, cli
