@@ -59,6 +59,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 
 import _numpy_engine as npe  # noqa: E402
+from _machine import describe as machine  # noqa: E402
 
 import auvtune as at  # noqa: E402
 from auvtune import reference as R  # noqa: E402
@@ -215,8 +216,7 @@ def main(argv=None):
     dt, eps = st.dt, st.epsilon
     print(
         f"auvtune {at.__version__}, numba {numba.__version__}, "
-        f"numpy {np.__version__}, {numba.get_num_threads()} threads, {os.cpu_count()} cpus, "
-        f"load average {os.getloadavg()[0]:.2f} "
+        f"numpy {np.__version__}, {numba.get_num_threads()} threads, {machine()} "
         "(other processes slow the 2-thread engine more than NumPy)"
     )
 

@@ -31,6 +31,9 @@ import tempfile
 import time
 from pathlib import Path
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import describe as machine  # noqa: E402
+
 BARS = {
     ("simulate", "cold"): 8.0,
     ("reproduce --quick", "cold"): 40.0,
@@ -55,10 +58,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--skip-full", action="store_true", help="leave out the full reproduce")
     a = ap.parse_args(argv)
-    print(
-        f"{os.cpu_count()} cpus, load average {os.getloadavg()[0]:.2f} at the start "
-        "(other processes slow a cold start and the kernels)"
-    )
+    print(f"{machine()} at the start (other processes slow a cold start and the kernels)")
     commands = {
         "simulate": ["simulate", "heading", "--params=-0,-39,-40", "--out", "sim"],
         "reproduce --quick": ["reproduce", "--quick", "--out", "quick"],

@@ -37,12 +37,15 @@ import tempfile
 import time
 from pathlib import Path
 
-from auvtune import search
-from auvtune.control import design_smc
-from auvtune.engine import simulate_smc
-from auvtune.reference import schedule
-from auvtune.search.evaluate import forget_same_runs
-from auvtune.vehicle import default_vehicle
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import describe as machine  # noqa: E402
+
+from auvtune import search  # noqa: E402
+from auvtune.control import design_smc  # noqa: E402
+from auvtune.engine import simulate_smc  # noqa: E402
+from auvtune.reference import schedule  # noqa: E402
+from auvtune.search.evaluate import forget_same_runs  # noqa: E402
+from auvtune.vehicle import default_vehicle  # noqa: E402
 
 BARS = {"heading": 1.5, "diving": 5.0}
 SPEEDUP = 100.0
@@ -162,6 +165,7 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--skip-optuna", action="store_true", help="time auvtune alone")
     a = ap.parse_args(argv)
+    print(machine())
     if not a.skip_optuna:
         try:
             import optuna  # noqa: F401
