@@ -18,9 +18,14 @@ Usage: ``python benchmarks/sysid.py [--duration 300] [--rate 50] [--seed 0]``
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
-from auvtune import sysid
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import describe as machine  # noqa: E402
+
+from auvtune import sysid  # noqa: E402
 
 BUDGET_S = 10.0
 
@@ -31,6 +36,7 @@ def main() -> None:
     ap.add_argument("--rate", type=float, default=50.0)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
+    print(machine())
 
     m = sysid.get_model("diving")
     initial = {p: m.table1["initial"][p] for p in m.free}

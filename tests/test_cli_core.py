@@ -23,6 +23,7 @@ import reference_model as rm
 from cli_helpers import one_line_error as assert_one_line_error
 from cli_helpers import run, run_json
 
+import auvtune
 from auvtune.cli import main
 from auvtune.control import design_smc_one
 from auvtune.vehicle import default_vehicle
@@ -303,6 +304,20 @@ def test_entry_point_subprocess_errors_and_success(tmp_path):
     p = _auvtune("simulate", "surge", "--params=2,40", "--json", tmp_path=tmp_path)
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["status"] == "ok"
+
+
+def test_the_command_line_package_runs_as_a_module(tmp_path):
+    """``python -m auvtune.cli`` (the package's ``__main__``): the edit loop's one process
+    start of the command; the slow tests start ``auvtune`` and ``python -m auvtune``."""
+    p = subprocess.run(
+        [sys.executable, "-m", "auvtune.cli", "--version"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert p.returncode == 0 and p.stdout.strip() == f"auvtune, version {auvtune.__version__}"
+    assert p.stderr == ""
 
 
 @pytest.mark.slow

@@ -354,7 +354,7 @@ def test_refinement_progress_names_its_step_and_pass_and_never_goes_past_the_pla
 
     from cli_helpers import run
 
-    # a 3 s schedule: the same levels and passes as Table 2's 30 s, for a third of the time
+    # a 3 s schedule: the same six levels as Table 2's 30 s (two more re-centring passes)
     argv = ["tune", "diving", "--duration", "3", "--db", tmp_path / "d.db"]
     code, out, err = run(argv, capsys)
     assert code == 0, err

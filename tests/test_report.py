@@ -644,20 +644,40 @@ def test_auvtune_report_writes_the_report_again_from_the_folder_alone(
     for name in ("report.md", "report.html"):
         assert (d / name).read_bytes() == (quick_report / name).read_bytes(), name
 
+    # results written before the controllers recorded their scenario count render the same
+    res = json.loads((d / "results.json").read_text())
+    del res["robust"]["controllers"]["scenarios"]
+    (d / "results.json").write_text(json.dumps(res))
+    assert run(["report", d], capsys)[0] == 0
+    assert (d / "report.md").read_bytes() == (quick_report / "report.md").read_bytes()
+
     code, _, err = run(["report", tmp_path / "empty"], capsys)
     one_line_error(code, err, "folder = ", "empty", "holds no results.json", preflight=False)
-    res = json.loads((d / "results.json").read_text())
     del res["timing"]
     (d / "results.json").write_text(json.dumps(res))
     code, _, err = run(["report", d], capsys)
     one_line_error(code, err, "lacks 'timing'", "run auvtune reproduce again", preflight=False)
-    (d / "results.json").write_text('{"config": ')
+    res = json.loads((quick_report / "results.json").read_text())
+    res["table2"]["surge"]["readings"]["bare sum, raw"]["candidates"] = "many"
+    (d / "results.json").write_text(json.dumps(res))
     code, _, err = run(["report", d], capsys)
-    one_line_error(code, err, "a readable results.json", preflight=False)
+    one_line_error(code, err, "holds a value it cannot", preflight=False)
+    for text in ('{"config": ', '{"config": 5, "table3_detail": {}}'):
+        (d / "results.json").write_text(text)
+        code, _, err = run(["report", d], capsys)
+        one_line_error(code, err, "results.json", preflight=False)
     shutil.copy(quick_report / "results.json", d / "results.json")
+    (d / "report.md").unlink()
+    (d / "report.md").mkdir()  # nothing can be written there
+    before = (d / "report.html").read_bytes()
+    code, _, err = run(["report", d], capsys)
+    one_line_error(code, err, "can be written in", preflight=False)
+    assert (d / "report.html").read_bytes() == before
+    (d / "report.md").rmdir()
     (d / "figures" / "fig2_heading.png").unlink()
     code, _, err = run(["report", d], capsys)
-    one_line_error(code, err, "fig2_heading.png is missing", preflight=False)
+    line = one_line_error(code, err, "fig2_heading.png is missing;", preflight=False)
+    assert "more" not in line
 
 
 def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
@@ -679,3 +699,12 @@ def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
     assert "uncontrollable" not in strong and "M_w" not in strong
     assert "Our diving responsiveness (mean raw" in strong and "stays away from" in strong
     assert "passes the design checks" in diving(0.5, dict(po, design="ok"))
+    assert "near-zero eigenvalue" in diving(1e-4)
+    other = diving(1e-4, dict(po, design="the design places 2 eigenvalues, not 4"))
+    assert "near-zero eigenvalue" not in other and "(the design places 2" in other
+    # the desired-state paragraph reads the depth's weight off Table 3's diving design
+    md = (quick_report / "report.md").read_text(encoding="utf-8")
+    m = re.search(r"weighs depth with \|h_z\| = ([0-9.e+-]+) against ([0-9.e+-]+) for the", md)
+    assert m and float(m[1]) < 0.01 * float(m[2])
+    h = design_smc(default_vehicle(), "diving", [p3]).h[0]
+    assert float(m[1]) == pytest.approx(abs(h[3]), rel=0.05)

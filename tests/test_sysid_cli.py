@@ -10,6 +10,7 @@ import pytest
 from auvtune import sysid
 from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
+from auvtune.errors import ValidationError
 from auvtune.thrusters import t200_16v
 from auvtune.vehicle import load_vehicle
 
@@ -222,12 +223,18 @@ def test_a_fit_worse_than_a_constant_is_no_vehicle_to_write():
     }
     reason = sysid.estimators.not_determined(res)
     assert "no output better than a constant" in reason and "r -3.0, psi 0.0" in reason
+    res["fit"]["sim"]["psi"] = float("nan")  # a constant output: no better than its mean
+    assert "no output better than a constant" in sysid.estimators.not_determined(res)
     res["fit"]["sim"]["psi"] = 0.5  # one output explained is a model to look at
     assert sysid.estimators.not_determined(res) is None
     res["drifted"]["sim"] = ["N_r"]
-    assert sysid.estimators.not_determined(res).startswith("N_r are not")
+    assert sysid.estimators.not_determined(res).startswith("N_r is not determined by")
     res["unexcited"] = ["N"]
-    assert "nothing excites the model" in sysid.estimators.not_determined(res)
+    assert "input N is zero in every log" in sysid.estimators.not_determined(res)
+    res["inputs"], res["unexcited"] = ["Z", "M"], ["M"]  # one of two: the others judge
+    assert sysid.estimators.not_determined(res).startswith("N_r is not")
+    with pytest.raises(ValidationError, match="^method = 'pem'"):
+        sysid.estimators.not_determined(res, "pem")
 
 
 @pytest.mark.slow
@@ -251,7 +258,7 @@ def test_identify_does_not_write_estimates_the_logs_leave_arbitrary(tmp_path, ca
     assert abs(res["estimates"]["sim"]["M_qdot"] - 0.35) > 10 * 0.35
     err = out.err.strip().splitlines()[-1]
     assert err.startswith(f"error: --out = {str(veh)!r}: expected estimates the logs determine")
-    assert f"{', '.join(drifted)} are not" in err and "Traceback" not in out.err
+    assert f"{', '.join(drifted)} are not determined" in err and "Traceback" not in out.err
     with pytest.raises(SystemExit) as exc:
         main(args)
     out = capsys.readouterr()

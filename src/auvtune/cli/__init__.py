@@ -12,10 +12,10 @@ One module per command group, over four shared ones:
 * :mod:`~auvtune.cli.output`: consoles, tables never cut, progress lines, JSON and CSV;
 * :mod:`~auvtune.cli.signals`: Ctrl-C and SIGTERM;
 * the commands: :mod:`~auvtune.cli.vehicle` (``vehicle init``, ``vehicle show``),
-  :mod:`~auvtune.cli.simulate`, :mod:`~auvtune.cli.reproduce`, :mod:`~auvtune.cli.tune`,
-  :mod:`~auvtune.cli.results`, :mod:`~auvtune.cli.identify` (``experiment``,
-  ``identify``, ``validate``), :mod:`~auvtune.cli.robust` (``robust``,
-  ``scenarios show``).
+  :mod:`~auvtune.cli.simulate`, :mod:`~auvtune.cli.reproduce` (``reproduce``,
+  ``report``), :mod:`~auvtune.cli.tune`, :mod:`~auvtune.cli.results`,
+  :mod:`~auvtune.cli.identify` (``experiment``, ``identify``, ``validate``),
+  :mod:`~auvtune.cli.robust` (``robust``, ``scenarios show``).
 """
 
 from __future__ import annotations

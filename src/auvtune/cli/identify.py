@@ -325,7 +325,8 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
     default="0",
     show_default=True,
     metavar="SECONDS|auto",
-    help=f"{_DELAY_HELP} auto searches 0 to 0.5 s and keeps the best fit (the vehicle file "
+    help=f"{_DELAY_HELP} auto searches 0 to {sysid.estimators.MAX_SEARCHED_DELAY:g} s and "
+    "keeps the best fit (the vehicle file "
     "written records it).",
 )
 @click.option(

@@ -1,4 +1,5 @@
-"""``auvtune reproduce``: the paper's Tables 1-3, Fig. 2 and a report, in one folder."""
+"""``auvtune reproduce``: the paper's Tables 1-3, Fig. 2 and a report, in one folder; and
+``auvtune report``, that report written again from the folder."""
 
 from __future__ import annotations
 

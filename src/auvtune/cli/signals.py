@@ -13,9 +13,9 @@ from .output import say_err
 
 
 class Terminated(KeyboardInterrupt):
-    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt (:func:`main` installs it):
-    a sweep stops the same way, its committed chunks kept and its run recorded as
-    interrupted."""
+    """SIGTERM, raised where Ctrl-C raises KeyboardInterrupt (:func:`~auvtune.cli.app.main`
+    installs it): a sweep stops the same way, its committed chunks kept and its run
+    recorded as interrupted."""
 
 
 #: Seconds after a signal during which the next one is ignored: long enough for the

@@ -25,7 +25,7 @@ from ..simulation import design_candidates, simulate
 from ..vehicle import Vehicle
 from .figures import ERROR_UNITS
 from .paper import reading_name, study_config
-from .render import Section, fmt
+from .render import Section, fmt, fmt_amount
 from .robust import (
     AW_KINDS,
     ROBUST_SHOWN_SCENARIO,
@@ -331,12 +331,15 @@ def winners(res: dict) -> dict:
     return out
 
 
-def controllers_section(res: dict, figdir: Path) -> list[Section]:
+def controllers_section(res: dict, figdir: Path, scenarios: int | None = None) -> list[Section]:
     """Report sections: the paper's controllers against those that know the thrusters (an
-    overview with the winner per subsystem, then one section per subsystem)."""
+    overview with the winner per subsystem, then one section per subsystem).
+
+    ``scenarios``: the robust section's scenario count, for results that do not record
+    their own (written before they did)."""
     s = Section("Beyond the paper: controllers that know the thrusters")
     lag = res["lag"]
-    n = res["scenarios"]
+    n = res.get("scenarios", scenarios)
     s.paragraphs.append(
         "The robust section can only choose gentler gains of the paper's controllers. Here "
         f"controllers that know the thrusters are searched over the same {n} scenarios on T200 "
@@ -443,7 +446,7 @@ def controllers_section(res: dict, figdir: Path) -> list[Section]:
                         fmt(x["error_worst"], 3),
                         fmt(x.get("responsiveness_mean"), 1),
                         fmt(x["saturation_mean_s"], 2),
-                        f"{x['tv_mean']:,.1f}" if x.get("tv_mean") is not None else "-",
+                        fmt_amount(x.get("tv_mean")),
                         str(x["diverged_scenarios"]),
                     ]
                     for r, x in info["rows"].items()

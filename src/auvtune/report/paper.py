@@ -640,11 +640,15 @@ def _diving_optimum(po: dict, p3, av: dict, paper_dive: str, reduced, m_w) -> st
             f"**Diving optimum.** The paper's diving optimum {fmt_params(po['params'])} passes "
             "the design checks here. " + coupling
         )
+    why = (
+        "its near-zero eigenvalue leaves h almost orthogonal to the depth, so the controller "
+        "would hardly see z_n. "
+        if str(po.get("design", "")).startswith("degenerate h")
+        else ""
+    )
     return (
         f"**Diving optimum.** The paper's diving optimum {fmt_params(po['params'])} "
-        f"is refused by the design checks here ({po.get('design')}): a second "
-        "eigenvalue at -0.00001 leaves h almost orthogonal to the depth, so the controller "
-        "would hardly see z_n. " + coupling
+        f"is refused by the design checks here ({po.get('design')}): " + why + coupling
     )
 
 
@@ -663,6 +667,7 @@ def explanations(
     reduced: tuple[str, ...] = (),
     causes: dict | None = None,
     m_w: float | None = None,
+    h_depth: tuple[float, float] | None = None,
 ) -> list[str]:
     """Trace the differences from the paper to modelling assumptions, citing this run's numbers.
 
@@ -670,7 +675,8 @@ def explanations(
     ``reduced``: the subsystems whose design on this vehicle places fewer eigenvalues than
     the paper's (:func:`auvtune.control.smc_model`), where the paper's couplings are absent;
     ``m_w``: the vehicle's heave-to-pitch coupling M_w (the paper's Table 1: 0.0001), through
-    which alone Z reaches the pitch.
+    which alone Z reaches the pitch; ``h_depth``: |h_z|, the weight of the depth in Table 3's
+    diving sliding surface, and the largest weight of its other states.
     """
     out = []
     comb = t3["combined"]
@@ -776,14 +782,21 @@ def explanations(
         )
     else:
         out.append(
-            "**Desired states (the largest single cause).** Eq. (7) implies v_d = 0, which the "
+            "**Desired states.** Eq. (7) implies v_d = 0, which the "
             "sway model cannot follow while r_d is not 0 (Y_r r couples yaw rate into sway), so "
             "ramps, parabolas and sinusoids keep a steady error; with the 'feasible' desired "
             f"state the heading R_t changes by {changes} on those signals. Eq. (8)'s diving "
             "target (z_dot_d, 0, 0, z_d) is not a trajectory of the model either (M_w w drives "
-            "pitch), and the sliding surface sees depth only through |h_z| ~ 1e-4, so the small "
-            "violation becomes a large depth error. With feasible desired states the smoothed "
-            "means become " + means
+            "pitch), and "
+            + (
+                f"the sliding surface weighs depth with |h_z| = {h_depth[0]:.2g} against "
+                f"{h_depth[1]:.2g} for the largest of the other states, so the small violation "
+                "becomes a large depth error"
+                if h_depth
+                else "the violation shows as a depth error"
+            )
+            + ". With feasible desired states the smoothed means become "
+            + means
         )
     # 4. eta and the mass.
     e = sen["eta"]

@@ -37,6 +37,14 @@ def fmt(x, nd=2) -> str:
     return f"{x:.{nd}f}"
 
 
+def fmt_amount(x) -> str:
+    """A thrust amount (a total variation, an effort) for a column of them: one decimal and
+    thousands separators from 1 up (``13,899.7``, ``650.0``), three digits below (``0.0421``)."""
+    if x is None:
+        return "-"
+    return f"{x:,.1f}" if abs(x) >= 1 else f"{x:.3g}"
+
+
 def fmt_params(p) -> str:
     """A parameter set as Table 2 writes it, ``[-0, -39, -40]`` (the sign of a zero kept).
 

@@ -13,7 +13,7 @@ import numpy as np
 from .. import kernels, plots
 from .. import reference as refmod
 from .._version import __version__
-from ..control import DEFAULT_ETA, DEFAULT_PHI, smc_model
+from ..control import DEFAULT_ETA, DEFAULT_PHI, design_smc, smc_model
 from ..engine import Settings, simulate_open_loop
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import MemoryStore, run_study
@@ -87,13 +87,28 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     if res.get("robust"):  # beyond the paper
         secs.append(robust_section(res["robust"], figs["fig2"].parent))
         if res["robust"].get("controllers"):
-            secs += controllers_section(res["robust"]["controllers"], figs["fig2"].parent)
+            secs += controllers_section(
+                res["robust"]["controllers"],
+                figs["fig2"].parent,
+                scenarios=len(res["robust"]["scenario_names"]),
+            )
     s = Section("Run time per stage")
     s.tables.append(
         ("", ["stage", "seconds"], [[k, f"{v:.2f}"] for k, v in res["timing"].items()])
     )
     secs.append(s)
     return secs
+
+
+def _depth_weight(v: Vehicle, params) -> tuple[float, float] | None:
+    """|h_z| of the diving sliding surface at ``params``, and the largest of its other
+    weights (``None`` where the design places fewer eigenvalues than ``params`` holds)."""
+    model = smc_model(v, "diving")
+    if model.reduced or "z_n" not in model.states:
+        return None
+    h = np.abs(np.asarray(design_smc(v, "diving", [list(params)]).h[0], float))
+    k = model.states.index("z_n")
+    return float(h[k]), float(np.delete(h, k).max())
 
 
 def _r_only(tab: dict, key: str = "R") -> dict:
@@ -376,6 +391,7 @@ def _reproduce(
             reduced=tuple(sub for sub in ("heading", "diving") if smc_model(v, sub).reduced),
             causes=causes,
             m_w=v.M_w,
+            h_depth=_depth_weight(v, p3["diving"]),
         ),
         "sensitivity": sen,
         "table1": t1,
@@ -395,9 +411,11 @@ def _reproduce(
 
 def _write_report(out: Path, sections: list[Section]) -> tuple[Path, Path]:
     md, page = out / "report.md", out / "report.html"
-    # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
-    md.write_text(render_markdown(TITLE, sections, base=out), encoding="utf-8")
-    page.write_text(render_html(TITLE, sections), encoding="utf-8")
+    # both rendered before either is written: a failure leaves the old pair as it was
+    texts = {md: render_markdown(TITLE, sections, base=out), page: render_html(TITLE, sections)}
+    for path, text in texts.items():
+        # UTF-8 as every file auvtune reads and writes (report.html says so in its head)
+        path.write_text(text, encoding="utf-8")
     return md, page
 
 
@@ -405,9 +423,10 @@ def render_report(out_dir: str | Path) -> tuple[Path, Path]:
     """Write ``report.md`` and ``report.html`` again from a reproduction's folder.
 
     Every number the report states is in the folder's ``results.json``, and every figure
-    in ``figures/``: nothing is simulated. The text is this version's, so a folder that
-    :func:`reproduce` wrote is rendered as it would be today (the same bytes when the
-    version is the same). Returns the two paths.
+    in ``figures/``: nothing is simulated. The tables, their formats and the sections'
+    own text are this version's; the explanations, notes and findings are the run's, as
+    results.json holds them. A folder written by this version comes out the same to the
+    byte. Returns the two paths.
     """
     out = Path(out_dir)
     path = out / "results.json"
@@ -421,26 +440,34 @@ def render_report(out_dir: str | Path) -> tuple[Path, Path]:
         raise invalid(
             "folder", str(out), f"a readable results.json ({str(exc).splitlines()[0]})"
         ) from None
-    made_by = res.get("config", {}).get("version") if isinstance(res, dict) else None
+    config = res.get("config") if isinstance(res, dict) else None
+    made_by = config.get("version") if isinstance(config, dict) else None
     if made_by is None or "table3_detail" not in res:
         raise invalid("folder", str(out), "a results.json that auvtune reproduce wrote")
     try:
         sections = build_sections(
             dict(res, table3=res["table3_detail"]), {"fig2": out / "figures" / "fig2_heading.png"}
         )
-    except (KeyError, TypeError, IndexError) as exc:
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
+        what = f"lacks {exc}" if isinstance(exc, KeyError) else f"holds a value it cannot ({exc})"
         raise invalid(
             "folder",
             str(out),
             f"results of a reproduction this version can render (written by auvtune "
-            f"{made_by}, which lacks {exc}; run auvtune reproduce again)",
+            f"{made_by}; its results.json {what}; run auvtune reproduce again)",
         ) from None
     missing = [p for s in sections for _, p in s.images if not Path(p).is_file()]
     if missing:
+        more = f", and {len(missing) - 1} more" if len(missing) > 1 else ""
         raise invalid(
             "folder",
             str(out),
-            f"the figures its report shows ({missing[0]} is missing, and "
-            f"{len(missing) - 1} more; run auvtune reproduce again)",
+            f"the figures its report shows ({missing[0]} is missing{more}; run auvtune "
+            "reproduce again)",
         )
-    return _write_report(out, sections)
+    try:
+        return _write_report(out, sections)
+    except OSError as exc:
+        raise invalid(
+            "folder", str(out), f"a folder report.md and report.html can be written in ({exc})"
+        ) from None

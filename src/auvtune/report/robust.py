@@ -25,7 +25,7 @@ from ..thrusters import default_model
 from ..vehicle import Vehicle
 from .figures import ERROR_UNITS, draw_robust_pareto, draw_robust_response, draw_robust_scenarios
 from .paper import ProgressFn, paper_values, reading_name, study_config
-from .render import Section, fmt, fmt_params
+from .render import Section, fmt, fmt_amount, fmt_params
 
 #: Scenario whose time response the report plots (vehicle 0 = nominal, in the head current).
 ROBUST_SHOWN_SCENARIO = 1
@@ -660,7 +660,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
                     ["lambda / lambda_0", "parameters", "error, mean", "effort, mean (N^2 s)"],
                     [
                         [f"{r['relative']:g}", fmt_params(r["params"]), fmt(r["error"], 3)]
-                        + [f"{r['effort']:,.1f}"]
+                        + [fmt_amount(r["effort"])]
                         for r in wt["rows"]
                     ],
                 )

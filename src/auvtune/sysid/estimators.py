@@ -1413,7 +1413,8 @@ def search_delay(
     Returns
     -------
     delay : float
-        The delay with the best score (the shortest of equal ones), s.
+        The delay with the best score (the shortest of equal ones; scores that are not a
+        number are passed over), s.
     searched : list of (float, float)
         Each delay tried and its score.
     """
@@ -1427,31 +1428,34 @@ def search_delay(
         delayed = [delay_inputs(e, k * step) for e in experiments]
         r = identify(delayed, model, **{**identify_args, "across": False})
         searched.append((k * step, float(np.mean(list(r["fit"][final_method(r)].values())))))
-    best = max(searched, key=lambda x: x[1])[0]
+    # a delay whose score is not a number (a constant output) is no candidate
+    scored = [x for x in searched if math.isfinite(x[1])] or searched[:1]
+    best = max(scored, key=lambda x: x[1])[0]
     return best, searched
 
 
 def not_determined(result: dict, method: str | None = None) -> str | None:
     """Why a result's estimates are no vehicle to use, or ``None`` if they may be.
 
-    Three cases, each said in the fit's warnings: every input of the model is zero in
-    every experiment (nothing excites it, so its parameters keep their start or go
-    anywhere; with one input of two at zero, the identifiability analysis says which
-    parameters it leaves undetermined); the fitted model predicts no output better than a constant
-    at its mean (fit % <= 0 for every output); or a free parameter the data do not
-    determine ended far from its start (:attr:`GreyBoxEstimator.drifted_`). The
-    command line writes no vehicle file for any of them; :func:`identified_vehicle`
-    still makes the vehicle for a library caller, with the case in its provenance.
+    Three cases: every input of the model is zero in every experiment (nothing excites
+    it, so its parameters keep their start or go anywhere; with one input of two at zero
+    the identifiability analysis and the drift test judge each parameter); the fitted
+    model predicts no output better than a constant at its mean (fit % <= 0, or not a
+    number, for every output); or a free parameter the data do not determine ended far
+    from its start (``drifted_`` of :class:`SimulationErrorEstimator`). The command line
+    writes no vehicle file for any of them; :func:`identified_vehicle` still makes the
+    vehicle for a library caller, with the case in its provenance.
     """
-    meth = method or final_method(result)
+    meth = check("method", method, [None, Options(*result["methods"])]) or final_method(result)
     zero = result.get("unexcited", [])
-    if zero and len(zero) == len(result.get("inputs", zero)):
+    if zero and "inputs" in result and len(zero) == len(result["inputs"]):
         return (
-            f"input {', '.join(zero)} {'is' if len(zero) == 1 else 'are'} zero in every log, "
-            "so nothing excites the model; fit logs in which the vehicle is driven"
+            f"input{'s' if len(zero) > 1 else ''} {', '.join(zero)} "
+            f"{'are' if len(zero) > 1 else 'is'} zero in every log, so nothing excites the "
+            "model; fit logs in which the vehicle is driven"
         )
     fit = result["fit"][meth]
-    if fit and all(f <= 0 for f in fit.values()):
+    if fit and all(not (f > 0) for f in fit.values()):  # NaN (a constant output) explains none
         return (
             "the fitted model predicts no output better than a constant at its mean (fit % "
             + ", ".join(f"{o} {f:.1f}" for o, f in fit.items())
@@ -1459,9 +1463,11 @@ def not_determined(result: dict, method: str | None = None) -> str | None:
         )
     drifted = result["drifted"][meth]
     if drifted:
+        one = len(drifted) == 1
         return (
-            f"{', '.join(drifted)} are not, as the warnings say; leave them out of --free "
-            "or fit logs that excite their axis"
+            f"{', '.join(drifted)} {'is' if one else 'are'} not determined by the logs, as "
+            f"the warnings say; leave {'it' if one else 'them'} out of the free parameters "
+            f"(--free) or fit logs that excite {'its' if one else 'their'} axis"
         )
     return None
 
