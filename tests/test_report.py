@@ -30,6 +30,7 @@ from auvtune import reference as refmod
 from auvtune.cli import main
 from auvtune.control import Status, design_smc
 from auvtune.report import QUICK_OUTPUT, paper_values, table3
+from auvtune.report.paper import _about
 
 pytestmark = pytest.mark.slow  # the whole module: a reproduction run or subprocesses
 
@@ -144,6 +145,11 @@ def test_results_json_structure(quick_report):
     assert res["table2"]["diving"]["literal_sets"] == math.comb(10**6, 3)
     md = (quick_report / "report.md").read_text(encoding="utf-8")
     assert "accuracy 1e-05 has about 1.7e17 sets" in md
+    assert [_about(n) for n in (999_999, 2_500_000, math.comb(10**6, 3))] == [
+        "999,999",
+        "2.5e6",
+        "1.7e17",
+    ]
     assert res["timing"]["total"] > 0
     # the heading optimum with the exact discretisation: RK4's error is integration error only
     ex = res["table2"]["heading"]["exact"]
@@ -697,7 +703,9 @@ def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
     assert "is refused by the design checks here (degenerate h" in diving(1e-4)
     strong = diving(0.5)
     assert "uncontrollable" not in strong and "M_w" not in strong
-    assert "Our diving responsiveness (mean raw" in strong and "stays away from" in strong
+    assert (
+        "Our diving responsiveness is mean raw" in strong and ", against the paper's (" in strong
+    )
     assert "passes the design checks" in diving(0.5, dict(po, design="ok"))
     assert "near-zero eigenvalue" in diving(1e-4)
     other = diving(1e-4, dict(po, design="the design places 2 eigenvalues, not 4"))

@@ -207,6 +207,7 @@ def test_identify_writes_no_vehicle_from_logs_whose_inputs_are_all_zero(tmp_path
     res = json.loads(out.out)
     assert exc.value.code == 2 and not veh.exists() and res["vehicle_file"] is None
     assert res["unexcited"] == ["N"] and res["drifted"]["sim"] == []
+    assert res["not_written"].startswith("input N is zero in every log")
     err = out.err.strip().splitlines()
     assert len(err) == 1 and "Traceback" not in out.err
     assert err[0].startswith(f"error: --out = {str(veh)!r}: expected estimates the logs")

@@ -446,6 +446,8 @@ def identify_cmd(
                 "logs": list(logs),
                 "table1_row": sysid.table1_row(res),
                 "vehicle_file": written,
+                # why --out wrote no file (the error line on stderr says it too)
+                "not_written": refused if out_file and refused else None,
                 "log_notes": _log_notes(exps),
                 **({"holdout_notes": _log_notes(held)} if held else {}),
             }

@@ -337,7 +337,10 @@ def study_config(sub: str, quick: bool = False, **over) -> StudyConfig:
 
 def _about(n: int) -> str:
     """A count too large to write out, to two digits: ``1.7e17``."""
-    return f"{n:.2g}".replace("e+", "e") if n >= 1e6 else f"{n:,}"
+    if n < 1e6:
+        return f"{n:,}"
+    mantissa, exponent = f"{n:.2g}".split("e")
+    return f"{mantissa}e{int(exponent)}"
 
 
 def _same_params(a, b) -> bool:
@@ -631,9 +634,9 @@ def _diving_optimum(po: dict, p3, av: dict, paper_dive: str, reduced, m_w) -> st
     weak = m_w is not None and abs(m_w) <= WEAK_COUPLING
     coupling = (
         f"The diving pair is nearly uncontrollable from Z alone (M_w = {m_w:g}), which also "
-        f"keeps our diving responsiveness {means} away from the paper's {paper_dive}."
+        f"weighs on our diving responsiveness {means}, against the paper's {paper_dive}."
         if weak
-        else f"Our diving responsiveness {means} stays away from the paper's {paper_dive}."
+        else f"Our diving responsiveness is {means[1:-1]}, against the paper's {paper_dive}."
     )
     if po.get("design", "ok") == "ok":
         return (
