@@ -363,11 +363,12 @@ def test_search_delay_finds_the_samples_by_which_the_vehicle_acts_late():
     # what was commanded k samples before each motion sample: the inputs run ahead
     lead = np.concatenate([e.tau[k:], np.repeat(e.tau[-1:], k, axis=0)])
     late = dataclasses.replace(e, tau=lead)
-    best, searched = sysid.search_delay([late], "yaw", method="sim", max_delay=0.3)
+    best, searched, res = sysid.search_delay([late], "yaw", method="sim", max_delay=0.3)
     delays = [d for d, _ in searched]
     assert delays == pytest.approx([0.05 * i for i in range(7)])
     assert best == pytest.approx(k * e.dt)
     fits = dict(searched)
     assert fits[best] > 99.0 and all(f < fits[best] - 1.0 for d, f in searched if d != best)
+    assert np.mean(list(res["fit"]["sim"].values())) == fits[best]  # the fit at that delay
     with pytest.raises(ValidationError, match="max_delay = -1"):
         sysid.search_delay([late], "yaw", max_delay=-1.0)

@@ -415,11 +415,12 @@ def identify_cmd(
         physical=physical,
         substeps=steps,
     )
-    searched = []
+    searched, res = [], None
     if auto:
-        delay_s, searched = sysid.search_delay(read, m, **fit_args)
+        delay_s, searched, res = sysid.search_delay(read, m, **fit_args)
     exps = [sysid.delay_inputs(e, delay_s) for e in read]
-    res = sysid.identify(exps, m, across=across, **fit_args)
+    if res is None or across:  # the search fits without the across-experiment intervals
+        res = sysid.identify(exps, m, across=across, **fit_args)
     res["input_delay"] = delay_s
     if searched:
         res["delay_search"] = [{"delay": d, "fit": f} for d, f in searched]
@@ -447,7 +448,7 @@ def identify_cmd(
                 "table1_row": sysid.table1_row(res),
                 "vehicle_file": written,
                 # why --out wrote no file (the error line on stderr says it too)
-                "not_written": refused if out_file and refused else None,
+                "not_written": refused if out_file else None,
                 "log_notes": _log_notes(exps),
                 **({"holdout_notes": _log_notes(held)} if held else {}),
             }

@@ -1402,7 +1402,7 @@ MAX_SEARCHED_DELAY = 0.5
 
 def search_delay(
     experiments, model, *, max_delay: float = MAX_SEARCHED_DELAY, **identify_args
-) -> tuple[float, list[tuple[float, float]]]:
+) -> tuple[float, list[tuple[float, float]], dict]:
     """The input delay at which a model fits the logs best, in whole samples from 0 to
     ``max_delay`` s.
 
@@ -1417,21 +1417,25 @@ def search_delay(
         number are passed over), s.
     searched : list of (float, float)
         Each delay tried and its score.
+    result : dict
+        :func:`identify`'s result at that delay, so that a caller need not fit it again
+        (without the across-experiment intervals: refit with ``across=True`` for them).
     """
     experiments = list(experiments)
     if not experiments:
         raise invalid("experiments", experiments, "at least one experiment")
     check("max_delay", max_delay, Real(lo=0.0, hi=60.0, unit="s"))
     step = experiments[0].dt
-    searched = []
+    searched, results = [], []
     for k in range(int(round(max_delay / step)) + 1):
         delayed = [delay_inputs(e, k * step) for e in experiments]
         r = identify(delayed, model, **{**identify_args, "across": False})
         searched.append((k * step, float(np.mean(list(r["fit"][final_method(r)].values())))))
+        results.append(r)
     # a delay whose score is not a number (a constant output) is no candidate
-    scored = [x for x in searched if math.isfinite(x[1])] or searched[:1]
-    best = max(scored, key=lambda x: x[1])[0]
-    return best, searched
+    scored = [i for i, x in enumerate(searched) if math.isfinite(x[1])] or [0]
+    best = max(scored, key=lambda i: searched[i][1])
+    return searched[best][0], searched, results[best]
 
 
 def not_determined(result: dict, method: str | None = None) -> str | None:
