@@ -13,19 +13,20 @@ and their sections), :mod:`~auvtune.report.robust` (beyond the paper),
 :mod:`~auvtune.report.explain` (the search of the paper's open assumptions),
 :mod:`~auvtune.report.figures` (every figure), :mod:`~auvtune.report.render`
 (Markdown, HTML, JSON) and :mod:`~auvtune.report.reproduce` (the whole run).
-Only the paper's values are typed in (``data/paper.toml``); every other number
-comes from the run.
+The paper's values are typed in once (``data/paper.toml``), and the values the
+reproduction tries beside them are its settings (``data/reproduce.toml``,
+:mod:`~auvtune.report.experiment`); every other number comes from the run.
 """
 
 from __future__ import annotations
 
 from .controllers import controllers_section, controllers_study
+from .experiment import Experiment, experiment, load_experiment
 from .explain import explain, explain_plan, explain_section, stored_searches
 from .explain import plan_lines as explain_plan_lines
 from .paper import (
     CHANNEL,
     QUICK_OUTPUT,
-    QUICK_OVERRIDES,
     READINGS,
     SIGNALS,
     ProgressFn,
@@ -56,10 +57,10 @@ from .robust import (
 __all__ = [
     "CHANNEL",
     "QUICK_OUTPUT",
-    "QUICK_OVERRIDES",
     "READINGS",
     "ROBUST_SHOWN_SCENARIO",
     "SIGNALS",
+    "Experiment",
     "ProgressFn",
     "Section",
     "Stopwatch",
@@ -68,6 +69,7 @@ __all__ = [
     "render_report",
     "controllers_section",
     "controllers_study",
+    "experiment",
     "explain",
     "explain_plan",
     "explain_plan_lines",
@@ -79,6 +81,7 @@ __all__ = [
     "fmt",
     "fmt_params",
     "jsonable",
+    "load_experiment",
     "paper_optimum_under_model",
     "paper_sections",
     "paper_table3_mean",

@@ -23,6 +23,7 @@ from ..scenarios import RobustSpec, load_scenarios
 from ..search import Evaluator, describe_grid, run_scenarios, run_study
 from ..simulation import design_candidates, simulate
 from ..vehicle import Vehicle
+from .experiment import experiment
 from .figures import ERROR_UNITS
 from .paper import reading_name, study_config
 from .render import Section, fmt, fmt_amount
@@ -37,10 +38,6 @@ from .robust import (
 
 #: The unit of the force each subsystem's thrust limit is given in (Z for diving).
 FORCE_UNITS = {"surge": "N", "heading": "N m", "diving": "N"}
-#: The searches of this section: grid accuracy (full, quick) of each subsystem's robust
-#: search, a complete grid on Table 2's range (no refinement: a lag-aware diving design has
-#: five eigenvalues and the refinement's neighbourhoods grow as the fourth power).
-GRIDS = {"heading": (2.0, 4.0), "diving": (0.5, 1.0)}
 
 #: Row labels, by role.
 LABELS = {
@@ -95,7 +92,8 @@ def _keep(row: dict) -> dict:
 
 
 def _search(base, scen, db, name: str, quick: bool, **over):
-    acc = GRIDS[base.subsystem][1 if quick else 0]
+    # data/reproduce.toml's [controllers]: a complete grid on Table 2's range, no refinement
+    acc = experiment().controllers[base.subsystem][1 if quick else 0]
     cfg = dataclasses.replace(
         base.replace(accuracy=acc, refine=None, **over),
         robust=RobustSpec(scen, statistic="mean"),

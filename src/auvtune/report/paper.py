@@ -28,6 +28,7 @@ from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
 from ..thrusters import default_model
 from ..vehicle import Vehicle
+from .experiment import experiment
 from .figures import ERROR_UNITS, draw_figure2
 from .render import Section, fmt, fmt_params
 
@@ -258,17 +259,18 @@ def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
     paper's surge and heading optima under both error readings.
     """
     out: dict = {"mass": {}, "eta": {}, "desired": {}, "epsilon": {}}
-    for m in (5.0, 10.0, 20.0):
+    tried = experiment().sensitivity
+    for m in tried["m"]:
         vm = v.replace(m=m)
         t3 = table3(vm, params, model="combined", dt=dt)
         out["mass"][m] = {"averages": averages(t3), **_table2_errors(vm, params, dt=dt)}
-    for eta in (0.5, 1.0, 2.0, 5.0):
+    for eta in tried["eta"]:
         t3 = table3(v, params, model="combined", eta=eta, dt=dt)
         out["eta"][eta] = {"averages": averages(t3), **_table2_errors(v, params, eta=eta, dt=dt)}
     for mode in ("paper", "feasible"):
         t3 = table3(v, params, model="combined", desired=mode, dt=dt)
         out["desired"][mode] = {"averages": averages(t3)}
-    for eps in EPSILONS:
+    for eps in tried["epsilon"]:
         t3 = table3(v, params, model="combined", epsilon=eps, dt=dt)
         out["epsilon"][eps] = {
             "averages": averages(t3),
@@ -283,8 +285,6 @@ def sensitivity(v: Vehicle, params: dict, *, dt: float = 0.01) -> dict:
 #: Eigenvalues of an optimum this many of its last accuracy's steps apart are said to be
 #: the grid's nearest to a repeated one.
 NEAR_REPEATED = 3
-#: Eq. (10)'s thresholds the sensitivity runs try (the default is DEFAULT_EPSILON).
-EPSILONS = (0.001, 0.01, 0.05)
 
 
 def _table2_errors(v: Vehicle, params: dict, *, eta=DEFAULT_ETA, dt=0.01) -> dict:
@@ -308,12 +308,6 @@ def reading_name(error: str, smooth: bool) -> str:
     return f"{'bare sum' if error == 'sum' else 'integral'}, {'smoothed' if smooth else 'raw'}"
 
 
-#: --quick: coarser grids (a fast look; the figures are indicative only)
-QUICK_OVERRIDES = {
-    "surge": {"accuracy": 2.0},
-    "heading": {"accuracy": 2.0},
-    "diving": {"refine_to": 0.1},
-}
 #: What a quick run writes its figures as: a preview's figures are indicative only, and of
 #: the time its 10 figures took, the SVG and the PDF were 46 %; a 100 dpi PNG (matplotlib's
 #: default, legible on screen) takes a quarter less than a 200 dpi one.
@@ -323,10 +317,11 @@ QUICK_OUTPUT = Output(formats=("png",), dpi=100)
 def study_config(sub: str, quick: bool = False, **over) -> StudyConfig:
     """Table 2's study of ``sub`` (:func:`auvtune.search.default_config` with ``over``).
 
-    ``quick``: the coarser grid of :data:`QUICK_OVERRIDES` (``accuracy``: the
-    grid's; ``refine_to``: where the refinement stops).
+    ``quick``: the coarser grid of ``data/reproduce.toml``'s ``[quick]``
+    (:func:`~auvtune.report.experiment.experiment`; ``accuracy``: the grid's; ``refine_to``:
+    where the refinement stops).
     """
-    q = QUICK_OVERRIDES[sub] if quick else {}
+    q = experiment().quick[sub] if quick else {}
     if "accuracy" in q:
         over["accuracy"] = q["accuracy"]
     cfg = default_config(sub, **over)
@@ -541,17 +536,14 @@ def paper_optimum_under_model(v: Vehicle, paper: dict, *, dt: float = 0.01) -> d
 
 
 # ------------------------------------------------------------------ causes
-#: Values of what the paper leaves open, tried to find where its Table 2 error is met.
-OPEN_VALUES = {"eta": (0.1, 0.25, 0.5, 1.0, 2.0, 5.0), "m": (3.0, 5.0, 10.0, 20.0, 40.0)}
-
-
 def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.01) -> dict:
     """Why our error at the paper's Table 2 optimum is not the paper's: the values of the
     switching gain eta (heading, diving) and of the mass m (neither in the paper) at which
     it equals the paper's, each with the other at its default, under the reading that best
     reproduces the row (``t2[sub]["reading"]``); ``po``: the paper's optima under our model.
 
-    Each is found by bisection between two neighbouring tried values (:data:`OPEN_VALUES`)
+    Each is found by bisection between two neighbouring tried values (``data/reproduce.toml``'s
+    ``[causes]``)
     the paper's error falls between, to 1e-4 relative: ``name`` holds the first such value
     (``None`` when there is none), ``name_all`` every one, as the error need not be
     monotonic in it. Rows whose paper optimum the design refuses are left out.
@@ -578,7 +570,7 @@ def table2_causes(v: Vehicle, t2: dict, po: dict, paper: dict, *, dt: float = 0.
             return float(r.sae[0] if err == "sum" else r.iae[0])
 
         found = {"reading": key, "ours": po[sub][key], "paper": pv["error"], "m_default": v.m}
-        for name, xs in OPEN_VALUES.items():
+        for name, xs in experiment().causes.items():
             if name == "eta" and sub == "surge":
                 continue
             roots = []
@@ -613,7 +605,7 @@ def _tried(sub: str) -> str:
     """The open values :func:`table2_causes` tries for ``sub``, as text."""
     return "; ".join(
         f"{k} = " + ", ".join(f"{x:g}" for x in xs)
-        for k, xs in OPEN_VALUES.items()
+        for k, xs in experiment().causes.items()
         if k != "eta" or sub != "surge"
     )
 

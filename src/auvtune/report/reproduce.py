@@ -22,11 +22,11 @@ from ..thrusters import default_model
 from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
 from .controllers import controllers_section, controllers_study
+from .experiment import experiment
 from .explain import check_search_db, explain_section
 from .explain import explain as explain_table3
 from .paper import (
     QUICK_OUTPUT,
-    QUICK_OVERRIDES,
     ProgressFn,
     averages,
     explanations,
@@ -49,7 +49,6 @@ from .robust import robust_section, robust_study
 
 __all__ = [
     "QUICK_OUTPUT",
-    "QUICK_OVERRIDES",
     "Stopwatch",
     "build_sections",
     "render_report",
@@ -196,7 +195,8 @@ def reproduce(
     Fig. 2, the sensitivity runs, Table 1 (identification) and, with
     ``robust``, the section beyond the paper (:func:`robust_study`), run after,
     and independent of, everything the paper's part computes. ``quick``:
-    coarser grids (:data:`QUICK_OVERRIDES`), shorter identification experiments and
+    coarser grids and shorter identification experiments (``data/reproduce.toml``'s
+    ``[quick]``), and
     the figures as smaller PNGs only (:data:`QUICK_OUTPUT`). ``explain``: also search the
     assumptions the paper leaves open for the sets that best explain its Table 3
     (:func:`auvtune.report.explain.explain`; ``data/explain.toml``'s grid, or a dict of
@@ -309,8 +309,8 @@ def _reproduce(
     watch.lap("sensitivity")
 
     say("Table 1: identification", 0.0)
-    # --quick: shorter experiments (30 s instead of each model's default)
-    t1 = reproduce_table1(seed=0, duration=30.0 if quick else None)
+    # --quick: shorter experiments than each model's default
+    t1 = reproduce_table1(seed=0, duration=experiment().identification_duration if quick else None)
     watch.lap("table 1 (identification)")
 
     rob = None

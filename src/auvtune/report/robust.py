@@ -23,6 +23,7 @@ from ..search import Evaluator, describe_grid, run_scenarios, run_study
 from ..simulation import simulate
 from ..thrusters import default_model
 from ..vehicle import Vehicle
+from .experiment import experiment
 from .figures import ERROR_UNITS, draw_robust_pareto, draw_robust_response, draw_robust_scenarios
 from .paper import ProgressFn, paper_values, reading_name, study_config
 from .render import Section, fmt, fmt_amount, fmt_params
@@ -58,12 +59,6 @@ def role_label(n: str) -> str:
     return f"PI with {kind} anti-windup at {at}"
 
 
-#: Back-calculation's tracking times T_t (s) the robust section searches, START:STOP:STEP,
-#: from the sample interval up (the default K_p / K_i is 0.1 s at the paper's [2, 40] and
-#: 0.44 s at [2, 9]; below dt the discrete correction dt / T_t would overshoot).
-TRACKING_TIMES = (0.01, 0.16, 0.05)
-
-
 def row_params(row: dict) -> str:
     """A compared candidate's parameters as the tables print them, with the tracking time
     where back-calculation's was searched."""
@@ -82,7 +77,7 @@ def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
         )
         searched = cfg
         if kind.startswith("back-"):
-            searched = cfg.replace(search={"tracking_time": TRACKING_TIMES})
+            searched = cfg.replace(search={"tracking_time": experiment().tracking_times})
         st = run_study(
             searched,
             db,
@@ -345,19 +340,15 @@ def robust_study(
     return out
 
 
-#: The effort weights of the report's sweep, in units of lambda_0 = e* / f* (the error and
-#: the effort of the error-only optimum): from the paper's objective to effort-dominated.
-WEIGHT_SWEEP = (0.0, 0.1, 0.3, 1.0, 3.0, 10.0)
-
-
 def _weighted(st) -> dict:
     """The best candidate by error + lambda x effort (mean over the scenarios) for each
-    lambda of :data:`WEIGHT_SWEEP` times lambda_0."""
+    weight of ``data/reproduce.toml``'s ``robust.weights`` times lambda_0."""
     b = st.best()
     if b is None or not b.thrust_int_sq:
         return {"lambda0": None, "rows": []}
     lam0 = b.error / b.thrust_int_sq
-    rows = st.weighted([lam0 * x for x in WEIGHT_SWEEP], "int_sq")
+    sweep = experiment().weights
+    rows = st.weighted([lam0 * x for x in sweep], "int_sq")
     return {
         "lambda0": lam0,
         "rows": [
@@ -368,7 +359,7 @@ def _weighted(st) -> dict:
                 "error": r["trial"].error,
                 "effort": r["effort"],
             }
-            for x, r in zip(WEIGHT_SWEEP, rows)
+            for x, r in zip(sweep, rows)
             if r["trial"] is not None
         ],
     }
@@ -381,9 +372,10 @@ def _edges_text(row: dict) -> str:
     if not edges:
         return ""
     why = ""
-    if row.get("tracking_time") == TRACKING_TIMES[0]:
+    low = experiment().tracking_times[0]
+    if row.get("tracking_time") == low:
         why = (
-            f"; T_t = {TRACKING_TIMES[0]:g} s is the sample interval, below which the discrete "
+            f"; T_t = {low:g} s is the sample interval, below which the discrete "
             "correction dt / T_t overshoots"
         )
     return f" (on the edge of its search: {'; '.join(edges)}{why})"

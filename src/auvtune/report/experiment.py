@@ -1,0 +1,147 @@
+"""The reproduction's own settings: what ``auvtune reproduce`` tries beside the paper's.
+
+``data/reproduce.toml`` holds them: the quick run's coarser grids, the values of the
+sensitivity runs and of the search for the causes of Table 2's gap, and the searches
+beyond the paper (the effort weights, back-calculation's tracking times, the grids of the
+controllers that know the thrusters). The paper's published figures are in
+``data/paper.toml``; Table 2's grids are the packaged studies (``data/studies``).
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+from ..files import packaged_toml
+from ..validation import ListOf, Real, Table, check_fields, invalid
+
+_POSITIVE = Real(lo=0.0, closed="neither")
+_STEP = {"accuracy": _POSITIVE, "refine_to": _POSITIVE}
+_POSITIVES = ListOf(_POSITIVE, nonempty=True, unique=True)
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """The settings of ``data/reproduce.toml``, validated (:func:`load_experiment`).
+
+    Attributes
+    ----------
+    quick : dict
+        ``--quick``'s Table 2 overrides per subsystem: ``accuracy`` (the grid's step)
+        and/or ``refine_to`` (where the refinement stops).
+    identification_duration : float
+        ``--quick``'s length of each Table 1 experiment (s).
+    sensitivity : dict
+        The values of m (kg), eta and eq. (10)'s epsilon the sensitivity runs try.
+    causes : dict
+        The values of eta and m, increasing, between which the error at the paper's
+        Table 2 optimum is bisected to meet the paper's.
+    weights : tuple of float
+        The robust section's effort weights, in units of lambda_0.
+    tracking_times : tuple of float
+        Back-calculation's tracking times T_t searched (s), as start, stop, step.
+    controllers : dict
+        Grid step of each subsystem's search on real thrusters: ``(full, quick)``.
+    """
+
+    quick: dict
+    identification_duration: float
+    sensitivity: dict
+    causes: dict
+    weights: tuple
+    tracking_times: tuple
+    controllers: dict
+
+
+def _increasing(field: str, xs: tuple) -> tuple:
+    if any(b <= a for a, b in zip(xs, xs[1:])):
+        raise invalid(field, list(xs), "a list of increasing numbers")
+    return xs
+
+
+def load_experiment(data: dict | None = None) -> Experiment:
+    """The reproduction's settings from ``data`` (a dict of ``data/reproduce.toml``'s form;
+    that file when None), validated.
+
+    Raises
+    ------
+    ValidationError
+        A missing or unknown table or key, or a value out of its range, named.
+    """
+    data = packaged_toml("reproduce.toml") if data is None else data
+    tables = ("quick", "sensitivity", "causes", "robust", "controllers")
+    top = check_fields(data, dict.fromkeys(tables, Table()), required=tables)
+    subs = ("surge", "heading", "diving")
+    quick = check_fields(
+        top["quick"],
+        {"identification_duration": _POSITIVE, **dict.fromkeys(subs, Table())},
+        prefix="quick.",
+        required=("identification_duration", *subs),
+    )
+    steps = {s: check_fields(quick[s], _STEP, prefix=f"quick.{s}.") for s in subs}
+    for s, step in steps.items():
+        if not step:
+            raise invalid(f"quick.{s}", {}, "a table with accuracy, refine_to or both")
+    sens = check_fields(
+        top["sensitivity"],
+        {
+            "m": _POSITIVES,
+            "eta": ListOf(Real(lo=0.0), nonempty=True, unique=True),
+            "epsilon": ListOf(Real(lo=0.0, hi=0.5), nonempty=True, unique=True),
+        },
+        prefix="sensitivity.",
+        required=("m", "eta", "epsilon"),
+    )
+    causes = check_fields(
+        top["causes"],
+        {"eta": _POSITIVES, "m": _POSITIVES},
+        prefix="causes.",
+        required=("eta", "m"),
+    )
+    causes = {k: _increasing(f"causes.{k}", v) for k, v in causes.items()}
+    robust = check_fields(
+        top["robust"],
+        {
+            "weights": ListOf(Real(lo=0.0), nonempty=True, unique=True),
+            "tracking_times": ListOf(_POSITIVE, length=3),
+        },
+        prefix="robust.",
+        required=("weights", "tracking_times"),
+    )
+    start, stop, step = robust["tracking_times"]
+    if stop < start:
+        raise invalid(
+            "robust.tracking_times",
+            list(robust["tracking_times"]),
+            "[start, stop, step], start <= stop",
+        )
+    grids = check_fields(
+        top["controllers"],
+        {"heading": Table(), "diving": Table()},
+        prefix="controllers.",
+        required=("heading", "diving"),
+    )
+    controllers = {}
+    for s, table in grids.items():
+        g = check_fields(
+            table,
+            {"accuracy": _POSITIVE, "quick": _POSITIVE},
+            prefix=f"controllers.{s}.",
+            required=("accuracy", "quick"),
+        )
+        controllers[s] = (g["accuracy"], g["quick"])
+    return Experiment(
+        quick=steps,
+        identification_duration=quick["identification_duration"],
+        sensitivity=dict(sens),
+        causes=causes,
+        weights=robust["weights"],
+        tracking_times=robust["tracking_times"],
+        controllers=controllers,
+    )
+
+
+@functools.cache
+def experiment() -> Experiment:
+    """``data/reproduce.toml``'s settings (:func:`load_experiment`), read once per process."""
+    return load_experiment()

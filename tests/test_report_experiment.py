@@ -1,0 +1,103 @@
+"""The reproduction's settings (data/reproduce.toml): validated once, and what the run reads."""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+
+import pytest
+
+from auvtune.errors import ValidationError
+from auvtune.files import packaged_toml
+from auvtune.report import experiment, load_experiment, study_config
+from auvtune.report import paper as paper_mod
+from auvtune.search import default_config
+
+
+@pytest.fixture
+def data():
+    return copy.deepcopy(packaged_toml("reproduce.toml"))
+
+
+def test_the_packaged_settings_load_and_are_the_ones_the_run_reads():
+    e = experiment()
+    assert e == load_experiment(packaged_toml("reproduce.toml"))
+    assert set(e.quick) == {"surge", "heading", "diving"}
+    assert all(e.quick[s] for s in e.quick)  # each subsystem has an override
+    assert set(e.controllers) == {"heading", "diving"}
+    start, stop, step = e.tracking_times
+    assert 0 < start <= stop and step > 0
+    for xs in e.causes.values():  # bisected between neighbours: increasing
+        assert list(xs) == sorted(xs)
+
+
+def test_quick_study_configs_take_the_files_overrides(monkeypatch):
+    """--quick's grids come from the file: a changed file gives changed grids."""
+    changed = dataclasses.replace(
+        experiment(),
+        quick={
+            "surge": {"accuracy": 5.0},
+            "heading": {"accuracy": 4.0},
+            "diving": {"refine_to": 1.0},
+        },
+    )
+    monkeypatch.setattr(paper_mod, "experiment", lambda: changed)
+    assert study_config("surge", quick=True).grid.accuracy == 5.0
+    assert study_config("heading", quick=True).grid.accuracy == 4.0
+    diving = study_config("diving", quick=True)
+    assert diving.grid.accuracy == 1.0
+    assert diving.refine == default_config("diving").refine
+    # without --quick the file's overrides do not apply: Table 2's grids
+    assert study_config("heading").grid.accuracy == default_config("heading").grid.accuracy
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            lambda d: d.pop("causes"),
+            "causes = <missing>: expected a table",
+        ),
+        (
+            lambda d: d["quick"].update(speed=2),
+            "quick.speed = 2: expected one of the known keys identification_duration, surge, "
+            "heading, diving",
+        ),
+        (
+            lambda d: d["quick"]["heading"].update(accuracy=-1.0),
+            "quick.heading.accuracy = -1.0: expected a finite number > 0",
+        ),
+        (
+            lambda d: d["quick"].update(surge={}),
+            "quick.surge = {}: expected a table with accuracy, refine_to or both",
+        ),
+        (
+            lambda d: d["causes"].update(m=[10.0, 5.0, 20.0]),
+            "causes.m = [10.0, 5.0, 20.0]: expected a list of increasing numbers",
+        ),
+        (
+            lambda d: d["robust"].update(tracking_times=[0.2, 0.1, 0.05]),
+            "robust.tracking_times = [0.2, 0.1, 0.05]: expected [start, stop, step], "
+            "start <= stop",
+        ),
+        (
+            lambda d: d["robust"].update(tracking_times=[0.01, 0.16]),
+            "robust.tracking_times = [0.01, 0.16]: expected a list of 3 items, each a finite "
+            "number > 0",
+        ),
+        (
+            lambda d: d["controllers"]["diving"].pop("quick"),
+            "controllers.diving.quick = <missing>: expected a finite number > 0",
+        ),
+        (
+            lambda d: d["sensitivity"].update(epsilon=[0.01, 0.9]),
+            "sensitivity.epsilon = [0.01, 0.9]: expected a non-empty list of distinct items, "
+            "each a number in [0, 0.5]",
+        ),
+    ],
+)
+def test_a_malformed_settings_table_is_one_line_naming_the_field(data, edit, message):
+    edit(data)
+    with pytest.raises(ValidationError) as exc:
+        load_experiment(data)
+    assert str(exc.value) == message
