@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import contextlib
 import socket
+import sqlite3
+import subprocess
+import sys
 import threading
+import time
 from pathlib import Path
 
 import pytest
@@ -312,3 +316,45 @@ def test_an_assumption_search_on_the_cluster_gives_the_local_answer(client, tmp_
     assert remote["evaluated"] == local["evaluated"] == 32 + local["refined"]
     for key in ("top", "default", "closes", "levels", "unexplained"):
         assert remote[key] == local[key], key
+
+
+@pytest.mark.slow
+def test_the_command_line_says_a_lost_scheduler_in_one_line_without_distributeds_log(tmp_path):
+    """`auvtune tune --executor dask` whose scheduler goes away mid-run: the one line of the
+    executor and exit code 2, not distributed's reconnection log and tracebacks before it;
+    the chunks written before are in the database."""
+    from distributed import LocalCluster
+
+    db = tmp_path / "lost.db"
+    cluster = LocalCluster(
+        n_workers=1,
+        threads_per_worker=1,
+        processes=False,
+        protocol="tcp",  # reachable from the command's own process
+        dashboard_address=":0",
+        silence_logs=50,
+    )
+    address = cluster.scheduler_address
+    cmd = [sys.executable, "-m", "auvtune.cli", "tune", "heading", "--accuracy", "0.25"]
+    cmd += ["--executor", "dask", "--scheduler", address, "--chunk-size", "100", "--db", str(db)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rows, deadline = 0, time.monotonic() + 120
+    try:
+        while rows < 300 and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+            with contextlib.suppress(sqlite3.Error), sqlite3.connect(db, timeout=1) as c:
+                rows = c.execute("SELECT count(*) FROM trials").fetchone()[0]
+    finally:
+        cluster.close()
+    _, err = proc.communicate(timeout=120)
+    assert rows >= 300, err
+    lines = err.strip().splitlines()
+    assert proc.returncode == 2
+    assert lines[-1].startswith(
+        f"error: --scheduler = {address!r}: expected a dask scheduler that stays up for the run"
+    )
+    assert "Traceback" not in err and "distributed." not in err, err
+    assert all(ln.startswith(("pre-flight:", "[", "error:")) for ln in lines if ln), err
+    with sqlite3.connect(db) as c:
+        kept = c.execute("SELECT count(*) FROM trials").fetchone()[0]
+    assert 300 <= kept < 12_720
