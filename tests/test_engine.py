@@ -654,7 +654,7 @@ def test_kernel_tanh_is_within_an_ulp_of_one_everywhere(accuracy):
 
 def test_kernel_sincos_matches_libm():
     """The kernels' own branch-free sin/cos (eqs. 1, 4) agree with math.sin/cos to a few ulp
-    for |x| <= 1e5, and give NaN for NaN."""
+    for |x| <= 1e5, in each of the four quadrants, and give NaN for NaN and +-inf."""
     import math
 
     from auvtune.kernels import _sincos
@@ -665,6 +665,9 @@ def test_kernel_sincos_matches_libm():
             rng.uniform(-4, 4, 2000),
             rng.uniform(-1e5, 1e5, 2000),
             [0.0, -0.0, np.pi / 2, -np.pi / 2, np.pi, 1e-300, 1e5, -1e5],
+            # either side of each quadrant's edges, positive and negative turns
+            np.pi / 4 * np.arange(-16, 17) + 1e-9,
+            np.pi / 4 * np.arange(-16, 17) - 1e-9,
         ]
     )
     for x in xs:
@@ -675,8 +678,9 @@ def test_kernel_sincos_matches_libm():
         assert abs(c - math.cos(x)) <= 4 * np.spacing(max(abs(math.cos(x)), 1e-300)) + 1e-16 * (
             abs(x) > 1
         )
-    s, c = _sincos(float("nan"))
-    assert math.isnan(s) and math.isnan(c)
+    for x in (math.nan, math.inf, -math.inf):
+        s, c = _sincos(x)
+        assert math.isnan(s) and math.isnan(c), x
 
 
 def test_engine_arguments_are_checked_at_the_boundary():

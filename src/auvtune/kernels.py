@@ -461,7 +461,7 @@ def _reduce(x):
     """x = q pi/2 + r, |r| <= pi/4 (Cody-Waite). Own strict flags: re-associating
     the three subtractions would lose the low parts of pi/2. Small enough for
     LLVM to inline it with its flags."""
-    q = math.floor(x * _2OPI + 0.5)
+    q = np.floor(x * _2OPI + 0.5)
     return ((x - q * _PIO2_1) - q * _PIO2_2) - q * _PIO2_3, q
 
 
@@ -475,7 +475,7 @@ def _sincos(x):
     of a block vectorises). Within 2 ulp of the correctly rounded values for
     |x| <= 1e5 (checked against mpmath when written); the reduction stays exact
     up to |x| ~ 1.6e6 and degrades beyond (an angle the vectorised diving loop
-    only meets on a tumbling candidate). NaN gives NaN.
+    only meets on a tumbling candidate). NaN and +-inf give NaN.
     """
     r, q = _reduce(x)
     z = r * r
@@ -485,11 +485,17 @@ def _sincos(x):
     pc = (_C[0] + z * _C[1]) + z2 * (_C[2] + z * _C[3]) + z4 * (_C[4] + z * _C[5])
     s = r + r * z * ps
     c = 1.0 - 0.5 * z + z2 * pc
-    n = np.int64(q) if abs(q) <= 1e15 else np.int64(0)  # NaN: any quadrant, the value is NaN
-    ss = 1.0 - (n & 2)  # sign of sin: - in quadrants 2, 3
-    sc = 1.0 - ((n + 1) & 2)  # sign of cos: - in quadrants 1, 2
-    odd = (n & 1) == 1
-    return ss * (c if odd else s), sc * (s if odd else c)
+    # The quadrant m = q mod 4 and its signs in double arithmetic. AVX2 has no packed
+    # conversion between doubles and int64, so integer bit tests (and math.floor, which
+    # returns an int) cost two scalar conversions per lane: a sixth of the diving loop.
+    # Comparisons joined by | took the loop off its vector form altogether.
+    m = q - 4.0 * np.floor(0.25 * q) if abs(q) <= 1e15 else 0.0  # NaN: quadrant 0
+    half = np.floor(0.5 * m)  # 1 in quadrants 2, 3
+    odd = m - 2.0 * half  # 1 in quadrants 1, 3
+    m1 = m + 1.0 - 4.0 * np.floor(0.25 * (m + 1.0))  # (q + 1) mod 4
+    ss = 1.0 - 2.0 * half  # sign of sin: - in quadrants 2, 3
+    sc = 1.0 - 2.0 * np.floor(0.5 * m1)  # sign of cos: - in quadrants 1, 2
+    return ss * (c if odd != 0.0 else s), sc * (s if odd != 0.0 else c)
 
 
 # --------------------------------------------------------------------- metrics
@@ -1065,6 +1071,22 @@ def _f64_from_bits(typingctx, bits):
     return types.float64(types.int64), codegen
 
 
+@intrinsic
+def _bits_of_f64(typingctx, x):
+    """The int64 holding the IEEE-754 bits of the float64 ``x`` (the bitcast back)."""
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], llvm_ir.IntType(64))
+
+    return types.int64(types.float64), codegen
+
+
+#: The bits of 1.0 (its biased exponent 1023 << 52), and 1.5 2^52: a double n of
+#: magnitude below 2^51 added to it rounds to an integer held in the sum's low bits, so
+#: that 2^-n is built from bits without a conversion from double to int64.
+_EXP_ONE = 1023 << 52
+_ROUND_BITS = 6755399441055744.0
+
 # ln 2 in two parts (the first with trailing zero bits, so that n ln2_hi is exact for the
 # n met here), 1 / ln 2, and 1 / j! for the Taylor polynomial of e^r, |r| <= ln(2) / 2,
 # of degree 13 (truncation below 5e-18 relative).
@@ -1081,7 +1103,7 @@ def _exp_neg(y):
     from its Taylor polynomial in Estrin's form, 2^-n from its bits. Within 1 ulp
     of e^-y (the tanh test bounds the result). NaN gives NaN.
     """
-    n = math.floor(y * _INV_LN2 + 0.5)
+    n = np.floor(y * _INV_LN2 + 0.5)
     r = (n * _LN2_HI - y) + n * _LN2_LO
     r2 = r * r
     r4 = r2 * r2
@@ -1095,8 +1117,10 @@ def _exp_neg(y):
         + r8 * ((_E[10] + r * _E[11]) + r2 * (_E[12] + r * _E[13]))
     )
     p = 1.0 + (r + r2 * tail)
-    ni = np.int64(n) if n <= 60.0 else np.int64(0)  # NaN: p is NaN already
-    return p * _f64_from_bits((1023 - ni) << 52)
+    # np.floor and the bits of n + 1.5 2^52, not math.floor's int: AVX2 converts between
+    # doubles and int64 one lane at a time (2-3 % of the heading loop)
+    nn = n if n <= 60.0 else 0.0  # NaN: p is NaN already
+    return p * _f64_from_bits(_EXP_ONE - (_bits_of_f64(nn + _ROUND_BITS) << 52))
 
 
 @njit(inline="always", **_OPTS)
