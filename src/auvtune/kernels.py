@@ -39,9 +39,11 @@ of a candidate is the same whatever the layout):
   the controller with its tracking sums, the thrusters, the plant's RK4 step, the
   divergence test) is a loop over the block's lanes. Those loops have no branches
   that depend on a lane (limits, lag and saturation as min/max, eq. (10)'s
-  threshold and the statistics as selects) and no calls (:func:`tanh` from an
-  inlined exp, :func:`_sincos`), so the compiler vectorises them: four candidates
-  per AVX2 instruction, eight per AVX-512 one. A block's state, parameters and
+  threshold and the statistics as selects), no calls (:func:`tanh` from an
+  inlined exp, :func:`_sincos`) and no conversion between doubles and integers
+  (AVX2 has no packed one: ``np.floor``, not ``math.floor``, which returns an
+  int), so the compiler vectorises them: four candidates per AVX2 instruction,
+  eight per AVX-512 one. A block's state, parameters and
   running sums are rows of one flat array (``L[row * BLOCK + j]``): every access
   of a loop is then the same base at fixed offsets, which the compiler can prove
   independent. A candidate that diverges (or is pruned, or has run its
