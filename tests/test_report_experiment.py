@@ -73,7 +73,13 @@ def test_quick_study_configs_take_the_files_overrides(monkeypatch):
         ),
         (
             lambda d: d["causes"].update(m=[10.0, 5.0, 20.0]),
-            "causes.m = [10.0, 5.0, 20.0]: expected a list of increasing numbers",
+            "causes.m = [10.0, 5.0, 20.0]: expected a list of at least 2 finite numbers > 0, "
+            "strictly increasing",
+        ),
+        (
+            lambda d: d["causes"].update(eta=[1.0]),
+            "causes.eta = [1.0]: expected a list of at least 2 finite numbers > 0, strictly "
+            "increasing",
         ),
         (
             lambda d: d["robust"].update(tracking_times=[0.2, 0.1, 0.05]),

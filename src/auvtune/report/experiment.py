@@ -13,7 +13,7 @@ import functools
 from dataclasses import dataclass
 
 from ..files import packaged_toml
-from ..validation import ListOf, Real, Table, check_fields, invalid
+from ..validation import Array, ListOf, Real, Table, check_fields, invalid
 
 _POSITIVE = Real(lo=0.0, closed="neither")
 _STEP = {"accuracy": _POSITIVE, "refine_to": _POSITIVE}
@@ -53,12 +53,6 @@ class Experiment:
     controllers: dict
 
 
-def _increasing(field: str, xs: tuple) -> tuple:
-    if any(b <= a for a, b in zip(xs, xs[1:])):
-        raise invalid(field, list(xs), "a list of increasing numbers")
-    return xs
-
-
 def load_experiment(data: dict | None = None) -> Experiment:
     """The reproduction's settings from ``data`` (a dict of ``data/reproduce.toml``'s form;
     that file when None), validated.
@@ -92,13 +86,12 @@ def load_experiment(data: dict | None = None) -> Experiment:
         prefix="sensitivity.",
         required=("m", "eta", "epsilon"),
     )
+    # bisected between neighbours: two values at least, increasing
+    rising = Array(lo=0.0, closed="neither", min_size=2, monotonic="increasing")
     causes = check_fields(
-        top["causes"],
-        {"eta": _POSITIVES, "m": _POSITIVES},
-        prefix="causes.",
-        required=("eta", "m"),
+        top["causes"], {"eta": rising, "m": rising}, prefix="causes.", required=("eta", "m")
     )
-    causes = {k: _increasing(f"causes.{k}", v) for k, v in causes.items()}
+    causes = {k: tuple(float(x) for x in v) for k, v in causes.items()}
     robust = check_fields(
         top["robust"],
         {
