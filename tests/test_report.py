@@ -716,3 +716,69 @@ def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
     assert m and float(m[1]) < 0.01 * float(m[2])
     h = design_smc(default_vehicle(), "diving", [p3]).h[0]
     assert float(m[1]) == pytest.approx(abs(h[3]), rel=0.05)
+
+
+def test_auvtune_report_renders_under_the_settings_the_run_recorded(
+    quick_report, tmp_path, capsys
+):
+    """results.json records the run's own settings (config.settings) and ``auvtune report``
+    renders under them, not under the packaged file: the tracking time the robust section
+    calls the sample interval is the recorded range's lowest (the explanations, with the
+    causes' tried values, are stored prose), and the set-up names what differs from
+    auvtune's own. Invalid recorded settings are refused in one line; a folder from before
+    they were recorded renders under the packaged ones and says so."""
+    import shutil
+
+    from cli_helpers import one_line_error, run
+
+    from auvtune.report import experiment
+
+    res = json.loads((quick_report / "results.json").read_text())
+    assert res["config"]["settings"] == experiment().to_data()
+    md = (quick_report / "report.md").read_text()
+    assert "`config.settings`: auvtune's own, unchanged." in md
+    tried = ", ".join(f"{x:g}" for x in experiment().causes["m"])
+    assert f"m = {tried})" in md
+    assert f"T_t = {experiment().tracking_times[0]:g} s is the sample interval" in md
+
+    d = tmp_path / "copy"
+    shutil.copytree(quick_report, d, ignore=shutil.ignore_patterns("*.db*"))
+    res["config"]["settings"]["causes"]["m"] = [*experiment().causes["m"], 80.0]
+    res["config"]["settings"]["robust"]["tracking_times"][0] = 0.02
+    (d / "results.json").write_text(json.dumps(res))
+    code, _, err = run(["report", d], capsys)
+    assert code == 0, err
+    md = (d / "report.md").read_text()
+    assert f"m = {tried})" in md  # the run's explanation, as it wrote it
+    assert "is the sample interval" not in md  # 0.01 s is no longer the searched range's end
+    assert "changed from auvtune's own in causes.m, robust.tracking_times." in md
+
+    res["config"]["settings"]["causes"]["m"] = [5.0, 3.0]
+    (d / "results.json").write_text(json.dumps(res))
+    code, _, err = run(["report", d], capsys)
+    one_line_error(code, err, "config.settings are valid", "causes.m", preflight=False)
+
+    del res["config"]["settings"]
+    (d / "results.json").write_text(json.dumps(res))
+    code, _, err = run(["report", d], capsys)
+    assert code == 0, err
+    md = (d / "report.md").read_text()
+    assert "grids on real thrusters) was not recorded." in md
+    assert f"T_t = {experiment().tracking_times[0]:g} s is the sample interval" in md
+
+
+def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_path, capsys):
+    from cli_helpers import one_line_error, run
+
+    from auvtune.files import packaged_text
+
+    out = tmp_path / "out"
+    code, _, err = run(["reproduce", "--settings", tmp_path / "none.toml", "--out", out], capsys)
+    one_line_error(code, err, "--settings = ", "none.toml", "not found", preflight=False)
+    bad = tmp_path / "bad.toml"
+    text = packaged_text("reproduce.toml")
+    assert "[causes]" in text
+    bad.write_text(text.replace("[causes]", "[causes]\nstep = 3", 1))
+    code, _, err = run(["reproduce", "--settings", bad, "--out", out], capsys)
+    one_line_error(code, err, f"{bad}: causes.step = 3", preflight=False)
+    assert not out.exists()

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import importlib
 
 import pytest
 
 from auvtune.errors import ValidationError
 from auvtune.files import packaged_toml
-from auvtune.report import experiment, load_experiment, study_config
-from auvtune.report import paper as paper_mod
+from auvtune.report import experiment, load_experiment, study_config, using_experiment
 from auvtune.search import default_config
 
 
@@ -31,8 +31,9 @@ def test_the_packaged_settings_load_and_are_the_ones_the_run_reads():
         assert list(xs) == sorted(xs)
 
 
-def test_quick_study_configs_take_the_files_overrides(monkeypatch):
-    """--quick's grids come from the file: a changed file gives changed grids."""
+def test_quick_study_configs_take_the_files_overrides():
+    """--quick's grids come from the settings in force: changed settings give changed grids,
+    and leaving :func:`using` gives the packaged ones back."""
     changed = dataclasses.replace(
         experiment(),
         quick={
@@ -41,14 +42,43 @@ def test_quick_study_configs_take_the_files_overrides(monkeypatch):
             "diving": {"refine_to": 1.0},
         },
     )
-    monkeypatch.setattr(paper_mod, "experiment", lambda: changed)
-    assert study_config("surge", quick=True).grid.accuracy == 5.0
-    assert study_config("heading", quick=True).grid.accuracy == 4.0
-    diving = study_config("diving", quick=True)
-    assert diving.grid.accuracy == 1.0
-    assert diving.refine == default_config("diving").refine
-    # without --quick the file's overrides do not apply: Table 2's grids
-    assert study_config("heading").grid.accuracy == default_config("heading").grid.accuracy
+    packaged = study_config("heading", quick=True).grid.accuracy
+    with using_experiment(changed):
+        assert study_config("surge", quick=True).grid.accuracy == 5.0
+        assert study_config("heading", quick=True).grid.accuracy == 4.0
+        diving = study_config("diving", quick=True)
+        assert diving.grid.accuracy == 1.0
+        assert diving.refine == default_config("diving").refine
+        # without --quick the file's overrides do not apply: Table 2's grids
+        assert study_config("heading").grid.accuracy == default_config("heading").grid.accuracy
+    assert study_config("heading", quick=True).grid.accuracy == packaged != 4.0
+
+
+def test_the_settings_go_to_results_json_in_the_files_form_and_back(data):
+    """``to_data`` gives the file's form: loading it gives the same settings, and it is
+    what results.json keeps (JSON lists, not tuples)."""
+    import json
+
+    e = load_experiment(data)
+    assert e.to_data() == json.loads(json.dumps(data))
+    assert load_experiment(json.loads(json.dumps(e.to_data()))) == e
+    data["causes"]["m"] = [2.0, 4.0]
+    assert load_experiment(load_experiment(data).to_data()).causes["m"] == (2.0, 4.0)
+
+
+def test_reproduce_runs_under_the_settings_it_is_given(monkeypatch, tmp_path, vehicle):
+    """``reproduce(settings=...)`` puts them in force for the whole run (its parts read
+    :func:`experiment`), and the packaged ones otherwise; anything else is refused."""
+    reproduce_mod = importlib.import_module("auvtune.report.reproduce")
+    seen = []
+    monkeypatch.setattr(reproduce_mod, "_reproduce", lambda *a, **k: seen.append(experiment()))
+    changed = dataclasses.replace(experiment(), weights=(0.0, 7.0))
+    reproduce_mod.reproduce(tmp_path, vehicle, settings=changed)
+    reproduce_mod.reproduce(tmp_path, vehicle)
+    assert seen == [changed, experiment()]
+    assert experiment() != changed
+    with pytest.raises(ValidationError, match="settings = .*expected an Experiment"):
+        reproduce_mod.reproduce(tmp_path, vehicle, settings={"robust": {}})
 
 
 @pytest.mark.parametrize(

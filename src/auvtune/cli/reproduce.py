@@ -13,7 +13,9 @@ from rich.table import Table
 from .. import report
 from ..dynamics import SUBSYSTEMS
 from ..errors import StudyMismatchError
+from ..files import read_toml
 from ..report.explain import check_search_db
+from ..validation import sourced
 from ..vehicle import load_vehicle
 from .app import cli
 from .options import OutputPath, option, options
@@ -47,10 +49,25 @@ from .tune import stop_sweep
     "its Table 3, kept in explain.db and resumed there (its size and time in the pre-flight; "
     "data/explain.toml).",
 )
-def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
+@click.option(
+    "--settings",
+    "settings_file",
+    default=None,
+    type=click.Path(),
+    help="What the run tries beside the paper (quick grids, sensitivity and causes values, "
+    "effort weights, tracking times, grids on real thrusters): a TOML file of the form of "
+    "auvtune's packaged data/reproduce.toml (the default). results.json records the settings "
+    "used.",
+)
+def reproduce(out_dir, vehicle_file, quick, eta, phi, explain, settings_file):
     """Reproduce the paper's Tables 1-3 and Fig. 2, and its controllers on T200 thrusters over
     32 scenarios, and write a report beside the paper's numbers."""
     v = load_vehicle(vehicle_file)
+    settings = None
+    if settings_file is not None:
+        data = read_toml(settings_file, "--settings")
+        with sourced(str(settings_file)):
+            settings = report.load_experiment(data)
     if explain:
         check_search_db(Path(out_dir) / "explain.db")  # before the pre-flight's timing
         for line in report.explain_plan_lines(report.explain_plan(vehicle=v, calibrate=True)):
@@ -71,7 +88,14 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain):
 
         try:
             res = report.reproduce(
-                out_dir, v, quick=quick, progress=progress, eta=eta, phi=phi, explain=explain
+                out_dir,
+                v,
+                quick=quick,
+                progress=progress,
+                eta=eta,
+                phi=phi,
+                explain=explain,
+                settings=settings,
             )
         except KeyboardInterrupt as exc:
             dbs = ["results.db", "robust.db"] + (["explain.db"] if explain else [])

@@ -21,7 +21,7 @@ reproduction tries beside them are its settings (``data/reproduce.toml``,
 from __future__ import annotations
 
 from .controllers import controllers_section, controllers_study
-from .experiment import Experiment, experiment, load_experiment
+from .experiment import Experiment, experiment, load_experiment, using_experiment
 from .explain import explain, explain_plan, explain_section, stored_searches
 from .explain import plan_lines as explain_plan_lines
 from .paper import (
@@ -82,6 +82,7 @@ __all__ = [
     "fmt_params",
     "jsonable",
     "load_experiment",
+    "using_experiment",
     "paper_optimum_under_model",
     "paper_sections",
     "paper_table3_mean",

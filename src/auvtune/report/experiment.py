@@ -5,11 +5,18 @@ sensitivity runs and of the search for the causes of Table 2's gap, and the sear
 beyond the paper (the effort weights, back-calculation's tracking times, the grids of the
 controllers that know the thrusters). The paper's published figures are in
 ``data/paper.toml``; Table 2's grids are the packaged studies (``data/studies``).
+
+A run may use other settings (:func:`using_experiment`, ``auvtune reproduce --settings
+FILE``); the run writes the ones it used into its results.json, and ``auvtune report``
+renders the folder under them again, not under the packaged file's.
 """
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import functools
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 from ..files import packaged_toml
@@ -51,6 +58,26 @@ class Experiment:
     weights: tuple
     tracking_times: tuple
     controllers: dict
+
+    def to_data(self) -> dict:
+        """The settings in ``data/reproduce.toml``'s form (what results.json keeps):
+        ``load_experiment(e.to_data()) == e``."""
+        return {
+            "quick": {
+                "identification_duration": self.identification_duration,
+                **{s: dict(step) for s, step in self.quick.items()},
+            },
+            "sensitivity": {k: list(v) for k, v in self.sensitivity.items()},
+            "causes": {k: list(v) for k, v in self.causes.items()},
+            "robust": {
+                "weights": list(self.weights),
+                "tracking_times": list(self.tracking_times),
+            },
+            "controllers": {
+                s: {"accuracy": full, "quick": quick}
+                for s, (full, quick) in self.controllers.items()
+            },
+        }
 
 
 def load_experiment(data: dict | None = None) -> Experiment:
@@ -135,6 +162,37 @@ def load_experiment(data: dict | None = None) -> Experiment:
 
 
 @functools.cache
-def experiment() -> Experiment:
-    """``data/reproduce.toml``'s settings (:func:`load_experiment`), read once per process."""
+def _packaged() -> Experiment:
     return load_experiment()
+
+
+_active: contextvars.ContextVar[Experiment | None] = contextvars.ContextVar(
+    "experiment", default=None
+)
+
+
+def experiment() -> Experiment:
+    """The settings in force: those of the enclosing :func:`using_experiment`, else
+    ``data/reproduce.toml``'s (:func:`load_experiment`, read once per process)."""
+    return _active.get() or _packaged()
+
+
+@contextlib.contextmanager
+def using_experiment(settings: Experiment) -> Iterator[Experiment]:
+    """Run the reproduction's parts, or render its report, under ``settings``.
+
+    >>> e = experiment()
+    >>> mine = load_experiment(dict(e.to_data(), causes={"eta": [1, 2], "m": [9, 90]}))
+    >>> with using_experiment(mine):
+    ...     experiment().causes
+    {'eta': (1.0, 2.0), 'm': (9.0, 90.0)}
+    >>> experiment() == e
+    True
+    """
+    if not isinstance(settings, Experiment):
+        raise invalid("settings", settings, "an Experiment (load_experiment)")
+    token = _active.set(settings)
+    try:
+        yield settings
+    finally:
+        _active.reset(token)

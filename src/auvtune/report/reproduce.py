@@ -15,6 +15,7 @@ from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, design_smc, smc_model
 from ..engine import Settings, simulate_open_loop
+from ..errors import ValidationError
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import MemoryStore, run_study
 from ..sysid import reproduce_table1
@@ -22,7 +23,7 @@ from ..thrusters import default_model
 from ..validation import invalid
 from ..vehicle import Vehicle, default_vehicle
 from .controllers import controllers_section, controllers_study
-from .experiment import experiment
+from .experiment import Experiment, experiment, load_experiment, using_experiment
 from .explain import check_search_db, explain_section
 from .explain import explain as explain_table3
 from .paper import (
@@ -188,6 +189,7 @@ def reproduce(
     dt: float = 0.01,
     robust: bool = True,
     explain: bool | dict = False,
+    settings: Experiment | None = None,
 ) -> dict:
     """Reproduce the paper's experiments and write the report into ``out_dir``.
 
@@ -200,9 +202,11 @@ def reproduce(
     the figures as smaller PNGs only (:data:`QUICK_OUTPUT`). ``explain``: also search the
     assumptions the paper leaves open for the sets that best explain its Table 3
     (:func:`auvtune.report.explain.explain`; ``data/explain.toml``'s grid, or a dict of
-    the same form). Writes ``report.html`` (self-contained), ``report.md``,
-    ``results.json``, the SQLite databases and the figures; returns the results
-    dictionary written to ``results.json``.
+    the same form). ``settings``: the reproduction's own settings
+    (:func:`~auvtune.report.experiment.load_experiment`; ``data/reproduce.toml``'s when
+    None), written into results.json. Writes ``report.html`` (self-contained),
+    ``report.md``, ``results.json``, the SQLite databases and the figures; returns the
+    results dictionary written to ``results.json``.
     """
     v = vehicle or default_vehicle()
     for sub in ("heading", "diving"):  # the paper's part needs both SMC designs
@@ -217,7 +221,10 @@ def reproduce(
             )
     if explain:  # an explain.db this version cannot resume is refused before anything runs
         check_search_db(Path(out_dir) / "explain.db")
-    with plots.output(QUICK_OUTPUT if quick else plots.Output()):
+    with (
+        plots.output(QUICK_OUTPUT if quick else plots.Output()),
+        using_experiment(settings if settings is not None else experiment()),
+    ):
         return _reproduce(
             Path(out_dir),
             v,
@@ -362,6 +369,8 @@ def _reproduce(
             "test_samples": int(round(refmod.TEST_DURATION / dt)) + 1,
             "quick": quick,
             "version": __version__,
+            # what the run tried beside the paper: `auvtune report` renders under these again
+            "settings": experiment().to_data(),
         },
         "paper": paper,
         "paper_raw_mean": paper_table3_mean(paper, "raw"),
@@ -445,9 +454,18 @@ def render_report(out_dir: str | Path) -> tuple[Path, Path]:
     if made_by is None or "table3_detail" not in res:
         raise invalid("folder", str(out), "a results.json that auvtune reproduce wrote")
     try:
-        sections = build_sections(
-            dict(res, table3=res["table3_detail"]), {"fig2": out / "figures" / "fig2_heading.png"}
-        )
+        # a folder from before the settings were recorded: the packaged ones
+        settings = load_experiment(config["settings"]) if "settings" in config else experiment()
+    except ValidationError as exc:
+        raise invalid(
+            "folder", str(out), f"a results.json whose config.settings are valid ({exc})"
+        ) from None
+    try:
+        with using_experiment(settings):
+            sections = build_sections(
+                dict(res, table3=res["table3_detail"]),
+                {"fig2": out / "figures" / "fig2_heading.png"},
+            )
     except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         what = f"lacks {exc}" if isinstance(exc, KeyError) else f"holds a value it cannot ({exc})"
         raise invalid(
