@@ -22,4 +22,5 @@ def valid_files(log: bytes) -> dict[str, bytes]:
         "waypoints.toml": b"times = [6, 12, 18]\nvalues = [1.5, 1.0, 0]\nduration = 30\n",
         "reference.csv": b"t,value\n0,0\n1,1\n2,0.5\n3,0.5\n",
         "models.toml": packaged_text("sysid_models.toml").encode(),
+        "settings.toml": packaged_text("reproduce.toml").encode(),
     }

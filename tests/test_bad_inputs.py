@@ -6,16 +6,18 @@ wrong type, out of range or inconsistent with the others, values that used to
 end in a traceback, output paths that would throw finished work away, and
 resources a command would exhaust. The file types are every file auvtune reads:
 vehicle, study, scenario, thruster TOML, thrust-curve CSV, disturbance CSV (a
-scenario's ``t_loss`` table), log CSV, waypoint TOML, reference CSV and model
-file.
+scenario's ``t_loss`` table), log CSV, waypoint TOML, reference CSV, model
+file and the reproduction's settings.
 
 A refusal is checked the same way everywhere (:func:`refused`): the CLI entry
 point run in-process exits with 2, stderr is exactly one line ``error: ...``
 naming the field or option, the value and what was expected, there is no
 traceback, and no file in the working directory (or the ones the command names)
 was created, changed or removed. The readers the CLI never reaches (waypoints,
-reference CSV, model files) are called as the library's API and must raise an
-:class:`~auvtune.errors.AuvtuneError` of one line.
+reference CSV, model files), and the settings, whose command (``reproduce --settings``)
+would run the whole reproduction once read, are called as the library's API and must
+raise an :class:`~auvtune.errors.AuvtuneError` of one line (the CLI's refusal of a bad
+settings file is in tests/test_report.py).
 """
 
 from __future__ import annotations
@@ -36,6 +38,7 @@ from input_files import valid_files
 
 from auvtune import reference, search, sysid
 from auvtune.errors import AuvtuneError
+from auvtune.report import load_experiment
 from auvtune.scenarios import load_scenarios
 from auvtune.sysid.models import load_models
 
@@ -126,6 +129,7 @@ READERS = {
     "waypoint": ("waypoints.toml", lambda: reference.waypoints("waypoints.toml")),
     "reference": ("reference.csv", lambda: reference.from_csv("reference.csv")),
     "model": ("models.toml", lambda: load_models("models.toml")),
+    "settings": ("settings.toml", lambda: load_experiment("settings.toml")),
 }
 
 
@@ -237,6 +241,7 @@ NOT_PARSED = [
     ),
     ("waypoint", b"times = [6, 12\n", "waypoints.toml: TOML = ", "expected valid TOML"),
     ("model", b"[surge\n", "models.toml: TOML = ", "expected valid TOML"),
+    ("settings", b"[causes]\nm = [3, 5\n", "settings.toml: TOML = ", "expected valid TOML"),
 ]
 
 

@@ -49,6 +49,7 @@ from auvtune.allocation import allocation_matrix
 from auvtune.cli import main
 from auvtune.engine import Settings
 from auvtune.errors import AuvtuneError
+from auvtune.report import load_experiment
 from auvtune.scenarios import load_scenarios
 from auvtune.search.config import OVERRIDES
 from auvtune.sysid.models import load_models
@@ -378,6 +379,10 @@ def _model(value, d):
     load_models(d / "models.toml")
 
 
+def _settings(value, d):
+    load_experiment(d / "settings.toml")
+
+
 FILE_TARGETS = {
     name: Target(name, file_inputs(SEEDS[file]), run, file)
     for name, file, run in [
@@ -391,6 +396,7 @@ FILE_TARGETS = {
         ("waypoint", "waypoints.toml", _waypoint),
         ("reference", "reference.csv", _reference),
         ("model", "models.toml", _model),
+        ("settings", "settings.toml", _settings),
     ]
 }
 

@@ -774,7 +774,7 @@ def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_p
 
     out = tmp_path / "out"
     code, _, err = run(["reproduce", "--settings", tmp_path / "none.toml", "--out", out], capsys)
-    one_line_error(code, err, "--settings = ", "none.toml", "not found", preflight=False)
+    one_line_error(code, err, "settings file = ", "none.toml", "not found", preflight=False)
     bad = tmp_path / "bad.toml"
     text = packaged_text("reproduce.toml")
     assert "[causes]" in text

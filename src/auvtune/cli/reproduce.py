@@ -13,9 +13,7 @@ from rich.table import Table
 from .. import report
 from ..dynamics import SUBSYSTEMS
 from ..errors import StudyMismatchError
-from ..files import read_toml
 from ..report.explain import check_search_db
-from ..validation import sourced
 from ..vehicle import load_vehicle
 from .app import cli
 from .options import OutputPath, option, options
@@ -63,11 +61,7 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain, settings_file):
     """Reproduce the paper's Tables 1-3 and Fig. 2, and its controllers on T200 thrusters over
     32 scenarios, and write a report beside the paper's numbers."""
     v = load_vehicle(vehicle_file)
-    settings = None
-    if settings_file is not None:
-        data = read_toml(settings_file, "--settings")
-        with sourced(str(settings_file)):
-            settings = report.load_experiment(data)
+    settings = None if settings_file is None else report.load_experiment(settings_file)
     if explain:
         check_search_db(Path(out_dir) / "explain.db")  # before the pre-flight's timing
         for line in report.explain_plan_lines(report.explain_plan(vehicle=v, calibrate=True)):

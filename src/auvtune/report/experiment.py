@@ -18,9 +18,10 @@ import contextvars
 import functools
 from collections.abc import Iterator
 from dataclasses import dataclass
+from pathlib import Path
 
-from ..files import packaged_toml
-from ..validation import Array, ListOf, Real, Table, check_fields, invalid
+from ..files import packaged_toml, read_toml
+from ..validation import Array, ListOf, Real, Table, check_fields, invalid, sourced
 
 _POSITIVE = Real(lo=0.0, closed="neither")
 _STEP = {"accuracy": _POSITIVE, "refine_to": _POSITIVE}
@@ -80,16 +81,29 @@ class Experiment:
         }
 
 
-def load_experiment(data: dict | None = None) -> Experiment:
-    """The reproduction's settings from ``data`` (a dict of ``data/reproduce.toml``'s form;
-    that file when None), validated.
+def load_experiment(data: dict | str | Path | None = None) -> Experiment:
+    """The reproduction's settings, validated.
+
+    Parameters
+    ----------
+    data : dict, str, Path or None
+        A dict of ``data/reproduce.toml``'s form, a TOML file of that form, or None: the
+        packaged file.
 
     Raises
     ------
     ValidationError
-        A missing or unknown table or key, or a value out of its range, named.
+        The file not found or not TOML; a missing or unknown table or key, or a value out of
+        its range, named (with the file's name when read from one).
     """
+    if isinstance(data, (str, Path)):
+        source = str(data)
+        table = read_toml(data, "settings file")
+        with sourced(source):
+            return load_experiment(table)
     data = packaged_toml("reproduce.toml") if data is None else data
+    if not isinstance(data, dict):
+        raise invalid("settings", data, "a table of data/reproduce.toml's form")
     tables = ("quick", "sensitivity", "causes", "robust", "controllers")
     top = check_fields(data, dict.fromkeys(tables, Table()), required=tables)
     subs = ("surge", "heading", "diving")
