@@ -781,4 +781,13 @@ def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_p
     bad.write_text(text.replace("[causes]", "[causes]\nstep = 3", 1))
     code, _, err = run(["reproduce", "--settings", bad, "--out", out], capsys)
     one_line_error(code, err, f"{bad}: causes.step = 3", preflight=False)
+    huge = tmp_path / "huge.toml"
+    assert "[quick.heading]\naccuracy = 2.0" in text
+    huge.write_text(
+        text.replace("[quick.heading]\naccuracy = 2.0", "[quick.heading]\naccuracy = 1e-4")
+    )
+    code, _, err = run(["reproduce", "--quick", "--settings", huge, "--out", out], capsys)
+    one_line_error(
+        code, err, f"{huge}: quick.heading.accuracy = 0.0001: expected a grid", preflight=False
+    )
     assert not out.exists()

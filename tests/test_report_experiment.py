@@ -137,3 +137,43 @@ def test_a_malformed_settings_table_is_one_line_naming_the_field(data, edit, mes
     with pytest.raises(ValidationError) as exc:
         load_experiment(data)
     assert str(exc.value) == message
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (
+            lambda d: d["quick"]["heading"].update(accuracy=0.0001),
+            ["quick.heading.accuracy = 0.0001: expected a grid of at most 5,000,000", "8e+10"],
+        ),
+        (
+            lambda d: d["controllers"]["diving"].update(quick=0.01),
+            ["controllers.diving.quick = 0.01: expected a grid", "1.66e+08 candidates"],
+        ),
+        (
+            lambda d: d["robust"].update(tracking_times=[0.01, 100.0, 1e-6]),
+            ["robust.tracking_times = [0.01, 100.0, 1e-06]: expected a grid", "step 1e-06"],
+        ),
+    ],
+    ids=["quick grid", "grid on real thrusters", "tracking times"],
+)
+def test_a_grid_too_large_to_run_is_refused_before_anything_runs(
+    edit, words, data, tmp_path, vehicle
+):
+    """Every grid the settings give is counted before the reproduction starts; one too large
+    is refused in one line naming its settings field, and nothing is written."""
+    from auvtune.errors import GridTooLargeError
+
+    reproduce_mod = importlib.import_module("auvtune.report.reproduce")
+    reproduce_mod.check_grids(vehicle, quick=True)  # the packaged settings: every grid runs
+    reproduce_mod.check_grids(vehicle, quick=False)
+    edit(data)
+    with pytest.raises(GridTooLargeError) as info:
+        reproduce_mod.reproduce(
+            tmp_path / "out", vehicle, quick=True, settings=load_experiment(data)
+        )
+    line = str(info.value)
+    assert "\n" not in line and "nothing was run" in line
+    for w in words:
+        assert w in line, (w, line)
+    assert not (tmp_path / "out").exists()

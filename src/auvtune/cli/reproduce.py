@@ -62,6 +62,8 @@ def reproduce(out_dir, vehicle_file, quick, eta, phi, explain, settings_file):
     32 scenarios, and write a report beside the paper's numbers."""
     v = load_vehicle(vehicle_file)
     settings = None if settings_file is None else report.load_experiment(settings_file)
+    with report.using_experiment(settings or report.experiment()):
+        report.check_grids(v, quick=quick)  # before the progress bar: its one line alone
     if explain:
         check_search_db(Path(out_dir) / "explain.db")  # before the pre-flight's timing
         for line in report.explain_plan_lines(report.explain_plan(vehicle=v, calibrate=True)):

@@ -46,7 +46,7 @@ from .paper import (
     table3,
 )
 from .render import Section, fmt, fmt_params, jsonable, render_html, render_markdown, write_json
-from .reproduce import Stopwatch, build_sections, render_report, reproduce
+from .reproduce import Stopwatch, build_sections, check_grids, render_report, reproduce
 from .robust import (
     ROBUST_SHOWN_SCENARIO,
     robust_explanations,
@@ -66,6 +66,7 @@ __all__ = [
     "Stopwatch",
     "averages",
     "build_sections",
+    "check_grids",
     "render_report",
     "controllers_section",
     "controllers_study",

@@ -17,7 +17,7 @@ import contextlib
 import contextvars
 import functools
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 from ..files import packaged_toml, read_toml
@@ -59,6 +59,9 @@ class Experiment:
     weights: tuple
     tracking_times: tuple
     controllers: dict
+    #: The file the settings were read from (None: a dict, or the packaged file), named in
+    #: the refusals of what they give (reproduce's pre-flight of its grids).
+    source: str | None = field(default=None, compare=False)
 
     def to_data(self) -> dict:
         """The settings in ``data/reproduce.toml``'s form (what results.json keeps):
@@ -100,7 +103,7 @@ def load_experiment(data: dict | str | Path | None = None) -> Experiment:
         source = str(data)
         table = read_toml(data, "settings file")
         with sourced(source):
-            return load_experiment(table)
+            return replace(load_experiment(table), source=source)
     data = packaged_toml("reproduce.toml") if data is None else data
     if not isinstance(data, dict):
         raise invalid("settings", data, "a table of data/reproduce.toml's form")

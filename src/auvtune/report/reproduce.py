@@ -14,13 +14,14 @@ from .. import kernels, plots
 from .. import reference as refmod
 from .._version import __version__
 from ..control import DEFAULT_ETA, DEFAULT_PHI, design_smc, smc_model
+from ..dynamics import SUBSYSTEMS
 from ..engine import Settings, simulate_open_loop
-from ..errors import ValidationError
+from ..errors import GridTooLargeError, ValidationError
 from ..scenarios import RobustSpec, load_scenarios
-from ..search import MemoryStore, run_study
+from ..search import DEFAULT_MAX_CANDIDATES, MemoryStore, describe_grid, make_plan, run_study
 from ..sysid import reproduce_table1
 from ..thrusters import default_model
-from ..validation import invalid
+from ..validation import invalid, message
 from ..vehicle import Vehicle, default_vehicle
 from .controllers import controllers_section, controllers_study
 from .experiment import Experiment, experiment, load_experiment, using_experiment
@@ -221,6 +222,8 @@ def reproduce(
             )
     if explain:  # an explain.db this version cannot resume is refused before anything runs
         check_search_db(Path(out_dir) / "explain.db")
+    with using_experiment(settings if settings is not None else experiment()):
+        check_grids(v, quick=quick, dt=dt, robust=robust)
     with (
         plots.output(QUICK_OUTPUT if quick else plots.Output()),
         using_experiment(settings if settings is not None else experiment()),
@@ -236,6 +239,60 @@ def reproduce(
             robust=robust,
             explain=explain,
         )
+
+
+def check_grids(v: Vehicle, *, quick: bool = False, dt: float = 0.01, robust: bool = True):
+    """Count every grid the settings in force give (:func:`experiment`) before anything runs.
+
+    The quick run's Table 2 grids, and with ``robust`` the grids on real thrusters and
+    back-calculation's tracking times: each is counted as :func:`~auvtune.search.make_plan`
+    counts it (without timing it).
+
+    Raises
+    ------
+    GridTooLargeError
+        One of them is too large to run, in one line naming its settings field, its value
+        and the count (and the settings file, if they came from one).
+    """
+    e = experiment()
+    vt = v.with_thrusters(v.thrusters or default_model())
+    checks = []
+    if quick:
+        for sub in SUBSYSTEMS:
+            for key, value in e.quick[sub].items():
+                checks.append((f"quick.{sub}.{key}", value, study_config(sub, True, dt=dt)))
+    if robust:
+        col = "quick" if quick else "accuracy"
+        for sub in ("heading", "diving"):
+            acc = e.controllers[sub][1 if quick else 0]
+            base = study_config(sub, quick, dt=dt, vehicle=vt).replace(accuracy=acc, refine=None)
+            checks.append((f"controllers.{sub}.{col}", acc, base))
+            if vt.thrusters.lag > 0:
+                checks.append((f"controllers.{sub}.{col}", acc, base.replace(lag_aware=True)))
+        surge = study_config("surge", quick, dt=dt, vehicle=vt)
+        searched = dataclasses.replace(surge, antiwindup="back-calculation").replace(
+            search={"tracking_time": e.tracking_times}
+        )
+        checks.append(("robust.tracking_times", list(e.tracking_times), searched))
+    for name, value, cfg in checks:
+        try:
+            make_plan(cfg, calibrate=False)
+        except GridTooLargeError as exc:
+            plan = getattr(exc, "plan", None)
+            what = (
+                f"{plan.candidates:.3g} candidates ({describe_grid(cfg)})"
+                if plan is not None
+                else str(exc)
+            )
+            raise GridTooLargeError(
+                message(
+                    name,
+                    value,
+                    f"a grid of at most {DEFAULT_MAX_CANDIDATES:,} candidates, the most a "
+                    f"reproduction runs (this one: {what}; nothing was run)",
+                    source=e.source,
+                )
+            ) from None
 
 
 def _reproduce(

@@ -397,7 +397,9 @@ def make_plan(
     if space0.count == 0:
         raise invalid("grid", describe_grid(config), "a grid with at least one candidate")
     if total > max_candidates:
-        raise GridTooLargeError(_too_large(config, plan))
+        err = GridTooLargeError(_too_large(config, plan))
+        err.plan = plan  # for callers that name their own field (reproduce's settings)
+        raise err
     return plan
 
 
