@@ -791,3 +791,21 @@ def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_p
         code, err, f"{huge}: quick.heading.accuracy = 0.0001: expected a grid", preflight=False
     )
     assert not out.exists()
+
+
+def test_the_refinement_note_gives_every_readings_levels(quick_report):
+    """Table 2's note on a refined row describes the reading it shows and gives the other
+    readings' levels and candidates, which differ where the reference is smoothed."""
+    res = json.loads((quick_report / "results.json").read_text())
+    row = res["table2"]["diving"]
+    shown = row["readings"][row["reading"]]
+    assert f"reached by refinement in {len(shown['levels'])} levels" in row["note"]
+    others = {k: r for k, r in row["readings"].items() if k != row["reading"]}
+    assert others and "The other readings: " in row["note"]
+    for name, r in others.items():
+        count = sum(x["count"] for x in r["levels"])
+        if (len(r["levels"]), count) == (len(shown["levels"]), shown["candidates"]):
+            assert f"{name}: the same" in row["note"] or f"{name} and " in row["note"]
+        else:
+            assert f"{len(r['levels'])} levels, {count:,} candidates" in row["note"], name
+    assert row["note"] in (quick_report / "report.md").read_text()

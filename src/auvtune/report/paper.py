@@ -435,6 +435,7 @@ def table2(
                 "The refinement is a local search: it "
                 "finds the best of the fine grid near the coarse grid's best cells, not the "
                 "best of the whole fine grid, which no run enumerates."
+                + _other_refinements(readings, key)
             )
             rep = _repeated_eigenvalue(
                 v, sub, readings[key]["params"], key, lv[-1]["accuracy"], eta=eta, phi=phi, dt=dt
@@ -456,6 +457,29 @@ def table2(
             row["exact"] = _exact_vs_rk4(v, row["params"], key, eta=eta, phi=phi, dt=dt)
         out[sub] = row
     return out
+
+
+def _other_refinements(readings: dict, key: str) -> str:
+    """How the readings other than ``key`` refined: the same levels and candidates as
+    ``key``'s, or their own (a smoothed reference changes the landscape the refinement
+    follows)."""
+
+    def size(r):
+        return len(r["levels"]), sum(x["count"] for x in r["levels"])
+
+    own = size(readings[key])
+    groups: dict = {}
+    for k, r in readings.items():
+        if k != key and len(r["levels"]) > 1:
+            groups.setdefault(size(r), []).append(k)
+    if not groups:
+        return ""
+    parts = [
+        f"{' and '.join(names)}: "
+        + ("the same" if sig == own else f"{sig[0]} levels, {sig[1]:,} candidates")
+        for sig, names in groups.items()
+    ]
+    return f" The other readings: {'; '.join(parts)}."
 
 
 def _repeated_eigenvalue(v: Vehicle, sub, params, reading, step, *, eta, phi, dt):
