@@ -50,6 +50,10 @@ class Experiment:
         Back-calculation's tracking times T_t searched (s), as start, stop, step.
     controllers : dict
         Grid step of each subsystem's search on real thrusters: ``(full, quick)``.
+    source : str or None
+        The file the settings were read from (None: a dict, or the packaged file), named
+        in the refusals of the grids they give (:func:`auvtune.report.check_grids`); not
+        compared.
     """
 
     quick: dict
@@ -59,8 +63,6 @@ class Experiment:
     weights: tuple
     tracking_times: tuple
     controllers: dict
-    #: The file the settings were read from (None: a dict, or the packaged file), named in
-    #: the refusals of what they give (reproduce's pre-flight of its grids).
     source: str | None = field(default=None, compare=False)
 
     def to_data(self) -> dict:
