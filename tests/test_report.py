@@ -721,12 +721,12 @@ def test_the_diving_explanation_cites_the_vehicles_own_coupling(quick_report):
 def test_auvtune_report_renders_under_the_settings_the_run_recorded(
     quick_report, tmp_path, capsys
 ):
-    """results.json records the run's own settings (config.settings) and ``auvtune report``
-    renders under them, not under the packaged file: the tracking time the robust section
-    calls the sample interval is the recorded range's lowest (the explanations, with the
-    causes' tried values, are stored prose), and the set-up names what differs from
-    auvtune's own. Invalid recorded settings are refused in one line; a folder from before
-    they were recorded renders under the packaged ones and says so."""
+    """results.json records the run's own settings (config.settings) and the fields in which
+    they differed from auvtune's own when it ran; ``auvtune report`` renders under them and
+    the set-up names those fields. The tracking time called the sample interval is the one
+    equal to the run's dt, whatever range the settings searched. Invalid recorded settings
+    are refused in one line; a folder from before they were recorded renders under the
+    packaged ones and says so."""
     import shutil
 
     from cli_helpers import one_line_error, run
@@ -735,36 +735,43 @@ def test_auvtune_report_renders_under_the_settings_the_run_recorded(
 
     res = json.loads((quick_report / "results.json").read_text())
     assert res["config"]["settings"] == experiment().to_data()
+    assert res["config"]["settings_changed"] == []
     md = (quick_report / "report.md").read_text()
     assert "`config.settings`: auvtune's own, unchanged." in md
-    tried = ", ".join(f"{x:g}" for x in experiment().causes["m"])
-    assert f"m = {tried})" in md
-    assert f"T_t = {experiment().tracking_times[0]:g} s is the sample interval" in md
+    dt = res["config"]["dt"]
+    assert experiment().tracking_times[0] == dt
+    assert f"T_t = {dt:g} s is the sample interval" in md
 
     d = tmp_path / "copy"
     shutil.copytree(quick_report, d, ignore=shutil.ignore_patterns("*.db*"))
-    res["config"]["settings"]["causes"]["m"] = [*experiment().causes["m"], 80.0]
-    res["config"]["settings"]["robust"]["tracking_times"][0] = 0.02
+    # as a run whose settings searched the tracking times from 0.005 s would record them
+    res["config"]["settings"]["robust"]["tracking_times"][0] = 0.005
+    res["config"]["settings_changed"] = ["robust.tracking_times"]
     (d / "results.json").write_text(json.dumps(res))
     code, _, err = run(["report", d], capsys)
     assert code == 0, err
     md = (d / "report.md").read_text()
-    assert f"m = {tried})" in md  # the run's explanation, as it wrote it
-    assert "is the sample interval" not in md  # 0.01 s is no longer the searched range's end
-    assert "changed from auvtune's own in causes.m, robust.tracking_times." in md
+    assert "changed from auvtune's own in robust.tracking_times." in md
+    assert f"T_t = {dt:g} s is the sample interval" in md
 
-    res["config"]["settings"]["causes"]["m"] = [5.0, 3.0]
-    (d / "results.json").write_text(json.dumps(res))
-    code, _, err = run(["report", d], capsys)
-    one_line_error(code, err, "config.settings are valid", "causes.m", preflight=False)
+    for bad, words in (([5.0, 3.0], "causes.m"), ("settings.toml", "config.settings")):
+        res["config"]["settings"] = json.loads((quick_report / "results.json").read_text())[
+            "config"
+        ]["settings"]
+        if isinstance(bad, list):
+            res["config"]["settings"]["causes"]["m"] = bad
+        else:  # a path is not read from a results.json
+            res["config"]["settings"] = bad
+        (d / "results.json").write_text(json.dumps(res))
+        code, _, err = run(["report", d], capsys)
+        one_line_error(code, err, "config.settings are valid", words, preflight=False)
 
-    del res["config"]["settings"]
+    del res["config"]["settings"], res["config"]["settings_changed"]
     (d / "results.json").write_text(json.dumps(res))
     code, _, err = run(["report", d], capsys)
     assert code == 0, err
     md = (d / "report.md").read_text()
-    assert "grids on real thrusters) was not recorded." in md
-    assert f"T_t = {experiment().tracking_times[0]:g} s is the sample interval" in md
+    assert "grids on real thrusters) was not recorded: this report is rendered under" in md
 
 
 def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_path, capsys):
@@ -800,12 +807,18 @@ def test_the_refinement_note_gives_every_readings_levels(quick_report):
     row = res["table2"]["diving"]
     shown = row["readings"][row["reading"]]
     assert f"reached by refinement in {len(shown['levels'])} levels" in row["note"]
-    others = {k: r for k, r in row["readings"].items() if k != row["reading"]}
-    assert others and "The other readings: " in row["note"]
-    for name, r in others.items():
-        count = sum(x["count"] for x in r["levels"])
-        if (len(r["levels"]), count) == (len(shown["levels"]), shown["candidates"]):
-            assert f"{name}: the same" in row["note"] or f"{name} and " in row["note"]
-        else:
-            assert f"{len(r['levels'])} levels, {count:,} candidates" in row["note"], name
+    groups: dict = {}
+    for name, r in row["readings"].items():
+        if name != row["reading"]:
+            size = (len(r["levels"]), sum(x["count"] for x in r["levels"]))
+            groups.setdefault(size, []).append(name)
+    own = (len(shown["levels"]), shown["candidates"])
+    assert len(groups) == 2 and own in groups  # the raw readings alike, the smoothed not
+    parts = [
+        " and ".join(names)
+        + ": "
+        + ("the same" if size == own else f"{size[0]} levels, {size[1]:,} candidates")
+        for size, names in groups.items()
+    ]
+    assert f" The other readings: {'; '.join(parts)}." in row["note"]
     assert row["note"] in (quick_report / "report.md").read_text()

@@ -33,7 +33,7 @@ def test_the_packaged_settings_load_and_are_the_ones_the_run_reads():
 
 def test_quick_study_configs_take_the_files_overrides():
     """--quick's grids come from the settings in force: changed settings give changed grids,
-    and leaving :func:`using` gives the packaged ones back."""
+    and leaving :func:`using_experiment` gives the packaged ones back."""
     changed = dataclasses.replace(
         experiment(),
         quick={
@@ -154,26 +154,83 @@ def test_a_malformed_settings_table_is_one_line_naming_the_field(data, edit, mes
             lambda d: d["robust"].update(tracking_times=[0.01, 100.0, 1e-6]),
             ["robust.tracking_times = [0.01, 100.0, 1e-06]: expected a grid", "step 1e-06"],
         ),
+        (
+            lambda d: d["quick"]["heading"].update(accuracy=50.0),
+            ["quick.heading.accuracy = 50.0: expected a step that divides the range"],
+        ),
+        (
+            lambda d: d["quick"]["surge"].update(accuracy=2.0, refine_to=0.001),
+            ["quick.surge.refine_to = 0.001: expected a grid"],
+        ),
+        (
+            lambda d: d["robust"].update(tracking_times=[0.01, 0.16, 5.0]),
+            ["robust.tracking_times = [0.01, 0.16, 5.0]: expected"],
+        ),
     ],
-    ids=["quick grid", "grid on real thrusters", "tracking times"],
+    ids=[
+        "quick grid",
+        "grid on real thrusters",
+        "tracking times",
+        "a step that does not divide",
+        "refine_to named where it sets the step",
+        "a tracking-time step past the range",
+    ],
 )
 def test_a_grid_too_large_to_run_is_refused_before_anything_runs(
     edit, words, data, tmp_path, vehicle
 ):
-    """Every grid the settings give is counted before the reproduction starts; one too large
-    is refused in one line naming its settings field, and nothing is written."""
+    """Every grid the settings give is counted before the reproduction starts; one too large,
+    or refused otherwise, is refused in one line naming its settings field, and nothing is
+    written."""
     from auvtune.errors import GridTooLargeError
 
     reproduce_mod = importlib.import_module("auvtune.report.reproduce")
     reproduce_mod.check_grids(vehicle, quick=True)  # the packaged settings: every grid runs
     reproduce_mod.check_grids(vehicle, quick=False)
     edit(data)
-    with pytest.raises(GridTooLargeError) as info:
-        reproduce_mod.reproduce(
-            tmp_path / "out", vehicle, quick=True, settings=load_experiment(data)
-        )
+    settings = load_experiment(data)
+    with pytest.raises(ValidationError) as info:  # GridTooLargeError is one
+        reproduce_mod.reproduce(tmp_path / "out", vehicle, quick=True, settings=settings)
+    assert isinstance(info.value, GridTooLargeError) == ("expected a grid" in words[0])
     line = str(info.value)
-    assert "\n" not in line and "nothing was run" in line
+    assert "\n" not in line
     for w in words:
         assert w in line, (w, line)
     assert not (tmp_path / "out").exists()
+
+
+def test_the_grids_are_counted_with_the_vehicles_own_parameters(data):
+    """A vehicle whose heading design places fewer eigenvalues has a smaller grid at the
+    same step: the count is the run's, not the default vehicle's."""
+    from auvtune.errors import GridTooLargeError
+    from auvtune.vehicle import load_vehicle
+
+    reproduce_mod = importlib.import_module("auvtune.report.reproduce")
+    data["quick"]["heading"]["accuracy"] = 0.01
+    with using_experiment(load_experiment(data)):
+        v2 = load_vehicle("bluerov2")
+        assert len(study_config("heading", True, vehicle=v2).names) == 2
+        reproduce_mod.check_grids(v2, quick=True, robust=False)
+        with pytest.raises(GridTooLargeError, match="quick.heading.accuracy = 0.01"):
+            reproduce_mod.check_grids(load_vehicle("bluerov-paper"), quick=True, robust=False)
+
+
+def test_changed_fields_are_named_to_the_leaf(data):
+    data["quick"]["heading"]["accuracy"] = 3.0
+    data["robust"]["weights"] = [0.0, 1.0]
+    data["controllers"]["diving"]["quick"] = 2.0
+    assert experiment_changed(data) == [
+        "quick.heading.accuracy",
+        "robust.weights",
+        "controllers.diving.quick",
+    ]
+    del data["quick"]["diving"]["refine_to"]
+    data["quick"]["diving"]["accuracy"] = 1.0  # a key the packaged table does not have
+    assert "quick.diving.accuracy" in experiment_changed(data)
+    assert "quick.diving.refine_to" in experiment_changed(data)
+
+
+def experiment_changed(data):
+    from auvtune.report.experiment import changed_fields
+
+    return changed_fields(load_experiment(data))

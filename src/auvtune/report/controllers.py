@@ -92,7 +92,8 @@ def _keep(row: dict) -> dict:
 
 
 def _search(base, scen, db, name: str, quick: bool, **over):
-    # data/reproduce.toml's [controllers]: a complete grid on Table 2's range, no refinement
+    # the settings' [controllers] (experiment()): a complete grid on Table 2's range, no
+    # refinement
     acc = experiment().controllers[base.subsystem][1 if quick else 0]
     cfg = dataclasses.replace(
         base.replace(accuracy=acc, refine=None, **over),
@@ -329,12 +330,14 @@ def winners(res: dict) -> dict:
     return out
 
 
-def controllers_section(res: dict, figdir: Path, scenarios: int | None = None) -> list[Section]:
+def controllers_section(
+    res: dict, figdir: Path, scenarios: int | None = None, dt: float | None = None
+) -> list[Section]:
     """Report sections: the paper's controllers against those that know the thrusters (an
     overview with the winner per subsystem, then one section per subsystem).
 
     ``scenarios``: the robust section's scenario count, for results that do not record
-    their own (written before they did)."""
+    their own (written before they did); ``dt``: the run's sample interval."""
     s = Section("Beyond the paper: controllers that know the thrusters")
     lag = res["lag"]
     n = res.get("scenarios", scenarios)
@@ -407,7 +410,10 @@ def controllers_section(res: dict, figdir: Path, scenarios: int | None = None) -
                     f"{_upper(label(w['best']))} wins: mean error "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "
                     f"paper's controller at its robust optimum: a {w['ratio']:.3g} times "
-                    "smaller error" + _edges_text(best) + _responsiveness_text(best, base) + "."
+                    "smaller error"
+                    + _edges_text(best, dt)
+                    + _responsiveness_text(best, base)
+                    + "."
                     if w["wins"]
                     else f"No new controller wins: the best, {label(w['best'])}, reaches "
                     f"{fmt(best['error_mean'], 3)} against {fmt(base['error_mean'], 3)} for the "

@@ -180,6 +180,26 @@ def load_experiment(data: dict | str | Path | None = None) -> Experiment:
     )
 
 
+def changed_fields(settings: Experiment) -> list[str]:
+    """The fields of ``settings`` that differ from ``data/reproduce.toml``'s, dotted
+    (``quick.heading.accuracy``), in the file's order; a field only one of them has counts.
+
+    >>> changed_fields(experiment())
+    []
+    >>> changed_fields(load_experiment(dict(experiment().to_data(), causes={"eta": [1, 2],
+    ...     "m": [3.0, 5.0, 10.0, 20.0, 40.0]})))
+    ['causes.eta']
+    """
+
+    def walk(a, b, prefix):
+        if isinstance(a, dict) and isinstance(b, dict):
+            keys = list(a) + [k for k in b if k not in a]
+            return [f for k in keys for f in walk(a.get(k), b.get(k), f"{prefix}{k}.")]
+        return [] if a == b else [prefix[:-1]]
+
+    return walk(settings.to_data(), _packaged().to_data(), "")
+
+
 @functools.cache
 def _packaged() -> Experiment:
     return load_experiment()

@@ -28,7 +28,7 @@ from ..search import StudyConfig, default_config, run_study
 from ..simulation import param_names, simulate
 from ..thrusters import default_model
 from ..vehicle import Vehicle
-from .experiment import experiment, load_experiment
+from .experiment import experiment
 from .figures import ERROR_UNITS, draw_figure2
 from .render import Section, fmt, fmt_params
 
@@ -895,27 +895,22 @@ def _setup_section(res: dict) -> Section:
         "errors and eq. (10) are computed in SI units, so an error is in the unit of the "
         "tracked quantity (m/s for surge, rad for heading, m for depth; times seconds for "
         "the integral), thrusts in N.",
-        _settings_text(cfg.get("settings")),
+        _settings_text(cfg),
     ]
     return s
 
 
-def _settings_text(data: dict | None) -> str:
-    """Where the run's own settings are, and which differ from the packaged ones."""
+def _settings_text(cfg: dict) -> str:
+    """Where the run's own settings are, and which differed from auvtune's own when it ran."""
     text = (
         "What the run tried beside the paper (the quick grids, the values of the sensitivity "
         "runs and of the search for the causes, the effort weights, the tracking times, the "
-        "grids on real thrusters) is in results.json's `config.settings`"
+        "grids on real thrusters)"
     )
-    if data is None:
-        return text.replace("is in results.json's `config.settings`", "was not recorded") + "."
-    packaged = load_experiment().to_data()
-    changed = [
-        f"{table}.{key}"
-        for table, values in data.items()
-        for key, value in values.items()
-        if packaged.get(table, {}).get(key) != value
-    ]
+    if "settings" not in cfg:
+        return text + " was not recorded: this report is rendered under auvtune's own."
+    text += " is in results.json's `config.settings`"
+    changed = cfg.get("settings_changed", [])
     if not changed:
         return text + ": auvtune's own, unchanged."
     return text + ", changed from auvtune's own in " + ", ".join(changed) + "."

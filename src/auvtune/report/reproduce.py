@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import multiprocessing
 import time
@@ -24,7 +25,7 @@ from ..thrusters import default_model
 from ..validation import invalid, message
 from ..vehicle import Vehicle, default_vehicle
 from .controllers import controllers_section, controllers_study
-from .experiment import Experiment, experiment, load_experiment, using_experiment
+from .experiment import Experiment, changed_fields, experiment, load_experiment, using_experiment
 from .explain import check_search_db, explain_section
 from .explain import explain as explain_table3
 from .paper import (
@@ -86,12 +87,14 @@ def build_sections(res: dict, figs: dict[str, Path]) -> list[Section]:
     if res.get("explain"):
         secs.append(explain_section(res["explain"], res["paper"], figs["fig2"].parent))
     if res.get("robust"):  # beyond the paper
-        secs.append(robust_section(res["robust"], figs["fig2"].parent))
+        dt = res["config"]["dt"]
+        secs.append(robust_section(res["robust"], figs["fig2"].parent, dt=dt))
         if res["robust"].get("controllers"):
             secs += controllers_section(
                 res["robust"]["controllers"],
                 figs["fig2"].parent,
                 scenarios=len(res["robust"]["scenario_names"]),
+                dt=dt,
             )
     s = Section("Run time per stage")
     s.tables.append(
@@ -198,14 +201,14 @@ def reproduce(
     Fig. 2, the sensitivity runs, Table 1 (identification) and, with
     ``robust``, the section beyond the paper (:func:`robust_study`), run after,
     and independent of, everything the paper's part computes. ``quick``:
-    coarser grids and shorter identification experiments (``data/reproduce.toml``'s
-    ``[quick]``), and
+    coarser grids and shorter identification experiments (the settings' ``[quick]``), and
     the figures as smaller PNGs only (:data:`QUICK_OUTPUT`). ``explain``: also search the
     assumptions the paper leaves open for the sets that best explain its Table 3
     (:func:`auvtune.report.explain.explain`; ``data/explain.toml``'s grid, or a dict of
     the same form). ``settings``: the reproduction's own settings
     (:func:`~auvtune.report.experiment.load_experiment`; ``data/reproduce.toml``'s when
-    None), written into results.json. Writes ``report.html`` (self-contained),
+    None), written into results.json; every grid they give is counted before anything
+    runs (:func:`check_grids`). Writes ``report.html`` (self-contained),
     ``report.md``, ``results.json``, the SQLite databases and the figures; returns the
     results dictionary written to ``results.json``.
     """
@@ -253,29 +256,49 @@ def check_grids(v: Vehicle, *, quick: bool = False, dt: float = 0.01, robust: bo
     GridTooLargeError
         One of them is too large to run, in one line naming its settings field, its value
         and the count (and the settings file, if they came from one).
+    ValidationError
+        One of them is refused otherwise (a step that does not divide its range), named
+        the same way.
     """
     e = experiment()
     vt = v.with_thrusters(v.thrusters or default_model())
-    checks = []
+    checks = []  # (field, value, the config it gives): built in the loop, which may refuse
     if quick:
         for sub in SUBSYSTEMS:
-            for key, value in e.quick[sub].items():
-                checks.append((f"quick.{sub}.{key}", value, study_config(sub, True, dt=dt)))
+            # refine_to, where given, sets the finest step; else accuracy is the grid's
+            key = "refine_to" if "refine_to" in e.quick[sub] else "accuracy"
+            checks.append(
+                (
+                    f"quick.{sub}.{key}",
+                    e.quick[sub][key],
+                    functools.partial(study_config, sub, True, dt=dt, vehicle=v),  # as table2
+                )
+            )
     if robust:
         col = "quick" if quick else "accuracy"
+
+        def controllers(sub, acc, **over):  # as controllers._search
+            base = study_config(sub, quick, dt=dt, vehicle=vt)
+            return base.replace(accuracy=acc, refine=None, **over)
+
+        def tracking():  # as robust._antiwindup_rows
+            surge = study_config("surge", quick, dt=dt, vehicle=vt)
+            return dataclasses.replace(surge, antiwindup="back-calculation").replace(
+                search={"tracking_time": e.tracking_times}
+            )
+
         for sub in ("heading", "diving"):
             acc = e.controllers[sub][1 if quick else 0]
-            base = study_config(sub, quick, dt=dt, vehicle=vt).replace(accuracy=acc, refine=None)
-            checks.append((f"controllers.{sub}.{col}", acc, base))
+            checks.append(
+                (f"controllers.{sub}.{col}", acc, functools.partial(controllers, sub, acc))
+            )
             if vt.thrusters.lag > 0:
-                checks.append((f"controllers.{sub}.{col}", acc, base.replace(lag_aware=True)))
-        surge = study_config("surge", quick, dt=dt, vehicle=vt)
-        searched = dataclasses.replace(surge, antiwindup="back-calculation").replace(
-            search={"tracking_time": e.tracking_times}
-        )
-        checks.append(("robust.tracking_times", list(e.tracking_times), searched))
-    for name, value, cfg in checks:
+                aware = functools.partial(controllers, sub, acc, lag_aware=True)
+                checks.append((f"controllers.{sub}.{col}", acc, aware))
+        checks.append(("robust.tracking_times", list(e.tracking_times), tracking))
+    for name, value, build in checks:
         try:
+            cfg = build()
             make_plan(cfg, calibrate=False)
         except GridTooLargeError as exc:
             plan = getattr(exc, "plan", None)
@@ -293,6 +316,9 @@ def check_grids(v: Vehicle, *, quick: bool = False, dt: float = 0.01, robust: bo
                     source=e.source,
                 )
             ) from None
+        except ValidationError as exc:  # a step that does not divide its range, ...
+            expected = getattr(exc, "expected", None) or str(exc)
+            raise invalid(name, value, expected, source=e.source) from None
 
 
 def _reproduce(
@@ -428,6 +454,7 @@ def _reproduce(
             "version": __version__,
             # what the run tried beside the paper: `auvtune report` renders under these again
             "settings": experiment().to_data(),
+            "settings_changed": changed_fields(experiment()),
         },
         "paper": paper,
         "paper_raw_mean": paper_table3_mean(paper, "raw"),
@@ -512,7 +539,10 @@ def render_report(out_dir: str | Path) -> tuple[Path, Path]:
         raise invalid("folder", str(out), "a results.json that auvtune reproduce wrote")
     try:
         # a folder from before the settings were recorded: the packaged ones
-        settings = load_experiment(config["settings"]) if "settings" in config else experiment()
+        recorded = config.get("settings")
+        if "settings" in config and not isinstance(recorded, dict):
+            raise invalid("config.settings", recorded, "a table")
+        settings = experiment() if recorded is None else load_experiment(recorded)
     except ValidationError as exc:
         raise invalid(
             "folder", str(out), f"a results.json whose config.settings are valid ({exc})"

@@ -342,7 +342,7 @@ def robust_study(
 
 def _weighted(st) -> dict:
     """The best candidate by error + lambda x effort (mean over the scenarios) for each
-    weight of ``data/reproduce.toml``'s ``robust.weights`` times lambda_0."""
+    weight of the settings' ``robust.weights`` (:func:`experiment`) times lambda_0."""
     b = st.best()
     if b is None or not b.thrust_int_sq:
         return {"lambda0": None, "rows": []}
@@ -365,23 +365,23 @@ def _weighted(st) -> dict:
     }
 
 
-def _edges_text(row: dict) -> str:
+def _edges_text(row: dict, dt: float | None = None) -> str:
     """`` (on the edge of its search: ...)`` for a row whose optimum is, else ''; a tracking
-    time at the searched range's lower end is the sample interval, and says so."""
+    time equal to the run's sample interval ``dt`` says why the search goes no lower."""
     edges = row.get("edges") or []
     if not edges:
         return ""
     why = ""
-    low = experiment().tracking_times[0]
-    if row.get("tracking_time") == low:
+    tt = row.get("tracking_time")
+    if dt is not None and tt is not None and math.isclose(tt, dt, rel_tol=1e-9):
         why = (
-            f"; T_t = {low:g} s is the sample interval, below which the discrete "
+            f"; T_t = {tt:g} s is the sample interval, below which the discrete "
             "correction dt / T_t overshoots"
         )
     return f" (on the edge of its search: {'; '.join(edges)}{why})"
 
 
-def _antiwindup_text(rows: dict) -> str:
+def _antiwindup_text(rows: dict, dt: float | None = None) -> str:
     """Which surge controller wins over the scenarios, measured: eq. (5)'s PI at its robust
     optimum against each anti-windup at its own, and what each does to the paper's gains."""
     base = rows.get("robust_mean")
@@ -400,7 +400,7 @@ def _antiwindup_text(rows: dict) -> str:
                 f"{fmt(pa['error_mean'], 3)} to {fmt(pk['error_mean'], 3)} (saturated "
                 f"{fmt(pa['saturation_mean_s'], 1)} s -> {fmt(pk['saturation_mean_s'], 1)} s "
                 "on average), its own robust optimum "
-                f"{row_params(r)} reaches {fmt(r['error_mean'], 3)}" + _edges_text(r) + "."
+                f"{row_params(r)} reaches {fmt(r['error_mean'], 3)}" + _edges_text(r, dt) + "."
             )
     if best is not None and base is not None:
         gain = base["error_mean"] / best[1]["error_mean"] if best[1]["error_mean"] > 0 else 1.0
@@ -535,8 +535,9 @@ def _unit(sub: str, reading: str) -> str:
     return ERROR_UNITS[sub][0 if reading.startswith("bare sum") else 1]
 
 
-def robust_section(rob: dict, figdir: Path) -> Section:
-    """Report section: the paper's optimum and the robust optimum on the realistic vehicle."""
+def robust_section(rob: dict, figdir: Path, dt: float | None = None) -> Section:
+    """Report section: the paper's optimum and the robust optimum on the realistic vehicle
+    (``dt``: the run's sample interval, which a tracking time at it is said to be)."""
     s = Section("Beyond the paper: real thrusters, disturbances and robust tuning")
     th = rob["thrusters"]
     n_scen = len(rob["scenario_names"])
@@ -603,7 +604,7 @@ def robust_section(rob: dict, figdir: Path) -> Section:
             )
         )
         if any(n.partition("_")[2] in AW_KINDS for n in info["rows"]):
-            s.paragraphs.append(_antiwindup_text(info["rows"]))
+            s.paragraphs.append(_antiwindup_text(info["rows"], dt))
         ab = info.get("ablation", {})
         if ab:
             labels = list(next(iter(ab.values())))
