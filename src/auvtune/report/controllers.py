@@ -91,12 +91,16 @@ def _keep(row: dict) -> dict:
     return {k: row[k] for k in keys if k in row}
 
 
-def _search(base, scen, db, name: str, quick: bool, **over):
-    # the settings' [controllers] (experiment()): a complete grid on Table 2's range, no
-    # refinement
+def grid_config(base, quick: bool, **over):
+    """``base`` on this section's grid: the settings' ``[controllers]`` step
+    (:func:`experiment`), a complete grid on Table 2's range with no refinement."""
     acc = experiment().controllers[base.subsystem][1 if quick else 0]
+    return base.replace(accuracy=acc, refine=None, **over)
+
+
+def _search(base, scen, db, name: str, quick: bool, **over):
     cfg = dataclasses.replace(
-        base.replace(accuracy=acc, refine=None, **over),
+        grid_config(base, quick, **over),
         robust=RobustSpec(scen, statistic="mean"),
         table2=None,
     )

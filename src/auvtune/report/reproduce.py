@@ -24,7 +24,7 @@ from ..sysid import reproduce_table1
 from ..thrusters import default_model
 from ..validation import invalid, message
 from ..vehicle import Vehicle, default_vehicle
-from .controllers import controllers_section, controllers_study
+from .controllers import controllers_section, controllers_study, grid_config
 from .experiment import Experiment, changed_fields, experiment, load_experiment, using_experiment
 from .explain import check_search_db, explain_section
 from .explain import explain as explain_table3
@@ -48,7 +48,7 @@ from .paper import (
     table3,
 )
 from .render import Section, fmt_params, render_html, render_markdown, write_json
-from .robust import robust_section, robust_study
+from .robust import robust_section, robust_study, tracking_config
 
 __all__ = [
     "QUICK_OUTPUT",
@@ -225,12 +225,11 @@ def reproduce(
             )
     if explain:  # an explain.db this version cannot resume is refused before anything runs
         check_search_db(Path(out_dir) / "explain.db")
-    with using_experiment(settings if settings is not None else experiment()):
-        check_grids(v, quick=quick, dt=dt, robust=robust)
     with (
-        plots.output(QUICK_OUTPUT if quick else plots.Output()),
         using_experiment(settings if settings is not None else experiment()),
+        plots.output(QUICK_OUTPUT if quick else plots.Output()),
     ):
+        check_grids(v, quick=quick, dt=dt, robust=robust)
         return _reproduce(
             Path(out_dir),
             v,
@@ -277,23 +276,18 @@ def check_grids(v: Vehicle, *, quick: bool = False, dt: float = 0.01, robust: bo
     if robust:
         col = "quick" if quick else "accuracy"
 
-        def controllers(sub, acc, **over):  # as controllers._search
-            base = study_config(sub, quick, dt=dt, vehicle=vt)
-            return base.replace(accuracy=acc, refine=None, **over)
+        def controllers(sub, **over):  # the configs controllers_study searches
+            return grid_config(study_config(sub, quick, dt=dt, vehicle=vt), quick, **over)
 
-        def tracking():  # as robust._antiwindup_rows
+        def tracking():  # the config robust_study searches for back-calculation
             surge = study_config("surge", quick, dt=dt, vehicle=vt)
-            return dataclasses.replace(surge, antiwindup="back-calculation").replace(
-                search={"tracking_time": e.tracking_times}
-            )
+            return tracking_config(dataclasses.replace(surge, antiwindup="back-calculation"))
 
         for sub in ("heading", "diving"):
             acc = e.controllers[sub][1 if quick else 0]
-            checks.append(
-                (f"controllers.{sub}.{col}", acc, functools.partial(controllers, sub, acc))
-            )
+            checks.append((f"controllers.{sub}.{col}", acc, functools.partial(controllers, sub)))
             if vt.thrusters.lag > 0:
-                aware = functools.partial(controllers, sub, acc, lag_aware=True)
+                aware = functools.partial(controllers, sub, lag_aware=True)
                 checks.append((f"controllers.{sub}.{col}", acc, aware))
         checks.append(("robust.tracking_times", list(e.tracking_times), tracking))
     for name, value, build in checks:

@@ -66,6 +66,12 @@ def row_params(row: dict) -> str:
     return fmt_params(row["params"]) + ("" if tt is None else f", T_t = {tt:g} s")
 
 
+def tracking_config(cfg):
+    """``cfg`` (a back-calculation PI) with its tracking time T_t searched beside the gains,
+    over the settings' ``robust.tracking_times`` (:func:`experiment`)."""
+    return cfg.replace(search={"tracking_time": experiment().tracking_times})
+
+
 def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
     """The surge PI with each anti-windup kind: its robust study (mean; back-calculation's
     tracking time searched beside the gains), then the paper's optimum (with the default
@@ -75,9 +81,7 @@ def _antiwindup_rows(base, scen, db, quick, v, paper_params, names) -> dict:
         cfg = dataclasses.replace(
             base, robust=RobustSpec(scen, statistic="mean"), table2=None, antiwindup=kind
         )
-        searched = cfg
-        if kind.startswith("back-"):
-            searched = cfg.replace(search={"tracking_time": experiment().tracking_times})
+        searched = tracking_config(cfg) if kind.startswith("back-") else cfg
         st = run_study(
             searched,
             db,
