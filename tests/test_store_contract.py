@@ -343,6 +343,29 @@ def test_an_interrupted_run_is_recorded_with_its_time_and_counts_in_the_totals(s
     assert study.counts()["complete"] and study.counts()["candidates"] == 190
 
 
+def test_a_signal_right_after_a_chunks_commit_still_counts_that_chunk(store, monkeypatch):
+    """The run's count is the store's: an interrupt between a chunk's commit and anything
+    the sweep does next leaves the chunk in the run's ``evaluated``, as in its rows."""
+    cfg = search.default_config("heading", accuracy=2)  # 190 candidates
+    original, calls = store.write_chunk, []
+
+    def write_then_interrupt(*args, **kwargs):
+        ok = original(*args, **kwargs)
+        calls.append(ok)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return ok
+
+    monkeypatch.setattr(store, "write_chunk", write_then_interrupt)
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, store, "h", chunk_size=20, progress=None)
+    sid = store.get_study("h").id
+    (run,) = store.runs(sid)
+    assert calls == [True] * 3 and store.counts(sid)["total"] == 60
+    assert run["state"] == "interrupted" and run["evaluated"] == 60
+    assert store.written(sid, "nobody") == 0
+
+
 def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):
     p = tmp_path / "w.db"
     s = SQLiteStore(p)

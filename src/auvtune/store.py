@@ -346,6 +346,12 @@ class Store(abc.ABC):
     def chunk_counts(self, study: int, level: int) -> dict[str, int]:
         """``{"todo": .., "claimed": .., "done": ..}`` for a level."""
 
+    @abc.abstractmethod
+    def written(self, study: int, owner: str) -> int:
+        """The candidates of the chunks ``owner`` wrote (done) on ``study``, every level:
+        what its run evaluated, counted from what is stored (a run that ends, or one found
+        lost)."""
+
     def holders(self, study: int, level: int) -> dict[str, tuple[int, float]]:
         """The claims of a level by owner: ``{owner: (chunks, lease)}``, ``lease`` the
         latest time (epoch seconds) its claims run to. A backend without it answers ``{}``
@@ -866,15 +872,22 @@ class SQLiteStore(Store):
             (study,),
         ).fetchall():
             if run_gone(owner, started, seconds, now):
-                (evaluated,) = c.execute(
-                    "SELECT COALESCE(SUM(hi - lo), 0) FROM chunks "
-                    "WHERE study_id = ? AND owner = ? AND state = 'done'",
-                    (study, owner),
-                ).fetchone()
                 c.execute(
                     "UPDATE runs SET state = 'lost', evaluated = ?, finished = ? WHERE id = ?",
-                    (evaluated, started + (seconds or 0.0), run),
+                    (SQLiteStore._written(c, study, owner), started + (seconds or 0.0), run),
                 )
+
+    @staticmethod
+    def _written(c, study: int, owner: str) -> int:
+        (n,) = c.execute(
+            "SELECT COALESCE(SUM(hi - lo), 0) FROM chunks "
+            "WHERE study_id = ? AND owner = ? AND state = 'done'",
+            (study, owner),
+        ).fetchone()
+        return int(n)
+
+    def written(self, study, owner):
+        return self._written(self.con, study, owner)
 
     def get_study(self, name):
         if self._empty:
@@ -1291,16 +1304,22 @@ class MemoryStore(Store):
                 and r["state"] == "running"
                 and run_gone(r["owner"], r["started"], r["seconds"], now)
             ):
-                evaluated = sum(
-                    c["hi"] - c["lo"]
-                    for (s, _, _), c in self._chunks.items()
-                    if s == study and c["owner"] == r["owner"] and c["state"] == "done"
-                )
                 r.update(
                     state="lost",
-                    evaluated=evaluated,
+                    evaluated=self._written(study, r["owner"]),
                     finished=r["started"] + (r["seconds"] or 0.0),
                 )
+
+    def _written(self, study, owner):
+        return sum(
+            c["hi"] - c["lo"]
+            for (s, _, _), c in self._chunks.items()
+            if s == study and c["owner"] == owner and c["state"] == "done"
+        )
+
+    def written(self, study, owner):
+        with self._lock:
+            return self._written(study, owner)
 
     def get_study(self, name):
         return self._studies.get(name)

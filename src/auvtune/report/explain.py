@@ -797,7 +797,7 @@ def explain(
         done_before = st.counts(info.id, table=TABLE)["total"]
         t0 = time.perf_counter()
         try:
-            with recorded_run(st, info.id, owner, exe.name, lambda: stats["evaluated"]):
+            with recorded_run(st, info.id, owner, exe.name):
                 _run_levels(
                     st, info.id, (record, ident), axes, levels, (exe, owner, cs, stats), say
                 )

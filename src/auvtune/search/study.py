@@ -756,13 +756,14 @@ class _Best:
 
 
 @contextlib.contextmanager
-def recorded_run(store: Store, study: int, owner: str, executor: str, evaluated: Callable):
+def recorded_run(store: Store, study: int, owner: str, executor: str):
     """Record a run of ``owner`` on ``study`` from start to end, whichever way it ends.
 
     Yields a dict whose ``seconds`` is set on the way out. The run ends ``complete``,
     ``failed`` (an exception) or ``interrupted`` (Ctrl-C, or SIGTERM as the CLI raises it),
-    with the candidates ``evaluated()`` counts and its time; ``owner``'s claims not
-    written are given back first.
+    with its time and the candidates of the chunks it wrote, counted in the store
+    (:meth:`Store.written`: a signal between a chunk's commit and a count kept here would
+    leave that chunk out); ``owner``'s claims not written are given back first.
     """
     run_id = store.begin_run(study, owner, executor)
     t0 = time.perf_counter()
@@ -780,7 +781,7 @@ def recorded_run(store: Store, study: int, owner: str, executor: str, evaluated:
             store.release(study, owner)
         finally:
             out["seconds"] = time.perf_counter() - t0
-            store.end_run(run_id, evaluated(), out["seconds"], state)
+            store.end_run(run_id, store.written(study, owner), out["seconds"], state)
 
 
 def resume_level(store: Store, study: int, info: LevelInfo, table: str = "trials"):
@@ -929,7 +930,7 @@ def run_study(
     # arrives as an interrupt when the CLI runs it)
     t_start = time.perf_counter()
     try:
-        with recorded_run(st, info.id, owner, exe.name, lambda: stats["evaluated"]) as run:
+        with recorded_run(st, info.id, owner, exe.name) as run:
             # the pre-flight's bound, fixed for the run (a bar whose total moves tells nothing)
             total = max(plan.candidates, done_before)
             passes: dict = {}
