@@ -193,23 +193,64 @@ def test_a_second_signal_does_not_break_the_first_ones_clean_up(sig, code, tmp_p
         con.close()
 
 
-def test_a_signal_after_the_grace_stops_a_command_whose_first_interrupt_was_lost():
-    """Signals within SIGNAL_GRACE of the last one raised are ignored (the clean-up runs);
-    a later one raises again: a first interrupt swallowed by a library's callback does not
-    leave the command deaf to Ctrl-C and SIGTERM."""
+def _clean_signals(signals):
+    signals.last_signal.clear()
+    signals.last_raised.clear()
+
+
+def test_a_second_signal_is_ignored_while_the_first_ones_interrupt_is_handled():
+    """While the interrupt of the first signal is being handled (its clean-up runs in an
+    except or finally block, or the SystemExit of its one line is on its way out), a
+    signal within SIGNAL_GRACE is ignored; after the grace, one raises again."""
     from auvtune.cli import signals
 
-    signals.last_signal.clear()
+    _clean_signals(signals)
     try:
-        with pytest.raises(KeyboardInterrupt):
-            signals.interrupt(signal.SIGINT, None)
-        assert signals.terminate(signal.SIGTERM, None) is None  # within the grace: ignored
-        assert signals.interrupt(signal.SIGINT, None) is None
-        signals.last_signal[-1] -= signals.SIGNAL_GRACE  # the grace is over
+        with pytest.raises(KeyboardInterrupt) as first:
+            try:
+                signals.interrupt(signal.SIGINT, None)
+            finally:  # the clean-up
+                assert signals.terminate(signal.SIGTERM, None) is None
+                assert signals.interrupt(signal.SIGINT, None) is None
+        assert first.value is signals.last_raised[-1]
+        _clean_signals(signals)
+        with pytest.raises(SystemExit):
+            try:
+                signals.interrupt(signal.SIGINT, None)
+            except KeyboardInterrupt:
+                try:
+                    raise SystemExit(130)  # as stop() leaves
+                finally:
+                    assert signals.interrupt(signal.SIGINT, None) is None
+        _clean_signals(signals)
         with pytest.raises(signals.Terminated):
-            signals.terminate(signal.SIGTERM, None)
+            try:
+                signals.interrupt(signal.SIGINT, None)
+            finally:
+                signals.last_signal[-1] -= signals.SIGNAL_GRACE  # the grace is over
+                signals.terminate(signal.SIGTERM, None)
     finally:
-        signals.last_signal.clear()
+        _clean_signals(signals)
+
+
+def test_a_signal_after_a_swallowed_interrupt_raises_at_once():
+    """A first interrupt that a library swallowed (an except clause that catches everything,
+    a callback whose errors are ignored) is not being handled: the next signal raises at
+    once, within the grace, so the command does not run on deaf to the Ctrl-Cs that follow
+    (one lost interrupt in 150 runs of the sweep under 200 signals, before)."""
+    from auvtune.cli import signals
+
+    _clean_signals(signals)
+    try:
+        try:
+            signals.interrupt(signal.SIGINT, None)
+        except BaseException:
+            pass  # swallowed
+        with pytest.raises(signals.Terminated) as second:
+            signals.terminate(signal.SIGTERM, None)
+        assert second.value is signals.last_raised[-1]
+    finally:
+        _clean_signals(signals)
 
 
 def test_main_in_process_puts_back_the_callers_handlers_after_a_signal(capsys, monkeypatch):

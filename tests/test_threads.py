@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import dataclasses
 import multiprocessing as mp
+import sys
+import time
 
 import numpy as np
 import pytest
 
 import auvtune as at
 from auvtune import engine
+from auvtune import kernels as kn
 from auvtune import reference as R
 from auvtune.control import Status
 
@@ -94,9 +97,9 @@ def _child(q):
 
 @pytest.mark.skipif("fork" not in mp.get_all_start_methods(), reason="no fork here")
 def test_a_forked_child_runs_the_kernels_after_its_parent_did(monkeypatch):
-    """A forked child inherits the parent's thread pool objects but not their threads: the
-    engine forgets its pools in the child, which then starts its own (else it would wait
-    forever on threads that do not exist)."""
+    """A forked child inherits the parent's records of kernel threads but not the threads:
+    the engine forgets them in the child, which starts its own (its exit would otherwise
+    wait on threads that do not exist)."""
     monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
     v = at.default_vehicle()
     here = np.asarray(_smc_batch(v, "heading", 2000)().iae, float)
@@ -394,3 +397,82 @@ def test_a_stopped_candidate_reads_no_sample_past_its_experiment(tmp_path):
         [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=600
     )
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
+
+
+def _interrupt_at(k: int, counter: list):
+    """A trace function that raises KeyboardInterrupt at the k-th instruction the calling
+    thread runs (as a signal handler does: between two instructions of Python code)."""
+
+    def trace(frame, event, arg):
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            counter[0] += 1
+            if counter[0] == k:
+                raise KeyboardInterrupt
+        return trace
+
+    return trace
+
+
+def _interrupted_call(call, k):
+    """``call()`` with an interrupt at its k-th instruction inside ``kernels.run_blocks``;
+    the instructions counted, and whether the interrupt came."""
+    counter, inside = [0], [False]
+    trace = _interrupt_at(k, counter)
+    run_blocks = kn.run_blocks
+
+    def traced(*args):
+        sys.settrace(trace)
+        inside[0] = True
+        try:
+            return run_blocks(*args)
+        finally:
+            sys.settrace(None)
+            inside[0] = False
+
+    engine.kn.run_blocks = traced
+    try:
+        call()
+    except KeyboardInterrupt:
+        return counter[0], True
+    finally:
+        engine.kn.run_blocks = run_blocks
+    return counter[0], False
+
+
+def _kernel_threads_end(timeout=20.0) -> bool:
+    """Whether every kernel thread an interrupted call left running ends in time."""
+    t0 = time.monotonic()
+    while any(w.began and not w.ended for w in list(kn._WORKERS)):
+        if time.monotonic() - t0 > timeout:
+            return False
+        time.sleep(0.005)
+    return True
+
+
+def test_an_interrupt_anywhere_in_a_threaded_call_leaves_no_thread_blocked(monkeypatch):
+    """Ctrl-C raises KeyboardInterrupt at whatever instruction the calling thread runs. At
+    each instruction of a threaded kernel call in turn, the interrupt comes out of the call,
+    and every kernel thread the call started runs to its end: none waits on a lock the
+    calling thread took and never gave back (with a thread pool, the interpreter's exit then
+    waited for ever on that thread). The next call's figures are unchanged."""
+    monkeypatch.setattr(engine.numba, "get_num_threads", lambda: 2)
+    v = at.default_vehicle()
+    call = _smc_batch(v, "heading", 200)
+    before = _figures(call())
+    total, hit = _interrupted_call(call, 0)
+    assert not hit and total > 20, total
+    k = 0
+    while True:  # a call's count of instructions varies a little with the threads' timing
+        k += 1
+        assert k < 3 * total, f"a call's instructions grow with the interrupts: {k}, {total}"
+        n, hit = _interrupted_call(call, k)
+        if not hit:
+            break
+        assert _kernel_threads_end(), f"a kernel thread blocked after an interrupt at {k}"
+    assert k > 0.9 * total, (k, total)
+    kn._wait_for_kernels()
+    assert not kn._WORKERS
+    after = _figures(call())
+    for name, a in after.items():
+        np.testing.assert_array_equal(a, before[name], err_msg=name)

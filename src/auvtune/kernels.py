@@ -96,11 +96,13 @@ independently in ``tests/reference_model.py`` (scipy ``solve_ivp``).
 
 from __future__ import annotations
 
+import _thread
+import atexit
 import contextlib
 import gc
 import math
 import os
-from concurrent.futures import ThreadPoolExecutor
+import time
 from typing import NamedTuple
 
 import numpy as np
@@ -2265,15 +2267,82 @@ def surge_kernel(
 # The block kernels run on Python threads (they release the GIL), not in a numba parallel
 # region: a prange over blocks compiled the whole block again into numba's parallel
 # function, about 3 s of a cold start, for no speed the threads do not give as well.
-_POOLS: dict = {}
+#
+# They are threads of ``_thread``, started for each call, each with a lock of its own that
+# it releases when it ends; the calling thread waits on those locks and holds nothing else
+# a kernel's thread needs. Ctrl-C raises KeyboardInterrupt wherever the calling thread
+# runs Python code, and raised inside a ``Condition.__enter__`` (in a pool's
+# ``Future.result``, its idle semaphore) just after the lock was taken, it leaves that lock
+# held: the pool's thread then blocks on it for ever, and so does the interpreter's exit,
+# which joins the pool's threads. An interrupted call's threads run on to the end of their
+# blocks; :func:`_wait_for_kernels` waits for them before the interpreter is torn down (a
+# kernel still running then would run in code being freed).
 
 
-def _forget_pools() -> None:
-    _POOLS.clear()  # a forked child has the pool objects but not their threads
+class _Worker:
+    """One kernel thread: its lock (held until it ends), whether it has begun and ended,
+    and what it raised."""
+
+    __slots__ = ("lock", "began", "ended", "error")
+
+    def __init__(self):
+        self.lock = _thread.allocate_lock()
+        self.lock.acquire()
+        self.began = self.ended = False
+        self.error = None
+
+
+#: The kernel threads not yet seen to end by the call that started them.
+_WORKERS: set = set()
+
+
+def _work(worker: _Worker, kernel, args) -> None:
+    worker.began = True
+    try:
+        kernel(*args)
+    except BaseException as exc:  # the caller raises it, as a pool's future would
+        worker.error = exc
+    finally:
+        worker.ended = True
+        worker.lock.release()
+
+
+def _on_threads(kernel, todo, plan, threads: int, args) -> None:
+    """Thread t of ``threads`` runs ``kernel(todo, plan, t, threads, *args)``; returns when
+    all have ended, raising what one raised."""
+    workers = []
+    for t in range(threads):
+        w = _Worker()
+        _WORKERS.add(w)  # before the start: an interrupt may come between the two
+        _thread.start_new_thread(_work, (w, kernel, (todo, plan, t, threads, *args)))
+        workers.append(w)
+    for w in workers:
+        if not w.ended:
+            w.lock.acquire()  # a signal stops the wait, not the thread
+        _WORKERS.discard(w)
+    for w in workers:
+        if w.error is not None:
+            raise w.error
+
+
+@atexit.register
+def _wait_for_kernels() -> None:
+    """At exit, wait for the threads of interrupted calls to end their blocks. A thread
+    not yet begun a second after the exit began was never started (the interrupt came
+    between its record and its start)."""
+    t0 = time.monotonic()
+    for w in list(_WORKERS):
+        while not w.ended and (w.began or time.monotonic() - t0 < 1.0):
+            time.sleep(0.002)
+    _WORKERS.clear()
+
+
+def _forget_workers() -> None:
+    _WORKERS.clear()  # a forked child has the records but not the threads
 
 
 if hasattr(os, "register_at_fork"):
-    os.register_at_fork(after_in_child=_forget_pools)
+    os.register_at_fork(after_in_child=_forget_workers)
 
 
 @contextlib.contextmanager
@@ -2318,14 +2387,7 @@ def run_blocks(kernel, args, threads: int) -> None:
         if threads == 1:
             kernel(todo, plan, 0, 1, *args)
             return
-        pool = _POOLS.get(threads)
-        if pool is None:
-            pool = _POOLS[threads] = ThreadPoolExecutor(
-                threads, thread_name_prefix="auvtune-engine"
-            )
-        futures = [pool.submit(kernel, todo, plan, t, threads, *args) for t in range(threads)]
-        for f in futures:
-            f.result()
+        _on_threads(kernel, todo, plan, threads, args)
 
 
 def _cached(kernels, realistic: bool) -> bool:

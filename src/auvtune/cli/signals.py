@@ -18,27 +18,52 @@ class Terminated(KeyboardInterrupt):
     recorded as interrupted."""
 
 
-#: Seconds after a signal during which the next one is ignored: long enough for the
-#: clean-up the first one began (claims given back, the run recorded), short enough that a
-#: Ctrl-C pressed again later still stops a command that went on.
+#: Seconds after a signal during which the next one is ignored while the first one's
+#: interrupt is being handled: long enough for the clean-up it began (claims given back,
+#: the run recorded), short enough that a Ctrl-C pressed again later still stops a command
+#: whose clean-up went on.
 SIGNAL_GRACE = 2.0
 
 
 last_signal: list[float] = []
 
+#: The interrupt the last signal raised.
+last_raised: list[BaseException] = []
+
+
+def _being_handled(exc: BaseException) -> bool:
+    """Whether ``exc`` is being handled on this thread: in an ``except`` or ``finally``
+    block, or behind the one being handled there (its context or cause), as the
+    ``SystemExit`` of :func:`stop` is."""
+    seen, e = set(), sys.exc_info()[1]
+    while e is not None and id(e) not in seen:
+        if e is exc:
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
 
 def _first_signal(exc_type):
-    """A handler that raises ``exc_type``, but not again within :data:`SIGNAL_GRACE` s of
-    the last signal it raised for: a second Ctrl-C cannot break the first one's clean-up
-    into a traceback, and one that comes later (the first was lost, say in a library's
-    callback) still stops the command."""
+    """A handler that raises ``exc_type``, but not again while the interrupt it last raised
+    is being handled, within :data:`SIGNAL_GRACE` s of its signal: a second Ctrl-C cannot
+    break the first one's clean-up into a traceback. One whose interrupt is not being
+    handled (a library swallowed it, in a callback whose errors it ignores) raises again at
+    once, and so does one after the grace."""
 
     def handler(signum, frame):
         now = time.monotonic()
-        if last_signal and now - last_signal[-1] < SIGNAL_GRACE:
+        if (
+            last_signal
+            and now - last_signal[-1] < SIGNAL_GRACE
+            and last_raised
+            and _being_handled(last_raised[-1])
+        ):
             return
+        exc = exc_type()
         last_signal[:] = [now]
-        raise exc_type
+        last_raised[:] = [exc]
+        raise exc
 
     return handler
 
