@@ -800,6 +800,34 @@ def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_p
     assert not out.exists()
 
 
+def test_write_settings_gives_a_file_that_settings_reads_back_as_auvtunes_own(tmp_path, capsys):
+    """--write-settings writes the packaged settings, comments included, to a new file and
+    runs nothing; --settings reads it back as auvtune's own settings. An existing file is
+    refused in one line and left as it was."""
+    from cli_helpers import one_line_error, run
+
+    from auvtune import report
+    from auvtune.files import packaged_text
+    from auvtune.report.experiment import changed_fields
+
+    f = tmp_path / "mine.toml"
+    out = tmp_path / "out"
+    code, text, err = run(["reproduce", "--write-settings", f, "--out", out], capsys)
+    assert code == 0, err
+    assert f"wrote {f}: run auvtune reproduce --settings {f}" in text
+    assert not out.exists()
+    written = f.read_text(encoding="utf-8")
+    assert written.startswith("# Written by 'auvtune reproduce --write-settings'")
+    assert written.endswith(packaged_text("reproduce.toml"))
+    mine = report.load_experiment(f)
+    assert mine.to_data() == report.experiment().to_data()
+    assert changed_fields(mine) == []
+    f.write_text("# mine\n", encoding="utf-8")
+    code, _, err = run(["reproduce", "--write-settings", f], capsys)
+    one_line_error(code, err, f"--write-settings = '{f}'", "a file that does not exist yet")
+    assert f.read_text(encoding="utf-8") == "# mine\n"
+
+
 def test_the_refinement_note_gives_every_readings_levels(quick_report):
     """Table 2's note on a refined row describes the reading it shows and gives the other
     readings' levels and candidates, which differ where the reference is smoothed."""

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import datetime
 from pathlib import Path
 
 import click
@@ -11,14 +12,39 @@ from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
 from .. import report
+from .._version import __version__
 from ..dynamics import SUBSYSTEMS
 from ..errors import StudyMismatchError
+from ..files import packaged_text
 from ..report.explain import check_search_db
+from ..validation import invalid
 from ..vehicle import load_vehicle
 from .app import cli
 from .options import OutputPath, option, options
 from .output import PlainLog, console, err_console, say, say_err, show_table
 from .tune import stop_sweep
+
+
+def _write_settings(out: str) -> None:
+    """The packaged settings file, with a header, to a file that does not exist yet."""
+    p = Path(out)
+    if p.exists():
+        raise invalid("--write-settings", out, "a file that does not exist yet")
+    head = (
+        f"# Written by 'auvtune reproduce --write-settings' (auvtune {__version__}) on "
+        f"{datetime.date.today()}.\n"
+        "# Edit the values, then run: auvtune reproduce --settings THIS_FILE\n"
+        "# (every grid it gives is counted before anything runs).\n\n"
+    )
+    try:
+        with open(p, "x", encoding="utf-8") as fh:
+            fh.write(head + packaged_text("reproduce.toml"))
+    except OSError as exc:
+        raise invalid(
+            "--write-settings", out, f"a file that can be written ({exc.strerror})"
+        ) from None
+    report.load_experiment(p)  # what was written is read back as --settings reads it
+    say(f"wrote {escape(str(p))}: run auvtune reproduce --settings {escape(str(p))}")
 
 
 @cli.command(short_help="Reproduce the paper: Tables 1-3, Fig. 2, a report.")
@@ -54,12 +80,23 @@ from .tune import stop_sweep
     type=click.Path(),
     help="What the run tries beside the paper (quick grids, sensitivity and causes values, "
     "effort weights, tracking times, grids on real thrusters): a TOML file of the form of "
-    "auvtune's packaged data/reproduce.toml (the default). results.json records the settings "
-    "used.",
+    "auvtune's packaged data/reproduce.toml (the default; --write-settings writes a copy). "
+    "results.json records the settings used.",
 )
-def reproduce(out_dir, vehicle_file, quick, eta, phi, explain, settings_file):
+@click.option(
+    "--write-settings",
+    "settings_out",
+    default=None,
+    type=OutputPath(),
+    help="Write auvtune's own settings (data/reproduce.toml, its comments included) to a new "
+    "file, to edit and give to --settings, and run nothing.",
+)
+def reproduce(out_dir, vehicle_file, quick, eta, phi, explain, settings_file, settings_out):
     """Reproduce the paper's Tables 1-3 and Fig. 2, and its controllers on T200 thrusters over
     32 scenarios, and write a report beside the paper's numbers."""
+    if settings_out is not None:
+        _write_settings(settings_out)
+        return
     v = load_vehicle(vehicle_file)
     settings = None if settings_file is None else report.load_experiment(settings_file)
     with report.using_experiment(settings or report.experiment()):
