@@ -5,6 +5,7 @@ A new backend joins by adding itself to the ``store`` fixture's params.
 
 from __future__ import annotations
 
+import inspect
 import math
 import socket
 import subprocess
@@ -364,6 +365,65 @@ def test_a_signal_right_after_a_chunks_commit_still_counts_that_chunk(store, mon
     assert calls == [True] * 3 and store.counts(sid)["total"] == 60
     assert run["state"] == "interrupted" and run["evaluated"] == 60
     assert store.written(sid, "nobody") == 0
+
+
+def _trial_rows(store, sid):
+    return sorted((r["level"], r["idx"], r["sae"], r["status"]) for r in store.trials(sid))
+
+
+@pytest.mark.parametrize("where", ["commit", "begin"])
+def test_an_interrupt_inside_a_chunks_transaction_leaves_the_clean_up_a_working_store(
+    tmp_path, where
+):
+    """Ctrl-C raises between any two instructions, in the store's own too: at the start of
+    a chunk's commit (the transaction open, COMMIT not run) or just after its BEGIN. The
+    transaction is undone, the clean-up gives back the claims and records the run (before,
+    at the commit, it failed on 'cannot start a transaction within a transaction' with the
+    claim left), and a resume stores what an uninterrupted run does."""
+    cfg = search.default_config("heading", accuracy=2)  # 190 candidates
+    ref = SQLiteStore(tmp_path / "ref.db")
+    search.run_study(cfg, ref, "h", chunk_size=20)
+    st = SQLiteStore(tmp_path / "t.db")
+    write, tx, hits = st.write_chunk, SQLiteStore._Tx, []
+
+    if where == "commit":  # before COMMIT runs
+        code, text = tx.__exit__.__code__, 'execute("COMMIT")'
+    else:  # BEGIN has run
+        code, text = tx.__enter__.__code__, "return self.s.con"
+    lines, first = inspect.getsourcelines(code)
+    stop = first + next(i for i, line in enumerate(lines) if text in line)
+
+    def trace(frame, event, arg):
+        return at_stop if event == "call" and frame.f_code is code else None
+
+    def at_stop(frame, event, arg):
+        if event == "line" and frame.f_lineno == stop:
+            sys.settrace(None)
+            raise KeyboardInterrupt
+        return at_stop
+
+    def third_write(*args, **kwargs):  # the third chunk's write, interrupted inside
+        hits.append("write")
+        if len(hits) == 3:
+            sys.settrace(trace)
+        try:
+            return write(*args, **kwargs)
+        finally:
+            sys.settrace(None)
+
+    st.write_chunk = third_write
+    with pytest.raises(KeyboardInterrupt):
+        search.run_study(cfg, st, "h", chunk_size=20)
+    sid = st.get_study("h").id
+    (run,) = st.runs(sid)
+    assert not st.con.in_transaction
+    assert run["state"] == "interrupted" and run["evaluated"] == 40  # two chunks committed
+    assert st.chunk_counts(sid, 0) == {"todo": 8, "claimed": 0, "done": 2}
+    st.write_chunk = write
+    search.run_study(cfg, st, "h", chunk_size=20)
+    assert _trial_rows(st, sid) == _trial_rows(ref, ref.get_study("h").id)
+    st.close()
+    ref.close()
 
 
 def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):

@@ -668,6 +668,7 @@ class SQLiteStore(Store):
         self.where = self.path
         self.timeout = float(timeout)
         self._lock = threading.RLock()
+        self._writing = False  # a transaction of _tx is open
         check_database_path(self.path, create)
         self.con = None
         try:
@@ -782,7 +783,13 @@ class SQLiteStore(Store):
         def __enter__(self):
             self.s._lock.acquire()
             try:
+                if self.s.con.in_transaction and self.s._writing:
+                    # one an interrupt left open between its last statement and its COMMIT
+                    # (Ctrl-C raises between any two instructions): unfinished, so undone,
+                    # as a crash would leave it, before the clean-up writes
+                    self.s.con.execute("ROLLBACK")
                 self.s.con.execute("BEGIN IMMEDIATE" if self.immediate else "BEGIN")
+                self.s._writing = True
             except BaseException:
                 # an interrupt just after BEGIN must not leave the transaction open
                 try:
@@ -799,6 +806,7 @@ class SQLiteStore(Store):
                     self.s.con.execute("COMMIT")
                 elif self.s.con.in_transaction:  # a full disk has SQLite roll back itself
                     self.s.con.execute("ROLLBACK")
+                self.s._writing = False
             finally:
                 self.s._lock.release()
             return False
@@ -813,12 +821,12 @@ class SQLiteStore(Store):
             if self.con.in_transaction:
                 yield self
                 return
-            try:
-                self.con.execute("BEGIN")
-                self.con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
-            except sqlite3.DatabaseError as exc:
-                raise _refusal(self, exc) from None
-            try:
+            try:  # from BEGIN on: an interrupt anywhere after it still ends the transaction
+                try:
+                    self.con.execute("BEGIN")
+                    self.con.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+                except sqlite3.DatabaseError as exc:
+                    raise _refusal(self, exc) from None
                 yield self
             finally:
                 # a read transaction holds nothing to keep: ending it cannot lose a row, and
