@@ -193,18 +193,13 @@ def test_a_second_signal_does_not_break_the_first_ones_clean_up(sig, code, tmp_p
         con.close()
 
 
-def _clean_signals(signals):
-    signals.last_signal.clear()
-    signals.last_raised.clear()
-
-
 def test_a_second_signal_is_ignored_while_the_first_ones_interrupt_is_handled():
     """While the interrupt of the first signal is being handled (its clean-up runs in an
     except or finally block, or the SystemExit of its one line is on its way out), a
     signal within SIGNAL_GRACE is ignored; after the grace, one raises again."""
     from auvtune.cli import signals
 
-    _clean_signals(signals)
+    signals.last_signal.clear()
     try:
         with pytest.raises(KeyboardInterrupt) as first:
             try:
@@ -212,8 +207,8 @@ def test_a_second_signal_is_ignored_while_the_first_ones_interrupt_is_handled():
             finally:  # the clean-up
                 assert signals.terminate(signal.SIGTERM, None) is None
                 assert signals.interrupt(signal.SIGINT, None) is None
-        assert first.value is signals.last_raised[-1]
-        _clean_signals(signals)
+        assert first.value is signals.last_signal[-1][1]
+        signals.last_signal.clear()
         with pytest.raises(SystemExit):
             try:
                 signals.interrupt(signal.SIGINT, None)
@@ -222,15 +217,16 @@ def test_a_second_signal_is_ignored_while_the_first_ones_interrupt_is_handled():
                     raise SystemExit(130)  # as stop() leaves
                 finally:
                     assert signals.interrupt(signal.SIGINT, None) is None
-        _clean_signals(signals)
+        signals.last_signal.clear()
         with pytest.raises(signals.Terminated):
             try:
                 signals.interrupt(signal.SIGINT, None)
             finally:
-                signals.last_signal[-1] -= signals.SIGNAL_GRACE  # the grace is over
+                when, raised = signals.last_signal[-1]
+                signals.last_signal[-1] = (when - signals.SIGNAL_GRACE, raised)  # grace over
                 signals.terminate(signal.SIGTERM, None)
     finally:
-        _clean_signals(signals)
+        signals.last_signal.clear()
 
 
 def test_a_signal_after_a_swallowed_interrupt_raises_at_once():
@@ -240,7 +236,7 @@ def test_a_signal_after_a_swallowed_interrupt_raises_at_once():
     (one lost interrupt in 150 runs of the sweep under 200 signals, before)."""
     from auvtune.cli import signals
 
-    _clean_signals(signals)
+    signals.last_signal.clear()
     try:
         try:
             signals.interrupt(signal.SIGINT, None)
@@ -248,9 +244,9 @@ def test_a_signal_after_a_swallowed_interrupt_raises_at_once():
             pass  # swallowed
         with pytest.raises(signals.Terminated) as second:
             signals.terminate(signal.SIGTERM, None)
-        assert second.value is signals.last_raised[-1]
+        assert second.value is signals.last_signal[-1][1]
     finally:
-        _clean_signals(signals)
+        signals.last_signal.clear()
 
 
 def test_main_in_process_puts_back_the_callers_handlers_after_a_signal(capsys, monkeypatch):

@@ -2317,8 +2317,7 @@ def _on_threads(kernel, todo, plan, threads: int, args) -> None:
         _thread.start_new_thread(_work, (w, kernel, (todo, plan, t, threads, *args)))
         workers.append(w)
     for w in workers:
-        if not w.ended:
-            w.lock.acquire()  # a signal stops the wait, not the thread
+        w.lock.acquire()  # a signal stops the wait, not the thread
         _WORKERS.discard(w)
     for w in workers:
         if w.error is not None:

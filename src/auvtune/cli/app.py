@@ -12,7 +12,7 @@ from .._version import __version__
 from ..errors import AuvtuneError, ValidationError
 from .options import name_options
 from .output import err_console
-from .signals import interrupt, last_raised, last_signal, stop, terminate
+from .signals import interrupt, last_signal, stop, terminate
 
 
 class AuvtuneCommand(click.Command):
@@ -52,7 +52,6 @@ def main(argv=None, *, program: bool = False) -> None:
     here = threading.current_thread() is threading.main_thread()
     previous = {}
     last_signal.clear()
-    last_raised.clear()
     if here:
         previous[signal.SIGTERM] = signal.signal(signal.SIGTERM, terminate)
         if signal.getsignal(signal.SIGINT) is signal.default_int_handler:

@@ -28,8 +28,6 @@ from .tune import stop_sweep
 def _write_settings(out: str) -> None:
     """The packaged settings file, with a header, to a file that does not exist yet."""
     p = Path(out)
-    if p.exists():
-        raise invalid("--write-settings", out, "a file that does not exist yet")
     head = (
         f"# Written by 'auvtune reproduce --write-settings' (auvtune {__version__}) on "
         f"{datetime.date.today()}.\n"
@@ -39,6 +37,8 @@ def _write_settings(out: str) -> None:
     try:
         with open(p, "x", encoding="utf-8") as fh:
             fh.write(head + packaged_text("reproduce.toml"))
+    except FileExistsError:
+        raise invalid("--write-settings", out, "a file that does not exist yet") from None
     except OSError as exc:
         raise invalid(
             "--write-settings", out, f"a file that can be written ({exc.strerror})"

@@ -25,10 +25,8 @@ class Terminated(KeyboardInterrupt):
 SIGNAL_GRACE = 2.0
 
 
-last_signal: list[float] = []
-
-#: The interrupt the last signal raised.
-last_raised: list[BaseException] = []
+#: The last signal that raised: ``(when, the interrupt it raised)``, time.monotonic's time.
+last_signal: list[tuple[float, BaseException]] = []
 
 
 def _being_handled(exc: BaseException) -> bool:
@@ -53,16 +51,12 @@ def _first_signal(exc_type):
 
     def handler(signum, frame):
         now = time.monotonic()
-        if (
-            last_signal
-            and now - last_signal[-1] < SIGNAL_GRACE
-            and last_raised
-            and _being_handled(last_raised[-1])
-        ):
-            return
+        if last_signal:
+            when, raised = last_signal[-1]
+            if now - when < SIGNAL_GRACE and _being_handled(raised):
+                return
         exc = exc_type()
-        last_signal[:] = [now]
-        last_raised[:] = [exc]
+        last_signal[:] = [(now, exc)]
         raise exc
 
     return handler
