@@ -426,6 +426,63 @@ def test_an_interrupt_inside_a_chunks_transaction_leaves_the_clean_up_a_working_
     ref.close()
 
 
+def _interrupted_write(store, sid, chunk, owner, cols, k):
+    """``store.write_chunk`` with a KeyboardInterrupt raised at the k-th instruction of
+    Python code it runs, its callees' included, as a signal handler raises it; whether it
+    came."""
+    count = [0]
+
+    def trace(frame, event, arg):
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            count[0] += 1
+            if count[0] == k:
+                raise KeyboardInterrupt
+        return trace
+
+    sys.settrace(trace)
+    try:
+        store.write_chunk(sid, chunk, owner, np.arange(chunk.lo, chunk.hi), cols)
+    except KeyboardInterrupt:
+        return True
+    finally:
+        sys.settrace(None)
+    return False
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "memory"])
+def test_an_interrupt_anywhere_in_a_chunks_write_leaves_the_chunk_to_write_again(
+    backend, tmp_path
+):
+    """Ctrl-C raises between any two instructions of the store's own code too. At each
+    instruction of a chunk's write in turn, the interrupt leaves the chunk either written
+    or free to write again once its claim is given back, and then the same rows as an
+    uninterrupted write (the in-memory store once kept the rows written before the
+    interrupt and refused the second write as a duplicate index)."""
+    cols = _cols(range(3), status=[0, 3, 0])
+    expected = None
+    for k in range(1, 100_000):  # a store each: the store's loops grow with its contents
+        store = SQLiteStore(tmp_path / f"{k}.db") if backend == "sqlite" else MemoryStore()
+        sid = store.open_study("s", {}, "i", "v").id
+        store.ensure_level(sid, LevelInfo(0, "grid", 1.0, 3, 0, 3, {}))
+        me = new_owner()
+        (ch,) = store.claim(sid, 0, me, 1)
+        hit = _interrupted_write(store, sid, ch, me, cols, k)
+        store.release(sid, me)
+        if store.chunk_counts(sid, 0)["done"] == 0:
+            assert hit
+            (again,) = store.claim(sid, 0, me, 1)
+            assert store.write_chunk(sid, again, me, np.arange(3), cols), k
+        rows = [(r["idx"], r["sae"], r["status"], r["reason"]) for r in store.trials(sid)]
+        expected = expected or rows
+        assert rows == expected and len(rows) == 3, k
+        assert store.chunk_counts(sid, 0) == {"todo": 0, "claimed": 0, "done": 1}, k
+        store.close()
+        if not hit:  # the write ran to its end: every instruction was tried
+            break
+    assert k > 20
+
+
 def test_sqlite_file_is_wal_and_survives_reopening(tmp_path):
     p = tmp_path / "w.db"
     s = SQLiteStore(p)

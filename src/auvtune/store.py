@@ -1404,12 +1404,23 @@ class MemoryStore(Store):
                     f"{self.where}: chunk {chunk.chunk} of level {chunk.level}: duplicate index: "
                     "expected every candidate to be recorded once"
                 )
+            new = {}
             for j, key in enumerate(keys):
                 row = {"level": chunk.level, "idx": key[2]}
                 for ci, name in enumerate(TABLES[table]):
                     row[name] = _none_nan(lists[ci + 1][j])
-                rows[key] = row
-            c.update(state="done", lease=None)
+                new[key] = row
+            # the rows and the chunk's state as one step, as SQLite's transaction: Ctrl-C
+            # raises between any two instructions, and rows left without their chunk done
+            # would refuse the chunk's next write as a duplicate index
+            try:
+                rows.update(new)
+                c.update(state="done", lease=None)
+            except BaseException:
+                if c["state"] != "done":
+                    for key in new:
+                        rows.pop(key, None)
+                raise
             now = time.time()
             for (s, _, _), other in self._chunks.items():
                 if s == study and other["owner"] == owner and other["state"] == "claimed":
