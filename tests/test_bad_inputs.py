@@ -242,6 +242,19 @@ NOT_PARSED = [
     ("waypoint", b"times = [6, 12\n", "waypoints.toml: TOML = ", "expected valid TOML"),
     ("model", b"[surge\n", "models.toml: TOML = ", "expected valid TOML"),
     ("settings", b"[causes]\nm = [3, 5\n", "settings.toml: TOML = ", "expected valid TOML"),
+    # valid TOML that tomllib cannot hold: it raised ValueError and RecursionError
+    (
+        "vehicle",
+        b"[rigid_body]\nm = " + b"1" * 5000 + b"\n",
+        "vehicle.toml: TOML = 'Exceeds the limit (4300 digits) for integer string conversion",
+        "expected values Python can read",
+    ),
+    (
+        "study",
+        b"x = " + b"[" * 3000 + b"]" * 3000 + b"\n",
+        "study.toml: TOML = 'arrays or tables nested too deeply'",
+        "expected valid TOML",
+    ),
 ]
 
 
@@ -250,6 +263,111 @@ def test_a_file_that_does_not_parse_is_one_line(kind, data, field, expected, wor
     name, _ = READERS[kind]
     (work / name).write_bytes(data)
     _refuse(kind, capsys, work, field, expected)
+
+
+@pytest.mark.parametrize("kind", READERS)
+def test_a_file_larger_than_its_text_may_be_is_refused_before_it_is_read(
+    kind, work, capsys, monkeypatch
+):
+    """A file is read whole and parsed in memory (a device such as /dev/zero never ends):
+    one larger than an eighth of the memory limit is refused, naming the limit."""
+    name, _ = READERS[kind]
+    largest = max(p.stat().st_size for p in work.iterdir() if p.is_file())
+    with open(work / name, "ab") as fh:  # refused before it is decoded: any bytes will do
+        fh.write(b"\n" * (largest + 100 - (work / name).stat().st_size))
+    monkeypatch.setenv("AUVTUNE_MAX_MEMORY", str(8 * (largest + 50)))
+    _refuse(kind, capsys, work, f"= '{name}': expected ", "AUVTUNE_MAX_MEMORY")
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["vehicle", "init", "--from", "foo", "--out", "x.toml"], "'--from': 'foo' is not one of"),
+        (["identify", "log.csv", "--start", "foo"], "'--start': 'foo' is not one of"),
+        (["tune", "heading", "--nosuch"], "No such option '--nosuch'"),
+        (["simulate", "heading"], "Missing option '--params'"),
+    ],
+)
+def test_a_usage_error_is_one_line_that_points_at_the_help(argv, words, work, capsys):
+    """Click's own refusals (a value not among the choices, an unknown or missing option)
+    were its usage, a hint and the error on four lines."""
+    code, _, err = run(argv, capsys)
+    line = one_line_error(code, err, words, preflight=False)
+    assert line.endswith(
+        f"(see 'auvtune {' '.join(argv[: 2 if argv[0] == 'vehicle' else 1])} --help')"
+    )
+
+
+def test_a_log_typed_after_a_held_out_one_is_refused_not_fitted(work, capsys):
+    """``--holdout a b`` holds out a and fits b: the option takes one value, so the log meant
+    to be held out went into the fit, without a word."""
+    shutil.copy(work / "log.csv", work / "held.csv")
+    shutil.copy(work / "log.csv", work / "more.csv")
+    argv = ["identify", "log.csv", "--model", "surge", "--holdout", "held.csv", "more.csv"]
+    refused(argv, capsys, work, "--holdout = 'held.csv': expected one log per --holdout")
+    argv = ["identify", "log.csv", "--model", "surge", "--holdout=held.csv", "more.csv"]
+    refused(argv, capsys, work, "'more.csv' after it would be fitted")
+    (work / "more.csv").unlink()  # the order the help gives still works: logs, then options
+    code, _, err = run(
+        [
+            "identify",
+            "log.csv",
+            "--model",
+            "surge",
+            "--method",
+            "pem",
+            "--holdout",
+            "held.csv",
+            "--json",
+        ],
+        capsys,
+    )
+    assert code == 0, err
+
+
+def test_a_recorded_input_delay_out_of_range_is_refused_not_dropped(work, capsys):
+    """validate applies the delay a vehicle file's identification recorded; a hand-edited
+    value it could not use was dropped without a word (the fit ran without a delay)."""
+    code, _, err = run(
+        ["identify", "log.csv", "--model", "surge", "--method", "pem", "--delay", "0.1"]
+        + ["--out", "id.toml"],
+        capsys,
+    )
+    assert code == 0, err
+    text = (work / "id.toml").read_text()
+    assert "input_delay_s = 0.1" in text
+    (work / "id.toml").write_text(text.replace("input_delay_s = 0.1", "input_delay_s = nan"))
+    argv = ["validate", "log.csv", "--model", "surge", "--vehicle", "id.toml"]
+    refused(argv, capsys, work, "id.toml: provenance.input_delay_s = nan: expected a delay")
+
+
+def test_a_heading_in_degrees_read_as_radians_is_refused_at_its_wrap(work, capsys):
+    """A yaw in degrees mapped without its factor gave rates 57 times too large, and the
+    fit an effective inertia thousands of times the vehicle's, written with exit 0. Degrees
+    that wrap at +-180 step by about 360, which radians never do."""
+    exp = sysid.experiment("yaw", duration=20.0, seed=0)  # psi spans 0.8 rad
+    sysid.write_log(work / "yaw.csv", exp)
+    lines = (work / "yaw.csv").read_text().splitlines()
+    rows = [line.split(",") for line in lines[1:]]
+    deg = [(float(r[-1]) * 180 / np.pi + 350.0) % 360.0 - 180.0 for r in rows]  # 170 deg on
+    wrap = next(i for i in range(1, len(deg)) if abs(deg[i] - deg[i - 1]) > 300)
+    body = [",".join([*r[:-2], f"{d:.6f}"]) for r, d in zip(rows, deg)]  # r derived from it
+    (work / "yaw.csv").write_text("\n".join(["time,X,Y,Z,K,M,N,psi", *body]) + "\n")
+    argv = ["identify", "yaw.csv", "--model", "yaw", "--method", "pem"]
+    line = refused(argv, capsys, work, f"yaw.csv:{wrap + 2}: psi[row {wrap + 1}] = ")
+    assert "expected psi in radians" in line and "--map psi=psi*0.017453292519943295" in line
+    (work / "yaw.csv").write_text(  # the factor given: read
+        "\n".join(["time,X,Y,Z,K,M,N,yaw_deg", *body]) + "\n"
+    )
+    code, _, err = run(argv + ["--map", "yaw_deg=psi*0.017453292519943295"], capsys)
+    assert code == 0, err
+
+
+def test_a_results_json_nested_too_deeply(work, capsys):
+    """It ended in a RecursionError's traceback."""
+    (work / "rep").mkdir()
+    (work / "rep" / "results.json").write_text("[" * 100_000 + "]" * 100_000)
+    refused(["report", "rep"], capsys, work, "folder = 'rep': expected a readable results.json")
 
 
 def test_a_reference_csv_with_a_short_row(work):
@@ -330,6 +448,30 @@ FILE_VALUES = [
         'desired = "paper"\nbound = "x"',
         ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
         ["study.toml: engine.bound = 'x': expected a positive finite number"],
+    ),
+    (
+        "X_u = +5: an unstable surge blamed on the amplitudes",
+        "vehicle.toml",
+        "X_u = -5.0",
+        "X_u = 5.0",
+        ["experiment", "--model", "surge", "--vehicle", "vehicle.toml", "--out", "e.csv"],
+        ["vehicle = 'vehicle.toml': expected a vehicle whose surge model is stable"],
+    ),
+    (
+        "engine.dt = 10: 4 samples (an optimum of noise, exit 0)",
+        "study.toml",
+        "dt = 0.01",
+        "dt = 10.0",
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: engine.dt = 10.0: expected at most 1.579 s for the 30 s reference"],
+    ),
+    (
+        "reference.duration = 0.05: 6 samples (exit 0)",
+        "study.toml",
+        "smooth = false",
+        "smooth = false\nduration = 0.05",
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: reference.duration = 0.05: expected at least 0.19 s at dt = 0.01 s"],
     ),
     (
         "engine.bound = nan (every candidate diverged, exit 0)",
@@ -610,6 +752,11 @@ OUTPUTS = [
         "results --csv in a missing directory",
         ["results", "--db", "DB", "--csv", "missing/all.csv"],
         "('missing' does not exist)",
+    ),
+    (
+        "simulate --out of a name the system refuses (traceback once)",
+        SIM + ["--out", "r" * 300],
+        "path = 'rrr",
     ),
     (
         "simulate --out under a file",

@@ -860,6 +860,19 @@ def test_commands_in_percent_and_a_holdout_among_the_fitted_are_refused(
     argv = ["identify", p, "--model", "heave", "--vehicle", POOL, *_log_args()]
     code, _, err = run(argv, capsys)
     one_line_error(code, err, "heave_cmd[row", "a command in [-1, 1]", "*0.01", preflight=False)
+    # a throttle of 300 % with its factor given: the cell's own value, and what it became
+    head, _, tail = p.read_text().replace(",-28.0,", ",-0.280,").rpartition(",30.0\n")
+    p.write_text(head + ",300.0\n" + tail)  # the last row: driven, submerged
+    code, _, err = run(argv, capsys)
+    line = one_line_error(code, err, "throttle_pct[row", "= 300.0: expected", preflight=False)
+    assert "a throttle gain in [0, 1] (3 once scaled by throttle_pct=gain*0.01)" in line
+    # a factor that takes a cell past the magnitude limit: it reached the optimiser
+    big = [str(a).replace(f"psi*{DEG!r}", "psi*1e20") for a in argv]
+    code, _, err = run(big, capsys)
+    line = one_line_error(
+        code, err, "yaw_deg[row", "once scaled by yaw_deg=psi*1e+20", preflight=False
+    )
+    assert "expected a finite number of magnitude <= 1e+09" in line
     argv = ["identify", pool_logs[0], "--model", "yaw", "--vehicle", POOL, *_log_args()]
     code, _, err = run([*argv, "--holdout", pool_logs[0]], capsys)
     one_line_error(code, err, "--holdout", "not among the logs fitted", preflight=False)

@@ -797,6 +797,20 @@ def test_reproduce_refuses_a_bad_settings_file_in_one_line_before_any_work(tmp_p
     one_line_error(
         code, err, f"{huge}: quick.heading.accuracy = 0.0001: expected a grid", preflight=False
     )
+    # values of the later stages, which failed after Table 2 had run and written into --out,
+    # naming neither the file nor the field (or the packaged vehicle's)
+    late = tmp_path / "late.toml"
+    for old, new, words in [
+        ("identification_duration = 30.0", "identification_duration = 0.01", "at least 0.38 s"),
+        ("identification_duration = 30.0", "identification_duration = 1e12", "at most 10,000,000"),
+        ("[sensitivity]\nm = [5.0,", "[sensitivity]\nm = [1e300,", "rigid_body.m = 1e+300"),
+        ("[sensitivity]\nm = [5.0,", "[sensitivity]\nm = [2.0,", "effective m - X_udot = 0.0"),
+    ]:
+        assert old in text
+        late.write_text(text.replace(old, new, 1))
+        code, _, err = run(["reproduce", "--quick", "--settings", late, "--out", out], capsys)
+        field = "sensitivity.m" if "sensitivity" in old else "quick.identification_duration"
+        one_line_error(code, err, f"{late}: {field} = ", words, preflight=False)
     assert not out.exists()
 
 

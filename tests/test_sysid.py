@@ -243,7 +243,7 @@ def test_an_undetermined_estimate_near_its_start_is_not_called_arbitrary():
         "yaw", free=["I_z", "N_r", "N_rdot"], initial={"I_z": 0.5, "N_r": 1.0, "N_rdot": 1.0}
     ).fit([exp])
     assert not est.identifiable_["I_z"] and est.drifted_ == []
-    assert not any("are not determined by the logs" in w for w in est.warnings_)
+    assert not any("not determined by the logs" in w for w in est.warnings_)
 
 
 def test_heading_as_printed_determines_two_combinations(accuracy):

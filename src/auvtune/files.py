@@ -17,10 +17,13 @@ naming the file, the line and the byte, not with a traceback.
 from __future__ import annotations
 
 import codecs
+import os
+import stat
 import tomllib
 from importlib import resources
 from pathlib import Path
 
+from .resources import ENV_MAX_MEMORY, human_size, max_memory
 from .validation import invalid
 
 #: The package that holds auvtune's own data files (the paper's vehicle, studies, scenarios).
@@ -51,6 +54,26 @@ def decode(raw: bytes, source: str) -> str:
         ) from None
 
 
+def _read_at_most(fh, limit: int) -> bytes | None:
+    """The file's bytes, or None when it has more than ``limit``: a regular file's size is
+    known before reading it, a device or a pipe is read a MiB at a time (``read(n)``
+    allocates n bytes at once, whatever the file holds)."""
+    if stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
+        if os.fstat(fh.fileno()).st_size > limit:
+            return None
+        raw = fh.read()
+    else:
+        parts, got = [], 0
+        while got <= limit:
+            part = fh.read(min(2**20, limit + 1 - got))
+            if not part:
+                break
+            parts.append(part)
+            got += len(part)
+        raw = b"".join(parts)
+    return None if len(raw) > limit else raw
+
+
 def read_text(path, what: str, expected: str) -> str:
     """The text of the file ``path`` (:func:`decode`); ``what`` and ``expected`` name it.
 
@@ -60,13 +83,23 @@ def read_text(path, what: str, expected: str) -> str:
         ``WHAT = 'PATH': expected EXPECTED (not found)``, unreadable, or not UTF-8.
     """
     p = Path(path)
+    # parsing holds several times the text in memory; a device such as /dev/zero never ends
+    limit = max(max_memory() // 8, 1)
     try:
-        raw = p.read_bytes()
+        with p.open("rb") as fh:
+            raw = _read_at_most(fh, limit)
     except FileNotFoundError:
         raise invalid(what, str(p), f"{expected} (not found)") from None
     except (OSError, ValueError) as exc:  # a directory, no permission, a NUL in the name
         reason = getattr(exc, "strerror", None) or type(exc).__name__
         raise invalid(what, str(p), f"{expected} (cannot be read: {reason})") from None
+    if raw is None:
+        raise invalid(
+            what,
+            str(p),
+            f"{expected} of at most {human_size(limit)} "
+            f"(an eighth of {ENV_MAX_MEMORY}: its text is parsed in memory)",
+        )
     return decode(raw, str(p))
 
 
@@ -92,6 +125,14 @@ def read_toml(path, what: str, expected: str = "an existing TOML file") -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise invalid("TOML", str(exc), "valid TOML (malformed TOML)", source=str(path)) from None
+    except ValueError as exc:  # valid syntax Python cannot hold: an integer of 4,300+ digits
+        raise invalid(
+            "TOML", str(exc).split(";")[0], "values Python can read", source=str(path)
+        ) from None
+    except RecursionError:
+        raise invalid(
+            "TOML", "arrays or tables nested too deeply", "valid TOML", source=str(path)
+        ) from None
 
 
 def packaged_text(name: str) -> str:

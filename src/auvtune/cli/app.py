@@ -19,6 +19,10 @@ class AuvtuneCommand(click.Command):
     """A command whose library refusals name the options the user typed, and which answers
     an interrupt with one line (click's own answer is a blank line and "aborted")."""
 
+    def parse_args(self, ctx, args):
+        ctx.meta["auvtune.args"] = list(args)  # as typed: the order of the arguments
+        return super().parse_args(ctx, args)
+
     def invoke(self, ctx):
         try:
             return super().invoke(ctx)
@@ -65,11 +69,26 @@ def main(argv=None, *, program: bool = False) -> None:
         sys.exit(130)
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
+    except click.UsageError as exc:  # an unknown option, a value not of its type or choices
+        cmd = exc.ctx.command_path if exc.ctx is not None else "auvtune"
+        text = " ".join(exc.format_message().split())
+        click.echo(f"error: {text} (see '{cmd} --help')", err=True)
+        sys.exit(2)
     except click.ClickException as exc:
         exc.show()
         sys.exit(2 if exc.exit_code == 2 else exc.exit_code)
     except AuvtuneError as exc:
         click.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+    except BrokenPipeError:  # the reader of the output went away (| head): not an error of ours
+        raise
+    except OSError as exc:  # a path the system refuses: no such folder, a name too long
+        where = f"'{exc.filename}'" if exc.filename is not None else "a file"
+        reason = (exc.strerror or type(exc).__name__).lower()
+        click.echo(
+            f"error: path = {where}: expected a file or folder this system can open ({reason})",
+            err=True,
+        )
         sys.exit(2)
     except KeyboardInterrupt as exc:
         stop(exc)

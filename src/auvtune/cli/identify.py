@@ -228,8 +228,12 @@ _VALIDATE_DELAY = Real(lo=0.0, hi=60.0, unit="s", desc="a delay in [0, 60] s")
 def _recorded_delay(v, model: str) -> float:
     """The input delay a vehicle file's identification of ``model`` found (0 if none)."""
     prov = v.provenance
-    d = prov.get("input_delay_s", 0.0) if prov.get("model") == model else 0.0
-    return float(d) if isinstance(d, (int, float)) and 0.0 <= d <= 60.0 else 0.0
+    if prov.get("model") != model or "input_delay_s" not in prov:
+        return 0.0
+    # a hand-edited value is refused, not dropped: the fit would silently run without it
+    return check(
+        "provenance.input_delay_s", prov["input_delay_s"], _VALIDATE_DELAY, source=v.source
+    )
 
 
 def _log_notes(exps) -> list[str]:
@@ -255,6 +259,27 @@ def _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, delay=0.0):
         derive_window=derive_window,
         delay=delay,
     )
+
+
+def _one_log_per_holdout(args: list[str], logs) -> None:
+    """Refuse a log typed right after ``--holdout``'s value: ``--holdout a b`` holds out
+    ``a`` and fits ``b`` (the option takes one log; the shell cannot tell), which would put
+    a log meant as held out into the fit without a word."""
+    fitted = {str(x) for x in logs}
+    for i, arg in enumerate(args[:-1]):
+        if arg.startswith("--holdout="):
+            value, nxt = arg.split("=", 1)[1], args[i + 1]
+        elif arg == "--holdout" and i + 2 < len(args):
+            value, nxt = args[i + 1], args[i + 2]
+        else:
+            continue
+        if nxt in fitted:
+            raise invalid(
+                "--holdout",
+                value,
+                f"one log per --holdout ({nxt!r} after it would be fitted, not held out): "
+                "repeat --holdout for each held-out log, or give the logs to fit before it",
+            )
 
 
 @cli.command("identify", short_help="Identify a model's parameters from logs (grey box).")
@@ -390,6 +415,7 @@ def identify_cmd(
     v = load_vehicle(vehicle_file)
     m = sysid.get_model(model)
     free_list = [p.strip() for item in free for p in item.split(",") if p.strip()] or None
+    _one_log_per_holdout(click.get_current_context().meta.get("auvtune.args", []), logs)
     overlap = {Path(x).resolve() for x in holdout} & {Path(x).resolve() for x in logs}
     if overlap:
         raise invalid(
@@ -547,7 +573,7 @@ def validate_cmd(
     if delay is None:
         d = _recorded_delay(v, m.name)
         if d:
-            say_err(f"input delay {d:g} s (found by the vehicle file's identification)")
+            say_err(f"input delay {d:g} s (recorded by the vehicle file's identification)")
     else:
         d = check("--delay", _sysid_number(delay, "--delay"), _VALIDATE_DELAY)
     exps = _load_logs(logs, m, v, maps, wheres, derive_window, dt, max_gap, d)

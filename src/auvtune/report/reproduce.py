@@ -20,7 +20,7 @@ from ..engine import Settings, simulate_open_loop
 from ..errors import GridTooLargeError, ValidationError
 from ..scenarios import RobustSpec, load_scenarios
 from ..search import DEFAULT_MAX_CANDIDATES, MemoryStore, describe_grid, make_plan, run_study
-from ..sysid import reproduce_table1
+from ..sysid import experiment_samples, model_names, reproduce_table1
 from ..thrusters import default_model
 from ..validation import invalid, message
 from ..vehicle import Vehicle, default_vehicle
@@ -313,6 +313,27 @@ def check_grids(v: Vehicle, *, quick: bool = False, dt: float = 0.01, robust: bo
         except ValidationError as exc:  # a step that does not divide its range, ...
             expected = getattr(exc, "expected", None) or str(exc)
             raise invalid(name, value, expected, source=e.source) from None
+    # the values the later stages take, refused now rather than after Table 2 has run
+    if quick:  # Table 1's synthetic logs are this long
+        try:
+            for model in model_names():
+                experiment_samples(model, e.identification_duration)
+        except ValidationError as exc:  # GridTooLargeError included: too many samples
+            expected = getattr(exc, "expected", None) or str(exc)
+            raise invalid(
+                "quick.identification_duration",
+                e.identification_duration,
+                expected,
+                source=e.source,
+            ) from None
+    for m in e.sensitivity["m"]:
+        try:
+            v.replace(m=m)
+        except ValidationError as exc:  # m - X_udot = 0, a mass out of range
+            what = f"{exc.field} = {exc.value}: expected {exc.expected}" if exc.expected else exc
+            raise invalid(
+                "sensitivity.m", m, f"a mass the vehicle takes (with it, {what})", source=e.source
+            ) from None
 
 
 def _reproduce(
@@ -523,10 +544,9 @@ def render_report(out_dir: str | Path) -> tuple[Path, Path]:
         )
     try:
         res = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise invalid(
-            "folder", str(out), f"a readable results.json ({str(exc).splitlines()[0]})"
-        ) from None
+    except (OSError, UnicodeDecodeError, ValueError, RecursionError) as exc:
+        why = "nested too deeply" if isinstance(exc, RecursionError) else str(exc).splitlines()[0]
+        raise invalid("folder", str(out), f"a readable results.json ({why})") from None
     config = res.get("config") if isinstance(res, dict) else None
     made_by = config.get("version") if isinstance(config, dict) else None
     if made_by is None or "table3_detail" not in res:

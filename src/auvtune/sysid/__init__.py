@@ -43,6 +43,7 @@ from .experiments import (
     REALISTIC_NOISE,
     excitation_signal,
     experiment,
+    experiment_samples,
     noise_levels,
 )
 from .logs import (
@@ -106,6 +107,7 @@ __all__ = [
     "REALISTIC_NOISE",
     "excitation_signal",
     "experiment",
+    "experiment_samples",
     "noise_levels",
     # estimators
     "ESTIMATORS",

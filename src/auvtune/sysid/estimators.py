@@ -1044,13 +1044,15 @@ class _GreyBoxEstimator:
             > DRIFT_FACTOR * max(abs(self._init[k]), self._theta_scale[self._free.index(k)])
         ]
         if self.drifted_:
+            one = len(self.drifted_) == 1
+            are, them, their = ("is", "it", "its") if one else ("are", "them", "their")
             self.warnings_.append(
                 f"{', '.join(self.drifted_)} = "
                 + ", ".join(f"{self.estimates_[p]:.4g}" for p in self.drifted_)
-                + " are not determined by the logs: the fit took them along a direction the "
-                f"outputs hardly depend on, more than {DRIFT_FACTOR:g} times their start's size "
-                "away, and no point nearer the start fits as well; fix them (leave them out of "
-                "--free) or fit logs that excite their axis"
+                + f" {are} not determined by the logs: the fit took {them} along a direction "
+                f"the outputs hardly depend on, more than {DRIFT_FACTOR:g} times {their} "
+                f"start's size away, and no point nearer the start fits as well; fix {them} "
+                f"(leave {them} out of --free) or fit logs that excite {their} axis"
             )
         self.residual_variance_ = s2
         self.result_ = res

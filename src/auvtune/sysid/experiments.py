@@ -181,6 +181,47 @@ def noise_levels(noise, outputs, *, field: str = "noise", std: Real = _STD) -> d
     return check_fields(levels, dict.fromkeys(outputs, std), prefix=f"{field}.")
 
 
+def experiment_samples(
+    model, duration: float, rate: float = 50.0, vehicle: Vehicle | None = None
+) -> int:
+    """The samples of a synthetic experiment of ``model`` (:func:`experiment`), refused
+    before anything is allocated when they are fewer than MIN_SAMPLES or the arrays would
+    pass the memory limit.
+
+    Raises
+    ------
+    ValidationError
+        ``duration = ...: expected at least ... s`` (too few samples).
+    GridTooLargeError
+        The pre-flight's refusal (too many).
+    """
+    m = get_model(model)
+    v = vehicle or default_vehicle()
+    intervals = duration * rate
+    n = int(round(min(intervals, 1e300))) + 1  # a Python int: no overflow before the check
+    if n < MIN_SAMPLES:
+        raise invalid(
+            "duration",
+            duration,
+            f"at least {(MIN_SAMPLES - 1) / rate:g} s at rate = {rate:g} Hz ({MIN_SAMPLES} to "
+            f"{max_samples():,} samples)",
+        )
+    preflight(
+        "duration",
+        duration,
+        [
+            ("simulation record", (n, kn.crec_columns(v.n_thrusters))),
+            ("engine inputs", (n, kn.N_CREF)),
+            ("inputs", (3, n, 6)),
+            ("outputs", (2 * len(m.outputs) + 1, n)),
+        ],
+        samples=n,
+        counts=f"{duration:g} s at rate = {rate:g} Hz",
+        alternative=lambda fit: f"a duration of at most {(fit - 1) / rate:g} s at {rate:g} Hz",
+    )
+    return n
+
+
 def experiment(
     model,
     vehicle: Vehicle | None = None,
@@ -247,28 +288,7 @@ def experiment(
     rate = opts["rate"]
     duration = float(m.excitation["duration"] if duration is None else duration)
     dt = 1.0 / rate
-    intervals = duration * rate
-    n = int(round(min(intervals, 1e300))) + 1  # a Python int: no overflow before the check
-    if n < MIN_SAMPLES:
-        raise invalid(
-            "duration",
-            duration,
-            f"at least {(MIN_SAMPLES - 1) / rate:g} s at rate = {rate:g} Hz ({MIN_SAMPLES} to "
-            f"{max_samples():,} samples)",
-        )
-    preflight(
-        "duration",
-        duration,
-        [
-            ("simulation record", (n, kn.crec_columns(v.n_thrusters))),
-            ("engine inputs", (n, kn.N_CREF)),
-            ("inputs", (3, n, 6)),
-            ("outputs", (2 * len(m.outputs) + 1, n)),
-        ],
-        samples=n,
-        counts=f"{duration:g} s at rate = {rate:g} Hz",
-        alternative=lambda fit: f"a duration of at most {(fit - 1) / rate:g} s at {rate:g} Hz",
-    )
+    n = experiment_samples(m, duration, rate, v)
     K = n - 1
     t = np.arange(K + 1) * dt
     amps = dict(m.excitation["amplitude"])
@@ -293,6 +313,17 @@ def experiment(
         truev, applied[None], dt, record=1, settings=Settings(dt=dt, substeps=substeps, bound=1e8)
     )
     if status[0] != 0:
+        # inputs a millionth of these diverge too: the model, not the amplitudes, is at fault
+        _, _, tiny = simulate_open_loop(
+            truev, 1e-6 * applied[None], dt, settings=Settings(dt=dt, substeps=substeps, bound=1e8)
+        )
+        if tiny[0] != 0:
+            raise invalid(
+                "vehicle",
+                v.source,
+                f"a vehicle whose {m.name} model is stable (its simulation diverges even under "
+                "inputs a millionth of these: a damping term of the wrong sign?)",
+            )
         raise invalid(
             "amplitude", amps, f"smaller input amplitudes (the simulation of {m.name} diverged)"
         )

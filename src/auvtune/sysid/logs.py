@@ -737,6 +737,28 @@ def _note_glitch(tab: _Table, column: str, vals: np.ndarray, least: float) -> No
         )
 
 
+def _refuse_degrees(tab: _Table, column: str, field: str, vals: np.ndarray) -> None:
+    """Refuse an angle in degrees read as radians: a column that wraps from near +180 to
+    near -180 (a step of about 360, which radians never make: they wrap at 2 pi), whose
+    values stay within +-180. Read as radians it gives rates 57 times too large, and an
+    identification fits them without complaint (an effective inertia 10,000 times the
+    vehicle's)."""
+    finite = vals[np.isfinite(vals)]
+    if finite.size < 2 or not 2.0 * np.pi < np.max(np.abs(finite)) <= 180.0 + 1e-6:
+        return
+    d = np.diff(vals)
+    wraps = np.flatnonzero((np.abs(d) > 300.0) & (np.abs(d) < 360.0 + 1e-6))
+    if wraps.size:
+        i = int(wraps[0]) + 1
+        raise tab.cell_error(
+            column,
+            i,
+            float(vals[i]),
+            f"{field} in radians (the column wraps at +-180 after {vals[i - 1]:g}: degrees? "
+            f"--map {column}={field}*0.017453292519943295)",
+        )
+
+
 def _typical_step(d: np.ndarray) -> tuple[float, float]:
     """A file's typical sample interval, and the spacing its gaps are judged against.
 
@@ -1188,19 +1210,31 @@ def load_experiment(
             vals = _floats(tab, col)
             if f in OUTPUTS:  # on the file's numbers; two turns for an angle, in its unit
                 _note_glitch(tab, col, vals, 4.0 * np.pi / abs(scale) if f in ANGLES else 0.0)
+            raw = vals
             if scale != 1.0:
                 vals = vals * scale
+                # the cells met the magnitude limit; a factor can take them past it (1e22 rad)
+                big = np.flatnonzero(~(np.abs(vals) <= MAGNITUDE.hi))
+                if big.size:
+                    i = int(big[0])
+                    raise tab.cell_error(
+                        col,
+                        i,
+                        float(raw[i]),
+                        f"{MAGNITUDE.describe()} once scaled by {col}={f}*{scale:g} ({vals[i]:g})",
+                    )
             if f in COMMAND_FIELDS:
                 lo, hi = (0.0, 1.0) if f == "gain" else (-1.0, 1.0)
                 bad = np.flatnonzero((vals < lo - 1e-9) | (vals > hi + 1e-9))
                 if bad.size:
                     what = "a throttle gain in [0, 1]" if f == "gain" else "a command in [-1, 1]"
-                    raise tab.cell_error(
-                        col,
-                        int(bad[0]),
-                        float(vals[bad[0]]),
-                        f"{what} (a column in percent: --map {col}={f}*0.01)",
+                    i = int(bad[0])
+                    hint = (
+                        f"a column in percent: --map {col}={f}*0.01"
+                        if scale == 1.0
+                        else f"{vals[i]:g} once scaled by {col}={f}*{scale:g}"
                     )
+                    raise tab.cell_error(col, i, float(raw[i]), f"{what} ({hint})")
             if f in PWMS:
                 bad = np.flatnonzero(curve.out_of_range(vals))
                 if bad.size:
@@ -1215,6 +1249,7 @@ def load_experiment(
                 vals = curve.thrust(vals)
                 f = "f" + f[3:]
             elif f in ANGLES:
+                _refuse_degrees(tab, col, f, vals)
                 vals = np.unwrap(vals)  # a wrapped heading would be interpolated through 0
             data[f] = vals
         streams.append((tab, trel, data, first, tcol))
