@@ -356,11 +356,37 @@ def test_a_heading_in_degrees_read_as_radians_is_refused_at_its_wrap(work, capsy
     argv = ["identify", "yaw.csv", "--model", "yaw", "--method", "pem"]
     line = refused(argv, capsys, work, f"yaw.csv:{wrap + 2}: psi[row {wrap + 1}] = ")
     assert "expected psi in radians" in line and "--map psi=psi*0.017453292519943295" in line
+    compass = [  # 0..360, 350 deg at the start
+        ",".join([*r[:-2], f"{(float(r[-1]) * 180 / np.pi - 10.0) % 360.0:.6f}"]) for r in rows
+    ]
+    (work / "yaw.csv").write_text("\n".join(["time,X,Y,Z,K,M,N,psi", *compass]) + "\n")
+    refused(argv, capsys, work, "expected psi in radians (it steps from ")
+    # radians of many turns, unwrapped as the logger wrote them: read
+    turns = [",".join([*r[:-2], f"{float(r[-1]) + 0.05 * k:.6f}"]) for k, r in enumerate(rows)]
+    (work / "yaw.csv").write_text("\n".join(["time,X,Y,Z,K,M,N,psi", *turns]) + "\n")
+    code, _, err = run(argv, capsys)
+    assert code == 0, err
     (work / "yaw.csv").write_text(  # the factor given: read
         "\n".join(["time,X,Y,Z,K,M,N,yaw_deg", *body]) + "\n"
     )
     code, _, err = run(argv + ["--map", "yaw_deg=psi*0.017453292519943295"], capsys)
     assert code == 0, err
+
+
+def test_a_study_files_reference_is_judged_after_the_options_typed_over_it(work, capsys):
+    """The floor of 20 samples holds for the reference the command runs: a study file's
+    coarse dt that --dt replaces is no reason to refuse, and a --signal that shortens the
+    file's reference below the floor is refused, naming the file's dt."""
+    text = (work / "study.toml").read_text()
+    (work / "study.toml").write_text(text.replace("dt = 0.01", "dt = 10.0", 1))
+    base = ["tune", "heading", "--study-file", "study.toml", "--accuracy", "20", "--json"]
+    code, _, err = run([*base, "--dt", "0.5", "--db", "a.db"], capsys)
+    assert code == 0, err
+    (work / "study.toml").write_text(text.replace("dt = 0.01", "dt = 1.0", 1))  # 31 samples
+    code, _, err = run([*base, "--db", "b.db"], capsys)
+    assert code == 0, err
+    argv = [*base, "--signal", "step", "--db", "c.db"]  # 10 s: 11 samples
+    refused(argv, capsys, work, "study.toml: engine.dt = 1.0: expected at most 0.5263 s")
 
 
 def test_a_results_json_nested_too_deeply(work, capsys):
@@ -463,7 +489,7 @@ FILE_VALUES = [
         "dt = 0.01",
         "dt = 10.0",
         ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
-        ["study.toml: engine.dt = 10.0: expected at most 1.579 s for the 30 s reference"],
+        ["study.toml: engine.dt = 10.0: expected at most 1.579 s (the 30 s reference needs"],
     ),
     (
         "reference.duration = 0.05: 6 samples (exit 0)",
@@ -471,7 +497,7 @@ FILE_VALUES = [
         "smooth = false",
         "smooth = false\nduration = 0.05",
         ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
-        ["study.toml: reference.duration = 0.05: expected at least 0.19 s at dt = 0.01 s"],
+        ["study.toml: reference.duration = 0.05: expected at least 0.19 s (at dt = 0.01 s"],
     ),
     (
         "engine.bound = nan (every candidate diverged, exit 0)",

@@ -367,3 +367,34 @@ def test_shell_completion_answers(monkeypatch, capsys):
     with pytest.raises(SystemExit):
         main([])
     assert "tune" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv", [[], ["vehicle"], ["scenarios"]])
+def test_a_group_typed_alone_shows_its_help(argv, capsys):
+    """Not one line of error: a group without a command answers with its help (click's
+    answer, a UsageError since click 8.2, which the one-line refusals must not squash)."""
+    code, out, err = run(argv, capsys)
+    text = out + err
+    assert code == 2 and "error:" not in text and "Commands:" in text
+    assert text.lstrip().startswith(f"Usage: auvtune {' '.join(argv)}".rstrip() + " [OPTIONS]")
+
+
+def test_an_oserror_that_is_not_about_a_path_is_raised_not_called_bad_input(
+    tmp_path, capsys, monkeypatch
+):
+    """A path the system refuses is the user's to change (one line, exit 2); a full disk is
+    not a bad input, and a bug's error must not be dressed as one."""
+    import errno
+
+    import auvtune.cli.simulate as sim
+
+    def full(*args, **kwargs):
+        raise OSError(errno.ENOSPC, "No space left on device", str(tmp_path / "x.csv"))
+
+    monkeypatch.setattr(sim, "_write_response", full)
+    argv = ["simulate", "heading", "--params=-0,-39,-40", "--out", str(tmp_path / "run")]
+    with pytest.raises(OSError, match="No space left"):
+        main(argv)
+    capsys.readouterr()
+    code, _, err = run(["simulate", "heading", "--params=-0,-39,-40", "--out", "r" * 300], capsys)
+    assert_one_line_error(code, err, "path = 'rrr", "(file name too long)", preflight=False)

@@ -55,23 +55,19 @@ def decode(raw: bytes, source: str) -> str:
 
 
 def _read_at_most(fh, limit: int) -> bytes | None:
-    """The file's bytes, or None when it has more than ``limit``: a regular file's size is
-    known before reading it, a device or a pipe is read a MiB at a time (``read(n)``
-    allocates n bytes at once, whatever the file holds)."""
-    if stat.S_ISREG(os.fstat(fh.fileno()).st_mode):
-        if os.fstat(fh.fileno()).st_size > limit:
-            return None
-        raw = fh.read()
-    else:
-        parts, got = [], 0
-        while got <= limit:
-            part = fh.read(min(2**20, limit + 1 - got))
-            if not part:
-                break
-            parts.append(part)
-            got += len(part)
-        raw = b"".join(parts)
-    return None if len(raw) > limit else raw
+    """The file's bytes, or None when it has more than ``limit``. Read a MiB at a time,
+    whatever the file says its size is (a device or a /proc file says 0; ``read(n)``
+    allocates n bytes at once)."""
+    if stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and os.fstat(fh.fileno()).st_size > limit:
+        return None
+    parts, got = [], 0
+    while got <= limit:
+        part = fh.read(min(2**20, limit + 1 - got))
+        if not part:
+            break
+        parts.append(part)
+        got += len(part)
+    return None if got > limit else b"".join(parts)
 
 
 def read_text(path, what: str, expected: str) -> str:

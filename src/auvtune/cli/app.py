@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import signal
 import sys
 import threading
@@ -13,6 +14,21 @@ from ..errors import AuvtuneError, ValidationError
 from .options import name_options
 from .output import err_console
 from .signals import interrupt, last_signal, stop, terminate
+
+#: click >= 8.2 answers a group typed without a command with its help, as a UsageError
+_NO_ARGS_IS_HELP = getattr(click.exceptions, "NoArgsIsHelpError", ())
+#: The errors of a path itself, which the user can change.
+_PATH_ERRNOS = {
+    errno.ENOENT,
+    errno.ENOTDIR,
+    errno.EISDIR,
+    errno.ENAMETOOLONG,
+    errno.EACCES,
+    errno.EPERM,
+    errno.EROFS,
+    errno.EEXIST,
+    errno.ELOOP,
+}
 
 
 class AuvtuneCommand(click.Command):
@@ -70,8 +86,11 @@ def main(argv=None, *, program: bool = False) -> None:
     except click.exceptions.Exit as exc:
         sys.exit(exc.exit_code)
     except click.UsageError as exc:  # an unknown option, a value not of its type or choices
+        if isinstance(exc, _NO_ARGS_IS_HELP):  # a group typed alone: its help, as click shows it
+            exc.show()
+            sys.exit(exc.exit_code)
         cmd = exc.ctx.command_path if exc.ctx is not None else "auvtune"
-        text = " ".join(exc.format_message().split())
+        text = exc.format_message().strip().replace("\n", " ")
         click.echo(f"error: {text} (see '{cmd} --help')", err=True)
         sys.exit(2)
     except click.ClickException as exc:
@@ -80,13 +99,15 @@ def main(argv=None, *, program: bool = False) -> None:
     except AuvtuneError as exc:
         click.echo(f"error: {exc}", err=True)
         sys.exit(2)
-    except BrokenPipeError:  # the reader of the output went away (| head): not an error of ours
-        raise
-    except OSError as exc:  # a path the system refuses: no such folder, a name too long
-        where = f"'{exc.filename}'" if exc.filename is not None else "a file"
+    except OSError as exc:
+        # a path the system refuses (a folder that cannot be made, a name too long): the
+        # user's to change; any other OSError (a full disk, a closed connection) is raised
+        if exc.filename is None or exc.errno not in _PATH_ERRNOS:
+            raise
         reason = (exc.strerror or type(exc).__name__).lower()
         click.echo(
-            f"error: path = {where}: expected a file or folder this system can open ({reason})",
+            f"error: path = '{exc.filename}': expected a file or folder this system can open "
+            f"({reason})",
             err=True,
         )
         sys.exit(2)

@@ -362,32 +362,33 @@ def check_smoothing(smooth: bool) -> None:
         )
 
 
-def check_samples(signal: str, duration: float | None, dt: float) -> None:
-    """Refuse a typed --dt or --duration that leaves the reference fewer than MIN_SAMPLES samples.
+def check_samples(
+    signal: str, duration: float | None, dt: float, study_file: str | None = None
+) -> None:
+    """Refuse a reference of fewer than MIN_SAMPLES samples: the command's final one, after
+    ``--study-file`` and the options typed over it.
 
     The floor is the identification's (:data:`auvtune.sysid.MIN_SAMPLES`): fewer samples show
-    no response. Values from a study file are the study's business.
+    no response, and a sweep over them ranks noise. A typed --dt or --duration is named;
+    otherwise the study file's ``engine.dt`` (or its ``reference.duration``, where it gives
+    one).
     """
-    if not (given("--dt") or given("--duration")):
-        return
+    stated = duration is not None  # typed, or the study file's
     if duration is None:
         duration = refmod.SCHEDULE_DURATION if signal == "schedule" else refmod.TEST_DURATION
     intervals = duration / dt
     if not np.isfinite(intervals) or round(intervals) + 1 >= sysid.MIN_SAMPLES:
         return
     need = f"at least {sysid.MIN_SAMPLES} samples"
+    most = f"at most {duration / (sysid.MIN_SAMPLES - 1):.4g} s (the {duration:g} s reference "
+    least = f"at least {(sysid.MIN_SAMPLES - 1) * dt:.4g} s (at dt = {dt:g} s, {need})"
     if given("--dt"):
-        raise invalid(
-            "--dt",
-            dt,
-            f"at most {duration / (sysid.MIN_SAMPLES - 1):.4g} s (the {duration:g} s reference "
-            f"needs {need})",
-        )
-    raise invalid(
-        "--duration",
-        duration,
-        f"at least {(sysid.MIN_SAMPLES - 1) * dt:.4g} s (at dt = {dt:g} s, {need})",
-    )
+        raise invalid("--dt", dt, f"{most}needs {need})")
+    if given("--duration"):
+        raise invalid("--duration", duration, least)
+    if stated:
+        raise invalid("reference.duration", duration, least, source=study_file)
+    raise invalid("engine.dt", dt, f"{most}needs {need})", source=study_file)
 
 
 def check_trajectory(subsystem: str, ref: refmod.Reference, thrusters: tuple[str, ...]) -> None:

@@ -17,6 +17,7 @@ from .options import (
     SUBSYSTEM,
     THRUSTERS_HELP,
     Checked,
+    check_samples,
     check_sliding_mode,
     controller_overrides,
     declared,
@@ -148,6 +149,7 @@ def robust_cmd(
         )
         | refined,
     )
+    check_samples(cfg.reference.signal, cfg.reference.duration, cfg.settings.dt, opts.study_file)
     # Table 2's figures are the ideal vehicle's, not this study's
     cfg = dataclasses.replace(cfg, table2=None)
     scen = (

@@ -382,7 +382,7 @@ def tune(
     if keep is not None or moves is not None or verify:
         cfg = cfg.replace(keep=keep, moves=moves, verify=True if verify else None)
     check_smoothing(cfg.reference.smooth)
-    check_samples(cfg.reference.signal, cfg.reference.duration, cfg.settings.dt)
+    check_samples(cfg.reference.signal, cfg.reference.duration, cfg.settings.dt, opts.study_file)
     study, plan = run_search(cfg, run, label=subsystem, quiet=as_json, levels=True)
     if as_json:
         emit_json({**study.summary(), "db": str(run.db), "preflight": plan.as_dict()})

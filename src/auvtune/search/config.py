@@ -35,7 +35,6 @@ from ..errors import ValidationError
 from ..files import packaged_toml, read_toml
 from ..scenarios import RobustSpec
 from ..simulation import LAG_AWARE_NAMES, PARAM_NAMES, param_names
-from ..sysid.logs import MIN_SAMPLES
 from ..validation import (
     Array,
     Boolean,
@@ -722,20 +721,7 @@ def load_config(path: str | Path) -> StudyConfig:
     """Load and validate a TOML study file (format: ``src/auvtune/data/studies/*.toml``)."""
     p = Path(path)
     data = read_toml(p, "study file")
-    cfg = StudyConfig.from_dict(data, source=str(p), base=p.parent)
-    # the floor the command line's --dt and --duration have: fewer samples show no response,
-    # and a sweep over them ranks noise
-    ref, dt = cfg.reference, cfg.settings.dt
-    schedule = ref.signal == "schedule"
-    duration = ref.duration or (refmod.SCHEDULE_DURATION if schedule else refmod.TEST_DURATION)
-    if round(duration / dt) + 1 < MIN_SAMPLES:
-        need = f"({MIN_SAMPLES} samples at least: fewer show no response)"
-        if "duration" in (data.get("reference") or {}):
-            expected = f"at least {(MIN_SAMPLES - 1) * dt:.4g} s at dt = {dt:g} s"
-            raise invalid("reference.duration", duration, f"{expected} {need}", source=str(p))
-        expected = f"at most {duration / (MIN_SAMPLES - 1):.4g} s for the {duration:g} s reference"
-        raise invalid("engine.dt", dt, f"{expected} {need}", source=str(p))
-    return cfg
+    return StudyConfig.from_dict(data, source=str(p), base=p.parent)
 
 
 def default_config(subsystem: str, **overrides) -> StudyConfig:

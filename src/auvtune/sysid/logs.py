@@ -738,23 +738,23 @@ def _note_glitch(tab: _Table, column: str, vals: np.ndarray, least: float) -> No
 
 
 def _refuse_degrees(tab: _Table, column: str, field: str, vals: np.ndarray) -> None:
-    """Refuse an angle in degrees read as radians: a column that wraps from near +180 to
-    near -180 (a step of about 360, which radians never make: they wrap at 2 pi), whose
-    values stay within +-180. Read as radians it gives rates 57 times too large, and an
-    identification fits them without complaint (an effective inertia 10,000 times the
-    vehicle's)."""
+    """Refuse an angle in degrees read as radians: a column within +-360 that steps by
+    about 360 from one sample to the next (degrees wrapping at +-180 or at 0/360; radians
+    wrap at 2 pi, and no vehicle turns 300 rad in a sample). Read as radians it gives rates
+    57 times too large, and an identification fits them without complaint (an effective
+    inertia 10,000 times the vehicle's)."""
     finite = vals[np.isfinite(vals)]
-    if finite.size < 2 or not 2.0 * np.pi < np.max(np.abs(finite)) <= 180.0 + 1e-6:
+    if finite.size < 2 or not 2.0 * np.pi < np.max(np.abs(finite)) <= 360.0 + 1e-6:
         return
     d = np.diff(vals)
-    wraps = np.flatnonzero((np.abs(d) > 300.0) & (np.abs(d) < 360.0 + 1e-6))
+    wraps = np.flatnonzero((np.abs(d) > 300.0) & (np.abs(d) <= 360.0 + 1e-6))
     if wraps.size:
         i = int(wraps[0]) + 1
         raise tab.cell_error(
             column,
             i,
             float(vals[i]),
-            f"{field} in radians (the column wraps at +-180 after {vals[i - 1]:g}: degrees? "
+            f"{field} in radians (it steps from {vals[i - 1]:g}, as degrees wrap: "
             f"--map {column}={field}*0.017453292519943295)",
         )
 
