@@ -40,6 +40,22 @@ def interrupt_at(n: int):
     return progress
 
 
+def interrupt_at_instruction(k: int, counter: list):
+    """A trace function (``sys.settrace``) that raises KeyboardInterrupt at the k-th
+    instruction of Python code the calling thread runs, as a signal handler does: between
+    two instructions. ``counter[0]`` counts them."""
+
+    def trace(frame, event, arg):
+        frame.f_trace_opcodes = True
+        if event == "opcode":
+            counter[0] += 1
+            if counter[0] == k:
+                raise KeyboardInterrupt
+        return trace
+
+    return trace
+
+
 #: The design parameters of the assumption searches' tests (the paper's Table 2 optima, our
 #: diving optimum).
 EXPLAIN_PARAMS = {

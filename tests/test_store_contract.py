@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 import pytest
-from search_helpers import interrupt_at
+from search_helpers import interrupt_at, interrupt_at_instruction
 
 from auvtune import search
 from auvtune import store as store_module
@@ -430,16 +430,7 @@ def _interrupted_write(store, sid, chunk, owner, cols, k):
     """``store.write_chunk`` with a KeyboardInterrupt raised at the k-th instruction of
     Python code it runs, its callees' included, as a signal handler raises it; whether it
     came."""
-    count = [0]
-
-    def trace(frame, event, arg):
-        frame.f_trace_opcodes = True
-        if event == "opcode":
-            count[0] += 1
-            if count[0] == k:
-                raise KeyboardInterrupt
-        return trace
-
+    trace = interrupt_at_instruction(k, [0])
     sys.settrace(trace)
     try:
         store.write_chunk(sid, chunk, owner, np.arange(chunk.lo, chunk.hi), cols)

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 import pytest
+from search_helpers import interrupt_at_instruction
 
 import auvtune as at
 from auvtune import engine
@@ -399,26 +400,11 @@ def test_a_stopped_candidate_reads_no_sample_past_its_experiment(tmp_path):
     assert r.returncode == 0 and r.stdout.strip() == "ok", r.stderr[-2000:]
 
 
-def _interrupt_at(k: int, counter: list):
-    """A trace function that raises KeyboardInterrupt at the k-th instruction the calling
-    thread runs (as a signal handler does: between two instructions of Python code)."""
-
-    def trace(frame, event, arg):
-        frame.f_trace_opcodes = True
-        if event == "opcode":
-            counter[0] += 1
-            if counter[0] == k:
-                raise KeyboardInterrupt
-        return trace
-
-    return trace
-
-
 def _interrupted_call(call, k):
     """``call()`` with an interrupt at its k-th instruction inside ``kernels.run_blocks``;
     the instructions counted, and whether the interrupt came."""
     counter, inside = [0], [False]
-    trace = _interrupt_at(k, counter)
+    trace = interrupt_at_instruction(k, counter)
     run_blocks = kn.run_blocks
 
     def traced(*args):
