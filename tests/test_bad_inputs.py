@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import gc
 import json
 import os
 import shutil
@@ -385,6 +386,7 @@ def test_a_study_files_reference_is_judged_after_the_options_typed_over_it(work,
     (work / "study.toml").write_text(text.replace("dt = 0.01", "dt = 1.0", 1))  # 31 samples
     code, _, err = run([*base, "--db", "b.db"], capsys)
     assert code == 0, err
+    gc.collect()  # the runs' stores close, folding their write-ahead logs into the files now
     argv = [*base, "--signal", "step", "--db", "c.db"]  # 10 s: 11 samples
     refused(argv, capsys, work, "study.toml: engine.dt = 1.0: expected at most 0.5263 s")
 
@@ -482,6 +484,22 @@ FILE_VALUES = [
         "X_u = 5.0",
         ["experiment", "--model", "surge", "--vehicle", "vehicle.toml", "--out", "e.csv"],
         ["vehicle = 'vehicle.toml': expected a vehicle whose surge model is stable"],
+    ),
+    (
+        "grid.search.eta from -2 (named the parameter, at -1.5, no file)",
+        "study.toml",
+        "[reference]",
+        "[grid.search]\neta = [-2.0, 0.5, 0.5]\n\n[reference]",
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: grid.search.eta = [-2.0, 0.5, 0.5]: expected START and STOP that eta"],
+    ),
+    (
+        "grid.search.phi from 0",
+        "study.toml",
+        "[reference]",
+        "[grid.search]\nphi = [0.0, 2.0, 0.5]\n\n[reference]",
+        ["tune", "heading", "--study-file", "study.toml", "--db", "x.db"],
+        ["study.toml: grid.search.phi = [0.0, 2.0, 0.5]: expected START and STOP", "positive"],
     ),
     (
         "engine.dt = 10: 4 samples (an optimum of noise, exit 0)",

@@ -161,3 +161,21 @@ def test_eq10_over_every_sample_is_the_printed_formula():
     assert responsiveness_every_sample(dz, az) == pytest.approx(100 * (1 - ratio.sum() / 51))
     az[0] = 1e-9
     assert responsiveness_every_sample(dz, az) == -np.inf
+
+
+def test_figures_of_values_past_float64_are_inf_without_a_warning():
+    """A ratio or a sum that overflows is -inf or inf, as a diverged run's figures are: the
+    fuzz test found responsiveness raising NumPy's overflow warning (an error under -W
+    error) on a reference of 4e-271 against a response of 7e35."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        d, a = [4.0291923837306683e-271, 0.0, 0.0], [7.243251487272153e35, 0.0, 0.0]
+        assert M.responsiveness(d, a, epsilon=0.01) == (-np.inf, 2)
+        assert M.responsiveness_every_sample([1e-300, 1.0], [1e300, 1.0]) == -np.inf
+        assert M.sae([1e308, -1e308], [-1e308, 1e308]) == np.inf
+        assert M.normalised_responsiveness([1e-300, 1e-300], [1e300, 1e300]) == -np.inf
+        thrust = M.thrust_figures(np.array([[1e308], [-1e308]]), 0.01)
+        assert thrust["integral_sq"][0] == np.inf and thrust["total_variation"][0] == np.inf
+    assert M.responsiveness([1.0, 2.0], [1.0, 1.0]) == (75.0, 0)  # and finite ones as before

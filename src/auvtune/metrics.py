@@ -16,6 +16,8 @@ by a single sample); their number is reported. The normalised form
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .errors import ValidationError
@@ -34,6 +36,18 @@ FIELDS = {
 }
 
 
+def _overflow_is_inf(figure):
+    """A figure of values too large for float64 is inf (or nan), as a diverged run's is,
+    without NumPy's overflow warning (an error where warnings are)."""
+
+    @functools.wraps(figure)
+    def quiet(*args, **kwargs):
+        with np.errstate(over="ignore", invalid="ignore"):
+            return figure(*args, **kwargs)
+
+    return quiet
+
+
 def _series(desired, actual) -> tuple[np.ndarray, np.ndarray]:
     """The two series, checked (:data:`FIELDS`) and of one length."""
     d = check("desired", desired, FIELDS["desired"])
@@ -45,18 +59,21 @@ def _series(desired, actual) -> tuple[np.ndarray, np.ndarray]:
     return d, a
 
 
+@_overflow_is_inf
 def sae(desired, actual) -> float:
     """Bare sum of absolute error over the samples."""
     d, a = _series(desired, actual)
     return float(np.sum(np.abs(d - a)))
 
 
+@_overflow_is_inf
 def iae(desired, actual, dt: float) -> float:
     """Integral of absolute error, ``dt * sum |d - a|`` (rectangle rule on the samples)."""
     dt = check("dt", dt, FIELDS["dt"])
     return dt * sae(desired, actual)
 
 
+@_overflow_is_inf
 def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[float, int]:
     """Eq. (10) with near-zero samples left out.
 
@@ -77,6 +94,7 @@ def responsiveness(desired, actual, epsilon: float = DEFAULT_EPSILON) -> tuple[f
     return float(100.0 * (1.0 - np.mean(np.abs((d[keep] - a[keep]) / d[keep])))), excluded
 
 
+@_overflow_is_inf
 def responsiveness_every_sample(desired, actual) -> float:
     """Eq. (10) over every sample, as printed: none left out.
 
@@ -98,6 +116,7 @@ def responsiveness_every_sample(desired, actual) -> float:
     return float(100.0 * (1.0 - np.mean(ratio)))
 
 
+@_overflow_is_inf
 def normalised_responsiveness(desired, actual) -> float:
     """``100 (1 - sum|d - a| / sum|d|)``: eq. (10) weighted by |d|, no exclusions."""
     d, a = _series(desired, actual)
@@ -107,6 +126,7 @@ def normalised_responsiveness(desired, actual) -> float:
     return float(100.0 * (1.0 - np.sum(np.abs(d - a)) / den))
 
 
+@_overflow_is_inf
 def thrust_figures(f, dt: float) -> dict[str, np.ndarray]:
     """Figures of a thrust history ``f`` of shape (K + 1, n_thrusters), held per sample.
 

@@ -433,6 +433,22 @@ class StudyConfig:
                 g.search["tracking_time"],
                 "tracking times > 0 (s): START and STOP both positive",
             )
+        for name, spec in (
+            ("eta", CONTROLLER_FIELDS["eta"]),
+            ("phi", CONTROLLER_FIELDS["phi"]),
+            ("omega_o", SECTIONS["reference"]["omega_o"]),
+        ):
+            # the ends bound every value between: one checked here names the field, where the
+            # design of a candidate would name only the parameter, at some value of the axis
+            for end in g.search.get(name, ())[:2]:
+                try:
+                    check(name, end, spec)
+                except ValidationError as exc:
+                    raise invalid(
+                        f"grid.search.{name}",
+                        list(g.search[name]),
+                        f"START and STOP that {name} takes ({getattr(exc, 'expected', exc)})",
+                    ) from None
         if "tracking_time" in g.search and self.tracking_time is not None:
             raise invalid(
                 "controller.tracking_time",
