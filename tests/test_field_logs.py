@@ -630,6 +630,9 @@ def test_array_valued_cells_are_addressed_as_col_i(tmp_path):
     np.testing.assert_allclose(e.tau[10], taus[1], atol=1e-12)
     with pytest.raises(AuvtuneError, match=r"pwm\[7\]"):
         sysid.load_experiment(p, ["pwm[7]=pwm1"], outputs=["psi"], vehicle=v)
+    # a plain number has no element 3: it was read as the number itself, without a word
+    with pytest.raises(AuvtuneError, match=r"psi\[3\]\[row 1\] = '0.0000 \(no element 3\)'"):
+        sysid.load_experiment(p, [*maps, "psi[3]=psi"], outputs=["psi"], vehicle=v)
 
 
 @pytest.mark.slow

@@ -573,9 +573,10 @@ def _element(column: str, header: list):
 
 def _cell_element(cell: str, i: int) -> str:
     """Element ``i`` of an array-valued cell (``[1500 1500 1480]``, ``1500;1500``): its text,
-    or the whole cell where it has no such element (then refused as no number)."""
+    or, where it has no such element, text that is no number and says so (then refused: a
+    plain number's element 3 read as the number was a silent misreading)."""
     parts = cell.strip().strip("[]()").replace(",", " ").replace(";", " ").split()
-    return parts[i] if i < len(parts) else cell
+    return parts[i] if i < len(parts) else f"{cell.strip()} (no element {i})"
 
 
 def _plain(text: str) -> bool:
