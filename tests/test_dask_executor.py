@@ -214,6 +214,42 @@ def test_a_scheduler_lost_mid_run_is_one_line_and_keeps_the_written_chunks(tmp_p
 
 
 @pytest.mark.slow
+def test_a_client_that_fails_to_close_after_its_scheduler_is_lost_keeps_the_one_line(
+    tmp_path, monkeypatch
+):
+    """The run closes its client in a finally clause: closing a client whose scheduler is
+    gone may raise distributed's CommClosedError (an OSError), which replaced the run's
+    one-line refusal with a traceback."""
+    import distributed
+    from distributed import LocalCluster
+    from distributed.comm.core import CommClosedError
+
+    original = distributed.Client.close
+
+    def close_then_fail(self, *args, **kwargs):
+        original(self, *args, **kwargs)
+        raise CommClosedError("in: the scheduler went away")
+
+    monkeypatch.setattr(distributed.Client, "close", close_then_fail)
+    cluster = LocalCluster(n_workers=1, processes=False, dashboard_address=":0")
+    address = cluster.scheduler_address
+
+    def lose_the_scheduler(p):
+        if p.done >= 400:
+            cluster.close()
+
+    cfg = search.default_config("heading", accuracy=1)
+    with pytest.raises(ValidationError, match="expected a dask scheduler that stays up"):
+        search.run_study(
+            cfg,
+            tmp_path / "d.db",
+            executor="dask",
+            scheduler=address,
+            chunk_size=200,
+            progress=lose_the_scheduler,
+        )
+
+
 def test_a_worker_of_another_auvtune_version_is_refused(client):
     """The task a worker runs checks the driver's code identity against its own first:
     figures of other code never enter a study."""

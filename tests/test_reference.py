@@ -306,3 +306,17 @@ def test_feasible_desired_state_is_remembered_by_what_its_model_reads(vehicle, s
     # the paper's desired state is cheap, and never shared
     a = R.desired_state(sub, ref, vehicle)[0]
     assert a.flags.writeable and a is not R.desired_state(sub, ref, vehicle)[0]
+
+
+def test_a_waypoint_time_past_float64_over_dt_is_an_edge_never_reached(tmp_path):
+    """times / dt overflowed for a time of 1e308 s (NumPy's warning, an error under -W error;
+    the fuzz test's find): that segment simply lasts to the end."""
+    import warnings
+
+    p = tmp_path / "w.toml"
+    p.write_text('times = [6, 12, 1e308]\nvalues = [1.5, 1.0, 0]\nduration = 30\nname = "w"\n')
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        r = R.waypoints(p)
+    assert r.value[0] == 0.0 and r.value[600] == 1.5 and r.value[601] == 1.0
+    assert r.value[1200] == 1.0 and np.all(r.value[1201:] == 0.0)

@@ -5,6 +5,7 @@ A new backend joins by adding itself to the ``store`` fixture's params.
 
 from __future__ import annotations
 
+import gc
 import inspect
 import math
 import socket
@@ -431,6 +432,7 @@ def _interrupted_write(store, sid, chunk, owner, cols, k):
     Python code it runs, its callees' included, as a signal handler raises it; whether it
     came."""
     trace = interrupt_at_instruction(k, [0])
+    gc.disable()  # the collector's callbacks (hypothesis registers one) would take the interrupt
     sys.settrace(trace)
     try:
         store.write_chunk(sid, chunk, owner, np.arange(chunk.lo, chunk.hi), cols)
@@ -438,6 +440,7 @@ def _interrupted_write(store, sid, chunk, owner, cols, k):
         return True
     finally:
         sys.settrace(None)
+        gc.enable()
     return False
 
 

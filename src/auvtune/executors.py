@@ -19,6 +19,7 @@ file nor a lock.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import functools
 import hashlib
 import itertools
@@ -143,7 +144,10 @@ class DaskExecutor:
 
     def close(self) -> None:
         if self._own:
-            self.client.close()
+            # closed in the run's finally clause, where the scheduler may be gone (the run's
+            # error says so in one line): a client that fails to close must not replace it
+            with contextlib.suppress(OSError):
+                self.client.close()
 
 
 def _connect(Client, address: str, timeout: float):

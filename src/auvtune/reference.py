@@ -152,7 +152,8 @@ def piecewise(
         raise ValidationError(f"{name}: values = {values.tolist()}: expected finite numbers")
     # Compare on the sample index so that t = 6.00 belongs to (0, 6] exactly.
     k = np.arange(len(t))
-    edges = times / dt
+    with np.errstate(over="ignore"):  # a time of 1e308 s: an edge at inf, never reached
+        edges = times / dt
     idx = np.searchsorted(edges + 1e-6, k, side="left")
     y = values[np.minimum(idx, len(values) - 1)]
     y[0] = initial
