@@ -385,7 +385,7 @@ def test_the_command_line_says_a_lost_scheduler_in_one_line_without_distributeds
     _, err = proc.communicate(timeout=120)
     assert rows >= 300, err
     lines = err.strip().splitlines()
-    assert proc.returncode == 2
+    assert proc.returncode == 2, err  # its stderr says why, when it is not
     assert lines[-1].startswith(
         f"error: --scheduler = {address!r}: expected a dask scheduler that stays up for the run"
     )
