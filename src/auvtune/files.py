@@ -58,7 +58,8 @@ def _read_at_most(fh, limit: int) -> bytes | None:
     """The file's bytes, or None when it has more than ``limit``. Read a MiB at a time,
     whatever the file says its size is (a device or a /proc file says 0; ``read(n)``
     allocates n bytes at once)."""
-    if stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and os.fstat(fh.fileno()).st_size > limit:
+    st = os.fstat(fh.fileno())
+    if stat.S_ISREG(st.st_mode) and st.st_size > limit:
         return None
     parts, got = [], 0
     while got <= limit:

@@ -380,15 +380,18 @@ def check_samples(
     if not np.isfinite(intervals) or round(intervals) + 1 >= sysid.MIN_SAMPLES:
         return
     need = f"at least {sysid.MIN_SAMPLES} samples"
-    most = f"at most {duration / (sysid.MIN_SAMPLES - 1):.4g} s (the {duration:g} s reference "
+    most = (
+        f"at most {duration / (sysid.MIN_SAMPLES - 1):.4g} s (the {duration:g} s reference "
+        f"needs {need})"
+    )
     least = f"at least {(sysid.MIN_SAMPLES - 1) * dt:.4g} s (at dt = {dt:g} s, {need})"
     if given("--dt"):
-        raise invalid("--dt", dt, f"{most}needs {need})")
+        raise invalid("--dt", dt, most)
     if given("--duration"):
         raise invalid("--duration", duration, least)
     if stated:
         raise invalid("reference.duration", duration, least, source=study_file)
-    raise invalid("engine.dt", dt, f"{most}needs {need})", source=study_file)
+    raise invalid("engine.dt", dt, most, source=study_file)
 
 
 def check_trajectory(subsystem: str, ref: refmod.Reference, thrusters: tuple[str, ...]) -> None:
